@@ -1,0 +1,396 @@
+"""The command line: ``python -m engine run / list / show / plan / envs / worker``.
+
+Exit status: 0 on success, 2 for bad input (nothing is written), 1 when a run fails,
+130 when it is cancelled.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from engine import planning
+from engine.errors import CurrigraphError, PlanningError, SpecError, StoreError
+
+__all__ = ["main", "plan_from_input"]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; return the exit status."""
+    args = _parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except SpecError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except (PlanningError, StoreError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m engine", description="Currigraph: automatic curriculum design.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def store_arg(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--store", type=Path, default=None, help="store folder (default $CURRIGRAPH_STORE or ./runs)")
+
+    p = sub.add_parser("run", help="run (or resume) the whole pipeline of a spec")
+    p.add_argument("spec", type=Path, help="a YAML or JSON spec file")
+    store_arg(p)
+    p.add_argument("--workers", type=int, default=None, help="parallel worker processes (default: one per core)")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("list", help="the experiments in the store, newest first")
+    store_arg(p)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_list)
+
+    p = sub.add_parser("show", help="everything about one experiment")
+    p.add_argument("experiment_id", type=int)
+    store_arg(p)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_show)
+
+    p = sub.add_parser("plan", help="plan only, from rewards you supply (no training)")
+    p.add_argument("input", type=Path, help="JSON with parameters, train_rewards and optional evaluations")
+    p.set_defaults(func=cmd_plan)
+
+    p = sub.add_parser("envs", help="the registered environments and their parameters")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_envs)
+
+    p = sub.add_parser("worker", help="run queued experiments from the store (the dashboard starts this)")
+    store_arg(p)
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--once", action="store_true", help="exit when no experiment is queued")
+    p.add_argument("--poll", type=float, default=2.0, help="seconds between looks for queued work")
+    p.add_argument("--idle-exit", type=float, default=60.0, help="exit after this many idle seconds (0: never)")
+    p.set_defaults(func=cmd_worker)
+    return parser
+
+
+# --- run --------------------------------------------------------------------------------
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from engine.pipeline import preflight, run_experiment
+    from engine.spec import ExperimentSpec
+    from engine.store import Store
+
+    if args.workers is not None and args.workers < 1:
+        raise SpecError([("--workers", f"{args.workers} is not allowed; it must be at least 1")])
+    spec = ExperimentSpec.from_file(args.spec)
+    preflight(spec)
+    store = Store(args.store)
+    experiment_id = store.find_experiment(spec.spec_hash)
+    if experiment_id is None:
+        experiment_id = store.create_experiment(spec.to_dict(), spec.spec_hash, status="running")
+        print(f"experiment {experiment_id}: {spec.name} ({spec.n_combinations} combinations, {len(spec.seeds)} seeds)")
+    else:
+        exp = store.experiment(experiment_id)
+        pid = exp["worker_pid"]
+        if exp["status"] in ("running", "cancelling") and pid and pid != os.getpid() and _alive(pid):
+            raise SpecError([("spec", f"experiment {experiment_id} is being run by process {pid} right now")])
+        print(f"experiment {experiment_id}: resuming {spec.name} (was {exp['status']})")
+    from engine.executors import Cancelled
+
+    with _ProgressBars() as bars:
+        try:
+            summary = run_experiment(spec, store, experiment_id, workers=args.workers, reporter=bars.update)
+        except Cancelled:
+            print(f"experiment {experiment_id} was cancelled", file=sys.stderr)
+            return 130
+        except CurrigraphError as err:
+            print(f"experiment {experiment_id} failed: {err}", file=sys.stderr)
+            return 1
+    _print_summary(experiment_id, spec, summary)
+    return 0
+
+
+class _ProgressBars:
+    """One rich progress bar per stage: jobs done, env steps and time left."""
+
+    def __enter__(self) -> _ProgressBars:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        self._progress = Progress(
+            TextColumn("{task.description:<10}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[steps]}"),
+            TextColumn("left"),
+            TimeRemainingColumn(),
+            transient=False,
+        )
+        self._tasks: dict[str, Any] = {}
+        self._progress.start()
+        return self
+
+    def update(self, p) -> None:
+        steps = f"{p.steps_done:,}/{p.steps_total:,} steps" if p.steps_total else ""
+        if p.stage not in self._tasks:
+            self._tasks[p.stage] = self._progress.add_task(p.stage, total=p.total, completed=p.done, steps=steps)
+        self._progress.update(self._tasks[p.stage], total=p.total, completed=p.done, steps=steps)
+
+    def __exit__(self, *exc: object) -> None:
+        self._progress.stop()
+
+
+def _print_summary(experiment_id: int, spec, summary: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"experiment {experiment_id}: {spec.name} (target reward {summary['target_reward']:g})")
+    for col in ("seed", "t", "curriculum", "vanilla (t)", "vanilla (t + design)", "grid on target", "improvement"):
+        table.add_column(col, justify="right")
+    for r in summary["per_seed"]:
+        table.add_row(
+            str(r["seed"]),
+            f"{r['timesteps']:,}",
+            f"{r['curriculum']:.1f}",
+            f"{r['vanilla']:.1f}",
+            f"{r['vanilla_full_cost']:.1f}",
+            f"{r['grid_target']:.1f}",
+            _percent(r["improvement"]),
+        )
+    s = summary
+    table.add_row(
+        "mean ± std",
+        f"{s['timesteps']['mean']:,.0f}",
+        f"{s['curriculum']['mean']:.1f} ± {s['curriculum']['std']:.1f}",
+        f"{s['vanilla']['mean']:.1f} ± {s['vanilla']['std']:.1f}",
+        f"{s['vanilla_full_cost']['mean']:.1f} ± {s['vanilla_full_cost']['std']:.1f}",
+        f"{s['grid_target']['mean']:.1f} ± {s['grid_target']['std']:.1f}",
+        f"{_percent(s['improvement']['mean'])} ± {_percent(s['improvement']['std'])}",
+    )
+    Console().print(table)
+
+
+def _percent(x: float) -> str:
+    return "n/a" if x is None or math.isnan(x) else f"{100 * x:+.1f} %"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except OSError:
+        return False
+    return True
+
+
+# --- list / show ------------------------------------------------------------------------
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    from engine.store import Store
+
+    rows = [
+        {"id": e["id"], "name": e["name"], "status": e["status"], "created": _iso(e["created"])}
+        for e in Store(args.store).experiments()
+    ]
+    if args.json:
+        print(json.dumps(rows, indent=2))
+    else:
+        for r in rows:
+            print(f"{r['id']:>4}  {r['status']:<10}  {r['created']}  {r['name']}")
+    return 0
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    from engine.results import experiment_report
+    from engine.store import Store
+
+    report = experiment_report(Store(args.store), args.experiment_id)
+    if args.json:
+        print(json.dumps(report, indent=2, default=_json_default))
+        return 0
+    print(f"experiment {report['id']}: {report['name']}  [{report['status']}]")
+    for seed in report["seeds"]:
+        path = " -> ".join(str(tuple(c.values())) for c in seed["path"] or [])
+        print(f"  seed {seed['seed']}: ordering {seed['ordering']}  path {path or '(not yet)'}")
+    if report["summary"]:
+        imp = report["summary"]["improvement"]
+        print(f"  improvement {_percent(imp['mean'])} ± {_percent(imp['std'])}")
+    if report["error"]:
+        print("  error:\n" + report["error"])
+    return 0
+
+
+def _iso(t: float) -> str:
+    return time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t))
+
+
+def _json_default(o: object) -> object:
+    if isinstance(o, float):
+        return None
+    raise TypeError(f"cannot encode {type(o).__name__}")
+
+
+# --- plan -------------------------------------------------------------------------------
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    try:
+        data = json.loads(args.input.read_text())
+    except OSError as err:
+        raise SpecError([("", f"cannot read {str(args.input)!r}: {err.strerror}")]) from err
+    except json.JSONDecodeError as err:
+        raise SpecError([("", f"{str(args.input)!r} is not valid JSON: {err}")]) from err
+    print(json.dumps(plan_from_input(data), indent=2))
+    return 0
+
+
+def plan_from_input(data: object) -> dict:
+    """Steps 3, 5 and 6 from user-supplied rewards; the JSON that ``plan`` prints.
+
+    Raises
+    ------
+    SpecError
+        Listing every structural problem of the input.
+    PlanningError
+        When a training reward is missing, or an edge's evaluation (named).
+    """
+    issues: list[tuple[str, str]] = []
+    if not isinstance(data, Mapping):
+        raise SpecError([("", "the input must be a JSON object")])
+    allowed = {"parameters", "train_rewards", "evaluations", "edges", "start", "target", "max_phases"}
+    issues += [(k, f"unknown field; allowed: {', '.join(sorted(allowed))}") for k in data if k not in allowed]
+    params = data.get("parameters")
+    if not isinstance(params, Mapping) or not params:
+        raise SpecError([*issues, ("parameters", "must map each parameter name to a non-empty list of numbers")])
+    parameters: dict[str, list[float]] = {}
+    for name, values in params.items():
+        if not isinstance(values, list) or not values or not all(_is_number(v) for v in values):
+            issues.append((f"parameters.{name}", f"{values!r} must be a non-empty list of finite numbers"))
+        elif len(set(map(float, values))) != len(values):
+            issues.append((f"parameters.{name}", f"duplicate values in {values}"))
+        else:
+            parameters[name] = [float(v) for v in values]
+    names = list(params)
+
+    def combo(value: object, path: str) -> tuple | None:
+        if not isinstance(value, Mapping) or set(value) != set(names):
+            issues.append((path, f"{value!r} must give a value for exactly the parameters {names}"))
+            return None
+        for n, v in value.items():
+            if n in parameters and (not _is_number(v) or float(v) not in parameters[n]):
+                issues.append((f"{path}.{n}", f"{v!r} is not one of the values {parameters[n]}"))
+                return None
+        return tuple(float(value[n]) for n in names)
+
+    train: dict[tuple, float] = {}
+    for i, row in enumerate(_list(data.get("train_rewards"), "train_rewards", issues)):
+        c = combo(row.get("combination") if isinstance(row, Mapping) else None, f"train_rewards.{i}.combination")
+        if not (isinstance(row, Mapping) and _is_number(row.get("reward"))):
+            issues.append((f"train_rewards.{i}.reward", "must be a finite number"))
+        elif c is not None:
+            train[c] = float(row["reward"])
+    evaluations: dict[tuple, float] | None = None
+    if data.get("evaluations") is not None:
+        evaluations = {}
+        for i, row in enumerate(_list(data["evaluations"], "evaluations", issues)):
+            ok = isinstance(row, Mapping)
+            a = combo(row.get("trained_on") if ok else None, f"evaluations.{i}.trained_on")
+            b = combo(row.get("evaluated_on") if ok else None, f"evaluations.{i}.evaluated_on")
+            if not (ok and _is_number(row.get("reward"))):
+                issues.append((f"evaluations.{i}.reward", "must be a finite number"))
+            elif a is not None and b is not None:
+                evaluations[(a, b)] = float(row["reward"])
+    edges = data.get("edges", "dominance")
+    if edges not in planning.EDGE_RULES:
+        issues.append(("edges", f"{edges!r} is not allowed; allowed: {', '.join(planning.EDGE_RULES)}"))
+    start = combo(data["start"], "start") if data.get("start") is not None else None
+    target = combo(data["target"], "target") if data.get("target") is not None else None
+    max_phases = data.get("max_phases")
+    if max_phases is not None and (not isinstance(max_phases, int) or isinstance(max_phases, bool) or max_phases < 1):
+        issues.append(("max_phases", f"{max_phases!r} is not allowed; it must be an integer of at least 1"))
+    if issues:
+        raise SpecError(issues)
+    plan = planning.make_plan(
+        parameters, train, evaluations, edges=edges, start=start, target=target, max_phases=max_phases
+    )
+    out = plan.to_json()
+    if evaluations is None:
+        return {"ordering": out["ordering"], "marginal_means": out["marginal_means"]}
+    return out
+
+
+def _is_number(v: object) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _list(value: object, path: str, issues: list) -> list:
+    if not isinstance(value, list):
+        issues.append((path, "must be a list"))
+        return []
+    return value
+
+
+# --- envs -------------------------------------------------------------------------------
+
+
+def cmd_envs(args: argparse.Namespace) -> int:
+    from engine.envs import families
+
+    rows = [
+        {
+            "name": f.name,
+            "gym_id": f.gym_id,
+            "summary": f.summary,
+            "target_reward": f.target_reward,
+            "algorithms": list(f.algorithms),
+            "parameters": [
+                {"name": p.name, "description": p.description, "default": p.default, "low": p.low, "high": p.high}
+                for p in f.parameters
+            ],
+        }
+        for f in families()
+    ]
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    for r in rows:
+        print(f"{r['name']}  ({r['gym_id']}, target reward {r['target_reward']:g}): {r['summary']}")
+        for p in r["parameters"]:
+            bounds = f"[{p['low']:g}, {p['high']:g}]"
+            print(f"    {p['name']:<18} default {p['default']:<8g} range {bounds:<14} {p['description']}")
+    return 0
+
+
+# --- worker -----------------------------------------------------------------------------
+
+
+def cmd_worker(args: argparse.Namespace) -> int:
+    from engine.executors import Cancelled
+    from engine.pipeline import run_experiment
+    from engine.spec import ExperimentSpec
+    from engine.store import Store
+
+    store = Store(args.store)
+    idle_since = time.monotonic()
+    while True:
+        experiment_id = store.claim_queued(os.getpid())
+        if experiment_id is None:
+            idle = time.monotonic() - idle_since
+            if args.once or (args.idle_exit and idle >= args.idle_exit):
+                return 0
+            time.sleep(args.poll)
+            continue
+        try:
+            spec = ExperimentSpec.parse(store.experiment(experiment_id)["spec"])
+            run_experiment(spec, store, experiment_id, workers=args.workers)
+        except Cancelled:
+            pass
+        except SpecError as err:
+            store.set_status(experiment_id, "failed", error=str(err))
+        except Exception as err:  # the run is marked failed with its traceback; keep serving the queue
+            print(f"experiment {experiment_id} failed: {err}", file=sys.stderr)
+        idle_since = time.monotonic()

@@ -1,0 +1,147 @@
+"""The declaration every parametrized environment makes: its parameters and its defaults.
+
+A family is one environment made editable through named parameters. Each parameter is
+declared once, with its meaning, its default and its valid range (CARL's idea); the
+environment class takes the values as constructor arguments, checks them up front and
+applies them to its own instance only (never to module or class constants).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+
+from engine.errors import ParameterError
+
+__all__ = ["EnvFamily", "Parameter", "check_values"]
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One editable physical quantity of an environment.
+
+    Attributes
+    ----------
+    name : str
+        The constructor argument that sets it (``g``, ``masspole``, ...).
+    description : str
+        What it means, with its unit, for the CLI and the dashboard.
+    default : float
+        The value of the original environment.
+    low, high : float
+        The closed range of values the environment stays well defined on.
+    """
+
+    name: str
+    description: str
+    default: float
+    low: float
+    high: float
+
+    @property
+    def allowed(self) -> str:
+        """The allowed range, in words."""
+        return f"allowed: a number in [{self.low:g}, {self.high:g}] (default {self.default:g})"
+
+    def check(self, value: object) -> float:
+        """Return ``value`` as a float, or raise ParameterError naming this parameter.
+
+        Any real number is accepted (NumPy's ``float32`` and ``int64`` too); a bool is not.
+        """
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            raise ParameterError(self.name, value, self.allowed)
+        number = float(value)
+        if not math.isfinite(number) or not self.low <= number <= self.high:
+            raise ParameterError(self.name, value, self.allowed)
+        return number
+
+
+def check_values(parameters: tuple[Parameter, ...], values: Mapping[str, object]) -> dict[str, float]:
+    """Check every value against its declared parameter; raise on the first bad one.
+
+    Raises
+    ------
+    ParameterError
+        If a name is not a declared parameter or a value is out of its range.
+    """
+    declared = {p.name: p for p in parameters}
+    checked = {}
+    for name, value in values.items():
+        if name not in declared:
+            raise ParameterError(name, value, f"unknown parameter; known: {', '.join(declared)}")
+        checked[name] = declared[name].check(value)
+    return checked
+
+
+@dataclass(frozen=True)
+class EnvFamily:
+    """A registered parametrized environment.
+
+    Attributes
+    ----------
+    name : str
+        The registry key used in specs (``pendulum``).
+    gym_id : str
+        The gymnasium id it is registered under, so ``gym.make(gym_id, **values)`` works.
+    env_class : callable
+        The environment class; takes every parameter as a keyword argument.
+    parameters : tuple of Parameter
+        The declared parameters, in display order.
+    summary : str
+        One line on what the agent must do.
+    target_reward : float
+        The return that counts as solved: T in the improvement.
+    n_envs : int
+        How many environments a training runs side by side by default.
+    hyperparameters : mapping
+        Default keyword arguments per algorithm name (``PPO``, ``A2C``, ``SAC``, ``TD3``).
+    max_episode_steps : int
+        The time limit gymnasium applies.
+    continuous : bool
+        Whether the action space is a Box (SAC and TD3 need one).
+    """
+
+    name: str
+    gym_id: str
+    env_class: Callable[..., gym.Env]
+    parameters: tuple[Parameter, ...]
+    summary: str
+    target_reward: float
+    n_envs: int
+    max_episode_steps: int
+    continuous: bool
+    hyperparameters: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+
+    def parameter(self, name: str) -> Parameter:
+        """The declared parameter called ``name``.
+
+        Raises
+        ------
+        ParameterError
+            If the family declares no such parameter.
+        """
+        for p in self.parameters:
+            if p.name == name:
+                return p
+        known = ", ".join(p.name for p in self.parameters)
+        raise ParameterError(name, None, f"{self.name} has no such parameter; known: {known}")
+
+    @property
+    def algorithms(self) -> tuple[str, ...]:
+        """The algorithms whose action space fits this environment."""
+        return ("PPO", "A2C", "SAC", "TD3") if self.continuous else ("PPO", "A2C")
+
+    def make(self, values: Mapping[str, float] | None = None, **kwargs: Any) -> gym.Env:
+        """A new, time-limited instance with the given parameter values (defaults elsewhere).
+
+        Raises
+        ------
+        ParameterError
+            If a name is not a declared parameter or a value is out of its range.
+        """
+        return gym.make(self.gym_id, **check_values(self.parameters, values or {}), **kwargs)

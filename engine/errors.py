@@ -1,0 +1,71 @@
+"""Exceptions raised by the engine.
+
+Every error that comes from user input names the field, the bad value and what is
+allowed, so the CLI and the dashboard can show it as it is.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "CurrigraphError",
+    "MissingEvaluation",
+    "NoPath",
+    "ParameterError",
+    "PlanningError",
+    "SpecError",
+    "StoreError",
+]
+
+
+class CurrigraphError(Exception):
+    """Base class of every error the engine raises on purpose."""
+
+
+class SpecError(CurrigraphError, ValueError):
+    """A spec (or a plan input) has one or more problems.
+
+    Parameters
+    ----------
+    issues : list of (path, reason)
+        Every problem found, each with the dotted path of the field it concerns.
+    """
+
+    def __init__(self, issues: list[tuple[str, str]]):
+        self.issues = list(issues)
+        lines = [f"  - {path or '<spec>'}: {reason}" for path, reason in self.issues]
+        noun = "problem" if len(self.issues) == 1 else "problems"
+        super().__init__(f"the spec has {len(self.issues)} {noun}:\n" + "\n".join(lines))
+
+
+class ParameterError(CurrigraphError, ValueError):
+    """An environment parameter is unknown or its value is out of range."""
+
+    def __init__(self, parameter: str, value: object, allowed: str):
+        self.parameter = parameter
+        self.value = value
+        self.allowed = allowed
+        super().__init__(f"parameter {parameter!r}: value {value!r} is not allowed; {allowed}")
+
+
+class PlanningError(CurrigraphError, ValueError):
+    """The planning inputs cannot give an ordering, a graph or a path."""
+
+
+class MissingEvaluation(PlanningError):
+    """An edge needs Eval(M_a, b) and it was not supplied."""
+
+    def __init__(self, trained_on: dict, evaluated_on: dict):
+        self.trained_on = trained_on
+        self.evaluated_on = evaluated_on
+        super().__init__(
+            f"missing evaluation: the edge {trained_on} -> {evaluated_on} needs the reward of the "
+            f"model trained on {trained_on} evaluated on {evaluated_on} (and on {trained_on} itself)"
+        )
+
+
+class NoPath(PlanningError):
+    """No path joins the start and the target in the curriculum graph."""
+
+
+class StoreError(CurrigraphError):
+    """The store is missing, of an unknown schema version, or an id does not exist."""

@@ -1,0 +1,37 @@
+"""Content keys: a grid training is named by everything that determines its numbers.
+
+Light on purpose (no torch), so the dashboard can find an experiment's trainings.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from typing import Any
+
+from engine.spec import ExperimentSpec
+
+__all__ = ["CODE_VERSION", "training_key"]
+
+CODE_VERSION = "1"
+"""Part of every training key: bump it when a change to training changes its numbers."""
+
+
+def training_key(spec: ExperimentSpec, combination: dict[str, float], seed: int) -> str:
+    """The key of the grid training of ``combination`` with ``seed`` under ``spec``.
+
+    Two specs that agree on the environment, algorithm, resolved hyperparameters,
+    ``n_envs``, grid steps and code version share the trainings of their common
+    combinations and seeds.
+    """
+    payload: dict[str, Any] = {
+        "environment": spec.environment,
+        "combination": {k: float(v) for k, v in sorted(combination.items())},
+        "algorithm": spec.algorithm,
+        "hyperparameters": spec.resolved_hyperparameters(),
+        "n_envs": spec.resolved_n_envs(),
+        "timesteps": spec.grid.timesteps,
+        "seed": seed,
+        "code": CODE_VERSION,
+    }
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:32]

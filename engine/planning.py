@@ -1,0 +1,367 @@
+"""The method's mathematics: ordering, curriculum graph, edge weights and paths.
+
+Pure functions of rewards: no torch, no gymnasium. A combination is a tuple of values in
+the order the parameters were declared; ``Combination`` dicts (name -> value) appear only
+at the edges of the program (JSON, the store, the UI).
+
+Example
+-------
+>>> params = {"mass": [2.0, 1.0], "torque": [0.5, 1.0]}
+>>> rewards = {(2.0, 0.5): -400.0, (2.0, 1.0): -250.0, (1.0, 0.5): -200.0, (1.0, 1.0): -100.0}
+>>> order_values(params, rewards)
+{'mass': [1.0, 2.0], 'torque': [1.0, 0.5]}
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import networkx as nx
+
+from engine.errors import MissingEvaluation, NoPath, PlanningError
+
+__all__ = [
+    "EDGE_RULES",
+    "Edge",
+    "Plan",
+    "as_dict",
+    "as_tuple",
+    "combinations",
+    "edge_weights",
+    "graph_edges",
+    "improvement",
+    "index_vector",
+    "least_weight_paths",
+    "make_plan",
+    "marginal_means",
+    "mean_over_seeds",
+    "order_values",
+    "required_evaluations",
+]
+
+EDGE_RULES = ("dominance", "reward-order")
+
+Combo = tuple[float, ...]
+
+
+def combinations(parameters: Mapping[str, Sequence[float]]) -> list[Combo]:
+    """Every combination of values, in the order the values were given.
+
+    >>> combinations({"a": [1.0, 2.0], "b": [3.0]})
+    [(1.0, 3.0), (2.0, 3.0)]
+    """
+    return list(itertools.product(*parameters.values()))
+
+
+def as_dict(names: Sequence[str], combo: Combo) -> dict[str, float]:
+    """The combination as a mapping from parameter name to value."""
+    return dict(zip(names, combo, strict=True))
+
+
+def as_tuple(names: Sequence[str], combination: Mapping[str, float]) -> Combo:
+    """The combination mapping as a tuple in parameter order.
+
+    Raises
+    ------
+    PlanningError
+        If the mapping does not name exactly the given parameters.
+    """
+    if set(combination) != set(names):
+        raise PlanningError(f"combination {dict(combination)} must name exactly the parameters {list(names)}")
+    return tuple(float(combination[n]) for n in names)
+
+
+def marginal_means(
+    parameters: Mapping[str, Sequence[float]], train_rewards: Mapping[Combo, float]
+) -> dict[str, dict[float, float]]:
+    """For each parameter p and value v, the mean training reward over combinations with p = v.
+
+    Raises
+    ------
+    PlanningError
+        If a combination of the grid has no training reward.
+    """
+    _require_all(parameters, train_rewards)
+    means: dict[str, dict[float, float]] = {}
+    for i, (name, values) in enumerate(parameters.items()):
+        means[name] = {}
+        for v in values:
+            rewards = [r for c, r in train_rewards.items() if c[i] == v]
+            means[name][v] = math.fsum(rewards) / len(rewards)
+    return means
+
+
+def order_values(
+    parameters: Mapping[str, Sequence[float]], train_rewards: Mapping[Combo, float]
+) -> dict[str, list[float]]:
+    """Each parameter's values from easy to hard: highest marginal mean first, ties in given order."""
+    means = marginal_means(parameters, train_rewards)
+    return {name: sorted(values, key=lambda v, m=means[name]: -m[v]) for name, values in parameters.items()}
+
+
+def index_vector(combo: Combo, ordering: Mapping[str, Sequence[float]]) -> tuple[int, ...]:
+    """The positions of the combination's values in the ordering (0 = easiest)."""
+    return tuple(list(values).index(v) for v, values in zip(combo, ordering.values(), strict=True))
+
+
+def graph_edges(
+    ordering: Mapping[str, Sequence[float]],
+    train_rewards: Mapping[Combo, float] | None = None,
+    rule: str = "dominance",
+) -> list[tuple[Combo, Combo]]:
+    """The edges of the curriculum graph, easy to hard.
+
+    Parameters
+    ----------
+    ordering : mapping
+        Each parameter's values, easy to hard.
+    train_rewards : mapping, optional
+        Needed by the ``reward-order`` rule.
+    rule : {"dominance", "reward-order"}
+        ``dominance``: a->b iff b != a and every index of b >= that of a.
+        ``reward-order``: a->b iff b's training reward is lower than a's, ties broken by
+        index vector (the lower vector is the easier).
+
+    Returns
+    -------
+    list of (a, b)
+        Sorted by the index vectors of a, then b.
+    """
+    nodes = combinations(ordering)
+    idx = {c: index_vector(c, ordering) for c in nodes}
+    if rule == "dominance":
+        edges = [
+            (a, b)
+            for a in nodes
+            for b in nodes
+            if a != b and all(ib >= ia for ia, ib in zip(idx[a], idx[b], strict=True))
+        ]
+    elif rule == "reward-order":
+        if train_rewards is None:
+            raise PlanningError("the reward-order edge rule needs the training rewards")
+        _require_all(ordering, train_rewards)
+        rank = {c: (-train_rewards[c], idx[c]) for c in nodes}
+        edges = [(a, b) for a in nodes for b in nodes if rank[a] < rank[b]]
+    else:
+        raise PlanningError(f"edges: unknown rule {rule!r}; allowed: {', '.join(EDGE_RULES)}")
+    return sorted(edges, key=lambda e: (idx[e[0]], idx[e[1]]))
+
+
+def required_evaluations(edges: Iterable[tuple[Combo, Combo]], nodes: Iterable[Combo]) -> set[tuple[Combo, Combo]]:
+    """The (trained on, evaluated on) pairs that the edge weights need: each edge and each node's own."""
+    pairs = {(c, c) for c in nodes}
+    pairs.update(edges)
+    return pairs
+
+
+def edge_weights(
+    edges: Iterable[tuple[Combo, Combo]], evaluations: Mapping[tuple[Combo, Combo], float]
+) -> dict[tuple[Combo, Combo], float]:
+    """W(a->b) = Eval(M_a, a) - Eval(M_a, b): the reward the model of a loses when moved to b.
+
+    Raises
+    ------
+    MissingEvaluation
+        If an edge's pair, or its source's own evaluation, is missing. ``trained_on`` and
+        ``evaluated_on`` name the missing pair.
+    """
+    weights = {}
+    for a, b in edges:
+        for pair in ((a, a), (a, b)):
+            if pair not in evaluations:
+                raise MissingEvaluation(pair[0], pair[1])
+        weights[(a, b)] = evaluations[(a, a)] - evaluations[(a, b)]
+    return weights
+
+
+def least_weight_paths(
+    weights: Mapping[tuple[Combo, Combo], float],
+    start: Combo,
+    target: Combo,
+    *,
+    k: int = 1,
+    max_phases: int | None = None,
+) -> list[tuple[list[Combo], float]]:
+    """The ``k`` paths of least total weight from ``start`` to ``target``, best first.
+
+    Exact with negative weights, which Dijkstra is not: labels are pushed through the
+    graph in topological order, each node keeping its ``k`` best partial paths (per
+    number of nodes when ``max_phases`` bounds it). Ties go to the lexicographically
+    smaller path.
+
+    Parameters
+    ----------
+    weights : mapping
+        (a, b) -> weight of the edge a->b.
+    start, target : tuple
+        The first and last combinations.
+    k : int
+        How many paths to return at most.
+    max_phases : int, optional
+        The most nodes (phases) a path may have, start and target included.
+
+    Returns
+    -------
+    list of (path, cost)
+        Up to ``k`` simple paths; the first is the least-weight one.
+
+    Raises
+    ------
+    PlanningError
+        If the graph has a cycle.
+    NoPath
+        If no path (within ``max_phases``) joins ``start`` and ``target``.
+
+    Examples
+    --------
+    >>> w = {("a", "b"): 5.0, ("b", "c"): -4.0, ("a", "c"): 2.0}
+    >>> least_weight_paths(w, "a", "c", k=2)
+    [(['a', 'b', 'c'], 1.0), (['a', 'c'], 2.0)]
+    """
+    graph = nx.DiGraph()
+    graph.add_nodes_from([start, target])
+    graph.add_weighted_edges_from((a, b, w) for (a, b), w in weights.items())
+    if not nx.is_directed_acyclic_graph(graph):
+        cycle = nx.find_cycle(graph)
+        raise PlanningError(f"the curriculum graph has a cycle through {cycle[0][0]}; paths need a DAG")
+    if max_phases is not None and max_phases < 1:
+        raise PlanningError(f"max_phases: {max_phases} is not allowed; it must be at least 1")
+    if start == target:
+        return [([start], 0.0)]
+    useful = (nx.descendants(graph, start) | {start}) & (nx.ancestors(graph, target) | {target})
+    sub = graph.subgraph(useful)
+    # labels[node][length] -> best partial paths, as (cost, path); length 0 stands for "any"
+    labels: dict[Combo, dict[int, list[tuple[float, tuple[Combo, ...]]]]] = {n: {} for n in sub}
+    labels[start] = {1 if max_phases else 0: [(0.0, (start,))]}
+    for u in nx.lexicographical_topological_sort(sub, key=str):
+        for length, partials in labels[u].items():
+            nxt = length + 1 if max_phases else 0
+            if max_phases and nxt > max_phases:
+                continue
+            for v in sub.successors(u):
+                w = sub[u][v]["weight"]
+                bucket = labels[v].setdefault(nxt, [])
+                bucket.extend((c + w, (*p, v)) for c, p in partials)
+                bucket[:] = heapq.nsmallest(k, bucket)
+    found = heapq.nsmallest(k, itertools.chain.from_iterable(labels.get(target, {}).values()))
+    if not found:
+        limit = f" with at most {max_phases} phases" if max_phases else ""
+        raise NoPath(f"no path from {start} to {target}{limit} in the curriculum graph")
+    return [(list(p), c) for c, p in found]
+
+
+@dataclass(frozen=True)
+class Edge:
+    """One edge of the curriculum graph, with its weight (None before evaluation)."""
+
+    source: Combo
+    target: Combo
+    weight: float | None = None
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Everything planning derives from the rewards of one seed (or of the pooled seeds).
+
+    ``path`` and ``alternatives`` are empty when no evaluations were given.
+    """
+
+    names: tuple[str, ...]
+    ordering: dict[str, list[float]]
+    marginal_means: dict[str, dict[float, float]]
+    start: Combo
+    target: Combo
+    edges: list[Edge]
+    path: list[Combo] = field(default_factory=list)
+    path_cost: float | None = None
+    alternatives: list[tuple[list[Combo], float]] = field(default_factory=list)
+
+    def to_json(self) -> dict:
+        """The plan in the JSON shape of ``python -m engine plan``."""
+        d = lambda c: as_dict(self.names, c)  # noqa: E731
+        out: dict = {
+            "ordering": self.ordering,
+            "marginal_means": {n: {str(v): m for v, m in vm.items()} for n, vm in self.marginal_means.items()},
+            "start": d(self.start),
+            "target": d(self.target),
+        }
+        if self.path:
+            out["edges"] = [{"source": d(e.source), "target": d(e.target), "weight": e.weight} for e in self.edges]
+            out["path"] = [d(c) for c in self.path]
+            out["path_cost"] = self.path_cost
+            out["alternatives"] = [{"path": [d(c) for c in p], "cost": cost} for p, cost in self.alternatives]
+        return out
+
+
+def make_plan(
+    parameters: Mapping[str, Sequence[float]],
+    train_rewards: Mapping[Combo, float],
+    evaluations: Mapping[tuple[Combo, Combo], float] | None = None,
+    *,
+    edges: str = "dominance",
+    start: Combo | None = None,
+    target: Combo | None = None,
+    max_phases: int | None = None,
+    alternatives: int = 3,
+) -> Plan:
+    """Ordering, graph, weights and paths (steps 3, 5 and 6 of the method).
+
+    ``start`` defaults to the easiest combination (all indices 0), ``target`` to the
+    hardest. Without ``evaluations`` the plan holds only the ordering, the marginal means
+    and the unweighted edges. ``alternatives`` is how many paths besides the best to keep.
+    """
+    names = tuple(parameters)
+    means = marginal_means(parameters, train_rewards)
+    ordering = order_values(parameters, train_rewards)
+    start = start if start is not None else tuple(v[0] for v in ordering.values())
+    target = target if target is not None else tuple(v[-1] for v in ordering.values())
+    pairs = graph_edges(ordering, train_rewards, edges)
+    if evaluations is None:
+        return Plan(names, ordering, means, start, target, [Edge(a, b) for a, b in pairs])
+    weights = edge_weights(pairs, evaluations)
+    paths = least_weight_paths(weights, start, target, k=1 + alternatives, max_phases=max_phases)
+    return Plan(
+        names,
+        ordering,
+        means,
+        start,
+        target,
+        [Edge(a, b, weights[(a, b)]) for a, b in pairs],
+        path=paths[0][0],
+        path_cost=paths[0][1],
+        alternatives=paths[1:],
+    )
+
+
+def mean_over_seeds(per_seed: Sequence[Mapping]) -> dict:
+    """The key-wise mean of several seeds' rewards (pooled mode); keys missing in a seed are left out."""
+    common = set(per_seed[0]).intersection(*per_seed[1:]) if per_seed else set()
+    return {k: math.fsum(s[k] for s in per_seed) / len(per_seed) for k in per_seed[0] if k in common}
+
+
+def improvement(target: float, vanilla: float, curriculum: float) -> float:
+    """I = (|T - V| - |T - C|) / |T - V|: the share of vanilla's distance to the target that the curriculum closes.
+
+    Returns a fraction (0.25 means +25 %); NaN when vanilla already reaches the target
+    exactly, since no share of a zero distance can be closed.
+
+    >>> improvement(-200.0, -600.0, -300.0)
+    0.75
+    """
+    gap = abs(target - vanilla)
+    if gap == 0:
+        return math.nan
+    return (gap - abs(target - curriculum)) / gap
+
+
+def _require_all(parameters: Mapping[str, Sequence[float]], train_rewards: Mapping[Combo, float]) -> None:
+    missing = [c for c in combinations(parameters) if c not in train_rewards]
+    if missing:
+        names = list(parameters)
+        shown = ", ".join(str(as_dict(names, c)) for c in missing[:5])
+        more = f" and {len(missing) - 5} more" if len(missing) > 5 else ""
+        raise PlanningError(f"train_rewards: no training reward for {shown}{more}")

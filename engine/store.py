@@ -1,0 +1,432 @@
+"""The store: one SQLite database (WAL mode) and a folder of model files.
+
+Everything the dashboard shows is read from here, while a worker writes. Grid trainings
+and evaluations are keyed by what produced them (environment, combination, algorithm,
+hyperparameters, steps, seed, code version), so re-running a spec, or a new spec that
+shares trainings with an old one, never trains them again.
+
+Layout of a store folder::
+
+    store.db            the database (plus store.db-wal and store.db-shm while open)
+    models/<key>.zip    one stable-baselines3 model per grid training
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sqlite3
+import tempfile
+import time
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from engine.errors import StoreError
+
+__all__ = ["SCHEMA_VERSION", "STATUSES", "Store", "combo_key", "default_store_dir"]
+
+SCHEMA_VERSION = 1
+STATUSES = ("queued", "running", "cancelling", "cancelled", "done", "failed")
+
+_SCHEMA = """
+CREATE TABLE experiments (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    name TEXT NOT NULL,
+    spec TEXT NOT NULL,
+    spec_hash TEXT NOT NULL,
+    status TEXT NOT NULL,
+    error TEXT,
+    summary TEXT,
+    worker_pid INTEGER,
+    created REAL NOT NULL,
+    updated REAL NOT NULL
+);
+CREATE INDEX experiments_hash ON experiments(spec_hash);
+CREATE TABLE progress (
+    experiment_id INTEGER NOT NULL REFERENCES experiments(id) ON DELETE CASCADE,
+    stage TEXT NOT NULL,
+    done INTEGER NOT NULL,
+    total INTEGER NOT NULL,
+    steps_done INTEGER NOT NULL,
+    steps_total INTEGER NOT NULL,
+    started REAL NOT NULL,
+    updated REAL NOT NULL,
+    PRIMARY KEY (experiment_id, stage)
+);
+CREATE TABLE tasks (
+    experiment_id INTEGER NOT NULL REFERENCES experiments(id) ON DELETE CASCADE,
+    stage TEXT NOT NULL,
+    seed INTEGER NOT NULL,
+    combination TEXT NOT NULL,
+    state TEXT NOT NULL,
+    updated REAL NOT NULL,
+    PRIMARY KEY (experiment_id, stage, seed, combination)
+);
+CREATE TABLE trainings (
+    key TEXT PRIMARY KEY,
+    environment TEXT NOT NULL,
+    combination TEXT NOT NULL,
+    algorithm TEXT NOT NULL,
+    seed INTEGER NOT NULL,
+    timesteps INTEGER NOT NULL,
+    curve TEXT NOT NULL,
+    seconds REAL NOT NULL,
+    created REAL NOT NULL
+);
+CREATE TABLE evaluations (
+    training_key TEXT NOT NULL REFERENCES trainings(key),
+    evaluated_on TEXT NOT NULL,
+    episodes INTEGER NOT NULL,
+    seed INTEGER NOT NULL,
+    reward REAL NOT NULL,
+    returns TEXT NOT NULL,
+    created REAL NOT NULL,
+    PRIMARY KEY (training_key, evaluated_on, episodes, seed)
+);
+CREATE TABLE plans (
+    experiment_id INTEGER NOT NULL REFERENCES experiments(id) ON DELETE CASCADE,
+    seed INTEGER NOT NULL,
+    plan TEXT NOT NULL,
+    PRIMARY KEY (experiment_id, seed)
+);
+CREATE TABLE runs (
+    experiment_id INTEGER NOT NULL REFERENCES experiments(id) ON DELETE CASCADE,
+    seed INTEGER NOT NULL,
+    kind TEXT NOT NULL,
+    result TEXT NOT NULL,
+    created REAL NOT NULL,
+    PRIMARY KEY (experiment_id, seed, kind)
+);
+"""
+
+POOLED_SEED = -1
+"""The seed under which a pooled experiment stores its one plan."""
+
+
+def default_store_dir() -> Path:
+    """``$CURRIGRAPH_STORE``, or ``./runs``."""
+    return Path(os.environ.get("CURRIGRAPH_STORE") or "runs")
+
+
+def combo_key(combination: dict[str, float]) -> str:
+    """The canonical text of a combination: JSON with sorted names and float values."""
+    return json.dumps({k: float(v) for k, v in sorted(combination.items())}, separators=(",", ":"))
+
+
+class Store:
+    """A handle on one store folder; cheap to open, one SQLite connection per handle.
+
+    Parameters
+    ----------
+    root : path
+        The store folder; created with its database when missing.
+    """
+
+    def __init__(self, root: str | Path | None = None):
+        self.root = Path(root) if root is not None else default_store_dir()
+        self.root.mkdir(parents=True, exist_ok=True)
+        self.models_dir = self.root / "models"
+        self.models_dir.mkdir(exist_ok=True)
+        self.path = self.root / "store.db"
+        self._db = sqlite3.connect(self.path, timeout=60, isolation_level=None, check_same_thread=False)
+        self._db.row_factory = sqlite3.Row
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.execute("PRAGMA synchronous=NORMAL")
+        self._db.execute("PRAGMA foreign_keys=ON")
+        self._migrate()
+
+    def close(self) -> None:
+        """Close the connection."""
+        self._db.close()
+
+    def __enter__(self) -> Store:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @contextmanager
+    def _tx(self) -> Iterator[sqlite3.Connection]:
+        self._db.execute("BEGIN IMMEDIATE")
+        try:
+            yield self._db
+        except BaseException:
+            self._db.execute("ROLLBACK")
+            raise
+        self._db.execute("COMMIT")
+
+    def _migrate(self) -> None:
+        version = self._db.execute("PRAGMA user_version").fetchone()[0]
+        if version > SCHEMA_VERSION:
+            raise StoreError(
+                f"store {self.path} has schema version {version}; this Currigraph reads up to {SCHEMA_VERSION}. "
+                "Upgrade Currigraph or point --store / CURRIGRAPH_STORE at another folder."
+            )
+        if version == 0:
+            with self._tx() as db:
+                if db.execute("PRAGMA user_version").fetchone()[0] == 0:
+                    for statement in _SCHEMA.split(";"):
+                        if statement.strip():
+                            db.execute(statement)
+                    db.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
+
+    # --- experiments ------------------------------------------------------------------
+
+    def create_experiment(self, spec: dict, spec_hash: str, status: str = "queued") -> int:
+        """Add an experiment and return its id."""
+        now = time.time()
+        with self._tx() as db:
+            cur = db.execute(
+                "INSERT INTO experiments (name, spec, spec_hash, status, created, updated) VALUES (?, ?, ?, ?, ?, ?)",
+                (spec["name"], json.dumps(spec), spec_hash, status, now, now),
+            )
+            return int(cur.lastrowid)
+
+    def find_experiment(self, spec_hash: str) -> int | None:
+        """The newest experiment with this spec hash, if any."""
+        row = self._db.execute(
+            "SELECT id FROM experiments WHERE spec_hash = ? ORDER BY id DESC LIMIT 1", (spec_hash,)
+        ).fetchone()
+        return None if row is None else int(row["id"])
+
+    def experiment(self, experiment_id: int) -> dict[str, Any]:
+        """One experiment: id, name, spec, spec_hash, status, error, summary, created, updated.
+
+        Raises
+        ------
+        StoreError
+            If no experiment has that id.
+        """
+        row = self._db.execute("SELECT * FROM experiments WHERE id = ?", (experiment_id,)).fetchone()
+        if row is None:
+            raise StoreError(f"no experiment with id {experiment_id} in {self.root}")
+        return _experiment_row(row)
+
+    def experiments(self) -> list[dict[str, Any]]:
+        """Every experiment, newest first."""
+        rows = self._db.execute("SELECT * FROM experiments ORDER BY created DESC, id DESC").fetchall()
+        return [_experiment_row(r) for r in rows]
+
+    def set_status(self, experiment_id: int, status: str, error: str | None = None) -> None:
+        """Set an experiment's status (and its error text, cleared unless given)."""
+        if status not in STATUSES:
+            raise ValueError(f"status {status!r} is not one of {STATUSES}")
+        self._db.execute(
+            "UPDATE experiments SET status = ?, error = ?, updated = ? WHERE id = ?",
+            (status, error, time.time(), experiment_id),
+        )
+
+    def request_cancel(self, experiment_id: int) -> bool:
+        """Ask the worker running the experiment to stop; queued ones are cancelled at once."""
+        with self._tx() as db:
+            status = self.experiment(experiment_id)["status"]
+            new = {"queued": "cancelled", "running": "cancelling"}.get(status)
+            if new:
+                db.execute(
+                    "UPDATE experiments SET status = ?, updated = ? WHERE id = ?", (new, time.time(), experiment_id)
+                )
+            return new is not None
+
+    def claim_queued(self, pid: int) -> int | None:
+        """Atomically mark the oldest queued experiment running for worker ``pid``; its id or None."""
+        with self._tx() as db:
+            row = db.execute("SELECT id FROM experiments WHERE status = 'queued' ORDER BY id LIMIT 1").fetchone()
+            if row is None:
+                return None
+            db.execute(
+                "UPDATE experiments SET status = 'running', worker_pid = ?, error = NULL, updated = ? WHERE id = ?",
+                (pid, time.time(), row["id"]),
+            )
+            return int(row["id"])
+
+    def set_worker(self, experiment_id: int, pid: int | None) -> None:
+        """Record which process runs the experiment."""
+        self._db.execute("UPDATE experiments SET worker_pid = ? WHERE id = ?", (pid, experiment_id))
+
+    def set_summary(self, experiment_id: int, summary: dict) -> None:
+        """Store the experiment's summary (the comparison's aggregates)."""
+        self._db.execute(
+            "UPDATE experiments SET summary = ?, updated = ? WHERE id = ?",
+            (json.dumps(summary), time.time(), experiment_id),
+        )
+
+    def delete_experiment(self, experiment_id: int) -> None:
+        """Delete an experiment with its plans, runs and progress; grid trainings stay for reuse."""
+        self.experiment(experiment_id)
+        self._db.execute("DELETE FROM experiments WHERE id = ?", (experiment_id,))
+
+    # --- progress and tasks -------------------------------------------------------------
+
+    def set_progress(
+        self, experiment_id: int, stage: str, done: int, total: int, steps_done: int, steps_total: int
+    ) -> None:
+        """Record how far a stage has come."""
+        now = time.time()
+        self._db.execute(
+            """INSERT INTO progress VALUES (?, ?, ?, ?, ?, ?, ?, ?)
+               ON CONFLICT (experiment_id, stage) DO UPDATE SET
+               done = excluded.done, total = excluded.total, steps_done = excluded.steps_done,
+               steps_total = excluded.steps_total, updated = excluded.updated""",
+            (experiment_id, stage, done, total, steps_done, steps_total, now, now),
+        )
+
+    def progress(self, experiment_id: int) -> list[dict[str, Any]]:
+        """Each stage's progress, in the order the stages started."""
+        rows = self._db.execute(
+            "SELECT * FROM progress WHERE experiment_id = ? ORDER BY started, rowid", (experiment_id,)
+        ).fetchall()
+        return [dict(r) for r in rows]
+
+    def set_tasks(self, experiment_id: int, stage: str, tasks: Iterable[tuple[int, str]], state: str) -> None:
+        """Set the state (queued, running, done, failed) of (seed, combination key) tasks of a stage."""
+        now = time.time()
+        with self._tx() as db:
+            db.executemany(
+                """INSERT INTO tasks VALUES (?, ?, ?, ?, ?, ?)
+                   ON CONFLICT (experiment_id, stage, seed, combination) DO UPDATE SET
+                   state = excluded.state, updated = excluded.updated""",
+                [(experiment_id, stage, seed, combo, state, now) for seed, combo in tasks],
+            )
+
+    def tasks(self, experiment_id: int, stage: str | None = None) -> list[dict[str, Any]]:
+        """The tasks of an experiment (optionally of one stage)."""
+        query, args = "SELECT * FROM tasks WHERE experiment_id = ?", [experiment_id]
+        if stage is not None:
+            query, args = query + " AND stage = ?", [*args, stage]
+        return [dict(r) for r in self._db.execute(query + " ORDER BY seed, combination", args).fetchall()]
+
+    # --- grid trainings and evaluations -----------------------------------------------
+
+    def model_path(self, key: str) -> Path:
+        """Where the model of a grid training lives."""
+        return self.models_dir / f"{key}.zip"
+
+    def put_training(
+        self,
+        key: str,
+        *,
+        environment: str,
+        combination: dict[str, float],
+        algorithm: str,
+        seed: int,
+        timesteps: int,
+        curve: list,
+        seconds: float,
+        model: bytes,
+    ) -> None:
+        """Store a finished grid training; the model file is written first, atomically."""
+        _write_atomic(self.model_path(key), model)
+        self._db.execute(
+            "INSERT OR REPLACE INTO trainings VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (
+                key,
+                environment,
+                combo_key(combination),
+                algorithm,
+                seed,
+                timesteps,
+                json.dumps(curve),
+                seconds,
+                time.time(),
+            ),
+        )
+
+    def trainings(self, keys: Iterable[str]) -> dict[str, dict[str, Any]]:
+        """The stored trainings among ``keys``, by key (curve decoded)."""
+        out = {}
+        for chunk in _chunks(list(keys), 500):
+            marks = ",".join("?" * len(chunk))
+            for r in self._db.execute(f"SELECT * FROM trainings WHERE key IN ({marks})", chunk):
+                row = dict(r)
+                row["combination"] = json.loads(row["combination"])
+                row["curve"] = json.loads(row["curve"])
+                out[row["key"]] = row
+        return out
+
+    def training_keys(self, keys: Iterable[str]) -> set[str]:
+        """Which of ``keys`` are stored, without reading their curves."""
+        found: set[str] = set()
+        for chunk in _chunks(list(keys), 500):
+            marks = ",".join("?" * len(chunk))
+            found.update(r[0] for r in self._db.execute(f"SELECT key FROM trainings WHERE key IN ({marks})", chunk))
+        return found
+
+    def read_model(self, key: str) -> bytes:
+        """The model file of a stored training."""
+        return self.model_path(key).read_bytes()
+
+    def put_evaluations(self, rows: Iterable[tuple[str, str, int, int, float, list[float]]]) -> None:
+        """Store evaluations as (training key, evaluated-on combo key, episodes, seed, reward, returns)."""
+        now = time.time()
+        with self._tx() as db:
+            db.executemany(
+                "INSERT OR REPLACE INTO evaluations VALUES (?, ?, ?, ?, ?, ?, ?)",
+                [(k, on, n, s, r, json.dumps(ret), now) for k, on, n, s, r, ret in rows],
+            )
+
+    def evaluations(self, keys: Iterable[str], episodes: int, seed: int) -> dict[tuple[str, str], float]:
+        """Stored mean rewards as {(training key, evaluated-on combo key): reward}."""
+        out = {}
+        for chunk in _chunks(list(keys), 500):
+            marks = ",".join("?" * len(chunk))
+            rows = self._db.execute(
+                f"SELECT training_key, evaluated_on, reward FROM evaluations "
+                f"WHERE training_key IN ({marks}) AND episodes = ? AND seed = ?",
+                [*chunk, episodes, seed],
+            )
+            out.update({(r[0], r[1]): r[2] for r in rows})
+        return out
+
+    # --- plans and runs ---------------------------------------------------------------
+
+    def put_plan(self, experiment_id: int, seed: int, plan: dict) -> None:
+        """Store the plan of one seed (``POOLED_SEED`` for a pooled experiment)."""
+        self._db.execute("INSERT OR REPLACE INTO plans VALUES (?, ?, ?)", (experiment_id, seed, json.dumps(plan)))
+
+    def plans(self, experiment_id: int) -> dict[int, dict]:
+        """The stored plans by seed."""
+        rows = self._db.execute("SELECT seed, plan FROM plans WHERE experiment_id = ?", (experiment_id,))
+        return {r[0]: json.loads(r[1]) for r in rows}
+
+    def put_run(self, experiment_id: int, seed: int, kind: str, result: dict) -> None:
+        """Store a curriculum or vanilla run of one seed."""
+        self._db.execute(
+            "INSERT OR REPLACE INTO runs VALUES (?, ?, ?, ?, ?)",
+            (experiment_id, seed, kind, json.dumps(result), time.time()),
+        )
+
+    def runs(self, experiment_id: int) -> dict[tuple[int, str], dict]:
+        """The stored runs by (seed, kind)."""
+        rows = self._db.execute("SELECT seed, kind, result FROM runs WHERE experiment_id = ?", (experiment_id,))
+        return {(r[0], r[1]): json.loads(r[2]) for r in rows}
+
+    def clear_results(self, experiment_id: int) -> None:
+        """Forget an experiment's plans and runs (not its cached trainings), to recompute them."""
+        with self._tx() as db:
+            db.execute("DELETE FROM plans WHERE experiment_id = ?", (experiment_id,))
+            db.execute("DELETE FROM runs WHERE experiment_id = ?", (experiment_id,))
+
+
+def _experiment_row(row: sqlite3.Row) -> dict[str, Any]:
+    out = dict(row)
+    out["spec"] = json.loads(out["spec"])
+    out["summary"] = json.loads(out["summary"]) if out["summary"] else None
+    return out
+
+
+def _chunks(items: list, size: int) -> Iterator[list]:
+    for i in range(0, len(items), size):
+        yield items[i : i + size]
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

@@ -1,0 +1,316 @@
+"""Training and evaluation with stable-baselines3: grid trainings, curriculum runs, vanilla runs.
+
+Every function here takes plain, picklable job objects and returns plain results, so
+the same code runs in-process, in a local process pool or as a Ray task. Each job seeds
+everything it uses from its own ``seed``, so its numbers do not depend on which worker
+runs it or on how many run side by side.
+
+A reader can follow one curriculum run top to bottom: ``train_curriculum`` builds the
+first phase's environments, and ``PhaseSwitcher`` moves the same agent to the next
+phase's environments at the end of a rollout once the phase has used its steps or
+reached the reward threshold.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from stable_baselines3 import A2C, PPO, SAC, TD3
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
+
+from engine.envs import get_family
+
+__all__ = [
+    "CurriculumJob",
+    "EvalJob",
+    "TrainJob",
+    "evaluate_job",
+    "evaluate_policy_on",
+    "set_single_thread",
+    "train_curriculum",
+    "train_grid",
+    "train_vanilla",
+]
+
+ALGORITHM_CLASSES: dict[str, type[BaseAlgorithm]] = {"PPO": PPO, "A2C": A2C, "SAC": SAC, "TD3": TD3}
+_ACTIVATIONS = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU, "elu": torch.nn.ELU, "leaky_relu": torch.nn.LeakyReLU}
+
+Combination = dict[str, float]
+
+
+def set_single_thread() -> None:
+    """One torch thread per worker: parallelism comes from running trainings side by side."""
+    torch.set_num_threads(1)
+
+
+@dataclass(frozen=True)
+class TrainJob:
+    """One grid training: a fresh agent on one combination for ``timesteps`` steps."""
+
+    key: str
+    environment: str
+    combination: Combination
+    algorithm: str
+    hyperparameters: dict[str, Any]
+    n_envs: int
+    timesteps: int
+    seed: int
+
+
+@dataclass(frozen=True)
+class EvalJob:
+    """Evaluate the model of one grid training on several combinations."""
+
+    training_key: str
+    model: bytes
+    environment: str
+    algorithm: str
+    combinations: list[Combination]
+    episodes: int
+    seed: int
+
+
+@dataclass(frozen=True)
+class CurriculumJob:
+    """Train one fresh agent along a path of combinations, one phase per combination.
+
+    ``total_timesteps`` (B), when set, makes the last phase train until the run has used B
+    steps; otherwise it ends like the others, at ``phase_timesteps`` or the threshold.
+    """
+
+    environment: str
+    phases: list[Combination]
+    algorithm: str
+    hyperparameters: dict[str, Any]
+    n_envs: int
+    seed: int
+    phase_timesteps: int
+    reward_threshold: float | None
+    window: int
+    min_episodes: int
+    total_timesteps: int | None
+    eval_episodes: int
+    eval_seed: int
+
+
+@dataclass
+class RunResult:
+    """What a training returns: steps used, the curve, and optionally the model and evaluation."""
+
+    timesteps: int
+    curve: list[list[float]]
+    seconds: float
+    model: bytes = b""
+    phase_starts: list[int] = field(default_factory=list)
+    eval_returns: list[float] = field(default_factory=list)
+
+    @property
+    def eval_reward(self) -> float:
+        """The mean evaluation return (NaN when not evaluated)."""
+        return float(np.mean(self.eval_returns)) if self.eval_returns else math.nan
+
+
+def make_vec_env(environment: str, combination: Combination, n_envs: int, seed: int) -> VecEnv:
+    """``n_envs`` monitored copies of one combination, seeded ``seed``, ``seed + 1``, ..."""
+    family = get_family(environment)
+    fns = [lambda: Monitor(family.make(combination)) for _ in range(n_envs)]
+    env = DummyVecEnv(fns)
+    env.seed(seed)
+    return env
+
+
+def build_model(algorithm: str, env: VecEnv, hyperparameters: dict[str, Any], seed: int) -> BaseAlgorithm:
+    """A fresh agent with the spec's hyperparameters, on CPU, seeded."""
+    kwargs = dict(hyperparameters)
+    policy_kwargs = dict(kwargs.pop("policy_kwargs", {}) or {})
+    if "activation_fn" in policy_kwargs:
+        policy_kwargs["activation_fn"] = _ACTIVATIONS[policy_kwargs["activation_fn"]]
+    return ALGORITHM_CLASSES[algorithm](
+        "MlpPolicy", env, seed=seed, device="cpu", verbose=0, policy_kwargs=policy_kwargs or None, **kwargs
+    )
+
+
+class EpisodeRecorder(BaseCallback):
+    """Records (step, return) of every episode that finishes during training."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.curve: list[list[float]] = []
+
+    def _on_step(self) -> bool:
+        for info in self.locals.get("infos", ()):
+            episode = info.get("episode")
+            if episode is not None:
+                self.curve.append([self.num_timesteps, float(episode["r"])])
+        return True
+
+
+class PhaseSwitcher(EpisodeRecorder):
+    """Moves the agent through the curriculum's phases at rollout ends; stops after the last.
+
+    A phase ends when it has used ``phase_timesteps`` steps, or when it has finished
+    ``min_episodes`` episodes and the mean return of its last ``window`` reaches
+    ``reward_threshold``. With ``total_timesteps`` set, the last phase ends once the run
+    has used that many steps instead.
+    """
+
+    def __init__(self, job: CurriculumJob, make_env: Callable[[int], VecEnv]) -> None:
+        super().__init__()
+        self.job = job
+        self.make_env = make_env
+        self.phase = 0
+        self.phase_starts = [0]
+        self.phase_returns: list[float] = []
+        self.finished_at: int | None = None
+
+    def _on_step(self) -> bool:
+        if self.finished_at is not None:
+            return False
+        before = len(self.curve)
+        super()._on_step()
+        self.phase_returns.extend(r for _, r in self.curve[before:])
+        return True
+
+    def _threshold_reached(self) -> bool:
+        job = self.job
+        if job.reward_threshold is None or len(self.phase_returns) < max(job.min_episodes, 1):
+            return False
+        return float(np.mean(self.phase_returns[-job.window :])) >= job.reward_threshold
+
+    def _on_rollout_end(self) -> None:
+        job = self.job
+        used = self.num_timesteps - self.phase_starts[-1]
+        last = self.phase == len(job.phases) - 1
+        if last and job.total_timesteps is not None:
+            done = self.num_timesteps >= job.total_timesteps
+        else:
+            done = used >= job.phase_timesteps or self._threshold_reached()
+        if not done:
+            return
+        if last:
+            self.finished_at = self.num_timesteps
+            return
+        self.phase += 1
+        self.phase_starts.append(self.num_timesteps)
+        self.phase_returns = []
+        old = self.model.env
+        new = self.make_env(self.phase)
+        self.model.env = new
+        self.model._last_obs = new.reset()  # type: ignore[assignment]
+        self.model._last_episode_starts = np.ones((new.num_envs,), dtype=bool)
+        old.close()
+
+
+def train_grid(job: TrainJob) -> RunResult:
+    """Train a fresh agent on one combination; return its curve and model."""
+    began = time.perf_counter()
+    env = make_vec_env(job.environment, job.combination, job.n_envs, job.seed)
+    model = build_model(job.algorithm, env, job.hyperparameters, job.seed)
+    recorder = EpisodeRecorder()
+    model.learn(total_timesteps=job.timesteps, callback=recorder)
+    env.close()
+    return RunResult(model.num_timesteps, recorder.curve, time.perf_counter() - began, model=_to_bytes(model))
+
+
+def train_curriculum(job: CurriculumJob) -> RunResult:
+    """Train one agent along ``job.phases``; evaluate it on the last phase (the target)."""
+    began = time.perf_counter()
+
+    def make_env(phase: int) -> VecEnv:
+        return make_vec_env(job.environment, job.phases[phase], job.n_envs, job.seed + 1_000 * phase)
+
+    env = make_env(0)
+    model = build_model(job.algorithm, env, job.hyperparameters, job.seed)
+    switcher = PhaseSwitcher(job, make_env)
+    per_phase = _whole_rollouts(model, job.phase_timesteps)
+    bound = max(job.total_timesteps or 0, len(job.phases) * per_phase) + 2 * _rollout_size(model)
+    model.learn(total_timesteps=bound, callback=switcher)
+    model.env.close()
+    t = switcher.finished_at if switcher.finished_at is not None else model.num_timesteps
+    returns = evaluate_policy_on(model, job.environment, job.phases[-1], job.eval_episodes, job.eval_seed)
+    return RunResult(
+        t, switcher.curve, time.perf_counter() - began, phase_starts=switcher.phase_starts, eval_returns=returns
+    )
+
+
+def train_vanilla(job: CurriculumJob, timesteps: int) -> RunResult:
+    """Train a fresh agent on the target (the path's last combination) alone for ``timesteps`` steps."""
+    began = time.perf_counter()
+    target = job.phases[-1]
+    env = make_vec_env(job.environment, target, job.n_envs, job.seed)
+    model = build_model(job.algorithm, env, job.hyperparameters, job.seed)
+    recorder = EpisodeRecorder()
+    model.learn(total_timesteps=timesteps, callback=recorder)
+    env.close()
+    returns = evaluate_policy_on(model, job.environment, target, job.eval_episodes, job.eval_seed)
+    return RunResult(model.num_timesteps, recorder.curve, time.perf_counter() - began, eval_returns=returns)
+
+
+def evaluate_policy_on(
+    model: BaseAlgorithm, environment: str, combination: Combination, episodes: int, seed: int
+) -> list[float]:
+    """The returns of ``episodes`` deterministic episodes; episode i resets with ``seed + i``."""
+    env = get_family(environment).make(combination)
+    returns = []
+    for i in range(episodes):
+        obs, _ = env.reset(seed=seed + i)
+        total, done = 0.0, False
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, reward, terminated, truncated, _ = env.step(action)
+            total += float(reward)
+            done = terminated or truncated
+        returns.append(total)
+    env.close()
+    return returns
+
+
+def evaluate_job(job: EvalJob) -> list[list[float]]:
+    """Evaluate one stored model on each of ``job.combinations``; the returns per combination."""
+    model = ALGORITHM_CLASSES[job.algorithm].load(io.BytesIO(job.model), device="cpu")
+    return [evaluate_policy_on(model, job.environment, c, job.episodes, job.seed) for c in job.combinations]
+
+
+def check_can_build(
+    environment: str, combinations: Sequence[Combination], algorithm: str, hyperparameters: dict[str, Any], n_envs: int
+) -> None:
+    """Build every combination's environment and one agent, so bad settings fail before any training.
+
+    Raises whatever gymnasium or stable-baselines3 raises, for the caller to name the field.
+    """
+    for combination in combinations:
+        e = get_family(environment).make(combination)
+        e.reset(seed=0)
+        e.close()
+    env = make_vec_env(environment, combinations[0], n_envs, 0)
+    build_model(algorithm, env, hyperparameters, 0)
+    env.close()
+
+
+def _rollout_size(model: BaseAlgorithm) -> int:
+    n_steps = getattr(model, "n_steps", None)
+    if n_steps is None:  # off-policy: one rollout is train_freq steps per env
+        freq = model.train_freq.frequency if hasattr(model, "train_freq") else 1
+        n_steps = freq
+    return int(n_steps) * model.n_envs
+
+
+def _whole_rollouts(model: BaseAlgorithm, steps: int) -> int:
+    size = _rollout_size(model)
+    return math.ceil(steps / size) * size
+
+
+def _to_bytes(model: BaseAlgorithm) -> bytes:
+    buffer = io.BytesIO()
+    model.save(buffer)
+    return buffer.getvalue()
