@@ -1,41 +1,29 @@
-"""Currigraph's dashboard: the experiments in the store.
+"""Currigraph's dashboard: the router and the shared sidebar.
 
-Reads the store named by ``CURRIGRAPH_STORE`` (default ``./runs``); never trains.
+``make run`` starts it at http://localhost:8501 on the store in ``CURRIGRAPH_STORE``
+(default ``./runs``). The dashboard never trains: it queues experiments in the store and
+starts a background worker (``python -m engine worker``) that outlives it.
 """
 
 from __future__ import annotations
 
-import time
-
-import pandas as pd
 import streamlit as st
 
-from engine.store import Store, default_store_dir
+from dashboard.common import get_store
 
-st.set_page_config(page_title="Currigraph", layout="wide")
+st.set_page_config(page_title="Currigraph", page_icon=":material/account_tree:", layout="wide")
 
-
-@st.cache_resource
-def store_handle(root: str) -> Store:
-    return Store(root)
-
-
-store = store_handle(str(default_store_dir()))
-st.title("Currigraph")
-st.caption(f"Store: `{store.root}`")
-rows = [
-    {
-        "id": e["id"],
-        "name": e["name"],
-        "environment": e["spec"]["environment"],
-        "parameters": ", ".join(f"{k} {v}" for k, v in e["spec"]["parameters"].items()),
-        "status": e["status"],
-        "created": time.strftime("%Y-%m-%d %H:%M", time.localtime(e["created"])),
-        "improvement": (e["summary"] or {}).get("improvement", {}).get("mean"),
-    }
-    for e in store.experiments()
+PAGES = [
+    st.Page("pages/experiments.py", title="Experiments", icon=":material/science:", default=True),
+    st.Page("pages/setup.py", title="Setup", icon=":material/tune:"),
+    st.Page("pages/runs.py", title="Runs", icon=":material/monitoring:"),
+    st.Page("pages/ordering.py", title="Ordering", icon=":material/sort:"),
+    st.Page("pages/graph.py", title="Graph", icon=":material/account_tree:"),
+    st.Page("pages/curves.py", title="Curves", icon=":material/show_chart:"),
+    st.Page("pages/report.py", title="Report", icon=":material/description:"),
 ]
-if rows:
-    st.dataframe(pd.DataFrame(rows), hide_index=True, width="stretch")
-else:
-    st.info("No experiments yet. Run one with `python -m engine run SPEC.yaml`.")
+
+page = st.navigation(PAGES)
+with st.sidebar:
+    st.caption(f"Store: `{get_store().root}`")
+page.run()

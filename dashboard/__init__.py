@@ -1,0 +1,1 @@
+"""Shared pieces of the Streamlit dashboard (the pages live in ``pages/``)."""

@@ -1,0 +1,101 @@
+"""What every page shares: the store handle, the experiment in view, and the view in the URL.
+
+Every page keeps its view in the URL's query string (``?experiment=3&seed=1&smooth=0.6``)
+so that a pasted link reopens exactly the same view in another browser.
+"""
+
+from __future__ import annotations
+
+import html
+from collections.abc import Callable
+from typing import Any, TypeVar
+from urllib.parse import urlencode
+
+import streamlit as st
+
+from engine.results import experiment_report
+from engine.store import Store, default_store_dir
+
+__all__ = [
+    "copy_link",
+    "escape",
+    "get_store",
+    "pick_experiment",
+    "query_value",
+    "report",
+    "set_query",
+]
+
+T = TypeVar("T")
+
+
+@st.cache_resource
+def _store(root: str) -> Store:
+    return Store(root)
+
+
+def get_store() -> Store:
+    """The store named by ``CURRIGRAPH_STORE`` (default ``./runs``), one handle per process."""
+    return _store(str(default_store_dir().resolve()))
+
+
+@st.cache_data(ttl=2, show_spinner=False)
+def _report(root: str, experiment_id: int, updated: float) -> dict:
+    return experiment_report(_store(root), experiment_id)
+
+
+def report(experiment_id: int) -> dict:
+    """``engine.results.experiment_report`` of an experiment, cached until it changes."""
+    store = get_store()
+    updated = store.experiment(experiment_id)["updated"]
+    return _report(str(store.root.resolve()), experiment_id, updated)
+
+
+def query_value(name: str, default: T, cast: Callable[[str], T] | None = None) -> T:
+    """A view setting from the URL, or ``default`` when absent or malformed."""
+    raw = st.query_params.get(name)
+    if raw is None:
+        return default
+    try:
+        return (cast or type(default))(raw)  # type: ignore[call-arg]
+    except (TypeError, ValueError):
+        return default
+
+
+def set_query(**values: Any) -> None:
+    """Write view settings into the URL (None removes a setting); unchanged ones are left alone."""
+    for name, value in values.items():
+        if value is None:
+            if name in st.query_params:
+                del st.query_params[name]
+        elif st.query_params.get(name) != str(value):
+            st.query_params[name] = str(value)
+
+
+def pick_experiment(label: str = "Experiment") -> int | None:
+    """A select box of the store's experiments, kept in ``?experiment=<id>``; the chosen id."""
+    experiments = get_store().experiments()
+    if not experiments:
+        st.info("No experiments yet: set one up on the Setup page, or run `python -m engine run SPEC.yaml`.")
+        return None
+    ids = [e["id"] for e in experiments]
+    names = {e["id"]: f"#{e['id']} {e['name']} [{e['status']}]" for e in experiments}
+    wanted = query_value("experiment", ids[0], int)
+    if wanted not in ids:
+        st.warning(f"Experiment {wanted} is not in this store; showing the newest.")
+        wanted = ids[0]
+    chosen = st.selectbox(label, ids, index=ids.index(wanted), format_func=names.__getitem__, key="experiment_pick")
+    set_query(experiment=chosen)
+    return chosen
+
+
+def copy_link() -> None:
+    """Show this view's shareable link, with a copy button."""
+    query = urlencode(st.query_params.to_dict())
+    base = (st.context.url or "").split("?")[0]
+    st.code(f"{base}?{query}" if query else base, language=None)
+
+
+def escape(text: object) -> str:
+    """Text made safe to draw into HTML or an iframe."""
+    return html.escape(str(text), quote=True)

@@ -1,0 +1,6 @@
+"""The Curves page."""
+
+import streamlit as st
+
+st.title("Curves")
+st.info("Not built yet.")

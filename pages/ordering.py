@@ -1,0 +1,6 @@
+"""The Ordering page."""
+
+import streamlit as st
+
+st.title("Ordering")
+st.info("Not built yet.")

@@ -1,0 +1,6 @@
+"""The Runs page."""
+
+import streamlit as st
+
+st.title("Runs")
+st.info("Not built yet.")

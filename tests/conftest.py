@@ -1,0 +1,59 @@
+"""Fixtures that build tiny real experiments: real SB3 training, a real SQLite store."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parent.parent
+
+TINY_SPEC = {
+    "name": "tiny pendulum",
+    "environment": "pendulum",
+    "parameters": {"g": [10.0, 14.0], "m": [1.0, 1.4]},
+    "n_envs": 1,
+    "hyperparameters": {
+        "n_steps": 128,
+        "batch_size": 64,
+        "n_epochs": 2,
+        "use_sde": False,
+        "policy_kwargs": {"net_arch": [8]},
+    },
+    "grid": {"timesteps": 512, "last_episodes": 2},
+    "evaluation": {"episodes": 2, "seed": 100},
+    "curriculum": {"phase_timesteps": 256},
+    "seeds": [0, 1],
+}
+
+
+def run_cli(*args: str, store: Path | None = None, check: bool = True, timeout: float = 300):
+    """Run ``python -m engine ARGS`` in a fresh process, as a user would."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    if store is not None:
+        env["CURRIGRAPH_STORE"] = str(store)
+    proc = subprocess.run(
+        [sys.executable, "-m", "engine", *args], capture_output=True, text=True, env=env, cwd=ROOT, timeout=timeout
+    )
+    if check and proc.returncode != 0:
+        raise AssertionError(f"engine {' '.join(args)} exited {proc.returncode}:\n{proc.stdout}\n{proc.stderr}")
+    return proc
+
+
+def write_spec(folder: Path, spec: dict, name: str = "spec.yaml") -> Path:
+    path = folder / name
+    path.write_text(yaml.safe_dump(spec))
+    return path
+
+
+@pytest.fixture(scope="session")
+def finished_store(tmp_path_factory) -> Path:
+    """A store holding one finished tiny experiment (id 1): a 2×2 Pendulum grid, 2 seeds."""
+    folder = tmp_path_factory.mktemp("finished")
+    store = folder / "store"
+    run_cli("run", str(write_spec(folder, TINY_SPEC)), "--store", str(store), "--workers", "2")
+    return store
