@@ -78,6 +78,7 @@ HYPERPARAMETERS: dict[str, dict[str, str]] = {
     "TD3": {**_OFF_POLICY, "policy_delay": "int", "target_policy_noise": "number", "target_noise_clip": "number"},
 }
 ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")
+_POLICY_SETTINGS = {"log_std_init": "number", "ortho_init": "bool", "squash_output": "bool"}
 
 
 class _Frozen(BaseModel):
@@ -368,7 +369,7 @@ def _is_kind(value: object, kind: str) -> bool:
 
 def _policy_kwargs_issues(path: str, value: object) -> list[tuple[str, str]]:
     if not isinstance(value, Mapping):
-        return [(path, f"{value!r} must be a mapping with net_arch and/or activation_fn")]
+        return [(path, f"{value!r} must be a mapping of policy settings such as net_arch and activation_fn")]
     issues = []
     for key, v in value.items():
         if key == "net_arch":
@@ -379,8 +380,12 @@ def _policy_kwargs_issues(path: str, value: object) -> list[tuple[str, str]]:
         elif key == "activation_fn":
             if v not in ACTIVATIONS:
                 issues.append((f"{path}.activation_fn", f"{v!r} is not allowed; allowed: {', '.join(ACTIVATIONS)}"))
+        elif key in _POLICY_SETTINGS:
+            if not _is_kind(v, _POLICY_SETTINGS[key]):
+                issues.append((f"{path}.{key}", f"{v!r} is not allowed; expected {_POLICY_SETTINGS[key]}"))
         else:
-            issues.append((f"{path}.{key}", "unknown policy setting; allowed: net_arch, activation_fn"))
+            allowed = ", ".join(["net_arch", "activation_fn", *_POLICY_SETTINGS])
+            issues.append((f"{path}.{key}", f"unknown policy setting; allowed: {allowed}"))
     return issues
 
 

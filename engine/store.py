@@ -408,6 +408,50 @@ class Store:
             db.execute("DELETE FROM plans WHERE experiment_id = ?", (experiment_id,))
             db.execute("DELETE FROM runs WHERE experiment_id = ?", (experiment_id,))
 
+    # --- for the dashboard ------------------------------------------------------------
+
+    def throughput(self, environment: str, algorithm: str | None = None) -> tuple[float, int] | None:
+        """Env steps per second of one training process, measured on the stored grid trainings.
+
+        Summed over every stored training of ``environment`` (of ``algorithm`` too, when
+        given) on the machine that trained them; the dashboard's time estimates use it.
+
+        Returns
+        -------
+        (steps per second, number of trainings), or None when no such training is stored.
+        """
+        query = "SELECT SUM(timesteps), SUM(seconds), COUNT(*) FROM trainings WHERE environment = ? AND seconds > 0"
+        args: list[Any] = [environment]
+        if algorithm is not None:
+            query, args = query + " AND algorithm = ?", [*args, algorithm]
+        steps, seconds, count = self._db.execute(query, args).fetchone()
+        if not count or not seconds:
+            return None
+        return float(steps) / float(seconds), int(count)
+
+    def requeue(self, experiment_id: int, from_statuses: Iterable[str] = ("cancelled", "failed")) -> bool:
+        """Put an experiment back in the queue, to be resumed from what is stored.
+
+        Only an experiment whose status is one of ``from_statuses`` is requeued (atomically);
+        its error text and worker are cleared. Returns whether it was requeued.
+
+        Raises
+        ------
+        StoreError
+            If no experiment has that id.
+        """
+        allowed = list(from_statuses)
+        if bad := [s for s in allowed if s not in STATUSES]:
+            raise ValueError(f"statuses {bad} are not among {STATUSES}")
+        self.experiment(experiment_id)
+        marks = ",".join("?" * len(allowed))
+        cur = self._db.execute(
+            "UPDATE experiments SET status = 'queued', error = NULL, worker_pid = NULL, updated = ? "
+            f"WHERE id = ? AND status IN ({marks})",
+            (time.time(), experiment_id, *allowed),
+        )
+        return cur.rowcount > 0
+
 
 def _experiment_row(row: sqlite3.Row) -> dict[str, Any]:
     out = dict(row)

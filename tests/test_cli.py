@@ -1,0 +1,273 @@
+"""End to end through ``python -m engine``: real tiny experiments in temporary stores."""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+
+import pytest
+
+from engine import planning
+from engine.store import Store
+from tests.conftest import ROOT, TINY_SPEC, run_cli, write_spec
+
+
+def show(store, experiment_id=1) -> dict:
+    return json.loads(run_cli("show", str(experiment_id), "--store", str(store), "--json").stdout)
+
+
+def tuples(names, combos):
+    return [tuple(c[n] for n in names) for c in combos]
+
+
+def test_every_stored_stage_matches_what_its_inputs_give(finished_store):
+    report = show(finished_store)
+    assert report["status"] == "done"
+    names = list(TINY_SPEC["parameters"])
+    params = TINY_SPEC["parameters"]
+    summary = report["summary"]
+    for entry in report["seeds"]:
+        train = {tuple(r["combination"][n] for n in names): r["reward"] for r in entry["train_rewards"]}
+        evals = {
+            (tuple(e["trained_on"][n] for n in names), tuple(e["evaluated_on"][n] for n in names)): e["reward"]
+            for e in entry["evaluations"]
+        }
+        assert len(train) == 4 and len(evals) == 16  # scope "all": every pair
+        plan = planning.make_plan(params, train, evals).to_json()
+        assert entry["ordering"] == plan["ordering"]
+        assert entry["marginal_means"] == plan["marginal_means"]
+        assert entry["edges"] == plan["edges"]
+        assert entry["path"] == plan["path"] and entry["path_cost"] == pytest.approx(plan["path_cost"])
+        # the path joins the easiest and the hardest combination
+        path = tuples(names, entry["path"])
+        assert path[0] == tuple(v[0] for v in plan["ordering"].values())
+        assert path[-1] == tuple(v[-1] for v in plan["ordering"].values())
+        # the curriculum trained one phase per node, the vanillas for t and t + design cost
+        cur, van, full = entry["curriculum"], entry["vanilla"], entry["vanilla_full_cost"]
+        assert cur["phases"] == entry["path"] and len(cur["phase_starts"]) == len(path)
+        assert cur["phase_starts"][0] == 0 and cur["phase_starts"] == sorted(cur["phase_starts"])
+        assert van["timesteps"] == cur["timesteps"]
+        grid_steps = 4 * 512
+        assert full["timesteps"] == cur["timesteps"] + grid_steps
+        assert entry["grid_target_reward"] == evals[(path[-1], path[-1])]
+        assert entry["improvement"] == pytest.approx(
+            planning.improvement(-200.0, van["eval_reward"], cur["eval_reward"])
+        )
+        assert len(cur["eval_returns"]) == TINY_SPEC["evaluation"]["episodes"]
+    per_seed = [e["improvement"] for e in report["seeds"]]
+    assert summary["improvement"]["mean"] == pytest.approx(sum(per_seed) / len(per_seed))
+    listing = json.loads(run_cli("list", "--store", str(finished_store), "--json").stdout)
+    assert [(r["id"], r["name"], r["status"]) for r in listing] == [(1, "tiny pendulum", "done")]
+
+
+def test_worker_count_does_not_change_the_numbers(finished_store, tmp_path):
+    run_cli("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(tmp_path / "s"), "--workers", "1")
+    one, two = show(tmp_path / "s"), show(finished_store)
+    for a, b in zip(one["seeds"], two["seeds"], strict=True):
+        for field in ("train_rewards", "evaluations", "path", "curriculum", "vanilla"):
+            a_field = {k: v for k, v in a[field].items() if k != "seconds"} if isinstance(a[field], dict) else a[field]
+            b_field = {k: v for k, v in b[field].items() if k != "seconds"} if isinstance(b[field], dict) else b[field]
+            assert a_field == b_field, field
+
+
+def test_rerunning_a_finished_spec_trains_nothing(finished_store, tmp_path):
+    import shutil
+
+    store = tmp_path / "copy"
+    shutil.copytree(finished_store, store)
+    before = sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall()
+    out = run_cli("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(store))
+    assert "resuming" in out.stdout
+    after = sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall()
+    assert sorted(before) == sorted(after)
+
+
+def test_a_killed_run_resumes_without_retraining_finished_work(tmp_path):
+    spec = {**TINY_SPEC, "parameters": {"g": [10.0, 12.0, 14.0], "m": [1.0, 1.4]}, "seeds": [0]}
+    path = write_spec(tmp_path, spec)
+    store = tmp_path / "s"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "engine", "run", str(path), "--store", str(store), "--workers", "1"],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 120
+    done = []
+    while time.monotonic() < deadline and len(done) < 2:
+        time.sleep(0.2)
+        if (store / "store.db").exists():
+            try:
+                done = sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall()
+            except sqlite3.OperationalError:
+                done = []
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert 2 <= len(done) < 6, "the run should be killed midway through the grid"
+    killed_at = dict(sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall())
+    run_cli("run", str(path), "--store", str(store), "--workers", "1")
+    rows = dict(sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall())
+    assert len(rows) == 6
+    assert all(rows[k] == t for k, t in killed_at.items()), "a finished training was trained again"
+    assert show(store)["status"] == "done"
+
+
+BAD_SPECS = {
+    "unknown parameter": ({"parameters": {"g": [10.0], "gravity": [9.8]}}, "parameters.gravity"),
+    "out of range": ({"parameters": {"g": [10.0, 50.0]}}, "value 50.0 is out of range"),
+    "empty values": ({"parameters": {"g": []}}, "parameters.g: the list of values is empty"),
+    "duplicate values": ({"parameters": {"g": [10.0, 10.0]}}, "duplicate values"),
+    "NaN": ({"parameters": {"g": [".nan"]}}, "parameters.g.0"),
+    "text for a number": ({"grid": {"timesteps": "lots"}}, "grid.timesteps"),
+    "unknown field": ({"colour": "red"}, "colour: Extra inputs"),
+    "too many combinations": ({"max_combinations": 3}, "the grid has 4 combinations, over the limit of 3"),
+    "hyperparameter SB3 refuses": ({"hyperparameters": {**TINY_SPEC["hyperparameters"], "n_steps": 1}}, "n_steps"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_SPECS))
+def test_bad_spec_is_refused_and_nothing_is_written(case, tmp_path, finished_store):
+    import shutil
+
+    change, words = BAD_SPECS[case]
+    spec = {**TINY_SPEC, **change}
+    text = write_spec(tmp_path, spec).read_text().replace("'.nan'", ".nan")
+    (tmp_path / "spec.yaml").write_text(text)
+    store = tmp_path / "store"
+    shutil.copytree(finished_store, store)
+    before = (store / "store.db").read_bytes()
+    proc = run_cli("run", str(tmp_path / "spec.yaml"), "--store", str(store), check=False)
+    assert proc.returncode == 2, proc.stderr
+    assert words in proc.stderr
+    assert (store / "store.db").read_bytes() == before, "the store was written to"
+    with Store(store) as s:
+        assert [e["id"] for e in s.experiments()] == [1]
+
+
+def test_bad_spec_in_an_empty_folder_creates_no_store(tmp_path):
+    path = write_spec(tmp_path, {**TINY_SPEC, "parameters": {"g": [99.0]}})
+    proc = run_cli("run", str(path), "--store", str(tmp_path / "never"), check=False)
+    assert proc.returncode == 2 and "parameters.g.0" in proc.stderr
+    assert not (tmp_path / "never").exists()
+
+
+def test_pooled_mode_and_edges_only_evaluation(tmp_path):
+    spec = {**TINY_SPEC, "mode": "pooled", "evaluation": {"episodes": 1, "seed": 5, "scope": "edges"}}
+    run_cli("run", str(write_spec(tmp_path, spec)), "--store", str(tmp_path / "s"), "--workers", "2")
+    report = show(tmp_path / "s")
+    names = list(spec["parameters"])
+    seeds = report["seeds"]
+    # one path serves every seed, planned from the seed-averaged rewards
+    assert seeds[0]["path"] == seeds[1]["path"] == report["pooled"]["path"]
+    mean_train = planning.mean_over_seeds(
+        [{tuple(r["combination"][n] for n in names): r["reward"] for r in s["train_rewards"]} for s in seeds]
+    )
+    mean_evals = planning.mean_over_seeds(
+        [
+            {
+                (tuple(e["trained_on"][n] for n in names), tuple(e["evaluated_on"][n] for n in names)): e["reward"]
+                for e in s["evaluations"]
+            }
+            for s in seeds
+        ]
+    )
+    assert planning.make_plan(spec["parameters"], mean_train, mean_evals).to_json()["path"] == report["pooled"]["path"]
+    # edges only: a 2x2 dominance graph has 5 edges, so 4 own + 5 edge pairs instead of 16
+    assert all(len(s["evaluations"]) == 9 for s in seeds)
+    assert all(s["curriculum"]["phases"] == report["pooled"]["path"] for s in seeds)
+
+
+WORKED = {
+    "parameters": {"mass": [2.0, 1.0, 1.5], "torque": [0.5, 1.0]},
+    "train_rewards": [
+        {"combination": {"mass": m, "torque": t}, "reward": r}
+        for (m, t), r in {
+            (2.0, 0.5): -400,
+            (2.0, 1.0): -250,
+            (1.0, 0.5): -200,
+            (1.0, 1.0): -100,
+            (1.5, 0.5): -300,
+            (1.5, 1.0): -180,
+        }.items()
+    ],
+}
+COLS = [(1.0, 1.0), (1.0, 0.5), (1.5, 1.0), (1.5, 0.5), (2.0, 1.0), (2.0, 0.5)]
+ROWS = [
+    [-120, -230, -420, -270, -300, -520],
+    [None, -210, None, -330, None, -450],
+    [None, None, -300, -100, -390, -610],
+    [None, None, None, -320, None, -400],
+    [None, None, None, None, -260, -430],
+    [None, None, None, None, None, -420],
+]
+WORKED_EVALS = [
+    {
+        "trained_on": dict(zip(("mass", "torque"), a, strict=True)),
+        "evaluated_on": dict(zip(("mass", "torque"), b, strict=True)),
+        "reward": r,
+    }
+    for a, row in zip(COLS, ROWS, strict=True)
+    for b, r in zip(COLS, row, strict=True)
+    if r is not None
+]
+
+
+def test_plan_brings_your_own_results(tmp_path):
+    path = tmp_path / "in.json"
+    path.write_text(json.dumps({**WORKED, "evaluations": WORKED_EVALS}))
+    out = json.loads(run_cli("plan", str(path)).stdout)
+    assert out["ordering"] == {"mass": [1.0, 1.5, 2.0], "torque": [1.0, 0.5]}
+    assert [tuple(c.values()) for c in out["path"]] == [(1.0, 1.0), (1.5, 1.0), (1.5, 0.5), (2.0, 0.5)]
+    assert out["path_cost"] == 180 and len(out["edges"]) == 12
+    assert math.isclose(out["marginal_means"]["torque"]["1.0"], -530 / 3)
+
+
+def test_plan_without_evaluations_gives_only_the_ordering(tmp_path):
+    path = tmp_path / "in.json"
+    path.write_text(json.dumps(WORKED))
+    out = json.loads(run_cli("plan", str(path)).stdout)
+    assert set(out) == {"ordering", "marginal_means"}
+
+
+def test_plan_names_a_missing_evaluation(tmp_path):
+    evals = [
+        e
+        for e in WORKED_EVALS
+        if not (e["trained_on"] == {"mass": 1.5, "torque": 1.0} and e["evaluated_on"] == {"mass": 1.5, "torque": 0.5})
+    ]
+    path = tmp_path / "in.json"
+    path.write_text(json.dumps({**WORKED, "evaluations": evals}))
+    proc = run_cli("plan", str(path), check=False)
+    assert proc.returncode == 2
+    assert "missing evaluation" in proc.stderr and "(1.5, 1.0) -> (1.5, 0.5)" in proc.stderr
+
+
+def test_plan_refuses_malformed_input_listing_each_problem(tmp_path):
+    path = tmp_path / "in.json"
+    bad = {**WORKED, "train_rewards": [{"combination": {"mass": 9.0, "torque": 1.0}, "reward": "x"}], "extra": 1}
+    path.write_text(json.dumps(bad))
+    proc = run_cli("plan", str(path), check=False)
+    assert proc.returncode == 2
+    for words in ("extra: unknown field", "train_rewards.0.reward", "train_rewards.0.combination.mass"):
+        assert words in proc.stderr
+
+
+def test_envs_lists_every_family_with_its_parameters():
+    rows = json.loads(run_cli("envs", "--json").stdout)
+    by_name = {r["name"]: r for r in rows}
+    assert set(by_name) >= {
+        "pendulum",
+        "acrobot",
+        "lunar_lander",
+        "lunar_lander_continuous",
+        "bipedal_walker",
+        "cartpole",
+    }
+    assert [p["name"] for p in by_name["cartpole"]["parameters"]] == ["gravity", "masspole", "length", "force_mag"]
+    assert by_name["pendulum"]["target_reward"] == -200
+    assert "torque_multiplier" in run_cli("envs").stdout

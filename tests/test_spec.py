@@ -1,0 +1,110 @@
+"""The experiment spec: valid specs round-trip; every kind of bad input is named in one error."""
+
+from __future__ import annotations
+
+import inspect
+
+import pytest
+from pydantic import ValidationError
+
+from engine.envs import families
+from engine.errors import SpecError
+from engine.spec import HYPERPARAMETERS, ExperimentSpec, _hyperparameter_issues
+
+BASE = {"name": "t", "environment": "pendulum", "parameters": {"g": [10.0, 12.0], "m": [1.0, 1.5]}}
+
+
+def issues_of(data: dict) -> list[tuple[str, str]]:
+    with pytest.raises(SpecError) as info:
+        ExperimentSpec.parse(data)
+    return info.value.issues
+
+
+def test_valid_spec_round_trips_through_yaml_and_is_frozen():
+    spec = ExperimentSpec.parse({**BASE, "target": {"g": 12.0, "m": 1.0}, "seeds": [3, 1]})
+    again = ExperimentSpec.from_yaml(spec.to_yaml())
+    assert again == spec and again.spec_hash == spec.spec_hash
+    assert spec.n_combinations == 4 and spec.names == ("g", "m")
+    assert spec.resolved_target_reward() == -200.0 and spec.resolved_n_envs() == 4
+    with pytest.raises(ValidationError):
+        spec.name = "other"  # type: ignore[misc]
+
+
+def test_hyperparameters_override_the_environment_defaults():
+    spec = ExperimentSpec.parse({**BASE, "hyperparameters": {"n_steps": 64}})
+    resolved = spec.resolved_hyperparameters()
+    assert resolved["n_steps"] == 64 and resolved["gamma"] == 0.9
+
+
+@pytest.mark.parametrize(
+    ("change", "field", "words"),
+    [
+        ({"parameters": {"g": [10.0], "zz": [1.0]}}, "parameters.zz", "no such parameter"),
+        ({"parameters": {"g": [10.0, 99.0]}}, "parameters.g.1", "[0.5, 30]"),
+        ({"parameters": {"g": []}}, "parameters.g", "empty"),
+        ({"parameters": {"g": [10.0, 10.0]}}, "parameters.g", "duplicate"),
+        ({"parameters": {"g": [float("nan")]}}, "parameters.g.0", "finite"),
+        ({"parameters": {"g": ["ten"]}}, "parameters.g.0", "valid number"),
+        ({"parameters": {"g bad": [10.0]}}, "parameters.g bad", "identifier"),
+        ({"grid": {"timesteps": "many"}}, "grid.timesteps", "valid integer"),
+        ({"grid": {"timesteps": 0}}, "grid.timesteps", "greater than 0"),
+        ({"colour": "red"}, "colour", "Extra inputs"),
+        ({"environment": "doom"}, "environment", "unknown environment"),
+        ({"target": {"g": 11.0, "m": 1.0}}, "target.g", "not one of the values"),
+        ({"start": {"g": 10.0}}, "start", "exactly the parameters"),
+        ({"edges": "random"}, "edges", "dominance"),
+        ({"hyperparameters": {"n_stepz": 5}}, "hyperparameters.n_stepz", "allowed"),
+        ({"hyperparameters": {"learning_rate": "fast"}}, "hyperparameters.learning_rate", "number"),
+        ({"seeds": [1, 1]}, "seeds", "duplicate"),
+        ({"seeds": []}, "seeds", "at least 1"),
+        ({"evaluation": {"scope": "some"}}, "evaluation.scope", "edges"),
+    ],
+)
+def test_each_kind_of_bad_input_is_named(change, field, words):
+    issues = issues_of({**BASE, **change})
+    assert any(path == field and words in reason for path, reason in issues), issues
+
+
+def test_one_error_lists_every_problem():
+    data = {**BASE, "parameters": {"g": [10.0, 99.0], "zz": [1.0]}, "bogus": 1, "grid": {"timesteps": -1}}
+    with pytest.raises(SpecError) as info:
+        ExperimentSpec.parse(data)
+    paths = {p for p, _ in info.value.issues}
+    assert {"parameters.g.1", "parameters.zz", "bogus", "grid.timesteps"} <= paths
+    assert "4 problems" in str(info.value)
+    assert "value 99.0 is out of range" in str(info.value)
+
+
+def test_grid_over_the_limit_states_the_count():
+    params = {"g": [float(x) for x in range(1, 30)], "m": [0.1 * i + 0.1 for i in range(40)]}
+    issues = issues_of({**BASE, "parameters": params})
+    assert ("parameters", "the grid has 1160 combinations, over the limit of 1024 (max_combinations)") in issues
+    assert ExperimentSpec.parse({**BASE, "parameters": params, "max_combinations": 2000}).n_combinations == 1160
+
+
+def test_algorithm_must_fit_the_action_space():
+    issues = issues_of({**BASE, "environment": "cartpole", "parameters": {"gravity": [9.8]}, "algorithm": "SAC"})
+    assert any(p == "algorithm" and "discrete" in r for p, r in issues)
+    assert ExperimentSpec.parse({**BASE, "algorithm": "SAC"}).algorithm == "SAC"
+
+
+def test_yaml_is_read_as_data_only():
+    with pytest.raises(SpecError, match="mapping"):
+        ExperimentSpec.from_yaml("- just\n- a list\n")
+    with pytest.raises(SpecError, match="YAML"):
+        ExperimentSpec.from_yaml("name: !!python/object/apply:os.system ['echo hacked']")
+
+
+@pytest.mark.parametrize("algorithm", sorted(HYPERPARAMETERS))
+def test_hyperparameter_table_matches_stable_baselines3(algorithm):
+    import stable_baselines3
+
+    accepted = set(inspect.signature(getattr(stable_baselines3, algorithm).__init__).parameters)
+    assert set(HYPERPARAMETERS[algorithm]) <= accepted
+
+
+@pytest.mark.parametrize("family", families(), ids=lambda f: f.name)
+def test_every_familys_default_hyperparameters_pass_the_spec_check(family):
+    for algorithm, hparams in family.hyperparameters.items():
+        assert algorithm in family.algorithms
+        assert _hyperparameter_issues(algorithm, hparams) == []

@@ -1,0 +1,108 @@
+"""SB3 training with tiny real budgets: phase switching, budgets, seeding and evaluation."""
+
+from __future__ import annotations
+
+import io
+
+import pytest
+import torch
+from stable_baselines3 import PPO
+
+from engine.training import (
+    CurriculumJob,
+    TrainJob,
+    build_model,
+    evaluate_policy_on,
+    make_vec_env,
+    set_single_thread,
+    train_curriculum,
+    train_grid,
+    train_vanilla,
+)
+
+set_single_thread()
+
+HP = {"n_steps": 128, "batch_size": 64, "n_epochs": 1, "use_sde": False, "policy_kwargs": {"net_arch": [8]}}
+PHASES = [{"g": 10.0, "m": 1.0}, {"g": 12.0, "m": 1.0}, {"g": 14.0, "m": 1.2}]
+
+
+def job(**changes) -> CurriculumJob:
+    base = {
+        "environment": "pendulum",
+        "phases": PHASES,
+        "algorithm": "PPO",
+        "hyperparameters": HP,
+        "n_envs": 1,
+        "seed": 0,
+        "phase_timesteps": 256,
+        "reward_threshold": None,
+        "window": 1,
+        "min_episodes": 1,
+        "total_timesteps": None,
+        "eval_episodes": 1,
+        "eval_seed": 7,
+    }
+    return CurriculumJob(**{**base, **changes})
+
+
+def test_phases_switch_after_k_steps_rounded_up_to_whole_rollouts():
+    result = train_curriculum(job(phase_timesteps=300))  # rollouts of 128 steps: 300 -> 384
+    assert result.phase_starts == [0, 384, 768]
+    assert result.timesteps == 3 * 384
+    assert len(result.eval_returns) == 1
+
+
+def test_threshold_ends_a_phase_once_enough_episodes_reach_it():
+    # Pendulum episodes last 200 steps: the first finishes in the second rollout (steps 129-256).
+    result = train_curriculum(job(phase_timesteps=10_000, reward_threshold=-1e9, min_episodes=1))
+    assert result.phase_starts == [0, 256, 512]
+    assert result.timesteps == 768
+
+
+def test_threshold_out_of_reach_falls_back_to_k():
+    result = train_curriculum(job(phase_timesteps=256, reward_threshold=1e9))
+    assert result.phase_starts == [0, 256, 512] and result.timesteps == 768
+
+
+def test_total_budget_makes_the_target_phase_spend_the_rest():
+    result = train_curriculum(job(phase_timesteps=256, total_timesteps=1280))
+    assert result.phase_starts == [0, 256, 512]
+    assert result.timesteps == 1280
+    assert max(step for step, _ in result.curve) <= 1280
+
+
+def test_the_curve_records_every_finished_episode():
+    result = train_grid(TrainJob("k", "pendulum", PHASES[0], "PPO", HP, 2, 1024, seed=3))
+    assert result.timesteps == 1024
+    assert [s for s, _ in result.curve] == [400, 400, 800, 800]  # 2 envs, 200-step episodes
+    assert all(-2000 < r < 0 for _, r in result.curve)
+
+
+def test_same_seed_same_numbers_other_seed_other_numbers():
+    a = train_grid(TrainJob("k", "pendulum", PHASES[1], "PPO", HP, 1, 512, seed=5))
+    b = train_grid(TrainJob("k", "pendulum", PHASES[1], "PPO", HP, 1, 512, seed=5))
+    c = train_grid(TrainJob("k", "pendulum", PHASES[1], "PPO", HP, 1, 512, seed=6))
+    assert a.curve == b.curve
+    weights = [PPO.load(io.BytesIO(r.model)).policy.state_dict() for r in (a, b)]
+    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+    assert a.curve != c.curve
+
+
+def test_vanilla_trains_on_the_target_for_exactly_t():
+    result = train_vanilla(job(), 640)
+    assert result.timesteps == 640 and len(result.eval_returns) == 1
+
+
+def test_evaluation_is_deterministic_and_sees_the_parameters():
+    env = make_vec_env("pendulum", PHASES[0], 1, 0)
+    model = build_model("PPO", env, HP, 0)
+    first = evaluate_policy_on(model, "pendulum", {"g": 10.0, "m": 1.0}, 2, seed=11)
+    assert first == evaluate_policy_on(model, "pendulum", {"g": 10.0, "m": 1.0}, 2, seed=11)
+    assert first != evaluate_policy_on(model, "pendulum", {"g": 20.0, "m": 3.0}, 2, seed=11)
+    assert first[0] != pytest.approx(first[1])  # each episode has its own reset seed
+
+
+def test_off_policy_algorithms_switch_phases_too():
+    hp = {"learning_starts": 50, "buffer_size": 2000, "batch_size": 32, "policy_kwargs": {"net_arch": [8]}}
+    result = train_curriculum(job(algorithm="TD3", hyperparameters=hp, phase_timesteps=100, phases=PHASES[:2]))
+    assert result.phase_starts == [0, 100] and result.timesteps == 200
