@@ -15,7 +15,7 @@ from typing import Any, Protocol
 
 from engine.errors import CurrigraphError
 
-__all__ = ["Cancelled", "Executor", "LocalExecutor", "SerialExecutor", "make_executor"]
+__all__ = ["EXECUTORS", "Cancelled", "Executor", "LocalExecutor", "RayExecutor", "SerialExecutor", "make_executor"]
 
 
 class Cancelled(CurrigraphError):
@@ -111,9 +111,83 @@ class LocalExecutor:
         self._pool.shutdown(wait=True, cancel_futures=True)
 
 
-def make_executor(workers: int | None = None) -> Executor:
-    """The local backend: ``workers`` processes (default one per core), in-process for 1."""
+class RayExecutor:
+    """Jobs as Ray tasks, on a local Ray (``address`` None) or an existing cluster.
+
+    A task whose worker process dies is retried (``max_retries``); results come back to
+    this (head) process, which alone writes the store, so a retried job is stored once.
+    Model files travel back inside the results, so workers need no shared disk.
+    """
+
+    def __init__(self, workers: int | None = None, address: str | None = None, max_retries: int = 3) -> None:
+        try:
+            import ray
+        except ImportError as err:
+            raise CurrigraphError("the ray executor needs Ray: pip install 'ray==2.60.0'") from err
+        self._ray = ray
+        self._owns = not ray.is_initialized()
+        if self._owns:
+            root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+            ray.init(
+                address=address,
+                num_cpus=workers if address is None else None,
+                include_dashboard=False,
+                log_to_driver=False,
+                runtime_env={"env_vars": {"PYTHONPATH": root, "OMP_NUM_THREADS": "1"}},
+            )
+        self.workers = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
+        self._task = ray.remote(num_cpus=1, max_retries=max_retries, retry_exceptions=False)(_ray_call)
+
+    def run(self, fn, jobs, on_start=None, should_stop=None):
+        ray = self._ray
+        pending = iter(enumerate(jobs))
+        inflight: dict[Any, int] = {}
+
+        def submit() -> bool:
+            item = next(pending, None)
+            if item is None:
+                return False
+            i, job = item
+            if on_start is not None:
+                on_start(i)
+            inflight[self._task.remote(fn, job)] = i
+            return True
+
+        while len(inflight) < self.workers and submit():
+            pass
+        while inflight:
+            finished, _ = ray.wait(list(inflight), num_returns=1, timeout=0.5)
+            if should_stop is not None and should_stop():
+                for ref in inflight:
+                    ray.cancel(ref, force=True)
+                raise Cancelled("stopped on request")
+            for ref in finished:
+                i = inflight.pop(ref)
+                result = ray.get(ref)  # a job's exception propagates as a RayTaskError naming it
+                submit()
+                yield i, result
+
+    def close(self) -> None:
+        if self._owns:
+            self._ray.shutdown()
+
+
+def _ray_call(fn: Callable[[Any], Any], job: Any) -> Any:
+    _init_worker()
+    return fn(job)
+
+
+EXECUTORS = ("local", "ray")
+
+
+def make_executor(workers: int | None = None, kind: str = "local", address: str | None = None) -> Executor:
+    """An executor of ``kind``: ``local`` (``workers`` processes, default one per core; in-process
+    for 1) or ``ray`` (a local Ray with ``workers`` CPUs, or the cluster at ``address``)."""
+    if workers is not None and workers < 1:
+        raise ValueError(f"--workers: {workers} is not allowed; it must be at least 1")
+    if kind == "ray":
+        return RayExecutor(workers, address)
+    if kind != "local":
+        raise ValueError(f"--executor: {kind!r} is not allowed; allowed: {', '.join(EXECUTORS)}")
     n = workers if workers is not None else (os.cpu_count() or 1)
-    if n < 1:
-        raise ValueError(f"--workers: {n} is not allowed; it must be at least 1")
     return SerialExecutor() if n == 1 else LocalExecutor(n)

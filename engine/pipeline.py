@@ -84,18 +84,22 @@ def run_experiment(
     *,
     executor: Executor | None = None,
     workers: int | None = None,
+    backend: str | None = None,
+    address: str | None = None,
     reporter: Reporter | None = None,
 ) -> dict:
     """Run (or resume) every stage of one stored experiment and return its summary.
 
     The experiment's status becomes ``running``, then ``done``; ``failed`` with the error
-    text if a stage raises; ``cancelled`` if someone asks it to stop.
+    text if a stage raises; ``cancelled`` if someone asks it to stop. ``backend`` and
+    ``address`` override the spec's ``executor`` and ``ray_address``.
     """
     own = executor is None
-    executor = executor or make_executor(workers)
     store.set_status(experiment_id, "running")
     store.set_worker(experiment_id, os.getpid())
     try:
+        if executor is None:
+            executor = make_executor(workers, backend or spec.executor, address or spec.ray_address)
         summary = _Run(spec, store, experiment_id, executor, reporter).all()
     except Cancelled:
         store.set_status(experiment_id, "cancelled")
@@ -106,7 +110,7 @@ def run_experiment(
         store.set_status(experiment_id, "failed", error="".join(traceback.format_exception(err))[-8000:])
         raise
     finally:
-        if own:
+        if own and executor is not None:
             executor.close()
         store.set_worker(experiment_id, None)
     store.set_status(experiment_id, "done")

@@ -158,6 +158,10 @@ class ExperimentSpec(_Frozen):
     """Each seed repeats the experiment; the same seed gives the same numbers."""
     mode: Literal["independent", "pooled"] = "independent"
     """``independent``: one ordering, graph and path per seed; ``pooled``: one from seed-averaged rewards."""
+    executor: Literal["local", "ray"] = "local"
+    """Where jobs run: local worker processes, or Ray (a local one, or the cluster at ``ray_address``)."""
+    ray_address: str | None = None
+    """The Ray cluster to join (``ray://host:10001`` or ``host:6379``); None starts a local Ray."""
     max_combinations: int = Field(1024, ge=1)
     """The largest grid accepted, as a guard against a typo that asks for days of training."""
 
