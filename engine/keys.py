@@ -34,4 +34,11 @@ def training_key(spec: ExperimentSpec, combination: dict[str, float], seed: int)
         "seed": seed,
         "code": CODE_VERSION,
     }
+    if spec.grid.patience is not None:  # early stop changes the numbers; without it keys stay as they were
+        payload["early_stop"] = [
+            spec.grid.patience,
+            spec.grid.min_timesteps,
+            spec.grid.min_delta,
+            spec.grid.last_episodes,
+        ]
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:32]

@@ -181,7 +181,17 @@ class _Run:
         self.store.set_tasks(self.id, "grid", [(s, combo_key(self.d(c))) for s, c in todo], "queued")
         self.report("grid", done, total, done * per, total * per)
         jobs = [
-            TrainJob(key=self.keys[(s, c)], combination=self.d(c), timesteps=per, seed=s, **self.job_settings())
+            TrainJob(
+                key=self.keys[(s, c)],
+                combination=self.d(c),
+                timesteps=per,
+                seed=s,
+                patience=self.spec.grid.patience,
+                min_timesteps=self.spec.grid.min_timesteps,
+                min_delta=self.spec.grid.min_delta,
+                last_episodes=self.spec.grid.last_episodes,
+                **self.job_settings(),
+            )
             for s, c in todo
         ]
 

@@ -94,6 +94,12 @@ class GridSpec(_Frozen):
     """Env steps per grid training (rounded up to whole rollouts)."""
     last_episodes: int = Field(10, gt=0)
     """The training reward is the mean return over this many last finished episodes."""
+    patience: int | None = Field(None, gt=0)
+    """Early stop: end a training after this many rollouts without a gain in smoothed reward."""
+    min_timesteps: int = Field(0, ge=0)
+    """Early stop never ends a training before this many steps."""
+    min_delta: float = Field(0.0, ge=0)
+    """Early stop: the least rise of the smoothed reward that counts as a gain."""
 
 
 class EvaluationSpec(_Frozen):

@@ -65,6 +65,10 @@ class TrainJob:
     n_envs: int
     timesteps: int
     seed: int
+    patience: int | None = None
+    min_timesteps: int = 0
+    min_delta: float = 0.0
+    last_episodes: int = 10
 
 
 @dataclass(frozen=True)
@@ -155,6 +159,39 @@ class EpisodeRecorder(BaseCallback):
         return True
 
 
+class EarlyStop(EpisodeRecorder):
+    """Stops a grid training once its smoothed reward has plateaued.
+
+    After each rollout the smoothed reward (the mean of the last ``last_episodes``
+    returns) is compared with the best so far; after ``patience`` rollouts without a gain
+    of more than ``min_delta``, and once ``min_timesteps`` steps are used, training stops.
+    """
+
+    def __init__(self, patience: int, min_timesteps: int, min_delta: float, last_episodes: int) -> None:
+        super().__init__()
+        self.patience = patience
+        self.min_timesteps = min_timesteps
+        self.min_delta = min_delta
+        self.last_episodes = last_episodes
+        self.best = -math.inf
+        self.stale = 0
+        self.stopped_at: int | None = None
+
+    def _on_step(self) -> bool:
+        return self.stopped_at is None and super()._on_step()
+
+    def _on_rollout_end(self) -> None:
+        if not self.curve:
+            return
+        smoothed = float(np.mean([r for _, r in self.curve[-self.last_episodes :]]))
+        if smoothed > self.best + self.min_delta:
+            self.best, self.stale = smoothed, 0
+        else:
+            self.stale += 1
+        if self.stale >= self.patience and self.num_timesteps >= self.min_timesteps:
+            self.stopped_at = self.num_timesteps
+
+
 class PhaseSwitcher(EpisodeRecorder):
     """Moves the agent through the curriculum's phases at rollout ends; stops after the last.
 
@@ -216,7 +253,10 @@ def train_grid(job: TrainJob) -> RunResult:
     began = time.perf_counter()
     env = make_vec_env(job.environment, job.combination, job.n_envs, job.seed)
     model = build_model(job.algorithm, env, job.hyperparameters, job.seed)
-    recorder = EpisodeRecorder()
+    if job.patience is None:
+        recorder = EpisodeRecorder()
+    else:
+        recorder = EarlyStop(job.patience, job.min_timesteps, job.min_delta, job.last_episodes)
     model.learn(total_timesteps=job.timesteps, callback=recorder)
     env.close()
     return RunResult(model.num_timesteps, recorder.curve, time.perf_counter() - began, model=_to_bytes(model))
@@ -259,19 +299,28 @@ def train_vanilla(job: CurriculumJob, timesteps: int) -> RunResult:
 def evaluate_policy_on(
     model: BaseAlgorithm, environment: str, combination: Combination, episodes: int, seed: int
 ) -> list[float]:
-    """The returns of ``episodes`` deterministic episodes; episode i resets with ``seed + i``."""
-    env = get_family(environment).make(combination)
-    returns = []
-    for i in range(episodes):
-        obs, _ = env.reset(seed=seed + i)
-        total, done = 0.0, False
-        while not done:
-            action, _ = model.predict(obs, deterministic=True)
-            obs, reward, terminated, truncated, _ = env.step(action)
-            total += float(reward)
-            done = terminated or truncated
-        returns.append(total)
-    env.close()
+    """The returns of ``episodes`` deterministic episodes; episode i resets with ``seed + i``.
+
+    All episodes run at once: one environment each, and the policy acts on the batch of
+    the observations of the episodes still running, one forward pass per step instead
+    of one per episode and step.
+    """
+    family = get_family(environment)
+    envs = [family.make(combination) for _ in range(episodes)]
+    obs = [env.reset(seed=seed + i)[0] for i, env in enumerate(envs)]
+    returns = [0.0] * episodes
+    running = list(range(episodes))
+    while running:
+        actions, _ = model.predict(np.stack([obs[i] for i in running]), deterministic=True)
+        still = []
+        for i, action in zip(running, actions, strict=True):
+            obs[i], reward, terminated, truncated, _ = envs[i].step(action)
+            returns[i] += float(reward)
+            if not (terminated or truncated):
+                still.append(i)
+        running = still
+    for env in envs:
+        env.close()
     return returns
 
 

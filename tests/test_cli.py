@@ -271,3 +271,17 @@ def test_envs_lists_every_family_with_its_parameters():
     assert [p["name"] for p in by_name["cartpole"]["parameters"]] == ["gravity", "masspole", "length", "force_mag"]
     assert by_name["pendulum"]["target_reward"] == -200
     assert "torque_multiplier" in run_cli("envs").stdout
+
+
+def test_a_new_spec_reuses_the_trainings_it_shares_with_an_old_one(finished_store, tmp_path):
+    import shutil
+
+    store = tmp_path / "copy"
+    shutil.copytree(finished_store, store)
+    before = dict(sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall())
+    wider = {**TINY_SPEC, "name": "one more g", "parameters": {"g": [10.0, 14.0, 18.0], "m": [1.0, 1.4]}}
+    run_cli("run", str(write_spec(tmp_path, wider)), "--store", str(store))
+    after = dict(sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall())
+    assert len(after) == len(before) + 2 * 2  # only g = 18 with both masses, for both seeds
+    assert all(after[k] == t for k, t in before.items())
+    assert show(store, 2)["status"] == "done"

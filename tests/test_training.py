@@ -8,6 +8,7 @@ import pytest
 import torch
 from stable_baselines3 import PPO
 
+from engine.envs import get_family
 from engine.training import (
     CurriculumJob,
     TrainJob,
@@ -106,3 +107,35 @@ def test_off_policy_algorithms_switch_phases_too():
     hp = {"learning_starts": 50, "buffer_size": 2000, "batch_size": 32, "policy_kwargs": {"net_arch": [8]}}
     result = train_curriculum(job(algorithm="TD3", hyperparameters=hp, phase_timesteps=100, phases=PHASES[:2]))
     assert result.phase_starts == [0, 100] and result.timesteps == 200
+
+
+def test_batched_evaluation_matches_one_episode_at_a_time():
+    env = make_vec_env("cartpole", {"gravity": 9.8}, 1, 0)
+    model = build_model("PPO", env, {"n_steps": 64, "batch_size": 64, "policy_kwargs": {"net_arch": [8]}}, 0)
+    model.learn(256)
+    family_env = get_family("cartpole").make({"gravity": 9.8})
+    one_at_a_time = []
+    for i in range(4):
+        obs, _ = family_env.reset(seed=50 + i)
+        total, done = 0.0, False
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, reward, terminated, truncated, _ = family_env.step(action)
+            total += float(reward)
+            done = terminated or truncated
+        one_at_a_time.append(total)
+    assert evaluate_policy_on(model, "cartpole", {"gravity": 9.8}, 4, seed=50) == one_at_a_time
+
+
+def test_early_stop_ends_a_plateaued_training_but_not_before_min_timesteps():
+    # net_arch [8] with learning_rate 0 never improves: the smoothed reward plateaus at once
+    hp = {**HP, "learning_rate": 0.0}
+    full = train_grid(TrainJob("k", "pendulum", PHASES[0], "PPO", hp, 1, 4096, seed=1))
+    early = train_grid(
+        TrainJob(
+            "k", "pendulum", PHASES[0], "PPO", hp, 1, 4096, seed=1, patience=2, min_timesteps=1024, last_episodes=2
+        )
+    )
+    assert full.timesteps == 4096
+    assert 1024 <= early.timesteps < 4096
+    assert early.curve == full.curve[: len(early.curve)]
