@@ -34,6 +34,7 @@ __all__ = [
     "CurriculumJob",
     "EvalJob",
     "TrainJob",
+    "evaluate_episodes",
     "evaluate_job",
     "evaluate_policy_on",
     "set_single_thread",
@@ -299,7 +300,14 @@ def train_vanilla(job: CurriculumJob, timesteps: int) -> RunResult:
 def evaluate_policy_on(
     model: BaseAlgorithm, environment: str, combination: Combination, episodes: int, seed: int
 ) -> list[float]:
-    """The returns of ``episodes`` deterministic episodes; episode i resets with ``seed + i``.
+    """The returns of ``episodes`` deterministic episodes; episode i resets with ``seed + i``."""
+    return evaluate_episodes(model, environment, combination, episodes, seed)[0]
+
+
+def evaluate_episodes(
+    model: BaseAlgorithm, environment: str, combination: Combination, episodes: int, seed: int
+) -> tuple[list[float], list[int]]:
+    """The returns and lengths of ``episodes`` deterministic episodes; episode i resets with ``seed + i``.
 
     All episodes run at once: one environment each, and the policy acts on the batch of
     the observations of the episodes still running, one forward pass per step instead
@@ -309,6 +317,7 @@ def evaluate_policy_on(
     envs = [family.make(combination) for _ in range(episodes)]
     obs = [env.reset(seed=seed + i)[0] for i, env in enumerate(envs)]
     returns = [0.0] * episodes
+    lengths = [0] * episodes
     running = list(range(episodes))
     while running:
         actions, _ = model.predict(np.stack([obs[i] for i in running]), deterministic=True)
@@ -316,12 +325,13 @@ def evaluate_policy_on(
         for i, action in zip(running, actions, strict=True):
             obs[i], reward, terminated, truncated, _ = envs[i].step(action)
             returns[i] += float(reward)
+            lengths[i] += 1
             if not (terminated or truncated):
                 still.append(i)
         running = still
     for env in envs:
         env.close()
-    return returns
+    return returns, lengths
 
 
 def evaluate_job(job: EvalJob) -> list[list[float]]:
