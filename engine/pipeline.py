@@ -282,11 +282,11 @@ class _Run:
                     seed=ev.seed,
                 )
 
-        for i, returns in self.executor.run(evaluate_job, jobs(), should_stop=self.should_stop):
+        for i, results in self.executor.run(evaluate_job, jobs(), should_stop=self.should_stop):
             s, a = order[i]
             rows = [
-                (self.keys[(s, a)], combo_key(self.d(b)), ev.episodes, ev.seed, float(np.mean(r)), r)
-                for b, r in zip(missing[(s, a)], returns, strict=True)
+                (self.keys[(s, a)], combo_key(self.d(b)), ev.episodes, ev.seed, float(np.mean(r)), r, sum(lengths))
+                for b, (r, lengths) in zip(missing[(s, a)], results, strict=True)
             ]
             self.store.put_evaluations(rows)
             done += len(rows)

@@ -82,6 +82,7 @@ CREATE TABLE evaluations (
     seed INTEGER NOT NULL,
     reward REAL NOT NULL,
     returns TEXT NOT NULL,
+    steps INTEGER NOT NULL,
     created REAL NOT NULL,
     PRIMARY KEY (training_key, evaluated_on, episodes, seed)
 );
@@ -357,14 +358,27 @@ class Store:
         """The model file of a stored training."""
         return self.model_path(key).read_bytes()
 
-    def put_evaluations(self, rows: Iterable[tuple[str, str, int, int, float, list[float]]]) -> None:
-        """Store evaluations as (training key, evaluated-on combo key, episodes, seed, reward, returns)."""
+    def put_evaluations(self, rows: Iterable[tuple[str, str, int, int, float, list[float], int]]) -> None:
+        """Store evaluations as (training key, evaluated-on combo key, episodes, seed, reward, returns, env steps)."""
         now = time.time()
         with self._tx() as db:
             db.executemany(
-                "INSERT OR REPLACE INTO evaluations VALUES (?, ?, ?, ?, ?, ?, ?)",
-                [(k, on, n, s, r, json.dumps(ret), now) for k, on, n, s, r, ret in rows],
+                "INSERT OR REPLACE INTO evaluations VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                [(k, on, n, s, r, json.dumps(ret), steps, now) for k, on, n, s, r, ret, steps in rows],
             )
+
+    def evaluation_steps(self, keys: Iterable[str], episodes: int, seed: int) -> dict[tuple[str, str], int]:
+        """The env steps each stored evaluation took, as {(training key, evaluated-on combo key): steps}."""
+        out = {}
+        for chunk in _chunks(list(keys), 500):
+            marks = ",".join("?" * len(chunk))
+            rows = self._db.execute(
+                f"SELECT training_key, evaluated_on, steps FROM evaluations "
+                f"WHERE training_key IN ({marks}) AND episodes = ? AND seed = ?",
+                [*chunk, episodes, seed],
+            )
+            out.update({(r[0], r[1]): r[2] for r in rows})
+        return out
 
     def evaluations(self, keys: Iterable[str], episodes: int, seed: int) -> dict[tuple[str, str], float]:
         """Stored mean rewards as {(training key, evaluated-on combo key): reward}."""

@@ -334,10 +334,10 @@ def evaluate_episodes(
     return returns, lengths
 
 
-def evaluate_job(job: EvalJob) -> list[list[float]]:
-    """Evaluate one stored model on each of ``job.combinations``; the returns per combination."""
+def evaluate_job(job: EvalJob) -> list[tuple[list[float], list[int]]]:
+    """Evaluate one stored model on each of ``job.combinations``; (returns, lengths) per combination."""
     model = ALGORITHM_CLASSES[job.algorithm].load(io.BytesIO(job.model), device="cpu")
-    return [evaluate_policy_on(model, job.environment, c, job.episodes, job.seed) for c in job.combinations]
+    return [evaluate_episodes(model, job.environment, c, job.episodes, job.seed) for c in job.combinations]
 
 
 def check_can_build(
