@@ -52,20 +52,17 @@ CASES: dict[str, dict] = {
 
 
 def design(spec: ExperimentSpec, store: Store, executor) -> dict:
-    """Run the design stages of ``spec`` in ``store``; the env steps they spent and each seed's path.
+    """Run the design stages of ``spec`` in ``store``; the env steps they need and each seed's path.
 
-    Steps spent count only work this run did (trainings and evaluations the store did not
-    hold before).
+    ``*_needed`` counts every training and evaluation the design uses; ``*_spent`` only
+    the work this run did, that the store did not hold before (what reuse saves).
     """
     from engine.pipeline import _Run
 
-    keys = [
-        training_key(spec, planning.as_dict(spec.names, c), s)
-        for s in spec.seeds
-        for c in planning.combinations(spec.parameters)
-    ]
-    had = store.training_keys(keys)
+    combos = planning.combinations(spec.parameters)
+    keys = [training_key(spec, planning.as_dict(spec.names, c), s) for s in spec.seeds for c in combos]
     ev = spec.evaluation
+    had = store.training_keys(keys)
     had_evals = set(store.evaluation_steps(keys, ev.episodes, ev.seed))
     experiment_id = store.create_experiment(spec.to_dict(), spec.spec_hash)
     run = _Run(spec, store, experiment_id, executor, None)
@@ -75,13 +72,13 @@ def design(spec: ExperimentSpec, store: Store, executor) -> dict:
     run.evaluate(needed)
     plans = run.plan(needed, rewards)
     trainings = store.trainings(keys)
-    grid_steps = sum(row["timesteps"] for k, row in trainings.items() if k not in had)
-    needed_keys = {(run.keys[(s, a)], combo_key(run.d(b))) for s, pairs in needed.items() for a, b in pairs}
+    pairs = {(run.keys[(s, a)], combo_key(run.d(b))) for s, ps in needed.items() for a, b in ps}
     steps = store.evaluation_steps(keys, ev.episodes, ev.seed)
-    eval_steps = sum(n for k, n in steps.items() if k in needed_keys and k not in had_evals)
     return {
-        "grid_steps": grid_steps,
-        "eval_steps": eval_steps,
+        "grid_steps_needed": sum(row["timesteps"] for row in trainings.values()),
+        "grid_steps_spent": sum(row["timesteps"] for k, row in trainings.items() if k not in had),
+        "eval_steps_needed": sum(steps[p] for p in pairs),
+        "eval_steps_spent": sum(steps[p] for p in pairs if p not in had_evals),
         "paths": {s: [run.d(c) for c in plans[s].path] for s in spec.seeds},
     }
 
@@ -98,35 +95,34 @@ def measure_case(name: str, case: dict, seeds: list[int], workers: int) -> dict:
     }
     first = next(iter(case["parameters"]))
     smaller = {**base, "parameters": {**case["parameters"], first: case["parameters"][first][:-1]}}
-    variants = {
-        "edges": {**base, "evaluation": {"episodes": 5, "scope": "edges"}},
-        "early stop": {**base, "grid": {**case["grid"], **case["early_stop"]}},
-    }
+    edges_only = {**base, "evaluation": {"episodes": 5, "scope": "edges"}}
+    early_stop = {**base, "grid": {**case["grid"], **case["early_stop"]}}
     executor = make_executor(workers)
-    out: dict = {"case": name, "seeds": seeds}
     try:
         with tempfile.TemporaryDirectory() as tmp:
-            with Store(Path(tmp) / "full") as store:
+            with Store(Path(tmp) / "a") as store:
                 full = design(ExperimentSpec.parse(base), store, executor)
-            with Store(Path(tmp) / "reuse") as store:
+                edges = design(ExperimentSpec.parse(edges_only), store, executor)  # same trainings, fewer pairs
+                early = design(ExperimentSpec.parse(early_stop), store, executor)  # its own trainings
+            with Store(Path(tmp) / "b") as store:
                 design(ExperimentSpec.parse(smaller), store, executor)
                 reuse = design(ExperimentSpec.parse(base), store, executor)
-            with Store(Path(tmp) / "edges") as store:
-                edges = design(ExperimentSpec.parse(variants["edges"]), store, executor)
-            with Store(Path(tmp) / "early") as store:
-                early = design(ExperimentSpec.parse(variants["early stop"]), store, executor)
     finally:
         executor.close()
-    total = full["grid_steps"] + full["eval_steps"]
-    out["full"] = {"grid_steps": full["grid_steps"], "eval_steps": full["eval_steps"]}
-    for label, result in (("edges", edges), ("early stop", early), ("reuse", reuse)):
-        spent = result["grid_steps"] + result["eval_steps"]
+    total = full["grid_steps_needed"] + full["eval_steps_needed"]
+    out: dict = {
+        "case": name,
+        "seeds": seeds,
+        "full": {"grid_steps": full["grid_steps_needed"], "eval_steps": full["eval_steps_needed"]},
+    }
+    for label, result, kind in (("edges", edges, "needed"), ("early stop", early, "needed"), ("reuse", reuse, "spent")):
+        grid_steps, eval_steps = result[f"grid_steps_{kind}"], result[f"eval_steps_{kind}"]
         same = sum(result["paths"][s] == full["paths"][s] for s in seeds)
         out[label] = {
-            "grid_steps": result["grid_steps"],
-            "eval_steps": result["eval_steps"],
-            "steps_saved": total - spent,
-            "saved_fraction": (total - spent) / total,
+            "grid_steps": grid_steps,
+            "eval_steps": eval_steps,
+            "steps_saved": total - grid_steps - eval_steps,
+            "saved_fraction": (total - grid_steps - eval_steps) / total,
             "same_path": f"{same}/{len(seeds)}",
         }
     out["paths"] = {"full": full["paths"], "early stop": early["paths"]}
