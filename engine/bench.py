@@ -196,6 +196,40 @@ def bench_environment(environment: str, parameters: dict, timesteps: int, episod
     }
 
 
+def sweep_settings(timesteps: int) -> list[dict]:
+    """PPO steps per second on Pendulum across torch threads, n_envs and batch size.
+
+    Threads change only how fast the same numbers come (the same learning); n_envs and
+    batch size change what is learned (rollout shape, gradient noise, updates per step).
+    """
+    import torch
+
+    from engine.training import TrainJob, train_grid
+
+    base = ExperimentSpec.parse({"name": "s", "environment": "pendulum", "parameters": {"g": [10.0]}})
+    rows = []
+    for threads in (1, 2):
+        torch.set_num_threads(threads)
+        for n_envs in (1, 4, 8):
+            for batch_size in (64, 256):
+                hp = {**base.resolved_hyperparameters(), "n_steps": 4096 // n_envs, "batch_size": batch_size}
+                job = TrainJob("s", "pendulum", {"g": 10.0}, "PPO", hp, n_envs, timesteps, 0)
+                began = time.perf_counter()
+                train_grid(job)
+                seconds = time.perf_counter() - began
+                rows.append(
+                    {
+                        "threads": threads,
+                        "n_envs": n_envs,
+                        "batch_size": batch_size,
+                        "steps_per_second": timesteps / seconds,
+                    }
+                )
+                print(json.dumps(rows[-1]), flush=True)
+    torch.set_num_threads(1)
+    return rows
+
+
 def print_table(rows: list[dict]) -> None:
     head = (
         f"{'environment':<10} {'raw env':>9} {'plain SB3':>9} {'engine 1w':>9} {'engine 2w':>9} "
@@ -222,7 +256,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=20, help="episodes per evaluation measurement")
     parser.add_argument("--quick", action="store_true", help="small budgets, to check the script runs")
     parser.add_argument("--json", type=Path, default=None, help="also write the figures to this file")
+    parser.add_argument("--sweep", action="store_true", help="PPO steps/s across threads, n_envs and batch size")
     args = parser.parse_args(argv)
+    if args.sweep:
+        _warm_up()
+        rows = sweep_settings(2048 if args.quick else args.timesteps)
+        if args.json:
+            args.json.write_text(json.dumps(rows, indent=2))
+        return 0
     timesteps, episodes = (2048, 4) if args.quick else (args.timesteps, args.episodes)
     _warm_up()
     rows = []
