@@ -7,11 +7,13 @@ Exit status: 0 on success, 2 for bad input (nothing is written), 1 when a run fa
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
 import sys
 import time
+import traceback
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -370,11 +372,17 @@ def cmd_envs(args: argparse.Namespace) -> int:
 
 def cmd_worker(args: argparse.Namespace) -> int:
     from engine.executors import Cancelled
-    from engine.pipeline import run_experiment
+    from engine.launcher import acquire_worker_lock
+    from engine.pipeline import preflight, run_experiment
     from engine.spec import ExperimentSpec
     from engine.store import Store
 
     store = Store(args.store)
+    lock = acquire_worker_lock(store.root)  # held until this process ends; at most one worker per store
+    if lock is None:
+        print(f"another worker already serves {store.root}; exiting", file=sys.stderr)
+        return 0
+    print(f"worker {os.getpid()} serves {store.root}", file=sys.stderr, flush=True)
     idle_since = time.monotonic()
     while True:
         experiment_id = store.claim_queued(os.getpid())
@@ -384,13 +392,21 @@ def cmd_worker(args: argparse.Namespace) -> int:
                 return 0
             time.sleep(args.poll)
             continue
+        print(f"experiment {experiment_id}: started", file=sys.stderr, flush=True)
         try:
             spec = ExperimentSpec.parse(store.experiment(experiment_id)["spec"])
+            preflight(spec)
             run_experiment(spec, store, experiment_id, workers=args.workers)
+            print(f"experiment {experiment_id}: done", file=sys.stderr, flush=True)
         except Cancelled:
-            pass
+            print(f"experiment {experiment_id}: cancelled", file=sys.stderr, flush=True)
         except SpecError as err:
             store.set_status(experiment_id, "failed", error=str(err))
+            print(f"experiment {experiment_id} failed: {err}", file=sys.stderr, flush=True)
         except Exception as err:  # the run is marked failed with its traceback; keep serving the queue
-            print(f"experiment {experiment_id} failed: {err}", file=sys.stderr)
+            print(f"experiment {experiment_id} failed: {err}", file=sys.stderr, flush=True)
+            with contextlib.suppress(StoreError):  # died before run_experiment could mark it; a deleted one is gone
+                if store.experiment(experiment_id)["status"] in ("running", "cancelling"):
+                    error = "".join(traceback.format_exception(err))[-8000:]
+                    store.set_status(experiment_id, "failed", error=error)
         idle_since = time.monotonic()

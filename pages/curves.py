@@ -1,6 +1,89 @@
-"""The Curves page."""
+"""The Curves page: does the curriculum learn faster than vanilla, and by how much does it end ahead?
+
+View in the URL: ``?experiment=<id>&smooth=<0..0.99>&seeds=1&whole=1&seed=<seed>&grid=1``.
+"""
 
 import streamlit as st
 
+from dashboard import charts
+from dashboard.common import copy_link, pick_experiment, query_value, report, set_query
+
+ALL_SEEDS = "all seeds"
+
+
+def flag(raw: str) -> bool:
+    """A switch in the URL: ``1`` is on."""
+    return raw == "1"
+
+
 st.title("Curves")
-st.info("Not built yet.")
+experiment = pick_experiment()
+if experiment is None:
+    st.stop()
+rep = report(experiment)
+seeds = charts.seeds(rep)
+st.caption(f"Status: **{rep['status']}** · {len(seeds)} seed(s)")
+if not any(e.get("curriculum") for e in rep["seeds"]):
+    st.info("No curriculum run yet: it starts once the path is planned.")
+    st.stop()
+
+pick_smoothing, pick_seeds, pick_phases = st.columns([2, 1, 1])
+smoothing = pick_smoothing.slider(
+    "EMA smoothing",
+    0.0,
+    0.99,
+    min(max(query_value("smooth", 0.6, float), 0.0), 0.99),
+    0.01,
+    key="curves_smooth",
+    help="TensorBoard's debiased exponential moving average over each seed's episodes, before averaging.",
+)
+show_seeds = pick_seeds.toggle("Show individual seeds", query_value("seeds", False, flag), key="curves_seeds")
+whole = pick_seeds.toggle(
+    "Whole t + design-cost run",
+    query_value("whole", False, flag),
+    key="curves_whole",
+    help="The x axis first spans the curriculum's steps t; the vanilla run charged with the design cost goes on.",
+)
+options = [ALL_SEEDS, *seeds]
+wanted = query_value("seed", ALL_SEEDS, int)
+phase_seed = pick_phases.selectbox(
+    "Phase boundaries of", options, index=options.index(wanted) if wanted in options else 0, key="curves_seed"
+)
+chosen = None if phase_seed == ALL_SEEDS else phase_seed
+
+st.plotly_chart(charts.curves_figure(rep, smoothing, show_seeds, chosen, whole_design_cost=whole), key="curves_chart")
+st.caption(
+    "Training reward (episode return) against env steps. Lines: the mean over seeds, each seed smoothed and then "
+    "interpolated onto a common grid of steps; bands: ± std over seeds. Dashed verticals: where a curriculum phase "
+    "begins, labelled with its combination. The vanilla run charged with the design cost trains t plus the grid's "
+    "steps."
+)
+
+st.subheader("Final evaluation on the target")
+summary = rep.get("summary") or {}
+if summary.get("per_seed"):
+    improvement = summary["improvement"]
+    first, second, third = st.columns(3)
+    first.metric("Improvement I (mean ± std)", f"{improvement['mean']:+.1%} ± {improvement['std']:.1%}")
+    second.metric("Curriculum", f"{summary['curriculum']['mean']:.4g} ± {summary['curriculum']['std']:.3g}")
+    third.metric("Vanilla (same t)", f"{summary['vanilla']['mean']:.4g} ± {summary['vanilla']['std']:.3g}")
+    percent = st.column_config.NumberColumn(format="percent")
+    st.dataframe(
+        charts.results_table(rep),
+        key="results_table",
+        column_config={"improvement I": percent, "I vs t + design": percent},
+    )
+    st.caption(
+        f"I = (|T − V| − |T − C|) / |T − V| with target reward T = {summary['target_reward']:.4g}, "
+        "V the vanilla and C the curriculum evaluation reward; std is over seeds."
+    )
+else:
+    st.info("The comparison is not done yet.")
+
+show_grid = st.toggle("Show the grid's training curves", query_value("grid", False, flag), key="curves_grid")
+if show_grid:
+    st.plotly_chart(charts.grid_curves_figure(rep, chosen, smoothing), key="grid_curves_chart")
+    st.caption("One line per combination (" + ("the mean over seeds" if chosen is None else f"seed {chosen}") + ").")
+set_query(smooth=round(smoothing, 2), seeds=int(show_seeds), whole=int(whole), seed=chosen, grid=int(show_grid))
+
+copy_link()

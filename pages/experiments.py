@@ -1,6 +1,152 @@
-"""The Experiments page."""
+"""The Experiments page (home): every experiment in the store, what to do with one, and examples to start from."""
+
+from __future__ import annotations
 
 import streamlit as st
+import yaml
+
+from dashboard.common import get_store, pick_experiment, set_query
+from dashboard.manage import (
+    ACTIVE,
+    EXAMPLES,
+    estimate,
+    experiment_rows,
+    format_duration,
+    launch,
+    measured_rate,
+    plain,
+)
+
+OPEN_PAGES = (
+    ("pages/runs.py", "Runs", ":material/monitoring:"),
+    ("pages/ordering.py", "Ordering", ":material/sort:"),
+    ("pages/graph.py", "Graph", ":material/account_tree:"),
+    ("pages/curves.py", "Curves", ":material/show_chart:"),
+    ("pages/report.py", "Report", ":material/description:"),
+)
+CONFIRM = "experiments.confirm_delete"
+
+store = get_store()
+
+
+def show_examples() -> None:
+    """One card per example experiment: what it is, what it costs, and a button that runs it."""
+    for example, column in zip(EXAMPLES, st.columns(len(EXAMPLES)), strict=True):
+        spec = example.spec()
+        rate = measured_rate(store, spec.environment, spec.algorithm)
+        cost = estimate(spec, rate.steps_per_second)
+        with column.container(border=True):
+            st.markdown(f"**{example.title}**")
+            st.write(example.blurb)
+            st.caption(
+                f"{cost.trainings} grid trainings, {cost.total_steps:,} env steps at most: about "
+                f"{format_duration(cost.total_seconds)} here ({rate.source})."
+            )
+            left, right = st.columns(2)
+            if left.button(
+                "Run this example", key=f"example.run.{example.file}", type="primary", icon=":material/play_arrow:"
+            ):
+                experiment_id = launch(store, spec)
+                st.switch_page("pages/runs.py", query_params={"experiment": str(experiment_id)})
+            if right.button("Edit in Setup", key=f"example.edit.{example.file}", icon=":material/tune:"):
+                st.session_state["setup.draft"] = spec.to_dict()
+                st.switch_page("pages/setup.py")
+
+
+def show_table(was_active: bool) -> None:
+    """Every experiment; refreshed every few seconds while one is unfinished."""
+    table = experiment_rows(store)
+    st.dataframe(
+        table,
+        hide_index=True,
+        width="stretch",
+        column_config={
+            "id": st.column_config.NumberColumn("id", format="%d", width="small"),
+            "progress": st.column_config.ProgressColumn(
+                "progress", min_value=0.0, max_value=1.0, format="percent", width="small"
+            ),
+            "created": st.column_config.DatetimeColumn("created (UTC)", format="MM-DD HH:mm"),
+            "improvement": st.column_config.NumberColumn(
+                "improvement I", format="%+.1f %%", help="Mean over seeds of I = (|T−V| − |T−C|) / |T−V|"
+            ),
+        },
+        key="experiments.table",
+    )
+    active = bool(table["status"].isin(ACTIVE).any())
+    if active != was_active:
+        st.rerun()  # start or stop polling
+    st.caption("Refreshing every few seconds while an experiment is unfinished." if active else "Nothing is running.")
+
+
+def show_actions(experiment_id: int) -> None:
+    """Open, duplicate, download and delete the selected experiment."""
+    exp = store.experiment(experiment_id)
+    links = st.columns(len(OPEN_PAGES))
+    for (page, label, icon), column in zip(OPEN_PAGES, links, strict=True):
+        column.page_link(page, label=label, icon=icon, query_params={"experiment": str(experiment_id)})
+    duplicate, download, delete = st.columns(3)
+    if duplicate.button("Duplicate into a new setup", icon=":material/content_copy:", width="stretch"):
+        st.session_state["setup.draft"] = {**exp["spec"], "name": f"{exp['name']} (copy)"}
+        st.switch_page("pages/setup.py", query_params={"from": str(experiment_id)})
+    download.download_button(
+        "Download the spec (YAML)",
+        data=yaml.safe_dump(exp["spec"], sort_keys=False),
+        file_name=f"experiment-{experiment_id}.yaml",
+        mime="application/x-yaml",
+        icon=":material/download:",
+        on_click="ignore",
+        width="stretch",
+    )
+    running = exp["status"] in ("running", "cancelling")
+    if delete.button(
+        "Delete…",
+        icon=":material/delete:",
+        disabled=running,
+        help="Cancel it on the Runs page first." if running else None,
+        width="stretch",
+    ):
+        st.session_state[CONFIRM] = experiment_id
+    if st.session_state.get(CONFIRM) == experiment_id:
+        confirm_delete(exp)
+
+
+def confirm_delete(exp: dict) -> None:
+    """Ask once more before an experiment is deleted."""
+    with st.container(border=True):
+        st.warning(
+            f"Delete experiment #{exp['id']} “{plain(exp['name'])}”? Its plans, runs and progress go; "
+            "the grid trainings stay in the store, so an identical spec reuses them."
+        )
+        yes, no = st.columns(2)
+        if yes.button("Yes, delete it", type="primary", key="experiments.delete_yes"):
+            store.delete_experiment(exp["id"])
+            del st.session_state[CONFIRM]
+            set_query(experiment=None)
+            st.session_state.pop("experiment_pick", None)
+            st.toast(f"Deleted experiment #{exp['id']}.")
+            st.rerun()
+        if no.button("Keep it", key="experiments.delete_no"):
+            del st.session_state[CONFIRM]
+            st.rerun()
+
 
 st.title("Experiments")
-st.info("Not built yet.")
+experiments = store.experiments()
+if not experiments:
+    st.subheader("Start with an example")
+    st.write(
+        "Currigraph trains an agent on every combination of the parameters you choose, orders them easy to hard, "
+        "and finds the curriculum path to the hardest one. Run an example with one click: it trains in the "
+        "background, so you can close the browser and come back."
+    )
+    show_examples()
+    st.page_link("pages/setup.py", label="Or set up your own experiment", icon=":material/tune:")
+else:
+    active = any(e["status"] in ACTIVE for e in experiments)
+    st.fragment(show_table, run_every=3 if active else None)(active)
+    st.subheader("Selected experiment")
+    selected = pick_experiment()
+    if selected is not None:
+        show_actions(selected)
+    with st.expander("Example experiments"):
+        show_examples()

@@ -1,6 +1,113 @@
-"""The Graph page."""
+"""The Graph page: the curriculum graph, its edge weights, the chosen path and how stable it is over seeds.
+
+View in the URL: ``?experiment=<id>&seed=<seed>&alternatives=1&covering=1&max_weight=<w>``.
+"""
 
 import streamlit as st
 
-st.title("Graph")
-st.info("Not built yet.")
+from dashboard import charts
+from dashboard.common import copy_link, get_store, pick_experiment, query_value, report, set_query
+
+
+def flag(raw: str) -> bool:
+    """A switch in the URL: ``1`` is on."""
+    return raw == "1"
+
+
+@st.cache_data(max_entries=32, show_spinner="Drawing the graph…")
+def graph_document(
+    experiment_id: int, updated: float, seed: int, alternatives: bool, covering: bool, max_weight: float | None
+) -> str:
+    """The graph's HTML, cached per view until the experiment changes (``updated``)."""
+    view = charts.GraphView(show_alternatives=alternatives, covering_only=covering, max_weight=max_weight)
+    return charts.graph_html(report(experiment_id), seed, view)
+
+
+st.title("Curriculum graph")
+experiment = pick_experiment()
+if experiment is None:
+    st.stop()
+rep = report(experiment)
+seeds = charts.seeds(rep)
+planned = [s for s in seeds if charts.seed_entry(rep, s).get("path")]
+st.caption(f"Status: **{rep['status']}** · edge rule {rep['spec'].get('edges')} · mode {rep['spec'].get('mode')}")
+if not planned:
+    st.info("No curriculum graph yet: it is planned once the grid is trained and evaluated.")
+    st.stop()
+
+wanted = query_value("seed", planned[0], int)
+seed = st.selectbox("Seed", planned, index=planned.index(wanted) if wanted in planned else 0, key="graph_seed")
+entry = charts.seed_entry(rep, seed)
+if rep["spec"].get("mode") == "pooled":
+    st.caption("Pooled mode: one graph and path from the seed-averaged rewards serves every seed.")
+
+edges = charts.edge_table(rep, seed)
+n_nodes = len(charts.graph_nodes(rep, seed))
+low, high = float(edges.weight.min()), float(edges.weight.max())
+show_alternatives, show_covering, threshold = st.columns([1, 1, 2])
+alternatives = show_alternatives.toggle(
+    "Show alternative paths", query_value("alternatives", False, flag), key="graph_alternatives"
+)
+covering = show_covering.toggle(
+    "Only covering edges + paths",
+    query_value("covering", n_nodes > 25, flag),
+    help="The transitive reduction (Hasse diagram) of the graph: the edges between neighbouring difficulties.",
+    key="graph_covering",
+)
+max_weight = high
+if high > low:
+    max_weight = threshold.slider(
+        "Hide edges heavier than W =",
+        low,
+        high,
+        min(max(query_value("max_weight", high, float), low), high),
+        key="graph_max_weight",
+        help="Paths drawn are always kept.",
+    )
+set_query(
+    seed=seed,
+    alternatives=int(alternatives),
+    covering=int(covering),
+    max_weight=None if max_weight >= high else round(max_weight, 6),
+)
+
+updated = get_store().experiment(experiment)["updated"]
+document = graph_document(experiment, updated, seed, alternatives, covering, None if max_weight >= high else max_weight)
+st.iframe(document, height=charts.graph_height(rep, seed) + 40)
+st.caption(
+    "Easy → hard from left to right: a node's column is the sum of its index vector. Colour: the node's own "
+    "evaluation Eval(M_a, a); edge width: W(a→b) = Eval(M_a, a) − Eval(M_a, b) normalised; hover for numbers."
+)
+
+st.subheader("Path")
+phases = charts.phases_table(rep, seed)
+st.markdown(f"**{len(phases)} phases**, total weight **{entry['path_cost']:.4g}**:")
+st.dataframe(phases, hide_index=True, key="phases_table")
+if alternatives:
+    st.markdown("The chosen path (rank 0) and the next-best ones, drawn dashed:")
+    st.dataframe(charts.alternatives_table(rep, seed), hide_index=True, key="alternatives_table")
+
+st.subheader("Edges")
+st.caption(f"{len(edges)} edges; click a column header to sort.")
+st.dataframe(
+    edges,
+    hide_index=True,
+    key="edge_table",
+    column_config={"normalised": st.column_config.ProgressColumn("normalised", min_value=0.0, max_value=1.0)},
+)
+
+st.subheader("Transfer matrix Eval(M_a, b)")
+st.caption("Rows: the model trained on a; columns: the combination b it is evaluated on; both easy → hard.")
+matrix = charts.transfer_matrix(rep, None if rep["spec"].get("mode") == "pooled" else seed)
+st.plotly_chart(charts.transfer_matrix_figure(matrix), key="transfer_matrix")
+
+st.subheader("Paths over seeds")
+st.dataframe(
+    charts.path_counts(rep),
+    hide_index=True,
+    key="path_counts",
+    column_config={"share": st.column_config.NumberColumn("share", format="percent")},
+)
+st.dataframe(charts.seed_paths(rep), hide_index=True, key="seed_paths")
+
+copy_link()

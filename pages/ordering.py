@@ -1,6 +1,106 @@
-"""The Ordering page."""
+"""The Ordering page: which values of each parameter are easy, which are hard, and which parameters matter.
+
+View in the URL: ``?experiment=<id>&x=<parameter>&y=<parameter>&seed=<seed>&at_<parameter>=<value>``.
+"""
 
 import streamlit as st
 
+from dashboard import charts
+from dashboard.common import copy_link, pick_experiment, query_value, report, set_query
+
+MEAN = "mean over seeds"
+AVERAGE = "average"
+
 st.title("Ordering")
-st.info("Not built yet.")
+experiment = pick_experiment()
+if experiment is None:
+    st.stop()
+rep = report(experiment)
+names = charts.parameter_names(rep)
+table = charts.marginal_means_table(rep)
+st.caption(f"Status: **{rep['status']}** · {len(rep['seeds'])} seed(s) · parameters: {', '.join(names)}")
+if table.empty:
+    st.info("No marginal means yet: they appear once a seed's grid trainings are all done.")
+    st.stop()
+
+st.subheader("Marginal means, easy → hard")
+st.caption(
+    "For each parameter value, the mean training reward over every combination with that value; "
+    "error bars are ± std over seeds. Values are ordered by their mean over seeds, highest (easiest) first."
+)
+st.plotly_chart(charts.marginal_means_figure(rep), key="marginal_means_chart")
+for name, by_seed in charts.ordering_disagreements(rep).items():
+    orders = "; ".join(f"seed {s}: {', '.join(map(charts.value_text, o))}" for s, o in by_seed.items())
+    st.warning(f"The seeds order **{name}** differently ({orders}); the chart uses the mean over seeds.")
+st.dataframe(table, hide_index=True, key="marginal_means_table")
+
+st.subheader("Effect sizes")
+effects = charts.effect_sizes(rep)
+left, right = st.columns([3, 2])
+left.plotly_chart(charts.effect_sizes_figure(rep), key="effect_sizes_chart")
+right.dataframe(
+    effects,
+    hide_index=True,
+    key="effect_sizes_table",
+    column_config={"relative": st.column_config.ProgressColumn("relative", min_value=0.0, max_value=1.0)},
+)
+right.caption("Effect size: max − min of the parameter's marginal means; std is over each seed's own spread.")
+top = effects.iloc[0]
+for _, weak in effects[effects.relative < 0.1].iterrows():
+    st.warning(
+        f"**{weak.parameter}** hardly matters: its effect size {weak['effect size']:.3g} is "
+        f"{weak.relative:.0%} of {top.parameter}'s {top['effect size']:.3g}."
+    )
+
+st.subheader("Training rewards over two parameters")
+if len(names) < 2:
+    st.info("With one parameter, the marginal means above are the whole grid.")
+else:
+    pick_x, pick_y, pick_seed = st.columns(3)
+    wanted_x = query_value("x", names[0], str)
+    x = pick_x.selectbox("x axis", names, index=names.index(wanted_x) if wanted_x in names else 0, key="heat_x")
+    others = [n for n in names if n != x]
+    wanted_y = query_value("y", others[0], str)
+    y = pick_y.selectbox("y axis", others, index=others.index(wanted_y) if wanted_y in others else 0, key="heat_y")
+    seed_options = [MEAN, *charts.seeds(rep)]
+    wanted_seed = query_value("seed", MEAN, int)
+    seed = pick_seed.selectbox(
+        "Seed",
+        seed_options,
+        index=seed_options.index(wanted_seed) if wanted_seed in seed_options else 0,
+        key="heat_seed",
+    )
+    rest = [n for n in names if n not in (x, y)]
+    fixed: dict[str, float] = {}
+    if rest:
+        ordering = charts.mean_ordering(rep)
+        for column, name in zip(st.columns(len(rest)), rest, strict=True):
+            options = [AVERAGE, *ordering[name]]
+            wanted = query_value(f"at_{name}", AVERAGE, float)
+            chosen = column.selectbox(
+                f"{name} at",
+                options,
+                index=options.index(wanted) if wanted in options else 0,
+                format_func=lambda v: v if v == AVERAGE else charts.value_text(v),
+                key=f"heat_at_{name}",
+            )
+            if chosen != AVERAGE:
+                fixed[name] = chosen
+    averaged = [n for n in rest if n not in fixed]
+    held = ", ".join(f"{n} = {charts.value_text(v)}" for n, v in fixed.items())
+    st.caption(
+        " · ".join(
+            part
+            for part in (
+                f"held fixed: {held}" if held else "",
+                f"averaged over: {', '.join(averaged)}" if averaged else "",
+                "averaged over seeds" if seed == MEAN else f"seed {seed}",
+            )
+            if part
+        )
+    )
+    grid = charts.reward_grid(rep, x, y, fixed, None if seed == MEAN else seed)
+    st.plotly_chart(charts.reward_heatmap(grid), key="reward_heatmap")
+    set_query(x=x, y=y, seed=None if seed == MEAN else seed, **{f"at_{n}": fixed.get(n) for n in names})
+
+copy_link()

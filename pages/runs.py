@@ -1,6 +1,163 @@
-"""The Runs page."""
+"""The Runs page: live progress of one experiment, its grid of trainings, cancel and resume.
+
+The page only reads the store (polled every few seconds while the experiment is
+unfinished); the training runs in a background worker that outlives the dashboard.
+"""
+
+from __future__ import annotations
 
 import streamlit as st
 
+from dashboard.common import copy_link, get_store, pick_experiment
+from dashboard.manage import (
+    ACTIVE,
+    current_stage,
+    elapsed,
+    estimate,
+    format_compact,
+    format_duration,
+    measured_rate,
+    plain,
+    resume,
+    stage_rows,
+    start_worker,
+    status_grid,
+    time_left,
+    worker_is_gone,
+)
+from engine.errors import SpecError
+from engine.launcher import LOG_NAME, worker_pid
+from engine.spec import ExperimentSpec
+
+POLL_SECONDS = 2.0
+STATE_COLOURS = {"done": "#d3f2dc", "running": "#d6e6ff", "queued": "#f1f1f1", "failed": "#ffd9d6"}
+STATUS_ICONS = {
+    "queued": ":material/schedule:",
+    "running": ":material/autorenew:",
+    "cancelling": ":material/hourglass_top:",
+    "cancelled": ":material/cancel:",
+    "done": ":material/check_circle:",
+    "failed": ":material/error:",
+}
+
+store = get_store()
+
+
+def show_live(experiment_id: int, first_status: str) -> None:
+    """Status, stage, counts, time left, the per-stage table and the grid, from the store."""
+    exp = store.experiment(experiment_id)
+    status = exp["status"]
+    if status != first_status:
+        st.rerun()  # the whole page: start or stop polling, relabel the experiment picker
+    try:
+        spec = ExperimentSpec.parse(exp["spec"])
+    except SpecError as err:
+        st.error(
+            f"This experiment's stored spec no longer parses ({len(err.issues)} problems):", icon=":material/error:"
+        )
+        st.code(str(err), language=None)
+        return
+    progress = store.progress(experiment_id)
+    grid_tasks = store.tasks(experiment_id, "grid")
+    rate = measured_rate(store, spec.environment, spec.algorithm)
+    planned = estimate(spec, rate.steps_per_second)
+    stage = current_stage(progress)
+    grid = next((r for r in progress if r["stage"] == "grid"), None)
+
+    st.markdown(f"### {STATUS_ICONS.get(status, '')} #{experiment_id} {plain(exp['name'])}")
+    status_col, stage_col, combos_col, steps_col, left_col = st.columns(5)
+    status_col.metric("Status", status)
+    stage_col.metric("Stage", stage["stage"] if stage else "—")
+    trained = sum(t["state"] == "done" for t in grid_tasks)
+    combos_col.metric("Trained", f"{trained} / {planned.trainings}", help="(combination, seed) grid trainings done")
+    steps_col.metric(
+        "Env steps",
+        format_compact(grid["steps_done"]) if grid else "0",
+        help=f"grid: {grid['steps_done']:,} of {grid['steps_total']:,} env steps" if grid else None,
+    )
+    if status == "done":
+        left_col.metric("Took", format_duration(elapsed(progress)))
+    else:
+        left = time_left(progress, planned) if status in ("queued", "running") else None
+        left_col.metric("Time left", format_duration(left), help=f"Later stages estimated from {rate.source}")
+
+    if status == "failed":
+        st.error("This run failed. Its error:", icon=":material/error:")
+        st.code(exp["error"] or "(no error text was recorded)", language=None)
+    elif status == "queued" and worker_pid(store.root) is None:
+        st.warning("Queued, but no worker serves this store. Press Resume to start one.")
+    elif worker_is_gone(exp):
+        st.warning(
+            f"The process that ran this experiment (pid {exp['worker_pid']}) is gone. "
+            "Resume continues from what is stored."
+        )
+
+    st.markdown("#### Stages")
+    st.dataframe(
+        stage_rows(progress),
+        hide_index=True,
+        width="stretch",
+        column_config={
+            "share": st.column_config.ProgressColumn("progress", min_value=0.0, max_value=1.0, format="percent")
+        },
+    )
+    st.markdown("#### Grid trainings")
+    if grid_tasks:
+        table = status_grid(grid_tasks, spec)
+        st.dataframe(
+            table.style.map(lambda state: f"background-color: {STATE_COLOURS.get(state, 'white')}"),
+            width="stretch",
+        )
+        st.caption(" · ".join(f"{s}: {(table == s).to_numpy().sum()}" for s in STATE_COLOURS))
+    else:
+        st.caption("The grid stage has not started yet.")
+    if status in ACTIVE:
+        st.caption(f"Updated every {POLL_SECONDS:g} s from the store. Estimates use {rate.source}.")
+    show_actions(exp)
+    show_worker()
+
+
+def show_actions(exp: dict) -> None:
+    """Cancel a queued or running experiment; resume a cancelled, failed or orphaned one."""
+    status, experiment_id = exp["status"], exp["id"]
+    orphaned = worker_is_gone(exp)
+    waiting = status == "queued" and worker_pid(store.root) is None
+    can_cancel = status in ("queued", "running") and not orphaned
+    can_resume = status in ("cancelled", "failed") or orphaned or waiting
+    row = st.container(horizontal=True)
+    if can_cancel and row.button("Cancel", icon=":material/stop_circle:"):
+        store.request_cancel(experiment_id)
+        st.rerun()
+    if can_resume and row.button("Resume", type="primary", icon=":material/play_arrow:"):
+        if waiting:
+            start_worker(store)
+        else:
+            resume(store, experiment_id)
+        st.rerun()
+    if status == "done":
+        query = {"experiment": str(experiment_id)}
+        row.page_link("pages/ordering.py", label="Ordering", icon=":material/sort:", query_params=query)
+        row.page_link("pages/graph.py", label="Graph", icon=":material/account_tree:", query_params=query)
+        row.page_link("pages/curves.py", label="Curves", icon=":material/show_chart:", query_params=query)
+
+
+def show_worker() -> None:
+    """Which worker serves the store, and the end of its log."""
+    pid = worker_pid(store.root)
+    if pid is None:
+        st.caption("Worker: none running (one starts on launch and on resume).")
+    else:
+        st.caption(f"Worker: pid {pid} serves this store." if pid > 0 else "Worker: starting.")
+    log = store.root / LOG_NAME
+    if log.exists():
+        with st.expander("Worker log (last lines)"):
+            lines = log.read_text(errors="replace").splitlines()[-40:]
+            st.code("\n".join(lines) or "(empty)", language=None)
+
+
 st.title("Runs")
-st.info("Not built yet.")
+experiment_id = pick_experiment()
+if experiment_id is not None:
+    status = store.experiment(experiment_id)["status"]
+    st.fragment(show_live, run_every=POLL_SECONDS if status in ACTIVE else None)(experiment_id, status)
+    copy_link()

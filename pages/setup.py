@@ -1,6 +1,388 @@
-"""The Setup page."""
+"""The Setup page: describe an experiment, see what it implies and costs, and launch it in the background.
 
+The form starts from a duplicated experiment (``?from=<id>``), an uploaded spec, or the
+chosen environment's defaults (``?environment=<name>``). Every field is checked as you
+type by ``ExperimentSpec.parse``, and its problems show under it.
+"""
+
+from __future__ import annotations
+
+import re
+
+import pandas as pd
 import streamlit as st
+import yaml
+
+from dashboard.common import get_store, query_value, set_query
+from dashboard.manage import (
+    KEY,
+    SCALARS,
+    default_spec,
+    estimate,
+    field_issues,
+    form_from_spec,
+    format_compact,
+    format_duration,
+    format_number,
+    launch,
+    measured_rate,
+    parse_numbers,
+    plain,
+    spec_families,
+    spec_from_text,
+    suggested_values,
+    validate,
+)
+from engine.envs import get_family
+from engine.errors import SpecError, StoreError
+from engine.spec import HYPERPARAMETERS
+
+store = get_store()
+PERSIST = {"persist_state": "session"}  # the form survives a visit to another page
+
+
+def load(data: dict) -> None:
+    """Fill the form from spec data; what does not fit the form is listed once."""
+    try:
+        state, notes = form_from_spec(data)
+    except SpecError as err:
+        st.session_state[KEY + "notes"] = [reason for _, reason in err.issues]
+        return
+    st.session_state.update(state)
+    st.session_state[KEY + "notes"] = notes
+    st.session_state.pop(KEY + "launched", None)
+
+
+def on_environment() -> None:
+    load(default_spec(get_family(st.session_state[KEY + "environment"])))
+    forget_source()
+
+
+def forget_source() -> None:
+    """The form no longer shows the experiment named by ?from=."""
+    st.session_state.pop(KEY + "loaded_from", None)
+    if "from" in st.query_params:
+        del st.query_params["from"]
+
+
+def on_upload() -> None:
+    upload = st.session_state.get(KEY + "upload")
+    if upload is None:
+        return
+    try:
+        load(spec_from_text(upload.getvalue()))
+        forget_source()
+        st.session_state[KEY + "upload_note"] = f"Loaded {upload.name} into the form."
+    except SpecError as err:
+        st.session_state[KEY + "notes"] = [f"{upload.name}: {reason}" for _, reason in err.issues]
+
+
+def on_start_over() -> None:
+    load(default_spec(get_family(st.session_state[KEY + "environment"])))
+    forget_source()
+
+
+def start_form() -> None:
+    """Where the form starts: a draft another page handed over, ?from=<id>, or the environment's defaults."""
+    draft = st.session_state.pop(KEY + "draft", None)
+    source = query_value("from", None, int)
+    if draft is not None:
+        load(draft)
+        st.session_state[KEY + "loaded_from"] = source
+    elif source is not None and st.session_state.get(KEY + "loaded_from") != source:
+        st.session_state[KEY + "loaded_from"] = source
+        try:
+            exp = store.experiment(source)
+            load({**exp["spec"], "name": f"{exp['name']} (copy)"})
+        except StoreError:
+            st.session_state[KEY + "notes"] = [f"Experiment {source} is not in this store; starting from defaults."]
+    if KEY + "environment" not in st.session_state:
+        wanted = query_value("environment", spec_families()[0], str)
+        load(default_spec(get_family(wanted if wanted in spec_families() else spec_families()[0])))
+
+
+def complete_form() -> None:
+    """Fill in what the form's current choices need: values for added parameters, valid target picks."""
+    family = get_family(st.session_state[KEY + "environment"])
+    chosen = st.session_state.get(KEY + "parameters") or []
+    for name in chosen:
+        if KEY + f"values.{name}" not in st.session_state:
+            values = suggested_values(family.parameter(name))
+            st.session_state[KEY + f"values.{name}"] = ", ".join(format_number(v) for v in values)
+    for name in chosen:
+        options = parse_numbers(str(st.session_state[KEY + f"values.{name}"]))[0]
+        for which, pick in (("target", -1), ("start", 0)):
+            if options and st.session_state.get(KEY + f"{which}.{name}") not in options:
+                st.session_state[KEY + f"{which}.{name}"] = options[pick]
+    if st.session_state.get(KEY + "algorithm") not in family.algorithms:
+        st.session_state[KEY + "algorithm"] = family.algorithms[0]
+
+
+start_form()
+complete_form()
+spec, data, issues = validate(st.session_state)
+family = get_family(st.session_state[KEY + "environment"])
+set_query(environment=family.name)
+
+
+def problems(path: str, exact: bool = False) -> None:
+    """Show the problems of one field right under it."""
+    reasons = [r for p, r in issues if p == path] if exact else field_issues(issues, path)
+    for reason in reasons:
+        st.error(plain(reason), icon=":material/error:")
+
+
+def number(label: str, path: str, **kwargs) -> None:
+    """A number field of the spec (clearable when the spec allows none), with its problems under it."""
+    kind = SCALARS[path]
+    value = {"value": None} if kind.endswith("?") else {}
+    step = {"step": 10.0 if kind.endswith("?") else 0.1, "format": "%g"} if kind.startswith("float") else {"step": 1}
+    st.number_input(label, **value, **step, key=KEY + path, **PERSIST, **kwargs)
+    problems(path)
+
+
+def choose_combination(which: str, default_words: str) -> None:
+    """The target (or start): the default, or one value per parameter."""
+    st.radio(
+        which.capitalize(),
+        ["default", "choose"],
+        format_func={"default": default_words, "choose": "A combination I choose"}.get,
+        horizontal=True,
+        key=KEY + f"{which}_mode",
+        **PERSIST,
+    )
+    if st.session_state[KEY + f"{which}_mode"] == "choose":
+        names = data["parameters"]
+        for name, column in zip(names, st.columns(max(len(names), 1)), strict=False):
+            if data["parameters"][name]:
+                column.selectbox(name, data["parameters"][name], format_func=format_number, key=KEY + f"{which}.{name}")
+    problems(which)
+
 
 st.title("Setup")
-st.info("Not built yet.")
+st.caption(
+    "Describe a curriculum experiment. Problems show under their field as you type; "
+    "**Launch** queues it and trains it in the background."
+)
+for note in st.session_state.pop(KEY + "notes", []):
+    st.warning(plain(note))
+if message := st.session_state.pop(KEY + "upload_note", None):
+    st.success(message)
+
+form, side = st.columns([3, 2], gap="large")
+
+with form:
+    st.text_input("Name", key=KEY + "name", placeholder="a label for people", **PERSIST)
+    problems("name")
+
+    st.subheader("Environment")
+    st.selectbox(
+        "Environment",
+        spec_families(),
+        format_func=lambda name: f"{name} — {get_family(name).summary}",
+        key=KEY + "environment",
+        on_change=on_environment,
+        **PERSIST,
+    )
+    problems("environment")
+    st.dataframe(
+        pd.DataFrame(
+            [
+                {"parameter": p.name, "meaning": p.description, "default": p.default, "low": p.low, "high": p.high}
+                for p in family.parameters
+            ]
+        ),
+        hide_index=True,
+        width="stretch",
+    )
+    st.caption(
+        f"Solved at a return of {family.target_reward:g} (T); episodes of at most {family.max_episode_steps} steps; "
+        f"{family.n_envs} environments side by side by default; algorithms: {', '.join(family.algorithms)}."
+    )
+
+    st.subheader("Parameters and values")
+    st.multiselect(
+        "Parameters to vary",
+        [p.name for p in family.parameters],
+        key=KEY + "parameters",
+        help="Every combination of their values is trained in the grid stage.",
+        **PERSIST,
+    )
+    problems("parameters", exact=True)
+    for name in st.session_state[KEY + "parameters"]:
+        p = family.parameter(name)
+        st.text_input(
+            f"Values of {name}",
+            key=KEY + f"values.{name}",
+            placeholder="numbers separated by commas, e.g. 10, 13, 16",
+            help=f"{p.description}. Default {p.default:g}, range [{p.low:g}, {p.high:g}].",
+            **PERSIST,
+        )
+        problems(f"parameters.{name}")
+
+    st.subheader("Curriculum graph")
+    choose_combination("target", "The hardest (every index at its maximum)")
+    choose_combination("start", "The easiest (every index 0)")
+    left, right = st.columns(2)
+    with left:
+        st.radio(
+            "Edge rule",
+            ["dominance", "reward-order"],
+            key=KEY + "edges",
+            help="dominance: a→b when every index of b is at least a's; "
+            "reward-order: a→b when b's training reward is lower than a's",
+            **PERSIST,
+        )
+        problems("edges")
+    with right:
+        number("Most phases (max_phases)", "max_phases", placeholder="no limit")
+
+    st.subheader("Budgets")
+    left, middle, right = st.columns(3)
+    with left:
+        number("Grid steps per training", "grid.timesteps")
+        number("Training reward: last episodes", "grid.last_episodes")
+    with middle:
+        number("Phase steps k", "curriculum.phase_timesteps")
+        number("Threshold R", "curriculum.reward_threshold", placeholder="none: phases use k")
+        number("Total steps B", "curriculum.total_timesteps", placeholder="none")
+    with right:
+        number("Window (episodes)", "curriculum.window")
+        number("Min episodes per phase", "curriculum.min_episodes")
+    st.caption("Early stop of grid trainings (off unless patience is set):")
+    left, middle, right = st.columns(3)
+    with left:
+        number("Patience (rollouts)", "grid.patience", placeholder="off")
+    with middle:
+        number("Never before (steps)", "grid.min_timesteps")
+    with right:
+        number("Least gain", "grid.min_delta")
+
+    st.subheader("Evaluation")
+    left, middle, right = st.columns(3)
+    with left:
+        number("Episodes per evaluation", "evaluation.episodes")
+    with middle:
+        number("Evaluation seed", "evaluation.seed")
+    with right:
+        st.radio(
+            "Scope",
+            ["all", "edges"],
+            key=KEY + "evaluation.scope",
+            horizontal=True,
+            help="all: every pair (a, b); edges: only the pairs the graph's edges need",
+            **PERSIST,
+        )
+        problems("evaluation.scope")
+
+    st.subheader("Training")
+    left, middle, right = st.columns(3)
+    with left:
+        st.text_input("Seeds", key=KEY + "seeds", placeholder="e.g. 0, 1, 2", **PERSIST)
+        problems("seeds")
+    with middle:
+        st.radio(
+            "Mode",
+            ["independent", "pooled"],
+            key=KEY + "mode",
+            help="independent: one ordering, graph and path per seed; pooled: one from the seed-averaged rewards",
+            **PERSIST,
+        )
+        problems("mode")
+    with right:
+        st.selectbox("Algorithm", list(family.algorithms), key=KEY + "algorithm", **PERSIST)
+        problems("algorithm")
+        number("Environments side by side (n_envs)", "n_envs", placeholder=f"default {family.n_envs}")
+    algorithm = st.session_state[KEY + "algorithm"]
+    st.text_area(
+        "Hyperparameters (YAML or JSON; overrides the environment's defaults)",
+        key=KEY + "hyperparameters",
+        placeholder="n_steps: 512\npolicy_kwargs: {net_arch: [32, 32]}",
+        help=f"{algorithm} accepts: {', '.join(sorted(HYPERPARAMETERS[algorithm]))}",
+        **PERSIST,
+    )
+    problems("hyperparameters")
+    env_defaults = dict(family.hyperparameters.get(algorithm, {}))
+    with st.expander(f"The environment's defaults for {algorithm}"):
+        st.code(yaml.safe_dump(env_defaults, sort_keys=False) if env_defaults else "(stable-baselines3's own)", "yaml")
+    with st.expander("Advanced"):
+        number("Target reward T", "target_reward", placeholder=f"default {family.target_reward:g}")
+        number("Largest grid accepted (max_combinations)", "max_combinations")
+        st.radio(
+            "Executor",
+            ["local", "ray"],
+            key=KEY + "executor",
+            horizontal=True,
+            help="local: worker processes on this machine; ray: a local Ray, or the cluster at the address below",
+            **PERSIST,
+        )
+        problems("executor")
+        if st.session_state[KEY + "executor"] == "ray":
+            st.text_input("Ray address", key=KEY + "ray_address", placeholder="none: start a local Ray", **PERSIST)
+            problems("ray_address")
+
+with side, st.container(border=True):
+    st.subheader("What this implies")
+    if spec is not None:
+        rate = measured_rate(store, spec.environment, spec.algorithm)
+        cost = estimate(spec, rate.steps_per_second)
+        a, b = st.columns(2)
+        a.metric("Combinations", f"{cost.combinations:,}")
+        b.metric("Grid trainings", f"{cost.trainings:,}")
+        a.metric("Evaluations", f"{cost.evaluations:,}", help=f"{cost.evaluation_episodes:,} episodes in all")
+        b.metric("Env steps", format_compact(cost.total_steps), help=f"at most {cost.total_steps:,}")
+        st.metric("Estimated time", format_duration(cost.total_seconds))
+        st.caption(
+            f"{rate.steps_per_second:,.0f} env steps/s per process, {rate.source}; "
+            f"{cost.workers} processes side by side. Curriculum runs are counted at their most phases."
+        )
+        st.dataframe(
+            pd.DataFrame(
+                {
+                    "stage": list(cost.steps),
+                    "env steps": [f"{v:,}" for v in cost.steps.values()],
+                    "time": [format_duration(cost.seconds[s]) for s in cost.steps],
+                }
+            ),
+            hide_index=True,
+            width="stretch",
+        )
+    else:
+        combos = 1
+        for values in data["parameters"].values():
+            combos *= len(values)
+        st.metric("Combinations", f"{combos:,}")
+        st.error(f"{len(issues)} problem{'s' if len(issues) != 1 else ''} to fix before launch:")
+        for path, reason in issues:
+            st.markdown(f"- **{plain(path or 'spec')}**: {plain(reason)}")
+
+    if spec is not None and (same := store.find_experiment(spec.spec_hash)) is not None:
+        st.info(f"Experiment #{same} has this exact spec; a new launch reuses its stored grid trainings.")
+    if st.button("Launch", type="primary", icon=":material/rocket_launch:", disabled=spec is None, width="stretch"):
+        st.session_state[KEY + "launched"] = launch(store, spec)
+    if (launched := st.session_state.get(KEY + "launched")) is not None:
+        st.success(f"Experiment #{launched} is queued; a background worker trains it.")
+        st.page_link(
+            "pages/runs.py",
+            label=f"Watch #{launched} on Runs",
+            icon=":material/monitoring:",
+            query_params={"experiment": str(launched)},
+        )
+    st.download_button(
+        "Download the spec (YAML)" if spec is not None else "Download the draft (YAML, has problems)",
+        data=spec.to_yaml() if spec is not None else yaml.safe_dump(data, sort_keys=False),
+        file_name=f"{re.sub(r'[^A-Za-z0-9_.-]+', '_', spec.name if spec else 'draft').strip('_.') or 'spec'}.yaml",
+        mime="application/x-yaml",
+        icon=":material/download:",
+        on_click="ignore",
+        width="stretch",
+    )
+    st.file_uploader(
+        "Upload a spec (YAML or JSON)",
+        type=["yaml", "yml", "json"],
+        max_upload_size=1,
+        key=KEY + "upload",
+        on_change=on_upload,
+        help="Read as data only (yaml.safe_load): never unpickled or imported.",
+    )
+    st.button("Start over with defaults", on_click=on_start_over, icon=":material/restart_alt:")

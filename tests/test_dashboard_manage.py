@@ -1,0 +1,398 @@
+"""The Experiments, Setup and Runs pages (AppTest, real stores) and the background worker launcher.
+
+The page tests set ``CURRIGRAPH_NO_WORKER=1`` so that a launch only queues; the launcher
+test starts a real worker that trains a tiny experiment to the end.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+import re
+import shutil
+import signal
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from streamlit.testing.v1 import AppTest
+from streamlit.testing.v1.element_tree import Block
+
+from dashboard.manage import (
+    EVALUATION_SPEEDUP,
+    EXAMPLES,
+    NO_WORKER_ENV,
+    estimate,
+    form_from_spec,
+    overall_progress,
+    spec_from_form,
+    spec_from_text,
+    time_left,
+)
+from engine.errors import SpecError
+from engine.launcher import LOG_NAME, ensure_worker, worker_pid
+from engine.spec import ExperimentSpec
+from engine.store import Store
+from tests.conftest import ROOT, TINY_SPEC, run_cli
+
+APP = str(ROOT / "app.py")
+
+
+@pytest.fixture
+def store_dir(tmp_path, monkeypatch) -> Path:
+    """An empty store for one test; no worker is started by the pages."""
+    root = tmp_path / "store"
+    monkeypatch.setenv("CURRIGRAPH_STORE", str(root))
+    monkeypatch.setenv(NO_WORKER_ENV, "1")
+    return root
+
+
+@pytest.fixture
+def finished_copy(finished_store, store_dir) -> Path:
+    """A private copy of the store with the finished tiny experiment (id 1), safe to change."""
+    shutil.copytree(finished_store, store_dir)
+    return store_dir
+
+
+def open_page(page: str, **query: str) -> AppTest:
+    at = AppTest.from_file(APP, default_timeout=60)
+    at.query_params.update(query)
+    at.run()
+    if page != "pages/experiments.py":
+        at.switch_page(page).run()
+    assert not at.exception, [e.value for e in at.exception]
+    return at
+
+
+def errors_after(at: AppTest, key: str) -> list[str]:
+    """The error messages drawn right after the widget with this key: the field's own problems."""
+
+    def walk(block: Block) -> list[str] | None:
+        kids = list(block.children.values())
+        for i, node in enumerate(kids):
+            if getattr(node, "key", None) == key:
+                found = []
+                for following in kids[i + 1 :]:
+                    if following.type != "error":
+                        break
+                    found.append(re.sub(r"\\(.)", r"\1", following.value))  # undo the markdown escaping
+                return found
+            if isinstance(node, Block) and (inside := walk(node)) is not None:
+                return inside
+        return None
+
+    found = walk(at.main)
+    assert found is not None, f"no widget with key {key!r} on the page"
+    return found
+
+
+def metric(at: AppTest, label: str) -> str:
+    return next(m.value for m in at.metric if m.label == label)
+
+
+# --- Experiments --------------------------------------------------------------------------
+
+
+def test_experiment_list_shows_the_finished_experiment(finished_store, monkeypatch):
+    monkeypatch.setenv("CURRIGRAPH_STORE", str(finished_store))
+    improvement = Store(finished_store).experiment(1)["summary"]["improvement"]["mean"]
+    at = open_page("pages/experiments.py")
+    table = at.dataframe[0].value
+    row = table[table["id"] == 1].iloc[0]
+    assert row["name"] == "tiny pendulum"
+    assert row["environment"] == "pendulum"
+    assert row["parameters"] == "g: 10, 14 · m: 1, 1.4"
+    assert row["status"] == "done"
+    assert row["progress"] == 1.0
+    assert row["improvement"] == pytest.approx(100 * improvement)
+    links = {link.value: link.proto.query_string for link in at.page_link}
+    assert links["Curves"] == "experiment=1"
+    assert links["Runs"] == "experiment=1"
+    assert [d.label for d in at.download_button] == ["Download the spec (YAML)"]
+
+
+def test_url_selects_the_experiment(finished_copy):
+    Store(finished_copy).create_experiment({**TINY_SPEC, "name": "newer"}, "h2", status="queued")
+    at = open_page("pages/experiments.py", experiment="1")
+    assert at.selectbox(key="experiment_pick").value == 1
+    at = open_page("pages/runs.py", experiment="1")
+    assert any("#1 tiny pendulum" in m.value for m in at.markdown)
+    at = open_page("pages/runs.py")
+    assert any("#2 newer" in m.value for m in at.markdown)
+
+
+def test_empty_store_offers_one_click_examples(store_dir):
+    at = open_page("pages/experiments.py")
+    assert [b.label for b in at.button].count("Run this example") == 2
+    at.button(key="example.run.acrobot_torque_mass.yaml").click().run()
+    (exp,) = Store(store_dir).experiments()
+    assert exp["status"] == "queued"
+    assert exp["spec"]["environment"] == "acrobot"
+    assert set(exp["spec"]["parameters"]) == {"torque_multiplier", "link_mass"}
+    assert any(f"#{exp['id']} Acrobot" in m.value for m in at.markdown)  # now on the Runs page
+
+
+def test_duplicate_fills_the_setup_form(finished_copy):
+    at = open_page("pages/experiments.py", experiment="1")
+    next(b for b in at.button if b.label == "Duplicate into a new setup").click().run()
+    assert at.text_input(key="setup.name").value == "tiny pendulum (copy)"
+    assert at.text_input(key="setup.values.g").value == "10, 14"
+    assert at.text_input(key="setup.seeds").value == "0, 1"
+    assert at.query_params["from"] in ("1", ["1"]), "the URL says where the form came from"
+    # the link alone restores the same form in a fresh session
+    fresh = open_page("pages/setup.py", **{"from": "1"})
+    assert fresh.text_input(key="setup.values.m").value == "1, 1.4"
+    assert fresh.number_input(key="setup.grid.timesteps").value == TINY_SPEC["grid"]["timesteps"]
+
+
+def test_delete_asks_then_removes(finished_copy):
+    at = open_page("pages/experiments.py", experiment="1")
+    next(b for b in at.button if b.label == "Delete…").click().run()
+    assert Store(finished_copy).experiments(), "nothing is deleted before the confirmation"
+    assert any("Delete experiment #1" in w.value for w in at.warning)
+    at.button(key="experiments.delete_yes").click().run()
+    assert Store(finished_copy).experiments() == []
+    assert [b.label for b in at.button].count("Run this example") == 2
+
+
+# --- Setup ------------------------------------------------------------------------------
+
+
+def test_setup_shows_parameters_and_live_counts(store_dir):
+    at = open_page("pages/setup.py", environment="acrobot")
+    assert at.selectbox(key="setup.environment").value == "acrobot"
+    table = at.dataframe[0].value
+    assert list(table["parameter"]) == ["torque_multiplier", "link_mass"]
+    assert table.set_index("parameter").loc["link_mass", "high"] == 5.0
+    at.text_input(key="setup.values.torque_multiplier").set_value("1, 0.8, 0.6").run()
+    at.text_input(key="setup.seeds").set_value("0, 1").run()
+    assert metric(at, "Combinations") == "6"
+    assert metric(at, "Grid trainings") == "12"
+    assert metric(at, "Evaluations") == "72"  # 6 × 6 pairs, 2 seeds
+    assert any("rough default" in c.value for c in at.caption), "no stored acrobot trainings: say so"
+    assert at.selectbox(key="setup.algorithm").options == ["PPO", "A2C"]
+
+
+def test_estimate_uses_throughput_measured_in_the_store(finished_store, monkeypatch):
+    monkeypatch.setenv("CURRIGRAPH_STORE", str(finished_store))
+    rate, n = Store(finished_store).throughput("pendulum", "PPO")
+    at = open_page("pages/setup.py", environment="pendulum")
+    (caption,) = [c.value for c in at.caption if "steps/s per process" in c.value]
+    assert f"{rate:,.0f} env steps/s" in caption
+    assert f"over {n} stored pendulum PPO trainings" in caption
+
+
+@pytest.mark.parametrize(
+    ("values", "expected"),
+    [
+        ("10, 99", "value 99.0 is out of range"),
+        ("10, 10", "duplicate values [10.0]"),
+        ("", "the list of values is empty"),
+        ("10, abc", "'abc' is not a finite number"),
+    ],
+)
+def test_setup_shows_validation_errors_next_to_the_field(store_dir, values, expected):
+    at = open_page("pages/setup.py", environment="pendulum")
+    assert errors_after(at, "setup.values.g") == []
+    at.text_input(key="setup.values.g").set_value(values).run()
+    assert any(expected in e for e in errors_after(at, "setup.values.g")), errors_after(at, "setup.values.g")
+    assert errors_after(at, "setup.values.m") == [], "the other parameter is fine"
+    assert next(b for b in at.button if b.label == "Launch").disabled
+
+
+def test_setup_shows_errors_of_budgets_and_hyperparameters(store_dir):
+    at = open_page("pages/setup.py", environment="pendulum")
+    at.number_input(key="setup.grid.timesteps").set_value(0).run()
+    at.text_area(key="setup.hyperparameters").set_value("n_epochs: 3\nwarp_speed: 9").run()
+    assert any("greater than 0" in e for e in errors_after(at, "setup.grid.timesteps"))
+    assert any("no hyperparameter 'warp_speed'" in e for e in errors_after(at, "setup.hyperparameters"))
+
+
+def test_launch_queues_the_experiment(store_dir):
+    at = open_page("pages/setup.py", environment="pendulum")
+    at.text_input(key="setup.name").set_value("from the browser").run()
+    at.text_input(key="setup.values.g").set_value("10, 12, 14").run()
+    next(b for b in at.button if b.label == "Launch").click().run()
+    (exp,) = Store(store_dir).experiments()
+    assert exp["status"] == "queued"
+    assert exp["name"] == "from the browser"
+    assert exp["spec"]["parameters"]["g"] == [10.0, 12.0, 14.0]
+    assert exp["spec_hash"] == ExperimentSpec.parse(exp["spec"]).spec_hash
+    assert any(f"Experiment #{exp['id']} is queued" in s.value for s in at.success)
+    assert any(link.proto.query_string == f"experiment={exp['id']}" for link in at.page_link)
+    assert not (store_dir / LOG_NAME).exists(), "CURRIGRAPH_NO_WORKER=1 starts no worker"
+
+
+def test_target_can_be_any_combination(store_dir):
+    at = open_page("pages/setup.py", environment="pendulum")
+    at.radio(key="setup.target_mode").set_value("choose").run()
+    assert at.selectbox(key="setup.target.g").value == 20.0, "the last value is picked first"
+    at.selectbox(key="setup.target.g").set_value(10.0).run()
+    next(b for b in at.button if b.label == "Launch").click().run()
+    (exp,) = Store(store_dir).experiments()
+    assert exp["spec"]["target"] == {"g": 10.0, "m": 3.0}
+
+
+def test_upload_fills_the_form_as_data_only(store_dir, tmp_path):
+    at = open_page("pages/setup.py", environment="pendulum")
+    text = (ROOT / "examples" / "acrobot_torque_mass.yaml").read_bytes()
+    at.file_uploader(key="setup.upload").set_value(("acrobot.yaml", text, "application/x-yaml")).run()
+    assert at.selectbox(key="setup.environment").value == "acrobot"
+    assert at.text_input(key="setup.values.torque_multiplier").value == "1, 0.8, 0.6"
+    assert metric(at, "Combinations") == "6"
+    marker = tmp_path / "pwned"
+    evil = f"!!python/object/apply:os.system ['touch {marker}']\n".encode()
+    at.file_uploader(key="setup.upload").set_value(("evil.yaml", evil, "application/x-yaml")).run()
+    assert not marker.exists()
+    assert any("not valid YAML" in w.value for w in at.warning)
+    with pytest.raises(SpecError):
+        spec_from_text(evil)
+
+
+# --- Runs -------------------------------------------------------------------------------
+
+
+def test_runs_page_shows_progress_and_status_grid(finished_store, monkeypatch):
+    monkeypatch.setenv("CURRIGRAPH_STORE", str(finished_store))
+    at = open_page("pages/runs.py", experiment="1")
+    assert metric(at, "Status") == "done"
+    assert metric(at, "Stage") == "compare"
+    assert metric(at, "Trained") == "8 / 8"  # 2 × 2 combinations, 2 seeds
+    stages, grid = at.dataframe[0].value, at.dataframe[1].value
+    assert list(stages["stage"]) == ["grid", "evaluate", "plan", "curriculum", "vanilla", "compare"]
+    assert (stages["share"] == 1.0).all()
+    assert list(grid.columns) == ["seed 0", "seed 1"]
+    assert list(grid.index) == ["g=10, m=1", "g=10, m=1.4", "g=14, m=1", "g=14, m=1.4"]
+    assert (grid == "done").all().all()
+    assert [b.label for b in at.button if b.label in ("Cancel", "Resume")] == []
+
+
+def test_runs_page_shows_the_error_of_a_failed_run(finished_copy):
+    store = Store(finished_copy)
+    failed = store.create_experiment({**TINY_SPEC, "name": "broken [x](javascript:alert(1))"}, "h3", status="failed")
+    store.set_status(failed, "failed", error="Traceback ...\nRuntimeError: <b>the env exploded</b>")
+    at = open_page("pages/runs.py", experiment=str(failed))
+    assert metric(at, "Status") == "failed"
+    heading = next(m.value for m in at.markdown if m.value.startswith("###"))
+    assert heading.endswith(r"broken \[x\]\(javascript\:alert\(1\)\)"), "a name is drawn as inert text"
+    assert any("RuntimeError: <b>the env exploded</b>" in c.value for c in at.code)
+    assert any(b.label == "Resume" for b in at.button)
+
+
+def test_cancel_then_resume(finished_copy):
+    store = Store(finished_copy)
+    queued = store.create_experiment({**TINY_SPEC, "name": "waiting"}, "h4", status="queued")
+    at = open_page("pages/runs.py", experiment=str(queued))
+    assert any("no worker serves this store" in w.value for w in at.warning)
+    next(b for b in at.button if b.label == "Cancel").click().run()
+    assert store.experiment(queued)["status"] == "cancelled"
+    next(b for b in at.button if b.label == "Resume").click().run()
+    assert store.experiment(queued)["status"] == "queued"
+
+
+def test_orphaned_run_can_be_resumed(finished_copy):
+    store = Store(finished_copy)
+    orphan = store.create_experiment({**TINY_SPEC, "name": "orphan"}, "h5", status="running")
+    store.set_worker(orphan, 2**22 + 12345)  # no such process
+    at = open_page("pages/runs.py", experiment=str(orphan))
+    assert any("is gone" in w.value for w in at.warning)
+    next(b for b in at.button if b.label == "Resume").click().run()
+    assert store.experiment(orphan)["status"] == "queued"
+
+
+@pytest.mark.parametrize("example", EXAMPLES, ids=lambda e: e.file)
+def test_the_form_holds_every_spec_field(example):
+    spec = example.spec()
+    rich = ExperimentSpec.parse(
+        {
+            **spec.to_dict(),
+            "target": {n: values[-1] for n, values in spec.parameters.items()},
+            "max_phases": 3,
+            "executor": "ray",
+            "ray_address": "localhost:6379",
+            "grid": {**spec.grid.model_dump(), "patience": 4, "min_delta": 0.5},
+        }
+    )
+    for original in (spec, rich):
+        state, notes = form_from_spec(original.to_dict())
+        assert notes == []
+        data, issues = spec_from_form(state)
+        assert issues == []
+        assert ExperimentSpec.parse(data) == original
+
+
+# --- estimates --------------------------------------------------------------------------
+
+
+def test_estimate_counts():
+    spec = ExperimentSpec.parse(
+        {
+            **TINY_SPEC,
+            "parameters": {"g": [10.0, 12.0, 14.0], "m": [1.0, 1.4]},
+            "evaluation": {"episodes": 2, "scope": "edges"},
+        }
+    )
+    e = estimate(spec, steps_per_second=1000.0, workers=2)
+    assert (e.combinations, e.trainings) == (6, 12)
+    assert e.evaluations == 6 * 3 * 2  # dominance pairs a <= b: 3·4/2 × 2·3/2, per seed
+    assert e.steps["grid"] == 12 * 512
+    assert e.steps["evaluate"] == 36 * 2 * 200
+    assert e.seconds["grid"] == pytest.approx(12 * 512 / 2000.0)
+    assert e.seconds["evaluate"] == pytest.approx(36 * 2 * 200 / (2000.0 * EVALUATION_SPEEDUP))
+
+
+def test_time_left_and_progress():
+    progress = [
+        {"stage": "grid", "done": 2, "total": 4, "started": 100.0, "updated": 110.0, "steps_done": 0, "steps_total": 0}
+    ]
+    assert time_left(progress, None, now=120.0) == pytest.approx(20.0)  # 2 done in 20 s, 2 to go
+    assert overall_progress(progress, "running") == pytest.approx(0.5 / 6)
+    assert overall_progress(progress, "done") == 1.0
+
+
+# --- the background worker ----------------------------------------------------------------
+
+
+def test_ensure_worker_starts_one_worker_that_trains_to_the_end(tmp_path):
+    root = tmp_path / "store"
+    spec = copy.deepcopy(TINY_SPEC)
+    spec.update(parameters={"g": [10.0, 14.0]}, seeds=[0], grid={"timesteps": 256, "last_episodes": 1})
+    spec["curriculum"] = {"phase_timesteps": 128}
+    parsed = ExperimentSpec.parse(spec)
+    store = Store(root)
+    experiment_id = store.create_experiment(parsed.to_dict(), parsed.spec_hash, status="queued")
+
+    assert ensure_worker(root, idle_exit=1) is True
+    pid = None
+    try:
+        assert ensure_worker(root, idle_exit=1) is False, "a second call must not start another worker"
+        pid = _wait(lambda: worker_pid(root) if (worker_pid(root) or 0) > 0 else None, 60, "the worker's pid")
+        assert os.getsid(pid) == pid, "the worker runs in its own session, detached from the caller"
+        second = run_cli("worker", "--store", str(root), "--once")
+        assert "another worker already serves" in second.stderr
+        _wait(lambda: store.experiment(experiment_id)["status"] in ("done", "failed"), 240, "the experiment to end")
+        exp = store.experiment(experiment_id)
+        assert exp["status"] == "done", exp["error"]
+        assert exp["summary"]["per_seed"][0]["seed"] == 0
+        _wait(lambda: worker_pid(root) is None, 60, "the idle worker to exit")
+        assert "experiment 1: done" in (root / LOG_NAME).read_text()
+    finally:
+        if pid is not None and worker_pid(root) == pid:
+            os.killpg(pid, signal.SIGTERM)
+
+
+def _wait(condition, timeout: float, what: str):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if result := condition():
+            return result
+        time.sleep(0.25)
+    raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+
+
+def test_spec_from_text_reads_yaml_and_json():
+    assert spec_from_text('{"name": "x", "environment": "pendulum"}')["environment"] == "pendulum"
+    assert spec_from_text(yaml.safe_dump(TINY_SPEC))["parameters"] == TINY_SPEC["parameters"]
+    with pytest.raises(SpecError, match="mapping"):
+        spec_from_text("- 1\n- 2\n")

@@ -1,0 +1,441 @@
+"""The Ordering, Graph, Curves and Report pages, and the builders in dashboard/charts.py behind them.
+
+AppTest runs the real router (app.py) against a store that a real tiny experiment filled
+(``finished_store``), or against synthetic experiments written through the Store API
+(dashboard/synthetic.py) for the 256-node and escaping checks.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import itertools
+import json
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from streamlit.testing.v1 import AppTest
+
+from dashboard import charts
+from dashboard.synthetic import EFFECTS, add_synthetic_experiment
+from engine import planning
+from engine.results import experiment_report
+from engine.store import Store
+
+ROOT = Path(__file__).resolve().parent.parent
+EVIL = '<script>alert("x")</script>'
+
+
+# --- helpers --------------------------------------------------------------------------
+
+
+def open_page(monkeypatch, store, page: str, **query) -> AppTest:
+    """Run app.py on ``store``, switch to ``page`` with ``?query`` and return the finished run."""
+    monkeypatch.setenv("CURRIGRAPH_STORE", str(store))
+    at = AppTest.from_file(str(ROOT / "app.py"), default_timeout=120)
+    at.run()
+    at.query_params = {k: str(v) for k, v in {"experiment": 1, **query}.items()}
+    at.switch_page(page)
+    at.run()
+    assert not at.exception, [e.value for e in at.exception]
+    return at
+
+
+def table(at: AppTest, *columns: str):
+    """The first dataframe on the page that has all of ``columns``."""
+    for frame in at.dataframe:
+        value = frame.value
+        if all(c in value.columns for c in columns):
+            return value
+    raise AssertionError(f"no table with columns {columns}; tables: {[list(f.value.columns) for f in at.dataframe]}")
+
+
+def figure(at: AppTest, key: str) -> dict:
+    """The plotly figure (as its JSON spec) of the chart with ``key``."""
+    for chart in at.get("plotly_chart"):
+        if chart.key == key:
+            return json.loads(chart.proto.spec)
+    raise AssertionError(f"no chart with key {key!r}; keys: {[c.key for c in at.get('plotly_chart')]}")
+
+
+def array(value) -> np.ndarray:
+    """A plotly JSON array, plain or typed (plotly encodes numpy arrays as base64 ``bdata``)."""
+    if isinstance(value, dict) and "bdata" in value:
+        flat = np.frombuffer(base64.b64decode(value["bdata"]), dtype=np.dtype(value["dtype"]))
+        shape = [int(n) for n in str(value.get("shape", len(flat))).split(",")]
+        return flat.reshape(shape)
+    return np.array(value, dtype=float)
+
+
+def graph_data(doc: str) -> tuple[list[dict], list[dict]]:
+    """The nodes and edges that a pyvis document hands to vis-network."""
+    nodes = re.search(r"nodes = new vis\.DataSet\((\[.*?\])\);", doc, re.DOTALL)
+    edges = re.search(r"edges = new vis\.DataSet\((\[.*?\])\);", doc, re.DOTALL)
+    assert nodes and edges, "the document holds no vis-network data"
+    return json.loads(nodes.group(1)), json.loads(edges.group(1))
+
+
+def label(combination: dict, names) -> str:
+    return ", ".join(f"{n}={charts.value_text(combination[n])}" for n in names)
+
+
+@pytest.fixture(scope="module")
+def real(finished_store) -> dict:
+    with Store(finished_store) as store:
+        return experiment_report(store, 1)
+
+
+@pytest.fixture(scope="module")
+def big_store(tmp_path_factory):
+    """A synthetic finished experiment of 4^4 = 256 combinations (id 1)."""
+    root = tmp_path_factory.mktemp("synthetic256")
+    with Store(root) as store:
+        add_synthetic_experiment(store, values_per_parameter=4, n_parameters=4, scope="edges")
+    return root
+
+
+@pytest.fixture(scope="module")
+def evil_store(tmp_path_factory):
+    """A synthetic 2×2 experiment (id 1) whose name carries a script tag."""
+    root = tmp_path_factory.mktemp("evil")
+    with Store(root) as store:
+        add_synthetic_experiment(store, values_per_parameter=2, n_parameters=2, name=f"{EVIL} pendulum")
+    return root
+
+
+@pytest.fixture(scope="module")
+def grid81() -> dict:
+    """The report of a synthetic 3^4 = 81-combination experiment with 2 seeds."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as root, Store(root) as store:
+        exp = add_synthetic_experiment(store, values_per_parameter=3, n_parameters=4)
+        return experiment_report(store, exp)
+
+
+# --- the Ordering page ----------------------------------------------------------------
+
+
+def test_ordering_page_shows_the_stored_marginal_means_and_effect_sizes(monkeypatch, finished_store, real):
+    at = open_page(monkeypatch, finished_store, "pages/ordering.py")
+    means = table(at, "parameter", "value", "rank", "mean", "std")
+    for entry in real["seeds"]:
+        for name, stored in entry["marginal_means"].items():
+            for value, mean in stored.items():
+                row = means[(means.parameter == name) & (means.value == float(value))]
+                assert row[f"seed {entry['seed']}"].item() == pytest.approx(mean)
+    for name in real["spec"]["parameters"]:
+        block = means[means.parameter == name].sort_values("rank")
+        per_seed = [[float(e["marginal_means"][name][str(v)]) for v in block.value] for e in real["seeds"]]
+        assert list(block["mean"]) == pytest.approx(list(np.mean(per_seed, axis=0)))
+        assert list(block["mean"]) == sorted(block["mean"], reverse=True), "easy → hard is highest mean first"
+    effects = table(at, "parameter", "effect size", "relative")
+    for _, row in effects.iterrows():
+        block = means[means.parameter == row.parameter]
+        assert row["effect size"] == pytest.approx(block["mean"].max() - block["mean"].min())
+    assert effects["relative"].max() == pytest.approx(1.0)
+    assert any("done" in c.value for c in at.caption)
+    chart = figure(at, "marginal_means_chart")
+    assert len(chart["data"]) == len(real["spec"]["parameters"])
+
+
+def test_ordering_heatmap_view_comes_from_the_url(monkeypatch, finished_store, real):
+    at = open_page(monkeypatch, finished_store, "pages/ordering.py", x="m", y="g", seed=1)
+    assert at.selectbox(key="heat_x").value == "m"
+    assert at.selectbox(key="heat_y").value == "g"
+    assert at.selectbox(key="heat_seed").value == 1
+    heat = figure(at, "reward_heatmap")["data"][0]
+    z = array(heat["z"])
+    rewards = {(r["combination"]["g"], r["combination"]["m"]): r["reward"] for r in real["seeds"][1]["train_rewards"]}
+    for i, g in enumerate(heat["y"]):
+        for j, m in enumerate(heat["x"]):
+            assert z[i, j] == pytest.approx(rewards[(float(g), float(m))])
+    assert at.query_params["x"] == "m" and at.query_params["seed"] == "1"
+
+
+# --- the Graph page -------------------------------------------------------------------
+
+
+def test_graph_page_lists_the_stored_path_as_phases(monkeypatch, finished_store, real):
+    at = open_page(monkeypatch, finished_store, "pages/graph.py")
+    names = list(real["spec"]["parameters"])
+    entry = real["seeds"][0]
+    phases = table(at, "phase", "combination", "weight in")
+    assert list(phases.combination) == [label(c, names) for c in entry["path"]]
+    assert list(phases["starts at"]) == entry["curriculum"]["phase_starts"]
+    edges = table(at, "source", "target", "weight", "normalised")
+    stored = {(label(e["source"], names), label(e["target"], names)): e["weight"] for e in entry["edges"]}
+    assert dict(zip(zip(edges.source, edges.target, strict=True), edges.weight, strict=True)) == pytest.approx(stored)
+    assert edges["on path"].sum() == len(entry["path"]) - 1
+    nodes, drawn = graph_data(at.get("iframe")[0].proto.srcdoc)
+    assert {n["label"].replace("\n", ", ") for n in nodes} == {
+        label(c["combination"], names) for c in entry["train_rewards"]
+    }
+    assert len(drawn) == len(entry["edges"])
+    counts = table(at, "path", "seeds", "share")
+    assert counts.seeds.sum() == len(real["seeds"])
+    matrix = figure(at, "transfer_matrix")["data"][0]
+    assert array(matrix["z"]).shape == (4, 4) and np.isfinite(array(matrix["z"])).all()
+
+
+def test_graph_seed_and_switches_come_from_the_url(monkeypatch, finished_store, real):
+    names = list(real["spec"]["parameters"])
+    at = open_page(monkeypatch, finished_store, "pages/graph.py", seed=1, alternatives=1)
+    assert at.selectbox(key="graph_seed").value == 1
+    assert at.toggle(key="graph_alternatives").value is True
+    phases = table(at, "phase", "combination")
+    assert list(phases.combination) == [label(c, names) for c in real["seeds"][1]["path"]]
+    alternatives = table(at, "rank", "path", "cost")
+    assert list(alternatives.cost) == pytest.approx(
+        [real["seeds"][1]["path_cost"], *[a["cost"] for a in real["seeds"][1]["alternatives"]]]
+    )
+    _, drawn = graph_data(at.get("iframe")[0].proto.srcdoc)
+    assert any(e["dashes"] for e in drawn), "alternative paths are drawn dashed"
+    assert at.query_params["seed"] == "1"
+
+
+def test_graph_page_renders_256_nodes(monkeypatch, big_store):
+    at = open_page(monkeypatch, big_store, "pages/graph.py")
+    with Store(big_store) as store:
+        rep = experiment_report(store, 1)
+    names = list(rep["spec"]["parameters"])
+    assert at.toggle(key="graph_covering").value is True, "big grids start with the covering edges only"
+    nodes, edges = graph_data(at.get("iframe")[0].proto.srcdoc)
+    assert len(nodes) == 256
+    assert len({(n["x"], n["y"]) for n in nodes}) == 256, "positions are computed up front, none shared"
+    covering = 4 * 3 * 4**3
+    assert covering <= len(edges) < len(rep["seeds"][0]["edges"])
+    phases = table(at, "phase", "combination")
+    assert list(phases.combination) == [label(c, names) for c in rep["seeds"][0]["path"]]
+
+
+# --- the Curves page ------------------------------------------------------------------
+
+
+def test_curves_page_shows_the_improvement_per_seed_and_on_average(monkeypatch, finished_store, real):
+    at = open_page(monkeypatch, finished_store, "pages/curves.py")
+    results = table(at, "improvement I", "curriculum", "vanilla (t)")
+    summary = real["summary"]
+    for row in summary["per_seed"]:
+        shown = results.loc[f"seed {row['seed']}"]
+        assert shown["improvement I"] == pytest.approx(row["improvement"])
+        assert shown["curriculum"] == pytest.approx(row["curriculum"])
+        assert shown["vanilla (t)"] == pytest.approx(row["vanilla"])
+        assert shown["t"] == row["timesteps"]
+    assert results.loc["mean", "improvement I"] == pytest.approx(summary["improvement"]["mean"])
+    assert results.loc["std", "improvement I"] == pytest.approx(summary["improvement"]["std"])
+    assert f"{summary['improvement']['mean']:+.1%}" in at.metric[0].value
+    chart = figure(at, "curves_chart")
+    names = [t.get("name", "") for t in chart["data"]]
+    assert sum("mean of 2 seeds" in n for n in names) == 3, "curriculum, vanilla and vanilla + design cost"
+    t = max(e["curriculum"]["timesteps"] for e in real["seeds"])
+    assert chart["layout"]["xaxis"]["range"] == pytest.approx([0, 1.03 * t]), "the x axis starts on the curriculum's t"
+
+
+def test_curves_settings_come_from_the_url(monkeypatch, finished_store, real):
+    at = open_page(monkeypatch, finished_store, "pages/curves.py", smooth=0.3, seeds=1, seed=1, grid=1, whole=1)
+    assert at.slider(key="curves_smooth").value == pytest.approx(0.3)
+    assert at.toggle(key="curves_seeds").value is True
+    assert at.selectbox(key="curves_seed").value == 1
+    assert at.toggle(key="curves_whole").value is True
+    chart = figure(at, "curves_chart")
+    assert "range" not in chart["layout"].get("xaxis", {}), "the whole design-cost run is in view"
+    assert "curriculum run, seed 1" in [t.get("name") for t in chart["data"]]
+    names = list(real["spec"]["parameters"])
+    phases = real["seeds"][1]["curriculum"]["phases"]
+    annotations = [a["text"] for a in chart["layout"]["annotations"]]
+    assert annotations == [label(p, names) for p in phases]
+    grid = figure(at, "grid_curves_chart")
+    assert len(grid["data"]) == len(real["seeds"][1]["grid_curves"])
+    assert at.query_params["smooth"] == "0.3"
+
+
+# --- the Report page ------------------------------------------------------------------
+
+
+def test_report_page_summarises_and_offers_every_table(monkeypatch, finished_store, real):
+    at = open_page(monkeypatch, finished_store, "pages/report.py", seed=1)
+    assert at.selectbox(key="report_seed").value == 1
+    names = list(real["spec"]["parameters"])
+    assert list(table(at, "phase", "combination").combination) == [label(c, names) for c in real["seeds"][1]["path"]]
+    assert any(real["spec"]["environment"] in c.value for c in at.code)
+    keys = {b.key for b in at.get("download_button")}
+    for name in charts.report_tables(real):
+        assert {f"csv_{name}", f"json_{name}"} <= keys
+    assert "export_html" in keys
+
+
+def test_a_script_in_the_experiment_name_stays_text(monkeypatch, evil_store):
+    at = open_page(monkeypatch, evil_store, "pages/report.py")
+    assert at.selectbox(key="experiment_pick").value == 1
+    with Store(evil_store) as store:
+        rep = experiment_report(store, 1)
+    doc = charts.report_html(rep)
+    assert EVIL not in doc
+    assert html.escape(EVIL) in doc
+
+
+# --- the builders ---------------------------------------------------------------------
+
+
+def test_graph_html_draws_every_node_and_highlights_the_path(real):
+    names = list(real["spec"]["parameters"])
+    entry = real["seeds"][0]
+    doc = charts.graph_html(real, 0)
+    assert charts.external_resources(doc) == []
+    assert not re.search(r"<script[^>]*\bsrc=", doc), "every script is inlined"
+    nodes, edges = graph_data(doc)
+    by_id = {n["id"]: n["label"].replace("\n", ", ") for n in nodes}
+    assert sorted(by_id.values()) == sorted(label(r["combination"], names) for r in entry["train_rewards"])
+    path = [label(c, names) for c in entry["path"]]
+    on_path = {(by_id[e["from"]], by_id[e["to"]]): e for e in edges if e["color"] == charts.PATH_COLOR}
+    assert set(on_path) == set(itertools.pairwise(path))
+    assert min(e["width"] for e in on_path.values()) > max(e["width"] for e in edges if e["color"] != charts.PATH_COLOR)
+    for e in edges:
+        assert "W = " in e["title"]
+    path_nodes = [n for n in nodes if n["color"]["border"] == charts.PATH_COLOR]
+    assert sorted(n["label"].replace("\n", ", ") for n in path_nodes) == sorted(path)
+
+
+def test_graph_switches_filter_edges_but_keep_the_path(grid81):
+    entry = grid81["seeds"][0]
+    everything = graph_data(charts.graph_html(grid81, 0))[1]
+    covering = graph_data(charts.graph_html(grid81, 0, charts.GraphView(covering_only=True)))[1]
+    assert len(everything) == len(entry["edges"]) == 6**4 - 81
+    edges = charts.edge_table(grid81, 0)
+    assert edges.covering.sum() == 4 * 2 * 27, "covering edges join neighbouring difficulties"
+    assert len(covering) == (edges.covering | edges["on path"]).sum()
+    weights = sorted(e["weight"] for e in entry["edges"])
+    cut = weights[len(weights) // 4]
+    light = graph_data(charts.graph_html(grid81, 0, charts.GraphView(max_weight=cut)))[1]
+    n_path = len(entry["path"]) - 1
+    assert sum(e["color"] == charts.PATH_COLOR for e in light) == n_path
+    assert len(light) <= sum(w <= cut for w in weights) + n_path
+
+
+def test_labels_drawn_into_html_are_escaped(real):
+    evil = json.loads(json.dumps(real).replace('"m"', json.dumps("<img src=x onerror=alert(1)>")))
+    doc = charts.graph_html(evil, 0)
+    assert "<img src=x" not in doc
+    nodes, edges = graph_data(doc)
+    assert all("&lt;img src=x onerror=alert(1)&gt;=" in n["label"] for n in nodes)
+    assert all("&lt;img" in e["title"] for e in edges)
+    report = charts.report_html(evil)
+    assert "<img src=x" not in report
+    graph = html.unescape(re.search(r'<iframe srcdoc="([^"]*)"', report).group(1))
+    assert "<img src=x" not in graph, "the graph inside the report is escaped on its own too"
+
+
+def test_report_html_is_standalone(real):
+    doc = charts.report_html(real)
+    assert charts.external_resources(doc) == []
+    assert not re.search(r"<script[^>]*\bsrc=", doc), "plotly.js is inlined, not loaded"
+    assert not re.search(r"<link[^>]*\bhref=", doc)
+    srcdoc = re.search(r'<iframe srcdoc="([^"]*)"', doc)
+    assert srcdoc, "the graph is embedded"
+    graph = html.unescape(srcdoc.group(1))
+    assert charts.external_resources(graph) == [] and "new vis.Network" in graph
+    assert doc.count("Plotly.newPlot") == 3
+    assert "tiny pendulum" in doc and f"{100 * real['summary']['improvement']['mean']:+.1f} %" in doc
+
+
+def test_band_is_mean_and_std_over_seeds_on_a_common_grid():
+    out = charts.band([[[0, 0], [10, 10]], [[0, 2], [10, 4]]], points=3)
+    assert list(out.step) == [0, 5, 10]
+    assert list(out["mean"]) == pytest.approx([1, 4, 7])
+    assert list(out["std"]) == pytest.approx([1, 1, 3])
+    assert list(out.n) == [2, 2, 2]
+    partial = charts.band([[[0, 0], [10, 10]], [[5, 0], [10, 0]]], points=3)
+    assert list(partial.n) == [1, 2, 2], "a curve counts only inside its own steps"
+    assert list(partial["mean"]) == pytest.approx([0, 2.5, 5])
+    assert list(partial["std"]) == pytest.approx([0, 2.5, 5])
+
+
+def test_ema_smooths_like_tensorboard():
+    assert list(charts.ema([3.0, 5.0, 7.0], 0.0)) == [3.0, 5.0, 7.0]
+    smoothed = charts.ema([0.0, 10.0, 10.0], 0.5)
+    assert smoothed[0] == 0.0
+    assert smoothed[1] == pytest.approx(5 / 0.75)
+    assert smoothed[2] == pytest.approx(7.5 / 0.875)
+    with pytest.raises(ValueError, match="smoothing"):
+        charts.ema([1.0], 1.0)
+
+
+def test_results_table_matches_the_summary(real):
+    out = charts.results_table(real)
+    assert list(out.index) == ["seed 0", "seed 1", "mean", "std"]
+    per_seed = real["summary"]["per_seed"]
+    assert out.loc["seed 1", "improvement I"] == pytest.approx(per_seed[1]["improvement"])
+    assert out.loc["mean", "curriculum"] == pytest.approx(np.mean([r["curriculum"] for r in per_seed]))
+    assert out.loc["std", "curriculum"] == pytest.approx(np.std([r["curriculum"] for r in per_seed]))
+
+
+def test_reward_grid_fixes_or_averages_the_other_parameters(grid81):
+    names = list(grid81["spec"]["parameters"])
+    rewards = {}
+    for e in grid81["seeds"]:
+        for r in e["train_rewards"]:
+            rewards.setdefault(tuple(r["combination"][n] for n in names), []).append(r["reward"])
+    x, y, a, b = names
+    va, vb = grid81["spec"]["parameters"][a][1], grid81["spec"]["parameters"][b][2]
+    fixed = charts.reward_grid(grid81, x, y, {a: va, b: vb})
+    vx, vy = grid81["spec"]["parameters"][x][0], grid81["spec"]["parameters"][y][1]
+    cell = fixed.loc[charts.value_text(vy), charts.value_text(vx)]
+    assert cell == pytest.approx(np.mean(rewards[(vx, vy, va, vb)]))
+    averaged = charts.reward_grid(grid81, x, y, {a: va})
+    expected = np.mean([np.mean(rewards[(vx, vy, va, v)]) for v in grid81["spec"]["parameters"][b]])
+    assert averaged.loc[charts.value_text(vy), charts.value_text(vx)] == pytest.approx(expected)
+    assert list(fixed.columns) == [charts.value_text(v) for v in charts.mean_ordering(grid81)[x]]
+
+
+def test_synthetic_experiment_reads_back_like_a_real_one(grid81):
+    names = list(grid81["spec"]["parameters"])
+    assert grid81["status"] == "done"
+    for entry in grid81["seeds"]:
+        assert len(entry["train_rewards"]) == 81 and len(entry["evaluations"]) == 81 * 81
+        rewards = {tuple(r["combination"][n] for n in names): r["reward"] for r in entry["train_rewards"]}
+        means = planning.marginal_means(grid81["spec"]["parameters"], rewards)
+        for name in names:
+            for value, mean in means[name].items():
+                assert entry["marginal_means"][name][str(value)] == pytest.approx(mean)
+        ordering = entry["ordering"]
+        assert entry["path"][0] == {n: ordering[n][0] for n in names}
+        assert entry["path"][-1] == {n: ordering[n][-1] for n in names}
+        assert entry["curriculum"]["phases"] == entry["path"]
+        assert not math.isnan(entry["improvement"])
+    effects = charts.effect_sizes(grid81).set_index("parameter")
+    assert effects.loc[names[0], "relative"] == 1.0
+    assert effects.loc[names[-1], "relative"] < 2 * EFFECTS[-1] / EFFECTS[0] + 0.02, "the last parameter hardly matters"
+
+
+def test_ordering_disagreements_name_only_parameters_the_seeds_order_differently(grid81, real):
+    disagreements = charts.ordering_disagreements(grid81)
+    assert "force_mag" in disagreements, "the parameter that hardly matters is ordered by noise"
+    assert "gravity" not in disagreements, "a parameter with a large effect is ordered alike by every seed"
+    for name, by_seed in disagreements.items():
+        assert by_seed == {e["seed"]: e["ordering"][name] for e in grid81["seeds"]}
+        assert len({tuple(o) for o in by_seed.values()}) > 1
+    same = {n for n in real["spec"]["parameters"] if len({tuple(e["ordering"][n]) for e in real["seeds"]}) == 1}
+    assert not same & set(charts.ordering_disagreements(real))
+
+
+def test_path_counts_over_seeds_in_pooled_mode(tmp_path):
+    with Store(tmp_path) as store:
+        exp = add_synthetic_experiment(store, values_per_parameter=3, n_parameters=2, seeds=(0, 1, 2), mode="pooled")
+        rep = experiment_report(store, exp)
+    counts = charts.path_counts(rep)
+    assert len(counts) == 1 and counts.seeds.item() == 3 and counts.share.item() == 1.0
+    assert counts.which.item() == "0, 1, 2"
+    assert charts.seed_paths(rep).path.nunique() == 1
+
+
+def test_covering_edges_of_a_dominance_grid():
+    ordering = {"a": [0.0, 1.0, 2.0], "b": [0.0, 1.0]}
+    edges = planning.graph_edges(ordering)
+    cover = charts.covering_edges(edges)
+    idx = {c: planning.index_vector(c, ordering) for c in planning.combinations(ordering)}
+    assert cover == {(s, t) for s, t in edges if sum(idx[t]) - sum(idx[s]) == 1}
+    assert len(cover) == 2 * 2 + 3 * 1
