@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import streamlit as st
 
-from dashboard.common import get_store
+from dashboard.common import get_store, routed
 
 st.set_page_config(page_title="Currigraph", page_icon=":material/account_tree:", layout="wide")
 
@@ -26,4 +26,5 @@ PAGES = [
 page = st.navigation(PAGES)
 with st.sidebar:
     st.caption(f"Store: `{get_store().root}`")
-page.run()
+with routed():
+    page.run()

@@ -7,7 +7,11 @@ so that a pasted link reopens exactly the same view in another browser.
 from __future__ import annotations
 
 import html
-from collections.abc import Callable
+import runpy
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
 from typing import Any, TypeVar
 from urllib.parse import urlencode
 
@@ -23,10 +27,38 @@ __all__ = [
     "pick_experiment",
     "query_value",
     "report",
+    "require_router",
+    "routed",
     "set_query",
 ]
 
 T = TypeVar("T")
+
+APP = Path(__file__).resolve().parent.parent / "app.py"
+_run = threading.local()  # each browser session's script runs in a thread of its own
+
+
+@contextmanager
+def routed() -> Iterator[None]:
+    """Mark the page that ``app.py``'s router runs now (app.py wraps ``page.run()`` in this)."""
+    _run.routed = True
+    try:
+        yield
+    finally:
+        _run.routed = False
+
+
+def require_router() -> None:
+    """Make sure this page runs inside the router; call it first thing in every page.
+
+    Until ``st.navigation`` has run once in a server process, Streamlit treats a folder
+    named ``pages/`` the legacy way and runs a deep link such as ``/graph?experiment=3``
+    as that page file alone: no shared sidebar, no page config. Then this runs
+    ``app.py`` instead, which routes to this very page, and stops the direct run.
+    """
+    if not getattr(_run, "routed", False):
+        runpy.run_path(str(APP), run_name="__main__")
+        st.stop()
 
 
 @st.cache_resource

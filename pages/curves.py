@@ -6,7 +6,9 @@ View in the URL: ``?experiment=<id>&smooth=<0..0.99>&seeds=1&whole=1&seed=<seed>
 import streamlit as st
 
 from dashboard import charts
-from dashboard.common import copy_link, pick_experiment, query_value, report, set_query
+from dashboard.common import copy_link, pick_experiment, query_value, report, require_router, set_query
+
+require_router()
 
 ALL_SEEDS = "all seeds"
 

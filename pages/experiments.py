@@ -5,7 +5,7 @@ from __future__ import annotations
 import streamlit as st
 import yaml
 
-from dashboard.common import get_store, pick_experiment, set_query
+from dashboard.common import get_store, pick_experiment, require_router, set_query
 from dashboard.manage import (
     ACTIVE,
     EXAMPLES,
@@ -16,6 +16,8 @@ from dashboard.manage import (
     measured_rate,
     plain,
 )
+
+require_router()
 
 OPEN_PAGES = (
     ("pages/runs.py", "Runs", ":material/monitoring:"),

@@ -6,7 +6,9 @@ View in the URL: ``?experiment=<id>&seed=<seed>&alternatives=1&covering=1&max_we
 import streamlit as st
 
 from dashboard import charts
-from dashboard.common import copy_link, get_store, pick_experiment, query_value, report, set_query
+from dashboard.common import copy_link, get_store, pick_experiment, query_value, report, require_router, set_query
+
+require_router()
 
 
 def flag(raw: str) -> bool:

@@ -6,7 +6,9 @@ View in the URL: ``?experiment=<id>&x=<parameter>&y=<parameter>&seed=<seed>&at_<
 import streamlit as st
 
 from dashboard import charts
-from dashboard.common import copy_link, pick_experiment, query_value, report, set_query
+from dashboard.common import copy_link, pick_experiment, query_value, report, require_router, set_query
+
+require_router()
 
 MEAN = "mean over seeds"
 AVERAGE = "average"

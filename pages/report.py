@@ -9,7 +9,9 @@ import streamlit as st
 import yaml
 
 from dashboard import charts
-from dashboard.common import copy_link, get_store, pick_experiment, query_value, report, set_query
+from dashboard.common import copy_link, get_store, pick_experiment, query_value, report, require_router, set_query
+
+require_router()
 
 
 @st.cache_data(max_entries=8, show_spinner="Building the report…")

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import streamlit as st
 
-from dashboard.common import copy_link, get_store, pick_experiment
+from dashboard.common import copy_link, get_store, pick_experiment, require_router
 from dashboard.manage import (
     ACTIVE,
     current_stage,
@@ -28,6 +28,8 @@ from dashboard.manage import (
 from engine.errors import SpecError
 from engine.launcher import LOG_NAME, worker_pid
 from engine.spec import ExperimentSpec
+
+require_router()
 
 POLL_SECONDS = 2.0
 STATE_COLOURS = {"done": "#d3f2dc", "running": "#d6e6ff", "queued": "#f1f1f1", "failed": "#ffd9d6"}

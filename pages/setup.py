@@ -13,7 +13,7 @@ import pandas as pd
 import streamlit as st
 import yaml
 
-from dashboard.common import get_store, query_value, set_query
+from dashboard.common import get_store, query_value, require_router, set_query
 from dashboard.manage import (
     KEY,
     SCALARS,
@@ -36,6 +36,8 @@ from dashboard.manage import (
 from engine.envs import get_family
 from engine.errors import SpecError, StoreError
 from engine.spec import HYPERPARAMETERS
+
+require_router()
 
 store = get_store()
 PERSIST = {"persist_state": "session"}  # the form survives a visit to another page
