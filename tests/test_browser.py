@@ -1,0 +1,159 @@
+"""End to end in a real browser: set an experiment up on Setup, launch it, watch it finish,
+then find its path in the drawn graph and its curves on Curves.
+
+Drives Debian's chromium (``apt-get install chromium``; ``.ci/run`` installs it) with
+Python playwright against ``streamlit run app.py`` on a free port. Screenshots go to
+``test-output/browser/``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from playwright.sync_api import Page, expect, sync_playwright
+
+from engine.launcher import worker_pid
+from engine.store import Store
+from tests.conftest import ROOT, TINY_SPEC
+
+SHOTS = ROOT / "test-output" / "browser"
+CHROMIUM = "/usr/bin/chromium"
+ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def dashboard(tmp_path_factory):
+    """A real dashboard on a free port over an empty store; its URL and store folder."""
+    store = tmp_path_factory.mktemp("browser") / "store"
+    port = free_port()
+    env = {**os.environ, "CURRIGRAPH_STORE": str(store), "PYTHONPATH": str(ROOT)}
+    server = subprocess.Popen(
+        [sys.executable, "-m", "streamlit", "run", "app.py", "--server.port", str(port), "--server.headless", "true"],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=1).close()
+            break
+        except OSError:
+            time.sleep(0.3)
+    else:
+        server.kill()
+        pytest.fail("streamlit did not start within 60 s")
+    yield f"http://127.0.0.1:{port}", store
+    server.terminate()
+    server.wait(timeout=20)
+    pid = worker_pid(store)
+    if pid is not None:
+        os.kill(pid, signal.SIGTERM)
+
+
+@pytest.fixture(scope="module")
+def page():
+    assert Path(CHROMIUM).exists(), "the browser test needs Debian's chromium: apt-get install -y chromium"
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        yield browser.new_page(viewport={"width": 1400, "height": 1100})
+        browser.close()
+
+
+def wait_until_idle(page: Page) -> None:
+    """Until Streamlit has finished running the script (its status widget is gone)."""
+    page.wait_for_timeout(300)
+    expect(page.get_by_test_id("stStatusWidget")).to_have_count(0, timeout=60_000)
+
+
+def test_set_up_launch_watch_and_inspect_an_experiment(dashboard, page, tmp_path):
+    url, store = dashboard
+    spec_file = tmp_path / "tiny.yaml"
+    spec_file.write_text(yaml.safe_dump({**TINY_SPEC, "name": "from a file"}))
+
+    # Setup: load the tiny budgets from a file, rename it by typing, launch.
+    page.goto(f"{url}/setup")
+    expect(page.get_by_role("heading", name="Setup")).to_be_visible(timeout=30_000)
+    page.locator("input[type=file]").set_input_files(str(spec_file))
+    expect(page.get_by_text("Loaded tiny.yaml into the form.")).to_be_visible(timeout=30_000)
+    name = page.get_by_label("Name", exact=True)
+    name.fill("browser e2e")
+    name.press("Enter")
+    wait_until_idle(page)
+    expect(page.get_by_test_id("stMetricValue").first).to_have_text("4", timeout=10_000)  # 2 × 2 combinations
+    page.get_by_role("button", name="Launch").click()
+    expect(page.get_by_text("Experiment #1 is queued")).to_be_visible(timeout=30_000)
+    page.screenshot(path=str(SHOTS / "setup.png"), full_page=True)
+
+    # The worker runs outside Streamlit; the Runs page follows it until it is done.
+    with Store(store) as s:
+        exp = s.experiment(1)
+        assert exp["name"] == "browser e2e" and exp["spec"]["grid"]["timesteps"] == 512
+    page.goto(f"{url}/runs?experiment=1")
+    deadline = time.monotonic() + 300
+    with Store(store) as s:
+        while s.experiment(1)["status"] not in ("done", "failed") and time.monotonic() < deadline:
+            time.sleep(1)
+        finished = s.experiment(1)
+    assert finished["status"] == "done", finished["error"]
+    expect(page.get_by_text("done").first).to_be_visible(timeout=30_000)
+    page.screenshot(path=str(SHOTS / "runs.png"), full_page=True)
+
+    # Graph: the highlighted edges in the drawn network are exactly the stored path.
+    report = json.loads(
+        subprocess.run(
+            [sys.executable, "-m", "engine", "show", "1", "--store", str(store), "--json"],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            check=True,
+        ).stdout
+    )
+    stored_path = [f"g={c['g']:g}\nm={c['m']:g}" for c in report["seeds"][0]["path"]]
+    page.goto(f"{url}/graph?experiment=1&seed=0")
+    wait_until_idle(page)
+    frame = page.frame_locator("iframe").first
+    expect(frame.locator("canvas")).to_have_count(1, timeout=30_000)
+    graph = next(f for f in page.frames if f != page.main_frame and "vis-network" in f.content())
+    drawn = graph.evaluate(
+        """() => edges.get().filter(e => e.color === '#d62728')
+                 .map(e => [nodes.get(e.from).label, nodes.get(e.to).label])"""
+    )
+    assert drawn == [list(pair) for pair in itertools.pairwise(stored_path)]
+    assert graph.evaluate("() => nodes.length") == 4
+    box = graph.locator("canvas").bounding_box()
+    assert box is not None and box["width"] > 300 and box["height"] > 200
+    page.screenshot(path=str(SHOTS / "graph.png"), full_page=True)
+
+    # Curves: the plot is drawn with the curriculum and both vanilla runs.
+    page.goto(f"{url}/curves?experiment=1")
+    wait_until_idle(page)
+    expect(page.locator(".main-svg").first).to_be_visible(timeout=30_000)
+    legend = " ".join(page.locator(".legendtext").all_text_contents()).lower()
+    assert "curriculum" in legend and "vanilla" in legend
+    page.screenshot(path=str(SHOTS / "curves.png"), full_page=True)
