@@ -44,10 +44,19 @@ def _parser() -> argparse.ArgumentParser:
     def store_arg(p: argparse.ArgumentParser) -> None:
         p.add_argument("--store", type=Path, default=None, help="store folder (default $CURRIGRAPH_STORE or ./runs)")
 
+    def executor_args(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--executor", choices=("local", "ray"), default=None, help="where jobs run (default: the spec's executor)"
+        )
+        p.add_argument(
+            "--address", default=None, help="the Ray cluster to join, e.g. 10.0.0.1:6379 (with --executor ray)"
+        )
+
     p = sub.add_parser("run", help="run (or resume) the whole pipeline of a spec")
     p.add_argument("spec", type=Path, help="a YAML or JSON spec file")
     store_arg(p)
     p.add_argument("--workers", type=int, default=None, help="parallel worker processes (default: one per core)")
+    executor_args(p)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("list", help="the experiments in the store, newest first")
@@ -72,6 +81,7 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser("worker", help="run queued experiments from the store (the dashboard starts this)")
     store_arg(p)
     p.add_argument("--workers", type=int, default=None)
+    executor_args(p)
     p.add_argument("--once", action="store_true", help="exit when no experiment is queued")
     p.add_argument("--poll", type=float, default=2.0, help="seconds between looks for queued work")
     p.add_argument("--idle-exit", type=float, default=60.0, help="exit after this many idle seconds (0: never)")
@@ -106,7 +116,15 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     with _ProgressBars() as bars:
         try:
-            summary = run_experiment(spec, store, experiment_id, workers=args.workers, reporter=bars.update)
+            summary = run_experiment(
+                spec,
+                store,
+                experiment_id,
+                workers=args.workers,
+                backend=args.executor,
+                address=args.address,
+                reporter=bars.update,
+            )
         except Cancelled:
             print(f"experiment {experiment_id} was cancelled", file=sys.stderr)
             return 130
@@ -396,7 +414,9 @@ def cmd_worker(args: argparse.Namespace) -> int:
         try:
             spec = ExperimentSpec.parse(store.experiment(experiment_id)["spec"])
             preflight(spec)
-            run_experiment(spec, store, experiment_id, workers=args.workers)
+            run_experiment(
+                spec, store, experiment_id, workers=args.workers, backend=args.executor, address=args.address
+            )
             print(f"experiment {experiment_id}: done", file=sys.stderr, flush=True)
         except Cancelled:
             print(f"experiment {experiment_id}: cancelled", file=sys.stderr, flush=True)

@@ -14,7 +14,7 @@ from engine.pipeline import run_experiment
 from engine.results import experiment_report
 from engine.spec import ExperimentSpec
 from engine.store import Store
-from tests.conftest import TINY_SPEC
+from tests.conftest import TINY_SPEC, run_cli, write_spec
 
 
 def strip(entry: dict) -> dict:
@@ -26,13 +26,11 @@ def strip(entry: dict) -> dict:
 
 
 def test_ray_gives_exactly_the_numbers_of_the_local_backend(finished_store, tmp_path):
-    spec = ExperimentSpec.parse(TINY_SPEC)
-    with Store(tmp_path / "ray") as store:
-        experiment_id = store.create_experiment(spec.to_dict(), spec.spec_hash)
-        run_experiment(spec, store, experiment_id, backend="ray", workers=2)
-        on_ray = experiment_report(store, experiment_id)
-    with Store(finished_store) as store:
-        local = experiment_report(store, 1)
+    spec_file = write_spec(tmp_path, TINY_SPEC)
+    store = tmp_path / "ray"
+    run_cli("run", str(spec_file), "--store", str(store), "--executor", "ray", "--workers", "2")
+    on_ray = json.loads(run_cli("show", "1", "--store", str(store), "--json").stdout)
+    local = json.loads(run_cli("show", "1", "--store", str(finished_store), "--json").stdout)
     assert on_ray["status"] == "done"
     for a, b in zip(on_ray["seeds"], local["seeds"], strict=True):
         a, b = strip(a), strip(b)
