@@ -26,7 +26,7 @@ from engine.envs import EnvFamily, Parameter, families, get_family
 from engine.errors import SpecError
 from engine.launcher import ensure_worker, process_alive
 from engine.pipeline import STAGES
-from engine.spec import CurriculumSpec, EvaluationSpec, ExperimentSpec, GridSpec
+from engine.spec import CurriculumSpec, EvaluationSpec, ExperimentSpec, GridSpec, read_spec_data
 from engine.store import Store
 
 __all__ = [
@@ -306,13 +306,7 @@ def spec_from_text(text: str | bytes) -> dict[str, Any]:
         raise SpecError([("", f"the file has {len(text):,} bytes; a spec is at most {MAX_UPLOAD_BYTES:,}")])
     if isinstance(text, bytes):
         text = text.decode("utf-8", errors="replace")
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        raise SpecError([("", f"not valid YAML or JSON: {err}")]) from err
-    if not isinstance(data, Mapping):
-        raise SpecError([("", f"the spec must be a mapping of fields, got {type(data).__name__}")])
-    return dict(data)
+    return read_spec_data(text)
 
 
 def _defaults() -> dict[str, Any]:

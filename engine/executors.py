@@ -10,7 +10,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Protocol
 
 from engine.errors import CurrigraphError
@@ -45,6 +45,39 @@ def _init_worker() -> None:
     set_single_thread()
 
 
+def _bounded(jobs, workers, *, submit, wait_some, result, cancel, on_start, should_stop) -> Iterator[tuple[int, Any]]:
+    """Keep at most ``workers`` jobs in flight; yield (index, result) as they finish.
+
+    ``jobs`` is consumed lazily, so a job's payload is made only when it is submitted.
+    A stop request cancels what is in flight and raises ``Cancelled``.
+    """
+    pending = iter(enumerate(jobs))
+    inflight: dict[Any, int] = {}
+
+    def submit_next() -> bool:
+        item = next(pending, None)
+        if item is None:
+            return False
+        i, job = item
+        if on_start is not None:
+            on_start(i)
+        inflight[submit(job)] = i
+        return True
+
+    while len(inflight) < workers and submit_next():
+        pass
+    while inflight:
+        finished = wait_some(list(inflight))
+        if should_stop is not None and should_stop():
+            cancel(list(inflight))
+            raise Cancelled("stopped on request")
+        for handle in finished:
+            i = inflight.pop(handle)
+            value = result(handle)
+            submit_next()
+            yield i, value
+
+
 class SerialExecutor:
     """Runs every job in this process, one after the other (``--workers 1``)."""
 
@@ -75,31 +108,19 @@ class LocalExecutor:
         )
 
     def run(self, fn, jobs, on_start=None, should_stop=None):
-        pending = iter(enumerate(jobs))  # consumed lazily: a job's payload is made when it is submitted
-        inflight: dict[Future, int] = {}
+        def wait_some(handles):
+            return wait(handles, timeout=0.5, return_when=FIRST_COMPLETED)[0]
 
-        def submit() -> bool:
-            item = next(pending, None)
-            if item is None:
-                return False
-            i, job = item
-            if on_start is not None:
-                on_start(i)
-            inflight[self._pool.submit(fn, job)] = i
-            return True
-
-        while len(inflight) < self.workers and submit():
-            pass
-        while inflight:
-            finished, _ = wait(inflight, timeout=0.5, return_when=FIRST_COMPLETED)
-            if should_stop is not None and should_stop():
-                self._terminate()
-                raise Cancelled("stopped on request")
-            for future in finished:
-                i = inflight.pop(future)
-                result = future.result()  # a job's exception propagates, with its traceback
-                submit()
-                yield i, result
+        return _bounded(
+            jobs,
+            self.workers,
+            submit=lambda job: self._pool.submit(fn, job),
+            wait_some=wait_some,
+            result=lambda future: future.result(),  # a job's exception propagates, with its traceback
+            cancel=lambda _: self._terminate(),
+            on_start=on_start,
+            should_stop=should_stop,
+        )
 
     def _terminate(self) -> None:
         processes = list(getattr(self._pool, "_processes", {}).values())
@@ -140,32 +161,21 @@ class RayExecutor:
 
     def run(self, fn, jobs, on_start=None, should_stop=None):
         ray = self._ray
-        pending = iter(enumerate(jobs))
-        inflight: dict[Any, int] = {}
 
-        def submit() -> bool:
-            item = next(pending, None)
-            if item is None:
-                return False
-            i, job = item
-            if on_start is not None:
-                on_start(i)
-            inflight[self._task.remote(fn, job)] = i
-            return True
+        def cancel(refs):
+            for ref in refs:
+                ray.cancel(ref, force=True)
 
-        while len(inflight) < self.workers and submit():
-            pass
-        while inflight:
-            finished, _ = ray.wait(list(inflight), num_returns=1, timeout=0.5)
-            if should_stop is not None and should_stop():
-                for ref in inflight:
-                    ray.cancel(ref, force=True)
-                raise Cancelled("stopped on request")
-            for ref in finished:
-                i = inflight.pop(ref)
-                result = ray.get(ref)  # a job's exception propagates as a RayTaskError naming it
-                submit()
-                yield i, result
+        return _bounded(
+            jobs,
+            self.workers,
+            submit=lambda job: self._task.remote(fn, job),
+            wait_some=lambda refs: ray.wait(list(refs), num_returns=1, timeout=0.5)[0],
+            result=ray.get,  # a job's exception propagates as a RayTaskError naming it
+            cancel=cancel,
+            on_start=on_start,
+            should_stop=should_stop,
+        )
 
     def close(self) -> None:
         if self._owns:

@@ -27,6 +27,7 @@ __all__ = [
     "EvaluationSpec",
     "ExperimentSpec",
     "GridSpec",
+    "read_spec_data",
 ]
 
 ALGORITHMS = ("PPO", "A2C", "SAC", "TD3")
@@ -200,13 +201,7 @@ class ExperimentSpec(_Frozen):
     @classmethod
     def from_yaml(cls, text: str) -> ExperimentSpec:
         """Parse YAML (or JSON, a subset) text as data only; never constructs Python objects."""
-        try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as err:
-            raise SpecError([("", f"not valid YAML or JSON: {err}")]) from err
-        if not isinstance(data, Mapping):
-            raise SpecError([("", f"the spec must be a mapping of fields, got {type(data).__name__}")])
-        return cls.parse(data)
+        return cls.parse(read_spec_data(text))
 
     @classmethod
     def from_file(cls, path: str | Path) -> ExperimentSpec:
@@ -265,6 +260,23 @@ class ExperimentSpec(_Frozen):
         """``start`` or ``target`` as a tuple in parameter order, or None for the default."""
         combo = getattr(self, which)
         return None if combo is None else tuple(float(combo[n]) for n in self.names)
+
+
+def read_spec_data(text: str) -> dict[str, Any]:
+    """YAML or JSON text as plain data (``yaml.safe_load``: never objects, never code).
+
+    Raises
+    ------
+    SpecError
+        When the text is not YAML or JSON, or not a mapping of fields.
+    """
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        raise SpecError([("", f"not valid YAML or JSON: {err}")]) from err
+    if not isinstance(data, Mapping):
+        raise SpecError([("", f"the spec must be a mapping of fields, got {type(data).__name__}")])
+    return dict(data)
 
 
 def _semantic_issues(data: Mapping) -> list[tuple[str, str]]:

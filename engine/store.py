@@ -369,11 +369,14 @@ class Store:
 
     def evaluation_steps(self, keys: Iterable[str], episodes: int, seed: int) -> dict[tuple[str, str], int]:
         """The env steps each stored evaluation took, as {(training key, evaluated-on combo key): steps}."""
+        return self._evaluation_column("steps", keys, episodes, seed)
+
+    def _evaluation_column(self, column: str, keys: Iterable[str], episodes: int, seed: int) -> dict:
         out = {}
         for chunk in _chunks(list(keys), 500):
             marks = ",".join("?" * len(chunk))
             rows = self._db.execute(
-                f"SELECT training_key, evaluated_on, steps FROM evaluations "
+                f"SELECT training_key, evaluated_on, {column} FROM evaluations "
                 f"WHERE training_key IN ({marks}) AND episodes = ? AND seed = ?",
                 [*chunk, episodes, seed],
             )
@@ -382,16 +385,7 @@ class Store:
 
     def evaluations(self, keys: Iterable[str], episodes: int, seed: int) -> dict[tuple[str, str], float]:
         """Stored mean rewards as {(training key, evaluated-on combo key): reward}."""
-        out = {}
-        for chunk in _chunks(list(keys), 500):
-            marks = ",".join("?" * len(chunk))
-            rows = self._db.execute(
-                f"SELECT training_key, evaluated_on, reward FROM evaluations "
-                f"WHERE training_key IN ({marks}) AND episodes = ? AND seed = ?",
-                [*chunk, episodes, seed],
-            )
-            out.update({(r[0], r[1]): r[2] for r in rows})
-        return out
+        return self._evaluation_column("reward", keys, episodes, seed)
 
     # --- plans and runs ---------------------------------------------------------------
 

@@ -285,3 +285,34 @@ def test_a_new_spec_reuses_the_trainings_it_shares_with_an_old_one(finished_stor
     assert len(after) == len(before) + 2 * 2  # only g = 18 with both masses, for both seeds
     assert all(after[k] == t for k, t in before.items())
     assert show(store, 2)["status"] == "done"
+
+
+def test_cancel_stops_a_running_experiment_and_a_rerun_resumes_it(tmp_path):
+    spec = {**TINY_SPEC, "parameters": {"g": [10.0, 12.0, 14.0], "m": [1.0, 1.4]}, "seeds": [0]}
+    path = write_spec(tmp_path, spec)
+    store = tmp_path / "s"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "engine", "run", str(path), "--store", str(store), "--workers", "2"],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        time.sleep(0.2)
+        if (store / "store.db").exists():
+            with Store(store) as s:
+                if s.experiments() and any(t["state"] == "done" for t in s.tasks(1, "grid")):
+                    break
+    with Store(store) as s:
+        assert s.request_cancel(1)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    with Store(store) as s:
+        assert s.experiment(1)["status"] == "cancelled"
+        done_before = sum(t["state"] == "done" for t in s.tasks(1, "grid"))
+    assert 1 <= done_before < 6
+    run_cli("run", str(path), "--store", str(store))
+    report = show(store)
+    assert report["status"] == "done" and len(report["seeds"][0]["train_rewards"]) == 6
