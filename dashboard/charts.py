@@ -16,8 +16,9 @@ import itertools
 import json
 import math
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from operator import itemgetter
 from typing import Any
 
 import networkx as nx
@@ -125,7 +126,16 @@ def combo_label(names: Sequence[str], combination: Mapping | Sequence[float], se
 
 
 def _combo(names: Sequence[str], combination: Mapping) -> Combo:
-    return tuple(float(combination[n]) for n in names)
+    return _combo_reader(names)(combination)
+
+
+def _combo_reader(names: Sequence[str]) -> Callable[[Mapping], Combo]:
+    """``_combo`` for many combinations of one report: a 256-node report holds 131 072 evaluations."""
+    if len(names) == 1:
+        name = names[0]
+        return lambda combination: (float(combination[name]),)
+    values = itemgetter(*names)
+    return lambda combination: tuple(map(float, values(combination)))
 
 
 def _is_pooled(report: Mapping) -> bool:
@@ -133,7 +143,8 @@ def _is_pooled(report: Mapping) -> bool:
 
 
 def _train_rewards(entry: Mapping, names: Sequence[str]) -> dict[Combo, float]:
-    return {_combo(names, r["combination"]): r["reward"] for r in entry["train_rewards"]}
+    combo = _combo_reader(names)
+    return {combo(r["combination"]): r["reward"] for r in entry["train_rewards"]}
 
 
 def _all_combos(report: Mapping) -> list[Combo]:
@@ -374,28 +385,61 @@ def _index_vector(combo: Combo, ordering: Mapping[str, Sequence[float]]) -> tupl
     return tuple(list(vs).index(v) for v, vs in zip(combo, ordering.values(), strict=True))
 
 
-def _evaluations(report: Mapping, seed: int | None) -> dict[tuple[Combo, Combo], float]:
-    """Eval(M_a, b) of one seed, or the mean over seeds (None): what a pooled plan's weights come from."""
+def _index_vectors(combos: Iterable[Combo], ordering: Mapping[str, Sequence[float]]) -> dict[Combo, tuple[int, ...]]:
+    """``_index_vector`` of many combinations at once."""
+    positions = []
+    for values in ordering.values():
+        position: dict[float, int] = {}
+        for i, v in enumerate(values):
+            position.setdefault(v, i)
+        positions.append(position)
+    out = {}
+    for c in combos:
+        if c not in out:
+            try:
+                out[c] = tuple(p[v] for v, p in zip(c, positions, strict=True))
+            except KeyError:
+                out[c] = _index_vector(c, ordering)  # raises the ValueError that names the value
+    return out
+
+
+def _evaluations(report: Mapping, seed: int | None, own_only: bool = False) -> dict[tuple[Combo, Combo], float]:
+    """Eval(M_a, b) of one seed, or the mean over seeds (None): what a pooled plan's weights come from.
+
+    ``own_only`` keeps only Eval(M_a, a), the diagonal, for a fraction of the work.
+    """
     names = parameter_names(report)
+    combo = _combo_reader(names)
     entries = report["seeds"] if seed is None else [seed_entry(report, seed)]
+    if len(entries) == 1:  # each pair once
+        return {
+            (combo(ev["trained_on"]), combo(ev["evaluated_on"])): float(ev["reward"])
+            for ev in entries[0]["evaluations"]
+            if not own_only or ev["trained_on"] == ev["evaluated_on"]
+        }
     sums: dict[tuple[Combo, Combo], list[float]] = {}
     for e in entries:
         for ev in e["evaluations"]:
-            pair = (_combo(names, ev["trained_on"]), _combo(names, ev["evaluated_on"]))
-            sums.setdefault(pair, []).append(ev["reward"])
+            a, b = ev["trained_on"], ev["evaluated_on"]
+            if own_only and a != b:
+                continue
+            sums.setdefault((combo(a), combo(b)), []).append(ev["reward"])
     return {p: math.fsum(v) / len(v) for p, v in sums.items() if len(v) == len(entries)}
 
 
 def _path(entry: Mapping, names: Sequence[str]) -> list[Combo]:
-    return [_combo(names, c) for c in entry.get("path") or []]
+    combo = _combo_reader(names)
+    return [combo(c) for c in entry.get("path") or []]
 
 
 def _alternatives(entry: Mapping, names: Sequence[str]) -> list[tuple[list[Combo], float]]:
-    return [([_combo(names, c) for c in a["path"]], a["cost"]) for a in entry.get("alternatives") or []]
+    combo = _combo_reader(names)
+    return [([combo(c) for c in a["path"]], a["cost"]) for a in entry.get("alternatives") or []]
 
 
 def _edges(entry: Mapping, names: Sequence[str]) -> dict[tuple[Combo, Combo], float]:
-    return {(_combo(names, e["source"]), _combo(names, e["target"])): e["weight"] for e in entry.get("edges") or []}
+    combo = _combo_reader(names)
+    return {(combo(e["source"]), combo(e["target"])): e["weight"] for e in entry.get("edges") or []}
 
 
 def covering_edges(pairs: Sequence[tuple[Any, Any]]) -> set[tuple[Any, Any]]:
@@ -418,12 +462,14 @@ def graph_nodes(report: Mapping, seed: int) -> pd.DataFrame:
     names = parameter_names(report)
     entry = seed_entry(report, seed)
     ordering = _ordering(report, entry)
-    evals = _evaluations(report, None if _is_pooled(report) else seed)
+    evals = _evaluations(report, None if _is_pooled(report) else seed, own_only=True)
     rewards = _train_rewards(entry, names)
     phase = {c: i for i, c in enumerate(_path(entry, names), start=1)}
+    combos = _all_combos(report)
+    indices = _index_vectors(combos, ordering)
     rows = []
-    for c in _all_combos(report):
-        index = _index_vector(c, ordering)
+    for c in combos:
+        index = indices[c]
         rows.append(
             {
                 "combination": combo_label(names, c),
@@ -464,16 +510,19 @@ def edge_table(report: Mapping, seed: int) -> pd.DataFrame:
     cover = covering_edges(list(weights))
     low, high = min(weights.values()), max(weights.values())
     ordering = _ordering(report, entry)
+    ends = [c for pair in weights for c in pair]
+    index = _index_vectors(ends, ordering)
+    label = {c: combo_label(names, c) for c in index}
     rows = [
         {
-            "source": combo_label(names, a),
-            "target": combo_label(names, b),
+            "source": label[a],
+            "target": label[b],
             "weight": w,
             "normalised": (w - low) / (high - low) if high > low else 0.5,
             "on path": (a, b) in on_path,
             "alternative": alternative.get((a, b)),
             "covering": (a, b) in cover,
-            "_key": (_index_vector(a, ordering), _index_vector(b, ordering)),
+            "_key": (index[a], index[b]),
         }
         for (a, b), w in weights.items()
     ]
@@ -563,21 +612,21 @@ def graph_html(report: Mapping, seed: int, view: GraphView | None = None, height
                 font={"size": 13, "face": "sans-serif"},
             )
     names_of = dict(zip(nodes["combination"], nodes["_combo"], strict=True))
-    for _, edge in edges.iterrows():
-        pair = (names_of[edge["source"]], names_of[edge["target"]])
+    columns = ["source", "target", "weight", "normalised", "covering"]
+    for source, target, weight, norm, covering in zip(*(edges[c] for c in columns), strict=True):
+        pair = (names_of[source], names_of[target])
         on_path, alt = pair in path_pairs, alt_pairs.get(pair)
         if not (on_path or alt):
-            if view.covering_only and not edge["covering"]:
+            if view.covering_only and not covering:
                 continue
-            if view.max_weight is not None and edge["weight"] > view.max_weight:
+            if view.max_weight is not None and weight > view.max_weight:
                 continue
         # ordinary 1-5 px, alternatives a little wider, the path always wider than any other edge (6-9 px)
-        norm = edge["normalised"]
         where = "on the path" if on_path else f"on alternative {alt}" if alt else ""
         net.add_edge(
             ids[pair[0]],
             ids[pair[1]],
-            title=f"{edge['source']} → {edge['target']}\nW = {edge['weight']:.4g}" + (f"\n{where}" if where else ""),
+            title=f"{source} → {target}\nW = {weight:.4g}" + (f"\n{where}" if where else ""),
             width=6.0 + 3.0 * norm if on_path else 1.5 + 4.0 * norm if alt else 1.0 + 4.0 * norm,
             color=PATH_COLOR if on_path else ALTERNATIVE_COLOR if alt else EDGE_COLOR,
             dashes=bool(alt) and not on_path,
@@ -639,10 +688,15 @@ def transfer_matrix(report: Mapping, seed: int | None) -> pd.DataFrame:
     names = parameter_names(report)
     entry = seed_entry(report, seed if seed is not None else seeds(report)[0])
     ordering = _ordering(report, entry)
-    combos = sorted(_all_combos(report), key=lambda c: (sum(_index_vector(c, ordering)), _index_vector(c, ordering)))
+    index = _index_vectors(_all_combos(report), ordering)
+    combos = sorted(index, key=lambda c: (sum(index[c]), index[c]))
     evals = _evaluations(report, seed)
     labels = [combo_label(names, c) for c in combos]
-    values = [[evals.get((a, b), math.nan) for b in combos] for a in combos]
+    position = {c: i for i, c in enumerate(combos)}
+    values = np.full((len(combos), len(combos)), math.nan)
+    for (a, b), reward in evals.items():
+        if a in position and b in position:
+            values[position[a], position[b]] = reward
     out = pd.DataFrame(values, index=labels, columns=labels)
     out.index.name, out.columns.name = "trained on", "evaluated on"
     return out
@@ -810,11 +864,11 @@ def _rgba(color: str, alpha: float) -> str:
     return f"rgba({r}, {g}, {b}, {alpha})"
 
 
-def phase_boundaries(report: Mapping, seed: int | None = None) -> list[tuple[float, str]]:
+def phase_boundaries(report: Mapping, seed: int | None = None, sep: str = "; ") -> list[tuple[float, str]]:
     """The steps where curriculum phases begin, each with its label: the phase's combination.
 
     With ``seed`` None, every seed's boundaries; phases shared by several seeds at one step
-    are named once with their seeds.
+    are named once with their seeds, and different phases at one step are joined by ``sep``.
     """
     names = parameter_names(report)
     entries = report["seeds"] if seed is None else [seed_entry(report, seed)]
@@ -831,7 +885,7 @@ def phase_boundaries(report: Mapping, seed: int | None = None) -> list[tuple[flo
                 parts.append(label)
             else:
                 parts.append(f"{label} (seed{'s' if len(which) > 1 else ''} {', '.join(map(str, which))})")
-        out.append((step, "; ".join(parts)))
+        out.append((step, sep.join(parts)))
     return out
 
 
@@ -903,7 +957,10 @@ def curves_figure(
                         name=f"{label}, seed {seed}",
                     )
                 )
-    for step, label in phase_boundaries(report, phase_seed):
+    # one line per phase: rotated, the lines stand side by side, and the plot is made tall enough for the longest
+    boundaries = phase_boundaries(report, phase_seed, sep="<br>")
+    longest = max((len(line) for _, label in boundaries for line in label.split("<br>")), default=0)
+    for step, label in boundaries:
         fig.add_vline(
             x=step,
             line={"color": RUN_COLORS["curriculum"], "dash": "dash", "width": 1},
@@ -916,7 +973,7 @@ def curves_figure(
     fig.update_layout(
         xaxis_title="env steps",
         yaxis_title="training reward (episode return)",
-        height=520,
+        height=max(520, 160 + 6 * longest),
         legend={"orientation": "h", "y": -0.18},
         margin={"t": 30},
         hovermode="closest",

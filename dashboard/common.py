@@ -71,16 +71,32 @@ def get_store() -> Store:
     return _store(str(default_store_dir().resolve()))
 
 
-@st.cache_data(ttl=2, show_spinner=False)
-def _report(root: str, experiment_id: int, updated: float) -> dict:
+# A report is shared, not copied: st.cache_data would unpickle a fresh copy on every call
+# (a 256-combination report is 19 MB pickled, about 100 MB of objects, 0.3 s to unpickle).
+# That is safe because nothing mutates a report: pages and dashboard.charts only read it.
+@st.cache_resource(ttl=2, max_entries=4, show_spinner=False)
+def _live_report(root: str, experiment_id: int, updated: float) -> dict:
+    return experiment_report(_store(root), experiment_id)
+
+
+@st.cache_resource(ttl=600, max_entries=4, show_spinner=False)
+def _done_report(root: str, experiment_id: int, updated: float) -> dict:
     return experiment_report(_store(root), experiment_id)
 
 
 def report(experiment_id: int) -> dict:
-    """``engine.results.experiment_report`` of an experiment, cached until it changes."""
+    """``engine.results.experiment_report`` of an experiment, cached until it changes; never mutate it.
+
+    While a worker writes, trainings and evaluations arrive without touching the
+    experiment's ``updated`` time, so the report of an experiment that is not done is read
+    again after 2 s (a failed or cancelled one too: its worker's last tasks may still land).
+    A done one changes only through its status (which bumps ``updated``), or by evaluations
+    another experiment adds to trainings they share, so it is kept 10 minutes.
+    """
     store = get_store()
-    updated = store.experiment(experiment_id)["updated"]
-    return _report(str(store.root.resolve()), experiment_id, updated)
+    exp = store.experiment(experiment_id)
+    cached = _done_report if exp["status"] == "done" else _live_report
+    return cached(str(store.root.resolve()), experiment_id, exp["updated"])
 
 
 def query_value(name: str, default: T, cast: Callable[[str], T] | None = None) -> T:
@@ -122,10 +138,15 @@ def pick_experiment(label: str = "Experiment") -> int | None:
 
 
 def copy_link() -> None:
-    """Show this view's shareable link, with a copy button."""
+    """A "Copy link" button that opens this view's shareable link, with a copy button.
+
+    The link sits in a popover because the browser draws a popover's content only when it
+    opens: ``st.code`` loads a 1.5 MB syntax highlighter, about 0.2 s of every page's load.
+    """
     query = urlencode(st.query_params.to_dict())
     base = (st.context.url or "").split("?")[0]
-    st.code(f"{base}?{query}" if query else base, language=None)
+    with st.popover("Copy link", icon=":material/link:", help="The link that reopens exactly this view"):
+        st.code(f"{base}?{query}" if query else base, language=None)
 
 
 def escape(text: object) -> str:

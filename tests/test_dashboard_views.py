@@ -268,6 +268,23 @@ def test_report_page_summarises_and_offers_every_table(monkeypatch, finished_sto
     assert "export_html" in keys
 
 
+def test_pages_share_one_cached_report_and_leave_it_unchanged(monkeypatch, finished_store, real):
+    from dashboard import common
+
+    pages = {"ordering": {}, "graph": {"alternatives": 1}, "curves": {"seeds": 1, "grid": 1}, "report": {"seed": 1}}
+    for page, query in pages.items():
+        open_page(monkeypatch, finished_store, f"pages/{page}.py", **query)
+
+    def not_again(*args):
+        raise AssertionError("the report should come from the cache the pages filled")
+
+    monkeypatch.setattr(common, "experiment_report", not_again)
+    with Store(finished_store) as store:
+        updated = store.experiment(1)["updated"]
+    shared = common._done_report(str(Path(finished_store).resolve()), 1, updated)
+    assert json.dumps(shared, sort_keys=True) == json.dumps(real, sort_keys=True), "no page changed the shared report"
+
+
 def test_a_script_in_the_experiment_name_stays_text(monkeypatch, evil_store):
     at = open_page(monkeypatch, evil_store, "pages/report.py")
     assert at.selectbox(key="experiment_pick").value == 1
@@ -316,6 +333,16 @@ def test_graph_switches_filter_edges_but_keep_the_path(grid81):
     assert len(light) <= sum(w <= cut for w in weights) + n_path
 
 
+def test_node_colours_are_the_transfer_matrix_diagonal(grid81, tmp_path):
+    nodes = charts.graph_nodes(grid81, 1)
+    matrix = charts.transfer_matrix(grid81, 1)
+    assert list(nodes["own evaluation"]) == [matrix.loc[c, c] for c in nodes.combination]
+    with Store(tmp_path) as store:
+        pooled = experiment_report(store, add_synthetic_experiment(store, 3, 2, seeds=(0, 1, 2), mode="pooled"))
+    nodes, matrix = charts.graph_nodes(pooled, 2), charts.transfer_matrix(pooled, None)
+    assert list(nodes["own evaluation"]) == pytest.approx([matrix.loc[c, c] for c in nodes.combination])
+
+
 def test_labels_drawn_into_html_are_escaped(real):
     evil = json.loads(json.dumps(real).replace('"m"', json.dumps("<img src=x onerror=alert(1)>")))
     doc = charts.graph_html(evil, 0)
@@ -340,6 +367,19 @@ def test_report_html_is_standalone(real):
     assert charts.external_resources(graph) == [] and "new vis.Network" in graph
     assert doc.count("Plotly.newPlot") == 3
     assert "tiny pendulum" in doc and f"{100 * real['summary']['improvement']['mean']:+.1f} %" in doc
+
+
+def test_phase_labels_stand_on_lines_of_their_own_inside_the_curves_plot(grid81):
+    names = list(grid81["spec"]["parameters"])
+    fig = charts.curves_figure(grid81, 0.6)
+    lines = [line for a in fig.layout.annotations for line in a.text.split("<br>")]
+    shown = set()
+    for line in lines:
+        phase, seeds = re.fullmatch(r"(.*) \(seeds? ([\d, ]+)\)", line).groups()
+        shown |= {(phase, int(s)) for s in seeds.split(", ")}
+    phases = {(label(p, names), e["seed"]) for e in grid81["seeds"] for p in e["curriculum"]["phases"]}
+    assert shown == phases, "every seed's every phase is named once"
+    assert fig.layout.height - 160 >= 6 * max(map(len, lines)), "the rotated labels fit inside the plot"
 
 
 def test_band_is_mean_and_std_over_seeds_on_a_common_grid():

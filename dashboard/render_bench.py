@@ -1,0 +1,440 @@
+"""How long the Graph and Curves pages take to render in a real browser: ``python -m dashboard.render_bench``.
+
+Issue 3's benchmark (a script, not a timed test). It fills a temporary store with three
+synthetic finished experiments (``dashboard.synthetic``, 2 seeds, every evaluation stored)
+of 4, 81 and 256 combinations, starts ``streamlit run app.py`` on it, and a second
+Streamlit server on an empty page (a script of just ``st.write("")``) as the baseline.
+Python playwright drives Debian's chromium. Every load opens a fresh page in one browser
+context (static files come from the browser cache, as for someone who has used the
+dashboard before), and a probe installed in every frame before the page's own scripts
+(``PROBE``) records, in the page's own clock (zero = the navigation's start), the moment
+each condition becomes true:
+
+- *ready*: Streamlit has finished the script run (``stApp``'s ``data-test-script-state``
+  is ``notRunning`` and ``stStatusWidget`` shows no running icon), and the page's main
+  content is drawn. Graph: vis-network in the graph iframe fires ``afterDrawing`` holding
+  every node on a canvas of non-zero size (physics is off, so it draws once; after the
+  load the canvas is checked for drawn pixels). Curves: the plotly chart's ``.main-svg``
+  holds drawn traces. Baseline: its ``stMarkdown`` is there.
+- *complete*: ready, and everything below the fold is drawn too: every plotly chart
+  (Graph: the transfer matrix) has its ``.main-svg``, every dataframe its grid canvas,
+  and the last element (the "Copy link" control) is there.
+
+Before any measurement, unmeasured loads warm up the servers and the browser: the empty
+page, and the Graph and Curves pages of a fifth, small experiment. Then each page is
+loaded once as *first* (the first load of that URL since the server started: the page's
+own Streamlit caches are cold, though an earlier page may have cached the experiment's
+report) and ``--repeat`` more times, of which the median and max are reported, with the
+ratio of the median to the baseline's. The table and the command go
+into ``docs/benchmarks.md`` under "## Dashboard render times".
+
+Targets (issue 3): the 81-node Graph page ready in under 1.5 s, the 256-node one under 3 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import platform
+import re
+import shlex
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.request
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from dashboard.synthetic import add_synthetic_experiment
+from engine.store import Store
+
+__all__ = ["SIZES", "Measurement", "main", "run_benchmark", "write_docs"]
+
+ROOT = Path(__file__).resolve().parent.parent
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+SIZES = {4: (2, 2), 81: (3, 4), 256: (4, 4)}
+"""Combinations → (values per parameter, parameters) of the synthetic grid."""
+TARGETS = {("graph", 81): 1.5, ("graph", 256): 3.0}
+"""Issue 3's targets in seconds."""
+SECTION = "## Dashboard render times"
+EMPTY_PAGE = 'import streamlit as st\n\nst.write("")\n'
+
+PROBE = r"""(() => {
+    // Installed in every frame before its own scripts run; records milliseconds since the navigation began.
+    const want = WANT;
+    if (window !== window.top) {
+        // The graph iframe: vis-network's own "afterDrawing" event, once it holds every node on a sized canvas.
+        if (want.kind !== 'graph') return;
+        let net;
+        Object.defineProperty(window, 'network', {
+            configurable: true,
+            get: () => net,
+            set: (value) => {
+                net = value;
+                if (!value || !value.on) return;
+                value.on('afterDrawing', () => {
+                    const bench = window.top.__bench, canvas = document.querySelector('#mynetwork canvas');
+                    if (bench && bench.graph === undefined && value.body.nodeIndices.length === want.nodes
+                        && canvas && canvas.width && canvas.height) {
+                        bench.graph = window.top.performance.now();
+                        bench.check();
+                    }
+                });
+            },
+        });
+        return;
+    }
+    const bench = window.__bench = {};
+    const scriptDone = () => {
+        const app = document.querySelector('[data-testid="stApp"]');
+        return !!app && app.getAttribute('data-test-script-state') === 'notRunning'
+            && !document.querySelector('[data-testid="stStatusWidgetRunningIcon"]');
+    };
+    const drawn = (outer, inner) => [...document.querySelectorAll(outer)].filter((e) => e.querySelector(inner)).length;
+    const complete = () => drawn('[data-testid="stPlotlyChart"]', '.main-svg') >= want.plots
+        && drawn('[data-testid="stDataFrame"]', '[data-testid="data-grid-canvas"]') >= want.tables
+        && !!document.querySelector(want.last);
+    bench.check = () => {
+        const now = performance.now();
+        if (bench.script === undefined && scriptDone()) bench.script = now;
+        if (bench.content === undefined && want.kind !== 'graph' && document.querySelector(want.content)) {
+            bench.content = now;
+        }
+        if (want.kind === 'graph' && bench.graph !== undefined) bench.content = bench.graph;
+        if (bench.script === undefined || bench.content === undefined) return;
+        bench.ready ??= Math.max(bench.script, bench.content);
+        if (bench.complete === undefined && complete()) bench.complete = now;
+    };
+    const observer = new MutationObserver(bench.check);
+    observer.observe(document, {
+        subtree: true, childList: true, attributes: true, attributeFilter: ['data-test-script-state'],
+    });
+})();"""
+GRAPH_PIXELS = """() => {
+    const canvas = document.querySelector('#mynetwork canvas');
+    const pixels = canvas.getContext('2d').getImageData(0, 0, canvas.width, canvas.height).data;
+    for (let i = 3; i < pixels.length; i += 4) if (pixels[i]) return true;
+    return false;
+}"""
+MARKDOWN = '[data-testid="stMarkdown"]'
+COPY_LINK = '[data-testid="stCode"], [data-testid="stPopover"]'
+"""What ``dashboard.common.copy_link`` draws, the last element of both pages."""
+PAGES = {
+    "graph": {"plots": 1, "tables": 4, "last": COPY_LINK},
+    "curves": {"content": ".js-plotly-plot .main-svg .scatterlayer .trace", "plots": 1, "tables": 1, "last": COPY_LINK},
+    "baseline": {"content": MARKDOWN, "plots": 0, "tables": 0, "last": MARKDOWN},
+}
+"""Each page's content that makes it ready, and what it shows when complete: plotly charts, dataframes, last element."""
+
+
+@dataclass
+class Measurement:
+    """One page's timings, in seconds from the navigation's start."""
+
+    page: str
+    """``graph``, ``curves`` or ``baseline``."""
+    combinations: int | None
+    """The experiment's size (None for the baseline)."""
+    first: float
+    """Ready: the first load of that URL since the server started."""
+    first_complete: float
+    """Complete: the same load."""
+    repeats: list[float] = field(default_factory=list)
+    """Ready: the later loads."""
+    repeats_complete: list[float] = field(default_factory=list)
+    """Complete: the later loads."""
+
+    def summary(self) -> dict:
+        """The measurement with the medians and maxima of the later loads."""
+        return {
+            **asdict(self),
+            "median": statistics.median(self.repeats),
+            "max": max(self.repeats),
+            "median_complete": statistics.median(self.repeats_complete),
+            "max_complete": max(self.repeats_complete),
+        }
+
+
+def free_port() -> int:
+    """A TCP port nothing listens on now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextlib.contextmanager
+def streamlit_server(script: Path, store: Path, log: Path, timeout: float = 90.0) -> Iterator[str]:
+    """Run ``streamlit run SCRIPT`` headless on a free port (cwd: the repository, for its config); its URL."""
+    port = free_port()
+    env = {**os.environ, "CURRIGRAPH_STORE": str(store), "PYTHONPATH": str(ROOT)}
+    command = [
+        sys.executable,
+        "-m",
+        "streamlit",
+        "run",
+        str(script),
+        "--server.port",
+        str(port),
+        "--server.address",
+        "127.0.0.1",
+        "--server.headless",
+        "true",
+        "--server.fileWatcherType",
+        "none",
+        "--browser.gatherUsageStats",
+        "false",
+    ]
+    with log.open("w") as out:
+        proc = subprocess.Popen(command, cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT)
+    url = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + timeout
+        while True:
+            if proc.poll() is not None:
+                raise RuntimeError(f"streamlit run {script} exited {proc.returncode}:\n{log.read_text()}")
+            with contextlib.suppress(OSError), urllib.request.urlopen(f"{url}/_stcore/health", timeout=2) as response:
+                if response.status == 200:
+                    break
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"streamlit run {script} did not serve {url} within {timeout:.0f} s")
+            time.sleep(0.1)
+        yield url
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def build_store(root: Path) -> tuple[dict[int, int], int]:
+    """Fill ``root`` with one synthetic finished experiment per size and a small one to warm up on.
+
+    Returns {combinations: experiment id} and the warm-up experiment's id.
+    """
+    with Store(root) as store:
+        warm = add_synthetic_experiment(store, 2, 2, name="warm-up, not measured")
+        return {size: add_synthetic_experiment(store, v, n) for size, (v, n) in SIZES.items()}, warm
+
+
+def load(
+    context, url: str, page_kind: str, nodes: int = 0, timeout: float = 60.0, screenshot: Path | None = None
+) -> tuple[float, float]:
+    """Open ``url`` in a fresh page; seconds from the navigation until it is ready and until it is complete.
+
+    The times are taken inside the browser (``performance.now()`` of the page, whose zero
+    is the navigation's start) by ``PROBE``, the moment each condition becomes true, so a
+    busy main thread cannot delay the reading, only the page.
+    """
+    page = context.new_page()
+    ms = timeout * 1000
+    try:
+        page.add_init_script(PROBE.replace("WANT", json.dumps({"kind": page_kind, "nodes": nodes, **PAGES[page_kind]})))
+        page.goto(url, wait_until="commit", timeout=ms)
+        page.wait_for_function("() => window.__bench && window.__bench.complete !== undefined", timeout=ms, polling=50)
+        bench = page.evaluate("({ready: window.__bench.ready, complete: window.__bench.complete})")
+        if page_kind == "graph":
+            frame = page.wait_for_selector('iframe[data-testid="stIFrame"]', timeout=ms).content_frame()
+            if not frame.evaluate(GRAPH_PIXELS):
+                raise RuntimeError(f"{url}: vis-network reported drawing, but its canvas is blank")
+        if screenshot is not None:
+            page.set_viewport_size({"width": 1400, "height": 3200})  # Streamlit scrolls inside, not the page
+            page.wait_for_timeout(1000)
+            page.screenshot(path=str(screenshot), full_page=True)
+        return bench["ready"] / 1000, bench["complete"] / 1000
+    finally:
+        page.close()
+
+
+def warm_up(context, url: str, timeout: float = 90.0) -> None:
+    """Load ``url`` once, unmeasured, so the server has imported and routed before the first measurement."""
+    page = context.new_page()
+    try:
+        page.goto(url, timeout=timeout * 1000)
+        page.wait_for_function(
+            """() => document.querySelector('[data-testid="stApp"]')
+                ?.getAttribute('data-test-script-state') === 'notRunning'""",
+            timeout=timeout * 1000,
+        )
+    finally:
+        page.close()
+
+
+def run_benchmark(repeat: int = 5, screenshots: Path | None = None, log=print) -> dict:
+    """Build the store, start both servers, time every page; the results as a JSON-ready dict.
+
+    ``screenshots``, when given, is a folder for full-page screenshots of the 256-node Graph
+    and the 81-node Curves page, taken after the measurements.
+    """
+    from playwright.sync_api import sync_playwright
+
+    if repeat < 1:
+        raise ValueError(f"repeat: {repeat} is not allowed; it must be at least 1")
+    results: list[Measurement] = []
+    load_before = os.getloadavg()
+    with tempfile.TemporaryDirectory(prefix="render_bench_") as tmp:
+        tmp_path = Path(tmp)
+        started = time.perf_counter()
+        ids, warm = build_store(tmp_path / "store")
+        log(f"store with {sorted(ids)} combinations built in {time.perf_counter() - started:.1f} s")
+        empty = tmp_path / "empty_page.py"
+        empty.write_text(EMPTY_PAGE)
+        with (
+            streamlit_server(ROOT / "app.py", tmp_path / "store", tmp_path / "app.log") as app,
+            streamlit_server(empty, tmp_path / "empty_store", tmp_path / "empty.log") as baseline,
+            sync_playwright() as p,
+        ):
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            context = browser.new_context(viewport={"width": 1400, "height": 900})
+
+            def measure(page_kind: str, url: str, size: int | None) -> None:
+                m = Measurement(page_kind, size, *load(context, url, page_kind, size or 0))
+                for _ in range(repeat):
+                    ready, complete = load(context, url, page_kind, size or 0)
+                    m.repeats.append(ready)
+                    m.repeats_complete.append(complete)
+                results.append(m)
+                s = m.summary()
+                log(
+                    f"{page_kind:>8} {size or '':>4}: ready first {s['first']:.3f} s, median {s['median']:.3f} s, "
+                    f"max {s['max']:.3f} s; complete first {s['first_complete']:.3f} s, "
+                    f"median {s['median_complete']:.3f} s"
+                )
+
+            warm_up(context, f"{baseline}/")
+            for page_kind in ("graph", "curves"):
+                warm_up(context, f"{app}/{page_kind}?experiment={warm}")
+            measure("baseline", f"{baseline}/", None)
+            for size, exp in ids.items():
+                measure("graph", f"{app}/graph?experiment={exp}", size)
+                measure("curves", f"{app}/curves?experiment={exp}", size)
+            if screenshots is not None:
+                screenshots.mkdir(parents=True, exist_ok=True)
+                for page_kind, size in (("graph", 256), ("curves", 81)):
+                    path = screenshots / f"{page_kind}_{size}.png"
+                    load(context, f"{app}/{page_kind}?experiment={ids[size]}", page_kind, size, screenshot=path)
+                    log(f"screenshot {path}")
+            browser.close()
+    return {
+        "machine": f"{platform.node()}: {os.cpu_count()} CPUs, {platform.platform()}",
+        "load_average": {"before": list(load_before), "after": list(os.getloadavg())},
+        "repeat": repeat,
+        "baseline": 'the empty page, a script of just `st.write("")` served by a second `streamlit run`',
+        "measurements": [m.summary() for m in results],
+    }
+
+
+def table(result: dict) -> str:
+    """The results as a Markdown table, with the ratio to the baseline and the targets."""
+    rows = result["measurements"]
+    base = next(r for r in rows if r["page"] == "baseline")["median"]
+    lines = [
+        "| page | combinations | ready: first | median | max | median / baseline "
+        "| complete: first | median | max | target (ready) |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+    ]
+    for r in rows:
+        target = TARGETS.get((r["page"], r["combinations"]))
+        verdict = ""
+        if target is not None:
+            worst = max(r["first"], r["max"])
+            verdict = f"< {target} s: {'met' if worst < target else '**missed**'}"
+        lines.append(
+            f"| {r['page']} | {r['combinations'] or ''} | {r['first']:.2f} s | {r['median']:.2f} s | {r['max']:.2f} s "
+            f"| {r['median'] / base:.1f}× | {r['first_complete']:.2f} s | {r['median_complete']:.2f} s "
+            f"| {r['max_complete']:.2f} s | {verdict} |"
+        )
+    return "\n".join(lines)
+
+
+def write_docs(result: dict, command: str, path: Path) -> None:
+    """Put the figures under "## Dashboard render times" in ``path``, leaving its other sections as they are."""
+    before, after = (" / ".join(f"{v:.2f}" for v in result["load_average"][k]) for k in ("before", "after"))
+    section = "\n".join(
+        [
+            SECTION,
+            "",
+            "Written by `python -m dashboard.render_bench`; measured with this command from the repository root:",
+            "",
+            "```",
+            command,
+            "```",
+            "",
+            f"- Machine: {result['machine']}; load average {before} before the run, {after} after. The",
+            "  machine is shared: compare rows of one run, and each row with that run's baseline.",
+            "- Seconds from the navigation's start, in Debian's chromium driven by playwright: a fresh page per",
+            "  load in one browser context (static files from the browser cache), timed inside the page by a",
+            "  probe that records the moment each condition becomes true.",
+            "- *Ready*: Streamlit has finished the script run (`stApp`'s `data-test-script-state` is `notRunning`,",
+            "  no running icon in `stStatusWidget`) and the main content is drawn. Graph: vis-network fires",
+            "  `afterDrawing` in the graph iframe with every node on a sized canvas (physics is off, so it draws",
+            "  once; the canvas is then checked for drawn pixels). Curves: the plotly `.main-svg` holds drawn traces.",
+            "- *Complete*: ready, and every plotly chart (Graph: the transfer matrix) and every dataframe drawn,",
+            "  and the page's last element (the Copy link control) there.",
+            "- *first*: the first load of that URL since the server started (the page's own caches cold; the",
+            "  servers and the browser were warmed up on other pages). Median and max: over the",
+            f"  {result['repeat']} loads after it.",
+            f"- Baseline: {result['baseline']}.",
+            "- Experiments: synthetic and finished (`dashboard.synthetic`: CartPole grids, 2 seeds, every",
+            "  evaluation stored), in a temporary store.",
+            "- Targets (issue 3): Graph ready at 81 nodes in under 1.5 s, at 256 in under 3 s, judged on the",
+            "  worse of first and max.",
+            "",
+            table(result),
+            "",
+        ]
+    )
+    text = path.read_text() if path.exists() else "# Benchmarks\n\n"
+    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.MULTILINE | re.DOTALL)
+    if pattern.search(text):
+        text = pattern.sub(lambda _: section + "\n", text, count=1)
+    else:
+        text = text.rstrip("\n") + "\n\n" + section
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text.rstrip("\n") + "\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark, print its table and record it in docs/benchmarks.md (see ``--help``)."""
+    parser = argparse.ArgumentParser(prog="python -m dashboard.render_bench", description=__doc__.split("\n")[0])
+    parser.add_argument("--repeat", type=int, default=5, help="loads per page after the first (default 5)")
+    parser.add_argument("--json", type=Path, help="also write the results as JSON here")
+    parser.add_argument("--screenshots", type=Path, help="save the 256-node Graph and 81-node Curves pages here")
+    parser.add_argument(
+        "--docs", type=Path, default=ROOT / "docs" / "benchmarks.md", help="where to record the figures"
+    )
+    parser.add_argument("--no-docs", action="store_true", help="do not touch docs/benchmarks.md")
+    args = parser.parse_args(argv)
+    result = run_benchmark(args.repeat, args.screenshots)
+    print()
+    print(table(result))
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=2))
+    if not args.no_docs:
+        python = Path(sys.executable)
+        with contextlib.suppress(ValueError):
+            python = python.relative_to(ROOT)
+        args_given = argv if argv is not None else sys.argv[1:]
+        command = shlex.join([str(python), "-m", "dashboard.render_bench", *args_given])
+        write_docs(result, command, args.docs)
+        print(f"\nrecorded in {args.docs}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
