@@ -197,8 +197,9 @@ def _evaluations(rng, combos, hardness, rewards) -> dict[tuple[tuple, tuple], fl
         for b in combos:
             harder = np.clip(hardness[b] - hardness[a], 0.0, None)
             easier = np.clip(hardness[a] - hardness[b], 0.0, None)
+            n = min(len(easier), 2)  # moving to an easier combination helps a little, along the first two
             loss = float(np.dot(EFFECTS[: len(harder)], harder)) ** 1.3 / 4.0 - 0.1 * float(
-                np.dot(EFFECTS[:2], easier[:2])
+                np.dot(EFFECTS[:n], easier[:n])
             )
             out[(a, b)] = round(rewards[a] - loss + float(rng.normal(0, 3)), 3)
     return out
