@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 PORT ?= 8501
 
-.PHONY: run test check lint format bench clean
+.PHONY: run test check lint format bench bench-dashboard savings clean
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -37,6 +37,12 @@ format: $(VENV)/.installed-dev
 
 bench: $(VENV)/.installed
 	$(BIN)/python -m engine.bench
+
+bench-dashboard: $(VENV)/.installed-dev
+	$(BIN)/python -m dashboard.render_bench
+
+savings: $(VENV)/.installed
+	$(BIN)/python -m engine.savings
 
 clean:
 	rm -rf $(VENV) .pytest_cache test-output

@@ -78,8 +78,9 @@ def plain_sb3_seconds(spec: ExperimentSpec) -> float:
 def engine_grid_seconds(spec: ExperimentSpec, workers: int) -> tuple[float, float]:
     """(start-up, grid) seconds of the engine's grid stage from a fresh store with ``workers`` workers.
 
-    Start-up is the time to get every worker process up with torch imported; the grid
-    time is measured after it, so the two can be read apart.
+    Start-up is the time to get every worker process up and warm (torch imported, one tiny
+    training run, as the in-process single worker is); the grid time is measured after
+    it, so the two can be read apart.
     """
     from engine.pipeline import _Run
 
@@ -88,7 +89,7 @@ def engine_grid_seconds(spec: ExperimentSpec, workers: int) -> tuple[float, floa
         began = time.perf_counter()
         executor = make_executor(workers)
         try:
-            list(executor.run(_pause, [0.5] * workers))  # one job per worker: all are up and imported
+            list(executor.run(_warm_worker, [0.5] * workers))  # one job per worker: all are up and warm
             ready = time.perf_counter()
             _Run(spec, store, experiment_id, executor, None).grid()
             return ready - began, time.perf_counter() - ready
@@ -146,7 +147,9 @@ def peak_worker_memory_mb(spec: ExperimentSpec) -> float:
         return pool.submit(_peak_memory_of_one_training, spec.to_dict()).result()
 
 
-def _pause(seconds: float) -> None:
+def _warm_worker(seconds: float) -> None:
+    """Pay a worker's one-off costs (imports, torch's first calls) and hold it, so each worker gets one."""
+    _warm_up()
     time.sleep(seconds)
 
 
