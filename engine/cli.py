@@ -191,7 +191,8 @@ def _print_summary(experiment_id: int, spec, summary: dict) -> None:
         f"{s['grid_target']['mean']:.1f} ± {s['grid_target']['std']:.1f}",
         f"{_percent(s['improvement']['mean'])} ± {_percent(s['improvement']['std'])}",
     )
-    Console().print(table)
+    console = Console()
+    Console(width=max(console.width, 120)).print(table)  # a pipe's 80 columns would cut the headers
 
 
 def _percent(x: float) -> str:

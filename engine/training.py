@@ -199,7 +199,9 @@ class PhaseSwitcher(EpisodeRecorder):
     A phase ends when it has used ``phase_timesteps`` steps, or when it has finished
     ``min_episodes`` episodes and the mean return of its last ``window`` reaches
     ``reward_threshold``. With ``total_timesteps`` set, the last phase ends once the run
-    has used that many steps instead.
+    has used that many steps instead. SB3 can only be stopped from a step, so the run
+    ends at the first step after the last rollout; that step is not trained on and not
+    counted in t.
     """
 
     def __init__(self, job: CurriculumJob, make_env: Callable[[int], VecEnv]) -> None:
