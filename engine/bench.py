@@ -82,7 +82,7 @@ def engine_grid_seconds(spec: ExperimentSpec, workers: int) -> tuple[float, floa
     training run, as the in-process single worker is); the grid time is measured after
     it, so the two can be read apart.
     """
-    from engine.pipeline import _Run
+    from engine.pipeline import Stages
 
     with tempfile.TemporaryDirectory() as tmp, Store(Path(tmp)) as store:
         experiment_id = store.create_experiment(spec.to_dict(), spec.spec_hash)
@@ -91,7 +91,7 @@ def engine_grid_seconds(spec: ExperimentSpec, workers: int) -> tuple[float, floa
         try:
             list(executor.run(_warm_worker, [0.5] * workers))  # one job per worker: all are up and warm
             ready = time.perf_counter()
-            _Run(spec, store, experiment_id, executor, None).grid()
+            Stages(spec, store, experiment_id, executor, None).grid()
             return ready - began, time.perf_counter() - ready
         finally:
             executor.close()

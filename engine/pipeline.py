@@ -23,7 +23,7 @@ from engine.keys import training_key
 from engine.spec import ExperimentSpec
 from engine.store import POOLED_SEED, Store, combo_key
 
-__all__ = ["STAGES", "Progress", "preflight", "run_experiment", "training_reward"]
+__all__ = ["STAGES", "Progress", "Stages", "preflight", "run_experiment", "training_reward"]
 
 STAGES = ("grid", "evaluate", "plan", "curriculum", "vanilla", "compare")
 
@@ -100,7 +100,7 @@ def run_experiment(
     try:
         if executor is None:
             executor = make_executor(workers, backend or spec.executor, address or spec.ray_address)
-        summary = _Run(spec, store, experiment_id, executor, reporter).all()
+        summary = Stages(spec, store, experiment_id, executor, reporter).all()
     except Cancelled:
         store.set_status(experiment_id, "cancelled")
         raise
@@ -117,8 +117,12 @@ def run_experiment(
     return summary
 
 
-class _Run:
-    """One pass over the stages of one experiment."""
+class Stages:
+    """The stages of one stored experiment, each a method that does only what the store lacks.
+
+    ``run_experiment`` calls them all through ``all()``; the benchmarks call single stages
+    (``grid()``; or grid, evaluate and plan for the design cost) to time them alone.
+    """
 
     def __init__(self, spec: ExperimentSpec, store: Store, experiment_id: int, executor: Executor, reporter):
         self.spec = spec

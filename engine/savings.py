@@ -57,7 +57,7 @@ def design(spec: ExperimentSpec, store: Store, executor) -> dict:
     ``*_needed`` counts every training and evaluation the design uses; ``*_spent`` only
     the work this run did, that the store did not hold before (what reuse saves).
     """
-    from engine.pipeline import _Run
+    from engine.pipeline import Stages
 
     combos = planning.combinations(spec.parameters)
     keys = [training_key(spec, planning.as_dict(spec.names, c), s) for s in spec.seeds for c in combos]
@@ -65,7 +65,7 @@ def design(spec: ExperimentSpec, store: Store, executor) -> dict:
     had = store.training_keys(keys)
     had_evals = set(store.evaluation_steps(keys, ev.episodes, ev.seed))
     experiment_id = store.create_experiment(spec.to_dict(), spec.spec_hash)
-    run = _Run(spec, store, experiment_id, executor, None)
+    run = Stages(spec, store, experiment_id, executor, None)
     run.grid()
     rewards = run.train_rewards()
     needed = run.units(rewards)
