@@ -22,20 +22,12 @@ import pytest
 import yaml
 from playwright.sync_api import Page, expect, sync_playwright
 
+from dashboard.render_bench import CHROMIUM, CHROMIUM_ARGS
 from engine.launcher import worker_pid
 from engine.store import Store
 from tests.conftest import ROOT, TINY_SPEC
 
 SHOTS = ROOT / "test-output" / "browser"
-CHROMIUM = "/usr/bin/chromium"
-ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 
 
 def free_port() -> int:
@@ -80,7 +72,7 @@ def page():
     assert Path(CHROMIUM).exists(), "the browser test needs Debian's chromium: apt-get install -y chromium"
     SHOTS.mkdir(parents=True, exist_ok=True)
     with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         yield browser.new_page(viewport={"width": 1400, "height": 1100})
         browser.close()
 

@@ -87,16 +87,23 @@ def test_rerunning_a_finished_spec_trains_nothing(finished_store, tmp_path):
     assert sorted(before) == sorted(after)
 
 
-def test_a_killed_run_resumes_without_retraining_finished_work(tmp_path):
-    spec = {**TINY_SPEC, "parameters": {"g": [10.0, 12.0, 14.0], "m": [1.0, 1.4]}, "seeds": [0]}
-    path = write_spec(tmp_path, spec)
-    store = tmp_path / "s"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "engine", "run", str(path), "--store", str(store), "--workers", "1"],
+SIX_COMBINATIONS = {**TINY_SPEC, "parameters": {"g": [10.0, 12.0, 14.0], "m": [1.0, 1.4]}, "seeds": [0]}
+
+
+def start_run(path, store, workers: int) -> subprocess.Popen:
+    """``python -m engine run`` in the background, for tests that interrupt it."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "engine", "run", str(path), "--store", str(store), "--workers", str(workers)],
         cwd=ROOT,
         stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
     )
+
+
+def test_a_killed_run_resumes_without_retraining_finished_work(tmp_path):
+    path, store = write_spec(tmp_path, SIX_COMBINATIONS), tmp_path / "s"
+    proc = start_run(path, store, workers=1)
     deadline = time.monotonic() + 120
     done = []
     while time.monotonic() < deadline and len(done) < 2:
@@ -107,7 +114,7 @@ def test_a_killed_run_resumes_without_retraining_finished_work(tmp_path):
             except sqlite3.OperationalError:
                 done = []
     proc.send_signal(signal.SIGKILL)
-    proc.wait()
+    proc.communicate()
     assert 2 <= len(done) < 6, "the run should be killed midway through the grid"
     killed_at = dict(sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall())
     run_cli("run", str(path), "--store", str(store), "--workers", "1")
@@ -288,16 +295,8 @@ def test_a_new_spec_reuses_the_trainings_it_shares_with_an_old_one(finished_stor
 
 
 def test_cancel_stops_a_running_experiment_and_a_rerun_resumes_it(tmp_path):
-    spec = {**TINY_SPEC, "parameters": {"g": [10.0, 12.0, 14.0], "m": [1.0, 1.4]}, "seeds": [0]}
-    path = write_spec(tmp_path, spec)
-    store = tmp_path / "s"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "engine", "run", str(path), "--store", str(store), "--workers", "2"],
-        cwd=ROOT,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    path, store = write_spec(tmp_path, SIX_COMBINATIONS), tmp_path / "s"
+    proc = start_run(path, store, workers=2)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
         time.sleep(0.2)
