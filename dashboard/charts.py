@@ -769,6 +769,11 @@ def _path_text(names: Sequence[str], path: Sequence[Mapping]) -> str:
     return " → ".join(f"({combo_label(names, c)})" for c in path)
 
 
+def planned_seeds(report: Mapping) -> list[int]:
+    """The seeds whose path is planned already."""
+    return [s for s in seeds(report) if seed_entry(report, s).get("path")]
+
+
 def seed_paths(report: Mapping) -> pd.DataFrame:
     """Each seed's chosen path: ``seed``, ``path`` (as text), ``phases`` and ``cost``."""
     names = parameter_names(report)

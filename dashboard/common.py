@@ -27,6 +27,7 @@ __all__ = [
     "pick_experiment",
     "query_value",
     "report",
+    "report_in_view",
     "require_router",
     "routed",
     "set_query",
@@ -135,6 +136,14 @@ def pick_experiment(label: str = "Experiment") -> int | None:
     chosen = st.selectbox(label, ids, index=ids.index(wanted), format_func=names.__getitem__, key="experiment_pick")
     set_query(experiment=chosen)
     return chosen
+
+
+def report_in_view() -> tuple[int, dict]:
+    """The experiment picked in ``?experiment=`` and its report; stops the page when the store is empty."""
+    experiment_id = pick_experiment()
+    if experiment_id is None:
+        st.stop()
+    return experiment_id, report(experiment_id)
 
 
 def copy_link() -> None:

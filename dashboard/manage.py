@@ -24,7 +24,7 @@ import yaml
 from engine import planning
 from engine.envs import EnvFamily, Parameter, families, get_family
 from engine.errors import SpecError
-from engine.launcher import ensure_worker, process_alive
+from engine.launcher import PROJECT_ROOT, ensure_worker, process_alive
 from engine.pipeline import STAGES
 from engine.spec import CurriculumSpec, EvaluationSpec, ExperimentSpec, GridSpec, read_spec_data
 from engine.store import Store
@@ -64,7 +64,6 @@ __all__ = [
     "worker_is_gone",
 ]
 
-PROJECT_ROOT = Path(__file__).resolve().parent.parent
 NO_WORKER_ENV = "CURRIGRAPH_NO_WORKER"
 """Set to 1 to queue experiments without starting a worker (the tests do; so can a team that runs its own)."""
 ROUGH_STEPS_PER_SECOND = 2000.0

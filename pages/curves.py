@@ -6,7 +6,7 @@ View in the URL: ``?experiment=<id>&smooth=<0..0.99>&seeds=1&whole=1&seed=<seed>
 import streamlit as st
 
 from dashboard import charts
-from dashboard.common import copy_link, pick_experiment, query_value, report, require_router, set_query
+from dashboard.common import copy_link, query_value, report_in_view, require_router, set_query
 
 require_router()
 
@@ -19,10 +19,7 @@ def flag(raw: str) -> bool:
 
 
 st.title("Curves")
-experiment = pick_experiment()
-if experiment is None:
-    st.stop()
-rep = report(experiment)
+experiment, rep = report_in_view()
 seeds = charts.seeds(rep)
 st.caption(f"Status: **{rep['status']}** · {len(seeds)} seed(s)")
 if not any(e.get("curriculum") for e in rep["seeds"]):

@@ -6,7 +6,15 @@ View in the URL: ``?experiment=<id>&seed=<seed>&alternatives=1&covering=1&max_we
 import streamlit as st
 
 from dashboard import charts
-from dashboard.common import copy_link, get_store, pick_experiment, query_value, report, require_router, set_query
+from dashboard.common import (
+    copy_link,
+    get_store,
+    query_value,
+    report,
+    report_in_view,
+    require_router,
+    set_query,
+)
 
 require_router()
 
@@ -26,12 +34,9 @@ def graph_document(
 
 
 st.title("Curriculum graph")
-experiment = pick_experiment()
-if experiment is None:
-    st.stop()
-rep = report(experiment)
+experiment, rep = report_in_view()
 seeds = charts.seeds(rep)
-planned = [s for s in seeds if charts.seed_entry(rep, s).get("path")]
+planned = charts.planned_seeds(rep)
 st.caption(f"Status: **{rep['status']}** · edge rule {rep['spec'].get('edges')} · mode {rep['spec'].get('mode')}")
 if not planned:
     st.info("No curriculum graph yet: it is planned once the grid is trained and evaluated.")

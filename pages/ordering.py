@@ -6,7 +6,7 @@ View in the URL: ``?experiment=<id>&x=<parameter>&y=<parameter>&seed=<seed>&at_<
 import streamlit as st
 
 from dashboard import charts
-from dashboard.common import copy_link, pick_experiment, query_value, report, require_router, set_query
+from dashboard.common import copy_link, query_value, report_in_view, require_router, set_query
 
 require_router()
 
@@ -14,10 +14,7 @@ MEAN = "mean over seeds"
 AVERAGE = "average"
 
 st.title("Ordering")
-experiment = pick_experiment()
-if experiment is None:
-    st.stop()
-rep = report(experiment)
+experiment, rep = report_in_view()
 names = charts.parameter_names(rep)
 table = charts.marginal_means_table(rep)
 st.caption(f"Status: **{rep['status']}** · {len(rep['seeds'])} seed(s) · parameters: {', '.join(names)}")

@@ -9,7 +9,15 @@ import streamlit as st
 import yaml
 
 from dashboard import charts
-from dashboard.common import copy_link, get_store, pick_experiment, query_value, report, require_router, set_query
+from dashboard.common import (
+    copy_link,
+    get_store,
+    query_value,
+    report,
+    report_in_view,
+    require_router,
+    set_query,
+)
 
 require_router()
 
@@ -21,12 +29,9 @@ def standalone_html(experiment_id: int, updated: float, seed: int) -> str:
 
 
 st.title("Report")
-experiment = pick_experiment()
-if experiment is None:
-    st.stop()
-rep = report(experiment)
+experiment, rep = report_in_view()
 seeds = charts.seeds(rep)
-planned = [s for s in seeds if charts.seed_entry(rep, s).get("path")]
+planned = charts.planned_seeds(rep)
 spec = rep["spec"]
 st.caption(
     f"Status: **{rep['status']}** · environment {spec['environment']} · "
