@@ -123,7 +123,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                 workers=args.workers,
                 backend=args.executor,
                 address=args.address,
-                reporter=bars.update,
+                on_progress=bars.update,
             )
         except Cancelled:
             print(f"experiment {experiment_id} was cancelled", file=sys.stderr)
@@ -169,7 +169,7 @@ def _print_summary(experiment_id: int, spec, summary: dict) -> None:
     from rich.table import Table
 
     table = Table(title=f"experiment {experiment_id}: {spec.name} (target reward {summary['target_reward']:g})")
-    for col in ("seed", "t", "curriculum", "vanilla (t)", "vanilla (t + design)", "grid on target", "improvement"):
+    for col in ("seed", "t", "curriculum", "vanilla (t)", "vanilla (t + design cost)", "grid on target", "improvement"):
         table.add_column(col, justify="right")
     for r in summary["per_seed"]:
         table.add_row(
@@ -177,7 +177,7 @@ def _print_summary(experiment_id: int, spec, summary: dict) -> None:
             f"{r['timesteps']:,}",
             f"{r['curriculum']:.1f}",
             f"{r['vanilla']:.1f}",
-            f"{r['vanilla_full_cost']:.1f}",
+            f"{r['vanilla_design_cost']:.1f}",
             f"{r['grid_target']:.1f}",
             _percent(r["improvement"]),
         )
@@ -187,7 +187,7 @@ def _print_summary(experiment_id: int, spec, summary: dict) -> None:
         f"{s['timesteps']['mean']:,.0f}",
         f"{s['curriculum']['mean']:.1f} ± {s['curriculum']['std']:.1f}",
         f"{s['vanilla']['mean']:.1f} ± {s['vanilla']['std']:.1f}",
-        f"{s['vanilla_full_cost']['mean']:.1f} ± {s['vanilla_full_cost']['std']:.1f}",
+        f"{s['vanilla_design_cost']['mean']:.1f} ± {s['vanilla_design_cost']['std']:.1f}",
         f"{s['grid_target']['mean']:.1f} ± {s['grid_target']['std']:.1f}",
         f"{_percent(s['improvement']['mean'])} ± {_percent(s['improvement']['std'])}",
     )

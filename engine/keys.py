@@ -11,10 +11,15 @@ from typing import Any
 
 from engine.spec import ExperimentSpec
 
-__all__ = ["CODE_VERSION", "training_key"]
+__all__ = ["CODE_VERSION", "SYNTHETIC_PREFIX", "training_key"]
 
 CODE_VERSION = "1"
 """Part of every training key: bump it when a change to training changes its numbers."""
+SYNTHETIC_PREFIX = "[synthetic]"
+"""The name prefix of experiments whose numbers are invented (the test fixtures' and benchmarks').
+
+Their trainings get keys of their own, so no real experiment ever reuses an invented training.
+"""
 
 
 def training_key(spec: ExperimentSpec, combination: dict[str, float], seed: int) -> str:
@@ -22,7 +27,7 @@ def training_key(spec: ExperimentSpec, combination: dict[str, float], seed: int)
 
     Two specs that agree on the environment, algorithm, resolved hyperparameters,
     ``n_envs``, grid steps and code version share the trainings of their common
-    combinations and seeds.
+    combinations and seeds. An experiment named with ``SYNTHETIC_PREFIX`` shares none.
     """
     payload: dict[str, Any] = {
         "environment": spec.environment,
@@ -34,6 +39,8 @@ def training_key(spec: ExperimentSpec, combination: dict[str, float], seed: int)
         "seed": seed,
         "code": CODE_VERSION,
     }
+    if spec.name.startswith(SYNTHETIC_PREFIX):
+        payload["namespace"] = "synthetic"
     if spec.grid.patience is not None:  # early stop changes the numbers; without it keys stay as they were
         payload["early_stop"] = [
             spec.grid.patience,

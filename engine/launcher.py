@@ -24,6 +24,7 @@ __all__ = [
     "LOCK_FD_ENV",
     "LOCK_NAME",
     "LOG_NAME",
+    "PROJECT_ROOT",
     "acquire_worker_lock",
     "ensure_worker",
     "process_alive",

@@ -1,4 +1,4 @@
-"""The pipeline: grid -> ordering -> evaluate -> graph and path -> curriculum -> vanilla -> compare.
+"""The pipeline: grid -> evaluate -> plan (ordering, graph, path) -> curriculum -> vanilla -> compare.
 
 Each stage looks in the store first and does only what is missing, so re-running an
 experiment resumes it, and a killed run loses at most the jobs that were in flight.
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,9 +23,21 @@ from engine.keys import training_key
 from engine.spec import ExperimentSpec
 from engine.store import POOLED_SEED, Store, combo_key
 
-__all__ = ["STAGES", "Progress", "Stages", "preflight", "run_experiment", "training_reward"]
+__all__ = [
+    "RUN_KINDS",
+    "STAGES",
+    "Progress",
+    "compare_seed",
+    "preflight",
+    "run_experiment",
+    "summarize",
+    "training_reward",
+]
 
 STAGES = ("grid", "evaluate", "plan", "curriculum", "vanilla", "compare")
+"""The pipeline's stages, in the order they run; progress rows are keyed by these names."""
+RUN_KINDS = ("curriculum", "vanilla", "vanilla_design_cost")
+"""The three training runs of the comparison: the curriculum run, vanilla for its t, vanilla for t + design cost."""
 
 
 @dataclass(frozen=True)
@@ -39,7 +51,7 @@ class Progress:
     steps_total: int = 0
 
 
-Reporter = Callable[[Progress], None]
+ProgressCallback = Callable[[Progress], None]
 
 
 def training_reward(curve: list[list[float]], last_episodes: int, where: str = "") -> float:
@@ -86,7 +98,7 @@ def run_experiment(
     workers: int | None = None,
     backend: str | None = None,
     address: str | None = None,
-    reporter: Reporter | None = None,
+    on_progress: ProgressCallback | None = None,
 ) -> dict:
     """Run (or resume) every stage of one stored experiment and return its summary.
 
@@ -100,7 +112,7 @@ def run_experiment(
     try:
         if executor is None:
             executor = make_executor(workers, backend or spec.executor, address or spec.ray_address)
-        summary = Stages(spec, store, experiment_id, executor, reporter).all()
+        summary = _Stages(spec, store, experiment_id, executor, on_progress).all()
     except Cancelled:
         store.set_status(experiment_id, "cancelled")
         raise
@@ -117,19 +129,26 @@ def run_experiment(
     return summary
 
 
-class Stages:
+class _Stages:
     """The stages of one stored experiment, each a method that does only what the store lacks.
 
-    ``run_experiment`` calls them all through ``all()``; the benchmarks call single stages
-    (``grid()``; or grid, evaluate and plan for the design cost) to time them alone.
+    ``run_experiment`` calls them all through ``all()``. Private: the benchmarks alone call
+    single stages, to time them on their own.
     """
 
-    def __init__(self, spec: ExperimentSpec, store: Store, experiment_id: int, executor: Executor, reporter):
+    def __init__(
+        self,
+        spec: ExperimentSpec,
+        store: Store,
+        experiment_id: int,
+        executor: Executor,
+        on_progress: ProgressCallback | None,
+    ):
         self.spec = spec
         self.store = store
         self.id = experiment_id
         self.executor = executor
-        self.reporter = reporter
+        self.on_progress = on_progress
         self.names = spec.names
         self.combos = planning.combinations(spec.parameters)
         self.seeds = list(spec.seeds)
@@ -140,24 +159,23 @@ class Stages:
     def all(self) -> dict:
         self.grid()
         rewards = self.train_rewards()
-        units = self.units(rewards)
-        self.evaluate(units)
-        plans = self.plan(units, rewards)
+        self.evaluate(self.needed_evaluations(rewards))
+        plans = self.plan(rewards)
         self.curriculum(plans)
         self.vanilla(plans)
         return self.compare(plans)
 
     # --- helpers ----------------------------------------------------------------------
 
-    def report(self, stage: str, done: int, total: int, steps_done: int = 0, steps_total: int = 0) -> None:
+    def progress(self, stage: str, done: int, total: int, steps_done: int = 0, steps_total: int = 0) -> None:
         self.store.set_progress(self.id, stage, done, total, steps_done, steps_total)
-        if self.reporter is not None:
-            self.reporter(Progress(stage, done, total, steps_done, steps_total))
+        if self.on_progress is not None:
+            self.on_progress(Progress(stage, done, total, steps_done, steps_total))
 
     def should_stop(self) -> bool:
         return self.store.experiment(self.id)["status"] == "cancelling"
 
-    def d(self, combo: tuple) -> dict[str, float]:
+    def combination(self, combo: tuple) -> dict[str, float]:
         return planning.as_dict(self.names, combo)
 
     def job_settings(self) -> dict[str, Any]:
@@ -180,14 +198,14 @@ class Stages:
         per = self.spec.grid.timesteps
         total, done = len(self.keys), len(self.keys) - len(todo)
         self.store.set_tasks(
-            self.id, "grid", [(s, combo_key(self.d(c))) for (s, c) in self.keys if (s, c) not in todo], "done"
+            self.id, "grid", [(s, combo_key(self.combination(c))) for (s, c) in self.keys if (s, c) not in todo], "done"
         )
-        self.store.set_tasks(self.id, "grid", [(s, combo_key(self.d(c))) for s, c in todo], "queued")
-        self.report("grid", done, total, done * per, total * per)
+        self.store.set_tasks(self.id, "grid", [(s, combo_key(self.combination(c))) for s, c in todo], "queued")
+        self.progress("grid", done, total, done * per, total * per)
         jobs = [
             TrainJob(
                 key=self.keys[(s, c)],
-                combination=self.d(c),
+                combination=self.combination(c),
                 timesteps=per,
                 seed=s,
                 patience=self.spec.grid.patience,
@@ -201,7 +219,7 @@ class Stages:
 
         def started(i: int) -> None:
             s, c = todo[i]
-            self.store.set_tasks(self.id, "grid", [(s, combo_key(self.d(c)))], "running")
+            self.store.set_tasks(self.id, "grid", [(s, combo_key(self.combination(c)))], "running")
 
         for i, result in self.executor.run(train_grid, jobs, on_start=started, should_stop=self.should_stop):
             job = jobs[i]
@@ -218,42 +236,33 @@ class Stages:
             )
             self.store.set_tasks(self.id, "grid", [(job.seed, combo_key(job.combination))], "done")
             done += 1
-            self.report("grid", done, total, done * per, total * per)
+            self.progress("grid", done, total, done * per, total * per)
 
     def train_rewards(self) -> dict[int, dict[tuple, float]]:
         """Each seed's training rewards, from the stored curves."""
         stored = self.store.trainings(self.keys.values())
         last = self.spec.grid.last_episodes
         return {
-            s: {c: training_reward(stored[self.keys[(s, c)]]["curve"], last, str(self.d(c))) for c in self.combos}
+            s: {
+                c: training_reward(stored[self.keys[(s, c)]]["curve"], last, str(self.combination(c)))
+                for c in self.combos
+            }
             for s in self.seeds
         }
 
-    def units(self, rewards: dict[int, dict[tuple, float]]) -> dict[int, list[tuple[tuple, tuple]]]:
+    def needed_evaluations(self, rewards: dict[int, dict[tuple, float]]) -> dict[int, list[tuple[tuple, tuple]]]:
         """The evaluation pairs each seed needs (pooled: every seed needs the pooled graph's pairs)."""
         spec = self.spec
-        by_unit = (
-            {POOLED_SEED: planning.mean_over_seeds([rewards[s] for s in self.seeds])}
-            if spec.mode == "pooled"
-            else rewards
-        )
-        needed: dict[int, list[tuple[tuple, tuple]]] = {}
-        for unit, r in by_unit.items():
-            if spec.evaluation.scope == "all":
-                pairs = [(a, b) for a in self.combos for b in self.combos]
-            else:
-                plan = planning.make_plan(
-                    spec.parameters,
-                    r,
-                    edges=spec.edges,
-                    start=spec.combination_tuple("start"),
-                    target=spec.combination_tuple("target"),
-                )
-                edges = [(e.source, e.target) for e in plan.edges]
-                pairs = sorted(planning.required_evaluations(edges, self.combos) | {(plan.target, plan.target)})
-            for s in self.seeds if unit == POOLED_SEED else [unit]:
-                needed[s] = pairs
-        return needed
+        kwargs = {
+            "edges": spec.edges,
+            "scope": spec.evaluation.scope,
+            "start": spec.combination_tuple("start"),
+            "target": spec.combination_tuple("target"),
+        }
+        if spec.mode == "pooled":
+            pooled = planning.mean_over_seeds([rewards[s] for s in self.seeds])
+            return dict.fromkeys(self.seeds, planning.needed_evaluations(spec.parameters, pooled, **kwargs))
+        return {s: planning.needed_evaluations(spec.parameters, rewards[s], **kwargs) for s in self.seeds}
 
     def evaluate(self, needed: dict[int, list[tuple[tuple, tuple]]]) -> None:
         """Evaluate every needed (trained on, evaluated on) pair that the store does not hold yet."""
@@ -266,10 +275,10 @@ class Stages:
         for s, pairs in needed.items():
             for a, b in pairs:
                 total += 1
-                if (self.keys[(s, a)], combo_key(self.d(b))) not in stored:
+                if (self.keys[(s, a)], combo_key(self.combination(b))) not in stored:
                     missing.setdefault((s, a), []).append(b)
         done = total - sum(len(v) for v in missing.values())
-        self.report("evaluate", done, total)
+        self.progress("evaluate", done, total)
         order = list(missing)
         settings = self.job_settings()
 
@@ -281,7 +290,7 @@ class Stages:
                     model=self.store.read_model(key),
                     environment=settings["environment"],
                     algorithm=settings["algorithm"],
-                    combinations=[self.d(b) for b in missing[(s, a)]],
+                    combinations=[self.combination(b) for b in missing[(s, a)]],
                     episodes=ev.episodes,
                     seed=ev.seed,
                 )
@@ -289,22 +298,30 @@ class Stages:
         for i, results in self.executor.run(evaluate_job, jobs(), should_stop=self.should_stop):
             s, a = order[i]
             rows = [
-                (self.keys[(s, a)], combo_key(self.d(b)), ev.episodes, ev.seed, float(np.mean(r)), r, sum(lengths))
+                (
+                    self.keys[(s, a)],
+                    combo_key(self.combination(b)),
+                    ev.episodes,
+                    ev.seed,
+                    float(np.mean(r)),
+                    r,
+                    sum(lengths),
+                )
                 for b, (r, lengths) in zip(missing[(s, a)], results, strict=True)
             ]
             self.store.put_evaluations(rows)
             done += len(rows)
-            self.report("evaluate", done, total)
+            self.progress("evaluate", done, total)
 
     def evaluations(self, seed: int) -> dict[tuple[tuple, tuple], float]:
         """One seed's stored evaluations as {(a, b): reward}."""
         ev = self.spec.evaluation
         keys = {self.keys[(seed, c)]: c for c in self.combos}
-        by_key = {combo_key(self.d(c)): c for c in self.combos}
+        by_key = {combo_key(self.combination(c)): c for c in self.combos}
         stored = self.store.evaluations(keys, ev.episodes, ev.seed)
         return {(keys[k], by_key[on]): r for (k, on), r in stored.items() if on in by_key}
 
-    def plan(self, needed, rewards) -> dict[int, planning.Plan]:
+    def plan(self, rewards: dict[int, dict[tuple, float]]) -> dict[int, planning.Plan]:
         """Each seed's plan (pooled: one plan shared by every seed)."""
         spec = self.spec
         kwargs = {
@@ -313,7 +330,7 @@ class Stages:
             "target": spec.combination_tuple("target"),
             "max_phases": spec.max_phases,
         }
-        self.report("plan", 0, 1)
+        self.progress("plan", 0, 1)
         if spec.mode == "pooled":
             pooled_rewards = planning.mean_over_seeds([rewards[s] for s in self.seeds])
             pooled_evals = planning.mean_over_seeds([self.evaluations(s) for s in self.seeds])
@@ -325,7 +342,7 @@ class Stages:
             for s in self.seeds:
                 plans[s] = planning.make_plan(spec.parameters, rewards[s], self.evaluations(s), **kwargs)
                 self.store.put_plan(self.id, s, plans[s].to_json())
-        self.report("plan", 1, 1)
+        self.progress("plan", 1, 1)
         return plans
 
     def curriculum_job(self, seed: int, plan: planning.Plan):
@@ -333,7 +350,7 @@ class Stages:
 
         c, ev = self.spec.curriculum, self.spec.evaluation
         return CurriculumJob(
-            phases=[self.d(p) for p in plan.path],
+            phases=[self.combination(p) for p in plan.path],
             seed=seed,
             phase_timesteps=c.phase_timesteps,
             reward_threshold=c.reward_threshold,
@@ -352,34 +369,34 @@ class Stages:
         runs = self.store.runs(self.id)
         todo = [s for s in self.seeds if (s, "curriculum") not in runs]
         done = len(self.seeds) - len(todo)
-        self.report("curriculum", done, len(self.seeds))
+        self.progress("curriculum", done, len(self.seeds))
         jobs = [self.curriculum_job(s, plans[s]) for s in todo]
         for i, result in self.executor.run(train_curriculum, jobs, should_stop=self.should_stop):
             s = todo[i]
             self.store.put_run(self.id, s, "curriculum", _run_json(result, phases=jobs[i].phases))
             done += 1
-            self.report("curriculum", done, len(self.seeds))
+            self.progress("curriculum", done, len(self.seeds))
 
     def vanilla(self, plans: dict[int, planning.Plan]) -> None:
-        """Train vanilla agents on the target for t, and for t plus the seed's grid steps."""
+        """Train vanilla agents on the target for t, and for t plus the seed's design cost."""
         runs = self.store.runs(self.id)
-        grid_steps = self.grid_steps()
+        design_cost = self.design_cost()
         wanted = []
         for s in self.seeds:
             t = runs[(s, "curriculum")]["timesteps"]
-            wanted += [(s, "vanilla", t), (s, "vanilla_full_cost", t + grid_steps[s])]
+            wanted += [(s, "vanilla", t), (s, "vanilla_design_cost", t + design_cost[s])]
         todo = [w for w in wanted if (w[0], w[1]) not in runs]
         done = len(wanted) - len(todo)
-        self.report("vanilla", done, len(wanted))
+        self.progress("vanilla", done, len(wanted))
         jobs = [(self.curriculum_job(s, plans[s]), steps) for s, _, steps in todo]
         for i, result in self.executor.run(_vanilla, jobs, should_stop=self.should_stop):
             s, kind, _ = todo[i]
             self.store.put_run(self.id, s, kind, _run_json(result))
             done += 1
-            self.report("vanilla", done, len(wanted))
+            self.progress("vanilla", done, len(wanted))
 
-    def grid_steps(self) -> dict[int, int]:
-        """The env steps each seed's grid trainings used: the cost of designing its curriculum."""
+    def design_cost(self) -> dict[int, int]:
+        """Each seed's design cost: the env steps its grid trainings used."""
         stored = self.store.trainings(self.keys.values())
         return {s: sum(stored[self.keys[(s, c)]]["timesteps"] for c in self.combos) for s in self.seeds}
 
@@ -387,32 +404,45 @@ class Stages:
         """Improvement per seed and aggregates over seeds, stored as the experiment's summary."""
         runs = self.store.runs(self.id)
         target_reward = self.spec.resolved_target_reward()
-        per_seed = []
-        for s in self.seeds:
-            plan = plans[s]
-            cur, van, full = (runs[(s, k)] for k in ("curriculum", "vanilla", "vanilla_full_cost"))
-            per_seed.append(
-                {
-                    "seed": s,
-                    "curriculum": cur["eval_reward"],
-                    "vanilla": van["eval_reward"],
-                    "vanilla_full_cost": full["eval_reward"],
-                    "grid_target": self.evaluations(s)[(plan.target, plan.target)],
-                    "timesteps": cur["timesteps"],
-                    "improvement": planning.improvement(target_reward, van["eval_reward"], cur["eval_reward"]),
-                    "improvement_full_cost": planning.improvement(
-                        target_reward, full["eval_reward"], cur["eval_reward"]
-                    ),
-                }
+        per_seed = [
+            compare_seed(
+                s,
+                {kind: runs[(s, kind)] for kind in RUN_KINDS},
+                self.evaluations(s)[(plans[s].target, plans[s].target)],
+                target_reward,
             )
-        summary = summarize(per_seed, target_reward, self.grid_steps())
+            for s in self.seeds
+        ]
+        summary = summarize(per_seed, target_reward, self.design_cost())
         self.store.set_summary(self.id, summary)
-        self.report("compare", 1, 1)
+        self.progress("compare", 1, 1)
         return summary
 
 
-def summarize(per_seed: list[dict], target_reward: float, grid_steps: dict[int, int]) -> dict:
-    """Mean ± std over seeds of every per-seed figure."""
+def compare_seed(seed: int, runs: Mapping[str, Mapping], grid_target: float, target_reward: float) -> dict:
+    """One seed's comparison figures from its three runs (by ``RUN_KINDS``) and the grid model's reward on the target.
+
+    >>> runs = {"curriculum": {"eval_reward": -300.0, "timesteps": 1024},
+    ...         "vanilla": {"eval_reward": -400.0}, "vanilla_design_cost": {"eval_reward": -250.0}}
+    >>> row = compare_seed(0, runs, grid_target=-350.0, target_reward=-200.0)
+    >>> row["improvement"], row["improvement_design_cost"]
+    (0.5, -1.0)
+    """
+    cur, van, full = (runs[kind]["eval_reward"] for kind in RUN_KINDS)
+    return {
+        "seed": seed,
+        "curriculum": cur,
+        "vanilla": van,
+        "vanilla_design_cost": full,
+        "grid_target": grid_target,
+        "timesteps": runs["curriculum"]["timesteps"],
+        "improvement": planning.improvement(target_reward, van, cur),
+        "improvement_design_cost": planning.improvement(target_reward, full, cur),
+    }
+
+
+def summarize(per_seed: list[dict], target_reward: float, design_cost: Mapping[int, int]) -> dict:
+    """Mean ± std over seeds of every per-seed figure, and the mean design cost."""
 
     def stats(key: str) -> dict[str, float]:
         values = [r[key] for r in per_seed if not math.isnan(r[key])]
@@ -420,10 +450,10 @@ def summarize(per_seed: list[dict], target_reward: float, grid_steps: dict[int, 
             return {"mean": math.nan, "std": math.nan}
         return {"mean": float(np.mean(values)), "std": float(np.std(values))}
 
-    keys = ("curriculum", "vanilla", "vanilla_full_cost", "grid_target", "timesteps", "improvement")
+    keys = ("curriculum", "vanilla", "vanilla_design_cost", "grid_target", "timesteps", "improvement")
     out = {"target_reward": target_reward, "per_seed": per_seed, **{k: stats(k) for k in keys}}
-    out["improvement_full_cost"] = stats("improvement_full_cost")
-    out["design_timesteps"] = {"mean": float(np.mean(list(grid_steps.values())))}
+    out["improvement_design_cost"] = stats("improvement_design_cost")
+    out["design_cost"] = {"mean": float(np.mean(list(design_cost.values())))}
     return out
 
 

@@ -35,10 +35,15 @@ __all__ = [
     "graph_edges",
     "improvement",
     "index_vector",
+    "index_vectors",
     "least_weight_paths",
     "make_plan",
     "marginal_means",
+    "marginal_means_over_seeds",
     "mean_over_seeds",
+    "needed_evaluation_count",
+    "needed_evaluations",
+    "order_by_means",
     "order_values",
     "required_evaluations",
 ]
@@ -95,17 +100,76 @@ def marginal_means(
     return means
 
 
+def marginal_means_over_seeds(
+    parameters: Mapping[str, Sequence[float]], train_rewards: Mapping[int, Mapping[Combo, float]]
+) -> dict[str, dict[float, dict[int, float]]]:
+    """Each seed's marginal means, by parameter, then value, then seed.
+
+    Only the seeds whose grid is complete are included: a seed with a combination that
+    has no training reward yet is left out, rather than given a mean of fewer values.
+
+    >>> params = {"g": [10.0, 12.0]}
+    >>> by_seed = {0: {(10.0,): -100.0, (12.0,): -300.0}, 1: {(10.0,): -200.0}}
+    >>> marginal_means_over_seeds(params, by_seed)
+    {'g': {10.0: {0: -100.0}, 12.0: {0: -300.0}}}
+    """
+    combos = combinations(parameters)
+    complete = {s: r for s, r in train_rewards.items() if all(c in r for c in combos)}
+    per_seed = {s: marginal_means(parameters, r) for s, r in complete.items()}
+    return {n: {v: {s: m[n][v] for s, m in per_seed.items()} for v in vs} for n, vs in parameters.items()}
+
+
+def order_by_means(
+    parameters: Mapping[str, Sequence[float]], means: Mapping[str, Mapping[float, float]]
+) -> dict[str, list[float]]:
+    """Each parameter's values from easy to hard: highest mean first, ties in the given order.
+
+    >>> order_by_means({"g": [10.0, 12.0, 14.0]}, {"g": {10.0: -5.0, 12.0: -1.0, 14.0: -5.0}})
+    {'g': [12.0, 10.0, 14.0]}
+    """
+    return {name: sorted(values, key=lambda v, m=means[name]: -m[v]) for name, values in parameters.items()}
+
+
 def order_values(
     parameters: Mapping[str, Sequence[float]], train_rewards: Mapping[Combo, float]
 ) -> dict[str, list[float]]:
     """Each parameter's values from easy to hard: highest marginal mean first, ties in given order."""
-    means = marginal_means(parameters, train_rewards)
-    return {name: sorted(values, key=lambda v, m=means[name]: -m[v]) for name, values in parameters.items()}
+    return order_by_means(parameters, marginal_means(parameters, train_rewards))
 
 
 def index_vector(combo: Combo, ordering: Mapping[str, Sequence[float]]) -> tuple[int, ...]:
-    """The positions of the combination's values in the ordering (0 = easiest)."""
+    """The positions of the combination's values in the ordering (0 = easiest).
+
+    Raises
+    ------
+    ValueError
+        If a value is not in its parameter's ordering.
+    """
     return tuple(list(values).index(v) for v, values in zip(combo, ordering.values(), strict=True))
+
+
+def index_vectors(combos: Iterable[Combo], ordering: Mapping[str, Sequence[float]]) -> dict[Combo, tuple[int, ...]]:
+    """``index_vector`` of many combinations at once, with one lookup table per parameter.
+
+    A 256-combination report holds 131,072 evaluations, so the dashboard looks their ends up here.
+
+    >>> index_vectors([(2.0, 3.0), (1.0, 3.0)], {"a": [2.0, 1.0], "b": [3.0]})
+    {(2.0, 3.0): (0, 0), (1.0, 3.0): (1, 0)}
+    """
+    positions = []
+    for values in ordering.values():
+        position: dict[float, int] = {}
+        for i, v in enumerate(values):
+            position.setdefault(v, i)
+        positions.append(position)
+    out = {}
+    for c in combos:
+        if c not in out:
+            try:
+                out[c] = tuple(p[v] for v, p in zip(c, positions, strict=True))
+            except KeyError:
+                out[c] = index_vector(c, ordering)  # raises the ValueError that names the value
+    return out
 
 
 def graph_edges(
@@ -156,6 +220,52 @@ def required_evaluations(edges: Iterable[tuple[Combo, Combo]], nodes: Iterable[C
     pairs = {(c, c) for c in nodes}
     pairs.update(edges)
     return pairs
+
+
+def needed_evaluations(
+    parameters: Mapping[str, Sequence[float]],
+    train_rewards: Mapping[Combo, float],
+    *,
+    edges: str = "dominance",
+    scope: str = "edges",
+    start: Combo | None = None,
+    target: Combo | None = None,
+) -> list[tuple[Combo, Combo]]:
+    """The (trained on, evaluated on) pairs that one plan needs evaluated, sorted.
+
+    ``scope`` ``all`` needs every pair; ``edges`` only each graph edge, each node's own
+    evaluation, and the target's (which the comparison reports as the grid model's reward).
+
+    >>> params = {"g": [10.0, 12.0]}
+    >>> needed_evaluations(params, {(10.0,): -1.0, (12.0,): -2.0})
+    [((10.0,), (10.0,)), ((10.0,), (12.0,)), ((12.0,), (12.0,))]
+    """
+    combos = combinations(parameters)
+    if scope == "all":
+        return [(a, b) for a in combos for b in combos]
+    if scope != "edges":
+        raise PlanningError(f"evaluation.scope: unknown scope {scope!r}; allowed: all, edges")
+    plan = make_plan(parameters, train_rewards, edges=edges, start=start, target=target)
+    pairs = required_evaluations([(e.source, e.target) for e in plan.edges], combos)
+    return sorted(pairs | {(plan.target, plan.target)})
+
+
+def needed_evaluation_count(sizes: Sequence[int], *, edges: str = "dominance", scope: str = "edges") -> int:
+    """How many pairs ``needed_evaluations`` returns for a grid of these value counts, before any training.
+
+    The count does not depend on the rewards: dominance pairs every combination with each
+    one at least as hard in every parameter (itself included); reward-order with each one
+    after it in a total order.
+
+    >>> needed_evaluation_count([3, 2]), needed_evaluation_count([3, 2], edges="reward-order")
+    (18, 21)
+    """
+    n = math.prod(sizes)
+    if scope == "all":
+        return n * n
+    if edges == "dominance":
+        return math.prod(k * (k + 1) // 2 for k in sizes)
+    return n * (n + 1) // 2
 
 
 def edge_weights(
@@ -308,7 +418,7 @@ def make_plan(
     max_phases: int | None = None,
     alternatives: int = 3,
 ) -> Plan:
-    """Ordering, graph, weights and paths (steps 3, 5 and 6 of the method).
+    """Everything the method plans from the grid: ordering, curriculum graph, edge weights and paths.
 
     ``start`` defaults to the easiest combination (all indices 0), ``target`` to the
     hardest. Without ``evaluations`` the plan holds only the ordering, the marginal means

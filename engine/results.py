@@ -1,21 +1,162 @@
 """Reading an experiment back from the store, in the shape of ``python -m engine show --json``.
 
-No torch and no training here: the dashboard reads experiments through this module.
+No torch and no training here: the dashboard reads experiments through this module. The
+TypedDicts describe the report's shape once; they are evaluated at run time (no postponed
+annotations), so ``NotRequired`` keys are known to ``__optional_keys__``.
 """
 
-from __future__ import annotations
-
-from typing import Any
+from typing import Any, NotRequired, TypedDict
 
 from engine import planning
 from engine.keys import training_key
-from engine.pipeline import training_reward
+from engine.pipeline import RUN_KINDS, training_reward
 from engine.spec import ExperimentSpec
 from engine.store import POOLED_SEED, Store, combo_key
 
-__all__ = ["experiment_report", "seed_rewards"]
+__all__ = [
+    "Alternative",
+    "Combination",
+    "EdgeRow",
+    "Evaluation",
+    "ExperimentReport",
+    "GridCurve",
+    "Run",
+    "SeedEntry",
+    "SeedFigures",
+    "Stat",
+    "Summary",
+    "TrainReward",
+    "experiment_report",
+    "seed_rewards",
+]
 
-RUN_KINDS = ("curriculum", "vanilla", "vanilla_full_cost")
+Combination = dict[str, float]
+"""A combination as JSON holds it: parameter name -> value."""
+Curve = list[list[float]]
+"""A training curve: ``[env steps at the episode's end, episode return]`` per finished episode."""
+
+
+class TrainReward(TypedDict):
+    combination: Combination
+    reward: float
+    """The training reward: the mean return of the grid training's last ``grid.last_episodes`` episodes."""
+
+
+class Evaluation(TypedDict):
+    trained_on: Combination
+    evaluated_on: Combination
+    reward: float
+    """Eval(M_a, b): the mean return of the model trained on a over the evaluation episodes on b."""
+
+
+class GridCurve(TypedDict):
+    combination: Combination
+    curve: Curve
+
+
+class EdgeRow(TypedDict):
+    source: Combination
+    target: Combination
+    weight: float
+    """W(a→b) = Eval(M_a, a) − Eval(M_a, b)."""
+
+
+class Alternative(TypedDict):
+    path: list[Combination]
+    cost: float
+
+
+class Run(TypedDict):
+    """A curriculum or vanilla run, as the store holds it."""
+
+    timesteps: int
+    eval_reward: float
+    """The mean return over the evaluation episodes on the target."""
+    eval_returns: list[float]
+    curve: Curve
+    seconds: float
+    phase_starts: NotRequired[list[int]]
+    """Curriculum runs only: the env step at which each phase began."""
+    phases: NotRequired[list[Combination]]
+    """Curriculum runs only: the path's combinations, one phase each."""
+
+
+class SeedFigures(TypedDict):
+    """One seed's row of the comparison (``pipeline.compare_seed``)."""
+
+    seed: int
+    curriculum: float
+    vanilla: float
+    vanilla_design_cost: float
+    grid_target: float
+    """Eval(M_target, target): the grid model trained on the target, on the target."""
+    timesteps: int
+    """t: the env steps the curriculum run used."""
+    improvement: float
+    """I against vanilla with the same t; NaN when undefined."""
+    improvement_design_cost: float
+    """I against vanilla with t + the design cost."""
+
+
+class Stat(TypedDict):
+    mean: float
+    std: NotRequired[float]
+    """Population std over seeds (ddof 0)."""
+
+
+class Summary(TypedDict):
+    """The experiment's comparison (``pipeline.summarize``): per-seed rows and their mean ± std."""
+
+    target_reward: float
+    per_seed: list[SeedFigures]
+    curriculum: Stat
+    vanilla: Stat
+    vanilla_design_cost: Stat
+    grid_target: Stat
+    timesteps: Stat
+    improvement: Stat
+    improvement_design_cost: Stat
+    design_cost: Stat
+    """The env steps of the grid trainings, mean over seeds."""
+
+
+class SeedEntry(TypedDict):
+    """Everything about one seed. Plan fields are None before the plan stage; runs None before they ran."""
+
+    seed: int
+    train_rewards: list[TrainReward]
+    evaluations: list[Evaluation]
+    grid_curves: list[GridCurve]
+    ordering: dict[str, list[float]] | None
+    marginal_means: dict[str, dict[str, float]] | None
+    """Parameter -> value (as text, since JSON keys are strings) -> marginal mean."""
+    edges: list[EdgeRow] | None
+    path: list[Combination] | None
+    path_cost: float | None
+    alternatives: list[Alternative] | None
+    curriculum: Run | None
+    vanilla: Run | None
+    vanilla_design_cost: Run | None
+    grid_target: float | None
+    improvement: float | None
+    improvement_design_cost: float | None
+
+
+class ExperimentReport(TypedDict):
+    """The read model of one experiment: what ``python -m engine show --json`` prints and the pages draw."""
+
+    id: int
+    name: str
+    spec: dict[str, Any]
+    status: str
+    error: str | None
+    created: float
+    progress: list[dict[str, Any]]
+    seeds: list[SeedEntry]
+    summary: Summary | dict[str, Any]
+    """Empty until the compare stage has run."""
+    pooled: NotRequired[dict[str, Any] | None]
+    """Pooled mode only: the one plan every seed follows."""
 
 
 def seed_rewards(
@@ -39,12 +180,12 @@ def seed_rewards(
     return rewards, evaluations, {keys[k]: row for k, row in rows.items()}
 
 
-def experiment_report(store: Store, experiment_id: int) -> dict[str, Any]:
+def experiment_report(store: Store, experiment_id: int) -> ExperimentReport:
     """Everything about one experiment: spec, status, per-seed results and the summary."""
     exp = store.experiment(experiment_id)
     spec = ExperimentSpec.parse(exp["spec"])
     names = spec.names
-    d = lambda c: planning.as_dict(names, c)  # noqa: E731
+    as_dict = lambda c: planning.as_dict(names, c)  # noqa: E731
     plans = store.plans(experiment_id)
     runs = store.runs(experiment_id)
     summary = exp["summary"] or {}
@@ -53,13 +194,14 @@ def experiment_report(store: Store, experiment_id: int) -> dict[str, Any]:
     for seed in spec.seeds:
         rewards, evaluations, rows = seed_rewards(store, spec, seed)
         plan = plans.get(POOLED_SEED if spec.mode == "pooled" else seed, {})
-        entry: dict[str, Any] = {
+        entry: SeedEntry = {  # type: ignore[typeddict-item]  # the runs and figures follow
             "seed": seed,
-            "train_rewards": [{"combination": d(c), "reward": r} for c, r in rewards.items()],
+            "train_rewards": [{"combination": as_dict(c), "reward": r} for c, r in rewards.items()],
             "evaluations": [
-                {"trained_on": d(a), "evaluated_on": d(b), "reward": r} for (a, b), r in sorted(evaluations.items())
+                {"trained_on": as_dict(a), "evaluated_on": as_dict(b), "reward": r}
+                for (a, b), r in sorted(evaluations.items())
             ],
-            "grid_curves": [{"combination": d(c), "curve": row["curve"]} for c, row in rows.items()],
+            "grid_curves": [{"combination": as_dict(c), "curve": row["curve"]} for c, row in rows.items()],
             "ordering": plan.get("ordering"),
             "marginal_means": plan.get("marginal_means"),
             "edges": plan.get("edges"),
@@ -70,11 +212,11 @@ def experiment_report(store: Store, experiment_id: int) -> dict[str, Any]:
         for kind in RUN_KINDS:
             entry[kind] = runs.get((seed, kind))
         figures = per_seed.get(seed, {})
-        entry["grid_target_reward"] = figures.get("grid_target")
+        entry["grid_target"] = figures.get("grid_target")
         entry["improvement"] = figures.get("improvement")
-        entry["improvement_full_cost"] = figures.get("improvement_full_cost")
+        entry["improvement_design_cost"] = figures.get("improvement_design_cost")
         seeds.append(entry)
-    out = {
+    out: ExperimentReport = {
         "id": exp["id"],
         "name": exp["name"],
         "spec": exp["spec"],

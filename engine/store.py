@@ -25,9 +25,10 @@ from typing import Any
 
 from engine.errors import StoreError
 
-__all__ = ["SCHEMA_VERSION", "STATUSES", "Store", "combo_key", "default_store_dir"]
+__all__ = ["POOLED_SEED", "SCHEMA_VERSION", "STATUSES", "Store", "combo_key", "default_store_dir"]
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+"""Version 2 renamed the run charged with the design cost ``vanilla_full_cost`` -> ``vanilla_design_cost``."""
 STATUSES = ("queued", "running", "cancelling", "cancelled", "done", "failed")
 
 _SCHEMA = """
@@ -172,6 +173,11 @@ class Store:
                         if statement.strip():
                             db.execute(statement)
                     db.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
+        elif version < SCHEMA_VERSION:
+            with self._tx() as db:
+                for step in range(db.execute("PRAGMA user_version").fetchone()[0], SCHEMA_VERSION):
+                    _MIGRATIONS[step](db)
+                db.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
 
     # --- experiments ------------------------------------------------------------------
 
@@ -459,6 +465,27 @@ class Store:
             (time.time(), experiment_id, *allowed),
         )
         return cur.rowcount > 0
+
+
+_RENAMED_IN_2 = {
+    "vanilla_full_cost": "vanilla_design_cost",
+    "improvement_full_cost": "improvement_design_cost",
+    "design_timesteps": "design_cost",
+}
+
+
+def _to_version_2(db: sqlite3.Connection) -> None:
+    """One name per concept: the run, the improvement and the summary figure of the design cost."""
+    db.execute("UPDATE runs SET kind = 'vanilla_design_cost' WHERE kind = 'vanilla_full_cost'")
+    rename = lambda d: {_RENAMED_IN_2.get(k, k): v for k, v in d.items()}  # noqa: E731
+    for experiment_id, text in db.execute("SELECT id, summary FROM experiments WHERE summary IS NOT NULL").fetchall():
+        summary = rename(json.loads(text))
+        summary["per_seed"] = [rename(row) for row in summary.get("per_seed", [])]
+        db.execute("UPDATE experiments SET summary = ? WHERE id = ?", (json.dumps(summary), experiment_id))
+
+
+_MIGRATIONS = {1: _to_version_2}
+"""From schema version N to N + 1, each run inside the one transaction that sets the new version."""
 
 
 def _experiment_row(row: sqlite3.Row) -> dict[str, Any]:

@@ -34,6 +34,7 @@ __all__ = [
     "CurriculumJob",
     "EvalJob",
     "TrainJob",
+    "check_can_build",
     "evaluate_episodes",
     "evaluate_job",
     "evaluate_policy_on",

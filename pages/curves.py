@@ -5,8 +5,9 @@ View in the URL: ``?experiment=<id>&smooth=<0..0.99>&seeds=1&whole=1&seed=<seed>
 
 import streamlit as st
 
-from dashboard import charts
 from dashboard.common import copy_link, query_value, report_in_view, require_router, set_query
+from dashboard.curves_view import curves_figure, grid_curves_figure, results_table
+from dashboard.report_data import seeds
 
 require_router()
 
@@ -20,8 +21,8 @@ def flag(raw: str) -> bool:
 
 st.title("Curves")
 experiment, rep = report_in_view()
-seeds = charts.seeds(rep)
-st.caption(f"Status: **{rep['status']}** · {len(seeds)} seed(s)")
+seed_list = seeds(rep)
+st.caption(f"Status: **{rep['status']}** · {len(seed_list)} seed(s)")
 if not any(e.get("curriculum") for e in rep["seeds"]):
     st.info("No curriculum run yet: it starts once the path is planned.")
     st.stop()
@@ -38,19 +39,19 @@ smoothing = pick_smoothing.slider(
 )
 show_seeds = pick_seeds.toggle("Show individual seeds", query_value("seeds", False, flag), key="curves_seeds")
 whole = pick_seeds.toggle(
-    "Whole t + design-cost run",
+    "Whole t + design cost run",
     query_value("whole", False, flag),
     key="curves_whole",
     help="The x axis first spans the curriculum's steps t; the vanilla run charged with the design cost goes on.",
 )
-options = [ALL_SEEDS, *seeds]
+options = [ALL_SEEDS, *seed_list]
 wanted = query_value("seed", ALL_SEEDS, int)
 phase_seed = pick_phases.selectbox(
     "Phase boundaries of", options, index=options.index(wanted) if wanted in options else 0, key="curves_seed"
 )
 chosen = None if phase_seed == ALL_SEEDS else phase_seed
 
-st.plotly_chart(charts.curves_figure(rep, smoothing, show_seeds, chosen, whole_design_cost=whole), key="curves_chart")
+st.plotly_chart(curves_figure(rep, smoothing, show_seeds, chosen, whole_design_cost=whole), key="curves_chart")
 st.caption(
     "Training reward (episode return) against env steps. Lines: the mean over seeds, each seed smoothed and then "
     "interpolated onto a common grid of steps; bands: ± std over seeds. Dashed verticals: where a curriculum phase "
@@ -68,9 +69,9 @@ if summary.get("per_seed"):
     third.metric("Vanilla (same t)", f"{summary['vanilla']['mean']:.4g} ± {summary['vanilla']['std']:.3g}")
     percent = st.column_config.NumberColumn(format="percent")
     st.dataframe(
-        charts.results_table(rep),
+        results_table(rep),
         key="results_table",
-        column_config={"improvement I": percent, "I vs t + design": percent},
+        column_config={"improvement I": percent, "I vs t + design cost": percent},
     )
     st.caption(
         f"I = (|T − V| − |T − C|) / |T − V| with target reward T = {summary['target_reward']:.4g}, "
@@ -81,7 +82,7 @@ else:
 
 show_grid = st.toggle("Show the grid's training curves", query_value("grid", False, flag), key="curves_grid")
 if show_grid:
-    st.plotly_chart(charts.grid_curves_figure(rep, chosen, smoothing), key="grid_curves_chart")
+    st.plotly_chart(grid_curves_figure(rep, chosen, smoothing), key="grid_curves_chart")
     st.caption("One line per combination (" + ("the mean over seeds" if chosen is None else f"seed {chosen}") + ").")
 set_query(smooth=round(smoothing, 2), seeds=int(show_seeds), whole=int(whole), seed=chosen, grid=int(show_grid))
 

@@ -6,16 +6,10 @@ import streamlit as st
 import yaml
 
 from dashboard.common import get_store, pick_experiment, require_router, set_query
-from dashboard.manage import (
-    ACTIVE,
-    EXAMPLES,
-    estimate,
-    experiment_rows,
-    format_duration,
-    launch,
-    measured_rate,
-    plain,
-)
+from dashboard.formatting import format_duration, plain
+from dashboard.launching import EXAMPLES, launch
+from dashboard.progress import ACTIVE, experiment_rows
+from engine.estimates import estimate, measured_rate
 
 require_router()
 

@@ -5,7 +5,6 @@ View in the URL: ``?experiment=<id>&seed=<seed>&alternatives=1&covering=1&max_we
 
 import streamlit as st
 
-from dashboard import charts
 from dashboard.common import (
     copy_link,
     get_store,
@@ -15,6 +14,20 @@ from dashboard.common import (
     require_router,
     set_query,
 )
+from dashboard.graph_view import (
+    GraphView,
+    alternatives_table,
+    edge_table,
+    graph_height,
+    graph_html,
+    graph_nodes,
+    path_counts,
+    phases_table,
+    seed_paths,
+    transfer_matrix,
+    transfer_matrix_figure,
+)
+from dashboard.report_data import planned_seeds, seed_entry, seeds
 
 require_router()
 
@@ -29,14 +42,14 @@ def graph_document(
     experiment_id: int, updated: float, seed: int, alternatives: bool, covering: bool, max_weight: float | None
 ) -> str:
     """The graph's HTML, cached per view until the experiment changes (``updated``)."""
-    view = charts.GraphView(show_alternatives=alternatives, covering_only=covering, max_weight=max_weight)
-    return charts.graph_html(report(experiment_id), seed, view)
+    view = GraphView(show_alternatives=alternatives, covering_only=covering, max_weight=max_weight)
+    return graph_html(report(experiment_id), seed, view)
 
 
 st.title("Curriculum graph")
 experiment, rep = report_in_view()
-seeds = charts.seeds(rep)
-planned = charts.planned_seeds(rep)
+seed_list = seeds(rep)
+planned = planned_seeds(rep)
 st.caption(f"Status: **{rep['status']}** · edge rule {rep['spec'].get('edges')} · mode {rep['spec'].get('mode')}")
 if not planned:
     st.info("No curriculum graph yet: it is planned once the grid is trained and evaluated.")
@@ -44,12 +57,12 @@ if not planned:
 
 wanted = query_value("seed", planned[0], int)
 seed = st.selectbox("Seed", planned, index=planned.index(wanted) if wanted in planned else 0, key="graph_seed")
-entry = charts.seed_entry(rep, seed)
+entry = seed_entry(rep, seed)
 if rep["spec"].get("mode") == "pooled":
     st.caption("Pooled mode: one graph and path from the seed-averaged rewards serves every seed.")
 
-edges = charts.edge_table(rep, seed)
-n_nodes = len(charts.graph_nodes(rep, seed))
+edges = edge_table(rep, seed)
+n_nodes = len(graph_nodes(rep, seed))
 low, high = float(edges.weight.min()), float(edges.weight.max())
 show_alternatives, show_covering, threshold = st.columns([1, 1, 2])
 alternatives = show_alternatives.toggle(
@@ -80,19 +93,19 @@ set_query(
 
 updated = get_store().experiment(experiment)["updated"]
 document = graph_document(experiment, updated, seed, alternatives, covering, None if max_weight >= high else max_weight)
-st.iframe(document, height=charts.graph_height(rep, seed) + 40)
+st.iframe(document, height=graph_height(rep, seed) + 40)
 st.caption(
     "Easy → hard from left to right: a node's column is the sum of its index vector. Colour: the node's own "
     "evaluation Eval(M_a, a); edge width: W(a→b) = Eval(M_a, a) − Eval(M_a, b) normalised; hover for numbers."
 )
 
 st.subheader("Path")
-phases = charts.phases_table(rep, seed)
+phases = phases_table(rep, seed)
 st.markdown(f"**{len(phases)} phases**, total weight **{entry['path_cost']:.4g}**:")
 st.dataframe(phases, hide_index=True, key="phases_table")
 if alternatives:
     st.markdown("The chosen path (rank 0) and the next-best ones, drawn dashed:")
-    st.dataframe(charts.alternatives_table(rep, seed), hide_index=True, key="alternatives_table")
+    st.dataframe(alternatives_table(rep, seed), hide_index=True, key="alternatives_table")
 
 st.subheader("Edges")
 st.caption(f"{len(edges)} edges; click a column header to sort.")
@@ -105,16 +118,16 @@ st.dataframe(
 
 st.subheader("Transfer matrix Eval(M_a, b)")
 st.caption("Rows: the model trained on a; columns: the combination b it is evaluated on; both easy → hard.")
-matrix = charts.transfer_matrix(rep, None if rep["spec"].get("mode") == "pooled" else seed)
-st.plotly_chart(charts.transfer_matrix_figure(matrix), key="transfer_matrix")
+matrix = transfer_matrix(rep, None if rep["spec"].get("mode") == "pooled" else seed)
+st.plotly_chart(transfer_matrix_figure(matrix), key="transfer_matrix")
 
 st.subheader("Paths over seeds")
 st.dataframe(
-    charts.path_counts(rep),
+    path_counts(rep),
     hide_index=True,
     key="path_counts",
     column_config={"share": st.column_config.NumberColumn("share", format="percent")},
 )
-st.dataframe(charts.seed_paths(rep), hide_index=True, key="seed_paths")
+st.dataframe(seed_paths(rep), hide_index=True, key="seed_paths")
 
 copy_link()

@@ -5,8 +5,18 @@ View in the URL: ``?experiment=<id>&x=<parameter>&y=<parameter>&seed=<seed>&at_<
 
 import streamlit as st
 
-from dashboard import charts
 from dashboard.common import copy_link, query_value, report_in_view, require_router, set_query
+from dashboard.formatting import format_number
+from dashboard.ordering_view import (
+    effect_sizes,
+    effect_sizes_figure,
+    marginal_means_figure,
+    marginal_means_table,
+    ordering_disagreements,
+    reward_grid,
+    reward_heatmap,
+)
+from dashboard.report_data import mean_ordering, parameter_names, seeds
 
 require_router()
 
@@ -15,8 +25,8 @@ AVERAGE = "average"
 
 st.title("Ordering")
 experiment, rep = report_in_view()
-names = charts.parameter_names(rep)
-table = charts.marginal_means_table(rep)
+names = parameter_names(rep)
+table = marginal_means_table(rep)
 st.caption(f"Status: **{rep['status']}** · {len(rep['seeds'])} seed(s) · parameters: {', '.join(names)}")
 if table.empty:
     st.info("No marginal means yet: they appear once a seed's grid trainings are all done.")
@@ -27,16 +37,16 @@ st.caption(
     "For each parameter value, the mean training reward over every combination with that value; "
     "error bars are ± std over seeds. Values are ordered by their mean over seeds, highest (easiest) first."
 )
-st.plotly_chart(charts.marginal_means_figure(rep), key="marginal_means_chart")
-for name, by_seed in charts.ordering_disagreements(rep).items():
-    orders = "; ".join(f"seed {s}: {', '.join(map(charts.value_text, o))}" for s, o in by_seed.items())
+st.plotly_chart(marginal_means_figure(rep), key="marginal_means_chart")
+for name, by_seed in ordering_disagreements(rep).items():
+    orders = "; ".join(f"seed {s}: {', '.join(map(format_number, o))}" for s, o in by_seed.items())
     st.warning(f"The seeds order **{name}** differently ({orders}); the chart uses the mean over seeds.")
 st.dataframe(table, hide_index=True, key="marginal_means_table")
 
 st.subheader("Effect sizes")
-effects = charts.effect_sizes(rep)
+effects = effect_sizes(rep)
 left, right = st.columns([3, 2])
-left.plotly_chart(charts.effect_sizes_figure(rep), key="effect_sizes_chart")
+left.plotly_chart(effect_sizes_figure(rep), key="effect_sizes_chart")
 right.dataframe(
     effects,
     hide_index=True,
@@ -61,7 +71,7 @@ else:
     others = [n for n in names if n != x]
     wanted_y = query_value("y", others[0], str)
     y = pick_y.selectbox("y axis", others, index=others.index(wanted_y) if wanted_y in others else 0, key="heat_y")
-    seed_options = [MEAN, *charts.seeds(rep)]
+    seed_options = [MEAN, *seeds(rep)]
     wanted_seed = query_value("seed", MEAN, int)
     seed = pick_seed.selectbox(
         "Seed",
@@ -72,7 +82,7 @@ else:
     rest = [n for n in names if n not in (x, y)]
     fixed: dict[str, float] = {}
     if rest:
-        ordering = charts.mean_ordering(rep)
+        ordering = mean_ordering(rep)
         for column, name in zip(st.columns(len(rest)), rest, strict=True):
             options = [AVERAGE, *ordering[name]]
             wanted = query_value(f"at_{name}", AVERAGE, float)
@@ -80,13 +90,13 @@ else:
                 f"{name} at",
                 options,
                 index=options.index(wanted) if wanted in options else 0,
-                format_func=lambda v: v if v == AVERAGE else charts.value_text(v),
+                format_func=lambda v: v if v == AVERAGE else format_number(v),
                 key=f"heat_at_{name}",
             )
             if chosen != AVERAGE:
                 fixed[name] = chosen
     averaged = [n for n in rest if n not in fixed]
-    held = ", ".join(f"{n} = {charts.value_text(v)}" for n, v in fixed.items())
+    held = ", ".join(f"{n} = {format_number(v)}" for n, v in fixed.items())
     st.caption(
         " · ".join(
             part
@@ -98,8 +108,8 @@ else:
             if part
         )
     )
-    grid = charts.reward_grid(rep, x, y, fixed, None if seed == MEAN else seed)
-    st.plotly_chart(charts.reward_heatmap(grid), key="reward_heatmap")
+    grid = reward_grid(rep, x, y, fixed, None if seed == MEAN else seed)
+    st.plotly_chart(reward_heatmap(grid), key="reward_heatmap")
     set_query(x=x, y=y, seed=None if seed == MEAN else seed, **{f"at_{n}": fixed.get(n) for n in names})
 
 copy_link()

@@ -8,7 +8,6 @@ import json
 import streamlit as st
 import yaml
 
-from dashboard import charts
 from dashboard.common import (
     copy_link,
     get_store,
@@ -18,6 +17,12 @@ from dashboard.common import (
     require_router,
     set_query,
 )
+from dashboard.curves_view import curves_figure, results_table
+from dashboard.export import report_html, report_tables
+from dashboard.formatting import format_number
+from dashboard.graph_view import GraphView, graph_height, graph_html, graph_nodes, path_counts, phases_table
+from dashboard.ordering_view import effect_sizes, marginal_means_figure, marginal_means_table
+from dashboard.report_data import planned_seeds, seeds
 
 require_router()
 
@@ -25,17 +30,17 @@ require_router()
 @st.cache_data(max_entries=8, show_spinner="Building the report…")
 def standalone_html(experiment_id: int, updated: float, seed: int) -> str:
     """The export, built when the button is pressed and cached until the experiment changes."""
-    return charts.report_html(report(experiment_id), seed)
+    return report_html(report(experiment_id), seed)
 
 
 st.title("Report")
 experiment, rep = report_in_view()
-seeds = charts.seeds(rep)
-planned = charts.planned_seeds(rep)
+seed_list = seeds(rep)
+planned = planned_seeds(rep)
 spec = rep["spec"]
 st.caption(
     f"Status: **{rep['status']}** · environment {spec['environment']} · "
-    f"{len(charts.graph_nodes(rep, seeds[0]))} combinations · seeds {', '.join(map(str, seeds))}"
+    f"{len(graph_nodes(rep, seed_list[0]))} combinations · seeds {', '.join(map(str, seed_list))}"
 )
 if rep["status"] != "done":
     st.warning("This experiment is not finished: the report shows what is stored so far.")
@@ -47,7 +52,7 @@ if summary.get("per_seed"):
 
 st.header("Spec")
 parameters = " · ".join(
-    f"{name}: {', '.join(map(charts.value_text, values))}" for name, values in spec["parameters"].items()
+    f"{name}: {', '.join(map(format_number, values))}" for name, values in spec["parameters"].items()
 )
 st.markdown(
     f"**{spec['environment']}** with {parameters}; {spec['algorithm']}, seeds {spec['seeds']}, mode {spec['mode']}."
@@ -56,37 +61,37 @@ with st.expander("The whole spec (YAML)"):
     st.code(yaml.safe_dump(spec, sort_keys=False), language="yaml")
 
 st.header("Ordering")
-if charts.marginal_means_table(rep).empty:
+if marginal_means_table(rep).empty:
     st.info("No marginal means yet.")
 else:
-    st.plotly_chart(charts.marginal_means_figure(rep), key="report_marginal_means")
-    st.dataframe(charts.effect_sizes(rep), hide_index=True, key="report_effect_sizes")
+    st.plotly_chart(marginal_means_figure(rep), key="report_marginal_means")
+    st.dataframe(effect_sizes(rep), hide_index=True, key="report_effect_sizes")
 
 st.header("Curriculum graph and path")
-seed = seeds[0]
+seed = seed_list[0]
 if planned:
     wanted = query_value("seed", planned[0], int)
     seed = st.selectbox("Seed", planned, index=planned.index(wanted) if wanted in planned else 0, key="report_seed")
     set_query(seed=seed)
-    view = charts.GraphView(covering_only=len(charts.graph_nodes(rep, seed)) > 25)
-    st.iframe(charts.graph_html(rep, seed, view), height=charts.graph_height(rep, seed) + 40)
-    st.dataframe(charts.phases_table(rep, seed), hide_index=True, key="report_phases")
-    st.dataframe(charts.path_counts(rep), hide_index=True, key="report_path_counts")
+    view = GraphView(covering_only=len(graph_nodes(rep, seed)) > 25)
+    st.iframe(graph_html(rep, seed, view), height=graph_height(rep, seed) + 40)
+    st.dataframe(phases_table(rep, seed), hide_index=True, key="report_phases")
+    st.dataframe(path_counts(rep), hide_index=True, key="report_path_counts")
 else:
     st.info("No curriculum graph yet.")
 
 st.header("Curves")
 if any(e.get("curriculum") for e in rep["seeds"]):
-    st.plotly_chart(charts.curves_figure(rep, 0.6, False, seed), key="report_curves")
+    st.plotly_chart(curves_figure(rep, 0.6, False, seed), key="report_curves")
 else:
     st.info("No curriculum run yet.")
 
 st.header("Results")
 percent = st.column_config.NumberColumn(format="percent")
 st.dataframe(
-    charts.results_table(rep),
+    results_table(rep),
     key="report_results",
-    column_config={"improvement I": percent, "I vs t + design": percent},
+    column_config={"improvement I": percent, "I vs t + design cost": percent},
 )
 
 st.header("Export")
@@ -112,7 +117,7 @@ json_column.download_button(
     key="export_json",
 )
 st.caption("Every table, as CSV or JSON:")
-for name, table in charts.report_tables(rep).items():
+for name, table in report_tables(rep).items():
     label, as_csv, as_json = st.columns([2, 1, 1])
     label.markdown(f"`{name}` · {len(table)} rows")
     as_csv.download_button(

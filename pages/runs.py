@@ -9,23 +9,11 @@ from __future__ import annotations
 import streamlit as st
 
 from dashboard.common import copy_link, get_store, pick_experiment, require_router
-from dashboard.manage import (
-    ACTIVE,
-    current_stage,
-    elapsed,
-    estimate,
-    format_compact,
-    format_duration,
-    measured_rate,
-    plain,
-    resume,
-    stage_rows,
-    start_worker,
-    status_grid,
-    time_left,
-    worker_is_gone,
-)
+from dashboard.formatting import format_compact, format_duration, plain
+from dashboard.launching import resume, start_worker, worker_is_gone
+from dashboard.progress import ACTIVE, current_stage, elapsed, stage_rows, status_grid, time_left
 from engine.errors import SpecError
+from engine.estimates import estimate, measured_rate
 from engine.launcher import LOG_NAME, worker_pid
 from engine.spec import ExperimentSpec
 

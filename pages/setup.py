@@ -14,20 +14,15 @@ import streamlit as st
 import yaml
 
 from dashboard.common import get_store, query_value, require_router, set_query
-from dashboard.manage import (
+from dashboard.formatting import format_compact, format_duration, format_number, plain
+from dashboard.launching import launch
+from dashboard.setup_form import (
     KEY,
     SCALARS,
     default_spec,
-    estimate,
     field_issues,
     form_from_spec,
-    format_compact,
-    format_duration,
-    format_number,
-    launch,
-    measured_rate,
     parse_numbers,
-    plain,
     spec_families,
     spec_from_text,
     suggested_values,
@@ -35,6 +30,7 @@ from dashboard.manage import (
 )
 from engine.envs import get_family
 from engine.errors import SpecError, StoreError
+from engine.estimates import estimate, measured_rate
 from engine.spec import HYPERPARAMETERS
 
 require_router()

@@ -22,10 +22,10 @@ import pytest
 import yaml
 from playwright.sync_api import Page, expect, sync_playwright
 
-from dashboard.render_bench import CHROMIUM, CHROMIUM_ARGS
 from engine.launcher import worker_pid
 from engine.store import Store
 from tests.conftest import ROOT, TINY_SPEC
+from tests.fixtures.browser import CHROMIUM, CHROMIUM_ARGS
 
 SHOTS = ROOT / "test-output" / "browser"
 

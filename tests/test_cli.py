@@ -48,13 +48,13 @@ def test_every_stored_stage_matches_what_its_inputs_give(finished_store):
         assert path[0] == tuple(v[0] for v in plan["ordering"].values())
         assert path[-1] == tuple(v[-1] for v in plan["ordering"].values())
         # the curriculum trained one phase per node, the vanillas for t and t + design cost
-        cur, van, full = entry["curriculum"], entry["vanilla"], entry["vanilla_full_cost"]
+        cur, van, full = entry["curriculum"], entry["vanilla"], entry["vanilla_design_cost"]
         assert cur["phases"] == entry["path"] and len(cur["phase_starts"]) == len(path)
         assert cur["phase_starts"][0] == 0 and cur["phase_starts"] == sorted(cur["phase_starts"])
         assert van["timesteps"] == cur["timesteps"]
-        grid_steps = 4 * 512
-        assert full["timesteps"] == cur["timesteps"] + grid_steps
-        assert entry["grid_target_reward"] == evals[(path[-1], path[-1])]
+        design_cost = 4 * 512
+        assert full["timesteps"] == cur["timesteps"] + design_cost
+        assert entry["grid_target"] == evals[(path[-1], path[-1])]
         assert entry["improvement"] == pytest.approx(
             planning.improvement(-200.0, van["eval_reward"], cur["eval_reward"])
         )

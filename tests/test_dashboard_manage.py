@@ -6,12 +6,9 @@ test starts a real worker that trains a tiny experiment to the end.
 
 from __future__ import annotations
 
-import copy
-import os
+import itertools
 import re
 import shutil
-import signal
-import time
 from pathlib import Path
 
 import pytest
@@ -19,22 +16,15 @@ import yaml
 from streamlit.testing.v1 import AppTest
 from streamlit.testing.v1.element_tree import Block
 
-from dashboard.manage import (
-    EVALUATION_SPEEDUP,
-    EXAMPLES,
-    NO_WORKER_ENV,
-    estimate,
-    form_from_spec,
-    overall_progress,
-    spec_from_form,
-    spec_from_text,
-    time_left,
-)
+from dashboard.launching import EXAMPLES, NO_WORKER_ENV
+from dashboard.progress import overall_progress, time_left
+from dashboard.setup_form import form_from_spec, spec_from_form, spec_from_text
 from engine.errors import SpecError
-from engine.launcher import LOG_NAME, ensure_worker, worker_pid
+from engine.estimates import EVALUATION_SPEEDUP, estimate
+from engine.launcher import LOG_NAME
 from engine.spec import ExperimentSpec
 from engine.store import Store
-from tests.conftest import ROOT, TINY_SPEC, run_cli
+from tests.conftest import ROOT, TINY_SPEC
 
 APP = str(ROOT / "app.py")
 
@@ -335,7 +325,11 @@ def test_estimate_counts():
     )
     e = estimate(spec, steps_per_second=1000.0, workers=2)
     assert (e.combinations, e.trainings) == (6, 12)
-    assert e.evaluations == 6 * 3 * 2  # dominance pairs a <= b: 3·4/2 × 2·3/2, per seed
+    positions = [range(3), range(2)]  # by brute force: pairs (a, b) with b at least as hard as a in every parameter
+    pairs = [(a, b) for a in itertools.product(*positions) for b in itertools.product(*positions)]
+    dominance = sum(all(ib >= ia for ia, ib in zip(a, b, strict=True)) for a, b in pairs)
+    assert dominance == 18
+    assert e.evaluations == dominance * 2, "per seed"
     assert e.steps["grid"] == 12 * 512
     assert e.steps["evaluate"] == 36 * 2 * 200
     assert e.seconds["grid"] == pytest.approx(12 * 512 / 2000.0)
@@ -349,46 +343,6 @@ def test_time_left_and_progress():
     assert time_left(progress, None, now=120.0) == pytest.approx(20.0)  # 2 done in 20 s, 2 to go
     assert overall_progress(progress, "running") == pytest.approx(0.5 / 6)
     assert overall_progress(progress, "done") == 1.0
-
-
-# --- the background worker ----------------------------------------------------------------
-
-
-def test_ensure_worker_starts_one_worker_that_trains_to_the_end(tmp_path):
-    root = tmp_path / "store"
-    spec = copy.deepcopy(TINY_SPEC)
-    spec.update(parameters={"g": [10.0, 14.0]}, seeds=[0], grid={"timesteps": 256, "last_episodes": 1})
-    spec["curriculum"] = {"phase_timesteps": 128}
-    parsed = ExperimentSpec.parse(spec)
-    store = Store(root)
-    experiment_id = store.create_experiment(parsed.to_dict(), parsed.spec_hash, status="queued")
-
-    assert ensure_worker(root, idle_exit=1) is True
-    pid = None
-    try:
-        assert ensure_worker(root, idle_exit=1) is False, "a second call must not start another worker"
-        pid = _wait(lambda: worker_pid(root) if (worker_pid(root) or 0) > 0 else None, 60, "the worker's pid")
-        assert os.getsid(pid) == pid, "the worker runs in its own session, detached from the caller"
-        second = run_cli("worker", "--store", str(root), "--once")
-        assert "another worker already serves" in second.stderr
-        _wait(lambda: store.experiment(experiment_id)["status"] in ("done", "failed"), 240, "the experiment to end")
-        exp = store.experiment(experiment_id)
-        assert exp["status"] == "done", exp["error"]
-        assert exp["summary"]["per_seed"][0]["seed"] == 0
-        _wait(lambda: worker_pid(root) is None, 60, "the idle worker to exit")
-        assert "experiment 1: done" in (root / LOG_NAME).read_text()
-    finally:
-        if pid is not None and worker_pid(root) == pid:
-            os.killpg(pid, signal.SIGTERM)
-
-
-def _wait(condition, timeout: float, what: str):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if result := condition():
-            return result
-        time.sleep(0.25)
-    raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
 
 
 def test_spec_from_text_reads_yaml_and_json():

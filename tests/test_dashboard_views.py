@@ -1,8 +1,8 @@
-"""The Ordering, Graph, Curves and Report pages, and the builders in dashboard/charts.py behind them.
+"""The Ordering, Graph, Curves and Report pages, and the modules behind them (ordering, graph, curves, export).
 
 AppTest runs the real router (app.py) against a store that a real tiny experiment filled
 (``finished_store``), or against synthetic experiments written through the Store API
-(dashboard/synthetic.py) for the 256-node and escaping checks.
+(tests/fixtures/synthetic.py) for the 256-node and escaping checks.
 """
 
 from __future__ import annotations
@@ -16,14 +16,15 @@ import re
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from streamlit.testing.v1 import AppTest
 
-from dashboard import charts
-from dashboard.synthetic import EFFECTS, add_synthetic_experiment
+from dashboard import curves_view, export, formatting, graph_view, ordering_view, report_data
 from engine import planning
 from engine.results import experiment_report
 from engine.store import Store
+from tests.fixtures.synthetic import EFFECTS, add_synthetic_experiment
 
 ROOT = Path(__file__).resolve().parent.parent
 EVIL = '<script>alert("x")</script>'
@@ -79,7 +80,8 @@ def graph_data(doc: str) -> tuple[list[dict], list[dict]]:
 
 
 def label(combination: dict, names) -> str:
-    return ", ".join(f"{n}={charts.value_text(combination[n])}" for n in names)
+    """A node's label written independently of the dashboard's formatter: ``%g`` is exact for these grids' values."""
+    return ", ".join(f"{n}={combination[n]:g}" for n in names)
 
 
 @pytest.fixture(scope="module")
@@ -263,7 +265,7 @@ def test_report_page_summarises_and_offers_every_table(monkeypatch, finished_sto
     assert list(table(at, "phase", "combination").combination) == [label(c, names) for c in real["seeds"][1]["path"]]
     assert any(real["spec"]["environment"] in c.value for c in at.code)
     keys = {b.key for b in at.get("download_button")}
-    for name in charts.report_tables(real):
+    for name in export.report_tables(real):
         assert {f"csv_{name}", f"json_{name}"} <= keys
     assert "export_html" in keys
 
@@ -290,7 +292,7 @@ def test_a_script_in_the_experiment_name_stays_text(monkeypatch, evil_store):
     assert at.selectbox(key="experiment_pick").value == 1
     with Store(evil_store) as store:
         rep = experiment_report(store, 1)
-    doc = charts.report_html(rep)
+    doc = export.report_html(rep)
     assert EVIL not in doc
     assert html.escape(EVIL) in doc
 
@@ -301,77 +303,95 @@ def test_a_script_in_the_experiment_name_stays_text(monkeypatch, evil_store):
 def test_graph_html_draws_every_node_and_highlights_the_path(real):
     names = list(real["spec"]["parameters"])
     entry = real["seeds"][0]
-    doc = charts.graph_html(real, 0)
-    assert charts.external_resources(doc) == []
+    doc = graph_view.graph_html(real, 0)
+    assert graph_view.external_resources(doc) == []
     assert not re.search(r"<script[^>]*\bsrc=", doc), "every script is inlined"
     nodes, edges = graph_data(doc)
     by_id = {n["id"]: n["label"].replace("\n", ", ") for n in nodes}
     assert sorted(by_id.values()) == sorted(label(r["combination"], names) for r in entry["train_rewards"])
     path = [label(c, names) for c in entry["path"]]
-    on_path = {(by_id[e["from"]], by_id[e["to"]]): e for e in edges if e["color"] == charts.PATH_COLOR}
+    on_path = {(by_id[e["from"]], by_id[e["to"]]): e for e in edges if e["color"] == graph_view.PATH_COLOR}
     assert set(on_path) == set(itertools.pairwise(path))
-    assert min(e["width"] for e in on_path.values()) > max(e["width"] for e in edges if e["color"] != charts.PATH_COLOR)
+    assert min(e["width"] for e in on_path.values()) > max(
+        e["width"] for e in edges if e["color"] != graph_view.PATH_COLOR
+    )
     for e in edges:
         assert "W = " in e["title"]
-    path_nodes = [n for n in nodes if n["color"]["border"] == charts.PATH_COLOR]
+    path_nodes = [n for n in nodes if n["color"]["border"] == graph_view.PATH_COLOR]
     assert sorted(n["label"].replace("\n", ", ") for n in path_nodes) == sorted(path)
 
 
 def test_graph_switches_filter_edges_but_keep_the_path(grid81):
     entry = grid81["seeds"][0]
-    everything = graph_data(charts.graph_html(grid81, 0))[1]
-    covering = graph_data(charts.graph_html(grid81, 0, charts.GraphView(covering_only=True)))[1]
+    everything = graph_data(graph_view.graph_html(grid81, 0))[1]
+    covering = graph_data(graph_view.graph_html(grid81, 0, graph_view.GraphView(covering_only=True)))[1]
     assert len(everything) == len(entry["edges"]) == 6**4 - 81
-    edges = charts.edge_table(grid81, 0)
+    edges = graph_view.edge_table(grid81, 0)
     assert edges.covering.sum() == 4 * 2 * 27, "covering edges join neighbouring difficulties"
     assert len(covering) == (edges.covering | edges["on path"]).sum()
     weights = sorted(e["weight"] for e in entry["edges"])
     cut = weights[len(weights) // 4]
-    light = graph_data(charts.graph_html(grid81, 0, charts.GraphView(max_weight=cut)))[1]
+    light = graph_data(graph_view.graph_html(grid81, 0, graph_view.GraphView(max_weight=cut)))[1]
     n_path = len(entry["path"]) - 1
-    assert sum(e["color"] == charts.PATH_COLOR for e in light) == n_path
+    assert sum(e["color"] == graph_view.PATH_COLOR for e in light) == n_path
     assert len(light) <= sum(w <= cut for w in weights) + n_path
 
 
-def test_node_colours_are_the_transfer_matrix_diagonal(grid81, tmp_path):
-    nodes = charts.graph_nodes(grid81, 1)
-    matrix = charts.transfer_matrix(grid81, 1)
-    assert list(nodes["own evaluation"]) == [matrix.loc[c, c] for c in nodes.combination]
+def own_evaluations(report: dict, seeds: list[int]) -> dict[str, float]:
+    """Eval(M_a, a) by node label, read straight from the report's evaluation rows and averaged over ``seeds``."""
+    names = list(report["spec"]["parameters"])
+    got: dict[str, list[float]] = {}
+    for entry in report["seeds"]:
+        if entry["seed"] in seeds:
+            for ev in entry["evaluations"]:
+                if ev["trained_on"] == ev["evaluated_on"]:
+                    got.setdefault(label(ev["trained_on"], names), []).append(ev["reward"])
+    return {k: float(np.mean(v)) for k, v in got.items()}
+
+
+def test_node_colours_are_each_models_own_evaluation(grid81, tmp_path):
+    nodes = graph_view.graph_nodes(grid81, 1)
+    matrix = graph_view.transfer_matrix(grid81, 1)
+    expected = own_evaluations(grid81, [1])
+    assert dict(zip(nodes.combination, nodes["own evaluation"], strict=True)) == expected
+    assert [matrix.loc[c, c] for c in nodes.combination] == [expected[c] for c in nodes.combination]
     with Store(tmp_path) as store:
         pooled = experiment_report(store, add_synthetic_experiment(store, 3, 2, seeds=(0, 1, 2), mode="pooled"))
-    nodes, matrix = charts.graph_nodes(pooled, 2), charts.transfer_matrix(pooled, None)
-    assert list(nodes["own evaluation"]) == pytest.approx([matrix.loc[c, c] for c in nodes.combination])
+    nodes, matrix = graph_view.graph_nodes(pooled, 2), graph_view.transfer_matrix(pooled, None)
+    expected = own_evaluations(pooled, [0, 1, 2])
+    assert list(nodes["own evaluation"]) == pytest.approx([expected[c] for c in nodes.combination])
+    assert [matrix.loc[c, c] for c in nodes.combination] == pytest.approx([expected[c] for c in nodes.combination])
 
 
 def test_labels_drawn_into_html_are_escaped(real):
     evil = json.loads(json.dumps(real).replace('"m"', json.dumps("<img src=x onerror=alert(1)>")))
-    doc = charts.graph_html(evil, 0)
+    doc = graph_view.graph_html(evil, 0)
     assert "<img src=x" not in doc
     nodes, edges = graph_data(doc)
     assert all("&lt;img src=x onerror=alert(1)&gt;=" in n["label"] for n in nodes)
     assert all("&lt;img" in e["title"] for e in edges)
-    report = charts.report_html(evil)
+    report = export.report_html(evil)
     assert "<img src=x" not in report
     graph = html.unescape(re.search(r'<iframe srcdoc="([^"]*)"', report).group(1))
     assert "<img src=x" not in graph, "the graph inside the report is escaped on its own too"
 
 
 def test_report_html_is_standalone(real):
-    doc = charts.report_html(real)
-    assert charts.external_resources(doc) == []
+    doc = export.report_html(real)
+    assert graph_view.external_resources(doc) == []
     assert not re.search(r"<script[^>]*\bsrc=", doc), "plotly.js is inlined, not loaded"
     assert not re.search(r"<link[^>]*\bhref=", doc)
     srcdoc = re.search(r'<iframe srcdoc="([^"]*)"', doc)
     assert srcdoc, "the graph is embedded"
     graph = html.unescape(srcdoc.group(1))
-    assert charts.external_resources(graph) == [] and "new vis.Network" in graph
+    assert graph_view.external_resources(graph) == [] and "new vis.Network" in graph
     assert doc.count("Plotly.newPlot") == 3
     assert "tiny pendulum" in doc and f"{100 * real['summary']['improvement']['mean']:+.1f} %" in doc
 
 
 def test_phase_labels_stand_on_lines_of_their_own_inside_the_curves_plot(grid81):
     names = list(grid81["spec"]["parameters"])
-    fig = charts.curves_figure(grid81, 0.6)
+    fig = curves_view.curves_figure(grid81, 0.6)
     lines = [line for a in fig.layout.annotations for line in a.text.split("<br>")]
     shown = set()
     for line in lines:
@@ -383,29 +403,29 @@ def test_phase_labels_stand_on_lines_of_their_own_inside_the_curves_plot(grid81)
 
 
 def test_band_is_mean_and_std_over_seeds_on_a_common_grid():
-    out = charts.band([[[0, 0], [10, 10]], [[0, 2], [10, 4]]], points=3)
+    out = curves_view.band([[[0, 0], [10, 10]], [[0, 2], [10, 4]]], points=3)
     assert list(out.step) == [0, 5, 10]
     assert list(out["mean"]) == pytest.approx([1, 4, 7])
     assert list(out["std"]) == pytest.approx([1, 1, 3])
     assert list(out.n) == [2, 2, 2]
-    partial = charts.band([[[0, 0], [10, 10]], [[5, 0], [10, 0]]], points=3)
+    partial = curves_view.band([[[0, 0], [10, 10]], [[5, 0], [10, 0]]], points=3)
     assert list(partial.n) == [1, 2, 2], "a curve counts only inside its own steps"
     assert list(partial["mean"]) == pytest.approx([0, 2.5, 5])
     assert list(partial["std"]) == pytest.approx([0, 2.5, 5])
 
 
 def test_ema_smooths_like_tensorboard():
-    assert list(charts.ema([3.0, 5.0, 7.0], 0.0)) == [3.0, 5.0, 7.0]
-    smoothed = charts.ema([0.0, 10.0, 10.0], 0.5)
+    assert list(curves_view.ema([3.0, 5.0, 7.0], 0.0)) == [3.0, 5.0, 7.0]
+    smoothed = curves_view.ema([0.0, 10.0, 10.0], 0.5)
     assert smoothed[0] == 0.0
     assert smoothed[1] == pytest.approx(5 / 0.75)
     assert smoothed[2] == pytest.approx(7.5 / 0.875)
     with pytest.raises(ValueError, match="smoothing"):
-        charts.ema([1.0], 1.0)
+        curves_view.ema([1.0], 1.0)
 
 
 def test_results_table_matches_the_summary(real):
-    out = charts.results_table(real)
+    out = curves_view.results_table(real)
     assert list(out.index) == ["seed 0", "seed 1", "mean", "std"]
     per_seed = real["summary"]["per_seed"]
     assert out.loc["seed 1", "improvement I"] == pytest.approx(per_seed[1]["improvement"])
@@ -421,14 +441,14 @@ def test_reward_grid_fixes_or_averages_the_other_parameters(grid81):
             rewards.setdefault(tuple(r["combination"][n] for n in names), []).append(r["reward"])
     x, y, a, b = names
     va, vb = grid81["spec"]["parameters"][a][1], grid81["spec"]["parameters"][b][2]
-    fixed = charts.reward_grid(grid81, x, y, {a: va, b: vb})
+    fixed = ordering_view.reward_grid(grid81, x, y, {a: va, b: vb})
     vx, vy = grid81["spec"]["parameters"][x][0], grid81["spec"]["parameters"][y][1]
-    cell = fixed.loc[charts.value_text(vy), charts.value_text(vx)]
+    cell = fixed.loc[formatting.format_number(vy), formatting.format_number(vx)]
     assert cell == pytest.approx(np.mean(rewards[(vx, vy, va, vb)]))
-    averaged = charts.reward_grid(grid81, x, y, {a: va})
+    averaged = ordering_view.reward_grid(grid81, x, y, {a: va})
     expected = np.mean([np.mean(rewards[(vx, vy, va, v)]) for v in grid81["spec"]["parameters"][b]])
-    assert averaged.loc[charts.value_text(vy), charts.value_text(vx)] == pytest.approx(expected)
-    assert list(fixed.columns) == [charts.value_text(v) for v in charts.mean_ordering(grid81)[x]]
+    assert averaged.loc[formatting.format_number(vy), formatting.format_number(vx)] == pytest.approx(expected)
+    assert list(fixed.columns) == [formatting.format_number(v) for v in report_data.mean_ordering(grid81)[x]]
 
 
 def test_synthetic_experiment_reads_back_like_a_real_one(grid81):
@@ -436,46 +456,48 @@ def test_synthetic_experiment_reads_back_like_a_real_one(grid81):
     assert grid81["status"] == "done"
     for entry in grid81["seeds"]:
         assert len(entry["train_rewards"]) == 81 and len(entry["evaluations"]) == 81 * 81
-        rewards = {tuple(r["combination"][n] for n in names): r["reward"] for r in entry["train_rewards"]}
-        means = planning.marginal_means(grid81["spec"]["parameters"], rewards)
+        table = pd.DataFrame([{**r["combination"], "reward": r["reward"]} for r in entry["train_rewards"]])
         for name in names:
-            for value, mean in means[name].items():
-                assert entry["marginal_means"][name][str(value)] == pytest.approx(mean)
+            means = table.groupby(name)["reward"].mean()  # a second method: pandas, not the engine's loop
+            assert {float(v): m for v, m in entry["marginal_means"][name].items()} == pytest.approx(means.to_dict())
         ordering = entry["ordering"]
         assert entry["path"][0] == {n: ordering[n][0] for n in names}
         assert entry["path"][-1] == {n: ordering[n][-1] for n in names}
         assert entry["curriculum"]["phases"] == entry["path"]
         assert not math.isnan(entry["improvement"])
-    effects = charts.effect_sizes(grid81).set_index("parameter")
+    effects = ordering_view.effect_sizes(grid81).set_index("parameter")
     assert effects.loc[names[0], "relative"] == 1.0
     assert effects.loc[names[-1], "relative"] < 2 * EFFECTS[-1] / EFFECTS[0] + 0.02, "the last parameter hardly matters"
 
 
 def test_ordering_disagreements_name_only_parameters_the_seeds_order_differently(grid81, real):
-    disagreements = charts.ordering_disagreements(grid81)
+    disagreements = ordering_view.ordering_disagreements(grid81)
     assert "force_mag" in disagreements, "the parameter that hardly matters is ordered by noise"
     assert "gravity" not in disagreements, "a parameter with a large effect is ordered alike by every seed"
     for name, by_seed in disagreements.items():
-        assert by_seed == {e["seed"]: e["ordering"][name] for e in grid81["seeds"]}
+        for entry in grid81["seeds"]:
+            table = pd.DataFrame([{**r["combination"], "reward": r["reward"]} for r in entry["train_rewards"]])
+            means = table.groupby(name)["reward"].mean()
+            assert by_seed[entry["seed"]] == sorted(means.index, key=lambda v, m=means: -m[v]), "easy (high) first"
         assert len({tuple(o) for o in by_seed.values()}) > 1
     same = {n for n in real["spec"]["parameters"] if len({tuple(e["ordering"][n]) for e in real["seeds"]}) == 1}
-    assert not same & set(charts.ordering_disagreements(real))
+    assert not same & set(ordering_view.ordering_disagreements(real))
 
 
 def test_path_counts_over_seeds_in_pooled_mode(tmp_path):
     with Store(tmp_path) as store:
         exp = add_synthetic_experiment(store, values_per_parameter=3, n_parameters=2, seeds=(0, 1, 2), mode="pooled")
         rep = experiment_report(store, exp)
-    counts = charts.path_counts(rep)
+    counts = graph_view.path_counts(rep)
     assert len(counts) == 1 and counts.seeds.item() == 3 and counts.share.item() == 1.0
     assert counts.which.item() == "0, 1, 2"
-    assert charts.seed_paths(rep).path.nunique() == 1
+    assert graph_view.seed_paths(rep).path.nunique() == 1
 
 
 def test_covering_edges_of_a_dominance_grid():
     ordering = {"a": [0.0, 1.0, 2.0], "b": [0.0, 1.0]}
     edges = planning.graph_edges(ordering)
-    cover = charts.covering_edges(edges)
+    cover = graph_view.covering_edges(edges)
     idx = {c: planning.index_vector(c, ordering) for c in planning.combinations(ordering)}
     assert cover == {(s, t) for s, t in edges if sum(idx[t]) - sum(idx[s]) == 1}
     assert len(cover) == 2 * 2 + 3 * 1

@@ -1,4 +1,4 @@
-"""What the cheaper-design options save, and whether they change the answer: ``python -m engine.savings``.
+"""What the cheaper-design options save, and whether they change the answer: ``python -m benchmarks.savings``.
 
 For each case (Pendulum g×m, Acrobot torque×mass, CartPole 2×3) over several seeds it
 runs the design stages (grid, evaluation, planning) of the full method and of each
@@ -57,7 +57,7 @@ def design(spec: ExperimentSpec, store: Store, executor) -> dict:
     ``*_needed`` counts every training and evaluation the design uses; ``*_spent`` only
     the work this run did, that the store did not hold before (what reuse saves).
     """
-    from engine.pipeline import Stages
+    from engine.pipeline import _Stages  # private: a benchmark times single stages
 
     combos = planning.combinations(spec.parameters)
     keys = [training_key(spec, planning.as_dict(spec.names, c), s) for s in spec.seeds for c in combos]
@@ -65,21 +65,21 @@ def design(spec: ExperimentSpec, store: Store, executor) -> dict:
     had = store.training_keys(keys)
     had_evals = set(store.evaluation_steps(keys, ev.episodes, ev.seed))
     experiment_id = store.create_experiment(spec.to_dict(), spec.spec_hash)
-    run = Stages(spec, store, experiment_id, executor, None)
+    run = _Stages(spec, store, experiment_id, executor, None)
     run.grid()
     rewards = run.train_rewards()
-    needed = run.units(rewards)
+    needed = run.needed_evaluations(rewards)
     run.evaluate(needed)
-    plans = run.plan(needed, rewards)
+    plans = run.plan(rewards)
     trainings = store.trainings(keys)
-    pairs = {(run.keys[(s, a)], combo_key(run.d(b))) for s, ps in needed.items() for a, b in ps}
+    pairs = {(run.keys[(s, a)], combo_key(run.combination(b))) for s, ps in needed.items() for a, b in ps}
     steps = store.evaluation_steps(keys, ev.episodes, ev.seed)
     return {
         "grid_steps_needed": sum(row["timesteps"] for row in trainings.values()),
         "grid_steps_spent": sum(row["timesteps"] for k, row in trainings.items() if k not in had),
         "eval_steps_needed": sum(steps[p] for p in pairs),
         "eval_steps_spent": sum(steps[p] for p in pairs if p not in had_evals),
-        "paths": {s: [run.d(c) for c in plans[s].path] for s in spec.seeds},
+        "paths": {s: [run.combination(c) for c in plans[s].path] for s in spec.seeds},
     }
 
 
@@ -130,7 +130,7 @@ def measure_case(name: str, case: dict, seeds: list[int], workers: int) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m engine.savings", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.savings", description=__doc__.split("\n\n")[0])
     parser.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--workers", type=int, default=2)

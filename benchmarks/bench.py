@@ -1,4 +1,4 @@
-"""Throughput benchmark: ``python -m engine.bench [--quick]``.
+"""Throughput benchmark: ``python -m benchmarks.bench [--quick]``.
 
 Prints, side by side in one run on this machine, for each classic-control environment:
 
@@ -82,7 +82,7 @@ def engine_grid_seconds(spec: ExperimentSpec, workers: int) -> tuple[float, floa
     training run, as the in-process single worker is); the grid time is measured after
     it, so the two can be read apart.
     """
-    from engine.pipeline import Stages
+    from engine.pipeline import _Stages  # private: a benchmark times the grid stage alone
 
     with tempfile.TemporaryDirectory() as tmp, Store(Path(tmp)) as store:
         experiment_id = store.create_experiment(spec.to_dict(), spec.spec_hash)
@@ -91,7 +91,7 @@ def engine_grid_seconds(spec: ExperimentSpec, workers: int) -> tuple[float, floa
         try:
             list(executor.run(_warm_worker, [0.5] * workers))  # one job per worker: all are up and warm
             ready = time.perf_counter()
-            Stages(spec, store, experiment_id, executor, None).grid()
+            _Stages(spec, store, experiment_id, executor, None).grid()
             return ready - began, time.perf_counter() - ready
         finally:
             executor.close()
@@ -253,7 +253,7 @@ def print_table(rows: list[dict]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m engine.bench", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.bench", description=__doc__.split("\n\n")[0])
     parser.add_argument("--environments", nargs="+", default=list(CASES), choices=list(CASES))
     parser.add_argument("--timesteps", type=int, default=16384, help="steps per grid training")
     parser.add_argument("--episodes", type=int, default=20, help="episodes per evaluation measurement")

@@ -1,7 +1,7 @@
-"""How long the Graph and Curves pages take to render in a real browser: ``python -m dashboard.render_bench``.
+"""How long the Graph and Curves pages take to render in a real browser: ``python -m benchmarks.render_bench``.
 
 Issue 3's benchmark (a script, not a timed test). It fills a temporary store with three
-synthetic finished experiments (``dashboard.synthetic``, 2 seeds, every evaluation stored)
+synthetic finished experiments (``tests.fixtures.synthetic``, 2 seeds, every evaluation stored)
 of 4, 81 and 256 combinations, starts ``streamlit run app.py`` on it, and a second
 Streamlit server on an empty page (a script of just ``st.write("")``) as the baseline.
 Python playwright drives Debian's chromium. Every load opens a fresh page in one browser
@@ -51,21 +51,13 @@ from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from dashboard.synthetic import add_synthetic_experiment
 from engine.store import Store
+from tests.fixtures.browser import CHROMIUM, CHROMIUM_ARGS
+from tests.fixtures.synthetic import add_synthetic_experiment
 
 __all__ = ["SIZES", "Measurement", "main", "run_benchmark", "write_docs"]
 
 ROOT = Path(__file__).resolve().parent.parent
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 SIZES = {4: (2, 2), 81: (3, 4), 256: (4, 4)}
 """Combinations → (values per parameter, parameters) of the synthetic grid."""
 TARGETS = {("graph", 81): 1.5, ("graph", 256): 3.0}
@@ -369,7 +361,7 @@ def write_docs(result: dict, command: str, path: Path) -> None:
         [
             SECTION,
             "",
-            "Written by `python -m dashboard.render_bench`; measured with this command from the repository root:",
+            "Written by `python -m benchmarks.render_bench`; measured with this command from the repository root:",
             "",
             "```",
             command,
@@ -390,7 +382,7 @@ def write_docs(result: dict, command: str, path: Path) -> None:
             "  servers and the browser were warmed up on other pages). Median and max: over the",
             f"  {result['repeat']} loads after it.",
             f"- Baseline: {result['baseline']}.",
-            "- Experiments: synthetic and finished (`dashboard.synthetic`: CartPole grids, 2 seeds, every",
+            "- Experiments: synthetic and finished (`tests.fixtures.synthetic`: CartPole grids, 2 seeds, every",
             "  evaluation stored), in a temporary store.",
             "- Targets (issue 3): Graph ready at 81 nodes in under 1.5 s, at 256 in under 3 s, judged on the",
             "  worse of first and max.",
@@ -411,7 +403,7 @@ def write_docs(result: dict, command: str, path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark, print its table and record it in docs/benchmarks.md (see ``--help``)."""
-    parser = argparse.ArgumentParser(prog="python -m dashboard.render_bench", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.render_bench", description=__doc__.split("\n")[0])
     parser.add_argument("--repeat", type=int, default=5, help="loads per page after the first (default 5)")
     parser.add_argument("--json", type=Path, help="also write the results as JSON here")
     parser.add_argument("--screenshots", type=Path, help="save the 256-node Graph and 81-node Curves pages here")
@@ -430,7 +422,7 @@ def main(argv: list[str] | None = None) -> int:
         with contextlib.suppress(ValueError):
             python = python.relative_to(ROOT)
         args_given = argv if argv is not None else sys.argv[1:]
-        command = shlex.join([str(python), "-m", "dashboard.render_bench", *args_given])
+        command = shlex.join([str(python), "-m", "benchmarks.render_bench", *args_given])
         write_docs(result, command, args.docs)
         print(f"\nrecorded in {args.docs}")
     return 0

@@ -1,0 +1,138 @@
+"""Behind the Report page: the standalone offline HTML report and the tables of the CSV and JSON downloads."""
+
+from __future__ import annotations
+
+import html
+import math
+from collections.abc import Mapping
+
+import pandas as pd
+import yaml
+
+from dashboard.curves_view import curves_figure, results_table
+from dashboard.formatting import percent_columns
+from dashboard.graph_view import (
+    GraphView,
+    edge_table,
+    external_resources,
+    graph_height,
+    graph_html,
+    path_counts,
+    phases_table,
+)
+from dashboard.ordering_view import effect_sizes, effect_sizes_figure, marginal_means_figure, marginal_means_table
+from dashboard.report_data import (
+    all_combinations,
+    parameter_names,
+    seeds,
+)
+
+__all__ = [
+    "report_html",
+    "report_tables",
+]
+
+
+def report_tables(report: Mapping) -> dict[str, pd.DataFrame]:
+    """Every table of the report by file stem: what the CSV and JSON downloads hold."""
+    names = parameter_names(report)
+    rewards = [
+        {"seed": e["seed"], **r["combination"], "training reward": r["reward"]}
+        for e in report["seeds"]
+        for r in e["train_rewards"]
+    ]
+    evaluations = [
+        {
+            "seed": e["seed"],
+            **{f"trained_on.{n}": ev["trained_on"][n] for n in names},
+            **{f"evaluated_on.{n}": ev["evaluated_on"][n] for n in names},
+            "reward": ev["reward"],
+        }
+        for e in report["seeds"]
+        for ev in e["evaluations"]
+    ]
+    edges = [edge_table(report, s).assign(seed=s) for s in seeds(report)]
+    phases = [phases_table(report, s).assign(seed=s) for s in seeds(report)]
+    return {
+        "results": results_table(report).reset_index(),
+        "marginal_means": marginal_means_table(report),
+        "effect_sizes": effect_sizes(report),
+        "training_rewards": pd.DataFrame(rewards, columns=["seed", *names, "training reward"]),
+        "evaluations": pd.DataFrame(evaluations),
+        "edges": pd.concat(edges, ignore_index=True) if edges else pd.DataFrame(),
+        "phases": pd.concat(phases, ignore_index=True) if phases else pd.DataFrame(),
+        "paths": path_counts(report),
+    }
+
+
+def _table_html(frame: pd.DataFrame, index: bool = False) -> str:
+    return frame.to_html(index=index, escape=True, na_rep="", float_format=lambda v: f"{v:.6g}", border=0)
+
+
+_REPORT_CSS = """
+body { font-family: system-ui, sans-serif; margin: 24px auto; max-width: 1200px; color: #222; padding: 0 16px; }
+h1 { margin-bottom: 4px; } h2 { margin-top: 32px; border-bottom: 1px solid #ddd; padding-bottom: 4px; }
+table { border-collapse: collapse; font-size: 13px; margin: 8px 0; }
+th, td { padding: 3px 8px; border-bottom: 1px solid #eee; text-align: right; }
+th { background: #f6f6f6; } pre { background: #f6f6f6; padding: 12px; overflow-x: auto; font-size: 12px; }
+.muted { color: #666; } iframe { border: 1px solid #ddd; width: 100%; }
+"""
+
+
+def report_html(report: Mapping, seed: int | None = None) -> str:
+    """The whole experiment as one standalone HTML file that works offline.
+
+    Spec, ordering (marginal means, effect sizes), the curriculum graph of ``seed`` (default
+    the first) with its path and phases, the path counts over seeds, the curves and the
+    results table. plotly.js is inlined once; the pyvis graph, with vis-network inlined,
+    sits in an ``iframe srcdoc``; no tag loads anything from the network.
+    """
+    seed = seeds(report)[0] if seed is None else seed
+    figures = [marginal_means_figure(report), effect_sizes_figure(report), curves_figure(report, 0.6, False, seed)]
+    plots = [
+        fig.to_html(full_html=False, include_plotlyjs=(i == 0), config={"displaylogo": False})
+        for i, fig in enumerate(figures)
+    ]
+    name = html.escape(str(report["name"]))
+    results = results_table(report)
+    improvement = (report.get("summary") or {}).get("improvement") or {}
+    headline = ""
+    if improvement and not math.isnan(improvement.get("mean", math.nan)):
+        headline = (
+            f"<p><b>Improvement I = {100 * improvement['mean']:+.1f} % ± {100 * improvement['std']:.1f} %</b>"
+            " (mean ± std over seeds, against vanilla with the same steps).</p>"
+        )
+    graph = graph_html(report, seed, GraphView(covering_only=len(all_combinations(report)) > 25))
+    parts = [
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        f"<title>Currigraph report: {name}</title><style>{_REPORT_CSS}</style></head><body>",
+        f"<h1>{name}</h1>",
+        f'<p class="muted">Experiment #{html.escape(str(report["id"]))} · status {html.escape(str(report["status"]))}'
+        f" · environment {html.escape(str(report['spec'].get('environment')))}"
+        f" · {len(all_combinations(report))} combinations"
+        f" · seeds {html.escape(', '.join(map(str, seeds(report))))}</p>",
+        headline,
+        "<h2>Results</h2>",
+        _table_html(percent_columns(results, ["improvement I", "I vs t + design cost"]), index=True),
+        "<h2>Ordering</h2>",
+        plots[0],
+        _table_html(effect_sizes(report)),
+        plots[1],
+        f"<h2>Curriculum graph (seed {html.escape(str(seed))})</h2>",
+        f'<iframe srcdoc="{html.escape(graph, quote=True)}" height="{graph_height(report, seed) + 40}"></iframe>',
+        "<h3>Path as phases</h3>",
+        _table_html(phases_table(report, seed)),
+        "<h3>Paths over seeds</h3>",
+        _table_html(path_counts(report)),
+        f"<h2>Curves (phases of seed {html.escape(str(seed))}, smoothing 0.6)</h2>",
+        plots[2],
+        "<h2>Spec</h2>",
+        f"<pre>{html.escape(yaml.safe_dump(report['spec'], sort_keys=False))}</pre>",
+        "</body></html>",
+    ]
+    doc = "\n".join(parts)
+    found = external_resources(doc)
+    if found:
+        raise RuntimeError(f"the report HTML loads {found[0]!r}; it must work offline")
+    return doc

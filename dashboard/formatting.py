@@ -1,0 +1,99 @@
+"""Shared formatting: numbers, combinations, durations and counts as people read them.
+
+One formatter per kind of value, used by every page, the tables and the exported report.
+"""
+
+from __future__ import annotations
+
+import html
+import math
+import re
+from collections.abc import Mapping, Sequence
+
+import pandas as pd
+
+__all__ = [
+    "COLORSCALE",
+    "combination_label",
+    "format_compact",
+    "format_duration",
+    "format_number",
+    "percent_columns",
+    "plain",
+    "rgba",
+]
+
+COLORSCALE = "Viridis"
+"""The colour scale of every reward heatmap and of the graph's nodes."""
+
+
+def format_number(value: float) -> str:
+    """A number as a person writes it: ``10`` for 10.0, ``1.3`` for 1.3, every digit that matters otherwise.
+
+    >>> format_number(10.0), format_number(1.3), format_number(1234567.0), format_number(2.5e-7), format_number(3)
+    ('10', '1.3', '1234567', '2.5e-07', '3')
+    """
+    if isinstance(value, int) and not isinstance(value, bool):
+        return str(value)
+    value = float(value)
+    if value.is_integer() and abs(value) < 1e15:
+        return str(int(value))
+    return repr(value)
+
+
+def combination_label(names: Sequence[str], combination: Mapping | Sequence[float], sep: str = ", ") -> str:
+    """``g=10, m=1.4``: a combination (mapping or tuple in parameter order), escaped for HTML.
+
+    >>> combination_label(["g", "m"], {"m": 1.4, "g": 10.0}), combination_label(["g"], (9.81,), sep="; ")
+    ('g=10, m=1.4', 'g=9.81')
+    """
+    values = [combination[n] for n in names] if isinstance(combination, Mapping) else list(combination)
+    return sep.join(
+        f"{html.escape(str(n))}={html.escape(format_number(v))}" for n, v in zip(names, values, strict=True)
+    )
+
+
+def rgba(color: str, alpha: float) -> str:
+    """``#1f77b4`` with an opacity, as plotly's fill colours take it.
+
+    >>> rgba("#ff8000", 0.5)
+    'rgba(255, 128, 0, 0.5)'
+    """
+    color = color.lstrip("#")
+    r, g, b = (int(color[i : i + 2], 16) for i in (0, 2, 4))
+    return f"rgba({r}, {g}, {b}, {alpha})"
+
+
+def percent_columns(frame: pd.DataFrame, columns: Sequence[str]) -> pd.DataFrame:
+    """A copy with the fractions in ``columns`` written as signed percentages (``+12.5%``); blank when undefined."""
+    out = frame.copy()
+    for col in columns:
+        out[col] = [f"{v:+.1%}" if isinstance(v, float) and math.isfinite(v) else "" for v in frame[col]]
+    return out
+
+
+def format_duration(seconds: float | None) -> str:
+    """``45 s``, ``12 min``, ``3.5 h``; an em dash when unknown."""
+    if seconds is None or not math.isfinite(seconds):
+        return "—"
+    if seconds < 90:
+        return f"{max(seconds, 0):.0f} s"
+    if seconds < 90 * 60:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+def format_compact(n: int) -> str:
+    """``950``, ``4.1k``, ``1.2M``: a count short enough for a metric."""
+    for size, suffix in ((1e9, "G"), (1e6, "M"), (1e3, "k")):
+        if abs(n) >= size:
+            return f"{n / size:.1f}{suffix}"
+    return str(n)
+
+
+_MARKDOWN_SPECIAL = re.compile(r"([\\`*_{}\[\]()#+\-.!|<>~$:])")
+
+
+def plain(text: object) -> str:
+    """Text from a user (an experiment name, a value) made inert for Streamlit markdown: no links, no LaTeX."""
+    return _MARKDOWN_SPECIAL.sub(r"\\\1", str(text))

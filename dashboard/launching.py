@@ -1,0 +1,91 @@
+"""Launching experiments from the dashboard: the one-click examples, queueing, resuming, the worker.
+
+The dashboard never trains: it writes a queued experiment to the store and makes sure a
+detached ``python -m engine worker`` serves the store.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from engine.launcher import PROJECT_ROOT, ensure_worker, process_alive
+from engine.spec import ExperimentSpec
+from engine.store import Store
+
+__all__ = [
+    "EXAMPLES",
+    "NO_WORKER_ENV",
+    "Example",
+    "launch",
+    "resume",
+    "start_worker",
+    "worker_is_gone",
+]
+
+NO_WORKER_ENV = "CURRIGRAPH_NO_WORKER"
+"""Set to 1 to queue experiments without starting a worker (the tests do; so can a team that runs its own)."""
+
+
+@dataclass(frozen=True)
+class Example:
+    """A ready-made experiment a first-time user can run with one click."""
+
+    file: str
+    title: str
+    blurb: str
+
+    @property
+    def path(self) -> Path:
+        return PROJECT_ROOT / "examples" / self.file
+
+    def spec(self) -> ExperimentSpec:
+        return ExperimentSpec.from_file(self.path)
+
+
+EXAMPLES = (
+    Example(
+        "pendulum_g_m.yaml",
+        "Pendulum: gravity × mass",
+        "Swing a pendulum up under stronger gravity and a heavier bob. PPO, 3 × 2 combinations, 3 seeds.",
+    ),
+    Example(
+        "acrobot_torque_mass.yaml",
+        "Acrobot: torque × link mass",
+        "Swing a two-link chain above the bar with less torque and heavier links. PPO, 3 × 2 combinations, 2 seeds.",
+    ),
+)
+
+
+def start_worker(store: Store) -> bool:
+    """Make sure a background worker serves the store (unless ``CURRIGRAPH_NO_WORKER=1``); True if one was started."""
+    if os.environ.get(NO_WORKER_ENV) == "1":
+        return False
+    return ensure_worker(store.root)
+
+
+def launch(store: Store, spec: ExperimentSpec) -> int:
+    """Queue the experiment and start a worker for it; its id."""
+    experiment_id = store.create_experiment(spec.to_dict(), spec.spec_hash, status="queued")
+    start_worker(store)
+    return experiment_id
+
+
+def worker_is_gone(experiment: Mapping[str, Any]) -> bool:
+    """Whether the experiment says it runs but the process that ran it has died."""
+    return experiment["status"] in ("running", "cancelling") and not process_alive(experiment.get("worker_pid"))
+
+
+def resume(store: Store, experiment_id: int) -> bool:
+    """Queue a cancelled, failed or orphaned experiment again and start a worker; it resumes from what is stored."""
+    exp = store.experiment(experiment_id)
+    if exp["status"] == "cancelling" and worker_is_gone(exp):
+        store.set_status(experiment_id, "cancelled")
+    statuses = ("cancelled", "failed", "running", "cancelling") if worker_is_gone(exp) else ("cancelled", "failed")
+    requeued = store.requeue(experiment_id, statuses)
+    if requeued or store.experiment(experiment_id)["status"] == "queued":
+        start_worker(store)
+    return requeued
