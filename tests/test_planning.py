@@ -16,10 +16,16 @@ from engine.planning import (
     edge_weights,
     graph_edges,
     improvement,
+    index_vector,
+    index_vectors,
     least_weight_paths,
     make_plan,
     marginal_means,
+    marginal_means_over_seeds,
     mean_over_seeds,
+    needed_evaluation_count,
+    needed_evaluations,
+    order_by_means,
     order_values,
 )
 
@@ -192,3 +198,65 @@ def test_improvement():
     assert improvement(100, 50, 50) == 0
     assert improvement(100, 50, 0) == pytest.approx(-1.0)
     assert math.isnan(improvement(1.0, 1.0, 0.5))
+
+
+# --- what the dashboard and the estimates take from planning ---------------------------
+
+
+@pytest.mark.parametrize("sizes", [[1], [3], [2, 2], [3, 2], [2, 3, 2], [4, 1, 3]])
+@pytest.mark.parametrize("rule", ["dominance", "reward-order"])
+def test_needed_evaluations_by_brute_force_and_their_count(sizes, rule):
+    params = {f"p{i}": [float(v) for v in range(n)] for i, n in enumerate(sizes)}
+    rng = random.Random(sum(sizes))
+    rewards = {c: rng.uniform(-500, 0) for c in combinations(params)}
+    needed = needed_evaluations(params, rewards, edges=rule)
+    # brute force: a model is evaluated at home, and on every b its edges reach
+    ordering = order_values(params, rewards)
+    pos = {c: tuple(ordering[n].index(v) for n, v in zip(params, c, strict=True)) for c in rewards}
+    if rule == "dominance":
+        reach = {(a, b) for a in rewards for b in rewards if all(y >= x for x, y in zip(pos[a], pos[b], strict=True))}
+    else:
+        rank = {c: (-rewards[c], pos[c]) for c in rewards}
+        reach = {(a, b) for a in rewards for b in rewards if rank[a] <= rank[b]}
+    assert set(needed) == reach
+    assert needed == sorted(needed) and len(set(needed)) == len(needed)
+    assert needed_evaluation_count(sizes, edges=rule) == len(needed)
+    assert needed_evaluation_count(sizes, edges=rule, scope="all") == len(rewards) ** 2
+    assert len(needed_evaluations(params, rewards, edges=rule, scope="all")) == len(rewards) ** 2
+
+
+def test_needed_evaluations_include_a_chosen_target_off_the_default():
+    params = {"g": [10.0, 12.0, 14.0]}
+    rewards = {(10.0,): -100.0, (12.0,): -200.0, (14.0,): -300.0}
+    needed = needed_evaluations(params, rewards, target=(12.0,))
+    assert ((12.0,), (12.0,)) in needed
+
+
+def test_marginal_means_over_seeds_skip_incomplete_seeds():
+    by_seed = {0: dict(TRAIN), 1: {c: r + 10.0 for c, r in TRAIN.items()}, 2: {(2.0, 0.5): -1.0}}
+    got = marginal_means_over_seeds(PARAMS, by_seed)
+    assert set(got["mass"][2.0]) == {0, 1}, "seed 2 has one combination only"
+    assert got["mass"][2.0][0] == pytest.approx((-400 - 250) / 2)  # by hand, from TRAIN
+    assert got["mass"][2.0][1] == pytest.approx((-400 - 250) / 2 + 10)
+    assert got["torque"][1.0][0] == pytest.approx((-250 - 100 - 180) / 3)
+
+
+def test_order_by_means_is_order_values_of_the_same_means():
+    means = marginal_means(PARAMS, TRAIN)
+    assert (
+        order_by_means(PARAMS, means)
+        == order_values(PARAMS, TRAIN)
+        == {
+            "mass": [1.0, 1.5, 2.0],
+            "torque": [1.0, 0.5],
+        }
+    )
+
+
+def test_index_vectors_agree_with_index_vector_and_name_a_bad_value():
+    ordering = {"mass": [1.0, 1.5, 2.0], "torque": [1.0, 0.5]}
+    combos = combinations(PARAMS)
+    assert index_vectors(combos, ordering) == {c: index_vector(c, ordering) for c in combos}
+    assert index_vectors([(1.5, 0.5)], ordering) == {(1.5, 0.5): (1, 1)}
+    with pytest.raises(ValueError, match=r"3\.0"):
+        index_vectors([(3.0, 0.5)], ordering)
