@@ -4,6 +4,9 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 PORT ?= 8501
+# The browser tests drive Debian's chromium: playwright cannot download a browser here.
+CHROMIUM := /usr/bin/chromium
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
 .PHONY: run test check lint format bench bench-dashboard savings clean
 
@@ -19,10 +22,15 @@ $(VENV)/.installed-dev: requirements-dev.txt $(VENV)/.installed
 	$(BIN)/pip install --quiet -r requirements-dev.txt
 	touch $@
 
+$(CHROMIUM):
+	@echo "installing Debian's chromium for the browser tests"
+	$(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get update -qq
+	$(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null
+
 run: $(VENV)/.installed
 	$(BIN)/streamlit run app.py --server.port $(PORT)
 
-test: $(VENV)/.installed-dev
+test: $(VENV)/.installed-dev $(CHROMIUM)
 	$(BIN)/python -m pytest -q
 
 lint: $(VENV)/.installed-dev
@@ -36,13 +44,13 @@ format: $(VENV)/.installed-dev
 	$(BIN)/ruff check --fix .
 
 bench: $(VENV)/.installed
-	$(BIN)/python -m engine.bench
+	$(BIN)/python -m benchmarks.bench
 
-bench-dashboard: $(VENV)/.installed-dev
-	$(BIN)/python -m dashboard.render_bench
+bench-dashboard: $(VENV)/.installed-dev $(CHROMIUM)
+	$(BIN)/python -m benchmarks.render_bench
 
 savings: $(VENV)/.installed
-	$(BIN)/python -m engine.savings
+	$(BIN)/python -m benchmarks.savings
 
 clean:
 	rm -rf $(VENV) .pytest_cache test-output
