@@ -1,6 +1,6 @@
 """How long the Graph and Curves pages take to render in a real browser: ``python -m benchmarks.render_bench``.
 
-Issue 3's benchmark (a script, not a timed test). It fills a temporary store with three
+A benchmark (a script, not a timed test). It fills a temporary store with three
 synthetic finished experiments (``tests.fixtures.synthetic``, 2 seeds, every evaluation stored)
 of 4, 81 and 256 combinations, starts ``streamlit run app.py`` on it, and a second
 Streamlit server on an empty page (a script of just ``st.write("")``) as the baseline.
@@ -28,7 +28,7 @@ report) and ``--repeat`` more times, of which the median and max are reported, w
 ratio of the median to the baseline's. The table and the command go
 into ``docs/benchmarks.md`` under "## Dashboard render times".
 
-Targets (issue 3): the 81-node Graph page ready in under 1.5 s, the 256-node one under 3 s.
+Targets: the 81-node Graph page ready in under 1.5 s, the 256-node one under 3 s.
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ ROOT = Path(__file__).resolve().parent.parent
 SIZES = {4: (2, 2), 81: (3, 4), 256: (4, 4)}
 """Combinations → (values per parameter, parameters) of the synthetic grid."""
 TARGETS = {("graph", 81): 1.5, ("graph", 256): 3.0}
-"""Issue 3's targets in seconds."""
+"""Page-ready targets in seconds, by (page, combinations)."""
 SECTION = "## Dashboard render times"
 EMPTY_PAGE = 'import streamlit as st\n\nst.write("")\n'
 
@@ -384,7 +384,7 @@ def write_docs(result: dict, command: str, path: Path) -> None:
             f"- Baseline: {result['baseline']}.",
             "- Experiments: synthetic and finished (`tests.fixtures.synthetic`: CartPole grids, 2 seeds, every",
             "  evaluation stored), in a temporary store.",
-            "- Targets (issue 3): Graph ready at 81 nodes in under 1.5 s, at 256 in under 3 s, judged on the",
+            "- Targets: Graph ready at 81 nodes in under 1.5 s, at 256 in under 3 s, judged on the",
             "  worse of first and max.",
             "",
             table(result),

@@ -270,7 +270,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
 
 def plan_from_input(data: object) -> dict:
-    """Steps 3, 5 and 6 from user-supplied rewards; the JSON that ``plan`` prints.
+    """Ordering, curriculum graph, weights and path from user-supplied rewards; the JSON that ``plan`` prints.
 
     Raises
     ------
