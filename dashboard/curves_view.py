@@ -5,7 +5,6 @@ Pure builders, no ``st.*`` calls.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -32,7 +31,6 @@ __all__ = [
     "ema",
     "grid_curves_figure",
     "phase_boundaries",
-    "results_table",
 ]
 
 RUN_LABELS = {
@@ -244,32 +242,3 @@ def grid_curves_figure(
         legend={"title": {"text": "combination (easy → hard)"}},
     )
     return fig
-
-
-def results_table(report: Mapping) -> pd.DataFrame:
-    """The final evaluation on the target per seed, then its mean and std over seeds.
-
-    Index: ``seed <s>``, ``mean``, ``std`` (population std, as the summary's). Columns:
-    ``t`` (steps the curriculum used), the evaluation rewards of the three runs and of the
-    grid model trained on the target, and the improvement I (a fraction) against vanilla
-    with the same t and against vanilla charged with the design cost.
-    """
-    columns = {
-        "timesteps": "t",
-        "curriculum": "curriculum",
-        "vanilla": "vanilla (t)",
-        "vanilla_design_cost": "vanilla (t + design cost)",
-        "grid_target": "grid on target",
-        "improvement": "improvement I",
-        "improvement_design_cost": "I vs t + design cost",
-    }
-    summary = report.get("summary") or {}
-    per_seed = summary.get("per_seed") or []
-    if not per_seed:
-        return pd.DataFrame(columns=list(columns.values()))
-    rows = {f"seed {r['seed']}": {label: r.get(key) for key, label in columns.items()} for r in per_seed}
-    for stat in ("mean", "std"):
-        rows[stat] = {label: (summary.get(key) or {}).get(stat, math.nan) for key, label in columns.items()}
-    out = pd.DataFrame.from_dict(rows, orient="index").astype(float)
-    out.index.name = "seed"
-    return out

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import html
-import math
 from collections.abc import Mapping
 
 import pandas as pd
 import yaml
 
-from dashboard.curves_view import curves_figure, results_table
+from dashboard.curves_view import curves_figure
 from dashboard.formatting import percent_columns
 from dashboard.graph_view import (
     GraphView,
@@ -26,6 +25,7 @@ from dashboard.report_data import (
     parameter_names,
     seeds,
 )
+from dashboard.results_view import comparison_table, has_comparison, headline, how_to_read, per_seed_table, plan_text
 
 __all__ = [
     "report_html",
@@ -54,7 +54,8 @@ def report_tables(report: Mapping) -> dict[str, pd.DataFrame]:
     edges = [edge_table(report, s).assign(seed=s) for s in seeds(report)]
     phases = [phases_table(report, s).assign(seed=s) for s in seeds(report)]
     return {
-        "results": results_table(report).reset_index(),
+        "results": per_seed_table(report).reset_index(),
+        **({"comparison": comparison_table(report).reset_index()} if has_comparison(report) else {}),
         "marginal_means": marginal_means_table(report),
         "effect_sizes": effect_sizes(report),
         "training_rewards": pd.DataFrame(rewards, columns=["seed", *names, "training reward"]),
@@ -94,13 +95,14 @@ def report_html(report: Mapping, seed: int | None = None) -> str:
         for i, fig in enumerate(figures)
     ]
     name = html.escape(str(report["name"]))
-    results = results_table(report)
-    improvement = (report.get("summary") or {}).get("improvement") or {}
-    headline = ""
-    if improvement and not math.isnan(improvement.get("mean", math.nan)):
-        headline = (
-            f"<p><b>Improvement I = {100 * improvement['mean']:+.1f} % ± {100 * improvement['std']:.1f} %</b>"
-            " (mean ± std over seeds, against vanilla with the same steps).</p>"
+    results = per_seed_table(report)
+    comparison = ""
+    if has_comparison(report):
+        comparison = (
+            f"<p><b>{html.escape(headline(report))}</b> against vanilla with the same steps t; "
+            f"{html.escape(plan_text(report))}.</p>"
+            + _table_html(comparison_table(report), index=True)
+            + f'<p class="muted">{html.escape(how_to_read(report))}</p>'
         )
     graph = graph_html(report, seed, GraphView(covering_only=len(all_combinations(report)) > 25))
     parts = [
@@ -112,9 +114,10 @@ def report_html(report: Mapping, seed: int | None = None) -> str:
         f" · environment {html.escape(str(report['spec'].get('environment')))}"
         f" · {len(all_combinations(report))} combinations"
         f" · seeds {html.escape(', '.join(map(str, seeds(report))))}</p>",
-        headline,
         "<h2>Results</h2>",
-        _table_html(percent_columns(results, ["improvement I", "I vs t + design cost"]), index=True),
+        comparison,
+        "<h3>Every seed</h3>",
+        _table_html(percent_columns(results, ["I", "I (t + design cost)"]), index=True),
         "<h2>Ordering</h2>",
         plots[0],
         _table_html(effect_sizes(report)),

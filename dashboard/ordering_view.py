@@ -68,8 +68,12 @@ def marginal_means_table(report: Mapping) -> pd.DataFrame:
 
 
 def ordering_disagreements(report: Mapping) -> dict[str, dict[int, list[float]]]:
-    """The parameters whose stored ordering differs between seeds, with each seed's ordering of them."""
-    orderings = {e["seed"]: e["ordering"] for e in report["seeds"] if e.get("ordering")}
+    """The parameters that the seeds' own training rewards order differently, with each seed's own ordering.
+
+    A diagnostic: with the experiment's ordering every seed's graph follows one ordering
+    anyway; this says how much the seeds agree on it ("the seeds order ``g`` differently").
+    """
+    orderings = {e["seed"]: e.get("own_ordering") or e["ordering"] for e in report["seeds"] if e.get("ordering")}
     out = {}
     for name in parameter_names(report):
         by_seed = {s: [float(v) for v in o[name]] for s, o in orderings.items()}

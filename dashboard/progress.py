@@ -47,38 +47,43 @@ def overall_progress(progress: Sequence[Mapping[str, Any]], status: str) -> floa
 
 
 def experiment_rows(store: Store) -> pd.DataFrame:
-    """The experiments table of the home page, newest first."""
+    """The experiments table of the home page, newest first; the headline I with its CI comes early.
+
+    ``improvement`` is I of the mean rewards against vanilla with the same t, with its 95 %
+    CI, as text (the number alone sorts in ``I``); empty before the comparison.
+    """
+    from engine.pipeline import SUMMARY_FORMAT
+    from engine.stats import format_estimate
+
     rows = []
     for exp in store.experiments():
         spec = exp["spec"]
         summary = exp["summary"] or {}
-        improvement = (summary.get("improvement") or {}).get("mean")
+        text, value = "", None
+        if summary.get("format") == SUMMARY_FORMAT:
+            comparison = summary["vs_vanilla"]
+            if comparison["vanilla_reached_target"]:
+                text = "undefined: vanilla reached the target"
+            else:
+                value = comparison["improvement"]["value"]
+                text = format_estimate(comparison["improvement"], comparison["seeds"], percent=True)
         params = spec.get("parameters") or {}
         n_combos = math.prod(len(v) for v in params.values()) if params else 0
         rows.append(
             {
                 "id": exp["id"],
                 "name": exp["name"],
-                "environment": spec.get("environment"),
-                "parameters": " · ".join(f"{n}: {', '.join(format_number(v) for v in vs)}" for n, vs in params.items()),
-                "grid": f"{n_combos} × {len(spec.get('seeds') or [])} seeds",
                 "status": exp["status"],
                 "progress": overall_progress(store.progress(exp["id"]), exp["status"]),
+                "improvement": text,
+                "I": None if value is None else 100 * value,
+                "environment": spec.get("environment"),
+                "grid": f"{n_combos} × {len(spec.get('seeds') or [])} seeds",
+                "parameters": " · ".join(f"{n}: {', '.join(format_number(v) for v in vs)}" for n, vs in params.items()),
                 "created": pd.Timestamp(exp["created"], unit="s", tz="UTC").tz_convert(None),
-                "improvement": None if improvement is None or math.isnan(improvement) else 100 * improvement,
             }
         )
-    columns = [
-        "id",
-        "name",
-        "environment",
-        "parameters",
-        "grid",
-        "status",
-        "progress",
-        "created",
-        "improvement",
-    ]
+    columns = ["id", "name", "status", "progress", "improvement", "I", "environment", "grid", "parameters", "created"]
     return pd.DataFrame(rows, columns=columns)
 
 

@@ -49,6 +49,7 @@ SCALARS: dict[str, str] = {
     "algorithm": "text",
     "n_envs": "int?",
     "mode": "text",
+    "ordering": "text",
     "target_reward": "float?",
     "max_combinations": "int",
     "executor": "text",

@@ -166,37 +166,66 @@ class _ProgressBars:
 
 def _print_summary(experiment_id: int, spec, summary: dict) -> None:
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
-    table = Table(title=f"experiment {experiment_id}: {spec.name} (target reward {summary['target_reward']:g})")
-    for col in ("seed", "t", "curriculum", "vanilla (t)", "vanilla (t + design cost)", "grid on target", "improvement"):
+    from engine.stats import HOW_TO_READ, format_estimate
+
+    names = list(spec.names)
+    label = lambda c: ", ".join(f"{n}={c[n]:g}" for n in names)  # noqa: E731
+    ordering = "; ".join(f"{n} " + " → ".join(f"{v:g}" for v in summary["ordering"][n]) for n in names)
+    title = (
+        f"experiment {experiment_id}: {escape(spec.name)}\n"
+        f"target reward T = {summary['target_reward']:g} · start ({label(summary['start'])}) · "
+        f"target ({label(summary['target'])}) · ordering ({summary['ordering_rule']}): {ordering}"
+    )
+    table = Table(title=title)
+    columns = ("seed", "t", "design cost", "curriculum C", "vanilla V (t)", "vanilla (t + design cost)")
+    for col in (*columns, "grid on target", "C − V", "I (t)", "I (t + design cost)"):
         table.add_column(col, justify="right")
     for r in summary["per_seed"]:
         table.add_row(
             str(r["seed"]),
             f"{r['timesteps']:,}",
+            f"{r['design_cost']:,}",
             f"{r['curriculum']:.1f}",
             f"{r['vanilla']:.1f}",
             f"{r['vanilla_design_cost']:.1f}",
             f"{r['grid_target']:.1f}",
+            f"{r['gain']:+.1f}",
             _percent(r["improvement"]),
+            _percent(r["improvement_design_cost"]),
         )
-    s = summary
-    table.add_row(
-        "mean ± std",
-        f"{s['timesteps']['mean']:,.0f}",
-        f"{s['curriculum']['mean']:.1f} ± {s['curriculum']['std']:.1f}",
-        f"{s['vanilla']['mean']:.1f} ± {s['vanilla']['std']:.1f}",
-        f"{s['vanilla_design_cost']['mean']:.1f} ± {s['vanilla_design_cost']['std']:.1f}",
-        f"{s['grid_target']['mean']:.1f} ± {s['grid_target']['std']:.1f}",
-        f"{_percent(s['improvement']['mean'])} ± {_percent(s['improvement']['std'])}",
-    )
-    console = Console()
-    Console(width=max(console.width, 120)).print(table)  # a pipe's 80 columns would cut the headers
+    n = summary["seeds"]
+    figures = Table(title="curriculum against vanilla, paired over seeds")
+    for col in ("figure", "vs vanilla (same t)", "vs vanilla (t + design cost)"):
+        figures.add_column(col, justify="right" if col != "figure" else "left")
+    rows = [
+        ("mean C", "curriculum", {}),
+        ("mean V", "vanilla", {}),
+        ("reward gain C − V", "gain", {"signed": True}),
+        ("improvement I of the means", "improvement", {"percent": True}),
+        ("P(C > V)", "probability_of_improvement", {"digits": 2}),
+    ]
+    both = (summary["vs_vanilla"], summary["vs_vanilla_design_cost"])
+    for text, key, how in rows:
+        cells = []
+        for comparison in both:
+            if key == "improvement" and comparison["vanilla_reached_target"]:
+                cells.append("undefined: vanilla reached the target")
+            else:
+                cells.append(format_estimate(comparison[key], n, **how))
+        figures.add_row(text, *cells)
+    if n >= 4:
+        figures.add_row("IQM of C / of V", *(f"{c['iqm_curriculum']:.1f} / {c['iqm_vanilla']:.1f}" for c in both))
+    console = Console(width=max(Console().width, 120))  # a pipe's 80 columns would cut the headers
+    console.print(table)
+    console.print(figures)
+    console.print(escape(HOW_TO_READ.format(n=n)), highlight=False)
 
 
-def _percent(x: float) -> str:
-    return "n/a" if x is None or math.isnan(x) else f"{100 * x:+.1f} %"
+def _percent(x: float | None) -> str:
+    return "undefined" if x is None or math.isnan(x) else f"{100 * x:+.1f} %"
 
 
 def _alive(pid: int) -> bool:
@@ -231,18 +260,37 @@ def cmd_show(args: argparse.Namespace) -> int:
 
     report = experiment_report(Store(args.store), args.experiment_id)
     if args.json:
-        print(json.dumps(report, indent=2, default=_json_default))
+        print(json.dumps(_strict_json(report), indent=2, default=_json_default, allow_nan=False))
         return 0
     print(f"experiment {report['id']}: {report['name']}  [{report['status']}]")
     for seed in report["seeds"]:
         path = " -> ".join(str(tuple(c.values())) for c in seed["path"] or [])
         print(f"  seed {seed['seed']}: ordering {seed['ordering']}  path {path or '(not yet)'}")
-    if report["summary"]:
-        imp = report["summary"]["improvement"]
-        print(f"  improvement {_percent(imp['mean'])} ± {_percent(imp['std'])}")
+    from engine.pipeline import SUMMARY_FORMAT
+
+    summary = report["summary"]
+    if summary.get("format") == SUMMARY_FORMAT:
+        from engine.stats import format_estimate
+
+        comparison = summary["vs_vanilla"]
+        if comparison["vanilla_reached_target"]:
+            print("  improvement I: undefined, vanilla reached the target")
+        else:
+            print(f"  improvement I: {format_estimate(comparison['improvement'], summary['seeds'], percent=True)}")
     if report["error"]:
         print("  error:\n" + report["error"])
     return 0
+
+
+def _strict_json(value: Any) -> Any:
+    """The value with every NaN or infinity replaced by None, so that the output is JSON (``null``)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _strict_json(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_strict_json(v) for v in value]
+    return value
 
 
 def _iso(t: float) -> str:

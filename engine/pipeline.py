@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from engine import planning
-from engine.errors import CurrigraphError, SpecError
+from engine.errors import CurrigraphError, NoPath, SpecError
 from engine.executors import Cancelled, Executor, make_executor
 from engine.keys import training_key
 from engine.spec import ExperimentSpec
@@ -26,6 +26,7 @@ from engine.store import POOLED_SEED, Store, combo_key
 __all__ = [
     "RUN_KINDS",
     "STAGES",
+    "SUMMARY_FORMAT",
     "Progress",
     "compare_seed",
     "preflight",
@@ -159,11 +160,13 @@ class _Stages:
     def all(self) -> dict:
         self.grid()
         rewards = self.train_rewards()
-        self.evaluate(self.needed_evaluations(rewards))
+        needed = self.needed_evaluations(rewards)
+        self.evaluate(needed)
         plans = self.plan(rewards)
         self.curriculum(plans)
-        self.vanilla(plans)
-        return self.compare(plans)
+        design_cost = self.design_cost(needed)
+        self.vanilla(plans, design_cost)
+        return self.compare(plans, design_cost)
 
     # --- helpers ----------------------------------------------------------------------
 
@@ -250,19 +253,43 @@ class _Stages:
             for s in self.seeds
         }
 
-    def needed_evaluations(self, rewards: dict[int, dict[tuple, float]]) -> dict[int, list[tuple[tuple, tuple]]]:
-        """The evaluation pairs each seed needs (pooled: every seed needs the pooled graph's pairs)."""
+    def plan_inputs(self, rewards: dict[int, dict[tuple, float]]) -> dict[int, dict[str, Any]]:
+        """Each seed's rewards and keyword arguments for ``planning.make_plan``.
+
+        Pooled: the seed-averaged rewards for every seed. Independent, with the experiment's
+        ordering: each seed's own rewards, ordered by the seed-averaged ones, so every seed
+        shares one graph shape, start and target. Per-seed ordering: each seed on its own.
+        """
         spec = self.spec
-        kwargs = {
+        kwargs: dict[str, Any] = {
             "edges": spec.edges,
-            "scope": spec.evaluation.scope,
             "start": spec.combination_tuple("start"),
             "target": spec.combination_tuple("target"),
         }
+        mean = planning.mean_over_seeds([rewards[s] for s in self.seeds])
         if spec.mode == "pooled":
-            pooled = planning.mean_over_seeds([rewards[s] for s in self.seeds])
-            return dict.fromkeys(self.seeds, planning.needed_evaluations(spec.parameters, pooled, **kwargs))
-        return {s: planning.needed_evaluations(spec.parameters, rewards[s], **kwargs) for s in self.seeds}
+            return {s: {"train_rewards": mean, **kwargs} for s in self.seeds}
+        by = mean if spec.ordering == "experiment" else None
+        return {s: {"train_rewards": rewards[s], "ordering_rewards": by, **kwargs} for s in self.seeds}
+
+    def needed_evaluations(self, rewards: dict[int, dict[tuple, float]]) -> dict[int, list[tuple[tuple, tuple]]]:
+        """The evaluation pairs each seed needs; refuses, before any evaluation, seeds with no path.
+
+        Raises
+        ------
+        NoPath
+            Naming every seed whose graph has no path from the start to the target.
+        """
+        spec = self.spec
+        needed, stuck = {}, []
+        for s, inputs in self.plan_inputs(rewards).items():
+            try:
+                needed[s] = planning.needed_evaluations(spec.parameters, scope=spec.evaluation.scope, **inputs)
+            except NoPath as err:
+                stuck.append(f"seed {s}: {err}")
+        if stuck:
+            raise NoPath("; ".join(stuck))
+        return needed
 
     def evaluate(self, needed: dict[int, list[tuple[tuple, tuple]]]) -> None:
         """Evaluate every needed (trained on, evaluated on) pair that the store does not hold yet."""
@@ -323,27 +350,25 @@ class _Stages:
 
     def plan(self, rewards: dict[int, dict[tuple, float]]) -> dict[int, planning.Plan]:
         """Each seed's plan (pooled: one plan shared by every seed)."""
-        spec = self.spec
-        kwargs = {
-            "edges": spec.edges,
-            "start": spec.combination_tuple("start"),
-            "target": spec.combination_tuple("target"),
-            "max_phases": spec.max_phases,
-        }
         self.progress("plan", 0, 1)
-        if spec.mode == "pooled":
-            pooled_rewards = planning.mean_over_seeds([rewards[s] for s in self.seeds])
-            pooled_evals = planning.mean_over_seeds([self.evaluations(s) for s in self.seeds])
-            plan = planning.make_plan(spec.parameters, pooled_rewards, pooled_evals, **kwargs)
+        inputs = self.plan_inputs(rewards)
+        if self.spec.mode == "pooled":
+            evaluations = planning.mean_over_seeds([self.evaluations(s) for s in self.seeds])
+            plan = self.make_plan(inputs[self.seeds[0]], evaluations)
             self.store.put_plan(self.id, POOLED_SEED, plan.to_json())
             plans = dict.fromkeys(self.seeds, plan)
         else:
-            plans = {}
-            for s in self.seeds:
-                plans[s] = planning.make_plan(spec.parameters, rewards[s], self.evaluations(s), **kwargs)
-                self.store.put_plan(self.id, s, plans[s].to_json())
+            plans = {s: self.make_plan(inputs[s], self.evaluations(s)) for s in self.seeds}
+            for s, plan in plans.items():
+                self.store.put_plan(self.id, s, plan.to_json())
         self.progress("plan", 1, 1)
         return plans
+
+    def make_plan(self, inputs: dict[str, Any], evaluations) -> planning.Plan:
+        kwargs = {k: v for k, v in inputs.items() if k != "train_rewards"}
+        return planning.make_plan(
+            self.spec.parameters, inputs["train_rewards"], evaluations, max_phases=self.spec.max_phases, **kwargs
+        )
 
     def curriculum_job(self, seed: int, plan: planning.Plan):
         from engine.training import CurriculumJob
@@ -377,10 +402,9 @@ class _Stages:
             done += 1
             self.progress("curriculum", done, len(self.seeds))
 
-    def vanilla(self, plans: dict[int, planning.Plan]) -> None:
+    def vanilla(self, plans: dict[int, planning.Plan], design_cost: dict[int, int]) -> None:
         """Train vanilla agents on the target for t, and for t plus the seed's design cost."""
         runs = self.store.runs(self.id)
-        design_cost = self.design_cost()
         wanted = []
         for s in self.seeds:
             t = runs[(s, "curriculum")]["timesteps"]
@@ -395,38 +419,70 @@ class _Stages:
             done += 1
             self.progress("vanilla", done, len(wanted))
 
-    def design_cost(self) -> dict[int, int]:
-        """Each seed's design cost: the env steps its grid trainings used."""
-        stored = self.store.trainings(self.keys.values())
-        return {s: sum(stored[self.keys[(s, c)]]["timesteps"] for c in self.combos) for s in self.seeds}
+    def design_cost(self, needed: dict[int, list[tuple[tuple, tuple]]]) -> dict[int, int]:
+        """Each seed's design cost: the env steps of its grid trainings and of the evaluations its plan needed.
 
-    def compare(self, plans: dict[int, planning.Plan]) -> dict:
-        """Improvement per seed and aggregates over seeds, stored as the experiment's summary."""
+        Pooled: every seed's, for each seed, since the one plan used them all.
+        """
+        stored = self.store.trainings(self.keys.values())
+        ev = self.spec.evaluation
+        steps = self.store.evaluation_steps(self.keys.values(), ev.episodes, ev.seed)
+        cost = {
+            s: sum(stored[self.keys[(s, c)]]["timesteps"] for c in self.combos)
+            + sum(steps[(self.keys[(s, a)], combo_key(self.combination(b)))] for a, b in needed[s])
+            for s in self.seeds
+        }
+        if self.spec.mode == "pooled":
+            return dict.fromkeys(self.seeds, sum(cost.values()))
+        return cost
+
+    def compare(self, plans: dict[int, planning.Plan], design_cost: dict[int, int]) -> dict:
+        """The comparison on the experiment's one target, stored as the experiment's summary."""
         runs = self.store.runs(self.id)
         target_reward = self.spec.resolved_target_reward()
+        targets = {plans[s].target for s in self.seeds}
+        if len(targets) != 1:  # every mode and ordering gives one target; a change that breaks that must not pass
+            raise CurrigraphError(f"the seeds' paths end at different targets {sorted(targets)}")
         per_seed = [
             compare_seed(
                 s,
                 {kind: runs[(s, kind)] for kind in RUN_KINDS},
                 self.evaluations(s)[(plans[s].target, plans[s].target)],
                 target_reward,
+                design_cost[s],
             )
             for s in self.seeds
         ]
-        summary = summarize(per_seed, target_reward, self.design_cost())
+        first = plans[self.seeds[0]]
+        summary = summarize(
+            per_seed,
+            target_reward,
+            seed=self.spec.evaluation.seed,
+            plan={
+                "start": self.combination(first.start),
+                "target": self.combination(first.target),
+                "ordering": first.ordering,
+                "ordering_rule": "pooled" if self.spec.mode == "pooled" else self.spec.ordering,
+            },
+        )
         self.store.set_summary(self.id, summary)
         self.progress("compare", 1, 1)
         return summary
 
 
-def compare_seed(seed: int, runs: Mapping[str, Mapping], grid_target: float, target_reward: float) -> dict:
-    """One seed's comparison figures from its three runs (by ``RUN_KINDS``) and the grid model's reward on the target.
+def compare_seed(
+    seed: int, runs: Mapping[str, Mapping], grid_target: float, target_reward: float, design_cost: int
+) -> dict:
+    """One seed's row of the comparison: its three runs' rewards on the target, gains and improvements.
+
+    ``runs`` maps ``RUN_KINDS`` to the stored runs; ``grid_target`` is the grid model's
+    reward on the target. An undefined improvement (vanilla reached T) is None.
 
     >>> runs = {"curriculum": {"eval_reward": -300.0, "timesteps": 1024},
-    ...         "vanilla": {"eval_reward": -400.0}, "vanilla_design_cost": {"eval_reward": -250.0}}
-    >>> row = compare_seed(0, runs, grid_target=-350.0, target_reward=-200.0)
-    >>> row["improvement"], row["improvement_design_cost"]
-    (0.5, -1.0)
+    ...         "vanilla": {"eval_reward": -400.0}, "vanilla_design_cost": {"eval_reward": -150.0}}
+    >>> row = compare_seed(0, runs, grid_target=-350.0, target_reward=-200.0, design_cost=8192)
+    >>> row["improvement"], row["improvement_design_cost"], row["gain"]
+    (0.5, None, 100.0)
     """
     cur, van, full = (runs[kind]["eval_reward"] for kind in RUN_KINDS)
     return {
@@ -436,25 +492,41 @@ def compare_seed(seed: int, runs: Mapping[str, Mapping], grid_target: float, tar
         "vanilla_design_cost": full,
         "grid_target": grid_target,
         "timesteps": runs["curriculum"]["timesteps"],
-        "improvement": planning.improvement(target_reward, van, cur),
-        "improvement_design_cost": planning.improvement(target_reward, full, cur),
+        "design_cost": design_cost,
+        "gain": cur - van,
+        "gain_design_cost": cur - full,
+        "improvement": _defined(planning.improvement(target_reward, van, cur)),
+        "improvement_design_cost": _defined(planning.improvement(target_reward, full, cur)),
     }
 
 
-def summarize(per_seed: list[dict], target_reward: float, design_cost: Mapping[int, int]) -> dict:
-    """Mean ± std over seeds of every per-seed figure, and the mean design cost."""
+SUMMARY_FORMAT = 2
+"""Summaries of this format hold the bootstrap comparisons; older ones only means and stds of per-seed figures."""
 
-    def stats(key: str) -> dict[str, float]:
-        values = [r[key] for r in per_seed if not math.isnan(r[key])]
-        if not values:
-            return {"mean": math.nan, "std": math.nan}
-        return {"mean": float(np.mean(values)), "std": float(np.std(values))}
 
-    keys = ("curriculum", "vanilla", "vanilla_design_cost", "grid_target", "timesteps", "improvement")
-    out = {"target_reward": target_reward, "per_seed": per_seed, **{k: stats(k) for k in keys}}
-    out["improvement_design_cost"] = stats("improvement_design_cost")
-    out["design_cost"] = {"mean": float(np.mean(list(design_cost.values())))}
-    return out
+def summarize(per_seed: list[dict], target_reward: float, *, seed: int, plan: Mapping[str, Any]) -> dict:
+    """The experiment's summary: every seed's row and, against each vanilla run, the paired comparison.
+
+    ``seed`` seeds the bootstrap; ``plan`` holds the experiment's start, target and ordering.
+    """
+    from engine.stats import compare
+
+    cur = [r["curriculum"] for r in per_seed]
+    return {
+        "format": SUMMARY_FORMAT,
+        "target_reward": target_reward,
+        **plan,
+        "seeds": len(per_seed),
+        "per_seed": per_seed,
+        "vs_vanilla": compare(target_reward, cur, [r["vanilla"] for r in per_seed], seed),
+        "vs_vanilla_design_cost": compare(target_reward, cur, [r["vanilla_design_cost"] for r in per_seed], seed),
+        "timesteps": {"mean": float(np.mean([r["timesteps"] for r in per_seed]))},
+        "design_cost": {"mean": float(np.mean([r["design_cost"] for r in per_seed]))},
+    }
+
+
+def _defined(x: float) -> float | None:
+    return None if math.isnan(x) else x
 
 
 def _vanilla(job_and_steps):

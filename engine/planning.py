@@ -31,6 +31,7 @@ __all__ = [
     "as_dict",
     "as_tuple",
     "combinations",
+    "distance",
     "edge_weights",
     "graph_edges",
     "improvement",
@@ -176,6 +177,9 @@ def graph_edges(
     ordering: Mapping[str, Sequence[float]],
     train_rewards: Mapping[Combo, float] | None = None,
     rule: str = "dominance",
+    *,
+    start: Combo | None = None,
+    target: Combo | None = None,
 ) -> list[tuple[Combo, Combo]]:
     """The edges of the curriculum graph, easy to hard.
 
@@ -188,7 +192,10 @@ def graph_edges(
     rule : {"dominance", "reward-order"}
         ``dominance``: a->b iff b != a and every index of b >= that of a.
         ``reward-order``: a->b iff b's training reward is lower than a's, ties broken by
-        index vector (the lower vector is the easier).
+        index vector (the lower vector is the easier); ``start`` ranks first and
+        ``target`` last, whatever their rewards, so a path between them always exists.
+    start, target : tuple, optional
+        The curriculum's ends, for the ``reward-order`` rule.
 
     Returns
     -------
@@ -208,7 +215,11 @@ def graph_edges(
         if train_rewards is None:
             raise PlanningError("the reward-order edge rule needs the training rewards")
         _require_all(ordering, train_rewards)
-        rank = {c: (-train_rewards[c], idx[c]) for c in nodes}
+        rank = {c: (0, -train_rewards[c], idx[c]) for c in nodes}
+        if start is not None:
+            rank[start] = (-1,)
+        if target is not None and target != start:
+            rank[target] = (1,)
         edges = [(a, b) for a in nodes for b in nodes if rank[a] < rank[b]]
     else:
         raise PlanningError(f"edges: unknown rule {rule!r}; allowed: {', '.join(EDGE_RULES)}")
@@ -230,11 +241,13 @@ def needed_evaluations(
     scope: str = "edges",
     start: Combo | None = None,
     target: Combo | None = None,
+    ordering_rewards: Mapping[Combo, float] | None = None,
 ) -> list[tuple[Combo, Combo]]:
     """The (trained on, evaluated on) pairs that one plan needs evaluated, sorted.
 
     ``scope`` ``all`` needs every pair; ``edges`` only each graph edge, each node's own
     evaluation, and the target's (which the comparison reports as the grid model's reward).
+    ``ordering_rewards`` as in ``make_plan``.
 
     >>> params = {"g": [10.0, 12.0]}
     >>> needed_evaluations(params, {(10.0,): -1.0, (12.0,): -2.0})
@@ -245,7 +258,9 @@ def needed_evaluations(
         return [(a, b) for a in combos for b in combos]
     if scope != "edges":
         raise PlanningError(f"evaluation.scope: unknown scope {scope!r}; allowed: all, edges")
-    plan = make_plan(parameters, train_rewards, edges=edges, start=start, target=target)
+    plan = make_plan(
+        parameters, train_rewards, edges=edges, start=start, target=target, ordering_rewards=ordering_rewards
+    )
     pairs = required_evaluations([(e.source, e.target) for e in plan.edges], combos)
     return sorted(pairs | {(plan.target, plan.target)})
 
@@ -382,10 +397,14 @@ class Plan:
 
     names: tuple[str, ...]
     ordering: dict[str, list[float]]
+    """The ordering the graph's edges follow (the experiment's, unless each seed orders on its own)."""
     marginal_means: dict[str, dict[float, float]]
+    """This seed's own marginal means."""
     start: Combo
     target: Combo
     edges: list[Edge]
+    own_ordering: dict[str, list[float]] = field(default_factory=dict)
+    """The ordering this seed's own training rewards give: a diagnostic when it is not ``ordering``."""
     path: list[Combo] = field(default_factory=list)
     path_cost: float | None = None
     alternatives: list[tuple[list[Combo], float]] = field(default_factory=list)
@@ -395,6 +414,7 @@ class Plan:
         d = lambda c: as_dict(self.names, c)  # noqa: E731
         out: dict = {
             "ordering": self.ordering,
+            "own_ordering": self.own_ordering or self.ordering,
             "marginal_means": {n: {str(v): m for v, m in vm.items()} for n, vm in self.marginal_means.items()},
             "start": d(self.start),
             "target": d(self.target),
@@ -417,21 +437,35 @@ def make_plan(
     target: Combo | None = None,
     max_phases: int | None = None,
     alternatives: int = 3,
+    ordering_rewards: Mapping[Combo, float] | None = None,
 ) -> Plan:
     """Everything the method plans from the grid: ordering, curriculum graph, edge weights and paths.
 
-    ``start`` defaults to the easiest combination (all indices 0), ``target`` to the
-    hardest. Without ``evaluations`` the plan holds only the ordering, the marginal means
-    and the unweighted edges. ``alternatives`` is how many paths besides the best to keep.
+    ``ordering_rewards`` (default ``train_rewards``) set the ordering, the ``reward-order``
+    edges and the default ends: pass the seed-averaged training rewards so that every
+    seed's graph follows the experiment's ordering and ends at the same target, while its
+    weights come from its own ``evaluations``. ``start`` defaults to the easiest
+    combination (all indices 0), ``target`` to the hardest. Without ``evaluations`` the
+    plan holds only the orderings, the marginal means and the unweighted edges.
+    ``alternatives`` is how many paths besides the best to keep.
+
+    Raises
+    ------
+    NoPath
+        If no edge path leads from ``start`` to ``target`` (a chosen start that the
+        ordering puts harder than the target in some parameter, under ``dominance``).
     """
     names = tuple(parameters)
     means = marginal_means(parameters, train_rewards)
-    ordering = order_values(parameters, train_rewards)
+    own = order_values(parameters, train_rewards)
+    by = train_rewards if ordering_rewards is None else ordering_rewards
+    ordering = own if ordering_rewards is None else order_values(parameters, by)
     start = start if start is not None else tuple(v[0] for v in ordering.values())
     target = target if target is not None else tuple(v[-1] for v in ordering.values())
-    pairs = graph_edges(ordering, train_rewards, edges)
+    pairs = graph_edges(ordering, by, edges, start=start, target=target)
+    _require_path(pairs, start, target, ordering)
     if evaluations is None:
-        return Plan(names, ordering, means, start, target, [Edge(a, b) for a, b in pairs])
+        return Plan(names, ordering, means, start, target, [Edge(a, b) for a, b in pairs], own)
     weights = edge_weights(pairs, evaluations)
     paths = least_weight_paths(weights, start, target, k=1 + alternatives, max_phases=max_phases)
     return Plan(
@@ -441,6 +475,7 @@ def make_plan(
         start,
         target,
         [Edge(a, b, weights[(a, b)]) for a, b in pairs],
+        own,
         path=paths[0][0],
         path_cost=paths[0][1],
         alternatives=paths[1:],
@@ -453,19 +488,57 @@ def mean_over_seeds(per_seed: Sequence[Mapping]) -> dict:
     return {k: math.fsum(s[k] for s in per_seed) / len(per_seed) for k in per_seed[0] if k in common}
 
 
-def improvement(target: float, vanilla: float, curriculum: float) -> float:
-    """I = (|T - V| - |T - C|) / |T - V|: the share of vanilla's distance to the target that the curriculum closes.
+def distance(target: float, reward: float) -> float:
+    """δ(R) = max(0, T − R): how far a reward falls short of the target; reaching or passing T is 0.
 
-    Returns a fraction (0.25 means +25 %); NaN when vanilla already reaches the target
-    exactly, since no share of a zero distance can be closed.
+    >>> distance(-200.0, -350.0), distance(475.0, 500.0)
+    (150.0, 0.0)
+    """
+    return max(0.0, target - reward)
+
+
+def improvement(target: float, vanilla: float, curriculum: float) -> float:
+    """I = (δ(V) − δ(C)) / δ(V): the share of vanilla's shortfall from the target that the curriculum closes.
+
+    δ(R) = max(0, T − R), so passing the target counts as reaching it, not as a distance:
+    with |T − R| (the thesis's Eq. 6.1, equal to this wherever neither run passes T) a
+    vanilla run 25 above T made a curriculum run at T look 100 % worse. Returns a fraction
+    (0.25 = +25 %); NaN when vanilla reaches the target (δ(V) = 0): no share of a zero
+    shortfall can be closed. At most 1 (the curriculum reaches T); unbounded below.
 
     >>> improvement(-200.0, -600.0, -300.0)
     0.75
+    >>> improvement(475.0, 400.0, 500.0)
+    1.0
+    >>> improvement(475.0, 500.0, 417.0)
+    nan
     """
-    gap = abs(target - vanilla)
+    gap = distance(target, vanilla)
     if gap == 0:
         return math.nan
-    return (gap - abs(target - curriculum)) / gap
+    return (gap - distance(target, curriculum)) / gap
+
+
+def _require_path(
+    pairs: Sequence[tuple[Combo, Combo]], start: Combo, target: Combo, ordering: Mapping[str, Sequence[float]]
+) -> None:
+    """Refuse, before any evaluation, a start and target that no chain of edges joins."""
+    if start == target:
+        return
+    graph = nx.DiGraph(list(pairs))
+    if start in graph and target in graph and nx.has_path(graph, start, target):
+        return
+    names = list(ordering)
+    harder = [
+        f"{n} ({s} is harder than {t}: easy to hard is {list(ordering[n])})"
+        for n, s, t in zip(names, start, target, strict=True)
+        if list(ordering[n]).index(s) > list(ordering[n]).index(t)
+    ]
+    why = f"; the ordering puts the start harder in {', '.join(harder)}" if harder else ""
+    raise NoPath(
+        f"no easy-to-hard path from start {as_dict(names, start)} to target {as_dict(names, target)}{why}. "
+        "Name a start that is at least as easy as the target in every parameter, or use edges: reward-order"
+    )
 
 
 def _require_all(parameters: Mapping[str, Sequence[float]], train_rewards: Mapping[Combo, float]) -> None:

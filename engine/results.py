@@ -11,6 +11,7 @@ from engine import planning
 from engine.keys import training_key
 from engine.pipeline import RUN_KINDS, training_reward
 from engine.spec import ExperimentSpec
+from engine.stats import Comparison
 from engine.store import POOLED_SEED, Store, combo_key
 
 __all__ = [
@@ -92,32 +93,42 @@ class SeedFigures(TypedDict):
     """Eval(M_target, target): the grid model trained on the target, on the target."""
     timesteps: int
     """t: the env steps the curriculum run used."""
-    improvement: float
-    """I against vanilla with the same t; NaN when undefined."""
-    improvement_design_cost: float
+    design_cost: int
+    """The env steps of the grid trainings and evaluations this seed's plan used (pooled: every seed's)."""
+    gain: float
+    """C − V against vanilla with the same t."""
+    gain_design_cost: float
+    """C − V against vanilla with t + the design cost."""
+    improvement: float | None
+    """I against vanilla with the same t; None when vanilla reached the target."""
+    improvement_design_cost: float | None
     """I against vanilla with t + the design cost."""
 
 
 class Stat(TypedDict):
     mean: float
-    std: NotRequired[float]
-    """Population std over seeds (ddof 0)."""
 
 
 class Summary(TypedDict):
-    """The experiment's comparison (``pipeline.summarize``): per-seed rows and their mean ± std."""
+    """The experiment's comparison (``pipeline.summarize``): every seed's row and the paired comparisons."""
 
+    format: int
+    """``pipeline.SUMMARY_FORMAT``; an older summary has none of the fields below but ``per_seed``."""
     target_reward: float
+    start: Combination
+    target: Combination
+    """Every seed's curriculum ends here, and every comparison is made here."""
+    ordering: dict[str, list[float]]
+    """The ordering the graphs followed."""
+    ordering_rule: str
+    """``experiment``, ``per-seed`` or ``pooled``."""
+    seeds: int
     per_seed: list[SeedFigures]
-    curriculum: Stat
-    vanilla: Stat
-    vanilla_design_cost: Stat
-    grid_target: Stat
+    vs_vanilla: Comparison
+    vs_vanilla_design_cost: Comparison
     timesteps: Stat
-    improvement: Stat
-    improvement_design_cost: Stat
     design_cost: Stat
-    """The env steps of the grid trainings, mean over seeds."""
+    """The design cost, mean over seeds."""
 
 
 class SeedEntry(TypedDict):
@@ -128,6 +139,9 @@ class SeedEntry(TypedDict):
     evaluations: list[Evaluation]
     grid_curves: list[GridCurve]
     ordering: dict[str, list[float]] | None
+    """The ordering this seed's graph followed: the experiment's, unless each seed orders on its own."""
+    own_ordering: dict[str, list[float]] | None
+    """The ordering this seed's own training rewards give (a diagnostic)."""
     marginal_means: dict[str, dict[str, float]] | None
     """Parameter -> value (as text, since JSON keys are strings) -> marginal mean."""
     edges: list[EdgeRow] | None
@@ -203,6 +217,7 @@ def experiment_report(store: Store, experiment_id: int) -> ExperimentReport:
             ],
             "grid_curves": [{"combination": as_dict(c), "curve": row["curve"]} for c, row in rows.items()],
             "ordering": plan.get("ordering"),
+            "own_ordering": plan.get("own_ordering", plan.get("ordering")),
             "marginal_means": plan.get("marginal_means"),
             "edges": plan.get("edges"),
             "path": plan.get("path"),

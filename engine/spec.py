@@ -164,7 +164,11 @@ class ExperimentSpec(_Frozen):
     seeds: list[int] = Field(default_factory=lambda: [0], min_length=1)
     """Each seed repeats the experiment; the same seed gives the same numbers."""
     mode: Literal["independent", "pooled"] = "independent"
-    """``independent``: one ordering, graph and path per seed; ``pooled``: one from seed-averaged rewards."""
+    """``independent``: a graph and path per seed, from its own evaluations; ``pooled``: one from seed averages."""
+    ordering: Literal["experiment", "per-seed"] = "experiment"
+    """``experiment``: one easy→hard ordering, from every seed's training rewards, sets every seed's edges,
+    start and target; ``per-seed``: each seed orders by its own rewards (the thesis), which needs ``start``
+    and ``target`` named so that every seed ends at the same target."""
     executor: Literal["local", "ray"] = "local"
     """Where jobs run: local worker processes, or Ray (a local one, or the cluster at ``ray_address``)."""
     ray_address: str | None = None
@@ -342,6 +346,18 @@ def _semantic_issues(data: Mapping) -> list[tuple[str, str]]:
     hparams = data.get("hyperparameters")
     if isinstance(hparams, Mapping) and algorithm in ALGORITHMS:
         issues.extend(_hyperparameter_issues(algorithm, hparams))
+    if data.get("ordering") == "per-seed":
+        missing = [which for which in ("start", "target") if data.get(which) is None]
+        if missing:
+            issues.append(
+                (
+                    "ordering",
+                    f"per-seed orderings can give each seed a different {' and '.join(missing)}; name "
+                    f"{' and '.join(missing)} in the spec, or use ordering: experiment",
+                )
+            )
+        if data.get("mode") == "pooled":
+            issues.append(("ordering", "pooled mode plans once from seed-averaged rewards; use ordering: experiment"))
     seeds = data.get("seeds")
     if isinstance(seeds, list):
         ints = [s for s in seeds if isinstance(s, int) and not isinstance(s, bool)]

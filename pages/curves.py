@@ -6,8 +6,10 @@ View in the URL: ``?experiment=<id>&smooth=<0..0.99>&seeds=1&whole=1&seed=<seed>
 import streamlit as st
 
 from dashboard.common import copy_link, query_value, report_in_view, require_router, set_query
-from dashboard.curves_view import curves_figure, grid_curves_figure, results_table
+from dashboard.curves_view import curves_figure, grid_curves_figure
+from dashboard.formatting import plain
 from dashboard.report_data import seeds
+from dashboard.results_view import comparison_table, has_comparison, headline, how_to_read, per_seed_table, plan_text
 
 require_router()
 
@@ -60,23 +62,20 @@ st.caption(
 )
 
 st.subheader("Final evaluation on the target")
-summary = rep.get("summary") or {}
-if summary.get("per_seed"):
-    improvement = summary["improvement"]
-    first, second, third = st.columns(3)
-    first.metric("Improvement I (mean ± std)", f"{improvement['mean']:+.1%} ± {improvement['std']:.1%}")
-    second.metric("Curriculum", f"{summary['curriculum']['mean']:.4g} ± {summary['curriculum']['std']:.3g}")
-    third.metric("Vanilla (same t)", f"{summary['vanilla']['mean']:.4g} ± {summary['vanilla']['std']:.3g}")
-    percent = st.column_config.NumberColumn(format="percent")
+if has_comparison(rep):
+    summary = rep["summary"]
+    st.markdown(f"**{plain(headline(rep))}** against vanilla with the same steps t")
+    st.caption(plain(plan_text(rep)) + f" · target reward T = {summary['target_reward']:g}")
+    st.dataframe(comparison_table(rep), key="comparison_table")
+    st.caption(how_to_read(rep))
     st.dataframe(
-        results_table(rep),
+        per_seed_table(rep),
         key="results_table",
-        column_config={"improvement I": percent, "I vs t + design cost": percent},
+        column_config={c: st.column_config.NumberColumn(format="percent") for c in ("I", "I (t + design cost)")},
     )
-    st.caption(
-        f"I = (|T − V| − |T − C|) / |T − V| with target reward T = {summary['target_reward']:.4g}, "
-        "V the vanilla and C the curriculum evaluation reward; std is over seeds."
-    )
+    st.caption("Every seed, none left out; I is blank where vanilla reached the target (then it is undefined).")
+elif rep.get("summary"):
+    st.info("This experiment's summary predates the confidence intervals: resume it to recompute the comparison.")
 else:
     st.info("The comparison is not done yet.")
 

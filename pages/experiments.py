@@ -62,9 +62,13 @@ def show_table(was_active: bool) -> None:
                 "progress", min_value=0.0, max_value=1.0, format="percent", width="small"
             ),
             "created": st.column_config.DatetimeColumn("created (UTC)", format="MM-DD HH:mm"),
-            "improvement": st.column_config.NumberColumn(
-                "improvement I", format="%+.1f %%", help="Mean over seeds of I = (|T−V| − |T−C|) / |T−V|"
+            "improvement": st.column_config.TextColumn(
+                "improvement I [95 % CI]",
+                width="medium",
+                help="I of the mean rewards against vanilla with the same steps t, shortfall δ(R) = max(0, T − R), "
+                "with its 95 % bootstrap CI over seeds",
             ),
+            "I": st.column_config.NumberColumn("I %", format="%+.1f", width="small", help="I alone, for sorting"),
         },
         key="experiments.table",
     )

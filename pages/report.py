@@ -17,12 +17,13 @@ from dashboard.common import (
     require_router,
     set_query,
 )
-from dashboard.curves_view import curves_figure, results_table
+from dashboard.curves_view import curves_figure
 from dashboard.export import report_html, report_tables
-from dashboard.formatting import format_number
+from dashboard.formatting import format_number, plain
 from dashboard.graph_view import GraphView, graph_height, graph_html, graph_nodes, path_counts, phases_table
 from dashboard.ordering_view import effect_sizes, marginal_means_figure, marginal_means_table
 from dashboard.report_data import planned_seeds, seeds
+from dashboard.results_view import comparison_table, has_comparison, headline, how_to_read, per_seed_table, plan_text
 
 require_router()
 
@@ -45,10 +46,9 @@ st.caption(
 if rep["status"] != "done":
     st.warning("This experiment is not finished: the report shows what is stored so far.")
 
-summary = rep.get("summary") or {}
-if summary.get("per_seed"):
-    improvement = summary["improvement"]
-    st.metric("Improvement I (mean ± std over seeds)", f"{improvement['mean']:+.1%} ± {improvement['std']:.1%}")
+if has_comparison(rep):
+    st.markdown(f"**{plain(headline(rep))}** against vanilla with the same steps t")
+    st.caption(plain(plan_text(rep)))
 
 st.header("Spec")
 parameters = " · ".join(
@@ -87,11 +87,13 @@ else:
     st.info("No curriculum run yet.")
 
 st.header("Results")
-percent = st.column_config.NumberColumn(format="percent")
+if has_comparison(rep):
+    st.dataframe(comparison_table(rep), key="report_comparison")
+    st.caption(how_to_read(rep))
 st.dataframe(
-    results_table(rep),
+    per_seed_table(rep),
     key="report_results",
-    column_config={"improvement I": percent, "I vs t + design cost": percent},
+    column_config={c: st.column_config.NumberColumn(format="percent") for c in ("I", "I (t + design cost)")},
 )
 
 st.header("Export")

@@ -283,10 +283,21 @@ with form:
             "Mode",
             ["independent", "pooled"],
             key=KEY + "mode",
-            help="independent: one ordering, graph and path per seed; pooled: one from the seed-averaged rewards",
+            help="independent: a graph and path per seed, from its own evaluations; "
+            "pooled: one from the seed-averaged rewards and evaluations",
             **PERSIST,
         )
         problems("mode")
+        st.radio(
+            "Ordering",
+            ["experiment", "per-seed"],
+            key=KEY + "ordering",
+            horizontal=True,
+            help="experiment: one easy→hard ordering from every seed's training rewards, so every seed ends at "
+            "one target; per-seed: each seed orders on its own (the thesis), which needs start and target named",
+            **PERSIST,
+        )
+        problems("ordering")
     with right:
         st.selectbox("Algorithm", list(family.algorithms), key=KEY + "algorithm", **PERSIST)
         problems("algorithm")

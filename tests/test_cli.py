@@ -10,6 +10,8 @@ import subprocess
 import sys
 import time
 
+import numpy as np
+import pandas as pd
 import pytest
 
 from engine import planning
@@ -31,38 +33,66 @@ def test_every_stored_stage_matches_what_its_inputs_give(finished_store):
     names = list(TINY_SPEC["parameters"])
     params = TINY_SPEC["parameters"]
     summary = report["summary"]
+    train_by_seed = {
+        e["seed"]: {tuple(r["combination"][n] for n in names): r["reward"] for r in e["train_rewards"]}
+        for e in report["seeds"]
+    }
+    mean = {c: np.mean([t[c] for t in train_by_seed.values()]) for c in train_by_seed[0]}
+    # the experiment's ordering, by a second method: pandas group means of the seed-averaged rewards
+    table = pd.DataFrame([{**dict(zip(names, c, strict=True)), "reward": r} for c, r in mean.items()])
+    easy_to_hard = {n: list(table.groupby(n)["reward"].mean().sort_values(ascending=False).index) for n in names}
+    start, target = tuple(v[0] for v in easy_to_hard.values()), tuple(v[-1] for v in easy_to_hard.values())
+    assert summary["start"] == dict(zip(names, start, strict=True))
+    assert summary["target"] == dict(zip(names, target, strict=True))
+    assert summary["ordering"] == easy_to_hard and summary["ordering_rule"] == "experiment"
     for entry in report["seeds"]:
-        train = {tuple(r["combination"][n] for n in names): r["reward"] for r in entry["train_rewards"]}
+        train = train_by_seed[entry["seed"]]
         evals = {
             (tuple(e["trained_on"][n] for n in names), tuple(e["evaluated_on"][n] for n in names)): e["reward"]
             for e in entry["evaluations"]
         }
         assert len(train) == 4 and len(evals) == 16  # scope "all": every pair
-        plan = planning.make_plan(params, train, evals).to_json()
-        assert entry["ordering"] == plan["ordering"]
+        plan = planning.make_plan(params, train, evals, ordering_rewards=mean).to_json()
+        assert entry["ordering"] == plan["ordering"] == easy_to_hard
+        assert entry["own_ordering"] == planning.order_values(params, train), "each seed's own, kept as a diagnostic"
         assert entry["marginal_means"] == plan["marginal_means"]
         assert entry["edges"] == plan["edges"]
         assert entry["path"] == plan["path"] and entry["path_cost"] == pytest.approx(plan["path_cost"])
-        # the path joins the easiest and the hardest combination
+        # every seed's path joins the experiment's easiest and hardest combination
         path = tuples(names, entry["path"])
-        assert path[0] == tuple(v[0] for v in plan["ordering"].values())
-        assert path[-1] == tuple(v[-1] for v in plan["ordering"].values())
+        assert path[0] == start and path[-1] == target
         # the curriculum trained one phase per node, the vanillas for t and t + design cost
         cur, van, full = entry["curriculum"], entry["vanilla"], entry["vanilla_design_cost"]
         assert cur["phases"] == entry["path"] and len(cur["phase_starts"]) == len(path)
         assert cur["phase_starts"][0] == 0 and cur["phase_starts"] == sorted(cur["phase_starts"])
         assert van["timesteps"] == cur["timesteps"]
-        design_cost = 4 * 512
+        # the design cost: 4 grid trainings of 512 steps, 16 evaluations of 2 Pendulum episodes of 200 steps
+        design_cost = 4 * 512 + 16 * 2 * 200
         assert full["timesteps"] == cur["timesteps"] + design_cost
-        assert entry["grid_target"] == evals[(path[-1], path[-1])]
-        assert entry["improvement"] == pytest.approx(
-            planning.improvement(-200.0, van["eval_reward"], cur["eval_reward"])
-        )
+        assert entry["grid_target"] == evals[(target, target)]
+        shortfall = lambda r: max(0.0, -200.0 - r)  # noqa: E731
+        expected = (shortfall(van["eval_reward"]) - shortfall(cur["eval_reward"])) / shortfall(van["eval_reward"])
+        assert entry["improvement"] == pytest.approx(expected)
         assert len(cur["eval_returns"]) == TINY_SPEC["evaluation"]["episodes"]
-    per_seed = [e["improvement"] for e in report["seeds"]]
-    assert summary["improvement"]["mean"] == pytest.approx(sum(per_seed) / len(per_seed))
+    rows = summary["per_seed"]
+    assert [r["seed"] for r in rows] == TINY_SPEC["seeds"] and all(r["design_cost"] == design_cost for r in rows)
+    c, v = np.array([r["curriculum"] for r in rows]), np.array([r["vanilla"] for r in rows])
+    vs = summary["vs_vanilla"]
+    assert vs["curriculum"]["value"] == pytest.approx(c.mean()) and vs["gain"]["value"] == pytest.approx((c - v).mean())
+    assert vs["improvement"]["value"] == pytest.approx(
+        (shortfall(v.mean()) - shortfall(c.mean())) / shortfall(v.mean())
+    )
+    assert vs["gain"]["low"] is None, "two seeds are too few for an interval"
     listing = json.loads(run_cli("list", "--store", str(finished_store), "--json").stdout)
     assert [(r["id"], r["name"], r["status"]) for r in listing] == [(1, "tiny pendulum", "done")]
+
+
+def test_show_json_is_strict_json(finished_store):
+    def refuse(constant: str):
+        raise ValueError(f"{constant} is not JSON")
+
+    text = run_cli("show", "1", "--store", str(finished_store), "--json").stdout
+    json.loads(text, parse_constant=refuse)
 
 
 def test_worker_count_does_not_change_the_numbers(finished_store, tmp_path):

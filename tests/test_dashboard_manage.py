@@ -86,7 +86,9 @@ def metric(at: AppTest, label: str) -> str:
 
 def test_experiment_list_shows_the_finished_experiment(finished_store, monkeypatch):
     monkeypatch.setenv("CURRIGRAPH_STORE", str(finished_store))
-    improvement = Store(finished_store).experiment(1)["summary"]["improvement"]["mean"]
+    rows = Store(finished_store).experiment(1)["summary"]["per_seed"]
+    c, v = (sum(r[k] for r in rows) / len(rows) for k in ("curriculum", "vanilla"))
+    improvement = (max(0.0, -200.0 - v) - max(0.0, -200.0 - c)) / max(0.0, -200.0 - v)  # I of the means, by hand
     at = open_page("pages/experiments.py")
     table = at.dataframe[0].value
     row = table[table["id"] == 1].iloc[0]
@@ -95,7 +97,9 @@ def test_experiment_list_shows_the_finished_experiment(finished_store, monkeypat
     assert row["parameters"] == "g: 10, 14 · m: 1, 1.4"
     assert row["status"] == "done"
     assert row["progress"] == 1.0
-    assert row["improvement"] == pytest.approx(100 * improvement)
+    assert row["I"] == pytest.approx(100 * improvement)
+    assert row["improvement"] == f"{100 * improvement:+.1f} % (2 seeds: too few for a CI)".replace("-", "−")
+    assert list(table.columns).index("improvement") < 5, "the headline comes before the wide columns"
     links = {link.value: link.proto.query_string for link in at.page_link}
     assert links["Curves"] == "experiment=1"
     assert links["Runs"] == "experiment=1"

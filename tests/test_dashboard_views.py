@@ -20,7 +20,7 @@ import pandas as pd
 import pytest
 from streamlit.testing.v1 import AppTest
 
-from dashboard import curves_view, export, formatting, graph_view, ordering_view, report_data
+from dashboard import curves_view, export, formatting, graph_view, ordering_view, report_data, results_view
 from engine import planning
 from engine.results import experiment_report
 from engine.store import Store
@@ -217,19 +217,25 @@ def test_graph_page_renders_256_nodes(monkeypatch, big_store):
 # --- the Curves page ------------------------------------------------------------------
 
 
-def test_curves_page_shows_the_improvement_per_seed_and_on_average(monkeypatch, finished_store, real):
+def test_curves_page_shows_every_seed_and_the_paired_comparison(monkeypatch, finished_store, real):
     at = open_page(monkeypatch, finished_store, "pages/curves.py")
-    results = table(at, "improvement I", "curriculum", "vanilla (t)")
+    results = table(at, "I", "curriculum", "vanilla (t)")
     summary = real["summary"]
     for row in summary["per_seed"]:
         shown = results.loc[f"seed {row['seed']}"]
-        assert shown["improvement I"] == pytest.approx(row["improvement"])
+        assert shown["I"] == pytest.approx(row["improvement"])
         assert shown["curriculum"] == pytest.approx(row["curriculum"])
         assert shown["vanilla (t)"] == pytest.approx(row["vanilla"])
+        assert shown["C − V"] == pytest.approx(row["curriculum"] - row["vanilla"])
         assert shown["t"] == row["timesteps"]
-    assert results.loc["mean", "improvement I"] == pytest.approx(summary["improvement"]["mean"])
-    assert results.loc["std", "improvement I"] == pytest.approx(summary["improvement"]["std"])
-    assert f"{summary['improvement']['mean']:+.1%}" in at.metric[0].value
+    comparison = table(at, "vs vanilla (same t)")
+    c = np.mean([r["curriculum"] for r in summary["per_seed"]])
+    assert comparison.loc[
+        "mean C (curriculum)", "vs vanilla (same t)"
+    ] == f"{c:.1f} (2 seeds: too few for a CI)".replace("-", "−")
+    markdown = " ".join(m.value for m in at.markdown)
+    assert "I = " in markdown and "against vanilla with the same steps t" in markdown
+    assert any("How to read this" in c.value for c in at.caption)
     chart = figure(at, "curves_chart")
     names = [t.get("name", "") for t in chart["data"]]
     assert sum("mean of 2 seeds" in n for n in names) == 3, "curriculum, vanilla and vanilla + design cost"
@@ -386,7 +392,9 @@ def test_report_html_is_standalone(real):
     graph = html.unescape(srcdoc.group(1))
     assert graph_view.external_resources(graph) == [] and "new vis.Network" in graph
     assert doc.count("Plotly.newPlot") == 3
-    assert "tiny pendulum" in doc and f"{100 * real['summary']['improvement']['mean']:+.1f} %" in doc
+    value = real["summary"]["vs_vanilla"]["improvement"]["value"]
+    assert "tiny pendulum" in doc and f"I = {100 * value:+.1f} %".replace("-", "−") in doc
+    assert "How to read this" in doc
 
 
 def test_phase_labels_stand_on_lines_of_their_own_inside_the_curves_plot(grid81):
@@ -424,13 +432,13 @@ def test_ema_smooths_like_tensorboard():
         curves_view.ema([1.0], 1.0)
 
 
-def test_results_table_matches_the_summary(real):
-    out = curves_view.results_table(real)
-    assert list(out.index) == ["seed 0", "seed 1", "mean", "std"]
+def test_per_seed_table_lists_every_seed(real):
+    out = results_view.per_seed_table(real)
+    assert list(out.index) == ["seed 0", "seed 1"]
     per_seed = real["summary"]["per_seed"]
-    assert out.loc["seed 1", "improvement I"] == pytest.approx(per_seed[1]["improvement"])
-    assert out.loc["mean", "curriculum"] == pytest.approx(np.mean([r["curriculum"] for r in per_seed]))
-    assert out.loc["std", "curriculum"] == pytest.approx(np.std([r["curriculum"] for r in per_seed]))
+    assert out.loc["seed 1", "I"] == pytest.approx(per_seed[1]["improvement"])
+    assert out.loc["seed 0", "curriculum"] == per_seed[0]["curriculum"]
+    assert out.loc["seed 0", "design cost"] == 4 * 512 + 16 * 2 * 200
 
 
 def test_reward_grid_fixes_or_averages_the_other_parameters(grid81):

@@ -3,12 +3,12 @@ evaluates. The stages themselves run end to end in tests/test_cli.py on real tin
 
 from __future__ import annotations
 
-import math
+import json
 
 import pytest
 
 from engine.errors import CurrigraphError
-from engine.pipeline import RUN_KINDS, STAGES, compare_seed, summarize, training_reward
+from engine.pipeline import RUN_KINDS, STAGES, SUMMARY_FORMAT, compare_seed, summarize, training_reward
 
 
 def test_stage_and_run_names():
@@ -33,8 +33,8 @@ def runs(cur: float, van: float, full: float, t: int = 1024) -> dict:
 
 
 def test_compare_seed_by_hand():
-    # T = -200; vanilla at -600 is 400 away, the curriculum at -300 is 100 away: 3/4 of the gap closed
-    row = compare_seed(3, runs(-300.0, -600.0, -400.0), grid_target=-350.0, target_reward=-200.0)
+    # T = -200; vanilla at -600 is 400 short, the curriculum at -300 is 100 short: 3/4 of the gap closed
+    row = compare_seed(3, runs(-300.0, -600.0, -400.0), grid_target=-350.0, target_reward=-200.0, design_cost=9000)
     assert row == {
         "seed": 3,
         "curriculum": -300.0,
@@ -42,28 +42,34 @@ def test_compare_seed_by_hand():
         "vanilla_design_cost": -400.0,
         "grid_target": -350.0,
         "timesteps": 1024,
+        "design_cost": 9000,
+        "gain": 300.0,
+        "gain_design_cost": 100.0,
         "improvement": 0.75,
         "improvement_design_cost": 0.5,  # (200 - 100) / 200
     }
 
 
-def test_compare_seed_where_vanilla_is_at_the_target_is_undefined():
-    row = compare_seed(0, runs(-300.0, -200.0, -250.0), grid_target=-350.0, target_reward=-200.0)
-    assert math.isnan(row["improvement"])
+def test_compare_seed_where_vanilla_passes_the_target_is_undefined_not_a_number():
+    row = compare_seed(0, runs(-300.0, -150.0, -250.0), grid_target=-350.0, target_reward=-200.0, design_cost=1)
+    assert row["improvement"] is None
+    assert row["improvement_design_cost"] == pytest.approx(-1.0)  # 50 short vs 100 short
 
 
-def test_summarize_by_hand_and_skips_undefined_improvements():
+def test_summarize_holds_every_seed_both_comparisons_and_the_plan():
     rows = [
-        compare_seed(0, runs(-300.0, -600.0, -400.0), -350.0, -200.0),  # I = 0.75
-        compare_seed(1, runs(-250.0, -300.0, -300.0, t=2048), -320.0, -200.0),  # I = 0.5
-        compare_seed(2, runs(-300.0, -200.0, -200.0), -330.0, -200.0),  # I undefined
+        compare_seed(0, runs(-300.0, -600.0, -400.0), -350.0, -200.0, 4096),
+        compare_seed(1, runs(-250.0, -300.0, -300.0, t=2048), -320.0, -200.0, 4096),
+        compare_seed(2, runs(-300.0, -200.0, -200.0), -330.0, -200.0, 2048),
     ]
-    summary = summarize(rows, -200.0, {0: 4096, 1: 4096, 2: 2048})
-    assert summary["per_seed"] == rows
-    assert summary["curriculum"] == pytest.approx(
-        {"mean": -850 / 3, "std": math.sqrt(((50 / 3) ** 2 * 2 + (100 / 3) ** 2) / 3)}
-    )
-    assert summary["improvement"] == pytest.approx({"mean": 0.625, "std": 0.125})
+    plan = {"start": {"g": 10.0}, "target": {"g": 14.0}, "ordering": {"g": [10.0, 14.0]}, "ordering_rule": "x"}
+    summary = summarize(rows, -200.0, seed=5, plan=plan)
+    assert summary["format"] == SUMMARY_FORMAT and summary["seeds"] == 3
+    assert summary["per_seed"] == rows, "every seed listed, the undefined one too"
+    assert summary["start"] == {"g": 10.0} and summary["target"] == {"g": 14.0}
+    assert summary["vs_vanilla"]["curriculum"]["value"] == pytest.approx(-850 / 3)
+    assert summary["vs_vanilla"]["vanilla"]["value"] == pytest.approx(-1100 / 3)
+    assert summary["vs_vanilla_design_cost"]["vanilla"]["value"] == pytest.approx(-300.0)
     assert summary["timesteps"]["mean"] == pytest.approx(4096 / 3)
     assert summary["design_cost"] == {"mean": pytest.approx(10240 / 3)}
-    assert summary["target_reward"] == -200.0
+    json.dumps(summary, allow_nan=False)

@@ -13,6 +13,7 @@ import pytest
 from engine.errors import MissingEvaluation, NoPath, PlanningError
 from engine.planning import (
     combinations,
+    distance,
     edge_weights,
     graph_edges,
     improvement,
@@ -138,15 +139,23 @@ def test_reward_order_edges_follow_training_reward_with_index_tiebreak():
     assert ((0.0, 1.0), (1.0, 0.0)) in edges and ((1.0, 0.0), (0.0, 1.0)) not in edges
 
 
-def test_reward_order_without_a_path_to_the_target_says_so():
-    params = {"x": [0.0, 1.0]}
-    # (1.0) is the hardest by marginal mean of a different parameter layout: make target easier than start
-    train = {(0.0,): -1.0, (1.0,): -2.0}
-    evals = {((0.0,), (0.0,)): -1.0, ((0.0,), (1.0,)): -5.0, ((1.0,), (1.0,)): -2.0}
+def test_reward_order_always_joins_start_and_target():
+    """Start ranks first and target last, so a chosen pair whose rewards disagree still has a path."""
+    params = {"x": [0.0, 1.0, 2.0]}
+    train = {(0.0,): -1.0, (1.0,): -2.0, (2.0,): -3.0}
+    evals = {(a, b): -1.0 - a[0] - b[0] for a in train for b in train}
     plan = make_plan(params, train, evals, edges="reward-order")
-    assert plan.path == [(0.0,), (1.0,)]
-    with pytest.raises(NoPath):
-        make_plan(params, train, evals, edges="reward-order", start=(1.0,), target=(0.0,))
+    assert plan.path[0] == (0.0,) and plan.path[-1] == (2.0,)
+    backwards = make_plan(params, train, evals, edges="reward-order", start=(2.0,), target=(0.0,))
+    assert backwards.path[0] == (2.0,) and backwards.path[-1] == (0.0,)
+    assert {(e.source, e.target) for e in backwards.edges} >= {((2.0,), (1.0,)), ((1.0,), (0.0,))}
+
+
+def test_dominance_refuses_a_start_harder_than_the_target_before_any_evaluation():
+    params = {"g": [10.0, 12.0], "m": [1.0, 2.0]}
+    train = {(10.0, 1.0): -100.0, (10.0, 2.0): -200.0, (12.0, 1.0): -150.0, (12.0, 2.0): -300.0}
+    with pytest.raises(NoPath, match=r"harder in g \(12.0 is harder than 10.0"):
+        make_plan(params, train, start=(12.0, 1.0), target=(10.0, 2.0))
 
 
 def test_missing_evaluation_names_the_pair():
@@ -200,6 +209,14 @@ def test_improvement():
     assert math.isnan(improvement(1.0, 1.0, 0.5))
 
 
+def test_improvement_counts_passing_the_target_as_reaching_it():
+    # the CartPole seed of the review: T = 475, V = 500 passed T, so I is undefined, not -776 %
+    assert math.isnan(improvement(475.0, 500.0, 417.4))
+    assert improvement(475.0, 400.0, 500.0) == 1.0, "passing T closes the whole gap, no more"
+    assert improvement(475.0, 375.0, 475.0) == 1.0
+    assert distance(-200.0, -150.0) == 0.0 and distance(-200.0, -260.0) == 60.0
+
+
 # --- what the dashboard and the estimates take from planning ---------------------------
 
 
@@ -216,7 +233,8 @@ def test_needed_evaluations_by_brute_force_and_their_count(sizes, rule):
     if rule == "dominance":
         reach = {(a, b) for a in rewards for b in rewards if all(y >= x for x, y in zip(pos[a], pos[b], strict=True))}
     else:
-        rank = {c: (-rewards[c], pos[c]) for c in rewards}
+        start, target = tuple(o[0] for o in ordering.values()), tuple(o[-1] for o in ordering.values())
+        rank = {c: (0, -rewards[c], pos[c]) for c in rewards} | {start: (-1,), target: (1,)}
         reach = {(a, b) for a in rewards for b in rewards if rank[a] <= rank[b]}
     assert set(needed) == reach
     assert needed == sorted(needed) and len(set(needed)) == len(needed)

@@ -108,3 +108,15 @@ def test_every_familys_default_hyperparameters_pass_the_spec_check(family):
     for algorithm, hparams in family.hyperparameters.items():
         assert algorithm in family.algorithms
         assert _hyperparameter_issues(algorithm, hparams) == []
+
+
+def test_per_seed_ordering_needs_a_named_start_and_target_and_no_pooling():
+    issues = dict(issues_of({**BASE, "ordering": "per-seed", "seeds": [0, 1]}))
+    assert "start and target" in issues["ordering"] and "ordering: experiment" in issues["ordering"]
+    issues = dict(issues_of({**BASE, "ordering": "per-seed", "target": {"g": 12.0, "m": 1.5}}))
+    assert "name start" in issues["ordering"]
+    both = {"start": {"g": 10.0, "m": 1.0}, "target": {"g": 12.0, "m": 1.5}}
+    assert ExperimentSpec.parse({**BASE, "ordering": "per-seed", **both}).ordering == "per-seed"
+    issues = dict(issues_of({**BASE, "ordering": "per-seed", "mode": "pooled", **both}))
+    assert "pooled" in issues["ordering"]
+    assert ExperimentSpec.parse(BASE).ordering == "experiment"

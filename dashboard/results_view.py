@@ -1,0 +1,105 @@
+"""The comparison of an experiment, as the Curves, Report and Compare pages and the export show it.
+
+Every figure comes from the stored summary (``engine.pipeline.summarize``, the statistics of
+``engine.stats``); nothing here recomputes them. Pure builders, no ``st.*`` calls.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import pandas as pd
+
+from dashboard.formatting import combination_label, format_number
+from engine.pipeline import SUMMARY_FORMAT
+from engine.stats import HOW_TO_READ, MIN_SEEDS_FOR_IQM, format_estimate
+
+__all__ = [
+    "FIGURES",
+    "comparison_table",
+    "has_comparison",
+    "headline",
+    "how_to_read",
+    "per_seed_table",
+    "plan_text",
+]
+
+FIGURES = (
+    ("mean C (curriculum)", "curriculum", {}),
+    ("mean V (vanilla)", "vanilla", {}),
+    ("reward gain C − V", "gain", {"signed": True}),
+    ("improvement I of the means", "improvement", {"percent": True}),
+    ("P(C > V)", "probability_of_improvement", {"digits": 2}),
+)
+"""The rows of the comparison: label, key in a ``stats.Comparison``, how ``format_estimate`` writes it."""
+AGAINST = {"vs_vanilla": "vs vanilla (same t)", "vs_vanilla_design_cost": "vs vanilla (t + design cost)"}
+
+
+def has_comparison(report: Mapping) -> bool:
+    """Whether the experiment's summary holds the paired comparison (a finished compare stage of this version)."""
+    return (report.get("summary") or {}).get("format") == SUMMARY_FORMAT
+
+
+def _cell(comparison: Mapping, key: str, how: Mapping) -> str:
+    if key == "improvement" and comparison["vanilla_reached_target"]:
+        return "undefined: vanilla reached the target"
+    return format_estimate(comparison[key], comparison["seeds"], **how)
+
+
+def headline(report: Mapping, against: str = "vs_vanilla") -> str:
+    """``I = −35.5 % [−80.1, +12.0] (95 % CI, 3 seeds)`` against vanilla with the same t (or ``against``)."""
+    comparison = report["summary"][against]
+    return "I = " + _cell(comparison, "improvement", {"percent": True})
+
+
+def comparison_table(report: Mapping) -> pd.DataFrame:
+    """Every figure of the paired comparison, one row each, against both vanilla runs, as text with its CI."""
+    summary = report["summary"]
+    rows = {label: {AGAINST[a]: _cell(summary[a], key, how) for a in AGAINST} for label, key, how in FIGURES}
+    if summary["seeds"] >= MIN_SEEDS_FOR_IQM:
+        rows["IQM of C / of V"] = {
+            AGAINST[a]: f"{summary[a]['iqm_curriculum']:.1f} / {summary[a]['iqm_vanilla']:.1f}" for a in AGAINST
+        }
+    out = pd.DataFrame.from_dict(rows, orient="index")
+    out.index.name = "figure"
+    return out
+
+
+def per_seed_table(report: Mapping) -> pd.DataFrame:
+    """Every seed's figures on the target, none left out: rewards, gains and I (None where undefined).
+
+    Index: ``seed <s>``. Columns: ``t``, ``design cost``, the evaluation rewards of the three
+    runs and of the grid model trained on the target, the gains C − V and the improvements
+    (fractions) against vanilla with the same t and with t + the design cost.
+    """
+    columns = {
+        "timesteps": "t",
+        "design_cost": "design cost",
+        "curriculum": "curriculum",
+        "vanilla": "vanilla (t)",
+        "vanilla_design_cost": "vanilla (t + design cost)",
+        "grid_target": "grid on target",
+        "gain": "C − V",
+        "gain_design_cost": "C − V (t + design cost)",
+        "improvement": "I",
+        "improvement_design_cost": "I (t + design cost)",
+    }
+    per_seed = (report.get("summary") or {}).get("per_seed") or []
+    rows = {f"seed {r['seed']}": {label: r.get(key) for key, label in columns.items()} for r in per_seed}
+    out = pd.DataFrame.from_dict(rows, orient="index", columns=list(columns.values())).astype(float)
+    out.index.name = "seed"
+    return out
+
+
+def plan_text(report: Mapping) -> str:
+    """``start (g=10, m=1) → target (g=16, m=1.3); ordering (experiment): g 10 → 13 → 16; m 1 → 1.3``."""
+    summary = report["summary"]
+    names = list(report["spec"]["parameters"])
+    ordering = "; ".join(f"{n} " + " → ".join(format_number(v) for v in summary["ordering"][n]) for n in names)
+    start, target = (combination_label(names, summary[k]) for k in ("start", "target"))
+    return f"start ({start}) → target ({target}); ordering ({summary['ordering_rule']}): {ordering}"
+
+
+def how_to_read(report: Mapping) -> str:
+    """The note under every comparison: which interval, how many seeds, what an interval across 0 means."""
+    return HOW_TO_READ.format(n=report["summary"]["seeds"])
