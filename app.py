@@ -21,6 +21,7 @@ PAGES = [
     st.Page("pages/graph.py", title="Graph", icon=":material/account_tree:"),
     st.Page("pages/curves.py", title="Curves", icon=":material/show_chart:"),
     st.Page("pages/report.py", title="Report", icon=":material/description:"),
+    st.Page("pages/compare.py", title="Compare", icon=":material/compare_arrows:"),
 ]
 
 page = st.navigation(PAGES)

@@ -17,13 +17,14 @@ from urllib.parse import urlencode
 
 import streamlit as st
 
-from engine.results import experiment_report
+from engine.results import experiment_overview, experiment_report
 from engine.store import Store, default_store_dir
 
 __all__ = [
     "copy_link",
     "escape",
     "get_store",
+    "overview",
     "pick_experiment",
     "query_value",
     "report",
@@ -98,6 +99,18 @@ def report(experiment_id: int) -> dict:
     exp = store.experiment(experiment_id)
     cached = _done_report if exp["status"] == "done" else _live_report
     return cached(str(store.root.resolve()), experiment_id, exp["updated"])
+
+
+@st.cache_resource(ttl=600, max_entries=32, show_spinner=False)
+def _overview(root: str, experiment_id: int, updated: float) -> dict:
+    return experiment_overview(_store(root), experiment_id)
+
+
+def overview(experiment_id: int) -> dict:
+    """``engine.results.experiment_overview`` of an experiment (summary and runs), cached until it changes."""
+    store = get_store()
+    exp = store.experiment(experiment_id)
+    return _overview(str(store.root.resolve()), experiment_id, exp["updated"])
 
 
 def query_value(name: str, default: T, cast: Callable[[str], T] | None = None) -> T:

@@ -22,15 +22,19 @@ from dashboard.report_data import (
     seeds,
 )
 from engine import planning
+from engine.stats import MIN_SEEDS_FOR_INTERVAL
 
 __all__ = [
+    "BANDS",
+    "BAND_RESAMPLES",
     "RUN_COLORS",
+    "RUN_DASHES",
     "RUN_LABELS",
+    "SEED_COLORS",
     "band",
     "curves_figure",
     "ema",
     "grid_curves_figure",
-    "phase_boundaries",
 ]
 
 RUN_LABELS = {
@@ -59,59 +63,49 @@ def ema(values: Sequence[float], smoothing: float) -> np.ndarray:
     return out
 
 
-def band(curves: Sequence[Sequence[Sequence[float]]], smoothing: float = 0.0, points: int = 200) -> pd.DataFrame:
-    """Mean ± std over seeds of curves given as [[step, value], ...] on a common step grid.
+BAND_RESAMPLES = 2_000
+"""Bootstrap resamples of the seeds behind each point of a curve's 95 % CI band (the summary's figures use 10,000)."""
+SEED_COLORS = ("#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#2ca02c", "#ff7f0e", "#393b79")
+"""One colour per seed when individual seeds are drawn, repeated past eight."""
+
+
+def band(
+    curves: Sequence[Sequence[Sequence[float]]], smoothing: float = 0.0, points: int = 200, seed: int = 0
+) -> pd.DataFrame:
+    """Mean over seeds of curves given as [[step, value], ...], only where every curve has data.
 
     Each curve is smoothed (``ema``) in its own episode order, then linearly interpolated
-    onto ``points`` evenly spaced steps from the earliest first step to the latest last
-    step. A curve counts only inside its own step range (no extrapolation); ``n`` says how
-    many curves cover each step. ``std`` is the population std (ddof 0), as in the summary.
-    Columns: ``step``, ``mean``, ``std``, ``n``.
+    onto ``points`` evenly spaced steps from the latest first step to the earliest last
+    step, the span every curve covers: seeds end their last episode at different steps,
+    and a mean over fewer seeds at the edges would jump. ``n`` is the number of curves
+    behind every point. Columns: ``step``, ``mean``, ``std`` (population std, ddof 0),
+    ``low`` and ``high`` (the 95 % percentile-bootstrap CI of the mean, resampling the
+    curves, ``BAND_RESAMPLES`` times with ``seed``; NaN below 3 curves) and ``n``.
     """
+    columns = ["step", "mean", "std", "low", "high", "n"]
     curves = [c for c in curves if len(c)]
     if not curves:
-        return pd.DataFrame(columns=["step", "mean", "std", "n"])
-    first = min(c[0][0] for c in curves)
-    last = max(c[-1][0] for c in curves)
+        return pd.DataFrame(columns=columns)
+    first = max(c[0][0] for c in curves)
+    last = min(c[-1][0] for c in curves)
+    if last < first:
+        return pd.DataFrame(columns=columns)
     grid = np.linspace(first, last, points if last > first else 1)
-    stack = np.array(
-        [
-            np.interp(grid, [p[0] for p in c], ema([p[1] for p in c], smoothing), left=np.nan, right=np.nan)
-            for c in curves
-        ]
-    )
-    valid = ~np.isnan(stack)
-    n = valid.sum(axis=0)
-    covered = np.maximum(n, 1)
-    mean = np.where(valid, stack, 0.0).sum(axis=0) / covered
-    std = np.sqrt(np.where(valid, (stack - mean) ** 2, 0.0).sum(axis=0) / covered)
-    mean, std = np.where(n > 0, mean, np.nan), np.where(n > 0, std, np.nan)
-    return pd.DataFrame({"step": grid, "mean": mean, "std": std, "n": n})
+    stack = np.array([np.interp(grid, [p[0] for p in c], ema([p[1] for p in c], smoothing)) for c in curves])
+    n = len(curves)
+    mean, std = stack.mean(axis=0), stack.std(axis=0)
+    low = high = np.full(len(grid), np.nan)
+    if n >= MIN_SEEDS_FOR_INTERVAL:
+        draws = np.random.default_rng(seed).integers(0, n, size=(BAND_RESAMPLES, n))
+        means = stack[draws].mean(axis=1)  # (resamples, points)
+        low, high = np.percentile(means, [2.5, 97.5], axis=0)
+    return pd.DataFrame({"step": grid, "mean": mean, "std": std, "low": low, "high": high, "n": n})
 
 
-def phase_boundaries(report: Mapping, seed: int | None = None, sep: str = "; ") -> list[tuple[float, str]]:
-    """The steps where curriculum phases begin, each with its label: the phase's combination.
-
-    With ``seed`` None, every seed's boundaries; phases shared by several seeds at one step
-    are named once with their seeds, and different phases at one step are joined by ``sep``.
-    """
-    names = parameter_names(report)
-    entries = report["seeds"] if seed is None else [seed_entry(report, seed)]
-    at: dict[float, dict[str, list[int]]] = {}
-    for e in entries:
-        run = e.get("curriculum") or {}
-        for start, phase in zip(run.get("phase_starts") or [], run.get("phases") or [], strict=False):
-            at.setdefault(float(start), {}).setdefault(combination_label(names, phase), []).append(e["seed"])
-    out = []
-    for step in sorted(at):
-        parts = []
-        for label, which in at[step].items():
-            if seed is not None:
-                parts.append(label)
-            else:
-                parts.append(f"{label} (seed{'s' if len(which) > 1 else ''} {', '.join(map(str, which))})")
-        out.append((step, sep.join(parts)))
-    return out
+RUN_DASHES = {"curriculum": "solid", "vanilla": "dot", "vanilla_design_cost": "dashdot"}
+"""How each run's line is drawn for one seed, when individual seeds have their own colours."""
+BANDS = {"ci": "95 % CI of the mean", "std": "± std over seeds"}
+"""The bands the Curves page offers, by their name in the URL."""
 
 
 def curves_figure(
@@ -121,14 +115,24 @@ def curves_figure(
     phase_seed: int | None = None,
     points: int = 200,
     whole_design_cost: bool = False,
+    band_kind: str = "ci",
 ) -> go.Figure:
-    """Training reward against env steps for the three runs: mean ± std over seeds, seeds on request.
+    """Training reward against env steps for the three runs: the mean over seeds with a band, seeds on request.
 
-    Vertical lines mark where the curriculum's phases begin (``phase_seed``'s, or every seed's).
-    The vanilla run charged with the design cost is usually many times longer than t, so the
-    x axis first shows the steps of the curriculum run; ``whole_design_cost`` shows all of it.
+    The mean and its band are drawn only over the steps every seed reached (``band``);
+    ``band_kind`` ``ci`` draws the 95 % bootstrap CI of the mean (none below 3 seeds),
+    ``std`` ± std over seeds, and the legend says which. With ``show_seeds`` each seed has
+    a colour of its own and each run a line style. Dashed verticals mark where the
+    curriculum's phases begin (``phase_seed``'s, or every seed's), numbered in a lane above
+    the plot so that labels never cover the data or each other; hovering a number names
+    the phase's combination. The vanilla run charged with the design cost is usually many
+    times longer than t, so the x axis first spans the curriculum run; ``whole_design_cost``
+    shows all of it.
     """
+    if band_kind not in BANDS:
+        raise ValueError(f"band_kind: {band_kind!r} is not allowed; it must be one of {', '.join(BANDS)}")
     fig = go.Figure()
+    colors = {s: SEED_COLORS[i % len(SEED_COLORS)] for i, s in enumerate(seeds(report))}
     # drawn last-to-first so the curriculum lies on top; legendrank keeps the legend in RUN_LABELS order
     for rank, (kind, label) in reversed(list(enumerate(RUN_LABELS.items()))):
         runs = [(e["seed"], e[kind]) for e in report["seeds"] if e.get(kind)]
@@ -139,19 +143,23 @@ def curves_figure(
         if b.empty:
             continue
         steps = list(b.step)
-        fig.add_trace(
-            go.Scatter(
-                x=steps + steps[::-1],
-                y=list(b["mean"] + b["std"]) + list(b["mean"] - b["std"])[::-1],
-                fill="toself",
-                fillcolor=rgba(color, 0.18),
-                line={"width": 0},
-                hoverinfo="skip",
-                legendgroup=kind,
-                showlegend=False,
-                name=f"{label} ± std",
+        upper, lower = (b["high"], b["low"]) if band_kind == "ci" else (b["mean"] + b["std"], b["mean"] - b["std"])
+        if not upper.isna().all():
+            fig.add_trace(
+                go.Scatter(
+                    x=steps + steps[::-1],
+                    y=list(upper) + list(lower)[::-1],
+                    fill="toself",
+                    fillcolor=rgba(color, 0.18),
+                    line={"width": 0},
+                    hoverinfo="skip",
+                    legendgroup=kind,
+                    legendrank=100 * rank + 1,
+                    name=f"{label}: {BANDS[band_kind]}",
+                )
             )
-        )
+        seeds_text = f"{len(runs)} seed{'s' if len(runs) > 1 else ''}"
+        no_band = "; no CI below 3 seeds" if upper.isna().all() else ""
         fig.add_trace(
             go.Scatter(
                 x=steps,
@@ -160,14 +168,14 @@ def curves_figure(
                 line={"color": color, "width": 2.5},
                 legendgroup=kind,
                 legendrank=100 * rank,
-                name=f"{label} (mean of {len(runs)} seed{'s' if len(runs) > 1 else ''})",
-                customdata=np.stack([b["std"], b["n"]], axis=1),
-                hovertemplate="step %{x:.0f}<br>mean %{y:.4g} ± %{customdata[0]:.3g}"
-                " (n=%{customdata[1]})<extra></extra>",
+                name=f"{label} (mean of {seeds_text}{no_band})",
+                customdata=np.stack([b["low"], b["high"], b["std"], b["n"]], axis=1),
+                hovertemplate="step %{x:,.0f}<br>mean %{y:.1f}, 95 % CI [%{customdata[0]:.1f}, %{customdata[1]:.1f}]"
+                ", std %{customdata[2]:.1f} (%{customdata[3]} seeds)<extra></extra>",
             )
         )
         if show_seeds:
-            for i, (seed, run) in enumerate(runs):
+            for seed, run in runs:
                 if not run["curve"]:
                     continue
                 fig.add_trace(
@@ -175,35 +183,63 @@ def curves_figure(
                         x=[p[0] for p in run["curve"]],
                         y=ema([p[1] for p in run["curve"]], smoothing),
                         mode="lines",
-                        line={"color": color, "width": 1, "dash": "dot"},
-                        opacity=0.6,
+                        line={"color": colors[seed], "width": 1.2, "dash": RUN_DASHES[kind]},
+                        opacity=0.8,
                         legendgroup=kind,
-                        legendrank=100 * rank + 1 + i,
+                        legendrank=100 * rank + 2 + seeds(report).index(seed),
                         name=f"{label}, seed {seed}",
+                        hovertemplate=f"seed {seed}, step %{{x:,.0f}}: %{{y:.1f}}<extra>{label}</extra>",
                     )
                 )
-    # one line per phase: rotated, the lines stand side by side, and the plot is made tall enough for the longest
-    boundaries = phase_boundaries(report, phase_seed, sep="<br>")
-    longest = max((len(line) for _, label in boundaries for line in label.split("<br>")), default=0)
-    for step, label in boundaries:
-        fig.add_vline(
-            x=step,
-            line={"color": RUN_COLORS["curriculum"], "dash": "dash", "width": 1},
-            annotation={"text": label, "textangle": -90, "font": {"size": 10}, "xanchor": "left", "yanchor": "top"},
-            annotation_position="top right",
-        )
     t = max((e["curriculum"]["timesteps"] for e in report["seeds"] if e.get("curriculum")), default=None)
-    if t and not whole_design_cost:
-        fig.update_xaxes(range=[0, 1.03 * t])
+    x_range = [0, 1.03 * t] if t and not whole_design_cost else None
+    rows = _phase_lane(fig, report, phase_seed, x_range)
+    if x_range:
+        fig.update_xaxes(range=x_range)
     fig.update_layout(
         xaxis_title="env steps",
         yaxis_title="training reward (episode return)",
-        height=max(520, 160 + 6 * longest),
+        height=520,
         legend={"orientation": "h", "y": -0.18},
-        margin={"t": 30},
+        margin={"t": 30 + 22 * rows},
         hovermode="closest",
     )
     return fig
+
+
+def _phase_lane(fig: go.Figure, report: Mapping, phase_seed: int | None, x_range: list[float] | None) -> int:
+    """Dashed lines where phases begin, numbered in rows above the plot; the rows used."""
+    names = parameter_names(report)
+    entries = report["seeds"] if phase_seed is None else [seed_entry(report, phase_seed)]
+    marks = []
+    for e in entries:
+        run = e.get("curriculum") or {}
+        for i, (start, phase) in enumerate(zip(run.get("phase_starts") or [], run.get("phases") or [], strict=False)):
+            marks.append((float(start), i + 1, e["seed"], combination_label(names, phase)))
+    if not marks:
+        return 0
+    span = (x_range[1] - x_range[0]) if x_range else max(m[0] for m in marks) or 1.0
+    gap = 0.07 * span  # about the width of a label
+    last_in_row: list[float] = []
+    for step, phase, seed, label in sorted(marks):
+        row = next((r for r, x in enumerate(last_in_row) if step - x >= gap), len(last_in_row))
+        if row == len(last_in_row):
+            last_in_row.append(step)
+        last_in_row[row] = step
+        fig.add_vline(x=step, line={"color": RUN_COLORS["curriculum"], "dash": "dash", "width": 1})
+        text = f"P{phase}" if phase_seed is not None else f"s{seed}·P{phase}"
+        fig.add_annotation(
+            x=step,
+            y=1.0,
+            yref="paper",
+            yshift=8 + 20 * row,
+            text=text,
+            showarrow=False,
+            font={"size": 10, "color": RUN_COLORS["curriculum"]},
+            hovertext=f"seed {seed}, phase {phase} from step {step:,.0f}: {label}",
+            xanchor="left",
+        )
+    return len(last_in_row)
 
 
 def grid_curves_figure(

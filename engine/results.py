@@ -19,14 +19,17 @@ __all__ = [
     "Combination",
     "EdgeRow",
     "Evaluation",
+    "ExperimentOverview",
     "ExperimentReport",
     "GridCurve",
     "Run",
+    "RunsEntry",
     "SeedEntry",
     "SeedFigures",
     "Stat",
     "Summary",
     "TrainReward",
+    "experiment_overview",
     "experiment_report",
     "seed_rewards",
 ]
@@ -245,3 +248,36 @@ def experiment_report(store: Store, experiment_id: int) -> ExperimentReport:
     if spec.mode == "pooled":
         out["pooled"] = plans.get(POOLED_SEED)
     return out
+
+
+class RunsEntry(TypedDict):
+    seed: int
+    curriculum: Run | None
+    vanilla: Run | None
+    vanilla_design_cost: Run | None
+
+
+class ExperimentOverview(TypedDict):
+    """What comparing experiments needs of each: no grid, no evaluations, so it reads fast at any grid size."""
+
+    id: int
+    name: str
+    spec: dict[str, Any]
+    status: str
+    summary: Summary | dict[str, Any]
+    seeds: list[RunsEntry]
+
+
+def experiment_overview(store: Store, experiment_id: int) -> ExperimentOverview:
+    """An experiment's summary and its curriculum and vanilla runs, in the shape of ``experiment_report``."""
+    exp = store.experiment(experiment_id)
+    runs = store.runs(experiment_id)
+    seeds = exp["spec"].get("seeds") or []
+    return {
+        "id": exp["id"],
+        "name": exp["name"],
+        "spec": exp["spec"],
+        "status": exp["status"],
+        "summary": exp["summary"] or {},
+        "seeds": [{"seed": s, **{kind: runs.get((s, kind)) for kind in RUN_KINDS}} for s in seeds],  # type: ignore[typeddict-item]
+    }

@@ -6,7 +6,7 @@ View in the URL: ``?experiment=<id>&smooth=<0..0.99>&seeds=1&whole=1&seed=<seed>
 import streamlit as st
 
 from dashboard.common import copy_link, query_value, report_in_view, require_router, set_query
-from dashboard.curves_view import curves_figure, grid_curves_figure
+from dashboard.curves_view import BANDS, curves_figure, grid_curves_figure
 from dashboard.formatting import plain
 from dashboard.report_data import seeds
 from dashboard.results_view import comparison_table, has_comparison, headline, how_to_read, per_seed_table, plan_text
@@ -52,13 +52,23 @@ phase_seed = pick_phases.selectbox(
     "Phase boundaries of", options, index=options.index(wanted) if wanted in options else 0, key="curves_seed"
 )
 chosen = None if phase_seed == ALL_SEEDS else phase_seed
+wanted_band = query_value("band", "ci", str)
+band_kind = pick_phases.radio(
+    "Band",
+    list(BANDS),
+    index=list(BANDS).index(wanted_band) if wanted_band in BANDS else 0,
+    format_func=BANDS.get,
+    horizontal=True,
+    key="curves_band",
+)
 
-st.plotly_chart(curves_figure(rep, smoothing, show_seeds, chosen, whole_design_cost=whole), key="curves_chart")
+figure = curves_figure(rep, smoothing, show_seeds, chosen, whole_design_cost=whole, band_kind=band_kind)
+st.plotly_chart(figure, key="curves_chart")
 st.caption(
     "Training reward (episode return) against env steps. Lines: the mean over seeds, each seed smoothed and then "
-    "interpolated onto a common grid of steps; bands: ± std over seeds. Dashed verticals: where a curriculum phase "
-    "begins, labelled with its combination. The vanilla run charged with the design cost trains t plus the grid's "
-    "steps."
+    f"interpolated onto a common grid of steps, drawn only where every seed has data; bands: {BANDS[band_kind]}. "
+    "Dashed verticals: where a curriculum phase begins; P2 is phase 2 (s1·P2: seed 1's), and hovering it names "
+    "the combination. The vanilla run charged with the design cost trains t plus the grid and evaluation steps."
 )
 
 st.subheader("Final evaluation on the target")
@@ -83,6 +93,13 @@ show_grid = st.toggle("Show the grid's training curves", query_value("grid", Fal
 if show_grid:
     st.plotly_chart(grid_curves_figure(rep, chosen, smoothing), key="grid_curves_chart")
     st.caption("One line per combination (" + ("the mean over seeds" if chosen is None else f"seed {chosen}") + ").")
-set_query(smooth=round(smoothing, 2), seeds=int(show_seeds), whole=int(whole), seed=chosen, grid=int(show_grid))
+set_query(
+    smooth=round(smoothing, 2),
+    seeds=int(show_seeds),
+    whole=int(whole),
+    seed=chosen,
+    grid=int(show_grid),
+    band=band_kind,
+)
 
 copy_link()

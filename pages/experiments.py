@@ -64,7 +64,7 @@ def show_table(was_active: bool) -> None:
             "created": st.column_config.DatetimeColumn("created (UTC)", format="MM-DD HH:mm"),
             "improvement": st.column_config.TextColumn(
                 "improvement I [95 % CI]",
-                width="medium",
+                width="large",
                 help="I of the mean rewards against vanilla with the same steps t, shortfall δ(R) = max(0, T − R), "
                 "with its 95 % bootstrap CI over seeds",
             ),

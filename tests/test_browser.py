@@ -26,6 +26,7 @@ from engine.launcher import worker_pid
 from engine.store import Store
 from tests.conftest import ROOT, TINY_SPEC
 from tests.fixtures.browser import CHROMIUM, CHROMIUM_ARGS
+from tests.fixtures.synthetic import add_synthetic_experiment
 
 SHOTS = ROOT / "test-output" / "browser"
 
@@ -149,3 +150,14 @@ def test_set_up_launch_watch_and_inspect_an_experiment(dashboard, page, tmp_path
     legend = " ".join(page.locator(".legendtext").all_text_contents()).lower()
     assert "curriculum" in legend and "vanilla" in legend
     page.screenshot(path=str(SHOTS / "curves.png"), full_page=True)
+
+    # Compare: the real experiment beside a second (synthetic) one, a row and a forest-plot point each.
+    with Store(store) as s:
+        second = add_synthetic_experiment(s, 2, 2, seeds=(0, 1, 2), name="second")
+    page.goto(f"{url}/compare?experiments=1,{second}")
+    wait_until_idle(page)
+    expect(page.get_by_role("heading", name="Forest plot")).to_be_visible(timeout=30_000)
+    expect(page.locator(".main-svg").first).to_be_visible(timeout=30_000)
+    points = page.locator(".main-svg").first.locator(".scatterlayer .point")
+    expect(points).to_have_count(4, timeout=30_000)  # gain and I for each of the two experiments
+    page.screenshot(path=str(SHOTS / "compare.png"), full_page=True)

@@ -254,8 +254,9 @@ def test_curves_settings_come_from_the_url(monkeypatch, finished_store, real):
     assert "curriculum run, seed 1" in [t.get("name") for t in chart["data"]]
     names = list(real["spec"]["parameters"])
     phases = real["seeds"][1]["curriculum"]["phases"]
-    annotations = [a["text"] for a in chart["layout"]["annotations"]]
-    assert annotations == [label(p, names) for p in phases]
+    annotations = chart["layout"]["annotations"]
+    assert [a["text"] for a in annotations] == [f"P{i}" for i in range(1, len(phases) + 1)]
+    assert [a["hovertext"].split(": ", 1)[1] for a in annotations] == [label(p, names) for p in phases]
     grid = figure(at, "grid_curves_chart")
     assert len(grid["data"]) == len(real["seeds"][1]["grid_curves"])
     assert at.query_params["smooth"] == "0.3"
@@ -397,29 +398,62 @@ def test_report_html_is_standalone(real):
     assert "How to read this" in doc
 
 
-def test_phase_labels_stand_on_lines_of_their_own_inside_the_curves_plot(grid81):
+def test_phase_labels_name_every_phase_once_above_the_data_without_overlap(grid81):
     names = list(grid81["spec"]["parameters"])
     fig = curves_view.curves_figure(grid81, 0.6)
-    lines = [line for a in fig.layout.annotations for line in a.text.split("<br>")]
+    marks = [a for a in fig.layout.annotations if a.hovertext]
     shown = set()
-    for line in lines:
-        phase, seeds = re.fullmatch(r"(.*) \(seeds? ([\d, ]+)\)", line).groups()
-        shown |= {(phase, int(s)) for s in seeds.split(", ")}
+    for a in marks:
+        seed, phase, combination = re.fullmatch(r"seed (\d+), phase (\d+) from step [\d,]+: (.*)", a.hovertext).groups()
+        assert a.text == f"s{seed}·P{phase}"
+        shown.add((combination, int(seed)))
+        assert a.yref == "paper" and a.y == 1.0 and a.yshift > 0, "above the plotting area, never on the data"
     phases = {(label(p, names), e["seed"]) for e in grid81["seeds"] for p in e["curriculum"]["phases"]}
     assert shown == phases, "every seed's every phase is named once"
-    assert fig.layout.height - 160 >= 6 * max(map(len, lines)), "the rotated labels fit inside the plot"
+    span = fig.layout.xaxis.range[1] - fig.layout.xaxis.range[0]
+    by_row: dict[float, list[float]] = {}
+    for a in marks:
+        by_row.setdefault(a.yshift, []).append(a.x)
+    for xs in by_row.values():
+        xs.sort()
+        assert all(b - a >= 0.07 * span for a, b in itertools.pairwise(xs)), "labels in one row stand apart"
+    assert fig.layout.margin.t >= 30 + 20 * (len(by_row) - 1), "the rows of labels fit in the top margin"
 
 
-def test_band_is_mean_and_std_over_seeds_on_a_common_grid():
+def test_band_is_drawn_only_where_every_seed_has_data():
     out = curves_view.band([[[0, 0], [10, 10]], [[0, 2], [10, 4]]], points=3)
     assert list(out.step) == [0, 5, 10]
     assert list(out["mean"]) == pytest.approx([1, 4, 7])
     assert list(out["std"]) == pytest.approx([1, 1, 3])
     assert list(out.n) == [2, 2, 2]
-    partial = curves_view.band([[[0, 0], [10, 10]], [[5, 0], [10, 0]]], points=3)
-    assert list(partial.n) == [1, 2, 2], "a curve counts only inside its own steps"
-    assert list(partial["mean"]) == pytest.approx([0, 2.5, 5])
-    assert list(partial["std"]) == pytest.approx([0, 2.5, 5])
+    assert out["low"].isna().all(), "no CI from two seeds"
+    partial = curves_view.band([[[0, 0], [10, 10]], [[5, 0], [8, 3], [12, 0]]], points=3)
+    assert list(partial.step) == [5, 7.5, 10], "from the latest first step to the earliest last step"
+    assert list(partial.n) == [3 - 1] * 3
+    assert list(partial["mean"]) == pytest.approx([2.5, (7.5 + 2.5) / 2, (10 + 1.5) / 2])
+
+
+def test_band_ci_of_three_curves_is_the_range_of_their_values():
+    """With 3 seeds every resample mean has probability ≥ 1/27 > 2.5 %: the 95 % CI is [min, max] of the seeds."""
+    out = curves_view.band([[[0, 1], [10, 1]], [[0, 4], [10, 7]], [[0, 10], [10, 4]]], points=2)
+    assert list(out["low"]) == pytest.approx([1, 1]) and list(out["high"]) == pytest.approx([10, 7])
+    assert list(out["mean"]) == pytest.approx([5, 4])
+
+
+def test_curves_legend_says_which_band_and_seeds_get_their_own_colours(grid81):
+    fig = curves_view.curves_figure(grid81, 0.0, show_seeds=True, band_kind="std")
+    names = [t.name for t in fig.data]
+    assert any(n.endswith("± std over seeds") for n in names)
+    per_seed = [t for t in fig.data if ", seed " in (t.name or "")]
+    colour = {(t.name.split(", seed ")[1], t.line.dash) for t in per_seed}
+    by_seed: dict[str, set] = {}
+    for t in per_seed:
+        by_seed.setdefault(t.name.split(", seed ")[1], set()).add(t.line.color)
+    assert all(len(c) == 1 for c in by_seed.values()), "one colour per seed across its runs"
+    assert len({next(iter(c)) for c in by_seed.values()}) == len(by_seed), "and a different one for each seed"
+    assert len({dash for _, dash in colour}) == 3, "each run has its own line style"
+    with pytest.raises(ValueError, match="band_kind"):
+        curves_view.curves_figure(grid81, band_kind="iqr")
 
 
 def test_ema_smooths_like_tensorboard():
@@ -509,3 +543,43 @@ def test_covering_edges_of_a_dominance_grid():
     idx = {c: planning.index_vector(c, ordering) for c in planning.combinations(ordering)}
     assert cover == {(s, t) for s, t in edges if sum(idx[t]) - sum(idx[s]) == 1}
     assert len(cover) == 2 * 2 + 3 * 1
+
+
+# --- the Compare page -----------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def two_experiments(tmp_path_factory) -> Path:
+    """A store with two synthetic finished experiments: one with a curriculum effect of +30, one without."""
+    root = tmp_path_factory.mktemp("compare")
+    with Store(root) as store:
+        add_synthetic_experiment(store, 2, 2, seeds=(0, 1, 2, 3), name="helps", effect=30.0)
+        add_synthetic_experiment(store, 2, 2, seeds=(0, 1, 2), name="does not")
+    return root
+
+
+def test_compare_page_shows_each_experiment_with_its_intervals(monkeypatch, two_experiments):
+    at = open_page(monkeypatch, two_experiments, "pages/compare.py", experiments="1,2")
+    assert at.multiselect(key="compare_pick").value == [1, 2]
+    shown = table(at, "experiment", "reward gain C − V").set_index("experiment")
+    with Store(two_experiments) as store:
+        for exp in (1, 2):
+            summary = store.experiment(exp)["summary"]
+            rows = summary["per_seed"]
+            gain = sum(r["curriculum"] - r["vanilla"] for r in rows) / len(rows)  # by hand, from every seed's row
+            cell = shown.loc[f"#{exp} {store.experiment(exp)['name']}", "reward gain C − V"]
+            assert cell.startswith(f"{gain:+.1f}".replace("-", "−") + " [")
+            assert cell.endswith(f"(95 % CI, {len(rows)} seeds)")
+    helps = shown.loc["#1 [synthetic] helps", "reward gain C − V"]
+    low = float(helps.split("[")[1].split(",")[0].replace("−", "-"))
+    assert low > 0, "an effect of +30 against a noise of about 7 is outside the interval of no difference"
+    forest = next(c for c in at.get("plotly_chart") if c.proto.id and "compare_forest" in c.proto.id)
+    data = json.loads(forest.proto.spec)["data"]
+    assert [len(trace["y"]) for trace in data] == [2, 2], "gain and I, one row per experiment"
+    at.radio(key="compare_against").set_value("vs_vanilla_design_cost").run()
+    assert at.query_params["against"] == "vs_vanilla_design_cost"
+
+
+def test_compare_without_finished_experiments_says_so(monkeypatch, tmp_path):
+    at = open_page(monkeypatch, tmp_path / "empty", "pages/compare.py")
+    assert "No finished experiment yet" in at.info[0].value

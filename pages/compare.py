@@ -1,0 +1,56 @@
+"""The Compare page: several finished experiments side by side, to decide whether a curriculum pays.
+
+View in the URL: ``?experiments=<id>,<id>&against=vs_vanilla|vs_vanilla_design_cost``.
+"""
+
+from __future__ import annotations
+
+import streamlit as st
+
+from dashboard.common import copy_link, get_store, overview, query_value, require_router, set_query
+from dashboard.compare_view import AGAINST, comparable, comparison_rows, forest_figure, mean_curves_figure
+from engine.stats import HOW_TO_READ
+
+require_router()
+
+st.title("Compare")
+store = get_store()
+finished = [e for e in store.experiments() if e["status"] == "done"]
+if not finished:
+    st.info("No finished experiment yet: compare them once two are done.")
+    st.stop()
+names = {e["id"]: f"#{e['id']} {e['name']}" for e in finished}
+wanted = [int(x) for x in query_value("experiments", "", str).split(",") if x.strip().isdigit()]
+default = [i for i in wanted if i in names] or list(names)[:2]
+chosen = st.multiselect("Experiments", list(names), default=default, format_func=names.__getitem__, key="compare_pick")
+against = st.radio(
+    "Against",
+    list(AGAINST),
+    index=list(AGAINST).index(query_value("against", "vs_vanilla", str))
+    if query_value("against", "vs_vanilla", str) in AGAINST
+    else 0,
+    format_func=AGAINST.get,
+    horizontal=True,
+    key="compare_against",
+)
+set_query(experiments=",".join(map(str, chosen)) or None, against=against)
+if not chosen:
+    st.info("Pick one or more finished experiments.")
+    st.stop()
+
+overviews = [overview(i) for i in chosen]
+missing = [o for o in overviews if o not in comparable(overviews)]
+for o in missing:
+    st.warning(f"#{o['id']}'s summary predates the confidence intervals: resume it to recompute the comparison.")
+
+st.subheader("Rewards on each experiment's target")
+st.dataframe(comparison_rows(overviews, against), hide_index=True, key="compare_table")
+st.caption(
+    HOW_TO_READ.format(n="experiment's")
+    + " Rewards are on each environment's own scale: compare gains and I within a row, and signs across rows."
+)
+st.subheader("Forest plot")
+st.plotly_chart(forest_figure(overviews, against), key="compare_forest")
+st.subheader("Mean curves")
+st.plotly_chart(mean_curves_figure(overviews), key="compare_curves")
+copy_link()
