@@ -15,6 +15,7 @@ from engine.pipeline import SUMMARY_FORMAT
 from engine.stats import HOW_TO_READ, MIN_SEEDS_FOR_IQM, format_estimate
 
 __all__ = [
+    "AGAINST",
     "FIGURES",
     "comparison_table",
     "has_comparison",
@@ -33,6 +34,7 @@ FIGURES = (
 )
 """The rows of the comparison: label, key in a ``stats.Comparison``, how ``format_estimate`` writes it."""
 AGAINST = {"vs_vanilla": "vs vanilla (same t)", "vs_vanilla_design_cost": "vs vanilla (t + design cost)"}
+"""The two comparisons of a summary, by key, with their labels."""
 
 
 def has_comparison(report: Mapping) -> bool:

@@ -11,8 +11,9 @@ import os
 from dataclasses import dataclass
 
 from engine import planning
+from engine.keys import training_key
 from engine.spec import ExperimentSpec
-from engine.store import Store
+from engine.store import Store, combo_key
 
 __all__ = [
     "EVALUATION_SPEEDUP",
@@ -21,6 +22,8 @@ __all__ = [
     "Rate",
     "estimate",
     "measured_rate",
+    "run_rate",
+    "stored_work",
 ]
 
 ROUGH_STEPS_PER_SECOND = 2000.0
@@ -57,6 +60,18 @@ def measured_rate(store: Store, environment: str, algorithm: str) -> Rate:
     )
 
 
+def run_rate(store: Store, spec: ExperimentSpec, experiment_id: int) -> Rate | None:
+    """The throughput of the grid trainings this experiment trained itself (not reused); None before the first."""
+    trained = {(t["seed"], t["combination"]) for t in store.tasks(experiment_id, "grid") if t["state"] == "done"}
+    combos = [planning.as_dict(spec.names, c) for c in planning.combinations(spec.parameters)]
+    keys = [training_key(spec, c, s) for s in spec.seeds for c in combos if (s, combo_key(c)) in trained]
+    rows = [r for r in store.trainings(keys).values() if r["seconds"] > 0]
+    if not rows:
+        return None
+    steps, seconds = sum(r["timesteps"] for r in rows), sum(r["seconds"] for r in rows)
+    return Rate(steps / seconds, f"measured in this run over {len(rows)} grid trainings", True)
+
+
 @dataclass(frozen=True)
 class Estimate:
     """What a spec implies before anything runs; curriculum figures are upper bounds.
@@ -72,6 +87,10 @@ class Estimate:
     steps: dict[str, int]
     seconds: dict[str, float]
     workers: int
+    reused_trainings: int = 0
+    """Grid trainings the store holds already: they cost nothing now (their steps still count as design cost)."""
+    reused_evaluations: int = 0
+    """Evaluations the store holds already."""
 
     @property
     def total_steps(self) -> int:
@@ -82,8 +101,27 @@ class Estimate:
         return sum(self.seconds.values())
 
 
-def estimate(spec: ExperimentSpec, steps_per_second: float, workers: int | None = None) -> Estimate:
+def stored_work(store: Store, spec: ExperimentSpec) -> tuple[int, int]:
+    """How many of the spec's grid trainings, and of their evaluations on its combinations, the store holds."""
+    combos = [planning.as_dict(spec.names, c) for c in planning.combinations(spec.parameters)]
+    keys = [training_key(spec, c, s) for s in spec.seeds for c in combos]
+    trainings = len(store.training_keys(keys))
+    on = {combo_key(c) for c in combos}
+    stored = store.evaluations(keys, spec.evaluation.episodes, spec.evaluation.seed)
+    return trainings, sum(1 for _, b in stored if b in on)
+
+
+def estimate(
+    spec: ExperimentSpec,
+    steps_per_second: float,
+    workers: int | None = None,
+    reused: tuple[int, int] = (0, 0),
+) -> Estimate:
     """Trainings, evaluations, env steps and seconds a spec implies, with ``workers`` processes side by side.
+
+    ``reused`` (from ``stored_work``) is the trainings and evaluations the store holds
+    already: they take no time, so ``steps`` and ``seconds`` count only the rest, while the
+    vanilla runs still get the whole design cost.
 
     >>> spec = ExperimentSpec.parse({"name": "x", "environment": "pendulum", "parameters": {"g": [10.0, 12.0]},
     ...     "seeds": [0, 1], "n_envs": 1, "hyperparameters": {"n_steps": 100}, "grid": {"timesteps": 250}})
@@ -102,12 +140,18 @@ def estimate(spec: ExperimentSpec, steps_per_second: float, workers: int | None 
     phases = min(longest, spec.max_phases or longest)
     cur = spec.curriculum
     t = max(cur.total_timesteps or 0, phases * math.ceil(cur.phase_timesteps / rollout) * rollout)
-    episodes = pairs * n_seeds * spec.evaluation.episodes + 3 * n_seeds * spec.evaluation.episodes
+    per_evaluation = spec.evaluation.episodes * family.max_episode_steps
+    reused_trainings = min(reused[0], n_combos * n_seeds)
+    reused_evaluations = min(reused[1], pairs * n_seeds)
+    episodes = (pairs * n_seeds - reused_evaluations + 3 * n_seeds) * spec.evaluation.episodes
+    design_cost = n_combos * per_training + pairs * per_evaluation
+    if spec.mode == "pooled":
+        design_cost *= n_seeds
     steps = {
-        "grid": n_combos * n_seeds * per_training,
-        "evaluate": pairs * n_seeds * spec.evaluation.episodes * family.max_episode_steps,
+        "grid": (n_combos * n_seeds - reused_trainings) * per_training,
+        "evaluate": (pairs * n_seeds - reused_evaluations) * per_evaluation,
         "curriculum": n_seeds * t,
-        "vanilla": n_seeds * (2 * t + n_combos * per_training),
+        "vanilla": n_seeds * (2 * t + design_cost),
     }
     parallel = {
         "grid": min(workers, n_combos * n_seeds),
@@ -117,7 +161,17 @@ def estimate(spec: ExperimentSpec, steps_per_second: float, workers: int | None 
     }
     speed = {"evaluate": steps_per_second * EVALUATION_SPEEDUP}
     seconds = {stage: steps[stage] / (speed.get(stage, steps_per_second) * parallel[stage]) for stage in steps}
-    return Estimate(n_combos, n_combos * n_seeds, pairs * n_seeds, episodes, steps, seconds, workers)
+    return Estimate(
+        n_combos,
+        n_combos * n_seeds,
+        pairs * n_seeds,
+        episodes,
+        steps,
+        seconds,
+        workers,
+        reused_trainings,
+        reused_evaluations,
+    )
 
 
 def _rollout(spec: ExperimentSpec) -> int:

@@ -200,9 +200,11 @@ class _Stages:
         todo = [(s, c) for (s, c), k in self.keys.items() if k not in stored]
         per = self.spec.grid.timesteps
         total, done = len(self.keys), len(self.keys) - len(todo)
-        self.store.set_tasks(
-            self.id, "grid", [(s, combo_key(self.combination(c))) for (s, c) in self.keys if (s, c) not in todo], "done"
-        )
+        # a stored training this experiment did not train itself is reused (from another experiment)
+        own = {(t["seed"], t["combination"]) for t in self.store.tasks(self.id, "grid") if t["state"] == "done"}
+        held = [(s, combo_key(self.combination(c))) for (s, c) in self.keys if (s, c) not in todo]
+        self.store.set_tasks(self.id, "grid", [t for t in held if t in own], "done")
+        self.store.set_tasks(self.id, "grid", [t for t in held if t not in own], "reused")
         self.store.set_tasks(self.id, "grid", [(s, combo_key(self.combination(c))) for s, c in todo], "queued")
         self.progress("grid", done, total, done * per, total * per)
         jobs = [
@@ -305,7 +307,13 @@ class _Stages:
                 if (self.keys[(s, a)], combo_key(self.combination(b))) not in stored:
                     missing.setdefault((s, a), []).append(b)
         done = total - sum(len(v) for v in missing.values())
-        self.progress("evaluate", done, total)
+        held = self.store.evaluation_steps(self.keys.values(), ev.episodes, ev.seed)
+        steps_done = sum(
+            held.get((self.keys[(s, a)], combo_key(self.combination(b))), 0) for s, p in needed.items() for a, b in p
+        )
+        upper = ev.episodes * self.spec.family.max_episode_steps  # an episode ends by its step limit at the latest
+        steps_total = steps_done + (total - done) * upper
+        self.progress("evaluate", done, total, steps_done, steps_total)
         order = list(missing)
         settings = self.job_settings()
 
@@ -338,7 +346,9 @@ class _Stages:
             ]
             self.store.put_evaluations(rows)
             done += len(rows)
-            self.progress("evaluate", done, total)
+            steps_done += sum(row[-1] for row in rows)
+            steps_total -= len(rows) * upper - sum(row[-1] for row in rows)
+            self.progress("evaluate", done, total, steps_done, steps_total)
 
     def evaluations(self, seed: int) -> dict[tuple[tuple, tuple], float]:
         """One seed's stored evaluations as {(a, b): reward}."""
@@ -394,13 +404,19 @@ class _Stages:
         runs = self.store.runs(self.id)
         todo = [s for s in self.seeds if (s, "curriculum") not in runs]
         done = len(self.seeds) - len(todo)
-        self.progress("curriculum", done, len(self.seeds))
         jobs = [self.curriculum_job(s, plans[s]) for s in todo]
+        steps_done = sum(runs[(s, "curriculum")]["timesteps"] for s in self.seeds if s not in todo)
+        c = self.spec.curriculum  # the most a run can take: every phase to k, or B
+        upper = {s: c.total_timesteps or len(plans[s].path) * c.phase_timesteps for s in todo}
+        steps_total = steps_done + sum(upper.values())
+        self.progress("curriculum", done, len(self.seeds), steps_done, steps_total)
         for i, result in self.executor.run(train_curriculum, jobs, should_stop=self.should_stop):
             s = todo[i]
             self.store.put_run(self.id, s, "curriculum", _run_json(result, phases=jobs[i].phases))
             done += 1
-            self.progress("curriculum", done, len(self.seeds))
+            steps_done += result.timesteps
+            steps_total += result.timesteps - upper[s]
+            self.progress("curriculum", done, len(self.seeds), steps_done, steps_total)
 
     def vanilla(self, plans: dict[int, planning.Plan], design_cost: dict[int, int]) -> None:
         """Train vanilla agents on the target for t, and for t plus the seed's design cost."""
@@ -411,13 +427,17 @@ class _Stages:
             wanted += [(s, "vanilla", t), (s, "vanilla_design_cost", t + design_cost[s])]
         todo = [w for w in wanted if (w[0], w[1]) not in runs]
         done = len(wanted) - len(todo)
-        self.progress("vanilla", done, len(wanted))
+        steps_done = sum(runs[(s, kind)]["timesteps"] for s, kind, _ in wanted if (s, kind) in runs)
+        steps_total = steps_done + sum(steps for _, _, steps in todo)  # runs end at whole rollouts: a little more
+        self.progress("vanilla", done, len(wanted), steps_done, steps_total)
         jobs = [(self.curriculum_job(s, plans[s]), steps) for s, _, steps in todo]
         for i, result in self.executor.run(_vanilla, jobs, should_stop=self.should_stop):
-            s, kind, _ = todo[i]
+            s, kind, steps = todo[i]
             self.store.put_run(self.id, s, kind, _run_json(result))
             done += 1
-            self.progress("vanilla", done, len(wanted))
+            steps_done += result.timesteps
+            steps_total += result.timesteps - steps
+            self.progress("vanilla", done, len(wanted), steps_done, steps_total)
 
     def design_cost(self, needed: dict[int, list[tuple[tuple, tuple]]]) -> dict[int, int]:
         """Each seed's design cost: the env steps of its grid trainings and of the evaluations its plan needed.

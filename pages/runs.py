@@ -13,14 +13,20 @@ from dashboard.formatting import format_compact, format_duration, plain
 from dashboard.launching import resume, start_worker, worker_is_gone
 from dashboard.progress import ACTIVE, current_stage, elapsed, stage_rows, status_grid, time_left
 from engine.errors import SpecError
-from engine.estimates import estimate, measured_rate
+from engine.estimates import estimate, measured_rate, run_rate
 from engine.launcher import LOG_NAME, worker_pid
 from engine.spec import ExperimentSpec
 
 require_router()
 
 POLL_SECONDS = 2.0
-STATE_COLOURS = {"done": "#d3f2dc", "running": "#d6e6ff", "queued": "#f1f1f1", "failed": "#ffd9d6"}
+STATE_COLOURS = {
+    "done": "#d3f2dc",
+    "reused": "#e8f5d0",
+    "running": "#d6e6ff",
+    "queued": "#f1f1f1",
+    "failed": "#ffd9d6",
+}
 STATUS_ICONS = {
     "queued": ":material/schedule:",
     "running": ":material/autorenew:",
@@ -49,27 +55,37 @@ def show_live(experiment_id: int, first_status: str) -> None:
         return
     progress = store.progress(experiment_id)
     grid_tasks = store.tasks(experiment_id, "grid")
-    rate = measured_rate(store, spec.environment, spec.algorithm)
-    planned = estimate(spec, rate.steps_per_second)
+    rate = run_rate(store, spec, experiment_id) or measured_rate(store, spec.environment, spec.algorithm)
+    reused = sum(t["state"] == "reused" for t in grid_tasks)
+    planned = estimate(spec, rate.steps_per_second, reused=(reused, 0))
     stage = current_stage(progress)
-    grid = next((r for r in progress if r["stage"] == "grid"), None)
 
     st.markdown(f"### {STATUS_ICONS.get(status, '')} #{experiment_id} {plain(exp['name'])}")
     status_col, stage_col, combos_col, steps_col, left_col = st.columns(5)
     status_col.metric("Status", status)
     stage_col.metric("Stage", stage["stage"] if stage else "—")
     trained = sum(t["state"] == "done" for t in grid_tasks)
-    combos_col.metric("Trained", f"{trained} / {planned.trainings}", help="(combination, seed) grid trainings done")
+    combos_col.metric(
+        "Trained",
+        f"{trained + reused} / {planned.trainings}",
+        help=f"(combination, seed) grid trainings done: {trained} trained by this run, {reused} reused from the store",
+    )
     steps_col.metric(
         "Env steps",
-        format_compact(grid["steps_done"]) if grid else "0",
-        help=f"grid: {grid['steps_done']:,} of {grid['steps_total']:,} env steps" if grid else None,
+        format_compact(sum(r["steps_done"] for r in progress)),
+        help="every stage: "
+        + "; ".join(f"{r['stage']} {r['steps_done']:,}" for r in progress if r["stage"] != "plan")
+        + (f" (reused trainings count {reused} × {spec.grid.timesteps:,} in the grid's)" if reused else ""),
     )
     if status == "done":
         left_col.metric("Took", format_duration(elapsed(progress)))
     else:
         left = time_left(progress, planned) if status in ("queued", "running") else None
-        left_col.metric("Time left", format_duration(left), help=f"Later stages estimated from {rate.source}")
+        left_col.metric(
+            "Time left",
+            format_duration(left),
+            help=f"The current stage at its pace so far; later stages from {rate.source}",
+        )
 
     if status == "failed":
         st.error("This run failed. Its error:", icon=":material/error:")

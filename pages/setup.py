@@ -30,7 +30,7 @@ from dashboard.setup_form import (
 )
 from engine.envs import get_family
 from engine.errors import SpecError, StoreError
-from engine.estimates import estimate, measured_rate
+from engine.estimates import estimate, measured_rate, stored_work
 from engine.spec import HYPERPARAMETERS
 
 require_router()
@@ -334,16 +334,30 @@ with side, st.container(border=True):
     st.subheader("What this implies")
     if spec is not None:
         rate = measured_rate(store, spec.environment, spec.algorithm)
-        cost = estimate(spec, rate.steps_per_second)
+        cost = estimate(spec, rate.steps_per_second, reused=stored_work(store, spec))
         a, b = st.columns(2)
         a.metric("Combinations", f"{cost.combinations:,}")
-        b.metric("Grid trainings", f"{cost.trainings:,}")
-        a.metric("Evaluations", f"{cost.evaluations:,}", help=f"{cost.evaluation_episodes:,} episodes in all")
+        b.metric(
+            "Grid trainings",
+            f"{cost.trainings - cost.reused_trainings:,} to train",
+            help=f"{cost.trainings:,} in all; the store holds {cost.reused_trainings:,} already and reuses them",
+        )
+        a.metric(
+            "Evaluations",
+            f"{cost.evaluations - cost.reused_evaluations:,} to run",
+            help=f"{cost.evaluations:,} in all ({cost.evaluation_episodes:,} episodes still to run); "
+            f"the store holds {cost.reused_evaluations:,} already",
+        )
         b.metric("Env steps", format_compact(cost.total_steps), help=f"at most {cost.total_steps:,}")
         st.metric("Estimated time", format_duration(cost.total_seconds))
         st.caption(
             f"{rate.steps_per_second:,.0f} env steps/s per process, {rate.source}; "
             f"{cost.workers} processes side by side. Curriculum runs are counted at their most phases."
+            + (
+                f" Reuses {cost.reused_trainings:,} stored trainings and {cost.reused_evaluations:,} evaluations."
+                if cost.reused_trainings or cost.reused_evaluations
+                else ""
+            )
         )
         st.dataframe(
             pd.DataFrame(

@@ -14,7 +14,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from engine import planning
+from engine import estimates, planning
+from engine.spec import ExperimentSpec
 from engine.store import Store
 from tests.conftest import ROOT, TINY_SPEC, run_cli, write_spec
 
@@ -321,7 +322,22 @@ def test_a_new_spec_reuses_the_trainings_it_shares_with_an_old_one(finished_stor
     after = dict(sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall())
     assert len(after) == len(before) + 2 * 2  # only g = 18 with both masses, for both seeds
     assert all(after[k] == t for k, t in before.items())
-    assert show(store, 2)["status"] == "done"
+    report = show(store, 2)
+    assert report["status"] == "done"
+    with Store(store) as s:
+        states = {(t["seed"], json.loads(t["combination"])["g"]): t["state"] for t in s.tasks(2, "grid")}
+        estimate = estimates.estimate(
+            ExperimentSpec.parse(wider), 1000.0, reused=estimates.stored_work(s, ExperimentSpec.parse(wider))
+        )
+    assert all(state == "reused" for (_, g), state in states.items() if g != 18.0), "trained by experiment 1"
+    assert states[(0, 18.0)] == states[(1, 18.0)] == "done"
+    assert (estimate.reused_trainings, estimate.trainings) == (12, 12), "all stored now: nothing left to train"
+    assert estimate.steps["grid"] == 0
+    steps = {r["stage"]: r["steps_done"] for r in report["progress"]}
+    # every stage counts its env steps: grid 12 × 512; 2 seeds × 36 pairs (6 × 6 with scope all) × 2 episodes × 200
+    assert steps["grid"] == 12 * 512 and steps["evaluate"] == 2 * 36 * 2 * 200
+    runs = [e[kind]["timesteps"] for e in report["seeds"] for kind in ("curriculum", "vanilla", "vanilla_design_cost")]
+    assert steps["curriculum"] + steps["vanilla"] == sum(runs)
 
 
 def test_cancel_stops_a_running_experiment_and_a_rerun_resumes_it(tmp_path):

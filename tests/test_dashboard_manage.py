@@ -6,7 +6,6 @@ test starts a real worker that trains a tiny experiment to the end.
 
 from __future__ import annotations
 
-import itertools
 import re
 import shutil
 from pathlib import Path
@@ -20,7 +19,6 @@ from dashboard.launching import EXAMPLES, NO_WORKER_ENV
 from dashboard.progress import overall_progress, time_left
 from dashboard.setup_form import form_from_spec, spec_from_form, spec_from_text
 from engine.errors import SpecError
-from engine.estimates import EVALUATION_SPEEDUP, estimate
 from engine.launcher import LOG_NAME
 from engine.spec import ExperimentSpec
 from engine.store import Store
@@ -162,8 +160,8 @@ def test_setup_shows_parameters_and_live_counts(store_dir):
     at.text_input(key="setup.values.torque_multiplier").set_value("1, 0.8, 0.6").run()
     at.text_input(key="setup.seeds").set_value("0, 1").run()
     assert metric(at, "Combinations") == "6"
-    assert metric(at, "Grid trainings") == "12"
-    assert metric(at, "Evaluations") == "72"  # 6 × 6 pairs, 2 seeds
+    assert metric(at, "Grid trainings") == "12 to train"
+    assert metric(at, "Evaluations") == "72 to run"  # 6 × 6 pairs, 2 seeds; the store holds none
     assert any("rough default" in c.value for c in at.caption), "no stored acrobot trainings: say so"
     assert at.selectbox(key="setup.algorithm").options == ["PPO", "A2C"]
 
@@ -317,27 +315,6 @@ def test_the_form_holds_every_spec_field(example):
 
 
 # --- estimates --------------------------------------------------------------------------
-
-
-def test_estimate_counts():
-    spec = ExperimentSpec.parse(
-        {
-            **TINY_SPEC,
-            "parameters": {"g": [10.0, 12.0, 14.0], "m": [1.0, 1.4]},
-            "evaluation": {"episodes": 2, "scope": "edges"},
-        }
-    )
-    e = estimate(spec, steps_per_second=1000.0, workers=2)
-    assert (e.combinations, e.trainings) == (6, 12)
-    positions = [range(3), range(2)]  # by brute force: pairs (a, b) with b at least as hard as a in every parameter
-    pairs = [(a, b) for a in itertools.product(*positions) for b in itertools.product(*positions)]
-    dominance = sum(all(ib >= ia for ia, ib in zip(a, b, strict=True)) for a, b in pairs)
-    assert dominance == 18
-    assert e.evaluations == dominance * 2, "per seed"
-    assert e.steps["grid"] == 12 * 512
-    assert e.steps["evaluate"] == 36 * 2 * 200
-    assert e.seconds["grid"] == pytest.approx(12 * 512 / 2000.0)
-    assert e.seconds["evaluate"] == pytest.approx(36 * 2 * 200 / (2000.0 * EVALUATION_SPEEDUP))
 
 
 def test_time_left_and_progress():

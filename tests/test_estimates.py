@@ -1,0 +1,72 @@
+"""What a spec costs before it runs, and what the store already holds of it."""
+
+from __future__ import annotations
+
+import itertools
+
+import pytest
+
+from engine.estimates import EVALUATION_SPEEDUP, estimate, run_rate, stored_work
+from engine.keys import training_key
+from engine.spec import ExperimentSpec
+from engine.store import Store, combo_key
+from tests.conftest import TINY_SPEC
+
+
+def test_estimate_counts():
+    spec = ExperimentSpec.parse(
+        {
+            **TINY_SPEC,
+            "parameters": {"g": [10.0, 12.0, 14.0], "m": [1.0, 1.4]},
+            "evaluation": {"episodes": 2, "scope": "edges"},
+        }
+    )
+    e = estimate(spec, steps_per_second=1000.0, workers=2)
+    assert (e.combinations, e.trainings) == (6, 12)
+    positions = [range(3), range(2)]  # by brute force: pairs (a, b) with b at least as hard as a in every parameter
+    pairs = [(a, b) for a in itertools.product(*positions) for b in itertools.product(*positions)]
+    dominance = sum(all(ib >= ia for ia, ib in zip(a, b, strict=True)) for a, b in pairs)
+    assert dominance == 18
+    assert e.evaluations == dominance * 2, "per seed"
+    assert e.steps["grid"] == 12 * 512
+    assert e.steps["evaluate"] == 36 * 2 * 200
+    assert e.seconds["grid"] == pytest.approx(12 * 512 / 2000.0)
+    assert e.seconds["evaluate"] == pytest.approx(36 * 2 * 200 / (2000.0 * EVALUATION_SPEEDUP))
+
+
+def test_stored_work_and_reuse_take_no_time(tmp_path):
+    spec = ExperimentSpec.parse(TINY_SPEC)  # 2 x 2 combinations, 2 seeds
+    with Store(tmp_path) as store:
+        combos = [{"g": 10.0, "m": 1.0}, {"g": 14.0, "m": 1.0}]
+        for c in combos:
+            store.put_training(
+                training_key(spec, c, 0), environment="pendulum", combination=c, algorithm="PPO", seed=0,
+                timesteps=512, curve=[[200, -1000.0]], seconds=2.0, model=b"m",
+            )  # fmt: skip
+        key = training_key(spec, combos[0], 0)
+        store.put_evaluations([(key, combo_key(c), 2, 100, -900.0, [-900.0] * 2, 400) for c in combos])
+        store.put_evaluations([(key, combo_key({"g": 99.0, "m": 1.0}), 2, 100, -1.0, [-1.0] * 2, 400)])
+        assert stored_work(store, spec) == (2, 2), "an evaluation off the grid does not count"
+        full, reused = estimate(spec, 1000.0, workers=1), estimate(spec, 1000.0, workers=1, reused=(2, 2))
+        assert full.steps["grid"] - reused.steps["grid"] == 2 * 512
+        assert full.steps["evaluate"] - reused.steps["evaluate"] == 2 * 2 * 200
+        assert reused.steps["vanilla"] == full.steps["vanilla"], "vanilla still gets the whole design cost"
+        assert (reused.reused_trainings, reused.reused_evaluations) == (2, 2)
+
+
+def test_run_rate_counts_only_what_this_run_trained(tmp_path):
+    spec = ExperimentSpec.parse(TINY_SPEC)
+    with Store(tmp_path) as store:
+        exp = store.create_experiment(spec.to_dict(), spec.spec_hash)
+        assert run_rate(store, spec, exp) is None
+        rows = [({"g": 10.0, "m": 1.0}, 512, 2.0, "done"), ({"g": 14.0, "m": 1.0}, 512, 6.0, "done")]
+        rows.append(({"g": 10.0, "m": 1.4}, 512, 0.5, "reused"))
+        for c, steps, seconds, state in rows:
+            store.put_training(
+                training_key(spec, c, 0), environment="pendulum", combination=c, algorithm="PPO", seed=0,
+                timesteps=steps, curve=[[200, -1000.0]], seconds=seconds, model=b"m",
+            )  # fmt: skip
+            store.set_tasks(exp, "grid", [(0, combo_key(c))], state)
+        rate = run_rate(store, spec, exp)
+        assert rate.steps_per_second == pytest.approx(1024 / 8.0) and rate.measured
+        assert "2 grid trainings" in rate.source
