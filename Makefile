@@ -8,7 +8,7 @@ PORT ?= 8501
 CHROMIUM := /usr/bin/chromium
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: run test check lint format bench bench-dashboard savings clean
+.PHONY: run test check lint format bench bench-dashboard stats-bench savings clean
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -48,6 +48,9 @@ bench: $(VENV)/.installed
 
 bench-dashboard: $(VENV)/.installed-dev $(CHROMIUM)
 	$(BIN)/python -m benchmarks.render_bench
+
+stats-bench: $(VENV)/.installed
+	$(BIN)/python -m benchmarks.stats_bench
 
 savings: $(VENV)/.installed
 	$(BIN)/python -m benchmarks.savings

@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import math
 import os
 import platform
 import re
@@ -64,6 +65,11 @@ TARGETS = {("graph", 81): 1.5, ("graph", 256): 3.0}
 """Page-ready targets in seconds, by (page, combinations)."""
 SECTION = "## Dashboard render times"
 EMPTY_PAGE = 'import streamlit as st\n\nst.write("")\n'
+PLOT_PAGE = (
+    "import plotly.graph_objects as go\nimport streamlit as st\n\nst.write('')\n"
+    "st.plotly_chart(go.Figure(go.Scatter(x=[0, 1, 2], y=[0, 1, 0])), key='p')\n"
+)
+"""The floor of any page with a chart: the empty page plus one three-point plotly chart."""
 
 PROBE = r"""(() => {
     // Installed in every frame before its own scripts run; records milliseconds since the navigation began.
@@ -125,11 +131,22 @@ GRAPH_PIXELS = """() => {
 MARKDOWN = '[data-testid="stMarkdown"]'
 COPY_LINK = '[data-testid="stCode"], [data-testid="stPopover"]'
 """What ``dashboard.common.copy_link`` draws, the last element of both pages."""
+PLOT = ".js-plotly-plot .main-svg .scatterlayer .trace, .js-plotly-plot .main-svg .heatmaplayer .hm"
+TABLE = '[data-testid="stDataFrame"] [data-testid="data-grid-canvas"]'
 PAGES = {
     "graph": {"plots": 1, "tables": 4, "last": COPY_LINK},
-    "curves": {"content": ".js-plotly-plot .main-svg .scatterlayer .trace", "plots": 1, "tables": 1, "last": COPY_LINK},
+    "curves": {"content": PLOT, "plots": 1, "tables": 1, "last": COPY_LINK},
     "baseline": {"content": MARKDOWN, "plots": 0, "tables": 0, "last": MARKDOWN},
+    "plotly floor": {"content": PLOT, "plots": 1, "tables": 0, "last": PLOT},
+    "experiments": {"content": TABLE, "plots": 0, "tables": 1, "last": TABLE},
+    "setup": {"content": '[data-testid="stMetricValue"]', "plots": 0, "tables": 1, "last": TABLE},
+    "runs": {"content": TABLE, "plots": 0, "tables": 2, "last": COPY_LINK},
+    "ordering": {"content": PLOT, "plots": 2, "tables": 1, "last": COPY_LINK},
+    "report": {"content": PLOT, "plots": 2, "tables": 3, "last": COPY_LINK},
+    "compare": {"content": PLOT, "plots": 2, "tables": 1, "last": COPY_LINK},
 }
+EVERY_PAGE = ("experiments", "setup", "runs", "ordering", "report", "compare")
+"""The pages measured at the largest size only, beside Graph and Curves at every size."""
 """Each page's content that makes it ready, and what it shows when complete: plotly charts, dataframes, last element."""
 
 
@@ -284,11 +301,13 @@ def run_benchmark(repeat: int = 5, screenshots: Path | None = None, log=print) -
         started = time.perf_counter()
         ids, warm = build_store(tmp_path / "store")
         log(f"store with {sorted(ids)} combinations built in {time.perf_counter() - started:.1f} s")
-        empty = tmp_path / "empty_page.py"
+        empty, plot_page = tmp_path / "empty_page.py", tmp_path / "plot_page.py"
         empty.write_text(EMPTY_PAGE)
+        plot_page.write_text(PLOT_PAGE)
         with (
             streamlit_server(ROOT / "app.py", tmp_path / "store", tmp_path / "app.log") as app,
             streamlit_server(empty, tmp_path / "empty_store", tmp_path / "empty.log") as baseline,
+            streamlit_server(plot_page, tmp_path / "empty_store", tmp_path / "plot.log") as floor,
             sync_playwright() as p,
         ):
             browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
@@ -309,12 +328,21 @@ def run_benchmark(repeat: int = 5, screenshots: Path | None = None, log=print) -
                 )
 
             warm_up(context, f"{baseline}/")
-            for page_kind in ("graph", "curves"):
-                warm_up(context, f"{app}/{page_kind}?experiment={warm}")
+            warm_up(context, f"{floor}/")
+            for page_kind in ("graph", "curves", *EVERY_PAGE):
+                warm_up(context, f"{app}/{page_kind}?experiment={warm}&experiments={warm}")
             measure("baseline", f"{baseline}/", None)
+            measure("plotly floor", f"{floor}/", None)
             for size, exp in ids.items():
                 measure("graph", f"{app}/graph?experiment={exp}", size)
                 measure("curves", f"{app}/curves?experiment={exp}", size)
+            largest = max(ids)
+            for page_kind in EVERY_PAGE:
+                path = "" if page_kind == "experiments" else page_kind
+                query = f"experiments={ids[largest]},{ids[min(ids)]}" if page_kind == "compare" else ""
+                query = query or f"experiment={ids[largest]}"
+                measure(page_kind, f"{app}/{path}?{query}", largest)
+            measure("baseline", f"{baseline}/", None)  # again at the end: a shared machine drifts
             if screenshots is not None:
                 screenshots.mkdir(parents=True, exist_ok=True)
                 for page_kind, size in (("graph", 256), ("curves", 81)):
@@ -334,12 +362,13 @@ def run_benchmark(repeat: int = 5, screenshots: Path | None = None, log=print) -
 def table(result: dict) -> str:
     """The results as a Markdown table, with the ratio to the baseline and the targets."""
     rows = result["measurements"]
-    base = next(r for r in rows if r["page"] == "baseline")["median"]
+    base = statistics.median(r["median"] for r in rows if r["page"] == "baseline")
     lines = [
-        "| page | combinations | ready: first | median | max | median / baseline "
+        "| page | combinations | ready: first | median | max | median / baseline | median / plotly floor "
         "| complete: first | median | max | target (ready) |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
+    floor = next((r["median"] for r in rows if r["page"] == "plotly floor"), math.nan)
     for r in rows:
         target = TARGETS.get((r["page"], r["combinations"]))
         verdict = ""
@@ -348,7 +377,8 @@ def table(result: dict) -> str:
             verdict = f"< {target} s: {'met' if worst < target else '**missed**'}"
         lines.append(
             f"| {r['page']} | {r['combinations'] or ''} | {r['first']:.2f} s | {r['median']:.2f} s | {r['max']:.2f} s "
-            f"| {r['median'] / base:.1f}× | {r['first_complete']:.2f} s | {r['median_complete']:.2f} s "
+            f"| {r['median'] / base:.1f}× | {r['median'] / floor:.1f}× "
+            f"| {r['first_complete']:.2f} s | {r['median_complete']:.2f} s "
             f"| {r['max_complete']:.2f} s | {verdict} |"
         )
     return "\n".join(lines)
@@ -381,7 +411,8 @@ def write_docs(result: dict, command: str, path: Path) -> None:
             "- *first*: the first load of that URL since the server started (the page's own caches cold; the",
             "  servers and the browser were warmed up on other pages). Median and max: over the",
             f"  {result['repeat']} loads after it.",
-            f"- Baseline: {result['baseline']}.",
+            f"- Baseline: {result['baseline']}. Plotly floor: the same page with one three-point",
+            "  `st.plotly_chart`, served the same way: the least any page with a chart can cost.",
             "- Experiments: synthetic and finished (`tests.fixtures.synthetic`: CartPole grids, 2 seeds, every",
             "  evaluation stored), in a temporary store.",
             "- Targets: Graph ready at 81 nodes in under 1.5 s, at 256 in under 3 s, judged on the",

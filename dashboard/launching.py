@@ -55,7 +55,7 @@ EXAMPLES = (
     Example(
         "acrobot_torque_mass.yaml",
         "Acrobot: torque × link mass",
-        "Swing a two-link chain above the bar with less torque and heavier links. PPO, 3 × 2 combinations, 2 seeds.",
+        "Swing a two-link chain above the bar with less torque and heavier links. PPO, 3 × 2 combinations, 3 seeds.",
     ),
 )
 

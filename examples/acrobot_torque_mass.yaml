@@ -13,4 +13,4 @@ hyperparameters:
 grid: {timesteps: 32768, last_episodes: 10}
 evaluation: {episodes: 3, seed: 10000}
 curriculum: {phase_timesteps: 16384, reward_threshold: -150, window: 10, min_episodes: 10}
-seeds: [0, 1]
+seeds: [0, 1, 2]    # three seeds at least, so that the summary can give confidence intervals

@@ -34,6 +34,12 @@ def standalone_html(experiment_id: int, updated: float, seed: int) -> str:
     return report_html(report(experiment_id), seed)
 
 
+@st.cache_data(max_entries=8, show_spinner=False)
+def tables(experiment_id: int, updated: float) -> dict:
+    """The report's tables (every seed's edges among them), built once per change of the experiment."""
+    return report_tables(report(experiment_id))
+
+
 st.title("Report")
 experiment, rep = report_in_view()
 seed_list = seeds(rep)
@@ -119,7 +125,7 @@ json_column.download_button(
     key="export_json",
 )
 st.caption("Every table, as CSV or JSON:")
-for name, table in report_tables(rep).items():
+for name, table in tables(experiment, updated).items():
     label, as_csv, as_json = st.columns([2, 1, 1])
     label.markdown(f"`{name}` · {len(table)} rows")
     as_csv.download_button(
