@@ -244,7 +244,7 @@ def cmd_list(args: argparse.Namespace) -> int:
 
     rows = [
         {"id": e["id"], "name": e["name"], "status": e["status"], "created": _iso(e["created"])}
-        for e in Store(args.store).experiments()
+        for e in Store(args.store, create=False).experiments()
     ]
     if args.json:
         print(json.dumps(rows, indent=2))
@@ -258,7 +258,7 @@ def cmd_show(args: argparse.Namespace) -> int:
     from engine.results import experiment_report
     from engine.store import Store
 
-    report = experiment_report(Store(args.store), args.experiment_id)
+    report = experiment_report(Store(args.store, create=False), args.experiment_id)
     if args.json:
         print(json.dumps(_strict_json(report), indent=2, default=_json_default, allow_nan=False))
         return 0
@@ -306,13 +306,20 @@ def _json_default(o: object) -> object:
 # --- plan -------------------------------------------------------------------------------
 
 
+MAX_PLAN_COMBINATIONS = 4096
+"""The largest grid ``engine plan`` plans: its edges grow with the square of the grid."""
+
+
 def cmd_plan(args: argparse.Namespace) -> int:
+    from engine.spec import decode_text, read_bounded
+
+    text = decode_text(read_bounded(args.input, "plan input"), f"plan input {str(args.input)!r}")
     try:
-        data = json.loads(args.input.read_text())
-    except OSError as err:
-        raise SpecError([("", f"cannot read {str(args.input)!r}: {err.strerror}")]) from err
+        data = json.loads(text)
     except json.JSONDecodeError as err:
         raise SpecError([("", f"{str(args.input)!r} is not valid JSON: {err}")]) from err
+    except RecursionError as err:
+        raise SpecError([("", f"{str(args.input)!r} nests too deep to be a plan input")]) from err
     print(json.dumps(plan_from_input(data), indent=2))
     return 0
 
@@ -327,31 +334,43 @@ def plan_from_input(data: object) -> dict:
     PlanningError
         When a training reward is missing, or an edge's evaluation (named).
     """
+    from engine.spec import shape_issues, short_repr
+
     issues: list[tuple[str, str]] = []
     if not isinstance(data, Mapping):
         raise SpecError([("", "the input must be a JSON object")])
+    if shape := shape_issues(data):
+        raise SpecError(shape)
     allowed = {"parameters", "train_rewards", "evaluations", "edges", "start", "target", "max_phases"}
     issues += [(k, f"unknown field; allowed: {', '.join(sorted(allowed))}") for k in data if k not in allowed]
     params = data.get("parameters")
     if not isinstance(params, Mapping) or not params:
         raise SpecError([*issues, ("parameters", "must map each parameter name to a non-empty list of numbers")])
     parameters: dict[str, list[float]] = {}
+    sizes = [len(v) for v in params.values() if isinstance(v, list)]
+    if math.prod(sizes) > MAX_PLAN_COMBINATIONS:
+        raise SpecError(
+            [*issues, ("parameters", f"the grid has {math.prod(sizes):,} combinations; the most is "
+                                     f"{MAX_PLAN_COMBINATIONS:,}")]
+        )  # fmt: skip
     for name, values in params.items():
         if not isinstance(values, list) or not values or not all(_is_number(v) for v in values):
-            issues.append((f"parameters.{name}", f"{values!r} must be a non-empty list of finite numbers"))
+            issues.append((f"parameters.{name}", f"{short_repr(values)} must be a non-empty list of finite numbers"))
         elif len(set(map(float, values))) != len(values):
-            issues.append((f"parameters.{name}", f"duplicate values in {values}"))
+            issues.append((f"parameters.{name}", f"duplicate values in {short_repr(values)}"))
         else:
             parameters[name] = [float(v) for v in values]
     names = list(params)
 
     def combo(value: object, path: str) -> tuple | None:
         if not isinstance(value, Mapping) or set(value) != set(names):
-            issues.append((path, f"{value!r} must give a value for exactly the parameters {names}"))
+            issues.append(
+                (path, f"{short_repr(value)} must give a value for exactly the parameters {short_repr(names)}")
+            )
             return None
         for n, v in value.items():
             if n in parameters and (not _is_number(v) or float(v) not in parameters[n]):
-                issues.append((f"{path}.{n}", f"{v!r} is not one of the values {parameters[n]}"))
+                issues.append((f"{path}.{n}", f"{short_repr(v)} is not one of the values {short_repr(parameters[n])}"))
                 return None
         return tuple(float(value[n]) for n in names)
 
@@ -361,6 +380,8 @@ def plan_from_input(data: object) -> dict:
         if not (isinstance(row, Mapping) and _is_number(row.get("reward"))):
             issues.append((f"train_rewards.{i}.reward", "must be a finite number"))
         elif c is not None:
+            if c in train:
+                issues.append((f"train_rewards.{i}", f"a second reward for {short_repr(row['combination'])}; give one"))
             train[c] = float(row["reward"])
     evaluations: dict[tuple, float] | None = None
     if data.get("evaluations") is not None:
@@ -372,15 +393,17 @@ def plan_from_input(data: object) -> dict:
             if not (ok and _is_number(row.get("reward"))):
                 issues.append((f"evaluations.{i}.reward", "must be a finite number"))
             elif a is not None and b is not None:
+                if (a, b) in evaluations:
+                    issues.append((f"evaluations.{i}", "a second reward for this (trained_on, evaluated_on) pair"))
                 evaluations[(a, b)] = float(row["reward"])
     edges = data.get("edges", "dominance")
     if edges not in planning.EDGE_RULES:
-        issues.append(("edges", f"{edges!r} is not allowed; allowed: {', '.join(planning.EDGE_RULES)}"))
+        issues.append(("edges", f"{short_repr(edges)} is not allowed; allowed: {', '.join(planning.EDGE_RULES)}"))
     start = combo(data["start"], "start") if data.get("start") is not None else None
     target = combo(data["target"], "target") if data.get("target") is not None else None
     max_phases = data.get("max_phases")
     if max_phases is not None and (not isinstance(max_phases, int) or isinstance(max_phases, bool) or max_phases < 1):
-        issues.append(("max_phases", f"{max_phases!r} is not allowed; it must be an integer of at least 1"))
+        issues.append(("max_phases", f"{short_repr(max_phases)} is not allowed; it must be an integer of at least 1"))
     if issues:
         raise SpecError(issues)
     plan = planning.make_plan(

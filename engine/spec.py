@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+from collections import Counter
 from collections.abc import Mapping
 from functools import cached_property
 from pathlib import Path
@@ -27,10 +28,28 @@ __all__ = [
     "EvaluationSpec",
     "ExperimentSpec",
     "GridSpec",
+    "decode_text",
+    "read_bounded",
     "read_spec_data",
+    "shape_issues",
+    "short_repr",
 ]
 
 ALGORITHMS = ("PPO", "A2C", "SAC", "TD3")
+MAX_COMBINATIONS = 100_000
+"""The most ``max_combinations`` may allow: grids past this are refused however the spec is written."""
+MAX_TRAININGS = 100_000
+"""The most grid trainings (combinations × seeds) one spec may ask for."""
+MAX_SEED = 2**32 - 1
+"""Seeds are 32-bit: numpy and gymnasium take no larger."""
+MAX_SPEC_BYTES = 1_000_000
+"""The largest spec file read; a real spec is a few kB."""
+MAX_DEPTH = 32
+"""The deepest nesting of lists and mappings a spec (or a plan input) may have."""
+MAX_NODES = 200_000
+"""The most values (numbers, strings, lists, mappings) a spec may hold in all."""
+MAX_INT = 2**63 - 1
+"""Integers beyond ±this are refused: none is meaningful, and past ±1e308 they do not even fit a float."""
 
 # What each algorithm's constructor accepts from a spec, and of what kind. Checked against
 # stable-baselines3's signatures by tests/test_spec.py, so a drift fails a test.
@@ -91,13 +110,13 @@ class _Frozen(BaseModel):
 class GridSpec(_Frozen):
     """How each combination is trained in the grid stage."""
 
-    timesteps: int = Field(8192, gt=0)
+    timesteps: int = Field(8192, gt=0, le=10**9)
     """Env steps per grid training (rounded up to whole rollouts)."""
-    last_episodes: int = Field(10, gt=0)
+    last_episodes: int = Field(10, gt=0, le=10**6)
     """The training reward is the mean return over this many last finished episodes."""
-    patience: int | None = Field(None, gt=0)
+    patience: int | None = Field(None, gt=0, le=10**6)
     """Early stop: end a training after this many rollouts without a gain in smoothed reward."""
-    min_timesteps: int = Field(0, ge=0)
+    min_timesteps: int = Field(0, ge=0, le=10**9)
     """Early stop never ends a training before this many steps."""
     min_delta: float = Field(0.0, ge=0)
     """Early stop: the least rise of the smoothed reward that counts as a gain."""
@@ -106,9 +125,9 @@ class GridSpec(_Frozen):
 class EvaluationSpec(_Frozen):
     """How a model is evaluated on a combination."""
 
-    episodes: int = Field(5, gt=0)
-    """Episodes per evaluation, with deterministic actions."""
-    seed: int = Field(10_000, ge=0)
+    episodes: int = Field(5, gt=0, le=1000)
+    """Episodes per evaluation, with deterministic actions (each is an environment of its own while it runs)."""
+    seed: int = Field(10_000, ge=0, le=2**32 - 1 - 1000)
     """Episode i of every evaluation resets with seed + i, so all models meet the same episodes."""
     scope: Literal["all", "edges"] = "all"
     """``all``: every pair (a, b); ``edges``: only the pairs the graph's edges need."""
@@ -117,15 +136,15 @@ class EvaluationSpec(_Frozen):
 class CurriculumSpec(_Frozen):
     """When the curriculum run moves from one phase to the next."""
 
-    phase_timesteps: int = Field(8192, gt=0)
+    phase_timesteps: int = Field(8192, gt=0, le=10**9)
     """k: the most env steps per phase (phases switch at whole rollouts)."""
     reward_threshold: float | None = None
     """R: switch early once the smoothed training reward reaches it."""
-    window: int = Field(10, gt=0)
+    window: int = Field(10, gt=0, le=10**6)
     """Episodes in the smoothed training reward."""
-    min_episodes: int = Field(10, ge=0)
+    min_episodes: int = Field(10, ge=0, le=10**6)
     """Episodes a phase must finish before the threshold can end it."""
-    total_timesteps: int | None = Field(None, gt=0)
+    total_timesteps: int | None = Field(None, gt=0, le=10**10)
     """B: when set, the target phase trains until the whole run has used B steps (t = B)."""
 
 
@@ -161,7 +180,7 @@ class ExperimentSpec(_Frozen):
     curriculum: CurriculumSpec = CurriculumSpec()
     target_reward: float | None = None
     """T in the improvement; default the environment's."""
-    seeds: list[int] = Field(default_factory=lambda: [0], min_length=1)
+    seeds: list[int] = Field(default_factory=lambda: [0], min_length=1, max_length=1000)
     """Each seed repeats the experiment; the same seed gives the same numbers."""
     mode: Literal["independent", "pooled"] = "independent"
     """``independent``: a graph and path per seed, from its own evaluations; ``pooled``: one from seed averages."""
@@ -173,7 +192,7 @@ class ExperimentSpec(_Frozen):
     """Where jobs run: local worker processes, or Ray (a local one, or the cluster at ``ray_address``)."""
     ray_address: str | None = None
     """The Ray cluster to join (``ray://host:10001`` or ``host:6379``); None starts a local Ray."""
-    max_combinations: int = Field(1024, ge=1)
+    max_combinations: int = Field(1024, ge=1, le=MAX_COMBINATIONS)
     """The largest grid accepted, as a guard against a typo that asks for days of training."""
 
     # --- construction -----------------------------------------------------------------
@@ -187,14 +206,18 @@ class ExperimentSpec(_Frozen):
         SpecError
             Listing every problem found, each with its field path.
         """
-        issues: list[tuple[str, str]] = []
+        issues = shape_issues(data)
+        if issues:
+            raise SpecError(issues)
+        if isinstance(data, Mapping) and (early := _size_issues(data)):
+            raise SpecError(early)  # before pydantic walks a grid of millions of values
         spec = None
         try:
             spec = cls.model_validate(data)
         except ValidationError as err:
             for e in err.errors():
                 path = ".".join(str(p) for p in e["loc"])
-                issues.append((path, f"{e['msg']} (got {_short(e.get('input'))})"))
+                issues.append((path, f"{e['msg']} (got {short_repr(e.get('input'))})"))
         if isinstance(data, Mapping):
             issues.extend(_semantic_issues(data))
         if issues:
@@ -210,11 +233,8 @@ class ExperimentSpec(_Frozen):
     @classmethod
     def from_file(cls, path: str | Path) -> ExperimentSpec:
         """Read a ``.yaml``, ``.yml`` or ``.json`` spec file."""
-        try:
-            text = Path(path).read_text()
-        except OSError as err:
-            raise SpecError([("", f"cannot read spec file {str(path)!r}: {err.strerror}")]) from err
-        return cls.from_yaml(text)
+        raw = read_bounded(path, "spec file")
+        return cls.parse(read_spec_data(decode_text(raw, f"spec file {str(path)!r}")))
 
     def to_dict(self) -> dict:
         """The spec as plain data, every field included."""
@@ -266,21 +286,117 @@ class ExperimentSpec(_Frozen):
         return None if combo is None else tuple(float(combo[n]) for n in self.names)
 
 
-def read_spec_data(text: str) -> dict[str, Any]:
-    """YAML or JSON text as plain data (``yaml.safe_load``: never objects, never code).
+class _SpecLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` without anchors and aliases, and with a bounded depth.
+
+    An alias repeats a value without writing it out, so 400 bytes of nested aliases expand
+    to billions of values (a "billion laughs" bomb); no spec needs one.
+    """
+
+    depth = 0
+
+    def compose_node(self, parent, index):  # type: ignore[no-untyped-def]
+        event = self.peek_event()
+        if isinstance(event, yaml.AliasEvent) or getattr(event, "anchor", None):
+            raise SpecError([("", f"YAML anchors and aliases (&{event.anchor} / *{event.anchor}) are not allowed "
+                                  "in a spec: write each value out")])  # fmt: skip
+        self.depth += 1
+        if self.depth > MAX_DEPTH:
+            raise SpecError([("", f"the spec nests deeper than {MAX_DEPTH} levels")])
+        try:
+            return super().compose_node(parent, index)
+        finally:
+            self.depth -= 1
+
+
+def read_bounded(path: str | Path, what: str = "file") -> bytes:
+    """A file's bytes, refusing (``SpecError``) one that cannot be read or is larger than ``MAX_SPEC_BYTES``."""
+    try:
+        with open(path, "rb") as f:
+            raw = f.read(MAX_SPEC_BYTES + 1)
+    except OSError as err:
+        raise SpecError([("", f"cannot read {what} {str(path)!r}: {err.strerror or err}")]) from err
+    if len(raw) > MAX_SPEC_BYTES:
+        raise SpecError([("", f"{what} {str(path)!r} is larger than {MAX_SPEC_BYTES:,} bytes; a spec is a few kB")])
+    return raw
+
+
+def decode_text(raw: bytes, source: str = "the file") -> str:
+    """Spec or input bytes as text: UTF-8 only (a UTF-8 byte-order mark is dropped), at most ``MAX_SPEC_BYTES``.
 
     Raises
     ------
     SpecError
-        When the text is not YAML or JSON, or not a mapping of fields.
+        For a file that is too large, binary, or in another encoding (UTF-16, Latin-1, ...).
     """
+    if len(raw) > MAX_SPEC_BYTES:
+        raise SpecError([("", f"{source} has {len(raw):,} bytes; a spec is at most {MAX_SPEC_BYTES:,}")])
+    if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise SpecError([("", f"{source} is UTF-16 text; save it as UTF-8")])
     try:
-        data = yaml.safe_load(text)
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        raise SpecError([("", f"{source} is not UTF-8 text (byte {err.start} is {raw[err.start]:#04x}); "
+                              "save it as UTF-8")]) from err  # fmt: skip
+    if "\x00" in text:
+        raise SpecError([("", f"{source} holds NUL bytes: it is a binary file, not YAML or JSON")])
+    return text
+
+
+def read_spec_data(text: str | bytes) -> dict[str, Any]:
+    """YAML or JSON text (or its bytes) as plain data: never objects, never code, never aliases.
+
+    Raises
+    ------
+    SpecError
+        When the text is not UTF-8, not YAML or JSON, too large or too deep, or not a
+        mapping of fields.
+    """
+    if isinstance(text, bytes):
+        text = decode_text(text)
+    elif len(text) > MAX_SPEC_BYTES:
+        raise SpecError([("", f"the spec has {len(text):,} characters; a spec is at most {MAX_SPEC_BYTES:,} bytes")])
+    try:
+        data = yaml.load(text, Loader=_SpecLoader)  # a SafeLoader, without aliases
     except yaml.YAMLError as err:
-        raise SpecError([("", f"not valid YAML or JSON: {err}")]) from err
+        raise SpecError([("", f"not valid YAML or JSON: {_one_line(str(err))}")]) from err
+    except RecursionError as err:
+        raise SpecError([("", f"the spec nests deeper than {MAX_DEPTH} levels")]) from err
     if not isinstance(data, Mapping):
         raise SpecError([("", f"the spec must be a mapping of fields, got {type(data).__name__}")])
     return dict(data)
+
+
+def shape_issues(data: object, path: str = "") -> list[tuple[str, str]]:
+    """What makes any input unsafe to look at further: too deep, too many values, integers too large.
+
+    Runs before every other check, iteratively, so that nothing later builds the text of a
+    huge value or recurses into a deep one.
+    """
+    issues: list[tuple[str, str]] = []
+    stack: list[tuple[object, str, int]] = [(data, path, 0)]
+    nodes = 0
+    while stack:
+        value, where, depth = stack.pop()
+        nodes += 1
+        if nodes > MAX_NODES:
+            return [("", f"the input holds more than {MAX_NODES:,} values; a spec is far smaller")]
+        if depth > MAX_DEPTH:
+            return [(where, f"nested deeper than {MAX_DEPTH} levels")]
+        if isinstance(value, bool):
+            continue
+        if isinstance(value, int) and abs(value) > MAX_INT:
+            issues.append((where, f"an integer of {value.bit_length()} bits is not allowed; the most is ±{MAX_INT}"))
+        elif isinstance(value, Mapping):
+            stack.extend((v, f"{where}.{k}" if where else str(k), depth + 1) for k, v in value.items())
+        elif isinstance(value, list | tuple):
+            stack.extend((v, f"{where}.{i}" if where else str(i), depth + 1) for i, v in enumerate(value))
+    return issues
+
+
+def _one_line(text: str, limit: int = 300) -> str:
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
 def _semantic_issues(data: Mapping) -> list[tuple[str, str]]:
@@ -314,9 +430,10 @@ def _semantic_issues(data: Mapping) -> list[tuple[str, str]]:
                 issues.append((path, "the list of values is empty; give at least one value"))
             numbers = [v for v in values if isinstance(v, int | float) and not isinstance(v, bool)]
             finite = [float(v) for v in numbers if math.isfinite(v)]
-            dupes = sorted({v for v in finite if finite.count(v) > 1})
+            dupes = sorted(v for v, n in Counter(finite).items() if n > 1)
             if dupes:
-                issues.append((path, f"duplicate values {dupes}; each value must appear once"))
+                shown = ", ".join(map(str, dupes[:10])) + (f", … {len(dupes) - 10} more" if len(dupes) > 10 else "")
+                issues.append((path, f"duplicate values [{shown}]; each value must appear once"))
             if family is not None:
                 for i, v in enumerate(values):
                     if v in numbers and math.isfinite(v):
@@ -324,12 +441,6 @@ def _semantic_issues(data: Mapping) -> list[tuple[str, str]]:
                             declared.check(v)
                         except ParameterError as err:
                             issues.append((f"{path}.{i}", f"value {v!r} is out of range; {err.allowed}"))
-        grid_size = math.prod(len(v) for v in params.values() if isinstance(v, list))
-        limit = data.get("max_combinations", 1024)
-        if isinstance(limit, int) and grid_size > limit:
-            issues.append(
-                ("parameters", f"the grid has {grid_size} combinations, over the limit of {limit} (max_combinations)")
-            )
         for which in ("start", "target"):
             combo = data.get(which)
             if isinstance(combo, Mapping):
@@ -346,6 +457,9 @@ def _semantic_issues(data: Mapping) -> list[tuple[str, str]]:
     hparams = data.get("hyperparameters")
     if isinstance(hparams, Mapping) and algorithm in ALGORITHMS:
         issues.extend(_hyperparameter_issues(algorithm, hparams))
+        if not issues and family is not None:
+            defaults = family.hyperparameters.get(algorithm, {})
+            issues.extend(_memory_issues(family, algorithm, {**defaults, **hparams}, data))
     if data.get("ordering") == "per-seed":
         missing = [which for which in ("start", "target") if data.get(which) is None]
         if missing:
@@ -361,8 +475,9 @@ def _semantic_issues(data: Mapping) -> list[tuple[str, str]]:
     seeds = data.get("seeds")
     if isinstance(seeds, list):
         ints = [s for s in seeds if isinstance(s, int) and not isinstance(s, bool)]
-        if any(s < 0 for s in ints):
-            issues.append(("seeds", f"seeds must be non-negative integers, got {seeds}"))
+        if any(s < 0 or s > MAX_SEED for s in ints):
+            bad = next(s for s in ints if s < 0 or s > MAX_SEED)
+            issues.append(("seeds", f"seed {short_repr(bad)} is not allowed; seeds are integers from 0 to {MAX_SEED}"))
         if len(set(ints)) != len(ints):
             issues.append(("seeds", f"duplicate seeds in {seeds}; each seed must appear once"))
     return issues
@@ -427,9 +542,101 @@ def _policy_kwargs_issues(path: str, value: object) -> list[tuple[str, str]]:
     return issues
 
 
-def _short(value: object) -> str:
+def short_repr(value: object, limit: int = 60) -> str:
+    """A bounded repr: never builds the text of a large value (a long list, a huge number) to cut it after."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 10**30:
+        return f"an integer of {value.bit_length()} bits"
+    if isinstance(value, str):
+        return repr(value[:limit]) + ("…" if len(value) > limit else "")
+    if isinstance(value, list | tuple | Mapping):
+        items = list(value.items() if isinstance(value, Mapping) else value)
+        parts, used = [], 2
+        for item in items[:10]:
+            part = (
+                f"{short_repr(item[0], 20)}: {short_repr(item[1], 20)}"
+                if isinstance(value, Mapping)
+                else short_repr(item, 20)
+            )
+            if used + len(part) > limit:
+                break
+            parts.append(part)
+            used += len(part) + 2
+        more = f", … {len(items) - len(parts)} more" if len(parts) < len(items) else ""
+        open_, close = ("{", "}") if isinstance(value, Mapping) else ("[", "]")
+        return open_ + ", ".join(parts) + more + close
     text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+MEMORY_SHARE = 0.25
+"""The share of this machine's memory one training may plan to use: workers run side by side."""
+
+
+def _memory_issues(family, algorithm: str, hp: Mapping[str, Any], data: Mapping) -> list[tuple[str, str]]:
+    """Refuse networks and buffers that would not fit: what SB3 would allocate, estimated up front.
+
+    Weights count 4 bytes each, four times over (weights, gradients, Adam's two moments);
+    a rollout or replay buffer stores each step's observation (twice, off-policy), action,
+    reward and value.
+    """
+    import os
+
+    try:
+        memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError):  # not a POSIX machine: no check
+        return []
+    budget = MEMORY_SHARE * memory
+    space = family.make()
+    try:
+        obs = math.prod(space.observation_space.shape or (1,))
+        act = math.prod(space.action_space.shape or (1,))
+    finally:
+        space.close()
+    kwargs = hp.get("policy_kwargs") or {}
+    arch = kwargs.get("net_arch", [64, 64]) if isinstance(kwargs, Mapping) else [64, 64]
+    layers = arch.get("pi", []) + arch.get("vf", []) if isinstance(arch, Mapping) else list(arch)
+    widths = [w for w in layers if isinstance(w, int) and not isinstance(w, bool)]
+    weights = sum(a * b for a, b in zip([obs, *widths], [*widths, act], strict=False)) * 2  # actor and critic
+    issues = []
+    if weights * 4 * 4 > budget:
+        issues.append(
+            ("hyperparameters.policy_kwargs.net_arch", f"{widths} has about {weights:,} weights, "
+             f"{weights * 16 / 1e9:.1f} GB to train; this machine allows {budget / 1e9:.1f} GB per training")
+        )  # fmt: skip
+    n_envs = data.get("n_envs") or family.n_envs
+    n_envs = n_envs if isinstance(n_envs, int) and not isinstance(n_envs, bool) else family.n_envs
+    step = (2 * obs + act + 3) * 4
+    rows = hp.get("buffer_size", 1_000_000) if algorithm in ("SAC", "TD3") else hp.get("n_steps", 2048) * n_envs
+    which = "buffer_size" if algorithm in ("SAC", "TD3") else "n_steps"
+    if isinstance(rows, int) and not isinstance(rows, bool) and rows * step > budget:
+        issues.append(
+            (f"hyperparameters.{which}", f"{rows:,} steps of {step} bytes are {rows * step / 1e9:.1f} GB; "
+             f"this machine allows {budget / 1e9:.1f} GB per training")
+        )  # fmt: skip
+    return issues
+
+
+def _size_issues(data: Mapping) -> list[tuple[str, str]]:
+    """The grid's size and the trainings it implies, checked first, before anything walks every value."""
+    params = data.get("parameters")
+    if not isinstance(params, Mapping):
+        return []
+    sizes = [len(v) for v in params.values() if isinstance(v, list)]
+    grid = math.prod(sizes) if sizes else 0
+    limit = data.get("max_combinations", 1024)
+    limit = limit if isinstance(limit, int) and not isinstance(limit, bool) and 1 <= limit <= MAX_COMBINATIONS else 1024
+    issues = []
+    if grid > limit:
+        issues.append(
+            ("parameters", f"the grid has {grid:,} combinations, over the limit of {limit:,} (max_combinations)")
+        )
+    seeds = data.get("seeds", [0])
+    if isinstance(seeds, list) and grid * len(seeds) > MAX_TRAININGS:
+        issues.append(
+            ("seeds", f"{grid:,} combinations × {len(seeds):,} seeds are {grid * len(seeds):,} trainings; "
+                      f"the most is {MAX_TRAININGS:,}")
+        )  # fmt: skip
+    return issues
 
 
 def _unique(issues: list[tuple[str, str]]) -> list[tuple[str, str]]:

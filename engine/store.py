@@ -123,21 +123,38 @@ class Store:
     Parameters
     ----------
     root : path
-        The store folder; created with its database when missing.
+        The store folder; created with its database when missing, unless ``create`` is False.
+    create : bool
+        False for readers (``engine list``, ``show``): a missing store is an error, not a new one.
+
+    Raises
+    ------
+    StoreError
+        If ``root`` is a file, the database is not one, or (``create=False``) there is no store.
     """
 
-    def __init__(self, root: str | Path | None = None):
+    def __init__(self, root: str | Path | None = None, *, create: bool = True):
         self.root = Path(root) if root is not None else default_store_dir()
-        self.root.mkdir(parents=True, exist_ok=True)
-        self.models_dir = self.root / "models"
-        self.models_dir.mkdir(exist_ok=True)
         self.path = self.root / "store.db"
-        self._db = sqlite3.connect(self.path, timeout=60, isolation_level=None, check_same_thread=False)
-        self._db.row_factory = sqlite3.Row
-        self._db.execute("PRAGMA journal_mode=WAL")
-        self._db.execute("PRAGMA synchronous=NORMAL")
-        self._db.execute("PRAGMA foreign_keys=ON")
-        self._migrate()
+        if self.root.exists() and not self.root.is_dir():
+            raise StoreError(f"store {str(self.root)!r} is a file, not a store folder; point --store at a folder")
+        if not create and not self.path.is_file():
+            raise StoreError(f"no store at {str(self.root)!r} (no store.db there); check --store or CURRIGRAPH_STORE")
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise StoreError(f"cannot make the store folder {str(self.root)!r}: {err.strerror or err}") from err
+        self.models_dir = self.root / "models"
+        try:
+            self._db = sqlite3.connect(self.path, timeout=60, isolation_level=None, check_same_thread=False)
+            self._db.row_factory = sqlite3.Row
+            self._db.execute("PRAGMA journal_mode=WAL")
+            self._db.execute("PRAGMA synchronous=NORMAL")
+            self._db.execute("PRAGMA foreign_keys=ON")
+            self._migrate()
+        except sqlite3.DatabaseError as err:
+            raise StoreError(f"{str(self.path)!r} is not a Currigraph store ({err}); point --store elsewhere") from err
+        self.models_dir.mkdir(exist_ok=True)
 
     def close(self) -> None:
         """Close the connection."""

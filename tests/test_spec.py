@@ -78,7 +78,7 @@ def test_one_error_lists_every_problem():
 def test_grid_over_the_limit_states_the_count():
     params = {"g": [float(x) for x in range(1, 30)], "m": [0.1 * i + 0.1 for i in range(40)]}
     issues = issues_of({**BASE, "parameters": params})
-    assert ("parameters", "the grid has 1160 combinations, over the limit of 1024 (max_combinations)") in issues
+    assert ("parameters", "the grid has 1,160 combinations, over the limit of 1,024 (max_combinations)") in issues
     assert ExperimentSpec.parse({**BASE, "parameters": params, "max_combinations": 2000}).n_combinations == 1160
 
 

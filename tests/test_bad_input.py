@@ -1,0 +1,215 @@
+"""Bad and hostile input is refused before any work starts: exit 2, a reason, no traceback, nothing stored.
+
+Every case of ``tests/fixtures/bad_inputs.py`` (malformed specs for ``engine run``,
+malformed inputs for ``engine plan``) runs through the real CLI entry point in one child
+process that has at most 4 GB of address space and 20 s per case, against a store that
+already holds an experiment; the store's files must be byte-identical afterwards. A seeded
+random mutation fuzzer (hypothesis) then derives 300 specs from a valid one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, seed, settings
+from hypothesis import strategies as st
+
+from dashboard.setup_form import spec_from_text
+from engine.errors import SpecError
+from engine.spec import ExperimentSpec
+from engine.store import Store
+from tests.conftest import ROOT
+from tests.fixtures.bad_inputs import BAD_PLANS, BAD_SPECS, VALID_SPEC
+
+RUNNER = r"""
+import contextlib, io, json, resource, signal, sys, time
+resource.setrlimit(resource.RLIMIT_AS, (4 * 2**30, 4 * 2**30))
+from engine.cli import main
+
+def too_slow(*_):
+    raise TimeoutError("over 20 s")
+
+signal.signal(signal.SIGALRM, too_slow)
+out = []
+for args in json.loads(sys.stdin.read()):
+    err = io.StringIO()
+    start = time.perf_counter()
+    signal.alarm(20)
+    try:
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+            rc = main(args)
+    except BaseException as e:  # what escapes main() is a failure of the test, reported with its type
+        rc = f"raised {type(e).__name__}: {str(e)[:200]}"
+    finally:
+        signal.alarm(0)
+    out.append({"args": args, "rc": rc, "stderr": err.getvalue()[-2000:], "seconds": time.perf_counter() - start})
+print(json.dumps(out))
+"""
+
+
+def files_of(root: Path) -> dict[str, str]:
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest() for p in root.rglob("*") if p.is_file()
+    }
+
+
+def run_corpus(cases: list[list[str]]) -> list[dict]:
+    proc = subprocess.run(
+        [sys.executable, "-c", RUNNER],
+        input=json.dumps(cases),
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+        env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"},
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout.splitlines()[-1])
+
+
+def refused_cleanly(result: dict) -> str | None:
+    """Why the result is not a clean refusal, or None."""
+    if result["rc"] != 2:
+        return f"exit {result['rc']!r}"
+    if "Traceback" in result["stderr"]:
+        return "a traceback"
+    if not result["stderr"].startswith("error: "):
+        return f"no reason: {result['stderr'][:200]!r}"
+    if result["seconds"] > 20:
+        return f"{result['seconds']:.1f} s"
+    return None
+
+
+@pytest.fixture
+def store_with_an_experiment(tmp_path) -> Path:
+    root = tmp_path / "store"
+    with Store(root) as store:
+        spec = ExperimentSpec.parse(VALID_SPEC)
+        store.create_experiment(spec.to_dict(), spec.spec_hash, status="done")
+    return root
+
+
+def test_the_corpus_is_large_enough():
+    assert len(BAD_SPECS) >= 60 and len(BAD_PLANS) >= 30
+
+
+def test_every_bad_spec_and_plan_input_is_refused_cleanly(tmp_path, store_with_an_experiment):
+    before = files_of(store_with_an_experiment)
+    cases, names = [], []
+    for i, (name, raw) in enumerate(BAD_SPECS.items()):
+        path = tmp_path / f"spec{i}.yaml"
+        path.write_bytes(raw)
+        cases.append(["run", str(path), "--store", str(store_with_an_experiment)])
+        names.append(f"spec: {name}")
+    for i, (name, raw) in enumerate(BAD_PLANS.items()):
+        path = tmp_path / f"plan{i}.json"
+        path.write_bytes(raw)
+        cases.append(["plan", str(path)])
+        names.append(f"plan: {name}")
+    results = run_corpus(cases)
+    wrong = [f"{n}: {why}" for n, r in zip(names, results, strict=True) if (why := refused_cleanly(r))]
+    assert not wrong, "\n".join(wrong)
+    assert files_of(store_with_an_experiment) == before, "a refused spec changed the store"
+    # the reasons name what is wrong
+    by_name = dict(zip(names, results, strict=True))
+    assert "aliases" in by_name["spec: alias bomb at the top"]["stderr"]
+    assert "UTF-16" in by_name["spec: UTF-16 LE with a BOM"]["stderr"]
+    assert "not UTF-8" in by_name["spec: Latin-1"]["stderr"]
+    assert "seeds" in by_name["spec: seed 2**32"]["stderr"] and "4294967295" in by_name["spec: seed 2**32"]["stderr"]
+    assert "net_arch" in by_name["spec: a 60,000 × 60,000 network"]["stderr"]
+    assert "50,000 combinations" in by_name["spec: one parameter with 50,000 values"]["stderr"]
+    assert "second reward" in by_name["plan: two rewards for one combination"]["stderr"]
+    assert "combinations" in by_name["plan: 30 parameters of 2 values"]["stderr"]
+
+
+def test_read_only_commands_create_no_store_and_refuse_what_is_not_one(tmp_path):
+    typo, a_file, not_a_db = tmp_path / "typo", tmp_path / "a_file", tmp_path / "not_a_db"
+    a_file.write_text("hello")
+    not_a_db.mkdir()
+    (not_a_db / "store.db").write_bytes(b"this is not a database" * 10)
+    before = files_of(tmp_path)
+    cases = [["list", "--store", str(typo)], ["show", "1", "--store", str(typo)], ["list", "--store", str(a_file)]]
+    cases += [["list", "--store", str(not_a_db)], ["run", str(a_file), "--store", str(not_a_db)]]
+    results = run_corpus(cases)
+    assert [refused_cleanly(r) for r in results] == [None] * len(cases), results
+    assert not typo.exists(), "a read-only command must not create a store"
+    assert files_of(tmp_path) == before
+    assert "no store" in results[0]["stderr"] and "is a file" in results[2]["stderr"]
+    assert "not a Currigraph store" in results[3]["stderr"]
+
+
+def test_the_upload_path_refuses_the_same_corpus_without_a_traceback():
+    """Setup's upload goes through ``spec_from_text`` then ``ExperimentSpec.parse``: a SpecError for each case."""
+    for name, raw in BAD_SPECS.items():
+        with pytest.raises(SpecError):
+            ExperimentSpec.parse(spec_from_text(raw))
+            raise AssertionError(f"{name}: accepted")
+
+
+# --- a seeded mutation fuzzer -------------------------------------------------------------
+
+NASTY = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(min_value=-(10**30), max_value=10**30),
+    st.sampled_from([10**400, -(10**400), 2**63, 2**32, -1, 0]),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=30),
+    st.lists(st.integers(min_value=-5, max_value=5), max_size=5),
+    st.dictionaries(st.text(max_size=5), st.integers(), max_size=3),
+    st.recursive(st.integers(), lambda inner: st.lists(inner, max_size=3), max_leaves=40),
+)
+
+
+def paths_of(data: object, prefix: tuple = ()) -> list[tuple]:
+    out = [prefix]
+    if isinstance(data, dict):
+        for k, v in data.items():
+            out += paths_of(v, (*prefix, k))
+    elif isinstance(data, list):
+        for i, v in enumerate(data):
+            out += paths_of(v, (*prefix, i))
+    return out
+
+
+def mutate(data: dict, path: tuple, value: object) -> object:
+    if not path:
+        return value
+    copy = dict(data) if isinstance(data, dict) else list(data)
+    copy[path[0]] = mutate(copy[path[0]], path[1:], value)
+    return copy
+
+
+ALL_PATHS = paths_of(VALID_SPEC)[1:]
+
+
+@seed(20261213)
+@settings(max_examples=300, deadline=20_000, derandomize=False, suppress_health_check=list(HealthCheck))
+@given(
+    picks=st.lists(st.tuples(st.sampled_from(ALL_PATHS), NASTY), min_size=1, max_size=3),
+    extra=st.one_of(st.none(), st.tuples(st.text(min_size=1, max_size=8), NASTY)),
+)
+def test_mutated_specs_are_accepted_or_refused_with_a_spec_error(picks, extra):
+    data: object = VALID_SPEC
+    for path, value in picks:
+        try:
+            data = mutate(data, path, value)
+        except (TypeError, KeyError, IndexError):
+            continue  # an earlier mutation replaced a container on this path
+    if extra is not None and isinstance(data, dict):
+        data = {**data, extra[0]: extra[1]}
+    try:
+        spec = ExperimentSpec.parse(data)
+    except SpecError as err:
+        assert err.issues and all(isinstance(p, str) and reason for p, reason in err.issues)
+        assert len(str(err)) < 20_000, "a reason never prints a whole huge value"
+        return
+    assert spec.n_combinations * len(spec.seeds) <= 100_000
+    assert all(0 <= s < 2**32 for s in spec.seeds)
+    assert all(math.isfinite(v) for vs in spec.parameters.values() for v in vs)
