@@ -17,6 +17,7 @@ from urllib.parse import urlencode
 
 import streamlit as st
 
+from engine.lifecycle import shown_status
 from engine.results import experiment_overview, experiment_report
 from engine.store import Store, default_store_dir
 
@@ -141,7 +142,7 @@ def pick_experiment(label: str = "Experiment") -> int | None:
         st.info("No experiments yet: set one up on the Setup page, or run `python -m engine run SPEC.yaml`.")
         return None
     ids = [e["id"] for e in experiments]
-    names = {e["id"]: f"#{e['id']} {e['name']} [{e['status']}]" for e in experiments}
+    names = {e["id"]: f"#{e['id']} {e['name']} [{shown_status(e)}]" for e in experiments}
     wanted = query_value("experiment", ids[0], int)
     if wanted not in ids:
         st.warning(f"Experiment {wanted} is not in this store; showing the newest.")

@@ -7,12 +7,11 @@ detached ``python -m engine worker`` serves the store.
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
-from engine.launcher import PROJECT_ROOT, ensure_worker, process_alive
+from engine import lifecycle
+from engine.launcher import PROJECT_ROOT, ensure_worker
 from engine.spec import ExperimentSpec
 from engine.store import Store
 
@@ -23,7 +22,6 @@ __all__ = [
     "launch",
     "resume",
     "start_worker",
-    "worker_is_gone",
 ]
 
 NO_WORKER_ENV = "CURRIGRAPH_NO_WORKER"
@@ -74,18 +72,9 @@ def launch(store: Store, spec: ExperimentSpec) -> int:
     return experiment_id
 
 
-def worker_is_gone(experiment: Mapping[str, Any]) -> bool:
-    """Whether the experiment says it runs but the process that ran it has died."""
-    return experiment["status"] in ("running", "cancelling") and not process_alive(experiment.get("worker_pid"))
-
-
 def resume(store: Store, experiment_id: int) -> bool:
-    """Queue a cancelled, failed or orphaned experiment again and start a worker; it resumes from what is stored."""
-    exp = store.experiment(experiment_id)
-    if exp["status"] == "cancelling" and worker_is_gone(exp):
-        store.set_status(experiment_id, "cancelled")
-    statuses = ("cancelled", "failed", "running", "cancelling") if worker_is_gone(exp) else ("cancelled", "failed")
-    requeued = store.requeue(experiment_id, statuses)
+    """Queue a cancelled, failed or interrupted experiment again and start a worker; it resumes from the store."""
+    requeued = lifecycle.resume(store, experiment_id)
     if requeued or store.experiment(experiment_id)["status"] == "queued":
         start_worker(store)
     return requeued

@@ -14,14 +14,13 @@ from typing import Any
 import pandas as pd
 
 from dashboard.formatting import combination_label, format_duration, format_number
-from engine import planning
+from engine import lifecycle, planning
 from engine.estimates import Estimate
 from engine.pipeline import STAGES
 from engine.spec import ExperimentSpec
 from engine.store import Store
 
 __all__ = [
-    "ACTIVE",
     "current_stage",
     "elapsed",
     "experiment_rows",
@@ -30,9 +29,6 @@ __all__ = [
     "status_grid",
     "time_left",
 ]
-
-ACTIVE = ("queued", "running", "cancelling")
-"""The statuses of an experiment that is not finished."""
 
 
 def overall_progress(progress: Sequence[Mapping[str, Any]], status: str) -> float:
@@ -73,7 +69,7 @@ def experiment_rows(store: Store) -> pd.DataFrame:
             {
                 "id": exp["id"],
                 "name": exp["name"],
-                "status": exp["status"],
+                "status": lifecycle.shown_status(exp),
                 "progress": overall_progress(store.progress(exp["id"]), exp["status"]),
                 "improvement": text,
                 "I": None if value is None else 100 * value,

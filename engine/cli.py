@@ -18,23 +18,46 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from engine import planning
+from engine import lifecycle, planning
 from engine.errors import CurrigraphError, PlanningError, SpecError, StoreError
 
 __all__ = ["main", "plan_from_input"]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the CLI; return the exit status."""
+    """Run the CLI; return the exit status (2 for bad input, 130 when interrupted or terminated)."""
     args = _parser().parse_args(argv)
     try:
-        return args.func(args)
+        with _sigterm_as_interrupt():
+            return args.func(args)
+    except KeyboardInterrupt:
+        print("interrupted: the experiment is marked cancelled; run it again to resume", file=sys.stderr)
+        return 130
     except SpecError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     except (PlanningError, StoreError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM (``kill PID``, a service stop) stops a run like Ctrl-C: cancelled, its pool ended, exit 130."""
+    import signal
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    try:
+        previous = signal.signal(signal.SIGTERM, interrupt)
+    except ValueError:  # not the main thread (the CLI called from a thread): leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -109,9 +132,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     else:
         exp = store.experiment(experiment_id)
         pid = exp["worker_pid"]
-        if exp["status"] in ("running", "cancelling") and pid and pid != os.getpid() and _alive(pid):
+        if exp["status"] in ("running", "cancelling") and pid != os.getpid() and not lifecycle.owner_gone(exp):
             raise SpecError([("spec", f"experiment {experiment_id} is being run by process {pid} right now")])
-        print(f"experiment {experiment_id}: resuming {spec.name} (was {exp['status']})")
+        print(f"experiment {experiment_id}: resuming {spec.name} (was {lifecycle.shown_status(exp)})")
     from engine.executors import Cancelled
 
     with _ProgressBars() as bars:
@@ -228,22 +251,11 @@ def _percent(x: float | None) -> str:
     return "undefined" if x is None or math.isnan(x) else f"{100 * x:+.1f} %"
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except OSError:
-        return False
-    return True
-
-
-# --- list / show ------------------------------------------------------------------------
-
-
 def cmd_list(args: argparse.Namespace) -> int:
     from engine.store import Store
 
     rows = [
-        {"id": e["id"], "name": e["name"], "status": e["status"], "created": _iso(e["created"])}
+        {"id": e["id"], "name": e["name"], "status": lifecycle.shown_status(e), "created": _iso(e["created"])}
         for e in Store(args.store, create=False).experiments()
     ]
     if args.json:

@@ -7,6 +7,7 @@ allowed, so the CLI and the dashboard can show it as it is.
 from __future__ import annotations
 
 __all__ = [
+    "CorruptModel",
     "CurrigraphError",
     "MissingEvaluation",
     "NoPath",
@@ -69,3 +70,11 @@ class NoPath(PlanningError):
 
 class StoreError(CurrigraphError):
     """The store is missing, of an unknown schema version, or an id does not exist."""
+
+
+class CorruptModel(StoreError):
+    """A stored training's model file is missing or is not the file the store wrote."""
+
+    def __init__(self, key: str, why: str):
+        self.key = key
+        super().__init__(f"training {key}: {why}; it will be trained again")

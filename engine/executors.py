@@ -37,12 +37,37 @@ class Executor(Protocol):
 
     def close(self) -> None: ...
 
+    def abort(self) -> None:
+        """Stop now: end every job in flight (their results are lost; the store holds what finished)."""
+        ...
 
-def _init_worker() -> None:
+
+def _init_worker(parent: int | None = None) -> None:
+    """Each pool process: one torch thread, and death with its parent (a killed head leaves no orphan)."""
     os.environ["OMP_NUM_THREADS"] = "1"
+    if parent is not None:  # a pool process; the in-process executor runs in the head itself
+        die_with_parent(parent)
     from engine.training import set_single_thread
 
     set_single_thread()
+
+
+def die_with_parent(parent: int) -> None:
+    """Ask Linux to SIGKILL this process when its parent dies (``PR_SET_PDEATHSIG``); exit if it died already.
+
+    A ``kill -9`` of the head cannot run any cleanup of its own, so without this its pool
+    processes would keep training, and holding hundreds of MB each, for nobody.
+    """
+    import ctypes
+    import signal as signals
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signals.SIGKILL), 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux: the parent watch below is all there is
+        pass
+    if os.getppid() != parent:
+        os._exit(1)  # the parent died before the request above was in place
 
 
 def _bounded(jobs, workers, *, submit, wait_some, result, cancel, on_start, should_stop) -> Iterator[tuple[int, Any]]:
@@ -97,6 +122,9 @@ class SerialExecutor:
     def close(self) -> None:
         pass
 
+    def abort(self) -> None:
+        pass
+
 
 class LocalExecutor:
     """A pool of ``workers`` spawned processes, one torch thread each."""
@@ -104,7 +132,10 @@ class LocalExecutor:
     def __init__(self, workers: int) -> None:
         self.workers = workers
         self._pool = ProcessPoolExecutor(
-            max_workers=workers, mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker
+            max_workers=workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_init_worker,
+            initargs=(os.getpid(),),
         )
 
     def run(self, fn, jobs, on_start=None, should_stop=None):
@@ -123,13 +154,16 @@ class LocalExecutor:
         )
 
     def _terminate(self) -> None:
-        processes = list(getattr(self._pool, "_processes", {}).values())
+        processes = list((getattr(self._pool, "_processes", None) or {}).values())  # None once shut down
         self._pool.shutdown(wait=False, cancel_futures=True)
         for p in processes:
             p.terminate()
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def abort(self) -> None:
+        self._terminate()
 
 
 class RayExecutor:
@@ -180,6 +214,9 @@ class RayExecutor:
     def close(self) -> None:
         if self._owns:
             self._ray.shutdown()
+
+    def abort(self) -> None:
+        self.close()
 
 
 def _ray_call(fn: Callable[[Any], Any], job: Any) -> Any:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -114,8 +115,10 @@ def run_experiment(
         if executor is None:
             executor = make_executor(workers, backend or spec.executor, address or spec.ray_address)
         summary = _Stages(spec, store, experiment_id, executor, on_progress).all()
-    except Cancelled:
+    except (Cancelled, KeyboardInterrupt):  # a cancel request, Ctrl-C, or SIGTERM (which the CLI turns into one)
         store.set_status(experiment_id, "cancelled")
+        if executor is not None:
+            executor.abort()
         raise
     except BaseException as err:
         import traceback
@@ -197,6 +200,15 @@ class _Stages:
         from engine.training import TrainJob, train_grid
 
         stored = self.store.training_keys(self.keys.values())
+        for (s, c), k in self.keys.items():
+            if k in stored and not self.store.model_ok(k):  # truncated or replaced: retrain rather than wedge
+                print(
+                    f"training of {self.combination(c)}, seed {s}: its model file is unreadable or not the one "
+                    "stored; training it again",
+                    file=sys.stderr,
+                )
+                self.store.forget_training(k)
+                stored.discard(k)
         todo = [(s, c) for (s, c), k in self.keys.items() if k not in stored]
         per = self.spec.grid.timesteps
         total, done = len(self.keys), len(self.keys) - len(todo)

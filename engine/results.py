@@ -9,6 +9,7 @@ from typing import Any, NotRequired, TypedDict
 
 from engine import planning
 from engine.keys import training_key
+from engine.lifecycle import shown_status
 from engine.pipeline import RUN_KINDS, training_reward
 from engine.spec import ExperimentSpec
 from engine.stats import Comparison
@@ -238,7 +239,7 @@ def experiment_report(store: Store, experiment_id: int) -> ExperimentReport:
         "id": exp["id"],
         "name": exp["name"],
         "spec": exp["spec"],
-        "status": exp["status"],
+        "status": shown_status(exp),
         "error": exp["error"],
         "created": exp["created"],
         "progress": store.progress(experiment_id),
@@ -277,7 +278,7 @@ def experiment_overview(store: Store, experiment_id: int) -> ExperimentOverview:
         "id": exp["id"],
         "name": exp["name"],
         "spec": exp["spec"],
-        "status": exp["status"],
+        "status": shown_status(exp),
         "summary": exp["summary"] or {},
         "seeds": [{"seed": s, **{kind: runs.get((s, kind)) for kind in RUN_KINDS}} for s in seeds],  # type: ignore[typeddict-item]
     }

@@ -13,6 +13,7 @@ Layout of a store folder::
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import sqlite3
@@ -23,12 +24,13 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from engine.errors import StoreError
+from engine.errors import CorruptModel, StoreError
 
 __all__ = ["POOLED_SEED", "SCHEMA_VERSION", "STATUSES", "Store", "combo_key", "default_store_dir"]
 
-SCHEMA_VERSION = 2
-"""Version 2 renamed the run charged with the design cost ``vanilla_full_cost`` -> ``vanilla_design_cost``."""
+SCHEMA_VERSION = 3
+"""Version 2 renamed the run charged with the design cost ``vanilla_full_cost`` -> ``vanilla_design_cost``;
+version 3 keeps each model file's SHA-256 in its training row."""
 STATUSES = ("queued", "running", "cancelling", "cancelled", "done", "failed")
 
 _SCHEMA = """
@@ -74,7 +76,8 @@ CREATE TABLE trainings (
     timesteps INTEGER NOT NULL,
     curve TEXT NOT NULL,
     seconds REAL NOT NULL,
-    created REAL NOT NULL
+    created REAL NOT NULL,
+    model_sha256 TEXT
 );
 CREATE TABLE evaluations (
     training_key TEXT NOT NULL REFERENCES trainings(key),
@@ -340,10 +343,10 @@ class Store:
         seconds: float,
         model: bytes,
     ) -> None:
-        """Store a finished grid training; the model file is written first, atomically."""
+        """Store a finished grid training; the model file is written first, atomically, and its SHA-256 kept."""
         _write_atomic(self.model_path(key), model)
         self._db.execute(
-            "INSERT OR REPLACE INTO trainings VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            "INSERT OR REPLACE INTO trainings VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             (
                 key,
                 environment,
@@ -354,6 +357,7 @@ class Store:
                 json.dumps(curve),
                 seconds,
                 time.time(),
+                hashlib.sha256(model).hexdigest(),
             ),
         )
 
@@ -378,8 +382,41 @@ class Store:
         return found
 
     def read_model(self, key: str) -> bytes:
-        """The model file of a stored training."""
-        return self.model_path(key).read_bytes()
+        """The model file of a stored training, checked against the SHA-256 its row keeps.
+
+        A model file is an SB3 zip with pickled parts: loading one runs code, so a file that
+        is not the one this store wrote is refused, never loaded.
+
+        Raises
+        ------
+        CorruptModel
+            If the file is missing or its bytes are not the ones stored (truncated, replaced).
+        """
+        try:
+            data = self.model_path(key).read_bytes()
+        except OSError as err:
+            raise CorruptModel(key, f"its model file cannot be read ({err.strerror or err})") from err
+        row = self._db.execute("SELECT model_sha256 FROM trainings WHERE key = ?", (key,)).fetchone()
+        if row is None:
+            raise StoreError(f"no stored training has the key {key}")
+        if row[0] is not None and hashlib.sha256(data).hexdigest() != row[0]:
+            raise CorruptModel(key, "its model file is not the one stored (its SHA-256 differs)")
+        return data
+
+    def model_ok(self, key: str) -> bool:
+        """Whether the stored training's model file is there and is the one stored."""
+        try:
+            self.read_model(key)
+        except CorruptModel:
+            return False
+        return True
+
+    def forget_training(self, key: str) -> None:
+        """Delete a training, its evaluations and its model file, so that the next run trains it again."""
+        with self._tx() as db:
+            db.execute("DELETE FROM evaluations WHERE training_key = ?", (key,))
+            db.execute("DELETE FROM trainings WHERE key = ?", (key,))
+        self.model_path(key).unlink(missing_ok=True)
 
     def put_evaluations(self, rows: Iterable[tuple[str, str, int, int, float, list[float], int]]) -> None:
         """Store evaluations as (training key, evaluated-on combo key, episodes, seed, reward, returns, env steps)."""
@@ -501,7 +538,14 @@ def _to_version_2(db: sqlite3.Connection) -> None:
         db.execute("UPDATE experiments SET summary = ? WHERE id = ?", (json.dumps(summary), experiment_id))
 
 
-_MIGRATIONS = {1: _to_version_2}
+def _to_version_3(db: sqlite3.Connection) -> None:
+    """Model checksums: older rows get NULL, and their files are then trusted as before."""
+    columns = {row[1] for row in db.execute("PRAGMA table_info(trainings)")}
+    if "model_sha256" not in columns:
+        db.execute("ALTER TABLE trainings ADD COLUMN model_sha256 TEXT")
+
+
+_MIGRATIONS = {1: _to_version_2, 2: _to_version_3}
 """From schema version N to N + 1, each run inside the one transaction that sets the new version."""
 
 
@@ -522,7 +566,14 @@ def _write_atomic(path: Path, data: bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
+            f.flush()
+            os.fsync(f.fileno())  # the bytes reach the disk before the name points at them
         os.replace(tmp, path)
+        folder = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(folder)  # and the rename itself survives a power cut
+        finally:
+            os.close(folder)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

@@ -8,8 +8,9 @@ import yaml
 from dashboard.common import get_store, pick_experiment, require_router, set_query
 from dashboard.formatting import format_duration, plain
 from dashboard.launching import EXAMPLES, launch
-from dashboard.progress import ACTIVE, experiment_rows
+from dashboard.progress import experiment_rows
 from engine.estimates import estimate, measured_rate
+from engine.lifecycle import ACTIVE, is_active
 
 require_router()
 
@@ -97,7 +98,7 @@ def show_actions(experiment_id: int) -> None:
         on_click="ignore",
         width="stretch",
     )
-    running = exp["status"] in ("running", "cancelling")
+    running = is_active(exp) and exp["status"] != "queued"
     if delete.button(
         "Delete…",
         icon=":material/delete:",
@@ -142,7 +143,7 @@ if not experiments:
     show_examples()
     st.page_link("pages/setup.py", label="Or set up your own experiment", icon=":material/tune:")
 else:
-    active = any(e["status"] in ACTIVE for e in experiments)
+    active = any(is_active(e) for e in experiments)
     st.fragment(show_table, run_every=3 if active else None)(active)
     st.subheader("Selected experiment")
     selected = pick_experiment()

@@ -10,11 +10,12 @@ import streamlit as st
 
 from dashboard.common import copy_link, get_store, pick_experiment, require_router
 from dashboard.formatting import format_compact, format_duration, plain
-from dashboard.launching import resume, start_worker, worker_is_gone
-from dashboard.progress import ACTIVE, current_stage, elapsed, stage_rows, status_grid, time_left
+from dashboard.launching import resume, start_worker
+from dashboard.progress import current_stage, elapsed, stage_rows, status_grid, time_left
 from engine.errors import SpecError
 from engine.estimates import estimate, measured_rate, run_rate
 from engine.launcher import LOG_NAME, worker_pid
+from engine.lifecycle import ACTIVE, INTERRUPTED, is_active, owner_gone, shown_status
 from engine.spec import ExperimentSpec
 
 require_router()
@@ -34,6 +35,7 @@ STATUS_ICONS = {
     "cancelled": ":material/cancel:",
     "done": ":material/check_circle:",
     "failed": ":material/error:",
+    INTERRUPTED: ":material/link_off:",
 }
 
 store = get_store()
@@ -42,7 +44,7 @@ store = get_store()
 def show_live(experiment_id: int, first_status: str) -> None:
     """Status, stage, counts, time left, the per-stage table and the grid, from the store."""
     exp = store.experiment(experiment_id)
-    status = exp["status"]
+    status = shown_status(exp)  # "interrupted" when the process that ran it is gone
     if status != first_status:
         st.rerun()  # the whole page: start or stop polling, relabel the experiment picker
     try:
@@ -92,7 +94,7 @@ def show_live(experiment_id: int, first_status: str) -> None:
         st.code(exp["error"] or "(no error text was recorded)", language=None)
     elif status == "queued" and worker_pid(store.root) is None:
         st.warning("Queued, but no worker serves this store. Press Resume to start one.")
-    elif worker_is_gone(exp):
+    elif owner_gone(exp):
         st.warning(
             f"The process that ran this experiment (pid {exp['worker_pid']}) is gone. "
             "Resume continues from what is stored."
@@ -126,7 +128,7 @@ def show_live(experiment_id: int, first_status: str) -> None:
 def show_actions(exp: dict) -> None:
     """Cancel a queued or running experiment; resume a cancelled, failed or orphaned one."""
     status, experiment_id = exp["status"], exp["id"]
-    orphaned = worker_is_gone(exp)
+    orphaned = owner_gone(exp)
     waiting = status == "queued" and worker_pid(store.root) is None
     can_cancel = status in ("queued", "running") and not orphaned
     can_resume = status in ("cancelled", "failed") or orphaned or waiting
@@ -164,6 +166,7 @@ def show_worker() -> None:
 st.title("Runs")
 experiment_id = pick_experiment()
 if experiment_id is not None:
-    status = store.experiment(experiment_id)["status"]
-    st.fragment(show_live, run_every=POLL_SECONDS if status in ACTIVE else None)(experiment_id, status)
+    exp = store.experiment(experiment_id)
+    status = shown_status(exp)
+    st.fragment(show_live, run_every=POLL_SECONDS if is_active(exp) else None)(experiment_id, status)
     copy_link()

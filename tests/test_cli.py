@@ -361,3 +361,23 @@ def test_cancel_stops_a_running_experiment_and_a_rerun_resumes_it(tmp_path):
     run_cli("run", str(path), "--store", str(store))
     report = show(store)
     assert report["status"] == "done" and len(report["seeds"][0]["train_rewards"]) == 6
+
+
+def test_a_truncated_model_is_trained_again_and_said_so(finished_store, tmp_path):
+    import shutil
+
+    store = tmp_path / "copy"
+    shutil.copytree(finished_store, store)
+    model = sorted((store / "models").glob("*.zip"))[0]
+    model.write_bytes(model.read_bytes()[:100])  # a crash mid-write, or a disk that lost the tail
+    with Store(store) as s:
+        s.clear_results(1)  # so that the rerun evaluates and plans again, which needs every model
+        assert not s.model_ok(model.stem)
+    before = dict(sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall())
+    proc = run_cli("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(store))
+    assert "its model file is unreadable or not the one stored; training it again" in proc.stderr
+    after = dict(sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall())
+    assert after.keys() == before.keys() and after[model.stem] > before[model.stem], "retrained"
+    assert all(after[k] == t for k, t in before.items() if k != model.stem), "only the broken one"
+    with Store(store) as s:
+        assert s.model_ok(model.stem) and s.experiment(1)["status"] == "done"

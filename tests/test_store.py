@@ -7,7 +7,7 @@ import threading
 
 import pytest
 
-from engine.errors import StoreError
+from engine.errors import CorruptModel, StoreError
 from engine.store import POOLED_SEED, SCHEMA_VERSION, STATUSES, Store, combo_key
 
 SPEC = {"name": "tiny", "environment": "pendulum", "parameters": {"g": [10.0, 14.0]}}
@@ -434,7 +434,7 @@ def test_a_version_1_store_is_migrated_without_losing_a_number(tmp_path):
     db.commit()
     db.close()
     with Store(root) as s:
-        assert s._db.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION == 2
+        assert s._db.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
         runs = s.runs(exp)
         assert set(runs) == {(0, "vanilla"), (0, "vanilla_design_cost")}
         assert runs[(0, "vanilla_design_cost")]["eval_reward"] == -150.0
@@ -449,3 +449,28 @@ def test_a_version_1_store_is_migrated_without_losing_a_number(tmp_path):
         assert not any("full_cost" in k or k == "design_timesteps" for k in summary)
     with Store(root) as s:  # opening again migrates nothing twice
         assert s.experiment(exp)["summary"]["design_cost"] == {"mean": 2048.0}
+
+
+def test_a_model_file_that_is_not_the_stored_one_is_refused(store):
+    put(store, "k1")
+    assert store.read_model("k1") == b"model k1" and store.model_ok("k1")
+    store.model_path("k1").write_bytes(b"model k1, replaced by someone with write access to models/")
+    with pytest.raises(CorruptModel, match="SHA-256 differs"):
+        store.read_model("k1")
+    store.model_path("k1").unlink()
+    assert not store.model_ok("k1")
+    store.forget_training("k1")
+    assert store.training_keys(["k1"]) == set()
+
+
+def test_a_version_2_store_gains_model_checksums_and_trusts_its_old_files(tmp_path):
+    root = tmp_path / "v2"
+    with Store(root) as s:
+        put(s, "old")
+    db = sqlite3.connect(root / "store.db")
+    db.execute("UPDATE trainings SET model_sha256 = NULL")
+    db.execute("PRAGMA user_version=2")
+    db.commit()
+    db.close()
+    with Store(root) as s:
+        assert s.read_model("old") == b"model old", "a file from before checksums is read as before"

@@ -1,0 +1,150 @@
+"""An experiment's life under real signals: kill -9, SIGTERM and Ctrl-C of ``engine run`` with a pool of 2.
+
+Nothing may outlive the head: its pool processes die with it (``PR_SET_PDEATHSIG``) and
+the resource tracker follows. SIGTERM and Ctrl-C mark the experiment cancelled and exit
+130 without a traceback; after a kill -9 the experiment shows as interrupted everywhere
+and can be deleted.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import psutil
+import pytest
+from streamlit.testing.v1 import AppTest
+
+from engine import lifecycle
+from engine.store import Store
+from tests.conftest import ROOT, TINY_SPEC, run_cli, write_spec
+
+SLOW = {**TINY_SPEC, "parameters": {"g": [10.0, 12.0, 14.0], "m": [1.0, 1.4]}, "grid": {"timesteps": 4096}}
+
+
+def start(tmp_path) -> tuple[subprocess.Popen, object]:
+    path, store = write_spec(tmp_path, SLOW), tmp_path / "store"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "engine", "run", str(path), "--store", str(store), "--workers", "2"],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    return proc, store
+
+
+def training_started(proc: subprocess.Popen, store, timeout: float = 120) -> list[psutil.Process]:
+    """Wait until a grid training runs in the pool; the head's descendants then."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        time.sleep(0.2)
+        if (store / "store.db").exists():
+            with Store(store) as s:
+                if s.experiments() and any(t["state"] == "running" for t in s.tasks(1, "grid")):
+                    children = psutil.Process(proc.pid).children(recursive=True)
+                    if len(children) >= 2:
+                        return children
+    raise AssertionError("no grid training started")
+
+
+def gone(processes: list[psutil.Process], timeout: float = 20) -> list[psutil.Process]:
+    """The processes still alive after ``timeout`` seconds (zombies count as gone)."""
+    deadline = time.monotonic() + timeout
+    alive = processes
+    while alive and time.monotonic() < deadline:
+        time.sleep(0.2)
+        alive = [p for p in alive if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+    return alive
+
+
+def test_kill_9_leaves_no_process_behind_and_shows_the_run_as_interrupted(tmp_path, monkeypatch):
+    proc, store = start(tmp_path)
+    children = training_started(proc, store)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=10)
+    assert gone(children) == [], "pool workers or the resource tracker outlived a kill -9 of the head"
+    with Store(store) as s:
+        exp = s.experiment(1)
+        assert exp["status"] == "running", "nothing could update the row: the reader must see through it"
+        assert lifecycle.shown_status(exp) == "interrupted" and not lifecycle.is_active(exp)
+    listing = json.loads(run_cli("list", "--store", str(store), "--json").stdout)
+    assert listing[0]["status"] == "interrupted"
+    assert json.loads(run_cli("show", "1", "--store", str(store), "--json").stdout)["status"] == "interrupted"
+    # the Experiments page shows it as interrupted, stops polling, and lets it be deleted
+    monkeypatch.setenv("CURRIGRAPH_STORE", str(store))
+    monkeypatch.setenv("CURRIGRAPH_NO_WORKER", "1")
+    at = AppTest.from_file(str(ROOT / "app.py"), default_timeout=60)
+    at.run()
+    table = at.dataframe[0].value
+    assert list(table["status"]) == ["interrupted"]
+    assert "Nothing is running." in [c.value for c in at.caption]
+    delete = next(b for b in at.button if b.label == "Delete…")
+    assert not delete.disabled
+    delete.click().run()
+    at.button(key="experiments.delete_yes").click().run()
+    with Store(store) as s:
+        assert s.experiments() == []
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "Ctrl-C"])
+def test_sigterm_and_ctrl_c_cancel_stop_the_pool_and_exit_130(tmp_path, sig):
+    proc, store = start(tmp_path)
+    children = training_started(proc, store)
+    proc.send_signal(sig)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr and "cancelled" in stderr
+    assert gone(children) == []
+    with Store(store) as s:
+        assert s.experiment(1)["status"] == "cancelled"
+    run = subprocess.run(
+        [sys.executable, "-m", "engine", "list", "--store", str(store)], capture_output=True, text=True, cwd=ROOT
+    )
+    assert "cancelled" in run.stdout
+
+
+def test_the_dashboard_listens_on_loopback_only_by_default(tmp_path):
+    """``make run`` and the repository's config bind 127.0.0.1; a real server, checked from the socket table."""
+    import shutil
+    import socket
+    import urllib.request
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = {"PATH": "/usr/bin:/bin", "CURRIGRAPH_STORE": str(tmp_path / "store"), "CURRIGRAPH_NO_WORKER": "1"}
+    server = subprocess.Popen(
+        [sys.executable, "-m", "streamlit", "run", "app.py", "--server.port", str(port)],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/_stcore/health", timeout=2) as r:
+                    if r.status == 200:
+                        break
+            except OSError:
+                time.sleep(0.3)
+        else:
+            raise AssertionError("the dashboard did not start")
+        if shutil.which("ss"):
+            table = subprocess.run(["ss", "-ltnH", f"sport = :{port}"], capture_output=True, text=True).stdout
+            local = {line.split()[3] for line in table.splitlines() if line.strip()}
+        else:  # the same table, read by psutil
+            local = {
+                f"{c.laddr.ip}:{c.laddr.port}"
+                for c in psutil.net_connections(kind="tcp")
+                if c.status == psutil.CONN_LISTEN and c.laddr.port == port
+            }
+        assert local == {f"127.0.0.1:{port}"}, f"listening on {local}"
+    finally:
+        server.terminate()
+        server.wait(timeout=20)
