@@ -125,12 +125,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     spec = ExperimentSpec.from_file(args.spec)
     preflight(spec)
     store = Store(args.store)
-    experiment_id = store.find_experiment(spec.spec_hash)
-    if experiment_id is None:
-        experiment_id = store.create_experiment(spec.to_dict(), spec.spec_hash, status="running")
+    experiment_id, created, exp = store.find_or_create_experiment(spec.to_dict(), spec.spec_hash, os.getpid())
+    if created:
         print(f"experiment {experiment_id}: {spec.name} ({spec.n_combinations} combinations, {len(spec.seeds)} seeds)")
     else:
-        exp = store.experiment(experiment_id)
         pid = exp["worker_pid"]
         if exp["status"] in ("running", "cancelling") and pid != os.getpid() and not lifecycle.owner_gone(exp):
             raise SpecError([("spec", f"experiment {experiment_id} is being run by process {pid} right now")])

@@ -11,7 +11,8 @@ from __future__ import annotations
 import math
 import os
 import sys
-from collections.abc import Callable, Mapping
+import time
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -21,6 +22,7 @@ from engine import planning
 from engine.errors import CurrigraphError, NoPath, SpecError
 from engine.executors import Cancelled, Executor, make_executor
 from engine.keys import training_key
+from engine.launcher import process_alive
 from engine.spec import ExperimentSpec
 from engine.store import POOLED_SEED, Store, combo_key
 
@@ -153,6 +155,7 @@ class _Stages:
         self.id = experiment_id
         self.executor = executor
         self.on_progress = on_progress
+        self._last_heartbeat = time.monotonic()
         self.names = spec.names
         self.combos = planning.combinations(spec.parameters)
         self.seeds = list(spec.seeds)
@@ -179,6 +182,11 @@ class _Stages:
             self.on_progress(Progress(stage, done, total, steps_done, steps_total))
 
     def should_stop(self) -> bool:
+        """Whether someone asked this run to stop; also renews this process's leases, as it is asked often."""
+        now = time.monotonic()
+        if now - self._last_heartbeat > 5.0:
+            self.store.heartbeat(os.getpid())
+            self._last_heartbeat = now
         return self.store.experiment(self.id)["status"] == "cancelling"
 
     def combination(self, combo: tuple) -> dict[str, float]:
@@ -196,9 +204,7 @@ class _Stages:
     # --- stages -----------------------------------------------------------------------
 
     def grid(self) -> None:
-        """Train every (combination, seed) that the store does not hold yet."""
-        from engine.training import TrainJob, train_grid
-
+        """Train every (combination, seed) that the store does not hold yet, and no other live process trains."""
         stored = self.store.training_keys(self.keys.values())
         for (s, c), k in self.keys.items():
             if k in stored and not self.store.model_ok(k):  # truncated or replaced: retrain rather than wedge
@@ -219,6 +225,38 @@ class _Stages:
         self.store.set_tasks(self.id, "grid", [t for t in held if t not in own], "reused")
         self.store.set_tasks(self.id, "grid", [(s, combo_key(self.combination(c))) for s, c in todo], "queued")
         self.progress("grid", done, total, done * per, total * per)
+        pid = os.getpid()
+        while todo:
+            # train what no other live process is training; wait for the rest, or take it over if its owner dies
+            mine = self.store.claim([self.keys[t] for t in todo], pid, process_alive)
+            claimed = [t for t in todo if self.keys[t] in mine]
+            waiting = [(s, combo_key(self.combination(c))) for s, c in todo if self.keys[(s, c)] not in mine]
+            self.store.set_tasks(self.id, "grid", waiting, "waiting")
+            for seed, combo in self.train(claimed):
+                self.store.set_tasks(self.id, "grid", [(seed, combo_key(self.combination(combo)))], "done")
+                done += 1
+                self.progress("grid", done, total, done * per, total * per)
+            if len(claimed) < len(todo):
+                self.wait_for_others()
+            stored = self.store.training_keys(self.keys[t] for t in todo)
+            arrived = [t for t in todo if t not in claimed and self.keys[t] in stored]
+            self.store.set_tasks(self.id, "grid", [(s, combo_key(self.combination(c))) for s, c in arrived], "reused")
+            done += len(arrived)
+            self.progress("grid", done, total, done * per, total * per)
+            todo = [t for t in todo if self.keys[t] not in stored]
+
+    def wait_for_others(self, seconds: float = 1.0) -> None:
+        """Pause while another process trains or evaluates what this run needs; stop if cancelled."""
+        self.store.heartbeat(os.getpid())
+        if self.should_stop():
+            raise Cancelled("stopped on request")
+        time.sleep(seconds)
+
+    def train(self, todo: list[tuple[int, tuple]]) -> Iterator[tuple[int, tuple]]:
+        """Train and store the grid trainings ``todo`` (leased to this process); each (seed, combination) as stored."""
+        from engine.training import TrainJob, train_grid
+
+        per = self.spec.grid.timesteps
         jobs = [
             TrainJob(
                 key=self.keys[(s, c)],
@@ -238,22 +276,24 @@ class _Stages:
             s, c = todo[i]
             self.store.set_tasks(self.id, "grid", [(s, combo_key(self.combination(c)))], "running")
 
-        for i, result in self.executor.run(train_grid, jobs, on_start=started, should_stop=self.should_stop):
-            job = jobs[i]
-            self.store.put_training(
-                job.key,
-                environment=job.environment,
-                combination=job.combination,
-                algorithm=job.algorithm,
-                seed=job.seed,
-                timesteps=result.timesteps,
-                curve=result.curve,
-                seconds=result.seconds,
-                model=result.model,
-            )
-            self.store.set_tasks(self.id, "grid", [(job.seed, combo_key(job.combination))], "done")
-            done += 1
-            self.progress("grid", done, total, done * per, total * per)
+        try:
+            for i, result in self.executor.run(train_grid, jobs, on_start=started, should_stop=self.should_stop):
+                job = jobs[i]
+                self.store.put_training(
+                    job.key,
+                    environment=job.environment,
+                    combination=job.combination,
+                    algorithm=job.algorithm,
+                    seed=job.seed,
+                    timesteps=result.timesteps,
+                    curve=result.curve,
+                    seconds=result.seconds,
+                    model=result.model,
+                )
+                self.store.release([job.key], os.getpid())
+                yield todo[i]
+        finally:
+            self.store.release([j.key for j in jobs], os.getpid())
 
     def train_rewards(self) -> dict[int, dict[tuple, float]]:
         """Each seed's training rewards, from the stored curves."""
@@ -306,26 +346,48 @@ class _Stages:
         return needed
 
     def evaluate(self, needed: dict[int, list[tuple[tuple, tuple]]]) -> None:
-        """Evaluate every needed (trained on, evaluated on) pair that the store does not hold yet."""
+        """Evaluate every needed (trained on, evaluated on) pair that the store does not hold yet.
+
+        The evaluations of one model form one job, leased like a training, so two processes
+        that need the same model's evaluations never both run them.
+        """
+        ev = self.spec.evaluation
+        total = sum(len(pairs) for pairs in needed.values())
+        upper = ev.episodes * self.spec.family.max_episode_steps  # an episode ends by its step limit at the latest
+        pid = os.getpid()
+        while True:
+            stored = self.store.evaluation_steps(self.keys.values(), ev.episodes, ev.seed)
+            missing: dict[tuple[int, tuple], list[tuple]] = {}
+            steps_done = 0
+            for s, pairs in needed.items():
+                for a, b in pairs:
+                    pair = (self.keys[(s, a)], combo_key(self.combination(b)))
+                    if pair in stored:
+                        steps_done += stored[pair]
+                    else:
+                        missing.setdefault((s, a), []).append(b)
+            done = total - sum(len(v) for v in missing.values())
+            self.progress("evaluate", done, total, steps_done, steps_done + (total - done) * upper)
+            if not missing:
+                return
+            lease = {m: f"eval:{self.keys[m]}:{ev.episodes}:{ev.seed}" for m in missing}
+            mine = self.store.claim(lease.values(), pid, process_alive)
+            claimed = {m: bs for m, bs in missing.items() if lease[m] in mine}
+            try:
+                for rows in self.run_evaluations(claimed):
+                    done += len(rows)
+                    steps_done += sum(row[-1] for row in rows)
+                    self.progress("evaluate", done, total, steps_done, steps_done + (total - done) * upper)
+            finally:
+                self.store.release([lease[m] for m in claimed], pid)
+            if len(claimed) < len(missing):
+                self.wait_for_others()
+
+    def run_evaluations(self, missing: dict[tuple[int, tuple], list[tuple]]) -> Iterator[list[tuple]]:
+        """Evaluate each model of ``missing`` on its combinations and store the rows; each job's rows as stored."""
         from engine.training import EvalJob, evaluate_job
 
         ev = self.spec.evaluation
-        stored = self.store.evaluations(self.keys.values(), ev.episodes, ev.seed)
-        missing: dict[tuple[int, tuple], list[tuple]] = {}
-        total = 0
-        for s, pairs in needed.items():
-            for a, b in pairs:
-                total += 1
-                if (self.keys[(s, a)], combo_key(self.combination(b))) not in stored:
-                    missing.setdefault((s, a), []).append(b)
-        done = total - sum(len(v) for v in missing.values())
-        held = self.store.evaluation_steps(self.keys.values(), ev.episodes, ev.seed)
-        steps_done = sum(
-            held.get((self.keys[(s, a)], combo_key(self.combination(b))), 0) for s, p in needed.items() for a, b in p
-        )
-        upper = ev.episodes * self.spec.family.max_episode_steps  # an episode ends by its step limit at the latest
-        steps_total = steps_done + (total - done) * upper
-        self.progress("evaluate", done, total, steps_done, steps_total)
         order = list(missing)
         settings = self.job_settings()
 
@@ -357,10 +419,7 @@ class _Stages:
                 for b, (r, lengths) in zip(missing[(s, a)], results, strict=True)
             ]
             self.store.put_evaluations(rows)
-            done += len(rows)
-            steps_done += sum(row[-1] for row in rows)
-            steps_total -= len(rows) * upper - sum(row[-1] for row in rows)
-            self.progress("evaluate", done, total, steps_done, steps_total)
+            yield rows
 
     def evaluations(self, seed: int) -> dict[tuple[tuple, tuple], float]:
         """One seed's stored evaluations as {(a, b): reward}."""

@@ -19,7 +19,7 @@ import os
 import sqlite3
 import tempfile
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -28,9 +28,9 @@ from engine.errors import CorruptModel, StoreError
 
 __all__ = ["POOLED_SEED", "SCHEMA_VERSION", "STATUSES", "Store", "combo_key", "default_store_dir"]
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 """Version 2 renamed the run charged with the design cost ``vanilla_full_cost`` -> ``vanilla_design_cost``;
-version 3 keeps each model file's SHA-256 in its training row."""
+version 3 keeps each model file's SHA-256 in its training row; version 4 adds leases."""
 STATUSES = ("queued", "running", "cancelling", "cancelled", "done", "failed")
 
 _SCHEMA = """
@@ -95,6 +95,11 @@ CREATE TABLE plans (
     seed INTEGER NOT NULL,
     plan TEXT NOT NULL,
     PRIMARY KEY (experiment_id, seed)
+);
+CREATE TABLE leases (
+    key TEXT PRIMARY KEY,
+    owner INTEGER NOT NULL,
+    heartbeat REAL NOT NULL
 );
 CREATE TABLE runs (
     experiment_id INTEGER NOT NULL REFERENCES experiments(id) ON DELETE CASCADE,
@@ -210,6 +215,65 @@ class Store:
                 (spec["name"], json.dumps(spec), spec_hash, status, now, now),
             )
             return int(cur.lastrowid)
+
+    def find_or_create_experiment(self, spec: dict, spec_hash: str, pid: int) -> tuple[int, bool, dict[str, Any]]:
+        """The newest experiment of this spec, or a new one run by ``pid``, in one transaction.
+
+        Two ``engine run`` of one spec started together would otherwise both find nothing
+        and both create (and run) it. Returns (id, created, the row as it was found).
+        """
+        now = time.time()
+        with self._tx() as db:
+            row = db.execute(
+                "SELECT * FROM experiments WHERE spec_hash = ? ORDER BY id DESC LIMIT 1", (spec_hash,)
+            ).fetchone()
+            if row is not None:
+                return int(row["id"]), False, _experiment_row(row)
+            cur = db.execute(
+                "INSERT INTO experiments (name, spec, spec_hash, status, worker_pid, created, updated) "
+                "VALUES (?, ?, ?, 'running', ?, ?, ?)",
+                (spec["name"], json.dumps(spec), spec_hash, pid, now, now),
+            )
+            experiment_id = int(cur.lastrowid)
+        return experiment_id, True, self.experiment(experiment_id)
+
+    # --- leases: one process per training or evaluation --------------------------------
+
+    LEASE_SECONDS = 120.0
+    """A lease whose heartbeat is older than this is taken over, even if its pid looks alive (pid reuse)."""
+
+    def claim(self, keys: Iterable[str], owner: int, alive: Callable[[int], bool]) -> set[str]:
+        """Take the lease of every key that no live process holds, in one transaction; the keys taken.
+
+        ``alive`` tells whether a lease holder's pid still runs; a lease of a dead holder,
+        or with a stale heartbeat, is taken over. The caller's own leases count as taken.
+        """
+        keys = list(keys)
+        now = time.time()
+        taken: set[str] = set()
+        with self._tx() as db:
+            held = {}
+            for chunk in _chunks(keys, 500):
+                marks = ",".join("?" * len(chunk))
+                held.update(
+                    {r[0]: (r[1], r[2]) for r in db.execute(f"SELECT * FROM leases WHERE key IN ({marks})", chunk)}
+                )
+            for key in keys:
+                holder = held.get(key)
+                if holder is None or holder[0] == owner or now - holder[1] > self.LEASE_SECONDS or not alive(holder[0]):
+                    taken.add(key)
+            db.executemany("INSERT OR REPLACE INTO leases VALUES (?, ?, ?)", [(k, owner, now) for k in taken])
+        return taken
+
+    def heartbeat(self, owner: int) -> None:
+        """Renew every lease ``owner`` holds."""
+        self._db.execute("UPDATE leases SET heartbeat = ? WHERE owner = ?", (time.time(), owner))
+
+    def release(self, keys: Iterable[str], owner: int) -> None:
+        """Give back ``owner``'s leases of ``keys`` (its work on them is stored, or abandoned)."""
+        for chunk in _chunks(list(keys), 500):
+            marks = ",".join("?" * len(chunk))
+            self._db.execute(f"DELETE FROM leases WHERE owner = ? AND key IN ({marks})", [owner, *chunk])
 
     def find_experiment(self, spec_hash: str) -> int | None:
         """The newest experiment with this spec hash, if any."""
@@ -545,7 +609,14 @@ def _to_version_3(db: sqlite3.Connection) -> None:
         db.execute("ALTER TABLE trainings ADD COLUMN model_sha256 TEXT")
 
 
-_MIGRATIONS = {1: _to_version_2, 2: _to_version_3}
+def _to_version_4(db: sqlite3.Connection) -> None:
+    """Leases: which process works on which training or evaluation right now."""
+    db.execute(
+        "CREATE TABLE IF NOT EXISTS leases (key TEXT PRIMARY KEY, owner INTEGER NOT NULL, heartbeat REAL NOT NULL)"
+    )
+
+
+_MIGRATIONS = {1: _to_version_2, 2: _to_version_3, 3: _to_version_4}
 """From schema version N to N + 1, each run inside the one transaction that sets the new version."""
 
 

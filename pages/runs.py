@@ -24,6 +24,7 @@ POLL_SECONDS = 2.0
 STATE_COLOURS = {
     "done": "#d3f2dc",
     "reused": "#e8f5d0",
+    "waiting": "#fff3c4",
     "running": "#d6e6ff",
     "queued": "#f1f1f1",
     "failed": "#ffd9d6",

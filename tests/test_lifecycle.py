@@ -22,6 +22,7 @@ from engine import lifecycle
 from engine.store import Store
 from tests.conftest import ROOT, TINY_SPEC, run_cli, write_spec
 
+ENGINE = [sys.executable, "-m", "engine"]
 SLOW = {**TINY_SPEC, "parameters": {"g": [10.0, 12.0, 14.0], "m": [1.0, 1.4]}, "grid": {"timesteps": 4096}}
 
 
@@ -148,3 +149,46 @@ def test_the_dashboard_listens_on_loopback_only_by_default(tmp_path):
     finally:
         server.terminate()
         server.wait(timeout=20)
+
+
+def test_two_heads_on_one_spec_run_it_once(tmp_path):
+    path, store = write_spec(tmp_path, TINY_SPEC), tmp_path / "store"
+    command = [sys.executable, "-m", "engine", "run", str(path), "--store", str(store), "--workers", "1"]
+    procs = [subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)]
+    procs.append(subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+    results = [p.communicate(timeout=300) for p in procs]
+    codes = sorted(p.returncode for p in procs)
+    assert codes == [0, 2], results
+    refused = next(err for p, (_, err) in zip(procs, results, strict=True) if p.returncode == 2)
+    assert "is being run by process" in refused
+    with Store(store) as s:
+        assert len(s.experiments()) == 1
+        assert all(t["state"] == "done" for t in s.tasks(1, "grid"))
+
+
+def test_two_heads_on_overlapping_specs_train_each_training_exactly_once(tmp_path):
+    wider = {**TINY_SPEC, "name": "wider", "parameters": {"g": [10.0, 14.0, 18.0], "m": [1.0, 1.4]}}
+    store = tmp_path / "store"
+    procs = [
+        subprocess.Popen(
+            [*ENGINE, "run", str(write_spec(tmp_path, spec, f"{i}.yaml")), "--store", str(store), "--workers", "1"],
+            cwd=ROOT,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i, spec in enumerate((TINY_SPEC, wider))
+    ]
+    errors = [p.communicate(timeout=600)[1] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], errors
+    with Store(store) as s:
+        states = {
+            e["id"]: {(t["seed"], t["combination"]): t["state"] for t in s.tasks(e["id"], "grid")}
+            for e in s.experiments()
+        }
+        trainings = s._db.execute("SELECT COUNT(*) FROM trainings").fetchone()[0]
+    assert trainings == 12, "2 seeds × (4 shared + 2 more) distinct trainings"
+    trained = [{k for k, state in by_task.items() if state == "done"} for by_task in states.values()]
+    assert not trained[0] & trained[1], "a training was trained by both heads"
+    assert len(trained[0] | trained[1]) == 12, "every training was trained by one of them"
+    assert all(state in ("done", "reused") for by_task in states.values() for state in by_task.values())
