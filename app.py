@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import streamlit as st
 
+from dashboard.access import can_edit, sign_in, sign_out, team_mode
 from dashboard.common import get_store, routed
 
 st.set_page_config(page_title="Currigraph", page_icon=":material/account_tree:", layout="wide")
@@ -27,5 +28,17 @@ PAGES = [
 page = st.navigation(PAGES)
 with st.sidebar:
     st.caption(f"Store: `{get_store().root}`")
+    if team_mode():
+        if can_edit():
+            st.caption(":material/edit: Signed in as editor.")
+            st.button("Sign out", on_click=sign_out, key="access.sign_out")
+        else:
+            st.caption(":material/lock: Read-only: this dashboard is shared. Editors sign in to change anything.")
+            with st.form("access.sign_in", border=False):
+                password = st.text_input("Editor password", type="password", key="access.password")
+                if st.form_submit_button("Sign in"):
+                    if sign_in(get_store().root, password):
+                        st.rerun()
+                    st.error("Wrong password, or none is set (python -m engine password).")
 with routed():
     page.run()

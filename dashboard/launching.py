@@ -10,6 +10,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from dashboard.access import require_editor
 from engine import lifecycle
 from engine.launcher import PROJECT_ROOT, ensure_worker
 from engine.spec import ExperimentSpec
@@ -19,8 +20,11 @@ __all__ = [
     "EXAMPLES",
     "NO_WORKER_ENV",
     "Example",
+    "cancel",
+    "delete",
     "launch",
     "resume",
+    "serve_queue",
     "start_worker",
 ]
 
@@ -66,7 +70,14 @@ def start_worker(store: Store) -> bool:
 
 
 def launch(store: Store, spec: ExperimentSpec) -> int:
-    """Queue the experiment and start a worker for it; its id."""
+    """Queue the experiment and start a worker for it; its id.
+
+    Raises
+    ------
+    ReadOnly
+        For a viewer of a team dashboard (so for each editing action below).
+    """
+    require_editor("Launch")
     experiment_id = store.create_experiment(spec.to_dict(), spec.spec_hash, status="queued")
     start_worker(store)
     return experiment_id
@@ -74,7 +85,26 @@ def launch(store: Store, spec: ExperimentSpec) -> int:
 
 def resume(store: Store, experiment_id: int) -> bool:
     """Queue a cancelled, failed or interrupted experiment again and start a worker; it resumes from the store."""
+    require_editor("Resume")
     requeued = lifecycle.resume(store, experiment_id)
     if requeued or store.experiment(experiment_id)["status"] == "queued":
         start_worker(store)
     return requeued
+
+
+def serve_queue(store: Store) -> bool:
+    """Start a worker for experiments that wait in the queue with none to serve them."""
+    require_editor("Resume")
+    return start_worker(store)
+
+
+def cancel(store: Store, experiment_id: int) -> bool:
+    """Ask a queued or running experiment to stop; whether it was asked."""
+    require_editor("Cancel")
+    return store.request_cancel(experiment_id)
+
+
+def delete(store: Store, experiment_id: int) -> None:
+    """Delete an experiment's record, plans, runs and progress; its grid trainings stay for reuse."""
+    require_editor("Delete")
+    store.delete_experiment(experiment_id)

@@ -82,6 +82,10 @@ def _parser() -> argparse.ArgumentParser:
     executor_args(p)
     p.set_defaults(func=cmd_run)
 
+    p = sub.add_parser("password", help="set the editor password of a team dashboard (read from standard input)")
+    store_arg(p)
+    p.set_defaults(func=cmd_password)
+
     p = sub.add_parser("list", help="the experiments in the store, newest first")
     store_arg(p)
     p.add_argument("--json", action="store_true")
@@ -247,6 +251,30 @@ def _print_summary(experiment_id: int, spec, summary: dict) -> None:
 
 def _percent(x: float | None) -> str:
     return "undefined" if x is None or math.isnan(x) else f"{100 * x:+.1f} %"
+
+
+def cmd_password(args: argparse.Namespace) -> int:
+    """Set the store's editor password: asked twice on a terminal, else the first line of standard input."""
+    import getpass
+
+    from engine.access import set_password
+    from engine.store import Store
+
+    store = Store(args.store)
+    if sys.stdin.isatty():
+        password = getpass.getpass("editor password: ")
+        if getpass.getpass("again: ") != password:
+            print("error: the two entries differ; nothing was changed", file=sys.stderr)
+            return 2
+    else:
+        password = sys.stdin.readline().rstrip("\n")
+    try:
+        path = set_password(store.root, password)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(f"editor password set in {path} (scrypt hash, owner-only file)")
+    return 0
 
 
 def cmd_list(args: argparse.Namespace) -> int:

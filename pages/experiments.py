@@ -5,9 +5,10 @@ from __future__ import annotations
 import streamlit as st
 import yaml
 
+from dashboard.access import READ_ONLY_HELP, can_edit, refusals_shown
 from dashboard.common import get_store, pick_experiment, require_router, set_query
 from dashboard.formatting import format_duration, plain
-from dashboard.launching import EXAMPLES, launch
+from dashboard.launching import EXAMPLES, delete, launch
 from dashboard.progress import experiment_rows
 from engine.estimates import estimate, measured_rate
 from engine.lifecycle import ACTIVE, is_active
@@ -41,10 +42,16 @@ def show_examples() -> None:
             )
             left, right = st.columns(2)
             if left.button(
-                "Run this example", key=f"example.run.{example.file}", type="primary", icon=":material/play_arrow:"
+                "Run this example",
+                key=f"example.run.{example.file}",
+                type="primary",
+                icon=":material/play_arrow:",
+                disabled=not can_edit(),
+                help=None if can_edit() else READ_ONLY_HELP,
             ):
-                experiment_id = launch(store, spec)
-                st.switch_page("pages/runs.py", query_params={"experiment": str(experiment_id)})
+                with refusals_shown():
+                    experiment_id = launch(store, spec)
+                    st.switch_page("pages/runs.py", query_params={"experiment": str(experiment_id)})
             if right.button("Edit in Setup", key=f"example.edit.{example.file}", icon=":material/tune:"):
                 st.session_state["setup.draft"] = spec.to_dict()
                 st.switch_page("pages/setup.py")
@@ -102,8 +109,8 @@ def show_actions(experiment_id: int) -> None:
     if delete.button(
         "Delete…",
         icon=":material/delete:",
-        disabled=running,
-        help="Cancel it on the Runs page first." if running else None,
+        disabled=running or not can_edit(),
+        help="Cancel it on the Runs page first." if running else None if can_edit() else READ_ONLY_HELP,
         width="stretch",
     ):
         st.session_state[CONFIRM] = experiment_id
@@ -120,12 +127,13 @@ def confirm_delete(exp: dict) -> None:
         )
         yes, no = st.columns(2)
         if yes.button("Yes, delete it", type="primary", key="experiments.delete_yes"):
-            store.delete_experiment(exp["id"])
-            del st.session_state[CONFIRM]
-            set_query(experiment=None)
-            st.session_state.pop("experiment_pick", None)
-            st.toast(f"Deleted experiment #{exp['id']}.")
-            st.rerun()
+            with refusals_shown():
+                delete(store, exp["id"])
+                del st.session_state[CONFIRM]
+                set_query(experiment=None)
+                st.session_state.pop("experiment_pick", None)
+                st.toast(f"Deleted experiment #{exp['id']}.")
+                st.rerun()
         if no.button("Keep it", key="experiments.delete_no"):
             del st.session_state[CONFIRM]
             st.rerun()

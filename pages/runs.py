@@ -8,9 +8,10 @@ from __future__ import annotations
 
 import streamlit as st
 
+from dashboard.access import READ_ONLY_HELP, can_edit, refusals_shown
 from dashboard.common import copy_link, get_store, pick_experiment, require_router
 from dashboard.formatting import format_compact, format_duration, plain
-from dashboard.launching import resume, start_worker
+from dashboard.launching import cancel, resume, serve_queue
 from dashboard.progress import current_stage, elapsed, stage_rows, status_grid, time_left
 from engine.errors import SpecError
 from engine.estimates import estimate, measured_rate, run_rate
@@ -134,15 +135,18 @@ def show_actions(exp: dict) -> None:
     can_cancel = status in ("queued", "running") and not orphaned
     can_resume = status in ("cancelled", "failed") or orphaned or waiting
     row = st.container(horizontal=True)
-    if can_cancel and row.button("Cancel", icon=":material/stop_circle:"):
-        store.request_cancel(experiment_id)
-        st.rerun()
-    if can_resume and row.button("Resume", type="primary", icon=":material/play_arrow:"):
-        if waiting:
-            start_worker(store)
-        else:
-            resume(store, experiment_id)
-        st.rerun()
+    locked = {"disabled": not can_edit(), "help": None if can_edit() else READ_ONLY_HELP}
+    if can_cancel and row.button("Cancel", icon=":material/stop_circle:", key="runs.cancel", **locked):
+        with refusals_shown():
+            cancel(store, experiment_id)
+            st.rerun()
+    if can_resume and row.button("Resume", type="primary", icon=":material/play_arrow:", key="runs.resume", **locked):
+        with refusals_shown():
+            if waiting:
+                serve_queue(store)
+            else:
+                resume(store, experiment_id)
+            st.rerun()
     if status == "done":
         query = {"experiment": str(experiment_id)}
         row.page_link("pages/ordering.py", label="Ordering", icon=":material/sort:", query_params=query)

@@ -13,6 +13,7 @@ import pandas as pd
 import streamlit as st
 import yaml
 
+from dashboard.access import READ_ONLY_HELP, can_edit, refusals_shown
 from dashboard.common import get_store, query_value, require_router, set_query
 from dashboard.formatting import format_compact, format_duration, format_number, plain
 from dashboard.launching import launch
@@ -338,13 +339,13 @@ with side, st.container(border=True):
         a, b = st.columns(2)
         a.metric("Combinations", f"{cost.combinations:,}")
         b.metric(
-            "Grid trainings",
-            f"{cost.trainings - cost.reused_trainings:,} to train",
+            "Trainings to run",
+            f"{cost.trainings - cost.reused_trainings:,}",
             help=f"{cost.trainings:,} in all; the store holds {cost.reused_trainings:,} already and reuses them",
         )
         a.metric(
-            "Evaluations",
-            f"{cost.evaluations - cost.reused_evaluations:,} to run",
+            "Evaluations to run",
+            f"{cost.evaluations - cost.reused_evaluations:,}",
             help=f"{cost.evaluations:,} in all ({cost.evaluation_episodes:,} episodes still to run); "
             f"the store holds {cost.reused_evaluations:,} already",
         )
@@ -381,8 +382,17 @@ with side, st.container(border=True):
 
     if spec is not None and (same := store.find_experiment(spec.spec_hash)) is not None:
         st.info(f"Experiment #{same} has this exact spec; a new launch reuses its stored grid trainings.")
-    if st.button("Launch", type="primary", icon=":material/rocket_launch:", disabled=spec is None, width="stretch"):
-        st.session_state[KEY + "launched"] = launch(store, spec)
+    if st.button(
+        "Launch",
+        type="primary",
+        icon=":material/rocket_launch:",
+        disabled=spec is None or not can_edit(),
+        help=None if can_edit() else READ_ONLY_HELP,
+        width="stretch",
+        key="setup.launch",
+    ):
+        with refusals_shown():
+            st.session_state[KEY + "launched"] = launch(store, spec)
     if (launched := st.session_state.get(KEY + "launched")) is not None:
         st.success(f"Experiment #{launched} is queued; a background worker trains it.")
         st.page_link(

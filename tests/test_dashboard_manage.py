@@ -160,8 +160,8 @@ def test_setup_shows_parameters_and_live_counts(store_dir):
     at.text_input(key="setup.values.torque_multiplier").set_value("1, 0.8, 0.6").run()
     at.text_input(key="setup.seeds").set_value("0, 1").run()
     assert metric(at, "Combinations") == "6"
-    assert metric(at, "Grid trainings") == "12 to train"
-    assert metric(at, "Evaluations") == "72 to run"  # 6 × 6 pairs, 2 seeds; the store holds none
+    assert metric(at, "Trainings to run") == "12"
+    assert metric(at, "Evaluations to run") == "72"  # 6 × 6 pairs, 2 seeds; the store holds none
     assert any("rough default" in c.value for c in at.caption), "no stored acrobot trainings: say so"
     assert at.selectbox(key="setup.algorithm").options == ["PPO", "A2C"]
 

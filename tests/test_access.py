@@ -1,0 +1,173 @@
+"""A team dashboard is read-only for viewers: every editing action is refused where it acts, until sign-in.
+
+AppTest runs the real router with ``server.address`` set beyond loopback, against a store
+holding a finished and a cancelled experiment; a real browser checks the same on a real
+server bound to 0.0.0.0.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+import urllib.request
+
+import pytest
+from playwright.sync_api import expect, sync_playwright
+from streamlit import config
+from streamlit.testing.v1 import AppTest
+
+from engine.access import PASSWORD_FILE, check_password, set_password
+from engine.spec import ExperimentSpec
+from engine.store import Store
+from tests.conftest import ROOT, TINY_SPEC
+from tests.fixtures.browser import CHROMIUM, CHROMIUM_ARGS
+
+PASSWORD = "correct horse battery"
+
+
+@pytest.fixture
+def team_store(tmp_path, monkeypatch):
+    root = tmp_path / "store"
+    with Store(root) as store:
+        spec = ExperimentSpec.parse(TINY_SPEC)
+        store.create_experiment(spec.to_dict(), spec.spec_hash, status="done")
+        store.create_experiment({**spec.to_dict(), "name": "second"}, "other", status="cancelled")
+    set_password(root, PASSWORD)
+    monkeypatch.setenv("CURRIGRAPH_STORE", str(root))
+    monkeypatch.setenv("CURRIGRAPH_NO_WORKER", "1")
+    before = config.get_option("server.address")
+    config.set_option("server.address", "0.0.0.0")
+    yield root
+    config.set_option("server.address", before)
+
+
+def page(path: str, **query) -> AppTest:
+    at = AppTest.from_file(str(ROOT / "app.py"), default_timeout=60)
+    at.run()
+    at.query_params = {k: str(v) for k, v in query.items()}
+    at.switch_page(path)
+    at.run()
+    assert not at.exception, [e.value for e in at.exception]
+    return at
+
+
+def errors(at: AppTest) -> list[str]:
+    return [e.value for e in at.error]
+
+
+def test_the_password_is_an_owner_only_scrypt_hash(tmp_path):
+    path = set_password(tmp_path, PASSWORD)
+    record = json.loads(path.read_text())
+    assert path.name == PASSWORD_FILE and record["kdf"] == "scrypt" and PASSWORD not in path.read_text()
+    assert oct(os.stat(path).st_mode & 0o777) == "0o600"
+    assert check_password(tmp_path, PASSWORD) and not check_password(tmp_path, PASSWORD + "!")
+    assert not check_password(tmp_path / "none", PASSWORD), "no password set: nobody signs in"
+    record["n"] = 2**40
+    path.write_text(json.dumps(record))
+    assert not check_password(tmp_path, PASSWORD), "a tampered cost is refused, not computed"
+    with pytest.raises(ValueError, match="at least 8"):
+        set_password(tmp_path, "short")
+
+
+def test_a_viewer_sees_every_editing_button_disabled(team_store):
+    for path, query in [("pages/curves.py", {"experiment": 1}), ("pages/report.py", {"experiment": 1})]:
+        page(path, **query)  # reading works
+    at = page("pages/experiments.py", experiment=2)
+    assert next(b for b in at.button if b.label == "Delete…").disabled
+    assert all(b.disabled for b in at.button if b.label == "Run this example")
+    assert page("pages/runs.py", experiment=2).button(key="runs.resume").disabled
+    assert page("pages/setup.py").button(key="setup.launch").disabled
+
+
+def act(which: str, editor: bool = False) -> AppTest:
+    """Run one editing action of ``dashboard.launching`` in a real script run, as a page would."""
+
+    def script(which: str, editor: bool) -> None:
+        import streamlit as st
+
+        from dashboard import launching
+        from dashboard.access import EDITOR, refusals_shown
+        from dashboard.common import get_store
+        from engine.spec import ExperimentSpec
+        from tests.conftest import TINY_SPEC
+
+        st.session_state[EDITOR] = editor
+        store = get_store()
+        with refusals_shown():
+            if which == "launch":
+                launching.launch(store, ExperimentSpec.parse({**TINY_SPEC, "name": "new"}))
+            elif which == "resume":
+                launching.resume(store, 2)
+            elif which == "cancel":
+                launching.cancel(store, 1)
+            elif which == "delete":
+                launching.delete(store, 2)
+            st.success("done")
+
+    at = AppTest.from_function(script, args=(which, editor), default_timeout=60)
+    at.run()
+    assert not at.exception, [e.value for e in at.exception]
+    return at
+
+
+@pytest.mark.parametrize("which", ["launch", "resume", "cancel", "delete"])
+def test_every_editing_action_is_refused_for_a_viewer_where_it_acts(team_store, which):
+    def state():
+        with Store(team_store) as store:
+            return [(e["id"], e["status"]) for e in store.experiments()]
+
+    before = state()
+    at = act(which)
+    assert any(f"{which.capitalize()}: this dashboard is read-only" in e for e in errors(at))
+    assert state() == before, "a refused action changed the store"
+    act(which, editor=True)
+    assert state() != before or which == "cancel", "an editor's action goes through"
+
+
+def test_an_editor_signs_in_and_may_edit(team_store):
+    at = page("pages/experiments.py", experiment=2)
+    at.text_input(key="access.password").input("wrong password")
+    next(b for b in at.button if b.label == "Sign in").click().run()
+    assert any("Wrong password" in e for e in errors(at))
+    at.text_input(key="access.password").input(PASSWORD)
+    next(b for b in at.button if b.label == "Sign in").click().run()
+    assert any("Signed in as editor" in c.value for c in at.sidebar.caption)
+    assert not next(b for b in at.button if b.label == "Delete…").disabled
+    next(b for b in at.button if b.label == "Delete…").click().run()
+    at.button(key="experiments.delete_yes").click().run()
+    with Store(team_store) as store:
+        assert [e["id"] for e in store.experiments()] == [1]
+
+
+def test_a_real_team_server_is_read_only_in_a_real_browser(team_store):
+    port = 8600 + os.getpid() % 300
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    server = subprocess.Popen(
+        [sys.executable, "-m", "streamlit", "run", "app.py", "--server.port", str(port), "--server.address", "0.0.0.0"],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/_stcore/health", timeout=2):
+                    break
+            except OSError:
+                time.sleep(0.3)
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            tab = browser.new_page(viewport={"width": 1400, "height": 1000})
+            tab.goto(f"http://127.0.0.1:{port}/setup")
+            expect(tab.get_by_text("Read-only: this dashboard is shared")).to_be_visible(timeout=30_000)
+            expect(tab.get_by_role("button", name="Launch")).to_be_disabled(timeout=30_000)
+            tab.screenshot(path=str(ROOT / "test-output" / "team_setup.png"))
+            browser.close()
+    finally:
+        server.terminate()
+        server.wait(timeout=20)
