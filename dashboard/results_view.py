@@ -17,6 +17,7 @@ from engine.stats import HOW_TO_READ, MIN_SEEDS_FOR_IQM, format_estimate
 __all__ = [
     "AGAINST",
     "FIGURES",
+    "PER_SEED_FORMATS",
     "comparison_table",
     "has_comparison",
     "headline",
@@ -33,6 +34,19 @@ FIGURES = (
     ("P(C > V)", "probability_of_improvement", {"digits": 2}),
 )
 """The rows of the comparison: label, key in a ``stats.Comparison``, how ``format_estimate`` writes it."""
+PER_SEED_FORMATS = {
+    "t": "%d",
+    "design cost": "%d",
+    "curriculum": "%.1f",
+    "vanilla (t)": "%.1f",
+    "vanilla (t + design cost)": "%.1f",
+    "grid on target": "%.1f",
+    "C − V": "%+.1f",
+    "C − V (t + design cost)": "%+.1f",
+    "I": "percent",
+    "I (t + design cost)": "percent",
+}
+"""How each column of ``per_seed_table`` is shown: rewards to 0.1, steps whole, I as a percentage."""
 AGAINST = {"vs_vanilla": "vs vanilla (same t)", "vs_vanilla_design_cost": "vs vanilla (t + design cost)"}
 """The two comparisons of a summary, by key, with their labels."""
 

@@ -61,6 +61,7 @@ def ensure_worker(store_root: str | Path, *, idle_exit: float = 120.0) -> bool:
     try:
         if not _try_lock(fd, attempts=3):
             return False
+        os.ftruncate(fd, 0)  # a previous holder's pid must not pass for the new worker's while it starts
         env = {**os.environ, "PYTHONPATH": _pythonpath(), LOCK_FD_ENV: str(fd)}
         command = [sys.executable, "-m", "engine", "worker", "--store", str(root), "--idle-exit", str(idle_exit)]
         with open(root / LOG_NAME, "ab") as log:

@@ -9,7 +9,15 @@ from dashboard.common import copy_link, query_value, report_in_view, require_rou
 from dashboard.curves_view import BANDS, curves_figure, grid_curves_figure
 from dashboard.formatting import plain
 from dashboard.report_data import seeds
-from dashboard.results_view import comparison_table, has_comparison, headline, how_to_read, per_seed_table, plan_text
+from dashboard.results_view import (
+    PER_SEED_FORMATS,
+    comparison_table,
+    has_comparison,
+    headline,
+    how_to_read,
+    per_seed_table,
+    plan_text,
+)
 
 require_router()
 
@@ -81,7 +89,7 @@ if has_comparison(rep):
     st.dataframe(
         per_seed_table(rep),
         key="results_table",
-        column_config={c: st.column_config.NumberColumn(format="percent") for c in ("I", "I (t + design cost)")},
+        column_config={c: st.column_config.NumberColumn(format=f) for c, f in PER_SEED_FORMATS.items()},
     )
     st.caption("Every seed, none left out; I is blank where vanilla reached the target (then it is undefined).")
 elif rep.get("summary"):

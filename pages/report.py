@@ -23,7 +23,15 @@ from dashboard.formatting import format_number, plain
 from dashboard.graph_view import GraphView, graph_height, graph_html, graph_nodes, path_counts, phases_table
 from dashboard.ordering_view import effect_sizes, marginal_means_figure, marginal_means_table
 from dashboard.report_data import planned_seeds, seeds
-from dashboard.results_view import comparison_table, has_comparison, headline, how_to_read, per_seed_table, plan_text
+from dashboard.results_view import (
+    PER_SEED_FORMATS,
+    comparison_table,
+    has_comparison,
+    headline,
+    how_to_read,
+    per_seed_table,
+    plan_text,
+)
 
 require_router()
 
@@ -99,7 +107,7 @@ if has_comparison(rep):
 st.dataframe(
     per_seed_table(rep),
     key="report_results",
-    column_config={c: st.column_config.NumberColumn(format="percent") for c in ("I", "I (t + design cost)")},
+    column_config={c: st.column_config.NumberColumn(format=f) for c, f in PER_SEED_FORMATS.items()},
 )
 
 st.header("Export")

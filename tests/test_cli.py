@@ -218,6 +218,10 @@ def test_pooled_mode_and_edges_only_evaluation(tmp_path):
     # edges only: a 2x2 dominance graph has 5 edges, so 4 own + 5 edge pairs instead of 16
     assert all(len(s["evaluations"]) == 9 for s in seeds)
     assert all(s["curriculum"]["phases"] == report["pooled"]["path"] for s in seeds)
+    # the pooled design cost is every seed's grid and evaluations: 2 seeds × (4 × 512 + 9 × 1 episode × 200)
+    pooled_cost = 2 * (4 * 512 + 9 * 200)
+    assert [r["design_cost"] for r in report["summary"]["per_seed"]] == [pooled_cost, pooled_cost]
+    assert all(s["vanilla_design_cost"]["timesteps"] >= s["curriculum"]["timesteps"] + pooled_cost for s in seeds)
 
 
 WORKED = {
@@ -381,3 +385,14 @@ def test_a_truncated_model_is_trained_again_and_said_so(finished_store, tmp_path
     assert all(after[k] == t for k, t in before.items() if k != model.stem), "only the broken one"
     with Store(store) as s:
         assert s.model_ok(model.stem) and s.experiment(1)["status"] == "done"
+
+
+def test_a_name_with_rich_markup_prints_its_summary(finished_store, capsys):
+    """``ablation [/] run`` is a valid name; printed through rich, it must be shown, not parsed as markup."""
+    from engine.cli import _print_summary
+
+    report = show(finished_store)
+    spec = ExperimentSpec.parse({**TINY_SPEC, "name": "ablation [/] run [bold]x[/bold]"})
+    _print_summary(1, spec, report["summary"])
+    out = capsys.readouterr().out
+    assert "ablation [/] run [bold]x[/bold]" in out and "How to read this" in out

@@ -512,6 +512,18 @@ def test_synthetic_experiment_reads_back_like_a_real_one(grid81):
     assert effects.loc[names[-1], "relative"] < 2 * EFFECTS[-1] / EFFECTS[0] + 0.02, "the last parameter hardly matters"
 
 
+def test_seeds_that_order_differently_still_share_one_start_and_one_target(grid81):
+    disagreements = ordering_view.ordering_disagreements(grid81)
+    assert disagreements, "the fixture's seeds order a parameter differently"
+    ends = {
+        (json.dumps(e["path"][0], sort_keys=True), json.dumps(e["path"][-1], sort_keys=True)) for e in grid81["seeds"]
+    }
+    assert len(ends) == 1, "every seed's curriculum starts and ends at the experiment's start and target"
+    summary = grid81["summary"]
+    assert [json.loads(x) for x in ends.pop()] == [summary["start"], summary["target"]]
+    assert len({json.dumps(e["ordering"]) for e in grid81["seeds"]}) == 1, "one ordering for the edges"
+
+
 def test_ordering_disagreements_name_only_parameters_the_seeds_order_differently(grid81, real):
     disagreements = ordering_view.ordering_disagreements(grid81)
     assert "force_mag" in disagreements, "the parameter that hardly matters is ordered by noise"

@@ -350,3 +350,16 @@ def _wait(condition, timeout: float, what: str):
             return result
         time.sleep(0.25)
     raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+
+
+def test_a_new_worker_is_never_mistaken_for_the_last_holder(tmp_path, workers):
+    """Until the new worker writes its pid, ``worker_pid`` says -1 (starting), not the previous holder's pid."""
+    root = workers(tmp_path / "store")
+    root.mkdir()
+    fd = acquire_worker_lock(root)
+    os.close(fd)  # an earlier holder ends; its pid (this process's) stays in the file
+    assert (root / LOCK_NAME).read_text().strip() == str(os.getpid())
+    assert ensure_worker(root, idle_exit=600)
+    first = worker_pid(root)
+    assert first != os.getpid(), "the earlier holder's pid passed for the new worker's"
+    assert first == -1 or first in workers_of(root)
