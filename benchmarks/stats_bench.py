@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from dashboard.curves_view import band
-from engine.pipeline import compare_seed, summarize
+from engine.comparison import compare_seed, summarize
 
 TARGET_SECONDS = 0.2
 

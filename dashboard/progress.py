@@ -48,7 +48,7 @@ def experiment_rows(store: Store) -> pd.DataFrame:
     ``improvement`` is I of the mean rewards against vanilla with the same t, with its 95 %
     CI, as text (the number alone sorts in ``I``); empty before the comparison.
     """
-    from engine.pipeline import SUMMARY_FORMAT
+    from engine.comparison import SUMMARY_FORMAT
     from engine.stats import format_estimate
 
     rows = []

@@ -11,7 +11,7 @@ from collections.abc import Mapping
 import pandas as pd
 
 from dashboard.formatting import combination_label, format_number
-from engine.pipeline import SUMMARY_FORMAT
+from engine.comparison import SUMMARY_FORMAT
 from engine.stats import HOW_TO_READ, MIN_SEEDS_FOR_IQM, format_estimate
 
 __all__ = [

@@ -17,7 +17,8 @@ import yaml
 from dashboard.formatting import format_number
 from engine.envs import EnvFamily, Parameter, families, get_family
 from engine.errors import SpecError
-from engine.spec import CurriculumSpec, EvaluationSpec, ExperimentSpec, GridSpec, read_spec_data
+from engine.inputs import read_spec_data
+from engine.spec import CurriculumSpec, EvaluationSpec, ExperimentSpec, GridSpec
 
 __all__ = [
     "KEY",

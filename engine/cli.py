@@ -304,7 +304,7 @@ def cmd_show(args: argparse.Namespace) -> int:
     for seed in report["seeds"]:
         path = " -> ".join(str(tuple(c.values())) for c in seed["path"] or [])
         print(f"  seed {seed['seed']}: ordering {seed['ordering']}  path {path or '(not yet)'}")
-    from engine.pipeline import SUMMARY_FORMAT
+    from engine.comparison import SUMMARY_FORMAT
 
     summary = report["summary"]
     if summary.get("format") == SUMMARY_FORMAT:
@@ -349,7 +349,7 @@ MAX_PLAN_COMBINATIONS = 4096
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    from engine.spec import decode_text, read_bounded
+    from engine.inputs import decode_text, read_bounded
 
     text = decode_text(read_bounded(args.input, "plan input"), f"plan input {str(args.input)!r}")
     try:
@@ -372,7 +372,7 @@ def plan_from_input(data: object) -> dict:
     PlanningError
         When a training reward is missing, or an edge's evaluation (named).
     """
-    from engine.spec import shape_issues, short_repr
+    from engine.inputs import shape_issues, short_repr
 
     issues: list[tuple[str, str]] = []
     if not isinstance(data, Mapping):

@@ -8,9 +8,10 @@ annotations), so ``NotRequired`` keys are known to ``__optional_keys__``.
 from typing import Any, NotRequired, TypedDict
 
 from engine import planning
+from engine.comparison import RUN_KINDS
 from engine.keys import training_key
 from engine.lifecycle import shown_status
-from engine.pipeline import RUN_KINDS, training_reward
+from engine.pipeline import training_reward
 from engine.spec import ExperimentSpec
 from engine.stats import Comparison
 from engine.store import POOLED_SEED, Store, combo_key

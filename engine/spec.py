@@ -20,6 +20,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from engine.errors import ParameterError, SpecError
+from engine.inputs import decode_text, read_bounded, read_spec_data, shape_issues, short_repr
 
 __all__ = [
     "ALGORITHMS",
@@ -28,11 +29,6 @@ __all__ = [
     "EvaluationSpec",
     "ExperimentSpec",
     "GridSpec",
-    "decode_text",
-    "read_bounded",
-    "read_spec_data",
-    "shape_issues",
-    "short_repr",
 ]
 
 ALGORITHMS = ("PPO", "A2C", "SAC", "TD3")
@@ -42,14 +38,6 @@ MAX_TRAININGS = 100_000
 """The most grid trainings (combinations × seeds) one spec may ask for."""
 MAX_SEED = 2**32 - 1
 """Seeds are 32-bit: numpy and gymnasium take no larger."""
-MAX_SPEC_BYTES = 1_000_000
-"""The largest spec file read; a real spec is a few kB."""
-MAX_DEPTH = 32
-"""The deepest nesting of lists and mappings a spec (or a plan input) may have."""
-MAX_NODES = 200_000
-"""The most values (numbers, strings, lists, mappings) a spec may hold in all."""
-MAX_INT = 2**63 - 1
-"""Integers beyond ±this are refused: none is meaningful, and past ±1e308 they do not even fit a float."""
 
 # What each algorithm's constructor accepts from a spec, and of what kind. Checked against
 # stable-baselines3's signatures by tests/test_spec.py, so a drift fails a test.
@@ -286,119 +274,6 @@ class ExperimentSpec(_Frozen):
         return None if combo is None else tuple(float(combo[n]) for n in self.names)
 
 
-class _SpecLoader(yaml.SafeLoader):
-    """``yaml.SafeLoader`` without anchors and aliases, and with a bounded depth.
-
-    An alias repeats a value without writing it out, so 400 bytes of nested aliases expand
-    to billions of values (a "billion laughs" bomb); no spec needs one.
-    """
-
-    depth = 0
-
-    def compose_node(self, parent, index):  # type: ignore[no-untyped-def]
-        event = self.peek_event()
-        if isinstance(event, yaml.AliasEvent) or getattr(event, "anchor", None):
-            raise SpecError([("", f"YAML anchors and aliases (&{event.anchor} / *{event.anchor}) are not allowed "
-                                  "in a spec: write each value out")])  # fmt: skip
-        self.depth += 1
-        if self.depth > MAX_DEPTH:
-            raise SpecError([("", f"the spec nests deeper than {MAX_DEPTH} levels")])
-        try:
-            return super().compose_node(parent, index)
-        finally:
-            self.depth -= 1
-
-
-def read_bounded(path: str | Path, what: str = "file") -> bytes:
-    """A file's bytes, refusing (``SpecError``) one that cannot be read or is larger than ``MAX_SPEC_BYTES``."""
-    try:
-        with open(path, "rb") as f:
-            raw = f.read(MAX_SPEC_BYTES + 1)
-    except OSError as err:
-        raise SpecError([("", f"cannot read {what} {str(path)!r}: {err.strerror or err}")]) from err
-    if len(raw) > MAX_SPEC_BYTES:
-        raise SpecError([("", f"{what} {str(path)!r} is larger than {MAX_SPEC_BYTES:,} bytes; a spec is a few kB")])
-    return raw
-
-
-def decode_text(raw: bytes, source: str = "the file") -> str:
-    """Spec or input bytes as text: UTF-8 only (a UTF-8 byte-order mark is dropped), at most ``MAX_SPEC_BYTES``.
-
-    Raises
-    ------
-    SpecError
-        For a file that is too large, binary, or in another encoding (UTF-16, Latin-1, ...).
-    """
-    if len(raw) > MAX_SPEC_BYTES:
-        raise SpecError([("", f"{source} has {len(raw):,} bytes; a spec is at most {MAX_SPEC_BYTES:,}")])
-    if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
-        raise SpecError([("", f"{source} is UTF-16 text; save it as UTF-8")])
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as err:
-        raise SpecError([("", f"{source} is not UTF-8 text (byte {err.start} is {raw[err.start]:#04x}); "
-                              "save it as UTF-8")]) from err  # fmt: skip
-    if "\x00" in text:
-        raise SpecError([("", f"{source} holds NUL bytes: it is a binary file, not YAML or JSON")])
-    return text
-
-
-def read_spec_data(text: str | bytes) -> dict[str, Any]:
-    """YAML or JSON text (or its bytes) as plain data: never objects, never code, never aliases.
-
-    Raises
-    ------
-    SpecError
-        When the text is not UTF-8, not YAML or JSON, too large or too deep, or not a
-        mapping of fields.
-    """
-    if isinstance(text, bytes):
-        text = decode_text(text)
-    elif len(text) > MAX_SPEC_BYTES:
-        raise SpecError([("", f"the spec has {len(text):,} characters; a spec is at most {MAX_SPEC_BYTES:,} bytes")])
-    try:
-        data = yaml.load(text, Loader=_SpecLoader)  # a SafeLoader, without aliases
-    except yaml.YAMLError as err:
-        raise SpecError([("", f"not valid YAML or JSON: {_one_line(str(err))}")]) from err
-    except RecursionError as err:
-        raise SpecError([("", f"the spec nests deeper than {MAX_DEPTH} levels")]) from err
-    if not isinstance(data, Mapping):
-        raise SpecError([("", f"the spec must be a mapping of fields, got {type(data).__name__}")])
-    return dict(data)
-
-
-def shape_issues(data: object, path: str = "") -> list[tuple[str, str]]:
-    """What makes any input unsafe to look at further: too deep, too many values, integers too large.
-
-    Runs before every other check, iteratively, so that nothing later builds the text of a
-    huge value or recurses into a deep one.
-    """
-    issues: list[tuple[str, str]] = []
-    stack: list[tuple[object, str, int]] = [(data, path, 0)]
-    nodes = 0
-    while stack:
-        value, where, depth = stack.pop()
-        nodes += 1
-        if nodes > MAX_NODES:
-            return [("", f"the input holds more than {MAX_NODES:,} values; a spec is far smaller")]
-        if depth > MAX_DEPTH:
-            return [(where, f"nested deeper than {MAX_DEPTH} levels")]
-        if isinstance(value, bool):
-            continue
-        if isinstance(value, int) and abs(value) > MAX_INT:
-            issues.append((where, f"an integer of {value.bit_length()} bits is not allowed; the most is ±{MAX_INT}"))
-        elif isinstance(value, Mapping):
-            stack.extend((v, f"{where}.{k}" if where else str(k), depth + 1) for k, v in value.items())
-        elif isinstance(value, list | tuple):
-            stack.extend((v, f"{where}.{i}" if where else str(i), depth + 1) for i, v in enumerate(value))
-    return issues
-
-
-def _one_line(text: str, limit: int = 300) -> str:
-    text = " ".join(text.split())
-    return text if len(text) <= limit else text[: limit - 1] + "…"
-
-
 def _semantic_issues(data: Mapping) -> list[tuple[str, str]]:
     """The checks that need the registry, run on the raw data wherever its shape allows."""
     from engine.envs import get_family
@@ -540,32 +415,6 @@ def _policy_kwargs_issues(path: str, value: object) -> list[tuple[str, str]]:
             allowed = ", ".join(["net_arch", "activation_fn", *_POLICY_SETTINGS])
             issues.append((f"{path}.{key}", f"unknown policy setting; allowed: {allowed}"))
     return issues
-
-
-def short_repr(value: object, limit: int = 60) -> str:
-    """A bounded repr: never builds the text of a large value (a long list, a huge number) to cut it after."""
-    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 10**30:
-        return f"an integer of {value.bit_length()} bits"
-    if isinstance(value, str):
-        return repr(value[:limit]) + ("…" if len(value) > limit else "")
-    if isinstance(value, list | tuple | Mapping):
-        items = list(value.items() if isinstance(value, Mapping) else value)
-        parts, used = [], 2
-        for item in items[:10]:
-            part = (
-                f"{short_repr(item[0], 20)}: {short_repr(item[1], 20)}"
-                if isinstance(value, Mapping)
-                else short_repr(item, 20)
-            )
-            if used + len(part) > limit:
-                break
-            parts.append(part)
-            used += len(part) + 2
-        more = f", … {len(items) - len(parts)} more" if len(parts) < len(items) else ""
-        open_, close = ("{", "}") if isinstance(value, Mapping) else ("[", "]")
-        return open_ + ", ".join(parts) + more + close
-    text = repr(value)
-    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 MEMORY_SHARE = 0.25

@@ -25,91 +25,12 @@ from pathlib import Path
 from typing import Any
 
 from engine.errors import CorruptModel, StoreError
+from engine.schema import MIGRATIONS, SCHEMA, SCHEMA_VERSION
 
 __all__ = ["POOLED_SEED", "SCHEMA_VERSION", "STATUSES", "Store", "combo_key", "default_store_dir"]
 
-SCHEMA_VERSION = 4
-"""Version 2 renamed the run charged with the design cost ``vanilla_full_cost`` -> ``vanilla_design_cost``;
-version 3 keeps each model file's SHA-256 in its training row; version 4 adds leases."""
 STATUSES = ("queued", "running", "cancelling", "cancelled", "done", "failed")
-
-_SCHEMA = """
-CREATE TABLE experiments (
-    id INTEGER PRIMARY KEY AUTOINCREMENT,
-    name TEXT NOT NULL,
-    spec TEXT NOT NULL,
-    spec_hash TEXT NOT NULL,
-    status TEXT NOT NULL,
-    error TEXT,
-    summary TEXT,
-    worker_pid INTEGER,
-    created REAL NOT NULL,
-    updated REAL NOT NULL
-);
-CREATE INDEX experiments_hash ON experiments(spec_hash);
-CREATE TABLE progress (
-    experiment_id INTEGER NOT NULL REFERENCES experiments(id) ON DELETE CASCADE,
-    stage TEXT NOT NULL,
-    done INTEGER NOT NULL,
-    total INTEGER NOT NULL,
-    steps_done INTEGER NOT NULL,
-    steps_total INTEGER NOT NULL,
-    started REAL NOT NULL,
-    updated REAL NOT NULL,
-    PRIMARY KEY (experiment_id, stage)
-);
-CREATE TABLE tasks (
-    experiment_id INTEGER NOT NULL REFERENCES experiments(id) ON DELETE CASCADE,
-    stage TEXT NOT NULL,
-    seed INTEGER NOT NULL,
-    combination TEXT NOT NULL,
-    state TEXT NOT NULL,
-    updated REAL NOT NULL,
-    PRIMARY KEY (experiment_id, stage, seed, combination)
-);
-CREATE TABLE trainings (
-    key TEXT PRIMARY KEY,
-    environment TEXT NOT NULL,
-    combination TEXT NOT NULL,
-    algorithm TEXT NOT NULL,
-    seed INTEGER NOT NULL,
-    timesteps INTEGER NOT NULL,
-    curve TEXT NOT NULL,
-    seconds REAL NOT NULL,
-    created REAL NOT NULL,
-    model_sha256 TEXT
-);
-CREATE TABLE evaluations (
-    training_key TEXT NOT NULL REFERENCES trainings(key),
-    evaluated_on TEXT NOT NULL,
-    episodes INTEGER NOT NULL,
-    seed INTEGER NOT NULL,
-    reward REAL NOT NULL,
-    returns TEXT NOT NULL,
-    steps INTEGER NOT NULL,
-    created REAL NOT NULL,
-    PRIMARY KEY (training_key, evaluated_on, episodes, seed)
-);
-CREATE TABLE plans (
-    experiment_id INTEGER NOT NULL REFERENCES experiments(id) ON DELETE CASCADE,
-    seed INTEGER NOT NULL,
-    plan TEXT NOT NULL,
-    PRIMARY KEY (experiment_id, seed)
-);
-CREATE TABLE leases (
-    key TEXT PRIMARY KEY,
-    owner INTEGER NOT NULL,
-    heartbeat REAL NOT NULL
-);
-CREATE TABLE runs (
-    experiment_id INTEGER NOT NULL REFERENCES experiments(id) ON DELETE CASCADE,
-    seed INTEGER NOT NULL,
-    kind TEXT NOT NULL,
-    result TEXT NOT NULL,
-    created REAL NOT NULL,
-    PRIMARY KEY (experiment_id, seed, kind)
-);
-"""
+"""What the store records of an experiment's life; readers show ``engine.lifecycle.shown_status``."""
 
 POOLED_SEED = -1
 """The seed under which a pooled experiment stores its one plan."""
@@ -194,14 +115,14 @@ class Store:
         if version == 0:
             with self._tx() as db:
                 if db.execute("PRAGMA user_version").fetchone()[0] == 0:
-                    for statement in _SCHEMA.split(";"):
+                    for statement in SCHEMA.split(";"):
                         if statement.strip():
                             db.execute(statement)
                     db.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
         elif version < SCHEMA_VERSION:
             with self._tx() as db:
                 for step in range(db.execute("PRAGMA user_version").fetchone()[0], SCHEMA_VERSION):
-                    _MIGRATIONS[step](db)
+                    MIGRATIONS[step](db)
                 db.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
 
     # --- experiments ------------------------------------------------------------------
@@ -583,41 +504,6 @@ class Store:
             (time.time(), experiment_id, *allowed),
         )
         return cur.rowcount > 0
-
-
-_RENAMED_IN_2 = {
-    "vanilla_full_cost": "vanilla_design_cost",
-    "improvement_full_cost": "improvement_design_cost",
-    "design_timesteps": "design_cost",
-}
-
-
-def _to_version_2(db: sqlite3.Connection) -> None:
-    """One name per concept: the run, the improvement and the summary figure of the design cost."""
-    db.execute("UPDATE runs SET kind = 'vanilla_design_cost' WHERE kind = 'vanilla_full_cost'")
-    rename = lambda d: {_RENAMED_IN_2.get(k, k): v for k, v in d.items()}  # noqa: E731
-    for experiment_id, text in db.execute("SELECT id, summary FROM experiments WHERE summary IS NOT NULL").fetchall():
-        summary = rename(json.loads(text))
-        summary["per_seed"] = [rename(row) for row in summary.get("per_seed", [])]
-        db.execute("UPDATE experiments SET summary = ? WHERE id = ?", (json.dumps(summary), experiment_id))
-
-
-def _to_version_3(db: sqlite3.Connection) -> None:
-    """Model checksums: older rows get NULL, and their files are then trusted as before."""
-    columns = {row[1] for row in db.execute("PRAGMA table_info(trainings)")}
-    if "model_sha256" not in columns:
-        db.execute("ALTER TABLE trainings ADD COLUMN model_sha256 TEXT")
-
-
-def _to_version_4(db: sqlite3.Connection) -> None:
-    """Leases: which process works on which training or evaluation right now."""
-    db.execute(
-        "CREATE TABLE IF NOT EXISTS leases (key TEXT PRIMARY KEY, owner INTEGER NOT NULL, heartbeat REAL NOT NULL)"
-    )
-
-
-_MIGRATIONS = {1: _to_version_2, 2: _to_version_3, 3: _to_version_4}
-"""From schema version N to N + 1, each run inside the one transaction that sets the new version."""
 
 
 def _experiment_row(row: sqlite3.Row) -> dict[str, Any]:

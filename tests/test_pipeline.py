@@ -7,8 +7,9 @@ import json
 
 import pytest
 
+from engine.comparison import RUN_KINDS, SUMMARY_FORMAT, compare_seed, summarize
 from engine.errors import CurrigraphError
-from engine.pipeline import RUN_KINDS, STAGES, SUMMARY_FORMAT, compare_seed, summarize, training_reward
+from engine.pipeline import STAGES, training_reward
 
 
 def test_stage_and_run_names():

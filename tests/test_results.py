@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typing
 
-from engine.pipeline import RUN_KINDS
+from engine.comparison import RUN_KINDS
 from engine.results import ExperimentReport, Run, SeedEntry, SeedFigures, Summary, experiment_report
 from engine.store import Store
 from tests.conftest import TINY_SPEC
