@@ -31,6 +31,7 @@ from engine.spec import ExperimentSpec
 from engine.store import Store
 from tests.conftest import TINY_SPEC
 from tests.fixtures.browser import CHROMIUM, CHROMIUM_ARGS
+from tests.fixtures.server import streamlit_server
 from tests.fixtures.synthetic import add_synthetic_experiment
 
 PAGES = ("experiments", "setup", "runs", "ordering", "graph", "curves", "report", "compare")
@@ -143,7 +144,7 @@ def main() -> int:
             big = add_synthetic_experiment(store, 4, 4, scope="edges")
             spec = ExperimentSpec.parse(TRAIN)
             store.create_experiment(spec.to_dict(), spec.spec_hash, status="queued")
-        with rb.streamlit_server(rb.ROOT / "app.py", root, Path(tmp) / "app.log") as app:
+        with streamlit_server(rb.ROOT / "app.py", root, Path(tmp) / "app.log") as app:
             from playwright.sync_api import sync_playwright
 
             with sync_playwright() as p:  # warm the server's imports and caches

@@ -41,19 +41,16 @@ import os
 import platform
 import re
 import shlex
-import socket
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
-import urllib.request
-from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from engine.store import Store
 from tests.fixtures.browser import CHROMIUM, CHROMIUM_ARGS
+from tests.fixtures.server import streamlit_server
 from tests.fixtures.synthetic import add_synthetic_experiment
 
 __all__ = ["SIZES", "Measurement", "main", "run_benchmark", "write_docs"]
@@ -176,59 +173,6 @@ class Measurement:
             "median_complete": statistics.median(self.repeats_complete),
             "max_complete": max(self.repeats_complete),
         }
-
-
-def free_port() -> int:
-    """A TCP port nothing listens on now."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@contextlib.contextmanager
-def streamlit_server(script: Path, store: Path, log: Path, timeout: float = 90.0) -> Iterator[str]:
-    """Run ``streamlit run SCRIPT`` headless on a free port (cwd: the repository, for its config); its URL."""
-    port = free_port()
-    env = {**os.environ, "CURRIGRAPH_STORE": str(store), "PYTHONPATH": str(ROOT)}
-    command = [
-        sys.executable,
-        "-m",
-        "streamlit",
-        "run",
-        str(script),
-        "--server.port",
-        str(port),
-        "--server.address",
-        "127.0.0.1",
-        "--server.headless",
-        "true",
-        "--server.fileWatcherType",
-        "none",
-        "--browser.gatherUsageStats",
-        "false",
-    ]
-    with log.open("w") as out:
-        proc = subprocess.Popen(command, cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT)
-    url = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + timeout
-        while True:
-            if proc.poll() is not None:
-                raise RuntimeError(f"streamlit run {script} exited {proc.returncode}:\n{log.read_text()}")
-            with contextlib.suppress(OSError), urllib.request.urlopen(f"{url}/_stcore/health", timeout=2) as response:
-                if response.status == 200:
-                    break
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"streamlit run {script} did not serve {url} within {timeout:.0f} s")
-            time.sleep(0.1)
-        yield url
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
 
 
 def build_store(root: Path) -> tuple[dict[int, int], int]:

@@ -9,10 +9,6 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
-import time
-import urllib.request
 
 import pytest
 from playwright.sync_api import expect, sync_playwright
@@ -24,6 +20,7 @@ from engine.spec import ExperimentSpec
 from engine.store import Store
 from tests.conftest import ROOT, TINY_SPEC
 from tests.fixtures.browser import CHROMIUM, CHROMIUM_ARGS
+from tests.fixtures.server import streamlit_server
 
 PASSWORD = "correct horse battery"
 
@@ -143,31 +140,15 @@ def test_an_editor_signs_in_and_may_edit(team_store):
 
 
 def test_a_real_team_server_is_read_only_in_a_real_browser(team_store):
-    port = 8600 + os.getpid() % 300
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    server = subprocess.Popen(
-        [sys.executable, "-m", "streamlit", "run", "app.py", "--server.port", str(port), "--server.address", "0.0.0.0"],
-        cwd=ROOT,
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            try:
-                with urllib.request.urlopen(f"http://127.0.0.1:{port}/_stcore/health", timeout=2):
-                    break
-            except OSError:
-                time.sleep(0.3)
-        with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-            tab = browser.new_page(viewport={"width": 1400, "height": 1000})
-            tab.goto(f"http://127.0.0.1:{port}/setup")
-            expect(tab.get_by_text("Read-only: this dashboard is shared")).to_be_visible(timeout=30_000)
-            expect(tab.get_by_role("button", name="Launch")).to_be_disabled(timeout=30_000)
-            tab.screenshot(path=str(ROOT / "test-output" / "team_setup.png"))
-            browser.close()
-    finally:
-        server.terminate()
-        server.wait(timeout=20)
+    with (
+        streamlit_server(ROOT / "app.py", team_store, address="0.0.0.0") as url,
+        sync_playwright() as p,
+    ):
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        tab = browser.new_page(viewport={"width": 1400, "height": 1000})
+        tab.goto(f"{url}/setup")
+        expect(tab.get_by_text("Read-only: this dashboard is shared")).to_be_visible(timeout=30_000)
+        expect(tab.get_by_role("button", name="Launch")).to_be_disabled(timeout=30_000)
+        (ROOT / "test-output").mkdir(exist_ok=True)
+        tab.screenshot(path=str(ROOT / "test-output" / "team_setup.png"))
+        browser.close()

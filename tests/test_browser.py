@@ -12,7 +12,6 @@ import itertools
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -26,43 +25,18 @@ from engine.launcher import worker_pid
 from engine.store import Store
 from tests.conftest import ROOT, TINY_SPEC
 from tests.fixtures.browser import CHROMIUM, CHROMIUM_ARGS
+from tests.fixtures.server import streamlit_server
 from tests.fixtures.synthetic import add_synthetic_experiment
 
 SHOTS = ROOT / "test-output" / "browser"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="module")
 def dashboard(tmp_path_factory):
     """A real dashboard on a free port over an empty store; its URL and store folder."""
     store = tmp_path_factory.mktemp("browser") / "store"
-    port = free_port()
-    env = {**os.environ, "CURRIGRAPH_STORE": str(store), "PYTHONPATH": str(ROOT)}
-    server = subprocess.Popen(
-        [sys.executable, "-m", "streamlit", "run", "app.py", "--server.port", str(port), "--server.headless", "true"],
-        cwd=ROOT,
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        try:
-            socket.create_connection(("127.0.0.1", port), timeout=1).close()
-            break
-        except OSError:
-            time.sleep(0.3)
-    else:
-        server.kill()
-        pytest.fail("streamlit did not start within 60 s")
-    yield f"http://127.0.0.1:{port}", store
-    server.terminate()
-    server.wait(timeout=20)
+    with streamlit_server(ROOT / "app.py", store) as url:
+        yield url, store
     pid = worker_pid(store)
     if pid is not None:
         os.kill(pid, signal.SIGTERM)

@@ -21,6 +21,7 @@ from streamlit.testing.v1 import AppTest
 from engine import lifecycle
 from engine.store import Store
 from tests.conftest import ROOT, TINY_SPEC, run_cli, write_spec
+from tests.fixtures.server import streamlit_server
 
 ENGINE = [sys.executable, "-m", "engine"]
 SLOW = {**TINY_SPEC, "parameters": {"g": [10.0, 12.0, 14.0], "m": [1.0, 1.4]}, "grid": {"timesteps": 4096}}
@@ -111,31 +112,9 @@ def test_sigterm_and_ctrl_c_cancel_stop_the_pool_and_exit_130(tmp_path, sig):
 def test_the_dashboard_listens_on_loopback_only_by_default(tmp_path):
     """``make run`` and the repository's config bind 127.0.0.1; a real server, checked from the socket table."""
     import shutil
-    import socket
-    import urllib.request
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    env = {"PATH": "/usr/bin:/bin", "CURRIGRAPH_STORE": str(tmp_path / "store"), "CURRIGRAPH_NO_WORKER": "1"}
-    server = subprocess.Popen(
-        [sys.executable, "-m", "streamlit", "run", "app.py", "--server.port", str(port)],
-        cwd=ROOT,
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            try:
-                with urllib.request.urlopen(f"http://127.0.0.1:{port}/_stcore/health", timeout=2) as r:
-                    if r.status == 200:
-                        break
-            except OSError:
-                time.sleep(0.3)
-        else:
-            raise AssertionError("the dashboard did not start")
+    with streamlit_server(ROOT / "app.py", tmp_path / "store", address=None, env={"CURRIGRAPH_NO_WORKER": "1"}) as url:
+        port = int(url.rsplit(":", 1)[1])
         if shutil.which("ss"):
             table = subprocess.run(["ss", "-ltnH", f"sport = :{port}"], capture_output=True, text=True).stdout
             local = {line.split()[3] for line in table.splitlines() if line.strip()}
@@ -145,10 +124,7 @@ def test_the_dashboard_listens_on_loopback_only_by_default(tmp_path):
                 for c in psutil.net_connections(kind="tcp")
                 if c.status == psutil.CONN_LISTEN and c.laddr.port == port
             }
-        assert local == {f"127.0.0.1:{port}"}, f"listening on {local}"
-    finally:
-        server.terminate()
-        server.wait(timeout=20)
+    assert local == {f"127.0.0.1:{port}"}, f"listening on {local}"
 
 
 def test_two_heads_on_one_spec_run_it_once(tmp_path):
