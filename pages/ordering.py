@@ -41,7 +41,13 @@ st.plotly_chart(marginal_means_figure(rep), key="marginal_means_chart")
 for name, by_seed in ordering_disagreements(rep).items():
     orders = "; ".join(f"seed {s}: {', '.join(map(format_number, o))}" for s, o in by_seed.items())
     st.warning(f"The seeds order **{name}** differently ({orders}); the chart uses the mean over seeds.")
-st.dataframe(table, hide_index=True, key="marginal_means_table")
+reward = st.column_config.NumberColumn(format="%.1f")
+st.dataframe(
+    table,
+    hide_index=True,
+    key="marginal_means_table",
+    column_config={c: reward for c in table.columns if c in ("mean", "std") or c.startswith("seed ")},
+)
 
 st.subheader("Effect sizes")
 effects = effect_sizes(rep)
@@ -51,7 +57,11 @@ right.dataframe(
     effects,
     hide_index=True,
     key="effect_sizes_table",
-    column_config={"relative": st.column_config.ProgressColumn("relative", min_value=0.0, max_value=1.0)},
+    column_config={
+        "relative": st.column_config.ProgressColumn("relative", min_value=0.0, max_value=1.0),
+        "effect size": reward,
+        "std": reward,
+    },
 )
 right.caption("Effect size: max − min of the parameter's marginal means; std is over each seed's own spread.")
 top = effects.iloc[0]
