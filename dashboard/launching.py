@@ -101,7 +101,7 @@ def serve_queue(store: Store) -> bool:
 def cancel(store: Store, experiment_id: int) -> bool:
     """Ask a queued or running experiment to stop; whether it was asked."""
     require_editor("Cancel")
-    return store.request_cancel(experiment_id)
+    return lifecycle.cancel(store, experiment_id)
 
 
 def delete(store: Store, experiment_id: int) -> None:

@@ -13,7 +13,6 @@ import math
 import os
 import sys
 import time
-import traceback
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -129,14 +128,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     spec = ExperimentSpec.from_file(args.spec)
     preflight(spec)
     store = Store(args.store)
-    experiment_id, created, exp = store.find_or_create_experiment(spec.to_dict(), spec.spec_hash, os.getpid())
+    experiment_id, created, was = lifecycle.start_run(store, spec.to_dict(), spec.spec_hash, os.getpid())
     if created:
         print(f"experiment {experiment_id}: {spec.name} ({spec.n_combinations} combinations, {len(spec.seeds)} seeds)")
     else:
-        pid = exp["worker_pid"]
-        if exp["status"] in ("running", "cancelling") and pid != os.getpid() and not lifecycle.owner_gone(exp):
-            raise SpecError([("spec", f"experiment {experiment_id} is being run by process {pid} right now")])
-        print(f"experiment {experiment_id}: resuming {spec.name} (was {lifecycle.shown_status(exp)})")
+        print(f"experiment {experiment_id}: resuming {spec.name} (was {was})")
     from engine.executors import Cancelled
 
     with _ProgressBars() as bars:
@@ -511,32 +507,12 @@ def cmd_worker(args: argparse.Namespace) -> int:
         print(f"another worker already serves {store.root}; exiting", file=sys.stderr)
         return 0
     print(f"worker {os.getpid()} serves {store.root}", file=sys.stderr, flush=True)
-    idle_since = time.monotonic()
-    while True:
-        experiment_id = store.claim_queued(os.getpid())
-        if experiment_id is None:
-            idle = time.monotonic() - idle_since
-            if args.once or (args.idle_exit and idle >= args.idle_exit):
-                return 0
-            time.sleep(args.poll)
-            continue
-        print(f"experiment {experiment_id}: started", file=sys.stderr, flush=True)
-        try:
-            spec = ExperimentSpec.parse(store.experiment(experiment_id)["spec"])
-            preflight(spec)
-            run_experiment(
-                spec, store, experiment_id, workers=args.workers, backend=args.executor, address=args.address
-            )
-            print(f"experiment {experiment_id}: done", file=sys.stderr, flush=True)
-        except Cancelled:
-            print(f"experiment {experiment_id}: cancelled", file=sys.stderr, flush=True)
-        except SpecError as err:
-            store.set_status(experiment_id, "failed", error=str(err))
-            print(f"experiment {experiment_id} failed: {err}", file=sys.stderr, flush=True)
-        except Exception as err:  # the run is marked failed with its traceback; keep serving the queue
-            print(f"experiment {experiment_id} failed: {err}", file=sys.stderr, flush=True)
-            with contextlib.suppress(StoreError):  # died before run_experiment could mark it; a deleted one is gone
-                if store.experiment(experiment_id)["status"] in ("running", "cancelling"):
-                    error = "".join(traceback.format_exception(err))[-8000:]
-                    store.set_status(experiment_id, "failed", error=error)
-        idle_since = time.monotonic()
+
+    def run_one(experiment_id: int) -> None:
+        spec = ExperimentSpec.parse(store.experiment(experiment_id)["spec"])
+        preflight(spec)
+        run_experiment(spec, store, experiment_id, workers=args.workers, backend=args.executor, address=args.address)
+
+    return lifecycle.serve(
+        store, run_one, once=args.once, idle_exit=args.idle_exit, poll=args.poll, cancelled=Cancelled
+    )

@@ -1,22 +1,40 @@
-"""An experiment's life as every reader must see it: a run whose process died is interrupted, not running.
+"""An experiment's life, in one place: start or resume a run, queue, claim, cancel, serve, and orphans.
 
 The store records ``running`` (or ``cancelling``) with the pid of the process that runs
 the experiment. If that process dies by ``kill -9``, a crash or a reboot, nothing updates
 the row, so each reader (``engine list`` and ``show``, the Experiments and Runs pages)
 asks this module instead of the raw column: the status it shows, whether it is still
-active (worth polling, not deletable) and how to resume it.
+active (worth polling, not deletable) and how to resume it. The CLI's ``run`` and
+``worker`` and the dashboard's buttons go through the same functions, so they cannot
+drift apart. (The work itself is leased per training in ``engine.pipeline``.)
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
-from collections.abc import Mapping
+import sys
+import time
+import traceback
+from collections.abc import Callable, Mapping
 from typing import Any
 
+from engine.errors import SpecError, StoreError
 from engine.launcher import process_alive
 from engine.store import Store
 
-__all__ = ["ACTIVE", "INTERRUPTED", "is_active", "owner_gone", "resume", "shown_status"]
+__all__ = [
+    "ACTIVE",
+    "INTERRUPTED",
+    "cancel",
+    "is_active",
+    "mark_failed",
+    "owner_gone",
+    "resume",
+    "serve",
+    "shown_status",
+    "start_run",
+]
 
 ACTIVE = ("queued", "running", "cancelling")
 """The statuses of an experiment that is not finished and has a live owner (or waits for one)."""
@@ -51,3 +69,69 @@ def resume(store: Store, experiment_id: int) -> bool:
     if owner_gone(exp):
         return store.requeue(experiment_id, ("running", "cancelling"))
     return store.requeue(experiment_id, ("cancelled", "failed"))
+
+
+def start_run(store: Store, spec: Mapping[str, Any], spec_hash: str, pid: int) -> tuple[int, bool, str]:
+    """The experiment ``pid`` is to run now: this spec's newest one, or a new one; (id, created, its status before).
+
+    Find and create are one transaction, so two heads started together on one spec run it once.
+
+    Raises
+    ------
+    SpecError
+        If a live process other than ``pid`` runs that experiment right now.
+    """
+    experiment_id, created, exp = store.find_or_create_experiment(dict(spec), spec_hash, pid)
+    if not created and exp["status"] in ("running", "cancelling") and exp["worker_pid"] != pid and not owner_gone(exp):
+        raise SpecError([("spec", f"experiment {experiment_id} is being run by process {exp['worker_pid']} right now")])
+    return experiment_id, created, "new" if created else shown_status(exp)
+
+
+def cancel(store: Store, experiment_id: int) -> bool:
+    """Ask a queued or running experiment to stop; whether it was asked (its runner stops at the next job)."""
+    return store.request_cancel(experiment_id)
+
+
+def mark_failed(store: Store, experiment_id: int, err: BaseException) -> None:
+    """Record why a run died, unless it already says (or the experiment was deleted meanwhile)."""
+    with contextlib.suppress(StoreError):
+        if store.experiment(experiment_id)["status"] in ("running", "cancelling"):
+            store.set_status(experiment_id, "failed", error="".join(traceback.format_exception(err))[-8000:])
+
+
+def serve(
+    store: Store,
+    run_one: Callable[[int], None],
+    *,
+    once: bool = False,
+    idle_exit: float = 0.0,
+    poll: float = 1.0,
+    cancelled: type[BaseException] = Exception,
+) -> int:
+    """Claim queued experiments one at a time and run each with ``run_one`` until idle; the exit status.
+
+    A run that raises is marked failed with its error and the queue goes on; ``cancelled``
+    (the executors' ``Cancelled``) is a run stopped on request. Returns after one pass with
+    ``once``, or after ``idle_exit`` seconds with nothing queued (0: never).
+    """
+    idle_since = time.monotonic()
+    while True:
+        experiment_id = store.claim_queued(os.getpid())
+        if experiment_id is None:
+            if once or (idle_exit and time.monotonic() - idle_since >= idle_exit):
+                return 0
+            time.sleep(poll)
+            continue
+        print(f"experiment {experiment_id}: started", file=sys.stderr, flush=True)
+        try:
+            run_one(experiment_id)
+            print(f"experiment {experiment_id}: done", file=sys.stderr, flush=True)
+        except cancelled:
+            print(f"experiment {experiment_id}: cancelled", file=sys.stderr, flush=True)
+        except SpecError as err:
+            store.set_status(experiment_id, "failed", error=str(err))
+            print(f"experiment {experiment_id} failed: {err}", file=sys.stderr, flush=True)
+        except Exception as err:  # the run is marked failed with its traceback; keep serving the queue
+            print(f"experiment {experiment_id} failed: {err}", file=sys.stderr, flush=True)
+            mark_failed(store, experiment_id, err)
+        idle_since = time.monotonic()
