@@ -21,9 +21,8 @@ import json
 import tempfile
 from pathlib import Path
 
-from engine import planning
 from engine.executors import make_executor
-from engine.keys import training_key
+from engine.keys import grid_keys
 from engine.spec import ExperimentSpec
 from engine.store import Store, combo_key
 
@@ -59,8 +58,7 @@ def design(spec: ExperimentSpec, store: Store, executor) -> dict:
     """
     from engine.pipeline import _Stages  # private: a benchmark times single stages
 
-    combos = planning.combinations(spec.parameters)
-    keys = [training_key(spec, planning.as_dict(spec.names, c), s) for s in spec.seeds for c in combos]
+    keys = list(grid_keys(spec).values())
     ev = spec.evaluation
     had = store.training_keys(keys)
     had_evals = set(store.evaluation_steps(keys, ev.episodes, ev.seed))

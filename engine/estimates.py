@@ -11,7 +11,7 @@ import os
 from dataclasses import dataclass
 
 from engine import planning
-from engine.keys import training_key
+from engine.keys import grid_keys
 from engine.spec import ExperimentSpec
 from engine.store import Store, combo_key
 
@@ -63,8 +63,7 @@ def measured_rate(store: Store, environment: str, algorithm: str) -> Rate:
 def run_rate(store: Store, spec: ExperimentSpec, experiment_id: int) -> Rate | None:
     """The throughput of the grid trainings this experiment trained itself (not reused); None before the first."""
     trained = {(t["seed"], t["combination"]) for t in store.tasks(experiment_id, "grid") if t["state"] == "done"}
-    combos = [planning.as_dict(spec.names, c) for c in planning.combinations(spec.parameters)]
-    keys = [training_key(spec, c, s) for s in spec.seeds for c in combos if (s, combo_key(c)) in trained]
+    keys = [k for (s, c), k in grid_keys(spec).items() if (s, combo_key(planning.as_dict(spec.names, c))) in trained]
     rows = [r for r in store.trainings(keys).values() if r["seconds"] > 0]
     if not rows:
         return None
@@ -103,10 +102,9 @@ class Estimate:
 
 def stored_work(store: Store, spec: ExperimentSpec) -> tuple[int, int]:
     """How many of the spec's grid trainings, and of their evaluations on its combinations, the store holds."""
-    combos = [planning.as_dict(spec.names, c) for c in planning.combinations(spec.parameters)]
-    keys = [training_key(spec, c, s) for s in spec.seeds for c in combos]
+    keys = list(grid_keys(spec).values())
     trainings = len(store.training_keys(keys))
-    on = {combo_key(c) for c in combos}
+    on = {combo_key(planning.as_dict(spec.names, c)) for c in planning.combinations(spec.parameters)}
     stored = store.evaluations(keys, spec.evaluation.episodes, spec.evaluation.seed)
     return trainings, sum(1 for _, b in stored if b in on)
 

@@ -7,11 +7,13 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Iterable
 from typing import Any
 
+from engine import planning
 from engine.spec import ExperimentSpec
 
-__all__ = ["CODE_VERSION", "SYNTHETIC_PREFIX", "training_key"]
+__all__ = ["CODE_VERSION", "SYNTHETIC_PREFIX", "grid_keys", "training_key"]
 
 CODE_VERSION = "1"
 """Part of every training key: bump it when a change to training changes its numbers."""
@@ -49,3 +51,13 @@ def training_key(spec: ExperimentSpec, combination: dict[str, float], seed: int)
             spec.grid.last_episodes,
         ]
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:32]
+
+
+def grid_keys(spec: ExperimentSpec, seeds: Iterable[int] | None = None) -> dict[tuple[int, tuple], str]:
+    """The key of every grid training of ``spec`` (or of ``seeds`` only), by (seed, combination tuple)."""
+    combos = planning.combinations(spec.parameters)
+    return {
+        (s, c): training_key(spec, planning.as_dict(spec.names, c), s)
+        for s in (spec.seeds if seeds is None else seeds)
+        for c in combos
+    }

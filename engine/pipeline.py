@@ -21,7 +21,7 @@ from engine import planning
 from engine.comparison import RUN_KINDS, compare_seed, summarize
 from engine.errors import CurrigraphError, NoPath, SpecError
 from engine.executors import Cancelled, Executor, make_executor
-from engine.keys import training_key
+from engine.keys import grid_keys
 from engine.launcher import process_alive
 from engine.spec import ExperimentSpec
 from engine.store import POOLED_SEED, Store, combo_key
@@ -147,9 +147,7 @@ class _Stages:
         self.names = spec.names
         self.combos = planning.combinations(spec.parameters)
         self.seeds = list(spec.seeds)
-        self.keys = {
-            (s, c): training_key(spec, planning.as_dict(self.names, c), s) for s in self.seeds for c in self.combos
-        }
+        self.keys = grid_keys(spec)
 
     def all(self) -> dict:
         self.grid()

@@ -9,7 +9,7 @@ from typing import Any, NotRequired, TypedDict
 
 from engine import planning
 from engine.comparison import RUN_KINDS
-from engine.keys import training_key
+from engine.keys import grid_keys
 from engine.lifecycle import shown_status
 from engine.pipeline import training_reward
 from engine.spec import ExperimentSpec
@@ -186,7 +186,7 @@ def seed_rewards(
     Combinations whose training is not stored yet are left out.
     """
     combos = planning.combinations(spec.parameters)
-    keys = {training_key(spec, planning.as_dict(spec.names, c), seed): c for c in combos}
+    keys = {k: c for (_, c), k in grid_keys(spec, [seed]).items()}
     rows = store.trainings(keys)
     rewards = {}
     for k, row in rows.items():
