@@ -42,21 +42,24 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 @contextlib.contextmanager
 def _sigterm_as_interrupt():
-    """SIGTERM (``kill PID``, a service stop) stops a run like Ctrl-C: cancelled, its pool ended, exit 130."""
+    """SIGTERM (``kill PID``, a service stop) stops a run like Ctrl-C: cancelled, its pool ended, exit 130.
+
+    Both go through ``executors.interrupt``, which holds an interrupt back while a pool process starts.
+    """
     import signal
 
-    def interrupt(signum, frame):
-        raise KeyboardInterrupt
+    from engine.executors import interrupt
 
     try:
-        previous = signal.signal(signal.SIGTERM, interrupt)
+        previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGTERM, signal.SIGINT)}
     except ValueError:  # not the main thread (the CLI called from a thread): leave signals alone
         yield
         return
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -7,15 +7,26 @@ loses at most the jobs that were running.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
+import signal
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Protocol
 
 from engine.errors import CurrigraphError
 
-__all__ = ["EXECUTORS", "Cancelled", "Executor", "LocalExecutor", "RayExecutor", "SerialExecutor", "make_executor"]
+__all__ = [
+    "EXECUTORS",
+    "Cancelled",
+    "Executor",
+    "LocalExecutor",
+    "RayExecutor",
+    "SerialExecutor",
+    "interrupt",
+    "make_executor",
+]
 
 
 class Cancelled(CurrigraphError):
@@ -42,11 +53,42 @@ class Executor(Protocol):
         ...
 
 
+_held = 0  # how many ``_uninterrupted`` sections are open in the head
+_pending = False  # an interrupt arrived inside one and waits for it to end
+
+
+def interrupt(signum, frame) -> None:
+    """The head's SIGINT and SIGTERM handler: raise ``KeyboardInterrupt``, but never while a pool
+    process is being spawned (its start-up data half written, it would die printing a traceback)."""
+    global _pending
+    if _held:
+        _pending = True
+        return
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def _uninterrupted() -> Iterator[None]:
+    """Hold back ``interrupt`` until the block ends, then raise it."""
+    global _held, _pending
+    _held += 1
+    try:
+        yield
+    finally:
+        _held -= 1
+        if not _held and _pending:
+            _pending = False
+            raise KeyboardInterrupt
+
+
 def _init_worker(parent: int | None = None) -> None:
     """Each pool process: one torch thread, and death with its parent (a killed head leaves no orphan)."""
     os.environ["OMP_NUM_THREADS"] = "1"
     if parent is not None:  # a pool process; the in-process executor runs in the head itself
         die_with_parent(parent)
+        # Ctrl-C in a terminal reaches the whole process group; the head alone handles it, by
+        # cancelling and ending its pool, so a worker prints no traceback of its own.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     from engine.training import set_single_thread
 
     set_single_thread()
@@ -145,7 +187,7 @@ class LocalExecutor:
         return _bounded(
             jobs,
             self.workers,
-            submit=lambda job: self._pool.submit(fn, job),
+            submit=lambda job: self._submit(fn, job),
             wait_some=wait_some,
             result=lambda future: future.result(),  # a job's exception propagates, with its traceback
             cancel=lambda _: self._terminate(),
@@ -153,11 +195,21 @@ class LocalExecutor:
             should_stop=should_stop,
         )
 
+    def _submit(self, fn, job):
+        with _uninterrupted():  # a submit may spawn a pool process
+            return self._pool.submit(fn, job)
+
     def _terminate(self) -> None:
         processes = list((getattr(self._pool, "_processes", None) or {}).values())  # None once shut down
+        manager = getattr(self._pool, "_executor_manager_thread", None)
         self._pool.shutdown(wait=False, cancel_futures=True)
         for p in processes:
             p.terminate()
+        # Wait for the pool's manager thread to see its workers gone and close its wakeup pipe.
+        # Left running, it races CPython 3.11's exit hook, which can write to that pipe just as it
+        # closes ("OSError: Bad file descriptor" printed at exit after a cancel).
+        if manager is not None:
+            manager.join(timeout=30)
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)

@@ -9,6 +9,7 @@ and can be deleted.
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -18,7 +19,7 @@ import psutil
 import pytest
 from streamlit.testing.v1 import AppTest
 
-from engine import lifecycle
+from engine import executors, lifecycle
 from engine.store import Store
 from tests.conftest import ROOT, TINY_SPEC, run_cli, write_spec
 from tests.fixtures.server import streamlit_server
@@ -27,7 +28,7 @@ ENGINE = [sys.executable, "-m", "engine"]
 SLOW = {**TINY_SPEC, "parameters": {"g": [10.0, 12.0, 14.0], "m": [1.0, 1.4]}, "grid": {"timesteps": 4096}}
 
 
-def start(tmp_path) -> tuple[subprocess.Popen, object]:
+def start(tmp_path, own_group: bool = False) -> tuple[subprocess.Popen, object]:
     path, store = write_spec(tmp_path, SLOW), tmp_path / "store"
     proc = subprocess.Popen(
         [sys.executable, "-m", "engine", "run", str(path), "--store", str(store), "--workers", "2"],
@@ -35,6 +36,7 @@ def start(tmp_path) -> tuple[subprocess.Popen, object]:
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
+        start_new_session=own_group,  # its own process group, as a terminal's foreground job has
     )
     return proc, store
 
@@ -168,3 +170,34 @@ def test_two_heads_on_overlapping_specs_train_each_training_exactly_once(tmp_pat
     assert not trained[0] & trained[1], "a training was trained by both heads"
     assert len(trained[0] | trained[1]) == 12, "every training was trained by one of them"
     assert all(state in ("done", "reused") for by_task in states.values() for state in by_task.values())
+
+
+def test_ctrl_c_in_a_terminal_reaches_every_process_and_only_the_head_answers(tmp_path):
+    """A terminal's Ctrl-C sends SIGINT to the whole foreground group: the pool workers too."""
+    proc, store = start(tmp_path, own_group=True)
+    children = training_started(proc, store)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr, stderr
+    assert stderr.count("interrupted") == 1, stderr
+    assert gone(children) == []
+    with Store(store) as s:
+        assert s.experiment(1)["status"] == "cancelled"
+
+
+def test_an_interrupt_while_a_pool_process_starts_waits_for_it_then_stops_the_run():
+    """A signal inside ``_uninterrupted`` (a pool process half started) is held, then raised at its end."""
+    previous = signal.signal(signal.SIGTERM, executors.interrupt)
+    try:
+        reached_the_end = False
+        with pytest.raises(KeyboardInterrupt), executors._uninterrupted():
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.05)  # Python runs the handler between bytecodes: it has run by now
+            reached_the_end = True
+        assert reached_the_end
+        with pytest.raises(KeyboardInterrupt):  # outside a section it interrupts at once
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(1)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
