@@ -1,0 +1,525 @@
+"""A batched PPO trainer: every grid training of a stage learns at once, in one process.
+
+A grid stage is many independent trainings of small networks, and stable-baselines3 spends
+most of each one in per-call overhead of tiny matrix products. Here N agents are stacked:
+each weight matrix is one ``(N, in, out)`` tensor, a forward pass is one ``torch.baddbmm``
+per layer for all agents, and one Adam step updates every agent's weights.
+
+Nothing is shared but the arithmetic. Each agent has its own weights, Adam moments,
+environments and random streams (``numpy`` generators seeded from its own seed), and its
+loss depends on its own weights only, so the gradient of the summed loss is, for each
+agent, the gradient of its own loss. Gradient-norm clipping is per agent. An agent trains
+the same whether it shares a batch with 80 others or runs alone (``tests/test_batched.py``).
+
+PPO is SB3's (``PPO.train`` and ``collect_rollouts`` in stable-baselines3 2.x): clipped
+surrogate, GAE(λ), optional value clipping, entropy bonus, advantage normalisation per
+minibatch, a value bootstrap at time-limit truncations, Adam with ``eps=1e-5``, orthogonal
+initialisation with SB3's gains, and the same hyperparameter names and defaults. What it
+does not do (gSDE, ``target_kl``) is refused by ``PPOSettings.parse`` with the field named.
+The trained agent leaves as an SB3 ``PPO`` zip, which evaluation loads like any other.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from engine.envs import get_family
+from engine.errors import CurrigraphError
+
+__all__ = ["BatchedAgents", "PPOSettings", "Unsupported", "make_batch_env", "train_batch"]
+
+_ACTIVATIONS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
+    "tanh": torch.tanh,
+    "relu": torch.relu,
+    "elu": torch.nn.functional.elu,
+    "leaky_relu": torch.nn.functional.leaky_relu,
+}
+_LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
+
+
+class Unsupported(CurrigraphError):
+    """A setting the batched trainer does not implement; ``field`` names it."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(f"{field}: {message}")
+        self.field = field
+
+
+@dataclass(frozen=True)
+class PPOSettings:
+    """PPO's hyperparameters, with stable-baselines3's names and defaults."""
+
+    learning_rate: float = 3e-4
+    n_steps: int = 2048
+    batch_size: int = 64
+    n_epochs: int = 10
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    clip_range_vf: float | None = None
+    normalize_advantage: bool = True
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    pi: tuple[int, ...] = (64, 64)
+    vf: tuple[int, ...] = (64, 64)
+    activation: str = "tanh"
+    ortho_init: bool = True
+    log_std_init: float = 0.0
+
+    @classmethod
+    def parse(cls, hyperparameters: Mapping[str, Any]) -> PPOSettings:
+        """Settings from a spec's resolved PPO hyperparameters; raise ``Unsupported`` naming the field."""
+        hp = dict(hyperparameters)
+        if hp.pop("use_sde", False):
+            raise Unsupported(
+                "hyperparameters.use_sde", "gSDE is only in the sb3 trainer; set use_sde: false or trainer: sb3"
+            )
+        hp.pop("sde_sample_freq", None)
+        hp.pop("stats_window_size", None)  # SB3's logging window; nothing here logs
+        if hp.pop("target_kl", None) is not None:
+            raise Unsupported(
+                "hyperparameters.target_kl", "early stopping on KL is only in the sb3 trainer; leave it unset"
+            )
+        kwargs = dict(hp.pop("policy_kwargs", None) or {})
+        settings: dict[str, Any] = {}
+        arch = kwargs.pop("net_arch", None)
+        if isinstance(arch, Mapping):
+            settings["pi"], settings["vf"] = tuple(arch.get("pi", ())), tuple(arch.get("vf", ()))
+        elif arch is not None:
+            settings["pi"] = settings["vf"] = tuple(arch)
+        if "activation_fn" in kwargs:
+            settings["activation"] = kwargs.pop("activation_fn")
+        for key in ("ortho_init", "log_std_init"):
+            if key in kwargs:
+                settings[key] = kwargs.pop(key)
+        if kwargs.pop("squash_output", False):
+            raise Unsupported("hyperparameters.policy_kwargs.squash_output", "needs gSDE; only in the sb3 trainer")
+        for key in kwargs:
+            raise Unsupported(f"hyperparameters.policy_kwargs.{key}", "not supported by the batched trainer")
+        known = {f for f in cls.__dataclass_fields__ if f not in ("pi", "vf", "activation")}
+        for key, value in hp.items():
+            if key not in known:
+                raise Unsupported(f"hyperparameters.{key}", "not supported by the batched trainer")
+            settings[key] = value
+        return cls(**settings)
+
+
+# --- the agents ---------------------------------------------------------------------------
+
+
+def _orthogonal(shape_out_in: tuple[int, int], gain: float, generator: torch.Generator) -> torch.Tensor:
+    """SB3's init of one ``nn.Linear`` weight (``(out, in)``), returned as ``(in, out)`` for ``x @ W``."""
+    w = torch.empty(shape_out_in)
+    torch.nn.init.orthogonal_(w, gain=gain, generator=generator)
+    return w.T.contiguous()
+
+
+class BatchedAgents:
+    """N actor-critics with one architecture, their weights stacked along a leading agent axis.
+
+    The policy and value networks are separate MLPs (SB3's ``MlpPolicy`` for PPO), with a
+    linear action head (Gaussian means with a state-independent log-std, or categorical
+    logits) and a linear value head.
+    """
+
+    def __init__(self, settings: PPOSettings, obs_dim: int, action_space: gym.Space, seeds: Sequence[int]) -> None:
+        self.settings = settings
+        self.n = len(seeds)
+        self.continuous = isinstance(action_space, gym.spaces.Box)
+        if not self.continuous and not isinstance(action_space, gym.spaces.Discrete):
+            raise Unsupported("environment", f"action space {action_space} is neither Box nor Discrete")
+        self.action_dim = int(np.prod(action_space.shape)) if self.continuous else int(action_space.n)
+        if settings.activation not in _ACTIVATIONS:
+            raise Unsupported("hyperparameters.policy_kwargs.activation_fn", f"{settings.activation!r} is not known")
+        self.act = _ACTIVATIONS[settings.activation]
+        generators = [torch.Generator().manual_seed(int(s)) for s in seeds]
+
+        def layers(sizes: Sequence[int], gains: Sequence[float]) -> list[tuple[torch.Tensor, torch.Tensor]]:
+            out = []
+            for (i, o), gain in zip(zip(sizes[:-1], sizes[1:], strict=True), gains, strict=True):
+                if settings.ortho_init:
+                    w = torch.stack([_orthogonal((o, i), gain, g) for g in generators])
+                else:  # torch's default nn.Linear init
+                    bound = 1 / math.sqrt(i)
+                    w = torch.stack([torch.empty(i, o).uniform_(-bound, bound, generator=g) for g in generators])
+                out.append((w, torch.zeros(self.n, 1, o)))
+            return out
+
+        root2 = math.sqrt(2)
+        pi_sizes = [obs_dim, *settings.pi]
+        vf_sizes = [obs_dim, *settings.vf]
+        # SB3's gains: √2 for hidden layers, 0.01 for the action head, 1 for the value head
+        self.pi_layers = layers(pi_sizes, [root2] * len(settings.pi))
+        self.vf_layers = layers(vf_sizes, [root2] * len(settings.vf))
+        self.action_head = layers([pi_sizes[-1], self.action_dim], [0.01])[0]
+        self.value_head = layers([vf_sizes[-1], 1], [1.0])[0]
+        self.log_std = torch.full((self.n, 1, self.action_dim), float(settings.log_std_init))
+        for p in self.parameters():
+            p.requires_grad_(True)
+        self.optimizer = torch.optim.Adam(self.parameters(), lr=settings.learning_rate, eps=1e-5)
+
+    def parameters(self) -> list[torch.Tensor]:
+        """Every stacked tensor, agent axis first; the same order as SB3's ``policy.parameters()``."""
+        ps = [t for wb in self.pi_layers + self.vf_layers for t in wb]
+        ps += [*self.action_head, *self.value_head]
+        return ([self.log_std] if self.continuous else []) + ps
+
+    def _mlp(self, x: torch.Tensor, stack: list[tuple[torch.Tensor, torch.Tensor]]) -> torch.Tensor:
+        for w, b in stack:
+            x = self.act(torch.baddbmm(b, x, w))
+        return x
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Action-head output (means or logits) and values for ``obs`` of shape ``(N, B, obs_dim)``."""
+        head = torch.baddbmm(self.action_head[1], self._mlp(obs, self.pi_layers), self.action_head[0])
+        values = torch.baddbmm(self.value_head[1], self._mlp(obs, self.vf_layers), self.value_head[0])
+        return head, values.squeeze(-1)
+
+    def values(self, obs: torch.Tensor) -> torch.Tensor:
+        """The value estimates of ``obs`` ``(N, B, obs_dim)``: ``(N, B)``."""
+        return torch.baddbmm(self.value_head[1], self._mlp(obs, self.vf_layers), self.value_head[0]).squeeze(-1)
+
+    def log_prob_entropy(self, head: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The log-probability of ``actions`` and the entropy, each ``(N, B)``, as torch's distributions give them."""
+        if self.continuous:
+            log_std = self.log_std.expand_as(head)
+            var = torch.exp(log_std) ** 2
+            log_prob = (-((actions - head) ** 2) / (2 * var) - log_std - _LOG_SQRT_2PI).sum(-1)
+            entropy = (0.5 + _LOG_SQRT_2PI + log_std).sum(-1)
+            return log_prob, entropy
+        logits = head - head.logsumexp(-1, keepdim=True)
+        log_prob = logits.gather(-1, actions.long().unsqueeze(-1)).squeeze(-1)
+        probs = logits.exp()
+        min_real = torch.finfo(logits.dtype).min
+        entropy = -(torch.clamp(logits, min=min_real) * probs).sum(-1)
+        return log_prob, entropy
+
+    def sample(self, head: torch.Tensor, rngs: Sequence[np.random.Generator]) -> torch.Tensor:
+        """One action per row of ``head`` ``(N, E, ·)``; agent i draws from ``rngs[i]`` alone."""
+        n, e = head.shape[:2]
+        if self.continuous:
+            noise = np.stack([r.standard_normal((e, self.action_dim), dtype=np.float32) for r in rngs])
+            return head + torch.exp(self.log_std) * torch.from_numpy(noise)
+        u = np.stack([r.random(e, dtype=np.float32) for r in rngs])
+        cdf = torch.softmax(head, -1).cumsum(-1)
+        return (torch.from_numpy(u).unsqueeze(-1) > cdf).sum(-1).clamp_(max=self.action_dim - 1)
+
+    def update(self, batch: dict[str, torch.Tensor], permutations: Callable[[], np.ndarray]) -> dict[str, torch.Tensor]:
+        """PPO's ``n_epochs`` passes of minibatch steps over one rollout per agent (SB3's ``PPO.train``).
+
+        ``batch`` holds ``(N, R, ...)`` tensors (R = n_steps × n_envs, SB3's flattened order);
+        ``permutations()`` gives each epoch's ``(N, R)`` index order. Returns the
+        loss terms of every minibatch step, each ``(steps, N)``.
+        """
+        s = self.settings
+        n, size = batch["advantages"].shape
+        rows = torch.arange(n).unsqueeze(-1)
+        terms: list[dict[str, torch.Tensor]] = []
+        for _ in range(s.n_epochs):
+            order = torch.from_numpy(permutations())
+            for start in range(0, size, s.batch_size):
+                idx = order[:, start : start + s.batch_size]
+                terms.append(self.step({k: v[rows, idx] for k, v in batch.items()}))
+        return {k: torch.stack([t[k] for t in terms]) for k in terms[0]}
+
+    def step(self, mb: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """One minibatch step for every agent: the loss, per-agent gradient clipping, one Adam step."""
+        s = self.settings
+        head, values = self.forward(mb["observations"])
+        log_prob, entropy = self.log_prob_entropy(head, mb["actions"])
+        advantages = mb["advantages"]
+        if s.normalize_advantage and advantages.shape[1] > 1:
+            advantages = (advantages - advantages.mean(1, keepdim=True)) / (advantages.std(1, keepdim=True) + 1e-8)
+        ratio = torch.exp(log_prob - mb["log_probs"])
+        surrogate = torch.min(advantages * ratio, advantages * torch.clamp(ratio, 1 - s.clip_range, 1 + s.clip_range))
+        policy_loss = -surrogate.mean(1)
+        if s.clip_range_vf is not None:
+            old = mb["values"]
+            values = old + torch.clamp(values - old, -s.clip_range_vf, s.clip_range_vf)
+        value_loss = ((mb["returns"] - values) ** 2).mean(1)
+        entropy_loss = -entropy.mean(1)
+        loss = policy_loss + s.ent_coef * entropy_loss + s.vf_coef * value_loss
+        params = self.parameters()
+        for p in params:
+            p.grad = None
+        loss.sum().backward()  # agent i's loss depends on its weights only: each gets its own gradient
+        with torch.no_grad():
+            norms = torch.stack([p.grad.pow(2).flatten(1).sum(1) for p in params]).sum(0).sqrt()
+            coef = torch.clamp(s.max_grad_norm / (norms + 1e-6), max=1.0)
+            for p in params:
+                p.grad.mul_(coef.view(-1, *([1] * (p.dim() - 1))))
+        self.optimizer.step()
+        return {
+            "loss": loss.detach(),
+            "policy": policy_loss.detach(),
+            "value": value_loss.detach(),
+            "entropy": entropy_loss.detach(),
+            "norm": norms,
+        }
+
+
+# --- the environments -------------------------------------------------------------------
+
+
+class LoopBatchEnv:
+    """Every agent's environments as one vector env, stepped one by one (any gymnasium env).
+
+    Resets happen in the same step as the end of an episode, as in SB3's ``DummyVecEnv``;
+    the last observation of a finished episode comes back in ``final_obs``.
+    """
+
+    def __init__(self, envs: list[gym.Env]) -> None:
+        self.envs = envs
+        self.num_envs = len(envs)
+        self.single_observation_space = envs[0].observation_space
+        self.single_action_space = envs[0].action_space
+
+    def reset(self, seeds: Sequence[int]) -> np.ndarray:
+        return np.stack([env.reset(seed=int(s))[0] for env, s in zip(self.envs, seeds, strict=True)])
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        obs, rewards = [], np.empty(self.num_envs)
+        terminated = np.zeros(self.num_envs, dtype=bool)
+        truncated = np.zeros(self.num_envs, dtype=bool)
+        final = None
+        for i, (env, action) in enumerate(zip(self.envs, actions, strict=True)):
+            o, r, term, trunc, _ = env.step(action)
+            rewards[i], terminated[i], truncated[i] = r, term, trunc
+            if term or trunc:
+                if final is None:
+                    final = np.zeros((self.num_envs, *np.shape(o)), dtype=np.float32)
+                final[i] = o
+                o, _ = env.reset()
+            obs.append(o)
+        return np.stack(obs), rewards, terminated, truncated, final
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+
+def make_batch_env(environment: str, combinations: Sequence[Mapping[str, float]], n_envs: int) -> LoopBatchEnv:
+    """``n_envs`` environments of each combination, agent by agent, as one vector env.
+
+    A family with a vectorised step (``EnvFamily.batch_env``) steps all instances at once.
+    """
+    family = get_family(environment)
+    vectorised = getattr(family, "batch_env", None)
+    if vectorised is not None:
+        return vectorised([c for c in combinations for _ in range(n_envs)])
+    return LoopBatchEnv([family.make(c) for c in combinations for _ in range(n_envs)])
+
+
+# --- training -----------------------------------------------------------------------------
+
+
+@dataclass
+class AgentRun:
+    """One agent's record: its curve and its steps, and where early stopping ended it."""
+
+    curve: list[list[float]]
+    timesteps: int = 0
+    best: float = -math.inf
+    stale: int = 0
+    stopped: bool = False
+    model: bytes = b""
+
+
+def train_batch(
+    environment: str,
+    combinations: Sequence[Mapping[str, float]],
+    seeds: Sequence[int],
+    hyperparameters: Mapping[str, Any],
+    n_envs: int,
+    timesteps: int,
+    early_stop: tuple[int, int, float, int] | None = None,
+    export: bool = True,
+) -> list[tuple[int, list[list[float]], bytes]]:
+    """Train agent i on ``combinations[i]`` with ``seeds[i]`` for ``timesteps`` steps each, all at once.
+
+    Returns each agent's (steps used, curve of ``[step, return]``, SB3 PPO zip). The
+    environments of agent i reset with seeds ``seeds[i]``, ``seeds[i] + 1``, ... as SB3's
+    ``DummyVecEnv.seed`` does. ``early_stop`` is ``(patience, min_timesteps, min_delta,
+    last_episodes)``, the grid's plateau rule, applied to each agent on its own.
+    """
+    settings = PPOSettings.parse(hyperparameters)
+    n, e, steps = len(seeds), n_envs, settings.n_steps
+    env = make_batch_env(environment, combinations, e)
+    obs_dim = int(np.prod(env.single_observation_space.shape))
+    agents = BatchedAgents(settings, obs_dim, env.single_action_space, seeds)
+    rngs = [np.random.default_rng([int(s), 1]) for s in seeds]
+    space = env.single_action_space
+    low = high = None
+    if agents.continuous:
+        low, high = space.low.astype(np.float32), space.high.astype(np.float32)
+    runs = [AgentRun([]) for _ in range(n)]
+    obs = env.reset([s + j for s in seeds for j in range(e)]).reshape(n, e, obs_dim).astype(np.float32)
+    starts = np.ones((n, e), dtype=np.float32)
+    ep_return = np.zeros((n, e))
+    shape_a = (n, e, agents.action_dim) if agents.continuous else (n, e)
+    buf = {
+        "observations": torch.zeros(n, e, steps, obs_dim),
+        "actions": torch.zeros(*shape_a[:2], steps, *shape_a[2:]),
+        "values": torch.zeros(n, e, steps),
+        "log_probs": torch.zeros(n, e, steps),
+    }
+    rewards = np.zeros((n, e, steps), dtype=np.float32)
+    episode_starts = np.zeros((n, e, steps), dtype=np.float32)
+    done_steps = 0
+    while done_steps < timesteps and not all(r.stopped for r in runs):
+        for t in range(steps):
+            with torch.no_grad():
+                obs_t = torch.from_numpy(obs)
+                head, values = agents.forward(obs_t)
+                actions = agents.sample(head, rngs)
+                log_prob, _ = agents.log_prob_entropy(head, actions)
+            a = actions.numpy()
+            if agents.continuous:
+                a = np.clip(a, low, high)
+            new_obs, reward, terminated, truncated, final = env.step(a.reshape(n * e, *a.shape[2:]))
+            done_steps += e
+            ep_return += reward.reshape(n, e)  # the raw reward, as SB3's Monitor sums it
+            reward = reward.reshape(n, e).astype(np.float32)
+            done = (terminated | truncated).reshape(n, e)
+            for i, j in zip(*np.nonzero(done), strict=True):
+                if not runs[i].stopped:
+                    runs[i].curve.append([done_steps, round(float(ep_return[i, j]), 6)])
+                ep_return[i, j] = 0.0
+            cut = (truncated & ~terminated).reshape(n, e)
+            if cut.any():  # SB3 bootstraps a time-limit cut with the value of the last observation
+                with torch.no_grad():
+                    v = agents.values(torch.from_numpy(final.reshape(n, e, obs_dim).astype(np.float32))).numpy()
+                reward = reward + settings.gamma * np.where(cut, v, 0.0).astype(np.float32)
+            buf["observations"][:, :, t] = obs_t
+            buf["actions"][:, :, t] = actions
+            buf["values"][:, :, t] = values
+            buf["log_probs"][:, :, t] = log_prob
+            rewards[:, :, t] = reward
+            episode_starts[:, :, t] = starts
+            obs = new_obs.reshape(n, e, obs_dim).astype(np.float32)
+            starts = done.astype(np.float32)
+        with torch.no_grad():
+            last_values = agents.values(torch.from_numpy(obs)).numpy()
+        advantages = _gae(rewards, buf["values"].numpy(), episode_starts, last_values, starts, settings)
+        batch = {k: v.reshape(n, e * steps, *v.shape[3:]) for k, v in buf.items()}
+        batch["advantages"] = torch.from_numpy(advantages.reshape(n, e * steps))
+        batch["returns"] = batch["advantages"] + batch["values"]
+        for i, run in enumerate(runs):
+            if not run.stopped:
+                run.timesteps = done_steps
+        stopping = _plateaued(runs, done_steps, early_stop)
+        agents.update(batch, lambda: np.stack([r.permutation(e * steps) for r in rngs]))
+        for i in stopping:  # as SB3's EarlyStop: trained on this rollout, then ended at the next step
+            runs[i].stopped = True
+            runs[i].timesteps = done_steps + e if done_steps < timesteps else done_steps
+            if export:
+                runs[i].model = to_sb3_zip(agents, i, environment, combinations[i], hyperparameters, n_envs)
+    env.close()
+    for i, run in enumerate(runs):
+        if export and not run.model:
+            run.model = to_sb3_zip(agents, i, environment, combinations[i], hyperparameters, n_envs)
+    return [(r.timesteps, r.curve, r.model) for r in runs]
+
+
+def _gae(rewards, values, starts, last_values, last_starts, settings: PPOSettings) -> np.ndarray:
+    """SB3's ``compute_returns_and_advantage`` over ``(N, E, S)`` arrays."""
+    steps = rewards.shape[-1]
+    advantages = np.zeros_like(rewards)
+    last = np.zeros(rewards.shape[:2], dtype=np.float32)
+    g, lam = settings.gamma, settings.gae_lambda
+    for t in reversed(range(steps)):
+        if t == steps - 1:
+            non_terminal, next_values = 1.0 - last_starts, last_values
+        else:
+            non_terminal, next_values = 1.0 - starts[:, :, t + 1], values[:, :, t + 1]
+        delta = rewards[:, :, t] + g * next_values * non_terminal - values[:, :, t]
+        last = delta + g * lam * non_terminal * last
+        advantages[:, :, t] = last
+    return advantages
+
+
+def _plateaued(runs: list[AgentRun], steps: int, early_stop) -> list[int]:
+    """The agents whose smoothed reward stopped rising at this rollout end (``training.EarlyStop``'s rule)."""
+    if early_stop is None:
+        return []
+    patience, min_timesteps, min_delta, last_episodes = early_stop
+    out = []
+    for i, run in enumerate(runs):
+        if run.stopped or not run.curve:
+            continue
+        smoothed = float(np.mean([r for _, r in run.curve[-last_episodes:]]))
+        if smoothed > run.best + min_delta:
+            run.best, run.stale = smoothed, 0
+        else:
+            run.stale += 1
+        if run.stale >= patience and steps >= min_timesteps:
+            out.append(i)
+    return out
+
+
+def to_sb3_zip(
+    agents: BatchedAgents,
+    i: int,
+    environment: str,
+    combination: Mapping[str, float],
+    hyperparameters: Mapping[str, Any],
+    n_envs: int,
+) -> bytes:
+    """Agent ``i`` as a stable-baselines3 ``PPO`` zip, loadable with ``PPO.load``."""
+    from engine.training import build_model, make_vec_env
+
+    env = make_vec_env(environment, dict(combination), 1, 0)
+    model = build_model("PPO", env, dict(hyperparameters), 0)
+    env.close()
+    model.policy.load_state_dict(agent_state_dict(agents, i))
+    buffer = io.BytesIO()
+    model.save(buffer)
+    return buffer.getvalue()
+
+
+def agent_state_dict(agents: BatchedAgents, i: int) -> dict[str, torch.Tensor]:
+    """Agent ``i``'s weights under the names of SB3's ``ActorCriticPolicy``."""
+    state: dict[str, torch.Tensor] = {}
+    for net, stack in (("policy_net", agents.pi_layers), ("value_net", agents.vf_layers)):
+        for k, (w, b) in enumerate(stack):
+            state[f"mlp_extractor.{net}.{2 * k}.weight"] = w[i].T.detach().clone()
+            state[f"mlp_extractor.{net}.{2 * k}.bias"] = b[i, 0].detach().clone()
+    state["action_net.weight"] = agents.action_head[0][i].T.detach().clone()
+    state["action_net.bias"] = agents.action_head[1][i, 0].detach().clone()
+    state["value_net.weight"] = agents.value_head[0][i].T.detach().clone()
+    state["value_net.bias"] = agents.value_head[1][i, 0].detach().clone()
+    if agents.continuous:
+        state["log_std"] = agents.log_std[i, 0].detach().clone()
+    return state
+
+
+def load_state_dict(agents: BatchedAgents, i: int, state: Mapping[str, torch.Tensor]) -> None:
+    """Set agent ``i``'s weights from an SB3 ``ActorCriticPolicy`` state dict (the inverse of ``agent_state_dict``)."""
+    with torch.no_grad():
+        for net, stack in (("policy_net", agents.pi_layers), ("value_net", agents.vf_layers)):
+            for k, (w, b) in enumerate(stack):
+                w[i] = state[f"mlp_extractor.{net}.{2 * k}.weight"].T
+                b[i, 0] = state[f"mlp_extractor.{net}.{2 * k}.bias"]
+        agents.action_head[0][i] = state["action_net.weight"].T
+        agents.action_head[1][i, 0] = state["action_net.bias"]
+        agents.value_head[0][i] = state["value_net.weight"].T
+        agents.value_head[1][i, 0] = state["value_net.bias"]
+        if agents.continuous:
+            agents.log_std[i, 0] = state["log_std"]
+
+
+def timed_train_batch(*args: Any, **kwargs: Any) -> tuple[float, list[tuple[int, list[list[float]], bytes]]]:
+    """``train_batch`` and the seconds it took."""
+    began = time.perf_counter()
+    out = train_batch(*args, **kwargs)
+    return time.perf_counter() - began, out

@@ -1,0 +1,197 @@
+"""The batched PPO trainer against stable-baselines3 itself.
+
+One update on the same rollout buffer, from the same weights, with the same minibatch
+order, must give SB3's loss terms, gradients and weights to floating-point tolerance: the
+expected values come from running SB3's own ``PPO.train``.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+
+import numpy as np
+import pytest
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import CallbackList
+
+from engine import batched
+from engine.envs import get_family
+from engine.training import build_model, make_vec_env
+
+
+def sb3_after_one_rollout(environment: str, hp: dict, n_envs: int, seed: int = 3) -> PPO:
+    """An SB3 PPO agent that has collected one rollout and not trained on it yet."""
+    env = make_vec_env(environment, {}, n_envs, seed)
+    model = build_model("PPO", env, hp, seed)
+    total, callback = model._setup_learn(model.n_steps * n_envs, CallbackList([]))
+    callback.on_training_start(locals(), globals())
+    assert model.collect_rollouts(model.env, callback, model.rollout_buffer, n_rollout_steps=model.n_steps)
+    return model
+
+
+def batch_from(model: PPO) -> dict[str, torch.Tensor]:
+    """SB3's rollout buffer as the batched trainer's (1, R, ...) tensors, in SB3's flattened order."""
+    buf = model.rollout_buffer
+    flat = {
+        "observations": buf.observations,
+        "actions": buf.actions,
+        "values": buf.values,
+        "log_probs": buf.log_probs,
+        "advantages": buf.advantages,
+        "returns": buf.returns,
+    }
+    out = {}
+    for k, v in flat.items():
+        v = buf.swap_and_flatten(v.copy())  # (S, E, ...) -> (E * S, ...)
+        if k in ("values", "log_probs", "advantages", "returns") or (k == "actions" and not batched_continuous(model)):
+            v = v.reshape(len(v))
+        out[k] = torch.from_numpy(np.ascontiguousarray(v, dtype=np.float32)).unsqueeze(0)
+    return out
+
+
+def batched_continuous(model: PPO) -> bool:
+    return model.action_space.__class__.__name__ == "Box"
+
+
+CASES = {
+    "pendulum (Gaussian)": ("pendulum", {"use_sde": False, "n_steps": 64, "batch_size": 32, "n_epochs": 3}, 2),
+    "cartpole (categorical)": ("cartpole", {"n_steps": 32, "batch_size": 48, "n_epochs": 2}, 4),
+    "acrobot, value clipping and entropy": (
+        "acrobot",
+        {"n_steps": 32, "batch_size": 64, "n_epochs": 2, "clip_range_vf": 0.1, "ent_coef": 0.01, "vf_coef": 0.7},
+        4,
+    ),
+}
+
+
+@pytest.mark.parametrize("case", CASES, ids=list(CASES))
+def test_one_update_matches_sb3_ppo_train_on_the_same_buffer(case):
+    environment, overrides, n_envs = CASES[case]
+    hp = {**get_family(environment).hyperparameters["PPO"], **overrides}
+    model = sb3_after_one_rollout(environment, hp, n_envs)
+    settings = batched.PPOSettings.parse(hp)
+    agents = batched.BatchedAgents(settings, model.observation_space.shape[0], model.action_space, [0])
+    batched.load_state_dict(agents, 0, model.policy.state_dict())
+    agents.optimizer = torch.optim.Adam(agents.parameters(), lr=settings.learning_rate, eps=1e-5)
+    batch = batch_from(model)
+    size = batch["advantages"].shape[1]
+
+    orders = np.random.RandomState(1234)  # SB3 draws each epoch's order with np.random.permutation
+    np.random.seed(1234)
+    model.train()
+    terms = agents.update(batch, lambda: orders.permutation(size)[None])
+
+    logged = model.logger.name_to_value
+    assert float(terms["policy"].mean()) == pytest.approx(logged["train/policy_gradient_loss"], abs=1e-6)
+    assert float(terms["value"].mean()) == pytest.approx(logged["train/value_loss"], rel=1e-5, abs=1e-6)
+    assert float(terms["entropy"].mean()) == pytest.approx(logged["train/entropy_loss"], rel=1e-5, abs=1e-6)
+    assert float(terms["loss"][-1, 0]) == pytest.approx(logged["train/loss"], rel=1e-5, abs=1e-6)
+    sb3 = dict(model.policy.named_parameters())
+    ours = batched.agent_state_dict(agents, 0)
+    assert set(ours) == set(sb3)
+    for name, p in sb3.items():  # the weights after every Adam step
+        torch.testing.assert_close(ours[name], p.detach(), rtol=1e-4, atol=1e-6, msg=name)
+    grads = agent_grads(agents)  # the last minibatch's gradients, after clipping
+    for name, p in sb3.items():
+        torch.testing.assert_close(grads[name], p.grad, rtol=1e-3, atol=1e-6, msg=f"gradient of {name}")
+
+
+def agent_grads(agents: batched.BatchedAgents) -> dict[str, torch.Tensor]:
+    """Agent 0's gradients under SB3's names (the same mapping as its weights)."""
+    saved = [p.detach().clone() for p in agents.parameters()]
+    with torch.no_grad():
+        for p in agents.parameters():
+            p.copy_(p.grad)
+    grads = batched.agent_state_dict(agents, 0)
+    with torch.no_grad():
+        for p, s in zip(agents.parameters(), saved, strict=True):
+            p.copy_(s)
+    return grads
+
+
+def test_gradient_clipping_is_per_agent():
+    """Two identical agents, one with an enormous value error: only its gradient is clipped."""
+    space = get_family("cartpole").make({}).action_space
+    rng = np.random.default_rng(0)
+    mb = {
+        "observations": torch.from_numpy(rng.standard_normal((1, 8, 4), dtype=np.float32)).repeat(2, 1, 1),
+        "actions": torch.from_numpy(rng.integers(0, 2, (1, 8)).astype(np.float32)).repeat(2, 1),
+        "values": torch.zeros(2, 8),
+        "log_probs": torch.full((2, 8), -0.7),
+        "advantages": torch.from_numpy(rng.standard_normal((1, 8), dtype=np.float32)).repeat(2, 1),
+        "returns": torch.zeros(2, 8),
+    }
+    mb["returns"][1] = 1e4  # agent 1's value loss, and so its gradient norm, is enormous
+
+    def agents(max_grad_norm: float) -> batched.BatchedAgents:
+        settings = batched.PPOSettings(batch_size=8, n_epochs=1, max_grad_norm=max_grad_norm)
+        return batched.BatchedAgents(settings, 4, space, [1, 1])  # one seed: identical weights
+
+    free = agents(math.inf)
+    norms = free.step({k: v.clone() for k, v in mb.items()})["norm"]
+    limit = 2 * float(norms[0])
+    assert float(norms[1]) > 100 * limit
+    clipped = agents(limit)
+    clipped.step(mb)
+    for c, f in zip(clipped.parameters(), free.parameters(), strict=True):
+        torch.testing.assert_close(c.grad[0], f.grad[0])  # agent 0: below the limit, untouched
+    norm1 = torch.stack([p.grad[1].pow(2).sum() for p in clipped.parameters()]).sum().sqrt()
+    assert float(norm1) == pytest.approx(limit, rel=1e-4)  # agent 1: scaled down to the limit
+
+
+def test_an_agent_learns_the_same_alone_or_in_a_batch():
+    """Independence: agent (combination, seed) gives the same curve and weights whatever else is batched with it."""
+    hp = {**get_family("cartpole").hyperparameters["PPO"], "n_steps": 16, "batch_size": 32, "n_epochs": 2}
+    combos = [{"gravity": 9.8}, {"gravity": 15.0}, {"gravity": 12.0}]
+    alone = batched.train_batch("cartpole", combos[:1], [7], hp, 4, 256)
+    together = batched.train_batch("cartpole", combos, [7, 8, 9], hp, 4, 256)
+    assert alone[0][0] == together[0][0] == 256
+    assert alone[0][1] == together[0][1] and len(alone[0][1]) > 5
+    a, b = (PPO.load(io.BytesIO(r[0][2])).policy.state_dict() for r in (alone, together))
+    for name in a:
+        torch.testing.assert_close(a[name], b[name], rtol=1e-5, atol=1e-6)
+    assert together[1][1] != together[0][1]  # the others did learn on their own environments
+
+
+def test_the_orthogonal_init_has_sb3s_gains():
+    env = get_family("pendulum").make({})
+    agents = batched.BatchedAgents(batched.PPOSettings(), 3, env.action_space, [0, 1])
+    w = agents.pi_layers[1][0][0]  # (64, 64), gain √2: an orthogonal matrix times √2
+    torch.testing.assert_close(w.T @ w, 2 * torch.eye(64), atol=1e-4, rtol=0)
+    head = agents.action_head[0][0]  # (64, 1), gain 0.01: a unit column times 0.01
+    assert float(head.norm()) == pytest.approx(0.01, rel=1e-4)
+    assert not torch.equal(agents.pi_layers[0][0][0], agents.pi_layers[0][0][1])  # each agent its own draw
+    assert float(agents.pi_layers[0][1].abs().max()) == 0.0 and float(agents.log_std.abs().max()) == 0.0
+
+
+@pytest.mark.parametrize(
+    ("hp", "field"),
+    [
+        ({"use_sde": True}, "hyperparameters.use_sde"),
+        ({"target_kl": 0.01}, "hyperparameters.target_kl"),
+        ({"policy_kwargs": {"squash_output": True}}, "hyperparameters.policy_kwargs.squash_output"),
+    ],
+)
+def test_what_the_batched_trainer_does_not_do_is_refused_by_name(hp, field):
+    with pytest.raises(batched.Unsupported) as err:
+        batched.PPOSettings.parse(hp)
+    assert err.value.field == field and "sb3" in str(err.value)
+
+
+def test_the_exported_zip_is_an_sb3_ppo_that_acts_like_the_batched_agent():
+    hp = {"n_steps": 32, "batch_size": 64, "n_epochs": 1}
+    agents_out = batched.train_batch("acrobot", [{}], [5], hp, 2, 64)
+    model = PPO.load(io.BytesIO(agents_out[0][2]), device="cpu")
+    env = get_family("acrobot").make({})
+    settings = batched.PPOSettings.parse(hp)
+    agents = batched.BatchedAgents(settings, 6, env.action_space, [0])
+    batched.load_state_dict(agents, 0, model.policy.state_dict())
+    obs = np.stack([env.reset(seed=i)[0] for i in range(20)]).astype(np.float32)
+    with torch.no_grad():
+        head, values = agents.forward(torch.from_numpy(obs)[None])
+        sb3_values = model.policy.predict_values(torch.from_numpy(obs)).squeeze(-1)
+    torch.testing.assert_close(values[0], sb3_values, rtol=1e-5, atol=1e-6)
+    actions, _ = model.predict(obs, deterministic=True)
+    assert np.array_equal(head[0].argmax(-1).numpy(), actions)
