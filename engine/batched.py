@@ -22,6 +22,7 @@ The trained agent leaves as an SB3 ``PPO`` zip, which evaluation loads like any 
 from __future__ import annotations
 
 import io
+import itertools
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -146,7 +147,7 @@ class BatchedAgents:
 
         def layers(sizes: Sequence[int], gains: Sequence[float]) -> list[tuple[torch.Tensor, torch.Tensor]]:
             out = []
-            for (i, o), gain in zip(zip(sizes[:-1], sizes[1:], strict=True), gains, strict=True):
+            for (i, o), gain in zip(itertools.pairwise(sizes), gains, strict=True):
                 if settings.ortho_init:
                     w = torch.stack([_orthogonal((o, i), gain, g) for g in generators])
                 else:  # torch's default nn.Linear init
@@ -206,7 +207,7 @@ class BatchedAgents:
 
     def sample(self, head: torch.Tensor, rngs: Sequence[np.random.Generator]) -> torch.Tensor:
         """One action per row of ``head`` ``(N, E, ·)``; agent i draws from ``rngs[i]`` alone."""
-        n, e = head.shape[:2]
+        e = head.shape[1]
         if self.continuous:
             noise = np.stack([r.standard_normal((e, self.action_dim), dtype=np.float32) for r in rngs])
             return head + torch.exp(self.log_std) * torch.from_numpy(noise)
@@ -414,7 +415,7 @@ def train_batch(
         batch = {k: v.reshape(n, e * steps, *v.shape[3:]) for k, v in buf.items()}
         batch["advantages"] = torch.from_numpy(advantages.reshape(n, e * steps))
         batch["returns"] = batch["advantages"] + batch["values"]
-        for i, run in enumerate(runs):
+        for run in runs:
             if not run.stopped:
                 run.timesteps = done_steps
         stopping = _plateaued(runs, done_steps, early_stop)
