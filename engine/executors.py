@@ -196,8 +196,15 @@ class LocalExecutor:
         )
 
     def _submit(self, fn, job):
-        with _uninterrupted():  # a submit may spawn a pool process
-            return self._pool.submit(fn, job)
+        # A submit may spawn a pool process. Hold the head's interrupts back until it has
+        # started, and start it with SIGINT blocked (a mask survives exec), so that a
+        # terminal's Ctrl-C, sent to the whole process group, reaches the head alone.
+        with _uninterrupted():
+            mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+            try:
+                return self._pool.submit(fn, job)
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
     def _terminate(self) -> None:
         processes = list((getattr(self._pool, "_processes", None) or {}).values())  # None once shut down
