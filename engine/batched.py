@@ -34,9 +34,10 @@ import numpy as np
 import torch
 
 from engine.envs import get_family
-from engine.errors import CurrigraphError
+from engine.ppo import PPOSettings, Unsupported
+from engine.training import RunResult, TrainJob, build_model, make_vec_env
 
-__all__ = ["BatchedAgents", "PPOSettings", "Unsupported", "make_batch_env", "train_batch"]
+__all__ = ["BatchedAgents", "PPOSettings", "Unsupported", "make_batch_env", "train_batch", "train_jobs"]
 
 _ACTIVATIONS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
     "tanh": torch.tanh,
@@ -45,74 +46,6 @@ _ACTIVATIONS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
     "leaky_relu": torch.nn.functional.leaky_relu,
 }
 _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
-
-
-class Unsupported(CurrigraphError):
-    """A setting the batched trainer does not implement; ``field`` names it."""
-
-    def __init__(self, field: str, message: str) -> None:
-        super().__init__(f"{field}: {message}")
-        self.field = field
-
-
-@dataclass(frozen=True)
-class PPOSettings:
-    """PPO's hyperparameters, with stable-baselines3's names and defaults."""
-
-    learning_rate: float = 3e-4
-    n_steps: int = 2048
-    batch_size: int = 64
-    n_epochs: int = 10
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
-    clip_range: float = 0.2
-    clip_range_vf: float | None = None
-    normalize_advantage: bool = True
-    ent_coef: float = 0.0
-    vf_coef: float = 0.5
-    max_grad_norm: float = 0.5
-    pi: tuple[int, ...] = (64, 64)
-    vf: tuple[int, ...] = (64, 64)
-    activation: str = "tanh"
-    ortho_init: bool = True
-    log_std_init: float = 0.0
-
-    @classmethod
-    def parse(cls, hyperparameters: Mapping[str, Any]) -> PPOSettings:
-        """Settings from a spec's resolved PPO hyperparameters; raise ``Unsupported`` naming the field."""
-        hp = dict(hyperparameters)
-        if hp.pop("use_sde", False):
-            raise Unsupported(
-                "hyperparameters.use_sde", "gSDE is only in the sb3 trainer; set use_sde: false or trainer: sb3"
-            )
-        hp.pop("sde_sample_freq", None)
-        hp.pop("stats_window_size", None)  # SB3's logging window; nothing here logs
-        if hp.pop("target_kl", None) is not None:
-            raise Unsupported(
-                "hyperparameters.target_kl", "early stopping on KL is only in the sb3 trainer; leave it unset"
-            )
-        kwargs = dict(hp.pop("policy_kwargs", None) or {})
-        settings: dict[str, Any] = {}
-        arch = kwargs.pop("net_arch", None)
-        if isinstance(arch, Mapping):
-            settings["pi"], settings["vf"] = tuple(arch.get("pi", ())), tuple(arch.get("vf", ()))
-        elif arch is not None:
-            settings["pi"] = settings["vf"] = tuple(arch)
-        if "activation_fn" in kwargs:
-            settings["activation"] = kwargs.pop("activation_fn")
-        for key in ("ortho_init", "log_std_init"):
-            if key in kwargs:
-                settings[key] = kwargs.pop(key)
-        if kwargs.pop("squash_output", False):
-            raise Unsupported("hyperparameters.policy_kwargs.squash_output", "needs gSDE; only in the sb3 trainer")
-        for key in kwargs:
-            raise Unsupported(f"hyperparameters.policy_kwargs.{key}", "not supported by the batched trainer")
-        known = {f for f in cls.__dataclass_fields__ if f not in ("pi", "vf", "activation")}
-        for key, value in hp.items():
-            if key not in known:
-                raise Unsupported(f"hyperparameters.{key}", "not supported by the batched trainer")
-            settings[key] = value
-        return cls(**settings)
 
 
 # --- the agents ---------------------------------------------------------------------------
@@ -364,6 +297,7 @@ def train_batch(
     if agents.continuous:
         low, high = space.low.astype(np.float32), space.high.astype(np.float32)
     runs = [AgentRun([]) for _ in range(n)]
+    export_zip = _Exporter(environment, combinations[0], hyperparameters, n_envs)
     obs = env.reset([s + j for s in seeds for j in range(e)]).reshape(n, e, obs_dim).astype(np.float32)
     starts = np.ones((n, e), dtype=np.float32)
     ep_return = np.zeros((n, e))
@@ -424,11 +358,11 @@ def train_batch(
             runs[i].stopped = True
             runs[i].timesteps = done_steps + e if done_steps < timesteps else done_steps
             if export:
-                runs[i].model = to_sb3_zip(agents, i, environment, combinations[i], hyperparameters, n_envs)
+                runs[i].model = export_zip(agents, i, runs[i].timesteps)
     env.close()
     for i, run in enumerate(runs):
         if export and not run.model:
-            run.model = to_sb3_zip(agents, i, environment, combinations[i], hyperparameters, n_envs)
+            run.model = export_zip(agents, i, run.timesteps)
     return [(r.timesteps, r.curve, r.model) for r in runs]
 
 
@@ -468,24 +402,27 @@ def _plateaued(runs: list[AgentRun], steps: int, early_stop) -> list[int]:
     return out
 
 
-def to_sb3_zip(
-    agents: BatchedAgents,
-    i: int,
-    environment: str,
-    combination: Mapping[str, float],
-    hyperparameters: Mapping[str, Any],
-    n_envs: int,
-) -> bytes:
-    """Agent ``i`` as a stable-baselines3 ``PPO`` zip, loadable with ``PPO.load``."""
-    from engine.training import build_model, make_vec_env
+class _Exporter:
+    """Agents as stable-baselines3 ``PPO`` zips, loadable with ``PPO.load``, through one template model.
 
-    env = make_vec_env(environment, dict(combination), 1, 0)
-    model = build_model("PPO", env, dict(hyperparameters), 0)
-    env.close()
-    model.policy.load_state_dict(agent_state_dict(agents, i))
-    buffer = io.BytesIO()
-    model.save(buffer)
-    return buffer.getvalue()
+    A family's spaces do not depend on its parameter values, so one template serves every agent.
+    """
+
+    def __init__(self, environment: str, combination: Mapping[str, float], hyperparameters, n_envs: int) -> None:
+        self.environment, self.combination = environment, dict(combination)
+        self.hyperparameters, self.n_envs = dict(hyperparameters), n_envs
+        self.model = None
+
+    def __call__(self, agents: BatchedAgents, i: int, timesteps: int) -> bytes:
+        if self.model is None:
+            env = make_vec_env(self.environment, self.combination, self.n_envs, 0)
+            self.model = build_model("PPO", env, self.hyperparameters, 0)
+            env.close()
+        self.model.policy.load_state_dict(agent_state_dict(agents, i))
+        self.model.num_timesteps = timesteps
+        buffer = io.BytesIO()
+        self.model.save(buffer)
+        return buffer.getvalue()
 
 
 def agent_state_dict(agents: BatchedAgents, i: int) -> dict[str, torch.Tensor]:
@@ -519,8 +456,42 @@ def load_state_dict(agents: BatchedAgents, i: int, state: Mapping[str, torch.Ten
             agents.log_std[i, 0] = state["log_std"]
 
 
-def timed_train_batch(*args: Any, **kwargs: Any) -> tuple[float, list[tuple[int, list[list[float]], bytes]]]:
-    """``train_batch`` and the seconds it took."""
+def train_jobs(jobs: Sequence[TrainJob]) -> list[RunResult]:
+    """Grid trainings that share everything but their combination and seed, as one batch.
+
+    Each result is what ``training.train_grid`` returns for its job; ``seconds`` is the
+    batch's time shared evenly, so throughput estimates stay per training.
+    """
+    first = jobs[0]
+    shared = (
+        "environment",
+        "algorithm",
+        "hyperparameters",
+        "n_envs",
+        "timesteps",
+        "patience",
+        "min_timesteps",
+        "min_delta",
+        "last_episodes",
+    )
+    for job in jobs:
+        for name in shared:
+            if getattr(job, name) != getattr(first, name):
+                raise ValueError(f"a batch shares {name}; {job.key} has {getattr(job, name)!r}")
+    if first.algorithm != "PPO":
+        raise Unsupported("algorithm", f"the batched trainer trains PPO, not {first.algorithm}")
     began = time.perf_counter()
-    out = train_batch(*args, **kwargs)
-    return time.perf_counter() - began, out
+    early = None
+    if first.patience is not None:
+        early = (first.patience, first.min_timesteps, first.min_delta, first.last_episodes)
+    out = train_batch(
+        first.environment,
+        [j.combination for j in jobs],
+        [j.seed for j in jobs],
+        first.hyperparameters,
+        first.n_envs,
+        first.timesteps,
+        early_stop=early,
+    )
+    share = (time.perf_counter() - began) / len(jobs)
+    return [RunResult(steps, curve, share, model=model) for steps, curve, model in out]

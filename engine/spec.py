@@ -21,6 +21,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from engine.errors import ParameterError, SpecError
 from engine.inputs import decode_text, read_bounded, read_spec_data, shape_issues, short_repr
+from engine.ppo import TRAINERS, PPOSettings, Unsupported
 
 __all__ = [
     "ALGORITHMS",
@@ -176,6 +177,9 @@ class ExperimentSpec(_Frozen):
     """``experiment``: one easy→hard ordering, from every seed's training rewards, sets every seed's edges,
     start and target; ``per-seed``: each seed orders by its own rewards (the thesis), which needs ``start``
     and ``target`` named so that every seed ends at the same target."""
+    trainer: Literal["sb3", "batched"] | None = None
+    """How the grid is trained: ``sb3``, one stable-baselines3 agent per job, or ``batched``, every
+    agent of the stage at once in one process (PPO without gSDE); default the environment's."""
     executor: Literal["local", "ray"] = "local"
     """Where jobs run: local worker processes, or Ray (a local one, or the cluster at ``ray_address``)."""
     ray_address: str | None = None
@@ -260,6 +264,18 @@ class ExperimentSpec(_Frozen):
         """The environment's defaults for the algorithm, overridden by the spec's."""
         return {**self.family.hyperparameters.get(self.algorithm, {}), **self.hyperparameters}
 
+    def resolved_trainer(self) -> str:
+        """``trainer``, or the environment's default where it can train this spec (``batched``: PPO without gSDE)."""
+        if self.trainer is not None:
+            return self.trainer
+        if self.family.trainer == "batched" and self.algorithm == "PPO":
+            try:
+                PPOSettings.parse(self.resolved_hyperparameters())
+            except Unsupported:
+                return "sb3"
+            return "batched"
+        return "sb3"
+
     def resolved_n_envs(self) -> int:
         """``n_envs``, or the environment's default."""
         return self.n_envs or self.family.n_envs
@@ -335,6 +351,9 @@ def _semantic_issues(data: Mapping) -> list[tuple[str, str]]:
         if not issues and family is not None:
             defaults = family.hyperparameters.get(algorithm, {})
             issues.extend(_memory_issues(family, algorithm, {**defaults, **hparams}, data))
+    trainer = data.get("trainer")
+    if trainer == "batched" and family is not None and not issues:
+        issues.extend(_batched_issues(family, algorithm, hparams if isinstance(hparams, Mapping) else {}))
     if data.get("ordering") == "per-seed":
         missing = [which for which in ("start", "target") if data.get(which) is None]
         if missing:
@@ -356,6 +375,17 @@ def _semantic_issues(data: Mapping) -> list[tuple[str, str]]:
         if len(set(ints)) != len(ints):
             issues.append(("seeds", f"duplicate seeds in {seeds}; each seed must appear once"))
     return issues
+
+
+def _batched_issues(family, algorithm: str, hparams: Mapping) -> list[tuple[str, str]]:
+    """What the batched trainer cannot do with this spec, by field."""
+    if algorithm != "PPO":
+        return [("trainer", f"'batched' trains PPO only; for {algorithm}, allowed: sb3 (of {', '.join(TRAINERS)})")]
+    try:
+        PPOSettings.parse({**family.hyperparameters.get("PPO", {}), **hparams})
+    except Unsupported as err:
+        return [(err.field, err.reason)]
+    return []
 
 
 def _combination_issues(which: str, combo: Mapping, params: Mapping) -> list[tuple[str, str]]:

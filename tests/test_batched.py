@@ -16,9 +16,14 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import CallbackList
 
-from engine import batched
+from engine import batched, keys
 from engine.envs import get_family
+from engine.errors import SpecError
+from engine.keys import grid_keys
+from engine.spec import ExperimentSpec
+from engine.store import Store
 from engine.training import build_model, make_vec_env
+from tests.conftest import TINY_SPEC, run_cli, write_spec
 
 
 def sb3_after_one_rollout(environment: str, hp: dict, n_envs: int, seed: int = 3) -> PPO:
@@ -195,3 +200,79 @@ def test_the_exported_zip_is_an_sb3_ppo_that_acts_like_the_batched_agent():
     torch.testing.assert_close(values[0], sb3_values, rtol=1e-5, atol=1e-6)
     actions, _ = model.predict(obs, deterministic=True)
     assert np.array_equal(head[0].argmax(-1).numpy(), actions)
+
+
+# --- in the product: the spec, the keys and the pipeline ------------------------------------
+
+BATCHED_SPEC = {**TINY_SPEC, "name": "tiny batched pendulum", "trainer": "batched", "seeds": [0, 1, 2]}
+
+
+def test_an_experiment_trains_its_grid_batched_and_the_numbers_do_not_depend_on_the_workers(tmp_path):
+    """``trainer: batched`` end to end, with 1 worker and with 2 (one seed's batch each): the same trainings."""
+    spec_path = write_spec(tmp_path, BATCHED_SPEC)
+    stores = {w: tmp_path / f"store{w}" for w in (1, 2)}
+    for workers, store in stores.items():
+        run_cli("run", str(spec_path), "--store", str(store), "--workers", str(workers))
+    spec = ExperimentSpec.from_file(spec_path)
+    keys = grid_keys(spec)
+    assert len(keys) == 12
+    with Store(stores[1]) as one, Store(stores[2]) as two:
+        assert one.experiment(1)["status"] == two.experiment(1)["status"] == "done"
+        a, b = one.trainings(keys.values()), two.trainings(keys.values())
+        assert set(a) == set(b) == set(keys.values())
+        for k in keys.values():
+            assert a[k]["curve"] == b[k]["curve"] and a[k]["timesteps"] == b[k]["timesteps"] == 512
+        assert one.experiment(1)["summary"] == two.experiment(1)["summary"]  # evaluations, paths, runs: the same
+    sb3 = grid_keys(ExperimentSpec.parse({**BATCHED_SPEC, "trainer": "sb3"}))
+    assert not set(sb3.values()) & set(keys.values())  # the trainer is part of the key
+
+
+@pytest.mark.parametrize(
+    ("change", "field", "words"),
+    [
+        ({"hyperparameters": {"use_sde": True}}, "hyperparameters.use_sde", "gSDE"),
+        ({"hyperparameters": {"use_sde": False, "target_kl": 0.02}}, "hyperparameters.target_kl", "KL"),
+        ({"algorithm": "SAC", "hyperparameters": {}}, "trainer", "PPO only"),
+    ],
+)
+def test_a_spec_the_batched_trainer_cannot_train_is_refused_naming_the_field(change, field, words):
+    with pytest.raises(SpecError) as err:
+        ExperimentSpec.parse({**BATCHED_SPEC, **change})
+    assert [f for f, _ in err.value.issues] == [field]
+    assert words in err.value.issues[0][1]
+
+
+def test_the_default_trainer_is_the_familys_where_it_can_train_the_spec(monkeypatch):
+    import dataclasses
+
+    from engine import envs
+
+    family = envs.get_family("pendulum")
+    monkeypatch.setitem(envs._FAMILIES, "pendulum", dataclasses.replace(family, trainer="batched"))
+    plain = {k: v for k, v in BATCHED_SPEC.items() if k != "trainer"}
+    assert ExperimentSpec.parse(plain).resolved_trainer() == "batched"
+    with_sde = {**plain, "hyperparameters": {**plain["hyperparameters"], "use_sde": True}}
+    assert ExperimentSpec.parse(with_sde).resolved_trainer() == "sb3"  # gSDE: only sb3 can
+    assert ExperimentSpec.parse({**plain, "trainer": "sb3"}).resolved_trainer() == "sb3"
+
+
+@pytest.mark.parametrize(
+    ("n", "most", "sizes"), [(12, 128, [12]), (9, 4, [3, 3, 3]), (10, 4, [4, 3, 3]), (300, 128, [100, 100, 100])]
+)
+def test_a_seeds_grid_is_split_into_the_fewest_near_equal_batches(n, most, sizes):
+    groups = keys.split(list(range(n)), most)
+    assert [len(g) for g in groups] == sizes
+    assert [i for g in groups for i in g] == list(range(n))
+
+
+def test_a_batched_key_names_the_batch_so_another_grid_never_reuses_it():
+    """An agent's numbers depend on its batch-mates (at float rounding), so its key does too."""
+    spec = ExperimentSpec.parse(BATCHED_SPEC)
+    wider = ExperimentSpec.parse({**BATCHED_SPEC, "parameters": {"g": [10.0, 14.0, 18.0], "m": [1.0, 1.4]}})
+    shared = {"g": 10.0, "m": 1.0}
+    assert keys.training_key(spec, shared, 0) != keys.training_key(wider, shared, 0)
+    sb3 = {**BATCHED_SPEC, "trainer": "sb3"}
+    wider_sb3 = {**sb3, "parameters": {"g": [10.0, 14.0, 18.0], "m": [1.0, 1.4]}}
+    assert keys.training_key(ExperimentSpec.parse(sb3), shared, 0) == keys.training_key(
+        ExperimentSpec.parse(wider_sb3), shared, 0
+    )  # sb3 agents train alone: shared as before

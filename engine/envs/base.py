@@ -104,6 +104,8 @@ class EnvFamily:
         The time limit gymnasium applies.
     continuous : bool
         Whether the action space is a Box (SAC and TD3 need one).
+    trainer : str
+        How a PPO grid trains by default: ``sb3`` or ``batched`` (see ``docs/benchmarks.md``).
     """
 
     name: str
@@ -116,6 +118,7 @@ class EnvFamily:
     max_episode_steps: int
     continuous: bool
     hyperparameters: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    trainer: str = "sb3"
 
     def parameter(self, name: str) -> Parameter:
         """The declared parameter called ``name``.
