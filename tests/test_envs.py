@@ -331,3 +331,46 @@ def test_numbers_of_any_numeric_type_are_accepted(value: object):
 def test_numpy_bools_are_rejected():
     with pytest.raises(ParameterError, match="'m'"):
         check_values(get_family("pendulum").parameters, {"m": np.True_})
+
+
+VECTORISED = {
+    "pendulum": [{"g": 10.0}, {"g": 14.0, "m": 1.4, "l": 0.7}] * 3,
+    "cartpole": [{"gravity": 9.8}, {"gravity": 15.0, "masspole": 0.5, "length": 1.0, "force_mag": 12.0}] * 3,
+    "acrobot": [{}, {"torque_multiplier": 1.5, "link_mass": 1.3}] * 3,
+}
+
+
+@pytest.mark.parametrize("name", list(VECTORISED))
+def test_a_vectorised_family_steps_as_its_gymnasium_twins_do(name):
+    """1,500 random steps of 6 instances, resets included: the same observations, rewards and episode ends.
+
+    Pendulum's and cartpole's observations match to the bit. Acrobot's RK4 in arrays may
+    differ from gymnasium's scalar maths in the last bit of a float32 observation.
+    """
+    from engine.batched import LoopBatchEnv
+
+    family = get_family(name)
+    combos = VECTORISED[name]
+    vec, loop = family.batch_env(combos), LoopBatchEnv([family.make(c) for c in combos])
+    seeds = list(range(10, 16))
+    assert np.array_equal(vec.reset(seeds), loop.reset(seeds))
+    rng = np.random.default_rng(0)
+    episodes = 0
+    for _ in range(1500):
+        if family.continuous:
+            actions = rng.uniform(-2.5, 2.5, (6, 1)).astype(np.float32)  # beyond the limits: both must clip
+        else:
+            actions = rng.integers(0, loop.single_action_space.n, 6)
+        (o1, r1, te1, tr1, f1), (o2, r2, te2, tr2, f2) = vec.step(actions), loop.step(actions)
+        assert np.array_equal(te1, te2) and np.array_equal(tr1, tr2)
+        episodes += int((te1 | tr1).sum())
+        if name == "acrobot":
+            np.testing.assert_allclose(o1, o2, atol=1e-5)
+        else:
+            assert np.array_equal(o1, o2)
+        np.testing.assert_allclose(r1, r2, rtol=1e-9)
+        assert (f1 is None) == (f2 is None)
+        if f1 is not None:  # the last observation of each episode that ended
+            ended = te1 | tr1
+            np.testing.assert_allclose(f1[ended], f2[ended], atol=1e-5 if name == "acrobot" else 0)
+    assert episodes >= 18  # the resets were exercised

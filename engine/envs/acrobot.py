@@ -5,6 +5,7 @@ from __future__ import annotations
 from gymnasium.envs.classic_control.acrobot import AcrobotEnv
 
 from engine.envs.base import EnvFamily, Parameter, check_values
+from engine.envs.vector import AcrobotBatch
 
 PARAMETERS = (
     Parameter("torque_multiplier", "scale of the available torque (× 1 N·m)", 1.0, 0.1, 5.0),
@@ -52,6 +53,7 @@ FAMILY = EnvFamily(
     target_reward=-50.0,
     n_envs=16,
     max_episode_steps=500,
+    batch_env=AcrobotBatch,
     continuous=False,
     # RL Baselines3 Zoo's Acrobot-v1 settings (without its observation normalisation).
     hyperparameters={

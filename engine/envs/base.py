@@ -106,6 +106,9 @@ class EnvFamily:
         Whether the action space is a Box (SAC and TD3 need one).
     trainer : str
         How a PPO grid trains by default: ``sb3`` or ``batched`` (see ``docs/benchmarks.md``).
+    batch_env : callable or None
+        A vectorised numpy version for the batched trainer: called with one combination
+        per instance, it steps them all at once (``engine/envs/vector.py``).
     """
 
     name: str
@@ -119,6 +122,7 @@ class EnvFamily:
     continuous: bool
     hyperparameters: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     trainer: str = "sb3"
+    batch_env: Callable[[list[Mapping[str, float]]], Any] | None = None
 
     def parameter(self, name: str) -> Parameter:
         """The declared parameter called ``name``.

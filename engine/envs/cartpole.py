@@ -5,6 +5,7 @@ from __future__ import annotations
 from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 
 from engine.envs.base import EnvFamily, Parameter, check_values
+from engine.envs.vector import CartPoleBatch
 
 PARAMETERS = (
     Parameter("gravity", "gravitational acceleration (m/s²)", 9.8, 0.5, 30.0),
@@ -64,6 +65,7 @@ FAMILY = EnvFamily(
     target_reward=475.0,
     n_envs=8,
     max_episode_steps=500,
+    batch_env=CartPoleBatch,
     continuous=False,
     # RL Baselines3 Zoo's CartPole-v1 settings, with its linear schedules taken at their start value.
     hyperparameters={

@@ -5,6 +5,7 @@ from __future__ import annotations
 from gymnasium.envs.classic_control.pendulum import PendulumEnv
 
 from engine.envs.base import EnvFamily, Parameter, check_values
+from engine.envs.vector import PendulumBatch
 
 PARAMETERS = (
     Parameter("g", "gravitational acceleration (m/s²)", 10.0, 0.5, 30.0),
@@ -50,6 +51,7 @@ FAMILY = EnvFamily(
     target_reward=-200.0,
     n_envs=4,
     max_episode_steps=200,
+    batch_env=PendulumBatch,
     continuous=True,
     # RL Baselines3 Zoo's tuned Pendulum-v1 settings (hyperparams/ppo.yml, a2c.yml, sac.yml, td3.yml).
     hyperparameters={
