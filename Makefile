@@ -10,7 +10,7 @@ ADDRESS ?= 127.0.0.1
 CHROMIUM := /usr/bin/chromium
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: run test check lint format bench bench-dashboard stats-bench savings clean
+.PHONY: run test check lint format bench bench-dashboard stats-bench savings batched-bench trainer-equivalence clean
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -53,6 +53,12 @@ bench-dashboard: $(VENV)/.installed-dev $(CHROMIUM)
 
 stats-bench: $(VENV)/.installed
 	$(BIN)/python -m benchmarks.stats_bench
+
+batched-bench: $(VENV)/.installed
+	$(BIN)/python -m benchmarks.batched_bench
+
+trainer-equivalence: $(VENV)/.installed
+	$(BIN)/python -m benchmarks.trainer_equivalence
 
 savings: $(VENV)/.installed
 	$(BIN)/python -m benchmarks.savings

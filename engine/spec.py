@@ -238,8 +238,14 @@ class ExperimentSpec(_Frozen):
 
     @cached_property
     def spec_hash(self) -> str:
-        """A digest of the spec's content; re-running an identical spec resumes its experiment."""
-        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+        """A digest of the spec's content; re-running an identical spec resumes its experiment.
+
+        ``trainer`` left at its default is not hashed, so specs stored before it existed still resume.
+        """
+        data = self.to_dict()
+        if data.get("trainer") is None:
+            data.pop("trainer", None)
+        return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
 
     # --- derived values ---------------------------------------------------------------
 

@@ -276,3 +276,9 @@ def test_a_batched_key_names_the_batch_so_another_grid_never_reuses_it():
     assert keys.training_key(ExperimentSpec.parse(sb3), shared, 0) == keys.training_key(
         ExperimentSpec.parse(wider_sb3), shared, 0
     )  # sb3 agents train alone: shared as before
+
+
+def test_a_spec_without_a_trainer_keeps_its_hash_so_stored_experiments_still_resume():
+    """The hash ``TINY_SPEC`` had before ``trainer`` existed (computed at commit 32fd8ca)."""
+    assert ExperimentSpec.parse(TINY_SPEC).spec_hash == "85039e4b980c707a"
+    assert ExperimentSpec.parse({**TINY_SPEC, "trainer": "sb3"}).spec_hash != "85039e4b980c707a"
