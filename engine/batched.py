@@ -93,20 +93,44 @@ class BatchedAgents:
         pi_sizes = [obs_dim, *settings.pi]
         vf_sizes = [obs_dim, *settings.vf]
         # SB3's gains: √2 for hidden layers, 0.01 for the action head, 1 for the value head
-        self.pi_layers = layers(pi_sizes, [root2] * len(settings.pi))
-        self.vf_layers = layers(vf_sizes, [root2] * len(settings.vf))
-        self.action_head = layers([pi_sizes[-1], self.action_dim], [0.01])[0]
-        self.value_head = layers([vf_sizes[-1], 1], [1.0])[0]
-        self.log_std = torch.full((self.n, 1, self.action_dim), float(settings.log_std_init))
-        for p in self.parameters():
-            p.requires_grad_(True)
-        self.optimizer = torch.optim.Adam(self.parameters(), lr=settings.learning_rate, eps=1e-5)
+        pi = layers(pi_sizes, [root2] * len(settings.pi))
+        vf = layers(vf_sizes, [root2] * len(settings.vf))
+        heads = [layers([pi_sizes[-1], self.action_dim], [0.01])[0], layers([vf_sizes[-1], 1], [1.0])[0]]
+        log_std = [torch.full((self.n, 1, self.action_dim), float(settings.log_std_init))] if self.continuous else []
+        tensors = log_std + [t for wb in pi + vf + heads for t in wb]
+        # Every agent's weights are one row of ``flat``: one Adam tensor, one norm per agent for clipping.
+        self.flat = torch.cat([t.reshape(self.n, -1) for t in tensors], 1).requires_grad_(True)
+        self._shapes = [t.shape[1:] for t in tensors]
+        self._layers = (len(settings.pi), len(settings.vf))
+        self._bind()
+        self.optimizer = torch.optim.Adam([self.flat], lr=settings.learning_rate, eps=1e-5)
+
+    def _bind(self, source: torch.Tensor | None = None) -> None:
+        """Name the views of ``source`` (``flat``, or its gradient) as the network's tensors."""
+        views, at = [], 0
+        for shape in self._shapes:
+            size = math.prod(shape)
+            views.append((self.flat if source is None else source)[:, at : at + size].view(self.n, *shape))
+            at += size
+        if source is not None:
+            return views
+        if self.continuous:
+            self.log_std, views = views[0], views[1:]
+        pairs = [(views[k], views[k + 1]) for k in range(0, len(views), 2)]
+        n_pi, n_vf = self._layers
+        self.pi_layers, self.vf_layers = pairs[:n_pi], pairs[n_pi : n_pi + n_vf]
+        self.action_head, self.value_head = pairs[n_pi + n_vf], pairs[n_pi + n_vf + 1]
+        return None
 
     def parameters(self) -> list[torch.Tensor]:
-        """Every stacked tensor, agent axis first; the same order as SB3's ``policy.parameters()``."""
+        """Every stacked tensor (views of ``flat``), agent axis first, in SB3's ``policy.parameters()`` order."""
         ps = [t for wb in self.pi_layers + self.vf_layers for t in wb]
         ps += [*self.action_head, *self.value_head]
         return ([self.log_std] if self.continuous else []) + ps
+
+    def grads(self) -> list[torch.Tensor]:
+        """The gradients of ``parameters()``, in the same order."""
+        return self._bind(self.flat.grad)
 
     def _mlp(self, x: torch.Tensor, stack: list[tuple[torch.Tensor, torch.Tensor]]) -> torch.Tensor:
         for w, b in stack:
@@ -183,16 +207,13 @@ class BatchedAgents:
         value_loss = ((mb["returns"] - values) ** 2).mean(1)
         entropy_loss = -entropy.mean(1)
         loss = policy_loss + s.ent_coef * entropy_loss + s.vf_coef * value_loss
-        params = self.parameters()
-        for p in params:
-            p.grad = None
+        self.flat.grad = None
         loss.sum().backward()  # agent i's loss depends on its weights only: each gets its own gradient
-        with torch.no_grad():
-            norms = torch.stack([p.grad.pow(2).flatten(1).sum(1) for p in params]).sum(0).sqrt()
-            coef = torch.clamp(s.max_grad_norm / (norms + 1e-6), max=1.0)
-            for p in params:
-                p.grad.mul_(coef.view(-1, *([1] * (p.dim() - 1))))
+        with torch.no_grad():  # clip_grad_norm_ per agent: its row of flat.grad
+            norms = self.flat.grad.pow(2).sum(1).sqrt()
+            self.flat.grad.mul_(torch.clamp(s.max_grad_norm / (norms + 1e-6), max=1.0).unsqueeze(1))
         self.optimizer.step()
+        self._bind()
         return {
             "loss": loss.detach(),
             "policy": policy_loss.detach(),

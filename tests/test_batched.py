@@ -79,7 +79,7 @@ def test_one_update_matches_sb3_ppo_train_on_the_same_buffer(case):
     settings = batched.PPOSettings.parse(hp)
     agents = batched.BatchedAgents(settings, model.observation_space.shape[0], model.action_space, [0])
     batched.load_state_dict(agents, 0, model.policy.state_dict())
-    agents.optimizer = torch.optim.Adam(agents.parameters(), lr=settings.learning_rate, eps=1e-5)
+    agents.optimizer = torch.optim.Adam([agents.flat], lr=settings.learning_rate, eps=1e-5)  # fresh moments
     batch = batch_from(model)
     size = batch["advantages"].shape[1]
 
@@ -105,14 +105,12 @@ def test_one_update_matches_sb3_ppo_train_on_the_same_buffer(case):
 
 def agent_grads(agents: batched.BatchedAgents) -> dict[str, torch.Tensor]:
     """Agent 0's gradients under SB3's names (the same mapping as its weights)."""
-    saved = [p.detach().clone() for p in agents.parameters()]
+    saved = agents.flat.detach().clone()
     with torch.no_grad():
-        for p in agents.parameters():
-            p.copy_(p.grad)
+        agents.flat.copy_(agents.flat.grad)
     grads = batched.agent_state_dict(agents, 0)
     with torch.no_grad():
-        for p, s in zip(agents.parameters(), saved, strict=True):
-            p.copy_(s)
+        agents.flat.copy_(saved)
     return grads
 
 
@@ -140,9 +138,9 @@ def test_gradient_clipping_is_per_agent():
     assert float(norms[1]) > 100 * limit
     clipped = agents(limit)
     clipped.step(mb)
-    for c, f in zip(clipped.parameters(), free.parameters(), strict=True):
-        torch.testing.assert_close(c.grad[0], f.grad[0])  # agent 0: below the limit, untouched
-    norm1 = torch.stack([p.grad[1].pow(2).sum() for p in clipped.parameters()]).sum().sqrt()
+    for c, f in zip(clipped.grads(), free.grads(), strict=True):
+        torch.testing.assert_close(c[0], f[0])  # agent 0: below the limit, untouched
+    norm1 = torch.stack([g[1].pow(2).sum() for g in clipped.grads()]).sum().sqrt()
     assert float(norm1) == pytest.approx(limit, rel=1e-4)  # agent 1: scaled down to the limit
 
 
