@@ -11,7 +11,9 @@ other, in this one run:
 - ``batched 3×3`` and ``batched 9×9``: ``batched.train_batch`` with 9 and 81 agents.
 
 Steps/s are env steps per second per core, summed over the agents. Every training runs
-``ROLLOUTS`` whole rollouts per agent. Peak memory is the process's peak RSS.
+whole rollouts, at least ``ROLLOUTS`` and ``MIN_STEPS`` steps per agent; the clock starts
+after the imports, and includes building the agents and, batched, exporting every agent as
+an SB3 zip. Peak memory is the process's peak RSS.
 
 Run: ``python -m benchmarks.batched_bench`` (about 5 minutes)
 """
@@ -29,6 +31,7 @@ from engine.envs import get_family
 
 FAMILIES = ("pendulum", "cartpole", "acrobot")
 ROLLOUTS = 2
+MIN_STEPS = 8192
 
 
 def _hp(environment: str) -> dict:
@@ -36,8 +39,9 @@ def _hp(environment: str) -> dict:
 
 
 def _budget(environment: str) -> int:
-    family = get_family(environment)
-    return ROLLOUTS * _hp(environment).get("n_steps", 2048) * family.n_envs
+    """Whole rollouts, at least ``ROLLOUTS`` of them and ``MIN_STEPS`` steps, per agent."""
+    rollout = _hp(environment).get("n_steps", 2048) * get_family(environment).n_envs
+    return max(ROLLOUTS, -(-MIN_STEPS // rollout)) * rollout
 
 
 def _grid(environment: str, side: int) -> list[dict]:
@@ -53,6 +57,11 @@ def _grid(environment: str, side: int) -> list[dict]:
 
 def _measure(what: str, environment: str) -> dict:
     import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from engine.batched import train_batch
+    from engine.training import TrainJob, train_grid
 
     torch.set_num_threads(1)
     family = get_family(environment)
@@ -83,20 +92,13 @@ def _measure(what: str, environment: str) -> dict:
             env.step(a)
         total = n * len(combos)
     elif what == "plain SB3":
-        from stable_baselines3 import PPO
-        from stable_baselines3.common.env_util import make_vec_env
-
         vec = make_vec_env(lambda: family.make({}), n_envs=family.n_envs, seed=0)
         PPO("MlpPolicy", vec, seed=0, device="cpu", **hp).learn(steps)
         total = steps
     elif what == "engine sb3":
-        from engine.training import TrainJob, train_grid
-
         train_grid(TrainJob("bench", environment, _grid(environment, 1)[0], "PPO", hp, family.n_envs, steps, 0))
         total = steps
     else:
-        from engine.batched import train_batch
-
         side = int(what.split()[-1][0])
         combos = _grid(environment, side)
         train_batch(environment, combos, list(range(len(combos))), hp, family.n_envs, steps)

@@ -53,6 +53,8 @@ FAMILY = EnvFamily(
     target_reward=-50.0,
     n_envs=16,
     max_episode_steps=500,
+    # batched learns what sb3 learns here (docs/benchmarks.md, the 10-seed equivalence); gSDE stays sb3
+    trainer="batched",
     batch_env=AcrobotBatch,
     continuous=False,
     # RL Baselines3 Zoo's Acrobot-v1 settings (without its observation normalisation).

@@ -51,6 +51,8 @@ FAMILY = EnvFamily(
     target_reward=-200.0,
     n_envs=4,
     max_episode_steps=200,
+    # batched learns what sb3 learns here (docs/benchmarks.md, the 10-seed equivalence); gSDE stays sb3
+    trainer="batched",
     batch_env=PendulumBatch,
     continuous=True,
     # RL Baselines3 Zoo's tuned Pendulum-v1 settings (hyperparams/ppo.yml, a2c.yml, sac.yml, td3.yml).
