@@ -46,6 +46,8 @@ _ACTIVATIONS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
     "leaky_relu": torch.nn.functional.leaky_relu,
 }
 _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
+MAX_BATCH = 128
+"""The most agents the pipeline puts in one batch (memory grows with the batch)."""
 
 
 # --- the agents ---------------------------------------------------------------------------
@@ -307,6 +309,13 @@ def train_batch(
     ``DummyVecEnv.seed`` does. ``early_stop`` is ``(patience, min_timesteps, min_delta,
     last_episodes)``, the grid's plateau rule, applied to each agent on its own.
     """
+    if len(seeds) == 1:
+        # torch's bmm takes another path for a batch of one, which rounds differently; a twin
+        # keeps the agent's numbers those it has in any batch (tests/test_batched.py)
+        twin = train_batch(
+            environment, [combinations[0]] * 2, [seeds[0]] * 2, hyperparameters, n_envs, timesteps, early_stop, export
+        )
+        return twin[:1]
     settings = PPOSettings.parse(hyperparameters)
     n, e, steps = len(seeds), n_envs, settings.n_steps
     env = make_batch_env(environment, combinations, e)

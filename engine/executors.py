@@ -26,6 +26,7 @@ __all__ = [
     "SerialExecutor",
     "interrupt",
     "make_executor",
+    "split_even",
 ]
 
 
@@ -281,6 +282,21 @@ class RayExecutor:
 def _ray_call(fn: Callable[[Any], Any], job: Any) -> Any:
     _init_worker()
     return fn(job)
+
+
+def split_even(items: list, parts: int, most: int) -> list[list]:
+    """``items`` in order, in contiguous groups of near-equal size: at least ``parts`` groups where there
+    are enough items (one per worker), more where a group would hold over ``most``."""
+    if not items:
+        return []
+    n = min(len(items), max(parts, -(-len(items) // most)))
+    size, extra = divmod(len(items), n)
+    out, at = [], 0
+    for k in range(n):
+        step = size + (k < extra)
+        out.append(items[at : at + step])
+        at += step
+    return out
 
 
 EXECUTORS = ("local", "ray")

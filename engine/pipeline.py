@@ -20,8 +20,8 @@ import numpy as np
 from engine import planning
 from engine.comparison import RUN_KINDS, compare_seed, summarize
 from engine.errors import CurrigraphError, NoPath, SpecError
-from engine.executors import Cancelled, Executor, make_executor
-from engine.keys import batch_groups, grid_keys
+from engine.executors import Cancelled, Executor, make_executor, split_even
+from engine.keys import grid_keys
 from engine.launcher import process_alive
 from engine.spec import ExperimentSpec
 from engine.store import POOLED_SEED, Store, combo_key
@@ -242,44 +242,25 @@ class _Stages:
         """Train and store the grid trainings ``todo`` (leased to this process); each (seed, combination) as stored."""
         from engine.training import train_grid
 
-        # one job per training (sb3), or per batch (batched): a batch is trained whole, as the key says,
-        # and only its trainings in ``todo`` are stored (the others are stored already, with the same numbers)
+        # one job per training (sb3), or per batch (batched: one batch per worker, 128 agents at most)
+        jobs = [self.train_job(s, c) for s, c in todo]
         if self.spec.resolved_trainer() == "batched":
-            from engine.batched import train_jobs
+            from engine.batched import MAX_BATCH, train_jobs
 
-            wanted = set(todo)
-            todo = [
-                (s, c)
-                for s in dict.fromkeys(s for s, _ in todo)
-                for g in batch_groups(self.spec)
-                for c in g
-                if any((s, x) in wanted for x in g)
-            ]
-            jobs = [self.train_job(s, c) for s, c in todo]
-            at = {t: i for i, t in enumerate(todo)}
-            groups = [
-                [at[(s, c)] for c in g]
-                for s in dict.fromkeys(s for s, _ in todo)
-                for g in batch_groups(self.spec)
-                if (s, g[0]) in at
-            ]
+            groups = split_even(list(range(len(jobs))), self.executor.workers, MAX_BATCH)
             fn: Callable[[Any], Any] = train_jobs
             payloads: list[Any] = [[jobs[j] for j in g] for g in groups]
         else:
-            wanted = set(todo)
-            jobs = [self.train_job(s, c) for s, c in todo]
             groups, fn, payloads = [[j] for j in range(len(jobs))], train_grid, jobs
 
         def started(i: int) -> None:
-            tasks = [(todo[j][0], combo_key(self.combination(todo[j][1]))) for j in groups[i] if todo[j] in wanted]
+            tasks = [(todo[j][0], combo_key(self.combination(todo[j][1]))) for j in groups[i]]
             self.store.set_tasks(self.id, "grid", tasks, "running")
 
         try:
             for i, result in self.executor.run(fn, payloads, on_start=started, should_stop=self.should_stop):
                 for j, run in zip(groups[i], result if isinstance(result, list) else [result], strict=True):
                     job = jobs[j]
-                    if todo[j] not in wanted:
-                        continue
                     self.store.put_training(
                         job.key,
                         environment=job.environment,
@@ -294,7 +275,7 @@ class _Stages:
                     self.store.release([job.key], os.getpid())
                     yield todo[j]
         finally:
-            self.store.release([self.keys[t] for t in wanted], os.getpid())
+            self.store.release([j.key for j in jobs], os.getpid())
 
     def train_job(self, seed: int, combo: tuple):
         """The grid training of ``combo`` with ``seed``."""

@@ -19,6 +19,7 @@ from stable_baselines3.common.callbacks import CallbackList
 from engine import batched, keys
 from engine.envs import get_family
 from engine.errors import SpecError
+from engine.executors import split_even
 from engine.keys import grid_keys
 from engine.spec import ExperimentSpec
 from engine.store import Store
@@ -144,18 +145,35 @@ def test_gradient_clipping_is_per_agent():
     assert float(norm1) == pytest.approx(limit, rel=1e-4)  # agent 1: scaled down to the limit
 
 
-def test_an_agent_learns_the_same_alone_or_in_a_batch():
-    """Independence: agent (combination, seed) gives the same curve and weights whatever else is batched with it."""
-    hp = {**get_family("cartpole").hyperparameters["PPO"], "n_steps": 16, "batch_size": 32, "n_epochs": 2}
-    combos = [{"gravity": 9.8}, {"gravity": 15.0}, {"gravity": 12.0}]
-    alone = batched.train_batch("cartpole", combos[:1], [7], hp, 4, 256)
-    together = batched.train_batch("cartpole", combos, [7, 8, 9], hp, 4, 256)
-    assert alone[0][0] == together[0][0] == 256
-    assert alone[0][1] == together[0][1] and len(alone[0][1]) > 5
-    a, b = (PPO.load(io.BytesIO(r[0][2])).policy.state_dict() for r in (alone, together))
-    for name in a:
-        torch.testing.assert_close(a[name], b[name], rtol=1e-5, atol=1e-6)
-    assert together[1][1] != together[0][1]  # the others did learn on their own environments
+INDEPENDENCE = {
+    "pendulum": ({"use_sde": False, "n_steps": 64, "batch_size": 32, "n_epochs": 2}, "g", [10.0, 12.0, 14.0, 9.0]),
+    "cartpole": ({"n_steps": 16, "batch_size": 32, "n_epochs": 2}, "gravity", [9.8, 15.0, 12.0, 5.0]),
+    "acrobot": ({"n_steps": 32, "batch_size": 64, "n_epochs": 2}, "link_mass", [1.0, 1.2, 0.8, 1.4]),
+}
+
+
+@pytest.mark.parametrize("environment", list(INDEPENDENCE))
+def test_an_agent_learns_the_same_alone_or_in_any_batch(environment):
+    """Independence, to the bit: agent (combination, seed) gives the same curve and weights alone, first
+    in a batch of 2, or third in a batch of 4. So no key, resume or worker count depends on its batch-mates."""
+    overrides, name, values = INDEPENDENCE[environment]
+    hp = {**get_family(environment).hyperparameters["PPO"], **overrides}
+    combos = [{name: v} for v in values]
+    me, seed = combos[0], 7
+
+    def run(batch_combos, batch_seeds, at):
+        out = batched.train_batch(environment, batch_combos, batch_seeds, hp, 2, 512)
+        return out[at]
+
+    alone = run([me], [seed], 0)
+    first_of_two = run([me, combos[1]], [seed, 8], 0)
+    third_of_four = run([combos[1], combos[2], me, combos[3]], [3, 4, seed, 5], 2)
+    assert len(alone[1]) > 2 or environment != "cartpole"
+    for other in (first_of_two, third_of_four):
+        assert other[0] == alone[0] == 512 and other[1] == alone[1]
+        a, b = (PPO.load(io.BytesIO(r[2])).policy.state_dict() for r in (alone, other))
+        for key in a:
+            assert torch.equal(a[key], b[key]), key
 
 
 def test_the_orthogonal_init_has_sb3s_gains():
@@ -206,7 +224,7 @@ BATCHED_SPEC = {**TINY_SPEC, "name": "tiny batched pendulum", "trainer": "batche
 
 
 def test_an_experiment_trains_its_grid_batched_and_the_numbers_do_not_depend_on_the_workers(tmp_path):
-    """``trainer: batched`` end to end, with 1 worker and with 2 (one seed's batch each): the same trainings."""
+    """``trainer: batched`` end to end, with 1 worker (a batch of 12) and 2 (two of 6): the same numbers."""
     spec_path = write_spec(tmp_path, BATCHED_SPEC)
     stores = {w: tmp_path / f"store{w}" for w in (1, 2)}
     for workers, store in stores.items():
@@ -255,25 +273,22 @@ def test_the_default_trainer_is_the_familys_where_it_can_train_the_spec(monkeypa
 
 
 @pytest.mark.parametrize(
-    ("n", "most", "sizes"), [(12, 128, [12]), (9, 4, [3, 3, 3]), (10, 4, [4, 3, 3]), (300, 128, [100, 100, 100])]
+    ("n", "parts", "most", "sizes"),
+    [(12, 2, 128, [6, 6]), (9, 2, 128, [5, 4]), (1, 2, 128, [1]), (300, 2, 128, [100, 100, 100]), (0, 2, 8, [])],
 )
-def test_a_seeds_grid_is_split_into_the_fewest_near_equal_batches(n, most, sizes):
-    groups = keys.split(list(range(n)), most)
+def test_a_grid_is_split_into_near_equal_batches_one_per_worker_none_too_big(n, parts, most, sizes):
+    groups = split_even(list(range(n)), parts, most)
     assert [len(g) for g in groups] == sizes
     assert [i for g in groups for i in g] == list(range(n))
 
 
-def test_a_batched_key_names_the_batch_so_another_grid_never_reuses_it():
-    """An agent's numbers depend on its batch-mates (at float rounding), so its key does too."""
+def test_a_batched_key_names_the_trainer_and_is_shared_by_grids_that_hold_the_combination():
     spec = ExperimentSpec.parse(BATCHED_SPEC)
     wider = ExperimentSpec.parse({**BATCHED_SPEC, "parameters": {"g": [10.0, 14.0, 18.0], "m": [1.0, 1.4]}})
     shared = {"g": 10.0, "m": 1.0}
-    assert keys.training_key(spec, shared, 0) != keys.training_key(wider, shared, 0)
-    sb3 = {**BATCHED_SPEC, "trainer": "sb3"}
-    wider_sb3 = {**sb3, "parameters": {"g": [10.0, 14.0, 18.0], "m": [1.0, 1.4]}}
-    assert keys.training_key(ExperimentSpec.parse(sb3), shared, 0) == keys.training_key(
-        ExperimentSpec.parse(wider_sb3), shared, 0
-    )  # sb3 agents train alone: shared as before
+    assert keys.training_key(spec, shared, 0) == keys.training_key(wider, shared, 0)  # reused, as with sb3
+    sb3 = ExperimentSpec.parse({**BATCHED_SPEC, "trainer": "sb3"})
+    assert keys.training_key(sb3, shared, 0) != keys.training_key(spec, shared, 0)
 
 
 def test_a_spec_without_a_trainer_keeps_its_hash_so_stored_experiments_still_resume():

@@ -118,7 +118,13 @@ def test_rerunning_a_finished_spec_trains_nothing(finished_store, tmp_path):
     assert sorted(before) == sorted(after)
 
 
-SIX_COMBINATIONS = {**TINY_SPEC, "parameters": {"g": [10.0, 12.0, 14.0], "m": [1.0, 1.4]}, "seeds": [0]}
+# sb3: one training per job, so a run can be stopped between two trainings (a batch lands whole)
+SIX_COMBINATIONS = {
+    **TINY_SPEC,
+    "parameters": {"g": [10.0, 12.0, 14.0], "m": [1.0, 1.4]},
+    "seeds": [0],
+    "trainer": "sb3",
+}
 
 
 def start_run(path, store, workers: int) -> subprocess.Popen:

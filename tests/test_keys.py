@@ -33,7 +33,11 @@ def test_the_key_of_the_tiny_spec_is_pinned():
     the value here; a failure here that nobody meant is a bug.
     """
     assert CODE_VERSION == "1"
-    assert training_key(ExperimentSpec.parse(TINY_SPEC), COMBINATION, 0) == "2e0872da8d8f61944254527dd195d95a"
+    sb3 = ExperimentSpec.parse({**TINY_SPEC, "trainer": "sb3"})
+    assert training_key(sb3, COMBINATION, 0) == "2e0872da8d8f61944254527dd195d95a"  # as before trainer existed
+    # pendulum without gSDE trains batched by default since the batched trainer (docs/benchmarks.md)
+    assert ExperimentSpec.parse(TINY_SPEC).resolved_trainer() == "batched"
+    assert training_key(ExperimentSpec.parse(TINY_SPEC), COMBINATION, 0) == "261e19fafbec4a678aabe912d65e5fd0"
 
 
 def test_the_key_is_32_lowercase_hex_digits():
