@@ -48,6 +48,7 @@ SCALARS: dict[str, str] = {
     "edges": "text",
     "max_phases": "int?",
     "algorithm": "text",
+    "trainer": "text?",
     "n_envs": "int?",
     "mode": "text",
     "ordering": "text",

@@ -37,7 +37,7 @@ from engine.envs import get_family
 from engine.ppo import PPOSettings, Unsupported
 from engine.training import RunResult, TrainJob, build_model, make_vec_env
 
-__all__ = ["BatchedAgents", "PPOSettings", "Unsupported", "make_batch_env", "train_batch", "train_jobs"]
+__all__ = ["MAX_BATCH", "BatchedAgents", "PPOSettings", "Unsupported", "make_batch_env", "train_batch", "train_jobs"]
 
 _ACTIVATIONS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
     "tanh": torch.tanh,

@@ -302,6 +302,17 @@ with form:
     with right:
         st.selectbox("Algorithm", list(family.algorithms), key=KEY + "algorithm", **PERSIST)
         problems("algorithm")
+        st.selectbox(
+            "Trainer",
+            ["", "sb3", "batched"],
+            format_func=lambda v: v or f"default: {family.trainer}",
+            key=KEY + "trainer",
+            help="sb3: one stable-baselines3 agent per training. batched: every PPO agent of the grid at once, "
+            "5.7–14× plain SB3 per core here, learning the same (PPO without gSDE; docs/benchmarks.md). "
+            "The default is the environment's, where it can train the spec (batched needs use_sde: false)",
+            **PERSIST,
+        )
+        problems("trainer")
         number("Environments side by side (n_envs)", "n_envs", placeholder=f"default {family.n_envs}")
     algorithm = st.session_state[KEY + "algorithm"]
     st.text_area(

@@ -201,6 +201,19 @@ def test_setup_shows_errors_of_budgets_and_hyperparameters(store_dir):
     assert any("no hyperparameter 'warp_speed'" in e for e in errors_after(at, "setup.hyperparameters"))
 
 
+def test_setup_chooses_the_trainer_and_names_what_batched_cannot_do(store_dir):
+    at = open_page("pages/setup.py", environment="pendulum")
+    assert at.selectbox(key="setup.trainer").options[1:] == ["sb3", "batched"]
+    at.selectbox(key="setup.trainer").set_value("batched").run()  # pendulum's defaults use gSDE
+    assert any("gSDE is only in the sb3 trainer" in e for e in errors_after(at, "setup.hyperparameters"))
+    assert next(b for b in at.button if b.label == "Launch").disabled
+    at.text_area(key="setup.hyperparameters").set_value("use_sde: false").run()
+    assert errors_after(at, "setup.hyperparameters") == []
+    next(b for b in at.button if b.label == "Launch").click().run()
+    (exp,) = Store(store_dir).experiments()
+    assert exp["spec"]["trainer"] == "batched" and exp["spec"]["hyperparameters"] == {"use_sde": False}
+
+
 def test_launch_queues_the_experiment(store_dir):
     at = open_page("pages/setup.py", environment="pendulum")
     at.text_input(key="setup.name").set_value("from the browser").run()

@@ -534,8 +534,17 @@ def test_ordering_disagreements_name_only_parameters_the_seeds_order_differently
             means = table.groupby(name)["reward"].mean()
             assert by_seed[entry["seed"]] == sorted(means.index, key=lambda v, m=means: -m[v]), "easy (high) first"
         assert len({tuple(o) for o in by_seed.values()}) > 1
-    same = {n for n in real["spec"]["parameters"] if len({tuple(e["ordering"][n]) for e in real["seeds"]}) == 1}
-    assert not same & set(ordering_view.ordering_disagreements(real))
+    # the real experiment: recompute each seed's ordering of each parameter from its training rewards
+    differ = set()
+    for name in real["spec"]["parameters"]:
+        orders = set()
+        for entry in real["seeds"]:
+            table = pd.DataFrame([{**r["combination"], "reward": r["reward"]} for r in entry["train_rewards"]])
+            means = table.groupby(name)["reward"].mean()
+            orders.add(tuple(sorted(means.index, key=lambda v, m=means: -m[v])))
+        if len(orders) > 1:
+            differ.add(name)
+    assert set(ordering_view.ordering_disagreements(real)) == differ
 
 
 def test_path_counts_over_seeds_in_pooled_mode(tmp_path):
