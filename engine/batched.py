@@ -25,6 +25,7 @@ import io
 import itertools
 import math
 import time
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -36,6 +37,10 @@ import torch
 from engine.envs import get_family
 from engine.ppo import PPOSettings, Unsupported
 from engine.training import RunResult, TrainJob, build_model, make_vec_env
+
+# The leaf views' gradients are views of ``flat_grad`` by design; autograd warns that their strides
+# are not the dense ones it prefers, and accumulates into them in place all the same.
+warnings.filterwarnings("ignore", message="grad and param do not obey the gradient layout contract")
 
 __all__ = ["MAX_BATCH", "BatchedAgents", "PPOSettings", "Unsupported", "make_batch_env", "train_batch", "train_jobs"]
 
@@ -100,29 +105,33 @@ class BatchedAgents:
         heads = [layers([pi_sizes[-1], self.action_dim], [0.01])[0], layers([vf_sizes[-1], 1], [1.0])[0]]
         log_std = [torch.full((self.n, 1, self.action_dim), float(settings.log_std_init))] if self.continuous else []
         tensors = log_std + [t for wb in pi + vf + heads for t in wb]
-        # Every agent's weights are one row of ``flat``: one Adam tensor, one norm per agent for clipping.
-        self.flat = torch.cat([t.reshape(self.n, -1) for t in tensors], 1).requires_grad_(True)
+        # Every agent's weights are one row of ``flat`` and its gradient one row of ``flat_grad``: the
+        # network's tensors are leaf views into them, so autograd accumulates straight into ``flat_grad``,
+        # clipping takes one norm per row, and Adam is a handful of operations on two tensors.
+        self.flat = torch.cat([t.reshape(self.n, -1) for t in tensors], 1)
+        self.flat_grad = torch.zeros_like(self.flat)
         self._shapes = [t.shape[1:] for t in tensors]
         self._layers = (len(settings.pi), len(settings.vf))
-        self._bind()
-        self.optimizer = torch.optim.Adam([self.flat], lr=settings.learning_rate, eps=1e-5)
-
-    def _bind(self, source: torch.Tensor | None = None) -> None:
-        """Name the views of ``source`` (``flat``, or its gradient) as the network's tensors."""
-        views, at = [], 0
-        for shape in self._shapes:
-            size = math.prod(shape)
-            views.append((self.flat if source is None else source)[:, at : at + size].view(self.n, *shape))
-            at += size
-        if source is not None:
-            return views
+        views = self._views(self.flat)
+        for view, grad in zip(views, self._views(self.flat_grad), strict=True):
+            view.requires_grad_(True)
+            view.grad = grad
         if self.continuous:
             self.log_std, views = views[0], views[1:]
         pairs = [(views[k], views[k + 1]) for k in range(0, len(views), 2)]
         n_pi, n_vf = self._layers
         self.pi_layers, self.vf_layers = pairs[:n_pi], pairs[n_pi : n_pi + n_vf]
         self.action_head, self.value_head = pairs[n_pi + n_vf], pairs[n_pi + n_vf + 1]
-        return None
+        self._adam = (torch.zeros_like(self.flat), torch.zeros_like(self.flat))
+        self._adam_steps = 0
+
+    def _views(self, source: torch.Tensor) -> list[torch.Tensor]:
+        views, at = [], 0
+        for shape in self._shapes:
+            size = math.prod(shape)
+            views.append(source[:, at : at + size].view(self.n, *shape))
+            at += size
+        return views
 
     def parameters(self) -> list[torch.Tensor]:
         """Every stacked tensor (views of ``flat``), agent axis first, in SB3's ``policy.parameters()`` order."""
@@ -131,8 +140,20 @@ class BatchedAgents:
         return ([self.log_std] if self.continuous else []) + ps
 
     def grads(self) -> list[torch.Tensor]:
-        """The gradients of ``parameters()``, in the same order."""
-        return self._bind(self.flat.grad)
+        """The gradients of ``parameters()``, in the same order (views of ``flat_grad``)."""
+        return self._views(self.flat_grad)
+
+    def adam_step(self, lr: float, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-5) -> None:
+        """``torch.optim.Adam``'s step (its single-tensor code, operation for operation) on ``flat``."""
+        exp_avg, exp_avg_sq = self._adam
+        self._adam_steps += 1
+        beta1, beta2 = betas
+        with torch.no_grad():
+            exp_avg.lerp_(self.flat_grad, 1 - beta1)
+            exp_avg_sq.mul_(beta2).addcmul_(self.flat_grad, self.flat_grad, value=1 - beta2)
+            step_size = lr / (1 - beta1**self._adam_steps)
+            denom = (exp_avg_sq.sqrt() / (1 - beta2**self._adam_steps) ** 0.5).add_(eps)
+            self.flat.addcdiv_(exp_avg, denom, value=-step_size)
 
     def _mlp(self, x: torch.Tensor, stack: list[tuple[torch.Tensor, torch.Tensor]]) -> torch.Tensor:
         for w, b in stack:
@@ -209,13 +230,12 @@ class BatchedAgents:
         value_loss = ((mb["returns"] - values) ** 2).mean(1)
         entropy_loss = -entropy.mean(1)
         loss = policy_loss + s.ent_coef * entropy_loss + s.vf_coef * value_loss
-        self.flat.grad = None
+        self.flat_grad.zero_()
         loss.sum().backward()  # agent i's loss depends on its weights only: each gets its own gradient
-        with torch.no_grad():  # clip_grad_norm_ per agent: its row of flat.grad
-            norms = self.flat.grad.pow(2).sum(1).sqrt()
-            self.flat.grad.mul_(torch.clamp(s.max_grad_norm / (norms + 1e-6), max=1.0).unsqueeze(1))
-        self.optimizer.step()
-        self._bind()
+        with torch.no_grad():  # clip_grad_norm_ per agent: its row of flat_grad
+            norms = self.flat_grad.pow(2).sum(1).sqrt()
+            self.flat_grad.mul_(torch.clamp(s.max_grad_norm / (norms + 1e-6), max=1.0).unsqueeze(1))
+        self.adam_step(s.learning_rate)
         return {
             "loss": loss.detach(),
             "policy": policy_loss.detach(),

@@ -80,7 +80,6 @@ def test_one_update_matches_sb3_ppo_train_on_the_same_buffer(case):
     settings = batched.PPOSettings.parse(hp)
     agents = batched.BatchedAgents(settings, model.observation_space.shape[0], model.action_space, [0])
     batched.load_state_dict(agents, 0, model.policy.state_dict())
-    agents.optimizer = torch.optim.Adam([agents.flat], lr=settings.learning_rate, eps=1e-5)  # fresh moments
     batch = batch_from(model)
     size = batch["advantages"].shape[1]
 
@@ -106,12 +105,10 @@ def test_one_update_matches_sb3_ppo_train_on_the_same_buffer(case):
 
 def agent_grads(agents: batched.BatchedAgents) -> dict[str, torch.Tensor]:
     """Agent 0's gradients under SB3's names (the same mapping as its weights)."""
-    saved = agents.flat.detach().clone()
-    with torch.no_grad():
-        agents.flat.copy_(agents.flat.grad)
+    saved = agents.flat.clone()
+    agents.flat.copy_(agents.flat_grad)
     grads = batched.agent_state_dict(agents, 0)
-    with torch.no_grad():
-        agents.flat.copy_(saved)
+    agents.flat.copy_(saved)
     return grads
 
 
@@ -182,7 +179,7 @@ def test_the_orthogonal_init_has_sb3s_gains():
     w = agents.pi_layers[1][0][0]  # (64, 64), gain √2: an orthogonal matrix times √2
     torch.testing.assert_close(w.T @ w, 2 * torch.eye(64), atol=1e-4, rtol=0)
     head = agents.action_head[0][0]  # (64, 1), gain 0.01: a unit column times 0.01
-    assert float(head.norm()) == pytest.approx(0.01, rel=1e-4)
+    assert float(head.detach().norm()) == pytest.approx(0.01, rel=1e-4)
     assert not torch.equal(agents.pi_layers[0][0][0], agents.pi_layers[0][0][1])  # each agent its own draw
     assert float(agents.pi_layers[0][1].abs().max()) == 0.0 and float(agents.log_std.abs().max()) == 0.0
 
