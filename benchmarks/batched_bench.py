@@ -15,7 +15,10 @@ whole rollouts, at least ``ROLLOUTS`` and ``MIN_STEPS`` steps per agent; the clo
 after the imports, and includes building the agents and, batched, exporting every agent as
 an SB3 zip. Peak memory is the process's peak RSS.
 
-Run: ``python -m benchmarks.batched_bench`` (about 5 minutes)
+The machine is shared and noisy, so each row runs ``--repeat`` times (default 3), in rounds
+over all rows, and the best is shown (peak memory: the largest).
+
+Run: ``python -m benchmarks.batched_bench`` (about 15 minutes)
 """
 
 from __future__ import annotations
@@ -113,14 +116,19 @@ ROWS = ("raw env", "raw vectorised", "plain SB3", "engine sb3", "batched 3×3", 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--families", nargs="*", default=list(FAMILIES))
+    parser.add_argument("--repeat", type=int, default=3, help="rounds over every row; each row's best is shown")
     args = parser.parse_args(argv)
     context = multiprocessing.get_context("spawn")
     print(f"{'family':<9} {'row':<15} {'steps/s':>9} {'× plain SB3':>11} {'÷ raw env':>9} {'peak MB':>8}")
     for environment in args.families:
-        results = {}
-        for what in ROWS:
-            with context.Pool(1) as pool:  # a fresh process per row: its own peak memory
-                results[what] = pool.apply(_measure, (what, environment))
+        results: dict[str, dict] = {}
+        for _ in range(args.repeat):  # rounds over all rows, so that a noisy minute hits every row alike
+            for what in ROWS:
+                with context.Pool(1) as pool:  # a fresh process per row: its own peak memory
+                    r = pool.apply(_measure, (what, environment))
+                best = results.get(what)
+                if best is None or r["steps_per_s"] > best["steps_per_s"]:
+                    results[what] = {**r, "peak_mb": max(r["peak_mb"], best["peak_mb"] if best else 0)}
         sb3, raw = results["plain SB3"]["steps_per_s"], results["raw env"]["steps_per_s"]
         for what in ROWS:
             r = results[what]

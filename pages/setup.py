@@ -308,7 +308,7 @@ with form:
             format_func=lambda v: v or f"default: {family.trainer}",
             key=KEY + "trainer",
             help="sb3: one stable-baselines3 agent per training. batched: every PPO agent of the grid at once, "
-            "5.7–14× plain SB3 per core here, learning the same (PPO without gSDE; docs/benchmarks.md). "
+            "6–18× plain SB3 per core here, learning the same (PPO without gSDE; docs/benchmarks.md). "
             "The default is the environment's, where it can train the spec (batched needs use_sde: false)",
             **PERSIST,
         )

@@ -292,3 +292,22 @@ def test_a_spec_without_a_trainer_keeps_its_hash_so_stored_experiments_still_res
     """The hash ``TINY_SPEC`` had before ``trainer`` existed (computed at commit 32fd8ca)."""
     assert ExperimentSpec.parse(TINY_SPEC).spec_hash == "85039e4b980c707a"
     assert ExperimentSpec.parse({**TINY_SPEC, "trainer": "sb3"}).spec_hash != "85039e4b980c707a"
+
+
+def test_early_stop_ends_each_agent_where_the_sb3_trainer_ends_it():
+    """The grid's plateau rule: with a gain no curve can make, training ends after ``patience`` stale rollouts,
+    at the first step of the next one, as ``training.EarlyStop`` ends an SB3 run (the expected value)."""
+    from engine.training import TrainJob, train_grid
+
+    # 64 steps per env per rollout: every rollout ends episodes (random cartpole episodes last 10-40 steps)
+    hp = {**get_family("cartpole").hyperparameters["PPO"], "n_steps": 64, "batch_size": 64, "n_epochs": 1}
+    job = TrainJob(
+        "k", "cartpole", {}, "PPO", hp, 4, 4096, 0, patience=2, min_timesteps=0, min_delta=1e9, last_episodes=2
+    )
+    sb3 = train_grid(job)
+    (ours,) = batched.train_jobs([job])
+    assert sb3.timesteps == 3 * 256 + 4  # 3 rollouts (the best, then 2 stale), then one step of 4 envs
+    assert ours.timesteps == sb3.timesteps
+    assert ours.curve and all(step <= ours.timesteps for step, _ in ours.curve)
+    late = batched.train_jobs([TrainJob(**{**job.__dict__, "min_timesteps": 1024})])[0]
+    assert late.timesteps >= 1024 > ours.timesteps  # never before min_timesteps
