@@ -453,6 +453,16 @@ class _Stages:
         from engine.training import CurriculumJob
 
         c, ev = self.spec.curriculum, self.spec.evaluation
+        own = {a: r for (a, b), r in self.evaluations(seed).items() if a == b} if c.policy == "grid-matched" else {}
+        warm: dict[str, Any] = {}
+        if c.warm_start == "grid":  # the grid model of the path's first node, with its steps and curve
+            key = self.keys[(seed, plan.path[0])]
+            stored = self.store.trainings([key])[key]
+            warm = {
+                "initial_model": self.store.read_model(key),
+                "initial_timesteps": stored["timesteps"],
+                "initial_curve": tuple(tuple(p) for p in stored["curve"]),
+            }
         return CurriculumJob(
             phases=[self.combination(p) for p in plan.path],
             seed=seed,
@@ -463,6 +473,8 @@ class _Stages:
             total_timesteps=c.total_timesteps,
             eval_episodes=ev.episodes,
             eval_seed=ev.seed,
+            phase_thresholds=tuple(planning.phase_thresholds(c.policy, plan.path, c.reward_threshold, own)),
+            **warm,
             **self.job_settings(),
         )
 
@@ -476,7 +488,10 @@ class _Stages:
         jobs = [self.curriculum_job(s, plans[s]) for s in todo]
         steps_done = sum(runs[(s, "curriculum")]["timesteps"] for s in self.seeds if s not in todo)
         c = self.spec.curriculum  # the most a run can take: every phase to k, or B
-        upper = {s: c.total_timesteps or len(plans[s].path) * c.phase_timesteps for s in todo}
+        upper = {
+            s: c.total_timesteps or len(plans[s].path) * c.phase_timesteps + jobs[i].initial_timesteps
+            for i, s in enumerate(todo)
+        }
         steps_total = steps_done + sum(upper.values())
         self.progress("curriculum", done, len(self.seeds), steps_done, steps_total)
         for i, result in self.executor.run(train_curriculum, jobs, should_stop=self.should_stop):

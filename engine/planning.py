@@ -46,6 +46,7 @@ __all__ = [
     "needed_evaluations",
     "order_by_means",
     "order_values",
+    "phase_thresholds",
     "required_evaluations",
 ]
 
@@ -548,3 +549,24 @@ def _require_all(parameters: Mapping[str, Sequence[float]], train_rewards: Mappi
         shown = ", ".join(str(as_dict(names, c)) for c in missing[:5])
         more = f" and {len(missing) - 5} more" if len(missing) > 5 else ""
         raise PlanningError(f"train_rewards: no training reward for {shown}{more}")
+
+
+def phase_thresholds(
+    policy: str,
+    path: Sequence[tuple],
+    reward_threshold: float | None,
+    self_evaluation: Mapping[tuple, float],
+) -> list[float | None]:
+    """The reward at which each phase of ``path`` may end early (None: it trains its k steps).
+
+    ``threshold``: R for every phase (the thesis). ``fixed``: none. ``grid-matched``: each
+    node's Eval(M_a, a) from ``self_evaluation`` (node -> the grid model's reward on its own
+    node), for every phase but the target's, which trains its k steps (or the rest of B).
+    """
+    if policy == "fixed":
+        return [None] * len(path)
+    if policy == "threshold":
+        return [reward_threshold] * len(path)
+    if policy == "grid-matched":
+        return [float(self_evaluation[a]) for a in path[:-1]] + [None]
+    raise ValueError(f"unknown curriculum policy {policy!r}")

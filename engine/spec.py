@@ -135,6 +135,14 @@ class CurriculumSpec(_Frozen):
     """Episodes a phase must finish before the threshold can end it."""
     total_timesteps: int | None = Field(None, gt=0, le=10**10)
     """B: when set, the target phase trains until the whole run has used B steps (t = B)."""
+    policy: Literal["threshold", "fixed", "grid-matched"] = "threshold"
+    """How long a phase lasts: ``threshold``, k steps or until the smoothed reward reaches R (the thesis;
+    no R: k steps); ``fixed``, k steps; ``grid-matched``, k steps or until the smoothed reward reaches
+    what the grid model reached on that node, Eval(M_a, a), so the design data set every threshold.
+    With B, the target phase gets the rest of B under any of them."""
+    warm_start: Literal["grid"] | None = None
+    """``grid``: begin from the stored grid model of the path's first node, not a fresh agent. Its grid
+    steps count in the curriculum's t (so vanilla gets them too); the design has paid for it already."""
 
 
 class ExperimentSpec(_Frozen):
@@ -240,11 +248,15 @@ class ExperimentSpec(_Frozen):
     def spec_hash(self) -> str:
         """A digest of the spec's content; re-running an identical spec resumes its experiment.
 
-        ``trainer`` left at its default is not hashed, so specs stored before it existed still resume.
+        Fields added later (``trainer``, ``curriculum.policy``, ``curriculum.warm_start``) are not
+        hashed while at their defaults, so specs stored before they existed still resume.
         """
         data = self.to_dict()
         if data.get("trainer") is None:
             data.pop("trainer", None)
+        for name, default in (("policy", "threshold"), ("warm_start", None)):
+            if data["curriculum"].get(name) == default:
+                data["curriculum"].pop(name)
         return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
 
     # --- derived values ---------------------------------------------------------------
@@ -357,6 +369,19 @@ def _semantic_issues(data: Mapping) -> list[tuple[str, str]]:
         if not issues and family is not None:
             defaults = family.hyperparameters.get(algorithm, {})
             issues.extend(_memory_issues(family, algorithm, {**defaults, **hparams}, data))
+    curriculum = data.get("curriculum")
+    if (
+        isinstance(curriculum, Mapping)
+        and curriculum.get("policy") in ("fixed", "grid-matched")
+        and curriculum.get("reward_threshold") is not None
+    ):
+        issues.append(
+            (
+                "curriculum.reward_threshold",
+                f"policy {curriculum['policy']} sets no R (only policy threshold uses it); "
+                "leave it out, or use policy: threshold",
+            )
+        )
     trainer = data.get("trainer")
     if trainer == "batched" and family is not None and not issues:
         issues.extend(_batched_issues(family, algorithm, hparams if isinstance(hparams, Mapping) else {}))

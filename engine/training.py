@@ -41,6 +41,7 @@ __all__ = [
     "evaluate_job",
     "evaluate_policy_on",
     "make_vec_env",
+    "phase_over",
     "set_single_thread",
     "train_curriculum",
     "train_grid",
@@ -110,6 +111,18 @@ class CurriculumJob:
     total_timesteps: int | None
     eval_episodes: int
     eval_seed: int
+    phase_thresholds: tuple[float | None, ...] | None = None
+    """Each phase's early-exit reward (``planning.phase_thresholds``); None: ``reward_threshold`` for all."""
+    initial_model: bytes = b""
+    """Warm start: the model to begin from (a grid model of the first phase); empty: a fresh agent."""
+    initial_timesteps: int = 0
+    """The steps that model was trained for; they count in t and in B."""
+    initial_curve: tuple[tuple[float, float], ...] = ()
+    """That model's training curve, which begins this run's curve."""
+
+    def threshold(self, phase: int) -> float | None:
+        """The reward at which ``phase`` may end early."""
+        return self.reward_threshold if self.phase_thresholds is None else self.phase_thresholds[phase]
 
 
 @dataclass
@@ -201,9 +214,10 @@ class PhaseSwitcher(EpisodeRecorder):
     """Moves the agent through the curriculum's phases at rollout ends; stops after the last.
 
     A phase ends when it has used ``phase_timesteps`` steps, or when it has finished
-    ``min_episodes`` episodes and the mean return of its last ``window`` reaches
-    ``reward_threshold``. With ``total_timesteps`` set, the last phase ends once the run
-    has used that many steps instead. SB3 can only be stopped from a step, so the run
+    ``min_episodes`` episodes and the mean return of its last ``window`` reaches the
+    phase's threshold (``CurriculumJob.threshold``; the rule is ``phase_over``). With
+    ``total_timesteps`` set, the last phase ends once the run has used that many steps
+    instead, a warm start's included. SB3 can only be stopped from a step, so the run
     ends at the first step after the last rollout; that step is not trained on and not
     counted in t.
     """
@@ -225,20 +239,20 @@ class PhaseSwitcher(EpisodeRecorder):
         self.phase_returns.extend(r for _, r in self.curve[before:])
         return True
 
-    def _threshold_reached(self) -> bool:
-        job = self.job
-        if job.reward_threshold is None or len(self.phase_returns) < max(job.min_episodes, 1):
-            return False
-        return float(np.mean(self.phase_returns[-job.window :])) >= job.reward_threshold
-
     def _on_rollout_end(self) -> None:
         job = self.job
-        used = self.num_timesteps - self.phase_starts[-1]
         last = self.phase == len(job.phases) - 1
-        if last and job.total_timesteps is not None:
-            done = self.num_timesteps >= job.total_timesteps
-        else:
-            done = used >= job.phase_timesteps or self._threshold_reached()
+        done = phase_over(
+            used=self.num_timesteps - self.phase_starts[-1],
+            run_steps=job.initial_timesteps + self.num_timesteps,
+            last=last,
+            returns=self.phase_returns,
+            phase_timesteps=job.phase_timesteps,
+            threshold=job.threshold(self.phase),
+            window=job.window,
+            min_episodes=job.min_episodes,
+            total_timesteps=job.total_timesteps,
+        )
         if not done:
             return
         if last:
@@ -253,6 +267,34 @@ class PhaseSwitcher(EpisodeRecorder):
         self.model._last_obs = new.reset()  # type: ignore[assignment]
         self.model._last_episode_starts = np.ones((new.num_envs,), dtype=bool)
         old.close()
+
+
+def phase_over(
+    *,
+    used: int,
+    run_steps: int,
+    last: bool,
+    returns: Sequence[float],
+    phase_timesteps: int,
+    threshold: float | None,
+    window: int,
+    min_episodes: int,
+    total_timesteps: int | None,
+) -> bool:
+    """Whether a phase ends at this rollout's end (``PhaseSwitcher``'s rule, as a pure function).
+
+    ``used``: the phase's steps so far; ``run_steps``: the run's (a warm start's grid steps
+    included); ``returns``: the phase's finished episodes. The target phase with a budget B
+    ends once the run has used B. Any other phase ends after ``phase_timesteps``, or once it
+    has ``min_episodes`` episodes (at least 1) whose last ``window`` average ``threshold``.
+    """
+    if last and total_timesteps is not None:
+        return run_steps >= total_timesteps
+    if used >= phase_timesteps:
+        return True
+    if threshold is None or len(returns) < max(min_episodes, 1):
+        return False
+    return float(np.mean(returns[-window:])) >= threshold
 
 
 def train_grid(job: TrainJob) -> RunResult:
@@ -277,17 +319,22 @@ def train_curriculum(job: CurriculumJob) -> RunResult:
         return make_vec_env(job.environment, job.phases[phase], job.n_envs, job.seed + 1_000 * phase)
 
     env = make_env(0)
-    model = build_model(job.algorithm, env, job.hyperparameters, job.seed)
+    if job.initial_model:  # warm start: the grid model of the first phase, trained on
+        model = ALGORITHM_CLASSES[job.algorithm].load(io.BytesIO(job.initial_model), env=env, device="cpu")
+        model.set_random_seed(job.seed)
+    else:
+        model = build_model(job.algorithm, env, job.hyperparameters, job.seed)
     switcher = PhaseSwitcher(job, make_env)
     per_phase = _whole_rollouts(model, job.phase_timesteps)
     bound = max(job.total_timesteps or 0, len(job.phases) * per_phase) + 2 * _rollout_size(model)
-    model.learn(total_timesteps=bound, callback=switcher)
+    model.learn(total_timesteps=bound, callback=switcher, reset_num_timesteps=True)
     model.env.close()
     t = switcher.finished_at if switcher.finished_at is not None else model.num_timesteps
     returns = evaluate_policy_on(model, job.environment, job.phases[-1], job.eval_episodes, job.eval_seed)
-    return RunResult(
-        t, switcher.curve, time.perf_counter() - began, phase_starts=switcher.phase_starts, eval_returns=returns
-    )
+    g = job.initial_timesteps  # a warm start's grid steps open the run: its curve and its t include them
+    curve = [list(p) for p in job.initial_curve] + [[s + g, r] for s, r in switcher.curve]
+    starts = [0] + [s + g for s in switcher.phase_starts[1:]]
+    return RunResult(t + g, curve, time.perf_counter() - began, phase_starts=starts, eval_returns=returns)
 
 
 def train_vanilla(job: CurriculumJob, timesteps: int) -> RunResult:
