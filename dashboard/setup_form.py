@@ -69,6 +69,8 @@ SCALARS: dict[str, str] = {
     "curriculum.window": "int",
     "curriculum.min_episodes": "int",
     "curriculum.total_timesteps": "int?",
+    "curriculum.policy": "text",
+    "curriculum.warm_start": "text?",
 }
 
 
@@ -175,8 +177,10 @@ def spec_from_form(state: Mapping[str, Any]) -> tuple[dict[str, Any], list[tuple
     if isinstance(data.get("name"), str):
         data["name"] = data["name"].strip()
     for path, kind in SCALARS.items():
-        if kind == "text?" and data.get(path) is not None and not str(data[path]).strip():
-            data[path] = None  # an empty text field means the default
+        head, _, tail = path.partition(".")
+        holder, name = (data[head], tail) if tail else (data, head)
+        if kind == "text?" and holder.get(name) is not None and not str(holder[name]).strip():
+            holder[name] = None  # an empty text field means the default
     for key, value in (state.get(KEY + "extra") or {}).items():
         if isinstance(value, Mapping) and isinstance(data.get(key), dict):
             data[key] = {**value, **data[key]}

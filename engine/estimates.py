@@ -138,6 +138,8 @@ def estimate(
     phases = min(longest, spec.max_phases or longest)
     cur = spec.curriculum
     t = max(cur.total_timesteps or 0, phases * math.ceil(cur.phase_timesteps / rollout) * rollout)
+    if cur.warm_start == "grid" and cur.total_timesteps is None:
+        t += per_training  # the grid model's steps open the run and count in t
     per_evaluation = spec.evaluation.episodes * family.max_episode_steps
     reused_trainings = min(reused[0], n_combos * n_seeds)
     reused_evaluations = min(reused[1], pairs * n_seeds)

@@ -248,6 +248,30 @@ with form:
     with right:
         number("Window (episodes)", "curriculum.window")
         number("Min episodes per phase", "curriculum.min_episodes")
+    left, middle = st.columns([2, 1])
+    with left:
+        st.radio(
+            "Phase policy",
+            ["threshold", "fixed", "grid-matched"],
+            key=KEY + "curriculum.policy",
+            horizontal=True,
+            help="threshold: k steps, or until the smoothed reward reaches R (the thesis); fixed: k steps; "
+            "grid-matched: k steps, or until it reaches what the grid model reached on that node, Eval(M_a, a), "
+            "so the design data set every threshold. With B, the target phase gets the rest of B.",
+            **PERSIST,
+        )
+        problems("curriculum.policy")
+    with middle:
+        st.selectbox(
+            "Start from",
+            ["", "grid"],
+            format_func=lambda v: "the grid model of the first node" if v else "a fresh agent",
+            key=KEY + "curriculum.warm_start",
+            help="grid: begin from the stored grid model of the path's first node; its grid steps count in "
+            "the curriculum's t, so vanilla gets them too",
+            **PERSIST,
+        )
+        problems("curriculum.warm_start")
     st.caption("Early stop of grid trainings (off unless patience is set):")
     left, middle, right = st.columns(3)
     with left:

@@ -214,6 +214,19 @@ def test_setup_chooses_the_trainer_and_names_what_batched_cannot_do(store_dir):
     assert exp["spec"]["trainer"] == "batched" and exp["spec"]["hyperparameters"] == {"use_sde": False}
 
 
+def test_setup_sets_the_phase_policy_and_the_warm_start(store_dir):
+    at = open_page("pages/setup.py", environment="acrobot")
+    at.radio(key="setup.curriculum.policy").set_value("grid-matched").run()
+    at.number_input(key="setup.curriculum.reward_threshold").set_value(-100.0).run()
+    assert any("only policy threshold uses it" in e for e in errors_after(at, "setup.curriculum.reward_threshold"))
+    at.number_input(key="setup.curriculum.reward_threshold").set_value(None).run()
+    at.selectbox(key="setup.curriculum.warm_start").set_value("grid").run()
+    next(b for b in at.button if b.label == "Launch").click().run()
+    (exp,) = Store(store_dir).experiments()
+    assert exp["spec"]["curriculum"]["policy"] == "grid-matched"
+    assert exp["spec"]["curriculum"]["warm_start"] == "grid"
+
+
 def test_launch_queues_the_experiment(store_dir):
     at = open_page("pages/setup.py", environment="pendulum")
     at.text_input(key="setup.name").set_value("from the browser").run()
