@@ -91,7 +91,15 @@ def same(a: np.ndarray, b: np.ndarray) -> bool:
 
 
 def test_registry_holds_every_family():
-    assert NAMES == ["pendulum", "acrobot", "cartpole", "lunar_lander", "lunar_lander_continuous", "bipedal_walker"]
+    assert NAMES == [
+        "pendulum",
+        "acrobot",
+        "acrobot_continuous",
+        "cartpole",
+        "lunar_lander",
+        "lunar_lander_continuous",
+        "bipedal_walker",
+    ]
     assert get_family("bipedal_walker") is FAMILIES[-1]
     with pytest.raises(SpecError, match="unknown environment 'walker'; known: pendulum"):
         get_family("walker")
@@ -149,7 +157,7 @@ def test_renders_rgb_arrays(family: EnvFamily):
 # --- the defaults are the original environment ---
 
 
-@pytest.mark.parametrize("family", FAMILIES, ids=NAMES)
+@pytest.mark.parametrize("family", [f for f in FAMILIES if f.name in ORIGINALS], ids=list(ORIGINALS))
 def test_defaults_reproduce_the_original_environment(family: EnvFamily):
     gym_id, kwargs = ORIGINALS[family.name]
     actions = action_sequence(family)
@@ -157,6 +165,21 @@ def test_defaults_reproduce_the_original_environment(family: EnvFamily):
     original = rollout(gym.make(gym_id, **kwargs), actions)
     assert len(ours) > 10
     assert same(ours, original)
+
+
+def test_continuous_acrobot_at_torques_minus_1_0_1_is_acrobot_v1():
+    """The thesis's continuous acrobot: u = -1, 0, +1 give Acrobot-v1's actions 0, 1, 2 to the bit,
+    and a u beyond [-1, 1] is clipped."""
+    family = get_family("acrobot_continuous")
+    assert family.make().action_space == spaces.Box(-1.0, 1.0, (1,), np.float32)
+    discrete = action_sequence(get_family("acrobot"), n=200)
+    continuous = [np.array([float(a) - 1.0], np.float32) for a in discrete]
+    ours = rollout(family.make(), continuous)
+    assert len(ours) > 10 and same(ours, rollout(gym.make("Acrobot-v1"), discrete))
+    beyond = [np.array([3.0 * (float(a) - 1.0)], np.float32) for a in discrete]
+    assert same(rollout(family.make(), beyond), ours)
+    half = rollout(family.make({"torque_multiplier": 2.0}), [u * 0.5 for u in continuous])
+    assert same(half, ours)  # u × τ is the torque: 0.5 × 2 = 1 × 1
 
 
 @pytest.mark.parametrize("name", ["lunar_lander", "lunar_lander_continuous"])
@@ -337,6 +360,7 @@ VECTORISED = {
     "pendulum": [{"g": 10.0}, {"g": 14.0, "m": 1.4, "l": 0.7}] * 3,
     "cartpole": [{"gravity": 9.8}, {"gravity": 15.0, "masspole": 0.5, "length": 1.0, "force_mag": 12.0}] * 3,
     "acrobot": [{}, {"torque_multiplier": 1.5, "link_mass": 1.3}] * 3,
+    "acrobot_continuous": [{}, {"torque_multiplier": 1.5, "link_mass": 1.3}] * 3,
 }
 
 
@@ -345,7 +369,8 @@ def test_a_vectorised_family_steps_as_its_gymnasium_twins_do(name):
     """1,500 random steps of 6 instances, resets included: the same observations, rewards and episode ends.
 
     Pendulum's and cartpole's observations match to the bit. Acrobot's RK4 in arrays may
-    differ from gymnasium's scalar maths in the last bit of a float32 observation.
+    differ from gymnasium's scalar maths in the last bit, and acrobot is chaotic, so there
+    each step starts from gymnasium's state and one step must agree to 1e-6.
     """
     from engine.batched import LoopBatchEnv
 
@@ -361,16 +386,19 @@ def test_a_vectorised_family_steps_as_its_gymnasium_twins_do(name):
             actions = rng.uniform(-2.5, 2.5, (6, 1)).astype(np.float32)  # beyond the limits: both must clip
         else:
             actions = rng.integers(0, loop.single_action_space.n, 6)
+        if name.startswith("acrobot"):  # chaotic: an ulp grows, so each step starts from gymnasium's state
+            for i, env in enumerate(loop.envs):
+                vec.state[i] = env.unwrapped.state
         (o1, r1, te1, tr1, f1), (o2, r2, te2, tr2, f2) = vec.step(actions), loop.step(actions)
         assert np.array_equal(te1, te2) and np.array_equal(tr1, tr2)
         episodes += int((te1 | tr1).sum())
-        if name == "acrobot":
-            np.testing.assert_allclose(o1, o2, atol=1e-5)
+        if name.startswith("acrobot"):
+            np.testing.assert_allclose(o1, o2, atol=1e-6)
         else:
             assert np.array_equal(o1, o2)
         np.testing.assert_allclose(r1, r2, rtol=1e-9)
         assert (f1 is None) == (f2 is None)
         if f1 is not None:  # the last observation of each episode that ended
             ended = te1 | tr1
-            np.testing.assert_allclose(f1[ended], f2[ended], atol=1e-5 if name == "acrobot" else 0)
+            np.testing.assert_allclose(f1[ended], f2[ended], atol=1e-6 if name.startswith("acrobot") else 0)
     assert episodes >= 18  # the resets were exercised

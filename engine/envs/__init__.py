@@ -21,6 +21,7 @@ _FAMILIES: dict[str, EnvFamily] = {
     for f in (
         pendulum.FAMILY,
         acrobot.FAMILY,
+        acrobot.FAMILY_CONTINUOUS,
         cartpole.FAMILY,
         lunar_lander.FAMILY,
         lunar_lander.FAMILY_CONTINUOUS,

@@ -1,11 +1,13 @@
-"""Acrobot with editable torque and link mass."""
+"""Acrobot with editable torque and link mass, with discrete torques (Acrobot-v1) or a continuous one (the thesis's)."""
 
 from __future__ import annotations
 
+import numpy as np
+from gymnasium import spaces
 from gymnasium.envs.classic_control.acrobot import AcrobotEnv
 
 from engine.envs.base import EnvFamily, Parameter, check_values
-from engine.envs.vector import AcrobotBatch
+from engine.envs.vector import AcrobotBatch, AcrobotContinuousBatch
 
 PARAMETERS = (
     Parameter("torque_multiplier", "scale of the available torque (× 1 N·m)", 1.0, 0.1, 5.0),
@@ -38,7 +40,7 @@ class ParametrizedAcrobot(AcrobotEnv):
     def __init__(self, render_mode: str | None = None, torque_multiplier: float = 1.0, link_mass: float = 1.0):
         values = check_values(PARAMETERS, {"torque_multiplier": torque_multiplier, "link_mass": link_mass})
         super().__init__(render_mode=render_mode)
-        tau = values["torque_multiplier"]
+        self.tau = tau = values["torque_multiplier"]
         self.AVAIL_TORQUE = [-tau, 0.0, tau]
         self.LINK_MASS_1 = values["link_mass"]
         self.LINK_MASS_2 = values["link_mass"]
@@ -61,5 +63,45 @@ FAMILY = EnvFamily(
     hyperparameters={
         "PPO": {"n_steps": 256, "gae_lambda": 0.94, "gamma": 0.99, "n_epochs": 4, "ent_coef": 0.0},
         "A2C": {"ent_coef": 0.0},
+    },
+)
+
+
+class ParametrizedAcrobotContinuous(ParametrizedAcrobot):
+    """The same acrobot driven by a continuous torque, as in the thesis.
+
+    Action ``Box(-1, 1, (1,))``: u, clipped to [-1, 1]; the torque is u × ``torque_multiplier``.
+    The dynamics are gymnasium's own ``AcrobotEnv.step``, given that one torque, so the
+    actions -1, 0 and +1 reproduce Acrobot-v1's three actions exactly.
+
+    Version history
+    ---------------
+    v0: first version, on gymnasium 1.x's Acrobot-v1.
+    """
+
+    def __init__(self, render_mode: str | None = None, torque_multiplier: float = 1.0, link_mass: float = 1.0):
+        super().__init__(render_mode=render_mode, torque_multiplier=torque_multiplier, link_mass=link_mass)
+        self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def step(self, action):
+        u = float(np.clip(np.asarray(action, dtype=np.float32).reshape(-1)[0], -1.0, 1.0))
+        self.AVAIL_TORQUE = [u * self.tau]
+        return super().step(0)
+
+
+FAMILY_CONTINUOUS = EnvFamily(
+    name="acrobot_continuous",
+    gym_id="currigraph/AcrobotContinuous-v0",
+    env_class=ParametrizedAcrobotContinuous,
+    parameters=PARAMETERS,
+    summary="swing the end of a two-link chain above a bar with a continuous torque on the middle joint",
+    target_reward=-50.0,
+    n_envs=16,
+    max_episode_steps=500,
+    batch_env=AcrobotContinuousBatch,
+    continuous=True,
+    # Acrobot-v1's zoo PPO settings; no zoo entry exists for a continuous acrobot.
+    hyperparameters={
+        "PPO": {"n_steps": 256, "gae_lambda": 0.94, "gamma": 0.99, "n_epochs": 4, "ent_coef": 0.0},
     },
 )

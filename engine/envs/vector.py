@@ -17,7 +17,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 
-__all__ = ["AcrobotBatch", "CartPoleBatch", "PendulumBatch"]
+__all__ = ["AcrobotBatch", "AcrobotContinuousBatch", "CartPoleBatch", "PendulumBatch"]
 
 
 class _ClassicBatch:
@@ -180,10 +180,13 @@ class AcrobotBatch(_ClassicBatch):
         ddtheta1 = -(d2 * ddtheta2 + phi1) / d1
         return np.stack([dtheta1, dtheta2, ddtheta1, ddtheta2], axis=1)
 
-    def _advance(self, actions):
+    def _torques(self, actions) -> np.ndarray:
         tau = self.params["torque_multiplier"]
         a = np.asarray(actions).reshape(self.num_envs)
-        torque = np.where(a == 0, -tau, np.where(a == 2, tau, 0.0))
+        return np.where(a == 0, -tau, np.where(a == 2, tau, 0.0))
+
+    def _advance(self, actions):
+        torque = self._torques(actions)
         y0, dt = self.state.astype(np.float64), 0.2
         k1 = self._dsdt(y0, torque)
         k2 = self._dsdt(y0 + dt / 2.0 * k1, torque)
@@ -199,3 +202,13 @@ class AcrobotBatch(_ClassicBatch):
         self.state = ns
         terminated = -np.cos(ns[:, 0]) - np.cos(ns[:, 1] + ns[:, 0]) > 1.0
         return np.where(terminated, 0.0, -1.0), terminated
+
+
+class AcrobotContinuousBatch(AcrobotBatch):
+    """``ParametrizedAcrobotContinuous``: a torque u ∈ [-1, 1] (clipped) times the torque multiplier."""
+
+    action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def _torques(self, actions) -> np.ndarray:
+        u = np.clip(np.asarray(actions, np.float32).reshape(self.num_envs), -1.0, 1.0).astype(np.float64)
+        return u * self.params["torque_multiplier"]
