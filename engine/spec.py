@@ -286,7 +286,7 @@ class ExperimentSpec(_Frozen):
         """``trainer``, or the environment's default where it can train this spec (``batched``: PPO without gSDE)."""
         if self.trainer is not None:
             return self.trainer
-        if self.family.trainer == "batched" and self.algorithm == "PPO":
+        if self.family.trainer == "batched" and self.algorithm == "PPO" and self.family.policy == "MlpPolicy":
             try:
                 PPOSettings.parse(self.resolved_hyperparameters())
             except Unsupported:
@@ -412,6 +412,8 @@ def _batched_issues(family, algorithm: str, hparams: Mapping) -> list[tuple[str,
     """What the batched trainer cannot do with this spec, by field."""
     if algorithm != "PPO":
         return [("trainer", f"'batched' trains PPO only; for {algorithm}, allowed: sb3 (of {', '.join(TRAINERS)})")]
+    if family.policy != "MlpPolicy":
+        return [("trainer", f"'batched' trains MLP policies; {family.name} needs {family.policy}: use trainer: sb3")]
     try:
         PPOSettings.parse({**family.hyperparameters.get("PPO", {}), **hparams})
     except Unsupported as err:

@@ -151,14 +151,16 @@ def make_vec_env(environment: str, combination: Combination, n_envs: int, seed: 
     return env
 
 
-def build_model(algorithm: str, env: VecEnv, hyperparameters: dict[str, Any], seed: int) -> BaseAlgorithm:
-    """A fresh agent with the spec's hyperparameters, on CPU, seeded."""
+def build_model(
+    algorithm: str, env: VecEnv, hyperparameters: dict[str, Any], seed: int, policy: str = "MlpPolicy"
+) -> BaseAlgorithm:
+    """A fresh agent with the spec's hyperparameters and the family's ``policy``, on CPU, seeded."""
     kwargs = dict(hyperparameters)
     policy_kwargs = dict(kwargs.pop("policy_kwargs", {}) or {})
     if "activation_fn" in policy_kwargs:
         policy_kwargs["activation_fn"] = _ACTIVATIONS[policy_kwargs["activation_fn"]]
     return ALGORITHM_CLASSES[algorithm](
-        "MlpPolicy", env, seed=seed, device="cpu", verbose=0, policy_kwargs=policy_kwargs or None, **kwargs
+        policy, env, seed=seed, device="cpu", verbose=0, policy_kwargs=policy_kwargs or None, **kwargs
     )
 
 
@@ -301,7 +303,7 @@ def train_grid(job: TrainJob) -> RunResult:
     """Train a fresh agent on one combination; return its curve and model."""
     began = time.perf_counter()
     env = make_vec_env(job.environment, job.combination, job.n_envs, job.seed)
-    model = build_model(job.algorithm, env, job.hyperparameters, job.seed)
+    model = build_model(job.algorithm, env, job.hyperparameters, job.seed, get_family(job.environment).policy)
     if job.patience is None:
         recorder = EpisodeRecorder()
     else:
@@ -323,7 +325,7 @@ def train_curriculum(job: CurriculumJob) -> RunResult:
         model = ALGORITHM_CLASSES[job.algorithm].load(io.BytesIO(job.initial_model), env=env, device="cpu")
         model.set_random_seed(job.seed)
     else:
-        model = build_model(job.algorithm, env, job.hyperparameters, job.seed)
+        model = build_model(job.algorithm, env, job.hyperparameters, job.seed, get_family(job.environment).policy)
     switcher = PhaseSwitcher(job, make_env)
     per_phase = _whole_rollouts(model, job.phase_timesteps)
     bound = max(job.total_timesteps or 0, len(job.phases) * per_phase) + 2 * _rollout_size(model)
@@ -342,7 +344,7 @@ def train_vanilla(job: CurriculumJob, timesteps: int) -> RunResult:
     began = time.perf_counter()
     target = job.phases[-1]
     env = make_vec_env(job.environment, target, job.n_envs, job.seed)
-    model = build_model(job.algorithm, env, job.hyperparameters, job.seed)
+    model = build_model(job.algorithm, env, job.hyperparameters, job.seed, get_family(job.environment).policy)
     recorder = EpisodeRecorder()
     model.learn(total_timesteps=timesteps, callback=recorder)
     env.close()
@@ -405,7 +407,7 @@ def check_can_build(
         e.reset(seed=0)
         e.close()
     env = make_vec_env(environment, combinations[0], n_envs, 0)
-    build_model(algorithm, env, hyperparameters, 0)
+    build_model(algorithm, env, hyperparameters, 0, get_family(environment).policy)
     env.close()
 
 

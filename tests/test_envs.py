@@ -99,8 +99,9 @@ def test_registry_holds_every_family():
         "lunar_lander",
         "lunar_lander_continuous",
         "bipedal_walker",
+        "breakout",
     ]
-    assert get_family("bipedal_walker") is FAMILIES[-1]
+    assert get_family("breakout") is FAMILIES[-1]
     with pytest.raises(SpecError, match="unknown environment 'walker'; known: pendulum"):
         get_family("walker")
 
@@ -402,3 +403,30 @@ def test_a_vectorised_family_steps_as_its_gymnasium_twins_do(name):
             ended = te1 | tr1
             np.testing.assert_allclose(f1[ended], f2[ended], atol=1e-6 if name.startswith("acrobot") else 0)
     assert episodes >= 18  # the resets were exercised
+
+
+def test_breakout_frames_are_deterministic_for_a_seed_and_stack_the_last_four():
+    family = get_family("breakout")
+    actions = action_sequence(family, n=60)
+    a, b = rollout(family.make(), actions, seed=3), rollout(family.make(), actions, seed=3)
+    assert same(a, b) and not same(a, rollout(family.make(), actions, seed=4))
+    env = family.make()
+    first, _ = env.reset(seed=0)
+    assert first.shape == (4, 84, 84) and first.dtype == np.uint8
+    nxt, *_ = env.step(0)
+    assert np.array_equal(nxt[:3], first[1:])  # the stack shifts by one frame per step
+    assert not np.array_equal(nxt[3], first[3])  # the ball moved
+
+
+def test_breakout_pays_6_to_1_by_row_and_ends_when_the_ball_is_lost():
+    env = get_family("breakout").make().unwrapped
+    env.reset(seed=0)
+    env.ball, env.velocity = np.array([40.0, 13.0 + 0.5]), np.array([0.0, -1.0])  # just below the top row's top
+    _, reward, terminated, _, _ = env.step(0)
+    assert reward == 6.0 and not env.bricks[0, 5] and not terminated
+    env.ball, env.velocity = np.array([40.0, 28.5]), np.array([0.0, -1.0])  # the bottom row
+    _, reward, *_ = env.step(0)
+    assert reward == 1.0
+    env.paddle, env.ball, env.velocity = 10.0, np.array([70.0, 82.0]), np.array([0.0, 2.0])
+    *_, terminated, _, _ = env.step(0)
+    assert terminated  # past the paddle, far from it

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from engine.envs import acrobot, bipedal_walker, cartpole, lunar_lander, pendulum
+from engine.envs import acrobot, bipedal_walker, breakout, cartpole, lunar_lander, pendulum
 from engine.envs.base import EnvFamily, Parameter, check_values
 from engine.errors import SpecError
 
@@ -26,6 +26,7 @@ _FAMILIES: dict[str, EnvFamily] = {
         lunar_lander.FAMILY,
         lunar_lander.FAMILY_CONTINUOUS,
         bipedal_walker.FAMILY,
+        breakout.FAMILY,
     )
 }
 

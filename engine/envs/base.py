@@ -106,6 +106,8 @@ class EnvFamily:
         Whether the action space is a Box (SAC and TD3 need one).
     trainer : str
         How a PPO grid trains by default: ``sb3`` or ``batched`` (see ``docs/benchmarks.md``).
+    policy : str
+        The stable-baselines3 policy: ``MlpPolicy``, or ``CnnPolicy`` for image observations.
     batch_env : callable or None
         A vectorised numpy version for the batched trainer: called with one combination
         per instance, it steps them all at once (``engine/envs/vector.py``).
@@ -122,6 +124,7 @@ class EnvFamily:
     continuous: bool
     hyperparameters: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     trainer: str = "sb3"
+    policy: str = "MlpPolicy"
     batch_env: Callable[[list[Mapping[str, float]]], Any] | None = None
 
     def parameter(self, name: str) -> Parameter:
