@@ -58,28 +58,29 @@ def _grid(environment: str, side: int) -> list[dict]:
     return [{p0.name: a, p1.name: b} for a in values(p0) for b in values(p1)]
 
 
-def _measure(what: str, environment: str) -> dict:
+def measure(what: str, environment: str) -> dict:
+    """One row (``ROWS``) for ``environment``: its steps/s and this process's peak memory."""
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
 
+    from benchmarks.bench import random_steps_per_second
     from engine.batched import train_batch
     from engine.training import TrainJob, train_grid
 
     torch.set_num_threads(1)
     family = get_family(environment)
     hp, steps = _hp(environment), _budget(environment)
-    began = time.perf_counter()
+
+    def peak_mb() -> float:
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
     if what == "raw env":
-        env = family.make({})
-        env.action_space.seed(0)
-        env.reset(seed=0)
-        n = 20_000
-        for _ in range(n):
-            _, _, term, trunc, _ = env.step(env.action_space.sample())
-            if term or trunc:
-                env.reset()
-        total = n
+        return {"steps_per_s": random_steps_per_second(family.make({}), 20_000), "peak_mb": peak_mb()}
+    began = time.perf_counter()
+    if what == "engine sb3":
+        train_grid(TrainJob("bench", environment, _grid(environment, 1)[0], "PPO", hp, family.n_envs, steps, 0))
+        total = steps
     elif what == "raw vectorised":
         combos = [c for c in _grid(environment, 9) for _ in range(family.n_envs)]
         env = family.batch_env(combos)
@@ -98,16 +99,12 @@ def _measure(what: str, environment: str) -> dict:
         vec = make_vec_env(lambda: family.make({}), n_envs=family.n_envs, seed=0)
         PPO("MlpPolicy", vec, seed=0, device="cpu", **hp).learn(steps)
         total = steps
-    elif what == "engine sb3":
-        train_grid(TrainJob("bench", environment, _grid(environment, 1)[0], "PPO", hp, family.n_envs, steps, 0))
-        total = steps
     else:
         side = int(what.split()[-1][0])
         combos = _grid(environment, side)
         train_batch(environment, combos, list(range(len(combos))), hp, family.n_envs, steps)
         total = steps * len(combos)
-    seconds = time.perf_counter() - began
-    return {"steps_per_s": total / seconds, "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    return {"steps_per_s": total / (time.perf_counter() - began), "peak_mb": peak_mb()}
 
 
 ROWS = ("raw env", "raw vectorised", "plain SB3", "engine sb3", "batched 3×3", "batched 9×9")
@@ -125,7 +122,7 @@ def main(argv=None) -> None:
         for _ in range(args.repeat):  # rounds over all rows, so that a noisy minute hits every row alike
             for what in ROWS:
                 with context.Pool(1) as pool:  # a fresh process per row: its own peak memory
-                    r = pool.apply(_measure, (what, environment))
+                    r = pool.apply(measure, (what, environment))
                 best = results.get(what)
                 if best is None or r["steps_per_s"] > best["steps_per_s"]:
                     results[what] = {**r, "peak_mb": max(r["peak_mb"], best["peak_mb"] if best else 0)}

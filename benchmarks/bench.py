@@ -42,8 +42,14 @@ CASES = {
 
 
 def raw_env_steps_per_second(spec: ExperimentSpec, steps: int) -> float:
-    """Env steps per second under random actions, resetting at episode ends."""
-    env = spec.family.make(planning.as_dict(spec.names, planning.combinations(spec.parameters)[0]))
+    """Env steps per second under random actions on the spec's first combination, resetting at episode ends."""
+    return random_steps_per_second(
+        spec.family.make(planning.as_dict(spec.names, planning.combinations(spec.parameters)[0])), steps
+    )
+
+
+def random_steps_per_second(env, steps: int) -> float:
+    """Steps per second of ``env`` under seeded random actions, resetting at episode ends."""
     env.reset(seed=0)
     env.action_space.seed(0)
     began = time.perf_counter()

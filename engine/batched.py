@@ -21,7 +21,6 @@ The trained agent leaves as an SB3 ``PPO`` zip, which evaluation loads like any 
 
 from __future__ import annotations
 
-import io
 import itertools
 import math
 import time
@@ -36,7 +35,7 @@ import torch
 
 from engine.envs import get_family
 from engine.ppo import PPOSettings, Unsupported
-from engine.training import RunResult, TrainJob, build_model, make_vec_env
+from engine.training import RunResult, TrainJob, build_model, make_vec_env, model_bytes
 
 # The leaf views' gradients are views of ``flat_grad`` by design; autograd warns that their strides
 # are not the dense ones it prefers, and accumulates into them in place all the same.
@@ -470,9 +469,7 @@ class _Exporter:
             env.close()
         self.model.policy.load_state_dict(agent_state_dict(agents, i))
         self.model.num_timesteps = timesteps
-        buffer = io.BytesIO()
-        self.model.save(buffer)
-        return buffer.getvalue()
+        return model_bytes(self.model)
 
 
 def agent_state_dict(agents: BatchedAgents, i: int) -> dict[str, torch.Tensor]:

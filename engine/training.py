@@ -41,6 +41,7 @@ __all__ = [
     "evaluate_job",
     "evaluate_policy_on",
     "make_vec_env",
+    "model_bytes",
     "phase_over",
     "set_single_thread",
     "train_curriculum",
@@ -310,7 +311,7 @@ def train_grid(job: TrainJob) -> RunResult:
         recorder = EarlyStop(job.patience, job.min_timesteps, job.min_delta, job.last_episodes)
     model.learn(total_timesteps=job.timesteps, callback=recorder)
     env.close()
-    return RunResult(model.num_timesteps, recorder.curve, time.perf_counter() - began, model=_to_bytes(model))
+    return RunResult(model.num_timesteps, recorder.curve, time.perf_counter() - began, model=model_bytes(model))
 
 
 def train_curriculum(job: CurriculumJob) -> RunResult:
@@ -424,7 +425,7 @@ def _whole_rollouts(model: BaseAlgorithm, steps: int) -> int:
     return math.ceil(steps / size) * size
 
 
-def _to_bytes(model: BaseAlgorithm) -> bytes:
+def model_bytes(model: BaseAlgorithm) -> bytes:
     buffer = io.BytesIO()
     model.save(buffer)
     return buffer.getvalue()

@@ -10,6 +10,7 @@ from __future__ import annotations
 import io
 import math
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
@@ -58,7 +59,7 @@ def batch_from(model: PPO) -> dict[str, torch.Tensor]:
 
 
 def batched_continuous(model: PPO) -> bool:
-    return model.action_space.__class__.__name__ == "Box"
+    return isinstance(model.action_space, gym.spaces.Box)
 
 
 CASES = {

@@ -9,6 +9,9 @@ from gymnasium.envs.classic_control.acrobot import AcrobotEnv
 from engine.envs.base import EnvFamily, Parameter, check_values
 from engine.envs.vector import AcrobotBatch, AcrobotContinuousBatch
 
+ZOO_PPO = {"n_steps": 256, "gae_lambda": 0.94, "gamma": 0.99, "n_epochs": 4, "ent_coef": 0.0}
+"""RL Baselines3 Zoo's Acrobot-v1 PPO settings (without its observation normalisation)."""
+
 PARAMETERS = (
     Parameter("torque_multiplier", "scale of the available torque (× 1 N·m)", 1.0, 0.1, 5.0),
     Parameter("link_mass", "mass of each of the two links (kg)", 1.0, 0.1, 5.0),
@@ -61,7 +64,7 @@ FAMILY = EnvFamily(
     continuous=False,
     # RL Baselines3 Zoo's Acrobot-v1 settings (without its observation normalisation).
     hyperparameters={
-        "PPO": {"n_steps": 256, "gae_lambda": 0.94, "gamma": 0.99, "n_epochs": 4, "ent_coef": 0.0},
+        "PPO": ZOO_PPO,
         "A2C": {"ent_coef": 0.0},
     },
 )
@@ -102,6 +105,6 @@ FAMILY_CONTINUOUS = EnvFamily(
     continuous=True,
     # Acrobot-v1's zoo PPO settings; no zoo entry exists for a continuous acrobot.
     hyperparameters={
-        "PPO": {"n_steps": 256, "gae_lambda": 0.94, "gamma": 0.99, "n_epochs": 4, "ent_coef": 0.0},
+        "PPO": ZOO_PPO,
     },
 )
