@@ -1,4 +1,4 @@
-"""The command line: ``python -m engine run / list / show / plan / envs / worker``.
+"""The command line: ``python -m engine run / study / list / show / plan / envs / worker``.
 
 Exit status: 0 on success, 2 for bad input (nothing is written), 1 when a run fails,
 130 when it is cancelled.
@@ -84,6 +84,30 @@ def _parser() -> argparse.ArgumentParser:
     executor_args(p)
     p.set_defaults(func=cmd_run)
 
+    p = sub.add_parser(
+        "study", help="run (or resume) a study: one experiment per environment and policy, then its report"
+    )
+    p.add_argument("study", type=Path, help="a YAML study file, e.g. studies/thesis.yaml")
+    store_arg(p)
+    p.add_argument(
+        "--scale",
+        action="append",
+        default=[],
+        metavar="F or ENV=F",
+        help="multiply every budget by F (default 1); ENV=F sets one environment's scale; repeatable",
+    )
+    p.add_argument(
+        "--seeds", action="append", default=[], metavar="ENV=N", help="run ENV on the study's first N seeds only"
+    )
+    p.add_argument("--only", action="append", default=[], metavar="ENV", help="run only these environments")
+    p.add_argument("--report-only", action="store_true", help="write the report from the store; train nothing")
+    p.add_argument(
+        "--out", type=Path, default=None, help="the report's Markdown (default STUDY.report.md; JSON beside it)"
+    )
+    p.add_argument("--workers", type=int, default=None, help="parallel worker processes (default: one per core)")
+    executor_args(p)
+    p.set_defaults(func=cmd_study)
+
     p = sub.add_parser("password", help="set the editor password of a team dashboard (read from standard input)")
     store_arg(p)
     p.set_defaults(func=cmd_password)
@@ -157,6 +181,85 @@ def cmd_run(args: argparse.Namespace) -> int:
             return 1
     _print_summary(experiment_id, spec, summary)
     return 0
+
+
+def cmd_study(args: argparse.Namespace) -> int:
+    from engine import study as studies
+    from engine.executors import Cancelled
+    from engine.store import Store
+
+    if args.workers is not None and args.workers < 1:
+        raise SpecError([("--workers", f"{args.workers} is not allowed; it must be at least 1")])
+    spec = studies.StudySpec.from_file(args.study)
+    scales = studies.parse_scales(*_scale_args(args.scale), spec)
+    unknown = [n for n in args.only if n not in spec.environments]
+    if unknown:
+        raise SpecError(
+            [("--only", f"{unknown[0]!r} is not an environment of this study: {', '.join(spec.environments)}")]
+        )
+    counts = {}
+    for text in args.seeds:
+        name, _, number = text.partition("=")
+        if not number.isdigit():
+            raise SpecError([("--seeds", f"{text!r} is not allowed; give ENV=N, with N a whole number")])
+        counts[name] = int(number)
+    planned = studies.expand(spec, scales, studies.parse_seed_counts(counts, spec))
+    todo = [p for p in planned if not args.only or p.environment in args.only]
+    if not args.report_only:
+        from engine.pipeline import preflight
+
+        for p in todo:
+            preflight(p.spec)
+    store = Store(args.store, create=not args.report_only)
+    out = args.out or args.study.with_suffix(".report.md")
+    rc = 0
+    if not args.report_only:
+
+        def started(p, experiment_id: int, runs: bool) -> None:
+            verb = "running" if runs else "done already:"
+            print(f"{p.environment} · {p.policy} (scale {p.scale:g}): experiment {experiment_id} {verb}", flush=True)
+
+        with _ProgressBars() as bars:
+            try:
+                studies.run_study(
+                    spec,
+                    store,
+                    todo,
+                    workers=args.workers,
+                    backend=args.executor,
+                    address=args.address,
+                    on_start=started,
+                    on_progress=bars.update,
+                )
+            except Cancelled:
+                print("the study was cancelled; run it again to resume", file=sys.stderr)
+                rc = 130
+            except CurrigraphError as err:
+                print(f"the study failed: {err}", file=sys.stderr)
+                rc = 1
+    rep = studies.report(spec, store, planned, source=str(args.study))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(studies.to_markdown(rep))
+    out.with_suffix(".json").write_text(json.dumps(_strict_json(rep), indent=1, allow_nan=False) + "\n")
+    done = sum(e["status"] == "done" for e in rep["environments"])
+    print(f"report: {out} and {out.with_suffix('.json')} ({done} of {len(rep['environments'])} environments done)")
+    return rc
+
+
+def _scale_args(values: list[str]) -> tuple[float, dict[str, float]]:
+    """``--scale 0.1 --scale breakout=0.01`` as (0.1, {"breakout": 0.01}); refuses what is not a number."""
+    default, overrides = 1.0, {}
+    for text in values:
+        name, _, number = text.rpartition("=")
+        try:
+            value = float(number)
+        except ValueError:
+            raise SpecError([("--scale", f"{text!r} is not allowed; give F or ENV=F, with F a number")]) from None
+        if name:
+            overrides[name] = value
+        else:
+            default = value
+    return default, overrides
 
 
 class _ProgressBars:

@@ -13,7 +13,7 @@ from typing import Any
 from engine import planning
 from engine.spec import ExperimentSpec
 
-__all__ = ["CODE_VERSION", "SYNTHETIC_PREFIX", "grid_keys", "training_key"]
+__all__ = ["CODE_VERSION", "SYNTHETIC_PREFIX", "grid_keys", "training_key", "vanilla_key"]
 
 CODE_VERSION = "1"
 """Part of every training key: bump it when a change to training changes its numbers."""
@@ -24,6 +24,26 @@ Their trainings get keys of their own, so no real experiment ever reuses an inve
 """
 
 
+def _common(spec: ExperimentSpec, combination: dict[str, float], seed: int, timesteps: int) -> dict[str, Any]:
+    payload: dict[str, Any] = {
+        "environment": spec.environment,
+        "combination": {k: float(v) for k, v in sorted(combination.items())},
+        "algorithm": spec.algorithm,
+        "hyperparameters": spec.resolved_hyperparameters(),
+        "n_envs": spec.resolved_n_envs(),
+        "timesteps": timesteps,
+        "seed": seed,
+        "code": CODE_VERSION,
+    }
+    if spec.name.startswith(SYNTHETIC_PREFIX):
+        payload["namespace"] = "synthetic"
+    return payload
+
+
+def _digest(payload: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:32]
+
+
 def training_key(spec: ExperimentSpec, combination: dict[str, float], seed: int) -> str:
     """The key of the grid training of ``combination`` with ``seed`` under ``spec``.
 
@@ -32,18 +52,7 @@ def training_key(spec: ExperimentSpec, combination: dict[str, float], seed: int)
     combinations and seeds. An experiment named with ``SYNTHETIC_PREFIX`` shares none.
     (A batched agent trains the same whatever shares its batch: ``tests/test_batched.py``.)
     """
-    payload: dict[str, Any] = {
-        "environment": spec.environment,
-        "combination": {k: float(v) for k, v in sorted(combination.items())},
-        "algorithm": spec.algorithm,
-        "hyperparameters": spec.resolved_hyperparameters(),
-        "n_envs": spec.resolved_n_envs(),
-        "timesteps": spec.grid.timesteps,
-        "seed": seed,
-        "code": CODE_VERSION,
-    }
-    if spec.name.startswith(SYNTHETIC_PREFIX):
-        payload["namespace"] = "synthetic"
+    payload = _common(spec, combination, seed, spec.grid.timesteps)
     if spec.resolved_trainer() != "sb3":  # another trainer, other numbers; sb3 keys stay as they were
         payload["trainer"] = spec.resolved_trainer()
     if spec.grid.patience is not None:  # early stop changes the numbers; without it keys stay as they were
@@ -53,7 +62,19 @@ def training_key(spec: ExperimentSpec, combination: dict[str, float], seed: int)
             spec.grid.min_delta,
             spec.grid.last_episodes,
         ]
-    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:32]
+    return _digest(payload)
+
+
+def vanilla_key(spec: ExperimentSpec, target: dict[str, float], seed: int, timesteps: int) -> str:
+    """The key of a vanilla run: a fresh SB3 agent trained on ``target`` for ``timesteps``, then evaluated.
+
+    Experiments that differ only in how their curriculum runs (a study's policies, at one
+    budget) ask for the same vanilla runs; this key lets them train each once.
+    """
+    payload = _common(spec, target, seed, timesteps)
+    payload["run"] = "vanilla"
+    payload["evaluation"] = [spec.evaluation.episodes, spec.evaluation.seed]
+    return _digest(payload)
 
 
 def grid_keys(spec: ExperimentSpec, seeds: Iterable[int] | None = None) -> dict[tuple[int, tuple], str]:

@@ -21,7 +21,7 @@ from engine import planning
 from engine.comparison import RUN_KINDS, compare_seed, summarize
 from engine.errors import CurrigraphError, NoPath, SpecError
 from engine.executors import Cancelled, Executor, make_executor, split_even
-from engine.keys import grid_keys
+from engine.keys import grid_keys, vanilla_key
 from engine.launcher import process_alive
 from engine.spec import ExperimentSpec
 from engine.store import POOLED_SEED, Store, combo_key
@@ -503,13 +503,23 @@ class _Stages:
             self.progress("curriculum", done, len(self.seeds), steps_done, steps_total)
 
     def vanilla(self, plans: dict[int, planning.Plan], design_cost: dict[int, int]) -> None:
-        """Train vanilla agents on the target for t, and for t plus the seed's design cost."""
+        """Train vanilla agents on the target for t, and for t plus the seed's design cost.
+
+        A vanilla run another experiment already made (same target, seed, settings and steps,
+        as a study's policies at one budget ask for) is copied, not trained again.
+        """
         runs = self.store.runs(self.id)
         wanted = []
         for s in self.seeds:
             t = runs[(s, "curriculum")]["timesteps"]
             wanted += [(s, "vanilla", t), (s, "vanilla_design_cost", t + design_cost[s])]
         todo = [w for w in wanted if (w[0], w[1]) not in runs]
+        keys = {w: vanilla_key(self.spec, self.combination(plans[w[0]].target), w[0], w[2]) for w in todo}
+        stored = self.store.vanilla_runs(keys.values())
+        for w in [w for w in todo if keys[w] in stored]:
+            self.store.put_run(self.id, w[0], w[1], stored[keys[w]])
+            runs[(w[0], w[1])] = stored[keys[w]]
+        todo = [w for w in todo if keys[w] not in stored]
         done = len(wanted) - len(todo)
         steps_done = sum(runs[(s, kind)]["timesteps"] for s, kind, _ in wanted if (s, kind) in runs)
         steps_total = steps_done + sum(steps for _, _, steps in todo)  # runs end at whole rollouts: a little more
@@ -517,7 +527,7 @@ class _Stages:
         jobs = [(self.curriculum_job(s, plans[s]), steps) for s, _, steps in todo]
         for i, result in self.executor.run(_vanilla, jobs, should_stop=self.should_stop):
             s, kind, steps = todo[i]
-            self.store.put_run(self.id, s, kind, _run_json(result))
+            self.store.put_run(self.id, s, kind, {**_run_json(result), "key": keys[todo[i]]})
             done += 1
             steps_done += result.timesteps
             steps_total += result.timesteps - steps

@@ -455,6 +455,20 @@ class Store:
         rows = self._db.execute("SELECT seed, kind, result FROM runs WHERE experiment_id = ?", (experiment_id,))
         return {(r[0], r[1]): json.loads(r[2]) for r in rows}
 
+    def vanilla_runs(self, keys: Iterable[str]) -> dict[str, dict]:
+        """Stored vanilla runs of any experiment by their ``keys.vanilla_key`` (runs stored with one)."""
+        out: dict[str, dict] = {}
+        for chunk in _chunks(list(set(keys)), 500):
+            rows = self._db.execute(
+                "SELECT result FROM runs WHERE kind IN ('vanilla', 'vanilla_design_cost') "
+                f"AND json_extract(result, '$.key') IN ({','.join('?' * len(chunk))})",
+                chunk,
+            )
+            for (result,) in rows:
+                run = json.loads(result)
+                out.setdefault(run["key"], run)
+        return out
+
     def clear_results(self, experiment_id: int) -> None:
         """Forget an experiment's plans and runs (not its cached trainings), to recompute them."""
         with self._tx() as db:

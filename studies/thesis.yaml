@@ -1,0 +1,81 @@
+# The thesis's Table 6.7, rerun: six environments, four curriculum policies, ten seeds.
+#
+#   python -m engine study studies/thesis.yaml --out docs/study.md             # scale 1: a cluster's work
+#   python -m engine study studies/thesis.yaml --scale 0.05 --out docs/study.md  # a quick look
+#
+# The protocol was fixed before any curriculum run was looked at, and nothing in it was tuned on
+# the seeds it reports (0-9):
+# - Values: three per parameter, spanning easy to hard by the physics, written easy -> hard. The
+#   thesis does not list its value sets. The start and the target are not named: both come from
+#   the experiment's ordering (the easiest and the hardest combination by the marginal mean
+#   training reward over every seed), so the method finds them as the thesis's did.
+# - Budget: t is the thesis's "maximum iterations" times the scale. Every policy gets exactly t
+#   (curriculum.total_timesteps = t), and so does vanilla: all policies are compared at equal steps.
+# - Phases: paths have at most 3 nodes (start, one step, target) and k = t / 4. So a run spends at
+#   most half its budget on the way and at least half on the target; the thesis gives no k.
+# - Grid: each of the 9 combinations trains for t / 8. The design cost is then about 9/8 t in
+#   training plus the evaluations the graph needs (scope: edges).
+# - Rollouts: the zoo's settings assume millions of steps (BipedalWalker's zoo rollout is 65,536
+#   steps). At the budgets here a rollout must be small against k, so every environment keeps the
+#   zoo's learning settings but collects 1,024 to 2,048 steps per rollout; the note says which.
+name: Thesis Table 6.7
+seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
+evaluation: {episodes: 5, seed: 10000, scope: edges}
+protocol: {grid_fraction: 0.125, phase_fraction: 0.25, max_phases: 3, window: 10, min_episodes: 10, last_episodes: 10}
+policies:
+  fixed: {policy: fixed}                                   # the thesis: k steps per phase
+  threshold: {policy: threshold, reward_threshold: target} # the thesis: k steps, or until the smoothed reward reaches T
+  grid-matched: {policy: grid-matched}                     # until the reward the grid model reached there, Eval(M_a, a)
+  grid-matched+warm: {policy: grid-matched, warm_start: grid}  # the same, from the stored grid model of the start
+environments:
+  pendulum:
+    environment: pendulum
+    parameters: {g: [6.0, 10.0, 14.0], m: [0.6, 1.0, 1.4]}
+    t: 793949
+    thesis: {vanilla: -1092.029, curriculum: -325.236, improvement: 0.8596}
+    note: >-
+      More gravity and a heavier bob need more swings with the same torque limit. The zoo's settings
+      with gSDE off (so the grid trains with the batched trainer) and 4 x 512-step rollouts.
+    spec: {trainer: batched, hyperparameters: {use_sde: false, n_steps: 512}}
+  lunar_lander:
+    environment: lunar_lander
+    parameters: {gravity: [-6.0, -9.0, -11.5], initial_random: [0.0, 1000.0, 2000.0]}
+    t: 353894
+    thesis: {vanilla: 84.641, curriculum: 93.519, improvement: 0.1358}
+    note: >-
+      Weaker gravity gives more time to correct; a larger random push at reset needs more correcting.
+      The zoo's settings with 4 x 256-step rollouts.
+    spec: {n_envs: 4, hyperparameters: {n_steps: 256}}
+  lunar_lander_continuous:
+    environment: lunar_lander_continuous
+    parameters: {gravity: [-6.0, -9.0, -11.5], initial_random: [0.0, 1000.0, 2000.0]}
+    t: 309658
+    thesis: {vanilla: 119.805, curriculum: 126.885, improvement: 0.2345}
+    note: As lunar_lander, with a throttle on each engine.
+    spec: {n_envs: 4, hyperparameters: {n_steps: 256}}
+  bipedal_walker:
+    environment: bipedal_walker
+    parameters: {gravity: [-6.0, -10.0, -14.0], initial_random: [0.0, 5.0, 15.0]}
+    t: 346214
+    thesis: {vanilla: -50.408, curriculum: -68.975, improvement: -0.3682}
+    note: >-
+      Stronger gravity loads the legs more; a larger push at reset knocks the hull further.
+      The zoo's settings with 4 x 256-step rollouts.
+    spec: {n_envs: 4, hyperparameters: {n_steps: 256}}
+  acrobot_continuous:
+    environment: acrobot_continuous
+    parameters: {torque_multiplier: [1.5, 1.0, 0.6], link_mass: [0.8, 1.0, 1.3]}
+    t: 17203
+    thesis: {vanilla: -414.2, curriculum: -126.96, improvement: 0.7887}
+    note: >-
+      Less torque and heavier links need more pumping to swing up. The zoo's acrobot settings with
+      8 x 256-step rollouts (the zoo's 16 x 256 would leave one rollout per phase at scale 1).
+    spec: {n_envs: 8}
+  breakout:
+    environment: breakout
+    parameters: {paddle_width: [20.0, 12.0, 6.0], paddle_speed: [5.0, 3.0, 2.0]}
+    t: 645120
+    thesis: {vanilla: 27.5, curriculum: 68.9, improvement: 0.24}
+    note: >-
+      A narrower, slower paddle misses more balls. The zoo's Atari PPO settings (8 x 128-step
+      rollouts) with SB3's CnnPolicy on 4 stacked 84 x 84 frames.

@@ -1,0 +1,260 @@
+"""``python -m engine study``: tiny real experiments, resume after a kill, the report, and input checks."""
+
+from __future__ import annotations
+
+import json
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from engine import study as studies
+from engine.cli import main
+from engine.errors import SpecError
+from engine.store import Store
+from tests.conftest import ROOT, run_cli
+
+TINY_HP = {"n_steps": 128, "batch_size": 64, "n_epochs": 1, "policy_kwargs": {"net_arch": [16]}}
+TINY_STUDY = {
+    "name": "Tiny study",
+    "seeds": [0, 1, 2],
+    "evaluation": {"episodes": 2, "scope": "edges"},
+    "protocol": {
+        "grid_fraction": 0.5,
+        "phase_fraction": 0.25,
+        "max_phases": 3,
+        "window": 3,
+        "min_episodes": 1,
+        "last_episodes": 3,
+    },
+    "policies": {"fixed": {"policy": "fixed"}, "warm": {"policy": "grid-matched", "warm_start": "grid"}},
+    "environments": {
+        "pend": {
+            "environment": "pendulum",
+            "parameters": {"g": [8.0, 12.0], "m": [1.0]},
+            "t": 1024,
+            "thesis": {"vanilla": -1000.0, "curriculum": -900.0, "improvement": 0.125},
+            "spec": {"n_envs": 2, "hyperparameters": {**TINY_HP, "use_sde": False}},
+        },
+        "acro": {
+            "environment": "acrobot",
+            "parameters": {"torque_multiplier": [1.0, 0.6]},
+            "t": 4096,
+            "spec": {"n_envs": 2, "hyperparameters": TINY_HP},
+        },
+    },
+}
+
+
+def write_study(folder: Path, data: dict = TINY_STUDY) -> Path:
+    path = folder / "study.yaml"
+    path.write_text(json.dumps(data))  # JSON is YAML; yaml.safe_dump would write aliases for shared dicts
+    return path
+
+
+@pytest.fixture(scope="module")
+def finished_study(tmp_path_factory) -> tuple[Path, Path]:
+    """The tiny study run to the end: (its folder, its store)."""
+    folder = tmp_path_factory.mktemp("study")
+    store = folder / "store"
+    proc = run_cli("study", str(write_study(folder)), "--store", str(store), "--out", str(folder / "report.md"))
+    assert "report:" in proc.stdout and "2 of 2 environments done" in proc.stdout
+    return folder, store
+
+
+def test_a_study_runs_every_environment_and_policy_and_reports_each(finished_study):
+    folder, store = finished_study
+    rep = json.loads((folder / "report.json").read_text())
+    with Store(store) as s:
+        experiments = {e["name"]: e for e in s.experiments()}
+        assert sorted(experiments) == sorted(
+            f"Tiny study · {e} · {p}" for e in ("pend", "acro") for p in ("fixed", "warm")
+        )
+        assert all(e["status"] == "done" for e in experiments.values())
+        for env in rep["environments"]:
+            assert env["status"] == "done" and len(env["policies"]) == 2
+            for pol in env["policies"]:
+                runs = s.runs(pol["experiment_id"])
+                # The gain, recomputed here from the stored runs' rewards, seed by seed.
+                gains = [
+                    runs[(seed, "curriculum")]["eval_reward"] - runs[(seed, "vanilla")]["eval_reward"]
+                    for seed in (0, 1, 2)
+                ]
+                assert pol["vs_vanilla"]["gain"]["value"] == pytest.approx(np.mean(gains))
+                assert pol["vs_vanilla"]["gain"]["low"] <= np.mean(gains) <= pol["vs_vanilla"]["gain"]["high"]
+                assert all(runs[(seed, "curriculum")]["timesteps"] == env["t"] for seed in (0, 1, 2))
+    md = (folder / "report.md").read_text()
+    assert "## Table 6.7 side by side" in md and "| pend | 1 | -200 | 1,024 | 3 | -1000 | -900 | +12.50 % |" in md
+    assert md.count("| acro |") == 3  # the side-by-side row and one per policy
+    assert "| 0 |" in md and "| 2 |" in md  # every seed listed
+
+
+def test_policies_at_one_budget_share_their_vanilla_runs(finished_study):
+    _, store = finished_study
+    with Store(store) as s:
+        by_name = {e["name"]: e["id"] for e in s.experiments()}
+        fixed, warm = (s.runs(by_name[f"Tiny study · pend · {p}"]) for p in ("fixed", "warm"))
+    for seed in (0, 1, 2):
+        for kind in ("vanilla", "vanilla_design_cost"):
+            # Copied, not retrained: a second training would differ at least in its wall time.
+            assert warm[(seed, kind)] == fixed[(seed, kind)]
+            assert warm[(seed, kind)]["seconds"] > 0
+    # The curriculum runs differ: the warm one began from the grid model, whose steps count in t.
+    assert warm[(0, "curriculum")]["curve"] != fixed[(0, "curriculum")]["curve"]
+
+
+def test_the_report_is_rebuilt_from_the_store_alone(finished_study, tmp_path):
+    folder, store = finished_study
+    before = (store / "store.db").read_bytes()
+    run_cli(
+        "study", str(folder / "study.yaml"), "--store", str(store), "--report-only", "--out", str(tmp_path / "r.md")
+    )
+    again, first = json.loads((tmp_path / "r.json").read_text()), json.loads((folder / "report.json").read_text())
+    again.pop("written"), first.pop("written")
+    assert again == first
+    assert (store / "store.db").read_bytes() == before
+
+
+def test_a_killed_study_resumes_and_redoes_nothing_it_finished(tmp_path):
+    path, store = write_study(tmp_path), tmp_path / "store"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "engine", "study", str(path), "--store", str(store), "--out", str(tmp_path / "r.md")],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline, finished = time.monotonic() + 180, []
+    while time.monotonic() < deadline and not finished:  # kill it once the first experiment is done
+        time.sleep(0.2)
+        try:
+            db = sqlite3.connect(store / "store.db")
+            finished = db.execute("SELECT id FROM experiments WHERE status = 'done'").fetchall()
+        except sqlite3.OperationalError:
+            finished = []
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert finished, "the first experiment did not finish in time"
+    db = sqlite3.connect(store / "store.db")
+    trained = dict(db.execute("SELECT key, created FROM trainings").fetchall())
+    runs = dict(db.execute("SELECT experiment_id || kind || seed, created FROM runs").fetchall())
+    assert db.execute("SELECT count(*) FROM experiments WHERE status = 'done'").fetchone()[0] < 4
+    out = run_cli("study", str(path), "--store", str(store), "--out", str(tmp_path / "r.md")).stdout
+    assert "pend · fixed (scale 1): experiment 1 done already" in out
+    db = sqlite3.connect(store / "store.db")
+    assert db.execute("SELECT count(*) FROM experiments WHERE status = 'done'").fetchone()[0] == 4
+    assert db.execute("SELECT count(*) FROM experiments").fetchone()[0] == 4, "a resumed study made a new experiment"
+    assert all(
+        db.execute("SELECT created FROM trainings WHERE key = ?", (k,)).fetchone()[0] == t for k, t in trained.items()
+    )
+    now = dict(db.execute("SELECT experiment_id || kind || seed, created FROM runs").fetchall())
+    assert all(now[k] == t for k, t in runs.items()), "a finished run was run again"
+    assert "2 of 2 environments done" in out
+
+
+def test_scales_and_seed_counts_set_each_environments_budget_and_seeds():
+    study = studies.StudySpec.parse(TINY_STUDY)
+    planned = studies.expand(study, studies.parse_scales(0.5, {"acro": 2.0}, study), {"acro": 2})
+    by = {(p.environment, p.policy): p for p in planned}
+    pend, acro = by[("pend", "fixed")].spec, by[("acro", "warm")].spec
+    assert (pend.curriculum.total_timesteps, pend.curriculum.phase_timesteps, pend.grid.timesteps) == (512, 128, 256)
+    assert (acro.curriculum.total_timesteps, acro.curriculum.phase_timesteps, acro.grid.timesteps) == (8192, 2048, 4096)
+    assert pend.seeds == [0, 1, 2] and acro.seeds == [0, 1]
+    assert acro.curriculum.policy == "grid-matched" and acro.curriculum.warm_start == "grid"
+    assert pend.max_phases == 3 and pend.evaluation.scope == "edges"
+
+
+def test_a_threshold_at_the_target_is_the_environments_target_reward():
+    data = {**TINY_STUDY, "policies": {"t": {"policy": "threshold", "reward_threshold": "target"}}}
+    specs = {p.environment: p.spec for p in studies.expand(studies.StudySpec.parse(data), {})}
+    assert specs["pend"].curriculum.reward_threshold == -200.0  # gymnasium's Pendulum: the family's T
+    assert specs["acro"].curriculum.reward_threshold == -50.0
+
+
+BAD_STUDIES = {
+    "unknown field": ({"colour": "red"}, "colour"),
+    "no policies": ({"policies": {}}, "policies"),
+    "unknown policy": ({"policies": {"x": {"policy": "magic"}}}, "policies.x.policy"),
+    "seed out of range": ({"seeds": [2**32]}, "seeds: 4294967296 is not allowed"),
+    "bad environment value": (
+        {"environments": {"pend": {**TINY_STUDY["environments"]["pend"], "parameters": {"g": [99.0]}}}},
+        "environments.pend.parameters.g.0",
+    ),
+    "unknown environment": (
+        {"environments": {"x": {"environment": "nope", "parameters": {"a": [1.0]}, "t": 10}}},
+        "environments.x.environment",
+    ),
+    "negative t": ({"environments": {"pend": {**TINY_STUDY["environments"]["pend"], "t": -5}}}, "environments.pend.t"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_STUDIES))
+def test_a_bad_study_is_refused_by_field_before_a_store_exists(case, tmp_path, capsys):
+    change, words = BAD_STUDIES[case]
+    path = write_study(tmp_path, {**TINY_STUDY, **change})
+    assert main(["study", str(path), "--store", str(tmp_path / "never")]) == 2
+    assert words in capsys.readouterr().err
+    assert not (tmp_path / "never").exists()
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--scale", "0"], "--scale: 0.0 is not allowed"),
+        (["--scale", "lots"], "--scale: 'lots' is not allowed"),
+        (["--scale", "nope=0.5"], "--scale nope: is not an environment"),
+        (["--scale", "inf"], "--scale: inf is not allowed"),
+        (["--seeds", "pend=0"], "--seeds pend: 0 is not allowed"),
+        (["--seeds", "pend=x"], "--seeds: 'pend=x' is not allowed"),
+        (["--only", "nope"], "--only: 'nope' is not an environment"),
+        (["--workers", "0"], "--workers: 0 is not allowed"),
+    ],
+)
+def test_bad_study_options_are_refused_before_a_store_exists(args, words, tmp_path, capsys):
+    assert main(["study", str(write_study(tmp_path)), "--store", str(tmp_path / "never"), *args]) == 2
+    assert words in capsys.readouterr().err
+    assert not (tmp_path / "never").exists()
+
+
+def test_the_thesis_study_ships_the_thesis_table_and_expands_to_valid_specs():
+    study = studies.StudySpec.from_file(ROOT / "studies" / "thesis.yaml")
+    # Table 6.7 of the thesis, as the issue quotes it: T and t per environment.
+    table = {
+        "pendulum": (-200, 793_949),
+        "lunar_lander": (150, 353_894),
+        "lunar_lander_continuous": (150, 309_658),
+        "bipedal_walker": (0, 346_214),
+        "acrobot_continuous": (-50, 17_203),
+        "breakout": (200, 645_120),
+    }
+    planned = studies.expand(study, {})
+    assert len(planned) == 6 * len(study.policies) and len(study.seeds) == 10
+    for p in planned:
+        target, t = table[p.environment]
+        assert p.spec.resolved_target_reward() == target and p.spec.curriculum.total_timesteps == t
+        assert all(len(values) == 3 for values in p.spec.parameters.values())
+
+
+def test_a_report_with_an_environment_not_run_says_so(tmp_path):
+    study = studies.StudySpec.parse(TINY_STUDY)
+    with Store(tmp_path / "s") as s:
+        rep = studies.report(study, s, studies.expand(study, {}))
+    assert [e["status"] for e in rep["environments"]] == ["not run", "not run"]
+    md = studies.to_markdown(rep)
+    assert md.count("Not run yet.") == 2 and "**0 of 2** environments" in md
+
+
+def test_study_input_errors_name_the_study_field():
+    with pytest.raises(SpecError, match=r"environments\.acro\.hyperparameters"):
+        studies.StudySpec.parse(
+            {
+                **TINY_STUDY,
+                "environments": {
+                    "acro": {**TINY_STUDY["environments"]["acro"], "spec": {"hyperparameters": {"n_stepz": 3}}}
+                },
+            }
+        )
