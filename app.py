@@ -23,6 +23,7 @@ PAGES = [
     st.Page("pages/curves.py", title="Curves", icon=":material/show_chart:"),
     st.Page("pages/report.py", title="Report", icon=":material/description:"),
     st.Page("pages/compare.py", title="Compare", icon=":material/compare_arrows:"),
+    st.Page("pages/study.py", title="Study", icon=":material/table_chart:"),
 ]
 
 page = st.navigation(PAGES)

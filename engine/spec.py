@@ -26,6 +26,7 @@ from engine.ppo import TRAINERS, PPOSettings, Unsupported
 __all__ = [
     "ALGORITHMS",
     "HYPERPARAMETERS",
+    "MAX_SEED",
     "CurriculumSpec",
     "EvaluationSpec",
     "ExperimentSpec",

@@ -29,7 +29,18 @@ from engine.errors import SpecError
 from engine.inputs import decode_text, read_bounded, read_spec_data, shape_issues, short_repr
 from engine.spec import MAX_SEED, ExperimentSpec
 
-__all__ = ["REPORT_FORMAT", "PlannedExperiment", "StudySpec", "expand", "report", "run_study", "to_markdown"]
+__all__ = [
+    "REPORT_FORMAT",
+    "PlannedExperiment",
+    "StudySpec",
+    "expand",
+    "parse_scales",
+    "parse_seed_counts",
+    "read_report",
+    "report",
+    "run_study",
+    "to_markdown",
+]
 
 REPORT_FORMAT = 1
 MAX_SCALE = 10.0
@@ -352,6 +363,7 @@ def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source:
         "format": REPORT_FORMAT,
         "study": study.name,
         "source": source,
+        "command": _command(source, study, planned),
         "note": study.note,
         "protocol": study.protocol.model_dump(),
         "evaluation": dict(study.evaluation),
@@ -367,10 +379,25 @@ def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source:
     }
 
 
+def _command(source: str, study: StudySpec, planned: list[PlannedExperiment]) -> str:
+    """The ``python -m engine study`` command that plans these experiments (scales and seed counts)."""
+    scales = {p.environment: p.scale for p in planned}
+    counts = {p.environment: len(p.spec.seeds) for p in planned}
+    default = Counter(scales.values()).most_common(1)[0][0]
+    words = ["python -m engine study", source or "STUDY.yaml"]
+    if default != 1.0:
+        words.append(f"--scale {default:g}")
+    words += [f"--scale {n}={f:g}" for n, f in scales.items() if f != default]
+    words += [f"--seeds {n}={c}" for n, c in counts.items() if c != len(study.seeds)]
+    return " ".join(words)
+
+
 def _env_status(statuses: list[str]) -> str:
     if all(s == "done" for s in statuses):
         return "done"
-    return "partial" if any(s == "done" for s in statuses) else "not run"
+    if any(s == "done" for s in statuses):
+        return "partial"
+    return "running" if any(s in ("running", "cancelling") for s in statuses) else "not run"
 
 
 def _path_agreement(plans: Mapping[int, dict]) -> dict[str, Any]:
@@ -413,7 +440,7 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
         lines += [rep["note"].strip(), ""]
     m = rep["machine"]
     lines += [
-        f"Written {rep['written']} from the store by `python -m engine study {rep.get('source') or 'STUDY.yaml'}`,"
+        f"Written {rep['written']} from the store by `{rep['command']}`,"
         f" on {m['cpus']} CPUs ({m['processor']}, {m['platform']}, Python {m['python']}).",
         "",
         "Brackets are 95 % percentile-bootstrap confidence intervals over seeds (10,000 resamples, pairs kept"
@@ -500,8 +527,8 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
             + "."
         )
         lines.append("")
-        if env["status"] == "not run":
-            lines += ["Not run yet.", ""]
+        if env["status"] in ("not run", "running"):
+            lines += ["Running now: no results yet." if env["status"] == "running" else "Not run yet.", ""]
             continue
         if "ordering" in env:
             found = "; ".join(f"`{n}` " + " → ".join(f"{v:g}" for v in vs) for n, vs in env["ordering"].items())
@@ -561,3 +588,18 @@ def _seed_range(seeds: list[int]) -> str:
     if seeds == list(range(seeds[0], seeds[0] + len(seeds))):
         return f"{seeds[0]}–{seeds[-1]}" if len(seeds) > 1 else str(seeds[0])
     return ", ".join(map(str, seeds))
+
+
+def read_report(path: str | Path) -> dict | None:
+    """A study report JSON written by ``python -m engine study``, or None if the file is not one.
+
+    Read through the spec readers' bounds, so a huge or binary file is refused, not loaded.
+    """
+    import json
+
+    try:
+        data = json.loads(decode_text(read_bounded(path, "study report"), str(path)))
+    except (SpecError, ValueError, OSError):
+        return None
+    ok = isinstance(data, dict) and data.get("format") == REPORT_FORMAT and isinstance(data.get("environments"), list)
+    return data if ok else None

@@ -89,7 +89,7 @@ def test_a_study_runs_every_environment_and_policy_and_reports_each(finished_stu
                 assert pol["vs_vanilla"]["gain"]["low"] <= np.mean(gains) <= pol["vs_vanilla"]["gain"]["high"]
                 assert all(runs[(seed, "curriculum")]["timesteps"] == env["t"] for seed in (0, 1, 2))
     md = (folder / "report.md").read_text()
-    assert "## Table 6.7 side by side" in md and "| pend | 1 | -200 | 1,024 | 3 | -1000 | -900 | +12.50 % |" in md
+    assert "## Table 6.7 side by side" in md and "| pend | 1 | -200 | 1,024 | 3 | -1000.0 | -900.0 | +12.50 % |" in md
     assert md.count("| acro |") == 3  # the side-by-side row and one per policy
     assert "| 0 |" in md and "| 2 |" in md  # every seed listed
 
@@ -258,3 +258,61 @@ def test_study_input_errors_name_the_study_field():
                 },
             }
         )
+
+
+def open_study_page(monkeypatch, store: Path, reports: Path, **query):
+    from streamlit.testing.v1 import AppTest
+
+    monkeypatch.setenv("CURRIGRAPH_STORE", str(store))
+    monkeypatch.setenv("CURRIGRAPH_STUDY_REPORTS", str(reports))
+    at = AppTest.from_file(str(ROOT / "app.py"), default_timeout=120)
+    at.run()
+    at.query_params = {k: str(v) for k, v in query.items()}
+    at.switch_page("pages/study.py")
+    at.run()
+    assert not at.exception, [e.value for e in at.exception]
+    return at
+
+
+def test_the_study_page_shows_the_report_its_forest_and_links_to_compare(monkeypatch, finished_study, tmp_path):
+    folder, store = finished_study
+    reports = tmp_path / "reports"
+    reports.mkdir()
+    (reports / "study.json").write_text((folder / "report.json").read_text())
+    (reports / "other.json").write_text('{"not": "a report"}')  # skipped, as is a binary file
+    (reports / "binary.json").write_bytes(b"\x00\xff" * 100)
+    at = open_study_page(monkeypatch, store, reports)
+    assert at.selectbox(key="study_report").options == [str(reports / "study.json")]
+    text = "\n".join(m.value for m in at.markdown)
+    with Store(store) as s:
+        ids = {e["name"]: e["id"] for e in s.experiments()}
+        runs = s.runs(ids["Tiny study · pend · warm"])
+    gain = np.mean([runs[(k, "curriculum")]["eval_reward"] - runs[(k, "vanilla")]["eval_reward"] for k in (0, 1, 2)])
+    assert f"| pend | warm | {gain:+.1f} [" in text  # the figure, recomputed here from the stored runs
+    link = "compare?experiments=" + ",".join(str(ids[f"Tiny study · pend · {p}"]) for p in ("fixed", "warm"))
+    assert link in text
+    forest = next(c for c in at.get("plotly_chart") if "study_forest" in c.proto.id)
+    data = json.loads(forest.proto.spec)["data"]
+    assert [len(trace["y"]) for trace in data] == [4, 4], "I and P(C > V), one row per environment and policy"
+    at.radio(key="study_against").set_value("vs_vanilla_design_cost").run()
+    assert (
+        at.query_params["against"] == ["vs_vanilla_design_cost"]
+        or at.query_params["against"] == "vs_vanilla_design_cost"
+    )
+
+
+def test_the_study_page_without_a_report_says_how_to_make_one(monkeypatch, tmp_path):
+    (tmp_path / "none").mkdir()
+    at = open_study_page(monkeypatch, tmp_path / "store", tmp_path / "none")
+    assert "No study report yet" in at.info[0].value
+
+
+def test_the_committed_study_report_rebuilds_its_page_from_its_json():
+    rep = studies.read_report(ROOT / "docs" / "study.json")
+    assert rep is not None and rep["study"] == "Thesis Table 6.7"
+    assert studies.to_markdown(rep) == (ROOT / "docs" / "study.md").read_text()
+    seeds = {e["name"]: len(e["seeds"]) for e in rep["environments"]}
+    for env in rep["environments"]:  # every seed listed for every finished policy, none dropped
+        for p in env["policies"]:
+            if p["status"] == "done":
+                assert [r["seed"] for r in p["per_seed"]] == env["seeds"] and len(env["seeds"]) == seeds[env["name"]]

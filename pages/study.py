@@ -1,0 +1,49 @@
+"""The Study page: a study's report (``python -m engine study``), as ``docs/study.md`` shows it, with a forest plot.
+
+View in the URL: ``?report=<path of a report the server holds>&against=vs_vanilla|vs_vanilla_design_cost``.
+"""
+
+from __future__ import annotations
+
+import streamlit as st
+
+from dashboard.common import copy_link, get_store, query_value, require_router, set_query
+from dashboard.study_view import STUDY_AGAINST, compare_links, find_reports, policy_forest
+from engine.study import to_markdown
+
+require_router()
+
+st.title("Study")
+st.caption("A set of experiments, one per environment and curriculum policy, as one report.")
+reports = find_reports()
+if not reports:
+    st.info(
+        "No study report yet. Run one with `python -m engine study studies/thesis.yaml --scale 0.05 "
+        "--out docs/study.md`; the page shows every report JSON in docs/ and studies/."
+    )
+    st.stop()
+wanted = query_value("report", "", str)
+choice = st.selectbox(
+    "Report", list(reports), index=list(reports).index(wanted) if wanted in reports else 0, key="study_report"
+)
+against = st.radio(
+    "Against",
+    list(STUDY_AGAINST),
+    index=list(STUDY_AGAINST).index(query_value("against", "vs_vanilla", str))
+    if query_value("against", "vs_vanilla", str) in STUDY_AGAINST
+    else 0,
+    format_func=STUDY_AGAINST.get,
+    horizontal=True,
+    key="study_against",
+)
+set_query(report=choice, against=against)
+rep = reports[choice]
+st.subheader("Every policy, scale-free")
+st.plotly_chart(policy_forest(rep, against), key="study_forest")
+names = {e["id"]: e["name"] for e in get_store().experiments() if e["status"] == "done"}
+links = compare_links(rep, names)
+if links:
+    st.caption("Open an environment's experiments side by side, with their curves:")
+    st.markdown(" · ".join(f"[{name}]({url})" for name, url in links.items()))
+st.markdown(to_markdown(rep).split("\n", 1)[1])  # its title is the page's
+copy_link()
