@@ -1,4 +1,4 @@
-"""The command line: ``python -m engine run / study / list / show / plan / envs / worker``.
+"""The command line: ``python -m engine run / study / list / show / export / plan / envs / worker``.
 
 Exit status: 0 on success, 2 for bad input (nothing is written), 1 when a run fails,
 130 when it is cancelled.
@@ -122,6 +122,14 @@ def _parser() -> argparse.ArgumentParser:
     store_arg(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_show)
+
+    p = sub.add_parser("export", help="one seed's designed curriculum, to train along in your own code")
+    p.add_argument("experiment_id", type=int)
+    store_arg(p)
+    p.add_argument("--seed", type=int, default=None, help="whose curriculum (default the experiment's first seed)")
+    p.add_argument("--format", choices=("yaml", "json"), default="yaml")
+    p.add_argument("--out", type=Path, default=None, help="write to this file (default: standard output)")
+    p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("plan", help="plan only, from rewards you supply (no training)")
     p.add_argument("input", type=Path, help="JSON with parameters, train_rewards and optional evaluations")
@@ -448,6 +456,19 @@ def _json_default(o: object) -> object:
 
 MAX_PLAN_COMBINATIONS = 4096
 """The largest grid ``engine plan`` plans: its edges grow with the square of the grid."""
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from engine.pipeline import exported_curriculum
+    from engine.store import Store
+
+    text = exported_curriculum(Store(args.store, create=False), args.experiment_id, args.seed).dumps(args.format)
+    if args.out is None:
+        sys.stdout.write(text)
+    else:
+        args.out.write_text(text)
+        print(f"curriculum written to {args.out}", file=sys.stderr)
+    return 0
 
 
 def cmd_plan(args: argparse.Namespace) -> int:

@@ -26,7 +26,7 @@ from engine.launcher import process_alive
 from engine.spec import ExperimentSpec
 from engine.store import POOLED_SEED, Store, combo_key
 
-__all__ = ["STAGES", "Progress", "preflight", "run_experiment", "training_reward"]
+__all__ = ["STAGES", "Progress", "exported_curriculum", "preflight", "run_experiment", "training_reward"]
 
 STAGES = ("grid", "evaluate", "plan", "curriculum", "vanilla", "compare")
 """The pipeline's stages, in the order they run; progress rows are keyed by these names."""
@@ -121,6 +121,65 @@ def run_experiment(
         store.set_worker(experiment_id, None)
     store.set_status(experiment_id, "done")
     return summary
+
+
+def exported_curriculum(store: Store, experiment_id: int, seed: int | None = None):
+    """The curriculum one seed of a stored experiment was (or will be) trained along, as a ``Curriculum``.
+
+    It is built by the very code that builds the engine's curriculum job, so a script that
+    trains along it with ``CurriculumCallback`` runs what the engine runs.
+
+    Raises
+    ------
+    SpecError
+        If the seed is not the experiment's, or the experiment has no path for it yet.
+    """
+    from types import SimpleNamespace
+
+    from engine.curriculum import Curriculum
+
+    exp = store.experiment(experiment_id)
+    spec = ExperimentSpec.parse(exp["spec"])
+    seed = spec.seeds[0] if seed is None else seed
+    if seed not in spec.seeds:
+        raise SpecError([("--seed", f"{seed} is not allowed; experiment {experiment_id} has seeds {spec.seeds}")])
+    plan = store.plans(experiment_id).get(POOLED_SEED if spec.mode == "pooled" else seed)
+    if not plan or not plan.get("path"):
+        raise SpecError(
+            [
+                (
+                    "experiment",
+                    f"experiment {experiment_id} has no path for seed {seed} yet ({exp['status']}); run it first",
+                )
+            ]
+        )
+    path = [tuple(float(c[n]) for n in spec.names) for c in plan["path"]]
+    stages = _Stages(spec, store, experiment_id, None, None)  # type: ignore[arg-type]  # no executor: nothing runs
+    job = stages.curriculum_job(seed, SimpleNamespace(path=path))  # type: ignore[arg-type]
+    source = {
+        "experiment_id": experiment_id,
+        "name": spec.name,
+        "seed": seed,
+        "target_reward": spec.resolved_target_reward(),
+    }
+    if job.initial_model:
+        source["warm_start_model"] = f"models/{stages.keys[(seed, path[0])]}.zip"
+    return Curriculum(
+        environment=spec.environment,
+        phases=tuple(job.phases),
+        thresholds=tuple(job.threshold(i) for i in range(len(job.phases))),
+        phase_timesteps=job.phase_timesteps,
+        window=job.window,
+        min_episodes=job.min_episodes,
+        total_timesteps=job.total_timesteps,
+        seed=seed,
+        n_envs=job.n_envs,
+        algorithm=job.algorithm,
+        hyperparameters=job.hyperparameters,
+        rule=spec.curriculum.policy,
+        initial_timesteps=job.initial_timesteps,
+        source=source,
+    )
 
 
 class _Stages:

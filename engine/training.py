@@ -28,11 +28,13 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
+from engine.curriculum import Curriculum, phase_over
 from engine.envs import get_family
 
 __all__ = [
     "CurriculumJob",
     "EvalJob",
+    "PhaseSwitcher",
     "RunResult",
     "TrainJob",
     "build_model",
@@ -40,9 +42,10 @@ __all__ = [
     "evaluate_episodes",
     "evaluate_job",
     "evaluate_policy_on",
+    "learn_bound",
     "make_vec_env",
     "model_bytes",
-    "phase_over",
+    "sb3_kwargs",
     "set_single_thread",
     "train_curriculum",
     "train_grid",
@@ -156,13 +159,16 @@ def build_model(
     algorithm: str, env: VecEnv, hyperparameters: dict[str, Any], seed: int, policy: str = "MlpPolicy"
 ) -> BaseAlgorithm:
     """A fresh agent with the spec's hyperparameters and the family's ``policy``, on CPU, seeded."""
+    return ALGORITHM_CLASSES[algorithm](policy, env, seed=seed, device="cpu", verbose=0, **sb3_kwargs(hyperparameters))
+
+
+def sb3_kwargs(hyperparameters: dict[str, Any]) -> dict[str, Any]:
+    """A spec's hyperparameters as SB3's constructors take them: an activation's name becomes its torch class."""
     kwargs = dict(hyperparameters)
     policy_kwargs = dict(kwargs.pop("policy_kwargs", {}) or {})
     if "activation_fn" in policy_kwargs:
         policy_kwargs["activation_fn"] = _ACTIVATIONS[policy_kwargs["activation_fn"]]
-    return ALGORITHM_CLASSES[algorithm](
-        policy, env, seed=seed, device="cpu", verbose=0, policy_kwargs=policy_kwargs or None, **kwargs
-    )
+    return {**kwargs, "policy_kwargs": policy_kwargs or None}
 
 
 class EpisodeRecorder(BaseCallback):
@@ -225,7 +231,7 @@ class PhaseSwitcher(EpisodeRecorder):
     counted in t.
     """
 
-    def __init__(self, job: CurriculumJob, make_env: Callable[[int], VecEnv]) -> None:
+    def __init__(self, job: CurriculumJob | Curriculum, make_env: Callable[[int], VecEnv]) -> None:
         super().__init__()
         self.job = job
         self.make_env = make_env
@@ -272,34 +278,6 @@ class PhaseSwitcher(EpisodeRecorder):
         old.close()
 
 
-def phase_over(
-    *,
-    used: int,
-    run_steps: int,
-    last: bool,
-    returns: Sequence[float],
-    phase_timesteps: int,
-    threshold: float | None,
-    window: int,
-    min_episodes: int,
-    total_timesteps: int | None,
-) -> bool:
-    """Whether a phase ends at this rollout's end (``PhaseSwitcher``'s rule, as a pure function).
-
-    ``used``: the phase's steps so far; ``run_steps``: the run's (a warm start's grid steps
-    included); ``returns``: the phase's finished episodes. The target phase with a budget B
-    ends once the run has used B. Any other phase ends after ``phase_timesteps``, or once it
-    has ``min_episodes`` episodes (at least 1) whose last ``window`` average ``threshold``.
-    """
-    if last and total_timesteps is not None:
-        return run_steps >= total_timesteps
-    if used >= phase_timesteps:
-        return True
-    if threshold is None or len(returns) < max(min_episodes, 1):
-        return False
-    return float(np.mean(returns[-window:])) >= threshold
-
-
 def train_grid(job: TrainJob) -> RunResult:
     """Train a fresh agent on one combination; return its curve and model."""
     began = time.perf_counter()
@@ -328,9 +306,7 @@ def train_curriculum(job: CurriculumJob) -> RunResult:
     else:
         model = build_model(job.algorithm, env, job.hyperparameters, job.seed, get_family(job.environment).policy)
     switcher = PhaseSwitcher(job, make_env)
-    per_phase = _whole_rollouts(model, job.phase_timesteps)
-    bound = max(job.total_timesteps or 0, len(job.phases) * per_phase) + 2 * _rollout_size(model)
-    model.learn(total_timesteps=bound, callback=switcher, reset_num_timesteps=True)
+    model.learn(total_timesteps=learn_bound(model, job), callback=switcher, reset_num_timesteps=True)
     model.env.close()
     t = switcher.finished_at if switcher.finished_at is not None else model.num_timesteps
     returns = evaluate_policy_on(model, job.environment, job.phases[-1], job.eval_episodes, job.eval_seed)
@@ -418,6 +394,15 @@ def _rollout_size(model: BaseAlgorithm) -> int:
         freq = model.train_freq.frequency if hasattr(model, "train_freq") else 1
         n_steps = freq
     return int(n_steps) * model.n_envs
+
+
+def learn_bound(model: BaseAlgorithm, job: CurriculumJob) -> int:
+    """The ``total_timesteps`` a curriculum run passes to ``learn``: more than it can use (``PhaseSwitcher`` ends it).
+
+    Part of what makes a run reproducible: SB3's progress (and so any schedule) is relative to it.
+    """
+    per_phase = _whole_rollouts(model, job.phase_timesteps)
+    return max(job.total_timesteps or 0, len(job.phases) * per_phase) + 2 * _rollout_size(model)
 
 
 def _whole_rollouts(model: BaseAlgorithm, steps: int) -> int:

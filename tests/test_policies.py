@@ -1,6 +1,6 @@
 """Curriculum policies: how long each phase lasts, and the warm start from a grid model.
 
-The switching rule is ``training.phase_over``, checked on scripted reward sequences; each
+The switching rule is ``curriculum.phase_over``, checked on scripted reward sequences; each
 policy's thresholds come from ``planning.phase_thresholds``; and one tiny experiment runs
 ``grid-matched`` with a warm start end to end, checked against what the store holds.
 """
@@ -13,6 +13,7 @@ import pytest
 from stable_baselines3 import PPO
 
 from engine import planning
+from engine.curriculum import phase_over
 from engine.errors import SpecError
 from engine.keys import grid_keys
 from engine.spec import ExperimentSpec
@@ -21,7 +22,6 @@ from engine.training import (
     CurriculumJob,
     TrainJob,
     evaluate_policy_on,
-    phase_over,
     train_curriculum,
     train_grid,
 )
