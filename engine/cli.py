@@ -129,6 +129,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=None, help="whose curriculum (default the experiment's first seed)")
     p.add_argument("--format", choices=("yaml", "json"), default="yaml")
     p.add_argument("--out", type=Path, default=None, help="write to this file (default: standard output)")
+    p.add_argument(
+        "--tensorboard",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="write every run's curves as TensorBoard event files",
+    )
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("plan", help="plan only, from rewards you supply (no training)")
@@ -462,7 +469,17 @@ def cmd_export(args: argparse.Namespace) -> int:
     from engine.pipeline import exported_curriculum
     from engine.store import Store
 
-    text = exported_curriculum(Store(args.store, create=False), args.experiment_id, args.seed).dumps(args.format)
+    store = Store(args.store, create=False)
+    if args.tensorboard is not None:
+        from engine.event_files import write_event_files
+
+        store.experiment(args.experiment_id)  # an unknown id is an error before any folder is made
+        if args.tensorboard.exists() and (not args.tensorboard.is_dir() or any(args.tensorboard.iterdir())):
+            raise SpecError([("--tensorboard", f"{str(args.tensorboard)!r} is not an empty folder; give a new one")])
+        written = write_event_files(store, args.experiment_id, args.tensorboard)
+        print(f"{len(written)} runs written under {args.tensorboard}: tensorboard --logdir {args.tensorboard}")
+        return 0
+    text = exported_curriculum(store, args.experiment_id, args.seed).dumps(args.format)
     if args.out is None:
         sys.stdout.write(text)
     else:

@@ -207,3 +207,34 @@ def test_curriculum_env_moves_by_hand_and_refuses_a_phase_it_lacks():
     assert env.phase == 2 and info["phase"] == 2 and env.env.p == 3.0
     with pytest.raises(ValueError, match="phase 3 is not allowed"):
         env.set_phase(3)
+
+
+def test_tensorboard_export_reads_back_with_tensorboards_own_reader(experiment, tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    out = tmp_path / "tb"
+    run_cli("export", "1", "--tensorboard", str(out), store=experiment)
+    with Store(experiment) as store:
+        runs = store.runs(1)
+        trainings = store.trainings(store_keys(store))
+    folders = sorted(p.parent.relative_to(out).as_posix() for p in out.rglob("events.out.tfevents.*"))
+    assert len(folders) == len(runs) + len(trainings) == 2 * 3 + 2 * 4
+    for (seed, kind), run in runs.items():
+        acc = EventAccumulator(str(out / f"seed{seed}" / kind))
+        acc.Reload()
+        returns = [(e.step, e.value) for e in acc.Scalars("episode/return")]
+        assert returns == [(int(s), pytest.approx(r, rel=1e-6)) for s, r in run["curve"]]
+        if kind == "curriculum":
+            assert [e.step for e in acc.Scalars("curriculum/phase")] == run["phase_starts"]
+    acc = EventAccumulator(str(out / "seed0" / "grid" / "g=10,m=1"))
+    acc.Reload()
+    assert len(acc.Scalars("episode/return")) > 0
+    again = run_cli("export", "1", "--tensorboard", str(out), store=experiment, check=False)
+    assert again.returncode == 2 and "is not an empty folder" in again.stderr
+
+
+def store_keys(store: Store) -> list[str]:
+    from engine.keys import grid_keys
+    from engine.spec import ExperimentSpec
+
+    return list(grid_keys(ExperimentSpec.parse(store.experiment(1)["spec"])).values())
