@@ -243,13 +243,20 @@ class RayExecutor:
         self._owns = not ray.is_initialized()
         if self._owns:
             root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-            ray.init(
-                address=address,
-                num_cpus=workers if address is None else None,
-                include_dashboard=False,
-                log_to_driver=False,
-                runtime_env={"env_vars": {"PYTHONPATH": root, "OMP_NUM_THREADS": "1"}},
-            )
+            try:
+                ray.init(
+                    address=address,
+                    num_cpus=workers if address is None else None,
+                    include_dashboard=False,
+                    log_to_driver=False,
+                    runtime_env={"env_vars": {"PYTHONPATH": root, "OMP_NUM_THREADS": "1"}},
+                )
+            except (ray.exceptions.AuthenticationError, ConnectionError) as err:
+                raise CurrigraphError(
+                    f"could not join the Ray cluster at {address} ({str(err).splitlines()[0][:200]}). A cluster "
+                    "started with `ray start` wants its token: run with RAY_AUTH_MODE=token and the head's token in "
+                    "RAY_AUTH_TOKEN (or in ~/.ray/auth_token); see the README's cluster section"
+                ) from err
         self.workers = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
         self._task = ray.remote(num_cpus=1, max_retries=max_retries, retry_exceptions=False)(_ray_call)
 

@@ -1,10 +1,19 @@
-"""The Ray backend on a local ``ray.init(num_cpus=2)``: same numbers as local, and a killed worker's job is retried."""
+"""The Ray backend: same numbers as local (a local Ray, and a real 2-node cluster with a token), and retries."""
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import secrets
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
 import threading
 import time
+from pathlib import Path
 
 import psutil
 import pytest
@@ -14,7 +23,8 @@ from engine.pipeline import run_experiment
 from engine.results import experiment_report
 from engine.spec import ExperimentSpec
 from engine.store import Store
-from tests.conftest import TINY_SPEC, run_cli, write_spec
+from tests.conftest import ROOT, TINY_SPEC, run_cli, write_spec
+from tests.fixtures.server import free_port
 
 
 def strip(entry: dict) -> dict:
@@ -81,3 +91,105 @@ def test_unknown_executor_is_refused():
 
     with pytest.raises(ValueError, match="executor"):
         make_executor(2, "slurm")
+
+
+def ray_node(*args: str, temp_dir: str, env: dict) -> subprocess.Popen:
+    """``ray start … --block`` in its own process group, so the test stops exactly the processes it started."""
+    ray_cli = str(Path(sys.executable).parent / "ray")
+    head = ["--include-dashboard=false"] if "--head" in args else []
+    return subprocess.Popen(
+        [
+            ray_cli,
+            "start",
+            *args,
+            *head,
+            "--node-ip-address=127.0.0.1",
+            "--num-cpus=1",
+            f"--temp-dir={temp_dir}",
+            "--disable-usage-stats",
+            "--block",
+        ],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
+
+
+def stop(proc: subprocess.Popen) -> None:
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGTERM)
+    try:
+        proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
+def tasks_ran(temp_dir: str) -> int:
+    """How many engine tasks the workers of the node with ``temp_dir`` ran (from their own logs)."""
+    logs = Path(temp_dir).glob("session_*/logs/worker-*.out")
+    return sum(p.read_text(errors="replace").count(":task_name:_ray_call") for p in logs)
+
+
+def test_a_two_node_cluster_with_a_token_runs_an_experiment_to_the_local_numbers(finished_store, tmp_path):
+    port = free_port()
+    token = secrets.token_hex(32)
+    env = {**os.environ, "RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": token, "PYTHONPATH": str(ROOT)}
+    head_dir, node_dir = tempfile.mkdtemp(prefix="rh", dir="/tmp"), tempfile.mkdtemp(prefix="rn", dir="/tmp")
+    head = ray_node("--head", f"--port={port}", temp_dir=head_dir, env=env)
+    node = None
+    try:
+        address = f"127.0.0.1:{port}"
+        wait_for_nodes(address, 1, env)
+        node = ray_node(f"--address={address}", temp_dir=node_dir, env=env)
+        wait_for_nodes(address, 2, env)
+        spec_file = write_spec(tmp_path, TINY_SPEC)
+
+        def run(store: Path, with_env: dict) -> subprocess.Popen:
+            args = ["run", str(spec_file), "--store", str(store), "--executor", "ray", "--address", address]
+            return subprocess.Popen(
+                [sys.executable, "-m", "engine", *args],
+                env=with_env,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+
+        # Without the token the cluster refuses the run, and the error says what to set. It waits out
+        # Ray's connection retries meanwhile, so it runs beside the real run.
+        no_token = {k: v for k, v in env.items() if not k.startswith("RAY_AUTH")}
+        refused = run(tmp_path / "refused", {**no_token, "HOME": str(tmp_path)})  # no ~/.ray/auth_token either
+        store = tmp_path / "cluster"
+        ok = run(store, env)
+        _, err = ok.communicate(timeout=300)
+        assert ok.returncode == 0, err[-3000:]
+        _, err = refused.communicate(timeout=300)
+        assert refused.returncode == 1 and "could not join the Ray cluster" in err, err[-2000:]
+        assert "run with RAY_AUTH_MODE=token and the head's token in RAY_AUTH_TOKEN" in err
+        assert tasks_ran(head_dir) > 0 and tasks_ran(node_dir) > 0, "both nodes should have run tasks"
+        on_cluster = json.loads(run_cli("show", "1", "--store", str(store), "--json").stdout)
+        local = json.loads(run_cli("show", "1", "--store", str(finished_store), "--json").stdout)
+        for a, b in zip(on_cluster["seeds"], local["seeds"], strict=True):
+            a, b = strip(a), strip(b)
+            for field in ("train_rewards", "evaluations", "path", "curriculum", "vanilla"):
+                assert json.dumps(a[field], sort_keys=True) == json.dumps(b[field], sort_keys=True), field
+    finally:
+        for proc in (node, head):
+            if proc is not None:
+                stop(proc)
+        shutil.rmtree(head_dir, ignore_errors=True)
+        shutil.rmtree(node_dir, ignore_errors=True)
+
+
+def wait_for_nodes(address: str, n: int, env: dict, timeout: float = 90) -> None:
+    """Until ``ray status`` at ``address`` lists ``n`` active nodes."""
+    ray_cli = str(Path(sys.executable).parent / "ray")
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        out = subprocess.run([ray_cli, "status", f"--address={address}"], env=env, capture_output=True, text=True)
+        active = out.stdout.split("Pending:")[0] if "Active:" in out.stdout else ""
+        if active.count(" node_") >= n:
+            return
+        time.sleep(1)
+    raise AssertionError(f"the cluster at {address} never had {n} nodes")
