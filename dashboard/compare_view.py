@@ -18,6 +18,7 @@ from plotly.subplots import make_subplots
 from dashboard.curves_view import RUN_COLORS, RUN_LABELS, band
 from dashboard.formatting import rgba
 from dashboard.results_view import AGAINST, FIGURES, has_comparison
+from engine.keys import environment_label
 from engine.stats import format_estimate
 
 __all__ = ["AGAINST", "comparable", "comparison_rows", "forest_figure", "mean_curves_figure"]
@@ -40,7 +41,7 @@ def comparison_rows(overviews: Sequence[Mapping], against: str = "vs_vanilla") -
         comparison = summary[against]
         row = {
             "experiment": _title(o),
-            "environment": o["spec"].get("environment"),
+            "environment": environment_label(o["spec"].get("environment")),
             "seeds": comparison["seeds"],
             "target reward T": summary["target_reward"],
         }

@@ -16,6 +16,7 @@ import pandas as pd
 from dashboard.formatting import combination_label, format_duration, format_number
 from engine import lifecycle, planning
 from engine.estimates import Estimate
+from engine.keys import environment_label
 from engine.pipeline import STAGES
 from engine.spec import ExperimentSpec
 from engine.store import Store
@@ -73,7 +74,7 @@ def experiment_rows(store: Store) -> pd.DataFrame:
                 "progress": overall_progress(store.progress(exp["id"]), exp["status"]),
                 "improvement": text,
                 "I": None if value is None else 100 * value,
-                "environment": spec.get("environment"),
+                "environment": environment_label(spec.get("environment")),
                 "grid": f"{n_combos} × {len(spec.get('seeds') or [])} seeds",
                 "parameters": " · ".join(f"{n}: {', '.join(format_number(v) for v in vs)}" for n, vs in params.items()),
                 "created": pd.Timestamp(exp["created"], unit="s", tz="UTC").tz_convert(None),

@@ -17,7 +17,7 @@ import yaml
 from dashboard.formatting import format_number
 from engine.envs import EnvFamily, Parameter, families, get_family
 from engine.errors import SpecError
-from engine.inputs import read_spec_data
+from engine.inputs import read_spec_data, short_repr
 from engine.spec import CurriculumSpec, EvaluationSpec, ExperimentSpec, GridSpec
 
 __all__ = [
@@ -119,7 +119,20 @@ def form_from_spec(data: Mapping[str, Any]) -> tuple[dict[str, Any], list[str]]:
     Tolerant on purpose: an uploaded spec with problems still fills the form, and the
     problems then show next to their fields.
     """
-    family = get_family(data.get("environment"))  # SpecError for an unknown one
+    env = data.get("environment")
+    offered = spec_families()
+    if not isinstance(env, str) or env not in offered:  # never a module to import, nor a custom declaration
+        raise SpecError(
+            [
+                (
+                    "environment",
+                    f"{short_repr(env)} is not an environment this dashboard offers (allowed: {', '.join(offered)}). "
+                    "A third-party environment is offered once a package publishes it or the server declares it "
+                    "(CURRIGRAPH_ENVIRONMENTS); the CLI runs any gymnasium id",
+                )
+            ]
+        )
+    family = get_family(env)
     warnings = [f"{k}: not a spec field; ignored" for k in data if k not in ExperimentSpec.model_fields]
     defaults = _defaults()
     state: dict[str, Any] = {KEY + "environment": family.name, KEY + "extra": _extra_fields(data)}

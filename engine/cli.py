@@ -624,11 +624,18 @@ def cmd_envs(args: argparse.Namespace) -> int:
         }
         for f in families()
     ]
+    from engine.envs.custom import PUBLISH_ERRORS
+
     if args.json:
-        print(json.dumps(rows, indent=2))
+        print(json.dumps(_strict_json(rows), indent=2))
         return 0
+    for reason in PUBLISH_ERRORS:
+        print(f"warning: left out {reason}", file=sys.stderr)
     for r in rows:
-        print(f"{r['name']}  ({r['gym_id']}, target reward {r['target_reward']:g}): {r['summary']}")
+        target = (
+            "no default target reward" if math.isnan(r["target_reward"]) else f"target reward {r['target_reward']:g}"
+        )
+        print(f"{r['name']}  ({r['gym_id']}, {target}): {r['summary']}")
         for p in r["parameters"]:
             bounds = f"[{p['low']:g}, {p['high']:g}]"
             print(f"    {p['name']:<18} default {p['default']:<8g} range {bounds:<14} {p['description']}")

@@ -13,7 +13,16 @@ from typing import Any
 from engine import planning
 from engine.spec import ExperimentSpec
 
-__all__ = ["CODE_VERSION", "SYNTHETIC_PREFIX", "grid_keys", "training_key", "vanilla_key"]
+__all__ = [
+    "CODE_VERSION",
+    "CUSTOM_PREFIX",
+    "SYNTHETIC_PREFIX",
+    "environment_label",
+    "grid_keys",
+    "identity",
+    "training_key",
+    "vanilla_key",
+]
 
 CODE_VERSION = "1"
 """Part of every training key: bump it when a change to training changes its numbers."""
@@ -24,9 +33,35 @@ Their trainings get keys of their own, so no real experiment ever reuses an inve
 """
 
 
+CUSTOM_PREFIX = "gym:"
+"""The name prefix of a custom environment (``engine.envs.custom``): ``gym:`` and its declaration as JSON."""
+
+
+def identity(environment: str) -> str:
+    """What of an environment's name decides training numbers: a custom one's, without its parameters' ranges and words.
+
+    So a clearer description or a wider range keeps the stored trainings.
+    """
+    if not environment.startswith(CUSTOM_PREFIX):
+        return environment
+    data = json.loads(environment[len(CUSTOM_PREFIX) :])
+    data["parameters"] = {n: {"integer": p["integer"]} for n, p in sorted(data["parameters"].items())}
+    return CUSTOM_PREFIX + json.dumps(data, sort_keys=True, separators=(",", ":"))
+
+
+def environment_label(environment: object) -> str:
+    """How people read an environment's name: a family's name, or a custom one's gymnasium id."""
+    if isinstance(environment, str) and environment.startswith(CUSTOM_PREFIX):
+        try:
+            return f"{json.loads(environment[len(CUSTOM_PREFIX) :])['gym_id']} (custom)"
+        except (ValueError, KeyError, TypeError):
+            return environment[:60]
+    return str(environment)
+
+
 def _common(spec: ExperimentSpec, combination: dict[str, float], seed: int, timesteps: int) -> dict[str, Any]:
     payload: dict[str, Any] = {
-        "environment": spec.environment,
+        "environment": identity(spec.environment),
         "combination": {k: float(v) for k, v in sorted(combination.items())},
         "algorithm": spec.algorithm,
         "hyperparameters": spec.resolved_hyperparameters(),

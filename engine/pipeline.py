@@ -70,9 +70,23 @@ def preflight(spec: ExperimentSpec) -> None:
         Naming ``hyperparameters`` (or ``parameters``) when stable-baselines3 or the
         environment refuses the settings.
     """
-    from engine.training import check_can_build
+    from engine.keys import environment_label
+    from engine.training import check_can_build, check_environments
 
     combos = [planning.as_dict(spec.names, c) for c in planning.combinations(spec.parameters)]
+    try:
+        check_environments(spec.environment, combos)
+    except SpecError:
+        raise
+    except Exception as err:  # whatever a third-party environment raises on a value it cannot take
+        raise SpecError(
+            [
+                (
+                    "environment",
+                    f"{environment_label(spec.environment)} failed to build or step: {type(err).__name__}: {err}",
+                )
+            ]
+        ) from err
     try:
         check_can_build(
             spec.environment, combos, spec.algorithm, spec.resolved_hyperparameters(), spec.resolved_n_envs()

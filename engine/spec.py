@@ -156,7 +156,8 @@ class ExperimentSpec(_Frozen):
     name: str = Field(min_length=1, max_length=120)
     """A label for people; not an identifier."""
     environment: str
-    """A registered family (``python -m engine envs``)."""
+    """A registered family (``python -m engine envs``), or a mapping that declares a gymnasium id and which of
+    its constructor arguments are parameters (``engine.envs.custom``), kept as its canonical ``gym:…`` name."""
     parameters: dict[str, list[float]] = Field(min_length=1)
     """Parameter name -> the values to try, in any order."""
     target: dict[str, float] | None = None
@@ -213,6 +214,13 @@ class ExperimentSpec(_Frozen):
         if isinstance(data, Mapping) and (early := _size_issues(data)):
             raise SpecError(early)  # before pydantic walks a grid of millions of values
         spec = None
+        if isinstance(data, Mapping) and isinstance(data.get("environment"), Mapping):
+            from engine.envs.custom import declaration, family_key
+
+            try:  # a custom environment goes by its canonical name from here on
+                data = {**data, "environment": family_key(declaration(data["environment"]))}
+            except SpecError as err:
+                raise SpecError(err.issues) from None
         try:
             spec = cls.model_validate(data)
         except ValidationError as err:
@@ -322,10 +330,16 @@ def _semantic_issues(data: Mapping) -> list[tuple[str, str]]:
         except SpecError as err:
             issues.extend(err.issues)
     params = data.get("parameters")
+    from engine.envs.custom import CustomFamily
+
+    custom = isinstance(family, CustomFamily)  # declared or published: parameters may be keys of a dict argument
+    if custom and math.isnan(family.target_reward) and data.get("target_reward") is None:
+        issues.append(("target_reward", f"required: {family.gym_id} has no default target reward T; give one"))
     if isinstance(params, Mapping):
         for name, values in params.items():
             path = f"parameters.{name}"
-            if not isinstance(name, str) or not name.isidentifier():
+            parts = name.split(".") if isinstance(name, str) and custom else [name]
+            if not all(isinstance(part, str) and part.isidentifier() for part in parts):
                 issues.append((path, f"parameter name {name!r} must be an identifier (letters, digits, _)"))
                 continue
             if family is not None:

@@ -39,6 +39,7 @@ __all__ = [
     "TrainJob",
     "build_model",
     "check_can_build",
+    "check_environments",
     "evaluate_episodes",
     "evaluate_job",
     "evaluate_policy_on",
@@ -372,6 +373,22 @@ def evaluate_job(job: EvalJob) -> list[tuple[list[float], list[int]]]:
     return [evaluate_episodes(model, job.environment, c, job.episodes, job.seed) for c in job.combinations]
 
 
+def check_environments(environment: str, combinations: Sequence[Combination]) -> None:
+    """Build every combination's environment, reset it and take one random step (seeded), then close it.
+
+    Raises whatever the environment raises, for the caller to name the field.
+    """
+    family = get_family(environment)
+    for combination in combinations:
+        e = family.make(combination)
+        try:
+            e.reset(seed=0)
+            e.action_space.seed(0)
+            e.step(e.action_space.sample())
+        finally:
+            e.close()
+
+
 def check_can_build(
     environment: str, combinations: Sequence[Combination], algorithm: str, hyperparameters: dict[str, Any], n_envs: int
 ) -> None:
@@ -379,10 +396,7 @@ def check_can_build(
 
     Raises whatever gymnasium or stable-baselines3 raises, for the caller to name the field.
     """
-    for combination in combinations:
-        e = get_family(environment).make(combination)
-        e.reset(seed=0)
-        e.close()
+    check_environments(environment, combinations)
     env = make_vec_env(environment, combinations[0], n_envs, 0)
     build_model(algorithm, env, hyperparameters, 0, get_family(environment).policy)
     env.close()

@@ -12,9 +12,18 @@ import gymnasium as gym
 
 from engine.envs import acrobot, bipedal_walker, breakout, cartpole, lunar_lander, pendulum
 from engine.envs.base import EnvFamily, Parameter, check_values
+from engine.envs.custom import configured_families, entry_point_families, family_from_key
 from engine.errors import SpecError
+from engine.keys import CUSTOM_PREFIX
 
-__all__ = ["EnvFamily", "Parameter", "check_values", "families", "get_family"]
+__all__ = [
+    "EnvFamily",
+    "Parameter",
+    "check_values",
+    "families",
+    "get_family",
+    "refresh_published",
+]
 
 _FAMILIES: dict[str, EnvFamily] = {
     f.name: f
@@ -31,19 +40,51 @@ _FAMILIES: dict[str, EnvFamily] = {
 }
 
 
+_BUILT_IN = tuple(_FAMILIES)
+_entry_points_loaded = False
+
+
+def _load_entry_points() -> None:
+    """Add, once per process, the families installed packages publish (entry points ``currigraph.environments``)
+    and those the server's ``CURRIGRAPH_ENVIRONMENTS`` file declares."""
+    global _entry_points_loaded
+    if not _entry_points_loaded:
+        _entry_points_loaded = True
+        import os
+
+        published = entry_point_families()
+        if path := os.environ.get("CURRIGRAPH_ENVIRONMENTS"):
+            published += configured_families(path)
+        for family in published:
+            _FAMILIES.setdefault(family.name, family)
+
+
+def refresh_published() -> None:
+    """Forget the published families, so that the next look reads the entry points and the config file again."""
+    global _entry_points_loaded
+    for name in [n for n in _FAMILIES if n not in _BUILT_IN]:
+        del _FAMILIES[name]
+    _entry_points_loaded = False
+
+
 def families() -> list[EnvFamily]:
-    """Every registered family, in registry order."""
+    """Every known family: the built-ins, then those installed packages publish, in registry order."""
+    _load_entry_points()
     return list(_FAMILIES.values())
 
 
 def get_family(name: str) -> EnvFamily:
-    """The family registered as ``name``.
+    """The family registered as ``name``, or the custom one a ``gym:…`` name describes (``envs.custom``).
 
     Raises
     ------
     SpecError
         If no family has that name; the message lists the known ones.
     """
+    if isinstance(name, str) and name.startswith(CUSTOM_PREFIX):
+        return family_from_key(name)
+    if name not in _BUILT_IN:
+        _load_entry_points()
     try:
         return _FAMILIES[name]
     except (KeyError, TypeError) as err:

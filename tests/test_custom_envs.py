@@ -1,0 +1,224 @@
+"""Bring your own environment: a gymnasium id with declared parameters, a published family, the dashboard's limits."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+from engine.cli import main
+from engine.keys import grid_keys
+from engine.spec import ExperimentSpec
+from engine.store import Store
+from tests.conftest import ROOT, run_cli, write_spec
+
+TESTPKG = ROOT / "tests" / "fixtures" / "testpkg"
+HP = {"n_steps": 128, "batch_size": 64, "n_epochs": 1, "policy_kwargs": {"net_arch": [16]}}
+BYO = {
+    "name": "Pendulum-v1, g declared",
+    "environment": {
+        "gym_id": "Pendulum-v1",
+        "parameters": {"g": {"low": 1.0, "high": 20.0, "default": 10.0, "description": "gravity (m/s²)"}},
+    },
+    "parameters": {"g": [8.0, 12.0]},
+    "target_reward": -200.0,
+    "n_envs": 2,
+    "hyperparameters": HP,
+    "grid": {"timesteps": 512, "last_episodes": 2},
+    "evaluation": {"episodes": 2, "seed": 100},
+    "curriculum": {"phase_timesteps": 256},
+    "seeds": [0, 1],
+}
+
+
+def with_testpkg() -> dict:
+    """The environment of a process in which the tests' package is installed (on its path, with its dist-info)."""
+    return {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(TESTPKG)])}
+
+
+def test_a_gymnasium_id_with_a_declared_parameter_trains_as_its_built_in_twin(tmp_path):
+    # gymnasium's Pendulum-v1 with g as a declared keyword argument, and the built-in pendulum family
+    # (tested step for step against Pendulum-v1) under the same settings: the same numbers.
+    resolved = ExperimentSpec.parse({**BYO, "environment": "pendulum", "trainer": "sb3"}).resolved_hyperparameters()
+    byo = {**BYO, "hyperparameters": resolved}
+    twin = {**byo, "environment": "pendulum", "trainer": "sb3", "name": "built-in twin"}
+    for name, spec in (("byo", byo), ("twin", twin)):
+        run_cli("run", str(write_spec(tmp_path, spec, f"{name}.yaml")), "--store", str(tmp_path / name))
+    curves = {}
+    for name, spec in (("byo", byo), ("twin", twin)):
+        parsed = ExperimentSpec.parse(spec)
+        with Store(tmp_path / name) as store:
+            trainings = store.trainings(grid_keys(parsed).values())
+            curves[name] = [trainings[k]["curve"] for k in grid_keys(parsed).values()]
+            assert store.experiment(1)["status"] == "done"
+    assert curves["byo"] == curves["twin"] and all(curves["byo"])
+    shown = json.loads(run_cli("show", "1", "--store", str(tmp_path / "byo"), "--json").stdout)
+    twin_shown = json.loads(run_cli("show", "1", "--store", str(tmp_path / "twin"), "--json").stdout)
+    assert [s["curriculum"]["eval_reward"] for s in shown["seeds"]] == [
+        s["curriculum"]["eval_reward"] for s in twin_shown["seeds"]
+    ]
+
+
+def test_a_published_family_is_listed_and_runs_end_to_end(tmp_path):
+    import subprocess
+    import sys
+
+    env = with_testpkg()
+    listed = subprocess.run(
+        [sys.executable, "-m", "engine", "envs", "--json"], env=env, capture_output=True, text=True, check=True
+    )
+    corridor = next(f for f in json.loads(listed.stdout) if f["name"] == "corridor")
+    assert [p["name"] for p in corridor["parameters"]] == ["config.length", "config.slip"]
+    assert corridor["target_reward"] == -10.0 and corridor["gym_id"] == "currigraph_testpkg:Corridor-v0"
+    spec = {
+        "name": "corridor lengths",
+        "environment": "corridor",
+        "parameters": {"config.length": [3, 6]},  # an integer key of the config dict
+        "grid": {"timesteps": 512, "last_episodes": 3},
+        "evaluation": {"episodes": 2},
+        "curriculum": {"phase_timesteps": 256},
+        "seeds": [0, 1],
+    }
+    path = write_spec(tmp_path, spec)
+    proc = subprocess.run(
+        [sys.executable, "-m", "engine", "run", str(path), "--store", str(tmp_path / "s"), "--workers", "2"],
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    with Store(tmp_path / "s") as store:
+        exp = store.experiment(1)
+    assert exp["status"] == "done"
+    # Each step pays -1 and a corridor of n cells takes at least n steps: every episode returns at most -n.
+    # (Run in the package's presence: building the spec's keys needs the family.)
+    check = (
+        "import json, sys\n"
+        "from engine.keys import grid_keys\nfrom engine.spec import ExperimentSpec\nfrom engine.store import Store\n"
+        "s = Store(sys.argv[1]); spec = ExperimentSpec.parse(s.experiment(1)['spec'])\n"
+        "ts = s.trainings(grid_keys(spec).values()).values()\n"
+        "print(json.dumps([[t['combination']['config.length'], [r for _, r in t['curve']]] for t in ts]))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", check, str(tmp_path / "s")], env=env, capture_output=True, text=True, check=True
+    )
+    trainings = json.loads(out.stdout)
+    assert len(trainings) == 4 and all(returns for _, returns in trainings)
+    assert all(r <= -n for n, returns in trainings for r in returns)
+    # Without the package, the family is unknown and the error says so.
+    alone = run_cli("run", str(path), "--store", str(tmp_path / "t"), check=False)
+    assert alone.returncode == 2 and "unknown environment 'corridor'" in alone.stderr
+
+
+BAD = {
+    "unknown gym id": ({"environment": {**BYO["environment"], "gym_id": "NoSuchEnv-v9"}}, "environment.gym_id"),
+    "default out of its range": (
+        {"environment": {"gym_id": "Pendulum-v1", "parameters": {"g": {"low": 1, "high": 5, "default": 10.0}}}},
+        "environment.parameters.g: needs low ≤ default ≤ high",
+    ),
+    "value out of the declared range": (
+        {"parameters": {"g": [8.0, 25.0]}},
+        "parameters.g.1: value 25.0 is out of range",
+    ),
+    "an argument the environment does not take": (
+        {
+            "environment": {
+                "gym_id": "Pendulum-v1",
+                "parameters": {"gravity": {"low": 1, "high": 20, "default": 10.0}},
+            },
+            "parameters": {"gravity": [8.0]},
+        },
+        "environment: Pendulum-v1 cannot be built with its parameters' defaults",
+    ),
+    "no target reward": ({"target_reward": None}, "target_reward: required: Pendulum-v1 has no default target reward"),
+    "a wrapper off the list": (
+        {"environment": {**BYO["environment"], "wrappers": ["os.system"]}},
+        "environment.wrappers.0",
+    ),
+    "an unknown field": ({"environment": {**BYO["environment"], "entry": "x:y"}}, "environment.entry"),
+    "a fixed and a varied value at once": (
+        {"environment": {**BYO["environment"], "kwargs": {"g": 3.0}}},
+        "environment.parameters.g: 'g' is also in kwargs",
+    ),
+    "a name that is not one": ({"environment": "gym:{not json"}, "environment: not a custom environment name"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD))
+def test_a_bad_custom_environment_is_refused_by_field_before_a_store_exists(case, tmp_path, capsys):
+    change, words = BAD[case]
+    spec = {**BYO, **change}
+    if spec.get("target_reward") is None:
+        spec.pop("target_reward")
+    assert main(["run", str(write_spec(tmp_path, spec)), "--store", str(tmp_path / "never")]) == 2
+    err = capsys.readouterr().err
+    assert words in err, err
+    assert not (tmp_path / "never").exists()
+
+
+def setup_page(monkeypatch, store: Path, environments: Path | None = None):
+    from streamlit.testing.v1 import AppTest
+
+    monkeypatch.setenv("CURRIGRAPH_STORE", str(store))
+    if environments is not None:
+        monkeypatch.setenv("CURRIGRAPH_ENVIRONMENTS", str(environments))
+    at = AppTest.from_file(str(ROOT / "app.py"), default_timeout=120)
+    at.run()
+    at.switch_page("pages/setup.py")
+    at.run()
+    assert not at.exception, [e.value for e in at.exception]
+    return at
+
+
+@pytest.mark.parametrize(
+    "environment",
+    [
+        BYO["environment"],  # a declaration: the dashboard never builds what a browser declares
+        'gym:{"gym_id":"os:system","parameters":{"g":{"low":1,"high":2,"default":1}}}',  # a module to import
+        "LunarLander-v3",  # a gymnasium id the server has not declared
+    ],
+)
+def test_the_dashboard_refuses_an_environment_the_server_does_not_offer(monkeypatch, tmp_path, environment):
+    import sys
+
+    from dashboard.setup_form import form_from_spec
+    from engine.errors import SpecError
+
+    before = set(sys.modules)
+    with pytest.raises(SpecError) as err:
+        form_from_spec({**BYO, "environment": environment})
+    assert "is not an environment this dashboard offers" in str(err.value)
+    assert "CURRIGRAPH_ENVIRONMENTS" in str(err.value)
+    assert not {m for m in set(sys.modules) - before if m.startswith("os")}  # nothing was imported for it
+
+
+def test_an_environment_the_server_declares_is_offered_on_setup_and_validates(monkeypatch, tmp_path):
+    declared = tmp_path / "environments.yaml"
+    declared.write_text(
+        json.dumps(
+            {
+                "windy_pendulum": {
+                    "gym_id": "Pendulum-v1",
+                    "parameters": {"g": {"low": 2.0, "high": 20.0, "default": 10.0}},
+                    "target_reward": -200.0,
+                    "summary": "Pendulum-v1 with gravity as a parameter",
+                }
+            }
+        )
+    )
+    from engine.envs import refresh_published
+
+    refresh_published()  # this process read the published families already, without the server's file
+    try:
+        at = setup_page(monkeypatch, tmp_path / "store", declared)
+        box = at.selectbox(key="setup.environment")
+        assert any(o.startswith("windy_pendulum — Pendulum-v1 with gravity") for o in box.options)
+        box.set_value("windy_pendulum").run()
+    finally:
+        monkeypatch.delenv("CURRIGRAPH_ENVIRONMENTS")
+        refresh_published()
+    assert not at.exception, [e.value for e in at.exception]
+    assert at.query_params["environment"] == "windy_pendulum"
+    assert not at.error, [e.value for e in at.error]  # its default spec validates
