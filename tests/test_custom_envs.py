@@ -222,3 +222,17 @@ def test_an_environment_the_server_declares_is_offered_on_setup_and_validates(mo
     assert not at.exception, [e.value for e in at.exception]
     assert at.query_params["environment"] == "windy_pendulum"
     assert not at.error, [e.value for e in at.error]  # its default spec validates
+
+
+def test_the_readmes_own_environment_spec_is_valid_and_every_combination_builds():
+    import re
+
+    import yaml
+
+    from engine.pipeline import preflight
+
+    text = (ROOT / "README.md").read_text()
+    block = re.search(r"## Bring your own environment.*?```yaml\n(.*?)```", text, re.S).group(1)
+    spec = ExperimentSpec.parse(yaml.safe_load(block))
+    assert spec.resolved_target_reward() == 200 and spec.n_combinations == 4
+    preflight(spec)  # builds, resets and steps LunarLander-v3 at every combination
