@@ -34,6 +34,7 @@ __all__ = [
     "band",
     "curves_figure",
     "ema",
+    "eval_spread_figure",
     "grid_curves_figure",
 ]
 
@@ -276,5 +277,46 @@ def grid_curves_figure(
         height=460,
         margin={"t": 30},
         legend={"title": {"text": "combination (easy → hard)"}},
+    )
+    return fig
+
+
+def eval_spread_figure(report: Mapping) -> go.Figure:
+    """Every evaluation episode on the target, by seed and run, beside its mean: a box with all its points.
+
+    The means in the tables are of these returns; the spread shows whether a difference in
+    means is a few lucky episodes or all of them. The dotted line is the target reward T.
+    """
+    fig = go.Figure()
+    for kind, label in RUN_LABELS.items():
+        xs, ys = [], []
+        for entry in report["seeds"]:
+            run = entry.get(kind)
+            if run and run.get("eval_returns"):
+                xs += [f"seed {entry['seed']}"] * len(run["eval_returns"])
+                ys += list(run["eval_returns"])
+        if ys:
+            fig.add_trace(
+                go.Box(
+                    x=xs,
+                    y=ys,
+                    name=label,
+                    marker={"color": RUN_COLORS[kind], "size": 5},
+                    boxpoints="all",
+                    jitter=0.4,
+                    pointpos=0,
+                    boxmean=True,
+                    hovertemplate="%{x}: %{y:.1f}<extra>" + label + "</extra>",
+                )
+            )
+    target = (report.get("summary") or {}).get("target_reward")
+    if target is not None:
+        fig.add_hline(y=target, line={"dash": "dot", "color": "#666"}, annotation_text=f"T = {target:g}")
+    fig.update_layout(
+        boxmode="group",
+        height=360,
+        yaxis_title="return of one evaluation episode",
+        legend={"orientation": "h", "y": -0.2},
+        margin={"t": 30},
     )
     return fig

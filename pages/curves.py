@@ -6,7 +6,7 @@ View in the URL: ``?experiment=<id>&smooth=<0..0.99>&seeds=1&whole=1&seed=<seed>
 import streamlit as st
 
 from dashboard.common import copy_link, query_value, report_in_view, require_router, set_query
-from dashboard.curves_view import BANDS, curves_figure, grid_curves_figure
+from dashboard.curves_view import BANDS, curves_figure, eval_spread_figure, grid_curves_figure
 from dashboard.formatting import plain
 from dashboard.report_data import seeds
 from dashboard.results_view import (
@@ -92,6 +92,11 @@ if has_comparison(rep):
         column_config={c: st.column_config.NumberColumn(format=f) for c, f in PER_SEED_FORMATS.items()},
     )
     st.caption("Every seed, none left out; I is blank where vanilla reached the target (then it is undefined).")
+    st.plotly_chart(eval_spread_figure(rep), key="eval_spread_chart")
+    st.caption(
+        "Every evaluation episode behind those means, by seed and run (the box's dashed line is its mean, "
+        "the dotted line T): a gain that rests on a few lucky episodes shows here."
+    )
 elif rep.get("summary"):
     st.info("This experiment's summary predates the confidence intervals: resume it to recompute the comparison.")
 else:

@@ -243,6 +243,21 @@ def test_curves_page_shows_every_seed_and_the_paired_comparison(monkeypatch, fin
     assert chart["layout"]["xaxis"]["range"] == pytest.approx([0, 1.03 * t]), "the x axis starts on the curriculum's t"
 
 
+def test_curves_page_shows_every_evaluation_episode_beside_the_means(monkeypatch, finished_store):
+    at = open_page(monkeypatch, finished_store, "pages/curves.py")
+    spread = figure(at, "eval_spread_chart")
+    with Store(finished_store) as store:
+        runs = store.runs(1)
+    by_name = {trace["name"]: trace for trace in spread["data"]}
+    for kind, label in (("curriculum", "curriculum run"), ("vanilla", "vanilla run (same t)")):
+        trace = by_name[label]
+        expected = [r for seed in (0, 1) for r in runs[(seed, kind)]["eval_returns"]]  # straight from the store
+        assert trace["y"] == pytest.approx(expected)
+        assert trace["x"] == [f"seed {seed}" for seed in (0, 1) for _ in runs[(seed, kind)]["eval_returns"]]
+        assert trace["boxpoints"] == "all" and trace["boxmean"] is True
+    assert len(spread["data"]) == 3
+
+
 def test_curves_settings_come_from_the_url(monkeypatch, finished_store, real):
     at = open_page(monkeypatch, finished_store, "pages/curves.py", smooth=0.3, seeds=1, seed=1, grid=1, whole=1)
     assert at.slider(key="curves_smooth").value == pytest.approx(0.3)
