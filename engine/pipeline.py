@@ -569,7 +569,10 @@ class _Stages:
         self.progress("curriculum", done, len(self.seeds), steps_done, steps_total)
         for i, result in self.executor.run(train_curriculum, jobs, should_stop=self.should_stop):
             s = todo[i]
-            self.store.put_run(self.id, s, "curriculum", _run_json(result, phases=jobs[i].phases))
+            run = _run_json(result, phases=jobs[i].phases)
+            if result.model:
+                run.update(self.store.put_run_model(f"curriculum-{self.id}-{s}", result.model))
+            self.store.put_run(self.id, s, "curriculum", run)
             done += 1
             steps_done += result.timesteps
             steps_total += result.timesteps - upper[s]
@@ -600,7 +603,10 @@ class _Stages:
         jobs = [(self.curriculum_job(s, plans[s]), steps) for s, _, steps in todo]
         for i, result in self.executor.run(_vanilla, jobs, should_stop=self.should_stop):
             s, kind, steps = todo[i]
-            self.store.put_run(self.id, s, kind, {**_run_json(result), "key": keys[todo[i]]})
+            run = {**_run_json(result), "key": keys[todo[i]]}
+            if result.model:  # named by its key: the experiments that share the run share the file
+                run.update(self.store.put_run_model(f"vanilla-{keys[todo[i]]}", result.model))
+            self.store.put_run(self.id, s, kind, run)
             done += 1
             steps_done += result.timesteps
             steps_total += result.timesteps - steps

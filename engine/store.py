@@ -16,10 +16,11 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import sqlite3
 import tempfile
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -33,6 +34,7 @@ STATUSES = ("queued", "running", "cancelling", "cancelled", "done", "failed")
 """What the store records of an experiment's life; readers show ``engine.lifecycle.shown_status``."""
 
 POOLED_SEED = -1
+_MODEL_NAME = re.compile(r"[A-Za-z0-9_.-]{1,120}")
 """The seed under which a pooled experiment stores its one plan."""
 
 
@@ -386,6 +388,32 @@ class Store:
             raise StoreError(f"no stored training has the key {key}")
         if row[0] is not None and hashlib.sha256(data).hexdigest() != row[0]:
             raise CorruptModel(key, "its model file is not the one stored (its SHA-256 differs)")
+        return data
+
+    def put_run_model(self, name: str, model: bytes) -> dict[str, str]:
+        """Write a curriculum or vanilla run's model as ``models/<name>.zip``; what its run JSON keeps of it."""
+        if not _MODEL_NAME.fullmatch(name):
+            raise StoreError(f"{name!r} is not a model name (letters, digits, '-', '_' and '.')")
+        _write_atomic(self.models_dir / f"{name}.zip", model)
+        return {"model": name, "model_sha256": hashlib.sha256(model).hexdigest()}
+
+    def read_run_model(self, run: Mapping[str, Any]) -> bytes:
+        """The model of a stored run, checked against the SHA-256 its run JSON keeps (as ``read_model`` does).
+
+        Raises
+        ------
+        StoreError
+            If the run has no model, or its file is missing or not the one this store wrote.
+        """
+        name = run.get("model")
+        if not isinstance(name, str) or not _MODEL_NAME.fullmatch(name):
+            raise StoreError("this run kept no model (it ran before runs stored theirs)")
+        try:
+            data = (self.models_dir / f"{name}.zip").read_bytes()
+        except OSError as err:
+            raise StoreError(f"model {name}: its file cannot be read ({err.strerror or err})") from err
+        if hashlib.sha256(data).hexdigest() != run.get("model_sha256"):
+            raise StoreError(f"model {name}: its file is not the one this store wrote, so it is not offered")
         return data
 
     def model_ok(self, key: str) -> bool:

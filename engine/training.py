@@ -314,7 +314,8 @@ def train_curriculum(job: CurriculumJob) -> RunResult:
     g = job.initial_timesteps  # a warm start's grid steps open the run: its curve and its t include them
     curve = [list(p) for p in job.initial_curve] + [[s + g, r] for s, r in switcher.curve]
     starts = [0] + [s + g for s in switcher.phase_starts[1:]]
-    return RunResult(t + g, curve, time.perf_counter() - began, phase_starts=starts, eval_returns=returns)
+    seconds = time.perf_counter() - began
+    return RunResult(t + g, curve, seconds, phase_starts=starts, eval_returns=returns, model=model_bytes(model))
 
 
 def train_vanilla(job: CurriculumJob, timesteps: int) -> RunResult:
@@ -327,7 +328,8 @@ def train_vanilla(job: CurriculumJob, timesteps: int) -> RunResult:
     model.learn(total_timesteps=timesteps, callback=recorder)
     env.close()
     returns = evaluate_policy_on(model, job.environment, target, job.eval_episodes, job.eval_seed)
-    return RunResult(model.num_timesteps, recorder.curve, time.perf_counter() - began, eval_returns=returns)
+    seconds = time.perf_counter() - began
+    return RunResult(model.num_timesteps, recorder.curve, seconds, eval_returns=returns, model=model_bytes(model))
 
 
 def evaluate_policy_on(
