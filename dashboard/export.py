@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import html
 from collections.abc import Mapping
+from typing import Any
 
 import pandas as pd
 import yaml
 
 from dashboard.curves_view import curves_figure
-from dashboard.formatting import percent_columns
+from dashboard.formatting import combination_label, percent_columns
 from dashboard.graph_view import (
     GraphView,
     edge_table,
@@ -26,8 +27,12 @@ from dashboard.report_data import (
     seeds,
 )
 from dashboard.results_view import comparison_table, has_comparison, headline, how_to_read, per_seed_table, plan_text
+from engine.store import Store
 
 __all__ = [
+    "load_snippet",
+    "model_choices",
+    "model_file",
     "report_html",
     "report_tables",
 ]
@@ -139,3 +144,39 @@ def report_html(report: Mapping, seed: int | None = None) -> str:
     if found:
         raise RuntimeError(f"the report HTML loads {found[0]!r}; it must work offline")
     return doc
+
+
+def model_choices(report: Mapping, store: Store) -> dict[str, tuple[str, Any]]:
+    """Every stored model of the experiment, by label: ("run", its run) or ("grid", its training key).
+
+    Runs made before runs kept their models have none, and are left out.
+    """
+    from dashboard.curves_view import RUN_LABELS
+    from engine.keys import grid_keys
+    from engine.spec import ExperimentSpec
+
+    spec = ExperimentSpec.parse(report["spec"])
+    keys = grid_keys(spec)
+    stored = store.training_keys(keys.values())
+    out: dict[str, tuple[str, Any]] = {}
+    for entry in report["seeds"]:
+        seed = entry["seed"]
+        for kind, label in RUN_LABELS.items():
+            run = entry.get(kind)
+            if run and run.get("model"):
+                out[f"seed {seed} · {label}"] = ("run", run)
+        for (s, combo), key in keys.items():
+            if s == seed and key in stored:
+                out[f"seed {seed} · grid model of ({combination_label(spec.names, combo)})"] = ("grid", key)
+    return out
+
+
+def model_file(store: Store, choice: tuple[str, Any]) -> bytes:
+    """The SB3 zip of a ``model_choices`` entry, checked against the SHA-256 the store keeps."""
+    kind, what = choice
+    return store.read_run_model(what) if kind == "run" else store.read_model(what)
+
+
+def load_snippet(algorithm: str, file_name: str) -> str:
+    """The two lines that load a downloaded model."""
+    return f'from stable_baselines3 import {algorithm}\nmodel = {algorithm}.load("{file_name}", device="cpu")'

@@ -18,7 +18,7 @@ from dashboard.common import (
     set_query,
 )
 from dashboard.curves_view import curves_figure
-from dashboard.export import report_html, report_tables
+from dashboard.export import load_snippet, model_choices, model_file, report_html, report_tables
 from dashboard.formatting import format_number, plain
 from dashboard.graph_view import GraphView, graph_height, graph_html, graph_nodes, path_counts, phases_table
 from dashboard.ordering_view import effect_sizes, marginal_means_figure, marginal_means_table
@@ -32,6 +32,7 @@ from dashboard.results_view import (
     per_seed_table,
     plan_text,
 )
+from engine.keys import environment_label
 
 require_router()
 
@@ -54,7 +55,7 @@ seed_list = seeds(rep)
 planned = planned_seeds(rep)
 spec = rep["spec"]
 st.caption(
-    f"Status: **{rep['status']}** · environment {spec['environment']} · "
+    f"Status: **{rep['status']}** · environment {environment_label(spec['environment'])} · "
     f"{len(graph_nodes(rep, seed_list[0]))} combinations · seeds {', '.join(map(str, seed_list))}"
 )
 if rep["status"] != "done":
@@ -69,7 +70,8 @@ parameters = " · ".join(
     f"{name}: {', '.join(map(format_number, values))}" for name, values in spec["parameters"].items()
 )
 st.markdown(
-    f"**{spec['environment']}** with {parameters}; {spec['algorithm']}, seeds {spec['seeds']}, mode {spec['mode']}."
+    f"**{environment_label(spec['environment'])}** with {parameters}; {spec['algorithm']}, "
+    f"seeds {spec['seeds']}, mode {spec['mode']}."
 )
 with st.expander("The whole spec (YAML)"):
     st.code(yaml.safe_dump(spec, sort_keys=False), language="yaml")
@@ -109,6 +111,27 @@ st.dataframe(
     key="report_results",
     column_config={c: st.column_config.NumberColumn(format=f) for c, f in PER_SEED_FORMATS.items()},
 )
+
+st.header("Models")
+models = model_choices(rep, get_store())
+if models:
+    chosen_model = st.selectbox("Model", list(models), key="report_model")
+    model_name = f"currigraph-{experiment}-" + "-".join(
+        "".join(ch if ch.isalnum() or ch in ".=" else "-" for ch in part) for part in chosen_model.split(" · ")
+    )
+    st.download_button(
+        "Download its stable-baselines3 zip",
+        data=lambda: model_file(get_store(), models[chosen_model]),
+        file_name=f"{model_name}.zip",
+        mime="application/zip",
+        on_click="ignore",
+        icon=":material/download:",
+        key="report_model_download",
+    )
+    st.code(load_snippet(spec["algorithm"], f"{model_name}.zip"), language="python")
+    st.caption("Every grid model, and every curriculum and vanilla run's final model, as SB3 saved it.")
+else:
+    st.info("No stored model yet.")
 
 st.header("Export")
 updated = get_store().experiment(experiment)["updated"]

@@ -619,3 +619,42 @@ def test_compare_page_shows_each_experiment_with_its_intervals(monkeypatch, two_
 def test_compare_without_finished_experiments_says_so(monkeypatch, tmp_path):
     at = open_page(monkeypatch, tmp_path / "empty", "pages/compare.py")
     assert "No finished experiment yet" in at.info[0].value
+
+
+def test_report_offers_every_stored_model_with_the_lines_that_load_it(monkeypatch, finished_store, tmp_path):
+    from stable_baselines3 import PPO
+
+    from dashboard.export import model_choices, model_file
+
+    at = open_page(monkeypatch, finished_store, "pages/report.py")
+    box = at.selectbox(key="report_model")
+    assert "seed 0 · curriculum run" in box.options and "seed 1 · vanilla run (t + design cost)" in box.options
+    assert sum("grid model of" in o for o in box.options) == 8, "4 combinations × 2 seeds"
+    assert any('PPO.load("currigraph-1-seed-0-curriculum-run.zip"' in c.value for c in at.code)
+    with Store(finished_store) as store:
+        rep = experiment_report(store, 1)
+        choices = model_choices(rep, store)
+        run = store.runs(1)[(0, "curriculum")]
+        data = model_file(store, choices["seed 0 · curriculum run"])
+    (tmp_path / "m.zip").write_bytes(data)
+    model = PPO.load(tmp_path / "m.zip", device="cpu")
+    from engine.training import evaluate_policy_on
+
+    # The downloaded model is the run's final agent: it scores what the run's evaluation stored.
+    assert evaluate_policy_on(model, "pendulum", run["phases"][-1], 2, 100) == run["eval_returns"]
+
+
+def test_a_run_model_that_is_not_the_stored_one_is_never_offered(finished_store, tmp_path):
+    import shutil
+
+    from engine.errors import StoreError
+
+    store_dir = tmp_path / "store"
+    shutil.copytree(finished_store, store_dir)
+    with Store(store_dir) as store:
+        run = store.runs(1)[(0, "curriculum")]
+        (store_dir / "models" / f"{run['model']}.zip").write_bytes(b"not the model")
+        with pytest.raises(StoreError, match="is not the one this store wrote"):
+            store.read_run_model(run)
+        with pytest.raises(StoreError, match="kept no model"):
+            store.read_run_model({"model": "../../etc/passwd"})
