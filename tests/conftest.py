@@ -44,6 +44,13 @@ def run_cli(*args: str, store: Path | None = None, check: bool = True, timeout: 
     return proc
 
 
+def without_clock(value):
+    """A run without what the wall clock sets: its seconds, and its model file's hash (a zip keeps its write time)."""
+    return (
+        {k: v for k, v in value.items() if k not in ("seconds", "model_sha256")} if isinstance(value, dict) else value
+    )
+
+
 def write_spec(folder: Path, spec: dict, name: str = "spec.yaml") -> Path:
     path = folder / name
     path.write_text(yaml.safe_dump(spec))

@@ -17,7 +17,7 @@ import pytest
 from engine import estimates, planning
 from engine.spec import ExperimentSpec
 from engine.store import Store
-from tests.conftest import ROOT, TINY_SPEC, run_cli, write_spec
+from tests.conftest import ROOT, TINY_SPEC, run_cli, without_clock, write_spec
 
 
 def show(store, experiment_id=1) -> dict:
@@ -101,8 +101,7 @@ def test_worker_count_does_not_change_the_numbers(finished_store, tmp_path):
     one, two = show(tmp_path / "s"), show(finished_store)
     for a, b in zip(one["seeds"], two["seeds"], strict=True):
         for field in ("train_rewards", "evaluations", "path", "curriculum", "vanilla"):
-            a_field = {k: v for k, v in a[field].items() if k != "seconds"} if isinstance(a[field], dict) else a[field]
-            b_field = {k: v for k, v in b[field].items() if k != "seconds"} if isinstance(b[field], dict) else b[field]
+            a_field, b_field = (without_clock(x[field]) for x in (a, b))
             assert a_field == b_field, field
 
 

@@ -23,7 +23,7 @@ from engine.pipeline import run_experiment
 from engine.results import experiment_report
 from engine.spec import ExperimentSpec
 from engine.store import Store
-from tests.conftest import ROOT, TINY_SPEC, run_cli, write_spec
+from tests.conftest import ROOT, TINY_SPEC, run_cli, without_clock, write_spec
 from tests.fixtures.server import free_port
 
 
@@ -31,7 +31,7 @@ def strip(entry: dict) -> dict:
     """A seed's results without wall-clock figures."""
     out = {}
     for key, value in entry.items():
-        out[key] = {k: v for k, v in value.items() if k != "seconds"} if isinstance(value, dict) else value
+        out[key] = without_clock(value)
     return out
 
 
