@@ -190,6 +190,8 @@ class ExperimentSpec(_Frozen):
     trainer: Literal["sb3", "batched"] | None = None
     """How the grid is trained: ``sb3``, one stable-baselines3 agent per job, or ``batched``, every
     agent of the stage at once in one process (PPO without gSDE); default the environment's."""
+    videos: bool = False
+    """Record a few seconds of the curriculum and vanilla agents on the target at the end of a run (on Curves)."""
     executor: Literal["local", "ray"] = "local"
     """Where jobs run: local worker processes, or Ray (a local one, or the cluster at ``ray_address``)."""
     ray_address: str | None = None
@@ -257,12 +259,14 @@ class ExperimentSpec(_Frozen):
     def spec_hash(self) -> str:
         """A digest of the spec's content; re-running an identical spec resumes its experiment.
 
-        Fields added later (``trainer``, ``curriculum.policy``, ``curriculum.warm_start``) are not
+        Fields added later (``trainer``, ``videos``, ``curriculum.policy``, ``curriculum.warm_start``) are not
         hashed while at their defaults, so specs stored before they existed still resume.
         """
         data = self.to_dict()
         if data.get("trainer") is None:
             data.pop("trainer", None)
+        if data.get("videos") is False:
+            data.pop("videos", None)
         for name, default in (("policy", "threshold"), ("warm_start", None)):
             if data["curriculum"].get(name) == default:
                 data["curriculum"].pop(name)

@@ -416,6 +416,22 @@ class Store:
             raise StoreError(f"model {name}: its file is not the one this store wrote, so it is not offered")
         return data
 
+    def put_video(self, name: str, data: bytes) -> None:
+        """Store a rollout clip as ``videos/<name>.gif`` (written atomically)."""
+        if not _MODEL_NAME.fullmatch(name):
+            raise StoreError(f"{name!r} is not a clip name (letters, digits, '-', '_' and '.')")
+        (self.root / "videos").mkdir(exist_ok=True)
+        _write_atomic(self.root / "videos" / f"{name}.gif", data)
+
+    def video(self, name: str) -> bytes | None:
+        """A stored rollout clip, or None."""
+        if not _MODEL_NAME.fullmatch(name):
+            return None
+        try:
+            return (self.root / "videos" / f"{name}.gif").read_bytes()
+        except OSError:
+            return None
+
     def model_ok(self, key: str) -> bool:
         """Whether the stored training's model file is there and is the one stored."""
         try:

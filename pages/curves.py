@@ -5,8 +5,9 @@ View in the URL: ``?experiment=<id>&smooth=<0..0.99>&seeds=1&whole=1&seed=<seed>
 
 import streamlit as st
 
-from dashboard.common import copy_link, query_value, report_in_view, require_router, set_query
-from dashboard.curves_view import BANDS, curves_figure, eval_spread_figure, grid_curves_figure
+from dashboard.access import can_edit
+from dashboard.common import copy_link, get_store, query_value, report_in_view, require_router, set_query
+from dashboard.curves_view import BANDS, RUN_LABELS, curves_figure, eval_spread_figure, grid_curves_figure
 from dashboard.formatting import plain
 from dashboard.report_data import seeds
 from dashboard.results_view import (
@@ -18,6 +19,7 @@ from dashboard.results_view import (
     per_seed_table,
     plan_text,
 )
+from engine.videos import SECONDS, clip_name, record_runs
 
 require_router()
 
@@ -101,6 +103,29 @@ elif rep.get("summary"):
     st.info("This experiment's summary predates the confidence intervals: resume it to recompute the comparison.")
 else:
     st.info("The comparison is not done yet.")
+
+st.subheader("What the agents do")
+clip_seed = chosen if chosen is not None else seed_list[0]
+clips = {kind: get_store().video(clip_name(experiment, clip_seed, kind)) for kind in RUN_LABELS}
+if any(clips.values()):
+    for column, (kind, label) in zip(st.columns(len(RUN_LABELS)), RUN_LABELS.items(), strict=True):
+        if clips[kind]:
+            column.image(clips[kind], caption=label)
+        else:
+            column.caption(f"{label}: no clip")
+    st.caption(
+        f"Seed {clip_seed}'s agents on the target: {SECONDS} s from evaluation seed "
+        f"{rep['spec']['evaluation']['seed']}, deterministic actions (pick another seed above, under phase boundaries)."
+    )
+elif rep["status"] == "done" and can_edit():
+    if st.button(f"Record seed {clip_seed}'s clips", icon=":material/videocam:", key="curves_record"):
+        with st.spinner("Recording a few seconds of each run's agent…"):
+            st.session_state["curves_clip_notes"] = record_runs(get_store(), experiment, [clip_seed])
+        st.rerun()
+else:
+    st.caption("No clips yet: they can be recorded once the run is done, or by a spec with `videos: true`.")
+for note in st.session_state.get("curves_clip_notes", []) + (rep.get("summary") or {}).get("video_notes", []):
+    st.caption(f"No clip for {note}")
 
 show_grid = st.toggle("Show the grid's training curves", query_value("grid", False, flag), key="curves_grid")
 if show_grid:
