@@ -30,6 +30,7 @@ from dashboard.results_view import comparison_table, has_comparison, headline, h
 from engine.store import Store
 
 __all__ = [
+    "CLIP_BUDGET",
     "load_snippet",
     "model_choices",
     "model_file",
@@ -85,13 +86,19 @@ th { background: #f6f6f6; } pre { background: #f6f6f6; padding: 12px; overflow-x
 """
 
 
-def report_html(report: Mapping, seed: int | None = None) -> str:
+CLIP_BUDGET = 5_000_000
+"""The most bytes of rollout clips the offline report embeds."""
+
+
+def report_html(report: Mapping, seed: int | None = None, clips: Mapping[str, bytes] | None = None) -> str:
     """The whole experiment as one standalone HTML file that works offline.
 
     Spec, ordering (marginal means, effect sizes), the curriculum graph of ``seed`` (default
     the first) with its path and phases, the path counts over seeds, the curves and the
     results table. plotly.js is inlined once; the pyvis graph, with vis-network inlined,
-    sits in an ``iframe srcdoc``; no tag loads anything from the network.
+    sits in an ``iframe srcdoc``; no tag loads anything from the network. ``clips`` (label ->
+    GIF bytes, the seed's rollout clips) are embedded as data URIs while they fit
+    ``CLIP_BUDGET``; the report says which were left out.
     """
     seed = seeds(report)[0] if seed is None else seed
     figures = [marginal_means_figure(report), effect_sizes_figure(report), curves_figure(report, 0.6, False, seed)]
@@ -135,6 +142,7 @@ def report_html(report: Mapping, seed: int | None = None) -> str:
         _table_html(path_counts(report)),
         f"<h2>Curves (phases of seed {html.escape(str(seed))}, smoothing 0.6)</h2>",
         plots[2],
+        _clips_html(clips or {}, seed),
         "<h2>Spec</h2>",
         f"<pre>{html.escape(yaml.safe_dump(report['spec'], sort_keys=False))}</pre>",
         "</body></html>",
@@ -144,6 +152,26 @@ def report_html(report: Mapping, seed: int | None = None) -> str:
     if found:
         raise RuntimeError(f"the report HTML loads {found[0]!r}; it must work offline")
     return doc
+
+
+def _clips_html(clips: Mapping[str, bytes], seed: int) -> str:
+    if not clips:
+        return ""
+    import base64
+
+    shown, left, used = [], [], 0
+    for label, data in clips.items():
+        if used + len(data) > CLIP_BUDGET:
+            left.append(label)
+            continue
+        used += len(data)
+        uri = "data:image/gif;base64," + base64.b64encode(data).decode()
+        name = html.escape(label)
+        shown.append(f'<figure><img src="{uri}" alt="{name}"><figcaption>{name}</figcaption></figure>')
+    note = ""
+    if left:
+        note = '<p class="muted">Left out to keep the file small: ' + html.escape(", ".join(left)) + ".</p>"
+    return f"<h2>What the agents do (seed {html.escape(str(seed))}, on the target)</h2>" + "".join(shown) + note
 
 
 def model_choices(report: Mapping, store: Store) -> dict[str, tuple[str, Any]]:

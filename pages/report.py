@@ -17,7 +17,7 @@ from dashboard.common import (
     require_router,
     set_query,
 )
-from dashboard.curves_view import curves_figure
+from dashboard.curves_view import RUN_LABELS, curves_figure
 from dashboard.export import load_snippet, model_choices, model_file, report_html, report_tables
 from dashboard.formatting import format_number, plain
 from dashboard.graph_view import GraphView, graph_height, graph_html, graph_nodes, path_counts, phases_table
@@ -33,14 +33,16 @@ from dashboard.results_view import (
     plan_text,
 )
 from engine.keys import environment_label
+from engine.videos import clip_name
 
 require_router()
 
 
 @st.cache_data(max_entries=8, show_spinner="Building the report…")
 def standalone_html(experiment_id: int, updated: float, seed: int) -> str:
-    """The export, built when the button is pressed and cached until the experiment changes."""
-    return report_html(report(experiment_id), seed)
+    """The export, built when the button is pressed and cached until the experiment changes; with the seed's clips."""
+    clips = {label: get_store().video(clip_name(experiment_id, seed, kind)) for kind, label in RUN_LABELS.items()}
+    return report_html(report(experiment_id), seed, {label: data for label, data in clips.items() if data})
 
 
 @st.cache_data(max_entries=8, show_spinner=False)

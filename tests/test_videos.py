@@ -97,3 +97,22 @@ def test_an_editor_records_clips_on_demand_from_curves(monkeypatch, finished_sto
     with Store(store) as s:
         assert all(s.video(clip_name(1, 1, kind)) for kind in RUN_KINDS)
         assert not any(s.video(clip_name(1, 0, kind)) for kind in RUN_KINDS), "only the seed in view"
+
+
+def test_the_offline_report_embeds_the_seeds_clips_within_its_budget(with_clips):
+    import base64
+    import re
+
+    from dashboard.export import CLIP_BUDGET, report_html
+    from engine.results import experiment_report
+
+    with Store(with_clips) as store:
+        rep = experiment_report(store, 1)
+        clips = {kind: store.video(clip_name(1, 0, kind)) for kind in RUN_KINDS}
+    doc = report_html(rep, 0, clips)
+    embedded = [base64.b64decode(m) for m in re.findall(r'src="data:image/gif;base64,([^"]+)"', doc)]
+    assert embedded == list(clips.values()), "each clip, byte for byte, in order"
+    # Over the budget, the clips that do not fit are named instead of embedded.
+    big = {"a": b"GIF89a" + b"x" * (CLIP_BUDGET - 10), "b": clips["curriculum"]}
+    doc = report_html(rep, 0, big)
+    assert doc.count("data:image/gif;base64,") == 1 and "Left out to keep the file small: b." in doc
