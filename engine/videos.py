@@ -16,7 +16,17 @@ import numpy as np
 
 from engine.errors import CurrigraphError
 
-__all__ = ["FPS", "MAX_SIDE", "SECONDS", "VideoUnavailable", "clip_name", "record", "record_runs"]
+__all__ = [
+    "FPS",
+    "MAX_SIDE",
+    "SECONDS",
+    "VideoUnavailable",
+    "clip_name",
+    "grid_clip_name",
+    "record",
+    "record_grid",
+    "record_runs",
+]
 
 SECONDS = 6
 FPS = 20
@@ -113,3 +123,28 @@ def record_runs(store, experiment_id: int, seeds: list[int] | None = None) -> li
         except (VideoUnavailable, StoreError) as err:
             notes.append(f"seed {seed}, {kind}: {err}")
     return notes
+
+
+def grid_clip_name(key: str) -> str:
+    """The store name of a grid model's clip (by its training key)."""
+    return f"grid-{key}"
+
+
+def record_grid(store, spec, seed: int, combination: Mapping[str, float]) -> str:
+    """Record the grid model of ``combination`` and ``seed`` acting on its own combination; store it; its name.
+
+    Raises
+    ------
+    VideoUnavailable
+        If the environment cannot render here.
+    """
+    import io as _io
+
+    from engine.keys import training_key
+    from engine.training import ALGORITHM_CLASSES
+
+    key = training_key(spec, dict(combination), seed)
+    model = ALGORITHM_CLASSES[spec.algorithm].load(_io.BytesIO(store.read_model(key)), device="cpu")
+    name = grid_clip_name(key)
+    store.put_video(name, record(model, spec.environment, combination, seed=spec.evaluation.seed))
+    return name

@@ -5,6 +5,7 @@ View in the URL: ``?experiment=<id>&seed=<seed>&alternatives=1&covering=1&max_we
 
 import streamlit as st
 
+from dashboard.access import can_edit
 from dashboard.common import (
     copy_link,
     get_store,
@@ -28,6 +29,11 @@ from dashboard.graph_view import (
     transfer_matrix_figure,
 )
 from dashboard.report_data import planned_seeds, seed_entry, seeds
+from engine import planning
+from engine.errors import StoreError
+from engine.keys import training_key
+from engine.spec import ExperimentSpec
+from engine.videos import VideoUnavailable, grid_clip_name, record_grid
 
 require_router()
 
@@ -98,6 +104,26 @@ st.caption(
     "Easy → hard from left to right: a node's column is the sum of its index vector. Colour: the node's own "
     "evaluation Eval(M_a, a); edge width: W(a→b) = Eval(M_a, a) − Eval(M_a, b) normalised; hover for numbers."
 )
+
+st.subheader("A node's agent")
+nodes = graph_nodes(rep, seed)
+node_label = st.selectbox("Node", list(nodes["combination"]), key="graph_clip_node")
+spec_obj = ExperimentSpec.parse(rep["spec"])
+node = dict(zip(nodes["combination"], nodes["_combo"], strict=True))[node_label]
+node_combination = planning.as_dict(spec_obj.names, node)
+clip = get_store().video(grid_clip_name(training_key(spec_obj, node_combination, seed)))
+if clip:
+    st.image(clip, caption=f"seed {seed}'s grid model of ({node_label}), on its own combination")
+elif can_edit():
+    if st.button("Record its clip", icon=":material/videocam:", key="graph_record"):
+        try:
+            with st.spinner("Recording a few seconds of the grid model…"):
+                record_grid(get_store(), spec_obj, seed, node_combination)
+            st.rerun()
+        except (VideoUnavailable, StoreError) as err:
+            st.caption(f"No clip: {err}")
+else:
+    st.caption("No clip of this node's agent yet; an editor can record one.")
 
 st.subheader("Path")
 phases = phases_table(rep, seed)

@@ -116,3 +116,31 @@ def test_the_offline_report_embeds_the_seeds_clips_within_its_budget(with_clips)
     big = {"a": b"GIF89a" + b"x" * (CLIP_BUDGET - 10), "b": clips["curriculum"]}
     doc = report_html(rep, 0, big)
     assert doc.count("data:image/gif;base64,") == 1 and "Left out to keep the file small: b." in doc
+
+
+def test_graph_shows_a_nodes_agent_once_an_editor_records_it(monkeypatch, finished_store, tmp_path):
+    import shutil
+
+    from streamlit.testing.v1 import AppTest
+
+    from engine.keys import training_key
+    from engine.spec import ExperimentSpec
+    from engine.videos import grid_clip_name
+
+    store = tmp_path / "store"
+    shutil.copytree(finished_store, store)
+    monkeypatch.setenv("CURRIGRAPH_STORE", str(store))
+    at = AppTest.from_file(str(ROOT / "app.py"), default_timeout=180)
+    at.run()
+    at.query_params = {"experiment": "1", "seed": "1"}
+    at.switch_page("pages/graph.py")
+    at.run()
+    box = at.selectbox(key="graph_clip_node")
+    box.set_value("g=14, m=1").run()
+    at.button(key="graph_record").click().run()
+    assert not at.exception, [e.value for e in at.exception]
+    assert len(at.get("image")) == 1
+    with Store(store) as s:
+        spec = ExperimentSpec.parse(s.experiment(1)["spec"])
+        key = training_key(spec, {"g": 14.0, "m": 1.0}, 1)
+        assert s.video(grid_clip_name(key)).startswith(b"GIF8"), "the clip of seed 1's model of (g=14, m=1)"
