@@ -194,7 +194,14 @@ def test_the_dashboard_refuses_an_environment_the_server_does_not_offer(monkeypa
     assert not {m for m in set(sys.modules) - before if m.startswith("os")}  # nothing was imported for it
 
 
-def test_an_environment_the_server_declares_is_offered_on_setup_and_validates(monkeypatch, tmp_path):
+def test_an_environment_the_server_declares_runs_end_to_end_from_setup(monkeypatch, tmp_path):
+    import subprocess
+    import sys
+
+    from streamlit.testing.v1 import AppTest
+
+    from engine.envs import refresh_published
+
     declared = tmp_path / "environments.yaml"
     declared.write_text(
         json.dumps(
@@ -208,20 +215,49 @@ def test_an_environment_the_server_declares_is_offered_on_setup_and_validates(mo
             }
         )
     )
-    from engine.envs import refresh_published
-
+    store = tmp_path / "store"
+    monkeypatch.setenv("CURRIGRAPH_STORE", str(store))
+    monkeypatch.setenv("CURRIGRAPH_ENVIRONMENTS", str(declared))
+    monkeypatch.setenv("CURRIGRAPH_NO_WORKER", "1")  # the page only queues; the worker runs below
     refresh_published()  # this process read the published families already, without the server's file
     try:
-        at = setup_page(monkeypatch, tmp_path / "store", declared)
-        box = at.selectbox(key="setup.environment")
-        assert any(o.startswith("windy_pendulum — Pendulum-v1 with gravity") for o in box.options)
-        box.set_value("windy_pendulum").run()
+        at = AppTest.from_file(str(ROOT / "app.py"), default_timeout=120)
+        at.run()
+        at.switch_page("pages/setup.py")
+        at.run()
+        assert any(
+            o.startswith("windy_pendulum — Pendulum-v1 with gravity")
+            for o in at.selectbox(key="setup.environment").options
+        )
+        # A spec handed to the form (as an upload or another page does), at a tiny budget.
+        at.session_state["setup.draft"] = {
+            **{k: v for k, v in BYO.items() if k not in ("environment", "target_reward")},
+            "name": "windy from the browser",
+            "environment": "windy_pendulum",
+            "seeds": [0],
+        }
+        at.run()
+        assert not at.exception, [e.value for e in at.exception]
+        assert at.selectbox(key="setup.environment").value.startswith("windy_pendulum")
+        next(b for b in at.button if b.label == "Launch").click().run()
+        assert not at.exception, [e.value for e in at.exception]
     finally:
         monkeypatch.delenv("CURRIGRAPH_ENVIRONMENTS")
         refresh_published()
-    assert not at.exception, [e.value for e in at.exception]
-    assert at.query_params["environment"] == "windy_pendulum"
-    assert not at.error, [e.value for e in at.error]  # its default spec validates
+    (exp,) = Store(store).experiments()
+    assert exp["status"] == "queued" and exp["spec"]["environment"] == "windy_pendulum"
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "CURRIGRAPH_ENVIRONMENTS": str(declared)}
+    subprocess.run(
+        [sys.executable, "-m", "engine", "worker", "--store", str(store), "--once", "--workers", "1"],
+        env=env,
+        check=True,
+        capture_output=True,
+        timeout=300,
+    )
+    with Store(store) as s:
+        done = s.experiment(exp["id"])
+    assert done["status"] == "done", done.get("error")
+    assert done["summary"]["target"] == {"g": 12.0}
 
 
 def test_the_readmes_own_environment_spec_is_valid_and_every_combination_builds():
