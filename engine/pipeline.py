@@ -660,9 +660,9 @@ class _Stages:
         )
         self.store.set_summary(self.id, summary)
         if self.spec.videos:  # a few seconds of each run's agent on the target; failures become notes
-            from engine.videos import record_runs
+            from engine.videos import record_grid_models, record_runs
 
-            summary["video_notes"] = record_runs(self.store, self.id)
+            summary["video_notes"] = record_runs(self.store, self.id) + record_grid_models(self.store, self.id)
             self.store.set_summary(self.id, summary)
         self.progress("compare", 1, 1)
         return summary

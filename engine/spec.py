@@ -191,7 +191,7 @@ class ExperimentSpec(_Frozen):
     """How the grid is trained: ``sb3``, one stable-baselines3 agent per job, or ``batched``, every
     agent of the stage at once in one process (PPO without gSDE); default the environment's."""
     videos: bool = False
-    """Record a few seconds of the curriculum and vanilla agents on the target at the end of a run (on Curves)."""
+    """At the end of a run, record a few seconds of each run's agent on the target and each grid model on its node."""
     executor: Literal["local", "ray"] = "local"
     """Where jobs run: local worker processes, or Ray (a local one, or the cluster at ``ray_address``)."""
     ray_address: str | None = None

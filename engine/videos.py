@@ -25,6 +25,7 @@ __all__ = [
     "grid_clip_name",
     "record",
     "record_grid",
+    "record_grid_models",
     "record_runs",
 ]
 
@@ -122,6 +123,25 @@ def record_runs(store, experiment_id: int, seeds: list[int] | None = None) -> li
             )
         except (VideoUnavailable, StoreError) as err:
             notes.append(f"seed {seed}, {kind}: {err}")
+    return notes
+
+
+def record_grid_models(store, experiment_id: int) -> list[str]:
+    """Record every stored grid model of the experiment on its own combination; the notes of what could not be."""
+    from engine import planning
+    from engine.errors import StoreError
+    from engine.keys import grid_keys
+    from engine.spec import ExperimentSpec
+
+    spec = ExperimentSpec.parse(store.experiment(experiment_id)["spec"])
+    stored = store.training_keys(grid_keys(spec).values())
+    notes = []
+    for (seed, combo), key in grid_keys(spec).items():
+        if key in stored and store.video(grid_clip_name(key)) is None:
+            try:
+                record_grid(store, spec, seed, planning.as_dict(spec.names, combo))
+            except (VideoUnavailable, StoreError) as err:
+                notes.append(f"seed {seed}, grid model of {combo}: {err}")
     return notes
 
 

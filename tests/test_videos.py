@@ -31,6 +31,13 @@ def test_a_run_that_asks_for_videos_keeps_a_clip_of_every_run(with_clips):
             assert gif.n_frames > 1 and max(gif.size) <= MAX_SIDE
             assert len(data) < 1_000_000, "a clip stays small enough to embed"
     assert summary["video_notes"] == []
+    from engine.keys import grid_keys
+    from engine.spec import ExperimentSpec
+    from engine.videos import grid_clip_name
+
+    with Store(with_clips) as store:
+        keys = grid_keys(ExperimentSpec.parse(store.experiment(1)["spec"])).values()
+        assert all(store.video(grid_clip_name(k)).startswith(b"GIF8") for k in keys), "every grid model's clip too"
 
 
 def test_a_clip_is_the_agent_acting_from_the_evaluation_seed(with_clips):
