@@ -85,6 +85,12 @@ class Run(TypedDict):
     """Curriculum runs only: the env step at which each phase began."""
     phases: NotRequired[list[Combination]]
     """Curriculum runs only: the path's combinations, one phase each."""
+    key: NotRequired[str]
+    """Vanilla runs only: ``keys.vanilla_key``, which experiments asking for the same run share it by."""
+    model: NotRequired[str]
+    """The run's final model, ``models/<model>.zip`` (runs made before runs kept their models have none)."""
+    model_sha256: NotRequired[str]
+    """That file's SHA-256, checked before the model is offered."""
 
 
 class SeedFigures(TypedDict):
