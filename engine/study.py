@@ -483,13 +483,15 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
         "| C − V (t + design cost) | I (t + design cost) | P(C > V) |",
         "|---|---|---:|---:|---:|---:|---:|---:|",
     ]
-    wins_t, wins_dc = set(), set()
+    wins_t, wins_dc, reached = set(), set(), set()
     for env in envs:
         for p in env["policies"]:
             if p["status"] != "done":
                 lines.append(f"| {env['name']} | {p['policy']} | *{p['status']}* | | | | | |")
                 continue
             a, b = p["vs_vanilla"], p["vs_vanilla_design_cost"]
+            if a["vanilla_reached_target"]:
+                reached.add(env["name"])
             if _ci_above_zero(a["gain"]):
                 wins_t.add(env["name"])
             if _ci_above_zero(b["gain"]):
@@ -510,6 +512,12 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
         f" ({'met' if len(wins_t) >= 4 else 'not met'}).",
         f"- Some policy also beats vanilla at t + design cost: **{len(wins_dc)} of {len(envs)}**"
         f" ({', '.join(sorted(wins_dc)) or 'none'}); the goal is 2 ({'met' if len(wins_dc) >= 2 else 'not met'}).",
+        *(
+            f"- Caution on {name}: vanilla at t already reaches T there, so the target is not hard at this budget,"
+            " and a win against vanilla at t + design cost means the longer vanilla run did worse, not that the"
+            " curriculum helped (see its seeds below)."
+            for name in sorted(reached & wins_dc)
+        ),
         f"- Environments with results: {len(ran)} of {len(envs)}.",
         "",
         "## Per environment",
@@ -558,7 +566,13 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
             ]
             done = [p for p in env["policies"] if p["status"] == "done"]
             if done:
-                seeds = [r["seed"] for r in done[0]["per_seed"]]
+                rows = done[0]["per_seed"]
+                worse = sum(r["vanilla_design_cost"] < r["vanilla"] for r in rows)
+                lines[-1:-1] = [
+                    f"- Vanilla given t + design cost scored below vanilla at t on {worse} of {len(rows)} seeds"
+                    + (": more training made it worse there." if worse * 2 > len(rows) else ".")
+                ]
+                seeds = [r["seed"] for r in rows]
                 lines += [
                     "| seed | vanilla V (t) | vanilla (t + design cost) | "
                     + " | ".join(f"C: {p['policy']}" for p in done)
