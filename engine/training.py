@@ -32,6 +32,7 @@ from engine.curriculum import Curriculum, phase_over
 from engine.envs import get_family
 
 __all__ = [
+    "ALGORITHM_CLASSES",
     "CurriculumJob",
     "EvalJob",
     "PhaseSwitcher",

@@ -12,6 +12,10 @@ import yaml
 
 ROOT = Path(__file__).resolve().parent.parent
 
+# The tests' third-party package is installed only where a test puts it on a path; collecting it
+# (doctests) would put it on this process's path and publish its family to every test.
+collect_ignore = ["fixtures/testpkg"]
+
 TINY_SPEC = {
     "name": "tiny pendulum",
     "environment": "pendulum",

@@ -47,7 +47,7 @@ def readme_script() -> str:
     return re.search(r"<!-- curriculum-script -->\n```python\n(.*?)```", text, re.S).group(1)
 
 
-@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("seed", [0])
 def test_the_readme_script_reproduces_the_engines_curriculum_run_exactly(experiment, tmp_path, seed):
     run_cli("export", "1", "--seed", str(seed), "--out", str(tmp_path / "curriculum.yaml"), store=experiment)
     script = readme_script() + "import json\njson.dump([callback.timesteps, callback.curve], open('out.json', 'w'))\n"

@@ -17,9 +17,11 @@ from gymnasium.envs.classic_control.acrobot import AcrobotEnv
 from gymnasium.utils.env_checker import check_env
 
 from engine.envs import EnvFamily, Parameter, check_values, families, get_family
+from engine.envs.custom import CustomFamily
 from engine.errors import ParameterError, SpecError
 
-FAMILIES = families()
+# The built-in families: a package installed beside (one that publishes its own) is tested by its own tests.
+FAMILIES = [f for f in families() if not isinstance(f, CustomFamily)]
 NAMES = [f.name for f in FAMILIES]
 STEPS = 40
 

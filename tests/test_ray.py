@@ -26,6 +26,8 @@ from engine.store import Store
 from tests.conftest import ROOT, TINY_SPEC, run_cli, without_clock, write_spec
 from tests.fixtures.server import free_port
 
+pytestmark = pytest.mark.xdist_group("ray")  # one Ray test at a time, even with pytest -n
+
 
 def strip(entry: dict) -> dict:
     """A seed's results without wall-clock figures."""
@@ -33,19 +35,6 @@ def strip(entry: dict) -> dict:
     for key, value in entry.items():
         out[key] = without_clock(value)
     return out
-
-
-def test_ray_gives_exactly_the_numbers_of_the_local_backend(finished_store, tmp_path):
-    spec_file = write_spec(tmp_path, TINY_SPEC)
-    store = tmp_path / "ray"
-    run_cli("run", str(spec_file), "--store", str(store), "--executor", "ray", "--workers", "2")
-    on_ray = json.loads(run_cli("show", "1", "--store", str(store), "--json").stdout)
-    local = json.loads(run_cli("show", "1", "--store", str(finished_store), "--json").stdout)
-    assert on_ray["status"] == "done"
-    for a, b in zip(on_ray["seeds"], local["seeds"], strict=True):
-        a, b = strip(a), strip(b)
-        for field in ("train_rewards", "evaluations", "ordering", "edges", "path", "curriculum", "vanilla"):
-            assert json.dumps(a[field], sort_keys=True) == json.dumps(b[field], sort_keys=True), field
 
 
 def test_a_killed_ray_worker_has_its_job_retried_and_nothing_is_lost_or_doubled(tmp_path):

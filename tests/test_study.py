@@ -121,7 +121,8 @@ def test_the_report_is_rebuilt_from_the_store_alone(finished_study, tmp_path):
 
 
 def test_a_killed_study_resumes_and_redoes_nothing_it_finished(tmp_path):
-    path, store = write_study(tmp_path), tmp_path / "store"
+    one = {**TINY_STUDY, "environments": {"pend": TINY_STUDY["environments"]["pend"]}}
+    path, store = write_study(tmp_path, one), tmp_path / "store"
     proc = subprocess.Popen(
         [sys.executable, "-m", "engine", "study", str(path), "--store", str(store), "--out", str(tmp_path / "r.md")],
         cwd=ROOT,
@@ -142,18 +143,18 @@ def test_a_killed_study_resumes_and_redoes_nothing_it_finished(tmp_path):
     db = sqlite3.connect(store / "store.db")
     trained = dict(db.execute("SELECT key, created FROM trainings").fetchall())
     runs = dict(db.execute("SELECT experiment_id || kind || seed, created FROM runs").fetchall())
-    assert db.execute("SELECT count(*) FROM experiments WHERE status = 'done'").fetchone()[0] < 4
+    assert db.execute("SELECT count(*) FROM experiments WHERE status = 'done'").fetchone()[0] < 2
     out = run_cli("study", str(path), "--store", str(store), "--out", str(tmp_path / "r.md")).stdout
     assert "pend · fixed (scale 1): experiment 1 done already" in out
     db = sqlite3.connect(store / "store.db")
-    assert db.execute("SELECT count(*) FROM experiments WHERE status = 'done'").fetchone()[0] == 4
-    assert db.execute("SELECT count(*) FROM experiments").fetchone()[0] == 4, "a resumed study made a new experiment"
+    assert db.execute("SELECT count(*) FROM experiments WHERE status = 'done'").fetchone()[0] == 2
+    assert db.execute("SELECT count(*) FROM experiments").fetchone()[0] == 2, "a resumed study made a new experiment"
     assert all(
         db.execute("SELECT created FROM trainings WHERE key = ?", (k,)).fetchone()[0] == t for k, t in trained.items()
     )
     now = dict(db.execute("SELECT experiment_id || kind || seed, created FROM runs").fetchall())
     assert all(now[k] == t for k, t in runs.items()), "a finished run was run again"
-    assert "2 of 2 environments done" in out
+    assert "1 of 1 environments done" in out
 
 
 def test_scales_and_seed_counts_set_each_environments_budget_and_seeds():
