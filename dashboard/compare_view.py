@@ -21,7 +21,7 @@ from dashboard.results_view import AGAINST, FIGURES, has_comparison
 from engine.keys import environment_label
 from engine.stats import format_estimate
 
-__all__ = ["AGAINST", "comparable", "comparison_rows", "forest_figure", "mean_curves_figure"]
+__all__ = ["AGAINST", "add_forest_panel", "comparable", "comparison_rows", "forest_figure", "mean_curves_figure"]
 
 
 def comparable(overviews: Sequence[Mapping]) -> list[Mapping]:
@@ -63,37 +63,57 @@ def forest_figure(overviews: Sequence[Mapping], against: str = "vs_vanilla") -> 
     """
     chosen = comparable(overviews)
     fig = make_subplots(rows=1, cols=2, shared_yaxes=True, subplot_titles=("reward gain C − V", "improvement I (%)"))
-    labels = [html.escape(_title(o)) for o in chosen]
+    labels = [_title(o) for o in chosen]
     for col, (key, scale) in enumerate((("gain", 1.0), ("improvement", 100.0)), start=1):
-        xs, lows, highs, hover = [], [], [], []
-        for o in chosen:
-            est, n = o["summary"][against][key], o["summary"][against]["seeds"]
-            value = est["value"]
-            xs.append(math.nan if value is None else scale * value)
-            lows.append(0.0 if est["low"] is None or value is None else scale * (value - est["low"]))
-            highs.append(0.0 if est["high"] is None or value is None else scale * (est["high"] - value))
-            hover.append(html.escape(format_estimate(est, n, percent=key == "improvement", signed=True)))
-        fig.add_trace(
-            go.Scatter(
-                x=xs,
-                y=labels,
-                mode="markers",
-                marker={"size": 10, "color": RUN_COLORS["curriculum"]},
-                error_x={"type": "data", "symmetric": False, "array": highs, "arrayminus": lows, "thickness": 2},
-                customdata=hover,
-                hovertemplate="%{y}: %{customdata}<extra></extra>",
-                showlegend=False,
-            ),
-            row=1,
-            col=col,
-        )
-        fig.add_vline(x=0, line={"dash": "dot", "color": "#666"}, row=1, col=col)
+        estimates = [o["summary"][against][key] for o in chosen]
+        hover = [
+            format_estimate(est, o["summary"][against]["seeds"], percent=key == "improvement", signed=True)
+            for est, o in zip(estimates, chosen, strict=True)
+        ]
+        add_forest_panel(fig, col, labels, estimates, hover, scale=scale, zero=0.0)
     fig.update_yaxes(autorange="reversed", type="category")
     fig.update_layout(
         height=140 + 46 * max(1, len(chosen)),
         margin={"t": 40, "l": 10},
     )
     return fig
+
+
+def add_forest_panel(
+    fig: go.Figure,
+    col: int,
+    labels: Sequence[str],
+    estimates: Sequence[Mapping | None],
+    hover: Sequence[str],
+    *,
+    scale: float = 1.0,
+    zero: float = 0.0,
+    size: int = 10,
+) -> None:
+    """One panel of a forest plot: a dot per row at its estimate × ``scale``, whiskers to its 95 % CI, and a
+    dotted line at ``zero`` ("no difference"). A row whose estimate (or its value) is None has no dot; one
+    without an interval has no whiskers. ``labels`` and ``hover`` are HTML-escaped here."""
+    xs, lows, highs = [], [], []
+    for est in estimates:
+        value = None if est is None else est["value"]
+        xs.append(math.nan if value is None else scale * value)
+        lows.append(0.0 if value is None or est["low"] is None else scale * (value - est["low"]))
+        highs.append(0.0 if value is None or est["high"] is None else scale * (est["high"] - value))
+    fig.add_trace(
+        go.Scatter(
+            x=xs,
+            y=[html.escape(label) for label in labels],
+            mode="markers",
+            marker={"size": size, "color": RUN_COLORS["curriculum"]},
+            error_x={"type": "data", "symmetric": False, "array": highs, "arrayminus": lows, "thickness": 2},
+            customdata=[html.escape(text) for text in hover],
+            hovertemplate="%{y}: %{customdata}<extra></extra>",
+            showlegend=False,
+        ),
+        row=1,
+        col=col,
+    )
+    fig.add_vline(x=zero, line={"dash": "dot", "color": "#666"}, row=1, col=col)
 
 
 def mean_curves_figure(overviews: Sequence[Mapping], smoothing: float = 0.6, points: int = 120) -> go.Figure:

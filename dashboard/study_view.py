@@ -7,8 +7,6 @@ the page and ``docs/study.md`` never disagree. Pure builders, no ``st.*`` calls.
 
 from __future__ import annotations
 
-import html
-import math
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -16,11 +14,11 @@ from pathlib import Path
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
-from dashboard.curves_view import RUN_COLORS
+from dashboard.compare_view import add_forest_panel
 from engine.stats import format_estimate
 from engine.study import read_report
 
-__all__ = ["REPORT_FOLDERS", "STUDY_AGAINST", "compare_links", "find_reports", "policy_forest"]
+__all__ = ["REPORT_FOLDERS", "compare_links", "find_reports", "policy_forest"]
 
 ROOT = Path(__file__).resolve().parent.parent
 REPORT_FOLDERS = (ROOT / "docs", ROOT / "studies")
@@ -28,8 +26,6 @@ REPORT_FOLDERS = (ROOT / "docs", ROOT / "studies")
 
 ``CURRIGRAPH_STUDY_REPORTS`` (folders joined by ``os.pathsep``) replaces them: the server's
 setting, never a path from a browser."""
-
-STUDY_AGAINST = {"vs_vanilla": "vanilla at the same t", "vs_vanilla_design_cost": "vanilla at t + design cost"}
 
 
 def find_reports(folders: Sequence[Path] | None = None) -> dict[str, dict]:
@@ -54,36 +50,21 @@ def policy_forest(rep: Mapping, against: str = "vs_vanilla") -> go.Figure:
     (vanilla reached the target).
     """
     rows = [(env, p) for env in rep["environments"] for p in env["policies"] if p["status"] == "done"]
-    labels = [html.escape(f"{env['name']} · {p['policy']}") for env, p in rows]
+    labels = [f"{env['name']} · {p['policy']}" for env, p in rows]
     fig = make_subplots(rows=1, cols=2, shared_yaxes=True, subplot_titles=("improvement I (%)", "P(C > V)"))
     for col, (key, scale, zero) in enumerate(
         (("improvement", 100.0, 0.0), ("probability_of_improvement", 1.0, 0.5)), 1
     ):
-        xs, lows, highs, hover = [], [], [], []
+        estimates, hover = [], []
         for _, p in rows:
             comparison = p[against]
-            est = comparison[key]
-            value = None if key == "improvement" and comparison["vanilla_reached_target"] else est["value"]
-            xs.append(math.nan if value is None else scale * value)
-            lows.append(0.0 if value is None or est["low"] is None else scale * (value - est["low"]))
-            highs.append(0.0 if value is None or est["high"] is None else scale * (est["high"] - value))
-            text = format_estimate(est, comparison["seeds"], percent=key == "improvement", signed=key == "improvement")
-            hover.append(html.escape(text if value is not None else "undefined: vanilla reached the target"))
-        fig.add_trace(
-            go.Scatter(
-                x=xs,
-                y=labels,
-                mode="markers",
-                marker={"size": 9, "color": RUN_COLORS["curriculum"]},
-                error_x={"type": "data", "symmetric": False, "array": highs, "arrayminus": lows, "thickness": 2},
-                customdata=hover,
-                hovertemplate="%{y}: %{customdata}<extra></extra>",
-                showlegend=False,
-            ),
-            row=1,
-            col=col,
-        )
-        fig.add_vline(x=zero, line={"dash": "dot", "color": "#666"}, row=1, col=col)
+            undefined = key == "improvement" and comparison["vanilla_reached_target"]
+            estimates.append(None if undefined else comparison[key])
+            text = format_estimate(
+                comparison[key], comparison["seeds"], percent=key == "improvement", signed=key == "improvement"
+            )
+            hover.append("undefined: vanilla reached the target" if undefined else text)
+        add_forest_panel(fig, col, labels, estimates, hover, scale=scale, zero=zero, size=9)
     fig.update_yaxes(autorange="reversed", type="category")
     fig.update_layout(height=140 + 30 * max(1, len(rows)), margin={"t": 40, "l": 10})
     return fig

@@ -8,7 +8,8 @@ from __future__ import annotations
 import streamlit as st
 
 from dashboard.common import copy_link, get_store, query_value, require_router, set_query
-from dashboard.study_view import STUDY_AGAINST, compare_links, find_reports, policy_forest
+from dashboard.results_view import AGAINST
+from dashboard.study_view import compare_links, find_reports, policy_forest
 from engine.study import to_markdown
 
 require_router()
@@ -28,11 +29,11 @@ choice = st.selectbox(
 )
 against = st.radio(
     "Against",
-    list(STUDY_AGAINST),
-    index=list(STUDY_AGAINST).index(query_value("against", "vs_vanilla", str))
-    if query_value("against", "vs_vanilla", str) in STUDY_AGAINST
+    list(AGAINST),
+    index=list(AGAINST).index(query_value("against", "vs_vanilla", str))
+    if query_value("against", "vs_vanilla", str) in AGAINST
     else 0,
-    format_func=STUDY_AGAINST.get,
+    format_func=AGAINST.get,
     horizontal=True,
     key="study_against",
 )
