@@ -71,6 +71,7 @@ SCALARS: dict[str, str] = {
     "curriculum.total_timesteps": "int?",
     "curriculum.policy": "text",
     "curriculum.warm_start": "text?",
+    "curriculum.target_share": "float",
 }
 
 

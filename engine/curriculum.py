@@ -39,7 +39,14 @@ import yaml
 from engine.errors import SpecError
 from engine.inputs import decode_text, read_bounded, read_spec_data
 
-__all__ = ["CURRICULUM_FORMAT", "PHASE_SEED_STRIDE", "Curriculum", "CurriculumEnv", "phase_over"]
+__all__ = [
+    "CURRICULUM_FORMAT",
+    "PHASE_SEED_STRIDE",
+    "Curriculum",
+    "CurriculumEnv",
+    "phase_env_combinations",
+    "phase_over",
+]
 
 CURRICULUM_FORMAT = 1
 PHASE_SEED_STRIDE = 1_000
@@ -74,6 +81,17 @@ def phase_over(
     return float(np.mean(returns[-window:])) >= threshold
 
 
+def phase_env_combinations(phases: Sequence[Mapping[str, float]], phase: int, n_envs: int, target_envs: int) -> list:
+    """The combination each of a phase's ``n_envs`` environments plays.
+
+    In an earlier phase the last ``target_envs`` of them play the target (the last phase's
+    combination) and the rest the phase's own; the target phase plays the target in all.
+    """
+    own = phases[phase]
+    mixed = 0 if phase == len(phases) - 1 else target_envs
+    return [own] * (n_envs - mixed) + [phases[-1]] * mixed
+
+
 @dataclass(frozen=True)
 class Curriculum:
     """One seed's designed curriculum: what to train on, in which order, and when to move on.
@@ -100,10 +118,25 @@ class Curriculum:
     """A warm start's grid steps: the run began from a trained model and counts its steps in B."""
     source: dict[str, Any] = field(default_factory=dict)
     """Where it came from: the experiment's id and name, the seed, the target reward, a warm start's model key."""
+    target_envs: int = 0
+    """How many of each earlier phase's ``n_envs`` environments play the target instead: the last ones
+    (``env_combinations``). Their episodes do not count towards the phase's threshold."""
 
     def __post_init__(self) -> None:
         if not self.phases or len(self.thresholds) != len(self.phases):
             raise SpecError([("phases", "a curriculum needs at least one phase and one threshold per phase")])
+        if not 0 <= self.target_envs < max(self.n_envs, 1):
+            raise SpecError(
+                [("target_envs", f"{self.target_envs} is not allowed; it must be 0 to n_envs - 1 ({self.n_envs - 1})")]
+            )
+
+    def env_combinations(self, phase: int) -> list[dict[str, float]]:
+        """The parameters of each of ``phase``'s ``n_envs`` environments, in order: what ``make_env`` builds.
+
+        Without ``target_envs`` every one plays ``phases[phase]``; with it, the last ``target_envs``
+        of an earlier phase play the target (``phase_env_combinations``).
+        """
+        return [dict(c) for c in phase_env_combinations(self.phases, phase, self.n_envs, self.target_envs)]
 
     def threshold(self, phase: int) -> float | None:
         """The reward at which ``phase`` may end early."""
@@ -160,7 +193,7 @@ class Curriculum:
         phases = fields.get("phases")
         if not isinstance(phases, list) or not phases or not all(_is_combination(p) for p in phases):
             issues.append(("phases", "must be a list of {parameter: number} mappings"))
-        for name in ("phase_timesteps", "window", "min_episodes", "seed", "n_envs", "initial_timesteps"):
+        for name in ("phase_timesteps", "window", "min_episodes", "seed", "n_envs", "initial_timesteps", "target_envs"):
             if name in fields and not (isinstance(fields[name], int) and fields[name] >= 0):
                 issues.append((name, f"{fields[name]!r} is not allowed; it must be a whole number ≥ 0"))
         thresholds = fields.get("thresholds")
@@ -205,7 +238,11 @@ class CurriculumEnv(gym.Env):
     rollout ends, so a loop of your own may switch a few steps apart from them); the next
     ``reset`` then plays the new phase. ``set_phase`` moves by hand. ``finished`` turns True
     when the last phase is over (with a budget B: once the run has used B steps); the
-    ``info`` of every step carries ``phase`` and ``curriculum_finished``.
+    ``info`` of every step carries ``phase``, ``curriculum_finished`` and ``target_episode``.
+
+    With ``target_envs`` m of ``n_envs`` n, an earlier phase's episodes play the target in the
+    same share as the engine's environments do: of every n episodes, the last m (built with
+    ``make_env(last phase, target)``). They do not count towards the phase's threshold.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
@@ -224,6 +261,9 @@ class CurriculumEnv(gym.Env):
         self.finished = False
         self._pending: int | None = None
         self._episode_return = 0.0
+        self._episode = 0  # the phase's episodes begun so far
+        self._target_env: gym.Env | None = None
+        self._playing = self.env
 
     def set_phase(self, phase: int) -> None:
         """Play ``phase`` from the next ``reset`` on."""
@@ -233,34 +273,58 @@ class CurriculumEnv(gym.Env):
             )
         self._pending = phase
 
+    @property
+    def target_episode(self) -> bool:
+        """Whether the episode under way plays the target in place of an earlier phase."""
+        return self._playing is not self.env
+
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        cur = self.curriculum
         if self._pending is not None and self._pending != self.phase:
             self.env.close()
             self.phase = self._pending
-            self.env = self.make_env(self.phase, dict(self.curriculum.phases[self.phase]))
-            self.phase_steps, self.phase_returns = 0, []
+            self.env = self.make_env(self.phase, dict(cur.phases[self.phase]))
+            self.phase_steps, self.phase_returns, self._episode = 0, [], 0
         self._pending = None
         self._episode_return = 0.0
-        obs, info = self.env.reset(seed=seed, options=options)
-        return obs, {**info, "phase": self.phase, "curriculum_finished": self.finished}
+        last = len(cur.phases) - 1
+        self._playing = self.env
+        if self.phase < last and self._episode % cur.n_envs >= cur.n_envs - cur.target_envs:
+            if self._target_env is None:
+                self._target_env = self.make_env(last, dict(cur.phases[last]))
+            self._playing = self._target_env
+        self._episode += 1
+        obs, info = self._playing.reset(seed=seed, options=options)
+        return obs, self._info(info)
+
+    def _info(self, info: dict) -> dict:
+        return {
+            **info,
+            "phase": self.phase,
+            "curriculum_finished": self.finished,
+            "target_episode": self.target_episode,
+        }
 
     def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
+        obs, reward, terminated, truncated, info = self._playing.step(action)
         self.steps += 1
         self.phase_steps += 1
         self._episode_return += float(reward)
-        if terminated or truncated:
+        if (terminated or truncated) and not self.target_episode:
             self.phase_returns.append(self._episode_return)
-            if (
-                self.auto
-                and not self.finished
-                and self.curriculum.phase_over(self.phase, self.phase_steps, self.steps, self.phase_returns)
-            ):
-                if self.phase == len(self.curriculum.phases) - 1:
-                    self.finished = True
-                else:
-                    self._pending = self.phase + 1
-        return obs, reward, terminated, truncated, {**info, "phase": self.phase, "curriculum_finished": self.finished}
+        if (
+            (terminated or truncated)
+            and self.auto
+            and not self.finished
+            and self.curriculum.phase_over(self.phase, self.phase_steps, self.steps, self.phase_returns)
+        ):
+            if self.phase == len(self.curriculum.phases) - 1:
+                self.finished = True
+            else:
+                self._pending = self.phase + 1
+        return obs, reward, terminated, truncated, self._info(info)
 
     def close(self) -> None:
         self.env.close()
+        if self._target_env is not None:
+            self._target_env.close()

@@ -193,6 +193,7 @@ def exported_curriculum(store: Store, experiment_id: int, seed: int | None = Non
         rule=spec.curriculum.policy,
         initial_timesteps=job.initial_timesteps,
         source=source,
+        target_envs=job.target_envs,
     )
 
 
@@ -547,6 +548,7 @@ class _Stages:
             eval_episodes=ev.episodes,
             eval_seed=ev.seed,
             phase_thresholds=tuple(planning.phase_thresholds(c.policy, plan.path, c.reward_threshold, own)),
+            target_envs=self.spec.target_envs(),
             **warm,
             **self.job_settings(),
         )

@@ -144,6 +144,10 @@ class CurriculumSpec(_Frozen):
     warm_start: Literal["grid"] | None = None
     """``grid``: begin from the stored grid model of the path's first node, not a fresh agent. Its grid
     steps count in the curriculum's t (so vanilla gets them too); the design has paid for it already."""
+    target_share: float = Field(0.0, ge=0, lt=1)
+    """The share of each earlier phase's ``n_envs`` environments that play the target instead, rounded to
+    whole environments (0.25 of 4 is 1): the agent keeps meeting the target on the way. Only the phase's
+    own environments' episodes count towards its threshold. 0: every environment plays the phase."""
 
 
 class ExperimentSpec(_Frozen):
@@ -259,15 +263,16 @@ class ExperimentSpec(_Frozen):
     def spec_hash(self) -> str:
         """A digest of the spec's content; re-running an identical spec resumes its experiment.
 
-        Fields added later (``trainer``, ``videos``, ``curriculum.policy``, ``curriculum.warm_start``) are not
-        hashed while at their defaults, so specs stored before they existed still resume.
+        Fields added later (``trainer``, ``videos``, ``curriculum.policy``, ``curriculum.warm_start``,
+        ``curriculum.target_share``) are not hashed while at their defaults, so specs stored before they
+        existed still resume.
         """
         data = self.to_dict()
         if data.get("trainer") is None:
             data.pop("trainer", None)
         if data.get("videos") is False:
             data.pop("videos", None)
-        for name, default in (("policy", "threshold"), ("warm_start", None)):
+        for name, default in (("policy", "threshold"), ("warm_start", None), ("target_share", 0.0)):
             if data["curriculum"].get(name) == default:
                 data["curriculum"].pop(name)
         return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
@@ -310,6 +315,10 @@ class ExperimentSpec(_Frozen):
     def resolved_n_envs(self) -> int:
         """``n_envs``, or the environment's default."""
         return self.n_envs or self.family.n_envs
+
+    def target_envs(self) -> int:
+        """How many of an earlier phase's environments play the target (``curriculum.target_share``)."""
+        return target_env_count(self.curriculum.target_share, self.resolved_n_envs())
 
     def resolved_target_reward(self) -> float:
         """``target_reward``, or the environment's default."""
@@ -401,6 +410,8 @@ def _semantic_issues(data: Mapping) -> list[tuple[str, str]]:
                 "leave it out, or use policy: threshold",
             )
         )
+    if isinstance(curriculum, Mapping) and family is not None:
+        issues.extend(_target_share_issues(curriculum.get("target_share"), data.get("n_envs") or family.n_envs))
     trainer = data.get("trainer")
     if trainer == "batched" and family is not None and not issues:
         issues.extend(_batched_issues(family, algorithm, hparams if isinstance(hparams, Mapping) else {}))
@@ -475,6 +486,29 @@ def _is_kind(value: object, kind: str) -> bool:
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
         return False
     return isinstance(value, int) and value > 0 if kind == "int" else True
+
+
+def target_env_count(share: float, n_envs: int) -> int:
+    """``share`` of ``n_envs`` environments, rounded half up to whole environments."""
+    return math.floor(share * n_envs + 0.5)
+
+
+def _target_share_issues(share: object, n_envs: object) -> list[tuple[str, str]]:
+    if not isinstance(share, int | float) or isinstance(share, bool) or not 0 < share < 1:
+        return []  # absent, 0, or refused by the field's own bounds
+    if not isinstance(n_envs, int) or isinstance(n_envs, bool):
+        return []
+    count = target_env_count(share, n_envs)
+    if 1 <= count < n_envs:
+        return []
+    what = "no environment" if count == 0 else "every environment"
+    return [
+        (
+            "curriculum.target_share",
+            f"{share} of n_envs {n_envs} rounds to {what}; allowed: a share that leaves 1 to {n_envs - 1} "
+            f"of the {n_envs} environments on the target (from {1 / n_envs:.3g} up), or 0 for none",
+        )
+    ]
 
 
 def _policy_kwargs_issues(path: str, value: object) -> list[tuple[str, str]]:

@@ -97,6 +97,8 @@ class StudyPolicy(_Frozen):
     warm_start: Literal["grid"] | None = None
     reward_threshold: float | Literal["target"] | None = None
     """R for ``threshold``; ``target``: the environment's target reward T."""
+    target_share: float = Field(0.0, ge=0, lt=1)
+    """``curriculum.target_share``: the share of an earlier phase's environments that play the target."""
 
 
 class StudySpec(_Frozen):
@@ -198,6 +200,8 @@ def expand(
             }
             if pol.warm_start:
                 curriculum["warm_start"] = pol.warm_start
+            if pol.target_share:
+                curriculum["target_share"] = pol.target_share
             if pol.reward_threshold is not None:
                 curriculum["reward_threshold"] = (
                     _target_reward(env) if pol.reward_threshold == "target" else pol.reward_threshold
@@ -319,7 +323,7 @@ def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source:
             exp_id = store.find_experiment(p.spec.spec_hash)
             status = store.experiment(exp_id)["status"] if exp_id is not None else "not run"
             entry: dict[str, Any] = {"policy": p.policy, "experiment_id": exp_id, "status": status}
-            entry["settings"] = study.policies[p.policy].model_dump(exclude_none=True)
+            entry["settings"] = study.policies[p.policy].model_dump(exclude_defaults=True)
             if status == "done":
                 summary = store.experiment(exp_id)["summary"]
                 entry.update(
@@ -367,7 +371,7 @@ def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source:
         "note": study.note,
         "protocol": study.protocol.model_dump(),
         "evaluation": dict(study.evaluation),
-        "policies": {n: p.model_dump(exclude_none=True) for n, p in study.policies.items()},
+        "policies": {n: p.model_dump(exclude_defaults=True) for n, p in study.policies.items()},
         "machine": {
             "cpus": os.cpu_count(),
             "platform": platform.platform(),

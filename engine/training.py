@@ -28,7 +28,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
-from engine.curriculum import Curriculum, phase_over
+from engine.curriculum import Curriculum, phase_env_combinations, phase_over
 from engine.envs import get_family
 
 __all__ = [
@@ -125,10 +125,16 @@ class CurriculumJob:
     """The steps that model was trained for; they count in t and in B."""
     initial_curve: tuple[tuple[float, float], ...] = ()
     """That model's training curve, which begins this run's curve."""
+    target_envs: int = 0
+    """How many of each earlier phase's ``n_envs`` environments play the target instead (the last ones)."""
 
     def threshold(self, phase: int) -> float | None:
         """The reward at which ``phase`` may end early."""
         return self.reward_threshold if self.phase_thresholds is None else self.phase_thresholds[phase]
+
+    def env_combinations(self, phase: int) -> list[Combination]:
+        """The combination each of ``phase``'s environments plays (``phase_env_combinations``)."""
+        return phase_env_combinations(self.phases, phase, self.n_envs, self.target_envs)
 
 
 @dataclass
@@ -150,9 +156,13 @@ class RunResult:
 
 def make_vec_env(environment: str, combination: Combination, n_envs: int, seed: int) -> VecEnv:
     """``n_envs`` monitored copies of one combination, seeded ``seed``, ``seed + 1``, ..."""
+    return make_mixed_vec_env(environment, [combination] * n_envs, seed)
+
+
+def make_mixed_vec_env(environment: str, combinations: Sequence[Combination], seed: int) -> VecEnv:
+    """One monitored environment per entry of ``combinations``, seeded ``seed``, ``seed + 1``, ..."""
     family = get_family(environment)
-    fns = [lambda: Monitor(family.make(combination)) for _ in range(n_envs)]
-    env = DummyVecEnv(fns)
+    env = DummyVecEnv([lambda c=c: Monitor(family.make(c)) for c in combinations])
     env.seed(seed)
     return env
 
@@ -230,7 +240,8 @@ class PhaseSwitcher(EpisodeRecorder):
     ``total_timesteps`` set, the last phase ends once the run has used that many steps
     instead, a warm start's included. SB3 can only be stopped from a step, so the run
     ends at the first step after the last rollout; that step is not trained on and not
-    counted in t.
+    counted in t. With ``target_envs`` m, the last m environments of an earlier phase play
+    the target; their episodes are in the curve but do not count towards the threshold.
     """
 
     def __init__(self, job: CurriculumJob | Curriculum, make_env: Callable[[int], VecEnv]) -> None:
@@ -240,14 +251,21 @@ class PhaseSwitcher(EpisodeRecorder):
         self.phase = 0
         self.phase_starts = [0]
         self.phase_returns: list[float] = []
+        """The episodes that count towards the phase's threshold: those of its own environments."""
         self.finished_at: int | None = None
 
     def _on_step(self) -> bool:
         if self.finished_at is not None:
             return False
-        before = len(self.curve)
-        super()._on_step()
-        self.phase_returns.extend(r for _, r in self.curve[before:])
+        job = self.job
+        mixed = 0 if self.phase == len(job.phases) - 1 else job.target_envs
+        infos = self.locals.get("infos", ())
+        for i, info in enumerate(infos):
+            episode = info.get("episode")
+            if episode is not None:
+                self.curve.append([self.num_timesteps, float(episode["r"])])
+                if i < len(infos) - mixed:  # the last ``mixed`` environments play the target
+                    self.phase_returns.append(float(episode["r"]))
         return True
 
     def _on_rollout_end(self) -> None:
@@ -299,7 +317,7 @@ def train_curriculum(job: CurriculumJob) -> RunResult:
     began = time.perf_counter()
 
     def make_env(phase: int) -> VecEnv:
-        return make_vec_env(job.environment, job.phases[phase], job.n_envs, job.seed + 1_000 * phase)
+        return make_mixed_vec_env(job.environment, job.env_combinations(phase), job.seed + 1_000 * phase)
 
     env = make_env(0)
     if job.initial_model:  # warm start: the grid model of the first phase, trained on

@@ -248,7 +248,7 @@ with form:
     with right:
         number("Window (episodes)", "curriculum.window")
         number("Min episodes per phase", "curriculum.min_episodes")
-    left, middle = st.columns([2, 1])
+    left, middle, right = st.columns([2, 1, 1])
     with left:
         st.radio(
             "Phase policy",
@@ -272,6 +272,15 @@ with form:
             **PERSIST,
         )
         problems("curriculum.warm_start")
+    with right:
+        number(
+            "Target share on the way",
+            "curriculum.target_share",
+            min_value=0.0,
+            max_value=0.99,
+            help="the share of each earlier phase's environments that play the target instead (0.25 of 4 is 1); "
+            "only the phase's own episodes count towards its threshold. 0: none",
+        )
     st.caption("Early stop of grid trainings (off unless patience is set):")
     left, middle, right = st.columns(3)
     with left:

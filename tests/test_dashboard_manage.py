@@ -214,17 +214,22 @@ def test_setup_chooses_the_trainer_and_names_what_batched_cannot_do(store_dir):
     assert exp["spec"]["trainer"] == "batched" and exp["spec"]["hyperparameters"] == {"use_sde": False}
 
 
-def test_setup_sets_the_phase_policy_and_the_warm_start(store_dir):
+def test_setup_sets_the_phase_policy_the_warm_start_and_the_target_share(store_dir):
     at = open_page("pages/setup.py", environment="acrobot")
     at.radio(key="setup.curriculum.policy").set_value("grid-matched").run()
     at.number_input(key="setup.curriculum.reward_threshold").set_value(-100.0).run()
     assert any("only policy threshold uses it" in e for e in errors_after(at, "setup.curriculum.reward_threshold"))
     at.number_input(key="setup.curriculum.reward_threshold").set_value(None).run()
     at.selectbox(key="setup.curriculum.warm_start").set_value("grid").run()
+    at.number_input(key="setup.curriculum.target_share").set_value(0.01).run()
+    assert any("rounds to no environment" in e for e in errors_after(at, "setup.curriculum.target_share"))
+    at.number_input(key="setup.curriculum.target_share").set_value(0.5).run()
+    assert errors_after(at, "setup.curriculum.target_share") == []
     next(b for b in at.button if b.label == "Launch").click().run()
     (exp,) = Store(store_dir).experiments()
     assert exp["spec"]["curriculum"]["policy"] == "grid-matched"
     assert exp["spec"]["curriculum"]["warm_start"] == "grid"
+    assert exp["spec"]["curriculum"]["target_share"] == 0.5
 
 
 def test_launch_queues_the_experiment(store_dir):

@@ -169,6 +169,16 @@ def test_scales_and_seed_counts_set_each_environments_budget_and_seeds():
     assert pend.max_phases == 3 and pend.evaluation.scope == "edges"
 
 
+def test_a_policys_target_share_reaches_every_environments_curriculum():
+    data = {**TINY_STUDY, "policies": {"mix": {"policy": "fixed", "target_share": 0.5}}}
+    specs = {p.environment: p.spec for p in studies.expand(studies.StudySpec.parse(data), {})}
+    assert {name: s.curriculum.target_share for name, s in specs.items()} == {"pend": 0.5, "acro": 0.5}
+    bad = {**TINY_STUDY, "policies": {"mix": {"policy": "fixed", "target_share": 0.1}}}
+    with pytest.raises(SpecError) as err:  # pend has one environment: a share of it is none
+        studies.StudySpec.parse({**bad, "environments": {"pend": TINY_STUDY["environments"]["pend"]}})
+    assert err.value.issues[0][0] == "environments.pend.curriculum.target_share"
+
+
 def test_a_threshold_at_the_target_is_the_environments_target_reward():
     data = {**TINY_STUDY, "policies": {"t": {"policy": "threshold", "reward_threshold": "target"}}}
     specs = {p.environment: p.spec for p in studies.expand(studies.StudySpec.parse(data), {})}
