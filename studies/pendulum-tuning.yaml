@@ -13,6 +13,11 @@
 # target that nothing can learn at t is no test of a curriculum either. Only vanilla at t is read
 # for the choice; the curriculum runs here (policy fixed, the cheapest) are what the study runner
 # needs to run an experiment, and their results were not used.
+#
+# Outcome (docs/study-tuning.md): pendulum-b's target, (g 18, m 1.4), kept vanilla at t at about
+# -1250 on all three seeds (T = -200), so the rule takes pendulum-b and studies/thesis.yaml uses
+# it. That is where the thesis's own pendulum stood: its vanilla scored -1092 at t. The harsher
+# candidates c and d cannot change the choice; c was stopped part way and d never ran.
 name: Pendulum value sets, tuning seeds
 seeds: [100, 101, 102]
 evaluation: {episodes: 5, seed: 10000, scope: edges}

@@ -27,15 +27,21 @@ policies:
   threshold: {policy: threshold, reward_threshold: target} # the thesis: k steps, or until the smoothed reward reaches T
   grid-matched: {policy: grid-matched}                     # until the reward the grid model reached there, Eval(M_a, a)
   grid-matched+warm: {policy: grid-matched, warm_start: grid}  # the same, from the stored grid model of the start
+  # Added after the four above had run, each with a share fixed before it ran (not tuned): a quarter of
+  # every earlier phase's environments play the target (one of 4, two of 8), so the agent keeps meeting it.
+  fixed+mix: {policy: fixed, target_share: 0.25}
+  grid-matched+warm+mix: {policy: grid-matched, warm_start: grid, target_share: 0.25}
 environments:
   pendulum:
     environment: pendulum
-    parameters: {g: [6.0, 10.0, 14.0], m: [0.6, 1.0, 1.4]}
+    parameters: {g: [10.0, 14.0, 18.0], m: [1.0, 1.4, 1.8]}
     t: 793949
     thesis: {vanilla: -1092.029, curriculum: -325.236, improvement: 0.8596}
     note: >-
       More gravity and a heavier bob need more swings with the same torque limit. The zoo's settings
-      with gSDE off (so the grid trains with the batched trainer) and 4 x 512-step rollouts.
+      with gSDE off (so the grid trains with the batched trainer) and 4 x 512-step rollouts. Values
+      chosen on tuning seeds 100-102 (studies/pendulum-tuning.yaml, docs/study-tuning.md): the first
+      set, g 6/10/14 and m 0.6/1/1.4, let vanilla reach T at t on seeds 0-9, against the rule.
     spec: {trainer: batched, hyperparameters: {use_sde: false, n_steps: 512}}
   lunar_lander:
     environment: lunar_lander
