@@ -1,7 +1,7 @@
 """Behind the Study page: the study reports the server holds, and a forest plot of every policy.
 
 A report is the JSON that ``python -m engine study`` writes (``docs/study.json`` ships with
-the product). The page shows it as the engine writes it (``engine.study.to_markdown``), so
+the product). The page shows it as the engine writes it (``engine.study_report.to_markdown``), so
 the page and ``docs/study.md`` never disagree. Pure builders, no ``st.*`` calls.
 """
 
@@ -16,7 +16,7 @@ from plotly.subplots import make_subplots
 
 from dashboard.compare_view import add_forest_panel
 from engine.stats import format_estimate
-from engine.study import read_report
+from engine.study_report import read_report
 
 __all__ = ["REPORT_FOLDERS", "compare_links", "find_reports", "policy_forest"]
 

@@ -200,6 +200,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_study(args: argparse.Namespace) -> int:
     from engine import study as studies
+    from engine import study_report
     from engine.executors import Cancelled
     from engine.store import Store
 
@@ -252,9 +253,9 @@ def cmd_study(args: argparse.Namespace) -> int:
             except CurrigraphError as err:
                 print(f"the study failed: {err}", file=sys.stderr)
                 rc = 1
-    rep = studies.report(spec, store, planned, source=str(args.study))
+    rep = study_report.report(spec, store, planned, source=str(args.study))
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(studies.to_markdown(rep))
+    out.write_text(study_report.to_markdown(rep))
     out.with_suffix(".json").write_text(json.dumps(_strict_json(rep), indent=1, allow_nan=False) + "\n")
     done = sum(e["status"] == "done" for e in rep["environments"])
     print(f"report: {out} and {out.with_suffix('.json')} ({done} of {len(rep['environments'])} environments done)")

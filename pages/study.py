@@ -10,7 +10,7 @@ import streamlit as st
 from dashboard.common import copy_link, get_store, query_value, require_router, set_query
 from dashboard.results_view import AGAINST
 from dashboard.study_view import compare_links, find_reports, policy_forest
-from engine.study import to_markdown
+from engine.study_report import to_markdown
 
 require_router()
 

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from engine import study as studies
+from engine import study_report
 from engine.cli import main
 from engine.errors import SpecError
 from engine.store import Store
@@ -253,9 +254,9 @@ def test_the_thesis_study_ships_the_thesis_table_and_expands_to_valid_specs():
 def test_a_report_with_an_environment_not_run_says_so(tmp_path):
     study = studies.StudySpec.parse(TINY_STUDY)
     with Store(tmp_path / "s") as s:
-        rep = studies.report(study, s, studies.expand(study, {}))
+        rep = study_report.report(study, s, studies.expand(study, {}))
     assert [e["status"] for e in rep["environments"]] == ["not run", "not run"]
-    md = studies.to_markdown(rep)
+    md = study_report.to_markdown(rep)
     assert md.count("Not run yet.") == 2 and "**0 of 2** environments" in md
 
 
@@ -319,9 +320,9 @@ def test_the_study_page_without_a_report_says_how_to_make_one(monkeypatch, tmp_p
 
 
 def test_the_committed_study_report_rebuilds_its_page_from_its_json():
-    rep = studies.read_report(ROOT / "docs" / "study.json")
+    rep = study_report.read_report(ROOT / "docs" / "study.json")
     assert rep is not None and rep["study"] == "Thesis Table 6.7"
-    assert studies.to_markdown(rep) == (ROOT / "docs" / "study.md").read_text()
+    assert study_report.to_markdown(rep) == (ROOT / "docs" / "study.md").read_text()
     seeds = {e["name"]: len(e["seeds"]) for e in rep["environments"]}
     for env in rep["environments"]:  # every seed listed for every finished policy, none dropped
         for p in env["policies"]:

@@ -1,0 +1,354 @@
+"""The study report: what the store holds for a study, as plain data (``report``) and as Markdown.
+
+``report`` reads every planned experiment into one JSON-ready mapping; ``to_markdown`` writes it
+as ``docs/study.md``, and ``read_report`` reads the JSON written beside it, so the Study page
+rebuilds the report without the store.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from collections import Counter
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from engine.errors import SpecError
+from engine.inputs import decode_text, read_bounded
+from engine.study import REPORT_FORMAT, PlannedExperiment, StudySpec
+
+__all__ = ["read_report", "report", "to_markdown"]
+
+
+def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source: str = "") -> dict:
+    """The study report from what the store holds: finished experiments in full, the rest as not run.
+
+    Plain data (JSON-ready), so ``docs/study.json`` rebuilds the page without the store.
+    """
+    from engine.keys import grid_keys
+
+    by_env: dict[str, list[PlannedExperiment]] = {}
+    for p in planned:
+        by_env.setdefault(p.environment, []).append(p)
+    envs = []
+    for env_name, items in by_env.items():
+        env = study.environments[env_name]
+        first = items[0].spec
+        row: dict[str, Any] = {
+            "name": env_name,
+            "environment": env.environment,
+            "parameters": env.parameters,
+            "note": env.note,
+            "scale": items[0].scale,
+            "thesis_t": env.t,
+            "t": first.curriculum.total_timesteps,
+            "k": first.curriculum.phase_timesteps,
+            "grid_timesteps": first.grid.timesteps,
+            "seeds": list(first.seeds),
+            "target_reward": first.resolved_target_reward(),
+            "thesis": env.thesis.model_dump() if env.thesis else None,
+            "policies": [],
+        }
+        done_plans: dict[int, dict] | None = None
+        cost = Counter()
+        for p in items:
+            exp_id = store.find_experiment(p.spec.spec_hash)
+            status = store.experiment(exp_id)["status"] if exp_id is not None else "not run"
+            entry: dict[str, Any] = {"policy": p.policy, "experiment_id": exp_id, "status": status}
+            entry["settings"] = study.policies[p.policy].model_dump(exclude_defaults=True)
+            if status == "done":
+                summary = store.experiment(exp_id)["summary"]
+                entry.update(
+                    vs_vanilla=summary["vs_vanilla"],
+                    vs_vanilla_design_cost=summary["vs_vanilla_design_cost"],
+                    per_seed=summary["per_seed"],
+                    timesteps=summary["timesteps"]["mean"],
+                    design_cost=summary["design_cost"]["mean"],
+                )
+                runs = store.runs(exp_id)
+                cost["curriculum_steps"] += sum(r["timesteps"] for (s, k), r in runs.items() if k == "curriculum")
+                cost["curriculum_seconds"] += sum(r["seconds"] for (s, k), r in runs.items() if k == "curriculum")
+                if done_plans is None:  # the design (ordering, paths, vanilla) is the same for every policy
+                    done_plans = store.plans(exp_id)
+                    row.update(start=summary["start"], target=summary["target"], ordering=summary["ordering"])
+                    for (_, kind), r in runs.items():
+                        if kind != "curriculum":
+                            cost["vanilla_steps"] += r["timesteps"]
+                            cost["vanilla_seconds"] += r["seconds"]
+            row["policies"].append(entry)
+        row["status"] = _env_status([e["status"] for e in row["policies"]])
+        if done_plans is not None:
+            row["ordering_matches_intuition"] = {
+                n: [float(v) for v in row["ordering"][n]] == [float(v) for v in env.parameters[n]]
+                for n in env.parameters
+            }
+            row["own_orderings_agree"] = all(
+                pl.get("own_ordering", pl["ordering"]) == pl["ordering"] for pl in done_plans.values()
+            )
+            row["paths"] = _path_agreement(done_plans)
+            trainings = store.trainings(grid_keys(first).values())
+            cost["grid_steps"] = sum(t["timesteps"] for t in trainings.values())
+            cost["grid_seconds"] = sum(t["seconds"] for t in trainings.values())
+            done = next(e for e in row["policies"] if e["status"] == "done")
+            cost["evaluation_steps"] = sum(r["design_cost"] for r in done["per_seed"]) - cost["grid_steps"]
+            if first.mode == "pooled":
+                cost["evaluation_steps"] = done["per_seed"][0]["design_cost"] - cost["grid_steps"]
+            row["cost"] = {k: round(v, 1) for k, v in cost.items()}
+        envs.append(row)
+    return {
+        "format": REPORT_FORMAT,
+        "study": study.name,
+        "source": source,
+        "command": _command(source, study, planned),
+        "note": study.note,
+        "protocol": study.protocol.model_dump(),
+        "evaluation": dict(study.evaluation),
+        "policies": {n: p.model_dump(exclude_defaults=True) for n, p in study.policies.items()},
+        "machine": {
+            "cpus": os.cpu_count(),
+            "platform": platform.platform(),
+            "processor": platform.machine(),
+            "python": platform.python_version(),
+        },
+        "written": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "environments": envs,
+    }
+
+
+def _command(source: str, study: StudySpec, planned: list[PlannedExperiment]) -> str:
+    """The ``python -m engine study`` command that plans these experiments (scales and seed counts)."""
+    scales = {p.environment: p.scale for p in planned}
+    counts = {p.environment: len(p.spec.seeds) for p in planned}
+    default = Counter(scales.values()).most_common(1)[0][0]
+    words = ["python -m engine study", source or "STUDY.yaml"]
+    if default != 1.0:
+        words.append(f"--scale {default:g}")
+    words += [f"--scale {n}={f:g}" for n, f in scales.items() if f != default]
+    words += [f"--seeds {n}={c}" for n, c in counts.items() if c != len(study.seeds)]
+    return " ".join(words)
+
+
+def _env_status(statuses: list[str]) -> str:
+    if all(s == "done" for s in statuses):
+        return "done"
+    if any(s == "done" for s in statuses):
+        return "partial"
+    return "running" if any(s in ("running", "cancelling") for s in statuses) else "not run"
+
+
+def _path_agreement(plans: Mapping[int, dict]) -> dict[str, Any]:
+    """The most common path over seeds and the share of seeds that took it."""
+    paths = Counter(_path_text(pl["path"]) for pl in plans.values() if pl.get("path"))
+    if not paths:
+        return {"most_common": None, "share": 0.0, "distinct": 0}
+    text, n = paths.most_common(1)[0]
+    return {"most_common": text, "share": n / sum(paths.values()), "distinct": len(paths)}
+
+
+def _path_text(path: list[Mapping[str, float]]) -> str:
+    return " → ".join("(" + ", ".join(f"{v:g}" for v in c.values()) + ")" for c in path)
+
+
+def _est(e: Mapping | None, *, percent: bool = False, signed: bool = False, digits: int = 1) -> str:
+    if e is None or e.get("value") is None:
+        return "undefined"
+    f = (
+        (lambda x: f"{100 * x:+.{digits}f} %")
+        if percent
+        else (lambda x: f"{x:+.{digits}f}" if signed else f"{x:.{digits}f}")
+    )
+    if e.get("low") is None:
+        return f(e["value"])
+    return f"{f(e['value'])} [{f(e['low'])}, {f(e['high'])}]"
+
+
+def _ci_above_zero(e: Mapping | None) -> bool:
+    return bool(e and e.get("low") is not None and e["low"] > 0)
+
+
+def to_markdown(rep: Mapping[str, Any]) -> str:
+    """The study report as Markdown: Table 6.7 side by side, one row per policy, orderings, paths, cost."""
+    lines = [f"# Study: {rep['study']}", ""]
+    if rep.get("note"):
+        lines += [rep["note"].strip(), ""]
+    m = rep["machine"]
+    lines += [
+        f"Written {rep['written']} from the store by `{rep['command']}`,"
+        f" on {m['cpus']} CPUs ({m['processor']}, {m['platform']}, Python {m['python']}).",
+        "",
+        "Brackets are 95 % percentile-bootstrap confidence intervals over seeds (10,000 resamples, pairs kept"
+        " together). I is computed from the mean rewards with shortfall δ(R) = max(0, T − R); it is undefined when"
+        " vanilla reaches T. P(C > V) is the share of seed pairs where the curriculum run beats vanilla.",
+        "",
+    ]
+    envs = rep["environments"]
+    lines += ["## Table 6.7 side by side", ""]
+    lines += [
+        "| environment | scale | T | t (ours) | seeds | thesis V | thesis C | thesis I "
+        "| best policy | our V | our C | our I |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|",
+    ]
+    for env in envs:
+        th = env.get("thesis") or {}
+        done = [p for p in env["policies"] if p["status"] == "done"]
+        thesis_cells = (
+            [f"{th['vanilla']}", f"{th['curriculum']}", f"{100 * th['improvement']:+.2f} %"] if th else ["—"] * 3
+        )
+        if done:
+            best = max(done, key=lambda p: p["vs_vanilla"]["gain"]["value"])
+            vv = best["vs_vanilla"]
+            ours = [best["policy"], _est(vv["vanilla"]), _est(vv["curriculum"]), _improvement(vv)]
+        else:
+            ours = [f"*{env['status']}*", "", "", ""]
+        lines.append(
+            f"| {env['name']} | {env['scale']:g} | {env['target_reward']:g} | {env['t']:,} | {len(env['seeds'])} | "
+            + " | ".join(thesis_cells + ours)
+            + " |"
+        )
+    lines += [
+        "",
+        "Our C and I are those of the policy with the largest mean reward gain at equal t; every policy is below."
+        " Choosing the best of several policies after the fact flatters it: read the per-policy rows and their CIs.",
+        "",
+        "## Every policy against vanilla",
+        "",
+        "| environment | policy | C − V (same t) | I (same t) | P(C > V) "
+        "| C − V (t + design cost) | I (t + design cost) | P(C > V) |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    wins_t, wins_dc, reached = set(), set(), set()
+    for env in envs:
+        for p in env["policies"]:
+            if p["status"] != "done":
+                lines.append(f"| {env['name']} | {p['policy']} | *{p['status']}* | | | | | |")
+                continue
+            a, b = p["vs_vanilla"], p["vs_vanilla_design_cost"]
+            if a["vanilla_reached_target"]:
+                reached.add(env["name"])
+            if _ci_above_zero(a["gain"]):
+                wins_t.add(env["name"])
+            if _ci_above_zero(b["gain"]):
+                wins_dc.add(env["name"])
+            lines.append(
+                f"| {env['name']} | {p['policy']} | {_est(a['gain'], signed=True)} | {_improvement(a)} | "
+                f"{_est(a['probability_of_improvement'], digits=2)} | {_est(b['gain'], signed=True)} | "
+                f"{_improvement(b)} | "
+                f"{_est(b['probability_of_improvement'], digits=2)} |"
+            )
+    ran = [e for e in envs if e["status"] != "not run"]
+    lines += [
+        "",
+        "## The bar",
+        "",
+        f"- Some policy beats vanilla at equal t with the gain's CI above 0: **{len(wins_t)} of {len(envs)}**"
+        f" environments ({', '.join(sorted(wins_t)) or 'none'}); the goal is 4 of 6"
+        f" ({'met' if len(wins_t) >= 4 else 'not met'}).",
+        f"- Some policy also beats vanilla at t + design cost: **{len(wins_dc)} of {len(envs)}**"
+        f" ({', '.join(sorted(wins_dc)) or 'none'}); the goal is 2 ({'met' if len(wins_dc) >= 2 else 'not met'}).",
+        *(
+            f"- Caution on {name}: vanilla at t already reaches T there, so the target is not hard at this budget,"
+            " and a win against vanilla at t + design cost means the longer vanilla run did worse, not that the"
+            " curriculum helped (see its seeds below)."
+            for name in sorted(reached & wins_dc)
+        ),
+        f"- Environments with results: {len(ran)} of {len(envs)}.",
+        "",
+        "## Per environment",
+        "",
+    ]
+    for env in envs:
+        lines += [f"### {env['name']} (`{env['environment']}`)", ""]
+        if env.get("note"):
+            lines += [env["note"].strip(), ""]
+        lines.append(
+            f"Scale {env['scale']:g}: t = {env['t']:,} (the thesis's {env['thesis_t']:,} × {env['scale']:g}), "
+            f"k = {env['k']:,}, grid trainings of {env['grid_timesteps']:,} steps, {len(env['seeds'])} seeds "
+            f"({_seed_range(env['seeds'])}). Values as written (expected easy → hard): "
+            + "; ".join(f"`{n}` " + " → ".join(f"{v:g}" for v in vs) for n, vs in env["parameters"].items())
+            + "."
+        )
+        lines.append("")
+        if env["status"] in ("not run", "running"):
+            lines += ["Running now: no results yet." if env["status"] == "running" else "Not run yet.", ""]
+            continue
+        if "ordering" in env:
+            found = "; ".join(f"`{n}` " + " → ".join(f"{v:g}" for v in vs) for n, vs in env["ordering"].items())
+            match = env["ordering_matches_intuition"]
+            differs = [n for n, ok in match.items() if not ok]
+            lines += [
+                f"- Ordering found (experiment ordering, every seed's training rewards): {found}. "
+                + (
+                    "It matches the expected order."
+                    if not differs
+                    else f"It differs from the expected order for {', '.join(f'`{n}`' for n in differs)}."
+                ),
+                f"- Start {_combo(env['start'])}, target {_combo(env['target'])}."
+                + ("" if env["own_orderings_agree"] else " The seeds' own orderings do not all agree with it."),
+                f"- Path taken by most seeds: {env['paths']['most_common']}"
+                f" ({100 * env['paths']['share']:.0f} % of seeds;"
+                f" {env['paths']['distinct']} distinct paths).",
+            ]
+            c = env["cost"]
+            lines += [
+                f"- Cost in env steps: grid {c.get('grid_steps', 0):,.0f},"
+                f" evaluations {c.get('evaluation_steps', 0):,.0f},"
+                f" curriculum runs {c.get('curriculum_steps', 0):,.0f}, vanilla runs {c.get('vanilla_steps', 0):,.0f}."
+                f" Worker-seconds (one core each): grid {c.get('grid_seconds', 0):,.0f}, curriculum"
+                f" {c.get('curriculum_seconds', 0):,.0f}, vanilla {c.get('vanilla_seconds', 0):,.0f}.",
+                "",
+            ]
+            done = [p for p in env["policies"] if p["status"] == "done"]
+            if done:
+                rows = done[0]["per_seed"]
+                worse = sum(r["vanilla_design_cost"] < r["vanilla"] for r in rows)
+                lines[-1:-1] = [
+                    f"- Vanilla given t + design cost scored below vanilla at t on {worse} of {len(rows)} seeds"
+                    + (": more training made it worse there." if worse * 2 > len(rows) else ".")
+                ]
+                seeds = [r["seed"] for r in rows]
+                lines += [
+                    "| seed | vanilla V (t) | vanilla (t + design cost) | "
+                    + " | ".join(f"C: {p['policy']}" for p in done)
+                    + " |",
+                    "|---:|---:|---:|" + "---:|" * len(done),
+                ]
+                for i, s in enumerate(seeds):
+                    r0 = done[0]["per_seed"][i]
+                    lines.append(
+                        f"| {s} | {r0['vanilla']:.1f} | {r0['vanilla_design_cost']:.1f} | "
+                        + " | ".join(f"{p['per_seed'][i]['curriculum']:.1f}" for p in done)
+                        + " |"
+                    )
+                lines.append("")
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def _improvement(c: Mapping) -> str:
+    return "undefined: vanilla reached T" if c["vanilla_reached_target"] else _est(c["improvement"], percent=True)
+
+
+def _combo(c: Mapping[str, float]) -> str:
+    return "(" + ", ".join(f"{k}={v:g}" for k, v in c.items()) + ")"
+
+
+def _seed_range(seeds: list[int]) -> str:
+    if seeds == list(range(seeds[0], seeds[0] + len(seeds))):
+        return f"{seeds[0]}–{seeds[-1]}" if len(seeds) > 1 else str(seeds[0])
+    return ", ".join(map(str, seeds))
+
+
+def read_report(path: str | Path) -> dict | None:
+    """A study report JSON written by ``python -m engine study``, or None if the file is not one.
+
+    Read through the spec readers' bounds, so a huge or binary file is refused, not loaded.
+    """
+
+    try:
+        data = json.loads(decode_text(read_bounded(path, "study report"), str(path)))
+    except (SpecError, ValueError, OSError):
+        return None
+    ok = isinstance(data, dict) and data.get("format") == REPORT_FORMAT and isinstance(data.get("environments"), list)
+    return data if ok else None
