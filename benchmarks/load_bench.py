@@ -1,4 +1,4 @@
-"""Ten viewers at once: ``python -m benchmarks.load_bench [--users 10] [--seconds 60]``.
+"""Ten viewers at once: ``python -m benchmarks.load_bench [--users 10] [--seconds 60] [--client protocol|browser]``.
 
 A bounded load test on loopback only. It fills a temporary store with a synthetic
 finished 256-combination experiment and queues a real one for a worker to train, starts
@@ -6,8 +6,15 @@ the dashboard, then measures side by side in one run:
 
 1. one user alone browsing every page of the 256-combination experiment, in turn;
 2. the worker training alone, in env steps per second of wall time;
-3. ``--users`` real-browser users (one chromium each, in processes of their own) browsing
-   every page for ``--seconds`` while the worker trains.
+3. ``--users`` users browsing every page for ``--seconds`` while the worker trains.
+
+Two kinds of user. ``protocol`` (the default) speaks Streamlit's own websocket protocol, as
+a load generator such as locust would: each page load fetches the page's HTML, opens a new
+session, asks for the page's script run and reads every message until the run has finished,
+so it times the server's side of a page load; all users share one client process. A page
+whose script raised is an error. ``browser`` runs a headless chromium per user (in
+processes of their own) and times the page as drawn, as the render benchmark does; on a
+small machine those browsers take the server's cores.
 
 It prints p50 and p95 page-ready times and errors for 1 and 3, and the worker's throughput
 in 2 and 3 with their ratio. Every loop is bounded in count and time, and stops by itself.
@@ -16,6 +23,7 @@ in 2 and 3 with their ratio. Every loop is bounded in count and time, and stops 
 from __future__ import annotations
 
 import argparse
+import asyncio
 import json
 import multiprocessing
 import os
@@ -24,6 +32,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import urllib.request
 from pathlib import Path
 
 from benchmarks import render_bench as rb
@@ -85,6 +94,79 @@ def browse(app: str, exp: int, seconds: float, max_loads: int, out: multiprocess
     out.put(results)
 
 
+async def protocol_load(app: str, page: str, query: str, timeout: float) -> float:
+    """Seconds to load one page as Streamlit's frontend does: its HTML, a new session, the script run to its end.
+
+    Raises ``RuntimeError`` if the page's script raised (an exception element) or the page was not found.
+    """
+    import websockets
+    from streamlit.proto.BackMsg_pb2 import BackMsg
+    from streamlit.proto.ForwardMsg_pb2 import ForwardMsg
+
+    began = time.perf_counter()
+    path = "" if page == "experiments" else page
+
+    def fetch_html() -> None:
+        with urllib.request.urlopen(f"{app}/{path}?{query}", timeout=timeout) as response:
+            response.read()
+
+    await asyncio.to_thread(fetch_html)
+    stream = app.replace("http://", "ws://") + "/_stcore/stream"
+    async with websockets.connect(stream, subprotocols=["streamlit"], max_size=None, open_timeout=timeout) as ws:
+        ask = BackMsg()
+        ask.rerun_script.query_string = query
+        ask.rerun_script.page_name = path
+        await ws.send(ask.SerializeToString())
+        while True:
+            msg = ForwardMsg()
+            msg.ParseFromString(await asyncio.wait_for(ws.recv(), timeout))
+            kind = msg.WhichOneof("type")
+            if kind == "page_not_found":
+                raise RuntimeError(f"page {page!r} not found")
+            if kind == "delta" and msg.delta.new_element.WhichOneof("type") == "exception":
+                raise RuntimeError(f"the page raised: {msg.delta.new_element.exception.message[:120]}")
+            if kind == "script_finished":
+                return time.perf_counter() - began
+
+
+def protocol_users(app: str, exp: int, n: int, seconds: float, max_loads: int = 1000, think: float = 0.0) -> list:
+    """``n`` protocol users, each loading every page in turn until ``seconds`` or ``max_loads`` pass.
+
+    ``think``: seconds a user reads each page before loading the next (0: at once).
+    """
+
+    async def one() -> list:
+        results, loads = [], 0
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline and loads < max_loads:
+            for kind, url in urls(app, exp):
+                if time.monotonic() >= deadline:
+                    break
+                query = url.split("?", 1)[1]
+                try:
+                    results.append((kind, await protocol_load(app, kind, query, timeout=30.0), None))
+                except Exception as err:  # a page that raised or took over 30 s is an error
+                    results.append((kind, None, f"{type(err).__name__}: {str(err)[:120]}"))
+                loads += 1
+                await asyncio.sleep(think)
+        return results
+
+    async def everyone() -> list:
+        return [r for rs in await asyncio.gather(*(one() for _ in range(n))) for r in rs]
+
+    return asyncio.run(everyone())
+
+
+def protocol_crowd(app: str, exp: int, n: int, seconds: float, think: float, out: multiprocessing.Queue) -> None:
+    """``protocol_users`` in a process of its own, results into ``out``."""
+    out.put(protocol_users(app, exp, n, seconds, think=think))
+
+
+def browser_crowd(app: str, exp: int, n: int, seconds: float, think: float, out: multiprocessing.Queue) -> None:
+    """``n`` chromium users, each in a process of its own, results into ``out``."""
+    out.put(users(app, exp, n, seconds))
+
+
 def users(app: str, exp: int, n: int, seconds: float) -> list[tuple[str, float | None, str | None]]:
     ctx = multiprocessing.get_context("spawn")
     queue = ctx.Queue()
@@ -137,7 +219,10 @@ def main() -> int:
     parser.add_argument("--users", type=int, default=10)
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--window", type=float, default=60.0, help="seconds over which the worker's rate is taken")
+    parser.add_argument("--client", choices=("protocol", "browser"), default="protocol")
+    parser.add_argument("--think", type=float, default=0.0, help="protocol users: seconds spent on each page")
     args = parser.parse_args()
+    crowd_of = protocol_crowd if args.client == "protocol" else browser_crowd
     with tempfile.TemporaryDirectory(prefix="load_bench_") as tmp:
         root = Path(tmp) / "store"
         with Store(root) as store:
@@ -145,15 +230,22 @@ def main() -> int:
             spec = ExperimentSpec.parse(TRAIN)
             store.create_experiment(spec.to_dict(), spec.spec_hash, status="queued")
         with streamlit_server(rb.ROOT / "app.py", root, Path(tmp) / "app.log") as app:
-            from playwright.sync_api import sync_playwright
+            for kind, url in urls(app, big):  # warm the server's imports and caches
+                asyncio.run(protocol_load(app, kind, url.split("?", 1)[1], timeout=60.0))
+            if args.client == "browser":
+                from playwright.sync_api import sync_playwright
 
-            with sync_playwright() as p:  # warm the server's imports and caches
-                browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-                context = browser.new_context()
-                for kind, url in urls(app, big):
-                    rb.load(context, url, kind, 256, timeout=60.0)
-                browser.close()
-            alone = users(app, big, 1, args.seconds)
+                with sync_playwright() as p:
+                    browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+                    context = browser.new_context()
+                    for kind, url in urls(app, big):
+                        rb.load(context, url, kind, 256, timeout=60.0)
+                    browser.close()
+            alone = (
+                protocol_users(app, big, 1, args.seconds)
+                if args.client == "protocol"
+                else users(app, big, 1, args.seconds)
+            )
             env = {**os.environ, "PYTHONPATH": str(rb.ROOT), "CURRIGRAPH_STORE": str(root)}
             worker = subprocess.Popen(
                 [sys.executable, "-m", "engine", "worker", "--store", str(root), "--workers", "1", "--idle-exit", "5"],
@@ -167,21 +259,17 @@ def main() -> int:
                 rate_alone = throughput(root, args.window)
                 ctx = multiprocessing.get_context("spawn")
                 queue = ctx.Queue()
-                procs = [
-                    ctx.Process(target=browse, args=(app, big, args.seconds, 1000, queue)) for _ in range(args.users)
-                ]
-                for proc in procs:
-                    proc.start()
+                crowd_proc = ctx.Process(target=crowd_of, args=(app, big, args.users, args.seconds, args.think, queue))
+                crowd_proc.start()
                 rate_busy = throughput(root, min(args.window, args.seconds))
-                crowd = []
-                for _ in procs:
-                    crowd += queue.get(timeout=args.seconds + 120)
-                for proc in procs:
-                    proc.join(timeout=30)
+                crowd = queue.get(timeout=args.seconds + 180)
+                crowd_proc.join(timeout=30)
             finally:
                 worker.terminate()
                 worker.wait(timeout=30)
     one, many = summary(alone), summary(crowd)
+    think = f", {args.think:g} s on each page" if args.client == "protocol" else ""
+    print(f"client: {args.client}{think}; {os.cpu_count()} CPUs")
     print(f"{'':<28} {'loads':>6} {'errors':>7} {'p50 s':>7} {'p95 s':>7}")
     print(f"{'one user alone':<28} {one['loads']:>6} {one['errors']:>7} {one['p50']:>7.2f} {one['p95']:>7.2f}")
     label = f"{args.users} users at once"

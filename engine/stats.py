@@ -22,6 +22,7 @@ Example
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable, Sequence
 from typing import TypedDict
 
@@ -140,16 +141,20 @@ def compare(target: float, curriculum: Sequence[float], vanilla: Sequence[float]
     def interval(statistic: Callable[..., np.ndarray], value: float | None) -> Estimate:
         if value is None or n < MIN_SEEDS_FOR_INTERVAL:
             return {"value": value, "low": None, "high": None}
-        result = scipy_stats.bootstrap(
-            (c, v),
-            statistic,
-            paired=True,
-            vectorized=True,
-            n_resamples=RESAMPLES,
-            confidence_level=CONFIDENCE,
-            method="percentile",
-            rng=np.random.default_rng(seed),
-        )
+        with warnings.catch_warnings():
+            # Resamples where vanilla reaches T have no I: the bound is undefined (None below). scipy
+            # warns of it as "The BCa confidence interval cannot be calculated", though this is not BCa.
+            warnings.simplefilter("ignore", scipy_stats.DegenerateDataWarning)
+            result = scipy_stats.bootstrap(
+                (c, v),
+                statistic,
+                paired=True,
+                vectorized=True,
+                n_resamples=RESAMPLES,
+                confidence_level=CONFIDENCE,
+                method="percentile",
+                rng=np.random.default_rng(seed),
+            )
         low, high = result.confidence_interval
         return {"value": value, "low": _finite(low), "high": _finite(high)}
 

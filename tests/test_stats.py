@@ -66,6 +66,15 @@ def test_passing_the_target_is_reaching_it():
     assert one["improvement"]["value"] == pytest.approx((100 - 50 / 3) / 100)
 
 
+def test_resamples_where_vanilla_reaches_the_target_leave_the_bound_undefined_without_a_warning(recwarn):
+    # Mean V = -150 is short of T = -100, but the resample of seed 0 alone (V = 0) reaches T: that
+    # resample has no I, so the interval's bounds are undefined; scipy's "BCa" warning is not shown.
+    got = compare(-100.0, [-50.0, -200.0, -100.0], [0.0, -250.0, -200.0], seed=0)["improvement"]
+    assert got["value"] == pytest.approx((50 - 50 / 3) / 50)  # shortfalls: V 50, C 16.67
+    assert got["low"] is None or got["high"] is None
+    assert not [w for w in recwarn if "confidence interval" in str(w.message)]
+
+
 def test_too_few_seeds_give_values_and_no_interval():
     got = compare(T, C[:2], V[:2], seed=0)
     assert got["gain"] == {"value": pytest.approx(115.0), "low": None, "high": None}
