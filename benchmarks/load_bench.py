@@ -45,7 +45,9 @@ from tests.fixtures.synthetic import add_synthetic_experiment
 
 PAGES = ("experiments", "setup", "runs", "ordering", "graph", "curves", "report", "compare")
 TRAIN = {**TINY_SPEC, "name": "trained while viewers browse", "parameters": {"g": [10.0, 12.0, 14.0, 16.0]}}
-TRAIN = {**TRAIN, "grid": {"timesteps": 8192, "last_episodes": 2}, "seeds": [0, 1, 2, 3, 4, 5]}
+TRAIN = {**TRAIN, "grid": {"timesteps": 4096, "last_episodes": 2}, "seeds": list(range(40)), "trainer": "sb3"}
+"""160 SB3 trainings of 4,096 steps, one at a time (the batched trainer would finish them all at once): enough
+that the queue outlasts both windows, short enough that dozens finish in each."""
 
 
 def urls(app: str, exp: int) -> list[tuple[str, str]]:

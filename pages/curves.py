@@ -6,7 +6,7 @@ View in the URL: ``?experiment=<id>&smooth=<0..0.99>&seeds=1&whole=1&seed=<seed>
 import streamlit as st
 
 from dashboard.access import can_edit
-from dashboard.common import copy_link, get_store, query_value, report_in_view, require_router, set_query
+from dashboard.common import copy_link, drawn, get_store, query_value, report_in_view, require_router, set_query
 from dashboard.curves_view import BANDS, RUN_LABELS, curves_figure, eval_spread_figure, grid_curves_figure
 from dashboard.formatting import plain
 from dashboard.report_data import seeds
@@ -72,7 +72,7 @@ band_kind = pick_phases.radio(
     key="curves_band",
 )
 
-figure = curves_figure(rep, smoothing, show_seeds, chosen, whole_design_cost=whole, band_kind=band_kind)
+figure = drawn(curves_figure, experiment, smoothing, show_seeds, chosen, whole_design_cost=whole, band_kind=band_kind)
 st.plotly_chart(figure, key="curves_chart")
 st.caption(
     "Training reward (episode return) against env steps. Lines: the mean over seeds, each seed smoothed and then "

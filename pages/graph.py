@@ -8,9 +8,9 @@ import streamlit as st
 from dashboard.access import can_edit
 from dashboard.common import (
     copy_link,
+    drawn,
     get_store,
     query_value,
-    report,
     report_in_view,
     require_router,
     set_query,
@@ -43,15 +43,6 @@ def flag(raw: str) -> bool:
     return raw == "1"
 
 
-@st.cache_data(max_entries=32, show_spinner="Drawing the graph…")
-def graph_document(
-    experiment_id: int, updated: float, seed: int, alternatives: bool, covering: bool, max_weight: float | None
-) -> str:
-    """The graph's HTML, cached per view until the experiment changes (``updated``)."""
-    view = GraphView(show_alternatives=alternatives, covering_only=covering, max_weight=max_weight)
-    return graph_html(report(experiment_id), seed, view)
-
-
 st.title("Curriculum graph")
 experiment, rep = report_in_view()
 seed_list = seeds(rep)
@@ -67,7 +58,7 @@ entry = seed_entry(rep, seed)
 if rep["spec"].get("mode") == "pooled":
     st.caption("Pooled mode: one graph and path from the seed-averaged rewards serves every seed.")
 
-edges = edge_table(rep, seed)
+edges = drawn(edge_table, experiment, seed)
 n_nodes = len(graph_nodes(rep, seed))
 low, high = float(edges.weight.min()), float(edges.weight.max())
 show_alternatives, show_covering, threshold = st.columns([1, 1, 2])
@@ -97,9 +88,8 @@ set_query(
     max_weight=None if max_weight >= high else round(max_weight, 6),
 )
 
-updated = get_store().experiment(experiment)["updated"]
-document = graph_document(experiment, updated, seed, alternatives, covering, None if max_weight >= high else max_weight)
-st.iframe(document, height=graph_height(rep, seed) + 40)
+view = GraphView(alternatives, covering, None if max_weight >= high else max_weight)
+st.iframe(drawn(graph_html, experiment, seed, view), height=graph_height(rep, seed) + 40)
 st.caption(
     "Easy → hard from left to right: a node's column is the sum of its index vector. Colour: the node's own "
     "evaluation Eval(M_a, a); edge width: W(a→b) = Eval(M_a, a) − Eval(M_a, b) normalised; hover for numbers."

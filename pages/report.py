@@ -10,6 +10,7 @@ import yaml
 
 from dashboard.common import (
     copy_link,
+    drawn,
     get_store,
     query_value,
     report,
@@ -82,7 +83,7 @@ st.header("Ordering")
 if marginal_means_table(rep).empty:
     st.info("No marginal means yet.")
 else:
-    st.plotly_chart(marginal_means_figure(rep), key="report_marginal_means")
+    st.plotly_chart(drawn(marginal_means_figure, experiment), key="report_marginal_means")
     st.dataframe(effect_sizes(rep), hide_index=True, key="report_effect_sizes")
 
 st.header("Curriculum graph and path")
@@ -92,7 +93,7 @@ if planned:
     seed = st.selectbox("Seed", planned, index=planned.index(wanted) if wanted in planned else 0, key="report_seed")
     set_query(seed=seed)
     view = GraphView(covering_only=len(graph_nodes(rep, seed)) > 25)
-    st.iframe(graph_html(rep, seed, view), height=graph_height(rep, seed) + 40)
+    st.iframe(drawn(graph_html, experiment, seed, view), height=graph_height(rep, seed) + 40)
     st.dataframe(phases_table(rep, seed), hide_index=True, key="report_phases")
     st.dataframe(path_counts(rep), hide_index=True, key="report_path_counts")
 else:
@@ -100,7 +101,7 @@ else:
 
 st.header("Curves")
 if any(e.get("curriculum") for e in rep["seeds"]):
-    st.plotly_chart(curves_figure(rep, 0.6, False, seed), key="report_curves")
+    st.plotly_chart(drawn(curves_figure, experiment, 0.6, False, phase_seed=seed), key="report_curves")
 else:
     st.info("No curriculum run yet.")
 

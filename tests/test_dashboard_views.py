@@ -658,3 +658,26 @@ def test_a_run_model_that_is_not_the_stored_one_is_never_offered(finished_store,
             store.read_run_model(run)
         with pytest.raises(StoreError, match="kept no model"):
             store.read_run_model({"model": "../../etc/passwd"})
+
+
+def test_a_done_experiments_drawing_is_made_once_and_a_changed_one_again(monkeypatch, tmp_path):
+    from dashboard import common
+
+    monkeypatch.setenv("CURRIGRAPH_STORE", str(tmp_path / "store"))
+    with Store(tmp_path / "store") as store:
+        exp = add_synthetic_experiment(store, 2, 2)
+    calls = []
+
+    def build(report, seed, *, label=""):
+        calls.append((report["id"], seed, label))
+        return object()
+
+    first = common.drawn(build, exp, 0, label="a")
+    assert common.drawn(build, exp, 0, label="a") is first, "the same drawing, shared"
+    common.drawn(build, exp, 1, label="a")
+    common.drawn(build, exp, 0, label="b")
+    assert calls == [(exp, 0, "a"), (exp, 1, "a"), (exp, 0, "b")]
+    common.get_store().set_status(exp, "running")  # a running experiment is drawn afresh every time
+    common.drawn(build, exp, 0, label="a")
+    common.drawn(build, exp, 0, label="a")
+    assert len(calls) == 5
