@@ -67,6 +67,18 @@ PLOT_PAGE = (
     "st.plotly_chart(go.Figure(go.Scatter(x=[0, 1, 2], y=[0, 1, 0])), key='p')\n"
 )
 """The floor of any page with a chart: the empty page plus one three-point plotly chart."""
+FLOOR_PAGES = {
+    "plotly floor": PLOT_PAGE,
+    "vega-lite floor": (
+        "import pandas as pd\nimport streamlit as st\n\nst.write('')\n"
+        "st.line_chart(pd.DataFrame({'y': [0, 1, 0]}))\n"
+    ),
+    "dataframe floor": (
+        "import pandas as pd\nimport streamlit as st\n\nst.write('')\nst.dataframe(pd.DataFrame({'y': [0, 1, 0]}))\n"
+    ),
+}
+"""Floors: the empty page plus one three-point element of a kind (plotly, Streamlit's own Vega-Lite chart, a
+dataframe), each the least a page that draws one costs; Vega-Lite is the lighter chart Streamlit bundles."""
 
 PROBE = r"""(() => {
     // Installed in every frame before its own scripts run; records milliseconds since the navigation began.
@@ -130,11 +142,14 @@ COPY_LINK = '[data-testid="stCode"], [data-testid="stPopover"]'
 """What ``dashboard.common.copy_link`` draws, the last element of both pages."""
 PLOT = ".js-plotly-plot .main-svg .scatterlayer .trace, .js-plotly-plot .main-svg .heatmaplayer .hm"
 TABLE = '[data-testid="stDataFrame"] [data-testid="data-grid-canvas"]'
+VEGA = '.vega-embed canvas, .vega-embed svg'
 PAGES = {
     "graph": {"plots": 1, "tables": 4, "last": COPY_LINK},
     "curves": {"content": PLOT, "plots": 1, "tables": 1, "last": COPY_LINK},
     "baseline": {"content": MARKDOWN, "plots": 0, "tables": 0, "last": MARKDOWN},
     "plotly floor": {"content": PLOT, "plots": 1, "tables": 0, "last": PLOT},
+    "vega-lite floor": {"content": VEGA, "plots": 0, "tables": 0, "last": VEGA},
+    "dataframe floor": {"content": TABLE, "plots": 0, "tables": 1, "last": TABLE},
     "experiments": {"content": TABLE, "plots": 0, "tables": 1, "last": TABLE},
     "setup": {"content": '[data-testid="stMetricValue"]', "plots": 0, "tables": 1, "last": TABLE},
     "runs": {"content": TABLE, "plots": 0, "tables": 2, "last": COPY_LINK},
@@ -245,15 +260,21 @@ def run_benchmark(repeat: int = 5, screenshots: Path | None = None, log=print) -
         started = time.perf_counter()
         ids, warm = build_store(tmp_path / "store")
         log(f"store with {sorted(ids)} combinations built in {time.perf_counter() - started:.1f} s")
-        empty, plot_page = tmp_path / "empty_page.py", tmp_path / "plot_page.py"
+        empty = tmp_path / "empty_page.py"
         empty.write_text(EMPTY_PAGE)
-        plot_page.write_text(PLOT_PAGE)
-        with (
-            streamlit_server(ROOT / "app.py", tmp_path / "store", tmp_path / "app.log") as app,
-            streamlit_server(empty, tmp_path / "empty_store", tmp_path / "empty.log") as baseline,
-            streamlit_server(plot_page, tmp_path / "empty_store", tmp_path / "plot.log") as floor,
-            sync_playwright() as p,
-        ):
+        floor_scripts = {}
+        for i, (kind, text) in enumerate(FLOOR_PAGES.items()):
+            floor_scripts[kind] = tmp_path / f"floor_{i}.py"
+            floor_scripts[kind].write_text(text)
+        with contextlib.ExitStack() as servers, sync_playwright() as p:
+            app = servers.enter_context(streamlit_server(ROOT / "app.py", tmp_path / "store", tmp_path / "app.log"))
+            baseline = servers.enter_context(streamlit_server(empty, tmp_path / "empty_store", tmp_path / "empty.log"))
+            floors = {
+                kind: servers.enter_context(
+                    streamlit_server(script, tmp_path / "empty_store", tmp_path / f"{script.stem}.log")
+                )
+                for kind, script in floor_scripts.items()
+            }
             browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             context = browser.new_context(viewport={"width": 1400, "height": 900})
 
@@ -272,11 +293,13 @@ def run_benchmark(repeat: int = 5, screenshots: Path | None = None, log=print) -
                 )
 
             warm_up(context, f"{baseline}/")
-            warm_up(context, f"{floor}/")
+            for url in floors.values():
+                warm_up(context, f"{url}/")
             for page_kind in ("graph", "curves", *EVERY_PAGE):
                 warm_up(context, f"{app}/{page_kind}?experiment={warm}&experiments={warm}")
             measure("baseline", f"{baseline}/", None)
-            measure("plotly floor", f"{floor}/", None)
+            for kind, url in floors.items():
+                measure(kind, f"{url}/", None)
             for size, exp in ids.items():
                 measure("graph", f"{app}/graph?experiment={exp}", size)
                 measure("curves", f"{app}/curves?experiment={exp}", size)
@@ -355,8 +378,9 @@ def write_docs(result: dict, command: str, path: Path) -> None:
             "- *first*: the first load of that URL since the server started (the page's own caches cold; the",
             "  servers and the browser were warmed up on other pages). Median and max: over the",
             f"  {result['repeat']} loads after it.",
-            f"- Baseline: {result['baseline']}. Plotly floor: the same page with one three-point",
-            "  `st.plotly_chart`, served the same way: the least any page with a chart can cost.",
+            f"- Baseline: {result['baseline']}. Floors: the same page with one three-point",
+            "  `st.plotly_chart`, `st.line_chart` (Streamlit's own Vega-Lite) or `st.dataframe`, served the",
+            "  same way: the least a page that draws one of them can cost.",
             "- Experiments: synthetic and finished (`tests.fixtures.synthetic`: CartPole grids, 2 seeds, every",
             "  evaluation stored), in a temporary store.",
             "- Targets: Graph ready at 81 nodes in under 1.5 s, at 256 in under 3 s, judged on the",
