@@ -70,8 +70,7 @@ PLOT_PAGE = (
 FLOOR_PAGES = {
     "plotly floor": PLOT_PAGE,
     "vega-lite floor": (
-        "import pandas as pd\nimport streamlit as st\n\nst.write('')\n"
-        "st.line_chart(pd.DataFrame({'y': [0, 1, 0]}))\n"
+        "import pandas as pd\nimport streamlit as st\n\nst.write('')\nst.line_chart(pd.DataFrame({'y': [0, 1, 0]}))\n"
     ),
     "dataframe floor": (
         "import pandas as pd\nimport streamlit as st\n\nst.write('')\nst.dataframe(pd.DataFrame({'y': [0, 1, 0]}))\n"
@@ -142,7 +141,7 @@ COPY_LINK = '[data-testid="stCode"], [data-testid="stPopover"]'
 """What ``dashboard.common.copy_link`` draws, the last element of both pages."""
 PLOT = ".js-plotly-plot .main-svg .scatterlayer .trace, .js-plotly-plot .main-svg .heatmaplayer .hm"
 TABLE = '[data-testid="stDataFrame"] [data-testid="data-grid-canvas"]'
-VEGA = '.vega-embed canvas, .vega-embed svg'
+VEGA = ".vega-embed canvas, .vega-embed svg"
 PAGES = {
     "graph": {"plots": 1, "tables": 4, "last": COPY_LINK},
     "curves": {"content": PLOT, "plots": 1, "tables": 1, "last": COPY_LINK},

@@ -29,13 +29,17 @@ setting, never a path from a browser."""
 
 
 def find_reports(folders: Sequence[Path] | None = None) -> dict[str, dict]:
-    """Every study report JSON in ``folders``, by its path relative to the product; other files are skipped."""
+    """Every study report JSON in ``folders``, by its path relative to the product; other files are skipped.
+
+    A folder's ``study.json`` (the thesis rerun: ``docs/study.json`` here) comes first, so the
+    page opens on it; the rest follow by name.
+    """
     if folders is None:
         configured = os.environ.get("CURRIGRAPH_STUDY_REPORTS")
         folders = [Path(f) for f in configured.split(os.pathsep) if f] if configured else list(REPORT_FOLDERS)
     out = {}
     for folder in folders:
-        for path in sorted(folder.glob("*.json")):
+        for path in sorted(folder.glob("*.json"), key=lambda p: (p.name != "study.json", p.name)):
             rep = read_report(path)
             if rep is not None:
                 out[str(path.relative_to(ROOT) if path.is_relative_to(ROOT) else path)] = rep

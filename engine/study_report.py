@@ -239,15 +239,18 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
                 f"{_est(b['probability_of_improvement'], digits=2)} |"
             )
     ran = [e for e in envs if e["status"] != "not run"]
+    # The goals are the thesis rerun's (4 of its 6 environments, and 2); a study of other environments has none.
+    thesis = all(e.get("thesis") for e in envs)
+    goal_t = f"; the goal is 4 of 6 ({'met' if len(wins_t) >= 4 else 'not met'})" if thesis else ""
+    goal_dc = f"; the goal is 2 ({'met' if len(wins_dc) >= 2 else 'not met'})" if thesis else ""
     lines += [
         "",
         "## The bar",
         "",
         f"- Some policy beats vanilla at equal t with the gain's CI above 0: **{len(wins_t)} of {len(envs)}**"
-        f" environments ({', '.join(sorted(wins_t)) or 'none'}); the goal is 4 of 6"
-        f" ({'met' if len(wins_t) >= 4 else 'not met'}).",
+        f" environments ({', '.join(sorted(wins_t)) or 'none'}){goal_t}.",
         f"- Some policy also beats vanilla at t + design cost: **{len(wins_dc)} of {len(envs)}**"
-        f" ({', '.join(sorted(wins_dc)) or 'none'}); the goal is 2 ({'met' if len(wins_dc) >= 2 else 'not met'}).",
+        f" ({', '.join(sorted(wins_dc)) or 'none'}){goal_dc}.",
         *(
             f"- Caution on {name}: vanilla at t already reaches T there, so the target is not hard at this budget,"
             " and a win against vanilla at t + design cost means the longer vanilla run did worse, not that the"

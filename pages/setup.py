@@ -248,7 +248,7 @@ with form:
     with right:
         number("Window (episodes)", "curriculum.window")
         number("Min episodes per phase", "curriculum.min_episodes")
-    left, middle, right = st.columns([2, 1, 1])
+    left, middle, right = st.columns([1.6, 1.4, 1])
     with left:
         st.radio(
             "Phase policy",

@@ -291,10 +291,12 @@ def test_the_study_page_shows_the_report_its_forest_and_links_to_compare(monkeyp
     reports = tmp_path / "reports"
     reports.mkdir()
     (reports / "study.json").write_text((folder / "report.json").read_text())
+    (reports / "a-tuning.json").write_text((folder / "report.json").read_text())
     (reports / "other.json").write_text('{"not": "a report"}')  # skipped, as is a binary file
     (reports / "binary.json").write_bytes(b"\x00\xff" * 100)
     at = open_study_page(monkeypatch, store, reports)
-    assert at.selectbox(key="study_report").options == [str(reports / "study.json")]
+    options = [str(reports / "study.json"), str(reports / "a-tuning.json")]
+    assert at.selectbox(key="study_report").options == options, "study.json first, then by name"
     text = "\n".join(m.value for m in at.markdown)
     with Store(store) as s:
         ids = {e["name"]: e["id"] for e in s.experiments()}
@@ -323,6 +325,10 @@ def test_the_committed_study_report_rebuilds_its_page_from_its_json():
     rep = study_report.read_report(ROOT / "docs" / "study.json")
     assert rep is not None and rep["study"] == "Thesis Table 6.7"
     assert study_report.to_markdown(rep) == (ROOT / "docs" / "study.md").read_text()
+    assert "the goal is 4 of 6" in (ROOT / "docs" / "study.md").read_text()
+    tuning = study_report.read_report(ROOT / "docs" / "study-tuning.json")
+    assert study_report.to_markdown(tuning) == (ROOT / "docs" / "study-tuning.md").read_text()
+    assert "the goal is" not in (ROOT / "docs" / "study-tuning.md").read_text(), "the thesis's goals, not its"
     seeds = {e["name"]: len(e["seeds"]) for e in rep["environments"]}
     for env in rep["environments"]:  # every seed listed for every finished policy, none dropped
         for p in env["policies"]:
