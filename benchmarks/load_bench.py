@@ -114,20 +114,24 @@ async def protocol_load(app: str, page: str, query: str, timeout: float) -> floa
 
     await asyncio.to_thread(fetch_html)
     stream = app.replace("http://", "ws://") + "/_stcore/stream"
-    async with websockets.connect(stream, subprotocols=["streamlit"], max_size=None, open_timeout=timeout) as ws:
+    rerun = ForwardMsg.ScriptFinishedStatus.Value("FINISHED_EARLY_FOR_RERUN")
+    async with (
+        asyncio.timeout(max(0.0, timeout - (time.perf_counter() - began))),  # the whole load, HTML included
+        websockets.connect(stream, subprotocols=["streamlit"], max_size=None) as ws,
+    ):
         ask = BackMsg()
         ask.rerun_script.query_string = query
         ask.rerun_script.page_name = path
         await ws.send(ask.SerializeToString())
         while True:
             msg = ForwardMsg()
-            msg.ParseFromString(await asyncio.wait_for(ws.recv(), timeout))
+            msg.ParseFromString(await ws.recv())
             kind = msg.WhichOneof("type")
             if kind == "page_not_found":
                 raise RuntimeError(f"page {page!r} not found")
             if kind == "delta" and msg.delta.new_element.WhichOneof("type") == "exception":
                 raise RuntimeError(f"the page raised: {msg.delta.new_element.exception.message[:120]}")
-            if kind == "script_finished":
+            if kind == "script_finished" and msg.script_finished != rerun:  # st.rerun: the page goes on
                 return time.perf_counter() - began
 
 

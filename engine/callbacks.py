@@ -26,7 +26,10 @@ class CurriculumCallback(PhaseSwitcher):
     stops itself when the curriculum is over, at ``timesteps`` steps. Build the model on
     ``make_env(0, curriculum.phases[0])`` and seed it and each phase's environments as the
     engine does (``curriculum.seed``, ``curriculum.phase_seed(i)``) to get the engine's run
-    exactly.
+    exactly. With ``curriculum.target_envs`` m > 0 the engine's earlier phases keep their last m
+    environments on the target: build each phase's VecEnv from ``curriculum.env_combinations(phase)``,
+    one environment per entry, or the run does not mix (the callback still leaves those last m
+    environments' episodes out of the phase's threshold).
     """
 
     def __init__(self, curriculum: Curriculum, make_env: Callable[[int, dict[str, float]], VecEnv]) -> None:

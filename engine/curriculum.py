@@ -285,6 +285,9 @@ class CurriculumEnv(gym.Env):
             self.phase = self._pending
             self.env = self.make_env(self.phase, dict(cur.phases[self.phase]))
             self.phase_steps, self.phase_returns, self._episode = 0, [], 0
+            if self.phase == len(cur.phases) - 1 and self._target_env is not None:
+                self._target_env.close()  # the target phase plays the target in its own environment
+                self._target_env = None
         self._pending = None
         self._episode_return = 0.0
         last = len(cur.phases) - 1

@@ -502,13 +502,14 @@ def _target_share_issues(share: object, n_envs: object) -> list[tuple[str, str]]
     if 1 <= count < n_envs:
         return []
     what = "no environment" if count == 0 else "every environment"
-    return [
-        (
-            "curriculum.target_share",
-            f"{share} of n_envs {n_envs} rounds to {what}; allowed: a share that leaves 1 to {n_envs - 1} "
-            f"of the {n_envs} environments on the target (from {1 / n_envs:.3g} up), or 0 for none",
+    if n_envs < 2:
+        allowed = "0: one environment cannot be shared with the target (raise n_envs to mix)"
+    else:  # round half up: 1 environment from 0.5 / n, n - 1 below (n - 0.5) / n
+        allowed = (
+            f"a share from {0.5 / n_envs:.3g} to below {(n_envs - 0.5) / n_envs:.3g}, which puts 1 to "
+            f"{n_envs - 1} of the {n_envs} environments on the target, or 0 for none"
         )
-    ]
+    return [("curriculum.target_share", f"{share} of n_envs {n_envs} rounds to {what}; allowed: {allowed}")]
 
 
 def _policy_kwargs_issues(path: str, value: object) -> list[tuple[str, str]]:

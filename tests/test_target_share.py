@@ -109,9 +109,9 @@ def test_curriculum_env_plays_the_target_in_its_share_and_keeps_it_out_of_the_th
 @pytest.mark.parametrize(
     ("n_envs", "share", "words"),
     [
-        (1, 0.25, "0.25 of n_envs 1 rounds to no environment"),
-        (4, 0.1, "0.1 of n_envs 4 rounds to no environment"),
-        (4, 0.9, "0.9 of n_envs 4 rounds to every environment"),
+        (1, 0.25, "0.25 of n_envs 1 rounds to no environment; allowed: 0: one environment cannot be shared"),
+        (4, 0.1, "0.1 of n_envs 4 rounds to no environment; allowed: a share from 0.125 to below 0.875"),
+        (4, 0.9, "0.9 of n_envs 4 rounds to every environment; allowed: a share from 0.125 to below 0.875"),
     ],
 )
 def test_a_share_that_rounds_to_none_or_all_is_refused_naming_the_field(n_envs, share, words):
@@ -119,7 +119,7 @@ def test_a_share_that_rounds_to_none_or_all_is_refused_naming_the_field(n_envs, 
     with pytest.raises(SpecError) as err:
         ExperimentSpec.parse(data)
     ((field, reason),) = err.value.issues
-    assert field == "curriculum.target_share" and words in reason and "allowed" in reason
+    assert field == "curriculum.target_share" and words in reason
 
 
 @pytest.mark.parametrize("share", [1.0, -0.5, 2])
@@ -133,4 +133,7 @@ def test_no_share_keeps_the_hash_of_a_spec_written_before_it_existed():
     plain = ExperimentSpec.parse(TINY_SPEC)
     explicit = ExperimentSpec.parse({**TINY_SPEC, "curriculum": {**TINY_SPEC["curriculum"], "target_share": 0.0}})
     assert plain.spec_hash == explicit.spec_hash
-    assert ExperimentSpec.parse({**TINY_SPEC, "n_envs": 4, "curriculum": {"target_share": 0.25}}).target_envs() == 1
+    shares = {share: ExperimentSpec.parse({**TINY_SPEC, "n_envs": 4, "curriculum": {"target_share": share}})
+              for share in (0.125, 0.25, 0.6, 0.8)}  # fmt: skip
+    # half up: 0.5 of an environment is 1, 2.4 is 2, 3.2 is 3
+    assert {share: spec.target_envs() for share, spec in shares.items()} == {0.125: 1, 0.25: 1, 0.6: 2, 0.8: 3}
