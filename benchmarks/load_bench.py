@@ -248,7 +248,7 @@ def main() -> int:
                         rb.load(context, url, kind, 256, timeout=60.0)
                     browser.close()
             alone = (
-                protocol_users(app, big, 1, args.seconds)
+                protocol_users(app, big, 1, args.seconds, think=args.think)
                 if args.client == "protocol"
                 else users(app, big, 1, args.seconds)
             )
