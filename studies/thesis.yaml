@@ -1,10 +1,12 @@
-# The thesis's Table 6.7, rerun: six environments, four curriculum policies, ten seeds.
+# The thesis's Table 6.7, rerun: six environments, six curriculum policies, ten seeds.
 #
 #   python -m engine study studies/thesis.yaml --out docs/study.md             # scale 1: a cluster's work
 #   python -m engine study studies/thesis.yaml --scale 0.05 --out docs/study.md  # a quick look
 #
 # The protocol was fixed before any curriculum run was looked at, and nothing in it was tuned on
-# the seeds it reports (0-9):
+# the seeds it reports (0-9). Two changes came later, each said where it is made: pendulum's values,
+# after its vanilla runs on seeds 0-9 broke the rule that vanilla at t must not reach T (the new
+# ones were chosen on tuning seeds 100-102 by a rule written first); and the two "+mix" policies.
 # - Values: three per parameter, spanning easy to hard by the physics, written easy -> hard. The
 #   thesis does not list its value sets. The start and the target are not named: both come from
 #   the experiment's ordering (the easiest and the hardest combination by the marginal mean
