@@ -13,14 +13,14 @@ import math
 import os
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from engine import lifecycle, planning
+from engine import lifecycle
 from engine.errors import CurrigraphError, PlanningError, SpecError, StoreError
 
-__all__ = ["main", "plan_from_input"]
+__all__ = ["main"]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -459,13 +459,6 @@ def _json_default(o: object) -> object:
     raise TypeError(f"cannot encode {type(o).__name__}")
 
 
-# --- plan -------------------------------------------------------------------------------
-
-
-MAX_PLAN_COMBINATIONS = 4096
-"""The largest grid ``engine plan`` plans: its edges grow with the square of the grid."""
-
-
 def cmd_export(args: argparse.Namespace) -> int:
     from engine.pipeline import exported_curriculum
     from engine.store import Store
@@ -489,8 +482,12 @@ def cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- plan -------------------------------------------------------------------------------
+
+
 def cmd_plan(args: argparse.Namespace) -> int:
     from engine.inputs import decode_text, read_bounded
+    from engine.plan_input import plan_from_input
 
     text = decode_text(read_bounded(args.input, "plan input"), f"plan input {str(args.input)!r}")
     try:
@@ -501,108 +498,6 @@ def cmd_plan(args: argparse.Namespace) -> int:
         raise SpecError([("", f"{str(args.input)!r} nests too deep to be a plan input")]) from err
     print(json.dumps(plan_from_input(data), indent=2))
     return 0
-
-
-def plan_from_input(data: object) -> dict:
-    """Ordering, curriculum graph, weights and path from user-supplied rewards; the JSON that ``plan`` prints.
-
-    Raises
-    ------
-    SpecError
-        Listing every structural problem of the input.
-    PlanningError
-        When a training reward is missing, or an edge's evaluation (named).
-    """
-    from engine.inputs import shape_issues, short_repr
-
-    issues: list[tuple[str, str]] = []
-    if not isinstance(data, Mapping):
-        raise SpecError([("", "the input must be a JSON object")])
-    if shape := shape_issues(data):
-        raise SpecError(shape)
-    allowed = {"parameters", "train_rewards", "evaluations", "edges", "start", "target", "max_phases"}
-    issues += [(k, f"unknown field; allowed: {', '.join(sorted(allowed))}") for k in data if k not in allowed]
-    params = data.get("parameters")
-    if not isinstance(params, Mapping) or not params:
-        raise SpecError([*issues, ("parameters", "must map each parameter name to a non-empty list of numbers")])
-    parameters: dict[str, list[float]] = {}
-    sizes = [len(v) for v in params.values() if isinstance(v, list)]
-    if math.prod(sizes) > MAX_PLAN_COMBINATIONS:
-        raise SpecError(
-            [*issues, ("parameters", f"the grid has {math.prod(sizes):,} combinations; the most is "
-                                     f"{MAX_PLAN_COMBINATIONS:,}")]
-        )  # fmt: skip
-    for name, values in params.items():
-        if not isinstance(values, list) or not values or not all(_is_number(v) for v in values):
-            issues.append((f"parameters.{name}", f"{short_repr(values)} must be a non-empty list of finite numbers"))
-        elif len(set(map(float, values))) != len(values):
-            issues.append((f"parameters.{name}", f"duplicate values in {short_repr(values)}"))
-        else:
-            parameters[name] = [float(v) for v in values]
-    names = list(params)
-
-    def combo(value: object, path: str) -> tuple | None:
-        if not isinstance(value, Mapping) or set(value) != set(names):
-            issues.append(
-                (path, f"{short_repr(value)} must give a value for exactly the parameters {short_repr(names)}")
-            )
-            return None
-        for n, v in value.items():
-            if n in parameters and (not _is_number(v) or float(v) not in parameters[n]):
-                issues.append((f"{path}.{n}", f"{short_repr(v)} is not one of the values {short_repr(parameters[n])}"))
-                return None
-        return tuple(float(value[n]) for n in names)
-
-    train: dict[tuple, float] = {}
-    for i, row in enumerate(_list(data.get("train_rewards"), "train_rewards", issues)):
-        c = combo(row.get("combination") if isinstance(row, Mapping) else None, f"train_rewards.{i}.combination")
-        if not (isinstance(row, Mapping) and _is_number(row.get("reward"))):
-            issues.append((f"train_rewards.{i}.reward", "must be a finite number"))
-        elif c is not None:
-            if c in train:
-                issues.append((f"train_rewards.{i}", f"a second reward for {short_repr(row['combination'])}; give one"))
-            train[c] = float(row["reward"])
-    evaluations: dict[tuple, float] | None = None
-    if data.get("evaluations") is not None:
-        evaluations = {}
-        for i, row in enumerate(_list(data["evaluations"], "evaluations", issues)):
-            ok = isinstance(row, Mapping)
-            a = combo(row.get("trained_on") if ok else None, f"evaluations.{i}.trained_on")
-            b = combo(row.get("evaluated_on") if ok else None, f"evaluations.{i}.evaluated_on")
-            if not (ok and _is_number(row.get("reward"))):
-                issues.append((f"evaluations.{i}.reward", "must be a finite number"))
-            elif a is not None and b is not None:
-                if (a, b) in evaluations:
-                    issues.append((f"evaluations.{i}", "a second reward for this (trained_on, evaluated_on) pair"))
-                evaluations[(a, b)] = float(row["reward"])
-    edges = data.get("edges", "dominance")
-    if edges not in planning.EDGE_RULES:
-        issues.append(("edges", f"{short_repr(edges)} is not allowed; allowed: {', '.join(planning.EDGE_RULES)}"))
-    start = combo(data["start"], "start") if data.get("start") is not None else None
-    target = combo(data["target"], "target") if data.get("target") is not None else None
-    max_phases = data.get("max_phases")
-    if max_phases is not None and (not isinstance(max_phases, int) or isinstance(max_phases, bool) or max_phases < 1):
-        issues.append(("max_phases", f"{short_repr(max_phases)} is not allowed; it must be an integer of at least 1"))
-    if issues:
-        raise SpecError(issues)
-    plan = planning.make_plan(
-        parameters, train, evaluations, edges=edges, start=start, target=target, max_phases=max_phases
-    )
-    out = plan.to_json()
-    if evaluations is None:
-        return {"ordering": out["ordering"], "marginal_means": out["marginal_means"]}
-    return out
-
-
-def _is_number(v: object) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _list(value: object, path: str, issues: list) -> list:
-    if not isinstance(value, list):
-        issues.append((path, "must be a list"))
-        return []
-    return value
 
 
 # --- envs -------------------------------------------------------------------------------

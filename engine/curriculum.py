@@ -26,7 +26,6 @@ Example (a plain SB3 script; ``make_env(phase, parameters)`` builds a phase's Ve
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -37,7 +36,7 @@ import numpy as np
 import yaml
 
 from engine.errors import SpecError
-from engine.inputs import decode_text, read_bounded, read_spec_data
+from engine.inputs import decode_text, is_finite_number, read_bounded, read_spec_data
 
 __all__ = [
     "CURRICULUM_FORMAT",
@@ -197,7 +196,7 @@ class Curriculum:
             if name in fields and not (isinstance(fields[name], int) and fields[name] >= 0):
                 issues.append((name, f"{fields[name]!r} is not allowed; it must be a whole number ≥ 0"))
         thresholds = fields.get("thresholds")
-        if not isinstance(thresholds, list) or not all(t is None or _is_number(t) for t in thresholds):
+        if not isinstance(thresholds, list) or not all(t is None or is_finite_number(t) for t in thresholds):
             issues.append(("thresholds", "must be a list of numbers or nulls, one per phase"))
         unknown = set(fields) - set(cls.__dataclass_fields__)
         issues += [(k, "is not a curriculum field") for k in sorted(unknown)]
@@ -221,12 +220,8 @@ class Curriculum:
         return cls.from_dict(read_spec_data(decode_text(raw, f"curriculum file {str(path)!r}")))
 
 
-def _is_number(x: object) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
-
-
 def _is_combination(p: object) -> bool:
-    return isinstance(p, Mapping) and bool(p) and all(isinstance(k, str) and _is_number(v) for k, v in p.items())
+    return isinstance(p, Mapping) and bool(p) and all(isinstance(k, str) and is_finite_number(v) for k, v in p.items())
 
 
 class CurriculumEnv(gym.Env):

@@ -2,16 +2,19 @@
 
 Bytes become text only as UTF-8; YAML becomes data only through a safe loader without
 anchors and aliases; and every value is checked for size, depth and integer range without
-recursion and without ever building the text of a huge value.
+recursion and without ever building the text of a huge value. ``FrozenModel`` is the base
+of the models that then validate it (specs, studies, declared environments).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import yaml
+from pydantic import BaseModel, ConfigDict
 
 from engine.errors import SpecError
 
@@ -20,7 +23,9 @@ __all__ = [
     "MAX_INT",
     "MAX_NODES",
     "MAX_SPEC_BYTES",
+    "FrozenModel",
     "decode_text",
+    "is_finite_number",
     "read_bounded",
     "read_spec_data",
     "shape_issues",
@@ -58,6 +63,20 @@ class _SpecLoader(yaml.SafeLoader):
             return super().compose_node(parent, index)
         finally:
             self.depth -= 1
+
+
+class FrozenModel(BaseModel):
+    """An immutable, strict model: no unknown fields, no coercion, no NaN or infinity; attribute docstrings
+    become the fields' descriptions."""
+
+    model_config = ConfigDict(
+        frozen=True, extra="forbid", strict=True, allow_inf_nan=False, use_attribute_docstrings=True
+    )
+
+
+def is_finite_number(value: object) -> bool:
+    """An int or float (not a bool) that is finite: a number a user may write where one is asked for."""
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def read_bounded(path: str | Path, what: str = "file") -> bytes:

@@ -17,10 +17,10 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import Field, ValidationError
 
 from engine.errors import ParameterError, SpecError
-from engine.inputs import decode_text, read_bounded, read_spec_data, shape_issues, short_repr
+from engine.inputs import FrozenModel, decode_text, read_bounded, read_spec_data, shape_issues, short_repr
 from engine.ppo import TRAINERS, PPOSettings, Unsupported
 
 __all__ = [
@@ -91,13 +91,7 @@ ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")
 _POLICY_SETTINGS = {"log_std_init": "number", "ortho_init": "bool", "squash_output": "bool"}
 
 
-class _Frozen(BaseModel):
-    model_config = ConfigDict(
-        frozen=True, extra="forbid", strict=True, allow_inf_nan=False, use_attribute_docstrings=True
-    )
-
-
-class GridSpec(_Frozen):
+class GridSpec(FrozenModel):
     """How each combination is trained in the grid stage."""
 
     timesteps: int = Field(8192, gt=0, le=10**9)
@@ -112,7 +106,7 @@ class GridSpec(_Frozen):
     """Early stop: the least rise of the smoothed reward that counts as a gain."""
 
 
-class EvaluationSpec(_Frozen):
+class EvaluationSpec(FrozenModel):
     """How a model is evaluated on a combination."""
 
     episodes: int = Field(5, gt=0, le=1000)
@@ -123,7 +117,7 @@ class EvaluationSpec(_Frozen):
     """``all``: every pair (a, b); ``edges``: only the pairs the graph's edges need."""
 
 
-class CurriculumSpec(_Frozen):
+class CurriculumSpec(FrozenModel):
     """When the curriculum run moves from one phase to the next."""
 
     phase_timesteps: int = Field(8192, gt=0, le=10**9)
@@ -150,7 +144,7 @@ class CurriculumSpec(_Frozen):
     own environments' episodes count towards its threshold. 0: every environment plays the phase."""
 
 
-class ExperimentSpec(_Frozen):
+class ExperimentSpec(FrozenModel):
     """One curriculum experiment: the environment, its parameter grid, budgets and seeds.
 
     Build it with ``ExperimentSpec.parse(mapping)``, ``from_yaml`` or ``from_file``;

@@ -20,10 +20,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import Field, ValidationError
 
 from engine.errors import SpecError
-from engine.inputs import decode_text, read_bounded, read_spec_data, shape_issues, short_repr
+from engine.inputs import FrozenModel, decode_text, read_bounded, read_spec_data, shape_issues, short_repr
 from engine.spec import MAX_SEED, ExperimentSpec
 
 __all__ = [
@@ -41,11 +41,7 @@ MAX_SCALE = 10.0
 """The largest scale accepted: ten times the thesis's budgets."""
 
 
-class _Frozen(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid", strict=True, allow_inf_nan=False)
-
-
-class ThesisFigures(_Frozen):
+class ThesisFigures(FrozenModel):
     """The thesis's Table 6.7 row: vanilla V, curriculum C and I (a fraction: 0.8596 is +85.96 %)."""
 
     vanilla: float
@@ -53,7 +49,7 @@ class ThesisFigures(_Frozen):
     improvement: float
 
 
-class StudyEnvironment(_Frozen):
+class StudyEnvironment(FrozenModel):
     """One environment of a study: the fields of an experiment spec that belong to it, and its budget."""
 
     environment: str
@@ -70,7 +66,7 @@ class StudyEnvironment(_Frozen):
     """Further experiment-spec fields (``hyperparameters``, ``n_envs``, ``algorithm``, …)."""
 
 
-class StudyProtocol(_Frozen):
+class StudyProtocol(FrozenModel):
     """How the budgets follow from t: the same rule for every environment."""
 
     grid_fraction: float = Field(0.125, gt=0, le=10)
@@ -84,7 +80,7 @@ class StudyProtocol(_Frozen):
     last_episodes: int = Field(10, gt=0, le=10**6)
 
 
-class StudyPolicy(_Frozen):
+class StudyPolicy(FrozenModel):
     """One curriculum policy: the ``curriculum`` fields that differ between policies."""
 
     policy: Literal["threshold", "fixed", "grid-matched"]
@@ -95,7 +91,7 @@ class StudyPolicy(_Frozen):
     """``curriculum.target_share``: the share of an earlier phase's environments that play the target."""
 
 
-class StudySpec(_Frozen):
+class StudySpec(FrozenModel):
     """A study file, validated; ``expand`` builds (and so validates) every experiment it names."""
 
     name: str = Field(min_length=1, max_length=80)

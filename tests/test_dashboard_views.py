@@ -33,10 +33,10 @@ EVIL = '<script>alert("x")</script>'
 # --- helpers --------------------------------------------------------------------------
 
 
-def open_page(monkeypatch, store, page: str, **query) -> AppTest:
+def open_page(monkeypatch, store, page: str, timeout: float = 120, **query) -> AppTest:
     """Run app.py on ``store``, switch to ``page`` with ``?query`` and return the finished run."""
     monkeypatch.setenv("CURRIGRAPH_STORE", str(store))
-    at = AppTest.from_file(str(ROOT / "app.py"), default_timeout=120)
+    at = AppTest.from_file(str(ROOT / "app.py"), default_timeout=timeout)
     at.run()
     at.query_params = {k: str(v) for k, v in {"experiment": 1, **query}.items()}
     at.switch_page(page)

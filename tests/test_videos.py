@@ -11,6 +11,7 @@ from engine.comparison import RUN_KINDS
 from engine.store import Store
 from engine.videos import FPS, MAX_SIDE, SECONDS, VideoUnavailable, clip_name, record
 from tests.conftest import ROOT, TINY_SPEC, run_cli, write_spec
+from tests.test_dashboard_views import open_page
 
 
 @pytest.fixture(scope="module")
@@ -70,15 +71,7 @@ def test_an_environment_that_cannot_render_gets_a_note_not_a_failure(monkeypatch
 
 
 def test_curves_shows_the_clips_side_by_side(monkeypatch, with_clips):
-    from streamlit.testing.v1 import AppTest
-
-    monkeypatch.setenv("CURRIGRAPH_STORE", str(with_clips))
-    at = AppTest.from_file(str(ROOT / "app.py"), default_timeout=120)
-    at.run()
-    at.query_params = {"experiment": "1"}
-    at.switch_page("pages/curves.py")
-    at.run()
-    assert not at.exception, [e.value for e in at.exception]
+    at = open_page(monkeypatch, with_clips, "pages/curves.py")
     images = at.get("image")
     assert len(images) == 3, "curriculum, vanilla (same t), vanilla (t + design cost)"
     assert any("What the agents do" in s.value for s in at.subheader)
@@ -87,16 +80,9 @@ def test_curves_shows_the_clips_side_by_side(monkeypatch, with_clips):
 def test_an_editor_records_clips_on_demand_from_curves(monkeypatch, finished_store, tmp_path):
     import shutil
 
-    from streamlit.testing.v1 import AppTest
-
     store = tmp_path / "store"
     shutil.copytree(finished_store, store)  # runs that kept their models, and no clip yet
-    monkeypatch.setenv("CURRIGRAPH_STORE", str(store))
-    at = AppTest.from_file(str(ROOT / "app.py"), default_timeout=180)
-    at.run()
-    at.query_params = {"experiment": "1", "seed": "1"}
-    at.switch_page("pages/curves.py")
-    at.run()
+    at = open_page(monkeypatch, store, "pages/curves.py", timeout=180, seed=1)
     assert not at.get("image")
     at.button(key="curves_record").click().run()
     assert not at.exception, [e.value for e in at.exception]
@@ -128,20 +114,13 @@ def test_the_offline_report_embeds_the_seeds_clips_within_its_budget(with_clips)
 def test_graph_shows_a_nodes_agent_once_an_editor_records_it(monkeypatch, finished_store, tmp_path):
     import shutil
 
-    from streamlit.testing.v1 import AppTest
-
     from engine.keys import training_key
     from engine.spec import ExperimentSpec
     from engine.videos import grid_clip_name
 
     store = tmp_path / "store"
     shutil.copytree(finished_store, store)
-    monkeypatch.setenv("CURRIGRAPH_STORE", str(store))
-    at = AppTest.from_file(str(ROOT / "app.py"), default_timeout=180)
-    at.run()
-    at.query_params = {"experiment": "1", "seed": "1"}
-    at.switch_page("pages/graph.py")
-    at.run()
+    at = open_page(monkeypatch, store, "pages/graph.py", timeout=180, seed=1)
     box = at.selectbox(key="graph_clip_node")
     box.set_value("g=14, m=1").run()
     at.button(key="graph_record").click().run()

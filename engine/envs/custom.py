@@ -30,10 +30,11 @@ from functools import lru_cache
 from typing import Any, Literal
 
 import gymnasium as gym
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import Field, ValidationError
 
 from engine.envs.base import EnvFamily, Parameter, check_values
 from engine.errors import ParameterError, SpecError
+from engine.inputs import FrozenModel
 from engine.keys import CUSTOM_PREFIX
 
 __all__ = [
@@ -58,11 +59,7 @@ WRAPPERS = ("FlattenObservation", "ImgObsWrapper", "FlatObsWrapper", "RGBImgObsW
 MAX_PARAMETERS = 32
 
 
-class _Frozen(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid", strict=True, allow_inf_nan=False)
-
-
-class CustomParameter(_Frozen):
+class CustomParameter(FrozenModel):
     """One constructor argument (or a key of a dict argument, ``config.x``) declared as a parameter."""
 
     low: float
@@ -73,7 +70,7 @@ class CustomParameter(_Frozen):
     """Pass the value as an int (for arguments such as a grid size or a lane count)."""
 
 
-class CustomEnvironment(_Frozen):
+class CustomEnvironment(FrozenModel):
     """A gymnasium id and the constructor arguments that are its parameters."""
 
     gym_id: str = Field(min_length=1, max_length=200)
