@@ -14,9 +14,9 @@ each condition becomes true:
   is ``notRunning`` and ``stStatusWidget`` shows no running icon), and the page's main
   content is drawn. Graph: vis-network in the graph iframe fires ``afterDrawing`` holding
   every node on a canvas of non-zero size (physics is off, so it draws once; after the
-  load the canvas is checked for drawn pixels). Curves: the plotly chart's ``.main-svg``
-  holds drawn traces. Baseline: its ``stMarkdown`` is there.
-- *complete*: ready, and everything below the fold is drawn too: every plotly chart
+  load the canvas is checked for drawn pixels). Curves: the Vega-Lite chart has drawn its
+  marks (an SVG or a canvas). Baseline: its ``stMarkdown`` is there.
+- *complete*: ready, and everything below the fold is drawn too: every chart
   (Graph: the transfer matrix) has its ``.main-svg``, every dataframe its grid canvas,
   and the last element (the "Copy link" control) is there.
 
@@ -67,6 +67,19 @@ PLOT_PAGE = (
     "st.plotly_chart(go.Figure(go.Scatter(x=[0, 1, 2], y=[0, 1, 0])), key='p')\n"
 )
 """The floor of any page with a chart: the empty page plus one three-point plotly chart."""
+PAGE_FLOOR = (
+    "import pandas as pd\nimport streamlit as st\n\n"
+    "pages = [st.Page(lambda: None, title=f'page {i}', url_path=f'p{i}') for i in range(8)]\n"
+    "st.navigation([st.Page(lambda: None, title='here', default=True), *pages])\n"
+    "st.title('A page')\n"
+    "left, right = st.columns(2)\n"
+    "left.slider('smoothing', 0.0, 1.0, 0.5)\nleft.toggle('seeds')\nright.selectbox('seed', [0, 1])\n"
+    "right.radio('band', ['a', 'b'], horizontal=True)\n"
+    "st.line_chart(pd.DataFrame({'y': [0, 1, 0]}))\n"
+    "st.caption('a caption')\nst.dataframe(pd.DataFrame({'y': [0, 1, 0]}))\n"
+)
+"""The least a page of ours can cost: the sidebar of pages, a title, four controls, one Vega-Lite chart and one
+dataframe, each three points or rows; every chart page draws at least these kinds of element."""
 FLOOR_PAGES = {
     "plotly floor": PLOT_PAGE,
     "vega-lite floor": (
@@ -75,6 +88,7 @@ FLOOR_PAGES = {
     "dataframe floor": (
         "import pandas as pd\nimport streamlit as st\n\nst.write('')\nst.dataframe(pd.DataFrame({'y': [0, 1, 0]}))\n"
     ),
+    "page floor": PAGE_FLOOR,
 }
 """Floors: the empty page plus one three-point element of a kind (plotly, Streamlit's own Vega-Lite chart, a
 dataframe), each the least a page that draws one costs; Vega-Lite is the lighter chart Streamlit bundles."""
@@ -111,7 +125,7 @@ PROBE = r"""(() => {
             && !document.querySelector('[data-testid="stStatusWidgetRunningIcon"]');
     };
     const drawn = (outer, inner) => [...document.querySelectorAll(outer)].filter((e) => e.querySelector(inner)).length;
-    const complete = () => drawn('[data-testid="stPlotlyChart"]', '.main-svg') >= want.plots
+    const complete = () => drawn('[data-testid="stVegaLiteChart"]', VEGA_DRAWN) >= want.plots
         && drawn('[data-testid="stDataFrame"]', '[data-testid="data-grid-canvas"]') >= want.tables
         && !!document.querySelector(want.last);
     bench.check = () => {
@@ -140,25 +154,29 @@ MARKDOWN = '[data-testid="stMarkdown"]'
 COPY_LINK = '[data-testid="stCode"], [data-testid="stPopover"]'
 """What ``dashboard.common.copy_link`` draws, the last element of both pages."""
 PLOT = ".js-plotly-plot .main-svg .scatterlayer .trace, .js-plotly-plot .main-svg .heatmaplayer .hm"
+"""A plotly chart with drawn traces: the plotly floor's content."""
 TABLE = '[data-testid="stDataFrame"] [data-testid="data-grid-canvas"]'
-VEGA = ".vega-embed canvas, .vega-embed svg"
+VEGA_DRAWN = "canvas, svg .role-mark"
+VEGA = f'[data-testid="stVegaLiteChart"] :is({VEGA_DRAWN})'
+"""A Vega-Lite chart with drawn marks (SVG under 2,000 marks, canvas above: Streamlit's choice)."""
 PAGES = {
     "graph": {"plots": 1, "tables": 4, "last": COPY_LINK},
-    "curves": {"content": PLOT, "plots": 1, "tables": 1, "last": COPY_LINK},
+    "curves": {"content": VEGA, "plots": 1, "tables": 1, "last": COPY_LINK},
     "baseline": {"content": MARKDOWN, "plots": 0, "tables": 0, "last": MARKDOWN},
-    "plotly floor": {"content": PLOT, "plots": 1, "tables": 0, "last": PLOT},
+    "plotly floor": {"content": PLOT, "plots": 0, "tables": 0, "last": PLOT},
     "vega-lite floor": {"content": VEGA, "plots": 0, "tables": 0, "last": VEGA},
     "dataframe floor": {"content": TABLE, "plots": 0, "tables": 1, "last": TABLE},
+    "page floor": {"content": TABLE, "plots": 1, "tables": 1, "last": TABLE},
     "experiments": {"content": TABLE, "plots": 0, "tables": 1, "last": TABLE},
     "setup": {"content": '[data-testid="stMetricValue"]', "plots": 0, "tables": 1, "last": TABLE},
     "runs": {"content": TABLE, "plots": 0, "tables": 2, "last": COPY_LINK},
-    "ordering": {"content": PLOT, "plots": 2, "tables": 1, "last": COPY_LINK},
-    "report": {"content": PLOT, "plots": 2, "tables": 3, "last": COPY_LINK},
-    "compare": {"content": PLOT, "plots": 2, "tables": 1, "last": COPY_LINK},
+    "ordering": {"content": VEGA, "plots": 2, "tables": 1, "last": COPY_LINK},
+    "report": {"content": VEGA, "plots": 2, "tables": 3, "last": COPY_LINK},
+    "compare": {"content": VEGA, "plots": 2, "tables": 1, "last": COPY_LINK},
 }
 EVERY_PAGE = ("experiments", "setup", "runs", "ordering", "report", "compare")
 """The pages measured at the largest size only, beside Graph and Curves at every size."""
-"""Each page's content that makes it ready, and what it shows when complete: plotly charts, dataframes, last element."""
+"""Each page's content that makes it ready, and what it shows when complete: charts, dataframes, last element."""
 
 
 @dataclass
@@ -211,7 +229,8 @@ def load(
     page = context.new_page()
     ms = timeout * 1000
     try:
-        page.add_init_script(PROBE.replace("WANT", json.dumps({"kind": page_kind, "nodes": nodes, **PAGES[page_kind]})))
+        want = json.dumps({"kind": page_kind, "nodes": nodes, **PAGES[page_kind]})
+        page.add_init_script(PROBE.replace("WANT", want).replace("VEGA_DRAWN", json.dumps(VEGA_DRAWN)))
         page.goto(url, wait_until="commit", timeout=ms)
         page.wait_for_function("() => window.__bench && window.__bench.complete !== undefined", timeout=ms, polling=50)
         bench = page.evaluate("({ready: window.__bench.ready, complete: window.__bench.complete})")
@@ -330,11 +349,11 @@ def table(result: dict) -> str:
     rows = result["measurements"]
     base = statistics.median(r["median"] for r in rows if r["page"] == "baseline")
     lines = [
-        "| page | combinations | ready: first | median | max | median / baseline | median / plotly floor "
+        "| page | combinations | ready: first | median | max | median / baseline | median / page floor "
         "| complete: first | median | max | target (ready) |",
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
-    floor = next((r["median"] for r in rows if r["page"] == "plotly floor"), math.nan)
+    floor = next((r["median"] for r in rows if r["page"] == "page floor"), math.nan)
     for r in rows:
         target = TARGETS.get((r["page"], r["combinations"]))
         verdict = ""
@@ -371,15 +390,17 @@ def write_docs(result: dict, command: str, path: Path) -> None:
             "- *Ready*: Streamlit has finished the script run (`stApp`'s `data-test-script-state` is `notRunning`,",
             "  no running icon in `stStatusWidget`) and the main content is drawn. Graph: vis-network fires",
             "  `afterDrawing` in the graph iframe with every node on a sized canvas (physics is off, so it draws",
-            "  once; the canvas is then checked for drawn pixels). Curves: the plotly `.main-svg` holds drawn traces.",
-            "- *Complete*: ready, and every plotly chart (Graph: the transfer matrix) and every dataframe drawn,",
+            "  once; the canvas is then checked for drawn pixels). Curves: the Vega-Lite chart has drawn its marks.",
+            "- *Complete*: ready, and every chart (Graph: the transfer matrix) and every dataframe drawn,",
             "  and the page's last element (the Copy link control) there.",
             "- *first*: the first load of that URL since the server started (the page's own caches cold; the",
             "  servers and the browser were warmed up on other pages). Median and max: over the",
             f"  {result['repeat']} loads after it.",
             f"- Baseline: {result['baseline']}. Floors: the same page with one three-point",
             "  `st.plotly_chart`, `st.line_chart` (Streamlit's own Vega-Lite) or `st.dataframe`, served the",
-            "  same way: the least a page that draws one of them can cost.",
+            "  same way: the least a page that draws one of them can cost. The *page floor* is the least a",
+            "  page of ours can cost: a sidebar of nine pages, a title, four controls (slider, toggle, select,",
+            "  radio), one Vega-Lite chart, a caption and one dataframe, each of three points or rows.",
             "- Experiments: synthetic and finished (`tests.fixtures.synthetic`: CartPole grids, 2 seeds, every",
             "  evaluation stored), in a temporary store.",
             "- Targets: Graph ready at 81 nodes in under 1.5 s, at 256 in under 3 s, judged on the",

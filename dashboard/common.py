@@ -22,6 +22,7 @@ from engine.results import experiment_overview, experiment_report
 from engine.store import Store, default_store_dir
 
 __all__ = [
+    "chart",
     "copy_link",
     "drawn",
     "escape",
@@ -200,3 +201,12 @@ def copy_link() -> None:
 def escape(text: object) -> str:
     """Text made safe to draw into HTML or an iframe."""
     return html.escape(str(text), quote=True)
+
+
+def chart(spec: dict, key: str, where: Any = None) -> None:
+    """Draw a Vega-Lite ``spec`` (the ``dashboard.*_view`` builders') in ``where`` (default: the page).
+
+    ``key`` names the chart in its ``usermeta``, which Vega ignores: Streamlit keeps a chart's
+    key only for selections, and the tests and benchmarks find a chart by it.
+    """
+    (where or st).vega_lite_chart({**spec, "usermeta": {"key": key}})

@@ -2,26 +2,22 @@
 
 Each experiment is an ``engine.results.experiment_overview`` (its summary and its runs),
 so that comparing large grids stays fast. Every figure comes from the stored summaries;
-nothing here recomputes them. Pure builders, no ``st.*`` calls.
+nothing here recomputes them. Pure builders, no ``st.*`` calls; the charts are Vega-Lite specs.
 """
 
 from __future__ import annotations
 
-import html
-import math
 from collections.abc import Mapping, Sequence
 
 import pandas as pd
-import plotly.graph_objects as go
-from plotly.subplots import make_subplots
 
 from dashboard.curves_view import RUN_COLORS, RUN_LABELS, band
-from dashboard.formatting import rgba
 from dashboard.results_view import AGAINST, FIGURES, has_comparison
+from dashboard.vega import SCHEMA, records, zero_rule
 from engine.keys import environment_label
 from engine.stats import format_estimate
 
-__all__ = ["AGAINST", "add_forest_panel", "comparable", "comparison_rows", "forest_figure", "mean_curves_figure"]
+__all__ = ["AGAINST", "comparable", "comparison_rows", "forest", "forest_figure", "forest_panel", "mean_curves_figure"]
 
 
 def comparable(overviews: Sequence[Mapping]) -> list[Mapping]:
@@ -55,108 +51,146 @@ def comparison_rows(overviews: Sequence[Mapping], against: str = "vs_vanilla") -
     return pd.DataFrame(rows, columns=columns)
 
 
-def forest_figure(overviews: Sequence[Mapping], against: str = "vs_vanilla") -> go.Figure:
+def forest_figure(overviews: Sequence[Mapping], against: str = "vs_vanilla") -> dict:
     """A forest plot: the reward gain C − V and the improvement I, each with its 95 % CI, one row per experiment.
 
     A dot without whiskers has too few seeds for an interval; an experiment whose vanilla
     runs reached the target has no I. The dotted line at 0 is "no difference".
     """
     chosen = comparable(overviews)
-    fig = make_subplots(rows=1, cols=2, shared_yaxes=True, subplot_titles=("reward gain C − V", "improvement I (%)"))
     labels = [_title(o) for o in chosen]
-    for col, (key, scale) in enumerate((("gain", 1.0), ("improvement", 100.0)), start=1):
+    panels = []
+    for key, scale, title in (("gain", 1.0, "reward gain C − V"), ("improvement", 100.0, "improvement I (%)")):
         estimates = [o["summary"][against][key] for o in chosen]
         hover = [
             format_estimate(est, o["summary"][against]["seeds"], percent=key == "improvement", signed=True)
             for est, o in zip(estimates, chosen, strict=True)
         ]
-        add_forest_panel(fig, col, labels, estimates, hover, scale=scale, zero=0.0)
-    fig.update_yaxes(autorange="reversed", type="category")
-    fig.update_layout(
-        height=140 + 46 * max(1, len(chosen)),
-        margin={"t": 40, "l": 10},
-    )
-    return fig
+        panels.append(forest_panel(labels, estimates, hover, title=title, scale=scale))
+    return forest(panels, len(chosen))
 
 
-def add_forest_panel(
-    fig: go.Figure,
-    col: int,
+def forest_panel(
     labels: Sequence[str],
     estimates: Sequence[Mapping | None],
     hover: Sequence[str],
     *,
+    title: str,
     scale: float = 1.0,
     zero: float = 0.0,
-    size: int = 10,
-) -> None:
+    width: int = 330,
+) -> dict:
     """One panel of a forest plot: a dot per row at its estimate × ``scale``, whiskers to its 95 % CI, and a
     dotted line at ``zero`` ("no difference"). A row whose estimate (or its value) is None has no dot; one
-    without an interval has no whiskers. ``labels`` and ``hover`` are HTML-escaped here."""
-    xs, lows, highs = [], [], []
-    for est in estimates:
+    without an interval has no whiskers. Rows keep the order of ``labels``; hovering a dot reads ``hover``."""
+    rows = []
+    for label, est, text in zip(labels, estimates, hover, strict=True):
         value = None if est is None else est["value"]
-        xs.append(math.nan if value is None else scale * value)
-        lows.append(0.0 if value is None or est["low"] is None else scale * (value - est["low"]))
-        highs.append(0.0 if value is None or est["high"] is None else scale * (est["high"] - value))
-    fig.add_trace(
-        go.Scatter(
-            x=xs,
-            y=[html.escape(label) for label in labels],
-            mode="markers",
-            marker={"size": size, "color": RUN_COLORS["curriculum"]},
-            error_x={"type": "data", "symmetric": False, "array": highs, "arrayminus": lows, "thickness": 2},
-            customdata=[html.escape(text) for text in hover],
-            hovertemplate="%{y}: %{customdata}<extra></extra>",
-            showlegend=False,
-        ),
-        row=1,
-        col=col,
-    )
-    fig.add_vline(x=zero, line={"dash": "dot", "color": "#666"}, row=1, col=col)
+        low = None if value is None or est["low"] is None else scale * est["low"]
+        high = None if value is None or est["high"] is None else scale * est["high"]
+        rows.append(
+            {"row": label, "value": None if value is None else scale * value, "low": low, "high": high, "figure": text}
+        )
+    y = {"field": "row", "type": "nominal", "sort": list(labels), "title": None, "axis": {"labelLimit": 320}}
+    x = {"field": "value", "type": "quantitative", "title": title, "scale": {"zero": False}}
+    data = {"values": records(rows)}
+    red = RUN_COLORS["curriculum"]
+    return {
+        "width": width,
+        "layer": [
+            {
+                "data": data,
+                "mark": {"type": "rule", "strokeWidth": 2, "color": red},
+                "encoding": {"y": y, "x": {**x, "field": "low"}, "x2": {"field": "high"}},
+            },
+            {
+                "data": data,
+                "mark": {"type": "point", "filled": True, "size": 90, "opacity": 1, "color": red},
+                "encoding": {
+                    "y": y,
+                    "x": x,
+                    "tooltip": [{"field": "row", "title": "row"}, {"field": "figure", "title": title}],
+                },
+            },
+            zero_rule(zero),
+        ],
+    }
 
 
-def mean_curves_figure(overviews: Sequence[Mapping], smoothing: float = 0.6, points: int = 120) -> go.Figure:
+def forest(panels: Sequence[Mapping], rows: int) -> dict:
+    """Forest panels side by side on one shared column of row labels (shown on the first panel only)."""
+    shown = []
+    for i, panel in enumerate(panels):
+        if i:
+            panel = {**panel, "layer": [_without_row_labels(lay) for lay in panel["layer"]]}
+        shown.append({**panel, "height": {"step": 30 if rows > 8 else 44}})
+    return {"$schema": SCHEMA, "hconcat": shown, "resolve": {"scale": {"y": "shared"}}, "spacing": 24}
+
+
+def _without_row_labels(lay: Mapping) -> dict:
+    encoding = lay.get("encoding") or {}
+    if "y" not in encoding:
+        return dict(lay)
+    return {**lay, "encoding": {**encoding, "y": {**encoding["y"], "axis": None}}}
+
+
+def mean_curves_figure(overviews: Sequence[Mapping], smoothing: float = 0.6, points: int = 120) -> dict:
     """Each experiment's mean curriculum and vanilla (same t) curves, one panel each, over the steps every seed has."""
     chosen = list(overviews)
-    cols = min(3, max(1, len(chosen)))
-    rows = math.ceil(max(1, len(chosen)) / cols)
-    fig = make_subplots(rows=rows, cols=cols, subplot_titles=[html.escape(_title(o)) for o in chosen] or None)
-    for i, o in enumerate(chosen):
-        row, col = i // cols + 1, i % cols + 1
+    rows = []
+    for o in chosen:
         for kind in ("curriculum", "vanilla"):
-            curves = [e[kind]["curve"] for e in o["seeds"] if e.get(kind)]
-            b = band(curves, smoothing, points)
-            if b.empty:
-                continue
-            steps = list(b.step)
-            if not b["low"].isna().all():
-                fig.add_trace(
-                    go.Scatter(
-                        x=steps + steps[::-1],
-                        y=list(b["high"]) + list(b["low"])[::-1],
-                        fill="toself",
-                        fillcolor=rgba(RUN_COLORS[kind], 0.18),
-                        line={"width": 0},
-                        hoverinfo="skip",
-                        showlegend=False,
-                    ),
-                    row=row,
-                    col=col,
-                )
-            fig.add_trace(
-                go.Scatter(
-                    x=steps,
-                    y=b["mean"],
-                    mode="lines",
-                    line={"color": RUN_COLORS[kind], "width": 2},
-                    name=f"{RUN_LABELS[kind]} (mean, 95 % CI band)",
-                    legendgroup=kind,
-                    showlegend=i == 0,
-                    hovertemplate="step %{x:,.0f}: %{y:.1f}<extra></extra>",
-                ),
-                row=row,
-                col=col,
+            b = band([e[kind]["curve"] for e in o["seeds"] if e.get(kind)], smoothing, points)
+            name = f"{RUN_LABELS[kind]} (mean, 95 % CI band)"
+            rows += records(
+                {"experiment": _title(o), "run": name, "step": st, "reward": m, "low": lo, "high": hi}
+                for st, m, lo, hi in zip(b.step, b["mean"], b["low"], b["high"], strict=True)
             )
-    fig.update_layout(height=300 * rows + 80, legend={"orientation": "h", "y": -0.12}, margin={"t": 40})
-    return fig
+    kinds = ("curriculum", "vanilla")
+    color = {
+        "field": "run",
+        "type": "nominal",
+        "scale": {
+            "domain": [f"{RUN_LABELS[k]} (mean, 95 % CI band)" for k in kinds],
+            "range": [RUN_COLORS[k] for k in kinds],
+        },
+        "legend": {"orient": "bottom", "title": None, "labelLimit": 400, "symbolType": "stroke", "symbolOpacity": 1},
+    }
+    x = {"field": "step", "type": "quantitative", "title": "env steps"}
+    y = {"field": "reward", "type": "quantitative", "title": "training reward"}
+    return {
+        "$schema": SCHEMA,
+        "data": {"values": rows},
+        "facet": {
+            "field": "experiment",
+            "type": "nominal",
+            "sort": [_title(o) for o in chosen],
+            "title": None,
+            "header": {"labelLimit": 360, "labelFontSize": 12},
+        },
+        "columns": min(3, max(1, len(chosen))),
+        "spec": {
+            "width": 300 if len(chosen) > 1 else 700,
+            "height": 230,
+            "layer": [
+                {
+                    "mark": {"type": "area", "opacity": 0.18},
+                    "encoding": {"x": x, "y": {**y, "field": "high"}, "y2": {"field": "low"}, "color": color},
+                },
+                {
+                    "mark": {"type": "line", "strokeWidth": 2},
+                    "encoding": {
+                        "x": x,
+                        "y": y,
+                        "color": color,
+                        "tooltip": [
+                            {"field": "run"},
+                            {"field": "step", "type": "quantitative", "format": ",.0f"},
+                            {"field": "reward", "type": "quantitative", "format": ".1f"},
+                        ],
+                    },
+                },
+            ],
+        },
+        "resolve": {"scale": {"y": "independent", "x": "independent"}},
+    }

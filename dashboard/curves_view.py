@@ -1,6 +1,6 @@
 """Behind the Curves page: training curves of the three runs over seeds, phase lines and the results table.
 
-Pure builders, no ``st.*`` calls.
+Pure builders, no ``st.*`` calls; the charts are Vega-Lite specs (``dashboard.vega``).
 """
 
 from __future__ import annotations
@@ -9,10 +9,8 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 import pandas as pd
-import plotly.graph_objects as go
-from plotly.colors import sample_colorscale
 
-from dashboard.formatting import combination_label, rgba
+from dashboard.formatting import PLASMA, combination_label, sample_colors
 from dashboard.report_data import (
     Combo,
     combo_reader,
@@ -21,12 +19,14 @@ from dashboard.report_data import (
     seed_ordering,
     seeds,
 )
+from dashboard.vega import ZOOM, layer, records
 from engine import planning
 from engine.stats import MIN_SEEDS_FOR_INTERVAL
 
 __all__ = [
     "BANDS",
     "BAND_RESAMPLES",
+    "LABEL_GAP",
     "RUN_COLORS",
     "RUN_DASHES",
     "RUN_LABELS",
@@ -36,6 +36,7 @@ __all__ = [
     "ema",
     "eval_spread_figure",
     "grid_curves_figure",
+    "phase_lane",
 ]
 
 RUN_LABELS = {
@@ -103,10 +104,12 @@ def band(
     return pd.DataFrame({"step": grid, "mean": mean, "std": std, "low": low, "high": high, "n": n})
 
 
-RUN_DASHES = {"curriculum": "solid", "vanilla": "dot", "vanilla_design_cost": "dashdot"}
-"""How each run's line is drawn for one seed, when individual seeds have their own colours."""
+RUN_DASHES = {"curriculum": [1, 0], "vanilla": [2, 2], "vanilla_design_cost": [6, 3, 2, 3]}
+"""How each run's line is drawn for one seed (a Vega stroke dash), when individual seeds have their own colours."""
 BANDS = {"ci": "95 % CI of the mean", "std": "± std over seeds"}
 """The bands the Curves page offers, by their name in the URL."""
+LABEL_GAP = 0.07
+"""The least distance, as a share of the x axis, between two phase labels in one row: about a label's width."""
 
 
 def curves_figure(
@@ -117,135 +120,228 @@ def curves_figure(
     points: int = 200,
     whole_design_cost: bool = False,
     band_kind: str = "ci",
-) -> go.Figure:
+) -> dict:
     """Training reward against env steps for the three runs: the mean over seeds with a band, seeds on request.
 
     The mean and its band are drawn only over the steps every seed reached (``band``);
     ``band_kind`` ``ci`` draws the 95 % bootstrap CI of the mean (none below 3 seeds),
     ``std`` ± std over seeds, and the legend says which. With ``show_seeds`` each seed has
     a colour of its own and each run a line style. Dashed verticals mark where the
-    curriculum's phases begin (``phase_seed``'s, or every seed's), numbered in a lane above
+    curriculum's phases begin (``phase_seed``'s, or every seed's), numbered in rows above
     the plot so that labels never cover the data or each other; hovering a number names
     the phase's combination. The vanilla run charged with the design cost is usually many
     times longer than t, so the x axis first spans the curriculum run; ``whole_design_cost``
-    shows all of it.
+    shows all of it (and drag or scroll pans and zooms either way).
     """
     if band_kind not in BANDS:
         raise ValueError(f"band_kind: {band_kind!r} is not allowed; it must be one of {', '.join(BANDS)}")
-    fig = go.Figure()
-    colors = {s: SEED_COLORS[i % len(SEED_COLORS)] for i, s in enumerate(seeds(report))}
-    # drawn last-to-first so the curriculum lies on top; legendrank keeps the legend in RUN_LABELS order
-    for rank, (kind, label) in reversed(list(enumerate(RUN_LABELS.items()))):
+    t = max((e["curriculum"]["timesteps"] for e in report["seeds"] if e.get("curriculum")), default=None)
+    x_domain = [0, 1.03 * t] if t and not whole_design_cost else None
+    x = {"field": "step", "type": "quantitative", "title": "env steps", "scale": {"domain": x_domain}}
+    if x_domain is None:
+        del x["scale"]
+    y = {"field": "reward", "type": "quantitative", "title": "training reward (episode return)"}
+    names, colors, means, seed_rows = [], [], [], []
+    no_band = False
+    for kind, label in RUN_LABELS.items():
         runs = [(e["seed"], e[kind]) for e in report["seeds"] if e.get(kind)]
-        if not runs:
-            continue
-        color = RUN_COLORS[kind]
-        b = band([r["curve"] for _, r in runs], smoothing, points)
+        b = band([r["curve"] for _, r in runs], smoothing, points) if runs else pd.DataFrame()
         if b.empty:
             continue
-        steps = list(b.step)
         upper, lower = (b["high"], b["low"]) if band_kind == "ci" else (b["mean"] + b["std"], b["mean"] - b["std"])
-        if not upper.isna().all():
-            fig.add_trace(
-                go.Scatter(
-                    x=steps + steps[::-1],
-                    y=list(upper) + list(lower)[::-1],
-                    fill="toself",
-                    fillcolor=rgba(color, 0.18),
-                    line={"width": 0},
-                    hoverinfo="skip",
-                    legendgroup=kind,
-                    legendrank=100 * rank + 1,
-                    name=f"{label}: {BANDS[band_kind]}",
-                )
-            )
-        seeds_text = f"{len(runs)} seed{'s' if len(runs) > 1 else ''}"
-        no_band = "; no CI below 3 seeds" if upper.isna().all() else ""
-        fig.add_trace(
-            go.Scatter(
-                x=steps,
-                y=b["mean"],
-                mode="lines",
-                line={"color": color, "width": 2.5},
-                legendgroup=kind,
-                legendrank=100 * rank,
-                name=f"{label} (mean of {seeds_text}{no_band})",
-                customdata=np.stack([b["low"], b["high"], b["std"], b["n"]], axis=1),
-                hovertemplate="step %{x:,.0f}<br>mean %{y:.1f}, 95 % CI [%{customdata[0]:.1f}, %{customdata[1]:.1f}]"
-                ", std %{customdata[2]:.1f} (%{customdata[3]} seeds)<extra></extra>",
-            )
+        no_band |= bool(upper.isna().all())
+        name = f"{label} (mean of {len(runs)} seed{'s' if len(runs) > 1 else ''})"
+        names.append(name)
+        colors.append(RUN_COLORS[kind])
+        frame = pd.DataFrame(
+            {"run": name, "step": b.step, "reward": b["mean"], "upper": upper, "lower": lower}
+            | {"low": b["low"], "high": b["high"], "std": b["std"], "seeds": b["n"]}
         )
+        means.insert(0, (name, records(frame)))  # drawn last-to-first, so the curriculum lies on top
         if show_seeds:
             for seed, run in runs:
-                if not run["curve"]:
-                    continue
-                fig.add_trace(
-                    go.Scatter(
-                        x=[p[0] for p in run["curve"]],
-                        y=ema([p[1] for p in run["curve"]], smoothing),
-                        mode="lines",
-                        line={"color": colors[seed], "width": 1.2, "dash": RUN_DASHES[kind]},
-                        opacity=0.8,
-                        legendgroup=kind,
-                        legendrank=100 * rank + 2 + seeds(report).index(seed),
-                        name=f"{label}, seed {seed}",
-                        hovertemplate=f"seed {seed}, step %{{x:,.0f}}: %{{y:.1f}}<extra>{label}</extra>",
-                    )
-                )
-    t = max((e["curriculum"]["timesteps"] for e in report["seeds"] if e.get("curriculum")), default=None)
-    x_range = [0, 1.03 * t] if t and not whole_design_cost else None
-    rows = _phase_lane(fig, report, phase_seed, x_range)
-    if x_range:
-        fig.update_xaxes(range=x_range)
-    fig.update_layout(
-        xaxis_title="env steps",
-        yaxis_title="training reward (episode return)",
-        height=520,
-        legend={"orientation": "h", "y": -0.18},
-        margin={"t": 30 + 22 * rows},
-        hovermode="closest",
+                if run["curve"]:
+                    curve = run["curve"]
+                    smoothed = ema([p[1] for p in curve], smoothing)
+                    seed_rows += [
+                        {"run": label, "seed": f"seed {seed}", "step": p[0], "reward": float(r)}
+                        for p, r in zip(curve, smoothed, strict=True)
+                    ]
+    title = f"mean over seeds; band: {BANDS[band_kind]}" + ("; no CI below 3 seeds" if no_band else "")
+    color = {
+        "field": "run",
+        "type": "nominal",
+        "scale": {"domain": names, "range": colors},
+        "legend": {
+            "title": title,
+            "orient": "bottom",
+            "direction": "vertical",
+            "labelLimit": 600,
+            "titleLimit": 600,
+            "symbolType": "stroke",
+            "symbolStrokeWidth": 3,
+            "symbolOpacity": 1,
+        },
+    }
+    # one dataset per run, not a filter: Streamlit's Vega interprets a filter for every row
+    datasets = {f"mean {i}": rows for i, (_, rows) in enumerate(means)}
+    layers: list[dict] = []
+    for i in range(len(means)):
+        encoding = {"x": x, "y": {**y, "field": "upper"}, "y2": {"field": "lower"}, "color": color}
+        layers.append(
+            {
+                "data": {"name": f"mean {i}"},
+                "mark": {"type": "area", "opacity": 0.18, "clip": True},
+                "encoding": encoding,
+            }
+        )
+    tooltip = [
+        {"field": "run", "type": "nominal"},
+        {"field": "step", "type": "quantitative", "format": ",.0f"},
+        {"field": "reward", "type": "quantitative", "format": ".1f", "title": "mean"},
+        {"field": "low", "type": "quantitative", "format": ".1f", "title": "95 % CI low"},
+        {"field": "high", "type": "quantitative", "format": ".1f", "title": "95 % CI high"},
+        {"field": "std", "type": "quantitative", "format": ".1f"},
+        {"field": "seeds", "type": "quantitative"},
+    ]
+    for i in range(len(means)):
+        layers.append(
+            {
+                "data": {"name": f"mean {i}"},
+                "mark": {"type": "line", "strokeWidth": 2.5, "clip": True},
+                "encoding": {"x": x, "y": y, "color": color},
+            }
+        )
+        layers.append(  # invisible points on the line, so that hovering anywhere along it reads its values
+            {
+                "data": {"name": f"mean {i}"},
+                "mark": {"type": "point", "opacity": 0, "size": 80, "clip": True},
+                "encoding": {"x": x, "y": y, "tooltip": tooltip},
+            }
+        )
+    if seed_rows:
+        seed_names = [f"seed {s}" for s in seeds(report)]
+        datasets["seeds"] = seed_rows
+        seed_layer = (
+            {
+                "data": {"name": "seeds"},
+                "mark": {"type": "line", "strokeWidth": 1.2, "opacity": 0.8, "clip": True},
+                "encoding": {
+                    "x": x,
+                    "y": y,
+                    "detail": {"field": "run", "type": "nominal"},
+                    "color": {
+                        "field": "seed",
+                        "type": "nominal",
+                        "scale": {
+                            "domain": seed_names,
+                            "range": [SEED_COLORS[i % len(SEED_COLORS)] for i in range(len(seed_names))],
+                        },
+                        "legend": {"title": "seed", "orient": "right"},
+                    },
+                    "strokeDash": {
+                        "field": "run",
+                        "type": "nominal",
+                        "scale": {"domain": list(RUN_LABELS.values()), "range": list(RUN_DASHES.values())},
+                        "legend": {"title": "run (one seed)", "orient": "right", "symbolStrokeColor": "#444"},
+                    },
+                    "tooltip": [
+                        {"field": "run", "type": "nominal"},
+                        {"field": "seed", "type": "nominal"},
+                        {"field": "step", "type": "quantitative", "format": ",.0f"},
+                        {"field": "reward", "type": "quantitative", "format": ".1f"},
+                    ],
+                },
+            },
+        )
+    if layers:
+        layers[0]["params"] = [ZOOM]
+    lane = phase_lane(report, phase_seed, x_domain)
+    groups = [{"layer": layers}] if layers else []  # the runs' colours, apart from the seeds' own
+    if seed_rows:
+        groups.append({"layer": list(seed_layer)})
+    return layer(
+        *groups,
+        *_lane_layers(lane, x),
+        height=440,
+        resolve={"scale": {"color": "independent"}},
+        datasets=datasets,
     )
-    return fig
 
 
-def _phase_lane(fig: go.Figure, report: Mapping, phase_seed: int | None, x_range: list[float] | None) -> int:
-    """Dashed lines where phases begin, numbered in rows above the plot; the rows used."""
+def phase_lane(report: Mapping, phase_seed: int | None, x_domain: Sequence[float] | None) -> list[dict]:
+    """Where phases begin (``phase_seed``'s, or every seed's), each with its label and row above the plot.
+
+    Labels are laid left to right into the first row where the previous label is at least
+    ``LABEL_GAP`` of the x axis away, so no two in a row overlap. Each mark: ``step``,
+    ``text`` (``P2``, or ``s1·P2`` for every seed's), ``hover`` (the seed, the phase, its start
+    and its combination) and ``row`` (0 nearest the plot).
+    """
     names = parameter_names(report)
     entries = report["seeds"] if phase_seed is None else [seed_entry(report, phase_seed)]
     marks = []
     for e in entries:
         run = e.get("curriculum") or {}
         for i, (start, phase) in enumerate(zip(run.get("phase_starts") or [], run.get("phases") or [], strict=False)):
-            marks.append((float(start), i + 1, e["seed"], combination_label(names, phase)))
+            marks.append((float(start), i + 1, e["seed"], combination_label(names, phase, escape=False)))
     if not marks:
-        return 0
-    span = (x_range[1] - x_range[0]) if x_range else max(m[0] for m in marks) or 1.0
-    gap = 0.07 * span  # about the width of a label
+        return []
+    span = (x_domain[1] - x_domain[0]) if x_domain else max(m[0] for m in marks) or 1.0
     last_in_row: list[float] = []
+    out = []
     for step, phase, seed, label in sorted(marks):
-        row = next((r for r, x in enumerate(last_in_row) if step - x >= gap), len(last_in_row))
+        row = next((r for r, at in enumerate(last_in_row) if step - at >= LABEL_GAP * span), len(last_in_row))
         if row == len(last_in_row):
             last_in_row.append(step)
         last_in_row[row] = step
-        fig.add_vline(x=step, line={"color": RUN_COLORS["curriculum"], "dash": "dash", "width": 1})
-        text = f"P{phase}" if phase_seed is not None else f"s{seed}·P{phase}"
-        fig.add_annotation(
-            x=step,
-            y=1.0,
-            yref="paper",
-            yshift=8 + 20 * row,
-            text=text,
-            showarrow=False,
-            font={"size": 10, "color": RUN_COLORS["curriculum"]},
-            hovertext=f"seed {seed}, phase {phase} from step {step:,.0f}: {label}",
-            xanchor="left",
+        out.append(
+            {
+                "step": step,
+                "text": f"P{phase}" if phase_seed is not None else f"s{seed}·P{phase}",
+                "hover": f"seed {seed}, phase {phase} from step {step:,.0f}: {label}",
+                "row": row,
+            }
         )
-    return len(last_in_row)
+    return out
 
 
-def grid_curves_figure(
-    report: Mapping, seed: int | None = None, smoothing: float = 0.0, points: int = 100
-) -> go.Figure:
+def _lane_layers(lane: Sequence[Mapping], x: Mapping) -> list[dict]:
+    """The phase lane drawn: a dashed line per phase start, and each row of labels just above the plot."""
+    if not lane:
+        return []
+    red = RUN_COLORS["curriculum"]
+    out = [
+        {
+            "data": {"values": list(lane)},
+            "mark": {"type": "rule", "strokeDash": [5, 4], "strokeWidth": 1, "color": red, "clip": True},
+            "encoding": {"x": x, "tooltip": {"field": "hover", "type": "nominal"}},
+        }
+    ]
+    for row in sorted({m["row"] for m in lane}):
+        out.append(
+            {
+                "data": {"values": [m for m in lane if m["row"] == row]},
+                "mark": {
+                    "type": "text",
+                    "align": "left",
+                    "baseline": "bottom",
+                    "dx": 2,
+                    "fontSize": 10,
+                    "color": red,
+                    "y": -4 - 20 * row,
+                    "clip": False,
+                },
+                "encoding": {
+                    "x": x,
+                    "text": {"field": "text", "type": "nominal"},
+                    "tooltip": {"field": "hover", "type": "nominal"},
+                },
+            }
+        )
+    return out
+
+
+def grid_curves_figure(report: Mapping, seed: int | None = None, smoothing: float = 0.0, points: int = 100) -> dict:
     """The grid's training curves, one line per combination (``seed``'s, or the mean over seeds), coloured by level."""
     names = parameter_names(report)
     entry = seed_entry(report, seed if seed is not None else seeds(report)[0])
@@ -257,66 +353,117 @@ def grid_curves_figure(
             curves.setdefault(combo(g["combination"]), []).append(g["curve"])
     levels = {c: sum(planning.index_vector(c, ordering)) for c in curves}
     top = max(levels.values(), default=0) or 1
-    fig = go.Figure()
+    domain, colors, rows = [], [], []
     for c in sorted(curves, key=lambda c: (levels[c], planning.index_vector(c, ordering))):
         b = band(curves[c], smoothing, points)
         if b.empty:
             continue
-        fig.add_trace(
-            go.Scatter(
-                x=b.step,
-                y=b["mean"],
-                mode="lines",
-                line={"color": sample_colorscale("Plasma", [0.85 * levels[c] / top])[0], "width": 1.5},
-                name=combination_label(names, c),
-            )
-        )
-    fig.update_layout(
-        xaxis_title="env steps",
-        yaxis_title="training reward (episode return)",
-        height=460,
-        margin={"t": 30},
-        legend={"title": {"text": "combination (easy → hard)"}},
+        name = combination_label(names, c, escape=False)
+        domain.append(name)
+        colors += sample_colors(PLASMA, [0.85 * levels[c] / top])
+        rows += records({"combination": name, "step": s, "reward": r} for s, r in zip(b.step, b["mean"], strict=True))
+    x = {"field": "step", "type": "quantitative", "title": "env steps"}
+    y = {"field": "reward", "type": "quantitative", "title": "training reward (episode return)"}
+    color = {
+        "field": "combination",
+        "type": "nominal",
+        "scale": {"domain": domain, "range": colors},
+        "legend": {"title": "combination (easy → hard)", "labelLimit": 300, "columns": 1 if len(domain) <= 24 else 2},
+    }
+    tooltip = [
+        {"field": "combination", "type": "nominal"},
+        {"field": "step", "type": "quantitative", "format": ",.0f"},
+        {"field": "reward", "type": "quantitative", "format": ".1f"},
+    ]
+    return layer(
+        {
+            "params": [ZOOM],
+            "mark": {"type": "line", "strokeWidth": 1.5},
+            "encoding": {"x": x, "y": y, "color": color, "tooltip": tooltip},
+        },
+        height=420,
+        data={"values": rows},
     )
-    return fig
 
 
-def eval_spread_figure(report: Mapping) -> go.Figure:
+def eval_spread_figure(report: Mapping) -> dict:
     """Every evaluation episode on the target, by seed and run, beside its mean: a box with all its points.
 
     The means in the tables are of these returns; the spread shows whether a difference in
-    means is a few lucky episodes or all of them. The dotted line is the target reward T.
+    means is a few lucky episodes or all of them. The white tick is the mean; the dotted line
+    is the target reward T.
     """
-    fig = go.Figure()
+    rows = []
     for kind, label in RUN_LABELS.items():
-        xs, ys = [], []
         for entry in report["seeds"]:
             run = entry.get(kind)
-            if run and run.get("eval_returns"):
-                xs += [f"seed {entry['seed']}"] * len(run["eval_returns"])
-                ys += list(run["eval_returns"])
-        if ys:
-            fig.add_trace(
-                go.Box(
-                    x=xs,
-                    y=ys,
-                    name=label,
-                    marker={"color": RUN_COLORS[kind], "size": 5},
-                    boxpoints="all",
-                    jitter=0.4,
-                    pointpos=0,
-                    boxmean=True,
-                    hovertemplate="%{x}: %{y:.1f}<extra>" + label + "</extra>",
-                )
-            )
+            for r in (run or {}).get("eval_returns") or []:
+                rows.append({"run": label, "seed": f"seed {entry['seed']}", "return": float(r)})
+    shown = [label for kind, label in RUN_LABELS.items() if any(r["run"] == label for r in rows)]
+    x = {"field": "seed", "type": "nominal", "title": None, "axis": {"labelAngle": 0}}
+    y = {
+        "field": "return",
+        "type": "quantitative",
+        "title": "return of one evaluation episode",
+        "scale": {"zero": False},
+    }
+    offset = {"field": "run", "type": "nominal", "scale": {"domain": shown}}
+    color = {
+        "field": "run",
+        "type": "nominal",
+        "scale": {"domain": shown, "range": [RUN_COLORS[k] for k, v in RUN_LABELS.items() if v in shown]},
+        "legend": {"orient": "bottom", "title": None, "symbolOpacity": 1},
+    }
+    data = {"values": rows}
+    layers = [
+        {
+            "data": data,
+            "mark": {"type": "boxplot", "extent": "min-max", "opacity": 0.35, "size": 26},
+            "encoding": {"x": x, "xOffset": offset, "y": y, "color": color},
+        },
+        {
+            "data": data,
+            "mark": {"type": "point", "filled": True, "size": 22, "opacity": 0.8},
+            "encoding": {
+                "x": x,
+                "xOffset": offset,
+                "y": y,
+                "color": color,
+                "tooltip": [
+                    {"field": "run", "type": "nominal"},
+                    {"field": "seed", "type": "nominal"},
+                    {"field": "return", "type": "quantitative", "format": ".1f"},
+                ],
+            },
+        },
+        {
+            "data": data,
+            "mark": {"type": "tick", "color": "white", "thickness": 2, "size": 22},
+            "encoding": {"x": x, "xOffset": offset, "y": {**y, "aggregate": "mean"}},
+        },
+    ]
     target = (report.get("summary") or {}).get("target_reward")
     if target is not None:
-        fig.add_hline(y=target, line={"dash": "dot", "color": "#666"}, annotation_text=f"T = {target:g}")
-    fig.update_layout(
-        boxmode="group",
-        height=360,
-        yaxis_title="return of one evaluation episode",
-        legend={"orientation": "h", "y": -0.2},
-        margin={"t": 30},
-    )
-    return fig
+        mark = {"values": [{"return": target, "text": f"T = {target:g}"}]}
+        layers.append(
+            {
+                "data": mark,
+                "mark": {"type": "rule", "strokeDash": [2, 3], "color": "#666"},
+                "encoding": {"y": {"field": "return", "type": "quantitative"}},
+            }
+        )
+        layers.append(
+            {
+                "data": mark,
+                "mark": {
+                    "type": "text",
+                    "align": "right",
+                    "baseline": "bottom",
+                    "x": "width",
+                    "dy": -2,
+                    "color": "#666",
+                },
+                "encoding": {"y": {"field": "return", "type": "quantitative"}, "text": {"field": "text"}},
+            }
+        )
+    return layer(*layers, height=340)

@@ -27,6 +27,7 @@ from dashboard.report_data import (
     seeds,
 )
 from dashboard.results_view import comparison_table, has_comparison, headline, how_to_read, per_seed_table, plan_text
+from dashboard.vega import chart_html
 from engine.store import Store
 
 __all__ = [
@@ -95,17 +96,15 @@ def report_html(report: Mapping, seed: int | None = None, clips: Mapping[str, by
 
     Spec, ordering (marginal means, effect sizes), the curriculum graph of ``seed`` (default
     the first) with its path and phases, the path counts over seeds, the curves and the
-    results table. plotly.js is inlined once; the pyvis graph, with vis-network inlined,
+    results table. The charts are drawn by vega-embed, inlined once with Vega and Vega-Lite
+    (``dashboard.vega.chart_html``); the pyvis graph, with vis-network inlined,
     sits in an ``iframe srcdoc``; no tag loads anything from the network. ``clips`` (label ->
     GIF bytes, the seed's rollout clips) are embedded as data URIs while they fit
     ``CLIP_BUDGET``; the report says which were left out.
     """
     seed = seeds(report)[0] if seed is None else seed
     figures = [marginal_means_figure(report), effect_sizes_figure(report), curves_figure(report, 0.6, False, seed)]
-    plots = [
-        fig.to_html(full_html=False, include_plotlyjs=(i == 0), config={"displaylogo": False})
-        for i, fig in enumerate(figures)
-    ]
+    plots = chart_html(figures)
     name = html.escape(str(report["name"]))
     results = per_seed_table(report)
     comparison = ""

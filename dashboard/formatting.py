@@ -14,17 +14,47 @@ import pandas as pd
 
 __all__ = [
     "COLORSCALE",
+    "PLASMA",
     "combination_label",
     "format_compact",
     "format_duration",
     "format_number",
     "percent_columns",
     "plain",
-    "rgba",
+    "sample_colors",
 ]
 
-COLORSCALE = "Viridis"
-"""The colour scale of every reward heatmap and of the graph's nodes."""
+COLORSCALE = (
+    "#440154",
+    "#482878",
+    "#3e4989",
+    "#31688e",
+    "#26828e",
+    "#1f9e89",
+    "#35b779",
+    "#6ece58",
+    "#b5de2b",
+    "#fde725",
+)
+"""The colour scale of every reward heatmap and of the graph's nodes: viridis, in ten even stops."""
+PLASMA = ("#0d0887", "#46039f", "#7201a8", "#9c179e", "#bd3786", "#d8576b", "#ed7953", "#fb9f3a", "#fdca26", "#f0f921")
+"""The grid curves' colour scale, by a combination's level: plasma, in ten even stops."""
+
+
+def sample_colors(scale: Sequence[str], values: Sequence[float]) -> list[str]:
+    """The colours at ``values`` (each in [0, 1], clipped) along ``scale``'s evenly spaced stops, as ``#rrggbb``.
+
+    >>> sample_colors(("#000000", "#ff8000"), [0.0, 0.5, 1.0, 2.0])
+    ['#000000', '#804000', '#ff8000', '#ff8000']
+    """
+    stops = [tuple(int(c.lstrip("#")[i : i + 2], 16) for i in (0, 2, 4)) for c in scale]
+    out = []
+    for value in values:
+        x = min(max(float(value), 0.0), 1.0) * (len(stops) - 1)
+        i = min(int(x), len(stops) - 2)
+        a, b = stops[i], stops[i + 1]
+        out.append("#" + "".join(f"{round(u + (x - i) * (v - u)):02x}" for u, v in zip(a, b, strict=True)))
+    return out
 
 
 def format_number(value: float) -> str:
@@ -41,27 +71,21 @@ def format_number(value: float) -> str:
     return repr(value)
 
 
-def combination_label(names: Sequence[str], combination: Mapping | Sequence[float], sep: str = ", ") -> str:
-    """``g=10, m=1.4``: a combination (mapping or tuple in parameter order), escaped for HTML.
+def combination_label(
+    names: Sequence[str], combination: Mapping | Sequence[float], sep: str = ", ", escape: bool = True
+) -> str:
+    """``g=10, m=1.4``: a combination (mapping or tuple in parameter order), escaped for HTML unless ``escape`` is off.
+
+    Charts take it unescaped: Vega draws text as text, never as HTML.
 
     >>> combination_label(["g", "m"], {"m": 1.4, "g": 10.0}), combination_label(["g"], (9.81,), sep="; ")
     ('g=10, m=1.4', 'g=9.81')
+    >>> combination_label(["<b>"], (1,)), combination_label(["<b>"], (1,), escape=False)
+    ('&lt;b&gt;=1', '<b>=1')
     """
     values = [combination[n] for n in names] if isinstance(combination, Mapping) else list(combination)
-    return sep.join(
-        f"{html.escape(str(n))}={html.escape(format_number(v))}" for n, v in zip(names, values, strict=True)
-    )
-
-
-def rgba(color: str, alpha: float) -> str:
-    """``#1f77b4`` with an opacity, as plotly's fill colours take it.
-
-    >>> rgba("#ff8000", 0.5)
-    'rgba(255, 128, 0, 0.5)'
-    """
-    color = color.lstrip("#")
-    r, g, b = (int(color[i : i + 2], 16) for i in (0, 2, 4))
-    return f"rgba({r}, {g}, {b}, {alpha})"
+    quote = html.escape if escape else str
+    return sep.join(f"{quote(str(n))}={quote(format_number(v))}" for n, v in zip(names, values, strict=True))
 
 
 def percent_columns(frame: pd.DataFrame, columns: Sequence[str]) -> pd.DataFrame:

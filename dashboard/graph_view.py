@@ -18,11 +18,9 @@ from typing import Any
 import networkx as nx
 import numpy as np
 import pandas as pd
-import plotly.graph_objects as go
-from plotly.colors import sample_colorscale
 from pyvis.network import Network
 
-from dashboard.formatting import COLORSCALE, combination_label
+from dashboard.formatting import COLORSCALE, combination_label, sample_colors
 from dashboard.report_data import (
     Combo,
     all_combinations,
@@ -37,6 +35,7 @@ from dashboard.report_data import (
     seeds,
     train_rewards,
 )
+from dashboard.vega import heatmap
 from engine import planning
 
 __all__ = [
@@ -177,7 +176,7 @@ def _colors(values: Sequence[float]) -> tuple[list[str], float, float]:
     low, high = (min(finite), max(finite)) if finite else (0.0, 1.0)
     span = high - low
     scaled = [0.5 if not (v is not None and math.isfinite(v)) or span == 0 else (v - low) / span for v in values]
-    return sample_colorscale(COLORSCALE, scaled), low, high
+    return sample_colors(COLORSCALE, scaled), low, high
 
 
 def _spacing(n_names: int, nodes: pd.DataFrame) -> tuple[float, float, int]:
@@ -286,7 +285,7 @@ def graph_html(report: Mapping, seed: int, view: GraphView | None = None, height
 
 
 def _graph_legend(low: float, high: float) -> str:
-    stops = ", ".join(sample_colorscale(COLORSCALE, [i / 8 for i in range(9)]))
+    stops = ", ".join(COLORSCALE)
     return (
         '<div style="font: 12px sans-serif; margin: 0 0 4px 2px; color: #333;">'
         f"own evaluation {html.escape(f'{low:.4g}')} "
@@ -342,33 +341,23 @@ def transfer_matrix(report: Mapping, seed: int | None) -> pd.DataFrame:
     return out
 
 
-def transfer_matrix_figure(matrix: pd.DataFrame) -> go.Figure:
+def transfer_matrix_figure(matrix: pd.DataFrame) -> dict:
     """The transfer matrix as a heatmap; the diagonal is each model's own evaluation."""
     n = len(matrix)
-    fig = go.Figure(
-        go.Heatmap(
-            z=matrix.to_numpy(dtype=float),
-            x=list(matrix.columns),
-            y=list(matrix.index),
-            colorscale=COLORSCALE,
-            colorbar={"title": {"text": "Eval(M_a, b)"}},
-            hovertemplate="trained on %{y}<br>evaluated on %{x}<br>Eval = %{z:.4g}<extra></extra>",
-            texttemplate="%{z:.4g}" if n <= 12 else None,
-        )
+    shown = matrix.copy()
+    shown.index = [html.unescape(str(i)) for i in matrix.index]  # Vega draws text, never HTML
+    shown.columns = [html.unescape(str(c)) for c in matrix.columns]
+    shown.index.name, shown.columns.name = matrix.index.name, matrix.columns.name
+    return heatmap(
+        shown,
+        value="Eval(M_a, b)",
+        x_title="evaluated on b (easy → hard)",
+        y_title="trained on a (easy → hard)",
+        numbers=n <= 12,
+        tick_labels=n <= 40,
+        height=min(900, 160 + 22 * n),
+        scale=COLORSCALE,
     )
-    size = min(900, 260 + 22 * n)
-    fig.update_layout(
-        xaxis={"title": "evaluated on b (easy → hard)", "type": "category", "showticklabels": n <= 40},
-        yaxis={
-            "title": "trained on a (easy → hard)",
-            "type": "category",
-            "autorange": "reversed",
-            "showticklabels": n <= 40,
-        },
-        height=size,
-        margin={"t": 30},
-    )
-    return fig
 
 
 def phases_table(report: Mapping, seed: int) -> pd.DataFrame:

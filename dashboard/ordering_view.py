@@ -1,18 +1,15 @@
 """Behind the Ordering page: marginal means, effect sizes and training-reward heatmaps.
 
-Pure builders, no ``st.*`` calls: each takes a report and returns a DataFrame or a plotly figure.
+Pure builders, no ``st.*`` calls: each takes a report and returns a DataFrame or a Vega-Lite spec.
 """
 
 from __future__ import annotations
 
-import html
 import math
 from collections.abc import Mapping
 
 import numpy as np
 import pandas as pd
-import plotly.graph_objects as go
-from plotly.subplots import make_subplots
 
 from dashboard.formatting import COLORSCALE, format_number
 from dashboard.report_data import (
@@ -21,6 +18,7 @@ from dashboard.report_data import (
     parameter_names,
     seed_entry,
 )
+from dashboard.vega import SCHEMA, heatmap, layer, records
 
 __all__ = [
     "effect_sizes",
@@ -115,54 +113,82 @@ def effect_sizes(report: Mapping) -> pd.DataFrame:
     return out
 
 
-def marginal_means_figure(report: Mapping) -> go.Figure:
+def marginal_means_figure(report: Mapping) -> dict:
     """One panel per parameter: its values easy → hard against their marginal mean, error bars ± std over seeds."""
     table = marginal_means_table(report)
     effects = effect_sizes(report).set_index("parameter")
     names = [n for n in parameter_names(report) if n in set(table.parameter)]
-    titles = [f"{html.escape(n)} · effect {effects.loc[n, 'effect size']:.4g}" for n in names]
-    fig = make_subplots(rows=1, cols=max(1, len(names)), shared_yaxes=True, subplot_titles=titles or None)
-    for i, name in enumerate(names, start=1):
+    panels = []
+    for i, name in enumerate(names):
         block = table[table.parameter == name].sort_values("rank")
-        labels = [html.escape(format_number(v)) for v in block.value]
-        fig.add_trace(
-            go.Scatter(
-                x=labels,
-                y=block["mean"],
-                error_y={"type": "data", "array": block["std"], "visible": True},
-                mode="lines+markers",
-                name=html.escape(name),
-                hovertemplate=f"{html.escape(name)}=%{{x}}<br>marginal mean %{{y:.4g}}<extra></extra>",
-            ),
-            row=1,
-            col=i,
+        labels = [format_number(v) for v in block.value]
+        rows = records(
+            {"value": label, "mean": m, "low": m - (s if s == s else 0), "high": m + (s if s == s else 0), "std": s}
+            for label, m, s in zip(labels, block["mean"], block["std"], strict=True)
         )
-        fig.update_xaxes(title_text=f"{html.escape(name)} (easy → hard)", type="category", row=1, col=i)
-    fig.update_yaxes(title_text="marginal mean training reward", row=1, col=1)
-    fig.update_layout(showlegend=False, height=360, margin={"t": 50, "b": 40})
-    return fig
+        x = {
+            "field": "value",
+            "type": "nominal",
+            "sort": labels,
+            "title": f"{name} (easy → hard)",
+            "axis": {"labelAngle": 0},
+        }
+        y = {
+            "field": "mean",
+            "type": "quantitative",
+            "title": "marginal mean training reward" if i == 0 else None,
+            "scale": {"zero": False},
+        }
+        tooltip = [
+            {"field": "value", "type": "nominal", "title": name},
+            {"field": "mean", "type": "quantitative", "format": ".4g", "title": "marginal mean"},
+            {"field": "std", "type": "quantitative", "format": ".4g", "title": "std over seeds"},
+        ]
+        panels.append(
+            {
+                "title": {"text": f"{name} · effect {effects.loc[name, 'effect size']:.4g}", "fontSize": 13},
+                "width": 260,
+                "height": 280,
+                "data": {"values": rows},
+                "layer": [
+                    {
+                        "mark": {"type": "rule", "color": "#636efa"},
+                        "encoding": {"x": x, "y": {**y, "field": "low"}, "y2": {"field": "high"}},
+                    },
+                    {
+                        "mark": {"type": "line", "point": True, "color": "#636efa"},
+                        "encoding": {"x": x, "y": y, "tooltip": tooltip},
+                    },
+                ],
+            }
+        )
+    return {"$schema": SCHEMA, "hconcat": panels, "resolve": {"scale": {"y": "shared"}}}
 
 
-def effect_sizes_figure(report: Mapping) -> go.Figure:
+def effect_sizes_figure(report: Mapping) -> dict:
     """Effect sizes as horizontal bars with their std over seeds, largest on top."""
     effects = effect_sizes(report)
-    fig = go.Figure(
-        go.Bar(
-            x=effects["effect size"],
-            y=[html.escape(n) for n in effects.parameter],
-            error_x={"type": "data", "array": effects["std"].fillna(0), "visible": True},
-            orientation="h",
-            marker_color="#636efa",
-            hovertemplate="%{y}: effect size %{x:.4g}<extra></extra>",
-        )
+    rows = records(
+        {"parameter": p, "effect": e, "std": s, "low": e - (s if s == s else 0), "high": e + (s if s == s else 0)}
+        for p, e, s in zip(effects.parameter, effects["effect size"], effects["std"], strict=True)
     )
-    fig.update_layout(
-        xaxis_title="effect size (max − min of marginal means)",
-        yaxis={"autorange": "reversed"},
-        height=120 + 40 * len(effects),
-        margin={"t": 20, "b": 40},
+    y = {"field": "parameter", "type": "nominal", "sort": list(effects.parameter), "title": None}
+    x = {"field": "effect", "type": "quantitative", "title": "effect size (max − min of marginal means)"}
+    tooltip = [
+        {"field": "parameter", "type": "nominal"},
+        {"field": "effect", "type": "quantitative", "format": ".4g", "title": "effect size"},
+        {"field": "std", "type": "quantitative", "format": ".4g", "title": "std over seeds"},
+    ]
+    data = {"values": rows}
+    return layer(
+        {"data": data, "mark": {"type": "bar", "color": "#636efa"}, "encoding": {"x": x, "y": y, "tooltip": tooltip}},
+        {
+            "data": data,
+            "mark": {"type": "rule", "color": "#333"},
+            "encoding": {"x": {**x, "field": "low"}, "x2": {"field": "high"}, "y": y},
+        },
+        height=40 * max(1, len(effects)) + 20,
     )
-    return fig
 
 
 def reward_grid(
@@ -197,26 +223,15 @@ def reward_grid(
     return grid
 
 
-def reward_heatmap(grid: pd.DataFrame, title: str = "") -> go.Figure:
+def reward_heatmap(grid: pd.DataFrame, title: str = "") -> dict:
     """A training-reward grid from ``reward_grid`` as a heatmap, easiest in the top-left corner."""
     x, y = grid.columns.name, grid.index.name
-    fig = go.Figure(
-        go.Heatmap(
-            z=grid.to_numpy(dtype=float),
-            x=[html.escape(str(c)) for c in grid.columns],
-            y=[html.escape(str(i)) for i in grid.index],
-            colorscale=COLORSCALE,
-            colorbar={"title": {"text": "training reward"}},
-            texttemplate="%{z:.4g}",
-            hovertemplate=f"{html.escape(str(x))}=%{{x}}, {html.escape(str(y))}=%{{y}}<br>"
-            "training reward %{z:.4g}<extra></extra>",
-        )
+    chart = heatmap(
+        grid,
+        value="training reward",
+        x_title=f"{x} (easy → hard)",
+        y_title=f"{y} (easy → hard)",
+        scale=COLORSCALE,
+        height=min(460, 60 + 40 * len(grid)),
     )
-    fig.update_layout(
-        title=html.escape(title) if title else None,
-        margin={"t": 50 if title else 20},
-        xaxis={"title": f"{html.escape(str(x))} (easy → hard)", "type": "category"},
-        yaxis={"title": f"{html.escape(str(y))} (easy → hard)", "type": "category", "autorange": "reversed"},
-        height=460,
-    )
-    return fig
+    return {**chart, "title": title} if title else chart

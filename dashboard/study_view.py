@@ -2,7 +2,7 @@
 
 A report is the JSON that ``python -m engine study`` writes (``docs/study.json`` ships with
 the product). The page shows it as the engine writes it (``engine.study_report.to_markdown``), so
-the page and ``docs/study.md`` never disagree. Pure builders, no ``st.*`` calls.
+the page and ``docs/study.md`` never disagree. Pure builders, no ``st.*`` calls; the forest is a Vega-Lite spec.
 """
 
 from __future__ import annotations
@@ -11,10 +11,7 @@ import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-import plotly.graph_objects as go
-from plotly.subplots import make_subplots
-
-from dashboard.compare_view import add_forest_panel
+from dashboard.compare_view import forest, forest_panel
 from engine.stats import format_estimate
 from engine.study_report import read_report
 
@@ -46,7 +43,7 @@ def find_reports(folders: Sequence[Path] | None = None) -> dict[str, dict]:
     return out
 
 
-def policy_forest(rep: Mapping, against: str = "vs_vanilla") -> go.Figure:
+def policy_forest(rep: Mapping, against: str = "vs_vanilla") -> dict:
     """I (%) and P(C > V), each with its 95 % CI, one row per environment and policy that finished.
 
     Rewards differ in scale between environments, so the plot shows the two scale-free
@@ -55,9 +52,10 @@ def policy_forest(rep: Mapping, against: str = "vs_vanilla") -> go.Figure:
     """
     rows = [(env, p) for env in rep["environments"] for p in env["policies"] if p["status"] == "done"]
     labels = [f"{env['name']} · {p['policy']}" for env, p in rows]
-    fig = make_subplots(rows=1, cols=2, shared_yaxes=True, subplot_titles=("improvement I (%)", "P(C > V)"))
-    for col, (key, scale, zero) in enumerate(
-        (("improvement", 100.0, 0.0), ("probability_of_improvement", 1.0, 0.5)), 1
+    panels = []
+    for key, scale, zero, title in (
+        ("improvement", 100.0, 0.0, "improvement I (%)"),
+        ("probability_of_improvement", 1.0, 0.5, "P(C > V)"),
     ):
         estimates, hover = [], []
         for _, p in rows:
@@ -68,10 +66,8 @@ def policy_forest(rep: Mapping, against: str = "vs_vanilla") -> go.Figure:
                 comparison[key], comparison["seeds"], percent=key == "improvement", signed=key == "improvement"
             )
             hover.append("undefined: vanilla reached the target" if undefined else text)
-        add_forest_panel(fig, col, labels, estimates, hover, scale=scale, zero=zero, size=9)
-    fig.update_yaxes(autorange="reversed", type="category")
-    fig.update_layout(height=140 + 30 * max(1, len(rows)), margin={"t": 40, "l": 10})
-    return fig
+        panels.append(forest_panel(labels, estimates, hover, title=title, scale=scale, zero=zero))
+    return forest(panels, len(rows))
 
 
 def compare_links(rep: Mapping, names: Mapping[int, str]) -> dict[str, str]:

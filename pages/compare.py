@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import streamlit as st
 
-from dashboard.common import copy_link, get_store, overview, query_value, require_router, set_query
+from dashboard.common import chart, copy_link, get_store, overview, query_value, require_router, set_query
 from dashboard.compare_view import AGAINST, comparable, comparison_rows, forest_figure, mean_curves_figure
 from engine.stats import HOW_TO_READ
 
@@ -50,7 +50,7 @@ st.caption(
     + " Rewards are on each environment's own scale: compare gains and I within a row, and signs across rows."
 )
 st.subheader("Forest plot")
-st.plotly_chart(forest_figure(overviews, against), key="compare_forest")
+chart(forest_figure(overviews, against), "compare_forest")
 st.subheader("Mean curves")
-st.plotly_chart(mean_curves_figure(overviews), key="compare_curves")
+chart(mean_curves_figure(overviews), "compare_curves")
 copy_link()

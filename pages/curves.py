@@ -6,7 +6,7 @@ View in the URL: ``?experiment=<id>&smooth=<0..0.99>&seeds=1&whole=1&seed=<seed>
 import streamlit as st
 
 from dashboard.access import can_edit
-from dashboard.common import copy_link, drawn, get_store, query_value, report_in_view, require_router, set_query
+from dashboard.common import chart, copy_link, drawn, get_store, query_value, report_in_view, require_router, set_query
 from dashboard.curves_view import BANDS, RUN_LABELS, curves_figure, eval_spread_figure, grid_curves_figure
 from dashboard.formatting import plain
 from dashboard.report_data import seeds
@@ -73,7 +73,7 @@ band_kind = pick_phases.radio(
 )
 
 figure = drawn(curves_figure, experiment, smoothing, show_seeds, chosen, whole_design_cost=whole, band_kind=band_kind)
-st.plotly_chart(figure, key="curves_chart")
+chart(figure, "curves_chart")
 st.caption(
     "Training reward (episode return) against env steps. Lines: the mean over seeds, each seed smoothed and then "
     f"interpolated onto a common grid of steps, drawn only where every seed has data; bands: {BANDS[band_kind]}. "
@@ -94,10 +94,10 @@ if has_comparison(rep):
         column_config={c: st.column_config.NumberColumn(format=f) for c, f in PER_SEED_FORMATS.items()},
     )
     st.caption("Every seed, none left out; I is blank where vanilla reached the target (then it is undefined).")
-    st.plotly_chart(eval_spread_figure(rep), key="eval_spread_chart")
+    chart(eval_spread_figure(rep), "eval_spread_chart")
     st.caption(
-        "Every evaluation episode behind those means, by seed and run (the box's dashed line is its mean, "
-        "the dotted line T): a gain that rests on a few lucky episodes shows here."
+        "Every evaluation episode behind those means, by seed and run (the box spans them, its white tick is "
+        "their mean, the dotted line is T): a gain that rests on a few lucky episodes shows here."
     )
 elif rep.get("summary"):
     st.info("This experiment's summary predates the confidence intervals: resume it to recompute the comparison.")
@@ -129,7 +129,7 @@ for note in st.session_state.get("curves_clip_notes", []) + (rep.get("summary") 
 
 show_grid = st.toggle("Show the grid's training curves", query_value("grid", False, flag), key="curves_grid")
 if show_grid:
-    st.plotly_chart(grid_curves_figure(rep, chosen, smoothing), key="grid_curves_chart")
+    chart(grid_curves_figure(rep, chosen, smoothing), "grid_curves_chart")
     st.caption("One line per combination (" + ("the mean over seeds" if chosen is None else f"seed {chosen}") + ").")
 set_query(
     smooth=round(smoothing, 2),

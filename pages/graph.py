@@ -7,6 +7,7 @@ import streamlit as st
 
 from dashboard.access import can_edit
 from dashboard.common import (
+    chart,
     copy_link,
     drawn,
     get_store,
@@ -135,7 +136,7 @@ st.dataframe(
 st.subheader("Transfer matrix Eval(M_a, b)")
 st.caption("Rows: the model trained on a; columns: the combination b it is evaluated on; both easy → hard.")
 matrix = transfer_matrix(rep, None if rep["spec"].get("mode") == "pooled" else seed)
-st.plotly_chart(transfer_matrix_figure(matrix), key="transfer_matrix")
+chart(transfer_matrix_figure(matrix), "transfer_matrix")
 
 st.subheader("Paths over seeds")
 st.dataframe(

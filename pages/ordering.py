@@ -5,7 +5,7 @@ View in the URL: ``?experiment=<id>&x=<parameter>&y=<parameter>&seed=<seed>&at_<
 
 import streamlit as st
 
-from dashboard.common import copy_link, query_value, report_in_view, require_router, set_query
+from dashboard.common import chart, copy_link, query_value, report_in_view, require_router, set_query
 from dashboard.formatting import format_number
 from dashboard.ordering_view import (
     effect_sizes,
@@ -37,7 +37,7 @@ st.caption(
     "For each parameter value, the mean training reward over every combination with that value; "
     "error bars are ± std over seeds. Values are ordered by their mean over seeds, highest (easiest) first."
 )
-st.plotly_chart(marginal_means_figure(rep), key="marginal_means_chart")
+chart(marginal_means_figure(rep), "marginal_means_chart")
 for name, by_seed in ordering_disagreements(rep).items():
     orders = "; ".join(f"seed {s}: {', '.join(map(format_number, o))}" for s, o in by_seed.items())
     st.warning(f"The seeds order **{name}** differently ({orders}); the chart uses the mean over seeds.")
@@ -52,7 +52,7 @@ st.dataframe(
 st.subheader("Effect sizes")
 effects = effect_sizes(rep)
 left, right = st.columns([3, 2])
-left.plotly_chart(effect_sizes_figure(rep), key="effect_sizes_chart")
+chart(effect_sizes_figure(rep), "effect_sizes_chart", left)
 right.dataframe(
     effects,
     hide_index=True,
@@ -119,7 +119,7 @@ else:
         )
     )
     grid = reward_grid(rep, x, y, fixed, None if seed == MEAN else seed)
-    st.plotly_chart(reward_heatmap(grid), key="reward_heatmap")
+    chart(reward_heatmap(grid), "reward_heatmap")
     set_query(x=x, y=y, seed=None if seed == MEAN else seed, **{f"at_{n}": fixed.get(n) for n in names})
 
 copy_link()

@@ -9,6 +9,7 @@ import streamlit as st
 import yaml
 
 from dashboard.common import (
+    chart,
     copy_link,
     drawn,
     get_store,
@@ -83,7 +84,7 @@ st.header("Ordering")
 if marginal_means_table(rep).empty:
     st.info("No marginal means yet.")
 else:
-    st.plotly_chart(drawn(marginal_means_figure, experiment), key="report_marginal_means")
+    chart(drawn(marginal_means_figure, experiment), "report_marginal_means")
     st.dataframe(effect_sizes(rep), hide_index=True, key="report_effect_sizes")
 
 st.header("Curriculum graph and path")
@@ -101,7 +102,7 @@ else:
 
 st.header("Curves")
 if any(e.get("curriculum") for e in rep["seeds"]):
-    st.plotly_chart(drawn(curves_figure, experiment, 0.6, False, phase_seed=seed), key="report_curves")
+    chart(drawn(curves_figure, experiment, 0.6, False, phase_seed=seed), "report_curves")
 else:
     st.info("No curriculum run yet.")
 

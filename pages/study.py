@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import streamlit as st
 
-from dashboard.common import copy_link, get_store, query_value, require_router, set_query
+from dashboard.common import chart, copy_link, get_store, query_value, require_router, set_query
 from dashboard.results_view import AGAINST
 from dashboard.study_view import compare_links, find_reports, policy_forest
 from engine.study_report import to_markdown
@@ -40,7 +40,7 @@ against = st.radio(
 set_query(report=choice, against=against)
 rep = reports[choice]
 st.subheader("Every policy, scale-free")
-st.plotly_chart(policy_forest(rep, against), key="study_forest")
+chart(policy_forest(rep, against), "study_forest")
 names = {e["id"]: e["name"] for e in get_store().experiments() if e["status"] == "done"}
 links = compare_links(rep, names)
 if links:

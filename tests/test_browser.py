@@ -120,9 +120,13 @@ def test_set_up_launch_watch_and_inspect_an_experiment(dashboard, page, tmp_path
     # Curves: the plot is drawn with the curriculum and both vanilla runs.
     page.goto(f"{url}/curves?experiment=1")
     wait_until_idle(page)
-    expect(page.locator(".main-svg").first).to_be_visible(timeout=30_000)
-    legend = " ".join(page.locator(".legendtext").all_text_contents()).lower()
+    curves = page.locator('[data-testid="stVegaLiteChart"] svg').first
+    expect(curves).to_be_visible(timeout=30_000)
+    expect(curves.locator(".role-legend-label text").first).to_be_visible(timeout=30_000)
+    legend = " ".join(curves.locator(".role-legend-label text").all_text_contents()).lower()
     assert "curriculum" in legend and "vanilla" in legend
+    strokes = {p.get_attribute("stroke") for p in curves.locator(".mark-line path").all()}
+    assert {"#d62728", "#1f77b4"} <= strokes, "the curriculum and vanilla mean lines are drawn, each in its colour"
     page.screenshot(path=str(SHOTS / "curves.png"), full_page=True)
 
     # Compare: the real experiment beside a second (synthetic) one, a row and a forest-plot point each.
@@ -131,7 +135,35 @@ def test_set_up_launch_watch_and_inspect_an_experiment(dashboard, page, tmp_path
     page.goto(f"{url}/compare?experiments=1,{second}")
     wait_until_idle(page)
     expect(page.get_by_role("heading", name="Forest plot")).to_be_visible(timeout=30_000)
-    expect(page.locator(".main-svg").first).to_be_visible(timeout=30_000)
-    points = page.locator(".main-svg").first.locator(".scatterlayer .point")
+    forest = page.locator('[data-testid="stVegaLiteChart"] svg').first
+    expect(forest).to_be_visible(timeout=30_000)
+    points = forest.locator(".mark-symbol path")
     expect(points).to_have_count(4, timeout=30_000)  # gain and I for each of the two experiments
     page.screenshot(path=str(SHOTS / "compare.png"), full_page=True)
+
+
+def test_the_offline_report_draws_its_charts_with_the_network_off(page, tmp_path):
+    """The exported report, opened from a file in a browser that cannot reach any network, draws every chart."""
+    from dashboard import export
+    from engine.results import experiment_report
+
+    with Store(tmp_path / "store") as store:
+        report = experiment_report(store, add_synthetic_experiment(store, 3, 2, seeds=(0, 1, 2)))
+    path = tmp_path / "report.html"
+    path.write_text(export.report_html(report))
+    context = page.context.browser.new_context(offline=True, viewport={"width": 1100, "height": 900})
+    try:
+        offline = context.new_page()
+        errors: list[str] = []
+        offline.on("pageerror", lambda e: errors.append(str(e)))
+        offline.goto(path.as_uri())
+        charts = offline.locator("div[id^='chart-'] svg")
+        expect(charts).to_have_count(3, timeout=30_000)  # marginal means, effect sizes, curves
+        strokes = {e.get_attribute("stroke") for e in charts.nth(2).locator(".mark-line path").all()}
+        assert {"#d62728", "#1f77b4"} <= strokes, "the curves chart drew the curriculum and vanilla means"
+        bars = charts.nth(1).locator(".mark-rect path")
+        assert bars.count() == len(report["spec"]["parameters"]), "one effect-size bar per parameter"
+        assert errors == []
+        offline.screenshot(path=str(SHOTS / "offline_report.png"), full_page=True)
+    finally:
+        context.close()

@@ -7,7 +7,6 @@ AppTest runs the real router (app.py) against a store that a real tiny experimen
 
 from __future__ import annotations
 
-import base64
 import html
 import itertools
 import json
@@ -17,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 import pytest
 from streamlit.testing.v1 import AppTest
 
@@ -55,20 +55,45 @@ def table(at: AppTest, *columns: str):
 
 
 def figure(at: AppTest, key: str) -> dict:
-    """The plotly figure (as its JSON spec) of the chart with ``key``."""
-    for chart in at.get("plotly_chart"):
-        if chart.key == key:
-            return json.loads(chart.proto.spec)
-    raise AssertionError(f"no chart with key {key!r}; keys: {[c.key for c in at.get('plotly_chart')]}")
+    """The Vega-Lite spec of the chart with ``key`` (``dashboard.common.chart``), with its data put back as rows.
+
+    Streamlit sends a spec's top-level data and its named datasets beside it, as Arrow tables.
+    """
+    keys = []
+    for chart in at.get("vega_lite_chart"):
+        spec = json.loads(chart.proto.spec)
+        keys.append(spec.get("usermeta", {}).get("key"))
+        if keys[-1] != key:
+            continue
+        for dataset in chart.proto.datasets:
+            spec.setdefault("datasets", {})[dataset.name] = arrow_rows(dataset.data.data)
+        if chart.proto.data.data:
+            spec["data"] = {"values": arrow_rows(chart.proto.data.data)}
+        return spec
+    raise AssertionError(f"no chart with key {key!r}; keys: {keys}")
 
 
-def array(value) -> np.ndarray:
-    """A plotly JSON array, plain or typed (plotly encodes numpy arrays as base64 ``bdata``)."""
-    if isinstance(value, dict) and "bdata" in value:
-        flat = np.frombuffer(base64.b64decode(value["bdata"]), dtype=np.dtype(value["dtype"]))
-        shape = [int(n) for n in str(value.get("shape", len(flat))).split(",")]
-        return flat.reshape(shape)
-    return np.array(value, dtype=float)
+def arrow_rows(raw: bytes) -> list[dict]:
+    """An Arrow IPC stream's rows."""
+    return pa.ipc.open_stream(raw).read_all().to_pylist()
+
+
+def views(spec: dict):
+    """Every view of a spec, the spec itself first: layers, concatenated panels and a facet's spec, nested."""
+    yield spec
+    for child in [*spec.get("layer", []), *spec.get("hconcat", []), *([spec["spec"]] if "spec" in spec else [])]:
+        yield from views(child)
+
+
+def rows_of(spec: dict, view: dict) -> list[dict]:
+    """The rows a view draws: its own data, a named dataset of the spec, or the spec's top-level data."""
+    data = view.get("data") or spec.get("data") or {}
+    return data["values"] if "values" in data else spec["datasets"][data["name"]]
+
+
+def marks(spec: dict, kind: str) -> list[dict]:
+    """The views of ``spec`` that draw marks of ``kind`` (``line``, ``point``, ``text``…)."""
+    return [v for v in views(spec) if isinstance(v.get("mark"), dict) and v["mark"]["type"] == kind]
 
 
 def graph_data(doc: str) -> tuple[list[dict], list[dict]]:
@@ -141,7 +166,12 @@ def test_ordering_page_shows_the_stored_marginal_means_and_effect_sizes(monkeypa
     assert effects["relative"].max() == pytest.approx(1.0)
     assert any("done" in c.value for c in at.caption)
     chart = figure(at, "marginal_means_chart")
-    assert len(chart["data"]) == len(real["spec"]["parameters"])
+    assert len(chart["hconcat"]) == len(real["spec"]["parameters"]), "one panel per parameter"
+    for name, panel in zip(real["spec"]["parameters"], chart["hconcat"], strict=True):
+        block = means[means.parameter == name].sort_values("rank")
+        drawn = panel["data"]["values"]
+        assert [r["mean"] for r in drawn] == pytest.approx(list(block["mean"])), "easy → hard, as the table"
+        assert [r["high"] - r["low"] for r in drawn] == pytest.approx(list(2 * block["std"])), "± std whiskers"
 
 
 def test_ordering_heatmap_view_comes_from_the_url(monkeypatch, finished_store, real):
@@ -149,12 +179,12 @@ def test_ordering_heatmap_view_comes_from_the_url(monkeypatch, finished_store, r
     assert at.selectbox(key="heat_x").value == "m"
     assert at.selectbox(key="heat_y").value == "g"
     assert at.selectbox(key="heat_seed").value == 1
-    heat = figure(at, "reward_heatmap")["data"][0]
-    z = array(heat["z"])
+    heat = figure(at, "reward_heatmap")
+    cells = heat["data"]["values"]
     rewards = {(r["combination"]["g"], r["combination"]["m"]): r["reward"] for r in real["seeds"][1]["train_rewards"]}
-    for i, g in enumerate(heat["y"]):
-        for j, m in enumerate(heat["x"]):
-            assert z[i, j] == pytest.approx(rewards[(float(g), float(m))])
+    assert len(cells) == len(rewards)
+    for cell in cells:  # rows g (y), columns m (x)
+        assert cell["value"] == pytest.approx(rewards[(float(cell["y"]), float(cell["x"]))])
     assert at.query_params["x"] == "m" and at.query_params["seed"] == "1"
 
 
@@ -179,8 +209,11 @@ def test_graph_page_lists_the_stored_path_as_phases(monkeypatch, finished_store,
     assert len(drawn) == len(entry["edges"])
     counts = table(at, "path", "seeds", "share")
     assert counts.seeds.sum() == len(real["seeds"])
-    matrix = figure(at, "transfer_matrix")["data"][0]
-    assert array(matrix["z"]).shape == (4, 4) and np.isfinite(array(matrix["z"])).all()
+    matrix = figure(at, "transfer_matrix")["data"]["values"]
+    assert len(matrix) == 4 * 4 and all(math.isfinite(cell["value"]) for cell in matrix)
+    pairs = {(cell["y"], cell["x"]) for cell in matrix}
+    every = {label(c["combination"], names) for c in entry["train_rewards"]}
+    assert pairs == {(a, b) for a in every for b in every}, "trained on × evaluated on, as plain text"
 
 
 def test_graph_seed_and_switches_come_from_the_url(monkeypatch, finished_store, real):
@@ -237,10 +270,13 @@ def test_curves_page_shows_every_seed_and_the_paired_comparison(monkeypatch, fin
     assert "I = " in markdown and "against vanilla with the same steps t" in markdown
     assert any("How to read this" in c.value for c in at.caption)
     chart = figure(at, "curves_chart")
-    names = [t.get("name", "") for t in chart["data"]]
+    names = {v["encoding"]["color"]["scale"]["domain"][i] for v in marks(chart, "line") for i in range(3)}
     assert sum("mean of 2 seeds" in n for n in names) == 3, "curriculum, vanilla and vanilla + design cost"
     t = max(e["curriculum"]["timesteps"] for e in real["seeds"])
-    assert chart["layout"]["xaxis"]["range"] == pytest.approx([0, 1.03 * t]), "the x axis starts on the curriculum's t"
+    domains = [v["encoding"]["x"]["scale"]["domain"] for v in views(chart) if "x" in v.get("encoding", {})]
+    assert domains and all(d == pytest.approx([0, 1.03 * t]) for d in domains), (
+        "the x axis starts on the curriculum's t"
+    )
 
 
 def test_curves_page_shows_every_evaluation_episode_beside_the_means(monkeypatch, finished_store):
@@ -248,14 +284,20 @@ def test_curves_page_shows_every_evaluation_episode_beside_the_means(monkeypatch
     spread = figure(at, "eval_spread_chart")
     with Store(finished_store) as store:
         runs = store.runs(1)
-    by_name = {trace["name"]: trace for trace in spread["data"]}
+    (points,) = marks(spread, "point")
+    (box,) = marks(spread, "boxplot")
+    (mean,) = marks(spread, "tick")
+    assert points["data"] is box["data"] is mean["data"] or points["data"] == box["data"] == mean["data"]
+    assert mean["encoding"]["y"]["aggregate"] == "mean"
+    drawn = points["data"]["values"]
     for kind, label in (("curriculum", "curriculum run"), ("vanilla", "vanilla run (same t)")):
-        trace = by_name[label]
+        mine = [r for r in drawn if r["run"] == label]
         expected = [r for seed in (0, 1) for r in runs[(seed, kind)]["eval_returns"]]  # straight from the store
-        assert trace["y"] == pytest.approx(expected)
-        assert trace["x"] == [f"seed {seed}" for seed in (0, 1) for _ in runs[(seed, kind)]["eval_returns"]]
-        assert trace["boxpoints"] == "all" and trace["boxmean"] is True
-    assert len(spread["data"]) == 3
+        assert [r["return"] for r in mine] == pytest.approx(expected)
+        assert [r["seed"] for r in mine] == [
+            f"seed {seed}" for seed in (0, 1) for _ in runs[(seed, kind)]["eval_returns"]
+        ]
+    assert len({r["run"] for r in drawn}) == 3
 
 
 def test_curves_settings_come_from_the_url(monkeypatch, finished_store, real):
@@ -265,15 +307,19 @@ def test_curves_settings_come_from_the_url(monkeypatch, finished_store, real):
     assert at.selectbox(key="curves_seed").value == 1
     assert at.toggle(key="curves_whole").value is True
     chart = figure(at, "curves_chart")
-    assert "range" not in chart["layout"].get("xaxis", {}), "the whole design-cost run is in view"
-    assert "curriculum run, seed 1" in [t.get("name") for t in chart["data"]]
+    scaled = [v for v in views(chart) if "scale" in v.get("encoding", {}).get("x", {})]
+    assert not scaled, "the whole design-cost run is in view"
+    seed_lines = {(r["run"], r["seed"]) for r in chart["datasets"]["seeds"]}
+    assert ("curriculum run", "seed 1") in seed_lines and len(seed_lines) == 3 * 2
     names = list(real["spec"]["parameters"])
     phases = real["seeds"][1]["curriculum"]["phases"]
-    annotations = chart["layout"]["annotations"]
-    assert [a["text"] for a in annotations] == [f"P{i}" for i in range(1, len(phases) + 1)]
-    assert [a["hovertext"].split(": ", 1)[1] for a in annotations] == [label(p, names) for p in phases]
+    labels = [r for v in marks(chart, "text") for r in rows_of(chart, v)]
+    assert sorted(r["text"] for r in labels) == [f"P{i}" for i in range(1, len(phases) + 1)]
+    assert [r["hover"].split(": ", 1)[1] for r in sorted(labels, key=lambda r: r["text"])] == [
+        label(p, names) for p in phases
+    ]
     grid = figure(at, "grid_curves_chart")
-    assert len(grid["data"]) == len(real["seeds"][1]["grid_curves"])
+    assert len({r["combination"] for r in grid["data"]["values"]}) == len(real["seeds"][1]["grid_curves"])
     assert at.query_params["smooth"] == "0.3"
 
 
@@ -401,13 +447,13 @@ def test_labels_drawn_into_html_are_escaped(real):
 def test_report_html_is_standalone(real):
     doc = export.report_html(real)
     assert graph_view.external_resources(doc) == []
-    assert not re.search(r"<script[^>]*\bsrc=", doc), "plotly.js is inlined, not loaded"
+    assert not re.search(r"<script[^>]*\bsrc=", doc), "Vega is inlined, not loaded"
     assert not re.search(r"<link[^>]*\bhref=", doc)
     srcdoc = re.search(r'<iframe srcdoc="([^"]*)"', doc)
     assert srcdoc, "the graph is embedded"
     graph = html.unescape(srcdoc.group(1))
     assert graph_view.external_resources(graph) == [] and "new vis.Network" in graph
-    assert doc.count("Plotly.newPlot") == 3
+    assert doc.count('<script>vegaEmbed("#chart-') == 3
     value = real["summary"]["vs_vanilla"]["improvement"]["value"]
     assert "tiny pendulum" in doc and f"I = {100 * value:+.1f} %".replace("-", "−") in doc
     assert "How to read this" in doc
@@ -415,24 +461,26 @@ def test_report_html_is_standalone(real):
 
 def test_phase_labels_name_every_phase_once_above_the_data_without_overlap(grid81):
     names = list(grid81["spec"]["parameters"])
-    fig = curves_view.curves_figure(grid81, 0.6)
-    marks = [a for a in fig.layout.annotations if a.hovertext]
-    shown = set()
-    for a in marks:
-        seed, phase, combination = re.fullmatch(r"seed (\d+), phase (\d+) from step [\d,]+: (.*)", a.hovertext).groups()
-        assert a.text == f"s{seed}·P{phase}"
-        shown.add((combination, int(seed)))
-        assert a.yref == "paper" and a.y == 1.0 and a.yshift > 0, "above the plotting area, never on the data"
-    phases = {(label(p, names), e["seed"]) for e in grid81["seeds"] for p in e["curriculum"]["phases"]}
-    assert shown == phases, "every seed's every phase is named once"
-    span = fig.layout.xaxis.range[1] - fig.layout.xaxis.range[0]
-    by_row: dict[float, list[float]] = {}
-    for a in marks:
-        by_row.setdefault(a.yshift, []).append(a.x)
+    spec = curves_view.curves_figure(grid81, 0.6)
+    rows = marks(spec, "text")
+    shown, by_row = [], {}
+    for view in rows:
+        assert view["mark"]["y"] < 0 and view["mark"]["clip"] is False, "above the plotting area, never on the data"
+        for r in rows_of(spec, view):
+            seed, phase, combination = re.fullmatch(
+                r"seed (\d+), phase (\d+) from step [\d,]+: (.*)", r["hover"]
+            ).groups()
+            assert r["text"] == f"s{seed}·P{phase}"
+            shown.append((combination, int(seed)))
+            by_row.setdefault(view["mark"]["y"], []).append(r["step"])
+    phases = [(label(p, names), e["seed"]) for e in grid81["seeds"] for p in e["curriculum"]["phases"]]
+    assert sorted(shown) == sorted(phases), "every seed's every phase is named once"
+    assert len(by_row) == len(rows) > 1, "one height per row of labels, and the seeds' labels need several"
+    assert sorted(by_row) == [-4 - 20 * i for i in reversed(range(len(by_row)))], "rows 20 px apart"
+    t = max(e["curriculum"]["timesteps"] for e in grid81["seeds"])
     for xs in by_row.values():
         xs.sort()
-        assert all(b - a >= 0.07 * span for a, b in itertools.pairwise(xs)), "labels in one row stand apart"
-    assert fig.layout.margin.t >= 30 + 20 * (len(by_row) - 1), "the rows of labels fit in the top margin"
+        assert all(b - a >= 0.07 * 1.03 * t for a, b in itertools.pairwise(xs)), "labels in one row stand apart"
 
 
 def test_band_is_drawn_only_where_every_seed_has_data():
@@ -456,17 +504,20 @@ def test_band_ci_of_three_curves_is_the_range_of_their_values():
 
 
 def test_curves_legend_says_which_band_and_seeds_get_their_own_colours(grid81):
-    fig = curves_view.curves_figure(grid81, 0.0, show_seeds=True, band_kind="std")
-    names = [t.name for t in fig.data]
-    assert any(n.endswith("± std over seeds") for n in names)
-    per_seed = [t for t in fig.data if ", seed " in (t.name or "")]
-    colour = {(t.name.split(", seed ")[1], t.line.dash) for t in per_seed}
-    by_seed: dict[str, set] = {}
-    for t in per_seed:
-        by_seed.setdefault(t.name.split(", seed ")[1], set()).add(t.line.color)
-    assert all(len(c) == 1 for c in by_seed.values()), "one colour per seed across its runs"
-    assert len({next(iter(c)) for c in by_seed.values()}) == len(by_seed), "and a different one for each seed"
-    assert len({dash for _, dash in colour}) == 3, "each run has its own line style"
+    spec = curves_view.curves_figure(grid81, 0.0, show_seeds=True, band_kind="std")
+    titles = {
+        v["encoding"]["color"]["legend"]["title"] for v in marks(spec, "line") if "legend" in v["encoding"]["color"]
+    }
+    assert any(t.endswith("band: ± std over seeds") for t in titles), "the legend says which band"
+    (seed_lines,) = [v for v in marks(spec, "line") if v["encoding"]["color"]["field"] == "seed"]
+    colour, dash = seed_lines["encoding"]["color"]["scale"], seed_lines["encoding"]["strokeDash"]["scale"]
+    drawn = spec["datasets"]["seeds"]
+    assert sorted({r["seed"] for r in drawn}) == sorted(colour["domain"]) == [f"seed {s}" for s in (0, 1)]
+    assert len(set(map(str, colour["range"]))) == len(colour["domain"]), "one colour per seed, a different one each"
+    assert {r["run"] for r in drawn} == set(dash["domain"]) and len(set(map(str, dash["range"]))) == 3, (
+        "each run has its own line style"
+    )
+    assert spec["resolve"]["scale"]["color"] == "independent", "the seeds' colours apart from the runs'"
     with pytest.raises(ValueError, match="band_kind"):
         curves_view.curves_figure(grid81, band_kind="iqr")
 
@@ -598,20 +649,24 @@ def test_compare_page_shows_each_experiment_with_its_intervals(monkeypatch, two_
     at = open_page(monkeypatch, two_experiments, "pages/compare.py", experiments="1,2")
     assert at.multiselect(key="compare_pick").value == [1, 2]
     shown = table(at, "experiment", "reward gain C − V").set_index("experiment")
+    gains = {}
     with Store(two_experiments) as store:
         for exp in (1, 2):
             summary = store.experiment(exp)["summary"]
             rows = summary["per_seed"]
             gain = sum(r["curriculum"] - r["vanilla"] for r in rows) / len(rows)  # by hand, from every seed's row
+            gains[f"#{exp} {store.experiment(exp)['name']}"] = gain
             cell = shown.loc[f"#{exp} {store.experiment(exp)['name']}", "reward gain C − V"]
             assert cell.startswith(f"{gain:+.1f}".replace("-", "−") + " [")
             assert cell.endswith(f"(95 % CI, {len(rows)} seeds)")
     helps = shown.loc["#1 [synthetic] helps", "reward gain C − V"]
     low = float(helps.split("[")[1].split(",")[0].replace("−", "-"))
     assert low > 0, "an effect of +30 against a noise of about 7 is outside the interval of no difference"
-    forest = next(c for c in at.get("plotly_chart") if c.proto.id and "compare_forest" in c.proto.id)
-    data = json.loads(forest.proto.spec)["data"]
-    assert [len(trace["y"]) for trace in data] == [2, 2], "gain and I, one row per experiment"
+    forest = figure(at, "compare_forest")
+    dots = [[r for r in v["data"]["values"] if r["value"] is not None] for v in marks(forest, "point")]
+    assert [len(d) for d in dots] == [2, 2], "gain and I, one row per experiment"
+    assert {r["row"]: r["value"] for r in dots[0]} == pytest.approx(gains), "each experiment's dot at its gain"
+    assert all(r["low"] < r["value"] < r["high"] for r in dots[0]), "whiskers on both sides (3 seeds each)"
     at.radio(key="compare_against").set_value("vs_vanilla_design_cost").run()
     assert at.query_params["against"] == "vs_vanilla_design_cost"
 

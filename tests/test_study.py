@@ -19,6 +19,7 @@ from engine.cli import main
 from engine.errors import SpecError
 from engine.store import Store
 from tests.conftest import ROOT, run_cli
+from tests.test_dashboard_views import figure, marks
 
 TINY_HP = {"n_steps": 128, "batch_size": 64, "n_epochs": 1, "policy_kwargs": {"net_arch": [16]}}
 TINY_STUDY = {
@@ -305,9 +306,17 @@ def test_the_study_page_shows_the_report_its_forest_and_links_to_compare(monkeyp
     assert f"| pend | warm | {gain:+.1f} [" in text  # the figure, recomputed here from the stored runs
     link = "compare?experiments=" + ",".join(str(ids[f"Tiny study · pend · {p}"]) for p in ("fixed", "warm"))
     assert link in text
-    forest = next(c for c in at.get("plotly_chart") if "study_forest" in c.proto.id)
-    data = json.loads(forest.proto.spec)["data"]
-    assert [len(trace["y"]) for trace in data] == [4, 4], "I and P(C > V), one row per environment and policy"
+    forest = figure(at, "study_forest")
+    panels = [v["data"]["values"] for v in marks(forest, "point")]
+    assert [len(rows) for rows in panels] == [4, 4], "I and P(C > V), one row per environment and policy"
+    rep = json.loads((folder / "report.json").read_text())
+    done = [
+        f"{env['name']} · {p['policy']}"
+        for env in rep["environments"]
+        for p in env["policies"]
+        if p["status"] == "done"
+    ]
+    assert [r["row"] for r in panels[0]] == [r["row"] for r in panels[1]] == done
     at.radio(key="study_against").set_value("vs_vanilla_design_cost").run()
     assert (
         at.query_params["against"] == ["vs_vanilla_design_cost"]
