@@ -207,6 +207,8 @@ def chart(spec: dict, key: str, where: Any = None) -> None:
     """Draw a Vega-Lite ``spec`` (the ``dashboard.*_view`` builders') in ``where`` (default: the page).
 
     ``key`` names the chart in its ``usermeta``, which Vega ignores: Streamlit keeps a chart's
-    key only for selections, and the tests and benchmarks find a chart by it.
+    key only for selections, and the tests and benchmarks find a chart by it. A spec of a fixed
+    width keeps it (Streamlit would stretch it to the page); one of ``"container"`` width fills the page.
     """
-    (where or st).vega_lite_chart({**spec, "usermeta": {"key": key}})
+    fixed = isinstance(spec.get("width"), int)
+    (where or st).vega_lite_chart({**spec, "usermeta": {"key": key}}, width="content" if fixed else None)

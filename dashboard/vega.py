@@ -206,19 +206,20 @@ def heatmap_image(
     buffer = io.BytesIO()
     Image.fromarray(pixels, "RGBA").save(buffer, format="PNG")
     url = "data:image/png;base64," + base64.b64encode(buffer.getvalue()).decode()
-    side = height
+    side = min(height, 560)  # room for the legend beside it in a page's width
     hidden = {"labels": False, "ticks": False, "grid": False, "domain": False}
     return {
         "$schema": SCHEMA,
         "width": side,
         "height": side,
+        "autosize": {"type": "pad"},  # the image keeps its side; axes and legend go around it
         "layer": [
             {
                 "data": {"values": [{"x": 0, "y": 0, "url": url}]},
                 "mark": {
                     "type": "image",
-                    "width": side,
-                    "height": side,
+                    "width": {"expr": "width"},  # the view's, whatever width the page gives it
+                    "height": {"expr": "height"},
                     "align": "left",
                     "baseline": "top",
                     "aspect": False,

@@ -30,6 +30,7 @@ from dashboard.graph_view import (
     transfer_matrix_figure,
 )
 from dashboard.report_data import planned_seeds, seed_entry, seeds
+from dashboard.vega import MAX_CELLS
 from engine import planning
 from engine.errors import StoreError
 from engine.keys import training_key
@@ -134,8 +135,15 @@ st.dataframe(
 )
 
 st.subheader("Transfer matrix Eval(M_a, b)")
-st.caption("Rows: the model trained on a; columns: the combination b it is evaluated on; both easy → hard.")
 matrix = transfer_matrix(rep, None if rep["spec"].get("mode") == "pooled" else seed)
+st.caption(
+    "Rows: the model trained on a; columns: the combination b it is evaluated on; both easy → hard."
+    + (
+        f" Past {MAX_CELLS:,} cells the matrix is one image, a pixel per pair: the edge table above gives the numbers."
+        if matrix.size > MAX_CELLS
+        else ""
+    )
+)
 chart(transfer_matrix_figure(matrix), "transfer_matrix")
 
 st.subheader("Paths over seeds")

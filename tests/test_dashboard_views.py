@@ -7,7 +7,9 @@ AppTest runs the real router (app.py) against a store that a real tiny experimen
 
 from __future__ import annotations
 
+import base64
 import html
+import io
 import itertools
 import json
 import math
@@ -20,7 +22,7 @@ import pyarrow as pa
 import pytest
 from streamlit.testing.v1 import AppTest
 
-from dashboard import curves_view, export, formatting, graph_view, ordering_view, report_data, results_view
+from dashboard import curves_view, export, formatting, graph_view, ordering_view, report_data, results_view, vega
 from engine import planning
 from engine.results import experiment_report
 from engine.store import Store
@@ -736,3 +738,26 @@ def test_a_done_experiments_drawing_is_made_once_and_a_changed_one_again(monkeyp
     common.drawn(build, exp, 0, label="a")
     common.drawn(build, exp, 0, label="a")
     assert len(calls) == 5
+
+
+def test_a_heatmap_past_1600_cells_is_one_image_of_exact_colours():
+    """41 × 41 cells: a PNG pixel per cell, the least value the first stop, the greatest the last, NaN clear."""
+    from PIL import Image
+
+    values = np.arange(41 * 41, dtype=float).reshape(41, 41)
+    values[3, 5] = math.nan
+    grid = pd.DataFrame(values, index=[f"r{i}" for i in range(41)], columns=[f"c{j}" for j in range(41)])
+    small = vega.heatmap(grid.iloc[:40, :40], value="v", x_title="x", y_title="y", scale=formatting.COLORSCALE)
+    assert [v["mark"]["type"] for v in small["layer"]] == ["rect", "text"], "1,600 cells are still drawn as cells"
+    spec = vega.heatmap(grid, value="v", x_title="x", y_title="y", scale=formatting.COLORSCALE)
+    image, legend = spec["layer"]
+    assert image["mark"]["type"] == "image" and image["mark"]["smooth"] is False
+    url = image["data"]["values"][0]["url"]
+    png = Image.open(io.BytesIO(base64.b64decode(url.removeprefix("data:image/png;base64,"))))
+    assert png.size == (41, 41)
+    pixels = np.asarray(png)
+    rgb = lambda hexcode: [int(hexcode[i : i + 2], 16) for i in (1, 3, 5)]  # noqa: E731
+    assert list(pixels[0, 0, :3]) == rgb(formatting.COLORSCALE[0]) and pixels[0, 0, 3] == 255
+    assert list(pixels[40, 40, :3]) == rgb(formatting.COLORSCALE[-1])
+    assert pixels[3, 5, 3] == 0, "an empty cell is transparent"
+    assert [r["value"] for r in legend["data"]["values"]] == [0.0, 41 * 41 - 1], "the legend spans the values"
