@@ -54,6 +54,7 @@ __all__ = [
     "phases_table",
     "seed_paths",
     "transfer_matrix",
+    "transfer_matrix_chart",
     "transfer_matrix_figure",
 ]
 
@@ -339,6 +340,12 @@ def transfer_matrix(report: Mapping, seed: int | None) -> pd.DataFrame:
     out = pd.DataFrame(values, index=labels, columns=labels)
     out.index.name, out.columns.name = "trained on", "evaluated on"
     return out
+
+
+def transfer_matrix_chart(report: Mapping, seed: int | None) -> tuple[dict, int]:
+    """``transfer_matrix_figure`` of the seed's matrix (None: the mean over seeds), and its number of cells."""
+    matrix = transfer_matrix(report, seed)
+    return transfer_matrix_figure(matrix), matrix.size
 
 
 def transfer_matrix_figure(matrix: pd.DataFrame) -> dict:

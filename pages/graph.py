@@ -26,8 +26,7 @@ from dashboard.graph_view import (
     path_counts,
     phases_table,
     seed_paths,
-    transfer_matrix,
-    transfer_matrix_figure,
+    transfer_matrix_chart,
 )
 from dashboard.report_data import planned_seeds, seed_entry, seeds
 from dashboard.vega import MAX_CELLS
@@ -135,16 +134,16 @@ st.dataframe(
 )
 
 st.subheader("Transfer matrix Eval(M_a, b)")
-matrix = transfer_matrix(rep, None if rep["spec"].get("mode") == "pooled" else seed)
+matrix, cells = drawn(transfer_matrix_chart, experiment, None if rep["spec"].get("mode") == "pooled" else seed)
 st.caption(
     "Rows: the model trained on a; columns: the combination b it is evaluated on; both easy → hard."
     + (
         f" Past {MAX_CELLS:,} cells the matrix is one image, a pixel per pair: the edge table above gives the numbers."
-        if matrix.size > MAX_CELLS
+        if cells > MAX_CELLS
         else ""
     )
 )
-chart(transfer_matrix_figure(matrix), "transfer_matrix")
+chart(matrix, "transfer_matrix")
 
 st.subheader("Paths over seeds")
 st.dataframe(
