@@ -289,7 +289,7 @@ def test_curves_page_shows_every_evaluation_episode_beside_the_means(monkeypatch
     (points,) = marks(spread, "point")
     (box,) = marks(spread, "boxplot")
     (mean,) = marks(spread, "tick")
-    assert points["data"] is box["data"] is mean["data"] or points["data"] == box["data"] == mean["data"]
+    assert points["data"] == box["data"] == mean["data"], "box, points and mean of the same episodes"
     assert mean["encoding"]["y"]["aggregate"] == "mean"
     drawn = points["data"]["values"]
     for kind, label in (("curriculum", "curriculum run"), ("vanilla", "vanilla run (same t)")):
