@@ -17,7 +17,7 @@ each condition becomes true:
   load the canvas is checked for drawn pixels). Curves: the Vega-Lite chart has drawn its
   marks (an SVG or a canvas). Baseline: its ``stMarkdown`` is there.
 - *complete*: ready, and everything below the fold is drawn too: every chart
-  (Graph: the transfer matrix) has its ``.main-svg``, every dataframe its grid canvas,
+  (Graph: the transfer matrix) has drawn its Vega marks, every dataframe its grid canvas,
   and the last element (the "Copy link" control) is there.
 
 Before any measurement, unmeasured loads warm up the servers and the browser: the empty

@@ -157,7 +157,8 @@ def curves_figure(
             {"run": name, "step": b.step, "reward": b["mean"], "upper": upper, "lower": lower}
             | {"low": b["low"], "high": b["high"], "std": b["std"], "seeds": b["n"]}
         )
-        means.insert(0, (name, records(frame)))  # drawn last-to-first, so the curriculum lies on top
+        has_ci = not b["low"].isna().all()
+        means.insert(0, (records(frame), has_ci))  # drawn last-to-first, so the curriculum lies on top
         if show_seeds:
             for seed, run in runs:
                 if run["curve"]:
@@ -184,7 +185,7 @@ def curves_figure(
         },
     }
     # one dataset per run, not a filter: Streamlit's Vega interprets a filter for every row
-    datasets = {f"mean {i}": rows for i, (_, rows) in enumerate(means)}
+    datasets = {f"mean {i}": rows for i, (rows, _) in enumerate(means)}
     layers: list[dict] = []
     for i in range(len(means)):
         encoding = {"x": x, "y": {**y, "field": "upper"}, "y2": {"field": "lower"}, "color": color}
@@ -195,16 +196,20 @@ def curves_figure(
                 "encoding": encoding,
             }
         )
-    tooltip = [
-        {"field": "run", "type": "nominal"},
-        {"field": "step", "type": "quantitative", "format": ",.0f"},
-        {"field": "reward", "type": "quantitative", "format": ".1f", "title": "mean"},
-        {"field": "low", "type": "quantitative", "format": ".1f", "title": "95 % CI low"},
-        {"field": "high", "type": "quantitative", "format": ".1f", "title": "95 % CI high"},
-        {"field": "std", "type": "quantitative", "format": ".1f"},
-        {"field": "seeds", "type": "quantitative"},
-    ]
-    for i in range(len(means)):
+    for i, (_, has_ci) in enumerate(means):
+        # a formatted tooltip writes null as 0.0: a run without a CI (below 3 seeds) shows none
+        interval = [
+            {"field": "low", "type": "quantitative", "format": ".1f", "title": "95 % CI low"},
+            {"field": "high", "type": "quantitative", "format": ".1f", "title": "95 % CI high"},
+        ]
+        tooltip = [
+            {"field": "run", "type": "nominal"},
+            {"field": "step", "type": "quantitative", "format": ",.0f"},
+            {"field": "reward", "type": "quantitative", "format": ".1f", "title": "mean"},
+            *(interval if has_ci else []),
+            {"field": "std", "type": "quantitative", "format": ".1f"},
+            {"field": "seeds", "type": "quantitative"},
+        ]
         layers.append(
             {
                 "data": {"name": f"mean {i}"},
@@ -400,7 +405,8 @@ def eval_spread_figure(report: Mapping) -> dict:
             for r in (run or {}).get("eval_returns") or []:
                 rows.append({"run": label, "seed": f"seed {entry['seed']}", "return": float(r)})
     shown = [label for kind, label in RUN_LABELS.items() if any(r["run"] == label for r in rows)]
-    x = {"field": "seed", "type": "nominal", "title": None, "axis": {"labelAngle": 0}}
+    order = [f"seed {s}" for s in seeds(report)]  # the report's order: text would put seed 10 before seed 2
+    x = {"field": "seed", "type": "nominal", "title": None, "sort": order, "axis": {"labelAngle": 0}}
     y = {
         "field": "return",
         "type": "quantitative",

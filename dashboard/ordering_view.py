@@ -156,12 +156,15 @@ def marginal_means_figure(report: Mapping) -> dict:
                         "encoding": {"x": x, "y": {**y, "field": "low"}, "y2": {"field": "high"}},
                     },
                     {
-                        "mark": {"type": "line", "point": True, "color": "#636efa"},
+                        "mark": {"type": "line", "point": {"color": "#636efa"}, "color": "#636efa"},
                         "encoding": {"x": x, "y": y, "tooltip": tooltip},
                     },
                 ],
             }
         )
+    if not panels:  # no training rewards yet: a note, not an empty concatenation
+        note = {"data": {"values": [{"text": "No marginal means yet."}]}, "mark": {"type": "text", "fontSize": 13}}
+        return layer({**note, "encoding": {"text": {"field": "text"}}}, height=40)
     return {"$schema": SCHEMA, "hconcat": panels, "resolve": {"scale": {"y": "shared"}}}
 
 

@@ -150,14 +150,17 @@ def heatmap(
     finite = [r["value"] for r in rows]
     middle = (min(finite) + max(finite)) / 2 if finite else 0.0
     axis = {"labelLimit": 220} if tick_labels else {"labels": False, "ticks": False}
+    columns, index = [str(c) for c in grid.columns], [str(i) for i in grid.index]
+    # the domain keeps a row or column without any value, blank, where a sort alone would drop it
     x = {
         "field": "x",
         "type": "nominal",
-        "sort": [str(c) for c in grid.columns],
+        "sort": columns,
+        "scale": {"domain": columns},
         "title": x_title,
         "axis": {**axis, "labelAngle": -40},
     }
-    y = {"field": "y", "type": "nominal", "sort": [str(i) for i in grid.index], "title": y_title, "axis": axis}
+    y = {"field": "y", "type": "nominal", "sort": index, "scale": {"domain": index}, "title": y_title, "axis": axis}
     tooltip = [
         {"field": "y", "type": "nominal", "title": y_name},
         {"field": "x", "type": "nominal", "title": x_name},

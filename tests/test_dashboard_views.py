@@ -272,8 +272,12 @@ def test_curves_page_shows_every_seed_and_the_paired_comparison(monkeypatch, fin
     assert "I = " in markdown and "against vanilla with the same steps t" in markdown
     assert any("How to read this" in c.value for c in at.caption)
     chart = figure(at, "curves_chart")
-    names = {v["encoding"]["color"]["scale"]["domain"][i] for v in marks(chart, "line") for i in range(3)}
+    drawn = [chart["datasets"][f"mean {i}"] for i in range(3)]
+    assert all(drawn), "each run's mean line has its points"
+    names = {r["run"] for rows in drawn for r in rows}
     assert sum("mean of 2 seeds" in n for n in names) == 3, "curriculum, vanilla and vanilla + design cost"
+    hover = [[t["field"] for t in v["encoding"]["tooltip"]] for v in marks(chart, "point")]
+    assert hover and all("low" not in fields for fields in hover), "no CI to hover below 3 seeds (it would read 0.0)"
     t = max(e["curriculum"]["timesteps"] for e in real["seeds"])
     domains = [v["encoding"]["x"]["scale"]["domain"] for v in views(chart) if "x" in v.get("encoding", {})]
     assert domains and all(d == pytest.approx([0, 1.03 * t]) for d in domains), (
@@ -288,8 +292,8 @@ def test_curves_page_shows_every_evaluation_episode_beside_the_means(monkeypatch
         runs = store.runs(1)
     (points,) = marks(spread, "point")
     (box,) = marks(spread, "boxplot")
+    assert box["mark"]["extent"] == "min-max", "the box spans every episode"
     (mean,) = marks(spread, "tick")
-    assert points["data"] == box["data"] == mean["data"], "box, points and mean of the same episodes"
     assert mean["encoding"]["y"]["aggregate"] == "mean"
     drawn = points["data"]["values"]
     for kind, label in (("curriculum", "curriculum run"), ("vanilla", "vanilla run (same t)")):
@@ -761,3 +765,20 @@ def test_a_heatmap_past_1600_cells_is_one_image_of_exact_colours():
     assert list(pixels[40, 40, :3]) == rgb(formatting.COLORSCALE[-1])
     assert pixels[3, 5, 3] == 0, "an empty cell is transparent"
     assert [r["value"] for r in legend["data"]["values"]] == [0.0, 41 * 41 - 1], "the legend spans the values"
+
+
+def test_seeds_keep_their_order_and_empty_rows_their_place(tmp_path):
+    """Seeds 2 and 10 are drawn in the report's order, not as text ("seed 10" < "seed 2"); a heatmap row without
+    any value keeps its place, blank; three seeds give the curves' hover a CI."""
+    with Store(tmp_path) as store:
+        rep = experiment_report(store, add_synthetic_experiment(store, 2, 2, seeds=(2, 10, 3)))
+    order = [f"seed {s}" for s in report_data.seeds(rep)]
+    assert sorted(order) != order, "the fixture's seeds would sort differently as text"
+    (points,) = marks(curves_view.eval_spread_figure(rep), "point")
+    assert points["encoding"]["x"]["sort"] == order
+    grid = pd.DataFrame([[1.0, 2.0], [math.nan, math.nan]], index=["a", "b"], columns=["c", "d"])
+    heat = vega.heatmap(grid, value="v", x_title="x", y_title="y")
+    (cells,) = marks(heat, "rect")
+    assert cells["encoding"]["y"]["scale"]["domain"] == ["a", "b"] and len(heat["data"]["values"]) == 2
+    hover = [[t["field"] for t in v["encoding"]["tooltip"]] for v in marks(curves_view.curves_figure(rep), "point")]
+    assert hover and all("low" in fields and "high" in fields for fields in hover)
