@@ -18,12 +18,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
-import re
-import shlex
 import statistics
 import subprocess
-import sys
 import tempfile
 from pathlib import Path
 
@@ -45,9 +41,7 @@ def _probe(kind: str, nodes: int) -> str:
     want = {**rb.PAGES[kind], "plots": 0, "tables": 0}
     if "content" in want and want["content"] in (rb.PLOT, rb.VEGA):
         want["content"] = CHART
-    return rb.PROBE.replace("WANT", json.dumps({"kind": kind, "nodes": nodes, **want})).replace(
-        "VEGA_DRAWN", json.dumps(rb.VEGA_DRAWN)
-    )
+    return rb.probe_script({"kind": kind, "nodes": nodes, **want})
 
 
 def _ready(context, url: str, kind: str, nodes: int, timeout: float = 60.0) -> float:
@@ -169,13 +163,7 @@ def write_docs(result: dict, command: str, path: Path) -> None:
             "",
         ]
     )
-    text = path.read_text() if path.exists() else "# Benchmarks\n\n"
-    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.MULTILINE | re.DOTALL)
-    if pattern.search(text):
-        text = pattern.sub(lambda _: section + "\n", text, count=1)
-    else:
-        text = text.rstrip("\n") + "\n\n" + section
-    path.write_text(text.rstrip("\n") + "\n")
+    rb.replace_section(path, SECTION, section)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -189,15 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(table(result))
     if not args.no_docs:
-        python = Path(sys.executable)
-        with contextlib.suppress(ValueError):
-            python = python.relative_to(ROOT)
-        args_given = argv if argv is not None else sys.argv[1:]
-        write_docs(
-            result,
-            shlex.join([str(python), "-m", "benchmarks.render_ab", *args_given]),
-            ROOT / "docs" / "benchmarks.md",
-        )
+        write_docs(result, rb.command_line("benchmarks.render_ab", argv), ROOT / "docs" / "benchmarks.md")
     return 0
 
 

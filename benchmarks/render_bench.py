@@ -53,7 +53,16 @@ from tests.fixtures.browser import CHROMIUM, CHROMIUM_ARGS
 from tests.fixtures.server import streamlit_server
 from tests.fixtures.synthetic import add_synthetic_experiment
 
-__all__ = ["SIZES", "Measurement", "main", "run_benchmark", "write_docs"]
+__all__ = [
+    "SIZES",
+    "Measurement",
+    "command_line",
+    "main",
+    "probe_script",
+    "replace_section",
+    "run_benchmark",
+    "write_docs",
+]
 
 ROOT = Path(__file__).resolve().parent.parent
 SIZES = {4: (2, 2), 81: (3, 4), 256: (4, 4)}
@@ -217,6 +226,11 @@ def build_store(root: Path) -> tuple[dict[int, int], int]:
         return {size: add_synthetic_experiment(store, v, n) for size, (v, n) in SIZES.items()}, warm
 
 
+def probe_script(want: dict) -> str:
+    """``PROBE`` for one page: ``want`` names its kind, node count, content, charts, tables and last element."""
+    return PROBE.replace("WANT", json.dumps(want)).replace("VEGA_DRAWN", json.dumps(VEGA_DRAWN))
+
+
 def load(
     context, url: str, page_kind: str, nodes: int = 0, timeout: float = 60.0, screenshot: Path | None = None
 ) -> tuple[float, float]:
@@ -229,8 +243,7 @@ def load(
     page = context.new_page()
     ms = timeout * 1000
     try:
-        want = json.dumps({"kind": page_kind, "nodes": nodes, **PAGES[page_kind]})
-        page.add_init_script(PROBE.replace("WANT", want).replace("VEGA_DRAWN", json.dumps(VEGA_DRAWN)))
+        page.add_init_script(probe_script({"kind": page_kind, "nodes": nodes, **PAGES[page_kind]}))
         page.goto(url, wait_until="commit", timeout=ms)
         page.wait_for_function("() => window.__bench && window.__bench.complete !== undefined", timeout=ms, polling=50)
         bench = page.evaluate("({ready: window.__bench.ready, complete: window.__bench.complete})")
@@ -410,14 +423,27 @@ def write_docs(result: dict, command: str, path: Path) -> None:
             "",
         ]
     )
+    replace_section(path, SECTION, section)
+
+
+def replace_section(path: Path, heading: str, section: str) -> None:
+    """Put ``section`` (starting with its ``heading`` line) in ``path`` in place of the old one, or at the end."""
     text = path.read_text() if path.exists() else "# Benchmarks\n\n"
-    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.MULTILINE | re.DOTALL)
+    pattern = re.compile(rf"^{re.escape(heading)}\n.*?(?=^## |\Z)", re.MULTILINE | re.DOTALL)
     if pattern.search(text):
         text = pattern.sub(lambda _: section + "\n", text, count=1)
     else:
         text = text.rstrip("\n") + "\n\n" + section
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text.rstrip("\n") + "\n")
+
+
+def command_line(module: str, argv: list[str] | None) -> str:
+    """The command that ran ``module`` with ``argv`` (default: this process's), as the docs record it."""
+    python = Path(sys.executable)
+    with contextlib.suppress(ValueError):
+        python = python.relative_to(ROOT)
+    return shlex.join([str(python), "-m", module, *(argv if argv is not None else sys.argv[1:])])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -437,12 +463,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         args.json.write_text(json.dumps(result, indent=2))
     if not args.no_docs:
-        python = Path(sys.executable)
-        with contextlib.suppress(ValueError):
-            python = python.relative_to(ROOT)
-        args_given = argv if argv is not None else sys.argv[1:]
-        command = shlex.join([str(python), "-m", "benchmarks.render_bench", *args_given])
-        write_docs(result, command, args.docs)
+        write_docs(result, command_line("benchmarks.render_bench", argv), args.docs)
         print(f"\nrecorded in {args.docs}")
     return 0
 
