@@ -12,7 +12,7 @@ from collections.abc import Mapping, Sequence
 import pandas as pd
 
 from dashboard.curves_view import RUN_COLORS, RUN_LABELS, band
-from dashboard.results_view import AGAINST, FIGURES, has_comparison
+from dashboard.results_view import AGAINST, FIGURES, figure_cell, has_comparison
 from dashboard.vega import SCHEMA, records, zero_rule
 from engine.keys import environment_label
 from engine.stats import format_estimate
@@ -42,12 +42,18 @@ def comparison_rows(overviews: Sequence[Mapping], against: str = "vs_vanilla") -
             "target reward T": summary["target_reward"],
         }
         for label, key, how in FIGURES:
-            if key == "improvement" and comparison["vanilla_reached_target"]:
-                row[label] = "undefined: vanilla reached the target"
-            else:
-                row[label] = format_estimate(comparison[key], comparison["seeds"], **how)
+            row[label] = figure_cell(comparison, key, how)
+        row["seeds won"] = f"{comparison['seeds_won']} of {comparison['seeds']}"
+        row["p"] = f"{comparison['p_value']:.3f}"
+        parts = summary["design_cost"].get("parts")
+        row["design cost (grid + evaluations)"] = (
+            f"{parts['total']:,.0f} ({parts['own_grid'] + parts['other_grids']:,.0f} + {parts['evaluations']:,.0f})"
+            if parts
+            else f"{summary['design_cost']['mean']:,.0f} (not split)"
+        )
         rows.append(row)
-    columns = ["experiment", "environment", "seeds", "target reward T", *(f[0] for f in FIGURES)]
+    extra = ["seeds won", "p", "design cost (grid + evaluations)"]
+    columns = ["experiment", "environment", "seeds", "target reward T", *(f[0] for f in FIGURES), *extra]
     return pd.DataFrame(rows, columns=columns)
 
 

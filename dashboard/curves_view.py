@@ -21,11 +21,10 @@ from dashboard.report_data import (
 )
 from dashboard.vega import ZOOM, layer, records
 from engine import planning
-from engine.stats import MIN_SEEDS_FOR_INTERVAL
+from engine.stats import MIN_SEEDS, mean_interval
 
 __all__ = [
     "BANDS",
-    "BAND_RESAMPLES",
     "LABEL_GAP",
     "RUN_COLORS",
     "RUN_DASHES",
@@ -65,8 +64,6 @@ def ema(values: Sequence[float], smoothing: float) -> np.ndarray:
     return out
 
 
-BAND_RESAMPLES = 2_000
-"""Bootstrap resamples of the seeds behind each point of a curve's 95 % CI band (the summary's figures use 10,000)."""
 SEED_COLORS = ("#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#2ca02c", "#ff7f0e", "#393b79")
 """One colour per seed when individual seeds are drawn, repeated past eight."""
 
@@ -81,8 +78,9 @@ def band(
     step, the span every curve covers: seeds end their last episode at different steps,
     and a mean over fewer seeds at the edges would jump. ``n`` is the number of curves
     behind every point. Columns: ``step``, ``mean``, ``std`` (population std, ddof 0),
-    ``low`` and ``high`` (the 95 % percentile-bootstrap CI of the mean, resampling the
-    curves, ``BAND_RESAMPLES`` times with ``seed``; NaN below 3 curves) and ``n``.
+    ``low`` and ``high`` (the Student-t 95 % interval of the mean, ``stats.mean_interval``;
+    NaN below ``stats.MIN_SEEDS["mean"]`` curves, where its coverage is not shown) and ``n``.
+    ``seed`` is kept for callers and has no effect: the interval draws nothing.
     """
     columns = ["step", "mean", "std", "low", "high", "n"]
     curves = [c for c in curves if len(c)]
@@ -97,10 +95,8 @@ def band(
     n = len(curves)
     mean, std = stack.mean(axis=0), stack.std(axis=0)
     low = high = np.full(len(grid), np.nan)
-    if n >= MIN_SEEDS_FOR_INTERVAL:
-        draws = np.random.default_rng(seed).integers(0, n, size=(BAND_RESAMPLES, n))
-        means = stack[draws].mean(axis=1)  # (resamples, points)
-        low, high = np.percentile(means, [2.5, 97.5], axis=0)
+    if n >= MIN_SEEDS["mean"]:
+        low, high = mean_interval(stack, axis=0)
     return pd.DataFrame({"step": grid, "mean": mean, "std": std, "low": low, "high": high, "n": n})
 
 
@@ -124,7 +120,7 @@ def curves_figure(
     """Training reward against env steps for the three runs: the mean over seeds with a band, seeds on request.
 
     The mean and its band are drawn only over the steps every seed reached (``band``);
-    ``band_kind`` ``ci`` draws the 95 % bootstrap CI of the mean (none below 3 seeds),
+    ``band_kind`` ``ci`` draws the Student-t 95 % interval of the mean (none below 20 seeds),
     ``std`` ± std over seeds, and the legend says which. With ``show_seeds`` each seed has
     a colour of its own and each run a line style. Dashed verticals mark where the
     curriculum's phases begin (``phase_seed``'s, or every seed's), numbered in rows above

@@ -49,13 +49,13 @@ def experiment_rows(store: Store) -> pd.DataFrame:
     ``improvement`` is I of the mean rewards against vanilla with the same t, with its 95 %
     CI, as text (the number alone sorts in ``I``); empty before the comparison.
     """
-    from engine.comparison import SUMMARY_FORMAT
+    from engine.comparison import SUMMARY_FORMAT, current_summary
     from engine.stats import format_estimate
 
     rows = []
     for exp in store.experiments():
         spec = exp["spec"]
-        summary = exp["summary"] or {}
+        summary = current_summary(exp["summary"])
         text, value = "", None
         if summary.get("format") == SUMMARY_FORMAT:
             comparison = summary["vs_vanilla"]

@@ -11,7 +11,7 @@ from collections.abc import Mapping
 import pandas as pd
 
 from dashboard.formatting import combination_label, format_number
-from engine.comparison import SUMMARY_FORMAT
+from engine.comparison import AGAINST, DESIGN_COST_PARTS, FIGURES, SUMMARY_FORMAT, design_cost_line, headlines
 from engine.stats import HOW_TO_READ, MIN_SEEDS_FOR_IQM, format_estimate
 
 __all__ = [
@@ -19,6 +19,9 @@ __all__ = [
     "FIGURES",
     "PER_SEED_FORMATS",
     "comparison_table",
+    "design_cost_table",
+    "design_cost_text",
+    "figure_cell",
     "has_comparison",
     "headline",
     "how_to_read",
@@ -26,14 +29,6 @@ __all__ = [
     "plan_text",
 ]
 
-FIGURES = (
-    ("mean C (curriculum)", "curriculum", {}),
-    ("mean V (vanilla)", "vanilla", {}),
-    ("reward gain C − V", "gain", {"signed": True}),
-    ("improvement I of the means", "improvement", {"percent": True}),
-    ("P(C > V)", "probability_of_improvement", {"digits": 2}),
-)
-"""The rows of the comparison: label, key in a ``stats.Comparison``, how ``format_estimate`` writes it."""
 PER_SEED_FORMATS = {
     "t": "%d",
     "design cost": "%d",
@@ -47,8 +42,6 @@ PER_SEED_FORMATS = {
     "I (t + design cost)": "percent",
 }
 """How each column of ``per_seed_table`` is shown: rewards to 0.1, steps whole, I as a percentage."""
-AGAINST = {"vs_vanilla": "vs vanilla (same t)", "vs_vanilla_design_cost": "vs vanilla (t + design cost)"}
-"""The two comparisons of a summary, by key, with their labels."""
 
 
 def has_comparison(report: Mapping) -> bool:
@@ -56,22 +49,24 @@ def has_comparison(report: Mapping) -> bool:
     return (report.get("summary") or {}).get("format") == SUMMARY_FORMAT
 
 
-def _cell(comparison: Mapping, key: str, how: Mapping) -> str:
+def figure_cell(comparison: Mapping, key: str, how: Mapping) -> str:
+    """One figure of a comparison as text with its interval (or the reason for none)."""
     if key == "improvement" and comparison["vanilla_reached_target"]:
         return "undefined: vanilla reached the target"
     return format_estimate(comparison[key], comparison["seeds"], **how)
 
 
-def headline(report: Mapping, against: str = "vs_vanilla") -> str:
-    """``I = −35.5 % [−80.1, +12.0] (95 % CI, 3 seeds)`` against vanilla with the same t (or ``against``)."""
-    comparison = report["summary"][against]
-    return "I = " + _cell(comparison, "improvement", {"percent": True})
+def headline(report: Mapping) -> list[str]:
+    """Both comparisons with equal weight, one line each: same t, then t + design cost."""
+    return headlines(report["summary"])
 
 
 def comparison_table(report: Mapping) -> pd.DataFrame:
     """Every figure of the paired comparison, one row each, against both vanilla runs, as text with its CI."""
     summary = report["summary"]
-    rows = {label: {AGAINST[a]: _cell(summary[a], key, how) for a in AGAINST} for label, key, how in FIGURES}
+    rows = {label: {AGAINST[a]: figure_cell(summary[a], key, how) for a in AGAINST} for label, key, how in FIGURES}
+    rows["seeds won (C_s > V_s)"] = {AGAINST[a]: f"{summary[a]['seeds_won']} of {summary[a]['seeds']}" for a in AGAINST}
+    rows["p (paired sign-flip test of the gain)"] = {AGAINST[a]: f"{summary[a]['p_value']:.3f}" for a in AGAINST}
     if summary["seeds"] >= MIN_SEEDS_FOR_IQM:
         rows["IQM of C / of V"] = {
             AGAINST[a]: f"{summary[a]['iqm_curriculum']:.1f} / {summary[a]['iqm_vanilla']:.1f}" for a in AGAINST
@@ -107,13 +102,36 @@ def per_seed_table(report: Mapping) -> pd.DataFrame:
     return out
 
 
+def design_cost_table(report: Mapping) -> pd.DataFrame:
+    """Each seed's design cost in its parts, in env steps; empty for summaries stored before the split."""
+    rows = {
+        f"seed {r['seed']}": {label: r["design_cost_parts"].get(k) for k, label in DESIGN_COST_PARTS.items()}
+        for r in (report.get("summary") or {}).get("per_seed") or []
+        if r.get("design_cost_parts")
+    }
+    out = pd.DataFrame.from_dict(rows, orient="index", columns=list(DESIGN_COST_PARTS.values()))
+    out.index.name = "seed"
+    return out
+
+
+def design_cost_text(report: Mapping) -> str:
+    """What each seed was charged, and why (``comparison.design_cost_line``)."""
+    return design_cost_line(report.get("summary") or {})
+
+
 def plan_text(report: Mapping) -> str:
     """``start (g=10, m=1) → target (g=16, m=1.3); ordering (experiment): g 10 → 13 → 16; m 1 → 1.3``."""
     summary = report["summary"]
     names = list(report["spec"]["parameters"])
     ordering = "; ".join(f"{n} " + " → ".join(format_number(v) for v in summary["ordering"][n]) for n in names)
-    start, target = (combination_label(names, summary[k]) for k in ("start", "target"))
-    return f"start ({start}) → target ({target}); ordering ({summary['ordering_rule']}): {ordering}"
+    start = combination_label(names, summary["start"]) if summary.get("start") else "each seed's own easiest"
+    target = combination_label(names, summary["target"])
+    held = (
+        ""
+        if summary.get("held_out", True)
+        else "; scored on the design's own episodes (stored before held-out scoring)"
+    )
+    return f"start ({start}) → target ({target}); ordering ({summary['ordering_rule']}): {ordering}{held}"
 
 
 def how_to_read(report: Mapping) -> str:

@@ -312,10 +312,11 @@ def _print_summary(experiment_id: int, spec, summary: dict) -> None:
     from rich.markup import escape
     from rich.table import Table
 
+    from engine.comparison import FIGURES, design_cost_line, headlines
     from engine.stats import HOW_TO_READ, format_estimate
 
     names = list(spec.names)
-    label = lambda c: ", ".join(f"{n}={c[n]:g}" for n in names)  # noqa: E731
+    label = lambda c: ", ".join(f"{n}={c[n]:g}" for n in names) if c else "each seed's own easiest"  # noqa: E731
     ordering = "; ".join(f"{n} " + " → ".join(f"{v:g}" for v in summary["ordering"][n]) for n in names)
     title = (
         f"experiment {experiment_id}: {escape(spec.name)}\n"
@@ -323,14 +324,17 @@ def _print_summary(experiment_id: int, spec, summary: dict) -> None:
         f"target ({label(summary['target'])}) · ordering ({summary['ordering_rule']}): {ordering}"
     )
     table = Table(title=title)
-    columns = ("seed", "t", "design cost", "curriculum C", "vanilla V (t)", "vanilla (t + design cost)")
-    for col in (*columns, "grid on target", "C − V", "I (t)", "I (t + design cost)"):
+    columns = ("seed", "t", "design cost", "of it: grid / evaluations", "curriculum C", "vanilla V (t)")
+    for col in (*columns, "vanilla (t + design cost)", "grid on target", "C − V", "I (t)", "I (t + design cost)"):
         table.add_column(col, justify="right")
     for r in summary["per_seed"]:
+        parts = r.get("design_cost_parts")
+        split = f"{parts['own_grid'] + parts['other_grids']:,} / {parts['evaluations']:,}" if parts else "not split"
         table.add_row(
             str(r["seed"]),
             f"{r['timesteps']:,}",
             f"{r['design_cost']:,}",
+            split,
             f"{r['curriculum']:.1f}",
             f"{r['vanilla']:.1f}",
             f"{r['vanilla_design_cost']:.1f}",
@@ -343,15 +347,8 @@ def _print_summary(experiment_id: int, spec, summary: dict) -> None:
     figures = Table(title="curriculum against vanilla, paired over seeds")
     for col in ("figure", "vs vanilla (same t)", "vs vanilla (t + design cost)"):
         figures.add_column(col, justify="right" if col != "figure" else "left")
-    rows = [
-        ("mean C", "curriculum", {}),
-        ("mean V", "vanilla", {}),
-        ("reward gain C − V", "gain", {"signed": True}),
-        ("improvement I of the means", "improvement", {"percent": True}),
-        ("P(C > V)", "probability_of_improvement", {"digits": 2}),
-    ]
     both = (summary["vs_vanilla"], summary["vs_vanilla_design_cost"])
-    for text, key, how in rows:
+    for text, key, how in FIGURES:
         cells = []
         for comparison in both:
             if key == "improvement" and comparison["vanilla_reached_target"]:
@@ -359,11 +356,16 @@ def _print_summary(experiment_id: int, spec, summary: dict) -> None:
             else:
                 cells.append(format_estimate(comparison[key], n, **how))
         figures.add_row(text, *cells)
+    figures.add_row("seeds won (C_s > V_s)", *(f"{c['seeds_won']} of {n}" for c in both))
+    figures.add_row("p (paired sign-flip test of the gain)", *(f"{c['p_value']:.3f}" for c in both))
     if n >= 4:
         figures.add_row("IQM of C / of V", *(f"{c['iqm_curriculum']:.1f} / {c['iqm_vanilla']:.1f}" for c in both))
     console = Console(width=max(Console().width, 120))  # a pipe's 80 columns would cut the headers
     console.print(table)
     console.print(figures)
+    for line in headlines(summary):
+        console.print(escape(line), highlight=False)
+    console.print(escape(design_cost_line(summary)), highlight=False)
     console.print(escape(HOW_TO_READ.format(n=n)), highlight=False)
 
 
@@ -426,13 +428,11 @@ def cmd_show(args: argparse.Namespace) -> int:
 
     summary = report["summary"]
     if summary.get("format") == SUMMARY_FORMAT:
-        from engine.stats import format_estimate
+        from engine.comparison import design_cost_line, headlines
 
-        comparison = summary["vs_vanilla"]
-        if comparison["vanilla_reached_target"]:
-            print("  improvement I: undefined, vanilla reached the target")
-        else:
-            print(f"  improvement I: {format_estimate(comparison['improvement'], summary['seeds'], percent=True)}")
+        for line in headlines(summary):
+            print(f"  {line}")
+        print(f"  {design_cost_line(summary)}")
     if report["error"]:
         print("  error:\n" + report["error"])
     return 0

@@ -14,25 +14,90 @@ import numpy as np
 
 from engine import planning
 
-__all__ = ["RUN_KINDS", "SUMMARY_FORMAT", "compare_seed", "summarize"]
+__all__ = [
+    "AGAINST",
+    "DESIGN_COST_PARTS",
+    "DESIGN_COST_RULES",
+    "FIGURES",
+    "RUN_KINDS",
+    "SUMMARY_FORMAT",
+    "compare_seed",
+    "current_summary",
+    "design_cost_line",
+    "design_cost_parts",
+    "headlines",
+    "summarize",
+]
 
 RUN_KINDS = ("curriculum", "vanilla", "vanilla_design_cost")
 """The three training runs of the comparison: the curriculum run, vanilla for its t, vanilla for t + design cost."""
 
 
+DESIGN_COST_RULES = {
+    "experiment": "every seed's grid trainings (the experiment's ordering read them all) and this seed's evaluations",
+    "per-seed": "this seed's own grid trainings and evaluations",
+    "pooled": "every seed's grid trainings and evaluations (the one plan read them all)",
+}
+"""What each ordering rule charges a seed, in words."""
+
+
+def design_cost_parts(
+    rule: str, grid: Mapping[int, int], evaluations: Mapping[int, int], warm_start: Mapping[int, int]
+) -> dict[int, dict[str, int]]:
+    """Each seed's design cost in parts: every env step whose result its plan read.
+
+    ``grid`` and ``evaluations`` are each seed's own grid-training and needed-evaluation
+    steps; ``warm_start`` the grid steps of the model a warm-started curriculum begins from.
+    Under ``experiment`` ordering a seed's ordering (and so its edges, start and target)
+    was read from every seed's training rewards, so it is charged every seed's grid; under
+    ``per-seed`` its own; ``pooled`` plans once from every seed's grid and evaluations.
+    The warm start is part of the grid already and is counted in t as well, so it is shown,
+    not added to the total.
+
+    Parts: ``own_grid``, ``other_grids``, ``evaluations``, ``warm_start`` and their
+    ``total`` (the first three).
+
+    >>> parts = design_cost_parts("experiment", {0: 100, 1: 120}, {0: 10, 1: 30}, {0: 0, 1: 0})
+    >>> parts[0]["total"], parts[1]["total"]  # 100 + 120 + 10, and 100 + 120 + 30
+    (230, 250)
+    >>> design_cost_parts("per-seed", {0: 100, 1: 120}, {0: 10, 1: 30}, {0: 50, 1: 60})[1]
+    {'own_grid': 120, 'other_grids': 0, 'evaluations': 30, 'warm_start': 60, 'total': 150}
+    """
+    if rule not in DESIGN_COST_RULES:
+        raise ValueError(f"rule: {rule!r} is not allowed; allowed: {', '.join(DESIGN_COST_RULES)}")
+    all_grid, all_evaluations = sum(grid.values()), sum(evaluations.values())
+    out = {}
+    for s in grid:
+        other = all_grid - grid[s] if rule in ("experiment", "pooled") else 0
+        evals = all_evaluations if rule == "pooled" else evaluations[s]
+        out[s] = {
+            "own_grid": int(grid[s]),
+            "other_grids": int(other),
+            "evaluations": int(evals),
+            "warm_start": int(warm_start.get(s, 0)),
+            "total": int(grid[s] + other + evals),
+        }
+    return out
+
+
 def compare_seed(
-    seed: int, runs: Mapping[str, Mapping], grid_target: float, target_reward: float, design_cost: int
+    seed: int,
+    runs: Mapping[str, Mapping],
+    grid_target: float,
+    target_reward: float,
+    design_cost: Mapping[str, int],
 ) -> dict:
     """One seed's row of the comparison: its three runs' rewards on the target, gains and improvements.
 
     ``runs`` maps ``RUN_KINDS`` to the stored runs; ``grid_target`` is the grid model's
-    reward on the target. An undefined improvement (vanilla reached T) is None.
+    reward on the target; ``design_cost`` the seed's parts (``design_cost_parts``). An
+    undefined improvement (vanilla reached T) is None.
 
     >>> runs = {"curriculum": {"eval_reward": -300.0, "timesteps": 1024},
     ...         "vanilla": {"eval_reward": -400.0}, "vanilla_design_cost": {"eval_reward": -150.0}}
-    >>> row = compare_seed(0, runs, grid_target=-350.0, target_reward=-200.0, design_cost=8192)
-    >>> row["improvement"], row["improvement_design_cost"], row["gain"]
-    (0.5, None, 100.0)
+    >>> row = compare_seed(0, runs, grid_target=-350.0, target_reward=-200.0, design_cost={"total": 8192})
+    >>> row["improvement"], row["improvement_design_cost"], row["gain"], row["design_cost"]
+    (0.5, None, 100.0, 8192)
     """
     cur, van, full = (runs[kind]["eval_reward"] for kind in RUN_KINDS)
     return {
@@ -42,7 +107,8 @@ def compare_seed(
         "vanilla_design_cost": full,
         "grid_target": grid_target,
         "timesteps": runs["curriculum"]["timesteps"],
-        "design_cost": design_cost,
+        "design_cost": int(design_cost["total"]),
+        "design_cost_parts": dict(design_cost),
         "gain": cur - van,
         "gain_design_cost": cur - full,
         "improvement": _defined(planning.improvement(target_reward, van, cur)),
@@ -50,18 +116,24 @@ def compare_seed(
     }
 
 
-SUMMARY_FORMAT = 2
-"""Summaries of this format hold the bootstrap comparisons; older ones only means and stds of per-seed figures."""
+SUMMARY_FORMAT = 3
+"""Format 3: Student-t, Fieller and logit-DeLong intervals, sign-flip p-values, the design cost's parts and
+held-out scoring. Format 2 summaries (percentile bootstrap) are recomputed from their seeds on reading
+(``current_summary``); older ones hold only means and stds of per-seed figures."""
 
 
-def summarize(per_seed: list[dict], target_reward: float, *, seed: int, plan: Mapping[str, Any]) -> dict:
+def summarize(
+    per_seed: list[dict], target_reward: float, *, seed: int, plan: Mapping[str, Any], held_out: bool = True
+) -> dict:
     """The experiment's summary: every seed's row and, against each vanilla run, the paired comparison.
 
-    ``seed`` seeds the bootstrap; ``plan`` holds the experiment's start, target and ordering.
+    ``seed`` seeds the sign-flip test's draws; ``plan`` holds the experiment's start, target,
+    ordering and ordering rule; ``held_out`` says whether the runs were scored on held-out episodes.
     """
     from engine.stats import compare
 
     cur = [r["curriculum"] for r in per_seed]
+    parts = [r.get("design_cost_parts") for r in per_seed]
     return {
         "format": SUMMARY_FORMAT,
         "target_reward": target_reward,
@@ -71,8 +143,76 @@ def summarize(per_seed: list[dict], target_reward: float, *, seed: int, plan: Ma
         "vs_vanilla": compare(target_reward, cur, [r["vanilla"] for r in per_seed], seed),
         "vs_vanilla_design_cost": compare(target_reward, cur, [r["vanilla_design_cost"] for r in per_seed], seed),
         "timesteps": {"mean": float(np.mean([r["timesteps"] for r in per_seed]))},
-        "design_cost": {"mean": float(np.mean([r["design_cost"] for r in per_seed]))},
+        "design_cost": {
+            "mean": float(np.mean([r["design_cost"] for r in per_seed])),
+            **({"parts": {k: float(np.mean([p[k] for p in parts])) for k in parts[0]}} if all(parts) else {}),
+        },
+        "held_out": held_out,
     }
+
+
+def current_summary(summary: Mapping[str, Any] | None, seed: int = 0) -> dict:
+    """A stored summary in ``SUMMARY_FORMAT``: a format-2 one recomputed from its seeds' rewards.
+
+    Its runs were scored on the design's own episodes and its design cost has no parts; the
+    result says so (``held_out`` False, no ``design_cost.parts``). Anything else is returned as stored.
+    """
+    summary = dict(summary or {})
+    if summary.get("format") != 2 or not summary.get("per_seed"):
+        return summary
+    plan = {k: summary.get(k) for k in ("start", "target", "ordering", "ordering_rule")}
+    out = summarize(summary["per_seed"], summary["target_reward"], seed=seed, plan=plan, held_out=False)
+    return {**summary, **out}
+
+
+FIGURES = (
+    ("mean C (curriculum)", "curriculum", {}),
+    ("mean V (vanilla)", "vanilla", {}),
+    ("reward gain C − V", "gain", {"signed": True}),
+    ("improvement I of the means", "improvement", {"percent": True}),
+    (
+        "P(C > V): chance a random curriculum run beats a random vanilla run",
+        "probability_of_improvement",
+        {"digits": 2},
+    ),
+)
+"""The rows of a comparison: label, key in a ``stats.Comparison``, how ``stats.format_estimate`` writes it."""
+AGAINST = {"vs_vanilla": "vs vanilla (same t)", "vs_vanilla_design_cost": "vs vanilla (t + design cost)"}
+"""The two comparisons of a summary, by key, with their labels."""
+DESIGN_COST_PARTS = {
+    "own_grid": "own grid trainings",
+    "other_grids": "other seeds' grid trainings",
+    "evaluations": "evaluations",
+    "total": "design cost",
+    "warm_start": "warm start (already in the grid, counted in t)",
+}
+"""The parts of a seed's design cost (``design_cost_parts``), as people read them."""
+
+
+def headlines(summary: Mapping[str, Any]) -> list[str]:
+    """Both comparisons with equal weight, one line each (``stats.headline``): same t, then t + design cost."""
+    from engine.stats import headline
+
+    return [f"{label}: {headline(summary[a], summary['target_reward'])}" for a, label in AGAINST.items()]
+
+
+def design_cost_line(summary: Mapping[str, Any]) -> str:
+    """What each seed was charged, and why: the mean of each part and the ordering rule's words."""
+    parts = (summary.get("design_cost") or {}).get("parts")
+    if not parts:
+        return (
+            f"Design cost: {summary['design_cost']['mean']:,.0f} env steps per seed (mean), stored before the split"
+            " into parts; it charged each seed its own grid and evaluations only."
+        )
+    rule = summary.get("ordering_rule", "experiment")
+    shown = ", ".join(f"{DESIGN_COST_PARTS[k]} {parts[k]:,.0f}" for k in ("own_grid", "other_grids", "evaluations"))
+    warm = (
+        f"; warm start {parts['warm_start']:,.0f}, already in the grid and counted in t" if parts["warm_start"] else ""
+    )
+    return (
+        f"Design cost {parts['total']:,.0f} env steps per seed (mean): {shown}{warm}. Under {rule} ordering a seed"
+        f" is charged {DESIGN_COST_RULES.get(rule, rule)}."
+    )
 
 
 def _defined(x: float) -> float | None:

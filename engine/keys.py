@@ -108,7 +108,7 @@ def vanilla_key(spec: ExperimentSpec, target: dict[str, float], seed: int, times
     """
     payload = _common(spec, target, seed, timesteps)
     payload["run"] = "vanilla"
-    payload["evaluation"] = [spec.evaluation.episodes, spec.evaluation.seed]
+    payload["evaluation"] = [spec.evaluation.final_episodes, spec.evaluation.final_seed]  # the held-out episodes
     return _digest(payload)
 
 

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from engine import planning
-from engine.comparison import RUN_KINDS, compare_seed, summarize
+from engine.comparison import RUN_KINDS, compare_seed, design_cost_parts, summarize
 from engine.errors import CurrigraphError, NoPath, SpecError
 from engine.executors import Cancelled, Executor, make_executor, split_even
 from engine.keys import grid_keys, vanilla_key
@@ -230,7 +230,7 @@ class _Stages:
         self.evaluate(needed)
         plans = self.plan(rewards)
         self.curriculum(plans)
-        design_cost = self.design_cost(needed)
+        design_cost = self.design_cost(needed, plans)
         self.vanilla(plans, design_cost)
         return self.compare(plans, design_cost)
 
@@ -545,8 +545,8 @@ class _Stages:
             window=c.window,
             min_episodes=c.min_episodes,
             total_timesteps=c.total_timesteps,
-            eval_episodes=ev.episodes,
-            eval_seed=ev.seed,
+            eval_episodes=ev.final_episodes,  # the final comparison scores on held-out episodes
+            eval_seed=ev.final_seed,
             phase_thresholds=tuple(planning.phase_thresholds(c.policy, plan.path, c.reward_threshold, own)),
             target_envs=self.spec.target_envs(),
             **warm,
@@ -580,7 +580,7 @@ class _Stages:
             steps_total += result.timesteps - upper[s]
             self.progress("curriculum", done, len(self.seeds), steps_done, steps_total)
 
-    def vanilla(self, plans: dict[int, planning.Plan], design_cost: dict[int, int]) -> None:
+    def vanilla(self, plans: dict[int, planning.Plan], design_cost: dict[int, dict[str, int]]) -> None:
         """Train vanilla agents on the target for t, and for t plus the seed's design cost.
 
         A vanilla run another experiment already made (same target, seed, settings and steps,
@@ -590,7 +590,7 @@ class _Stages:
         wanted = []
         for s in self.seeds:
             t = runs[(s, "curriculum")]["timesteps"]
-            wanted += [(s, "vanilla", t), (s, "vanilla_design_cost", t + design_cost[s])]
+            wanted += [(s, "vanilla", t), (s, "vanilla_design_cost", t + design_cost[s]["total"])]
         todo = [w for w in wanted if (w[0], w[1]) not in runs]
         keys = {w: vanilla_key(self.spec, self.combination(plans[w[0]].target), w[0], w[2]) for w in todo}
         stored = self.store.vanilla_runs(keys.values())
@@ -614,24 +614,24 @@ class _Stages:
             steps_total += result.timesteps - steps
             self.progress("vanilla", done, len(wanted), steps_done, steps_total)
 
-    def design_cost(self, needed: dict[int, list[tuple[tuple, tuple]]]) -> dict[int, int]:
-        """Each seed's design cost: the env steps of its grid trainings and of the evaluations its plan needed.
-
-        Pooled: every seed's, for each seed, since the one plan used them all.
-        """
+    def design_cost(
+        self, needed: dict[int, list[tuple[tuple, tuple]]], plans: dict[int, planning.Plan]
+    ) -> dict[int, dict[str, int]]:
+        """Each seed's design cost in parts (``comparison.design_cost_parts``): what its plan read."""
         stored = self.store.trainings(self.keys.values())
         ev = self.spec.evaluation
         steps = self.store.evaluation_steps(self.keys.values(), ev.episodes, ev.seed)
-        cost = {
-            s: sum(stored[self.keys[(s, c)]]["timesteps"] for c in self.combos)
-            + sum(steps[(self.keys[(s, a)], combo_key(self.combination(b)))] for a, b in needed[s])
-            for s in self.seeds
+        grid = {s: sum(stored[self.keys[(s, c)]]["timesteps"] for c in self.combos) for s in self.seeds}
+        evaluations = {
+            s: sum(steps[(self.keys[(s, a)], combo_key(self.combination(b)))] for a, b in needed[s]) for s in self.seeds
         }
-        if self.spec.mode == "pooled":
-            return dict.fromkeys(self.seeds, sum(cost.values()))
-        return cost
+        warm = dict.fromkeys(self.seeds, 0)
+        if self.spec.curriculum.warm_start == "grid":  # the grid model the run starts from: in t as well
+            warm = {s: stored[self.keys[(s, plans[s].path[0])]]["timesteps"] for s in self.seeds}
+        rule = "pooled" if self.spec.mode == "pooled" else self.spec.ordering
+        return design_cost_parts(rule, grid, evaluations, warm)
 
-    def compare(self, plans: dict[int, planning.Plan], design_cost: dict[int, int]) -> dict:
+    def compare(self, plans: dict[int, planning.Plan], design_cost: dict[int, dict[str, int]]) -> dict:
         """The comparison on the experiment's one target, stored as the experiment's summary."""
         runs = self.store.runs(self.id)
         target_reward = self.spec.resolved_target_reward()
@@ -654,7 +654,8 @@ class _Stages:
             target_reward,
             seed=self.spec.evaluation.seed,
             plan={
-                "start": self.combination(first.start),
+                # per-seed orderings with no start named: each seed starts at its own easiest
+                "start": self.combination(first.start) if len({plans[s].start for s in self.seeds}) == 1 else None,
                 "target": self.combination(first.target),
                 "ordering": first.ordering,
                 "ordering_rule": "pooled" if self.spec.mode == "pooled" else self.spec.ordering,

@@ -8,7 +8,7 @@ annotations), so ``NotRequired`` keys are known to ``__optional_keys__``.
 from typing import Any, NotRequired, TypedDict
 
 from engine import planning
-from engine.comparison import RUN_KINDS
+from engine.comparison import RUN_KINDS, current_summary
 from engine.keys import grid_keys
 from engine.lifecycle import shown_status
 from engine.pipeline import training_reward
@@ -105,7 +105,9 @@ class SeedFigures(TypedDict):
     timesteps: int
     """t: the env steps the curriculum run used."""
     design_cost: int
-    """The env steps of the grid trainings and evaluations this seed's plan used (pooled: every seed's)."""
+    """Every env step whose result this seed's plan read (``comparison.design_cost_parts``)."""
+    design_cost_parts: NotRequired[dict[str, int]]
+    """``own_grid``, ``other_grids``, ``evaluations``, ``warm_start`` (in t, not added) and ``total``."""
     gain: float
     """C − V against vanilla with the same t."""
     gain_design_cost: float
@@ -138,8 +140,10 @@ class Summary(TypedDict):
     vs_vanilla: Comparison
     vs_vanilla_design_cost: Comparison
     timesteps: Stat
-    design_cost: Stat
-    """The design cost, mean over seeds."""
+    design_cost: dict[str, Any]
+    """The design cost, mean over seeds, and the mean of each part (``parts``) where they were stored."""
+    held_out: bool
+    """Whether the runs were scored on held-out episodes (False: summaries stored before held-out scoring)."""
 
 
 class SeedEntry(TypedDict):
@@ -213,7 +217,7 @@ def experiment_report(store: Store, experiment_id: int) -> ExperimentReport:
     as_dict = lambda c: planning.as_dict(names, c)  # noqa: E731
     plans = store.plans(experiment_id)
     runs = store.runs(experiment_id)
-    summary = exp["summary"] or {}
+    summary = current_summary(exp["summary"], spec.evaluation.seed)
     per_seed = {r["seed"]: r for r in summary.get("per_seed", [])}
     seeds = []
     for seed in spec.seeds:
@@ -286,6 +290,6 @@ def experiment_overview(store: Store, experiment_id: int) -> ExperimentOverview:
         "name": exp["name"],
         "spec": exp["spec"],
         "status": shown_status(exp),
-        "summary": exp["summary"] or {},
+        "summary": current_summary(exp["summary"]),
         "seeds": [{"seed": s, **{kind: runs.get((s, kind)) for kind in RUN_KINDS}} for s in seeds],  # type: ignore[typeddict-item]
     }

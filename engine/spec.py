@@ -115,6 +115,12 @@ class EvaluationSpec(FrozenModel):
     """Episode i of every evaluation resets with seed + i, so all models meet the same episodes."""
     scope: Literal["all", "edges"] = "all"
     """``all``: every pair (a, b); ``edges``: only the pairs the graph's edges need."""
+    final_episodes: int = Field(10, gt=0, le=1000)
+    """Episodes of the final comparison on the target: each curriculum and vanilla run's score. It is what
+    the headline rests on, and cheap against training."""
+    final_seed: int = Field(1_000_000, ge=0, le=2**32 - 1 - 1000)
+    """Final episode i resets with final_seed + i: held-out episodes that the design (the evaluations
+    that chose the path) never saw. Its range must not meet ``seed``'s."""
 
 
 class CurriculumSpec(FrozenModel):
@@ -183,8 +189,9 @@ class ExperimentSpec(FrozenModel):
     """``independent``: a graph and path per seed, from its own evaluations; ``pooled``: one from seed averages."""
     ordering: Literal["experiment", "per-seed"] = "experiment"
     """``experiment``: one easy→hard ordering, from every seed's training rewards, sets every seed's edges,
-    start and target; ``per-seed``: each seed orders by its own rewards (the thesis), which needs ``start``
-    and ``target`` named so that every seed ends at the same target."""
+    start and target, so every seed is charged every seed's grid; ``per-seed``: each seed orders by its
+    own rewards (the thesis), so the seeds are independent runs of the method, each charged its own grid.
+    ``per-seed`` needs ``target`` named, so that every seed ends there; the recommended setting when it is."""
     trainer: Literal["sb3", "batched"] | None = None
     """How the grid is trained: ``sb3``, one stable-baselines3 agent per job, or ``batched``, every
     agent of the stage at once in one process (PPO without gSDE); default the environment's."""
@@ -409,18 +416,17 @@ def _semantic_issues(data: Mapping) -> list[tuple[str, str]]:
     trainer = data.get("trainer")
     if trainer == "batched" and family is not None and not issues:
         issues.extend(_batched_issues(family, algorithm, hparams if isinstance(hparams, Mapping) else {}))
-    if data.get("ordering") == "per-seed":
-        missing = [which for which in ("start", "target") if data.get(which) is None]
-        if missing:
-            issues.append(
-                (
-                    "ordering",
-                    f"per-seed orderings can give each seed a different {' and '.join(missing)}; name "
-                    f"{' and '.join(missing)} in the spec, or use ordering: experiment",
-                )
+    if data.get("ordering") == "per-seed" and data.get("target") is None:
+        issues.append(
+            (
+                "ordering",
+                "per-seed orderings can give each seed a different target; name target in the spec, "
+                "or use ordering: experiment",
             )
+        )
         if data.get("mode") == "pooled":
             issues.append(("ordering", "pooled mode plans once from seed-averaged rewards; use ordering: experiment"))
+    issues.extend(_held_out_issues(data.get("evaluation")))
     seeds = data.get("seeds")
     if isinstance(seeds, list):
         ints = [s for s in seeds if isinstance(s, int) and not isinstance(s, bool)]
@@ -430,6 +436,28 @@ def _semantic_issues(data: Mapping) -> list[tuple[str, str]]:
         if len(set(ints)) != len(ints):
             issues.append(("seeds", f"duplicate seeds in {seeds}; each seed must appear once"))
     return issues
+
+
+def _held_out_issues(evaluation: object) -> list[tuple[str, str]]:
+    """The final comparison's episodes must be ones that the design's evaluations never reset to."""
+    if not isinstance(evaluation, Mapping):
+        evaluation = {}
+    fields = EvaluationSpec.model_fields
+    values = {k: evaluation.get(k, fields[k].default) for k in ("episodes", "seed", "final_episodes", "final_seed")}
+    if not all(isinstance(v, int) and not isinstance(v, bool) for v in values.values()):
+        return []  # pydantic reports the type
+    design = range(values["seed"], values["seed"] + values["episodes"])
+    final = range(values["final_seed"], values["final_seed"] + values["final_episodes"])
+    if design.start < final.stop and final.start < design.stop:
+        return [
+            (
+                "evaluation.final_seed",
+                f"{values['final_seed']} gives final episodes reset seeds {final.start}–{final.stop - 1}, which meet "
+                f"the design's evaluation seeds {design.start}–{design.stop - 1}; choose a final_seed of at least "
+                f"{design.stop} or one whose {values['final_episodes']} seeds end before {design.start}",
+            )
+        ]
+    return []
 
 
 def _batched_issues(family, algorithm: str, hparams: Mapping) -> list[tuple[str, str]]:

@@ -1,13 +1,28 @@
-"""Comparison statistics over seeds: distance to the target, improvement, paired gains, bootstrap CIs.
+"""Comparison statistics over seeds: paired gains, improvement, intervals whose coverage is measured, p-values.
 
 What an RL reviewer expects (Agarwal et al. 2021, "Deep RL at the Edge of the Statistical
-Precipice"): paired comparisons over seeds, 95 % percentile-bootstrap confidence
-intervals (``scipy.stats.bootstrap``, 10,000 resamples, seeded from the spec), the
-probability of improvement, the interquartile mean, and every seed listed. With fewer
-than ``MIN_SEEDS_FOR_INTERVAL`` seeds no interval is given: a bootstrap over two values
-says nothing.
+Precipice"): paired comparisons over seeds, 95 % intervals, the probability of improvement, the
+interquartile mean, every seed listed, and a correction when several policies are tried.
 
-Pure functions of rewards: numpy, and scipy (imported on use) for the bootstrap.
+Each interval is one stated rule, and ``benchmarks/coverage_bench.py`` measures its coverage on
+normal, skewed (lognormal) and bimodal (stall-or-solve) seeds at n = 3, 5, 10 and 20:
+
+- **means C and V** and the **paired gain** C − V: Student-t over the seeds (the gain over the
+  per-seed differences, so pairs stay together);
+- **I of the means**: Fieller's interval, the values θ that a paired t-test of
+  mean(C_s − V_s − θ (T − V_s)) = 0 does not reject (I = (mean C − mean V) / (T − mean V) while
+  both means fall short of T), cut at 1, which no I exceeds;
+- **P(C > V)**: the normal interval of the logit of P(C > V), with DeLong's placement-value
+  variance and a t quantile of n − 1 degrees of freedom.
+
+An interval is printed only from the number of seeds at which the benchmark found that every
+cell covers at least 93 % (``MIN_SEEDS``); with fewer the value stands alone, with the reason.
+
+The p-value of a comparison is the exact paired sign-flip test of the mean gain (every one of the
+2^n sign assignments up to ``EXACT_SIGN_FLIP_SEEDS`` seeds, a seeded Monte Carlo draw above), and
+``holm`` adjusts a family of them.
+
+Pure functions of rewards: numpy, and scipy (imported on use) for the t quantile.
 
 Example
 -------
@@ -15,16 +30,15 @@ Example
 >>> r = compare(-200.0, c, v, seed=0)
 >>> r["improvement"]["value"]  # I of the means: vanilla is 156.67 away, the curriculum 90
 0.4255...
->>> r["gain"]["value"], r["seeds"]
-(66.66..., 3)
+>>> r["gain"]["value"], r["seeds"], r["seeds_won"], r["p_value"]
+(66.66..., 3, 2, 0.5)
 """
 
 from __future__ import annotations
 
 import math
-import warnings
-from collections.abc import Callable, Sequence
-from typing import TypedDict
+from collections.abc import Sequence
+from typing import NotRequired, TypedDict
 
 import numpy as np
 
@@ -32,45 +46,75 @@ from engine.planning import distance, improvement
 
 __all__ = [
     "CONFIDENCE",
+    "EXACT_SIGN_FLIP_SEEDS",
+    "FIGURE_NAMES",
     "HOW_TO_READ",
-    "MIN_SEEDS_FOR_INTERVAL",
+    "MIN_COVERAGE",
+    "MIN_SEEDS",
     "MIN_SEEDS_FOR_IQM",
-    "RESAMPLES",
+    "SIGN_FLIP_DRAWS",
+    "UNSTABLE_SHORTFALL",
     "Comparison",
     "Estimate",
     "compare",
     "distance",
+    "fieller_improvement",
     "format_estimate",
+    "gain_leads",
+    "headline",
+    "holm",
     "improvement",
     "iqm",
+    "logit_poi_interval",
+    "mean_interval",
+    "no_interval_reason",
     "probability_of_improvement",
+    "sign_flip_p",
 ]
 
 CONFIDENCE = 0.95
 """The confidence level of every interval."""
-RESAMPLES = 10_000
-"""Bootstrap resamples per interval."""
-MIN_SEEDS_FOR_INTERVAL = 3
-"""Fewer seeds than this get their values, and no interval."""
+MIN_COVERAGE = 0.93
+"""The least coverage, in every cell of the coverage benchmark, of an interval the tool calls 95 %."""
+MIN_SEEDS = {"mean": 20, "gain": 3, "improvement": 10, "probability_of_improvement": 20}
+"""The fewest seeds at which each figure gets an interval: the smallest n of the coverage benchmark
+(``docs/benchmarks.md``, "Interval coverage") from which every cell covers at least ``MIN_COVERAGE``.
+The benchmark prints whether these still hold."""
+FIGURE_NAMES = {
+    "mean": "a mean reward",
+    "gain": "the paired gain",
+    "improvement": "I of the means",
+    "probability_of_improvement": "P(C > V)",
+}
+"""How ``no_interval_reason`` names each figure."""
 MIN_SEEDS_FOR_IQM = 4
 """The interquartile mean needs at least this many seeds to differ from a plain or trimmed mean."""
+EXACT_SIGN_FLIP_SEEDS = 16
+"""Up to this many seeds the sign-flip test enumerates all 2^n assignments; above, it draws ``SIGN_FLIP_DRAWS``."""
+SIGN_FLIP_DRAWS = 100_000
+"""Monte Carlo sign assignments above ``EXACT_SIGN_FLIP_SEEDS`` seeds (seeded from the spec)."""
 
 
 HOW_TO_READ = (
-    "How to read this: brackets are 95 % percentile-bootstrap confidence intervals over the {n} seeds "
-    "(10,000 resamples of seeds, pairs kept together). An interval that crosses 0 (or 0.5 for P(C > V)) "
-    "means these seeds cannot tell the curriculum from vanilla training. I is computed from the mean "
-    "rewards, with shortfall δ(R) = max(0, T − R)."
+    "How to read this: brackets are 95 % confidence intervals over the {n} seeds, printed only where the "
+    "coverage benchmark shows they cover at least 93 % at that many seeds (Student-t for the means and the "
+    "paired gain, Fieller for I, logit-DeLong for P(C > V)). An interval that crosses 0 (or 0.5 for P(C > V)) "
+    "means these seeds cannot tell the curriculum from vanilla training. p is the exact paired sign-flip test "
+    "of the gain. P(C > V) is the chance that a random curriculum run beats a random vanilla run; "
+    '"seeds won" counts the seeds whose curriculum run beat their own vanilla run. I is computed from the '
+    "mean rewards, with shortfall δ(R) = max(0, T − R)."
 )
 """The note under every comparison, in the CLI and the dashboard; ``{n}`` is the number of seeds."""
 
 
 class Estimate(TypedDict):
-    """A figure and its 95 % bootstrap CI; None where undefined (``low``/``high`` with too few seeds)."""
+    """A figure and its 95 % interval; bounds None where there is none, with the reason in ``note``."""
 
     value: float | None
     low: float | None
     high: float | None
+    note: NotRequired[str]
+    """Why there is no interval (too few seeds for this figure, or no finite interval)."""
 
 
 class Comparison(TypedDict):
@@ -88,7 +132,11 @@ class Comparison(TypedDict):
     vanilla_reached_target: bool
     """Whether the mean vanilla reward reaches T, so that I is undefined."""
     probability_of_improvement: Estimate
-    """P(C > V): the share of (seed, seed) pairs in which the curriculum run beats the vanilla run, ties ½."""
+    """P(C > V): the chance that a random curriculum run beats a random vanilla run (all n × n pairs, ties ½)."""
+    seeds_won: int
+    """The seeds whose curriculum run beat their own vanilla run (C_s > V_s)."""
+    p_value: float
+    """The two-sided exact paired sign-flip p-value of the mean gain (not corrected for other comparisons)."""
     iqm_curriculum: float | None
     """The interquartile mean of C (None below ``MIN_SEEDS_FOR_IQM`` seeds)."""
     iqm_vanilla: float | None
@@ -100,12 +148,13 @@ def probability_of_improvement(curriculum: Sequence[float], vanilla: Sequence[fl
     >>> probability_of_improvement([3.0, 1.0], [2.0, 1.0])
     0.625
     """
-    c, v = np.asarray(curriculum, dtype=float), np.asarray(vanilla, dtype=float)
-    return float(_poi(c[None, :], v[None, :])[0])
+    return float(_wins(np.asarray(curriculum, dtype=float), np.asarray(vanilla, dtype=float)).mean())
 
 
 def iqm(values: Sequence[float]) -> float | None:
-    """The interquartile mean: the mean of the middle 50 % (25 % trimmed from each end); None below 4 values.
+    """The interquartile mean: 25 % trimmed from each end, rounded down to whole seeds; None below 4 values.
+
+    With 10 seeds that drops 2 from each end and averages the middle 6 (``scipy.stats.trim_mean``).
 
     >>> iqm([1.0, 2.0, 3.0, 100.0])
     2.5
@@ -117,20 +166,138 @@ def iqm(values: Sequence[float]) -> float | None:
     return float(scipy_stats.trim_mean(np.asarray(values, dtype=float), 0.25))
 
 
+def no_interval_reason(figure: str, seeds: int) -> str | None:
+    """Why ``seeds`` seeds give ``figure`` no interval, or None when they can.
+
+    >>> no_interval_reason("improvement", 3)
+    '3 seeds cannot give a 95 % interval of I of the means (it needs 10)'
+    """
+    need = MIN_SEEDS[figure]
+    if seeds >= need:
+        return None
+    plural = "s" if seeds != 1 else ""
+    return f"{seeds} seed{plural} cannot give a 95 % interval of {FIGURE_NAMES[figure]} (it needs {need})"
+
+
+def _t_quantile(n: int) -> float:
+    from scipy import stats as scipy_stats  # imported on use: reading results needs no scipy
+
+    return float(scipy_stats.t.ppf(0.5 + CONFIDENCE / 2, n - 1))
+
+
+def mean_interval(values: np.ndarray, axis: int = -1) -> tuple[np.ndarray, np.ndarray]:
+    """The Student-t 95 % interval of the mean along ``axis`` (NaN where fewer than 2 values).
+
+    >>> low, high = mean_interval(np.array([1.0, 2.0, 3.0]))
+    >>> round(float(low), 3), round(float(high), 3)  # 2 ± 4.303 · 1 / √3
+    (-0.484, 4.484)
+    """
+    x = np.asarray(values, dtype=float)
+    n = x.shape[axis]
+    if n < 2:
+        nan = np.full(np.delete(np.array(x.shape), axis % x.ndim).tolist() or (), np.nan)
+        return nan, nan
+    m = x.mean(axis=axis)
+    half = _t_quantile(n) * x.std(axis=axis, ddof=1) / math.sqrt(n)
+    return m - half, m + half
+
+
+def fieller_improvement(target: float, curriculum: np.ndarray, vanilla: np.ndarray) -> tuple[float, float] | None:
+    """Fieller's 95 % interval of I = (μ_C − μ_V) / (T − μ_V), cut at 1; None when it is not a finite interval.
+
+    It is the set of θ for which a paired t-test does not reject mean(a_s − θ b_s) = 0, with
+    a_s = C_s − V_s and b_s = T − V_s: a quadratic in θ. It is finite only when the mean
+    shortfall of vanilla is clear of 0 at this level; otherwise the set is unbounded.
+
+    >>> fieller_improvement(10.0, np.array([5.0, 6.0, 7.0]), np.array([0.0, 1.0, 2.0]))
+    (0.4353..., 0.7673...)
+
+    Here a_s = 5 and b_s = 10, 9, 8, so |5 − 9θ| ≤ t · θ · 1 / √3 with t = 4.303: θ from 5 / 11.484 to 5 / 6.516.
+    """
+    c, v = np.asarray(curriculum, dtype=float), np.asarray(vanilla, dtype=float)
+    n = len(c)
+    a, b = c - v, target - v
+    k = _t_quantile(n) ** 2 / n
+    sa, sb = a.var(ddof=1), b.var(ddof=1)
+    sab = float(np.cov(a, b, ddof=1)[0, 1])
+    qa = b.mean() ** 2 - k * sb
+    qb = a.mean() * b.mean() - k * sab
+    qc = a.mean() ** 2 - k * sa
+    disc = qb * qb - qa * qc
+    if qa <= 0 or disc < 0:
+        return None
+    root = math.sqrt(disc)
+    return float(min((qb - root) / qa, 1.0)), float(min((qb + root) / qa, 1.0))
+
+
+def logit_poi_interval(curriculum: np.ndarray, vanilla: np.ndarray) -> tuple[float, float]:
+    """The 95 % interval of P(C > V): logit scale, DeLong's placement-value variance, a t quantile (n − 1 df).
+
+    An estimate of 0 or 1 is moved half a pair inwards first, so the logit is finite.
+    """
+    c, v = np.asarray(curriculum, dtype=float), np.asarray(vanilla, dtype=float)
+    nc, nv = len(c), len(v)
+    h = _wins(c, v)
+    p = float(h.mean())
+    var = h.mean(axis=1).var(ddof=1) / nc + h.mean(axis=0).var(ddof=1) / nv
+    edge = 0.5 / (nc * nv)
+    p = min(max(p, edge), 1 - edge)
+    half = _t_quantile(min(nc, nv)) * math.sqrt(var) / (p * (1 - p))
+    centre = math.log(p / (1 - p))
+    return 1 / (1 + math.exp(-(centre - half))), 1 / (1 + math.exp(-(centre + half)))
+
+
+def sign_flip_p(differences: Sequence[float], seed: int = 0) -> float:
+    """The two-sided paired sign-flip p-value of mean(differences) = 0.
+
+    Exact over all 2^n sign assignments up to ``EXACT_SIGN_FLIP_SEEDS`` values; above, the
+    share of ``SIGN_FLIP_DRAWS`` seeded random assignments, counting the observed one.
+
+    >>> sign_flip_p([1.0, 2.0, 3.0])  # only all-plus and all-minus reach |mean| = 2: 2 of 8
+    0.25
+    >>> sign_flip_p([0.0, 0.0])  # nothing to tell apart
+    1.0
+    """
+    d = np.asarray(differences, dtype=float)
+    n = len(d)
+    observed = abs(d.sum())
+    tol = 1e-9 * max(1.0, float(np.abs(d).sum()))
+    if n <= EXACT_SIGN_FLIP_SEEDS:
+        bits = (np.arange(2**n)[:, None] >> np.arange(n)) & 1
+        sums = np.abs((1 - 2 * bits) @ d)
+        return float(np.mean(sums >= observed - tol))
+    signs = np.random.default_rng(seed).choice([-1.0, 1.0], size=(SIGN_FLIP_DRAWS, n))
+    hits = int(np.sum(np.abs(signs @ d) >= observed - tol))
+    return (hits + 1) / (SIGN_FLIP_DRAWS + 1)
+
+
+def holm(p_values: Sequence[float]) -> list[float]:
+    """Holm's step-down adjustment of a family of p-values, in their order (each capped at 1).
+
+    >>> holm([0.01, 0.04, 0.03])  # sorted 0.01·3, 0.03·2, then max(0.06, 0.04·1)
+    [0.03, 0.06, 0.06]
+    """
+    m = len(p_values)
+    order = sorted(range(m), key=lambda i: p_values[i])
+    adjusted = [0.0] * m
+    running = 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (m - rank) * p_values[i]))
+        adjusted[i] = running
+    return adjusted
+
+
 def compare(target: float, curriculum: Sequence[float], vanilla: Sequence[float], seed: int) -> Comparison:
-    """Every figure of the curriculum runs against the vanilla runs, paired by seed, with 95 % CIs.
+    """Every figure of the curriculum runs against the vanilla runs, paired by seed, with 95 % intervals.
 
     ``curriculum[i]`` and ``vanilla[i]`` come from the same seed and were evaluated on the
-    same episodes. Intervals resample seeds with replacement, keeping pairs together, and
-    recompute the figure; ``seed`` makes them reproducible.
+    same episodes. ``seed`` seeds the sign-flip test's draws above ``EXACT_SIGN_FLIP_SEEDS``.
 
     Raises
     ------
     ValueError
         If the two lists differ in length or are empty, or hold a non-finite reward.
     """
-    from scipy import stats as scipy_stats  # imported on use: reading results needs no scipy
-
     c, v = np.asarray(curriculum, dtype=float), np.asarray(vanilla, dtype=float)
     if c.shape != v.shape or c.ndim != 1 or not len(c):
         raise ValueError(f"curriculum and vanilla: need one reward per seed each, got {len(c)} and {len(v)}")
@@ -138,42 +305,33 @@ def compare(target: float, curriculum: Sequence[float], vanilla: Sequence[float]
         raise ValueError("curriculum and vanilla: every reward must be finite")
     n = len(c)
 
-    def interval(statistic: Callable[..., np.ndarray], value: float | None) -> Estimate:
-        if value is None or n < MIN_SEEDS_FOR_INTERVAL:
-            return {"value": value, "low": None, "high": None}
-        with warnings.catch_warnings():
-            # Resamples where vanilla reaches T have no I: the bound is undefined (None below). scipy
-            # warns of it as "The BCa confidence interval cannot be calculated", though this is not BCa.
-            warnings.simplefilter("ignore", scipy_stats.DegenerateDataWarning)
-            result = scipy_stats.bootstrap(
-                (c, v),
-                statistic,
-                paired=True,
-                vectorized=True,
-                n_resamples=RESAMPLES,
-                confidence_level=CONFIDENCE,
-                method="percentile",
-                rng=np.random.default_rng(seed),
-            )
-        low, high = result.confidence_interval
-        return {"value": value, "low": _finite(low), "high": _finite(high)}
-
-    def i_of_means(cs: np.ndarray, vs: np.ndarray, axis: int = -1) -> np.ndarray:
-        gap = np.maximum(0.0, target - vs.mean(axis=axis))
-        closed = gap - np.maximum(0.0, target - cs.mean(axis=axis))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(gap > 0, closed / np.where(gap > 0, gap, 1.0), np.nan)
+    def estimate(figure: str, value: float | None, bounds) -> Estimate:
+        reason = no_interval_reason(figure, n)
+        if value is None:
+            return {"value": None, "low": None, "high": None}
+        if reason is None:
+            found = bounds()
+            if found is not None:
+                return {"value": value, "low": _finite(found[0]), "high": _finite(found[1])}
+            reason = "no finite interval: vanilla's shortfall from T is within noise of 0"
+        return {"value": value, "low": None, "high": None, "note": reason}
 
     headline = improvement(target, float(v.mean()), float(c.mean()))
     reached = math.isnan(headline)
     return {
         "seeds": n,
-        "curriculum": interval(lambda cs, vs, axis=-1: cs.mean(axis=axis), float(c.mean())),
-        "vanilla": interval(lambda cs, vs, axis=-1: vs.mean(axis=axis), float(v.mean())),
-        "gain": interval(lambda cs, vs, axis=-1: (cs - vs).mean(axis=axis), float((c - v).mean())),
-        "improvement": interval(i_of_means, None if reached else headline),
+        "curriculum": estimate("mean", float(c.mean()), lambda: mean_interval(c)),
+        "vanilla": estimate("mean", float(v.mean()), lambda: mean_interval(v)),
+        "gain": estimate("gain", float((c - v).mean()), lambda: mean_interval(c - v)),
+        "improvement": estimate(
+            "improvement", None if reached else headline, lambda: fieller_improvement(target, c, v)
+        ),
         "vanilla_reached_target": reached,
-        "probability_of_improvement": interval(_poi, probability_of_improvement(c, v)),
+        "probability_of_improvement": estimate(
+            "probability_of_improvement", probability_of_improvement(c, v), lambda: logit_poi_interval(c, v)
+        ),
+        "seeds_won": int(np.sum(c > v)),
+        "p_value": sign_flip_p(c - v, seed),
         "iqm_curriculum": iqm(c),
         "iqm_vanilla": iqm(v),
     }
@@ -182,16 +340,16 @@ def compare(target: float, curriculum: Sequence[float], vanilla: Sequence[float]
 def format_estimate(
     estimate: Estimate, seeds: int, percent: bool = False, digits: int = 1, signed: bool | None = None
 ) -> str:
-    """``−35.5 % [−80.1, +12.0] (95 % CI, 3 seeds)``; the value alone, with the reason, when there is no interval.
+    """``−35.5 % [−80.1, +12.0] (95 % CI, 10 seeds)``; the value alone, with the reason, when there is no interval.
 
     ``percent`` writes fractions as percentages with one decimal; otherwise numbers get
     ``digits`` decimals. ``signed`` (default: as ``percent``) writes a + before positives,
     as differences need.
 
-    >>> format_estimate({"value": -0.355, "low": -0.801, "high": 0.12}, 3, percent=True)
-    '−35.5 % [−80.1, +12.0] (95 % CI, 3 seeds)'
-    >>> format_estimate({"value": 412.25, "low": None, "high": None}, 2)
-    '412.2 (2 seeds: too few for a CI)'
+    >>> format_estimate({"value": -0.355, "low": -0.801, "high": 0.12}, 10, percent=True)
+    '−35.5 % [−80.1, +12.0] (95 % CI, 10 seeds)'
+    >>> format_estimate({"value": 412.25, "low": None, "high": None, "note": "why"}, 2)
+    '412.2 (why)'
     """
     value = estimate["value"]
     if value is None or not math.isfinite(value):
@@ -203,16 +361,55 @@ def format_estimate(
 
     head = text(value) + (" %" if percent else "")
     if estimate["low"] is None or estimate["high"] is None:
-        if seeds >= MIN_SEEDS_FOR_INTERVAL:
-            return f"{head} ({seeds} seeds; no finite interval)"
-        return f"{head} ({seeds} seed{'s' if seeds != 1 else ''}: too few for a CI)"
+        note = estimate.get("note") or f"{seeds} seed{'s' if seeds != 1 else ''}: no interval"
+        return f"{head} ({note})"
     return f"{head} [{text(estimate['low'])}, {text(estimate['high'])}] (95 % CI, {seeds} seeds)"
 
 
-def _poi(cs: np.ndarray, vs: np.ndarray, axis: int = -1) -> np.ndarray:
-    """P(C > V) of each resample: ``cs`` and ``vs`` are (..., n) arrays (seeds last), compared over all n × n pairs."""
-    diff = cs[..., :, None] - vs[..., None, :]
-    return ((diff > 0) + 0.5 * (diff == 0)).mean(axis=(-2, -1))
+UNSTABLE_SHORTFALL = 0.05
+"""I is unstable when vanilla's mean falls short of T by less than this share of |T| (or of 1 when T = 0)."""
+
+
+def gain_leads(comparison: Comparison, target: float) -> bool:
+    """Whether a headline should lead with the reward gain rather than I.
+
+    I is unstable where vanilla reached T, where vanilla is within ``UNSTABLE_SHORTFALL`` of
+    T, or where I has no interval although the seeds could give one (its interval is unbounded).
+    """
+    if comparison["vanilla_reached_target"] or comparison["improvement"]["value"] is None:
+        return True
+    shortfall = target - comparison["vanilla"]["value"]
+    if shortfall < UNSTABLE_SHORTFALL * (abs(target) or 1.0):
+        return True
+    i = comparison["improvement"]
+    return i["low"] is None and no_interval_reason("improvement", comparison["seeds"]) is None
+
+
+def headline(comparison: Comparison, target: float) -> str:
+    """One comparison in a line: I and the gain (the gain first where I is unstable), p and seeds won.
+
+    >>> c = compare(-200.0, [-300.0, -250.0, -320.0], [-400.0, -380.0, -290.0], seed=0)
+    >>> for part in headline(c, -200.0).split(" · "):
+    ...     print(part)
+    I = +42.6 % (3 seeds cannot give a 95 % interval of I of the means (it needs 10))
+    C − V = +66.7 [−144.6, +277.9] (95 % CI, 3 seeds)
+    p = 0.50
+    seeds won 2 of 3
+    """
+    n = comparison["seeds"]
+    gain = "C − V = " + format_estimate(comparison["gain"], n, signed=True)
+    if comparison["vanilla_reached_target"]:
+        i = "I undefined (vanilla reached T)"
+    else:
+        i = "I = " + format_estimate(comparison["improvement"], n, percent=True)
+    parts = [gain, i] if gain_leads(comparison, target) else [i, gain]
+    return " · ".join([*parts, f"p = {comparison['p_value']:.2f}", f"seeds won {comparison['seeds_won']} of {n}"])
+
+
+def _wins(c: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The (n_c, n_v) matrix of 1 where C_i > V_j, ½ on ties, 0 otherwise."""
+    diff = c[:, None] - v[None, :]
+    return (diff > 0) + 0.5 * (diff == 0)
 
 
 def _finite(x: float) -> float | None:

@@ -13,12 +13,14 @@ from dashboard.report_data import seeds
 from dashboard.results_view import (
     PER_SEED_FORMATS,
     comparison_table,
+    design_cost_text,
     has_comparison,
     headline,
     how_to_read,
     per_seed_table,
     plan_text,
 )
+from engine.stats import MIN_SEEDS, no_interval_reason
 from engine.videos import SECONDS, clip_name, record_runs
 
 require_router()
@@ -62,7 +64,8 @@ phase_seed = pick_phases.selectbox(
     "Phase boundaries of", options, index=options.index(wanted) if wanted in options else 0, key="curves_seed"
 )
 chosen = None if phase_seed == ALL_SEEDS else phase_seed
-wanted_band = query_value("band", "ci", str)
+enough = len(seed_list) >= MIN_SEEDS["mean"]  # fewer seeds give no interval of a mean whose coverage is shown
+wanted_band = query_value("band", "ci" if enough else "std", str)
 band_kind = pick_phases.radio(
     "Band",
     list(BANDS),
@@ -79,12 +82,17 @@ st.caption(
     f"interpolated onto a common grid of steps, drawn only where every seed has data; bands: {BANDS[band_kind]}. "
     "Dashed verticals: where a curriculum phase begins; P2 is phase 2 (s1·P2: seed 1's), and hovering it names "
     "the combination. The vanilla run charged with the design cost trains t plus the grid and evaluation steps."
+    + (
+        ""
+        if enough or band_kind != "ci"
+        else f" No CI band: {no_interval_reason('mean', len(seed_list))}, by the coverage benchmark."
+    )
 )
 
 st.subheader("Final evaluation on the target")
 if has_comparison(rep):
     summary = rep["summary"]
-    st.markdown(f"**{plain(headline(rep))}** against vanilla with the same steps t")
+    st.markdown("\n".join(f"- **{plain(line)}**" for line in headline(rep)))
     st.caption(plain(plan_text(rep)) + f" · target reward T = {summary['target_reward']:g}")
     st.dataframe(comparison_table(rep), key="comparison_table")
     st.caption(how_to_read(rep))
@@ -94,6 +102,7 @@ if has_comparison(rep):
         column_config={c: st.column_config.NumberColumn(format=f) for c, f in PER_SEED_FORMATS.items()},
     )
     st.caption("Every seed, none left out; I is blank where vanilla reached the target (then it is undefined).")
+    st.caption(design_cost_text(rep))
     chart(eval_spread_figure(rep), "eval_spread_chart")
     st.caption(
         "Every evaluation episode behind those means, by seed and run (the box spans them, its white tick is "

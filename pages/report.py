@@ -28,6 +28,8 @@ from dashboard.report_data import planned_seeds, seeds
 from dashboard.results_view import (
     PER_SEED_FORMATS,
     comparison_table,
+    design_cost_table,
+    design_cost_text,
     has_comparison,
     headline,
     how_to_read,
@@ -66,7 +68,7 @@ if rep["status"] != "done":
     st.warning("This experiment is not finished: the report shows what is stored so far.")
 
 if has_comparison(rep):
-    st.markdown(f"**{plain(headline(rep))}** against vanilla with the same steps t")
+    st.markdown("\n".join(f"- **{plain(line)}**" for line in headline(rep)))
     st.caption(plain(plan_text(rep)))
 
 st.header("Spec")
@@ -110,6 +112,10 @@ st.header("Results")
 if has_comparison(rep):
     st.dataframe(comparison_table(rep), key="report_comparison")
     st.caption(how_to_read(rep))
+    st.markdown("#### Design cost")
+    st.caption(design_cost_text(rep))
+    if not design_cost_table(rep).empty:
+        st.dataframe(design_cost_table(rep), key="report_design_cost")
 st.dataframe(
     per_seed_table(rep),
     key="report_results",

@@ -13,6 +13,8 @@ from dashboard.common import copy_link, get_store, pick_experiment, require_rout
 from dashboard.formatting import format_compact, format_duration, plain
 from dashboard.launching import cancel, resume, serve_queue
 from dashboard.progress import current_stage, elapsed, stage_rows, status_grid, time_left
+from dashboard.results_view import design_cost_table, design_cost_text
+from engine.comparison import current_summary
 from engine.errors import SpecError
 from engine.estimates import estimate, measured_rate, run_rate
 from engine.launcher import LOG_NAME, worker_pid
@@ -111,6 +113,13 @@ def show_live(experiment_id: int, first_status: str) -> None:
             "share": st.column_config.ProgressColumn("progress", min_value=0.0, max_value=1.0, format="percent")
         },
     )
+    summary = current_summary(exp["summary"])
+    if summary.get("per_seed"):
+        st.markdown("#### Design cost")
+        report = {"summary": summary}
+        st.caption(design_cost_text(report))
+        if not design_cost_table(report).empty:
+            st.dataframe(design_cost_table(report), key="runs_design_cost")
     st.markdown("#### Grid trainings")
     if grid_tasks:
         table = status_grid(grid_tasks, spec)

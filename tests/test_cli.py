@@ -15,6 +15,7 @@ import pandas as pd
 import pytest
 
 from engine import estimates, planning
+from engine.keys import grid_keys
 from engine.spec import ExperimentSpec
 from engine.store import Store
 from tests.conftest import ROOT, TINY_SPEC, run_cli, without_clock, write_spec
@@ -67,14 +68,24 @@ def test_every_stored_stage_matches_what_its_inputs_give(finished_store):
         assert cur["phases"] == entry["path"] and len(cur["phase_starts"]) == len(path)
         assert cur["phase_starts"][0] == 0 and cur["phase_starts"] == sorted(cur["phase_starts"])
         assert van["timesteps"] == cur["timesteps"]
-        # the design cost: 4 grid trainings of 512 steps, 16 evaluations of 2 Pendulum episodes of 200 steps
-        design_cost = 4 * 512 + 16 * 2 * 200
+        # the design cost, counted by hand: the experiment's ordering read both seeds' grids, so each seed is
+        # charged 2 × 4 grid trainings of 512 steps, plus its own 16 evaluations of 2 Pendulum episodes of 200 steps
+        design_cost = 2 * 4 * 512 + 16 * 2 * 200
         assert full["timesteps"] == cur["timesteps"] + design_cost
+        row = next(r for r in summary["per_seed"] if r["seed"] == entry["seed"])
+        assert row["design_cost_parts"] == {
+            "own_grid": 4 * 512,
+            "other_grids": 4 * 512,
+            "evaluations": 16 * 2 * 200,
+            "warm_start": 0,
+            "total": design_cost,
+        }
         assert entry["grid_target"] == evals[(target, target)]
         shortfall = lambda r: max(0.0, -200.0 - r)  # noqa: E731
         expected = (shortfall(van["eval_reward"]) - shortfall(cur["eval_reward"])) / shortfall(van["eval_reward"])
         assert entry["improvement"] == pytest.approx(expected)
-        assert len(cur["eval_returns"]) == TINY_SPEC["evaluation"]["episodes"]
+        # scored on the held-out final episodes, not the design's 2
+        assert len(cur["eval_returns"]) == len(van["eval_returns"]) == TINY_SPEC["evaluation"]["final_episodes"]
     rows = summary["per_seed"]
     assert [r["seed"] for r in rows] == TINY_SPEC["seeds"] and all(r["design_cost"] == design_cost for r in rows)
     c, v = np.array([r["curriculum"] for r in rows]), np.array([r["vanilla"] for r in rows])
@@ -86,6 +97,28 @@ def test_every_stored_stage_matches_what_its_inputs_give(finished_store):
     assert vs["gain"]["low"] is None, "two seeds are too few for an interval"
     listing = json.loads(run_cli("list", "--store", str(finished_store), "--json").stdout)
     assert [(r["id"], r["name"], r["status"]) for r in listing] == [(1, "tiny pendulum", "done")]
+
+
+def test_per_seed_ordering_charges_each_seed_its_own_grid_and_ends_at_the_named_target(tmp_path):
+    spec = {**TINY_SPEC, "name": "tiny per-seed", "ordering": "per-seed", "target": {"g": 14.0, "m": 1.4}}
+    spec["evaluation"] = {**TINY_SPEC["evaluation"], "scope": "edges"}
+    run_cli("run", str(write_spec(tmp_path, spec)), "--store", str(tmp_path / "s"), "--workers", "2")
+    report = show(tmp_path / "s")
+    names = list(spec["parameters"])
+    rows = {r["seed"]: r for r in report["summary"]["per_seed"]}
+    for entry in report["seeds"]:
+        assert entry["ordering"] == entry["own_ordering"], "each seed orders on its own rewards"
+        assert tuples(names, entry["path"])[-1] == (14.0, 1.4)
+        # by hand: its own 4 grid trainings of 512 steps, and the env steps of the evaluations its graph read
+        with Store(tmp_path / "s") as store:
+            keys = grid_keys(ExperimentSpec.parse(spec), [entry["seed"]]).values()
+            evaluation_steps = sum(store.evaluation_steps(keys, 2, 100).values())
+        parts = rows[entry["seed"]]["design_cost_parts"]
+        assert parts["own_grid"] == 4 * 512 and parts["other_grids"] == 0
+        assert parts["evaluations"] == evaluation_steps > 0
+        charged = entry["curriculum"]["timesteps"] + 4 * 512 + evaluation_steps
+        assert entry["vanilla_design_cost"]["timesteps"] >= charged
+    assert report["summary"]["ordering_rule"] == "per-seed"
 
 
 def test_show_json_is_strict_json(finished_store):

@@ -1,9 +1,8 @@
-"""The comparison statistics against values computed by hand or by brute force over every resample.
+"""The comparison statistics against values computed by hand, from printed tables, or by brute force.
 
-With 3 seeds a bootstrap resample is one of 3³ = 27 equally likely ordered draws, and every
-distinct value it can give has probability at least 1/27 ≈ 3.7 % > 2.5 %. So the 95 %
-percentile interval of any statistic is exactly [min, max] of that statistic over the 27
-draws, which a loop computes without the bootstrap.
+The t quantiles come from a printed Student-t table (two-sided 95 %): 4.303 at 2 degrees of
+freedom, 2.262 at 9, 2.093 at 19. A wrong confidence level (0.999, say) changes every interval
+here, and the small coverage simulation at n = 3 fails outright.
 """
 
 from __future__ import annotations
@@ -15,45 +14,142 @@ import math
 import numpy as np
 import pytest
 
-from engine.planning import improvement
-from engine.stats import compare, format_estimate, iqm, probability_of_improvement
+from engine.stats import (
+    MIN_SEEDS,
+    compare,
+    fieller_improvement,
+    format_estimate,
+    gain_leads,
+    headline,
+    holm,
+    iqm,
+    logit_poi_interval,
+    mean_interval,
+    probability_of_improvement,
+    sign_flip_p,
+)
 
 T = -200.0
 C = [-300.0, -250.0, -420.0]
 V = [-400.0, -380.0, -290.0]
+T_TABLE = {3: 4.302653, 10: 2.262157, 20: 2.093024}
+"""Two-sided 95 % Student-t quantiles by number of seeds (n − 1 degrees of freedom), from a printed table."""
 
 
-def over_every_resample(statistic) -> tuple[float, float]:
-    values = [statistic([C[i] for i in draw], [V[i] for i in draw]) for draw in itertools.product(range(3), repeat=3)]
-    return min(values), max(values)
+def ten_seeds(shift: float = 30.0, seed: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    return rng.normal(-300 + shift, 40, 10), rng.normal(-330, 40, 10)
 
 
-def test_the_means_and_their_intervals_are_the_extremes_of_the_27_resamples():
+def test_the_paired_gain_interval_is_the_t_interval_by_hand_at_three_seeds():
     got = compare(T, C, V, seed=0)
-    assert got["seeds"] == 3
-    assert got["curriculum"] == {"value": pytest.approx(-970 / 3), "low": -420.0, "high": -250.0}
-    assert got["vanilla"] == {"value": pytest.approx(-1070 / 3), "low": -400.0, "high": -290.0}
-    gains = [c - v for c, v in zip(C, V, strict=True)]  # 100, 130, -130
-    assert got["gain"] == {"value": pytest.approx(100 / 3), "low": -130.0, "high": 130.0}
-    assert min(gains) == -130.0
+    # gains 100, 130, -130: mean 33.33, sd sqrt(((66.67)² + (96.67)² + (163.33)²) / 2) = 142.24
+    sd = math.sqrt((66.67**2 + 96.67**2 + 163.33**2) / 2)
+    half = T_TABLE[3] * sd / math.sqrt(3)
+    assert got["gain"]["value"] == pytest.approx(100 / 3)
+    assert got["gain"]["low"] == pytest.approx(100 / 3 - half, abs=0.05)
+    assert got["gain"]["high"] == pytest.approx(100 / 3 + half, abs=0.05)
 
 
-def test_the_improvement_of_the_means_by_hand_and_its_interval_by_brute_force():
-    got = compare(T, C, V, seed=0)["improvement"]
-    # mean V = -356.67 is 156.67 short of T, mean C = -323.33 is 123.33 short: (156.67 - 123.33) / 156.67
-    assert got["value"] == pytest.approx((470 / 3 - 370 / 3) / (470 / 3))
-    low, high = over_every_resample(lambda c, v: improvement(T, np.mean(v), np.mean(c)))
+def test_ten_seeds_get_a_t_interval_of_each_mean_only_from_twenty():
+    c, v = ten_seeds()
+    ten = compare(T, c, v, seed=0)
+    assert ten["curriculum"]["low"] is None
+    assert ten["curriculum"]["note"] == "10 seeds cannot give a 95 % interval of a mean reward (it needs 20)"
+    rng = np.random.default_rng(3)
+    c20, v20 = rng.normal(-280, 40, 20), rng.normal(-330, 40, 20)
+    got = compare(T, c20, v20, seed=0)["curriculum"]
+    half = T_TABLE[20] * float(np.std(c20, ddof=1)) / math.sqrt(20)
+    assert (got["low"], got["high"]) == (pytest.approx(c20.mean() - half), pytest.approx(c20.mean() + half))
+
+
+def test_below_the_measured_number_of_seeds_a_figure_gets_its_value_and_the_reason():
+    got = compare(T, C, V, seed=0)
+    for key, figure in (("curriculum", "mean"), ("improvement", "improvement")):
+        assert got[key]["low"] is None and got[key]["high"] is None
+        assert f"it needs {MIN_SEEDS[figure]}" in got[key]["note"]
+    assert format_estimate(got["improvement"], 3, percent=True).endswith(
+        "(3 seeds cannot give a 95 % interval of I of the means (it needs 10))"
+    )
+    two = compare(T, C[:2], V[:2], seed=0)
+    assert two["gain"]["low"] is None and "2 seeds cannot give" in two["gain"]["note"]
+    assert two["iqm_curriculum"] is None
+
+
+def test_fieller_interval_is_where_the_paired_t_test_does_not_reject():
+    c, v = ten_seeds()
+    low, high = fieller_improvement(T, c, v)
+    a, b = c - v, T - v
+
+    def accepted(theta: float) -> bool:  # the t-test of mean(a − θ b) = 0 at the table's quantile
+        z = a - theta * b
+        return abs(z.mean()) <= T_TABLE[10] * z.std(ddof=1) / math.sqrt(10)
+
+    grid = np.linspace(-1.0, 1.0, 200_001)
+    inside = grid[[accepted(x) for x in grid]]
+    assert low == pytest.approx(inside.min(), abs=2e-5) and high == pytest.approx(inside.max(), abs=2e-5)
+    got = compare(T, c, v, seed=0)["improvement"]
     assert (got["low"], got["high"]) == (pytest.approx(low), pytest.approx(high))
+    assert low < got["value"] < high
 
 
-def test_probability_of_improvement_by_hand_and_by_brute_force():
+def test_fieller_gives_no_finite_interval_when_vanilla_is_within_noise_of_the_target():
+    rng = np.random.default_rng(5)
+    v = rng.normal(-205, 40, 10)  # mean shortfall ~5 against a spread of 40
+    c = v + rng.normal(3, 5, 10)
+    assert fieller_improvement(T, c, v) is None
+    got = compare(T, c, v, seed=0)
+    if not got["vanilla_reached_target"]:
+        assert got["improvement"]["low"] is None and "no finite interval" in got["improvement"]["note"]
+        assert gain_leads(got, T)
+
+
+def test_probability_of_improvement_and_its_logit_delong_interval_by_hand():
     # pairs (C_i > V_j): -300 beats -400, -380; -250 beats all three; -420 beats none -> 5 of 9
     assert probability_of_improvement(C, V) == pytest.approx(5 / 9)
-    # 1 vs 2: 0, 1 vs 0: 1, 2 vs 2: a tie, ½, 2 vs 0: 1
     assert probability_of_improvement([1.0, 2.0], [2.0, 0.0]) == pytest.approx((0 + 1 + 0.5 + 1) / 4)
-    got = compare(T, C, V, seed=0)["probability_of_improvement"]
-    low, high = over_every_resample(probability_of_improvement)
-    assert got == {"value": pytest.approx(5 / 9), "low": pytest.approx(low), "high": pytest.approx(high)}
+    c, v = ten_seeds()
+    wins = [[1.0 if ci > vj else 0.5 if ci == vj else 0.0 for vj in v] for ci in c]
+    p = sum(map(sum, wins)) / 100
+    rows = [sum(r) / 10 for r in wins]
+    cols = [sum(wins[i][j] for i in range(10)) / 10 for j in range(10)]
+    var = np.var(rows, ddof=1) / 10 + np.var(cols, ddof=1) / 10
+    half = T_TABLE[10] * math.sqrt(var) / (p * (1 - p))
+    logit = math.log(p / (1 - p))
+    low, high = logit_poi_interval(c, v)
+    assert low == pytest.approx(1 / (1 + math.exp(-(logit - half))))
+    assert high == pytest.approx(1 / (1 + math.exp(-(logit + half))))
+
+
+def test_sign_flip_p_by_brute_force_and_its_draws_near_the_exact_value():
+    d = [100.0, 130.0, -130.0, 20.0, 55.0]
+    exact = np.mean(
+        [
+            abs(sum(s * x for s, x in zip(signs, d, strict=True))) >= abs(sum(d)) - 1e-9
+            for signs in itertools.product((1, -1), repeat=5)
+        ]
+    )
+    assert sign_flip_p(d) == pytest.approx(exact)
+    assert sign_flip_p([1.0, 2.0, 3.0]) == pytest.approx(2 / 8)  # three seeds can never reach p < 0.05
+    rng = np.random.default_rng(0)
+    d17 = rng.normal(0.4, 1, 17)
+    sums = np.abs(np.array(list(itertools.product((1.0, -1.0), repeat=17))) @ d17)
+    assert sign_flip_p(d17, seed=3) == pytest.approx(float(np.mean(sums >= abs(d17.sum()) - 1e-9)), abs=0.01)
+
+
+def test_holm_against_a_worked_example():
+    # sorted: 0.005·4 = 0.02; 0.01·3 = 0.03; 0.03·2 = 0.06; max(0.06, 0.04·1) = 0.06; in the input order
+    assert holm([0.03, 0.005, 0.04, 0.01]) == pytest.approx([0.06, 0.02, 0.06, 0.03])
+    assert holm([0.9, 0.8]) == pytest.approx([1.0, 1.0])
+
+
+def test_the_gain_interval_covers_95_percent_at_three_seeds():
+    # A level other than 95 % (0.999, or 0.9) moves coverage far outside this band.
+    rng = np.random.default_rng(11)
+    gains = rng.normal(2.0, 3.0, size=(4000, 3))
+    low, high = mean_interval(gains, axis=1)
+    coverage = float(np.mean((low <= 2.0) & (high >= 2.0)))
+    assert 0.935 <= coverage <= 0.965
 
 
 def test_passing_the_target_is_reaching_it():
@@ -61,47 +157,39 @@ def test_passing_the_target_is_reaching_it():
     got = compare(475.0, [417.4, 430.0, 460.0], [500.0, 480.0, 490.0], seed=0)
     assert got["vanilla_reached_target"] is True
     assert got["improvement"]["value"] is None
+    assert gain_leads(got, 475.0)
     one = compare(475.0, [475.0, 500.0, 400.0], [375.0, 375.0, 375.0], seed=0)
     # shortfalls: C 0, 0, 75 -> mean C = 458.33 is 16.67 short; V 100 short: I = 83.3 %, not more for passing T
     assert one["improvement"]["value"] == pytest.approx((100 - 50 / 3) / 100)
 
 
-def test_resamples_where_vanilla_reaches_the_target_leave_the_bound_undefined_without_a_warning(recwarn):
-    # Mean V = -150 is short of T = -100, but the resample of seed 0 alone (V = 0) reaches T: that
-    # resample has no I, so the interval's bounds are undefined; scipy's "BCa" warning is not shown.
-    got = compare(-100.0, [-50.0, -200.0, -100.0], [0.0, -250.0, -200.0], seed=0)["improvement"]
-    assert got["value"] == pytest.approx((50 - 50 / 3) / 50)  # shortfalls: V 50, C 16.67
-    assert got["low"] is None or got["high"] is None
-    assert not [w for w in recwarn if "confidence interval" in str(w.message)]
+def test_seeds_won_counts_matched_pairs_and_the_headline_gives_both():
+    got = compare(T, C, V, seed=0)
+    assert got["seeds_won"] == 2  # -300 > -400, -250 > -380, -420 < -290
+    text = headline(got, T)
+    # every one of the 8 sign flips of 100, 130, −130 reaches |sum| ≥ 100 (the smallest is 100 + 130 − 130): p = 1
+    assert text.startswith("I = +") and "C − V = +33.3" in text and text.endswith("p = 1.00 · seeds won 2 of 3")
 
 
-def test_too_few_seeds_give_values_and_no_interval():
-    got = compare(T, C[:2], V[:2], seed=0)
-    assert got["gain"] == {"value": pytest.approx(115.0), "low": None, "high": None}
-    assert format_estimate(got["gain"], 2, signed=True) == "+115.0 (2 seeds: too few for a CI)"
-    assert got["iqm_curriculum"] is None
-
-
-def test_the_same_seed_gives_the_same_interval_and_json_has_no_nan():
-    rng = np.random.default_rng(1)
-    c, v = rng.normal(-300, 40, 10), rng.normal(-330, 40, 10)
+def test_the_same_seed_gives_the_same_figures_and_json_has_no_nan():
+    c, v = ten_seeds()
     first, again = compare(T, c, v, seed=7), compare(T, c, v, seed=7)
     assert first == again
     json.dumps(first, allow_nan=False)
-    assert compare(T, c, v, seed=8)["gain"]["low"] != first["gain"]["low"], "the seed does drive the resampling"
 
 
 def test_iqm_by_hand():
     assert iqm([1.0, 2.0, 3.0, 100.0]) == 2.5  # the middle two of four
     assert iqm([5.0, 1.0, 3.0, 2.0, 4.0, 100.0, -50.0, 6.0]) == pytest.approx((2 + 3 + 4 + 5) / 4)
+    # ten seeds: two trimmed from each end, the middle six averaged
+    assert iqm([float(x) for x in range(10)]) == pytest.approx((2 + 3 + 4 + 5 + 6 + 7) / 6)
     assert iqm([1.0, 2.0, 3.0]) is None
 
 
 def test_format_estimate_writes_the_issues_example():
-    text = format_estimate({"value": -0.355, "low": -0.801, "high": 0.12}, 3, percent=True)
-    assert text == "−35.5 % [−80.1, +12.0] (95 % CI, 3 seeds)"
+    text = format_estimate({"value": -0.355, "low": -0.801, "high": 0.12}, 10, percent=True)
+    assert text == "−35.5 % [−80.1, +12.0] (95 % CI, 10 seeds)"
     assert format_estimate({"value": None, "low": None, "high": None}, 3) == "undefined"
-    assert not math.isnan(compare(T, C, V, seed=0)["curriculum"]["low"])
 
 
 @pytest.mark.parametrize(("c", "v"), [([1.0], [1.0, 2.0]), ([], []), ([1.0, math.nan], [1.0, 2.0])])
