@@ -18,9 +18,10 @@ from typing import Any
 
 from engine.errors import SpecError
 from engine.inputs import decode_text, read_bounded
+from engine.stats import MIN_SEEDS
 from engine.study import REPORT_FORMAT, PlannedExperiment, StudySpec
 
-__all__ = ["read_report", "report", "to_markdown"]
+__all__ = ["ALPHA", "policy_figures", "read_report", "report", "to_markdown"]
 
 
 def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source: str = "") -> dict:
@@ -50,6 +51,7 @@ def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source:
             "seeds": list(first.seeds),
             "target_reward": first.resolved_target_reward(),
             "thesis": env.thesis.model_dump() if env.thesis else None,
+            "ordering_rule": "pooled" if first.mode == "pooled" else first.ordering,
             "policies": [],
         }
         done_plans: dict[int, dict] | None = None
@@ -161,12 +163,74 @@ def _est(e: Mapping | None, *, percent: bool = False, signed: bool = False, digi
         else (lambda x: f"{x:+.{digits}f}" if signed else f"{x:.{digits}f}")
     )
     if e.get("low") is None:
-        return f(e["value"])
+        note = e.get("note", "")
+        return f(e["value"]) + (" ‡" if note.startswith("no finite") else " †" if note else "")
     return f"{f(e['value'])} [{f(e['low'])}, {f(e['high'])}]"
 
 
-def _ci_above_zero(e: Mapping | None) -> bool:
-    return bool(e and e.get("low") is not None and e["low"] > 0)
+NO_INTERVAL_KEY = (
+    "† no interval: too few seeds for this figure's measured coverage (means need {mean}, I {improvement},"
+    " P(C > V) {probability_of_improvement}, the gain {gain}). ‡ no finite interval: vanilla's shortfall from T is"
+    " within noise of 0, so I is unstable there: read the gain."
+).format(**MIN_SEEDS)
+"""The key to the marks ``_est`` puts where a figure has no interval."""
+
+
+ALPHA = 0.05
+"""A policy wins a comparison where its Holm-adjusted p is below this and its mean gain is above 0."""
+
+
+def policy_figures(env: Mapping[str, Any], seed: int = 0) -> list[dict[str, Any]]:
+    """Every finished policy of one environment, its comparisons recomputed from its seeds' rewards.
+
+    The per-seed rows are the record: intervals and p-values come from ``engine.stats`` as it is
+    now, whatever version wrote the report. A policy whose curriculum runs are the same, seed for
+    seed, as an earlier policy's (``threshold`` with R = T where no run reaches T is ``fixed``) is
+    marked ``duplicate_of`` and left out of the family. Within the rest, each comparison's p is
+    Holm-adjusted over the environment's policies (``p_adjusted``), and ``wins`` says where the
+    adjusted p is below ``ALPHA`` with a positive gain.
+    """
+    from engine.comparison import summarize
+    from engine.stats import holm
+
+    done = [p for p in env["policies"] if p["status"] == "done"]
+    out: list[dict[str, Any]] = []
+    for p in done:
+        rows = p["per_seed"]
+        runs = [(r["curriculum"], r["timesteps"]) for r in rows]
+        twin = next((q["policy"] for q in out if q["runs"] == runs and not q["duplicate_of"]), None)
+        summary = summarize(rows, env["target_reward"], seed=seed, plan={})
+        out.append(
+            {
+                "policy": p["policy"],
+                "runs": runs,
+                "duplicate_of": twin,
+                "vs_vanilla": summary["vs_vanilla"],
+                "vs_vanilla_design_cost": summary["vs_vanilla_design_cost"],
+                "p_adjusted": {},
+                "wins": {},
+            }
+        )
+    family = [q for q in out if not q["duplicate_of"]]
+    for against in ("vs_vanilla", "vs_vanilla_design_cost"):
+        for q, adjusted in zip(family, holm([q[against]["p_value"] for q in family]), strict=True):
+            q["p_adjusted"][against] = adjusted
+            q["wins"][against] = adjusted < ALPHA and q[against]["gain"]["value"] > 0
+    return out
+
+
+def _charged_and_read(env: Mapping[str, Any]) -> tuple[float, float] | None:
+    """Mean design cost charged per seed, and what the plan read, for a run made before the design cost's split.
+
+    Under the experiment's ordering the plan read every seed's grid, but each seed was charged its own.
+    """
+    done = [p for p in env["policies"] if p["status"] == "done"]
+    cost = env.get("cost") or {}
+    if not done or "grid_steps" not in cost or done[0]["per_seed"][0].get("design_cost_parts"):
+        return None
+    charged = sum(r["design_cost"] for r in done[0]["per_seed"]) / len(done[0]["per_seed"])
+    own_grid = cost["grid_steps"] / len(env["seeds"])
+    return charged, charged - own_grid + cost["grid_steps"]
 
 
 def to_markdown(rep: Mapping[str, Any]) -> str:
@@ -179,30 +243,54 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
         f"Written {rep['written']} from the store by `{rep['command']}`,"
         f" on {m['cpus']} CPUs ({m['processor']}, {m['platform']}, Python {m['python']}).",
         "",
-        "Brackets are 95 % percentile-bootstrap confidence intervals over seeds (10,000 resamples, pairs kept"
-        " together). I is computed from the mean rewards with shortfall δ(R) = max(0, T − R); it is undefined when"
-        " vanilla reaches T. P(C > V) is the share of seed pairs where the curriculum run beats vanilla.",
+        "Brackets are 95 % intervals over seeds, printed only where the coverage benchmark (`docs/benchmarks.md`,"
+        " \"Interval coverage\") shows that they cover at least 93 % at that many seeds: Student-t for the means and"
+        " the paired gain, Fieller for I, logit-DeLong for P(C > V); below that, the value stands alone. p is the"
+        " exact paired sign-flip test of the mean gain, and p (Holm) adjusts it over the environment's policies, since"
+        " several were tried. I is computed from the mean rewards with shortfall δ(R) = max(0, T − R); it is"
+        " undefined when vanilla reaches T. P(C > V) is the chance that a random curriculum run beats a random"
+        " vanilla run; \"seeds won\" counts the seeds whose curriculum run beat their own vanilla run.",
         "",
     ]
     envs = rep["environments"]
+    figures = {env["name"]: policy_figures(env) for env in envs}
+    if any(_charged_and_read(env) for env in envs):
+        lines += [
+            "**This run predates honest accounting.** Its design cost charged each seed only its own grid trainings,"
+            " though the experiment's ordering read every seed's; each environment below gives both figures, and the"
+            " t + design cost comparison was trained at the smaller one. Its runs were scored on the design's own"
+            " evaluation episodes, not on held-out ones. The intervals, p-values and the bar are recomputed from its"
+            " seeds with today's rules.",
+            "",
+        ]
     lines += ["## Table 6.7 side by side", ""]
     lines += [
         "| environment | scale | T | t (ours) | seeds | thesis V | thesis C | thesis I "
-        "| best policy | our V | our C | our I |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|",
+        "| best policy | our V | our C | our I (same t) | C − V (same t) | p (Holm) "
+        "| C − V (t + design cost) | p (Holm) |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for env in envs:
         th = env.get("thesis") or {}
-        done = [p for p in env["policies"] if p["status"] == "done"]
+        family = [q for q in figures[env["name"]] if not q["duplicate_of"]]
         thesis_cells = (
             [f"{th['vanilla']}", f"{th['curriculum']}", f"{100 * th['improvement']:+.2f} %"] if th else ["—"] * 3
         )
-        if done:
-            best = max(done, key=lambda p: p["vs_vanilla"]["gain"]["value"])
-            vv = best["vs_vanilla"]
-            ours = [best["policy"], _est(vv["vanilla"]), _est(vv["curriculum"]), _improvement(vv)]
+        if family:
+            best = max(family, key=lambda q: q["vs_vanilla"]["gain"]["value"])
+            a, b = best["vs_vanilla"], best["vs_vanilla_design_cost"]
+            ours = [
+                best["policy"],
+                _est(a["vanilla"]),
+                _est(a["curriculum"]),
+                _improvement(a),
+                _est(a["gain"], signed=True),
+                f"{best['p_adjusted']['vs_vanilla']:.3f}",
+                _est(b["gain"], signed=True),
+                f"{best['p_adjusted']['vs_vanilla_design_cost']:.3f}",
+            ]
         else:
-            ours = [f"*{env['status']}*", "", "", ""]
+            ours = [f"*{env['status']}*", *[""] * 7]
         lines.append(
             f"| {env['name']} | {env['scale']:g} | {env['target_reward']:g} | {env['t']:,} | {len(env['seeds'])} | "
             + " | ".join(thesis_cells + ours)
@@ -210,34 +298,51 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
         )
     lines += [
         "",
-        "Our C and I are those of the policy with the largest mean reward gain at equal t; every policy is below."
-        " Choosing the best of several policies after the fact flatters it: read the per-policy rows and their CIs.",
+        NO_INTERVAL_KEY,
+        "",
+        "\"Best policy\" is the one with the largest mean reward gain at equal t. Choosing the best of several policies"
+        " after the fact flatters it: its p (Holm) is adjusted for the policies tried, and every policy is below.",
         "",
         "## Every policy against vanilla",
         "",
-        "| environment | policy | C − V (same t) | I (same t) | P(C > V) "
-        "| C − V (t + design cost) | I (t + design cost) | P(C > V) |",
-        "|---|---|---:|---:|---:|---:|---:|---:|",
+        "| environment | policy | C − V (same t) | I (same t) | P(C > V) | seeds won | p | p (Holm) "
+        "| C − V (t + design cost) | I (t + design cost) | P(C > V) | seeds won | p | p (Holm) |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    wins_t, wins_dc, reached = set(), set(), set()
+    wins_t, wins_dc, reached, duplicates = set(), set(), set(), []
     for env in envs:
+        by_policy = {q["policy"]: q for q in figures[env["name"]]}
         for p in env["policies"]:
             if p["status"] != "done":
-                lines.append(f"| {env['name']} | {p['policy']} | *{p['status']}* | | | | | |")
+                lines.append(f"| {env['name']} | {p['policy']} | *{p['status']}* |" + " |" * 11)
                 continue
-            a, b = p["vs_vanilla"], p["vs_vanilla_design_cost"]
+            q = by_policy[p["policy"]]
+            if q["duplicate_of"]:
+                duplicates.append(f"{env['name']} {p['policy']} = {q['duplicate_of']}")
+                lines.append(
+                    f"| {env['name']} | {p['policy']} | *the same runs as {q['duplicate_of']}, seed for seed:"
+                    " not counted as a policy* |" + " |" * 11
+                )
+                continue
+            a, b = q["vs_vanilla"], q["vs_vanilla_design_cost"]
             if a["vanilla_reached_target"]:
                 reached.add(env["name"])
-            if _ci_above_zero(a["gain"]):
+            if q["wins"]["vs_vanilla"]:
                 wins_t.add(env["name"])
-            if _ci_above_zero(b["gain"]):
-                wins_dc.add(env["name"])
-            lines.append(
-                f"| {env['name']} | {p['policy']} | {_est(a['gain'], signed=True)} | {_improvement(a)} | "
-                f"{_est(a['probability_of_improvement'], digits=2)} | {_est(b['gain'], signed=True)} | "
-                f"{_improvement(b)} | "
-                f"{_est(b['probability_of_improvement'], digits=2)} |"
-            )
+                if q["wins"]["vs_vanilla_design_cost"]:
+                    wins_dc.add(env["name"])
+            cells = []
+            for against, c in (("vs_vanilla", a), ("vs_vanilla_design_cost", b)):
+                cells += [
+                    _est(c["gain"], signed=True),
+                    _improvement(c),
+                    _est(c["probability_of_improvement"], digits=2),
+                    f"{c['seeds_won']} of {c['seeds']}",
+                    f"{c['p_value']:.3f}",
+                    f"{q['p_adjusted'][against]:.3f}",
+                ]
+            lines.append(f"| {env['name']} | {p['policy']} | " + " | ".join(cells) + " |")
+    lines += ["", NO_INTERVAL_KEY]
     ran = [e for e in envs if e["status"] != "not run"]
     # The goals are the thesis rerun's (4 of its 6 environments, and 2); a study of other environments has none.
     thesis = all(e.get("thesis") for e in envs)
@@ -247,10 +352,19 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
         "",
         "## The bar",
         "",
-        f"- Some policy beats vanilla at equal t with the gain's CI above 0: **{len(wins_t)} of {len(envs)}**"
-        f" environments ({', '.join(sorted(wins_t)) or 'none'}){goal_t}.",
-        f"- Some policy also beats vanilla at t + design cost: **{len(wins_dc)} of {len(envs)}**"
+        f"- Some policy beats vanilla at equal t (Holm-adjusted p < {ALPHA:g} over its environment's policies, gain"
+        f" above 0): **{len(wins_t)} of {len(envs)}** environments ({', '.join(sorted(wins_t)) or 'none'}){goal_t}.",
+        f"- The same policy also beats vanilla at t + design cost: **{len(wins_dc)} of {len(envs)}**"
         f" ({', '.join(sorted(wins_dc)) or 'none'}){goal_dc}.",
+        *(
+            [
+                "- Not counted as policies of their own, since their runs are another's seed for seed: "
+                + "; ".join(duplicates)
+                + "."
+            ]
+            if duplicates
+            else []
+        ),
         *(
             f"- Caution on {name}: vanilla at t already reaches T there, so the target is not hard at this budget,"
             " and a win against vanilla at t + design cost means the longer vanilla run did worse, not that the"
@@ -282,7 +396,7 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
             match = env["ordering_matches_intuition"]
             differs = [n for n, ok in match.items() if not ok]
             lines += [
-                f"- Ordering found (experiment ordering, every seed's training rewards): {found}. "
+                f"- Ordering found ({_ORDERING_WORDS[env.get('ordering_rule', 'experiment')]}): {found}. "
                 + (
                     "It matches the expected order."
                     if not differs
@@ -295,6 +409,14 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
                 f" {env['paths']['distinct']} distinct paths).",
             ]
             c = env["cost"]
+            accounting = _charged_and_read(env)
+            if accounting:
+                charged, read = accounting
+                lines.append(
+                    f"- Design cost per seed (mean): charged {charged:,.0f} env steps (its own grid and evaluations);"
+                    f" read by its plan {read:,.0f} (every seed's grid and its own evaluations), {read / charged:.1f}×"
+                    " as much. The t + design cost runs had the charged figure."
+                )
             lines += [
                 f"- Cost in env steps: grid {c.get('grid_steps', 0):,.0f},"
                 f" evaluations {c.get('evaluation_steps', 0):,.0f},"
@@ -327,6 +449,13 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
                     )
                 lines.append("")
     return "\n".join(lines).rstrip() + "\n"
+
+
+_ORDERING_WORDS = {
+    "experiment": "experiment ordering, every seed's training rewards",
+    "per-seed": "per-seed ordering: the first seed's own; each seed orders on its own",
+    "pooled": "pooled, the seed-averaged training rewards",
+}
 
 
 def _improvement(c: Mapping) -> str:

@@ -8,15 +8,21 @@
 # after its vanilla runs on seeds 0-9 broke the rule that vanilla at t must not reach T (the new
 # ones were chosen on tuning seeds 100-102 by a rule written first); and the two "+mix" policies.
 # - Values: three per parameter, spanning easy to hard by the physics, written easy -> hard. The
-#   thesis does not list its value sets. The start and the target are not named: both come from
-#   the experiment's ordering (the easiest and the hardest combination by the marginal mean
-#   training reward over every seed), so the method finds them as the thesis's did.
+#   thesis does not list its value sets. The target is named: the hardest combination as written
+#   (the last value of each parameter). Each seed orders the values from its own grid
+#   (ordering: per-seed), as the thesis's independent runs did, so its start is its own easiest
+#   combination and its design cost is its own grid and evaluations. (The first run, in
+#   docs/study.md, used the experiment's ordering over every seed's grid instead.)
 # - Budget: t is the thesis's "maximum iterations" times the scale. Every policy gets exactly t
 #   (curriculum.total_timesteps = t), and so does vanilla: all policies are compared at equal steps.
-# - Phases: paths have at most 3 nodes (start, one step, target) and k = t / 4. So a run spends at
-#   most half its budget on the way and at least half on the target; the thesis gives no k.
-# - Grid: each of the 9 combinations trains for t / 8. The design cost is then about 9/8 t in
-#   training plus the evaluations the graph needs (scope: edges).
+# - Phases: paths have at most 3 nodes (start, one step, target) and k = t / 4, rounded up to whole
+#   rollouts. With both earlier phases at their full k, the target phase gets 50 % of the run (37 %
+#   with a warm start, whose grid steps count in t), except acrobot_continuous at scale 1, whose
+#   2,048-step rollouts round k = 4,301 up to 6,144: 33 % (11 % with a warm start). A phase that
+#   ends early leaves the target more. tests/test_study.py checks these shares with phase_over.
+# - Grid: each of the 9 combinations trains for t / 8, rounded up to whole rollouts, so a seed's
+#   grid is 1.13-1.15 t at scale 1 (acrobot_continuous 2.14 t); its design cost adds the
+#   evaluations its graph needs (scope: edges).
 # - Rollouts: the zoo's settings assume millions of steps (BipedalWalker's zoo rollout is 65,536
 #   steps). At the budgets here a rollout must be small against k, so every environment keeps the
 #   zoo's learning settings but collects 1,024 to 2,048 steps per rollout; the note says which.
@@ -44,7 +50,7 @@ environments:
       with gSDE off (so the grid trains with the batched trainer) and 4 x 512-step rollouts. Values
       chosen on tuning seeds 100-102 (studies/pendulum-tuning.yaml, docs/study-tuning.md): the first
       set, g 6/10/14 and m 0.6/1/1.4, let vanilla reach T at t on seeds 0-9, against the rule.
-    spec: {trainer: batched, hyperparameters: {use_sde: false, n_steps: 512}}
+    spec: {trainer: batched, hyperparameters: {use_sde: false, n_steps: 512}, ordering: per-seed, target: {g: 18.0, m: 1.8}}
   lunar_lander:
     environment: lunar_lander
     parameters: {gravity: [-6.0, -9.0, -11.5], initial_random: [0.0, 1000.0, 2000.0]}
@@ -53,14 +59,14 @@ environments:
     note: >-
       Weaker gravity gives more time to correct; a larger random push at reset needs more correcting.
       The zoo's settings with 4 x 256-step rollouts.
-    spec: {n_envs: 4, hyperparameters: {n_steps: 256}}
+    spec: {n_envs: 4, hyperparameters: {n_steps: 256}, ordering: per-seed, target: {gravity: -11.5, initial_random: 2000.0}}
   lunar_lander_continuous:
     environment: lunar_lander_continuous
     parameters: {gravity: [-6.0, -9.0, -11.5], initial_random: [0.0, 1000.0, 2000.0]}
     t: 309658
     thesis: {vanilla: 119.805, curriculum: 126.885, improvement: 0.2345}
     note: As lunar_lander, with a throttle on each engine.
-    spec: {n_envs: 4, hyperparameters: {n_steps: 256}}
+    spec: {n_envs: 4, hyperparameters: {n_steps: 256}, ordering: per-seed, target: {gravity: -11.5, initial_random: 2000.0}}
   bipedal_walker:
     environment: bipedal_walker
     parameters: {gravity: [-6.0, -10.0, -14.0], initial_random: [0.0, 5.0, 15.0]}
@@ -69,7 +75,7 @@ environments:
     note: >-
       Stronger gravity loads the legs more; a larger push at reset knocks the hull further.
       The zoo's settings with 4 x 256-step rollouts.
-    spec: {n_envs: 4, hyperparameters: {n_steps: 256}}
+    spec: {n_envs: 4, hyperparameters: {n_steps: 256}, ordering: per-seed, target: {gravity: -14.0, initial_random: 15.0}}
   acrobot_continuous:
     environment: acrobot_continuous
     parameters: {torque_multiplier: [1.5, 1.0, 0.6], link_mass: [0.8, 1.0, 1.3]}
@@ -78,7 +84,7 @@ environments:
     note: >-
       Less torque and heavier links need more pumping to swing up. The zoo's acrobot settings with
       8 x 256-step rollouts (the zoo's 16 x 256 would leave one rollout per phase at scale 1).
-    spec: {n_envs: 8}
+    spec: {n_envs: 8, ordering: per-seed, target: {torque_multiplier: 0.6, link_mass: 1.3}}
   breakout:
     environment: breakout
     parameters: {paddle_width: [20.0, 12.0, 6.0], paddle_speed: [5.0, 3.0, 2.0]}
@@ -87,3 +93,4 @@ environments:
     note: >-
       A narrower, slower paddle misses more balls. The zoo's Atari PPO settings (8 x 128-step
       rollouts) with SB3's CnnPolicy on 4 stacked 84 x 84 frames.
+    spec: {ordering: per-seed, target: {paddle_width: 6.0, paddle_speed: 2.0}}

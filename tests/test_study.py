@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import itertools
 import json
+import math
 import signal
 import sqlite3
 import subprocess
@@ -25,7 +27,7 @@ TINY_HP = {"n_steps": 128, "batch_size": 64, "n_epochs": 1, "policy_kwargs": {"n
 TINY_STUDY = {
     "name": "Tiny study",
     "seeds": [0, 1, 2],
-    "evaluation": {"episodes": 2, "scope": "edges"},
+    "evaluation": {"episodes": 2, "scope": "edges", "final_episodes": 3},
     "protocol": {
         "grid_fraction": 0.5,
         "phase_fraction": 0.25,
@@ -330,16 +332,168 @@ def test_the_study_page_without_a_report_says_how_to_make_one(monkeypatch, tmp_p
     assert "No study report yet" in at.info[0].value
 
 
-def test_the_committed_study_report_rebuilds_its_page_from_its_json():
+def brute_sign_flip(d: list[float]) -> float:
+    """The two-sided sign-flip p-value over every one of the 2^n sign assignments, by loop."""
+    hits = sum(
+        abs(sum(sg * x for sg, x in zip(signs, d, strict=True))) >= abs(sum(d)) - 1e-9
+        for signs in itertools.product((1, -1), repeat=len(d))
+    )
+    return hits / 2 ** len(d)
+
+
+def step_down(ps: list[float]) -> list[float]:
+    """Holm by its definition: the i-th smallest p times (m − i + 1), made monotone, capped at 1."""
+    m, ranked = len(ps), sorted(range(len(ps)), key=ps.__getitem__)
+    out, best = [0.0] * m, 0.0
+    for i, j in enumerate(ranked):
+        best = max(best, (m - i) * ps[j])
+        out[j] = min(1.0, best)
+    return out
+
+
+def test_the_committed_study_report_is_rebuilt_from_its_seeds_with_todays_rules():
+    md = (ROOT / "docs" / "study.md").read_text()
     rep = study_report.read_report(ROOT / "docs" / "study.json")
     assert rep is not None and rep["study"] == "Thesis Table 6.7"
-    assert study_report.to_markdown(rep) == (ROOT / "docs" / "study.md").read_text()
-    assert "the goal is 4 of 6" in (ROOT / "docs" / "study.md").read_text()
+    assert study_report.to_markdown(rep) == md, "docs/study.md is regenerated from docs/study.json"
     tuning = study_report.read_report(ROOT / "docs" / "study-tuning.json")
     assert study_report.to_markdown(tuning) == (ROOT / "docs" / "study-tuning.md").read_text()
     assert "the goal is" not in (ROOT / "docs" / "study-tuning.md").read_text(), "the thesis's goals, not its"
-    seeds = {e["name"]: len(e["seeds"]) for e in rep["environments"]}
-    for env in rep["environments"]:  # every seed listed for every finished policy, none dropped
-        for p in env["policies"]:
-            if p["status"] == "done":
-                assert [r["seed"] for r in p["per_seed"]] == env["seeds"] and len(env["seeds"]) == seeds[env["name"]]
+    acro = next(e for e in rep["environments"] if e["name"] == "acrobot_continuous")
+    family, ps = [], []
+    for p in acro["policies"]:
+        rows = p["per_seed"]
+        assert [r["seed"] for r in rows] == acro["seeds"], "every seed listed, none dropped"
+        if any(
+            q["per_seed"] and [r["curriculum"] for r in q["per_seed"]] == [r["curriculum"] for r in rows]
+            for q in family
+        ):
+            continue  # threshold with R = T: the same runs as fixed
+        family.append(p)
+        ps.append(brute_sign_flip([r["curriculum"] - r["vanilla"] for r in rows]))
+    assert [p["policy"] for p in family] == [
+        "fixed",
+        "grid-matched",
+        "grid-matched+warm",
+        "fixed+mix",
+        "grid-matched+warm+mix",
+    ]
+    assert "| acrobot_continuous | threshold | *the same runs as fixed" in md
+    warm = family.index(next(p for p in family if p["policy"] == "grid-matched+warm"))
+    assert ps[warm] == pytest.approx(0.027, abs=0.001), "the audit's exact p for acrobot grid-matched+warm"
+    adjusted = step_down(ps)
+    gain = np.mean([r["curriculum"] - r["vanilla"] for r in family[warm]["per_seed"]])
+    assert f"| acrobot_continuous | grid-matched+warm | {gain:+.1f} [" in md
+    assert f"| {ps[warm]:.3f} | {adjusted[warm]:.3f} |" in md
+    assert adjusted[warm] > 0.05, "five policies tried: the best one's p does not survive the correction"
+    assert "**0 of 6** environments (none)" in md
+
+
+def per_seed_rows(gains: list[float], gains_dc: list[float]) -> list[dict]:
+    return [
+        {
+            "seed": i,
+            "curriculum": 100.0 + g,
+            "vanilla": 100.0,
+            "vanilla_design_cost": 100.0 + g - h,
+            "timesteps": 1000,
+            "design_cost": 500,
+        }
+        for i, (g, h) in enumerate(zip(gains, gains_dc, strict=True))
+    ]
+
+
+def synthetic_report(policies: dict[str, list[dict]]) -> dict:
+    env = {
+        "name": "synth",
+        "environment": "pendulum",
+        "parameters": {"g": [10.0, 12.0]},
+        "note": "",
+        "scale": 1.0,
+        "thesis_t": 1000,
+        "t": 1000,
+        "k": 250,
+        "grid_timesteps": 125,
+        "seeds": list(range(10)),
+        "target_reward": 1000.0,
+        "thesis": None,
+        "status": "done",
+        "policies": [{"policy": n, "status": "done", "per_seed": rows} for n, rows in policies.items()],
+    }
+    machine = {"cpus": 2, "platform": "x", "processor": "x", "python": "3"}
+    return {
+        "study": "synthetic",
+        "note": "",
+        "machine": machine,
+        "written": "now",
+        "command": "c",
+        "environments": [env],
+    }
+
+
+def test_the_bar_counts_a_win_only_after_holm_and_the_same_policy_at_t_plus_design_cost():
+    up = [5.0 + i for i in range(10)]  # every seed gains: exact p = 2 / 1024
+    mixed = [5.0, -4.0, 6.0, -3.0, 2.0, -6.0, 1.0, 4.0, -2.0, 3.0]  # no clear gain
+    # A wins at equal t only; B wins at t + design cost only; neither wins both
+    rep = synthetic_report({"A": per_seed_rows(up, [-x for x in up]), "B": per_seed_rows(mixed, [20.0] * 10)})
+    md = study_report.to_markdown(rep)
+    assert "**1 of 1** environments (synth)" in md
+    assert "The same policy also beats vanilla at t + design cost: **0 of 1**" in md
+    # A copy of A is not a second policy, so it does not double A's correction
+    rep = synthetic_report({"A": per_seed_rows(up, up), "A2": per_seed_rows(up, up)})
+    figures = study_report.policy_figures(rep["environments"][0])
+    assert figures[1]["duplicate_of"] == "A" and figures[0]["p_adjusted"]["vs_vanilla"] == pytest.approx(2 / 1024)
+    # Six policies that each win with p = 0.041 by themselves: Holm multiplies the smallest by 6, above 0.05
+    eight = [5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0, -6.0, -7.0, 12.0]
+    single = brute_sign_flip(eight)
+    assert single < 0.05 < 6 * single
+    rep = synthetic_report({f"P{i}": per_seed_rows([x + 1e-3 * i for x in eight], eight) for i in range(6)})
+    assert "**0 of 1** environments (none)" in study_report.to_markdown(rep)
+    # the best policy is the largest mean gain at equal t, shown with its adjusted p
+    rep = synthetic_report({"small": per_seed_rows([x / 10 for x in up], up), "big": per_seed_rows(up, up)})
+    row = next(line for line in study_report.to_markdown(rep).splitlines() if line.startswith("| synth | 1 |"))
+    assert "| big |" in row and f"| {step_down([2 / 1024, 2 / 1024])[1]:.3f} |" in row
+
+
+def simulated_target_share(spec, rollout: int) -> float:
+    """The share of a run the target phase gets when both earlier phases run their full k (phase_over)."""
+    from engine.curriculum import phase_over
+
+    c = spec.curriculum
+    initial = math.ceil(spec.grid.timesteps / rollout) * rollout if c.warm_start else 0
+    steps, start = 0, 0
+    for phase in range(3):
+        start, used = steps, 0
+        while True:
+            steps, used = steps + rollout, used + rollout
+            last = phase == 2
+            kwargs = {"phase_timesteps": c.phase_timesteps, "threshold": None, "window": 10, "min_episodes": 10}
+            if phase_over(
+                used=used, run_steps=initial + steps, last=last, returns=[], total_timesteps=c.total_timesteps, **kwargs
+            ):
+                break
+    return (steps - start) / (initial + steps)
+
+
+def test_the_thesis_study_file_says_what_its_budgets_give():
+    study = studies.StudySpec.from_file(ROOT / "studies" / "thesis.yaml")
+    text = (ROOT / "studies" / "thesis.yaml").read_text()
+    claimed = {"fixed": 0.50, "grid-matched+warm": 0.37}
+    claimed_acrobot = {"fixed": 0.33, "grid-matched+warm": 0.11}
+    for p in studies.expand(study, {}):
+        if p.policy not in claimed:
+            continue
+        spec = p.spec
+        rollout = spec.resolved_hyperparameters().get("n_steps", 2048) * spec.resolved_n_envs()
+        share = simulated_target_share(spec, rollout)
+        want = (claimed_acrobot if p.environment == "acrobot_continuous" else claimed)[p.policy]
+        assert share == pytest.approx(want, abs=0.005), (p.environment, p.policy)
+        grid = 9 * math.ceil(spec.grid.timesteps / rollout) * rollout / spec.curriculum.total_timesteps
+        if p.environment == "acrobot_continuous":
+            assert grid == pytest.approx(2.14, abs=0.005)
+        else:
+            assert 1.13 <= round(grid, 2) <= 1.15
+        assert spec.ordering == "per-seed" and spec.target == {n: vs[-1] for n, vs in spec.parameters.items()}
+    for words in ("50 %", "37 %", "33 % (11 % with a warm start)", "1.13-1.15 t", "2.14 t", "ordering: per-seed"):
+        assert words in text
+    assert "at least half" not in text and "9/8 t" not in text and "as the thesis's did" not in text
