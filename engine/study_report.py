@@ -244,12 +244,12 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
         f" on {m['cpus']} CPUs ({m['processor']}, {m['platform']}, Python {m['python']}).",
         "",
         "Brackets are 95 % intervals over seeds, printed only where the coverage benchmark (`docs/benchmarks.md`,"
-        " \"Interval coverage\") shows that they cover at least 93 % at that many seeds: Student-t for the means and"
+        ' "Interval coverage") shows that they cover at least 93 % at that many seeds: Student-t for the means and'
         " the paired gain, Fieller for I, logit-DeLong for P(C > V); below that, the value stands alone. p is the"
         " exact paired sign-flip test of the mean gain, and p (Holm) adjusts it over the environment's policies, since"
         " several were tried. I is computed from the mean rewards with shortfall δ(R) = max(0, T − R); it is"
         " undefined when vanilla reaches T. P(C > V) is the chance that a random curriculum run beats a random"
-        " vanilla run; \"seeds won\" counts the seeds whose curriculum run beat their own vanilla run.",
+        ' vanilla run; "seeds won" counts the seeds whose curriculum run beat their own vanilla run.',
         "",
     ]
     envs = rep["environments"]
@@ -300,7 +300,7 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
         "",
         NO_INTERVAL_KEY,
         "",
-        "\"Best policy\" is the one with the largest mean reward gain at equal t. Choosing the best of several policies"
+        '"Best policy" is the one with the largest mean reward gain at equal t. Choosing the best of several policies'
         " after the fact flatters it: its p (Holm) is adjusted for the policies tried, and every policy is below.",
         "",
         "## Every policy against vanilla",
