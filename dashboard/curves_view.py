@@ -21,7 +21,7 @@ from dashboard.report_data import (
 )
 from dashboard.vega import ZOOM, layer, records
 from engine import planning
-from engine.stats import MIN_SEEDS, mean_interval
+from engine.stats import mean_interval, no_interval_reason
 
 __all__ = [
     "BANDS",
@@ -79,7 +79,7 @@ def band(
     and a mean over fewer seeds at the edges would jump. ``n`` is the number of curves
     behind every point. Columns: ``step``, ``mean``, ``std`` (population std, ddof 0),
     ``low`` and ``high`` (the Student-t 95 % interval of the mean, ``stats.mean_interval``;
-    NaN below ``stats.MIN_SEEDS["mean"]`` curves, where its coverage is not shown) and ``n``.
+    NaN wherever ``stats.no_interval_reason("mean", n)`` gives a reason: its coverage is not shown) and ``n``.
     ``seed`` is kept for callers and has no effect: the interval draws nothing.
     """
     columns = ["step", "mean", "std", "low", "high", "n"]
@@ -95,7 +95,7 @@ def band(
     n = len(curves)
     mean, std = stack.mean(axis=0), stack.std(axis=0)
     low = high = np.full(len(grid), np.nan)
-    if n >= MIN_SEEDS["mean"]:
+    if no_interval_reason("mean", n) is None:
         low, high = mean_interval(stack, axis=0)
     return pd.DataFrame({"step": grid, "mean": mean, "std": std, "low": low, "high": high, "n": n})
 
@@ -120,7 +120,7 @@ def curves_figure(
     """Training reward against env steps for the three runs: the mean over seeds with a band, seeds on request.
 
     The mean and its band are drawn only over the steps every seed reached (``band``);
-    ``band_kind`` ``ci`` draws the Student-t 95 % interval of the mean (none below 20 seeds),
+    ``band_kind`` ``ci`` draws the Student-t 95 % interval of the mean (where the coverage benchmark supports one),
     ``std`` ± std over seeds, and the legend says which. With ``show_seeds`` each seed has
     a colour of its own and each run a line style. Dashed verticals mark where the
     curriculum's phases begin (``phase_seed``'s, or every seed's), numbered in rows above

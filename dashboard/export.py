@@ -26,7 +26,15 @@ from dashboard.report_data import (
     parameter_names,
     seeds,
 )
-from dashboard.results_view import comparison_table, has_comparison, headline, how_to_read, per_seed_table, plan_text
+from dashboard.results_view import (
+    comparison_table,
+    design_cost_text,
+    has_comparison,
+    headline,
+    how_to_read,
+    per_seed_table,
+    plan_text,
+)
 from dashboard.vega import chart_html
 from engine.store import Store
 
@@ -110,7 +118,8 @@ def report_html(report: Mapping, seed: int | None = None, clips: Mapping[str, by
     comparison = ""
     if has_comparison(report):
         comparison = (
-            f"<p><b>{html.escape(headline(report))}</b> against vanilla with the same steps t; "
+            "".join(f"<p><b>{html.escape(line)}</b></p>" for line in headline(report))
+            + f"<p>{html.escape(design_cost_text(report))}</p><p>"
             f"{html.escape(plan_text(report))}.</p>"
             + _table_html(comparison_table(report), index=True)
             + f'<p class="muted">{html.escape(how_to_read(report))}</p>'

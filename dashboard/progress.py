@@ -44,26 +44,28 @@ def overall_progress(progress: Sequence[Mapping[str, Any]], status: str) -> floa
 
 
 def experiment_rows(store: Store) -> pd.DataFrame:
-    """The experiments table of the home page, newest first; the headline I with its CI comes early.
+    """The experiments table of the home page, newest first; both comparisons' headlines come early.
 
-    ``improvement`` is I of the mean rewards against vanilla with the same t, with its 95 %
-    CI, as text (the number alone sorts in ``I``); empty before the comparison.
+    ``same t`` and ``t + design cost`` are each comparison's headline (``stats.headline``,
+    compact: I, or the gain where I is unstable, with its interval, p and seeds won); the
+    numbers alone sort in ``I`` and ``I (t + design cost)``. Empty before the comparison.
     """
     from engine.comparison import SUMMARY_FORMAT, current_summary
-    from engine.stats import format_estimate
+    from engine.stats import headline
 
     rows = []
     for exp in store.experiments():
         spec = exp["spec"]
         summary = current_summary(exp["summary"])
-        text, value = "", None
+        texts, values = (
+            {"vs_vanilla": "", "vs_vanilla_design_cost": ""},
+            {"vs_vanilla": None, "vs_vanilla_design_cost": None},
+        )
         if summary.get("format") == SUMMARY_FORMAT:
-            comparison = summary["vs_vanilla"]
-            if comparison["vanilla_reached_target"]:
-                text = "undefined: vanilla reached the target"
-            else:
-                value = comparison["improvement"]["value"]
-                text = format_estimate(comparison["improvement"], comparison["seeds"], percent=True)
+            for against in texts:
+                comparison = summary[against]
+                texts[against] = headline(comparison, summary["target_reward"], compact=True)
+                values[against] = comparison["improvement"]["value"]
         params = spec.get("parameters") or {}
         n_combos = math.prod(len(v) for v in params.values()) if params else 0
         rows.append(
@@ -72,15 +74,20 @@ def experiment_rows(store: Store) -> pd.DataFrame:
                 "name": exp["name"],
                 "status": lifecycle.shown_status(exp),
                 "progress": overall_progress(store.progress(exp["id"]), exp["status"]),
-                "improvement": text,
-                "I": None if value is None else 100 * value,
+                "same t": texts["vs_vanilla"],
+                "t + design cost": texts["vs_vanilla_design_cost"],
+                "I": None if values["vs_vanilla"] is None else 100 * values["vs_vanilla"],
+                "I (t + design cost)": None
+                if values["vs_vanilla_design_cost"] is None
+                else 100 * values["vs_vanilla_design_cost"],
                 "environment": environment_label(spec.get("environment")),
                 "grid": f"{n_combos} × {len(spec.get('seeds') or [])} seeds",
                 "parameters": " · ".join(f"{n}: {', '.join(format_number(v) for v in vs)}" for n, vs in params.items()),
                 "created": pd.Timestamp(exp["created"], unit="s", tz="UTC").tz_convert(None),
             }
         )
-    columns = ["id", "name", "status", "progress", "improvement", "I", "environment", "grid", "parameters", "created"]
+    columns = ["id", "name", "status", "progress", "same t", "t + design cost", "I", "I (t + design cost)"]
+    columns += ["environment", "grid", "parameters", "created"]
     return pd.DataFrame(rows, columns=columns)
 
 

@@ -108,7 +108,7 @@ def compare_seed(
         "grid_target": grid_target,
         "timesteps": runs["curriculum"]["timesteps"],
         "design_cost": int(design_cost["total"]),
-        "design_cost_parts": dict(design_cost),
+        **({"design_cost_parts": dict(design_cost)} if set(DESIGN_COST_PARTS) <= set(design_cost) else {}),
         "gain": cur - van,
         "gain_design_cost": cur - full,
         "improvement": _defined(planning.improvement(target_reward, van, cur)),

@@ -265,8 +265,9 @@ class ExperimentSpec(FrozenModel):
         """A digest of the spec's content; re-running an identical spec resumes its experiment.
 
         Fields added later (``trainer``, ``videos``, ``curriculum.policy``, ``curriculum.warm_start``,
-        ``curriculum.target_share``) are not hashed while at their defaults, so specs stored before they
-        existed still resume.
+        ``curriculum.target_share``, ``evaluation.final_episodes``, ``evaluation.final_seed``) are not
+        hashed while at their defaults, so specs stored before they existed still resume. (A spec stored
+        before held-out scoring resumes with its stored runs; its summary says it was not held out.)
         """
         data = self.to_dict()
         if data.get("trainer") is None:
@@ -276,6 +277,9 @@ class ExperimentSpec(FrozenModel):
         for name, default in (("policy", "threshold"), ("warm_start", None), ("target_share", 0.0)):
             if data["curriculum"].get(name) == default:
                 data["curriculum"].pop(name)
+        for name in ("final_episodes", "final_seed"):
+            if data["evaluation"].get(name) == EvaluationSpec.model_fields[name].default:
+                data["evaluation"].pop(name)
         return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
 
     # --- derived values ---------------------------------------------------------------
@@ -416,14 +420,15 @@ def _semantic_issues(data: Mapping) -> list[tuple[str, str]]:
     trainer = data.get("trainer")
     if trainer == "batched" and family is not None and not issues:
         issues.extend(_batched_issues(family, algorithm, hparams if isinstance(hparams, Mapping) else {}))
-    if data.get("ordering") == "per-seed" and data.get("target") is None:
-        issues.append(
-            (
-                "ordering",
-                "per-seed orderings can give each seed a different target; name target in the spec, "
-                "or use ordering: experiment",
+    if data.get("ordering") == "per-seed":
+        if data.get("target") is None:
+            issues.append(
+                (
+                    "ordering",
+                    "per-seed orderings can give each seed a different target; name target in the spec, "
+                    "or use ordering: experiment",
+                )
             )
-        )
         if data.get("mode") == "pooled":
             issues.append(("ordering", "pooled mode plans once from seed-averaged rewards; use ordering: experiment"))
     issues.extend(_held_out_issues(data.get("evaluation")))

@@ -7,8 +7,8 @@ interquartile mean, every seed listed, and a correction when several policies ar
 Each interval is one stated rule, and ``benchmarks/coverage_bench.py`` measures its coverage on
 normal, skewed (lognormal) and bimodal (stall-or-solve) seeds at n = 3, 5, 10 and 20:
 
-- **means C and V** and the **paired gain** C − V: Student-t over the seeds (the gain over the
-  per-seed differences, so pairs stay together);
+- **the paired gain** C − V: Student-t over the per-seed differences, so pairs stay together;
+- **means C and V**: Student-t too, but never printed: no n up to 20 covers 93 % of skewed seeds;
 - **I of the means**: Fieller's interval, the values θ that a paired t-test of
   mean(C_s − V_s − θ (T − V_s)) = 0 does not reject (I = (mean C − mean V) / (T − mean V) while
   both means fall short of T), cut at 1, which no I exceeds;
@@ -76,10 +76,11 @@ CONFIDENCE = 0.95
 """The confidence level of every interval."""
 MIN_COVERAGE = 0.93
 """The least coverage, in every cell of the coverage benchmark, of an interval the tool calls 95 %."""
-MIN_SEEDS = {"mean": 20, "gain": 3, "improvement": 10, "probability_of_improvement": 20}
+MIN_SEEDS: dict[str, int | None] = {"mean": None, "gain": 3, "improvement": 10, "probability_of_improvement": 10}
 """The fewest seeds at which each figure gets an interval: the smallest n of the coverage benchmark
 (``docs/benchmarks.md``, "Interval coverage") from which every cell covers at least ``MIN_COVERAGE``.
-The benchmark prints whether these still hold."""
+None: no n up to 20 does (the t-interval of one mean covers 92 % of skewed seeds even at 20), so a
+mean reward is never given an interval. The benchmark prints whether these still hold."""
 FIGURE_NAMES = {
     "mean": "a mean reward",
     "gain": "the paired gain",
@@ -173,6 +174,11 @@ def no_interval_reason(figure: str, seeds: int) -> str | None:
     '3 seeds cannot give a 95 % interval of I of the means (it needs 10)'
     """
     need = MIN_SEEDS[figure]
+    if need is None:
+        return (
+            f"no 95 % interval of {FIGURE_NAMES[figure]}: none reached 93 % coverage on skewed seeds in the coverage"
+            " benchmark, at up to 20 seeds"
+        )
     if seeds >= need:
         return None
     plural = "s" if seeds != 1 else ""
@@ -230,16 +236,20 @@ def fieller_improvement(target: float, curriculum: np.ndarray, vanilla: np.ndarr
     return float(min((qb - root) / qa, 1.0)), float(min((qb + root) / qa, 1.0))
 
 
-def logit_poi_interval(curriculum: np.ndarray, vanilla: np.ndarray) -> tuple[float, float]:
+def logit_poi_interval(curriculum: np.ndarray, vanilla: np.ndarray) -> tuple[float, float] | None:
     """The 95 % interval of P(C > V): logit scale, DeLong's placement-value variance, a t quantile (n − 1 df).
 
-    An estimate of 0 or 1 is moved half a pair inwards first, so the logit is finite.
+    An estimate of 0 or 1 is moved half a pair inwards first, so the logit is finite. None when
+    the placement values do not vary (every curriculum run beats every vanilla run, or none
+    does): DeLong's variance is then 0, and an interval of no width would claim certainty.
     """
     c, v = np.asarray(curriculum, dtype=float), np.asarray(vanilla, dtype=float)
     nc, nv = len(c), len(v)
     h = _wins(c, v)
     p = float(h.mean())
     var = h.mean(axis=1).var(ddof=1) / nc + h.mean(axis=0).var(ddof=1) / nv
+    if var <= 0:
+        return None
     edge = 0.5 / (nc * nv)
     p = min(max(p, edge), 1 - edge)
     half = _t_quantile(min(nc, nv)) * math.sqrt(var) / (p * (1 - p))
@@ -313,7 +323,11 @@ def compare(target: float, curriculum: Sequence[float], vanilla: Sequence[float]
             found = bounds()
             if found is not None:
                 return {"value": value, "low": _finite(found[0]), "high": _finite(found[1])}
-            reason = "no finite interval: vanilla's shortfall from T is within noise of 0"
+            reason = (
+                "no finite interval: vanilla's shortfall from T is within noise of 0"
+                if figure == "improvement"
+                else "no interval: every curriculum run beats every vanilla run, or none does"
+            )
         return {"value": value, "low": None, "high": None, "note": reason}
 
     headline = improvement(target, float(v.mean()), float(c.mean()))
@@ -385,8 +399,10 @@ def gain_leads(comparison: Comparison, target: float) -> bool:
     return i["low"] is None and no_interval_reason("improvement", comparison["seeds"]) is None
 
 
-def headline(comparison: Comparison, target: float) -> str:
+def headline(comparison: Comparison, target: float, compact: bool = False) -> str:
     """One comparison in a line: I and the gain (the gain first where I is unstable), p and seeds won.
+
+    ``compact`` keeps the leading figure only, without its seed count, for a table cell.
 
     >>> c = compare(-200.0, [-300.0, -250.0, -320.0], [-400.0, -380.0, -290.0], seed=0)
     >>> for part in headline(c, -200.0).split(" · "):
@@ -403,6 +419,8 @@ def headline(comparison: Comparison, target: float) -> str:
     else:
         i = "I = " + format_estimate(comparison["improvement"], n, percent=True)
     parts = [gain, i] if gain_leads(comparison, target) else [i, gain]
+    if compact:
+        parts = [parts[0].replace(f" (95 % CI, {n} seeds)", "")]
     return " · ".join([*parts, f"p = {comparison['p_value']:.2f}", f"seeds won {comparison['seeds_won']} of {n}"])
 
 

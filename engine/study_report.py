@@ -18,7 +18,7 @@ from typing import Any
 
 from engine.errors import SpecError
 from engine.inputs import decode_text, read_bounded
-from engine.stats import MIN_SEEDS
+from engine.stats import FIGURE_NAMES, MIN_SEEDS
 from engine.study import REPORT_FORMAT, PlannedExperiment, StudySpec
 
 __all__ = ["ALPHA", "policy_figures", "read_report", "report", "to_markdown"]
@@ -95,9 +95,7 @@ def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source:
             cost["grid_steps"] = sum(t["timesteps"] for t in trainings.values())
             cost["grid_seconds"] = sum(t["seconds"] for t in trainings.values())
             done = next(e for e in row["policies"] if e["status"] == "done")
-            cost["evaluation_steps"] = sum(r["design_cost"] for r in done["per_seed"]) - cost["grid_steps"]
-            if first.mode == "pooled":
-                cost["evaluation_steps"] = done["per_seed"][0]["design_cost"] - cost["grid_steps"]
+            cost["evaluation_steps"] = _evaluation_steps(done["per_seed"], first.mode, cost["grid_steps"])
             row["cost"] = {k: round(v, 1) for k, v in cost.items()}
         envs.append(row)
     return {
@@ -118,6 +116,17 @@ def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source:
         "written": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "environments": envs,
     }
+
+
+def _evaluation_steps(rows: list[dict], mode: str, grid_steps: int) -> int:
+    """The env steps of the evaluations the design ran, from the seeds' design cost (each counted once)."""
+    if rows and rows[0].get("design_cost_parts"):
+        parts = [r["design_cost_parts"]["evaluations"] for r in rows]
+        return parts[0] if mode == "pooled" else sum(parts)  # pooled: every seed is charged all of them
+    # summaries before the split charged each seed its own grid and evaluations (pooled: all of both)
+    if mode == "pooled":
+        return rows[0]["design_cost"] - grid_steps
+    return sum(r["design_cost"] for r in rows) - grid_steps
 
 
 def _command(source: str, study: StudySpec, planned: list[PlannedExperiment]) -> str:
@@ -164,15 +173,20 @@ def _est(e: Mapping | None, *, percent: bool = False, signed: bool = False, digi
     )
     if e.get("low") is None:
         note = e.get("note", "")
-        return f(e["value"]) + (" ‡" if note.startswith("no finite") else " †" if note else "")
+        return f(e["value"]) + (" ‡" if note.startswith(("no finite", "no interval: every")) else " †" if note else "")
     return f"{f(e['value'])} [{f(e['low'])}, {f(e['high'])}]"
 
 
 NO_INTERVAL_KEY = (
-    "† no interval: too few seeds for this figure's measured coverage (means need {mean}, I {improvement},"
-    " P(C > V) {probability_of_improvement}, the gain {gain}). ‡ no finite interval: vanilla's shortfall from T is"
-    " within noise of 0, so I is unstable there: read the gain."
-).format(**MIN_SEEDS)
+    "† no interval: not one whose coverage the benchmark supports at this many seeds ({need}). ‡ no finite"
+    " interval: for I, vanilla's shortfall from T is within noise of 0, so I is unstable there (read the gain); for"
+    " P(C > V), every curriculum run beats every vanilla run, or none does."
+).format(
+    need="; ".join(
+        f"{FIGURE_NAMES[k]}: {'never, at up to 20 seeds' if n is None else f'from {n} seeds'}"
+        for k, n in MIN_SEEDS.items()
+    )
+)
 """The key to the marks ``_est`` puts where a figure has no interval."""
 
 

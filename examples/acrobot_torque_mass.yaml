@@ -6,6 +6,10 @@ environment: acrobot
 parameters:
   torque_multiplier: [1.0, 0.8, 0.6]
   link_mass: [1.0, 1.5]
+# The target is named (the least torque, the heaviest links), so each seed orders the values from its
+# own grid, as the thesis did: the seeds are independent runs, each charged its own grid.
+target: {torque_multiplier: 0.6, link_mass: 1.5}
+ordering: per-seed
 n_envs: 8
 hyperparameters:
   n_steps: 256
@@ -13,4 +17,4 @@ hyperparameters:
 grid: {timesteps: 32768, last_episodes: 10}
 evaluation: {episodes: 3, seed: 10000}
 curriculum: {phase_timesteps: 16384, reward_threshold: -150, window: 10, min_episodes: 10}
-seeds: [0, 1, 2]    # three seeds at least, so that the summary can give confidence intervals
+seeds: [0, 1, 2]    # three seeds give an interval of the paired gain; I and P(C > V) need ten

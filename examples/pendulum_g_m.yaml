@@ -4,6 +4,10 @@ environment: pendulum
 parameters:
   g: [10.0, 13.0, 16.0]
   m: [1.0, 1.3]
+# The target is named (the heaviest bob under the strongest gravity), so each seed orders the values
+# from its own grid, as the thesis did: the seeds are independent runs, each charged its own grid.
+target: {g: 16.0, m: 1.3}
+ordering: per-seed
 n_envs: 4
 hyperparameters:
   n_steps: 512

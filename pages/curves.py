@@ -20,7 +20,7 @@ from dashboard.results_view import (
     per_seed_table,
     plan_text,
 )
-from engine.stats import MIN_SEEDS, no_interval_reason
+from engine.stats import no_interval_reason
 from engine.videos import SECONDS, clip_name, record_runs
 
 require_router()
@@ -64,7 +64,7 @@ phase_seed = pick_phases.selectbox(
     "Phase boundaries of", options, index=options.index(wanted) if wanted in options else 0, key="curves_seed"
 )
 chosen = None if phase_seed == ALL_SEEDS else phase_seed
-enough = len(seed_list) >= MIN_SEEDS["mean"]  # fewer seeds give no interval of a mean whose coverage is shown
+enough = no_interval_reason("mean", len(seed_list)) is None  # an interval of a mean whose coverage is shown
 wanted_band = query_value("band", "ci" if enough else "std", str)
 band_kind = pick_phases.radio(
     "Band",
@@ -82,11 +82,7 @@ st.caption(
     f"interpolated onto a common grid of steps, drawn only where every seed has data; bands: {BANDS[band_kind]}. "
     "Dashed verticals: where a curriculum phase begins; P2 is phase 2 (s1·P2: seed 1's), and hovering it names "
     "the combination. The vanilla run charged with the design cost trains t plus the grid and evaluation steps."
-    + (
-        ""
-        if enough or band_kind != "ci"
-        else f" No CI band: {no_interval_reason('mean', len(seed_list))}, by the coverage benchmark."
-    )
+    + ("" if enough or band_kind != "ci" else f" No CI band: {no_interval_reason('mean', len(seed_list))}.")
 )
 
 st.subheader("Final evaluation on the target")

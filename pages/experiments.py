@@ -70,13 +70,21 @@ def show_table(was_active: bool) -> None:
                 "progress", min_value=0.0, max_value=1.0, format="percent", width="small"
             ),
             "created": st.column_config.DatetimeColumn("created (UTC)", format="MM-DD HH:mm"),
-            "improvement": st.column_config.TextColumn(
-                "improvement I [95 % CI]",
+            "same t": st.column_config.TextColumn(
+                "vs vanilla (same t)",
                 width="large",
-                help="I of the mean rewards against vanilla with the same steps t, shortfall δ(R) = max(0, T − R), "
-                "with its 95 % bootstrap CI over seeds",
+                help="I of the mean rewards against vanilla with the same steps t (the reward gain C − V first where "
+                "I is unstable), its 95 % interval where the seeds allow one, the paired sign-flip p and the seeds won",
+            ),
+            "t + design cost": st.column_config.TextColumn(
+                "vs vanilla (t + design cost)",
+                width="large",
+                help="The same against vanilla given t plus the whole design cost",
             ),
             "I": st.column_config.NumberColumn("I %", format="%+.1f", width="small", help="I alone, for sorting"),
+            "I (t + design cost)": st.column_config.NumberColumn(
+                "I % (t + dc)", format="%+.1f", width="small", help="I at t + design cost alone, for sorting"
+            ),
         },
         key="experiments.table",
     )

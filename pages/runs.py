@@ -113,13 +113,6 @@ def show_live(experiment_id: int, first_status: str) -> None:
             "share": st.column_config.ProgressColumn("progress", min_value=0.0, max_value=1.0, format="percent")
         },
     )
-    summary = current_summary(exp["summary"])
-    if summary.get("per_seed"):
-        st.markdown("#### Design cost")
-        report = {"summary": summary}
-        st.caption(design_cost_text(report))
-        if not design_cost_table(report).empty:
-            st.dataframe(design_cost_table(report), key="runs_design_cost")
     st.markdown("#### Grid trainings")
     if grid_tasks:
         table = status_grid(grid_tasks, spec)
@@ -130,6 +123,13 @@ def show_live(experiment_id: int, first_status: str) -> None:
         st.caption(" · ".join(f"{s}: {(table == s).to_numpy().sum()}" for s in STATE_COLOURS))
     else:
         st.caption("The grid stage has not started yet.")
+    summary = current_summary(exp["summary"])
+    if summary.get("per_seed"):
+        st.markdown("#### Design cost")
+        report = {"summary": summary}
+        st.caption(design_cost_text(report))
+        if not design_cost_table(report).empty:
+            st.dataframe(design_cost_table(report), key="runs_design_cost")
     if status in ACTIVE:
         st.caption(f"Updated every {POLL_SECONDS:g} s from the store. Estimates use {rate.source}.")
     show_actions(exp)

@@ -327,11 +327,20 @@ with form:
             ["experiment", "per-seed"],
             key=KEY + "ordering",
             horizontal=True,
-            help="experiment: one easy→hard ordering from every seed's training rewards, so every seed ends at "
-            "one target; per-seed: each seed orders on its own (the thesis), which needs start and target named",
+            help="per-seed (recommended when you name the target): each seed orders its values from its own "
+            "grid, as the thesis did, so the seeds are independent runs and each is charged its own grid; it needs "
+            "the target named. experiment: one easy→hard ordering from every seed's grid, so every seed is charged "
+            "every seed's grid trainings",
             **PERSIST,
         )
         problems("ordering")
+        if st.session_state.get(KEY + "target_mode") == "choose" and st.session_state.get(KEY + "ordering") == (
+            "experiment"
+        ):
+            st.caption(
+                "With the target named, per-seed is recommended: each seed is then an independent run, charged only "
+                "its own grid. Under experiment ordering every seed is charged every seed's grid."
+            )
     with right:
         st.selectbox("Algorithm", list(family.algorithms), key=KEY + "algorithm", **PERSIST)
         problems("algorithm")

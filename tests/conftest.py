@@ -29,7 +29,7 @@ TINY_SPEC = {
         "policy_kwargs": {"net_arch": [8]},
     },
     "grid": {"timesteps": 512, "last_episodes": 2},
-    "evaluation": {"episodes": 2, "seed": 100, "final_episodes": 3},
+    "evaluation": {"episodes": 2, "seed": 100},
     "curriculum": {"phase_timesteps": 256},
     "seeds": [0, 1],
 }

@@ -85,7 +85,8 @@ def test_every_stored_stage_matches_what_its_inputs_give(finished_store):
         expected = (shortfall(van["eval_reward"]) - shortfall(cur["eval_reward"])) / shortfall(van["eval_reward"])
         assert entry["improvement"] == pytest.approx(expected)
         # scored on the held-out final episodes, not the design's 2
-        assert len(cur["eval_returns"]) == len(van["eval_returns"]) == TINY_SPEC["evaluation"]["final_episodes"]
+        final = ExperimentSpec.parse(TINY_SPEC).evaluation.final_episodes
+        assert len(cur["eval_returns"]) == len(van["eval_returns"]) == final != TINY_SPEC["evaluation"]["episodes"]
     rows = summary["per_seed"]
     assert [r["seed"] for r in rows] == TINY_SPEC["seeds"] and all(r["design_cost"] == design_cost for r in rows)
     c, v = np.array([r["curriculum"] for r in rows]), np.array([r["vanilla"] for r in rows])

@@ -15,6 +15,7 @@ import pytest
 from engine.curriculum import Curriculum, CurriculumEnv
 from engine.errors import SpecError
 from engine.pipeline import exported_curriculum
+from engine.spec import ExperimentSpec
 from engine.store import Store
 from tests.conftest import ROOT, TINY_SPEC, run_cli, write_spec
 
@@ -69,7 +70,8 @@ def test_the_readme_script_reproduces_the_engines_curriculum_run_exactly(experim
 
     model = PPO.load(tmp_path / "agent.zip", device="cpu")
     target = run["phases"][-1]
-    assert evaluate_policy_on(model, "pendulum", target, 2, 100) == run["eval_returns"]
+    final = ExperimentSpec.parse(SPEC).evaluation  # the held-out episodes that scored the run
+    assert evaluate_policy_on(model, "pendulum", target, final.final_episodes, final.final_seed) == run["eval_returns"]
 
 
 def test_export_writes_yaml_and_json_that_load_back_to_the_same_curriculum(experiment, tmp_path):

@@ -96,8 +96,17 @@ def test_experiment_list_shows_the_finished_experiment(finished_store, monkeypat
     assert row["status"] == "done"
     assert row["progress"] == 1.0
     assert row["I"] == pytest.approx(100 * improvement)
-    assert row["improvement"] == f"{100 * improvement:+.1f} % (2 seeds: too few for a CI)".replace("-", "−")
-    assert list(table.columns).index("improvement") < 5, "the headline comes before the wide columns"
+    won = sum(r["curriculum"] > r["vanilla"] for r in rows)
+    lead = row["same t"].split(" · ")[0]
+    # I leads unless it is unstable (vanilla within 5 % of T, or I unbounded); then the gain leads
+    assert lead.startswith(("I = ", "C − V = ")) and row["same t"].endswith(f"seeds won {won} of 2")
+    if lead.startswith("I = "):
+        assert lead.startswith(f"I = {100 * improvement:+.1f} %".replace("-", "−"))
+    assert row["t + design cost"].endswith(" of 2") and " · p = " in row["t + design cost"]
+    columns = list(table.columns)
+    assert columns.index("same t") < 5 and columns.index("t + design cost") < 6, (
+        "both headlines before the wide columns"
+    )
     links = {link.value: link.proto.query_string for link in at.page_link}
     assert links["Curves"] == "experiment=1"
     assert links["Runs"] == "experiment=1"

@@ -25,6 +25,7 @@ from streamlit.testing.v1 import AppTest
 from dashboard import curves_view, export, formatting, graph_view, ordering_view, report_data, results_view, vega
 from engine import planning
 from engine.results import experiment_report
+from engine.spec import ExperimentSpec
 from engine.store import Store
 from tests.fixtures.synthetic import EFFECTS, add_synthetic_experiment
 
@@ -265,19 +266,26 @@ def test_curves_page_shows_every_seed_and_the_paired_comparison(monkeypatch, fin
         assert shown["t"] == row["timesteps"]
     comparison = table(at, "vs vanilla (same t)")
     c = np.mean([r["curriculum"] for r in summary["per_seed"]])
-    assert comparison.loc[
-        "mean C (curriculum)", "vs vanilla (same t)"
-    ] == f"{c:.1f} (2 seeds: too few for a CI)".replace("-", "−")
-    markdown = " ".join(m.value for m in at.markdown)
-    assert "I = " in markdown and "against vanilla with the same steps t" in markdown
+    assert comparison.loc["mean C (curriculum)", "vs vanilla (same t)"] == (
+        f"{c:.1f} (no 95 % interval of a mean reward: none reached 93 % coverage on skewed seeds in the coverage"
+        " benchmark, at up to 20 seeds)"
+    ).replace("-", "−")
+    assert comparison.loc["seeds won (C_s > V_s)", "vs vanilla (same t)"] == (
+        f"{sum(r['curriculum'] > r['vanilla'] for r in summary['per_seed'])} of 2"
+    )
+    markdown = " ".join(m.value for m in at.markdown).replace("\\", "")
+    assert "vs vanilla (same t): " in markdown and "vs vanilla (t + design cost): " in markdown, "both, equal weight"
     assert any("How to read this" in c.value for c in at.caption)
+    # each seed was charged both seeds' 4 grid trainings of 512 steps (the experiment's ordering read them)
+    cost = next(c.value for c in at.caption if c.value.startswith("Design cost"))
+    assert "own grid trainings 2,048, other seeds' grid trainings 2,048, evaluations 6,400" in cost
     chart = figure(at, "curves_chart")
     drawn = [chart["datasets"][f"mean {i}"] for i in range(3)]
     assert all(drawn), "each run's mean line has its points"
     names = {r["run"] for rows in drawn for r in rows}
     assert sum("mean of 2 seeds" in n for n in names) == 3, "curriculum, vanilla and vanilla + design cost"
     hover = [[t["field"] for t in v["encoding"]["tooltip"]] for v in marks(chart, "point")]
-    assert hover and all("low" not in fields for fields in hover), "no CI to hover below 3 seeds (it would read 0.0)"
+    assert hover and all("low" not in fields for fields in hover), "no CI of a mean to hover (it would read 0.0)"
     t = max(e["curriculum"]["timesteps"] for e in real["seeds"])
     domains = [v["encoding"]["x"]["scale"]["domain"] for v in views(chart) if "x" in v.get("encoding", {})]
     assert domains and all(d == pytest.approx([0, 1.03 * t]) for d in domains), (
@@ -502,11 +510,14 @@ def test_band_is_drawn_only_where_every_seed_has_data():
     assert list(partial["mean"]) == pytest.approx([2.5, (7.5 + 2.5) / 2, (10 + 1.5) / 2])
 
 
-def test_band_ci_of_three_curves_is_the_range_of_their_values():
-    """With 3 seeds every resample mean has probability ≥ 1/27 > 2.5 %: the 95 % CI is [min, max] of the seeds."""
-    out = curves_view.band([[[0, 1], [10, 1]], [[0, 4], [10, 7]], [[0, 10], [10, 4]]], points=2)
-    assert list(out["low"]) == pytest.approx([1, 1]) and list(out["high"]) == pytest.approx([10, 7])
-    assert list(out["mean"]) == pytest.approx([5, 4])
+def test_band_has_no_ci_of_the_mean_where_the_coverage_benchmark_gives_none():
+    """No number of seeds up to 20 gave a mean's t-interval 93 % coverage on skewed seeds: no band claims 95 %."""
+    curves = [[[0, 1], [10, 1]], [[0, 4], [10, 7]], [[0, 10], [10, 4]]] * 7  # 21 seeds
+    out = curves_view.band(curves, points=2)
+    assert out["low"].isna().all() and out["high"].isna().all()
+    assert list(out["mean"]) == pytest.approx([5, 4]) and list(out["std"]) == pytest.approx(
+        [np.std([1, 4, 10]), np.std([1, 7, 4])]
+    )
 
 
 def test_curves_legend_says_which_band_and_seeds_get_their_own_colours(grid81):
@@ -544,7 +555,8 @@ def test_per_seed_table_lists_every_seed(real):
     per_seed = real["summary"]["per_seed"]
     assert out.loc["seed 1", "I"] == pytest.approx(per_seed[1]["improvement"])
     assert out.loc["seed 0", "curriculum"] == per_seed[0]["curriculum"]
-    assert out.loc["seed 0", "design cost"] == 4 * 512 + 16 * 2 * 200
+    # the experiment's ordering read both seeds' 4 grid trainings of 512 steps; its own 16 evaluations of 2 × 200
+    assert out.loc["seed 0", "design cost"] == 2 * 4 * 512 + 16 * 2 * 200
 
 
 def test_reward_grid_fixes_or_averages_the_other_parameters(grid81):
@@ -701,8 +713,12 @@ def test_report_offers_every_stored_model_with_the_lines_that_load_it(monkeypatc
     model = PPO.load(tmp_path / "m.zip", device="cpu")
     from engine.training import evaluate_policy_on
 
-    # The downloaded model is the run's final agent: it scores what the run's evaluation stored.
-    assert evaluate_policy_on(model, "pendulum", run["phases"][-1], 2, 100) == run["eval_returns"]
+    # The downloaded model is the run's final agent: it scores what the run's held-out evaluation stored.
+    final = ExperimentSpec.parse(rep["spec"]).evaluation
+    assert (
+        evaluate_policy_on(model, "pendulum", run["phases"][-1], final.final_episodes, final.final_seed)
+        == (run["eval_returns"])
+    )
 
 
 def test_a_run_model_that_is_not_the_stored_one_is_never_offered(finished_store, tmp_path):
@@ -769,7 +785,7 @@ def test_a_heatmap_past_1600_cells_is_one_image_of_exact_colours():
 
 def test_seeds_keep_their_order_and_empty_rows_their_place(tmp_path):
     """Seeds 2 and 10 are drawn in the report's order, not as text ("seed 10" < "seed 2"); a heatmap row without
-    any value keeps its place, blank; three seeds give the curves' hover a CI."""
+    any value keeps its place, blank; the curves' hover gives no CI of a mean, which no seed count supports."""
     with Store(tmp_path) as store:
         rep = experiment_report(store, add_synthetic_experiment(store, 2, 2, seeds=(2, 10, 3)))
     order = [f"seed {s}" for s in report_data.seeds(rep)]
@@ -781,4 +797,4 @@ def test_seeds_keep_their_order_and_empty_rows_their_place(tmp_path):
     (cells,) = marks(heat, "rect")
     assert cells["encoding"]["y"]["scale"]["domain"] == ["a", "b"] and len(heat["data"]["values"]) == 2
     hover = [[t["field"] for t in v["encoding"]["tooltip"]] for v in marks(curves_view.curves_figure(rep), "point")]
-    assert hover and all("low" in fields and "high" in fields for fields in hover)
+    assert hover and all("low" not in fields and "high" not in fields for fields in hover)

@@ -35,7 +35,9 @@ def runs(cur: float, van: float, full: float, t: int = 1024) -> dict:
 
 def test_compare_seed_by_hand():
     # T = -200; vanilla at -600 is 400 short, the curriculum at -300 is 100 short: 3/4 of the gap closed
-    row = compare_seed(3, runs(-300.0, -600.0, -400.0), grid_target=-350.0, target_reward=-200.0, design_cost=9000)
+    row = compare_seed(
+        3, runs(-300.0, -600.0, -400.0), grid_target=-350.0, target_reward=-200.0, design_cost={"total": 9000}
+    )
     assert row == {
         "seed": 3,
         "curriculum": -300.0,
@@ -52,16 +54,18 @@ def test_compare_seed_by_hand():
 
 
 def test_compare_seed_where_vanilla_passes_the_target_is_undefined_not_a_number():
-    row = compare_seed(0, runs(-300.0, -150.0, -250.0), grid_target=-350.0, target_reward=-200.0, design_cost=1)
+    row = compare_seed(
+        0, runs(-300.0, -150.0, -250.0), grid_target=-350.0, target_reward=-200.0, design_cost={"total": 1}
+    )
     assert row["improvement"] is None
     assert row["improvement_design_cost"] == pytest.approx(-1.0)  # 50 short vs 100 short
 
 
 def test_summarize_holds_every_seed_both_comparisons_and_the_plan():
     rows = [
-        compare_seed(0, runs(-300.0, -600.0, -400.0), -350.0, -200.0, 4096),
-        compare_seed(1, runs(-250.0, -300.0, -300.0, t=2048), -320.0, -200.0, 4096),
-        compare_seed(2, runs(-300.0, -200.0, -200.0), -330.0, -200.0, 2048),
+        compare_seed(0, runs(-300.0, -600.0, -400.0), -350.0, -200.0, {"total": 4096}),
+        compare_seed(1, runs(-250.0, -300.0, -300.0, t=2048), -320.0, -200.0, {"total": 4096}),
+        compare_seed(2, runs(-300.0, -200.0, -200.0), -330.0, -200.0, {"total": 2048}),
     ]
     plan = {"start": {"g": 10.0}, "target": {"g": 14.0}, "ordering": {"g": [10.0, 14.0]}, "ordering_rule": "x"}
     summary = summarize(rows, -200.0, seed=5, plan=plan)

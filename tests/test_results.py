@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import typing
-
 from engine.comparison import RUN_KINDS
 from engine.results import ExperimentReport, Run, SeedEntry, SeedFigures, Summary, experiment_report
 from engine.store import Store
@@ -40,6 +38,49 @@ def test_a_finished_experiment_has_the_typed_shape(finished_store):
         assert row["vanilla_design_cost"] == entry["vanilla_design_cost"]["eval_reward"]
 
 
-def test_every_typed_field_has_a_type():
-    for typed in (ExperimentReport, SeedEntry, Run, SeedFigures, Summary):
-        assert typing.get_type_hints(typed), typed.__name__
+def test_a_summary_stored_before_todays_rules_is_recomputed_from_its_seeds_on_reading(tmp_path):
+    import itertools
+    import math
+
+    import pytest
+
+    rows = [
+        {"seed": s, "curriculum": c, "vanilla": v, "vanilla_design_cost": w, "grid_target": -900.0, "timesteps": 1024,
+         "design_cost": 8192, "gain": c - v, "gain_design_cost": c - w, "improvement": None,
+         "improvement_design_cost": None}
+        for s, (c, v, w) in enumerate([(-300.0, -400.0, -350.0), (-250.0, -380.0, -260.0), (-420.0, -290.0, -300.0)])
+    ]  # fmt: skip
+    old = {
+        "format": 2,
+        "target_reward": -200.0,
+        "start": {"g": 10.0},
+        "target": {"g": 12.0},
+        "ordering": {"g": [10.0, 12.0]},
+        "ordering_rule": "experiment",
+        "seeds": 3,
+        "per_seed": rows,
+        "vs_vanilla": {"gain": {"value": 33.3, "low": -130.0, "high": 130.0}},  # the percentile bootstrap's [min, max]
+    }
+    from engine.spec import ExperimentSpec
+
+    spec = ExperimentSpec.parse({**TINY_SPEC, "parameters": {"g": [10.0, 12.0]}, "seeds": [0, 1, 2]})
+    with Store(tmp_path / "s") as store:
+        experiment_id = store.create_experiment(spec.to_dict(), spec.spec_hash, status="done")
+        store.set_summary(experiment_id, old)
+        report = experiment_report(store, experiment_id)
+    summary = report["summary"]
+    assert summary["held_out"] is False and "parts" not in summary["design_cost"]
+    gains = [100.0, 130.0, -130.0]
+    sd = math.sqrt(sum((g - 100 / 3) ** 2 for g in gains) / 2)
+    half = 4.302653 * sd / math.sqrt(3)  # the printed t table's two-sided 95 % quantile at 2 degrees of freedom
+    gain = summary["vs_vanilla"]["gain"]
+    assert (gain["low"], gain["high"]) == (
+        pytest.approx(100 / 3 - half, abs=1e-3),
+        pytest.approx(100 / 3 + half, abs=1e-3),
+    )
+    flips = [
+        abs(sum(sg * g for sg, g in zip(signs, gains, strict=True))) >= 100 - 1e-9
+        for signs in itertools.product((1, -1), repeat=3)
+    ]
+    assert summary["vs_vanilla"]["p_value"] == sum(flips) / 8
+    assert summary["vs_vanilla"]["seeds_won"] == 2 and summary["vs_vanilla_design_cost"]["seeds_won"] == 2

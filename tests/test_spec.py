@@ -110,11 +110,11 @@ def test_every_familys_default_hyperparameters_pass_the_spec_check(family):
         assert _hyperparameter_issues(algorithm, hparams) == []
 
 
-def test_per_seed_ordering_needs_a_named_start_and_target_and_no_pooling():
+def test_per_seed_ordering_needs_a_named_target_and_no_pooling():
     issues = dict(issues_of({**BASE, "ordering": "per-seed", "seeds": [0, 1]}))
-    assert "start and target" in issues["ordering"] and "ordering: experiment" in issues["ordering"]
-    issues = dict(issues_of({**BASE, "ordering": "per-seed", "target": {"g": 12.0, "m": 1.5}}))
-    assert "name start" in issues["ordering"]
+    assert "different target; name target" in issues["ordering"] and "ordering: experiment" in issues["ordering"]
+    target_only = {**BASE, "ordering": "per-seed", "target": {"g": 12.0, "m": 1.5}}
+    assert ExperimentSpec.parse(target_only).start is None, "each seed starts at its own easiest"
     both = {"start": {"g": 10.0, "m": 1.0}, "target": {"g": 12.0, "m": 1.5}}
     assert ExperimentSpec.parse({**BASE, "ordering": "per-seed", **both}).ordering == "per-seed"
     issues = dict(issues_of({**BASE, "ordering": "per-seed", "mode": "pooled", **both}))

@@ -51,23 +51,28 @@ def test_the_paired_gain_interval_is_the_t_interval_by_hand_at_three_seeds():
     assert got["gain"]["high"] == pytest.approx(100 / 3 + half, abs=0.05)
 
 
-def test_ten_seeds_get_a_t_interval_of_each_mean_only_from_twenty():
-    c, v = ten_seeds()
-    ten = compare(T, c, v, seed=0)
-    assert ten["curriculum"]["low"] is None
-    assert ten["curriculum"]["note"] == "10 seeds cannot give a 95 % interval of a mean reward (it needs 20)"
+def test_a_mean_reward_gets_no_interval_since_none_covers_skewed_seeds_but_the_t_interval_is_right():
     rng = np.random.default_rng(3)
     c20, v20 = rng.normal(-280, 40, 20), rng.normal(-330, 40, 20)
     got = compare(T, c20, v20, seed=0)["curriculum"]
+    assert got["low"] is None and "none reached 93 % coverage on skewed seeds" in got["note"]
+    low, high = mean_interval(c20)
     half = T_TABLE[20] * float(np.std(c20, ddof=1)) / math.sqrt(20)
-    assert (got["low"], got["high"]) == (pytest.approx(c20.mean() - half), pytest.approx(c20.mean() + half))
+    assert (low, high) == (pytest.approx(c20.mean() - half), pytest.approx(c20.mean() + half))
+
+
+def test_probability_of_improvement_has_no_interval_when_every_run_beats_every_other():
+    got = compare(T, [5.0 + i for i in range(10)], [float(-i) for i in range(10)], seed=0)
+    assert got["probability_of_improvement"]["value"] == 1.0
+    assert got["probability_of_improvement"]["low"] is None
+    assert "every curriculum run beats every vanilla run" in got["probability_of_improvement"]["note"]
 
 
 def test_below_the_measured_number_of_seeds_a_figure_gets_its_value_and_the_reason():
     got = compare(T, C, V, seed=0)
-    for key, figure in (("curriculum", "mean"), ("improvement", "improvement")):
+    for key in ("improvement", "probability_of_improvement"):
         assert got[key]["low"] is None and got[key]["high"] is None
-        assert f"it needs {MIN_SEEDS[figure]}" in got[key]["note"]
+        assert f"it needs {MIN_SEEDS[key]}" in got[key]["note"]
     assert format_estimate(got["improvement"], 3, percent=True).endswith(
         "(3 seeds cannot give a 95 % interval of I of the means (it needs 10))"
     )

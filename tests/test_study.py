@@ -19,6 +19,7 @@ from engine import study as studies
 from engine import study_report
 from engine.cli import main
 from engine.errors import SpecError
+from engine.keys import grid_keys
 from engine.store import Store
 from tests.conftest import ROOT, run_cli
 from tests.test_dashboard_views import figure, marks
@@ -92,6 +93,16 @@ def test_a_study_runs_every_environment_and_policy_and_reports_each(finished_stu
                 assert pol["vs_vanilla"]["gain"]["value"] == pytest.approx(np.mean(gains))
                 assert pol["vs_vanilla"]["gain"]["low"] <= np.mean(gains) <= pol["vs_vanilla"]["gain"]["high"]
                 assert all(runs[(seed, "curriculum")]["timesteps"] == env["t"] for seed in (0, 1, 2))
+    # the cost line, from the store's own rows: every grid training and every evaluation, each once
+    with Store(store) as s:
+        for env in rep["environments"]:
+            spec = studies.expand(studies.StudySpec.from_file(folder / "study.yaml"), {})
+            first = next(p.spec for p in spec if p.environment == env["name"])
+            keys = grid_keys(first).values()
+            trainings = s.trainings(keys)
+            assert env["cost"]["grid_steps"] == sum(t["timesteps"] for t in trainings.values())
+            evaluations = s.evaluation_steps(keys, first.evaluation.episodes, first.evaluation.seed)
+            assert env["cost"]["evaluation_steps"] == sum(evaluations.values()) > 0
     md = (folder / "report.md").read_text()
     assert "## Table 6.7 side by side" in md and "| pend | 1 | -200 | 1,024 | 3 | -1000.0 | -900.0 | +12.50 % |" in md
     assert md.count("| acro |") == 3  # the side-by-side row and one per policy
