@@ -10,7 +10,7 @@ ADDRESS ?= 127.0.0.1
 CHROMIUM := /usr/bin/chromium
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: run test check lint format bench bench-dashboard stats-bench savings batched-bench trainer-equivalence clean
+.PHONY: run test check lint format bench bench-dashboard stats-bench coverage-bench savings batched-bench trainer-equivalence clean
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -53,6 +53,9 @@ bench-dashboard: $(VENV)/.installed-dev $(CHROMIUM)
 
 stats-bench: $(VENV)/.installed
 	$(BIN)/python -m benchmarks.stats_bench
+
+coverage-bench: $(VENV)/.installed
+	$(BIN)/python -m benchmarks.coverage_bench --write docs/benchmarks.md
 
 batched-bench: $(VENV)/.installed
 	$(BIN)/python -m benchmarks.batched_bench

@@ -1,7 +1,7 @@
 """How long an experiment's statistics take: ``python -m benchmarks.stats_bench [--seeds 10] [--repeat 20]``.
 
-Times ``engine.pipeline.summarize`` (both comparisons, every bootstrap: 10 intervals of
-10,000 resamples) on invented per-seed rows, and one curve band of the Curves page, side by
+Times ``engine.pipeline.summarize`` (both comparisons: the t, Fieller and logit-DeLong intervals
+and the sign-flip tests) on invented per-seed rows, and one curve band of the Curves page, side by
 side in one run. Prints the median and the worst of ``--repeat`` runs against the 200 ms
 target; the dashboard reads the stored summary, so a page pays this only when a
 comparison is computed.
@@ -30,7 +30,7 @@ def rows(n: int) -> list[dict]:
             "vanilla": {"eval_reward": float(rng.normal(-350, 60))},
             "vanilla_design_cost": {"eval_reward": float(rng.normal(-250, 60))},
         }
-        out.append(compare_seed(s, runs, -320.0, -200.0, 300_000))
+        out.append(compare_seed(s, runs, -320.0, -200.0, {"total": 300_000}))
     return out
 
 
@@ -60,7 +60,7 @@ def main() -> None:
     curve = timed(lambda: band(curves, 0.6, 200), args.repeat)
     print(f"{'what':<48} {'median ms':>10} {'max ms':>8} {'target ms':>10} {'median / target':>16}")
     for what, t in (
-        (f"summary of {args.seeds} seeds (10 bootstrap CIs)", summary),
+        (f"summary of {args.seeds} seeds (intervals and sign-flip tests)", summary),
         (f"one curve band, {args.seeds} seeds × 200 points", curve),
     ):
         med = statistics.median(t)

@@ -15,7 +15,7 @@ from dashboard.curves_view import RUN_COLORS, RUN_LABELS, band
 from dashboard.results_view import AGAINST, FIGURES, figure_cell, has_comparison
 from dashboard.vega import SCHEMA, records, zero_rule
 from engine.keys import environment_label
-from engine.stats import format_estimate
+from engine.stats import format_estimate, format_p
 
 __all__ = ["AGAINST", "comparable", "comparison_rows", "forest", "forest_figure", "forest_panel", "mean_curves_figure"]
 
@@ -44,7 +44,7 @@ def comparison_rows(overviews: Sequence[Mapping], against: str = "vs_vanilla") -
         for label, key, how in FIGURES:
             row[label] = figure_cell(comparison, key, how)
         row["seeds won"] = f"{comparison['seeds_won']} of {comparison['seeds']}"
-        row["p"] = f"{comparison['p_value']:.3f}"
+        row["p"] = format_p(comparison["p_value"])
         parts = summary["design_cost"].get("parts")
         row["design cost (grid + evaluations)"] = (
             f"{parts['total']:,.0f} ({parts['own_grid'] + parts['other_grids']:,.0f} + {parts['evaluations']:,.0f})"

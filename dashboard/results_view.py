@@ -12,7 +12,7 @@ import pandas as pd
 
 from dashboard.formatting import combination_label, format_number
 from engine.comparison import AGAINST, DESIGN_COST_PARTS, FIGURES, SUMMARY_FORMAT, design_cost_line, headlines
-from engine.stats import HOW_TO_READ, MIN_SEEDS_FOR_IQM, format_estimate
+from engine.stats import HOW_TO_READ, MIN_SEEDS_FOR_IQM, format_estimate, format_p
 
 __all__ = [
     "AGAINST",
@@ -53,7 +53,7 @@ def figure_cell(comparison: Mapping, key: str, how: Mapping) -> str:
     """One figure of a comparison as text with its interval (or the reason for none)."""
     if key == "improvement" and comparison["vanilla_reached_target"]:
         return "undefined: vanilla reached the target"
-    return format_estimate(comparison[key], comparison["seeds"], **how)
+    return format_estimate(comparison[key], comparison["seeds"], short=True, **how)
 
 
 def headline(report: Mapping) -> list[str]:
@@ -66,7 +66,7 @@ def comparison_table(report: Mapping) -> pd.DataFrame:
     summary = report["summary"]
     rows = {label: {AGAINST[a]: figure_cell(summary[a], key, how) for a in AGAINST} for label, key, how in FIGURES}
     rows["seeds won (C_s > V_s)"] = {AGAINST[a]: f"{summary[a]['seeds_won']} of {summary[a]['seeds']}" for a in AGAINST}
-    rows["p (paired sign-flip test of the gain)"] = {AGAINST[a]: f"{summary[a]['p_value']:.3f}" for a in AGAINST}
+    rows["p (paired sign-flip test of the gain)"] = {AGAINST[a]: format_p(summary[a]["p_value"]) for a in AGAINST}
     if summary["seeds"] >= MIN_SEEDS_FOR_IQM:
         rows["IQM of C / of V"] = {
             AGAINST[a]: f"{summary[a]['iqm_curriculum']:.1f} / {summary[a]['iqm_vanilla']:.1f}" for a in AGAINST

@@ -64,6 +64,8 @@ SCALARS: dict[str, str] = {
     "evaluation.episodes": "int",
     "evaluation.seed": "int",
     "evaluation.scope": "text",
+    "evaluation.final_episodes": "int",
+    "evaluation.final_seed": "int",
     "curriculum.phase_timesteps": "int",
     "curriculum.reward_threshold": "float?",
     "curriculum.window": "int",

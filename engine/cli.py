@@ -313,7 +313,7 @@ def _print_summary(experiment_id: int, spec, summary: dict) -> None:
     from rich.table import Table
 
     from engine.comparison import FIGURES, design_cost_line, headlines
-    from engine.stats import HOW_TO_READ, format_estimate
+    from engine.stats import HOW_TO_READ, format_estimate, format_p
 
     names = list(spec.names)
     label = lambda c: ", ".join(f"{n}={c[n]:g}" for n in names) if c else "each seed's own easiest"  # noqa: E731
@@ -354,10 +354,10 @@ def _print_summary(experiment_id: int, spec, summary: dict) -> None:
             if key == "improvement" and comparison["vanilla_reached_target"]:
                 cells.append("undefined: vanilla reached the target")
             else:
-                cells.append(format_estimate(comparison[key], n, **how))
+                cells.append(format_estimate(comparison[key], n, short=True, **how))
         figures.add_row(text, *cells)
     figures.add_row("seeds won (C_s > V_s)", *(f"{c['seeds_won']} of {n}" for c in both))
-    figures.add_row("p (paired sign-flip test of the gain)", *(f"{c['p_value']:.3f}" for c in both))
+    figures.add_row("p (paired sign-flip test of the gain)", *(format_p(c["p_value"]) for c in both))
     if n >= 4:
         figures.add_row("IQM of C / of V", *(f"{c['iqm_curriculum']:.1f} / {c['iqm_vanilla']:.1f}" for c in both))
     console = Console(width=max(Console().width, 120))  # a pipe's 80 columns would cut the headers

@@ -60,6 +60,7 @@ __all__ = [
     "distance",
     "fieller_improvement",
     "format_estimate",
+    "format_p",
     "gain_leads",
     "headline",
     "holm",
@@ -76,7 +77,7 @@ CONFIDENCE = 0.95
 """The confidence level of every interval."""
 MIN_COVERAGE = 0.93
 """The least coverage, in every cell of the coverage benchmark, of an interval the tool calls 95 %."""
-MIN_SEEDS: dict[str, int | None] = {"mean": None, "gain": 3, "improvement": 10, "probability_of_improvement": 10}
+MIN_SEEDS: dict[str, int | None] = {"mean": None, "gain": 3, "improvement": 10, "probability_of_improvement": 3}
 """The fewest seeds at which each figure gets an interval: the smallest n of the coverage benchmark
 (``docs/benchmarks.md``, "Interval coverage") from which every cell covers at least ``MIN_COVERAGE``.
 None: no n up to 20 does (the t-interval of one mean covers 92 % of skewed seeds even at 20), so a
@@ -97,13 +98,15 @@ SIGN_FLIP_DRAWS = 100_000
 
 
 HOW_TO_READ = (
-    "How to read this: brackets are 95 % confidence intervals over the {n} seeds, printed only where the "
-    "coverage benchmark shows they cover at least 93 % at that many seeds (Student-t for the means and the "
-    "paired gain, Fieller for I, logit-DeLong for P(C > V)). An interval that crosses 0 (or 0.5 for P(C > V)) "
-    "means these seeds cannot tell the curriculum from vanilla training. p is the exact paired sign-flip test "
-    "of the gain. P(C > V) is the chance that a random curriculum run beats a random vanilla run; "
-    '"seeds won" counts the seeds whose curriculum run beat their own vanilla run. I is computed from the '
-    "mean rewards, with shortfall δ(R) = max(0, T − R)."
+    "How to read this: brackets are 95 % confidence intervals over the {n} seeds, each printed only from the "
+    "number of seeds at which the coverage benchmark shows it covers at least 93 %: the paired gain from "
+    f"{MIN_SEEDS['gain']} (Student-t), P(C > V) from {MIN_SEEDS['probability_of_improvement']} (logit-DeLong), "
+    f"I from {MIN_SEEDS['improvement']} (Fieller); a mean reward alone gets none (no rule covered skewed seeds at "
+    "up to 20). An interval that crosses 0 (or 0.5 for P(C > V)) means these seeds cannot "
+    "tell the curriculum from vanilla training. p is the exact paired sign-flip test of the gain. P(C > V) is the "
+    'chance that a random curriculum run beats a random vanilla run; "seeds won" counts the seeds whose '
+    "curriculum run beat their own vanilla run. I is computed from the mean rewards, with shortfall "
+    "δ(R) = max(0, T − R)."
 )
 """The note under every comparison, in the CLI and the dashboard; ``{n}`` is the number of seeds."""
 
@@ -116,6 +119,8 @@ class Estimate(TypedDict):
     high: float | None
     note: NotRequired[str]
     """Why there is no interval (too few seeds for this figure, or no finite interval)."""
+    short: NotRequired[str]
+    """The same in a few words, for a table cell: ``no CI below 10 seeds``, ``no finite CI``, ``no CI``."""
 
 
 class Comparison(TypedDict):
@@ -319,16 +324,19 @@ def compare(target: float, curriculum: Sequence[float], vanilla: Sequence[float]
         reason = no_interval_reason(figure, n)
         if value is None:
             return {"value": None, "low": None, "high": None}
+        need = MIN_SEEDS[figure]
+        short = "no CI" if need is None else f"no CI below {need} seeds"
         if reason is None:
             found = bounds()
             if found is not None:
                 return {"value": value, "low": _finite(found[0]), "high": _finite(found[1])}
+            short = "no finite CI"
             reason = (
                 "no finite interval: vanilla's shortfall from T is within noise of 0"
                 if figure == "improvement"
                 else "no interval: every curriculum run beats every vanilla run, or none does"
             )
-        return {"value": value, "low": None, "high": None, "note": reason}
+        return {"value": value, "low": None, "high": None, "note": reason, "short": short}
 
     headline = improvement(target, float(v.mean()), float(c.mean()))
     reached = math.isnan(headline)
@@ -352,13 +360,18 @@ def compare(target: float, curriculum: Sequence[float], vanilla: Sequence[float]
 
 
 def format_estimate(
-    estimate: Estimate, seeds: int, percent: bool = False, digits: int = 1, signed: bool | None = None
+    estimate: Estimate,
+    seeds: int,
+    percent: bool = False,
+    digits: int = 1,
+    signed: bool | None = None,
+    short: bool = False,
 ) -> str:
     """``−35.5 % [−80.1, +12.0] (95 % CI, 10 seeds)``; the value alone, with the reason, when there is no interval.
 
     ``percent`` writes fractions as percentages with one decimal; otherwise numbers get
     ``digits`` decimals. ``signed`` (default: as ``percent``) writes a + before positives,
-    as differences need.
+    as differences need. ``short`` gives the few-word reason (``Estimate.short``), for a table cell.
 
     >>> format_estimate({"value": -0.355, "low": -0.801, "high": 0.12}, 10, percent=True)
     '−35.5 % [−80.1, +12.0] (95 % CI, 10 seeds)'
@@ -375,7 +388,7 @@ def format_estimate(
 
     head = text(value) + (" %" if percent else "")
     if estimate["low"] is None or estimate["high"] is None:
-        note = estimate.get("note") or f"{seeds} seed{'s' if seeds != 1 else ''}: no interval"
+        note = (estimate.get("short") if short else None) or estimate.get("note") or f"{seeds} seeds: no interval"
         return f"{head} ({note})"
     return f"{head} [{text(estimate['low'])}, {text(estimate['high'])}] (95 % CI, {seeds} seeds)"
 
@@ -402,7 +415,8 @@ def gain_leads(comparison: Comparison, target: float) -> bool:
 def headline(comparison: Comparison, target: float, compact: bool = False) -> str:
     """One comparison in a line: I and the gain (the gain first where I is unstable), p and seeds won.
 
-    ``compact`` keeps the leading figure only, without its seed count, for a table cell.
+    ``compact`` keeps the leading figure only, for a table cell: its interval without the seed count, or
+    "no CI" in place of the reason.
 
     >>> c = compare(-200.0, [-300.0, -250.0, -320.0], [-400.0, -380.0, -290.0], seed=0)
     >>> for part in headline(c, -200.0).split(" · "):
@@ -413,15 +427,30 @@ def headline(comparison: Comparison, target: float, compact: bool = False) -> st
     seeds won 2 of 3
     """
     n = comparison["seeds"]
-    gain = "C − V = " + format_estimate(comparison["gain"], n, signed=True)
+
+    def shown(estimate: Estimate, **how) -> str:
+        if not compact:
+            return format_estimate(estimate, n, **how)
+        return format_estimate(estimate, n, short=True, **how).replace(f" (95 % CI, {n} seeds)", "")
+
+    gain = "C − V = " + shown(comparison["gain"], signed=True)
     if comparison["vanilla_reached_target"]:
         i = "I undefined (vanilla reached T)"
     else:
-        i = "I = " + format_estimate(comparison["improvement"], n, percent=True)
+        i = "I = " + shown(comparison["improvement"], percent=True)
     parts = [gain, i] if gain_leads(comparison, target) else [i, gain]
     if compact:
-        parts = [parts[0].replace(f" (95 % CI, {n} seeds)", "")]
-    return " · ".join([*parts, f"p = {comparison['p_value']:.2f}", f"seeds won {comparison['seeds_won']} of {n}"])
+        parts = parts[:1]
+    return " · ".join([*parts, f"p = {format_p(comparison['p_value'])}", f"seeds won {comparison['seeds_won']} of {n}"])
+
+
+def format_p(p: float) -> str:
+    """A p-value to two decimals, or to one significant digit below 0.01 (``0.002``), never as 0.
+
+    >>> format_p(0.0273), format_p(0.00195), format_p(1.0)
+    ('0.03', '0.002', '1.00')
+    """
+    return f"{p:.2f}" if p >= 0.01 else f"{p:.1g}"
 
 
 def _wins(c: np.ndarray, v: np.ndarray) -> np.ndarray:

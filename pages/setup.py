@@ -306,6 +306,19 @@ with form:
             **PERSIST,
         )
         problems("evaluation.scope")
+    left, middle, _ = st.columns(3)
+    with left:
+        number(
+            "Final episodes (held out)",
+            "evaluation.final_episodes",
+            help="Episodes that score every curriculum and vanilla run on the target: what the headline rests on",
+        )
+    with middle:
+        number(
+            "Final seed",
+            "evaluation.final_seed",
+            help="Final episode i resets with this seed + i: episodes the design's evaluations never saw",
+        )
 
     st.subheader("Training")
     left, middle, right = st.columns(3)

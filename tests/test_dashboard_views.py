@@ -266,10 +266,8 @@ def test_curves_page_shows_every_seed_and_the_paired_comparison(monkeypatch, fin
         assert shown["t"] == row["timesteps"]
     comparison = table(at, "vs vanilla (same t)")
     c = np.mean([r["curriculum"] for r in summary["per_seed"]])
-    assert comparison.loc["mean C (curriculum)", "vs vanilla (same t)"] == (
-        f"{c:.1f} (no 95 % interval of a mean reward: none reached 93 % coverage on skewed seeds in the coverage"
-        " benchmark, at up to 20 seeds)"
-    ).replace("-", "−")
+    assert comparison.loc["mean C (curriculum)", "vs vanilla (same t)"] == f"{c:.1f} (no CI)".replace("-", "−")
+    assert comparison.loc["reward gain C − V", "vs vanilla (same t)"].endswith("(no CI below 3 seeds)")
     assert comparison.loc["seeds won (C_s > V_s)", "vs vanilla (same t)"] == (
         f"{sum(r['curriculum'] > r['vanilla'] for r in summary['per_seed'])} of 2"
     )

@@ -70,9 +70,9 @@ def test_probability_of_improvement_has_no_interval_when_every_run_beats_every_o
 
 def test_below_the_measured_number_of_seeds_a_figure_gets_its_value_and_the_reason():
     got = compare(T, C, V, seed=0)
-    for key in ("improvement", "probability_of_improvement"):
-        assert got[key]["low"] is None and got[key]["high"] is None
-        assert f"it needs {MIN_SEEDS[key]}" in got[key]["note"]
+    assert got["improvement"]["low"] is None and got["improvement"]["high"] is None
+    assert f"it needs {MIN_SEEDS['improvement']}" in got["improvement"]["note"]
+    assert got["probability_of_improvement"]["low"] is not None, "3 unseparated seeds give P(C > V) an interval"
     assert format_estimate(got["improvement"], 3, percent=True).endswith(
         "(3 seeds cannot give a 95 % interval of I of the means (it needs 10))"
     )
