@@ -150,9 +150,9 @@ class Cell:
     coverage: dict[str, float | None] = field(default_factory=dict)
     """Per figure, the share of (printed) intervals that contain the truth; None where none was printed."""
     printed: float = 1.0
+    """The share of replications for which ``compare`` would print an interval of I."""
     printed_p: float = 1.0
     """The share of replications where P(C > V) got an interval."""
-    """The share of replications for which ``compare`` would print an interval of I."""
     size: float | None = None
     """At effect 0: the share of replications with sign-flip p < ``ALPHA``."""
 

@@ -12,8 +12,9 @@ from collections.abc import Mapping, Sequence
 import pandas as pd
 
 from dashboard.curves_view import RUN_COLORS, RUN_LABELS, band
-from dashboard.results_view import AGAINST, FIGURES, figure_cell, has_comparison
+from dashboard.results_view import AGAINST, FIGURES, has_comparison
 from dashboard.vega import SCHEMA, records, zero_rule
+from engine.comparison import figure_cell, split_text
 from engine.keys import environment_label
 from engine.stats import format_estimate, format_p
 
@@ -46,13 +47,13 @@ def comparison_rows(overviews: Sequence[Mapping], against: str = "vs_vanilla") -
         row["seeds won"] = f"{comparison['seeds_won']} of {comparison['seeds']}"
         row["p"] = format_p(comparison["p_value"])
         parts = summary["design_cost"].get("parts")
-        row["design cost (grid + evaluations)"] = (
-            f"{parts['total']:,.0f} ({parts['own_grid'] + parts['other_grids']:,.0f} + {parts['evaluations']:,.0f})"
+        row["design cost"] = (
+            f"{parts['total']:,.0f}: {split_text(parts)}"
             if parts
             else f"{summary['design_cost']['mean']:,.0f} (not split)"
         )
         rows.append(row)
-    extra = ["seeds won", "p", "design cost (grid + evaluations)"]
+    extra = ["seeds won", "p", "design cost"]
     columns = ["experiment", "environment", "seeds", "target reward T", *(f[0] for f in FIGURES), *extra]
     return pd.DataFrame(rows, columns=columns)
 
@@ -140,6 +141,10 @@ def _without_row_labels(lay: Mapping) -> dict:
     return {**lay, "encoding": {**encoding, "y": {**encoding["y"], "axis": None}}}
 
 
+BAND_WORDS = "± std over seeds"
+"""The band of the mean curves: a mean gets no CI (``stats.MIN_SEEDS``), so the spread over seeds."""
+
+
 def mean_curves_figure(overviews: Sequence[Mapping], smoothing: float = 0.6, points: int = 120) -> dict:
     """Each experiment's mean curriculum and vanilla (same t) curves, one panel each, over the steps every seed has."""
     chosen = list(overviews)
@@ -147,17 +152,17 @@ def mean_curves_figure(overviews: Sequence[Mapping], smoothing: float = 0.6, poi
     for o in chosen:
         for kind in ("curriculum", "vanilla"):
             b = band([e[kind]["curve"] for e in o["seeds"] if e.get(kind)], smoothing, points)
-            name = f"{RUN_LABELS[kind]} (mean, 95 % CI band)"
+            name = f"{RUN_LABELS[kind]} (mean, {BAND_WORDS})"
             rows += records(
-                {"experiment": _title(o), "run": name, "step": st, "reward": m, "low": lo, "high": hi}
-                for st, m, lo, hi in zip(b.step, b["mean"], b["low"], b["high"], strict=True)
+                {"experiment": _title(o), "run": name, "step": st, "reward": m, "low": m - sd, "high": m + sd}
+                for st, m, sd in zip(b.step, b["mean"], b["std"], strict=True)
             )
     kinds = ("curriculum", "vanilla")
     color = {
         "field": "run",
         "type": "nominal",
         "scale": {
-            "domain": [f"{RUN_LABELS[k]} (mean, 95 % CI band)" for k in kinds],
+            "domain": [f"{RUN_LABELS[k]} (mean, {BAND_WORDS})" for k in kinds],
             "range": [RUN_COLORS[k] for k in kinds],
         },
         "legend": {"orient": "bottom", "title": None, "labelLimit": 400, "symbolType": "stroke", "symbolOpacity": 1},

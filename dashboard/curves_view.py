@@ -68,9 +68,7 @@ SEED_COLORS = ("#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#2ca02c",
 """One colour per seed when individual seeds are drawn, repeated past eight."""
 
 
-def band(
-    curves: Sequence[Sequence[Sequence[float]]], smoothing: float = 0.0, points: int = 200, seed: int = 0
-) -> pd.DataFrame:
+def band(curves: Sequence[Sequence[Sequence[float]]], smoothing: float = 0.0, points: int = 200) -> pd.DataFrame:
     """Mean over seeds of curves given as [[step, value], ...], only where every curve has data.
 
     Each curve is smoothed (``ema``) in its own episode order, then linearly interpolated
@@ -80,7 +78,6 @@ def band(
     behind every point. Columns: ``step``, ``mean``, ``std`` (population std, ddof 0),
     ``low`` and ``high`` (the Student-t 95 % interval of the mean, ``stats.mean_interval``;
     NaN wherever ``stats.no_interval_reason("mean", n)`` gives a reason: its coverage is not shown) and ``n``.
-    ``seed`` is kept for callers and has no effect: the interval draws nothing.
     """
     columns = ["step", "mean", "std", "low", "high", "n"]
     curves = [c for c in curves if len(c)]
@@ -115,7 +112,7 @@ def curves_figure(
     phase_seed: int | None = None,
     points: int = 200,
     whole_design_cost: bool = False,
-    band_kind: str = "ci",
+    band_kind: str = "std",
 ) -> dict:
     """Training reward against env steps for the three runs: the mean over seeds with a band, seeds on request.
 
@@ -164,7 +161,7 @@ def curves_figure(
                         {"run": label, "seed": f"seed {seed}", "step": p[0], "reward": float(r)}
                         for p, r in zip(curve, smoothed, strict=True)
                     ]
-    title = f"mean over seeds; band: {BANDS[band_kind]}" + ("; no CI below 3 seeds" if no_band else "")
+    title = f"mean over seeds; band: {BANDS[band_kind]}" + ("; no CI of a mean (see below)" if no_band else "")
     color = {
         "field": "run",
         "type": "nominal",
@@ -193,7 +190,7 @@ def curves_figure(
             }
         )
     for i, (_, has_ci) in enumerate(means):
-        # a formatted tooltip writes null as 0.0: a run without a CI (below 3 seeds) shows none
+        # a formatted tooltip writes null as 0.0: a run without a CI of its mean shows none
         interval = [
             {"field": "low", "type": "quantitative", "format": ".1f", "title": "95 % CI low"},
             {"field": "high", "type": "quantitative", "format": ".1f", "title": "95 % CI high"},

@@ -56,7 +56,7 @@ def experiment_rows(store: Store) -> pd.DataFrame:
     rows = []
     for exp in store.experiments():
         spec = exp["spec"]
-        summary = current_summary(exp["summary"])
+        summary = current_summary(exp["summary"], spec)
         texts, values = (
             {"vs_vanilla": "", "vs_vanilla_design_cost": ""},
             {"vs_vanilla": None, "vs_vanilla_design_cost": None},

@@ -11,8 +11,17 @@ from collections.abc import Mapping
 import pandas as pd
 
 from dashboard.formatting import combination_label, format_number
-from engine.comparison import AGAINST, DESIGN_COST_PARTS, FIGURES, SUMMARY_FORMAT, design_cost_line, headlines
-from engine.stats import HOW_TO_READ, MIN_SEEDS_FOR_IQM, format_estimate, format_p
+from engine.comparison import (
+    AGAINST,
+    DESIGN_COST_PARTS,
+    FIGURES,
+    SUMMARY_FORMAT,
+    design_cost_line,
+    figure_cell,
+    headlines,
+    ordering_label,
+)
+from engine.stats import HOW_TO_READ, MIN_SEEDS_FOR_IQM, format_p
 
 __all__ = [
     "AGAINST",
@@ -21,7 +30,6 @@ __all__ = [
     "comparison_table",
     "design_cost_table",
     "design_cost_text",
-    "figure_cell",
     "has_comparison",
     "headline",
     "how_to_read",
@@ -47,13 +55,6 @@ PER_SEED_FORMATS = {
 def has_comparison(report: Mapping) -> bool:
     """Whether the experiment's summary holds the paired comparison (a finished compare stage of this version)."""
     return (report.get("summary") or {}).get("format") == SUMMARY_FORMAT
-
-
-def figure_cell(comparison: Mapping, key: str, how: Mapping) -> str:
-    """One figure of a comparison as text with its interval (or the reason for none)."""
-    if key == "improvement" and comparison["vanilla_reached_target"]:
-        return "undefined: vanilla reached the target"
-    return format_estimate(comparison[key], comparison["seeds"], short=True, **how)
 
 
 def headline(report: Mapping) -> list[str]:
@@ -131,7 +132,7 @@ def plan_text(report: Mapping) -> str:
         if summary.get("held_out", True)
         else "; scored on the design's own episodes (stored before held-out scoring)"
     )
-    return f"start ({start}) → target ({target}); ordering ({summary['ordering_rule']}): {ordering}{held}"
+    return f"start ({start}) → target ({target}); ordering ({ordering_label(summary)}): {ordering}{held}"
 
 
 def how_to_read(report: Mapping) -> str:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from dashboard.compare_view import forest, forest_panel
 from engine.stats import format_estimate
-from engine.study_report import read_report
+from engine.study_report import policy_figures, read_report
 
 __all__ = ["REPORT_FOLDERS", "compare_links", "find_reports", "policy_forest"]
 
@@ -48,9 +48,11 @@ def policy_forest(rep: Mapping, against: str = "vs_vanilla") -> dict:
 
     Rewards differ in scale between environments, so the plot shows the two scale-free
     figures; the report's tables give the reward gains. A missing dot is an undefined I
-    (vanilla reached the target).
+    (vanilla reached the target); a dot without whiskers has no interval (too few seeds).
     """
-    rows = [(env, p) for env in rep["environments"] for p in env["policies"] if p["status"] == "done"]
+    # each policy's figures as the report computes them from its seeds (engine.study_report.policy_figures)
+    # (a policy whose runs are another's, seed for seed, is left out, as in the report's tables)
+    rows = [(env, p) for env in rep["environments"] for p in policy_figures(env) if not p["duplicate_of"]]
     labels = [f"{env['name']} · {p['policy']}" for env, p in rows]
     panels = []
     for key, scale, zero, title in (

@@ -312,8 +312,8 @@ def _print_summary(experiment_id: int, spec, summary: dict) -> None:
     from rich.markup import escape
     from rich.table import Table
 
-    from engine.comparison import FIGURES, design_cost_line, headlines
-    from engine.stats import HOW_TO_READ, format_estimate, format_p
+    from engine.comparison import FIGURES, design_cost_line, figure_cell, headlines, ordering_label, split_text
+    from engine.stats import HOW_TO_READ, format_p
 
     names = list(spec.names)
     label = lambda c: ", ".join(f"{n}={c[n]:g}" for n in names) if c else "each seed's own easiest"  # noqa: E731
@@ -321,15 +321,15 @@ def _print_summary(experiment_id: int, spec, summary: dict) -> None:
     title = (
         f"experiment {experiment_id}: {escape(spec.name)}\n"
         f"target reward T = {summary['target_reward']:g} · start ({label(summary['start'])}) · "
-        f"target ({label(summary['target'])}) · ordering ({summary['ordering_rule']}): {ordering}"
+        f"target ({label(summary['target'])}) · ordering ({ordering_label(summary)}): {ordering}"
     )
     table = Table(title=title)
-    columns = ("seed", "t", "design cost", "of it: grid / evaluations", "curriculum C", "vanilla V (t)")
+    columns = ("seed", "t", "design cost", "of it", "curriculum C", "vanilla V (t)")
     for col in (*columns, "vanilla (t + design cost)", "grid on target", "C − V", "I (t)", "I (t + design cost)"):
         table.add_column(col, justify="right")
     for r in summary["per_seed"]:
         parts = r.get("design_cost_parts")
-        split = f"{parts['own_grid'] + parts['other_grids']:,} / {parts['evaluations']:,}" if parts else "not split"
+        split = split_text(parts) if parts else "not split"
         table.add_row(
             str(r["seed"]),
             f"{r['timesteps']:,}",
@@ -349,13 +349,7 @@ def _print_summary(experiment_id: int, spec, summary: dict) -> None:
         figures.add_column(col, justify="right" if col != "figure" else "left")
     both = (summary["vs_vanilla"], summary["vs_vanilla_design_cost"])
     for text, key, how in FIGURES:
-        cells = []
-        for comparison in both:
-            if key == "improvement" and comparison["vanilla_reached_target"]:
-                cells.append("undefined: vanilla reached the target")
-            else:
-                cells.append(format_estimate(comparison[key], n, short=True, **how))
-        figures.add_row(text, *cells)
+        figures.add_row(text, *(figure_cell(comparison, key, how) for comparison in both))
     figures.add_row("seeds won (C_s > V_s)", *(f"{c['seeds_won']} of {n}" for c in both))
     figures.add_row("p (paired sign-flip test of the gain)", *(format_p(c["p_value"]) for c in both))
     if n >= 4:

@@ -25,7 +25,10 @@ __all__ = [
     "current_summary",
     "design_cost_line",
     "design_cost_parts",
+    "figure_cell",
     "headlines",
+    "ordering_label",
+    "split_text",
     "summarize",
 ]
 
@@ -151,8 +154,11 @@ def summarize(
     }
 
 
-def current_summary(summary: Mapping[str, Any] | None, seed: int = 0) -> dict:
+def current_summary(summary: Mapping[str, Any] | None, spec: Mapping[str, Any]) -> dict:
     """A stored summary in ``SUMMARY_FORMAT``: a format-2 one recomputed from its seeds' rewards.
+
+    ``spec`` is the experiment's stored spec; its ``evaluation.seed`` seeds the sign-flip draws, as
+    the compare stage's do.
 
     Its runs were scored on the design's own episodes and its design cost has no parts; the
     result says so (``held_out`` False, no ``design_cost.parts``). Anything else is returned as stored.
@@ -161,6 +167,7 @@ def current_summary(summary: Mapping[str, Any] | None, seed: int = 0) -> dict:
     if summary.get("format") != 2 or not summary.get("per_seed"):
         return summary
     plan = {k: summary.get(k) for k in ("start", "target", "ordering", "ordering_rule")}
+    seed = ((spec or {}).get("evaluation") or {}).get("seed", 10_000)
     out = summarize(summary["per_seed"], summary["target_reward"], seed=seed, plan=plan, held_out=False)
     return {**summary, **out}
 
@@ -189,6 +196,32 @@ DESIGN_COST_PARTS = {
 """The parts of a seed's design cost (``design_cost_parts``), as people read them."""
 
 
+def ordering_label(summary: Mapping[str, Any]) -> str:
+    """Whose ordering a summary shows: the experiment's, or under per-seed ordering the first seed's own."""
+    rule = summary.get("ordering_rule", "experiment")
+    first = (summary.get("per_seed") or [{}])[0].get("seed")
+    return f"per-seed, seed {first}'s own" if rule == "per-seed" and first is not None else rule
+
+
+def figure_cell(comparison: Mapping[str, Any], key: str, how: Mapping[str, Any]) -> str:
+    """One figure of a comparison (a ``FIGURES`` row) as a table cell: its interval, or the few-word reason for none."""
+    from engine.stats import format_estimate
+
+    if key == "improvement" and comparison["vanilla_reached_target"]:
+        return "undefined: vanilla reached the target"
+    return format_estimate(comparison[key], comparison["seeds"], short=True, **how)
+
+
+def split_text(parts: Mapping[str, float]) -> str:
+    """``grid + evaluations`` of a design cost's parts, with the warm start where there is one.
+
+    >>> split_text({"own_grid": 100, "other_grids": 200, "evaluations": 30, "warm_start": 0, "total": 330})
+    '300 grid + 30 evaluations'
+    """
+    text = f"{parts['own_grid'] + parts['other_grids']:,.0f} grid + {parts['evaluations']:,.0f} evaluations"
+    return text + (f" (warm start {parts['warm_start']:,.0f}, in the grid)" if parts.get("warm_start") else "")
+
+
 def headlines(summary: Mapping[str, Any]) -> list[str]:
     """Both comparisons with equal weight, one line each (``stats.headline``): same t, then t + design cost."""
     from engine.stats import headline
@@ -200,9 +233,14 @@ def design_cost_line(summary: Mapping[str, Any]) -> str:
     """What each seed was charged, and why: the mean of each part and the ordering rule's words."""
     parts = (summary.get("design_cost") or {}).get("parts")
     if not parts:
+        charged = (
+            "every seed's grid and evaluations"
+            if summary.get("ordering_rule") == "pooled"
+            else "each seed its own grid and evaluations only"
+        )
         return (
             f"Design cost: {summary['design_cost']['mean']:,.0f} env steps per seed (mean), stored before the split"
-            " into parts; it charged each seed its own grid and evaluations only."
+            f" into parts; it charged {charged}."
         )
     rule = summary.get("ordering_rule", "experiment")
     shown = ", ".join(f"{DESIGN_COST_PARTS[k]} {parts[k]:,.0f}" for k in ("own_grid", "other_grids", "evaluations"))

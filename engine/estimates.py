@@ -143,10 +143,12 @@ def estimate(
     per_evaluation = spec.evaluation.episodes * family.max_episode_steps
     reused_trainings = min(reused[0], n_combos * n_seeds)
     reused_evaluations = min(reused[1], pairs * n_seeds)
-    episodes = (pairs * n_seeds - reused_evaluations + 3 * n_seeds) * spec.evaluation.episodes
-    design_cost = n_combos * per_training + pairs * per_evaluation
-    if spec.mode == "pooled":
-        design_cost *= n_seeds
+    episodes = (pairs * n_seeds - reused_evaluations) * spec.evaluation.episodes
+    episodes += 3 * n_seeds * spec.evaluation.final_episodes  # each run scored on the held-out episodes
+    # what each seed is charged (comparison.design_cost_parts): every seed's grid under the experiment's
+    # ordering, its own under per-seed; pooled, every seed's grid and evaluations
+    grid_read = n_combos * per_training * (1 if spec.ordering == "per-seed" and spec.mode != "pooled" else n_seeds)
+    design_cost = grid_read + pairs * per_evaluation * (n_seeds if spec.mode == "pooled" else 1)
     steps = {
         "grid": (n_combos * n_seeds - reused_trainings) * per_training,
         "evaluate": (pairs * n_seeds - reused_evaluations) * per_evaluation,

@@ -19,7 +19,7 @@ import numpy as np
 
 from engine import planning
 from engine.comparison import RUN_KINDS, compare_seed, design_cost_parts, summarize
-from engine.errors import CurrigraphError, NoPath, SpecError
+from engine.errors import CurrigraphError, NoPath, SpecError, StoreError
 from engine.executors import Cancelled, Executor, make_executor, split_even
 from engine.keys import grid_keys, vanilla_key
 from engine.launcher import process_alive
@@ -222,6 +222,12 @@ class _Stages:
         self.combos = planning.combinations(spec.parameters)
         self.seeds = list(spec.seeds)
         self.keys = grid_keys(spec)
+
+    @property
+    def scored(self) -> tuple[int, int]:
+        """The held-out episodes every curriculum and vanilla run is scored on: (count, first reset seed)."""
+        ev = self.spec.evaluation
+        return ev.final_episodes, ev.final_seed
 
     def all(self) -> dict:
         self.grid()
@@ -571,7 +577,7 @@ class _Stages:
         self.progress("curriculum", done, len(self.seeds), steps_done, steps_total)
         for i, result in self.executor.run(train_curriculum, jobs, should_stop=self.should_stop):
             s = todo[i]
-            run = _run_json(result, phases=jobs[i].phases)
+            run = _run_json(result, self.scored, phases=jobs[i].phases)
             if result.model:
                 run.update(self.store.put_run_model(f"curriculum-{self.id}-{s}", result.model))
             self.store.put_run(self.id, s, "curriculum", run)
@@ -590,8 +596,12 @@ class _Stages:
         wanted = []
         for s in self.seeds:
             t = runs[(s, "curriculum")]["timesteps"]
-            wanted += [(s, "vanilla", t), (s, "vanilla_design_cost", t + design_cost[s]["total"])]
-        todo = [w for w in wanted if (w[0], w[1]) not in runs]
+            # the curriculum's whole cost: the design, and its own steps past the grid model it may start from
+            whole = t + design_cost[s]["total"] - design_cost[s]["warm_start"]
+            wanted += [(s, "vanilla", t), (s, "vanilla_design_cost", whole)]
+        # a stored run short of its budget was trained for a smaller design cost (before every step the plan
+        # read was charged): it is trained again, as is one that lacks its run
+        todo = [w for w in wanted if (w[0], w[1]) not in runs or runs[(w[0], w[1])]["timesteps"] < w[2]]
         keys = {w: vanilla_key(self.spec, self.combination(plans[w[0]].target), w[0], w[2]) for w in todo}
         stored = self.store.vanilla_runs(keys.values())
         for w in [w for w in todo if keys[w] in stored]:
@@ -599,13 +609,13 @@ class _Stages:
             runs[(w[0], w[1])] = stored[keys[w]]
         todo = [w for w in todo if keys[w] not in stored]
         done = len(wanted) - len(todo)
-        steps_done = sum(runs[(s, kind)]["timesteps"] for s, kind, _ in wanted if (s, kind) in runs)
+        steps_done = sum(runs[(s, kind)]["timesteps"] for s, kind, _ in wanted if (s, kind, _) not in todo)
         steps_total = steps_done + sum(steps for _, _, steps in todo)  # runs end at whole rollouts: a little more
         self.progress("vanilla", done, len(wanted), steps_done, steps_total)
         jobs = [(self.curriculum_job(s, plans[s]), steps) for s, _, steps in todo]
         for i, result in self.executor.run(_vanilla, jobs, should_stop=self.should_stop):
             s, kind, steps = todo[i]
-            run = {**_run_json(result), "key": keys[todo[i]]}
+            run = {**_run_json(result, self.scored), "key": keys[todo[i]]}
             if result.model:  # named by its key: the experiments that share the run share the file
                 run.update(self.store.put_run_model(f"vanilla-{keys[todo[i]]}", result.model))
             self.store.put_run(self.id, s, kind, run)
@@ -631,8 +641,44 @@ class _Stages:
         rule = "pooled" if self.spec.mode == "pooled" else self.spec.ordering
         return design_cost_parts(rule, grid, evaluations, warm)
 
+    def rescore(self, plans: dict[int, planning.Plan]) -> None:
+        """Score again, on the held-out episodes, every run stored with other episodes (or none recorded).
+
+        Runs made before held-out scoring were scored on the design's own episodes; a resumed
+        experiment could pair such a run with one scored on the held-out ones. Only evaluation
+        episodes are spent: each run's stored model is evaluated, not trained again.
+
+        Raises
+        ------
+        CurrigraphError
+            If such a run has no stored model to score.
+        """
+        from engine.training import EvalJob, evaluate_job
+
+        runs = self.store.runs(self.id)
+        stale = [k for k, r in runs.items() if (r.get("eval_episodes"), r.get("eval_seed")) != self.scored]
+        if not stale:
+            return
+        jobs = []
+        for s, kind in stale:
+            try:
+                model = self.store.read_run_model(runs[(s, kind)])
+            except StoreError as err:
+                raise CurrigraphError(
+                    f"the {kind} run of seed {s} was scored on other episodes than evaluation.final_episodes and "
+                    f"final_seed, and cannot be scored again: {err}"
+                ) from err
+            target = self.combination(plans[s].target)
+            settings = self.job_settings()
+            jobs.append(EvalJob(kind, model, settings["environment"], settings["algorithm"], [target], *self.scored))
+        for i, ((returns, _),) in self.executor.run(evaluate_job, jobs, should_stop=self.should_stop):
+            s, kind = stale[i]
+            run = {**runs[(s, kind)], "eval_returns": returns, "eval_reward": float(np.mean(returns))}
+            self.store.put_run(self.id, s, kind, {**run, "eval_episodes": self.scored[0], "eval_seed": self.scored[1]})
+
     def compare(self, plans: dict[int, planning.Plan], design_cost: dict[int, dict[str, int]]) -> dict:
         """The comparison on the experiment's one target, stored as the experiment's summary."""
+        self.rescore(plans)
         runs = self.store.runs(self.id)
         target_reward = self.spec.resolved_target_reward()
         targets = {plans[s].target for s in self.seeds}
@@ -678,11 +724,13 @@ def _vanilla(job_and_steps):
     return train_vanilla(job, steps)
 
 
-def _run_json(result, phases: list | None = None) -> dict:
+def _run_json(result, scored: tuple[int, int], phases: list | None = None) -> dict:
     out = {
         "timesteps": result.timesteps,
         "eval_reward": result.eval_reward,
         "eval_returns": result.eval_returns,
+        "eval_episodes": scored[0],  # the episodes that scored it: (count, first reset seed)
+        "eval_seed": scored[1],
         "curve": result.curve,
         "seconds": result.seconds,
     }

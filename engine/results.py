@@ -128,7 +128,8 @@ class Summary(TypedDict):
     format: int
     """``pipeline.SUMMARY_FORMAT``; an older summary has none of the fields below but ``per_seed``."""
     target_reward: float
-    start: Combination
+    start: Combination | None
+    """None under per-seed ordering with no start named: each seed starts at its own easiest."""
     target: Combination
     """Every seed's curriculum ends here, and every comparison is made here."""
     ordering: dict[str, list[float]]
@@ -217,7 +218,7 @@ def experiment_report(store: Store, experiment_id: int) -> ExperimentReport:
     as_dict = lambda c: planning.as_dict(names, c)  # noqa: E731
     plans = store.plans(experiment_id)
     runs = store.runs(experiment_id)
-    summary = current_summary(exp["summary"], spec.evaluation.seed)
+    summary = current_summary(exp["summary"], exp["spec"])
     per_seed = {r["seed"]: r for r in summary.get("per_seed", [])}
     seeds = []
     for seed in spec.seeds:
@@ -290,6 +291,6 @@ def experiment_overview(store: Store, experiment_id: int) -> ExperimentOverview:
         "name": exp["name"],
         "spec": exp["spec"],
         "status": shown_status(exp),
-        "summary": current_summary(exp["summary"]),
+        "summary": current_summary(exp["summary"], exp["spec"]),
         "seeds": [{"seed": s, **{kind: runs.get((s, kind)) for kind in RUN_KINDS}} for s in seeds],  # type: ignore[typeddict-item]
     }

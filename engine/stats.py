@@ -103,7 +103,8 @@ HOW_TO_READ = (
     f"{MIN_SEEDS['gain']} (Student-t), P(C > V) from {MIN_SEEDS['probability_of_improvement']} (logit-DeLong), "
     f"I from {MIN_SEEDS['improvement']} (Fieller); a mean reward alone gets none (no rule covered skewed seeds at "
     "up to 20). An interval that crosses 0 (or 0.5 for P(C > V)) means these seeds cannot "
-    "tell the curriculum from vanilla training. p is the exact paired sign-flip test of the gain. P(C > V) is the "
+    "tell the curriculum from vanilla training. p is the paired sign-flip test of the gain (exact up to "
+    f"{EXACT_SIGN_FLIP_SEEDS} seeds, {SIGN_FLIP_DRAWS:,} seeded draws above). P(C > V) is the "
     'chance that a random curriculum run beats a random vanilla run; "seeds won" counts the seeds whose '
     "curriculum run beat their own vanilla run. I is computed from the mean rewards, with shortfall "
     "δ(R) = max(0, T − R)."
@@ -244,9 +245,9 @@ def fieller_improvement(target: float, curriculum: np.ndarray, vanilla: np.ndarr
 def logit_poi_interval(curriculum: np.ndarray, vanilla: np.ndarray) -> tuple[float, float] | None:
     """The 95 % interval of P(C > V): logit scale, DeLong's placement-value variance, a t quantile (n − 1 df).
 
-    An estimate of 0 or 1 is moved half a pair inwards first, so the logit is finite. None when
-    the placement values do not vary (every curriculum run beats every vanilla run, or none
-    does): DeLong's variance is then 0, and an interval of no width would claim certainty.
+    None when the placement values do not vary (every curriculum run beats every vanilla run,
+    none does, or all tie): DeLong's variance is then 0, and an interval of no width would claim
+    certainty. Otherwise 0 < P(C > V) < 1, so the logit is finite.
     """
     c, v = np.asarray(curriculum, dtype=float), np.asarray(vanilla, dtype=float)
     nc, nv = len(c), len(v)
@@ -255,8 +256,6 @@ def logit_poi_interval(curriculum: np.ndarray, vanilla: np.ndarray) -> tuple[flo
     var = h.mean(axis=1).var(ddof=1) / nc + h.mean(axis=0).var(ddof=1) / nv
     if var <= 0:
         return None
-    edge = 0.5 / (nc * nv)
-    p = min(max(p, edge), 1 - edge)
     half = _t_quantile(min(nc, nv)) * math.sqrt(var) / (p * (1 - p))
     centre = math.log(p / (1 - p))
     return 1 / (1 + math.exp(-(centre - half))), 1 / (1 + math.exp(-(centre + half)))
@@ -328,13 +327,15 @@ def compare(target: float, curriculum: Sequence[float], vanilla: Sequence[float]
         short = "no CI" if need is None else f"no CI below {need} seeds"
         if reason is None:
             found = bounds()
-            if found is not None:
+            if found is not None and found[0] < found[1]:
                 return {"value": value, "low": _finite(found[0]), "high": _finite(found[1])}
             short = "no finite CI"
             reason = (
-                "no finite interval: vanilla's shortfall from T is within noise of 0"
+                "no interval: the seeds do not vary"
+                if found is not None
+                else "no finite interval: vanilla's shortfall from T is within noise of 0"
                 if figure == "improvement"
-                else "no interval: every curriculum run beats every vanilla run, or none does"
+                else "no interval: every curriculum run beats every vanilla run, none does, or all tie"
             )
         return {"value": value, "low": None, "high": None, "note": reason, "short": short}
 
@@ -401,15 +402,15 @@ def gain_leads(comparison: Comparison, target: float) -> bool:
     """Whether a headline should lead with the reward gain rather than I.
 
     I is unstable where vanilla reached T, where vanilla is within ``UNSTABLE_SHORTFALL`` of
-    T, or where I has no interval although the seeds could give one (its interval is unbounded).
+    T, or where I has no interval (too few seeds, or an unbounded one): the gain, whose interval
+    needs the fewest seeds, then leads.
     """
     if comparison["vanilla_reached_target"] or comparison["improvement"]["value"] is None:
         return True
     shortfall = target - comparison["vanilla"]["value"]
     if shortfall < UNSTABLE_SHORTFALL * (abs(target) or 1.0):
         return True
-    i = comparison["improvement"]
-    return i["low"] is None and no_interval_reason("improvement", comparison["seeds"]) is None
+    return comparison["improvement"]["low"] is None
 
 
 def headline(comparison: Comparison, target: float, compact: bool = False) -> str:
@@ -421,8 +422,8 @@ def headline(comparison: Comparison, target: float, compact: bool = False) -> st
     >>> c = compare(-200.0, [-300.0, -250.0, -320.0], [-400.0, -380.0, -290.0], seed=0)
     >>> for part in headline(c, -200.0).split(" · "):
     ...     print(part)
-    I = +42.6 % (3 seeds cannot give a 95 % interval of I of the means (it needs 10))
     C − V = +66.7 [−144.6, +277.9] (95 % CI, 3 seeds)
+    I = +42.6 % (3 seeds cannot give a 95 % interval of I of the means (it needs 10))
     p = 0.50
     seeds won 2 of 3
     """
@@ -445,12 +446,14 @@ def headline(comparison: Comparison, target: float, compact: bool = False) -> st
 
 
 def format_p(p: float) -> str:
-    """A p-value to two decimals, or to one significant digit below 0.01 (``0.002``), never as 0.
+    """A p-value to two decimals, to three below 0.01 (``0.002``), and ``< 0.001`` below that: never as 0.
 
-    >>> format_p(0.0273), format_p(0.00195), format_p(1.0)
-    ('0.03', '0.002', '1.00')
+    >>> format_p(0.0273), format_p(0.00195), format_p(1.0), format_p(3e-05)
+    ('0.03', '0.002', '1.00', '< 0.001')
     """
-    return f"{p:.2f}" if p >= 0.01 else f"{p:.1g}"
+    if p < 0.001:
+        return "< 0.001"
+    return f"{p:.2f}" if p >= 0.01 else f"{p:.3f}"
 
 
 def _wins(c: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -172,8 +172,8 @@ def _est(e: Mapping | None, *, percent: bool = False, signed: bool = False, digi
         else (lambda x: f"{x:+.{digits}f}" if signed else f"{x:.{digits}f}")
     )
     if e.get("low") is None:
-        note = e.get("note", "")
-        return f(e["value"]) + (" ‡" if note.startswith(("no finite", "no interval: every")) else " †" if note else "")
+        short = e.get("short", "")
+        return f(e["value"]) + (" ‡" if short == "no finite CI" else " †" if short else "")
     return f"{f(e['value'])} [{f(e['low'])}, {f(e['high'])}]"
 
 
@@ -204,8 +204,7 @@ def policy_figures(env: Mapping[str, Any], seed: int = 0) -> list[dict[str, Any]
     Holm-adjusted over the environment's policies (``p_adjusted``), and ``wins`` says where the
     adjusted p is below ``ALPHA`` with a positive gain.
     """
-    from engine.comparison import summarize
-    from engine.stats import holm
+    from engine.stats import compare, holm
 
     done = [p for p in env["policies"] if p["status"] == "done"]
     out: list[dict[str, Any]] = []
@@ -213,14 +212,14 @@ def policy_figures(env: Mapping[str, Any], seed: int = 0) -> list[dict[str, Any]
         rows = p["per_seed"]
         runs = [(r["curriculum"], r["timesteps"]) for r in rows]
         twin = next((q["policy"] for q in out if q["runs"] == runs and not q["duplicate_of"]), None)
-        summary = summarize(rows, env["target_reward"], seed=seed, plan={})
+        cur, target = [r["curriculum"] for r in rows], env["target_reward"]
         out.append(
             {
                 "policy": p["policy"],
                 "runs": runs,
                 "duplicate_of": twin,
-                "vs_vanilla": summary["vs_vanilla"],
-                "vs_vanilla_design_cost": summary["vs_vanilla_design_cost"],
+                "vs_vanilla": compare(target, cur, [r["vanilla"] for r in rows], seed),
+                "vs_vanilla_design_cost": compare(target, cur, [r["vanilla_design_cost"] for r in rows], seed),
                 "p_adjusted": {},
                 "wins": {},
             }
@@ -240,6 +239,8 @@ def _charged_and_read(env: Mapping[str, Any]) -> tuple[float, float] | None:
     """
     done = [p for p in env["policies"] if p["status"] == "done"]
     cost = env.get("cost") or {}
+    if env.get("ordering_rule", "experiment") != "experiment":  # per-seed read its own grid; pooled charged all
+        return None
     if not done or "grid_steps" not in cost or done[0]["per_seed"][0].get("design_cost_parts"):
         return None
     charged = sum(r["design_cost"] for r in done[0]["per_seed"]) / len(done[0]["per_seed"])
@@ -258,9 +259,10 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
         f" on {m['cpus']} CPUs ({m['processor']}, {m['platform']}, Python {m['python']}).",
         "",
         "Brackets are 95 % intervals over seeds, printed only where the coverage benchmark (`docs/benchmarks.md`,"
-        ' "Interval coverage") shows that they cover at least 93 % at that many seeds: Student-t for the means and'
-        " the paired gain, Fieller for I, logit-DeLong for P(C > V); below that, the value stands alone. p is the"
-        " exact paired sign-flip test of the mean gain, and p (Holm) adjusts it over the environment's policies, since"
+        ' "Interval coverage") shows that they cover at least 93 % at that many seeds: Student-t for the paired'
+        " gain, Fieller for I, logit-DeLong for P(C > V), and none for a mean reward alone; elsewhere the value"
+        " stands alone, marked. p is the paired sign-flip test of the mean gain (exact up to 16 seeds), and"
+        " p (Holm) adjusts it over the environment's policies, since"
         " several were tried. I is computed from the mean rewards with shortfall δ(R) = max(0, T − R); it is"
         " undefined when vanilla reaches T. P(C > V) is the chance that a random curriculum run beats a random"
         ' vanilla run; "seeds won" counts the seeds whose curriculum run beat their own vanilla run.',
@@ -416,8 +418,13 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
                     if not differs
                     else f"It differs from the expected order for {', '.join(f'`{n}`' for n in differs)}."
                 ),
-                f"- Start {_combo(env['start'])}, target {_combo(env['target'])}."
-                + ("" if env["own_orderings_agree"] else " The seeds' own orderings do not all agree with it."),
+                f"- Start {_combo(env['start']) if env.get('start') else 'each seed its own easiest'},"
+                f" target {_combo(env['target'])}."
+                + (
+                    ""
+                    if env["own_orderings_agree"] or env.get("ordering_rule") == "per-seed"
+                    else " The seeds' own orderings do not all agree with it."
+                ),
                 f"- Path taken by most seeds: {env['paths']['most_common']}"
                 f" ({100 * env['paths']['share']:.0f} % of seeds;"
                 f" {env['paths']['distinct']} distinct paths).",

@@ -64,15 +64,17 @@ phase_seed = pick_phases.selectbox(
     "Phase boundaries of", options, index=options.index(wanted) if wanted in options else 0, key="curves_seed"
 )
 chosen = None if phase_seed == ALL_SEEDS else phase_seed
-enough = no_interval_reason("mean", len(seed_list)) is None  # an interval of a mean whose coverage is shown
-wanted_band = query_value("band", "ci" if enough else "std", str)
+# a CI band of the mean only where the coverage benchmark supports one for this many seeds
+offered = [b for b in BANDS if b != "ci" or no_interval_reason("mean", len(seed_list)) is None]
+wanted_band = query_value("band", offered[0], str)
 band_kind = pick_phases.radio(
     "Band",
-    list(BANDS),
-    index=list(BANDS).index(wanted_band) if wanted_band in BANDS else 0,
+    offered,
+    index=offered.index(wanted_band) if wanted_band in offered else 0,
     format_func=BANDS.get,
     horizontal=True,
     key="curves_band",
+    help=None if "ci" in offered else f"No CI band: {no_interval_reason('mean', len(seed_list))}.",
 )
 
 figure = drawn(curves_figure, experiment, smoothing, show_seeds, chosen, whole_design_cost=whole, band_kind=band_kind)
@@ -82,7 +84,7 @@ st.caption(
     f"interpolated onto a common grid of steps, drawn only where every seed has data; bands: {BANDS[band_kind]}. "
     "Dashed verticals: where a curriculum phase begins; P2 is phase 2 (s1·P2: seed 1's), and hovering it names "
     "the combination. The vanilla run charged with the design cost trains t plus the grid and evaluation steps."
-    + ("" if enough or band_kind != "ci" else f" No CI band: {no_interval_reason('mean', len(seed_list))}.")
+    + ("" if "ci" in offered else f" No CI band: {no_interval_reason('mean', len(seed_list))}.")
 )
 
 st.subheader("Final evaluation on the target")

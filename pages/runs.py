@@ -123,7 +123,7 @@ def show_live(experiment_id: int, first_status: str) -> None:
         st.caption(" · ".join(f"{s}: {(table == s).to_numpy().sum()}" for s in STATE_COLOURS))
     else:
         st.caption("The grid stage has not started yet.")
-    summary = current_summary(exp["summary"])
+    summary = current_summary(exp["summary"], exp["spec"])
     if summary.get("per_seed"):
         st.markdown("#### Design cost")
         report = {"summary": summary}

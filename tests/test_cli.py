@@ -151,6 +151,40 @@ def test_rerunning_a_finished_spec_trains_nothing(finished_store, tmp_path):
     assert sorted(before) == sorted(after)
 
 
+def test_a_resumed_experiment_scores_old_runs_again_on_held_out_episodes_and_retrains_a_short_vanilla(
+    finished_store, tmp_path
+):
+    """As a store made before held-out scoring and honest accounting: its runs say nothing of their episodes
+    (or name the design's), and its vanilla at t + design cost had the smaller, own-grid budget."""
+    import shutil
+
+    store = tmp_path / "old"
+    shutil.copytree(finished_store, store)
+    with Store(store) as s:
+        runs = s.runs(1)
+        kept = {k: dict(r) for k, r in runs.items()}
+        old = {**runs[(0, "curriculum")], "eval_reward": 123.0, "eval_returns": [123.0] * 2}
+        old.pop("eval_episodes"), old.pop("eval_seed")
+        s.put_run(1, 0, "curriculum", old)
+        design = {**runs[(1, "vanilla")], "eval_episodes": 2, "eval_seed": 100, "eval_reward": -1.0}
+        s.put_run(1, 1, "vanilla", design)
+        short = {**runs[(0, "vanilla_design_cost")], "timesteps": runs[(0, "curriculum")]["timesteps"] + 4 * 512}
+        s.put_run(1, 0, "vanilla_design_cost", short)
+    run_cli("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(store))
+    with Store(store) as s:
+        now = s.runs(1)
+    final = ExperimentSpec.parse(TINY_SPEC).evaluation
+    # scored again on the held-out episodes: the same agent on the same episodes gives what it gave first
+    for key in ((0, "curriculum"), (1, "vanilla")):
+        assert now[key]["eval_returns"] == kept[key]["eval_returns"]
+        assert (now[key]["eval_episodes"], now[key]["eval_seed"]) == (final.final_episodes, final.final_seed)
+        assert now[key]["curve"] == kept[key]["curve"], "scored, not trained again"
+    # the short vanilla run was trained again at t + every step the plan read
+    budget = now[(0, "curriculum")]["timesteps"] + 2 * 4 * 512 + 16 * 2 * 200
+    assert now[(0, "vanilla_design_cost")]["timesteps"] >= budget > short["timesteps"]
+    assert show(store)["summary"]["held_out"] is True
+
+
 # sb3: one training per job, so a run can be stopped between two trainings (a batch lands whole)
 SIX_COMBINATIONS = {
     **TINY_SPEC,

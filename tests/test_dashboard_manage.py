@@ -97,11 +97,10 @@ def test_experiment_list_shows_the_finished_experiment(finished_store, monkeypat
     assert row["progress"] == 1.0
     assert row["I"] == pytest.approx(100 * improvement)
     won = sum(r["curriculum"] > r["vanilla"] for r in rows)
-    lead = row["same t"].split(" · ")[0]
-    # I leads unless it is unstable (vanilla within 5 % of T, or I unbounded); then the gain leads
-    assert lead.startswith(("I = ", "C − V = ")) and row["same t"].endswith(f"seeds won {won} of 2")
-    if lead.startswith("I = "):
-        assert lead.startswith(f"I = {100 * improvement:+.1f} %".replace("-", "−"))
+    gain = c - v
+    # two seeds give I no interval, so the reward gain leads, without one either (it needs 3 seeds)
+    lead = f"C − V = {gain:+.1f} (no CI below 3 seeds)".replace("-", "−")
+    assert row["same t"].startswith(lead) and row["same t"].endswith(f"seeds won {won} of 2")
     assert row["t + design cost"].endswith(" of 2") and " · p = " in row["t + design cost"]
     columns = list(table.columns)
     assert columns.index("same t") < 5 and columns.index("t + design cost") < 6, (

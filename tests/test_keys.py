@@ -127,3 +127,18 @@ def test_patience_enters_the_key():
 def test_with_patience_each_early_stop_setting_enters_the_key(grid):
     base = training_key(spec_with(grid={"patience": 3}), COMBINATION, 0)
     assert training_key(spec_with(grid={"patience": 3, **grid}), COMBINATION, 0) != base
+
+
+def test_the_held_out_episodes_name_a_vanilla_run_and_leave_the_spec_hash_at_their_defaults():
+    from engine.keys import vanilla_key
+
+    plain = ExperimentSpec.parse(TINY_SPEC)
+    at_defaults = ExperimentSpec.parse(
+        {**TINY_SPEC, "evaluation": {**TINY_SPEC["evaluation"], "final_episodes": 10, "final_seed": 1_000_000}}
+    )
+    moved = ExperimentSpec.parse({**TINY_SPEC, "evaluation": {**TINY_SPEC["evaluation"], "final_seed": 2_000_000}})
+    assert plain.spec_hash == at_defaults.spec_hash != moved.spec_hash, "stored experiments still resume"
+    target = {"g": 14.0, "m": 1.4}
+    assert vanilla_key(plain, target, 0, 1024) == vanilla_key(at_defaults, target, 0, 1024)
+    assert vanilla_key(plain, target, 0, 1024) != vanilla_key(moved, target, 0, 1024), "scored on other episodes"
+    assert training_key(plain, target, 0) == training_key(moved, target, 0), "the grid never sees them"

@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from engine.comparison import RUN_KINDS, SUMMARY_FORMAT, compare_seed, summarize
+from engine.comparison import RUN_KINDS, SUMMARY_FORMAT, compare_seed, design_cost_parts, summarize
 from engine.errors import CurrigraphError
 from engine.pipeline import STAGES, training_reward
 
@@ -78,3 +78,16 @@ def test_summarize_holds_every_seed_both_comparisons_and_the_plan():
     assert summary["timesteps"]["mean"] == pytest.approx(4096 / 3)
     assert summary["design_cost"] == {"mean": pytest.approx(10240 / 3)}
     json.dumps(summary, allow_nan=False)
+
+
+def test_design_cost_parts_by_hand_under_each_rule():
+    grid, evaluations, warm = {0: 1000, 1: 1200}, {0: 50, 1: 70}, {0: 300, 1: 0}
+    experiment = design_cost_parts("experiment", grid, evaluations, warm)
+    assert experiment[0] == {"own_grid": 1000, "other_grids": 1200, "evaluations": 50, "warm_start": 300, "total": 2250}
+    assert experiment[1]["total"] == 1200 + 1000 + 70
+    per_seed = design_cost_parts("per-seed", grid, evaluations, warm)
+    assert per_seed[0]["total"] == 1050 and per_seed[1]["total"] == 1270 and per_seed[1]["other_grids"] == 0
+    pooled = design_cost_parts("pooled", grid, evaluations, warm)
+    assert pooled[0]["total"] == pooled[1]["total"] == 2200 + 120, "the one plan read every seed's grid and evaluations"
+    with pytest.raises(ValueError, match="rule"):
+        design_cost_parts("seed", grid, evaluations, warm)

@@ -120,3 +120,22 @@ def test_per_seed_ordering_needs_a_named_target_and_no_pooling():
     issues = dict(issues_of({**BASE, "ordering": "per-seed", "mode": "pooled", **both}))
     assert "pooled" in issues["ordering"]
     assert ExperimentSpec.parse(BASE).ordering == "experiment"
+
+
+@pytest.mark.parametrize(
+    ("evaluation", "refused"),
+    [
+        ({"seed": 100, "episodes": 5, "final_seed": 104}, True),  # 104 is the design's fifth episode
+        ({"seed": 100, "episodes": 5, "final_seed": 95, "final_episodes": 6}, True),  # 95-100 meets 100
+        ({"seed": 100, "episodes": 5, "final_seed": 105}, False),
+        ({"seed": 100, "episodes": 5, "final_seed": 90, "final_episodes": 10}, False),  # 90-99
+        ({"seed": 1_000_000}, True),  # the default final seed
+    ],
+)
+def test_the_final_episodes_must_be_held_out_from_the_designs(evaluation, refused):
+    data = {**BASE, "evaluation": evaluation}
+    if refused:
+        (issue,) = [r for p, r in issues_of(data) if p == "evaluation.final_seed"]
+        assert "meet the design's evaluation seeds" in issue
+    else:
+        assert ExperimentSpec.parse(data).evaluation.final_seed == evaluation["final_seed"]

@@ -173,7 +173,12 @@ def test_seeds_won_counts_matched_pairs_and_the_headline_gives_both():
     assert got["seeds_won"] == 2  # -300 > -400, -250 > -380, -420 < -290
     text = headline(got, T)
     # every one of the 8 sign flips of 100, 130, −130 reaches |sum| ≥ 100 (the smallest is 100 + 130 − 130): p = 1
-    assert text.startswith("I = +") and "C − V = +33.3" in text and text.endswith("p = 1.00 · seeds won 2 of 3")
+    assert text.startswith("C − V = +33.3 [") and " · I = +" in text and text.endswith("p = 1.00 · seeds won 2 of 3")
+    assert gain_leads(got, T), "I has no interval at 3 seeds: the gain leads"
+    c, v = ten_seeds()
+    ten = compare(T, c, v, seed=0)
+    assert ten["improvement"]["low"] is not None and not gain_leads(ten, T)
+    assert headline(ten, T).startswith("I = ")
 
 
 def test_the_same_seed_gives_the_same_figures_and_json_has_no_nan():
