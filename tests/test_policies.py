@@ -123,6 +123,11 @@ def test_grid_matched_with_a_warm_start_begins_from_the_grid_model_and_counts_it
     assert cur["phase_starts"][0] == 0 and cur["phase_starts"][1] >= g + 128
     assert g + 128 * phases <= cur["timesteps"] <= g + 256 * phases  # t includes the grid steps
     assert van["timesteps"] == cur["timesteps"]  # vanilla gets them too
+    # the warm start is in the grid already, so vanilla at t + design cost does not get its g steps twice
+    (row,) = exp["summary"]["per_seed"]
+    assert row["design_cost_parts"]["warm_start"] == g
+    whole = cur["timesteps"] - g + row["design_cost"]
+    assert whole <= runs[(0, "vanilla_design_cost")]["timesteps"] < whole + 128
 
 
 def test_a_warm_start_acts_as_the_grid_model_it_loads():
