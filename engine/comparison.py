@@ -178,7 +178,7 @@ FIGURES = (
     ("reward gain C − V", "gain", {"signed": True}),
     ("improvement I of the means", "improvement", {"percent": True}),
     (
-        "P(C > V): chance a random curriculum run beats a random vanilla run",
+        "P(C > V): a random curriculum run beats a random vanilla run",
         "probability_of_improvement",
         {"digits": 2},
     ),

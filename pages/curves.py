@@ -99,7 +99,10 @@ if has_comparison(rep):
         key="results_table",
         column_config={c: st.column_config.NumberColumn(format=f) for c, f in PER_SEED_FORMATS.items()},
     )
-    st.caption("Every seed, none left out; I is blank where vanilla reached the target (then it is undefined).")
+    st.caption(
+        "Every seed, none left out; I is blank where vanilla reached the target (then it is undefined). The runs are "
+        "scored on held-out episodes; \"grid on target\" is the grid model on the design's own evaluation episodes."
+    )
     st.caption(design_cost_text(rep))
     chart(eval_spread_figure(rep), "eval_spread_chart")
     st.caption(

@@ -72,13 +72,13 @@ def show_table(was_active: bool) -> None:
             "created": st.column_config.DatetimeColumn("created (UTC)", format="MM-DD HH:mm"),
             "same t": st.column_config.TextColumn(
                 "vs vanilla (same t)",
-                width="large",
+                width="medium",
                 help="I of the mean rewards against vanilla with the same steps t (the reward gain C − V first where "
                 "I is unstable), its 95 % interval where the seeds allow one, the paired sign-flip p and the seeds won",
             ),
             "t + design cost": st.column_config.TextColumn(
                 "vs vanilla (t + design cost)",
-                width="large",
+                width="medium",
                 help="The same against vanilla given t plus the whole design cost",
             ),
             "I": st.column_config.NumberColumn("I %", format="%+.1f", width="small", help="I alone, for sorting"),

@@ -36,6 +36,7 @@ from dashboard.results_view import (
     per_seed_table,
     plan_text,
 )
+from engine.comparison import DESIGN_COST_PARTS
 from engine.keys import environment_label
 from engine.videos import clip_name
 
@@ -115,7 +116,11 @@ if has_comparison(rep):
     st.markdown("#### Design cost")
     st.caption(design_cost_text(rep))
     if not design_cost_table(rep).empty:
-        st.dataframe(design_cost_table(rep), key="report_design_cost")
+        st.dataframe(
+            design_cost_table(rep),
+            key="report_design_cost",
+            column_config={c: st.column_config.NumberColumn(format="localized") for c in DESIGN_COST_PARTS.values()},
+        )
 st.dataframe(
     per_seed_table(rep),
     key="report_results",

@@ -14,7 +14,7 @@ from dashboard.formatting import format_compact, format_duration, plain
 from dashboard.launching import cancel, resume, serve_queue
 from dashboard.progress import current_stage, elapsed, stage_rows, status_grid, time_left
 from dashboard.results_view import design_cost_table, design_cost_text
-from engine.comparison import current_summary
+from engine.comparison import DESIGN_COST_PARTS, current_summary
 from engine.errors import SpecError
 from engine.estimates import estimate, measured_rate, run_rate
 from engine.launcher import LOG_NAME, worker_pid
@@ -129,7 +129,13 @@ def show_live(experiment_id: int, first_status: str) -> None:
         report = {"summary": summary}
         st.caption(design_cost_text(report))
         if not design_cost_table(report).empty:
-            st.dataframe(design_cost_table(report), key="runs_design_cost")
+            st.dataframe(
+                design_cost_table(report),
+                key="runs_design_cost",
+                column_config={
+                    c: st.column_config.NumberColumn(format="localized") for c in DESIGN_COST_PARTS.values()
+                },
+            )
     if status in ACTIVE:
         st.caption(f"Updated every {POLL_SECONDS:g} s from the store. Estimates use {rate.source}.")
     show_actions(exp)
