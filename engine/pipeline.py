@@ -603,7 +603,7 @@ class _Stages:
         # read was charged): it is trained again, as is one that lacks its run
         todo = [w for w in wanted if (w[0], w[1]) not in runs or runs[(w[0], w[1])]["timesteps"] < w[2]]
         keys = {w: vanilla_key(self.spec, self.combination(plans[w[0]].target), w[0], w[2]) for w in todo}
-        stored = self.store.vanilla_runs(keys.values())
+        stored = self.store.vanilla_runs(keys.values())  # a key names its budget: a stored run has it in full
         for w in [w for w in todo if keys[w] in stored]:
             self.store.put_run(self.id, w[0], w[1], stored[keys[w]])
             runs[(w[0], w[1])] = stored[keys[w]]

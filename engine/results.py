@@ -85,6 +85,10 @@ class Run(TypedDict):
     """Curriculum runs only: the env step at which each phase began."""
     phases: NotRequired[list[Combination]]
     """Curriculum runs only: the path's combinations, one phase each."""
+    eval_episodes: NotRequired[int]
+    """The episodes that scored it, and the first one's reset seed: ``evaluation.final_episodes`` and
+    ``final_seed`` (runs made before held-out scoring record neither)."""
+    eval_seed: NotRequired[int]
     key: NotRequired[str]
     """Vanilla runs only: ``keys.vanilla_key``, which experiments asking for the same run share it by."""
     model: NotRequired[str]

@@ -101,7 +101,7 @@ if has_comparison(rep):
     )
     st.caption(
         "Every seed, none left out; I is blank where vanilla reached the target (then it is undefined). The runs are "
-        "scored on held-out episodes; \"grid on target\" is the grid model on the design's own evaluation episodes."
+        'scored on held-out episodes; "grid on target" is the grid model on the design\'s own evaluation episodes.'
     )
     st.caption(design_cost_text(rep))
     chart(eval_spread_figure(rep), "eval_spread_chart")

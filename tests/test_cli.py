@@ -168,7 +168,11 @@ def test_a_resumed_experiment_scores_old_runs_again_on_held_out_episodes_and_ret
         s.put_run(1, 0, "curriculum", old)
         design = {**runs[(1, "vanilla")], "eval_episodes": 2, "eval_seed": 100, "eval_reward": -1.0}
         s.put_run(1, 1, "vanilla", design)
-        short = {**runs[(0, "vanilla_design_cost")], "timesteps": runs[(0, "curriculum")]["timesteps"] + 4 * 512}
+        short = {
+            **runs[(0, "vanilla_design_cost")],
+            "timesteps": runs[(0, "curriculum")]["timesteps"] + 4 * 512,
+            "key": "the key of a run at the old, own-grid budget",
+        }
         s.put_run(1, 0, "vanilla_design_cost", short)
     run_cli("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(store))
     with Store(store) as s:

@@ -2,8 +2,14 @@
 
 from __future__ import annotations
 
+import itertools
+import math
+
+import pytest
+
 from engine.comparison import RUN_KINDS
 from engine.results import ExperimentReport, Run, SeedEntry, SeedFigures, Summary, experiment_report
+from engine.spec import ExperimentSpec
 from engine.store import Store
 from tests.conftest import TINY_SPEC
 
@@ -39,11 +45,6 @@ def test_a_finished_experiment_has_the_typed_shape(finished_store):
 
 
 def test_a_summary_stored_before_todays_rules_is_recomputed_from_its_seeds_on_reading(tmp_path):
-    import itertools
-    import math
-
-    import pytest
-
     rows = [
         {"seed": s, "curriculum": c, "vanilla": v, "vanilla_design_cost": w, "grid_target": -900.0, "timesteps": 1024,
          "design_cost": 8192, "gain": c - v, "gain_design_cost": c - w, "improvement": None,
@@ -61,8 +62,6 @@ def test_a_summary_stored_before_todays_rules_is_recomputed_from_its_seeds_on_re
         "per_seed": rows,
         "vs_vanilla": {"gain": {"value": 33.3, "low": -130.0, "high": 130.0}},  # the percentile bootstrap's [min, max]
     }
-    from engine.spec import ExperimentSpec
-
     spec = ExperimentSpec.parse({**TINY_SPEC, "parameters": {"g": [10.0, 12.0]}, "seeds": [0, 1, 2]})
     with Store(tmp_path / "s") as store:
         experiment_id = store.create_experiment(spec.to_dict(), spec.spec_hash, status="done")

@@ -115,10 +115,13 @@ def test_policies_at_one_budget_share_their_vanilla_runs(finished_study):
         by_name = {e["name"]: e["id"] for e in s.experiments()}
         fixed, warm = (s.runs(by_name[f"Tiny study · pend · {p}"]) for p in ("fixed", "warm"))
     for seed in (0, 1, 2):
-        for kind in ("vanilla", "vanilla_design_cost"):
-            # Copied, not retrained: a second training would differ at least in its wall time.
-            assert warm[(seed, kind)] == fixed[(seed, kind)]
-            assert warm[(seed, kind)]["seconds"] > 0
+        # Copied, not retrained: a second training would differ at least in its wall time.
+        assert warm[(seed, "vanilla")] == fixed[(seed, "vanilla")]
+        assert warm[(seed, "vanilla")]["seconds"] > 0
+        # At t + design cost they differ: the warm start's grid steps are in the design cost and in t, and
+        # vanilla gets them once, so the warm policy's whole cost is its grid model's steps smaller.
+        assert warm[(seed, "vanilla_design_cost")]["key"] != fixed[(seed, "vanilla_design_cost")]["key"]
+        assert warm[(seed, "vanilla_design_cost")]["timesteps"] < fixed[(seed, "vanilla_design_cost")]["timesteps"]
     # The curriculum runs differ: the warm one began from the grid model, whose steps count in t.
     assert warm[(0, "curriculum")]["curve"] != fixed[(0, "curriculum")]["curve"]
 
