@@ -19,6 +19,7 @@ from typing import Any
 
 from engine import lifecycle
 from engine.errors import CurrigraphError, PlanningError, SpecError, StoreError
+from engine.inputs import printable
 
 __all__ = ["main"]
 
@@ -402,7 +403,7 @@ def cmd_list(args: argparse.Namespace) -> int:
         print(json.dumps(rows, indent=2))
     else:
         for r in rows:
-            print(f"{r['id']:>4}  {r['status']:<10}  {r['created']}  {r['name']}")
+            print(f"{r['id']:>4}  {r['status']:<10}  {r['created']}  {printable(r['name'])}")
     return 0
 
 
@@ -414,7 +415,7 @@ def cmd_show(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(_strict_json(report), indent=2, default=_json_default, allow_nan=False))
         return 0
-    print(f"experiment {report['id']}: {report['name']}  [{report['status']}]")
+    print(f"experiment {report['id']}: {printable(report['name'])}  [{report['status']}]")
     for seed in report["seeds"]:
         path = " -> ".join(str(tuple(c.values())) for c in seed["path"] or [])
         print(f"  seed {seed['seed']}: ordering {seed['ordering']}  path {path or '(not yet)'}")
@@ -480,16 +481,11 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    from engine.inputs import decode_text, read_bounded
+    from engine.inputs import decode_text, read_bounded, read_json_data
     from engine.plan_input import plan_from_input
 
-    text = decode_text(read_bounded(args.input, "plan input"), f"plan input {str(args.input)!r}")
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise SpecError([("", f"{str(args.input)!r} is not valid JSON: {err}")]) from err
-    except RecursionError as err:
-        raise SpecError([("", f"{str(args.input)!r} nests too deep to be a plan input")]) from err
+    source = f"plan input {str(args.input)!r}"
+    data = read_json_data(decode_text(read_bounded(args.input, "plan input"), source), source)
     print(json.dumps(plan_from_input(data), indent=2))
     return 0
 

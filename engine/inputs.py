@@ -8,7 +8,12 @@ of the models that then validate it (specs, studies, declared environments).
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import re
+import stat
+import unicodedata
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -20,13 +25,17 @@ from engine.errors import SpecError
 
 __all__ = [
     "MAX_DEPTH",
+    "MAX_DIGITS",
     "MAX_INT",
     "MAX_NODES",
     "MAX_SPEC_BYTES",
     "FrozenModel",
     "decode_text",
     "is_finite_number",
+    "name_issue",
+    "printable",
     "read_bounded",
+    "read_json_data",
     "read_spec_data",
     "shape_issues",
     "short_repr",
@@ -40,6 +49,10 @@ MAX_NODES = 200_000
 """The most values (numbers, strings, lists, mappings) a spec may hold in all."""
 MAX_INT = 2**63 - 1
 """Integers beyond ±this are refused: none is meaningful, and past ±1e308 they do not even fit a float."""
+MAX_DIGITS = 400
+"""The longest run of digits a spec or plan input may hold: refused before parsing, since Python refuses to
+turn more than 4,300 digits into an int (and a float of 400 digits is already past 1e308)."""
+_LONG_DIGITS = re.compile(rf"\d{{{MAX_DIGITS + 1},}}")
 
 
 class _SpecLoader(yaml.SafeLoader):
@@ -50,6 +63,18 @@ class _SpecLoader(yaml.SafeLoader):
     """
 
     depth = 0
+
+    def construct_mapping(self, node, deep=False):  # type: ignore[no-untyped-def]
+        """A mapping, refusing a key written twice (YAML's last-one-wins would drop the first silently)."""
+        seen: set = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            if isinstance(key, list | dict):
+                continue  # unhashable: SafeLoader reports it below
+            if key in seen:
+                raise SpecError([(str(key), f"the key {short_repr(key)} is given twice; give each field once")])
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
 
     def compose_node(self, parent, index):  # type: ignore[no-untyped-def]
         event = self.peek_event()
@@ -80,8 +105,12 @@ def is_finite_number(value: object) -> bool:
 
 
 def read_bounded(path: str | Path, what: str = "file") -> bytes:
-    """A file's bytes, refusing (``SpecError``) one that cannot be read or is larger than ``MAX_SPEC_BYTES``."""
+    """A file's bytes, refusing (``SpecError``) one that cannot be read, is not a regular file (a FIFO or a
+    device would block or never end), or is larger than ``MAX_SPEC_BYTES``."""
     try:
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            raise SpecError([("", f"{what} {str(path)!r} is not a regular file (a FIFO, device or folder); "
+                                  "give a YAML or JSON file")])  # fmt: skip
         with open(path, "rb") as f:
             raw = f.read(MAX_SPEC_BYTES + 1)
     except OSError as err:
@@ -110,7 +139,70 @@ def decode_text(raw: bytes, source: str = "the file") -> str:
                               "save it as UTF-8")]) from err  # fmt: skip
     if "\x00" in text:
         raise SpecError([("", f"{source} holds NUL bytes: it is a binary file, not YAML or JSON")])
+    _refuse_long_numbers(text, source)
     return text
+
+
+def _refuse_long_numbers(text: str, source: str) -> None:
+    if found := _LONG_DIGITS.search(text):
+        run = re.match(r"\d*", text[found.start() :]).group()  # type: ignore[union-attr]
+        raise SpecError([("", f"{source} holds a number of {len(run):,} digits; the most is {MAX_DIGITS}")])
+
+
+def read_json_data(text: str, source: str = "the input") -> object:
+    """JSON text as data, refusing a key given twice in one object and a number of more than ``MAX_DIGITS`` digits.
+
+    Raises
+    ------
+    SpecError
+        Naming the repeated key, the number's length, or where the JSON is broken.
+    """
+    _refuse_long_numbers(text, source)
+
+    def unique(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for key, value in pairs:
+            if key in out:
+                raise SpecError([(key, f"the key {short_repr(key)} is given twice in one object; give it once")])
+            out[key] = value
+        return out
+
+    try:
+        return json.loads(text, object_pairs_hook=unique)
+    except json.JSONDecodeError as err:
+        raise SpecError([("", f"{source} is not valid JSON: {err}")]) from err
+    except RecursionError as err:
+        raise SpecError([("", f"{source} nests too deep to be read")]) from err
+
+
+def printable(text: str) -> str:
+    """``text`` with its control characters and lone surrogates written as escapes, safe to print on a terminal.
+
+    Names stored before such names were refused may still hold them.
+
+    >>> printable("a\x1b]0;pwned\x07b")
+    'a\\x1b]0;pwned\\x07b'
+    """
+    return "".join(
+        ch.encode("unicode_escape").decode("ascii") if unicodedata.category(ch) in ("Cc", "Cs") else ch for ch in text
+    )
+
+
+def name_issue(name: str) -> str | None:
+    """Why a name (of an experiment, a study) cannot be shown, or None: control characters or lone surrogates.
+
+    A control character (an ANSI escape, a carriage return) would act on the terminal that prints
+    the name; a lone surrogate cannot be written as UTF-8.
+
+    >>> name_issue("Pendulum g × m") is None, name_issue("a\x1b[2Jb")
+    (True, 'holds the control character U+001B at 1; names are plain text')
+    """
+    for i, ch in enumerate(name):
+        if unicodedata.category(ch) == "Cs":
+            return f"holds a lone surrogate U+{ord(ch):04X} at {i}, which is not text; names are plain text"
+        if unicodedata.category(ch) == "Cc":
+            return f"holds the control character U+{ord(ch):04X} at {i}; names are plain text"
+    return None
 
 
 def read_spec_data(text: str | bytes) -> dict[str, Any]:
@@ -126,6 +218,8 @@ def read_spec_data(text: str | bytes) -> dict[str, Any]:
         text = decode_text(text)
     elif len(text) > MAX_SPEC_BYTES:
         raise SpecError([("", f"the spec has {len(text):,} characters; a spec is at most {MAX_SPEC_BYTES:,} bytes")])
+    else:
+        _refuse_long_numbers(text, "the spec")
     try:
         data = yaml.load(text, Loader=_SpecLoader)  # a SafeLoader, without aliases
     except yaml.YAMLError as err:

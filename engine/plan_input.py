@@ -12,10 +12,13 @@ from engine import planning
 from engine.errors import SpecError
 from engine.inputs import is_finite_number, shape_issues, short_repr
 
-__all__ = ["MAX_PLAN_COMBINATIONS", "plan_from_input"]
+__all__ = ["MAX_PLAN_COMBINATIONS", "MAX_REWARD", "plan_from_input"]
 
 MAX_PLAN_COMBINATIONS = 4096
 """The largest grid ``engine plan`` plans: its edges grow with the square of the grid."""
+MAX_REWARD = 1e12
+"""The largest |reward| accepted: no environment pays more, and sums of rewards near 1e308 overflow."""
+REWARD_RULE = f"must be a finite number with |reward| ≤ {MAX_REWARD:.0e}"
 
 
 def plan_from_input(data: object) -> dict:
@@ -69,8 +72,8 @@ def plan_from_input(data: object) -> dict:
     train: dict[tuple, float] = {}
     for i, row in enumerate(_list(data.get("train_rewards"), "train_rewards", issues)):
         c = combo(row.get("combination") if isinstance(row, Mapping) else None, f"train_rewards.{i}.combination")
-        if not (isinstance(row, Mapping) and is_finite_number(row.get("reward"))):
-            issues.append((f"train_rewards.{i}.reward", "must be a finite number"))
+        if not (isinstance(row, Mapping) and _reward_ok(row.get("reward"))):
+            issues.append((f"train_rewards.{i}.reward", REWARD_RULE))
         elif c is not None:
             if c in train:
                 issues.append((f"train_rewards.{i}", f"a second reward for {short_repr(row['combination'])}; give one"))
@@ -82,8 +85,8 @@ def plan_from_input(data: object) -> dict:
             ok = isinstance(row, Mapping)
             a = combo(row.get("trained_on") if ok else None, f"evaluations.{i}.trained_on")
             b = combo(row.get("evaluated_on") if ok else None, f"evaluations.{i}.evaluated_on")
-            if not (ok and is_finite_number(row.get("reward"))):
-                issues.append((f"evaluations.{i}.reward", "must be a finite number"))
+            if not (ok and _reward_ok(row.get("reward"))):
+                issues.append((f"evaluations.{i}.reward", REWARD_RULE))
             elif a is not None and b is not None:
                 if (a, b) in evaluations:
                     issues.append((f"evaluations.{i}", "a second reward for this (trained_on, evaluated_on) pair"))
@@ -105,6 +108,10 @@ def plan_from_input(data: object) -> dict:
     if evaluations is None:
         return {"ordering": out["ordering"], "marginal_means": out["marginal_means"]}
     return out
+
+
+def _reward_ok(value: object) -> bool:
+    return is_finite_number(value) and abs(value) <= MAX_REWARD  # type: ignore[arg-type]
 
 
 def _list(value: object, path: str, issues: list) -> list:

@@ -20,7 +20,7 @@ import yaml
 from pydantic import Field, ValidationError
 
 from engine.errors import ParameterError, SpecError
-from engine.inputs import FrozenModel, decode_text, read_bounded, read_spec_data, shape_issues, short_repr
+from engine.inputs import FrozenModel, decode_text, name_issue, read_bounded, read_spec_data, shape_issues, short_repr
 from engine.ppo import TRAINERS, PPOSettings, Unsupported
 
 __all__ = [
@@ -432,6 +432,9 @@ def _semantic_issues(data: Mapping) -> list[tuple[str, str]]:
         if data.get("mode") == "pooled":
             issues.append(("ordering", "pooled mode plans once from seed-averaged rewards; use ordering: experiment"))
     issues.extend(_held_out_issues(data.get("evaluation")))
+    name = data.get("name")
+    if isinstance(name, str) and (problem := name_issue(name)):
+        issues.append(("name", f"{short_repr(name)} {problem}"))
     seeds = data.get("seeds")
     if isinstance(seeds, list):
         ints = [s for s in seeds if isinstance(s, int) and not isinstance(s, bool)]

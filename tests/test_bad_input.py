@@ -126,6 +126,52 @@ def test_every_bad_spec_and_plan_input_is_refused_cleanly(tmp_path, store_with_a
     assert "50,000 combinations" in by_name["spec: one parameter with 50,000 values"]["stderr"]
     assert "second reward" in by_name["plan: two rewards for one combination"]["stderr"]
     assert "combinations" in by_name["plan: 30 parameters of 2 values"]["stderr"]
+    for case in ("spec: a YAML integer of 5,000 digits", "spec: a JSON integer of 5,000 digits"):
+        assert "a number of 5,001 digits; the most is 400" in by_name[case]["stderr"], case
+    assert "of 1,001 digits" in by_name["spec: a float of 1,000 digits"]["stderr"]
+    assert "of 5,001 digits" in by_name["plan: an integer of 5,000 digits"]["stderr"]
+    assert "seeds: the key 'seeds' is given twice" in by_name["spec: seeds given twice"]["stderr"]
+    assert "'name' is given twice" in by_name["spec: a JSON key given twice"]["stderr"]
+    assert "'timesteps' is given twice" in by_name["spec: a nested key given twice"]["stderr"]
+    assert "'parameters' is given twice" in by_name["plan: a key given twice"]["stderr"]
+    for case in ("spec: ANSI escapes in the name", "spec: a carriage return in the name"):
+        stderr = by_name[case]["stderr"]
+        assert "name: " in stderr and "control character" in stderr and "\x1b" not in stderr and "\r" not in stderr
+    assert "lone surrogate U+D800" in by_name["spec: a lone surrogate in the name"]["stderr"]
+    assert "must be an identifier" in by_name["spec: an empty parameter name"]["stderr"]
+    for case in ("plan: a reward of 1e308", "plan: an evaluation of -1e300"):
+        assert "|reward| ≤ 1e+12" in by_name[case]["stderr"], case
+
+
+def test_a_fifo_or_a_folder_is_refused_at_once_not_read(tmp_path):
+    import os
+
+    fifo = tmp_path / "spec.yaml"
+    os.mkfifo(fifo)  # opening it for reading would wait for a writer forever
+    results = run_corpus([["run", str(fifo), "--store", str(tmp_path / "s")], ["plan", str(tmp_path)]])
+    assert [refused_cleanly(r) for r in results] == [None, None], results
+    assert all("is not a regular file" in r["stderr"] for r in results)
+    assert not (tmp_path / "s").exists()
+
+
+def test_a_closed_pipe_and_a_hostile_stored_name_print_no_traceback_and_no_escape(tmp_path):
+    root = tmp_path / "store"
+    with Store(root) as store:
+        spec = ExperimentSpec.parse(VALID_SPEC)
+        for i in range(3000):  # enough listing to overflow a pipe's buffer
+            store.create_experiment({**spec.to_dict(), "name": f"run {i}"}, f"h{i}", status="done")
+        # a name stored before names with control characters were refused
+        store.create_experiment({**spec.to_dict(), "name": "evil\x1b]0;pwned\x07"}, "evil", status="done")
+    env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"}
+    command = [sys.executable, "-m", "engine", "list", "--store", str(root)]
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT, env=env)
+    assert proc.stdout is not None and proc.stdout.readline()  # like `| head -1`: read a line, then hang up
+    proc.stdout.close()
+    _, err = proc.communicate(timeout=60)
+    assert b"Traceback" not in err and proc.returncode == 141, err[-2000:]
+    listing = subprocess.run(command, capture_output=True, cwd=ROOT, env=env, timeout=60).stdout
+    assert b"\x1b" not in listing and b"\x07" not in listing
+    assert b"evil\\x1b]0;pwned\\x07" in listing, "the name is shown with its escapes written out"
 
 
 def test_read_only_commands_create_no_store_and_refuse_what_is_not_one(tmp_path):
