@@ -31,9 +31,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         with _sigterm_as_interrupt():
             return args.func(args)
     except KeyboardInterrupt:
-        print("interrupted: the experiment is marked cancelled; run it again to resume", file=sys.stderr)
+        if getattr(args, "experiment_id", None) is not None:
+            print("interrupted: the experiment is marked cancelled; run it again to resume", file=sys.stderr)
+        elif args.command in ("run", "study"):
+            print("interrupted before any experiment was stored: nothing to resume", file=sys.stderr)
+        else:
+            print("interrupted", file=sys.stderr)
         return 130
     except SpecError as err:
+        if err.subject is not None and all(path.startswith("--") for path, _ in err.issues):
+            err = SpecError(err.issues, "the command line")  # an option, not a field of what was read
+        elif err.subject == "the spec" and args.command == "plan":
+            err = SpecError(err.issues, "the plan input")  # refused while reading it, before it was parsed
         print(f"error: {err}", file=sys.stderr)
         return 2
     except (PlanningError, StoreError) as err:
@@ -49,18 +58,25 @@ def _sigterm_as_interrupt():
     """
     import signal
 
-    from engine.executors import interrupt
+    from engine.executors import arm_interrupts, interrupt
 
     try:
         previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGTERM, signal.SIGINT)}
     except ValueError:  # not the main thread (the CLI called from a thread): leave signals alone
         yield
         return
+    arm_interrupts()
+    stopping = False
     try:
         yield
+    except KeyboardInterrupt:
+        stopping = True
+        raise
     finally:
+        # once stopping, a second signal (a service manager's repeat, a second Ctrl-C) must not kill the
+        # process by its default action half-way through the exit, which would end it with -15, not 130
         for sig, handler in previous.items():
-            signal.signal(sig, handler)
+            signal.signal(sig, signal.SIG_IGN if stopping else handler)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -172,6 +188,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     preflight(spec)
     store = Store(args.store)
     experiment_id, created, was = lifecycle.start_run(store, spec.to_dict(), spec.spec_hash, os.getpid())
+    args.experiment_id = experiment_id  # from here an interrupt leaves a cancelled experiment to resume
     if created:
         print(f"experiment {experiment_id}: {spec.name} ({spec.n_combinations} combinations, {len(spec.seeds)} seeds)")
     else:
@@ -233,6 +250,8 @@ def cmd_study(args: argparse.Namespace) -> int:
     if not args.report_only:
 
         def started(p, experiment_id: int, runs: bool) -> None:
+            if runs:
+                args.experiment_id = experiment_id  # an interrupt now leaves it cancelled, to resume
             verb = "running" if runs else "done already:"
             print(f"{p.environment} · {p.policy} (scale {p.scale:g}): experiment {experiment_id} {verb}", flush=True)
 

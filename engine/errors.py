@@ -29,13 +29,20 @@ class SpecError(CurrigraphError, ValueError):
     ----------
     issues : list of (path, reason)
         Every problem found, each with the dotted path of the field it concerns.
+    subject : str or None
+        What was read: ``the spec`` (default), ``the plan input``, ``the command line``. None for a
+        refusal that is about no input (an experiment another process runs): the reason alone.
     """
 
-    def __init__(self, issues: list[tuple[str, str]]):
+    def __init__(self, issues: list[tuple[str, str]], subject: str | None = "the spec"):
         self.issues = list(issues)
-        lines = [f"  - {path or '<spec>'}: {reason}" for path, reason in self.issues]
+        self.subject = subject
+        if subject is None:
+            super().__init__("; ".join(reason for _, reason in self.issues))
+            return
+        lines = [f"  - {path or '<input>'}: {reason}" for path, reason in self.issues]
         noun = "problem" if len(self.issues) == 1 else "problems"
-        super().__init__(f"the spec has {len(self.issues)} {noun}:\n" + "\n".join(lines))
+        super().__init__(f"{subject} has {len(self.issues)} {noun}:\n" + "\n".join(lines))
 
 
 class ParameterError(CurrigraphError, ValueError):
@@ -58,6 +65,12 @@ class MissingEvaluation(PlanningError):
     def __init__(self, trained_on: dict, evaluated_on: dict):
         self.trained_on = trained_on
         self.evaluated_on = evaluated_on
+        if trained_on == evaluated_on:
+            super().__init__(
+                f"missing evaluation: the model trained on {trained_on} has no evaluation on {trained_on} itself, "
+                f"which every edge from it needs (W(a→b) = Eval(M_a, a) − Eval(M_a, b))"
+            )
+            return
         super().__init__(
             f"missing evaluation: the edge {trained_on} -> {evaluated_on} needs the reward of the "
             f"model trained on {trained_on} evaluated on {evaluated_on} (and on {trained_on} itself)"

@@ -56,29 +56,39 @@ class Executor(Protocol):
 
 _held = 0  # how many ``_uninterrupted`` sections are open in the head
 _pending = False  # an interrupt arrived inside one and waits for it to end
+_raised = False  # an interrupt was raised: later ones are ignored while it stops (``arm_interrupts`` resets)
+
+
+def arm_interrupts() -> None:
+    """Let the next SIGINT or SIGTERM interrupt again (a new command in this process)."""
+    global _raised, _pending
+    _raised = _pending = False
 
 
 def interrupt(signum, frame) -> None:
     """The head's SIGINT and SIGTERM handler: raise ``KeyboardInterrupt``, but never while a pool
     process is being spawned (its start-up data half written, it would die printing a traceback)."""
-    global _pending
+    global _pending, _raised
+    if _raised:  # a second signal while the first one's cleanup runs: it is stopping already
+        return
     if _held:
         _pending = True
         return
+    _raised = True
     raise KeyboardInterrupt
 
 
 @contextlib.contextmanager
 def _uninterrupted() -> Iterator[None]:
     """Hold back ``interrupt`` until the block ends, then raise it."""
-    global _held, _pending
+    global _held, _pending, _raised
     _held += 1
     try:
         yield
     finally:
         _held -= 1
         if not _held and _pending:
-            _pending = False
+            _pending, _raised = False, True
             raise KeyboardInterrupt
 
 

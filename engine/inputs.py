@@ -116,7 +116,7 @@ def read_bounded(path: str | Path, what: str = "file") -> bytes:
     except OSError as err:
         raise SpecError([("", f"cannot read {what} {str(path)!r}: {err.strerror or err}")]) from err
     if len(raw) > MAX_SPEC_BYTES:
-        raise SpecError([("", f"{what} {str(path)!r} is larger than {MAX_SPEC_BYTES:,} bytes; a spec is a few kB")])
+        raise SpecError([("", f"{what} {str(path)!r} is larger than {MAX_SPEC_BYTES:,} bytes, the most read")])
     return raw
 
 
@@ -129,7 +129,7 @@ def decode_text(raw: bytes, source: str = "the file") -> str:
         For a file that is too large, binary, or in another encoding (UTF-16, Latin-1, ...).
     """
     if len(raw) > MAX_SPEC_BYTES:
-        raise SpecError([("", f"{source} has {len(raw):,} bytes; a spec is at most {MAX_SPEC_BYTES:,}")])
+        raise SpecError([("", f"{source} has {len(raw):,} bytes; the most read is {MAX_SPEC_BYTES:,}")])
     if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
         raise SpecError([("", f"{source} is UTF-16 text; save it as UTF-8")])
     try:
@@ -244,7 +244,7 @@ def shape_issues(data: object, path: str = "") -> list[tuple[str, str]]:
         value, where, depth = stack.pop()
         nodes += 1
         if nodes > MAX_NODES:
-            return [("", f"the input holds more than {MAX_NODES:,} values; a spec is far smaller")]
+            return [("", f"the input holds more than {MAX_NODES:,} values, the most read")]
         if depth > MAX_DEPTH:
             return [(where, f"nested deeper than {MAX_DEPTH} levels")]
         if isinstance(value, bool):

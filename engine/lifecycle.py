@@ -83,7 +83,10 @@ def start_run(store: Store, spec: Mapping[str, Any], spec_hash: str, pid: int) -
     """
     experiment_id, created, exp = store.find_or_create_experiment(dict(spec), spec_hash, pid)
     if not created and exp["status"] in ("running", "cancelling") and exp["worker_pid"] != pid and not owner_gone(exp):
-        raise SpecError([("spec", f"experiment {experiment_id} is being run by process {exp['worker_pid']} right now")])
+        raise SpecError(
+            [("spec", f"experiment {experiment_id} is being run by process {exp['worker_pid']} right now")],
+            subject=None,
+        )
     return experiment_id, created, "new" if created else shown_status(exp)
 
 

@@ -16,6 +16,8 @@ __all__ = ["MAX_PLAN_COMBINATIONS", "MAX_REWARD", "plan_from_input"]
 
 MAX_PLAN_COMBINATIONS = 4096
 """The largest grid ``engine plan`` plans: its edges grow with the square of the grid."""
+PLAN_INPUT = "the plan input"
+"""What its refusals say was read."""
 MAX_REWARD = 1e12
 """The largest |reward| accepted: no environment pays more, and sums of rewards near 1e308 overflow."""
 REWARD_RULE = f"must be a finite number with |reward| ≤ {MAX_REWARD:.0e}"
@@ -33,20 +35,23 @@ def plan_from_input(data: object) -> dict:
     """
     issues: list[tuple[str, str]] = []
     if not isinstance(data, Mapping):
-        raise SpecError([("", "the input must be a JSON object")])
+        raise SpecError([("", "the input must be a JSON object")], PLAN_INPUT)
     if shape := shape_issues(data):
-        raise SpecError(shape)
+        raise SpecError(shape, PLAN_INPUT)
     allowed = {"parameters", "train_rewards", "evaluations", "edges", "start", "target", "max_phases"}
     issues += [(k, f"unknown field; allowed: {', '.join(sorted(allowed))}") for k in data if k not in allowed]
     params = data.get("parameters")
     if not isinstance(params, Mapping) or not params:
-        raise SpecError([*issues, ("parameters", "must map each parameter name to a non-empty list of numbers")])
+        raise SpecError(
+            [*issues, ("parameters", "must map each parameter name to a non-empty list of numbers")], PLAN_INPUT
+        )
     parameters: dict[str, list[float]] = {}
     sizes = [len(v) for v in params.values() if isinstance(v, list)]
     if math.prod(sizes) > MAX_PLAN_COMBINATIONS:
         raise SpecError(
             [*issues, ("parameters", f"the grid has {math.prod(sizes):,} combinations; the most is "
-                                     f"{MAX_PLAN_COMBINATIONS:,}")]
+                                     f"{MAX_PLAN_COMBINATIONS:,}")],
+            PLAN_INPUT,
         )  # fmt: skip
     for name, values in params.items():
         if not isinstance(values, list) or not values or not all(is_finite_number(v) for v in values):
@@ -100,7 +105,7 @@ def plan_from_input(data: object) -> dict:
     if max_phases is not None and (not isinstance(max_phases, int) or isinstance(max_phases, bool) or max_phases < 1):
         issues.append(("max_phases", f"{short_repr(max_phases)} is not allowed; it must be an integer of at least 1"))
     if issues:
-        raise SpecError(issues)
+        raise SpecError(issues, PLAN_INPUT)
     plan = planning.make_plan(
         parameters, train, evaluations, edges=edges, start=start, target=target, max_phases=max_phases
     )

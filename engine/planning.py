@@ -463,6 +463,8 @@ def make_plan(
     ordering = own if ordering_rewards is None else order_values(parameters, by)
     start = start if start is not None else tuple(v[0] for v in ordering.values())
     target = target if target is not None else tuple(v[-1] for v in ordering.values())
+    if evaluations is not None and edges == "dominance":
+        _require_nearest(ordering, evaluations)  # before the graph, which a big grid takes long to build
     pairs = graph_edges(ordering, by, edges, start=start, target=target)
     _require_path(pairs, start, target, ordering)
     if evaluations is None:
@@ -540,6 +542,28 @@ def _require_path(
         f"no easy-to-hard path from start {as_dict(names, start)} to target {as_dict(names, target)}{why}. "
         "Name a start that is at least as easy as the target in every parameter, or use edges: reward-order"
     )
+
+
+def _require_nearest(ordering: Mapping[str, Sequence[float]], evaluations: Mapping[tuple[Combo, Combo], float]) -> None:
+    """Refuse, before any graph is built, evaluations that lack a pair every dominance graph needs.
+
+    Each combination short of the hardest has an edge to the next value of each parameter, so
+    it needs its own evaluation and those. (The longer edges are checked with their weights.)
+
+    Raises
+    ------
+    MissingEvaluation
+        Naming the first such pair that is missing.
+    """
+    values = [list(v) for v in ordering.values()]
+    for combo in itertools.product(*values):
+        index = [vs.index(v) for v, vs in zip(combo, values, strict=True)]
+        for p, i in enumerate(index):
+            if i + 1 < len(values[p]):
+                step = (*combo[:p], values[p][i + 1], *combo[p + 1 :])
+                for pair in ((combo, combo), (combo, step)):
+                    if pair not in evaluations:
+                        raise MissingEvaluation(pair[0], pair[1])
 
 
 def _require_all(parameters: Mapping[str, Sequence[float]], train_rewards: Mapping[Combo, float]) -> None:

@@ -139,6 +139,8 @@ def test_every_bad_spec_and_plan_input_is_refused_cleanly(tmp_path, store_with_a
         assert "name: " in stderr and "control character" in stderr and "\x1b" not in stderr and "\r" not in stderr
     assert "lone surrogate U+D800" in by_name["spec: a lone surrogate in the name"]["stderr"]
     assert "must be an identifier" in by_name["spec: an empty parameter name"]["stderr"]
+    big = by_name["plan: 4,096 combinations, one evaluation"]["stderr"]
+    assert "missing evaluation: the edge (0.0, 0.0, 0.0, 0.0) -> (1.0, 0.0, 0.0, 0.0)" in big, big
     for case in ("plan: a reward of 1e308", "plan: an evaluation of -1e300"):
         assert "|reward| ≤ 1e+12" in by_name[case]["stderr"], case
 

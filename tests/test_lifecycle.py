@@ -94,11 +94,18 @@ def test_kill_9_leaves_no_process_behind_and_shows_the_run_as_interrupted(tmp_pa
         assert s.experiments() == []
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "Ctrl-C"])
-def test_sigterm_and_ctrl_c_cancel_stop_the_pool_and_exit_130(tmp_path, sig):
+@pytest.mark.parametrize(
+    ("sig", "repeat"),
+    [(signal.SIGTERM, False), (signal.SIGINT, False), (signal.SIGTERM, True)],
+    ids=["SIGTERM", "Ctrl-C", "two SIGTERMs 0.2 s apart"],
+)
+def test_sigterm_and_ctrl_c_cancel_stop_the_pool_and_exit_130(tmp_path, sig, repeat):
     proc, store = start(tmp_path)
     children = training_started(proc, store)
     proc.send_signal(sig)
+    if repeat:  # a service manager's second try, while the first one's cleanup runs
+        time.sleep(0.2)
+        proc.send_signal(sig)
     _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr
     assert "Traceback" not in stderr and "cancelled" in stderr
@@ -109,6 +116,23 @@ def test_sigterm_and_ctrl_c_cancel_stop_the_pool_and_exit_130(tmp_path, sig):
         [sys.executable, "-m", "engine", "list", "--store", str(store)], capture_output=True, text=True, cwd=ROOT
     )
     assert "cancelled" in run.stdout
+
+
+def test_a_sigterm_before_any_experiment_is_stored_says_there_is_nothing_to_resume(tmp_path):
+    """The signal lands in preflight (building every environment and an agent takes a fresh process seconds)."""
+    path, store = write_spec(tmp_path, SLOW), tmp_path / "store"
+    runner = (
+        "import os, signal, sys\n"
+        "from engine.cli import main\n"
+        "signal.signal(signal.SIGALRM, lambda *_: os.kill(os.getpid(), signal.SIGTERM))\n"
+        "signal.setitimer(signal.ITIMER_REAL, 0.2)\n"
+        f"sys.exit(main(['run', {str(path)!r}, '--store', {str(store)!r}]))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", runner], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert proc.returncode == 130, proc.stderr
+    assert "interrupted before any experiment was stored: nothing to resume" in proc.stderr
+    assert "marked cancelled" not in proc.stderr and "Traceback" not in proc.stderr
+    assert not store.exists() or not Store(store).experiments()
 
 
 def test_the_dashboard_listens_on_loopback_only_by_default(tmp_path):

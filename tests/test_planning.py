@@ -278,3 +278,19 @@ def test_index_vectors_agree_with_index_vector_and_name_a_bad_value():
     assert index_vectors([(1.5, 0.5)], ordering) == {(1.5, 0.5): (1, 1)}
     with pytest.raises(ValueError, match=r"3\.0"):
         index_vectors([(3.0, 0.5)], ordering)
+
+
+def test_a_missing_nearest_evaluation_is_named_before_the_graph_is_built_and_a_missing_self_one_reads_so():
+    params = {"g": [10.0, 12.0, 14.0], "m": [1.0, 2.0]}
+    train = {c: -float(i) for i, c in enumerate(combinations(params))}
+    every = {(a, b): 0.0 for a in combinations(params) for b in combinations(params)}
+    plan = make_plan(params, train, every)
+    assert plan.path[0] == (10.0, 1.0) and plan.path[-1] == (14.0, 2.0)
+    without_self = {k: v for k, v in every.items() if k != ((12.0, 1.0), (12.0, 1.0))}
+    with pytest.raises(MissingEvaluation, match=r"trained on \(12.0, 1.0\) has no evaluation on \(12.0, 1.0\) itself"):
+        make_plan(params, train, without_self)
+    # a long edge's pair is still checked with the weights
+    without_long = {k: v for k, v in every.items() if k != ((10.0, 1.0), (14.0, 2.0))}
+    with pytest.raises(MissingEvaluation) as err:
+        make_plan(params, train, without_long)
+    assert (err.value.trained_on, err.value.evaluated_on) == ((10.0, 1.0), (14.0, 2.0))
