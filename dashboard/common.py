@@ -7,6 +7,7 @@ so that a pasted link reopens exactly the same view in another browser.
 from __future__ import annotations
 
 import html
+import math
 import runpy
 import threading
 from collections.abc import Callable, Iterator
@@ -17,6 +18,7 @@ from urllib.parse import urlencode
 
 import streamlit as st
 
+from dashboard.formatting import plain
 from engine.lifecycle import shown_status
 from engine.results import experiment_overview, experiment_report
 from engine.store import Store, default_store_dir
@@ -141,14 +143,23 @@ def overview(experiment_id: int) -> dict:
 
 
 def query_value(name: str, default: T, cast: Callable[[str], T] | None = None) -> T:
-    """A view setting from the URL, or ``default`` when absent or malformed."""
+    """A view setting from the URL, or ``default`` when absent or malformed.
+
+    A malformed one (not of its type, or a number that is not finite) is ignored with a note on
+    the page, and taken out of the URL, so no URL can make a page raise.
+    """
     raw = st.query_params.get(name)
     if raw is None:
         return default
     try:
-        return (cast or type(default))(raw)  # type: ignore[call-arg]
-    except (TypeError, ValueError):
+        value = (cast or type(default))(raw)  # type: ignore[call-arg]
+    except (TypeError, ValueError, OverflowError):
+        value = None
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        st.caption(f"Ignored ?{name}={plain(str(raw)[:40])}: not a value this page can show.")
+        del st.query_params[name]
         return default
+    return value
 
 
 def set_query(**values: Any) -> None:

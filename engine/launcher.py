@@ -17,6 +17,7 @@ import fcntl
 import os
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -67,7 +68,7 @@ def ensure_worker(store_root: str | Path, *, idle_exit: float = 120.0) -> bool:
         with open(root / LOG_NAME, "ab") as log:
             log.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} starting worker: {' '.join(command)}\n".encode())
             log.flush()
-            subprocess.Popen(
+            proc = subprocess.Popen(
                 command,
                 cwd=PROJECT_ROOT,
                 env=env,
@@ -77,6 +78,8 @@ def ensure_worker(store_root: str | Path, *, idle_exit: float = 120.0) -> bool:
                 start_new_session=True,
                 pass_fds=(fd,),
             )
+        # reap it when it exits (idle, or done), so no <defunct> child is left under a long-lived dashboard
+        threading.Thread(target=proc.wait, name=f"reap worker {proc.pid}", daemon=True).start()
         return True
     finally:
         os.close(fd)  # the child keeps the lock through its inherited copy

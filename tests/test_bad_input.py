@@ -181,15 +181,21 @@ def test_read_only_commands_create_no_store_and_refuse_what_is_not_one(tmp_path)
     a_file.write_text("hello")
     not_a_db.mkdir()
     (not_a_db / "store.db").write_bytes(b"this is not a database" * 10)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    (empty / "store.db").write_bytes(b"")  # a reader must not turn it into a new store
     before = files_of(tmp_path)
     cases = [["list", "--store", str(typo)], ["show", "1", "--store", str(typo)], ["list", "--store", str(a_file)]]
     cases += [["list", "--store", str(not_a_db)], ["run", str(a_file), "--store", str(not_a_db)]]
+    cases += [["list", "--store", str(empty)], ["show", "1", "--store", str(empty)]]
     results = run_corpus(cases)
     assert [refused_cleanly(r) for r in results] == [None] * len(cases), results
     assert not typo.exists(), "a read-only command must not create a store"
     assert files_of(tmp_path) == before
     assert "no store" in results[0]["stderr"] and "is a file" in results[2]["stderr"]
     assert "not a Currigraph store" in results[3]["stderr"]
+    assert all("is empty (0 bytes)" in r["stderr"] for r in results[5:])
+    assert not (empty / "models").exists()
 
 
 def test_the_upload_path_refuses_the_same_corpus_without_a_traceback():

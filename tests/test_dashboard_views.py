@@ -796,3 +796,19 @@ def test_seeds_keep_their_order_and_empty_rows_their_place(tmp_path):
     assert cells["encoding"]["y"]["scale"]["domain"] == ["a", "b"] and len(heat["data"]["values"]) == 2
     hover = [[t["field"] for t in v["encoding"]["tooltip"]] for v in marks(curves_view.curves_figure(rep), "point")]
     assert hover and all("low" not in fields and "high" not in fields for fields in hover)
+
+
+@pytest.mark.parametrize(
+    ("page", "query"),
+    [
+        ("pages/curves.py", {"smooth": "nan", "seed": "x"}),
+        ("pages/curves.py", {"smooth": "inf", "band": "ci"}),
+        ("pages/graph.py", {"max_weight": "nan", "seed": "1e999"}),
+        ("pages/ordering.py", {"seed": "nan"}),
+    ],
+)
+def test_a_bad_url_parameter_is_ignored_with_a_note_and_never_raises(monkeypatch, finished_store, page, query):
+    at = open_page(monkeypatch, finished_store, page, **query)  # open_page asserts that nothing raised
+    notes = [c.value for c in at.caption if c.value.startswith("Ignored ?")]
+    bad = [k for k, v in query.items() if v in ("nan", "inf", "x", "1e999")]
+    assert all(any(n.startswith(f"Ignored ?{k}=") for n in notes) for k in bad), notes

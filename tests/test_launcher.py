@@ -311,7 +311,16 @@ def test_an_idle_worker_exits_by_itself_and_releases_the_store(tmp_path, workers
     assert ensure_worker(root, idle_exit=0.5) is True
     pid = serving_pid(root)
     wait_for(lambda: worker_pid(root) is None, 60, "the idle worker to exit")
-    _reap(pid)
+    # the launcher reaps it: no <defunct> child is left under the process that started it (the dashboard)
+    import psutil
+
+    def reaped() -> bool:
+        try:
+            return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE or psutil.Process(pid).ppid() != os.getpid()
+        except psutil.NoSuchProcess:
+            return True
+
+    wait_for(reaped, 10, "the exited worker to be reaped")
     assert not process_alive(pid)
 
 
