@@ -6,6 +6,8 @@ BIN := $(VENV)/bin
 PORT ?= 8501
 # The dashboard listens on loopback only; ADDRESS=0.0.0.0 serves every interface (a team on a trusted network).
 ADDRESS ?= 127.0.0.1
+# TEAM=1 makes it a team dashboard (viewers read-only until they sign in) whatever the address.
+TEAM ?=
 # The browser tests drive Debian's chromium: playwright cannot download a browser here.
 CHROMIUM := /usr/bin/chromium
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
@@ -30,7 +32,7 @@ $(CHROMIUM):
 	$(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null
 
 run: $(VENV)/.installed
-	$(BIN)/streamlit run app.py --server.port $(PORT) --server.address $(ADDRESS)
+	CURRIGRAPH_TEAM=$(TEAM) $(BIN)/streamlit run app.py --server.port $(PORT) --server.address $(ADDRESS)
 
 test: $(VENV)/.installed-dev $(CHROMIUM)
 	$(BIN)/python -m pytest -q -n 2 --dist loadgroup

@@ -28,7 +28,8 @@ PAGES = [
 
 page = st.navigation(PAGES)
 with st.sidebar:
-    st.caption(f"Store: `{get_store().root}`")
+    if can_edit():  # viewers see no server paths
+        st.caption(f"Store: `{get_store().root}`")
     if team_mode():
         if can_edit():
             st.caption(":material/edit: Signed in as editor.")
@@ -38,8 +39,9 @@ with st.sidebar:
             with st.form("access.sign_in", border=False):
                 password = st.text_input("Editor password", type="password", key="access.password")
                 if st.form_submit_button("Sign in"):
-                    if sign_in(get_store().root, password):
+                    refused = sign_in(get_store().root, password)
+                    if refused is None:
                         st.rerun()
-                    st.error("Wrong password, or none is set (python -m engine password).")
+                    st.error(refused)
 with routed():
     page.run()

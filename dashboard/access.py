@@ -1,19 +1,28 @@
 """Who may edit: everyone on a loopback dashboard; on a team dashboard, only a session signed in as editor.
 
-A dashboard served beyond loopback (``make run ADDRESS=0.0.0.0``) is read-only for its
-viewers: every page, view link and export works, and Launch, Cancel, Resume and Delete
-are refused. The refusal is made here, in the functions that act (``dashboard.launching``
-calls ``require_editor`` first), not only by the pages hiding their buttons.
+A dashboard is a team dashboard when its store has an editor password (``engine password``),
+when it is asked to be one (``make run TEAM=1``, which sets ``CURRIGRAPH_TEAM=1``), or when it
+serves beyond loopback (``make run ADDRESS=0.0.0.0``). So a proxy on the same host, forwarding
+to a loopback dashboard, hands its visitors no editor rights once a password is set. Viewers
+read every page, view link and export; Launch, Cancel, Resume and Delete are refused. The
+refusal is made here, in the functions that act (``dashboard.launching`` calls
+``require_editor`` first), not only by the pages hiding their buttons. A signed-in session
+edits only while the password it signed in with is the store's: rotating it signs every editor
+out at their next action. Wrong passwords back off (``engine.access.Throttle``), per session and
+per client address, and are logged with their time and address.
 """
 
 from __future__ import annotations
 
+import logging
+import os
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
 import streamlit as st
 
-from engine.access import check_password, has_password
+from engine.access import Throttle, check_password, has_password, password_generation
 
 __all__ = [
     "LOOPBACK",
@@ -30,7 +39,12 @@ __all__ = [
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 """The addresses that only this machine can reach."""
 EDITOR = "access.editor"
-"""The session key that marks a session signed in as editor."""
+"""The session key that holds the password generation a session signed in under (absent: a viewer)."""
+TEAM_ENV = "CURRIGRAPH_TEAM"
+"""``1`` makes the dashboard a team dashboard whatever its address (``make run TEAM=1``)."""
+THROTTLE = Throttle()
+"""One back-off for the whole server: its sessions run in threads of one process."""
+LOG = logging.getLogger("currigraph.access")
 READ_ONLY_HELP = "Read-only: this dashboard is shared; sign in as editor in the sidebar to change anything."
 
 
@@ -38,14 +52,25 @@ class ReadOnly(PermissionError):
     """An editing action asked for by a viewer of a team dashboard."""
 
 
+def _store_root():
+    from dashboard.common import get_store  # imported here: common's pages import this module
+
+    return get_store().root
+
+
 def team_mode() -> bool:
-    """Whether the dashboard serves beyond loopback, so that viewers are read-only."""
+    """Whether viewers are read-only: the store has an editor password, it was asked for, or it serves off loopback."""
+    if os.environ.get(TEAM_ENV) == "1" or has_password(_store_root()):
+        return True
     return str(st.get_option("server.address") or "0.0.0.0") not in LOOPBACK
 
 
 def can_edit() -> bool:
-    """Whether this session may launch, cancel, resume and delete."""
-    return not team_mode() or bool(st.session_state.get(EDITOR))
+    """Whether this session may launch, cancel, resume and delete: signed in under the store's current password."""
+    if not team_mode():
+        return True
+    signed = st.session_state.get(EDITOR)
+    return isinstance(signed, int) and not isinstance(signed, bool) and signed == password_generation(_store_root())
 
 
 def require_editor(action: str) -> None:
@@ -60,16 +85,49 @@ def require_editor(action: str) -> None:
         raise ReadOnly(f"{action}: this dashboard is read-only for viewers; sign in as editor in the sidebar")
 
 
-def sign_in(store_root, password: str) -> bool:
-    """Sign this session in as editor if ``password`` is the store's editor password."""
-    ok = has_password(store_root) and check_password(store_root, password)
-    st.session_state[EDITOR] = ok
-    return ok
+def _client() -> tuple[str, str]:
+    """This session's id and its client's address (``unknown`` where Streamlit does not know it)."""
+    from streamlit.runtime.scriptrunner_utils.script_run_context import get_script_run_ctx
+
+    ctx = get_script_run_ctx(suppress_warning=True)
+    address = None
+    try:
+        address = st.context.ip_address
+    except Exception:  # AppTest and bare script runs have no request to read it from
+        address = None
+    return (ctx.session_id if ctx else "no session"), str(address or "unknown")
+
+
+def sign_in(store_root, password: str) -> str | None:
+    """Sign this session in as editor if ``password`` is the store's; None, or why not.
+
+    A session or address that has failed too often must wait first (``THROTTLE``), and every
+    failure is logged with its time and address.
+    """
+    session, address = _client()
+    keys = (f"session:{session}", f"address:{address}")
+    wait = THROTTLE.wait(*keys)
+    if wait > 0:
+        return f"Too many wrong passwords: try again in {wait:.0f} s."
+    if has_password(store_root) and check_password(store_root, password):
+        THROTTLE.succeed(*keys)
+        st.session_state[EDITOR] = password_generation(store_root)
+        return None
+    delay = THROTTLE.fail(*keys)
+    st.session_state.pop(EDITOR, None)
+    LOG.warning(
+        "failed editor sign-in at %s from %s (session %s); next try in %.0f s",
+        time.strftime("%Y-%m-%d %H:%M:%S"),
+        address,
+        session,
+        delay,
+    )
+    return "Wrong password, or none is set (python -m engine password)."
 
 
 def sign_out() -> None:
     """Back to a viewer's read-only session."""
-    st.session_state[EDITOR] = False
+    st.session_state.pop(EDITOR, None)
 
 
 @contextmanager

@@ -11,9 +11,11 @@ import hashlib
 import hmac
 import json
 import os
+import threading
+import time
 from pathlib import Path
 
-__all__ = ["PASSWORD_FILE", "check_password", "has_password", "set_password"]
+__all__ = ["PASSWORD_FILE", "Throttle", "check_password", "has_password", "password_generation", "set_password"]
 
 PASSWORD_FILE = "editor.scrypt"
 """The file in the store folder that holds the editor password's salt and scrypt hash."""
@@ -37,6 +39,7 @@ def set_password(store_root: str | Path, password: str) -> Path:
         raise ValueError(f"password: {len(password)} characters are too few; use at least {MIN_LENGTH}")
     salt = os.urandom(16)
     record = {
+        "generation": password_generation(store_root) + 1,  # rotating signs every editor out at their next action
         "kdf": "scrypt",
         "n": _N,
         "r": _R,
@@ -49,6 +52,77 @@ def set_password(store_root: str | Path, password: str) -> Path:
     with os.fdopen(fd, "w") as f:
         json.dump(record, f)
     return path
+
+
+def password_generation(store_root: str | Path) -> int:
+    """How many times the store's editor password was set (0: none, or one set before generations were kept).
+
+    A session signed in under one generation may edit only while it is still the store's.
+    """
+    try:
+        return int(json.loads((Path(store_root) / PASSWORD_FILE).read_text()).get("generation", 0))
+    except (OSError, ValueError, TypeError, AttributeError):
+        return 0
+
+
+class Throttle:
+    """How long a sign-in must wait: a per-key back-off after failures, and a cap on checks per second.
+
+    Each key (a session, a client address) may fail ``free`` times; from then on each failure
+    doubles its wait, from ``base`` seconds up to ``most``. A success clears the key. Beside that,
+    all keys together get at most ``per_second`` checks a second, since each check costs about
+    50 ms of CPU and 16 MB. Thread-safe: Streamlit runs sessions in threads. ``clock`` is for tests.
+
+    >>> t = Throttle(clock=lambda: 0.0)
+    >>> [t.fail("a") for _ in range(5)]
+    [0.0, 0.0, 1.0, 2.0, 4.0]
+    >>> t.wait("a"), t.wait("b")
+    (4.0, 0.0)
+    """
+
+    def __init__(
+        self,
+        free: int = 2,
+        base: float = 1.0,
+        most: float = 300.0,
+        per_second: float = 2.0,
+        clock=time.monotonic,
+    ):
+        self.free, self.base, self.most, self.per_second, self.clock = free, base, most, per_second, clock
+        self._failures: dict[str, int] = {}
+        self._until: dict[str, float] = {}
+        self._checks: list[float] = []
+        self._lock = threading.Lock()
+
+    def wait(self, *keys: str) -> float:
+        """Seconds until these keys may try again (0: now); a try that may go ahead is counted against the cap."""
+        with self._lock:
+            now = self.clock()
+            wait = max([self._until.get(k, 0.0) - now for k in keys] + [0.0])
+            self._checks = [t for t in self._checks if now - t < 1.0]
+            if wait <= 0 and len(self._checks) >= self.per_second:
+                wait = 1.0 - (now - self._checks[0])
+            if wait <= 0:
+                self._checks.append(now)
+            return max(wait, 0.0)
+
+    def fail(self, *keys: str) -> float:
+        """Record a failed check for each key; the longest wait it now has."""
+        with self._lock:
+            now, longest = self.clock(), 0.0
+            for k in keys:
+                n = self._failures[k] = self._failures.get(k, 0) + 1
+                delay = 0.0 if n <= self.free else min(self.most, self.base * 2 ** (n - self.free - 1))
+                self._until[k] = now + delay
+                longest = max(longest, delay)
+            return longest
+
+    def succeed(self, *keys: str) -> None:
+        """Clear these keys' failures."""
+        with self._lock:
+            for k in keys:
+                self._failures.pop(k, None)
+                self._until.pop(k, None)
 
 
 def has_password(store_root: str | Path) -> bool:

@@ -7,6 +7,7 @@ server bound to 0.0.0.0.
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 
@@ -15,7 +16,7 @@ from playwright.sync_api import expect, sync_playwright
 from streamlit import config
 from streamlit.testing.v1 import AppTest
 
-from engine.access import PASSWORD_FILE, check_password, set_password
+from engine.access import PASSWORD_FILE, Throttle, check_password, set_password
 from engine.spec import ExperimentSpec
 from engine.store import Store
 from tests.conftest import ROOT, TINY_SPEC
@@ -35,6 +36,9 @@ def team_store(tmp_path, monkeypatch):
     set_password(root, PASSWORD)
     monkeypatch.setenv("CURRIGRAPH_STORE", str(root))
     monkeypatch.setenv("CURRIGRAPH_NO_WORKER", "1")
+    from dashboard import access
+
+    monkeypatch.setattr(access, "THROTTLE", Throttle())  # each test's sign-ins start with no failures behind them
     before = config.get_option("server.address")
     config.set_option("server.address", "0.0.0.0")
     yield root
@@ -88,11 +92,13 @@ def act(which: str, editor: bool = False) -> AppTest:
         from dashboard import launching
         from dashboard.access import EDITOR, refusals_shown
         from dashboard.common import get_store
+        from engine.access import password_generation
         from engine.spec import ExperimentSpec
         from tests.conftest import TINY_SPEC
 
-        st.session_state[EDITOR] = editor
         store = get_store()
+        # an editor signed in under the store's current password; a viewer never signed in
+        st.session_state[EDITOR] = password_generation(store.root) if editor else None
         with refusals_shown():
             if which == "launch":
                 launching.launch(store, ExperimentSpec.parse({**TINY_SPEC, "name": "new"}))
@@ -152,3 +158,66 @@ def test_a_real_team_server_is_read_only_in_a_real_browser(team_store):
         (ROOT / "test-output").mkdir(exist_ok=True)
         tab.screenshot(path=str(ROOT / "test-output" / "team_setup.png"))
         browser.close()
+
+
+def test_a_password_makes_a_loopback_dashboard_a_team_one_and_hides_the_store_path(tmp_path, monkeypatch):
+    """A proxy on the same host forwards visitors to a loopback dashboard: a password must still lock it."""
+    root = tmp_path / "store"
+    with Store(root) as store:
+        spec = ExperimentSpec.parse(TINY_SPEC)
+        store.create_experiment(spec.to_dict(), spec.spec_hash, status="done")
+    monkeypatch.setenv("CURRIGRAPH_STORE", str(root))
+    monkeypatch.setenv("CURRIGRAPH_NO_WORKER", "1")
+    assert config.get_option("server.address") in (None, "127.0.0.1", "localhost", "")
+    open_to_all = page("pages/experiments.py", experiment=1)
+    assert not next(b for b in open_to_all.button if b.label == "Delete…").disabled, "no password: as before"
+    assert any(str(root) in c.value for c in open_to_all.sidebar.caption)
+    set_password(root, PASSWORD)
+    at = page("pages/experiments.py", experiment=1)
+    assert next(b for b in at.button if b.label == "Delete…").disabled
+    assert not any(str(root) in c.value for c in at.sidebar.caption), "a viewer sees no server path"
+    monkeypatch.setenv("CURRIGRAPH_TEAM", "1")
+    (root / PASSWORD_FILE).unlink()
+    asked = page("pages/experiments.py", experiment=1)
+    assert next(b for b in asked.button if b.label == "Delete…").disabled, "make run TEAM=1 asks for team mode"
+
+
+def test_rotating_the_password_signs_a_signed_in_editor_out_at_their_next_action(team_store):
+    at = page("pages/experiments.py", experiment=2)
+    at.text_input(key="access.password").input(PASSWORD)
+    next(b for b in at.button if b.label == "Sign in").click().run()
+    assert not next(b for b in at.button if b.label == "Delete…").disabled
+    set_password(team_store, "a new password 2")  # engine password, run on the server meanwhile
+    at.run()
+    assert next(b for b in at.button if b.label == "Delete…").disabled
+    assert any("Read-only" in c.value for c in at.sidebar.caption)
+
+
+def test_wrong_passwords_back_off_twenty_tries_and_the_right_one_waits_too():
+    clock = [0.0]
+    throttle = Throttle(per_second=1000.0, clock=lambda: clock[0])
+    waits = []
+    for _ in range(20):
+        assert throttle.wait("session:a", "address:x") == 0.0  # each try waits out the last one's delay
+        waits.append(throttle.fail("session:a", "address:x"))
+        clock[0] += waits[-1]
+    assert waits[:2] == [0.0, 0.0] and waits[2:6] == [1.0, 2.0, 4.0, 8.0], waits
+    assert all(b >= a for a, b in itertools.pairwise(waits)) and waits[-1] == 300.0, "doubling, up to 5 minutes"
+    throttle.fail("session:a", "address:x")  # one more, and no time passes
+    assert throttle.wait("session:b", "address:x") == 300.0, "a new session from the same address waits too"
+    assert throttle.wait("session:c", "address:y") == 0.0
+    throttle.succeed("session:a", "address:x")
+    assert throttle.wait("session:a", "address:x") == 0.0
+    capped = Throttle(per_second=2.0, clock=lambda: 5.0)
+    assert [capped.wait(f"session:{i}") for i in range(3)] == [0.0, 0.0, 1.0], "at most 2 checks a second in all"
+
+
+def test_a_viewer_that_keeps_guessing_is_told_to_wait(team_store):
+    at = page("pages/experiments.py", experiment=2)
+    for _ in range(4):
+        at.text_input(key="access.password").input("wrong password")
+        next(b for b in at.button if b.label == "Sign in").click().run()
+    assert any("Too many wrong passwords: try again in" in e for e in errors(at))
+    at.text_input(key="access.password").input(PASSWORD)
+    next(b for b in at.button if b.label == "Sign in").click().run()
+    assert any("Too many wrong passwords" in e for e in errors(at)), "even the right password waits its turn"
