@@ -95,7 +95,12 @@ def show_live(experiment_id: int, first_status: str) -> None:
 
     if status == "failed":
         st.error("This run failed. Its error:", icon=":material/error:")
-        st.code(exp["error"] or "(no error text was recorded)", language=None)
+        error = exp["error"] or "(no error text was recorded)"
+        if can_edit():
+            st.code(error, language=None)
+        else:  # a viewer gets the one line that says what failed: no traceback, no server paths
+            st.code(error.strip().splitlines()[-1], language=None)
+            st.caption("Editors see the whole error and the worker's log.")
     elif status == "queued" and worker_pid(store.root) is None:
         st.warning("Queued, but no worker serves this store. Press Resume to start one.")
     elif owner_gone(exp):
@@ -177,7 +182,7 @@ def show_worker() -> None:
     else:
         st.caption(f"Worker: pid {pid} serves this store." if pid > 0 else "Worker: starting.")
     log = store.root / LOG_NAME
-    if log.exists():
+    if log.exists() and can_edit():  # a viewer sees no worker log (it names paths and processes)
         with st.expander("Worker log (last lines)"):
             lines = log.read_text(errors="replace").splitlines()[-40:]
             st.code("\n".join(lines) or "(empty)", language=None)

@@ -221,3 +221,14 @@ def test_a_viewer_that_keeps_guessing_is_told_to_wait(team_store):
     at.text_input(key="access.password").input(PASSWORD)
     next(b for b in at.button if b.label == "Sign in").click().run()
     assert any("Too many wrong passwords" in e for e in errors(at)), "even the right password waits its turn"
+
+
+def test_a_viewer_sees_a_failed_runs_one_line_error_and_no_worker_log(team_store):
+    error = 'Traceback (most recent call last):\n  File "/srv/secret/engine/pipeline.py", line 1\nValueError: it broke'
+    with Store(team_store) as store:
+        store.set_status(2, "failed", error=error)
+    (team_store / "worker.log").write_text("started in /srv/secret\n")
+    at = page("pages/runs.py", experiment=2)
+    shown = " ".join(c.value for c in at.code)
+    assert "ValueError: it broke" in shown and "/srv/secret" not in shown and "Traceback" not in shown
+    assert not any(e.label.startswith("Worker log") for e in at.expander)
