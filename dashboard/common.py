@@ -19,6 +19,7 @@ from urllib.parse import urlencode
 import streamlit as st
 
 from dashboard.formatting import plain
+from engine.errors import CorruptRow
 from engine.lifecycle import shown_status
 from engine.results import experiment_overview, experiment_report
 from engine.store import Store, default_store_dir
@@ -194,7 +195,12 @@ def report_in_view() -> tuple[int, dict]:
     experiment_id = pick_experiment()
     if experiment_id is None:
         st.stop()
-    return experiment_id, report(experiment_id)
+    try:
+        return experiment_id, report(experiment_id)
+    except CorruptRow as err:  # one damaged experiment: a line for it, and the others keep being served
+        st.error(f"Experiment {experiment_id} cannot be shown: {err}", icon=":material/error:")
+        st.stop()
+        raise  # st.stop raises; this keeps type checkers sure the function returns only a report
 
 
 def copy_link() -> None:

@@ -11,6 +11,7 @@ import contextlib
 import json
 import math
 import os
+import sqlite3
 import sys
 import time
 from collections.abc import Sequence
@@ -47,6 +48,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except (PlanningError, StoreError) as err:
         print(f"error: {err}", file=sys.stderr)
+        return 2
+    except sqlite3.DatabaseError as err:  # pages of the file itself are damaged
+        print(
+            f"error: the store's database is damaged ({err}); copy what you need, or start a new store", file=sys.stderr
+        )
         return 2
 
 
@@ -416,13 +422,15 @@ def cmd_list(args: argparse.Namespace) -> int:
 
     rows = [
         {"id": e["id"], "name": e["name"], "status": lifecycle.shown_status(e), "created": _iso(e["created"])}
+        | ({"damaged": e["damaged"]} if e.get("damaged") else {})
         for e in Store(args.store, create=False).experiments()
     ]
     if args.json:
         print(json.dumps(rows, indent=2))
     else:
         for r in rows:
-            print(f"{r['id']:>4}  {r['status']:<10}  {r['created']}  {printable(r['name'])}")
+            damaged = f"  [damaged: {r['damaged']}]" if r.get("damaged") else ""
+            print(f"{r['id']:>4}  {r['status']:<10}  {r['created']}  {printable(r['name'])}{damaged}")
     return 0
 
 

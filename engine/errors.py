@@ -85,6 +85,10 @@ class StoreError(CurrigraphError):
     """The store is missing, of an unknown schema version, or an id does not exist."""
 
 
+class CorruptRow(StoreError):
+    """A store row that cannot be read back: bad JSON, the wrong shape, or a field missing."""
+
+
 class CorruptModel(StoreError):
     """A stored training's model file is missing or is not the file the store wrote."""
 

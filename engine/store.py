@@ -25,7 +25,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from engine.errors import CorruptModel, StoreError
+from engine.errors import CorruptModel, CorruptRow, StoreError
 from engine.schema import MIGRATIONS, SCHEMA, SCHEMA_VERSION
 
 __all__ = ["POOLED_SEED", "SCHEMA_VERSION", "STATUSES", "Store", "combo_key", "default_store_dir"]
@@ -33,6 +33,8 @@ __all__ = ["POOLED_SEED", "SCHEMA_VERSION", "STATUSES", "Store", "combo_key", "d
 STATUSES = ("queued", "running", "cancelling", "cancelled", "done", "failed")
 """What the store records of an experiment's life; readers show ``engine.lifecycle.shown_status``."""
 
+RUN_FIELDS = ("timesteps", "eval_reward", "eval_returns", "curve")
+"""What every stored run holds; a row without them is damaged."""
 POOLED_SEED = -1
 _MODEL_NAME = re.compile(r"[A-Za-z0-9_.-]{1,120}")
 """The seed under which a pooled experiment stores its one plan."""
@@ -225,7 +227,7 @@ class Store:
     def experiments(self) -> list[dict[str, Any]]:
         """Every experiment, newest first."""
         rows = self._db.execute("SELECT * FROM experiments ORDER BY created DESC, id DESC").fetchall()
-        return [_experiment_row(r) for r in rows]
+        return [_experiment_row(r, tolerant=True) for r in rows]  # one damaged row does not hide the others
 
     def set_status(self, experiment_id: int, status: str, error: str | None = None) -> None:
         """Set an experiment's status (and its error text, cleared unless given)."""
@@ -359,8 +361,8 @@ class Store:
             marks = ",".join("?" * len(chunk))
             for r in self._db.execute(f"SELECT * FROM trainings WHERE key IN ({marks})", chunk):
                 row = dict(r)
-                row["combination"] = json.loads(row["combination"])
-                row["curve"] = json.loads(row["curve"])
+                row["combination"] = _decoded(row["combination"], f"trainings {row['key']} combination")
+                row["curve"] = _decoded(row["curve"], f"trainings {row['key']} curve", list)
                 out[row["key"]] = row
         return out
 
@@ -473,7 +475,14 @@ class Store:
                 f"WHERE training_key IN ({marks}) AND episodes = ? AND seed = ?",
                 [*chunk, episodes, seed],
             )
-            out.update({(r[0], r[1]): r[2] for r in rows})
+            for r in rows:
+                value = r[2]
+                if column != "returns" and (isinstance(value, bool) or not isinstance(value, int | float)):
+                    raise CorruptRow(
+                        f"the store row evaluations ({r[0]}, {r[1]}) is damaged: its {column} is "
+                        f"{type(value).__name__} {str(value)[:40]!r}, not a number"
+                    )
+                out[(r[0], r[1])] = value
         return out
 
     def evaluations(self, keys: Iterable[str], episodes: int, seed: int) -> dict[tuple[str, str], float]:
@@ -489,7 +498,7 @@ class Store:
     def plans(self, experiment_id: int) -> dict[int, dict]:
         """The stored plans by seed."""
         rows = self._db.execute("SELECT seed, plan FROM plans WHERE experiment_id = ?", (experiment_id,))
-        return {r[0]: json.loads(r[1]) for r in rows}
+        return {r[0]: _decoded(r[1], f"plans ({experiment_id}, {r[0]}) plan") for r in rows}
 
     def put_run(self, experiment_id: int, seed: int, kind: str, result: dict) -> None:
         """Store a curriculum or vanilla run of one seed."""
@@ -501,7 +510,10 @@ class Store:
     def runs(self, experiment_id: int) -> dict[tuple[int, str], dict]:
         """The stored runs by (seed, kind)."""
         rows = self._db.execute("SELECT seed, kind, result FROM runs WHERE experiment_id = ?", (experiment_id,))
-        return {(r[0], r[1]): json.loads(r[2]) for r in rows}
+        return {
+            (r[0], r[1]): _decoded(r[2], f"runs ({experiment_id}, {r[0]}, {r[1]!r}) result", need=RUN_FIELDS)
+            for r in rows
+        }
 
     def vanilla_runs(self, keys: Iterable[str]) -> dict[str, dict]:
         """Stored vanilla runs of any experiment by their ``keys.vanilla_key`` (runs stored with one)."""
@@ -513,7 +525,7 @@ class Store:
                 chunk,
             )
             for (result,) in rows:
-                run = json.loads(result)
+                run = _decoded(result, "runs (a vanilla run) result", need=(*RUN_FIELDS, "key"))
                 out.setdefault(run["key"], run)
         return out
 
@@ -568,10 +580,39 @@ class Store:
         return cur.rowcount > 0
 
 
-def _experiment_row(row: sqlite3.Row) -> dict[str, Any]:
+def _decoded(text: object, where: str, kind: type | tuple[type, ...] = dict, need: tuple[str, ...] = ()) -> Any:
+    """A JSON column's value, or ``CorruptRow`` naming the table, the key and the problem.
+
+    >>> _decoded('{"a": 1}', "runs (1, 0, 'vanilla') result", need=("a",))
+    {'a': 1}
+    >>> _decoded("{oops", "plans (1, 0) plan")
+    Traceback (most recent call last):
+    ...
+    engine.errors.CorruptRow: the store row plans (1, 0) plan is damaged: not valid JSON (Expecting property name ...
+    """
+    try:
+        value = json.loads(text)  # type: ignore[arg-type]
+    except (TypeError, ValueError) as err:
+        raise CorruptRow(f"the store row {where} is damaged: not valid JSON ({str(err)[:80]})") from err
+    if not isinstance(value, kind):
+        names = kind.__name__ if isinstance(kind, type) else " or ".join(k.__name__ for k in kind)
+        raise CorruptRow(f"the store row {where} is damaged: a {type(value).__name__}, not a {names}")
+    missing = [k for k in need if k not in value]
+    if missing:
+        raise CorruptRow(f"the store row {where} is damaged: it lacks {', '.join(missing)}")
+    return value
+
+
+def _experiment_row(row: sqlite3.Row, tolerant: bool = False) -> dict[str, Any]:
+    """An experiments row decoded; ``tolerant`` keeps a damaged one, its spec empty and ``damaged`` saying why."""
     out = dict(row)
-    out["spec"] = json.loads(out["spec"])
-    out["summary"] = json.loads(out["summary"]) if out["summary"] else None
+    try:
+        out["spec"] = _decoded(out["spec"], f"experiments {out['id']} spec")
+        out["summary"] = _decoded(out["summary"], f"experiments {out['id']} summary") if out["summary"] else None
+    except CorruptRow as err:
+        if not tolerant:
+            raise
+        out.update(spec={}, summary=None, damaged=str(err))
     return out
 
 

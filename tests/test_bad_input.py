@@ -267,3 +267,74 @@ def test_mutated_specs_are_accepted_or_refused_with_a_spec_error(picks, extra):
     assert spec.n_combinations * len(spec.seeds) <= 100_000
     assert all(0 <= s < 2**32 for s in spec.seeds)
     assert all(math.isfinite(v) for vs in spec.parameters.values() for v in vs)
+
+
+DAMAGE = {
+    "experiments.spec bad JSON": "UPDATE experiments SET spec = '{oops' WHERE id = 1",
+    "experiments.summary bad JSON": "UPDATE experiments SET summary = '[1, 2' WHERE id = 1",
+    "runs.result bad JSON": "UPDATE runs SET result = 'not json' WHERE experiment_id = 1 AND kind = 'vanilla'",
+    "runs.result a list": "UPDATE runs SET result = '[1, 2, 3]' WHERE experiment_id = 1 AND kind = 'curriculum'",
+    "runs.result without eval_reward": (
+        "UPDATE runs SET result = json_remove(result, '$.eval_reward') WHERE experiment_id = 1 AND seed = 0"
+    ),
+    "trainings.curve bad JSON": "UPDATE trainings SET curve = '[[1, 2' WHERE rowid = 1",
+    "plans.plan bad JSON": "UPDATE plans SET plan = '{' WHERE experiment_id = 1",
+    "evaluations.reward as text": "UPDATE evaluations SET reward = 'lots' WHERE rowid = 1",
+}
+
+
+@pytest.mark.parametrize("damage", list(DAMAGE))
+def test_a_damaged_row_gives_a_clear_error_naming_it_and_the_rest_of_the_store_still_lists(
+    finished_store, tmp_path, damage
+):
+    import shutil
+    import sqlite3
+
+    root = tmp_path / "store"
+    shutil.copytree(finished_store, root)
+    with Store(root) as store:  # a second, healthy experiment beside the damaged one
+        spec = ExperimentSpec.parse(VALID_SPEC)
+        store.create_experiment(spec.to_dict(), spec.spec_hash, status="done")
+    db = sqlite3.connect(root / "store.db")
+    db.execute(DAMAGE[damage])
+    db.commit()
+    db.close()
+    table = damage.split(".")[0]
+    listed, shown = run_corpus([["list", "--store", str(root)], ["show", "1", "--store", str(root)]])
+    assert listed["rc"] == 0 and "Traceback" not in listed["stderr"], listed
+    assert shown["rc"] == 2 and "Traceback" not in shown["stderr"], shown
+    assert f"the store row {table}" in shown["stderr"] and "is damaged" in shown["stderr"], shown["stderr"]
+    assert run_corpus([["show", "2", "--store", str(root)]])[0]["rc"] == 0, "the healthy experiment still shows"
+
+
+def test_a_damaged_experiment_is_one_line_on_the_dashboard_and_garbled_pages_are_refused(
+    finished_store, tmp_path, monkeypatch
+):
+    import shutil
+    import sqlite3
+
+    from streamlit.testing.v1 import AppTest
+
+    root = tmp_path / "store"
+    shutil.copytree(finished_store, root)
+    db = sqlite3.connect(root / "store.db")
+    db.execute(DAMAGE["runs.result a list"])
+    db.commit()
+    db.close()
+    monkeypatch.setenv("CURRIGRAPH_STORE", str(root))
+    at = AppTest.from_file(str(ROOT / "app.py"), default_timeout=60)
+    at.run()
+    at.query_params = {"experiment": "1"}
+    at.switch_page("pages/curves.py")
+    at.run()
+    assert not at.exception, [e.value for e in at.exception]
+    assert any("Experiment 1 cannot be shown: the store row runs" in e.value for e in at.error)
+    # pages in the middle of the file overwritten: a clear refusal, not a traceback
+    raw = bytearray((root / "store.db").read_bytes())
+    for offset in range(4096 * 2, len(raw) - 4096, 4096 * 3):
+        raw[offset : offset + 2048] = b"\xab" * 2048
+    (root / "store.db").write_bytes(bytes(raw))
+    (root / "store.db-wal").unlink(missing_ok=True)
+    results = run_corpus([["list", "--store", str(root)], ["show", "1", "--store", str(root)]])
+    assert all(refused_cleanly(r) is None or r["rc"] == 0 for r in results), results
+    assert any("damaged" in r["stderr"] or "not a Currigraph store" in r["stderr"] for r in results), results
