@@ -7,7 +7,7 @@ PORT ?= 8501
 # The dashboard listens on loopback only; ADDRESS=0.0.0.0 serves every interface (a team on a trusted network).
 ADDRESS ?= 127.0.0.1
 # TEAM=1 makes it a team dashboard (viewers read-only until they sign in) whatever the address.
-TEAM ?=
+TEAM ?= $(CURRIGRAPH_TEAM)
 # The browser tests drive Debian's chromium: playwright cannot download a browser here.
 CHROMIUM := /usr/bin/chromium
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)

@@ -14,6 +14,7 @@ per client address, and are logged with their time and address.
 
 from __future__ import annotations
 
+import hmac
 import logging
 import os
 import time
@@ -70,7 +71,8 @@ def can_edit() -> bool:
     if not team_mode():
         return True
     signed = st.session_state.get(EDITOR)
-    return isinstance(signed, int) and not isinstance(signed, bool) and signed == password_generation(_store_root())
+    current = password_generation(_store_root())  # None: no password, so nobody is signed in
+    return isinstance(signed, str) and current is not None and hmac.compare_digest(signed, current)
 
 
 def require_editor(action: str) -> None:
@@ -105,13 +107,17 @@ def sign_in(store_root, password: str) -> str | None:
     failure is logged with its time and address.
     """
     session, address = _client()
-    keys = (f"session:{session}", f"address:{address}")
-    wait = THROTTLE.wait(*keys)
+    # an unknown address (loopback, or every visitor of a same-host proxy) is no key: one guesser would lock all
+    keys = (f"session:{session}",) + ((f"address:{address}",) if address != "unknown" else ())
+    wait, busy = THROTTLE.waits(*keys)
     if wait > 0:
         return f"Too many wrong passwords: try again in {wait:.0f} s."
-    if has_password(store_root) and check_password(store_root, password):
+    if busy > 0:
+        return f"The server is busy checking sign-ins: try again in {busy:.0f} s."
+    token = password_generation(store_root)
+    if token is not None and check_password(store_root, password):
         THROTTLE.succeed(*keys)
-        st.session_state[EDITOR] = password_generation(store_root)
+        st.session_state[EDITOR] = token
         return None
     delay = THROTTLE.fail(*keys)
     st.session_state.pop(EDITOR, None)

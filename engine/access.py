@@ -10,7 +10,9 @@ from __future__ import annotations
 import hashlib
 import hmac
 import json
+import math
 import os
+import secrets
 import threading
 import time
 from pathlib import Path
@@ -39,7 +41,9 @@ def set_password(store_root: str | Path, password: str) -> Path:
         raise ValueError(f"password: {len(password)} characters are too few; use at least {MIN_LENGTH}")
     salt = os.urandom(16)
     record = {
-        "generation": password_generation(store_root) + 1,  # rotating signs every editor out at their next action
+        "generation": secrets.token_hex(
+            16
+        ),  # a new one each time: rotating signs every editor out at their next action
         "kdf": "scrypt",
         "n": _N,
         "r": _R,
@@ -54,15 +58,17 @@ def set_password(store_root: str | Path, password: str) -> Path:
     return path
 
 
-def password_generation(store_root: str | Path) -> int:
-    """How many times the store's editor password was set (0: none, or one set before generations were kept).
+def password_generation(store_root: str | Path) -> str | None:
+    """The token of the store's current editor password (``""`` for one set before tokens were kept); None if none.
 
-    A session signed in under one generation may edit only while it is still the store's.
+    A session signed in under one token may edit only while it is still the store's: a new password
+    gets a new random token, so no old session matches it, even after the file was deleted.
     """
     try:
-        return int(json.loads((Path(store_root) / PASSWORD_FILE).read_text()).get("generation", 0))
-    except (OSError, ValueError, TypeError, AttributeError):
-        return 0
+        record = json.loads((Path(store_root) / PASSWORD_FILE).read_text())
+        return str(record.get("generation", "")) if isinstance(record, dict) else None
+    except (OSError, ValueError):
+        return None
 
 
 class Throttle:
@@ -91,20 +97,36 @@ class Throttle:
         self.free, self.base, self.most, self.per_second, self.clock = free, base, most, per_second, clock
         self._failures: dict[str, int] = {}
         self._until: dict[str, float] = {}
+        self._last: dict[str, float] = {}
         self._checks: list[float] = []
         self._lock = threading.Lock()
 
     def wait(self, *keys: str) -> float:
         """Seconds until these keys may try again (0: now); a try that may go ahead is counted against the cap."""
+        wait, busy = self.waits(*keys)
+        return max(wait, busy)
+
+    def waits(self, *keys: str) -> tuple[float, float]:
+        """(this key's back-off, the server-wide cap's wait), in whole seconds rounded up; a try that goes ahead
+        (both 0) is counted against the cap."""
         with self._lock:
             now = self.clock()
+            self._forget(now)
             wait = max([self._until.get(k, 0.0) - now for k in keys] + [0.0])
             self._checks = [t for t in self._checks if now - t < 1.0]
+            busy = 0.0
             if wait <= 0 and len(self._checks) >= self.per_second:
-                wait = 1.0 - (now - self._checks[0])
-            if wait <= 0:
+                busy = 1.0 - (now - self._checks[0])
+            if wait <= 0 and busy <= 0:
                 self._checks.append(now)
-            return max(wait, 0.0)
+            return float(math.ceil(max(wait, 0.0))), float(math.ceil(max(busy, 0.0)))
+
+    def _forget(self, now: float) -> None:
+        """Drop the keys whose last failure is ``most`` seconds old: back-off decays, and keys do not pile up."""
+        for k in [k for k, t in self._last.items() if now - t > self.most]:
+            self._failures.pop(k, None)
+            self._until.pop(k, None)
+            self._last.pop(k, None)
 
     def fail(self, *keys: str) -> float:
         """Record a failed check for each key; the longest wait it now has."""
@@ -114,6 +136,7 @@ class Throttle:
                 n = self._failures[k] = self._failures.get(k, 0) + 1
                 delay = 0.0 if n <= self.free else min(self.most, self.base * 2 ** (n - self.free - 1))
                 self._until[k] = now + delay
+                self._last[k] = now
                 longest = max(longest, delay)
             return longest
 
@@ -123,6 +146,7 @@ class Throttle:
             for k in keys:
                 self._failures.pop(k, None)
                 self._until.pop(k, None)
+                self._last.pop(k, None)
 
 
 def has_password(store_root: str | Path) -> bool:

@@ -32,7 +32,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         with _sigterm_as_interrupt():
             return args.func(args)
     except KeyboardInterrupt:
-        if getattr(args, "experiment_id", None) is not None:
+        if getattr(args, "started_experiment", None) is not None:
             print("interrupted: the experiment is marked cancelled; run it again to resume", file=sys.stderr)
         elif args.command in ("run", "study"):
             print("interrupted before any experiment was stored: nothing to resume", file=sys.stderr)
@@ -71,18 +71,12 @@ def _sigterm_as_interrupt():
     except ValueError:  # not the main thread (the CLI called from a thread): leave signals alone
         yield
         return
-    arm_interrupts()
-    stopping = False
+    arm_interrupts()  # while it stops, a second signal is ignored (executors.interrupt)
     try:
         yield
-    except KeyboardInterrupt:
-        stopping = True
-        raise
     finally:
-        # once stopping, a second signal (a service manager's repeat, a second Ctrl-C) must not kill the
-        # process by its default action half-way through the exit, which would end it with -15, not 130
         for sig, handler in previous.items():
-            signal.signal(sig, signal.SIG_IGN if stopping else handler)
+            signal.signal(sig, handler)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -194,7 +188,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     preflight(spec)
     store = Store(args.store)
     experiment_id, created, was = lifecycle.start_run(store, spec.to_dict(), spec.spec_hash, os.getpid())
-    args.experiment_id = experiment_id  # from here an interrupt leaves a cancelled experiment to resume
+    args.started_experiment = experiment_id  # from here an interrupt leaves a cancelled experiment to resume
     if created:
         print(f"experiment {experiment_id}: {spec.name} ({spec.n_combinations} combinations, {len(spec.seeds)} seeds)")
     else:
@@ -257,7 +251,7 @@ def cmd_study(args: argparse.Namespace) -> int:
 
         def started(p, experiment_id: int, runs: bool) -> None:
             if runs:
-                args.experiment_id = experiment_id  # an interrupt now leaves it cancelled, to resume
+                args.started_experiment = experiment_id  # an interrupt now leaves it cancelled, to resume
             verb = "running" if runs else "done already:"
             print(f"{p.environment} · {p.policy} (scale {p.scale:g}): experiment {experiment_id} {verb}", flush=True)
 

@@ -18,6 +18,20 @@ __all__ = [
 ]
 
 
+def printable(text: str) -> str:
+    r"""``text`` with its control, format (bidi) and lone-surrogate characters written as escapes, safe to print.
+
+    >>> printable("a\x1b]0;pwned\x07b")
+    'a\\x1b]0;pwned\\x07b'
+    """
+    import unicodedata
+
+    return "".join(
+        ch.encode("unicode_escape").decode("ascii") if unicodedata.category(ch) in ("Cc", "Cf", "Cs") else ch
+        for ch in text
+    )
+
+
 class CurrigraphError(Exception):
     """Base class of every error the engine raises on purpose."""
 
@@ -38,9 +52,10 @@ class SpecError(CurrigraphError, ValueError):
         self.issues = list(issues)
         self.subject = subject
         if subject is None:
-            super().__init__("; ".join(reason for _, reason in self.issues))
+            super().__init__(printable("; ".join(reason for _, reason in self.issues)))
             return
-        lines = [f"  - {path or '<input>'}: {reason}" for path, reason in self.issues]
+        # a path or reason can quote the input: a terminal must not act on what it holds
+        lines = [f"  - {printable(path) or '<input>'}: {printable(reason)}" for path, reason in self.issues]
         noun = "problem" if len(self.issues) == 1 else "problems"
         super().__init__(f"{subject} has {len(self.issues)} {noun}:\n" + "\n".join(lines))
 

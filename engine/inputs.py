@@ -14,14 +14,14 @@ import os
 import re
 import stat
 import unicodedata
-from collections.abc import Mapping
+from collections.abc import Hashable, Mapping
 from pathlib import Path
 from typing import Any
 
 import yaml
 from pydantic import BaseModel, ConfigDict
 
-from engine.errors import SpecError
+from engine.errors import SpecError, printable
 
 __all__ = [
     "MAX_DEPTH",
@@ -52,7 +52,7 @@ MAX_INT = 2**63 - 1
 MAX_DIGITS = 400
 """The longest run of digits a spec or plan input may hold: refused before parsing, since Python refuses to
 turn more than 4,300 digits into an int (and a float of 400 digits is already past 1e308)."""
-_LONG_DIGITS = re.compile(rf"\d{{{MAX_DIGITS + 1},}}")
+_LONG_DIGITS = re.compile(rf"(?<![0-9])[0-9]{{{MAX_DIGITS + 1}}}")
 
 
 class _SpecLoader(yaml.SafeLoader):
@@ -68,9 +68,11 @@ class _SpecLoader(yaml.SafeLoader):
         """A mapping, refusing a key written twice (YAML's last-one-wins would drop the first silently)."""
         seen: set = set()
         for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue  # a "<<" merge key: flatten_mapping handles it
             key = self.construct_object(key_node, deep=True)
-            if isinstance(key, list | dict):
-                continue  # unhashable: SafeLoader reports it below
+            if not isinstance(key, Hashable):
+                continue  # SafeLoader refuses it below, as "found unhashable key"
             if key in seen:
                 raise SpecError([(str(key), f"the key {short_repr(key)} is given twice; give each field once")])
             seen.add(key)
@@ -108,10 +110,13 @@ def read_bounded(path: str | Path, what: str = "file") -> bytes:
     """A file's bytes, refusing (``SpecError``) one that cannot be read, is not a regular file (a FIFO or a
     device would block or never end), or is larger than ``MAX_SPEC_BYTES``."""
     try:
-        if not stat.S_ISREG(os.stat(path).st_mode):
+        # opened without blocking, then checked: a FIFO or device would wait for a writer, or never end
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            os.close(fd)
             raise SpecError([("", f"{what} {str(path)!r} is not a regular file (a FIFO, device or folder); "
                                   "give a YAML or JSON file")])  # fmt: skip
-        with open(path, "rb") as f:
+        with os.fdopen(fd, "rb") as f:
             raw = f.read(MAX_SPEC_BYTES + 1)
     except OSError as err:
         raise SpecError([("", f"cannot read {what} {str(path)!r}: {err.strerror or err}")]) from err
@@ -139,14 +144,17 @@ def decode_text(raw: bytes, source: str = "the file") -> str:
                               "save it as UTF-8")]) from err  # fmt: skip
     if "\x00" in text:
         raise SpecError([("", f"{source} holds NUL bytes: it is a binary file, not YAML or JSON")])
-    _refuse_long_numbers(text, source)
     return text
 
 
 def _refuse_long_numbers(text: str, source: str) -> None:
     if found := _LONG_DIGITS.search(text):
-        run = re.match(r"\d*", text[found.start() :]).group()  # type: ignore[union-attr]
-        raise SpecError([("", f"{source} holds a number of {len(run):,} digits; the most is {MAX_DIGITS}")])
+        end = found.end()
+        while end < len(text) and "0" <= text[end] <= "9":
+            end += 1
+        raise SpecError(
+            [("", f"{source} holds a run of {end - found.start():,} digits; a number may have at most {MAX_DIGITS}")]
+        )
 
 
 def read_json_data(text: str, source: str = "the input") -> object:
@@ -173,19 +181,6 @@ def read_json_data(text: str, source: str = "the input") -> object:
         raise SpecError([("", f"{source} is not valid JSON: {err}")]) from err
     except RecursionError as err:
         raise SpecError([("", f"{source} nests too deep to be read")]) from err
-
-
-def printable(text: str) -> str:
-    """``text`` with its control characters and lone surrogates written as escapes, safe to print on a terminal.
-
-    Names stored before such names were refused may still hold them.
-
-    >>> printable("a\x1b]0;pwned\x07b")
-    'a\\x1b]0;pwned\\x07b'
-    """
-    return "".join(
-        ch.encode("unicode_escape").decode("ascii") if unicodedata.category(ch) in ("Cc", "Cs") else ch for ch in text
-    )
 
 
 def name_issue(name: str) -> str | None:
@@ -217,9 +212,8 @@ def read_spec_data(text: str | bytes) -> dict[str, Any]:
     if isinstance(text, bytes):
         text = decode_text(text)
     elif len(text) > MAX_SPEC_BYTES:
-        raise SpecError([("", f"the spec has {len(text):,} characters; a spec is at most {MAX_SPEC_BYTES:,} bytes")])
-    else:
-        _refuse_long_numbers(text, "the spec")
+        raise SpecError([("", f"the spec has {len(text):,} characters; the most read is {MAX_SPEC_BYTES:,}")])
+    _refuse_long_numbers(text, "the spec")  # before parsing: Python refuses to turn 4,300 digits into an int
     try:
         data = yaml.load(text, Loader=_SpecLoader)  # a SafeLoader, without aliases
     except yaml.YAMLError as err:

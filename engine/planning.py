@@ -297,11 +297,16 @@ def edge_weights(
     """
     weights = {}
     for a, b in edges:
-        for pair in ((a, a), (a, b)):
-            if pair not in evaluations:
-                raise MissingEvaluation(pair[0], pair[1])
+        _require_pair(a, b, evaluations)
         weights[(a, b)] = evaluations[(a, a)] - evaluations[(a, b)]
     return weights
+
+
+def _require_pair(a: Combo, b: Combo, evaluations: Mapping[tuple[Combo, Combo], float]) -> None:
+    """Refuse an edge a → b whose weight lacks Eval(M_a, a) or Eval(M_a, b) (``MissingEvaluation``)."""
+    for pair in ((a, a), (a, b)):
+        if pair not in evaluations:
+            raise MissingEvaluation(pair[0], pair[1])
 
 
 def least_weight_paths(
@@ -463,8 +468,10 @@ def make_plan(
     ordering = own if ordering_rewards is None else order_values(parameters, by)
     start = start if start is not None else tuple(v[0] for v in ordering.values())
     target = target if target is not None else tuple(v[-1] for v in ordering.values())
-    if evaluations is not None and edges == "dominance":
-        _require_nearest(ordering, evaluations)  # before the graph, which a big grid takes long to build
+    ends = index_vector(start, ordering), index_vector(target, ordering)
+    if evaluations is not None and edges == "dominance" and all(a <= b for a, b in zip(*ends, strict=True)):
+        # before the graph, which a big grid takes long to build (a start past the target: NoPath says so below)
+        _require_nearest(ordering, evaluations)
     pairs = graph_edges(ordering, by, edges, start=start, target=target)
     _require_path(pairs, start, target, ordering)
     if evaluations is None:
@@ -560,10 +567,7 @@ def _require_nearest(ordering: Mapping[str, Sequence[float]], evaluations: Mappi
         index = [vs.index(v) for v, vs in zip(combo, values, strict=True)]
         for p, i in enumerate(index):
             if i + 1 < len(values[p]):
-                step = (*combo[:p], values[p][i + 1], *combo[p + 1 :])
-                for pair in ((combo, combo), (combo, step)):
-                    if pair not in evaluations:
-                        raise MissingEvaluation(pair[0], pair[1])
+                _require_pair(combo, (*combo[:p], values[p][i + 1], *combo[p + 1 :]), evaluations)
 
 
 def _require_all(parameters: Mapping[str, Sequence[float]], train_rewards: Mapping[Combo, float]) -> None:

@@ -73,9 +73,14 @@ class Store:
             raise StoreError(f"store {str(self.root)!r} is a file, not a store folder; point --store at a folder")
         if not create and not self.path.is_file():
             raise StoreError(f"no store at {str(self.root)!r} (no store.db there); check --store or CURRIGRAPH_STORE")
-        if not create and self.path.stat().st_size == 0:  # a reader never makes a store of an empty file
+        try:
+            empty = not create and self.path.stat().st_size == 0
+        except OSError:
+            empty = False  # gone meanwhile: sqlite reports it below
+        if empty:  # a reader never makes a store of an empty file
             raise StoreError(
-                f"{str(self.path)!r} is empty (0 bytes): not a Currigraph store; a reader leaves it as it is"
+                f"{str(self.path)!r} is empty (0 bytes): not a Currigraph store (or one still being created); "
+                "a reader leaves it as it is"
             )
         try:
             self.root.mkdir(parents=True, exist_ok=True)

@@ -6,6 +6,8 @@ unfinished); the training runs in a background worker that outlives the dashboar
 
 from __future__ import annotations
 
+import re
+
 import streamlit as st
 
 from dashboard.access import READ_ONLY_HELP, can_edit, refusals_shown
@@ -99,7 +101,8 @@ def show_live(experiment_id: int, first_status: str) -> None:
         if can_edit():
             st.code(error, language=None)
         else:  # a viewer gets the one line that says what failed: no traceback, no server paths
-            st.code(error.strip().splitlines()[-1], language=None)
+            lines = error.strip().splitlines() or ["(no error text was recorded)"]
+            st.code(re.sub(r"(?:/[\w.+-]+){2,}", "<path>", lines[-1]), language=None)
             st.caption("Editors see the whole error and the worker's log.")
     elif status == "queued" and worker_pid(store.root) is None:
         st.warning("Queued, but no worker serves this store. Press Resume to start one.")

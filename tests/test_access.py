@@ -212,7 +212,10 @@ def test_wrong_passwords_back_off_twenty_tries_and_the_right_one_waits_too():
     assert [capped.wait(f"session:{i}") for i in range(3)] == [0.0, 0.0, 1.0], "at most 2 checks a second in all"
 
 
-def test_a_viewer_that_keeps_guessing_is_told_to_wait(team_store):
+def test_a_viewer_that_keeps_guessing_is_told_to_wait(team_store, monkeypatch):
+    from dashboard import access
+
+    monkeypatch.setattr(access, "THROTTLE", Throttle(per_second=100.0, clock=lambda: 0.0))  # no time passes
     at = page("pages/experiments.py", experiment=2)
     for _ in range(4):
         at.text_input(key="access.password").input("wrong password")

@@ -127,9 +127,9 @@ def test_every_bad_spec_and_plan_input_is_refused_cleanly(tmp_path, store_with_a
     assert "second reward" in by_name["plan: two rewards for one combination"]["stderr"]
     assert "combinations" in by_name["plan: 30 parameters of 2 values"]["stderr"]
     for case in ("spec: a YAML integer of 5,000 digits", "spec: a JSON integer of 5,000 digits"):
-        assert "a number of 5,001 digits; the most is 400" in by_name[case]["stderr"], case
-    assert "of 1,001 digits" in by_name["spec: a float of 1,000 digits"]["stderr"]
-    assert "of 5,001 digits" in by_name["plan: an integer of 5,000 digits"]["stderr"]
+        assert "a run of 5,001 digits; a number may have at most 400" in by_name[case]["stderr"], case
+    assert "a run of 1,001 digits" in by_name["spec: a float of 1,000 digits"]["stderr"]
+    assert "a run of 5,001 digits" in by_name["plan: an integer of 5,000 digits"]["stderr"]
     assert "seeds: the key 'seeds' is given twice" in by_name["spec: seeds given twice"]["stderr"]
     assert "'name' is given twice" in by_name["spec: a JSON key given twice"]["stderr"]
     assert "'timesteps' is given twice" in by_name["spec: a nested key given twice"]["stderr"]
@@ -139,6 +139,8 @@ def test_every_bad_spec_and_plan_input_is_refused_cleanly(tmp_path, store_with_a
         assert "name: " in stderr and "control character" in stderr and "\x1b" not in stderr and "\r" not in stderr
     assert "lone surrogate U+D800" in by_name["spec: a lone surrogate in the name"]["stderr"]
     assert "must be an identifier" in by_name["spec: an empty parameter name"]["stderr"]
+    assert "col\\x1b[31mour" in by_name["spec: an escape in a field name"]["stderr"]
+    assert not any("\x1b" in r["stderr"] for r in results), "no refusal writes a terminal escape"
     big = by_name["plan: 4,096 combinations, one evaluation"]["stderr"]
     assert "missing evaluation: the edge (0.0, 0.0, 0.0, 0.0) -> (1.0, 0.0, 0.0, 0.0)" in big, big
     for case in ("plan: a reward of 1e308", "plan: an evaluation of -1e300"):

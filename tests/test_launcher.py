@@ -316,7 +316,8 @@ def test_an_idle_worker_exits_by_itself_and_releases_the_store(tmp_path, workers
 
     def reaped() -> bool:
         try:
-            return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE or psutil.Process(pid).ppid() != os.getpid()
+            process = psutil.Process(pid)
+            return process.status() != psutil.STATUS_ZOMBIE and process.ppid() != os.getpid()  # its pid reused
         except psutil.NoSuchProcess:
             return True
 

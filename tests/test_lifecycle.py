@@ -213,6 +213,7 @@ def test_ctrl_c_in_a_terminal_reaches_every_process_and_only_the_head_answers(tm
 def test_an_interrupt_while_a_pool_process_starts_waits_for_it_then_stops_the_run():
     """A signal inside ``_uninterrupted`` (a pool process half started) is held, then raised at its end."""
     previous = signal.signal(signal.SIGTERM, executors.interrupt)
+    executors.arm_interrupts()  # as main() does before each command
     try:
         reached_the_end = False
         with pytest.raises(KeyboardInterrupt), executors._uninterrupted():
@@ -220,8 +221,10 @@ def test_an_interrupt_while_a_pool_process_starts_waits_for_it_then_stops_the_ru
             time.sleep(0.05)  # Python runs the handler between bytecodes: it has run by now
             reached_the_end = True
         assert reached_the_end
+        executors.arm_interrupts()  # a second command in this process
         with pytest.raises(KeyboardInterrupt):  # outside a section it interrupts at once
             os.kill(os.getpid(), signal.SIGTERM)
             time.sleep(1)
     finally:
         signal.signal(signal.SIGTERM, previous)
+        executors.arm_interrupts()

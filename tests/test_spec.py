@@ -139,3 +139,11 @@ def test_the_final_episodes_must_be_held_out_from_the_designs(evaluation, refuse
         assert "meet the design's evaluation seeds" in issue
     else:
         assert ExperimentSpec.parse(data).evaluation.final_seed == evaluation["final_seed"]
+
+
+def test_a_yaml_merge_key_still_reads_and_a_repeated_key_does_not():
+    from engine.inputs import read_spec_data
+
+    assert read_spec_data("a: 1\n<<: {b: 2}\n") == {"a": 1, "b": 2}
+    with pytest.raises(SpecError, match="'a' is given twice"):
+        read_spec_data("a: 1\nb: 2\na: 3\n")
