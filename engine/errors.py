@@ -8,6 +8,7 @@ from __future__ import annotations
 
 __all__ = [
     "CorruptModel",
+    "CorruptRow",
     "CurrigraphError",
     "MissingEvaluation",
     "NoPath",
@@ -15,6 +16,7 @@ __all__ = [
     "PlanningError",
     "SpecError",
     "StoreError",
+    "printable",
 ]
 
 

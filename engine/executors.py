@@ -24,6 +24,7 @@ __all__ = [
     "LocalExecutor",
     "RayExecutor",
     "SerialExecutor",
+    "arm_interrupts",
     "interrupt",
     "make_executor",
     "split_even",

@@ -33,8 +33,8 @@ __all__ = ["POOLED_SEED", "SCHEMA_VERSION", "STATUSES", "Store", "combo_key", "d
 STATUSES = ("queued", "running", "cancelling", "cancelled", "done", "failed")
 """What the store records of an experiment's life; readers show ``engine.lifecycle.shown_status``."""
 
-RUN_FIELDS = ("timesteps", "eval_reward", "eval_returns", "curve")
-"""What every stored run holds; a row without them is damaged."""
+RUN_FIELDS = ("eval_reward",)
+"""What every stored run holds, its score on the target; a row without it is damaged."""
 POOLED_SEED = -1
 _MODEL_NAME = re.compile(r"[A-Za-z0-9_.-]{1,120}")
 """The seed under which a pooled experiment stores its one plan."""

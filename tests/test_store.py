@@ -131,7 +131,7 @@ def test_delete_removes_the_experiment_and_its_results_but_keeps_trainings(store
         store.set_progress(experiment_id, "grid", 1, 4, 512, 2048)
         store.set_tasks(experiment_id, "grid", [(0, "a")], "done")
         store.put_plan(experiment_id, 0, {"p": experiment_id})
-        store.put_run(experiment_id, 0, "vanilla", {"r": experiment_id})
+        store.put_run(experiment_id, 0, "vanilla", {"eval_reward": float(experiment_id)})
     put(store, "k1")
     store.delete_experiment(gone)
     assert [e["id"] for e in store.experiments()] == [keep]
@@ -376,12 +376,12 @@ def test_clear_results_forgets_plans_and_runs_of_one_experiment_only(store):
     other = store.create_experiment(SPEC, "other")
     for e in (experiment_id, other):
         store.put_plan(e, 0, {"p": 1})
-        store.put_run(e, 0, "vanilla", {"r": 1})
+        store.put_run(e, 0, "vanilla", {"eval_reward": 1.0})
         store.set_progress(e, "grid", 4, 4, 2048, 2048)
     put(store, "k1")
     store.clear_results(experiment_id)
     assert store.plans(experiment_id) == {} and store.runs(experiment_id) == {}
-    assert store.plans(other) == {0: {"p": 1}} and store.runs(other) == {(0, "vanilla"): {"r": 1}}
+    assert store.plans(other) == {0: {"p": 1}} and store.runs(other) == {(0, "vanilla"): {"eval_reward": 1.0}}
     assert len(store.progress(experiment_id)) == 1, "progress is not a result"
     assert store.training_keys(["k1"]) == {"k1"}
     assert store.experiment(experiment_id)["status"] == "queued"
