@@ -69,8 +69,23 @@ def start_worker(store: Store) -> bool:
     return ensure_worker(store.root)
 
 
-def launch(store: Store, spec: ExperimentSpec) -> int:
-    """Queue the experiment and start a worker for it; its id.
+LAUNCHED = {
+    "queued": "Experiment #{id} is queued; a background worker trains it.",
+    "requeued": "Experiment #{id} has this exact spec and had stopped; it is queued again and resumes from what "
+    "it stored.",
+    "attached": "Experiment #{id} has this exact spec and is queued or running right now: this launch follows it "
+    "rather than starting it twice.",
+    "done": "Experiment #{id} has this exact spec and is done: the same spec and seeds give the same numbers. "
+    "Change the name or the seeds for a new experiment.",
+}
+"""What a launch tells the user, by ``lifecycle.launch``'s answer."""
+
+
+def launch(store: Store, spec: ExperimentSpec) -> tuple[int, str]:
+    """Queue the experiment (or find this spec queued, running or done) and start a worker; (id, what happened).
+
+    What happened is a key of ``LAUNCHED``. A spec that a CLI run or another tab runs now
+    is attached to, never queued a second time.
 
     Raises
     ------
@@ -78,9 +93,10 @@ def launch(store: Store, spec: ExperimentSpec) -> int:
         For a viewer of a team dashboard (so for each editing action below).
     """
     require_editor("Launch")
-    experiment_id = store.create_experiment(spec.to_dict(), spec.spec_hash, status="queued")
-    start_worker(store)
-    return experiment_id
+    experiment_id, how = lifecycle.launch(store, spec.to_dict(), spec.spec_hash)
+    if how != "done":
+        start_worker(store)
+    return experiment_id, how
 
 
 def resume(store: Store, experiment_id: int) -> bool:

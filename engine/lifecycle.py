@@ -28,6 +28,7 @@ __all__ = [
     "INTERRUPTED",
     "cancel",
     "is_active",
+    "launch",
     "mark_failed",
     "owner_gone",
     "resume",
@@ -72,22 +73,33 @@ def resume(store: Store, experiment_id: int) -> bool:
 
 
 def start_run(store: Store, spec: Mapping[str, Any], spec_hash: str, pid: int) -> tuple[int, bool, str]:
-    """The experiment ``pid`` is to run now: this spec's newest one, or a new one; (id, created, its status before).
+    """Claim for ``pid`` this spec's newest experiment, or a new one; (id, created, its status before).
 
-    Find and create are one transaction, so two heads started together on one spec run it once.
+    Find, claim and create are one transaction (``Store.find_or_create_experiment``), so
+    two heads started together on one spec, or resuming one experiment together, run it once.
 
     Raises
     ------
     SpecError
         If a live process other than ``pid`` runs that experiment right now.
     """
-    experiment_id, created, exp = store.find_or_create_experiment(dict(spec), spec_hash, pid)
+    experiment_id, created, exp = store.find_or_create_experiment(dict(spec), spec_hash, pid, process_alive)
     if not created and exp["status"] in ("running", "cancelling") and exp["worker_pid"] != pid and not owner_gone(exp):
         raise SpecError(
             [("spec", f"experiment {experiment_id} is being run by process {exp['worker_pid']} right now")],
             subject=None,
         )
     return experiment_id, created, "new" if created else shown_status(exp)
+
+
+def launch(store: Store, spec: Mapping[str, Any], spec_hash: str) -> tuple[int, str]:
+    """Queue a spec for a worker, or find it queued, running or done already; (id, what happened).
+
+    What happened is one of ``Store.queue_spec``'s answers: ``queued``, ``requeued``,
+    ``attached`` or ``done``. A spec that an ``engine run`` runs now is attached to, not
+    queued twice.
+    """
+    return store.queue_spec(dict(spec), spec_hash, process_alive)
 
 
 def cancel(store: Store, experiment_id: int) -> bool:

@@ -603,26 +603,43 @@ class _Stages:
         # read was charged): it is trained again, as is one that lacks its run
         todo = [w for w in wanted if (w[0], w[1]) not in runs or runs[(w[0], w[1])]["timesteps"] < w[2]]
         keys = {w: vanilla_key(self.spec, self.combination(plans[w[0]].target), w[0], w[2]) for w in todo}
-        stored = self.store.vanilla_runs(keys.values())  # a key names its budget: a stored run has it in full
-        for w in [w for w in todo if keys[w] in stored]:
-            self.store.put_run(self.id, w[0], w[1], stored[keys[w]])
-            runs[(w[0], w[1])] = stored[keys[w]]
-        todo = [w for w in todo if keys[w] not in stored]
-        done = len(wanted) - len(todo)
         steps_done = sum(runs[(s, kind)]["timesteps"] for s, kind, _ in wanted if (s, kind, _) not in todo)
         steps_total = steps_done + sum(steps for _, _, steps in todo)  # runs end at whole rollouts: a little more
-        self.progress("vanilla", done, len(wanted), steps_done, steps_total)
-        jobs = [(self.curriculum_job(s, plans[s]), steps) for s, _, steps in todo]
-        for i, result in self.executor.run(_vanilla, jobs, should_stop=self.should_stop):
-            s, kind, steps = todo[i]
-            run = {**_run_json(result, self.scored), "key": keys[todo[i]]}
-            if result.model:  # named by its key: the experiments that share the run share the file
-                run.update(self.store.put_run_model(f"vanilla-{keys[todo[i]]}", result.model))
-            self.store.put_run(self.id, s, kind, run)
-            done += 1
-            steps_done += result.timesteps
-            steps_total += result.timesteps - steps
+        done = len(wanted) - len(todo)
+        pid = os.getpid()
+        while todo:
+            # a run stored by another experiment (or another head, meanwhile) is copied, not trained again
+            stored = self.store.vanilla_runs(keys[w] for w in todo)  # a key names its budget: stored runs have it
+            for w in [w for w in todo if keys[w] in stored]:
+                self.store.put_run(self.id, w[0], w[1], stored[keys[w]])
+                done += 1
+                steps_done += stored[keys[w]]["timesteps"]
+                steps_total += stored[keys[w]]["timesteps"] - w[2]
+            todo = [w for w in todo if keys[w] not in stored]
             self.progress("vanilla", done, len(wanted), steps_done, steps_total)
+            if not todo:
+                return
+            # train what no other live process trains now (the same key in another experiment): leased by key
+            lease = {w: f"vanilla:{keys[w]}" for w in todo}
+            mine = self.store.claim(lease.values(), pid, process_alive)
+            claimed = [w for w in todo if lease[w] in mine]
+            jobs = [(self.curriculum_job(s, plans[s]), steps) for s, _, steps in claimed]
+            try:
+                for i, result in self.executor.run(_vanilla, jobs, should_stop=self.should_stop):
+                    s, kind, steps = claimed[i]
+                    run = {**_run_json(result, self.scored), "key": keys[claimed[i]]}
+                    if result.model:  # named by its key: the experiments that share the run share the file
+                        run.update(self.store.put_run_model(f"vanilla-{keys[claimed[i]]}", result.model))
+                    self.store.put_run(self.id, s, kind, run)
+                    done += 1
+                    steps_done += result.timesteps
+                    steps_total += result.timesteps - steps
+                    self.progress("vanilla", done, len(wanted), steps_done, steps_total)
+            finally:
+                self.store.release([lease[w] for w in claimed], pid)
+            todo = [w for w in todo if w not in claimed]
+            if todo:
+                self.wait_for_others()
 
     def design_cost(
         self, needed: dict[int, list[tuple[tuple, tuple]]], plans: dict[int, planning.Plan]

@@ -90,10 +90,10 @@ class Store:
         try:
             self._db = sqlite3.connect(self.path, timeout=60, isolation_level=None, check_same_thread=False)
             self._db.row_factory = sqlite3.Row
-            self._db.execute("PRAGMA journal_mode=WAL")
+            _until_unlocked(lambda: self._db.execute("PRAGMA journal_mode=WAL"))
             self._db.execute("PRAGMA synchronous=NORMAL")
             self._db.execute("PRAGMA foreign_keys=ON")
-            self._migrate()
+            _until_unlocked(self._migrate)
         except sqlite3.DatabaseError as err:
             raise StoreError(f"{str(self.path)!r} is not a Currigraph store ({err}); point --store elsewhere") from err
         self.models_dir.mkdir(exist_ok=True)
@@ -150,11 +150,16 @@ class Store:
             )
             return int(cur.lastrowid)
 
-    def find_or_create_experiment(self, spec: dict, spec_hash: str, pid: int) -> tuple[int, bool, dict[str, Any]]:
-        """The newest experiment of this spec, or a new one run by ``pid``, in one transaction.
+    def find_or_create_experiment(
+        self, spec: dict, spec_hash: str, pid: int, alive: Callable[[int], bool]
+    ) -> tuple[int, bool, dict[str, Any]]:
+        """Claim this spec's newest experiment for ``pid``, or create one run by it, in one transaction.
 
-        Two ``engine run`` of one spec started together would otherwise both find nothing
-        and both create (and run) it. Returns (id, created, the row as it was found).
+        The claim is one conditional update: the experiment becomes ``running`` by ``pid``
+        unless a live process other than ``pid`` runs it (``alive`` tells), so two heads
+        started together, or resuming one interrupted, cancelled or failed experiment
+        together, never both run it. Returns (id, created, the row as it was found); a row
+        still ``running`` or ``cancelling`` by another live pid was not claimed.
         """
         now = time.time()
         with self._tx() as db:
@@ -162,7 +167,15 @@ class Store:
                 "SELECT * FROM experiments WHERE spec_hash = ? ORDER BY id DESC LIMIT 1", (spec_hash,)
             ).fetchone()
             if row is not None:
-                return int(row["id"]), False, _experiment_row(row)
+                found = _experiment_row(row)
+                owner = found["worker_pid"]
+                if found["status"] in ("running", "cancelling") and owner != pid and alive(owner):
+                    return found["id"], False, found
+                db.execute(
+                    "UPDATE experiments SET status = 'running', worker_pid = ?, error = NULL, updated = ? WHERE id = ?",
+                    (pid, now, found["id"]),
+                )
+                return found["id"], False, found
             cur = db.execute(
                 "INSERT INTO experiments (name, spec, spec_hash, status, worker_pid, created, updated) "
                 "VALUES (?, ?, ?, 'running', ?, ?, ?)",
@@ -170,6 +183,39 @@ class Store:
             )
             experiment_id = int(cur.lastrowid)
         return experiment_id, True, self.experiment(experiment_id)
+
+    def queue_spec(self, spec: dict, spec_hash: str, alive: Callable[[int], bool]) -> tuple[int, str]:
+        """Queue this spec, unless its newest experiment is queued, running or done; (id, what happened).
+
+        What happened is ``"queued"`` (a new experiment), ``"requeued"`` (a cancelled, failed
+        or interrupted one, to resume), ``"attached"`` (queued, or run by a live process,
+        right now) or ``"done"``. One transaction, so a launch racing an ``engine run`` of
+        the same spec never makes a second experiment of it.
+        """
+        now = time.time()
+        with self._tx() as db:
+            row = db.execute(
+                "SELECT * FROM experiments WHERE spec_hash = ? ORDER BY id DESC LIMIT 1", (spec_hash,)
+            ).fetchone()
+            if row is not None:
+                found = _experiment_row(row)
+                status, owner = found["status"], found["worker_pid"]
+                if status == "done":
+                    return found["id"], "done"
+                if status == "queued" or (status in ("running", "cancelling") and alive(owner)):
+                    return found["id"], "attached"
+                db.execute(
+                    "UPDATE experiments SET status = 'queued', worker_pid = NULL, error = NULL, updated = ? "
+                    "WHERE id = ?",
+                    (now, found["id"]),
+                )
+                return found["id"], "requeued"
+            cur = db.execute(
+                "INSERT INTO experiments (name, spec, spec_hash, status, created, updated) "
+                "VALUES (?, ?, ?, 'queued', ?, ?)",
+                (spec["name"], json.dumps(spec), spec_hash, now, now),
+            )
+            return int(cur.lastrowid), "queued"
 
     # --- leases: one process per training or evaluation --------------------------------
 
@@ -619,6 +665,24 @@ def _experiment_row(row: sqlite3.Row, tolerant: bool = False) -> dict[str, Any]:
             raise
         out.update(spec={}, summary=None, damaged=str(err))
     return out
+
+
+def _until_unlocked(step: Callable[[], object], seconds: float = 60.0) -> None:
+    """Run ``step``, again while another process holds the lock it needs (up to ``seconds``).
+
+    Two processes opening a new store together both switch it to WAL and create its
+    tables; SQLite answers such a switch with "database is locked" at once, without waiting
+    out the busy timeout, so the second one retries here.
+    """
+    deadline = time.monotonic() + seconds
+    while True:
+        try:
+            step()
+            return
+        except sqlite3.OperationalError as err:
+            if "locked" not in str(err) or time.monotonic() > deadline:
+                raise
+            time.sleep(0.05)
 
 
 def _chunks(items: list, size: int) -> Iterator[list]:

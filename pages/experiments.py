@@ -50,7 +50,7 @@ def show_examples() -> None:
                 help=None if can_edit() else READ_ONLY_HELP,
             ):
                 with refusals_shown():
-                    experiment_id = launch(store, spec)
+                    experiment_id, _ = launch(store, spec)
                     st.switch_page("pages/runs.py", query_params={"experiment": str(experiment_id)})
             if right.button("Edit in Setup", key=f"example.edit.{example.file}", icon=":material/tune:"):
                 st.session_state["setup.draft"] = spec.to_dict()

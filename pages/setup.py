@@ -16,7 +16,7 @@ import yaml
 from dashboard.access import READ_ONLY_HELP, can_edit, refusals_shown
 from dashboard.common import get_store, query_value, require_router, set_query
 from dashboard.formatting import format_compact, format_duration, format_number, plain
-from dashboard.launching import launch
+from dashboard.launching import LAUNCHED, launch
 from dashboard.setup_form import (
     KEY,
     SCALARS,
@@ -447,7 +447,7 @@ with side, st.container(border=True):
             st.markdown(f"- **{plain(path or 'spec')}**: {plain(reason)}")
 
     if spec is not None and (same := store.find_experiment(spec.spec_hash)) is not None:
-        st.info(f"Experiment #{same} has this exact spec; a new launch reuses its stored grid trainings.")
+        st.info(f"Experiment #{same} has this exact spec: Launch opens it (and resumes it if it stopped).")
     if st.button(
         "Launch",
         type="primary",
@@ -459,8 +459,9 @@ with side, st.container(border=True):
     ):
         with refusals_shown():
             st.session_state[KEY + "launched"] = launch(store, spec)
-    if (launched := st.session_state.get(KEY + "launched")) is not None:
-        st.success(f"Experiment #{launched} is queued; a background worker trains it.")
+    if (answer := st.session_state.get(KEY + "launched")) is not None:
+        launched, how = answer
+        st.success(LAUNCHED[how].format(id=launched))
         st.page_link(
             "pages/runs.py",
             label=f"Watch #{launched} on Runs",

@@ -253,6 +253,10 @@ def test_launch_queues_the_experiment(store_dir):
     assert any(f"Experiment #{exp['id']} is queued" in s.value for s in at.success)
     assert any(link.proto.query_string == f"experiment={exp['id']}" for link in at.page_link)
     assert not (store_dir / LOG_NAME).exists(), "CURRIGRAPH_NO_WORKER=1 starts no worker"
+    # a second click (or another tab) attaches to the queued experiment rather than queueing it twice
+    next(b for b in at.button if b.label == "Launch").click().run()
+    assert [e["id"] for e in Store(store_dir).experiments()] == [exp["id"]]
+    assert any(f"Experiment #{exp['id']} has this exact spec and is queued or running" in s.value for s in at.success)
 
 
 def test_target_can_be_any_combination(store_dir):

@@ -196,6 +196,147 @@ def test_two_heads_on_overlapping_specs_train_each_training_exactly_once(tmp_pat
     assert all(state in ("done", "reused") for by_task in states.values() for state in by_task.values())
 
 
+def count_writes(store_dir) -> None:
+    """Make the store log every row written to runs and trainings (SQLite triggers, so every process's writes)."""
+    with Store(store_dir) as s:
+        s._db.executescript(
+            """CREATE TABLE IF NOT EXISTS write_log (tbl TEXT, key TEXT, detail TEXT);
+               CREATE TRIGGER runs_written AFTER INSERT ON runs BEGIN
+                 INSERT INTO write_log VALUES ('runs', NEW.experiment_id || '/' || NEW.seed || '/' || NEW.kind,
+                   json_extract(NEW.result, '$.key') || '@' || json_extract(NEW.result, '$.seconds'));
+               END;
+               CREATE TRIGGER trainings_written AFTER INSERT ON trainings BEGIN
+                 INSERT INTO write_log VALUES ('trainings', NEW.key, NULL);
+               END;"""
+        )
+
+
+def writes(store_dir) -> tuple[list[str], dict[str, set[str]]]:
+    """Every (table/key) row write, and each vanilla key's distinct trainings (a copy repeats its source's time)."""
+    with Store(store_dir) as s:
+        rows = s._db.execute("SELECT tbl, key, detail FROM write_log").fetchall()
+    trained: dict[str, set[str]] = {}
+    for tbl, _, detail in rows:
+        if tbl == "runs" and detail and not detail.startswith("None@"):
+            key, _, seconds = detail.rpartition("@")
+            trained.setdefault(key, set()).add(seconds)
+    return [f"{tbl}/{key}" for tbl, key, _ in rows], trained
+
+
+def race(tmp_path, specs: list[dict], store) -> list[tuple[int, str]]:
+    """Start one ``engine run`` per spec at once on one store; each head's (exit code, stderr)."""
+    procs = [
+        subprocess.Popen(
+            [*ENGINE, "run", str(write_spec(tmp_path, spec, f"race{i}.yaml")), "--store", str(store), "--workers", "1"],
+            cwd=ROOT,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i, spec in enumerate(specs)
+    ]
+    return [(p.wait(timeout=300), p.stderr.read()) for p in procs]
+
+
+def test_two_heads_resuming_one_interrupted_experiment_write_each_row_once(tmp_path):
+    """The claim is one conditional update: the second head is refused, and no run row is written twice."""
+    from engine.spec import ExperimentSpec
+
+    store = tmp_path / "store"
+    spec = ExperimentSpec.from_file(write_spec(tmp_path, TINY_SPEC, "race0.yaml"))
+    dead = subprocess.Popen(["true"])
+    dead.wait()  # a pid that ran and is gone: the experiment's head was killed
+    with Store(store) as s:
+        s.create_experiment(spec.to_dict(), spec.spec_hash, status="running")
+        s.set_worker(1, dead.pid)
+    count_writes(store)
+    results = race(tmp_path, [TINY_SPEC, TINY_SPEC], store)
+    assert sorted(code for code, _ in results) == [0, 2], results
+    refused = next(err for code, err in results if code == 2)
+    assert "experiment 1 is being run by process" in refused and "Traceback" not in refused
+    written, _ = writes(store)
+    assert sorted(w for w in written if w.startswith("runs/")) == sorted(
+        f"runs/1/{seed}/{kind}" for seed in (0, 1) for kind in ("curriculum", "vanilla", "vanilla_design_cost")
+    ), "each run row exactly once"
+    assert len(written) == len(set(written)), "a row was written twice"
+    with Store(store) as s:
+        assert len(s.experiments()) == 1 and s.experiment(1)["status"] == "done"
+
+
+def test_two_specs_that_share_their_vanilla_runs_train_each_once(tmp_path):
+    """Specs that differ only in name need the same vanilla keys: a lease by key, then a copy."""
+    store = tmp_path / "store"
+    Store(store).close()
+    count_writes(store)
+    results = race(tmp_path, [TINY_SPEC, {**TINY_SPEC, "name": "the same, renamed"}], store)
+    assert [code for code, _ in results] == [0, 0], results
+    written, trained = writes(store)
+    assert len(trained) == 4, "2 seeds × (vanilla at t, at t + design cost); both experiments need the same 4"
+    assert all(len(times) == 1 for times in trained.values()), f"a vanilla key was trained twice: {trained}"
+    runs = [w for w in written if w.startswith("runs/")]
+    assert len(runs) == len(set(runs)) == 12, "each experiment's 6 run rows, once each"
+    trainings = [w for w in written if w.startswith("trainings/")]
+    assert len(trainings) == len(set(trainings)) == 8, "2 seeds × 4 grid trainings, each trained once"
+
+
+def test_a_dashboard_launch_of_a_spec_a_cli_head_runs_attaches_to_it(tmp_path, monkeypatch):
+    """No second experiment, and a worker started afterwards finds nothing queued to train again."""
+    from dashboard import launching
+    from engine.spec import ExperimentSpec
+
+    monkeypatch.setenv("CURRIGRAPH_NO_WORKER", "1")
+    store = tmp_path / "store"
+    Store(store).close()
+    count_writes(store)
+    path = write_spec(tmp_path, TINY_SPEC, "race0.yaml")
+    head = subprocess.Popen(
+        [*ENGINE, "run", str(path), "--store", str(store), "--workers", "1"],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 120
+    with Store(store) as s:
+        while not s.experiments() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        answer = launching.launch(s, ExperimentSpec.from_file(path))
+        assert answer == (1, "attached")
+        assert head.wait(timeout=300) == 0, head.stderr.read()
+        assert launching.launch(s, ExperimentSpec.from_file(path)) == (1, "done")
+        assert len(s.experiments()) == 1
+    worker = run_cli("worker", "--once", "--store", str(store))
+    assert "started" not in worker.stderr, worker.stderr
+    written, _ = writes(store)
+    assert len(written) == len(set(written)) == 8 + 6, "grid trainings and run rows, each once"
+
+
+def test_a_launch_requeues_a_stopped_experiment_of_its_spec_and_a_claim_skips_a_live_head(tmp_path):
+    """Cancelled, failed and interrupted share one path: queued again, never a second experiment."""
+    from engine.spec import ExperimentSpec
+
+    spec = ExperimentSpec.parse(TINY_SPEC)
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    with Store(tmp_path / "store") as s:
+        assert lifecycle.launch(s, spec.to_dict(), spec.spec_hash) == (1, "queued")
+        assert lifecycle.launch(s, spec.to_dict(), spec.spec_hash) == (1, "attached")
+        for status, pid in (("cancelled", None), ("failed", None), ("running", dead.pid)):
+            s.set_status(1, status)
+            s.set_worker(1, pid)
+            assert lifecycle.launch(s, spec.to_dict(), spec.spec_hash) == (1, "requeued"), status
+            assert s.experiment(1)["status"] == "queued"
+        # two heads resume it one after the other (the parent process stands for the first, live head):
+        # the first one's start claims it, so the second is refused and the row keeps the first's pid
+        s._db.execute("UPDATE experiments SET status = 'running', worker_pid = ? WHERE id = 1", (dead.pid,))
+        assert lifecycle.start_run(s, spec.to_dict(), spec.spec_hash, os.getppid()) == (1, False, "interrupted")
+        with pytest.raises(Exception, match=f"being run by process {os.getppid()}"):
+            lifecycle.start_run(s, spec.to_dict(), spec.spec_hash, os.getpid())
+        assert s.experiment(1)["worker_pid"] == os.getppid()
+        assert lifecycle.launch(s, spec.to_dict(), spec.spec_hash) == (1, "attached")
+        assert len(s.experiments()) == 1
+
+
 def test_ctrl_c_in_a_terminal_reaches_every_process_and_only_the_head_answers(tmp_path):
     """A terminal's Ctrl-C sends SIGINT to the whole foreground group: the pool workers too."""
     proc, store = start(tmp_path, own_group=True)
