@@ -134,6 +134,16 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_list)
 
+    p = sub.add_parser(
+        "check",
+        help="check the store's pages, rows and model files; --repair drops what a run recomputes",
+        description="Exit 0 when nothing is wrong (or everything wrong was repaired), 1 when something is left.",
+    )
+    store_arg(p)
+    p.add_argument("--repair", action="store_true", help="drop damaged rows and model files that a run recomputes")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_check)
+
     p = sub.add_parser("show", help="everything about one experiment")
     p.add_argument("experiment_id", type=int)
     store_arg(p)
@@ -209,6 +219,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         except Cancelled:
             print(f"experiment {experiment_id} was cancelled", file=sys.stderr)
             return 130
+        except StoreError as err:  # the store (its disk, a damaged file), not the method: exit 2, as bad input
+            print(f"experiment {experiment_id} failed: {err}", file=sys.stderr)
+            return 2
         except CurrigraphError as err:
             print(f"experiment {experiment_id} failed: {err}", file=sys.stderr)
             return 1
@@ -426,6 +439,33 @@ def cmd_list(args: argparse.Namespace) -> int:
             damaged = f"  [damaged: {r['damaged']}]" if r.get("damaged") else ""
             print(f"{r['id']:>4}  {r['status']:<10}  {r['created']}  {printable(r['name'])}{damaged}")
     return 0
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from engine.check import check_store
+    from engine.store import Store
+
+    report = check_store(Store(args.store, create=False), repair=args.repair)
+    repaired = set(report.repaired)
+    if args.json:
+        rows = [
+            {"where": p.where, "problem": p.what, "repairable": p.repairable, "repaired": p in repaired}
+            for p in report.problems
+        ]
+        print(json.dumps({"clean": report.clean, "problems": rows}, indent=2))
+        return 0 if report.clean else 1
+    for p in report.problems:
+        print(printable(("repaired: " if p in repaired else "") + str(p)))
+    left = len(report.problems) - len(repaired)
+    if not report.problems:
+        print("the store is sound: pages, rows and model files all check out")
+    elif not left:
+        print(f"{len(repaired)} damaged row(s) dropped; resume the experiments marked failed to recompute them")
+    else:
+        fixable = sum(p.repairable for p in report.problems) - len(repaired)
+        hint = f"; --repair drops the {fixable} that a run recomputes" if fixable else ""
+        print(f"{left} problem(s) left{hint}")
+    return 0 if report.clean else 1
 
 
 def cmd_show(args: argparse.Namespace) -> int:

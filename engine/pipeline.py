@@ -230,6 +230,9 @@ class _Stages:
         return ev.final_episodes, ev.final_seed
 
     def all(self) -> dict:
+        from engine.check import drop_damaged
+
+        drop_damaged(self.store, self.id, self.keys.values())  # recomputed below, as a missing row is
         self.grid()
         rewards = self.train_rewards()
         needed = self.needed_evaluations(rewards)

@@ -96,7 +96,13 @@ class Store:
             _until_unlocked(self._migrate)
         except sqlite3.DatabaseError as err:
             raise StoreError(f"{str(self.path)!r} is not a Currigraph store ({err}); point --store elsewhere") from err
-        self.models_dir.mkdir(exist_ok=True)
+        if create:  # a reader never writes; ``engine check`` reports a models folder gone wrong
+            if self.models_dir.exists() and not self.models_dir.is_dir():
+                raise StoreError(
+                    f"{str(self.models_dir)!r} is not a folder (a file is in its place), so no model can be stored; "
+                    "move it away and run again (engine check lists what else is wrong)"
+                )
+            self.models_dir.mkdir(exist_ok=True)
 
     def close(self) -> None:
         """Close the connection."""
@@ -167,7 +173,12 @@ class Store:
                 "SELECT * FROM experiments WHERE spec_hash = ? ORDER BY id DESC LIMIT 1", (spec_hash,)
             ).fetchone()
             if row is not None:
-                found = _experiment_row(row)
+                try:
+                    _decoded(row["spec"], "")
+                except CorruptRow:  # this spec's hash names the row, so its own text restores a damaged spec
+                    db.execute("UPDATE experiments SET spec = ? WHERE id = ?", (json.dumps(spec), row["id"]))
+                    row = db.execute("SELECT * FROM experiments WHERE id = ?", (row["id"],)).fetchone()
+                found = _experiment_row(row, tolerant=True)  # a damaged summary is recomputed by the run
                 owner = found["worker_pid"]
                 if found["status"] in ("running", "cancelling") and owner != pid and alive(owner):
                     return found["id"], False, found
@@ -576,7 +587,10 @@ class Store:
                 chunk,
             )
             for (result,) in rows:
-                run = _decoded(result, "runs (a vanilla run) result", need=(*RUN_FIELDS, "key"))
+                try:
+                    run = _decoded(result, "runs (a vanilla run) result", need=(*RUN_FIELDS, "key"))
+                except CorruptRow:
+                    continue  # a damaged copy is not copied again: another one, or a training, stands in
                 out.setdefault(run["key"], run)
         return out
 
@@ -691,6 +705,8 @@ def _chunks(items: list, size: int) -> Iterator[list]:
 
 
 def _write_atomic(path: Path, data: bytes) -> None:
+    if path.is_dir():
+        raise StoreError(f"{str(path)!r} is a folder where a model file belongs; move it away and run again")
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:

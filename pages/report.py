@@ -37,6 +37,7 @@ from dashboard.results_view import (
     plan_text,
 )
 from engine.comparison import DESIGN_COST_PARTS
+from engine.errors import StoreError
 from engine.keys import environment_label
 from engine.videos import clip_name
 
@@ -134,14 +135,22 @@ if models:
     model_name = f"currigraph-{experiment}-" + "-".join(
         "".join(ch if ch.isalnum() or ch in ".=" else "-" for ch in part) for part in chosen_model.split(" · ")
     )
+    try:  # checked here, not when clicked: a refused file must say so, not download nothing
+        model_bytes = model_file(get_store(), models[chosen_model])
+        refused = None
+    except StoreError as err:
+        model_bytes, refused = b"", str(err)
+    if refused:
+        st.error(f"{chosen_model} is not offered for download: {refused}. `engine check` lists what is damaged.")
     st.download_button(
         "Download its stable-baselines3 zip",
-        data=lambda: model_file(get_store(), models[chosen_model]),
+        data=model_bytes,
         file_name=f"{model_name}.zip",
         mime="application/zip",
         on_click="ignore",
         icon=":material/download:",
         key="report_model_download",
+        disabled=refused is not None,
     )
     st.code(load_snippet(spec["algorithm"], f"{model_name}.zip"), language="python")
     st.caption("Every grid model, and every curriculum and vanilla run's final model, as SB3 saved it.")

@@ -38,17 +38,19 @@ def too_slow(*_):
 signal.signal(signal.SIGALRM, too_slow)
 out = []
 for args in json.loads(sys.stdin.read()):
-    err = io.StringIO()
+    err, std = io.StringIO(), io.StringIO()
     start = time.perf_counter()
     signal.alarm(20)
     try:
-        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(std):
             rc = main(args)
     except BaseException as e:  # what escapes main() is a failure of the test, reported with its type
         rc = f"raised {type(e).__name__}: {str(e)[:200]}"
     finally:
         signal.alarm(0)
-    out.append({"args": args, "rc": rc, "stderr": err.getvalue()[-2000:], "seconds": time.perf_counter() - start})
+    seconds = time.perf_counter() - start
+    out.append({"args": args, "rc": rc, "stderr": err.getvalue()[-2000:], "stdout": std.getvalue()[-4000:],
+                "seconds": seconds})
 print(json.dumps(out))
 """
 

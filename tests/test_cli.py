@@ -456,7 +456,8 @@ def test_a_truncated_model_is_trained_again_and_said_so(finished_store, tmp_path
         assert not s.model_ok(model.stem)
     before = dict(sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall())
     proc = run_cli("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(store))
-    assert "its model file is unreadable or not the one stored; training it again" in proc.stderr
+    assert f"trainings {model.stem}: its model file {model.name} is not the one stored" in proc.stderr
+    assert "recomputing it" in proc.stderr
     after = dict(sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall())
     assert after.keys() == before.keys() and after[model.stem] > before[model.stem], "retrained"
     assert all(after[k] == t for k, t in before.items() if k != model.stem), "only the broken one"

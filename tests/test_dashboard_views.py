@@ -735,6 +735,31 @@ def test_a_run_model_that_is_not_the_stored_one_is_never_offered(finished_store,
             store.read_run_model({"model": "../../etc/passwd"})
 
 
+def test_the_report_says_why_a_tampered_model_is_not_downloadable(monkeypatch, finished_store, tmp_path):
+    import shutil
+
+    store_dir = tmp_path / "store"
+    shutil.copytree(finished_store, store_dir)
+    with Store(store_dir) as store:
+        run = store.runs(1)[(0, "curriculum")]
+    (store_dir / "models" / f"{run['model']}.zip").write_bytes(b"not the model")
+    at = open_page(monkeypatch, store_dir, "pages/report.py")
+    at.selectbox(key="report_model").set_value("seed 0 · curriculum run").run()
+    assert any(
+        "seed 0 · curriculum run is not offered for download" in e.value
+        and "is not the one this store wrote" in e.value
+        for e in at.error
+    ), [e.value for e in at.error]
+
+    def model_button():
+        return next(b for b in at.get("download_button") if b.proto.label == "Download its stable-baselines3 zip")
+
+    assert model_button().proto.disabled
+    at.selectbox(key="report_model").set_value("seed 1 · curriculum run").run()
+    assert not [e for e in at.error if "not offered" in e.value], "an intact model is offered"
+    assert not model_button().proto.disabled
+
+
 def test_a_done_experiments_drawing_is_made_once_and_a_changed_one_again(monkeypatch, tmp_path):
     from dashboard import common
 
