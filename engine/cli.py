@@ -49,7 +49,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (PlanningError, StoreError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    except sqlite3.DatabaseError as err:  # pages of the file itself are damaged
+    except (sqlite3.DatabaseError, OSError) as err:
+        from engine.store import default_store_dir, disk_full, is_disk_full
+
+        if not is_disk_full(err):
+            if isinstance(err, OSError):
+                raise
+            print(  # pages of the file itself are damaged
+                f"error: the store's database is damaged ({err}); copy what you need, or start a new store",
+                file=sys.stderr,
+            )
+            return 2
+        print(f"error: {disk_full(getattr(args, 'store', None) or default_store_dir())}", file=sys.stderr)
+        return 2
         print(
             f"error: the store's database is damaged ({err}); copy what you need, or start a new store", file=sys.stderr
         )

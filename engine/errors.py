@@ -10,6 +10,7 @@ __all__ = [
     "CorruptModel",
     "CorruptRow",
     "CurrigraphError",
+    "DiskFull",
     "MissingEvaluation",
     "NoPath",
     "ParameterError",
@@ -104,6 +105,10 @@ class StoreError(CurrigraphError):
 
 class CorruptRow(StoreError):
     """A store row that cannot be read back: bad JSON, the wrong shape, or a field missing."""
+
+
+class DiskFull(StoreError):
+    """The disk holding the store has no room for a write (SQLite's ``SQLITE_FULL``, or ``ENOSPC``)."""
 
 
 class CorruptModel(StoreError):

@@ -8,7 +8,9 @@ compute, so any executor can run them.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import sqlite3
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -24,7 +26,7 @@ from engine.executors import Cancelled, Executor, make_executor, split_even
 from engine.keys import grid_keys, vanilla_key
 from engine.launcher import process_alive
 from engine.spec import ExperimentSpec
-from engine.store import POOLED_SEED, Store, combo_key
+from engine.store import POOLED_SEED, Store, combo_key, disk_full, is_disk_full
 
 __all__ = ["STAGES", "Progress", "exported_curriculum", "preflight", "run_experiment", "training_reward"]
 
@@ -127,12 +129,19 @@ def run_experiment(
     except BaseException as err:
         import traceback
 
+        if is_disk_full(err):  # the reserve's room records why, and nothing half-written stays behind
+            full = disk_full(store.root)
+            store.release_reserve()
+            with contextlib.suppress(sqlite3.Error, OSError):
+                store.set_status(experiment_id, "failed", error=str(full))
+            raise full from err
         store.set_status(experiment_id, "failed", error="".join(traceback.format_exception(err))[-8000:])
         raise
     finally:
         if own and executor is not None:
             executor.close()
-        store.set_worker(experiment_id, None)
+        with contextlib.suppress(sqlite3.Error, OSError):  # a full disk must not mask the error raised above
+            store.set_worker(experiment_id, None)
     store.set_status(experiment_id, "done")
     return summary
 

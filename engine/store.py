@@ -25,10 +25,19 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from engine.errors import CorruptModel, CorruptRow, StoreError
+from engine.errors import CorruptModel, CorruptRow, DiskFull, StoreError
 from engine.schema import MIGRATIONS, SCHEMA, SCHEMA_VERSION
 
-__all__ = ["POOLED_SEED", "SCHEMA_VERSION", "STATUSES", "Store", "combo_key", "default_store_dir"]
+__all__ = [
+    "POOLED_SEED",
+    "SCHEMA_VERSION",
+    "STATUSES",
+    "Store",
+    "combo_key",
+    "default_store_dir",
+    "disk_full",
+    "is_disk_full",
+]
 
 STATUSES = ("queued", "running", "cancelling", "cancelled", "done", "failed")
 """What the store records of an experiment's life; readers show ``engine.lifecycle.shown_status``."""
@@ -95,6 +104,8 @@ class Store:
             self._db.execute("PRAGMA foreign_keys=ON")
             _until_unlocked(self._migrate)
         except sqlite3.DatabaseError as err:
+            if is_disk_full(err):
+                raise disk_full(self.root) from err
             raise StoreError(f"{str(self.path)!r} is not a Currigraph store ({err}); point --store elsewhere") from err
         if create:  # a reader never writes; ``engine check`` reports a models folder gone wrong
             if self.models_dir.exists() and not self.models_dir.is_dir():
@@ -103,6 +114,22 @@ class Store:
                     "move it away and run again (engine check lists what else is wrong)"
                 )
             self.models_dir.mkdir(exist_ok=True)
+            self._keep_reserve()
+
+    RESERVE_BYTES = 256 * 1024
+    """Room kept aside in ``.reserve``: given back when the disk fills, so the failure can still be recorded."""
+
+    def _keep_reserve(self) -> None:
+        reserve = self.root / ".reserve"
+        try:
+            if not reserve.is_file() or reserve.stat().st_size < self.RESERVE_BYTES:
+                _write_atomic(reserve, bytes(self.RESERVE_BYTES))
+        except OSError:
+            pass  # no room for it now: the next writer that finds room keeps it again
+
+    def release_reserve(self) -> None:
+        """Give the reserved room back to the disk (it is full): what must be written next gets it."""
+        (self.root / ".reserve").unlink(missing_ok=True)
 
     def close(self) -> None:
         """Close the connection."""
@@ -679,6 +706,30 @@ def _experiment_row(row: sqlite3.Row, tolerant: bool = False) -> dict[str, Any]:
             raise
         out.update(spec={}, summary=None, damaged=str(err))
     return out
+
+
+def is_disk_full(err: BaseException) -> bool:
+    """Whether ``err``, or an error it was raised from, says the disk has no room (SQLITE_FULL, ENOSPC, EDQUOT)."""
+    import errno
+
+    seen: BaseException | None = err
+    while seen is not None:
+        if isinstance(seen, OSError) and seen.errno in (errno.ENOSPC, errno.EDQUOT):
+            return True
+        if isinstance(seen, sqlite3.DatabaseError) and "disk is full" in str(seen):
+            return True
+        seen = seen.__cause__ or seen.__context__
+    return False
+
+
+def disk_full(root: str | Path) -> DiskFull:
+    """The error for a full disk under the store ``root``, naming it and the bytes free now."""
+    try:
+        stat = os.statvfs(root)
+        free = f"{stat.f_bavail * stat.f_frsize:,} bytes free"
+    except OSError:
+        free = "free space unknown"
+    return DiskFull(f"the disk holding {str(root)!r} is full ({free}); free space and run again to resume")
 
 
 def _until_unlocked(step: Callable[[], object], seconds: float = 60.0) -> None:
