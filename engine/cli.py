@@ -323,6 +323,17 @@ def _scale_args(values: list[str]) -> tuple[float, dict[str, float]]:
     return default, overrides
 
 
+def _console(**options: Any):
+    """A rich console whose closed pipe ends the command as ``print``'s does (exit 141), not with rich's exit 1."""
+    from rich.console import Console
+
+    class _PipeConsole(Console):
+        def on_broken_pipe(self) -> None:
+            raise BrokenPipeError("the reader of this output went away")
+
+    return _PipeConsole(**options)
+
+
 class _ProgressBars:
     """One rich progress bar per stage: jobs done, env steps and time left."""
 
@@ -336,6 +347,7 @@ class _ProgressBars:
             TextColumn("{task.fields[steps]}"),
             TextColumn("left"),
             TimeRemainingColumn(),
+            console=_console(stderr=True),  # progress is not output: ``engine run > out.txt`` keeps only results
             transient=False,
         )
         self._tasks: dict[str, Any] = {}
@@ -399,7 +411,7 @@ def _print_summary(experiment_id: int, spec, summary: dict) -> None:
     figures.add_row("p (paired sign-flip test of the gain)", *(format_p(c["p_value"]) for c in both))
     if n >= 4:
         figures.add_row("IQM of C / of V", *(f"{c['iqm_curriculum']:.1f} / {c['iqm_vanilla']:.1f}" for c in both))
-    console = Console(width=max(Console().width, 120))  # a pipe's 80 columns would cut the headers
+    console = _console(width=max(Console().width, 120))  # a pipe's 80 columns would cut the headers
     console.print(table)
     console.print(figures)
     for line in headlines(summary):

@@ -474,3 +474,22 @@ def test_a_name_with_rich_markup_prints_its_summary(finished_store, capsys):
     _print_summary(1, spec, report["summary"])
     out = capsys.readouterr().out
     assert "ablation [/] run [bold]x[/bold]" in out and "How to read this" in out
+
+
+def test_engine_run_piped_into_head_ends_as_a_closed_pipe_and_its_progress_stays_on_stderr(finished_store, tmp_path):
+    """``engine run spec | head -1``: the summary's reader hangs up; exit 141 as ``show`` does, no traceback."""
+    import shutil
+    import subprocess
+    import sys
+
+    store = tmp_path / "copy"
+    shutil.copytree(finished_store, store)
+    command = [sys.executable, "-m", "engine", "run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(store)]
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT)
+    assert proc.stdout is not None and b"experiment 1: resuming" in proc.stdout.readline()
+    proc.stdout.close()  # like `| head -1`
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 141 and b"Traceback" not in err, err[-2000:]
+    assert b"compare" in err, "the progress bars are on stderr"
+    full = subprocess.run(command, capture_output=True, cwd=ROOT, timeout=120)
+    assert full.returncode == 0 and b"left 0:00" not in full.stdout and b"left 0:00" in full.stderr, "bars: stderr only"
