@@ -72,6 +72,8 @@ def plan_from_input(data: object) -> dict:
             if n in parameters and (not is_finite_number(v) or float(v) not in parameters[n]):
                 issues.append((f"{path}.{n}", f"{short_repr(v)} is not one of the values {short_repr(parameters[n])}"))
                 return None
+        if len(parameters) < len(names):
+            return None  # a parameter's values are refused above: no combination of it can be read
         return tuple(float(value[n]) for n in names)
 
     train: dict[tuple, float] = {}

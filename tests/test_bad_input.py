@@ -9,70 +9,21 @@ random mutation fuzzer (hypothesis) then derives 300 specs from a valid one.
 
 from __future__ import annotations
 
-import hashlib
-import json
-import math
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, seed, settings
-from hypothesis import strategies as st
 
 from dashboard.setup_form import spec_from_text
 from engine.errors import SpecError
 from engine.spec import ExperimentSpec
 from engine.store import Store
 from tests.conftest import ROOT
-from tests.fixtures.bad_inputs import BAD_PLANS, BAD_SPECS, VALID_SPEC
-
-RUNNER = r"""
-import contextlib, io, json, resource, signal, sys, time
-resource.setrlimit(resource.RLIMIT_AS, (4 * 2**30, 4 * 2**30))
-from engine.cli import main
-
-def too_slow(*_):
-    raise TimeoutError("over 20 s")
-
-signal.signal(signal.SIGALRM, too_slow)
-out = []
-for args in json.loads(sys.stdin.read()):
-    err, std = io.StringIO(), io.StringIO()
-    start = time.perf_counter()
-    signal.alarm(20)
-    try:
-        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(std):
-            rc = main(args)
-    except BaseException as e:  # what escapes main() is a failure of the test, reported with its type
-        rc = f"raised {type(e).__name__}: {str(e)[:200]}"
-    finally:
-        signal.alarm(0)
-    seconds = time.perf_counter() - start
-    out.append({"args": args, "rc": rc, "stderr": err.getvalue()[-2000:], "stdout": std.getvalue()[-4000:],
-                "seconds": seconds})
-print(json.dumps(out))
-"""
-
-
-def files_of(root: Path) -> dict[str, str]:
-    return {
-        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest() for p in root.rglob("*") if p.is_file()
-    }
-
-
-def run_corpus(cases: list[list[str]]) -> list[dict]:
-    proc = subprocess.run(
-        [sys.executable, "-c", RUNNER],
-        input=json.dumps(cases),
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=600,
-        env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"},
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return json.loads(proc.stdout.splitlines()[-1])
+from tests.fixtures import fuzz
+from tests.fixtures.bad_inputs import BAD_PLANS, BAD_SPECS, VALID_PLAN, VALID_SPEC
+from tests.fixtures.fuzz import files_of, run_corpus
 
 
 def refused_cleanly(result: dict) -> str | None:
@@ -210,67 +161,38 @@ def test_the_upload_path_refuses_the_same_corpus_without_a_traceback():
             raise AssertionError(f"{name}: accepted")
 
 
-# --- a seeded mutation fuzzer -------------------------------------------------------------
+# --- seeded fuzzers (their strategies and properties are shared with benchmarks/fuzz_bench.py) --------
 
-NASTY = st.one_of(
-    st.none(),
-    st.booleans(),
-    st.integers(min_value=-(10**30), max_value=10**30),
-    st.sampled_from([10**400, -(10**400), 2**63, 2**32, -1, 0]),
-    st.floats(allow_nan=True, allow_infinity=True),
-    st.text(max_size=30),
-    st.lists(st.integers(min_value=-5, max_value=5), max_size=5),
-    st.dictionaries(st.text(max_size=5), st.integers(), max_size=3),
-    st.recursive(st.integers(), lambda inner: st.lists(inner, max_size=3), max_leaves=40),
-)
-
-
-def paths_of(data: object, prefix: tuple = ()) -> list[tuple]:
-    out = [prefix]
-    if isinstance(data, dict):
-        for k, v in data.items():
-            out += paths_of(v, (*prefix, k))
-    elif isinstance(data, list):
-        for i, v in enumerate(data):
-            out += paths_of(v, (*prefix, i))
-    return out
-
-
-def mutate(data: dict, path: tuple, value: object) -> object:
-    if not path:
-        return value
-    copy = dict(data) if isinstance(data, dict) else list(data)
-    copy[path[0]] = mutate(copy[path[0]], path[1:], value)
-    return copy
-
-
-ALL_PATHS = paths_of(VALID_SPEC)[1:]
+FUZZ = settings(max_examples=300, deadline=20_000, derandomize=False, suppress_health_check=list(HealthCheck))
+"""CI's small budget; ``make fuzz-bench`` runs the same properties at a large one."""
 
 
 @seed(20261213)
-@settings(max_examples=300, deadline=20_000, derandomize=False, suppress_health_check=list(HealthCheck))
-@given(
-    picks=st.lists(st.tuples(st.sampled_from(ALL_PATHS), NASTY), min_size=1, max_size=3),
-    extra=st.one_of(st.none(), st.tuples(st.text(min_size=1, max_size=8), NASTY)),
-)
-def test_mutated_specs_are_accepted_or_refused_with_a_spec_error(picks, extra):
-    data: object = VALID_SPEC
-    for path, value in picks:
-        try:
-            data = mutate(data, path, value)
-        except (TypeError, KeyError, IndexError):
-            continue  # an earlier mutation replaced a container on this path
-    if extra is not None and isinstance(data, dict):
-        data = {**data, extra[0]: extra[1]}
-    try:
-        spec = ExperimentSpec.parse(data)
-    except SpecError as err:
-        assert err.issues and all(isinstance(p, str) and reason for p, reason in err.issues)
-        assert len(str(err)) < 20_000, "a reason never prints a whole huge value"
-        return
-    assert spec.n_combinations * len(spec.seeds) <= 100_000
-    assert all(0 <= s < 2**32 for s in spec.seeds)
-    assert all(math.isfinite(v) for vs in spec.parameters.values() for v in vs)
+@FUZZ
+@given(mutation=fuzz.spec_mutations)
+def test_mutated_specs_are_accepted_or_refused_with_a_spec_error(mutation):
+    fuzz.check_spec(fuzz.mutated(VALID_SPEC, mutation))
+
+
+@seed(20261217)
+@FUZZ
+@given(mutation=fuzz.plan_mutations)
+def test_mutated_plan_inputs_are_planned_or_refused_with_a_reason(mutation):
+    fuzz.check_plan(fuzz.mutated(VALID_PLAN, mutation))
+
+
+@seed(20261218)
+@FUZZ
+@given(raw=fuzz.text_mutations(fuzz.SPEC_TEXT))
+def test_spec_files_with_bytes_edited_are_read_or_refused_with_a_reason(raw):
+    fuzz.check_spec_text(raw)
+
+
+@seed(20261219)
+@FUZZ
+@given(raw=fuzz.text_mutations(fuzz.PLAN_TEXT))
+def test_plan_files_with_bytes_edited_are_read_or_refused_with_a_reason(raw):
+    fuzz.check_plan_text(raw)
 
 
 DAMAGE = {

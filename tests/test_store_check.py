@@ -18,7 +18,8 @@ import pytest
 from engine.spec import ExperimentSpec
 from engine.store import Store
 from tests.conftest import TINY_SPEC, run_cli, write_spec
-from tests.test_bad_input import DAMAGE, run_corpus
+from tests.fixtures.fuzz import run_corpus
+from tests.test_bad_input import DAMAGE
 
 ROW_DAMAGE = {
     **DAMAGE,
