@@ -18,6 +18,7 @@ from engine.store import Store
 
 __all__ = [
     "EXAMPLES",
+    "LAUNCHED",
     "NO_WORKER_ENV",
     "Example",
     "cancel",

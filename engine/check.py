@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from engine.errors import CorruptRow
-from engine.store import RUN_FIELDS, Store, _decoded
+from engine.store import RUN_FIELDS, Store, decoded
 
 __all__ = ["Problem", "Report", "check_store", "drop_damaged"]
 
@@ -66,7 +66,7 @@ def _number(value: object) -> bool:
 
 def _row_problem(text: object, where: str, kind: type = dict, need: tuple[str, ...] = ()) -> str | None:
     try:
-        _decoded(text, where, kind, need)
+        decoded(text, where, kind, need)
     except CorruptRow as err:
         return str(err).split(" is damaged: ", 1)[-1]
     return None
@@ -110,7 +110,7 @@ def _run_problems(store: Store, experiment: int | None) -> list[Problem]:
     for e, seed, kind, result in store._db.execute(f"SELECT experiment_id, seed, kind, result FROM runs{where}", args):
         name = f"runs ({e}, {seed}, {kind!r}) result"
         why = _row_problem(result, name, need=RUN_FIELDS)
-        run = None if why else _decoded(result, name, need=RUN_FIELDS)
+        run = None if why else decoded(result, name, need=RUN_FIELDS)
         if run is not None and not _number(run["eval_reward"]):
             why = f"its eval_reward is {type(run['eval_reward']).__name__}, not a number"
         if run is not None and not why and isinstance(run.get("model"), str):

@@ -30,10 +30,12 @@ from engine.schema import MIGRATIONS, SCHEMA, SCHEMA_VERSION
 
 __all__ = [
     "POOLED_SEED",
+    "RUN_FIELDS",
     "SCHEMA_VERSION",
     "STATUSES",
     "Store",
     "combo_key",
+    "decoded",
     "default_store_dir",
     "disk_full",
     "is_disk_full",
@@ -201,7 +203,7 @@ class Store:
             ).fetchone()
             if row is not None:
                 try:
-                    _decoded(row["spec"], "")
+                    decoded(row["spec"], "")
                 except CorruptRow:  # this spec's hash names the row, so its own text restores a damaged spec
                     db.execute("UPDATE experiments SET spec = ? WHERE id = ?", (json.dumps(spec), row["id"]))
                     row = db.execute("SELECT * FROM experiments WHERE id = ?", (row["id"],)).fetchone()
@@ -450,8 +452,8 @@ class Store:
             marks = ",".join("?" * len(chunk))
             for r in self._db.execute(f"SELECT * FROM trainings WHERE key IN ({marks})", chunk):
                 row = dict(r)
-                row["combination"] = _decoded(row["combination"], f"trainings {row['key']} combination")
-                row["curve"] = _decoded(row["curve"], f"trainings {row['key']} curve", list)
+                row["combination"] = decoded(row["combination"], f"trainings {row['key']} combination")
+                row["curve"] = decoded(row["curve"], f"trainings {row['key']} curve", list)
                 out[row["key"]] = row
         return out
 
@@ -587,7 +589,7 @@ class Store:
     def plans(self, experiment_id: int) -> dict[int, dict]:
         """The stored plans by seed."""
         rows = self._db.execute("SELECT seed, plan FROM plans WHERE experiment_id = ?", (experiment_id,))
-        return {r[0]: _decoded(r[1], f"plans ({experiment_id}, {r[0]}) plan") for r in rows}
+        return {r[0]: decoded(r[1], f"plans ({experiment_id}, {r[0]}) plan") for r in rows}
 
     def put_run(self, experiment_id: int, seed: int, kind: str, result: dict) -> None:
         """Store a curriculum or vanilla run of one seed."""
@@ -600,7 +602,7 @@ class Store:
         """The stored runs by (seed, kind)."""
         rows = self._db.execute("SELECT seed, kind, result FROM runs WHERE experiment_id = ?", (experiment_id,))
         return {
-            (r[0], r[1]): _decoded(r[2], f"runs ({experiment_id}, {r[0]}, {r[1]!r}) result", need=RUN_FIELDS)
+            (r[0], r[1]): decoded(r[2], f"runs ({experiment_id}, {r[0]}, {r[1]!r}) result", need=RUN_FIELDS)
             for r in rows
         }
 
@@ -615,7 +617,7 @@ class Store:
             )
             for (result,) in rows:
                 try:
-                    run = _decoded(result, "runs (a vanilla run) result", need=(*RUN_FIELDS, "key"))
+                    run = decoded(result, "runs (a vanilla run) result", need=(*RUN_FIELDS, "key"))
                 except CorruptRow:
                     continue  # a damaged copy is not copied again: another one, or a training, stands in
                 out.setdefault(run["key"], run)
@@ -672,12 +674,12 @@ class Store:
         return cur.rowcount > 0
 
 
-def _decoded(text: object, where: str, kind: type | tuple[type, ...] = dict, need: tuple[str, ...] = ()) -> Any:
+def decoded(text: object, where: str, kind: type | tuple[type, ...] = dict, need: tuple[str, ...] = ()) -> Any:
     """A JSON column's value, or ``CorruptRow`` naming the table, the key and the problem.
 
-    >>> _decoded('{"a": 1}', "runs (1, 0, 'vanilla') result", need=("a",))
+    >>> decoded('{"a": 1}', "runs (1, 0, 'vanilla') result", need=("a",))
     {'a': 1}
-    >>> _decoded("{oops", "plans (1, 0) plan")
+    >>> decoded("{oops", "plans (1, 0) plan")
     Traceback (most recent call last):
     ...
     engine.errors.CorruptRow: the store row plans (1, 0) plan is damaged: not valid JSON (Expecting property name ...
@@ -699,8 +701,8 @@ def _experiment_row(row: sqlite3.Row, tolerant: bool = False) -> dict[str, Any]:
     """An experiments row decoded; ``tolerant`` keeps a damaged one, its spec empty and ``damaged`` saying why."""
     out = dict(row)
     try:
-        out["spec"] = _decoded(out["spec"], f"experiments {out['id']} spec")
-        out["summary"] = _decoded(out["summary"], f"experiments {out['id']} summary") if out["summary"] else None
+        out["spec"] = decoded(out["spec"], f"experiments {out['id']} spec")
+        out["summary"] = decoded(out["summary"], f"experiments {out['id']} summary") if out["summary"] else None
     except CorruptRow as err:
         if not tolerant:
             raise
