@@ -10,7 +10,7 @@ from __future__ import annotations
 import streamlit as st
 
 from dashboard.access import can_edit, sign_in, sign_out, team_mode
-from dashboard.common import get_store, routed
+from dashboard.common import carried_query, get_store, routed
 
 st.set_page_config(page_title="Currigraph", page_icon=":material/account_tree:", layout="wide")
 
@@ -26,8 +26,12 @@ PAGES = [
     st.Page("pages/study.py", title="Study", icon=":material/table_chart:"),
 ]
 
-page = st.navigation(PAGES)
+# the sidebar's links are drawn here, not by st.navigation: each carries the experiment and seed in view,
+# so a page change keeps them in the URL from its first run (a query set during that run would be dropped)
+page = st.navigation(PAGES, position="hidden")
 with st.sidebar:
+    links = st.container()
+    st.divider()
     if can_edit():  # viewers see no server paths
         st.caption(f"Store: `{get_store().root}`")
     if team_mode():
@@ -43,5 +47,10 @@ with st.sidebar:
                     if refused is None:
                         st.rerun()
                     st.error(refused)
-with routed():
-    page.run()
+try:
+    with routed():
+        page.run()
+finally:  # after the page, which may have changed what is in view (and even when it stopped early)
+    with links:
+        for each in PAGES:
+            st.page_link(each, query_params=carried_query(), width="stretch")

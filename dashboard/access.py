@@ -35,6 +35,7 @@ __all__ = [
     "sign_in",
     "sign_out",
     "team_mode",
+    "viewer_note",
 ]
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
@@ -73,6 +74,12 @@ def can_edit() -> bool:
     signed = st.session_state.get(EDITOR)
     current = password_generation(_store_root())  # None: no password, so nobody is signed in
     return isinstance(signed, str) and current is not None and hmac.compare_digest(signed, current)
+
+
+def viewer_note(what: str, where: object = None) -> None:
+    """For a viewer, one line beside greyed-out controls: what an editor can do there, and how to become one."""
+    if not can_edit():
+        (where or st).caption(f":material/lock: An editor can {what} here; sign in as editor in the sidebar.")
 
 
 def require_editor(action: str) -> None:

@@ -1,7 +1,10 @@
 """What every page shares: the store handle, the experiment in view, and the view in the URL.
 
 Every page keeps its view in the URL's query string (``?experiment=3&seed=1&smooth=0.6``)
-so that a pasted link reopens exactly the same view in another browser.
+so that a pasted link reopens exactly the same view in another browser. The experiment and
+seed in view (``CARRIED``) also follow the user across pages: the sidebar's links carry no
+query string, so a page whose URL lacks them takes the session's last ones, and writes them
+back into its URL.
 """
 
 from __future__ import annotations
@@ -25,6 +28,8 @@ from engine.results import experiment_overview, experiment_report
 from engine.store import Store, default_store_dir
 
 __all__ = [
+    "CARRIED",
+    "carried_query",
     "chart",
     "copy_link",
     "drawn",
@@ -143,13 +148,28 @@ def overview(experiment_id: int) -> dict:
     return _overview(str(store.root.resolve()), experiment_id, exp["updated"])
 
 
+CARRIED = ("experiment", "seed")
+"""The view settings that carry over every page change, the sidebar's included."""
+
+
+def _carried(name: str) -> str | None:
+    return st.session_state.get(f"view.{name}") if name in CARRIED else None
+
+
+def carried_query() -> dict[str, str]:
+    """The ``CARRIED`` settings of this session's view, for links to other pages."""
+    return {name: value for name in CARRIED if (value := _carried(name)) is not None}
+
+
 def query_value(name: str, default: T, cast: Callable[[str], T] | None = None) -> T:
-    """A view setting from the URL, or ``default`` when absent or malformed.
+    """A view setting from the URL (or, for ``CARRIED`` ones, the page before), or ``default``.
 
     A malformed one (not of its type, or a number that is not finite) is ignored with a note on
     the page, and taken out of the URL, so no URL can make a page raise.
     """
     raw = st.query_params.get(name)
+    if raw is None:
+        raw = _carried(name)
     if raw is None:
         return default
     try:
@@ -166,6 +186,8 @@ def query_value(name: str, default: T, cast: Callable[[str], T] | None = None) -
 def set_query(**values: Any) -> None:
     """Write view settings into the URL (None removes a setting); unchanged ones are left alone."""
     for name, value in values.items():
+        if name in CARRIED:
+            st.session_state[f"view.{name}"] = None if value is None else str(value)
         if value is None:
             if name in st.query_params:
                 del st.query_params[name]
@@ -181,10 +203,19 @@ def pick_experiment(label: str = "Experiment") -> int | None:
         return None
     ids = [e["id"] for e in experiments]
     names = {e["id"]: f"#{e['id']} {e['name']} [{shown_status(e)}]" for e in experiments}
-    wanted = query_value("experiment", ids[0], int)
-    if wanted not in ids:
-        st.warning(f"Experiment {wanted} is not in this store; showing the newest.")
+    raw = st.query_params.get("experiment")
+    if raw is not None and not raw.strip().isdigit():
+        st.warning(f"?experiment={plain(raw[:40])} is not an experiment id (a whole number); showing the newest.")
+        del st.query_params["experiment"]
         wanted = ids[0]
+    else:
+        wanted = query_value("experiment", ids[0], int)
+    if wanted not in ids:
+        if raw is None:  # the page before showed one that is gone since
+            wanted = ids[0]
+        else:
+            st.warning(f"Experiment {wanted} is not in this store; showing the newest.")
+            wanted = ids[0]
     chosen = st.selectbox(label, ids, index=ids.index(wanted), format_func=names.__getitem__, key="experiment_pick")
     set_query(experiment=chosen)
     return chosen

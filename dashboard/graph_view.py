@@ -53,6 +53,7 @@ __all__ = [
     "path_counts",
     "phases_table",
     "seed_paths",
+    "shown_edges",
     "transfer_matrix",
     "transfer_matrix_chart",
     "transfer_matrix_figure",
@@ -194,6 +195,24 @@ def graph_height(report: Mapping, seed: int) -> int:
     return _spacing(len(parameter_names(report)), graph_nodes(report, seed))[2]
 
 
+def shown_edges(edges: pd.DataFrame, view: GraphView) -> pd.DataFrame:
+    """The rows of ``edge_table`` that the graph draws under ``view``: what the page's edge table lists.
+
+    An edge on the path, or on an alternative when alternatives are shown, is always drawn;
+    any other is drawn unless it is not covering under ``covering_only``, or heavier than
+    ``max_weight``.
+    """
+    kept = edges["on path"].astype(bool)
+    if view.show_alternatives:
+        kept |= edges["alternative"].notna()
+    other = pd.Series(True, index=edges.index)
+    if view.covering_only:
+        other &= edges["covering"].astype(bool)
+    if view.max_weight is not None:
+        other &= edges["weight"] <= view.max_weight
+    return edges[kept | other]
+
+
 def graph_html(report: Mapping, seed: int, view: GraphView | None = None, height: int | None = None) -> str:
     """The curriculum graph as a standalone pyvis (vis-network) HTML document that works offline.
 
@@ -252,15 +271,11 @@ def graph_html(report: Mapping, seed: int, view: GraphView | None = None, height
                 font={"size": 13, "face": "sans-serif"},
             )
     names_of = dict(zip(nodes["combination"], nodes["_combo"], strict=True))
-    columns = ["source", "target", "weight", "normalised", "covering"]
-    for source, target, weight, norm, covering in zip(*(edges[c] for c in columns), strict=True):
+    columns = ["source", "target", "weight", "normalised"]
+    shown = shown_edges(edges, view)  # the page's edge table lists the same rows
+    for source, target, weight, norm in zip(*(shown[c] for c in columns), strict=True):
         pair = (names_of[source], names_of[target])
         on_path, alt = pair in path_pairs, alt_pairs.get(pair)
-        if not (on_path or alt):
-            if view.covering_only and not covering:
-                continue
-            if view.max_weight is not None and weight > view.max_weight:
-                continue
         # ordinary 1-5 px, alternatives a little wider, the path always wider than any other edge (6-9 px)
         where = "on the path" if on_path else f"on alternative {alt}" if alt else ""
         net.add_edge(

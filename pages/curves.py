@@ -132,6 +132,8 @@ elif rep["status"] == "done" and can_edit():
         with st.spinner("Recording a few seconds of each run's agent…"):
             st.session_state["curves_clip_notes"] = record_runs(get_store(), experiment, [clip_seed])
         st.rerun()
+elif rep["status"] == "done":  # a viewer: say who can
+    st.caption("No clips yet: an editor can record them here (this dashboard is read-only for viewers).")
 else:
     st.caption("No clips yet: they can be recorded once the run is done, or by a spec with `videos: true`.")
 for note in st.session_state.get("curves_clip_notes", []) + (rep.get("summary") or {}).get("video_notes", []):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import streamlit as st
 import yaml
 
-from dashboard.access import READ_ONLY_HELP, can_edit, refusals_shown
+from dashboard.access import READ_ONLY_HELP, can_edit, refusals_shown, viewer_note
 from dashboard.common import get_store, pick_experiment, require_router, set_query
 from dashboard.formatting import format_duration, plain
 from dashboard.launching import EXAMPLES, delete, launch
@@ -29,6 +29,7 @@ store = get_store()
 
 def show_examples() -> None:
     """One card per example experiment: what it is, what it costs, and a button that runs it."""
+    viewer_note("run these examples")
     for example, column in zip(EXAMPLES, st.columns(len(EXAMPLES)), strict=True):
         spec = example.spec()
         rate = measured_rate(store, spec.environment, spec.algorithm)
@@ -124,6 +125,7 @@ def show_actions(experiment_id: int) -> None:
         st.session_state[CONFIRM] = experiment_id
     if st.session_state.get(CONFIRM) == experiment_id:
         confirm_delete(exp)
+    viewer_note("delete experiments")
 
 
 def confirm_delete(exp: dict) -> None:

@@ -26,6 +26,7 @@ from dashboard.graph_view import (
     path_counts,
     phases_table,
     seed_paths,
+    shown_edges,
     transfer_matrix_chart,
 )
 from dashboard.report_data import planned_seeds, seed_entry, seeds
@@ -98,7 +99,15 @@ st.caption(
 
 st.subheader("A node's agent")
 nodes = graph_nodes(rep, seed)
-node_label = st.selectbox("Node", list(nodes["combination"]), key="graph_clip_node")
+node_labels = list(nodes["combination"])
+wanted_node = query_value("node", node_labels[0], str)
+node_label = st.selectbox(
+    "Node",
+    node_labels,
+    index=node_labels.index(wanted_node) if wanted_node in node_labels else 0,
+    key="graph_clip_node",
+)
+set_query(node=None if node_label == node_labels[0] else node_label)
 spec_obj = ExperimentSpec.parse(rep["spec"])
 node = dict(zip(nodes["combination"], nodes["_combo"], strict=True))[node_label]
 node_combination = planning.as_dict(spec_obj.names, node)
@@ -125,9 +134,16 @@ if alternatives:
     st.dataframe(alternatives_table(rep, seed), hide_index=True, key="alternatives_table")
 
 st.subheader("Edges")
-st.caption(f"{len(edges)} edges; click a column header to sort.")
+listed = shown_edges(edges, view)
+hidden = len(edges) - len(listed)
+st.caption(
+    f"{len(listed)} edges drawn"
+    + (f" ({hidden} more hidden by the switches above)" if hidden else "")
+    + "; click a column header to sort. A negative weight means the model trained on a scores higher on b "
+    "than on a itself: b is easier for it, a transfer for free."
+)
 st.dataframe(
-    edges,
+    listed,
     hide_index=True,
     key="edge_table",
     column_config={"normalised": st.column_config.ProgressColumn("normalised", min_value=0.0, max_value=1.0)},

@@ -10,7 +10,7 @@ import re
 
 import streamlit as st
 
-from dashboard.access import READ_ONLY_HELP, can_edit, refusals_shown
+from dashboard.access import READ_ONLY_HELP, can_edit, refusals_shown, viewer_note
 from dashboard.common import copy_link, get_store, pick_experiment, require_router
 from dashboard.formatting import format_compact, format_duration, plain
 from dashboard.launching import cancel, resume, serve_queue
@@ -170,6 +170,8 @@ def show_actions(exp: dict) -> None:
             else:
                 resume(store, experiment_id)
             st.rerun()
+    if can_cancel or can_resume:
+        viewer_note("cancel or resume this run")
     if status == "done":
         query = {"experiment": str(experiment_id)}
         row.page_link("pages/ordering.py", label="Ordering", icon=":material/sort:", query_params=query)

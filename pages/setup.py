@@ -13,7 +13,7 @@ import pandas as pd
 import streamlit as st
 import yaml
 
-from dashboard.access import READ_ONLY_HELP, can_edit, refusals_shown
+from dashboard.access import READ_ONLY_HELP, can_edit, refusals_shown, viewer_note
 from dashboard.common import get_store, query_value, require_router, set_query
 from dashboard.formatting import format_compact, format_duration, format_number, plain
 from dashboard.launching import LAUNCHED, launch
@@ -459,6 +459,7 @@ with side, st.container(border=True):
     ):
         with refusals_shown():
             st.session_state[KEY + "launched"] = launch(store, spec)
+    viewer_note("launch this spec")  # the greyed-out button says why beside it, not only on hover
     if (answer := st.session_state.get(KEY + "launched")) is not None:
         launched, how = answer
         st.success(LAUNCHED[how].format(id=launched))

@@ -79,8 +79,16 @@ def test_a_viewer_sees_every_editing_button_disabled(team_store):
     at = page("pages/experiments.py", experiment=2)
     assert next(b for b in at.button if b.label == "Delete…").disabled
     assert all(b.disabled for b in at.button if b.label == "Run this example")
-    assert page("pages/runs.py", experiment=2).button(key="runs.resume").disabled
-    assert page("pages/setup.py").button(key="setup.launch").disabled
+    runs = page("pages/runs.py", experiment=2)
+    assert runs.button(key="runs.resume").disabled
+    setup = page("pages/setup.py")
+    assert setup.button(key="setup.launch").disabled
+    # beside each greyed-out control, one line says what an editor can do there (not only a hover)
+    said = lambda at: [c.value for c in at.caption if "An editor can" in c.value]  # noqa: E731
+    assert any("delete experiments" in c for c in said(at)) and any("run these examples" in c for c in said(at))
+    assert any("cancel or resume this run" in c for c in said(runs))
+    assert any("launch this spec" in c for c in said(setup))
+    assert all("sign in as editor in the sidebar" in c for c in said(at) + said(runs) + said(setup))
 
 
 def act(which: str, editor: bool = False) -> AppTest:

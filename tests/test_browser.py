@@ -167,3 +167,29 @@ def test_the_offline_report_draws_its_charts_with_the_network_off(page, tmp_path
         offline.screenshot(path=str(SHOTS / "offline_report.png"), full_page=True)
     finally:
         context.close()
+
+
+def test_the_experiment_and_seed_in_view_follow_the_sidebar(page, tmp_path):
+    """From /ordering?experiment=1&seed=1, the sidebar's Graph and Curves keep experiment 1 and seed 1, in the URL."""
+    store = tmp_path / "store"
+    with Store(store) as s:
+        first = add_synthetic_experiment(s, 3, 2, seeds=(0, 1), name="the first")
+        add_synthetic_experiment(s, 3, 2, seeds=(0, 1, 2), name="the newest")
+    with streamlit_server(ROOT / "app.py", store, env={"CURRIGRAPH_NO_WORKER": "1"}) as url:
+        page.goto(f"{url}/ordering?experiment={first}&seed=1")
+        wait_until_idle(page)
+        picker = page.get_by_test_id("stSelectbox").first.locator("input")  # the experiment picker comes first
+        expect(picker).to_have_value(f"#{first} [synthetic] the first [done]", timeout=30_000)
+        for title, path in (("Graph", "graph"), ("Curves", "curves"), ("Report", "report")):
+            page.get_by_test_id("stSidebar").get_by_role("link", name=title).click()
+            page.wait_for_url(f"**/{path}?*", timeout=30_000)
+            wait_until_idle(page)
+            query = page.url.split("?", 1)[1]
+            assert f"experiment={first}" in query.split("&"), (title, page.url)
+            expect(picker).to_have_value(f"#{first} [synthetic] the first [done]", timeout=30_000)
+            if title in ("Graph", "Report"):  # pages that pick one seed show seed 1
+                assert "seed=1" in query.split("&"), (title, page.url)
+        page.screenshot(path=str(SHOTS / "carried_selection.png"), full_page=False)
+        page.goto(f"{url}/graph?experiment=abc")
+        wait_until_idle(page)
+        expect(page.get_by_text("?experiment=abc is not an experiment id")).to_be_visible(timeout=30_000)
