@@ -12,7 +12,7 @@ TEAM ?= $(CURRIGRAPH_TEAM)
 CHROMIUM := /usr/bin/chromium
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: run test check lint format bench bench-dashboard stats-bench coverage-bench fuzz-bench savings batched-bench trainer-equivalence clean
+.PHONY: run test check lint format bench bench-dashboard stats-bench coverage-bench fuzz-bench progress-bench savings batched-bench trainer-equivalence clean
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -61,6 +61,9 @@ coverage-bench: $(VENV)/.installed
 
 fuzz-bench: $(VENV)/.installed-dev
 	$(BIN)/python -m benchmarks.fuzz_bench --write docs/benchmarks.md
+
+progress-bench: $(VENV)/.installed
+	$(BIN)/python -m benchmarks.progress_bench --write docs/benchmarks.md
 
 batched-bench: $(VENV)/.installed
 	$(BIN)/python -m benchmarks.batched_bench

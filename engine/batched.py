@@ -34,6 +34,7 @@ import numpy as np
 import torch
 
 from engine.envs import get_family
+from engine.executors import report_steps
 from engine.ppo import PPOSettings, Unsupported
 from engine.training import RunResult, TrainJob, build_model, make_vec_env, model_bytes
 
@@ -401,6 +402,7 @@ def train_batch(
         for run in runs:
             if not run.stopped:
                 run.timesteps = done_steps
+        report_steps(sum(r.timesteps for r in runs))  # the head's live progress: every agent's steps so far
         stopping = _plateaued(runs, done_steps, early_stop)
         agents.update(batch, lambda: np.stack([r.permutation(e * steps) for r in rngs]))
         for i in stopping:  # as SB3's EarlyStop: trained on this rollout, then ended at the next step

@@ -3,13 +3,20 @@
 An executor runs one function over a list of jobs and yields ``(index, result)`` as
 jobs finish, keeping at most ``workers`` in flight, so that a stop request or a crash
 loses at most the jobs that were running.
+
+A job may also say how far it has come while it runs: ``report(payload)`` in the job's own
+process reaches the head as ``on_report(index, payload)``, from a pool process through a
+queue (drained every half second while the head waits) and from a Ray task through a Ray
+queue. Only the head writes the store; a report is a hint for progress, never a result.
 """
 
 from __future__ import annotations
 
 import contextlib
+import itertools
 import multiprocessing
 import os
+import queue as queues
 import signal
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -27,6 +34,8 @@ __all__ = [
     "arm_interrupts",
     "interrupt",
     "make_executor",
+    "report",
+    "report_steps",
     "split_even",
 ]
 
@@ -46,6 +55,7 @@ class Executor(Protocol):
         jobs: Iterable[Any],
         on_start: Callable[[int], None] | None = None,
         should_stop: Callable[[], bool] | None = None,
+        on_report: Callable[[int, Any], None] | None = None,
     ) -> Iterator[tuple[int, Any]]: ...
 
     def close(self) -> None: ...
@@ -53,6 +63,53 @@ class Executor(Protocol):
     def abort(self) -> None:
         """Stop now: end every job in flight (their results are lost; the store holds what finished)."""
         ...
+
+
+_report_to: Callable[[Any], None] | None = None  # in a job's process: where ``report`` sends (None: nowhere)
+_job_tag: Any = None  # in a job's process: the tag of the job running now
+_runs = itertools.count()  # each ``run`` call's number, so a late report of an earlier call is told apart
+
+
+def report(payload: Any) -> None:
+    """From inside a job: tell the head how far it has come (a small, picklable payload); never raises."""
+    if _report_to is not None and _job_tag is not None:
+        with contextlib.suppress(Exception):  # a full or closed queue loses a hint, never the job
+            _report_to((_job_tag, payload))
+
+
+_last_steps_report = 0.0
+
+
+def report_steps(steps: int, every: float = 1.0) -> None:
+    """From inside a training: its env steps so far, at most once per ``every`` seconds (``report``)."""
+    global _last_steps_report
+    import time
+
+    now = time.monotonic()
+    if _report_to is not None and now - _last_steps_report >= every:
+        _last_steps_report = now
+        report({"steps": int(steps)})
+
+
+def _tagged(fn: Callable[[Any], Any], job: Any, tag: Any) -> Any:
+    """Run one job with its tag set, so that its ``report`` calls name it."""
+    global _job_tag, _last_steps_report
+    _job_tag, _last_steps_report = tag, 0.0
+    try:
+        return fn(job)
+    finally:
+        _job_tag = None
+
+
+def _drain(source: Any, run: int, on_report: Callable[[int, Any], None] | None) -> None:
+    """Hand every report waiting in a multiprocessing ``source`` queue to ``on_report`` (this run's only)."""
+    while True:
+        try:
+            (number, index), payload = source.get_nowait()
+        except (queues.Empty, OSError, ValueError, EOFError):
+            return
+        if on_report is not None and number == run:
+            on_report(index, payload)
 
 
 _held = 0  # how many ``_uninterrupted`` sections are open in the head
@@ -93,9 +150,12 @@ def _uninterrupted() -> Iterator[None]:
             raise KeyboardInterrupt
 
 
-def _init_worker(parent: int | None = None) -> None:
-    """Each pool process: one torch thread, and death with its parent (a killed head leaves no orphan)."""
+def _init_worker(parent: int | None = None, reports: Any = None) -> None:
+    """Each pool process: one torch thread, death with its parent (a killed head leaves no orphan), its reports."""
+    global _report_to
     os.environ["OMP_NUM_THREADS"] = "1"
+    if reports is not None:
+        _report_to = reports.put_nowait
     if parent is not None:  # a pool process; the in-process executor runs in the head itself
         die_with_parent(parent)
         # Ctrl-C in a terminal reaches the whole process group; the head alone handles it, by
@@ -124,11 +184,14 @@ def die_with_parent(parent: int) -> None:
         os._exit(1)  # the parent died before the request above was in place
 
 
-def _bounded(jobs, workers, *, submit, wait_some, result, cancel, on_start, should_stop) -> Iterator[tuple[int, Any]]:
+def _bounded(
+    jobs, workers, *, submit, wait_some, result, cancel, on_start, should_stop, drain=None
+) -> Iterator[tuple[int, Any]]:
     """Keep at most ``workers`` jobs in flight; yield (index, result) as they finish.
 
-    ``jobs`` is consumed lazily, so a job's payload is made only when it is submitted.
-    A stop request cancels what is in flight and raises ``Cancelled``.
+    ``jobs`` is consumed lazily, so a job's payload is made only when it is submitted;
+    ``submit(job, index)`` starts one. A stop request cancels what is in flight and raises
+    ``Cancelled``. ``drain()``, called after each wait, hands the jobs' reports on.
     """
     pending = iter(enumerate(jobs))
     inflight: dict[Any, int] = {}
@@ -140,13 +203,15 @@ def _bounded(jobs, workers, *, submit, wait_some, result, cancel, on_start, shou
         i, job = item
         if on_start is not None:
             on_start(i)
-        inflight[submit(job)] = i
+        inflight[submit(job, i)] = i
         return True
 
     while len(inflight) < workers and submit_next():
         pass
     while inflight:
         finished = wait_some(list(inflight))
+        if drain is not None:
+            drain()
         if should_stop is not None and should_stop():
             cancel(list(inflight))
             raise Cancelled("stopped on request")
@@ -165,13 +230,19 @@ class SerialExecutor:
     def __init__(self) -> None:
         _init_worker()
 
-    def run(self, fn, jobs, on_start=None, should_stop=None):
+    def run(self, fn, jobs, on_start=None, should_stop=None, on_report=None):
+        global _report_to
         for i, job in enumerate(jobs):
             if should_stop is not None and should_stop():
                 raise Cancelled("stopped on request")
             if on_start is not None:
                 on_start(i)
-            yield i, fn(job)
+            _report_to = None if on_report is None else (lambda item: on_report(item[0], item[1]))
+            try:
+                value = _tagged(fn, job, i)  # its reports reach ``on_report`` at once: this is the head
+            finally:
+                _report_to = None
+            yield i, value
 
     def close(self) -> None:
         pass
@@ -185,36 +256,41 @@ class LocalExecutor:
 
     def __init__(self, workers: int) -> None:
         self.workers = workers
+        context = multiprocessing.get_context("spawn")
+        self._reports = context.Queue()  # the pool processes' ``report`` calls, drained by the head
         self._pool = ProcessPoolExecutor(
             max_workers=workers,
-            mp_context=multiprocessing.get_context("spawn"),
+            mp_context=context,
             initializer=_init_worker,
-            initargs=(os.getpid(),),
+            initargs=(os.getpid(), self._reports),
         )
 
-    def run(self, fn, jobs, on_start=None, should_stop=None):
+    def run(self, fn, jobs, on_start=None, should_stop=None, on_report=None):
+        number = next(_runs)
+
         def wait_some(handles):
             return wait(handles, timeout=0.5, return_when=FIRST_COMPLETED)[0]
 
         return _bounded(
             jobs,
             self.workers,
-            submit=lambda job: self._submit(fn, job),
+            submit=lambda job, i: self._submit(_tagged, fn, job, (number, i)),
             wait_some=wait_some,
             result=lambda future: future.result(),  # a job's exception propagates, with its traceback
             cancel=lambda _: self._terminate(),
             on_start=on_start,
             should_stop=should_stop,
+            drain=lambda: _drain(self._reports, number, on_report),
         )
 
-    def _submit(self, fn, job):
+    def _submit(self, *call):
         # A submit may spawn a pool process. Hold the head's interrupts back until it has
         # started, and start it with SIGINT blocked (a mask survives exec), so that a
         # terminal's Ctrl-C, sent to the whole process group, reaches the head alone.
         with _uninterrupted():
             mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
             try:
-                return self._pool.submit(fn, job)
+                return self._pool.submit(*call)
             finally:
                 signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
@@ -271,23 +347,40 @@ class RayExecutor:
         self.workers = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
         self._task = ray.remote(num_cpus=1, max_retries=max_retries, retry_exceptions=False)(_ray_call)
 
-    def run(self, fn, jobs, on_start=None, should_stop=None):
+    def run(self, fn, jobs, on_start=None, should_stop=None, on_report=None):
         ray = self._ray
+        number = next(_runs)
+        reports = self._report_queue() if on_report is not None else None
 
         def cancel(refs):
             for ref in refs:
                 ray.cancel(ref, force=True)
 
+        def drain() -> None:
+            with contextlib.suppress(Exception):  # a hint: a queue that cannot be read loses it
+                for (run, index), payload in reports.get_nowait_batch(reports.qsize()):
+                    if run == number:
+                        on_report(index, payload)
+
         return _bounded(
             jobs,
             self.workers,
-            submit=lambda job: self._task.remote(fn, job),
+            submit=lambda job, i: self._task.remote(fn, job, (number, i), reports),
             wait_some=lambda refs: ray.wait(list(refs), num_returns=1, timeout=0.5)[0],
             result=ray.get,  # a job's exception propagates as a RayTaskError naming it
             cancel=cancel,
             on_start=on_start,
             should_stop=should_stop,
+            drain=drain if reports is not None else None,
         )
+
+    def _report_queue(self):
+        """A Ray queue (an actor that takes no CPU) for the tasks' reports, made once."""
+        if getattr(self, "_reports", None) is None:
+            from ray.util.queue import Queue
+
+            self._reports = Queue(maxsize=10_000, actor_options={"num_cpus": 0})
+        return self._reports
 
     def close(self) -> None:
         if self._owns:
@@ -297,9 +390,11 @@ class RayExecutor:
         self.close()
 
 
-def _ray_call(fn: Callable[[Any], Any], job: Any) -> Any:
+def _ray_call(fn: Callable[[Any], Any], job: Any, tag: Any = None, reports: Any = None) -> Any:
+    global _report_to
     _init_worker()
-    return fn(job)
+    _report_to = None if reports is None else (lambda item: reports.put_nowait(item))
+    return _tagged(fn, job, tag)
 
 
 def split_even(items: list, parts: int, most: int) -> list[list]:

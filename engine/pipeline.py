@@ -26,7 +26,7 @@ from engine.executors import Cancelled, Executor, make_executor, split_even
 from engine.keys import grid_keys, vanilla_key
 from engine.launcher import process_alive
 from engine.spec import ExperimentSpec
-from engine.store import POOLED_SEED, Store, combo_key, disk_full, is_disk_full
+from engine.store import POOLED_SEED, Store, combo_key, disk_full, is_disk_full, worked_seconds
 
 __all__ = ["STAGES", "Progress", "exported_curriculum", "preflight", "run_experiment", "training_reward"]
 
@@ -206,6 +206,48 @@ def exported_curriculum(store: Store, experiment_id: int, seed: int | None = Non
     )
 
 
+class _LiveSteps:
+    """The env steps the jobs in flight have reported (``executors.report``): a stage's progress between results.
+
+    ``publish(extra, critical)`` records the stage's progress with ``extra`` steps of
+    unfinished jobs added and ``critical``, the most steps any one unfinished job (in flight
+    or queued) still has to take of its ``budgets``; at most once a second for reports, at
+    once through ``flush``. A report that arrives after its job's result is ignored.
+    """
+
+    def __init__(self, publish: Callable[[int, int], None], budgets: dict[int, int]) -> None:
+        self.publish = publish
+        self.budgets = budgets
+        self.steps: dict[int, int] = {}
+        self.ended: set[int] = set()
+        self._last = 0.0
+
+    def report(self, index: int, payload: Any) -> None:
+        if index in self.ended or not isinstance(payload, dict) or not isinstance(payload.get("steps"), int):
+            return
+        self.steps[index] = payload["steps"]
+        if time.monotonic() - self._last >= 1.0:
+            self.flush()
+
+    def end(self, index: int) -> None:
+        """Job ``index`` has its result: its steps count there from now on."""
+        self.ended.add(index)
+        self.steps.pop(index, None)
+
+    def flush(self) -> None:
+        self._last = time.monotonic()
+        self.publish(self.extra, self.critical)
+
+    @property
+    def extra(self) -> int:
+        return sum(self.steps.values())
+
+    @property
+    def critical(self) -> int:
+        left = [b - self.steps.get(i, 0) for i, b in self.budgets.items() if i not in self.ended]
+        return max(max(left, default=0), 0)
+
+
 class _Stages:
     """The stages of one stored experiment, each a method that does only what the store lacks.
 
@@ -227,6 +269,7 @@ class _Stages:
         self.executor = executor
         self.on_progress = on_progress
         self._last_heartbeat = time.monotonic()
+        self._clock: dict[str, tuple[float, float]] = {}  # stage: (seconds worked before, this session's start)
         self.names = spec.names
         self.combos = planning.combinations(spec.parameters)
         self.seeds = list(spec.seeds)
@@ -254,8 +297,26 @@ class _Stages:
 
     # --- helpers ----------------------------------------------------------------------
 
-    def progress(self, stage: str, done: int, total: int, steps_done: int = 0, steps_total: int = 0) -> None:
-        self.store.set_progress(self.id, stage, done, total, steps_done, steps_total)
+    def progress(
+        self, stage: str, done: int, total: int, steps_done: int = 0, steps_total: int = 0, critical: int | None = None
+    ) -> None:
+        # working seconds: what earlier sessions stored, plus this session's time since it first reported the
+        # stage, so a pause between a cancel and a resume is not counted
+        if stage not in self._clock:
+            before = {r["stage"]: r for r in self.store.progress(self.id)}.get(stage)
+            worked = 0.0 if before is None else worked_seconds(before)
+            self._clock[stage] = (worked, time.monotonic())
+        base, since = self._clock[stage]
+        self.store.set_progress(
+            self.id,
+            stage,
+            done,
+            total,
+            steps_done,
+            steps_total,
+            worked=base + time.monotonic() - since,
+            critical=critical,
+        )
         if self.on_progress is not None:
             self.on_progress(Progress(stage, done, total, steps_done, steps_total))
 
@@ -310,10 +371,15 @@ class _Stages:
             claimed = [t for t in todo if self.keys[t] in mine]
             waiting = [(s, combo_key(self.combination(c))) for s, c in todo if self.keys[(s, c)] not in mine]
             self.store.set_tasks(self.id, "grid", waiting, "waiting")
-            for seed, combo in self.train(claimed):
+
+            def publish(extra: int, critical: int) -> None:  # the counters as they are when a report comes
+                self.progress("grid", done, total, done * per + extra, total * per, critical=critical)  # noqa: B023
+
+            live = _LiveSteps(publish, {})  # train() sets each job's budget
+            for seed, combo in self.train(claimed, live):
                 self.store.set_tasks(self.id, "grid", [(seed, combo_key(self.combination(combo)))], "done")
                 done += 1
-                self.progress("grid", done, total, done * per, total * per)
+                live.flush()
             if len(claimed) < len(todo):
                 self.wait_for_others()
             stored = self.store.training_keys(self.keys[t] for t in todo)
@@ -330,8 +396,11 @@ class _Stages:
             raise Cancelled("stopped on request")
         time.sleep(seconds)
 
-    def train(self, todo: list[tuple[int, tuple]]) -> Iterator[tuple[int, tuple]]:
-        """Train and store the grid trainings ``todo`` (leased to this process); each (seed, combination) as stored."""
+    def train(self, todo: list[tuple[int, tuple]], live: _LiveSteps | None = None) -> Iterator[tuple[int, tuple]]:
+        """Train and store the grid trainings ``todo`` (leased to this process); each (seed, combination) as stored.
+
+        The jobs' step reports go to ``live``.
+        """
         from engine.training import train_grid
 
         # one job per training (sb3), or per batch (batched: one batch per worker, 128 agents at most)
@@ -350,7 +419,14 @@ class _Stages:
             self.store.set_tasks(self.id, "grid", tasks, "running")
 
         try:
-            for i, result in self.executor.run(fn, payloads, on_start=started, should_stop=self.should_stop):
+            reports = live.report if live is not None else None
+            if live is not None:  # a job trains its group's trainings, each of the spec's grid steps
+                live.budgets.update({i: len(g) * self.spec.grid.timesteps for i, g in enumerate(groups)})
+            for i, result in self.executor.run(
+                fn, payloads, on_start=started, should_stop=self.should_stop, on_report=reports
+            ):
+                if live is not None:
+                    live.end(i)
                 for j, run in zip(groups[i], result if isinstance(result, list) else [result], strict=True):
                     job = jobs[j]
                     self.store.put_training(
@@ -587,7 +663,14 @@ class _Stages:
         }
         steps_total = steps_done + sum(upper.values())
         self.progress("curriculum", done, len(self.seeds), steps_done, steps_total)
-        for i, result in self.executor.run(train_curriculum, jobs, should_stop=self.should_stop):
+        live = _LiveSteps(
+            lambda extra, critical: self.progress(
+                "curriculum", done, len(self.seeds), steps_done + extra, steps_total, critical=critical
+            ),
+            {i: upper[s] for i, s in enumerate(todo)},
+        )
+        for i, result in self.executor.run(train_curriculum, jobs, should_stop=self.should_stop, on_report=live.report):
+            live.end(i)
             s = todo[i]
             run = _run_json(result, self.scored, phases=jobs[i].phases)
             if result.model:
@@ -596,7 +679,7 @@ class _Stages:
             done += 1
             steps_done += result.timesteps
             steps_total += result.timesteps - upper[s]
-            self.progress("curriculum", done, len(self.seeds), steps_done, steps_total)
+            live.flush()
 
     def vanilla(self, plans: dict[int, planning.Plan], design_cost: dict[int, dict[str, int]]) -> None:
         """Train vanilla agents on the target for t, and for t plus the seed's design cost.
@@ -636,8 +719,14 @@ class _Stages:
             mine = self.store.claim(lease.values(), pid, process_alive)
             claimed = [w for w in todo if lease[w] in mine]
             jobs = [(self.curriculum_job(s, plans[s]), steps) for s, _, steps in claimed]
+
+            def publish(extra: int, critical: int) -> None:  # the counters as they are when a report comes
+                self.progress("vanilla", done, len(wanted), steps_done + extra, steps_total, critical=critical)  # noqa: B023
+
+            live = _LiveSteps(publish, {i: steps for i, (_, _, steps) in enumerate(claimed)})
             try:
-                for i, result in self.executor.run(_vanilla, jobs, should_stop=self.should_stop):
+                for i, result in self.executor.run(_vanilla, jobs, should_stop=self.should_stop, on_report=live.report):
+                    live.end(i)
                     s, kind, steps = claimed[i]
                     run = {**_run_json(result, self.scored), "key": keys[claimed[i]]}
                     if result.model:  # named by its key: the experiments that share the run share the file
@@ -646,7 +735,7 @@ class _Stages:
                     done += 1
                     steps_done += result.timesteps
                     steps_total += result.timesteps - steps
-                    self.progress("vanilla", done, len(wanted), steps_done, steps_total)
+                    live.flush()
             finally:
                 self.store.release([lease[w] for w in claimed], pid)
             todo = [w for w in todo if w not in claimed]

@@ -12,9 +12,11 @@ import sqlite3
 
 __all__ = ["MIGRATIONS", "SCHEMA", "SCHEMA_VERSION"]
 
-SCHEMA_VERSION = 4
+SCHEMA_VERSION = 5
 """Version 2 renamed the run charged with the design cost ``vanilla_full_cost`` -> ``vanilla_design_cost``;
-version 3 keeps each model file's SHA-256 in its training row; version 4 adds leases."""
+version 3 keeps each model file's SHA-256 in its training row; version 4 adds leases; version 5 keeps each
+stage's working seconds (``progress.worked``), which a pause between a cancel and a resume does not add to,
+and the steps its longest unfinished job has left (``progress.critical``)."""
 
 SCHEMA = """
 CREATE TABLE experiments (
@@ -39,6 +41,8 @@ CREATE TABLE progress (
     steps_total INTEGER NOT NULL,
     started REAL NOT NULL,
     updated REAL NOT NULL,
+    worked REAL,
+    critical INTEGER,
     PRIMARY KEY (experiment_id, stage)
 );
 CREATE TABLE tasks (
@@ -126,5 +130,17 @@ def _to_version_4(db: sqlite3.Connection) -> None:
     )
 
 
-MIGRATIONS = {1: _to_version_2, 2: _to_version_3, 3: _to_version_4}
+def _to_version_5(db: sqlite3.Connection) -> None:
+    """Per stage, working seconds and the steps its longest unfinished job has left; NULL (unknown) in older rows.
+
+    Readers take updated − started for an unknown ``worked``, and no critical path for an unknown ``critical``.
+    """
+    columns = {row[1] for row in db.execute("PRAGMA table_info(progress)")}
+    if "worked" not in columns:
+        db.execute("ALTER TABLE progress ADD COLUMN worked REAL")
+    if "critical" not in columns:
+        db.execute("ALTER TABLE progress ADD COLUMN critical INTEGER")
+
+
+MIGRATIONS = {1: _to_version_2, 2: _to_version_3, 3: _to_version_4, 4: _to_version_5}
 """From schema version N to N + 1, each run inside the one transaction that sets the new version."""

@@ -39,6 +39,7 @@ __all__ = [
     "default_store_dir",
     "disk_full",
     "is_disk_full",
+    "worked_seconds",
 ]
 
 STATUSES = ("queued", "running", "cancelling", "cancelled", "done", "failed")
@@ -371,16 +372,28 @@ class Store:
     # --- progress and tasks -------------------------------------------------------------
 
     def set_progress(
-        self, experiment_id: int, stage: str, done: int, total: int, steps_done: int, steps_total: int
+        self,
+        experiment_id: int,
+        stage: str,
+        done: int,
+        total: int,
+        steps_done: int,
+        steps_total: int,
+        worked: float | None = None,
+        critical: int | None = None,
     ) -> None:
-        """Record how far a stage has come."""
+        """Record how far a stage has come: jobs and env steps, the seconds spent working on it over every
+        session (``worked``), and the most steps any one of its unfinished jobs has left (``critical``)."""
         now = time.time()
         self._db.execute(
-            """INSERT INTO progress VALUES (?, ?, ?, ?, ?, ?, ?, ?)
+            """INSERT INTO progress (experiment_id, stage, done, total, steps_done, steps_total, started, updated,
+                                     worked, critical)
+               VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)
                ON CONFLICT (experiment_id, stage) DO UPDATE SET
                done = excluded.done, total = excluded.total, steps_done = excluded.steps_done,
-               steps_total = excluded.steps_total, updated = excluded.updated""",
-            (experiment_id, stage, done, total, steps_done, steps_total, now, now),
+               steps_total = excluded.steps_total, updated = excluded.updated,
+               worked = coalesce(excluded.worked, progress.worked), critical = excluded.critical""",
+            (experiment_id, stage, done, total, steps_done, steps_total, now, now, worked, critical),
         )
 
     def progress(self, experiment_id: int) -> list[dict[str, Any]]:
@@ -708,6 +721,12 @@ def _experiment_row(row: sqlite3.Row, tolerant: bool = False) -> dict[str, Any]:
             raise
         out.update(spec={}, summary=None, damaged=str(err))
     return out
+
+
+def worked_seconds(row: Mapping[str, Any]) -> float:
+    """The seconds a progress row's stage was worked on, over every session (older rows: updated − started)."""
+    worked = row.get("worked")
+    return float(worked) if worked is not None else max(float(row["updated"]) - float(row["started"]), 0.0)
 
 
 def is_disk_full(err: BaseException) -> bool:

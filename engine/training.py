@@ -24,12 +24,13 @@ import numpy as np
 import torch
 from stable_baselines3 import A2C, PPO, SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from engine.curriculum import Curriculum, phase_env_combinations, phase_over
 from engine.envs import get_family
+from engine.executors import report_steps
 
 __all__ = [
     "ALGORITHM_CLASSES",
@@ -298,6 +299,23 @@ class PhaseSwitcher(EpisodeRecorder):
         old.close()
 
 
+class LiveSteps(BaseCallback):
+    """Tells the head how many env steps this training has taken, at rollout ends (``executors.report_steps``).
+
+    ``offset`` is added: a warm-started curriculum run's grid steps count in its t.
+    """
+
+    def __init__(self, offset: int = 0) -> None:
+        super().__init__()
+        self.offset = offset
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        report_steps(self.offset + self.num_timesteps)
+
+
 def train_grid(job: TrainJob) -> RunResult:
     """Train a fresh agent on one combination; return its curve and model."""
     began = time.perf_counter()
@@ -307,7 +325,7 @@ def train_grid(job: TrainJob) -> RunResult:
         recorder = EpisodeRecorder()
     else:
         recorder = EarlyStop(job.patience, job.min_timesteps, job.min_delta, job.last_episodes)
-    model.learn(total_timesteps=job.timesteps, callback=recorder)
+    model.learn(total_timesteps=job.timesteps, callback=CallbackList([recorder, LiveSteps()]))
     env.close()
     return RunResult(model.num_timesteps, recorder.curve, time.perf_counter() - began, model=model_bytes(model))
 
@@ -326,7 +344,10 @@ def train_curriculum(job: CurriculumJob) -> RunResult:
     else:
         model = build_model(job.algorithm, env, job.hyperparameters, job.seed, get_family(job.environment).policy)
     switcher = PhaseSwitcher(job, make_env)
-    model.learn(total_timesteps=learn_bound(model, job), callback=switcher, reset_num_timesteps=True)
+    live = LiveSteps(job.initial_timesteps)
+    model.learn(
+        total_timesteps=learn_bound(model, job), callback=CallbackList([switcher, live]), reset_num_timesteps=True
+    )
     model.env.close()
     t = switcher.finished_at if switcher.finished_at is not None else model.num_timesteps
     returns = evaluate_policy_on(model, job.environment, job.phases[-1], job.eval_episodes, job.eval_seed)
@@ -344,7 +365,7 @@ def train_vanilla(job: CurriculumJob, timesteps: int) -> RunResult:
     env = make_vec_env(job.environment, target, job.n_envs, job.seed)
     model = build_model(job.algorithm, env, job.hyperparameters, job.seed, get_family(job.environment).policy)
     recorder = EpisodeRecorder()
-    model.learn(total_timesteps=timesteps, callback=recorder)
+    model.learn(total_timesteps=timesteps, callback=CallbackList([recorder, LiveSteps()]))
     env.close()
     returns = evaluate_policy_on(model, job.environment, target, job.eval_episodes, job.eval_seed)
     seconds = time.perf_counter() - began

@@ -14,11 +14,10 @@ from dashboard.access import READ_ONLY_HELP, can_edit, refusals_shown, viewer_no
 from dashboard.common import copy_link, get_store, pick_experiment, require_router
 from dashboard.formatting import format_compact, format_duration, plain
 from dashboard.launching import cancel, resume, serve_queue
-from dashboard.progress import current_stage, elapsed, stage_rows, status_grid, time_left
+from dashboard.progress import current_stage, elapsed, planned_work, stage_rows, status_grid, time_left
 from dashboard.results_view import design_cost_table, design_cost_text
 from engine.comparison import DESIGN_COST_PARTS, current_summary
 from engine.errors import SpecError
-from engine.estimates import estimate, measured_rate, run_rate
 from engine.launcher import LOG_NAME, worker_pid
 from engine.lifecycle import ACTIVE, INTERRUPTED, is_active, owner_gone, shown_status
 from engine.spec import ExperimentSpec
@@ -63,9 +62,7 @@ def show_live(experiment_id: int, first_status: str) -> None:
         return
     progress = store.progress(experiment_id)
     grid_tasks = store.tasks(experiment_id, "grid")
-    rate = run_rate(store, spec, experiment_id) or measured_rate(store, spec.environment, spec.algorithm)
-    reused = sum(t["state"] == "reused" for t in grid_tasks)
-    planned = estimate(spec, rate.steps_per_second, reused=(reused, 0))
+    planned, rate, reused = planned_work(store, spec, experiment_id)
     stage = current_stage(progress)
 
     st.markdown(f"### {STATUS_ICONS.get(status, '')} #{experiment_id} {plain(exp['name'])}")
@@ -92,7 +89,8 @@ def show_live(experiment_id: int, first_status: str) -> None:
         left_col.metric(
             "Time left",
             format_duration(left),
-            help=f"The current stage at its pace so far; later stages from {rate.source}",
+            help="The work left at this run's own pace so far (seconds worked per step done, every stage "
+            f"weighted by its cost), counted down between reports; before that, at the pace {rate.source}",
         )
 
     if status == "failed":

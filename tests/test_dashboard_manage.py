@@ -361,12 +361,33 @@ def test_the_form_holds_every_spec_field(example):
 
 
 def test_time_left_and_progress():
-    progress = [
-        {"stage": "grid", "done": 2, "total": 4, "started": 100.0, "updated": 110.0, "steps_done": 0, "steps_total": 0}
-    ]
-    assert time_left(progress, None, now=120.0) == pytest.approx(20.0)  # 2 done in 20 s, 2 to go
-    assert overall_progress(progress, "running") == pytest.approx(0.5 / 6)
-    assert overall_progress(progress, "done") == 1.0
+    """Hand-numbered: a plan of 82 s (grid 4,000 steps in 40 s, evaluation 2 s, curriculum 10 s, vanilla 30 s)."""
+    from dashboard.progress import stage_rows, work
+    from engine.estimates import Estimate
+
+    steps = {"grid": 4000, "evaluate": 2000, "curriculum": 1000, "vanilla": 3000}
+    seconds = {"grid": 40.0, "evaluate": 2.0, "curriculum": 10.0, "vanilla": 30.0}
+    planned = Estimate(2, 4, 8, 16, steps, seconds, 2)
+    row = {"stage": "grid", "done": 2, "total": 4, "started": 100.0, "updated": 110.0, "worked": 10.0}
+    progress = [{**row, "steps_done": 2000, "steps_total": 4000}]
+    assert work(progress, planned) == pytest.approx((20.0, 82.0))  # 2,000 grid steps at 0.01 s of 82 s
+    assert overall_progress(progress, "running", planned) == pytest.approx(20 / 82)
+    # 10 s worked for 20 s of planned work: twice the plan's pace, so 62 s of plan left take 31 s
+    assert time_left(progress, planned, now=110.0) == pytest.approx(31.0)
+    assert time_left(progress, planned, now=115.0) == pytest.approx(26.0), "it counts down between reports"
+    assert time_left(progress, planned, now=500.0) == 0.0
+    # before 2 % of the work is done the plan's own pace stands in
+    early = [{**row, "worked": 1.0, "steps_done": 100, "steps_total": 4000}]
+    assert time_left(early, planned, now=110.0) == pytest.approx(82.0 - 1.0)
+    # a pause between a cancel and a resume is not working time
+    paused = [{**progress[0], "updated": 500.0}]
+    assert stage_rows(paused, now=500.0).set_index("stage").loc["grid", "time"] == "10 s"
+    # two of four trainings reused from the store: counted in the grid's steps at once, but they cost nothing
+    reused = Estimate(2, 4, 8, 16, {**steps, "grid": 2000}, {**seconds, "grid": 20.0}, 2, reused_trainings=2)
+    assert work([{**row, "done": 2, "steps_done": 2000, "steps_total": 4000}], reused) == pytest.approx((0.0, 62.0))
+    assert overall_progress(progress, "done", planned) == 1.0
+    assert time_left([], planned) == pytest.approx(82.0)
+    assert time_left(progress, None) is None
 
 
 def test_spec_from_text_reads_yaml_and_json():

@@ -70,6 +70,16 @@ def pid_then_sleep(job: tuple[str, int, float]) -> int:
     return i
 
 
+def reporting(x: int) -> int:
+    """Reports three times while it runs (as a training reports its steps), then returns."""
+    from engine.executors import report
+
+    for k in range(3):
+        report({"job": x, "k": k, "pid": os.getpid()})
+        time.sleep(0.3)
+    return x
+
+
 def runs(folder: Path) -> list[dict]:
     return [json.loads(p.read_text()) for p in folder.glob("run-*.json")]
 
@@ -244,3 +254,32 @@ def test_a_stop_request_ends_the_pool_jobs_in_flight(tmp_path):
     while time.monotonic() < deadline and any(process_alive(pid) for pid in pids):
         time.sleep(0.1)
     assert not any(process_alive(pid) for pid in pids), "the pool's processes were ended"
+
+
+def test_a_jobs_reports_reach_the_head_with_its_index_while_it_runs(executor):
+    """``report`` in the job's own process arrives as on_report(index, payload), before that job's result."""
+    seen: list[tuple[int, dict]] = []
+    order: list[str] = []
+
+    def on_report(i, payload):
+        seen.append((i, payload))
+        order.append(f"report {i}")
+
+    results = []
+    for i, value in executor.run(reporting, [10, 11, 12], on_report=on_report):
+        results.append((i, value))
+        order.append(f"result {i}")
+    assert sorted(results) == [(0, 10), (1, 11), (2, 12)]
+    assert all(payload["job"] == [10, 11, 12][i] for i, payload in seen), "each report names its own job"
+    # every job was heard from while it ran: a report of it came before its result
+    for i in range(3):
+        assert f"report {i}" in order and order.index(f"report {i}") < order.index(f"result {i}")
+    if isinstance(executor, LocalExecutor):
+        assert all(payload["pid"] != os.getpid() for _, payload in seen), "from the pool processes"
+
+
+def test_reports_without_a_listener_cost_nothing_and_a_later_run_hears_only_its_own(executor):
+    assert sorted(executor.run(reporting, [1, 2])) == [(0, 1), (1, 2)]  # no on_report: the reports go nowhere
+    heard = []
+    list(executor.run(square, [3], on_report=lambda i, p: heard.append(p)))
+    assert heard == [], "no report of the earlier run reached this one"

@@ -369,3 +369,39 @@ def test_an_interrupt_while_a_pool_process_starts_waits_for_it_then_stops_the_ru
     finally:
         signal.signal(signal.SIGTERM, previous)
         executors.arm_interrupts()
+
+
+def test_steps_move_while_a_job_trains_and_a_pause_is_not_working_time(tmp_path):
+    """Live step reports: the vanilla stage's steps grow while its job count stands still; a resumed stage's
+    working seconds leave out the pause before the resume."""
+    from dashboard.progress import stage_rows
+    from engine.store import worked_seconds
+
+    path, store = write_spec(tmp_path, TINY_SPEC), tmp_path / "store"
+    proc = subprocess.Popen(
+        [*ENGINE, "run", str(path), "--store", str(store), "--workers", "1"],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    seen: list[tuple[int, int]] = []
+    while proc.poll() is None:
+        time.sleep(0.2)
+        if (store / "store.db").exists():
+            with Store(store, create=False) as s:
+                if s.experiments():
+                    seen += [(r["done"], r["steps_done"]) for r in s.progress(1) if r["stage"] == "vanilla"]
+    assert proc.returncode == 0, proc.stderr.read()
+    moved = {done for done, steps in seen if any(d == done and st != steps for d, st in seen)}
+    assert moved, f"the vanilla steps only moved when a job ended: {sorted(set(seen))}"
+    with Store(store) as s:  # as if the grid had been cancelled and resumed 1,000 s later
+        grid = next(r for r in s.progress(1) if r["stage"] == "grid")
+        s._db.execute("UPDATE progress SET started = started - 1000 WHERE experiment_id = 1 AND stage = 'grid'")
+    run_cli("run", str(path), "--store", str(store), "--workers", "1")
+    with Store(store) as s:
+        again = next(r for r in s.progress(1) if r["stage"] == "grid")
+    assert again["updated"] - again["started"] > 1000
+    assert worked_seconds(grid) <= worked_seconds(again) < worked_seconds(grid) + 5, (grid, again)
+    shown = stage_rows([again], now=again["updated"]).set_index("stage").loc["grid", "time"]
+    assert shown.endswith(" s") and float(shown[:-2]) < 90, shown

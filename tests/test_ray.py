@@ -75,6 +75,21 @@ def test_a_killed_ray_worker_has_its_job_retried_and_nothing_is_lost_or_doubled(
     assert report["seeds"][0]["curriculum"]["timesteps"] > 0
 
 
+def test_a_ray_tasks_reports_reach_the_head_with_its_index():
+    """``report`` inside a Ray task arrives through a Ray queue as on_report(index, payload)."""
+    from tests.test_executors import reporting
+
+    seen: list[tuple[int, dict]] = []
+    executor = RayExecutor(workers=2)
+    try:
+        results = sorted(executor.run(reporting, [10, 11], on_report=lambda i, p: seen.append((i, p))))
+    finally:
+        executor.close()
+    assert results == [(0, 10), (1, 11)]
+    assert {i for i, _ in seen} == {0, 1} and all(p["job"] == [10, 11][i] for i, p in seen)
+    assert all(p["pid"] != os.getpid() for _, p in seen), "from the Ray workers"
+
+
 def test_unknown_executor_is_refused():
     from engine.executors import make_executor
 

@@ -474,3 +474,32 @@ def test_a_version_2_store_gains_model_checksums_and_trusts_its_old_files(tmp_pa
     db.close()
     with Store(root) as s:
         assert s.read_model("old") == b"model old", "a file from before checksums is read as before"
+
+
+def test_a_version_4_store_gains_working_seconds_and_reads_its_old_progress_rows(tmp_path):
+    """Version 5 adds ``progress.worked`` and ``critical``: an old row has neither, and reads as updated − started."""
+    from engine.store import worked_seconds
+
+    root = tmp_path / "v4"
+    with Store(root) as s:
+        exp = s.create_experiment({"name": "old"}, "h")
+    db = sqlite3.connect(root / "store.db")
+    db.execute("DROP TABLE progress")
+    db.execute(
+        "CREATE TABLE progress (experiment_id INTEGER NOT NULL REFERENCES experiments(id) ON DELETE CASCADE, "
+        "stage TEXT NOT NULL, done INTEGER NOT NULL, total INTEGER NOT NULL, steps_done INTEGER NOT NULL, "
+        "steps_total INTEGER NOT NULL, started REAL NOT NULL, updated REAL NOT NULL, "
+        "PRIMARY KEY (experiment_id, stage))"
+    )
+    db.execute("INSERT INTO progress VALUES (?, 'grid', 2, 4, 200, 400, 100.0, 130.0)", (exp,))
+    db.execute("PRAGMA user_version=4")
+    db.commit()
+    db.close()
+    with Store(root) as s:
+        (row,) = s.progress(exp)
+        assert row["worked"] is None and row["critical"] is None and worked_seconds(row) == 30.0
+        s.set_progress(exp, "grid", 3, 4, 300, 400, worked=12.5, critical=100)
+        (row,) = s.progress(exp)
+        assert (row["done"], row["worked"], row["critical"], row["started"]) == (3, 12.5, 100, 100.0)
+        s.set_progress(exp, "grid", 4, 4, 400, 400)  # no working seconds given: the stored ones stay
+        assert s.progress(exp)[0]["worked"] == 12.5
