@@ -361,6 +361,7 @@ def train_batch(
     rewards = np.zeros((n, e, steps), dtype=np.float32)
     episode_starts = np.zeros((n, e, steps), dtype=np.float32)
     done_steps = 0
+    sent = [0] * n  # each agent's curve points reported so far
     while done_steps < timesteps and not all(r.stopped for r in runs):
         for t in range(steps):
             with torch.no_grad():
@@ -402,7 +403,8 @@ def train_batch(
         for run in runs:
             if not run.stopped:
                 run.timesteps = done_steps
-        report_steps(sum(r.timesteps for r in runs))  # the head's live progress: every agent's steps so far
+        # the head's live progress: every agent's steps so far, and each agent's episodes since the last report
+        report_steps(sum(r.timesteps for r in runs), curve=lambda: _new_points(runs, sent))
         stopping = _plateaued(runs, done_steps, early_stop)
         agents.update(batch, lambda: np.stack([r.permutation(e * steps) for r in rngs]))
         for i in stopping:  # as SB3's EarlyStop: trained on this rollout, then ended at the next step
@@ -415,6 +417,16 @@ def train_batch(
         if export and not run.model:
             run.model = export_zip(agents, i, run.timesteps)
     return [(r.timesteps, r.curve, r.model) for r in runs]
+
+
+def _new_points(runs: Sequence[Any], sent: list[int]) -> dict[int, list]:
+    """Each agent's curve points since the last report, by its index in the batch (``sent`` moves on)."""
+    out = {}
+    for i, run in enumerate(runs):
+        if len(run.curve) > sent[i]:
+            out[i] = run.curve[sent[i] :]
+            sent[i] = len(run.curve)
+    return out
 
 
 def _gae(rewards, values, starts, last_values, last_starts, settings: PPOSettings) -> np.ndarray:

@@ -80,15 +80,19 @@ def report(payload: Any) -> None:
 _last_steps_report = 0.0
 
 
-def report_steps(steps: int, every: float = 1.0) -> None:
-    """From inside a training: its env steps so far, at most once per ``every`` seconds (``report``)."""
+def report_steps(steps: int, every: float = 1.0, curve: Callable[[], Any] | None = None) -> None:
+    """From inside a training: its env steps so far, at most once per ``every`` seconds (``report``).
+
+    ``curve()``, called only when a report goes out, gives the episodes since the last one
+    (a list of [step, return], or for a batch a dict of such lists by agent).
+    """
     global _last_steps_report
     import time
 
     now = time.monotonic()
     if _report_to is not None and now - _last_steps_report >= every:
         _last_steps_report = now
-        report({"steps": int(steps)})
+        report({"steps": int(steps), **({"curve": curve()} if curve is not None else {})})
 
 
 def _tagged(fn: Callable[[Any], Any], job: Any, tag: Any) -> Any:

@@ -206,19 +206,42 @@ def exported_curriculum(store: Store, experiment_id: int, seed: int | None = Non
     )
 
 
+_KIND_LABELS = {"vanilla": "t", "vanilla_design_cost": "t + design cost"}
+
+
+def _combo_text(combination: dict[str, float]) -> str:
+    """``g=10, m=1``: a combination as a live curve's label names it."""
+    return ", ".join(f"{name}={value:g}" for name, value in combination.items())
+
+
 class _LiveSteps:
-    """The env steps the jobs in flight have reported (``executors.report``): a stage's progress between results.
+    """What the jobs in flight have reported (``executors.report``): a stage's progress and curves between results.
 
     ``publish(extra, critical)`` records the stage's progress with ``extra`` steps of
     unfinished jobs added and ``critical``, the most steps any one unfinished job (in flight
     or queued) still has to take of its ``budgets``; at most once a second for reports, at
-    once through ``flush``. A report that arrives after its job's result is ignored.
+    once through ``flush``. With ``store`` the curves so far of the jobs in flight go to its
+    ``live`` table under ``labels[index]`` (one label per job, or one per agent of a batched
+    job), and a job's rows leave it with its result. A report after its job's result is ignored.
     """
 
-    def __init__(self, publish: Callable[[int, int], None], budgets: dict[int, int]) -> None:
+    def __init__(
+        self,
+        publish: Callable[[int, int], None],
+        budgets: dict[int, int],
+        *,
+        store: Store | None = None,
+        experiment_id: int = 0,
+        stage: str = "",
+        labels: dict[int, list[str]] | None = None,
+    ) -> None:
         self.publish = publish
         self.budgets = budgets
+        self.store, self.experiment_id, self.stage = store, experiment_id, stage
+        self.labels = labels if labels is not None else {}
         self.steps: dict[int, int] = {}
+        self.curves: dict[str, list] = {}
+        self.dirty: set[str] = set()
         self.ended: set[int] = set()
         self._last = 0.0
 
@@ -226,17 +249,42 @@ class _LiveSteps:
         if index in self.ended or not isinstance(payload, dict) or not isinstance(payload.get("steps"), int):
             return
         self.steps[index] = payload["steps"]
+        names = self.labels.get(index, [])
+        curve = payload.get("curve")
+        points = {0: curve} if isinstance(curve, list) else curve if isinstance(curve, dict) else {}
+        for agent, new in points.items():
+            if isinstance(agent, int) and 0 <= agent < len(names) and isinstance(new, list):
+                self.curves.setdefault(names[agent], []).extend(new)
+                self.dirty.add(names[agent])
+        if len(names) == 1:
+            self.dirty.add(names[0])  # its steps moved
         if time.monotonic() - self._last >= 1.0:
             self.flush()
 
     def end(self, index: int) -> None:
-        """Job ``index`` has its result: its steps count there from now on."""
+        """Job ``index`` has its result: its steps count there from now on, and its live curves are gone."""
         self.ended.add(index)
         self.steps.pop(index, None)
+        names = self.labels.get(index, [])
+        for name in names:
+            self.curves.pop(name, None)
+            self.dirty.discard(name)
+        if self.store is not None and names:
+            self.store.clear_live(self.experiment_id, names)
 
     def flush(self) -> None:
         self._last = time.monotonic()
         self.publish(self.extra, self.critical)
+        if self.store is not None and self.dirty:
+            by_label = {name: i for i, names in self.labels.items() for name in names}
+            rows = []
+            for name in sorted(self.dirty):
+                curve = self.curves.get(name, [])
+                single = len(self.labels.get(by_label.get(name, -1), [])) == 1
+                steps = self.steps.get(by_label.get(name, -1), 0) if single else int(curve[-1][0]) if curve else 0
+                rows.append((name, steps, curve))
+            self.store.put_live(self.experiment_id, self.stage, rows)
+            self.dirty.clear()
 
     @property
     def extra(self) -> int:
@@ -285,6 +333,7 @@ class _Stages:
         from engine.check import drop_damaged
 
         drop_damaged(self.store, self.id, self.keys.values())  # recomputed below, as a missing row is
+        self.store.clear_live(self.id)  # an earlier session's unfinished jobs start again
         self.grid()
         rewards = self.train_rewards()
         needed = self.needed_evaluations(rewards)
@@ -375,7 +424,7 @@ class _Stages:
             def publish(extra: int, critical: int) -> None:  # the counters as they are when a report comes
                 self.progress("grid", done, total, done * per + extra, total * per, critical=critical)  # noqa: B023
 
-            live = _LiveSteps(publish, {})  # train() sets each job's budget
+            live = _LiveSteps(publish, {}, store=self.store, experiment_id=self.id, stage="grid")  # train() fills it
             for seed, combo in self.train(claimed, live):
                 self.store.set_tasks(self.id, "grid", [(seed, combo_key(self.combination(combo)))], "done")
                 done += 1
@@ -422,6 +471,12 @@ class _Stages:
             reports = live.report if live is not None else None
             if live is not None:  # a job trains its group's trainings, each of the spec's grid steps
                 live.budgets.update({i: len(g) * self.spec.grid.timesteps for i, g in enumerate(groups)})
+                live.labels.update(
+                    {
+                        i: [f"seed {todo[j][0]} · {_combo_text(self.combination(todo[j][1]))}" for j in g]
+                        for i, g in enumerate(groups)
+                    }
+                )
             for i, result in self.executor.run(
                 fn, payloads, on_start=started, should_stop=self.should_stop, on_report=reports
             ):
@@ -668,6 +723,10 @@ class _Stages:
                 "curriculum", done, len(self.seeds), steps_done + extra, steps_total, critical=critical
             ),
             {i: upper[s] for i, s in enumerate(todo)},
+            store=self.store,
+            experiment_id=self.id,
+            stage="curriculum",
+            labels={i: [f"seed {s}"] for i, s in enumerate(todo)},
         )
         for i, result in self.executor.run(train_curriculum, jobs, should_stop=self.should_stop, on_report=live.report):
             live.end(i)
@@ -723,7 +782,14 @@ class _Stages:
             def publish(extra: int, critical: int) -> None:  # the counters as they are when a report comes
                 self.progress("vanilla", done, len(wanted), steps_done + extra, steps_total, critical=critical)  # noqa: B023
 
-            live = _LiveSteps(publish, {i: steps for i, (_, _, steps) in enumerate(claimed)})
+            live = _LiveSteps(
+                publish,
+                {i: steps for i, (_, _, steps) in enumerate(claimed)},
+                store=self.store,
+                experiment_id=self.id,
+                stage="vanilla",
+                labels={i: [f"seed {s} · {_KIND_LABELS[kind]}"] for i, (s, kind, _) in enumerate(claimed)},
+            )
             try:
                 for i, result in self.executor.run(_vanilla, jobs, should_stop=self.should_stop, on_report=live.report):
                     live.end(i)

@@ -16,7 +16,8 @@ SCHEMA_VERSION = 5
 """Version 2 renamed the run charged with the design cost ``vanilla_full_cost`` -> ``vanilla_design_cost``;
 version 3 keeps each model file's SHA-256 in its training row; version 4 adds leases; version 5 keeps each
 stage's working seconds (``progress.worked``), which a pause between a cancel and a resume does not add to,
-and the steps its longest unfinished job has left (``progress.critical``)."""
+and the steps its longest unfinished job has left (``progress.critical``); and the ``live`` table, the curves
+of the jobs in flight."""
 
 SCHEMA = """
 CREATE TABLE experiments (
@@ -88,6 +89,15 @@ CREATE TABLE leases (
     owner INTEGER NOT NULL,
     heartbeat REAL NOT NULL
 );
+CREATE TABLE live (
+    experiment_id INTEGER NOT NULL REFERENCES experiments(id) ON DELETE CASCADE,
+    stage TEXT NOT NULL,
+    label TEXT NOT NULL,
+    steps INTEGER NOT NULL,
+    curve TEXT NOT NULL,
+    updated REAL NOT NULL,
+    PRIMARY KEY (experiment_id, stage, label)
+);
 CREATE TABLE runs (
     experiment_id INTEGER NOT NULL REFERENCES experiments(id) ON DELETE CASCADE,
     seed INTEGER NOT NULL,
@@ -140,6 +150,11 @@ def _to_version_5(db: sqlite3.Connection) -> None:
         db.execute("ALTER TABLE progress ADD COLUMN worked REAL")
     if "critical" not in columns:
         db.execute("ALTER TABLE progress ADD COLUMN critical INTEGER")
+    db.execute(
+        "CREATE TABLE IF NOT EXISTS live (experiment_id INTEGER NOT NULL REFERENCES experiments(id) "
+        "ON DELETE CASCADE, stage TEXT NOT NULL, label TEXT NOT NULL, steps INTEGER NOT NULL, curve TEXT NOT NULL, "
+        "updated REAL NOT NULL, PRIMARY KEY (experiment_id, stage, label))"
+    )
 
 
 MIGRATIONS = {1: _to_version_2, 2: _to_version_3, 3: _to_version_4, 4: _to_version_5}

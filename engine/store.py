@@ -403,6 +403,41 @@ class Store:
         ).fetchall()
         return [dict(r) for r in rows]
 
+    def put_live(self, experiment_id: int, stage: str, rows: Iterable[tuple[str, int, list]]) -> None:
+        """Record the curves of a stage's jobs in flight, as (label, steps so far, curve so far)."""
+        now = time.time()
+        with self._tx() as db:
+            db.executemany(
+                "INSERT OR REPLACE INTO live VALUES (?, ?, ?, ?, ?, ?)",
+                [(experiment_id, stage, label, steps, json.dumps(curve), now) for label, steps, curve in rows],
+            )
+
+    def clear_live(self, experiment_id: int, labels: Iterable[str] | None = None) -> None:
+        """Forget live curves of an experiment (those of ``labels`` only): their jobs' results are stored."""
+        if labels is None:
+            self._db.execute("DELETE FROM live WHERE experiment_id = ?", (experiment_id,))
+            return
+        for chunk in _chunks(list(labels), 500):
+            self._db.execute(
+                f"DELETE FROM live WHERE experiment_id = ? AND label IN ({','.join('?' * len(chunk))})",
+                [experiment_id, *chunk],
+            )
+
+    def live(self, experiment_id: int) -> list[dict[str, Any]]:
+        """The curves of the experiment's unfinished jobs: stage, label, steps, curve, updated (damaged: empty)."""
+        rows = self._db.execute(
+            "SELECT stage, label, steps, curve, updated FROM live WHERE experiment_id = ? ORDER BY stage, label",
+            (experiment_id,),
+        ).fetchall()
+        out = []
+        for r in rows:
+            try:
+                curve = decoded(r["curve"], f"live ({experiment_id}, {r['label']!r}) curve", list)
+            except CorruptRow:
+                curve = []  # a hint only: a damaged live curve is drawn empty, the run goes on
+            out.append({**dict(r), "curve": curve})
+        return out
+
     def set_tasks(self, experiment_id: int, stage: str, tasks: Iterable[tuple[int, str]], state: str) -> None:
         """Set the state (queued, running, done, failed) of (seed, combination key) tasks of a stage."""
         now = time.time()

@@ -300,20 +300,29 @@ class PhaseSwitcher(EpisodeRecorder):
 
 
 class LiveSteps(BaseCallback):
-    """Tells the head how many env steps this training has taken, at rollout ends (``executors.report_steps``).
+    """Tells the head how far this training has come, at rollout ends (``executors.report_steps``).
 
-    ``offset`` is added: a warm-started curriculum run's grid steps count in its t.
+    Each report holds the env steps so far and the episodes of ``recorder``'s curve since the
+    last report. ``offset`` is added to both: a warm-started curriculum run's grid steps
+    count in its t.
     """
 
-    def __init__(self, offset: int = 0) -> None:
+    def __init__(self, recorder: EpisodeRecorder, offset: int = 0) -> None:
         super().__init__()
+        self.recorder = recorder
         self.offset = offset
+        self.sent = 0
 
     def _on_step(self) -> bool:
         return True
 
     def _on_rollout_end(self) -> None:
-        report_steps(self.offset + self.num_timesteps)
+        def new_points() -> list[list[float]]:
+            points = [[s + self.offset, r] for s, r in self.recorder.curve[self.sent :]]
+            self.sent = len(self.recorder.curve)
+            return points
+
+        report_steps(self.offset + self.num_timesteps, curve=new_points)
 
 
 def train_grid(job: TrainJob) -> RunResult:
@@ -325,7 +334,7 @@ def train_grid(job: TrainJob) -> RunResult:
         recorder = EpisodeRecorder()
     else:
         recorder = EarlyStop(job.patience, job.min_timesteps, job.min_delta, job.last_episodes)
-    model.learn(total_timesteps=job.timesteps, callback=CallbackList([recorder, LiveSteps()]))
+    model.learn(total_timesteps=job.timesteps, callback=CallbackList([recorder, LiveSteps(recorder)]))
     env.close()
     return RunResult(model.num_timesteps, recorder.curve, time.perf_counter() - began, model=model_bytes(model))
 
@@ -344,7 +353,7 @@ def train_curriculum(job: CurriculumJob) -> RunResult:
     else:
         model = build_model(job.algorithm, env, job.hyperparameters, job.seed, get_family(job.environment).policy)
     switcher = PhaseSwitcher(job, make_env)
-    live = LiveSteps(job.initial_timesteps)
+    live = LiveSteps(switcher, job.initial_timesteps)
     model.learn(
         total_timesteps=learn_bound(model, job), callback=CallbackList([switcher, live]), reset_num_timesteps=True
     )
@@ -365,7 +374,7 @@ def train_vanilla(job: CurriculumJob, timesteps: int) -> RunResult:
     env = make_vec_env(job.environment, target, job.n_envs, job.seed)
     model = build_model(job.algorithm, env, job.hyperparameters, job.seed, get_family(job.environment).policy)
     recorder = EpisodeRecorder()
-    model.learn(total_timesteps=timesteps, callback=CallbackList([recorder, LiveSteps()]))
+    model.learn(total_timesteps=timesteps, callback=CallbackList([recorder, LiveSteps(recorder)]))
     env.close()
     returns = evaluate_policy_on(model, job.environment, target, job.eval_episodes, job.eval_seed)
     seconds = time.perf_counter() - began

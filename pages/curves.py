@@ -9,6 +9,7 @@ from dashboard.access import can_edit
 from dashboard.common import chart, copy_link, drawn, get_store, query_value, report_in_view, require_router, set_query
 from dashboard.curves_view import BANDS, RUN_LABELS, curves_figure, eval_spread_figure, grid_curves_figure
 from dashboard.formatting import plain
+from dashboard.live import show_live_curves
 from dashboard.report_data import seeds
 from dashboard.results_view import (
     PER_SEED_FORMATS,
@@ -38,7 +39,11 @@ experiment, rep = report_in_view()
 seed_list = seeds(rep)
 st.caption(f"Status: **{rep['status']}** · {len(seed_list)} seed(s)")
 if not any(e.get("curriculum") for e in rep["seeds"]):
-    st.info("No curriculum run yet: it starts once the path is planned.")
+    if get_store().live(experiment):  # the jobs training now, their curves as they grow
+        st.subheader("Training now")
+        show_live_curves(experiment, key="curves_live")
+    else:
+        st.info("No curriculum run yet: it starts once the path is planned.")
     st.stop()
 
 pick_smoothing, pick_seeds, pick_phases = st.columns([2, 1, 1])
@@ -113,6 +118,9 @@ elif rep.get("summary"):
     st.info("This experiment's summary predates the confidence intervals: resume it to recompute the comparison.")
 else:
     st.info("The comparison is not done yet.")
+    if get_store().live(experiment):  # the vanilla runs (or the rest of the curriculum runs) training now
+        st.subheader("Training now")
+        show_live_curves(experiment, key="curves_live")
 
 st.subheader("What the agents do")
 clip_seed = chosen if chosen is not None else seed_list[0]

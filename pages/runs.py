@@ -14,6 +14,7 @@ from dashboard.access import READ_ONLY_HELP, can_edit, refusals_shown, viewer_no
 from dashboard.common import copy_link, get_store, pick_experiment, require_router
 from dashboard.formatting import format_compact, format_duration, plain
 from dashboard.launching import cancel, resume, serve_queue
+from dashboard.live import show_live_curves
 from dashboard.progress import current_stage, elapsed, planned_work, stage_rows, status_grid, time_left
 from dashboard.results_view import design_cost_table, design_cost_text
 from engine.comparison import DESIGN_COST_PARTS, current_summary
@@ -119,6 +120,9 @@ def show_live(experiment_id: int, first_status: str) -> None:
             "share": st.column_config.ProgressColumn("progress", min_value=0.0, max_value=1.0, format="percent")
         },
     )
+    if store.live(experiment_id):
+        st.markdown("#### Training now")
+        show_live_curves(experiment_id, key="runs_live", poll=False)  # this fragment polls already
     st.markdown("#### Grid trainings")
     if grid_tasks:
         table = status_grid(grid_tasks, spec)

@@ -193,3 +193,40 @@ def test_the_experiment_and_seed_in_view_follow_the_sidebar(page, tmp_path):
         page.goto(f"{url}/graph?experiment=abc")
         wait_until_idle(page)
         expect(page.get_by_text("?experiment=abc is not an experiment id")).to_be_visible(timeout=30_000)
+
+
+def test_the_runs_page_shows_a_live_curve_that_grows_while_a_run_trains(page, tmp_path):
+    """An ``engine run`` trains; the Runs page, never reloaded, shows its jobs' episodes growing."""
+    import re
+
+    spec = {**TINY_SPEC, "curriculum": {"phase_timesteps": 2048}}  # runs of 6k-17k steps: seconds each
+    (tmp_path / "spec.yaml").write_text(yaml.safe_dump(spec))
+    store = tmp_path / "store"
+    with streamlit_server(ROOT / "app.py", store, env={"CURRIGRAPH_NO_WORKER": "1"}) as url:
+        run = subprocess.Popen(
+            [sys.executable, "-m", "engine", "run", str(tmp_path / "spec.yaml"), "--store", str(store)],
+            cwd=ROOT,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+        )
+        try:
+            deadline = time.monotonic() + 120
+            while not (store / "store.db").exists() or not Store(store, create=False).experiments():
+                assert time.monotonic() < deadline and run.poll() is None, "the run did not start"
+                time.sleep(0.5)
+            page.goto(f"{url}/runs?experiment=1")
+            live = page.get_by_text(re.compile(r"Live: \d+ job\(s\) training, [\d,]+ episodes so far"))
+            expect(live.first).to_be_visible(timeout=120_000)
+            counts = []
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline and len(set(counts)) < 2 and run.poll() is None:
+                if live.count():
+                    text = live.first.inner_text()
+                    counts.append(int(re.search(r"([\d,]+) episodes", text).group(1).replace(",", "")))
+                time.sleep(0.5)
+            page.screenshot(path=str(SHOTS / "runs_live.png"), full_page=True)
+            assert len(set(counts)) >= 2, f"the live episode count never moved: {counts}"
+            assert page.locator("[data-testid='stVegaLiteChart']").count() >= 1, "a live chart is drawn"
+        finally:
+            run.wait(timeout=300)
+    assert run.returncode == 0, run.stderr.read()

@@ -68,6 +68,12 @@ def gone(processes: list[psutil.Process], timeout: float = 20) -> list[psutil.Pr
 def test_kill_9_leaves_no_process_behind_and_shows_the_run_as_interrupted(tmp_path, monkeypatch):
     proc, store = start(tmp_path)
     children = training_started(proc, store)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:  # until a training in flight has reported its first episodes
+        time.sleep(0.2)
+        with Store(store, create=False) as s:
+            if any(r["curve"] for r in s.live(1)):
+                break
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=10)
     assert gone(children) == [], "pool workers or the resource tracker outlived a kill -9 of the head"
@@ -86,6 +92,12 @@ def test_kill_9_leaves_no_process_behind_and_shows_the_run_as_interrupted(tmp_pa
     table = at.dataframe[0].value
     assert list(table["status"]) == ["interrupted"]
     assert "Nothing is running." in [c.value for c in at.caption]
+    # the unfinished trainings' curves stay, marked partial, until a resume trains them again
+    runs = AppTest.from_file(str(ROOT / "app.py"), default_timeout=60)
+    runs.switch_page("pages/runs.py")
+    runs.query_params = {"experiment": "1"}
+    runs.run()
+    assert any(c.value.startswith("Partial: ") and "unfinished when the run stopped" in c.value for c in runs.caption)
     delete = next(b for b in at.button if b.label == "Delete…")
     assert not delete.disabled
     delete.click().run()

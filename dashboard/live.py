@@ -1,0 +1,112 @@
+"""The curves of the jobs in flight, as the head stores them while they train (``Store.live``).
+
+``live_frame`` is pure (rows in, a long table out); ``show_live_curves`` draws it on Runs and
+Curves inside a fragment that reruns itself every few seconds while the experiment is active,
+so the curve grows without the page reloading. A job's rows leave the store with its result,
+so what is shown is always unfinished work; after a stopped run, it is marked partial.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+import pandas as pd
+import streamlit as st
+
+from engine.lifecycle import is_active
+
+__all__ = ["LIVE_SECONDS", "live_chart", "live_frame", "show_live_curves"]
+
+LIVE_SECONDS = 3.0
+"""How often an active experiment's live curves are read again."""
+
+
+def live_frame(rows: Iterable[Mapping[str, Any]], stages: Iterable[str] | None = None) -> pd.DataFrame:
+    """One row per episode of every job in flight: ``run`` (stage · label), ``env steps``, ``episode return``."""
+    wanted = set(stages) if stages is not None else None
+    records = [
+        {"run": f"{row['stage']} · {row['label']}", "env steps": int(step), "episode return": float(value)}
+        for row in rows
+        if wanted is None or row["stage"] in wanted
+        for step, value in row["curve"]
+    ]
+    return pd.DataFrame(records, columns=["run", "env steps", "episode return"])
+
+
+def live_chart(frame: pd.DataFrame) -> dict:
+    """A line per job in flight: episode return over env steps (a Vega-Lite spec, drawn by ``common.chart``)."""
+    from dashboard.vega import layer, records
+
+    return layer(
+        {
+            "data": {"values": records(frame)},
+            "mark": {"type": "line", "point": {"size": 12}},
+            "encoding": {
+                "x": {"field": "env steps", "type": "quantitative", "title": "env steps"},
+                "y": {"field": "episode return", "type": "quantitative", "title": "episode return"},
+                "color": {"field": "run", "type": "nominal", "title": "job"},
+                "tooltip": [
+                    {"field": "run", "type": "nominal"},
+                    {"field": "env steps", "type": "quantitative", "format": ","},
+                    {"field": "episode return", "type": "quantitative", "format": ".1f"},
+                ],
+            },
+        },
+        height=280,
+    )
+
+
+def show_live_curves(
+    experiment_id: int, stages: Iterable[str] | None = None, key: str = "live", poll: bool = True
+) -> bool:
+    """Draw the live curves of an experiment's unfinished jobs (of ``stages``); whether there were any.
+
+    With ``poll`` it reruns itself every ``LIVE_SECONDS`` while the experiment is active (a
+    fragment); a caller that is a polling fragment already passes False.
+    """
+    from dashboard.common import chart, get_store
+
+    store = get_store()
+    active = is_active(store.experiment(experiment_id))
+    stages = list(stages) if stages is not None else None
+
+    def draw() -> None:
+        rows = [r for r in store.live(experiment_id) if stages is None or r["stage"] in stages]
+        frame = live_frame(rows)
+        if not rows:
+            st.caption("No job is training right now." if active else "")
+            return
+        if active:
+            st.caption(
+                f"Live: {len(rows)} job(s) training, {len(frame):,} episodes so far, read every {LIVE_SECONDS:g} s. "
+                "Each curve is replaced by the stored one when its job ends."
+            )
+        else:
+            st.caption(
+                f"Partial: {len(rows)} job(s) were unfinished when the run stopped; these episodes are all they "
+                "left. A resume trains them again from the start."
+            )
+        st.dataframe(
+            pd.DataFrame(
+                [
+                    {
+                        "run": f"{r['stage']} · {r['label']}",
+                        "env steps": r["steps"],
+                        "episodes": len(r["curve"]),
+                        "last return": r["curve"][-1][1] if r["curve"] else None,
+                    }
+                    for r in rows
+                ]
+            ),
+            hide_index=True,
+            key=f"{key}_jobs",
+        )
+        if len(frame):
+            chart(live_chart(frame), f"{key}_chart")
+
+    if poll:
+        st.fragment(draw, run_every=LIVE_SECONDS if active else None)()
+    else:
+        draw()
+    return bool(store.live(experiment_id))
