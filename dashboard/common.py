@@ -9,6 +9,7 @@ back into its URL.
 
 from __future__ import annotations
 
+import hashlib
 import html
 import math
 import runpy
@@ -29,6 +30,7 @@ from engine.store import Store, default_store_dir
 
 __all__ = [
     "CARRIED",
+    "PICKER_KEY",
     "carried_query",
     "chart",
     "copy_link",
@@ -148,6 +150,8 @@ def overview(experiment_id: int) -> dict:
     return _overview(str(store.root.resolve()), experiment_id, exp["updated"])
 
 
+PICKER_KEY = "experiment_pick"
+"""The experiment picker's key prefix (its full key ends in a digest of its labels)."""
 CARRIED = ("experiment", "seed")
 """The view settings that carry over every page change, the sidebar's included."""
 
@@ -216,7 +220,12 @@ def pick_experiment(label: str = "Experiment") -> int | None:
         else:
             st.warning(f"Experiment {wanted} is not in this store; showing the newest.")
             wanted = ids[0]
-    chosen = st.selectbox(label, ids, index=ids.index(wanted), format_func=names.__getitem__, key="experiment_pick")
+    # the key carries a digest of the labels: a widget that keeps its key keeps showing its old label in the
+    # browser, so "#3 … [running]" would stay after the run ends; a new key draws the new one
+    digest = hashlib.sha1("\n".join(names[i] for i in ids).encode()).hexdigest()[:8]
+    chosen = st.selectbox(
+        label, ids, index=ids.index(wanted), format_func=names.__getitem__, key=f"{PICKER_KEY}.{digest}"
+    )
     set_query(experiment=chosen)
     return chosen
 

@@ -85,7 +85,9 @@ def effect_sizes(report: Mapping) -> pd.DataFrame:
 
     Columns: ``parameter``, ``effect size`` (spread of the means over seeds), ``std``
     (population std over seeds of each seed's own spread), ``relative`` (share of the
-    largest effect size: near 0 means the parameter hardly matters), ``easiest`` and
+    largest effect size: near 0 means the parameter hardly matters), ``noise`` (the largest
+    std over seeds of one of its values' means), ``within noise`` (the effect size is below
+    that noise: another draw of seeds could order the parameter otherwise), ``easiest`` and
     ``hardest`` value. Largest effect first.
     """
     table = marginal_means_table(report)
@@ -96,16 +98,21 @@ def effect_sizes(report: Mapping) -> pd.DataFrame:
             continue
         seed_cols = [c for c in table.columns if c.startswith("seed ")]
         spreads = [float(block[c].max() - block[c].min()) for c in seed_cols if block[c].notna().all()]
+        effect = float(block["mean"].max() - block["mean"].min())
+        noise = float(block["std"].max()) if block["std"].notna().any() else math.nan
         rows.append(
             {
                 "parameter": name,
-                "effect size": float(block["mean"].max() - block["mean"].min()),
+                "effect size": effect,
                 "std": float(np.std(spreads)) if spreads else math.nan,
+                "noise": noise,
+                "within noise": bool(noise == noise and effect < noise),
                 "easiest": float(block.value.iloc[0]),
                 "hardest": float(block.value.iloc[-1]),
             }
         )
-    out = pd.DataFrame(rows, columns=["parameter", "effect size", "std", "relative", "easiest", "hardest"])
+    columns = ["parameter", "effect size", "std", "relative", "noise", "within noise", "easiest", "hardest"]
+    out = pd.DataFrame(rows, columns=columns)
     if not out.empty:
         largest = out["effect size"].max()
         out["relative"] = out["effect size"] / largest if largest > 0 else 0.0
@@ -172,7 +179,13 @@ def effect_sizes_figure(report: Mapping) -> dict:
     """Effect sizes as horizontal bars with their std over seeds, largest on top."""
     effects = effect_sizes(report)
     rows = records(
-        {"parameter": p, "effect": e, "std": s, "low": e - (s if s == s else 0), "high": e + (s if s == s else 0)}
+        {
+            "parameter": p,
+            "effect": e,
+            "std": s,
+            "low": max(e - (s if s == s else 0), 0.0),
+            "high": e + (s if s == s else 0),
+        }
         for p, e, s in zip(effects.parameter, effects["effect size"], effects["std"], strict=True)
     )
     y = {"field": "parameter", "type": "nominal", "sort": list(effects.parameter), "title": None}

@@ -56,6 +56,7 @@ SCALARS: dict[str, str] = {
     "max_combinations": "int",
     "executor": "text",
     "ray_address": "text?",
+    "videos": "bool",
     "grid.timesteps": "int",
     "grid.last_episodes": "int",
     "grid.patience": "int?",
@@ -214,6 +215,8 @@ def spec_from_form(state: Mapping[str, Any]) -> tuple[dict[str, Any], list[tuple
             data[which] = {n: state.get(KEY + f"{which}.{n}") for n in names}
     seeds, bad = parse_numbers(str(state.get(KEY + "seeds") or ""), kind=int)
     issues += [("seeds", reason) for reason in bad]
+    if not seeds and not bad:  # said as a person would, not as the validator's "at least 1 item"
+        issues.append(("seeds", "give at least one seed, e.g. 0, 1, 2 (each seed trains the whole design once)"))
     data["seeds"] = seeds
     text = str(state.get(KEY + "hyperparameters") or "").strip()
     try:
@@ -236,7 +239,8 @@ def validate(state: Mapping[str, Any]) -> tuple[ExperimentSpec | None, dict[str,
     try:
         spec = ExperimentSpec.parse(data)
     except SpecError as err:
-        return None, data, issues + err.issues
+        said = {path for path, _ in issues}  # a field the form already explained is not explained twice
+        return None, data, issues + [(path, reason) for path, reason in err.issues if path not in said]
     return (None if issues else spec), data, issues
 
 
@@ -299,6 +303,8 @@ def _lookup(data: Mapping, path: str) -> tuple[Any, bool]:
 def _fits(value: object, kind: str) -> bool:
     if value is None:
         return kind.endswith("?")
+    if kind == "bool":
+        return isinstance(value, bool)
     if kind.startswith("text"):
         return isinstance(value, str)
     if isinstance(value, bool) or not isinstance(value, int | float):
@@ -307,6 +313,8 @@ def _fits(value: object, kind: str) -> bool:
 
 
 def _kind_words(kind: str) -> str:
+    if kind == "bool":
+        return "true or false"
     return "text" if kind.startswith("text") else "an integer" if kind.startswith("int") else "a number"
 
 

@@ -14,7 +14,7 @@ import os
 import sqlite3
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -501,9 +501,23 @@ def cmd_show(args: argparse.Namespace) -> int:
         print(json.dumps(_strict_json(report), indent=2, default=_json_default, allow_nan=False))
         return 0
     print(f"experiment {report['id']}: {printable(report['name'])}  [{report['status']}]")
+    params = {n: [float(v) for v in vs] for n, vs in (report["spec"].get("parameters") or {}).items()}
+    if report["summary"].get("ordering"):
+        rule = report["summary"].get("ordering_rule") or report["spec"].get("ordering", "experiment")
+        print(f"  ordering ({rule}, the one the edges use): {_ordering_text(report['summary']['ordering'])}")
     for seed in report["seeds"]:
         path = " -> ".join(str(tuple(c.values())) for c in seed["path"] or [])
-        print(f"  seed {seed['seed']}: ordering {seed['ordering']}  path {path or '(not yet)'}")
+        own = ""
+        if seed.get("marginal_means") and params:  # the seed's own, from its marginal means, as Ordering shows
+            from engine import planning
+
+            means = {n: {float(v): m for v, m in seed["marginal_means"][n].items()} for n in params}
+            own = f"own ordering {_ordering_text(planning.order_by_means(params, means))}"
+            if seed.get("ordering") and planning.order_by_means(params, means) != {
+                n: [float(v) for v in vs] for n, vs in seed["ordering"].items()
+            }:
+                own += " (differs from the one its plan used)"
+        print(f"  seed {seed['seed']}: {own or 'no ordering yet'}  path {path or '(not yet)'}")
     from engine.comparison import SUMMARY_FORMAT
 
     summary = report["summary"]
@@ -516,6 +530,11 @@ def cmd_show(args: argparse.Namespace) -> int:
     if report["error"]:
         print("  error:\n" + report["error"])
     return 0
+
+
+def _ordering_text(ordering: Mapping[str, Sequence[float]]) -> str:
+    """``g 10 → 14; m 1.4 → 1``: each parameter's values easy to hard."""
+    return "; ".join(f"{n} " + " → ".join(f"{float(v):g}" for v in vs) for n, vs in ordering.items())
 
 
 def _strict_json(value: Any) -> Any:

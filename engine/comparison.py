@@ -27,6 +27,7 @@ __all__ = [
     "design_cost_parts",
     "figure_cell",
     "headlines",
+    "interval_reasons",
     "ordering_label",
     "split_text",
     "summarize",
@@ -210,6 +211,37 @@ def figure_cell(comparison: Mapping[str, Any], key: str, how: Mapping[str, Any])
     if key == "improvement" and comparison["vanilla_reached_target"]:
         return "undefined: vanilla reached the target"
     return format_estimate(comparison[key], comparison["seeds"], short=True, **how)
+
+
+def interval_reasons(summary: Mapping[str, Any]) -> list[str]:
+    """Why a figure with a few-word "no finite CI" or "no CI" cell has no interval, in words; one line per reason.
+
+    A table cell gives the few-word form; this gives the sentence behind it (``Estimate.note``),
+    naming the figure and the comparisons it holds for. Cells that say why already are left out:
+    too few seeds ("no CI below N seeds"), a mean reward (never one, as ``HOW_TO_READ`` says),
+    and I where vanilla reached the target.
+
+    >>> gap = {"value": 0.2, "low": None, "high": None, "note": "vanilla's shortfall is within noise of 0",
+    ...        "short": "no finite CI"}
+    >>> interval_reasons({"vs_vanilla": {"improvement": gap, "vanilla_reached_target": False}})
+    ["improvement I of the means: vanilla's shortfall is within noise of 0 (same t)"]
+    """
+    short_names = {"vs_vanilla": "same t", "vs_vanilla_design_cost": "t + design cost"}
+    lines: dict[str, list[str]] = {}
+    for label, key, _ in FIGURES:
+        if key in ("curriculum", "vanilla"):
+            continue
+        for against in AGAINST:
+            comparison = summary.get(against) or {}
+            estimate = comparison.get(key) or {}
+            if estimate.get("value") is None or estimate.get("low") is not None or not estimate.get("note"):
+                continue
+            if str(estimate.get("short", "")).startswith("no CI below"):
+                continue
+            if key == "improvement" and comparison.get("vanilla_reached_target"):
+                continue
+            lines.setdefault(f"{label}: {estimate['note']}", []).append(short_names[against])
+    return [f"{text} ({' and '.join(which)})" for text, which in lines.items()]
 
 
 def split_text(parts: Mapping[str, float]) -> str:

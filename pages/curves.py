@@ -21,6 +21,7 @@ from dashboard.results_view import (
     per_seed_table,
     plan_text,
 )
+from engine.comparison import interval_reasons
 from engine.stats import no_interval_reason
 from engine.videos import SECONDS, clip_name, record_runs
 
@@ -98,6 +99,8 @@ if has_comparison(rep):
     st.markdown("\n".join(f"- **{plain(line)}**" for line in headline(rep)))
     st.caption(plain(plan_text(rep)) + f" · target reward T = {summary['target_reward']:g}")
     st.dataframe(comparison_table(rep), key="comparison_table")
+    if reasons := interval_reasons(rep["summary"]):  # the sentence behind each "no CI" cell
+        st.caption("No interval: " + "; ".join(reasons) + ".")
     st.caption(how_to_read(rep))
     st.dataframe(
         per_seed_table(rep),

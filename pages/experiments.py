@@ -6,7 +6,7 @@ import streamlit as st
 import yaml
 
 from dashboard.access import READ_ONLY_HELP, can_edit, refusals_shown, viewer_note
-from dashboard.common import get_store, pick_experiment, require_router, set_query
+from dashboard.common import PICKER_KEY, get_store, pick_experiment, require_router, set_query
 from dashboard.formatting import format_duration, plain
 from dashboard.launching import EXAMPLES, delete, launch
 from dashboard.progress import experiment_rows
@@ -141,7 +141,8 @@ def confirm_delete(exp: dict) -> None:
                 delete(store, exp["id"])
                 del st.session_state[CONFIRM]
                 set_query(experiment=None)
-                st.session_state.pop("experiment_pick", None)
+                for key in [k for k in st.session_state if str(k).startswith(PICKER_KEY)]:
+                    del st.session_state[key]
                 st.toast(f"Deleted experiment #{exp['id']}.")
                 st.rerun()
         if no.button("Keep it", key="experiments.delete_no"):

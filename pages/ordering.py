@@ -61,9 +61,18 @@ right.dataframe(
         "relative": st.column_config.ProgressColumn("relative", min_value=0.0, max_value=1.0),
         "effect size": reward,
         "std": reward,
+        "noise": reward,
     },
 )
-right.caption("Effect size: max − min of the parameter's marginal means; std is over each seed's own spread.")
+right.caption(
+    "Effect size: max − min of the parameter's marginal means (never below 0, nor its bar); std is over each "
+    "seed's own spread; noise is the largest std over seeds of one of its values' means."
+)
+for _, noisy in effects[effects["within noise"]].iterrows():
+    st.warning(
+        f"**{noisy.parameter}**'s ordering is within noise: its effect size {noisy['effect size']:.3g} is smaller "
+        f"than its spread over seeds ({noisy['noise']:.3g}), so another draw of seeds could order it otherwise."
+    )
 top = effects.iloc[0]
 for _, weak in effects[effects.relative < 0.1].iterrows():
     st.warning(

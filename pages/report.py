@@ -36,7 +36,7 @@ from dashboard.results_view import (
     per_seed_table,
     plan_text,
 )
-from engine.comparison import DESIGN_COST_PARTS
+from engine.comparison import DESIGN_COST_PARTS, interval_reasons
 from engine.errors import StoreError
 from engine.keys import environment_label
 from engine.videos import clip_name
@@ -113,6 +113,8 @@ else:
 st.header("Results")
 if has_comparison(rep):
     st.dataframe(comparison_table(rep), key="report_comparison")
+    if reasons := interval_reasons(rep["summary"]):  # the sentence behind each "no CI" cell
+        st.caption("No interval: " + "; ".join(reasons) + ".")
     st.caption(how_to_read(rep))
     st.markdown("#### Design cost")
     st.caption(design_cost_text(rep))

@@ -369,6 +369,14 @@ with form:
         )
         problems("trainer")
         number("Environments side by side (n_envs)", "n_envs", placeholder=f"default {family.n_envs}")
+        st.toggle(
+            "Record clips",
+            key=KEY + "videos",
+            help="When the run is done, record a few seconds of each seed's curriculum and vanilla agents on the "
+            "target (videos: true), shown on Curves and in the offline report",
+            **PERSIST,
+        )
+        problems("videos")
     algorithm = st.session_state[KEY + "algorithm"]
     st.text_area(
         "Hyperparameters (YAML or JSON; overrides the environment's defaults)",

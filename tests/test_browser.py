@@ -227,6 +227,11 @@ def test_the_runs_page_shows_a_live_curve_that_grows_while_a_run_trains(page, tm
             page.screenshot(path=str(SHOTS / "runs_live.png"), full_page=True)
             assert len(set(counts)) >= 2, f"the live episode count never moved: {counts}"
             assert page.locator("[data-testid='stVegaLiteChart']").count() >= 1, "a live chart is drawn"
+            assert run.wait(timeout=300) == 0, run.stderr.read()
+            # the page, still never reloaded, notices the end: its picker says done, and no job trains
+            picker = page.get_by_test_id("stSelectbox").first.locator("input")
+            expect(picker).to_have_value("#1 tiny pendulum [done]", timeout=30_000)
+            expect(live).to_have_count(0, timeout=30_000)
         finally:
-            run.wait(timeout=300)
-    assert run.returncode == 0, run.stderr.read()
+            if run.poll() is None:
+                run.kill()

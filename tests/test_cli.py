@@ -493,3 +493,26 @@ def test_engine_run_piped_into_head_ends_as_a_closed_pipe_and_its_progress_stays
     assert b"compare" in err, "the progress bars are on stderr"
     full = subprocess.run(command, capture_output=True, cwd=ROOT, timeout=120)
     assert full.returncode == 0 and b"left 0:00" not in full.stdout and b"left 0:00" in full.stderr, "bars: stderr only"
+
+
+def test_engine_show_prints_each_seeds_own_ordering_beside_the_experiments(finished_store):
+    """Each seed's own ordering, recomputed here from its training rewards with pandas, as Ordering shows it."""
+    import pandas as pd
+
+    text = run_cli("show", "1", "--store", str(finished_store)).stdout
+    report = show(finished_store)
+    shared = report["summary"]["ordering"]
+    assert (
+        "  ordering (experiment, the one the edges use): "
+        + "; ".join(f"{n} " + " → ".join(f"{v:g}" for v in vs) for n, vs in shared.items())
+        in text
+    )
+    for entry in report["seeds"]:
+        table = pd.DataFrame([{**r["combination"], "reward": r["reward"]} for r in entry["train_rewards"]])
+        own = {}
+        for name in shared:
+            means = table.groupby(name)["reward"].mean()
+            own[name] = sorted(means.index, key=lambda v, m=means: -m[v])  # easy (high reward) first
+        line = next(x for x in text.splitlines() if x.startswith(f"  seed {entry['seed']}: "))
+        assert "own ordering " + "; ".join(f"{n} " + " → ".join(f"{v:g}" for v in vs) for n, vs in own.items()) in line
+        assert ("differs from the one its plan used" in line) == (own != shared), line

@@ -115,7 +115,7 @@ def test_experiment_list_shows_the_finished_experiment(finished_store, monkeypat
 def test_url_selects_the_experiment(finished_copy):
     Store(finished_copy).create_experiment({**TINY_SPEC, "name": "newer"}, "h2", status="queued")
     at = open_page("pages/experiments.py", experiment="1")
-    assert at.selectbox(key="experiment_pick").value == 1
+    assert next(b for b in at.selectbox if b.label == "Experiment").value == 1
     at = open_page("pages/runs.py", experiment="1")
     assert any("#1 tiny pendulum" in m.value for m in at.markdown)
     at = open_page("pages/runs.py")
@@ -198,6 +198,27 @@ def test_setup_shows_validation_errors_next_to_the_field(store_dir, values, expe
     at.text_input(key="setup.values.g").set_value(values).run()
     assert any(expected in e for e in errors_after(at, "setup.values.g")), errors_after(at, "setup.values.g")
     assert errors_after(at, "setup.values.m") == [], "the other parameter is fine"
+    assert next(b for b in at.button if b.label == "Launch").disabled
+
+
+def test_setup_records_clips_when_asked_and_reads_the_switch_back(store_dir):
+    at = open_page("pages/setup.py", environment="pendulum")
+    assert at.toggle(key="setup.videos").value is False
+    at.toggle(key="setup.videos").set_value(True).run()
+    next(b for b in at.button if b.label == "Launch").click().run()
+    (exp,) = Store(store_dir).experiments()
+    assert exp["spec"]["videos"] is True
+    from dashboard.setup_form import form_from_spec
+
+    state, warnings = form_from_spec(exp["spec"])
+    assert state["setup.videos"] is True and warnings == []
+
+
+def test_an_empty_seeds_field_is_told_in_words_once(store_dir):
+    at = open_page("pages/setup.py", environment="pendulum")
+    at.text_input(key="setup.seeds").set_value("  ").run()
+    said = errors_after(at, "setup.seeds")
+    assert said == ["give at least one seed, e.g. 0, 1, 2 (each seed trains the whole design once)"], said
     assert next(b for b in at.button if b.label == "Launch").disabled
 
 

@@ -369,7 +369,7 @@ def test_pages_share_one_cached_report_and_leave_it_unchanged(monkeypatch, finis
 
 def test_a_script_in_the_experiment_name_stays_text(monkeypatch, evil_store):
     at = open_page(monkeypatch, evil_store, "pages/report.py")
-    assert at.selectbox(key="experiment_pick").value == 1
+    assert next(b for b in at.selectbox if b.label == "Experiment").value == 1
     with Store(evil_store) as store:
         rep = experiment_report(store, 1)
     doc = export.report_html(rep)
@@ -592,6 +592,13 @@ def test_synthetic_experiment_reads_back_like_a_real_one(grid81):
     effects = ordering_view.effect_sizes(grid81).set_index("parameter")
     assert effects.loc[names[0], "relative"] == 1.0
     assert effects.loc[names[-1], "relative"] < 2 * EFFECTS[-1] / EFFECTS[0] + 0.02, "the last parameter hardly matters"
+    # within noise: the effect (max − min of the means) below the largest std over seeds of a value's mean
+    table = ordering_view.marginal_means_table(grid81)
+    for name in names:
+        block = table[table.parameter == name]
+        effect, noise = block["mean"].max() - block["mean"].min(), block["std"].max()
+        assert effects.loc[name, "within noise"] == (effect < noise), name
+    assert not effects.loc[names[0], "within noise"], "the parameter that matters most is ordered beyond noise"
 
 
 def test_seeds_that_order_differently_still_share_one_start_and_one_target(grid81):
