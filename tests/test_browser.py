@@ -210,9 +210,17 @@ def test_the_runs_page_shows_a_live_curve_that_grows_while_a_run_trains(page, tm
             stderr=subprocess.PIPE,
         )
         try:
+            from engine.errors import StoreError
+
             deadline = time.monotonic() + 120
-            while not (store / "store.db").exists() or not Store(store, create=False).experiments():
+            while True:  # until the run has stored its experiment (a store.db being made is empty at first)
                 assert time.monotonic() < deadline and run.poll() is None, "the run did not start"
+                try:
+                    with Store(store, create=False) as s:
+                        if s.experiments():
+                            break
+                except StoreError:
+                    pass
                 time.sleep(0.5)
             page.goto(f"{url}/runs?experiment=1")
             live = page.get_by_text(re.compile(r"Live: \d+ job\(s\) training, [\d,]+ episodes so far"))

@@ -397,13 +397,17 @@ def test_steps_move_while_a_job_trains_and_a_pause_is_not_working_time(tmp_path)
         stderr=subprocess.PIPE,
         text=True,
     )
+    from engine.errors import StoreError
+
     seen: list[tuple[int, int]] = []
     while proc.poll() is None:
         time.sleep(0.2)
-        if (store / "store.db").exists():
+        try:  # a store.db being made is empty at first: read it once it is a store
             with Store(store, create=False) as s:
                 if s.experiments():
                     seen += [(r["done"], r["steps_done"]) for r in s.progress(1) if r["stage"] == "vanilla"]
+        except StoreError:
+            continue
     assert proc.returncode == 0, proc.stderr.read()
     moved = {done for done, steps in seen if any(d == done and st != steps for d, st in seen)}
     assert moved, f"the vanilla steps only moved when a job ended: {sorted(set(seen))}"
