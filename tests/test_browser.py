@@ -226,15 +226,18 @@ def test_the_runs_page_shows_a_live_curve_that_grows_while_a_run_trains(page, tm
             live = page.get_by_text(re.compile(r"Live: \d+ job\(s\) training, [\d,]+ episodes so far"))
             expect(live.first).to_be_visible(timeout=120_000)
             counts = []
+            chart = page.locator("[data-testid='stVegaLiteChart']")
+            charted = False  # the chart comes and goes between two stages (no job in flight): seen at some poll
             deadline = time.monotonic() + 60
-            while time.monotonic() < deadline and len(set(counts)) < 2 and run.poll() is None:
+            while time.monotonic() < deadline and (len(set(counts)) < 2 or not charted) and run.poll() is None:
                 if live.count():
                     text = live.first.inner_text()
                     counts.append(int(re.search(r"([\d,]+) episodes", text).group(1).replace(",", "")))
+                charted = charted or chart.count() > 0
                 time.sleep(0.5)
             page.screenshot(path=str(SHOTS / "runs_live.png"), full_page=True)
             assert len(set(counts)) >= 2, f"the live episode count never moved: {counts}"
-            assert page.locator("[data-testid='stVegaLiteChart']").count() >= 1, "a live chart is drawn"
+            assert charted, "a live chart was drawn while the jobs trained"
             assert run.wait(timeout=300) == 0, run.stderr.read()
             # the page, still never reloaded, notices the end: its picker says done, and no job trains
             picker = page.get_by_test_id("stSelectbox").first.locator("input")
