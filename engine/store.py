@@ -199,9 +199,7 @@ class Store:
         """
         now = time.time()
         with self._tx() as db:
-            row = db.execute(
-                "SELECT * FROM experiments WHERE spec_hash = ? ORDER BY id DESC LIMIT 1", (spec_hash,)
-            ).fetchone()
+            row = _newest(db, spec_hash)
             if row is not None:
                 try:
                     decoded(row["spec"], "")
@@ -235,9 +233,7 @@ class Store:
         """
         now = time.time()
         with self._tx() as db:
-            row = db.execute(
-                "SELECT * FROM experiments WHERE spec_hash = ? ORDER BY id DESC LIMIT 1", (spec_hash,)
-            ).fetchone()
+            row = _newest(db, spec_hash)
             if row is not None:
                 found = _experiment_row(row)
                 status, owner = found["status"], found["worker_pid"]
@@ -298,9 +294,7 @@ class Store:
 
     def find_experiment(self, spec_hash: str) -> int | None:
         """The newest experiment with this spec hash, if any."""
-        row = self._db.execute(
-            "SELECT id FROM experiments WHERE spec_hash = ? ORDER BY id DESC LIMIT 1", (spec_hash,)
-        ).fetchone()
+        row = _newest(self._db, spec_hash)
         return None if row is None else int(row["id"])
 
     def experiment(self, experiment_id: int) -> dict[str, Any]:
@@ -743,6 +737,11 @@ def decoded(text: object, where: str, kind: type | tuple[type, ...] = dict, need
     if missing:
         raise CorruptRow(f"the store row {where} is damaged: it lacks {', '.join(missing)}")
     return value
+
+
+def _newest(db: sqlite3.Connection, spec_hash: str) -> sqlite3.Row | None:
+    """The newest experiment row of a spec hash (the one a run, a launch and a lookup of that spec mean)."""
+    return db.execute("SELECT * FROM experiments WHERE spec_hash = ? ORDER BY id DESC LIMIT 1", (spec_hash,)).fetchone()
 
 
 def _experiment_row(row: sqlite3.Row, tolerant: bool = False) -> dict[str, Any]:

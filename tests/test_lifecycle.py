@@ -183,18 +183,8 @@ def test_two_heads_on_one_spec_run_it_once(tmp_path):
 def test_two_heads_on_overlapping_specs_train_each_training_exactly_once(tmp_path):
     wider = {**TINY_SPEC, "name": "wider", "parameters": {"g": [10.0, 14.0, 18.0], "m": [1.0, 1.4]}}
     store = tmp_path / "store"
-    procs = [
-        subprocess.Popen(
-            [*ENGINE, "run", str(write_spec(tmp_path, spec, f"{i}.yaml")), "--store", str(store), "--workers", "1"],
-            cwd=ROOT,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        for i, spec in enumerate((TINY_SPEC, wider))
-    ]
-    errors = [p.communicate(timeout=600)[1] for p in procs]
-    assert [p.returncode for p in procs] == [0, 0], errors
+    results = race(tmp_path, [TINY_SPEC, wider], store)
+    assert [code for code, _ in results] == [0, 0], results
     with Store(store) as s:
         states = {
             e["id"]: {(t["seed"], t["combination"]): t["state"] for t in s.tasks(e["id"], "grid")}
@@ -247,7 +237,8 @@ def race(tmp_path, specs: list[dict], store) -> list[tuple[int, str]]:
         )
         for i, spec in enumerate(specs)
     ]
-    return [(p.wait(timeout=300), p.stderr.read()) for p in procs]
+    errors = [p.communicate(timeout=600)[1] for p in procs]  # read as they run: a full pipe never blocks a head
+    return [(p.returncode, err) for p, err in zip(procs, errors, strict=True)]
 
 
 def test_two_heads_resuming_one_interrupted_experiment_write_each_row_once(tmp_path):
