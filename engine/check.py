@@ -42,6 +42,8 @@ class Problem:
     what: str
     repairable: bool
     experiment: int | None = None
+    key: tuple = ()
+    """The row's table and primary key, as ``_drop`` deletes it (empty for what is not a row)."""
 
     def __str__(self) -> str:
         return f"{self.where}: {self.what}" + ("" if self.repairable else " (not repairable here)")
@@ -100,7 +102,7 @@ def _experiment_problems(store: Store, ids: Iterable[int] | None) -> list[Proble
         if why := _row_problem(row["spec"], "spec"):
             out.append(Problem(f"experiments {row['id']} spec", why, False, row["id"]))
         if row["summary"] is not None and (why := _row_problem(row["summary"], "summary")):
-            out.append(Problem(f"experiments {row['id']} summary", why, True, row["id"]))
+            out.append(Problem(f"experiments {row['id']} summary", why, True, row["id"], ("experiments", row["id"])))
     return out
 
 
@@ -116,10 +118,10 @@ def _run_problems(store: Store, experiment: int | None) -> list[Problem]:
         if run is not None and not why and isinstance(run.get("model"), str):
             found = _model_problem(store.models_dir / f"{run['model']}.zip", run.get("model_sha256"))
             if found is not None:
-                out.append(Problem(name, found[0], found[1], e))
+                out.append(Problem(name, found[0], found[1], e, ("runs", e, seed, kind)))
                 continue
         if why:
-            out.append(Problem(name, why, True, e))
+            out.append(Problem(name, why, True, e, ("runs", e, seed, kind)))
     return out
 
 
@@ -127,7 +129,7 @@ def _plan_problems(store: Store, experiment: int | None) -> list[Problem]:
     where, args = ("", ()) if experiment is None else (" WHERE experiment_id = ?", (experiment,))
     rows = store._db.execute(f"SELECT experiment_id, seed, plan FROM plans{where}", args)
     return [
-        Problem(f"plans ({e}, {seed}) plan", why, True, e)
+        Problem(f"plans ({e}, {seed}) plan", why, True, e, ("plans", e, seed))
         for e, seed, plan in rows
         if (why := _row_problem(plan, "plan"))
     ]
@@ -153,9 +155,9 @@ def _training_problems(store: Store, keys: Iterable[str] | None) -> list[Problem
         if why is None and not (isinstance(timesteps, int) and timesteps >= 0):
             why = f"its timesteps are {timesteps!r}, not a count"
         if why is not None:
-            out.append(Problem(f"trainings {key}", why, True))
+            out.append(Problem(f"trainings {key}", why, True, key=("trainings", key)))
         elif (found := _model_problem(store.model_path(key), sha)) is not None:
-            out.append(Problem(f"trainings {key}", *found))
+            out.append(Problem(f"trainings {key}", *found, key=("trainings", key)))
     return out
 
 
@@ -180,7 +182,7 @@ def _evaluation_problems(store: Store, keys: Iterable[str] | None) -> list[Probl
         else:
             why = _row_problem(returns, "returns", list)
         if why:
-            out.append(Problem(name, why, True))
+            out.append(Problem(name, why, True, key=("evaluations", key, on, episodes, seed)))
     return out
 
 
@@ -214,33 +216,25 @@ def _drop(store: Store, problems: list[Problem], mark_users: bool = True) -> lis
     for p in problems:
         if not p.repairable:
             continue
-        table, _, rest = p.where.partition(" ")
-        if table in ("trainings", "evaluations"):
-            key = rest if table == "trainings" else rest.strip("()").split(", ")[0]
-            if mark_users:
-                touched |= _users(store, key)
+        table, *key = p.key
+        if table in ("trainings", "evaluations") and mark_users:
+            touched |= _users(store, key[0])
         if table == "trainings":
             with store._tx():
-                db.execute("DELETE FROM evaluations WHERE training_key = ?", (rest,))
-                db.execute("DELETE FROM trainings WHERE key = ?", (rest,))
-            path = store.model_path(rest)
+                db.execute("DELETE FROM evaluations WHERE training_key = ?", (key[0],))
+                db.execute("DELETE FROM trainings WHERE key = ?", (key[0],))
+            path = store.model_path(key[0])
             if path.is_file():
                 path.unlink()
         elif table == "evaluations":
-            key, on, episodes, seed = rest.strip("()").split(", ")
             db.execute(
                 "DELETE FROM evaluations WHERE training_key = ? AND evaluated_on = ? AND episodes = ? AND seed = ?",
-                (key, on, int(episodes), int(seed)),
+                key,
             )
         elif table == "plans":
-            e, seed = rest.split(" plan")[0].strip("()").split(", ")
-            db.execute("DELETE FROM plans WHERE experiment_id = ? AND seed = ?", (int(e), int(seed)))
+            db.execute("DELETE FROM plans WHERE experiment_id = ? AND seed = ?", key)
         elif table == "runs":
-            e, seed, kind = rest.split(" result")[0].strip("()").split(", ")
-            db.execute(
-                "DELETE FROM runs WHERE experiment_id = ? AND seed = ? AND kind = ?",
-                (int(e), int(seed), kind.strip("'")),
-            )
+            db.execute("DELETE FROM runs WHERE experiment_id = ? AND seed = ? AND kind = ?", key)
         elif table == "experiments":  # a summary: the next run recomputes it
             db.execute("UPDATE experiments SET summary = NULL WHERE id = ?", (p.experiment,))
         if p.experiment is not None:
