@@ -23,6 +23,7 @@ from urllib.parse import urlencode
 import streamlit as st
 
 from dashboard.formatting import plain
+from dashboard.plots import config
 from engine.errors import CorruptRow
 from engine.lifecycle import shown_status
 from engine.results import experiment_overview, experiment_report
@@ -260,12 +261,21 @@ def escape(text: object) -> str:
     return html.escape(str(text), quote=True)
 
 
-def chart(spec: dict, key: str, where: Any = None) -> None:
-    """Draw a Vega-Lite ``spec`` (the ``dashboard.*_view`` builders') in ``where`` (default: the page).
+def chart(figure: dict, key: str, where: Any = None, name: str | None = None) -> None:
+    """Draw a plotly ``figure`` (the ``dashboard.*_view`` builders') in ``where`` (default: the page).
 
-    ``key`` names the chart in its ``usermeta``, which Vega ignores: Streamlit keeps a chart's
-    key only for selections, and the tests and benchmarks find a chart by it. A spec of a fixed
-    width keeps it (Streamlit would stretch it to the page); one of ``"container"`` width fills the page.
+    ``key`` is the chart's element key, and goes in the figure's ``layout.meta`` too: the
+    tests and benchmarks find a chart by it. The camera button saves a PNG named ``name``
+    (default ``currigraph-<key>``). A figure of a fixed width keeps it; any other fills the page.
+    Streamlit's chart theme is off: every chart wears the house template (``dashboard.plots``).
     """
-    fixed = isinstance(spec.get("width"), int)
-    (where or st).vega_lite_chart({**spec, "usermeta": {"key": key}}, width="content" if fixed else None)
+    layout = figure.get("layout", {})
+    fixed = isinstance(layout.get("width"), int)
+    drawn_figure = {**figure, "layout": {**layout, "meta": {"key": key}}}
+    (where or st).plotly_chart(
+        drawn_figure,
+        key=key,
+        theme=None,
+        width="content" if fixed else "stretch",
+        config=config(name or f"currigraph-{key}"),
+    )

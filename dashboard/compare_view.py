@@ -2,7 +2,7 @@
 
 Each experiment is an ``engine.results.experiment_overview`` (its summary and its runs),
 so that comparing large grids stays fast. Every figure comes from the stored summaries;
-nothing here recomputes them. Pure builders, no ``st.*`` calls; the charts are Vega-Lite specs.
+nothing here recomputes them. Pure builders, no ``st.*`` calls; the charts are plotly figures.
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from collections.abc import Mapping, Sequence
 import pandas as pd
 
 from dashboard.curves_view import RUN_COLORS, RUN_LABELS, band
+from dashboard.plots import fade, figure, plain_list
 from dashboard.results_view import AGAINST, FIGURES, has_comparison
-from dashboard.vega import SCHEMA, records, zero_rule
 from engine.comparison import figure_cell, split_text
 from engine.keys import environment_label
 from engine.stats import format_estimate, format_p
@@ -85,60 +85,89 @@ def forest_panel(
     title: str,
     scale: float = 1.0,
     zero: float = 0.0,
-    width: int = 330,
 ) -> dict:
     """One panel of a forest plot: a dot per row at its estimate × ``scale``, whiskers to its 95 % CI, and a
     dotted line at ``zero`` ("no difference"). A row whose estimate (or its value) is None has no dot; one
     without an interval has no whiskers. Rows keep the order of ``labels``; hovering a dot reads ``hover``."""
-    rows = []
-    for label, est, text in zip(labels, estimates, hover, strict=True):
-        value = None if est is None else est["value"]
-        low = None if value is None or est["low"] is None else scale * est["low"]
-        high = None if value is None or est["high"] is None else scale * est["high"]
-        rows.append(
-            {"row": label, "value": None if value is None else scale * value, "low": low, "high": high, "figure": text}
-        )
-    y = {"field": "row", "type": "nominal", "sort": list(labels), "title": None, "axis": {"labelLimit": 320}}
-    x = {"field": "value", "type": "quantitative", "title": title, "scale": {"zero": False}}
-    data = {"values": records(rows)}
-    red = RUN_COLORS["curriculum"]
+    values, plus, minus = [], [], []
+    for est in estimates:
+        value = None if est is None or est["value"] is None else scale * est["value"]
+        values.append(value)
+        has = value is not None and est["low"] is not None and est["high"] is not None
+        plus.append(scale * est["high"] - value if has else None)
+        minus.append(value - scale * est["low"] if has else None)
     return {
-        "width": width,
-        "layer": [
-            {
-                "data": data,
-                "mark": {"type": "rule", "strokeWidth": 2, "color": red},
-                "encoding": {"y": y, "x": {**x, "field": "low"}, "x2": {"field": "high"}},
-            },
-            {
-                "data": data,
-                "mark": {"type": "point", "filled": True, "size": 90, "opacity": 1, "color": red},
-                "encoding": {
-                    "y": y,
-                    "x": x,
-                    "tooltip": [{"field": "row", "title": "row"}, {"field": "figure", "title": title}],
-                },
-            },
-            zero_rule(zero),
-        ],
+        "labels": list(labels),
+        "values": values,
+        "plus": plus,
+        "minus": minus,
+        "hover": list(hover),
+        "title": title,
+        "zero": zero,
     }
 
 
 def forest(panels: Sequence[Mapping], rows: int) -> dict:
-    """Forest panels side by side on one shared column of row labels (shown on the first panel only)."""
-    shown = []
+    """Forest panels side by side on one shared column of row labels (the first row on top)."""
+    red = RUN_COLORS["curriculum"]
+    gap = 0.05
+    width = (1 - gap * (len(panels) - 1)) / max(1, len(panels))
+    traces, axes, shapes = [], {}, []
     for i, panel in enumerate(panels):
-        if i:
-            panel = {**panel, "layer": [_without_row_labels(lay) for lay in panel["layer"]]}
-        shown.append({**panel, "height": {"step": 30 if rows > 8 else 44}})
-    return {"$schema": SCHEMA, "hconcat": shown, "resolve": {"scale": {"y": "shared"}}, "spacing": 24}
-
-
-def _without_row_labels(lay: Mapping) -> dict:
-    encoding = lay.get("encoding") or {}
-    if "y" not in encoding:
-        return dict(lay)
-    return {**lay, "encoding": {**encoding, "y": {**encoding["y"], "axis": None}}}
+        suffix = "" if i == 0 else str(i + 1)
+        traces.append(
+            {
+                "type": "scatter",
+                "mode": "markers",
+                "name": panel["title"],
+                "x": plain_list(panel["values"]),
+                "y": panel["labels"],
+                "xaxis": f"x{suffix}",
+                "yaxis": "y",
+                "showlegend": False,
+                "marker": {"color": red, "size": 10},
+                "error_x": {
+                    "type": "data",
+                    "symmetric": False,
+                    "array": [v if v is not None else 0 for v in panel["plus"]],
+                    "arrayminus": [v if v is not None else 0 for v in panel["minus"]],
+                    "color": red,
+                    "thickness": 2,
+                    "width": 0,
+                },
+                "text": panel["hover"],
+                "hovertemplate": f"%{{y}}<br>{panel['title']}: %{{text}}<extra></extra>",
+            }
+        )
+        left = i * (width + gap)
+        axes[f"xaxis{suffix}"] = {
+            "domain": [left, left + width],
+            "title": {"text": panel["title"]},
+            "anchor": "y",
+            "zeroline": False,
+        }
+        shapes.append(
+            {
+                "type": "line",
+                "xref": f"x{suffix}",
+                "yref": "paper",
+                "x0": panel["zero"],
+                "x1": panel["zero"],
+                "y0": 0,
+                "y1": 1,
+                "line": {"color": "#666", "width": 1, "dash": "dot"},
+            }
+        )
+    labels = panels[0]["labels"] if panels else []
+    step = 30 if rows > 8 else 44
+    return figure(
+        traces,
+        90 + step * max(1, rows),
+        yaxis={"type": "category", "categoryorder": "array", "categoryarray": labels, "autorange": "reversed"},
+        shapes=shapes,
+        margin={"l": 10, "r": 10, "t": 10, "b": 10},
+        **axes,
+    )
 
 
 BAND_WORDS = "± std over seeds"
@@ -146,62 +175,81 @@ BAND_WORDS = "± std over seeds"
 
 
 def mean_curves_figure(overviews: Sequence[Mapping], smoothing: float = 0.6, points: int = 120) -> dict:
-    """Each experiment's mean curriculum and vanilla (same t) curves, one panel each, over the steps every seed has."""
+    """Each experiment's mean curriculum and vanilla (same t) curves, one panel each, over the steps every seed has.
+
+    Panels sit three to a row, each with axes of its own (the experiments' rewards and budgets differ), inside
+    the page's width however many there are.
+    """
     chosen = list(overviews)
-    rows = []
-    for o in chosen:
+    columns = min(3, max(1, len(chosen)))
+    rows = max(1, -(-len(chosen) // columns))
+    gap_x, gap_y = 0.07, 0.16 if rows > 1 else 0.0
+    width = (1 - gap_x * (columns - 1)) / columns
+    height = (1 - gap_y * (rows - 1)) / rows
+    traces, axes, titles = [], {}, []
+    for i, o in enumerate(chosen):
+        suffix = "" if i == 0 else str(i + 1)
+        row, column = divmod(i, columns)
+        left, top = column * (width + gap_x), 1 - row * (height + gap_y)
+        axes[f"xaxis{suffix}"] = {
+            "domain": [left, left + width],
+            "anchor": f"y{suffix}",
+            "title": {"text": "env steps"},
+        }
+        axes[f"yaxis{suffix}"] = {
+            "domain": [top - height, top],
+            "anchor": f"x{suffix}",
+            "title": {"text": "training reward" if column == 0 else ""},
+        }
+        titles.append(
+            {
+                "text": f"<b>{_title(o)}</b>",
+                "x": left + width / 2,
+                "y": top,
+                "xref": "paper",
+                "yref": "paper",
+                "yanchor": "bottom",
+                "showarrow": False,
+                "font": {"size": 12},
+            }
+        )
         for kind in ("curriculum", "vanilla"):
             b = band([e[kind]["curve"] for e in o["seeds"] if e.get(kind)], smoothing, points)
-            name = f"{RUN_LABELS[kind]} (mean, {BAND_WORDS})"
-            rows += records(
-                {"experiment": _title(o), "run": name, "step": st, "reward": m, "low": m - sd, "high": m + sd}
-                for st, m, sd in zip(b.step, b["mean"], b["std"], strict=True)
+            if b.empty:
+                continue
+            color = RUN_COLORS[kind]
+            where = {"xaxis": f"x{suffix}", "yaxis": f"y{suffix}", "legendgroup": kind}
+            steps = plain_list(b.step)
+            traces.append(
+                {"type": "scatter", "mode": "lines", "x": steps, "y": plain_list(b["mean"] + b["std"])}
+                | where
+                | {"line": {"width": 0}, "hoverinfo": "skip", "showlegend": False}
             )
-    kinds = ("curriculum", "vanilla")
-    color = {
-        "field": "run",
-        "type": "nominal",
-        "scale": {
-            "domain": [f"{RUN_LABELS[k]} (mean, {BAND_WORDS})" for k in kinds],
-            "range": [RUN_COLORS[k] for k in kinds],
-        },
-        "legend": {"orient": "bottom", "title": None, "labelLimit": 400, "symbolType": "stroke", "symbolOpacity": 1},
-    }
-    x = {"field": "step", "type": "quantitative", "title": "env steps"}
-    y = {"field": "reward", "type": "quantitative", "title": "training reward"}
-    return {
-        "$schema": SCHEMA,
-        "data": {"values": rows},
-        "facet": {
-            "field": "experiment",
-            "type": "nominal",
-            "sort": [_title(o) for o in chosen],
-            "title": None,
-            "header": {"labelLimit": 360, "labelFontSize": 12},
-        },
-        "columns": min(3, max(1, len(chosen))),
-        "spec": {
-            "width": 300 if len(chosen) > 1 else 700,
-            "height": 230,
-            "layer": [
+            traces.append(
+                {"type": "scatter", "mode": "lines", "x": steps, "y": plain_list(b["mean"] - b["std"])}
+                | where
+                | {"line": {"width": 0}, "hoverinfo": "skip", "showlegend": False}
+                | {"fill": "tonexty", "fillcolor": fade(color, 0.18)}
+            )
+            traces.append(
                 {
-                    "mark": {"type": "area", "opacity": 0.18},
-                    "encoding": {"x": x, "y": {**y, "field": "high"}, "y2": {"field": "low"}, "color": color},
-                },
-                {
-                    "mark": {"type": "line", "strokeWidth": 2},
-                    "encoding": {
-                        "x": x,
-                        "y": y,
-                        "color": color,
-                        "tooltip": [
-                            {"field": "run"},
-                            {"field": "step", "type": "quantitative", "format": ",.0f"},
-                            {"field": "reward", "type": "quantitative", "format": ".1f"},
-                        ],
-                    },
-                },
-            ],
-        },
-        "resolve": {"scale": {"y": "independent", "x": "independent"}},
-    }
+                    "type": "scatter",
+                    "mode": "lines",
+                    "x": steps,
+                    "y": plain_list(b["mean"]),
+                    "name": f"{RUN_LABELS[kind]} (mean, {BAND_WORDS})",
+                    "showlegend": i == 0,
+                    "line": {"color": color, "width": 2},
+                    "hovertemplate": f"{_title(o)}<br>{RUN_LABELS[kind]}<br>step %{{x:,.0f}}<br>"
+                    "reward %{y:.1f}<extra></extra>",
+                }
+                | where
+            )
+    return figure(
+        traces,
+        60 + 300 * rows,
+        legend={"orientation": "h", "y": -0.08 if rows > 1 else -0.2, "yanchor": "top"},
+        annotations=titles,
+        margin={"l": 10, "r": 10, "t": 30, "b": 10},
+        **axes,
+    )

@@ -1,6 +1,6 @@
 """Behind the Curves page: training curves of the three runs over seeds, phase lines and the results table.
 
-Pure builders, no ``st.*`` calls; the charts are Vega-Lite specs (``dashboard.vega``).
+Pure builders, no ``st.*`` calls; the charts are plotly figures (``dashboard.plots``).
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 
 from dashboard.formatting import PLASMA, combination_label, sample_colors
+from dashboard.plots import RUN_STYLE, fade, figure, plain_list
 from dashboard.report_data import (
     Combo,
     combo_reader,
@@ -19,7 +20,6 @@ from dashboard.report_data import (
     seed_ordering,
     seeds,
 )
-from dashboard.vega import ZOOM, layer, records
 from engine import planning
 from engine.stats import mean_interval, no_interval_reason
 
@@ -27,10 +27,9 @@ __all__ = [
     "BANDS",
     "LABEL_GAP",
     "RUN_COLORS",
-    "RUN_DASHES",
     "RUN_LABELS",
-    "SEED_COLORS",
     "band",
+    "band_tail",
     "curves_figure",
     "ema",
     "eval_spread_figure",
@@ -38,15 +37,12 @@ __all__ = [
     "phase_lane",
 ]
 
-RUN_LABELS = {
-    "curriculum": "curriculum run",
-    "vanilla": "vanilla run (same t)",
-    "vanilla_design_cost": "vanilla run (t + design cost)",
-}
+RUN_KINDS = ("curriculum", "vanilla", "vanilla_design_cost")
 """The three training runs of the comparison, by their key in a seed's report entry."""
-
-
-RUN_COLORS = {"curriculum": "#d62728", "vanilla": "#1f77b4", "vanilla_design_cost": "#7f7f7f"}
+RUN_LABELS = {kind: RUN_STYLE[kind]["label"] for kind in RUN_KINDS}
+"""Each run's name on every page."""
+RUN_COLORS = {kind: RUN_STYLE[kind]["color"] for kind in RUN_KINDS}
+"""Each run's colour on every chart (``dashboard.plots.RUN_STYLE``)."""
 
 
 def ema(values: Sequence[float], smoothing: float) -> np.ndarray:
@@ -62,10 +58,6 @@ def ema(values: Sequence[float], smoothing: float) -> np.ndarray:
         last = smoothing * last + (1 - smoothing) * v
         out[i] = last / (1 - smoothing ** (i + 1))
     return out
-
-
-SEED_COLORS = ("#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#2ca02c", "#ff7f0e", "#393b79")
-"""One colour per seed when individual seeds are drawn, repeated past eight."""
 
 
 def band(curves: Sequence[Sequence[Sequence[float]]], smoothing: float = 0.0, points: int = 200) -> pd.DataFrame:
@@ -97,12 +89,44 @@ def band(curves: Sequence[Sequence[Sequence[float]]], smoothing: float = 0.0, po
     return pd.DataFrame({"step": grid, "mean": mean, "std": std, "low": low, "high": high, "n": n})
 
 
-RUN_DASHES = {"curriculum": [1, 0], "vanilla": [2, 2], "vanilla_design_cost": [6, 3, 2, 3]}
-"""How each run's line is drawn for one seed (a Vega stroke dash), when individual seeds have their own colours."""
+def band_tail(curves: Sequence[Sequence[Sequence[float]]], smoothing: float = 0.0, points: int = 60) -> pd.DataFrame:
+    """The mean of the curves that go on past the steps every curve covers, where ``band`` stops.
+
+    Seeds of one experiment can train for different t (their paths differ in length), so
+    ``band`` ends at the shortest seed's last step, and the longer seeds' last phase, the
+    one a curriculum user cares about, would go undrawn. This is the mean, at each of
+    ``points`` steps after that, of the curves that still have data there, and ``n``, how
+    many. Columns ``step``, ``mean``, ``n``; empty when every curve ends at the same step.
+    """
+    curves = [c for c in curves if len(c)]
+    if len(curves) < 2:
+        return pd.DataFrame(columns=["step", "mean", "n"])
+    common_end = min(c[-1][0] for c in curves)
+    end = max(c[-1][0] for c in curves)
+    if end <= common_end:
+        return pd.DataFrame(columns=["step", "mean", "n"])
+    grid = np.linspace(common_end, end, points)[1:]
+    smoothed = [(np.array([p[0] for p in c]), ema([p[1] for p in c], smoothing)) for c in curves]
+    rows = []
+    for step in grid:
+        values = [np.interp(step, xs, ys) for xs, ys in smoothed if xs[0] <= step <= xs[-1]]
+        if values:
+            rows.append({"step": float(step), "mean": float(np.mean(values)), "n": len(values)})
+    return pd.DataFrame(rows, columns=["step", "mean", "n"])
+
+
 BANDS = {"ci": "95 % CI of the mean", "std": "± std over seeds"}
 """The bands the Curves page offers, by their name in the URL."""
 LABEL_GAP = 0.07
 """The least distance, as a share of the x axis, between two phase labels in one row: about a label's width."""
+ROW_PX = 16
+"""The height of one row of phase labels above the plot, in pixels."""
+STEPS = "env steps"
+RETURN = "training reward (episode return)"
+
+
+def _seeds_word(n: int) -> str:
+    return f"{n} seed{'s' if n != 1 else ''}"
 
 
 def curves_figure(
@@ -116,155 +140,125 @@ def curves_figure(
 ) -> dict:
     """Training reward against env steps for the three runs: the mean over seeds with a band, seeds on request.
 
-    The mean and its band are drawn only over the steps every seed reached (``band``);
-    ``band_kind`` ``ci`` draws the Student-t 95 % interval of the mean (where the coverage benchmark supports one),
-    ``std`` ± std over seeds, and the legend says which. With ``show_seeds`` each seed has
-    a colour of its own and each run a line style. Dashed verticals mark where the
-    curriculum's phases begin (``phase_seed``'s, or every seed's), numbered in rows above
-    the plot so that labels never cover the data or each other; hovering a number names
-    the phase's combination. The vanilla run charged with the design cost is usually many
-    times longer than t, so the x axis first spans the curriculum run; ``whole_design_cost``
-    shows all of it (and drag or scroll pans and zooms either way).
+    The mean and its band are drawn over the steps every seed reached (``band``); where some
+    seeds train longer (their paths have more phases), the mean of those that go on is drawn on,
+    dotted, with their count in its name and hover (``band_tail``). ``band_kind`` ``ci`` draws
+    the Student-t 95 % interval of the mean (where the coverage benchmark supports one), ``std``
+    ± std over seeds, and the legend says which. With ``show_seeds`` every seed's own curve is
+    drawn too, thin, in its run's colour (hover names the seed). Dashed verticals mark where
+    the curriculum's phases begin (``phase_seed``'s, or every seed's), numbered in rows above
+    the plot so that labels never cover the data or each other; hovering a number names the
+    phase's combination. The vanilla run charged with the design cost is usually many times
+    longer than t, so the x axis first spans the curriculum run; ``whole_design_cost`` shows
+    all of it (drag to zoom, double-click to reset, either way).
     """
     if band_kind not in BANDS:
         raise ValueError(f"band_kind: {band_kind!r} is not allowed; it must be one of {', '.join(BANDS)}")
     t = max((e["curriculum"]["timesteps"] for e in report["seeds"] if e.get("curriculum")), default=None)
-    x_domain = [0, 1.03 * t] if t and not whole_design_cost else None
-    x = {"field": "step", "type": "quantitative", "title": "env steps", "scale": {"domain": x_domain}}
-    if x_domain is None:
-        del x["scale"]
-    y = {"field": "reward", "type": "quantitative", "title": "training reward (episode return)"}
-    names, colors, means, seed_rows = [], [], [], []
+    x_range = [0, 1.03 * t] if t and not whole_design_cost else None
+    traces: list[dict] = []
     no_band = False
-    for kind, label in RUN_LABELS.items():
+    # drawn last-to-first, so that the curriculum lies on top
+    for kind in reversed(RUN_KINDS):
+        style = RUN_STYLE[kind]
         runs = [(e["seed"], e[kind]) for e in report["seeds"] if e.get(kind)]
-        b = band([r["curve"] for _, r in runs], smoothing, points) if runs else pd.DataFrame()
+        curves = [r["curve"] for _, r in runs]
+        b = band(curves, smoothing, points) if runs else pd.DataFrame()
         if b.empty:
             continue
         upper, lower = (b["high"], b["low"]) if band_kind == "ci" else (b["mean"] + b["std"], b["mean"] - b["std"])
-        no_band |= bool(upper.isna().all())
-        name = f"{label} (mean of {len(runs)} seed{'s' if len(runs) > 1 else ''})"
-        names.append(name)
-        colors.append(RUN_COLORS[kind])
-        frame = pd.DataFrame(
-            {"run": name, "step": b.step, "reward": b["mean"], "upper": upper, "lower": lower}
-            | {"low": b["low"], "high": b["high"], "std": b["std"], "seeds": b["n"]}
-        )
+        has_band = not upper.isna().all()
+        no_band |= not has_band
+        group = kind
+        if has_band:
+            traces.append(_line(b.step, upper, group, width=0, hover=False, name=f"{style['label']} band"))
+            traces.append(
+                _line(b.step, lower, group, width=0, hover=False, name=f"{style['label']} band")
+                | {"fill": "tonexty", "fillcolor": fade(style["color"], 0.18)}
+            )
         has_ci = not b["low"].isna().all()
-        means.insert(0, (records(frame), has_ci))  # drawn last-to-first, so the curriculum lies on top
+        interval = "95 % CI %{customdata[0]:.1f} … %{customdata[1]:.1f}<br>" if has_ci else ""
+        mean = _line(b.step, b["mean"], group, width=2.5, color=style["color"])
+        mean |= {
+            "name": f"{style['label']} (mean of {_seeds_word(len(runs))})",
+            "showlegend": True,
+            "customdata": [plain_list(row) for row in zip(b["low"], b["high"], b["std"], b["n"], strict=True)],
+            "hovertemplate": f"<b>{style['label']}</b><br>step %{{x:,.0f}}<br>mean %{{y:.1f}}<br>{interval}"
+            "std %{customdata[2]:.1f} · %{customdata[3]} seeds<extra></extra>",
+        }
+        traces.append(mean)
+        tail = band_tail(curves, smoothing)
+        if not tail.empty:
+            traces.append(
+                _line(tail.step, tail["mean"], group, width=2, color=style["color"])
+                | {
+                    "name": f"{style['label']}: mean of the seeds that train on (fewer than {len(runs)})",
+                    "showlegend": True,
+                    "line": {"color": style["color"], "width": 2, "dash": "dot"},
+                    "customdata": plain_list(tail.n),
+                    "hovertemplate": f"<b>{style['label']}</b><br>step %{{x:,.0f}}<br>mean %{{y:.1f}}"
+                    f"<br>%{{customdata}} of {len(runs)} seeds still training<extra></extra>",
+                }
+            )
         if show_seeds:
-            for seed, run in runs:
-                if run["curve"]:
-                    curve = run["curve"]
-                    smoothed = ema([p[1] for p in curve], smoothing)
-                    seed_rows += [
-                        {"run": label, "seed": f"seed {seed}", "step": p[0], "reward": float(r)}
-                        for p, r in zip(curve, smoothed, strict=True)
-                    ]
-    title = f"mean over seeds; band: {BANDS[band_kind]}" + ("; no CI of a mean (see below)" if no_band else "")
-    color = {
-        "field": "run",
-        "type": "nominal",
-        "scale": {"domain": names, "range": colors},
-        "legend": {
-            "title": title,
-            "orient": "bottom",
-            "direction": "vertical",
-            "labelLimit": 600,
-            "titleLimit": 600,
-            "symbolType": "stroke",
-            "symbolStrokeWidth": 3,
-            "symbolOpacity": 1,
-        },
-    }
-    # one dataset per run, not a filter: Streamlit's Vega interprets a filter for every row
-    datasets = {f"mean {i}": rows for i, (rows, _) in enumerate(means)}
-    layers: list[dict] = []
-    for i in range(len(means)):
-        encoding = {"x": x, "y": {**y, "field": "upper"}, "y2": {"field": "lower"}, "color": color}
-        layers.append(
-            {
-                "data": {"name": f"mean {i}"},
-                "mark": {"type": "area", "opacity": 0.18, "clip": True},
-                "encoding": encoding,
-            }
-        )
-    for i, (_, has_ci) in enumerate(means):
-        # a formatted tooltip writes null as 0.0: a run without a CI of its mean shows none
-        interval = [
-            {"field": "low", "type": "quantitative", "format": ".1f", "title": "95 % CI low"},
-            {"field": "high", "type": "quantitative", "format": ".1f", "title": "95 % CI high"},
-        ]
-        tooltip = [
-            {"field": "run", "type": "nominal"},
-            {"field": "step", "type": "quantitative", "format": ",.0f"},
-            {"field": "reward", "type": "quantitative", "format": ".1f", "title": "mean"},
-            *(interval if has_ci else []),
-            {"field": "std", "type": "quantitative", "format": ".1f"},
-            {"field": "seeds", "type": "quantitative"},
-        ]
-        layers.append(
-            {
-                "data": {"name": f"mean {i}"},
-                "mark": {"type": "line", "strokeWidth": 2.5, "clip": True},
-                "encoding": {"x": x, "y": y, "color": color},
-            }
-        )
-        layers.append(  # invisible points on the line, so that hovering anywhere along it reads its values
-            {
-                "data": {"name": f"mean {i}"},
-                "mark": {"type": "point", "opacity": 0, "size": 80, "clip": True},
-                "encoding": {"x": x, "y": y, "tooltip": tooltip},
-            }
-        )
-    if seed_rows:
-        seed_names = [f"seed {s}" for s in seeds(report)]
-        datasets["seeds"] = seed_rows
-        seed_layer = (
-            {
-                "data": {"name": "seeds"},
-                "mark": {"type": "line", "strokeWidth": 1.2, "opacity": 0.8, "clip": True},
-                "encoding": {
-                    "x": x,
-                    "y": y,
-                    "detail": {"field": "run", "type": "nominal"},
-                    "color": {
-                        "field": "seed",
-                        "type": "nominal",
-                        "scale": {
-                            "domain": seed_names,
-                            "range": [SEED_COLORS[i % len(SEED_COLORS)] for i in range(len(seed_names))],
-                        },
-                        "legend": {"title": "seed", "orient": "right"},
-                    },
-                    "strokeDash": {
-                        "field": "run",
-                        "type": "nominal",
-                        "scale": {"domain": list(RUN_LABELS.values()), "range": list(RUN_DASHES.values())},
-                        "legend": {"title": "run (one seed)", "orient": "right", "symbolStrokeColor": "#444"},
-                    },
-                    "tooltip": [
-                        {"field": "run", "type": "nominal"},
-                        {"field": "seed", "type": "nominal"},
-                        {"field": "step", "type": "quantitative", "format": ",.0f"},
-                        {"field": "reward", "type": "quantitative", "format": ".1f"},
-                    ],
-                },
-            },
-        )
-    if layers:
-        layers[0]["params"] = [ZOOM]
-    lane = phase_lane(report, phase_seed, x_domain)
-    groups = [{"layer": layers}] if layers else []  # the runs' colours, apart from the seeds' own
-    if seed_rows:
-        groups.append({"layer": list(seed_layer)})
-    return layer(
-        *groups,
-        *_lane_layers(lane, x),
-        height=440,
-        resolve={"scale": {"color": "independent"}},
-        datasets=datasets,
+            for i, (seed, run) in enumerate(runs):
+                curve = run["curve"]
+                if not curve:
+                    continue
+                traces.append(
+                    _line([p[0] for p in curve], ema([p[1] for p in curve], smoothing), f"{kind} seeds", width=1)
+                    | {
+                        "name": f"{style['label']}, one line per seed",
+                        "showlegend": i == 0,
+                        "opacity": 0.55,
+                        "line": {"color": style["color"], "width": 1, "dash": style["dash"]},
+                        "hovertemplate": f"{style['label']}<br>seed {seed}<br>step %{{x:,.0f}}<br>"
+                        "reward %{y:.1f}<extra></extra>",
+                    }
+                )
+    lane = phase_lane(report, phase_seed, x_range)
+    rows = 1 + max((m["row"] for m in lane), default=-1)
+    legend_title = f"mean over seeds; band: {BANDS[band_kind]}" + ("; no CI of a mean (see below)" if no_band else "")
+    x_axis: dict = {"title": {"text": STEPS}, "rangemode": "tozero"}
+    if x_range:
+        x_axis["range"] = x_range
+    return figure(
+        traces,
+        480,
+        xaxis=x_axis,
+        yaxis={"title": {"text": RETURN}},
+        hovermode="closest",
+        legend={"orientation": "h", "y": -0.18, "yanchor": "top", "title": {"text": legend_title, "side": "top"}},
+        margin={"l": 10, "r": 10, "t": 24 + ROW_PX * rows, "b": 10},
+        shapes=_lane_shapes(lane),
+        annotations=_lane_labels(lane),
     )
+
+
+def _line(
+    x: Sequence[float],
+    y: Sequence[float],
+    group: str,
+    *,
+    width: float,
+    color: str | None = None,
+    hover: bool = True,
+    name: str = "",
+) -> dict:
+    """One line trace of a legend group (not in the legend unless the caller says so)."""
+    trace = {
+        "type": "scatter",
+        "mode": "lines",
+        "x": plain_list(x),
+        "y": plain_list(y),
+        "legendgroup": group,
+        "showlegend": False,
+        "name": name,
+        "line": {"width": width, **({"color": color} if color else {})},
+    }
+    if not hover:
+        trace["hoverinfo"] = "skip"
+    return trace
 
 
 def phase_lane(report: Mapping, phase_seed: int | None, x_domain: Sequence[float] | None) -> list[dict]:
@@ -303,44 +297,53 @@ def phase_lane(report: Mapping, phase_seed: int | None, x_domain: Sequence[float
     return out
 
 
-def _lane_layers(lane: Sequence[Mapping], x: Mapping) -> list[dict]:
-    """The phase lane drawn: a dashed line per phase start, and each row of labels just above the plot."""
-    if not lane:
-        return []
+def _lane_shapes(lane: Sequence[Mapping]) -> list[dict]:
+    """A dashed vertical line across the plot where each phase begins."""
     red = RUN_COLORS["curriculum"]
-    out = [
+    return [
         {
-            "data": {"values": list(lane)},
-            "mark": {"type": "rule", "strokeDash": [5, 4], "strokeWidth": 1, "color": red, "clip": True},
-            "encoding": {"x": x, "tooltip": {"field": "hover", "type": "nominal"}},
+            "type": "line",
+            "xref": "x",
+            "yref": "paper",
+            "x0": m["step"],
+            "x1": m["step"],
+            "y0": 0,
+            "y1": 1,
+            "line": {"color": red, "width": 1, "dash": "dash"},
+            "opacity": 0.7,
         }
+        for m in lane
     ]
-    for row in sorted({m["row"] for m in lane}):
-        out.append(
-            {
-                "data": {"values": [m for m in lane if m["row"] == row]},
-                "mark": {
-                    "type": "text",
-                    "align": "left",
-                    "baseline": "bottom",
-                    "dx": 2,
-                    "fontSize": 10,
-                    "color": red,
-                    "y": -4 - 20 * row,
-                    "clip": False,
-                },
-                "encoding": {
-                    "x": x,
-                    "text": {"field": "text", "type": "nominal"},
-                    "tooltip": {"field": "hover", "type": "nominal"},
-                },
-            }
-        )
-    return out
+
+
+def _lane_labels(lane: Sequence[Mapping]) -> list[dict]:
+    """Each phase's number just above the plot, its row ``ROW_PX`` higher per row; hovering it names the phase."""
+    red = RUN_COLORS["curriculum"]
+    return [
+        {
+            "x": m["step"],
+            "xref": "x",
+            "y": 1,
+            "yref": "paper",
+            "yshift": 2 + ROW_PX * m["row"],
+            "text": m["text"],
+            "hovertext": m["hover"],
+            "showarrow": False,
+            "xanchor": "left",
+            "yanchor": "bottom",
+            "font": {"size": 10, "color": red},
+        }
+        for m in lane
+    ]
 
 
 def grid_curves_figure(report: Mapping, seed: int | None = None, smoothing: float = 0.0, points: int = 100) -> dict:
-    """The grid's training curves, one line per combination (``seed``'s, or the mean over seeds), coloured by level."""
+    """The grid's training curves, one line per combination (``seed``'s, or the mean over seeds), easy to hard.
+
+    Combinations are sorted by their level (the sum of their values' ranks in the ordering),
+    and each has a colour of its own along the plasma scale, dark for the easiest; the title
+    says which seed is drawn.
+    """
     names = parameter_names(report)
     entry = seed_entry(report, seed if seed is not None else seeds(report)[0])
     ordering = seed_ordering(report, entry)
@@ -350,37 +353,30 @@ def grid_curves_figure(report: Mapping, seed: int | None = None, smoothing: floa
         for g in e["grid_curves"]:
             curves.setdefault(combo(g["combination"]), []).append(g["curve"])
     levels = {c: sum(planning.index_vector(c, ordering)) for c in curves}
-    top = max(levels.values(), default=0) or 1
-    domain, colors, rows = [], [], []
-    for c in sorted(curves, key=lambda c: (levels[c], planning.index_vector(c, ordering))):
-        b = band(curves[c], smoothing, points)
-        if b.empty:
-            continue
+    shown = [c for c in sorted(curves, key=lambda c: (levels[c], planning.index_vector(c, ordering)))]
+    bands = {c: band(curves[c], smoothing, points) for c in shown}
+    shown = [c for c in shown if not bands[c].empty]
+    colors = sample_colors(PLASMA, [0.88 * i / max(1, len(shown) - 1) for i in range(len(shown))])
+    traces = []
+    for c, color in zip(shown, colors, strict=True):
+        b = bands[c]
         name = combination_label(names, c, escape=False)
-        domain.append(name)
-        colors += sample_colors(PLASMA, [0.85 * levels[c] / top])
-        rows += records({"combination": name, "step": s, "reward": r} for s, r in zip(b.step, b["mean"], strict=True))
-    x = {"field": "step", "type": "quantitative", "title": "env steps"}
-    y = {"field": "reward", "type": "quantitative", "title": "training reward (episode return)"}
-    color = {
-        "field": "combination",
-        "type": "nominal",
-        "scale": {"domain": domain, "range": colors},
-        "legend": {"title": "combination (easy → hard)", "labelLimit": 300, "columns": 1 if len(domain) <= 24 else 2},
-    }
-    tooltip = [
-        {"field": "combination", "type": "nominal"},
-        {"field": "step", "type": "quantitative", "format": ",.0f"},
-        {"field": "reward", "type": "quantitative", "format": ".1f"},
-    ]
-    return layer(
-        {
-            "params": [ZOOM],
-            "mark": {"type": "line", "strokeWidth": 1.5},
-            "encoding": {"x": x, "y": y, "color": color, "tooltip": tooltip},
-        },
-        height=420,
-        data={"values": rows},
+        traces.append(
+            _line(b.step, b["mean"], name, width=1.5, color=color)
+            | {
+                "name": name,
+                "showlegend": True,
+                "hovertemplate": f"{name} (level {levels[c]})<br>step %{{x:,.0f}}<br>reward %{{y:.1f}}<extra></extra>",
+            }
+        )
+    which = f"seed {seed}" if seed is not None else f"mean over {_seeds_word(len(report['seeds']))}"
+    return figure(
+        traces,
+        460,
+        title={"text": f"Grid trainings, {which}", "font": {"size": 14}, "x": 0, "xanchor": "left"},
+        xaxis={"title": {"text": STEPS}},
+        yaxis={"title": {"text": RETURN}},
+        legend={"title": {"text": "combination (easy → hard)"}, "font": {"size": 11}},
     )
 
 
@@ -388,81 +384,73 @@ def eval_spread_figure(report: Mapping) -> dict:
     """Every evaluation episode on the target, by seed and run, beside its mean: a box with all its points.
 
     The means in the tables are of these returns; the spread shows whether a difference in
-    means is a few lucky episodes or all of them. The white tick is the mean; the dotted line
-    is the target reward T.
+    means is a few lucky episodes or all of them. The dashed line in a box is its mean; the
+    dotted line is the target reward T.
     """
-    rows = []
-    for kind, label in RUN_LABELS.items():
-        for entry in report["seeds"]:
-            run = entry.get(kind)
-            for r in (run or {}).get("eval_returns") or []:
-                rows.append({"run": label, "seed": f"seed {entry['seed']}", "return": float(r)})
-    shown = [label for kind, label in RUN_LABELS.items() if any(r["run"] == label for r in rows)]
     order = [f"seed {s}" for s in seeds(report)]  # the report's order: text would put seed 10 before seed 2
-    x = {"field": "seed", "type": "nominal", "title": None, "sort": order, "axis": {"labelAngle": 0}}
-    y = {
-        "field": "return",
-        "type": "quantitative",
-        "title": "return of one evaluation episode",
-        "scale": {"zero": False},
-    }
-    offset = {"field": "run", "type": "nominal", "scale": {"domain": shown}}
-    color = {
-        "field": "run",
-        "type": "nominal",
-        "scale": {"domain": shown, "range": [RUN_COLORS[k] for k, v in RUN_LABELS.items() if v in shown]},
-        "legend": {"orient": "bottom", "title": None, "symbolOpacity": 1},
-    }
-    data = {"values": rows}
-    layers = [
-        {
-            "data": data,
-            "mark": {"type": "boxplot", "extent": "min-max", "opacity": 0.35, "size": 26},
-            "encoding": {"x": x, "xOffset": offset, "y": y, "color": color},
-        },
-        {
-            "data": data,
-            "mark": {"type": "point", "filled": True, "size": 22, "opacity": 0.8},
-            "encoding": {
-                "x": x,
-                "xOffset": offset,
-                "y": y,
-                "color": color,
-                "tooltip": [
-                    {"field": "run", "type": "nominal"},
-                    {"field": "seed", "type": "nominal"},
-                    {"field": "return", "type": "quantitative", "format": ".1f"},
-                ],
-            },
-        },
-        {
-            "data": data,
-            "mark": {"type": "tick", "color": "white", "thickness": 2, "size": 22},
-            "encoding": {"x": x, "xOffset": offset, "y": {**y, "aggregate": "mean"}},
-        },
-    ]
+    traces = []
+    for kind in RUN_KINDS:
+        style = RUN_STYLE[kind]
+        xs, ys = [], []
+        for entry in report["seeds"]:
+            for r in (entry.get(kind) or {}).get("eval_returns") or []:
+                xs.append(f"seed {entry['seed']}")
+                ys.append(float(r))
+        if not ys:
+            continue
+        traces.append(
+            {
+                "type": "box",
+                "name": style["label"],
+                "x": xs,
+                "y": ys,
+                "offsetgroup": kind,
+                "legendgroup": kind,
+                "boxpoints": "all",
+                "jitter": 0.35,
+                "pointpos": 0,
+                "boxmean": True,
+                "marker": {"color": style["color"], "size": 5, "opacity": 0.75},
+                "line": {"color": style["color"], "width": 1.2},
+                "fillcolor": fade(style["color"], 0.15),
+                "hovertemplate": f"{style['label']}<br>%{{x}}<br>return %{{y:.1f}}<extra></extra>",
+            }
+        )
     target = (report.get("summary") or {}).get("target_reward")
+    shapes, notes = [], []
     if target is not None:
-        mark = {"values": [{"return": target, "text": f"T = {target:g}"}]}
-        layers.append(
+        shapes.append(
             {
-                "data": mark,
-                "mark": {"type": "rule", "strokeDash": [2, 3], "color": "#666"},
-                "encoding": {"y": {"field": "return", "type": "quantitative"}},
+                "type": "line",
+                "xref": "paper",
+                "yref": "y",
+                "x0": 0,
+                "x1": 1,
+                "y0": target,
+                "y1": target,
+                "line": {"color": "#666", "width": 1, "dash": "dot"},
             }
         )
-        layers.append(
+        notes.append(
             {
-                "data": mark,
-                "mark": {
-                    "type": "text",
-                    "align": "right",
-                    "baseline": "bottom",
-                    "x": "width",
-                    "dy": -2,
-                    "color": "#666",
-                },
-                "encoding": {"y": {"field": "return", "type": "quantitative"}, "text": {"field": "text"}},
+                "x": 1,
+                "xref": "paper",
+                "y": target,
+                "yref": "y",
+                "text": f"T = {target:g}",
+                "showarrow": False,
+                "xanchor": "right",
+                "yanchor": "bottom",
+                "font": {"size": 11, "color": "#666"},
             }
         )
-    return layer(*layers, height=340)
+    return figure(
+        traces,
+        360,
+        boxmode="group",
+        xaxis={"categoryorder": "array", "categoryarray": order, "type": "category"},
+        yaxis={"title": {"text": "return of one evaluation episode"}},
+        legend={"orientation": "h", "y": -0.12, "yanchor": "top"},
+        shapes=shapes,
+        annotations=notes,
+    )

@@ -9,7 +9,7 @@ from typing import Any
 import pandas as pd
 import yaml
 
-from dashboard.curves_view import curves_figure
+from dashboard.curves_view import curves_figure, eval_spread_figure
 from dashboard.formatting import combination_label, percent_columns
 from dashboard.graph_view import (
     GraphView,
@@ -19,8 +19,18 @@ from dashboard.graph_view import (
     graph_html,
     path_counts,
     phases_table,
+    transfer_matrix,
+    transfer_matrix_figure,
 )
-from dashboard.ordering_view import effect_sizes, effect_sizes_figure, marginal_means_figure, marginal_means_table
+from dashboard.ordering_view import (
+    effect_sizes,
+    effect_sizes_figure,
+    marginal_means_figure,
+    marginal_means_table,
+    reward_grid,
+    reward_heatmap,
+)
+from dashboard.plots import figures_html
 from dashboard.report_data import (
     all_combinations,
     parameter_names,
@@ -35,7 +45,6 @@ from dashboard.results_view import (
     per_seed_table,
     plan_text,
 )
-from dashboard.vega import chart_html
 from engine.store import Store
 
 __all__ = [
@@ -82,16 +91,28 @@ def report_tables(report: Mapping) -> dict[str, pd.DataFrame]:
 
 
 def _table_html(frame: pd.DataFrame, index: bool = False) -> str:
-    return frame.to_html(index=index, escape=True, na_rep="", float_format=lambda v: f"{v:.6g}", border=0)
+    """A table as HTML in the report's style: one header row (the index's name, if any, heads its column)."""
+    frame = frame.copy()
+    if index:
+        name = frame.index.name or ""
+        frame = frame.reset_index().rename(columns={"index": name} if name == "" else {})
+    frame.columns.name = None
+    for column in frame.columns:  # pandas writes a missing value of a text or nullable column as <NA>: blank
+        if not pd.api.types.is_float_dtype(frame[column]):
+            frame[column] = frame[column].astype(object).where(frame[column].notna(), "")
+    return frame.to_html(index=False, escape=True, na_rep="", float_format=lambda v: f"{v:.6g}", border=0)
 
 
 _REPORT_CSS = """
 body { font-family: system-ui, sans-serif; margin: 24px auto; max-width: 1200px; color: #222; padding: 0 16px; }
 h1 { margin-bottom: 4px; } h2 { margin-top: 32px; border-bottom: 1px solid #ddd; padding-bottom: 4px; }
-table { border-collapse: collapse; font-size: 13px; margin: 8px 0; }
-th, td { padding: 3px 8px; border-bottom: 1px solid #eee; text-align: right; }
-th { background: #f6f6f6; } pre { background: #f6f6f6; padding: 12px; overflow-x: auto; font-size: 12px; }
-.muted { color: #666; } iframe { border: 1px solid #ddd; width: 100%; }
+table.dataframe { border-collapse: collapse; font-size: 13px; margin: 8px 0 16px; font-variant-numeric: tabular-nums; }
+.dataframe th, .dataframe td { padding: 4px 10px; border-bottom: 1px solid #eee; text-align: right; }
+.dataframe th { background: #f4f5f7; border-bottom: 2px solid #ccc; font-weight: 600; }
+.dataframe tbody tr:nth-child(even) { background: #fafafa; } .dataframe td:first-child { text-align: left; }
+.table { overflow-x: auto; max-height: 520px; overflow-y: auto; }
+pre { background: #f6f6f6; padding: 12px; overflow-x: auto; font-size: 12px; }
+.muted { color: #666; } iframe { border: 1px solid #ddd; width: 100%; } .chart { width: 100%; }
 """
 
 
@@ -104,15 +125,27 @@ def report_html(report: Mapping, seed: int | None = None, clips: Mapping[str, by
 
     Spec, ordering (marginal means, effect sizes), the curriculum graph of ``seed`` (default
     the first) with its path and phases, the path counts over seeds, the curves and the
-    results table. The charts are drawn by vega-embed, inlined once with Vega and Vega-Lite
-    (``dashboard.vega.chart_html``); the pyvis graph, with vis-network inlined,
+    results table, the edge table, the transfer matrix, the per-episode evaluation spread and the
+    training-reward heatmap. The charts are plotly figures, plotly.js inlined once
+    (``dashboard.plots.figures_html``); the pyvis graph, with vis-network inlined,
     sits in an ``iframe srcdoc``; no tag loads anything from the network. ``clips`` (label ->
     GIF bytes, the seed's rollout clips) are embedded as data URIs while they fit
     ``CLIP_BUDGET``; the report says which were left out.
     """
     seed = seeds(report)[0] if seed is None else seed
-    figures = [marginal_means_figure(report), effect_sizes_figure(report), curves_figure(report, 0.6, False, seed)]
-    plots = chart_html(figures)
+    names = parameter_names(report)
+    pooled = report["spec"].get("mode") == "pooled"
+    figures = [
+        (marginal_means_figure(report), "marginal-means"),
+        (effect_sizes_figure(report), "effect-sizes"),
+        (curves_figure(report, 0.6, False, seed), f"curves-seed-{seed}"),
+        (eval_spread_figure(report), "evaluation-spread"),
+        (transfer_matrix_figure(transfer_matrix(report, None if pooled else seed)), f"transfer-matrix-seed-{seed}"),
+    ]
+    if len(names) >= 2:
+        grid = reward_grid(report, names[0], names[1])
+        figures.append((reward_heatmap(grid, "mean over seeds; other parameters averaged"), "training-rewards"))
+    plots = figures_html(figures)
     name = html.escape(str(report["name"]))
     results = per_seed_table(report)
     comparison = ""
@@ -142,14 +175,27 @@ def report_html(report: Mapping, seed: int | None = None, clips: Mapping[str, by
         plots[0],
         _table_html(effect_sizes(report)),
         plots[1],
+        *(
+            [f"<h3>Training rewards over {html.escape(names[0])} and {html.escape(names[1])}</h3>", plots[5]]
+            if len(plots) > 5
+            else []
+        ),
         f"<h2>Curriculum graph (seed {html.escape(str(seed))})</h2>",
         f'<iframe srcdoc="{html.escape(graph, quote=True)}" height="{graph_height(report, seed) + 40}"></iframe>',
         "<h3>Path as phases</h3>",
         _table_html(phases_table(report, seed)),
+        "<h3>Edges</h3>",
+        f'<div class="table">{_table_html(edge_table(report, seed))}</div>',
+        "<h3>Transfer matrix Eval(M_a, b)</h3>",
+        '<p class="muted">Rows: the model trained on a; columns: the combination b it is evaluated on; '
+        "both easy → hard.</p>",
+        plots[4],
         "<h3>Paths over seeds</h3>",
         _table_html(path_counts(report)),
         f"<h2>Curves (phases of seed {html.escape(str(seed))}, smoothing 0.6)</h2>",
         plots[2],
+        "<h3>Every evaluation episode on the target</h3>",
+        plots[3],
         _clips_html(clips or {}, seed),
         "<h2>Spec</h2>",
         f"<pre>{html.escape(yaml.safe_dump(report['spec'], sort_keys=False))}</pre>",

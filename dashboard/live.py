@@ -35,25 +35,27 @@ def live_frame(rows: Iterable[Mapping[str, Any]], stages: Iterable[str] | None =
 
 
 def live_chart(frame: pd.DataFrame) -> dict:
-    """A line per job in flight: episode return over env steps (a Vega-Lite spec, drawn by ``common.chart``)."""
-    from dashboard.vega import layer, records
+    """A line per job in flight: episode return over env steps (a plotly figure, drawn by ``common.chart``)."""
+    from dashboard.plots import figure, plain_list
 
-    return layer(
+    traces = [
         {
-            "data": {"values": records(frame)},
-            "mark": {"type": "line", "point": {"size": 12}},
-            "encoding": {
-                "x": {"field": "env steps", "type": "quantitative", "title": "env steps"},
-                "y": {"field": "episode return", "type": "quantitative", "title": "episode return"},
-                "color": {"field": "run", "type": "nominal", "title": "job"},
-                "tooltip": [
-                    {"field": "run", "type": "nominal"},
-                    {"field": "env steps", "type": "quantitative", "format": ","},
-                    {"field": "episode return", "type": "quantitative", "format": ".1f"},
-                ],
-            },
-        },
-        height=280,
+            "type": "scatter",
+            "mode": "lines+markers",
+            "name": run,
+            "x": plain_list(rows["env steps"]),
+            "y": plain_list(rows["episode return"]),
+            "marker": {"size": 4},
+            "hovertemplate": f"{run}<br>step %{{x:,}}<br>return %{{y:.1f}}<extra></extra>",
+        }
+        for run, rows in frame.groupby("run", sort=False)
+    ]
+    return figure(
+        traces,
+        300,
+        xaxis={"title": {"text": "env steps"}},
+        yaxis={"title": {"text": "episode return"}},
+        legend={"title": {"text": "job"}},
     )
 
 

@@ -1,6 +1,6 @@
 """Behind the Ordering page: marginal means, effect sizes and training-reward heatmaps.
 
-Pure builders, no ``st.*`` calls: each takes a report and returns a DataFrame or a Vega-Lite spec.
+Pure builders, no ``st.*`` calls: each takes a report and returns a DataFrame or a plotly figure.
 """
 
 from __future__ import annotations
@@ -12,13 +12,13 @@ import numpy as np
 import pandas as pd
 
 from dashboard.formatting import COLORSCALE, format_number
+from dashboard.plots import figure, heatmap, plain, plain_list
 from dashboard.report_data import (
     marginal_means_by_seed,
     mean_ordering,
     parameter_names,
     seed_entry,
 )
-from dashboard.vega import SCHEMA, heatmap, layer, records
 
 __all__ = [
     "effect_sizes",
@@ -120,90 +120,110 @@ def effect_sizes(report: Mapping) -> pd.DataFrame:
     return out
 
 
+BLUE = "#636efa"
+"""The one colour of the ordering's charts: they show parameters, not runs."""
+
+
 def marginal_means_figure(report: Mapping) -> dict:
-    """One panel per parameter: its values easy → hard against their marginal mean, error bars ± std over seeds."""
+    """One panel per parameter: its values easy → hard against their marginal mean, error bars ± std over seeds.
+
+    The panels share the y axis (the reward), so their slopes compare: a steep panel is a parameter that matters.
+    """
     table = marginal_means_table(report)
     effects = effect_sizes(report).set_index("parameter")
     names = [n for n in parameter_names(report) if n in set(table.parameter)]
-    panels = []
+    if not names:  # no training rewards yet: a note, not empty axes
+        return figure(
+            [],
+            80,
+            xaxis={"visible": False},
+            yaxis={"visible": False},
+            annotations=[{"text": "No marginal means yet.", "showarrow": False, "xref": "paper", "yref": "paper"}],
+        )
+    gap = 0.06 if len(names) > 1 else 0.0
+    width = (1 - gap * (len(names) - 1)) / len(names)
+    traces, axes, titles = [], {}, []
     for i, name in enumerate(names):
         block = table[table.parameter == name].sort_values("rank")
         labels = [format_number(v) for v in block.value]
-        rows = records(
-            {"value": label, "mean": m, "low": m - (s if s == s else 0), "high": m + (s if s == s else 0), "std": s}
-            for label, m, s in zip(labels, block["mean"], block["std"], strict=True)
-        )
-        x = {
-            "field": "value",
-            "type": "nominal",
-            "sort": labels,
-            "title": f"{name} (easy → hard)",
-            "axis": {"labelAngle": 0},
-        }
-        y = {
-            "field": "mean",
-            "type": "quantitative",
-            "title": "marginal mean training reward" if i == 0 else None,
-            "scale": {"zero": False},
-        }
-        tooltip = [
-            {"field": "value", "type": "nominal", "title": name},
-            {"field": "mean", "type": "quantitative", "format": ".4g", "title": "marginal mean"},
-            {"field": "std", "type": "quantitative", "format": ".4g", "title": "std over seeds"},
-        ]
-        panels.append(
+        suffix = "" if i == 0 else str(i + 1)
+        traces.append(
             {
-                "title": {"text": f"{name} · effect {effects.loc[name, 'effect size']:.4g}", "fontSize": 13},
-                "width": 260,
-                "height": 280,
-                "data": {"values": rows},
-                "layer": [
-                    {
-                        "mark": {"type": "rule", "color": "#636efa"},
-                        "encoding": {"x": x, "y": {**y, "field": "low"}, "y2": {"field": "high"}},
-                    },
-                    {
-                        "mark": {"type": "line", "point": {"color": "#636efa"}, "color": "#636efa"},
-                        "encoding": {"x": x, "y": y, "tooltip": tooltip},
-                    },
-                ],
+                "type": "scatter",
+                "mode": "lines+markers",
+                "name": name,
+                "x": labels,
+                "y": plain_list(block["mean"]),
+                "xaxis": f"x{suffix}",
+                "yaxis": "y",
+                "showlegend": False,
+                "marker": {"color": BLUE, "size": 8},
+                "line": {"color": BLUE},
+                "error_y": {"type": "data", "array": [plain(s) or 0.0 for s in block["std"]], "color": BLUE},
+                "customdata": plain_list(block["std"]),
+                "hovertemplate": f"{name} = %{{x}}<br>marginal mean %{{y:.4g}}<br>"
+                "std over seeds %{customdata:.4g}<extra></extra>",
             }
         )
-    if not panels:  # no training rewards yet: a note, not an empty concatenation
-        note = {"data": {"values": [{"text": "No marginal means yet."}]}, "mark": {"type": "text", "fontSize": 13}}
-        return layer({**note, "encoding": {"text": {"field": "text"}}}, height=40)
-    return {"$schema": SCHEMA, "hconcat": panels, "resolve": {"scale": {"y": "shared"}}}
+        left = i * (width + gap)
+        axes[f"xaxis{suffix}"] = {
+            "domain": [left, left + width],
+            "type": "category",
+            "title": {"text": f"{name} (easy → hard)"},
+            "anchor": "y",
+        }
+        titles.append(
+            {
+                "text": f"<b>{name}</b> · effect {effects.loc[name, 'effect size']:.4g}",
+                "x": left + width / 2,
+                "xref": "paper",
+                "y": 1,
+                "yref": "paper",
+                "yanchor": "bottom",
+                "showarrow": False,
+                "font": {"size": 13},
+            }
+        )
+    return figure(
+        traces,
+        340,
+        yaxis={"title": {"text": "marginal mean training reward"}},
+        annotations=titles,
+        margin={"l": 10, "r": 10, "t": 36, "b": 10},
+        **axes,
+    )
 
 
 def effect_sizes_figure(report: Mapping) -> dict:
-    """Effect sizes as horizontal bars with their std over seeds, largest on top."""
+    """Effect sizes as horizontal bars with their std over seeds, largest on top; a whisker never goes below 0.
+
+    An effect size is a spread (max − min), never negative, so the whisker's lower end is clipped at 0.
+    """
     effects = effect_sizes(report)
-    rows = records(
-        {
-            "parameter": p,
-            "effect": e,
-            "std": s,
-            "low": max(e - (s if s == s else 0), 0.0),
-            "high": e + (s if s == s else 0),
-        }
-        for p, e, s in zip(effects.parameter, effects["effect size"], effects["std"], strict=True)
-    )
-    y = {"field": "parameter", "type": "nominal", "sort": list(effects.parameter), "title": None}
-    x = {"field": "effect", "type": "quantitative", "title": "effect size (max − min of marginal means)"}
-    tooltip = [
-        {"field": "parameter", "type": "nominal"},
-        {"field": "effect", "type": "quantitative", "format": ".4g", "title": "effect size"},
-        {"field": "std", "type": "quantitative", "format": ".4g", "title": "std over seeds"},
-    ]
-    data = {"values": rows}
-    return layer(
-        {"data": data, "mark": {"type": "bar", "color": "#636efa"}, "encoding": {"x": x, "y": y, "tooltip": tooltip}},
-        {
-            "data": data,
-            "mark": {"type": "rule", "color": "#333"},
-            "encoding": {"x": {**x, "field": "low"}, "x2": {"field": "high"}, "y": y},
+    values = [float(e) for e in effects["effect size"]]
+    stds = [s if s == s else 0.0 for s in effects["std"]]
+    trace = {
+        "type": "bar",
+        "orientation": "h",
+        "x": values,
+        "y": list(effects.parameter),
+        "marker": {"color": BLUE},
+        "error_x": {
+            "type": "data",
+            "symmetric": False,
+            "array": stds,
+            "arrayminus": [min(s, e) for s, e in zip(stds, values, strict=True)],
+            "color": "#333",
         },
-        height=40 * max(1, len(effects)) + 20,
+        "customdata": plain_list(effects["std"]),
+        "hovertemplate": "%{y}<br>effect size %{x:.4g}<br>std over seeds %{customdata:.4g}<extra></extra>",
+    }
+    return figure(
+        [trace],
+        60 + 44 * max(1, len(effects)),
+        xaxis={"title": {"text": "effect size (max − min of marginal means)"}, "rangemode": "nonnegative"},
+        yaxis={"autorange": "reversed", "type": "category"},
+        margin={"l": 10, "r": 10, "t": 10, "b": 10},
     )
 
 
@@ -248,6 +268,8 @@ def reward_heatmap(grid: pd.DataFrame, title: str = "") -> dict:
         x_title=f"{x} (easy → hard)",
         y_title=f"{y} (easy → hard)",
         scale=COLORSCALE,
-        height=min(460, 60 + 40 * len(grid)),
+        height=min(480, 120 + 44 * len(grid)),
     )
-    return {**chart, "title": title} if title else chart
+    if title:
+        chart["layout"]["title"] = {"text": title, "x": 0, "xanchor": "left", "font": {"size": 14}}
+    return chart

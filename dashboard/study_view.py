@@ -2,7 +2,7 @@
 
 A report is the JSON that ``python -m engine study`` writes (``docs/study.json`` ships with
 the product). The page shows it as the engine writes it (``engine.study_report.to_markdown``), so
-the page and ``docs/study.md`` never disagree. Pure builders, no ``st.*`` calls; the forest is a Vega-Lite spec.
+the page and ``docs/study.md`` never disagree. Pure builders, no ``st.*`` calls; the forest is a plotly figure.
 """
 
 from __future__ import annotations

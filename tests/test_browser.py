@@ -31,6 +31,16 @@ from tests.fixtures.synthetic import add_synthetic_experiment
 SHOTS = ROOT / "test-output" / "browser"
 
 
+RED, BLUE = "rgb(214, 39, 40)", "rgb(31, 119, 180)"
+"""The curriculum's and vanilla's colours (``dashboard.plots.RUN_STYLE``) as the browser writes them."""
+
+
+def line_colours(chart) -> set[str]:
+    """The stroke colours of the lines a plotly chart drew."""
+    styles = chart.locator(".scatterlayer .trace path.js-line").evaluate_all("ps => ps.map(p => p.style.stroke)")
+    return set(styles)
+
+
 @pytest.fixture(scope="module")
 def dashboard(tmp_path_factory):
     """A real dashboard on a free port over an empty store; its URL and store folder."""
@@ -120,13 +130,12 @@ def test_set_up_launch_watch_and_inspect_an_experiment(dashboard, page, tmp_path
     # Curves: the plot is drawn with the curriculum and both vanilla runs.
     page.goto(f"{url}/curves?experiment=1")
     wait_until_idle(page)
-    curves = page.locator('[data-testid="stVegaLiteChart"] svg').first
+    curves = page.locator('[data-testid="stPlotlyChart"] .js-plotly-plot').first
     expect(curves).to_be_visible(timeout=30_000)
-    expect(curves.locator(".role-legend-label text").first).to_be_visible(timeout=30_000)
-    legend = " ".join(curves.locator(".role-legend-label text").all_text_contents()).lower()
+    expect(curves.locator(".legendtext").first).to_be_visible(timeout=30_000)
+    legend = " ".join(curves.locator(".legendtext").all_text_contents()).lower()
     assert "curriculum" in legend and "vanilla" in legend
-    strokes = {p.get_attribute("stroke") for p in curves.locator(".mark-line path").all()}
-    assert {"#d62728", "#1f77b4"} <= strokes, "the curriculum and vanilla mean lines are drawn, each in its colour"
+    assert {RED, BLUE} <= line_colours(curves), "the curriculum and vanilla mean lines are drawn, each in its colour"
     page.screenshot(path=str(SHOTS / "curves.png"), full_page=True)
 
     # Compare: the real experiment beside a second (synthetic) one, a row and a forest-plot point each.
@@ -135,9 +144,9 @@ def test_set_up_launch_watch_and_inspect_an_experiment(dashboard, page, tmp_path
     page.goto(f"{url}/compare?experiments=1,{second}")
     wait_until_idle(page)
     expect(page.get_by_role("heading", name="Forest plot")).to_be_visible(timeout=30_000)
-    forest = page.locator('[data-testid="stVegaLiteChart"] svg').first
+    forest = page.locator('[data-testid="stPlotlyChart"] .js-plotly-plot').first
     expect(forest).to_be_visible(timeout=30_000)
-    points = forest.locator(".mark-symbol path")
+    points = forest.locator(".scatterlayer .points path.point")
     expect(points).to_have_count(4, timeout=30_000)  # gain and I for each of the two experiments
     page.screenshot(path=str(SHOTS / "compare.png"), full_page=True)
 
@@ -157,12 +166,15 @@ def test_the_offline_report_draws_its_charts_with_the_network_off(page, tmp_path
         errors: list[str] = []
         offline.on("pageerror", lambda e: errors.append(str(e)))
         offline.goto(path.as_uri())
-        charts = offline.locator("div[id^='chart-'] svg")
-        expect(charts).to_have_count(3, timeout=30_000)  # marginal means, effect sizes, curves
-        strokes = {e.get_attribute("stroke") for e in charts.nth(2).locator(".mark-line path").all()}
-        assert {"#d62728", "#1f77b4"} <= strokes, "the curves chart drew the curriculum and vanilla means"
-        bars = charts.nth(1).locator(".mark-rect path")
+        charts = offline.locator("div[id^='chart-'].js-plotly-plot")
+        # marginal means, effect sizes, curves, evaluation spread, transfer matrix, training rewards
+        expect(charts).to_have_count(6, timeout=30_000)
+        curves = offline.locator("#chart-2")  # the report's figures by id: figures_html numbers them in order
+        expect(curves.locator(".scatterlayer .trace").first).to_be_attached(timeout=30_000)
+        assert {RED, BLUE} <= line_colours(curves), "the curves chart drew the curriculum and vanilla means"
+        bars = offline.locator("#chart-1 .barlayer .point")
         assert bars.count() == len(report["spec"]["parameters"]), "one effect-size bar per parameter"
+        assert offline.locator("#chart-4 .heatmaplayer image").count() == 1, "the transfer matrix is drawn"
         assert errors == []
         offline.screenshot(path=str(SHOTS / "offline_report.png"), full_page=True)
     finally:
@@ -226,7 +238,7 @@ def test_the_runs_page_shows_a_live_curve_that_grows_while_a_run_trains(page, tm
             live = page.get_by_text(re.compile(r"Live: \d+ job\(s\) training, [\d,]+ episodes so far"))
             expect(live.first).to_be_visible(timeout=120_000)
             counts = []
-            chart = page.locator("[data-testid='stVegaLiteChart']")
+            chart = page.locator("[data-testid='stPlotlyChart'] .js-plotly-plot")
             charted = False  # the chart comes and goes between two stages (no job in flight): seen at some poll
             deadline = time.monotonic() + 60
             while time.monotonic() < deadline and (len(set(counts)) < 2 or not charted) and run.poll() is None:

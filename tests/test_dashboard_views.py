@@ -7,9 +7,7 @@ AppTest runs the real router (app.py) against a store that a real tiny experimen
 
 from __future__ import annotations
 
-import base64
 import html
-import io
 import itertools
 import json
 import math
@@ -18,11 +16,10 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import pyarrow as pa
 import pytest
 from streamlit.testing.v1 import AppTest
 
-from dashboard import curves_view, export, formatting, graph_view, ordering_view, report_data, results_view, vega
+from dashboard import curves_view, export, formatting, graph_view, ordering_view, plots, report_data, results_view
 from engine import planning
 from engine.results import experiment_report
 from engine.spec import ExperimentSpec
@@ -58,45 +55,23 @@ def table(at: AppTest, *columns: str):
 
 
 def figure(at: AppTest, key: str) -> dict:
-    """The Vega-Lite spec of the chart with ``key`` (``dashboard.common.chart``), with its data put back as rows.
-
-    Streamlit sends a spec's top-level data and its named datasets beside it, as Arrow tables.
-    """
+    """The plotly figure of the chart with ``key`` (``dashboard.common.chart`` puts the key in ``layout.meta``)."""
     keys = []
-    for chart in at.get("vega_lite_chart"):
-        spec = json.loads(chart.proto.spec)
-        keys.append(spec.get("usermeta", {}).get("key"))
-        if keys[-1] != key:
-            continue
-        for dataset in chart.proto.datasets:
-            spec.setdefault("datasets", {})[dataset.name] = arrow_rows(dataset.data.data)
-        if chart.proto.data.data:
-            spec["data"] = {"values": arrow_rows(chart.proto.data.data)}
-        return spec
+    for chart in at.get("plotly_chart"):
+        fig = json.loads(chart.proto.spec)
+        keys.append((fig.get("layout", {}).get("meta") or {}).get("key"))
+        if keys[-1] == key:
+            return fig
     raise AssertionError(f"no chart with key {key!r}; keys: {keys}")
 
 
-def arrow_rows(raw: bytes) -> list[dict]:
-    """An Arrow IPC stream's rows."""
-    return pa.ipc.open_stream(raw).read_all().to_pylist()
-
-
-def views(spec: dict):
-    """Every view of a spec, the spec itself first: layers, concatenated panels and a facet's spec, nested."""
-    yield spec
-    for child in [*spec.get("layer", []), *spec.get("hconcat", []), *([spec["spec"]] if "spec" in spec else [])]:
-        yield from views(child)
-
-
-def rows_of(spec: dict, view: dict) -> list[dict]:
-    """The rows a view draws: its own data, a named dataset of the spec, or the spec's top-level data."""
-    data = view.get("data") or spec.get("data") or {}
-    return data["values"] if "values" in data else spec["datasets"][data["name"]]
-
-
-def marks(spec: dict, kind: str) -> list[dict]:
-    """The views of ``spec`` that draw marks of ``kind`` (``line``, ``point``, ``text``…)."""
-    return [v for v in views(spec) if isinstance(v.get("mark"), dict) and v["mark"]["type"] == kind]
+def traces(fig: dict, kind: str | None = None, **where) -> list[dict]:
+    """The traces of ``fig`` of type ``kind`` (``scatter``, ``box``, ``heatmap``…) whose fields equal ``where``'s."""
+    return [
+        t
+        for t in fig["data"]
+        if (kind is None or t.get("type", "scatter") == kind) and all(t.get(k) == v for k, v in where.items())
+    ]
 
 
 def graph_data(doc: str) -> tuple[list[dict], list[dict]]:
@@ -169,12 +144,14 @@ def test_ordering_page_shows_the_stored_marginal_means_and_effect_sizes(monkeypa
     assert effects["relative"].max() == pytest.approx(1.0)
     assert any("done" in c.value for c in at.caption)
     chart = figure(at, "marginal_means_chart")
-    assert len(chart["hconcat"]) == len(real["spec"]["parameters"]), "one panel per parameter"
-    for name, panel in zip(real["spec"]["parameters"], chart["hconcat"], strict=True):
+    panels = traces(chart, "scatter")
+    assert [t["name"] for t in panels] == list(real["spec"]["parameters"]), "one panel per parameter"
+    assert len({t["xaxis"] for t in panels}) == len(panels) and {t["yaxis"] for t in panels} == {"y"}, "y shared"
+    for name, panel in zip(real["spec"]["parameters"], panels, strict=True):
         block = means[means.parameter == name].sort_values("rank")
-        drawn = panel["data"]["values"]
-        assert [r["mean"] for r in drawn] == pytest.approx(list(block["mean"])), "easy → hard, as the table"
-        assert [r["high"] - r["low"] for r in drawn] == pytest.approx(list(2 * block["std"])), "± std whiskers"
+        assert panel["y"] == pytest.approx(list(block["mean"])), "easy → hard, as the table"
+        assert [float(v) for v in panel["x"]] == list(block.value)
+        assert panel["error_y"]["array"] == pytest.approx(list(block["std"])), "± std whiskers"
 
 
 def test_ordering_heatmap_view_comes_from_the_url(monkeypatch, finished_store, real):
@@ -182,12 +159,10 @@ def test_ordering_heatmap_view_comes_from_the_url(monkeypatch, finished_store, r
     assert at.selectbox(key="heat_x").value == "m"
     assert at.selectbox(key="heat_y").value == "g"
     assert at.selectbox(key="heat_seed").value == 1
-    heat = figure(at, "reward_heatmap")
-    cells = heat["data"]["values"]
+    (heat,) = figure(at, "reward_heatmap")["data"]
     rewards = {(r["combination"]["g"], r["combination"]["m"]): r["reward"] for r in real["seeds"][1]["train_rewards"]}
-    assert len(cells) == len(rewards)
-    for cell in cells:  # rows g (y), columns m (x)
-        assert cell["value"] == pytest.approx(rewards[(float(cell["y"]), float(cell["x"]))])
+    cells = {(float(y), float(x)): heat["z"][i][j] for i, y in enumerate(heat["y"]) for j, x in enumerate(heat["x"])}
+    assert cells == pytest.approx(rewards), "rows g (y), columns m (x): every cell the stored training reward"
     assert at.query_params["x"] == "m" and at.query_params["seed"] == "1"
 
 
@@ -212,11 +187,17 @@ def test_graph_page_lists_the_stored_path_as_phases(monkeypatch, finished_store,
     assert len(drawn) == len(entry["edges"])
     counts = table(at, "path", "seeds", "share")
     assert counts.seeds.sum() == len(real["seeds"])
-    matrix = figure(at, "transfer_matrix")["data"]["values"]
-    assert len(matrix) == 4 * 4 and all(math.isfinite(cell["value"]) for cell in matrix)
-    pairs = {(cell["y"], cell["x"]) for cell in matrix}
+    (matrix,) = figure(at, "transfer_matrix")["data"]
+    assert matrix["type"] == "heatmap" and len(matrix["z"]) == 4 and all(len(row) == 4 for row in matrix["z"])
+    assert all(math.isfinite(v) for row in matrix["z"] for v in row)
     every = {label(c["combination"], names) for c in entry["train_rewards"]}
-    assert pairs == {(a, b) for a in every for b in every}, "trained on × evaluated on, as plain text"
+    assert set(matrix["y"]) == set(matrix["x"]) == every, "trained on × evaluated on, as plain text"
+    stored = {
+        (label(e["trained_on"], names), label(e["evaluated_on"], names)): e["reward"] for e in entry["evaluations"]
+    }
+    assert {(a, b): matrix["z"][i][j] for i, a in enumerate(matrix["y"]) for j, b in enumerate(matrix["x"])} == (
+        pytest.approx(stored)
+    ), "each cell the stored Eval(M_a, b)"
 
 
 def test_graph_seed_and_switches_come_from_the_url(monkeypatch, finished_store, real):
@@ -278,17 +259,14 @@ def test_curves_page_shows_every_seed_and_the_paired_comparison(monkeypatch, fin
     cost = next(c.value for c in at.caption if c.value.startswith("Design cost"))
     assert "own grid trainings 2,048, other seeds' grid trainings 2,048, evaluations 6,400" in cost
     chart = figure(at, "curves_chart")
-    drawn = [chart["datasets"][f"mean {i}"] for i in range(3)]
-    assert all(drawn), "each run's mean line has its points"
-    names = {r["run"] for rows in drawn for r in rows}
-    assert sum("mean of 2 seeds" in n for n in names) == 3, "curriculum, vanilla and vanilla + design cost"
-    hover = [[t["field"] for t in v["encoding"]["tooltip"]] for v in marks(chart, "point")]
-    assert hover and all("low" not in fields for fields in hover), "no CI of a mean to hover (it would read 0.0)"
+    means = [t for t in traces(chart, "scatter") if "(mean of" in t["name"]]
+    assert [t["legendgroup"] for t in means] == ["vanilla_design_cost", "vanilla", "curriculum"], "curriculum on top"
+    assert all(len(t["x"]) == len(t["y"]) > 1 for t in means), "each run's mean line has its points"
+    assert all("mean of 2 seeds" in t["name"] for t in means), "curriculum, vanilla and vanilla + design cost"
+    assert [t["line"]["color"] for t in means] == [plots.RUN_STYLE[t["legendgroup"]]["color"] for t in means]
+    assert all("CI" not in t["hovertemplate"] for t in means), "no CI of a mean to hover"
     t = max(e["curriculum"]["timesteps"] for e in real["seeds"])
-    domains = [v["encoding"]["x"]["scale"]["domain"] for v in views(chart) if "x" in v.get("encoding", {})]
-    assert domains and all(d == pytest.approx([0, 1.03 * t]) for d in domains), (
-        "the x axis starts on the curriculum's t"
-    )
+    assert chart["layout"]["xaxis"]["range"] == pytest.approx([0, 1.03 * t]), "the x axis starts on the curriculum's t"
 
 
 def test_curves_page_shows_every_evaluation_episode_beside_the_means(monkeypatch, finished_store):
@@ -296,20 +274,15 @@ def test_curves_page_shows_every_evaluation_episode_beside_the_means(monkeypatch
     spread = figure(at, "eval_spread_chart")
     with Store(finished_store) as store:
         runs = store.runs(1)
-    (points,) = marks(spread, "point")
-    (box,) = marks(spread, "boxplot")
-    assert box["mark"]["extent"] == "min-max", "the box spans every episode"
-    (mean,) = marks(spread, "tick")
-    assert mean["encoding"]["y"]["aggregate"] == "mean"
-    drawn = points["data"]["values"]
+    boxes = traces(spread, "box")
+    assert all(b["boxpoints"] == "all" and b["boxmean"] is True for b in boxes), "every episode, and the mean"
     for kind, label in (("curriculum", "curriculum run"), ("vanilla", "vanilla run (same t)")):
-        mine = [r for r in drawn if r["run"] == label]
+        (mine,) = traces(spread, "box", name=label)
         expected = [r for seed in (0, 1) for r in runs[(seed, kind)]["eval_returns"]]  # straight from the store
-        assert [r["return"] for r in mine] == pytest.approx(expected)
-        assert [r["seed"] for r in mine] == [
-            f"seed {seed}" for seed in (0, 1) for _ in runs[(seed, kind)]["eval_returns"]
-        ]
-    assert len({r["run"] for r in drawn}) == 3
+        assert mine["y"] == pytest.approx(expected)
+        assert mine["x"] == [f"seed {seed}" for seed in (0, 1) for _ in runs[(seed, kind)]["eval_returns"]]
+        assert mine["marker"]["color"] == plots.RUN_STYLE[kind]["color"]
+    assert len(boxes) == 3
 
 
 def test_curves_settings_come_from_the_url(monkeypatch, finished_store, real):
@@ -319,19 +292,26 @@ def test_curves_settings_come_from_the_url(monkeypatch, finished_store, real):
     assert at.selectbox(key="curves_seed").value == 1
     assert at.toggle(key="curves_whole").value is True
     chart = figure(at, "curves_chart")
-    scaled = [v for v in views(chart) if "scale" in v.get("encoding", {}).get("x", {})]
-    assert not scaled, "the whole design-cost run is in view"
-    seed_lines = {(r["run"], r["seed"]) for r in chart["datasets"]["seeds"]}
-    assert ("curriculum run", "seed 1") in seed_lines and len(seed_lines) == 3 * 2
+    assert "range" not in chart["layout"]["xaxis"], "the whole design-cost run is in view"
+    seed_lines = [t for t in chart["data"] if t["legendgroup"].endswith(" seeds")]
+    assert len(seed_lines) == 3 * 2 and any(
+        "curriculum run" in t["hovertemplate"] and "seed 1" in t["hovertemplate"] for t in seed_lines
+    )
+    curve = real["seeds"][1]["curriculum"]["curve"]
+    (mine,) = [t for t in seed_lines if t["legendgroup"] == "curriculum seeds" and "seed 1<" in t["hovertemplate"]]
+    assert mine["x"] == [p[0] for p in curve], "every episode of the seed's own curve"
     names = list(real["spec"]["parameters"])
     phases = real["seeds"][1]["curriculum"]["phases"]
-    labels = [r for v in marks(chart, "text") for r in rows_of(chart, v)]
+    labels = chart["layout"]["annotations"]
     assert sorted(r["text"] for r in labels) == [f"P{i}" for i in range(1, len(phases) + 1)]
-    assert [r["hover"].split(": ", 1)[1] for r in sorted(labels, key=lambda r: r["text"])] == [
+    assert [r["hovertext"].split(": ", 1)[1] for r in sorted(labels, key=lambda r: r["text"])] == [
         label(p, names) for p in phases
     ]
+    assert len(chart["layout"]["shapes"]) == len(phases), "a dashed line where each phase begins"
     grid = figure(at, "grid_curves_chart")
-    assert len({r["combination"] for r in grid["data"]["values"]}) == len(real["seeds"][1]["grid_curves"])
+    assert len(grid["data"]) == len(real["seeds"][1]["grid_curves"])
+    assert len({t["line"]["color"] for t in grid["data"]}) == len(grid["data"]), "a colour per combination"
+    assert "seed 1" in grid["layout"]["title"]["text"], "the chart says which seed it shows"
     assert at.query_params["smooth"] == "0.3"
 
 
@@ -465,7 +445,8 @@ def test_report_html_is_standalone(real):
     assert srcdoc, "the graph is embedded"
     graph = html.unescape(srcdoc.group(1))
     assert graph_view.external_resources(graph) == [] and "new vis.Network" in graph
-    assert doc.count('<script>vegaEmbed("#chart-') == 3
+    assert doc.count('<script>Plotly.newPlot("chart-') == 6, "means, effects, curves, spread, matrix, rewards"
+    assert doc.count("<script>/**") <= 2 and doc.count("plotly.js v") >= 1, "plotly.js inlined once"
     value = real["summary"]["vs_vanilla"]["improvement"]["value"]
     assert "tiny pendulum" in doc and f"I = {100 * value:+.1f} %".replace("-", "−") in doc
     assert "How to read this" in doc
@@ -474,21 +455,21 @@ def test_report_html_is_standalone(real):
 def test_phase_labels_name_every_phase_once_above_the_data_without_overlap(grid81):
     names = list(grid81["spec"]["parameters"])
     spec = curves_view.curves_figure(grid81, 0.6)
-    rows = marks(spec, "text")
+    labels = spec["layout"]["annotations"]
     shown, by_row = [], {}
-    for view in rows:
-        assert view["mark"]["y"] < 0 and view["mark"]["clip"] is False, "above the plotting area, never on the data"
-        for r in rows_of(spec, view):
-            seed, phase, combination = re.fullmatch(
-                r"seed (\d+), phase (\d+) from step [\d,]+: (.*)", r["hover"]
-            ).groups()
-            assert r["text"] == f"s{seed}·P{phase}"
-            shown.append((combination, int(seed)))
-            by_row.setdefault(view["mark"]["y"], []).append(r["step"])
+    for r in labels:
+        assert r["yref"] == "paper" and r["y"] == 1 and r["yanchor"] == "bottom", "above the plot, never on the data"
+        seed, phase, combination = re.fullmatch(
+            r"seed (\d+), phase (\d+) from step [\d,]+: (.*)", r["hovertext"]
+        ).groups()
+        assert r["text"] == f"s{seed}·P{phase}"
+        shown.append((combination, int(seed)))
+        by_row.setdefault(r["yshift"], []).append(r["x"])
     phases = [(label(p, names), e["seed"]) for e in grid81["seeds"] for p in e["curriculum"]["phases"]]
     assert sorted(shown) == sorted(phases), "every seed's every phase is named once"
-    assert len(by_row) == len(rows) > 1, "one height per row of labels, and the seeds' labels need several"
-    assert sorted(by_row) == [-4 - 20 * i for i in reversed(range(len(by_row)))], "rows 20 px apart"
+    assert len(by_row) > 1, "the seeds' labels need several rows"
+    assert sorted(by_row) == [2 + 16 * i for i in range(len(by_row))], "rows 16 px apart"
+    assert spec["layout"]["margin"]["t"] >= 16 * len(by_row), "the top margin holds every row"
     t = max(e["curriculum"]["timesteps"] for e in grid81["seeds"])
     for xs in by_row.values():
         xs.sort()
@@ -518,23 +499,70 @@ def test_band_has_no_ci_of_the_mean_where_the_coverage_benchmark_gives_none():
     )
 
 
-def test_curves_legend_says_which_band_and_seeds_get_their_own_colours(grid81):
+def test_curves_legend_says_which_band_and_seed_lines_wear_their_runs_colour(grid81):
     spec = curves_view.curves_figure(grid81, 0.0, show_seeds=True, band_kind="std")
-    titles = {
-        v["encoding"]["color"]["legend"]["title"] for v in marks(spec, "line") if "legend" in v["encoding"]["color"]
-    }
-    assert any(t.endswith("band: ± std over seeds") for t in titles), "the legend says which band"
-    (seed_lines,) = [v for v in marks(spec, "line") if v["encoding"]["color"]["field"] == "seed"]
-    colour, dash = seed_lines["encoding"]["color"]["scale"], seed_lines["encoding"]["strokeDash"]["scale"]
-    drawn = spec["datasets"]["seeds"]
-    assert sorted({r["seed"] for r in drawn}) == sorted(colour["domain"]) == [f"seed {s}" for s in (0, 1)]
-    assert len(set(map(str, colour["range"]))) == len(colour["domain"]), "one colour per seed, a different one each"
-    assert {r["run"] for r in drawn} == set(dash["domain"]) and len(set(map(str, dash["range"]))) == 3, (
-        "each run has its own line style"
-    )
-    assert spec["resolve"]["scale"]["color"] == "independent", "the seeds' colours apart from the runs'"
+    assert spec["layout"]["legend"]["title"]["text"].endswith("band: ± std over seeds"), "the legend says which band"
+    seed_lines = [t for t in spec["data"] if t["legendgroup"].endswith(" seeds")]
+    assert len(seed_lines) == 3 * 2
+    for t in seed_lines:
+        kind = t["legendgroup"].removesuffix(" seeds")
+        assert t["line"]["color"] == plots.RUN_STYLE[kind]["color"], "a seed's line is coloured by its run kind"
+        assert t["line"]["dash"] == plots.RUN_STYLE[kind]["dash"]
+    assert sum(t["showlegend"] for t in seed_lines) == 3, "one legend entry per run kind, not per seed"
     with pytest.raises(ValueError, match="band_kind"):
         curves_view.curves_figure(grid81, band_kind="iqr")
+
+
+def test_the_target_phase_is_drawn_when_seeds_train_for_different_t(tmp_path):
+    """Seed 0 trains 12,288 steps and seeds 1-2 16,384: the mean stops at 12,288, and the longer seeds' mean goes on,
+    dotted, to 16,384, computed here by hand from their curves."""
+    with Store(tmp_path) as store:
+        rep = experiment_report(store, add_synthetic_experiment(store, 2, 2, seeds=(0, 1, 2)))
+    ends = [12_288, 16_384, 16_384]
+    for entry, end in zip(rep["seeds"], ends, strict=True):
+        run = entry["curriculum"]
+        run["curve"] = [[step, float(step) / 1000 + entry["seed"]] for step in range(256, end + 1, 256)]
+        run["timesteps"] = end
+    spec = curves_view.curves_figure(rep, 0.0)
+    (mean,) = [t for t in spec["data"] if t["legendgroup"] == "curriculum" and "(mean of 3 seeds)" in t["name"]]
+    assert max(mean["x"]) == pytest.approx(12_288), "the mean of all three stops where seed 0 stops"
+    (tail,) = [t for t in spec["data"] if t["legendgroup"] == "curriculum" and "train on" in t["name"]]
+    assert tail["line"]["dash"] == "dot" and max(tail["x"]) == pytest.approx(16_384)
+    assert set(tail["customdata"]) == {2}, "two of three seeds go on"
+    for step, value in zip(tail["x"], tail["y"], strict=True):
+        assert value == pytest.approx(np.mean([step / 1000 + 1, step / 1000 + 2])), "the mean of seeds 1 and 2"
+    assert spec["layout"]["xaxis"]["range"][1] >= 16_384, "the axis spans the longest t"
+
+
+def test_grid_curves_give_every_combination_its_own_colour_easy_to_hard(grid81):
+    spec = curves_view.grid_curves_figure(grid81, None)
+    colours = [t["line"]["color"] for t in spec["data"]]
+    assert len(colours) == 81 and len(set(colours)) == 81, "no two combinations share a colour"
+    assert "mean over 2 seeds" in spec["layout"]["title"]["text"]
+
+
+def test_effect_size_whiskers_never_go_below_zero(grid81):
+    (bar,) = ordering_view.effect_sizes_figure(grid81)["data"]
+    effects = ordering_view.effect_sizes(grid81)
+    assert bar["x"] == pytest.approx(list(effects["effect size"]))
+    lows = [x - m for x, m in zip(bar["x"], bar["error_x"]["arrayminus"], strict=True)]
+    assert all(low >= 0 for low in lows), "a max − min quantity's whisker stops at 0"
+    assert bar["error_x"]["array"] == pytest.approx(list(effects["std"].fillna(0)))
+
+
+def test_every_chart_wears_the_house_template_and_saves_a_named_png(grid81):
+    figures = [
+        curves_view.curves_figure(grid81),
+        curves_view.eval_spread_figure(grid81),
+        curves_view.grid_curves_figure(grid81, 0),
+        ordering_view.marginal_means_figure(grid81),
+        ordering_view.effect_sizes_figure(grid81),
+    ]
+    for fig in figures:
+        assert fig["layout"]["template"] is plots.TEMPLATE
+        json.dumps(fig, allow_nan=False)  # plain JSON: no NaN, no numpy
+    settings = plots.config("experiment-3-curves")
+    assert settings["displaylogo"] is False and settings["toImageButtonOptions"]["filename"] == "experiment-3-curves"
 
 
 def test_ema_smooths_like_tensorboard():
@@ -686,10 +714,14 @@ def test_compare_page_shows_each_experiment_with_its_intervals(monkeypatch, two_
     low = float(helps.split("[")[1].split(",")[0].replace("−", "-"))
     assert low > 0, "an effect of +30 against a noise of about 7 is outside the interval of no difference"
     forest = figure(at, "compare_forest")
-    dots = [[r for r in v["data"]["values"] if r["value"] is not None] for v in marks(forest, "point")]
-    assert [len(d) for d in dots] == [2, 2], "gain and I, one row per experiment"
-    assert {r["row"]: r["value"] for r in dots[0]} == pytest.approx(gains), "each experiment's dot at its gain"
-    assert all(r["low"] < r["value"] < r["high"] for r in dots[0]), "whiskers on both sides (3 seeds each)"
+    dots = traces(forest, "scatter")
+    assert [sum(v is not None for v in d["x"]) for d in dots] == [2, 2], "gain and I, one row per experiment"
+    assert dict(zip(dots[0]["y"], dots[0]["x"], strict=True)) == pytest.approx(gains), "each dot at its gain"
+    whiskers = dots[0]["error_x"]
+    assert all(p > 0 and m > 0 for p, m in zip(whiskers["array"], whiskers["arrayminus"], strict=True)), (
+        "whiskers on both sides (3 seeds each)"
+    )
+    assert forest["layout"]["yaxis"]["categoryarray"] == list(gains), "one row per experiment, in the order picked"
     at.radio(key="compare_against").set_value("vs_vanilla_design_cost").run()
     assert at.query_params["against"] == "vs_vanilla_design_cost"
 
@@ -790,27 +822,19 @@ def test_a_done_experiments_drawing_is_made_once_and_a_changed_one_again(monkeyp
     assert len(calls) == 5
 
 
-def test_a_heatmap_past_1600_cells_is_one_image_of_exact_colours():
-    """41 × 41 cells: a PNG pixel per cell, the least value the first stop, the greatest the last, NaN clear."""
-    from PIL import Image
-
-    values = np.arange(41 * 41, dtype=float).reshape(41, 41)
+def test_a_256_by_256_heatmap_is_one_trace_of_every_cell():
+    """A 256-combination transfer matrix is one go.Heatmap trace holding all 65,536 values, NaN a gap."""
+    values = np.arange(256 * 256, dtype=float).reshape(256, 256)
     values[3, 5] = math.nan
-    grid = pd.DataFrame(values, index=[f"r{i}" for i in range(41)], columns=[f"c{j}" for j in range(41)])
-    small = vega.heatmap(grid.iloc[:40, :40], value="v", x_title="x", y_title="y", scale=formatting.COLORSCALE)
-    assert [v["mark"]["type"] for v in small["layer"]] == ["rect", "text"], "1,600 cells are still drawn as cells"
-    spec = vega.heatmap(grid, value="v", x_title="x", y_title="y", scale=formatting.COLORSCALE)
-    image, legend = spec["layer"]
-    assert image["mark"]["type"] == "image" and image["mark"]["smooth"] is False
-    url = image["data"]["values"][0]["url"]
-    png = Image.open(io.BytesIO(base64.b64decode(url.removeprefix("data:image/png;base64,"))))
-    assert png.size == (41, 41)
-    pixels = np.asarray(png)
-    rgb = lambda hexcode: [int(hexcode[i : i + 2], 16) for i in (1, 3, 5)]  # noqa: E731
-    assert list(pixels[0, 0, :3]) == rgb(formatting.COLORSCALE[0]) and pixels[0, 0, 3] == 255
-    assert list(pixels[40, 40, :3]) == rgb(formatting.COLORSCALE[-1])
-    assert pixels[3, 5, 3] == 0, "an empty cell is transparent"
-    assert [r["value"] for r in legend["data"]["values"]] == [0.0, 41 * 41 - 1], "the legend spans the values"
+    grid = pd.DataFrame(values, index=[f"r{i}" for i in range(256)], columns=[f"c{j}" for j in range(256)])
+    (trace,) = plots.heatmap(grid, value="v", x_title="x", y_title="y", scale=formatting.COLORSCALE)["data"]
+    assert trace["type"] == "heatmap" and len(trace["z"]) == 256 and all(len(row) == 256 for row in trace["z"])
+    assert trace["z"][3][5] is None and trace["z"][255][255] == 256 * 256 - 1
+    assert "texttemplate" not in trace, "no numbers written into 65,536 cells"
+    assert trace["colorscale"][0] == [0.0, formatting.COLORSCALE[0]] and trace["colorscale"][-1][1] == "#fde725"
+    small = plots.heatmap(grid.iloc[:6, :6], value="v", x_title="x", y_title="y")
+    assert small["layout"]["xaxis"]["tickvals"] == [f"c{j}" for j in range(6)], "every column labelled"
+    assert small["layout"]["yaxis"]["autorange"] == "reversed", "the first row on top"
 
 
 def test_seeds_keep_their_order_and_empty_rows_their_place(tmp_path):
@@ -820,14 +844,13 @@ def test_seeds_keep_their_order_and_empty_rows_their_place(tmp_path):
         rep = experiment_report(store, add_synthetic_experiment(store, 2, 2, seeds=(2, 10, 3)))
     order = [f"seed {s}" for s in report_data.seeds(rep)]
     assert sorted(order) != order, "the fixture's seeds would sort differently as text"
-    (points,) = marks(curves_view.eval_spread_figure(rep), "point")
-    assert points["encoding"]["x"]["sort"] == order
+    spread = curves_view.eval_spread_figure(rep)
+    assert spread["layout"]["xaxis"]["categoryarray"] == order
     grid = pd.DataFrame([[1.0, 2.0], [math.nan, math.nan]], index=["a", "b"], columns=["c", "d"])
-    heat = vega.heatmap(grid, value="v", x_title="x", y_title="y")
-    (cells,) = marks(heat, "rect")
-    assert cells["encoding"]["y"]["scale"]["domain"] == ["a", "b"] and len(heat["data"]["values"]) == 2
-    hover = [[t["field"] for t in v["encoding"]["tooltip"]] for v in marks(curves_view.curves_figure(rep), "point")]
-    assert hover and all("low" not in fields and "high" not in fields for fields in hover)
+    (cells,) = plots.heatmap(grid, value="v", x_title="x", y_title="y")["data"]
+    assert cells["y"] == ["a", "b"] and cells["z"] == [[1.0, 2.0], [None, None]], "row b kept, blank"
+    means = [t for t in curves_view.curves_figure(rep)["data"] if "(mean of" in t.get("name", "")]
+    assert means and all("CI" not in t["hovertemplate"] for t in means)
 
 
 @pytest.mark.parametrize(

@@ -22,7 +22,7 @@ from engine.errors import SpecError
 from engine.keys import grid_keys
 from engine.store import Store
 from tests.conftest import ROOT, run_cli
-from tests.test_dashboard_views import figure, marks
+from tests.test_dashboard_views import figure, traces
 
 TINY_HP = {"n_steps": 128, "batch_size": 64, "n_epochs": 1, "policy_kwargs": {"net_arch": [16]}}
 TINY_STUDY = {
@@ -323,8 +323,8 @@ def test_the_study_page_shows_the_report_its_forest_and_links_to_compare(monkeyp
     link = "compare?experiments=" + ",".join(str(ids[f"Tiny study · pend · {p}"]) for p in ("fixed", "warm"))
     assert link in text
     forest = figure(at, "study_forest")
-    panels = [v["data"]["values"] for v in marks(forest, "point")]
-    assert [len(rows) for rows in panels] == [4, 4], "I and P(C > V), one row per environment and policy"
+    panels = traces(forest, "scatter")
+    assert [len(p["y"]) for p in panels] == [4, 4], "I and P(C > V), one row per environment and policy"
     rep = json.loads((folder / "report.json").read_text())
     done = [
         f"{env['name']} · {p['policy']}"
@@ -332,7 +332,7 @@ def test_the_study_page_shows_the_report_its_forest_and_links_to_compare(monkeyp
         for p in env["policies"]
         if p["status"] == "done"
     ]
-    assert [r["row"] for r in panels[0]] == [r["row"] for r in panels[1]] == done
+    assert panels[0]["y"] == panels[1]["y"] == done
     at.radio(key="study_against").set_value("vs_vanilla_design_cost").run()
     assert (
         at.query_params["against"] == ["vs_vanilla_design_cost"]

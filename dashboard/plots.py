@@ -1,0 +1,184 @@
+"""Plotly figures: the theme, the run kinds' colours, the pieces every chart builder shares, and HTML offline.
+
+Every chart of the dashboard and of the offline report is a plotly figure, kept as a plain
+dict (``{"data": [...], "layout": {...}}``) so that a builder costs no validation of its own,
+a figure can be cached and shared, and tests read it back as JSON. Pages draw them with
+``dashboard.common.chart`` (``st.plotly_chart``); the exported report with ``figures_html``,
+which inlines plotly.js once.
+
+One template (``TEMPLATE``) and one colour per run kind (``RUN_STYLE``) on every page: the
+curriculum is red wherever it is drawn, vanilla at the same t blue, vanilla charged the design
+cost grey, domain randomization green.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+__all__ = [
+    "LABELLED",
+    "RUN_STYLE",
+    "TEMPLATE",
+    "config",
+    "fade",
+    "figure",
+    "figures_html",
+    "heatmap",
+    "plain",
+    "plain_list",
+]
+
+RUN_STYLE = {
+    "curriculum": {"label": "curriculum run", "color": "#d62728", "dash": "solid"},
+    "vanilla": {"label": "vanilla run (same t)", "color": "#1f77b4", "dash": "dash"},
+    "vanilla_design_cost": {"label": "vanilla run (t + design cost)", "color": "#7f7f7f", "dash": "dashdot"},
+    "domain_randomization": {"label": "domain randomization", "color": "#2ca02c", "dash": "dot"},
+}
+"""Each kind of run, by its key in a seed's report entry: its name, colour and line style on every chart."""
+
+TEMPLATE = {
+    "layout": {
+        "font": {"family": "system-ui, -apple-system, 'Segoe UI', sans-serif", "size": 13, "color": "#262730"},
+        "paper_bgcolor": "white",
+        "plot_bgcolor": "white",
+        "colorway": ["#d62728", "#1f77b4", "#7f7f7f", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf"],
+        "hoverlabel": {"font": {"size": 12}, "namelength": -1},
+        "hovermode": "closest",
+        "legend": {"font": {"size": 12}},
+        "margin": {"l": 10, "r": 10, "t": 40, "b": 10},
+        "xaxis": {
+            "gridcolor": "#ececec",
+            "linecolor": "#bbb",
+            "zerolinecolor": "#d0d0d0",
+            "automargin": True,
+            "ticks": "outside",
+            "tickcolor": "#bbb",
+        },
+        "yaxis": {
+            "gridcolor": "#ececec",
+            "linecolor": "#bbb",
+            "zerolinecolor": "#d0d0d0",
+            "automargin": True,
+            "ticks": "outside",
+            "tickcolor": "#bbb",
+        },
+    }
+}
+"""The one template of every chart (Streamlit's own chart theme is off, so the page and the report look alike)."""
+
+LABELLED = 60
+"""A heatmap labels every row and column up to this many; past it plotly picks which ticks to label."""
+
+
+def plain(value: Any) -> Any:
+    """A number as JSON holds it: numpy numbers made Python ones, NaN and infinities ``None`` (a gap)."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        value = float(value)
+        return value if math.isfinite(value) else None
+    if value is pd.NA or value is pd.NaT:
+        return None
+    return value
+
+
+def plain_list(values: Iterable[Any]) -> list:
+    """``plain`` of each value: a column of a trace."""
+    return [plain(v) for v in values]
+
+
+def fade(color: str, opacity: float) -> str:
+    """``#rrggbb`` as ``rgba(r,g,b,opacity)``: a band's fill in its line's colour.
+
+    >>> fade("#d62728", 0.2)
+    'rgba(214,39,40,0.2)'
+    """
+    r, g, b = (int(color[i : i + 2], 16) for i in (1, 3, 5))
+    return f"rgba({r},{g},{b},{opacity:g})"
+
+
+def figure(data: Sequence[Mapping], height: int, **layout: Any) -> dict:
+    """A figure of ``data`` traces in the house template, ``height`` pixels tall, filling its container's width."""
+    return {"data": list(data), "layout": {"template": TEMPLATE, "height": height, **layout}}
+
+
+def config(name: str) -> dict:
+    """The plotly config of a chart: no plotly logo, and the camera saves a PNG named ``name``.png at twice the size."""
+    return {
+        "displaylogo": False,
+        "toImageButtonOptions": {"format": "png", "filename": name, "scale": 2},
+        "modeBarButtonsToRemove": ["lasso2d", "select2d"],
+    }
+
+
+def heatmap(
+    grid: pd.DataFrame,
+    *,
+    value: str,
+    x_title: str,
+    y_title: str,
+    numbers: bool = True,
+    height: int = 420,
+    scale: Sequence[str] = (),
+) -> dict:
+    """``grid`` (rows down, columns across, both in their order) as one ``go.Heatmap`` trace; hover reads a cell.
+
+    The first row is at the top. ``value`` names the colour bar and the hover; ``numbers`` writes
+    each cell's value in it (4 significant digits) while the grid has at most ``LABELLED`` columns
+    and rows. Every row and column is labelled up to ``LABELLED`` of them. Empty cells (NaN) stay blank.
+    ``scale`` is the colour scale's stops, low to high.
+    """
+    x_name, y_name = str(grid.columns.name or "x"), str(grid.index.name or "y")
+    columns, index = [str(c) for c in grid.columns], [str(i) for i in grid.index]
+    z = [[plain(v) for v in row] for row in grid.to_numpy(dtype=float)]
+    trace: dict[str, Any] = {
+        "type": "heatmap",
+        "x": columns,
+        "y": index,
+        "z": z,
+        "hoverongaps": False,
+        "colorbar": {"title": {"text": value, "side": "right"}, "thickness": 14},
+        "hovertemplate": f"{y_name}: %{{y}}<br>{x_name}: %{{x}}<br>{value}: %{{z:.4g}}<extra></extra>",
+    }
+    if scale:
+        trace["colorscale"] = [[i / (len(scale) - 1), c] for i, c in enumerate(scale)]
+    small = len(columns) <= LABELLED and len(index) <= LABELLED
+    if numbers and small and grid.size <= 400:
+        trace["texttemplate"] = "%{z:.4g}"
+        trace["textfont"] = {"size": 11}
+    every = {"tickmode": "array"} if small else {}
+    x_axis = {"title": {"text": x_title}, "type": "category", "tickangle": -40, "showgrid": False, **every}
+    y_axis = {"title": {"text": y_title}, "type": "category", "autorange": "reversed", "showgrid": False, **every}
+    if small:
+        x_axis["tickvals"], y_axis["tickvals"] = columns, index
+    return figure([trace], height, xaxis=x_axis, yaxis=y_axis)
+
+
+def figures_html(figures: Sequence[tuple[Mapping, str]], prefix: str = "chart") -> list[str]:
+    """Each (figure, file name) as an HTML fragment that draws it offline; the first carries plotly.js inline.
+
+    The figure is JSON with every ``<`` written ``\\u003c``, so no label can close the script.
+    """
+    from plotly.offline import get_plotlyjs  # plotly's own bundle: 4.8 MB, read once per report
+
+    out = []
+    for i, (fig, name) in enumerate(figures):
+        lead = "<script>" + get_plotlyjs().replace("</script", "<\\/script") + "</script>" if i == 0 else ""
+        data = json.dumps(fig.get("data", []), allow_nan=False).replace("<", "\\u003c")
+        layout = {k: v for k, v in fig.get("layout", {}).items() if k != "width"}  # the page's width
+        layout = json.dumps(layout, allow_nan=False).replace("<", "\\u003c")
+        settings = json.dumps({**config(name), "responsive": True})
+        element = f"{prefix}-{i}"
+        out.append(
+            f'{lead}<div id="{element}" class="chart"></div>'
+            f'<script>Plotly.newPlot("{element}", {data}, {layout}, {settings});</script>'
+        )
+    return out
