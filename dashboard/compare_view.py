@@ -248,7 +248,7 @@ def mean_curves_figure(overviews: Sequence[Mapping], smoothing: float = 0.6, poi
     return figure(
         traces,
         60 + 300 * rows,
-        legend={"orientation": "h", "y": -0.08 if rows > 1 else -0.2, "yanchor": "top"},
+        legend={"orientation": "h", "y": -0.12 if rows > 1 else -0.34, "yanchor": "top"},
         annotations=titles,
         margin={"l": 10, "r": 10, "t": 30, "b": 10},
         **axes,

@@ -84,7 +84,7 @@ band_kind = pick_phases.radio(
 )
 
 figure = drawn(curves_figure, experiment, smoothing, show_seeds, chosen, whole_design_cost=whole, band_kind=band_kind)
-chart(figure, "curves_chart")
+chart(figure, "curves_chart", name=f"experiment-{experiment}-curves")
 st.caption(
     "Training reward (episode return) against env steps. Lines: the mean over seeds, each seed smoothed and then "
     f"interpolated onto a common grid of steps, drawn only where every seed has data; bands: {BANDS[band_kind]}. "
@@ -112,10 +112,10 @@ if has_comparison(rep):
         'scored on held-out episodes; "grid on target" is the grid model on the design\'s own evaluation episodes.'
     )
     st.caption(design_cost_text(rep))
-    chart(eval_spread_figure(rep), "eval_spread_chart")
+    chart(eval_spread_figure(rep), "eval_spread_chart", name=f"experiment-{experiment}-evaluations")
     st.caption(
-        "Every evaluation episode behind those means, by seed and run (the box spans them, its white tick is "
-        "their mean, the dotted line is T): a gain that rests on a few lucky episodes shows here."
+        "Every evaluation episode behind those means, by seed and run (a dot each; the box spans them, its "
+        "dashed line is their mean, the dotted line is T): a gain that rests on a few lucky episodes shows here."
     )
 elif rep.get("summary"):
     st.info("This experiment's summary predates the confidence intervals: resume it to recompute the comparison.")
@@ -152,7 +152,7 @@ for note in st.session_state.get("curves_clip_notes", []) + (rep.get("summary") 
 
 show_grid = st.toggle("Show the grid's training curves", query_value("grid", False, flag), key="curves_grid")
 if show_grid:
-    chart(grid_curves_figure(rep, chosen, smoothing), "grid_curves_chart")
+    chart(grid_curves_figure(rep, chosen, smoothing), "grid_curves_chart", name=f"experiment-{experiment}-grid-curves")
     st.caption("One line per combination (" + ("the mean over seeds" if chosen is None else f"seed {chosen}") + ").")
 set_query(
     smooth=round(smoothing, 2),

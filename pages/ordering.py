@@ -37,7 +37,7 @@ st.caption(
     "For each parameter value, the mean training reward over every combination with that value; "
     "error bars are ± std over seeds. Values are ordered by their mean over seeds, highest (easiest) first."
 )
-chart(marginal_means_figure(rep), "marginal_means_chart")
+chart(marginal_means_figure(rep), "marginal_means_chart", name=f"experiment-{experiment}-marginal-means")
 for name, by_seed in ordering_disagreements(rep).items():
     orders = "; ".join(f"seed {s}: {', '.join(map(format_number, o))}" for s, o in by_seed.items())
     st.warning(f"The seeds order **{name}** differently ({orders}); the chart uses the mean over seeds.")
@@ -52,7 +52,7 @@ st.dataframe(
 st.subheader("Effect sizes")
 effects = effect_sizes(rep)
 left, right = st.columns([3, 2])
-chart(effect_sizes_figure(rep), "effect_sizes_chart", left)
+chart(effect_sizes_figure(rep), "effect_sizes_chart", left, name=f"experiment-{experiment}-effect-sizes")
 right.dataframe(
     effects,
     hide_index=True,
@@ -128,7 +128,7 @@ else:
         )
     )
     grid = reward_grid(rep, x, y, fixed, None if seed == MEAN else seed)
-    chart(reward_heatmap(grid), "reward_heatmap")
+    chart(reward_heatmap(grid), "reward_heatmap", name=f"experiment-{experiment}-training-rewards")
     set_query(x=x, y=y, seed=None if seed == MEAN else seed, **{f"at_{n}": fixed.get(n) for n in names})
 
 copy_link()
