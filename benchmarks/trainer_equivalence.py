@@ -73,7 +73,7 @@ def _batched(args) -> list[tuple[str, list]]:
         BUDGETS[environment],
         export=False,
     )
-    return [(f"{environment}/batched/{s}", curve) for s, (_, curve, _) in zip(seeds, out, strict=True)]
+    return [(f"{environment}/batched/{s}", curve) for s, (_, curve, _, _) in zip(seeds, out, strict=True)]
 
 
 def random_return(environment: str, episodes: int = 20) -> float:

@@ -26,7 +26,7 @@ import math
 import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
@@ -236,12 +236,18 @@ class BatchedAgents:
             norms = self.flat_grad.pow(2).sum(1).sqrt()
             self.flat_grad.mul_(torch.clamp(s.max_grad_norm / (norms + 1e-6), max=1.0).unsqueeze(1))
         self.adam_step(s.learning_rate)
+        with torch.no_grad():  # SB3's approx_kl and clip_fraction of this minibatch, per agent
+            log_ratio = (log_prob - mb["log_probs"]).detach()
+            approx_kl = ((torch.exp(log_ratio) - 1) - log_ratio).mean(1)
+            clipped = ((ratio.detach() - 1).abs() > s.clip_range).float().mean(1)
         return {
             "loss": loss.detach(),
             "policy": policy_loss.detach(),
             "value": value_loss.detach(),
             "entropy": entropy_loss.detach(),
             "norm": norms,
+            "approx_kl": approx_kl,
+            "clip_fraction": clipped,
         }
 
 
@@ -302,9 +308,10 @@ def make_batch_env(environment: str, combinations: Sequence[Mapping[str, float]]
 
 @dataclass
 class AgentRun:
-    """One agent's record: its curve and its steps, and where early stopping ended it."""
+    """One agent's record: its curve, its training metrics and its steps, and where early stopping ended it."""
 
     curve: list[list[float]]
+    metrics: list[dict[str, float]] = field(default_factory=list)
     timesteps: int = 0
     best: float = -math.inf
     stale: int = 0
@@ -321,10 +328,11 @@ def train_batch(
     timesteps: int,
     early_stop: tuple[int, int, float, int] | None = None,
     export: bool = True,
-) -> list[tuple[int, list[list[float]], bytes]]:
+) -> list[tuple[int, list[list[float]], bytes, list[dict[str, float]]]]:
     """Train agent i on ``combinations[i]`` with ``seeds[i]`` for ``timesteps`` steps each, all at once.
 
-    Returns each agent's (steps used, curve of ``[step, return]``, SB3 PPO zip). The
+    Returns each agent's (steps used, curve of ``[step, return]``, SB3 PPO zip, training metrics
+    per update under SB3's logger tags). The
     environments of agent i reset with seeds ``seeds[i]``, ``seeds[i] + 1``, ... as SB3's
     ``DummyVecEnv.seed`` does. ``early_stop`` is ``(patience, min_timesteps, min_delta,
     last_episodes)``, the grid's plateau rule, applied to each agent on its own.
@@ -361,6 +369,7 @@ def train_batch(
     rewards = np.zeros((n, e, steps), dtype=np.float32)
     episode_starts = np.zeros((n, e, steps), dtype=np.float32)
     done_steps = 0
+    began = time.perf_counter()
     sent = [0] * n  # each agent's curve points reported so far
     while done_steps < timesteps and not all(r.stopped for r in runs):
         for t in range(steps):
@@ -406,7 +415,10 @@ def train_batch(
         # the head's live progress: every agent's steps so far, and each agent's episodes since the last report
         report_steps(sum(r.timesteps for r in runs), curve=lambda: _new_points(runs, sent))
         stopping = _plateaued(runs, done_steps, early_stop)
-        agents.update(batch, lambda: np.stack([r.permutation(e * steps) for r in rngs]))
+        training = [i for i, r in enumerate(runs) if not r.stopped]
+        terms = agents.update(batch, lambda: np.stack([r.permutation(e * steps) for r in rngs]))
+        for i, row in zip(training, _metric_rows(agents, terms, batch, training, done_steps, began), strict=True):
+            runs[i].metrics.append(row)
         for i in stopping:  # as SB3's EarlyStop: trained on this rollout, then ended at the next step
             runs[i].stopped = True
             runs[i].timesteps = done_steps + e if done_steps < timesteps else done_steps
@@ -416,7 +428,47 @@ def train_batch(
     for i, run in enumerate(runs):
         if export and not run.model:
             run.model = export_zip(agents, i, run.timesteps)
-    return [(r.timesteps, r.curve, r.model) for r in runs]
+    return [(r.timesteps, r.curve, r.model, r.metrics) for r in runs]
+
+
+def _metric_rows(
+    agents: BatchedAgents,
+    terms: Mapping[str, torch.Tensor],
+    batch: Mapping[str, torch.Tensor],
+    rows: Sequence[int],
+    step: int,
+    began: float,
+) -> list[dict[str, float]]:
+    """Agents ``rows``' training metrics of one update, under SB3's logger tags and as ``PPO.train`` computes them.
+
+    Means over the update's minibatch steps (``train/approx_kl``: over the last epoch's, as SB3
+    starts its list again each epoch), ``train/loss`` of the last one, the explained
+    variance of the rollout's values (``1 − Var(returns − values) / Var(returns)``, NaN when the
+    returns do not vary: left out), the action std after the update, and env steps per second.
+    """
+    values = batch["values"].numpy().astype(np.float64)
+    returns = batch["returns"].numpy().astype(np.float64)
+    fps = step / max(time.perf_counter() - began, 1e-9)
+    last_epoch = len(terms["approx_kl"]) // agents.settings.n_epochs
+    out = []
+    for i in rows:
+        row = {
+            "step": float(step),
+            "train/entropy_loss": float(terms["entropy"][:, i].mean()),
+            "train/policy_gradient_loss": float(terms["policy"][:, i].mean()),
+            "train/value_loss": float(terms["value"][:, i].mean()),
+            "train/approx_kl": float(terms["approx_kl"][-last_epoch:, i].mean()),
+            "train/clip_fraction": float(terms["clip_fraction"][:, i].mean()),
+            "train/loss": float(terms["loss"][-1, i]),
+            "time/fps": fps,
+        }
+        spread = np.var(returns[i])
+        if spread > 0:
+            row["train/explained_variance"] = float(1 - np.var(returns[i] - values[i]) / spread)
+        if agents.continuous:
+            row["train/std"] = float(torch.exp(agents.log_std[i]).mean())
+        out.append(row)
+    return out
 
 
 def _new_points(runs: Sequence[Any], sent: list[int]) -> dict[int, list]:
@@ -555,4 +607,4 @@ def train_jobs(jobs: Sequence[TrainJob]) -> list[RunResult]:
         early_stop=early,
     )
     share = (time.perf_counter() - began) / len(jobs)
-    return [RunResult(steps, curve, share, model=model) for steps, curve, model in out]
+    return [RunResult(steps, curve, share, model=model, metrics=metrics) for steps, curve, model, metrics in out]

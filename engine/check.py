@@ -138,20 +138,22 @@ def _plan_problems(store: Store, experiment: int | None) -> list[Problem]:
 def _training_problems(store: Store, keys: Iterable[str] | None) -> list[Problem]:
     db = store._db
     if keys is None:
-        rows = db.execute("SELECT key, combination, curve, timesteps, model_sha256 FROM trainings").fetchall()
+        rows = db.execute("SELECT key, combination, curve, timesteps, model_sha256, metrics FROM trainings").fetchall()
     else:
         keys = list(keys)
         rows = []
         for i in range(0, len(keys), 500):
             chunk = keys[i : i + 500]
             rows += db.execute(
-                "SELECT key, combination, curve, timesteps, model_sha256 FROM trainings "
+                "SELECT key, combination, curve, timesteps, model_sha256, metrics FROM trainings "
                 f"WHERE key IN ({','.join('?' * len(chunk))})",
                 chunk,
             ).fetchall()
     out = []
-    for key, combination, curve, timesteps, sha in rows:
+    for key, combination, curve, timesteps, sha, metrics in rows:
         why = _row_problem(combination, "combination") or _row_problem(curve, "curve", list)
+        if why is None and metrics is not None:
+            why = _row_problem(metrics, "metrics", list)
         if why is None and not (isinstance(timesteps, int) and timesteps >= 0):
             why = f"its timesteps are {timesteps!r}, not a count"
         if why is not None:

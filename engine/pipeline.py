@@ -494,6 +494,7 @@ class _Stages:
                         curve=run.curve,
                         seconds=run.seconds,
                         model=run.model,
+                        metrics=run.metrics,
                     )
                     self.store.release([job.key], os.getpid())
                     yield todo[j]
@@ -685,6 +686,7 @@ class _Stages:
                 "initial_model": self.store.read_model(key),
                 "initial_timesteps": stored["timesteps"],
                 "initial_curve": tuple(tuple(p) for p in stored["curve"]),
+                "initial_metrics": tuple(stored["metrics"]),
             }
         return CurriculumJob(
             phases=[self.combination(p) for p in plan.path],
@@ -917,6 +919,7 @@ def _run_json(result, scored: tuple[int, int], phases: list | None = None) -> di
         "eval_seed": scored[1],
         "curve": result.curve,
         "seconds": result.seconds,
+        "metrics": result.metrics,
     }
     if phases is not None:
         out["phase_starts"] = result.phase_starts

@@ -58,6 +58,8 @@ class Evaluation(TypedDict):
 class GridCurve(TypedDict):
     combination: Combination
     curve: Curve
+    metrics: list[dict[str, float]]
+    """One row per update: ``step`` and SB3's training metrics by logger tag (none for older trainings)."""
 
 
 class EdgeRow(TypedDict):
@@ -95,6 +97,8 @@ class Run(TypedDict):
     """The run's final model, ``models/<model>.zip`` (runs made before runs kept their models have none)."""
     model_sha256: NotRequired[str]
     """That file's SHA-256, checked before the model is offered."""
+    metrics: NotRequired[list[dict[str, float]]]
+    """One row per update: ``step`` and SB3's training metrics by logger tag (runs made before keep none)."""
 
 
 class SeedFigures(TypedDict):
@@ -235,7 +239,10 @@ def experiment_report(store: Store, experiment_id: int) -> ExperimentReport:
                 {"trained_on": as_dict(a), "evaluated_on": as_dict(b), "reward": r}
                 for (a, b), r in sorted(evaluations.items())
             ],
-            "grid_curves": [{"combination": as_dict(c), "curve": row["curve"]} for c, row in rows.items()],
+            "grid_curves": [
+                {"combination": as_dict(c), "curve": row["curve"], "metrics": row.get("metrics") or []}
+                for c, row in rows.items()
+            ],
             "ordering": plan.get("ordering"),
             "own_ordering": plan.get("own_ordering", plan.get("ordering")),
             "marginal_means": plan.get("marginal_means"),

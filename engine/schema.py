@@ -12,12 +12,13 @@ import sqlite3
 
 __all__ = ["MIGRATIONS", "SCHEMA", "SCHEMA_VERSION"]
 
-SCHEMA_VERSION = 5
+SCHEMA_VERSION = 6
 """Version 2 renamed the run charged with the design cost ``vanilla_full_cost`` -> ``vanilla_design_cost``;
 version 3 keeps each model file's SHA-256 in its training row; version 4 adds leases; version 5 keeps each
 stage's working seconds (``progress.worked``), which a pause between a cancel and a resume does not add to,
 and the steps its longest unfinished job has left (``progress.critical``); and the ``live`` table, the curves
-of the jobs in flight."""
+of the jobs in flight; version 6 keeps each grid training's training metrics (``trainings.metrics``), one row
+per update, as SB3's logger records them."""
 
 SCHEMA = """
 CREATE TABLE experiments (
@@ -65,7 +66,8 @@ CREATE TABLE trainings (
     curve TEXT NOT NULL,
     seconds REAL NOT NULL,
     created REAL NOT NULL,
-    model_sha256 TEXT
+    model_sha256 TEXT,
+    metrics TEXT
 );
 CREATE TABLE evaluations (
     training_key TEXT NOT NULL REFERENCES trainings(key),
@@ -157,5 +159,12 @@ def _to_version_5(db: sqlite3.Connection) -> None:
     )
 
 
-MIGRATIONS = {1: _to_version_2, 2: _to_version_3, 3: _to_version_4, 4: _to_version_5}
+def _to_version_6(db: sqlite3.Connection) -> None:
+    """Training metrics per grid training; NULL in older rows, which readers give as no metrics (``[]``)."""
+    columns = {row[1] for row in db.execute("PRAGMA table_info(trainings)")}
+    if "metrics" not in columns:
+        db.execute("ALTER TABLE trainings ADD COLUMN metrics TEXT")
+
+
+MIGRATIONS = {1: _to_version_2, 2: _to_version_3, 3: _to_version_4, 4: _to_version_5, 5: _to_version_6}
 """From schema version N to N + 1, each run inside the one transaction that sets the new version."""

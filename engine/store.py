@@ -468,11 +468,15 @@ class Store:
         curve: list,
         seconds: float,
         model: bytes,
+        metrics: list | None = None,
     ) -> None:
-        """Store a finished grid training; the model file is written first, atomically, and its SHA-256 kept."""
+        """Store a finished grid training; the model file is written first, atomically, and its SHA-256 kept.
+
+        ``metrics`` are its training metrics, one row per update (``training.TrainingMetrics``).
+        """
         _write_atomic(self.model_path(key), model)
         self._db.execute(
-            "INSERT OR REPLACE INTO trainings VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            "INSERT OR REPLACE INTO trainings VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             (
                 key,
                 environment,
@@ -484,11 +488,12 @@ class Store:
                 seconds,
                 time.time(),
                 hashlib.sha256(model).hexdigest(),
+                json.dumps(metrics or []),
             ),
         )
 
     def trainings(self, keys: Iterable[str]) -> dict[str, dict[str, Any]]:
-        """The stored trainings among ``keys``, by key (curve decoded)."""
+        """The stored trainings among ``keys``, by key (curve and metrics decoded; no metrics stored: ``[]``)."""
         out = {}
         for chunk in _chunks(list(keys), 500):
             marks = ",".join("?" * len(chunk))
@@ -496,6 +501,8 @@ class Store:
                 row = dict(r)
                 row["combination"] = decoded(row["combination"], f"trainings {row['key']} combination")
                 row["curve"] = decoded(row["curve"], f"trainings {row['key']} curve", list)
+                raw = row.get("metrics")
+                row["metrics"] = [] if raw is None else decoded(raw, f"trainings {row['key']} metrics", list)
                 out[row["key"]] = row
         return out
 

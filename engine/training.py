@@ -34,11 +34,13 @@ from engine.executors import report_steps
 
 __all__ = [
     "ALGORITHM_CLASSES",
+    "METRIC_TAGS",
     "CurriculumJob",
     "EvalJob",
     "PhaseSwitcher",
     "RunResult",
     "TrainJob",
+    "TrainingMetrics",
     "build_model",
     "check_can_build",
     "check_environments",
@@ -126,6 +128,8 @@ class CurriculumJob:
     """The steps that model was trained for; they count in t and in B."""
     initial_curve: tuple[tuple[float, float], ...] = ()
     """That model's training curve, which begins this run's curve."""
+    initial_metrics: tuple[dict[str, float], ...] = ()
+    """That model's training metrics, which begin this run's."""
     target_envs: int = 0
     """How many of each earlier phase's ``n_envs`` environments play the target instead (the last ones)."""
 
@@ -148,6 +152,8 @@ class RunResult:
     model: bytes = b""
     phase_starts: list[int] = field(default_factory=list)
     eval_returns: list[float] = field(default_factory=list)
+    metrics: list[dict[str, float]] = field(default_factory=list)
+    """One row per update: ``step`` and the training metrics by SB3 tag (``TrainingMetrics``)."""
 
     @property
     def eval_reward(self) -> float:
@@ -299,6 +305,69 @@ class PhaseSwitcher(EpisodeRecorder):
         old.close()
 
 
+METRIC_TAGS = {
+    "train/policy_gradient_loss": "policy loss",
+    "train/value_loss": "value loss",
+    "train/entropy_loss": "entropy loss",
+    "train/approx_kl": "approx KL",
+    "train/clip_fraction": "clip fraction",
+    "train/explained_variance": "explained variance",
+    "train/loss": "loss",
+    "train/std": "action std",
+    "time/fps": "env steps per second",
+}
+"""The training metrics of a PPO update, by SB3's own logger tag, with their names on the dashboard.
+
+Other algorithms' ``train/*`` tags (SAC's ``train/actor_loss``…) are kept as SB3 logs them too.
+"""
+
+
+_SETTINGS = ("train/n_updates", "train/clip_range", "train/clip_range_vf", "train/learning_rate")
+"""Logger tags that are counters or settings, not measurements of an update."""
+
+
+class TrainingMetrics(BaseCallback):
+    """What SB3's logger records at each update, one row per update: ``step`` and every ``train/*`` tag, and fps.
+
+    ``PPO.train`` records its ``train/*`` values after a rollout, and the learn loop dumps (clears)
+    them before the next update, so they are read at the start of the next rollout and at the
+    end of training. ``time/fps`` is SB3's own: env steps of this ``learn`` call per second of
+    it. ``offset`` is added to the steps, as ``LiveSteps`` does.
+    """
+
+    def __init__(self, offset: int = 0) -> None:
+        super().__init__()
+        self.offset = offset
+        self.rows: list[dict[str, float]] = []
+        self._began = time.perf_counter()
+        self._first = 0
+        self._seen: dict[str, float] = {}
+
+    def _on_training_start(self) -> None:
+        self._began = time.perf_counter()
+        self._first = self.model.num_timesteps
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _read(self) -> None:
+        values = self.model.logger.name_to_value
+        train = {k: float(v) for k, v in values.items() if k.startswith("train/") and k not in _SETTINGS}
+        steps = self.model.num_timesteps
+        if not train or train == self._seen:  # the same update's values, read again at the end
+            return
+        self._seen = train
+        elapsed = max(time.perf_counter() - self._began, 1e-9)
+        row = {"step": float(steps + self.offset), **train, "time/fps": (steps - self._first) / elapsed}
+        self.rows.append({k: v for k, v in row.items() if math.isfinite(v)})
+
+    def _on_rollout_start(self) -> None:
+        self._read()
+
+    def _on_training_end(self) -> None:
+        self._read()
+
+
 class LiveSteps(BaseCallback):
     """Tells the head how far this training has come, at rollout ends (``executors.report_steps``).
 
@@ -334,9 +403,11 @@ def train_grid(job: TrainJob) -> RunResult:
         recorder = EpisodeRecorder()
     else:
         recorder = EarlyStop(job.patience, job.min_timesteps, job.min_delta, job.last_episodes)
-    model.learn(total_timesteps=job.timesteps, callback=CallbackList([recorder, LiveSteps(recorder)]))
+    metrics = TrainingMetrics()
+    model.learn(total_timesteps=job.timesteps, callback=CallbackList([recorder, LiveSteps(recorder), metrics]))
     env.close()
-    return RunResult(model.num_timesteps, recorder.curve, time.perf_counter() - began, model=model_bytes(model))
+    seconds = time.perf_counter() - began
+    return RunResult(model.num_timesteps, recorder.curve, seconds, model=model_bytes(model), metrics=metrics.rows)
 
 
 def train_curriculum(job: CurriculumJob) -> RunResult:
@@ -354,8 +425,11 @@ def train_curriculum(job: CurriculumJob) -> RunResult:
         model = build_model(job.algorithm, env, job.hyperparameters, job.seed, get_family(job.environment).policy)
     switcher = PhaseSwitcher(job, make_env)
     live = LiveSteps(switcher, job.initial_timesteps)
+    metrics = TrainingMetrics(job.initial_timesteps)
     model.learn(
-        total_timesteps=learn_bound(model, job), callback=CallbackList([switcher, live]), reset_num_timesteps=True
+        total_timesteps=learn_bound(model, job),
+        callback=CallbackList([switcher, live, metrics]),
+        reset_num_timesteps=True,
     )
     model.env.close()
     t = switcher.finished_at if switcher.finished_at is not None else model.num_timesteps
@@ -364,7 +438,10 @@ def train_curriculum(job: CurriculumJob) -> RunResult:
     curve = [list(p) for p in job.initial_curve] + [[s + g, r] for s, r in switcher.curve]
     starts = [0] + [s + g for s in switcher.phase_starts[1:]]
     seconds = time.perf_counter() - began
-    return RunResult(t + g, curve, seconds, phase_starts=starts, eval_returns=returns, model=model_bytes(model))
+    rows = [dict(m) for m in job.initial_metrics] + metrics.rows
+    return RunResult(
+        t + g, curve, seconds, phase_starts=starts, eval_returns=returns, model=model_bytes(model), metrics=rows
+    )
 
 
 def train_vanilla(job: CurriculumJob, timesteps: int) -> RunResult:
@@ -374,11 +451,19 @@ def train_vanilla(job: CurriculumJob, timesteps: int) -> RunResult:
     env = make_vec_env(job.environment, target, job.n_envs, job.seed)
     model = build_model(job.algorithm, env, job.hyperparameters, job.seed, get_family(job.environment).policy)
     recorder = EpisodeRecorder()
-    model.learn(total_timesteps=timesteps, callback=CallbackList([recorder, LiveSteps(recorder)]))
+    metrics = TrainingMetrics()
+    model.learn(total_timesteps=timesteps, callback=CallbackList([recorder, LiveSteps(recorder), metrics]))
     env.close()
     returns = evaluate_policy_on(model, job.environment, target, job.eval_episodes, job.eval_seed)
     seconds = time.perf_counter() - began
-    return RunResult(model.num_timesteps, recorder.curve, seconds, eval_returns=returns, model=model_bytes(model))
+    return RunResult(
+        model.num_timesteps,
+        recorder.curve,
+        seconds,
+        eval_returns=returns,
+        model=model_bytes(model),
+        metrics=metrics.rows,
+    )
 
 
 def evaluate_policy_on(

@@ -94,6 +94,10 @@ def test_one_update_matches_sb3_ppo_train_on_the_same_buffer(case):
     assert float(terms["value"].mean()) == pytest.approx(logged["train/value_loss"], rel=1e-5, abs=1e-6)
     assert float(terms["entropy"].mean()) == pytest.approx(logged["train/entropy_loss"], rel=1e-5, abs=1e-6)
     assert float(terms["loss"][-1, 0]) == pytest.approx(logged["train/loss"], rel=1e-5, abs=1e-6)
+    (row,) = batched._metric_rows(agents, terms, batch, [0], size, 0.0)  # the row the store keeps, by SB3's tags
+    for tag in ("train/approx_kl", "train/clip_fraction", "train/explained_variance", "train/std"):
+        if tag in logged or tag in row:
+            assert row[tag] == pytest.approx(logged[tag], rel=1e-4, abs=1e-6), tag
     sb3 = dict(model.policy.named_parameters())
     ours = batched.agent_state_dict(agents, 0)
     assert set(ours) == set(sb3)

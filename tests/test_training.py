@@ -139,3 +139,35 @@ def test_early_stop_ends_a_plateaued_training_but_not_before_min_timesteps():
     assert full.timesteps == 4096
     assert 1024 <= early.timesteps < 4096
     assert early.curve == full.curve[: len(early.curve)]
+
+
+def test_training_metrics_are_what_sb3s_own_logger_writes(tmp_path):
+    """Every update's train/* values equal the progress.csv that SB3's CSV logger writes for the same seed."""
+    import csv
+
+    from stable_baselines3.common.logger import configure
+
+    result = train_grid(TrainJob("k", "pendulum", PHASES[0], "PPO", HP, 2, 1024, seed=3))
+    assert [m["step"] for m in result.metrics] == [256.0 * i for i in range(1, 5)], "one row per update"
+    env = make_vec_env("pendulum", PHASES[0], 2, 3)
+    model = build_model("PPO", env, HP, 3, get_family("pendulum").policy)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(total_timesteps=1024)
+    with open(tmp_path / "progress.csv") as f:
+        logged = [row for row in csv.DictReader(f) if row.get("train/value_loss")]
+    assert len(logged) == len(result.metrics) - 1, "SB3 dumps an update's values at the next rollout; the last: never"
+    tags = ["train/policy_gradient_loss", "train/value_loss", "train/entropy_loss", "train/approx_kl"]
+    tags += ["train/clip_fraction", "train/explained_variance", "train/loss", "train/std"]
+    for ours, theirs in zip(result.metrics, logged, strict=False):
+        # ours: the step of the update; SB3 writes it at the step of its next dump, a rollout (256 steps) later
+        assert ours["step"] + 256 == float(theirs["time/total_timesteps"])
+        for tag in tags:
+            assert ours[tag] == pytest.approx(float(theirs[tag]), rel=1e-6), tag
+        assert ours["time/fps"] > 0
+
+
+def test_a_curriculum_run_keeps_its_metrics_across_phases():
+    result = train_curriculum(job())
+    steps = [m["step"] for m in result.metrics]
+    assert steps == sorted(steps) and steps[-1] == result.timesteps, "one row per update, the last at t"
+    assert all("train/value_loss" in m and "train/approx_kl" in m for m in result.metrics)
