@@ -3,8 +3,11 @@
 ``python -m engine export EXP_ID --tensorboard DIR`` writes one TensorBoard run per stored
 training run: ``seed<S>/curriculum``, ``seed<S>/vanilla``, ``seed<S>/vanilla_design_cost``
 and ``seed<S>/grid/<combination>``. Each holds ``episode/return`` at every finished
-episode's step (the curves the store holds, nothing recomputed) and, for a curriculum run,
-``curriculum/phase`` at each phase's first step. Written with ``torch.utils.tensorboard``.
+episode's step (the curves the store holds, nothing recomputed), the training metrics under
+SB3's own logger tags (``train/value_loss``, ``train/approx_kl``, ``time/fps``…) at the step of
+each update and, for a curriculum run, ``curriculum/phase`` at each phase's first step. Written
+with ``torch.utils.tensorboard``. (SB3's own TensorBoard output writes an update's values at its
+next dump, one rollout later; here they sit at the step the update was made.)
 """
 
 from __future__ import annotations
@@ -24,18 +27,22 @@ def write_event_files(store: Store, experiment_id: int, folder: str | Path) -> l
 
     spec = ExperimentSpec.parse(store.experiment(experiment_id)["spec"])
     folder = Path(folder)
-    runs: dict[str, tuple[list, list[int]]] = {}
+    runs: dict[str, tuple[list, list[int], list[dict]]] = {}
     for (seed, kind), run in sorted(store.runs(experiment_id).items()):
-        runs[f"seed{seed}/{kind}"] = (run["curve"], run.get("phase_starts", []))
+        runs[f"seed{seed}/{kind}"] = (run["curve"], run.get("phase_starts", []), run.get("metrics") or [])
     trainings = store.trainings(grid_keys(spec).values())
     for (seed, combo), key in grid_keys(spec).items():
         if key in trainings:
             name = ",".join(f"{n}={v:g}" for n, v in zip(spec.names, combo, strict=True))
-            runs[f"seed{seed}/grid/{name}"] = (trainings[key]["curve"], [])
-    for name, (curve, phase_starts) in runs.items():
+            runs[f"seed{seed}/grid/{name}"] = (trainings[key]["curve"], [], trainings[key]["metrics"])
+    for name, (curve, phase_starts, metrics) in runs.items():
         with SummaryWriter(log_dir=str(folder / name)) as writer:
             for step, reward in curve:
                 writer.add_scalar("episode/return", reward, global_step=int(step))
+            for row in metrics:
+                for tag, value in row.items():
+                    if tag != "step":
+                        writer.add_scalar(tag, value, global_step=int(row["step"]))
             for phase, step in enumerate(phase_starts):
                 writer.add_scalar("curriculum/phase", phase, global_step=int(step))
     return list(runs)

@@ -228,9 +228,14 @@ def test_tensorboard_export_reads_back_with_tensorboards_own_reader(experiment, 
         assert returns == [(int(s), pytest.approx(r, rel=1e-6)) for s, r in run["curve"]]
         if kind == "curriculum":
             assert [e.step for e in acc.Scalars("curriculum/phase")] == run["phase_starts"]
+        assert run["metrics"], "every run keeps its training metrics"
+        for tag in ("train/value_loss", "train/approx_kl", "train/clip_fraction", "time/fps"):
+            logged = [(e.step, e.value) for e in acc.Scalars(tag)]
+            assert logged == [(int(m["step"]), pytest.approx(m[tag], rel=1e-6)) for m in run["metrics"]], tag
     acc = EventAccumulator(str(out / "seed0" / "grid" / "g=10,m=1"))
     acc.Reload()
     assert len(acc.Scalars("episode/return")) > 0
+    assert len(acc.Scalars("train/explained_variance")) > 0, "grid trainings keep their metrics too"
     again = run_cli("export", "1", "--tensorboard", str(out), store=experiment, check=False)
     assert again.returncode == 2 and "is not an empty folder" in again.stderr
 
