@@ -2,6 +2,10 @@
 
 Pure builders, no ``st.*`` calls. The drawing is a standalone HTML document that works
 offline (vis-network inlined); every label drawn into HTML goes through ``html.escape``.
+
+A click on a node posts ``{"type": NODE_MESSAGE, "node": <its label>}`` to the page that
+embeds the drawing; on the Graph page, ``NODE_CLICKS_JS`` (a custom component's script)
+hands it to the Python side, which selects the node in the page's node picker.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import pandas as pd
 from pyvis.network import Network
 
 from dashboard.formatting import COLORSCALE, combination_label, sample_colors
+from dashboard.plots import heatmap
 from dashboard.report_data import (
     Combo,
     all_combinations,
@@ -35,12 +40,14 @@ from dashboard.report_data import (
     seeds,
     train_rewards,
 )
-from dashboard.vega import heatmap
 from engine import planning
 
 __all__ = [
     "ALTERNATIVE_COLOR",
     "EDGE_COLOR",
+    "LABEL_BACKGROUND",
+    "NODE_CLICKS_JS",
+    "NODE_MESSAGE",
     "PATH_COLOR",
     "GraphView",
     "alternatives_table",
@@ -66,6 +73,46 @@ ALTERNATIVE_COLOR = "#ff7f0e"
 
 
 EDGE_COLOR = "rgba(110, 110, 110, 0.45)"
+
+
+LABEL_BACKGROUND = "rgba(255, 255, 255, 0.9)"
+"""Behind every node label: vis-network draws edges first, so an edge passing under a label stays out of its way."""
+
+NODE_MESSAGE = "currigraph.graph-node"
+"""The ``type`` of the message a click on a node posts to the embedding page."""
+
+NODE_CLICKS_JS = f"""
+// Runs in the app page (a custom component without HTML): the graph's iframe posts a message
+// when a node is clicked, and this sends the node's label to Python as a one-run trigger.
+let active = null;
+export default function ({{ setTriggerValue }}) {{
+  const fromAFrame = (source) =>
+    Array.from(document.querySelectorAll("iframe")).some((frame) => frame.contentWindow === source);
+  const listener = (event) => {{
+    const message = event.data;
+    if (!message || message.type !== {json.dumps(NODE_MESSAGE)} || typeof message.node !== "string") return;
+    if (!fromAFrame(event.source)) return;
+    setTriggerValue("node", message.node);
+  }};
+  if (active) window.removeEventListener("message", active);
+  active = listener;
+  window.addEventListener("message", listener);
+  return () => {{
+    window.removeEventListener("message", listener);
+    if (active === listener) active = null;
+  }};
+}}
+"""
+"""The script of the Graph page's node-click component: a node clicked in the graph's iframe, as ``node``."""
+
+_CLICKS = f"""<script type="text/javascript">
+network.on("click", function (params) {{
+  if (!params.nodes.length || window.parent === window) return;
+  var node = nodes.get(params.nodes[0]);
+  window.parent.postMessage({{type: {json.dumps(NODE_MESSAGE)}, node: node.combination}}, "*");
+}});
+</script>
+"""
 
 
 _EXTERNAL = re.compile(r"<(?:script|link|img|iframe)\b[^>]*\b(?:src|href)\s*=\s*[\"']?\s*(?:https?:)?//", re.IGNORECASE)
@@ -183,7 +230,7 @@ def _colors(values: Sequence[float]) -> tuple[list[str], float, float]:
 
 def _spacing(n_names: int, nodes: pd.DataFrame) -> tuple[float, float, int]:
     """Column and row spacing, and the canvas height, so the drawing roughly fills a wide canvas."""
-    dy = 34 + 16 * n_names  # room for one label line per parameter
+    dy = 48 + 16 * n_names  # the node, then one label line per parameter, then a gap
     tallest = int(nodes.groupby("level").size().max())
     columns = max(1, int(nodes.level.max()))
     dx = max(120 + 45 * n_names, 1.6 * tallest * dy / columns)
@@ -220,7 +267,9 @@ def graph_html(report: Mapping, seed: int, view: GraphView | None = None, height
     sum of the index vector; nodes of one level spread along y), and physics is off, so
     256 nodes draw at once. Nodes are coloured by their own evaluation reward; edge width
     grows with the normalised weight and the hover shows the weight; the chosen path is
-    drawn red and thick, alternatives (on request) orange and dashed.
+    drawn red and thick, alternatives (on request) orange and dashed. Labels sit on a white
+    box that edges pass under. Each node carries its ``combination`` label (as the page's node
+    picker writes it), which a click posts to the embedding page (``NODE_MESSAGE``).
     """
     view = view or GraphView()
     names = parameter_names(report)
@@ -268,7 +317,8 @@ def graph_html(report: Mapping, seed: int, view: GraphView | None = None, height
                     "border": PATH_COLOR if on_path else "#444444",
                     "highlight": {"background": colors[i], "border": "#000000"},
                 },
-                font={"size": 13, "face": "sans-serif"},
+                font={"size": 13, "face": "sans-serif", "background": LABEL_BACKGROUND},
+                combination=combination_label(names, node["_combo"]),
             )
     names_of = dict(zip(nodes["combination"], nodes["_combo"], strict=True))
     columns = ["source", "target", "weight", "normalised"]
@@ -297,7 +347,9 @@ def graph_html(report: Mapping, seed: int, view: GraphView | None = None, height
         )
     )
     doc = _strip_external(net.generate_html())
-    return doc.replace("<body>", "<body>" + _graph_legend(low, high), 1)
+    doc = doc.replace("<body>", "<body>" + _graph_legend(low, high), 1)
+    head, tail = doc.rsplit("</body>", 1)
+    return head + _CLICKS + "</body>" + tail
 
 
 def _graph_legend(low: float, high: float) -> str:
@@ -357,29 +409,38 @@ def transfer_matrix(report: Mapping, seed: int | None) -> pd.DataFrame:
     return out
 
 
-def transfer_matrix_chart(report: Mapping, seed: int | None) -> tuple[dict, int]:
-    """``transfer_matrix_figure`` of the seed's matrix (None: the mean over seeds), and its number of cells."""
-    matrix = transfer_matrix(report, seed)
-    return transfer_matrix_figure(matrix), matrix.size
+def transfer_matrix_chart(report: Mapping, seed: int | None) -> dict:
+    """``transfer_matrix_figure`` of the seed's matrix (None: the mean over seeds)."""
+    return transfer_matrix_figure(transfer_matrix(report, seed))
 
 
 def transfer_matrix_figure(matrix: pd.DataFrame) -> dict:
-    """The transfer matrix as a heatmap; the diagonal is each model's own evaluation."""
+    """The transfer matrix as one plotly heatmap trace; the diagonal is each model's own evaluation.
+
+    Every row and column is labelled with its whole combination up to ``plots.LABELLED`` of them
+    (past that plotly labels some, and hover names every cell). The labels stay HTML-escaped:
+    plotly reads entities back as text, and would draw a raw ``<b>`` as markup. The figure is
+    tall enough for a readable row per combination plus the column labels under it.
+    """
     n = len(matrix)
-    shown = matrix.copy()
-    shown.index = [html.unescape(str(i)) for i in matrix.index]  # Vega draws text, never HTML
-    shown.columns = [html.unescape(str(c)) for c in matrix.columns]
-    shown.index.name, shown.columns.name = matrix.index.name, matrix.columns.name
-    return heatmap(
-        shown,
+    size = 12 if n <= 30 else 10
+    angle = -40 if n <= 16 else -90
+    longest = max((len(html.unescape(str(c))) for c in matrix.columns), default=0)
+    label_room = longest * 0.6 * size * (0.65 if angle == -40 else 1.0)  # a character is about 0.6 em wide
+    rows = min(max(n * (size + 12), 240), 900)
+    fig = heatmap(
+        matrix,
         value="Eval(M_a, b)",
         x_title="evaluated on b (easy → hard)",
-        y_title="trained on a (easy → hard)",
+        y_title="model trained on a (easy → hard)",
         numbers=n <= 12,
-        tick_labels=n <= 40,
-        height=min(900, 160 + 22 * n),
+        height=int(rows + min(label_room, 420) + 90),
         scale=COLORSCALE,
     )
+    layout = fig["layout"]
+    layout["xaxis"] = {**layout["xaxis"], "tickangle": angle, "tickfont": {"size": size}}
+    layout["yaxis"] = {**layout["yaxis"], "tickfont": {"size": size}}
+    return fig
 
 
 def phases_table(report: Mapping, seed: int) -> pd.DataFrame:

@@ -1,7 +1,10 @@
 """The Graph page: the curriculum graph, its edge weights, the chosen path and how stable it is over seeds.
 
-View in the URL: ``?experiment=<id>&seed=<seed>&alternatives=1&covering=1&max_weight=<w>``.
+View in the URL: ``?experiment=<id>&seed=<seed>&alternatives=1&covering=1&max_weight=<w>&node=<label>``.
+A click on a node of the graph picks it in the node picker, in the same session (no reload).
 """
+
+import math
 
 import streamlit as st
 
@@ -17,6 +20,7 @@ from dashboard.common import (
     set_query,
 )
 from dashboard.graph_view import (
+    NODE_CLICKS_JS,
     GraphView,
     alternatives_table,
     edge_table,
@@ -30,7 +34,6 @@ from dashboard.graph_view import (
     transfer_matrix_chart,
 )
 from dashboard.report_data import planned_seeds, seed_entry, seeds
-from dashboard.vega import MAX_CELLS
 from engine import planning
 from engine.errors import StoreError
 from engine.keys import training_key
@@ -38,6 +41,9 @@ from engine.spec import ExperimentSpec
 from engine.videos import VideoUnavailable, grid_clip_name, record_grid
 
 require_router()
+
+NODE_PICKER = "graph_clip_node"
+node_clicks = st.components.v2.component("currigraph_graph_node_clicks", js=NODE_CLICKS_JS)
 
 
 def flag(raw: str) -> bool:
@@ -61,7 +67,9 @@ if rep["spec"].get("mode") == "pooled":
     st.caption("Pooled mode: one graph and path from the seed-averaged rewards serves every seed.")
 
 edges = drawn(edge_table, experiment, seed)
-n_nodes = len(graph_nodes(rep, seed))
+nodes = graph_nodes(rep, seed)
+node_labels = list(nodes["combination"])
+n_nodes = len(nodes)
 low, high = float(edges.weight.min()), float(edges.weight.max())
 show_alternatives, show_covering, threshold = st.columns([1, 1, 2])
 alternatives = show_alternatives.toggle(
@@ -73,39 +81,55 @@ covering = show_covering.toggle(
     help="The transitive reduction (Hasse diagram) of the graph: the edges between neighbouring difficulties.",
     key="graph_covering",
 )
-max_weight = high
+max_weight = top = high
 if high > low:
+    # A round step about 1/100 of the range, and ends on its grid, so the right end keeps every edge.
+    step = 10.0 ** math.floor(math.log10((high - low) / 100))
+    bottom, top = math.floor(low / step) * step, math.ceil(high / step) * step
     max_weight = threshold.slider(
         "Hide edges heavier than W =",
-        low,
-        high,
-        min(max(query_value("max_weight", high, float), low), high),
+        bottom,
+        top,
+        min(max(query_value("max_weight", top, float), bottom), top),
+        step=step,
+        format=f"%.{max(0, -round(math.log10(step)))}f",
         key="graph_max_weight",
-        help="Paths drawn are always kept.",
+        help="Paths drawn are always kept; the edge table below lists the edges drawn.",
     )
+every_edge = max_weight >= min(high, top)
 set_query(
     seed=seed,
     alternatives=int(alternatives),
     covering=int(covering),
-    max_weight=None if max_weight >= high else round(max_weight, 6),
+    max_weight=None if every_edge else round(max_weight, 6),
 )
 
-view = GraphView(alternatives, covering, None if max_weight >= high else max_weight)
+view = GraphView(alternatives, covering, None if every_edge else max_weight)
 st.iframe(drawn(graph_html, experiment, seed, view), height=graph_height(rep, seed) + 40)
+
+
+def pick_clicked_node() -> None:
+    """A node clicked in the graph becomes the node picker's choice (a callback may set a widget's value)."""
+    clicked = st.session_state["graph_node_clicks"].get("node")
+    if clicked in node_labels:
+        st.session_state[NODE_PICKER] = clicked
+
+
+node_clicks(key="graph_node_clicks", on_node_change=pick_clicked_node)
 st.caption(
     "Easy → hard from left to right: a node's column is the sum of its index vector. Colour: the node's own "
-    "evaluation Eval(M_a, a); edge width: W(a→b) = Eval(M_a, a) − Eval(M_a, b) normalised; hover for numbers."
+    "evaluation Eval(M_a, a); edge width: W(a→b) = Eval(M_a, a) − Eval(M_a, b) normalised; hover for numbers, "
+    "click a node to pick it below."
 )
+st.caption("A negative weight means the model trained on a scores higher on b than on a itself: b is easier for it.")
 
 st.subheader("A node's agent")
-nodes = graph_nodes(rep, seed)
-node_labels = list(nodes["combination"])
 wanted_node = query_value("node", node_labels[0], str)
 node_label = st.selectbox(
     "Node",
     node_labels,
     index=node_labels.index(wanted_node) if wanted_node in node_labels else 0,
-    key="graph_clip_node",
+    key=NODE_PICKER,
 )
 set_query(node=None if node_label == node_labels[0] else node_label)
 spec_obj = ExperimentSpec.parse(rep["spec"])
@@ -139,27 +163,37 @@ hidden = len(edges) - len(listed)
 st.caption(
     f"{len(listed)} edges drawn"
     + (f" ({hidden} more hidden by the switches above)" if hidden else "")
-    + "; click a column header to sort. A negative weight means the model trained on a scores higher on b "
-    "than on a itself: b is easier for it, a transfer for free."
+    + "; click a column header to sort. A negative weight is a transfer for free: b is easier than a for the "
+    "model trained on a."
 )
+longest = max((len(label) for label in (*listed.source, *listed.target)), default=0)
+label_width = min(7 * longest + 24, 265)  # all seven columns fit beside each other in a 1400-px window
 st.dataframe(
     listed,
     hide_index=True,
     key="edge_table",
-    column_config={"normalised": st.column_config.ProgressColumn("normalised", min_value=0.0, max_value=1.0)},
+    column_config={
+        "source": st.column_config.TextColumn("source", width=label_width),
+        "target": st.column_config.TextColumn("target", width=label_width),
+        "weight": st.column_config.NumberColumn("weight", width=75),
+        "normalised": st.column_config.ProgressColumn("normalised", min_value=0.0, max_value=1.0, width=110),
+        "on path": st.column_config.CheckboxColumn("on path", width=70),
+        "alternative": st.column_config.NumberColumn("alternative", width=85),
+        "covering": st.column_config.CheckboxColumn("covering", width=75),
+    },
 )
 
 st.subheader("Transfer matrix Eval(M_a, b)")
-matrix, cells = drawn(transfer_matrix_chart, experiment, None if rep["spec"].get("mode") == "pooled" else seed)
+matrix_seed = None if rep["spec"].get("mode") == "pooled" else seed
 st.caption(
-    "Rows: the model trained on a; columns: the combination b it is evaluated on; both easy → hard."
-    + (
-        f" Past {MAX_CELLS:,} cells the matrix is one image, a pixel per pair: the edge table above gives the numbers."
-        if cells > MAX_CELLS
-        else ""
-    )
+    "Rows: the model trained on a; columns: the combination b it is evaluated on; both easy → hard. "
+    "Hover a cell for its pair and value; drag to zoom in, double-click to zoom out."
 )
-chart(matrix, "transfer_matrix")
+chart(
+    drawn(transfer_matrix_chart, experiment, matrix_seed),
+    "transfer_matrix",
+    name=f"currigraph-{experiment}-transfer-matrix" + (f"-seed-{seed}" if matrix_seed is not None else ""),
+)
 
 st.subheader("Paths over seeds")
 st.dataframe(
