@@ -12,7 +12,7 @@ from collections.abc import Mapping, Sequence
 import pandas as pd
 
 from dashboard.curves_view import RUN_COLORS, RUN_LABELS, band
-from dashboard.plots import fade, figure, plain_list
+from dashboard.plots import fade, figure, plain_list, text
 from dashboard.results_view import AGAINST, FIGURES, has_comparison
 from engine.comparison import figure_cell, split_text
 from engine.keys import environment_label
@@ -65,7 +65,7 @@ def forest_figure(overviews: Sequence[Mapping], against: str = "vs_vanilla") -> 
     runs reached the target has no I. The dotted line at 0 is "no difference".
     """
     chosen = comparable(overviews)
-    labels = [_title(o) for o in chosen]
+    labels = [text(_title(o)) for o in chosen]
     panels = []
     for key, scale, title in (("gain", 1.0, "reward gain C − V"), ("improvement", 100.0, "improvement I (%)")):
         estimates = [o["summary"][against][key] for o in chosen]
@@ -203,7 +203,7 @@ def mean_curves_figure(overviews: Sequence[Mapping], smoothing: float = 0.6, poi
         }
         titles.append(
             {
-                "text": f"<b>{_title(o)}</b>",
+                "text": f"<b>{text(_title(o))}</b>",
                 "x": left + width / 2,
                 "y": top,
                 "xref": "paper",
@@ -240,7 +240,7 @@ def mean_curves_figure(overviews: Sequence[Mapping], smoothing: float = 0.6, poi
                     "name": f"{RUN_LABELS[kind]} (mean, {BAND_WORDS})",
                     "showlegend": i == 0,
                     "line": {"color": color, "width": 2},
-                    "hovertemplate": f"{_title(o)}<br>{RUN_LABELS[kind]}<br>step %{{x:,.0f}}<br>"
+                    "hovertemplate": f"{text(_title(o))}<br>{RUN_LABELS[kind]}<br>step %{{x:,.0f}}<br>"
                     "reward %{y:.1f}<extra></extra>",
                 }
                 | where

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 
 from dashboard.formatting import PLASMA, combination_label, sample_colors
-from dashboard.plots import RUN_STYLE, fade, figure, plain_list
+from dashboard.plots import RUN_STYLE, fade, figure, plain_list, text
 from dashboard.report_data import (
     Combo,
     combo_reader,
@@ -281,7 +281,7 @@ def phase_lane(report: Mapping, phase_seed: int | None, x_domain: Sequence[float
     for e in entries:
         run = e.get("curriculum") or {}
         for i, (start, phase) in enumerate(zip(run.get("phase_starts") or [], run.get("phases") or [], strict=False)):
-            marks.append((float(start), i + 1, e["seed"], combination_label(names, phase, escape=False)))
+            marks.append((float(start), i + 1, e["seed"], text(combination_label(names, phase, escape=False))))
     if not marks:
         return []
     span = (x_domain[1] - x_domain[0]) if x_domain else max(m[0] for m in marks) or 1.0
@@ -366,7 +366,7 @@ def grid_curves_figure(report: Mapping, seed: int | None = None, smoothing: floa
     traces = []
     for c, color in zip(shown, colors, strict=True):
         b = bands[c]
-        name = combination_label(names, c, escape=False)
+        name = text(combination_label(names, c, escape=False))
         traces.append(
             _line(b.step, b["mean"], name, width=1.5, color=color)
             | {

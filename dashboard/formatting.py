@@ -76,7 +76,7 @@ def combination_label(
 ) -> str:
     """``g=10, m=1.4``: a combination (mapping or tuple in parameter order), escaped for HTML unless ``escape`` is off.
 
-    Charts take it unescaped: Vega draws text as text, never as HTML.
+    Charts take it escaped too: plotly draws a subset of HTML in its labels (``dashboard.plots.text``).
 
     >>> combination_label(["g", "m"], {"m": 1.4, "g": 10.0}), combination_label(["g"], (9.81,), sep="; ")
     ('g=10, m=1.4', 'g=9.81')

@@ -36,17 +36,17 @@ def live_frame(rows: Iterable[Mapping[str, Any]], stages: Iterable[str] | None =
 
 def live_chart(frame: pd.DataFrame) -> dict:
     """A line per job in flight: episode return over env steps (a plotly figure, drawn by ``common.chart``)."""
-    from dashboard.plots import figure, plain_list
+    from dashboard.plots import figure, plain_list, text
 
     traces = [
         {
             "type": "scatter",
             "mode": "lines+markers",
-            "name": run,
+            "name": text(run),
             "x": plain_list(rows["env steps"]),
             "y": plain_list(rows["episode return"]),
             "marker": {"size": 4},
-            "hovertemplate": f"{run}<br>step %{{x:,}}<br>return %{{y:.1f}}<extra></extra>",
+            "hovertemplate": f"{text(run)}<br>step %{{x:,}}<br>return %{{y:.1f}}<extra></extra>",
         }
         for run, rows in frame.groupby("run", sort=False)
     ]

@@ -13,6 +13,7 @@ cost grey, domain randomization green.
 
 from __future__ import annotations
 
+import html
 import json
 import math
 from collections.abc import Iterable, Mapping, Sequence
@@ -32,6 +33,7 @@ __all__ = [
     "heatmap",
     "plain",
     "plain_list",
+    "text",
 ]
 
 RUN_STYLE = {
@@ -74,6 +76,18 @@ TEMPLATE = {
 
 LABELLED = 60
 """A heatmap labels every row and column up to this many; past it plotly picks which ticks to label."""
+
+
+def text(value: object) -> str:
+    """User text (a name, a combination) made safe for plotly, which draws a subset of HTML in every label.
+
+    ``<``, ``>`` and ``&`` become entities, and ``%`` one too, so that no name can read as a
+    ``%{...}`` of a hover template.
+
+    >>> text("<b>50%</b> & more")
+    '&lt;b&gt;50&#37;&lt;/b&gt; &amp; more'
+    """
+    return html.escape(str(value), quote=False).replace("%", "&#37;")
 
 
 def plain(value: Any) -> Any:

@@ -439,7 +439,7 @@ def test_labels_drawn_into_html_are_escaped(real):
 def test_report_html_is_standalone(real):
     doc = export.report_html(real)
     assert graph_view.external_resources(doc) == []
-    assert not re.search(r"<script[^>]*\bsrc=", doc), "Vega is inlined, not loaded"
+    assert not re.search(r"<script[^>]*\bsrc=", doc), "plotly.js is inlined, not loaded"
     assert not re.search(r"<link[^>]*\bhref=", doc)
     srcdoc = re.search(r'<iframe srcdoc="([^"]*)"', doc)
     assert srcdoc, "the graph is embedded"
@@ -867,3 +867,18 @@ def test_a_bad_url_parameter_is_ignored_with_a_note_and_never_raises(monkeypatch
     notes = [c.value for c in at.caption if c.value.startswith("Ignored ?")]
     bad = [k for k, v in query.items() if v in ("nan", "inf", "x", "1e999")]
     assert all(any(n.startswith(f"Ignored ?{k}=") for n in notes) for k in bad), notes
+
+
+def test_a_name_with_markup_reaches_no_chart_as_markup(evil_store):
+    """plotly draws a subset of HTML in labels: an experiment named with a script tag is drawn as text."""
+    from dashboard import compare_view
+    from engine.results import experiment_overview
+
+    with Store(evil_store) as store:
+        overview = experiment_overview(store, 1)
+        rep = experiment_report(store, 1)
+    figures = [compare_view.mean_curves_figure([overview]), curves_view.grid_curves_figure(rep)]
+    for fig in figures:
+        drawn = json.dumps(fig)
+        assert ("<script" not in drawn and "&lt;script&gt;" in drawn) or "pendulum" not in drawn
+    assert "&lt;script&gt;" in json.dumps(figures[0]), "the panel's title names the experiment, escaped"
