@@ -21,6 +21,7 @@ from dashboard.report_data import (
     seeds,
 )
 from engine import planning
+from engine.metrics import RETURN, metric_label, metric_series
 from engine.stats import mean_interval, no_interval_reason
 
 __all__ = [
@@ -122,7 +123,6 @@ LABEL_GAP = 0.07
 ROW_PX = 16
 """The height of one row of phase labels above the plot, in pixels."""
 STEPS = "env steps"
-RETURN = "training reward (episode return)"
 
 
 def _seeds_word(n: int) -> str:
@@ -137,8 +137,10 @@ def curves_figure(
     points: int = 200,
     whole_design_cost: bool = False,
     band_kind: str = "std",
+    metric: str = RETURN,
 ) -> dict:
-    """Training reward against env steps for the three runs: the mean over seeds with a band, seeds on request.
+    """Training reward (or another training ``metric``, by SB3 tag) against env steps for the three runs: the
+    mean over seeds with a band, seeds on request.
 
     The mean and its band are drawn over the steps every seed reached (``band``); where some
     seeds train longer (their paths have more phases), the mean of those that go on is drawn on,
@@ -154,6 +156,7 @@ def curves_figure(
     """
     if band_kind not in BANDS:
         raise ValueError(f"band_kind: {band_kind!r} is not allowed; it must be one of {', '.join(BANDS)}")
+    short = "reward" if metric == RETURN else metric
     t = max((e["curriculum"]["timesteps"] for e in report["seeds"] if e.get("curriculum")), default=None)
     x_range = [0, 1.03 * t] if t and not whole_design_cost else None
     traces: list[dict] = []
@@ -162,7 +165,7 @@ def curves_figure(
     for kind in reversed(RUN_KINDS):
         style = RUN_STYLE[kind]
         runs = [(e["seed"], e[kind]) for e in report["seeds"] if e.get(kind)]
-        curves = [r["curve"] for _, r in runs]
+        curves = [metric_series(r, metric) for _, r in runs]
         b = band(curves, smoothing, points) if runs else pd.DataFrame()
         if b.empty:
             continue
@@ -177,14 +180,14 @@ def curves_figure(
                 | {"fill": "tonexty", "fillcolor": fade(style["color"], 0.18)}
             )
         has_ci = not b["low"].isna().all()
-        interval = "95 % CI %{customdata[0]:.1f} … %{customdata[1]:.1f}<br>" if has_ci else ""
+        interval = "95 % CI %{customdata[0]:.4g} … %{customdata[1]:.4g}<br>" if has_ci else ""
         mean = _line(b.step, b["mean"], group, width=2.5, color=style["color"])
         mean |= {
             "name": f"{style['label']} (mean of {_seeds_word(len(runs))})",
             "showlegend": True,
             "customdata": [plain_list(row) for row in zip(b["low"], b["high"], b["std"], b["n"], strict=True)],
-            "hovertemplate": f"<b>{style['label']}</b><br>step %{{x:,.0f}}<br>mean %{{y:.1f}}<br>{interval}"
-            "std %{customdata[2]:.1f} · %{customdata[3]} seeds<extra></extra>",
+            "hovertemplate": f"<b>{style['label']}</b><br>step %{{x:,.0f}}<br>mean {short} %{{y:.4g}}<br>{interval}"
+            "std %{customdata[2]:.3g} · %{customdata[3]} seeds<extra></extra>",
         }
         traces.append(mean)
         tail = band_tail(curves, smoothing)
@@ -196,13 +199,12 @@ def curves_figure(
                     "showlegend": True,
                     "line": {"color": style["color"], "width": 2, "dash": "dot"},
                     "customdata": plain_list(tail.n),
-                    "hovertemplate": f"<b>{style['label']}</b><br>step %{{x:,.0f}}<br>mean %{{y:.1f}}"
+                    "hovertemplate": f"<b>{style['label']}</b><br>step %{{x:,.0f}}<br>mean {short} %{{y:.4g}}"
                     f"<br>%{{customdata}} of {len(runs)} seeds still training<extra></extra>",
                 }
             )
         if show_seeds:
-            for i, (seed, run) in enumerate(runs):
-                curve = run["curve"]
+            for i, ((seed, _), curve) in enumerate(zip(runs, curves, strict=True)):
                 if not curve:
                     continue
                 traces.append(
@@ -213,7 +215,7 @@ def curves_figure(
                         "opacity": 0.55,
                         "line": {"color": style["color"], "width": 1, "dash": style["dash"]},
                         "hovertemplate": f"{style['label']}<br>seed {seed}<br>step %{{x:,.0f}}<br>"
-                        "reward %{y:.1f}<extra></extra>",
+                        f"{short} %{{y:.4g}}<extra></extra>",
                     }
                 )
     lane = phase_lane(report, phase_seed, x_range)
@@ -226,7 +228,7 @@ def curves_figure(
         traces,
         480,
         xaxis=x_axis,
-        yaxis={"title": {"text": RETURN}},
+        yaxis={"title": {"text": metric_label(metric)}},
         hovermode="closest",
         legend={
             "orientation": "h",
@@ -343,8 +345,11 @@ def _lane_labels(lane: Sequence[Mapping]) -> list[dict]:
     ]
 
 
-def grid_curves_figure(report: Mapping, seed: int | None = None, smoothing: float = 0.0, points: int = 100) -> dict:
-    """The grid's training curves, one line per combination (``seed``'s, or the mean over seeds), easy to hard.
+def grid_curves_figure(
+    report: Mapping, seed: int | None = None, smoothing: float = 0.0, points: int = 100, metric: str = RETURN
+) -> dict:
+    """The grid's training curves (or another training ``metric``), one line per combination (``seed``'s, or the
+    mean over seeds), easy to hard.
 
     Combinations are sorted by their level (the sum of their values' ranks in the ordering),
     and each has a colour of its own along the plasma scale, dark for the easiest; the title
@@ -357,7 +362,7 @@ def grid_curves_figure(report: Mapping, seed: int | None = None, smoothing: floa
     curves: dict[Combo, list] = {}
     for e in report["seeds"] if seed is None else [entry]:
         for g in e["grid_curves"]:
-            curves.setdefault(combo(g["combination"]), []).append(g["curve"])
+            curves.setdefault(combo(g["combination"]), []).append(metric_series(g, metric))
     levels = {c: sum(planning.index_vector(c, ordering)) for c in curves}
     shown = [c for c in sorted(curves, key=lambda c: (levels[c], planning.index_vector(c, ordering)))]
     bands = {c: band(curves[c], smoothing, points) for c in shown}
@@ -372,7 +377,7 @@ def grid_curves_figure(report: Mapping, seed: int | None = None, smoothing: floa
             | {
                 "name": name,
                 "showlegend": True,
-                "hovertemplate": f"{name} (level {levels[c]})<br>step %{{x:,.0f}}<br>reward %{{y:.1f}}<extra></extra>",
+                "hovertemplate": f"{name} (level {levels[c]})<br>step %{{x:,.0f}}<br>%{{y:.4g}}<extra></extra>",
             }
         )
     which = f"seed {seed}" if seed is not None else f"mean over {_seeds_word(len(report['seeds']))}"
@@ -381,7 +386,7 @@ def grid_curves_figure(report: Mapping, seed: int | None = None, smoothing: floa
         460,
         title={"text": f"Grid trainings, {which}", "font": {"size": 14}, "x": 0, "xanchor": "left"},
         xaxis={"title": {"text": STEPS}},
-        yaxis={"title": {"text": RETURN}},
+        yaxis={"title": {"text": metric_label(metric)}},
         legend={"title": {"text": "combination (easy → hard)"}, "font": {"size": 11}},
     )
 

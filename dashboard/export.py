@@ -54,6 +54,7 @@ __all__ = [
     "model_file",
     "report_html",
     "report_tables",
+    "tensorboard_zip",
 ]
 
 
@@ -262,3 +263,22 @@ def model_file(store: Store, choice: tuple[str, Any]) -> bytes:
 def load_snippet(algorithm: str, file_name: str) -> str:
     """The two lines that load a downloaded model."""
     return f'from stable_baselines3 import {algorithm}\nmodel = {algorithm}.load("{file_name}", device="cpu")'
+
+
+def tensorboard_zip(store: Store, experiment_id: int) -> bytes:
+    """``engine export --tensorboard``'s event files of the experiment, zipped: unzip, then ``tensorboard --logdir``."""
+    import io
+    import tempfile
+    import zipfile
+    from pathlib import Path
+
+    from engine.event_files import write_event_files
+
+    buffer = io.BytesIO()
+    with tempfile.TemporaryDirectory() as folder, zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as archive:
+        root = Path(folder) / f"currigraph-{experiment_id}"
+        write_event_files(store, experiment_id, root)
+        for path in sorted(root.rglob("*")):
+            if path.is_file():
+                archive.write(path, path.relative_to(folder).as_posix())
+    return buffer.getvalue()

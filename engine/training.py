@@ -31,6 +31,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from engine.curriculum import Curriculum, phase_env_combinations, phase_over
 from engine.envs import get_family
 from engine.executors import report_steps
+from engine.metrics import METRIC_TAGS
 
 __all__ = [
     "ALGORITHM_CLASSES",
@@ -303,23 +304,6 @@ class PhaseSwitcher(EpisodeRecorder):
         self.model._last_obs = new.reset()  # type: ignore[assignment]
         self.model._last_episode_starts = np.ones((new.num_envs,), dtype=bool)
         old.close()
-
-
-METRIC_TAGS = {
-    "train/policy_gradient_loss": "policy loss",
-    "train/value_loss": "value loss",
-    "train/entropy_loss": "entropy loss",
-    "train/approx_kl": "approx KL",
-    "train/clip_fraction": "clip fraction",
-    "train/explained_variance": "explained variance",
-    "train/loss": "loss",
-    "train/std": "action std",
-    "time/fps": "env steps per second",
-}
-"""The training metrics of a PPO update, by SB3's own logger tag, with their names on the dashboard.
-
-Other algorithms' ``train/*`` tags (SAC's ``train/actor_loss``…) are kept as SB3 logs them too.
-"""
 
 
 _SETTINGS = ("train/n_updates", "train/clip_range", "train/clip_range_vf", "train/learning_rate")

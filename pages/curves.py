@@ -1,6 +1,6 @@
 """The Curves page: does the curriculum learn faster than vanilla, and by how much does it end ahead?
 
-View in the URL: ``?experiment=<id>&smooth=<0..0.99>&seeds=1&whole=1&seed=<seed>&grid=1``.
+View in the URL: ``?experiment=<id>&smooth=<0..0.99>&seeds=1&whole=1&seed=<seed>&grid=1&metric=<SB3 tag>``.
 """
 
 import streamlit as st
@@ -22,6 +22,7 @@ from dashboard.results_view import (
     plan_text,
 )
 from engine.comparison import interval_reasons
+from engine.metrics import RETURN, metric_label, metric_tags
 from engine.stats import no_interval_reason
 from engine.videos import SECONDS, clip_name, record_runs
 
@@ -83,10 +84,36 @@ band_kind = pick_phases.radio(
     help=None if "ci" in offered else f"No CI band: {no_interval_reason('mean', len(seed_list))}.",
 )
 
-figure = drawn(curves_figure, experiment, smoothing, show_seeds, chosen, whole_design_cost=whole, band_kind=band_kind)
-chart(figure, "curves_chart", name=f"experiment-{experiment}-curves")
+tags = metric_tags(
+    [e[kind].get("metrics") or [] for e in rep["seeds"] for kind in RUN_LABELS if e.get(kind)]
+    + [g.get("metrics") or [] for e in rep["seeds"] for g in e["grid_curves"]]
+)
+metrics = [RETURN, *tags]
+wanted_metric = query_value("metric", RETURN, str)
+metric = pick_smoothing.selectbox(
+    "Metric",
+    metrics,
+    index=metrics.index(wanted_metric) if wanted_metric in metrics else 0,
+    format_func=metric_label,
+    key="curves_metric",
+    help="The episode return, or what SB3's logger records at each update (under its own tag), for every run.",
+)
+if len(metrics) == 1:
+    pick_smoothing.caption("This experiment's runs predate the training metrics: resume a new one to record them.")
+figure = drawn(
+    curves_figure,
+    experiment,
+    smoothing,
+    show_seeds,
+    chosen,
+    whole_design_cost=whole,
+    band_kind=band_kind,
+    metric=metric,
+)
+chart(figure, "curves_chart", name=f"experiment-{experiment}-{metric.replace('/', '-')}")
 st.caption(
-    "Training reward (episode return) against env steps. Lines: the mean over seeds, each seed smoothed and then "
+    ("Training reward (episode return)" if metric == RETURN else f"{metric_label(metric)}, at every update,")
+    + " against env steps. Lines: the mean over seeds, each seed smoothed and then "
     f"interpolated onto a common grid of steps, drawn only where every seed has data; bands: {BANDS[band_kind]}. "
     "Dashed verticals: where a curriculum phase begins; P2 is phase 2 (s1·P2: seed 1's), and hovering it names "
     "the combination. The vanilla run charged with the design cost trains t plus the grid and evaluation steps."
@@ -152,7 +179,11 @@ for note in st.session_state.get("curves_clip_notes", []) + (rep.get("summary") 
 
 show_grid = st.toggle("Show the grid's training curves", query_value("grid", False, flag), key="curves_grid")
 if show_grid:
-    chart(grid_curves_figure(rep, chosen, smoothing), "grid_curves_chart", name=f"experiment-{experiment}-grid-curves")
+    chart(
+        grid_curves_figure(rep, chosen, smoothing, metric=metric),
+        "grid_curves_chart",
+        name=f"experiment-{experiment}-grid-curves",
+    )
     st.caption("One line per combination (" + ("the mean over seeds" if chosen is None else f"seed {chosen}") + ").")
 set_query(
     smooth=round(smoothing, 2),
@@ -161,6 +192,7 @@ set_query(
     seed=chosen,
     grid=int(show_grid),
     band=band_kind,
+    metric=None if metric == RETURN else metric,
 )
 
 copy_link()

@@ -8,6 +8,7 @@ import json
 import streamlit as st
 import yaml
 
+from dashboard.access import can_edit
 from dashboard.common import (
     chart,
     copy_link,
@@ -20,7 +21,7 @@ from dashboard.common import (
     set_query,
 )
 from dashboard.curves_view import RUN_LABELS, curves_figure
-from dashboard.export import load_snippet, model_choices, model_file, report_html, report_tables
+from dashboard.export import load_snippet, model_choices, model_file, report_html, report_tables, tensorboard_zip
 from dashboard.formatting import format_number, plain
 from dashboard.graph_view import GraphView, graph_height, graph_html, graph_nodes, path_counts, phases_table
 from dashboard.ordering_view import effect_sizes, marginal_means_figure, marginal_means_table
@@ -181,6 +182,20 @@ json_column.download_button(
     on_click="ignore",
     key="export_json",
 )
+if can_edit():
+    st.download_button(
+        "TensorBoard event files (zip)",
+        data=lambda: tensorboard_zip(get_store(), experiment),
+        file_name=f"{stem}-tensorboard.zip",
+        mime="application/zip",
+        on_click="ignore",
+        icon=":material/monitoring:",
+        key="export_tensorboard",
+        help="Every run's and grid training's episode returns and training metrics, under SB3's own tag names: "
+        "unzip, then `tensorboard --logdir currigraph-" + str(experiment) + "` (as `engine export --tensorboard`).",
+    )
+else:
+    st.caption("An editor can export the runs to TensorBoard here (this dashboard is read-only for viewers).")
 st.caption("Every table, as CSV or JSON:")
 for name, table in tables(experiment, updated).items():
     label, as_csv, as_json = st.columns([2, 1, 1])

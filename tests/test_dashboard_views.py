@@ -882,3 +882,41 @@ def test_a_name_with_markup_reaches_no_chart_as_markup(evil_store):
         drawn = json.dumps(fig)
         assert ("<script" not in drawn and "&lt;script&gt;" in drawn) or "pendulum" not in drawn
     assert "&lt;script&gt;" in json.dumps(figures[0]), "the panel's title names the experiment, escaped"
+
+
+def test_curves_show_a_training_metric_picked_in_the_url(monkeypatch, finished_store):
+    at = open_page(monkeypatch, finished_store, "pages/curves.py", metric="train/value_loss", smooth=0, seeds=1)
+    picker = at.selectbox(key="curves_metric")
+    assert picker.value == "train/value_loss"
+    listed = " ".join(picker.options)  # AppTest gives the labels: name (SB3 tag)
+    assert all(f"({tag})" in listed for tag in ("train/approx_kl", "train/clip_fraction", "train/explained_variance"))
+    chart = figure(at, "curves_chart")
+    assert chart["layout"]["yaxis"]["title"]["text"] == "value loss (train/value_loss)"
+    with Store(finished_store) as store:
+        runs = store.runs(1)
+    for (seed, kind), run in runs.items():  # each seed's own line: its stored value loss at every update
+        (line,) = [
+            t for t in chart["data"] if t["legendgroup"] == f"{kind} seeds" and f"seed {seed}<" in t["hovertemplate"]
+        ]
+        assert line["x"] == [m["step"] for m in run["metrics"]]
+        assert line["y"] == pytest.approx([m["train/value_loss"] for m in run["metrics"]])
+    assert at.query_params["metric"] == "train/value_loss"
+
+
+def test_the_report_page_offers_an_editor_the_runs_as_tensorboard_event_files(monkeypatch, finished_store, tmp_path):
+    import io
+    import zipfile
+
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    at = open_page(monkeypatch, finished_store, "pages/report.py")
+    assert any(b.proto.label == "TensorBoard event files (zip)" for b in at.get("download_button"))
+    with Store(finished_store) as store:
+        data = export.tensorboard_zip(store, 1)
+        run = store.runs(1)[(0, "vanilla")]
+    zipfile.ZipFile(io.BytesIO(data)).extractall(tmp_path)
+    acc = EventAccumulator(str(tmp_path / "currigraph-1" / "seed0" / "vanilla"))
+    acc.Reload()
+    assert [e.value for e in acc.Scalars("train/value_loss")] == pytest.approx(
+        [m["train/value_loss"] for m in run["metrics"]], rel=1e-6
+    )
