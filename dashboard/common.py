@@ -244,15 +244,52 @@ def report_in_view() -> tuple[int, dict]:
         raise  # st.stop raises; this keeps type checkers sure the function returns only a report
 
 
+COPY_JS = """
+// Runs in the app page: the button copies the page's own URL (the view lives in its query string)
+// to the clipboard. Where the browser refuses (an http:// address other than localhost is not a
+// secure context), it says so, and the "Show link" popover beside it has the link to select.
+export default function ({ parentElement }) {
+  const button = parentElement.querySelector("button");
+  const note = parentElement.querySelector(".note");
+  button.onclick = async () => {
+    const url = window.location.href;
+    try {
+      await navigator.clipboard.writeText(url);
+      note.textContent = "Copied";
+    } catch (err) {
+      note.textContent = "This browser did not allow copying: open Show link and copy it from there";
+    }
+    button.dataset.copied = url;
+  };
+}
+"""
+"""The Copy link button's script."""
+COPY_HTML = '<button type="button" class="copy">Copy link</button><span class="note" role="status"></span>'
+COPY_CSS = """
+.copy { font: inherit; font-size: 14px; padding: 6px 14px; border: 1px solid rgba(49, 51, 63, 0.2);
+  border-radius: 8px; background: white; color: rgb(49, 51, 63); cursor: pointer; }
+.copy:hover { border-color: #d62728; color: #d62728; }
+.note { margin-left: 10px; font-size: 13px; color: rgb(85, 88, 103); }
+"""
+
+
+@st.cache_resource
+def _copy_button() -> Callable[..., Any]:
+    return st.components.v2.component("currigraph_copy_link", html=COPY_HTML, css=COPY_CSS, js=COPY_JS)
+
+
 def copy_link() -> None:
-    """A "Copy link" button that opens this view's shareable link, with a copy button.
+    """A "Copy link" button that copies this view's shareable link to the clipboard, and the link itself beside it.
 
     The link sits in a popover because the browser draws a popover's content only when it
     opens: ``st.code`` loads a 1.5 MB syntax highlighter, about 0.2 s of every page's load.
     """
     query = urlencode(st.query_params.to_dict())
     base = (st.context.url or "").split("?")[0]
-    with st.popover("Copy link", icon=":material/link:", help="The link that reopens exactly this view"):
+    button, fallback = st.columns([1, 5], vertical_alignment="center")
+    with button:
+        _copy_button()(key="copy_link")
+    with fallback.popover("Show link", icon=":material/link:", help="The link that reopens exactly this view"):
         st.code(f"{base}?{query}" if query else base, language=None)
 
 

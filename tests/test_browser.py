@@ -207,6 +207,32 @@ def test_the_experiment_and_seed_in_view_follow_the_sidebar(page, tmp_path):
         expect(page.get_by_text("?experiment=abc is not an experiment id")).to_be_visible(timeout=30_000)
 
 
+def test_copy_link_puts_the_views_link_on_the_clipboard(page, tmp_path):
+    """Copy link copies the page's URL, its whole view included, and says so; Show link still shows it."""
+    store = tmp_path / "store"
+    with Store(store) as s:
+        add_synthetic_experiment(s, 2, 2, seeds=(0, 1), name="copied")
+    with streamlit_server(ROOT / "app.py", store, env={"CURRIGRAPH_NO_WORKER": "1"}) as url:
+        context = page.context.browser.new_context(
+            permissions=["clipboard-read", "clipboard-write"], viewport={"width": 1400, "height": 1100}
+        )
+        try:
+            tab = context.new_page()
+            tab.goto(f"{url}/curves?experiment=1&smooth=0.3&grid=1")
+            wait_until_idle(tab)
+            button = tab.locator("button.copy")
+            expect(button).to_be_visible(timeout=30_000)
+            button.click()
+            expect(tab.locator(".note")).to_have_text("Copied", timeout=10_000)
+            copied = tab.evaluate("navigator.clipboard.readText()")
+            assert copied == tab.url and "smooth=0.3" in copied and "grid=1" in copied, copied
+            tab.get_by_role("button", name="Show link").click()
+            expect(tab.get_by_test_id("stCode").filter(has_text="smooth=0.3")).to_be_visible(timeout=10_000)
+            tab.screenshot(path=str(SHOTS / "copy_link.png"))
+        finally:
+            context.close()
+
+
 def test_the_runs_page_shows_a_live_curve_that_grows_while_a_run_trains(page, tmp_path):
     """An ``engine run`` trains; the Runs page, never reloaded, shows its jobs' episodes growing."""
     import re
