@@ -10,7 +10,7 @@ import pandas as pd
 import yaml
 
 from dashboard.curves_view import curves_figure, eval_spread_figure
-from dashboard.formatting import combination_label, percent_columns
+from dashboard.formatting import combination_label, format_columns
 from dashboard.graph_view import (
     GraphView,
     edge_table,
@@ -37,6 +37,7 @@ from dashboard.report_data import (
     seeds,
 )
 from dashboard.results_view import (
+    PER_SEED_FORMATS,
     comparison_table,
     design_cost_text,
     has_comparison,
@@ -171,7 +172,7 @@ def report_html(report: Mapping, seed: int | None = None, clips: Mapping[str, by
         "<h2>Results</h2>",
         comparison,
         "<h3>Every seed</h3>",
-        _table_html(percent_columns(results, ["I", "I (t + design cost)"]), index=True),
+        _table_html(format_columns(results, PER_SEED_FORMATS), index=True),
         "<h2>Ordering</h2>",
         plots[0],
         _table_html(effect_sizes(report)),
@@ -192,7 +193,7 @@ def report_html(report: Mapping, seed: int | None = None, clips: Mapping[str, by
         "both easy → hard.</p>",
         plots[4],
         "<h3>Paths over seeds</h3>",
-        _table_html(path_counts(report)),
+        _table_html(format_columns(path_counts(report), {"share": "share"})),
         f"<h2>Curves (phases of seed {html.escape(str(seed))}, smoothing 0.6)</h2>",
         plots[2],
         "<h3>Every evaluation episode on the target</h3>",

@@ -12,12 +12,17 @@ from collections.abc import Mapping, Sequence
 
 import pandas as pd
 
+from engine.stats import format_figure
+
 __all__ = [
     "COLORSCALE",
+    "FORMATS",
     "PLASMA",
     "combination_label",
+    "format_columns",
     "format_compact",
     "format_duration",
+    "format_figure",
     "format_number",
     "percent_columns",
     "plain",
@@ -89,11 +94,39 @@ def combination_label(
 
 
 def percent_columns(frame: pd.DataFrame, columns: Sequence[str]) -> pd.DataFrame:
-    """A copy with the fractions in ``columns`` written as signed percentages (``+12.5%``); blank when undefined."""
+    """A copy with the fractions in ``columns`` written as signed percentages (``+12.5 %``); blank when undefined."""
+    return format_columns(frame, dict.fromkeys(columns, "percent"))
+
+
+FORMATS = {
+    "count": lambda v: f"{int(v):,}",
+    "reward": lambda v: format_figure(v),
+    "signed": lambda v: format_figure(v, signed=True),
+    "percent": lambda v: format_figure(v, percent=True),
+    "share": lambda v: format_figure(v, percent=True, signed=False),
+}
+"""How a column of numbers is written, by kind: every table of the dashboard and of the report uses these."""
+
+
+def format_columns(frame: pd.DataFrame, kinds: Mapping[str, str]) -> pd.DataFrame:
+    """A copy with each column of ``kinds`` written as text of its kind (``FORMATS``): ``−16.9 %``, ``+3.4``, ``2,048``.
+
+    One format for every number a person reads (``engine.stats.format_figure``): a Unicode minus,
+    a space before ``%``, and a blank where a number is undefined. Columns the frame lacks are skipped.
+    """
     out = frame.copy()
-    for col in columns:
-        out[col] = [f"{v:+.1%}" if isinstance(v, float) and math.isfinite(v) else "" for v in frame[col]]
+    for column, kind in kinds.items():
+        if column in out.columns:
+            write = FORMATS[kind]
+            out[column] = [write(v) if _defined(v) else "" for v in frame[column]]
     return out
+
+
+def _defined(value: object) -> bool:
+    try:
+        return value is not None and math.isfinite(float(value))  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return False
 
 
 def format_duration(seconds: float | None) -> str:

@@ -38,18 +38,18 @@ __all__ = [
 ]
 
 PER_SEED_FORMATS = {
-    "t": "%d",
-    "design cost": "%d",
-    "curriculum": "%.1f",
-    "vanilla (t)": "%.1f",
-    "vanilla (t + design cost)": "%.1f",
-    "grid on target": "%.1f",
-    "C − V": "%+.1f",
-    "C − V (t + design cost)": "%+.1f",
+    "t": "count",
+    "design cost": "count",
+    "curriculum": "reward",
+    "vanilla (t)": "reward",
+    "vanilla (t + design cost)": "reward",
+    "grid on target": "reward",
+    "C − V": "signed",
+    "C − V (t + design cost)": "signed",
     "I": "percent",
     "I (t + design cost)": "percent",
 }
-"""How each column of ``per_seed_table`` is shown: rewards to 0.1, steps whole, I as a percentage."""
+"""How each column of ``per_seed_table`` is shown (``formatting.FORMATS``): rewards to 0.1, steps whole, I in %."""
 
 
 def has_comparison(report: Mapping) -> bool:

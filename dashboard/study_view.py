@@ -12,7 +12,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from dashboard.compare_view import forest, forest_panel
-from dashboard.plots import text
+from dashboard.plots import text as shown_text
 from engine.stats import format_estimate
 from engine.study_report import policy_figures, read_report
 
@@ -54,7 +54,7 @@ def policy_forest(rep: Mapping, against: str = "vs_vanilla") -> dict:
     # each policy's figures as the report computes them from its seeds (engine.study_report.policy_figures)
     # (a policy whose runs are another's, seed for seed, is left out, as in the report's tables)
     rows = [(env, p) for env in rep["environments"] for p in policy_figures(env) if not p["duplicate_of"]]
-    labels = [text(f"{env['name']} · {p['policy']}") for env, p in rows]
+    labels = [shown_text(f"{env['name']} · {p['policy']}") for env, p in rows]
     panels = []
     for key, scale, zero, title in (
         ("improvement", 100.0, 0.0, "improvement I (%)"),

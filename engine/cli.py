@@ -370,7 +370,7 @@ def _print_summary(experiment_id: int, spec, summary: dict) -> None:
     from rich.table import Table
 
     from engine.comparison import FIGURES, design_cost_line, figure_cell, headlines, ordering_label, split_text
-    from engine.stats import HOW_TO_READ, format_p
+    from engine.stats import HOW_TO_READ, format_figure, format_p
 
     names = list(spec.names)
     label = lambda c: ", ".join(f"{n}={c[n]:g}" for n in names) if c else "each seed's own easiest"  # noqa: E731
@@ -392,13 +392,13 @@ def _print_summary(experiment_id: int, spec, summary: dict) -> None:
             f"{r['timesteps']:,}",
             f"{r['design_cost']:,}",
             split,
-            f"{r['curriculum']:.1f}",
-            f"{r['vanilla']:.1f}",
-            f"{r['vanilla_design_cost']:.1f}",
-            f"{r['grid_target']:.1f}",
-            f"{r['gain']:+.1f}",
-            _percent(r["improvement"]),
-            _percent(r["improvement_design_cost"]),
+            format_figure(r["curriculum"]),
+            format_figure(r["vanilla"]),
+            format_figure(r["vanilla_design_cost"]),
+            format_figure(r["grid_target"]),
+            format_figure(r["gain"], signed=True),
+            format_figure(r["improvement"], percent=True, missing="undefined"),
+            format_figure(r["improvement_design_cost"], percent=True, missing="undefined"),
         )
     n = summary["seeds"]
     figures = Table(title="curriculum against vanilla, paired over seeds")
@@ -410,7 +410,10 @@ def _print_summary(experiment_id: int, spec, summary: dict) -> None:
     figures.add_row("seeds won (C_s > V_s)", *(f"{c['seeds_won']} of {n}" for c in both))
     figures.add_row("p (paired sign-flip test of the gain)", *(format_p(c["p_value"]) for c in both))
     if n >= 4:
-        figures.add_row("IQM of C / of V", *(f"{c['iqm_curriculum']:.1f} / {c['iqm_vanilla']:.1f}" for c in both))
+        figures.add_row(
+            "IQM of C / of V",
+            *(f"{format_figure(c['iqm_curriculum'])} / {format_figure(c['iqm_vanilla'])}" for c in both),
+        )
     console = _console(width=max(Console().width, 120))  # a pipe's 80 columns would cut the headers
     console.print(table)
     console.print(figures)
@@ -418,10 +421,6 @@ def _print_summary(experiment_id: int, spec, summary: dict) -> None:
         console.print(escape(line), highlight=False)
     console.print(escape(design_cost_line(summary)), highlight=False)
     console.print(escape(HOW_TO_READ.format(n=n)), highlight=False)
-
-
-def _percent(x: float | None) -> str:
-    return "undefined" if x is None or math.isnan(x) else f"{100 * x:+.1f} %"
 
 
 def cmd_password(args: argparse.Namespace) -> int:

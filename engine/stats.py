@@ -49,6 +49,7 @@ __all__ = [
     "EXACT_SIGN_FLIP_SEEDS",
     "FIGURE_NAMES",
     "HOW_TO_READ",
+    "MINUS",
     "MIN_COVERAGE",
     "MIN_SEEDS",
     "MIN_SEEDS_FOR_IQM",
@@ -60,6 +61,7 @@ __all__ = [
     "distance",
     "fieller_improvement",
     "format_estimate",
+    "format_figure",
     "format_p",
     "gain_leads",
     "headline",
@@ -360,6 +362,32 @@ def compare(target: float, curriculum: Sequence[float], vanilla: Sequence[float]
     }
 
 
+MINUS = "\u2212"
+"""The minus sign of every number shown to a person (a hyphen is not one)."""
+
+
+def format_figure(
+    x: float | None, *, digits: int = 1, signed: bool | None = None, percent: bool = False, missing: str = ""
+) -> str:
+    """One number as every page, table, report and the CLI write it: ``412.2``, ``+3.4``, ``−16.9 %``.
+
+    ``percent`` writes a fraction as a percentage (``digits`` decimals, a space before ``%``);
+    ``signed`` (default: as ``percent``) writes a + before positives, as differences need. The minus sign is U+2212. An
+    undefined number (None, NaN) is ``missing``: blank in a table, a word where a sentence needs one.
+
+    >>> format_figure(0.2685, percent=True), format_figure(-0.169, percent=True), format_figure(3.44, signed=True)
+    ('+26.9 %', '\u221216.9 %', '+3.4')
+    >>> format_figure(None), format_figure(float("nan"), missing="undefined"), format_figure(1234.5, digits=0)
+    ('', 'undefined', '1234')
+    """
+    if x is None or not math.isfinite(float(x)):
+        return missing
+    plus = "+" if (percent if signed is None else signed) else ""
+    if percent:
+        return f"{100 * float(x):{plus}.{digits}f} %".replace("-", MINUS)
+    return f"{float(x):{plus}.{digits}f}".replace("-", MINUS)
+
+
 def format_estimate(
     estimate: Estimate,
     seeds: int,
@@ -385,7 +413,7 @@ def format_estimate(
     plus = "+" if (percent if signed is None else signed) else ""
 
     def text(x: float) -> str:
-        return (f"{100 * x:{plus}.1f}" if percent else f"{x:{plus}.{digits}f}").replace("-", "−")
+        return format_figure(x, digits=1 if percent else digits, signed=bool(plus), percent=percent).removesuffix(" %")
 
     head = text(value) + (" %" if percent else "")
     if estimate["low"] is None or estimate["high"] is None:

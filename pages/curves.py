@@ -8,7 +8,7 @@ import streamlit as st
 from dashboard.access import can_edit
 from dashboard.common import chart, copy_link, drawn, get_store, query_value, report_in_view, require_router, set_query
 from dashboard.curves_view import BANDS, RUN_LABELS, curves_figure, eval_spread_figure, grid_curves_figure
-from dashboard.formatting import plain
+from dashboard.formatting import format_columns, plain
 from dashboard.live import show_live_curves
 from dashboard.report_data import seeds
 from dashboard.results_view import (
@@ -130,9 +130,9 @@ if has_comparison(rep):
         st.caption("No interval: " + "; ".join(reasons) + ".")
     st.caption(how_to_read(rep))
     st.dataframe(
-        per_seed_table(rep),
+        format_columns(per_seed_table(rep), PER_SEED_FORMATS),
         key="results_table",
-        column_config={c: st.column_config.NumberColumn(format=f) for c, f in PER_SEED_FORMATS.items()},
+        column_config={c: st.column_config.TextColumn(alignment="right") for c in PER_SEED_FORMATS},
     )
     st.caption(
         "Every seed, none left out; I is blank where vanilla reached the target (then it is undefined). The runs are "

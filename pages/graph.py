@@ -19,6 +19,7 @@ from dashboard.common import (
     require_router,
     set_query,
 )
+from dashboard.formatting import format_columns
 from dashboard.graph_view import (
     NODE_CLICKS_JS,
     GraphView,
@@ -197,10 +198,10 @@ chart(
 
 st.subheader("Paths over seeds")
 st.dataframe(
-    path_counts(rep),
+    format_columns(path_counts(rep), {"share": "share"}),
     hide_index=True,
     key="path_counts",
-    column_config={"share": st.column_config.NumberColumn("share", format="percent")},
+    column_config={"share": st.column_config.TextColumn("share", alignment="right")},
 )
 st.dataframe(seed_paths(rep), hide_index=True, key="seed_paths")
 

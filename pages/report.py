@@ -22,7 +22,7 @@ from dashboard.common import (
 )
 from dashboard.curves_view import RUN_LABELS, curves_figure
 from dashboard.export import load_snippet, model_choices, model_file, report_html, report_tables, tensorboard_zip
-from dashboard.formatting import format_number, plain
+from dashboard.formatting import format_columns, format_number, plain
 from dashboard.graph_view import GraphView, graph_height, graph_html, graph_nodes, path_counts, phases_table
 from dashboard.ordering_view import effect_sizes, marginal_means_figure, marginal_means_table
 from dashboard.report_data import planned_seeds, seeds
@@ -126,9 +126,9 @@ if has_comparison(rep):
             column_config={c: st.column_config.NumberColumn(format="localized") for c in DESIGN_COST_PARTS.values()},
         )
 st.dataframe(
-    per_seed_table(rep),
+    format_columns(per_seed_table(rep), PER_SEED_FORMATS),
     key="report_results",
-    column_config={c: st.column_config.NumberColumn(format=f) for c, f in PER_SEED_FORMATS.items()},
+    column_config={c: st.column_config.TextColumn(alignment="right") for c in PER_SEED_FORMATS},
 )
 
 st.header("Models")

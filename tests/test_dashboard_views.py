@@ -240,11 +240,12 @@ def test_curves_page_shows_every_seed_and_the_paired_comparison(monkeypatch, fin
     summary = real["summary"]
     for row in summary["per_seed"]:
         shown = results.loc[f"seed {row['seed']}"]
-        assert shown["I"] == pytest.approx(row["improvement"])
-        assert shown["curriculum"] == pytest.approx(row["curriculum"])
-        assert shown["vanilla (t)"] == pytest.approx(row["vanilla"])
-        assert shown["C − V"] == pytest.approx(row["curriculum"] - row["vanilla"])
-        assert shown["t"] == row["timesteps"]
+        # written by hand here: one decimal, a Unicode minus, a sign on differences, a space before %
+        assert shown["I"] == f"{100 * row['improvement']:+.1f} %".replace("-", "\u2212")
+        assert shown["curriculum"] == f"{row['curriculum']:.1f}".replace("-", "\u2212")
+        assert shown["vanilla (t)"] == f"{row['vanilla']:.1f}".replace("-", "\u2212")
+        assert shown["C − V"] == f"{row['curriculum'] - row['vanilla']:+.1f}".replace("-", "\u2212")
+        assert shown["t"] == f"{row['timesteps']:,}"
     comparison = table(at, "vs vanilla (same t)")
     c = np.mean([r["curriculum"] for r in summary["per_seed"]])
     assert comparison.loc["mean C (curriculum)", "vs vanilla (same t)"] == f"{c:.1f} (no CI)".replace("-", "−")
