@@ -148,11 +148,12 @@ def heatmap(
     The first row is at the top. ``value`` names the colour bar and the hover; ``numbers`` writes
     each cell's value in it (4 significant digits) while the grid has at most ``LABELLED`` columns
     and rows. Every row and column is labelled up to ``LABELLED`` of them. Empty cells (NaN) stay blank.
-    ``scale`` is the colour scale's stops, low to high.
+    ``scale`` is the colour scale's stops, low to high. ``z`` is a numpy array (NaN a gap): plotly
+    validates and sends it as one typed array, where a 256 × 256 list of lists cost 0.4 s a page run.
     """
     x_name, y_name = str(grid.columns.name or "x"), str(grid.index.name or "y")
     columns, index = [str(c) for c in grid.columns], [str(i) for i in grid.index]
-    z = [[plain(v) for v in row] for row in grid.to_numpy(dtype=float)]
+    z = grid.to_numpy(dtype=float)  # numpy: plotly sends it as one typed array; a list of 65,536 took 0.4 s
     trace: dict[str, Any] = {
         "type": "heatmap",
         "x": columns,
@@ -182,11 +183,12 @@ def figures_html(figures: Sequence[tuple[Mapping, str]], prefix: str = "chart") 
     The figure is JSON with every ``<`` written ``\\u003c``, so no label can close the script.
     """
     from plotly.offline import get_plotlyjs  # plotly's own bundle: 4.8 MB, read once per report
+    from plotly.utils import PlotlyJSONEncoder  # numpy arrays as lists, NaN as null
 
     out = []
     for i, (fig, name) in enumerate(figures):
         lead = "<script>" + get_plotlyjs().replace("</script", "<\\/script") + "</script>" if i == 0 else ""
-        data = json.dumps(fig.get("data", []), allow_nan=False).replace("<", "\\u003c")
+        data = json.dumps(fig.get("data", []), cls=PlotlyJSONEncoder).replace("<", "\\u003c")
         layout = {k: v for k, v in fig.get("layout", {}).items() if k != "width"}  # the page's width
         layout = json.dumps(layout, allow_nan=False).replace("<", "\\u003c")
         settings = json.dumps({**config(name), "responsive": True})

@@ -24,6 +24,7 @@ from engine import planning
 from engine.results import experiment_report
 from engine.spec import ExperimentSpec
 from engine.store import Store
+from tests.fixtures.figures import lists
 from tests.fixtures.synthetic import EFFECTS, add_synthetic_experiment
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -58,7 +59,7 @@ def figure(at: AppTest, key: str) -> dict:
     """The plotly figure of the chart with ``key`` (``dashboard.common.chart`` puts the key in ``layout.meta``)."""
     keys = []
     for chart in at.get("plotly_chart"):
-        fig = json.loads(chart.proto.spec)
+        fig = lists(json.loads(chart.proto.spec))
         keys.append((fig.get("layout", {}).get("meta") or {}).get("key"))
         if keys[-1] == key:
             return fig
@@ -828,7 +829,7 @@ def test_a_256_by_256_heatmap_is_one_trace_of_every_cell():
     values = np.arange(256 * 256, dtype=float).reshape(256, 256)
     values[3, 5] = math.nan
     grid = pd.DataFrame(values, index=[f"r{i}" for i in range(256)], columns=[f"c{j}" for j in range(256)])
-    (trace,) = plots.heatmap(grid, value="v", x_title="x", y_title="y", scale=formatting.COLORSCALE)["data"]
+    (trace,) = lists(plots.heatmap(grid, value="v", x_title="x", y_title="y", scale=formatting.COLORSCALE)["data"])
     assert trace["type"] == "heatmap" and len(trace["z"]) == 256 and all(len(row) == 256 for row in trace["z"])
     assert trace["z"][3][5] is None and trace["z"][255][255] == 256 * 256 - 1
     assert "texttemplate" not in trace, "no numbers written into 65,536 cells"
@@ -848,7 +849,7 @@ def test_seeds_keep_their_order_and_empty_rows_their_place(tmp_path):
     spread = curves_view.eval_spread_figure(rep)
     assert spread["layout"]["xaxis"]["categoryarray"] == order
     grid = pd.DataFrame([[1.0, 2.0], [math.nan, math.nan]], index=["a", "b"], columns=["c", "d"])
-    (cells,) = plots.heatmap(grid, value="v", x_title="x", y_title="y")["data"]
+    (cells,) = lists(plots.heatmap(grid, value="v", x_title="x", y_title="y")["data"])
     assert cells["y"] == ["a", "b"] and cells["z"] == [[1.0, 2.0], [None, None]], "row b kept, blank"
     means = [t for t in curves_view.curves_figure(rep)["data"] if "(mean of" in t.get("name", "")]
     assert means and all("CI" not in t["hovertemplate"] for t in means)

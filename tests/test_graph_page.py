@@ -24,6 +24,7 @@ from dashboard import graph_view
 from engine.results import experiment_report
 from engine.store import Store
 from tests.fixtures.browser import CHROMIUM, CHROMIUM_ARGS
+from tests.fixtures.figures import lists
 from tests.fixtures.server import streamlit_server
 from tests.fixtures.synthetic import add_synthetic_experiment
 
@@ -50,7 +51,7 @@ def figure(at: AppTest, key: str) -> dict:
     """The plotly figure of the chart with ``key`` (``dashboard.common.chart`` puts it in ``layout.meta``)."""
     keys = []
     for chart in at.get("plotly_chart"):
-        fig = json.loads(chart.proto.spec)
+        fig = lists(json.loads(chart.proto.spec))
         keys.append((fig.get("layout", {}).get("meta") or {}).get("key"))
         if keys[-1] == key:
             return fig
