@@ -244,9 +244,8 @@ def status_grid(tasks: Sequence[Mapping[str, Any]], spec: ExperimentSpec) -> pd.
     """The state of every (combination, seed) grid training: one row per combination, one column per seed."""
     names = spec.names
     labels = [combination_label(names, c) for c in planning.combinations(spec.parameters)]
-    grid = pd.DataFrame("—", index=pd.Index(labels, name="combination"), columns=[f"seed {s}" for s in spec.seeds])
-    for t in tasks:
-        label, column = combination_label(names, json.loads(t["combination"])), f"seed {t['seed']}"
-        if label in grid.index and column in grid.columns:
-            grid.loc[label, column] = t["state"]
-    return grid
+    columns = [f"seed {s}" for s in spec.seeds]
+    states = {(combination_label(names, json.loads(t["combination"])), f"seed {t['seed']}"): t["state"] for t in tasks}
+    # built as rows, not cell by cell: 512 .loc assignments took 0.1 s of every Runs run at 256 combinations
+    rows = [[states.get((label, column), "—") for column in columns] for label in labels]
+    return pd.DataFrame(rows, index=pd.Index(labels, name="combination"), columns=columns)

@@ -8,7 +8,7 @@ the page and ``docs/study.md`` never disagree. Pure builders, no ``st.*`` calls;
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 from dashboard.compare_view import forest, forest_panel
@@ -26,11 +26,14 @@ REPORT_FOLDERS = (ROOT / "docs", ROOT / "studies")
 setting, never a path from a browser."""
 
 
-def find_reports(folders: Sequence[Path] | None = None) -> dict[str, dict]:
+def find_reports(
+    folders: Sequence[Path] | None = None, read: Callable[[Path], dict | None] = read_report
+) -> dict[str, dict]:
     """Every study report JSON in ``folders``, by its path relative to the product; other files are skipped.
 
     A folder's ``study.json`` (the thesis rerun: ``docs/study.json`` here) comes first, so the
-    page opens on it; the rest follow by name.
+    page opens on it; the rest follow by name. ``read`` reads one (the page passes one that
+    keeps each file's report until the file changes).
     """
     if folders is None:
         configured = os.environ.get("CURRIGRAPH_STUDY_REPORTS")
@@ -38,7 +41,7 @@ def find_reports(folders: Sequence[Path] | None = None) -> dict[str, dict]:
     out = {}
     for folder in folders:
         for path in sorted(folder.glob("*.json"), key=lambda p: (p.name != "study.json", p.name)):
-            rep = read_report(path)
+            rep = read(path)
             if rep is not None:
                 out[str(path.relative_to(ROOT) if path.is_relative_to(ROOT) else path)] = rep
     return out

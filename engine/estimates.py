@@ -64,10 +64,10 @@ def run_rate(store: Store, spec: ExperimentSpec, experiment_id: int) -> Rate | N
     """The throughput of the grid trainings this experiment trained itself (not reused); None before the first."""
     trained = {(t["seed"], t["combination"]) for t in store.tasks(experiment_id, "grid") if t["state"] == "done"}
     keys = [k for (s, c), k in grid_keys(spec).items() if (s, combo_key(planning.as_dict(spec.names, c))) in trained]
-    rows = [r for r in store.trainings(keys).values() if r["seconds"] > 0]
+    rows = [(steps, seconds) for steps, seconds in store.training_costs(keys).values() if seconds > 0]
     if not rows:
         return None
-    steps, seconds = sum(r["timesteps"] for r in rows), sum(r["seconds"] for r in rows)
+    steps, seconds = sum(r[0] for r in rows), sum(r[1] for r in rows)
     return Rate(steps / seconds, f"measured in this run over {len(rows)} grid trainings", True)
 
 

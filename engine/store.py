@@ -506,6 +506,15 @@ class Store:
                 out[row["key"]] = row
         return out
 
+    def training_costs(self, keys: Iterable[str]) -> dict[str, tuple[int, float]]:
+        """The steps and seconds of the stored trainings among ``keys``, by key, without reading their curves."""
+        out: dict[str, tuple[int, float]] = {}
+        for chunk in _chunks(list(keys), 500):
+            marks = ",".join("?" * len(chunk))
+            query = f"SELECT key, timesteps, seconds FROM trainings WHERE key IN ({marks})"
+            out.update((r[0], (r[1], r[2])) for r in self._db.execute(query, chunk))
+        return out
+
     def training_keys(self, keys: Iterable[str]) -> set[str]:
         """Which of ``keys`` are stored, without reading their curves."""
         found: set[str] = set()

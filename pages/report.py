@@ -58,6 +58,11 @@ def tables(experiment_id: int, updated: float) -> dict:
     return report_tables(report(experiment_id))
 
 
+def stored_models(rep: dict) -> dict:
+    """``export.model_choices`` of the report, for ``drawn`` (which keeps it while the experiment is unchanged)."""
+    return model_choices(rep, get_store())
+
+
 st.title("Report")
 experiment, rep = report_in_view()
 seed_list = seeds(rep)
@@ -65,7 +70,7 @@ planned = planned_seeds(rep)
 spec = rep["spec"]
 st.caption(
     f"Status: **{rep['status']}** · environment {environment_label(spec['environment'])} · "
-    f"{len(graph_nodes(rep, seed_list[0]))} combinations · seeds {', '.join(map(str, seed_list))}"
+    f"{len(drawn(graph_nodes, experiment, seed_list[0]))} combinations · seeds {', '.join(map(str, seed_list))}"
 )
 if rep["status"] != "done":
     st.warning("This experiment is not finished: the report shows what is stored so far.")
@@ -86,11 +91,11 @@ with st.expander("The whole spec (YAML)"):
     st.code(yaml.safe_dump(spec, sort_keys=False), language="yaml")
 
 st.header("Ordering")
-if marginal_means_table(rep).empty:
+if drawn(marginal_means_table, experiment).empty:
     st.info("No marginal means yet.")
 else:
     chart(drawn(marginal_means_figure, experiment), "report_marginal_means")
-    st.dataframe(effect_sizes(rep), hide_index=True, key="report_effect_sizes")
+    st.dataframe(drawn(effect_sizes, experiment), hide_index=True, key="report_effect_sizes")
 
 st.header("Curriculum graph and path")
 seed = seed_list[0]
@@ -98,10 +103,10 @@ if planned:
     wanted = query_value("seed", planned[0], int)
     seed = st.selectbox("Seed", planned, index=planned.index(wanted) if wanted in planned else 0, key="report_seed")
     set_query(seed=seed)
-    view = GraphView(covering_only=len(graph_nodes(rep, seed)) > 25)
-    st.iframe(drawn(graph_html, experiment, seed, view), height=graph_height(rep, seed) + 40)
-    st.dataframe(phases_table(rep, seed), hide_index=True, key="report_phases")
-    st.dataframe(path_counts(rep), hide_index=True, key="report_path_counts")
+    view = GraphView(covering_only=len(drawn(graph_nodes, experiment, seed)) > 25)
+    st.iframe(drawn(graph_html, experiment, seed, view), height=drawn(graph_height, experiment, seed) + 40)
+    st.dataframe(drawn(phases_table, experiment, seed), hide_index=True, key="report_phases")
+    st.dataframe(drawn(path_counts, experiment), hide_index=True, key="report_path_counts")
 else:
     st.info("No curriculum graph yet.")
 
@@ -132,7 +137,7 @@ st.dataframe(
 )
 
 st.header("Models")
-models = model_choices(rep, get_store())
+models = drawn(stored_models, experiment)
 if models:
     chosen_model = st.selectbox("Model", list(models), key="report_model")
     model_name = f"currigraph-{experiment}-" + "-".join(

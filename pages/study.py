@@ -5,18 +5,40 @@ View in the URL: ``?report=<path of a report the server holds>&against=vs_vanill
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import streamlit as st
 
 from dashboard.common import chart, copy_link, get_store, query_value, require_router, set_query
 from dashboard.results_view import AGAINST
-from dashboard.study_view import compare_links, find_reports, policy_forest
-from engine.study_report import to_markdown
+from dashboard.study_view import ROOT, compare_links, find_reports, policy_forest
+from engine.study_report import read_report, to_markdown
 
 require_router()
 
+
+@st.cache_resource(ttl=600, max_entries=32, show_spinner=False)
+def _read(path: str, mtime: float, size: int) -> dict | None:
+    return read_report(Path(path))
+
+
+def read_kept(path: Path) -> dict | None:
+    """A report file's report, read again only when the file changes (a 200 kB report took 0.3 s a page run)."""
+    try:
+        stat = path.stat()
+    except OSError:
+        return None
+    return _read(str(path), stat.st_mtime, stat.st_size)
+
+
+@st.cache_resource(ttl=600, max_entries=32, show_spinner=False)
+def _markdown(path: str, mtime: float, size: int, _rep: dict) -> str:
+    return to_markdown(_rep).split("\n", 1)[1]  # its title is the page's
+
+
 st.title("Study")
 st.caption("A set of experiments, one per environment and curriculum policy, as one report.")
-reports = find_reports()
+reports = find_reports(read=read_kept)
 if not reports:
     st.info(
         "No study report yet. Run one with `python -m engine study studies/thesis.yaml --scale 0.05 "
@@ -46,5 +68,10 @@ links = compare_links(rep, names)
 if links:
     st.caption("Open an environment's experiments side by side, with their curves:")
     st.markdown(" · ".join(f"[{name}]({url})" for name, url in links.items()))
-st.markdown(to_markdown(rep).split("\n", 1)[1])  # its title is the page's
+source = Path(choice) if Path(choice).is_absolute() else ROOT / choice
+try:
+    stat = source.stat()
+    st.markdown(_markdown(str(source), stat.st_mtime, stat.st_size, rep))
+except OSError:  # gone since it was read
+    st.markdown(to_markdown(rep).split("\n", 1)[1])
 copy_link()
