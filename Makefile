@@ -51,7 +51,7 @@ bench: $(VENV)/.installed
 	$(BIN)/python -m benchmarks.bench
 
 bench-dashboard: $(VENV)/.installed-dev $(CHROMIUM)
-	$(BIN)/python -m benchmarks.render_bench
+	$(BIN)/python -m benchmarks.render_bench --write docs/benchmarks.md
 
 stats-bench: $(VENV)/.installed
 	$(BIN)/python -m benchmarks.stats_bench

@@ -106,7 +106,12 @@ if planned:
     view = GraphView(covering_only=len(drawn(graph_nodes, experiment, seed)) > 25)
     st.iframe(drawn(graph_html, experiment, seed, view), height=drawn(graph_height, experiment, seed) + 40)
     st.dataframe(drawn(phases_table, experiment, seed), hide_index=True, key="report_phases")
-    st.dataframe(drawn(path_counts, experiment), hide_index=True, key="report_path_counts")
+    st.dataframe(
+        format_columns(drawn(path_counts, experiment), {"share": "share"}),
+        hide_index=True,
+        key="report_path_counts",
+        column_config={"share": st.column_config.TextColumn("share", alignment="right")},
+    )
 else:
     st.info("No curriculum graph yet.")
 
