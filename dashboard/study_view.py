@@ -16,7 +16,7 @@ from dashboard.plots import text as shown_text
 from engine.stats import format_estimate
 from engine.study_report import policy_figures, read_report
 
-__all__ = ["REPORT_FOLDERS", "compare_links", "find_reports", "policy_forest"]
+__all__ = ["REPORT_FOLDERS", "ROOT", "compare_links", "find_reports", "policy_forest"]
 
 ROOT = Path(__file__).resolve().parent.parent
 REPORT_FOLDERS = (ROOT / "docs", ROOT / "studies")

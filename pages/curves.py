@@ -47,6 +47,9 @@ if not any(e.get("curriculum") for e in rep["seeds"]):
     else:
         st.info("No curriculum run yet: it starts once the path is planned.")
     st.stop()
+if get_store().live(experiment):  # some runs are stored, others train now: theirs grow here as they train
+    with st.expander("Training now", expanded=True):
+        show_live_curves(experiment, key="curves_live")
 
 pick_smoothing, pick_seeds, pick_phases = st.columns([2, 1, 1])
 smoothing = pick_smoothing.slider(

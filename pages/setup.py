@@ -184,15 +184,19 @@ with form:
         **PERSIST,
     )
     problems("environment")
-    st.dataframe(
+    # a static table: every name and meaning (with its unit) in full, wrapped, where a grid's cell cuts them short
+    st.table(
         pd.DataFrame(
             [
-                {"parameter": p.name, "meaning": p.description, "default": p.default, "low": p.low, "high": p.high}
+                {
+                    "parameter": p.name,
+                    "meaning (unit)": p.description,
+                    "default": format_number(p.default),
+                    "range": f"{format_number(p.low)} … {format_number(p.high)}",
+                }
                 for p in family.parameters
             ]
-        ),
-        hide_index=True,
-        width="stretch",
+        ).set_index("parameter"),
     )
     st.caption(
         f"Solved at a return of {family.target_reward:g} (T); episodes of at most {family.max_episode_steps} steps; "

@@ -18,6 +18,7 @@ from streamlit.testing.v1.element_tree import Block
 from dashboard.launching import EXAMPLES, NO_WORKER_ENV
 from dashboard.progress import overall_progress, time_left
 from dashboard.setup_form import form_from_spec, spec_from_form, spec_from_text
+from engine.envs import get_family
 from engine.errors import SpecError
 from engine.launcher import LOG_NAME
 from engine.spec import ExperimentSpec
@@ -162,9 +163,12 @@ def test_delete_asks_then_removes(finished_copy):
 def test_setup_shows_parameters_and_live_counts(store_dir):
     at = open_page("pages/setup.py", environment="acrobot")
     assert at.selectbox(key="setup.environment").value == "acrobot"
-    table = at.dataframe[0].value
-    assert list(table["parameter"]) == ["torque_multiplier", "link_mass"]
-    assert table.set_index("parameter").loc["link_mass", "high"] == 5.0
+    table = at.table[0].value  # a static table: names and meanings in full, never cut to a cell's width
+    assert list(table.index) == ["torque_multiplier", "link_mass"]
+    family = get_family("acrobot")
+    for p in family.parameters:
+        assert table.loc[p.name, "meaning (unit)"] == p.description
+    assert table.loc["link_mass", "range"] == f"{family.parameter('link_mass').low:g} … 5"
     at.text_input(key="setup.values.torque_multiplier").set_value("1, 0.8, 0.6").run()
     at.text_input(key="setup.seeds").set_value("0, 1").run()
     assert metric(at, "Combinations") == "6"

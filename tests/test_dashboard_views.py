@@ -922,3 +922,16 @@ def test_the_report_page_offers_an_editor_the_runs_as_tensorboard_event_files(mo
     assert [e.value for e in acc.Scalars("train/value_loss")] == pytest.approx(
         [m["train/value_loss"] for m in run["metrics"]], rel=1e-6
     )
+
+
+def test_curves_show_the_jobs_still_training_beside_the_stored_runs(monkeypatch, tmp_path):
+    """An experiment with stored runs and a job in flight: Curves draws the job's live curve under Training now."""
+    with Store(tmp_path) as store:
+        exp = add_synthetic_experiment(store, 2, 2, seeds=(0, 1))
+        store.put_live(exp, "vanilla", [("seed 1 · vanilla (t + design cost)", 300, [[100, -5.0], [250, -2.5]])])
+    at = open_page(monkeypatch, tmp_path, "pages/curves.py", experiment=exp)
+    assert any(e.label == "Training now" for e in at.expander)
+    (line,) = figure(at, "curves_live_chart")["data"]
+    assert line["x"] == [100, 250] and line["y"] == [-5.0, -2.5]
+    assert "vanilla" in line["name"]
+    figure(at, "curves_chart")  # the stored runs' chart is still there
