@@ -12,7 +12,7 @@ from collections.abc import Mapping, Sequence
 import pandas as pd
 
 from dashboard.curves_view import RUN_COLORS, RUN_LABELS, band
-from dashboard.plots import fade, figure, plain_list, text
+from dashboard.plots import figure, plain_list, shade, text
 from dashboard.results_view import AGAINST, FIGURES, has_comparison
 from engine.comparison import figure_cell, split_text
 from engine.keys import environment_label
@@ -219,23 +219,12 @@ def mean_curves_figure(overviews: Sequence[Mapping], smoothing: float = 0.6, poi
                 continue
             color = RUN_COLORS[kind]
             where = {"xaxis": f"x{suffix}", "yaxis": f"y{suffix}", "legendgroup": kind}
-            steps = plain_list(b.step)
-            traces.append(
-                {"type": "scatter", "mode": "lines", "x": steps, "y": plain_list(b["mean"] + b["std"])}
-                | where
-                | {"line": {"width": 0}, "hoverinfo": "skip", "showlegend": False}
-            )
-            traces.append(
-                {"type": "scatter", "mode": "lines", "x": steps, "y": plain_list(b["mean"] - b["std"])}
-                | where
-                | {"line": {"width": 0}, "hoverinfo": "skip", "showlegend": False}
-                | {"fill": "tonexty", "fillcolor": fade(color, 0.18)}
-            )
+            traces += shade(b.step, b["mean"] + b["std"], b["mean"] - b["std"], color, **where)
             traces.append(
                 {
                     "type": "scatter",
                     "mode": "lines",
-                    "x": steps,
+                    "x": plain_list(b.step),
                     "y": plain_list(b["mean"]),
                     "name": f"{RUN_LABELS[kind]} (mean, {BAND_WORDS})",
                     "showlegend": i == 0,

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 
 from dashboard.formatting import PLASMA, combination_label, sample_colors
-from dashboard.plots import RUN_STYLE, fade, figure, plain_list, text
+from dashboard.plots import RUN_STYLE, fade, figure, plain_list, shade, text
 from dashboard.report_data import (
     Combo,
     combo_reader,
@@ -174,11 +174,7 @@ def curves_figure(
         no_band |= not has_band
         group = kind
         if has_band:
-            traces.append(_line(b.step, upper, group, width=0, hover=False, name=f"{style['label']} band"))
-            traces.append(
-                _line(b.step, lower, group, width=0, hover=False, name=f"{style['label']} band")
-                | {"fill": "tonexty", "fillcolor": fade(style["color"], 0.18)}
-            )
+            traces += shade(b.step, upper, lower, style["color"], legendgroup=group, name=f"{style['label']} band")
         has_ci = not b["low"].isna().all()
         interval = "95 % CI %{customdata[0]:.4g} … %{customdata[1]:.4g}<br>" if has_ci else ""
         mean = _line(b.step, b["mean"], group, width=2.5, color=style["color"])
@@ -250,11 +246,10 @@ def _line(
     *,
     width: float,
     color: str | None = None,
-    hover: bool = True,
     name: str = "",
 ) -> dict:
     """One line trace of a legend group (not in the legend unless the caller says so)."""
-    trace = {
+    return {
         "type": "scatter",
         "mode": "lines",
         "x": plain_list(x),
@@ -264,9 +259,6 @@ def _line(
         "name": name,
         "line": {"width": width, **({"color": color} if color else {})},
     }
-    if not hover:
-        trace["hoverinfo"] = "skip"
-    return trace
 
 
 def phase_lane(report: Mapping, phase_seed: int | None, x_domain: Sequence[float] | None) -> list[dict]:

@@ -24,7 +24,6 @@ __all__ = [
     "format_duration",
     "format_figure",
     "format_number",
-    "percent_columns",
     "plain",
     "sample_colors",
 ]
@@ -91,11 +90,6 @@ def combination_label(
     values = [combination[n] for n in names] if isinstance(combination, Mapping) else list(combination)
     quote = html.escape if escape else str
     return sep.join(f"{quote(str(n))}={quote(format_number(v))}" for n, v in zip(names, values, strict=True))
-
-
-def percent_columns(frame: pd.DataFrame, columns: Sequence[str]) -> pd.DataFrame:
-    """A copy with the fractions in ``columns`` written as signed percentages (``+12.5 %``); blank when undefined."""
-    return format_columns(frame, dict.fromkeys(columns, "percent"))
 
 
 FORMATS = {

@@ -33,6 +33,7 @@ __all__ = [
     "heatmap",
     "plain",
     "plain_list",
+    "shade",
     "text",
 ]
 
@@ -44,6 +45,16 @@ RUN_STYLE = {
 }
 """Each kind of run, by its key in a seed's report entry: its name, colour and line style on every chart."""
 
+_AXIS = {
+    "gridcolor": "#ececec",
+    "linecolor": "#bbb",
+    "zerolinecolor": "#d0d0d0",
+    "automargin": True,
+    "ticks": "outside",
+    "tickcolor": "#bbb",
+}
+"""Every axis of every chart: light grid, outside ticks, room made for its labels."""
+
 TEMPLATE = {
     "layout": {
         "font": {"family": "system-ui, -apple-system, 'Segoe UI', sans-serif", "size": 13, "color": "#262730"},
@@ -54,22 +65,8 @@ TEMPLATE = {
         "hovermode": "closest",
         "legend": {"font": {"size": 12}},
         "margin": {"l": 10, "r": 10, "t": 40, "b": 10},
-        "xaxis": {
-            "gridcolor": "#ececec",
-            "linecolor": "#bbb",
-            "zerolinecolor": "#d0d0d0",
-            "automargin": True,
-            "ticks": "outside",
-            "tickcolor": "#bbb",
-        },
-        "yaxis": {
-            "gridcolor": "#ececec",
-            "linecolor": "#bbb",
-            "zerolinecolor": "#d0d0d0",
-            "automargin": True,
-            "ticks": "outside",
-            "tickcolor": "#bbb",
-        },
+        "xaxis": _AXIS,
+        "yaxis": _AXIS,
     }
 }
 """The one template of every chart (Streamlit's own chart theme is off, so the page and the report look alike)."""
@@ -117,6 +114,17 @@ def fade(color: str, opacity: float) -> str:
     """
     r, g, b = (int(color[i : i + 2], 16) for i in (1, 3, 5))
     return f"rgba({r},{g},{b},{opacity:g})"
+
+
+def shade(x: Sequence[float], upper: Sequence[float], lower: Sequence[float], color: str, **common: Any) -> list[dict]:
+    """A shaded band between ``upper`` and ``lower`` in ``color`` (faded): two edge-less line traces, the second
+    filled to the first, out of the legend and the hover. ``common`` goes on both (a legend group, the axes)."""
+    edge = {"type": "scatter", "mode": "lines", "x": plain_list(x), "line": {"width": 0}, "hoverinfo": "skip"}
+    edge |= {"showlegend": False, **common}
+    return [
+        {**edge, "y": plain_list(upper)},
+        {**edge, "y": plain_list(lower), "fill": "tonexty", "fillcolor": fade(color, 0.18)},
+    ]
 
 
 def figure(data: Sequence[Mapping], height: int, **layout: Any) -> dict:
@@ -169,11 +177,11 @@ def heatmap(
     if numbers and small and grid.size <= 400:
         trace["texttemplate"] = "%{z:.4g}"
         trace["textfont"] = {"size": 11}
-    every = {"tickmode": "array"} if small else {}
-    x_axis = {"title": {"text": x_title}, "type": "category", "tickangle": -40, "showgrid": False, **every}
-    y_axis = {"title": {"text": y_title}, "type": "category", "autorange": "reversed", "showgrid": False, **every}
-    if small:
-        x_axis["tickvals"], y_axis["tickvals"] = columns, index
+    x_axis = {"title": {"text": x_title}, "type": "category", "tickangle": -40, "showgrid": False}
+    y_axis = {"title": {"text": y_title}, "type": "category", "autorange": "reversed", "showgrid": False}
+    if small:  # every label, not plotly's pick
+        x_axis |= {"tickmode": "array", "tickvals": columns}
+        y_axis |= {"tickmode": "array", "tickvals": index}
     return figure([trace], height, xaxis=x_axis, yaxis=y_axis)
 
 

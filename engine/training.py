@@ -31,11 +31,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from engine.curriculum import Curriculum, phase_env_combinations, phase_over
 from engine.envs import get_family
 from engine.executors import report_steps
-from engine.metrics import METRIC_TAGS
 
 __all__ = [
     "ALGORITHM_CLASSES",
-    "METRIC_TAGS",
     "CurriculumJob",
     "EvalJob",
     "PhaseSwitcher",

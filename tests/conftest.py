@@ -72,3 +72,18 @@ def finished_store(tmp_path_factory) -> Path:
     store = folder / "store"
     run_cli("run", str(write_spec(folder, TINY_SPEC)), "--store", str(store), "--workers", "2")
     return store
+
+
+@pytest.fixture(scope="module")
+def page():
+    """A chromium page, 1400 × 1100, shared by a module's browser tests (Debian's chromium: see fixtures/browser)."""
+    from playwright.sync_api import sync_playwright
+
+    from tests.fixtures.browser import CHROMIUM, CHROMIUM_ARGS, SHOTS
+
+    assert Path(CHROMIUM).exists(), "the browser test needs Debian's chromium: apt-get install -y chromium"
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        yield browser.new_page(viewport={"width": 1400, "height": 1100})
+        browser.close()

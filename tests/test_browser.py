@@ -15,21 +15,17 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 import yaml
-from playwright.sync_api import Page, expect, sync_playwright
+from playwright.sync_api import expect
 
 from engine.launcher import worker_pid
 from engine.store import Store
 from tests.conftest import ROOT, TINY_SPEC
-from tests.fixtures.browser import CHROMIUM, CHROMIUM_ARGS
+from tests.fixtures.browser import SHOTS, wait_until_idle
 from tests.fixtures.server import streamlit_server
 from tests.fixtures.synthetic import add_synthetic_experiment
-
-SHOTS = ROOT / "test-output" / "browser"
-
 
 RED, BLUE = "rgb(214, 39, 40)", "rgb(31, 119, 180)"
 """The curriculum's and vanilla's colours (``dashboard.plots.RUN_STYLE``) as the browser writes them."""
@@ -50,22 +46,6 @@ def dashboard(tmp_path_factory):
     pid = worker_pid(store)
     if pid is not None:
         os.kill(pid, signal.SIGTERM)
-
-
-@pytest.fixture(scope="module")
-def page():
-    assert Path(CHROMIUM).exists(), "the browser test needs Debian's chromium: apt-get install -y chromium"
-    SHOTS.mkdir(parents=True, exist_ok=True)
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        yield browser.new_page(viewport={"width": 1400, "height": 1100})
-        browser.close()
-
-
-def wait_until_idle(page: Page) -> None:
-    """Until Streamlit has finished running the script (its status widget is gone)."""
-    page.wait_for_timeout(300)
-    expect(page.get_by_test_id("stStatusWidget")).to_have_count(0, timeout=60_000)
 
 
 def test_set_up_launch_watch_and_inspect_an_experiment(dashboard, page, tmp_path):

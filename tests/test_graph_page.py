@@ -10,68 +10,27 @@ never from the Graph page's own builders.
 from __future__ import annotations
 
 import itertools
-import json
 import math
 import re
 from pathlib import Path
 from urllib.parse import parse_qs, urlsplit
 
 import pytest
-from playwright.sync_api import Page, expect, sync_playwright
+from playwright.sync_api import expect
 from streamlit.testing.v1 import AppTest
 
 from dashboard import graph_view
 from engine.results import experiment_report
 from engine.store import Store
-from tests.fixtures.browser import CHROMIUM, CHROMIUM_ARGS
-from tests.fixtures.figures import lists
+from tests.fixtures.browser import SHOTS, wait_until_idle
 from tests.fixtures.server import streamlit_server
 from tests.fixtures.synthetic import add_synthetic_experiment
+from tests.test_dashboard_views import figure, graph_data, label, open_page, table
 
 ROOT = Path(__file__).resolve().parent.parent
-SHOTS = ROOT / "test-output" / "browser"
 
 
 # --- helpers --------------------------------------------------------------------------
-
-
-def open_page(monkeypatch, store, page: str, timeout: float = 120, **query) -> AppTest:
-    """Run app.py on ``store``, switch to ``page`` with ``?query`` and return the finished run."""
-    monkeypatch.setenv("CURRIGRAPH_STORE", str(store))
-    at = AppTest.from_file(str(ROOT / "app.py"), default_timeout=timeout)
-    at.run()
-    at.query_params = {k: str(v) for k, v in {"experiment": 1, **query}.items()}
-    at.switch_page(page)
-    at.run()
-    assert not at.exception, [e.value for e in at.exception]
-    return at
-
-
-def figure(at: AppTest, key: str) -> dict:
-    """The plotly figure of the chart with ``key`` (``dashboard.common.chart`` puts it in ``layout.meta``)."""
-    keys = []
-    for chart in at.get("plotly_chart"):
-        fig = lists(json.loads(chart.proto.spec))
-        keys.append((fig.get("layout", {}).get("meta") or {}).get("key"))
-        if keys[-1] == key:
-            return fig
-    raise AssertionError(f"no chart with key {key!r}; keys: {keys}")
-
-
-def table(at: AppTest, *columns: str):
-    """The first dataframe on the page that has all of ``columns``."""
-    for frame in at.dataframe:
-        if all(c in frame.value.columns for c in columns):
-            return frame.value
-    raise AssertionError(f"no table with columns {columns}; tables: {[list(f.value.columns) for f in at.dataframe]}")
-
-
-def graph_data(doc: str) -> tuple[list[dict], list[dict]]:
-    """The nodes and edges that a pyvis document hands to vis-network."""
-    nodes = re.search(r"nodes = new vis\.DataSet\((\[.*?\])\);", doc, re.DOTALL)
-    edges = re.search(r"edges = new vis\.DataSet\((\[.*?\])\);", doc, re.DOTALL)
-    assert nodes and edges, "the document holds no vis-network data"
-    return json.loads(nodes.group(1)), json.loads(edges.group(1))
 
 
 def drawn_pairs(at: AppTest) -> set[tuple[str, str]]:
@@ -79,11 +38,6 @@ def drawn_pairs(at: AppTest) -> set[tuple[str, str]]:
     nodes, edges = graph_data(at.get("iframe")[0].proto.srcdoc)
     name = {n["id"]: n["label"].replace("\n", ", ") for n in nodes}
     return {(name[e["from"]], name[e["to"]]) for e in edges}
-
-
-def label(combination: dict, names) -> str:
-    """A combination's label written independently of the dashboard's formatter (``%g`` is exact for these grids)."""
-    return ", ".join(f"{n}={combination[n]:g}" for n in names)
 
 
 def stored_matrix(rep: dict, seed: int) -> dict[tuple[str, str], float]:
@@ -241,22 +195,6 @@ def test_the_edge_table_lists_exactly_the_edges_the_graph_draws_under_the_slider
 
 
 # --- a click on a node, in a real browser ---------------------------------------------
-
-
-@pytest.fixture(scope="module")
-def page():
-    assert Path(CHROMIUM).exists(), "the browser test needs Debian's chromium: apt-get install -y chromium"
-    SHOTS.mkdir(parents=True, exist_ok=True)
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        yield browser.new_page(viewport={"width": 1400, "height": 1000})
-        browser.close()
-
-
-def wait_until_idle(page: Page) -> None:
-    """Until Streamlit has finished running the script (its status widget is gone)."""
-    page.wait_for_timeout(300)
-    expect(page.get_by_test_id("stStatusWidget")).to_have_count(0, timeout=60_000)
 
 
 def test_a_click_on_a_node_picks_it_in_the_node_picker_without_a_reload(page, grid9):
