@@ -1,11 +1,12 @@
 """How far the Runs page's time left and progress are from the truth: ``python -m benchmarks.progress_bench``.
 
-A benchmark (a script, not a test). It runs one real experiment (``engine run`` with 2
-workers, a 3 × 2 Pendulum grid, 2 seeds, on a fresh store) and, every ``--poll`` seconds
-while it runs, reads the store as the Runs page does and computes, side by side:
+A benchmark (a script, not a test). It runs one real experiment twice (``engine run`` with 2
+workers, a 3 × 2 Pendulum grid, 2 seeds), first on a fresh store, then with other seeds on the
+same store, and, every ``--poll`` seconds while each runs, reads the store as the Runs page
+does and computes, side by side:
 
-- **now**: ``dashboard.progress.time_left`` and ``overall_progress`` (the work left at the
-  experiment's own measured pace, counted down between reports; env steps weighted by cost);
+- **now**: ``dashboard.progress.time_left`` and ``overall_progress`` (each stage's work left at
+  its own measured pace, counted down between reports; env steps weighted by cost);
 - **before**: the estimator this one replaced (issue 21), kept below as ``_before_time_left``
   and ``_before_progress``: the current stage's jobs at its pace, later stages as planned,
   and progress as stages finished plus the current stage's share of jobs.
@@ -16,11 +17,14 @@ truth) and its progress figure against the share of time elapsed; then how many 
 figure rose while the run was progressing and by how much at most. The goal (issue 21):
 within ±25 % from a quarter of the way on, and never counting up. Every poll is written to
 ``benchmarks/results/progress_polls.json``; ``--write docs/benchmarks.md`` records the table.
+``--replay POLLS`` computes the estimators again on a recording, which is how an estimator is
+tuned without looking at the runs it is reported on.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import json
 import subprocess
@@ -39,6 +43,7 @@ from dashboard.progress import current_stage, overall_progress, planned_work, ti
 from engine.estimates import Estimate
 from engine.pipeline import STAGES
 from engine.spec import ExperimentSpec
+from engine.stats import format_figure
 from engine.store import Store
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -85,49 +90,75 @@ def _before_progress(progress: Sequence[Mapping[str, Any]]) -> float:
     return min(share / len(STAGES), 1.0)
 
 
-def record(poll: float) -> tuple[list[dict], float, float]:
-    """Run the experiment and poll it; (polls, start time, end time)."""
+def estimates(progress: Sequence[Mapping[str, Any]], planned: Estimate, now: float) -> dict[str, Any]:
+    """Both estimators' time left and progress, from one poll's progress rows and plan."""
+    return {
+        "now": time_left(progress, planned, now),
+        "before": _before_time_left(progress, planned, now),
+        "progress now": overall_progress(progress, "running", planned),
+        "progress before": _before_progress(progress),
+    }
+
+
+def replay(path: Path) -> dict[str, dict]:
+    """A recorded benchmark's runs, both estimators computed again from each poll's rows and plan (``--replay``)."""
+    recorded = json.loads(path.read_text())
+    runs = recorded.get("runs", {"fresh store": recorded})
+    return {
+        name: run
+        | {
+            "polls": [
+                {"t": p["t"], "rows": p["rows"], "planned": p["planned"]}
+                | estimates(p["rows"], Estimate(**p["planned"]), p["t"])
+                for p in run["polls"]
+            ]
+        }
+        for name, run in runs.items()
+    }
+
+
+def record(poll: float, folder: Path, seeds: list[int]) -> dict[str, Any]:
+    """Run the experiment (with ``seeds``) on the store in ``folder`` and poll it: its polls, start and end."""
     polls = []
-    with tempfile.TemporaryDirectory() as tmp:
-        folder = Path(tmp)
-        (folder / "spec.yaml").write_text(yaml.safe_dump(SPEC))
-        store_dir = folder / "store"
-        Store(store_dir).close()
-        spec = ExperimentSpec.parse(SPEC)
-        started = time.time()
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "engine", "run", str(folder / "spec.yaml"), "--store", str(store_dir),
-             "--workers", "2"],
-            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-        )  # fmt: skip
-        with Store(store_dir, create=False) as store:
-            while proc.poll() is None:
-                time.sleep(poll)
-                experiments = store.experiments()
-                if not experiments:
-                    continue
-                exp_id = experiments[0]["id"]
-                progress = store.progress(exp_id)
-                planned, _, _ = planned_work(store, spec, exp_id)
-                now = time.time()
-                polls.append(
-                    {
-                        "t": now,
-                        "rows": progress,
-                        "now": time_left(progress, planned, now),
-                        "before": _before_time_left(progress, planned, now),
-                        "progress now": overall_progress(progress, "running", planned),
-                        "progress before": _before_progress(progress),
-                    }
-                )
-        ended = time.time()
-        if proc.returncode != 0:
-            raise SystemExit(f"the benchmark's experiment failed (exit {proc.returncode})")
-    return polls, started, ended
+    data = SPEC | {"seeds": seeds}
+    spec_file = folder / f"spec-{'-'.join(map(str, seeds))}.yaml"
+    spec_file.write_text(yaml.safe_dump(data))
+    store_dir = folder / "store"
+    Store(store_dir).close()
+    spec = ExperimentSpec.parse(data)
+    started = time.time()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "engine", "run", str(spec_file), "--store", str(store_dir), "--workers", "2"],
+        cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    with Store(store_dir, create=False) as store:
+        known = {e["id"] for e in store.experiments()}
+        while proc.poll() is None:
+            time.sleep(poll)
+            mine = [e for e in store.experiments() if e["id"] not in known]
+            if not mine:
+                continue
+            exp_id = mine[0]["id"]
+            progress = store.progress(exp_id)
+            planned, _, _ = planned_work(store, spec, exp_id)
+            now = time.time()
+            polls.append(
+                {"t": now, "rows": progress, "planned": dataclasses.asdict(planned)} | estimates(progress, planned, now)
+            )
+    ended = time.time()
+    if proc.returncode != 0:
+        raise SystemExit(f"the benchmark's experiment failed (exit {proc.returncode})")
+    return {"started": started, "ended": ended, "seeds": seeds, "polls": polls}
 
 
-def summarise(polls: list[dict], started: float, ended: float) -> dict:
+RUNS = {"fresh store": [0, 1], "store holding the first run": [2, 3]}
+"""The two runs, one after the other on one store: the first has no measured pace to start from, the second
+has the first's grid trainings and runs (other seeds, so nothing is reused)."""
+
+
+def summarise(run: Mapping[str, Any]) -> dict:
     """Errors at each point of the run, and count-ups, for both estimators."""
+    polls, started, ended = run["polls"], run["started"], run["ended"]
     wall = ended - started
     out: dict[str, Any] = {"wall": wall, "points": {}, "rises": {}}
     for point in POINTS:
@@ -158,10 +189,10 @@ def table(result: dict) -> str:
         "|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for point, row in result["points"].items():
+        err = {name: format_figure(row[name]["error"] / 100, percent=True, digits=0) for name in ("now", "before")}
         lines.append(
             f"| {100 * point:.0f} % (elapsed {100 * row['elapsed share']:.0f} %) | {row['truth']:.0f} s "
-            f"| {row['now']['estimate']:.0f} s | {row['now']['error']:+.0f} % "
-            f"| {row['before']['estimate']:.0f} s | {row['before']['error']:+.0f} % "
+            f"| {row['now']['estimate']:.0f} s | {err['now']} | {row['before']['estimate']:.0f} s | {err['before']} "
             f"| {100 * row['progress now']:.0f} % | {100 * row['progress before']:.0f} % |"
         )
     rises = result["rises"]
@@ -178,24 +209,43 @@ def table(result: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.progress_bench", description=__doc__.split("\n")[0])
     parser.add_argument("--poll", type=float, default=0.5, help="seconds between polls (default 0.5)")
+    parser.add_argument(
+        "--replay",
+        type=Path,
+        metavar="POLLS",
+        help="compute the estimators again on a recorded benchmark's polls (a progress_polls.json) "
+        "instead of running; nothing is written",
+    )
     parser.add_argument("--write", type=Path, help="record the table under '## Time left and progress' in this file")
     args = parser.parse_args(argv)
-    polls, started, ended = record(args.poll)
-    result = summarise(polls, started, ended)
+    if args.replay is not None:
+        for name, run in replay(args.replay).items():
+            print(f"### {name}\n\n{table(summarise(run))}\n")
+        return 0
+    with tempfile.TemporaryDirectory() as tmp:
+        runs = {name: record(args.poll, Path(tmp), seeds) for name, seeds in RUNS.items()}
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps({"started": started, "ended": ended, "polls": polls}, indent=1))
-    text = table(result)
+    RESULTS.write_text(json.dumps({"runs": runs}, indent=1))
+    texts = []
+    for name, run in runs.items():
+        result = summarise(run)
+        texts.append(
+            f"**{name.capitalize()}** (seeds {', '.join(map(str, run['seeds']))}; the run took "
+            f"{result['wall']:.0f} s, {len(run['polls'])} polls):\n\n{table(result)}"
+        )
+    text = "\n\n".join(texts)
     print(text)
-    print(f"\nthe run took {result['wall']:.0f} s; {len(polls)} polls in {RESULTS.relative_to(ROOT)}")
+    print(f"\npolls in {RESULTS.relative_to(ROOT)}")
     if args.write:
         protocol = (
-            f"One real `engine run` (a 3 × 2 Pendulum grid, 2 seeds, 2 workers, a fresh store) took "
-            f"{result['wall']:.0f} s; the store was read every {args.poll:g} s as the Runs page reads it. "
-            '"Now" is `dashboard.progress.time_left` / `overall_progress`; "before" is the estimator they '
-            "replaced (the current stage's jobs at its pace, later stages as planned; progress by stages and "
-            "jobs), kept in the benchmark. Error = (estimate − true time left) / true time left, at the poll "
-            "nearest each point of the run's wall time. A fresh store has no throughput yet: until the "
-            "first grid trainings are stored, both start from the rough default rate."
+            "Two real `engine run`s of one spec (a 3 × 2 Pendulum grid, 2 seeds, 2 workers), one after the "
+            "other on one store: the first on a fresh store, the second with other seeds, so it reuses "
+            f"nothing but starts from the first's measured throughput. The store was read every {args.poll:g} s "
+            'as the Runs page reads it. "Now" is `dashboard.progress.time_left` / `overall_progress`; '
+            '"before" is the estimator they replaced (the current stage\'s jobs at its pace, later stages as '
+            "planned; progress by stages and jobs), kept in the benchmark. Error = (estimate − true time "
+            "left) / true time left, at the poll nearest each point of the run's wall time. The estimator "
+            "was tuned by replaying an earlier recording (`--replay`), not these runs."
         )
         section = "\n".join(
             [SECTION, "", "```", command_line("benchmarks.progress_bench", argv), "```", "",

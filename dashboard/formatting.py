@@ -12,7 +12,7 @@ from collections.abc import Mapping, Sequence
 
 import pandas as pd
 
-from engine.stats import format_figure
+from engine.stats import MINUS, format_figure
 
 __all__ = [
     "COLORSCALE",
@@ -98,6 +98,7 @@ FORMATS = {
     "signed": lambda v: format_figure(v, signed=True),
     "percent": lambda v: format_figure(v, percent=True),
     "share": lambda v: format_figure(v, percent=True, signed=False),
+    "weight": lambda v: f"{float(v):.4g}".replace("-", MINUS),
 }
 """How a column of numbers is written, by kind: every table of the dashboard and of the report uses these."""
 

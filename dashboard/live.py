@@ -89,20 +89,25 @@ def show_live_curves(
                 f"Partial: {len(rows)} job(s) were unfinished when the run stopped; these episodes are all they "
                 "left. A resume trains them again from the start."
             )
+        from dashboard.formatting import format_columns
+
+        jobs = pd.DataFrame(
+            [
+                {
+                    "run": f"{r['stage']} · {r['label']}",
+                    "env steps": r["steps"],
+                    "episodes": len(r["curve"]),
+                    "last return": r["curve"][-1][1] if r["curve"] else None,
+                }
+                for r in rows
+            ],
+            columns=["run", "env steps", "episodes", "last return"],
+        )
         st.dataframe(
-            pd.DataFrame(
-                [
-                    {
-                        "run": f"{r['stage']} · {r['label']}",
-                        "env steps": r["steps"],
-                        "episodes": len(r["curve"]),
-                        "last return": r["curve"][-1][1] if r["curve"] else None,
-                    }
-                    for r in rows
-                ]
-            ),
+            format_columns(jobs, {"last return": "reward"}),  # blank before a job's first episode ends
             hide_index=True,
             key=f"{key}_jobs",
+            column_config={"last return": st.column_config.TextColumn("last return", alignment="right")},
         )
         if len(frame):
             chart(live_chart(frame), f"{key}_chart")

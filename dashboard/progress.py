@@ -16,7 +16,7 @@ import pandas as pd
 from dashboard.formatting import combination_label, format_duration, format_number
 from engine import lifecycle, planning
 from engine.errors import SpecError
-from engine.estimates import Estimate, Rate, estimate, measured_rate, run_rate
+from engine.estimates import Estimate, Rate, machine_estimate, run_rate
 from engine.keys import environment_label
 from engine.pipeline import STAGES
 from engine.spec import ExperimentSpec
@@ -28,7 +28,10 @@ __all__ = [
     "experiment_rows",
     "overall_progress",
     "planned_work",
+    "stage_paces",
     "stage_rows",
+    "stage_work",
+    "stage_work_left",
     "status_grid",
     "time_left",
     "work",
@@ -37,20 +40,21 @@ __all__ = [
 
 
 CALIBRATE_AFTER = 0.02
-"""The share of the planned work done, and ``CALIBRATE_AFTER_SECONDS`` worked, after which the experiment's
+"""The share of a stage's planned work done, and ``CALIBRATE_AFTER_SECONDS`` worked on it, after which its
 own pace replaces the estimate's: before that, one slow process start would skew it."""
 CALIBRATE_AFTER_SECONDS = 3.0
 
 
-def work(progress: Sequence[Mapping[str, Any]], planned: Estimate) -> tuple[float, float]:
-    """(done, total) work of an experiment, each stage's env steps weighted by what a step of it costs.
+def stage_work(progress: Sequence[Mapping[str, Any]], planned: Estimate) -> dict[str, tuple[float, float]]:
+    """Each stage's (done, total) work, its env steps weighted by what a step of it costs.
 
     A stage's step costs ``planned.seconds / planned.steps`` of that stage (an evaluation step
     a tenth of a training step, a stage's parallelism included), so the shares add up in time.
     A stage that reported counts its own steps done and planned; one that has not, the plan's.
+    A stage that finished with nothing to do (everything reused) is (0, 0).
     """
     by_stage = {r["stage"]: r for r in progress}
-    done = total = 0.0
+    out: dict[str, tuple[float, float]] = {}
     for stage in STAGES:
         steps = planned.steps.get(stage, 0)
         cost = planned.seconds.get(stage, 0.0) / steps if steps else 0.0
@@ -59,33 +63,45 @@ def work(progress: Sequence[Mapping[str, Any]], planned: Estimate) -> tuple[floa
         if stage == "grid" and planned.trainings > planned.reused_trainings:
             free = planned.reused_trainings * steps // (planned.trainings - planned.reused_trainings)
         if row is not None and row["steps_total"]:
-            done += cost * max(min(row["steps_done"], row["steps_total"]) - free, 0)
-            total += cost * max(row["steps_total"] - free, 0)
+            out[stage] = (
+                cost * max(min(row["steps_done"], row["steps_total"]) - free, 0),
+                cost * max(row["steps_total"] - free, 0),
+            )
         elif row is not None and row["total"] and row["done"] >= row["total"]:
-            continue  # finished with no steps to do (everything reused)
+            out[stage] = (0.0, 0.0)
         else:
-            total += planned.seconds.get(stage, 0.0)
-    return done, total
+            out[stage] = (0.0, planned.seconds.get(stage, 0.0))
+    return out
 
 
-def work_left(progress: Sequence[Mapping[str, Any]], planned: Estimate) -> float:
-    """The work left (as ``work`` counts it), never less than the longest unfinished job's alone.
+def work(progress: Sequence[Mapping[str, Any]], planned: Estimate) -> tuple[float, float]:
+    """(done, total) work of an experiment: ``stage_work`` summed over the stages."""
+    parts = stage_work(progress, planned).values()
+    return sum(d for d, _ in parts), sum(t for _, t in parts)
+
+
+def stage_work_left(progress: Sequence[Mapping[str, Any]], planned: Estimate) -> dict[str, float]:
+    """Each stage's work left (as ``stage_work`` counts it), never less than its longest unfinished job's alone.
 
     A stage's row says how many steps its longest unfinished job still has (``critical``):
     however many workers there are, that job runs on one, so the stage takes at least those
     steps at one worker's pace (the plan's cost of a step times the stage's parallelism).
     """
-    done, total = work(progress, planned)
-    left = total - done
+    left = {stage: total - done for stage, (done, total) in stage_work(progress, planned).items()}
     for row in progress:
         steps = planned.steps.get(row["stage"], 0)
-        if not steps or not row.get("critical"):
+        if not steps or not row.get("critical") or row["stage"] not in left:
             continue
+        cost = planned.seconds[row["stage"]] / steps
         parallel = min(planned.workers, max(int(row["total"]), 1))
-        stage_left = (planned.seconds[row["stage"]] / steps) * max(row["steps_total"] - row["steps_done"], 0)
-        alone = (planned.seconds[row["stage"]] / steps) * parallel * row["critical"]
-        left += max(alone - stage_left, 0.0)
+        alone = cost * parallel * row["critical"]
+        left[row["stage"]] = max(left[row["stage"]], alone)
     return left
+
+
+def work_left(progress: Sequence[Mapping[str, Any]], planned: Estimate) -> float:
+    """The work left over every stage (``stage_work_left``)."""
+    return sum(stage_work_left(progress, planned).values())
 
 
 def planned_work(store: Store, spec: ExperimentSpec, experiment_id: int) -> tuple[Estimate, Rate, int]:
@@ -94,8 +110,8 @@ def planned_work(store: Store, spec: ExperimentSpec, experiment_id: int) -> tupl
     The pace is this run's own grid trainings' throughput once it has one, else the store's.
     """
     reused = sum(t["state"] == "reused" for t in store.tasks(experiment_id, "grid"))
-    rate = run_rate(store, spec, experiment_id) or measured_rate(store, spec.environment, spec.algorithm)
-    return estimate(spec, rate.steps_per_second, reused=(reused, 0)), rate, reused
+    planned, rate, _ = machine_estimate(store, spec, reused=(reused, 0), rate=run_rate(store, spec, experiment_id))
+    return planned, rate, reused
 
 
 def overall_progress(progress: Sequence[Mapping[str, Any]], status: str, planned: Estimate | None = None) -> float:
@@ -216,28 +232,46 @@ def current_stage(progress: Sequence[Mapping[str, Any]]) -> Mapping[str, Any] | 
     return max(known, key=lambda r: (STAGES.index(r["stage"]), r["started"])) if known else None
 
 
+SAME_PACE = {"curriculum": "vanilla", "vanilla": "curriculum"}
+"""Stages whose jobs train alike (curriculum and vanilla runs): one's measured pace stands in for the other's."""
+
+
+def stage_paces(progress: Sequence[Mapping[str, Any]], planned: Estimate) -> dict[str, float]:
+    """Seconds worked per second of planned work, for every stage: 1.0 where the plan is right.
+
+    A stage that has done ``CALIBRATE_AFTER`` of its own work in ``CALIBRATE_AFTER_SECONDS``
+    or more goes at its own measured pace, a cumulative ratio, so one fast or slow job moves it
+    little. A stage not measured yet takes the pace of a stage whose jobs train alike
+    (``SAME_PACE``: curriculum and vanilla runs), else the plan's, which is the store's measured
+    throughput of that kind of work. Not another kind's pace: a batched grid's first seconds are
+    mostly process start, and runs train at another speed than the grid.
+    """
+    parts = stage_work(progress, planned)
+    worked = {r["stage"]: worked_seconds(r) for r in progress}
+    measured = {}
+    for stage, (done, total) in parts.items():
+        if done > 0 and worked.get(stage, 0.0) >= CALIBRATE_AFTER_SECONDS and done >= CALIBRATE_AFTER * total:
+            measured[stage] = worked[stage] / done
+    return {stage: measured.get(stage, measured.get(SAME_PACE.get(stage, ""), 1.0)) for stage in parts}
+
+
 def time_left(
     progress: Sequence[Mapping[str, Any]], planned: Estimate | None, now: float | None = None
 ) -> float | None:
-    """Seconds left: the work left (``work_left``) at the experiment's own pace, counted down since its last report.
+    """Seconds left: each stage's work left (``stage_work_left``) at its pace (``stage_paces``),
+    counted down since the last report.
 
-    The pace is the seconds worked per unit of planned work done so far, over every stage: a
-    cumulative ratio, so one fast or slow job moves it little. Until ``CALIBRATE_AFTER`` of
-    the work is done the plan's own pace (the store's measured throughput) stands in. Between
-    two reports the figure counts down with the clock, never up. None without a plan.
+    Between two reports the figure counts down with the clock, never up. None without a plan.
     """
     if planned is None:
         return None
     if not progress:
         return planned.total_seconds
     now = time.time() if now is None else now
-    done, total = work(progress, planned)
-    worked = sum(worked_seconds(r) for r in progress)
-    pace = 1.0
-    if total > 0 and done >= CALIBRATE_AFTER * total and worked >= CALIBRATE_AFTER_SECONDS and done > 0:
-        pace = worked / done
+    paces = stage_paces(progress, planned)
+    left = sum(paces[stage] * seconds for stage, seconds in stage_work_left(progress, planned).items())
     last = max(r["updated"] for r in progress)
-    return max(pace * work_left(progress, planned) - max(now - last, 0.0), 0.0)
+    return max(left - max(now - last, 0.0), 0.0)
 
 
 def status_grid(tasks: Sequence[Mapping[str, Any]], spec: ExperimentSpec) -> pd.DataFrame:

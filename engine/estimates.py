@@ -21,7 +21,9 @@ __all__ = [
     "Estimate",
     "Rate",
     "estimate",
+    "machine_estimate",
     "measured_rate",
+    "measured_run_rate",
     "run_rate",
     "stored_work",
 ]
@@ -58,6 +60,19 @@ def measured_rate(store: Store, environment: str, algorithm: str) -> Rate:
         f"a rough default of {ROUGH_STEPS_PER_SECOND:,.0f} steps/s: no {environment} training is stored yet",
         False,
     )
+
+
+def measured_run_rate(store: Store, environment: str, algorithm: str) -> Rate | None:
+    """The throughput of this machine's stored curriculum and vanilla runs of the environment; None if none.
+
+    Runs can train slower than the grid (one SB3 agent per process beside a batched grid), so
+    the estimate prices their stages at this pace when the store has one.
+    """
+    found = store.run_throughput(environment, algorithm)
+    if found is None:
+        return None
+    rate, n = found
+    return Rate(rate, f"measured on this machine over {n} stored {environment} {algorithm} runs", True)
 
 
 def run_rate(store: Store, spec: ExperimentSpec, experiment_id: int) -> Rate | None:
@@ -114,12 +129,14 @@ def estimate(
     steps_per_second: float,
     workers: int | None = None,
     reused: tuple[int, int] = (0, 0),
+    run_steps_per_second: float | None = None,
 ) -> Estimate:
     """Trainings, evaluations, env steps and seconds a spec implies, with ``workers`` processes side by side.
 
     ``reused`` (from ``stored_work``) is the trainings and evaluations the store holds
     already: they take no time, so ``steps`` and ``seconds`` count only the rest, while the
-    vanilla runs still get the whole design cost.
+    vanilla runs still get the whole design cost. ``run_steps_per_second`` prices the curriculum
+    and vanilla stages (``measured_run_rate``); without it they go at ``steps_per_second``.
 
     >>> spec = ExperimentSpec.parse({"name": "x", "environment": "pendulum", "parameters": {"g": [10.0, 12.0]},
     ...     "seeds": [0, 1], "n_envs": 1, "hyperparameters": {"n_steps": 100}, "grid": {"timesteps": 250}})
@@ -162,6 +179,8 @@ def estimate(
         "vanilla": min(workers, 2 * n_seeds),
     }
     speed = {"evaluate": steps_per_second * EVALUATION_SPEEDUP}
+    if run_steps_per_second is not None:
+        speed |= {"curriculum": run_steps_per_second, "vanilla": run_steps_per_second}
     seconds = {stage: steps[stage] / (speed.get(stage, steps_per_second) * parallel[stage]) for stage in steps}
     return Estimate(
         n_combos,
@@ -174,6 +193,19 @@ def estimate(
         reused_trainings,
         reused_evaluations,
     )
+
+
+def machine_estimate(
+    store: Store, spec: ExperimentSpec, reused: tuple[int, int] = (0, 0), rate: Rate | None = None
+) -> tuple[Estimate, Rate, Rate | None]:
+    """``estimate`` at this machine's measured pace: the grid at ``rate`` (default ``measured_rate``),
+    the curriculum and vanilla runs at ``measured_run_rate`` where the store has runs.
+
+    Returns (estimate, the grid's rate, the runs' rate or None where they go at the grid's)."""
+    rate = rate or measured_rate(store, spec.environment, spec.algorithm)
+    runs = measured_run_rate(store, spec.environment, spec.algorithm)
+    speed = None if runs is None else runs.steps_per_second
+    return estimate(spec, rate.steps_per_second, reused=reused, run_steps_per_second=speed), rate, runs
 
 
 def _rollout(spec: ExperimentSpec) -> int:

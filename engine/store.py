@@ -708,6 +708,27 @@ class Store:
             return None
         return float(steps) / float(seconds), int(count)
 
+    def run_throughput(self, environment: str, algorithm: str | None = None) -> tuple[float, int] | None:
+        """Env steps per second of one process, measured on the stored curriculum and vanilla runs.
+
+        Runs may train with another trainer than the grid (SB3 agents beside a batched grid), so
+        their pace is measured apart from ``throughput``'s. Returns (steps per second, number
+        of runs), or None when no run of ``environment`` (and ``algorithm``) is stored.
+        """
+        query = (
+            "SELECT SUM(json_extract(r.result, '$.timesteps')), SUM(json_extract(r.result, '$.seconds')), COUNT(*) "
+            "FROM runs r JOIN experiments e ON e.id = r.experiment_id "
+            "WHERE json_valid(r.result) AND json_valid(e.spec) AND json_extract(e.spec, '$.environment') = ? "
+            "AND json_extract(r.result, '$.seconds') > 0 AND json_extract(r.result, '$.timesteps') > 0"
+        )
+        args: list[Any] = [environment]
+        if algorithm is not None:
+            query, args = query + " AND COALESCE(json_extract(e.spec, '$.algorithm'), 'PPO') = ?", [*args, algorithm]
+        steps, seconds, count = self._db.execute(query, args).fetchone()
+        if not count or not seconds or not isinstance(steps, int | float) or not isinstance(seconds, int | float):
+            return None
+        return float(steps) / float(seconds), int(count)
+
     def requeue(self, experiment_id: int, from_statuses: Iterable[str] = ("cancelled", "failed")) -> bool:
         """Put an experiment back in the queue, to be resumed from what is stored.
 

@@ -9,8 +9,9 @@ from dashboard.access import READ_ONLY_HELP, can_edit, refusals_shown, viewer_no
 from dashboard.common import PICKER_KEY, get_store, pick_experiment, require_router, set_query
 from dashboard.formatting import format_duration, plain
 from dashboard.launching import EXAMPLES, delete, launch
+from dashboard.live import show_live_curves
 from dashboard.progress import experiment_rows
-from engine.estimates import estimate, measured_rate
+from engine.estimates import machine_estimate
 from engine.lifecycle import ACTIVE, is_active
 
 require_router()
@@ -32,8 +33,7 @@ def show_examples() -> None:
     viewer_note("run these examples")
     for example, column in zip(EXAMPLES, st.columns(len(EXAMPLES)), strict=True):
         spec = example.spec()
-        rate = measured_rate(store, spec.environment, spec.algorithm)
-        cost = estimate(spec, rate.steps_per_second)
+        cost, rate, _ = machine_estimate(store, spec)
         with column.container(border=True):
             st.markdown(f"**{example.title}**")
             st.write(example.blurb)
@@ -168,5 +168,8 @@ else:
     selected = pick_experiment()
     if selected is not None:
         show_actions(selected)
+        if store.live(selected):  # its jobs in flight, their curves growing as they train
+            with st.expander("Training now", expanded=True):
+                show_live_curves(selected, key="experiments_live")
     with st.expander("Example experiments"):
         show_examples()

@@ -153,7 +153,13 @@ else:
 st.subheader("Path")
 phases = phases_table(rep, seed)
 st.markdown(f"**{len(phases)} phases**, total weight **{entry['path_cost']:.4g}**:")
-st.dataframe(phases, hide_index=True, key="phases_table")
+PHASE_FORMATS = {"weight in": "weight", "starts at": "count", "steps": "count"}
+st.dataframe(
+    format_columns(phases, PHASE_FORMATS),
+    hide_index=True,
+    key="phases_table",
+    column_config={c: st.column_config.TextColumn(c, alignment="right") for c in PHASE_FORMATS},
+)
 if alternatives:
     st.markdown("The chosen path (rank 0) and the next-best ones, drawn dashed:")
     st.dataframe(alternatives_table(rep, seed), hide_index=True, key="alternatives_table")
@@ -170,7 +176,7 @@ st.caption(
 longest = max((len(label) for label in (*listed.source, *listed.target)), default=0)
 label_width = min(7 * longest + 24, 265)  # all seven columns fit beside each other in a 1400-px window
 st.dataframe(
-    listed,
+    format_columns(listed, {"alternative": "count"}),
     hide_index=True,
     key="edge_table",
     column_config={
@@ -179,7 +185,7 @@ st.dataframe(
         "weight": st.column_config.NumberColumn("weight", width=75),
         "normalised": st.column_config.ProgressColumn("normalised", min_value=0.0, max_value=1.0, width=110),
         "on path": st.column_config.CheckboxColumn("on path", width=70),
-        "alternative": st.column_config.NumberColumn("alternative", width=85),
+        "alternative": st.column_config.TextColumn("alternative", width=85, alignment="right"),
         "covering": st.column_config.CheckboxColumn("covering", width=75),
     },
 )

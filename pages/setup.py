@@ -31,7 +31,7 @@ from dashboard.setup_form import (
 )
 from engine.envs import get_family
 from engine.errors import SpecError, StoreError
-from engine.estimates import estimate, measured_rate, stored_work
+from engine.estimates import machine_estimate, stored_work
 from engine.spec import HYPERPARAMETERS
 
 require_router()
@@ -412,8 +412,7 @@ with form:
 with side, st.container(border=True):
     st.subheader("What this implies")
     if spec is not None:
-        rate = measured_rate(store, spec.environment, spec.algorithm)
-        cost = estimate(spec, rate.steps_per_second, reused=stored_work(store, spec))
+        cost, rate, run_pace = machine_estimate(store, spec, reused=stored_work(store, spec))
         a, b = st.columns(2)
         a.metric("Combinations", f"{cost.combinations:,}")
         b.metric(
@@ -430,8 +429,13 @@ with side, st.container(border=True):
         b.metric("Env steps", format_compact(cost.total_steps), help=f"at most {cost.total_steps:,}")
         st.metric("Estimated time", format_duration(cost.total_seconds))
         st.caption(
-            f"{rate.steps_per_second:,.0f} env steps/s per process, {rate.source}; "
-            f"{cost.workers} processes side by side. Curriculum runs are counted at their most phases."
+            f"Grid at {rate.steps_per_second:,.0f} env steps/s per process, {rate.source}; "
+            + (
+                ""
+                if run_pace is None
+                else f"curriculum and vanilla runs at {run_pace.steps_per_second:,.0f} steps/s, {run_pace.source}; "
+            )
+            + f"{cost.workers} processes side by side. Curriculum runs are counted at their most phases."
             + (
                 f" Reuses {cost.reused_trainings:,} stored trainings and {cost.reused_evaluations:,} evaluations."
                 if cost.reused_trainings or cost.reused_evaluations

@@ -185,6 +185,12 @@ def test_estimate_uses_throughput_measured_in_the_store(finished_store, monkeypa
     (caption,) = [c.value for c in at.caption if "steps/s per process" in c.value]
     assert f"{rate:,.0f} env steps/s" in caption
     assert f"over {n} stored pendulum PPO trainings" in caption
+    # the runs at their own pace: every stored run's steps over its seconds, summed by hand
+    with Store(finished_store) as store:
+        runs = [r for e in store.experiments() for r in store.runs(e["id"]).values()]
+    run_rate = sum(r["timesteps"] for r in runs) / sum(r["seconds"] for r in runs)
+    assert f"curriculum and vanilla runs at {run_rate:,.0f} steps/s" in caption
+    assert f"over {len(runs)} stored pendulum PPO runs" in caption
 
 
 @pytest.mark.parametrize(
@@ -397,9 +403,10 @@ def test_time_left_and_progress():
     progress = [{**row, "steps_done": 2000, "steps_total": 4000}]
     assert work(progress, planned) == pytest.approx((20.0, 82.0))  # 2,000 grid steps at 0.01 s of 82 s
     assert overall_progress(progress, "running", planned) == pytest.approx(20 / 82)
-    # 10 s worked for 20 s of planned work: twice the plan's pace, so 62 s of plan left take 31 s
-    assert time_left(progress, planned, now=110.0) == pytest.approx(31.0)
-    assert time_left(progress, planned, now=115.0) == pytest.approx(26.0), "it counts down between reports"
+    # 10 s worked for 20 s of the grid's planned work: twice the plan's pace, so its 20 s of plan left take
+    # 10 s; the stages not started yet go as planned (2 + 10 + 30 s)
+    assert time_left(progress, planned, now=110.0) == pytest.approx(10.0 + 42.0)
+    assert time_left(progress, planned, now=115.0) == pytest.approx(47.0), "it counts down between reports"
     assert time_left(progress, planned, now=500.0) == 0.0
     # before 2 % of the work is done the plan's own pace stands in
     early = [{**row, "worked": 1.0, "steps_done": 100, "steps_total": 4000}]
@@ -413,6 +420,41 @@ def test_time_left_and_progress():
     assert overall_progress(progress, "done", planned) == 1.0
     assert time_left([], planned) == pytest.approx(82.0)
     assert time_left(progress, None) is None
+
+
+def test_time_left_prices_each_stage_at_its_own_pace():
+    """Hand-numbered, the plan of 82 s above: the grid and evaluation went as planned, the curriculum runs
+    at three times the plan (SB3 agents after a batched grid), and the vanilla runs, not started, train alike."""
+    from dashboard.progress import stage_paces
+    from engine.estimates import Estimate
+
+    steps = {"grid": 4000, "evaluate": 2000, "curriculum": 1000, "vanilla": 3000}
+    seconds = {"grid": 40.0, "evaluate": 2.0, "curriculum": 10.0, "vanilla": 30.0}
+    planned = Estimate(2, 4, 8, 16, steps, seconds, 2)
+    rows = [
+        {"stage": "grid", "done": 4, "total": 4, "steps_done": 4000, "steps_total": 4000, "worked": 40.0},
+        {"stage": "evaluate", "done": 8, "total": 8, "steps_done": 2000, "steps_total": 2000, "worked": 2.0},
+        {"stage": "plan", "done": 1, "total": 1, "steps_done": 0, "steps_total": 0, "worked": 0.0},
+        {"stage": "curriculum", "done": 0, "total": 2, "steps_done": 500, "steps_total": 1000, "worked": 15.0},
+    ]
+    progress = [{**r, "started": 100.0, "updated": 160.0} for r in rows]
+    paces = stage_paces(progress, planned)
+    # the curriculum: 500 steps are 5 s of plan, done in 15 s worked
+    assert (paces["grid"], paces["evaluate"], paces["curriculum"]) == pytest.approx((1.0, 1.0, 3.0))
+    assert paces["vanilla"] == pytest.approx(3.0), "the vanilla runs take the curriculum runs' pace"
+    # the curriculum's 5 s of plan left at 3x, then the vanilla's 30 s at 3x
+    assert time_left(progress, planned, now=160.0) == pytest.approx(15.0 + 90.0)
+    # one pace for the whole experiment (57 s worked for 47 s of plan) would have said 42 s
+    assert time_left(progress, planned, now=160.0) > 2 * (57 / 47) * 35
+    # a grid twice as slow as planned says nothing of the runs: they go as planned until one is measured
+    slow_grid = [{**progress[0], "worked": 80.0}, *progress[1:3], {**progress[3], "steps_done": 0, "worked": 0.5}]
+    assert time_left(slow_grid, planned, now=160.0) == pytest.approx(10.0 + 30.0)
+    # the longest unfinished job alone: its steps take one worker, at 0.01 s of plan a step times the stage's
+    # 2 workers, times the pace. 200 steps (4 s of plan) fit in the 5 s left; 450 (9 s of plan) do not
+    critical = [*progress[:3], {**progress[3], "critical": 200}]
+    assert time_left(critical, planned, now=160.0) == pytest.approx(15.0 + 90.0)
+    critical = [*progress[:3], {**progress[3], "critical": 450}]
+    assert time_left(critical, planned, now=160.0) == pytest.approx(0.01 * 2 * 450 * 3 + 90.0)
 
 
 def test_spec_from_text_reads_yaml_and_json():

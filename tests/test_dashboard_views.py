@@ -176,7 +176,11 @@ def test_graph_page_lists_the_stored_path_as_phases(monkeypatch, finished_store,
     entry = real["seeds"][0]
     phases = table(at, "phase", "combination", "weight in")
     assert list(phases.combination) == [label(c, names) for c in entry["path"]]
-    assert list(phases["starts at"]) == entry["curriculum"]["phase_starts"]
+    assert list(phases["starts at"]) == [f"{s:,}" for s in entry["curriculum"]["phase_starts"]]
+    weights = {(label(e["source"], names), label(e["target"], names)): e["weight"] for e in entry["edges"]}
+    steps = [label(c, names) for c in entry["path"]]
+    expected = ["", *(f"{weights[a, b]:.4g}".replace("-", "\u2212") for a, b in itertools.pairwise(steps))]
+    assert list(phases["weight in"]) == expected, "the first phase has no edge in: a blank, not None"
     edges = table(at, "source", "target", "weight", "normalised")
     stored = {(label(e["source"], names), label(e["target"], names)): e["weight"] for e in entry["edges"]}
     assert dict(zip(zip(edges.source, edges.target, strict=True), edges.weight, strict=True)) == pytest.approx(stored)

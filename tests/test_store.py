@@ -406,6 +406,26 @@ def test_throughput_is_total_steps_over_total_seconds(store):
     assert store.throughput("acrobot") is None
 
 
+def test_run_throughput_is_the_stored_runs_total_steps_over_total_seconds(store):
+    """Runs are priced apart from the grid: a batched grid trains faster per process than one SB3 agent."""
+    assert store.run_throughput("pendulum") is None
+    pendulum = store.create_experiment({**SPEC, "environment": "pendulum"}, "p")
+    sac = store.create_experiment({**SPEC, "environment": "pendulum", "algorithm": "SAC"}, "s")
+    cartpole = store.create_experiment({**SPEC, "environment": "cartpole"}, "c")
+    store.put_run(pendulum, 0, "curriculum", {"timesteps": 3000, "seconds": 2.0})
+    store.put_run(pendulum, 0, "vanilla", {"timesteps": 1000, "seconds": 2.0})
+    store.put_run(pendulum, 1, "vanilla", {"timesteps": 5000, "seconds": 0.0})  # no time measured: left out
+    store.put_run(sac, 0, "vanilla", {"timesteps": 600, "seconds": 1.0})
+    store.put_run(cartpole, 0, "vanilla", {"timesteps": 5000, "seconds": 1.0})
+    # PPO (the default, unnamed in the spec) and SAC on pendulum: (3000 + 1000 + 600) steps in (2 + 2 + 1) s
+    assert store.run_throughput("pendulum") == (pytest.approx(920.0), 3)
+    assert store.run_throughput("pendulum", "PPO") == (pytest.approx(1000.0), 2)
+    assert store.run_throughput("pendulum", "SAC") == (pytest.approx(600.0), 1)
+    assert store.run_throughput("cartpole") == (pytest.approx(5000.0), 1)
+    assert store.run_throughput("acrobot") is None
+    assert store.throughput("pendulum") is None, "the grid's throughput reads trainings only"
+
+
 def test_throughput_is_none_when_no_training_has_a_time(store):
     put(store, "a", timesteps=1000, seconds=0.0)
     assert store.throughput("pendulum") is None
