@@ -21,6 +21,7 @@ The trained agent leaves as an SB3 ``PPO`` zip, which evaluation loads like any 
 
 from __future__ import annotations
 
+import io
 import itertools
 import math
 import time
@@ -36,13 +37,26 @@ import torch
 from engine.envs import get_family
 from engine.executors import report_steps
 from engine.ppo import PPOSettings, Unsupported
-from engine.training import RunResult, TrainJob, build_model, make_vec_env, model_bytes
+from engine.training import CurriculumJob, RunResult, TrainJob, build_model, make_vec_env, model_bytes
 
 # The leaf views' gradients are views of ``flat_grad`` by design; autograd warns that their strides
 # are not the dense ones it prefers, and accumulates into them in place all the same.
 warnings.filterwarnings("ignore", message="grad and param do not obey the gradient layout contract")
 
-__all__ = ["MAX_BATCH", "BatchedAgents", "PPOSettings", "Unsupported", "make_batch_env", "train_batch", "train_jobs"]
+__all__ = [
+    "MAX_BATCH",
+    "BatchedAgents",
+    "PPOSettings",
+    "RunJob",
+    "Schedule",
+    "Unsupported",
+    "make_batch_env",
+    "run_schedule",
+    "train_batch",
+    "train_jobs",
+    "train_runs",
+    "train_schedules",
+]
 
 _ACTIVATIONS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
     "tanh": torch.tanh,
@@ -261,14 +275,28 @@ class LoopBatchEnv:
     the last observation of a finished episode comes back in ``final_obs``.
     """
 
-    def __init__(self, envs: list[gym.Env]) -> None:
+    def __init__(self, envs: list[gym.Env], make: Callable[[Mapping[str, float]], gym.Env] | None = None) -> None:
         self.envs = envs
+        self.make = make
         self.num_envs = len(envs)
         self.single_observation_space = envs[0].observation_space
         self.single_action_space = envs[0].action_space
 
     def reset(self, seeds: Sequence[int]) -> np.ndarray:
         return np.stack([env.reset(seed=int(s))[0] for env, s in zip(self.envs, seeds, strict=True)])
+
+    def reconfigure(
+        self, indices: Sequence[int], combinations: Sequence[Mapping[str, float]], seeds: Sequence[int]
+    ) -> np.ndarray:
+        """Environments ``indices`` become new ones of ``combinations``, reset with ``seeds``; their observations."""
+        if self.make is None:
+            raise ValueError("this batch env was made without a way to make environments")
+        out = []
+        for i, combination, seed in zip(indices, combinations, seeds, strict=True):
+            self.envs[i].close()
+            self.envs[i] = self.make(combination)
+            out.append(self.envs[i].reset(seed=int(seed))[0])
+        return np.stack(out)
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         obs, rewards = [], np.empty(self.num_envs)
@@ -300,15 +328,43 @@ def make_batch_env(environment: str, combinations: Sequence[Mapping[str, float]]
     vectorised = getattr(family, "batch_env", None)
     if vectorised is not None:
         return vectorised([c for c in combinations for _ in range(n_envs)])
-    return LoopBatchEnv([family.make(c) for c in combinations for _ in range(n_envs)])
+    return LoopBatchEnv([family.make(c) for c in combinations for _ in range(n_envs)], family.make)
 
 
 # --- training -----------------------------------------------------------------------------
 
 
+PHASE_SEED_STRIDE = 1_000
+"""Phase p of a curriculum run resets its environments with seeds ``seed + 1000 p``, ``+ 1``, ... as the sb3 path."""
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """What one agent of a batch trains on, and when it moves on or stops: a grid training or a run.
+
+    ``phases[p]`` is the combination of each of the agent's environments in phase p, which
+    reset with seeds ``seed + 1000 p``, ``+ 1``, ... (``PHASE_SEED_STRIDE``). ``budget`` is the
+    most env steps it takes (SB3's ``learn(total_timesteps=...)``: whole rollouts, at least
+    that many). ``early_stop`` is the grid's plateau rule; ``job``, a curriculum run's, whose
+    phases end by ``curriculum.phase_over`` as ``training.PhaseSwitcher`` ends them.
+    """
+
+    phases: tuple[tuple[Mapping[str, float], ...], ...]
+    seed: int
+    budget: int
+    early_stop: tuple[int, int, float, int] | None = None
+    job: CurriculumJob | None = None
+
+    def counted(self, phase: int) -> int:
+        """How many of the phase's environments count towards its threshold: the first, not the target's mixed in."""
+        if self.job is None or phase == len(self.phases) - 1:
+            return len(self.phases[phase])
+        return len(self.phases[phase]) - self.job.target_envs
+
+
 @dataclass
 class AgentRun:
-    """One agent's record: its curve, its training metrics and its steps, and where early stopping ended it."""
+    """One agent's record: its curve, metrics and steps, its phase, and where early stopping ended it."""
 
     curve: list[list[float]]
     metrics: list[dict[str, float]] = field(default_factory=list)
@@ -317,6 +373,10 @@ class AgentRun:
     stale: int = 0
     stopped: bool = False
     model: bytes = b""
+    phase: int = 0
+    phase_starts: list[int] = field(default_factory=lambda: [0])
+    phase_returns: list[float] = field(default_factory=list)
+    """The episodes that count towards the phase's threshold (``Schedule.counted``)."""
 
 
 def train_batch(
@@ -337,25 +397,53 @@ def train_batch(
     ``DummyVecEnv.seed`` does. ``early_stop`` is ``(patience, min_timesteps, min_delta,
     last_episodes)``, the grid's plateau rule, applied to each agent on its own.
     """
-    if len(seeds) == 1:
+    schedules = [
+        Schedule(((dict(c),) * n_envs,), int(s), timesteps, early_stop)
+        for c, s in zip(combinations, seeds, strict=True)
+    ]
+    runs = train_schedules(environment, schedules, hyperparameters, n_envs, export=export)
+    return [(r.timesteps, r.curve, r.model, r.metrics) for r in runs]
+
+
+def train_schedules(
+    environment: str,
+    schedules: Sequence[Schedule],
+    hyperparameters: Mapping[str, Any],
+    n_envs: int,
+    export: bool = True,
+    initial: Mapping[int, bytes] | None = None,
+    offsets: Sequence[int] | None = None,
+    reported: int | None = None,
+) -> list[AgentRun]:
+    """Train one agent per schedule, all at once; each agent's record, its model exported as an SB3 PPO zip.
+
+    ``initial[i]`` is an SB3 PPO zip whose weights agent i starts from (a warm start).
+    ``offsets[i]`` is added to agent i's steps in the live reports (a warm start's grid steps).
+    Only the first ``reported`` agents (default: all) are in the live reports: a twin is not.
+    """
+    if len(schedules) == 1:
         # torch's bmm takes another path for a batch of one, which rounds differently; a twin
         # keeps the agent's numbers those it has in any batch (tests/test_batched.py)
-        twin = train_batch(
-            environment, [combinations[0]] * 2, [seeds[0]] * 2, hyperparameters, n_envs, timesteps, early_stop, export
-        )
-        return twin[:1]
+        warm = {0: initial[0], 1: initial[0]} if initial and initial.get(0) else None
+        shift = [offsets[0]] * 2 if offsets is not None else None
+        return train_schedules(environment, [schedules[0]] * 2, hyperparameters, n_envs, export, warm, shift, 1)[:1]
     settings = PPOSettings.parse(hyperparameters)
-    n, e, steps = len(seeds), n_envs, settings.n_steps
-    env = make_batch_env(environment, combinations, e)
+    n, e, steps = len(schedules), n_envs, settings.n_steps
+    seeds = [sch.seed for sch in schedules]
+    offsets = list(offsets) if offsets is not None else [0] * n
+    env = _instances_env(environment, [c for sch in schedules for c in sch.phases[0]])
     obs_dim = int(np.prod(env.single_observation_space.shape))
     agents = BatchedAgents(settings, obs_dim, env.single_action_space, seeds)
+    for i, model in (initial or {}).items():
+        if model:
+            load_state_dict(agents, i, _policy_state(model))
     rngs = [np.random.default_rng([int(s), 1]) for s in seeds]
     space = env.single_action_space
     low = high = None
     if agents.continuous:
         low, high = space.low.astype(np.float32), space.high.astype(np.float32)
     runs = [AgentRun([]) for _ in range(n)]
-    export_zip = _Exporter(environment, combinations[0], hyperparameters, n_envs)
+    export_zip = _Exporter(environment, schedules[0].phases[0][0], hyperparameters, n_envs)
     obs = env.reset([s + j for s in seeds for j in range(e)]).reshape(n, e, obs_dim).astype(np.float32)
     starts = np.ones((n, e), dtype=np.float32)
     ep_return = np.zeros((n, e))
@@ -371,7 +459,13 @@ def train_batch(
     done_steps = 0
     began = time.perf_counter()
     sent = [0] * n  # each agent's curve points reported so far
-    while done_steps < timesteps and not all(r.stopped for r in runs):
+
+    def ended(i: int, timesteps: int) -> None:
+        runs[i].stopped, runs[i].timesteps = True, timesteps
+        if export:
+            runs[i].model = export_zip(agents, i, timesteps)
+
+    while any(not r.stopped for r in runs):
         for t in range(steps):
             with torch.no_grad():
                 obs_t = torch.from_numpy(obs)
@@ -387,8 +481,11 @@ def train_batch(
             reward = reward.reshape(n, e).astype(np.float32)
             done = (terminated | truncated).reshape(n, e)
             for i, j in zip(*np.nonzero(done), strict=True):
-                if not runs[i].stopped:
-                    runs[i].curve.append([done_steps, round(float(ep_return[i, j]), 6)])
+                run = runs[i]
+                if not run.stopped:
+                    run.curve.append([done_steps, round(float(ep_return[i, j]), 6)])
+                    if j < schedules[i].counted(run.phase):
+                        run.phase_returns.append(float(ep_return[i, j]))
                 ep_return[i, j] = 0.0
             cut = (truncated & ~terminated).reshape(n, e)
             if cut.any():  # SB3 bootstraps a time-limit cut with the value of the last observation
@@ -413,22 +510,91 @@ def train_batch(
             if not run.stopped:
                 run.timesteps = done_steps
         # the head's live progress: every agent's steps so far, and each agent's episodes since the last report
-        report_steps(sum(r.timesteps for r in runs), curve=lambda: _new_points(runs, sent))
-        stopping = _plateaued(runs, done_steps, early_stop)
+        shown = runs[:reported]
+        report_steps(
+            sum(r.timesteps + o for r, o in zip(shown, offsets, strict=False)),
+            curve=lambda: _new_points(shown, sent, offsets),  # noqa: B023
+        )
+        stopping, switching = _rollout_end(runs, schedules, done_steps, e)
         training = [i for i, r in enumerate(runs) if not r.stopped]
         terms = agents.update(batch, lambda: np.stack([r.permutation(e * steps) for r in rngs]))
         for i, row in zip(training, _metric_rows(agents, terms, batch, training, done_steps, began), strict=True):
             runs[i].metrics.append(row)
-        for i in stopping:  # as SB3's EarlyStop: trained on this rollout, then ended at the next step
-            runs[i].stopped = True
-            runs[i].timesteps = done_steps + e if done_steps < timesteps else done_steps
-            if export:
-                runs[i].model = export_zip(agents, i, runs[i].timesteps)
+        for i, timesteps in stopping.items():  # trained on this rollout, then ended
+            ended(i, timesteps)
+        for i in switching:  # the next phase's environments, fresh, as PhaseSwitcher makes them
+            run, schedule = runs[i], schedules[i]
+            run.phase += 1
+            run.phase_starts.append(done_steps)
+            run.phase_returns = []
+            first = schedule.seed + PHASE_SEED_STRIDE * run.phase
+            rows = env.reconfigure(range(i * e, (i + 1) * e), schedule.phases[run.phase], [first + j for j in range(e)])
+            obs[i] = np.asarray(rows, dtype=np.float32).reshape(e, obs_dim)
+            starts[i] = 1.0
+            ep_return[i] = 0.0
+        for i, run in enumerate(runs):
+            if not run.stopped and done_steps >= schedules[i].budget:
+                ended(i, done_steps)
     env.close()
-    for i, run in enumerate(runs):
-        if export and not run.model:
-            run.model = export_zip(agents, i, run.timesteps)
-    return [(r.timesteps, r.curve, r.model, r.metrics) for r in runs]
+    return runs
+
+
+def _rollout_end(
+    runs: Sequence[AgentRun], schedules: Sequence[Schedule], steps: int, n_envs: int
+) -> tuple[dict[int, int], list[int]]:
+    """At a rollout end: the agents that stop after this update (with their steps) and those that switch phase.
+
+    A grid agent stops once its smoothed reward has plateaued (``training.EarlyStop``: it ends
+    at the next step, which counts, unless its budget is used). A curriculum agent's phase
+    ends by ``curriculum.phase_over``, as ``training.PhaseSwitcher`` ends it: the last phase's
+    end is the run's, at this step.
+    """
+    from engine.curriculum import phase_over
+
+    stopping, switching = {}, []
+    for i, (run, schedule) in enumerate(zip(runs, schedules, strict=True)):
+        if run.stopped:
+            continue
+        if schedule.early_stop is not None:
+            if _plateaued(run, steps, schedule.early_stop):
+                stopping[i] = steps + n_envs if steps < schedule.budget else steps
+            continue
+        job = schedule.job
+        if job is None:
+            continue
+        last = run.phase == len(schedule.phases) - 1
+        over = phase_over(
+            used=steps - run.phase_starts[-1],
+            run_steps=job.initial_timesteps + steps,
+            last=last,
+            returns=run.phase_returns,
+            phase_timesteps=job.phase_timesteps,
+            threshold=job.threshold(run.phase),
+            window=job.window,
+            min_episodes=job.min_episodes,
+            total_timesteps=job.total_timesteps,
+        )
+        if over and last:
+            stopping[i] = steps
+        elif over:
+            switching.append(i)
+    return stopping, switching
+
+
+def _instances_env(environment: str, instances: Sequence[Mapping[str, float]]):
+    """One environment per entry of ``instances`` (each its combination), as one vector env."""
+    family = get_family(environment)
+    vectorised = getattr(family, "batch_env", None)
+    if vectorised is not None:
+        return vectorised(list(instances))
+    return LoopBatchEnv([family.make(c) for c in instances], family.make)
+
+
+def _policy_state(model: bytes) -> dict[str, torch.Tensor]:
+    """The policy weights of an SB3 PPO zip, by SB3's names."""
+    from stable_baselines3 import PPO
+
+    return PPO.load(io.BytesIO(model), device="cpu").policy.state_dict()
 
 
 def _metric_rows(
@@ -471,12 +637,16 @@ def _metric_rows(
     return out
 
 
-def _new_points(runs: Sequence[Any], sent: list[int]) -> dict[int, list]:
-    """Each agent's curve points since the last report, by its index in the batch (``sent`` moves on)."""
+def _new_points(runs: Sequence[Any], sent: list[int], offsets: Sequence[int] | None = None) -> dict[int, list]:
+    """Each agent's curve points since the last report, by its index in the batch (``sent`` moves on).
+
+    ``offsets[i]`` is added to agent i's steps (a warm start's grid steps open its curve).
+    """
     out = {}
     for i, run in enumerate(runs):
         if len(run.curve) > sent[i]:
-            out[i] = run.curve[sent[i] :]
+            shift = offsets[i] if offsets is not None else 0
+            out[i] = [[s + shift, r] for s, r in run.curve[sent[i] :]] if shift else run.curve[sent[i] :]
             sent[i] = len(run.curve)
     return out
 
@@ -498,23 +668,17 @@ def _gae(rewards, values, starts, last_values, last_starts, settings: PPOSetting
     return advantages
 
 
-def _plateaued(runs: list[AgentRun], steps: int, early_stop) -> list[int]:
-    """The agents whose smoothed reward stopped rising at this rollout end (``training.EarlyStop``'s rule)."""
-    if early_stop is None:
-        return []
+def _plateaued(run: AgentRun, steps: int, early_stop: tuple[int, int, float, int]) -> bool:
+    """Whether the agent's smoothed reward stopped rising at this rollout end (``training.EarlyStop``'s rule)."""
     patience, min_timesteps, min_delta, last_episodes = early_stop
-    out = []
-    for i, run in enumerate(runs):
-        if run.stopped or not run.curve:
-            continue
-        smoothed = float(np.mean([r for _, r in run.curve[-last_episodes:]]))
-        if smoothed > run.best + min_delta:
-            run.best, run.stale = smoothed, 0
-        else:
-            run.stale += 1
-        if run.stale >= patience and steps >= min_timesteps:
-            out.append(i)
-    return out
+    if not run.curve:
+        return False
+    smoothed = float(np.mean([r for _, r in run.curve[-last_episodes:]]))
+    if smoothed > run.best + min_delta:
+        run.best, run.stale = smoothed, 0
+    else:
+        run.stale += 1
+    return run.stale >= patience and steps >= min_timesteps
 
 
 class _Exporter:
@@ -608,3 +772,74 @@ def train_jobs(jobs: Sequence[TrainJob]) -> list[RunResult]:
     )
     share = (time.perf_counter() - began) / len(jobs)
     return [RunResult(steps, curve, share, model=model, metrics=metrics) for steps, curve, model, metrics in out]
+
+
+RunJob = tuple[CurriculumJob, int | None]
+"""A curriculum run (``(job, None)``) or a vanilla run on the job's target for so many steps (``(job, steps)``)."""
+
+
+def run_schedule(job: CurriculumJob, steps: int | None, rollout: int) -> Schedule:
+    """The schedule of a curriculum run (``steps`` None) or of a vanilla run of ``steps`` on its target.
+
+    A curriculum run's budget is ``training.learn_bound``'s, more than it can use: its phases
+    end it. A vanilla run is one phase on the target, seeded as ``training.train_vanilla`` seeds it.
+    """
+    if steps is not None:
+        return Schedule(((dict(job.phases[-1]),) * job.n_envs,), job.seed, steps)
+    phases = tuple(tuple(dict(c) for c in job.env_combinations(p)) for p in range(len(job.phases)))
+    per_phase = math.ceil(job.phase_timesteps / rollout) * rollout
+    bound = max(job.total_timesteps or 0, len(job.phases) * per_phase) + 2 * rollout
+    return Schedule(phases, job.seed, bound, job=job)
+
+
+def train_runs(jobs: Sequence[RunJob]) -> list[RunResult]:
+    """Curriculum and vanilla runs that share everything but their paths, seeds and budgets, as one batch.
+
+    Each result is what ``training.train_curriculum`` (``(job, None)``) or
+    ``training.train_vanilla`` (``(job, steps)``) returns for its job, evaluated the same way
+    (``training.evaluate_policy_on`` on the target, on the job's held-out episodes). A warm
+    start's grid model opens the agent's weights, curve, metrics and t. ``seconds`` is the
+    batch's time shared evenly.
+    """
+    from stable_baselines3 import PPO
+
+    from engine.training import evaluate_policy_on
+
+    first = jobs[0][0]
+    for job, _ in jobs:
+        for name in ("environment", "algorithm", "hyperparameters", "n_envs"):
+            if getattr(job, name) != getattr(first, name):
+                raise ValueError(f"a batch of runs shares {name}; seed {job.seed} has {getattr(job, name)!r}")
+    if first.algorithm != "PPO":
+        raise Unsupported("algorithm", f"the batched trainer trains PPO, not {first.algorithm}")
+    began = time.perf_counter()
+    rollout = PPOSettings.parse(first.hyperparameters).n_steps * first.n_envs
+    schedules = [run_schedule(job, steps, rollout) for job, steps in jobs]
+    warm = {i: job.initial_model for i, (job, steps) in enumerate(jobs) if steps is None and job.initial_model}
+    offsets = [job.initial_timesteps if steps is None else 0 for job, steps in jobs]
+    runs = train_schedules(first.environment, schedules, first.hyperparameters, first.n_envs, True, warm, offsets)
+    share = (time.perf_counter() - began) / len(jobs)
+    out = []
+    for (job, steps), run, g in zip(jobs, runs, offsets, strict=True):
+        model = PPO.load(io.BytesIO(run.model), device="cpu")
+        returns = evaluate_policy_on(model, job.environment, job.phases[-1], job.eval_episodes, job.eval_seed)
+        if steps is not None:  # a vanilla run
+            out.append(
+                RunResult(run.timesteps, run.curve, share, model=run.model, eval_returns=returns, metrics=run.metrics)
+            )
+            continue
+        curve = [list(p) for p in job.initial_curve] + [[s + g, r] for s, r in run.curve]
+        metrics = [dict(m) for m in job.initial_metrics] + [{**m, "step": m["step"] + g} for m in run.metrics]
+        starts = [0] + [s + g for s in run.phase_starts[1:]]
+        out.append(
+            RunResult(
+                run.timesteps + g,
+                curve,
+                share,
+                model=run.model,
+                phase_starts=starts,
+                eval_returns=returns,
+                metrics=metrics,
+            )
+        )
+    return out

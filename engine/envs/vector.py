@@ -30,6 +30,7 @@ class _ClassicBatch:
 
     def __init__(self, combinations: Sequence[Mapping[str, float]], defaults: Mapping[str, float]) -> None:
         self.num_envs = len(combinations)
+        self.defaults = dict(defaults)
         self.params = {k: np.array([float(c.get(k, d)) for c in combinations]) for k, d in defaults.items()}
         self.single_observation_space = self.observation_space
         self.single_action_space = self.action_space
@@ -43,6 +44,27 @@ class _ClassicBatch:
             self.state[i] = self._initial(self.rngs[i])
         self.elapsed[:] = 0
         return self._obs(self.state)
+
+    def reconfigure(
+        self, indices: Sequence[int], combinations: Sequence[Mapping[str, float]], seeds: Sequence[int]
+    ) -> np.ndarray:
+        """Instances ``indices`` play ``combinations`` from now on, reset with ``seeds``; their first observations.
+
+        A curriculum's phase switch: as a new gymnasium environment of the combination, seeded
+        alike, would start. The other instances go on where they are.
+        """
+        for i, combination in zip(indices, combinations, strict=True):
+            for name, default in self.defaults.items():
+                self.params[name][i] = float(combination.get(name, default))
+        self._derive()
+        for i, seed in zip(indices, seeds, strict=True):
+            self.rngs[i], _ = seeding.np_random(int(seed))
+            self.state[i] = self._initial(self.rngs[i])
+            self.elapsed[i] = 0
+        return self._obs(self.state[list(indices)])
+
+    def _derive(self) -> None:
+        """Quantities a family computes once from its parameters (none by default)."""
 
     def step(self, actions: np.ndarray):
         reward, terminated = self._advance(actions)
@@ -114,6 +136,9 @@ class CartPoleBatch(_ClassicBatch):
 
     def __init__(self, combinations: Sequence[Mapping[str, float]]) -> None:
         super().__init__(combinations, {"gravity": 9.8, "masspole": 0.1, "length": 0.5, "force_mag": 10.0})
+        self._derive()
+
+    def _derive(self) -> None:
         self.total_mass = self.params["masspole"] + 1.0
         self.polemass_length = self.params["masspole"] * self.params["length"]
 
