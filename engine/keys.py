@@ -101,13 +101,16 @@ def training_key(spec: ExperimentSpec, combination: dict[str, float], seed: int)
 
 
 def vanilla_key(spec: ExperimentSpec, target: dict[str, float], seed: int, timesteps: int) -> str:
-    """The key of a vanilla run: a fresh SB3 agent trained on ``target`` for ``timesteps``, then evaluated.
+    """The key of a vanilla run: a fresh agent trained on ``target`` for ``timesteps``, then evaluated; it names
+    the runs' trainer.
 
     Experiments that differ only in how their curriculum runs (a study's policies, at one
     budget) ask for the same vanilla runs; this key lets them train each once.
     """
     payload = _common(spec, target, seed, timesteps)
     payload["run"] = "vanilla"
+    if spec.resolved_run_trainer() != "sb3":  # another trainer, other numbers; sb3 keys stay as they were
+        payload["trainer"] = spec.resolved_run_trainer()
     payload["evaluation"] = [spec.evaluation.final_episodes, spec.evaluation.final_seed]  # the held-out episodes
     return _digest(payload)
 

@@ -706,8 +706,6 @@ class _Stages:
 
     def curriculum(self, plans: dict[int, planning.Plan]) -> None:
         """Train a fresh agent along each seed's path."""
-        from engine.training import train_curriculum
-
         runs = self.store.runs(self.id)
         todo = [s for s in self.seeds if (s, "curriculum") not in runs]
         done = len(self.seeds) - len(todo)
@@ -724,16 +722,15 @@ class _Stages:
             lambda extra, critical: self.progress(
                 "curriculum", done, len(self.seeds), steps_done + extra, steps_total, critical=critical
             ),
-            {i: upper[s] for i, s in enumerate(todo)},
+            {},
             store=self.store,
             experiment_id=self.id,
             stage="curriculum",
-            labels={i: [f"seed {s}"] for i, s in enumerate(todo)},
         )
-        for i, result in self.executor.run(train_curriculum, jobs, should_stop=self.should_stop, on_report=live.report):
-            live.end(i)
+        items = [(job, None) for job in jobs]
+        for i, result in self.run_jobs(items, live, [f"seed {s}" for s in todo], [upper[s] for s in todo]):
             s = todo[i]
-            run = _run_json(result, self.scored, phases=jobs[i].phases)
+            run = _run_json(result, self.scored, self.spec.resolved_run_trainer(), phases=jobs[i].phases)
             if result.model:
                 run.update(self.store.put_run_model(f"curriculum-{self.id}-{s}", result.model))
             self.store.put_run(self.id, s, "curriculum", run)
@@ -741,6 +738,28 @@ class _Stages:
             steps_done += result.timesteps
             steps_total += result.timesteps - upper[s]
             live.flush()
+
+    def run_jobs(
+        self, items: list[tuple[Any, int | None]], live: _LiveSteps, labels: list[str], budgets: list[int]
+    ) -> Iterator[tuple[int, Any]]:
+        """Train curriculum runs (``(job, None)``) and vanilla runs (``(job, steps)``); yield (item index, result).
+
+        One job per run (``trainer`` sb3), or per batch (batched: one batch per worker, 128 agents
+        at most, as the grid). Their reports go to ``live``, under ``labels``, with ``budgets``.
+        """
+        if self.spec.resolved_run_trainer() == "batched":
+            from engine.batched import MAX_BATCH, train_runs
+
+            groups = split_even(list(range(len(items))), self.executor.workers, MAX_BATCH)
+            fn: Callable[[Any], Any] = train_runs
+            payloads: list[Any] = [[items[j] for j in g] for g in groups]
+        else:
+            groups, fn, payloads = [[j] for j in range(len(items))], _sb3_run, items
+        live.labels.update({i: [labels[j] for j in g] for i, g in enumerate(groups)})
+        live.budgets.update({i: sum(budgets[j] for j in g) for i, g in enumerate(groups)})
+        for i, result in self.executor.run(fn, payloads, should_stop=self.should_stop, on_report=live.report):
+            live.end(i)
+            yield from zip(groups[i], result if isinstance(result, list) else [result], strict=True)
 
     def vanilla(self, plans: dict[int, planning.Plan], design_cost: dict[int, dict[str, int]]) -> None:
         """Train vanilla agents on the target for t, and for t plus the seed's design cost.
@@ -784,19 +803,12 @@ class _Stages:
             def publish(extra: int, critical: int) -> None:  # the counters as they are when a report comes
                 self.progress("vanilla", done, len(wanted), steps_done + extra, steps_total, critical=critical)  # noqa: B023
 
-            live = _LiveSteps(
-                publish,
-                {i: steps for i, (_, _, steps) in enumerate(claimed)},
-                store=self.store,
-                experiment_id=self.id,
-                stage="vanilla",
-                labels={i: [f"seed {s} · {_KIND_LABELS[kind]}"] for i, (s, kind, _) in enumerate(claimed)},
-            )
+            live = _LiveSteps(publish, {}, store=self.store, experiment_id=self.id, stage="vanilla")
+            labels = [f"seed {s} · {_KIND_LABELS[kind]}" for s, kind, _ in claimed]
             try:
-                for i, result in self.executor.run(_vanilla, jobs, should_stop=self.should_stop, on_report=live.report):
-                    live.end(i)
+                for i, result in self.run_jobs(jobs, live, labels, [steps for _, _, steps in claimed]):
                     s, kind, steps = claimed[i]
-                    run = {**_run_json(result, self.scored), "key": keys[claimed[i]]}
+                    run = {**_run_json(result, self.scored, self.spec.resolved_run_trainer()), "key": keys[claimed[i]]}
                     if result.model:  # named by its key: the experiments that share the run share the file
                         run.update(self.store.put_run_model(f"vanilla-{keys[claimed[i]]}", result.model))
                     self.store.put_run(self.id, s, kind, run)
@@ -903,15 +915,17 @@ class _Stages:
         return summary
 
 
-def _vanilla(job_and_steps):
-    from engine.training import train_vanilla
+def _sb3_run(item):
+    """One curriculum run (``(job, None)``) or vanilla run (``(job, steps)``) with stable-baselines3."""
+    from engine.training import train_curriculum, train_vanilla
 
-    job, steps = job_and_steps
-    return train_vanilla(job, steps)
+    job, steps = item
+    return train_curriculum(job) if steps is None else train_vanilla(job, steps)
 
 
-def _run_json(result, scored: tuple[int, int], phases: list | None = None) -> dict:
+def _run_json(result, scored: tuple[int, int], trainer: str, phases: list | None = None) -> dict:
     out = {
+        "trainer": trainer,
         "timesteps": result.timesteps,
         "eval_reward": result.eval_reward,
         "eval_returns": result.eval_returns,

@@ -194,7 +194,8 @@ class ExperimentSpec(FrozenModel):
     ``per-seed`` needs ``target`` named, so that every seed ends there; the recommended setting when it is."""
     trainer: Literal["sb3", "batched"] | None = None
     """How the grid is trained: ``sb3``, one stable-baselines3 agent per job, or ``batched``, every
-    agent of the stage at once in one process (PPO without gSDE); default the environment's."""
+    agent of the stage at once in one process (PPO without gSDE); default the environment's. Set to
+    ``batched``, the curriculum and vanilla runs train as batches too (``resolved_run_trainer``)."""
     videos: bool = False
     """At the end of a run, record a few seconds of each run's agent on the target and each grid model on its node."""
     executor: Literal["local", "ray"] = "local"
@@ -316,6 +317,14 @@ class ExperimentSpec(FrozenModel):
                 return "sb3"
             return "batched"
         return "sb3"
+
+    def resolved_run_trainer(self) -> str:
+        """How the curriculum and vanilla runs train: ``batched`` where ``trainer: batched`` is set, else ``sb3``.
+
+        A default batched grid keeps sb3 runs: batched runs become a family's default only where
+        ``benchmarks/trainer_equivalence.py`` shows they learn as sb3's do (issue 19).
+        """
+        return "batched" if self.trainer == "batched" else "sb3"
 
     def resolved_n_envs(self) -> int:
         """``n_envs``, or the environment's default."""

@@ -7,8 +7,14 @@ expected values come from running SB3's own ``PPO.train``.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import math
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
 
 import gymnasium as gym
 import numpy as np
@@ -25,7 +31,7 @@ from engine.keys import grid_keys
 from engine.spec import ExperimentSpec
 from engine.store import Store
 from engine.training import build_model, make_vec_env
-from tests.conftest import TINY_SPEC, run_cli, write_spec
+from tests.conftest import ROOT, TINY_SPEC, run_cli, without_clock, write_spec
 
 
 def sb3_after_one_rollout(environment: str, hp: dict, n_envs: int, seed: int = 3) -> PPO:
@@ -226,11 +232,36 @@ BATCHED_SPEC = {**TINY_SPEC, "name": "tiny batched pendulum", "trainer": "batche
 
 
 def test_an_experiment_trains_its_grid_batched_and_the_numbers_do_not_depend_on_the_workers(tmp_path):
-    """``trainer: batched`` end to end, with 1 worker (a batch of 12) and 2 (two of 6): the same numbers."""
+    """``trainer: batched`` end to end, with 1 worker (a batch of 12) and 2 (two of 6): the same numbers.
+
+    Its curriculum runs (3) and vanilla runs (6) train batched too, split 3 / 2 + 1 and 6 / 3 + 3. A third run,
+    killed while its vanilla batch trains and then resumed, ends with the same numbers too."""
     spec_path = write_spec(tmp_path, BATCHED_SPEC)
     stores = {w: tmp_path / f"store{w}" for w in (1, 2)}
     for workers, store in stores.items():
         run_cli("run", str(spec_path), "--store", str(store), "--workers", str(workers))
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "engine", "run", str(spec_path), "--store", str(killed), "--workers", "1"],
+        cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    deadline, in_flight = time.monotonic() + 120, 0
+    while time.monotonic() < deadline and not in_flight and proc.poll() is None:
+        time.sleep(0.1)
+        with contextlib.suppress(sqlite3.OperationalError):  # not made yet, or busy
+            db = sqlite3.connect(killed / "store.db")
+            in_flight = db.execute("SELECT COUNT(*) FROM live WHERE stage = 'vanilla' AND steps > 0").fetchone()[0]
+            db.close()
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate()
+    assert in_flight, "the run should be killed while its vanilla batch trains"
+    with Store(killed) as store:
+        assert not [k for k in store.runs(1) if k[1] != "curriculum"], "killed before a vanilla run was stored"
+    run_cli("run", str(spec_path), "--store", str(killed), "--workers", "1")
+    with Store(stores[1]) as one, Store(killed) as resumed:
+        assert {k: without_clock(r) for k, r in resumed.runs(1).items()} == {
+            k: without_clock(r) for k, r in one.runs(1).items()
+        }
     spec = ExperimentSpec.from_file(spec_path)
     keys = grid_keys(spec)
     assert len(keys) == 12
@@ -241,6 +272,12 @@ def test_an_experiment_trains_its_grid_batched_and_the_numbers_do_not_depend_on_
         for k in keys.values():
             assert a[k]["curve"] == b[k]["curve"] and a[k]["timesteps"] == b[k]["timesteps"] == 512
         assert one.experiment(1)["summary"] == two.experiment(1)["summary"]  # evaluations, paths, runs: the same
+        runs_one, runs_two = one.runs(1), two.runs(1)
+        assert len(runs_one) == 9 and set(runs_one) == set(runs_two)
+        for kind in runs_one:
+            assert without_clock(runs_one[kind]) == without_clock(runs_two[kind]), kind
+            assert runs_one[kind]["trainer"] == "batched"
+        assert all(len(runs_one[(s, "curriculum")]["phase_starts"]) >= 1 for s in (0, 1, 2))
     sb3 = grid_keys(ExperimentSpec.parse({**BATCHED_SPEC, "trainer": "sb3"}))
     assert not set(sb3.values()) & set(keys.values())  # the trainer is part of the key
 
