@@ -123,9 +123,15 @@ class BatchedAgents:
         # network's tensors are leaf views into them, so autograd accumulates straight into ``flat_grad``,
         # clipping takes one norm per row, and Adam is a handful of operations on two tensors.
         self.flat = torch.cat([t.reshape(self.n, -1) for t in tensors], 1)
-        self.flat_grad = torch.zeros_like(self.flat)
         self._shapes = [t.shape[1:] for t in tensors]
         self._layers = (len(settings.pi), len(settings.vf))
+        self._adam = (torch.zeros_like(self.flat), torch.zeros_like(self.flat))
+        self._adam_steps = 0
+        self._wire()
+
+    def _wire(self) -> None:
+        """The network's tensors as leaf views of ``flat``, their gradients views of a fresh ``flat_grad``."""
+        self.flat_grad = torch.zeros_like(self.flat)
         views = self._views(self.flat)
         for view, grad in zip(views, self._views(self.flat_grad), strict=True):
             view.requires_grad_(True)
@@ -136,8 +142,17 @@ class BatchedAgents:
         n_pi, n_vf = self._layers
         self.pi_layers, self.vf_layers = pairs[:n_pi], pairs[n_pi : n_pi + n_vf]
         self.action_head, self.value_head = pairs[n_pi + n_vf], pairs[n_pi + n_vf + 1]
-        self._adam = (torch.zeros_like(self.flat), torch.zeros_like(self.flat))
-        self._adam_steps = 0
+
+    def keep(self, rows: Sequence[int]) -> None:
+        """Only agents ``rows`` go on, in that order: the others leave the batch and its arithmetic.
+
+        Each agent's weights and Adam moments move with it, so it trains on as it would have.
+        """
+        index = torch.tensor(list(rows), dtype=torch.long)
+        self.n = len(index)
+        self.flat = self.flat.detach()[index].clone()
+        self._adam = (self._adam[0][index].clone(), self._adam[1][index].clone())
+        self._wire()
 
     def _views(self, source: torch.Tensor) -> list[torch.Tensor]:
         views, at = [], 0
@@ -284,6 +299,15 @@ class LoopBatchEnv:
 
     def reset(self, seeds: Sequence[int]) -> np.ndarray:
         return np.stack([env.reset(seed=int(s))[0] for env, s in zip(self.envs, seeds, strict=True)])
+
+    def keep(self, indices: Sequence[int]) -> None:
+        """Only environments ``indices`` go on, in that order; the others are closed."""
+        kept = set(indices)
+        for i, env in enumerate(self.envs):
+            if i not in kept:
+                env.close()
+        self.envs = [self.envs[i] for i in indices]
+        self.num_envs = len(self.envs)
 
     def reconfigure(
         self, indices: Sequence[int], combinations: Sequence[Mapping[str, float]], seeds: Sequence[int]
@@ -460,12 +484,15 @@ def train_schedules(
     began = time.perf_counter()
     sent = [0] * n  # each agent's curve points reported so far
 
-    def ended(i: int, timesteps: int) -> None:
-        runs[i].stopped, runs[i].timesteps = True, timesteps
-        if export:
-            runs[i].model = export_zip(agents, i, timesteps)
+    # the batch's rows: the agents still in it, in order (those that end leave it, ``agents.keep``)
+    live, planned = list(runs), list(schedules)
 
-    while any(not r.stopped for r in runs):
+    def ended(i: int, timesteps: int) -> None:
+        live[i].stopped, live[i].timesteps = True, timesteps
+        if export:
+            live[i].model = export_zip(agents, i, timesteps)
+
+    while any(not r.stopped for r in live):
         for t in range(steps):
             with torch.no_grad():
                 obs_t = torch.from_numpy(obs)
@@ -481,10 +508,10 @@ def train_schedules(
             reward = reward.reshape(n, e).astype(np.float32)
             done = (terminated | truncated).reshape(n, e)
             for i, j in zip(*np.nonzero(done), strict=True):
-                run = runs[i]
+                run = live[i]
                 if not run.stopped:
                     run.curve.append([done_steps, round(float(ep_return[i, j]), 6)])
-                    if j < schedules[i].counted(run.phase):
+                    if j < planned[i].counted(run.phase):
                         run.phase_returns.append(float(ep_return[i, j]))
                 ep_return[i, j] = 0.0
             cut = (truncated & ~terminated).reshape(n, e)
@@ -506,7 +533,7 @@ def train_schedules(
         batch = {k: v.reshape(n, e * steps, *v.shape[3:]) for k, v in buf.items()}
         batch["advantages"] = torch.from_numpy(advantages.reshape(n, e * steps))
         batch["returns"] = batch["advantages"] + batch["values"]
-        for run in runs:
+        for run in live:
             if not run.stopped:
                 run.timesteps = done_steps
         # the head's live progress: every agent's steps so far, and each agent's episodes since the last report
@@ -515,26 +542,40 @@ def train_schedules(
             sum(r.timesteps + o for r, o in zip(shown, offsets, strict=False)),
             curve=lambda: _new_points(shown, sent, offsets),  # noqa: B023
         )
-        stopping, switching = _rollout_end(runs, schedules, done_steps, e)
-        training = [i for i, r in enumerate(runs) if not r.stopped]
-        terms = agents.update(batch, lambda: np.stack([r.permutation(e * steps) for r in rngs]))
+        stopping, switching = _rollout_end(live, planned, done_steps, e)
+        training = [i for i, r in enumerate(live) if not r.stopped]
+        terms = agents.update(batch, lambda: np.stack([r.permutation(e * steps) for r in rngs]))  # noqa: B023
         for i, row in zip(training, _metric_rows(agents, terms, batch, training, done_steps, began), strict=True):
-            runs[i].metrics.append(row)
+            live[i].metrics.append(row)
         for i, timesteps in stopping.items():  # trained on this rollout, then ended
             ended(i, timesteps)
         for i in switching:  # the next phase's environments, fresh, as PhaseSwitcher makes them
-            run, schedule = runs[i], schedules[i]
+            run, schedule = live[i], planned[i]
             run.phase += 1
             run.phase_starts.append(done_steps)
             run.phase_returns = []
             first = schedule.seed + PHASE_SEED_STRIDE * run.phase
-            rows = env.reconfigure(range(i * e, (i + 1) * e), schedule.phases[run.phase], [first + j for j in range(e)])
-            obs[i] = np.asarray(rows, dtype=np.float32).reshape(e, obs_dim)
+            fresh = env.reconfigure(
+                range(i * e, (i + 1) * e), schedule.phases[run.phase], [first + j for j in range(e)]
+            )
+            obs[i] = np.asarray(fresh, dtype=np.float32).reshape(e, obs_dim)
             starts[i] = 1.0
             ep_return[i] = 0.0
-        for i, run in enumerate(runs):
-            if not run.stopped and done_steps >= schedules[i].budget:
+        for i, run in enumerate(live):
+            if not run.stopped and done_steps >= planned[i].budget:
                 ended(i, done_steps)
+        kept = [i for i, r in enumerate(live) if not r.stopped]
+        if len(kept) == 1:  # a lone agent keeps an ended one as its twin: bmm rounds a batch of one otherwise
+            kept = sorted([*kept, next(i for i, r in enumerate(live) if r.stopped)])
+        if kept and len(kept) < len(live):  # the agents that ended leave the batch's arithmetic
+            index = np.asarray(kept)
+            agents.keep(kept)
+            env.keep([i * e + j for i in kept for j in range(e)])
+            live, planned, rngs = [live[i] for i in kept], [planned[i] for i in kept], [rngs[i] for i in kept]
+            obs, starts, ep_return = obs[index], starts[index], ep_return[index]
+            rewards, episode_starts = rewards[index], episode_starts[index]
+            buf = {k: v[torch.from_numpy(index)] for k, v in buf.items()}
+            n = len(kept)
     env.close()
     return runs
 

@@ -12,6 +12,7 @@ import io
 
 import numpy as np
 import pytest
+import torch
 from stable_baselines3 import PPO
 
 from engine import batched
@@ -145,3 +146,23 @@ def test_a_warm_started_agent_at_learning_rate_0_evaluates_exactly_as_its_grid_m
 def test_runs_with_other_settings_cannot_share_a_batch():
     with pytest.raises(ValueError, match="shares n_envs"):
         batched.train_runs([(scripted_job(0), None), (dataclasses.replace(scripted_job(1), n_envs=4), None)])
+
+
+def test_agents_that_leave_the_batch_take_nothing_of_the_others_with_them():
+    """``BatchedAgents.keep`` and the envs' ``keep``: the rows left act, learn and step as they did."""
+    from engine.envs import get_family
+    from engine.ppo import PPOSettings
+
+    settings = PPOSettings.parse(HP)
+    family = get_family("pendulum")
+    env = family.batch_env([{"g": g} for g in (10.0, 12.0, 14.0) for _ in range(2)])
+    obs = env.reset(range(6))
+    agents = batched.BatchedAgents(settings, 3, env.single_action_space, [0, 1, 2])
+    x = torch.from_numpy(obs.reshape(3, 2, 3))
+    head, values = agents.forward(x)
+    agents.keep([0, 2])
+    env.keep([0, 1, 4, 5])
+    kept_head, kept_values = agents.forward(x[[0, 2]])
+    assert torch.equal(kept_head, head[[0, 2]]) and torch.equal(kept_values, values[[0, 2]])
+    assert env.num_envs == 4 and list(env.params["g"]) == [10.0, 10.0, 14.0, 14.0]
+    assert agents.flat.shape[0] == 2 and agents.flat_grad.shape == agents.flat.shape

@@ -63,6 +63,16 @@ class _ClassicBatch:
             self.elapsed[i] = 0
         return self._obs(self.state[list(indices)])
 
+    def keep(self, indices: Sequence[int]) -> None:
+        """Only instances ``indices`` go on, in that order, each where it is."""
+        index = np.asarray(list(indices), dtype=np.int64)
+        self.params = {k: v[index].copy() for k, v in self.params.items()}
+        self.rngs = [self.rngs[i] for i in index]
+        self.state = self.state[index].copy()
+        self.elapsed = self.elapsed[index].copy()
+        self.num_envs = len(index)
+        self._derive()
+
     def _derive(self) -> None:
         """Quantities a family computes once from its parameters (none by default)."""
 
