@@ -12,7 +12,7 @@ TEAM ?= $(CURRIGRAPH_TEAM)
 CHROMIUM := /usr/bin/chromium
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: run test check lint format bench bench-dashboard stats-bench coverage-bench fuzz-bench progress-bench savings batched-bench bench-e2e trainer-equivalence clean
+.PHONY: run test check lint format bench bench-dashboard stats-bench coverage-bench fuzz-bench progress-bench savings batched-bench bench-e2e run-equivalence trainer-equivalence clean
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -70,6 +70,9 @@ batched-bench: $(VENV)/.installed
 
 bench-e2e: $(VENV)/.installed
 	$(BIN)/python -m benchmarks.e2e_bench --write docs/benchmarks.md
+
+run-equivalence: $(VENV)/.installed
+	$(BIN)/python -m benchmarks.run_equivalence --write docs/benchmarks.md
 
 trainer-equivalence: $(VENV)/.installed
 	$(BIN)/python -m benchmarks.trainer_equivalence
