@@ -102,7 +102,7 @@ def sb3_runs(spec: dict[str, Any], experiment_id: int) -> dict[str, dict]:
             whole = t + cost[seed]["total"] - cost[seed]["warm_start"]
             for kind, steps in (("curriculum", None), ("vanilla", t), ("vanilla_design_cost", whole)):
                 names.append(f"{seed}/{kind}")
-                items.append((job, steps))
+                items.append((job, steps, None))
         out = {}
         for i, result in executor.run(_sb3_run, items):
             out[names[i]] = {

@@ -378,6 +378,9 @@ class Schedule:
     budget: int
     early_stop: tuple[int, int, float, int] | None = None
     job: CurriculumJob | None = None
+    randomize: tuple[Mapping[str, float], ...] | None = None
+    """Domain randomization: every episode of environment j plays a combination of these drawn by
+    ``envs.randomized.Draws`` seeded ``seed + j``, as ``RandomizedEnv`` draws it (``phases`` is unused)."""
 
     def counted(self, phase: int) -> int:
         """How many of the phase's environments count towards its threshold: the first, not the target's mixed in."""
@@ -469,6 +472,10 @@ def train_schedules(
     runs = [AgentRun([]) for _ in range(n)]
     export_zip = _Exporter(environment, schedules[0].phases[0][0], hyperparameters, n_envs)
     obs = env.reset([s + j for s in seeds for j in range(e)]).reshape(n, e, obs_dim).astype(np.float32)
+    draws = [_draws(sch, e) for sch in schedules]
+    for i, slots in enumerate(draws):  # a randomized agent's first episodes: drawn, as RandomizedEnv's first reset
+        for j, slot in enumerate(slots or []):
+            obs[i, j] = _redraw(env, slot, i * e + j).reshape(obs_dim)
     starts = np.ones((n, e), dtype=np.float32)
     ep_return = np.zeros((n, e))
     shape_a = (n, e, agents.action_dim) if agents.continuous else (n, e)
@@ -514,6 +521,8 @@ def train_schedules(
                     if j < planned[i].counted(run.phase):
                         run.phase_returns.append(float(ep_return[i, j]))
                 ep_return[i, j] = 0.0
+                if draws[i] is not None:  # the next episode on a newly drawn combination
+                    new_obs[i * e + j] = _redraw(env, draws[i][j], i * e + j)
             cut = (truncated & ~terminated).reshape(n, e)
             if cut.any():  # SB3 bootstraps a time-limit cut with the value of the last observation
                 with torch.no_grad():
@@ -572,6 +581,7 @@ def train_schedules(
             agents.keep(kept)
             env.keep([i * e + j for i in kept for j in range(e)])
             live, planned, rngs = [live[i] for i in kept], [planned[i] for i in kept], [rngs[i] for i in kept]
+            draws = [draws[i] for i in kept]
             obs, starts, ep_return = obs[index], starts[index], ep_return[index]
             rewards, episode_starts = rewards[index], episode_starts[index]
             buf = {k: v[torch.from_numpy(index)] for k, v in buf.items()}
@@ -620,6 +630,21 @@ def _rollout_end(
         elif over:
             switching.append(i)
     return stopping, switching
+
+
+def _draws(schedule: Schedule, n_envs: int) -> list | None:
+    """A domain-randomized agent's draws, one ``Draws`` per environment (seeded ``seed + j``); None otherwise."""
+    if not schedule.randomize:
+        return None
+    from engine.envs.randomized import Draws
+
+    return [Draws(schedule.randomize, schedule.seed + j) for j in range(n_envs)]
+
+
+def _redraw(env, slot, index: int) -> np.ndarray:
+    """Environment ``index`` reset on the next combination and seed ``slot`` draws; its first observation."""
+    combination, seed = slot.next()
+    return np.asarray(env.reconfigure([index], [slot.combinations[combination]], [seed])[0], dtype=np.float32)
 
 
 def _instances_env(environment: str, instances: Sequence[Mapping[str, float]]):
@@ -815,18 +840,23 @@ def train_jobs(jobs: Sequence[TrainJob]) -> list[RunResult]:
     return [RunResult(steps, curve, share, model=model, metrics=metrics) for steps, curve, model, metrics in out]
 
 
-RunJob = tuple[CurriculumJob, int | None]
-"""A curriculum run (``(job, None)``) or a vanilla run on the job's target for so many steps (``(job, steps)``)."""
+RunJob = tuple[CurriculumJob, int | None, tuple[Mapping[str, float], ...] | None]
+"""A curriculum run (``(job, None, None)``), a vanilla run on the job's target for so many steps
+(``(job, steps, None)``), or a domain-randomized one over those combinations (``(job, steps, combinations)``)."""
 
 
-def run_schedule(job: CurriculumJob, steps: int | None, rollout: int) -> Schedule:
-    """The schedule of a curriculum run (``steps`` None) or of a vanilla run of ``steps`` on its target.
+def run_schedule(
+    job: CurriculumJob, steps: int | None, rollout: int, randomize: Sequence[Mapping[str, float]] | None = None
+) -> Schedule:
+    """The schedule of a curriculum run (``steps`` None) or of a vanilla run of ``steps`` (on its target, or
+    domain-randomized over ``randomize``).
 
     A curriculum run's budget is ``training.learn_bound``'s, more than it can use: its phases
-    end it. A vanilla run is one phase on the target, seeded as ``training.train_vanilla`` seeds it.
+    end it. A vanilla run is one phase, seeded as ``training.train_vanilla`` seeds it.
     """
     if steps is not None:
-        return Schedule(((dict(job.phases[-1]),) * job.n_envs,), job.seed, steps)
+        drawn = tuple(dict(c) for c in randomize) if randomize else None
+        return Schedule(((dict(job.phases[-1]),) * job.n_envs,), job.seed, steps, randomize=drawn)
     phases = tuple(tuple(dict(c) for c in job.env_combinations(p)) for p in range(len(job.phases)))
     per_phase = math.ceil(job.phase_timesteps / rollout) * rollout
     bound = max(job.total_timesteps or 0, len(job.phases) * per_phase) + 2 * rollout
@@ -836,8 +866,8 @@ def run_schedule(job: CurriculumJob, steps: int | None, rollout: int) -> Schedul
 def train_runs(jobs: Sequence[RunJob]) -> list[RunResult]:
     """Curriculum and vanilla runs that share everything but their paths, seeds and budgets, as one batch.
 
-    Each result is what ``training.train_curriculum`` (``(job, None)``) or
-    ``training.train_vanilla`` (``(job, steps)``) returns for its job, evaluated the same way
+    Each result is what ``training.train_curriculum`` (``(job, None, None)``) or
+    ``training.train_vanilla`` (``(job, steps, randomize)``) returns for its job, evaluated the same way
     (``training.evaluate_policy_on`` on the target, on the job's held-out episodes). A warm
     start's grid model opens the agent's weights, curve, metrics and t. ``seconds`` is the
     batch's time shared evenly.
@@ -847,7 +877,7 @@ def train_runs(jobs: Sequence[RunJob]) -> list[RunResult]:
     from engine.training import evaluate_policy_on
 
     first = jobs[0][0]
-    for job, _ in jobs:
+    for job, _, _ in jobs:
         for name in ("environment", "algorithm", "hyperparameters", "n_envs"):
             if getattr(job, name) != getattr(first, name):
                 raise ValueError(f"a batch of runs shares {name}; seed {job.seed} has {getattr(job, name)!r}")
@@ -855,13 +885,13 @@ def train_runs(jobs: Sequence[RunJob]) -> list[RunResult]:
         raise Unsupported("algorithm", f"the batched trainer trains PPO, not {first.algorithm}")
     began = time.perf_counter()
     rollout = PPOSettings.parse(first.hyperparameters).n_steps * first.n_envs
-    schedules = [run_schedule(job, steps, rollout) for job, steps in jobs]
-    warm = {i: job.initial_model for i, (job, steps) in enumerate(jobs) if steps is None and job.initial_model}
-    offsets = [job.initial_timesteps if steps is None else 0 for job, steps in jobs]
+    schedules = [run_schedule(job, steps, rollout, randomize) for job, steps, randomize in jobs]
+    warm = {i: job.initial_model for i, (job, steps, _) in enumerate(jobs) if steps is None and job.initial_model}
+    offsets = [job.initial_timesteps if steps is None else 0 for job, steps, _ in jobs]
     runs = train_schedules(first.environment, schedules, first.hyperparameters, first.n_envs, True, warm, offsets)
     share = (time.perf_counter() - began) / len(jobs)
     out = []
-    for (job, steps), run, g in zip(jobs, runs, offsets, strict=True):
+    for (job, steps, _), run, g in zip(jobs, runs, offsets, strict=True):
         model = PPO.load(io.BytesIO(run.model), device="cpu")
         returns = evaluate_policy_on(model, job.environment, job.phases[-1], job.eval_episodes, job.eval_seed)
         if steps is not None:  # a vanilla run

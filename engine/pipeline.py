@@ -727,7 +727,7 @@ class _Stages:
             experiment_id=self.id,
             stage="curriculum",
         )
-        items = [(job, None) for job in jobs]
+        items = [(job, None, None) for job in jobs]
         for i, result in self.run_jobs(items, live, [f"seed {s}" for s in todo], [upper[s] for s in todo]):
             s = todo[i]
             run = _run_json(result, self.scored, self.spec.resolved_run_trainer(), phases=jobs[i].phases)
@@ -740,9 +740,10 @@ class _Stages:
             live.flush()
 
     def run_jobs(
-        self, items: list[tuple[Any, int | None]], live: _LiveSteps, labels: list[str], budgets: list[int]
+        self, items: list[tuple[Any, int | None, Any]], live: _LiveSteps, labels: list[str], budgets: list[int]
     ) -> Iterator[tuple[int, Any]]:
-        """Train curriculum runs (``(job, None)``) and vanilla runs (``(job, steps)``); yield (item index, result).
+        """Train curriculum runs (``(job, None, None)``) and vanilla runs (``(job, steps, randomize)``, as
+        ``batched.RunJob``); yield (item index, result).
 
         One job per run (``trainer`` sb3), or per batch (batched: one batch per worker, 128 agents
         at most, as the grid). Their reports go to ``live``, under ``labels``, with ``budgets``.
@@ -798,7 +799,7 @@ class _Stages:
             lease = {w: f"vanilla:{keys[w]}" for w in todo}
             mine = self.store.claim(lease.values(), pid, process_alive)
             claimed = [w for w in todo if lease[w] in mine]
-            jobs = [(self.curriculum_job(s, plans[s]), steps) for s, _, steps in claimed]
+            jobs = [(self.curriculum_job(s, plans[s]), steps, None) for s, _, steps in claimed]
 
             def publish(extra: int, critical: int) -> None:  # the counters as they are when a report comes
                 self.progress("vanilla", done, len(wanted), steps_done + extra, steps_total, critical=critical)  # noqa: B023
@@ -916,11 +917,11 @@ class _Stages:
 
 
 def _sb3_run(item):
-    """One curriculum run (``(job, None)``) or vanilla run (``(job, steps)``) with stable-baselines3."""
+    """One curriculum run (``(job, None, None)``) or vanilla run (``(job, steps, randomize)``) with SB3."""
     from engine.training import train_curriculum, train_vanilla
 
-    job, steps = item
-    return train_curriculum(job) if steps is None else train_vanilla(job, steps)
+    job, steps, randomize = item
+    return train_curriculum(job) if steps is None else train_vanilla(job, steps, randomize)
 
 
 def _run_json(result, scored: tuple[int, int], trainer: str, phases: list | None = None) -> dict:

@@ -47,6 +47,7 @@ __all__ = [
     "evaluate_job",
     "evaluate_policy_on",
     "learn_bound",
+    "make_randomized_vec_env",
     "make_vec_env",
     "model_bytes",
     "sb3_kwargs",
@@ -426,11 +427,18 @@ def train_curriculum(job: CurriculumJob) -> RunResult:
     )
 
 
-def train_vanilla(job: CurriculumJob, timesteps: int) -> RunResult:
-    """Train a fresh agent on the target (the path's last combination) alone for ``timesteps`` steps."""
+def train_vanilla(job: CurriculumJob, timesteps: int, randomize: Sequence[Combination] | None = None) -> RunResult:
+    """Train a fresh agent on the target (the path's last combination) alone for ``timesteps`` steps.
+
+    With ``randomize`` (domain randomization), every episode plays one of those combinations,
+    drawn uniformly (``envs.randomized.RandomizedEnv``); the agent is still scored on the target.
+    """
     began = time.perf_counter()
     target = job.phases[-1]
-    env = make_vec_env(job.environment, target, job.n_envs, job.seed)
+    if randomize:
+        env = make_randomized_vec_env(job.environment, randomize, job.n_envs, job.seed)
+    else:
+        env = make_vec_env(job.environment, target, job.n_envs, job.seed)
     model = build_model(job.algorithm, env, job.hyperparameters, job.seed, get_family(job.environment).policy)
     recorder = EpisodeRecorder()
     metrics = TrainingMetrics()
@@ -446,6 +454,16 @@ def train_vanilla(job: CurriculumJob, timesteps: int) -> RunResult:
         model=model_bytes(model),
         metrics=metrics.rows,
     )
+
+
+def make_randomized_vec_env(environment: str, combinations: Sequence[Combination], n_envs: int, seed: int) -> VecEnv:
+    """``n_envs`` monitored domain-randomized slots (``RandomizedEnv``), seeded ``seed``, ``seed + 1``, ..."""
+    from engine.envs.randomized import RandomizedEnv
+
+    family = get_family(environment)
+    env = DummyVecEnv([lambda: Monitor(RandomizedEnv(family.make, combinations)) for _ in range(n_envs)])
+    env.seed(seed)
+    return env
 
 
 def evaluate_policy_on(

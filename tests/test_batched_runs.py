@@ -51,7 +51,7 @@ def test_a_scripted_curriculum_switches_where_the_rule_says_and_where_the_sb3_pa
     (32, 48, 48), (0, 16, 16), then (64, 80, 80), mean 74.7: it ends 192 steps later, at 256. The target phase has
     no threshold and ends after its 256 steps: t = 512."""
     job = scripted_job(0)
-    (got,) = batched.train_runs([(job, None)])
+    (got,) = batched.train_runs([(job, None, None)])
     assert got.phase_starts == [0, 64, 256]
     assert got.timesteps == 512
     sb3 = train_curriculum(job)
@@ -68,7 +68,7 @@ def test_target_episodes_mixed_in_do_not_count_towards_a_phase_threshold():
     it ends at 192. Had the target's episodes counted, the last three after one rollout (48, 24, 72) would have
     ended it at 64."""
     job = scripted_job(1, target_envs=1)
-    (got,) = batched.train_runs([(job, None)])
+    (got,) = batched.train_runs([(job, None, None)])
     assert got.phase_starts[:2] == [0, 192]
     sb3 = train_curriculum(job)
     assert (sb3.phase_starts, sb3.timesteps) == (got.phase_starts, got.timesteps)
@@ -92,8 +92,8 @@ def test_an_agent_trains_the_same_whatever_shares_its_batch():
             }
         )
 
-    alone = [record(r) for r in batched.train_runs([(a, None)]) + batched.train_runs([(b, 320)])]
-    together = batched.train_runs([(c, None), (b, 320), (c, 128), (a, None)])
+    alone = [record(r) for r in batched.train_runs([(a, None, None)]) + batched.train_runs([(b, 320, None)])]
+    together = batched.train_runs([(c, None, None), (b, 320, None), (c, 128, None), (a, None, None)])
     assert [record(together[3]), record(together[1])] == alone
     assert together[2].timesteps == 128 and together[1].timesteps == 320, "each agent stops at its own budget"
     assert together[0].timesteps > 320, "while the others go on"
@@ -101,7 +101,7 @@ def test_an_agent_trains_the_same_whatever_shares_its_batch():
 
 def test_a_vanilla_run_trains_on_the_target_for_its_budget_in_whole_rollouts():
     job = scripted_job(2)
-    (got,) = batched.train_runs([(job, 150)])  # 150 steps: three rollouts of 64
+    (got,) = batched.train_runs([(job, 150, None)])  # 150 steps: three rollouts of 64
     assert got.timesteps == 192 and got.phase_starts == []
     levels = {r / s for s, r in ((8 * scripted.SCRIPT[k % 6], r) for k, (_, r) in enumerate(got.curve[::2])) if s}
     assert levels == {3.0}, "every episode on the target, level 3"
@@ -132,7 +132,7 @@ def test_a_warm_started_agent_at_learning_rate_0_evaluates_exactly_as_its_grid_m
         initial_curve=tuple(tuple(p) for p in grid.curve),
         initial_metrics=tuple(grid.metrics),
     )
-    (run,) = batched.train_runs([(job, None)])
+    (run,) = batched.train_runs([(job, None, None)])
     model = PPO.load(io.BytesIO(grid.model), device="cpu")
     expected = evaluate_policy_on(model, "pendulum", {"g": 14.0}, 3, 50)
     assert run.eval_returns == expected
@@ -145,7 +145,9 @@ def test_a_warm_started_agent_at_learning_rate_0_evaluates_exactly_as_its_grid_m
 
 def test_runs_with_other_settings_cannot_share_a_batch():
     with pytest.raises(ValueError, match="shares n_envs"):
-        batched.train_runs([(scripted_job(0), None), (dataclasses.replace(scripted_job(1), n_envs=4), None)])
+        batched.train_runs(
+            [(scripted_job(0), None, None), (dataclasses.replace(scripted_job(1), n_envs=4), None, None)]
+        )
 
 
 def test_agents_that_leave_the_batch_take_nothing_of_the_others_with_them():
@@ -166,3 +168,64 @@ def test_agents_that_leave_the_batch_take_nothing_of_the_others_with_them():
     assert torch.equal(kept_head, head[[0, 2]]) and torch.equal(kept_values, values[[0, 2]])
     assert env.num_envs == 4 and list(env.params["g"]) == [10.0, 10.0, 14.0, 14.0]
     assert agents.flat.shape[0] == 2 and agents.flat_grad.shape == agents.flat.shape
+
+
+# --- domain randomization ---------------------------------------------------------------
+
+
+def scripted_returns(levels, seed: int, n_envs: int, episodes: int) -> list[float]:
+    """By hand from the draw stream: slot j draws (combination, reset seed) per episode (``Draws`` seeded
+    seed + j); each combination's own environment counts its episodes; the return is level · 8 · SCRIPT[count]."""
+    from engine.envs.randomized import Draws
+
+    slots = [Draws([{"level": v} for v in levels], seed + j) for j in range(n_envs)]
+    counts = [dict.fromkeys(range(len(levels)), 0) for _ in range(n_envs)]
+    out = []
+    for _ in range(episodes):  # every slot ends an episode at the same steps: slot 0's first, then slot 1's
+        for j, slot in enumerate(slots):
+            index, _ = slot.next()
+            k = counts[j][index]
+            counts[j][index] += 1
+            out.append(levels[index] * scripted.LENGTH * scripted.SCRIPT[k % len(scripted.SCRIPT)])
+    return out
+
+
+def test_domain_randomization_plays_each_episode_on_a_combination_drawn_from_its_stream():
+    """Returns are scripted, so the curve says which combination each episode played: both trainers draw
+    exactly what the stream ``Draws`` gives, and the agent is scored on the target."""
+    from engine.training import train_vanilla
+
+    levels = (0.5, 1.0, 2.0, 3.0)
+    job = scripted_job(6)
+    combos = tuple({"level": v} for v in levels)
+    sb3 = train_vanilla(job, 192, combos)
+    (got,) = batched.train_runs([(job, 192, combos)])
+    expected = scripted_returns(levels, 6, 2, 12)  # 192 steps: 12 episodes of 8 steps on each of 2 slots
+    assert [r for _, r in sb3.curve] == pytest.approx(expected)
+    assert [r for _, r in got.curve] == pytest.approx(expected)
+    assert sb3.curve != train_vanilla(job, 192).curve, "not the target alone"
+    # scored on the target (level 3): an episode of the target returns 3 · 8 · SCRIPT[k]
+    assert set(sb3.eval_returns) <= {3.0 * 8 * s for s in scripted.SCRIPT}
+    assert sb3.timesteps == got.timesteps == 192
+
+
+def test_a_randomized_slot_is_reproducible_and_draws_every_combination_about_equally():
+    from engine.envs import get_family
+    from engine.envs.randomized import RandomizedEnv
+
+    combos = [{"g": g} for g in (10.0, 12.0, 14.0, 16.0)]
+    family = get_family("pendulum")
+
+    def played(seed: int, episodes: int) -> list[float]:
+        env = RandomizedEnv(family.make, combos)
+        out = [env.reset(seed=seed)[1]["combination"]["g"]]
+        out += [env.reset()[1]["combination"]["g"] for _ in range(episodes - 1)]
+        env.close()
+        return out
+
+    first = played(3, 400)
+    assert first == played(3, 400), "the same seed, the same combinations"
+    assert first != played(4, 400)
+    counts = [first.count(c["g"]) for c in combos]
+    assert min(counts) > 70, counts  # 100 expected each; 70 is more than 5 standard deviations below
+    assert len(envs := set(first)) == 4 and envs == {10.0, 12.0, 14.0, 16.0}
