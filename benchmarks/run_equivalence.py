@@ -13,7 +13,8 @@ The protocol, fixed before any run; nothing in it was tuned on the seeds it repo
   ``trainer: batched`` (``engine run``). Then the very jobs its curriculum and vanilla stages
   trained (``pipeline._Stages.curriculum_job``: the same paths, thresholds, warm starts and
   budgets, vanilla at t and at t + design cost) train again one by one with SB3
-  (``training.train_curriculum`` / ``train_vanilla``). Only the runs' trainer differs.
+  (``training.train_curriculum`` / ``train_vanilla``). Only the runs' trainer differs. The
+  vanilla runs are compared once, the first policy's (the second's vanilla at t is the same run).
 - **What is compared**, per (environment, run), paired by seed, batched − SB3:
   the final reward (the held-out evaluation on the target), its mean difference with a 95 %
   Student-t interval over the 10 paired differences (``engine.stats.mean_interval``); the curves
@@ -81,8 +82,9 @@ def run(spec: dict[str, Any], name: str) -> int:
         return max(e["id"] for e in store.experiments() if e["name"] == name[:120])
 
 
-def sb3_runs(spec: dict[str, Any], experiment_id: int) -> dict[str, dict]:
-    """The experiment's curriculum and vanilla jobs trained again with SB3, on its stored plans: by ``seed/kind``."""
+def sb3_runs(spec: dict[str, Any], experiment_id: int, kinds: tuple[str, ...]) -> dict[str, dict]:
+    """The experiment's jobs of ``kinds`` (curriculum, vanilla, vanilla_design_cost) trained again with SB3,
+    on its stored plans: by ``seed/kind``."""
     from engine.executors import make_executor
     from engine.pipeline import _sb3_run, _Stages
     from engine.spec import ExperimentSpec
@@ -101,8 +103,9 @@ def sb3_runs(spec: dict[str, Any], experiment_id: int) -> dict[str, dict]:
             t = stored[(seed, "curriculum")]["timesteps"]
             whole = t + cost[seed]["total"] - cost[seed]["warm_start"]
             for kind, steps in (("curriculum", None), ("vanilla", t), ("vanilla_design_cost", whole)):
-                names.append(f"{seed}/{kind}")
-                items.append((job, steps, None))
+                if kind in kinds:
+                    names.append(f"{seed}/{kind}")
+                    items.append((job, steps, None))
         out = {}
         for i, result in executor.run(_sb3_run, items):
             out[names[i]] = {
@@ -150,10 +153,11 @@ def collect(environment: str, scale: float) -> dict[str, Any]:
             key = f"{environment} · {policy} · {scale:g}"
             (exp,) = [e for e in store.experiments() if e["name"] == f"run equivalence · {key}"][-1:]
             for (seed, kind), r in store.runs(exp["id"]).items():
-                add(f"{policy} curriculum" if kind == "curriculum" else f"{policy}: {kind}", "batched", seed, r)
+                if kind == "curriculum" or (policy == POLICIES[0] and kind in ("vanilla", "vanilla_design_cost")):
+                    add(f"{policy} curriculum" if kind == "curriculum" else kind, "batched", seed, r)
             for name, r in done[key].items():
                 seed, kind = name.split("/")
-                add(f"{policy} curriculum" if kind == "curriculum" else f"{policy}: {kind}", "sb3", int(seed), r)
+                add(f"{policy} curriculum" if kind == "curriculum" else kind, "sb3", int(seed), r)
     return out
 
 
@@ -225,14 +229,15 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     scales = {env: args.scale or SCALES.get(env, 0.05) for env in args.envs}
     for env in args.envs:
-        for policy, spec in specs(env, scales[env]).items():
+        for n, (policy, spec) in enumerate(specs(env, scales[env]).items()):
             key = f"{env} · {policy} · {scales[env]:g}"
             experiment_id = run(spec, f"run equivalence · {key}")
             print(f"{key}: batched experiment done", flush=True)
             saved = FOLDER / "sb3_runs.json"
             done = json.loads(saved.read_text()) if saved.exists() else {}
-            if key not in done:
-                done[key] = sb3_runs(spec, experiment_id)
+            if key not in done:  # the vanilla runs are compared once, the first policy's
+                kinds = ("curriculum", "vanilla", "vanilla_design_cost") if n == 0 else ("curriculum",)
+                done[key] = sb3_runs(spec, experiment_id, kinds)
                 saved.write_text(json.dumps(done))
             print(f"{key}: sb3 runs done", flush=True)
         rows += summarise(env, collect(env, scales[env]))

@@ -21,9 +21,9 @@ from engine.stats import format_estimate, format_p
 __all__ = ["AGAINST", "comparable", "comparison_rows", "forest", "forest_figure", "forest_panel", "mean_curves_figure"]
 
 
-def comparable(overviews: Sequence[Mapping]) -> list[Mapping]:
-    """The experiments whose summary holds the paired comparison, in the order given."""
-    return [o for o in overviews if has_comparison(o)]
+def comparable(overviews: Sequence[Mapping], against: str = "vs_vanilla") -> list[Mapping]:
+    """The experiments whose summary holds the paired comparison ``against``, in the order given."""
+    return [o for o in overviews if has_comparison(o) and against in o["summary"]]
 
 
 def _title(overview: Mapping) -> str:
@@ -33,7 +33,7 @@ def _title(overview: Mapping) -> str:
 def comparison_rows(overviews: Sequence[Mapping], against: str = "vs_vanilla") -> pd.DataFrame:
     """One row per experiment: environment, seeds, target reward, and every figure with its 95 % CI, as text."""
     rows = []
-    for o in comparable(overviews):
+    for o in comparable(overviews, against):
         summary = o["summary"]
         comparison = summary[against]
         row = {
@@ -64,7 +64,7 @@ def forest_figure(overviews: Sequence[Mapping], against: str = "vs_vanilla") -> 
     A dot without whiskers has too few seeds for an interval; an experiment whose vanilla
     runs reached the target has no I. The dotted line at 0 is "no difference".
     """
-    chosen = comparable(overviews)
+    chosen = comparable(overviews, against)
     labels = [text(_title(o)) for o in chosen]
     panels = []
     for key, scale, title in (("gain", 1.0, "reward gain C − V"), ("improvement", 100.0, "improvement I (%)")):
@@ -175,7 +175,8 @@ BAND_WORDS = "± std over seeds"
 
 
 def mean_curves_figure(overviews: Sequence[Mapping], smoothing: float = 0.6, points: int = 120) -> dict:
-    """Each experiment's mean curriculum and vanilla (same t) curves, one panel each, over the steps every seed has.
+    """Each experiment's mean curriculum, vanilla (same t) and domain-randomization curves (where it has them),
+    one panel each, over the steps every seed has.
 
     Panels sit three to a row, each with axes of its own (the experiments' rewards and budgets differ), inside
     the page's width however many there are.
@@ -187,6 +188,7 @@ def mean_curves_figure(overviews: Sequence[Mapping], smoothing: float = 0.6, poi
     width = (1 - gap_x * (columns - 1)) / columns
     height = (1 - gap_y * (rows - 1)) / rows
     traces, axes, titles = [], {}, []
+    legend: set[str] = set()  # each run kind once in the legend
     for i, o in enumerate(chosen):
         suffix = "" if i == 0 else str(i + 1)
         row, column = divmod(i, columns)
@@ -213,7 +215,7 @@ def mean_curves_figure(overviews: Sequence[Mapping], smoothing: float = 0.6, poi
                 "font": {"size": 12},
             }
         )
-        for kind in ("curriculum", "vanilla"):
+        for kind in ("curriculum", "vanilla", "domain_randomization"):
             b = band([e[kind]["curve"] for e in o["seeds"] if e.get(kind)], smoothing, points)
             if b.empty:
                 continue
@@ -227,13 +229,14 @@ def mean_curves_figure(overviews: Sequence[Mapping], smoothing: float = 0.6, poi
                     "x": plain_list(b.step),
                     "y": plain_list(b["mean"]),
                     "name": f"{RUN_LABELS[kind]} (mean, {BAND_WORDS})",
-                    "showlegend": i == 0,
+                    "showlegend": kind not in legend,
                     "line": {"color": color, "width": 2},
                     "hovertemplate": f"{text(_title(o))}<br>{RUN_LABELS[kind]}<br>step %{{x:,.0f}}<br>"
                     "reward %{y:.1f}<extra></extra>",
                 }
                 | where
             )
+            legend.add(kind)
     return figure(
         traces,
         60 + 300 * rows,

@@ -38,8 +38,9 @@ __all__ = [
     "phase_lane",
 ]
 
-RUN_KINDS = ("curriculum", "vanilla", "vanilla_design_cost")
-"""The three training runs of the comparison, by their key in a seed's report entry."""
+RUN_KINDS = ("curriculum", "vanilla", "vanilla_design_cost", "domain_randomization")
+"""The training runs of the comparison, by their key in a seed's report entry (domain randomization where
+the experiment trained it)."""
 RUN_LABELS = {kind: RUN_STYLE[kind]["label"] for kind in RUN_KINDS}
 """Each run's name on every page."""
 RUN_COLORS = {kind: RUN_STYLE[kind]["color"] for kind in RUN_KINDS}

@@ -157,14 +157,15 @@ def experiment_rows(store: Store) -> pd.DataFrame:
         spec = exp["spec"]
         summary = current_summary(exp["summary"], spec)
         texts, values = (
-            {"vs_vanilla": "", "vs_vanilla_design_cost": ""},
+            {"vs_vanilla": "", "vs_vanilla_design_cost": "", "vs_domain_randomization": ""},
             {"vs_vanilla": None, "vs_vanilla_design_cost": None},
         )
         if summary.get("format") == SUMMARY_FORMAT:
-            for against in texts:
+            for against in [a for a in texts if a in summary]:
                 comparison = summary[against]
                 texts[against] = headline(comparison, summary["target_reward"], compact=True)
-                values[against] = comparison["improvement"]["value"]
+                if against in values:
+                    values[against] = comparison["improvement"]["value"]
         params = spec.get("parameters") or {}
         n_combos = math.prod(len(v) for v in params.values()) if params else 0
         rows.append(
@@ -175,6 +176,7 @@ def experiment_rows(store: Store) -> pd.DataFrame:
                 "progress": overall_progress(store.progress(exp["id"]), exp["status"], _plan_of(store, exp)),
                 "same t": texts["vs_vanilla"],
                 "t + design cost": texts["vs_vanilla_design_cost"],
+                "vs domain randomization": texts["vs_domain_randomization"],
                 "I": None if values["vs_vanilla"] is None else 100 * values["vs_vanilla"],
                 "I (t + design cost)": None
                 if values["vs_vanilla_design_cost"] is None
@@ -185,7 +187,8 @@ def experiment_rows(store: Store) -> pd.DataFrame:
                 "created": pd.Timestamp(exp["created"], unit="s", tz="UTC").tz_convert(None),
             }
         )
-    columns = ["id", "name", "status", "progress", "same t", "t + design cost", "I", "I (t + design cost)"]
+    columns = ["id", "name", "status", "progress", "same t", "t + design cost", "vs domain randomization"]
+    columns += ["I", "I (t + design cost)"]
     columns += ["environment", "grid", "parameters", "created"]
     return pd.DataFrame(rows, columns=columns)
 

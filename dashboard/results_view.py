@@ -16,6 +16,7 @@ from engine.comparison import (
     DESIGN_COST_PARTS,
     FIGURES,
     SUMMARY_FORMAT,
+    comparisons,
     design_cost_line,
     figure_cell,
     headlines,
@@ -43,11 +44,13 @@ PER_SEED_FORMATS = {
     "curriculum": "reward",
     "vanilla (t)": "reward",
     "vanilla (t + design cost)": "reward",
+    "domain randomization (t)": "reward",
     "grid on target": "reward",
     "C − V": "signed",
     "C − V (t + design cost)": "signed",
     "I": "percent",
     "I (t + design cost)": "percent",
+    "I (domain randomization)": "percent",
 }
 """How each column of ``per_seed_table`` is shown (``formatting.FORMATS``): rewards to 0.1, steps whole, I in %."""
 
@@ -63,14 +66,16 @@ def headline(report: Mapping) -> list[str]:
 
 
 def comparison_table(report: Mapping) -> pd.DataFrame:
-    """Every figure of the paired comparison, one row each, against both vanilla runs, as text with its CI."""
+    """Every figure of the paired comparison, one row each, against both vanilla runs and each baseline the
+    experiment has (domain randomization), as text with its CI."""
     summary = report["summary"]
-    rows = {label: {AGAINST[a]: figure_cell(summary[a], key, how) for a in AGAINST} for label, key, how in FIGURES}
-    rows["seeds won (C_s > V_s)"] = {AGAINST[a]: f"{summary[a]['seeds_won']} of {summary[a]['seeds']}" for a in AGAINST}
-    rows["p (paired sign-flip test of the gain)"] = {AGAINST[a]: format_p(summary[a]["p_value"]) for a in AGAINST}
+    held = comparisons(summary)
+    rows = {label: {AGAINST[a]: figure_cell(summary[a], key, how) for a in held} for label, key, how in FIGURES}
+    rows["seeds won (C_s > V_s)"] = {AGAINST[a]: f"{summary[a]['seeds_won']} of {summary[a]['seeds']}" for a in held}
+    rows["p (paired sign-flip test of the gain)"] = {AGAINST[a]: format_p(summary[a]["p_value"]) for a in held}
     if summary["seeds"] >= MIN_SEEDS_FOR_IQM:
         rows["IQM of C / of V"] = {
-            AGAINST[a]: f"{summary[a]['iqm_curriculum']:.1f} / {summary[a]['iqm_vanilla']:.1f}" for a in AGAINST
+            AGAINST[a]: f"{summary[a]['iqm_curriculum']:.1f} / {summary[a]['iqm_vanilla']:.1f}" for a in held
         }
     out = pd.DataFrame.from_dict(rows, orient="index")
     out.index.name = "figure"
@@ -90,13 +95,17 @@ def per_seed_table(report: Mapping) -> pd.DataFrame:
         "curriculum": "curriculum",
         "vanilla": "vanilla (t)",
         "vanilla_design_cost": "vanilla (t + design cost)",
+        "domain_randomization": "domain randomization (t)",
         "grid_target": "grid on target",
         "gain": "C − V",
         "gain_design_cost": "C − V (t + design cost)",
         "improvement": "I",
         "improvement_design_cost": "I (t + design cost)",
+        "improvement_domain_randomization": "I (domain randomization)",
     }
     per_seed = (report.get("summary") or {}).get("per_seed") or []
+    if not any("domain_randomization" in r for r in per_seed):  # an experiment without the baseline
+        columns = {k: v for k, v in columns.items() if "domain_randomization" not in k}
     rows = {f"seed {r['seed']}": {label: r.get(key) for key, label in columns.items()} for r in per_seed}
     out = pd.DataFrame.from_dict(rows, orient="index", columns=list(columns.values())).astype(float)
     out.index.name = "seed"

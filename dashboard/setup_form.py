@@ -57,6 +57,7 @@ SCALARS: dict[str, str] = {
     "executor": "text",
     "ray_address": "text?",
     "videos": "bool",
+    "domain_randomization": "bool",
     "grid.timesteps": "int",
     "grid.last_episodes": "int",
     "grid.patience": "int?",

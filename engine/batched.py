@@ -294,6 +294,10 @@ class LoopBatchEnv:
         self.envs = envs
         self.make = make
         self.num_envs = len(envs)
+        self.playing: dict[int, tuple] = {}  # slot: the combination it plays, once reconfigured
+        self.kept: dict[int, dict[tuple, gym.Env]] = {}  # slot: its environment of each combination (``reuse``)
+        self.manual: set[int] = set()
+        """Slots whose next episode the trainer starts itself (``reconfigure``): a finished episode is not reset."""
         self.single_observation_space = envs[0].observation_space
         self.single_action_space = envs[0].action_space
 
@@ -302,23 +306,45 @@ class LoopBatchEnv:
 
     def keep(self, indices: Sequence[int]) -> None:
         """Only environments ``indices`` go on, in that order; the others are closed."""
-        kept = set(indices)
+        going_on = set(indices)
         for i, env in enumerate(self.envs):
-            if i not in kept:
+            if i not in going_on:
                 env.close()
+                for other in self.kept.get(i, {}).values():
+                    other.close()
         self.envs = [self.envs[i] for i in indices]
+        self.playing = {new: self.playing[old] for new, old in enumerate(indices) if old in self.playing}
+        self.manual = {new for new, old in enumerate(indices) if old in self.manual}
+        self.kept = {new: self.kept[old] for new, old in enumerate(indices) if old in self.kept}
         self.num_envs = len(self.envs)
 
     def reconfigure(
-        self, indices: Sequence[int], combinations: Sequence[Mapping[str, float]], seeds: Sequence[int]
+        self,
+        indices: Sequence[int],
+        combinations: Sequence[Mapping[str, float]],
+        seeds: Sequence[int],
+        reuse: bool = False,
     ) -> np.ndarray:
-        """Environments ``indices`` become new ones of ``combinations``, reset with ``seeds``; their observations."""
+        """Environments ``indices`` become ones of ``combinations``, reset with ``seeds``; their observations.
+
+        New ones (a phase switch, as ``PhaseSwitcher`` builds new environments), or with ``reuse``
+        the one this slot had for that combination before (domain randomization, as
+        ``RandomizedEnv`` keeps one per combination).
+        """
         if self.make is None:
             raise ValueError("this batch env was made without a way to make environments")
         out = []
         for i, combination, seed in zip(indices, combinations, seeds, strict=True):
-            self.envs[i].close()
-            self.envs[i] = self.make(combination)
+            name = tuple(sorted(combination.items()))
+            if reuse:
+                kept = self.kept.setdefault(i, {})
+                kept.setdefault(self.playing.get(i, ()), self.envs[i])
+                self.envs[i] = kept.get(name) or self.make(combination)
+                kept[name] = self.envs[i]
+            else:
+                self.envs[i].close()
+                self.envs[i] = self.make(combination)
+            self.playing[i] = name
             out.append(self.envs[i].reset(seed=int(seed))[0])
         return np.stack(out)
 
@@ -334,12 +360,13 @@ class LoopBatchEnv:
                 if final is None:
                     final = np.zeros((self.num_envs, *np.shape(o)), dtype=np.float32)
                 final[i] = o
-                o, _ = env.reset()
+                if i not in self.manual:
+                    o, _ = env.reset()
             obs.append(o)
         return np.stack(obs), rewards, terminated, truncated, final
 
     def close(self) -> None:
-        for env in self.envs:
+        for env in {id(e): e for e in [*self.envs, *(e for k in self.kept.values() for e in k.values())]}.values():
             env.close()
 
 
@@ -473,6 +500,8 @@ def train_schedules(
     export_zip = _Exporter(environment, schedules[0].phases[0][0], hyperparameters, n_envs)
     obs = env.reset([s + j for s in seeds for j in range(e)]).reshape(n, e, obs_dim).astype(np.float32)
     draws = [_draws(sch, e) for sch in schedules]
+    if hasattr(env, "manual"):  # randomized slots start each episode on a new draw, not on a reset of the old
+        env.manual = {i * e + j for i, slots in enumerate(draws) if slots for j in range(e)}
     for i, slots in enumerate(draws):  # a randomized agent's first episodes: drawn, as RandomizedEnv's first reset
         for j, slot in enumerate(slots or []):
             obs[i, j] = _redraw(env, slot, i * e + j).reshape(obs_dim)
@@ -644,7 +673,8 @@ def _draws(schedule: Schedule, n_envs: int) -> list | None:
 def _redraw(env, slot, index: int) -> np.ndarray:
     """Environment ``index`` reset on the next combination and seed ``slot`` draws; its first observation."""
     combination, seed = slot.next()
-    return np.asarray(env.reconfigure([index], [slot.combinations[combination]], [seed])[0], dtype=np.float32)
+    fresh = env.reconfigure([index], [slot.combinations[combination]], [seed], reuse=True)
+    return np.asarray(fresh[0], dtype=np.float32)
 
 
 def _instances_env(environment: str, instances: Sequence[Mapping[str, float]]):

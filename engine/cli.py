@@ -369,7 +369,16 @@ def _print_summary(experiment_id: int, spec, summary: dict) -> None:
     from rich.markup import escape
     from rich.table import Table
 
-    from engine.comparison import FIGURES, design_cost_line, figure_cell, headlines, ordering_label, split_text
+    from engine.comparison import (
+        AGAINST,
+        FIGURES,
+        comparisons,
+        design_cost_line,
+        figure_cell,
+        headlines,
+        ordering_label,
+        split_text,
+    )
     from engine.stats import HOW_TO_READ, format_figure, format_p
 
     names = list(spec.names)
@@ -381,8 +390,10 @@ def _print_summary(experiment_id: int, spec, summary: dict) -> None:
         f"target ({label(summary['target'])}) · ordering ({ordering_label(summary)}): {ordering}"
     )
     table = Table(title=title)
-    columns = ("seed", "t", "design cost", "of it", "curriculum C", "vanilla V (t)")
-    for col in (*columns, "vanilla (t + design cost)", "grid on target", "C − V", "I (t)", "I (t + design cost)"):
+    randomized = "vs_domain_randomization" in summary
+    columns = ("seed", "t", "design cost", "of it", "curriculum C", "vanilla V (t)", "vanilla (t + design cost)")
+    columns += ("domain randomization (t)",) * randomized
+    for col in (*columns, "grid on target", "C − V", "I (t)", "I (t + design cost)"):
         table.add_column(col, justify="right")
     for r in summary["per_seed"]:
         parts = r.get("design_cost_parts")
@@ -395,16 +406,20 @@ def _print_summary(experiment_id: int, spec, summary: dict) -> None:
             format_figure(r["curriculum"]),
             format_figure(r["vanilla"]),
             format_figure(r["vanilla_design_cost"]),
+            *([format_figure(r.get("domain_randomization"))] if randomized else []),
             format_figure(r["grid_target"]),
             format_figure(r["gain"], signed=True),
             format_figure(r["improvement"], percent=True, missing="undefined"),
             format_figure(r["improvement_design_cost"], percent=True, missing="undefined"),
         )
     n = summary["seeds"]
-    figures = Table(title="curriculum against vanilla, paired over seeds")
-    for col in ("figure", "vs vanilla (same t)", "vs vanilla (t + design cost)"):
-        figures.add_column(col, justify="right" if col != "figure" else "left")
-    both = (summary["vs_vanilla"], summary["vs_vanilla_design_cost"])
+    figures = Table(
+        title="curriculum against vanilla" + (" and domain randomization" * randomized) + ", paired over seeds"
+    )
+    figures.add_column("figure", justify="left")
+    for against in comparisons(summary):
+        figures.add_column(AGAINST[against], justify="right")
+    both = [summary[a] for a in comparisons(summary)]
     for text, key, how in FIGURES:
         figures.add_row(text, *(figure_cell(comparison, key, how) for comparison in both))
     figures.add_row("seeds won (C_s > V_s)", *(f"{c['seeds_won']} of {n}" for c in both))

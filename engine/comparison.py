@@ -16,12 +16,14 @@ from engine import planning
 
 __all__ = [
     "AGAINST",
+    "BASELINES",
     "DESIGN_COST_PARTS",
     "DESIGN_COST_RULES",
     "FIGURES",
     "RUN_KINDS",
     "SUMMARY_FORMAT",
     "compare_seed",
+    "comparisons",
     "current_summary",
     "design_cost_line",
     "design_cost_parts",
@@ -117,7 +119,24 @@ def compare_seed(
         "gain_design_cost": cur - full,
         "improvement": _defined(planning.improvement(target_reward, van, cur)),
         "improvement_design_cost": _defined(planning.improvement(target_reward, full, cur)),
+        **_baseline_fields(runs, cur, target_reward),
     }
+
+
+BASELINES = ("domain_randomization",)
+"""Runs beside vanilla that a curriculum is compared with at the same t, where the experiment has them."""
+
+
+def _baseline_fields(runs: Mapping[str, Mapping], cur: float, target_reward: float) -> dict:
+    """A seed's reward, gain and improvement against each baseline run it has (``BASELINES``)."""
+    out: dict[str, Any] = {}
+    for kind in BASELINES:
+        if kind in runs:
+            reward = runs[kind]["eval_reward"]
+            out[kind] = reward
+            out[f"gain_{kind}"] = cur - reward
+            out[f"improvement_{kind}"] = _defined(planning.improvement(target_reward, reward, cur))
+    return out
 
 
 SUMMARY_FORMAT = 3
@@ -146,6 +165,11 @@ def summarize(
         "per_seed": per_seed,
         "vs_vanilla": compare(target_reward, cur, [r["vanilla"] for r in per_seed], seed),
         "vs_vanilla_design_cost": compare(target_reward, cur, [r["vanilla_design_cost"] for r in per_seed], seed),
+        **{
+            f"vs_{kind}": compare(target_reward, cur, [r[kind] for r in per_seed], seed)
+            for kind in BASELINES
+            if per_seed and all(kind in r for r in per_seed)
+        },
         "timesteps": {"mean": float(np.mean([r["timesteps"] for r in per_seed]))},
         "design_cost": {
             "mean": float(np.mean([r["design_cost"] for r in per_seed])),
@@ -185,8 +209,20 @@ FIGURES = (
     ),
 )
 """The rows of a comparison: label, key in a ``stats.Comparison``, how ``stats.format_estimate`` writes it."""
-AGAINST = {"vs_vanilla": "vs vanilla (same t)", "vs_vanilla_design_cost": "vs vanilla (t + design cost)"}
-"""The two comparisons of a summary, by key, with their labels."""
+AGAINST = {
+    "vs_vanilla": "vs vanilla (same t)",
+    "vs_vanilla_design_cost": "vs vanilla (t + design cost)",
+    "vs_domain_randomization": "vs domain randomization (same t)",
+}
+"""The comparisons a summary may hold, by key, with their labels: both vanilla runs always, each baseline
+(``BASELINES``) where the experiment trained it; ``comparisons`` gives a summary's own."""
+
+
+def comparisons(summary: Mapping[str, Any]) -> list[str]:
+    """The keys of ``AGAINST`` that ``summary`` holds, in ``AGAINST``'s order."""
+    return [a for a in AGAINST if a in summary]
+
+
 DESIGN_COST_PARTS = {
     "own_grid": "own grid trainings",
     "other_grids": "other seeds' grid trainings",
@@ -226,7 +262,11 @@ def interval_reasons(summary: Mapping[str, Any]) -> list[str]:
     >>> interval_reasons({"vs_vanilla": {"improvement": gap, "vanilla_reached_target": False}})
     ["improvement I of the means: vanilla's shortfall is within noise of 0 (same t)"]
     """
-    short_names = {"vs_vanilla": "same t", "vs_vanilla_design_cost": "t + design cost"}
+    short_names = {
+        "vs_vanilla": "same t",
+        "vs_vanilla_design_cost": "t + design cost",
+        "vs_domain_randomization": "against domain randomization",
+    }
     lines: dict[str, list[str]] = {}
     for label, key, _ in FIGURES:
         if key in ("curriculum", "vanilla"):
@@ -255,10 +295,11 @@ def split_text(parts: Mapping[str, float]) -> str:
 
 
 def headlines(summary: Mapping[str, Any]) -> list[str]:
-    """Both comparisons with equal weight, one line each (``stats.headline``): same t, then t + design cost."""
+    """Every comparison with equal weight, one line each (``stats.headline``): same t, then t + design cost,
+    then each baseline the summary holds."""
     from engine.stats import headline
 
-    return [f"{label}: {headline(summary[a], summary['target_reward'])}" for a, label in AGAINST.items()]
+    return [f"{AGAINST[a]}: {headline(summary[a], summary['target_reward'])}" for a in comparisons(summary)]
 
 
 def design_cost_line(summary: Mapping[str, Any]) -> str:

@@ -170,13 +170,14 @@ def estimate(
         "grid": (n_combos * n_seeds - reused_trainings) * per_training,
         "evaluate": (pairs * n_seeds - reused_evaluations) * per_evaluation,
         "curriculum": n_seeds * t,
-        "vanilla": n_seeds * (2 * t + design_cost),
+        # vanilla at t and at t + design cost, and the domain-randomization baseline at t
+        "vanilla": n_seeds * (2 * t + design_cost + (t if spec.domain_randomization else 0)),
     }
     parallel = {
         "grid": min(workers, n_combos * n_seeds),
         "evaluate": min(workers, n_combos * n_seeds),
         "curriculum": min(workers, n_seeds),
-        "vanilla": min(workers, 2 * n_seeds),
+        "vanilla": min(workers, (3 if spec.domain_randomization else 2) * n_seeds),
     }
     speed = {"evaluate": steps_per_second * EVALUATION_SPEEDUP}
     if run_steps_per_second is not None:

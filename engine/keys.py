@@ -20,6 +20,7 @@ __all__ = [
     "environment_label",
     "grid_keys",
     "identity",
+    "randomized_key",
     "training_key",
     "vanilla_key",
 ]
@@ -112,6 +113,23 @@ def vanilla_key(spec: ExperimentSpec, target: dict[str, float], seed: int, times
     if spec.resolved_run_trainer() != "sb3":  # another trainer, other numbers; sb3 keys stay as they were
         payload["trainer"] = spec.resolved_run_trainer()
     payload["evaluation"] = [spec.evaluation.final_episodes, spec.evaluation.final_seed]  # the held-out episodes
+    return _digest(payload)
+
+
+def randomized_key(spec: ExperimentSpec, target: dict[str, float], seed: int, timesteps: int) -> str:
+    """The key of a domain-randomization run: a vanilla run's, over every combination of the grid.
+
+    Its episodes are drawn from every combination of ``spec.parameters``; it is scored on ``target``.
+    """
+    payload = _common(spec, target, seed, timesteps)
+    payload["run"] = "domain_randomization"
+    payload["randomize"] = [
+        {k: float(v) for k, v in sorted(planning.as_dict(spec.names, c).items())}
+        for c in planning.combinations(spec.parameters)
+    ]
+    payload["evaluation"] = [spec.evaluation.final_episodes, spec.evaluation.final_seed]
+    if spec.resolved_run_trainer() != "sb3":
+        payload["trainer"] = spec.resolved_run_trainer()
     return _digest(payload)
 
 

@@ -20,10 +20,10 @@ from typing import Any
 import numpy as np
 
 from engine import planning
-from engine.comparison import RUN_KINDS, compare_seed, design_cost_parts, summarize
+from engine.comparison import BASELINES, RUN_KINDS, compare_seed, design_cost_parts, summarize
 from engine.errors import CurrigraphError, NoPath, SpecError, StoreError
 from engine.executors import Cancelled, Executor, make_executor, split_even
-from engine.keys import grid_keys, vanilla_key
+from engine.keys import grid_keys, randomized_key, vanilla_key
 from engine.launcher import process_alive
 from engine.spec import ExperimentSpec
 from engine.store import POOLED_SEED, Store, combo_key, disk_full, is_disk_full, worked_seconds
@@ -206,7 +206,7 @@ def exported_curriculum(store: Store, experiment_id: int, seed: int | None = Non
     )
 
 
-_KIND_LABELS = {"vanilla": "t", "vanilla_design_cost": "t + design cost"}
+_KIND_LABELS = {"vanilla": "t", "vanilla_design_cost": "t + design cost", "domain_randomization": "randomized"}
 
 
 def _combo_text(combination: dict[str, float]) -> str:
@@ -763,10 +763,11 @@ class _Stages:
             yield from zip(groups[i], result if isinstance(result, list) else [result], strict=True)
 
     def vanilla(self, plans: dict[int, planning.Plan], design_cost: dict[int, dict[str, int]]) -> None:
-        """Train vanilla agents on the target for t, and for t plus the seed's design cost.
+        """Train vanilla agents on the target for t, and for t plus the seed's design cost; and, with
+        ``domain_randomization``, an agent for t on combinations drawn uniformly from the grid's.
 
-        A vanilla run another experiment already made (same target, seed, settings and steps,
-        as a study's policies at one budget ask for) is copied, not trained again.
+        A run another experiment already made (same target, seed, settings and steps, as a
+        study's policies at one budget ask for) is copied, not trained again.
         """
         runs = self.store.runs(self.id)
         wanted = []
@@ -775,10 +776,16 @@ class _Stages:
             # the curriculum's whole cost: the design, and its own steps past the grid model it may start from
             whole = t + design_cost[s]["total"] - design_cost[s]["warm_start"]
             wanted += [(s, "vanilla", t), (s, "vanilla_design_cost", whole)]
+            if self.spec.domain_randomization:
+                wanted.append((s, "domain_randomization", t))
         # a stored run short of its budget was trained for a smaller design cost (before every step the plan
         # read was charged): it is trained again, as is one that lacks its run
         todo = [w for w in wanted if (w[0], w[1]) not in runs or runs[(w[0], w[1])]["timesteps"] < w[2]]
-        keys = {w: vanilla_key(self.spec, self.combination(plans[w[0]].target), w[0], w[2]) for w in todo}
+        keyed = {"domain_randomization": randomized_key}
+        keys = {
+            w: keyed.get(w[1], vanilla_key)(self.spec, self.combination(plans[w[0]].target), w[0], w[2]) for w in todo
+        }
+        every = tuple(self.combination(c) for c in self.combos)  # what a domain-randomized episode draws from
         steps_done = sum(runs[(s, kind)]["timesteps"] for s, kind, _ in wanted if (s, kind, _) not in todo)
         steps_total = steps_done + sum(steps for _, _, steps in todo)  # runs end at whole rollouts: a little more
         done = len(wanted) - len(todo)
@@ -799,7 +806,10 @@ class _Stages:
             lease = {w: f"vanilla:{keys[w]}" for w in todo}
             mine = self.store.claim(lease.values(), pid, process_alive)
             claimed = [w for w in todo if lease[w] in mine]
-            jobs = [(self.curriculum_job(s, plans[s]), steps, None) for s, _, steps in claimed]
+            jobs = [
+                (self.curriculum_job(s, plans[s]), steps, every if kind == "domain_randomization" else None)
+                for s, kind, steps in claimed
+            ]
 
             def publish(extra: int, critical: int) -> None:  # the counters as they are when a report comes
                 self.progress("vanilla", done, len(wanted), steps_done + extra, steps_total, critical=critical)  # noqa: B023
@@ -886,7 +896,7 @@ class _Stages:
         per_seed = [
             compare_seed(
                 s,
-                {kind: runs[(s, kind)] for kind in RUN_KINDS},
+                {kind: runs[(s, kind)] for kind in (*RUN_KINDS, *BASELINES) if (s, kind) in runs},
                 self.evaluations(s)[(plans[s].target, plans[s].target)],
                 target_reward,
                 design_cost[s],

@@ -8,7 +8,7 @@ annotations), so ``NotRequired`` keys are known to ``__optional_keys__``.
 from typing import Any, NotRequired, TypedDict
 
 from engine import planning
-from engine.comparison import RUN_KINDS, current_summary
+from engine.comparison import BASELINES, RUN_KINDS, current_summary
 from engine.keys import grid_keys
 from engine.lifecycle import shown_status
 from engine.pipeline import training_reward
@@ -92,7 +92,10 @@ class Run(TypedDict):
     ``final_seed`` (runs made before held-out scoring record neither)."""
     eval_seed: NotRequired[int]
     key: NotRequired[str]
-    """Vanilla runs only: ``keys.vanilla_key``, which experiments asking for the same run share it by."""
+    """Vanilla and domain-randomization runs only: ``keys.vanilla_key`` / ``keys.randomized_key``, which
+    experiments asking for the same run share it by."""
+    trainer: NotRequired[str]
+    """``sb3`` or ``batched``: what trained the run (runs made before record none: sb3)."""
     model: NotRequired[str]
     """The run's final model, ``models/<model>.zip`` (runs made before runs kept their models have none)."""
     model_sha256: NotRequired[str]
@@ -124,6 +127,12 @@ class SeedFigures(TypedDict):
     """I against vanilla with the same t; None when vanilla reached the target."""
     improvement_design_cost: float | None
     """I against vanilla with t + the design cost."""
+    domain_randomization: NotRequired[float]
+    """The domain-randomization run's reward on the target (experiments that trained the baseline)."""
+    gain_domain_randomization: NotRequired[float]
+    """C − its reward."""
+    improvement_domain_randomization: NotRequired[float | None]
+    """I against it; None when it reached the target."""
 
 
 class Stat(TypedDict):
@@ -148,6 +157,8 @@ class Summary(TypedDict):
     per_seed: list[SeedFigures]
     vs_vanilla: Comparison
     vs_vanilla_design_cost: Comparison
+    vs_domain_randomization: NotRequired[Comparison]
+    """Against the domain-randomization runs, where every seed has one."""
     timesteps: Stat
     design_cost: dict[str, Any]
     """The design cost, mean over seeds, and the mean of each part (``parts``) where they were stored."""
@@ -175,6 +186,7 @@ class SeedEntry(TypedDict):
     curriculum: Run | None
     vanilla: Run | None
     vanilla_design_cost: Run | None
+    domain_randomization: NotRequired[Run | None]
     grid_target: float | None
     improvement: float | None
     improvement_design_cost: float | None
@@ -251,7 +263,7 @@ def experiment_report(store: Store, experiment_id: int) -> ExperimentReport:
             "path_cost": plan.get("path_cost"),
             "alternatives": plan.get("alternatives"),
         }
-        for kind in RUN_KINDS:
+        for kind in (*RUN_KINDS, *BASELINES):
             entry[kind] = runs.get((seed, kind))
         figures = per_seed.get(seed, {})
         entry["grid_target"] = figures.get("grid_target")
@@ -279,6 +291,7 @@ class RunsEntry(TypedDict):
     curriculum: Run | None
     vanilla: Run | None
     vanilla_design_cost: Run | None
+    domain_randomization: NotRequired[Run | None]
 
 
 class ExperimentOverview(TypedDict):
@@ -303,5 +316,5 @@ def experiment_overview(store: Store, experiment_id: int) -> ExperimentOverview:
         "spec": exp["spec"],
         "status": shown_status(exp),
         "summary": current_summary(exp["summary"], exp["spec"]),
-        "seeds": [{"seed": s, **{kind: runs.get((s, kind)) for kind in RUN_KINDS}} for s in seeds],  # type: ignore[typeddict-item]
+        "seeds": [{"seed": s, **{kind: runs.get((s, kind)) for kind in (*RUN_KINDS, *BASELINES)}} for s in seeds],  # type: ignore[typeddict-item]
     }

@@ -196,6 +196,9 @@ class ExperimentSpec(FrozenModel):
     """How the grid is trained: ``sb3``, one stable-baselines3 agent per job, or ``batched``, every
     agent of the stage at once in one process (PPO without gSDE); default the environment's. Set to
     ``batched``, the curriculum and vanilla runs train as batches too (``resolved_run_trainer``)."""
+    domain_randomization: bool = True
+    """Train the domain-randomization baseline beside vanilla: per seed, a fresh agent for the curriculum
+    run's t whose every episode plays a combination drawn uniformly from the grid's; compared as vanilla is."""
     videos: bool = False
     """At the end of a run, record a few seconds of each run's agent on the target and each grid model on its node."""
     executor: Literal["local", "ray"] = "local"
@@ -265,9 +268,10 @@ class ExperimentSpec(FrozenModel):
     def spec_hash(self) -> str:
         """A digest of the spec's content; re-running an identical spec resumes its experiment.
 
-        Fields added later (``trainer``, ``videos``, ``curriculum.policy``, ``curriculum.warm_start``,
-        ``curriculum.target_share``, ``evaluation.final_episodes``, ``evaluation.final_seed``) are not
-        hashed while at their defaults, so specs stored before they existed still resume. (A spec stored
+        Fields added later (``trainer``, ``videos``, ``domain_randomization``, ``curriculum.policy``,
+        ``curriculum.warm_start``, ``curriculum.target_share``, ``evaluation.final_episodes``,
+        ``evaluation.final_seed``) are not hashed while at their defaults, so specs stored before they
+        existed still resume. (A spec stored
         before held-out scoring resumes with its stored runs; its summary says it was not held out.)
         """
         data = self.to_dict()
@@ -275,6 +279,8 @@ class ExperimentSpec(FrozenModel):
             data.pop("trainer", None)
         if data.get("videos") is False:
             data.pop("videos", None)
+        if data.get("domain_randomization") is True:
+            data.pop("domain_randomization", None)
         for name, default in (("policy", "threshold"), ("warm_start", None), ("target_share", 0.0)):
             if data["curriculum"].get(name) == default:
                 data["curriculum"].pop(name)

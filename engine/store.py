@@ -665,11 +665,12 @@ class Store:
         }
 
     def vanilla_runs(self, keys: Iterable[str]) -> dict[str, dict]:
-        """Stored vanilla runs of any experiment by their ``keys.vanilla_key`` (runs stored with one)."""
+        """Stored vanilla and domain-randomization runs of any experiment by their key (``keys.vanilla_key``,
+        ``keys.randomized_key``; runs stored with one)."""
         out: dict[str, dict] = {}
         for chunk in _chunks(list(set(keys)), 500):
             rows = self._db.execute(
-                "SELECT result FROM runs WHERE kind IN ('vanilla', 'vanilla_design_cost') "
+                "SELECT result FROM runs WHERE kind IN ('vanilla', 'vanilla_design_cost', 'domain_randomization') "
                 f"AND json_extract(result, '$.key') IN ({','.join('?' * len(chunk))})",
                 chunk,
             )

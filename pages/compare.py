@@ -42,6 +42,11 @@ overviews = [overview(i) for i in chosen]
 missing = [o for o in overviews if o not in comparable(overviews)]
 for o in missing:
     st.warning(f"#{o['id']}'s summary predates the confidence intervals: resume it to recompute the comparison.")
+for o in comparable(overviews):
+    if o not in comparable(overviews, against):
+        st.warning(
+            f"#{o['id']} has no {AGAINST[against].removeprefix('vs ')} run (made before the baseline, or without it)."
+        )
 
 st.subheader("Rewards on each experiment's target")
 st.dataframe(comparison_rows(overviews, against), hide_index=True, key="compare_table")

@@ -82,6 +82,12 @@ def show_table(was_active: bool) -> None:
                 width="medium",
                 help="The same against vanilla given t plus the whole design cost",
             ),
+            "vs domain randomization": st.column_config.TextColumn(
+                "vs domain randomization",
+                width="medium",
+                help="The same against an agent trained for t on combinations drawn uniformly from the grid's "
+                "(blank for experiments without the baseline)",
+            ),
             "I": st.column_config.NumberColumn("I %", format="%+.1f", width="small", help="I alone, for sorting"),
             "I (t + design cost)": st.column_config.NumberColumn(
                 "I % (t + dc)", format="%+.1f", width="small", help="I at t + design cost alone, for sorting"

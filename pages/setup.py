@@ -381,6 +381,14 @@ with form:
             **PERSIST,
         )
         problems("videos")
+        st.toggle(
+            "Domain randomization baseline",
+            key=KEY + "domain_randomization",
+            help="Beside vanilla, train each seed an agent for the curriculum's t whose every episode plays a "
+            "combination drawn uniformly from the grid's (domain_randomization: true), and compare with it too",
+            **PERSIST,
+        )
+        problems("domain_randomization")
     algorithm = st.session_state[KEY + "algorithm"]
     st.text_area(
         "Hyperparameters (YAML or JSON; overrides the environment's defaults)",

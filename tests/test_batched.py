@@ -234,7 +234,8 @@ BATCHED_SPEC = {**TINY_SPEC, "name": "tiny batched pendulum", "trainer": "batche
 def test_an_experiment_trains_its_grid_batched_and_the_numbers_do_not_depend_on_the_workers(tmp_path):
     """``trainer: batched`` end to end, with 1 worker (a batch of 12) and 2 (two of 6): the same numbers.
 
-    Its curriculum runs (3) and vanilla runs (6) train batched too, split 3 / 2 + 1 and 6 / 3 + 3. A third run,
+    Its curriculum runs (3) and vanilla and domain-randomization runs (9) train batched too, split 3 / 2 + 1 and
+    9 / 5 + 4. A third run,
     killed while its vanilla batch trains and then resumed, ends with the same numbers too."""
     spec_path = write_spec(tmp_path, BATCHED_SPEC)
     stores = {w: tmp_path / f"store{w}" for w in (1, 2)}
@@ -273,7 +274,7 @@ def test_an_experiment_trains_its_grid_batched_and_the_numbers_do_not_depend_on_
             assert a[k]["curve"] == b[k]["curve"] and a[k]["timesteps"] == b[k]["timesteps"] == 512
         assert one.experiment(1)["summary"] == two.experiment(1)["summary"]  # evaluations, paths, runs: the same
         runs_one, runs_two = one.runs(1), two.runs(1)
-        assert len(runs_one) == 9 and set(runs_one) == set(runs_two)
+        assert len(runs_one) == 12 and set(runs_one) == set(runs_two)
         for kind in runs_one:
             assert without_clock(runs_one[kind]) == without_clock(runs_two[kind]), kind
             assert runs_one[kind]["trainer"] == "batched"

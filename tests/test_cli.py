@@ -417,8 +417,9 @@ def test_a_new_spec_reuses_the_trainings_it_shares_with_an_old_one(finished_stor
     steps = {r["stage"]: r["steps_done"] for r in report["progress"]}
     # every stage counts its env steps: grid 12 × 512; 2 seeds × 36 pairs (6 × 6 with scope all) × 2 episodes × 200
     assert steps["grid"] == 12 * 512 and steps["evaluate"] == 2 * 36 * 2 * 200
-    runs = [e[kind]["timesteps"] for e in report["seeds"] for kind in ("curriculum", "vanilla", "vanilla_design_cost")]
-    assert steps["curriculum"] + steps["vanilla"] == sum(runs)
+    kinds = ("curriculum", "vanilla", "vanilla_design_cost", "domain_randomization")
+    runs = [e[kind]["timesteps"] for e in report["seeds"] for kind in kinds]
+    assert steps["curriculum"] + steps["vanilla"] == sum(runs), "the vanilla stage trains the baseline too"
 
 
 def test_cancel_stops_a_running_experiment_and_a_rerun_resumes_it(tmp_path):

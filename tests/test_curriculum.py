@@ -220,7 +220,7 @@ def test_tensorboard_export_reads_back_with_tensorboards_own_reader(experiment, 
         runs = store.runs(1)
         trainings = store.trainings(store_keys(store))
     folders = sorted(p.parent.relative_to(out).as_posix() for p in out.rglob("events.out.tfevents.*"))
-    assert len(folders) == len(runs) + len(trainings) == 2 * 3 + 2 * 4
+    assert len(folders) == len(runs) + len(trainings) == 2 * 4 + 2 * 4  # 2 seeds × 4 runs, 2 × 4 grid trainings
     for (seed, kind), run in runs.items():
         acc = EventAccumulator(str(out / f"seed{seed}" / kind))
         acc.Reload()

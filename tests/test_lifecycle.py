@@ -259,7 +259,9 @@ def test_two_heads_resuming_one_interrupted_experiment_write_each_row_once(tmp_p
     assert "experiment 1 is being run by process" in refused and "Traceback" not in refused
     written, _ = writes(store)
     assert sorted(w for w in written if w.startswith("runs/")) == sorted(
-        f"runs/1/{seed}/{kind}" for seed in (0, 1) for kind in ("curriculum", "vanilla", "vanilla_design_cost")
+        f"runs/1/{seed}/{kind}"
+        for seed in (0, 1)
+        for kind in ("curriculum", "vanilla", "vanilla_design_cost", "domain_randomization")
     ), "each run row exactly once"
     assert len(written) == len(set(written)), "a row was written twice"
     with Store(store) as s:
@@ -274,10 +276,10 @@ def test_two_specs_that_share_their_vanilla_runs_train_each_once(tmp_path):
     results = race(tmp_path, [TINY_SPEC, {**TINY_SPEC, "name": "the same, renamed"}], store)
     assert [code for code, _ in results] == [0, 0], results
     written, trained = writes(store)
-    assert len(trained) == 4, "2 seeds × (vanilla at t, at t + design cost); both experiments need the same 4"
+    assert len(trained) == 6, "2 seeds × (vanilla at t, at t + design cost, randomized): both experiments need them"
     assert all(len(times) == 1 for times in trained.values()), f"a vanilla key was trained twice: {trained}"
     runs = [w for w in written if w.startswith("runs/")]
-    assert len(runs) == len(set(runs)) == 12, "each experiment's 6 run rows, once each"
+    assert len(runs) == len(set(runs)) == 16, "each experiment's 8 run rows, once each"
     trainings = [w for w in written if w.startswith("trainings/")]
     assert len(trainings) == len(set(trainings)) == 8, "2 seeds × 4 grid trainings, each trained once"
 
@@ -311,7 +313,7 @@ def test_a_dashboard_launch_of_a_spec_a_cli_head_runs_attaches_to_it(tmp_path, m
     worker = run_cli("worker", "--once", "--store", str(store))
     assert "started" not in worker.stderr, worker.stderr
     written, _ = writes(store)
-    assert len(written) == len(set(written)) == 8 + 6, "grid trainings and run rows, each once"
+    assert len(written) == len(set(written)) == 8 + 8, "grid trainings and run rows, each once"
 
 
 def test_a_launch_requeues_a_stopped_experiment_of_its_spec_and_a_claim_skips_a_live_head(tmp_path):

@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from engine.comparison import RUN_KINDS, SUMMARY_FORMAT, compare_seed, design_cost_parts, summarize
+from engine.comparison import BASELINES, RUN_KINDS, SUMMARY_FORMAT, compare_seed, design_cost_parts, summarize
 from engine.errors import CurrigraphError
 from engine.pipeline import STAGES, training_reward
 
@@ -15,6 +15,7 @@ from engine.pipeline import STAGES, training_reward
 def test_stage_and_run_names():
     assert STAGES == ("grid", "evaluate", "plan", "curriculum", "vanilla", "compare")
     assert RUN_KINDS == ("curriculum", "vanilla", "vanilla_design_cost")
+    assert BASELINES == ("domain_randomization",)
 
 
 def test_training_reward_is_the_mean_of_the_last_episodes():
@@ -91,3 +92,44 @@ def test_design_cost_parts_by_hand_under_each_rule():
     assert pooled[0]["total"] == pooled[1]["total"] == 2200 + 120, "the one plan read every seed's grid and evaluations"
     with pytest.raises(ValueError, match="rule"):
         design_cost_parts("seed", grid, evaluations, warm)
+
+
+# --- domain randomization ----------------------------------------------------------------
+
+
+def test_every_seed_has_a_domain_randomization_run_for_its_t_compared_as_vanilla_is(finished_store):
+    """The baseline beside vanilla: one run per seed, for the curriculum run's t, keyed by its draws, in the
+    per-seed rows and in its own paired comparison."""
+    import numpy as np
+
+    from engine.keys import randomized_key, vanilla_key
+    from engine.spec import ExperimentSpec
+    from engine.store import Store
+
+    with Store(finished_store) as store:
+        exp = store.experiment(1)
+        runs = store.runs(1)
+    spec = ExperimentSpec.parse(exp["spec"])
+    summary = exp["summary"]
+    target = summary["target"]
+    rows = {r["seed"]: r for r in summary["per_seed"]}
+    gains = []
+    for seed in spec.seeds:
+        randomized, curriculum = runs[(seed, "domain_randomization")], runs[(seed, "curriculum")]
+        assert randomized["timesteps"] == curriculum["timesteps"], "the curriculum run's t"
+        assert randomized["key"] == randomized_key(spec, target, seed, curriculum["timesteps"])
+        assert randomized["key"] != vanilla_key(spec, target, seed, curriculum["timesteps"])
+        assert rows[seed]["domain_randomization"] == randomized["eval_reward"]
+        gains.append(curriculum["eval_reward"] - randomized["eval_reward"])
+    assert summary["vs_domain_randomization"]["gain"]["value"] == pytest.approx(float(np.mean(gains)))
+    assert summary["vs_domain_randomization"]["seeds"] == len(spec.seeds)
+
+
+def test_the_baseline_is_on_by_default_and_a_spec_from_before_it_keeps_its_hash():
+    from engine.spec import ExperimentSpec
+    from tests.conftest import TINY_SPEC
+
+    before = ExperimentSpec.parse(TINY_SPEC)
+    assert before.domain_randomization is True
+    assert ExperimentSpec.parse({**TINY_SPEC, "domain_randomization": True}).spec_hash == before.spec_hash
+    assert ExperimentSpec.parse({**TINY_SPEC, "domain_randomization": False}).spec_hash != before.spec_hash

@@ -33,7 +33,7 @@ def test_a_finished_experiment_has_the_typed_shape(finished_store):
     for entry in report["seeds"]:
         has_shape(entry, SeedEntry)
         assert len(entry["train_rewards"]) == 4, "a 2 × 2 grid"
-        for kind in RUN_KINDS:
+        for kind in (*RUN_KINDS, "domain_randomization"):
             has_shape(entry[kind], Run)
         assert "phase_starts" in entry["curriculum"] and "phase_starts" not in entry["vanilla"]
     has_shape(report["summary"], Summary)

@@ -46,12 +46,17 @@ class _ClassicBatch:
         return self._obs(self.state)
 
     def reconfigure(
-        self, indices: Sequence[int], combinations: Sequence[Mapping[str, float]], seeds: Sequence[int]
+        self,
+        indices: Sequence[int],
+        combinations: Sequence[Mapping[str, float]],
+        seeds: Sequence[int],
+        reuse: bool = False,
     ) -> np.ndarray:
         """Instances ``indices`` play ``combinations`` from now on, reset with ``seeds``; their first observations.
 
-        A curriculum's phase switch: as a new gymnasium environment of the combination, seeded
-        alike, would start. The other instances go on where they are.
+        A curriculum's phase switch, or a domain-randomized episode: as a gymnasium environment of
+        the combination starts when reset with that seed (its state is all in the seed, so ``reuse``
+        changes nothing). The other instances go on where they are.
         """
         for i, combination in zip(indices, combinations, strict=True):
             for name, default in self.defaults.items():
