@@ -35,7 +35,7 @@ def test_a_tiny_breakout_experiment_trains_cnn_policies_through_every_stage(tmp_
         exp = s.experiment(1)
         assert exp["status"] == "done", exp.get("error")
         runs = s.runs(1)
-        assert {kind for _, kind in runs} == {"curriculum", "vanilla", "vanilla_design_cost"}
+        assert {kind for _, kind in runs} == {"curriculum", "vanilla", "vanilla_design_cost", "domain_randomization"}
         assert runs[(0, "vanilla")]["timesteps"] == runs[(0, "curriculum")]["timesteps"]
         assert len(s.trainings(keys.values())) == 2
         model = PPO.load(io.BytesIO(s.read_model(next(iter(keys.values())))), device="cpu")

@@ -266,9 +266,10 @@ def test_curves_page_shows_every_seed_and_the_paired_comparison(monkeypatch, fin
     assert "own grid trainings 2,048, other seeds' grid trainings 2,048, evaluations 6,400" in cost
     chart = figure(at, "curves_chart")
     means = [t for t in traces(chart, "scatter") if "(mean of" in t["name"]]
-    assert [t["legendgroup"] for t in means] == ["vanilla_design_cost", "vanilla", "curriculum"], "curriculum on top"
+    order = ["domain_randomization", "vanilla_design_cost", "vanilla", "curriculum"]
+    assert [t["legendgroup"] for t in means] == order, "curriculum on top"
     assert all(len(t["x"]) == len(t["y"]) > 1 for t in means), "each run's mean line has its points"
-    assert all("mean of 2 seeds" in t["name"] for t in means), "curriculum, vanilla and vanilla + design cost"
+    assert all("mean of 2 seeds" in t["name"] for t in means), "curriculum, both vanilla runs, domain randomization"
     assert [t["line"]["color"] for t in means] == [plots.RUN_STYLE[t["legendgroup"]]["color"] for t in means]
     assert all("CI" not in t["hovertemplate"] for t in means), "no CI of a mean to hover"
     t = max(e["curriculum"]["timesteps"] for e in real["seeds"])
@@ -282,13 +283,14 @@ def test_curves_page_shows_every_evaluation_episode_beside_the_means(monkeypatch
         runs = store.runs(1)
     boxes = traces(spread, "box")
     assert all(b["boxpoints"] == "all" and b["boxmean"] is True for b in boxes), "every episode, and the mean"
-    for kind, label in (("curriculum", "curriculum run"), ("vanilla", "vanilla run (same t)")):
+    kinds = (("curriculum", "curriculum run"), ("vanilla", "vanilla run (same t)"))
+    for kind, label in (*kinds, ("domain_randomization", "domain randomization")):
         (mine,) = traces(spread, "box", name=label)
         expected = [r for seed in (0, 1) for r in runs[(seed, kind)]["eval_returns"]]  # straight from the store
         assert mine["y"] == pytest.approx(expected)
         assert mine["x"] == [f"seed {seed}" for seed in (0, 1) for _ in runs[(seed, kind)]["eval_returns"]]
         assert mine["marker"]["color"] == plots.RUN_STYLE[kind]["color"]
-    assert len(boxes) == 3
+    assert len(boxes) == 4, "curriculum, both vanilla runs, domain randomization"
 
 
 def test_curves_settings_come_from_the_url(monkeypatch, finished_store, real):
@@ -300,7 +302,7 @@ def test_curves_settings_come_from_the_url(monkeypatch, finished_store, real):
     chart = figure(at, "curves_chart")
     assert "range" not in chart["layout"]["xaxis"], "the whole design-cost run is in view"
     seed_lines = [t for t in chart["data"] if t["legendgroup"].endswith(" seeds")]
-    assert len(seed_lines) == 3 * 2 and any(
+    assert len(seed_lines) == 4 * 2 and any(  # 4 run kinds × 2 seeds
         "curriculum run" in t["hovertemplate"] and "seed 1" in t["hovertemplate"] for t in seed_lines
     )
     curve = real["seeds"][1]["curriculum"]["curve"]
