@@ -49,6 +49,7 @@ __all__ = [
     "NODE_CLICKS_JS",
     "NODE_MESSAGE",
     "PATH_COLOR",
+    "PHASE_FORMATS",
     "GraphView",
     "alternatives_table",
     "covering_edges",
@@ -441,6 +442,10 @@ def transfer_matrix_figure(matrix: pd.DataFrame) -> dict:
     layout["xaxis"] = {**layout["xaxis"], "tickangle": angle, "tickfont": {"size": size}}
     layout["yaxis"] = {**layout["yaxis"], "tickfont": {"size": size}}
     return fig
+
+
+PHASE_FORMATS = {"weight in": "weight", "starts at": "count", "steps": "count"}
+"""How ``phases_table``'s numbers are written (``formatting.format_columns``): a blank where a phase has none."""
 
 
 def phases_table(report: Mapping, seed: int) -> pd.DataFrame:

@@ -199,7 +199,7 @@ def current_summary(summary: Mapping[str, Any] | None, spec: Mapping[str, Any]) 
 
 FIGURES = (
     ("mean C (curriculum)", "curriculum", {}),
-    ("mean V (vanilla)", "vanilla", {}),
+    ("mean V (vanilla or baseline)", "vanilla", {}),
     ("reward gain C − V", "gain", {"signed": True}),
     ("improvement I of the means", "improvement", {"percent": True}),
     (

@@ -22,6 +22,7 @@ from dashboard.common import (
 from dashboard.formatting import format_columns
 from dashboard.graph_view import (
     NODE_CLICKS_JS,
+    PHASE_FORMATS,
     GraphView,
     alternatives_table,
     edge_table,
@@ -153,7 +154,6 @@ else:
 st.subheader("Path")
 phases = phases_table(rep, seed)
 st.markdown(f"**{len(phases)} phases**, total weight **{entry['path_cost']:.4g}**:")
-PHASE_FORMATS = {"weight in": "weight", "starts at": "count", "steps": "count"}
 st.dataframe(
     format_columns(phases, PHASE_FORMATS),
     hide_index=True,

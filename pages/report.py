@@ -23,7 +23,15 @@ from dashboard.common import (
 from dashboard.curves_view import RUN_LABELS, curves_figure
 from dashboard.export import load_snippet, model_choices, model_file, report_html, report_tables, tensorboard_zip
 from dashboard.formatting import format_columns, format_number, plain
-from dashboard.graph_view import GraphView, graph_height, graph_html, graph_nodes, path_counts, phases_table
+from dashboard.graph_view import (
+    PHASE_FORMATS,
+    GraphView,
+    graph_height,
+    graph_html,
+    graph_nodes,
+    path_counts,
+    phases_table,
+)
 from dashboard.ordering_view import effect_sizes, marginal_means_figure, marginal_means_table
 from dashboard.report_data import planned_seeds, seeds
 from dashboard.results_view import (
@@ -105,7 +113,12 @@ if planned:
     set_query(seed=seed)
     view = GraphView(covering_only=len(drawn(graph_nodes, experiment, seed)) > 25)
     st.iframe(drawn(graph_html, experiment, seed, view), height=drawn(graph_height, experiment, seed) + 40)
-    st.dataframe(drawn(phases_table, experiment, seed), hide_index=True, key="report_phases")
+    st.dataframe(
+        format_columns(drawn(phases_table, experiment, seed), PHASE_FORMATS),
+        hide_index=True,
+        key="report_phases",
+        column_config={c: st.column_config.TextColumn(c, alignment="right") for c in PHASE_FORMATS},
+    )
     st.dataframe(
         format_columns(drawn(path_counts, experiment), {"share": "share"}),
         hide_index=True,
