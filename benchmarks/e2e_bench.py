@@ -2,9 +2,10 @@
 
 A benchmark (a script, not a test). For each environment it builds the study's experiment
 (``studies/thesis.yaml``, its 3 × 3 grid, its protocol, policy ``threshold``, 10 seeds) at
-``--scale`` (default 0.05), and runs it twice with ``engine run`` on a fresh store each, one
-after the other: once with every stage on stable-baselines3 (``trainer: sb3``) and once with
-every stage batched (``trainer: batched``: the grid, the curriculum runs and the vanilla runs).
+``--scale`` (default ``SCALES``: 0.05, and 1 for acrobot_continuous), and runs it twice with
+``engine run`` on a fresh store each, one after the other: once with every stage on
+stable-baselines3 (``trainer: sb3``) and once with every stage batched (``trainer: batched``:
+the grid, the curriculum runs, the vanilla and domain-randomization runs).
 It prints each stage's working time (the store's ``progress.worked``), the total wall time,
 and the ratio sb3 / batched. The goals (issue 19): total wall time at least 5× faster on
 pendulum and acrobot_continuous, at least 2× on lunar_lander.
@@ -38,6 +39,9 @@ SECTION = "## End to end: sb3 against batched"
 RESULTS = ROOT / "benchmarks" / "results" / "e2e.json"
 ENVIRONMENTS = ("pendulum", "acrobot_continuous", "lunar_lander")
 GOALS = {"pendulum": 5.0, "acrobot_continuous": 5.0, "lunar_lander": 2.0}
+SCALES = {"pendulum": 0.05, "acrobot_continuous": 1.0, "lunar_lander": 0.05}
+"""Each environment's default scale. acrobot_continuous runs at its own budget: at 0.05 its grid trainings
+would be 108 steps, under one 500-step episode, and the experiment refuses them (no training reward)."""
 POLICY = "threshold"
 TRAINERS = ("sb3", "batched")
 
@@ -99,7 +103,7 @@ def table(results: dict[str, dict[str, Any]]) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.e2e_bench", description=__doc__.split("\n")[0])
     parser.add_argument("--envs", nargs="+", default=list(ENVIRONMENTS), help="environments of studies/thesis.yaml")
-    parser.add_argument("--scale", type=float, default=0.05, help="the study's scale (default 0.05)")
+    parser.add_argument("--scale", type=float, help="one scale for every environment (default: SCALES)")
     parser.add_argument("--seeds", type=int, help="the first N of the study's 10 seeds (default all)")
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     parser.add_argument("--resume", action="store_true", help="keep the environments benchmarks/results/e2e.json has")
@@ -109,9 +113,10 @@ def main(argv: list[str] | None = None) -> int:
     for env in args.envs:
         if env in results:
             continue
-        spec = experiment(env, args.scale, args.seeds)
+        spec = experiment(env, args.scale or SCALES.get(env, 0.05), args.seeds)
         results[env] = {trainer: run_once(spec, trainer, args.workers) for trainer in TRAINERS}
         results[env]["seeds"] = len(spec["seeds"])
+        results[env]["scale"] = args.scale or SCALES.get(env, 0.05)
         RESULTS.parent.mkdir(parents=True, exist_ok=True)
         RESULTS.write_text(json.dumps(results, indent=1))
         print(f"{env}: sb3 {results[env]['sb3']['wall']:.0f} s, batched {results[env]['batched']['wall']:.0f} s")
@@ -119,9 +124,10 @@ def main(argv: list[str] | None = None) -> int:
     print(text)
     if args.write:
         seeds = sorted({r["seeds"] for r in results.values()})
+        scales = ", ".join(f"{r.get('scale', 0.05):g} ({e})" for e, r in results.items())
         protocol = (
             f"Each environment's experiment of `studies/thesis.yaml` (its 3 × 3 grid and protocol, policy "
-            f"`{POLICY}`, {'/'.join(map(str, seeds))} seeds) at scale {args.scale:g}, run whole by `engine run` "
+            f"`{POLICY}`, {'/'.join(map(str, seeds))} seeds) at scale {scales}, run whole by `engine run` "
             f"with {args.workers} workers on a fresh store, once with `trainer: sb3` and once with `trainer: "
             "batched`, one after the other on this 2-core machine. Stage times are the store's working "
             "seconds per stage; the ratio is of total wall times."
