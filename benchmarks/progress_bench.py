@@ -245,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
             '"before" is the estimator they replaced (the current stage\'s jobs at its pace, later stages as '
             "planned; progress by stages and jobs), kept in the benchmark. Error = (estimate − true time "
             "left) / true time left, at the poll nearest each point of the run's wall time. The estimator "
-            "was tuned by replaying an earlier recording (`--replay`), not these runs."
+            "was tuned by replaying two earlier recordings (`--replay`), not these runs."
         )
         section = "\n".join(
             [SECTION, "", "```", command_line("benchmarks.progress_bench", argv), "```", "",
