@@ -367,7 +367,8 @@ with form:
             format_func=lambda v: v or f"default: {family.trainer}",
             key=KEY + "trainer",
             help="sb3: one stable-baselines3 agent per training. batched: every PPO agent of the grid at once, "
-            "6–18× plain SB3 per core here, learning the same (PPO without gSDE; docs/benchmarks.md). "
+            "6–18× plain SB3 per core here, learning the same (PPO without gSDE; docs/benchmarks.md); set "
+            "explicitly, the curriculum, vanilla and baseline runs train batched too. "
             "The default is the environment's, where it can train the spec (batched needs use_sde: false)",
             **PERSIST,
         )
@@ -381,14 +382,14 @@ with form:
             **PERSIST,
         )
         problems("videos")
-        st.toggle(
-            "Domain randomization baseline",
-            key=KEY + "domain_randomization",
-            help="Beside vanilla, train each seed an agent for the curriculum's t whose every episode plays a "
-            "combination drawn uniformly from the grid's (domain_randomization: true), and compare with it too",
-            **PERSIST,
-        )
-        problems("domain_randomization")
+    st.toggle(
+        "Domain randomization baseline",
+        key=KEY + "domain_randomization",
+        help="Beside vanilla, train each seed an agent for the curriculum's t whose every episode plays a "
+        "combination drawn uniformly from the grid's (domain_randomization: true), and compare with it too",
+        **PERSIST,
+    )
+    problems("domain_randomization")
     algorithm = st.session_state[KEY + "algorithm"]
     st.text_area(
         "Hyperparameters (YAML or JSON; overrides the environment's defaults)",
