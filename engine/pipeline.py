@@ -417,6 +417,10 @@ class _Stages:
         while todo:
             # train what no other live process is training; wait for the rest, or take it over if its owner dies
             mine = self.store.claim([self.keys[t] for t in todo], pid, process_alive)
+            # a training another head stored (and released) after ``todo`` was read is not trained again
+            meanwhile = self.store.training_keys(mine)
+            self.store.release(meanwhile, pid)
+            mine -= meanwhile
             claimed = [t for t in todo if self.keys[t] in mine]
             waiting = [(s, combo_key(self.combination(c))) for s, c in todo if self.keys[(s, c)] not in mine]
             self.store.set_tasks(self.id, "grid", waiting, "waiting")
@@ -805,6 +809,10 @@ class _Stages:
             # train what no other live process trains now (the same key in another experiment): leased by key
             lease = {w: f"vanilla:{keys[w]}" for w in todo}
             mine = self.store.claim(lease.values(), pid, process_alive)
+            # a run another head stored (and released) since ``stored`` was read is copied next time round
+            meanwhile = {f"vanilla:{k}" for k in self.store.vanilla_runs(keys[w] for w in todo if lease[w] in mine)}
+            self.store.release(meanwhile, pid)
+            mine -= meanwhile
             claimed = [w for w in todo if lease[w] in mine]
             jobs = [
                 (self.curriculum_job(s, plans[s]), steps, every if kind == "domain_randomization" else None)
