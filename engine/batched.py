@@ -629,8 +629,6 @@ def _rollout_end(
     ends by ``curriculum.phase_over``, as ``training.PhaseSwitcher`` ends it: the last phase's
     end is the run's, at this step.
     """
-    from engine.curriculum import phase_over
-
     stopping, switching = {}, []
     for i, (run, schedule) in enumerate(zip(runs, schedules, strict=True)):
         if run.stopped:
@@ -643,17 +641,7 @@ def _rollout_end(
         if job is None:
             continue
         last = run.phase == len(schedule.phases) - 1
-        over = phase_over(
-            used=steps - run.phase_starts[-1],
-            run_steps=job.initial_timesteps + steps,
-            last=last,
-            returns=run.phase_returns,
-            phase_timesteps=job.phase_timesteps,
-            threshold=job.threshold(run.phase),
-            window=job.window,
-            min_episodes=job.min_episodes,
-            total_timesteps=job.total_timesteps,
-        )
+        over = job.phase_over(run.phase, steps - run.phase_starts[-1], steps, run.phase_returns)
         if over and last:
             stopping[i] = steps
         elif over:

@@ -137,6 +137,21 @@ class CurriculumJob:
         """The reward at which ``phase`` may end early."""
         return self.reward_threshold if self.phase_thresholds is None else self.phase_thresholds[phase]
 
+    def phase_over(self, phase: int, used: int, run_steps: int, returns: Sequence[float]) -> bool:
+        """Whether ``phase`` ends now, after ``used`` steps of it and ``run_steps`` of the run (``phase_over``),
+        as ``Curriculum.phase_over`` says it: a warm start's steps count in the run's."""
+        return phase_over(
+            used=used,
+            run_steps=self.initial_timesteps + run_steps,
+            last=phase == len(self.phases) - 1,
+            returns=returns,
+            phase_timesteps=self.phase_timesteps,
+            threshold=self.threshold(phase),
+            window=self.window,
+            min_episodes=self.min_episodes,
+            total_timesteps=self.total_timesteps,
+        )
+
     def env_combinations(self, phase: int) -> list[Combination]:
         """The combination each of ``phase``'s environments plays (``phase_env_combinations``)."""
         return phase_env_combinations(self.phases, phase, self.n_envs, self.target_envs)
@@ -278,16 +293,8 @@ class PhaseSwitcher(EpisodeRecorder):
     def _on_rollout_end(self) -> None:
         job = self.job
         last = self.phase == len(job.phases) - 1
-        done = phase_over(
-            used=self.num_timesteps - self.phase_starts[-1],
-            run_steps=job.initial_timesteps + self.num_timesteps,
-            last=last,
-            returns=self.phase_returns,
-            phase_timesteps=job.phase_timesteps,
-            threshold=job.threshold(self.phase),
-            window=job.window,
-            min_episodes=job.min_episodes,
-            total_timesteps=job.total_timesteps,
+        done = job.phase_over(
+            self.phase, self.num_timesteps - self.phase_starts[-1], self.num_timesteps, self.phase_returns
         )
         if not done:
             return
