@@ -13,10 +13,11 @@ from pathlib import Path
 
 from dashboard.compare_view import forest, forest_panel
 from dashboard.plots import text as shown_text
+from engine.comparison import AGAINST
 from engine.stats import format_estimate
 from engine.study_report import policy_figures, read_report
 
-__all__ = ["REPORT_FOLDERS", "ROOT", "compare_links", "find_reports", "policy_forest"]
+__all__ = ["REPORT_FOLDERS", "ROOT", "compare_links", "find_reports", "policy_forest", "report_comparisons"]
 
 ROOT = Path(__file__).resolve().parent.parent
 REPORT_FOLDERS = (ROOT / "docs", ROOT / "studies")
@@ -56,7 +57,10 @@ def policy_forest(rep: Mapping, against: str = "vs_vanilla") -> dict:
     """
     # each policy's figures as the report computes them from its seeds (engine.study_report.policy_figures)
     # (a policy whose runs are another's, seed for seed, is left out, as in the report's tables)
-    rows = [(env, p) for env in rep["environments"] for p in policy_figures(env) if not p["duplicate_of"]]
+    # (and one without runs of that baseline, such as a study before domain randomization, has no row)
+    rows = [
+        (env, p) for env in rep["environments"] for p in policy_figures(env) if not p["duplicate_of"] and against in p
+    ]
     labels = [shown_text(f"{env['name']} · {p['policy']}") for env, p in rows]
     panels = []
     for key, scale, zero, title in (
@@ -74,6 +78,15 @@ def policy_forest(rep: Mapping, against: str = "vs_vanilla") -> dict:
             hover.append("undefined: vanilla reached the target" if undefined else text)
         panels.append(forest_panel(labels, estimates, hover, title=title, scale=scale, zero=zero))
     return forest(panels, len(rows))
+
+
+def report_comparisons(rep: Mapping) -> list[str]:
+    """The comparisons (``engine.comparison.AGAINST`` keys) that some finished policy of the report has, in order.
+
+    Both vanilla runs always; domain randomization only in a study that trained it.
+    """
+    held = {a for env in rep["environments"] for p in policy_figures(env) for a in AGAINST if a in p}
+    return [a for a in AGAINST if a in held] or ["vs_vanilla"]
 
 
 def compare_links(rep: Mapping, names: Mapping[int, str]) -> dict[str, str]:

@@ -716,7 +716,7 @@ def _metric_rows(
         if spread > 0:
             row["train/explained_variance"] = float(1 - np.var(returns[i] - values[i]) / spread)
         if agents.continuous:
-            row["train/std"] = float(torch.exp(agents.log_std[i]).mean())
+            row["train/std"] = float(torch.exp(agents.log_std[i].detach()).mean())
         out.append(row)
     return out
 

@@ -16,12 +16,13 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from engine.comparison import AGAINST, comparisons
 from engine.errors import SpecError
 from engine.inputs import decode_text, read_bounded
 from engine.stats import FIGURE_NAMES, MIN_SEEDS
 from engine.study import REPORT_FORMAT, PlannedExperiment, StudySpec
 
-__all__ = ["ALPHA", "policy_figures", "read_report", "report", "to_markdown"]
+__all__ = ["ALPHA", "policy_figures", "read_report", "report", "run_kind", "to_markdown"]
 
 
 def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source: str = "") -> dict:
@@ -64,8 +65,7 @@ def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source:
             if status == "done":
                 summary = store.experiment(exp_id)["summary"]
                 entry.update(
-                    vs_vanilla=summary["vs_vanilla"],
-                    vs_vanilla_design_cost=summary["vs_vanilla_design_cost"],
+                    {a: summary[a] for a in comparisons(summary)},
                     per_seed=summary["per_seed"],
                     timesteps=summary["timesteps"]["mean"],
                     design_cost=summary["design_cost"]["mean"],
@@ -198,11 +198,13 @@ def policy_figures(env: Mapping[str, Any], seed: int = 0) -> list[dict[str, Any]
     """Every finished policy of one environment, its comparisons recomputed from its seeds' rewards.
 
     The per-seed rows are the record: intervals and p-values come from ``engine.stats`` as it is
-    now, whatever version wrote the report. A policy whose curriculum runs are the same, seed for
-    seed, as an earlier policy's (``threshold`` with R = T where no run reaches T is ``fixed``) is
-    marked ``duplicate_of`` and left out of the family. Within the rest, each comparison's p is
-    Holm-adjusted over the environment's policies (``p_adjusted``), and ``wins`` says where the
-    adjusted p is below ``ALPHA`` with a positive gain.
+    now, whatever version wrote the report. Each policy is compared with every run its seeds all
+    have: vanilla at t and at t + design cost always, domain randomization where the study trained
+    it (``comparison.AGAINST``; a key is missing where its runs are). A policy whose curriculum
+    runs are the same, seed for seed, as an earlier policy's (``threshold`` with R = T where no run
+    reaches T is ``fixed``) is marked ``duplicate_of`` and left out of the family. Within the rest,
+    each comparison's p is Holm-adjusted over the environment's policies (``p_adjusted``), and
+    ``wins`` says where the adjusted p is below ``ALPHA`` with a positive gain.
     """
     from engine.stats import compare, holm
 
@@ -213,23 +215,24 @@ def policy_figures(env: Mapping[str, Any], seed: int = 0) -> list[dict[str, Any]
         runs = [(r["curriculum"], r["timesteps"]) for r in rows]
         twin = next((q["policy"] for q in out if q["runs"] == runs and not q["duplicate_of"]), None)
         cur, target = [r["curriculum"] for r in rows], env["target_reward"]
-        out.append(
-            {
-                "policy": p["policy"],
-                "runs": runs,
-                "duplicate_of": twin,
-                "vs_vanilla": compare(target, cur, [r["vanilla"] for r in rows], seed),
-                "vs_vanilla_design_cost": compare(target, cur, [r["vanilla_design_cost"] for r in rows], seed),
-                "p_adjusted": {},
-                "wins": {},
-            }
-        )
+        figures = {
+            against: compare(target, cur, [r[run_kind(against)] for r in rows], seed)
+            for against in AGAINST
+            if rows and all(run_kind(against) in r for r in rows)
+        }
+        out.append({"policy": p["policy"], "runs": runs, "duplicate_of": twin, **figures, "p_adjusted": {}, "wins": {}})
     family = [q for q in out if not q["duplicate_of"]]
-    for against in ("vs_vanilla", "vs_vanilla_design_cost"):
-        for q, adjusted in zip(family, holm([q[against]["p_value"] for q in family]), strict=True):
+    for against in AGAINST:
+        members = [q for q in family if against in q]
+        for q, adjusted in zip(members, holm([q[against]["p_value"] for q in members]), strict=True):
             q["p_adjusted"][against] = adjusted
             q["wins"][against] = adjusted < ALPHA and q[against]["gain"]["value"] > 0
     return out
+
+
+def run_kind(against: str) -> str:
+    """The per-seed field of the run a comparison is against: ``vs_vanilla`` is the ``vanilla`` run's reward."""
+    return against.removeprefix("vs_")
 
 
 def _charged_and_read(env: Mapping[str, Any]) -> tuple[float, float] | None:
@@ -270,6 +273,15 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
     ]
     envs = rep["environments"]
     figures = {env["name"]: policy_figures(env) for env in envs}
+    held = [a for a in AGAINST if any(a in q for qs in figures.values() for q in qs)]
+    randomized = "vs_domain_randomization" in held
+    if randomized:
+        lines += [
+            "D is domain randomization, the baseline beside vanilla: the same t and hyperparameters, each episode on"
+            " a combination of the grid drawn uniformly, seeded from the run's seed. Each comparison (vanilla at t,"
+            " vanilla at t + design cost, D) is Holm-adjusted over the environment's policies on its own.",
+            "",
+        ]
     if any(_charged_and_read(env) for env in envs):
         lines += [
             "**This run predates honest accounting.** Its design cost charged each seed only its own grid trainings,"
@@ -283,8 +295,9 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
     lines += [
         "| environment | scale | T | t (ours) | seeds | thesis V | thesis C | thesis I "
         "| best policy | our V | our C | our I (same t) | C − V (same t) | p (Holm) "
-        "| C − V (t + design cost) | p (Holm) |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|",
+        "| C − V (t + design cost) | p (Holm) |" + (" our D | C − D (same t) | p (Holm) |" if randomized else ""),
+        "|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|"
+        + ("---:|---:|---:|" if randomized else ""),
     ]
     for env in envs:
         th = env.get("thesis") or {}
@@ -305,8 +318,15 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
                 _est(b["gain"], signed=True),
                 f"{best['p_adjusted']['vs_vanilla_design_cost']:.3f}",
             ]
+            if randomized:
+                d = best.get("vs_domain_randomization")
+                ours += (
+                    [_est(d["vanilla"]), _est(d["gain"], signed=True), f"{best['p_adjusted'][_DR]:.3f}"]
+                    if d
+                    else ["not trained", "", ""]
+                )
         else:
-            ours = [f"*{env['status']}*", *[""] * 7]
+            ours = [f"*{env['status']}*", *[""] * (10 if randomized else 7)]
         lines.append(
             f"| {env['name']} | {env['scale']:g} | {env['target_reward']:g} | {env['t']:,} | {len(env['seeds'])} | "
             + " | ".join(thesis_cells + ours)
@@ -319,46 +339,24 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
         '"Best policy" is the one with the largest mean reward gain at equal t. Choosing the best of several policies'
         " after the fact flatters it: its p (Holm) is adjusted for the policies tried, and every policy is below.",
         "",
-        "## Every policy against vanilla",
-        "",
-        "| environment | policy | C − V (same t) | I (same t) | P(C > V) | seeds won | p | p (Holm) "
-        "| C − V (t + design cost) | I (t + design cost) | P(C > V) | seeds won | p | p (Holm) |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    wins_t, wins_dc, reached, duplicates = set(), set(), set(), []
+    for against in held:
+        lines += _policy_table(envs, figures, against)
+    wins: dict[str, set[str]] = {a: set() for a in AGAINST}
+    wins_dc, reached, duplicates = set(), set(), []
     for env in envs:
-        by_policy = {q["policy"]: q for q in figures[env["name"]]}
-        for p in env["policies"]:
-            if p["status"] != "done":
-                lines.append(f"| {env['name']} | {p['policy']} | *{p['status']}* |" + " |" * 11)
-                continue
-            q = by_policy[p["policy"]]
+        for q in figures[env["name"]]:
             if q["duplicate_of"]:
-                duplicates.append(f"{env['name']} {p['policy']} = {q['duplicate_of']}")
-                lines.append(
-                    f"| {env['name']} | {p['policy']} | *the same runs as {q['duplicate_of']}, seed for seed:"
-                    " not counted as a policy* |" + " |" * 11
-                )
+                duplicates.append(f"{env['name']} {q['policy']} = {q['duplicate_of']}")
                 continue
-            a, b = q["vs_vanilla"], q["vs_vanilla_design_cost"]
-            if a["vanilla_reached_target"]:
+            if q["vs_vanilla"]["vanilla_reached_target"]:
                 reached.add(env["name"])
-            if q["wins"]["vs_vanilla"]:
-                wins_t.add(env["name"])
-                if q["wins"]["vs_vanilla_design_cost"]:
-                    wins_dc.add(env["name"])
-            cells = []
-            for against, c in (("vs_vanilla", a), ("vs_vanilla_design_cost", b)):
-                cells += [
-                    _est(c["gain"], signed=True),
-                    _improvement(c),
-                    _est(c["probability_of_improvement"], digits=2),
-                    f"{c['seeds_won']} of {c['seeds']}",
-                    f"{c['p_value']:.3f}",
-                    f"{q['p_adjusted'][against]:.3f}",
-                ]
-            lines.append(f"| {env['name']} | {p['policy']} | " + " | ".join(cells) + " |")
-    lines += ["", NO_INTERVAL_KEY]
+            for a in held:
+                if q["wins"].get(a):
+                    wins[a].add(env["name"])
+            if q["wins"]["vs_vanilla"] and q["wins"]["vs_vanilla_design_cost"]:
+                wins_dc.add(env["name"])
+    wins_t = wins["vs_vanilla"]
     ran = [e for e in envs if e["status"] != "not run"]
     # The goals are the thesis rerun's (4 of its 6 environments, and 2); a study of other environments has none.
     thesis = all(e.get("thesis") for e in envs)
@@ -372,6 +370,14 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
         f" above 0): **{len(wins_t)} of {len(envs)}** environments ({', '.join(sorted(wins_t)) or 'none'}){goal_t}.",
         f"- The same policy also beats vanilla at t + design cost: **{len(wins_dc)} of {len(envs)}**"
         f" ({', '.join(sorted(wins_dc)) or 'none'}){goal_dc}.",
+        *(
+            [
+                f"- Some policy beats domain randomization at equal t (Holm-adjusted, gain above 0):"
+                f" **{len(wins[_DR])} of {len(envs)}** ({', '.join(sorted(wins[_DR])) or 'none'})."
+            ]
+            if randomized
+            else []
+        ),
         *(
             [
                 "- Not counted as policies of their own, since their runs are another's seed for seed: "
@@ -430,6 +436,7 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
                 f" {env['paths']['distinct']} distinct paths).",
             ]
             c = env["cost"]
+            baseline_runs = "vanilla and domain-randomization runs" if randomized else "vanilla runs"
             accounting = _charged_and_read(env)
             if accounting:
                 charged, read = accounting
@@ -441,9 +448,11 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
             lines += [
                 f"- Cost in env steps: grid {c.get('grid_steps', 0):,.0f},"
                 f" evaluations {c.get('evaluation_steps', 0):,.0f},"
-                f" curriculum runs {c.get('curriculum_steps', 0):,.0f}, vanilla runs {c.get('vanilla_steps', 0):,.0f}."
+                f" curriculum runs {c.get('curriculum_steps', 0):,.0f},"
+                f" {baseline_runs} {c.get('vanilla_steps', 0):,.0f}."
                 f" Worker-seconds (one core each): grid {c.get('grid_seconds', 0):,.0f}, curriculum"
-                f" {c.get('curriculum_seconds', 0):,.0f}, vanilla {c.get('vanilla_seconds', 0):,.0f}.",
+                f" {c.get('curriculum_seconds', 0):,.0f},"
+                f" {baseline_runs.removesuffix(' runs')} {c.get('vanilla_seconds', 0):,.0f}.",
                 "",
             ]
             done = [p for p in env["policies"] if p["status"] == "done"]
@@ -455,21 +464,75 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
                     + (": more training made it worse there." if worse * 2 > len(rows) else ".")
                 ]
                 seeds = [r["seed"] for r in rows]
+                baselines = [("vanilla V (t)", "vanilla"), ("vanilla (t + design cost)", "vanilla_design_cost")]
+                if all("domain_randomization" in r for r in rows):
+                    baselines.append(("domain randomization D (t)", "domain_randomization"))
                 lines += [
-                    "| seed | vanilla V (t) | vanilla (t + design cost) | "
+                    "| seed | "
+                    + " | ".join(label for label, _ in baselines)
+                    + " | "
                     + " | ".join(f"C: {p['policy']}" for p in done)
                     + " |",
-                    "|---:|---:|---:|" + "---:|" * len(done),
+                    "|---:|" + "---:|" * (len(baselines) + len(done)),
                 ]
                 for i, s in enumerate(seeds):
                     r0 = done[0]["per_seed"][i]
                     lines.append(
-                        f"| {s} | {r0['vanilla']:.1f} | {r0['vanilla_design_cost']:.1f} | "
+                        f"| {s} | "
+                        + " | ".join(f"{r0[kind]:.1f}" for _, kind in baselines)
+                        + " | "
                         + " | ".join(f"{p['per_seed'][i]['curriculum']:.1f}" for p in done)
                         + " |"
                     )
                 lines.append("")
     return "\n".join(lines).rstrip() + "\n"
+
+
+_DR = "vs_domain_randomization"
+
+_SYMBOL = {"vs_vanilla": "V", "vs_vanilla_design_cost": "V", _DR: "D"}
+"""How the tables name the run a curriculum is compared with."""
+
+
+def _policy_table(envs: list[Mapping[str, Any]], figures: Mapping[str, list[dict]], against: str) -> list[str]:
+    """One comparison's table: every policy of every environment, with its interval, P(C > ·), seeds won and p."""
+    b = _SYMBOL[against]
+    lines = [
+        f"## Every policy {AGAINST[against]}",
+        "",
+        f"| environment | policy | C − {b} | I | P(C > {b}) | seeds won | p | p (Holm) |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for env in envs:
+        by_policy = {q["policy"]: q for q in figures[env["name"]]}
+        for p in env["policies"]:
+            q = by_policy.get(p["policy"])
+            if q is None:
+                lines.append(f"| {env['name']} | {p['policy']} | *{p['status']}* |" + " |" * 5)
+            elif q["duplicate_of"]:
+                lines.append(
+                    f"| {env['name']} | {p['policy']} | *the same runs as {q['duplicate_of']}, seed for seed:"
+                    " not counted as a policy* |" + " |" * 5
+                )
+            elif against not in q:
+                lines.append(f"| {env['name']} | {p['policy']} | *not trained in this run* |" + " |" * 5)
+            else:
+                c = q[against]
+                lines.append(
+                    f"| {env['name']} | {p['policy']} | "
+                    + " | ".join(
+                        [
+                            _est(c["gain"], signed=True),
+                            _improvement(c),
+                            _est(c["probability_of_improvement"], digits=2),
+                            f"{c['seeds_won']} of {c['seeds']}",
+                            f"{c['p_value']:.3f}",
+                            f"{q['p_adjusted'][against]:.3f}",
+                        ]
+                    )
+                    + " |"
+                )
+    return [*lines, "", NO_INTERVAL_KEY, ""]
 
 
 _ORDERING_WORDS = {

@@ -1,6 +1,7 @@
 """The Study page: a study's report (``python -m engine study``), as ``docs/study.md`` shows it, with a forest plot.
 
-View in the URL: ``?report=<path of a report the server holds>&against=vs_vanilla|vs_vanilla_design_cost``.
+View in the URL: ``?report=<path of a report the server holds>&against=<comparison>``, one of
+``vs_vanilla``, ``vs_vanilla_design_cost`` and ``vs_domain_randomization`` (where the study trained it).
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ import streamlit as st
 
 from dashboard.common import chart, copy_link, get_store, query_value, require_router, set_query
 from dashboard.results_view import AGAINST
-from dashboard.study_view import ROOT, compare_links, find_reports, policy_forest
+from dashboard.study_view import ROOT, compare_links, find_reports, policy_forest, report_comparisons
 from engine.study_report import read_report, to_markdown
 
 require_router()
@@ -49,18 +50,20 @@ wanted = query_value("report", "", str)
 choice = st.selectbox(
     "Report", list(reports), index=list(reports).index(wanted) if wanted in reports else 0, key="study_report"
 )
+rep = reports[choice]
+held = report_comparisons(rep)
+wanted_against = query_value("against", "vs_vanilla", str)
+if st.session_state.get("study_against", held[0]) not in held:  # a report without that baseline is chosen
+    del st.session_state["study_against"]
 against = st.radio(
     "Against",
-    list(AGAINST),
-    index=list(AGAINST).index(query_value("against", "vs_vanilla", str))
-    if query_value("against", "vs_vanilla", str) in AGAINST
-    else 0,
+    held,
+    index=held.index(wanted_against) if wanted_against in held else 0,
     format_func=AGAINST.get,
     horizontal=True,
     key="study_against",
 )
 set_query(report=choice, against=against)
-rep = reports[choice]
 st.subheader("Every policy, scale-free")
 chart(policy_forest(rep, against), "study_forest")
 names = {e["id"]: e["name"] for e in get_store().experiments() if e["status"] == "done"}

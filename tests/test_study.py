@@ -91,6 +91,11 @@ def test_a_study_runs_every_environment_and_policy_and_reports_each(finished_stu
                     for seed in (0, 1, 2)
                 ]
                 assert pol["vs_vanilla"]["gain"]["value"] == pytest.approx(np.mean(gains))
+                against_dr = [
+                    runs[(seed, "curriculum")]["eval_reward"] - runs[(seed, "domain_randomization")]["eval_reward"]
+                    for seed in (0, 1, 2)
+                ]
+                assert pol["vs_domain_randomization"]["gain"]["value"] == pytest.approx(np.mean(against_dr))
                 assert pol["vs_vanilla"]["gain"]["low"] <= np.mean(gains) <= pol["vs_vanilla"]["gain"]["high"]
                 assert all(runs[(seed, "curriculum")]["timesteps"] == env["t"] for seed in (0, 1, 2))
     # the cost line, from the store's own rows: every grid training and every evaluation, each once
@@ -105,8 +110,9 @@ def test_a_study_runs_every_environment_and_policy_and_reports_each(finished_stu
             assert env["cost"]["evaluation_steps"] == sum(evaluations.values()) > 0
     md = (folder / "report.md").read_text()
     assert "## Table 6.7 side by side" in md and "| pend | 1 | -200 | 1,024 | 3 | -1000.0 | -900.0 | +12.50 % |" in md
-    assert md.count("| acro |") == 3  # the side-by-side row and one per policy
+    assert md.count("| acro |") == 1 + 2 * 3  # the side-by-side row, and one per policy in each comparison's table
     assert "| 0 |" in md and "| 2 |" in md  # every seed listed
+    assert md.count("| seed | vanilla V (t) | vanilla (t + design cost) | domain randomization D (t) |") == 2
 
 
 def test_policies_at_one_budget_share_their_vanilla_runs(finished_study):
@@ -333,6 +339,21 @@ def test_the_study_page_shows_the_report_its_forest_and_links_to_compare(monkeyp
         if p["status"] == "done"
     ]
     assert panels[0]["y"] == panels[1]["y"] == done
+    assert at.radio(key="study_against").options == [
+        "vs vanilla (same t)",
+        "vs vanilla (t + design cost)",
+        "vs domain randomization (same t)",
+    ]
+    at.radio(key="study_against").set_value("vs_domain_randomization").run()
+    with Store(store) as s:
+        runs = s.runs(ids["Tiny study · pend · fixed"])
+    cur = [runs[(k, "curriculum")]["eval_reward"] for k in (0, 1, 2)]
+    dr = [runs[(k, "domain_randomization")]["eval_reward"] for k in (0, 1, 2)]
+    # P(C > D) by counting every pair of runs, ties half, from the stored rewards
+    counted = np.mean([(c > d) + 0.5 * (c == d) for c in cur for d in dr])
+    panels = traces(figure(at, "study_forest"), "scatter")
+    assert [len(p["y"]) for p in panels] == [4, 4]
+    assert panels[1]["x"][panels[1]["y"].index("pend · fixed")] == pytest.approx(counted)
     at.radio(key="study_against").set_value("vs_vanilla_design_cost").run()
     assert (
         at.query_params["against"] == ["vs_vanilla_design_cost"]
@@ -403,7 +424,7 @@ def test_the_committed_study_report_is_rebuilt_from_its_seeds_with_todays_rules(
     assert "**0 of 6** environments (none)" in md
 
 
-def per_seed_rows(gains: list[float], gains_dc: list[float]) -> list[dict]:
+def per_seed_rows(gains: list[float], gains_dc: list[float], gains_dr: list[float] | None = None) -> list[dict]:
     return [
         {
             "seed": i,
@@ -412,6 +433,7 @@ def per_seed_rows(gains: list[float], gains_dc: list[float]) -> list[dict]:
             "vanilla_design_cost": 100.0 + g - h,
             "timesteps": 1000,
             "design_cost": 500,
+            **({"domain_randomization": 100.0 + g - gains_dr[i]} if gains_dr else {}),
         }
         for i, (g, h) in enumerate(zip(gains, gains_dc, strict=True))
     ]
@@ -467,6 +489,31 @@ def test_the_bar_counts_a_win_only_after_holm_and_the_same_policy_at_t_plus_desi
     rep = synthetic_report({"small": per_seed_rows([x / 10 for x in up], up), "big": per_seed_rows(up, up)})
     row = next(line for line in study_report.to_markdown(rep).splitlines() if line.startswith("| synth | 1 |"))
     assert "| big |" in row and f"| {step_down([2 / 1024, 2 / 1024])[1]:.3f} |" in row
+
+
+def test_domain_randomization_gets_its_own_table_its_own_holm_family_and_its_own_line_in_the_bar():
+    up = [5.0 + i for i in range(10)]  # every seed gains: exact p = 2 / 1024
+    mixed = [5.0, -4.0, 6.0, -3.0, 2.0, -6.0, 1.0, 4.0, -2.0, 3.0]
+    # A beats vanilla and loses to D on no seed; B beats D on every seed and is level with vanilla
+    rep = synthetic_report({"A": per_seed_rows(up, up, mixed), "B": per_seed_rows(mixed, mixed, up)})
+    md = study_report.to_markdown(rep)
+    assert "## Every policy vs domain randomization (same t)" in md
+    assert "Some policy beats domain randomization at equal t (Holm-adjusted, gain above 0): **1 of 1** (synth)" in md
+    figures = {q["policy"]: q for q in study_report.policy_figures(rep["environments"][0])}
+    # two policies in D's family: Holm's step-down over its own two p-values, not over vanilla's
+    p_a, p_b = brute_sign_flip(mixed), brute_sign_flip(up)
+    assert figures["B"]["p_adjusted"]["vs_domain_randomization"] == pytest.approx(step_down([p_a, p_b])[1])
+    assert figures["B"]["wins"]["vs_domain_randomization"] and not figures["A"]["wins"]["vs_domain_randomization"]
+    table = md.split("## Every policy vs domain randomization (same t)")[1].split("##")[0]
+    assert f"| synth | B | {np.mean(up):+.1f} [" in table and "10 of 10" in table
+    # a study run before the baseline existed: no D table, no D line, and the page offers only vanilla
+    old = synthetic_report({"A": per_seed_rows(up, up)})
+    md = study_report.to_markdown(old)
+    assert "domain randomization" not in md
+    from dashboard.study_view import report_comparisons
+
+    assert report_comparisons(old) == ["vs_vanilla", "vs_vanilla_design_cost"]
+    assert report_comparisons(rep) == ["vs_vanilla", "vs_vanilla_design_cost", "vs_domain_randomization"]
 
 
 def simulated_target_share(spec, rollout: int) -> float:
