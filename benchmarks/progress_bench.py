@@ -39,7 +39,7 @@ from typing import Any
 import yaml
 
 from benchmarks.render_bench import command_line, replace_section
-from dashboard.progress import current_stage, overall_progress, planned_work, time_left
+from dashboard.progress import Shown, countdown, current_stage, overall_progress, planned_work, time_left
 from engine.estimates import Estimate
 from engine.pipeline import STAGES
 from engine.spec import ExperimentSpec
@@ -90,10 +90,18 @@ def _before_progress(progress: Sequence[Mapping[str, Any]]) -> float:
     return min(share / len(STAGES), 1.0)
 
 
-def estimates(progress: Sequence[Mapping[str, Any]], planned: Estimate, now: float) -> dict[str, Any]:
-    """Both estimators' time left and progress, from one poll's progress rows and plan."""
+def estimates(
+    progress: Sequence[Mapping[str, Any]], planned: Estimate, now: float, shown: Shown | None = None
+) -> dict[str, Any]:
+    """Both estimators' time left and progress, from one poll's progress rows and plan.
+
+    ``shown`` is what the previous poll showed (``dashboard.progress.countdown``, as the Runs page keeps it).
+    """
+    watched = countdown(progress, planned, shown, now)
     return {
-        "now": time_left(progress, planned, now),
+        "now": watched.seconds if watched else None,
+        "shown": watched,
+        "estimate now": time_left(progress, planned, now),
         "before": _before_time_left(progress, planned, now),
         "progress now": overall_progress(progress, "running", planned),
         "progress before": _before_progress(progress),
@@ -104,17 +112,17 @@ def replay(path: Path) -> dict[str, dict]:
     """A recorded benchmark's runs, both estimators computed again from each poll's rows and plan (``--replay``)."""
     recorded = json.loads(path.read_text())
     runs = recorded.get("runs", {"fresh store": recorded})
-    return {
-        name: run
-        | {
-            "polls": [
+    out = {}
+    for name, run in runs.items():
+        polls, shown = [], None
+        for p in run["polls"]:
+            polls.append(
                 {"t": p["t"], "rows": p["rows"], "planned": p["planned"]}
-                | estimates(p["rows"], Estimate(**p["planned"]), p["t"])
-                for p in run["polls"]
-            ]
-        }
-        for name, run in runs.items()
-    }
+                | estimates(p["rows"], Estimate(**p["planned"]), p["t"], shown)
+            )
+            shown = polls[-1]["shown"]
+        out[name] = run | {"polls": polls}
+    return out
 
 
 def record(poll: float, folder: Path, seeds: list[int]) -> dict[str, Any]:
@@ -142,8 +150,10 @@ def record(poll: float, folder: Path, seeds: list[int]) -> dict[str, Any]:
             progress = store.progress(exp_id)
             planned, _, _ = planned_work(store, spec, exp_id)
             now = time.time()
+            shown = polls[-1]["shown"] if polls else None
             polls.append(
-                {"t": now, "rows": progress, "planned": dataclasses.asdict(planned)} | estimates(progress, planned, now)
+                {"t": now, "rows": progress, "planned": dataclasses.asdict(planned)}
+                | estimates(progress, planned, now, shown)
             )
     ended = time.time()
     if proc.returncode != 0:

@@ -9,7 +9,7 @@ import json
 import math
 import time
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import pandas as pd
 
@@ -23,6 +23,9 @@ from engine.spec import ExperimentSpec
 from engine.store import Store, worked_seconds
 
 __all__ = [
+    "STALL_SECONDS",
+    "Shown",
+    "countdown",
     "current_stage",
     "elapsed",
     "experiment_rows",
@@ -275,6 +278,40 @@ def time_left(
     left = sum(paces[stage] * seconds for stage, seconds in stage_work_left(progress, planned).items())
     last = max(r["updated"] for r in progress)
     return max(left - max(now - last, 0.0), 0.0)
+
+
+class Shown(NamedTuple):
+    """A time left as a viewer was shown it (``countdown``): the seconds, when, and the latest report it read."""
+
+    seconds: float
+    at: float
+    report: float
+
+
+STALL_SECONDS = 60.0
+"""A run that reported nothing for this long is not progressing: its time left may rise once it reports again."""
+
+
+def countdown(
+    progress: Sequence[Mapping[str, Any]], planned: Estimate | None, shown: Shown | None, now: float | None = None
+) -> Shown | None:
+    """``time_left`` as a viewer watches it: it never rises while the run progresses.
+
+    ``shown`` is what this viewer was shown last (None at first). While reports keep coming
+    (none more than ``STALL_SECONDS`` apart), a higher estimate than the one shown, as when a
+    stage's own pace first replaces the plan's, holds the figure where it was until the
+    estimate comes down to it, instead of counting up. After a stall (a cancel and a Resume,
+    a queue behind another run) the estimate is shown as it is.
+    """
+    now = time.time() if now is None else now
+    left = time_left(progress, planned, now)
+    if left is None:
+        return None
+    last = max((r["updated"] for r in progress), default=now)
+    progressing = shown is not None and shown.report <= last <= shown.report + STALL_SECONDS
+    if progressing and now - last <= STALL_SECONDS:
+        left = min(left, shown.seconds)
+    return Shown(left, now, last)
 
 
 def status_grid(tasks: Sequence[Mapping[str, Any]], spec: ExperimentSpec) -> pd.DataFrame:

@@ -202,9 +202,20 @@ def machine_estimate(
     """``estimate`` at this machine's measured pace: the grid at ``rate`` (default ``measured_rate``),
     the curriculum and vanilla runs at ``measured_run_rate`` where the store has runs.
 
+    Before the store has runs, they go at the grid's rate where one trainer trains both; where
+    the grid is batched and the runs are SB3's (the default), a batched grid's pace says nothing
+    of theirs (it was 9-19x as fast per core), so they go at ``ROUGH_STEPS_PER_SECOND``, labelled.
+
     Returns (estimate, the grid's rate, the runs' rate or None where they go at the grid's)."""
     rate = rate or measured_rate(store, spec.environment, spec.algorithm)
     runs = measured_run_rate(store, spec.environment, spec.algorithm)
+    if runs is None and spec.resolved_trainer() != spec.resolved_run_trainer():
+        runs = Rate(
+            ROUGH_STEPS_PER_SECOND,
+            f"a rough default of {ROUGH_STEPS_PER_SECOND:,.0f} steps/s: no {spec.environment} run is stored yet,"
+            f" and the {spec.resolved_trainer()} grid's pace is not the {spec.resolved_run_trainer()} runs'",
+            False,
+        )
     speed = None if runs is None else runs.steps_per_second
     return estimate(spec, rate.steps_per_second, reused=reused, run_steps_per_second=speed), rate, runs
 

@@ -15,7 +15,7 @@ from dashboard.common import copy_link, get_store, pick_experiment, require_rout
 from dashboard.formatting import format_compact, format_duration, plain
 from dashboard.launching import cancel, resume, serve_queue
 from dashboard.live import show_live_curves
-from dashboard.progress import current_stage, elapsed, planned_work, stage_rows, status_grid, time_left
+from dashboard.progress import countdown, current_stage, elapsed, planned_work, stage_rows, status_grid
 from dashboard.results_view import design_cost_table, design_cost_text
 from engine.comparison import DESIGN_COST_PARTS, current_summary
 from engine.errors import SpecError
@@ -86,12 +86,19 @@ def show_live(experiment_id: int, first_status: str) -> None:
     if status == "done":
         left_col.metric("Took", format_duration(elapsed(progress)))
     else:
-        left = time_left(progress, planned) if status in ("queued", "running") else None
+        left = None
+        if status in ("queued", "running"):  # what this viewer saw last: the figure never rises while it runs
+            seen = f"runs.shown_left.{experiment_id}"
+            shown = countdown(progress, planned, st.session_state.get(seen))
+            st.session_state[seen] = shown
+            left = shown.seconds if shown else None
         left_col.metric(
             "Time left",
             format_duration(left),
             help="The work left at this run's own pace so far (seconds worked per step done, every stage "
-            f"weighted by its cost), counted down between reports; before that, at the pace {rate.source}",
+            f"weighted by its cost), counted down between reports; before that, at the pace {rate.source}. "
+            "While the run progresses it never rises: a slower pace than the one shown holds it until it "
+            "catches up.",
         )
 
     if status == "failed":

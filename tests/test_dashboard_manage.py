@@ -457,6 +457,44 @@ def test_time_left_prices_each_stage_at_its_own_pace():
     assert time_left(critical, planned, now=160.0) == pytest.approx(0.01 * 2 * 450 * 3 + 90.0)
 
 
+def test_the_time_left_a_viewer_watches_never_rises_while_the_run_reports():
+    """The plan of 82 s above, watched: the curriculum's first measured pace (3x the plan) would raise the
+    figure from 40 s to 105 s; while reports keep coming it holds instead, and after a stall it may rise."""
+    from dashboard.progress import STALL_SECONDS, countdown
+    from engine.estimates import Estimate
+
+    steps = {"grid": 4000, "evaluate": 2000, "curriculum": 1000, "vanilla": 3000}
+    seconds = {"grid": 40.0, "evaluate": 2.0, "curriculum": 10.0, "vanilla": 30.0}
+    planned = Estimate(2, 4, 8, 16, steps, seconds, 2)
+    done = [
+        {"stage": "grid", "done": 4, "total": 4, "steps_done": 4000, "steps_total": 4000, "worked": 80.0},
+        {"stage": "evaluate", "done": 8, "total": 8, "steps_done": 2000, "steps_total": 2000, "worked": 2.0},
+        {"stage": "plan", "done": 1, "total": 1, "steps_done": 0, "steps_total": 0, "worked": 0.0},
+    ]
+    row = {"stage": "curriculum", "done": 0, "total": 2, "steps_total": 1000, "started": 100.0}
+
+    def at(report: float, steps_done: int, worked: float) -> list[dict]:
+        return [{**r, "started": 100.0, "updated": report} for r in done] + [
+            {**row, "steps_done": steps_done, "worked": worked, "updated": report}
+        ]
+
+    first = countdown(at(160.0, 0, 0.5), planned, None, now=160.0)
+    assert first.seconds == pytest.approx(10.0 + 30.0), "the runs not measured yet go as planned"
+    assert time_left(at(165.0, 500, 15.0), planned, now=165.0) == pytest.approx(15.0 + 90.0)  # the new pace
+    held = countdown(at(165.0, 500, 15.0), planned, first, now=165.0)
+    assert held.seconds == pytest.approx(40.0), "it holds where it was instead of counting up"
+    assert countdown(at(165.0, 500, 15.0), planned, held, now=170.0).seconds == pytest.approx(40.0)
+    # the estimate comes down with the clock (105 s at 165 s is 35 s at 235 s): below the figure, it is shown
+    late = countdown(at(165.0, 500, 15.0), planned, held, now=235.0)
+    assert late.seconds == pytest.approx(35.0)
+    # a run that reported nothing for longer than STALL_SECONDS (a cancel, then a Resume) is shown as it is
+    resumed = 165.0 + STALL_SECONDS + 30.0
+    again = countdown(at(resumed, 500, 15.0), planned, late, now=resumed)
+    assert again.seconds == pytest.approx(105.0)
+    assert countdown(at(160.0, 0, 0.5), planned, None, now=160.0) == first
+    assert countdown(at(160.0, 0, 0.5), None, first, now=161.0) is None
+
+
 def test_spec_from_text_reads_yaml_and_json():
     assert spec_from_text('{"name": "x", "environment": "pendulum"}')["environment"] == "pendulum"
     assert spec_from_text(yaml.safe_dump(TINY_SPEC))["parameters"] == TINY_SPEC["parameters"]

@@ -6,7 +6,14 @@ import itertools
 
 import pytest
 
-from engine.estimates import EVALUATION_SPEEDUP, estimate, run_rate, stored_work
+from engine.estimates import (
+    EVALUATION_SPEEDUP,
+    ROUGH_STEPS_PER_SECOND,
+    estimate,
+    machine_estimate,
+    run_rate,
+    stored_work,
+)
 from engine.keys import training_key
 from engine.spec import ExperimentSpec
 from engine.store import Store, combo_key
@@ -70,3 +77,31 @@ def test_run_rate_counts_only_what_this_run_trained(tmp_path):
         rate = run_rate(store, spec, exp)
         assert rate.steps_per_second == pytest.approx(1024 / 8.0) and rate.measured
         assert "2 grid trainings" in rate.source
+
+
+def test_runs_without_a_stored_run_go_at_the_grids_pace_only_where_one_trainer_trains_both(tmp_path):
+    """A batched grid's pace is not an SB3 run's: runs go at the labelled rough default until one is stored."""
+    batched = ExperimentSpec.parse(TINY_SPEC)  # the default: a batched grid, SB3 runs
+    both_sb3 = ExperimentSpec.parse({**TINY_SPEC, "trainer": "sb3"})
+    assert (batched.resolved_trainer(), batched.resolved_run_trainer()) == ("batched", "sb3")
+    with Store(tmp_path) as store:
+        c = {"g": 10.0, "m": 1.0}
+        store.put_training(
+            training_key(batched, c, 0),
+            environment="pendulum",
+            combination=c,
+            algorithm="PPO",
+            seed=0,
+            timesteps=40_000,
+            curve=[[200, -1000.0]],
+            seconds=1.0,
+            model=b"m",
+        )  # fmt: skip: 40,000 steps/s, a batched grid's pace
+        cost, grid, runs = machine_estimate(store, batched)
+        assert grid.steps_per_second == pytest.approx(40_000.0)
+        assert runs is not None and runs.steps_per_second == ROUGH_STEPS_PER_SECOND and not runs.measured
+        assert "no pendulum run is stored yet" in runs.source
+        assert cost.seconds["vanilla"] == pytest.approx(cost.steps["vanilla"] / ROUGH_STEPS_PER_SECOND / cost.workers)
+        cost, _, runs = machine_estimate(store, both_sb3)
+        assert runs is None, "one trainer for the grid and the runs: the runs go at the grid's measured pace"
+        assert cost.seconds["vanilla"] == pytest.approx(cost.steps["vanilla"] / 40_000.0 / cost.workers)
