@@ -5,8 +5,9 @@ workers, a 3 × 2 Pendulum grid, 2 seeds), first on a fresh store, then with oth
 same store, and, every ``--poll`` seconds while each runs, reads the store as the Runs page
 does and computes, side by side:
 
-- **now**: ``dashboard.progress.time_left`` and ``overall_progress`` (each stage's work left at
-  its own measured pace, counted down between reports; env steps weighted by cost);
+- **now**: ``dashboard.progress.countdown`` and ``overall_progress`` (each stage's work left at
+  its own measured pace, counted down between reports, held where a rise is within 25 % of the
+  figure shown, as the Runs page shows it; env steps weighted by cost);
 - **before**: the estimator this one replaced (issue 21), kept below as ``_before_time_left``
   and ``_before_progress``: the current stage's jobs at its pace, later stages as planned,
   and progress as stages finished plus the current stage's share of jobs.
@@ -14,7 +15,8 @@ does and computes, side by side:
 Once the run has ended, the true time left at each poll is known. The table gives, at 10, 25,
 50 and 75 % of the run's wall time, each estimator's error (estimate − truth, in % of the
 truth) and its progress figure against the share of time elapsed; then how many polls the
-figure rose while the run was progressing and by how much at most. The goal (issue 21):
+figure rose while the run was progressing, by how much at most, and how many of those rises were
+within ``REVISION`` (25 %) of the figure before: jitter, which ``countdown`` holds. The goal (issue 21):
 within ±25 % from a quarter of the way on, and never counting up. Every poll is written to
 ``benchmarks/results/progress_polls.json``; ``--write docs/benchmarks.md`` records the table.
 ``--replay POLLS`` computes the estimators again on a recording, which is how an estimator is
@@ -39,7 +41,7 @@ from typing import Any
 import yaml
 
 from benchmarks.render_bench import command_line, replace_section
-from dashboard.progress import Shown, countdown, current_stage, overall_progress, planned_work, time_left
+from dashboard.progress import REVISION, Shown, countdown, current_stage, overall_progress, planned_work, time_left
 from engine.estimates import Estimate
 from engine.pipeline import STAGES
 from engine.spec import ExperimentSpec
@@ -187,8 +189,14 @@ def summarise(run: Mapping[str, Any]) -> dict:
         }
     for name in ("now", "before"):
         values = [p[name] for p in polls if p[name] is not None]
-        rises = [b - a for a, b in itertools.pairwise(values) if b > a + 0.5]
-        out["rises"][name] = {"count": len(rises), "largest": max(rises, default=0.0), "polls": len(values)}
+        pairs = [(a, b) for a, b in itertools.pairwise(values) if b > a + 0.5]
+        rises = [b - a for a, b in pairs]
+        out["rises"][name] = {
+            "count": len(rises),
+            "largest": max(rises, default=0.0),
+            "polls": len(values),
+            "within band": sum(b <= a * (1 + REVISION) for a, b in pairs),  # jitter, not a revision
+        }
     return out
 
 
@@ -211,7 +219,9 @@ def table(result: dict) -> str:
         f"Counted up (rose by more than 0.5 s from one poll to the next) while the run progressed: now "
         f"{rises['now']['count']} of {rises['now']['polls']} polls (largest +{rises['now']['largest']:.0f} s); "
         f"before {rises['before']['count']} of {rises['before']['polls']} (largest "
-        f"+{rises['before']['largest']:.0f} s).",
+        f"+{rises['before']['largest']:.0f} s). Of these, rises within {100 * REVISION:.0f} % of the figure "
+        f"before (jitter, which `countdown` holds; a larger rise is a revision, shown): now "
+        f"{rises['now']['within band']}, before {rises['before']['within band']}.",
     ]
     return "\n".join(lines)
 
@@ -251,7 +261,8 @@ def main(argv: list[str] | None = None) -> int:
             "Two real `engine run`s of one spec (a 3 × 2 Pendulum grid, 2 seeds, 2 workers), one after the "
             "other on one store: the first on a fresh store, the second with other seeds, so it reuses "
             f"nothing but starts from the first's measured throughput. The store was read every {args.poll:g} s "
-            'as the Runs page reads it. "Now" is `dashboard.progress.time_left` / `overall_progress`; '
+            'as the Runs page reads it. "Now" is `dashboard.progress.countdown` (the figure a viewer polling '
+            "that often is shown: `time_left`, a rise within 25 % of the figure shown held) / `overall_progress`; "
             '"before" is the estimator they replaced (the current stage\'s jobs at its pace, later stages as '
             "planned; progress by stages and jobs), kept in the benchmark. Error = (estimate − true time "
             "left) / true time left, at the poll nearest each point of the run's wall time. The estimator "

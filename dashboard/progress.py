@@ -23,6 +23,7 @@ from engine.spec import ExperimentSpec
 from engine.store import Store, worked_seconds
 
 __all__ = [
+    "REVISION",
     "STALL_SECONDS",
     "Shown",
     "countdown",
@@ -290,18 +291,24 @@ class Shown(NamedTuple):
 
 STALL_SECONDS = 60.0
 """A run that reported nothing for this long is not progressing: its time left may rise once it reports again."""
+REVISION = 0.25
+"""A rise of more than this share of the figure shown is a revision, shown as it is; a smaller one is held.
+
+The share is the accuracy goal's own band (±25 %): a rise inside it is the estimate's noise, one beyond
+it is news (a stage's first measured pace far off the plan's, as on a machine busy with other work)."""
 
 
 def countdown(
     progress: Sequence[Mapping[str, Any]], planned: Estimate | None, shown: Shown | None, now: float | None = None
 ) -> Shown | None:
-    """``time_left`` as a viewer watches it: it never rises while the run progresses.
+    """``time_left`` as a viewer watches it: it does not count up while the run progresses.
 
     ``shown`` is what this viewer was shown last (None at first). While reports keep coming
-    (none more than ``STALL_SECONDS`` apart), a higher estimate than the one shown, as when a
-    stage's own pace first replaces the plan's, holds the figure where it was until the
-    estimate comes down to it, instead of counting up. After a stall (a cancel and a Resume,
-    a queue behind another run) the estimate is shown as it is.
+    (none more than ``STALL_SECONDS`` apart), an estimate up to ``REVISION`` above the figure
+    shown holds the figure where it was until the estimate comes down to it, instead of counting
+    up. A larger rise is a revision (a stage's first measured pace far from the plan's), and
+    holding it would keep a figure known to be wrong: it is shown as it is. So is the estimate
+    after a stall (a cancel and a Resume, a queue behind another run).
     """
     now = time.time() if now is None else now
     left = time_left(progress, planned, now)
@@ -309,7 +316,7 @@ def countdown(
         return None
     last = max((r["updated"] for r in progress), default=now)
     progressing = shown is not None and shown.report <= last <= shown.report + STALL_SECONDS
-    if progressing and now - last <= STALL_SECONDS:
+    if progressing and now - last <= STALL_SECONDS and left <= shown.seconds * (1 + REVISION):
         left = min(left, shown.seconds)
     return Shown(left, now, last)
 

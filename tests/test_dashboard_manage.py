@@ -457,10 +457,11 @@ def test_time_left_prices_each_stage_at_its_own_pace():
     assert time_left(critical, planned, now=160.0) == pytest.approx(0.01 * 2 * 450 * 3 + 90.0)
 
 
-def test_the_time_left_a_viewer_watches_never_rises_while_the_run_reports():
-    """The plan of 82 s above, watched: the curriculum's first measured pace (3x the plan) would raise the
-    figure from 40 s to 105 s; while reports keep coming it holds instead, and after a stall it may rise."""
-    from dashboard.progress import STALL_SECONDS, countdown
+def test_the_time_left_a_viewer_watches_holds_small_rises_and_shows_revisions():
+    """The plan of 82 s above, watched after the grid and evaluation: the runs' 35 s of plan, 40 s shown.
+    The curriculum's first measured pace at 1.2x the plan would raise it to 42 s: within 25 %, so it holds;
+    at 3x it would be 105 s, a revision beyond 25 %, shown as it is. After a stall it is shown as it is."""
+    from dashboard.progress import REVISION, STALL_SECONDS, Shown, countdown
     from engine.estimates import Estimate
 
     steps = {"grid": 4000, "evaluate": 2000, "curriculum": 1000, "vanilla": 3000}
@@ -478,20 +479,24 @@ def test_the_time_left_a_viewer_watches_never_rises_while_the_run_reports():
             {**row, "steps_done": steps_done, "worked": worked, "updated": report}
         ]
 
+    assert REVISION == 0.25
     first = countdown(at(160.0, 0, 0.5), planned, None, now=160.0)
     assert first.seconds == pytest.approx(10.0 + 30.0), "the runs not measured yet go as planned"
-    assert time_left(at(165.0, 500, 15.0), planned, now=165.0) == pytest.approx(15.0 + 90.0)  # the new pace
-    held = countdown(at(165.0, 500, 15.0), planned, first, now=165.0)
-    assert held.seconds == pytest.approx(40.0), "it holds where it was instead of counting up"
-    assert countdown(at(165.0, 500, 15.0), planned, held, now=170.0).seconds == pytest.approx(40.0)
-    # the estimate comes down with the clock (105 s at 165 s is 35 s at 235 s): below the figure, it is shown
-    late = countdown(at(165.0, 500, 15.0), planned, held, now=235.0)
-    assert late.seconds == pytest.approx(35.0)
+    # 500 curriculum steps (5 s of plan) in 6 s worked: 1.2x, so 5 + 30 s of plan left take 42 s
+    assert time_left(at(165.0, 500, 6.0), planned, now=165.0) == pytest.approx(42.0)
+    held = countdown(at(165.0, 500, 6.0), planned, first, now=165.0)
+    assert held.seconds == pytest.approx(40.0), "a rise within 25 % holds where it was"
+    # 4 s later the estimate (42 - 4 = 38 s) is below the figure shown: it is shown
+    assert countdown(at(165.0, 500, 6.0), planned, held, now=169.0).seconds == pytest.approx(38.0)
+    # the same steps in 15 s worked: 3x, 105 s left, more than 25 % above 40 s: a revision, shown
+    revised = countdown(at(165.0, 500, 15.0), planned, first, now=165.0)
+    assert revised.seconds == pytest.approx(105.0)
     # a run that reported nothing for longer than STALL_SECONDS (a cancel, then a Resume) is shown as it is
+    # (600 steps, 6 s of plan, in 7.2 s worked: 1.2x, so 4 + 30 s of plan left take 40.8 s, within 25 % of 36 s)
+    seen = Shown(36.0, at=165.0, report=165.0)
+    assert countdown(at(175.0, 600, 7.2), planned, seen, now=175.0).seconds == pytest.approx(36.0)
     resumed = 165.0 + STALL_SECONDS + 30.0
-    again = countdown(at(resumed, 500, 15.0), planned, late, now=resumed)
-    assert again.seconds == pytest.approx(105.0)
-    assert countdown(at(160.0, 0, 0.5), planned, None, now=160.0) == first
+    assert countdown(at(resumed, 600, 7.2), planned, seen, now=resumed).seconds == pytest.approx(40.8)
     assert countdown(at(160.0, 0, 0.5), None, first, now=161.0) is None
 
 
