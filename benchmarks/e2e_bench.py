@@ -29,7 +29,7 @@ from typing import Any
 
 import yaml
 
-from benchmarks.render_bench import command_line, replace_section
+from benchmarks.render_bench import write_section
 from engine.pipeline import STAGES
 from engine.store import Store, worked_seconds
 from engine.study import StudySpec, expand
@@ -132,11 +132,7 @@ def main(argv: list[str] | None = None) -> int:
             "batched`, one after the other on this 2-core machine. Stage times are the store's working "
             "seconds per stage; the ratio is of total wall times."
         )
-        section = "\n".join(
-            [SECTION, "", "```", command_line("benchmarks.e2e_bench", argv), "```", "", protocol, "", text]
-        )
-        replace_section(args.write, SECTION, section)
-        print(f"recorded in {args.write}")
+        write_section(args.write, SECTION, "benchmarks.e2e_bench", argv, protocol, text)
     return 0
 
 

@@ -36,7 +36,7 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import seed as hypothesis_seed
 
-from benchmarks.render_bench import command_line, replace_section
+from benchmarks.render_bench import write_section
 from engine.spec import ExperimentSpec
 from engine.store import Store
 from tests.fixtures import fuzz
@@ -187,12 +187,8 @@ def main(argv: list[str] | None = None) -> int:
             f"The store was {'byte-identical afterwards' if unchanged else 'CHANGED'}; the whole run took "
             f"{elapsed:.0f} s on this machine. CI runs the same properties at 300 examples each."
         )
-        section = "\n".join(
-            [SECTION, "", "```", command_line("benchmarks.fuzz_bench", argv), "```", "", textwrap.fill(protocol, 100),
-             "", table, "", f"Failures: {len(failures)}." + "".join(f"\n- {f}" for f in failures[:20])]
-        )  # fmt: skip
-        replace_section(args.write, SECTION, section)
-        print(f"recorded in {args.write}")
+        failed = f"Failures: {len(failures)}." + "".join(f"\n- {f}" for f in failures[:20])
+        write_section(args.write, SECTION, "benchmarks.fuzz_bench", argv, textwrap.fill(protocol, 100), table, failed)
     return 0 if not failures and unchanged else 1
 
 

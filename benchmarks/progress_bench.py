@@ -40,7 +40,7 @@ from typing import Any
 
 import yaml
 
-from benchmarks.render_bench import command_line, replace_section
+from benchmarks.render_bench import write_section
 from dashboard.progress import REVISION, Shown, countdown, current_stage, overall_progress, planned_work, time_left
 from engine.estimates import Estimate
 from engine.pipeline import STAGES
@@ -268,12 +268,7 @@ def main(argv: list[str] | None = None) -> int:
             "left) / true time left, at the poll nearest each point of the run's wall time. The estimator "
             "was tuned by replaying two earlier recordings (`--replay`), not these runs."
         )
-        section = "\n".join(
-            [SECTION, "", "```", command_line("benchmarks.progress_bench", argv), "```", "",
-             textwrap.fill(protocol, 100), "", text]
-        )  # fmt: skip
-        replace_section(args.write, SECTION, section)
-        print(f"recorded in {args.write}")
+        write_section(args.write, SECTION, "benchmarks.progress_bench", argv, textwrap.fill(protocol, 100), text)
     return 0
 
 

@@ -112,6 +112,7 @@ __all__ = [
     "verdicts",
     "want",
     "write_docs",
+    "write_section",
 ]
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -832,11 +833,19 @@ def replace_section(path: Path, heading: str, section: str) -> None:
     text = path.read_text() if path.exists() else "# Benchmarks\n\n"
     pattern = re.compile(rf"^{re.escape(heading)}\n.*?(?=^## |\Z)", re.MULTILINE | re.DOTALL)
     if pattern.search(text):
-        text = pattern.sub(lambda _: section + "\n", text, count=1)
+        text = pattern.sub(lambda _: section.rstrip("\n") + "\n\n", text, count=1)
     else:
         text = text.rstrip("\n") + "\n\n" + section
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text.rstrip("\n") + "\n")
+
+
+def write_section(path: Path, heading: str, module: str, argv: list[str] | None, *parts: str) -> None:
+    """Record a benchmark in ``path`` under ``heading``: the command that ran ``module``, then ``parts``
+    (its protocol, tables, findings), each a paragraph; and say where it went."""
+    section = "\n\n".join([heading, f"```\n{command_line(module, argv)}\n```", *parts])
+    replace_section(path, heading, section)
+    print(f"recorded in {path}")
 
 
 def command_line(module: str, argv: list[str] | None) -> str:

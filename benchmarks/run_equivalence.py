@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from benchmarks.render_bench import command_line, replace_section
+from benchmarks.render_bench import write_section
 from benchmarks.trainer_equivalence import HALF_WIDTH_SHARE, random_return
 from engine.envs import get_family
 from engine.stats import format_figure, mean_interval
@@ -254,11 +254,7 @@ def main(argv: list[str] | None = None) -> int:
             "The rule: the interval includes 0 and its half-width is at most "
             f"{100 * HALF_WIDTH_SHARE:.0f} % of the scale (random policy to target)."
         )
-        section = "\n".join(
-            [SECTION, "", "```", command_line("benchmarks.run_equivalence", argv), "```", "", protocol, "", text]
-        )
-        replace_section(args.write, SECTION, section)
-        print(f"recorded in {args.write}")
+        write_section(args.write, SECTION, "benchmarks.run_equivalence", argv, protocol, text)
     return 0
 
 

@@ -456,16 +456,8 @@ class _Stages:
         """
         from engine.training import train_grid
 
-        # one job per training (sb3), or per batch (batched: one batch per worker, 128 agents at most)
         jobs = [self.train_job(s, c) for s, c in todo]
-        if self.spec.resolved_trainer() == "batched":
-            from engine.batched import MAX_BATCH, train_jobs
-
-            groups = split_even(list(range(len(jobs))), self.executor.workers, MAX_BATCH)
-            fn: Callable[[Any], Any] = train_jobs
-            payloads: list[Any] = [[jobs[j] for j in g] for g in groups]
-        else:
-            groups, fn, payloads = [[j] for j in range(len(jobs))], train_grid, jobs
+        groups, fn, payloads = self.batches(jobs, self.spec.resolved_trainer() == "batched", "train_jobs", train_grid)
 
         def started(i: int) -> None:
             tasks = [(todo[j][0], combo_key(self.combination(todo[j][1]))) for j in groups[i]]
@@ -504,6 +496,22 @@ class _Stages:
                     yield todo[j]
         finally:
             self.store.release([j.key for j in jobs], os.getpid())
+
+    def batches(
+        self, jobs: list[Any], batched: bool, batch: str, single: Callable[[Any], Any]
+    ) -> tuple[list[list[int]], Callable[[Any], Any], list[Any]]:
+        """How ``jobs`` go to the executor: (each payload's job indices, the function, the payloads).
+
+        One job per payload for ``single`` (sb3), or, ``batched``, one batch per worker for
+        ``engine.batched``'s function named ``batch`` (128 agents at most: ``batched.MAX_BATCH``),
+        split as evenly as the workers allow. Torch is imported only then.
+        """
+        if not batched:
+            return [[j] for j in range(len(jobs))], single, jobs
+        from engine import batched as module
+
+        groups = split_even(list(range(len(jobs))), self.executor.workers, module.MAX_BATCH)
+        return groups, getattr(module, batch), [[jobs[j] for j in g] for g in groups]
 
     def train_job(self, seed: int, combo: tuple):
         """The grid training of ``combo`` with ``seed``."""
@@ -752,14 +760,8 @@ class _Stages:
         One job per run (``trainer`` sb3), or per batch (batched: one batch per worker, 128 agents
         at most, as the grid). Their reports go to ``live``, under ``labels``, with ``budgets``.
         """
-        if self.spec.resolved_run_trainer() == "batched":
-            from engine.batched import MAX_BATCH, train_runs
-
-            groups = split_even(list(range(len(items))), self.executor.workers, MAX_BATCH)
-            fn: Callable[[Any], Any] = train_runs
-            payloads: list[Any] = [[items[j] for j in g] for g in groups]
-        else:
-            groups, fn, payloads = [[j] for j in range(len(items))], _sb3_run, items
+        batched = self.spec.resolved_run_trainer() == "batched"
+        groups, fn, payloads = self.batches(items, batched, "train_runs", _sb3_run)
         live.labels.update({i: [labels[j] for j in g] for i, g in enumerate(groups)})
         live.budgets.update({i: sum(budgets[j] for j in g) for i, g in enumerate(groups)})
         for i, result in self.executor.run(fn, payloads, should_stop=self.should_stop, on_report=live.report):

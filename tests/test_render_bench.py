@@ -117,6 +117,12 @@ def test_a_section_is_replaced_in_place_and_the_others_are_kept(tmp_path):
     )
     rb.replace_section(path, "## Three", "## Three\n\nthree\n")
     assert path.read_text().endswith("## Two\n\ntwo\n\n## Three\n\nthree\n")
+    # a benchmark's record: its command, then each part a paragraph, and a blank line before the next heading
+    rb.write_section(path, "## One", "benchmarks.x", ["--a", "b c"], "protocol", "| table |")
+    python = rb.command_line("benchmarks.x", []).split(" -m ")[0]
+    assert f"## One\n\n```\n{python} -m benchmarks.x --a 'b c'\n```\n\nprotocol\n\n| table |\n\n## Dashboard" in (
+        path.read_text()
+    )
 
 
 @pytest.mark.parametrize("argv", [["--pages", "graph,nope"], ["--pages", ","], ["--repeat", "0"]])
