@@ -35,7 +35,7 @@ run: $(VENV)/.installed
 	CURRIGRAPH_TEAM=$(TEAM) $(BIN)/streamlit run app.py --server.port $(PORT) --server.address $(ADDRESS)
 
 test: $(VENV)/.installed-dev $(CHROMIUM)
-	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup --durations=20
 
 lint: $(VENV)/.installed-dev
 	$(BIN)/ruff check .

@@ -57,6 +57,7 @@ def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source:
         }
         done_plans: dict[int, dict] | None = None
         cost = Counter()
+        trainers: Counter = Counter()  # what trained the curriculum and vanilla runs (older runs: sb3)
         for p in items:
             exp_id = store.find_experiment(p.spec.spec_hash)
             status = store.experiment(exp_id)["status"] if exp_id is not None else "not run"
@@ -71,6 +72,7 @@ def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source:
                     design_cost=summary["design_cost"]["mean"],
                 )
                 runs = store.runs(exp_id)
+                trainers.update(r.get("trainer", "sb3") for r in runs.values())
                 cost["curriculum_steps"] += sum(r["timesteps"] for (s, k), r in runs.items() if k == "curriculum")
                 cost["curriculum_seconds"] += sum(r["seconds"] for (s, k), r in runs.items() if k == "curriculum")
                 if done_plans is None:  # the design (ordering, paths, vanilla) is the same for every policy
@@ -97,6 +99,7 @@ def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source:
             done = next(e for e in row["policies"] if e["status"] == "done")
             cost["evaluation_steps"] = _evaluation_steps(done["per_seed"], first.mode, cost["grid_steps"])
             row["cost"] = {k: round(v, 1) for k, v in cost.items()}
+            row["run_trainers"] = sorted(trainers)
         envs.append(row)
     return {
         "format": REPORT_FORMAT,
@@ -444,6 +447,16 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
                     f"- Design cost per seed (mean): charged {charged:,.0f} env steps (its own grid and evaluations);"
                     f" read by its plan {read:,.0f} (every seed's grid and its own evaluations), {read / charged:.1f}×"
                     " as much. The t + design cost runs had the charged figure."
+                )
+            if env.get("run_trainers"):
+                lines.append(
+                    "- Curriculum and baseline runs trained by "
+                    + " and ".join(f"the {t} trainer" for t in env["run_trainers"])
+                    + (
+                        ' (its runs against SB3\'s: `docs/benchmarks.md`, "Batched runs against SB3 runs").'
+                        if "batched" in env["run_trainers"]
+                        else "."
+                    )
                 )
             lines += [
                 f"- Cost in env steps: grid {c.get('grid_steps', 0):,.0f},"

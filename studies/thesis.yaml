@@ -1,7 +1,7 @@
 # The thesis's Table 6.7, rerun: six environments, six curriculum policies, ten seeds.
 #
 #   python -m engine study studies/thesis.yaml --out docs/study.md             # scale 1: a cluster's work
-#   python -m engine study studies/thesis.yaml --scale 0.05 --out docs/study.md  # a quick look
+#   python -m engine study studies/thesis.yaml --scale 0.05 --out docs/study-scale-0.05.md  # a quick look
 #
 # The protocol was fixed before any curriculum run was looked at, and nothing in it was tuned on
 # the seeds it reports (0-9). Two changes came later, each said where it is made: pendulum's values,

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from engine import study as studies
 from engine import study_report
@@ -113,6 +114,9 @@ def test_a_study_runs_every_environment_and_policy_and_reports_each(finished_stu
     assert md.count("| acro |") == 1 + 2 * 3  # the side-by-side row, and one per policy in each comparison's table
     assert "| 0 |" in md and "| 2 |" in md  # every seed listed
     assert md.count("| seed | vanilla V (t) | vanilla (t + design cost) | domain randomization D (t) |") == 2
+    with Store(store) as s:  # the trainer each stored run names
+        trainers = {r["trainer"] for e in s.experiments() for r in s.runs(e["id"]).values()}
+    assert trainers == {"sb3"} and md.count("- Curriculum and baseline runs trained by the sb3 trainer.") == 2
 
 
 def test_policies_at_one_budget_share_their_vanilla_runs(finished_study):
@@ -387,10 +391,12 @@ def step_down(ps: list[float]) -> list[float]:
 
 
 def test_the_committed_study_report_is_rebuilt_from_its_seeds_with_todays_rules():
-    md = (ROOT / "docs" / "study.md").read_text()
-    rep = study_report.read_report(ROOT / "docs" / "study.json")
-    assert rep is not None and rep["study"] == "Thesis Table 6.7"
-    assert study_report.to_markdown(rep) == md, "docs/study.md is regenerated from docs/study.json"
+    for name in ("study", "study-scale-0.05"):  # at the thesis's budgets, and the first run at 5 % of them
+        rep = study_report.read_report(ROOT / "docs" / f"{name}.json")
+        assert rep is not None and rep["study"] == "Thesis Table 6.7"
+        assert study_report.to_markdown(rep) == (ROOT / "docs" / f"{name}.md").read_text(), f"docs/{name}.md"
+    md = (ROOT / "docs" / "study-scale-0.05.md").read_text()
+    rep = study_report.read_report(ROOT / "docs" / "study-scale-0.05.json")
     tuning = study_report.read_report(ROOT / "docs" / "study-tuning.json")
     assert study_report.to_markdown(tuning) == (ROOT / "docs" / "study-tuning.md").read_text()
     assert "the goal is" not in (ROOT / "docs" / "study-tuning.md").read_text(), "the thesis's goals, not its"
@@ -558,3 +564,17 @@ def test_the_thesis_study_file_says_what_its_budgets_give():
     for words in ("50 %", "37 %", "33 % (11 % with a warm start)", "1.13-1.15 t", "2.14 t", "ordering: per-seed"):
         assert words in text
     assert "at least half" not in text and "9/8 t" not in text and "as the thesis's did" not in text
+
+
+def test_the_studys_pendulum_target_is_out_of_reach_of_a_swing_up_controller():
+    """The energy bound (hand-derived in benchmarks.pendulum_reach) against a real controller on the product's env:
+    where the bound is positive a textbook swing-up reaches T from most starts; at the study's target it cannot."""
+    from benchmarks.pendulum_reach import bound, measure
+
+    study = yaml.safe_load((ROOT / "studies" / "thesis.yaml").read_text())["environments"]["pendulum"]
+    target = study["spec"]["target"]
+    assert bound(10.0, 1.0) == pytest.approx(32 - 30 + 6 * math.pi) and bound(target["g"], target["m"]) < 0
+    pairs = ((10.0, 1.0), (target["g"], target["m"]))
+    easy, hard = (measure({"g": [g], "m": [m]}, -200.0, episodes=40)[0] for g, m in pairs)
+    assert easy["above_target"] >= 0.5, "the controller swings Pendulum-v1 up: it is not why the target fails"
+    assert hard["above_target"] <= 0.1, "only starts already near upright reach T at the study's target"
