@@ -50,6 +50,10 @@ environments:
       with gSDE off (so the grid trains with the batched trainer) and 4 x 512-step rollouts. Values
       chosen on tuning seeds 100-102 (studies/pendulum-tuning.yaml, docs/study-tuning.md): the first
       set, g 6/10/14 and m 0.6/1/1.4, let vanilla reach T at t on seeds 0-9, against the rule.
+      Found after the scale-1 run began (benchmarks/pendulum_reach.py): this target cannot be swung up
+      from below by any controller, since Pendulum-v1 clips the speed at 8 rad/s and the torque at 2;
+      a textbook swing-up reaches T from 4 % of starts, those already near upright. The rule asked only
+      that vanilla fail; this row measures balancing from lucky starts, not learning a swing-up.
     spec: {trainer: batched, hyperparameters: {use_sde: false, n_steps: 512}, ordering: per-seed, target: {g: 18.0, m: 1.8}}
   lunar_lander:
     environment: lunar_lander
