@@ -72,9 +72,12 @@ if links:
     st.caption("Open an environment's experiments side by side, with their curves:")
     st.markdown(" · ".join(f"[{name}]({url})" for name, url in links.items()))
 source = Path(choice) if Path(choice).is_absolute() else ROOT / choice
-try:
-    stat = source.stat()
-    st.markdown(_markdown(str(source), stat.st_mtime, stat.st_size, rep))
-except OSError:  # gone since it was read
-    st.markdown(to_markdown(rep).split("\n", 1)[1])
+# Table 6.7 side by side has 19 columns: each wide table scrolls sideways in the page's width, not off the page
+st.html("<style>.st-key-study_text table { display: block; overflow-x: auto; max-width: 100%; }</style>")
+with st.container(key="study_text"):
+    try:
+        stat = source.stat()
+        st.markdown(_markdown(str(source), stat.st_mtime, stat.st_size, rep))
+    except OSError:  # gone since it was read
+        st.markdown(to_markdown(rep).split("\n", 1)[1])
 copy_link()

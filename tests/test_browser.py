@@ -264,3 +264,21 @@ def test_the_runs_page_shows_a_live_curve_that_grows_while_a_run_trains(page, tm
         finally:
             if run.poll() is None:
                 run.kill()
+
+
+def test_the_study_reports_wide_tables_scroll_within_the_page(page, tmp_path):
+    """Table 6.7 side by side (19 columns, the committed docs/study.json) is wider than the page's column at
+    1400 px: it scrolls sideways inside the column instead of running off the window, where no one can reach it."""
+    page.set_viewport_size({"width": 1400, "height": 1200})
+    with streamlit_server(ROOT / "app.py", tmp_path / "store", env={"CURRIGRAPH_NO_WORKER": "1"}) as url:
+        page.goto(f"{url}/study")
+        wait_until_idle(page)
+        table = page.locator("table", has_text="best policy").first
+        expect(table).to_contain_text("best policy", timeout=30_000)
+        box = table.evaluate("t => [t.getBoundingClientRect().right, t.scrollWidth, t.clientWidth]")
+        right, content, shown = box
+        assert right <= 1400, f"the table's right edge is at {right} px, past the 1400 px window"
+        assert content > shown, "the table is wider than the column: the test would pass for nothing otherwise"
+        table.evaluate("t => { t.scrollLeft = t.scrollWidth; }")
+        assert table.evaluate("t => t.scrollLeft") > 0, "its last columns are reached by scrolling it"
+        page.screenshot(path=str(SHOTS / "study_wide_table.png"), full_page=False)
