@@ -12,7 +12,7 @@ TEAM ?= $(CURRIGRAPH_TEAM)
 CHROMIUM := /usr/bin/chromium
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: run test check lint format bench bench-dashboard stats-bench coverage-bench fuzz-bench progress-bench savings batched-bench bench-e2e run-equivalence trainer-equivalence clean
+.PHONY: run test check lint format bench bench-dashboard stats-bench coverage-bench fuzz-bench progress-bench savings batched-bench bench-e2e run-equivalence trainer-equivalence pendulum-reach clean
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -76,6 +76,9 @@ run-equivalence: $(VENV)/.installed
 
 trainer-equivalence: $(VENV)/.installed
 	$(BIN)/python -m benchmarks.trainer_equivalence
+
+pendulum-reach: $(VENV)/.installed
+	$(BIN)/python -m benchmarks.pendulum_reach --write docs/benchmarks.md
 
 savings: $(VENV)/.installed
 	$(BIN)/python -m benchmarks.savings
