@@ -9,6 +9,7 @@ compute, so any executor can run them.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import sqlite3
 import sys
@@ -115,16 +116,84 @@ def run_experiment(
     ``address`` override the spec's ``executor`` and ``ray_address``.
     """
     own = executor is None
-    store.set_status(experiment_id, "running")
-    store.set_worker(experiment_id, os.getpid())
     try:
         if executor is None:
+            store.set_status(experiment_id, "running")
             executor = make_executor(workers, backend or spec.executor, address or spec.ray_address)
-        summary = _Stages(spec, store, experiment_id, executor, on_progress).all()
+        return run_experiments([(spec, experiment_id)], store, executor=executor, on_progress=on_progress)[0]
+    except (Cancelled, KeyboardInterrupt):
+        if own and executor is None:  # stopped before its executor started
+            store.set_status(experiment_id, "cancelled")
+        raise
+    except BaseException as err:
+        if own and executor is None:
+            import traceback
+
+            store.set_status(experiment_id, "failed", error="".join(traceback.format_exception(err))[-8000:])
+        raise
+    finally:
+        if own and executor is not None:
+            executor.close()
+
+
+def shares_batches(specs: list[ExperimentSpec]) -> bool:
+    """Whether these experiments' curriculum runs can train in one batch: batched runs of one environment,
+    algorithm, hyperparameters and n_envs (a study's policies of one environment)."""
+    keys = {
+        (
+            s.resolved_run_trainer(),
+            s.environment,
+            s.algorithm,
+            json.dumps(s.resolved_hyperparameters(), sort_keys=True, default=str),
+            s.resolved_n_envs(),
+        )
+        for s in specs
+    }
+    return len(keys) == 1 and next(iter(keys))[0] == "batched"
+
+
+def run_experiments(
+    experiments: list[tuple[ExperimentSpec, int]],
+    store: Store,
+    *,
+    executor: Executor,
+    on_progress: ProgressCallback | None = None,
+) -> list[dict]:
+    """Run (or resume) several stored experiments together on ``executor``; their summaries, in order.
+
+    Each runs its own stages up to its plans, one after the other. Where their curriculum runs
+    can share batches (``shares_batches``: a study's policies of one environment, with batched
+    runs), they then train together, one batch per worker for all of them, as a grid stage's
+    trainings do; otherwise each experiment's curriculum runs train on their own. Then each
+    finishes (vanilla runs, shared through their keys, and the comparison). An agent trains the
+    same whatever shares its batch, so the stored runs are those each experiment makes alone.
+
+    Every experiment's status becomes ``running``, then ``done``; on an error all that are not
+    done become ``failed`` with its text; on a cancel of any of them (or Ctrl-C), ``cancelled``.
+    """
+    stages = [_Stages(spec, store, experiment_id, executor, on_progress) for spec, experiment_id in experiments]
+    pid = os.getpid()
+    finished: list[dict] = []
+    try:
+        for st in stages:
+            store.set_status(st.id, "running")
+            store.set_worker(st.id, pid)
+        prepared = [st.prepare() for st in stages]
+        plans = [p[1] for p in prepared]
+        if len(stages) > 1 and shares_batches([st.spec for st in stages]):
+            _Stages.curricula(stages, plans)
+        else:
+            for st, pl in zip(stages, plans, strict=True):
+                _Stages.curricula([st], [pl])
+        for st, (needed, pl) in zip(stages, prepared, strict=True):
+            finished.append(st.finish(needed, pl))
+            store.set_status(st.id, "done")
+            with contextlib.suppress(sqlite3.Error, OSError):
+                store.set_worker(st.id, None)
     except (Cancelled, KeyboardInterrupt):  # a cancel request, Ctrl-C, or SIGTERM (which the CLI turns into one)
-        store.set_status(experiment_id, "cancelled")
-        if executor is not None:
-            executor.abort()
+        for st in stages[len(finished) :]:
+            store.set_status(st.id, "cancelled")
+        executor.abort()
         raise
     except BaseException as err:
         import traceback
@@ -132,18 +201,18 @@ def run_experiment(
         if is_disk_full(err):  # the reserve's room records why, and nothing half-written stays behind
             full = disk_full(store.root)
             store.release_reserve()
-            with contextlib.suppress(sqlite3.Error, OSError):
-                store.set_status(experiment_id, "failed", error=str(full))
+            for st in stages[len(finished) :]:
+                with contextlib.suppress(sqlite3.Error, OSError):
+                    store.set_status(st.id, "failed", error=str(full))
             raise full from err
-        store.set_status(experiment_id, "failed", error="".join(traceback.format_exception(err))[-8000:])
+        for st in stages[len(finished) :]:
+            store.set_status(st.id, "failed", error="".join(traceback.format_exception(err))[-8000:])
         raise
     finally:
-        if own and executor is not None:
-            executor.close()
-        with contextlib.suppress(sqlite3.Error, OSError):  # a full disk must not mask the error raised above
-            store.set_worker(experiment_id, None)
-    store.set_status(experiment_id, "done")
-    return summary
+        for st in stages[len(finished) :]:
+            with contextlib.suppress(sqlite3.Error, OSError):  # a full disk must not mask the error raised above
+                store.set_worker(st.id, None)
+    return finished
 
 
 def exported_curriculum(store: Store, experiment_id: int, seed: int | None = None):
@@ -245,6 +314,11 @@ class _LiveSteps:
         self.ended: set[int] = set()
         self._last = 0.0
 
+    def assign(self, labels: dict[int, list[str]], budgets: dict[int, int]) -> None:
+        """The jobs to come: each job index's labels (one per agent of a batch) and budget."""
+        self.labels.update(labels)
+        self.budgets.update(budgets)
+
     def report(self, index: int, payload: Any) -> None:
         if index in self.ended or not isinstance(payload, dict) or not isinstance(payload.get("steps"), int):
             return
@@ -296,6 +370,45 @@ class _LiveSteps:
         return max(max(left, default=0), 0)
 
 
+class _Fanout:
+    """One stage's live reports for several experiments whose runs share batches: each gets its own agents'.
+
+    ``run_jobs`` assigns each job index one ``(experiment, label)`` per agent, and a budget, as
+    to a ``_LiveSteps``; a batch's report goes to each experiment's ``_LiveSteps`` with that
+    experiment's agents' curves and its share of the steps (by agents).
+    """
+
+    def __init__(self, lives: list[_LiveSteps]) -> None:
+        self.lives = lives
+        self.labels: dict[int, list[tuple[int, str]]] = {}
+
+    def assign(self, labels: dict[int, list[tuple[int, str]]], budgets: dict[int, int]) -> None:
+        """Each job's agents as ``(experiment, label)``: each experiment gets its agents' labels and budget share."""
+        self.labels.update(labels)
+        for index, names in labels.items():
+            for k, live in enumerate(self.lives):
+                mine = [label for e, label in names if e == k]
+                if mine:
+                    live.assign({index: mine}, {index: round(budgets.get(index, 0) * len(mine) / len(names))})
+
+    def report(self, index: int, payload: Any) -> None:
+        names = self.labels.get(index, [])
+        if not names or not isinstance(payload, dict) or not isinstance(payload.get("steps"), int):
+            return
+        curve = payload.get("curve")
+        points = {0: curve} if isinstance(curve, list) else curve if isinstance(curve, dict) else {}
+        for k, live in enumerate(self.lives):
+            agents = [a for a, (e, _) in enumerate(names) if e == k]
+            if agents:
+                mine = {agents.index(a): p for a, p in points.items() if a in agents}
+                live.report(index, {"steps": payload["steps"] * len(agents) // len(names), "curve": mine})
+
+    def end(self, index: int) -> None:
+        for live in self.lives:
+            if index in live.labels:
+                live.end(index)
+
+
 class _Stages:
     """The stages of one stored experiment, each a method that does only what the store lacks.
 
@@ -330,6 +443,12 @@ class _Stages:
         return ev.final_episodes, ev.final_seed
 
     def all(self) -> dict:
+        needed, plans = self.prepare()
+        self.curriculum(plans)
+        return self.finish(needed, plans)
+
+    def prepare(self) -> tuple[dict[int, list[tuple[tuple, tuple]]], dict[int, planning.Plan]]:
+        """The stages up to the plans: the grid, its evaluations, each seed's plan; (needed evaluations, plans)."""
         from engine.check import drop_damaged
 
         drop_damaged(self.store, self.id, self.keys.values())  # recomputed below, as a missing row is
@@ -338,8 +457,10 @@ class _Stages:
         rewards = self.train_rewards()
         needed = self.needed_evaluations(rewards)
         self.evaluate(needed)
-        plans = self.plan(rewards)
-        self.curriculum(plans)
+        return needed, self.plan(rewards)
+
+    def finish(self, needed: dict[int, list[tuple[tuple, tuple]]], plans: dict[int, planning.Plan]) -> dict:
+        """The stages after the curriculum runs: the vanilla runs and the comparison; the summary."""
         design_cost = self.design_cost(needed, plans)
         self.vanilla(plans, design_cost)
         return self.compare(plans, design_cost)
@@ -718,41 +839,85 @@ class _Stages:
 
     def curriculum(self, plans: dict[int, planning.Plan]) -> None:
         """Train a fresh agent along each seed's path."""
+        _Stages.curricula([self], [plans])
+
+    @staticmethod
+    def curricula(stages: list[_Stages], plans: list[dict[int, planning.Plan]]) -> None:
+        """Train a fresh agent along each seed's path, for every experiment in ``stages`` at once.
+
+        Their runs go to the executor together (``stages[0].run_jobs``): with batched runs, one
+        batch per worker for all of them. Each experiment reports its own progress and live
+        curves, and each run is stored under its own experiment as it comes back.
+        """
+        states, items, labels, budgets, owner = [], [], [], [], []
+        for k, (st, pl) in enumerate(zip(stages, plans, strict=True)):
+            state = st.curriculum_state(pl)
+            states.append(state)
+            for i, s in enumerate(state["todo"]):
+                items.append((state["jobs"][i], None, None))
+                labels.append((k, f"seed {s}"))
+                budgets.append(state["upper"][s])
+                owner.append((k, i))
+        fan = _Fanout([state["live"] for state in states])
+        should_stop = (lambda: any(st.should_stop() for st in stages)) if len(stages) > 1 else None
+        for j, result in stages[0].run_jobs(items, fan, labels, budgets, should_stop=should_stop):
+            k, i = owner[j]
+            stages[k].store_curriculum(states[k], i, result)
+
+    def curriculum_state(self, plans: dict[int, planning.Plan]) -> dict[str, Any]:
+        """This experiment's curriculum runs to train, their jobs and budgets, and its progress so far."""
         runs = self.store.runs(self.id)
         todo = [s for s in self.seeds if (s, "curriculum") not in runs]
-        done = len(self.seeds) - len(todo)
         jobs = [self.curriculum_job(s, plans[s]) for s in todo]
-        steps_done = sum(runs[(s, "curriculum")]["timesteps"] for s in self.seeds if s not in todo)
         c = self.spec.curriculum  # the most a run can take: every phase to k, or B
         upper = {
             s: c.total_timesteps or len(plans[s].path) * c.phase_timesteps + jobs[i].initial_timesteps
             for i, s in enumerate(todo)
         }
-        steps_total = steps_done + sum(upper.values())
-        self.progress("curriculum", done, len(self.seeds), steps_done, steps_total)
-        live = _LiveSteps(
+        state: dict[str, Any] = {
+            "todo": todo,
+            "jobs": jobs,
+            "upper": upper,
+            "done": len(self.seeds) - len(todo),
+            "steps_done": sum(runs[(s, "curriculum")]["timesteps"] for s in self.seeds if s not in todo),
+        }
+        state["steps_total"] = state["steps_done"] + sum(upper.values())
+        self.progress("curriculum", state["done"], len(self.seeds), state["steps_done"], state["steps_total"])
+        state["live"] = _LiveSteps(
             lambda extra, critical: self.progress(
-                "curriculum", done, len(self.seeds), steps_done + extra, steps_total, critical=critical
+                "curriculum",
+                state["done"],
+                len(self.seeds),
+                state["steps_done"] + extra,
+                state["steps_total"],
+                critical=critical,
             ),
             {},
             store=self.store,
             experiment_id=self.id,
             stage="curriculum",
         )
-        items = [(job, None, None) for job in jobs]
-        for i, result in self.run_jobs(items, live, [f"seed {s}" for s in todo], [upper[s] for s in todo]):
-            s = todo[i]
-            run = _run_json(result, self.scored, self.spec.resolved_run_trainer(), phases=jobs[i].phases)
-            if result.model:
-                run.update(self.store.put_run_model(f"curriculum-{self.id}-{s}", result.model))
-            self.store.put_run(self.id, s, "curriculum", run)
-            done += 1
-            steps_done += result.timesteps
-            steps_total += result.timesteps - upper[s]
-            live.flush()
+        return state
+
+    def store_curriculum(self, state: dict[str, Any], i: int, result: Any) -> None:
+        """Store the curriculum run of ``state``'s ``i``-th seed to train, and count it in the progress."""
+        s = state["todo"][i]
+        run = _run_json(result, self.scored, self.spec.resolved_run_trainer(), phases=state["jobs"][i].phases)
+        if result.model:
+            run.update(self.store.put_run_model(f"curriculum-{self.id}-{s}", result.model))
+        self.store.put_run(self.id, s, "curriculum", run)
+        state["done"] += 1
+        state["steps_done"] += result.timesteps
+        state["steps_total"] += result.timesteps - state["upper"][s]
+        state["live"].flush()
 
     def run_jobs(
-        self, items: list[tuple[Any, int | None, Any]], live: _LiveSteps, labels: list[str], budgets: list[int]
+        self,
+        items: list[tuple[Any, int | None, Any]],
+        live: _LiveSteps | _Fanout,
+        labels: list[Any],
+        budgets: list[int],
+        should_stop: Callable[[], bool] | None = None,
     ) -> Iterator[tuple[int, Any]]:
         """Train curriculum runs (``(job, None, None)``) and vanilla runs (``(job, steps, randomize)``, as
         ``batched.RunJob``); yield (item index, result).
@@ -762,9 +927,12 @@ class _Stages:
         """
         batched = self.spec.resolved_run_trainer() == "batched"
         groups, fn, payloads = self.batches(items, batched, "train_runs", _sb3_run)
-        live.labels.update({i: [labels[j] for j in g] for i, g in enumerate(groups)})
-        live.budgets.update({i: sum(budgets[j] for j in g) for i, g in enumerate(groups)})
-        for i, result in self.executor.run(fn, payloads, should_stop=self.should_stop, on_report=live.report):
+        live.assign(
+            {i: [labels[j] for j in g] for i, g in enumerate(groups)},
+            {i: sum(budgets[j] for j in g) for i, g in enumerate(groups)},
+        )
+        stop = should_stop or self.should_stop
+        for i, result in self.executor.run(fn, payloads, should_stop=stop, on_report=live.report):
             live.end(i)
             yield from zip(groups[i], result if isinstance(result, list) else [result], strict=True)
 

@@ -245,30 +245,44 @@ def run_study(
     """Run (or resume) every planned experiment in order, on one executor; return their ids.
 
     Each experiment is found by its spec hash, so a second call resumes where a kill left
-    off, and finished experiments are not run again. Check every spec with
+    off, and finished experiments are not run again. An environment's policies whose curriculum
+    runs can share batches (``pipeline.shares_batches``: batched runs) run together, their
+    curriculum runs as one batch per worker; the others one after the other. Check every spec with
     ``pipeline.preflight`` first, as ``python -m engine study`` does before it opens the store.
     """
     from engine import lifecycle
     from engine.executors import make_executor
-    from engine.pipeline import run_experiment
+    from engine.pipeline import run_experiments, shares_batches
 
     ids: dict[tuple[str, str], int] = {}
     executor = None
     try:
-        for p in planned:
-            found = store.find_experiment(p.spec.spec_hash)
-            if found is not None and store.experiment(found)["status"] == "done":
-                ids[(p.environment, p.policy)] = found
-                if on_start:
-                    on_start(p, found, False)
+        for env_name in dict.fromkeys(p.environment for p in planned):
+            todo = []
+            for p in (p for p in planned if p.environment == env_name):
+                found = store.find_experiment(p.spec.spec_hash)
+                if found is not None and store.experiment(found)["status"] == "done":
+                    ids[(p.environment, p.policy)] = found
+                    if on_start:
+                        on_start(p, found, False)
+                else:
+                    todo.append(p)
+            if not todo:
                 continue
             if executor is None:
-                executor = make_executor(workers, backend or p.spec.executor, address or p.spec.ray_address)
-            exp_id, _, _ = lifecycle.start_run(store, p.spec.to_dict(), p.spec.spec_hash, os.getpid())
-            ids[(p.environment, p.policy)] = exp_id
-            if on_start:
-                on_start(p, exp_id, True)
-            run_experiment(p.spec, store, exp_id, executor=executor, on_progress=on_progress)
+                first = todo[0].spec
+                executor = make_executor(workers, backend or first.executor, address or first.ray_address)
+            # an environment's policies with batched runs train their curriculum runs as one batch per worker
+            groups = [todo] if shares_batches([p.spec for p in todo]) else [[p] for p in todo]
+            for group in groups:
+                started = []
+                for p in group:
+                    exp_id, _, _ = lifecycle.start_run(store, p.spec.to_dict(), p.spec.spec_hash, os.getpid())
+                    ids[(p.environment, p.policy)] = exp_id
+                    started.append((p.spec, exp_id))
+                    if on_start:
+                        on_start(p, exp_id, True)
+                run_experiments(started, store, executor=executor, on_progress=on_progress)
     finally:
         if executor is not None:
             executor.close()

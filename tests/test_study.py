@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 import yaml
 
+from engine import pipeline, study_report
 from engine import study as studies
-from engine import study_report
 from engine.cli import main
 from engine.errors import SpecError
 from engine.keys import grid_keys
@@ -183,6 +183,41 @@ def test_a_killed_study_resumes_and_redoes_nothing_it_finished(tmp_path):
     now = dict(db.execute("SELECT experiment_id || kind || seed, created FROM runs").fetchall())
     assert all(now[k] == t for k, t in runs.items()), "a finished run was run again"
     assert "1 of 1 environments done" in out
+
+
+def test_an_environments_policies_with_batched_runs_share_batches_and_store_what_each_makes_alone(tmp_path):
+    """Two policies' curriculum runs (fixed, and grid-matched from the grid model) train in one batch per worker:
+    each stored run is, to the bit, the run its experiment makes alone (``engine run`` of its spec, another store)."""
+    pend = TINY_STUDY["environments"]["pend"]
+    one = {**TINY_STUDY, "environments": {"pend": {**pend, "spec": {**pend["spec"], "trainer": "batched"}}}}
+    path, store = write_study(tmp_path, one), tmp_path / "store"
+    run_cli("study", str(path), "--store", str(store), "--workers", "2", "--out", str(tmp_path / "r.md"))
+    planned = studies.expand(studies.StudySpec.from_file(path), {})
+    assert pipeline.shares_batches([p.spec for p in planned])
+    with Store(store) as s:
+        together = {p.policy: s.runs(s.find_experiment(p.spec.spec_hash)) for p in planned}
+        assert all(e["status"] == "done" for e in s.experiments())
+    for p in planned:
+        alone = tmp_path / f"alone-{p.policy}"
+        (tmp_path / f"{p.policy}.json").write_text(json.dumps(p.spec.to_dict()))
+        run_cli("run", str(tmp_path / f"{p.policy}.json"), "--store", str(alone), "--workers", "2")
+        with Store(alone) as s:
+            own = s.runs(s.experiments()[0]["id"])
+        for seed in (0, 1, 2):
+            a, b = together[p.policy][(seed, "curriculum")], own[(seed, "curriculum")]
+            assert a["trainer"] == "batched"
+            for field in ("timesteps", "curve", "phase_starts", "eval_returns", "metrics"):
+                if field == "metrics":  # a rollout's fps is wall time: the rest of each row is the run's own
+                    a[field] = [{k: v for k, v in r.items() if k != "time/fps"} for r in a[field]]
+                    b[field] = [{k: v for k, v in r.items() if k != "time/fps"} for r in b[field]]
+                assert a[field] == b[field], (p.policy, seed, field)
+    fixed, warm = together["fixed"][(0, "curriculum")], together["warm"][(0, "curriculum")]
+    assert fixed["curve"] != warm["curve"], "two policies, two runs: not one run stored twice"
+    # together, not one after the other: the second policy's curriculum runs were stored before the first's vanilla
+    db = sqlite3.connect(store / "store.db")
+    (second_curricula,) = db.execute("SELECT max(created) FROM runs WHERE experiment_id = 2 AND kind = 'curriculum'")
+    (first_vanilla,) = db.execute("SELECT min(created) FROM runs WHERE experiment_id = 1 AND kind = 'vanilla'")
+    assert second_curricula[0] < first_vanilla[0]
 
 
 def test_scales_and_seed_counts_set_each_environments_budget_and_seeds():
