@@ -12,7 +12,7 @@ TEAM ?= $(CURRIGRAPH_TEAM)
 CHROMIUM := /usr/bin/chromium
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: run test check lint format bench bench-dashboard stats-bench coverage-bench fuzz-bench progress-bench savings batched-bench bench-e2e run-equivalence trainer-equivalence pendulum-reach clean
+.PHONY: run test check lint format bench bench-dashboard render-profile stats-bench coverage-bench fuzz-bench progress-bench savings batched-bench bench-e2e run-equivalence trainer-equivalence pendulum-reach clean
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -52,6 +52,9 @@ bench: $(VENV)/.installed
 
 bench-dashboard: $(VENV)/.installed-dev $(CHROMIUM)
 	$(BIN)/python -m benchmarks.render_bench --write docs/benchmarks.md
+
+render-profile: $(VENV)/.installed-dev $(CHROMIUM)
+	$(BIN)/python -m benchmarks.render_profile --write docs/benchmarks.md
 
 stats-bench: $(VENV)/.installed
 	$(BIN)/python -m benchmarks.stats_bench

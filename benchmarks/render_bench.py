@@ -387,15 +387,19 @@ class Session:
 
     It opens ``url`` and waits for its script run to finish (not for its content: a broken
     opening page still draws the sidebar). ``timeout`` bounds every wait, in seconds; ``name``
-    goes in front of what it logs.
+    goes in front of what it logs; ``init_scripts`` run in every frame before its own, after the probe.
     """
 
-    def __init__(self, context, url: str, timeout: float = 60.0, name: str = "session") -> None:
+    def __init__(
+        self, context, url: str, timeout: float = 60.0, name: str = "session", init_scripts: Sequence[str] = ()
+    ) -> None:
         self.timeout = timeout
         self.name = name
         self.tab = context.new_page()
         try:
             self.tab.add_init_script(probe_script(want("empty page")))
+            for script in init_scripts:
+                self.tab.add_init_script(script)
             self.tab.goto(url, timeout=timeout * 1000)
             self.tab.wait_for_function(SCRIPT_DONE, timeout=timeout * 1000)
             self.tab.wait_for_load_state("networkidle", timeout=timeout * 1000)  # every element's code fetched
@@ -454,14 +458,15 @@ def start_session(
     timeout: float = 60.0,
     name: str = "session",
     log: Callable[[str], None] = print,
+    init_scripts: Sequence[str] = (),
 ) -> tuple[Session, dict[tuple, str]]:
     """A session opened at ``url`` and taken round ``lap`` once, unmeasured: every element kind's code loaded.
 
     It first goes to the lap's last stop unless it opened there: a lap ends where it began.
     Returns the session and, by row, the URL where each measured stop's page change landed
-    (a first load of that URL shows the same view).
+    (a first load of that URL shows the same view). ``init_scripts`` as for ``Session``.
     """
-    session = Session(context, url, timeout, name)
+    session = Session(context, url, timeout, name, init_scripts)
     try:
         if urlsplit(session.url).path.strip("/") != lap[-1].path:
             session.round(lap[-1:], log)

@@ -131,3 +131,28 @@ def test_the_command_line_refuses_what_it_cannot_measure(argv, capsys):
         rb.main(argv)
     assert raised.value.code == 2
     assert "not allowed" in capsys.readouterr().err
+
+
+def test_the_render_profiles_pure_parts_hold(tmp_path):
+    """The profile's doctests; each part page reached from page A; its apps' scripts compile once filled in;
+    its wrapper logs a script run's start and end around the script's own work."""
+    import subprocess
+    import sys
+
+    from benchmarks import render_profile as rp
+
+    assert doctest.testmod(rp).failed == 0
+    lap = rp.parts_lap()
+    assert [s.path for s in lap[1::2]] == [""] * len(rp.PARTS) and all(s.row is None for s in lap[1::2])
+    assert [s.row[0] for s in lap[::2]] == [name for name, _ in rp.PARTS.values()]
+    compile(rp.PARTS_APP.replace("GRAPH_FILE", "'x'").replace("PARTS_SPEC", "{}"), "parts_app.py", "exec")
+    script, log = tmp_path / "slow.py", tmp_path / "runs.log"
+    script.write_text("import time\nopen(__file__ + '.at', 'w').write(repr(time.time()))\ntime.sleep(0.2)\n")
+    timed = rp.TIMED.replace("__RUNS_LOG__", repr(str(log))).replace("__APP__", repr(str(script)))
+    (tmp_path / "timed.py").write_text(timed)
+    subprocess.run([sys.executable, str(tmp_path / "timed.py")], check=True)
+    ((began, ended),) = rp.script_runs(log)
+    inside = float((tmp_path / "slow.py.at").read_text())
+    assert began <= inside <= ended and ended - began >= 0.2
+    nan = {"ready": float("nan")}
+    assert "| nan s |" in rp.table({"rows": [{"page": "p", "combinations": 256, "readings": [nan]}]})
