@@ -6,8 +6,9 @@ same store, and, every ``--poll`` seconds while each runs, reads the store as th
 does and computes, side by side:
 
 - **now**: ``dashboard.progress.countdown`` and ``overall_progress`` (each stage's work left at
-  its own measured pace, counted down between reports, held where a rise is within 25 % of the
-  figure shown, as the Runs page shows it; env steps weighted by cost);
+  its own measured pace, from its first report of steps and smoothed towards the plan's, counted
+  down between reports, held where a rise is within 25 % of the figure shown, as the Runs page
+  shows it; env steps weighted by cost);
 - **before**: the estimator this one replaced (issue 21), kept below as ``_before_time_left``
   and ``_before_progress``: the current stage's jobs at its pace, later stages as planned,
   and progress as stages finished plus the current stage's share of jobs.
@@ -102,6 +103,7 @@ def estimates(
     watched = countdown(progress, planned, shown, now)
     return {
         "now": watched.seconds if watched else None,
+        "rough now": bool(watched and watched.rough),
         "shown": watched,
         "estimate now": time_left(progress, planned, now),
         "before": _before_time_left(progress, planned, now),
@@ -116,15 +118,32 @@ def replay(path: Path) -> dict[str, dict]:
     runs = recorded.get("runs", {"fresh store": recorded})
     out = {}
     for name, run in runs.items():
-        polls, shown = [], None
+        polls, shown, marks = [], None, {}
         for p in run["polls"]:
+            rows = [_with_mark(r, marks) for r in p["rows"]]
             polls.append(
-                {"t": p["t"], "rows": p["rows"], "planned": p["planned"]}
-                | estimates(p["rows"], Estimate(**p["planned"]), p["t"], shown)
+                {"t": p["t"], "rows": rows, "planned": p["planned"]}
+                | estimates(rows, Estimate(**p["planned"]), p["t"], shown)
             )
             shown = polls[-1]["shown"]
         out[name] = run | {"polls": polls}
     return out
+
+
+def _with_mark(row: Mapping[str, Any], marks: dict[Any, Any]) -> dict[str, Any]:
+    """A recorded progress row with where its pace is measured from (schema 7's ``paced_worked`` and ``paced_steps``).
+
+    A recording made before the store kept them gets them as the pipeline sets them: the stage's
+    worked seconds and steps at the first poll that saw its steps grow (polls come oftener than reports).
+    """
+    if "paced_worked" in row:
+        return dict(row)
+    stage = row["stage"]
+    marks.setdefault(("opening", stage), row["steps_done"])
+    if stage not in marks and row["steps_done"] > marks[("opening", stage)] and row.get("worked") is not None:
+        marks[stage] = (row["worked"], row["steps_done"])
+    worked, steps = marks.get(stage, (None, None))
+    return dict(row) | {"paced_worked": worked, "paced_steps": steps}
 
 
 def record(poll: float, folder: Path, seeds: list[int]) -> dict[str, Any]:
@@ -188,14 +207,16 @@ def summarise(run: Mapping[str, Any]) -> dict:
             "progress before": nearest["progress before"],
         }
     for name in ("now", "before"):
-        values = [p[name] for p in polls if p[name] is not None]
-        pairs = [(a, b) for a, b in itertools.pairwise(values) if b > a + 0.5]
-        rises = [b - a for a, b in pairs]
+        shown = [(p[name], name == "now" and p.get("rough now", False)) for p in polls if p[name] is not None]
+        pairs = [(a, b, rough) for (a, rough), (b, _) in itertools.pairwise(shown) if b > a + 0.5]
+        rises = [b - a for a, b, _ in pairs]
         out["rises"][name] = {
             "count": len(rises),
             "largest": max(rises, default=0.0),
-            "polls": len(values),
-            "within band": sum(b <= a * (1 + REVISION) for a, b in pairs),  # jitter, not a revision
+            "polls": len(shown),
+            "within band": sum(b <= a * (1 + REVISION) for a, b, _ in pairs),  # jitter, not a revision
+            "from rough": sum(rough for _, _, rough in pairs),  # the figure before was shown as rough
+            "rough polls": sum(rough for _, rough in shown),
         }
     return out
 
@@ -221,7 +242,10 @@ def table(result: dict) -> str:
         f"before {rises['before']['count']} of {rises['before']['polls']} (largest "
         f"+{rises['before']['largest']:.0f} s). Of these, rises within {100 * REVISION:.0f} % of the figure "
         f"before (jitter, which `countdown` holds; a larger rise is a revision, shown): now "
-        f"{rises['now']['within band']}, before {rises['before']['within band']}.",
+        f"{rises['now']['within band']}, before {rises['before']['within band']}. Rises from a figure the "
+        f"page showed as rough (priced at a default pace, nothing of that work measured on this machine yet; "
+        f"{rises['now']['rough polls']} polls): {rises['now']['from rough']}; from a measured one: "
+        f"{rises['now']['count'] - rises['now']['from rough']}.",
     ]
     return "\n".join(lines)
 
@@ -262,11 +286,12 @@ def main(argv: list[str] | None = None) -> int:
             "other on one store: the first on a fresh store, the second with other seeds, so it reuses "
             f"nothing but starts from the first's measured throughput. The store was read every {args.poll:g} s "
             'as the Runs page reads it. "Now" is `dashboard.progress.countdown` (the figure a viewer polling '
-            "that often is shown: `time_left`, a rise within 25 % of the figure shown held) / `overall_progress`; "
+            "that often is shown: `time_left`, each stage's pace measured from its first report of steps and "
+            "smoothed towards the plan's, a rise within 25 % of the figure shown held) / `overall_progress`; "
             '"before" is the estimator they replaced (the current stage\'s jobs at its pace, later stages as '
             "planned; progress by stages and jobs), kept in the benchmark. Error = (estimate − true time "
             "left) / true time left, at the poll nearest each point of the run's wall time. The estimator "
-            "was tuned by replaying two earlier recordings (`--replay`), not these runs."
+            "was tuned by replaying earlier recordings (`--replay`), not these runs."
         )
         write_section(args.write, SECTION, "benchmarks.progress_bench", argv, textwrap.fill(protocol, 100), text)
     return 0

@@ -30,6 +30,7 @@ __all__ = [
     "current_stage",
     "elapsed",
     "experiment_rows",
+    "is_rough",
     "overall_progress",
     "planned_work",
     "stage_paces",
@@ -47,6 +48,10 @@ CALIBRATE_AFTER = 0.02
 """The share of a stage's planned work done, and ``CALIBRATE_AFTER_SECONDS`` worked on it, after which its
 own pace replaces the estimate's: before that, one slow process start would skew it."""
 CALIBRATE_AFTER_SECONDS = 3.0
+PRIOR_WORK = 3.0
+"""Seconds of planned work that the plan's pace counts as, measured: a stage's pace is (seconds worked +
+``PRIOR_WORK``) / (work done + ``PRIOR_WORK``), so its first seconds move the estimate a little and
+a long stage's own pace soon rules (the smoothing issue 21 asks for)."""
 
 
 def stage_work(progress: Sequence[Mapping[str, Any]], planned: Estimate) -> dict[str, tuple[float, float]]:
@@ -248,18 +253,55 @@ def stage_paces(progress: Sequence[Mapping[str, Any]], planned: Estimate) -> dic
 
     A stage that has done ``CALIBRATE_AFTER`` of its own work in ``CALIBRATE_AFTER_SECONDS``
     or more goes at its own measured pace, a cumulative ratio, so one fast or slow job moves it
-    little. A stage not measured yet takes the pace of a stage whose jobs train alike
+    little. It is measured from the stage's first report of steps in this session (``paced_worked``,
+    ``paced_steps``), where the store has it: the seconds before it were processes starting, a
+    cost the steps left do not pay again, and counting them read as a pace several times too slow
+    at a stage's first report. The measured pace is smoothed towards the plan's (``PRIOR_WORK``),
+    unless the plan priced the stage at a rough default (``Estimate.rough``).
+    A stage not measured yet takes the pace of a stage whose jobs train alike
     (``SAME_PACE``: curriculum and vanilla runs), else the plan's, which is the store's measured
     throughput of that kind of work. Not another kind's pace: a batched grid's first seconds are
     mostly process start, and runs train at another speed than the grid.
     """
     parts = stage_work(progress, planned)
-    worked = {r["stage"]: worked_seconds(r) for r in progress}
+    measured = _measured_paces(progress, planned, parts)
+    return {stage: measured.get(stage, measured.get(SAME_PACE.get(stage, ""), 1.0)) for stage in parts}
+
+
+def _measured_paces(
+    progress: Sequence[Mapping[str, Any]], planned: Estimate, parts: Mapping[str, tuple[float, float]]
+) -> dict[str, float]:
+    """The paces ``stage_paces`` measured: only the stages that have one of their own."""
+    by_stage = {r["stage"]: r for r in progress}
     measured = {}
     for stage, (done, total) in parts.items():
-        if done > 0 and worked.get(stage, 0.0) >= CALIBRATE_AFTER_SECONDS and done >= CALIBRATE_AFTER * total:
-            measured[stage] = worked[stage] / done
-    return {stage: measured.get(stage, measured.get(SAME_PACE.get(stage, ""), 1.0)) for stage in parts}
+        row = by_stage.get(stage)
+        if row is None:
+            continue
+        worked = worked_seconds(row)
+        if row.get("paced_worked") is not None and row.get("paced_steps") is not None:
+            # from this session's first report of steps on: the processes' start before it is paid already
+            steps = planned.steps.get(stage, 0)
+            cost = planned.seconds.get(stage, 0.0) / steps if steps else 0.0
+            done = cost * max(min(row["steps_done"], row["steps_total"] or row["steps_done"]) - row["paced_steps"], 0)
+            worked -= row["paced_worked"]
+        if done > 0 and worked >= CALIBRATE_AFTER_SECONDS and done >= CALIBRATE_AFTER * total:
+            prior = 0.0 if stage in planned.rough else PRIOR_WORK  # a rough default is nothing to lean on
+            measured[stage] = (worked + prior) / (done + prior)
+    return measured
+
+
+def is_rough(progress: Sequence[Mapping[str, Any]], planned: Estimate) -> bool:
+    """Whether the time left rests on a rough default: some stage with work left is priced at one
+    (``Estimate.rough``: this machine has measured nothing of its kind) and has no measured pace of its
+    own, or of a stage whose jobs train alike, yet. Such a figure may rise a lot once it is measured."""
+    parts = stage_work(progress, planned)
+    measured = _measured_paces(progress, planned, parts)
+    left = stage_work_left(progress, planned)
+    return any(
+        left.get(stage, 0.0) > 0 and stage not in measured and SAME_PACE.get(stage) not in measured
+        for stage in planned.rough
+    )
 
 
 def time_left(
@@ -282,11 +324,13 @@ def time_left(
 
 
 class Shown(NamedTuple):
-    """A time left as a viewer was shown it (``countdown``): the seconds, when, and the latest report it read."""
+    """A time left as a viewer was shown it (``countdown``): the seconds, when, the latest report it read,
+    and whether it rests on a rough default (``is_rough``), which the page says."""
 
     seconds: float
     at: float
     report: float
+    rough: bool = False
 
 
 STALL_SECONDS = 60.0
@@ -318,7 +362,7 @@ def countdown(
     progressing = shown is not None and shown.report <= last <= shown.report + STALL_SECONDS
     if progressing and now - last <= STALL_SECONDS and left <= shown.seconds * (1 + REVISION):
         left = min(left, shown.seconds)
-    return Shown(left, now, last)
+    return Shown(left, now, last, is_rough(progress, planned))
 
 
 def status_grid(tasks: Sequence[Mapping[str, Any]], spec: ExperimentSpec) -> pd.DataFrame:

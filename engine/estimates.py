@@ -6,6 +6,7 @@ Setup, Experiments and Runs pages show these figures.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from dataclasses import dataclass
@@ -105,6 +106,8 @@ class Estimate:
     """Grid trainings the store holds already: they cost nothing now (their steps still count as design cost)."""
     reused_evaluations: int = 0
     """Evaluations the store holds already."""
+    rough: tuple[str, ...] = ()
+    """The stages priced at a rough default (``ROUGH_STEPS_PER_SECOND``): nothing of theirs is measured here yet."""
 
     @property
     def total_steps(self) -> int:
@@ -206,6 +209,8 @@ def machine_estimate(
     the grid is batched and the runs are SB3's (the default), a batched grid's pace says nothing
     of theirs (it was 9-19x as fast per core), so they go at ``ROUGH_STEPS_PER_SECOND``, labelled.
 
+    The estimate's ``rough`` names the stages priced at a rough default, with no measurement behind them.
+
     Returns (estimate, the grid's rate, the runs' rate or None where they go at the grid's)."""
     rate = rate or measured_rate(store, spec.environment, spec.algorithm)
     runs = measured_run_rate(store, spec.environment, spec.algorithm)
@@ -217,7 +222,11 @@ def machine_estimate(
             False,
         )
     speed = None if runs is None else runs.steps_per_second
-    return estimate(spec, rate.steps_per_second, reused=reused, run_steps_per_second=speed), rate, runs
+    planned = estimate(spec, rate.steps_per_second, reused=reused, run_steps_per_second=speed)
+    rough = [] if rate.measured else ["grid", "evaluate"]
+    if not (rate.measured if runs is None else runs.measured):
+        rough += ["curriculum", "vanilla"]
+    return dataclasses.replace(planned, rough=tuple(rough)), rate, runs
 
 
 def _rollout(spec: ExperimentSpec) -> int:

@@ -431,6 +431,8 @@ class _Stages:
         self.on_progress = on_progress
         self._last_heartbeat = time.monotonic()
         self._clock: dict[str, tuple[float, float]] = {}  # stage: (seconds worked before, this session's start)
+        self._opening: dict[str, int] = {}  # stage: its steps done at this session's first report
+        self._paced: dict[str, tuple[float, int]] = {}  # stage: (seconds worked, steps done) at its first steps
         self.names = spec.names
         self.combos = planning.combinations(spec.parameters)
         self.seeds = list(spec.seeds)
@@ -476,7 +478,13 @@ class _Stages:
             before = {r["stage"]: r for r in self.store.progress(self.id)}.get(stage)
             worked = 0.0 if before is None else worked_seconds(before)
             self._clock[stage] = (worked, time.monotonic())
+            self._opening[stage] = steps_done
         base, since = self._clock[stage]
+        worked = base + time.monotonic() - since
+        # the pace is measured from this session's first report of steps: what came before it was processes
+        # starting and models being built, which the steps left do not pay again
+        if stage not in self._paced and steps_done > self._opening[stage]:
+            self._paced[stage] = (worked, steps_done)
         self.store.set_progress(
             self.id,
             stage,
@@ -484,8 +492,9 @@ class _Stages:
             total,
             steps_done,
             steps_total,
-            worked=base + time.monotonic() - since,
+            worked=worked,
             critical=critical,
+            paced=self._paced.get(stage),
         )
         if self.on_progress is not None:
             self.on_progress(Progress(stage, done, total, steps_done, steps_total))

@@ -12,13 +12,15 @@ import sqlite3
 
 __all__ = ["MIGRATIONS", "SCHEMA", "SCHEMA_VERSION"]
 
-SCHEMA_VERSION = 6
+SCHEMA_VERSION = 7
 """Version 2 renamed the run charged with the design cost ``vanilla_full_cost`` -> ``vanilla_design_cost``;
 version 3 keeps each model file's SHA-256 in its training row; version 4 adds leases; version 5 keeps each
 stage's working seconds (``progress.worked``), which a pause between a cancel and a resume does not add to,
 and the steps its longest unfinished job has left (``progress.critical``); and the ``live`` table, the curves
 of the jobs in flight; version 6 keeps each grid training's training metrics (``trainings.metrics``), one row
-per update, as SB3's logger records them."""
+per update, as SB3's logger records them; version 7 keeps where a stage's measured pace starts in this session
+(``progress.paced_worked``, ``progress.paced_steps``: its working seconds and steps at its first report of steps),
+so a process's start is not read as the pace of its training."""
 
 SCHEMA = """
 CREATE TABLE experiments (
@@ -45,6 +47,8 @@ CREATE TABLE progress (
     updated REAL NOT NULL,
     worked REAL,
     critical INTEGER,
+    paced_worked REAL,
+    paced_steps INTEGER,
     PRIMARY KEY (experiment_id, stage)
 );
 CREATE TABLE tasks (
@@ -166,5 +170,22 @@ def _to_version_6(db: sqlite3.Connection) -> None:
         db.execute("ALTER TABLE trainings ADD COLUMN metrics TEXT")
 
 
-MIGRATIONS = {1: _to_version_2, 2: _to_version_3, 3: _to_version_4, 4: _to_version_5, 5: _to_version_6}
+def _to_version_7(db: sqlite3.Connection) -> None:
+    """Where each stage's measured pace starts in this session; NULL in older rows, whose readers measure the
+    pace over all the stage's working seconds, as before."""
+    columns = {row[1] for row in db.execute("PRAGMA table_info(progress)")}
+    if "paced_worked" not in columns:
+        db.execute("ALTER TABLE progress ADD COLUMN paced_worked REAL")
+    if "paced_steps" not in columns:
+        db.execute("ALTER TABLE progress ADD COLUMN paced_steps INTEGER")
+
+
+MIGRATIONS = {
+    1: _to_version_2,
+    2: _to_version_3,
+    3: _to_version_4,
+    4: _to_version_5,
+    5: _to_version_6,
+    6: _to_version_7,
+}
 """From schema version N to N + 1, each run inside the one transaction that sets the new version."""

@@ -375,19 +375,24 @@ class Store:
         steps_total: int,
         worked: float | None = None,
         critical: int | None = None,
+        paced: tuple[float, int] | None = None,
     ) -> None:
         """Record how far a stage has come: jobs and env steps, the seconds spent working on it over every
-        session (``worked``), and the most steps any one of its unfinished jobs has left (``critical``)."""
+        session (``worked``), the most steps any one of its unfinished jobs has left (``critical``), and where
+        its pace is measured from in this session (``paced``: its worked seconds and steps done at its first
+        report of steps; None before it, so a process still starting is not taken for a slow training)."""
         now = time.time()
         self._db.execute(
             """INSERT INTO progress (experiment_id, stage, done, total, steps_done, steps_total, started, updated,
-                                     worked, critical)
-               VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)
+                                     worked, critical, paced_worked, paced_steps)
+               VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)
                ON CONFLICT (experiment_id, stage) DO UPDATE SET
                done = excluded.done, total = excluded.total, steps_done = excluded.steps_done,
                steps_total = excluded.steps_total, updated = excluded.updated,
-               worked = coalesce(excluded.worked, progress.worked), critical = excluded.critical""",
-            (experiment_id, stage, done, total, steps_done, steps_total, now, now, worked, critical),
+               worked = coalesce(excluded.worked, progress.worked), critical = excluded.critical,
+               paced_worked = excluded.paced_worked, paced_steps = excluded.paced_steps""",
+            (experiment_id, stage, done, total, steps_done, steps_total, now, now, worked, critical)
+            + (paced or (None, None)),
         )
 
     def progress(self, experiment_id: int) -> list[dict[str, Any]]:

@@ -86,19 +86,27 @@ def show_live(experiment_id: int, first_status: str) -> None:
     if status == "done":
         left_col.metric("Took", format_duration(elapsed(progress)))
     else:
-        left = None
-        if status in ("queued", "running"):  # what this viewer saw last: the figure never rises while it runs
+        left, rough = None, False
+        if status in ("queued", "running"):  # what this viewer saw last: small rises are held while it runs
             seen = f"runs.shown_left.{experiment_id}"
             shown = countdown(progress, planned, st.session_state.get(seen))
             st.session_state[seen] = shown
-            left = shown.seconds if shown else None
+            left, rough = (shown.seconds, shown.rough) if shown else (None, False)
+        why = (
+            f" Rough for now: the {' and '.join(filter(None, [', '.join(planned.rough[:-1]), planned.rough[-1]]))}"
+            " stages are priced at a default pace until "
+            f"this machine has measured some of that work, and the figure can rise a lot once it has."
+            if rough
+            else ""
+        )
         left_col.metric(
-            "Time left",
+            "Time left (rough)" if rough else "Time left",
             format_duration(left),
-            help="The work left at this run's own pace so far (seconds worked per step done, every stage "
-            f"weighted by its cost), counted down between reports; before that, at the pace {rate.source}. "
-            "While the run progresses it never rises: a slower pace than the one shown holds it until it "
-            "catches up.",
+            help="The work left at this run's own pace so far (each stage's seconds worked per step done since "
+            "its first report of steps, every stage weighted by its cost), counted down between reports; "
+            f"before that, at the pace {rate.source}. While the run progresses, a rise of up to 25 % holds "
+            "the figure until the estimate comes down to it; a larger one is a revision (a stage's first "
+            "measured pace far from the plan's) and is shown as it is." + why,
         )
 
     if status == "failed":

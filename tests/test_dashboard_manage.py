@@ -6,6 +6,7 @@ test starts a real worker that trains a tiny experiment to the end.
 
 from __future__ import annotations
 
+import os
 import re
 import shutil
 from pathlib import Path
@@ -357,6 +358,27 @@ def test_cancel_then_resume(finished_copy):
     assert store.experiment(queued)["status"] == "queued"
 
 
+def test_a_queued_runs_time_left_says_rough_until_the_store_has_measured_its_kind_of_work(store_dir, finished_copy):
+    """The finished tiny experiment's store has measured pendulum trainings and runs; an empty store has not."""
+    from engine.estimates import ROUGH_STEPS_PER_SECOND
+
+    fresh = store_dir.parent / "fresh"
+    with Store(fresh) as store:
+        waiting = store.create_experiment({**TINY_SPEC, "name": "first"}, "h6", status="queued")
+    os.environ["CURRIGRAPH_STORE"] = str(fresh)  # monkeypatched by store_dir: restored after the test
+    at = open_page("pages/runs.py", experiment=str(waiting))
+    (left,) = [m for m in at.metric if m.label.startswith("Time left")]
+    assert left.label == "Time left (rough)", left.label
+    assert "priced at a default pace" in left.help and f"{ROUGH_STEPS_PER_SECOND:,.0f} steps/s" in left.help
+    os.environ["CURRIGRAPH_STORE"] = str(finished_copy)
+    queued = Store(finished_copy).create_experiment(
+        {**TINY_SPEC, "name": "second", "seeds": [5]}, "h7", status="queued"
+    )
+    at = open_page("pages/runs.py", experiment=str(queued))
+    (left,) = [m for m in at.metric if m.label.startswith("Time left")]
+    assert left.label == "Time left" and "Rough" not in left.help
+
+
 def test_orphaned_run_can_be_resumed(finished_copy):
     store = Store(finished_copy)
     orphan = store.create_experiment({**TINY_SPEC, "name": "orphan"}, "h5", status="running")
@@ -391,7 +413,76 @@ def test_the_form_holds_every_spec_field(example):
 # --- estimates --------------------------------------------------------------------------
 
 
-def test_time_left_and_progress():
+@pytest.fixture
+def unsmoothed(monkeypatch):
+    """The hand-numbered paces below read a stage's measured pace as it is, without ``PRIOR_WORK``'s smoothing."""
+    monkeypatch.setattr("dashboard.progress.PRIOR_WORK", 0.0)
+
+
+def test_a_stages_pace_is_measured_from_its_first_steps_and_smoothed_towards_the_plan():
+    """Hand-numbered, the plan of 82 s below (curriculum 1,000 steps in 10 s, vanilla 30 s): the grid and evaluation
+    went as planned, and the curriculum's processes took 10 s to start before its first report of 100 steps."""
+    from dashboard.progress import PRIOR_WORK, stage_paces
+    from engine.estimates import Estimate
+
+    assert PRIOR_WORK == 3.0
+    steps = {"grid": 4000, "evaluate": 2000, "curriculum": 1000, "vanilla": 3000}
+    seconds = {"grid": 40.0, "evaluate": 2.0, "curriculum": 10.0, "vanilla": 30.0}
+    planned = Estimate(2, 4, 8, 16, steps, seconds, 2)
+    rows = [
+        {"stage": "grid", "done": 4, "total": 4, "steps_done": 4000, "steps_total": 4000, "worked": 40.0},
+        {"stage": "evaluate", "done": 8, "total": 8, "steps_done": 2000, "steps_total": 2000, "worked": 2.0},
+        {"stage": "plan", "done": 1, "total": 1, "steps_done": 0, "steps_total": 0, "worked": 0.0},
+    ]
+    rows = [{**r, "started": 100.0, "updated": 160.0, "paced_worked": 0.0, "paced_steps": 0} for r in rows]
+    started = {"stage": "curriculum", "done": 0, "total": 2, "steps_total": 1000, "started": 100.0, "updated": 160.0}
+    # 700 steps at 16 s worked; 600 of them (6 s of plan) in the 6 s since the first report: the plan's pace
+    marked = [*rows, {**started, "steps_done": 700, "worked": 16.0, "paced_worked": 10.0, "paced_steps": 100}]
+    assert stage_paces(marked, planned)["curriculum"] == pytest.approx(1.0)
+    assert time_left(marked, planned, now=160.0) == pytest.approx(3.0 + 30.0)
+    # a store of version 6 has no mark: the 10 s of start count, 16 s for 7 s of plan, smoothed (16 + 3) / (7 + 3)
+    unmarked = [*rows, {**started, "steps_done": 700, "worked": 16.0, "paced_worked": None, "paced_steps": None}]
+    assert time_left(unmarked, planned, now=160.0) == pytest.approx(1.9 * 33.0)
+    # 300 steps (3 s of plan) in 6 s since the first report: twice the plan, smoothed (6 + 3) / (3 + 3) = 1.5,
+    # so the 6 s of curriculum plan left (600 steps) and the vanilla's 30 s take 54 s
+    slow = [*rows, {**started, "steps_done": 400, "worked": 16.0, "paced_worked": 10.0, "paced_steps": 100}]
+    assert stage_paces(slow, planned)["vanilla"] == pytest.approx(1.5)
+    assert time_left(slow, planned, now=160.0) == pytest.approx(1.5 * 36.0)
+
+
+def test_a_time_left_priced_at_a_rough_default_says_so_until_that_work_is_measured():
+    """Hand-numbered, the plan of 82 s above with the runs priced at a rough default (``Estimate.rough``):
+    the figure is rough until the curriculum's pace is measured, and that pace is not smoothed towards the default."""
+    import dataclasses
+
+    from dashboard.progress import countdown, is_rough, stage_paces
+    from engine.estimates import Estimate
+
+    steps = {"grid": 4000, "evaluate": 2000, "curriculum": 1000, "vanilla": 3000}
+    seconds = {"grid": 40.0, "evaluate": 2.0, "curriculum": 10.0, "vanilla": 30.0}
+    planned = Estimate(2, 4, 8, 16, steps, seconds, 2, rough=("curriculum", "vanilla"))
+    rows = [
+        {"stage": "grid", "done": 4, "total": 4, "steps_done": 4000, "steps_total": 4000, "worked": 40.0},
+        {"stage": "evaluate", "done": 8, "total": 8, "steps_done": 2000, "steps_total": 2000, "worked": 2.0},
+        {"stage": "plan", "done": 1, "total": 1, "steps_done": 0, "steps_total": 0, "worked": 0.0},
+    ]
+    rows = [{**r, "started": 100.0, "updated": 160.0} for r in rows]
+    started = {"stage": "curriculum", "done": 0, "total": 2, "steps_total": 1000, "started": 100.0, "updated": 160.0}
+    waiting = [*rows, {**started, "steps_done": 0, "worked": 1.0}]
+    assert is_rough(waiting, planned) and countdown(waiting, planned, None, now=160.0).rough
+    assert not is_rough(waiting, dataclasses.replace(planned, rough=())), "a measured plan is not rough"
+    # 300 steps (3 s of plan) in 6 s since the first report: 2x, taken as it is, not (6 + 3) / (3 + 3)
+    measured = [*rows, {**started, "steps_done": 400, "worked": 16.0, "paced_worked": 10.0, "paced_steps": 100}]
+    assert stage_paces(measured, planned)["vanilla"] == pytest.approx(2.0)
+    assert not is_rough(measured, planned), "the vanilla runs take the curriculum's measured pace"
+    assert countdown(measured, planned, None, now=160.0) == (pytest.approx(2.0 * 36.0), 160.0, 160.0, False)
+    # a rough stage with no work left makes nothing rough: the grid's default once the grid is done
+    grid_rough = dataclasses.replace(planned, rough=("grid", "evaluate"))
+    assert not is_rough(waiting, grid_rough)
+    assert is_rough([], grid_rough), "before anything ran, the whole plan is the default"
+
+
+def test_time_left_and_progress(unsmoothed):
     """Hand-numbered: a plan of 82 s (grid 4,000 steps in 40 s, evaluation 2 s, curriculum 10 s, vanilla 30 s)."""
     from dashboard.progress import stage_rows, work
     from engine.estimates import Estimate
@@ -422,7 +513,7 @@ def test_time_left_and_progress():
     assert time_left(progress, None) is None
 
 
-def test_time_left_prices_each_stage_at_its_own_pace():
+def test_time_left_prices_each_stage_at_its_own_pace(unsmoothed):
     """Hand-numbered, the plan of 82 s above: the grid and evaluation went as planned, the curriculum runs
     at three times the plan (SB3 agents after a batched grid), and the vanilla runs, not started, train alike."""
     from dashboard.progress import stage_paces
@@ -457,7 +548,7 @@ def test_time_left_prices_each_stage_at_its_own_pace():
     assert time_left(critical, planned, now=160.0) == pytest.approx(0.01 * 2 * 450 * 3 + 90.0)
 
 
-def test_the_time_left_a_viewer_watches_holds_small_rises_and_shows_revisions():
+def test_the_time_left_a_viewer_watches_holds_small_rises_and_shows_revisions(unsmoothed):
     """The plan of 82 s above, watched after the grid and evaluation: the runs' 35 s of plan, 40 s shown.
     The curriculum's first measured pace at 1.2x the plan would raise it to 42 s: within 25 %, so it holds;
     at 3x it would be 105 s, a revision beyond 25 %, shown as it is. After a stall it is shown as it is."""

@@ -85,6 +85,8 @@ def test_runs_without_a_stored_run_go_at_the_grids_pace_only_where_one_trainer_t
     both_sb3 = ExperimentSpec.parse({**TINY_SPEC, "trainer": "sb3"})
     assert (batched.resolved_trainer(), batched.resolved_run_trainer()) == ("batched", "sb3")
     with Store(tmp_path) as store:
+        empty, _, _ = machine_estimate(store, batched)
+        assert empty.rough == ("grid", "evaluate", "curriculum", "vanilla"), "nothing measured: every stage rough"
         c = {"g": 10.0, "m": 1.0}
         store.put_training(
             training_key(batched, c, 0),
@@ -101,7 +103,9 @@ def test_runs_without_a_stored_run_go_at_the_grids_pace_only_where_one_trainer_t
         assert grid.steps_per_second == pytest.approx(40_000.0)
         assert runs is not None and runs.steps_per_second == ROUGH_STEPS_PER_SECOND and not runs.measured
         assert "no pendulum run is stored yet" in runs.source
+        assert cost.rough == ("curriculum", "vanilla"), "the grid's pace is measured, the runs' a default"
         assert cost.seconds["vanilla"] == pytest.approx(cost.steps["vanilla"] / ROUGH_STEPS_PER_SECOND / cost.workers)
         cost, _, runs = machine_estimate(store, both_sb3)
         assert runs is None, "one trainer for the grid and the runs: the runs go at the grid's measured pace"
+        assert cost.rough == ()
         assert cost.seconds["vanilla"] == pytest.approx(cost.steps["vanilla"] / 40_000.0 / cost.workers)

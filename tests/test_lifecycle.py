@@ -393,17 +393,26 @@ def test_steps_move_while_a_job_trains_and_a_pause_is_not_working_time(tmp_path)
     from engine.errors import StoreError
 
     seen: list[tuple[int, int]] = []
+    marks: set[tuple] = set()
     while proc.poll() is None:
         time.sleep(0.2)
         try:  # a store.db being made is empty at first: read it once it is a store
             with Store(store, create=False) as s:
                 if s.experiments():
-                    seen += [(r["done"], r["steps_done"]) for r in s.progress(1) if r["stage"] == "vanilla"]
+                    rows = [r for r in s.progress(1) if r["stage"] == "vanilla"]
+                    seen += [(r["done"], r["steps_done"]) for r in rows]
+                    marks |= {(r["paced_worked"], r["paced_steps"], r["steps_done"]) for r in rows}
         except StoreError:
             continue
     assert proc.returncode == 0, proc.stderr.read()
     moved = {done for done, steps in seen if any(d == done and st != steps for d, st in seen)}
     assert moved, f"the vanilla steps only moved when a job ended: {sorted(set(seen))}"
+    # the pace is measured from the stage's first report of steps: unknown before it, then fixed for the session
+    with Store(store) as s:
+        vanilla = next(r for r in s.progress(1) if r["stage"] == "vanilla")
+    assert 0 < vanilla["paced_steps"] < vanilla["steps_done"] and 0 < vanilla["paced_worked"] < vanilla["worked"]
+    assert {(w, p) for w, p, _ in marks if p is not None} == {(vanilla["paced_worked"], vanilla["paced_steps"])}
+    assert all(p is None for _, p, steps in marks if steps < vanilla["paced_steps"]), marks
     with Store(store) as s:  # as if the grid had been cancelled and resumed 1,000 s later
         grid = next(r for r in s.progress(1) if r["stage"] == "grid")
         s._db.execute("UPDATE progress SET started = started - 1000 WHERE experiment_id = 1 AND stage = 'grid'")

@@ -518,8 +518,10 @@ def test_a_version_4_store_gains_working_seconds_and_reads_its_old_progress_rows
     with Store(root) as s:
         (row,) = s.progress(exp)
         assert row["worked"] is None and row["critical"] is None and worked_seconds(row) == 30.0
-        s.set_progress(exp, "grid", 3, 4, 300, 400, worked=12.5, critical=100)
+        assert (row["paced_worked"], row["paced_steps"]) == (None, None), "version 7's columns, unknown"
+        s.set_progress(exp, "grid", 3, 4, 300, 400, worked=12.5, critical=100, paced=(9.0, 250))
         (row,) = s.progress(exp)
         assert (row["done"], row["worked"], row["critical"], row["started"]) == (3, 12.5, 100, 100.0)
+        assert (row["paced_worked"], row["paced_steps"]) == (9.0, 250)
         s.set_progress(exp, "grid", 4, 4, 400, 400)  # no working seconds given: the stored ones stay
         assert s.progress(exp)[0]["worked"] == 12.5
