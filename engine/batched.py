@@ -257,6 +257,7 @@ def train_schedules(
         report_steps(
             sum(r.timesteps + o for r, o in zip(shown, offsets, strict=False)),
             curve=lambda: _new_points(shown, sent, offsets),  # noqa: B023
+            agents=lambda: [r.timesteps + o for r, o in zip(shown, offsets, strict=False)],  # noqa: B023
         )
         stopping, switching = _rollout_end(live, planned, done_steps, e)
         training = [i for i, r in enumerate(live) if not r.stopped]

@@ -80,11 +80,18 @@ def report(payload: Any) -> None:
 _last_steps_report = 0.0
 
 
-def report_steps(steps: int, every: float = 1.0, curve: Callable[[], Any] | None = None) -> None:
+def report_steps(
+    steps: int,
+    every: float = 1.0,
+    curve: Callable[[], Any] | None = None,
+    agents: Callable[[], list[int]] | None = None,
+) -> None:
     """From inside a training: its env steps so far, at most once per ``every`` seconds (``report``).
 
     ``curve()``, called only when a report goes out, gives the episodes since the last one
-    (a list of [step, return], or for a batch a dict of such lists by agent).
+    (a list of [step, return], or for a batch a dict of such lists by agent); ``agents()``, for a
+    batch, each agent's steps (they add up to ``steps``), so a batch shared by several experiments
+    tells each its own.
     """
     global _last_steps_report
     import time
@@ -92,7 +99,10 @@ def report_steps(steps: int, every: float = 1.0, curve: Callable[[], Any] | None
     now = time.monotonic()
     if _report_to is not None and now - _last_steps_report >= every:
         _last_steps_report = now
-        report({"steps": int(steps), **({"curve": curve()} if curve is not None else {})})
+        extra = ({"curve": curve()} if curve is not None else {}) | (
+            {"agents": [int(a) for a in agents()]} if agents is not None else {}
+        )
+        report({"steps": int(steps), **extra})
 
 
 def _tagged(fn: Callable[[Any], Any], job: Any, tag: Any) -> Any:

@@ -172,6 +172,8 @@ def run_experiments(
     done become ``failed`` with its text; on a cancel of any of them (or Ctrl-C), ``cancelled``.
     """
     stages = [_Stages(spec, store, experiment_id, executor, on_progress) for spec, experiment_id in experiments]
+    for st in stages:  # each stage's jobs stop on a cancel of any of them, not only when that one's turn comes
+        st.group = [s.id for s in stages]
     pid = os.getpid()
     finished: list[dict] = []
     try:
@@ -186,8 +188,11 @@ def run_experiments(
             for st, pl in zip(stages, plans, strict=True):
                 _Stages.curricula([st], [pl])
         for st, (needed, pl) in zip(stages, prepared, strict=True):
-            finished.append(st.finish(needed, pl))
+            if st.should_stop():  # its runs may all be reused, so nothing in finish would ask
+                raise Cancelled("stopped on request")
+            summary = st.finish(needed, pl)
             store.set_status(st.id, "done")
+            finished.append(summary)
             with contextlib.suppress(sqlite3.Error, OSError):
                 store.set_worker(st.id, None)
     except (Cancelled, KeyboardInterrupt):  # a cancel request, Ctrl-C, or SIGTERM (which the CLI turns into one)
@@ -375,7 +380,7 @@ class _Fanout:
 
     ``run_jobs`` assigns each job index one ``(experiment, label)`` per agent, and a budget, as
     to a ``_LiveSteps``; a batch's report goes to each experiment's ``_LiveSteps`` with that
-    experiment's agents' curves and its share of the steps (by agents).
+    experiment's agents' curves and steps (its share by agents where the report does not say each's).
     """
 
     def __init__(self, lives: list[_LiveSteps]) -> None:
@@ -397,11 +402,15 @@ class _Fanout:
             return
         curve = payload.get("curve")
         points = {0: curve} if isinstance(curve, list) else curve if isinstance(curve, dict) else {}
+        each = payload.get("agents")
+        exact = isinstance(each, list) and len(each) == len(names) and all(isinstance(a, int) for a in each)
         for k, live in enumerate(self.lives):
             agents = [a for a, (e, _) in enumerate(names) if e == k]
             if agents:
                 mine = {agents.index(a): p for a, p in points.items() if a in agents}
-                live.report(index, {"steps": payload["steps"] * len(agents) // len(names), "curve": mine})
+                # each agent's own steps where the batch says them: a warm-started agent's count its grid model's
+                steps = sum(each[a] for a in agents) if exact else payload["steps"] * len(agents) // len(names)
+                live.report(index, {"steps": steps, "curve": mine})
 
     def end(self, index: int) -> None:
         for live in self.lives:
@@ -430,6 +439,7 @@ class _Stages:
         self.executor = executor
         self.on_progress = on_progress
         self._last_heartbeat = time.monotonic()
+        self.group = [experiment_id]  # the experiments run together (run_experiments): a cancel of any stops all
         self._clock: dict[str, tuple[float, float]] = {}  # stage: (seconds worked before, this session's start)
         self._opening: dict[str, int] = {}  # stage: its steps done at this session's first report
         self._paced: dict[str, tuple[float, int]] = {}  # stage: (seconds worked, steps done) at its first steps
@@ -481,9 +491,11 @@ class _Stages:
             self._opening[stage] = steps_done
         base, since = self._clock[stage]
         worked = base + time.monotonic() - since
-        # the pace is measured from this session's first report of steps: what came before it was processes
-        # starting and models being built, which the steps left do not pay again
-        if stage not in self._paced and steps_done > self._opening[stage]:
+        # the pace is measured from this session's first live report of steps (one with ``critical``, from jobs
+        # in flight): what came before it was processes starting and models being built, which the steps left
+        # do not pay again. Not from a job's result: in a stage that reports only those (the evaluations) the
+        # other workers' jobs, mostly done before it, would end just after it and read as a fast pace
+        if stage not in self._paced and critical is not None and steps_done > self._opening[stage]:
             self._paced[stage] = (worked, steps_done)
         self.store.set_progress(
             self.id,
@@ -500,12 +512,13 @@ class _Stages:
             self.on_progress(Progress(stage, done, total, steps_done, steps_total))
 
     def should_stop(self) -> bool:
-        """Whether someone asked this run to stop; also renews this process's leases, as it is asked often."""
+        """Whether someone asked this run, or one run with it (``group``), to stop; also renews this
+        process's leases, as it is asked often."""
         now = time.monotonic()
         if now - self._last_heartbeat > 5.0:
             self.store.heartbeat(os.getpid())
             self._last_heartbeat = now
-        return self.store.experiment(self.id)["status"] == "cancelling"
+        return any(self.store.experiment(i)["status"] == "cancelling" for i in self.group)
 
     def combination(self, combo: tuple) -> dict[str, float]:
         return planning.as_dict(self.names, combo)
@@ -868,8 +881,7 @@ class _Stages:
                 budgets.append(state["upper"][s])
                 owner.append((k, i))
         fan = _Fanout([state["live"] for state in states])
-        should_stop = (lambda: any(st.should_stop() for st in stages)) if len(stages) > 1 else None
-        for j, result in stages[0].run_jobs(items, fan, labels, budgets, should_stop=should_stop):
+        for j, result in stages[0].run_jobs(items, fan, labels, budgets):  # its should_stop covers its group
             k, i = owner[j]
             stages[k].store_curriculum(states[k], i, result)
 

@@ -410,7 +410,9 @@ def test_steps_move_while_a_job_trains_and_a_pause_is_not_working_time(tmp_path)
     # the pace is measured from the stage's first report of steps: unknown before it, then fixed for the session
     with Store(store) as s:
         vanilla = next(r for r in s.progress(1) if r["stage"] == "vanilla")
+        evaluate = next(r for r in s.progress(1) if r["stage"] == "evaluate")
     assert 0 < vanilla["paced_steps"] < vanilla["steps_done"] and 0 < vanilla["paced_worked"] < vanilla["worked"]
+    assert evaluate["paced_steps"] is None, "the evaluations report only results: no live report to measure from"
     assert {(w, p) for w, p, _ in marks if p is not None} == {(vanilla["paced_worked"], vanilla["paced_steps"])}
     assert all(p is None for _, p, steps in marks if steps < vanilla["paced_steps"]), marks
     with Store(store) as s:  # as if the grid had been cancelled and resumed 1,000 s later

@@ -133,3 +133,40 @@ def test_the_baseline_is_on_by_default_and_a_spec_from_before_it_keeps_its_hash(
     assert before.domain_randomization is True
     assert ExperimentSpec.parse({**TINY_SPEC, "domain_randomization": True}).spec_hash == before.spec_hash
     assert ExperimentSpec.parse({**TINY_SPEC, "domain_randomization": False}).spec_hash != before.spec_hash
+
+
+# --- experiments run together -----------------------------------------------------------------
+
+
+def test_a_shared_batchs_report_gives_each_experiment_its_own_agents_steps():
+    """Hand-numbered: one batch of four agents, seeds 0 and 1 of a cold policy A and of a policy B warm-started
+    from 10,000-step grid models; 1,000 and 2,000 steps trained per seed, so A has 3,000 steps and B 23,000."""
+    from engine.pipeline import _Fanout, _LiveSteps
+
+    a, b = _LiveSteps(lambda extra, critical: None, {}), _LiveSteps(lambda extra, critical: None, {})
+    fan = _Fanout([a, b])
+    fan.assign({0: [(0, "seed 0"), (1, "seed 0"), (0, "seed 1"), (1, "seed 1")]}, {0: 40_000})
+    fan.report(0, {"steps": 26_000, "agents": [1_000, 11_000, 2_000, 12_000], "curve": {1: [[11_000, -5.0]]}})
+    assert (a.extra, b.extra) == (3_000, 23_000)
+    assert b.curves == {"seed 0": [[11_000, -5.0]]} and a.curves == {}
+    # a report that does not say each agent's steps is shared by agents, as before
+    fan.report(0, {"steps": 26_000})
+    assert (a.extra, b.extra) == (13_000, 13_000)
+
+
+def test_a_cancel_of_one_experiment_run_with_others_stops_the_jobs_of_all(tmp_path):
+    """``run_experiments`` puts every experiment it runs in each one's ``group``: any one's cancel is seen by all."""
+    from engine.pipeline import _Stages
+    from engine.spec import ExperimentSpec
+    from engine.store import Store
+    from tests.conftest import TINY_SPEC
+
+    spec = ExperimentSpec.parse(TINY_SPEC)
+    with Store(tmp_path) as store:
+        first, second = (store.create_experiment(TINY_SPEC, f"h{i}", status="running") for i in (1, 2))
+        alone, together = _Stages(spec, store, first, None, None), _Stages(spec, store, first, None, None)
+        together.group = [first, second]
+        store.set_status(second, "cancelling")
+        assert together.should_stop() and not alone.should_stop()
+        store.set_status(second, "cancelled")
+        assert not together.should_stop()
