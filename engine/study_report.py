@@ -12,7 +12,7 @@ import os
 import platform
 import time
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -398,6 +398,7 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
         ),
         f"- Environments with results: {len(ran)} of {len(envs)}.",
         "",
+        *_findings(envs, figures),
         "## Per environment",
         "",
     ]
@@ -553,6 +554,49 @@ _ORDERING_WORDS = {
     "per-seed": "per-seed ordering: the first seed's own; each seed orders on its own",
     "pooled": "pooled, the seed-averaged training rewards",
 }
+
+
+def _findings(envs: Sequence[Mapping[str, Any]], figures: Mapping[str, list[dict[str, Any]]]) -> list[str]:
+    """ "What it says": per environment with results, its best policy's figures in words, against the thesis's and T.
+
+    Written from the same figures as the tables, so the words cannot drift from them; empty before any result.
+    """
+    lines, reached = [], 0
+    for env in envs:
+        family = [q for q in figures[env["name"]] if not q["duplicate_of"]]
+        if not family:
+            continue
+        best = max(family, key=lambda q: q["vs_vanilla"]["gain"]["value"])
+        a, target = best["vs_vanilla"], env["target_reward"]
+        beat = sum(bool(q["wins"].get("vs_vanilla")) for q in family)
+        cur, van = a["curriculum"]["value"], a["vanilla"]["value"]
+        reached += cur >= target
+        th = env.get("thesis") or {}
+        thesis = f"; the thesis's {100 * th['improvement']:+.2f} %" if th else ""
+        reach = (
+            f"its mean reward {cur:.1f} reaches T = {target:g}"
+            if cur >= target
+            else f"its mean reward {cur:.1f} stays {target - cur:.1f} short of T = {target:g} (vanilla's {van:.1f}:"
+            f" {max(target - van, 0.0):.1f} short)"
+        )
+        line = (
+            f"- **{env['name']}** (scale {env['scale']:g}): {beat} of {len(family)} policies beat vanilla at equal t"
+            f" (Holm). The best, {best['policy']}, gains {_est(a['gain'], signed=True)} (I {_improvement(a)}{thesis});"
+            f" {reach}. At t + design cost it gains {_est(best['vs_vanilla_design_cost']['gain'], signed=True)}"
+            f" (p (Holm) {best['p_adjusted']['vs_vanilla_design_cost']:.3f})"
+        )
+        d = best.get(_DR)
+        if d:
+            gain, adjusted = _est(d["gain"], signed=True), best["p_adjusted"][_DR]
+            line += f"; against domain randomization {gain} (p (Holm) {adjusted:.3f})"
+        lines.append(line + ".")
+    if not lines:
+        return []
+    lead = (
+        f"The best policy's mean reward reaches T in {reached} of the {len(lines)} environments with results."
+        " A gain over vanilla that leaves both short of T is a smaller failure, not a solved task."
+    )
+    return ["## What it says", "", lead, "", *lines, ""]
 
 
 def _improvement(c: Mapping) -> str:

@@ -96,5 +96,7 @@ environments:
     thesis: {vanilla: 27.5, curriculum: 68.9, improvement: 0.24}
     note: >-
       A narrower, slower paddle misses more balls. The zoo's Atari PPO settings (8 x 128-step
-      rollouts) with SB3's CnnPolicy on 4 stacked 84 x 84 frames.
+      rollouts) with SB3's CnnPolicy on 4 stacked 84 x 84 frames. Stays at its small scale
+      (docs/study-scale-0.05.md) until it can run on an accelerator: a CnnPolicy on 84 x 84 frames
+      trains too slowly on 2 CPU cores for the thesis's budgets.
     spec: {ordering: per-seed, target: {paddle_width: 6.0, paddle_speed: 2.0}}

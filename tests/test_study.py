@@ -613,3 +613,27 @@ def test_the_studys_pendulum_target_is_out_of_reach_of_a_swing_up_controller():
     easy, hard = (measure({"g": [g], "m": [m]}, -200.0, episodes=40)[0] for g, m in pairs)
     assert easy["above_target"] >= 0.5, "the controller swings Pendulum-v1 up: it is not why the target fails"
     assert hard["above_target"] <= 0.1, "only starts already near upright reach T at the study's target"
+
+
+def test_what_it_says_names_each_environments_best_policy_and_how_far_it_stays_from_t():
+    """Recomputed by hand from the committed report's seeds: each environment's best policy (largest mean gain over
+    vanilla at equal t), its gain, and how far its mean reward stays below T."""
+    rep = study_report.read_report(ROOT / "docs" / "study.json")
+    section = study_report.to_markdown(rep).split("## What it says")[1].split("## Per environment")[0]
+    with_results = 0
+    for env in rep["environments"]:
+        done = [p for p in env["policies"] if p["status"] == "done"]
+        if not done:
+            assert f"**{env['name']}**" not in section
+            continue
+        with_results += 1
+        gains = {
+            p["policy"]: sum(r["curriculum"] - r["vanilla"] for r in p["per_seed"]) / len(p["per_seed"]) for p in done
+        }
+        best = max(gains, key=gains.get)  # the first of equals: a duplicate policy comes after its twin
+        rows = next(p for p in done if p["policy"] == best)["per_seed"]
+        mean_c, target = sum(r["curriculum"] for r in rows) / len(rows), env["target_reward"]
+        assert mean_c < target, "no environment's best policy reaches T in this report"
+        assert f"The best, {best}, gains {gains[best]:+.1f} [" in section, (env["name"], best)
+        assert f"its mean reward {mean_c:.1f} stays {target - mean_c:.1f} short of T = {target:g}" in section
+    assert with_results == 2 and f"reaches T in 0 of the {with_results} environments" in section
