@@ -29,7 +29,16 @@ from engine.launcher import process_alive
 from engine.spec import ExperimentSpec
 from engine.store import POOLED_SEED, Store, combo_key, disk_full, is_disk_full, worked_seconds
 
-__all__ = ["STAGES", "Progress", "exported_curriculum", "preflight", "run_experiment", "training_reward"]
+__all__ = [
+    "STAGES",
+    "Progress",
+    "exported_curriculum",
+    "preflight",
+    "run_experiment",
+    "run_experiments",
+    "shares_batches",
+    "training_reward",
+]
 
 STAGES = ("grid", "evaluate", "plan", "curriculum", "vanilla", "compare")
 """The pipeline's stages, in the order they run; progress rows are keyed by these names."""
