@@ -54,6 +54,12 @@ PRIOR_WORK = 3.0
 a long stage's own pace soon rules (the smoothing issue 21 asks for)."""
 
 
+def _step_cost(planned: Estimate, stage: str) -> float:
+    """What one env step of ``stage`` costs in the plan's seconds (0 for a stage with no planned steps)."""
+    steps = planned.steps.get(stage, 0)
+    return planned.seconds.get(stage, 0.0) / steps if steps else 0.0
+
+
 def stage_work(progress: Sequence[Mapping[str, Any]], planned: Estimate) -> dict[str, tuple[float, float]]:
     """Each stage's (done, total) work, its env steps weighted by what a step of it costs.
 
@@ -65,8 +71,7 @@ def stage_work(progress: Sequence[Mapping[str, Any]], planned: Estimate) -> dict
     by_stage = {r["stage"]: r for r in progress}
     out: dict[str, tuple[float, float]] = {}
     for stage in STAGES:
-        steps = planned.steps.get(stage, 0)
-        cost = planned.seconds.get(stage, 0.0) / steps if steps else 0.0
+        steps, cost = planned.steps.get(stage, 0), _step_cost(planned, stage)
         row = by_stage.get(stage)
         free = 0  # reused grid trainings count in the grid's steps, and cost nothing now
         if stage == "grid" and planned.trainings > planned.reused_trainings:
@@ -101,7 +106,7 @@ def stage_work_left(progress: Sequence[Mapping[str, Any]], planned: Estimate) ->
         steps = planned.steps.get(row["stage"], 0)
         if not steps or not row.get("critical") or row["stage"] not in left:
             continue
-        cost = planned.seconds[row["stage"]] / steps
+        cost = _step_cost(planned, row["stage"])
         parallel = min(planned.workers, max(int(row["total"]), 1))
         alone = cost * parallel * row["critical"]
         left[row["stage"]] = max(left[row["stage"]], alone)
@@ -281,9 +286,9 @@ def _measured_paces(
         worked = worked_seconds(row)
         if row.get("paced_worked") is not None and row.get("paced_steps") is not None:
             # from this session's first report of steps on: the processes' start before it is paid already
-            steps = planned.steps.get(stage, 0)
-            cost = planned.seconds.get(stage, 0.0) / steps if steps else 0.0
-            done = cost * max(min(row["steps_done"], row["steps_total"] or row["steps_done"]) - row["paced_steps"], 0)
+            done = _step_cost(planned, stage) * max(
+                min(row["steps_done"], row["steps_total"] or row["steps_done"]) - row["paced_steps"], 0
+            )
             worked -= row["paced_worked"]
         if done > 0 and worked >= CALIBRATE_AFTER_SECONDS and done >= CALIBRATE_AFTER * total:
             prior = 0.0 if stage in planned.rough else PRIOR_WORK  # a rough default is nothing to lean on

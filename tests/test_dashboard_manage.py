@@ -6,6 +6,7 @@ test starts a real worker that trains a tiny experiment to the end.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import re
 import shutil
@@ -21,6 +22,7 @@ from dashboard.progress import overall_progress, time_left
 from dashboard.setup_form import form_from_spec, spec_from_form, spec_from_text
 from engine.envs import get_family
 from engine.errors import SpecError
+from engine.estimates import Estimate
 from engine.launcher import LOG_NAME
 from engine.spec import ExperimentSpec
 from engine.store import Store
@@ -413,6 +415,23 @@ def test_the_form_holds_every_spec_field(example):
 # --- estimates --------------------------------------------------------------------------
 
 
+def plan_82(**fields) -> Estimate:
+    """The hand-numbered plan of the time-left tests: 82 s (grid 4,000 steps in 40 s, evaluation 2 s, curriculum
+    1,000 steps in 10 s, vanilla 3,000 in 30 s), 2 workers; ``fields`` as ``Estimate``'s (``rough``)."""
+    steps = {"grid": 4000, "evaluate": 2000, "curriculum": 1000, "vanilla": 3000}
+    seconds = {"grid": 40.0, "evaluate": 2.0, "curriculum": 10.0, "vanilla": 30.0}
+    return Estimate(2, 4, 8, 16, steps, seconds, 2, **fields)
+
+
+def finished_rows(grid_worked: float = 40.0) -> list[dict]:
+    """``plan_82``'s grid, evaluation and plan stages, finished: the grid in ``grid_worked`` seconds."""
+    return [
+        {"stage": "grid", "done": 4, "total": 4, "steps_done": 4000, "steps_total": 4000, "worked": grid_worked},
+        {"stage": "evaluate", "done": 8, "total": 8, "steps_done": 2000, "steps_total": 2000, "worked": 2.0},
+        {"stage": "plan", "done": 1, "total": 1, "steps_done": 0, "steps_total": 0, "worked": 0.0},
+    ]
+
+
 @pytest.fixture
 def unsmoothed(monkeypatch):
     """The hand-numbered paces below read a stage's measured pace as it is, without ``PRIOR_WORK``'s smoothing."""
@@ -423,17 +442,10 @@ def test_a_stages_pace_is_measured_from_its_first_steps_and_smoothed_towards_the
     """Hand-numbered, the plan of 82 s below (curriculum 1,000 steps in 10 s, vanilla 30 s): the grid and evaluation
     went as planned, and the curriculum's processes took 10 s to start before its first report of 100 steps."""
     from dashboard.progress import PRIOR_WORK, stage_paces
-    from engine.estimates import Estimate
 
     assert PRIOR_WORK == 3.0
-    steps = {"grid": 4000, "evaluate": 2000, "curriculum": 1000, "vanilla": 3000}
-    seconds = {"grid": 40.0, "evaluate": 2.0, "curriculum": 10.0, "vanilla": 30.0}
-    planned = Estimate(2, 4, 8, 16, steps, seconds, 2)
-    rows = [
-        {"stage": "grid", "done": 4, "total": 4, "steps_done": 4000, "steps_total": 4000, "worked": 40.0},
-        {"stage": "evaluate", "done": 8, "total": 8, "steps_done": 2000, "steps_total": 2000, "worked": 2.0},
-        {"stage": "plan", "done": 1, "total": 1, "steps_done": 0, "steps_total": 0, "worked": 0.0},
-    ]
+    planned = plan_82()
+    rows = finished_rows()
     rows = [{**r, "started": 100.0, "updated": 160.0, "paced_worked": 0.0, "paced_steps": 0} for r in rows]
     started = {"stage": "curriculum", "done": 0, "total": 2, "steps_total": 1000, "started": 100.0, "updated": 160.0}
     # 700 steps at 16 s worked; 600 of them (6 s of plan) in the 6 s since the first report: the plan's pace
@@ -453,19 +465,10 @@ def test_a_stages_pace_is_measured_from_its_first_steps_and_smoothed_towards_the
 def test_a_time_left_priced_at_a_rough_default_says_so_until_that_work_is_measured():
     """Hand-numbered, the plan of 82 s above with the runs priced at a rough default (``Estimate.rough``):
     the figure is rough until the curriculum's pace is measured, and that pace is not smoothed towards the default."""
-    import dataclasses
-
     from dashboard.progress import countdown, is_rough, stage_paces
-    from engine.estimates import Estimate
 
-    steps = {"grid": 4000, "evaluate": 2000, "curriculum": 1000, "vanilla": 3000}
-    seconds = {"grid": 40.0, "evaluate": 2.0, "curriculum": 10.0, "vanilla": 30.0}
-    planned = Estimate(2, 4, 8, 16, steps, seconds, 2, rough=("curriculum", "vanilla"))
-    rows = [
-        {"stage": "grid", "done": 4, "total": 4, "steps_done": 4000, "steps_total": 4000, "worked": 40.0},
-        {"stage": "evaluate", "done": 8, "total": 8, "steps_done": 2000, "steps_total": 2000, "worked": 2.0},
-        {"stage": "plan", "done": 1, "total": 1, "steps_done": 0, "steps_total": 0, "worked": 0.0},
-    ]
+    planned = plan_82(rough=("curriculum", "vanilla"))
+    rows = finished_rows()
     rows = [{**r, "started": 100.0, "updated": 160.0} for r in rows]
     started = {"stage": "curriculum", "done": 0, "total": 2, "steps_total": 1000, "started": 100.0, "updated": 160.0}
     waiting = [*rows, {**started, "steps_done": 0, "worked": 1.0}]
@@ -485,11 +488,8 @@ def test_a_time_left_priced_at_a_rough_default_says_so_until_that_work_is_measur
 def test_time_left_and_progress(unsmoothed):
     """Hand-numbered: a plan of 82 s (grid 4,000 steps in 40 s, evaluation 2 s, curriculum 10 s, vanilla 30 s)."""
     from dashboard.progress import stage_rows, work
-    from engine.estimates import Estimate
 
-    steps = {"grid": 4000, "evaluate": 2000, "curriculum": 1000, "vanilla": 3000}
-    seconds = {"grid": 40.0, "evaluate": 2.0, "curriculum": 10.0, "vanilla": 30.0}
-    planned = Estimate(2, 4, 8, 16, steps, seconds, 2)
+    planned = plan_82()
     row = {"stage": "grid", "done": 2, "total": 4, "started": 100.0, "updated": 110.0, "worked": 10.0}
     progress = [{**row, "steps_done": 2000, "steps_total": 4000}]
     assert work(progress, planned) == pytest.approx((20.0, 82.0))  # 2,000 grid steps at 0.01 s of 82 s
@@ -506,7 +506,9 @@ def test_time_left_and_progress(unsmoothed):
     paused = [{**progress[0], "updated": 500.0}]
     assert stage_rows(paused, now=500.0).set_index("stage").loc["grid", "time"] == "10 s"
     # two of four trainings reused from the store: counted in the grid's steps at once, but they cost nothing
-    reused = Estimate(2, 4, 8, 16, {**steps, "grid": 2000}, {**seconds, "grid": 20.0}, 2, reused_trainings=2)
+    reused = dataclasses.replace(
+        planned, steps={**planned.steps, "grid": 2000}, seconds={**planned.seconds, "grid": 20.0}, reused_trainings=2
+    )
     assert work([{**row, "done": 2, "steps_done": 2000, "steps_total": 4000}], reused) == pytest.approx((0.0, 62.0))
     assert overall_progress(progress, "done", planned) == 1.0
     assert time_left([], planned) == pytest.approx(82.0)
@@ -517,15 +519,10 @@ def test_time_left_prices_each_stage_at_its_own_pace(unsmoothed):
     """Hand-numbered, the plan of 82 s above: the grid and evaluation went as planned, the curriculum runs
     at three times the plan (SB3 agents after a batched grid), and the vanilla runs, not started, train alike."""
     from dashboard.progress import stage_paces
-    from engine.estimates import Estimate
 
-    steps = {"grid": 4000, "evaluate": 2000, "curriculum": 1000, "vanilla": 3000}
-    seconds = {"grid": 40.0, "evaluate": 2.0, "curriculum": 10.0, "vanilla": 30.0}
-    planned = Estimate(2, 4, 8, 16, steps, seconds, 2)
+    planned = plan_82()
     rows = [
-        {"stage": "grid", "done": 4, "total": 4, "steps_done": 4000, "steps_total": 4000, "worked": 40.0},
-        {"stage": "evaluate", "done": 8, "total": 8, "steps_done": 2000, "steps_total": 2000, "worked": 2.0},
-        {"stage": "plan", "done": 1, "total": 1, "steps_done": 0, "steps_total": 0, "worked": 0.0},
+        *finished_rows(),
         {"stage": "curriculum", "done": 0, "total": 2, "steps_done": 500, "steps_total": 1000, "worked": 15.0},
     ]
     progress = [{**r, "started": 100.0, "updated": 160.0} for r in rows]
@@ -553,16 +550,9 @@ def test_the_time_left_a_viewer_watches_holds_small_rises_and_shows_revisions(un
     The curriculum's first measured pace at 1.2x the plan would raise it to 42 s: within 25 %, so it holds;
     at 3x it would be 105 s, a revision beyond 25 %, shown as it is. After a stall it is shown as it is."""
     from dashboard.progress import REVISION, STALL_SECONDS, Shown, countdown
-    from engine.estimates import Estimate
 
-    steps = {"grid": 4000, "evaluate": 2000, "curriculum": 1000, "vanilla": 3000}
-    seconds = {"grid": 40.0, "evaluate": 2.0, "curriculum": 10.0, "vanilla": 30.0}
-    planned = Estimate(2, 4, 8, 16, steps, seconds, 2)
-    done = [
-        {"stage": "grid", "done": 4, "total": 4, "steps_done": 4000, "steps_total": 4000, "worked": 80.0},
-        {"stage": "evaluate", "done": 8, "total": 8, "steps_done": 2000, "steps_total": 2000, "worked": 2.0},
-        {"stage": "plan", "done": 1, "total": 1, "steps_done": 0, "steps_total": 0, "worked": 0.0},
-    ]
+    planned = plan_82()
+    done = finished_rows(grid_worked=80.0)
     row = {"stage": "curriculum", "done": 0, "total": 2, "steps_total": 1000, "started": 100.0}
 
     def at(report: float, steps_done: int, worked: float) -> list[dict]:
