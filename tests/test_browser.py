@@ -27,6 +27,9 @@ from tests.fixtures.browser import SHOTS, wait_until_idle
 from tests.fixtures.server import streamlit_server
 from tests.fixtures.synthetic import add_synthetic_experiment
 
+# One dashboard and one chromium for the module, not one per xdist worker.
+pytestmark = pytest.mark.xdist_group("test_browser")
+
 RED, BLUE = "rgb(214, 39, 40)", "rgb(31, 119, 180)"
 """The curriculum's and vanilla's colours (``dashboard.plots.RUN_STYLE``) as the browser writes them."""
 

@@ -19,6 +19,9 @@ from engine.spec import ExperimentSpec
 from engine.store import Store
 from tests.conftest import ROOT, TINY_SPEC, run_cli, write_spec
 
+# Its finished experiment is trained once, not once per xdist worker.
+pytestmark = pytest.mark.xdist_group("test_curriculum")
+
 # Phases that can end early (R = -1300 is within reach of a fresh agent on g = 10), then B.
 SPEC = {
     **TINY_SPEC,

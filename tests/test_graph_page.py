@@ -27,6 +27,9 @@ from tests.fixtures.server import streamlit_server
 from tests.fixtures.synthetic import add_synthetic_experiment
 from tests.test_dashboard_views import figure, graph_data, label, open_page, table
 
+# Its synthetic stores are built once, not once per xdist worker.
+pytestmark = pytest.mark.xdist_group("test_graph_page")
+
 ROOT = Path(__file__).resolve().parent.parent
 
 

@@ -63,6 +63,10 @@ def write_study(folder: Path, data: dict = TINY_STUDY) -> Path:
     return path
 
 
+# The tests that read the finished tiny study run on one xdist worker, so it is trained once, not once per worker.
+ON_FINISHED_STUDY = pytest.mark.xdist_group("finished_study")
+
+
 @pytest.fixture(scope="module")
 def finished_study(tmp_path_factory) -> tuple[Path, Path]:
     """The tiny study run to the end: (its folder, its store)."""
@@ -73,6 +77,7 @@ def finished_study(tmp_path_factory) -> tuple[Path, Path]:
     return folder, store
 
 
+@ON_FINISHED_STUDY
 def test_a_study_runs_every_environment_and_policy_and_reports_each(finished_study):
     folder, store = finished_study
     rep = json.loads((folder / "report.json").read_text())
@@ -119,6 +124,7 @@ def test_a_study_runs_every_environment_and_policy_and_reports_each(finished_stu
     assert trainers == {"sb3"} and md.count("- Curriculum and baseline runs trained by the sb3 trainer.") == 2
 
 
+@ON_FINISHED_STUDY
 def test_policies_at_one_budget_share_their_vanilla_runs(finished_study):
     _, store = finished_study
     with Store(store) as s:
@@ -136,6 +142,7 @@ def test_policies_at_one_budget_share_their_vanilla_runs(finished_study):
     assert warm[(0, "curriculum")]["curve"] != fixed[(0, "curriculum")]["curve"]
 
 
+@ON_FINISHED_STUDY
 def test_the_report_is_rebuilt_from_the_store_alone(finished_study, tmp_path):
     folder, store = finished_study
     before = (store / "store.db").read_bytes()
@@ -348,6 +355,7 @@ def open_study_page(monkeypatch, store: Path, reports: Path, **query):
     return at
 
 
+@ON_FINISHED_STUDY
 def test_the_study_page_shows_the_report_its_forest_and_links_to_compare(monkeypatch, finished_study, tmp_path):
     folder, store = finished_study
     reports = tmp_path / "reports"

@@ -13,6 +13,9 @@ from engine.videos import FPS, MAX_SIDE, SECONDS, VideoUnavailable, clip_name, r
 from tests.conftest import ROOT, TINY_SPEC, run_cli, write_spec
 from tests.test_dashboard_views import open_page
 
+# Its experiment with clips is trained once, not once per xdist worker.
+pytestmark = pytest.mark.xdist_group("test_videos")
+
 
 @pytest.fixture(scope="module")
 def with_clips(tmp_path_factory):
