@@ -289,7 +289,7 @@ def test_a_third_party_example_runs_end_to_end_at_a_tiny_budget(example, grid, t
         "n_envs": 2,
         "hyperparameters": {**spec["hyperparameters"], "n_steps": 32, "batch_size": 64, "n_epochs": 1},
         "grid": {"timesteps": grid, "last_episodes": 1},
-        "evaluation": {"episodes": 1, "seed": 10000},
+        "evaluation": {"episodes": 1, "seed": 10000, "final_episodes": 2},
         "curriculum": {"phase_timesteps": 64, "total_timesteps": 128},
         "seeds": [0],
     }
