@@ -26,6 +26,7 @@ from engine.errors import CurrigraphError, NoPath, SpecError, StoreError
 from engine.executors import Cancelled, Executor, make_executor, split_even
 from engine.keys import grid_keys, randomized_key, vanilla_key
 from engine.launcher import process_alive
+from engine.live import Fanout, LiveSteps
 from engine.spec import ExperimentSpec
 from engine.store import POOLED_SEED, Store, combo_key, disk_full, is_disk_full, worked_seconds
 
@@ -297,136 +298,6 @@ def _combo_text(combination: dict[str, float]) -> str:
     return ", ".join(f"{name}={value:g}" for name, value in combination.items())
 
 
-class _LiveSteps:
-    """What the jobs in flight have reported (``executors.report``): a stage's progress and curves between results.
-
-    ``publish(extra, critical)`` records the stage's progress with ``extra`` steps of
-    unfinished jobs added and ``critical``, the most steps any one unfinished job (in flight
-    or queued) still has to take of its ``budgets``; at most once a second for reports, at
-    once through ``flush``. With ``store`` the curves so far of the jobs in flight go to its
-    ``live`` table under ``labels[index]`` (one label per job, or one per agent of a batched
-    job), and a job's rows leave it with its result. A report after its job's result is ignored.
-    """
-
-    def __init__(
-        self,
-        publish: Callable[[int, int], None],
-        budgets: dict[int, int],
-        *,
-        store: Store | None = None,
-        experiment_id: int = 0,
-        stage: str = "",
-        labels: dict[int, list[str]] | None = None,
-    ) -> None:
-        self.publish = publish
-        self.budgets = budgets
-        self.store, self.experiment_id, self.stage = store, experiment_id, stage
-        self.labels = labels if labels is not None else {}
-        self.steps: dict[int, int] = {}
-        self.curves: dict[str, list] = {}
-        self.dirty: set[str] = set()
-        self.ended: set[int] = set()
-        self._last = 0.0
-
-    def assign(self, labels: dict[int, list[str]], budgets: dict[int, int]) -> None:
-        """The jobs to come: each job index's labels (one per agent of a batch) and budget."""
-        self.labels.update(labels)
-        self.budgets.update(budgets)
-
-    def report(self, index: int, payload: Any) -> None:
-        if index in self.ended or not isinstance(payload, dict) or not isinstance(payload.get("steps"), int):
-            return
-        self.steps[index] = payload["steps"]
-        names = self.labels.get(index, [])
-        curve = payload.get("curve")
-        points = {0: curve} if isinstance(curve, list) else curve if isinstance(curve, dict) else {}
-        for agent, new in points.items():
-            if isinstance(agent, int) and 0 <= agent < len(names) and isinstance(new, list):
-                self.curves.setdefault(names[agent], []).extend(new)
-                self.dirty.add(names[agent])
-        if len(names) == 1:
-            self.dirty.add(names[0])  # its steps moved
-        if time.monotonic() - self._last >= 1.0:
-            self.flush()
-
-    def end(self, index: int) -> None:
-        """Job ``index`` has its result: its steps count there from now on, and its live curves are gone."""
-        self.ended.add(index)
-        self.steps.pop(index, None)
-        names = self.labels.get(index, [])
-        for name in names:
-            self.curves.pop(name, None)
-            self.dirty.discard(name)
-        if self.store is not None and names:
-            self.store.clear_live(self.experiment_id, names)
-
-    def flush(self) -> None:
-        self._last = time.monotonic()
-        self.publish(self.extra, self.critical)
-        if self.store is not None and self.dirty:
-            by_label = {name: i for i, names in self.labels.items() for name in names}
-            rows = []
-            for name in sorted(self.dirty):
-                curve = self.curves.get(name, [])
-                single = len(self.labels.get(by_label.get(name, -1), [])) == 1
-                steps = self.steps.get(by_label.get(name, -1), 0) if single else int(curve[-1][0]) if curve else 0
-                rows.append((name, steps, curve))
-            self.store.put_live(self.experiment_id, self.stage, rows)
-            self.dirty.clear()
-
-    @property
-    def extra(self) -> int:
-        return sum(self.steps.values())
-
-    @property
-    def critical(self) -> int:
-        left = [b - self.steps.get(i, 0) for i, b in self.budgets.items() if i not in self.ended]
-        return max(max(left, default=0), 0)
-
-
-class _Fanout:
-    """One stage's live reports for several experiments whose runs share batches: each gets its own agents'.
-
-    ``run_jobs`` assigns each job index one ``(experiment, label)`` per agent, and a budget, as
-    to a ``_LiveSteps``; a batch's report goes to each experiment's ``_LiveSteps`` with that
-    experiment's agents' curves and steps (its share by agents where the report does not say each's).
-    """
-
-    def __init__(self, lives: list[_LiveSteps]) -> None:
-        self.lives = lives
-        self.labels: dict[int, list[tuple[int, str]]] = {}
-
-    def assign(self, labels: dict[int, list[tuple[int, str]]], budgets: dict[int, int]) -> None:
-        """Each job's agents as ``(experiment, label)``: each experiment gets its agents' labels and budget share."""
-        self.labels.update(labels)
-        for index, names in labels.items():
-            for k, live in enumerate(self.lives):
-                mine = [label for e, label in names if e == k]
-                if mine:
-                    live.assign({index: mine}, {index: round(budgets.get(index, 0) * len(mine) / len(names))})
-
-    def report(self, index: int, payload: Any) -> None:
-        names = self.labels.get(index, [])
-        if not names or not isinstance(payload, dict) or not isinstance(payload.get("steps"), int):
-            return
-        curve = payload.get("curve")
-        points = {0: curve} if isinstance(curve, list) else curve if isinstance(curve, dict) else {}
-        each = payload.get("agents")
-        exact = isinstance(each, list) and len(each) == len(names) and all(isinstance(a, int) for a in each)
-        for k, live in enumerate(self.lives):
-            agents = [a for a, (e, _) in enumerate(names) if e == k]
-            if agents:
-                mine = {agents.index(a): p for a, p in points.items() if a in agents}
-                # each agent's own steps where the batch says them: a warm-started agent's count its grid model's
-                steps = sum(each[a] for a in agents) if exact else payload["steps"] * len(agents) // len(names)
-                live.report(index, {"steps": steps, "curve": mine})
-
-    def end(self, index: int) -> None:
-        for live in self.lives:
-            if index in live.labels:
-                live.end(index)
-
-
 class _Stages:
     """The stages of one stored experiment, each a method that does only what the store lacks.
 
@@ -580,7 +451,7 @@ class _Stages:
             def publish(extra: int, critical: int) -> None:  # the counters as they are when a report comes
                 self.progress("grid", done, total, done * per + extra, total * per, critical=critical)  # noqa: B023
 
-            live = _LiveSteps(publish, {}, store=self.store, experiment_id=self.id, stage="grid")  # train() fills it
+            live = LiveSteps(publish, {}, store=self.store, experiment_id=self.id, stage="grid")  # train() fills it
             for seed, combo in self.train(claimed, live):
                 self.store.set_tasks(self.id, "grid", [(seed, combo_key(self.combination(combo)))], "done")
                 done += 1
@@ -601,7 +472,7 @@ class _Stages:
             raise Cancelled("stopped on request")
         time.sleep(seconds)
 
-    def train(self, todo: list[tuple[int, tuple]], live: _LiveSteps | None = None) -> Iterator[tuple[int, tuple]]:
+    def train(self, todo: list[tuple[int, tuple]], live: LiveSteps | None = None) -> Iterator[tuple[int, tuple]]:
         """Train and store the grid trainings ``todo`` (leased to this process); each (seed, combination) as stored.
 
         The jobs' step reports go to ``live``.
@@ -889,7 +760,7 @@ class _Stages:
                 labels.append((k, f"seed {s}"))
                 budgets.append(state["upper"][s])
                 owner.append((k, i))
-        fan = _Fanout([state["live"] for state in states])
+        fan = Fanout([state["live"] for state in states])
         for j, result in stages[0].run_jobs(items, fan, labels, budgets):  # its should_stop covers its group
             k, i = owner[j]
             stages[k].store_curriculum(states[k], i, result)
@@ -913,7 +784,7 @@ class _Stages:
         }
         state["steps_total"] = state["steps_done"] + sum(upper.values())
         self.progress("curriculum", state["done"], len(self.seeds), state["steps_done"], state["steps_total"])
-        state["live"] = _LiveSteps(
+        state["live"] = LiveSteps(
             lambda extra, critical: self.progress(
                 "curriculum",
                 state["done"],
@@ -944,7 +815,7 @@ class _Stages:
     def run_jobs(
         self,
         items: list[tuple[Any, int | None, Any]],
-        live: _LiveSteps | _Fanout,
+        live: LiveSteps | Fanout,
         labels: list[Any],
         budgets: list[int],
         should_stop: Callable[[], bool] | None = None,
@@ -1022,7 +893,7 @@ class _Stages:
             def publish(extra: int, critical: int) -> None:  # the counters as they are when a report comes
                 self.progress("vanilla", done, len(wanted), steps_done + extra, steps_total, critical=critical)  # noqa: B023
 
-            live = _LiveSteps(publish, {}, store=self.store, experiment_id=self.id, stage="vanilla")
+            live = LiveSteps(publish, {}, store=self.store, experiment_id=self.id, stage="vanilla")
             labels = [f"seed {s} · {_KIND_LABELS[kind]}" for s, kind, _ in claimed]
             try:
                 for i, result in self.run_jobs(jobs, live, labels, [steps for _, _, steps in claimed]):

@@ -141,10 +141,10 @@ def test_the_baseline_is_on_by_default_and_a_spec_from_before_it_keeps_its_hash(
 def test_a_shared_batchs_report_gives_each_experiment_its_own_agents_steps():
     """Hand-numbered: one batch of four agents, seeds 0 and 1 of a cold policy A and of a policy B warm-started
     from 10,000-step grid models; 1,000 and 2,000 steps trained per seed, so A has 3,000 steps and B 23,000."""
-    from engine.pipeline import _Fanout, _LiveSteps
+    from engine.live import Fanout, LiveSteps
 
-    a, b = _LiveSteps(lambda extra, critical: None, {}), _LiveSteps(lambda extra, critical: None, {})
-    fan = _Fanout([a, b])
+    a, b = LiveSteps(lambda extra, critical: None, {}), LiveSteps(lambda extra, critical: None, {})
+    fan = Fanout([a, b])
     fan.assign({0: [(0, "seed 0"), (1, "seed 0"), (0, "seed 1"), (1, "seed 1")]}, {0: 40_000})
     fan.report(0, {"steps": 26_000, "agents": [1_000, 11_000, 2_000, 12_000], "curve": {1: [[11_000, -5.0]]}})
     assert (a.extra, b.extra) == (3_000, 23_000)
