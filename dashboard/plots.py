@@ -141,6 +141,10 @@ def config(name: str) -> dict:
     }
 
 
+WRITTEN_CELLS = 400
+"""The most cells a heatmap writes its numbers in; a larger one is read by hovering."""
+
+
 def heatmap(
     grid: pd.DataFrame,
     *,
@@ -158,10 +162,13 @@ def heatmap(
     and rows. Every row and column is labelled up to ``LABELLED`` of them. Empty cells (NaN) stay blank.
     ``scale`` is the colour scale's stops, low to high. ``z`` is a numpy array (NaN a gap): plotly
     validates and sends it as one typed array, where a 256 × 256 list of lists cost 0.4 s a page run.
+    A grid too large for its numbers to be written (over ``WRITTEN_CELLS`` cells) travels as float32:
+    its hover reads 4 significant digits, float32 holds 7, and a 256 × 256 matrix weighs half as much.
     """
     x_name, y_name = str(grid.columns.name or "x"), str(grid.index.name or "y")
     columns, index = [str(c) for c in grid.columns], [str(i) for i in grid.index]
-    z = grid.to_numpy(dtype=float)  # numpy: plotly sends it as one typed array; a list of 65,536 took 0.4 s
+    # numpy: plotly sends it as one typed array (a list of 65,536 took 0.4 s); float32 once no number is written
+    z = grid.to_numpy(dtype=np.float32 if grid.size > WRITTEN_CELLS else float)
     trace: dict[str, Any] = {
         "type": "heatmap",
         "x": columns,
@@ -174,7 +181,7 @@ def heatmap(
     if scale:
         trace["colorscale"] = [[i / (len(scale) - 1), c] for i, c in enumerate(scale)]
     small = len(columns) <= LABELLED and len(index) <= LABELLED
-    if numbers and small and grid.size <= 400:
+    if numbers and small and grid.size <= WRITTEN_CELLS:
         trace["texttemplate"] = "%{z:.4g}"
         trace["textfont"] = {"size": 11}
     x_axis = {"title": {"text": x_title}, "type": "category", "tickangle": -40, "showgrid": False}

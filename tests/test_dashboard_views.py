@@ -7,6 +7,7 @@ AppTest runs the real router (app.py) against a store that a real tiny experimen
 
 from __future__ import annotations
 
+import base64
 import html
 import itertools
 import json
@@ -16,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import plotly.graph_objects
+import plotly.io
 import pytest
 from streamlit.testing.v1 import AppTest
 
@@ -831,11 +834,19 @@ def test_a_done_experiments_drawing_is_made_once_and_a_changed_one_again(monkeyp
 
 
 def test_a_256_by_256_heatmap_is_one_trace_of_every_cell():
-    """A 256-combination transfer matrix is one go.Heatmap trace holding all 65,536 values, NaN a gap."""
+    """A 256-combination transfer matrix is one go.Heatmap trace holding all 65,536 values, NaN a gap; it travels
+    as float32 (its hover reads 4 significant digits), a small one, whose numbers are written, as float64."""
     values = np.arange(256 * 256, dtype=float).reshape(256, 256)
     values[3, 5] = math.nan
     grid = pd.DataFrame(values, index=[f"r{i}" for i in range(256)], columns=[f"c{j}" for j in range(256)])
-    (trace,) = lists(plots.heatmap(grid, value="v", x_title="x", y_title="y", scale=formatting.COLORSCALE)["data"])
+    big = plots.heatmap(grid, value="v", x_title="x", y_title="y", scale=formatting.COLORSCALE)
+    sent = json.loads(plotly.io.to_json(plotly.graph_objects.Figure(big)))["data"][0]["z"]
+    assert sent["dtype"] == "f4" and len(base64.b64decode(sent["bdata"])) == 4 * 256 * 256
+    thirds = grid / 3  # 4 significant digits survive float32 (hover: %{z:.4g})
+    z32 = lists(plots.heatmap(thirds, value="v", x_title="x", y_title="y")["data"][0]["z"])
+    assert all(f"{z32[i][j]:.4g}" == f"{thirds.iat[i, j]:.4g}" for i in range(0, 256, 7) for j in range(0, 256, 5))
+    assert plots.heatmap(grid.iloc[:20, :20], value="v", x_title="x", y_title="y")["data"][0]["z"].dtype == float
+    (trace,) = lists(big["data"])
     assert trace["type"] == "heatmap" and len(trace["z"]) == 256 and all(len(row) == 256 for row in trace["z"])
     assert trace["z"][3][5] is None and trace["z"][255][255] == 256 * 256 - 1
     assert "texttemplate" not in trace, "no numbers written into 65,536 cells"
