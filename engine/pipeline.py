@@ -323,6 +323,7 @@ class _Stages:
         self._clock: dict[str, tuple[float, float]] = {}  # stage: (seconds worked before, this session's start)
         self._opening: dict[str, int] = {}  # stage: its steps done at this session's first report
         self._paced: dict[str, tuple[float, int]] = {}  # stage: (seconds worked, steps done) at its first steps
+        self._share: dict[str, float] = {}  # stage: this experiment's share of the time of jobs it shares (curricula)
         self.names = spec.names
         self.combos = planning.combinations(spec.parameters)
         self.seeds = list(spec.seeds)
@@ -370,7 +371,7 @@ class _Stages:
             self._clock[stage] = (worked, time.monotonic())
             self._opening[stage] = steps_done
         base, since = self._clock[stage]
-        worked = base + time.monotonic() - since
+        worked = base + (time.monotonic() - since) * self._share.get(stage, 1.0)
         # the pace is measured from this session's first live report of steps (one with ``critical``, from jobs
         # in flight): what came before it was processes starting and models being built, which the steps left
         # do not pay again. Not from a job's result: in a stage that reports only those (the evaluations) the
@@ -749,12 +750,16 @@ class _Stages:
 
         Their runs go to the executor together (``stages[0].run_jobs``): with batched runs, one
         batch per worker for all of them. Each experiment reports its own progress and live
-        curves, and each run is stored under its own experiment as it comes back.
+        curves, and each run is stored under its own experiment as it comes back. Each counts
+        its share of the stage's working time, in proportion to the steps its runs have left,
+        so that the experiments' times add up to the stage's and each one's pace is the batch's.
         """
-        states, items, labels, budgets, owner = [], [], [], [], []
-        for k, (st, pl) in enumerate(zip(stages, plans, strict=True)):
-            state = st.curriculum_state(pl)
-            states.append(state)
+        items, labels, budgets, owner = [], [], [], []
+        states = [st.curriculum_state(pl) for st, pl in zip(stages, plans, strict=True)]
+        left = [sum(state["upper"].values()) for state in states]
+        for st, mine in zip(stages, left, strict=True):
+            st._share["curriculum"] = mine / sum(left) if sum(left) else 1.0
+        for k, state in enumerate(states):
             for i, s in enumerate(state["todo"]):
                 items.append((state["jobs"][i], None, None))
                 labels.append((k, f"seed {s}"))

@@ -225,6 +225,12 @@ def test_an_environments_policies_with_batched_runs_share_batches_and_store_what
     (second_curricula,) = db.execute("SELECT max(created) FROM runs WHERE experiment_id = 2 AND kind = 'curriculum'")
     (first_vanilla,) = db.execute("SELECT min(created) FROM runs WHERE experiment_id = 1 AND kind = 'vanilla'")
     assert second_curricula[0] < first_vanilla[0]
+    # each counts its share of the batches' working time, not all of it: the two add up to the stage's wall time
+    # (from the first one's start to the last report), so each one's pace is the batch's, not half of it
+    ((began, ended, worked),) = db.execute(
+        "SELECT min(started), max(updated), sum(worked) FROM progress WHERE stage = 'curriculum'"
+    ).fetchall()
+    assert abs(worked - (ended - began)) <= 0.1 * (ended - began) + 0.5, (worked, ended - began)
 
 
 def test_scales_and_seed_counts_set_each_environments_budget_and_seeds():
