@@ -24,9 +24,12 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import math
+import os
 import statistics
 import subprocess
+import sys
 import tempfile
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
@@ -83,13 +86,14 @@ def compare(
     times = {row: {way: {"before": [], "after": []} for way in WAYS} for row in pages}
     with tempfile.TemporaryDirectory(prefix="render_ab_store_") as tmp:
         tmp_path = Path(tmp)
-        ids, _ = rb.build_store(tmp_path / "store")
+        stores = {which: tmp_path / f"store-{which}" for which in apps}
+        ids = {which: _build_store(script.parent, stores[which]) for which, script in apps.items()}
         (tmp_path / "empty.py").write_text(rb.EMPTY_PAGE)
         no_worker = {"CURRIGRAPH_NO_WORKER": "1"}
         with sync_playwright() as p, contextlib.ExitStack() as stack:
             served = {
                 which: stack.enter_context(
-                    streamlit_server(script, tmp_path / "store", tmp_path / f"{which}.log", env=no_worker)
+                    streamlit_server(script, stores[which], tmp_path / f"{which}.log", env=no_worker)
                 )
                 for which, script in apps.items()
             }
@@ -98,18 +102,19 @@ def compare(
             stack.callback(browser.close)
             context = browser.new_context(viewport={"width": 1400, "height": 900})
 
-            def url(app: str, page: str, size: int) -> str:
-                query = f"experiments={ids[size]},{ids[min(ids)]}" if page == "compare" else f"experiment={ids[size]}"
-                return f"{app}/{page}?{query}"
+            def url(which: str, page: str, size: int) -> str:
+                own = ids[which]
+                query = f"experiments={own[size]},{own[min(own)]}" if page == "compare" else f"experiment={own[size]}"
+                return f"{served[which]}/{page}?{query}"
 
             rb.warm_up(context, f"{empty}/")
             for page, size in pages:
-                for app in served.values():
-                    rb.warm_up(context, url(app, page, size))
+                for which in served:
+                    rb.warm_up(context, url(which, page, size))
             sessions = {which: [] for which in served}
             for which, app in served.items():
                 for size, lap in laps.items():
-                    start = f"{app}/ordering?experiment={ids[size]}"
+                    start = f"{app}/ordering?experiment={ids[which][size]}"
                     session, _ = rb.start_session(context, start, lap, timeout, f"{which} at {size}", log)
                     stack.callback(session.close)
                     sessions[which].append((session, lap))
@@ -123,7 +128,7 @@ def compare(
                 baseline.append(first_load(f"{empty}/", "empty page"))
                 for page, size in pages:
                     for which in order:
-                        ready = first_load(url(served[which], page, size), page, rb.nodes_of(page, size))
+                        ready = first_load(url(which, page, size), page, rb.nodes_of(page, size))
                         times[(page, size)]["first"][which].append(ready)
                 for which in order:
                     for session, lap in sessions[which]:
@@ -143,6 +148,23 @@ def compare(
         "baseline": baseline,
         "pages": [{"page": page, "combinations": size, **ways} for (page, size), ways in times.items()],
     }
+
+
+def _build_store(tree: Path, root: Path) -> dict[int, int]:
+    """The render benchmark's synthetic store at ``root``, written by ``tree``'s own code; {combinations: id}.
+
+    Each revision gets its own, in the schema it reads: an older one refuses a store of a newer schema."""
+    if tree.resolve() == ROOT.resolve():
+        return rb.build_store(root)[0]
+    code = (
+        "import json, sys; from pathlib import Path; from benchmarks.render_bench import build_store; "
+        "print(json.dumps(build_store(Path(sys.argv[1]))[0]))"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code, str(root)],
+        cwd=tree, env={**os.environ, "PYTHONPATH": str(tree)}, check=True, capture_output=True, text=True,
+    )  # fmt: skip
+    return {int(k): v for k, v in json.loads(proc.stdout.strip().splitlines()[-1]).items()}
 
 
 def run(rev: str, repeat: int = 4, log: Callable[[str], None] = print) -> dict:
@@ -191,7 +213,8 @@ def write_docs(result: dict, command: str, path: Path) -> None:
             "```",
             "",
             f"- *Before* is {result['before']}, *after* {result['after']}, each served by its own `streamlit run`",
-            "  on one synthetic store, with the empty page beside them; one chromium.",
+            "  on the same synthetic store, written by its own code (an older revision reads an older schema),",
+            "  with the empty page beside them; one chromium.",
             "- Each page timed to *ready* as the render benchmark times it, both ways: a first load in a fresh",
             "  browser page, and a page change (a click on the sidebar's link) in a session kept open, one",
             "  session per revision and experiment, taken round its lap once unmeasured before the rounds.",
