@@ -43,6 +43,7 @@ __all__ = [
     "build_model",
     "check_can_build",
     "check_environments",
+    "deterministic_actions",
     "evaluate_episodes",
     "evaluate_job",
     "evaluate_policy_on",
@@ -490,13 +491,14 @@ def evaluate_episodes(
     of one per episode and step.
     """
     family = get_family(environment)
+    act = deterministic_actions(model)
     envs = [family.make(combination) for _ in range(episodes)]
     obs = [env.reset(seed=seed + i)[0] for i, env in enumerate(envs)]
     returns = [0.0] * episodes
     lengths = [0] * episodes
     running = list(range(episodes))
     while running:
-        actions, _ = model.predict(np.stack([obs[i] for i in running]), deterministic=True)
+        actions = act(np.stack([obs[i] for i in running]))
         still = []
         for i, action in zip(running, actions, strict=True):
             obs[i], reward, terminated, truncated, _ = envs[i].step(action)
@@ -508,6 +510,46 @@ def evaluate_episodes(
     for env in envs:
         env.close()
     return returns, lengths
+
+
+def deterministic_actions(model: BaseAlgorithm) -> Callable[[np.ndarray], np.ndarray]:
+    """``model.predict(observations, deterministic=True)[0]`` for a batch of observations, bit for bit.
+
+    For an actor-critic policy with a Gaussian or categorical head it runs SB3's own layers as
+    ``get_distribution`` does (``obs_to_tensor``, the actor's features, ``forward_actor``,
+    ``action_net``) and takes the mode as SB3 does (the mean, clipped to the action space; the
+    argmax of the probabilities), without building a distribution object per call: about a third
+    of ``predict``'s time, which is most of an evaluation's. Any other policy (SAC's, gSDE's, a
+    squashed one) goes through ``predict``.
+    """
+    from gymnasium import spaces
+    from stable_baselines3.common.distributions import CategoricalDistribution, DiagGaussianDistribution
+    from stable_baselines3.common.policies import ActorCriticPolicy, BaseModel
+
+    policy = model.policy
+    head = type(getattr(policy, "action_dist", None))
+    if (
+        not isinstance(policy, ActorCriticPolicy)
+        or head not in (DiagGaussianDistribution, CategoricalDistribution)
+        or policy.squash_output
+    ):
+        return lambda observations: model.predict(observations, deterministic=True)[0]
+    policy.set_training_mode(False)
+    space = policy.action_space
+
+    def act(observations: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            tensor, _ = policy.obs_to_tensor(observations)
+            features = BaseModel.extract_features(policy, tensor, policy.pi_features_extractor)  # as get_distribution
+            out = policy.action_net(policy.mlp_extractor.forward_actor(features))
+            if head is CategoricalDistribution:  # SB3's mode: the argmax of the probabilities
+                out = torch.argmax(torch.distributions.Categorical(logits=out).probs, dim=1)
+        actions = out.cpu().numpy().reshape((-1, *space.shape))
+        if isinstance(space, spaces.Box):
+            actions = np.clip(actions, space.low, space.high)
+        return actions
+
+    return act
 
 
 def evaluate_job(job: EvalJob) -> list[tuple[list[float], list[int]]]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 
+import numpy as np
 import pytest
 import torch
 from stable_baselines3 import PPO
@@ -13,6 +14,7 @@ from engine.training import (
     CurriculumJob,
     TrainJob,
     build_model,
+    deterministic_actions,
     evaluate_policy_on,
     make_vec_env,
     set_single_thread,
@@ -125,6 +127,41 @@ def test_batched_evaluation_matches_one_episode_at_a_time():
             done = terminated or truncated
         one_at_a_time.append(total)
     assert evaluate_policy_on(model, "cartpole", {"gravity": 9.8}, 4, seed=50) == one_at_a_time
+
+
+@pytest.mark.parametrize(
+    ("environment", "algorithm", "hp"),
+    [
+        ("pendulum", "PPO", HP),  # a Gaussian head, clipped to the torque limit
+        ("cartpole", "PPO", {"n_steps": 64, "batch_size": 64, "policy_kwargs": {"net_arch": [8]}}),  # categorical
+        ("lunar_lander_continuous", "PPO", {"n_steps": 64, "batch_size": 64, "policy_kwargs": {"net_arch": [16]}}),
+        ("pendulum", "PPO", {**HP, "use_sde": True}),  # gSDE: through predict
+        ("pendulum", "SAC", {"learning_starts": 32, "buffer_size": 500, "policy_kwargs": {"net_arch": [8]}}),
+    ],
+)
+def test_deterministic_actions_are_sb3s_predict_bit_for_bit(environment, algorithm, hp):
+    """The evaluations' forward pass gives exactly ``model.predict(obs, deterministic=True)``'s actions, on a trained
+    model (its head sharpened) and observations well outside its training, so that the torque limit clips; one
+    at a time and in batches."""
+    env = make_vec_env(environment, {}, 1, 0)
+    model = build_model(algorithm, env, hp, 0)
+    model.learn(128)
+    if algorithm == "PPO":  # a fresh head's outputs are near 0: sharpen them, so that the limits clip
+        with torch.no_grad():
+            model.policy.action_net.weight.mul_(300.0)
+    space = get_family(environment).make({}).observation_space
+    rng = np.random.default_rng(3)
+    observations = (rng.normal(size=(300, *space.shape)) * 3).astype(space.dtype)
+    act = deterministic_actions(model)
+    lean = algorithm == "PPO" and not hp.get("use_sde")
+    assert (act.__name__ == "act") == lean, "SB3's layers for a Gaussian or categorical head, predict otherwise"
+    for batch in (observations[:1], observations[:7], observations):
+        expected, _ = model.predict(batch, deterministic=True)
+        got = act(batch)
+        assert got.dtype == expected.dtype and got.shape == expected.shape
+        assert np.array_equal(got, expected)
+    if environment == "pendulum" and not hp.get("use_sde") and algorithm == "PPO":
+        assert (np.abs(act(observations)) == 2.0).any(), "some actions clipped at the torque limit"
 
 
 def test_early_stop_ends_a_plateaued_training_but_not_before_min_timesteps():
