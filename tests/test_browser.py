@@ -66,7 +66,9 @@ def test_set_up_launch_watch_and_inspect_an_experiment(dashboard, page, tmp_path
     name.press("Enter")
     wait_until_idle(page)
     expect(page.get_by_test_id("stMetricValue").first).to_have_text("4", timeout=10_000)  # 2 × 2 combinations
-    page.get_by_role("button", name="Launch").click()
+    launch = page.get_by_role("button", name="Launch")
+    expect(launch).to_have_count(1, timeout=30_000)  # a busy machine may still show the last run's, stale, beside it
+    launch.click()
     expect(page.get_by_text("Experiment #1 is queued")).to_be_visible(timeout=30_000)
     page.screenshot(path=str(SHOTS / "setup.png"), full_page=True)
 
