@@ -650,4 +650,4 @@ def test_what_it_says_names_each_environments_best_policy_and_how_far_it_stays_f
         assert mean_c < target, "no environment's best policy reaches T in this report"
         assert f"The best, {best}, gains {gains[best]:+.1f} [" in section, (env["name"], best)
         assert f"its mean reward {mean_c:.1f} stays {target - mean_c:.1f} short of T = {target:g}" in section
-    assert with_results == 3 and f"reaches T in 0 of the {with_results} environments" in section
+    assert with_results == 4 and f"reaches T in 0 of the {with_results} environments" in section
