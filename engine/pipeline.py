@@ -756,9 +756,10 @@ class _Stages:
         """
         items, labels, budgets, owner = [], [], [], []
         states = [st.curriculum_state(pl) for st, pl in zip(stages, plans, strict=True)]
-        left = [sum(state["upper"].values()) for state in states]
+        left = [state["steps_total"] - state["steps_done"] for state in states]  # each one's steps to train
+        everything = sum(left)
         for st, mine in zip(stages, left, strict=True):
-            st._share["curriculum"] = mine / sum(left) if sum(left) else 1.0
+            st._share["curriculum"] = mine / everything if everything else 1.0
         for k, state in enumerate(states):
             for i, s in enumerate(state["todo"]):
                 items.append((state["jobs"][i], None, None))
