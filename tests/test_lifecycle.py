@@ -131,13 +131,19 @@ def test_sigterm_and_ctrl_c_cancel_stop_the_pool_and_exit_130(tmp_path, sig, rep
 
 
 def test_a_sigterm_before_any_experiment_is_stored_says_there_is_nothing_to_resume(tmp_path):
-    """The signal lands in preflight (building every environment and an agent takes a fresh process seconds)."""
+    """The signal lands in preflight, as it enters: sent from there, not after a delay, because on a
+    loaded machine a 0.2 s timer could fire before the CLI's handler was installed (where the parent
+    ignores SIGTERM, the run then went on to the end: CI, 2026-12-22)."""
     path, store = write_spec(tmp_path, SLOW), tmp_path / "store"
     runner = (
         "import os, signal, sys\n"
+        "import engine.pipeline as pipeline\n"
         "from engine.cli import main\n"
-        "signal.signal(signal.SIGALRM, lambda *_: os.kill(os.getpid(), signal.SIGTERM))\n"
-        "signal.setitimer(signal.ITIMER_REAL, 0.2)\n"
+        "real = pipeline.preflight\n"
+        "def preflight(spec):\n"
+        "    os.kill(os.getpid(), signal.SIGTERM)  # its handler runs at the next bytecode, in here\n"
+        "    return real(spec)\n"
+        "pipeline.preflight = preflight\n"
         f"sys.exit(main(['run', {str(path)!r}, '--store', {str(store)!r}]))\n"
     )
     proc = subprocess.run([sys.executable, "-c", runner], capture_output=True, text=True, cwd=ROOT, timeout=120)
