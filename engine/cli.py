@@ -131,6 +131,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--only", action="append", default=[], metavar="ENV", help="run only these environments")
     p.add_argument("--report-only", action="store_true", help="write the report from the store; train nothing")
     p.add_argument(
+        "--carry",
+        action="append",
+        default=[],
+        type=Path,
+        metavar="REPORT.json",
+        help="environments this store has not run are taken from this earlier report, where it planned them"
+        " the same way (a part whose store is gone); repeatable, the first that has one wins",
+    )
+    p.add_argument(
         "--out", type=Path, default=None, help="the report's Markdown (default STUDY.report.md; JSON beside it)"
     )
     p.add_argument("--workers", type=int, default=None, help="parallel worker processes (default: one per core)")
@@ -264,6 +273,14 @@ def cmd_study(args: argparse.Namespace) -> int:
         counts[name] = int(number)
     planned = studies.expand(spec, scales, studies.parse_seed_counts(counts, spec))
     todo = [p for p in planned if not args.only or p.environment in args.only]
+    earlier = []
+    for path in args.carry:
+        carried = study_report.read_report(path)
+        if carried is None:
+            raise SpecError(
+                [("--carry", f"{printable(str(path))!r} is not a study report (the JSON that `engine study` writes)")]
+            )
+        earlier.append((carried, str(path)))
     if not args.report_only:
         from engine.pipeline import preflight
 
@@ -299,6 +316,9 @@ def cmd_study(args: argparse.Namespace) -> int:
                 print(f"the study failed: {err}", file=sys.stderr)
                 rc = 1
     rep = study_report.report(spec, store, planned, source=str(args.study))
+    for carried, label in earlier:
+        for line in study_report.carry(rep, carried, label):
+            print(line)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(study_report.to_markdown(rep))
     out.with_suffix(".json").write_text(json.dumps(_strict_json(rep), indent=1, allow_nan=False) + "\n")

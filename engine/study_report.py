@@ -22,7 +22,7 @@ from engine.inputs import decode_text, read_bounded
 from engine.stats import FIGURE_NAMES, MIN_SEEDS
 from engine.study import REPORT_FORMAT, PlannedExperiment, StudySpec
 
-__all__ = ["ALPHA", "policy_figures", "read_report", "report", "run_kind", "to_markdown"]
+__all__ = ["ALPHA", "carry", "policy_figures", "read_report", "report", "run_kind", "to_markdown"]
 
 
 def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source: str = "") -> dict:
@@ -61,7 +61,12 @@ def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source:
         for p in items:
             exp_id = store.find_experiment(p.spec.spec_hash)
             status = store.experiment(exp_id)["status"] if exp_id is not None else "not run"
-            entry: dict[str, Any] = {"policy": p.policy, "experiment_id": exp_id, "status": status}
+            entry: dict[str, Any] = {
+                "policy": p.policy,
+                "spec_hash": p.spec.spec_hash,
+                "experiment_id": exp_id,
+                "status": status,
+            }
             entry["settings"] = study.policies[p.policy].model_dump(exclude_defaults=True)
             if status == "done":
                 summary = store.experiment(exp_id)["summary"]
@@ -119,6 +124,64 @@ def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source:
         "written": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "environments": envs,
     }
+
+
+# What an environment's row says about its plan: a row of an earlier report is carried only where all of
+# these, the study's protocol, evaluation and policies, and each policy's spec hash (where both hold one) agree.
+_PLAN_FIELDS = (
+    "environment",
+    "parameters",
+    "scale",
+    "thesis_t",
+    "t",
+    "k",
+    "grid_timesteps",
+    "seeds",
+    "target_reward",
+    "ordering_rule",
+)
+
+
+def carry(rep: dict, earlier: Mapping[str, Any], label: str) -> list[str]:
+    """Fill the environments ``rep`` has not run with ``earlier``'s rows, where both planned them the same way.
+
+    A long study runs in parts, and a part's store may be gone (a machine that ended) while its report
+    stays committed. Its rows hold every seed's figures, so the report's tables and tests are rebuilt from
+    them as from a store's. Each carried row says where it came from (``carried``). A row is carried only
+    if its plan is the same: every field of ``_PLAN_FIELDS``, the policies and their settings, the study's
+    protocol and evaluation. Returns one line per environment that ``earlier`` has results for: carried,
+    or not and why.
+    """
+    said: list[str] = []
+    study_wide = [k for k in ("protocol", "evaluation", "policies") if _plain(rep.get(k)) != _plain(earlier.get(k))]
+    old_rows = {e.get("name"): e for e in earlier.get("environments", []) if isinstance(e, Mapping)}
+    for i, row in enumerate(rep["environments"]):
+        old = old_rows.get(row["name"])
+        if old is None or old.get("status") in (None, "not run", "running"):
+            continue
+        if row["status"] != "not run":
+            said.append(f"{row['name']}: not carried from {label}: this store holds its runs")
+            continue
+        differs = study_wide + [k for k in _PLAN_FIELDS if _plain(row.get(k)) != _plain(old.get(k))]
+        ours = [(q["policy"], _plain(q["settings"]), q.get("spec_hash")) for q in row["policies"]]
+        theirs = [(q.get("policy"), _plain(q.get("settings")), q.get("spec_hash")) for q in old.get("policies", [])]
+        if [o[:2] for o in ours] != [o[:2] for o in theirs]:
+            differs.append("policies")
+        elif any(a[2] and b[2] and a[2] != b[2] for a, b in zip(ours, theirs, strict=True)):
+            differs.append("the policies' spec hashes")
+        if differs:
+            said.append(f"{row['name']}: not carried from {label}: its plan differs ({', '.join(differs)})")
+            continue
+        carried = dict(old)
+        carried.setdefault("carried", {"from": label, "written": earlier.get("written", "")})
+        rep["environments"][i] = carried
+        said.append(f"{row['name']}: carried from {label} (written {carried['carried']['written']})")
+    return said
+
+
+def _plain(value: Any) -> Any:
+    """``value`` as JSON reads it back (tuples as lists, keys as strings), so a fresh row compares with a read one."""
+    return json.loads(json.dumps(value, default=str))
 
 
 def _evaluation_steps(rows: list[dict], mode: str, grid_steps: int) -> int:
@@ -260,10 +323,21 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
     if rep.get("note"):
         lines += [rep["note"].strip(), ""]
     m = rep["machine"]
+    carried = [e for e in rep["environments"] if e.get("carried")]
     lines += [
         f"Written {rep['written']} from the store by `{rep['command']}`,"
         f" on {m['cpus']} CPUs ({m['processor']}, {m['platform']}, Python {m['python']}).",
         "",
+        *(
+            [
+                "Carried from an earlier report, whose store is not on this machine, with the same plan: "
+                + "; ".join(f"{e['name']} ({e['carried']['from']}, written {e['carried']['written']})" for e in carried)
+                + ". Their tables are recomputed from the seeds that report holds, with today's rules.",
+                "",
+            ]
+            if carried
+            else []
+        ),
         "Brackets are 95 % intervals over seeds, printed only where the coverage benchmark (`docs/benchmarks.md`,"
         ' "Interval coverage") shows that they cover at least 93 % at that many seeds: Student-t for the paired'
         " gain, Fieller for I, logit-DeLong for P(C > V), and none for a mean reward alone; elsewhere the value"
@@ -406,6 +480,12 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
         lines += [f"### {env['name']} (`{env['environment']}`)", ""]
         if env.get("note"):
             lines += [env["note"].strip(), ""]
+        if env.get("carried"):
+            lines += [
+                f"*Carried from {env['carried']['from']} (written {env['carried']['written']}): the store this"
+                " report was written from does not hold these runs.*",
+                "",
+            ]
         lines.append(
             f"Scale {env['scale']:g}: t = {env['t']:,} (the thesis's {env['thesis_t']:,} × {env['scale']:g}), "
             f"k = {env['k']:,}, grid trainings of {env['grid_timesteps']:,} steps, {len(env['seeds'])} seeds "

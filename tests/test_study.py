@@ -155,6 +155,51 @@ def test_the_report_is_rebuilt_from_the_store_alone(finished_study, tmp_path):
     assert (store / "store.db").read_bytes() == before
 
 
+@ON_FINISHED_STUDY
+def test_a_part_whose_store_is_gone_is_carried_from_its_report_where_its_plan_is_the_same(finished_study, tmp_path):
+    folder, store = finished_study
+    study, earlier = str(folder / "study.yaml"), folder / "report.json"
+    first = json.loads(earlier.read_text())
+    Store(tmp_path / "empty", create=True).close()  # a new part's store, which holds neither environment
+
+    def report(*args: str, on: Path = tmp_path / "empty") -> tuple[str, dict, str]:
+        out = tmp_path / "r.md"
+        proc = run_cli("study", study, "--store", str(on), "--report-only", "--out", str(out), *args)
+        return proc.stdout, json.loads(out.with_suffix(".json").read_text()), out.read_text()
+
+    said, rep, md = report("--carry", str(earlier))
+    assert f"pend: carried from {earlier} (written {first['written']})" in said and "acro: carried" in said
+    for row, old in zip(rep["environments"], first["environments"], strict=True):
+        assert row.pop("carried") == {"from": str(earlier), "written": first["written"]}
+        assert row == old  # every seed's figures, as the store gave them
+    tables = (folder / "report.md").read_text().split("## Table 6.7 side by side")[1]
+    assert (
+        md.split("## Table 6.7 side by side")[1].replace(
+            f"*Carried from {earlier} (written {first['written']}): the store this report was written from does not"
+            " hold these runs.*\n\n",
+            "",
+        )
+        == tables
+    ), "the same tables, bar and seeds, rebuilt from the carried rows"
+    assert "Carried from an earlier report, whose store is not on this machine" in md
+
+    # A plan that differs is not carried: acro at half the scale is another experiment.
+    said, rep, md = report("--carry", str(earlier), "--scale", "acro=0.5")
+    assert "acro: not carried from" in said and "its plan differs (scale, t, k, grid_timesteps" in said
+    assert [e["status"] for e in rep["environments"]] == ["done", "not run"] and "Not run yet." in md
+
+    # Where the store holds the runs, they win over a report's (here a doctored one).
+    doctored = json.loads(earlier.read_text())
+    for pol in doctored["environments"][0]["policies"]:
+        for r in pol["per_seed"]:
+            r["curriculum"] += 1000.0
+    (tmp_path / "doctored.json").write_text(json.dumps(doctored))
+    said, rep, _ = report("--carry", str(tmp_path / "doctored.json"), on=store)
+    assert "pend: not carried from" in said and "this store holds its runs" in said
+    rep.pop("written"), first.pop("written")
+    assert rep == first
+
+
 def test_a_killed_study_resumes_and_redoes_nothing_it_finished(tmp_path):
     one = {**TINY_STUDY, "environments": {"pend": TINY_STUDY["environments"]["pend"]}}
     path, store = write_study(tmp_path, one), tmp_path / "store"
@@ -299,6 +344,9 @@ def test_a_bad_study_is_refused_by_field_before_a_store_exists(case, tmp_path, c
         (["--seeds", "pend=x"], "--seeds: 'pend=x' is not allowed"),
         (["--only", "nope"], "--only: 'nope' is not an environment"),
         (["--workers", "0"], "--workers: 0 is not allowed"),
+        (["--carry", "/no/such/report.json"], "--carry: '/no/such/report.json' is not a study report"),
+        (["--carry", str(ROOT / "docs" / "study.md")], "is not a study report (the JSON that `engine study` writes)"),
+        (["--carry", sys.executable], f"--carry: {sys.executable!r} is not a study report"),  # a binary file
     ],
 )
 def test_bad_study_options_are_refused_before_a_store_exists(args, words, tmp_path, capsys):
