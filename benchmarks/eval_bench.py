@@ -1,4 +1,5 @@
-"""Evaluations, side by side: SB3's ``predict`` against ``training.deterministic_actions`` (the same actions).
+"""Evaluations, side by side: SB3's ``predict`` against ``training.deterministic_actions`` (the same actions),
+and (``--step``) one gymnasium environment per episode against the family's vectorised step.
 
 An evaluation plays ``EPISODES`` deterministic episodes of one model on each of ``COMBINATIONS``
 combinations (``training.evaluate_job``, what the pipeline's evaluate stage runs): each step is
@@ -7,7 +8,12 @@ same job both ways, in one process on one core, in rounds that alternate the two
 default 3), and prints the best of each: the env steps per second and the ratio. It also checks
 that both ways return the same returns, to the bit.
 
-Run: ``python -m benchmarks.eval_bench [--write docs/benchmarks.md]`` (about 2 minutes)
+With ``--step``, both ways act through ``deterministic_actions``; one steps a gymnasium environment
+per episode (``evaluate_episodes``' loop), the other every episode of every combination in one
+numpy step (``training.evaluate_combinations``, where the family has ``batch_env``). Families
+without a vectorised step are skipped.
+
+Run: ``python -m benchmarks.eval_bench [--step] [--write docs/benchmarks.md]`` (about 2 minutes)
 """
 
 from __future__ import annotations
@@ -32,6 +38,18 @@ PROTOCOL = (
     "one core, alternating `model.predict` (before) and `training.deterministic_actions` (after) in rounds; the "
     "best round of each. Both return the same returns, to the bit (checked in the run and by "
     "`tests/test_training.py::test_deterministic_actions_are_sb3s_predict_bit_for_bit`)."
+)
+
+
+STEP_SECTION = "## Evaluations: every episode in one vectorised step"
+STEP_PROTOCOL = (
+    f"One `training.evaluate_job` per family ({EPISODES} episodes on each of {COMBINATIONS} combinations of the "
+    "family's first parameter, a PPO model with the family's settings trained for 2 rollouts), in one process on "
+    "one core, alternating one gymnasium environment per episode (before) and the family's vectorised step for "
+    "every episode at once (after, `training.evaluate_combinations`) in rounds; the best round of each. Both act "
+    "through `training.deterministic_actions` on each combination's running episodes, and return the same "
+    "returns, to the bit (checked in the run and by `tests/test_training.py::"
+    "test_evaluating_several_combinations_at_once_gives_gymnasiums_numbers_to_the_bit`)."
 )
 
 
@@ -64,24 +82,47 @@ def _timed(job: training.EvalJob, lean: bool) -> tuple[float, list]:
     return steps / seconds, out
 
 
+def _timed_step(job: training.EvalJob, vectorised: bool) -> tuple[float, list]:
+    family = get_family(job.environment)
+    batch_env = family.batch_env
+    if not vectorised:  # one gymnasium environment per episode, as every evaluation stepped before
+        object.__setattr__(family, "batch_env", None)
+    try:
+        began = time.perf_counter()
+        out = training.evaluate_job(job)
+        seconds = time.perf_counter() - began
+    finally:
+        object.__setattr__(family, "batch_env", batch_env)
+    return sum(sum(lengths) for _, lengths in out) / seconds, out
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--families", nargs="*", default=list(FAMILIES))
+    parser.add_argument("--families", nargs="*", default=None)
+    parser.add_argument("--step", action="store_true", help="gymnasium environments against the vectorised step")
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--write", type=Path, help="record the table in this Markdown file")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
+    families = args.families or [f for f in FAMILIES if not args.step or get_family(f).batch_env is not None]
+    timed = _timed_step if args.step else _timed
     lines = [
-        "| family | env steps per evaluation | predict: steps/s | deterministic_actions: steps/s | ratio | same |",
+        "| family | env steps per evaluation | "
+        + (
+            "gymnasium envs: steps/s | vectorised step: steps/s"
+            if args.step
+            else "predict: steps/s | deterministic_actions: steps/s"
+        )
+        + " | ratio | same |",
         "|---|---:|---:|---:|---:|---|",
     ]
-    for environment in args.families:
+    for environment in families:
         job = _job(environment)
         best = {False: 0.0, True: 0.0}
         results = {}
         for i in range(args.repeat):
             for lean in (False, True) if i % 2 == 0 else (True, False):
-                rate, out = _timed(job, lean)
+                rate, out = timed(job, lean)
                 best[lean] = max(best[lean], rate)
                 results[lean] = out
         steps = sum(sum(lengths) for _, lengths in results[True])
@@ -95,7 +136,8 @@ def main(argv: list[str] | None = None) -> None:
     if args.write:
         from benchmarks.render_bench import write_section
 
-        write_section(args.write, SECTION, "benchmarks.eval_bench", argv, PROTOCOL, "\n".join(lines))
+        section, protocol = (STEP_SECTION, STEP_PROTOCOL) if args.step else (SECTION, PROTOCOL)
+        write_section(args.write, section, "benchmarks.eval_bench", argv, protocol, "\n".join(lines))
 
 
 if __name__ == "__main__":

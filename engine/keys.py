@@ -80,6 +80,18 @@ def _digest(payload: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:32]
 
 
+def _name_trainer(payload: dict[str, Any], spec: ExperimentSpec, trainer: str) -> None:
+    """Name a trainer other than sb3 in ``payload`` (sb3 keys stay as they were before trainers existed), and,
+    for the batched trainer, the version of the family's vectorised step where it is not the first."""
+    if trainer == "sb3":
+        return
+    payload["trainer"] = trainer
+    family = spec.family
+    version = getattr(family, "batch_env_version", 1)
+    if trainer == "batched" and getattr(family, "batch_env", None) is not None and version != 1:
+        payload["batch_env"] = version
+
+
 def training_key(spec: ExperimentSpec, combination: dict[str, float], seed: int) -> str:
     """The key of the grid training of ``combination`` with ``seed`` under ``spec``.
 
@@ -89,8 +101,7 @@ def training_key(spec: ExperimentSpec, combination: dict[str, float], seed: int)
     (A batched agent trains the same whatever shares its batch: ``tests/test_batched.py``.)
     """
     payload = _common(spec, combination, seed, spec.grid.timesteps)
-    if spec.resolved_trainer() != "sb3":  # another trainer, other numbers; sb3 keys stay as they were
-        payload["trainer"] = spec.resolved_trainer()
+    _name_trainer(payload, spec, spec.resolved_trainer())
     if spec.grid.patience is not None:  # early stop changes the numbers; without it keys stay as they were
         payload["early_stop"] = [
             spec.grid.patience,
@@ -110,8 +121,7 @@ def vanilla_key(spec: ExperimentSpec, target: dict[str, float], seed: int, times
     """
     payload = _common(spec, target, seed, timesteps)
     payload["run"] = "vanilla"
-    if spec.resolved_run_trainer() != "sb3":  # another trainer, other numbers; sb3 keys stay as they were
-        payload["trainer"] = spec.resolved_run_trainer()
+    _name_trainer(payload, spec, spec.resolved_run_trainer())
     payload["evaluation"] = [spec.evaluation.final_episodes, spec.evaluation.final_seed]  # the held-out episodes
     return _digest(payload)
 
@@ -128,8 +138,7 @@ def randomized_key(spec: ExperimentSpec, target: dict[str, float], seed: int, ti
         for c in planning.combinations(spec.parameters)
     ]
     payload["evaluation"] = [spec.evaluation.final_episodes, spec.evaluation.final_seed]
-    if spec.resolved_run_trainer() != "sb3":
-        payload["trainer"] = spec.resolved_run_trainer()
+    _name_trainer(payload, spec, spec.resolved_run_trainer())
     return _digest(payload)
 
 

@@ -44,6 +44,7 @@ __all__ = [
     "check_can_build",
     "check_environments",
     "deterministic_actions",
+    "evaluate_combinations",
     "evaluate_episodes",
     "evaluate_job",
     "evaluate_policy_on",
@@ -491,6 +492,8 @@ def evaluate_episodes(
     of one per episode and step.
     """
     family = get_family(environment)
+    if family.batch_env is not None:
+        return evaluate_combinations(model, environment, [combination], episodes, seed)[0]
     act = deterministic_actions(model)
     envs = [family.make(combination) for _ in range(episodes)]
     obs = [env.reset(seed=seed + i)[0] for i, env in enumerate(envs)]
@@ -510,6 +513,45 @@ def evaluate_episodes(
     for env in envs:
         env.close()
     return returns, lengths
+
+
+def evaluate_combinations(
+    model: BaseAlgorithm, environment: str, combinations: Sequence[Combination], episodes: int, seed: int
+) -> list[tuple[list[float], list[int]]]:
+    """``evaluate_episodes`` on each of ``combinations``, the same numbers to the bit, in less time.
+
+    Where the family has a vectorised step (``EnvFamily.batch_env``, which steps each instance as
+    its gymnasium twin does, to the bit), every episode of every combination steps at once, in one
+    numpy step, instead of one gymnasium step per episode. The policy still acts on each
+    combination's running episodes as one batch, as ``evaluate_episodes`` does, because a batch's
+    actions can differ in the last bit with the batch's size. Elsewhere, one combination at a time.
+    """
+    family = get_family(environment)
+    if family.batch_env is None:
+        return [evaluate_episodes(model, environment, c, episodes, seed) for c in combinations]
+    act = deterministic_actions(model)
+    env = family.batch_env([c for c in combinations for _ in range(episodes)])
+    obs = env.reset([seed + i for _ in combinations for i in range(episodes)])
+    returns = [0.0] * (len(combinations) * episodes)
+    lengths = [0] * len(returns)
+    alive = np.arange(len(returns))  # which episode each instance of ``env`` plays, in order
+    while len(alive):
+        group = alive // episodes  # each episode's combination: the running ones stay in order
+        starts = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
+        actions = np.concatenate([act(part) for part in np.split(obs, starts[1:])])
+        obs, rewards, terminated, truncated, _ = env.step(actions)
+        for i, reward in zip(alive.tolist(), rewards.tolist(), strict=True):
+            returns[i] += reward
+            lengths[i] += 1
+        going = ~(terminated | truncated)
+        if not going.all():
+            alive, obs = alive[going], obs[going]
+            env.keep(np.flatnonzero(going))
+    env.close()
+    return [
+        (returns[k * episodes : (k + 1) * episodes], lengths[k * episodes : (k + 1) * episodes])
+        for k in range(len(combinations))
+    ]
 
 
 def deterministic_actions(model: BaseAlgorithm) -> Callable[[np.ndarray], np.ndarray]:
@@ -536,14 +578,22 @@ def deterministic_actions(model: BaseAlgorithm) -> Callable[[np.ndarray], np.nda
         return lambda observations: model.predict(observations, deterministic=True)[0]
     policy.set_training_mode(False)
     space = policy.action_space
+    layers = _plain_layers(policy)
 
     def act(observations: np.ndarray) -> np.ndarray:
         with torch.no_grad():
-            tensor, _ = policy.obs_to_tensor(observations)
-            features = BaseModel.extract_features(policy, tensor, policy.pi_features_extractor)  # as get_distribution
-            out = policy.action_net(policy.mlp_extractor.forward_actor(features))
+            if layers is not None:  # the same layers' forward, without nn.Module's per-call machinery
+                out = torch.as_tensor(np.asarray(observations).reshape((-1, *policy.observation_space.shape)))
+                out = out.float().flatten(1)  # preprocess_obs of a Box, then FlattenExtractor
+                for layer in layers:
+                    out = layer.forward(out)
+            else:
+                tensor, _ = policy.obs_to_tensor(observations)
+                features = BaseModel.extract_features(policy, tensor, policy.pi_features_extractor)
+                out = policy.action_net(policy.mlp_extractor.forward_actor(features))  # as get_distribution
             if head is CategoricalDistribution:  # SB3's mode: the argmax of the probabilities
-                out = torch.argmax(torch.distributions.Categorical(logits=out).probs, dim=1)
+                # Categorical(logits=out).probs without building the distribution: its own two operations
+                out = torch.argmax(torch.softmax(out - out.logsumexp(dim=-1, keepdim=True), dim=-1), dim=1)
         actions = out.cpu().numpy().reshape((-1, *space.shape))
         if isinstance(space, spaces.Box):
             actions = np.clip(actions, space.low, space.high)
@@ -552,10 +602,35 @@ def deterministic_actions(model: BaseAlgorithm) -> Callable[[np.ndarray], np.nda
     return act
 
 
+def _plain_layers(policy) -> list[torch.nn.Module] | None:
+    """The actor's layers in order (``policy_net``'s, then ``action_net``), where SB3's forward is only them: a
+    flat Box observation, ``FlattenExtractor``, ``MlpExtractor`` and no hooks. None elsewhere."""
+    from gymnasium import spaces
+    from stable_baselines3.common.preprocessing import is_image_space
+    from stable_baselines3.common.torch_layers import FlattenExtractor, MlpExtractor
+
+    space = policy.observation_space
+    if (
+        not isinstance(space, spaces.Box)
+        or is_image_space(space)
+        or type(policy.pi_features_extractor) is not FlattenExtractor
+        or type(policy.mlp_extractor) is not MlpExtractor
+        or not isinstance(policy.mlp_extractor.policy_net, torch.nn.Sequential)
+    ):
+        return None
+    layers = [*policy.mlp_extractor.policy_net, policy.action_net]
+    modules = [policy, policy.pi_features_extractor, policy.mlp_extractor, policy.mlp_extractor.policy_net, *layers]
+    if any(m._forward_hooks or m._forward_pre_hooks for m in modules) or any(
+        list(layer.children()) for layer in layers
+    ):
+        return None
+    return layers
+
+
 def evaluate_job(job: EvalJob) -> list[tuple[list[float], list[int]]]:
     """Evaluate one stored model on each of ``job.combinations``; (returns, lengths) per combination."""
     model = ALGORITHM_CLASSES[job.algorithm].load(io.BytesIO(job.model), device="cpu")
-    return [evaluate_episodes(model, job.environment, c, job.episodes, job.seed) for c in job.combinations]
+    return evaluate_combinations(model, job.environment, job.combinations, job.episodes, job.seed)
 
 
 def check_environments(environment: str, combinations: Sequence[Combination]) -> None:

@@ -368,12 +368,11 @@ VECTORISED = {
 
 
 @pytest.mark.parametrize("name", list(VECTORISED))
-def test_a_vectorised_family_steps_as_its_gymnasium_twins_do(name):
-    """1,500 random steps of 6 instances, resets included: the same observations, rewards and episode ends.
-
-    Pendulum's and cartpole's observations match to the bit. Acrobot's RK4 in arrays may
-    differ from gymnasium's scalar maths in the last bit, and acrobot is chaotic, so there
-    each step starts from gymnasium's state and one step must agree to 1e-6.
+def test_a_vectorised_family_steps_as_its_gymnasium_twins_do_to_the_bit(name):
+    """3,000 random steps of 6 instances, resets included, never resynchronised: the same observations,
+    rewards and episode ends, bit for bit (acrobot is chaotic, so one ulp off anywhere would grow into
+    a visible difference within a few hundred steps). So the evaluations may step them, and a batched
+    training steps the environments an SB3 one does.
     """
     from engine.batched import LoopBatchEnv
 
@@ -384,27 +383,33 @@ def test_a_vectorised_family_steps_as_its_gymnasium_twins_do(name):
     assert np.array_equal(vec.reset(seeds), loop.reset(seeds))
     rng = np.random.default_rng(0)
     episodes = 0
-    for _ in range(1500):
+    for _ in range(3000):
         if family.continuous:
             actions = rng.uniform(-2.5, 2.5, (6, 1)).astype(np.float32)  # beyond the limits: both must clip
         else:
             actions = rng.integers(0, loop.single_action_space.n, 6)
-        if name.startswith("acrobot"):  # chaotic: an ulp grows, so each step starts from gymnasium's state
-            for i, env in enumerate(loop.envs):
-                vec.state[i] = env.unwrapped.state
         (o1, r1, te1, tr1, f1), (o2, r2, te2, tr2, f2) = vec.step(actions), loop.step(actions)
         assert np.array_equal(te1, te2) and np.array_equal(tr1, tr2)
         episodes += int((te1 | tr1).sum())
-        if name.startswith("acrobot"):
-            np.testing.assert_allclose(o1, o2, atol=1e-6)
-        else:
-            assert np.array_equal(o1, o2)
-        np.testing.assert_allclose(r1, r2, rtol=1e-9)
+        assert np.array_equal(o1, o2) and np.array_equal(r1, r2)
         assert (f1 is None) == (f2 is None)
         if f1 is not None:  # the last observation of each episode that ended
             ended = te1 | tr1
-            np.testing.assert_allclose(f1[ended], f2[ended], atol=1e-6 if name.startswith("acrobot") else 0)
-    assert episodes >= 18  # the resets were exercised
+            assert np.array_equal(f1[ended], f2[ended])
+    assert episodes >= 30  # the resets were exercised
+
+
+def test_squares_are_gymnasiums_pow_not_a_product():
+    """The one operation where array maths and gymnasium's scalar maths part: ``x ** 2`` on a numpy scalar is
+    C's ``pow``, and numpy squares an array. Checked against Python's own ``float ** 2`` (also ``pow``)."""
+    from engine.envs.vector import _pow2
+
+    x = np.random.default_rng(0).uniform(-30.0, 30.0, 20_000)
+    by_python = np.array([float(v) ** 2 for v in x])
+    assert np.array_equal(_pow2(x), by_python)
+    assert not np.array_equal(x * x, by_python), "no value where they differ: the test would test nothing"
+    u = x.astype(np.float32)
+    assert np.array_equal(_pow2(u), np.array([v**2 for v in u], dtype=np.float32))  # float32 scalars: powf
 
 
 def test_breakout_frames_are_deterministic_for_a_seed_and_stack_the_last_four():

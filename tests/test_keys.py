@@ -37,7 +37,37 @@ def test_the_key_of_the_tiny_spec_is_pinned():
     assert training_key(sb3, COMBINATION, 0) == "2e0872da8d8f61944254527dd195d95a"  # as before trainer existed
     # pendulum without gSDE trains batched by default since the batched trainer (docs/benchmarks.md)
     assert ExperimentSpec.parse(TINY_SPEC).resolved_trainer() == "batched"
-    assert training_key(ExperimentSpec.parse(TINY_SPEC), COMBINATION, 0) == "261e19fafbec4a678aabe912d65e5fd0"
+    # 2026-12-23: pendulum's vectorised step squares as gymnasium does (batch_env_version 2), so its batched
+    # trainings changed in the last bits and have new keys; before, "261e19fafbec4a678aabe912d65e5fd0"
+    assert training_key(ExperimentSpec.parse(TINY_SPEC), COMBINATION, 0) == "8bcb1bc00747325bbd23bcbf9b77881e"
+
+
+def test_a_new_version_of_a_familys_vectorised_step_renames_its_batched_trainings_only():
+    from engine import keys
+    from engine.envs import get_family
+
+    batched, sb3 = ExperimentSpec.parse(TINY_SPEC), ExperimentSpec.parse({**TINY_SPEC, "trainer": "sb3"})
+    family = get_family("pendulum")
+
+    def grid_and_sb3_run() -> tuple[str, str, str]:
+        return (
+            training_key(batched, COMBINATION, 0),
+            training_key(sb3, COMBINATION, 0),
+            keys.vanilla_key(batched, COMBINATION, 0, 2048),  # a batched grid's runs train with sb3
+        )
+
+    before = grid_and_sb3_run()
+    runs = ExperimentSpec.parse({**TINY_SPEC, "trainer": "batched"})
+    run_before = keys.vanilla_key(runs, COMBINATION, 0, 2048), keys.randomized_key(runs, COMBINATION, 0, 2048)
+    object.__setattr__(family, "batch_env_version", family.batch_env_version + 1)
+    try:
+        after = grid_and_sb3_run()
+        run_after = keys.vanilla_key(runs, COMBINATION, 0, 2048), keys.randomized_key(runs, COMBINATION, 0, 2048)
+    finally:
+        object.__setattr__(family, "batch_env_version", family.batch_env_version - 1)
+    assert after[0] != before[0], "a batched grid training of another step is another training"
+    assert after[1:] == before[1:], "sb3 trainings (and sb3 runs of a batched grid) keep their keys"
+    assert all(a != b for a, b in zip(run_after, run_before, strict=True)), "batched runs too"
 
 
 def test_the_key_is_32_lowercase_hex_digits():

@@ -15,6 +15,8 @@ from engine.training import (
     TrainJob,
     build_model,
     deterministic_actions,
+    evaluate_combinations,
+    evaluate_episodes,
     evaluate_policy_on,
     make_vec_env,
     set_single_thread,
@@ -162,6 +164,47 @@ def test_deterministic_actions_are_sb3s_predict_bit_for_bit(environment, algorit
         assert np.array_equal(got, expected)
     if environment == "pendulum" and not hp.get("use_sde") and algorithm == "PPO":
         assert (np.abs(act(observations)) == 2.0).any(), "some actions clipped at the torque limit"
+
+
+@pytest.mark.parametrize(
+    "environment, combinations",
+    [
+        ("pendulum", [{"g": 10.0}, {"g": 14.0, "m": 1.4, "l": 0.7}, {"g": 6.0, "l": 1.3}]),  # truncated at 200
+        ("cartpole", [{}, {"gravity": 15.0, "length": 1.0}]),  # ends early, at different steps
+        ("acrobot_continuous", [{}, {"torque_multiplier": 1.5, "link_mass": 0.8}]),  # chaotic: an ulp would show
+    ],
+)
+def test_evaluating_several_combinations_at_once_gives_gymnasiums_numbers_to_the_bit(environment, combinations):
+    """The reference is gymnasium's own environments, one per episode, acted on by ``model.predict``
+    on each combination's running episodes at once (SB3's own forward pass, the same batches)."""
+    env = make_vec_env(environment, combinations[0], 1, 0)
+    model = build_model("PPO", env, {"n_steps": 64, "batch_size": 32, "policy_kwargs": {"net_arch": [16]}}, 0)
+    model.learn(64)
+    if get_family(environment).continuous:  # sharpen a fresh head, so that actions reach the limits
+        with torch.no_grad():
+            model.policy.action_net.weight.mul_(30.0)
+    episodes, seed = 4, 11
+    family = get_family(environment)
+    expected = []
+    for combination in combinations:
+        envs = [family.make(combination) for _ in range(episodes)]
+        obs = [e.reset(seed=seed + i)[0] for i, e in enumerate(envs)]
+        returns, lengths, running = [0.0] * episodes, [0] * episodes, list(range(episodes))
+        while running:
+            actions, _ = model.predict(np.stack([obs[i] for i in running]), deterministic=True)
+            still = []
+            for i, action in zip(running, actions, strict=True):
+                obs[i], reward, terminated, truncated, _ = envs[i].step(action)
+                returns[i], lengths[i] = returns[i] + float(reward), lengths[i] + 1
+                if not (terminated or truncated):
+                    still.append(i)
+            running = still
+        expected.append((returns, lengths))
+    got = evaluate_combinations(model, environment, combinations, episodes, seed)
+    assert got == expected
+    assert [evaluate_episodes(model, environment, c, episodes, seed) for c in combinations] == expected
+    if environment == "cartpole":  # episodes that end at different steps leave the batch one by one
+        assert len({n for _, ns in expected for n in ns}) > 2
 
 
 def test_early_stop_ends_a_plateaued_training_but_not_before_min_timesteps():

@@ -109,8 +109,12 @@ class EnvFamily:
     policy : str
         The stable-baselines3 policy: ``MlpPolicy``, or ``CnnPolicy`` for image observations.
     batch_env : callable or None
-        A vectorised numpy version for the batched trainer: called with one combination
-        per instance, it steps them all at once (``engine/envs/vector.py``).
+        A vectorised numpy version for the batched trainer and the evaluations: called with
+        one combination per instance, it steps them all at once, each instance as its
+        gymnasium twin steps, to the bit (``engine/envs/vector.py``).
+    batch_env_version : int
+        Bump it when a change to ``batch_env`` changes its numbers: the family's batched
+        trainings then get keys of their own (``engine.keys``), and the stored ones stay.
     """
 
     name: str
@@ -126,6 +130,7 @@ class EnvFamily:
     trainer: str = "sb3"
     policy: str = "MlpPolicy"
     batch_env: Callable[[list[Mapping[str, float]]], Any] | None = None
+    batch_env_version: int = 1
 
     def parameter(self, name: str) -> Parameter:
         """The declared parameter called ``name``.

@@ -5,8 +5,10 @@ costs more than the dynamics. Each class here is one family's dynamics, copied f
 gymnasium 1.x's ``step`` and ``reset``, applied to arrays of states and parameters. Each
 instance has its own ``np.random.Generator``, made by gymnasium's own ``seeding.np_random``
 on a seeded reset, so instance i starts where the gymnasium environment seeded alike
-starts. Episodes end and restart in the same step, as in SB3's ``DummyVecEnv``, and the
-family's time limit applies. ``tests/test_envs.py`` steps each against its gymnasium twin.
+starts, and each step does gymnasium's arithmetic in its order, so instance i goes on as that
+environment does, to the bit (``_pow2``). Episodes end and restart in the same step, as in
+SB3's ``DummyVecEnv``, and the family's time limit applies. ``tests/test_envs.py`` steps each
+against its gymnasium twin.
 """
 
 from __future__ import annotations
@@ -18,6 +20,17 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 
 __all__ = ["AcrobotBatch", "AcrobotContinuousBatch", "CartPoleBatch", "PendulumBatch"]
+
+
+def _pow2(x: np.ndarray) -> np.ndarray:
+    """``x ** 2`` as gymnasium's scalar maths computes it, to the bit.
+
+    On a numpy scalar (or a Python float) ``** 2`` is C's ``pow``, which differs from ``x * x`` in
+    the last bit for about 1 value in 1,000. On an array, ``**`` and ``np.power`` with a scalar 2
+    square instead; with an array of 2s, ``np.power`` calls ``pow`` per element, as the scalar does.
+    """
+    x = np.asarray(x)
+    return np.power(x, np.full(x.shape, 2, dtype=x.dtype))
 
 
 class _ClassicBatch:
@@ -133,8 +146,8 @@ class PendulumBatch(_ClassicBatch):
         th, thdot = self.state[:, 0], self.state[:, 1]
         u = np.clip(np.asarray(actions, np.float32).reshape(self.num_envs), -2.0, 2.0)
         normalized = ((th + np.pi) % (2 * np.pi)) - np.pi
-        costs = normalized**2 + 0.1 * thdot**2 + (np.float32(0.001) * u**2).astype(np.float64)
-        torque = ((3.0 / (m * l**2)).astype(np.float32) * u).astype(np.float64)  # float32, as gymnasium's scalar
+        costs = _pow2(normalized) + 0.1 * _pow2(thdot) + (np.float32(0.001) * _pow2(u)).astype(np.float64)
+        torque = ((3.0 / (m * _pow2(l))).astype(np.float32) * u).astype(np.float64)  # float32, as gymnasium's scalar
         newthdot = np.clip(thdot + (3 * g / (2 * l) * np.sin(th) + torque) * 0.05, -8.0, 8.0)
         self.state = np.stack([th + newthdot * 0.05, newthdot], axis=1)
         return -costs, np.zeros(self.num_envs, dtype=bool)
@@ -209,13 +222,13 @@ class AcrobotBatch(_ClassicBatch):
         d2 = m2 * (lc2**2 + l1 * lc2 * np.cos(theta2)) + i2
         phi2 = m2 * lc2 * g * np.cos(theta1 + theta2 - np.pi / 2.0)
         phi1 = (
-            -m2 * l1 * lc2 * dtheta2**2 * np.sin(theta2)
+            -m2 * l1 * lc2 * _pow2(dtheta2) * np.sin(theta2)
             - 2 * m2 * l1 * lc2 * dtheta2 * dtheta1 * np.sin(theta2)
             + (m1 * lc1 + m2 * l1) * g * np.cos(theta1 - np.pi / 2)
             + phi2
         )
-        ddtheta2 = (a + d2 / d1 * phi1 - m2 * l1 * lc2 * dtheta1**2 * np.sin(theta2) - phi2) / (
-            m2 * lc2**2 + i2 - d2**2 / d1
+        ddtheta2 = (a + d2 / d1 * phi1 - m2 * l1 * lc2 * _pow2(dtheta1) * np.sin(theta2) - phi2) / (
+            m2 * lc2**2 + i2 - _pow2(d2) / d1
         )
         ddtheta1 = -(d2 * ddtheta2 + phi1) / d1
         return np.stack([dtheta1, dtheta2, ddtheta1, ddtheta2], axis=1)
