@@ -492,7 +492,7 @@ def evaluate_episodes(
     of one per episode and step.
     """
     family = get_family(environment)
-    if family.batch_env is not None:
+    if family.batch_env is not None and episodes > 0:
         return evaluate_combinations(model, environment, [combination], episodes, seed)[0]
     act = deterministic_actions(model)
     envs = [family.make(combination) for _ in range(episodes)]
@@ -527,7 +527,7 @@ def evaluate_combinations(
     actions can differ in the last bit with the batch's size. Elsewhere, one combination at a time.
     """
     family = get_family(environment)
-    if family.batch_env is None:
+    if family.batch_env is None or not combinations or episodes < 1:
         return [evaluate_episodes(model, environment, c, episodes, seed) for c in combinations]
     act = deterministic_actions(model)
     env = family.batch_env([c for c in combinations for _ in range(episodes)])
