@@ -13,7 +13,8 @@ pendulum and acrobot_continuous, at least 2× on lunar_lander.
 ``--envs`` picks environments (default: pendulum, acrobot_continuous, lunar_lander);
 ``--seeds N`` runs the first N seeds; ``--write docs/benchmarks.md`` records the table.
 Each finished environment is kept in ``benchmarks/results/e2e.json``, so a long run can be
-resumed environment by environment (``--resume``).
+resumed environment by environment (``--resume``); ``--resume --rerun --envs E`` measures E again
+and keeps the others.
 """
 
 from __future__ import annotations
@@ -107,11 +108,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, help="the first N of the study's 10 seeds (default all)")
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     parser.add_argument("--resume", action="store_true", help="keep the environments benchmarks/results/e2e.json has")
+    parser.add_argument(
+        "--rerun", action="store_true", help="with --resume: run the --envs again, and keep the others' results"
+    )
     parser.add_argument("--write", type=Path, help=f"record the table under '{SECTION}' in this file")
     args = parser.parse_args(argv)
     results: dict[str, Any] = json.loads(RESULTS.read_text()) if args.resume and RESULTS.exists() else {}
     for env in args.envs:
-        if env in results:
+        if env in results and not args.rerun:
             continue
         spec = experiment(env, args.scale or SCALES.get(env, 0.05), args.seeds)
         results[env] = {trainer: run_once(spec, trainer, args.workers) for trainer in TRAINERS}
