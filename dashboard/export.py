@@ -240,7 +240,7 @@ def model_choices(report: Mapping, store: Store) -> dict[str, tuple[str, Any]]:
     from engine.spec import ExperimentSpec
 
     spec = ExperimentSpec.parse(report["spec"])
-    keys = grid_keys(spec)
+    keys = grid_keys(spec, held=store.training_keys)
     stored = store.training_keys(keys.values())
     out: dict[str, tuple[str, Any]] = {}
     for entry in report["seeds"]:

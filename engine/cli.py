@@ -276,10 +276,14 @@ def cmd_study(args: argparse.Namespace) -> int:
     earlier = []
     for path in args.carry:
         carried = study_report.read_report(path)
+        problem = "is not a study report (the JSON that `engine study` writes)"
+        if carried is not None:
+            try:  # a report whose rows this version cannot read is refused now, not after the study has run
+                study_report.to_markdown(carried)
+            except (AttributeError, KeyError, TypeError, ValueError, IndexError) as err:
+                carried, problem = None, f"is a study report this version cannot read ({type(err).__name__}: {err})"
         if carried is None:
-            raise SpecError(
-                [("--carry", f"{printable(str(path))!r} is not a study report (the JSON that `engine study` writes)")]
-            )
+            raise SpecError([("--carry", f"{printable(str(path))!r} {problem}")])
         earlier.append((carried, str(path)))
     if not args.report_only:
         from engine.pipeline import preflight

@@ -79,7 +79,8 @@ def measured_run_rate(store: Store, environment: str, algorithm: str) -> Rate | 
 def run_rate(store: Store, spec: ExperimentSpec, experiment_id: int) -> Rate | None:
     """The throughput of the grid trainings this experiment trained itself (not reused); None before the first."""
     trained = {(t["seed"], t["combination"]) for t in store.tasks(experiment_id, "grid") if t["state"] == "done"}
-    keys = [k for (s, c), k in grid_keys(spec).items() if (s, combo_key(planning.as_dict(spec.names, c))) in trained]
+    held = grid_keys(spec, held=store.training_keys)
+    keys = [k for (s, c), k in held.items() if (s, combo_key(planning.as_dict(spec.names, c))) in trained]
     rows = [(steps, seconds) for steps, seconds in store.training_costs(keys).values() if seconds > 0]
     if not rows:
         return None
@@ -120,7 +121,7 @@ class Estimate:
 
 def stored_work(store: Store, spec: ExperimentSpec) -> tuple[int, int]:
     """How many of the spec's grid trainings, and of their evaluations on its combinations, the store holds."""
-    keys = list(grid_keys(spec).values())
+    keys = list(grid_keys(spec, held=store.training_keys).values())
     trainings = len(store.training_keys(keys))
     on = {combo_key(planning.as_dict(spec.names, c)) for c in planning.combinations(spec.parameters)}
     stored = store.evaluations(keys, spec.evaluation.episodes, spec.evaluation.seed)

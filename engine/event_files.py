@@ -30,8 +30,9 @@ def write_event_files(store: Store, experiment_id: int, folder: str | Path) -> l
     runs: dict[str, tuple[list, list[int], list[dict]]] = {}
     for (seed, kind), run in sorted(store.runs(experiment_id).items()):
         runs[f"seed{seed}/{kind}"] = (run["curve"], run.get("phase_starts", []), run.get("metrics") or [])
-    trainings = store.trainings(grid_keys(spec).values())
-    for (seed, combo), key in grid_keys(spec).items():
+    keys = grid_keys(spec, held=store.training_keys)
+    trainings = store.trainings(keys.values())
+    for (seed, combo), key in keys.items():
         if key in trainings:
             name = ",".join(f"{n}={v:g}" for n, v in zip(spec.names, combo, strict=True))
             runs[f"seed{seed}/grid/{name}"] = (trainings[key]["curve"], [], trainings[key]["metrics"])

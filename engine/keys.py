@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Any
 
 from engine import planning
@@ -80,19 +80,29 @@ def _digest(payload: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:32]
 
 
-def _name_trainer(payload: dict[str, Any], spec: ExperimentSpec, trainer: str) -> None:
+def _batch_env_version(spec: ExperimentSpec, trainer: str) -> int:
+    """The version of the vectorised step a ``trainer`` training of ``spec`` steps (1 where it steps none)."""
+    family = spec.family
+    if trainer != "batched" or getattr(family, "batch_env", None) is None:
+        return 1
+    return getattr(family, "batch_env_version", 1)
+
+
+def _name_trainer(payload: dict[str, Any], spec: ExperimentSpec, trainer: str, version: int | None = None) -> None:
     """Name a trainer other than sb3 in ``payload`` (sb3 keys stay as they were before trainers existed), and,
-    for the batched trainer, the version of the family's vectorised step where it is not the first."""
+    for the batched trainer, the version of the family's vectorised step where it is not the first
+    (``version``: an earlier one, for the key such a training had then)."""
     if trainer == "sb3":
         return
     payload["trainer"] = trainer
-    family = spec.family
-    version = getattr(family, "batch_env_version", 1)
-    if trainer == "batched" and getattr(family, "batch_env", None) is not None and version != 1:
+    version = version or _batch_env_version(spec, trainer)
+    if version != 1:
         payload["batch_env"] = version
 
 
-def training_key(spec: ExperimentSpec, combination: dict[str, float], seed: int) -> str:
+def training_key(
+    spec: ExperimentSpec, combination: dict[str, float], seed: int, *, batch_env_version: int | None = None
+) -> str:
     """The key of the grid training of ``combination`` with ``seed`` under ``spec``.
 
     Two specs that agree on the environment, algorithm, trainer, resolved hyperparameters,
@@ -101,7 +111,7 @@ def training_key(spec: ExperimentSpec, combination: dict[str, float], seed: int)
     (A batched agent trains the same whatever shares its batch: ``tests/test_batched.py``.)
     """
     payload = _common(spec, combination, seed, spec.grid.timesteps)
-    _name_trainer(payload, spec, spec.resolved_trainer())
+    _name_trainer(payload, spec, spec.resolved_trainer(), batch_env_version)
     if spec.grid.patience is not None:  # early stop changes the numbers; without it keys stay as they were
         payload["early_stop"] = [
             spec.grid.patience,
@@ -142,11 +152,36 @@ def randomized_key(spec: ExperimentSpec, target: dict[str, float], seed: int, ti
     return _digest(payload)
 
 
-def grid_keys(spec: ExperimentSpec, seeds: Iterable[int] | None = None) -> dict[tuple[int, tuple], str]:
-    """The key of every grid training of ``spec`` (or of ``seeds`` only), by (seed, combination tuple)."""
+def grid_keys(
+    spec: ExperimentSpec,
+    seeds: Iterable[int] | None = None,
+    *,
+    held: Callable[[Iterable[str]], set[str]] | None = None,
+) -> dict[tuple[int, tuple], str]:
+    """The key of every grid training of ``spec`` (or of ``seeds`` only), by (seed, combination tuple).
+
+    With ``held`` (a store's ``training_keys``), the keys of what a store holds: where it holds a
+    training under the key it had before the family's vectorised step changed (an experiment that
+    finished before), and none under today's, that older key. So what was trained stays in view;
+    a new training always gets today's key (``pipeline`` asks without ``held``).
+    """
     combos = planning.combinations(spec.parameters)
-    return {
-        (s, c): training_key(spec, planning.as_dict(spec.names, c), s)
-        for s in (spec.seeds if seeds is None else seeds)
-        for c in combos
-    }
+    seeds = list(spec.seeds if seeds is None else seeds)
+
+    def keys_at(version: int | None) -> dict[tuple[int, tuple], str]:
+        return {
+            (s, c): training_key(spec, planning.as_dict(spec.names, c), s, batch_env_version=version)
+            for s in seeds
+            for c in combos
+        }
+
+    keys = keys_at(None)
+    current = _batch_env_version(spec, spec.resolved_trainer())
+    if held is None or current == 1:
+        return keys
+    older = [keys_at(v) for v in range(current - 1, 0, -1)]  # the latest first
+    present = held([k for ks in (keys, *older) for k in ks.values()])
+    for k, key in keys.items():
+        if key not in present:
+            keys[k] = next((ks[k] for ks in older if ks[k] in present), key)
+    return keys

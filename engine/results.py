@@ -217,7 +217,7 @@ def seed_rewards(
     Combinations whose training is not stored yet are left out.
     """
     combos = planning.combinations(spec.parameters)
-    keys = {k: c for (_, c), k in grid_keys(spec, [seed]).items()}
+    keys = {k: c for (_, c), k in grid_keys(spec, [seed], held=store.training_keys).items()}
     rows = store.trainings(keys)
     rewards = {}
     for k, row in rows.items():

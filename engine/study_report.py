@@ -98,7 +98,7 @@ def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source:
                 pl.get("own_ordering", pl["ordering"]) == pl["ordering"] for pl in done_plans.values()
             )
             row["paths"] = _path_agreement(done_plans)
-            trainings = store.trainings(grid_keys(first).values())
+            trainings = store.trainings(grid_keys(first, held=store.training_keys).values())
             cost["grid_steps"] = sum(t["timesteps"] for t in trainings.values())
             cost["grid_seconds"] = sum(t["seconds"] for t in trainings.values())
             done = next(e for e in row["policies"] if e["status"] == "done")
@@ -146,15 +146,21 @@ def carry(rep: dict, earlier: Mapping[str, Any], label: str) -> list[str]:
     """Fill the environments ``rep`` has not run with ``earlier``'s rows, where both planned them the same way.
 
     A long study runs in parts, and a part's store may be gone (a machine that ended) while its report
-    stays committed. Its rows hold every seed's figures, so the report's tables and tests are rebuilt from
-    them as from a store's. Each carried row says where it came from (``carried``). A row is carried only
-    if its plan is the same: every field of ``_PLAN_FIELDS``, the policies and their settings, the study's
-    protocol and evaluation. Returns one line per environment that ``earlier`` has results for: carried,
-    or not and why.
+    stays committed. Its rows hold every seed's figures, so the report's tables are rebuilt from them as
+    from a store's. A row is carried only if its plan is the same: every policy's spec hash (which
+    covers the environment's own settings: its algorithm, hyperparameters, trainer, target), every
+    field of ``_PLAN_FIELDS``, the policies and their settings, and the study's protocol and
+    evaluation. A report written before reports held spec hashes is matched on the rest alone, and
+    its rows say so (``carried["matched"]``). Each carried row says where it came from; its words (the
+    environment's note, the thesis's figures) are today's study's. Returns one line per environment
+    that ``earlier`` has results for: carried, or not and why.
     """
     said: list[str] = []
     study_wide = [k for k in ("protocol", "evaluation", "policies") if _plain(rep.get(k)) != _plain(earlier.get(k))]
     old_rows = {e.get("name"): e for e in earlier.get("environments", []) if isinstance(e, Mapping)}
+    hashed = any(
+        isinstance(q, Mapping) and q.get("spec_hash") for e in old_rows.values() for q in (e.get("policies") or [])
+    )
     for i, row in enumerate(rep["environments"]):
         old = old_rows.get(row["name"])
         if old is None or old.get("status") in (None, "not run", "running"):
@@ -162,21 +168,40 @@ def carry(rep: dict, earlier: Mapping[str, Any], label: str) -> list[str]:
         if row["status"] != "not run":
             said.append(f"{row['name']}: not carried from {label}: this store holds its runs")
             continue
-        differs = study_wide + [k for k in _PLAN_FIELDS if _plain(row.get(k)) != _plain(old.get(k))]
-        ours = [(q["policy"], _plain(q["settings"]), q.get("spec_hash")) for q in row["policies"]]
-        theirs = [(q.get("policy"), _plain(q.get("settings")), q.get("spec_hash")) for q in old.get("policies", [])]
-        if [o[:2] for o in ours] != [o[:2] for o in theirs]:
-            differs.append("policies")
-        elif any(a[2] and b[2] and a[2] != b[2] for a, b in zip(ours, theirs, strict=True)):
-            differs.append("the policies' spec hashes")
+        try:
+            differs = _plan_differs(row, old, hashed)
+        except (AttributeError, KeyError, TypeError, ValueError):
+            differs = ["its row is not one a study report writes"]
+        differs = study_wide + differs
         if differs:
             said.append(f"{row['name']}: not carried from {label}: its plan differs ({', '.join(differs)})")
             continue
-        carried = dict(old)
-        carried.setdefault("carried", {"from": label, "written": earlier.get("written", "")})
+        carried = {**old, "note": row["note"], "thesis": row["thesis"]}
+        carried["policies"] = [{**q, "experiment_id": None} for q in old["policies"]]  # ids of another store
+        carried["carried"] = old.get("carried") or {
+            "from": label,
+            "written": earlier.get("written", ""),
+            "matched": "spec hashes" if hashed else "plan fields (that report holds no spec hashes)",
+            "experiment_ids": [q.get("experiment_id") for q in old["policies"]],
+        }
         rep["environments"][i] = carried
-        said.append(f"{row['name']}: carried from {label} (written {carried['carried']['written']})")
+        how = "" if hashed else "; matched on its plan fields, as that report holds no spec hashes"
+        said.append(f"{row['name']}: carried from {label} (written {carried['carried']['written']}{how})")
     return said
+
+
+def _plan_differs(row: Mapping[str, Any], old: Mapping[str, Any], hashed: bool) -> list[str]:
+    """What of ``old``'s plan is not ``row``'s (``hashed``: its policies must hold spec hashes, and the same)."""
+    differs = [k for k in _PLAN_FIELDS if _plain(row.get(k)) != _plain(old.get(k))]
+    ours = [(q["policy"], _plain(q["settings"]), q["spec_hash"]) for q in row["policies"]]
+    theirs = [(q["policy"], _plain(q.get("settings")), q.get("spec_hash")) for q in old["policies"]]
+    if [o[:2] for o in ours] != [o[:2] for o in theirs]:
+        differs.append("policies")
+    elif hashed and [o[2] for o in ours] != [o[2] for o in theirs]:
+        differs.append("the policies' spec hashes")
+    if not all(isinstance(q.get("per_seed"), list) for q in old["policies"] if q.get("status") == "done"):
+        differs.append("its seeds")
+    return differs
 
 
 def _plain(value: Any) -> Any:
@@ -331,7 +356,11 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
         *(
             [
                 "Carried from an earlier report, whose store is not on this machine, with the same plan: "
-                + "; ".join(f"{e['name']} ({e['carried']['from']}, written {e['carried']['written']})" for e in carried)
+                + "; ".join(
+                    f"{e['name']} ({e['carried']['from']}, written {e['carried']['written']};"
+                    f" matched on {e['carried'].get('matched', 'spec hashes')})"
+                    for e in carried
+                )
                 + ". Their tables are recomputed from the seeds that report holds, with today's rules.",
                 "",
             ]

@@ -492,7 +492,7 @@ def evaluate_episodes(
     of one per episode and step.
     """
     family = get_family(environment)
-    if family.batch_env is not None and episodes > 0:
+    if family.batch_env is not None and family.batch_env_exact and episodes > 0:
         return evaluate_combinations(model, environment, [combination], episodes, seed)[0]
     act = deterministic_actions(model)
     envs = [family.make(combination) for _ in range(episodes)]
@@ -520,14 +520,14 @@ def evaluate_combinations(
 ) -> list[tuple[list[float], list[int]]]:
     """``evaluate_episodes`` on each of ``combinations``, the same numbers to the bit, in less time.
 
-    Where the family has a vectorised step (``EnvFamily.batch_env``, which steps each instance as
-    its gymnasium twin does, to the bit), every episode of every combination steps at once, in one
+    Where the family has a vectorised step that steps each instance as its gymnasium twin does, to
+    the bit (``EnvFamily.batch_env_exact``), every episode of every combination steps at once, in one
     numpy step, instead of one gymnasium step per episode. The policy still acts on each
     combination's running episodes as one batch, as ``evaluate_episodes`` does, because a batch's
     actions can differ in the last bit with the batch's size. Elsewhere, one combination at a time.
     """
     family = get_family(environment)
-    if family.batch_env is None or not combinations or episodes < 1:
+    if family.batch_env is None or not family.batch_env_exact or not combinations or episodes < 1:
         return [evaluate_episodes(model, environment, c, episodes, seed) for c in combinations]
     act = deterministic_actions(model)
     env = family.batch_env([c for c in combinations for _ in range(episodes)])
@@ -591,6 +591,8 @@ def deterministic_actions(model: BaseAlgorithm) -> Callable[[np.ndarray], np.nda
                 tensor, _ = policy.obs_to_tensor(observations)
                 features = BaseModel.extract_features(policy, tensor, policy.pi_features_extractor)
                 out = policy.action_net(policy.mlp_extractor.forward_actor(features))  # as get_distribution
+            if not torch.isfinite(out).all():  # as SB3's distributions refuse them (predict raises)
+                raise ValueError(f"the policy's action outputs are not all finite: {out[~torch.isfinite(out)][:3]}")
             if head is CategoricalDistribution:  # SB3's mode: the argmax of the probabilities
                 # Categorical(logits=out).probs without building the distribution: its own two operations
                 out = torch.argmax(torch.softmax(out - out.logsumexp(dim=-1, keepdim=True), dim=-1), dim=1)

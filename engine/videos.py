@@ -134,9 +134,10 @@ def record_grid_models(store, experiment_id: int) -> list[str]:
     from engine.spec import ExperimentSpec
 
     spec = ExperimentSpec.parse(store.experiment(experiment_id)["spec"])
-    stored = store.training_keys(grid_keys(spec).values())
+    keys = grid_keys(spec, held=store.training_keys)
+    stored = store.training_keys(keys.values())
     notes = []
-    for (seed, combo), key in grid_keys(spec).items():
+    for (seed, combo), key in keys.items():
         if key in stored and store.video(grid_clip_name(key)) is None:
             try:
                 record_grid(store, spec, seed, planning.as_dict(spec.names, combo))
@@ -160,10 +161,11 @@ def record_grid(store, spec, seed: int, combination: Mapping[str, float]) -> str
     """
     import io as _io
 
-    from engine.keys import training_key
+    from engine.keys import grid_keys, training_key
     from engine.training import ALGORITHM_CLASSES
 
-    key = training_key(spec, dict(combination), seed)
+    held = grid_keys(spec, [seed], held=store.training_keys)  # one trained before a vectorised step changed too
+    key = held.get((seed, tuple(combination[n] for n in spec.names))) or training_key(spec, dict(combination), seed)
     model = ALGORITHM_CLASSES[spec.algorithm].load(_io.BytesIO(store.read_model(key)), device="cpu")
     name = grid_clip_name(key)
     store.put_video(name, record(model, spec.environment, combination, seed=spec.evaluation.seed))

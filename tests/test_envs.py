@@ -410,6 +410,14 @@ def test_squares_are_gymnasiums_pow_not_a_product():
     assert not np.array_equal(x * x, by_python), "no value where they differ: the test would test nothing"
     u = x.astype(np.float32)
     assert np.array_equal(_pow2(u), np.array([v**2 for v in u], dtype=np.float32))  # float32 scalars: powf
+    assert [_pow2(np.asarray(v)) for v in x[:2000]] == [float(v) ** 2 for v in x[:2000]]  # 0-d arrays too
+
+
+def test_every_family_whose_vectorised_step_claims_the_bit_is_stepped_against_its_twin_above():
+    from engine.envs import families
+
+    exact = {f.name for f in families() if f.batch_env is not None and f.batch_env_exact}
+    assert exact == set(VECTORISED)
 
 
 def test_breakout_frames_are_deterministic_for_a_seed_and_stack_the_last_four():

@@ -83,3 +83,30 @@ def test_a_summary_stored_before_todays_rules_is_recomputed_from_its_seeds_on_re
     ]
     assert summary["vs_vanilla"]["p_value"] == sum(flips) / 8
     assert summary["vs_vanilla"]["seeds_won"] == 2 and summary["vs_vanilla_design_cost"]["seeds_won"] == 2
+
+
+def test_an_experiment_trained_before_its_familys_vectorised_step_changed_keeps_its_grid_in_view(finished_store):
+    """A new version of a family's vectorised step gives its batched trainings new keys. A store's finished
+    experiment still shows the grid it trained (training rewards, evaluations, exports): read from its store,
+    as today, under the keys they were stored with; a new training gets the new key."""
+    from engine.envs import get_family
+    from engine.estimates import stored_work
+    from engine.keys import grid_keys
+    from engine.results import seed_rewards
+
+    with Store(finished_store) as store:
+        spec = ExperimentSpec.parse(store.experiment(1)["spec"])
+        assert spec.resolved_trainer() == "batched"
+        before = experiment_report(store, 1), [seed_rewards(store, spec, s) for s in spec.seeds]
+        work = stored_work(store, spec)
+        stored = grid_keys(spec)
+        family = get_family(spec.environment)
+        object.__setattr__(family, "batch_env_version", family.batch_env_version + 1)  # as a release would
+        try:
+            assert not store.training_keys(grid_keys(spec).values()), "what trains now gets a key of its own"
+            assert grid_keys(spec, held=store.training_keys) == stored
+            after = experiment_report(store, 1), [seed_rewards(store, spec, s) for s in spec.seeds]
+            assert after == before and all(rewards and evaluations for rewards, evaluations, _ in after[1])
+            assert stored_work(store, spec) == work and work[0] == len(stored)
+        finally:
+            object.__setattr__(family, "batch_env_version", family.batch_env_version - 1)

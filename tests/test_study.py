@@ -169,8 +169,16 @@ def test_a_part_whose_store_is_gone_is_carried_from_its_report_where_its_plan_is
 
     said, rep, md = report("--carry", str(earlier))
     assert f"pend: carried from {earlier} (written {first['written']})" in said and "acro: carried" in said
-    for row, old in zip(rep["environments"], first["environments"], strict=True):
-        assert row.pop("carried") == {"from": str(earlier), "written": first["written"]}
+    for row, old in zip(rep["environments"], json.loads(json.dumps(first["environments"])), strict=True):
+        assert row.pop("carried") == {
+            "from": str(earlier),
+            "written": first["written"],
+            "matched": "spec hashes",
+            "experiment_ids": [q["experiment_id"] for q in old["policies"]],
+        }
+        assert all(q.pop("experiment_id") is None for q in row["policies"]), "another store's ids link nowhere"
+        for q in old["policies"]:
+            del q["experiment_id"]
         assert row == old  # every seed's figures, as the store gave them
     tables = (folder / "report.md").read_text().split("## Table 6.7 side by side")[1]
     assert (
@@ -183,10 +191,49 @@ def test_a_part_whose_store_is_gone_is_carried_from_its_report_where_its_plan_is
     ), "the same tables, bar and seeds, rebuilt from the carried rows"
     assert "Carried from an earlier report, whose store is not on this machine" in md
 
-    # A plan that differs is not carried: acro at half the scale is another experiment.
+    # A plan that differs is not carried: acro at half the scale is another experiment, and so is acro with
+    # other hyperparameters (only the spec hashes tell: the row's fields are the same).
     said, rep, md = report("--carry", str(earlier), "--scale", "acro=0.5")
     assert "acro: not carried from" in said and "its plan differs (scale, t, k, grid_timesteps" in said
     assert [e["status"] for e in rep["environments"]] == ["done", "not run"] and "Not run yet." in md
+    other = json.loads(json.dumps(TINY_STUDY))
+    other["environments"]["acro"]["spec"]["hyperparameters"]["n_epochs"] = 2
+    (tmp_path / "other").mkdir()
+    out = tmp_path / "other.md"
+    said = run_cli(
+        "study",
+        str(write_study(tmp_path / "other", other)),
+        "--store",
+        str(tmp_path / "empty"),
+        "--report-only",
+        "--out",
+        str(out),
+        "--carry",
+        str(earlier),
+    ).stdout
+    assert "acro: not carried" in said and "its plan differs (the policies' spec hashes)" in said
+    assert "pend: carried" in said
+
+    # A report written before reports held spec hashes is matched on its plan fields, and says so.
+    hashless = json.loads(earlier.read_text())
+    for env in hashless["environments"]:
+        for pol in env["policies"]:
+            del pol["spec_hash"]
+    (tmp_path / "hashless.json").write_text(json.dumps(hashless))
+    said, rep, md = report("--carry", str(tmp_path / "hashless.json"))
+    assert "matched on its plan fields, as that report holds no spec hashes" in said
+    assert rep["environments"][0]["carried"]["matched"] == "plan fields (that report holds no spec hashes)"
+    assert "matched on plan fields (that report holds no spec hashes)" in md
+
+    # A report whose rows cannot be read is refused before anything runs, naming --carry.
+    broken = json.loads(earlier.read_text())
+    del broken["environments"][0]["policies"][0]["per_seed"]
+    (tmp_path / "broken.json").write_text(json.dumps(broken))
+    proc = run_cli(
+        "study", study, "--store", str(tmp_path / "never"), "--carry", str(tmp_path / "broken.json"), check=False
+    )
+    assert proc.returncode == 2 and "--carry: " in proc.stderr and "cannot read" in proc.stderr
+    assert not (tmp_path / "never").exists()
 
     # Where the store holds the runs, they win over a report's (here a doctored one).
     doctored = json.loads(earlier.read_text())

@@ -207,6 +207,18 @@ def test_evaluating_several_combinations_at_once_gives_gymnasiums_numbers_to_the
         assert len({n for _, ns in expected for n in ns}) > 2
 
 
+@pytest.mark.parametrize("environment", ["pendulum", "cartpole"])
+def test_a_diverged_policy_is_refused_by_the_evaluations_as_by_predict(environment):
+    model = build_model("PPO", make_vec_env(environment, {}, 1, 0), {"policy_kwargs": {"net_arch": [8]}}, 0)
+    with torch.no_grad():
+        model.policy.action_net.bias.fill_(float("nan"))
+    observations = np.zeros((3, *model.observation_space.shape), dtype=np.float32)
+    with pytest.raises(ValueError):
+        model.predict(observations, deterministic=True)
+    with pytest.raises(ValueError, match="not all finite"):
+        deterministic_actions(model)(observations)
+
+
 def test_early_stop_ends_a_plateaued_training_but_not_before_min_timesteps():
     # net_arch [8] with learning_rate 0 never improves: the smoothed reward plateaus at once
     hp = {**HP, "learning_rate": 0.0}

@@ -61,6 +61,7 @@ FAMILY = EnvFamily(
     # batched learns what sb3 learns here (docs/benchmarks.md, the 10-seed equivalence); gSDE stays sb3
     trainer="batched",
     batch_env=AcrobotBatch,
+    batch_env_exact=True,
     batch_env_version=2,  # 2: x ** 2 as gymnasium's pow, to the bit (was x * x, off by an ulp at times)
     continuous=False,
     # RL Baselines3 Zoo's Acrobot-v1 settings (without its observation normalisation).
@@ -103,6 +104,7 @@ FAMILY_CONTINUOUS = EnvFamily(
     n_envs=16,
     max_episode_steps=500,
     batch_env=AcrobotContinuousBatch,
+    batch_env_exact=True,
     batch_env_version=2,  # 2: x ** 2 as gymnasium's pow, to the bit (was x * x, off by an ulp at times)
     continuous=True,
     # Acrobot-v1's zoo PPO settings; no zoo entry exists for a continuous acrobot.

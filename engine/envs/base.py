@@ -115,6 +115,10 @@ class EnvFamily:
     batch_env_version : int
         Bump it when a change to ``batch_env`` changes its numbers: the family's batched
         trainings then get keys of their own (``engine.keys``), and the stored ones stay.
+    batch_env_exact : bool
+        Whether ``batch_env`` steps each instance as its gymnasium twin does, to the bit
+        (``tests/test_envs.py`` checks every family that says so). Only then do evaluations
+        step it (``training.evaluate_combinations``): their numbers are the gymnasium ones.
     """
 
     name: str
@@ -131,6 +135,7 @@ class EnvFamily:
     policy: str = "MlpPolicy"
     batch_env: Callable[[list[Mapping[str, float]]], Any] | None = None
     batch_env_version: int = 1
+    batch_env_exact: bool = False
 
     def parameter(self, name: str) -> Parameter:
         """The declared parameter called ``name``.

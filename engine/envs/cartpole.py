@@ -66,6 +66,7 @@ FAMILY = EnvFamily(
     n_envs=8,
     max_episode_steps=500,
     batch_env=CartPoleBatch,
+    batch_env_exact=True,
     continuous=False,
     # RL Baselines3 Zoo's CartPole-v1 settings, with its linear schedules taken at their start value.
     hyperparameters={

@@ -54,6 +54,7 @@ FAMILY = EnvFamily(
     # batched learns what sb3 learns here (docs/benchmarks.md, the 10-seed equivalence); gSDE stays sb3
     trainer="batched",
     batch_env=PendulumBatch,
+    batch_env_exact=True,
     batch_env_version=2,  # 2: x ** 2 as gymnasium's pow, to the bit (was x * x, off by an ulp at times)
     continuous=True,
     # RL Baselines3 Zoo's tuned Pendulum-v1 settings (hyperparams/ppo.yml, a2c.yml, sac.yml, td3.yml).

@@ -30,6 +30,8 @@ def _pow2(x: np.ndarray) -> np.ndarray:
     square instead; with an array of 2s, ``np.power`` calls ``pow`` per element, as the scalar does.
     """
     x = np.asarray(x)
+    if x.ndim == 0:  # numpy squares a 0-d array too: go through a 1-element one
+        return _pow2(x.reshape(1)).reshape(())
     return np.power(x, np.full(x.shape, 2, dtype=x.dtype))
 
 
