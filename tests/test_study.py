@@ -724,12 +724,12 @@ def test_the_studys_pendulum_target_is_out_of_reach_of_a_swing_up_controller():
     assert hard["above_target"] <= 0.1, "only starts already near upright reach T at the study's target"
 
 
-def test_what_it_says_names_each_environments_best_policy_and_how_far_it_stays_from_t():
+def test_what_it_says_names_each_environments_best_policy_and_how_far_it_stays_from_t_or_that_it_reaches_it():
     """Recomputed by hand from the committed report's seeds: each environment's best policy (largest mean gain over
     vanilla at equal t), its gain, and how far its mean reward stays below T."""
     rep = study_report.read_report(ROOT / "docs" / "study.json")
     section = study_report.to_markdown(rep).split("## What it says")[1].split("## Per environment")[0]
-    with_results = 0
+    with_results = reached = 0
     for env in rep["environments"]:
         done = [p for p in env["policies"] if p["status"] == "done"]
         if not done:
@@ -742,7 +742,11 @@ def test_what_it_says_names_each_environments_best_policy_and_how_far_it_stays_f
         best = max(gains, key=gains.get)  # the first of equals: a duplicate policy comes after its twin
         rows = next(p for p in done if p["policy"] == best)["per_seed"]
         mean_c, target = sum(r["curriculum"] for r in rows) / len(rows), env["target_reward"]
-        assert mean_c < target, "no environment's best policy reaches T in this report"
         assert f"The best, {best}, gains {gains[best]:+.1f} [" in section, (env["name"], best)
-        assert f"its mean reward {mean_c:.1f} stays {target - mean_c:.1f} short of T = {target:g}" in section
-    assert with_results == 4 and f"reaches T in 0 of the {with_results} environments" in section
+        if mean_c >= target:
+            reached += 1
+            assert f"its mean reward {mean_c:.1f} reaches T = {target:g}" in section
+        else:
+            assert f"its mean reward {mean_c:.1f} stays {target - mean_c:.1f} short of T = {target:g}" in section
+    assert with_results == 5 and reached == 1  # bipedal_walker's best (fixed) reaches T = 0 at a quarter of t
+    assert f"reaches T in {reached} of the {with_results} environments" in section
