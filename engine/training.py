@@ -487,13 +487,17 @@ def evaluate_episodes(
 ) -> tuple[list[float], list[int]]:
     """The returns and lengths of ``episodes`` deterministic episodes; episode i resets with ``seed + i``.
 
-    All episodes run at once: one environment each, and the policy acts on the batch of
-    the observations of the episodes still running, one forward pass per step instead
-    of one per episode and step.
+    All episodes run at once, and the policy acts on the batch of the observations of the
+    episodes still running: one forward pass per step instead of one per episode and step
+    (``evaluate_combinations``, with this one combination).
     """
-    family = get_family(environment)
-    if family.batch_env is not None and family.batch_env_exact and episodes > 0:
-        return evaluate_combinations(model, environment, [combination], episodes, seed)[0]
+    return evaluate_combinations(model, environment, [combination], episodes, seed)[0]
+
+
+def _evaluate_in_gymnasium(
+    model: BaseAlgorithm, family, combination: Combination, episodes: int, seed: int
+) -> tuple[list[float], list[int]]:
+    """``evaluate_episodes`` with one gymnasium environment per episode (a family without an exact vector step)."""
     act = deterministic_actions(model)
     envs = [family.make(combination) for _ in range(episodes)]
     obs = [env.reset(seed=seed + i)[0] for i, env in enumerate(envs)]
@@ -528,7 +532,7 @@ def evaluate_combinations(
     """
     family = get_family(environment)
     if family.batch_env is None or not family.batch_env_exact or not combinations or episodes < 1:
-        return [evaluate_episodes(model, environment, c, episodes, seed) for c in combinations]
+        return [_evaluate_in_gymnasium(model, family, c, episodes, seed) for c in combinations]
     act = deterministic_actions(model)
     env = family.batch_env([c for c in combinations for _ in range(episodes)])
     obs = env.reset([seed + i for _ in combinations for i in range(episodes)])

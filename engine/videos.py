@@ -140,7 +140,7 @@ def record_grid_models(store, experiment_id: int) -> list[str]:
     for (seed, combo), key in keys.items():
         if key in stored and store.video(grid_clip_name(key)) is None:
             try:
-                record_grid(store, spec, seed, planning.as_dict(spec.names, combo))
+                record_grid(store, spec, seed, planning.as_dict(spec.names, combo), key=key)
             except (VideoUnavailable, StoreError) as err:
                 notes.append(f"seed {seed}, grid model of {combo}: {err}")
     return notes
@@ -151,8 +151,10 @@ def grid_clip_name(key: str) -> str:
     return f"grid-{key}"
 
 
-def record_grid(store, spec, seed: int, combination: Mapping[str, float]) -> str:
+def record_grid(store, spec, seed: int, combination: Mapping[str, float], key: str | None = None) -> str:
     """Record the grid model of ``combination`` and ``seed`` acting on its own combination; store it; its name.
+
+    ``key`` is its training's key where the caller has it (``keys.grid_keys`` with ``held``); else it is looked up.
 
     Raises
     ------
@@ -164,8 +166,9 @@ def record_grid(store, spec, seed: int, combination: Mapping[str, float]) -> str
     from engine.keys import grid_keys, training_key
     from engine.training import ALGORITHM_CLASSES
 
-    held = grid_keys(spec, [seed], held=store.training_keys)  # one trained before a vectorised step changed too
-    key = held.get((seed, tuple(combination[n] for n in spec.names))) or training_key(spec, dict(combination), seed)
+    if key is None:  # one trained before a vectorised step changed too
+        held = grid_keys(spec, [seed], held=store.training_keys)
+        key = held.get((seed, tuple(combination[n] for n in spec.names))) or training_key(spec, dict(combination), seed)
     model = ALGORITHM_CLASSES[spec.algorithm].load(_io.BytesIO(store.read_model(key)), device="cpu")
     name = grid_clip_name(key)
     store.put_video(name, record(model, spec.environment, combination, seed=spec.evaluation.seed))
