@@ -23,7 +23,7 @@ from urllib.parse import urlencode
 import streamlit as st
 
 from dashboard.formatting import plain
-from dashboard.plots import config
+from dashboard.plots import config, fitted
 from engine.errors import CorruptRow
 from engine.lifecycle import shown_status
 from engine.results import experiment_overview, experiment_report
@@ -306,9 +306,9 @@ def chart(figure: dict, key: str, where: Any = None, name: str | None = None) ->
     (default ``currigraph-<key>``). A figure of a fixed width keeps it; any other fills the page.
     Streamlit's chart theme is off: every chart wears the house template (``dashboard.plots``).
     """
-    layout = figure.get("layout", {})
-    fixed = isinstance(layout.get("width"), int)
-    drawn_figure = {**figure, "layout": {**layout, "meta": {"key": key}}}
+    fixed = isinstance(figure.get("layout", {}).get("width"), int)
+    sized = fitted(figure)  # margins that already fit its labels: plotly draws it once, not twice
+    drawn_figure = {**sized, "layout": {**sized["layout"], "meta": {"key": key}}}
     (where or st).plotly_chart(
         drawn_figure,
         key=key,

@@ -30,6 +30,7 @@ __all__ = [
     "fade",
     "figure",
     "figures_html",
+    "fitted",
     "heatmap",
     "plain",
     "plain_list",
@@ -132,6 +133,145 @@ def figure(data: Sequence[Mapping], height: int, **layout: Any) -> dict:
     return {"data": list(data), "layout": {"template": TEMPLATE, "height": height, **layout}}
 
 
+EM = 0.62
+"""A character's width in em, a little over system-ui's average for digits and lower case, so a margin rather
+fits than falls short."""
+LEGEND_WIDTH = 760
+"""The width, in pixels, that a horizontal legend is reckoned to wrap at: a plot on a laptop beside the sidebar."""
+SIDE_GAP = 30
+"""Pixels between the plot and a colour bar or legend right of it: plotly puts them 2 % of the plot's width
+away, reckoned here for a plot 1,500 pixels wide."""
+
+
+def _lines(value: Any) -> list[str]:
+    return html.unescape(str(value)).split("<br>")
+
+
+def _text_width(values: Iterable[Any], size: float) -> float:
+    """The widest of ``values`` written in a ``size``-pixel font (a label's ``<br>`` starts a new line)."""
+    return max((len(line) * size * EM for v in values for line in _lines(v)), default=0.0)
+
+
+def _tick_chars(low: float, high: float) -> int:
+    """How many characters plotly's tick labels of a numeric axis spanning [low, high] take at most.
+
+    Plotly writes up to 4 digits in full and shortens past them (12k, 1.5M); a span under 10
+    takes decimals.
+
+    >>> _tick_chars(-1300.0, -200.0), _tick_chars(0.0, 250_000.0), _tick_chars(0.0, 1.0)
+    (5, 4, 3)
+    """
+    widest = max(abs(low), abs(high))
+    digits = 1 if widest < 1 else min(int(math.log10(widest)) + 1, 4)
+    decimals = 2 if high - low < 10 else 0
+    return digits + decimals + (1 if low < 0 else 0)
+
+
+def _axis_values(fig: Mapping, name: str) -> list:
+    """Every value the traces put on axis ``name`` (``xaxis``, ``yaxis2``…)."""
+    letter, suffix = name[0], name[5:]
+    values: list = []
+    for trace in fig.get("data", []):
+        if trace.get(f"{letter}axis", letter) == letter + suffix and trace.get(letter) is not None:
+            values.extend(list(trace[letter]))
+    return values
+
+
+def _tick_room(fig: Mapping, name: str, axis: Mapping, font: float) -> tuple[float, bool]:
+    """(the widest tick label of axis ``name`` in pixels, whether it is categorical)."""
+    size = (axis.get("tickfont") or {}).get("size", font)
+    labels = axis.get("ticktext") or axis.get("tickvals") or axis.get("categoryarray")
+    values = _axis_values(fig, name)
+    categorical = axis.get("type") == "category" or any(isinstance(v, str) for v in values)
+    if categorical:
+        return _text_width(labels if labels is not None else {str(v) for v in values}, size) + 6, True
+    numbers = [float(v) for v in values if isinstance(v, (int, float, np.number)) and math.isfinite(v)]
+    span = axis.get("range") or ([min(numbers), max(numbers)] if numbers else [0.0, 1.0])
+    chars = _tick_chars(float(min(span)), float(max(span))) + (1 if "%" in str(axis.get("tickformat", "")) else 0)
+    return chars * size * EM + 4, False
+
+
+def _legend_room(fig: Mapping, font: float) -> tuple[float, float]:
+    """(the legend's height, if it lies below the plot; its width, if it lies right of it), in pixels."""
+    layout = fig.get("layout", {})
+    legend = layout.get("legend") or {}
+    names = [t.get("name", "") for t in fig.get("data", []) if t.get("showlegend", True) and t.get("name")]
+    if layout.get("showlegend") is False or len(names) < (1 if any("showlegend" in t for t in fig["data"]) else 2):
+        return 0.0, 0.0
+    size = (legend.get("font") or {}).get("size", 12)
+    title = (legend.get("title") or {}).get("text")
+    if legend.get("orientation") == "h":
+        rows, used = 1, 0.0
+        for width in (40 + _text_width([n], size) for n in names):
+            if used and used + width > LEGEND_WIDTH:
+                rows, used = rows + 1, 0.0
+            used += width
+        tall = rows * (size + 11) + 24 + (size + 12 if title else 0)
+        return (tall if legend.get("y", 1) < 0 else 0.0), 0.0
+    return 0.0, SIDE_GAP + 50 + max(_text_width(names, size), _text_width([title or ""], size))
+
+
+def _anchored_at(layout: Mapping, name: str, other: str) -> bool:
+    """Whether axis ``name`` sits at the plot's outer edge: its partner axis (``other`` kind) starts at 0."""
+    partner = layout.get(name, {}).get("anchor", other[0])
+    partner_axis = layout.get(f"{other}axis{partner[1:]}", {}) if partner != "free" else {}
+    return (partner_axis.get("domain") or [0, 1])[0] == 0
+
+
+def room(fig: Mapping) -> dict[str, int]:
+    """The margins, in pixels, that ``fig``'s tick labels, axis titles, legend and colour bar need.
+
+    Every axis has ``automargin`` (the template's): plotly measures its labels and, when a
+    margin is short, grows it and draws the whole chart a second time, which doubles a chart's
+    cost to mount. A figure given margins of this size is drawn once. The estimate is a little
+    generous; where it falls short, automargin still makes the room.
+    """
+    layout = fig.get("layout", {})
+    font = (layout.get("font") or {}).get("size", 13)
+    left = bottom = right = 0.0
+    for name, axis in layout.items():
+        if not name.startswith(("xaxis", "yaxis")) or not isinstance(axis, Mapping) or axis.get("visible") is False:
+            continue
+        width, categorical = _tick_room(fig, name, axis, font)
+        size = (axis.get("tickfont") or {}).get("size", font)
+        titled = bool((axis.get("title") or {}).get("text"))
+        title = (axis.get("title", {}).get("font") or {}).get("size", font) * 1.3 + 12 if titled else 0.0
+        if name.startswith("y") and axis.get("side") != "right" and _anchored_at(layout, name, "x"):
+            left = max(left, width + 10 + title)
+        elif name.startswith("x") and axis.get("side") != "top" and _anchored_at(layout, name, "y"):
+            if not categorical and (axis.get("domain") or [0, 1])[1] > 0.99:  # the last tick label's right half
+                right = max(right, width / 2 + 4)
+            angle = math.radians(abs(axis.get("tickangle", 0) or 0))
+            tall = width * math.sin(angle) + size * 1.3 * math.cos(angle) if categorical else size * 1.3
+            bottom = max(bottom, tall + 10 + title)
+    for trace in fig.get("data", []):
+        if trace.get("type") == "heatmap" and trace.get("showscale", True):
+            z = np.asarray(trace.get("z", []), dtype=float)
+            finite = z[np.isfinite(z)] if z.size else z
+            span = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+            bar = trace.get("colorbar") or {}
+            ticks = _tick_chars(*span) * font * EM
+            right = max(right, SIDE_GAP + bar.get("thickness", 30) + 25 + ticks + font * 1.5 + 10)
+    # a legend below the plot hangs from the plot's bottom edge, ``legend.y`` plot heights under it
+    below, beside = _legend_room(fig, font)
+    drop = abs(min((layout.get("legend") or {}).get("y", 0), 0))
+    plot = (layout.get("height", 450) - (layout.get("margin") or {}).get("t", 40) - below) / (1 + drop)
+    return {
+        "l": math.ceil(left),
+        "r": math.ceil(max(right, beside)),
+        "b": math.ceil(max(bottom, drop * plot + below + 4) if below else bottom),
+    }
+
+
+def fitted(fig: Mapping) -> dict:
+    """``fig`` with each margin at least what ``room`` says its labels need: plotly draws it once, not twice."""
+    layout = fig.get("layout", {})
+    given = {**TEMPLATE["layout"]["margin"], **(layout.get("margin") or {})}
+    need = room(fig)
+    margin = {side: max(given.get(side, 0), need.get(side, 0)) for side in ("l", "r", "t", "b")}
+    return {**fig, "layout": {**layout, "margin": margin}}
+
+
 def config(name: str) -> dict:
     """The plotly config of a chart: no plotly logo, and the camera saves a PNG named ``name``.png at twice the size."""
     return {
@@ -204,7 +344,7 @@ def figures_html(figures: Sequence[tuple[Mapping, str]], prefix: str = "chart") 
     for i, (fig, name) in enumerate(figures):
         lead = "<script>" + get_plotlyjs().replace("</script", "<\\/script") + "</script>" if i == 0 else ""
         data = json.dumps(fig.get("data", []), cls=PlotlyJSONEncoder).replace("<", "\\u003c")
-        layout = {k: v for k, v in fig.get("layout", {}).items() if k != "width"}  # the page's width
+        layout = {k: v for k, v in fitted(fig).get("layout", {}).items() if k != "width"}  # the page's width
         layout = json.dumps(layout, allow_nan=False).replace("<", "\\u003c")
         settings = json.dumps({**config(name), "responsive": True})
         element = f"{prefix}-{i}"
