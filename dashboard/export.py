@@ -55,6 +55,9 @@ __all__ = [
     "model_file",
     "report_html",
     "report_tables",
+    "table_csv",
+    "table_json",
+    "tables_zip",
     "tensorboard_zip",
 ]
 
@@ -90,6 +93,29 @@ def report_tables(report: Mapping) -> dict[str, pd.DataFrame]:
         "phases": pd.concat(phases, ignore_index=True) if phases else pd.DataFrame(),
         "paths": path_counts(report),
     }
+
+
+def table_csv(table: pd.DataFrame) -> str:
+    """A report table as the CSV download holds it: raw numbers, no index."""
+    return table.to_csv(index=False)
+
+
+def table_json(table: pd.DataFrame) -> str:
+    """A report table as the JSON download holds it: a list of records."""
+    return table.to_json(orient="records", indent=1)
+
+
+def tables_zip(tables: Mapping[str, pd.DataFrame], stem: str) -> bytes:
+    """Every table of ``report_tables`` in one zip: each as ``<stem>-<name>.csv`` and ``.json``, as downloaded alone."""
+    import io
+    import zipfile
+
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as archive:
+        for name, table in tables.items():
+            archive.writestr(f"{stem}-{name}.csv", table_csv(table))
+            archive.writestr(f"{stem}-{name}.json", table_json(table))
+    return buffer.getvalue()
 
 
 def _table_html(frame: pd.DataFrame, index: bool = False) -> str:

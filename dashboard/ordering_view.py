@@ -174,7 +174,7 @@ def marginal_means_figure(report: Mapping) -> dict:
         }
         titles.append(
             {
-                "text": f"<b>{name}</b> · effect {effects.loc[name, 'effect size']:.4g}",
+                "text": f"<b>{name}</b><br>effect {effects.loc[name, 'effect size']:.4g}",  # 2 lines: narrow panels
                 "x": left + width / 2,
                 "xref": "paper",
                 "y": 1,
@@ -189,7 +189,7 @@ def marginal_means_figure(report: Mapping) -> dict:
         340,
         yaxis={"title": {"text": "marginal mean training reward"}},
         annotations=titles,
-        margin={"l": 10, "r": 10, "t": 36, "b": 10},
+        margin={"l": 10, "r": 10, "t": 52, "b": 10},
         **axes,
     )
 

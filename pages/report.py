@@ -21,7 +21,17 @@ from dashboard.common import (
     set_query,
 )
 from dashboard.curves_view import RUN_LABELS, curves_figure
-from dashboard.export import load_snippet, model_choices, model_file, report_html, report_tables, tensorboard_zip
+from dashboard.export import (
+    load_snippet,
+    model_choices,
+    model_file,
+    report_html,
+    report_tables,
+    table_csv,
+    table_json,
+    tables_zip,
+    tensorboard_zip,
+)
 from dashboard.formatting import format_columns, format_number, plain
 from dashboard.graph_view import (
     PHASE_FORMATS,
@@ -186,8 +196,8 @@ else:
 st.header("Export")
 updated = get_store().experiment(experiment)["updated"]
 stem = f"currigraph-{experiment}"
-html_column, json_column = st.columns(2)
-html_column.download_button(
+exports = st.container(horizontal=True)
+exports.download_button(
     "Export standalone HTML (works offline)",
     data=lambda: standalone_html(experiment, updated, seed),
     file_name=f"{stem}-report.html",
@@ -197,7 +207,7 @@ html_column.download_button(
     icon=":material/download:",
     key="export_html",
 )
-json_column.download_button(
+exports.download_button(
     "Everything as JSON",
     data=lambda: json.dumps(rep, indent=1, default=str),
     file_name=f"{stem}.json",
@@ -206,7 +216,7 @@ json_column.download_button(
     key="export_json",
 )
 if can_edit():
-    st.download_button(
+    exports.download_button(
         "TensorBoard event files (zip)",
         data=lambda: tensorboard_zip(get_store(), experiment),
         file_name=f"{stem}-tensorboard.zip",
@@ -219,25 +229,37 @@ if can_edit():
     )
 else:
     st.caption("An editor can export the runs to TensorBoard here (this dashboard is read-only for viewers).")
-st.caption("Every table, as CSV or JSON:")
-for name, table in tables(experiment, updated).items():
-    label, as_csv, as_json = st.columns([2, 1, 1])
-    label.markdown(f"`{name}` · {len(table)} rows")
-    as_csv.download_button(
-        "CSV",
-        data=lambda table=table: table.to_csv(index=False),
-        file_name=f"{stem}-{name}.csv",
-        mime="text/csv",
-        on_click="ignore",
-        key=f"csv_{name}",
-    )
-    as_json.download_button(
-        "JSON",
-        data=lambda table=table: table.to_json(orient="records", indent=1),
-        file_name=f"{stem}-{name}.json",
-        mime="application/json",
-        on_click="ignore",
-        key=f"json_{name}",
-    )
+every_table = tables(experiment, updated)
+st.caption(f"Every table, as CSV or JSON: pick one, or take all {len(every_table)} in one zip.")
+pick, buttons = st.columns([2, 3], vertical_alignment="bottom")
+chosen = pick.selectbox(
+    "Table", list(every_table), format_func=lambda n: f"{n} · {len(every_table[n]):,} rows", key="report_table"
+)
+row = buttons.container(horizontal=True)
+row.download_button(
+    "CSV",
+    data=lambda: table_csv(every_table[chosen]),
+    file_name=f"{stem}-{chosen}.csv",
+    mime="text/csv",
+    on_click="ignore",
+    key="table_csv",
+)
+row.download_button(
+    "JSON",
+    data=lambda: table_json(every_table[chosen]),
+    file_name=f"{stem}-{chosen}.json",
+    mime="application/json",
+    on_click="ignore",
+    key="table_json",
+)
+row.download_button(
+    "All tables (zip)",
+    data=lambda: tables_zip(every_table, stem),
+    file_name=f"{stem}-tables.zip",
+    mime="application/zip",
+    on_click="ignore",
+    icon=":material/folder_zip:",
+    key="tables_zip",
+)
 
 copy_link()

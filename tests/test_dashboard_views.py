@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import base64
 import html
+import io
 import itertools
 import json
 import math
 import re
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -336,9 +338,24 @@ def test_report_page_summarises_and_offers_every_table(monkeypatch, finished_sto
     assert list(table(at, "phase", "combination").combination) == [label(c, names) for c in real["seeds"][1]["path"]]
     assert any(real["spec"]["environment"] in c.value for c in at.code)
     keys = {b.key for b in at.get("download_button")}
-    for name in export.report_tables(real):
-        assert {f"csv_{name}", f"json_{name}"} <= keys
-    assert "export_html" in keys
+    assert {"table_csv", "table_json", "tables_zip", "export_html"} <= keys
+    tables = export.report_tables(real)
+    picker = at.selectbox(key="report_table")
+    assert picker.options == [f"{name} · {len(t):,} rows" for name, t in tables.items()], "every table is offered"
+    # the zip holds every table twice, each file read back to the table itself
+    with zipfile.ZipFile(io.BytesIO(export.tables_zip(tables, "currigraph-1"))) as archive:
+        assert sorted(archive.namelist()) == sorted(f"currigraph-1-{n}.{x}" for n in tables for x in ("csv", "json"))
+        for name, frame in tables.items():
+            if frame.empty:
+                continue
+            from_csv = pd.read_csv(io.BytesIO(archive.read(f"currigraph-1-{name}.csv")))
+            assert list(from_csv.columns) == [str(c) for c in frame.columns]
+            assert len(from_csv) == len(frame)
+            records = json.loads(archive.read(f"currigraph-1-{name}.json"))
+            assert len(records) == len(frame) and set(records[0]) == {str(c) for c in frame.columns}
+        rewards = pd.read_csv(io.BytesIO(archive.read("currigraph-1-training_rewards.csv")))["training reward"]
+    stored = [r["reward"] for e in real["seeds"] for r in e["train_rewards"]]  # the store's own numbers
+    assert np.allclose(rewards.to_numpy(), stored)
 
 
 def test_pages_share_one_cached_report_and_leave_it_unchanged(monkeypatch, finished_store, real):
