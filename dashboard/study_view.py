@@ -17,7 +17,16 @@ from engine.comparison import AGAINST
 from engine.stats import format_estimate
 from engine.study_report import policy_figures, read_report
 
-__all__ = ["REPORT_FOLDERS", "ROOT", "compare_links", "find_reports", "policy_forest", "report_comparisons"]
+__all__ = [
+    "REPORT_CSS",
+    "REPORT_FOLDERS",
+    "ROOT",
+    "compare_links",
+    "find_reports",
+    "policy_forest",
+    "report_comparisons",
+    "report_html",
+]
 
 ROOT = Path(__file__).resolve().parent.parent
 REPORT_FOLDERS = (ROOT / "docs", ROOT / "studies")
@@ -105,3 +114,30 @@ def compare_links(rep: Mapping, names: Mapping[int, str]) -> dict[str, str]:
         if ids:
             out[env["name"]] = "compare?experiments=" + ",".join(map(str, ids))
     return out
+
+
+REPORT_CSS = """
+.st-key-study_text table { display: block; overflow-x: auto; max-width: 100%; border-collapse: collapse;
+  font-size: 0.875rem; margin: 0 0 1rem; font-variant-numeric: tabular-nums; }
+.st-key-study_text th, .st-key-study_text td { border: 1px solid rgba(49, 51, 63, 0.12);
+  padding: 0.25rem 0.5rem; text-align: left; white-space: nowrap; }
+.st-key-study_text th { background: rgba(49, 51, 63, 0.04); font-weight: 600; }
+.st-key-study_text h2 { font-size: 1.5rem; padding: 1rem 0 0.5rem; }
+.st-key-study_text h3 { font-size: 1.25rem; padding: 0.75rem 0 0.25rem; }
+.st-key-study_text code { font-size: 0.85em; background: rgba(49, 51, 63, 0.05); padding: 0.1em 0.25em;
+  border-radius: 0.25rem; }
+"""
+"""The study text's look: Streamlit's own markdown, near enough, and wide tables that scroll sideways."""
+
+
+def report_html(markdown: str) -> str:
+    """A study report's Markdown (``to_markdown``) as HTML, for ``st.html``.
+
+    The browser parses it natively: drawn as ``st.markdown``, the 180 table rows of
+    ``docs/study.md`` became some thousand React elements, 0.5 s of the page's main thread on
+    every visit. Raw HTML in the text is escaped, not passed on (``html: False``), and
+    ``st.html`` sanitises what it draws.
+    """
+    from markdown_it import MarkdownIt
+
+    return MarkdownIt("commonmark", {"html": False}).enable("table").render(markdown)

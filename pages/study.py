@@ -12,7 +12,15 @@ import streamlit as st
 
 from dashboard.common import chart, copy_link, get_store, query_value, require_router, set_query
 from dashboard.results_view import AGAINST
-from dashboard.study_view import ROOT, compare_links, find_reports, policy_forest, report_comparisons
+from dashboard.study_view import (
+    REPORT_CSS,
+    ROOT,
+    compare_links,
+    find_reports,
+    policy_forest,
+    report_comparisons,
+    report_html,
+)
 from engine.study_report import read_report, to_markdown
 
 require_router()
@@ -33,8 +41,8 @@ def read_kept(path: Path) -> dict | None:
 
 
 @st.cache_resource(ttl=600, max_entries=32, show_spinner=False)
-def _markdown(path: str, mtime: float, size: int, _rep: dict) -> str:
-    return to_markdown(_rep).split("\n", 1)[1]  # its title is the page's
+def _html(path: str, mtime: float, size: int, _rep: dict) -> str:
+    return report_html(to_markdown(_rep).split("\n", 1)[1])  # its title is the page's
 
 
 st.title("Study")
@@ -73,11 +81,11 @@ if links:
     st.markdown(" · ".join(f"[{name}]({url})" for name, url in links.items()))
 source = Path(choice) if Path(choice).is_absolute() else ROOT / choice
 # Table 6.7 side by side has 19 columns: each wide table scrolls sideways in the page's width, not off the page
-st.html("<style>.st-key-study_text table { display: block; overflow-x: auto; max-width: 100%; }</style>")
+st.html(f"<style>{REPORT_CSS}</style>")
 with st.container(key="study_text"):
     try:
         stat = source.stat()
-        st.markdown(_markdown(str(source), stat.st_mtime, stat.st_size, rep))
+        st.html(_html(str(source), stat.st_mtime, stat.st_size, rep))
     except OSError:  # gone since it was read
-        st.markdown(to_markdown(rep).split("\n", 1)[1])
+        st.html(report_html(to_markdown(rep).split("\n", 1)[1]))
 copy_link()

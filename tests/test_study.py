@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import html
 import itertools
 import json
 import math
+import re
 import signal
 import sqlite3
 import subprocess
@@ -469,6 +471,12 @@ def test_the_study_page_shows_the_report_its_forest_and_links_to_compare(monkeyp
     options = [str(reports / "study.json"), str(reports / "a-tuning.json")]
     assert at.selectbox(key="study_report").options == options, "study.json first, then by name"
     text = "\n".join(m.value for m in at.markdown)
+    # the report itself comes as HTML: its tables' rows read back as Markdown rows, cell by cell
+    body = "\n".join(h.proto.body for h in at.get("html"))
+    assert "<h2>Table 6.7 side by side</h2>" in body and "<script" not in body
+    for row in re.findall(r"<tr>(.*?)</tr>", body, re.DOTALL):
+        cells = [html.unescape(c) for c in re.findall(r"<t[dh][^>]*>(.*?)</t[dh]>", row, re.DOTALL)]
+        text += "\n| " + " | ".join(cells) + " |"
     with Store(store) as s:
         ids = {e["name"]: e["id"] for e in s.experiments()}
         runs = s.runs(ids["Tiny study · pend · warm"])
@@ -507,6 +515,15 @@ def test_the_study_page_shows_the_report_its_forest_and_links_to_compare(monkeyp
         at.query_params["against"] == ["vs_vanilla_design_cost"]
         or at.query_params["against"] == "vs_vanilla_design_cost"
     )
+
+
+def test_the_study_text_is_html_with_its_tables_aligned_and_raw_html_escaped():
+    from dashboard.study_view import report_html
+
+    out = report_html("## Table\n\n| policy | gain |\n|---|---:|\n| <script>x()</script> | +1.5 |\n\n*not run*\n")
+    assert "<h2>Table</h2>" in out and "<em>not run</em>" in out
+    assert "<script>" not in out and "&lt;script&gt;x()&lt;/script&gt;" in out
+    assert re.search(r'<td style="text-align:\s*right">\+1\.5</td>', out)
 
 
 def test_the_study_page_without_a_report_says_how_to_make_one(monkeypatch, tmp_path):
