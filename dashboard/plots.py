@@ -303,8 +303,7 @@ def heatmap(
     ``scale`` is the colour scale's stops, low to high. ``z`` is a numpy array (NaN a gap): plotly
     validates and sends it as one typed array, where a 256 × 256 list of lists cost 0.4 s a page run.
     A grid too large for its numbers to be written (over ``WRITTEN_CELLS`` cells) travels as float32:
-    its hover reads 4 significant digits, float32 holds 7, and a 256 × 256 matrix weighs half as much,
-    and is drawn as one image of a pixel per cell (``zsmooth: "fast"``), which the browser scales.
+    its hover reads 4 significant digits, float32 holds 7, and a 256 × 256 matrix weighs half as much.
     """
     x_name, y_name = str(grid.columns.name or "x"), str(grid.index.name or "y")
     columns, index = [str(c) for c in grid.columns], [str(i) for i in grid.index]
@@ -321,8 +320,6 @@ def heatmap(
     }
     if scale:
         trace["colorscale"] = [[i / (len(scale) - 1), c] for i, c in enumerate(scale)]
-    if grid.size > WRITTEN_CELLS:  # one pixel per cell, scaled crisp by the browser: half the draw of 256 x 256
-        trace["zsmooth"] = "fast"
     small = len(columns) <= LABELLED and len(index) <= LABELLED
     if numbers and small and grid.size <= WRITTEN_CELLS:
         trace["texttemplate"] = "%{z:.4g}"
