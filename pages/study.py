@@ -45,6 +45,20 @@ def _html(path: str, mtime: float, size: int, _rep: dict) -> str:
     return report_html(to_markdown(_rep).split("\n", 1)[1])  # its title is the page's
 
 
+@st.cache_resource(ttl=600, max_entries=32, show_spinner=False)
+def _forest(path: str, mtime: float, size: int, against: str, _rep: dict) -> dict:
+    return policy_forest(_rep, against)  # its intervals took 0.2 s a page run for the thesis study
+
+
+def forest_of(path: Path, rep: dict, against: str) -> dict:
+    """The forest of every policy, drawn again only when the report file changes."""
+    try:
+        stat = path.stat()
+    except OSError:  # gone since it was read
+        return policy_forest(rep, against)
+    return _forest(str(path), stat.st_mtime, stat.st_size, against, rep)
+
+
 st.title("Study")
 st.caption("A set of experiments, one per environment and curriculum policy, as one report.")
 reports = find_reports(read=read_kept)
@@ -72,14 +86,14 @@ against = st.radio(
     key="study_against",
 )
 set_query(report=choice, against=against)
+source = Path(choice) if Path(choice).is_absolute() else ROOT / choice
 st.subheader("Every policy, scale-free")
-chart(policy_forest(rep, against), "study_forest")
+chart(forest_of(source, rep, against), "study_forest")
 names = {e["id"]: e["name"] for e in get_store().experiments() if e["status"] == "done"}
 links = compare_links(rep, names)
 if links:
     st.caption("Open an environment's experiments side by side, with their curves:")
     st.markdown(" · ".join(f"[{name}]({url})" for name, url in links.items()))
-source = Path(choice) if Path(choice).is_absolute() else ROOT / choice
 # Table 6.7 side by side has 19 columns: each wide table scrolls sideways in the page's width, not off the page
 st.html(f"<style>{REPORT_CSS}</style>")
 with st.container(key="study_text"):
