@@ -264,12 +264,21 @@ def room(fig: Mapping) -> dict[str, int]:
 
 
 def fitted(fig: Mapping) -> dict:
-    """``fig`` with each margin at least what ``room`` says its labels need: plotly draws it once, not twice."""
-    layout = fig.get("layout", {})
+    """``fig`` with each margin at least what ``room`` says its labels need: plotly draws it once, not twice.
+
+    A legend below the plot gets its own room: the figure grows by the legend's height, so the
+    plot keeps the height its builder gave it however many rows the legend wraps to.
+    """
+    layout = dict(fig.get("layout", {}))
+    font = (layout.get("font") or {}).get("size", 13)
+    below, _ = _legend_room(fig, font)
+    if below and isinstance(layout.get("height"), (int, float)):
+        layout["height"] = int(layout["height"] + below)
+    sized = {**fig, "layout": layout}
     given = {**TEMPLATE["layout"]["margin"], **(layout.get("margin") or {})}
-    need = room(fig)
+    need = room(sized)
     margin = {side: max(given.get(side, 0), need.get(side, 0)) for side in ("l", "r", "t", "b")}
-    return {**fig, "layout": {**layout, "margin": margin}}
+    return {**sized, "layout": {**layout, "margin": margin}}
 
 
 def config(name: str) -> dict:
