@@ -27,7 +27,7 @@ import statistics
 import tempfile
 from pathlib import Path
 
-from benchmarks.render_bench import ROOT, build_store, write_section
+from benchmarks.render_bench import ROOT, build_store, load_text, write_section
 from tests.fixtures.browser import CHROMIUM, CHROMIUM_ARGS
 
 __all__ = ["main", "page_figures", "time_figures"]
@@ -136,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = time_figures(figures, args.repeat)
     print(table(rows))
     if args.write:
-        before, after = (" / ".join(f"{v:.2f}" for v in load) for load in (load_before, os.getloadavg()))
+        before, after = load_text(load_before), load_text(os.getloadavg())
         protocol = (
             f"Machine: {platform.node()}: {os.cpu_count()} CPUs, {platform.platform()}; load average {before} "
             f"before the run, {after} after. Medians of {args.repeat} draws of each figure each way in one "

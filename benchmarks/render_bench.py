@@ -101,6 +101,7 @@ __all__ = [
     "command_line",
     "dashboard_lap",
     "load",
+    "load_text",
     "main",
     "nodes_of",
     "probe_script",
@@ -781,7 +782,7 @@ def summary(result: dict) -> str:
 
 def write_docs(result: dict, command: str, path: Path) -> None:
     """Put the figures under "## Dashboard render times" in ``path``, leaving its other sections as they are."""
-    before, after = (" / ".join(f"{v:.2f}" for v in result["load_average"][k]) for k in ("before", "after"))
+    before, after = (load_text(result["load_average"][k]) for k in ("before", "after"))
     section = "\n".join(
         [
             SECTION,
@@ -843,6 +844,15 @@ def replace_section(path: Path, heading: str, section: str) -> None:
         text = text.rstrip("\n") + "\n\n" + section
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text.rstrip("\n") + "\n")
+
+
+def load_text(load: Sequence[float]) -> str:
+    """A load average (1, 5 and 15 minutes) as the docs write it.
+
+    >>> load_text((1.0, 2.5, 0.125))
+    '1.00 / 2.50 / 0.12'
+    """
+    return " / ".join(f"{v:.2f}" for v in load)
 
 
 def write_section(path: Path, heading: str, module: str, argv: list[str] | None, *parts: str) -> None:

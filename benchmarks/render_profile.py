@@ -52,6 +52,7 @@ from benchmarks.render_bench import (
     build_store,
     dashboard_lap,
     empty_graph_html,
+    load_text,
     start_session,
     warm_up,
     write_section,
@@ -334,7 +335,7 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(table(result))
     if args.write:
-        before, after = (" / ".join(f"{v:.2f}" for v in result["load_average"][k]) for k in ("before", "after"))
+        before, after = (load_text(result["load_average"][k]) for k in ("before", "after"))
         protocol = (
             f"Machine: {result['machine']}; load average {before} before the run, {after} after. "
             f"Medians of {result['repeat']} round(s). Columns: see `benchmarks/render_profile.py`: times from the "
