@@ -143,6 +143,11 @@ SIDE_GAP = 30
 away, reckoned here for a plot 1,500 pixels wide."""
 
 
+def _font_size(layout: Mapping) -> float:
+    """The figure's font size: its own, else the template's."""
+    return (layout.get("font") or {}).get("size", TEMPLATE["layout"]["font"]["size"])
+
+
 def _lines(value: Any) -> list[str]:
     return html.unescape(str(value)).split("<br>")
 
@@ -227,7 +232,7 @@ def room(fig: Mapping) -> dict[str, int]:
     generous; where it falls short, automargin still makes the room.
     """
     layout = fig.get("layout", {})
-    font = (layout.get("font") or {}).get("size", 13)
+    font = _font_size(layout)
     left = bottom = right = 0.0
     for name, axis in layout.items():
         if not name.startswith(("xaxis", "yaxis")) or not isinstance(axis, Mapping) or axis.get("visible") is False:
@@ -255,7 +260,8 @@ def room(fig: Mapping) -> dict[str, int]:
     # a legend below the plot hangs from the plot's bottom edge, ``legend.y`` plot heights under it
     below, beside = _legend_room(fig, font)
     drop = abs(min((layout.get("legend") or {}).get("y", 0), 0))
-    plot = (layout.get("height", 450) - (layout.get("margin") or {}).get("t", 40) - below) / (1 + drop)
+    top = (layout.get("margin") or {}).get("t", TEMPLATE["layout"]["margin"]["t"])
+    plot = (layout.get("height", 450) - top - below) / (1 + drop)  # 450: plotly's height when none is given
     return {
         "l": math.ceil(left),
         "r": math.ceil(max(right, beside)),
@@ -270,7 +276,7 @@ def fitted(fig: Mapping) -> dict:
     plot keeps the height its builder gave it however many rows the legend wraps to.
     """
     layout = dict(fig.get("layout", {}))
-    font = (layout.get("font") or {}).get("size", 13)
+    font = _font_size(layout)
     below, _ = _legend_room(fig, font)
     if below and isinstance(layout.get("height"), (int, float)):
         layout["height"] = int(layout["height"] + below)
