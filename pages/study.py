@@ -6,7 +6,9 @@ View in the URL: ``?report=<path of a report the server holds>&against=<comparis
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import streamlit as st
 
@@ -40,23 +42,27 @@ def read_kept(path: Path) -> dict | None:
     return _read(str(path), stat.st_mtime, stat.st_size)
 
 
-@st.cache_resource(ttl=600, max_entries=32, show_spinner=False)
-def _html(path: str, mtime: float, size: int, _rep: dict) -> str:
-    return report_html(to_markdown(_rep).split("\n", 1)[1])  # its title is the page's
+@st.cache_resource(ttl=600, max_entries=64, show_spinner=False)
+def _kept(path: str, mtime: float, size: int, what: str, _make: Callable[[], Any]) -> Any:
+    return _make()
 
 
-@st.cache_resource(ttl=600, max_entries=32, show_spinner=False)
-def _forest(path: str, mtime: float, size: int, against: str, _rep: dict) -> dict:
-    return policy_forest(_rep, against)  # its intervals took 0.2 s a page run for the thesis study
+def kept(path: Path, what: str, make: Callable[[], Any]) -> Any:
+    """``make()``, made again only when the report file at ``path`` changes (afresh, if it is gone).
 
-
-def forest_of(path: Path, rep: dict, against: str) -> dict:
-    """The forest of every policy, drawn again only when the report file changes."""
+    ``what`` names what it makes, with every argument besides the report. The thesis study's
+    text took 0.25 s to write as HTML, and its forest's intervals 0.2 s, on every page run.
+    """
     try:
         stat = path.stat()
     except OSError:  # gone since it was read
-        return policy_forest(rep, against)
-    return _forest(str(path), stat.st_mtime, stat.st_size, against, rep)
+        return make()
+    return _kept(str(path), stat.st_mtime, stat.st_size, what, make)
+
+
+def report_text(rep: dict) -> str:
+    """The report as HTML, as ``docs/study.md`` writes it, less its title (the page's)."""
+    return report_html(to_markdown(rep).split("\n", 1)[1])
 
 
 st.title("Study")
@@ -88,7 +94,7 @@ against = st.radio(
 set_query(report=choice, against=against)
 source = Path(choice) if Path(choice).is_absolute() else ROOT / choice
 st.subheader("Every policy, scale-free")
-chart(forest_of(source, rep, against), "study_forest")
+chart(kept(source, f"forest {against}", lambda: policy_forest(rep, against)), "study_forest")
 names = {e["id"]: e["name"] for e in get_store().experiments() if e["status"] == "done"}
 links = compare_links(rep, names)
 if links:
@@ -97,9 +103,5 @@ if links:
 # Table 6.7 side by side has 19 columns: each wide table scrolls sideways in the page's width, not off the page
 st.html(f"<style>{REPORT_CSS}</style>")
 with st.container(key="study_text"):
-    try:
-        stat = source.stat()
-        st.html(_html(str(source), stat.st_mtime, stat.st_size, rep))
-    except OSError:  # gone since it was read
-        st.html(report_html(to_markdown(rep).split("\n", 1)[1]))
+    st.html(kept(source, "text", lambda: report_text(rep)))
 copy_link()
