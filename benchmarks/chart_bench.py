@@ -20,17 +20,17 @@ from __future__ import annotations
 
 import argparse
 import copy
-import json
 import os
 import platform
 import statistics
 import tempfile
 from pathlib import Path
 
-from benchmarks.render_bench import ROOT, build_store, load_text, write_section
+from benchmarks.render_bench import build_store, load_text, write_section
 from tests.fixtures.browser import CHROMIUM, CHROMIUM_ARGS
+from tests.fixtures.figures import page_figures
 
-__all__ = ["main", "page_figures", "time_figures"]
+__all__ = ["main", "pages_figures", "time_figures"]
 
 SECTION = "## Charts: what each costs plotly to draw"
 PAGES = ("ordering", "graph", "curves", "report", "compare", "study")
@@ -51,26 +51,13 @@ DRAW = """async ([fig, repeat]) => {
 }"""
 
 
-def page_figures(store: Path, experiments: dict[int, int]) -> dict[str, dict]:
+def pages_figures(store: Path, experiments: dict[int, int]) -> dict[str, dict]:
     """Every plotly figure of ``PAGES`` for each experiment ({combinations: id}), by "page at N: key"."""
-    from streamlit.testing.v1 import AppTest
-
     os.environ["CURRIGRAPH_STORE"] = str(store)
     os.environ["CURRIGRAPH_NO_WORKER"] = "1"
-    figures = {}
-    for size, experiment in sorted(experiments.items()):
-        for page in PAGES:
-            at = AppTest.from_file(str(ROOT / "app.py"), default_timeout=120)
-            at.run()
-            at.query_params = {"experiment": str(experiment)}
-            at.switch_page(f"pages/{page}.py")
-            at.run()
-            if at.exception:
-                raise RuntimeError(f"{page} at {size}: {[e.value for e in at.exception]}")
-            for chart in at.get("plotly_chart"):
-                fig = json.loads(chart.proto.spec)
-                figures[f"{page} at {size}: {fig['layout']['meta']['key']}"] = fig
-    return figures
+    size = {experiment: n for n, experiment in experiments.items()}
+    views = [(page, {"experiment": e}) for _, e in sorted(experiments.items()) for page in PAGES]
+    return page_figures(views, name=lambda page, query, key: f"{page} at {size[query['experiment']]}: {key}")
 
 
 def _margins_10(fig: dict) -> dict:
@@ -132,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     load_before = os.getloadavg()
     with tempfile.TemporaryDirectory(prefix="chart_bench_") as tmp:
         ids, _ = build_store(Path(tmp) / "store")
-        figures = page_figures(Path(tmp) / "store", ids)
+        figures = pages_figures(Path(tmp) / "store", ids)
     rows = time_figures(figures, args.repeat)
     print(table(rows))
     if args.write:

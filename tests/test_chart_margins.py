@@ -11,14 +11,12 @@ what plotly needs when left to find them from 10 pixels.
 from __future__ import annotations
 
 import copy
-import json
 from pathlib import Path
 
 import pytest
-from streamlit.testing.v1 import AppTest
 
 from engine.store import Store
-from tests.conftest import ROOT
+from tests.fixtures.figures import page_figures
 from tests.fixtures.synthetic import add_synthetic_experiment
 
 pytestmark = pytest.mark.xdist_group("test_chart_margins")
@@ -37,22 +35,6 @@ DRAW = """async ([fig, width]) => {
 }"""
 
 
-def page_figures(store: Path, views: list[tuple[str, dict]]) -> dict[str, dict]:
-    """Every plotly figure the ``views`` (page, query) draw, as sent to the browser, by page and chart key."""
-    figures = {}
-    for page, query in views:
-        at = AppTest.from_file(str(ROOT / "app.py"), default_timeout=120)
-        at.run()
-        at.query_params = {k: str(v) for k, v in query.items()}
-        at.switch_page(f"pages/{page}.py")
-        at.run()
-        assert not at.exception, [e.value for e in at.exception]
-        for chart in at.get("plotly_chart"):
-            fig = json.loads(chart.proto.spec)
-            figures[f"{page} {query} {fig['layout']['meta']['key']}"] = fig
-    return figures
-
-
 def test_every_chart_is_drawn_with_the_margins_it_was_given(monkeypatch, tmp_path, page):
     store = tmp_path / "store"
     with Store(store) as s:
@@ -68,7 +50,7 @@ def test_every_chart_is_drawn_with_the_margins_it_was_given(monkeypatch, tmp_pat
         ("curves", {"experiment": small, "seed": 0, "grid": 1, "whole": 1}),
         ("compare", {"experiments": f"{small},{large}"}),
     ]
-    figures = page_figures(store, views)
+    figures = page_figures(views)
     kinds = {name.rsplit(" ", 1)[1] for name in figures}
     assert {"curves_chart", "grid_curves_chart", "transfer_matrix", "reward_heatmap", "compare_forest"} <= kinds
 
