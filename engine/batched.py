@@ -34,8 +34,8 @@ import torch
 from engine.batched_agents import BatchedAgents, agent_state_dict, load_state_dict, policy_state
 from engine.batched_envs import LoopBatchEnv, make_batch_env
 from engine.envs import get_family
-from engine.executors import report_steps
 from engine.ppo import PPOSettings, Unsupported
+from engine.reporting import report_steps
 from engine.training import CurriculumJob, RunResult, TrainJob, build_model, make_vec_env, model_bytes
 
 __all__ = [

@@ -32,63 +32,19 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import gymnasium as gym
-import numpy as np
 import yaml
 
 from engine.errors import SpecError
 from engine.inputs import decode_text, is_finite_number, read_bounded, read_spec_data
+from engine.phases import PHASE_SEED_STRIDE, phase_env_combinations, phase_over
 
 __all__ = [
     "CURRICULUM_FORMAT",
-    "PHASE_SEED_STRIDE",
     "Curriculum",
     "CurriculumEnv",
-    "phase_env_combinations",
-    "phase_over",
 ]
 
 CURRICULUM_FORMAT = 1
-PHASE_SEED_STRIDE = 1_000
-"""The engine seeds phase i's environments with ``seed + PHASE_SEED_STRIDE * i``."""
-
-
-def phase_over(
-    *,
-    used: int,
-    run_steps: int,
-    last: bool,
-    returns: Sequence[float],
-    phase_timesteps: int,
-    threshold: float | None,
-    window: int,
-    min_episodes: int,
-    total_timesteps: int | None,
-) -> bool:
-    """Whether a phase ends now: the switching rule of every curriculum run, as a pure function.
-
-    ``used``: the phase's steps so far; ``run_steps``: the run's (a warm start's grid steps
-    included); ``returns``: the phase's finished episodes. The target phase with a budget B
-    ends once the run has used B. Any other phase ends after ``phase_timesteps``, or once it
-    has ``min_episodes`` episodes (at least 1) whose last ``window`` average ``threshold``.
-    """
-    if last and total_timesteps is not None:
-        return run_steps >= total_timesteps
-    if used >= phase_timesteps:
-        return True
-    if threshold is None or len(returns) < max(min_episodes, 1):
-        return False
-    return float(np.mean(returns[-window:])) >= threshold
-
-
-def phase_env_combinations(phases: Sequence[Mapping[str, float]], phase: int, n_envs: int, target_envs: int) -> list:
-    """The combination each of a phase's ``n_envs`` environments plays.
-
-    In an earlier phase the last ``target_envs`` of them play the target (the last phase's
-    combination) and the rest the phase's own; the target phase plays the target in all.
-    """
-    own = phases[phase]
-    mixed = 0 if phase == len(phases) - 1 else target_envs
-    return [own] * (n_envs - mixed) + [phases[-1]] * mixed
 
 
 @dataclass(frozen=True)
@@ -157,7 +113,7 @@ class Curriculum:
 
     def model_kwargs(self) -> dict[str, Any]:
         """The hyperparameters as SB3's constructor takes them (an activation's name becomes its torch class)."""
-        from engine.training import sb3_kwargs
+        from engine.hyperparameters import sb3_kwargs
 
         return sb3_kwargs(self.hyperparameters)
 

@@ -4,7 +4,7 @@ An executor runs one function over a list of jobs and yields ``(index, result)``
 jobs finish, keeping at most ``workers`` in flight, so that a stop request or a crash
 loses at most the jobs that were running.
 
-A job may also say how far it has come while it runs: ``report(payload)`` in the job's own
+A job may also say how far it has come while it runs: ``report(payload)`` (``engine.reporting``) in the job's own
 process reaches the head as ``on_report(index, payload)``, from a pool process through a
 queue (drained every half second while the head waits) and from a Ray task through a Ray
 queue. Only the head writes the store; a report is a hint for progress, never a result.
@@ -23,6 +23,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Protocol
 
 from engine.errors import CurrigraphError
+from engine.reporting import connect, tagged
 
 __all__ = [
     "EXECUTORS",
@@ -34,8 +35,6 @@ __all__ = [
     "arm_interrupts",
     "interrupt",
     "make_executor",
-    "report",
-    "report_steps",
     "split_even",
 ]
 
@@ -65,54 +64,7 @@ class Executor(Protocol):
         ...
 
 
-_report_to: Callable[[Any], None] | None = None  # in a job's process: where ``report`` sends (None: nowhere)
-_job_tag: Any = None  # in a job's process: the tag of the job running now
 _runs = itertools.count()  # each ``run`` call's number, so a late report of an earlier call is told apart
-
-
-def report(payload: Any) -> None:
-    """From inside a job: tell the head how far it has come (a small, picklable payload); never raises."""
-    if _report_to is not None and _job_tag is not None:
-        with contextlib.suppress(Exception):  # a full or closed queue loses a hint, never the job
-            _report_to((_job_tag, payload))
-
-
-_last_steps_report = 0.0
-
-
-def report_steps(
-    steps: int,
-    every: float = 1.0,
-    curve: Callable[[], Any] | None = None,
-    agents: Callable[[], list[int]] | None = None,
-) -> None:
-    """From inside a training: its env steps so far, at most once per ``every`` seconds (``report``).
-
-    ``curve()``, called only when a report goes out, gives the episodes since the last one
-    (a list of [step, return], or for a batch a dict of such lists by agent); ``agents()``, for a
-    batch, each agent's steps (they add up to ``steps``), so a batch shared by several experiments
-    tells each its own.
-    """
-    global _last_steps_report
-    import time
-
-    now = time.monotonic()
-    if _report_to is not None and now - _last_steps_report >= every:
-        _last_steps_report = now
-        extra = ({"curve": curve()} if curve is not None else {}) | (
-            {"agents": [int(a) for a in agents()]} if agents is not None else {}
-        )
-        report({"steps": int(steps), **extra})
-
-
-def _tagged(fn: Callable[[Any], Any], job: Any, tag: Any) -> Any:
-    """Run one job with its tag set, so that its ``report`` calls name it."""
-    global _job_tag, _last_steps_report
-    _job_tag, _last_steps_report = tag, 0.0
-    try:
-        return fn(job)
-    finally:
-        _job_tag = None
 
 
 def _drain(source: Any, run: int, on_report: Callable[[int, Any], None] | None) -> None:
@@ -166,10 +118,9 @@ def _uninterrupted() -> Iterator[None]:
 
 def _init_worker(parent: int | None = None, reports: Any = None) -> None:
     """Each pool process: one torch thread, death with its parent (a killed head leaves no orphan), its reports."""
-    global _report_to
     os.environ["OMP_NUM_THREADS"] = "1"
     if reports is not None:
-        _report_to = reports.put_nowait
+        connect(reports.put_nowait)
     if parent is not None:  # a pool process; the in-process executor runs in the head itself
         die_with_parent(parent)
         # Ctrl-C in a terminal reaches the whole process group; the head alone handles it, by
@@ -245,17 +196,16 @@ class SerialExecutor:
         _init_worker()
 
     def run(self, fn, jobs, on_start=None, should_stop=None, on_report=None):
-        global _report_to
         for i, job in enumerate(jobs):
             if should_stop is not None and should_stop():
                 raise Cancelled("stopped on request")
             if on_start is not None:
                 on_start(i)
-            _report_to = None if on_report is None else (lambda item: on_report(item[0], item[1]))
+            connect(None if on_report is None else (lambda item: on_report(item[0], item[1])))
             try:
-                value = _tagged(fn, job, i)  # its reports reach ``on_report`` at once: this is the head
+                value = tagged(fn, job, i)  # its reports reach ``on_report`` at once: this is the head
             finally:
-                _report_to = None
+                connect(None)
             yield i, value
 
     def close(self) -> None:
@@ -288,7 +238,7 @@ class LocalExecutor:
         return _bounded(
             jobs,
             self.workers,
-            submit=lambda job, i: self._submit(_tagged, fn, job, (number, i)),
+            submit=lambda job, i: self._submit(tagged, fn, job, (number, i)),
             wait_some=wait_some,
             result=lambda future: future.result(),  # a job's exception propagates, with its traceback
             cancel=lambda _: self._terminate(),
@@ -405,10 +355,9 @@ class RayExecutor:
 
 
 def _ray_call(fn: Callable[[Any], Any], job: Any, tag: Any = None, reports: Any = None) -> Any:
-    global _report_to
     _init_worker()
-    _report_to = None if reports is None else (lambda item: reports.put_nowait(item))
-    return _tagged(fn, job, tag)
+    connect(None if reports is None else (lambda item: reports.put_nowait(item)))
+    return tagged(fn, job, tag)
 
 
 def split_even(items: list, parts: int, most: int) -> list[list]:

@@ -24,6 +24,7 @@ from pydantic import BaseModel, ConfigDict
 from engine.errors import SpecError, printable
 
 __all__ = [
+    "CUSTOM_PREFIX",
     "MAX_DEPTH",
     "MAX_DIGITS",
     "MAX_INT",
@@ -41,6 +42,8 @@ __all__ = [
     "short_repr",
 ]
 
+CUSTOM_PREFIX = "gym:"
+"""The name prefix of a declared custom environment (``engine.envs.custom``): ``gym:`` and its declaration as JSON."""
 MAX_SPEC_BYTES = 1_000_000
 """The largest spec file read; a real spec is a few kB."""
 MAX_DEPTH = 32

@@ -11,11 +11,11 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 from engine import planning
+from engine.inputs import CUSTOM_PREFIX
 from engine.spec import ExperimentSpec
 
 __all__ = [
     "CODE_VERSION",
-    "CUSTOM_PREFIX",
     "SYNTHETIC_PREFIX",
     "environment_label",
     "grid_keys",
@@ -32,10 +32,6 @@ SYNTHETIC_PREFIX = "[synthetic]"
 
 Their trainings get keys of their own, so no real experiment ever reuses an invented training.
 """
-
-
-CUSTOM_PREFIX = "gym:"
-"""The name prefix of a custom environment (``engine.envs.custom``): ``gym:`` and its declaration as JSON."""
 
 
 def identity(environment: str) -> str:

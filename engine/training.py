@@ -28,9 +28,11 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
-from engine.curriculum import Curriculum, phase_env_combinations, phase_over
+from engine.curriculum import Curriculum
 from engine.envs import get_family
-from engine.executors import report_steps
+from engine.hyperparameters import sb3_kwargs
+from engine.phases import phase_env_combinations, phase_over
+from engine.reporting import report_steps
 
 __all__ = [
     "ALGORITHM_CLASSES",
@@ -52,7 +54,6 @@ __all__ = [
     "make_randomized_vec_env",
     "make_vec_env",
     "model_bytes",
-    "sb3_kwargs",
     "set_single_thread",
     "train_curriculum",
     "train_grid",
@@ -60,7 +61,6 @@ __all__ = [
 ]
 
 ALGORITHM_CLASSES: dict[str, type[BaseAlgorithm]] = {"PPO": PPO, "A2C": A2C, "SAC": SAC, "TD3": TD3}
-_ACTIVATIONS = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU, "elu": torch.nn.ELU, "leaky_relu": torch.nn.LeakyReLU}
 
 Combination = dict[str, float]
 
@@ -196,15 +196,6 @@ def build_model(
 ) -> BaseAlgorithm:
     """A fresh agent with the spec's hyperparameters and the family's ``policy``, on CPU, seeded."""
     return ALGORITHM_CLASSES[algorithm](policy, env, seed=seed, device="cpu", verbose=0, **sb3_kwargs(hyperparameters))
-
-
-def sb3_kwargs(hyperparameters: dict[str, Any]) -> dict[str, Any]:
-    """A spec's hyperparameters as SB3's constructors take them: an activation's name becomes its torch class."""
-    kwargs = dict(hyperparameters)
-    policy_kwargs = dict(kwargs.pop("policy_kwargs", {}) or {})
-    if "activation_fn" in policy_kwargs:
-        policy_kwargs["activation_fn"] = _ACTIVATIONS[policy_kwargs["activation_fn"]]
-    return {**kwargs, "policy_kwargs": policy_kwargs or None}
 
 
 class EpisodeRecorder(BaseCallback):

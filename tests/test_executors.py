@@ -72,7 +72,7 @@ def pid_then_sleep(job: tuple[str, int, float]) -> int:
 
 def reporting(x: int) -> int:
     """Reports three times while it runs (as a training reports its steps), then returns."""
-    from engine.executors import report
+    from engine.reporting import report
 
     for k in range(3):
         report({"job": x, "k": k, "pid": os.getpid()})

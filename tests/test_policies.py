@@ -13,9 +13,9 @@ import pytest
 from stable_baselines3 import PPO
 
 from engine import planning
-from engine.curriculum import phase_over
 from engine.errors import SpecError
 from engine.keys import grid_keys
+from engine.phases import phase_over
 from engine.spec import ExperimentSpec
 from engine.store import Store
 from engine.training import (

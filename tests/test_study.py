@@ -685,7 +685,7 @@ def test_domain_randomization_gets_its_own_table_its_own_holm_family_and_its_own
 
 def simulated_target_share(spec, rollout: int) -> float:
     """The share of a run the target phase gets when both earlier phases run their full k (phase_over)."""
-    from engine.curriculum import phase_over
+    from engine.phases import phase_over
 
     c = spec.curriculum
     initial = math.ceil(spec.grid.timesteps / rollout) * rollout if c.warm_start else 0

@@ -61,7 +61,7 @@ def test_a_clip_is_the_agent_acting_from_the_evaluation_seed(with_clips):
 
 
 def test_an_environment_that_cannot_render_gets_a_note_not_a_failure(monkeypatch):
-    from engine.keys import CUSTOM_PREFIX
+    from engine.inputs import CUSTOM_PREFIX
 
     monkeypatch.syspath_prepend(str(ROOT / "tests" / "fixtures" / "testpkg"))
     corridor = CUSTOM_PREFIX + (

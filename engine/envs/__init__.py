@@ -14,7 +14,7 @@ from engine.envs import acrobot, bipedal_walker, breakout, cartpole, lunar_lande
 from engine.envs.base import EnvFamily, Parameter, check_values
 from engine.envs.custom import configured_families, entry_point_families, family_from_key
 from engine.errors import SpecError
-from engine.keys import CUSTOM_PREFIX
+from engine.inputs import CUSTOM_PREFIX
 
 __all__ = [
     "EnvFamily",

@@ -34,10 +34,10 @@ from pydantic import Field, ValidationError
 
 from engine.envs.base import EnvFamily, Parameter, check_values
 from engine.errors import ParameterError, SpecError
-from engine.inputs import FrozenModel
-from engine.keys import CUSTOM_PREFIX
+from engine.inputs import CUSTOM_PREFIX, FrozenModel
 
 __all__ = [
+    "CUSTOM_PREFIX",
     "ENTRY_POINT_GROUP",
     "PUBLISH_ERRORS",
     "WRAPPERS",
