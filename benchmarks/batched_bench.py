@@ -65,8 +65,8 @@ def measure(what: str, environment: str) -> dict:
     from stable_baselines3.common.env_util import make_vec_env
 
     from benchmarks.bench import random_steps_per_second
-    from engine.batched import train_batch
-    from engine.training import TrainJob, train_grid
+    from engine.training.batched import train_batch
+    from engine.training.sb3 import TrainJob, train_grid
 
     torch.set_num_threads(1)
     family = get_family(environment)

@@ -63,8 +63,8 @@ def _train(environment: str) -> dict:
     """One batch of ``AGENTS`` agents; the seconds in the environments' step apart from the rest."""
     import torch
 
-    from engine import batched_envs
-    from engine.batched import train_batch
+    from engine.training import batched_envs
+    from engine.training.batched import train_batch
 
     torch.set_num_threads(1)
     spent = [0.0]

@@ -1,6 +1,6 @@
-"""How often the 95 % intervals of ``engine.stats`` contain the truth: ``python -m benchmarks.coverage_bench``.
+"""How often the 95 % intervals of ``engine.method.stats`` contain the truth: ``python -m benchmarks.coverage_bench``.
 
-A benchmark (a script, not a timed test). ``engine.stats.MIN_SEEDS`` gives each figure an
+A benchmark (a script, not a timed test). ``engine.method.stats.MIN_SEEDS`` gives each figure an
 interval only from the number of seeds at which this benchmark finds that every cell covers
 at least ``MIN_COVERAGE`` (93 %); this script measures that coverage, so the thresholds are
 justified by a measurement or shown wrong by one. The protocol is fixed, not tuned:
@@ -48,7 +48,7 @@ import numpy as np
 from scipy.special import ndtr
 
 from benchmarks.render_bench import command_line, replace_section
-from engine import stats
+from engine.method import stats
 
 __all__ = [
     "DISTRIBUTIONS",
@@ -425,7 +425,7 @@ def write_docs(result: dict, text: str, command: str, elapsed: float, path: Path
     se = math.sqrt(0.95 * 0.05 / reps)
     protocol = (
         "Written by `python -m benchmarks.coverage_bench` (`make coverage-bench`). It measures how often each "
-        "95 % interval of `engine/stats.py` contains the truth, by calling the product's functions directly "
+        "95 % interval of `engine/method/stats.py` contains the truth, by calling the product's functions directly "
         "(`mean_interval`, `fieller_improvement`, `logit_poi_interval`, `sign_flip_p`, `holm`), so n below "
         "`MIN_SEEDS` is measured too. Cells: n = 3, 5, 10 and 20 seeds; one run's reward across seeds is "
         "`normal` N(0, 1), `lognormal` exp(N(0, 0.5²)) (skewed) or `bimodal` (stall-or-solve: N(6, 1) with "

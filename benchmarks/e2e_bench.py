@@ -31,9 +31,9 @@ from typing import Any
 import yaml
 
 from benchmarks.render_bench import write_section
-from engine.pipeline import STAGES
+from engine.running.pipeline import STAGES
+from engine.running.study import StudySpec, expand
 from engine.store import Store, worked_seconds
-from engine.study import StudySpec, expand
 
 ROOT = Path(__file__).resolve().parent.parent
 SECTION = "## End to end: sb3 against batched"

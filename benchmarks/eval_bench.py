@@ -25,8 +25,8 @@ from pathlib import Path
 
 import torch
 
-from engine import training
 from engine.envs import get_family
+from engine.training import sb3 as training
 
 FAMILIES = ("pendulum", "acrobot_continuous", "cartpole", "lunar_lander")
 EPISODES = 5

@@ -27,8 +27,8 @@ import numpy as np
 import yaml
 
 from benchmarks.render_bench import write_section
-from engine import planning
 from engine.envs import get_family
+from engine.method import planning
 
 ROOT = Path(__file__).resolve().parent.parent
 SECTION = "## Can the study's pendulum target be reached at all?"

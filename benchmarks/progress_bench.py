@@ -43,10 +43,10 @@ import yaml
 
 from benchmarks.render_bench import write_section
 from dashboard.progress import REVISION, Shown, countdown, current_stage, overall_progress, planned_work, time_left
-from engine.estimates import Estimate
-from engine.pipeline import STAGES
+from engine.method.stats import format_figure
+from engine.running.estimates import Estimate
+from engine.running.pipeline import STAGES
 from engine.spec import ExperimentSpec
-from engine.stats import format_figure
 from engine.store import Store
 
 ROOT = Path(__file__).resolve().parent.parent

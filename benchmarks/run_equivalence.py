@@ -17,7 +17,7 @@ The protocol, fixed before any run; nothing in it was tuned on the seeds it repo
   vanilla runs are compared once, the first policy's (the second's vanilla at t is the same run).
 - **What is compared**, per (environment, run), paired by seed, batched − SB3:
   the final reward (the held-out evaluation on the target), its mean difference with a 95 %
-  Student-t interval over the 10 paired differences (``engine.stats.mean_interval``); the curves
+  Student-t interval over the 10 paired differences (``engine.method.stats.mean_interval``); the curves
   by tenths of the run (the mean return of the episodes ending in each tenth); and each phase
   switch's step.
 - **The rule.** Batched runs may become an environment's default only where the final reward's
@@ -44,9 +44,9 @@ import yaml
 from benchmarks.render_bench import write_section
 from benchmarks.trainer_equivalence import HALF_WIDTH_SHARE, random_return
 from engine.envs import get_family
-from engine.stats import format_figure, mean_interval
+from engine.method.stats import format_figure, mean_interval
+from engine.running.study import StudySpec, expand
 from engine.store import Store
-from engine.study import StudySpec, expand
 
 ROOT = Path(__file__).resolve().parent.parent
 FOLDER = ROOT / "benchmarks" / "results" / "run_equivalence"
@@ -85,8 +85,8 @@ def run(spec: dict[str, Any], name: str) -> int:
 def sb3_runs(spec: dict[str, Any], experiment_id: int, kinds: tuple[str, ...]) -> dict[str, dict]:
     """The experiment's jobs of ``kinds`` (curriculum, vanilla, vanilla_design_cost) trained again with SB3,
     on its stored plans: by ``seed/kind``."""
-    from engine.executors import make_executor
-    from engine.pipeline import _sb3_run, _Stages
+    from engine.running.executors import make_executor
+    from engine.running.pipeline import _sb3_run, _Stages
     from engine.spec import ExperimentSpec
 
     parsed = ExperimentSpec.parse(spec | {"trainer": "batched"})

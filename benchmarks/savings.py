@@ -21,9 +21,9 @@ import json
 import tempfile
 from pathlib import Path
 
-from engine.executors import make_executor
-from engine.keys import grid_keys
+from engine.running.executors import make_executor
 from engine.spec import ExperimentSpec
+from engine.spec.keys import grid_keys
 from engine.store import Store, combo_key
 
 __all__ = ["CASES", "design", "main"]
@@ -56,7 +56,7 @@ def design(spec: ExperimentSpec, store: Store, executor) -> dict:
     ``*_needed`` counts every training and evaluation the design uses; ``*_spent`` only
     the work this run did, that the store did not hold before (what reuse saves).
     """
-    from engine.pipeline import _Stages  # private: a benchmark times single stages
+    from engine.running.pipeline import _Stages  # private: a benchmark times single stages
 
     keys = list(grid_keys(spec).values())
     ev = spec.evaluation

@@ -1,6 +1,6 @@
 """How long an experiment's statistics take: ``python -m benchmarks.stats_bench [--seeds 10] [--repeat 20]``.
 
-Times ``engine.pipeline.summarize`` (both comparisons: the t, Fieller and logit-DeLong intervals
+Times ``engine.running.pipeline.summarize`` (both comparisons: the t, Fieller and logit-DeLong intervals
 and the sign-flip tests) on invented per-seed rows, and one curve band of the Curves page, side by
 side in one run. Prints the median and the worst of ``--repeat`` runs against the 200 ms
 target; the dashboard reads the stored summary, so a page pays this only when a
@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from dashboard.curves_view import band
-from engine.comparison import compare_seed, summarize
+from engine.method.comparison import compare_seed, summarize
 
 TARGET_SECONDS = 0.2
 

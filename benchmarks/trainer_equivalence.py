@@ -46,8 +46,8 @@ def hyperparameters(environment: str) -> dict:
 
 def _sb3(args) -> tuple[str, list]:
     environment, seed = args
-    from engine.executors import _init_worker
-    from engine.training import TrainJob, train_grid
+    from engine.running.executors import _init_worker
+    from engine.training.sb3 import TrainJob, train_grid
 
     _init_worker()
     family = get_family(environment)
@@ -59,8 +59,8 @@ def _sb3(args) -> tuple[str, list]:
 
 def _batched(args) -> list[tuple[str, list]]:
     environment, seeds = args
-    from engine.batched import train_batch
-    from engine.executors import _init_worker
+    from engine.running.executors import _init_worker
+    from engine.training.batched import train_batch
 
     _init_worker()
     family = get_family(environment)

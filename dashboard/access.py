@@ -8,7 +8,7 @@ read every page, view link and export; Launch, Cancel, Resume and Delete are ref
 refusal is made here, in the functions that act (``dashboard.launching`` calls
 ``require_editor`` first), not only by the pages hiding their buttons. A signed-in session
 edits only while the password it signed in with is the store's: rotating it signs every editor
-out at their next action. Wrong passwords back off (``engine.access.Throttle``), per session and
+out at their next action. Wrong passwords back off (``engine.store.access.Throttle``), per session and
 per client address, and are logged with their time and address.
 """
 
@@ -23,7 +23,7 @@ from contextlib import contextmanager
 
 import streamlit as st
 
-from engine.access import Throttle, check_password, has_password, password_generation
+from engine.store.access import Throttle, check_password, has_password, password_generation
 
 __all__ = [
     "LOOPBACK",

@@ -25,8 +25,8 @@ import streamlit as st
 from dashboard.formatting import plain
 from dashboard.plots import config, fitted
 from engine.errors import CorruptRow
-from engine.lifecycle import shown_status
-from engine.results import experiment_overview, experiment_report
+from engine.reports.experiment import experiment_overview, experiment_report
+from engine.running.lifecycle import shown_status
 from engine.store import Store, default_store_dir
 
 __all__ = [
@@ -101,7 +101,7 @@ def _done_report(root: str, experiment_id: int, updated: float) -> dict:
 
 
 def report(experiment_id: int) -> dict:
-    """``engine.results.experiment_report`` of an experiment, cached until it changes; never mutate it.
+    """``engine.reports.experiment.experiment_report`` of an experiment, cached until it changes; never mutate it.
 
     While a worker writes, trainings and evaluations arrive without touching the
     experiment's ``updated`` time, so the report of an experiment that is not done is read
@@ -145,7 +145,7 @@ def _overview(root: str, experiment_id: int, updated: float) -> dict:
 
 
 def overview(experiment_id: int) -> dict:
-    """``engine.results.experiment_overview`` of an experiment (summary and runs), cached until it changes."""
+    """``experiment_overview`` (``engine.reports.experiment``) of an experiment, cached until it changes."""
     store = get_store()
     exp = store.experiment(experiment_id)
     return _overview(str(store.root.resolve()), experiment_id, exp["updated"])

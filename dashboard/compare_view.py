@@ -1,6 +1,6 @@
 """Behind the Compare page: several finished experiments side by side, with their confidence intervals.
 
-Each experiment is an ``engine.results.experiment_overview`` (its summary and its runs),
+Each experiment is an ``engine.reports.experiment.experiment_overview`` (its summary and its runs),
 so that comparing large grids stays fast. Every figure comes from the stored summaries;
 nothing here recomputes them. Pure builders, no ``st.*`` calls; the charts are plotly figures.
 """
@@ -14,9 +14,9 @@ import pandas as pd
 from dashboard.curves_view import RUN_COLORS, RUN_LABELS, band
 from dashboard.plots import figure, plain_list, shade, text
 from dashboard.results_view import AGAINST, FIGURES, has_comparison
-from engine.comparison import figure_cell, split_text
-from engine.keys import environment_label
-from engine.stats import format_estimate, format_p
+from engine.method.comparison import figure_cell, split_text
+from engine.method.stats import format_estimate, format_p
+from engine.spec.keys import environment_label
 
 __all__ = ["AGAINST", "comparable", "comparison_rows", "forest", "forest_figure", "forest_panel", "mean_curves_figure"]
 

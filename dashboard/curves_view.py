@@ -20,9 +20,9 @@ from dashboard.report_data import (
     seed_ordering,
     seeds,
 )
-from engine import planning
-from engine.metrics import RETURN, metric_label, metric_series
-from engine.stats import mean_interval, no_interval_reason
+from engine.method import planning
+from engine.method.stats import mean_interval, no_interval_reason
+from engine.training.metrics import RETURN, metric_label, metric_series
 
 __all__ = [
     "BANDS",

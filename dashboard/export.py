@@ -262,8 +262,8 @@ def model_choices(report: Mapping, store: Store) -> dict[str, tuple[str, Any]]:
     Runs made before runs kept their models have none, and are left out.
     """
     from dashboard.curves_view import RUN_LABELS
-    from engine.keys import grid_keys
     from engine.spec import ExperimentSpec
+    from engine.spec.keys import grid_keys
 
     spec = ExperimentSpec.parse(report["spec"])
     keys = grid_keys(spec, held=store.training_keys)
@@ -299,7 +299,7 @@ def tensorboard_zip(store: Store, experiment_id: int) -> bytes:
     import zipfile
     from pathlib import Path
 
-    from engine.event_files import write_event_files
+    from engine.reports.event_files import write_event_files
 
     buffer = io.BytesIO()
     with tempfile.TemporaryDirectory() as folder, zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as archive:

@@ -12,7 +12,7 @@ from collections.abc import Mapping, Sequence
 
 import pandas as pd
 
-from engine.stats import MINUS, format_figure
+from engine.method.stats import MINUS, format_figure
 
 __all__ = [
     "COLORSCALE",
@@ -106,7 +106,7 @@ FORMATS = {
 def format_columns(frame: pd.DataFrame, kinds: Mapping[str, str]) -> pd.DataFrame:
     """A copy with each column of ``kinds`` written as text of its kind (``FORMATS``): ``−16.9 %``, ``+3.4``, ``2,048``.
 
-    One format for every number a person reads (``engine.stats.format_figure``): a Unicode minus,
+    One format for every number a person reads (``engine.method.stats.format_figure``): a Unicode minus,
     a space before ``%``, and a blank where a number is undefined. Columns the frame lacks are skipped.
     """
     out = frame.copy()

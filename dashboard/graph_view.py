@@ -40,7 +40,7 @@ from dashboard.report_data import (
     seeds,
     train_rewards,
 )
-from engine import planning
+from engine.method import planning
 
 __all__ = [
     "ALTERNATIVE_COLOR",

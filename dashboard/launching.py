@@ -11,8 +11,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from dashboard.access import require_editor
-from engine import lifecycle
-from engine.launcher import PROJECT_ROOT, ensure_worker
+from engine.running import lifecycle
+from engine.running.launcher import PROJECT_ROOT, ensure_worker
 from engine.spec import ExperimentSpec
 from engine.store import Store
 

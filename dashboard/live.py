@@ -14,7 +14,7 @@ from typing import Any
 import pandas as pd
 import streamlit as st
 
-from engine.lifecycle import is_active
+from engine.running.lifecycle import is_active
 
 __all__ = ["LIVE_SECONDS", "live_chart", "live_frame", "show_live_curves"]
 

@@ -14,12 +14,13 @@ from typing import Any, NamedTuple
 import pandas as pd
 
 from dashboard.formatting import combination_label, format_duration, format_number
-from engine import lifecycle, planning
 from engine.errors import SpecError
-from engine.estimates import Estimate, Rate, machine_estimate, run_rate
-from engine.keys import environment_label
-from engine.pipeline import STAGES
+from engine.method import planning
+from engine.running import lifecycle
+from engine.running.estimates import Estimate, Rate, machine_estimate, run_rate
+from engine.running.pipeline import STAGES
 from engine.spec import ExperimentSpec
+from engine.spec.keys import environment_label
 from engine.store import Store, worked_seconds
 
 __all__ = [
@@ -163,8 +164,8 @@ def experiment_rows(store: Store) -> pd.DataFrame:
     compact: I, or the gain where I is unstable, with its interval, p and seeds won); the
     numbers alone sort in ``I`` and ``I (t + design cost)``. Empty before the comparison.
     """
-    from engine.comparison import SUMMARY_FORMAT, current_summary
-    from engine.stats import headline
+    from engine.method.comparison import SUMMARY_FORMAT, current_summary
+    from engine.method.stats import headline
 
     rows = []
     for exp in store.experiments():

@@ -1,10 +1,10 @@
 """Reading an experiment report: its parameters, seeds, and each seed's rewards, evaluations and plan.
 
-The report is the dict of ``engine.results.experiment_report`` (the shape of ``python -m
-engine show --json``, described by ``engine.results.ExperimentReport``). Every page's
+The report is the dict of ``engine.reports.experiment.experiment_report`` (the shape of ``python -m
+engine show --json``, described by ``engine.reports.experiment.ExperimentReport``). Every page's
 module reads it through these accessors, which turn its JSON combinations back into the
 engine's tuples. The method's maths (marginal means, orderings, index vectors, the mean
-over seeds) comes from ``engine.planning``.
+over seeds) comes from ``engine.method.planning``.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from operator import itemgetter
 
-from engine import planning
+from engine.method import planning
 
 __all__ = [
     "Combo",

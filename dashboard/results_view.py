@@ -1,7 +1,7 @@
 """The comparison of an experiment, as the Curves, Report and Compare pages and the export show it.
 
-Every figure comes from the stored summary (``engine.pipeline.summarize``, the statistics of
-``engine.stats``); nothing here recomputes them. Pure builders, no ``st.*`` calls.
+Every figure comes from the stored summary (``engine.running.pipeline.summarize``, the statistics of
+``engine.method.stats``); nothing here recomputes them. Pure builders, no ``st.*`` calls.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from collections.abc import Mapping
 import pandas as pd
 
 from dashboard.formatting import combination_label, format_number
-from engine.comparison import (
+from engine.method.comparison import (
     AGAINST,
     DESIGN_COST_PARTS,
     FIGURES,
@@ -22,7 +22,7 @@ from engine.comparison import (
     headlines,
     ordering_label,
 )
-from engine.stats import HOW_TO_READ, MIN_SEEDS_FOR_IQM, format_p
+from engine.method.stats import HOW_TO_READ, MIN_SEEDS_FOR_IQM, format_p
 
 __all__ = [
     "AGAINST",

@@ -1,7 +1,7 @@
 """Behind the Study page: the study reports the server holds, and a forest plot of every policy.
 
 A report is the JSON that ``python -m engine study`` writes (``docs/study.json`` ships with
-the product). The page shows it as the engine writes it (``engine.study_report.to_markdown``), so
+the product). The page shows it as the engine writes it (``engine.reports.study.to_markdown``), so
 the page and ``docs/study.md`` never disagree. Pure builders, no ``st.*`` calls; the forest is a plotly figure.
 """
 
@@ -13,9 +13,9 @@ from pathlib import Path
 
 from dashboard.compare_view import forest, forest_panel
 from dashboard.plots import text as shown_text
-from engine.comparison import AGAINST
-from engine.stats import format_estimate
-from engine.study_report import policy_figures, read_report
+from engine.method.comparison import AGAINST
+from engine.method.stats import format_estimate
+from engine.reports.study import policy_figures, read_report
 
 __all__ = [
     "REPORT_CSS",
@@ -64,7 +64,7 @@ def policy_forest(rep: Mapping, against: str = "vs_vanilla") -> dict:
     figures; the report's tables give the reward gains. A missing dot is an undefined I
     (vanilla reached the target); a dot without whiskers has no interval (too few seeds).
     """
-    # each policy's figures as the report computes them from its seeds (engine.study_report.policy_figures)
+    # each policy's figures as the report computes them from its seeds (engine.reports.study.policy_figures)
     # (a policy whose runs are another's, seed for seed, is left out, as in the report's tables)
     # (and one without runs of that baseline, such as a study before domain randomization, has no row)
     rows = [
@@ -90,7 +90,7 @@ def policy_forest(rep: Mapping, against: str = "vs_vanilla") -> dict:
 
 
 def report_comparisons(rep: Mapping) -> list[str]:
-    """The comparisons (``engine.comparison.AGAINST`` keys) that some finished policy of the report has, in order.
+    """The comparisons (``comparison.AGAINST`` keys) that some finished policy of the report has, in order.
 
     Both vanilla runs always; domain randomization only in a study that trained it.
     """

@@ -18,9 +18,9 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from engine import lifecycle
 from engine.errors import CurrigraphError, PlanningError, SpecError, StoreError
 from engine.inputs import printable
+from engine.running import lifecycle
 
 __all__ = ["main"]
 
@@ -50,7 +50,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     except (sqlite3.DatabaseError, OSError) as err:
-        from engine.store import default_store_dir, disk_full, is_disk_full
+        from engine.store.database import default_store_dir, disk_full, is_disk_full
 
         if not is_disk_full(err):
             if isinstance(err, OSError):
@@ -76,7 +76,7 @@ def _sigterm_as_interrupt():
     """
     import signal
 
-    from engine.executors import arm_interrupts, interrupt
+    from engine.running.executors import arm_interrupts, interrupt
 
     try:
         previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGTERM, signal.SIGINT)}
@@ -209,9 +209,9 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from engine.pipeline import preflight, run_experiment
-    from engine.spec import ExperimentSpec
-    from engine.store import Store
+    from engine.running.pipeline import preflight, run_experiment
+    from engine.spec.model import ExperimentSpec
+    from engine.store.database import Store
 
     if args.workers is not None and args.workers < 1:
         raise SpecError([("--workers", f"{args.workers} is not allowed; it must be at least 1")])
@@ -224,7 +224,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"experiment {experiment_id}: {spec.name} ({spec.n_combinations} combinations, {len(spec.seeds)} seeds)")
     else:
         print(f"experiment {experiment_id}: resuming {spec.name} (was {was})")
-    from engine.executors import Cancelled
+    from engine.running.executors import Cancelled
 
     with _ProgressBars() as bars:
         try:
@@ -251,10 +251,10 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_study(args: argparse.Namespace) -> int:
-    from engine import study as studies
-    from engine import study_report
-    from engine.executors import Cancelled
-    from engine.store import Store
+    from engine.reports import study as study_report
+    from engine.running import study as studies
+    from engine.running.executors import Cancelled
+    from engine.store.database import Store
 
     if args.workers is not None and args.workers < 1:
         raise SpecError([("--workers", f"{args.workers} is not allowed; it must be at least 1")])
@@ -286,7 +286,7 @@ def cmd_study(args: argparse.Namespace) -> int:
             raise SpecError([("--carry", f"{printable(str(path))!r} {problem}")])
         earlier.append((carried, str(path)))
     if not args.report_only:
-        from engine.pipeline import preflight
+        from engine.running.pipeline import preflight
 
         for p in todo:
             preflight(p.spec)
@@ -393,7 +393,7 @@ def _print_summary(experiment_id: int, spec, summary: dict) -> None:
     from rich.markup import escape
     from rich.table import Table
 
-    from engine.comparison import (
+    from engine.method.comparison import (
         AGAINST,
         FIGURES,
         comparisons,
@@ -403,7 +403,7 @@ def _print_summary(experiment_id: int, spec, summary: dict) -> None:
         ordering_label,
         split_text,
     )
-    from engine.stats import HOW_TO_READ, format_figure, format_p
+    from engine.method.stats import HOW_TO_READ, format_figure, format_p
 
     names = list(spec.names)
     label = lambda c: ", ".join(f"{n}={c[n]:g}" for n in names) if c else "each seed's own easiest"  # noqa: E731
@@ -466,8 +466,8 @@ def cmd_password(args: argparse.Namespace) -> int:
     """Set the store's editor password: asked twice on a terminal, else the first line of standard input."""
     import getpass
 
-    from engine.access import set_password
-    from engine.store import Store
+    from engine.store.access import set_password
+    from engine.store.database import Store
 
     store = Store(args.store)
     if sys.stdin.isatty():
@@ -487,7 +487,7 @@ def cmd_password(args: argparse.Namespace) -> int:
 
 
 def cmd_list(args: argparse.Namespace) -> int:
-    from engine.store import Store
+    from engine.store.database import Store
 
     rows = [
         {"id": e["id"], "name": e["name"], "status": lifecycle.shown_status(e), "created": _iso(e["created"])}
@@ -504,8 +504,8 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    from engine.check import check_store
-    from engine.store import Store
+    from engine.store.check import check_store
+    from engine.store.database import Store
 
     report = check_store(Store(args.store, create=False), repair=args.repair)
     repaired = set(report.repaired)
@@ -531,8 +531,8 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_show(args: argparse.Namespace) -> int:
-    from engine.results import experiment_report
-    from engine.store import Store
+    from engine.reports.experiment import experiment_report
+    from engine.store.database import Store
 
     report = experiment_report(Store(args.store, create=False), args.experiment_id)
     if args.json:
@@ -547,7 +547,7 @@ def cmd_show(args: argparse.Namespace) -> int:
         path = " -> ".join(str(tuple(c.values())) for c in seed["path"] or [])
         own = ""
         if seed.get("marginal_means") and params:  # the seed's own, from its marginal means, as Ordering shows
-            from engine import planning
+            from engine.method import planning
 
             means = {n: {float(v): m for v, m in seed["marginal_means"][n].items()} for n in params}
             own = f"own ordering {_ordering_text(planning.order_by_means(params, means))}"
@@ -556,11 +556,11 @@ def cmd_show(args: argparse.Namespace) -> int:
             }:
                 own += " (differs from the one its plan used)"
         print(f"  seed {seed['seed']}: {own or 'no ordering yet'}  path {path or '(not yet)'}")
-    from engine.comparison import SUMMARY_FORMAT
+    from engine.method.comparison import SUMMARY_FORMAT
 
     summary = report["summary"]
     if summary.get("format") == SUMMARY_FORMAT:
-        from engine.comparison import design_cost_line, headlines
+        from engine.method.comparison import design_cost_line, headlines
 
         for line in headlines(summary):
             print(f"  {line}")
@@ -597,12 +597,12 @@ def _json_default(o: object) -> object:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from engine.pipeline import exported_curriculum
-    from engine.store import Store
+    from engine.running.pipeline import exported_curriculum
+    from engine.store.database import Store
 
     store = Store(args.store, create=False)
     if args.tensorboard is not None:
-        from engine.event_files import write_event_files
+        from engine.reports.event_files import write_event_files
 
         store.experiment(args.experiment_id)  # an unknown id is an error before any folder is made
         if args.tensorboard.exists() and (not args.tensorboard.is_dir() or any(args.tensorboard.iterdir())):
@@ -624,7 +624,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 def cmd_plan(args: argparse.Namespace) -> int:
     from engine.inputs import decode_text, read_bounded, read_json_data
-    from engine.plan_input import plan_from_input
+    from engine.method.plan_input import plan_from_input
 
     source = f"plan input {str(args.input)!r}"
     data = read_json_data(decode_text(read_bounded(args.input, "plan input"), source), source)
@@ -674,11 +674,11 @@ def cmd_envs(args: argparse.Namespace) -> int:
 
 
 def cmd_worker(args: argparse.Namespace) -> int:
-    from engine.executors import Cancelled
-    from engine.launcher import acquire_worker_lock
-    from engine.pipeline import preflight, run_experiment
-    from engine.spec import ExperimentSpec
-    from engine.store import Store
+    from engine.running.executors import Cancelled
+    from engine.running.launcher import acquire_worker_lock
+    from engine.running.pipeline import preflight, run_experiment
+    from engine.spec.model import ExperimentSpec
+    from engine.store.database import Store
 
     store = Store(args.store)
     lock = acquire_worker_lock(store.root)  # held until this process ends; at most one worker per store

@@ -9,7 +9,7 @@ import streamlit as st
 
 from dashboard.common import chart, copy_link, get_store, overview, query_value, require_router, set_query
 from dashboard.compare_view import AGAINST, comparable, comparison_rows, forest_figure, mean_curves_figure
-from engine.stats import HOW_TO_READ
+from engine.method.stats import HOW_TO_READ
 
 require_router()
 

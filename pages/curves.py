@@ -21,10 +21,10 @@ from dashboard.results_view import (
     per_seed_table,
     plan_text,
 )
-from engine.comparison import interval_reasons
-from engine.metrics import RETURN, metric_label, metric_tags
-from engine.stats import no_interval_reason
-from engine.videos import SECONDS, clip_name, record_runs
+from engine.method.comparison import interval_reasons
+from engine.method.stats import no_interval_reason
+from engine.training.metrics import RETURN, metric_label, metric_tags
+from engine.training.videos import SECONDS, clip_name, record_runs
 
 require_router()
 

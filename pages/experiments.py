@@ -11,8 +11,8 @@ from dashboard.formatting import format_duration, plain
 from dashboard.launching import EXAMPLES, delete, launch
 from dashboard.live import show_live_curves
 from dashboard.progress import experiment_rows
-from engine.estimates import machine_estimate
-from engine.lifecycle import ACTIVE, is_active
+from engine.running.estimates import machine_estimate
+from engine.running.lifecycle import ACTIVE, is_active
 
 require_router()
 

@@ -36,11 +36,11 @@ from dashboard.graph_view import (
     transfer_matrix_chart,
 )
 from dashboard.report_data import planned_seeds, seed_entry, seeds
-from engine import planning
 from engine.errors import StoreError
-from engine.keys import training_key
+from engine.method import planning
 from engine.spec import ExperimentSpec
-from engine.videos import VideoUnavailable, grid_clip_name, record_grid
+from engine.spec.keys import training_key
+from engine.training.videos import VideoUnavailable, grid_clip_name, record_grid
 
 require_router()
 

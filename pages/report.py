@@ -55,10 +55,10 @@ from dashboard.results_view import (
     per_seed_table,
     plan_text,
 )
-from engine.comparison import DESIGN_COST_PARTS, interval_reasons
 from engine.errors import StoreError
-from engine.keys import environment_label
-from engine.videos import clip_name
+from engine.method.comparison import DESIGN_COST_PARTS, interval_reasons
+from engine.spec.keys import environment_label
+from engine.training.videos import clip_name
 
 require_router()
 

@@ -17,10 +17,10 @@ from dashboard.launching import cancel, resume, serve_queue
 from dashboard.live import show_live_curves
 from dashboard.progress import countdown, current_stage, elapsed, planned_work, stage_rows, status_grid
 from dashboard.results_view import design_cost_table, design_cost_text
-from engine.comparison import DESIGN_COST_PARTS, current_summary
 from engine.errors import SpecError
-from engine.launcher import LOG_NAME, worker_pid
-from engine.lifecycle import ACTIVE, INTERRUPTED, is_active, owner_gone, shown_status
+from engine.method.comparison import DESIGN_COST_PARTS, current_summary
+from engine.running.launcher import LOG_NAME, worker_pid
+from engine.running.lifecycle import ACTIVE, INTERRUPTED, is_active, owner_gone, shown_status
 from engine.spec import ExperimentSpec
 
 require_router()

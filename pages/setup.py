@@ -31,7 +31,7 @@ from dashboard.setup_form import (
 )
 from engine.envs import get_family
 from engine.errors import SpecError, StoreError
-from engine.estimates import machine_estimate, stored_work
+from engine.running.estimates import machine_estimate, stored_work
 from engine.spec import HYPERPARAMETERS
 
 require_router()

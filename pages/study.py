@@ -23,7 +23,7 @@ from dashboard.study_view import (
     report_comparisons,
     report_html,
 )
-from engine.study_report import read_report, to_markdown
+from engine.reports.study import read_report, to_markdown
 
 require_router()
 

@@ -16,9 +16,9 @@ from playwright.sync_api import expect, sync_playwright
 from streamlit import config
 from streamlit.testing.v1 import AppTest
 
-from engine.access import PASSWORD_FILE, Throttle, check_password, set_password
 from engine.spec import ExperimentSpec
 from engine.store import Store
+from engine.store.access import PASSWORD_FILE, Throttle, check_password, set_password
 from tests.conftest import ROOT, TINY_SPEC
 from tests.fixtures.browser import CHROMIUM, CHROMIUM_ARGS
 from tests.fixtures.server import streamlit_server
@@ -100,8 +100,8 @@ def act(which: str, editor: bool = False) -> AppTest:
         from dashboard import launching
         from dashboard.access import EDITOR, refusals_shown
         from dashboard.common import get_store
-        from engine.access import password_generation
         from engine.spec import ExperimentSpec
+        from engine.store.access import password_generation
         from tests.conftest import TINY_SPEC
 
         store = get_store()

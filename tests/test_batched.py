@@ -23,14 +23,14 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import CallbackList
 
-from engine import batched, keys
 from engine.envs import get_family
 from engine.errors import SpecError
-from engine.executors import split_even
-from engine.keys import grid_keys
-from engine.spec import ExperimentSpec
+from engine.running.executors import split_even
+from engine.spec import ExperimentSpec, keys
+from engine.spec.keys import grid_keys
 from engine.store import Store
-from engine.training import build_model, make_vec_env
+from engine.training import batched
+from engine.training.sb3 import build_model, make_vec_env
 from tests.conftest import ROOT, TINY_SPEC, run_cli, without_clock, write_spec
 
 
@@ -340,7 +340,7 @@ def test_a_spec_without_a_trainer_keeps_its_hash_so_stored_experiments_still_res
 def test_early_stop_ends_each_agent_where_the_sb3_trainer_ends_it():
     """The grid's plateau rule: with a gain no curve can make, training ends after ``patience`` stale rollouts,
     at the first step of the next one, as ``training.EarlyStop`` ends an SB3 run (the expected value)."""
-    from engine.training import TrainJob, train_grid
+    from engine.training.sb3 import TrainJob, train_grid
 
     # 64 steps per env per rollout: every rollout ends episodes (random cartpole episodes last 10-40 steps)
     hp = {**get_family("cartpole").hyperparameters["PPO"], "n_steps": 64, "batch_size": 64, "n_epochs": 1}

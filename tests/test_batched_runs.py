@@ -15,8 +15,8 @@ import pytest
 import torch
 from stable_baselines3 import PPO
 
-from engine import batched
-from engine.training import CurriculumJob, TrainJob, evaluate_policy_on, train_curriculum, train_grid
+from engine.training import batched
+from engine.training.sb3 import CurriculumJob, TrainJob, evaluate_policy_on, train_curriculum, train_grid
 from tests.conftest import without_clock
 from tests.fixtures import scripted
 
@@ -153,7 +153,7 @@ def test_runs_with_other_settings_cannot_share_a_batch():
 def test_agents_that_leave_the_batch_take_nothing_of_the_others_with_them():
     """``BatchedAgents.keep`` and the envs' ``keep``: the rows left act, learn and step as they did."""
     from engine.envs import get_family
-    from engine.ppo import PPOSettings
+    from engine.spec.ppo import PPOSettings
 
     settings = PPOSettings.parse(HP)
     family = get_family("pendulum")
@@ -193,7 +193,7 @@ def scripted_returns(levels, seed: int, n_envs: int, episodes: int) -> list[floa
 def test_domain_randomization_plays_each_episode_on_a_combination_drawn_from_its_stream():
     """Returns are scripted, so the curve says which combination each episode played: both trainers draw
     exactly what the stream ``Draws`` gives, and the agent is scored on the target."""
-    from engine.training import train_vanilla
+    from engine.training.sb3 import train_vanilla
 
     levels = (0.5, 1.0, 2.0, 3.0)
     job = scripted_job(6)

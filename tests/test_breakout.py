@@ -9,8 +9,8 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.policies import ActorCriticCnnPolicy
 
 from engine.errors import SpecError
-from engine.keys import grid_keys
 from engine.spec import ExperimentSpec
+from engine.spec.keys import grid_keys
 from engine.store import Store
 from tests.conftest import run_cli, write_spec
 

@@ -20,7 +20,7 @@ import pytest
 import yaml
 from playwright.sync_api import expect
 
-from engine.launcher import worker_pid
+from engine.running.launcher import worker_pid
 from engine.store import Store
 from tests.conftest import ROOT, TINY_SPEC
 from tests.fixtures.browser import SHOTS, wait_until_idle
@@ -139,7 +139,7 @@ def test_set_up_launch_watch_and_inspect_an_experiment(dashboard, page, tmp_path
 def test_the_offline_report_draws_its_charts_with_the_network_off(page, tmp_path):
     """The exported report, opened from a file in a browser that cannot reach any network, draws every chart."""
     from dashboard import export
-    from engine.results import experiment_report
+    from engine.reports.experiment import experiment_report
 
     with Store(tmp_path / "store") as store:
         report = experiment_report(store, add_synthetic_experiment(store, 3, 2, seeds=(0, 1, 2)))

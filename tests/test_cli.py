@@ -14,9 +14,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from engine import estimates, planning
-from engine.keys import grid_keys
+from engine.method import planning
+from engine.running import estimates
 from engine.spec import ExperimentSpec
+from engine.spec.keys import grid_keys
 from engine.store import Store
 from tests.conftest import ROOT, TINY_SPEC, run_cli, without_clock, write_spec
 

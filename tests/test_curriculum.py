@@ -12,11 +12,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from engine.curriculum import Curriculum, CurriculumEnv
 from engine.errors import SpecError
-from engine.pipeline import exported_curriculum
+from engine.running.pipeline import exported_curriculum
 from engine.spec import ExperimentSpec
 from engine.store import Store
+from engine.training.curriculum import Curriculum, CurriculumEnv
 from tests.conftest import ROOT, TINY_SPEC, run_cli, write_spec
 
 # Its finished experiment is trained once, not once per xdist worker.
@@ -69,7 +69,7 @@ def test_the_readme_script_reproduces_the_engines_curriculum_run_exactly(experim
     # And the same agent: evaluated as the engine evaluates, it scores what the engine's scored.
     from stable_baselines3 import PPO
 
-    from engine.training import evaluate_policy_on
+    from engine.training.sb3 import evaluate_policy_on
 
     model = PPO.load(tmp_path / "agent.zip", device="cpu")
     target = run["phases"][-1]
@@ -244,7 +244,7 @@ def test_tensorboard_export_reads_back_with_tensorboards_own_reader(experiment, 
 
 
 def store_keys(store: Store) -> list[str]:
-    from engine.keys import grid_keys
     from engine.spec import ExperimentSpec
+    from engine.spec.keys import grid_keys
 
     return list(grid_keys(ExperimentSpec.parse(store.experiment(1)["spec"])).values())

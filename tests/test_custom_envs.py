@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from engine.cli import main
-from engine.keys import grid_keys
 from engine.spec import ExperimentSpec
+from engine.spec.keys import grid_keys
 from engine.store import Store
 from tests.conftest import ROOT, run_cli, write_spec
 
@@ -96,7 +96,8 @@ def test_a_published_family_is_listed_and_runs_end_to_end(tmp_path):
     # (Run in the package's presence: building the spec's keys needs the family.)
     check = (
         "import json, sys\n"
-        "from engine.keys import grid_keys\nfrom engine.spec import ExperimentSpec\nfrom engine.store import Store\n"
+        "from engine.spec.keys import grid_keys\nfrom engine.spec import ExperimentSpec\n"
+        "from engine.store import Store\n"
         "s = Store(sys.argv[1]); spec = ExperimentSpec.parse(s.experiment(1)['spec'])\n"
         "ts = s.trainings(grid_keys(spec).values()).values()\n"
         "print(json.dumps([[t['combination']['config.length'], [r for _, r in t['curve']]] for t in ts]))\n"
@@ -265,7 +266,7 @@ def test_the_readmes_own_environment_spec_is_valid_and_every_combination_builds(
 
     import yaml
 
-    from engine.pipeline import preflight
+    from engine.running.pipeline import preflight
 
     text = (ROOT / "README.md").read_text()
     block = re.search(r"## Bring your own environment.*?```yaml\n(.*?)```", text, re.S).group(1)

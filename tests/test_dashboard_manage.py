@@ -22,8 +22,8 @@ from dashboard.progress import overall_progress, time_left
 from dashboard.setup_form import form_from_spec, spec_from_form, spec_from_text
 from engine.envs import get_family
 from engine.errors import SpecError
-from engine.estimates import Estimate
-from engine.launcher import LOG_NAME
+from engine.running.estimates import Estimate
+from engine.running.launcher import LOG_NAME
 from engine.spec import ExperimentSpec
 from engine.store import Store
 from tests.conftest import ROOT, TINY_SPEC
@@ -362,7 +362,7 @@ def test_cancel_then_resume(finished_copy):
 
 def test_a_queued_runs_time_left_says_rough_until_the_store_has_measured_its_kind_of_work(store_dir, finished_copy):
     """The finished tiny experiment's store has measured pendulum trainings and runs; an empty store has not."""
-    from engine.estimates import ROUGH_STEPS_PER_SECOND
+    from engine.running.estimates import ROUGH_STEPS_PER_SECOND
 
     fresh = store_dir.parent / "fresh"
     with Store(fresh) as store:

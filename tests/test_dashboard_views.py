@@ -25,8 +25,8 @@ import pytest
 from streamlit.testing.v1 import AppTest
 
 from dashboard import curves_view, export, formatting, graph_view, ordering_view, plots, report_data, results_view
-from engine import planning
-from engine.results import experiment_report
+from engine.method import planning
+from engine.reports.experiment import experiment_report
 from engine.spec import ExperimentSpec
 from engine.store import Store
 from tests.fixtures.figures import lists
@@ -776,7 +776,7 @@ def test_report_offers_every_stored_model_with_the_lines_that_load_it(monkeypatc
         data = model_file(store, choices["seed 0 · curriculum run"])
     (tmp_path / "m.zip").write_bytes(data)
     model = PPO.load(tmp_path / "m.zip", device="cpu")
-    from engine.training import evaluate_policy_on
+    from engine.training.sb3 import evaluate_policy_on
 
     # The downloaded model is the run's final agent: it scores what the run's held-out evaluation stored.
     final = ExperimentSpec.parse(rep["spec"]).evaluation
@@ -908,7 +908,7 @@ def test_a_bad_url_parameter_is_ignored_with_a_note_and_never_raises(monkeypatch
 def test_a_name_with_markup_reaches_no_chart_as_markup(evil_store):
     """plotly draws a subset of HTML in labels: an experiment named with a script tag is drawn as text."""
     from dashboard import compare_view
-    from engine.results import experiment_overview
+    from engine.reports.experiment import experiment_overview
 
     with Store(evil_store) as store:
         overview = experiment_overview(store, 1)

@@ -374,7 +374,7 @@ def test_a_vectorised_family_steps_as_its_gymnasium_twins_do_to_the_bit(name):
     a visible difference within a few hundred steps). So the evaluations may step them, and a batched
     training steps the environments an SB3 one does.
     """
-    from engine.batched import LoopBatchEnv
+    from engine.training.batched import LoopBatchEnv
 
     family = get_family(name)
     combos = VECTORISED[name]

@@ -6,7 +6,7 @@ import itertools
 
 import pytest
 
-from engine.estimates import (
+from engine.running.estimates import (
     EVALUATION_SPEEDUP,
     ROUGH_STEPS_PER_SECOND,
     estimate,
@@ -14,8 +14,8 @@ from engine.estimates import (
     run_rate,
     stored_work,
 )
-from engine.keys import training_key
 from engine.spec import ExperimentSpec
+from engine.spec.keys import training_key
 from engine.store import Store, combo_key
 from tests.conftest import TINY_SPEC
 

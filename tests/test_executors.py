@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from engine.executors import Cancelled, LocalExecutor, SerialExecutor, make_executor
-from engine.launcher import process_alive
+from engine.running.executors import Cancelled, LocalExecutor, SerialExecutor, make_executor
+from engine.running.launcher import process_alive
 
 # --- jobs -------------------------------------------------------------------------------
 
@@ -72,7 +72,7 @@ def pid_then_sleep(job: tuple[str, int, float]) -> int:
 
 def reporting(x: int) -> int:
     """Reports three times while it runs (as a training reports its steps), then returns."""
-    from engine.reporting import report
+    from engine.training.reporting import report
 
     for k in range(3):
         report({"job": x, "k": k, "pid": os.getpid()})

@@ -20,7 +20,7 @@ from playwright.sync_api import expect
 from streamlit.testing.v1 import AppTest
 
 from dashboard import graph_view
-from engine.results import experiment_report
+from engine.reports.experiment import experiment_report
 from engine.store import Store
 from tests.fixtures.browser import SHOTS, wait_until_idle
 from tests.fixtures.server import streamlit_server

@@ -6,8 +6,8 @@ import copy
 
 import pytest
 
-from engine.keys import CODE_VERSION, training_key
 from engine.spec import ExperimentSpec
+from engine.spec.keys import CODE_VERSION, training_key
 from tests.conftest import TINY_SPEC
 
 COMBINATION = {"g": 10.0, "m": 1.0}
@@ -43,8 +43,8 @@ def test_the_key_of_the_tiny_spec_is_pinned():
 
 
 def test_a_new_version_of_a_familys_vectorised_step_renames_its_batched_trainings_only():
-    from engine import keys
     from engine.envs import get_family
+    from engine.spec import keys
 
     batched, sb3 = ExperimentSpec.parse(TINY_SPEC), ExperimentSpec.parse({**TINY_SPEC, "trainer": "sb3"})
     family = get_family("pendulum")
@@ -160,7 +160,7 @@ def test_with_patience_each_early_stop_setting_enters_the_key(grid):
 
 
 def test_the_held_out_episodes_name_a_vanilla_run_and_leave_the_spec_hash_at_their_defaults():
-    from engine.keys import vanilla_key
+    from engine.spec.keys import vanilla_key
 
     plain = ExperimentSpec.parse(TINY_SPEC)
     at_defaults = ExperimentSpec.parse(

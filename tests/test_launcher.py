@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from engine.launcher import (
+from engine.running.launcher import (
     LOCK_FD_ENV,
     LOCK_NAME,
     LOG_NAME,
@@ -186,7 +186,7 @@ def test_a_lock_held_by_another_process_names_that_process(tmp_path, monkeypatch
     monkeypatch.delenv(LOCK_FD_ENV, raising=False)
     code = (
         "import sys, time\n"
-        "from engine.launcher import acquire_worker_lock\n"
+        "from engine.running.launcher import acquire_worker_lock\n"
         "assert acquire_worker_lock(sys.argv[1]) is not None\n"
         "print('locked', flush=True)\n"
         "sys.stdin.read()\n"

@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parent.parent
 PRODUCT = sorted(
     [*ROOT.glob("engine/**/*.py"), *ROOT.glob("dashboard/*.py"), *ROOT.glob("pages/*.py"), ROOT / "app.py"]
 )
-LIBRARY = [p for p in PRODUCT if p.parts[-2] in ("engine", "envs", "dashboard") and p.name != "__main__.py"]
+LIBRARY = [p for p in PRODUCT if p.relative_to(ROOT).parts[0] != "pages" and p.name not in ("__main__.py", "app.py")]
 """The importable modules: pages and app.py are scripts Streamlit runs, ``__main__`` runs the CLI."""
 
 
@@ -83,7 +83,7 @@ def test_rooms_import_nothing_from_the_rooms_above_them(room, forbidden):
 def test_planning_and_reading_stay_free_of_torch_and_gymnasium():
     """``engine plan``, the estimates and every dashboard page read results without importing the training stack."""
     code = (
-        "import sys, engine, engine.planning, engine.results, engine.estimates\n"
+        "import sys, engine, engine.method.planning, engine.reports.experiment, engine.running.estimates\n"
         "heavy = [m for m in ('torch', 'stable_baselines3', 'gymnasium') if m in sys.modules]\n"
         "print(','.join(heavy))"
     )

@@ -19,7 +19,7 @@ import psutil
 import pytest
 from streamlit.testing.v1 import AppTest
 
-from engine import executors, lifecycle
+from engine.running import executors, lifecycle
 from engine.store import Store
 from tests.conftest import ROOT, TINY_SPEC, run_cli, write_spec
 from tests.fixtures.server import streamlit_server
@@ -137,7 +137,7 @@ def test_a_sigterm_before_any_experiment_is_stored_says_there_is_nothing_to_resu
     path, store = write_spec(tmp_path, SLOW), tmp_path / "store"
     runner = (
         "import os, signal, sys\n"
-        "import engine.pipeline as pipeline\n"
+        "import engine.running.pipeline as pipeline\n"
         "from engine.cli import main\n"
         "real = pipeline.preflight\n"
         "def preflight(spec):\n"

@@ -7,9 +7,9 @@ import json
 
 import pytest
 
-from engine.comparison import BASELINES, RUN_KINDS, SUMMARY_FORMAT, compare_seed, design_cost_parts, summarize
 from engine.errors import CurrigraphError
-from engine.pipeline import STAGES, training_reward
+from engine.method.comparison import BASELINES, RUN_KINDS, SUMMARY_FORMAT, compare_seed, design_cost_parts, summarize
+from engine.running.pipeline import STAGES, training_reward
 
 
 def test_stage_and_run_names():
@@ -102,8 +102,8 @@ def test_every_seed_has_a_domain_randomization_run_for_its_t_compared_as_vanilla
     per-seed rows and in its own paired comparison."""
     import numpy as np
 
-    from engine.keys import randomized_key, vanilla_key
     from engine.spec import ExperimentSpec
+    from engine.spec.keys import randomized_key, vanilla_key
     from engine.store import Store
 
     with Store(finished_store) as store:
@@ -141,7 +141,7 @@ def test_the_baseline_is_on_by_default_and_a_spec_from_before_it_keeps_its_hash(
 def test_a_shared_batchs_report_gives_each_experiment_its_own_agents_steps():
     """Hand-numbered: one batch of four agents, seeds 0 and 1 of a cold policy A and of a policy B warm-started
     from 10,000-step grid models; 1,000 and 2,000 steps trained per seed, so A has 3,000 steps and B 23,000."""
-    from engine.live import Fanout, LiveSteps
+    from engine.running.live import Fanout, LiveSteps
 
     a, b = LiveSteps(lambda extra, critical: None, {}), LiveSteps(lambda extra, critical: None, {})
     fan = Fanout([a, b])
@@ -156,7 +156,7 @@ def test_a_shared_batchs_report_gives_each_experiment_its_own_agents_steps():
 
 def test_a_cancel_of_one_experiment_run_with_others_stops_the_jobs_of_all(tmp_path):
     """``run_experiments`` puts every experiment it runs in each one's ``group``: any one's cancel is seen by all."""
-    from engine.pipeline import _Stages
+    from engine.running.pipeline import _Stages
     from engine.spec import ExperimentSpec
     from engine.store import Store
     from tests.conftest import TINY_SPEC

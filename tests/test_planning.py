@@ -11,7 +11,7 @@ import networkx as nx
 import pytest
 
 from engine.errors import MissingEvaluation, NoPath, PlanningError
-from engine.planning import (
+from engine.method.planning import (
     combinations,
     distance,
     edge_weights,

@@ -12,13 +12,13 @@ import io
 import pytest
 from stable_baselines3 import PPO
 
-from engine import planning
 from engine.errors import SpecError
-from engine.keys import grid_keys
-from engine.phases import phase_over
+from engine.method import planning
+from engine.method.phases import phase_over
 from engine.spec import ExperimentSpec
+from engine.spec.keys import grid_keys
 from engine.store import Store
-from engine.training import (
+from engine.training.sb3 import (
     CurriculumJob,
     TrainJob,
     evaluate_policy_on,

@@ -18,9 +18,9 @@ from pathlib import Path
 import psutil
 import pytest
 
-from engine.executors import RayExecutor
-from engine.pipeline import run_experiment
-from engine.results import experiment_report
+from engine.reports.experiment import experiment_report
+from engine.running.executors import RayExecutor
+from engine.running.pipeline import run_experiment
 from engine.spec import ExperimentSpec
 from engine.store import Store
 from tests.conftest import ROOT, TINY_SPEC, run_cli, without_clock, write_spec
@@ -91,7 +91,7 @@ def test_a_ray_tasks_reports_reach_the_head_with_its_index():
 
 
 def test_unknown_executor_is_refused():
-    from engine.executors import make_executor
+    from engine.running.executors import make_executor
 
     with pytest.raises(ValueError, match="executor"):
         make_executor(2, "slurm")

@@ -7,8 +7,8 @@ import math
 
 import pytest
 
-from engine.comparison import RUN_KINDS
-from engine.results import ExperimentReport, Run, SeedEntry, SeedFigures, Summary, experiment_report
+from engine.method.comparison import RUN_KINDS
+from engine.reports.experiment import ExperimentReport, Run, SeedEntry, SeedFigures, Summary, experiment_report
 from engine.spec import ExperimentSpec
 from engine.store import Store
 from tests.conftest import TINY_SPEC
@@ -90,9 +90,9 @@ def test_an_experiment_trained_before_its_familys_vectorised_step_changed_keeps_
     experiment still shows the grid it trained (training rewards, evaluations, exports): read from its store,
     as today, under the keys they were stored with; a new training gets the new key."""
     from engine.envs import get_family
-    from engine.estimates import stored_work
-    from engine.keys import grid_keys
-    from engine.results import seed_rewards
+    from engine.reports.experiment import seed_rewards
+    from engine.running.estimates import stored_work
+    from engine.spec.keys import grid_keys
 
     with Store(finished_store) as store:
         spec = ExperimentSpec.parse(store.experiment(1)["spec"])

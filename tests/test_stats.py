@@ -14,7 +14,7 @@ import math
 import numpy as np
 import pytest
 
-from engine.stats import (
+from engine.method.stats import (
     MIN_SEEDS,
     compare,
     fieller_improvement,

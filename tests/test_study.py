@@ -18,11 +18,12 @@ import numpy as np
 import pytest
 import yaml
 
-from engine import pipeline, study_report
-from engine import study as studies
 from engine.cli import main
 from engine.errors import SpecError
-from engine.keys import grid_keys
+from engine.reports import study as study_report
+from engine.running import pipeline
+from engine.running import study as studies
+from engine.spec.keys import grid_keys
 from engine.store import Store
 from tests.conftest import ROOT, run_cli
 from tests.test_dashboard_views import figure, traces
@@ -685,7 +686,7 @@ def test_domain_randomization_gets_its_own_table_its_own_holm_family_and_its_own
 
 def simulated_target_share(spec, rollout: int) -> float:
     """The share of a run the target phase gets when both earlier phases run their full k (phase_over)."""
-    from engine.phases import phase_over
+    from engine.method.phases import phase_over
 
     c = spec.curriculum
     initial = math.ceil(spec.grid.timesteps / rollout) * rollout if c.warm_start else 0

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from engine import planning
-from engine.estimates import measured_rate
-from engine.keys import training_key
-from engine.results import experiment_report
+from engine.method import planning
+from engine.reports.experiment import experiment_report
+from engine.running.estimates import measured_rate
 from engine.spec import ExperimentSpec
+from engine.spec.keys import training_key
 from engine.store import Store
 from tests.fixtures.synthetic import add_synthetic_experiment, synthetic_spec
 

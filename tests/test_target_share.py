@@ -13,12 +13,12 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import engine.envs  # noqa: F401  (registers the currigraph/... gymnasium ids)
 from engine import CurriculumCallback
-from engine.curriculum import Curriculum, CurriculumEnv
 from engine.errors import SpecError
-from engine.pipeline import exported_curriculum
+from engine.running.pipeline import exported_curriculum
 from engine.spec import ExperimentSpec
 from engine.store import Store
-from engine.training import PhaseSwitcher
+from engine.training.curriculum import Curriculum, CurriculumEnv
+from engine.training.sb3 import PhaseSwitcher
 from tests.conftest import TINY_SPEC, run_cli, write_spec
 from tests.test_curriculum import SCRIPTED, Constant
 

@@ -10,7 +10,7 @@ import torch
 from stable_baselines3 import PPO
 
 from engine.envs import get_family
-from engine.training import (
+from engine.training.sb3 import (
     CurriculumJob,
     TrainJob,
     build_model,

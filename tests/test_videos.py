@@ -7,9 +7,9 @@ import io
 import pytest
 from PIL import Image
 
-from engine.comparison import RUN_KINDS
+from engine.method.comparison import RUN_KINDS
 from engine.store import Store
-from engine.videos import FPS, MAX_SIDE, SECONDS, VideoUnavailable, clip_name, record
+from engine.training.videos import FPS, MAX_SIDE, SECONDS, VideoUnavailable, clip_name, record
 from tests.conftest import ROOT, TINY_SPEC, run_cli, write_spec
 from tests.test_dashboard_views import open_page
 
@@ -35,9 +35,9 @@ def test_a_run_that_asks_for_videos_keeps_a_clip_of_every_run(with_clips):
             assert gif.n_frames > 1 and max(gif.size) <= MAX_SIDE
             assert len(data) < 1_000_000, "a clip stays small enough to embed"
     assert summary["video_notes"] == []
-    from engine.keys import grid_keys
     from engine.spec import ExperimentSpec
-    from engine.videos import grid_clip_name
+    from engine.spec.keys import grid_keys
+    from engine.training.videos import grid_clip_name
 
     with Store(with_clips) as store:
         keys = grid_keys(ExperimentSpec.parse(store.experiment(1)["spec"])).values()
@@ -100,7 +100,7 @@ def test_the_offline_report_embeds_the_seeds_clips_within_its_budget(with_clips)
     import re
 
     from dashboard.export import CLIP_BUDGET, report_html
-    from engine.results import experiment_report
+    from engine.reports.experiment import experiment_report
 
     with Store(with_clips) as store:
         rep = experiment_report(store, 1)
@@ -117,9 +117,9 @@ def test_the_offline_report_embeds_the_seeds_clips_within_its_budget(with_clips)
 def test_graph_shows_a_nodes_agent_once_an_editor_records_it(monkeypatch, finished_store, tmp_path):
     import shutil
 
-    from engine.keys import training_key
     from engine.spec import ExperimentSpec
-    from engine.videos import grid_clip_name
+    from engine.spec.keys import training_key
+    from engine.training.videos import grid_clip_name
 
     store = tmp_path / "store"
     shutil.copytree(finished_store, store)

@@ -114,7 +114,7 @@ class EnvFamily:
         gymnasium twin steps, to the bit (``engine/envs/vector.py``).
     batch_env_version : int
         Bump it when a change to ``batch_env`` changes its numbers: the family's batched
-        trainings then get keys of their own (``engine.keys``), and the stored ones stay.
+        trainings then get keys of their own (``engine.spec.keys``), and the stored ones stay.
     batch_env_exact : bool
         Whether ``batch_env`` steps each instance as its gymnasium twin does, to the bit
         (``tests/test_envs.py`` checks every family that says so). Only then do evaluations

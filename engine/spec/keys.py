@@ -10,9 +10,9 @@ import json
 from collections.abc import Callable, Iterable
 from typing import Any
 
-from engine import planning
 from engine.inputs import CUSTOM_PREFIX
-from engine.spec import ExperimentSpec
+from engine.method import planning
+from engine.spec.model import ExperimentSpec
 
 __all__ = [
     "CODE_VERSION",

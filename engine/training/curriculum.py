@@ -12,7 +12,7 @@
   the same rule, or when you call ``set_phase``.
 - ``Curriculum.phase_over``: the rule itself, for any other loop.
 
-Torch-free: the callback lives in ``engine.callbacks`` and is imported on use.
+Torch-free: the callback lives in ``engine.training.callbacks`` and is imported on use.
 
 Example (a plain SB3 script; ``make_env(phase, parameters)`` builds a phase's VecEnv)::
 
@@ -36,7 +36,7 @@ import yaml
 
 from engine.errors import SpecError
 from engine.inputs import decode_text, is_finite_number, read_bounded, read_spec_data
-from engine.phases import PHASE_SEED_STRIDE, phase_env_combinations, phase_over
+from engine.method.phases import PHASE_SEED_STRIDE, phase_env_combinations, phase_over
 
 __all__ = [
     "CURRICULUM_FORMAT",
@@ -113,7 +113,7 @@ class Curriculum:
 
     def model_kwargs(self) -> dict[str, Any]:
         """The hyperparameters as SB3's constructor takes them (an activation's name becomes its torch class)."""
-        from engine.hyperparameters import sb3_kwargs
+        from engine.training.hyperparameters import sb3_kwargs
 
         return sb3_kwargs(self.hyperparameters)
 

@@ -1,7 +1,7 @@
 """The batched trainer's environments: every agent's environments as one vector env, stepped in a loop.
 
 For any gymnasium environment (Box2D, Atari, a user's own); the classic-control families step as
-numpy arrays instead (``engine.envs.vector``). ``engine.batched`` trains on either.
+numpy arrays instead (``engine.envs.vector``). ``engine.training.batched`` trains on either.
 """
 
 from __future__ import annotations

@@ -11,10 +11,10 @@ import math
 import os
 from dataclasses import dataclass
 
-from engine import planning
-from engine.keys import grid_keys
-from engine.spec import ExperimentSpec
-from engine.store import Store, combo_key
+from engine.method import planning
+from engine.spec.keys import grid_keys
+from engine.spec.model import ExperimentSpec
+from engine.store.database import Store, combo_key
 
 __all__ = [
     "EVALUATION_SPEEDUP",

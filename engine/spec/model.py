@@ -21,7 +21,7 @@ from pydantic import Field, ValidationError
 
 from engine.errors import ParameterError, SpecError
 from engine.inputs import FrozenModel, decode_text, name_issue, read_bounded, read_spec_data, shape_issues, short_repr
-from engine.ppo import TRAINERS, PPOSettings, Unsupported
+from engine.spec.ppo import TRAINERS, PPOSettings, Unsupported
 
 __all__ = [
     "ALGORITHMS",

@@ -101,10 +101,10 @@ def record_runs(store, experiment_id: int, seeds: list[int] | None = None) -> li
     """
     import io as _io
 
-    from engine.comparison import RUN_KINDS
     from engine.errors import StoreError
-    from engine.spec import ExperimentSpec
-    from engine.training import ALGORITHM_CLASSES
+    from engine.method.comparison import RUN_KINDS
+    from engine.spec.model import ExperimentSpec
+    from engine.training.sb3 import ALGORITHM_CLASSES
 
     exp = store.experiment(experiment_id)
     spec = ExperimentSpec.parse(exp["spec"])
@@ -128,10 +128,10 @@ def record_runs(store, experiment_id: int, seeds: list[int] | None = None) -> li
 
 def record_grid_models(store, experiment_id: int) -> list[str]:
     """Record every stored grid model of the experiment on its own combination; the notes of what could not be."""
-    from engine import planning
     from engine.errors import StoreError
-    from engine.keys import grid_keys
-    from engine.spec import ExperimentSpec
+    from engine.method import planning
+    from engine.spec.keys import grid_keys
+    from engine.spec.model import ExperimentSpec
 
     spec = ExperimentSpec.parse(store.experiment(experiment_id)["spec"])
     keys = grid_keys(spec, held=store.training_keys)
@@ -163,8 +163,8 @@ def record_grid(store, spec, seed: int, combination: Mapping[str, float], key: s
     """
     import io as _io
 
-    from engine.keys import grid_keys, training_key
-    from engine.training import ALGORITHM_CLASSES
+    from engine.spec.keys import grid_keys, training_key
+    from engine.training.sb3 import ALGORITHM_CLASSES
 
     if key is None:  # one trained before a vectorised step changed too
         held = grid_keys(spec, [seed], held=store.training_keys)

@@ -5,7 +5,7 @@ t and, optionally, the thesis's figures) and curriculum policies. ``expand`` tur
 one ``ExperimentSpec`` per (environment, policy), every budget multiplied by that
 environment's scale. The experiments share their grid trainings and evaluations through
 the store's content keys, and their vanilla runs through ``keys.vanilla_key``, so a
-policy costs its curriculum runs alone. ``engine.study_report`` reads what the store holds
+policy costs its curriculum runs alone. ``engine.reports.study`` reads what the store holds
 into the study report.
 
 Planning-side only (no torch): ``run_study`` imports the pipeline when it runs.
@@ -24,7 +24,7 @@ from pydantic import Field, ValidationError
 
 from engine.errors import SpecError
 from engine.inputs import FrozenModel, decode_text, read_bounded, read_spec_data, shape_issues, short_repr
-from engine.spec import MAX_SEED, ExperimentSpec
+from engine.spec.model import MAX_SEED, ExperimentSpec
 
 __all__ = [
     "REPORT_FORMAT",
@@ -250,9 +250,9 @@ def run_study(
     curriculum runs as one batch per worker; the others one after the other. Check every spec with
     ``pipeline.preflight`` first, as ``python -m engine study`` does before it opens the store.
     """
-    from engine import lifecycle
-    from engine.executors import make_executor
-    from engine.pipeline import run_experiments, shares_batches
+    from engine.running import lifecycle
+    from engine.running.executors import make_executor
+    from engine.running.pipeline import run_experiments, shares_batches
 
     ids: dict[tuple[str, str], int] = {}
     executor = None

@@ -12,7 +12,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from engine.store import Store
+from engine.store.database import Store
 
 __all__ = ["Fanout", "LiveSteps"]
 

@@ -20,15 +20,15 @@ from typing import Any
 
 import numpy as np
 
-from engine import planning
-from engine.comparison import BASELINES, RUN_KINDS, compare_seed, design_cost_parts, summarize
 from engine.errors import CurrigraphError, NoPath, SpecError, StoreError
-from engine.executors import Cancelled, Executor, make_executor, split_even
-from engine.keys import grid_keys, randomized_key, vanilla_key
-from engine.launcher import process_alive
-from engine.live import Fanout, LiveSteps
-from engine.spec import ExperimentSpec
-from engine.store import POOLED_SEED, Store, combo_key, disk_full, is_disk_full, worked_seconds
+from engine.method import planning
+from engine.method.comparison import BASELINES, RUN_KINDS, compare_seed, design_cost_parts, summarize
+from engine.running.executors import Cancelled, Executor, make_executor, split_even
+from engine.running.launcher import process_alive
+from engine.running.live import Fanout, LiveSteps
+from engine.spec.keys import grid_keys, randomized_key, vanilla_key
+from engine.spec.model import ExperimentSpec
+from engine.store.database import POOLED_SEED, Store, combo_key, disk_full, is_disk_full, worked_seconds
 
 __all__ = [
     "STAGES",
@@ -83,8 +83,8 @@ def preflight(spec: ExperimentSpec) -> None:
         Naming ``hyperparameters`` (or ``parameters``) when stable-baselines3 or the
         environment refuses the settings.
     """
-    from engine.keys import environment_label
-    from engine.training import check_can_build, check_environments
+    from engine.spec.keys import environment_label
+    from engine.training.sb3 import check_can_build, check_environments
 
     combos = [planning.as_dict(spec.names, c) for c in planning.combinations(spec.parameters)]
     try:
@@ -243,7 +243,7 @@ def exported_curriculum(store: Store, experiment_id: int, seed: int | None = Non
     """
     from types import SimpleNamespace
 
-    from engine.curriculum import Curriculum
+    from engine.training.curriculum import Curriculum
 
     exp = store.experiment(experiment_id)
     spec = ExperimentSpec.parse(exp["spec"])
@@ -342,7 +342,7 @@ class _Stages:
 
     def prepare(self) -> tuple[dict[int, list[tuple[tuple, tuple]]], dict[int, planning.Plan]]:
         """The stages up to the plans: the grid, its evaluations, each seed's plan; (needed evaluations, plans)."""
-        from engine.check import drop_damaged
+        from engine.store.check import drop_damaged
 
         drop_damaged(self.store, self.id, self.keys.values())  # recomputed below, as a missing row is
         self.store.clear_live(self.id)  # an earlier session's unfinished jobs start again
@@ -478,7 +478,7 @@ class _Stages:
 
         The jobs' step reports go to ``live``.
         """
-        from engine.training import train_grid
+        from engine.training.sb3 import train_grid
 
         jobs = [self.train_job(s, c) for s, c in todo]
         groups, fn, payloads = self.batches(jobs, self.spec.resolved_trainer() == "batched", "train_jobs", train_grid)
@@ -527,19 +527,19 @@ class _Stages:
         """How ``jobs`` go to the executor: (each payload's job indices, the function, the payloads).
 
         One job per payload for ``single`` (sb3), or, ``batched``, one batch per worker for
-        ``engine.batched``'s function named ``batch`` (128 agents at most: ``batched.MAX_BATCH``),
+        ``engine.training.batched``'s function named ``batch`` (128 agents at most: ``batched.MAX_BATCH``),
         split as evenly as the workers allow. Torch is imported only then.
         """
         if not batched:
             return [[j] for j in range(len(jobs))], single, jobs
-        from engine import batched as module
+        from engine.training import batched as module
 
         groups = split_even(list(range(len(jobs))), self.executor.workers, module.MAX_BATCH)
         return groups, getattr(module, batch), [[jobs[j] for j in g] for g in groups]
 
     def train_job(self, seed: int, combo: tuple):
         """The grid training of ``combo`` with ``seed``."""
-        from engine.training import TrainJob
+        from engine.training.sb3 import TrainJob
 
         return TrainJob(
             key=self.keys[(seed, combo)],
@@ -643,7 +643,7 @@ class _Stages:
 
     def run_evaluations(self, missing: dict[tuple[int, tuple], list[tuple]]) -> Iterator[list[tuple]]:
         """Evaluate each model of ``missing`` on its combinations and store the rows; each job's rows as stored."""
-        from engine.training import EvalJob, evaluate_job
+        from engine.training.sb3 import EvalJob, evaluate_job
 
         ev = self.spec.evaluation
         order = list(missing)
@@ -710,7 +710,7 @@ class _Stages:
         )
 
     def curriculum_job(self, seed: int, plan: planning.Plan):
-        from engine.training import CurriculumJob
+        from engine.training.sb3 import CurriculumJob
 
         c, ev = self.spec.curriculum, self.spec.evaluation
         own = {a: r for (a, b), r in self.evaluations(seed).items() if a == b} if c.policy == "grid-matched" else {}
@@ -947,7 +947,7 @@ class _Stages:
         CurrigraphError
             If such a run has no stored model to score.
         """
-        from engine.training import EvalJob, evaluate_job
+        from engine.training.sb3 import EvalJob, evaluate_job
 
         runs = self.store.runs(self.id)
         stale = [k for k, r in runs.items() if (r.get("eval_episodes"), r.get("eval_seed")) != self.scored]
@@ -1003,7 +1003,7 @@ class _Stages:
         )
         self.store.set_summary(self.id, summary)
         if self.spec.videos:  # a few seconds of each run's agent on the target; failures become notes
-            from engine.videos import record_grid_models, record_runs
+            from engine.training.videos import record_grid_models, record_runs
 
             summary["video_notes"] = record_runs(self.store, self.id) + record_grid_models(self.store, self.id)
             self.store.set_summary(self.id, summary)
@@ -1013,7 +1013,7 @@ class _Stages:
 
 def _sb3_run(item):
     """One curriculum run (``(job, None, None)``) or vanilla run (``(job, steps, randomize)``) with SB3."""
-    from engine.training import train_curriculum, train_vanilla
+    from engine.training.sb3 import train_curriculum, train_vanilla
 
     job, steps, randomize = item
     return train_curriculum(job) if steps is None else train_vanilla(job, steps, randomize)

@@ -4,10 +4,11 @@ An executor runs one function over a list of jobs and yields ``(index, result)``
 jobs finish, keeping at most ``workers`` in flight, so that a stop request or a crash
 loses at most the jobs that were running.
 
-A job may also say how far it has come while it runs: ``report(payload)`` (``engine.reporting``) in the job's own
-process reaches the head as ``on_report(index, payload)``, from a pool process through a
-queue (drained every half second while the head waits) and from a Ray task through a Ray
-queue. Only the head writes the store; a report is a hint for progress, never a result.
+A job may also say how far it has come while it runs: ``report(payload)``
+(``engine.training.reporting``) in the job's own process reaches the head as
+``on_report(index, payload)``, from a pool process through a queue (drained every half
+second while the head waits) and from a Ray task through a Ray queue. Only the head writes
+the store; a report is a hint for progress, never a result.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Protocol
 
 from engine.errors import CurrigraphError
-from engine.reporting import connect, tagged
+from engine.training.reporting import connect, tagged
 
 __all__ = [
     "EXECUTORS",
@@ -126,7 +127,7 @@ def _init_worker(parent: int | None = None, reports: Any = None) -> None:
         # Ctrl-C in a terminal reaches the whole process group; the head alone handles it, by
         # cancelling and ending its pool, so a worker prints no traceback of its own.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-    from engine.training import set_single_thread
+    from engine.training.sb3 import set_single_thread
 
     set_single_thread()
 

@@ -14,9 +14,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from engine.keys import grid_keys
-from engine.spec import ExperimentSpec
-from engine.store import Store
+from engine.spec.keys import grid_keys
+from engine.spec.model import ExperimentSpec
+from engine.store.database import Store
 
 __all__ = ["write_event_files"]
 

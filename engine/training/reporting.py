@@ -1,7 +1,7 @@
 """A job's side of the progress channel: how a training says how far it has come while it runs.
 
 ``report(payload)``, called inside a job, reaches the head as the executor's
-``on_report(index, payload)`` (``engine.executors``). The executor connects the channel in each
+``on_report(index, payload)`` (``engine.running.executors``). The executor connects the channel in each
 worker process (``connect``) and runs each job under its tag (``tagged``); the trainings only
 call ``report`` and ``report_steps``. A report is a hint for progress, never a result.
 """

@@ -1,6 +1,6 @@
 """``engine plan``'s input: rewards a user supplies, checked field by field, then planned without training.
 
-Torch-free, like ``engine.planning``, which it calls once the input is valid.
+Torch-free, like ``engine.method.planning``, which it calls once the input is valid.
 """
 
 from __future__ import annotations
@@ -8,9 +8,9 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
-from engine import planning
 from engine.errors import SpecError
 from engine.inputs import is_finite_number, shape_issues, short_repr
+from engine.method import planning
 
 __all__ = ["MAX_PLAN_COMBINATIONS", "MAX_REWARD", "plan_from_input"]
 

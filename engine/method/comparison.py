@@ -1,6 +1,6 @@
 """The comparison on the target: each seed's row from its three runs, and the experiment's summary.
 
-Pure functions of evaluation rewards (the statistics themselves are ``engine.stats``'s), so
+Pure functions of evaluation rewards (the statistics themselves are ``engine.method.stats``'s), so
 the compare stage, the synthetic fixture and the tests compute one thing one way.
 """
 
@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from engine import planning
+from engine.method import planning
 
 __all__ = [
     "AGAINST",
@@ -153,7 +153,7 @@ def summarize(
     ``seed`` seeds the sign-flip test's draws; ``plan`` holds the experiment's start, target,
     ordering and ordering rule; ``held_out`` says whether the runs were scored on held-out episodes.
     """
-    from engine.stats import compare
+    from engine.method.stats import compare
 
     cur = [r["curriculum"] for r in per_seed]
     parts = [r.get("design_cost_parts") for r in per_seed]
@@ -242,7 +242,7 @@ def ordering_label(summary: Mapping[str, Any]) -> str:
 
 def figure_cell(comparison: Mapping[str, Any], key: str, how: Mapping[str, Any]) -> str:
     """One figure of a comparison (a ``FIGURES`` row) as a table cell: its interval, or the few-word reason for none."""
-    from engine.stats import format_estimate
+    from engine.method.stats import format_estimate
 
     if key == "improvement" and comparison["vanilla_reached_target"]:
         return "undefined: vanilla reached the target"
@@ -297,7 +297,7 @@ def split_text(parts: Mapping[str, float]) -> str:
 def headlines(summary: Mapping[str, Any]) -> list[str]:
     """Every comparison with equal weight, one line each (``stats.headline``): same t, then t + design cost,
     then each baseline the summary holds."""
-    from engine.stats import headline
+    from engine.method.stats import headline
 
     return [f"{AGAINST[a]}: {headline(summary[a], summary['target_reward'])}" for a in comparisons(summary)]
 

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from engine.errors import CorruptRow
-from engine.store import RUN_FIELDS, Store, decoded
+from engine.store.database import RUN_FIELDS, Store, decoded
 
 __all__ = ["Problem", "Report", "check_store", "drop_damaged"]
 

@@ -6,7 +6,7 @@ the row, so each reader (``engine list`` and ``show``, the Experiments and Runs 
 asks this module instead of the raw column: the status it shows, whether it is still
 active (worth polling, not deletable) and how to resume it. The CLI's ``run`` and
 ``worker`` and the dashboard's buttons go through the same functions, so they cannot
-drift apart. (The work itself is leased per training in ``engine.pipeline``.)
+drift apart. (The work itself is leased per training in ``engine.running.pipeline``.)
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from engine.errors import SpecError, StoreError
-from engine.launcher import process_alive
-from engine.store import Store
+from engine.running.launcher import process_alive
+from engine.store.database import Store
 
 __all__ = [
     "ACTIVE",

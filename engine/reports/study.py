@@ -16,11 +16,11 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from engine.comparison import AGAINST, comparisons
 from engine.errors import SpecError
 from engine.inputs import decode_text, read_bounded
-from engine.stats import FIGURE_NAMES, MIN_SEEDS
-from engine.study import REPORT_FORMAT, PlannedExperiment, StudySpec
+from engine.method.comparison import AGAINST, comparisons
+from engine.method.stats import FIGURE_NAMES, MIN_SEEDS
+from engine.running.study import REPORT_FORMAT, PlannedExperiment, StudySpec
 
 __all__ = ["ALPHA", "carry", "policy_figures", "read_report", "report", "run_kind", "to_markdown"]
 
@@ -30,7 +30,7 @@ def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source:
 
     Plain data (JSON-ready), so ``docs/study.json`` rebuilds the page without the store.
     """
-    from engine.keys import grid_keys
+    from engine.spec.keys import grid_keys
 
     by_env: dict[str, list[PlannedExperiment]] = {}
     for p in planned:
@@ -288,7 +288,7 @@ ALPHA = 0.05
 def policy_figures(env: Mapping[str, Any], seed: int = 0) -> list[dict[str, Any]]:
     """Every finished policy of one environment, its comparisons recomputed from its seeds' rewards.
 
-    The per-seed rows are the record: intervals and p-values come from ``engine.stats`` as it is
+    The per-seed rows are the record: intervals and p-values come from ``engine.method.stats`` as it is
     now, whatever version wrote the report. Each policy is compared with every run its seeds all
     have: vanilla at t and at t + design cost always, domain randomization where the study trained
     it (``comparison.AGAINST``; a key is missing where its runs are). A policy whose curriculum
@@ -297,7 +297,7 @@ def policy_figures(env: Mapping[str, Any], seed: int = 0) -> list[dict[str, Any]
     each comparison's p is Holm-adjusted over the environment's policies (``p_adjusted``), and
     ``wins`` says where the adjusted p is below ``ALPHA`` with a positive gain.
     """
-    from engine.stats import compare, holm
+    from engine.method.stats import compare, holm
 
     done = [p for p in env["policies"] if p["status"] == "done"]
     out: list[dict[str, Any]] = []

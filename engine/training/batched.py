@@ -31,12 +31,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from engine.batched_agents import BatchedAgents, agent_state_dict, load_state_dict, policy_state
-from engine.batched_envs import LoopBatchEnv, make_batch_env
 from engine.envs import get_family
-from engine.ppo import PPOSettings, Unsupported
-from engine.reporting import report_steps
-from engine.training import CurriculumJob, RunResult, TrainJob, build_model, make_vec_env, model_bytes
+from engine.spec.ppo import PPOSettings, Unsupported
+from engine.training.batched_agents import BatchedAgents, agent_state_dict, load_state_dict, policy_state
+from engine.training.batched_envs import LoopBatchEnv, make_batch_env
+from engine.training.reporting import report_steps
+from engine.training.sb3 import CurriculumJob, RunResult, TrainJob, build_model, make_vec_env, model_bytes
 
 __all__ = [
     "MAX_BATCH",
@@ -533,7 +533,7 @@ def train_runs(jobs: Sequence[RunJob]) -> list[RunResult]:
     """
     from stable_baselines3 import PPO
 
-    from engine.training import evaluate_policy_on
+    from engine.training.sb3 import evaluate_policy_on
 
     first = jobs[0][0]
     for job, _, _ in jobs:

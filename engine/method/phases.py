@@ -1,6 +1,6 @@
 """The phase rules of every curriculum run: when a phase ends, and what each of its environments plays.
 
-Pure functions, called by both trainers (``engine.training``'s ``PhaseSwitcher`` and the batched
+Pure functions, called by both trainers (``engine.training.sb3``'s ``PhaseSwitcher`` and the batched
 trainer), by a curriculum job, and by the take-home ``Curriculum`` with its callback and
 wrapper, so that all of them switch phases by one rule.
 """

@@ -12,8 +12,8 @@ from collections.abc import Callable
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
-from engine.curriculum import Curriculum
-from engine.training import PhaseSwitcher, learn_bound
+from engine.training.curriculum import Curriculum
+from engine.training.sb3 import PhaseSwitcher, learn_bound
 
 __all__ = ["CurriculumCallback"]
 

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from engine.errors import CorruptModel, CorruptRow, DiskFull, StoreError
-from engine.schema import MIGRATIONS, SCHEMA, SCHEMA_VERSION
+from engine.store.schema import MIGRATIONS, SCHEMA, SCHEMA_VERSION
 
 __all__ = [
     "POOLED_SEED",
@@ -43,7 +43,7 @@ __all__ = [
 ]
 
 STATUSES = ("queued", "running", "cancelling", "cancelled", "done", "failed")
-"""What the store records of an experiment's life; readers show ``engine.lifecycle.shown_status``."""
+"""What the store records of an experiment's life; readers show ``engine.running.lifecycle.shown_status``."""
 
 RUN_FIELDS = ("eval_reward",)
 """What every stored run holds, its score on the target; a row without it is damaged."""

@@ -42,7 +42,7 @@ from typing import NotRequired, TypedDict
 
 import numpy as np
 
-from engine.planning import distance, improvement
+from engine.method.planning import distance, improvement
 
 __all__ = [
     "CONFIDENCE",

@@ -7,14 +7,14 @@ annotations), so ``NotRequired`` keys are known to ``__optional_keys__``.
 
 from typing import Any, NotRequired, TypedDict
 
-from engine import planning
-from engine.comparison import BASELINES, RUN_KINDS, current_summary
-from engine.keys import grid_keys
-from engine.lifecycle import shown_status
-from engine.pipeline import training_reward
-from engine.spec import ExperimentSpec
-from engine.stats import Comparison
-from engine.store import POOLED_SEED, Store, combo_key
+from engine.method import planning
+from engine.method.comparison import BASELINES, RUN_KINDS, current_summary
+from engine.method.stats import Comparison
+from engine.running.lifecycle import shown_status
+from engine.running.pipeline import training_reward
+from engine.spec.keys import grid_keys
+from engine.spec.model import ExperimentSpec
+from engine.store.database import POOLED_SEED, Store, combo_key
 
 __all__ = [
     "Alternative",

@@ -28,11 +28,11 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
-from engine.curriculum import Curriculum
 from engine.envs import get_family
-from engine.hyperparameters import sb3_kwargs
-from engine.phases import phase_env_combinations, phase_over
-from engine.reporting import report_steps
+from engine.method.phases import phase_env_combinations, phase_over
+from engine.training.curriculum import Curriculum
+from engine.training.hyperparameters import sb3_kwargs
+from engine.training.reporting import report_steps
 
 __all__ = [
     "ALGORITHM_CLASSES",

@@ -3,7 +3,7 @@
 Each weight matrix is one ``(N, in, out)`` tensor, a forward pass is one ``torch.baddbmm`` per
 layer for all agents, and one Adam step updates every agent's weights. Nothing is shared but the
 arithmetic: each agent's loss depends on its own weights only, so the gradient of the summed loss
-is, for each agent, the gradient of its own loss (``engine.batched`` trains them).
+is, for each agent, the gradient of its own loss (``engine.training.batched`` trains them).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from engine.ppo import PPOSettings, Unsupported
+from engine.spec.ppo import PPOSettings, Unsupported
 
 __all__ = ["BatchedAgents", "agent_state_dict", "load_state_dict", "policy_state"]
 
