@@ -24,6 +24,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Protocol
 
 from engine.errors import CurrigraphError
+from engine.running.launcher import PROJECT_ROOT
 from engine.training.reporting import connect, tagged
 
 __all__ = [
@@ -294,14 +295,13 @@ class RayExecutor:
         self._ray = ray
         self._owns = not ray.is_initialized()
         if self._owns:
-            root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
             try:
                 ray.init(
                     address=address,
                     num_cpus=workers if address is None else None,
                     include_dashboard=False,
                     log_to_driver=False,
-                    runtime_env={"env_vars": {"PYTHONPATH": root, "OMP_NUM_THREADS": "1"}},
+                    runtime_env={"env_vars": {"PYTHONPATH": str(PROJECT_ROOT), "OMP_NUM_THREADS": "1"}},
                 )
             except (ray.exceptions.AuthenticationError, ConnectionError) as err:
                 raise CurrigraphError(

@@ -32,7 +32,7 @@ __all__ = [
     "worker_pid",
 ]
 
-PROJECT_ROOT = Path(__file__).resolve().parent.parent
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
 LOCK_NAME = "worker.lock"
 """The lock file in the store folder; it also holds the serving worker's pid."""
 LOG_NAME = "worker.log"
