@@ -66,7 +66,8 @@ def measure(what: str, environment: str) -> dict:
 
     from benchmarks.bench import random_steps_per_second
     from engine.training.batched import train_batch
-    from engine.training.sb3 import TrainJob, train_grid
+    from engine.training.jobs import TrainJob
+    from engine.training.sb3 import train_grid
 
     torch.set_num_threads(1)
     family = get_family(environment)

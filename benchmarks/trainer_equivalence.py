@@ -47,7 +47,8 @@ def hyperparameters(environment: str) -> dict:
 def _sb3(args) -> tuple[str, list]:
     environment, seed = args
     from engine.running.executors import _init_worker
-    from engine.training.sb3 import TrainJob, train_grid
+    from engine.training.jobs import TrainJob
+    from engine.training.sb3 import train_grid
 
     _init_worker()
     family = get_family(environment)

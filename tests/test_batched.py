@@ -340,7 +340,8 @@ def test_a_spec_without_a_trainer_keeps_its_hash_so_stored_experiments_still_res
 def test_early_stop_ends_each_agent_where_the_sb3_trainer_ends_it():
     """The grid's plateau rule: with a gain no curve can make, training ends after ``patience`` stale rollouts,
     at the first step of the next one, as ``training.EarlyStop`` ends an SB3 run (the expected value)."""
-    from engine.training.sb3 import TrainJob, train_grid
+    from engine.training.jobs import TrainJob
+    from engine.training.sb3 import train_grid
 
     # 64 steps per env per rollout: every rollout ends episodes (random cartpole episodes last 10-40 steps)
     hp = {**get_family("cartpole").hyperparameters["PPO"], "n_steps": 64, "batch_size": 64, "n_epochs": 1}

@@ -16,7 +16,9 @@ import torch
 from stable_baselines3 import PPO
 
 from engine.training import batched
-from engine.training.sb3 import CurriculumJob, TrainJob, evaluate_policy_on, train_curriculum, train_grid
+from engine.training.evaluation import evaluate_policy_on
+from engine.training.jobs import CurriculumJob, TrainJob
+from engine.training.sb3 import train_curriculum, train_grid
 from tests.conftest import without_clock
 from tests.fixtures import scripted
 

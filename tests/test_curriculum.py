@@ -69,7 +69,7 @@ def test_the_readme_script_reproduces_the_engines_curriculum_run_exactly(experim
     # And the same agent: evaluated as the engine evaluates, it scores what the engine's scored.
     from stable_baselines3 import PPO
 
-    from engine.training.sb3 import evaluate_policy_on
+    from engine.training.evaluation import evaluate_policy_on
 
     model = PPO.load(tmp_path / "agent.zip", device="cpu")
     target = run["phases"][-1]

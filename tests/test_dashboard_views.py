@@ -776,7 +776,7 @@ def test_report_offers_every_stored_model_with_the_lines_that_load_it(monkeypatc
         data = model_file(store, choices["seed 0 · curriculum run"])
     (tmp_path / "m.zip").write_bytes(data)
     model = PPO.load(tmp_path / "m.zip", device="cpu")
-    from engine.training.sb3 import evaluate_policy_on
+    from engine.training.evaluation import evaluate_policy_on
 
     # The downloaded model is the run's final agent: it scores what the run's held-out evaluation stored.
     final = ExperimentSpec.parse(rep["spec"]).evaluation

@@ -18,13 +18,9 @@ from engine.method.phases import phase_over
 from engine.spec import ExperimentSpec
 from engine.spec.keys import grid_keys
 from engine.store import Store
-from engine.training.sb3 import (
-    CurriculumJob,
-    TrainJob,
-    evaluate_policy_on,
-    train_curriculum,
-    train_grid,
-)
+from engine.training.evaluation import evaluate_policy_on
+from engine.training.jobs import CurriculumJob, TrainJob
+from engine.training.sb3 import train_curriculum, train_grid
 from tests.conftest import TINY_SPEC, run_cli, write_spec
 
 A, B, C = (0, 0), (1, 0), (1, 1)

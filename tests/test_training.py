@@ -10,14 +10,15 @@ import torch
 from stable_baselines3 import PPO
 
 from engine.envs import get_family
-from engine.training.sb3 import (
-    CurriculumJob,
-    TrainJob,
-    build_model,
+from engine.training.evaluation import (
     deterministic_actions,
     evaluate_combinations,
     evaluate_episodes,
     evaluate_policy_on,
+)
+from engine.training.jobs import CurriculumJob, TrainJob
+from engine.training.sb3 import (
+    build_model,
     make_vec_env,
     set_single_thread,
     train_curriculum,

@@ -35,8 +35,9 @@ from engine.envs import get_family
 from engine.spec.ppo import PPOSettings, Unsupported
 from engine.training.batched_agents import BatchedAgents, agent_state_dict, load_state_dict, policy_state
 from engine.training.batched_envs import LoopBatchEnv, make_batch_env
+from engine.training.jobs import CurriculumJob, RunResult, TrainJob
 from engine.training.reporting import report_steps
-from engine.training.sb3 import CurriculumJob, RunResult, TrainJob, build_model, make_vec_env, model_bytes
+from engine.training.sb3 import build_model, make_vec_env, model_bytes
 
 __all__ = [
     "MAX_BATCH",
@@ -533,7 +534,7 @@ def train_runs(jobs: Sequence[RunJob]) -> list[RunResult]:
     """
     from stable_baselines3 import PPO
 
-    from engine.training.sb3 import evaluate_policy_on
+    from engine.training.evaluation import evaluate_policy_on
 
     first = jobs[0][0]
     for job, _, _ in jobs:

@@ -1,4 +1,4 @@
-"""Training and evaluation with stable-baselines3: grid trainings, curriculum runs, vanilla runs.
+"""Training with stable-baselines3: grid trainings, curriculum runs, vanilla runs.
 
 Every function here takes plain, picklable job objects and returns plain results, so
 the same code runs in-process, in a local process pool or as a Ray task. Each job seeds
@@ -17,39 +17,28 @@ import io
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import torch
-from stable_baselines3 import A2C, PPO, SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from engine.envs import get_family
-from engine.method.phases import phase_env_combinations, phase_over
 from engine.training.curriculum import Curriculum
-from engine.training.hyperparameters import sb3_kwargs
+from engine.training.evaluation import evaluate_policy_on
+from engine.training.hyperparameters import ALGORITHM_CLASSES, sb3_kwargs
+from engine.training.jobs import Combination, CurriculumJob, RunResult, TrainJob
 from engine.training.reporting import report_steps
 
 __all__ = [
-    "ALGORITHM_CLASSES",
-    "CurriculumJob",
-    "EvalJob",
     "PhaseSwitcher",
-    "RunResult",
-    "TrainJob",
     "TrainingMetrics",
     "build_model",
     "check_can_build",
     "check_environments",
-    "deterministic_actions",
-    "evaluate_combinations",
-    "evaluate_episodes",
-    "evaluate_job",
-    "evaluate_policy_on",
     "learn_bound",
     "make_randomized_vec_env",
     "make_vec_env",
@@ -60,122 +49,10 @@ __all__ = [
     "train_vanilla",
 ]
 
-ALGORITHM_CLASSES: dict[str, type[BaseAlgorithm]] = {"PPO": PPO, "A2C": A2C, "SAC": SAC, "TD3": TD3}
-
-Combination = dict[str, float]
-
 
 def set_single_thread() -> None:
     """One torch thread per worker: parallelism comes from running trainings side by side."""
     torch.set_num_threads(1)
-
-
-@dataclass(frozen=True)
-class TrainJob:
-    """One grid training: a fresh agent on one combination for ``timesteps`` steps."""
-
-    key: str
-    environment: str
-    combination: Combination
-    algorithm: str
-    hyperparameters: dict[str, Any]
-    n_envs: int
-    timesteps: int
-    seed: int
-    patience: int | None = None
-    min_timesteps: int = 0
-    min_delta: float = 0.0
-    last_episodes: int = 10
-
-
-@dataclass(frozen=True)
-class EvalJob:
-    """Evaluate the model of one grid training on several combinations."""
-
-    training_key: str
-    model: bytes
-    environment: str
-    algorithm: str
-    combinations: list[Combination]
-    episodes: int
-    seed: int
-
-
-@dataclass(frozen=True)
-class CurriculumJob:
-    """Train one fresh agent along a path of combinations, one phase per combination.
-
-    ``total_timesteps`` (B), when set, makes the last phase train until the run has used B
-    steps; otherwise it ends like the others, at ``phase_timesteps`` or the threshold.
-    """
-
-    environment: str
-    phases: list[Combination]
-    algorithm: str
-    hyperparameters: dict[str, Any]
-    n_envs: int
-    seed: int
-    phase_timesteps: int
-    reward_threshold: float | None
-    window: int
-    min_episodes: int
-    total_timesteps: int | None
-    eval_episodes: int
-    eval_seed: int
-    phase_thresholds: tuple[float | None, ...] | None = None
-    """Each phase's early-exit reward (``planning.phase_thresholds``); None: ``reward_threshold`` for all."""
-    initial_model: bytes = b""
-    """Warm start: the model to begin from (a grid model of the first phase); empty: a fresh agent."""
-    initial_timesteps: int = 0
-    """The steps that model was trained for; they count in t and in B."""
-    initial_curve: tuple[tuple[float, float], ...] = ()
-    """That model's training curve, which begins this run's curve."""
-    initial_metrics: tuple[dict[str, float], ...] = ()
-    """That model's training metrics, which begin this run's."""
-    target_envs: int = 0
-    """How many of each earlier phase's ``n_envs`` environments play the target instead (the last ones)."""
-
-    def threshold(self, phase: int) -> float | None:
-        """The reward at which ``phase`` may end early."""
-        return self.reward_threshold if self.phase_thresholds is None else self.phase_thresholds[phase]
-
-    def phase_over(self, phase: int, used: int, run_steps: int, returns: Sequence[float]) -> bool:
-        """Whether ``phase`` ends now, after ``used`` steps of it and ``run_steps`` of the run (``phase_over``),
-        as ``Curriculum.phase_over`` says it: a warm start's steps count in the run's."""
-        return phase_over(
-            used=used,
-            run_steps=self.initial_timesteps + run_steps,
-            last=phase == len(self.phases) - 1,
-            returns=returns,
-            phase_timesteps=self.phase_timesteps,
-            threshold=self.threshold(phase),
-            window=self.window,
-            min_episodes=self.min_episodes,
-            total_timesteps=self.total_timesteps,
-        )
-
-    def env_combinations(self, phase: int) -> list[Combination]:
-        """The combination each of ``phase``'s environments plays (``phase_env_combinations``)."""
-        return phase_env_combinations(self.phases, phase, self.n_envs, self.target_envs)
-
-
-@dataclass
-class RunResult:
-    """What a training returns: steps used, the curve, and optionally the model and evaluation."""
-
-    timesteps: int
-    curve: list[list[float]]
-    seconds: float
-    model: bytes = b""
-    phase_starts: list[int] = field(default_factory=list)
-    eval_returns: list[float] = field(default_factory=list)
-    metrics: list[dict[str, float]] = field(default_factory=list)
-    """One row per update: ``step`` and the training metrics by SB3 tag (``TrainingMetrics``)."""
-
-    @property
-    def eval_reward(self) -> float:
-        """The mean evaluation return (NaN when not evaluated)."""
-        return float(np.mean(self.eval_returns)) if self.eval_returns else math.nan
 
 
 def make_vec_env(environment: str, combination: Combination, n_envs: int, seed: int) -> VecEnv:
@@ -464,170 +341,6 @@ def make_randomized_vec_env(environment: str, combinations: Sequence[Combination
     env = DummyVecEnv([lambda: Monitor(RandomizedEnv(family.make, combinations)) for _ in range(n_envs)])
     env.seed(seed)
     return env
-
-
-def evaluate_policy_on(
-    model: BaseAlgorithm, environment: str, combination: Combination, episodes: int, seed: int
-) -> list[float]:
-    """The returns of ``episodes`` deterministic episodes; episode i resets with ``seed + i``."""
-    return evaluate_episodes(model, environment, combination, episodes, seed)[0]
-
-
-def evaluate_episodes(
-    model: BaseAlgorithm, environment: str, combination: Combination, episodes: int, seed: int
-) -> tuple[list[float], list[int]]:
-    """The returns and lengths of ``episodes`` deterministic episodes; episode i resets with ``seed + i``.
-
-    All episodes run at once, and the policy acts on the batch of the observations of the
-    episodes still running: one forward pass per step instead of one per episode and step
-    (``evaluate_combinations``, with this one combination).
-    """
-    return evaluate_combinations(model, environment, [combination], episodes, seed)[0]
-
-
-def _evaluate_in_gymnasium(
-    model: BaseAlgorithm, family, combination: Combination, episodes: int, seed: int
-) -> tuple[list[float], list[int]]:
-    """``evaluate_episodes`` with one gymnasium environment per episode (a family without an exact vector step)."""
-    act = deterministic_actions(model)
-    envs = [family.make(combination) for _ in range(episodes)]
-    obs = [env.reset(seed=seed + i)[0] for i, env in enumerate(envs)]
-    returns = [0.0] * episodes
-    lengths = [0] * episodes
-    running = list(range(episodes))
-    while running:
-        actions = act(np.stack([obs[i] for i in running]))
-        still = []
-        for i, action in zip(running, actions, strict=True):
-            obs[i], reward, terminated, truncated, _ = envs[i].step(action)
-            returns[i] += float(reward)
-            lengths[i] += 1
-            if not (terminated or truncated):
-                still.append(i)
-        running = still
-    for env in envs:
-        env.close()
-    return returns, lengths
-
-
-def evaluate_combinations(
-    model: BaseAlgorithm, environment: str, combinations: Sequence[Combination], episodes: int, seed: int
-) -> list[tuple[list[float], list[int]]]:
-    """``evaluate_episodes`` on each of ``combinations``, the same numbers to the bit, in less time.
-
-    Where the family has a vectorised step that steps each instance as its gymnasium twin does, to
-    the bit (``EnvFamily.batch_env_exact``), every episode of every combination steps at once, in one
-    numpy step, instead of one gymnasium step per episode. The policy still acts on each
-    combination's running episodes as one batch, as ``evaluate_episodes`` does, because a batch's
-    actions can differ in the last bit with the batch's size. Elsewhere, one combination at a time.
-    """
-    family = get_family(environment)
-    if family.batch_env is None or not family.batch_env_exact or not combinations or episodes < 1:
-        return [_evaluate_in_gymnasium(model, family, c, episodes, seed) for c in combinations]
-    act = deterministic_actions(model)
-    env = family.batch_env([c for c in combinations for _ in range(episodes)])
-    obs = env.reset([seed + i for _ in combinations for i in range(episodes)])
-    returns = [0.0] * (len(combinations) * episodes)
-    lengths = [0] * len(returns)
-    alive = np.arange(len(returns))  # which episode each instance of ``env`` plays, in order
-    while len(alive):
-        group = alive // episodes  # each episode's combination: the running ones stay in order
-        starts = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
-        actions = np.concatenate([act(part) for part in np.split(obs, starts[1:])])
-        obs, rewards, terminated, truncated, _ = env.step(actions)
-        for i, reward in zip(alive.tolist(), rewards.tolist(), strict=True):
-            returns[i] += reward
-            lengths[i] += 1
-        going = ~(terminated | truncated)
-        if not going.all():
-            alive, obs = alive[going], obs[going]
-            env.keep(np.flatnonzero(going))
-    env.close()
-    return [
-        (returns[k * episodes : (k + 1) * episodes], lengths[k * episodes : (k + 1) * episodes])
-        for k in range(len(combinations))
-    ]
-
-
-def deterministic_actions(model: BaseAlgorithm) -> Callable[[np.ndarray], np.ndarray]:
-    """``model.predict(observations, deterministic=True)[0]`` for a batch of observations, bit for bit.
-
-    For an actor-critic policy with a Gaussian or categorical head it runs SB3's own layers as
-    ``get_distribution`` does (``obs_to_tensor``, the actor's features, ``forward_actor``,
-    ``action_net``) and takes the mode as SB3 does (the mean, clipped to the action space; the
-    argmax of the probabilities), without building a distribution object per call: about a third
-    of ``predict``'s time, which is most of an evaluation's. Any other policy (SAC's, gSDE's, a
-    squashed one) goes through ``predict``.
-    """
-    from gymnasium import spaces
-    from stable_baselines3.common.distributions import CategoricalDistribution, DiagGaussianDistribution
-    from stable_baselines3.common.policies import ActorCriticPolicy, BaseModel
-
-    policy = model.policy
-    head = type(getattr(policy, "action_dist", None))
-    if (
-        not isinstance(policy, ActorCriticPolicy)
-        or head not in (DiagGaussianDistribution, CategoricalDistribution)
-        or policy.squash_output
-    ):
-        return lambda observations: model.predict(observations, deterministic=True)[0]
-    policy.set_training_mode(False)
-    space = policy.action_space
-    layers = _plain_layers(policy)
-
-    def act(observations: np.ndarray) -> np.ndarray:
-        with torch.no_grad():
-            if layers is not None:  # the same layers' forward, without nn.Module's per-call machinery
-                out = torch.as_tensor(np.asarray(observations).reshape((-1, *policy.observation_space.shape)))
-                out = out.float().flatten(1)  # preprocess_obs of a Box, then FlattenExtractor
-                for layer in layers:
-                    out = layer.forward(out)
-            else:
-                tensor, _ = policy.obs_to_tensor(observations)
-                features = BaseModel.extract_features(policy, tensor, policy.pi_features_extractor)
-                out = policy.action_net(policy.mlp_extractor.forward_actor(features))  # as get_distribution
-            if not torch.isfinite(out).all():  # as SB3's distributions refuse them (predict raises)
-                raise ValueError(f"the policy's action outputs are not all finite: {out[~torch.isfinite(out)][:3]}")
-            if head is CategoricalDistribution:  # SB3's mode: the argmax of the probabilities
-                # Categorical(logits=out).probs without building the distribution: its own two operations
-                out = torch.argmax(torch.softmax(out - out.logsumexp(dim=-1, keepdim=True), dim=-1), dim=1)
-        actions = out.cpu().numpy().reshape((-1, *space.shape))
-        if isinstance(space, spaces.Box):
-            actions = np.clip(actions, space.low, space.high)
-        return actions
-
-    return act
-
-
-def _plain_layers(policy) -> list[torch.nn.Module] | None:
-    """The actor's layers in order (``policy_net``'s, then ``action_net``), where SB3's forward is only them: a
-    flat Box observation, ``FlattenExtractor``, ``MlpExtractor`` and no hooks. None elsewhere."""
-    from gymnasium import spaces
-    from stable_baselines3.common.preprocessing import is_image_space
-    from stable_baselines3.common.torch_layers import FlattenExtractor, MlpExtractor
-
-    space = policy.observation_space
-    if (
-        not isinstance(space, spaces.Box)
-        or is_image_space(space)
-        or type(policy.pi_features_extractor) is not FlattenExtractor
-        or type(policy.mlp_extractor) is not MlpExtractor
-        or not isinstance(policy.mlp_extractor.policy_net, torch.nn.Sequential)
-    ):
-        return None
-    layers = [*policy.mlp_extractor.policy_net, policy.action_net]
-    modules = [policy, policy.pi_features_extractor, policy.mlp_extractor, policy.mlp_extractor.policy_net, *layers]
-    if any(m._forward_hooks or m._forward_pre_hooks for m in modules) or any(
-        list(layer.children()) for layer in layers
-    ):
-        return None
-    return layers
-
-
-def evaluate_job(job: EvalJob) -> list[tuple[list[float], list[int]]]:
-    """Evaluate one stored model on each of ``job.combinations``; (returns, lengths) per combination."""
-    model = ALGORITHM_CLASSES[job.algorithm].load(io.BytesIO(job.model), device="cpu")
-    return evaluate_combinations(model, job.environment, job.combinations, job.episodes, job.seed)
 
 
 def check_environments(environment: str, combinations: Sequence[Combination]) -> None:

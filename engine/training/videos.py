@@ -104,7 +104,7 @@ def record_runs(store, experiment_id: int, seeds: list[int] | None = None) -> li
     from engine.errors import StoreError
     from engine.method.comparison import RUN_KINDS
     from engine.spec.model import ExperimentSpec
-    from engine.training.sb3 import ALGORITHM_CLASSES
+    from engine.training.hyperparameters import ALGORITHM_CLASSES
 
     exp = store.experiment(experiment_id)
     spec = ExperimentSpec.parse(exp["spec"])
@@ -164,7 +164,7 @@ def record_grid(store, spec, seed: int, combination: Mapping[str, float], key: s
     import io as _io
 
     from engine.spec.keys import grid_keys, training_key
-    from engine.training.sb3 import ALGORITHM_CLASSES
+    from engine.training.hyperparameters import ALGORITHM_CLASSES
 
     if key is None:  # one trained before a vectorised step changed too
         held = grid_keys(spec, [seed], held=store.training_keys)
