@@ -10,7 +10,7 @@ from pydantic import ValidationError
 from engine.envs import families
 from engine.errors import SpecError
 from engine.spec import HYPERPARAMETERS, ExperimentSpec
-from engine.spec.model import _hyperparameter_issues
+from engine.spec.checks import _hyperparameter_issues
 
 BASE = {"name": "t", "environment": "pendulum", "parameters": {"g": [10.0, 12.0], "m": [1.0, 1.5]}}
 

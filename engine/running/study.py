@@ -24,7 +24,8 @@ from pydantic import Field, ValidationError
 
 from engine.errors import SpecError
 from engine.inputs import FrozenModel, decode_text, read_bounded, read_spec_data, shape_issues, short_repr
-from engine.spec.model import MAX_SEED, ExperimentSpec
+from engine.spec.model import ExperimentSpec
+from engine.spec.sections import MAX_SEED
 
 __all__ = [
     "REPORT_FORMAT",
