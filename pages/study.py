@@ -23,7 +23,8 @@ from dashboard.study_view import (
     report_comparisons,
     report_html,
 )
-from engine.reports.study import read_report, to_markdown
+from engine.reports.study import read_report
+from engine.reports.study_markdown import to_markdown
 
 require_router()
 

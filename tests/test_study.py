@@ -21,6 +21,7 @@ import yaml
 from engine.cli import main
 from engine.errors import SpecError
 from engine.reports import study as study_report
+from engine.reports import study_markdown
 from engine.running import pipeline
 from engine.running import study as studies
 from engine.spec.keys import grid_keys
@@ -429,7 +430,7 @@ def test_a_report_with_an_environment_not_run_says_so(tmp_path):
     with Store(tmp_path / "s") as s:
         rep = study_report.report(study, s, studies.expand(study, {}))
     assert [e["status"] for e in rep["environments"]] == ["not run", "not run"]
-    md = study_report.to_markdown(rep)
+    md = study_markdown.to_markdown(rep)
     assert md.count("Not run yet.") == 2 and "**0 of 2** environments" in md
 
 
@@ -556,11 +557,11 @@ def test_the_committed_study_report_is_rebuilt_from_its_seeds_with_todays_rules(
     for name in ("study", "study-scale-0.05"):  # at the thesis's budgets, and the first run at 5 % of them
         rep = study_report.read_report(ROOT / "docs" / f"{name}.json")
         assert rep is not None and rep["study"] == "Thesis Table 6.7"
-        assert study_report.to_markdown(rep) == (ROOT / "docs" / f"{name}.md").read_text(), f"docs/{name}.md"
+        assert study_markdown.to_markdown(rep) == (ROOT / "docs" / f"{name}.md").read_text(), f"docs/{name}.md"
     md = (ROOT / "docs" / "study-scale-0.05.md").read_text()
     rep = study_report.read_report(ROOT / "docs" / "study-scale-0.05.json")
     tuning = study_report.read_report(ROOT / "docs" / "study-tuning.json")
-    assert study_report.to_markdown(tuning) == (ROOT / "docs" / "study-tuning.md").read_text()
+    assert study_markdown.to_markdown(tuning) == (ROOT / "docs" / "study-tuning.md").read_text()
     assert "the goal is" not in (ROOT / "docs" / "study-tuning.md").read_text(), "the thesis's goals, not its"
     acro = next(e for e in rep["environments"] if e["name"] == "acrobot_continuous")
     family, ps = [], []
@@ -640,7 +641,7 @@ def test_the_bar_counts_a_win_only_after_holm_and_the_same_policy_at_t_plus_desi
     mixed = [5.0, -4.0, 6.0, -3.0, 2.0, -6.0, 1.0, 4.0, -2.0, 3.0]  # no clear gain
     # A wins at equal t only; B wins at t + design cost only; neither wins both
     rep = synthetic_report({"A": per_seed_rows(up, [-x for x in up]), "B": per_seed_rows(mixed, [20.0] * 10)})
-    md = study_report.to_markdown(rep)
+    md = study_markdown.to_markdown(rep)
     assert "**1 of 1** environments (synth)" in md
     assert "The same policy also beats vanilla at t + design cost: **0 of 1**" in md
     # A copy of A is not a second policy, so it does not double A's correction
@@ -652,10 +653,10 @@ def test_the_bar_counts_a_win_only_after_holm_and_the_same_policy_at_t_plus_desi
     single = brute_sign_flip(eight)
     assert single < 0.05 < 6 * single
     rep = synthetic_report({f"P{i}": per_seed_rows([x + 1e-3 * i for x in eight], eight) for i in range(6)})
-    assert "**0 of 1** environments (none)" in study_report.to_markdown(rep)
+    assert "**0 of 1** environments (none)" in study_markdown.to_markdown(rep)
     # the best policy is the largest mean gain at equal t, shown with its adjusted p
     rep = synthetic_report({"small": per_seed_rows([x / 10 for x in up], up), "big": per_seed_rows(up, up)})
-    row = next(line for line in study_report.to_markdown(rep).splitlines() if line.startswith("| synth | 1 |"))
+    row = next(line for line in study_markdown.to_markdown(rep).splitlines() if line.startswith("| synth | 1 |"))
     assert "| big |" in row and f"| {step_down([2 / 1024, 2 / 1024])[1]:.3f} |" in row
 
 
@@ -664,7 +665,7 @@ def test_domain_randomization_gets_its_own_table_its_own_holm_family_and_its_own
     mixed = [5.0, -4.0, 6.0, -3.0, 2.0, -6.0, 1.0, 4.0, -2.0, 3.0]
     # A beats vanilla and loses to D on no seed; B beats D on every seed and is level with vanilla
     rep = synthetic_report({"A": per_seed_rows(up, up, mixed), "B": per_seed_rows(mixed, mixed, up)})
-    md = study_report.to_markdown(rep)
+    md = study_markdown.to_markdown(rep)
     assert "## Every policy vs domain randomization (same t)" in md
     assert "Some policy beats domain randomization at equal t (Holm-adjusted, gain above 0): **1 of 1** (synth)" in md
     figures = {q["policy"]: q for q in study_report.policy_figures(rep["environments"][0])}
@@ -676,7 +677,7 @@ def test_domain_randomization_gets_its_own_table_its_own_holm_family_and_its_own
     assert f"| synth | B | {np.mean(up):+.1f} [" in table and "10 of 10" in table
     # a study run before the baseline existed: no D table, no D line, and the page offers only vanilla
     old = synthetic_report({"A": per_seed_rows(up, up)})
-    md = study_report.to_markdown(old)
+    md = study_markdown.to_markdown(old)
     assert "domain randomization" not in md
     from dashboard.study_view import report_comparisons
 
@@ -746,7 +747,7 @@ def test_what_it_says_names_each_environments_best_policy_and_how_far_it_stays_f
     """Recomputed by hand from the committed report's seeds: each environment's best policy (largest mean gain over
     vanilla at equal t), its gain, and how far its mean reward stays below T."""
     rep = study_report.read_report(ROOT / "docs" / "study.json")
-    section = study_report.to_markdown(rep).split("## What it says")[1].split("## Per environment")[0]
+    section = study_markdown.to_markdown(rep).split("## What it says")[1].split("## Per environment")[0]
     with_results = reached = 0
     for env in rep["environments"]:
         done = [p for p in env["policies"] if p["status"] == "done"]
