@@ -13,11 +13,10 @@ import math
 import os
 import sqlite3
 import sys
-import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
+from engine.console import ProgressBars, iso, json_default, ordering_text, print_summary, strict_json
 from engine.errors import CurrigraphError, PlanningError, SpecError, StoreError
 from engine.inputs import printable
 from engine.running import lifecycle
@@ -226,7 +225,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"experiment {experiment_id}: resuming {spec.name} (was {was})")
     from engine.running.executors import Cancelled
 
-    with _ProgressBars() as bars:
+    with ProgressBars() as bars:
         try:
             summary = run_experiment(
                 spec,
@@ -246,12 +245,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         except CurrigraphError as err:
             print(f"experiment {experiment_id} failed: {err}", file=sys.stderr)
             return 1
-    _print_summary(experiment_id, spec, summary)
+    print_summary(experiment_id, spec, summary)
     return 0
 
 
 def cmd_study(args: argparse.Namespace) -> int:
     from engine.reports import study as study_report
+    from engine.reports import study_markdown
     from engine.running import study as studies
     from engine.running.executors import Cancelled
     from engine.store.database import Store
@@ -279,7 +279,7 @@ def cmd_study(args: argparse.Namespace) -> int:
         problem = "is not a study report (the JSON that `engine study` writes)"
         if carried is not None:
             try:  # a report whose rows this version cannot read is refused now, not after the study has run
-                study_report.to_markdown(carried)
+                study_markdown.to_markdown(carried)
             except (AttributeError, KeyError, TypeError, ValueError, IndexError) as err:
                 carried, problem = None, f"is a study report this version cannot read ({type(err).__name__}: {err})"
         if carried is None:
@@ -301,7 +301,7 @@ def cmd_study(args: argparse.Namespace) -> int:
             verb = "running" if runs else "done already:"
             print(f"{p.environment} · {p.policy} (scale {p.scale:g}): experiment {experiment_id} {verb}", flush=True)
 
-        with _ProgressBars() as bars:
+        with ProgressBars() as bars:
             try:
                 studies.run_study(
                     spec,
@@ -324,8 +324,8 @@ def cmd_study(args: argparse.Namespace) -> int:
         for line in study_report.carry(rep, carried, label):
             print(line)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(study_report.to_markdown(rep))
-    out.with_suffix(".json").write_text(json.dumps(_strict_json(rep), indent=1, allow_nan=False) + "\n")
+    out.write_text(study_markdown.to_markdown(rep))
+    out.with_suffix(".json").write_text(json.dumps(strict_json(rep), indent=1, allow_nan=False) + "\n")
     done = sum(e["status"] == "done" for e in rep["environments"])
     print(f"report: {out} and {out.with_suffix('.json')} ({done} of {len(rep['environments'])} environments done)")
     return rc
@@ -345,121 +345,6 @@ def _scale_args(values: list[str]) -> tuple[float, dict[str, float]]:
         else:
             default = value
     return default, overrides
-
-
-def _console(**options: Any):
-    """A rich console whose closed pipe ends the command as ``print``'s does (exit 141), not with rich's exit 1."""
-    from rich.console import Console
-
-    class _PipeConsole(Console):
-        def on_broken_pipe(self) -> None:
-            raise BrokenPipeError("the reader of this output went away")
-
-    return _PipeConsole(**options)
-
-
-class _ProgressBars:
-    """One rich progress bar per stage: jobs done, env steps and time left."""
-
-    def __enter__(self) -> _ProgressBars:
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-        self._progress = Progress(
-            TextColumn("{task.description:<10}"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TextColumn("{task.fields[steps]}"),
-            TextColumn("left"),
-            TimeRemainingColumn(),
-            console=_console(stderr=True),  # progress is not output: ``engine run > out.txt`` keeps only results
-            transient=False,
-        )
-        self._tasks: dict[str, Any] = {}
-        self._progress.start()
-        return self
-
-    def update(self, p) -> None:
-        steps = f"{p.steps_done:,}/{p.steps_total:,} steps" if p.steps_total else ""
-        if p.stage not in self._tasks:
-            self._tasks[p.stage] = self._progress.add_task(p.stage, total=p.total, completed=p.done, steps=steps)
-        self._progress.update(self._tasks[p.stage], total=p.total, completed=p.done, steps=steps)
-
-    def __exit__(self, *exc: object) -> None:
-        self._progress.stop()
-
-
-def _print_summary(experiment_id: int, spec, summary: dict) -> None:
-    from rich.console import Console
-    from rich.markup import escape
-    from rich.table import Table
-
-    from engine.method.comparison import (
-        AGAINST,
-        FIGURES,
-        comparisons,
-        design_cost_line,
-        figure_cell,
-        headlines,
-        ordering_label,
-        split_text,
-    )
-    from engine.method.stats import HOW_TO_READ, format_figure, format_p
-
-    names = list(spec.names)
-    label = lambda c: ", ".join(f"{n}={c[n]:g}" for n in names) if c else "each seed's own easiest"  # noqa: E731
-    ordering = "; ".join(f"{n} " + " → ".join(f"{v:g}" for v in summary["ordering"][n]) for n in names)
-    title = (
-        f"experiment {experiment_id}: {escape(spec.name)}\n"
-        f"target reward T = {summary['target_reward']:g} · start ({label(summary['start'])}) · "
-        f"target ({label(summary['target'])}) · ordering ({ordering_label(summary)}): {ordering}"
-    )
-    table = Table(title=title)
-    randomized = "vs_domain_randomization" in summary
-    columns = ("seed", "t", "design cost", "of it", "curriculum C", "vanilla V (t)", "vanilla (t + design cost)")
-    columns += ("domain randomization (t)",) * randomized
-    for col in (*columns, "grid on target", "C − V", "I (t)", "I (t + design cost)"):
-        table.add_column(col, justify="right")
-    for r in summary["per_seed"]:
-        parts = r.get("design_cost_parts")
-        split = split_text(parts) if parts else "not split"
-        table.add_row(
-            str(r["seed"]),
-            f"{r['timesteps']:,}",
-            f"{r['design_cost']:,}",
-            split,
-            format_figure(r["curriculum"]),
-            format_figure(r["vanilla"]),
-            format_figure(r["vanilla_design_cost"]),
-            *([format_figure(r.get("domain_randomization"))] if randomized else []),
-            format_figure(r["grid_target"]),
-            format_figure(r["gain"], signed=True),
-            format_figure(r["improvement"], percent=True, missing="undefined"),
-            format_figure(r["improvement_design_cost"], percent=True, missing="undefined"),
-        )
-    n = summary["seeds"]
-    figures = Table(
-        title="curriculum against vanilla" + (" and domain randomization" * randomized) + ", paired over seeds"
-    )
-    figures.add_column("figure", justify="left")
-    for against in comparisons(summary):
-        figures.add_column(AGAINST[against], justify="right")
-    both = [summary[a] for a in comparisons(summary)]
-    for text, key, how in FIGURES:
-        figures.add_row(text, *(figure_cell(comparison, key, how) for comparison in both))
-    figures.add_row("seeds won (C_s > V_s)", *(f"{c['seeds_won']} of {n}" for c in both))
-    figures.add_row("p (paired sign-flip test of the gain)", *(format_p(c["p_value"]) for c in both))
-    if n >= 4:
-        figures.add_row(
-            "IQM of C / of V",
-            *(f"{format_figure(c['iqm_curriculum'])} / {format_figure(c['iqm_vanilla'])}" for c in both),
-        )
-    console = _console(width=max(Console().width, 120))  # a pipe's 80 columns would cut the headers
-    console.print(table)
-    console.print(figures)
-    for line in headlines(summary):
-        console.print(escape(line), highlight=False)
-    console.print(escape(design_cost_line(summary)), highlight=False)
-    console.print(escape(HOW_TO_READ.format(n=n)), highlight=False)
 
 
 def cmd_password(args: argparse.Namespace) -> int:
@@ -490,7 +375,7 @@ def cmd_list(args: argparse.Namespace) -> int:
     from engine.store.database import Store
 
     rows = [
-        {"id": e["id"], "name": e["name"], "status": lifecycle.shown_status(e), "created": _iso(e["created"])}
+        {"id": e["id"], "name": e["name"], "status": lifecycle.shown_status(e), "created": iso(e["created"])}
         | ({"damaged": e["damaged"]} if e.get("damaged") else {})
         for e in Store(args.store, create=False).experiments()
     ]
@@ -536,13 +421,13 @@ def cmd_show(args: argparse.Namespace) -> int:
 
     report = experiment_report(Store(args.store, create=False), args.experiment_id)
     if args.json:
-        print(json.dumps(_strict_json(report), indent=2, default=_json_default, allow_nan=False))
+        print(json.dumps(strict_json(report), indent=2, default=json_default, allow_nan=False))
         return 0
     print(f"experiment {report['id']}: {printable(report['name'])}  [{report['status']}]")
     params = {n: [float(v) for v in vs] for n, vs in (report["spec"].get("parameters") or {}).items()}
     if report["summary"].get("ordering"):
         rule = report["summary"].get("ordering_rule") or report["spec"].get("ordering", "experiment")
-        print(f"  ordering ({rule}, the one the edges use): {_ordering_text(report['summary']['ordering'])}")
+        print(f"  ordering ({rule}, the one the edges use): {ordering_text(report['summary']['ordering'])}")
     for seed in report["seeds"]:
         path = " -> ".join(str(tuple(c.values())) for c in seed["path"] or [])
         own = ""
@@ -550,7 +435,7 @@ def cmd_show(args: argparse.Namespace) -> int:
             from engine.method import planning
 
             means = {n: {float(v): m for v, m in seed["marginal_means"][n].items()} for n in params}
-            own = f"own ordering {_ordering_text(planning.order_by_means(params, means))}"
+            own = f"own ordering {ordering_text(planning.order_by_means(params, means))}"
             if seed.get("ordering") and planning.order_by_means(params, means) != {
                 n: [float(v) for v in vs] for n, vs in seed["ordering"].items()
             }:
@@ -568,32 +453,6 @@ def cmd_show(args: argparse.Namespace) -> int:
     if report["error"]:
         print("  error:\n" + report["error"])
     return 0
-
-
-def _ordering_text(ordering: Mapping[str, Sequence[float]]) -> str:
-    """``g 10 → 14; m 1.4 → 1``: each parameter's values easy to hard."""
-    return "; ".join(f"{n} " + " → ".join(f"{float(v):g}" for v in vs) for n, vs in ordering.items())
-
-
-def _strict_json(value: Any) -> Any:
-    """The value with every NaN or infinity replaced by None, so that the output is JSON (``null``)."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _strict_json(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_strict_json(v) for v in value]
-    return value
-
-
-def _iso(t: float) -> str:
-    return time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t))
-
-
-def _json_default(o: object) -> object:
-    if isinstance(o, float):
-        return None
-    raise TypeError(f"cannot encode {type(o).__name__}")
 
 
 def cmd_export(args: argparse.Namespace) -> int:
@@ -655,7 +514,7 @@ def cmd_envs(args: argparse.Namespace) -> int:
     from engine.envs.custom import PUBLISH_ERRORS
 
     if args.json:
-        print(json.dumps(_strict_json(rows), indent=2))
+        print(json.dumps(strict_json(rows), indent=2))
         return 0
     for reason in PUBLISH_ERRORS:
         print(f"warning: left out {reason}", file=sys.stderr)

@@ -469,11 +469,11 @@ def test_a_truncated_model_is_trained_again_and_said_so(finished_store, tmp_path
 
 def test_a_name_with_rich_markup_prints_its_summary(finished_store, capsys):
     """``ablation [/] run`` is a valid name; printed through rich, it must be shown, not parsed as markup."""
-    from engine.cli import _print_summary
+    from engine.console import print_summary
 
     report = show(finished_store)
     spec = ExperimentSpec.parse({**TINY_SPEC, "name": "ablation [/] run [bold]x[/bold]"})
-    _print_summary(1, spec, report["summary"])
+    print_summary(1, spec, report["summary"])
     out = capsys.readouterr().out
     assert "ablation [/] run [bold]x[/bold]" in out and "How to read this" in out
 

@@ -1,0 +1,154 @@
+"""What the command line prints: progress bars, an experiment's summary, orderings, and strict JSON.
+
+``engine.cli`` parses the commands and runs them; this module only writes to the terminal, with rich.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+__all__ = ["ProgressBars", "iso", "json_default", "ordering_text", "pipe_console", "print_summary", "strict_json"]
+
+
+def pipe_console(**options: Any):
+    """A rich console whose closed pipe ends the command as ``print``'s does (exit 141), not with rich's exit 1."""
+    from rich.console import Console
+
+    class _PipeConsole(Console):
+        def on_broken_pipe(self) -> None:
+            raise BrokenPipeError("the reader of this output went away")
+
+    return _PipeConsole(**options)
+
+
+class ProgressBars:
+    """One rich progress bar per stage: jobs done, env steps and time left."""
+
+    def __enter__(self) -> ProgressBars:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        self._progress = Progress(
+            TextColumn("{task.description:<10}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[steps]}"),
+            TextColumn("left"),
+            TimeRemainingColumn(),
+            console=pipe_console(stderr=True),  # progress is not output: ``engine run > out.txt`` keeps only results
+            transient=False,
+        )
+        self._tasks: dict[str, Any] = {}
+        self._progress.start()
+        return self
+
+    def update(self, p) -> None:
+        steps = f"{p.steps_done:,}/{p.steps_total:,} steps" if p.steps_total else ""
+        if p.stage not in self._tasks:
+            self._tasks[p.stage] = self._progress.add_task(p.stage, total=p.total, completed=p.done, steps=steps)
+        self._progress.update(self._tasks[p.stage], total=p.total, completed=p.done, steps=steps)
+
+    def __exit__(self, *exc: object) -> None:
+        self._progress.stop()
+
+
+def print_summary(experiment_id: int, spec, summary: dict) -> None:
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.table import Table
+
+    from engine.method.comparison import (
+        AGAINST,
+        FIGURES,
+        comparisons,
+        design_cost_line,
+        figure_cell,
+        headlines,
+        ordering_label,
+        split_text,
+    )
+    from engine.method.stats import HOW_TO_READ, format_figure, format_p
+
+    names = list(spec.names)
+    label = lambda c: ", ".join(f"{n}={c[n]:g}" for n in names) if c else "each seed's own easiest"  # noqa: E731
+    ordering = "; ".join(f"{n} " + " → ".join(f"{v:g}" for v in summary["ordering"][n]) for n in names)
+    title = (
+        f"experiment {experiment_id}: {escape(spec.name)}\n"
+        f"target reward T = {summary['target_reward']:g} · start ({label(summary['start'])}) · "
+        f"target ({label(summary['target'])}) · ordering ({ordering_label(summary)}): {ordering}"
+    )
+    table = Table(title=title)
+    randomized = "vs_domain_randomization" in summary
+    columns = ("seed", "t", "design cost", "of it", "curriculum C", "vanilla V (t)", "vanilla (t + design cost)")
+    columns += ("domain randomization (t)",) * randomized
+    for col in (*columns, "grid on target", "C − V", "I (t)", "I (t + design cost)"):
+        table.add_column(col, justify="right")
+    for r in summary["per_seed"]:
+        parts = r.get("design_cost_parts")
+        split = split_text(parts) if parts else "not split"
+        table.add_row(
+            str(r["seed"]),
+            f"{r['timesteps']:,}",
+            f"{r['design_cost']:,}",
+            split,
+            format_figure(r["curriculum"]),
+            format_figure(r["vanilla"]),
+            format_figure(r["vanilla_design_cost"]),
+            *([format_figure(r.get("domain_randomization"))] if randomized else []),
+            format_figure(r["grid_target"]),
+            format_figure(r["gain"], signed=True),
+            format_figure(r["improvement"], percent=True, missing="undefined"),
+            format_figure(r["improvement_design_cost"], percent=True, missing="undefined"),
+        )
+    n = summary["seeds"]
+    figures = Table(
+        title="curriculum against vanilla" + (" and domain randomization" * randomized) + ", paired over seeds"
+    )
+    figures.add_column("figure", justify="left")
+    for against in comparisons(summary):
+        figures.add_column(AGAINST[against], justify="right")
+    both = [summary[a] for a in comparisons(summary)]
+    for text, key, how in FIGURES:
+        figures.add_row(text, *(figure_cell(comparison, key, how) for comparison in both))
+    figures.add_row("seeds won (C_s > V_s)", *(f"{c['seeds_won']} of {n}" for c in both))
+    figures.add_row("p (paired sign-flip test of the gain)", *(format_p(c["p_value"]) for c in both))
+    if n >= 4:
+        figures.add_row(
+            "IQM of C / of V",
+            *(f"{format_figure(c['iqm_curriculum'])} / {format_figure(c['iqm_vanilla'])}" for c in both),
+        )
+    console = pipe_console(width=max(Console().width, 120))  # a pipe's 80 columns would cut the headers
+    console.print(table)
+    console.print(figures)
+    for line in headlines(summary):
+        console.print(escape(line), highlight=False)
+    console.print(escape(design_cost_line(summary)), highlight=False)
+    console.print(escape(HOW_TO_READ.format(n=n)), highlight=False)
+
+
+def ordering_text(ordering: Mapping[str, Sequence[float]]) -> str:
+    """``g 10 → 14; m 1.4 → 1``: each parameter's values easy to hard."""
+    return "; ".join(f"{n} " + " → ".join(f"{float(v):g}" for v in vs) for n, vs in ordering.items())
+
+
+def strict_json(value: Any) -> Any:
+    """The value with every NaN or infinity replaced by None, so that the output is JSON (``null``)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: strict_json(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [strict_json(v) for v in value]
+    return value
+
+
+def iso(t: float) -> str:
+    return time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t))
+
+
+def json_default(o: object) -> object:
+    if isinstance(o, float):
+        return None
+    raise TypeError(f"cannot encode {type(o).__name__}")
