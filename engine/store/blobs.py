@@ -1,0 +1,207 @@
+"""The files part of the store: grid trainings with their model files, run models and rollout clips.
+
+A model file is written atomically (``_write_atomic``: fsynced, then renamed) before its row,
+and read back only when its SHA-256 matches the one stored, since loading one runs code.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import sqlite3
+import tempfile
+import time
+from collections.abc import Callable, Iterable, Mapping
+from contextlib import AbstractContextManager
+from pathlib import Path
+from typing import Any
+
+from engine.errors import CorruptModel, StoreError
+from engine.store.rows import _chunks, combo_key, decoded
+
+__all__ = ["Blobs", "_write_atomic"]
+
+_MODEL_NAME = re.compile(r"[A-Za-z0-9_.-]{1,120}")
+
+
+class Blobs:
+    """The ``Store``'s grid trainings and the files beside its rows: models (with their SHA-256) and clips."""
+
+    root: Path
+    models_dir: Path
+    _db: sqlite3.Connection
+    _tx: Callable[[], AbstractContextManager[sqlite3.Connection]]
+
+    # --- grid trainings and evaluations -----------------------------------------------
+
+    def model_path(self, key: str) -> Path:
+        """Where the model of a grid training lives."""
+        return self.models_dir / f"{key}.zip"
+
+    def put_training(
+        self,
+        key: str,
+        *,
+        environment: str,
+        combination: dict[str, float],
+        algorithm: str,
+        seed: int,
+        timesteps: int,
+        curve: list,
+        seconds: float,
+        model: bytes,
+        metrics: list | None = None,
+    ) -> None:
+        """Store a finished grid training; the model file is written first, atomically, and its SHA-256 kept.
+
+        ``metrics`` are its training metrics, one row per update (``training.TrainingMetrics``).
+        """
+        _write_atomic(self.model_path(key), model)
+        self._db.execute(
+            "INSERT OR REPLACE INTO trainings VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (
+                key,
+                environment,
+                combo_key(combination),
+                algorithm,
+                seed,
+                timesteps,
+                json.dumps(curve),
+                seconds,
+                time.time(),
+                hashlib.sha256(model).hexdigest(),
+                json.dumps(metrics or []),
+            ),
+        )
+
+    def trainings(self, keys: Iterable[str]) -> dict[str, dict[str, Any]]:
+        """The stored trainings among ``keys``, by key (curve and metrics decoded; no metrics stored: ``[]``)."""
+        out = {}
+        for chunk in _chunks(list(keys), 500):
+            marks = ",".join("?" * len(chunk))
+            for r in self._db.execute(f"SELECT * FROM trainings WHERE key IN ({marks})", chunk):
+                row = dict(r)
+                row["combination"] = decoded(row["combination"], f"trainings {row['key']} combination")
+                row["curve"] = decoded(row["curve"], f"trainings {row['key']} curve", list)
+                raw = row.get("metrics")
+                row["metrics"] = [] if raw is None else decoded(raw, f"trainings {row['key']} metrics", list)
+                out[row["key"]] = row
+        return out
+
+    def training_costs(self, keys: Iterable[str]) -> dict[str, tuple[int, float]]:
+        """The steps and seconds of the stored trainings among ``keys``, by key, without reading their curves."""
+        out: dict[str, tuple[int, float]] = {}
+        for chunk in _chunks(list(keys), 500):
+            marks = ",".join("?" * len(chunk))
+            query = f"SELECT key, timesteps, seconds FROM trainings WHERE key IN ({marks})"
+            out.update((r[0], (r[1], r[2])) for r in self._db.execute(query, chunk))
+        return out
+
+    def training_keys(self, keys: Iterable[str]) -> set[str]:
+        """Which of ``keys`` are stored, without reading their curves."""
+        found: set[str] = set()
+        for chunk in _chunks(list(keys), 500):
+            marks = ",".join("?" * len(chunk))
+            found.update(r[0] for r in self._db.execute(f"SELECT key FROM trainings WHERE key IN ({marks})", chunk))
+        return found
+
+    def read_model(self, key: str) -> bytes:
+        """The model file of a stored training, checked against the SHA-256 its row keeps.
+
+        A model file is an SB3 zip with pickled parts: loading one runs code, so a file that
+        is not the one this store wrote is refused, never loaded.
+
+        Raises
+        ------
+        CorruptModel
+            If the file is missing or its bytes are not the ones stored (truncated, replaced).
+        """
+        try:
+            data = self.model_path(key).read_bytes()
+        except OSError as err:
+            raise CorruptModel(key, f"its model file cannot be read ({err.strerror or err})") from err
+        row = self._db.execute("SELECT model_sha256 FROM trainings WHERE key = ?", (key,)).fetchone()
+        if row is None:
+            raise StoreError(f"no stored training has the key {key}")
+        if row[0] is not None and hashlib.sha256(data).hexdigest() != row[0]:
+            raise CorruptModel(key, "its model file is not the one stored (its SHA-256 differs)")
+        return data
+
+    def put_run_model(self, name: str, model: bytes) -> dict[str, str]:
+        """Write a curriculum or vanilla run's model as ``models/<name>.zip``; what its run JSON keeps of it."""
+        if not _MODEL_NAME.fullmatch(name):
+            raise StoreError(f"{name!r} is not a model name (letters, digits, '-', '_' and '.')")
+        _write_atomic(self.models_dir / f"{name}.zip", model)
+        return {"model": name, "model_sha256": hashlib.sha256(model).hexdigest()}
+
+    def read_run_model(self, run: Mapping[str, Any]) -> bytes:
+        """The model of a stored run, checked against the SHA-256 its run JSON keeps (as ``read_model`` does).
+
+        Raises
+        ------
+        StoreError
+            If the run has no model, or its file is missing or not the one this store wrote.
+        """
+        name = run.get("model")
+        if not isinstance(name, str) or not _MODEL_NAME.fullmatch(name):
+            raise StoreError("this run kept no model (it ran before runs stored theirs)")
+        try:
+            data = (self.models_dir / f"{name}.zip").read_bytes()
+        except OSError as err:
+            raise StoreError(f"model {name}: its file cannot be read ({err.strerror or err})") from err
+        if hashlib.sha256(data).hexdigest() != run.get("model_sha256"):
+            raise StoreError(f"model {name}: its file is not the one this store wrote, so it is not offered")
+        return data
+
+    def put_video(self, name: str, data: bytes) -> None:
+        """Store a rollout clip as ``videos/<name>.gif`` (written atomically)."""
+        if not _MODEL_NAME.fullmatch(name):
+            raise StoreError(f"{name!r} is not a clip name (letters, digits, '-', '_' and '.')")
+        (self.root / "videos").mkdir(exist_ok=True)
+        _write_atomic(self.root / "videos" / f"{name}.gif", data)
+
+    def video(self, name: str) -> bytes | None:
+        """A stored rollout clip, or None."""
+        if not _MODEL_NAME.fullmatch(name):
+            return None
+        try:
+            return (self.root / "videos" / f"{name}.gif").read_bytes()
+        except OSError:
+            return None
+
+    def model_ok(self, key: str) -> bool:
+        """Whether the stored training's model file is there and is the one stored."""
+        try:
+            self.read_model(key)
+        except CorruptModel:
+            return False
+        return True
+
+    def forget_training(self, key: str) -> None:
+        """Delete a training, its evaluations and its model file, so that the next run trains it again."""
+        with self._tx() as db:
+            db.execute("DELETE FROM evaluations WHERE training_key = ?", (key,))
+            db.execute("DELETE FROM trainings WHERE key = ?", (key,))
+        self.model_path(key).unlink(missing_ok=True)
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    if path.is_dir():
+        raise StoreError(f"{str(path)!r} is a folder where a model file belongs; move it away and run again")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())  # the bytes reach the disk before the name points at them
+        os.replace(tmp, path)
+        folder = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(folder)  # and the rename itself survives a power cut
+        finally:
+            os.close(folder)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
