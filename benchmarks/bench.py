@@ -8,7 +8,7 @@ Prints, side by side in one run on this machine, for each classic-control enviro
 - the engine's grid stage with 1 worker and with 2 workers (into a temporary store,
   with everything it does besides training: curves, model files, SQLite rows), worker
   start-up reported apart;
-- evaluation steps per second, batched (``engine.training.sb3.evaluate_policy_on``) against
+- evaluation steps per second, batched (``engine.training.evaluation.evaluate_policy_on``) against
   stable-baselines3's ``evaluate_policy``, on the same model and episodes;
 - the peak resident memory of a worker process that ran one grid training.
 
@@ -88,7 +88,8 @@ def engine_grid_seconds(spec: ExperimentSpec, workers: int) -> tuple[float, floa
     training run, as the in-process single worker is); the grid time is measured after
     it, so the two can be read apart.
     """
-    from engine.running.pipeline import _Stages  # private: a benchmark times the grid stage alone
+    from engine.running.stages import grid  # a benchmark times the grid stage alone
+    from engine.running.stages.state import StageRun
 
     with tempfile.TemporaryDirectory() as tmp, Store(Path(tmp)) as store:
         experiment_id = store.create_experiment(spec.to_dict(), spec.spec_hash)
@@ -97,7 +98,7 @@ def engine_grid_seconds(spec: ExperimentSpec, workers: int) -> tuple[float, floa
         try:
             list(executor.run(_warm_worker, [0.5] * workers))  # one job per worker: all are up and warm
             ready = time.perf_counter()
-            _Stages(spec, store, experiment_id, executor, None).grid()
+            grid.grid(StageRun(spec, store, experiment_id, executor, None))
             return ready - began, time.perf_counter() - ready
         finally:
             executor.close()
@@ -109,7 +110,8 @@ def evaluation_steps_per_second(spec: ExperimentSpec, episodes: int) -> tuple[fl
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from engine.training.sb3 import build_model, evaluate_episodes, make_vec_env
+    from engine.training.evaluation import evaluate_episodes
+    from engine.training.sb3 import build_model, make_vec_env
 
     combo = planning.as_dict(spec.names, planning.combinations(spec.parameters)[0])
     model = build_model(spec.algorithm, make_vec_env(spec.environment, combo, 1, 0), spec.resolved_hyperparameters(), 0)
@@ -127,7 +129,8 @@ def evaluation_steps_per_second(spec: ExperimentSpec, episodes: int) -> tuple[fl
 def _peak_memory_of_one_training(spec_data: dict) -> float:
     """Run in a fresh worker: one grid training, then the process's peak resident MB."""
     from engine.spec.keys import training_key
-    from engine.training.sb3 import TrainJob, set_single_thread, train_grid
+    from engine.training.jobs import TrainJob
+    from engine.training.sb3 import set_single_thread, train_grid
 
     set_single_thread()
     spec = ExperimentSpec.parse(spec_data)
@@ -161,7 +164,8 @@ def _warm_worker(seconds: float) -> None:
 
 def _warm_up() -> None:
     """Import and run torch and SB3 once, so the first timed run pays no one-off costs."""
-    from engine.training.sb3 import TrainJob, set_single_thread, train_grid
+    from engine.training.jobs import TrainJob
+    from engine.training.sb3 import set_single_thread, train_grid
 
     set_single_thread()
     train_grid(TrainJob("warm", "pendulum", {"g": 10.0}, "PPO", {"n_steps": 64, "batch_size": 64}, 1, 64, 0))
@@ -213,7 +217,8 @@ def sweep_settings(timesteps: int) -> list[dict]:
     """
     import torch
 
-    from engine.training.sb3 import TrainJob, train_grid
+    from engine.training.jobs import TrainJob
+    from engine.training.sb3 import train_grid
 
     base = ExperimentSpec.parse({"name": "s", "environment": "pendulum", "parameters": {"g": [10.0]}})
     rows = []

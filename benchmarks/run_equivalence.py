@@ -11,7 +11,7 @@ The protocol, fixed before any run; nothing in it was tuned on the seeds it repo
   ``threshold`` and ``grid-matched+warm``. ``--scale`` sets one scale for every environment.
 - **Paired on one plan.** For each (environment, policy) the experiment runs whole with
   ``trainer: batched`` (``engine run``). Then the very jobs its curriculum and vanilla stages
-  trained (``pipeline._Stages.curriculum_job``: the same paths, thresholds, warm starts and
+  trained (``stages.curriculum.curriculum_job``: the same paths, thresholds, warm starts and
   budgets, vanilla at t and at t + design cost) train again one by one with SB3
   (``training.train_curriculum`` / ``train_vanilla``). Only the runs' trainer differs. The
   vanilla runs are compared once, the first policy's (the second's vanilla at t is the same run).
@@ -86,20 +86,21 @@ def sb3_runs(spec: dict[str, Any], experiment_id: int, kinds: tuple[str, ...]) -
     """The experiment's jobs of ``kinds`` (curriculum, vanilla, vanilla_design_cost) trained again with SB3,
     on its stored plans: by ``seed/kind``."""
     from engine.running.executors import make_executor
-    from engine.running.pipeline import _sb3_run, _Stages
+    from engine.running.stages import curriculum, grid, plan, vanilla
+    from engine.running.stages.state import StageRun, sb3_run
     from engine.spec import ExperimentSpec
 
     parsed = ExperimentSpec.parse(spec | {"trainer": "batched"})
     executor = make_executor(2)
     with Store(FOLDER / "store", create=False) as store:
-        stages = _Stages(parsed, store, experiment_id, executor, None)
-        rewards = stages.train_rewards()
-        plans = stages.plan(rewards)  # stored: read, not planned again
-        cost = stages.design_cost(stages.needed_evaluations(rewards), plans)
+        stages = StageRun(parsed, store, experiment_id, executor, None)
+        rewards = grid.train_rewards(stages)
+        plans = plan.plan(stages, rewards)  # stored: read, not planned again
+        cost = vanilla.design_cost(stages, plan.needed_evaluations(stages, rewards), plans)
         stored = store.runs(experiment_id)
         names, items = [], []
         for seed in parsed.seeds:
-            job = stages.curriculum_job(seed, plans[seed])
+            job = curriculum.curriculum_job(stages, seed, plans[seed])
             t = stored[(seed, "curriculum")]["timesteps"]
             whole = t + cost[seed]["total"] - cost[seed]["warm_start"]
             for kind, steps in (("curriculum", None), ("vanilla", t), ("vanilla_design_cost", whole)):
@@ -107,7 +108,7 @@ def sb3_runs(spec: dict[str, Any], experiment_id: int, kinds: tuple[str, ...]) -
                     names.append(f"{seed}/{kind}")
                     items.append((job, steps, None))
         out = {}
-        for i, result in executor.run(_sb3_run, items):
+        for i, result in executor.run(sb3_run, items):
             out[names[i]] = {
                 "eval_reward": result.eval_reward,
                 "timesteps": result.timesteps,

@@ -56,19 +56,20 @@ def design(spec: ExperimentSpec, store: Store, executor) -> dict:
     ``*_needed`` counts every training and evaluation the design uses; ``*_spent`` only
     the work this run did, that the store did not hold before (what reuse saves).
     """
-    from engine.running.pipeline import _Stages  # private: a benchmark times single stages
+    from engine.running.stages import evaluate, grid, plan  # a benchmark times single stages
+    from engine.running.stages.state import StageRun
 
     keys = list(grid_keys(spec).values())
     ev = spec.evaluation
     had = store.training_keys(keys)
     had_evals = set(store.evaluation_steps(keys, ev.episodes, ev.seed))
     experiment_id = store.create_experiment(spec.to_dict(), spec.spec_hash)
-    run = _Stages(spec, store, experiment_id, executor, None)
-    run.grid()
-    rewards = run.train_rewards()
-    needed = run.needed_evaluations(rewards)
-    run.evaluate(needed)
-    plans = run.plan(rewards)
+    run = StageRun(spec, store, experiment_id, executor, None)
+    grid.grid(run)
+    rewards = grid.train_rewards(run)
+    needed = plan.needed_evaluations(run, rewards)
+    evaluate.evaluate(run, needed)
+    plans = plan.plan(run, rewards)
     trainings = store.trainings(keys)
     pairs = {(run.keys[(s, a)], combo_key(run.combination(b))) for s, ps in needed.items() for a, b in ps}
     steps = store.evaluation_steps(keys, ev.episodes, ev.seed)

@@ -156,7 +156,7 @@ def test_a_shared_batchs_report_gives_each_experiment_its_own_agents_steps():
 
 def test_a_cancel_of_one_experiment_run_with_others_stops_the_jobs_of_all(tmp_path):
     """``run_experiments`` puts every experiment it runs in each one's ``group``: any one's cancel is seen by all."""
-    from engine.running.pipeline import _Stages
+    from engine.running.stages.state import StageRun
     from engine.spec import ExperimentSpec
     from engine.store import Store
     from tests.conftest import TINY_SPEC
@@ -164,7 +164,7 @@ def test_a_cancel_of_one_experiment_run_with_others_stops_the_jobs_of_all(tmp_pa
     spec = ExperimentSpec.parse(TINY_SPEC)
     with Store(tmp_path) as store:
         first, second = (store.create_experiment(TINY_SPEC, f"h{i}", status="running") for i in (1, 2))
-        alone, together = _Stages(spec, store, first, None, None), _Stages(spec, store, first, None, None)
+        alone, together = StageRun(spec, store, first, None, None), StageRun(spec, store, first, None, None)
         together.group = [first, second]
         store.set_status(second, "cancelling")
         assert together.should_stop() and not alone.should_stop()
