@@ -14,7 +14,8 @@ from engine.running.lifecycle import shown_status
 from engine.running.pipeline import training_reward
 from engine.spec.keys import grid_keys
 from engine.spec.model import ExperimentSpec
-from engine.store.database import POOLED_SEED, Store, combo_key
+from engine.store.database import Store
+from engine.store.rows import POOLED_SEED, combo_key
 
 __all__ = [
     "Alternative",

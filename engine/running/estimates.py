@@ -14,7 +14,8 @@ from dataclasses import dataclass
 from engine.method import planning
 from engine.spec.keys import grid_keys
 from engine.spec.model import ExperimentSpec
-from engine.store.database import Store, combo_key
+from engine.store.database import Store
+from engine.store.rows import combo_key
 
 __all__ = [
     "EVALUATION_SPEEDUP",

@@ -24,7 +24,8 @@ from engine.running.stages import compare, curriculum, evaluate, grid, plan, van
 from engine.running.stages.grid import training_reward
 from engine.running.stages.state import Progress, ProgressCallback, StageRun
 from engine.spec.model import ExperimentSpec
-from engine.store.database import POOLED_SEED, Store, disk_full, is_disk_full
+from engine.store.database import Store, disk_full, is_disk_full
+from engine.store.rows import POOLED_SEED
 
 __all__ = [
     "STAGES",

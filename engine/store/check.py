@@ -29,7 +29,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from engine.errors import CorruptRow
-from engine.store.database import RUN_FIELDS, Store, decoded
+from engine.store.database import Store
+from engine.store.rows import RUN_FIELDS, decoded
 
 __all__ = ["Problem", "Report", "check_store", "drop_damaged"]
 

@@ -29,24 +29,11 @@ from engine.errors import DiskFull, StoreError
 from engine.store.blobs import Blobs, _write_atomic
 from engine.store.experiments import Experiments
 from engine.store.leases import Leases
-from engine.store.live import LiveRows, worked_seconds
+from engine.store.live import LiveRows
 from engine.store.results import Results
-from engine.store.rows import POOLED_SEED, RUN_FIELDS, STATUSES, combo_key, decoded
 from engine.store.schema import MIGRATIONS, SCHEMA, SCHEMA_VERSION
 
-__all__ = [
-    "POOLED_SEED",
-    "RUN_FIELDS",
-    "SCHEMA_VERSION",
-    "STATUSES",
-    "Store",
-    "combo_key",
-    "decoded",
-    "default_store_dir",
-    "disk_full",
-    "is_disk_full",
-    "worked_seconds",
-]
+__all__ = ["Store", "default_store_dir", "disk_full", "is_disk_full"]
 
 
 def default_store_dir() -> Path:

@@ -15,7 +15,7 @@ import numpy as np
 
 from engine.running.launcher import process_alive
 from engine.running.stages.state import StageRun
-from engine.store.database import combo_key
+from engine.store.rows import combo_key
 
 __all__ = ["evaluate", "evaluations", "run_evaluations"]
 

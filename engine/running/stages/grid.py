@@ -17,7 +17,7 @@ from engine.errors import CurrigraphError
 from engine.running.launcher import process_alive
 from engine.running.live import LiveSteps
 from engine.running.stages.state import StageRun
-from engine.store.database import combo_key
+from engine.store.rows import combo_key
 
 __all__ = ["grid", "train", "train_job", "train_rewards", "training_reward"]
 

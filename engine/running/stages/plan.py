@@ -15,7 +15,7 @@ from engine.errors import NoPath
 from engine.method import planning
 from engine.running.stages import evaluate
 from engine.running.stages.state import StageRun
-from engine.store.database import POOLED_SEED
+from engine.store.rows import POOLED_SEED
 
 __all__ = ["make_plan", "needed_evaluations", "plan", "plan_inputs"]
 

@@ -21,7 +21,8 @@ from engine.running.executors import Cancelled, Executor, split_even
 from engine.running.live import Fanout, LiveSteps
 from engine.spec.keys import grid_keys
 from engine.spec.model import ExperimentSpec
-from engine.store.database import Store, worked_seconds
+from engine.store.database import Store
+from engine.store.live import worked_seconds
 
 __all__ = ["Progress", "ProgressCallback", "StageRun", "run_json", "sb3_run"]
 

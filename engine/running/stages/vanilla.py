@@ -21,7 +21,7 @@ from engine.running.live import LiveSteps
 from engine.running.stages import curriculum
 from engine.running.stages.state import StageRun, run_json
 from engine.spec.keys import randomized_key, vanilla_key
-from engine.store.database import combo_key
+from engine.store.rows import combo_key
 
 __all__ = ["design_cost", "rescore", "vanilla"]
 
