@@ -7,12 +7,17 @@ starts a background worker (``python -m engine worker``) that outlives it.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import streamlit as st
 
 from dashboard.access import can_edit, sign_in, sign_out, team_mode
 from dashboard.common import carried_query, get_store, routed
 
-st.set_page_config(page_title="Currigraph", page_icon=":material/account_tree:", layout="wide")
+# The icon is a file this server serves: a named icon or an emoji favicon is fetched from an outside host.
+st.set_page_config(
+    page_title="Currigraph", page_icon=str(Path(__file__).parent / "dashboard" / "favicon.png"), layout="wide"
+)
 
 PAGES = [
     st.Page("pages/experiments.py", title="Experiments", icon=":material/science:", default=True),

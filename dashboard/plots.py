@@ -288,9 +288,11 @@ def fitted(fig: Mapping) -> dict:
 
 
 def config(name: str) -> dict:
-    """The plotly config of a chart: no plotly logo, and the camera saves a PNG named ``name``.png at twice the size."""
+    """The plotly config of a chart: no plotly logo, no "Share chart..." (plotly.js offers to upload the chart to
+    a cloud by default), and the camera saves a PNG named ``name``.png at twice the size."""
     return {
         "displaylogo": False,
+        "showSendToCloud": False,
         "toImageButtonOptions": {"format": "png", "filename": name, "scale": 2},
         "modeBarButtonsToRemove": ["lasso2d", "select2d"],
     }

@@ -160,6 +160,9 @@ def test_the_offline_report_draws_its_charts_with_the_network_off(page, tmp_path
         bars = offline.locator("#chart-1 .barlayer .point")
         assert bars.count() == len(report["spec"]["parameters"]), "one effect-size bar per parameter"
         assert offline.locator("#chart-4 .heatmaplayer image").count() == 1, "the transfer matrix is drawn"
+        # the toolbar saves a picture, but offers no upload: plotly.js's "Share chart..." sends the chart to a cloud
+        assert offline.locator('#chart-2 .modebar-btn[data-title^="Download plot"]').count() == 1
+        assert offline.locator('.modebar-btn[data-title^="Share chart"]').count() == 0
         assert errors == []
         offline.screenshot(path=str(SHOTS / "offline_report.png"), full_page=True)
     finally:
@@ -269,6 +272,32 @@ def test_the_runs_page_shows_a_live_curve_that_grows_while_a_run_trains(page, tm
         finally:
             if run.poll() is None:
                 run.kill()
+
+
+def test_a_page_asks_nothing_of_any_host_but_its_server(page, tmp_path):
+    """Every request a page makes, its favicon's included, goes to the dashboard's own server, so nothing is missing
+    offline (a named icon or an emoji as the favicon is fetched from an outside font or emoji host)."""
+    from urllib.parse import urljoin, urlparse
+
+    asked: list[str] = []
+
+    def record(request) -> None:
+        asked.append(request.url)
+
+    page.on("request", record)
+    try:
+        with streamlit_server(ROOT / "app.py", tmp_path / "store", env={"CURRIGRAPH_NO_WORKER": "1"}) as url:
+            page.goto(f"{url}/study")
+            wait_until_idle(page)
+            expect(page.locator("table", has_text="best policy").first).to_be_visible(timeout=30_000)
+            icon = urljoin(page.url, page.locator("link[rel*='icon']").first.get_attribute("href") or "")
+    finally:
+        page.remove_listener("request", record)
+    server = urlparse(url).netloc
+    outside = sorted({u for u in asked if urlparse(u).scheme in ("http", "https", "ws", "wss")} - {""})
+    outside = [u for u in outside if urlparse(u).netloc != server]
+    assert len(asked) > 10 and not outside, f"requests to outside hosts: {outside}"
+    assert urlparse(icon).netloc == server, f"the favicon is {icon}, not the server's"
 
 
 def test_the_study_reports_wide_tables_scroll_within_the_page(page, tmp_path):
