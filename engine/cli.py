@@ -466,16 +466,34 @@ def cmd_export(args: argparse.Namespace) -> int:
         store.experiment(args.experiment_id)  # an unknown id is an error before any folder is made
         if args.tensorboard.exists() and (not args.tensorboard.is_dir() or any(args.tensorboard.iterdir())):
             raise SpecError([("--tensorboard", f"{str(args.tensorboard)!r} is not an empty folder; give a new one")])
-        written = write_event_files(store, args.experiment_id, args.tensorboard)
+        with _written("--tensorboard", args.tensorboard):
+            written = write_event_files(store, args.experiment_id, args.tensorboard)
         print(f"{len(written)} runs written under {args.tensorboard}: tensorboard --logdir {args.tensorboard}")
         return 0
     text = exported_curriculum(store, args.experiment_id, args.seed).dumps(args.format)
     if args.out is None:
         sys.stdout.write(text)
     else:
-        args.out.write_text(text)
+        with _written("--out", args.out):
+            args.out.write_text(text)
         print(f"curriculum written to {args.out}", file=sys.stderr)
     return 0
+
+
+@contextlib.contextmanager
+def _written(option: str, path: Path):
+    """A file or folder the command writes at ``path``: one it cannot write is bad input naming ``option``."""
+    from engine.store.database import is_disk_full
+
+    try:
+        yield
+    except OSError as err:
+        if is_disk_full(err):
+            raise  # main says the disk is full
+        reason = err.strerror or type(err).__name__
+        raise SpecError(
+            [(option, f"{printable(str(path))!r} cannot be written ({reason}); give a path you can write to")]
+        ) from err
 
 
 # --- plan -------------------------------------------------------------------------------

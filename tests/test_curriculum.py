@@ -243,6 +243,20 @@ def test_tensorboard_export_reads_back_with_tensorboards_own_reader(experiment, 
     assert again.returncode == 2 and "is not an empty folder" in again.stderr
 
 
+def test_an_export_to_a_place_it_cannot_write_is_an_error_naming_the_option(experiment, tmp_path):
+    """A folder that cannot be made (a file stands where its parent should be) is bad input, not a traceback."""
+    (tmp_path / "a-file").write_text("not a folder")
+    for option in ("--tensorboard", "--out"):
+        target = tmp_path / "a-file" / "inside"
+        proc = run_cli("export", "1", option, str(target), store=experiment, check=False)
+        assert proc.returncode == 2, proc.stderr
+        assert proc.stderr.splitlines() == [
+            "error: the command line has 1 problem:",
+            f"  - {option}: '{target}' cannot be written (Not a directory); give a path you can write to",
+        ], proc.stderr
+        assert not target.exists()
+
+
 def store_keys(store: Store) -> list[str]:
     from engine.spec import ExperimentSpec
     from engine.spec.keys import grid_keys
