@@ -61,10 +61,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
         print(f"error: {disk_full(getattr(args, 'store', None) or default_store_dir())}", file=sys.stderr)
         return 2
-        print(
-            f"error: the store's database is damaged ({err}); copy what you need, or start a new store", file=sys.stderr
-        )
-        return 2
 
 
 @contextlib.contextmanager
