@@ -49,8 +49,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     except (sqlite3.DatabaseError, OSError) as err:
-        from engine.store.database import default_store_dir, disk_full, is_disk_full
+        from engine.store.database import default_store_dir, disk_full, is_disk_full, is_locked, locked
 
+        where = getattr(args, "store", None) or default_store_dir()
+        if is_locked(err):  # another process's write lock, held too long: busy, not damaged
+            print(f"error: {locked(where)}", file=sys.stderr)
+            return 2
+        if isinstance(err, sqlite3.OperationalError) and "readonly" in str(err):
+            print(f"error: the store {str(where)!r} is read-only, and this command writes to it", file=sys.stderr)
+            return 2
         if not is_disk_full(err):
             if isinstance(err, OSError):
                 raise

@@ -525,3 +525,68 @@ def test_a_version_4_store_gains_working_seconds_and_reads_its_old_progress_rows
         assert (row["paced_worked"], row["paced_steps"]) == (9.0, 250)
         s.set_progress(exp, "grid", 4, 4, 400, 400)  # no working seconds given: the stored ones stay
         assert s.progress(exp)[0]["worked"] == 12.5
+
+
+@pytest.fixture
+def read_only_store(tmp_path):
+    """A store with a finished (synthetic) experiment on a tmpfs that is then remounted read-only."""
+    import subprocess
+
+    from tests.fixtures.synthetic import add_synthetic_experiment
+
+    mount = tmp_path / "medium"
+    mount.mkdir()
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=16m", "tmpfs", str(mount)], capture_output=True)
+    if done.returncode != 0:  # only where a tmpfs cannot be mounted (not root, or no mount namespace)
+        pytest.skip(f"cannot mount a tmpfs here: {done.stderr.decode().strip()}")
+    try:
+        with Store(mount / "store") as s:
+            add_synthetic_experiment(s, 2, 2, seeds=(0, 1), name="read-only")
+        subprocess.run(["mount", "-o", "remount,ro", str(mount)], check=True, capture_output=True)
+        yield mount / "store"
+    finally:
+        subprocess.run(["umount", "-l", str(mount)], check=False)
+
+
+def test_a_store_on_a_read_only_medium_is_read_as_it_is_and_refused_for_writing(read_only_store):
+    from tests.conftest import run_cli
+
+    before = {p.name: p.read_bytes() for p in read_only_store.iterdir() if p.is_file()}
+    with Store(read_only_store, create=False) as s:
+        assert s.read_only and [e["name"] for e in s.experiments()] == ["[synthetic] read-only"]
+        assert s.runs(s.experiments()[0]["id"]), "its runs are read"
+    listed = run_cli("list", "--store", str(read_only_store))
+    assert "read-only" in listed.stdout
+    shown = run_cli("show", "1", "--store", str(read_only_store))
+    assert "[synthetic] read-only" in shown.stdout
+    with pytest.raises(StoreError, match="is on a read-only file system: this command writes to its store"):
+        Store(read_only_store)
+    after = {p.name: p.read_bytes() for p in read_only_store.iterdir() if p.is_file()}
+    assert after == before, "reading it left every file as it was"
+
+
+def test_a_write_lock_held_past_the_wait_is_busy_not_damaged(tmp_path, monkeypatch, capsys):
+    """Another process holding the write lock longer than a write waits: the store is busy, and ``engine run``
+    says so in one line (it had said the database was damaged), leaving the store as it was."""
+    from engine.cli import main
+    from engine.store import database
+    from tests.conftest import TINY_SPEC, write_spec
+
+    with Store(tmp_path / "s") as s:
+        s.create_experiment({"name": "x"}, "h")
+    holder = sqlite3.connect(tmp_path / "s" / "store.db", isolation_level=None)
+    holder.execute("BEGIN IMMEDIATE")  # another process's write, not finished
+    monkeypatch.setattr(database, "LOCK_SECONDS", 0.2)
+    try:
+        with Store(tmp_path / "s") as s, pytest.raises(sqlite3.OperationalError) as raised:
+            s.set_status(1, "running")
+        assert database.is_locked(raised.value)
+        code = main(["run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(tmp_path / "s"), "--workers", "1"])
+    finally:
+        holder.execute("ROLLBACK")
+        holder.close()
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith(f"error: the store '{tmp_path / 's'}' is busy"), err
+    assert "nothing is damaged" in err and "damaged (" not in err and "Traceback" not in err
+    with Store(tmp_path / "s") as s:
+        assert [e["status"] for e in s.experiments()] == ["queued"], "nothing was written while it was held"

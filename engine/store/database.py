@@ -33,7 +33,16 @@ from engine.store.live import LiveRows
 from engine.store.results import Results
 from engine.store.schema import MIGRATIONS, SCHEMA, SCHEMA_VERSION
 
-__all__ = ["Store", "default_store_dir", "disk_full", "is_disk_full"]
+__all__ = [
+    "LOCK_SECONDS",
+    "Store",
+    "default_store_dir",
+    "disk_full",
+    "is_disk_full",
+    "is_locked",
+    "locked",
+    "read_only_medium",
+]
 
 
 def default_store_dir() -> Path:
@@ -73,21 +82,42 @@ class Store(Experiments, Leases, LiveRows, Blobs, Results):
                 f"{str(self.path)!r} is empty (0 bytes): not a Currigraph store (or one still being created); "
                 "a reader leaves it as it is"
             )
+        self.read_only = read_only_medium(self.root)
+        """The store is on a read-only medium: it is read as it is (``create=False``), and nothing can write it."""
+        if create and self.read_only:
+            raise StoreError(
+                f"store {str(self.root)!r} is on a read-only file system: this command writes to its store, so give "
+                "one it can write (engine list, show and check read a read-only store as it is)"
+            )
         try:
             self.root.mkdir(parents=True, exist_ok=True)
         except OSError as err:
             raise StoreError(f"cannot make the store folder {str(self.root)!r}: {err.strerror or err}") from err
         self.models_dir = self.root / "models"
         try:
-            self._db = sqlite3.connect(self.path, timeout=60, isolation_level=None, check_same_thread=False)
-            self._db.row_factory = sqlite3.Row
-            _until_unlocked(lambda: self._db.execute("PRAGMA journal_mode=WAL"))
-            self._db.execute("PRAGMA synchronous=NORMAL")
-            self._db.execute("PRAGMA foreign_keys=ON")
-            _until_unlocked(self._migrate)
+            if self.read_only:  # nobody can be writing it: no lock to take and no WAL to switch on (both write)
+                self._db = sqlite3.connect(
+                    f"{self.path.resolve().as_uri()}?immutable=1",
+                    uri=True,
+                    isolation_level=None,
+                    check_same_thread=False,
+                )
+                self._db.row_factory = sqlite3.Row
+                self._read_only_version()
+            else:
+                self._db = sqlite3.connect(
+                    self.path, timeout=LOCK_SECONDS, isolation_level=None, check_same_thread=False
+                )
+                self._db.row_factory = sqlite3.Row
+                _until_unlocked(lambda: self._db.execute("PRAGMA journal_mode=WAL"))
+                self._db.execute("PRAGMA synchronous=NORMAL")
+                self._db.execute("PRAGMA foreign_keys=ON")
+                _until_unlocked(self._migrate)
         except sqlite3.DatabaseError as err:
             if is_disk_full(err):
                 raise disk_full(self.root) from err
+            if is_locked(err):
+                raise locked(self.root) from err
             raise StoreError(f"{str(self.path)!r} is not a Currigraph store ({err}); point --store elsewhere") from err
         if create:  # a reader never writes; ``engine check`` reports a models folder gone wrong
             if self.models_dir.exists() and not self.models_dir.is_dir():
@@ -133,6 +163,16 @@ class Store(Experiments, Leases, LiveRows, Blobs, Results):
             raise
         self._db.execute("COMMIT")
 
+    def _read_only_version(self) -> None:
+        """A read-only store is read only at this version: one that needs a migration cannot have it."""
+        version = self._db.execute("PRAGMA user_version").fetchone()[0]
+        if version != SCHEMA_VERSION:
+            raise StoreError(
+                f"store {self.path} has schema version {version} and is on a read-only file system; this Currigraph "
+                f"reads version {SCHEMA_VERSION}, and cannot upgrade a store it cannot write: copy it to a writable "
+                "folder and point --store there"
+            )
+
     def _migrate(self) -> None:
         version = self._db.execute("PRAGMA user_version").fetchone()[0]
         if version > SCHEMA_VERSION:
@@ -152,6 +192,33 @@ class Store(Experiments, Leases, LiveRows, Blobs, Results):
                 for step in range(db.execute("PRAGMA user_version").fetchone()[0], SCHEMA_VERSION):
                     MIGRATIONS[step](db)
                 db.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
+
+
+LOCK_SECONDS = 60.0
+"""How long a write waits for another process's write lock before it gives up (``locked``)."""
+
+
+def read_only_medium(root: Path) -> bool:
+    """Whether ``root`` (or, before it exists, its nearest existing parent) is on a read-only file system."""
+    for folder in (root, *root.parents):
+        try:
+            return bool(os.statvfs(folder).f_flag & os.ST_RDONLY)
+        except OSError:
+            continue
+    return False
+
+
+def is_locked(err: BaseException) -> bool:
+    """Whether ``err`` is SQLite's "database is locked": another process held the write lock past ``LOCK_SECONDS``."""
+    return isinstance(err, sqlite3.OperationalError) and "locked" in str(err)
+
+
+def locked(root: str | Path) -> StoreError:
+    """The error for a store whose write lock another process held past ``LOCK_SECONDS``: busy, not damaged."""
+    return StoreError(
+        f"the store {str(root)!r} is busy: another process has held its write lock for over {LOCK_SECONDS:g} s "
+        "(a long write, or a process stopped while writing); nothing is damaged: run again once it is done"
+    )
 
 
 def is_disk_full(err: BaseException) -> bool:
@@ -178,14 +245,14 @@ def disk_full(root: str | Path) -> DiskFull:
     return DiskFull(f"the disk holding {str(root)!r} is full ({free}); free space and run again to resume")
 
 
-def _until_unlocked(step: Callable[[], object], seconds: float = 60.0) -> None:
+def _until_unlocked(step: Callable[[], object], seconds: float | None = None) -> None:
     """Run ``step``, again while another process holds the lock it needs (up to ``seconds``).
 
     Two processes opening a new store together both switch it to WAL and create its
     tables; SQLite answers such a switch with "database is locked" at once, without waiting
     out the busy timeout, so the second one retries here.
     """
-    deadline = time.monotonic() + seconds
+    deadline = time.monotonic() + (LOCK_SECONDS if seconds is None else seconds)
     while True:
         try:
             step()
