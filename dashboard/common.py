@@ -24,7 +24,7 @@ import streamlit as st
 
 from dashboard.formatting import plain
 from dashboard.plots import config, fitted
-from engine.errors import CorruptRow
+from engine.errors import CorruptRow, SpecError
 from engine.reports.experiment import experiment_overview, experiment_report
 from engine.running.lifecycle import shown_status
 from engine.store import Store, default_store_dir
@@ -46,6 +46,7 @@ __all__ = [
     "require_router",
     "routed",
     "set_query",
+    "spec_refused",
 ]
 
 T = TypeVar("T")
@@ -242,6 +243,16 @@ def report_in_view() -> tuple[int, dict]:
         st.error(f"Experiment {experiment_id} cannot be shown: {err}", icon=":material/error:")
         st.stop()
         raise  # st.stop raises; this keeps type checkers sure the function returns only a report
+    except SpecError as err:  # e.g. a custom environment whose module this server cannot import
+        spec_refused(err)
+        st.stop()
+        raise
+
+
+def spec_refused(err: SpecError) -> None:
+    """Say that an experiment's stored spec no longer parses here, and why, as its issues (no stack, no paths)."""
+    st.error(f"This experiment's stored spec no longer parses ({len(err.issues)} problems):", icon=":material/error:")
+    st.code(str(err), language=None, wrap_lines=True)
 
 
 COPY_JS = """

@@ -11,7 +11,7 @@ import re
 import streamlit as st
 
 from dashboard.access import READ_ONLY_HELP, can_edit, refusals_shown, viewer_note
-from dashboard.common import copy_link, get_store, pick_experiment, require_router
+from dashboard.common import copy_link, get_store, pick_experiment, require_router, spec_refused
 from dashboard.formatting import format_compact, format_duration, plain
 from dashboard.launching import cancel, resume, serve_queue
 from dashboard.live import show_live_curves
@@ -56,10 +56,7 @@ def show_live(experiment_id: int, first_status: str) -> None:
     try:
         spec = ExperimentSpec.parse(exp["spec"])
     except SpecError as err:
-        st.error(
-            f"This experiment's stored spec no longer parses ({len(err.issues)} problems):", icon=":material/error:"
-        )
-        st.code(str(err), language=None)
+        spec_refused(err)
         return
     progress = store.progress(experiment_id)
     grid_tasks = store.tasks(experiment_id, "grid")

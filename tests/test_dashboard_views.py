@@ -969,3 +969,25 @@ def test_curves_show_the_jobs_still_training_beside_the_stored_runs(monkeypatch,
     assert line["x"] == [100, 250] and line["y"] == [-5.0, -2.5]
     assert "vanilla" in line["name"]
     figure(at, "curves_chart")  # the stored runs' chart is still there
+
+
+@pytest.mark.parametrize("page", ["pages/report.py", "pages/curves.py", "pages/graph.py", "pages/ordering.py"])
+def test_an_experiment_whose_spec_this_server_cannot_parse_is_a_message_not_a_stack(monkeypatch, tmp_path, page):
+    """A custom environment's module that only the worker could import (here: no such module at all) makes the
+    stored spec unparsable on the dashboard's server: each page says so with the spec's issues, as Runs does."""
+    spec = {
+        "name": "an environment this server cannot import",
+        "environment": {
+            "gym_id": "currigraph_no_such_pkg:Corridor-v0",
+            "parameters": {"length": {"low": 1.0, "high": 10.0, "default": 5.0}},
+        },
+        "parameters": {"length": [2.0, 4.0]},
+        "seeds": [0],
+    }
+    with Store(tmp_path / "store") as store:
+        store.set_status(store.create_experiment(spec, "unparsable"), "failed", error="it could not be imported")
+    at = open_page(monkeypatch, tmp_path / "store", page)
+    assert [e.value for e in at.error] == ["This experiment's stored spec no longer parses (1 problems):"]
+    (shown,) = [c.value for c in at.code]
+    assert "environment.gym_id" in shown and "No module named 'currigraph_no_such_pkg'" in shown
+    assert "Traceback" not in shown and 'File "' not in shown
