@@ -280,21 +280,19 @@ def test_a_page_asks_nothing_of_any_host_but_its_server(page, tmp_path):
     from urllib.parse import urljoin, urlparse
 
     asked: list[str] = []
-
-    def record(request) -> None:
-        asked.append(request.url)
-
-    page.on("request", record)
+    context = page.context.browser.new_context(viewport={"width": 1400, "height": 1100})  # no earlier test's tabs
     try:
+        fresh = context.new_page()
+        fresh.on("request", lambda request: asked.append(request.url))
         with streamlit_server(ROOT / "app.py", tmp_path / "store", env={"CURRIGRAPH_NO_WORKER": "1"}) as url:
-            page.goto(f"{url}/study")
-            wait_until_idle(page)
-            expect(page.locator("table", has_text="best policy").first).to_be_visible(timeout=30_000)
-            icon = urljoin(page.url, page.locator("link[rel*='icon']").first.get_attribute("href") or "")
+            fresh.goto(f"{url}/study")
+            wait_until_idle(fresh)
+            expect(fresh.locator("table", has_text="best policy").first).to_be_visible(timeout=30_000)
+            icon = urljoin(fresh.url, fresh.locator("link[rel*='icon']").first.get_attribute("href") or "")
     finally:
-        page.remove_listener("request", record)
+        context.close()
     server = urlparse(url).netloc
-    outside = sorted({u for u in asked if urlparse(u).scheme in ("http", "https", "ws", "wss")} - {""})
+    outside = sorted({u for u in asked if urlparse(u).scheme in ("http", "https", "ws", "wss")})
     outside = [u for u in outside if urlparse(u).netloc != server]
     assert len(asked) > 10 and not outside, f"requests to outside hosts: {outside}"
     assert urlparse(icon).netloc == server, f"the favicon is {icon}, not the server's"
