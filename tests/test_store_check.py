@@ -50,6 +50,12 @@ def models_folder_a_file(root) -> None:
     (root / "models").write_text("not a folder")
 
 
+def models_folder_a_link_out_of_the_store(root) -> None:
+    """models/ moved next to the store and linked back: its files would be written and read outside the store."""
+    shutil.move(root / "models", root.parent / "elsewhere")
+    (root / "models").symlink_to(root.parent / "elsewhere", target_is_directory=True)
+
+
 def grid_model_a_folder(root) -> None:
     path = first_model(root, "grid")
     path.unlink()
@@ -67,6 +73,7 @@ def run_model_gone(root) -> None:
 
 FILE_DAMAGE = {  # name: (damage, what check names, whether --repair recomputes it)
     "models/ replaced by a file": (models_folder_a_file, "models: is not a folder", False),
+    "models/ a link out of the store": (models_folder_a_link_out_of_the_store, "models: is a symbolic link to", False),
     "a grid model replaced by a folder": (grid_model_a_folder, "is not a regular file", False),
     "a grid model's bytes changed": (grid_model_changed, "SHA-256 differs", True),
     "a run's model file deleted": (run_model_gone, "cannot be read", True),
@@ -199,6 +206,22 @@ def test_a_folder_in_a_model_files_place_stops_a_run_before_it_drops_anything(fi
     models, _ = damaged_copy(finished_store, tmp_path / "b", "models/ replaced by a file")
     proc = run_cli("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(models), check=False)
     assert proc.returncode == 2 and "is not a folder" in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+
+
+def test_a_models_folder_linked_out_of_the_store_stops_a_run_before_it_writes_anything(finished_store, tmp_path):
+    root, _ = damaged_copy(finished_store, tmp_path, "models/ a link out of the store")
+    elsewhere = sorted(p.name for p in (tmp_path / "elsewhere").iterdir())
+    before = counts(root)
+    proc = run_cli("run", str(write_spec(tmp_path, {**TINY_SPEC, "seeds": [7]})), "--store", str(root), check=False)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    assert f"is a symbolic link to '{tmp_path / 'elsewhere'}', outside the store" in proc.stderr, proc.stderr
+    assert sorted(p.name for p in (tmp_path / "elsewhere").iterdir()) == elsewhere, "nothing was written there"
+    assert counts(root) == before
+    inside = tmp_path / "inside"
+    shutil.copytree(finished_store, inside)
+    shutil.move(inside / "models", inside / "kept")
+    (inside / "models").symlink_to(inside / "kept", target_is_directory=True)
+    assert run_cli("check", "--store", str(inside)).returncode == 0, "a link within the store is the store's own"
 
 
 if __name__ == "__main__":

@@ -34,6 +34,19 @@ class Blobs:
     _db: sqlite3.Connection
     _tx: Callable[[], AbstractContextManager[sqlite3.Connection]]
 
+    def models_folder_problem(self) -> str | None:
+        """Why the models folder cannot hold this store's model files (None: it can): a file in its place, or a
+        symbolic link that leads out of the store, so that its model files would be written and read elsewhere."""
+        folder = self.models_dir
+        if folder.is_symlink() and not folder.resolve().is_relative_to(self.root.resolve()):
+            return (
+                f"is a symbolic link to {str(folder.resolve())!r}, outside the store, where its model files would be "
+                "written; replace it with a folder of the store's own"
+            )
+        if folder.exists() and not folder.is_dir():
+            return "is not a folder (a file is in its place); move it away"
+        return None
+
     # --- grid trainings and evaluations -----------------------------------------------
 
     def model_path(self, key: str) -> Path:

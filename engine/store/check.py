@@ -265,8 +265,8 @@ def check_store(store: Store, repair: bool = False) -> Report:
         )
     for table, rowid, parent, _ in store._db.execute("PRAGMA foreign_key_check"):
         report.problems.append(Problem(f"{table} row {rowid}", f"refers to a missing {parent} row", False))
-    if store.models_dir.exists() and not store.models_dir.is_dir():
-        report.problems.append(Problem("models", "is not a folder (a file is in its place); move it away", False))
+    if problem := store.models_folder_problem():
+        report.problems.append(Problem("models", problem, False))
         return report
     rows = [
         *_experiment_problems(store, None),
@@ -294,8 +294,8 @@ def drop_damaged(store: Store, experiment_id: int, training_keys: Iterable[str])
     """
     from engine.errors import StoreError
 
-    if store.models_dir.exists() and not store.models_dir.is_dir():
-        raise StoreError(f"{str(store.models_dir)!r} is not a folder (a file is in its place); move it away")
+    if problem := store.models_folder_problem():
+        raise StoreError(f"{str(store.models_dir)!r} {problem}")
     keys = list(training_keys)
     found = [
         *_experiment_problems(store, [experiment_id]),

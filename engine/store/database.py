@@ -120,10 +120,10 @@ class Store(Experiments, Leases, LiveRows, Blobs, Results):
                 raise locked(self.root) from err
             raise StoreError(f"{str(self.path)!r} is not a Currigraph store ({err}); point --store elsewhere") from err
         if create:  # a reader never writes; ``engine check`` reports a models folder gone wrong
-            if self.models_dir.exists() and not self.models_dir.is_dir():
+            if problem := self.models_folder_problem():
                 raise StoreError(
-                    f"{str(self.models_dir)!r} is not a folder (a file is in its place), so no model can be stored; "
-                    "move it away and run again (engine check lists what else is wrong)"
+                    f"{str(self.models_dir)!r} {problem}; no model is stored until then "
+                    "(engine check lists what else is wrong)"
                 )
             self.models_dir.mkdir(exist_ok=True)
             self._keep_reserve()
