@@ -9,25 +9,18 @@ to the numbers of an undisturbed run, and ``engine check`` finds the store sound
 from __future__ import annotations
 
 import os
-import subprocess
 
 import pytest
 
 from engine.store import Store
 from tests.conftest import TINY_SPEC, run_cli, write_spec
+from tests.fixtures.mounts import tmpfs
 
 
 @pytest.fixture
 def small_disk(tmp_path):
-    mount = tmp_path / "disk"
-    mount.mkdir()
-    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=8m", "tmpfs", str(mount)], capture_output=True)
-    if done.returncode != 0:  # only where a tmpfs cannot be mounted (not root, or no mount namespace)
-        pytest.skip(f"cannot mount a tmpfs here: {done.stderr.decode().strip()}")
-    try:
+    with tmpfs(tmp_path / "disk", "8m") as mount:
         yield mount
-    finally:
-        subprocess.run(["umount", "-l", str(mount)], check=False)
 
 
 def fill(mount, leave_kb: int):

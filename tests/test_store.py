@@ -532,20 +532,14 @@ def read_only_store(tmp_path):
     """A store with a finished (synthetic) experiment on a tmpfs that is then remounted read-only."""
     import subprocess
 
+    from tests.fixtures.mounts import tmpfs
     from tests.fixtures.synthetic import add_synthetic_experiment
 
-    mount = tmp_path / "medium"
-    mount.mkdir()
-    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=16m", "tmpfs", str(mount)], capture_output=True)
-    if done.returncode != 0:  # only where a tmpfs cannot be mounted (not root, or no mount namespace)
-        pytest.skip(f"cannot mount a tmpfs here: {done.stderr.decode().strip()}")
-    try:
+    with tmpfs(tmp_path / "medium", "16m") as mount:
         with Store(mount / "store") as s:
             add_synthetic_experiment(s, 2, 2, seeds=(0, 1), name="read-only")
         subprocess.run(["mount", "-o", "remount,ro", str(mount)], check=True, capture_output=True)
         yield mount / "store"
-    finally:
-        subprocess.run(["umount", "-l", str(mount)], check=False)
 
 
 def test_a_store_on_a_read_only_medium_is_read_as_it_is_and_refused_for_writing(read_only_store):
