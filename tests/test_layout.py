@@ -102,7 +102,7 @@ def test_product_modules_import_only_names_their_source_exports():
 
 def test_every_name_in_all_exists():
     for path in LIBRARY:
-        module = ".".join(path.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__")
+        module = module_name(path)
         target = importlib.import_module(module)
         missing = [n for n in getattr(target, "__all__", []) if not hasattr(target, n)]
         assert not missing, f"{module}.__all__ names {missing}, which it does not define"
@@ -154,9 +154,11 @@ def circles(modules: dict[str, Path]) -> list[str]:
     graph.add_nodes_from(modules)
     for name, path in modules.items():
         graph.add_edges_from((name, t) for t, _ in engine_imports(path, modules) if t != name and t in modules)
-    return sorted(
-        " -> ".join([*c, c[0]]) for c in (c[c.index(min(c)) :] + c[: c.index(min(c))] for c in nx.simple_cycles(graph))
-    )
+    found = []
+    for cycle in nx.simple_cycles(graph):
+        start = cycle.index(min(cycle))  # each circle written from its first module, so that the message is stable
+        found.append(" -> ".join([*cycle[start:], *cycle[:start], cycle[start]]))
+    return sorted(found)
 
 
 def test_engine_imports_only_go_down_to_the_layers_each_may_import():
