@@ -211,14 +211,29 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from engine.running.pipeline import preflight, run_experiment
+    from engine.running.executors import make_executor
     from engine.spec.model import ExperimentSpec
-    from engine.store.database import Store
 
     if args.workers is not None and args.workers < 1:
         raise SpecError([("--workers", f"{args.workers} is not allowed; it must be at least 1")])
     spec = ExperimentSpec.from_file(args.spec)
-    preflight(spec)
+    executor = make_executor(args.workers, args.executor or spec.executor, args.address or spec.ray_address)
+    try:
+        return _run(args, spec, executor)
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: its pool stops now, mid-job
+        executor.abort()
+        raise
+    finally:
+        executor.close()
+
+
+def _run(args: argparse.Namespace, spec, executor) -> int:
+    """``cmd_run`` on its executor: the check, then the stored experiment's run."""
+    from engine.running.executors import Cancelled
+    from engine.running.pipeline import preflight, run_experiment
+    from engine.store.database import Store
+
+    preflight(spec, executor)
     store = Store(args.store)
     experiment_id, created, was = lifecycle.start_run(store, spec.to_dict(), spec.spec_hash, os.getpid())
     args.started_experiment = experiment_id  # from here an interrupt leaves a cancelled experiment to resume
@@ -226,19 +241,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"experiment {experiment_id}: {spec.name} ({spec.n_combinations} combinations, {len(spec.seeds)} seeds)")
     else:
         print(f"experiment {experiment_id}: resuming {spec.name} (was {was})")
-    from engine.running.executors import Cancelled
-
     with ProgressBars() as bars:
         try:
-            summary = run_experiment(
-                spec,
-                store,
-                experiment_id,
-                workers=args.workers,
-                backend=args.executor,
-                address=args.address,
-                on_progress=bars.update,
-            )
+            summary = run_experiment(spec, store, experiment_id, executor=executor, on_progress=bars.update)
         except Cancelled:
             print(f"experiment {experiment_id} was cancelled", file=sys.stderr)
             return 130
@@ -554,7 +559,7 @@ def cmd_envs(args: argparse.Namespace) -> int:
 
 
 def cmd_worker(args: argparse.Namespace) -> int:
-    from engine.running.executors import Cancelled
+    from engine.running.executors import Cancelled, make_executor
     from engine.running.launcher import acquire_worker_lock
     from engine.running.pipeline import preflight, run_experiment
     from engine.spec.model import ExperimentSpec
@@ -569,8 +574,12 @@ def cmd_worker(args: argparse.Namespace) -> int:
 
     def run_one(experiment_id: int) -> None:
         spec = ExperimentSpec.parse(store.experiment(experiment_id)["spec"])
-        preflight(spec)
-        run_experiment(spec, store, experiment_id, workers=args.workers, backend=args.executor, address=args.address)
+        executor = make_executor(args.workers, args.executor or spec.executor, args.address or spec.ray_address)
+        try:
+            preflight(spec, executor)
+            run_experiment(spec, store, experiment_id, executor=executor)
+        finally:
+            executor.close()
 
     return lifecycle.serve(
         store, run_one, once=args.once, idle_exit=args.idle_exit, poll=args.poll, cancelled=Cancelled

@@ -62,6 +62,9 @@ class SpecError(CurrigraphError, ValueError):
         noun = "problem" if len(self.issues) == 1 else "problems"
         super().__init__(f"{subject} has {len(self.issues)} {noun}:\n" + "\n".join(lines))
 
+    def __reduce__(self):  # raised in a pool or Ray worker, it crosses to the head whole
+        return type(self), (self.issues, self.subject)
+
 
 class ParameterError(CurrigraphError, ValueError):
     """An environment parameter is unknown or its value is out of range."""
@@ -71,6 +74,9 @@ class ParameterError(CurrigraphError, ValueError):
         self.value = value
         self.allowed = allowed
         super().__init__(f"parameter {parameter!r}: value {value!r} is not allowed; {allowed}")
+
+    def __reduce__(self):
+        return type(self), (self.parameter, self.value, self.allowed)
 
 
 class PlanningError(CurrigraphError, ValueError):
@@ -94,6 +100,9 @@ class MissingEvaluation(PlanningError):
             f"model trained on {trained_on} evaluated on {evaluated_on} (and on {trained_on} itself)"
         )
 
+    def __reduce__(self):
+        return type(self), (self.trained_on, self.evaluated_on)
+
 
 class NoPath(PlanningError):
     """No path joins the start and the target in the curriculum graph."""
@@ -115,5 +124,8 @@ class CorruptModel(StoreError):
     """A stored training's model file is missing or is not the file the store wrote."""
 
     def __init__(self, key: str, why: str):
-        self.key = key
+        self.key, self.why = key, why
         super().__init__(f"training {key}: {why}; it will be trained again")
+
+    def __reduce__(self):
+        return type(self), (self.key, self.why)

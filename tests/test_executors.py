@@ -283,3 +283,74 @@ def test_reports_without_a_listener_cost_nothing_and_a_later_run_hears_only_its_
     heard = []
     list(executor.run(square, [3], on_report=lambda i, p: heard.append(p)))
     assert heard == [], "no report of the earlier run reached this one"
+
+
+def test_a_pooled_run_loads_torch_in_its_pool_only_and_refuses_bad_settings_from_there(tmp_path):
+    """The head of ``engine run --workers 2`` checks the spec (preflight) and runs every stage without
+    importing torch or SB3: its pool processes, forked from a fork server that loaded them once, do
+    the work. A preflight refusal raised in the pool still reaches the user as the head's one line."""
+    import subprocess
+    import sys
+
+    import yaml
+
+    from tests.conftest import ROOT, TINY_SPEC
+
+    spec = {
+        **TINY_SPEC,
+        "parameters": {"g": [10.0, 14.0]},
+        "seeds": [0],
+        "domain_randomization": False,
+        "evaluation": {"episodes": 1, "seed": 100},
+    }
+    bad = {**spec, "hyperparameters": {**spec["hyperparameters"], "n_steps": 1, "batch_size": 1}}  # SB3 refuses it
+    for name, content in (("spec.yaml", spec), ("bad.yaml", bad)):
+        (tmp_path / name).write_text(yaml.safe_dump(content))
+    script = (
+        "import sys\n"
+        "from engine.cli import main\n"
+        "rc = main([sys.argv[1], sys.argv[2], '--store', sys.argv[3], '--workers', '2'])\n"
+        "print('exit', rc, 'torch' in sys.modules, 'stable_baselines3' in sys.modules)\n"
+    )
+
+    def head(spec_file: str) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [sys.executable, "-c", script, "run", str(tmp_path / spec_file), str(tmp_path / "store")],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            timeout=300,
+        )
+
+    done = head("spec.yaml")
+    assert done.stdout.strip().splitlines()[-1] == "exit 0 False False", done.stdout + done.stderr
+    refused = head("bad.yaml")
+    assert "exit 2 False False" in refused.stdout, refused.stdout + refused.stderr
+    assert "hyperparameters: PPO refused these settings: `batch_size` must be greater than 1" in refused.stderr
+    assert "Traceback" not in refused.stderr
+
+
+@pytest.mark.parametrize(
+    "error",
+    [
+        "SpecError([('hyperparameters', 'PPO refused these settings: x')])",
+        "SpecError([('--seed', 'not one of 0, 1')], subject='the command line')",
+        "SpecError([('', 'experiment 3 is running elsewhere')], subject=None)",
+        "ParameterError('g', 99.0, 'allowed: 0 < g <= 20')",
+        "MissingEvaluation({'g': 10.0}, {'g': 14.0})",
+        "CorruptModel('abc123', 'its zip is truncated')",
+        "Unsupported('hyperparameters.use_sde', 'gSDE is not implemented')",
+        "NoPath('no path from the start to the target')",
+    ],
+)
+def test_an_error_raised_in_a_worker_reaches_the_head_whole(error):
+    """A job's error crosses to the head pickled (a pool process, a Ray task): the same type, message and fields."""
+    import pickle
+
+    from engine.errors import CorruptModel, MissingEvaluation, NoPath, ParameterError, SpecError  # noqa: F401
+    from engine.spec.ppo import Unsupported  # noqa: F401
+
+    raised = eval(error)
+    back = pickle.loads(pickle.dumps(raised))
+    assert type(back) is type(raised) and str(back) == str(raised) and str(back)
+    assert vars(back) == vars(raised)

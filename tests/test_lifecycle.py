@@ -140,9 +140,9 @@ def test_a_sigterm_before_any_experiment_is_stored_says_there_is_nothing_to_resu
         "import engine.running.pipeline as pipeline\n"
         "from engine.cli import main\n"
         "real = pipeline.preflight\n"
-        "def preflight(spec):\n"
+        "def preflight(spec, *args):\n"
         "    os.kill(os.getpid(), signal.SIGTERM)  # its handler runs at the next bytecode, in here\n"
-        "    return real(spec)\n"
+        "    return real(spec, *args)\n"
         "pipeline.preflight = preflight\n"
         f"sys.exit(main(['run', {str(path)!r}, '--store', {str(store)!r}]))\n"
     )

@@ -133,22 +133,54 @@ def _init_worker(parent: int | None = None, reports: Any = None) -> None:
     set_single_thread()
 
 
-def die_with_parent(parent: int) -> None:
-    """Ask Linux to SIGKILL this process when its parent dies (``PR_SET_PDEATHSIG``); exit if it died already.
+def die_with_parent(head: int) -> None:
+    """End this process as soon as the head dies; exit now if it died already.
 
     A ``kill -9`` of the head cannot run any cleanup of its own, so without this its pool
-    processes would keep training, and holding hundreds of MB each, for nobody.
+    processes would keep training, and holding hundreds of MB each, for nobody. A pool
+    process's parent is the pool's fork server, which lives on while any of its processes
+    does, so each one watches the head itself: a thread that waits, at no cost, on the head's
+    pidfd. Linux also SIGKILLs it when its parent dies (``PR_SET_PDEATHSIG``).
     """
     import ctypes
     import signal as signals
+    import threading
 
     try:
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(1, int(signals.SIGKILL), 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
-    except (OSError, AttributeError):  # not Linux: the parent watch below is all there is
+    except (OSError, AttributeError):  # not Linux: the watch below is all there is
         pass
-    if os.getppid() != parent:
-        os._exit(1)  # the parent died before the request above was in place
+    try:
+        handle = os.pidfd_open(head)
+    except ProcessLookupError:
+        os._exit(1)  # the head died before the watch was in place
+    except (AttributeError, OSError):  # no pidfds here: poll the head instead
+        handle = None
+    threading.Thread(target=_watch, args=(head, handle), name="head-watch", daemon=True).start()
+
+
+def _watch(head: int, handle: int | None) -> None:
+    """Exit this process when the head exits (its pidfd turns readable, or it is no longer there)."""
+    import select
+    import time
+
+    if handle is not None:
+        select.select([handle], [], [])
+    else:
+        while _alive(head):
+            time.sleep(0.5)
+    os._exit(1)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, another user's
+        return True
+    return True
 
 
 def _bounded(
@@ -217,12 +249,23 @@ class SerialExecutor:
         pass
 
 
+def _pool_context() -> multiprocessing.context.BaseContext:
+    """Pool processes fork from one fork server that has loaded torch, SB3 and the environments
+    once (``engine.running.preload``), where each spawned one loaded them again; spawn where
+    the platform has no fork server."""
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return multiprocessing.get_context("spawn")
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload(["__main__", "engine.running.preload"])
+    return context
+
+
 class LocalExecutor:
-    """A pool of ``workers`` spawned processes, one torch thread each."""
+    """A pool of ``workers`` processes, forked from a loaded fork server, one torch thread each."""
 
     def __init__(self, workers: int) -> None:
         self.workers = workers
-        context = multiprocessing.get_context("spawn")
+        context = _pool_context()
         self._reports = context.Queue()  # the pool processes' ``report`` calls, drained by the head
         self._pool = ProcessPoolExecutor(
             max_workers=workers,

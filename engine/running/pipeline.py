@@ -19,7 +19,7 @@ import sqlite3
 
 from engine.errors import SpecError
 from engine.method import planning
-from engine.running.executors import Cancelled, Executor, make_executor
+from engine.running.executors import Cancelled, Executor, LocalExecutor, make_executor
 from engine.running.stages import compare, curriculum, evaluate, grid, plan, vanilla
 from engine.running.stages.grid import training_reward
 from engine.running.stages.state import Progress, ProgressCallback, StageRun
@@ -42,8 +42,11 @@ STAGES = ("grid", "evaluate", "plan", "curriculum", "vanilla", "compare")
 """The pipeline's stages, in the order they run; progress rows are keyed by these names."""
 
 
-def preflight(spec: ExperimentSpec) -> None:
+def preflight(spec: ExperimentSpec, executor: Executor | None = None) -> None:
     """Build every combination's environment and one agent before anything is stored.
+
+    Given a local pool, the check runs in one of its processes, which load torch and SB3 for
+    the jobs anyway; the head then never loads them. Elsewhere it runs here.
 
     Raises
     ------
@@ -51,6 +54,12 @@ def preflight(spec: ExperimentSpec) -> None:
         Naming ``hyperparameters`` (or ``parameters``) when stable-baselines3 or the
         environment refuses the settings.
     """
+    if isinstance(executor, LocalExecutor):
+        from engine.training.jobs import Task
+
+        for _ in executor.run(Task("engine.running.pipeline", "preflight"), [spec]):
+            pass
+        return
     from engine.spec.keys import environment_label
     from engine.training.sb3 import check_can_build, check_environments
 

@@ -24,6 +24,9 @@ class Unsupported(CurrigraphError):
         super().__init__(f"{field}: {message}")
         self.field, self.reason = field, message
 
+    def __reduce__(self):
+        return type(self), (self.field, self.reason)
+
 
 @dataclass(frozen=True)
 class PPOSettings:

@@ -35,7 +35,7 @@ from engine.envs import get_family
 from engine.spec.ppo import PPOSettings, Unsupported
 from engine.training.batched_agents import BatchedAgents, agent_state_dict, load_state_dict, policy_state
 from engine.training.batched_envs import LoopBatchEnv, make_batch_env
-from engine.training.jobs import CurriculumJob, RunResult, TrainJob
+from engine.training.jobs import MAX_BATCH, CurriculumJob, RunResult, TrainJob
 from engine.training.reporting import report_steps
 from engine.training.sb3 import build_model, make_vec_env, model_bytes
 
@@ -56,9 +56,6 @@ __all__ = [
     "train_runs",
     "train_schedules",
 ]
-
-MAX_BATCH = 128
-"""The most agents the pipeline puts in one batch (memory grows with the batch)."""
 
 
 # --- training -----------------------------------------------------------------------------

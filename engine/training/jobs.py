@@ -7,6 +7,7 @@ them (``engine.running.stages``) and the trainers run them (``sb3``, ``batched``
 
 from __future__ import annotations
 
+import importlib
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -16,9 +17,27 @@ import numpy as np
 
 from engine.method.phases import phase_env_combinations, phase_over
 
-__all__ = ["Combination", "CurriculumJob", "EvalJob", "RunResult", "TrainJob"]
+__all__ = ["MAX_BATCH", "Combination", "CurriculumJob", "EvalJob", "RunResult", "Task", "TrainJob"]
 
 Combination = dict[str, float]
+
+MAX_BATCH = 128
+"""The most agents the pipeline puts in one batched job (memory grows with the batch: ``engine.training.batched``)."""
+
+
+@dataclass(frozen=True)
+class Task:
+    """A trainer's function named by its module and name, imported where the job runs.
+
+    The head hands these to its executor, so that torch, SB3 and the environments are loaded
+    in the worker processes only: a head that plans, stores and reports never imports them.
+    """
+
+    module: str
+    name: str
+
+    def __call__(self, payload: Any) -> Any:
+        return getattr(importlib.import_module(self.module), self.name)(payload)
 
 
 @dataclass(frozen=True)

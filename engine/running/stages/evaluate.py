@@ -61,8 +61,9 @@ def evaluate(st: StageRun, needed: dict[int, list[tuple[tuple, tuple]]]) -> None
 
 def run_evaluations(st: StageRun, missing: dict[tuple[int, tuple], list[tuple]]) -> Iterator[list[tuple]]:
     """Evaluate each model of ``missing`` on its combinations and store the rows; each job's rows as stored."""
-    from engine.training.evaluation import evaluate_job
-    from engine.training.jobs import EvalJob
+    from engine.training.jobs import EvalJob, Task
+
+    evaluate_job = Task("engine.training.evaluation", "evaluate_job")
 
     ev = st.spec.evaluation
     order = list(missing)

@@ -99,10 +99,11 @@ def train(st: StageRun, todo: list[tuple[int, tuple]], live: LiveSteps | None = 
 
     The jobs' step reports go to ``live``.
     """
-    from engine.training.sb3 import train_grid
+    from engine.training.jobs import Task
 
     jobs = [train_job(st, s, c) for s, c in todo]
-    groups, fn, payloads = st.batches(jobs, st.spec.resolved_trainer() == "batched", "train_jobs", train_grid)
+    single = Task("engine.training.sb3", "train_grid")
+    groups, fn, payloads = st.batches(jobs, st.spec.resolved_trainer() == "batched", "train_jobs", single)
 
     def started(i: int) -> None:
         tasks = [(todo[j][0], combo_key(st.combination(todo[j][1]))) for j in groups[i]]

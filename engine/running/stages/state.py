@@ -146,14 +146,15 @@ class StageRun:
 
         One job per payload for ``single`` (sb3), or, ``batched``, one batch per worker for
         ``engine.training.batched``'s function named ``batch`` (128 agents at most: ``batched.MAX_BATCH``),
-        split as evenly as the workers allow. Torch is imported only then.
+        split as evenly as the workers allow. The functions are named (``Task``): torch is imported where
+        they run, not here.
         """
         if not batched:
             return [[j] for j in range(len(jobs))], single, jobs
-        from engine.training import batched as module
+        from engine.training.jobs import MAX_BATCH, Task
 
-        groups = split_even(list(range(len(jobs))), self.executor.workers, module.MAX_BATCH)
-        return groups, getattr(module, batch), [[jobs[j] for j in g] for g in groups]
+        groups = split_even(list(range(len(jobs))), self.executor.workers, MAX_BATCH)
+        return groups, Task("engine.training.batched", batch), [[jobs[j] for j in g] for g in groups]
 
     def run_jobs(
         self,

@@ -132,8 +132,9 @@ def rescore(st: StageRun, plans: dict[int, planning.Plan]) -> None:
     CurrigraphError
         If such a run has no stored model to score.
     """
-    from engine.training.evaluation import evaluate_job
-    from engine.training.jobs import EvalJob
+    from engine.training.jobs import EvalJob, Task
+
+    evaluate_job = Task("engine.training.evaluation", "evaluate_job")
 
     runs = st.store.runs(st.id)
     stale = [k for k, r in runs.items() if (r.get("eval_episodes"), r.get("eval_seed")) != st.scored]
