@@ -114,6 +114,80 @@ def test_one_update_matches_sb3_ppo_train_on_the_same_buffer(case):
         torch.testing.assert_close(grads[name], p.grad, rtol=1e-3, atol=1e-6, msg=f"gradient of {name}")
 
 
+class SB3Streams(batched.Streams):
+    """The random numbers SB3 draws: an action as torch's ``Normal.rsample`` or ``Categorical.sample``
+    draws it, an epoch's order as ``np.random.permutation``; from generators seeded as the test seeds
+    SB3's global ones (the batched trainer's own set-up draws from the global ones meanwhile). Every
+    agent of the batch (here one, and its twin) gets the same draws."""
+
+    def __init__(self, seeds):
+        super().__init__(seeds)
+        self.torch = torch.Generator().manual_seed(123)
+        self.numpy = np.random.RandomState(456)
+
+    def gaussian(self, mean, std):
+        noise = torch.empty(mean.shape[1:]).normal_(generator=self.torch)  # Normal.rsample's eps
+        return mean + std * noise
+
+    def categorical(self, logits):
+        probs = torch.distributions.Categorical(logits=logits[0]).probs
+        return torch.multinomial(probs, 1, True, generator=self.torch).T.reshape(-1).expand(logits.shape[:2])
+
+    def orders(self, size):
+        return np.repeat(self.numpy.permutation(size)[None], len(self.rngs), 0)
+
+
+WHOLE_RUNS = {  # each passes a time-limit cut (the bootstrap) within its rollouts
+    "acrobot_continuous at the thesis target (Gaussian)": (
+        "acrobot_continuous",
+        {"torque_multiplier": 0.6, "link_mass": 1.3},
+        {},
+        2,
+        3,
+    ),
+    "pendulum (Gaussian)": ("pendulum", {"g": 14.0}, {"use_sde": False, "n_steps": 128, "batch_size": 64}, 2, 3),
+    "cartpole (categorical)": ("cartpole", {}, {"n_steps": 256, "batch_size": 64, "n_epochs": 3}, 2, 3),
+}
+
+
+@pytest.mark.parametrize("case", WHOLE_RUNS, ids=list(WHOLE_RUNS))
+def test_a_whole_run_reproduces_sb3_learn_when_both_draw_the_same_random_numbers(case):
+    """From SB3's initial weights and SB3's random numbers, ``train_schedules`` gives the weights of SB3's
+    own ``learn`` after several updates: the rollouts (sampling, clipping to the bounds, the bootstrap at
+    time-limit cuts, GAE), the minibatches, per-agent gradient clipping and Adam across updates are SB3's.
+    So the trainers part only in which random numbers they draw: the expected weights are SB3's."""
+    environment, combination, overrides, n_envs, updates = WHOLE_RUNS[case]
+    hp = {**get_family(environment).hyperparameters["PPO"], **overrides}
+    model = build_model("PPO", make_vec_env(environment, combination, n_envs, 3), hp, 3)
+    start = io.BytesIO()
+    model.save(start)
+    steps = updates * model.n_steps * n_envs
+    torch.manual_seed(123)
+    np.random.seed(456)
+    model.learn(total_timesteps=steps)
+
+    schedule = batched.Schedule(((combination,) * n_envs,), 3, steps)
+    (run,) = batched.train_schedules(
+        environment, [schedule], hp, n_envs, initial={0: start.getvalue()}, streams=SB3Streams
+    )
+    assert run.timesteps == steps
+    ours = PPO.load(io.BytesIO(run.model), device="cpu").policy.state_dict()
+    theirs = model.policy.state_dict()
+    moved = max(float((theirs[k] - batched.policy_state(start.getvalue())[k]).abs().max()) for k in theirs)
+    assert moved > 1e-3, "the weights must have moved for the comparison to mean anything"
+    for name, weight in theirs.items():
+        torch.testing.assert_close(ours[name], weight, rtol=1e-4, atol=1e-5, msg=name)
+
+
+def test_the_default_streams_draw_each_agents_numbers_from_its_own_seed():
+    """An agent's draws do not depend on the batch it is in: agent 7's are the same beside 3 as beside 9."""
+    a, b = batched.Streams([3, 7]), batched.Streams([9, 7, 11])
+    mean, std = torch.zeros(3, 4, 2), torch.ones(3, 1, 2)
+    assert torch.equal(a.gaussian(mean[:2], std[:2])[1], b.gaussian(mean, std)[1])
+    assert np.array_equal(a.orders(10)[1], b.orders(10)[1])
+    assert not np.array_equal(a.orders(10)[0], a.orders(10)[1])
+
+
 def agent_grads(agents: batched.BatchedAgents) -> dict[str, torch.Tensor]:
     """Agent 0's gradients under SB3's names (the same mapping as its weights)."""
     saved = agents.flat.clone()
@@ -355,3 +429,22 @@ def test_early_stop_ends_each_agent_where_the_sb3_trainer_ends_it():
     assert ours.curve and all(step <= ours.timesteps for step, _ in ours.curve)
     late = batched.train_jobs([TrainJob(**{**job.__dict__, "min_timesteps": 1024})])[0]
     assert late.timesteps >= 1024 > ours.timesteps  # never before min_timesteps
+
+
+def test_without_orthogonal_init_weights_and_biases_are_drawn_as_torchs_linear_layers_draws_them():
+    """``ortho_init: false`` keeps torch's ``nn.Linear`` init in SB3: weights and biases uniform in ±1/√fan_in.
+    The batched agents drew the weights so but set the biases to zero."""
+    hp = {**get_family("pendulum").hyperparameters["PPO"], "use_sde": False, "policy_kwargs": {"ortho_init": False}}
+    space = get_family("pendulum").make({}).action_space
+    agents = batched.BatchedAgents(batched.PPOSettings.parse(hp), 3, space, list(range(16)))
+    sb3 = build_model("PPO", make_vec_env("pendulum", {}, 1, 0), hp, 0).policy.state_dict()
+    ours = batched.agent_state_dict(agents, 0)
+    assert set(ours) == set(sb3)
+    for name in [k for k in sb3 if k.endswith(".bias")]:
+        fan_in = sb3[name.replace(".bias", ".weight")].shape[1]
+        bound = 1 / math.sqrt(fan_in)
+        drawn = torch.stack([batched.agent_state_dict(agents, i)[name] for i in range(16)]).flatten()
+        assert float(drawn.abs().max()) <= bound and float(sb3[name].abs().max()) <= bound, name
+        # uniform on ±bound has standard deviation bound/√3: 16 agents' draws agree with it, as SB3's do
+        assert float(drawn.std()) == pytest.approx(bound / math.sqrt(3), rel=0.35), name
+    assert len({float(v) for v in drawn}) == len(drawn), "every agent draws its own biases"

@@ -94,6 +94,8 @@ def _name_trainer(payload: dict[str, Any], spec: ExperimentSpec, trainer: str, v
     version = version or _batch_env_version(spec, trainer)
     if version != 1:
         payload["batch_env"] = version
+    if (spec.resolved_hyperparameters().get("policy_kwargs") or {}).get("ortho_init") is False:
+        payload["batched_bias_init"] = 2  # biases drawn as torch's nn.Linear draws them, where they were zeros
 
 
 def training_key(

@@ -24,7 +24,7 @@ from __future__ import annotations
 import io
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -33,7 +33,7 @@ import torch
 
 from engine.envs import get_family
 from engine.spec.ppo import PPOSettings, Unsupported
-from engine.training.batched_agents import BatchedAgents, agent_state_dict, load_state_dict, policy_state
+from engine.training.batched_agents import BatchedAgents, Streams, agent_state_dict, load_state_dict, policy_state
 from engine.training.batched_envs import LoopBatchEnv, make_batch_env
 from engine.training.jobs import MAX_BATCH, CurriculumJob, RunResult, TrainJob
 from engine.training.reporting import report_steps
@@ -46,6 +46,7 @@ __all__ = [
     "PPOSettings",
     "RunJob",
     "Schedule",
+    "Streams",
     "Unsupported",
     "agent_state_dict",
     "load_state_dict",
@@ -144,19 +145,22 @@ def train_schedules(
     initial: Mapping[int, bytes] | None = None,
     offsets: Sequence[int] | None = None,
     reported: int | None = None,
+    streams: Callable[[Sequence[int]], Streams] = Streams,
 ) -> list[AgentRun]:
     """Train one agent per schedule, all at once; each agent's record, its model exported as an SB3 PPO zip.
 
     ``initial[i]`` is an SB3 PPO zip whose weights agent i starts from (a warm start).
     ``offsets[i]`` is added to agent i's steps in the live reports (a warm start's grid steps).
     Only the first ``reported`` agents (default: all) are in the live reports: a twin is not.
+    ``streams(seeds)`` gives the agents' random numbers (``Streams``: each its own generator).
     """
     if len(schedules) == 1:
         # torch's bmm takes another path for a batch of one, which rounds differently; a twin
         # keeps the agent's numbers those it has in any batch (tests/test_batched.py)
         warm = {0: initial[0], 1: initial[0]} if initial and initial.get(0) else None
         shift = [offsets[0]] * 2 if offsets is not None else None
-        return train_schedules(environment, [schedules[0]] * 2, hyperparameters, n_envs, export, warm, shift, 1)[:1]
+        twins = [schedules[0]] * 2
+        return train_schedules(environment, twins, hyperparameters, n_envs, export, warm, shift, 1, streams)[:1]
     settings = PPOSettings.parse(hyperparameters)
     n, e, steps = len(schedules), n_envs, settings.n_steps
     seeds = [sch.seed for sch in schedules]
@@ -167,7 +171,7 @@ def train_schedules(
     for i, model in (initial or {}).items():
         if model:
             load_state_dict(agents, i, policy_state(model))
-    rngs = [np.random.default_rng([int(s), 1]) for s in seeds]
+    draw = streams(seeds)
     space = env.single_action_space
     low = high = None
     if agents.continuous:
@@ -209,7 +213,7 @@ def train_schedules(
             with torch.no_grad():
                 obs_t = torch.from_numpy(obs)
                 head, values = agents.forward(obs_t)
-                actions = agents.sample(head, rngs)
+                actions = agents.sample(head, draw)
                 log_prob, _ = agents.log_prob_entropy(head, actions)
             a = actions.numpy()
             if agents.continuous:
@@ -259,7 +263,7 @@ def train_schedules(
         )
         stopping, switching = _rollout_end(live, planned, done_steps, e)
         training = [i for i, r in enumerate(live) if not r.stopped]
-        terms = agents.update(batch, lambda: np.stack([r.permutation(e * steps) for r in rngs]))  # noqa: B023
+        terms = agents.update(batch, lambda: draw.orders(e * steps))
         for i, row in zip(training, _metric_rows(agents, terms, batch, training, done_steps, began), strict=True):
             live[i].metrics.append(row)
         for i, timesteps in stopping.items():  # trained on this rollout, then ended
@@ -286,7 +290,8 @@ def train_schedules(
             index = np.asarray(kept)
             agents.keep(kept)
             env.keep([i * e + j for i in kept for j in range(e)])
-            live, planned, rngs = [live[i] for i in kept], [planned[i] for i in kept], [rngs[i] for i in kept]
+            live, planned = [live[i] for i in kept], [planned[i] for i in kept]
+            draw.keep(kept)
             draws = [draws[i] for i in kept]
             obs, starts, ep_return = obs[index], starts[index], ep_return[index]
             rewards, episode_starts = rewards[index], episode_starts[index]

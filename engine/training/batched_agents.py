@@ -20,7 +20,7 @@ import torch
 
 from engine.spec.ppo import PPOSettings, Unsupported
 
-__all__ = ["BatchedAgents", "agent_state_dict", "load_state_dict", "policy_state"]
+__all__ = ["BatchedAgents", "Streams", "agent_state_dict", "load_state_dict", "policy_state"]
 
 _ACTIVATIONS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
     "tanh": torch.tanh,
@@ -29,6 +29,40 @@ _ACTIVATIONS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
     "leaky_relu": torch.nn.functional.leaky_relu,
 }
 _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
+
+
+class Streams:
+    """The batch's random numbers: each agent's actions and each epoch's minibatch order.
+
+    Agent i draws from its own numpy generator, seeded ``[seed_i, 1]``, so what it draws does
+    not depend on the batch it is in. SB3 draws the same distributions from torch's and numpy's
+    global generators: a subclass that draws as SB3 does (``tests/test_batched.py``) makes the
+    batched trainer reproduce an SB3 run to float rounding.
+    """
+
+    def __init__(self, seeds: Sequence[int]) -> None:
+        self.rngs = [np.random.default_rng([int(s), 1]) for s in seeds]
+
+    def gaussian(self, mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
+        """One draw per row of ``mean`` ``(N, E, A)``, with ``std`` ``(N, 1, A)``."""
+        e, a = mean.shape[1:]
+        noise = np.stack([r.standard_normal((e, a), dtype=np.float32) for r in self.rngs])
+        return mean + std * torch.from_numpy(noise)
+
+    def categorical(self, logits: torch.Tensor) -> torch.Tensor:
+        """One action per row of ``logits`` ``(N, E, K)``, by the inverse CDF of a uniform draw."""
+        e, k = logits.shape[1:]
+        u = np.stack([r.random(e, dtype=np.float32) for r in self.rngs])
+        cdf = torch.softmax(logits, -1).cumsum(-1)
+        return (torch.from_numpy(u).unsqueeze(-1) > cdf).sum(-1).clamp_(max=k - 1)
+
+    def orders(self, size: int) -> np.ndarray:
+        """One epoch's minibatch order for every agent, ``(N, size)``."""
+        return np.stack([r.permutation(size) for r in self.rngs])
+
+    def keep(self, rows: Sequence[int]) -> None:
+        """Only agents ``rows`` go on, in that order (``BatchedAgents.keep``)."""
+        self.rngs = [self.rngs[i] for i in rows]
 
 
 def _orthogonal(shape_out_in: tuple[int, int], gain: float, generator: torch.Generator) -> torch.Tensor:
@@ -63,10 +97,12 @@ class BatchedAgents:
             for (i, o), gain in zip(itertools.pairwise(sizes), gains, strict=True):
                 if settings.ortho_init:
                     w = torch.stack([_orthogonal((o, i), gain, g) for g in generators])
-                else:  # torch's default nn.Linear init
+                    b = torch.zeros(self.n, 1, o)
+                else:  # torch's default nn.Linear init: weights and biases uniform in ±1/√fan_in
                     bound = 1 / math.sqrt(i)
                     w = torch.stack([torch.empty(i, o).uniform_(-bound, bound, generator=g) for g in generators])
-                out.append((w, torch.zeros(self.n, 1, o)))
+                    b = torch.stack([torch.empty(1, o).uniform_(-bound, bound, generator=g) for g in generators])
+                out.append((w, b))
             return out
 
         root2 = math.sqrt(2)
@@ -173,15 +209,11 @@ class BatchedAgents:
         entropy = -(torch.clamp(logits, min=min_real) * probs).sum(-1)
         return log_prob, entropy
 
-    def sample(self, head: torch.Tensor, rngs: Sequence[np.random.Generator]) -> torch.Tensor:
-        """One action per row of ``head`` ``(N, E, ·)``; agent i draws from ``rngs[i]`` alone."""
-        e = head.shape[1]
+    def sample(self, head: torch.Tensor, streams: Streams) -> torch.Tensor:
+        """One action per row of ``head`` ``(N, E, ·)``, drawn from ``streams``."""
         if self.continuous:
-            noise = np.stack([r.standard_normal((e, self.action_dim), dtype=np.float32) for r in rngs])
-            return head + torch.exp(self.log_std) * torch.from_numpy(noise)
-        u = np.stack([r.random(e, dtype=np.float32) for r in rngs])
-        cdf = torch.softmax(head, -1).cumsum(-1)
-        return (torch.from_numpy(u).unsqueeze(-1) > cdf).sum(-1).clamp_(max=self.action_dim - 1)
+            return streams.gaussian(head, torch.exp(self.log_std))
+        return streams.categorical(head)
 
     def update(self, batch: dict[str, torch.Tensor], permutations: Callable[[], np.ndarray]) -> dict[str, torch.Tensor]:
         """PPO's ``n_epochs`` passes of minibatch steps over one rollout per agent (SB3's ``PPO.train``).
