@@ -16,7 +16,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from engine.console import ProgressBars, iso, json_default, ordering_text, print_summary, strict_json
+from engine.console import ProgressBars, dry_run, iso, json_default, ordering_text, print_summary, strict_json
 from engine.errors import CurrigraphError, PlanningError, SpecError, StoreError
 from engine.inputs import printable
 from engine.running import lifecycle
@@ -113,6 +113,12 @@ def _parser() -> argparse.ArgumentParser:
     store_arg(p)
     p.add_argument("--workers", type=int, default=None, help="parallel worker processes (default: one per core)")
     executor_args(p)
+    p.add_argument(
+        "--dry-run", action="store_true", help="print the plan (trainings, env steps, time, memory); run nothing"
+    )
+    p.add_argument(
+        "--yes", action="store_true", help="start a run even where it is estimated over a week or the machine's memory"
+    )
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser(
@@ -217,6 +223,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise SpecError([("--workers", f"{args.workers} is not allowed; it must be at least 1")])
     spec = ExperimentSpec.from_file(args.spec)
+    plan, refusal = dry_run(spec, args.store, args.workers)  # before anything is stored or started
+    if args.dry_run:
+        print(plan)
+        return 0
+    if refusal is not None and not args.yes:
+        raise refusal
     executor = make_executor(args.workers, args.executor or spec.executor, args.address or spec.ray_address)
     try:
         return _run(args, spec, executor)

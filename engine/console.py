@@ -6,11 +6,21 @@
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-__all__ = ["ProgressBars", "iso", "json_default", "ordering_text", "pipe_console", "print_summary", "strict_json"]
+__all__ = [
+    "ProgressBars",
+    "dry_run",
+    "iso",
+    "json_default",
+    "ordering_text",
+    "pipe_console",
+    "print_summary",
+    "strict_json",
+]
 
 
 def pipe_console(**options: Any):
@@ -152,3 +162,58 @@ def json_default(o: object) -> object:
     if isinstance(o, float):
         return None
     raise TypeError(f"cannot encode {type(o).__name__}")
+
+
+def dry_run(spec, store_dir, workers: int | None):
+    """A spec's plan as ``engine run --dry-run`` prints it, and the error that refuses it where it is too big
+    to start without ``--yes`` (``estimates.too_big``), or None.
+
+    Priced at the pace of the store's trainings where the store exists; nothing is written.
+    """
+    from engine.errors import SpecError, StoreError
+    from engine.inputs import printable
+    from engine.method import planning
+    from engine.running import estimates
+    from engine.store.database import Store
+
+    workers = workers or os.cpu_count() or 1
+    try:
+        store = Store(store_dir, create=False)
+    except StoreError:  # no store yet (or none readable): the rough pace
+        store = None
+    if store is None:
+        planned = estimates.estimate(spec, estimates.ROUGH_STEPS_PER_SECOND, workers)
+        pace = f"{estimates.ROUGH_STEPS_PER_SECOND:,.0f} env steps/s per process (rough: no store to measure from)"
+    else:
+        with store:
+            reused = estimates.stored_work(store, spec)
+            planned, rate, runs = estimates.machine_estimate(store, spec, reused=reused)
+            planned = estimates.estimate(spec, rate.steps_per_second, workers, reused, runs and runs.steps_per_second)
+        pace = f"the grid at {rate.steps_per_second:,.0f} env steps/s per process, {rate.source}"
+        if runs is not None:
+            pace += f"; the runs at {runs.steps_per_second:,.0f}, {runs.source}"
+    obs, action = spec.family.space_sizes(planning.as_dict(spec.names, planning.combinations(spec.parameters)[0]))
+    memory = estimates.memory_bytes(spec, obs, action, workers)
+    machine = estimates.machine_memory()
+    over = estimates.too_big(planned, memory, machine)
+    lines = [
+        f"plan for {printable(spec.name)!r} (nothing is stored or trained by --dry-run)",
+        f"  {planned.combinations:,} combinations x {len(spec.seeds)} seeds: {planned.trainings:,} grid trainings "
+        f"({planned.reused_trainings:,} stored), {planned.evaluations:,} evaluations ({planned.reused_evaluations:,} "
+        "stored)",
+        f"  {'stage':<12}{'env steps':>22}{'time':>14}",
+    ]
+    for stage, steps in planned.steps.items():
+        lines.append(f"  {stage:<12}{steps:>22,}{estimates.duration_text(planned.seconds[stage]):>14}")
+    lines.append(f"  {'total':<12}{planned.total_steps:>22,}{estimates.duration_text(planned.total_seconds):>14}")
+    lines.append(f"  at {pace}; {workers} worker processes side by side; curriculum runs at their most phases")
+    gb = 2**30
+    lines.append(
+        f"  memory: about {memory / gb:.1f} GB for the worker processes (this machine has {machine / gb:.1f} GB)"
+    )
+    lines.append(f"  too big to start without --yes: {over}" if over else "  within the bounds: engine run starts it")
+    refusal = None
+    if over is not None:
+        reason = f"this run was not started: {over}; see its plan with --dry-run, or start it anyway with --yes"
+        refusal = SpecError([("--yes", reason)], subject="the command line")
+    return "\n".join(lines), refusal

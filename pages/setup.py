@@ -31,7 +31,8 @@ from dashboard.setup_form import (
 )
 from engine.envs import get_family
 from engine.errors import SpecError, StoreError
-from engine.running.estimates import machine_estimate, stored_work
+from engine.method import planning
+from engine.running.estimates import machine_estimate, machine_memory, memory_bytes, stored_work, too_big
 from engine.spec import HYPERPARAMETERS
 
 require_router()
@@ -418,10 +419,13 @@ with form:
             st.text_input("Ray address", key=KEY + "ray_address", placeholder="none: start a local Ray", **PERSIST)
             problems("ray_address")
 
+over = None  # why the spec is too big to launch without a second yes (engine run --yes), if it is
 with side, st.container(border=True):
     st.subheader("What this implies")
     if spec is not None:
         cost, rate, run_pace = machine_estimate(store, spec, reused=stored_work(store, spec))
+        first = planning.as_dict(spec.names, planning.combinations(spec.parameters)[0])
+        over = too_big(cost, memory_bytes(spec, *spec.family.space_sizes(first), cost.workers), machine_memory())
         a, b = st.columns(2)
         a.metric("Combinations", f"{cost.combinations:,}")
         b.metric(
@@ -462,6 +466,8 @@ with side, st.container(border=True):
             hide_index=True,
             width="stretch",
         )
+        if over:
+            st.error(f"Too big to launch without a second yes: {plain(over)}.", icon=":material/warning:")
     else:
         combos = 1
         for values in data["parameters"].values():
@@ -473,11 +479,12 @@ with side, st.container(border=True):
 
     if spec is not None and (same := store.find_experiment(spec.spec_hash)) is not None:
         st.info(f"Experiment #{same} has this exact spec: Launch opens it (and resumes it if it stopped).")
+    confirmed = over is None or st.checkbox("Launch it anyway", key=KEY + "too_big_yes", help="as engine run --yes")
     if st.button(
         "Launch",
         type="primary",
         icon=":material/rocket_launch:",
-        disabled=spec is None or not can_edit(),
+        disabled=spec is None or not can_edit() or not confirmed,
         help=None if can_edit() else READ_ONLY_HELP,
         width="stretch",
         key="setup.launch",

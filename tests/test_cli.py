@@ -518,3 +518,63 @@ def test_engine_show_prints_each_seeds_own_ordering_beside_the_experiments(finis
         line = next(x for x in text.splitlines() if x.startswith(f"  seed {entry['seed']}: "))
         assert "own ordering " + "; ".join(f"{n} " + " → ".join(f"{v:g}" for v in vs) for n, vs in own.items()) in line
         assert ("differs from the one its plan used" in line) == (own != shared), line
+
+
+HUGE = {  # 10 combinations x 10 seeds at 1e9 grid steps each: years of training
+    "name": "huge",
+    "environment": "pendulum",
+    "parameters": {"g": [10.0 + i for i in range(10)]},
+    "seeds": list(range(10)),
+    "grid": {"timesteps": 1_000_000_000},
+}
+
+
+def test_dry_run_prints_the_plan_at_the_stores_pace_and_writes_nothing(finished_store, tmp_path):
+    import hashlib
+
+    before = hashlib.sha256((finished_store / "store.db").read_bytes()).hexdigest()
+    out = run_cli("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(finished_store), "--dry-run").stdout
+    assert hashlib.sha256((finished_store / "store.db").read_bytes()).hexdigest() == before
+    assert "4 combinations x 2 seeds: 8 grid trainings (8 stored), 32 evaluations (32 stored)" in out
+    assert "measured on this machine over 8 stored pendulum PPO trainings" in out
+    assert "within the bounds: engine run starts it" in out
+    fresh = tmp_path / "none"
+    out = run_cli("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(fresh), "--dry-run").stdout
+    assert "8 grid trainings (0 stored)" in out and "rough: no store to measure from" in out
+    assert not fresh.exists(), "a dry run makes no store"
+
+
+def test_a_run_estimated_over_a_week_is_refused_before_anything_starts_unless_asked_twice(tmp_path):
+    path, store = write_spec(tmp_path, HUGE), tmp_path / "s"
+    refused = run_cli("run", str(path), "--store", str(store), check=False)
+    assert refused.returncode == 2 and "Traceback" not in refused.stderr
+    assert "--yes: this run was not started: it is estimated at" in refused.stderr
+    assert "years" in refused.stderr and "over the bound of 7 days" in refused.stderr
+    assert not store.exists(), "nothing was stored"
+    # the steps it names, against a count by hand: 100 grid trainings of 1e9 steps, and each of the 10
+    # seeds' vanilla run at t + design cost reads every seed's grid (1e11 steps) at least
+    steps = int(refused.stderr.split("(")[1].split(" env steps")[0].replace(",", ""))
+    assert 1.1e12 <= steps <= 1.11e12
+    plan = run_cli("run", str(path), "--store", str(store), "--dry-run").stdout
+    assert f"{steps:,}" in plan and "too big to start without --yes" in plan
+    proc = subprocess.Popen(  # asked twice, it starts: its experiment is stored, then it is stopped
+        [sys.executable, "-m", "engine", "run", str(path), "--store", str(store), "--yes"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not (store / "store.db").exists():
+            time.sleep(0.2)
+        while time.monotonic() < deadline:
+            with Store(store) as s:
+                if s.experiments():
+                    break
+            time.sleep(0.2)
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)
+    assert "experiment 1: huge (10 combinations, 10 seeds)" in out, err
+    assert proc.returncode == 130, err

@@ -313,3 +313,28 @@ def test_box2d_rendering_still_works_with_pygame_ce():
         frame = env.render()
         env.close()
         assert frame.shape == (400, 600, 3) and frame.dtype == np.uint8 and frame.std() > 0
+
+
+@pytest.mark.parametrize(
+    ("fault", "said"),
+    [
+        (1, "step 3 returned an observation holding array([nan], dtype=float32): it must be finite"),
+        (2, "step 3 returned an observation of shape (3,), where the observation space has (2,)"),
+        (3, "step 3 returned the reward nan: it must be finite"),
+    ],
+    ids=["NaN observation", "wrong shape", "NaN reward"],
+)
+def test_an_environment_that_returns_what_its_spaces_forbid_is_refused_before_the_run_naming_where(
+    tmp_path, fault, said
+):
+    """A few random steps of every combination in preflight catch what a run found minutes later in a
+    58-213-line traceback: one line naming the environment, the combination and the value; nothing stored."""
+    from tests.fixtures import misbehaving
+
+    store = tmp_path / "store"
+    proc = run_cli("run", str(write_spec(tmp_path, misbehaving.spec(fault))), "--store", str(store), check=False)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    where = "tests.fixtures.misbehaving:Misbehaving-v0 (custom) at fault=" + f"{fault:g}: "
+    assert f"environment: {where}{said}" in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 2, proc.stderr  # the error's heading and its one line
+    assert not store.exists() or not Store(store).experiments()

@@ -586,3 +586,19 @@ def test_spec_from_text_reads_yaml_and_json():
     assert spec_from_text(yaml.safe_dump(TINY_SPEC))["parameters"] == TINY_SPEC["parameters"]
     with pytest.raises(SpecError, match="mapping"):
         spec_from_text("- 1\n- 2\n")
+
+
+def test_setup_says_a_run_over_a_week_is_too_big_and_launches_it_only_when_asked_twice(store_dir):
+    """As ``engine run`` refuses it without ``--yes``: the same reason, and Launch waits for a second yes."""
+    at = open_page("pages/setup.py", environment="pendulum")
+    assert not [e for e in at.error if "Too big" in e.value]
+    at.number_input(key="setup.grid.timesteps").set_value(1_000_000_000).run()
+    (said,) = [e.value for e in at.error if "Too big to launch" in e.value]
+    assert "over the bound of 7 days" in said
+    assert next(b for b in at.button if b.label == "Launch").disabled
+    at.checkbox(key="setup.too_big_yes").check().run()
+    launch = next(b for b in at.button if b.label == "Launch")
+    assert not launch.disabled
+    launch.click().run()
+    (exp,) = Store(store_dir).experiments()
+    assert exp["spec"]["grid"]["timesteps"] == 1_000_000_000

@@ -165,3 +165,13 @@ class EnvFamily:
             If a name is not a declared parameter or a value is out of its range.
         """
         return gym.make(self.gym_id, **check_values(self.parameters, values or {}), **kwargs)
+
+    def space_sizes(self, values: Mapping[str, float] | None = None) -> tuple[int, int]:
+        """How many numbers one observation and one action hold (a discrete action: one), from an instance."""
+        env = self.make(values)
+        try:
+            obs = math.prod(env.observation_space.shape or (1,))
+            action = math.prod(env.action_space.shape or (1,))
+        finally:
+            env.close()
+        return int(obs), int(action)

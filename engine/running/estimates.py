@@ -19,15 +19,21 @@ from engine.store.rows import combo_key
 
 __all__ = [
     "EVALUATION_SPEEDUP",
+    "LONGEST_RUN_SECONDS",
+    "PROCESS_BYTES",
     "ROUGH_STEPS_PER_SECOND",
     "Estimate",
     "Rate",
+    "duration_text",
     "estimate",
     "machine_estimate",
+    "machine_memory",
     "measured_rate",
     "measured_run_rate",
+    "memory_bytes",
     "run_rate",
     "stored_work",
+    "too_big",
 ]
 
 ROUGH_STEPS_PER_SECOND = 2000.0
@@ -36,6 +42,12 @@ ROUGH_STEPS_PER_SECOND = 2000.0
 
 EVALUATION_SPEEDUP = 10.0
 """How many evaluation steps (inference only) cost one training step; about 15 measured here, 10 to be safe."""
+
+LONGEST_RUN_SECONDS = 7 * 86_400.0
+"""A run estimated to take longer than this (a week) starts only when asked twice (``engine run --yes``)."""
+
+PROCESS_BYTES = 350 * 2**20
+"""One worker process with torch, SB3 and the environments loaded, before its buffers (295-342 MB measured)."""
 
 
 @dataclass(frozen=True)
@@ -229,6 +241,73 @@ def machine_estimate(
     if not (rate.measured if runs is None else runs.measured):
         rough += ["curriculum", "vanilla"]
     return dataclasses.replace(planned, rough=tuple(rough)), rate, runs
+
+
+def memory_bytes(spec: ExperimentSpec, obs_size: int, action_size: int, workers: int) -> int:
+    """The most memory the run's worker processes hold at once: each process, and its largest rollout buffer.
+
+    A batched job holds up to ``MAX_BATCH`` agents' rollouts (observations, actions and four
+    floats a step, float32, twice over: the rollout and its minibatch copies); an SB3 job one
+    agent's. ``obs_size`` and ``action_size`` are the floats of one observation and one action.
+    """
+    from engine.training.jobs import MAX_BATCH
+
+    per_step = (obs_size + action_size + 4) * 4 * 2
+    agents = 1
+    if "batched" in (spec.resolved_trainer(), spec.resolved_run_trainer()):
+        jobs = spec.n_combinations * len(spec.seeds)
+        agents = min(MAX_BATCH, math.ceil(jobs / max(workers, 1)))
+    buffer = agents * _rollout(spec) * per_step
+    return workers * (PROCESS_BYTES + buffer)
+
+
+def machine_memory() -> int:
+    """This machine's memory, in bytes."""
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
+def too_big(planned: Estimate, memory: int | None = None, machine_memory: int | None = None) -> str | None:
+    """Why a run should not start without being asked twice: longer than ``LONGEST_RUN_SECONDS``, or more
+    memory than the machine has; None if neither.
+
+    >>> e = Estimate(1, 1, 0, 0, {"grid": 10**14}, {"grid": 5e10}, 2)
+    >>> too_big(e)
+    'it is estimated at 1,584 years (100,000,000,000,000 env steps with 2 worker processes), over the bound of 7 days'
+    >>> too_big(e, memory=48 * 2**30, machine_memory=24 * 2**30).split(";")[1].strip()
+    'it needs about 48.0 GB of memory, and this machine has 24.0 GB'
+    """
+    reasons = []
+    if planned.total_seconds > LONGEST_RUN_SECONDS:
+        reasons.append(
+            f"it is estimated at {duration_text(planned.total_seconds)} ({planned.total_steps:,} env steps with "
+            f"{planned.workers} worker processes), over the bound of {duration_text(LONGEST_RUN_SECONDS)}"
+        )
+    if memory is not None and machine_memory is not None and memory > machine_memory:
+        gb = 2**30
+        reasons.append(
+            f"it needs about {memory / gb:.1f} GB of memory, and this machine has {machine_memory / gb:.1f} GB"
+        )
+    return "; ".join(reasons) or None
+
+
+def duration_text(seconds: float) -> str:
+    """``45 s``, ``12 min``, ``3.5 h``, ``4.2 days``, ``1,584 years``.
+
+    >>> [duration_text(s) for s in (45, 720, 12_600, 7 * 86_400, 3.2e9)]
+    ['45 s', '12 min', '3.5 h', '7 days', '101 years']
+    """
+    if not math.isfinite(seconds):
+        return "forever"
+    if seconds < 90:
+        return f"{max(seconds, 0):.0f} s"
+    if seconds < 90 * 60:
+        return f"{seconds / 60:.0f} min"
+    if seconds < 48 * 3600:
+        return f"{seconds / 3600:.1f} h"
+    days = seconds / 86_400
+    if days < 365:
+        return f"{days:.1f} days".replace(".0 days", " days")
+    return f"{days / 365.25:,.0f} years"
 
 
 def _rollout(spec: ExperimentSpec) -> int:

@@ -61,7 +61,8 @@ def preflight(spec: ExperimentSpec, executor: Executor | None = None) -> None:
             pass
         return
     from engine.spec.keys import environment_label
-    from engine.training.sb3 import check_can_build, check_environments
+    from engine.training.env_checks import check_environments
+    from engine.training.sb3 import check_can_build
 
     combos = [planning.as_dict(spec.names, c) for c in planning.combinations(spec.parameters)]
     try:

@@ -38,7 +38,6 @@ __all__ = [
     "TrainingMetrics",
     "build_model",
     "check_can_build",
-    "check_environments",
     "learn_bound",
     "make_randomized_vec_env",
     "make_vec_env",
@@ -343,30 +342,14 @@ def make_randomized_vec_env(environment: str, combinations: Sequence[Combination
     return env
 
 
-def check_environments(environment: str, combinations: Sequence[Combination]) -> None:
-    """Build every combination's environment, reset it and take one random step (seeded), then close it.
-
-    Raises whatever the environment raises, for the caller to name the field.
-    """
-    family = get_family(environment)
-    for combination in combinations:
-        e = family.make(combination)
-        try:
-            e.reset(seed=0)
-            e.action_space.seed(0)
-            e.step(e.action_space.sample())
-        finally:
-            e.close()
-
-
 def check_can_build(
     environment: str, combinations: Sequence[Combination], algorithm: str, hyperparameters: dict[str, Any], n_envs: int
 ) -> None:
-    """Build every combination's environment and one agent, so bad settings fail before any training.
+    """Build one agent on the first combination, so bad settings fail before any training (after
+    ``env_checks.check_environments`` has checked every combination's environment).
 
     Raises whatever gymnasium or stable-baselines3 raises, for the caller to name the field.
     """
-    check_environments(environment, combinations)
     env = make_vec_env(environment, combinations[0], n_envs, 0)
     build_model(algorithm, env, hyperparameters, 0, get_family(environment).policy)
     env.close()
