@@ -431,3 +431,64 @@ def test_steps_move_while_a_job_trains_and_a_pause_is_not_working_time(tmp_path)
     assert worked_seconds(grid) <= worked_seconds(again) < worked_seconds(grid) + 5, (grid, again)
     shown = stage_rows([again], now=again["updated"]).set_index("stage").loc["grid", "time"]
     assert shown.endswith(" s") and float(shown[:-2]) < 90, shown
+
+
+def test_a_head_paused_past_its_lease_writes_nothing_that_another_head_took_over(tmp_path):
+    """SIGSTOP a head mid-grid past its lease time; a second head, on a spec that shares those trainings,
+    takes the leases over, trains them and stores them. After SIGCONT, the first head's results arrive
+    from its pool: it finds its lease gone, in the write's own transaction, drops each with one line and
+    goes on. Every training is written once (a trigger counts the writes of every process)."""
+    store = tmp_path / "store"
+    env = {**os.environ, "CURRIGRAPH_LEASE_SECONDS": "10"}
+    first = {**SLOW, "grid": {"timesteps": 8192, "last_episodes": 2}}
+    second = {**first, "name": "wider", "parameters": {"g": [10.0, 12.0, 14.0], "m": [1.0, 1.4, 1.8]}}
+    with Store(store):
+        pass
+    count_writes(store)
+
+    def head(spec: dict, name: str) -> subprocess.Popen:
+        path = write_spec(tmp_path, spec, name)
+        return subprocess.Popen(
+            [*ENGINE, "run", str(path), "--store", str(store), "--workers", "2"],
+            cwd=ROOT,
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+
+    def until(condition, timeout: float = 240) -> None:
+        deadline = time.monotonic() + timeout
+        while not condition():
+            assert time.monotonic() < deadline, "timed out"
+            time.sleep(0.2)
+
+    def grid_states(experiment: int) -> list[str]:
+        with Store(store) as s:
+            return [t["state"] for t in s.tasks(experiment, "grid")] if len(s.experiments()) >= experiment else []
+
+    paused = head(first, "first.yaml")
+    other = None
+    try:
+        until(lambda: "running" in grid_states(1))
+        paused.send_signal(signal.SIGSTOP)  # the head only: its pool trains on, and its results wait for it
+        other = head(second, "second.yaml")
+        until(lambda: len(writes(store)[0]) >= 18)  # the second head trained and stored all 18 trainings
+        with Store(store) as s:
+            s.request_cancel(2)
+        other.communicate(timeout=120)
+        paused.send_signal(signal.SIGCONT)
+        until(lambda: grid_states(1) and all(state in ("done", "reused") for state in grid_states(1)))
+        with Store(store) as s:
+            s.request_cancel(1)
+        _, err = paused.communicate(timeout=120)
+    finally:
+        for proc in (paused, other):
+            if proc is not None and proc.poll() is None:
+                proc.send_signal(signal.SIGCONT)
+                proc.kill()
+    rows, _ = writes(store)
+    trainings = [r for r in rows if r.startswith("trainings/")]
+    assert len(trainings) == 18 and len(set(trainings)) == 18, "each training written once, by one head"
+    assert "another process took its lease over while this one was paused; this result is dropped" in err, err
+    assert set(grid_states(1)) == {"reused"}, "the first head stored none of its grid: the second head's is used"

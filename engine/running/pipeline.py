@@ -20,6 +20,7 @@ import sqlite3
 from engine.errors import SpecError
 from engine.method import planning
 from engine.running.executors import Cancelled, Executor, LocalExecutor, make_executor
+from engine.running.launcher import process_alive
 from engine.running.stages import compare, curriculum, evaluate, grid, plan, vanilla
 from engine.running.stages.grid import training_reward
 from engine.running.stages.state import Progress, ProgressCallback, StageRun
@@ -180,6 +181,7 @@ def run_experiments(
                 raise Cancelled("stopped on request")
             summary = _finish(st, needed, pl)
             store.set_status(st.id, "done")
+            store.release_dead(process_alive)  # a killed process's leases outlive it: none stays past a done
             finished.append(summary)
             with contextlib.suppress(sqlite3.Error, OSError):
                 store.set_worker(st.id, None)

@@ -33,6 +33,7 @@ class Blobs:
     models_dir: Path
     _db: sqlite3.Connection
     _tx: Callable[[], AbstractContextManager[sqlite3.Connection]]
+    holds: Callable[[sqlite3.Connection, str, int], bool]  # the store's leases (``Leases.holds``)
 
     def models_folder_problem(self) -> str | None:
         """Why the models folder cannot hold this store's model files (None: it can): a file in its place, or a
@@ -66,13 +67,27 @@ class Blobs:
         seconds: float,
         model: bytes,
         metrics: list | None = None,
-    ) -> None:
+        owner: int | None = None,
+    ) -> bool:
         """Store a finished grid training; the model file is written first, atomically, and its SHA-256 kept.
 
-        ``metrics`` are its training metrics, one row per update (``training.TrainingMetrics``).
+        ``metrics`` are its training metrics, one row per update (``training.TrainingMetrics``). With
+        ``owner``, only while that process holds the key's lease, checked in the write's own transaction:
+        a head paused past its lease, whose work another head took over, writes nothing. Whether it wrote.
         """
+        with self._tx() as db:
+            if owner is not None and not self.holds(db, key, owner):
+                return False
+            self._put_training(
+                db, key, environment, combination, algorithm, seed, timesteps, curve, seconds, model, metrics
+            )
+        return True
+
+    def _put_training(
+        self, db, key, environment, combination, algorithm, seed, timesteps, curve, seconds, model, metrics
+    ):
         _write_atomic(self.model_path(key), model)
-        self._db.execute(
+        db.execute(
             "INSERT OR REPLACE INTO trainings VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             (
                 key,

@@ -6,6 +6,7 @@ no live process holds, so two heads sharing a store never train the same thing t
 
 from __future__ import annotations
 
+import os
 import sqlite3
 import time
 from collections.abc import Callable, Iterable
@@ -24,8 +25,9 @@ class Leases:
 
     # --- leases: one process per training or evaluation --------------------------------
 
-    LEASE_SECONDS = 120.0
-    """A lease whose heartbeat is older than this is taken over, even if its pid looks alive (pid reuse)."""
+    LEASE_SECONDS = float(os.environ.get("CURRIGRAPH_LEASE_SECONDS") or 120.0)
+    """A lease whose heartbeat is older than this is taken over, even if its pid looks alive (pid reuse, or a
+    paused head). A head renews its leases every 5 s; ``CURRIGRAPH_LEASE_SECONDS`` sets another bound."""
 
     def claim(self, keys: Iterable[str], owner: int, alive: Callable[[int], bool]) -> set[str]:
         """Take the lease of every key that no live process holds, in one transaction; the keys taken.
@@ -49,6 +51,18 @@ class Leases:
                     taken.add(key)
             db.executemany("INSERT OR REPLACE INTO leases VALUES (?, ?, ?)", [(k, owner, now) for k in taken])
         return taken
+
+    def holds(self, db: sqlite3.Connection, key: str, owner: int) -> bool:
+        """Whether ``owner`` holds the lease of ``key`` now; read in the caller's transaction ``db``."""
+        row = db.execute("SELECT owner FROM leases WHERE key = ?", (key,)).fetchone()
+        return row is not None and row[0] == owner
+
+    def release_dead(self, alive: Callable[[int], bool]) -> int:
+        """Drop every lease whose holder no longer runs (a process killed mid-job); how many."""
+        with self._tx() as db:
+            dead = [(k, o) for k, o in db.execute("SELECT key, owner FROM leases") if not alive(o)]
+            db.executemany("DELETE FROM leases WHERE key = ? AND owner = ?", dead)
+        return len(dead)
 
     def heartbeat(self, owner: int) -> None:
         """Renew every lease ``owner`` holds."""

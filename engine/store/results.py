@@ -24,6 +24,8 @@ class Results:
 
     _db: sqlite3.Connection
     _tx: Callable[[], AbstractContextManager[sqlite3.Connection]]
+    holds: Callable[[sqlite3.Connection, str, int], bool]  # the store's leases (``Leases.holds``)
+    put_run_model: Callable[[str, bytes], dict[str, str]]  # the store's model files (``Blobs.put_run_model``)
 
     def put_evaluations(self, rows: Iterable[tuple[str, str, int, int, float, list[float], int]]) -> None:
         """Store evaluations as (training key, evaluated-on combo key, episodes, seed, reward, returns, env steps)."""
@@ -78,6 +80,23 @@ class Results:
             "INSERT OR REPLACE INTO runs VALUES (?, ?, ?, ?, ?)",
             (experiment_id, seed, kind, json.dumps(result), time.time()),
         )
+
+    def put_leased_run(
+        self, experiment_id: int, seed: int, kind: str, result: dict, lease: str, owner: int, model: tuple | None = None
+    ) -> bool:
+        """``put_run`` (and, with ``model`` = (name, bytes), its model file first) only while ``owner`` holds
+        ``lease``, checked in the write's own transaction: a head paused past its lease, whose run another head
+        took over, writes nothing. Whether it wrote."""
+        with self._tx() as db:
+            if not self.holds(db, lease, owner):
+                return False
+            if model is not None:
+                result = {**result, **self.put_run_model(*model)}
+            db.execute(
+                "INSERT OR REPLACE INTO runs VALUES (?, ?, ?, ?, ?)",
+                (experiment_id, seed, kind, json.dumps(result), time.time()),
+            )
+        return True
 
     def runs(self, experiment_id: int) -> dict[tuple[int, str], dict]:
         """The stored runs by (seed, kind)."""

@@ -124,7 +124,7 @@ def train(st: StageRun, todo: list[tuple[int, tuple]], live: LiveSteps | None = 
                 live.end(i)
             for j, run in zip(groups[i], result if isinstance(result, list) else [result], strict=True):
                 job = jobs[j]
-                st.store.put_training(
+                wrote = st.store.put_training(
                     job.key,
                     environment=job.environment,
                     combination=job.combination,
@@ -135,7 +135,16 @@ def train(st: StageRun, todo: list[tuple[int, tuple]], live: LiveSteps | None = 
                     seconds=run.seconds,
                     model=run.model,
                     metrics=run.metrics,
+                    owner=os.getpid(),
                 )
+                if not wrote:  # paused past its lease: the head that took the training over stores it
+                    print(
+                        f"grid training {job.key[:12]} (seed {job.seed}, {_combo_text(job.combination)}): another "
+                        "process took its lease over while this one was paused; this result is dropped",
+                        file=sys.stderr,
+                        flush=True,
+                    )
+                    continue
                 st.store.release([job.key], os.getpid())
                 yield todo[j]
     finally:

@@ -10,6 +10,7 @@ before held-out scoring.
 from __future__ import annotations
 
 import os
+import sys
 
 import numpy as np
 
@@ -84,20 +85,29 @@ def vanilla(st: StageRun, plans: dict[int, planning.Plan], design_cost: dict[int
 
         live = LiveSteps(publish, {}, store=st.store, experiment_id=st.id, stage="vanilla")
         labels = [f"seed {s} · {_KIND_LABELS[kind]}" for s, kind, _ in claimed]
+        dropped = []
         try:
             for i, result in st.run_jobs(jobs, live, labels, [steps for _, _, steps in claimed]):
                 s, kind, steps = claimed[i]
                 run = {**run_json(result, st.scored, st.spec.resolved_run_trainer()), "key": keys[claimed[i]]}
-                if result.model:  # named by its key: the experiments that share the run share the file
-                    run.update(st.store.put_run_model(f"vanilla-{keys[claimed[i]]}", result.model))
-                st.store.put_run(st.id, s, kind, run)
+                # named by its key: the experiments that share the run share the file
+                model = (f"vanilla-{keys[claimed[i]]}", result.model) if result.model else None
+                if not st.store.put_leased_run(st.id, s, kind, run, lease[claimed[i]], pid, model):
+                    print(  # paused past its lease: the head that took it over stores it, and it is copied
+                        f"seed {s} · {_KIND_LABELS[kind]}: another process took its lease over while this one was "
+                        "paused; this result is dropped",
+                        file=sys.stderr,
+                        flush=True,
+                    )
+                    dropped.append(claimed[i])
+                    continue
                 done += 1
                 steps_done += result.timesteps
                 steps_total += result.timesteps - steps
                 live.flush()
         finally:
             st.store.release([lease[w] for w in claimed], pid)
-        todo = [w for w in todo if w not in claimed]
+        todo = [w for w in todo if w not in claimed or w in dropped]
         if todo:
             st.wait_for_others()
 
