@@ -20,6 +20,7 @@ import sqlite3
 from engine.errors import SpecError
 from engine.method import planning
 from engine.running.executors import Cancelled, Executor, LocalExecutor, make_executor
+from engine.running.launcher import process_alive
 from engine.running.stages import compare, curriculum, evaluate, grid, plan, vanilla
 from engine.running.stages.grid import training_reward
 from engine.running.stages.state import Progress, ProgressCallback, StageRun
@@ -61,7 +62,8 @@ def preflight(spec: ExperimentSpec, executor: Executor | None = None) -> None:
             pass
         return
     from engine.spec.keys import environment_label
-    from engine.training.sb3 import check_can_build, check_environments
+    from engine.training.env_checks import check_environments
+    from engine.training.sb3 import check_can_build
 
     combos = [planning.as_dict(spec.names, c) for c in planning.combinations(spec.parameters)]
     try:
@@ -179,6 +181,7 @@ def run_experiments(
                 raise Cancelled("stopped on request")
             summary = _finish(st, needed, pl)
             store.set_status(st.id, "done")
+            store.release_dead(process_alive)  # a killed process's leases outlive it: none stays past a done
             finished.append(summary)
             with contextlib.suppress(sqlite3.Error, OSError):
                 store.set_worker(st.id, None)
