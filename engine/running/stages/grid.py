@@ -80,14 +80,17 @@ def grid(st: StageRun) -> None:
             st.progress("grid", done, total, done * per + extra, total * per, critical=critical)  # noqa: B023
 
         live = LiveSteps(publish, {}, store=st.store, experiment_id=st.id, stage="grid")  # train() fills it
+        trained = set()
         for seed, combo in train(st, claimed, live):
             st.store.set_tasks(st.id, "grid", [(seed, combo_key(st.combination(combo)))], "done")
+            trained.add((seed, combo))
             done += 1
             live.flush()
-        if len(claimed) < len(todo):
+        if len(trained) < len(todo):
             st.wait_for_others()
         stored = st.store.training_keys(st.keys[t] for t in todo)
-        arrived = [t for t in todo if t not in claimed and st.keys[t] in stored]
+        # stored by another head: one this head waited for, or one it trained too but lost the lease of (paused)
+        arrived = [t for t in todo if t not in trained and st.keys[t] in stored]
         st.store.set_tasks(st.id, "grid", [(s, combo_key(st.combination(c))) for s, c in arrived], "reused")
         done += len(arrived)
         st.progress("grid", done, total, done * per, total * per)
