@@ -67,10 +67,23 @@ def write_spec(folder: Path, spec: dict, name: str = "spec.yaml") -> Path:
 
 @pytest.fixture(scope="session")
 def finished_store(tmp_path_factory) -> Path:
-    """A store holding one finished tiny experiment (id 1): a 2×2 Pendulum grid, 2 seeds."""
-    folder = tmp_path_factory.mktemp("finished")
+    """A store holding one finished tiny experiment (id 1): a 2×2 Pendulum grid, 2 seeds.
+
+    Built once for the whole run: under ``pytest -n`` the first worker to ask builds it in the
+    run's shared temporary folder while the others wait on a file lock. Tests read it or copy it."""
+    import fcntl
+
+    shared = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        shared = shared.parent  # the folder every worker's own temporary folder is in
+    folder = shared / "finished"
+    folder.mkdir(exist_ok=True)
     store = folder / "store"
-    run_cli("run", str(write_spec(folder, TINY_SPEC)), "--store", str(store), "--workers", "2")
+    with open(shared / "finished.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (folder / "built").exists():
+            run_cli("run", str(write_spec(folder, TINY_SPEC)), "--store", str(store), "--workers", "2")
+            (folder / "built").touch()
     return store
 
 

@@ -531,7 +531,9 @@ HUGE = {  # 10 combinations x 10 seeds at 1e9 grid steps each: years of training
 
 def test_dry_run_prints_the_plan_at_the_stores_pace_and_writes_nothing(finished_store, tmp_path):
     import hashlib
+    import shutil
 
+    finished_store = shutil.copytree(finished_store, tmp_path / "copy")  # no other test writes to it meanwhile
     before = hashlib.sha256((finished_store / "store.db").read_bytes()).hexdigest()
     out = run_cli("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(finished_store), "--dry-run").stdout
     assert hashlib.sha256((finished_store / "store.db").read_bytes()).hexdigest() == before
