@@ -177,18 +177,19 @@ def dry_run(spec, store_dir, workers: int | None):
     from engine.store.database import Store
 
     workers = workers or os.cpu_count() or 1
+    measured = None
     try:
-        store = Store(store_dir, create=False)
-    except StoreError:  # no store yet (or none readable): the rough pace
-        store = None
-    if store is None:
+        with Store(store_dir, create=False) as store:
+            reused = estimates.stored_work(store, spec)
+            planned, rate, runs = estimates.machine_estimate(store, spec, reused=reused)
+            measured = estimates.estimate(spec, rate.steps_per_second, workers, reused, runs and runs.steps_per_second)
+    except StoreError:  # no store yet, or a damaged row (the run drops and recomputes it): the rough pace
+        pass
+    if measured is None:
         planned = estimates.estimate(spec, estimates.ROUGH_STEPS_PER_SECOND, workers)
         pace = f"{estimates.ROUGH_STEPS_PER_SECOND:,.0f} env steps/s per process (rough: no store to measure from)"
     else:
-        with store:
-            reused = estimates.stored_work(store, spec)
-            planned, rate, runs = estimates.machine_estimate(store, spec, reused=reused)
-            planned = estimates.estimate(spec, rate.steps_per_second, workers, reused, runs and runs.steps_per_second)
+        planned = measured
         pace = f"the grid at {rate.steps_per_second:,.0f} env steps/s per process, {rate.source}"
         if runs is not None:
             pace += f"; the runs at {runs.steps_per_second:,.0f}, {runs.source}"
