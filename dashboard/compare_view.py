@@ -174,9 +174,12 @@ BAND_WORDS = "± std over seeds"
 """The band of the mean curves: a mean gets no CI (``stats.MIN_SEEDS``), so the spread over seeds."""
 
 
-def mean_curves_figure(overviews: Sequence[Mapping], smoothing: float = 0.6, points: int = 120) -> dict:
-    """Each experiment's mean curriculum, vanilla (same t) and domain-randomization curves (where it has them),
-    one panel each, over the steps every seed has.
+def mean_curves_figure(
+    overviews: Sequence[Mapping], smoothing: float = 0.6, points: int = 120, against: str = "vs_vanilla"
+) -> dict:
+    """Each experiment's mean curriculum curve and the baseline it is compared ``against`` (a key of
+    ``AGAINST``: vanilla at t, vanilla at t + design cost, or domain randomization), one panel each, over the
+    steps every seed has.
 
     Panels sit three to a row, each with axes of its own (the experiments' rewards and budgets differ), inside
     the page's width however many there are.
@@ -215,7 +218,7 @@ def mean_curves_figure(overviews: Sequence[Mapping], smoothing: float = 0.6, poi
                 "font": {"size": 12},
             }
         )
-        for kind in ("curriculum", "vanilla", "domain_randomization"):
+        for kind in ("curriculum", against.removeprefix("vs_")):
             b = band([e[kind]["curve"] for e in o["seeds"] if e.get(kind)], smoothing, points)
             if b.empty:
                 continue

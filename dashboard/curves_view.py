@@ -5,6 +5,7 @@ Pure builders, no ``st.*`` calls; the charts are plotly figures (``dashboard.plo
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -130,6 +131,21 @@ def _seeds_word(n: int) -> str:
     return f"{n} seed{'s' if n != 1 else ''}"
 
 
+def _y_span(traces: list[dict], x_max: float, pad: float = 0.05) -> list[float] | None:
+    """The y range of every trace's points at x ≤ ``x_max`` (bands included), padded by ``pad`` of it; None if none."""
+    ys = [
+        float(y)
+        for t in traces
+        for x, y in zip(t.get("x") or [], t.get("y") or [], strict=False)
+        if x is not None and y is not None and float(x) <= x_max and math.isfinite(float(y))
+    ]
+    if not ys:
+        return None
+    low, high = min(ys), max(ys)
+    margin = pad * (high - low) or max(abs(high) * pad, 1.0)
+    return [low - margin, high + margin]
+
+
 def curves_figure(
     report: Mapping,
     smoothing: float = 0.0,
@@ -219,13 +235,16 @@ def curves_figure(
     rows = 1 + max((m["row"] for m in lane), default=-1)
     legend_title = f"mean over seeds; band: {BANDS[band_kind]}" + ("; no CI of a mean (see below)" if no_band else "")
     x_axis: dict = {"title": {"text": STEPS}, "rangemode": "tozero"}
+    y_axis: dict = {"title": {"text": metric_label(metric)}}
     if x_range:
         x_axis["range"] = x_range
+        if (shown := _y_span(traces, x_range[1])) is not None:  # scaled by what is in view, not by the hidden tail
+            y_axis["range"] = shown
     return figure(
         traces,
         480,
         xaxis=x_axis,
-        yaxis={"title": {"text": metric_label(metric)}},
+        yaxis=y_axis,
         hovermode="closest",
         legend={
             "orientation": "h",

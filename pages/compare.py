@@ -57,5 +57,5 @@ st.caption(
 st.subheader("Forest plot")
 chart(forest_figure(overviews, against), "compare_forest")
 st.subheader("Mean curves")
-chart(mean_curves_figure(overviews), "compare_curves")
+chart(mean_curves_figure(overviews, against=against), "compare_curves")
 copy_link()

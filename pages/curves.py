@@ -77,15 +77,18 @@ chosen = None if phase_seed == ALL_SEEDS else phase_seed
 # a CI band of the mean only where the coverage benchmark supports one for this many seeds
 offered = [b for b in BANDS if b != "ci" or no_interval_reason("mean", len(seed_list)) is None]
 wanted_band = query_value("band", offered[0], str)
-band_kind = pick_phases.radio(
-    "Band",
-    offered,
-    index=offered.index(wanted_band) if wanted_band in offered else 0,
-    format_func=BANDS.get,
-    horizontal=True,
-    key="curves_band",
-    help=None if "ci" in offered else f"No CI band: {no_interval_reason('mean', len(seed_list))}.",
-)
+if len(offered) > 1:
+    band_kind = pick_phases.radio(
+        "Band",
+        offered,
+        index=offered.index(wanted_band) if wanted_band in offered else 0,
+        format_func=BANDS.get,
+        horizontal=True,
+        key="curves_band",
+    )
+else:  # one band on offer: said, not a choice of one
+    band_kind = offered[0]
+    pick_phases.caption(f"Band: {BANDS[band_kind]}. No CI band: {no_interval_reason('mean', len(seed_list))}.")
 
 tags = metric_tags(
     [e[kind].get("metrics") or [] for e in rep["seeds"] for kind in RUN_LABELS if e.get(kind)]

@@ -750,8 +750,19 @@ def test_compare_page_shows_each_experiment_with_its_intervals(monkeypatch, two_
         "whiskers on both sides (3 seeds each)"
     )
     assert forest["layout"]["yaxis"]["categoryarray"] == list(gains), "one row per experiment, in the order picked"
+    names = {t["name"].split(" (mean")[0] for t in figure(at, "compare_curves")["data"] if t.get("name")}
+    assert names == {"curriculum run", "vanilla run (same t)"}, names
     at.radio(key="compare_against").set_value("vs_vanilla_design_cost").run()
     assert at.query_params["against"] == "vs_vanilla_design_cost"
+    # the mean curves follow "Against": the baseline drawn is the one compared with, its curve the stored one
+    curves = figure(at, "compare_curves")["data"]
+    names = {t["name"].split(" (mean")[0] for t in curves if t.get("name")}
+    assert names == {"curriculum run", "vanilla run (t + design cost)"}, names
+    with Store(two_experiments) as store:
+        rep = experiment_report(store, 1)
+    longest = max(p[0] for e in rep["seeds"] for p in e["vanilla_design_cost"]["curve"])
+    (line,) = [t for t in curves if t.get("name", "").startswith("vanilla run (t + design cost)") and t["xaxis"] == "x"]
+    assert max(line["x"]) > max(e["curriculum"]["timesteps"] for e in rep["seeds"]) and max(line["x"]) <= longest
 
 
 def test_compare_without_finished_experiments_says_so(monkeypatch, tmp_path):
@@ -991,3 +1002,34 @@ def test_an_experiment_whose_spec_this_server_cannot_parse_is_a_message_not_a_st
     (shown,) = [c.value for c in at.code]
     assert "environment.gym_id" in shown and "No module named 'currigraph_no_such_pkg'" in shown
     assert "Traceback" not in shown and 'File "' not in shown
+
+
+def test_the_curves_y_axis_is_scaled_by_what_is_in_view_not_by_the_hidden_design_cost_run(grid81):
+    """With the whole t + design cost run off, the x axis ends near t: a design-cost run that falls to
+    −10,000 beyond it must not squash the curves in view. With it on, plotly scales to everything."""
+    import copy
+
+    rep = copy.deepcopy(grid81)
+    t = max(e["curriculum"]["timesteps"] for e in rep["seeds"])
+    for e in rep["seeds"]:
+        run = e["vanilla_design_cost"]
+        run["curve"] = [p for p in run["curve"] if p[0] <= t] + [[3 * t, -10_000.0], [4 * t, -10_000.0]]
+    spec = curves_view.curves_figure(rep, 0.0)
+    low, high = spec["layout"]["yaxis"]["range"]
+    assert low > -10_000, "the hidden tail does not set the scale"
+    in_view = [
+        y
+        for trace in spec["data"]
+        for x, y in zip(trace.get("x") or [], trace.get("y") or [], strict=False)
+        if y is not None and x <= spec["layout"]["xaxis"]["range"][1]
+    ]
+    assert in_view and low <= min(in_view) and max(in_view) <= high, "every point in view is on the plot"
+    whole = curves_view.curves_figure(rep, 0.0, whole_design_cost=True)
+    assert "range" not in whole["layout"]["yaxis"] and "range" not in whole["layout"]["xaxis"]
+
+
+def test_the_curves_page_offers_no_band_choice_of_one(monkeypatch, finished_store):
+    """Two seeds support no CI band: the page says which band it draws, where it offered a radio of one option."""
+    at = open_page(monkeypatch, finished_store, "pages/curves.py")
+    assert not [r for r in at.radio if r.label == "Band"]
+    assert any(c.value.startswith("Band: ± std over seeds. No CI band:") for c in at.caption)
