@@ -96,13 +96,26 @@ def report_tables(report: Mapping) -> dict[str, pd.DataFrame]:
 
 
 def table_csv(table: pd.DataFrame) -> str:
-    """A report table as the CSV download holds it: raw numbers, no index."""
-    return table.to_csv(index=False)
+    """A report table as the CSV download holds it: raw numbers, no index; a count as an integer."""
+    return _counts_as_integers(table).to_csv(index=False)
 
 
 def table_json(table: pd.DataFrame) -> str:
-    """A report table as the JSON download holds it: a list of records."""
-    return table.to_json(orient="records", indent=1)
+    """A report table as the JSON download holds it: a list of records; a count as an integer."""
+    return _counts_as_integers(table).to_json(orient="records", indent=1)
+
+
+def _counts_as_integers(table: pd.DataFrame) -> pd.DataFrame:
+    """Float columns that hold only whole numbers (steps, t, counts: floats where a row lacks one) as integers,
+    so that a t of 12,288 is written ``12288``, not ``12288.0``; a missing value stays empty."""
+    out = table.copy()
+    for column in out.columns:
+        values = out[column]
+        if pd.api.types.is_float_dtype(values) and values.notna().any():
+            present = values.dropna()
+            if ((present % 1) == 0).all() and (present.abs() < 2**53).all():
+                out[column] = values.astype("Int64")
+    return out
 
 
 def tables_zip(tables: Mapping[str, pd.DataFrame], stem: str) -> bytes:

@@ -1033,3 +1033,20 @@ def test_the_curves_page_offers_no_band_choice_of_one(monkeypatch, finished_stor
     at = open_page(monkeypatch, finished_store, "pages/curves.py")
     assert not [r for r in at.radio if r.label == "Band"]
     assert any(c.value.startswith("Band: ± std over seeds. No CI band:") for c in at.caption)
+
+
+def test_the_downloads_write_steps_as_integers_and_a_missing_value_as_empty(real):
+    """A t of 12,288 is written 12288 in the CSV and JSON, not 12288.0; a column of true fractions keeps them."""
+    results = export.report_tables(real)["results"]
+    numbers = results.select_dtypes("number")
+    whole = [c for c in numbers.columns if numbers[c].dropna().map(float).map(float.is_integer).all()]
+    assert whole, "the results table has step columns"
+    written = pd.read_csv(io.StringIO(export.table_csv(results)), dtype=str, keep_default_na=False)
+    for column in whole:
+        assert not written[column].str.contains(r"\.", regex=True).any(), (column, list(written[column]))
+    t = int(real["seeds"][0]["curriculum"]["timesteps"])  # the store's own number
+    assert str(t) in written.to_numpy().ravel().tolist()
+    records = json.loads(export.table_json(results))
+    assert any(v == t and isinstance(v, int) for r in records for v in r.values())
+    frame = pd.DataFrame({"t": [12288.0, None], "reward": [-1.5, -2.0]})
+    assert export.table_csv(frame).splitlines() == ["t,reward", "12288,-1.5", ",-2.0"]
