@@ -33,6 +33,7 @@ __all__ = [
     "CARRIED",
     "PICKER_KEY",
     "carried_query",
+    "carry",
     "chart",
     "copy_link",
     "drawn",
@@ -187,6 +188,15 @@ def query_value(name: str, default: T, cast: Callable[[str], T] | None = None) -
         del st.query_params[name]
         return default
     return value
+
+
+def carry(**values: Any) -> None:
+    """Make ``values`` of ``CARRIED`` settings the view the next page opens with, leaving this page's URL alone
+    (Setup, after Launch: the sidebar then opens the new experiment)."""
+    for name, value in values.items():
+        if name not in CARRIED:
+            raise ValueError(f"{name!r} is not carried across pages; carried: {', '.join(CARRIED)}")
+        st.session_state[f"view.{name}"] = None if value is None else str(value)
 
 
 def set_query(**values: Any) -> None:

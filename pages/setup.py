@@ -14,7 +14,7 @@ import streamlit as st
 import yaml
 
 from dashboard.access import READ_ONLY_HELP, can_edit, refusals_shown, viewer_note
-from dashboard.common import get_store, query_value, require_router, set_query
+from dashboard.common import carry, get_store, query_value, require_router, set_query
 from dashboard.formatting import format_compact, format_duration, format_number, plain
 from dashboard.launching import LAUNCHED, launch
 from dashboard.setup_form import (
@@ -491,6 +491,7 @@ with side, st.container(border=True):
     ):
         with refusals_shown():
             st.session_state[KEY + "launched"] = launch(store, spec)
+            carry(experiment=st.session_state[KEY + "launched"][0], seed=None)  # the sidebar opens it next
     viewer_note("launch this spec")  # the greyed-out button says why beside it, not only on hover
     if (answer := st.session_state.get(KEY + "launched")) is not None:
         launched, how = answer

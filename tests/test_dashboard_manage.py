@@ -602,3 +602,20 @@ def test_setup_says_a_run_over_a_week_is_too_big_and_launches_it_only_when_asked
     launch.click().run()
     (exp,) = Store(store_dir).experiments()
     assert exp["spec"]["grid"]["timesteps"] == 1_000_000_000
+
+
+def test_after_launch_the_next_page_opens_the_new_experiment_not_the_one_before(finished_copy):
+    """Runs, reached from the sidebar after Launch, shows the experiment just launched (it showed #1)."""
+    at = open_page("pages/runs.py", experiment="1")
+    assert at.selectbox(key=next(k for k in at.session_state if str(k).startswith("experiment_pick"))).value == 1
+    at.query_params.clear()
+    at.switch_page("pages/setup.py").run()
+    at.text_input(key="setup.name").set_value("a new one").run()
+    next(b for b in at.button if b.label == "Launch").click().run()
+    new = max(e["id"] for e in Store(finished_copy).experiments())
+    assert new == 2
+    at.query_params.clear()  # a sidebar link carries the view, not the URL of the page before
+    at.switch_page("pages/runs.py").run()
+    assert not at.exception, [e.value for e in at.exception]
+    picker = next(s for s in at.selectbox if str(s.key).startswith("experiment_pick"))
+    assert picker.value == new
