@@ -14,7 +14,7 @@ import pandas as pd
 from dashboard.curves_view import RUN_COLORS, RUN_LABELS, band
 from dashboard.plots import figure, plain_list, shade, text
 from dashboard.results_view import AGAINST, FIGURES, has_comparison
-from engine.method.comparison import figure_cell, split_text
+from engine.method.comparison import BASELINE_LETTERS, figure_cell, split_text
 from engine.method.stats import format_estimate, format_p
 from engine.spec.keys import environment_label
 
@@ -67,7 +67,8 @@ def forest_figure(overviews: Sequence[Mapping], against: str = "vs_vanilla") -> 
     chosen = comparable(overviews, against)
     labels = [text(_title(o)) for o in chosen]
     panels = []
-    for key, scale, title in (("gain", 1.0, "reward gain C − V"), ("improvement", 100.0, "improvement I (%)")):
+    gain_title = f"reward gain C − {BASELINE_LETTERS[against]}"
+    for key, scale, title in (("gain", 1.0, gain_title), ("improvement", 100.0, "improvement I (%)")):
         estimates = [o["summary"][against][key] for o in chosen]
         hover = [
             format_estimate(est, o["summary"][against]["seeds"], percent=key == "improvement", signed=True)

@@ -164,7 +164,7 @@ def experiment_rows(store: Store) -> pd.DataFrame:
     compact: I, or the gain where I is unstable, with its interval, p and seeds won); the
     numbers alone sort in ``I`` and ``I (t + design cost)``. Empty before the comparison.
     """
-    from engine.method.comparison import SUMMARY_FORMAT, current_summary
+    from engine.method.comparison import BASELINE_LETTERS, SUMMARY_FORMAT, current_summary
     from engine.method.stats import headline
 
     rows = []
@@ -178,7 +178,9 @@ def experiment_rows(store: Store) -> pd.DataFrame:
         if summary.get("format") == SUMMARY_FORMAT:
             for against in [a for a in texts if a in summary]:
                 comparison = summary[against]
-                texts[against] = headline(comparison, summary["target_reward"], compact=True)
+                texts[against] = headline(
+                    comparison, summary["target_reward"], compact=True, baseline=BASELINE_LETTERS[against]
+                )
                 if against in values:
                     values[against] = comparison["improvement"]["value"]
         params = spec.get("parameters") or {}

@@ -206,3 +206,13 @@ def test_format_estimate_writes_the_issues_example():
 def test_bad_inputs_are_refused(c, v):
     with pytest.raises(ValueError, match="curriculum and vanilla"):
         compare(T, c, v, seed=0)
+
+
+def test_a_gain_against_domain_randomization_is_written_c_minus_dr_not_c_minus_v():
+    from engine.method.comparison import headlines
+    from engine.method.stats import compare
+
+    c = compare(-200.0, [-300.0, -250.0, -320.0], [-400.0, -380.0, -290.0], seed=0)
+    lines = headlines({"target_reward": -200.0, "vs_vanilla": c, "vs_domain_randomization": c})
+    assert "C − V = " in lines[0], lines[0]
+    assert "C − DR = " in lines[1] and "C − V" not in lines[1], lines[1]

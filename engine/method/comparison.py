@@ -17,6 +17,7 @@ from engine.method import planning
 __all__ = [
     "AGAINST",
     "BASELINES",
+    "BASELINE_LETTERS",
     "DESIGN_COST_PARTS",
     "DESIGN_COST_RULES",
     "FIGURES",
@@ -209,6 +210,8 @@ FIGURES = (
     ),
 )
 """The rows of a comparison: label, key in a ``stats.Comparison``, how ``stats.format_estimate`` writes it."""
+BASELINE_LETTERS = {"vs_vanilla": "V", "vs_vanilla_design_cost": "V", "vs_domain_randomization": "DR"}
+"""How a gain names the run it is compared with: C − V against vanilla, C − DR against domain randomization."""
 AGAINST = {
     "vs_vanilla": "vs vanilla (same t)",
     "vs_vanilla_design_cost": "vs vanilla (t + design cost)",
@@ -299,7 +302,10 @@ def headlines(summary: Mapping[str, Any]) -> list[str]:
     then each baseline the summary holds."""
     from engine.method.stats import headline
 
-    return [f"{AGAINST[a]}: {headline(summary[a], summary['target_reward'])}" for a in comparisons(summary)]
+    return [
+        f"{AGAINST[a]}: {headline(summary[a], summary['target_reward'], baseline=BASELINE_LETTERS[a])}"
+        for a in comparisons(summary)
+    ]
 
 
 def design_cost_line(summary: Mapping[str, Any]) -> str:

@@ -441,11 +441,12 @@ def gain_leads(comparison: Comparison, target: float) -> bool:
     return comparison["improvement"]["low"] is None
 
 
-def headline(comparison: Comparison, target: float, compact: bool = False) -> str:
+def headline(comparison: Comparison, target: float, compact: bool = False, baseline: str = "V") -> str:
     """One comparison in a line: I and the gain (the gain first where I is unstable), p and seeds won.
 
     ``compact`` keeps the leading figure only, for a table cell: its interval without the seed count, or
-    "no CI" in place of the reason.
+    "no CI" in place of the reason. ``baseline`` names the run compared with in the gain: ``V`` (vanilla),
+    ``DR`` (domain randomization: ``C − DR``).
 
     >>> c = compare(-200.0, [-300.0, -250.0, -320.0], [-400.0, -380.0, -290.0], seed=0)
     >>> for part in headline(c, -200.0).split(" · "):
@@ -462,7 +463,7 @@ def headline(comparison: Comparison, target: float, compact: bool = False) -> st
             return format_estimate(estimate, n, **how)
         return format_estimate(estimate, n, short=True, **how).replace(f" (95 % CI, {n} seeds)", "")
 
-    gain = "C − V = " + shown(comparison["gain"], signed=True)
+    gain = f"C − {baseline} = " + shown(comparison["gain"], signed=True)
     if comparison["vanilla_reached_target"]:
         i = "I undefined (vanilla reached T)"
     else:
