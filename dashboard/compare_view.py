@@ -14,7 +14,7 @@ import pandas as pd
 from dashboard.curves_view import RUN_COLORS, RUN_LABELS, band
 from dashboard.plots import figure, plain_list, shade, text
 from dashboard.results_view import AGAINST, FIGURES, has_comparison
-from engine.method.comparison import figure_cell, split_text
+from engine.method.comparison import BASELINE_LETTERS, figure_cell, split_text
 from engine.method.stats import format_estimate, format_p
 from engine.spec.keys import environment_label
 
@@ -67,7 +67,8 @@ def forest_figure(overviews: Sequence[Mapping], against: str = "vs_vanilla") -> 
     chosen = comparable(overviews, against)
     labels = [text(_title(o)) for o in chosen]
     panels = []
-    for key, scale, title in (("gain", 1.0, "reward gain C − V"), ("improvement", 100.0, "improvement I (%)")):
+    gain_title = f"reward gain C − {BASELINE_LETTERS[against]}"
+    for key, scale, title in (("gain", 1.0, gain_title), ("improvement", 100.0, "improvement I (%)")):
         estimates = [o["summary"][against][key] for o in chosen]
         hover = [
             format_estimate(est, o["summary"][against]["seeds"], percent=key == "improvement", signed=True)
@@ -174,9 +175,12 @@ BAND_WORDS = "± std over seeds"
 """The band of the mean curves: a mean gets no CI (``stats.MIN_SEEDS``), so the spread over seeds."""
 
 
-def mean_curves_figure(overviews: Sequence[Mapping], smoothing: float = 0.6, points: int = 120) -> dict:
-    """Each experiment's mean curriculum, vanilla (same t) and domain-randomization curves (where it has them),
-    one panel each, over the steps every seed has.
+def mean_curves_figure(
+    overviews: Sequence[Mapping], smoothing: float = 0.6, points: int = 120, against: str = "vs_vanilla"
+) -> dict:
+    """Each experiment's mean curriculum curve and the baseline it is compared ``against`` (a key of
+    ``AGAINST``: vanilla at t, vanilla at t + design cost, or domain randomization), one panel each, over the
+    steps every seed has.
 
     Panels sit three to a row, each with axes of its own (the experiments' rewards and budgets differ), inside
     the page's width however many there are.
@@ -215,7 +219,7 @@ def mean_curves_figure(overviews: Sequence[Mapping], smoothing: float = 0.6, poi
                 "font": {"size": 12},
             }
         )
-        for kind in ("curriculum", "vanilla", "domain_randomization"):
+        for kind in ("curriculum", against.removeprefix("vs_")):
             b = band([e[kind]["curve"] for e in o["seeds"] if e.get(kind)], smoothing, points)
             if b.empty:
                 continue
