@@ -125,14 +125,13 @@ def _defined(value: object) -> bool:
 
 
 def format_duration(seconds: float | None) -> str:
-    """``45 s``, ``12 min``, ``3.5 h``; an em dash when unknown."""
+    """``45 s``, ``12 min``, ``3.5 h``, ``148 days``, ``9 years`` (as the engine's estimates write them); an em
+    dash when unknown."""
     if seconds is None or not math.isfinite(seconds):
         return "—"
-    if seconds < 90:
-        return f"{max(seconds, 0):.0f} s"
-    if seconds < 90 * 60:
-        return f"{seconds / 60:.0f} min"
-    return f"{seconds / 3600:.1f} h"
+    from engine.running.estimates import duration_text
+
+    return duration_text(seconds)
 
 
 def format_compact(n: int) -> str:
