@@ -17,7 +17,7 @@ import pytest
 
 from engine.spec import ExperimentSpec
 from engine.store import Store
-from tests.conftest import TINY_SPEC, run_cli, write_spec
+from tests.conftest import ROOT, TINY_SPEC, run_cli, write_spec
 from tests.fixtures.fuzz import run_corpus
 from tests.test_bad_input import DAMAGE
 
@@ -226,3 +226,36 @@ def test_a_models_folder_linked_out_of_the_store_stops_a_run_before_it_writes_an
 
 if __name__ == "__main__":
     sys.exit(pytest.main([__file__, "-q"]))
+
+
+def test_a_huge_model_file_is_refused_by_its_size_without_reading_it(finished_store, tmp_path):
+    """A 4 GB (sparse) file where a grid model belongs: check names it by its size and stays small in memory
+    (it read such a file whole, to 4.2 GB of RSS), and run trains that model again instead of loading it."""
+    import subprocess
+    import sys
+
+    from engine.store.blobs import MODEL_BYTES_LIMIT
+
+    root = tmp_path / "store"
+    shutil.copytree(finished_store, root)
+    model = first_model(root, "grid")
+    with open(model, "r+b") as f:
+        f.truncate(4 * 2**30)  # sparse: no disk is used
+    assert model.stat().st_size > MODEL_BYTES_LIMIT
+    probe = (
+        "import resource, sys\n"
+        "from engine.cli import main\n"
+        "code = main(['check', '--store', sys.argv[1]])\n"
+        "print('peak', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024, 'exit', code)\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", probe, str(root)], capture_output=True, text=True, cwd=ROOT, timeout=300
+    )
+    assert f"its model file {model.name} is 4.0 GB, over the 1 GB a model may be" in proc.stdout + proc.stderr
+    peak, code = proc.stdout.split("peak ")[1].split(" exit ")
+    assert int(code) == 1 and int(peak) < 2**30, f"peak RSS {int(peak) / 2**20:.0f} MB"
+    with Store(root) as s:
+        s.clear_results(1)  # so that the rerun evaluates and plans again, which needs every model
+    ran = run_cli("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(root), check=False)
+    assert ran.returncode == 0 and "Traceback" not in ran.stderr, ran.stderr
+    assert "over the 1 GB a model may be" in ran.stderr and model.stat().st_size < MODEL_BYTES_LIMIT, "retrained"

@@ -21,9 +21,33 @@ from typing import Any
 from engine.errors import CorruptModel, StoreError
 from engine.store.rows import _chunks, combo_key, decoded
 
-__all__ = ["Blobs", "_write_atomic"]
+__all__ = ["MODEL_BYTES_LIMIT", "Blobs", "_write_atomic", "file_problem", "file_sha256"]
 
 _MODEL_NAME = re.compile(r"[A-Za-z0-9_.-]{1,120}")
+
+MODEL_BYTES_LIMIT = 2**30
+"""The largest model file a store reads (1 GB): a model this product trains is kilobytes (an MLP) to tens of
+megabytes (a CNN). A larger file is refused by its size before a byte of it is read."""
+
+
+def file_problem(path: Path) -> str | None:
+    """Why a model file cannot be one the store wrote, from its size alone (nothing is read); None where it
+    may be. Its bytes are then checked against the SHA-256 its row keeps. Raises ``OSError`` where it cannot
+    be looked at."""
+    size = path.stat().st_size
+    if size > MODEL_BYTES_LIMIT:
+        limit = MODEL_BYTES_LIMIT / 2**30
+        return f"its model file {path.name} is {size / 2**30:.1f} GB, over the {limit:.0f} GB a model may be"
+    return None
+
+
+def file_sha256(path: Path) -> str:
+    """A file's SHA-256, read 1 MB at a time."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(2**20):
+            digest.update(chunk)
+    return digest.hexdigest()
 
 
 class Blobs:
@@ -147,6 +171,8 @@ class Blobs:
             If the file is missing or its bytes are not the ones stored (truncated, replaced).
         """
         try:
+            if (why := file_problem(self.model_path(key))) is not None:
+                raise CorruptModel(key, why)
             data = self.model_path(key).read_bytes()
         except OSError as err:
             raise CorruptModel(key, f"its model file cannot be read ({err.strerror or err})") from err
@@ -176,6 +202,8 @@ class Blobs:
         if not isinstance(name, str) or not _MODEL_NAME.fullmatch(name):
             raise StoreError("this run kept no model (it ran before runs stored theirs)")
         try:
+            if (why := file_problem(self.models_dir / f"{name}.zip")) is not None:
+                raise StoreError(f"model {name}: {why.removeprefix('its ')}")
             data = (self.models_dir / f"{name}.zip").read_bytes()
         except OSError as err:
             raise StoreError(f"model {name}: its file cannot be read ({err.strerror or err})") from err

@@ -22,13 +22,13 @@ damaged row is recomputed there as a bad model file always was.
 
 from __future__ import annotations
 
-import hashlib
 import sys
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from engine.errors import CorruptRow
+from engine.store.blobs import file_problem, file_sha256
 from engine.store.database import Store
 from engine.store.rows import RUN_FIELDS, decoded
 
@@ -80,10 +80,12 @@ def _model_problem(path: Path, sha256: str | None) -> tuple[str, bool] | None:
     if path.exists() and not path.is_file():
         return f"{path.name} is not a regular file (a folder is in its place); move it away", False
     try:
-        data = path.read_bytes()
+        if (why := file_problem(path)) is not None:  # its size first: a 4 GB file is never read
+            return why, True
+        digest = file_sha256(path)
     except OSError as err:
         return f"its model file {path.name} cannot be read ({err.strerror or err})", True
-    if sha256 is not None and hashlib.sha256(data).hexdigest() != sha256:
+    if sha256 is not None and digest != sha256:
         return f"its model file {path.name} is not the one stored (its SHA-256 differs)", True
     return None
 
