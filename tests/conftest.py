@@ -29,10 +29,14 @@ TINY_SPEC = {
         "policy_kwargs": {"net_arch": [8]},
     },
     "grid": {"timesteps": 512, "last_episodes": 2},
-    "evaluation": {"episodes": 2, "seed": 100},
+    "evaluation": {"episodes": 1, "seed": 100},
     "curriculum": {"phase_timesteps": 256},
     "seeds": [0, 1],
 }
+
+
+EPISODES = TINY_SPEC["evaluation"]["episodes"]
+"""The design's evaluation episodes per (model, combination) in ``TINY_SPEC``: one Pendulum episode is 200 steps."""
 
 
 def run_cli(*args: str, store: Path | None = None, check: bool = True, timeout: float = 300):

@@ -19,7 +19,7 @@ from engine.running import estimates
 from engine.spec import ExperimentSpec
 from engine.spec.keys import grid_keys
 from engine.store import Store
-from tests.conftest import ROOT, TINY_SPEC, run_cli, without_clock, write_spec
+from tests.conftest import EPISODES, ROOT, TINY_SPEC, run_cli, without_clock, write_spec
 
 
 def show(store, experiment_id=1) -> dict:
@@ -70,14 +70,14 @@ def test_every_stored_stage_matches_what_its_inputs_give(finished_store):
         assert cur["phase_starts"][0] == 0 and cur["phase_starts"] == sorted(cur["phase_starts"])
         assert van["timesteps"] == cur["timesteps"]
         # the design cost, counted by hand: the experiment's ordering read both seeds' grids, so each seed is
-        # charged 2 × 4 grid trainings of 512 steps, plus its own 16 evaluations of 2 Pendulum episodes of 200 steps
-        design_cost = 2 * 4 * 512 + 16 * 2 * 200
+        # charged 2 × 4 grid trainings of 512 steps, plus its own 16 evaluations of EPISODES Pendulum episodes of 200
+        design_cost = 2 * 4 * 512 + 16 * EPISODES * 200
         assert full["timesteps"] == cur["timesteps"] + design_cost
         row = next(r for r in summary["per_seed"] if r["seed"] == entry["seed"])
         assert row["design_cost_parts"] == {
             "own_grid": 4 * 512,
             "other_grids": 4 * 512,
-            "evaluations": 16 * 2 * 200,
+            "evaluations": 16 * EPISODES * 200,
             "warm_start": 0,
             "total": design_cost,
         }
@@ -85,7 +85,7 @@ def test_every_stored_stage_matches_what_its_inputs_give(finished_store):
         shortfall = lambda r: max(0.0, -200.0 - r)  # noqa: E731
         expected = (shortfall(van["eval_reward"]) - shortfall(cur["eval_reward"])) / shortfall(van["eval_reward"])
         assert entry["improvement"] == pytest.approx(expected)
-        # scored on the held-out final episodes, not the design's 2
+        # scored on the held-out final episodes, not the design's
         final = ExperimentSpec.parse(TINY_SPEC).evaluation.final_episodes
         assert len(cur["eval_returns"]) == len(van["eval_returns"]) == final != TINY_SPEC["evaluation"]["episodes"]
     rows = summary["per_seed"]
@@ -167,7 +167,7 @@ def test_a_resumed_experiment_scores_old_runs_again_on_held_out_episodes_and_ret
         old = {**runs[(0, "curriculum")], "eval_reward": 123.0, "eval_returns": [123.0] * 2}
         old.pop("eval_episodes"), old.pop("eval_seed")
         s.put_run(1, 0, "curriculum", old)
-        design = {**runs[(1, "vanilla")], "eval_episodes": 2, "eval_seed": 100, "eval_reward": -1.0}
+        design = {**runs[(1, "vanilla")], "eval_episodes": EPISODES, "eval_seed": 100, "eval_reward": -1.0}
         s.put_run(1, 1, "vanilla", design)
         short = {
             **runs[(0, "vanilla_design_cost")],
@@ -185,7 +185,7 @@ def test_a_resumed_experiment_scores_old_runs_again_on_held_out_episodes_and_ret
         assert (now[key]["eval_episodes"], now[key]["eval_seed"]) == (final.final_episodes, final.final_seed)
         assert now[key]["curve"] == kept[key]["curve"], "scored, not trained again"
     # the short vanilla run was trained again at t + every step the plan read
-    budget = now[(0, "curriculum")]["timesteps"] + 2 * 4 * 512 + 16 * 2 * 200
+    budget = now[(0, "curriculum")]["timesteps"] + 2 * 4 * 512 + 16 * EPISODES * 200
     assert now[(0, "vanilla_design_cost")]["timesteps"] >= budget > short["timesteps"]
     assert show(store)["summary"]["held_out"] is True
 
@@ -416,8 +416,8 @@ def test_a_new_spec_reuses_the_trainings_it_shares_with_an_old_one(finished_stor
     assert (estimate.reused_trainings, estimate.trainings) == (12, 12), "all stored now: nothing left to train"
     assert estimate.steps["grid"] == 0
     steps = {r["stage"]: r["steps_done"] for r in report["progress"]}
-    # every stage counts its env steps: grid 12 × 512; 2 seeds × 36 pairs (6 × 6 with scope all) × 2 episodes × 200
-    assert steps["grid"] == 12 * 512 and steps["evaluate"] == 2 * 36 * 2 * 200
+    # every stage counts its env steps: grid 12 × 512; 2 seeds × 36 pairs (6 × 6 with scope all) × EPISODES × 200
+    assert steps["grid"] == 12 * 512 and steps["evaluate"] == 2 * 36 * EPISODES * 200
     kinds = ("curriculum", "vanilla", "vanilla_design_cost", "domain_randomization")
     runs = [e[kind]["timesteps"] for e in report["seeds"] for kind in kinds]
     assert steps["curriculum"] + steps["vanilla"] == sum(runs), "the vanilla stage trains the baseline too"

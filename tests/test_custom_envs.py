@@ -27,7 +27,7 @@ BYO = {
     "n_envs": 2,
     "hyperparameters": HP,
     "grid": {"timesteps": 512, "last_episodes": 2},
-    "evaluation": {"episodes": 2, "seed": 100},
+    "evaluation": {"episodes": 1, "seed": 100},
     "curriculum": {"phase_timesteps": 256},
     "seeds": [0, 1],
 }

@@ -29,6 +29,7 @@ from engine.method import planning
 from engine.reports.experiment import experiment_report
 from engine.spec import ExperimentSpec
 from engine.store import Store
+from tests.conftest import EPISODES
 from tests.fixtures.figures import lists
 from tests.fixtures.synthetic import EFFECTS, add_synthetic_experiment
 
@@ -609,8 +610,8 @@ def test_per_seed_table_lists_every_seed(real):
     per_seed = real["summary"]["per_seed"]
     assert out.loc["seed 1", "I"] == pytest.approx(per_seed[1]["improvement"])
     assert out.loc["seed 0", "curriculum"] == per_seed[0]["curriculum"]
-    # the experiment's ordering read both seeds' 4 grid trainings of 512 steps; its own 16 evaluations of 2 × 200
-    assert out.loc["seed 0", "design cost"] == 2 * 4 * 512 + 16 * 2 * 200
+    # the experiment's ordering read both seeds' 4 grid trainings of 512 steps; its own 16 evaluations of EPISODES × 200
+    assert out.loc["seed 0", "design cost"] == 2 * 4 * 512 + 16 * EPISODES * 200
 
 
 def test_reward_grid_fixes_or_averages_the_other_parameters(grid81):

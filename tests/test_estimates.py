@@ -17,7 +17,7 @@ from engine.running.estimates import (
 from engine.spec import ExperimentSpec
 from engine.spec.keys import training_key
 from engine.store import Store, combo_key
-from tests.conftest import TINY_SPEC
+from tests.conftest import EPISODES, TINY_SPEC
 
 
 def test_estimate_counts():
@@ -51,12 +51,13 @@ def test_stored_work_and_reuse_take_no_time(tmp_path):
                 timesteps=512, curve=[[200, -1000.0]], seconds=2.0, model=b"m",
             )  # fmt: skip
         key = training_key(spec, combos[0], 0)
-        store.put_evaluations([(key, combo_key(c), 2, 100, -900.0, [-900.0] * 2, 400) for c in combos])
-        store.put_evaluations([(key, combo_key({"g": 99.0, "m": 1.0}), 2, 100, -1.0, [-1.0] * 2, 400)])
+        n, steps = EPISODES, EPISODES * 200
+        store.put_evaluations([(key, combo_key(c), n, 100, -900.0, [-900.0] * n, steps) for c in combos])
+        store.put_evaluations([(key, combo_key({"g": 99.0, "m": 1.0}), n, 100, -1.0, [-1.0] * n, steps)])
         assert stored_work(store, spec) == (2, 2), "an evaluation off the grid does not count"
         full, reused = estimate(spec, 1000.0, workers=1), estimate(spec, 1000.0, workers=1, reused=(2, 2))
         assert full.steps["grid"] - reused.steps["grid"] == 2 * 512
-        assert full.steps["evaluate"] - reused.steps["evaluate"] == 2 * 2 * 200
+        assert full.steps["evaluate"] - reused.steps["evaluate"] == 2 * EPISODES * 200
         assert reused.steps["vanilla"] == full.steps["vanilla"], "vanilla still gets the whole design cost"
         assert (reused.reused_trainings, reused.reused_evaluations) == (2, 2)
 
