@@ -35,6 +35,10 @@ TINY_SPEC = {
 }
 
 
+PINNED_SPEC = {**TINY_SPEC, "evaluation": {"episodes": 2, "seed": 100}}
+"""``TINY_SPEC`` as it was when the hashes that stored experiments resume by were pinned (its design then
+evaluated 2 episodes): the pinned-hash tests read this one, so their pins stay those values."""
+
 EPISODES = TINY_SPEC["evaluation"]["episodes"]
 """The design's evaluation episodes per (model, combination) in ``TINY_SPEC``: one Pendulum episode is 200 steps."""
 

@@ -31,7 +31,7 @@ from engine.spec.keys import grid_keys
 from engine.store import Store
 from engine.training import batched
 from engine.training.sb3 import build_model, make_vec_env
-from tests.conftest import ROOT, TINY_SPEC, run_cli, without_clock, write_spec
+from tests.conftest import PINNED_SPEC, ROOT, TINY_SPEC, run_cli, without_clock, write_spec
 
 
 def sb3_after_one_rollout(environment: str, hp: dict, n_envs: int, seed: int = 3) -> PPO:
@@ -406,9 +406,9 @@ def test_a_batched_key_names_the_trainer_and_is_shared_by_grids_that_hold_the_co
 
 
 def test_a_spec_without_a_trainer_keeps_its_hash_so_stored_experiments_still_resume():
-    """The hash ``TINY_SPEC`` had before ``trainer`` existed (computed at commit 32fd8ca)."""
-    assert ExperimentSpec.parse(TINY_SPEC).spec_hash == "85039e4b980c707a"
-    assert ExperimentSpec.parse({**TINY_SPEC, "trainer": "sb3"}).spec_hash != "85039e4b980c707a"
+    """The hash ``TINY_SPEC`` (``PINNED_SPEC`` now) had before ``trainer`` existed (computed at commit 32fd8ca)."""
+    assert ExperimentSpec.parse(PINNED_SPEC).spec_hash == "85039e4b980c707a"
+    assert ExperimentSpec.parse({**PINNED_SPEC, "trainer": "sb3"}).spec_hash != "85039e4b980c707a"
 
 
 def test_early_stop_ends_each_agent_where_the_sb3_trainer_ends_it():

@@ -114,7 +114,7 @@ def test_per_seed_ordering_charges_each_seed_its_own_grid_and_ends_at_the_named_
         # by hand: its own 4 grid trainings of 512 steps, and the env steps of the evaluations its graph read
         with Store(tmp_path / "s") as store:
             keys = grid_keys(ExperimentSpec.parse(spec), [entry["seed"]]).values()
-            evaluation_steps = sum(store.evaluation_steps(keys, 2, 100).values())
+            evaluation_steps = sum(store.evaluation_steps(keys, EPISODES, 100).values())
         parts = rows[entry["seed"]]["design_cost_parts"]
         assert parts["own_grid"] == 4 * 512 and parts["other_grids"] == 0
         assert parts["evaluations"] == evaluation_steps > 0

@@ -269,7 +269,7 @@ def test_curves_page_shows_every_seed_and_the_paired_comparison(monkeypatch, fin
     assert any("How to read this" in c.value for c in at.caption)
     # each seed was charged both seeds' 4 grid trainings of 512 steps (the experiment's ordering read them)
     cost = next(c.value for c in at.caption if c.value.startswith("Design cost"))
-    assert "own grid trainings 2,048, other seeds' grid trainings 2,048, evaluations 6,400" in cost
+    assert f"own grid trainings 2,048, other seeds' grid trainings 2,048, evaluations {16 * EPISODES * 200:,}" in cost
     chart = figure(at, "curves_chart")
     means = [t for t in traces(chart, "scatter") if "(mean of" in t["name"]]
     order = ["domain_randomization", "vanilla_design_cost", "vanilla", "curriculum"]

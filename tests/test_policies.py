@@ -21,7 +21,7 @@ from engine.store import Store
 from engine.training.evaluation import evaluate_policy_on
 from engine.training.jobs import CurriculumJob, TrainJob
 from engine.training.sb3 import train_curriculum, train_grid
-from tests.conftest import TINY_SPEC, run_cli, write_spec
+from tests.conftest import PINNED_SPEC, TINY_SPEC, run_cli, write_spec
 
 A, B, C = (0, 0), (1, 0), (1, 1)
 SELF = {A: -300.0, B: -450.0, C: -700.0}  # Eval(M_a, a) of each node's grid model
@@ -85,9 +85,9 @@ def test_a_policy_without_r_refuses_an_r(policy):
 
 
 def test_the_new_fields_at_their_defaults_keep_a_specs_hash():
-    plain = ExperimentSpec.parse(TINY_SPEC)
-    same = ExperimentSpec.parse({**TINY_SPEC, "curriculum": {**TINY_SPEC["curriculum"], "policy": "threshold"}})
-    other = ExperimentSpec.parse({**TINY_SPEC, "curriculum": {**TINY_SPEC["curriculum"], "policy": "fixed"}})
+    plain = ExperimentSpec.parse(PINNED_SPEC)
+    same = ExperimentSpec.parse({**PINNED_SPEC, "curriculum": {**PINNED_SPEC["curriculum"], "policy": "threshold"}})
+    other = ExperimentSpec.parse({**PINNED_SPEC, "curriculum": {**PINNED_SPEC["curriculum"], "policy": "fixed"}})
     assert plain.spec_hash == same.spec_hash == "85039e4b980c707a"  # the hash before these fields existed
     assert other.spec_hash != plain.spec_hash
 
