@@ -177,22 +177,17 @@ def dry_run(spec, store_dir, workers: int | None):
     from engine.store.database import Store
 
     workers = workers or os.cpu_count() or 1
-    measured = None
     try:
         with Store(store_dir, create=False) as store:
-            reused = estimates.stored_work(store, spec)
-            planned, rate, runs = estimates.machine_estimate(store, spec, reused=reused)
-            measured = estimates.estimate(spec, rate.steps_per_second, workers, reused, runs and runs.steps_per_second)
-    except StoreError:  # no store yet, or a damaged row (the run drops and recomputes it): the rough pace
-        pass
-    if measured is None:
-        planned = estimates.estimate(spec, estimates.ROUGH_STEPS_PER_SECOND, workers)
-        pace = f"{estimates.ROUGH_STEPS_PER_SECOND:,.0f} env steps/s per process (rough: no store to measure from)"
-    else:
-        planned = measured
+            planned, rate, runs = estimates.machine_estimate(
+                store, spec, reused=estimates.stored_work(store, spec), workers=workers
+            )
         pace = f"the grid at {rate.steps_per_second:,.0f} env steps/s per process, {rate.source}"
         if runs is not None:
             pace += f"; the runs at {runs.steps_per_second:,.0f}, {runs.source}"
+    except StoreError:  # no store yet, or a damaged row (the run drops and recomputes it): the rough pace
+        planned = estimates.estimate(spec, estimates.ROUGH_STEPS_PER_SECOND, workers)
+        pace = f"{estimates.ROUGH_STEPS_PER_SECOND:,.0f} env steps/s per process (rough: no store to measure from)"
     obs, action = spec.family.space_sizes(planning.as_dict(spec.names, planning.combinations(spec.parameters)[0]))
     memory = estimates.memory_bytes(spec, obs, action, workers)
     machine = estimates.machine_memory()

@@ -214,10 +214,14 @@ def estimate(
 
 
 def machine_estimate(
-    store: Store, spec: ExperimentSpec, reused: tuple[int, int] = (0, 0), rate: Rate | None = None
+    store: Store,
+    spec: ExperimentSpec,
+    reused: tuple[int, int] = (0, 0),
+    rate: Rate | None = None,
+    workers: int | None = None,
 ) -> tuple[Estimate, Rate, Rate | None]:
-    """``estimate`` at this machine's measured pace: the grid at ``rate`` (default ``measured_rate``),
-    the curriculum and vanilla runs at ``measured_run_rate`` where the store has runs.
+    """``estimate`` with ``workers`` processes at this machine's measured pace: the grid at ``rate`` (default
+    ``measured_rate``), the curriculum and vanilla runs at ``measured_run_rate`` where the store has runs.
 
     Before the store has runs, they go at the grid's rate where one trainer trains both; where
     the grid is batched and the runs are SB3's (the default), a batched grid's pace says nothing
@@ -236,7 +240,7 @@ def machine_estimate(
             False,
         )
     speed = None if runs is None else runs.steps_per_second
-    planned = estimate(spec, rate.steps_per_second, reused=reused, run_steps_per_second=speed)
+    planned = estimate(spec, rate.steps_per_second, workers, reused=reused, run_steps_per_second=speed)
     rough = [] if rate.measured else ["grid", "evaluate"]
     if not (rate.measured if runs is None else runs.measured):
         rough += ["curriculum", "vanilla"]

@@ -24,7 +24,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Protocol
 
 from engine.errors import CurrigraphError
-from engine.running.launcher import PROJECT_ROOT
+from engine.running.launcher import PROJECT_ROOT, process_alive
 from engine.training.reporting import connect, tagged
 
 __all__ = [
@@ -168,19 +168,9 @@ def _watch(head: int, handle: int | None) -> None:
     if handle is not None:
         select.select([handle], [], [])
     else:
-        while _alive(head):
+        while process_alive(head):
             time.sleep(0.5)
     os._exit(1)
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # alive, another user's
-        return True
-    return True
 
 
 def _bounded(
