@@ -12,6 +12,7 @@ from typing import Any
 from engine.method.comparison import AGAINST
 from engine.method.stats import FIGURE_NAMES, MIN_SEEDS
 from engine.reports.study import ALPHA, policy_figures
+from engine.spec.keys import combination_label
 
 __all__ = ["NO_INTERVAL_KEY", "to_markdown"]
 
@@ -430,7 +431,7 @@ def _improvement(c: Mapping) -> str:
 
 
 def _combo(c: Mapping[str, float]) -> str:
-    return "(" + ", ".join(f"{k}={v:g}" for k, v in c.items()) + ")"
+    return f"({combination_label(c)})"
 
 
 def _seed_range(seeds: list[int]) -> str:

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
 from engine.inputs import CUSTOM_PREFIX
@@ -17,6 +17,7 @@ from engine.spec.model import ExperimentSpec
 __all__ = [
     "CODE_VERSION",
     "SYNTHETIC_PREFIX",
+    "combination_label",
     "environment_label",
     "grid_keys",
     "identity",
@@ -54,6 +55,15 @@ def environment_label(environment: object) -> str:
         except (ValueError, KeyError, TypeError):
             return environment[:60]
     return str(environment)
+
+
+def combination_label(combination: Mapping[str, float]) -> str:
+    """How people read a combination: ``g=10, m=1.4`` (``%g`` of each value, in the spec's order).
+
+    >>> combination_label({"g": 10.0, "m": 1.4})
+    'g=10, m=1.4'
+    """
+    return ", ".join(f"{name}={value:g}" for name, value in combination.items())
 
 
 def _common(spec: ExperimentSpec, combination: dict[str, float], seed: int, timesteps: int) -> dict[str, Any]:

@@ -14,7 +14,7 @@ import numpy as np
 
 from engine.envs import get_family
 from engine.errors import SpecError
-from engine.spec.keys import environment_label
+from engine.spec.keys import combination_label, environment_label
 from engine.training.jobs import Combination
 
 __all__ = ["PREFLIGHT_STEPS", "check_environments"]
@@ -73,5 +73,5 @@ def _check_observation(environment: str, combination: Combination, space, obs, w
 
 
 def _refuse(environment: str, combination: Combination, reason: str) -> None:
-    shown = ", ".join(f"{k}={v:g}" for k, v in combination.items()) or "its defaults"
+    shown = combination_label(combination) or "its defaults"
     raise SpecError([("environment", f"{environment_label(environment)} at {shown}: {reason}")])

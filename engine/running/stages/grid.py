@@ -17,6 +17,7 @@ from engine.errors import CurrigraphError
 from engine.running.launcher import process_alive
 from engine.running.live import LiveSteps
 from engine.running.stages.state import StageRun
+from engine.spec.keys import combination_label
 from engine.store.rows import combo_key
 
 __all__ = ["grid", "train", "train_job", "train_rewards", "training_reward"]
@@ -35,11 +36,6 @@ def training_reward(curve: list[list[float]], last_episodes: int, where: str = "
             f"the training of {where} finished no episode, so it has no training reward; raise grid.timesteps"
         )
     return float(np.mean([r for _, r in curve[-last_episodes:]]))
-
-
-def _combo_text(combination: dict[str, float]) -> str:
-    """``g=10, m=1``: a combination as a live curve's label names it."""
-    return ", ".join(f"{name}={value:g}" for name, value in combination.items())
 
 
 def grid(st: StageRun) -> None:
@@ -118,7 +114,7 @@ def train(st: StageRun, todo: list[tuple[int, tuple]], live: LiveSteps | None = 
             live.budgets.update({i: len(g) * st.spec.grid.timesteps for i, g in enumerate(groups)})
             live.labels.update(
                 {
-                    i: [f"seed {todo[j][0]} · {_combo_text(st.combination(todo[j][1]))}" for j in g]
+                    i: [f"seed {todo[j][0]} · {combination_label(st.combination(todo[j][1]))}" for j in g]
                     for i, g in enumerate(groups)
                 }
             )
@@ -142,8 +138,8 @@ def train(st: StageRun, todo: list[tuple[int, tuple]], live: LiveSteps | None = 
                 )
                 if not wrote:  # paused past its lease: the head that took the training over stores it
                     print(
-                        f"grid training {job.key[:12]} (seed {job.seed}, {_combo_text(job.combination)}): another "
-                        "process took its lease over while this one was paused; this result is dropped",
+                        f"grid training {job.key[:12]} (seed {job.seed}, {combination_label(job.combination)}): "
+                        "another process took its lease over while this one was paused; this result is dropped",
                         file=sys.stderr,
                         flush=True,
                     )
