@@ -433,7 +433,7 @@ def transfer_matrix_figure(matrix: pd.DataFrame) -> dict:
         matrix,
         value="Eval(M_a, b)",
         x_title="evaluated on b (easy → hard)",
-        y_title="model trained on a (easy at the top, hard at the bottom)",
+        y_title="model trained on a (easy at the top)",
         numbers=n <= 12,
         height=int(rows + min(label_room, 420) + 90),
         scale=COLORSCALE,

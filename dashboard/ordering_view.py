@@ -266,7 +266,7 @@ def reward_heatmap(grid: pd.DataFrame, title: str = "") -> dict:
         grid,
         value="training reward",
         x_title=f"{x} (easy → hard)",
-        y_title=f"{y} (easy at the top, hard at the bottom)",
+        y_title=f"{y} (easy at the top)",
         scale=COLORSCALE,
         height=min(480, 120 + 44 * len(grid)),
     )

@@ -97,7 +97,7 @@ def test_transfer_matrix_is_one_heatmap_of_the_seeds_stored_evaluations(monkeypa
     # the first row (easy) is drawn at the top: the y axis is reversed, and its title says so in words, where
     # "(easy → hard)" on a title that reads upwards pointed the other way
     assert layout["yaxis"]["autorange"] == "reversed"
-    assert layout["yaxis"]["title"]["text"] == "model trained on a (easy at the top, hard at the bottom)"
+    assert layout["yaxis"]["title"]["text"] == "model trained on a (easy at the top)"
     assert layout["xaxis"]["title"]["text"] == "evaluated on b (easy → hard)"
     assert "images" not in layout, "drawn as a heatmap trace, never an image"
     assert not any("one image" in c.value for c in at.caption), "no caption about a matrix drawn as an image"
