@@ -9,7 +9,8 @@ refusal is made here, in the functions that act (``dashboard.launching`` calls
 ``require_editor`` first), not only by the pages hiding their buttons. A signed-in session
 edits only while the password it signed in with is the store's: rotating it signs every editor
 out at their next action. Wrong passwords back off (``engine.store.access.Throttle``), per session and
-per client address, and are logged with their time and address.
+per client address, and are logged with their time and address. Clients whose address is unknown
+(loopback, or behind a proxy that ``CURRIGRAPH_TRUSTED_PROXIES`` does not name) share one back-off.
 """
 
 from __future__ import annotations
@@ -23,7 +24,15 @@ from contextlib import contextmanager
 
 import streamlit as st
 
-from engine.store.access import Throttle, check_password, has_password, password_generation
+from engine.store.access import (
+    SHARED_KEY,
+    Throttle,
+    check_password,
+    client_address,
+    has_password,
+    password_generation,
+    trusted_proxies,
+)
 
 __all__ = [
     "LOOPBACK",
@@ -94,17 +103,24 @@ def require_editor(action: str) -> None:
         raise ReadOnly(f"{action}: this dashboard is read-only for viewers; sign in as editor in the sidebar")
 
 
-def _client() -> tuple[str, str]:
-    """This session's id and its client's address (``unknown`` where Streamlit does not know it)."""
+def _client() -> tuple[str, str | None]:
+    """This session's id and its client's address (None where it cannot be told apart from others).
+
+    Streamlit gives no address for loopback, so a loopback connection with a request behind it is
+    127.0.0.1 here; ``engine.store.access.client_address`` then believes ``X-Forwarded-For`` only
+    from a trusted proxy.
+    """
     from streamlit.runtime.scriptrunner_utils.script_run_context import get_script_run_ctx
 
     ctx = get_script_run_ctx(suppress_warning=True)
-    address = None
     try:
-        address = st.context.ip_address
+        peer, headers = st.context.ip_address, st.context.headers
+        forwarded = headers.get("X-Forwarded-For") if headers else None
+        if peer is None and headers:
+            peer = "127.0.0.1"
     except Exception:  # AppTest and bare script runs have no request to read it from
-        address = None
-    return (ctx.session_id if ctx else "no session"), str(address or "unknown")
+        peer, forwarded = None, None
+    return (ctx.session_id if ctx else "no session"), client_address(peer, forwarded, trusted_proxies())
 
 
 def sign_in(store_root, password: str) -> str | None:
@@ -113,9 +129,12 @@ def sign_in(store_root, password: str) -> str | None:
     A session or address that has failed too often must wait first (``THROTTLE``), and every
     failure is logged with its time and address.
     """
-    session, address = _client()
-    # an unknown address (loopback, or every visitor of a same-host proxy) is no key: one guesser would lock all
-    keys = (f"session:{session}",) + ((f"address:{address}",) if address != "unknown" else ())
+    try:
+        session, address = _client()
+    except ValueError as err:  # CURRIGRAPH_TRUSTED_PROXIES names something that is not an address
+        return str(err)
+    # every unknown address is one shared key, with a few more free tries: fresh tabs are no way round it
+    keys = (f"session:{session}", f"address:{address}" if address else SHARED_KEY)
     wait, busy = THROTTLE.waits(*keys)
     if wait > 0:
         return f"Too many wrong passwords: try again in {wait:.0f} s."
@@ -131,7 +150,7 @@ def sign_in(store_root, password: str) -> str | None:
     LOG.warning(
         "failed editor sign-in at %s from %s (session %s); next try in %.0f s",
         time.strftime("%Y-%m-%d %H:%M:%S"),
-        address,
+        address or "an unknown address",
         session,
         delay,
     )

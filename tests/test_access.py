@@ -10,6 +10,7 @@ from __future__ import annotations
 import itertools
 import json
 import os
+import re
 
 import pytest
 from playwright.sync_api import expect, sync_playwright
@@ -18,9 +19,17 @@ from streamlit.testing.v1 import AppTest
 
 from engine.spec import ExperimentSpec
 from engine.store import Store
-from engine.store.access import PASSWORD_FILE, Throttle, check_password, set_password
+from engine.store.access import (
+    PASSWORD_FILE,
+    SHARED_KEY,
+    Throttle,
+    check_password,
+    client_address,
+    set_password,
+    trusted_proxies,
+)
 from tests.conftest import ROOT, TINY_SPEC
-from tests.fixtures.browser import CHROMIUM, CHROMIUM_ARGS
+from tests.fixtures.browser import CHROMIUM, CHROMIUM_ARGS, wait_until_idle
 from tests.fixtures.server import streamlit_server
 
 PASSWORD = "correct horse battery"
@@ -153,9 +162,10 @@ def test_an_editor_signs_in_and_may_edit(team_store):
         assert [e["id"] for e in store.experiments()] == [1]
 
 
-def test_a_real_team_server_is_read_only_in_a_real_browser(team_store):
+def test_a_real_team_server_is_read_only_in_a_real_browser(team_store, tmp_path):
+    log, refused = tmp_path / "server.log", []
     with (
-        streamlit_server(ROOT / "app.py", team_store, address="0.0.0.0") as url,
+        streamlit_server(ROOT / "app.py", team_store, log, address="0.0.0.0") as url,
         sync_playwright() as p,
     ):
         browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
@@ -165,7 +175,32 @@ def test_a_real_team_server_is_read_only_in_a_real_browser(team_store):
         expect(tab.get_by_role("button", name="Launch")).to_be_disabled(timeout=30_000)
         (ROOT / "test-output").mkdir(exist_ok=True)
         tab.screenshot(path=str(ROOT / "test-output" / "team_setup.png"))
+        # the probe's case: fresh tabs from loopback (no address) guessing 3 times each, 9 tries in 14 s
+        for _tab in range(3):
+            fresh = browser.new_context().new_page()  # a new browser context: a new Streamlit session
+            fresh.goto(url)
+            tries = 0
+            while tries < 3:
+                fresh.get_by_label("Editor password").fill("wrong password")
+                fresh.get_by_role("button", name="Sign in").click()
+                wait_until_idle(fresh)  # the last try's message stays on the page until this one's run ends
+                said = [fresh.get_by_text(t) for t in ("Wrong password", "Too many wrong", "The server is busy")]
+                expect(said[0].or_(said[1]).or_(said[2])).to_be_visible(timeout=30_000)
+                if said[2].count():  # at most 2 checks a second server-wide: not a try
+                    tab.wait_for_timeout(1000)
+                    continue
+                tries += 1
+                refused.append((_tab, said[1].count() > 0))
+                fresh.get_by_label("Editor password").fill("")
         browser.close()
+    line = r"failed editor sign-in .* \(session (\S+)\); next try in (\d+) s"
+    logged = [(m[1], int(m[2])) for m in re.finditer(line, log.read_text())]
+    sessions = list(dict.fromkeys(session for session, _ in logged))
+    assert len(sessions) >= 2 and all(not r for t, r in refused if t < 2), (refused, logged)
+    # a fresh session's own first two failures cost it nothing: only the shared key can hold the third tab back
+    third = [delay for session, delay in logged if session == sessions[2]] if len(sessions) == 3 else []
+    held_back = any(r for t, r in refused[6:8] if t == 2) or any(d > 0 for d in third[:2])
+    assert held_back, (refused, logged)
 
 
 def test_a_password_makes_a_loopback_dashboard_a_team_one_and_hides_the_store_path(tmp_path, monkeypatch):
@@ -232,6 +267,36 @@ def test_a_viewer_that_keeps_guessing_is_told_to_wait(team_store, monkeypatch):
     at.text_input(key="access.password").input(PASSWORD)
     next(b for b in at.button if b.label == "Sign in").click().run()
     assert any("Too many wrong passwords" in e for e in errors(at)), "even the right password waits its turn"
+
+
+def test_clients_whose_address_is_unknown_share_one_back_off_so_fresh_sessions_are_no_way_round_it():
+    # the probe: three fresh tabs from loopback got 9 unthrottled tries in 14 s, each tab its own key
+    throttle = Throttle(per_second=1000.0, clock=lambda: 0.0)  # no time passes
+    allowed = 0
+    for tab in range(3):
+        for _ in range(3):
+            if throttle.wait(f"session:{tab}", SHARED_KEY) == 0.0:
+                allowed += 1
+                throttle.fail(f"session:{tab}", SHARED_KEY)
+    assert allowed == throttle.shared_free + 1 == 6, allowed
+    assert throttle.wait("session:fresh", SHARED_KEY) == 1.0, "a tab opened after them waits with them"
+    assert throttle.wait("session:fresh", "address:203.0.113.9") == 0.0, "a known address keeps its own back-off"
+
+
+def test_x_forwarded_for_is_believed_only_from_a_trusted_proxy():
+    proxy = trusted_proxies("127.0.0.1")
+    assert client_address("127.0.0.1", "203.0.113.9", proxy) == "203.0.113.9"
+    assert client_address("::1", "203.0.113.9", proxy) == "203.0.113.9", "loopback is one peer"
+    # a client writes what it likes on the left; the proxy appends the address it saw on the right
+    assert client_address("127.0.0.1", "198.51.100.1, 203.0.113.9", proxy) == "203.0.113.9"
+    assert client_address("127.0.0.1", "203.0.113.9, not-an-address", proxy) is None
+    assert client_address("127.0.0.1", "127.0.0.1", proxy) is None, "only proxies on the way: unknown"
+    # untrusted peers cannot pick their own key by sending the header
+    assert client_address("10.0.0.7", "203.0.113.9", frozenset()) == "10.0.0.7"
+    assert client_address("127.0.0.1", "203.0.113.9", frozenset()) is None
+    assert client_address(None, "203.0.113.9", proxy) is None
+    with pytest.raises(ValueError, match=r"CURRIGRAPH_TRUSTED_PROXIES: .proxy\.lan. is not an IP address"):
+        trusted_proxies("127.0.0.1, proxy.lan")
 
 
 def test_a_viewer_sees_a_failed_runs_one_line_error_and_no_worker_log(team_store):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import ipaddress
 import json
 import math
 import os
@@ -17,7 +18,18 @@ import threading
 import time
 from pathlib import Path
 
-__all__ = ["PASSWORD_FILE", "Throttle", "check_password", "has_password", "password_generation", "set_password"]
+__all__ = [
+    "PASSWORD_FILE",
+    "SHARED_KEY",
+    "TRUSTED_PROXIES_ENV",
+    "Throttle",
+    "check_password",
+    "client_address",
+    "has_password",
+    "password_generation",
+    "set_password",
+    "trusted_proxies",
+]
 
 PASSWORD_FILE = "editor.scrypt"
 """The file in the store folder that holds the editor password's salt and scrypt hash."""
@@ -75,7 +87,9 @@ class Throttle:
     """How long a sign-in must wait: a per-key back-off after failures, and a cap on checks per second.
 
     Each key (a session, a client address) may fail ``free`` times; from then on each failure
-    doubles its wait, from ``base`` seconds up to ``most``. A success clears the key. Beside that,
+    doubles its wait, from ``base`` seconds up to ``most``. A key that starts with ``shared:``
+    stands for many clients at once (every one whose address the server cannot tell apart), so
+    it may fail ``shared_free`` times before the back-off holds them all. A success clears the key. Beside that,
     all keys together get at most ``per_second`` checks a second, since each check costs about
     50 ms of CPU and 16 MB. Thread-safe: Streamlit runs sessions in threads. ``clock`` is for tests.
 
@@ -89,12 +103,14 @@ class Throttle:
     def __init__(
         self,
         free: int = 2,
+        shared_free: int = 5,
         base: float = 1.0,
         most: float = 300.0,
         per_second: float = 2.0,
         clock=time.monotonic,
     ):
-        self.free, self.base, self.most, self.per_second, self.clock = free, base, most, per_second, clock
+        self.free, self.shared_free, self.base, self.most = free, shared_free, base, most
+        self.per_second, self.clock = per_second, clock
         self._failures: dict[str, int] = {}
         self._until: dict[str, float] = {}
         self._last: dict[str, float] = {}
@@ -134,7 +150,8 @@ class Throttle:
             now, longest = self.clock(), 0.0
             for k in keys:
                 n = self._failures[k] = self._failures.get(k, 0) + 1
-                delay = 0.0 if n <= self.free else min(self.most, self.base * 2 ** (n - self.free - 1))
+                free = self.shared_free if k.startswith("shared:") else self.free
+                delay = 0.0 if n <= free else min(self.most, self.base * 2 ** (n - free - 1))
                 self._until[k] = now + delay
                 self._last[k] = now
                 longest = max(longest, delay)
@@ -147,6 +164,73 @@ class Throttle:
                 self._failures.pop(k, None)
                 self._until.pop(k, None)
                 self._last.pop(k, None)
+
+
+SHARED_KEY = "shared:unknown-address"
+"""The one back-off key of every client whose address is unknown (loopback, or a proxy nobody trusts)."""
+TRUSTED_PROXIES_ENV = "CURRIGRAPH_TRUSTED_PROXIES"
+"""Comma-separated addresses of the proxies whose ``X-Forwarded-For`` header is believed."""
+_LOOPBACK = frozenset({"127.0.0.1", "::1"})
+
+
+def trusted_proxies(value: str | None = None) -> frozenset[str]:
+    """The addresses in ``CURRIGRAPH_TRUSTED_PROXIES`` (or ``value``), normalized; empty when unset.
+
+    Raises
+    ------
+    ValueError
+        Naming the setting and the entry that is not an IP address.
+
+    >>> sorted(trusted_proxies("127.0.0.1, ::1"))
+    ['127.0.0.1', '::1']
+    >>> trusted_proxies("proxy.local")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    ValueError: CURRIGRAPH_TRUSTED_PROXIES: 'proxy.local' is not an IP address; ...
+    """
+    raw = os.environ.get(TRUSTED_PROXIES_ENV, "") if value is None else value
+    out = set()
+    for entry in (e.strip() for e in raw.split(",")):
+        if not entry:
+            continue
+        try:
+            out.add(str(ipaddress.ip_address(entry)))
+        except ValueError:
+            raise ValueError(
+                f"{TRUSTED_PROXIES_ENV}: {entry[:60]!r} is not an IP address; give the proxies' addresses, "
+                "comma-separated (for example 127.0.0.1)"
+            ) from None
+    return frozenset(out)
+
+
+def client_address(peer: str | None, forwarded_for: str | None, trusted: frozenset[str]) -> str | None:
+    """The address a sign-in comes from, or None where it cannot be told apart from others.
+
+    ``peer`` is the connection's own address. Only a peer in ``trusted`` may name the client, by
+    ``X-Forwarded-For``: the right-most entry that is not itself a trusted proxy, since a client can
+    write any entries it likes to the left. Loopback is one peer, whichever of 127.0.0.1 and ::1 is
+    named. A loopback peer that is no trusted proxy is None: every visitor of a same-host proxy
+    shares it.
+
+    >>> client_address("10.0.0.5", "6.6.6.6", frozenset())
+    '10.0.0.5'
+    >>> client_address("127.0.0.1", "1.2.3.4, 203.0.113.9", frozenset({"127.0.0.1"}))
+    '203.0.113.9'
+    >>> client_address("127.0.0.1", "203.0.113.9", frozenset()) is None
+    True
+    """
+    if peer is None:
+        return None
+    if (peer in trusted or (peer in _LOOPBACK and trusted & _LOOPBACK)) and forwarded_for:
+        for entry in reversed(forwarded_for.split(",")):
+            try:
+                hop = str(ipaddress.ip_address(entry.strip()))
+            except ValueError:
+                return None  # a forged or garbled hop: nothing right of it was a client
+            if hop not in trusted:
+                return None if hop in _LOOPBACK else hop
+        return None
+    return None if peer in _LOOPBACK else peer
 
 
 def has_password(store_root: str | Path) -> bool:
