@@ -34,6 +34,7 @@ __all__ = [
     "is_rough",
     "overall_progress",
     "planned_work",
+    "silence",
     "stage_paces",
     "stage_rows",
     "stage_work",
@@ -348,6 +349,14 @@ REVISION = 0.25
 
 The share is the accuracy goal's own band (±25 %): a rise inside it is the estimate's noise, one beyond
 it is news (a stage's first measured pace far off the plan's, as on a machine busy with other work)."""
+
+
+def silence(progress: Sequence[Mapping[str, Any]], now: float | None = None) -> float | None:
+    """Seconds since any stage last reported (a job's step, episode, heartbeat or result); None before any."""
+    if not progress:
+        return None
+    now = time.time() if now is None else now
+    return max(now - max(float(r["updated"]) for r in progress), 0.0)
 
 
 def countdown(

@@ -16,8 +16,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from engine.arguments import parser
 from engine.console import ProgressBars, dry_run, iso, json_default, ordering_text, print_summary, strict_json
-from engine.errors import CurrigraphError, PlanningError, SpecError, StoreError
+from engine.errors import CurrigraphError, JobFailed, PlanningError, SpecError, StoreError
 from engine.inputs import printable
 from engine.running import lifecycle
 
@@ -26,7 +27,7 @@ __all__ = ["main"]
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; return the exit status (2 for bad input, 130 when interrupted or terminated)."""
-    args = _parser().parse_args(argv)
+    args = parser(COMMANDS).parse_args(argv)
     try:
         with _sigterm_as_interrupt():
             return args.func(args)
@@ -93,126 +94,6 @@ def _sigterm_as_interrupt():
             signal.signal(sig, handler)
 
 
-def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m engine", description="Currigraph: automatic curriculum design.")
-    sub = parser.add_subparsers(dest="command", required=True)
-
-    def store_arg(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--store", type=Path, default=None, help="store folder (default $CURRIGRAPH_STORE or ./runs)")
-
-    def executor_args(p: argparse.ArgumentParser) -> None:
-        p.add_argument(
-            "--executor", choices=("local", "ray"), default=None, help="where jobs run (default: the spec's executor)"
-        )
-        p.add_argument(
-            "--address", default=None, help="the Ray cluster to join, e.g. 10.0.0.1:6379 (with --executor ray)"
-        )
-
-    p = sub.add_parser("run", help="run (or resume) the whole pipeline of a spec")
-    p.add_argument("spec", type=Path, help="a YAML or JSON spec file")
-    store_arg(p)
-    p.add_argument("--workers", type=int, default=None, help="parallel worker processes (default: one per core)")
-    executor_args(p)
-    p.add_argument(
-        "--dry-run", action="store_true", help="print the plan (trainings, env steps, time, memory); run nothing"
-    )
-    p.add_argument(
-        "--yes", action="store_true", help="start a run even where it is estimated over a week or the machine's memory"
-    )
-    p.set_defaults(func=cmd_run)
-
-    p = sub.add_parser(
-        "study", help="run (or resume) a study: one experiment per environment and policy, then its report"
-    )
-    p.add_argument("study", type=Path, help="a YAML study file, e.g. studies/thesis.yaml")
-    store_arg(p)
-    p.add_argument(
-        "--scale",
-        action="append",
-        default=[],
-        metavar="F or ENV=F",
-        help="multiply every budget by F (default 1); ENV=F sets one environment's scale; repeatable",
-    )
-    p.add_argument(
-        "--seeds", action="append", default=[], metavar="ENV=N", help="run ENV on the study's first N seeds only"
-    )
-    p.add_argument("--only", action="append", default=[], metavar="ENV", help="run only these environments")
-    p.add_argument("--report-only", action="store_true", help="write the report from the store; train nothing")
-    p.add_argument(
-        "--carry",
-        action="append",
-        default=[],
-        type=Path,
-        metavar="REPORT.json",
-        help="environments this store has not run are taken from this earlier report, where it planned them"
-        " the same way (a part whose store is gone); repeatable, the first that has one wins",
-    )
-    p.add_argument(
-        "--out", type=Path, default=None, help="the report's Markdown (default STUDY.report.md; JSON beside it)"
-    )
-    p.add_argument("--workers", type=int, default=None, help="parallel worker processes (default: one per core)")
-    executor_args(p)
-    p.set_defaults(func=cmd_study)
-
-    p = sub.add_parser("password", help="set the editor password of a team dashboard (read from standard input)")
-    store_arg(p)
-    p.set_defaults(func=cmd_password)
-
-    p = sub.add_parser("list", help="the experiments in the store, newest first")
-    store_arg(p)
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(func=cmd_list)
-
-    p = sub.add_parser(
-        "check",
-        help="check the store's pages, rows and model files; --repair drops what a run recomputes",
-        description="Exit 0 when nothing is wrong (or everything wrong was repaired), 1 when something is left.",
-    )
-    store_arg(p)
-    p.add_argument("--repair", action="store_true", help="drop damaged rows and model files that a run recomputes")
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(func=cmd_check)
-
-    p = sub.add_parser("show", help="everything about one experiment")
-    p.add_argument("experiment_id", type=int)
-    store_arg(p)
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(func=cmd_show)
-
-    p = sub.add_parser("export", help="one seed's designed curriculum, to train along in your own code")
-    p.add_argument("experiment_id", type=int)
-    store_arg(p)
-    p.add_argument("--seed", type=int, default=None, help="whose curriculum (default the experiment's first seed)")
-    p.add_argument("--format", choices=("yaml", "json"), default="yaml")
-    p.add_argument("--out", type=Path, default=None, help="write to this file (default: standard output)")
-    p.add_argument(
-        "--tensorboard",
-        type=Path,
-        default=None,
-        metavar="DIR",
-        help="write every run's curves as TensorBoard event files",
-    )
-    p.set_defaults(func=cmd_export)
-
-    p = sub.add_parser("plan", help="plan only, from rewards you supply (no training)")
-    p.add_argument("input", type=Path, help="JSON with parameters, train_rewards and optional evaluations")
-    p.set_defaults(func=cmd_plan)
-
-    p = sub.add_parser("envs", help="the registered environments and their parameters")
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(func=cmd_envs)
-
-    p = sub.add_parser("worker", help="run queued experiments from the store (the dashboard starts this)")
-    store_arg(p)
-    p.add_argument("--workers", type=int, default=None)
-    executor_args(p)
-    p.add_argument("--once", action="store_true", help="exit when no experiment is queued")
-    p.add_argument("--poll", type=float, default=2.0, help="seconds between looks for queued work")
-    p.add_argument("--idle-exit", type=float, default=60.0, help="exit after this many idle seconds (0: never)")
-    p.set_defaults(func=cmd_worker)
-    return parser
-
-
 # --- run --------------------------------------------------------------------------------
 
 
@@ -229,7 +110,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         return 0
     if refusal is not None and not args.yes:
         raise refusal
-    executor = make_executor(args.workers, args.executor or spec.executor, args.address or spec.ray_address)
+    executor = make_executor(
+        args.workers, args.executor or spec.executor, args.address or spec.ray_address, args.stall_seconds
+    )
     try:
         return _run(args, spec, executor)
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM: its pool stops now, mid-job
@@ -262,6 +145,12 @@ def _run(args: argparse.Namespace, spec, executor) -> int:
         except StoreError as err:  # the store (its disk, a damaged file), not the method: exit 2, as bad input
             print(f"experiment {experiment_id} failed: {err}", file=sys.stderr)
             return 2
+        except JobFailed as err:  # one line; its traceback went to the store's worker log
+            print(f"experiment {experiment_id} failed: {err}", file=sys.stderr)
+            from engine.running.launcher import LOG_NAME
+
+            print(f"(its traceback is in {store.root / LOG_NAME})", file=sys.stderr)
+            return 1
         except CurrigraphError as err:
             print(f"experiment {experiment_id} failed: {err}", file=sys.stderr)
             return 1
@@ -278,6 +167,10 @@ def cmd_study(args: argparse.Namespace) -> int:
 
     if args.workers is not None and args.workers < 1:
         raise SpecError([("--workers", f"{args.workers} is not allowed; it must be at least 1")])
+    if args.stall_seconds is not None:  # the study's executors read it from there
+        from engine.running.executors import STALL_ENV, stall_seconds
+
+        os.environ[STALL_ENV] = repr(stall_seconds(args.stall_seconds))
     spec = studies.StudySpec.from_file(args.study)
     scales = studies.parse_scales(*_scale_args(args.scale), spec)
     unknown = [n for n in args.only if n not in spec.environments]
@@ -586,7 +479,9 @@ def cmd_worker(args: argparse.Namespace) -> int:
 
     def run_one(experiment_id: int) -> None:
         spec = ExperimentSpec.parse(store.experiment(experiment_id)["spec"])
-        executor = make_executor(args.workers, args.executor or spec.executor, args.address or spec.ray_address)
+        executor = make_executor(
+            args.workers, args.executor or spec.executor, args.address or spec.ray_address, args.stall_seconds
+        )
         try:
             preflight(spec, executor)
             run_experiment(spec, store, experiment_id, executor=executor)
@@ -596,3 +491,18 @@ def cmd_worker(args: argparse.Namespace) -> int:
     return lifecycle.serve(
         store, run_one, once=args.once, idle_exit=args.idle_exit, poll=args.poll, cancelled=Cancelled
     )
+
+
+COMMANDS = {
+    "run": cmd_run,
+    "study": cmd_study,
+    "password": cmd_password,
+    "list": cmd_list,
+    "check": cmd_check,
+    "show": cmd_show,
+    "export": cmd_export,
+    "plan": cmd_plan,
+    "envs": cmd_envs,
+    "worker": cmd_worker,
+}
+"""Each command's function, by the name ``engine.arguments.parser`` gives it."""

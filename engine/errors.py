@@ -11,6 +11,9 @@ __all__ = [
     "CorruptRow",
     "CurrigraphError",
     "DiskFull",
+    "EnvironmentFailed",
+    "JobFailed",
+    "JobStalled",
     "MissingEvaluation",
     "NoPath",
     "ParameterError",
@@ -106,6 +109,21 @@ class MissingEvaluation(PlanningError):
 
 class NoPath(PlanningError):
     """No path joins the start and the target in the curriculum graph."""
+
+
+class JobFailed(CurrigraphError):
+    """A job in a worker failed in a way one line says whole (its environment misbehaved, or it stalled).
+
+    The experiment is failed with that line; the full traceback goes to the worker log only.
+    """
+
+
+class EnvironmentFailed(JobFailed):
+    """An environment raised, or returned a non-finite or wrongly shaped observation or reward, during a job."""
+
+
+class JobStalled(JobFailed):
+    """A job reported no progress (no step, episode or result) for longer than the stall limit."""
 
 
 class StoreError(CurrigraphError):

@@ -15,10 +15,20 @@ from dashboard.common import copy_link, get_store, pick_experiment, require_rout
 from dashboard.formatting import format_compact, format_duration, plain
 from dashboard.launching import cancel, resume, serve_queue
 from dashboard.live import show_live_curves
-from dashboard.progress import countdown, current_stage, elapsed, planned_work, stage_rows, status_grid
+from dashboard.progress import (
+    STALL_SECONDS,
+    countdown,
+    current_stage,
+    elapsed,
+    planned_work,
+    silence,
+    stage_rows,
+    status_grid,
+)
 from dashboard.results_view import design_cost_table, design_cost_text
 from engine.errors import SpecError
 from engine.method.comparison import DESIGN_COST_PARTS, current_summary
+from engine.running.executors import stall_seconds
 from engine.running.launcher import LOG_NAME, worker_pid
 from engine.running.lifecycle import ACTIVE, INTERRUPTED, is_active, owner_gone, shown_status
 from engine.spec import ExperimentSpec
@@ -45,6 +55,20 @@ STATUS_ICONS = {
 }
 
 store = get_store()
+
+
+def stall_limit() -> str:
+    """What the head does with a silent job, as this dashboard's workers are told (one sentence)."""
+    try:
+        seconds = stall_seconds()
+    except SpecError as err:
+        return f"CURRIGRAPH_STALL_SECONDS is refused: {err.issues[0][1]}."
+    if not seconds:
+        return "No job is stopped however long it is silent (CURRIGRAPH_STALL_SECONDS=0)."
+    return (
+        f"A job silent for {seconds:,.0f} s is stopped, and the run fails naming it "
+        "(CURRIGRAPH_STALL_SECONDS, engine run --stall-seconds)."
+    )
 
 
 def show_live(experiment_id: int, first_status: str) -> None:
@@ -121,6 +145,13 @@ def show_live(experiment_id: int, first_status: str) -> None:
         st.warning(
             f"The process that ran this experiment (pid {exp['worker_pid']}) is gone. "
             "Resume continues from what is stored."
+        )
+    elif status == "running" and (quiet := silence(progress)) is not None and quiet >= STALL_SECONDS:
+        st.warning(
+            f"No progress for {quiet:,.0f} s: no job has reported a step, an episode or a result since. An "
+            "environment whose step() hangs does this, and so does waiting for another run's trainings. "
+            + stall_limit(),
+            icon=":material/hourglass_disabled:",
         )
 
     st.markdown("#### Stages")

@@ -391,6 +391,22 @@ def test_orphaned_run_can_be_resumed(finished_copy):
     assert store.experiment(orphan)["status"] == "queued"
 
 
+def test_a_running_experiment_whose_jobs_went_silent_says_for_how_long(finished_copy):
+    """The probe's case: a hung step() left "evaluate 2/4" on Runs for 300 s with no word."""
+    store = Store(finished_copy)
+    running = store.create_experiment({**TINY_SPEC, "name": "hung"}, "h8", status="running")
+    store.set_worker(running, os.getpid())  # its head is alive: only its jobs are silent
+    store.set_progress(running, "evaluate", 2, 4, 100, 200)
+    at = open_page("pages/runs.py", experiment=str(running))
+    assert not any("No progress" in w.value for w in at.warning), "it reported just now"
+    with store._tx() as db:  # its last report, 95 s ago
+        db.execute("UPDATE progress SET updated = updated - 95 WHERE experiment_id = ?", (running,))
+    at = open_page("pages/runs.py", experiment=str(running))
+    (said,) = [w.value for w in at.warning if "No progress" in w.value]
+    quiet = int(said.removeprefix("No progress for ").split(" s")[0])
+    assert 95 <= quiet <= 95 + 60 and "A job silent for 300 s is stopped" in said, said  # the page took its time
+
+
 @pytest.mark.parametrize("example", EXAMPLES, ids=lambda e: e.file)
 def test_the_form_holds_every_spec_field(example):
     spec = example.spec()

@@ -58,7 +58,7 @@ LAYERS: list[tuple[str, set[str]]] = [
 ]
 """The engine's layers from the bottom up, each with the layers it may import (docs/architecture.md)."""
 BASE = {"engine.errors", "engine.inputs"}
-TOP = {"engine", "engine.cli", "engine.console", "engine.__main__"}
+TOP = {"engine", "engine.cli", "engine.arguments", "engine.console", "engine.__main__"}
 
 
 def layer_of(module: str) -> str:

@@ -9,6 +9,12 @@ A job may also say how far it has come while it runs: ``report(payload)``
 ``on_report(index, payload)``, from a pool process through a queue (drained every half
 second while the head waits) and from a Ray task through a Ray queue. Only the head writes
 the store; a report is a hint for progress, never a result.
+
+Each report is also a sign of life. A pool or Ray job that sends none, and no result, for
+``CURRIGRAPH_STALL_SECONDS`` (300 by default; ``engine run --stall-seconds``) is stopped, with the
+others in flight, and the run fails with a ``JobStalled`` line naming the job: an environment
+whose ``step`` hangs no longer leaves a run at "evaluate 2/4" for ever. A job in the head itself
+(``SerialExecutor``, ``--workers 1``) cannot be stopped from outside, so it is not watched.
 """
 
 from __future__ import annotations
@@ -19,26 +25,83 @@ import multiprocessing
 import os
 import queue as queues
 import signal
+import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Protocol
 
-from engine.errors import CurrigraphError
+from engine.errors import CurrigraphError, JobStalled, SpecError, printable
 from engine.running.launcher import PROJECT_ROOT, process_alive
 from engine.training.reporting import connect, tagged
 
 __all__ = [
     "EXECUTORS",
+    "STALL_ENV",
+    "STALL_SECONDS",
     "Cancelled",
     "Executor",
     "LocalExecutor",
     "RayExecutor",
     "SerialExecutor",
     "arm_interrupts",
+    "describe",
     "interrupt",
     "make_executor",
     "split_even",
+    "stall_seconds",
 ]
+
+STALL_ENV = "CURRIGRAPH_STALL_SECONDS"
+STALL_SECONDS = 300.0
+"""How long a job may go without a report or a result before it is stopped (``CURRIGRAPH_STALL_SECONDS``)."""
+
+
+def stall_seconds(value: str | float | None = None) -> float:
+    """The stall limit: ``value``, else ``CURRIGRAPH_STALL_SECONDS``, else 300 s; 0 turns the watch off.
+
+    Raises
+    ------
+    SpecError
+        Naming the setting (``--stall-seconds`` for ``value``), where it is not a number of seconds from 0 to 30 days.
+    """
+    raw = os.environ.get(STALL_ENV) if value is None else value
+    if raw is None or raw == "":
+        return STALL_SECONDS
+    try:
+        seconds = float(raw)
+    except (TypeError, ValueError):
+        seconds = float("nan")
+    if not 0 <= seconds <= 30 * 86_400:
+        field, subject = (STALL_ENV, "the environment") if value is None else ("--stall-seconds", "the command line")
+        reason = f"{printable(str(raw)[:40])!r} is not a number of seconds from 0 (no limit) to 2592000 (30 days)"
+        raise SpecError([(field, reason)], subject)
+    return seconds
+
+
+def describe(job: Any) -> str:
+    """A job as a person knows it: what it trains or evaluates, on which environment, combination and seed."""
+    from engine.spec.keys import combination_label, environment_label
+
+    if isinstance(job, (list, tuple)) and job and not isinstance(job[0], (int, float, str)):
+        first = describe(job[0])
+        return first if len(job) == 1 else f"{first} (and {len(job) - 1} more in its batch)"
+    if isinstance(job, tuple) and job:  # a run with its steps and value set: (job, steps, randomize)
+        return describe(job[0])
+    environment = getattr(job, "environment", None)
+    parts = [environment_label(environment)] if isinstance(environment, str) else []
+    combination = getattr(job, "combination", None)
+    if isinstance(combination, dict):
+        parts.append(f"at {combination_label(combination) or 'its defaults'}")
+    combinations = getattr(job, "combinations", None)
+    if isinstance(combinations, list) and combinations and isinstance(combinations[0], dict):
+        parts.append(
+            f"on {len(combinations)} combination(s) from {combination_label(combinations[0]) or 'its defaults'}"
+        )
+    seed = getattr(job, "seed", None)
+    if isinstance(seed, int):
+        parts.append(f"seed {seed}")
+    kind = type(job).__name__
+    return f"{kind} " + " ".join(parts) if parts else kind
 
 
 class Cancelled(CurrigraphError):
@@ -69,15 +132,19 @@ class Executor(Protocol):
 _runs = itertools.count()  # each ``run`` call's number, so a late report of an earlier call is told apart
 
 
-def _drain(source: Any, run: int, on_report: Callable[[int, Any], None] | None) -> None:
-    """Hand every report waiting in a multiprocessing ``source`` queue to ``on_report`` (this run's only)."""
+def _drain(source: Any, run: int, on_report: Callable[[int, Any], None] | None) -> set[int]:
+    """Hand every report waiting in a multiprocessing ``source`` queue to ``on_report`` (this run's only);
+    the indices of this run's jobs that were heard from."""
+    heard: set[int] = set()
     while True:
         try:
             (number, index), payload = source.get_nowait()
         except (queues.Empty, OSError, ValueError, EOFError):
-            return
-        if on_report is not None and number == run:
-            on_report(index, payload)
+            return heard
+        if number == run:
+            heard.add(index)
+            if on_report is not None:
+                on_report(index, payload)
 
 
 _held = 0  # how many ``_uninterrupted`` sections are open in the head
@@ -174,16 +241,20 @@ def _watch(head: int, handle: int | None) -> None:
 
 
 def _bounded(
-    jobs, workers, *, submit, wait_some, result, cancel, on_start, should_stop, drain=None
+    jobs, workers, *, submit, wait_some, result, cancel, on_start, should_stop, drain=None, stall=0.0
 ) -> Iterator[tuple[int, Any]]:
     """Keep at most ``workers`` jobs in flight; yield (index, result) as they finish.
 
     ``jobs`` is consumed lazily, so a job's payload is made only when it is submitted;
     ``submit(job, index)`` starts one. A stop request cancels what is in flight and raises
-    ``Cancelled``. ``drain()``, called after each wait, hands the jobs' reports on.
+    ``Cancelled``. ``drain()``, called after each wait, hands the jobs' reports on and returns the
+    indices heard from. A job in flight heard from for ``stall`` seconds (0: never checked)
+    cancels what is in flight and raises ``JobStalled``, naming it.
     """
     pending = iter(enumerate(jobs))
     inflight: dict[Any, int] = {}
+    heard: dict[int, float] = {}  # each job in flight: when it was submitted or last reported
+    described: dict[int, str] = {}
 
     def submit_next() -> bool:
         item = next(pending, None)
@@ -192,20 +263,35 @@ def _bounded(
         i, job = item
         if on_start is not None:
             on_start(i)
+        if stall:
+            described[i] = describe(job)
         inflight[submit(job, i)] = i
+        heard[i] = time.monotonic()
         return True
 
     while len(inflight) < workers and submit_next():
         pass
     while inflight:
         finished = wait_some(list(inflight))
-        if drain is not None:
-            drain()
+        now = time.monotonic()
+        for i in drain() or () if drain is not None else ():
+            heard[i] = now
         if should_stop is not None and should_stop():
             cancel(list(inflight))
             raise Cancelled("stopped on request")
+        done = {inflight[h] for h in finished}
+        silent = [(now - heard[i], i) for i in inflight.values() if i not in done]
+        if stall and silent and max(silent)[0] > stall:
+            quiet, i = max(silent)
+            cancel(list(inflight))
+            raise JobStalled(
+                f"{described.get(i, f'job {i + 1}')}: no progress for {quiet:.0f} s (no step, episode or result "
+                f"reported), so it was stopped. An environment whose step() or reset() hangs does this; "
+                f"where a job needs longer between reports, raise {STALL_ENV} (now {stall:.0f})"
+            )
         for handle in finished:
             i = inflight.pop(handle)
+            heard.pop(i, None)
             value = result(handle)
             submit_next()
             yield i, value
@@ -253,8 +339,9 @@ def _pool_context() -> multiprocessing.context.BaseContext:
 class LocalExecutor:
     """A pool of ``workers`` processes, forked from a loaded fork server, one torch thread each."""
 
-    def __init__(self, workers: int) -> None:
+    def __init__(self, workers: int, stall: float | None = None) -> None:
         self.workers = workers
+        self.stall = stall_seconds() if stall is None else stall_seconds(stall)
         context = _pool_context()
         self._reports = context.Queue()  # the pool processes' ``report`` calls, drained by the head
         self._pool = ProcessPoolExecutor(
@@ -280,6 +367,7 @@ class LocalExecutor:
             on_start=on_start,
             should_stop=should_stop,
             drain=lambda: _drain(self._reports, number, on_report),
+            stall=self.stall,
         )
 
     def _submit(self, *call):
@@ -320,7 +408,10 @@ class RayExecutor:
     Model files travel back inside the results, so workers need no shared disk.
     """
 
-    def __init__(self, workers: int | None = None, address: str | None = None, max_retries: int = 3) -> None:
+    def __init__(
+        self, workers: int | None = None, address: str | None = None, max_retries: int = 3, stall: float | None = None
+    ) -> None:
+        self.stall = stall_seconds() if stall is None else stall_seconds(stall)
         try:
             import ray
         except ImportError as err:
@@ -348,17 +439,21 @@ class RayExecutor:
     def run(self, fn, jobs, on_start=None, should_stop=None, on_report=None):
         ray = self._ray
         number = next(_runs)
-        reports = self._report_queue() if on_report is not None else None
+        reports = self._report_queue() if on_report is not None or self.stall else None
 
         def cancel(refs):
             for ref in refs:
                 ray.cancel(ref, force=True)
 
-        def drain() -> None:
+        def drain() -> set[int]:
+            heard: set[int] = set()
             with contextlib.suppress(Exception):  # a hint: a queue that cannot be read loses it
                 for (run, index), payload in reports.get_nowait_batch(reports.qsize()):
                     if run == number:
-                        on_report(index, payload)
+                        heard.add(index)
+                        if on_report is not None:
+                            on_report(index, payload)
+            return heard
 
         return _bounded(
             jobs,
@@ -370,6 +465,7 @@ class RayExecutor:
             on_start=on_start,
             should_stop=should_stop,
             drain=drain if reports is not None else None,
+            stall=self.stall if reports is not None else 0.0,
         )
 
     def _report_queue(self):
@@ -412,14 +508,19 @@ def split_even(items: list, parts: int, most: int) -> list[list]:
 EXECUTORS = ("local", "ray")
 
 
-def make_executor(workers: int | None = None, kind: str = "local", address: str | None = None) -> Executor:
+def make_executor(
+    workers: int | None = None, kind: str = "local", address: str | None = None, stall: float | None = None
+) -> Executor:
     """An executor of ``kind``: ``local`` (``workers`` processes, default one per core; in-process
-    for 1) or ``ray`` (a local Ray with ``workers`` CPUs, or the cluster at ``address``)."""
+    for 1) or ``ray`` (a local Ray with ``workers`` CPUs, or the cluster at ``address``); ``stall``
+    (default ``stall_seconds()``) is how long a job may be silent before it is stopped."""
     if workers is not None and workers < 1:
         raise ValueError(f"--workers: {workers} is not allowed; it must be at least 1")
+    if stall is not None:
+        stall_seconds(stall)  # refused before anything starts
     if kind == "ray":
-        return RayExecutor(workers, address)
+        return RayExecutor(workers, address, stall=stall)
     if kind != "local":
         raise ValueError(f"--executor: {kind!r} is not allowed; allowed: {', '.join(EXECUTORS)}")
     n = workers if workers is not None else (os.cpu_count() or 1)
-    return SerialExecutor() if n == 1 else LocalExecutor(n)
+    return SerialExecutor() if n == 1 else LocalExecutor(n, stall)

@@ -17,10 +17,10 @@ import json
 import os
 import sqlite3
 
-from engine.errors import SpecError
+from engine.errors import JobFailed, SpecError
 from engine.method import planning
 from engine.running.executors import Cancelled, Executor, LocalExecutor, make_executor
-from engine.running.launcher import process_alive
+from engine.running.launcher import LOG_NAME, process_alive
 from engine.running.stages import compare, curriculum, evaluate, grid, plan, vanilla
 from engine.running.stages.grid import training_reward
 from engine.running.stages.state import Progress, ProgressCallback, StageRun
@@ -200,14 +200,28 @@ def run_experiments(
                 with contextlib.suppress(sqlite3.Error, OSError):
                     store.set_status(st.id, "failed", error=str(full))
             raise full from err
+        if isinstance(err, JobFailed):  # one line says it whole; the traceback goes to the worker log only
+            _log_traceback(store, [st.id for st in stages[len(finished) :]], err)
         for st in stages[len(finished) :]:
-            store.set_status(st.id, "failed", error="".join(traceback.format_exception(err))[-8000:])
+            text = str(err) if isinstance(err, JobFailed) else "".join(traceback.format_exception(err))[-8000:]
+            store.set_status(st.id, "failed", error=text)
         raise
     finally:
         for st in stages[len(finished) :]:
             with contextlib.suppress(sqlite3.Error, OSError):  # a full disk must not mask the error raised above
                 store.set_worker(st.id, None)
     return finished
+
+
+def _log_traceback(store: Store, experiment_ids: list[int], err: BaseException) -> None:
+    """Append ``err``'s whole traceback to the store's worker log (``worker.log``), where the one line points."""
+    import time
+    import traceback
+
+    with contextlib.suppress(OSError), open(store.root / LOG_NAME, "a") as log:
+        ids = ", ".join(map(str, experiment_ids))
+        log.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} experiment {ids} failed: {err}\n")
+        log.write("".join(traceback.format_exception(err)))
 
 
 def exported_curriculum(store: Store, experiment_id: int, seed: int | None = None):

@@ -26,6 +26,7 @@ import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -35,6 +36,7 @@ from engine.envs import get_family
 from engine.spec.ppo import PPOSettings, Unsupported
 from engine.training.batched_agents import BatchedAgents, Streams, agent_state_dict, load_state_dict, policy_state
 from engine.training.batched_envs import LoopBatchEnv, make_batch_env
+from engine.training.env_guard import check_batch, guarded_make, playing
 from engine.training.jobs import MAX_BATCH, CurriculumJob, RunResult, TrainJob
 from engine.training.reporting import report_steps
 from engine.training.sb3 import build_model, make_vec_env, model_bytes
@@ -166,6 +168,7 @@ def train_schedules(
     seeds = [sch.seed for sch in schedules]
     offsets = list(offsets) if offsets is not None else [0] * n
     env = _instances_env(environment, [c for sch in schedules for c in sch.phases[0]])
+    vectorised = not isinstance(env, LoopBatchEnv)
     obs_dim = int(np.prod(env.single_observation_space.shape))
     agents = BatchedAgents(settings, obs_dim, env.single_action_space, seeds)
     for i, model in (initial or {}).items():
@@ -220,6 +223,8 @@ def train_schedules(
                 a = np.clip(a, low, high)
             new_obs, reward, terminated, truncated, final = env.step(a.reshape(n * e, *a.shape[2:]))
             done_steps += e
+            if vectorised:  # a LoopBatchEnv's instances are guarded one by one
+                check_batch(environment, partial(playing, env), new_obs, reward, done_steps // e)
             ep_return += reward.reshape(n, e)  # the raw reward, as SB3's Monitor sums it
             reward = reward.reshape(n, e).astype(np.float32)
             done = (terminated | truncated).reshape(n, e)
@@ -353,7 +358,8 @@ def _instances_env(environment: str, instances: Sequence[Mapping[str, float]]):
     vectorised = getattr(family, "batch_env", None)
     if vectorised is not None:
         return vectorised(list(instances))
-    return LoopBatchEnv([family.make(c) for c in instances], family.make)
+    make = guarded_make(environment, family.make)
+    return LoopBatchEnv([make(c) for c in instances], make)
 
 
 def _metric_rows(

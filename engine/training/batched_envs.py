@@ -12,6 +12,7 @@ import gymnasium as gym
 import numpy as np
 
 from engine.envs import get_family
+from engine.training.env_guard import guarded_make
 
 __all__ = ["LoopBatchEnv", "make_batch_env"]
 
@@ -112,4 +113,5 @@ def make_batch_env(environment: str, combinations: Sequence[Mapping[str, float]]
     vectorised = getattr(family, "batch_env", None)
     if vectorised is not None:
         return vectorised([c for c in combinations for _ in range(n_envs)])
-    return LoopBatchEnv([family.make(c) for c in combinations for _ in range(n_envs)], family.make)
+    make = guarded_make(environment, family.make)
+    return LoopBatchEnv([make(c) for c in combinations for _ in range(n_envs)], make)

@@ -16,6 +16,7 @@ from engine.envs import get_family
 from engine.errors import SpecError
 from engine.spec.keys import combination_label, environment_label
 from engine.training.jobs import Combination
+from engine.training.reporting import heartbeat
 
 __all__ = ["PREFLIGHT_STEPS", "check_environments"]
 
@@ -39,6 +40,7 @@ def check_environments(environment: str, combinations: Sequence[Combination]) ->
     """
     family = get_family(environment)
     for n, combination in enumerate(combinations):
+        heartbeat()
         e = family.make(combination)
         try:
             obs, _ = e.reset(seed=0)

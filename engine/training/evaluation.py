@@ -16,8 +16,10 @@ import torch
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from engine.envs import get_family
+from engine.training.env_guard import Guarded, check_batch
 from engine.training.hyperparameters import ALGORITHM_CLASSES
 from engine.training.jobs import Combination, EvalJob
+from engine.training.reporting import heartbeat
 
 __all__ = [
     "deterministic_actions",
@@ -52,7 +54,7 @@ def _evaluate_in_gymnasium(
 ) -> tuple[list[float], list[int]]:
     """``evaluate_episodes`` with one gymnasium environment per episode (a family without an exact vector step)."""
     act = deterministic_actions(model)
-    envs = [family.make(combination) for _ in range(episodes)]
+    envs = [Guarded(family.make(combination), family.name, combination) for _ in range(episodes)]
     obs = [env.reset(seed=seed + i)[0] for i, env in enumerate(envs)]
     returns = [0.0] * episodes
     lengths = [0] * episodes
@@ -92,11 +94,15 @@ def evaluate_combinations(
     returns = [0.0] * (len(combinations) * episodes)
     lengths = [0] * len(returns)
     alive = np.arange(len(returns))  # which episode each instance of ``env`` plays, in order
+    steps = 0
     while len(alive):
         group = alive // episodes  # each episode's combination: the running ones stay in order
         starts = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
         actions = np.concatenate([act(part) for part in np.split(obs, starts[1:])])
         obs, rewards, terminated, truncated, _ = env.step(actions)
+        steps += 1
+        check_batch(environment, lambda k, on=alive: combinations[int(on[k]) // episodes], obs, rewards, steps)
+        heartbeat()
         for i, reward in zip(alive.tolist(), rewards.tolist(), strict=True):
             returns[i] += reward
             lengths[i] += 1

@@ -3,7 +3,8 @@
 ``report(payload)``, called inside a job, reaches the head as the executor's
 ``on_report(index, payload)`` (``engine.running.executors``). The executor connects the channel in each
 worker process (``connect``) and runs each job under its tag (``tagged``); the trainings only
-call ``report`` and ``report_steps``. A report is a hint for progress, never a result.
+call ``report`` and ``report_steps``, and stepping loops ``heartbeat``. A report is a hint for progress, never a
+result; the head also takes each one as a sign that its job is alive (a job silent too long is stopped).
 """
 
 from __future__ import annotations
@@ -13,11 +14,14 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["connect", "report", "report_steps", "tagged"]
+__all__ = ["HEARTBEAT", "connect", "heartbeat", "report", "report_steps", "tagged"]
 
 _report_to: Callable[[Any], None] | None = None  # in a job's process: where ``report`` sends (None: nowhere)
 _job_tag: Any = None  # in a job's process: the tag of the job running now
 _last_steps_report = 0.0
+_last_heartbeat = 0.0
+HEARTBEAT = {"alive": True}
+"""The payload of ``heartbeat``: no steps, so progress counters pass it by."""
 
 
 def connect(send: Callable[[Any], None] | None) -> None:
@@ -54,6 +58,20 @@ def report_steps(
             {"agents": [int(a) for a in agents()]} if agents is not None else {}
         )
         report({"steps": int(steps), **extra})
+
+
+def heartbeat(every: float = 5.0) -> None:
+    """From a job's stepping loop (an evaluation, an environment's step): it is alive, at most once per ``every`` s.
+
+    A job with no report for the head's stall limit is stopped; an environment whose ``step`` hangs
+    sends none.
+    """
+    global _last_heartbeat
+    if _report_to is not None:
+        now = time.monotonic()
+        if now - _last_heartbeat >= every:
+            _last_heartbeat = now
+            report(HEARTBEAT)
 
 
 def tagged(fn: Callable[[Any], Any], job: Any, tag: Any) -> Any:

@@ -28,6 +28,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from engine.envs import get_family
 from engine.training.curriculum import Curriculum
+from engine.training.env_guard import guarded_make
 from engine.training.evaluation import evaluate_policy_on
 from engine.training.hyperparameters import ALGORITHM_CLASSES, sb3_kwargs
 from engine.training.jobs import Combination, CurriculumJob, RunResult, TrainJob
@@ -62,7 +63,8 @@ def make_vec_env(environment: str, combination: Combination, n_envs: int, seed: 
 def make_mixed_vec_env(environment: str, combinations: Sequence[Combination], seed: int) -> VecEnv:
     """One monitored environment per entry of ``combinations``, seeded ``seed``, ``seed + 1``, ..."""
     family = get_family(environment)
-    env = DummyVecEnv([lambda c=c: Monitor(family.make(c)) for c in combinations])
+    make = guarded_make(environment, family.make)
+    env = DummyVecEnv([lambda c=c: Monitor(make(c)) for c in combinations])
     env.seed(seed)
     return env
 
@@ -337,7 +339,8 @@ def make_randomized_vec_env(environment: str, combinations: Sequence[Combination
     from engine.envs.randomized import RandomizedEnv
 
     family = get_family(environment)
-    env = DummyVecEnv([lambda: Monitor(RandomizedEnv(family.make, combinations)) for _ in range(n_envs)])
+    make = guarded_make(environment, family.make)
+    env = DummyVecEnv([lambda: Monitor(RandomizedEnv(make, combinations)) for _ in range(n_envs)])
     env.seed(seed)
     return env
 

@@ -9,6 +9,7 @@ comparison.
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Iterator
 
 import numpy as np
@@ -48,8 +49,15 @@ def evaluate(st: StageRun, needed: dict[int, list[tuple[tuple, tuple]]]) -> None
         lease = {m: f"eval:{st.keys[m]}:{ev.episodes}:{ev.seed}" for m in missing}
         mine = st.store.claim(lease.values(), pid, process_alive)
         claimed = {m: bs for m, bs in missing.items() if lease[m] in mine}
+        heard = [time.monotonic()]
+
+        def alive(_index, _payload) -> None:  # a job's heartbeat: Runs sees the stage at work between results
+            if time.monotonic() - heard[0] >= 5.0:  # noqa: B023
+                heard[0] = time.monotonic()  # noqa: B023
+                st.progress("evaluate", done, total, steps_done, steps_done + (total - done) * upper)  # noqa: B023
+
         try:
-            for rows in run_evaluations(st, claimed):
+            for rows in run_evaluations(st, claimed, alive):
                 done += len(rows)
                 steps_done += sum(row[-1] for row in rows)
                 st.progress("evaluate", done, total, steps_done, steps_done + (total - done) * upper)
@@ -59,8 +67,12 @@ def evaluate(st: StageRun, needed: dict[int, list[tuple[tuple, tuple]]]) -> None
             st.wait_for_others()
 
 
-def run_evaluations(st: StageRun, missing: dict[tuple[int, tuple], list[tuple]]) -> Iterator[list[tuple]]:
-    """Evaluate each model of ``missing`` on its combinations and store the rows; each job's rows as stored."""
+def run_evaluations(
+    st: StageRun, missing: dict[tuple[int, tuple], list[tuple]], on_report=None
+) -> Iterator[list[tuple]]:
+    """Evaluate each model of ``missing`` on its combinations and store the rows; each job's rows as stored.
+
+    ``on_report(index, payload)`` hears the jobs' heartbeats."""
     from engine.training.jobs import EvalJob, Task
 
     evaluate_job = Task("engine.training.evaluation", "evaluate_job")
@@ -82,7 +94,7 @@ def run_evaluations(st: StageRun, missing: dict[tuple[int, tuple], list[tuple]])
                 seed=ev.seed,
             )
 
-    for i, results in st.executor.run(evaluate_job, jobs(), should_stop=st.should_stop):
+    for i, results in st.executor.run(evaluate_job, jobs(), should_stop=st.should_stop, on_report=on_report):
         s, a = order[i]
         rows = [
             (
