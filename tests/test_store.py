@@ -19,6 +19,29 @@ def store(tmp_path):
         yield s
 
 
+def zipped(text: str | bytes) -> bytes:
+    """A model file's bytes as the store expects them: a zip with an SB3 model's parts, holding ``text``."""
+    import io
+    import zipfile
+
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w") as archive:
+        archive.writestr("data", "{}")
+        archive.writestr("policy.pth", text)
+    return out.getvalue()
+
+
+TRAINING = {
+    "environment": "pendulum",
+    "combination": {"g": 10.0, "m": 1.0},
+    "algorithm": "PPO",
+    "seed": 0,
+    "timesteps": 512,
+    "curve": [[128, -1200.5], [256, -1100.0]],
+    "seconds": 2.0,
+}
+
+
 def put(store: Store, key: str, **fields) -> None:
     """A grid training with made-up numbers; ``fields`` override them."""
     row = {
@@ -29,7 +52,7 @@ def put(store: Store, key: str, **fields) -> None:
         "timesteps": 512,
         "curve": [[128, -1200.5], [256, -1100.0]],
         "seconds": 2.0,
-        "model": b"model " + key.encode(),
+        "model": zipped("model " + key),
     }
     store.put_training(key, **{**row, **fields})
 
@@ -77,7 +100,7 @@ def test_reopening_a_store_keeps_its_data(tmp_path):
     with Store(root) as s:
         assert s.experiment(experiment_id)["status"] == "done"
         assert s.find_experiment("hash1") == experiment_id
-        assert s.read_model("k1") == b"model k1"
+        assert s.read_model("k1") == zipped("model k1")
         assert s.evaluations(["k1"], 2, 100) == {("k1", '{"g":10.0,"m":1.0}'): -150.0}
         assert s.plans(experiment_id) == {0: {"path": [1, 2]}}
         assert s.runs(experiment_id) == {(0, "curriculum"): {"eval_reward": -170.0}}
@@ -281,7 +304,7 @@ def test_tasks_are_set_in_batches_and_updated_in_place(store):
 
 
 def test_a_training_round_trips_with_its_model_file(store):
-    model = bytes(range(256)) * 40  # binary, not text
+    model = zipped(bytes(range(256)) * 40)  # binary, not text
     put(store, "abc", combination={"m": 1, "g": 10}, model=model, seconds=3.5)
     assert store.model_path("abc") == store.root / "models" / "abc.zip"
     assert (store.root / "models" / "abc.zip").read_bytes() == model
@@ -301,16 +324,16 @@ def test_a_training_round_trips_with_its_model_file(store):
 
 
 def test_putting_a_training_again_replaces_it(store):
-    put(store, "k", model=b"old", seconds=1.0)
-    put(store, "k", model=b"new", seconds=2.0)
-    assert store.read_model("k") == b"new"
+    put(store, "k", model=zipped("old"), seconds=1.0)
+    put(store, "k", model=zipped("new"), seconds=2.0)
+    assert store.read_model("k") == zipped("new")
     assert store.trainings(["k"])["k"]["seconds"] == 2.0
 
 
 def test_training_keys_finds_stored_keys_past_the_chunk_size(store):
     stored = {f"k{i:04d}" for i in range(0, 1200, 2)}
     for key in stored:
-        put(store, key, model=b"m")
+        put(store, key, model=zipped("m"))
     asked = [f"k{i:04d}" for i in range(1200)]
     assert store.training_keys(asked) == stored
     assert set(store.trainings(asked)) == stored
@@ -473,7 +496,7 @@ def test_a_version_1_store_is_migrated_without_losing_a_number(tmp_path):
 
 def test_a_model_file_that_is_not_the_stored_one_is_refused(store):
     put(store, "k1")
-    assert store.read_model("k1") == b"model k1" and store.model_ok("k1")
+    assert store.read_model("k1") == zipped("model k1") and store.model_ok("k1")
     store.model_path("k1").write_bytes(b"model k1, replaced by someone with write access to models/")
     with pytest.raises(CorruptModel, match="SHA-256 differs"):
         store.read_model("k1")
@@ -481,6 +504,35 @@ def test_a_model_file_that_is_not_the_stored_one_is_refused(store):
     assert not store.model_ok("k1")
     store.forget_training("k1")
     assert store.training_keys(["k1"]) == set()
+
+
+def test_a_model_file_that_is_no_plain_model_zip_is_refused_before_it_is_loaded(store, tmp_path):
+    """Checksums alone let through what someone with write access to the store wrote with its checksum."""
+    import hashlib
+
+    put(store, "k1")
+    path = store.model_path("k1")
+    outside = tmp_path / "outside.zip"
+    outside.write_bytes(path.read_bytes())  # the same bytes: the checksum matches
+    path.unlink()
+    path.symlink_to(outside)
+    with pytest.raises(CorruptModel, match="is a symbolic link, not a file of the store's own"):
+        store.read_model("k1")
+    for text, said in [(b"not a zip at all", "is not a zip"), (zipped("x")[:-30], "is not a zip")]:
+        path.unlink()
+        path.write_bytes(text)
+        store._db.execute("UPDATE trainings SET model_sha256 = ?", (hashlib.sha256(text).hexdigest(),))
+        with pytest.raises(CorruptModel, match=said):
+            store.read_model("k1")
+    import io
+    import zipfile
+
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w") as archive:
+        archive.writestr("data", "{}")  # no policy.pth
+    store.put_training("k2", **{**TRAINING, "model": out.getvalue()})
+    with pytest.raises(CorruptModel, match=r"a zip without policy\.pth: not a stable-baselines3 model"):
+        store.read_model("k2")
 
 
 def test_a_version_2_store_gains_model_checksums_and_trusts_its_old_files(tmp_path):
@@ -493,7 +545,7 @@ def test_a_version_2_store_gains_model_checksums_and_trusts_its_old_files(tmp_pa
     db.commit()
     db.close()
     with Store(root) as s:
-        assert s.read_model("old") == b"model old", "a file from before checksums is read as before"
+        assert s.read_model("old") == zipped("model old"), "a file from before checksums is read as before"
 
 
 def test_a_version_4_store_gains_working_seconds_and_reads_its_old_progress_rows(tmp_path):

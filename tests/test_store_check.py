@@ -9,6 +9,8 @@ a file where the models folder belongs, a damaged spec) is reported and left alo
 
 from __future__ import annotations
 
+import hashlib
+import os
 import shutil
 import sqlite3
 import sys
@@ -71,12 +73,42 @@ def run_model_gone(root) -> None:
     first_model(root, "run").unlink()
 
 
+def grid_model_a_link_out_of_the_store(root) -> None:
+    """The same bytes, so the checksum matches, but in a file outside the store that models/ links to."""
+    path = first_model(root, "grid")
+    shutil.move(path, root.parent / "outside.zip")
+    path.symlink_to(root.parent / "outside.zip")
+
+
+def grid_model_a_fifo(root) -> None:
+    path = first_model(root, "grid")
+    path.unlink()
+    os.mkfifo(path)  # reading it would block for ever
+
+
+def grid_model_a_zip_bomb_with_its_checksum(root) -> None:
+    """A zip whose directory says it unpacks to 3 GB, its row's checksum rewritten to match, as someone with
+    write access to the store could: the checksum alone would let it be loaded."""
+    path = first_model(root, "grid")
+    data = bytearray(path.read_bytes())
+    entry = data.rfind(b"PK\x01\x02")  # the last member's central directory header
+    data[entry + 24 : entry + 28] = (3 * 2**30).to_bytes(4, "little")  # its uncompressed size
+    path.write_bytes(bytes(data))
+    db = sqlite3.connect(root / "store.db")
+    db.execute("UPDATE trainings SET model_sha256 = ? WHERE key = ?", (hashlib.sha256(data).hexdigest(), path.stem))
+    db.commit()
+    db.close()
+
+
 FILE_DAMAGE = {  # name: (damage, what check names, whether --repair recomputes it)
     "models/ replaced by a file": (models_folder_a_file, "models: is not a folder", False),
     "models/ a link out of the store": (models_folder_a_link_out_of_the_store, "models: is a symbolic link to", False),
     "a grid model replaced by a folder": (grid_model_a_folder, "is not a regular file", False),
     "a grid model's bytes changed": (grid_model_changed, "SHA-256 differs", True),
     "a run's model file deleted": (run_model_gone, "cannot be read", True),
+    "a grid model a link out of the store": (grid_model_a_link_out_of_the_store, "is a symbolic link", True),
+    "a grid model a FIFO": (grid_model_a_fifo, "is not a regular file (a folder, a FIFO", True),
+    "a grid model a zip bomb": (grid_model_a_zip_bomb_with_its_checksum, "says it unpacks to 3.0 GB", True),
 }
 
 

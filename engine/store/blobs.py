@@ -7,12 +7,15 @@ and read back only when its SHA-256 matches the one stored, since loading one ru
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 import re
 import sqlite3
+import stat
 import tempfile
 import time
+import zipfile
 from collections.abc import Callable, Iterable, Mapping
 from contextlib import AbstractContextManager
 from pathlib import Path
@@ -21,7 +24,16 @@ from typing import Any
 from engine.errors import CorruptModel, StoreError
 from engine.store.rows import _chunks, combo_key, decoded
 
-__all__ = ["MODEL_BYTES_LIMIT", "Blobs", "_write_atomic", "file_problem", "file_sha256"]
+__all__ = [
+    "MODEL_BYTES_LIMIT",
+    "MODEL_PARTS",
+    "UNPACKED_BYTES_LIMIT",
+    "Blobs",
+    "_write_atomic",
+    "file_problem",
+    "file_sha256",
+    "zip_problem",
+]
 
 _MODEL_NAME = re.compile(r"[A-Za-z0-9_.-]{1,120}")
 
@@ -30,14 +42,53 @@ MODEL_BYTES_LIMIT = 2**30
 megabytes (a CNN). A larger file is refused by its size before a byte of it is read."""
 
 
+MODEL_PARTS = ("data", "policy.pth")
+"""The members every stable-baselines3 model zip holds: its settings (JSON) and its policy's weights."""
+UNPACKED_BYTES_LIMIT = 2 * MODEL_BYTES_LIMIT
+"""The most a model zip may say it unpacks to (2 GB): more is a zip bomb, whatever its size on disk."""
+
+
 def file_problem(path: Path) -> str | None:
-    """Why a model file cannot be one the store wrote, from its size alone (nothing is read); None where it
-    may be. Its bytes are then checked against the SHA-256 its row keeps. Raises ``OSError`` where it cannot
-    be looked at."""
-    size = path.stat().st_size
-    if size > MODEL_BYTES_LIMIT:
+    """Why a model file cannot be one the store wrote, from what the file system says of it (nothing is
+    read); None where it may be.
+
+    It must be a regular file (not a symbolic link, which could lead out of the store, nor a FIFO or a
+    device) of at most ``MODEL_BYTES_LIMIT``. Its bytes are then checked against the SHA-256 its row
+    keeps, and its zip directory by ``zip_problem``. Raises ``OSError`` where it cannot be looked at.
+    """
+    info = os.lstat(path)
+    if stat.S_ISLNK(info.st_mode):
+        return f"its model file {path.name} is a symbolic link, not a file of the store's own"
+    if not stat.S_ISREG(info.st_mode):
+        return f"its model file {path.name} is not a regular file (a folder, a FIFO, a socket or a device)"
+    if info.st_size > MODEL_BYTES_LIMIT:
         limit = MODEL_BYTES_LIMIT / 2**30
-        return f"its model file {path.name} is {size / 2**30:.1f} GB, over the {limit:.0f} GB a model may be"
+        return f"its model file {path.name} is {info.st_size / 2**30:.1f} GB, over the {limit:.0f} GB a model may be"
+    return None
+
+
+def zip_problem(source: Path | bytes, name: str) -> str | None:
+    """Why a model file (``source``: its path, or its bytes) is no stable-baselines3 zip that is safe to unpack;
+    None where it is.
+
+    Only its directory is read (from the end of the file, a few kilobytes): it must list an SB3 model's
+    parts (``MODEL_PARTS``) and unpack to at most ``UNPACKED_BYTES_LIMIT`` in at most 1,000 parts, so
+    that loading it cannot fill the memory, whatever its size on disk.
+    """
+    try:
+        with zipfile.ZipFile(io.BytesIO(source) if isinstance(source, bytes) else source) as archive:
+            members = archive.infolist()
+    except (zipfile.BadZipFile, ValueError, EOFError) as err:
+        return f"its model file {name} is not a zip ({str(err)[:80] or type(err).__name__})"
+    missing = [part for part in MODEL_PARTS if part not in {m.filename for m in members}]
+    if missing:
+        return f"its model file {name} is a zip without {', '.join(missing)}: not a stable-baselines3 model"
+    unpacked = sum(m.file_size for m in members)
+    if unpacked > UNPACKED_BYTES_LIMIT or len(members) > 1_000:
+        return (
+            f"its model file {name} says it unpacks to {unpacked / 2**30:.1f} GB in {len(members):,} parts, "
+            f"over the {UNPACKED_BYTES_LIMIT / 2**30:.0f} GB (and 1,000 parts) a model may be"
+        )
     return None
 
 
@@ -181,6 +232,8 @@ class Blobs:
             raise StoreError(f"no stored training has the key {key}")
         if row[0] is not None and hashlib.sha256(data).hexdigest() != row[0]:
             raise CorruptModel(key, "its model file is not the one stored (its SHA-256 differs)")
+        if (why := zip_problem(data, self.model_path(key).name)) is not None:
+            raise CorruptModel(key, why)
         return data
 
     def put_run_model(self, name: str, model: bytes) -> dict[str, str]:
@@ -209,6 +262,8 @@ class Blobs:
             raise StoreError(f"model {name}: its file cannot be read ({err.strerror or err})") from err
         if hashlib.sha256(data).hexdigest() != run.get("model_sha256"):
             raise StoreError(f"model {name}: its file is not the one this store wrote, so it is not offered")
+        if (why := zip_problem(data, f"{name}.zip")) is not None:
+            raise StoreError(f"model {name}: {why.removeprefix('its ')}")
         return data
 
     def put_video(self, name: str, data: bytes) -> None:

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from engine.errors import CorruptRow
-from engine.store.blobs import file_problem, file_sha256
+from engine.store.blobs import file_problem, file_sha256, zip_problem
 from engine.store.database import Store
 from engine.store.rows import RUN_FIELDS, decoded
 
@@ -77,17 +77,17 @@ def _row_problem(text: object, where: str, kind: type = dict, need: tuple[str, .
 
 def _model_problem(path: Path, sha256: str | None) -> tuple[str, bool] | None:
     """What is wrong with a model file, and whether dropping its row (and the file) repairs it; None if fine."""
-    if path.exists() and not path.is_file():
+    if path.is_dir() and not path.is_symlink():
         return f"{path.name} is not a regular file (a folder is in its place); move it away", False
     try:
-        if (why := file_problem(path)) is not None:  # its size first: a 4 GB file is never read
+        if (why := file_problem(path)) is not None:  # its kind and size first: a 4 GB file is never read
             return why, True
         digest = file_sha256(path)
+        if sha256 is not None and digest != sha256:
+            return f"its model file {path.name} is not the one stored (its SHA-256 differs)", True
+        return (why, True) if (why := zip_problem(path, path.name)) is not None else None
     except OSError as err:
         return f"its model file {path.name} cannot be read ({err.strerror or err})", True
-    if sha256 is not None and digest != sha256:
-        return f"its model file {path.name} is not the one stored (its SHA-256 differs)", True
-    return None
 
 
 def _experiment_problems(store: Store, ids: Iterable[int] | None) -> list[Problem]:
