@@ -506,6 +506,21 @@ def test_a_model_file_that_is_not_the_stored_one_is_refused(store):
     assert store.training_keys(["k1"]) == set()
 
 
+def test_evaluations_are_written_only_while_their_lease_is_held(store):
+    """A head paused past its lease, whose evaluations another head took over, writes none of its own."""
+    put(store, "k1")
+    row = ("k1", '{"g": 10.0}', 1, 100, -900.0, [-900.0], 200)
+    lease = "eval:k1:1:100"
+    assert store.claim([lease], 111, lambda pid: True) == {lease}
+    assert not store.put_evaluations([row], lease, owner=222), "222 holds no lease: nothing is written"
+    assert store.evaluation_steps(["k1"], 1, 100) == {}
+    assert store.put_evaluations([row], lease, owner=111)
+    assert store.evaluation_steps(["k1"], 1, 100) == {("k1", '{"g": 10.0}'): 200}
+    store.release([lease], 111)
+    assert not store.put_evaluations([(*row[:4], -1.0, *row[5:])], lease, owner=111), "released: nothing"
+    assert store.put_evaluations([row]), "without a lease, as before"
+
+
 def test_a_model_file_that_is_no_plain_model_zip_is_refused_before_it_is_loaded(store, tmp_path):
     """Checksums alone let through what someone with write access to the store wrote with its checksum."""
     import hashlib

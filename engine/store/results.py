@@ -27,14 +27,26 @@ class Results:
     holds: Callable[[sqlite3.Connection, str, int], bool]  # the store's leases (``Leases.holds``)
     put_run_model: Callable[[str, bytes], dict[str, str]]  # the store's model files (``Blobs.put_run_model``)
 
-    def put_evaluations(self, rows: Iterable[tuple[str, str, int, int, float, list[float], int]]) -> None:
-        """Store evaluations as (training key, evaluated-on combo key, episodes, seed, reward, returns, env steps)."""
+    def put_evaluations(
+        self,
+        rows: Iterable[tuple[str, str, int, int, float, list[float], int]],
+        lease: str | None = None,
+        owner: int | None = None,
+    ) -> bool:
+        """Store evaluations as (training key, evaluated-on combo key, episodes, seed, reward, returns, env steps).
+
+        With ``lease`` and ``owner``, only while that process holds the lease, checked in the write's own
+        transaction: a head paused past its lease, whose evaluations another head took over, writes nothing.
+        Whether it wrote."""
         now = time.time()
         with self._tx() as db:
+            if lease is not None and owner is not None and not self.holds(db, lease, owner):
+                return False
             db.executemany(
                 "INSERT OR REPLACE INTO evaluations VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
                 [(k, on, n, s, r, json.dumps(ret), steps, now) for k, on, n, s, r, ret, steps in rows],
             )
+        return True
 
     def evaluation_steps(self, keys: Iterable[str], episodes: int, seed: int) -> dict[tuple[str, str], int]:
         """The env steps each stored evaluation took, as {(training key, evaluated-on combo key): steps}."""

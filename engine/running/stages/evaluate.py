@@ -9,6 +9,7 @@ comparison.
 from __future__ import annotations
 
 import os
+import sys
 import time
 from collections.abc import Iterator
 
@@ -57,7 +58,7 @@ def evaluate(st: StageRun, needed: dict[int, list[tuple[tuple, tuple]]]) -> None
                 st.progress("evaluate", done, total, steps_done, steps_done + (total - done) * upper)  # noqa: B023
 
         try:
-            for rows in run_evaluations(st, claimed, alive):
+            for rows in run_evaluations(st, claimed, alive, leases={m: lease[m] for m in claimed}):
                 done += len(rows)
                 steps_done += sum(row[-1] for row in rows)
                 st.progress("evaluate", done, total, steps_done, steps_done + (total - done) * upper)
@@ -68,11 +69,13 @@ def evaluate(st: StageRun, needed: dict[int, list[tuple[tuple, tuple]]]) -> None
 
 
 def run_evaluations(
-    st: StageRun, missing: dict[tuple[int, tuple], list[tuple]], on_report=None
+    st: StageRun, missing: dict[tuple[int, tuple], list[tuple]], on_report=None, leases: dict | None = None
 ) -> Iterator[list[tuple]]:
     """Evaluate each model of ``missing`` on its combinations and store the rows; each job's rows as stored.
 
-    ``on_report(index, payload)`` hears the jobs' heartbeats."""
+    ``on_report(index, payload)`` hears the jobs' heartbeats. With ``leases`` (each model's lease, held by
+    this process), a model's rows are stored only while this process still holds its lease: a head paused
+    past it, whose evaluations another head took over, drops them with one line."""
     from engine.training.jobs import EvalJob, Task
 
     evaluate_job = Task("engine.training.evaluation", "evaluate_job")
@@ -108,7 +111,15 @@ def run_evaluations(
             )
             for b, (r, lengths) in zip(missing[(s, a)], results, strict=True)
         ]
-        st.store.put_evaluations(rows)
+        lease = (leases or {}).get((s, a))
+        if not st.store.put_evaluations(rows, lease, os.getpid() if lease else None):
+            print(
+                f"evaluations of training {st.keys[(s, a)][:12]} (seed {s}): another process took their lease "
+                "over while this one was paused; these results are dropped",
+                file=sys.stderr,
+                flush=True,
+            )
+            continue
         yield rows
 
 
