@@ -34,6 +34,7 @@ __all__ = [
     "decode_text",
     "is_finite_number",
     "name_issue",
+    "parameter_name_issue",
     "printable",
     "read_bounded",
     "read_json_data",
@@ -184,6 +185,20 @@ def read_json_data(text: str, source: str = "the input") -> object:
         raise SpecError([("", f"{source} is not valid JSON: {err}")]) from err
     except RecursionError as err:
         raise SpecError([("", f"{source} nests too deep to be read")]) from err
+
+
+def parameter_name_issue(name: object, dotted: bool = False) -> str | None:
+    """Why ``name`` cannot name a parameter, or None: it must be an identifier (letters, digits, _), or with
+    ``dotted`` identifiers joined by dots (a custom environment's ``kwarg.key``). So an empty name and one
+    holding a lone surrogate or a control character are refused.
+
+    >>> parameter_name_issue("g") is None, parameter_name_issue("")
+    (True, "parameter name '' must be an identifier (letters, digits, _)")
+    """
+    parts = name.split(".") if isinstance(name, str) and dotted else [name]
+    if all(isinstance(part, str) and part.isidentifier() for part in parts):
+        return None
+    return f"parameter name {name!r} must be an identifier (letters, digits, _)"
 
 
 def name_issue(name: str) -> str | None:

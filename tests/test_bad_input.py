@@ -92,6 +92,8 @@ def test_every_bad_spec_and_plan_input_is_refused_cleanly(tmp_path, store_with_a
         assert "name: " in stderr and "control character" in stderr and "\x1b" not in stderr and "\r" not in stderr
     assert "lone surrogate U+D800" in by_name["spec: a lone surrogate in the name"]["stderr"]
     assert "must be an identifier" in by_name["spec: an empty parameter name"]["stderr"]
+    for case in ("plan: an empty parameter name", "plan: a lone-surrogate parameter name"):  # as the spec does
+        assert "must be an identifier (letters, digits, _)" in by_name[case]["stderr"], by_name[case]["stderr"]
     assert "col\\x1b[31mour" in by_name["spec: an escape in a field name"]["stderr"]
     assert not any("\x1b" in r["stderr"] for r in results), "no refusal writes a terminal escape"
     big = by_name["plan: 4,096 combinations, one evaluation"]["stderr"]

@@ -9,7 +9,7 @@ import math
 from collections.abc import Mapping
 
 from engine.errors import SpecError
-from engine.inputs import is_finite_number, shape_issues, short_repr
+from engine.inputs import is_finite_number, parameter_name_issue, shape_issues, short_repr
 from engine.method import planning
 
 __all__ = ["MAX_PLAN_COMBINATIONS", "MAX_REWARD", "plan_from_input"]
@@ -54,7 +54,9 @@ def plan_from_input(data: object) -> dict:
             PLAN_INPUT,
         )  # fmt: skip
     for name, values in params.items():
-        if not isinstance(values, list) or not values or not all(is_finite_number(v) for v in values):
+        if (why := parameter_name_issue(name, dotted=True)) is not None:  # as a spec's: the same names, the same rule
+            issues.append((f"parameters.{name}", why))
+        elif not isinstance(values, list) or not values or not all(is_finite_number(v) for v in values):
             issues.append((f"parameters.{name}", f"{short_repr(values)} must be a non-empty list of finite numbers"))
         elif len(set(map(float, values))) != len(values):
             issues.append((f"parameters.{name}", f"duplicate values in {short_repr(values)}"))

@@ -14,7 +14,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from engine.errors import ParameterError, SpecError
-from engine.inputs import name_issue, short_repr
+from engine.inputs import name_issue, parameter_name_issue, short_repr
 from engine.spec.ppo import TRAINERS, PPOSettings, Unsupported
 from engine.spec.sections import (
     ACTIVATIONS,
@@ -52,9 +52,8 @@ def semantic_issues(data: Mapping) -> list[tuple[str, str]]:
     if isinstance(params, Mapping):
         for name, values in params.items():
             path = f"parameters.{name}"
-            parts = name.split(".") if isinstance(name, str) and custom else [name]
-            if not all(isinstance(part, str) and part.isidentifier() for part in parts):
-                issues.append((path, f"parameter name {name!r} must be an identifier (letters, digits, _)"))
+            if (why := parameter_name_issue(name, dotted=custom)) is not None:
+                issues.append((path, why))
                 continue
             if family is not None:
                 try:
