@@ -203,6 +203,8 @@ def dry_run(spec, store_dir, workers: int | None):
         lines.append(f"  {stage:<12}{steps:>22,}{estimates.duration_text(planned.seconds[stage]):>14}")
     lines.append(f"  {'total':<12}{planned.total_steps:>22,}{estimates.duration_text(planned.total_seconds):>14}")
     lines.append(f"  at {pace}; {workers} worker processes side by side; curriculum runs at their most phases")
+    if (rounding := estimates.rounded_budgets(spec)) is not None:
+        lines.append(f"  {rounding}")
     gb = 2**30
     lines.append(
         f"  memory: about {memory / gb:.1f} GB for the worker processes (this machine has {machine / gb:.1f} GB)"

@@ -32,7 +32,14 @@ from dashboard.setup_form import (
 from engine.envs import get_family
 from engine.errors import SpecError, StoreError
 from engine.method import planning
-from engine.running.estimates import machine_estimate, machine_memory, memory_bytes, stored_work, too_big
+from engine.running.estimates import (
+    machine_estimate,
+    machine_memory,
+    memory_bytes,
+    rounded_budgets,
+    stored_work,
+    too_big,
+)
 from engine.spec import HYPERPARAMETERS
 
 require_router()
@@ -441,6 +448,8 @@ with side, st.container(border=True):
         )
         b.metric("Env steps", format_compact(cost.total_steps), help=f"at most {cost.total_steps:,}")
         st.metric("Estimated time", format_duration(cost.total_seconds))
+        if (rounding := rounded_budgets(spec)) is not None:  # what the store and Runs will count
+            st.info(rounding, icon=":material/straighten:")
         st.caption(
             f"Grid at {rate.steps_per_second:,.0f} env steps/s per process, {rate.source}; "
             + (

@@ -446,6 +446,25 @@ def test_cancel_stops_a_running_experiment_and_a_rerun_resumes_it(tmp_path):
     assert report["status"] == "done" and len(report["seeds"][0]["train_rewards"]) == 6
 
 
+def test_budgets_that_are_no_whole_rollouts_are_said_before_the_run_and_counted_as_trained(tmp_path):
+    """The probe's case: Setup took grid 2,048 for a 4,096-step rollout, the store held 4,096-step trainings,
+    and Runs read "16,384 / 16,384" where 32,768 steps were trained."""
+    spec = {**TINY_SPEC, "seeds": [0], "grid": {"timesteps": 300, "last_episodes": 1}}  # rollouts of 128 steps
+    path, store = write_spec(tmp_path, spec), tmp_path / "store"
+    plan = run_cli("run", str(path), "--store", str(store), "--dry-run").stdout
+    assert "Trainings stop at whole rollouts of 128 env steps (n_steps 128 × 1 environment), so grid steps per " in plan
+    assert "training 300 train 384 and phase steps k 256" not in plan, "k is 2 whole rollouts: not rounded"
+    run_cli("run", str(path), "--store", str(store))
+    with Store(store) as s:
+        trained = [r[0] for r in s._db.execute("SELECT timesteps FROM trainings")]
+        progress = {r["stage"]: r for r in s.progress(1)}
+    assert trained == [384] * 4, "3 rollouts of 128: the first whole rollouts past 300"
+    grid = progress["grid"]
+    assert grid["steps_done"] == grid["steps_total"] == sum(trained), grid
+    for stage in ("curriculum", "vanilla"):
+        assert progress[stage]["steps_done"] <= progress[stage]["steps_total"], progress[stage]
+
+
 def test_a_truncated_model_is_trained_again_and_said_so(finished_store, tmp_path):
     import shutil
 

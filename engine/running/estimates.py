@@ -31,6 +31,7 @@ __all__ = [
     "measured_rate",
     "measured_run_rate",
     "memory_bytes",
+    "rounded_budgets",
     "run_rate",
     "stored_work",
     "too_big",
@@ -165,13 +166,12 @@ def estimate(
     family = spec.family
     n_combos, n_seeds = spec.n_combinations, len(spec.seeds)
     sizes = [len(v) for v in spec.parameters.values()]
-    rollout = _rollout(spec)
-    per_training = math.ceil(spec.grid.timesteps / rollout) * rollout
+    per_training = spec.trained_steps(spec.grid.timesteps)
     pairs = planning.needed_evaluation_count(sizes, edges=spec.edges, scope=spec.evaluation.scope)
     longest = sum(n - 1 for n in sizes) + 1 if spec.edges == "dominance" else n_combos
     phases = min(longest, spec.max_phases or longest)
     cur = spec.curriculum
-    t = max(cur.total_timesteps or 0, phases * math.ceil(cur.phase_timesteps / rollout) * rollout)
+    t = max(cur.total_timesteps or 0, phases * spec.trained_steps(cur.phase_timesteps))
     if cur.warm_start == "grid" and cur.total_timesteps is None:
         t += per_training  # the grid model's steps open the run and count in t
     per_evaluation = spec.evaluation.episodes * family.max_episode_steps
@@ -261,7 +261,7 @@ def memory_bytes(spec: ExperimentSpec, obs_size: int, action_size: int, workers:
     if "batched" in (spec.resolved_trainer(), spec.resolved_run_trainer()):
         jobs = spec.n_combinations * len(spec.seeds)
         agents = min(MAX_BATCH, math.ceil(jobs / max(workers, 1)))
-    buffer = agents * _rollout(spec) * per_step
+    buffer = agents * spec.rollout() * per_step
     return workers * (PROCESS_BYTES + buffer)
 
 
@@ -314,11 +314,29 @@ def duration_text(seconds: float) -> str:
     return f"{days / 365.25:,.0f} years"
 
 
-def _rollout(spec: ExperimentSpec) -> int:
-    """Env steps per rollout: trainings and phases stop at whole rollouts."""
-    hp = spec.resolved_hyperparameters()
-    if spec.algorithm in ("PPO", "A2C"):
-        n_steps = hp.get("n_steps", 2048 if spec.algorithm == "PPO" else 5)
-    else:
-        n_steps = hp.get("train_freq", 1)
-    return int(n_steps) * spec.resolved_n_envs()
+def rounded_budgets(spec: ExperimentSpec) -> str | None:
+    """The budgets a spec asks for that training rounds up to whole rollouts, said in one sentence; None where
+    none is rounded. Setup and ``engine run --dry-run`` show it before a run.
+
+    >>> spec = ExperimentSpec.parse({"name": "x", "environment": "pendulum", "parameters": {"g": [10.0]},
+    ...     "n_envs": 4, "hyperparameters": {"n_steps": 1024}, "grid": {"timesteps": 2048},
+    ...     "curriculum": {"phase_timesteps": 1024}})
+    >>> import textwrap
+    >>> print(textwrap.fill(rounded_budgets(spec), 100))
+    Trainings stop at whole rollouts of 4,096 env steps (n_steps 1,024 × 4 environments), so grid steps
+    per training 2,048 train 4,096 and phase steps k 1,024 train 4,096.
+    """
+    cur = spec.curriculum
+    asked = [("grid steps per training", spec.grid.timesteps), ("phase steps k", cur.phase_timesteps)]
+    asked += [("total steps B", cur.total_timesteps)] if cur.total_timesteps else []
+    rounded = [f"{name} {steps:,} train {spec.trained_steps(steps):,}" for name, steps in asked]
+    rounded = [text for text, (_, steps) in zip(rounded, asked, strict=True) if spec.trained_steps(steps) != steps]
+    if not rounded:
+        return None
+    per = "n_steps" if spec.algorithm in ("PPO", "A2C") else "train_freq"
+    unit = spec.rollout() // spec.resolved_n_envs()
+    envs = spec.resolved_n_envs()
+    return (
+        f"Trainings stop at whole rollouts of {spec.rollout():,} env steps ({per} {unit:,} × {envs} "
+        f"environment{'s' if envs != 1 else ''}), so " + " and ".join(rounded) + "."
+    )

@@ -213,6 +213,27 @@ class ExperimentSpec(FrozenModel):
         """``n_envs``, or the environment's default."""
         return self.n_envs or self.family.n_envs
 
+    def rollout(self) -> int:
+        """Env steps per rollout, where every training and phase stops: ``n_steps`` × the environments for
+        PPO and A2C, ``train_freq`` × the environments for the off-policy algorithms."""
+        hp = self.resolved_hyperparameters()
+        if self.algorithm in ("PPO", "A2C"):
+            n_steps = hp.get("n_steps", 2048 if self.algorithm == "PPO" else 5)
+        else:
+            n_steps = hp.get("train_freq", 1)
+        return int(n_steps) * self.resolved_n_envs()
+
+    def trained_steps(self, steps: int) -> int:
+        """``steps`` as a training takes them: rounded up to whole rollouts (``rollout``).
+
+        >>> spec = ExperimentSpec.parse({"name": "x", "environment": "pendulum", "parameters": {"g": [10.0]},
+        ...     "n_envs": 4, "hyperparameters": {"n_steps": 1024}, "grid": {"timesteps": 2048}})
+        >>> spec.rollout(), spec.trained_steps(spec.grid.timesteps), spec.trained_steps(4096)
+        (4096, 4096, 4096)
+        """
+        rollout = self.rollout()
+        return -(-int(steps) // rollout) * rollout
+
     def target_envs(self) -> int:
         """How many of an earlier phase's environments play the target (``curriculum.target_share``)."""
         return target_env_count(self.curriculum.target_share, self.resolved_n_envs())

@@ -89,7 +89,8 @@ def curriculum_state(st: StageRun, plans: dict[int, planning.Plan]) -> dict[str,
     jobs = [curriculum_job(st, s, plans[s]) for s in todo]
     c = st.spec.curriculum  # the most a run can take: every phase to k, or B
     upper = {
-        s: c.total_timesteps or len(plans[s].path) * c.phase_timesteps + jobs[i].initial_timesteps
+        s: c.total_timesteps
+        or len(plans[s].path) * st.spec.trained_steps(c.phase_timesteps) + jobs[i].initial_timesteps
         for i, s in enumerate(todo)
     }
     state: dict[str, Any] = {

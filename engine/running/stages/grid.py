@@ -51,7 +51,7 @@ def grid(st: StageRun) -> None:
             st.store.forget_training(k)
             stored.discard(k)
     todo = [(s, c) for (s, c), k in st.keys.items() if k not in stored]
-    per = st.spec.grid.timesteps
+    per = st.spec.trained_steps(st.spec.grid.timesteps)  # a training stops at a whole rollout
     total, done = len(st.keys), len(st.keys) - len(todo)
     # a stored training this experiment did not train itself is reused (from another experiment)
     own = {(t["seed"], t["combination"]) for t in st.store.tasks(st.id, "grid") if t["state"] == "done"}
@@ -111,7 +111,8 @@ def train(st: StageRun, todo: list[tuple[int, tuple]], live: LiveSteps | None = 
     try:
         reports = live.report if live is not None else None
         if live is not None:  # a job trains its group's trainings, each of the spec's grid steps
-            live.budgets.update({i: len(g) * st.spec.grid.timesteps for i, g in enumerate(groups)})
+            per = st.spec.trained_steps(st.spec.grid.timesteps)
+            live.budgets.update({i: len(g) * per for i, g in enumerate(groups)})
             live.labels.update(
                 {
                     i: [f"seed {todo[j][0]} · {combination_label(st.combination(todo[j][1]))}" for j in g]
