@@ -15,7 +15,7 @@ from dashboard.curves_view import RUN_COLORS, RUN_LABELS, band
 from dashboard.plots import figure, plain_list, shade, text
 from dashboard.results_view import AGAINST, FIGURES, has_comparison
 from engine.method.comparison import BASELINE_LETTERS, figure_cell, split_text
-from engine.method.stats import format_estimate, format_p
+from engine.method.stats import UNSTABLE_MARK, format_estimate, format_p, improvement_unstable
 from engine.spec.keys import environment_label
 
 __all__ = ["AGAINST", "comparable", "comparison_rows", "forest", "forest_figure", "forest_panel", "mean_curves_figure"]
@@ -43,7 +43,7 @@ def comparison_rows(overviews: Sequence[Mapping], against: str = "vs_vanilla") -
             "target reward T": summary["target_reward"],
         }
         for label, key, how in FIGURES:
-            row[label] = figure_cell(comparison, key, how)
+            row[label] = figure_cell(comparison, key, how, summary["target_reward"])
         row["seeds won"] = f"{comparison['seeds_won']} of {comparison['seeds']}"
         row["p"] = format_p(comparison["p_value"])
         parts = summary["design_cost"].get("parts")
@@ -74,7 +74,11 @@ def forest_figure(overviews: Sequence[Mapping], against: str = "vs_vanilla") -> 
             format_estimate(est, o["summary"][against]["seeds"], percent=key == "improvement", signed=True)
             for est, o in zip(estimates, chosen, strict=True)
         ]
-        panels.append(forest_panel(labels, estimates, hover, title=title, scale=scale))
+        unstable = [
+            key == "improvement" and improvement_unstable(o["summary"][against], o["summary"]["target_reward"])
+            for o in chosen
+        ]
+        panels.append(forest_panel(labels, estimates, hover, title=title, scale=scale, unstable=unstable))
     return forest(panels, len(chosen))
 
 
@@ -86,17 +90,36 @@ def forest_panel(
     title: str,
     scale: float = 1.0,
     zero: float = 0.0,
+    unstable: Sequence[bool] | None = None,
 ) -> dict:
     """One panel of a forest plot: a dot per row at its estimate × ``scale``, whiskers to its 95 % CI, and a
     dotted line at ``zero`` ("no difference"). A row whose estimate (or its value) is None has no dot; one
-    without an interval has no whiskers. Rows keep the order of ``labels``; hovering a dot reads ``hover``."""
-    values, plus, minus = [], [], []
-    for est in estimates:
+    without an interval has no whiskers. Rows keep the order of ``labels``; hovering a dot reads ``hover``.
+
+    A row marked ``unstable`` (an I that divides by a shortfall near 0, ``stats.improvement_unstable``)
+    does not set the axis: it is drawn as a ‡ triangle clipped at the axis's edge on its side (``clipped``),
+    so that one I of −11,000 % does not squash every other row into a line."""
+    marked = list(unstable) if unstable is not None else [False] * len(labels)
+    values, plus, minus, clipped = [], [], [], []
+    for est, bad in zip(estimates, marked, strict=True):
         value = None if est is None or est["value"] is None else scale * est["value"]
-        values.append(value)
-        has = value is not None and est["low"] is not None and est["high"] is not None
+        has = value is not None and est["low"] is not None and est["high"] is not None and not bad
+        values.append(None if bad else value)
+        clipped.append(value if bad else None)
         plus.append(scale * est["high"] - value if has else None)
         minus.append(value - scale * est["low"] if has else None)
+    span = None
+    if any(v is not None for v in clipped):  # the axis the stable rows set, with the clipped marks at its edges
+        ends = [zero] + [
+            end
+            for v, p, m in zip(values, plus, minus, strict=True)
+            if v is not None
+            for end in (v + (p or 0.0), v - (m or 0.0))
+        ]
+        low, high = min(ends), max(ends)
+        pad = 0.08 * (high - low) or 1.0
+        span = [low - pad, high + pad]
+        clipped = [None if v is None else span[1] if v > high else span[0] if v < low else v for v in clipped]
     return {
         "labels": list(labels),
         "values": values,
@@ -105,6 +128,8 @@ def forest_panel(
         "hover": list(hover),
         "title": title,
         "zero": zero,
+        "clipped": clipped,
+        "range": span,
     }
 
 
@@ -140,12 +165,39 @@ def forest(panels: Sequence[Mapping], rows: int) -> dict:
                 "hovertemplate": f"%{{y}}<br>{panel['title']}: %{{text}}<extra></extra>",
             }
         )
+        clipped = panel.get("clipped") or []
+        if any(v is not None for v in clipped):
+            right = [v is not None and v >= panel["range"][1] for v in clipped]
+            traces.append(
+                {
+                    "type": "scatter",
+                    "mode": "markers+text",
+                    "name": f"{panel['title']} (unstable)",
+                    "x": plain_list(clipped),
+                    "y": panel["labels"],
+                    "xaxis": f"x{suffix}",
+                    "yaxis": "y",
+                    "showlegend": False,
+                    "cliponaxis": False,
+                    "marker": {
+                        "color": "#999",
+                        "size": 12,
+                        "symbol": ["triangle-right" if r else "triangle-left" for r in right],
+                    },
+                    "text": [UNSTABLE_MARK if v is not None else "" for v in clipped],
+                    "textposition": ["middle left" if r else "middle right" for r in right],
+                    "customdata": panel["hover"],
+                    "hovertemplate": f"%{{y}}<br>{panel['title']}: %{{customdata}}<br>{UNSTABLE_MARK} unstable "
+                    "(vanilla's shortfall from T is near 0), clipped at the axis<extra></extra>",
+                }
+            )
         left = i * (width + gap)
         axes[f"xaxis{suffix}"] = {
             "domain": [left, left + width],
             "title": {"text": panel["title"]},
             "anchor": "y",
             "zeroline": False,
+            **({"range": panel["range"]} if panel.get("range") else {}),
         }
         shapes.append(
             {

@@ -163,10 +163,11 @@ def experiment_rows(store: Store) -> pd.DataFrame:
 
     ``same t`` and ``t + design cost`` are each comparison's headline (``stats.headline``,
     compact: I, or the gain where I is unstable, with its interval, p and seeds won); the
-    numbers alone sort in ``I`` and ``I (t + design cost)``. Empty before the comparison.
+    numbers alone sort in ``I`` and ``I (t + design cost)``, empty where I is unstable
+    (``stats.improvement_unstable``: its headline leads with the gain). Empty before the comparison.
     """
     from engine.method.comparison import BASELINE_LETTERS, SUMMARY_FORMAT, current_summary
-    from engine.method.stats import headline
+    from engine.method.stats import headline, improvement_unstable
 
     rows = []
     for exp in store.experiments():
@@ -182,8 +183,8 @@ def experiment_rows(store: Store) -> pd.DataFrame:
                 texts[against] = headline(
                     comparison, summary["target_reward"], compact=True, baseline=BASELINE_LETTERS[against]
                 )
-                if against in values:
-                    values[against] = comparison["improvement"]["value"]
+                if against in values and not improvement_unstable(comparison, summary["target_reward"]):
+                    values[against] = comparison["improvement"]["value"]  # an unstable I sorts as empty
         params = spec.get("parameters") or {}
         n_combos = math.prod(len(v) for v in params.values()) if params else 0
         rows.append(

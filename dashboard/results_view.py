@@ -70,7 +70,8 @@ def comparison_table(report: Mapping) -> pd.DataFrame:
     experiment has (domain randomization), as text with its CI."""
     summary = report["summary"]
     held = comparisons(summary)
-    rows = {label: {AGAINST[a]: figure_cell(summary[a], key, how) for a in held} for label, key, how in FIGURES}
+    t = summary["target_reward"]
+    rows = {label: {AGAINST[a]: figure_cell(summary[a], key, how, t) for a in held} for label, key, how in FIGURES}
     rows["seeds won (C_s > V_s)"] = {AGAINST[a]: f"{summary[a]['seeds_won']} of {summary[a]['seeds']}" for a in held}
     rows["p (paired sign-flip test of the gain)"] = {AGAINST[a]: format_p(summary[a]["p_value"]) for a in held}
     if summary["seeds"] >= MIN_SEEDS_FOR_IQM:

@@ -14,7 +14,7 @@ from pathlib import Path
 from dashboard.compare_view import forest, forest_panel
 from dashboard.plots import text as shown_text
 from engine.method.comparison import AGAINST
-from engine.method.stats import format_estimate
+from engine.method.stats import format_estimate, improvement_unstable
 from engine.reports.study import policy_figures, read_report
 
 __all__ = [
@@ -76,16 +76,17 @@ def policy_forest(rep: Mapping, against: str = "vs_vanilla") -> dict:
         ("improvement", 100.0, 0.0, "improvement I (%)"),
         ("probability_of_improvement", 1.0, 0.5, "P(C > V)"),
     ):
-        estimates, hover = [], []
-        for _, p in rows:
+        estimates, hover, unstable = [], [], []
+        for env, p in rows:
             comparison = p[against]
             undefined = key == "improvement" and comparison["vanilla_reached_target"]
+            unstable.append(key == "improvement" and improvement_unstable(comparison, env["target_reward"]))
             estimates.append(None if undefined else comparison[key])
             text = format_estimate(
                 comparison[key], comparison["seeds"], percent=key == "improvement", signed=key == "improvement"
             )
             hover.append("undefined: vanilla reached the target" if undefined else text)
-        panels.append(forest_panel(labels, estimates, hover, title=title, scale=scale, zero=zero))
+        panels.append(forest_panel(labels, estimates, hover, title=title, scale=scale, zero=zero, unstable=unstable))
     return forest(panels, len(rows))
 
 

@@ -121,7 +121,7 @@ def print_summary(experiment_id: int, spec, summary: dict) -> None:
         figures.add_column(AGAINST[against], justify="right")
     both = [summary[a] for a in comparisons(summary)]
     for text, key, how in FIGURES:
-        figures.add_row(text, *(figure_cell(comparison, key, how) for comparison in both))
+        figures.add_row(text, *(figure_cell(c, key, how, summary["target_reward"]) for c in both))
     figures.add_row("seeds won (C_s > V_s)", *(f"{c['seeds_won']} of {n}" for c in both))
     figures.add_row("p (paired sign-flip test of the gain)", *(format_p(c["p_value"]) for c in both))
     if n >= 4:

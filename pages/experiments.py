@@ -88,7 +88,9 @@ def show_table(was_active: bool) -> None:
                 help="The same against an agent trained for t on combinations drawn uniformly from the grid's "
                 "(blank for experiments without the baseline)",
             ),
-            "I": st.column_config.NumberColumn("I", format="%+.1f %%", width="small", help="I alone, for sorting"),
+            "I": st.column_config.NumberColumn(
+                "I", format="%+.1f %%", width="small", help="I alone, for sorting; empty where I is unstable (‡)"
+            ),
             "I (t + design cost)": st.column_config.NumberColumn(
                 "I (t + dc)", format="%+.1f %%", width="small", help="I at t + design cost alone, for sorting"
             ),

@@ -1051,3 +1051,34 @@ def test_the_downloads_write_steps_as_integers_and_a_missing_value_as_empty(real
     assert any(v == t and isinstance(v, int) for r in records for v in r.values())
     frame = pd.DataFrame({"t": [12288.0, None], "reward": [-1.5, -2.0]})
     assert export.table_csv(frame).splitlines() == ["t,reward", "12288,-1.5", ",-2.0"]
+
+
+def test_an_unstable_i_is_flagged_in_every_cell_and_clipped_in_the_forest_plots():
+    """The probe's case: Compare showed I = −11,021.2 % for an experiment whose vanilla (−207.6) was within 5 %
+    of T (−200), with no flag, and the forest plot squashed every other row around it."""
+    from dashboard.compare_view import comparison_rows, forest_figure
+    from engine.method.comparison import SUMMARY_FORMAT
+    from engine.method.stats import compare, improvement_unstable
+
+    target = -200.0
+    steady = compare(target, [-300.0, -250.0, -320.0, -280.0], [-400.0, -380.0, -390.0, -420.0], seed=0)
+    near = compare(target, [-203.0, -300.0, -330.0, -310.0], [-207.0, -208.0, -207.5, -208.0], seed=0)
+    # by hand: vanilla's mean −207.625 is 7.6 short of T, under 5 % of |T| = 10; I's value is far off any scale
+    assert improvement_unstable(near, target) and not improvement_unstable(steady, target)
+    assert near["improvement"]["value"] < -9.0, near["improvement"]
+    overviews = [
+        {"id": i, "name": name, "spec": {"environment": "pendulum"},
+         "summary": {"vs_vanilla": c, "target_reward": target, "design_cost": {"mean": 1.0}, "format": SUMMARY_FORMAT}}
+        for i, (name, c) in enumerate([("steady", steady), ("near T", near)], start=1)
+    ]  # fmt: skip
+    cells = comparison_rows(overviews).set_index("experiment")
+    (column,) = [c for c in cells.columns if c.startswith("improvement I")]
+    assert cells.loc["#2 near T", column].endswith("‡ unstable") and "‡" not in cells.loc["#1 steady", column]
+    fig = forest_figure(overviews)
+    axis = fig["layout"]["xaxis2"]
+    i_trace = next(t for t in fig["data"] if t["name"] == "improvement I (%)")
+    clipped = next(t for t in fig["data"] if t["name"] == "improvement I (%) (unstable)")
+    assert i_trace["x"][1] is None and clipped["x"][1] == axis["range"][0], "clipped at the left edge"
+    steady_i = 100 * steady["improvement"]["value"]
+    assert axis["range"][0] < min(0.0, steady_i) and axis["range"][0] > 100 * near["improvement"]["value"] / 10
+    assert clipped["text"][1] == "‡" and clipped["marker"]["symbol"][1] == "triangle-left"

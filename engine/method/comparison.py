@@ -243,13 +243,18 @@ def ordering_label(summary: Mapping[str, Any]) -> str:
     return f"per-seed, seed {first}'s own" if rule == "per-seed" and first is not None else rule
 
 
-def figure_cell(comparison: Mapping[str, Any], key: str, how: Mapping[str, Any]) -> str:
-    """One figure of a comparison (a ``FIGURES`` row) as a table cell: its interval, or the few-word reason for none."""
-    from engine.method.stats import format_estimate
+def figure_cell(comparison: Mapping[str, Any], key: str, how: Mapping[str, Any], target: float | None = None) -> str:
+    """One figure of a comparison (a ``FIGURES`` row) as a table cell: its interval, or the few-word reason for none.
+
+    With ``target`` (T), an unstable I (``stats.improvement_unstable``) is marked ``‡``."""
+    from engine.method.stats import UNSTABLE_MARK, format_estimate, improvement_unstable
 
     if key == "improvement" and comparison["vanilla_reached_target"]:
         return "undefined: vanilla reached the target"
-    return format_estimate(comparison[key], comparison["seeds"], short=True, **how)
+    cell = format_estimate(comparison[key], comparison["seeds"], short=True, **how)
+    if key == "improvement" and target is not None and improvement_unstable(comparison, target):
+        cell += f" {UNSTABLE_MARK} unstable"
+    return cell
 
 
 def interval_reasons(summary: Mapping[str, Any]) -> list[str]:

@@ -54,6 +54,7 @@ __all__ = [
     "MIN_SEEDS",
     "MIN_SEEDS_FOR_IQM",
     "SIGN_FLIP_DRAWS",
+    "UNSTABLE_MARK",
     "UNSTABLE_SHORTFALL",
     "Comparison",
     "Estimate",
@@ -67,6 +68,7 @@ __all__ = [
     "headline",
     "holm",
     "improvement",
+    "improvement_unstable",
     "iqm",
     "logit_poi_interval",
     "mean_interval",
@@ -99,6 +101,9 @@ SIGN_FLIP_DRAWS = 100_000
 """Monte Carlo sign assignments above ``EXACT_SIGN_FLIP_SEEDS`` seeds (seeded from the spec)."""
 
 
+UNSTABLE_SHORTFALL = 0.05
+"""I is unstable when vanilla's mean falls short of T by less than this share of |T| (or of 1 when T = 0)."""
+
 HOW_TO_READ = (
     "How to read this: brackets are 95 % confidence intervals over the {n} seeds, each printed only from the "
     "number of seeds at which the coverage benchmark shows it covers at least 93 %: the paired gain from "
@@ -109,7 +114,9 @@ HOW_TO_READ = (
     f"{EXACT_SIGN_FLIP_SEEDS} seeds, {SIGN_FLIP_DRAWS:,} seeded draws above). P(C > V) is the "
     'chance that a random curriculum run beats a random vanilla run; "seeds won" counts the seeds whose '
     "curriculum run beat their own vanilla run. I is computed from the mean rewards, with shortfall "
-    "δ(R) = max(0, T − R)."
+    "δ(R) = max(0, T − R). ‡ marks an unstable I: vanilla's mean falls short of T by under "
+    f"{UNSTABLE_SHORTFALL:.0%} of |T|, or I's interval is unbounded, so I divides by a shortfall near 0; read the "
+    "gain there."
 )
 """The note under every comparison, in the CLI and the dashboard; ``{n}`` is the number of seeds."""
 
@@ -422,23 +429,39 @@ def format_estimate(
     return f"{head} [{text(estimate['low'])}, {text(estimate['high'])}] (95 % CI, {seeds} seeds)"
 
 
-UNSTABLE_SHORTFALL = 0.05
-"""I is unstable when vanilla's mean falls short of T by less than this share of |T| (or of 1 when T = 0)."""
+UNSTABLE_MARK = "‡"
+"""What marks an unstable I (``improvement_unstable``) in every table, chart and export."""
+
+
+def improvement_unstable(comparison: Comparison, target: float) -> bool:
+    """Whether I has a value that cannot be read: vanilla's shortfall from T, which I divides by, is near 0.
+
+    That is where vanilla's mean is within ``UNSTABLE_SHORTFALL`` of T (yet short of it), or where I's
+    interval is unbounded ("no finite CI": the shortfall is within noise of 0). One rule for every page
+    and export, marked ``UNSTABLE_MARK``: read the gain there. False where I is undefined (vanilla
+    reached T), which is said as such.
+
+    >>> c = compare(-200.0, [-203.0, -204.0, -205.0], [-207.0, -208.0, -208.0], seed=0)
+    >>> improvement_unstable(c, -200.0), round(100 * c["improvement"]["value"])
+    (True, 48)
+    """
+    estimate = comparison["improvement"]
+    if comparison["vanilla_reached_target"] or estimate["value"] is None:
+        return False
+    if estimate.get("short") == "no finite CI":
+        return True
+    return target - comparison["vanilla"]["value"] < UNSTABLE_SHORTFALL * (abs(target) or 1.0)
 
 
 def gain_leads(comparison: Comparison, target: float) -> bool:
     """Whether a headline should lead with the reward gain rather than I.
 
-    I is unstable where vanilla reached T, where vanilla is within ``UNSTABLE_SHORTFALL`` of
-    T, or where I has no interval (too few seeds, or an unbounded one): the gain, whose interval
-    needs the fewest seeds, then leads.
+    It does where I is undefined (vanilla reached T), unstable (``improvement_unstable``), or has no
+    interval (too few seeds): the gain, whose interval needs the fewest seeds, then leads.
     """
     if comparison["vanilla_reached_target"] or comparison["improvement"]["value"] is None:
         return True
-    shortfall = target - comparison["vanilla"]["value"]
-    if shortfall < UNSTABLE_SHORTFALL * (abs(target) or 1.0):
-        return True
-    return comparison["improvement"]["low"] is None
+    return improvement_unstable(comparison, target) or comparison["improvement"]["low"] is None
 
 
 def headline(comparison: Comparison, target: float, compact: bool = False, baseline: str = "V") -> str:
