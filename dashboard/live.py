@@ -35,9 +35,15 @@ def live_frame(rows: Iterable[Mapping[str, Any]], stages: Iterable[str] | None =
 
 
 def live_chart(frame: pd.DataFrame) -> dict:
-    """A line per job in flight: episode return over env steps (a plotly figure, drawn by ``common.chart``)."""
+    """A line per job in flight: episode return over env steps (a plotly figure, drawn by ``common.chart``).
+
+    Episodes of a job's environments often end at the same step count (its environments step together):
+    each step count is one point, their mean, so the line runs left to right instead of zig-zagging
+    up and down at one step."""
     from dashboard.plots import figure, plain_list, text
 
+    frame = frame.groupby(["run", "env steps"], sort=False, as_index=False)["episode return"].mean()
+    frame = frame.sort_values(["run", "env steps"], kind="stable")
     traces = [
         {
             "type": "scatter",
@@ -81,8 +87,10 @@ def show_live_curves(
             return
         if active:
             st.caption(
-                f"Live: {len(rows)} job(s) training, {len(frame):,} episodes so far, read every {LIVE_SECONDS:g} s. "
-                "Each curve is replaced by the stored one when its job ends."
+                f"Live: {len(rows)} training(s) in flight have reported, {len(frame):,} episodes so far, read every "
+                f"{LIVE_SECONDS:g} s (one that has just started shows once it reports its first steps). Each curve is "
+                "replaced by the stored one when its job ends; a point is the mean of the episodes that ended at "
+                "its step."
             )
         else:
             st.caption(

@@ -212,8 +212,19 @@ def experiment_rows(store: Store) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=columns)
 
 
+def _share(row: Mapping[str, Any]) -> float:
+    """How much of a stage is done: its env steps where it counts them, else its jobs; under 1 while a job is left."""
+    jobs = row["done"] / row["total"] if row["total"] else 0.0
+    if not row["steps_total"] or (row["total"] and row["done"] >= row["total"]):
+        return jobs  # all done: 100 %, though runs that ended early took fewer steps than their bound
+    return max(jobs, min(row["steps_done"] / row["steps_total"], 0.99))
+
+
 def stage_rows(progress: Sequence[Mapping[str, Any]], now: float | None = None) -> pd.DataFrame:
     """One row per pipeline stage: jobs done out of total, the share done, env steps, time spent working.
+
+    The share is of the env steps where the stage counts them (a curriculum run's steps move long before
+    its job ends), of the jobs elsewhere; under 100 % while a job is left, 100 % once none is.
 
     The time counts only working seconds (``progress.worked``): a pause between a cancel and
     a resume is not in it. A running stage's goes on from its last report.
@@ -233,7 +244,7 @@ def stage_rows(progress: Sequence[Mapping[str, Any]], now: float | None = None) 
             {
                 "stage": stage,
                 "jobs": f"{r['done']:,} / {r['total']:,}",
-                "share": r["done"] / r["total"] if r["total"] else 0.0,
+                "share": _share(r),
                 "steps": f"{r['steps_done']:,} / {r['steps_total']:,}" if r["steps_total"] else "",
                 "time": format_duration(worked_seconds(r) + (max(now - r["updated"], 0.0) if running else 0.0)),
             }

@@ -62,14 +62,12 @@ def show_table(was_active: bool) -> None:
     """Every experiment; refreshed every few seconds while one is unfinished."""
     table = experiment_rows(store)
     st.dataframe(
-        table,
+        table.assign(progress=100 * table["progress"]),  # whole percents, as Runs shows them
         hide_index=True,
         width="stretch",
         column_config={
             "id": st.column_config.NumberColumn("id", format="%d", width="small"),
-            "progress": st.column_config.ProgressColumn(
-                "progress", min_value=0.0, max_value=1.0, format="percent", width="small"
-            ),
+            "progress": st.column_config.ProgressColumn("progress", max_value=100.0, format="%.0f%%", width="small"),
             "created": st.column_config.DatetimeColumn("created (UTC)", format="MM-DD HH:mm"),
             "same t": st.column_config.TextColumn(
                 "vs vanilla (same t)",

@@ -155,13 +155,12 @@ def show_live(experiment_id: int, first_status: str) -> None:
         )
 
     st.markdown("#### Stages")
+    stages = stage_rows(progress)
     st.dataframe(
-        stage_rows(progress),
+        stages.assign(share=100 * stages["share"]),  # whole percents, as Experiments shows them
         hide_index=True,
         width="stretch",
-        column_config={
-            "share": st.column_config.ProgressColumn("progress", min_value=0.0, max_value=1.0, format="percent")
-        },
+        column_config={"share": st.column_config.ProgressColumn("progress", max_value=100.0, format="%.0f%%")},
     )
     if store.live(experiment_id):
         st.markdown("#### Training now")

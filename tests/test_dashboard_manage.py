@@ -98,7 +98,7 @@ def test_experiment_list_shows_the_finished_experiment(finished_store, monkeypat
     assert row["environment"] == "pendulum"
     assert row["parameters"] == "g: 10, 14 · m: 1, 1.4"
     assert row["status"] == "done"
-    assert row["progress"] == 1.0
+    assert row["progress"] == 100.0  # shown in whole percents
     assert row["I"] == pytest.approx(100 * improvement)
     won = sum(r["curriculum"] > r["vanilla"] for r in rows)
     gain = c - v
@@ -330,7 +330,7 @@ def test_runs_page_shows_progress_and_status_grid(finished_store, monkeypatch):
     assert metric(at, "Trained") == "8 / 8"  # 2 × 2 combinations, 2 seeds
     stages, grid = at.dataframe[0].value, at.dataframe[1].value
     assert list(stages["stage"]) == ["grid", "evaluate", "plan", "curriculum", "vanilla", "compare"]
-    assert (stages["share"] == 1.0).all()
+    assert (stages["share"] == 100.0).all()  # shown in whole percents
     assert list(grid.columns) == ["seed 0", "seed 1"]
     assert list(grid.index) == ["g=10, m=1", "g=10, m=1.4", "g=14, m=1", "g=14, m=1.4"]
     assert (grid == "done").all().all()
@@ -635,3 +635,23 @@ def test_after_launch_the_next_page_opens_the_new_experiment_not_the_one_before(
     assert not at.exception, [e.value for e in at.exception]
     picker = next(s for s in at.selectbox if str(s.key).startswith("experiment_pick"))
     assert picker.value == new
+
+
+def test_runs_live_panel_agrees_with_itself():
+    """The probe's cases: a curriculum at "20,480 / 18,432" shown as 0 %, and a live curve that zig-zagged
+    up and down at one step where a job's environments ended episodes together."""
+    from dashboard.live import live_chart, live_frame
+    from dashboard.progress import stage_rows
+
+    running = {"stage": "curriculum", "done": 0, "total": 2, "steps_done": 9_216, "steps_total": 18_432}
+    running |= {"started": 100.0, "updated": 160.0, "worked": 60.0}
+    rows = stage_rows([running], now=160.0)
+    share = rows.set_index("stage").loc["curriculum", "share"]
+    assert share == 0.5, "half the steps of a stage whose jobs all run: half done, not 0"
+    ahead = {**running, "steps_done": 18_432}
+    assert stage_rows([ahead], now=160.0).set_index("stage").loc["curriculum", "share"] == 0.99, "a job is left"
+    done = {**running, "done": 2, "steps_done": 18_000}  # threshold phases ended before their bound
+    assert stage_rows([done], now=160.0).set_index("stage").loc["curriculum", "share"] == 1.0
+    live = [{"stage": "grid", "label": "seed 0", "curve": [[400, -900.0], [200, -1000.0], [400, -700.0]]}]
+    (trace,) = live_chart(live_frame(live))["data"]
+    assert list(trace["x"]) == [200, 400] and list(trace["y"]) == [-1000.0, -800.0], "one point per step, the mean"
