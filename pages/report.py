@@ -1,6 +1,6 @@
 """The Report page: one experiment on one page, and its export as a standalone HTML file and data files.
 
-View in the URL: ``?experiment=<id>&seed=<seed>``.
+View in the URL: ``?experiment=<id>&seed=<seed>&model=<label>&table=<name>``.
 """
 
 import json
@@ -167,7 +167,17 @@ st.dataframe(
 st.header("Models")
 models = drawn(stored_models, experiment)
 if models:
-    chosen_model = st.selectbox("Model", list(models), key="report_model")
+    labels = list(models)
+    # a new Seed in view moves the picker to that seed's first model (it stayed on seed 0's), unless the
+    # URL names a model of that seed; any seed's model can still be picked
+    mine = [m for m in labels if m.startswith(f"seed {seed} · ")] or labels
+    fresh = st.session_state.get("report_model") not in labels  # a first visit, or a view link: the URL's
+    if fresh or st.session_state.get("report_model.seed") != seed:
+        wanted = query_value("model", mine[0], str) if fresh else mine[0]
+        st.session_state["report_model"] = wanted if wanted in labels else mine[0]
+        st.session_state["report_model.seed"] = seed
+    chosen_model = st.selectbox("Model", labels, key="report_model")
+    set_query(model=chosen_model)
     model_name = f"currigraph-{experiment}-" + "-".join(
         "".join(ch if ch.isalnum() or ch in ".=" else "-" for ch in part) for part in chosen_model.split(" · ")
     )
@@ -232,9 +242,15 @@ else:
 every_table = tables(experiment, updated)
 st.caption(f"Every table, as CSV or JSON: pick one, or take all {len(every_table)} in one zip.")
 pick, buttons = st.columns([2, 3], vertical_alignment="bottom")
+wanted_table = query_value("table", next(iter(every_table)), str)
 chosen = pick.selectbox(
-    "Table", list(every_table), format_func=lambda n: f"{n} · {len(every_table[n]):,} rows", key="report_table"
+    "Table",
+    list(every_table),
+    index=list(every_table).index(wanted_table) if wanted_table in every_table else 0,
+    format_func=lambda n: f"{n} · {len(every_table[n]):,} rows",
+    key="report_table",
 )
+set_query(table=chosen)
 row = buttons.container(horizontal=True)
 row.download_button(
     "CSV",

@@ -1082,3 +1082,24 @@ def test_an_unstable_i_is_flagged_in_every_cell_and_clipped_in_the_forest_plots(
     steady_i = 100 * steady["improvement"]["value"]
     assert axis["range"][0] < min(0.0, steady_i) and axis["range"][0] > 100 * near["improvement"]["value"] / 10
     assert clipped["text"][1] == "‡" and clipped["marker"]["symbol"][1] == "triangle-left"
+
+
+def test_reports_model_picker_follows_the_seed_and_the_view_link_keeps_model_and_table(monkeypatch, finished_store):
+    """The probe's case: the Model picker stayed on seed 0 when Seed was 2, and Model and Table were not in the link."""
+    at = open_page(monkeypatch, finished_store, "pages/report.py")
+    assert at.selectbox(key="report_model").value.startswith("seed 0 · ")
+    at.selectbox(key="report_seed").set_value(1).run()
+    assert at.selectbox(key="report_model").value.startswith("seed 1 · "), "a new seed: that seed's first model"
+    at.selectbox(key="report_model").set_value("seed 0 · vanilla run (same t)").run()
+    at.selectbox(key="report_table").set_value("evaluations").run()
+    link = dict(at.query_params)
+    assert link["model"] == ["seed 0 · vanilla run (same t)"] or link["model"] == "seed 0 · vanilla run (same t)", link
+    again = open_page(
+        monkeypatch,
+        finished_store,
+        "pages/report.py",
+        **{k: v if isinstance(v, str) else v[0] for k, v in link.items()},
+    )
+    assert again.selectbox(key="report_model").value == "seed 0 · vanilla run (same t)", "restored from the link"
+    assert again.selectbox(key="report_table").value == "evaluations"
+    assert again.selectbox(key="report_seed").value == 1
