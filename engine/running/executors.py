@@ -32,7 +32,7 @@ from typing import Any, Protocol
 
 from engine.errors import CurrigraphError, JobStalled, SpecError, printable
 from engine.running.launcher import PROJECT_ROOT, process_alive
-from engine.training.reporting import connect, tagged
+from engine.training.reporting import STARTED, connect, tagged
 
 __all__ = [
     "EXECUTORS",
@@ -54,6 +54,8 @@ __all__ = [
 STALL_ENV = "CURRIGRAPH_STALL_SECONDS"
 STALL_SECONDS = 300.0
 """How long a job may go without a report or a result before it is stopped (``CURRIGRAPH_STALL_SECONDS``)."""
+STARTUP_SECONDS = 120.0
+"""Added to the limit before a job's first report (sent as it starts): a pool process may still be starting."""
 
 
 def stall_seconds(value: str | float | None = None) -> float:
@@ -143,7 +145,7 @@ def _drain(source: Any, run: int, on_report: Callable[[int, Any], None] | None) 
             return heard
         if number == run:
             heard.add(index)
-            if on_report is not None:
+            if on_report is not None and payload != STARTED:
                 on_report(index, payload)
 
 
@@ -254,6 +256,7 @@ def _bounded(
     pending = iter(enumerate(jobs))
     inflight: dict[Any, int] = {}
     heard: dict[int, float] = {}  # each job in flight: when it was submitted or last reported
+    started: set[int] = set()  # the jobs in flight that have reported (each does as it starts)
     described: dict[int, str] = {}
 
     def submit_next() -> bool:
@@ -276,13 +279,17 @@ def _bounded(
         now = time.monotonic()
         for i in drain() or () if drain is not None else ():
             heard[i] = now
+            started.add(i)
         if should_stop is not None and should_stop():
             cancel(list(inflight))
             raise Cancelled("stopped on request")
         done = {inflight[h] for h in finished}
-        silent = [(now - heard[i], i) for i in inflight.values() if i not in done]
+        # before its first report a job may wait for its pool process to start: that is not its silence
+        silent = [(now - heard[i] - (0.0 if i in started else STARTUP_SECONDS), i) for i in inflight.values()]
+        silent = [(quiet, i) for quiet, i in silent if i not in done]
         if stall and silent and max(silent)[0] > stall:
             quiet, i = max(silent)
+            quiet += 0.0 if i in started else STARTUP_SECONDS
             cancel(list(inflight))
             raise JobStalled(
                 f"{described.get(i, f'job {i + 1}')}: no progress for {quiet:.0f} s (no step, episode or result "
@@ -292,6 +299,7 @@ def _bounded(
         for handle in finished:
             i = inflight.pop(handle)
             heard.pop(i, None)
+            started.discard(i)
             value = result(handle)
             submit_next()
             yield i, value
@@ -311,7 +319,7 @@ class SerialExecutor:
                 raise Cancelled("stopped on request")
             if on_start is not None:
                 on_start(i)
-            connect(None if on_report is None else (lambda item: on_report(item[0], item[1])))
+            connect(None if on_report is None else (lambda item: item[1] == STARTED or on_report(item[0], item[1])))
             try:
                 value = tagged(fn, job, i)  # its reports reach ``on_report`` at once: this is the head
             finally:
@@ -451,7 +459,7 @@ class RayExecutor:
                 for (run, index), payload in reports.get_nowait_batch(reports.qsize()):
                     if run == number:
                         heard.add(index)
-                        if on_report is not None:
+                        if on_report is not None and payload != STARTED:
                             on_report(index, payload)
             return heard
 

@@ -14,7 +14,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["HEARTBEAT", "connect", "heartbeat", "report", "report_steps", "tagged"]
+__all__ = ["HEARTBEAT", "STARTED", "connect", "heartbeat", "report", "report_steps", "tagged"]
 
 _report_to: Callable[[Any], None] | None = None  # in a job's process: where ``report`` sends (None: nowhere)
 _job_tag: Any = None  # in a job's process: the tag of the job running now
@@ -22,6 +22,8 @@ _last_steps_report = 0.0
 _last_heartbeat = 0.0
 HEARTBEAT = {"alive": True}
 """The payload of ``heartbeat``: no steps, so progress counters pass it by."""
+STARTED = {"alive": True, "started": True}
+"""The report a job sends as it starts (``tagged``): the head's watch hears it, and hands it to nobody."""
 
 
 def connect(send: Callable[[Any], None] | None) -> None:
@@ -75,9 +77,11 @@ def heartbeat(every: float = 5.0) -> None:
 
 
 def tagged(fn: Callable[[Any], Any], job: Any, tag: Any) -> Any:
-    """Run one job with its tag set, so that its ``report`` calls name it."""
-    global _job_tag, _last_steps_report
+    """Run one job with its tag set, so that its ``report`` calls name it; its first report says it started."""
+    global _job_tag, _last_steps_report, _last_heartbeat
     _job_tag, _last_steps_report = tag, 0.0
+    _last_heartbeat = time.monotonic()
+    report(STARTED)  # the head counts a job's silence from here, not from a pool process's start-up
     try:
         return fn(job)
     finally:
