@@ -21,6 +21,7 @@ __all__ = [
     "LAUNCHED",
     "NO_WORKER_ENV",
     "Example",
+    "annotate",
     "cancel",
     "delete",
     "launch",
@@ -119,6 +120,20 @@ def cancel(store: Store, experiment_id: int) -> bool:
     """Ask a queued or running experiment to stop; whether it was asked."""
     require_editor("Cancel")
     return lifecycle.cancel(store, experiment_id)
+
+
+def annotate(store: Store, experiment_id: int, tags: str, note: str) -> None:
+    """Set an experiment's tags (``tags``: comma-separated, as typed) and note; an editor's action.
+
+    Raises
+    ------
+    ReadOnly
+        For a viewer of a team dashboard.
+    SpecError
+        Naming ``tags`` or ``note`` where one is not allowed (``store.set_annotation``); nothing is written.
+    """
+    require_editor("Annotate")
+    store.set_annotation(experiment_id, [t.strip() for t in tags.split(",") if t.strip()], note)
 
 
 def delete(store: Store, experiment_id: int) -> None:

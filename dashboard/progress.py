@@ -32,6 +32,7 @@ __all__ = [
     "elapsed",
     "experiment_rows",
     "is_rough",
+    "matching",
     "overall_progress",
     "planned_work",
     "silence",
@@ -204,12 +205,34 @@ def experiment_rows(store: Store) -> pd.DataFrame:
                 "grid": f"{n_combos} × {len(spec.get('seeds') or [])} seeds",
                 "parameters": " · ".join(f"{n}: {', '.join(format_number(v) for v in vs)}" for n, vs in params.items()),
                 "created": pd.Timestamp(exp["created"], unit="s", tz="UTC").tz_convert(None),
+                "tags": ", ".join(exp.get("tags") or []),
+                "note": exp.get("note") or "",
             }
         )
     columns = ["id", "name", "status", "progress", "same t", "t + design cost", "vs domain randomization"]
     columns += ["I", "I (t + design cost)"]
-    columns += ["environment", "grid", "parameters", "created"]
+    columns += ["environment", "grid", "parameters", "created", "tags", "note"]
     return pd.DataFrame(rows, columns=columns)
+
+
+def matching(table: pd.DataFrame, query: str) -> pd.DataFrame:
+    """The rows of ``experiment_rows`` whose id, name, status, environment, parameters, tags or note hold every
+    word of ``query`` (any case, in any of them); all rows for an empty query.
+
+    >>> t = pd.DataFrame({"id": [1, 2], "name": ["a", "b"], "status": ["done"] * 2, "environment": ["pendulum"] * 2,
+    ...     "parameters": ["g: 10"] * 2, "tags": ["baseline", "wind, big"], "note": ["", "Try 2"]})
+    >>> list(matching(t, "WIND try")["id"]), list(matching(t, "  ")["id"])
+    ([2], [1, 2])
+    """
+    words = query.casefold().split()
+    if not words:
+        return table
+    searched = ["id", "name", "status", "environment", "parameters", "tags", "note"]
+    text = table[searched].astype(str).agg(" ".join, axis=1).str.casefold()
+    keep = pd.Series(True, index=table.index)
+    for word in words:
+        keep &= text.str.contains(word, regex=False)
+    return table[keep]
 
 
 def _share(row: Mapping[str, Any]) -> float:

@@ -6,11 +6,12 @@ import streamlit as st
 import yaml
 
 from dashboard.access import READ_ONLY_HELP, can_edit, refusals_shown, viewer_note
-from dashboard.common import PICKER_KEY, get_store, pick_experiment, require_router, set_query
+from dashboard.common import PICKER_KEY, get_store, pick_experiment, query_value, require_router, set_query
 from dashboard.formatting import format_duration, plain
-from dashboard.launching import EXAMPLES, delete, launch
+from dashboard.launching import EXAMPLES, annotate, delete, launch
 from dashboard.live import show_live_curves
-from dashboard.progress import experiment_rows
+from dashboard.progress import experiment_rows, matching
+from engine.errors import SpecError
 from engine.running.estimates import machine_estimate
 from engine.running.lifecycle import ACTIVE, is_active
 
@@ -26,6 +27,7 @@ OPEN_PAGES = (
 CONFIRM = "experiments.confirm_delete"
 
 store = get_store()
+SEARCH_KEY = "experiments.search"
 
 
 def show_examples() -> None:
@@ -60,7 +62,9 @@ def show_examples() -> None:
 
 def show_table(was_active: bool) -> None:
     """Every experiment; refreshed every few seconds while one is unfinished."""
-    table = experiment_rows(store)
+    table = matching(experiment_rows(store), st.session_state.get(SEARCH_KEY) or "")
+    if table.empty:
+        st.caption("No experiment matches the search.")
     st.dataframe(
         table.assign(progress=100 * table["progress"]),  # whole percents, as Runs shows them
         hide_index=True,
@@ -89,6 +93,8 @@ def show_table(was_active: bool) -> None:
             "I": st.column_config.NumberColumn(
                 "I", format="%+.1f %%", width="small", help="I alone, for sorting; empty where I is unstable (‡)"
             ),
+            "tags": st.column_config.TextColumn("tags", width="small"),
+            "note": st.column_config.TextColumn("note", width="medium"),
             "I (t + design cost)": st.column_config.NumberColumn(
                 "I (t + dc)", format="%+.1f %%", width="small", help="I at t + design cost alone, for sorting"
             ),
@@ -120,6 +126,7 @@ def show_actions(experiment_id: int) -> None:
         on_click="ignore",
         width="stretch",
     )
+    show_annotation(exp)
     running = is_active(exp) and exp["status"] != "queued"
     if delete.button(
         "Delete…",
@@ -132,6 +139,28 @@ def show_actions(experiment_id: int) -> None:
     if st.session_state.get(CONFIRM) == experiment_id:
         confirm_delete(exp)
     viewer_note("delete experiments")
+
+
+def show_annotation(exp: dict) -> None:
+    """The experiment's tags and note: shown to everyone, edited by editors, kept in the store."""
+    if exp["tags"] or exp["note"]:
+        st.markdown(" ".join(f":gray-badge[{plain(t)}]" for t in exp["tags"]) or "")
+        if exp["note"]:
+            st.caption(plain(exp["note"]))
+    if not can_edit():
+        return
+    with st.expander("Tags and note", icon=":material/sell:"), st.form(f"experiments.note.{exp['id']}", border=False):
+        tags = st.text_input("Tags (comma-separated)", value=", ".join(exp["tags"]), max_chars=1_000)
+        note = st.text_area("Note", value=exp["note"], max_chars=5_000, placeholder="what this run tried, and why")
+        if st.form_submit_button("Save", icon=":material/save:"):
+            with refusals_shown():
+                try:
+                    annotate(store, exp["id"], tags, note)
+                except SpecError as err:
+                    st.error(plain(str(err)))
+                else:
+                    st.toast(f"Saved the tags and note of #{exp['id']}.")
+                    st.rerun()
 
 
 def confirm_delete(exp: dict) -> None:
@@ -169,6 +198,16 @@ if not experiments:
     st.page_link("pages/setup.py", label="Or set up your own experiment", icon=":material/tune:")
 else:
     active = any(is_active(e) for e in experiments)
+    if SEARCH_KEY not in st.session_state:
+        st.session_state[SEARCH_KEY] = query_value("q", "", str)
+    st.text_input(
+        "Search",
+        key=SEARCH_KEY,
+        placeholder="name, tag, note, environment or parameter; every word must match",
+        label_visibility="collapsed",
+        icon=":material/search:",
+    )
+    set_query(q=st.session_state[SEARCH_KEY] or None)
     st.fragment(show_table, run_every=3 if active else None)(active)
     st.subheader("Selected experiment")
     selected = pick_experiment()

@@ -125,6 +125,8 @@ def act(which: str, editor: bool = False) -> AppTest:
                 launching.cancel(store, 1)
             elif which == "delete":
                 launching.delete(store, 2)
+            elif which == "annotate":
+                launching.annotate(store, 1, "baseline, wind", "the first try")
             st.success("done")
 
     at = AppTest.from_function(script, args=(which, editor), default_timeout=60)
@@ -133,11 +135,11 @@ def act(which: str, editor: bool = False) -> AppTest:
     return at
 
 
-@pytest.mark.parametrize("which", ["launch", "resume", "cancel", "delete"])
+@pytest.mark.parametrize("which", ["launch", "resume", "cancel", "delete", "annotate"])
 def test_every_editing_action_is_refused_for_a_viewer_where_it_acts(team_store, which):
     def state():
         with Store(team_store) as store:
-            return [(e["id"], e["status"]) for e in store.experiments()]
+            return [(e["id"], e["status"], e["tags"], e["note"]) for e in store.experiments()]
 
     before = state()
     at = act(which)

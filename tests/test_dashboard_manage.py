@@ -655,3 +655,47 @@ def test_runs_live_panel_agrees_with_itself():
     live = [{"stage": "grid", "label": "seed 0", "curve": [[400, -900.0], [200, -1000.0], [400, -700.0]]}]
     (trace,) = live_chart(live_frame(live))["data"]
     assert list(trace["x"]) == [200, 400] and list(trace["y"]) == [-1000.0, -800.0], "one point per step, the mean"
+
+
+def test_an_editor_tags_and_notes_an_experiment_and_the_search_finds_it(finished_copy):
+    at = open_page("pages/experiments.py", experiment="1")
+    form = next(e for e in at.expander if e.label == "Tags and note")
+    form.text_input[0].input("baseline, pendulum g×m")
+    form.text_area[0].input("First try: 2 seeds,\nthe tiny budgets of the tests.")
+    form.button[0].click().run()
+    assert not at.exception, [e.value for e in at.exception]
+    with Store(finished_copy) as store:
+        exp = store.experiment(1)
+    assert exp["tags"] == ["baseline", "pendulum g×m"] and exp["note"].startswith("First try")
+    table = at.dataframe[0].value
+    assert table.loc[table["id"] == 1, "tags"].iloc[0] == "baseline, pendulum g×m"
+    at.text_input(key="experiments.search").input("BASELINE first").run()
+    assert list(at.dataframe[0].value["id"]) == [1] and at.query_params["q"] in (["BASELINE first"], "BASELINE first")
+    at.text_input(key="experiments.search").input("no such words").run()
+    assert at.dataframe[0].value.empty and any("No experiment matches" in c.value for c in at.caption)
+    # bad input: named, and nothing stored changes
+    form = next(e for e in at.expander if e.label == "Tags and note")
+    form.text_input[0].input("a" * 41)
+    form.button[0].click().run()
+    assert any("tags" in e.value and "1 to 40 characters" in e.value for e in at.error), [e.value for e in at.error]
+    with Store(finished_copy) as store:
+        assert store.experiment(1)["tags"] == ["baseline", "pendulum g×m"]
+
+
+def test_a_version_7_store_gains_tags_and_notes_and_keeps_its_experiments(tmp_path):
+    import sqlite3
+
+    root = tmp_path / "v7"
+    with Store(root) as s:
+        experiment = s.create_experiment({**TINY_SPEC}, "h1", status="done")
+    db = sqlite3.connect(root / "store.db")
+    db.execute("ALTER TABLE experiments DROP COLUMN tags")
+    db.execute("ALTER TABLE experiments DROP COLUMN note")
+    db.execute("PRAGMA user_version=7")
+    db.commit()
+    db.close()
+    with Store(root) as s:
+        exp = s.experiment(experiment)
+        assert (exp["name"], exp["status"], exp["tags"], exp["note"]) == ("tiny pendulum", "done", [], "")
+        s.set_annotation(experiment, ["a"], "b")
+        assert (s.experiment(experiment)["tags"], s.experiment(experiment)["note"]) == (["a"], "b")

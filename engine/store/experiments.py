@@ -15,10 +15,11 @@ from contextlib import AbstractContextManager
 from pathlib import Path
 from typing import Any
 
-from engine.errors import CorruptRow, StoreError
+from engine.errors import CorruptRow, SpecError, StoreError
+from engine.inputs import name_issue, printable
 from engine.store.rows import STATUSES, decoded
 
-__all__ = ["Experiments"]
+__all__ = ["MAX_NOTE_LENGTH", "MAX_TAGS", "Experiments", "annotation_problems"]
 
 
 class Experiments:
@@ -167,6 +168,26 @@ class Experiments:
         """Record which process runs the experiment."""
         self._db.execute("UPDATE experiments SET worker_pid = ? WHERE id = ?", (pid, experiment_id))
 
+    def set_annotation(self, experiment_id: int, tags: Iterable[str], note: str) -> None:
+        """Set an experiment's tags and note (``annotation_problems`` first); its ``updated`` time stays, since
+        nothing it computed changed.
+
+        Raises
+        ------
+        SpecError
+            Naming ``tags`` or ``note``, the value and what is allowed, before anything is written.
+        StoreError
+            If no experiment has that id.
+        """
+        tags = list(tags)
+        if problems := annotation_problems(tags, note):
+            raise SpecError(problems, subject="the annotation")
+        self.experiment(experiment_id)
+        self._db.execute(
+            "UPDATE experiments SET tags = ?, note = ? WHERE id = ?",
+            (json.dumps(tags) if tags else None, note or None, experiment_id),
+        )
+
     def set_summary(self, experiment_id: int, summary: dict) -> None:
         """Store the experiment's summary (the comparison's aggregates)."""
         self._db.execute(
@@ -208,9 +229,68 @@ def _newest(db: sqlite3.Connection, spec_hash: str) -> sqlite3.Row | None:
     return db.execute("SELECT * FROM experiments WHERE spec_hash = ? ORDER BY id DESC LIMIT 1", (spec_hash,)).fetchone()
 
 
+MAX_TAGS = 20
+MAX_TAG_LENGTH = 40
+MAX_NOTE_LENGTH = 5_000
+
+
+def annotation_problems(tags: list, note: object) -> list[tuple[str, str]]:
+    """What is wrong with an experiment's tags and note, as (field, reason); empty where nothing is.
+
+    At most 20 tags of 1 to 40 characters each, without commas (they separate tags where people type
+    them), control characters or lone surrogates, each once; a note of at most 5,000 characters whose
+    only control characters are line breaks and tabs.
+
+    >>> annotation_problems(["pendulum", "baseline"], "first try\\nwith 4 seeds")
+    []
+    >>> for field, reason in annotation_problems(["a,b", ""], 7):
+    ...     print(f"{field}: {reason}")
+    tags: 'a,b' holds a comma; give tags one by one
+    tags: '' is empty; a tag has 1 to 40 characters
+    note: must be text, not int
+    """
+    out = []
+    if len(tags) > MAX_TAGS:
+        out.append(("tags", f"{len(tags)} tags; at most {MAX_TAGS}"))
+    for tag in tags[: MAX_TAGS + 1]:
+        shown = printable(str(tag))[:60]
+        if not isinstance(tag, str):
+            out.append(("tags", f"{shown!r} is not text"))
+        elif "," in tag:
+            out.append(("tags", f"{shown!r} holds a comma; give tags one by one"))
+        elif not 1 <= len(tag.strip()) <= MAX_TAG_LENGTH or tag != tag.strip():
+            out.append(
+                (
+                    "tags",
+                    f"{shown!r} is empty; a tag has 1 to {MAX_TAG_LENGTH} characters"
+                    if not tag.strip()
+                    else f"{shown!r} must have 1 to {MAX_TAG_LENGTH} characters, without spaces around it",
+                )
+            )
+        elif (why := name_issue(tag)) is not None:
+            out.append(("tags", f"{shown!r} {why}"))
+    if len({t for t in tags if isinstance(t, str)}) < len(tags):
+        out.append(("tags", "a tag is given twice"))
+    if not isinstance(note, str):
+        out.append(("note", f"must be text, not {type(note).__name__}"))
+    elif len(note) > MAX_NOTE_LENGTH:
+        out.append(("note", f"{len(note):,} characters; at most {MAX_NOTE_LENGTH:,}"))
+    elif (why := name_issue(note.replace("\n", " ").replace("\t", " "))) is not None:
+        out.append(("note", why.replace("names are plain text", "a note is plain text")))
+    return out
+
+
 def _experiment_row(row: sqlite3.Row, tolerant: bool = False) -> dict[str, Any]:
-    """An experiments row decoded; ``tolerant`` keeps a damaged one, its spec empty and ``damaged`` saying why."""
+    """An experiments row decoded; ``tolerant`` keeps a damaged one, its spec empty and ``damaged`` saying why.
+
+    Its ``tags`` are a list and its ``note`` text (empty where none is set, or where its tags are damaged)."""
     out = dict(row)
+    try:
+        tags = json.loads(out.get("tags") or "[]")
+    except ValueError:
+        tags = []  # a hint for people: a damaged list of tags is shown as none
+    out["tags"] = [t for t in tags if isinstance(t, str)] if isinstance(tags, list) else []
+    out["note"] = out.get("note") or ""
     try:
         out["spec"] = decoded(out["spec"], f"experiments {out['id']} spec")
         out["summary"] = decoded(out["summary"], f"experiments {out['id']} summary") if out["summary"] else None

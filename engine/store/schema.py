@@ -12,7 +12,7 @@ import sqlite3
 
 __all__ = ["MIGRATIONS", "SCHEMA", "SCHEMA_VERSION"]
 
-SCHEMA_VERSION = 7
+SCHEMA_VERSION = 8
 """Version 2 renamed the run charged with the design cost ``vanilla_full_cost`` -> ``vanilla_design_cost``;
 version 3 keeps each model file's SHA-256 in its training row; version 4 adds leases; version 5 keeps each
 stage's working seconds (``progress.worked``), which a pause between a cancel and a resume does not add to,
@@ -20,7 +20,8 @@ and the steps its longest unfinished job has left (``progress.critical``); and t
 of the jobs in flight; version 6 keeps each grid training's training metrics (``trainings.metrics``), one row
 per update, as SB3's logger records them; version 7 keeps where a stage's measured pace starts in this session
 (``progress.paced_worked``, ``progress.paced_steps``: its working seconds and steps at its first report of steps),
-so a process's start is not read as the pace of its training."""
+so a process's start is not read as the pace of its training; version 8 keeps each experiment's tags and note
+(``experiments.tags``, a JSON list, and ``experiments.note``), set by editors on the Experiments page."""
 
 SCHEMA = """
 CREATE TABLE experiments (
@@ -33,7 +34,9 @@ CREATE TABLE experiments (
     summary TEXT,
     worker_pid INTEGER,
     created REAL NOT NULL,
-    updated REAL NOT NULL
+    updated REAL NOT NULL,
+    tags TEXT,
+    note TEXT
 );
 CREATE INDEX experiments_hash ON experiments(spec_hash);
 CREATE TABLE progress (
@@ -180,6 +183,15 @@ def _to_version_7(db: sqlite3.Connection) -> None:
         db.execute("ALTER TABLE progress ADD COLUMN paced_steps INTEGER")
 
 
+def _to_version_8(db: sqlite3.Connection) -> None:
+    """Each experiment's tags and note; NULL in older rows, which readers give as no tags and no note."""
+    columns = {row[1] for row in db.execute("PRAGMA table_info(experiments)")}
+    if "tags" not in columns:
+        db.execute("ALTER TABLE experiments ADD COLUMN tags TEXT")
+    if "note" not in columns:
+        db.execute("ALTER TABLE experiments ADD COLUMN note TEXT")
+
+
 MIGRATIONS = {
     1: _to_version_2,
     2: _to_version_3,
@@ -187,5 +199,6 @@ MIGRATIONS = {
     4: _to_version_5,
     5: _to_version_6,
     6: _to_version_7,
+    7: _to_version_8,
 }
 """From schema version N to N + 1, each run inside the one transaction that sets the new version."""
