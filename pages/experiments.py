@@ -75,18 +75,18 @@ def show_table(was_active: bool) -> None:
             "created": st.column_config.DatetimeColumn("created (UTC)", format="MM-DD HH:mm"),
             "same t": st.column_config.TextColumn(
                 "vs vanilla (same t)",
-                width="medium",
+                width="large",
                 help="I of the mean rewards against vanilla with the same steps t (the reward gain C − V first where "
                 "I is unstable), its 95 % interval where the seeds allow one, the paired sign-flip p and the seeds won",
             ),
             "t + design cost": st.column_config.TextColumn(
                 "vs vanilla (t + design cost)",
-                width="medium",
+                width="large",
                 help="The same against vanilla given t plus the whole design cost",
             ),
             "vs domain randomization": st.column_config.TextColumn(
                 "vs domain randomization",
-                width="medium",
+                width="large",
                 help="The same against an agent trained for t on combinations drawn uniformly from the grid's "
                 "(blank for experiments without the baseline)",
             ),
