@@ -12,7 +12,7 @@ TEAM ?= $(CURRIGRAPH_TEAM)
 CHROMIUM := /usr/bin/chromium
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: run test check lint format bench bench-dashboard render-profile stats-bench coverage-bench fuzz-bench progress-bench savings batched-bench bench-e2e run-equivalence trainer-equivalence pendulum-reach clean
+.PHONY: run test check lint format bench bench-dashboard render-profile stats-bench coverage-bench fuzz-bench progress-bench savings batched-bench bench-e2e run-equivalence trainer-equivalence zoo-anchor pendulum-reach clean
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -79,6 +79,9 @@ run-equivalence: $(VENV)/.installed
 
 trainer-equivalence: $(VENV)/.installed
 	$(BIN)/python -m benchmarks.trainer_equivalence
+
+zoo-anchor: $(VENV)/.installed
+	$(BIN)/python -m benchmarks.zoo_anchor --write docs/benchmarks.md
 
 pendulum-reach: $(VENV)/.installed
 	$(BIN)/python -m benchmarks.pendulum_reach --write docs/benchmarks.md

@@ -16,6 +16,23 @@ ROOT = Path(__file__).resolve().parent.parent
 # (doctests) would put it on this process's path and publish its family to every test.
 collect_ignore = ["fixtures/testpkg"]
 
+
+def _scan_installed_components_once() -> None:
+    """Streamlit's AppTest scans every installed package's metadata for components each time one is made:
+    about 0.95 s of CPU per AppTest here (312 packages), most of an AppTest's run, hundreds of times a suite.
+    A served dashboard scans once, at start; so do the tests, one scan per test process. The packages
+    installed do not change while the tests run, so the scan's answer is the same each time."""
+    import functools
+
+    from streamlit.components.v2 import manifest_scanner
+
+    if not hasattr(manifest_scanner.scan_component_manifests, "cache_info"):
+        manifest_scanner.scan_component_manifests = functools.cache(manifest_scanner.scan_component_manifests)
+
+
+_scan_installed_components_once()
+
+
 TINY_SPEC = {
     "name": "tiny pendulum",
     "environment": "pendulum",
