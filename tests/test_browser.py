@@ -120,6 +120,7 @@ def test_set_up_launch_watch_and_inspect_an_experiment(dashboard, page, tmp_path
     expect(curves.locator(".legendtext").first).to_be_visible(timeout=30_000)
     legend = " ".join(curves.locator(".legendtext").all_text_contents()).lower()
     assert "curriculum" in legend and "vanilla" in legend
+    expect(curves.locator(".scatterlayer .trace path.js-line").first).to_be_attached(timeout=30_000)  # drawn
     assert {RED, BLUE} <= line_colours(curves), "the curriculum and vanilla mean lines are drawn, each in its colour"
     page.screenshot(path=str(SHOTS / "curves.png"), full_page=True)
 
@@ -249,7 +250,7 @@ def test_the_runs_page_shows_a_live_curve_that_grows_while_a_run_trains(page, tm
                     pass
                 time.sleep(0.5)
             page.goto(f"{url}/runs?experiment=1")
-            live = page.get_by_text(re.compile(r"Live: \d+ job\(s\) training, [\d,]+ episodes so far"))
+            live = page.get_by_text(re.compile(r"Live: \d+ training\(s\) in flight have reported, [\d,]+ episodes"))
             expect(live.first).to_be_visible(timeout=120_000)
             counts = []
             chart = page.locator("[data-testid='stPlotlyChart'] .js-plotly-plot")

@@ -25,9 +25,9 @@ def zipped(text: str | bytes) -> bytes:
     import zipfile
 
     out = io.BytesIO()
-    with zipfile.ZipFile(out, "w") as archive:
-        archive.writestr("data", "{}")
-        archive.writestr("policy.pth", text)
+    with zipfile.ZipFile(out, "w") as archive:  # members dated 1980: the same text gives the same bytes
+        archive.writestr(zipfile.ZipInfo("data"), "{}")
+        archive.writestr(zipfile.ZipInfo("policy.pth"), text)
     return out.getvalue()
 
 
