@@ -197,11 +197,11 @@ def dry_run(spec, store_dir, workers: int | None):
         f"  {planned.combinations:,} combinations x {len(spec.seeds)} seeds: {planned.trainings:,} grid trainings "
         f"({planned.reused_trainings:,} stored), {planned.evaluations:,} evaluations ({planned.reused_evaluations:,} "
         "stored)",
-        f"  {'stage':<12}{'env steps':>22}{'time':>14}",
+        f"  {'stage':<32}{'env steps':>14}{'time':>12}",
     ]
-    for stage, steps in planned.steps.items():
-        lines.append(f"  {stage:<12}{steps:>22,}{estimates.duration_text(planned.seconds[stage]):>14}")
-    lines.append(f"  {'total':<12}{planned.total_steps:>22,}{estimates.duration_text(planned.total_seconds):>14}")
+    for label, steps, seconds in estimates.stage_parts(planned):  # the vanilla stage's runs under it
+        lines.append(f"  {label:<32}{steps:>14,}{estimates.duration_text(seconds):>12}")
+    lines.append(f"  {'total':<32}{planned.total_steps:>14,}{estimates.duration_text(planned.total_seconds):>12}")
     lines.append(f"  at {pace}; {workers} worker processes side by side; curriculum runs at their most phases")
     if (rounding := estimates.rounded_budgets(spec)) is not None:
         lines.append(f"  {rounding}")

@@ -37,6 +37,7 @@ from engine.running.estimates import (
     machine_memory,
     memory_bytes,
     rounded_budgets,
+    stage_parts,
     stored_work,
     too_big,
 )
@@ -464,12 +465,13 @@ with side, st.container(border=True):
                 else ""
             )
         )
+        parts = stage_parts(cost)  # the vanilla stage's runs under it: t + design cost is most of a small run
         st.dataframe(
             pd.DataFrame(
                 {
-                    "stage": list(cost.steps),
-                    "env steps": [f"{v:,}" for v in cost.steps.values()],
-                    "time": [format_duration(cost.seconds[s]) for s in cost.steps],
+                    "stage": [label for label, _, _ in parts],
+                    "env steps": [f"{steps:,}" for _, steps, _ in parts],
+                    "time": [format_duration(seconds) for _, _, seconds in parts],
                 }
             ),
             hide_index=True,

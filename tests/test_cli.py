@@ -559,6 +559,13 @@ def test_dry_run_prints_the_plan_at_the_stores_pace_and_writes_nothing(finished_
     assert "4 combinations x 2 seeds: 8 grid trainings (8 stored), 32 evaluations (32 stored)" in out
     assert "measured on this machine over 8 stored pendulum PPO trainings" in out
     assert "within the bounds: engine run starts it" in out
+    # the vanilla stage's runs, each on its line: by hand, t is at most 3 phases of 256 steps, and a seed's
+    # design cost every seed's grid (2 × 4 × 512) and its 16 evaluations of EPISODES × 200 steps
+    t, design_cost = 3 * 256, 2 * 4 * 512 + 16 * EPISODES * 200
+    part = next(line for line in out.splitlines() if "vanilla run (t + design cost)" in line)
+    assert part.split()[-3] == f"{2 * (t + design_cost):,}", part  # 2 seeds
+    assert any(line.split()[:4] == ["vanilla", "run", "(same", "t)"] and line.split()[4] == f"{2 * t:,}"
+               for line in out.splitlines()), out  # fmt: skip
     fresh = tmp_path / "none"
     out = run_cli("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(fresh), "--dry-run").stdout
     assert "8 grid trainings (0 stored)" in out and "rough: no store to measure from" in out

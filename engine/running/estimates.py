@@ -22,6 +22,7 @@ __all__ = [
     "LONGEST_RUN_SECONDS",
     "PROCESS_BYTES",
     "ROUGH_STEPS_PER_SECOND",
+    "VANILLA_PARTS",
     "Estimate",
     "Rate",
     "duration_text",
@@ -33,6 +34,7 @@ __all__ = [
     "memory_bytes",
     "rounded_budgets",
     "run_rate",
+    "stage_parts",
     "stored_work",
     "too_big",
 ]
@@ -123,6 +125,9 @@ class Estimate:
     """Evaluations the store holds already."""
     rough: tuple[str, ...] = ()
     """The stages priced at a rough default (``ROUGH_STEPS_PER_SECOND``): nothing of theirs is measured here yet."""
+    vanilla_parts: dict[str, int] = dataclasses.field(default_factory=dict)
+    """The vanilla stage's env steps by the run they train (``VANILLA_PARTS``): vanilla at t + design cost is
+    usually most of it, and most of a whole small experiment."""
 
     @property
     def total_steps(self) -> int:
@@ -200,6 +205,8 @@ def estimate(
     if run_steps_per_second is not None:
         speed |= {"curriculum": run_steps_per_second, "vanilla": run_steps_per_second}
     seconds = {stage: steps[stage] / (speed.get(stage, steps_per_second) * parallel[stage]) for stage in steps}
+    vanilla_parts = {"vanilla": n_seeds * t, "vanilla_design_cost": n_seeds * (t + design_cost)}
+    vanilla_parts |= {"domain_randomization": n_seeds * t} if spec.domain_randomization else {}
     return Estimate(
         n_combos,
         n_combos * n_seeds,
@@ -210,7 +217,38 @@ def estimate(
         workers,
         reused_trainings,
         reused_evaluations,
+        vanilla_parts=vanilla_parts,
     )
+
+
+VANILLA_PARTS = {
+    "vanilla": "vanilla run (same t)",
+    "vanilla_design_cost": "vanilla run (t + design cost)",
+    "domain_randomization": "domain randomization (same t)",
+}
+"""The runs the vanilla stage trains, as ``Estimate.vanilla_parts`` keys them and people read them."""
+
+
+def stage_parts(planned: Estimate) -> list[tuple[str, int, float]]:
+    """Each pipeline stage, and under the vanilla stage each run it trains, as (label, env steps, seconds); a
+    run's seconds are its share of its stage's by steps. What Setup and ``engine run --dry-run`` list.
+
+    >>> e = Estimate(1, 1, 1, 1, {"grid": 10, "vanilla": 40}, {"grid": 1.0, "vanilla": 8.0}, 1,
+    ...     vanilla_parts={"vanilla": 10, "vanilla_design_cost": 30})
+    >>> for row in stage_parts(e):
+    ...     print(row)
+    ('grid', 10, 1.0)
+    ('vanilla', 40, 8.0)
+    ('  vanilla run (same t)', 10, 2.0)
+    ('  vanilla run (t + design cost)', 30, 6.0)
+    """
+    rows = []
+    for stage, steps in planned.steps.items():
+        rows.append((stage, steps, planned.seconds[stage]))
+        if stage == "vanilla" and steps:
+            share = planned.seconds[stage] / steps
+            rows += [(f"  {VANILLA_PARTS[k]}", n, n * share) for k, n in planned.vanilla_parts.items()]
+    return rows
 
 
 def machine_estimate(
