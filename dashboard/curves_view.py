@@ -155,9 +155,15 @@ def curves_figure(
     whole_design_cost: bool = False,
     band_kind: str = "std",
     metric: str = RETURN,
+    from_target: bool = False,
 ) -> dict:
     """Training reward (or another training ``metric``, by SB3 tag) against env steps for the three runs: the
     mean over seeds with a band, seeds on request.
+
+    ``from_target`` is the target phase view: each curriculum run from the step its last phase (the
+    target) began, counted from 0 there, beside the other runs from their own start, which train on
+    the target from step 0. It asks how fast an agent that arrives through the curriculum learns the
+    target, against one that starts there. Phase boundaries are not drawn in it.
 
     The mean and its band are drawn over the steps every seed reached (``band``); where some
     seeds train longer (their paths have more phases), the mean of those that go on is drawn on,
@@ -176,6 +182,9 @@ def curves_figure(
     short = "reward" if metric == RETURN else metric
     t = max((e["curriculum"]["timesteps"] for e in report["seeds"] if e.get("curriculum")), default=None)
     x_range = [0, 1.03 * t] if t and not whole_design_cost else None
+    label_of = {kind: RUN_STYLE[kind]["label"] for kind in RUN_KINDS}
+    if from_target:
+        label_of["curriculum"] = f"{label_of['curriculum']}, on the target from its last phase"
     traces: list[dict] = []
     no_band = False
     # drawn last-to-first, so that the curriculum lies on top
@@ -183,6 +192,9 @@ def curves_figure(
         style = RUN_STYLE[kind]
         runs = [(e["seed"], e[kind]) for e in report["seeds"] if e.get(kind)]
         curves = [metric_series(r, metric) for _, r in runs]
+        if from_target and kind == "curriculum":  # the target phase's own steps, from 0
+            curves = [on_target(r, curve) for (_, r), curve in zip(runs, curves, strict=True)]
+        style = {**style, "label": label_of[kind]}
         b = band(curves, smoothing, points) if runs else pd.DataFrame()
         if b.empty:
             continue
@@ -231,7 +243,7 @@ def curves_figure(
                         f"{short} %{{y:.4g}}<extra></extra>",
                     }
                 )
-    lane = phase_lane(report, phase_seed, x_range)
+    lane = [] if from_target else phase_lane(report, phase_seed, x_range)
     rows = 1 + max((m["row"] for m in lane), default=-1)
     legend_title = f"mean over seeds; band: {BANDS[band_kind]}" + ("; no CI of a mean (see below)" if no_band else "")
     x_axis: dict = {"title": {"text": STEPS}, "rangemode": "tozero"}
@@ -257,6 +269,18 @@ def curves_figure(
         shapes=_lane_shapes(lane),
         annotations=_lane_labels(lane),
     )
+
+
+def on_target(run: Mapping, curve: Sequence[Sequence[float]]) -> list[list[float]]:
+    """A curriculum run's points from the step its last phase (the target's) began, their steps counted from
+    there: the target phase as if it were a run of its own.
+
+    >>> on_target({"phase_starts": [0, 300, 700]}, [[100, -9.0], [650, -5.0], [800, -3.0], [900, -2.0]])
+    [[100, -3.0], [200, -2.0]]
+    """
+    starts = run.get("phase_starts") or [0]
+    start = starts[-1]
+    return [[p[0] - start, p[1]] for p in curve if p[0] > start]
 
 
 def _line(

@@ -68,6 +68,14 @@ whole = pick_seeds.toggle(
     key="curves_whole",
     help="The x axis first spans the curriculum's steps t; the vanilla run charged with the design cost goes on.",
 )
+from_target = pick_seeds.toggle(
+    "From the target phase",
+    query_value("target", False, flag),
+    key="curves_target",
+    help="Each curriculum run from the step its last phase, the target, began, counted from 0 there, beside "
+    "the vanilla runs from their start: how fast an agent that arrives through the curriculum learns the "
+    "target, against one that starts on it.",
+)
 options = [ALL_SEEDS, *seed_list]
 wanted = query_value("seed", ALL_SEEDS, int)
 phase_seed = pick_phases.selectbox(
@@ -115,6 +123,7 @@ figure = drawn(
     whole_design_cost=whole,
     band_kind=band_kind,
     metric=metric,
+    from_target=from_target,
 )
 chart(figure, "curves_chart", name=f"experiment-{experiment}-{metric.replace('/', '-')}")
 st.caption(
@@ -195,6 +204,7 @@ set_query(
     smooth=round(smoothing, 2),
     seeds=int(show_seeds),
     whole=int(whole),
+    target=int(from_target),
     seed=chosen,
     grid=int(show_grid),
     band=band_kind,

@@ -1103,3 +1103,27 @@ def test_reports_model_picker_follows_the_seed_and_the_view_link_keeps_model_and
     assert again.selectbox(key="report_model").value == "seed 0 · vanilla run (same t)", "restored from the link"
     assert again.selectbox(key="report_table").value == "evaluations"
     assert again.selectbox(key="report_seed").value == 1
+
+
+def test_the_target_phase_view_counts_each_curriculum_from_its_last_phase(monkeypatch, finished_store, real):
+    """The view RL users ask for: the curriculum's steps on the target beside vanilla's, both from 0."""
+    at = open_page(monkeypatch, finished_store, "pages/curves.py", smooth=0.0, seeds=1, target=1)
+    assert at.toggle(key="curves_target").value is True and at.query_params["target"] == "1"
+    chart = figure(at, "curves_chart")
+    assert not chart["layout"].get("shapes") and not chart["layout"].get("annotations"), "no phase lane"
+    for entry in real["seeds"]:
+        run = entry["curriculum"]
+        start = run["phase_starts"][-1]
+        expected = [s - start for s, _ in run["curve"] if s > start]  # by hand: the target phase's episodes
+        (mine,) = [
+            t
+            for t in chart["data"]
+            if t["legendgroup"] == "curriculum seeds" and f"seed {entry['seed']}<" in t["hovertemplate"]
+        ]
+        assert mine["x"] == expected and "from its last phase" in mine["name"]
+        (vanilla,) = [
+            t
+            for t in chart["data"]
+            if t["legendgroup"] == "vanilla seeds" and f"seed {entry['seed']}<" in t["hovertemplate"]
+        ]
+        assert vanilla["x"] == [s for s, _ in entry["vanilla"]["curve"]], "vanilla from its own start, unshifted"
