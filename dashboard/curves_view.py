@@ -156,6 +156,7 @@ def curves_figure(
     band_kind: str = "std",
     metric: str = RETURN,
     from_target: bool = False,
+    log_y: bool = False,
 ) -> dict:
     """Training reward (or another training ``metric``, by SB3 tag) against env steps for the three runs: the
     mean over seeds with a band, seeds on request.
@@ -163,7 +164,8 @@ def curves_figure(
     ``from_target`` is the target phase view: each curriculum run from the step its last phase (the
     target) began, counted from 0 there, beside the other runs from their own start, which train on
     the target from step 0. It asks how fast an agent that arrives through the curriculum learns the
-    target, against one that starts there. Phase boundaries are not drawn in it.
+    target, against one that starts there. Phase boundaries are not drawn in it. ``log_y`` draws the y axis
+    on a log scale (TensorBoard's toggle, for a loss or an entropy; points at or below 0 are not drawn).
 
     The mean and its band are drawn over the steps every seed reached (``band``); where some
     seeds train longer (their paths have more phases), the mean of those that go on is drawn on,
@@ -248,9 +250,12 @@ def curves_figure(
     legend_title = f"mean over seeds; band: {BANDS[band_kind]}" + ("; no CI of a mean (see below)" if no_band else "")
     x_axis: dict = {"title": {"text": STEPS}, "rangemode": "tozero"}
     y_axis: dict = {"title": {"text": metric_label(metric)}}
+    if log_y:
+        y_axis["type"] = "log"
     if x_range:
         x_axis["range"] = x_range
-        if (shown := _y_span(traces, x_range[1])) is not None:  # scaled by what is in view, not by the hidden tail
+        shown = None if log_y else _y_span(traces, x_range[1])  # a log axis takes its own range
+        if shown is not None:  # scaled by what is in view, not by the hidden tail
             y_axis["range"] = shown
     return figure(
         traces,

@@ -76,6 +76,12 @@ from_target = pick_seeds.toggle(
     "the vanilla runs from their start: how fast an agent that arrives through the curriculum learns the "
     "target, against one that starts on it.",
 )
+log_y = pick_seeds.toggle(
+    "Log scale (y)",
+    query_value("log", False, flag),
+    key="curves_log",
+    help="For a loss, an entropy or a KL: values at or below 0 (most episode returns of pendulum) are not drawn.",
+)
 options = [ALL_SEEDS, *seed_list]
 wanted = query_value("seed", ALL_SEEDS, int)
 phase_seed = pick_phases.selectbox(
@@ -124,6 +130,7 @@ figure = drawn(
     band_kind=band_kind,
     metric=metric,
     from_target=from_target,
+    log_y=log_y,
 )
 chart(figure, "curves_chart", name=f"experiment-{experiment}-{metric.replace('/', '-')}")
 st.caption(
@@ -205,6 +212,7 @@ set_query(
     seeds=int(show_seeds),
     whole=int(whole),
     target=int(from_target),
+    log=int(log_y),
     seed=chosen,
     grid=int(show_grid),
     band=band_kind,

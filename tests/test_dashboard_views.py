@@ -1107,9 +1107,10 @@ def test_reports_model_picker_follows_the_seed_and_the_view_link_keeps_model_and
 
 def test_the_target_phase_view_counts_each_curriculum_from_its_last_phase(monkeypatch, finished_store, real):
     """The view RL users ask for: the curriculum's steps on the target beside vanilla's, both from 0."""
-    at = open_page(monkeypatch, finished_store, "pages/curves.py", smooth=0.0, seeds=1, target=1)
+    at = open_page(monkeypatch, finished_store, "pages/curves.py", smooth=0.0, seeds=1, target=1, log=1)
     assert at.toggle(key="curves_target").value is True and at.query_params["target"] == "1"
     chart = figure(at, "curves_chart")
+    assert chart["layout"]["yaxis"]["type"] == "log" and at.toggle(key="curves_log").value is True
     assert not chart["layout"].get("shapes") and not chart["layout"].get("annotations"), "no phase lane"
     for entry in real["seeds"]:
         run = entry["curriculum"]
