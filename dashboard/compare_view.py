@@ -18,7 +18,16 @@ from engine.method.comparison import BASELINE_LETTERS, figure_cell, split_text
 from engine.method.stats import UNSTABLE_MARK, format_estimate, format_p, improvement_unstable
 from engine.spec.keys import environment_label
 
-__all__ = ["AGAINST", "comparable", "comparison_rows", "forest", "forest_figure", "forest_panel", "mean_curves_figure"]
+__all__ = [
+    "AGAINST",
+    "comparable",
+    "comparison_rows",
+    "forest",
+    "forest_figure",
+    "forest_panel",
+    "mean_curves_figure",
+    "overlay_figure",
+]
 
 
 def comparable(overviews: Sequence[Mapping], against: str = "vs_vanilla") -> list[Mapping]:
@@ -225,6 +234,47 @@ def forest(panels: Sequence[Mapping], rows: int) -> dict:
 
 BAND_WORDS = "± std over seeds"
 """The band of the mean curves: a mean gets no CI (``stats.MIN_SEEDS``), so the spread over seeds."""
+
+
+OVERLAY_COLORS = ["#d62728", "#1f77b4", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#7f7f7f"]
+"""One colour per experiment on the overlaid curves: its curriculum solid, its baseline dashed."""
+
+
+def overlay_figure(
+    overviews: Sequence[Mapping], smoothing: float = 0.6, points: int = 120, against: str = "vs_vanilla"
+) -> dict:
+    """Every experiment's mean curriculum curve (solid) and the baseline it is compared ``against`` (dashed) on
+    one axis, a colour per experiment: runs of different experiments side by side, as TensorBoard overlays runs.
+    Only rewards on one scale compare this way (one environment); bands are left out so the lines stay legible.
+    """
+    baseline = against.removeprefix("vs_")
+    traces = []
+    for i, o in enumerate(overviews):
+        color = OVERLAY_COLORS[i % len(OVERLAY_COLORS)]
+        for kind, dash in (("curriculum", "solid"), (baseline, "dash")):
+            b = band([e[kind]["curve"] for e in o["seeds"] if e.get(kind)], smoothing, points)
+            if b.empty:
+                continue
+            name = f"{text(_title(o))} · {RUN_LABELS[kind]}"
+            traces.append(
+                {
+                    "type": "scatter",
+                    "mode": "lines",
+                    "x": plain_list(b.step),
+                    "y": plain_list(b["mean"]),
+                    "name": name,
+                    "line": {"color": color, "width": 2, "dash": dash},
+                    "hovertemplate": f"{name}<br>step %{{x:,.0f}}<br>mean reward %{{y:.1f}}<extra></extra>",
+                }
+            )
+    return figure(
+        traces,
+        420,
+        xaxis={"title": {"text": "env steps"}, "rangemode": "tozero"},
+        yaxis={"title": {"text": "training reward (mean over seeds)"}},
+        legend={"orientation": "h", "y": -0.2, "yanchor": "top"},
+        margin={"l": 10, "r": 10, "t": 10, "b": 10},
+    )
 
 
 def mean_curves_figure(

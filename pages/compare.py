@@ -8,7 +8,14 @@ from __future__ import annotations
 import streamlit as st
 
 from dashboard.common import chart, copy_link, get_store, overview, query_value, require_router, set_query
-from dashboard.compare_view import AGAINST, comparable, comparison_rows, forest_figure, mean_curves_figure
+from dashboard.compare_view import (
+    AGAINST,
+    comparable,
+    comparison_rows,
+    forest_figure,
+    mean_curves_figure,
+    overlay_figure,
+)
 from engine.method.stats import HOW_TO_READ
 
 require_router()
@@ -57,5 +64,19 @@ st.caption(
 st.subheader("Forest plot")
 chart(forest_figure(overviews, against), "compare_forest")
 st.subheader("Mean curves")
-chart(mean_curves_figure(overviews, against=against), "compare_curves")
+environments = {o["spec"].get("environment") for o in overviews}
+overlay = st.toggle(
+    "On one axis",
+    query_value("overlay", False, lambda v: v == "1"),
+    key="compare_overlay",
+    help="Every experiment's curves overlaid, a colour each (curriculum solid, baseline dashed); "
+    "rewards compare this way within one environment only.",
+)
+set_query(overlay=int(overlay) or None)
+if overlay:
+    if len(environments) > 1:
+        st.caption("These experiments train different environments: their rewards are on different scales.")
+    chart(overlay_figure(overviews, against=against), "compare_overlay_chart")
+else:
+    chart(mean_curves_figure(overviews, against=against), "compare_curves")
 copy_link()

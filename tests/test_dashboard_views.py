@@ -1128,3 +1128,27 @@ def test_the_target_phase_view_counts_each_curriculum_from_its_last_phase(monkey
             if t["legendgroup"] == "vanilla seeds" and f"seed {entry['seed']}<" in t["hovertemplate"]
         ]
         assert vanilla["x"] == [s for s, _ in entry["vanilla"]["curve"]], "vanilla from its own start, unshifted"
+
+
+def test_compare_overlays_the_experiments_curves_on_one_axis(monkeypatch, two_experiments):
+    from dashboard.curves_view import band
+
+    at = open_page(monkeypatch, two_experiments, "pages/compare.py", experiments="1,2", overlay=1)
+    assert at.toggle(key="compare_overlay").value is True and at.query_params["overlay"] == "1"
+    chart = figure(at, "compare_overlay_chart")
+    assert all(t.get("xaxis", "x") == "x" for t in chart["data"]), "one axis"
+    names = [t["name"] for t in chart["data"]]
+    assert names == [
+        "#1 [synthetic] helps · curriculum run",
+        "#1 [synthetic] helps · vanilla run (same t)",
+        "#2 [synthetic] does not · curriculum run",
+        "#2 [synthetic] does not · vanilla run (same t)",
+    ]
+    colors = [t["line"]["color"] for t in chart["data"]]
+    assert colors[0] == colors[1] != colors[2] == colors[3], "a colour per experiment"
+    assert [t["line"]["dash"] for t in chart["data"]] == ["solid", "dash"] * 2
+    with Store(two_experiments) as store:  # the mean, by the same band of every seed's stored curve
+        runs = store.runs(1)
+        curves = [runs[(s, "curriculum")]["curve"] for s in (0, 1, 2, 3)]
+    expected = band(curves, 0.6, 120)["mean"].round(6).tolist()
+    assert [round(y, 6) for y in chart["data"][0]["y"]] == expected
