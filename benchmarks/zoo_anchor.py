@@ -115,22 +115,25 @@ def run(tasks: list[str], seeds: list[int], episodes: int) -> dict:
     return results
 
 
-def table(results: dict, tasks: list[str], seeds: list[int], episodes: int) -> str:
+def table(results: dict, tasks: list[str], seeds: list[int] | None, episodes: int) -> str:
+    """The Markdown table: per task and trainer, every seed of ``seeds`` (None: every seed both trainers ran)."""
     lines = [
-        "| task | steps | trainer | mean of the seeds' scores | each seed's score | wall time | the zoo's score |",
-        "|---|---:|---|---:|---|---:|---:|",
+        "| task | steps | trainer | seeds | mean of the seeds' scores | each seed's score | wall time | the zoo's |",
+        "|---|---:|---|---:|---:|---|---:|---:|",
     ]
     for task in tasks:
         _, gym_id, budget, (zoo_mean, zoo_std) = TASKS[task]
+        ran = {int(k.rsplit("/", 1)[1]) for k in results if k.startswith(f"{task}/")}
+        mine = [s for s in sorted(ran) if all(f"{task}/{t}/{s}" in results for t in ("sb3", "batched"))]
         for trainer in ("sb3", "batched"):
-            rows = [results.get(f"{task}/{trainer}/{s}") for s in seeds]
+            rows = [results.get(f"{task}/{trainer}/{s}") for s in (mine if seeds is None else seeds)]
             if any(r is None for r in rows):
                 continue
             means = [float(np.mean(r["returns"])) for r in rows]
             wall = sum(r["seconds"] for r in rows) if trainer == "sb3" else rows[0]["seconds"]
             each = ", ".join(f"{m:.1f}" for m in means)
             lines.append(
-                f"| {gym_id} | {budget:,} | {trainer} | {np.mean(means):.1f} | {each} | {wall:,.0f} s | "
+                f"| {gym_id} | {budget:,} | {trainer} | {len(rows)} | {np.mean(means):.1f} | {each} | {wall:,.0f} s | "
                 f"{zoo_mean:.1f} ± {zoo_std:.1f} |"
             )
     return "\n".join(lines)
@@ -146,7 +149,7 @@ def main() -> None:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     seeds = list(range(args.seeds))
     results = run(args.tasks, seeds, args.episodes)
-    text = table(results, args.tasks, seeds, args.episodes)
+    text = table(results, args.tasks, None, args.episodes)  # every seed each task has run, listed
     print(text)
     if args.write:
         from benchmarks.render_bench import write_section
