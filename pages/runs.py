@@ -156,6 +156,8 @@ def show_live(experiment_id: int, first_status: str) -> None:
 
     st.markdown("#### Stages")
     stages = stage_rows(progress)
+    if spec.domain_randomization:  # the vanilla stage trains the domain-randomization baseline too: say so
+        stages["stage"] = stages["stage"].replace({"vanilla": "vanilla + domain randomization"})
     st.dataframe(
         stages.assign(share=100 * stages["share"]),  # whole percents, as Experiments shows them
         hide_index=True,

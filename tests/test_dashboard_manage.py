@@ -329,7 +329,8 @@ def test_runs_page_shows_progress_and_status_grid(finished_store, monkeypatch):
     assert metric(at, "Stage") == "compare"
     assert metric(at, "Trained") == "8 / 8"  # 2 × 2 combinations, 2 seeds
     stages, grid = at.dataframe[0].value, at.dataframe[1].value
-    assert list(stages["stage"]) == ["grid", "evaluate", "plan", "curriculum", "vanilla", "compare"]
+    stage_names = ["grid", "evaluate", "plan", "curriculum", "vanilla + domain randomization", "compare"]
+    assert list(stages["stage"]) == stage_names, "the tiny spec trains domain randomization in the vanilla stage"
     assert (stages["share"] == 100.0).all()  # shown in whole percents
     assert list(grid.columns) == ["seed 0", "seed 1"]
     assert list(grid.index) == ["g=10, m=1", "g=10, m=1.4", "g=14, m=1", "g=14, m=1.4"]
