@@ -177,6 +177,12 @@ def forest(panels: Sequence[Mapping], rows: int) -> dict:
         clipped = panel.get("clipped") or []
         if any(v is not None for v in clipped):
             right = [v is not None and v >= panel["range"][1] for v in clipped]
+            left = [v is not None and v <= panel["range"][0] for v in clipped]
+            # a triangle at the edge it is clipped to; an open circle where it lies inside the axis anyway
+            symbols = [
+                "triangle-right" if r else "triangle-left" if lf else "circle-open"
+                for r, lf in zip(right, left, strict=True)
+            ]
             traces.append(
                 {
                     "type": "scatter",
@@ -191,13 +197,13 @@ def forest(panels: Sequence[Mapping], rows: int) -> dict:
                     "marker": {
                         "color": "#999",
                         "size": 12,
-                        "symbol": ["triangle-right" if r else "triangle-left" for r in right],
+                        "symbol": symbols,
                     },
                     "text": [UNSTABLE_MARK if v is not None else "" for v in clipped],
                     "textposition": ["middle left" if r else "middle right" for r in right],
                     "customdata": panel["hover"],
                     "hovertemplate": f"%{{y}}<br>{panel['title']}: %{{customdata}}<br>{UNSTABLE_MARK} unstable "
-                    "(vanilla's shortfall from T is near 0), clipped at the axis<extra></extra>",
+                    "(vanilla's shortfall from T is near 0); it does not set the axis<extra></extra>",
                 }
             )
         left = i * (width + gap)
