@@ -31,7 +31,7 @@ def zipped(text: str | bytes) -> bytes:
     return out.getvalue()
 
 
-TRAINING = {
+TRAINING = {  # a grid training's made-up numbers, without its model file
     "environment": "pendulum",
     "combination": {"g": 10.0, "m": 1.0},
     "algorithm": "PPO",
@@ -44,17 +44,7 @@ TRAINING = {
 
 def put(store: Store, key: str, **fields) -> None:
     """A grid training with made-up numbers; ``fields`` override them."""
-    row = {
-        "environment": "pendulum",
-        "combination": {"g": 10.0, "m": 1.0},
-        "algorithm": "PPO",
-        "seed": 0,
-        "timesteps": 512,
-        "curve": [[128, -1200.5], [256, -1100.0]],
-        "seconds": 2.0,
-        "model": zipped("model " + key),
-    }
-    store.put_training(key, **{**row, **fields})
+    store.put_training(key, **{**TRAINING, "model": zipped("model " + key), **fields})
 
 
 # --- the database ---------------------------------------------------------------------
