@@ -12,7 +12,7 @@ TEAM ?= $(CURRIGRAPH_TEAM)
 CHROMIUM := /usr/bin/chromium
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: run test check lint format bench bench-dashboard render-profile stats-bench coverage-bench fuzz-bench progress-bench savings batched-bench bench-e2e run-equivalence trainer-equivalence zoo-anchor pendulum-reach clean
+.PHONY: run test check lint format bench bench-dashboard render-profile stats-bench coverage-bench fuzz-bench progress-bench savings batched-bench bench-e2e run-equivalence grid-equivalence trainer-equivalence zoo-anchor pendulum-reach clean
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -77,8 +77,11 @@ bench-e2e: $(VENV)/.installed
 run-equivalence: $(VENV)/.installed
 	$(BIN)/python -m benchmarks.run_equivalence --write docs/benchmarks.md
 
+grid-equivalence: $(VENV)/.installed
+	$(BIN)/python -m benchmarks.grid_equivalence
+
 trainer-equivalence: $(VENV)/.installed
-	$(BIN)/python -m benchmarks.trainer_equivalence
+	$(BIN)/python -m benchmarks.trainer_equivalence --write docs/benchmarks.md
 
 zoo-anchor: $(VENV)/.installed
 	$(BIN)/python -m benchmarks.zoo_anchor --write docs/benchmarks.md

@@ -22,7 +22,7 @@ The protocol, fixed before any run; nothing in it was tuned on the seeds it repo
   switch's step.
 - **The rule.** Batched runs may become an environment's default only where the final reward's
   interval includes 0 and its half-width is at most 10 % of the scale: the distance from a
-  random policy's return to the family's target (``trainer_equivalence.random_return``).
+  random policy's return to the family's target (``grid_equivalence.random_return``).
 
 The store stays in ``benchmarks/results/run_equivalence/``, and each finished (environment,
 policy)'s SB3 runs in ``sb3_runs.json`` there, so an interrupted run resumes where it stopped; the figures go to
@@ -41,8 +41,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from benchmarks.grid_equivalence import HALF_WIDTH_SHARE, random_return
 from benchmarks.render_bench import write_section
-from benchmarks.trainer_equivalence import HALF_WIDTH_SHARE, random_return
 from engine.envs import get_family
 from engine.method.stats import format_figure, mean_interval
 from engine.running.study import StudySpec, expand

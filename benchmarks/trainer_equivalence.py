@@ -1,214 +1,530 @@
-"""Does the batched trainer learn what stable-baselines3 learns? 10 seeds of each, side by side.
+"""Do the batched trainer's runs learn what SB3's learn? The equivalence test (TOST) of issue 32.
 
-For pendulum (without gSDE), cartpole and acrobot, with each family's PPO hyperparameters,
-train seeds 0..9 with SB3 (one agent per job) and with the batched trainer (the 10 seeds
-as one batch), on the family's default combination, at a fixed budget per family. The
-protocol was fixed before any run; nothing here was tuned on these seeds.
+A benchmark (a script, not a test): ``python -m benchmarks.trainer_equivalence`` (``make
+trainer-equivalence``). It carries out ``docs/trainer-equivalence-protocol.md``, which was committed
+before any of its runs; read that first. In short, for each family and each run kind (a grid
+training, a ``threshold`` curriculum run, a vanilla run on the target, a domain-randomized run),
+both trainers train from the same job, and the final return (20 held-out episodes) and the area
+under the learning curve are compared by two one-sided Welch tests against a margin of 10 % of the
+family's scale, with Holm's correction within each family.
 
-Compared, per family:
-- the final training reward (the mean return of the last 10 episodes): the difference of
-  means (batched − SB3) with a 95 % bootstrap CI (two independent samples, 10,000
-  resamples), Welch's t-test and the Mann-Whitney U test;
-- the learning curves: the mean return of the episodes that end in each tenth of the
-  budget, the same difference and CI per tenth.
+It runs in two passes, each resumable (every finished seed is saved at once):
 
-``batched`` may become a family's default only where the final reward's CI includes 0 and
-is narrow: its half-width at most 10 % of the distance from a random policy's return to
-the family's target. Results go to ``benchmarks/results/trainer_equivalence.json``, one
-entry per (family, trainer, seed), so an interrupted run resumes where it stopped.
-
-Run: ``python -m benchmarks.trainer_equivalence [--seeds 10] [--workers 2]``
+1. ``--pass tuning``: seeds 1000-1009. The budget B is the first of ``BUDGETS`` at which SB3's
+   vanilla runs reach a median final return 25 % of the way from a random policy to T; then every
+   run kind trains at B under both trainers, and their SDs fix each row's seed count n. The result
+   goes to ``benchmarks/results/trainer_equivalence_tuning.json``, to be committed before:
+2. ``--pass reported``: seeds 0 … n − 1, read from that committed file; the table, every seed
+   listed, goes to ``benchmarks/results/trainer_equivalence.json`` and, with ``--write``, to
+   ``docs/benchmarks.md``.
 """
 
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import math
 import multiprocessing
-import os
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import yaml
 
-from engine.envs import get_family
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "benchmarks" / "results"
+RUNS = RESULTS / "trainer_equivalence_runs.json"
+"""Every finished seed of both passes, by ``family/pass/budget/kind/trainer/seed``: the resumable record."""
+TUNING = RESULTS / "trainer_equivalence_tuning.json"
+SUMMARY = RESULTS / "trainer_equivalence.json"
+SECTION = "## Trainer equivalence (TOST)"
+PROTOCOL = "docs/trainer-equivalence-protocol.md"
 
-RESULTS = Path(__file__).parent / "results" / "trainer_equivalence.json"
-BUDGETS = {"cartpole": 40_000, "acrobot": 60_000, "pendulum": 100_000}
-LAST = 10
+FAMILIES = (
+    "cartpole",
+    "acrobot",
+    "pendulum",
+    "acrobot_continuous",
+    "lunar_lander",
+    "lunar_lander_continuous",
+    "bipedal_walker",
+)
+"""In the order they run: the cheapest first."""
+KINDS = ("grid", "curriculum", "vanilla", "randomized")
+TRAINERS = ("sb3", "batched")
+OUTCOMES = ("final", "auc")
+BUDGETS = (25_000, 50_000, 100_000, 200_000, 500_000, 1_000_000, 2_000_000)
+LEARNS_SHARE = 0.25
+"""B is the first budget where SB3's median vanilla final return is this far from R_random to T."""
+MARGIN_SHARE = 0.10
+FLOOR_SHARE = 0.05
+"""A run is "at the floor" when its final return is within this share of the scale above R_random."""
+TUNING_SEEDS = tuple(range(1000, 1010))
+EVAL_EPISODES, EVAL_SEED = 20, 10_000
+RANDOM_EPISODES, RANDOM_SEED = 100, 20_000
 BINS = 10
-HALF_WIDTH_SHARE = 0.10
+ALPHA = 0.05
+SD_INFLATION = 1.2
+MIN_SEEDS, MAX_SEEDS = 20, 60
+POWER_FACTOR = 17.13
+"""2 (z_0.95 + z_0.90)²: seeds per trainer for 80 % power at a true difference of 0, times (σ/δ)²."""
+
+EXTRA_SETTINGS = {
+    # The two families with no entry in studies/thesis.yaml; fixed in the protocol before any run.
+    "cartpole": {"parameters": {"gravity": [9.8, 14.7, 19.6], "length": [0.5, 0.35, 0.25]}},
+    "acrobot": {"parameters": {"torque_multiplier": [1.5, 1.0, 0.6], "link_mass": [0.8, 1.0, 1.3]}},
+}
 
 
-def hyperparameters(environment: str) -> dict:
-    return {**get_family(environment).hyperparameters["PPO"], "use_sde": False}
+# --- settings ----------------------------------------------------------------------------------
 
 
-def _sb3(args) -> tuple[str, list]:
-    environment, seed = args
-    from engine.running.executors import _init_worker
-    from engine.training.jobs import TrainJob
-    from engine.training.sb3 import train_grid
+def spec_of(family: str):
+    """The family's experiment as the protocol fixes it: the study's values, hyperparameters and n_envs."""
+    from engine.spec import ExperimentSpec
 
-    _init_worker()
-    family = get_family(environment)
-    job = TrainJob(
-        "equivalence", environment, {}, "PPO", hyperparameters(environment), family.n_envs, BUDGETS[environment], seed
-    )
-    return f"{environment}/sb3/{seed}", train_grid(job).curve
-
-
-def _batched(args) -> list[tuple[str, list]]:
-    environment, seeds = args
-    from engine.running.executors import _init_worker
-    from engine.training.batched import train_batch
-
-    _init_worker()
-    family = get_family(environment)
-    out = train_batch(
-        environment,
-        [{}] * len(seeds),
-        seeds,
-        hyperparameters(environment),
-        family.n_envs,
-        BUDGETS[environment],
-        export=False,
-    )
-    return [(f"{environment}/batched/{s}", curve) for s, (_, curve, _, _) in zip(seeds, out, strict=True)]
+    if family in EXTRA_SETTINGS:
+        data = {"environment": family, **EXTRA_SETTINGS[family]}
+    else:
+        entry = yaml.safe_load((ROOT / "studies" / "thesis.yaml").read_text())["environments"][family]
+        spec = entry.get("spec", {})
+        data = {"environment": entry["environment"], "parameters": entry["parameters"]}
+        for key in ("hyperparameters", "n_envs"):
+            if key in spec:
+                data[key] = spec[key]
+    return ExperimentSpec.parse({"name": f"trainer equivalence · {family}", **data})
 
 
-def random_return(environment: str, episodes: int = 20) -> float:
-    """The mean return of uniformly random actions (the floor of the scale)."""
-    env = get_family(environment).make({})
-    env.action_space.seed(0)
+def path_of(spec) -> list[dict[str, float]]:
+    """The fixed 3-node path: every parameter's first, middle and last value as written (easy → hard)."""
+    names = list(spec.parameters)
+    return [{n: float(spec.parameters[n][i]) for n in names} for i in (0, 1, 2)]
+
+
+def random_return(family: str) -> float:
+    """A uniform random policy's mean return on the target over 100 episodes, reset seeds 20,000-20,099."""
+    from engine.envs import get_family
+
+    env = get_family(family).make(path_of(spec_of(family))[-1])
+    env.action_space.seed(RANDOM_SEED)
     total = 0.0
-    for i in range(episodes):
-        env.reset(seed=i)
+    for i in range(RANDOM_EPISODES):
+        env.reset(seed=RANDOM_SEED + i)
         done = False
         while not done:
             _, r, term, trunc, _ = env.step(env.action_space.sample())
             total += float(r)
             done = term or trunc
-    return total / episodes
+    env.close()
+    return total / RANDOM_EPISODES
 
 
-def difference(a: list[float], b: list[float], seed: int = 0) -> dict:
-    """mean(b) − mean(a) with a 95 % percentile-bootstrap CI (independent samples), Welch and Mann-Whitney p."""
-    from scipy import stats
+def scale_of(family: str, rand: float) -> float:
+    from engine.envs import get_family
 
-    a_, b_ = np.asarray(a, float), np.asarray(b, float)
-    res = stats.bootstrap(
-        (a_, b_),
-        lambda x, y, axis=-1: np.mean(y, axis=axis) - np.mean(x, axis=axis),
-        n_resamples=10_000,
-        confidence_level=0.95,
-        method="percentile",
-        rng=np.random.default_rng(seed),
-    )
-    return {
-        "sb3": float(a_.mean()),
-        "batched": float(b_.mean()),
-        "difference": float(b_.mean() - a_.mean()),
-        "low": float(res.confidence_interval.low),
-        "high": float(res.confidence_interval.high),
-        "welch_p": float(stats.ttest_ind(a_, b_, equal_var=False).pvalue),
-        "mannwhitney_p": float(stats.mannwhitneyu(a_, b_).pvalue),
-    }
+    return abs(get_family(family).target_reward - rand)
 
 
-def final_reward(curve: list) -> float:
-    return float(np.mean([r for _, r in curve[-LAST:]]))
+# --- one seed's outcomes -----------------------------------------------------------------------
 
 
-def binned(curve: list, budget: int) -> list[float]:
-    """The mean return of the episodes that end in each tenth of the budget (NaN where none ends)."""
-    out = []
+def tenths(curve: Sequence[Sequence[float]], budget: int) -> list[float | None]:
+    """The mean return of the training episodes ending in each tenth of ``budget`` steps (None: none ended)."""
+    out: list[float | None] = []
     for k in range(BINS):
-        lo, hi = budget * k / BINS, budget * (k + 1) / BINS
-        rs = [r for s, r in curve if lo < s <= hi]
-        out.append(float(np.mean(rs)) if rs else math.nan)
+        low, high = k * budget / BINS, (k + 1) * budget / BINS
+        inside = [r for s, r in curve if low < s <= high or (k == BINS - 1 and s > high)]
+        out.append(float(np.mean(inside)) if inside else None)
     return out
 
 
-def report(results: dict, seeds: list[int]) -> list[dict]:
-    rows = []
-    for environment, budget in BUDGETS.items():
-        have = {t: [results.get(f"{environment}/{t}/{s}") for s in seeds] for t in ("sb3", "batched")}
-        if any(c is None for cs in have.values() for c in cs):
-            continue
-        final = difference([final_reward(c) for c in have["sb3"]], [final_reward(c) for c in have["batched"]])
-        family = get_family(environment)
-        scale = abs(family.target_reward - random_return(environment))
-        curve_rows = []
-        for k in range(BINS):
-            a = [binned(c, budget)[k] for c in have["sb3"]]
-            b = [binned(c, budget)[k] for c in have["batched"]]
-            a, b = [x for x in a if not math.isnan(x)], [x for x in b if not math.isnan(x)]
-            curve_rows.append(difference(a, b, seed=k + 1) if len(a) > 1 and len(b) > 1 else None)
-        half = (final["high"] - final["low"]) / 2
-        rows.append(
-            {
-                "environment": environment,
-                "budget": budget,
-                "seeds": len(seeds),
-                "final": final,
-                "scale": scale,
-                "half_width": half,
-                "includes_zero": final["low"] <= 0 <= final["high"],
-                "narrow": half <= HALF_WIDTH_SHARE * scale,
-                "curve": curve_rows,
-                "curve_bins_excluding_zero": sum(1 for r in curve_rows if r and not r["low"] <= 0 <= r["high"]),
-            }
+def area(parts: Sequence[float | None]) -> float:
+    """The area under the learning curve: the mean over the tenths in which an episode ended."""
+    values = [p for p in parts if p is not None]
+    return float(np.mean(values)) if values else math.nan
+
+
+def _jobs(family: str, kind: str, budget: int, seeds: Sequence[int]):
+    """Each seed's job: a ``TrainJob`` (grid) or a ``RunJob`` (curriculum, vanilla, randomized)."""
+    from engine.training.jobs import CurriculumJob, TrainJob
+
+    spec = spec_of(family)
+    path = path_of(spec)
+    hp, n_envs = spec.resolved_hyperparameters(), spec.resolved_n_envs()
+    if kind == "grid":
+        return [TrainJob(f"tost/{family}/{s}", family, path[0], "PPO", hp, n_envs, budget, s) for s in seeds]
+    from engine.method.planning import combinations
+
+    combos = [{n: float(v) for n, v in zip(spec.parameters, c, strict=True)} for c in combinations(spec.parameters)]
+    out = []
+    for s in seeds:
+        job = CurriculumJob(
+            environment=family,
+            phases=path,
+            algorithm="PPO",
+            hyperparameters=hp,
+            n_envs=n_envs,
+            seed=s,
+            phase_timesteps=spec.trained_steps(math.ceil(budget / 4)),
+            reward_threshold=spec.resolved_target_reward(),
+            window=10,
+            min_episodes=10,
+            total_timesteps=budget,
+            eval_episodes=EVAL_EPISODES,
+            eval_seed=EVAL_SEED,
         )
+        steps = None if kind == "curriculum" else budget
+        out.append((job, steps, tuple(combos) if kind == "randomized" else None))
+    return out
+
+
+def _work(item: tuple[str, str, str, int, tuple[int, ...]]) -> list[tuple[int, dict[str, Any]]]:
+    """Train ``seeds`` of one (family, kind) with one trainer; each seed's outcomes."""
+    trainer, family, kind, budget, seeds = item
+    from stable_baselines3 import PPO
+
+    from engine.running.executors import _init_worker
+    from engine.training import batched, sb3
+    from engine.training.evaluation import evaluate_policy_on
+
+    _init_worker()
+    began = time.perf_counter()
+    jobs = _jobs(family, kind, budget, seeds)
+    if kind == "grid":
+        results = batched.train_jobs(jobs) if trainer == "batched" else [sb3.train_grid(j) for j in jobs]
+        for job, r in zip(jobs, results, strict=True):
+            model = PPO.load(io.BytesIO(r.model), device="cpu")
+            r.eval_returns = evaluate_policy_on(model, family, job.combination, EVAL_EPISODES, EVAL_SEED)
+    elif trainer == "batched":
+        results = batched.train_runs(jobs)
+    else:
+        results = [sb3.train_curriculum(j) if n is None else sb3.train_vanilla(j, n, c) for j, n, c in jobs]
+    seconds = (time.perf_counter() - began) / len(seeds)
+    out = []
+    for seed, r in zip(seeds, results, strict=True):
+        parts = tenths(r.curve, budget)
+        out.append(
+            (
+                seed,
+                {
+                    "final": r.eval_reward,
+                    "auc": area(parts),
+                    "tenths": parts,
+                    "eval_returns": [float(x) for x in r.eval_returns],
+                    "timesteps": r.timesteps,
+                    "phase_starts": list(r.phase_starts),
+                    "seconds": round(seconds, 1),
+                },
+            )
+        )
+    return out
+
+
+# --- the record --------------------------------------------------------------------------------
+
+
+def _key(family: str, stage: str, budget: int, kind: str, trainer: str) -> str:
+    return f"{family}/{stage}/{budget}/{kind}/{trainer}"
+
+
+def load_runs() -> dict[str, dict[str, Any]]:
+    return json.loads(RUNS.read_text()) if RUNS.exists() else {}
+
+
+def train(
+    family: str, stage: str, budget: int, wanted: dict[tuple[str, str], Sequence[int]], workers: int
+) -> dict[str, dict[str, Any]]:
+    """Train every (kind, trainer)'s seeds that are not yet recorded; SB3 one seed per job, batched in
+    one batch per worker. Each result is saved as it comes back."""
+    runs = load_runs()
+    items = []
+    for (kind, trainer), seeds in wanted.items():
+        done = runs.get(_key(family, stage, budget, kind, trainer), {})
+        left = tuple(s for s in seeds if str(s) not in done)
+        if not left:
+            continue
+        if trainer == "sb3":
+            items += [(trainer, family, kind, budget, (s,)) for s in left]
+        else:
+            chunks = [left[i::workers] for i in range(workers)]
+            items += [(trainer, family, kind, budget, tuple(c)) for c in chunks if c]
+    if not items:
+        return runs
+    items.sort(key=lambda it: (it[0] != "sb3", it[1]))  # the many SB3 jobs first, so the batches fill in
+    print(f"{family} · {stage} · B {budget:,}: {len(items)} job(s)", flush=True)
+    context = multiprocessing.get_context("spawn")
+    with context.Pool(workers) as pool:
+        for item, out in zip(items, pool.imap(_work, items), strict=True):
+            trainer, _, kind, _, _ = item
+            runs = load_runs()
+            slot = runs.setdefault(_key(family, stage, budget, kind, trainer), {})
+            for seed, outcome in out:
+                slot[str(seed)] = outcome
+                print(
+                    f"  {kind:<10} {trainer:<7} seed {seed:>4}: final {outcome['final']:9.1f}  "
+                    f"auc {outcome['auc']:9.1f}  ({outcome['seconds']:.0f} s)",
+                    flush=True,
+                )
+            RUNS.write_text(json.dumps(runs, indent=0))
+    return load_runs()
+
+
+# --- statistics --------------------------------------------------------------------------------
+
+
+def tost(sb3: Sequence[float], batched: Sequence[float], margin: float) -> dict[str, float]:
+    """Two one-sided Welch tests of mean(batched) − mean(sb3) against (−margin, +margin).
+
+    Returns the difference, its 90 % and 95 % Welch intervals, the TOST p (the larger one-sided p)
+    and the Mann-Whitney U p. Equivalence at α = 0.05 holds when the 90 % interval lies inside the
+    margin, which is when the TOST p is under 0.05.
+    """
+    from scipy import stats
+
+    a, b = np.asarray(sb3, float), np.asarray(batched, float)
+    diff = float(b.mean() - a.mean())
+    va, vb = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
+    se = math.sqrt(va + vb)
+    out = {"diff": diff, "se": se}
+    if se == 0.0:  # both samples constant: the difference is known exactly
+        out |= {"p": 0.0 if abs(diff) < margin else 1.0, "df": math.inf}
+        for level in (90, 95):
+            out[f"low{level}"] = out[f"high{level}"] = diff
+    else:
+        df = (va + vb) ** 2 / (va**2 / (len(a) - 1) + vb**2 / (len(b) - 1))
+        lower = stats.t.sf((diff + margin) / se, df)  # H0: diff ≤ −margin
+        upper = stats.t.cdf((diff - margin) / se, df)  # H0: diff ≥ +margin
+        out |= {"p": float(max(lower, upper)), "df": float(df)}
+        for level in (90, 95):
+            q = stats.t.ppf(1 - (1 - level / 100) / 2, df)
+            out[f"low{level}"], out[f"high{level}"] = diff - q * se, diff + q * se
+    out["mann_whitney_p"] = float(stats.mannwhitneyu(b, a, alternative="two-sided").pvalue)
+    return out
+
+
+def raw_seeds(sd: float, margin: float) -> int:
+    """n per trainer before its bounds: ⌈17.13 (1.2 σ / δ)²⌉."""
+    return math.ceil(POWER_FACTOR * (SD_INFLATION * sd / margin) ** 2) if sd > 0 else 0
+
+
+def seeds_needed(sd: float, margin: float) -> int:
+    """n per trainer, bounded to [20, 60] (over 60: run at 60, underpowered)."""
+    return min(max(raw_seeds(sd, margin), MIN_SEEDS), MAX_SEEDS)
+
+
+def learns(finals: Sequence[float], rand: float, target: float) -> bool:
+    """Whether the median final return is at least 25 % of the way from ``rand`` to ``target``."""
+    return float(np.median(finals)) >= rand + LEARNS_SHARE * (target - rand)
+
+
+# --- the two passes ----------------------------------------------------------------------------
+
+
+def _values(runs: dict, family: str, stage: str, budget: int, kind: str, trainer: str, seeds) -> list[dict]:
+    slot = runs[_key(family, stage, budget, kind, trainer)]
+    return [slot[str(s)] for s in seeds]
+
+
+def sd_of(runs: dict, family: str, budget: int, kind: str, trainer: str, outcome: str) -> float:
+    """The SD of ``outcome`` over the tuning seeds."""
+    values = _values(runs, family, "tuning", budget, kind, trainer, TUNING_SEEDS)
+    return float(np.std([v[outcome] for v in values], ddof=1))
+
+
+def tuning_pass(family: str, workers: int) -> dict[str, Any]:
+    """Fix B, then each row's σ and n, on the tuning seeds; write them to the tuning file."""
+    from engine.envs import get_family
+
+    target = get_family(family).target_reward
+    rand = random_return(family)
+    scale = scale_of(family, rand)
+    margin = MARGIN_SHARE * scale
+    searched = []
+    budget = None
+    for b in BUDGETS:
+        runs = train(family, "tuning", b, {("vanilla", "sb3"): TUNING_SEEDS}, workers)
+        finals = [v["final"] for v in _values(runs, family, "tuning", b, "vanilla", "sb3", TUNING_SEEDS)]
+        ok = learns(finals, rand, target)
+        searched.append({"budget": b, "median_final": float(np.median(finals)), "learns": ok})
+        print(f"{family}: B {b:,}: SB3 vanilla median {np.median(finals):.1f} ({'learns' if ok else 'does not'})")
+        if ok:
+            budget = b
+            break
+    entry: dict[str, Any] = {
+        "family": family,
+        "protocol": PROTOCOL,
+        "target": target,
+        "random_return": rand,
+        "scale": scale,
+        "margin": margin,
+        "searched": searched,
+        "budget": budget,
+    }
+    if budget is None:
+        entry["verdict"] = "does not learn at a testable budget"
+    else:
+        wanted = {(k, t): TUNING_SEEDS for k in KINDS for t in TRAINERS}
+        runs = train(family, "tuning", budget, wanted, workers)
+        rows = {}
+        for kind in KINDS:
+            row: dict[str, Any] = {}
+            for outcome in OUTCOMES:
+                sds = {t: sd_of(runs, family, budget, kind, t, outcome) for t in TRAINERS}
+                raw = raw_seeds(max(sds.values()), margin)
+                row[outcome] = {"sd": sds, "sigma": SD_INFLATION * max(sds.values()), "n_raw": raw}
+            need = max(row[o]["n_raw"] for o in OUTCOMES)
+            row["n"] = min(max(need, MIN_SEEDS), MAX_SEEDS)
+            row["underpowered"] = need > MAX_SEEDS
+            rows[kind] = row
+        entry["rows"] = rows
+    tuning = json.loads(TUNING.read_text()) if TUNING.exists() else {}
+    tuning[family] = entry
+    TUNING.write_text(json.dumps(tuning, indent=1))
+    return entry
+
+
+def committed_tuning(family: str) -> dict[str, Any]:
+    """The family's tuning entry as committed: the reported pass may not start before it is."""
+    rel = TUNING.relative_to(ROOT)
+    shown = subprocess.run(["git", "show", f"HEAD:{rel}"], cwd=ROOT, capture_output=True, text=True)
+    if shown.returncode != 0 or family not in json.loads(shown.stdout):
+        raise SystemExit(f"{family}: its tuning pass is not committed in {rel}; commit it before the reported pass")
+    entry = json.loads(shown.stdout)[family]
+    on_disk = json.loads(TUNING.read_text()).get(family)
+    if on_disk != entry:
+        raise SystemExit(f"{family}: {rel} differs from its committed version; commit or restore it first")
+    return entry
+
+
+def reported_pass(family: str, workers: int) -> list[dict[str, Any]]:
+    entry = committed_tuning(family)
+    if entry["budget"] is None:
+        return []
+    budget = entry["budget"]
+    wanted = {(k, t): tuple(range(entry["rows"][k]["n"])) for k in KINDS for t in TRAINERS}
+    runs = train(family, "reported", budget, wanted, workers)
+    return summarise(family, entry, runs)
+
+
+def summarise(family: str, entry: dict[str, Any], runs: dict) -> list[dict[str, Any]]:
+    budget, margin, rand = entry["budget"], entry["margin"], entry["random_return"]
+    floor = rand + FLOOR_SHARE * entry["scale"]
+    rows = []
+    for kind in KINDS:
+        seeds = list(range(entry["rows"][kind]["n"]))
+        values = {t: _values(runs, family, "reported", budget, kind, t, seeds) for t in TRAINERS}
+        for outcome in OUTCOMES:
+            a = [v[outcome] for v in values["sb3"]]
+            b = [v[outcome] for v in values["batched"]]
+            rows.append(
+                {
+                    "family": family,
+                    "kind": kind,
+                    "outcome": outcome,
+                    "budget": budget,
+                    "margin": margin,
+                    "seeds": seeds,
+                    "sb3": a,
+                    "batched": b,
+                    "underpowered": entry["rows"][kind]["underpowered"],
+                    "at_floor": {t: sum(v["final"] <= floor for v in values[t]) for t in TRAINERS},
+                    **tost(a, b, margin),
+                }
+            )
+    for row, p in zip(rows, holm([r["p"] for r in rows]), strict=True):
+        row["p_holm_family"] = p
+        row["holds"] = p < ALPHA
     return rows
 
 
-def default(row: dict) -> str:
-    """The trainer a family may default to, by the rule in the module docstring."""
-    return "batched" if row["includes_zero"] and row["narrow"] else "sb3"
+def holm(p: Sequence[float]) -> list[float]:
+    from engine.method.stats import holm as _holm
+
+    return _holm(list(p))
 
 
-def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=10)
-    parser.add_argument("--workers", type=int, default=2)
-    args = parser.parse_args(argv)
-    seeds = list(range(args.seeds))
-    results = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+def verdict(rows: Sequence[dict[str, Any]]) -> str:
+    """A family's default: batched only if every one of its 8 tests holds and none is underpowered."""
+    if not rows:
+        return "sb3 (does not learn at a testable budget)"
+    if all(r["holds"] for r in rows) and not any(r["underpowered"] for r in rows):
+        return "batched"
+    return "sb3"
 
-    def save(key: str, curve: list) -> None:
-        results[key] = curve
-        tmp = RESULTS.with_suffix(".tmp")
-        tmp.write_text(json.dumps(results))
-        os.replace(tmp, RESULTS)
 
-    batched_jobs = [(e, seeds) for e in BUDGETS if any(f"{e}/batched/{s}" not in results for s in seeds)]
-    sb3_jobs = [(e, s) for e in BUDGETS for s in seeds if f"{e}/sb3/{s}" not in results]
-    with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
-        pending = [pool.apply_async(_batched, (j,)) for j in batched_jobs]
-        for key, curve in pool.imap_unordered(_sb3, sb3_jobs):
-            save(key, curve)
-            print(f"done {key}: final {final_reward(curve):.1f}", flush=True)
-        for p in pending:
-            for key, curve in p.get():
-                save(key, curve)
-            print(f"done {key.rsplit('/', 1)[0]}", flush=True)
-    rows = report(results, seeds)
-    (RESULTS.parent / "trainer_equivalence_summary.json").write_text(json.dumps(rows, indent=1))
-    print(
-        f"\n{'family':<9} {'budget':>7}  {'SB3':>8} {'batched':>8}  {'difference [95% CI]':<26} "
-        f"{'Welch p':>7} {'MWU p':>6}  {'±half/scale':>11}  curve tenths ≠0"
-    )
-    for r in rows:
-        f = r["final"]
-        print(
-            f"{r['environment']:<9} {r['budget']:>7}  {f['sb3']:>8.1f} {f['batched']:>8.1f}  "
-            f"{f['difference']:>+7.1f} [{f['low']:+7.1f}, {f['high']:+7.1f}]   {f['welch_p']:>7.2f} "
-            f"{f['mannwhitney_p']:>6.2f}  {r['half_width']:>5.1f}/{r['scale']:<5.0f}  "
-            f"{r['curve_bins_excluding_zero']}/{BINS}   default: {default(r)}"
+def table(rows: Sequence[dict[str, Any]]) -> str:
+    from engine.method.stats import format_figure
+
+    f = lambda v: format_figure(v, digits=1)  # noqa: E731
+    study = holm([r["p"] for r in rows])
+    lines = [
+        "| family | B | run | outcome | n | SB3 mean | batched mean | batched − SB3 [90 %] | [95 %] | δ "
+        "| TOST p | Holm (family) | Holm (study) | Mann-Whitney p | at floor (SB3 / batched) | holds |",
+        "|---|---:|---|---|---:|---:|---:|---|---|---:|---:|---:|---:|---:|---|---|",
+    ]
+    for r, ps in zip(rows, study, strict=True):
+        lines.append(
+            f"| {r['family']} | {r['budget']:,} | {r['kind']} | {r['outcome']} | {len(r['seeds'])} "
+            f"| {f(np.mean(r['sb3']))} | {f(np.mean(r['batched']))} "
+            f"| {format_figure(r['diff'], signed=True)} [{f(r['low90'])}, {f(r['high90'])}] "
+            f"| [{f(r['low95'])}, {f(r['high95'])}] | {r['margin']:.1f} | {r['p']:.3g} | {r['p_holm_family']:.3g} "
+            f"| {ps:.3g} | {r['mann_whitney_p']:.3g} | {r['at_floor']['sb3']} / {r['at_floor']['batched']} "
+            f"| {'yes' if r['holds'] else 'no'}{' (underpowered)' if r['underpowered'] else ''} |"
         )
+    families = list(dict.fromkeys(r["family"] for r in rows))
+    lines += ["", "| family | default for its grid and runs |", "|---|---|"]
+    lines += [f"| {fam} | {verdict([r for r in rows if r['family'] == fam])} |" for fam in families]
+    lines += ["", "Every seed, in order (final return; the area is in the results file):", ""]
+    lines += ["| family | run | trainer | seeds 0 … n − 1 |", "|---|---|---|---|"]
+    for r in rows:
+        if r["outcome"] == "final":
+            for t in TRAINERS:
+                lines.append(f"| {r['family']} | {r['kind']} | {t} | {', '.join(f(v) for v in r[t])} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    prog, about = "python -m benchmarks.trainer_equivalence", __doc__.split("\n")[0]
+    parser = argparse.ArgumentParser(prog=prog, description=about)
+    parser.add_argument("--pass", dest="stage", choices=("tuning", "reported"), required=True)
+    parser.add_argument("--families", nargs="+", default=list(FAMILIES), choices=FAMILIES)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--write", type=Path, help=f"record the reported table under '{SECTION}' in this file")
+    args = parser.parse_args(argv)
+    if args.stage == "tuning":
+        for family in args.families:
+            print(json.dumps(tuning_pass(family, args.workers), indent=1), flush=True)
+        return 0
+    rows = []
+    for family in args.families:
+        rows += reported_pass(family, args.workers)
+    done = json.loads(SUMMARY.read_text()) if SUMMARY.exists() else {}
+    for family in args.families:
+        done[family] = [r for r in rows if r["family"] == family]
+    SUMMARY.write_text(json.dumps(done, indent=1))
+    everything = [r for fam in FAMILIES for r in done.get(fam, [])]
+    text = table(everything)
+    print(text)
+    if args.write:
+        from benchmarks.render_bench import write_section
+
+        commit = subprocess.run(
+            ["git", "log", "-1", "--format=%h", "--", PROTOCOL], cwd=ROOT, capture_output=True, text=True
+        ).stdout.strip()
+        protocol = (
+            f"The protocol is `{PROTOCOL}` (last changed at {commit}), committed before the tuning pass; "
+            "each family's B and seed counts are in `benchmarks/results/trainer_equivalence_tuning.json`, "
+            "committed before its reported pass. Every seed's outcomes: "
+            "`benchmarks/results/trainer_equivalence_runs.json`."
+        )
+        write_section(args.write, SECTION, "benchmarks.trainer_equivalence", argv, protocol, text)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

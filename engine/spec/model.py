@@ -205,7 +205,8 @@ class ExperimentSpec(FrozenModel):
         """How the curriculum and vanilla runs train: ``batched`` where ``trainer: batched`` is set, else ``sb3``.
 
         A default batched grid keeps sb3 runs: batched runs become a family's default only where
-        ``benchmarks/trainer_equivalence.py`` shows they learn as sb3's do (issue 19).
+        the equivalence test of ``docs/trainer-equivalence-protocol.md`` (``benchmarks/trainer_equivalence.py``)
+        shows they learn as sb3's do (issue 32).
         """
         return "batched" if self.trainer == "batched" else "sb3"
 

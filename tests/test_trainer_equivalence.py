@@ -1,0 +1,96 @@
+"""The equivalence test's statistics and its runs (``benchmarks.trainer_equivalence``, issue 32)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from benchmarks import trainer_equivalence as te
+
+
+def test_tost_agrees_with_two_shifted_welch_tests_from_scipy():
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        a = rng.normal(0.0, rng.uniform(0.5, 3), int(rng.integers(5, 30)))
+        b = rng.normal(rng.uniform(-2, 2), rng.uniform(0.5, 3), int(rng.integers(5, 30)))
+        margin = rng.uniform(0.2, 3)
+        got = te.tost(a, b, margin)
+        lower = stats.ttest_ind(b + margin, a, equal_var=False, alternative="greater").pvalue
+        upper = stats.ttest_ind(b - margin, a, equal_var=False, alternative="less").pvalue
+        assert got["p"] == pytest.approx(max(lower, upper), rel=1e-9)
+        # The 90 % interval lies inside the margin exactly when both one-sided tests reject at 5 %.
+        inside = -margin < got["low90"] and got["high90"] < margin
+        assert inside == (got["p"] < 0.05)
+        ci = stats.ttest_ind(b, a, equal_var=False).confidence_interval(0.95)
+        assert (got["low95"], got["high95"]) == pytest.approx((ci.low, ci.high), rel=1e-9)
+
+
+def test_tost_on_constant_samples_compares_the_exact_difference_with_the_margin():
+    assert te.tost([500.0] * 20, [500.0] * 20, 46.1)["p"] == 0.0
+    assert te.tost([500.0] * 20, [400.0] * 20, 46.1)["p"] == 1.0
+
+
+def test_the_seed_count_follows_the_normal_approximation_and_its_bounds():
+    # At a true difference of 0 both one-sided tests must reject, so 80 % power takes z at 1 − 0.2 / 2.
+    z = stats.norm.ppf(0.95) + stats.norm.ppf(0.90)
+    assert pytest.approx(2 * z**2, abs=0.01) == te.POWER_FACTOR
+    # σ = δ: 1.2² × 17.13 = 24.67 seeds, rounded up.
+    assert te.seeds_needed(10.0, 10.0) == 25
+    assert te.seeds_needed(0.0, 10.0) == te.MIN_SEEDS
+    assert te.seeds_needed(1.0, 10.0) == te.MIN_SEEDS
+    assert te.seeds_needed(100.0, 10.0) == te.MAX_SEEDS
+
+
+def test_tost_at_the_planned_seed_count_has_its_power_and_its_size():
+    """Simulated: at n = 17.13 (σ/δ)² per trainer, a true difference of 0 passes about 80 % of the
+    time; a true difference at the margin passes at most 5 % of the time."""
+    rng = np.random.default_rng(0)
+    n, sigma = 30, 1.0
+    margin = sigma * math.sqrt(te.POWER_FACTOR / n)
+    reps = 1000
+    equal = np.mean(
+        [te.tost(rng.normal(0, sigma, n), rng.normal(0, sigma, n), margin)["p"] < 0.05 for _ in range(reps)]
+    )
+    edge = np.mean(
+        [te.tost(rng.normal(0, sigma, n), rng.normal(margin, sigma, n), margin)["p"] < 0.05 for _ in range(reps)]
+    )
+    assert 0.72 <= equal <= 0.86, equal
+    assert edge <= 0.065, edge
+
+
+def test_tenths_and_the_area_leave_out_tenths_where_no_episode_ended():
+    curve = [[50, 1.0], [90, 3.0], [350, 10.0], [1000, 20.0], [1100, 30.0]]
+    parts = te.tenths(curve, 1000)
+    # Tenths of 100 steps: (0, 100] holds 1 and 3; (300, 400] holds 10; the last takes 20 and the 30 past B.
+    assert parts == [2.0, None, None, 10.0, None, None, None, None, None, 25.0]
+    assert te.area(parts) == pytest.approx((2.0 + 10.0 + 25.0) / 3)
+    assert math.isnan(te.area([None] * 10))
+
+
+def test_learning_is_a_quarter_of_the_way_from_random_to_the_target():
+    # Random −500, target −50: a quarter of the way is −387.5.
+    assert te.learns([-500, -400, -380, -300, -200], -500.0, -50.0)
+    assert not te.learns([-500, -500, -390, -300, -200], -500.0, -50.0)
+
+
+def test_the_families_settings_come_from_the_study_and_the_protocol():
+    spec = te.spec_of("pendulum")
+    assert spec.resolved_hyperparameters()["use_sde"] is False and spec.resolved_n_envs() == 4
+    path = te.path_of(spec)
+    assert path == [{"g": 10.0, "m": 1.0}, {"g": 14.0, "m": 1.4}, {"g": 18.0, "m": 1.8}]
+    assert te.path_of(te.spec_of("cartpole"))[-1] == {"gravity": 19.6, "length": 0.25}
+
+
+@pytest.mark.parametrize("trainer", te.TRAINERS)
+def test_every_run_kind_trains_and_scores_under_both_trainers(trainer):
+    budget = 1024  # 4 rollouts of cartpole's 8 × 32 steps
+    for kind in te.KINDS:
+        (out,) = [o for _, o in te._work((trainer, "cartpole", kind, budget, (3,)))]
+        assert len(out["eval_returns"]) == te.EVAL_EPISODES
+        assert 8 <= out["final"] <= 500  # a CartPole episode lasts at least 8 steps
+        assert out["timesteps"] >= budget
+        if kind == "curriculum":
+            assert len(out["phase_starts"]) == 3 and out["phase_starts"][0] == 0
