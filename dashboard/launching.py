@@ -10,9 +10,10 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from dashboard.access import require_editor
+from dashboard.access import can_edit, require_editor
 from engine.running import lifecycle
 from engine.running.launcher import PROJECT_ROOT, ensure_worker
+from engine.running.launcher import start_probe as _start_probe
 from engine.spec import ExperimentSpec
 from engine.store import Store
 
@@ -27,11 +28,13 @@ __all__ = [
     "launch",
     "resume",
     "serve_queue",
+    "start_probe",
     "start_worker",
 ]
 
 NO_WORKER_ENV = "CURRIGRAPH_NO_WORKER"
-"""Set to 1 to queue experiments without starting a worker (the tests do; so can a team that runs its own)."""
+"""Set to 1 to queue experiments without starting a worker, or a probe (the tests do; so can a team that runs
+its own)."""
 
 
 @dataclass(frozen=True)
@@ -69,6 +72,14 @@ def start_worker(store: Store) -> bool:
     if os.environ.get(NO_WORKER_ENV) == "1":
         return False
     return ensure_worker(store.root)
+
+
+def start_probe(store: Store, spec: ExperimentSpec, workers: int):
+    """Time a few seconds of ``spec``'s training in the background (``engine probe``): the process, or None
+    where ``CURRIGRAPH_NO_WORKER=1`` or this session may not edit."""
+    if os.environ.get(NO_WORKER_ENV) == "1" or not can_edit():
+        return None
+    return _start_probe(store.root, spec.to_yaml(), workers)
 
 
 LAUNCHED = {

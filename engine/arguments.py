@@ -48,6 +48,18 @@ def parser(commands: Mapping[str, Callable[[argparse.Namespace], int]]) -> argpa
     p.set_defaults(func=commands["run"])
 
     p = sub.add_parser(
+        "probe",
+        help="time a few seconds of a spec's training on this machine, so that its first estimate is measured",
+        description="Times each trainer the spec's estimate has no measured pace for, and keeps the pace in the "
+        "store; stored trainings replace it once there are some.",
+    )
+    p.add_argument("spec", type=Path, help="a YAML or JSON spec file")
+    store_arg(p)
+    p.add_argument("--seconds", type=float, default=3.0, help="seconds each timed training lasts (default 3)")
+    p.add_argument("--workers", type=int, default=None, help="the workers the run will have (default: one per core)")
+    p.set_defaults(func=commands["probe"])
+
+    p = sub.add_parser(
         "study", help="run (or resume) a study: one experiment per environment and policy, then its report"
     )
     p.add_argument("study", type=Path, help="a YAML study file, e.g. studies/thesis.yaml")

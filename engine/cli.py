@@ -1,4 +1,4 @@
-"""The command line: ``python -m engine run / study / list / show / export / plan / envs / worker``.
+"""The command line: ``python -m engine run / probe / study / list / show / export / plan / envs / worker``.
 
 Exit status: 0 on success, 2 for bad input (nothing is written), 1 when a run fails,
 130 when it is cancelled.
@@ -155,6 +155,35 @@ def _run(args: argparse.Namespace, spec, executor) -> int:
             print(f"experiment {experiment_id} failed: {err}", file=sys.stderr)
             return 1
     print_summary(experiment_id, spec, summary)
+    return 0
+
+
+def cmd_probe(args: argparse.Namespace) -> int:
+    """Time each trainer whose pace the spec's estimate lacks (``engine.training.probe``); keep it in the store."""
+    from engine.running.estimates import unmeasured_trainers
+    from engine.spec.model import ExperimentSpec
+    from engine.store.database import Store
+
+    if not (math.isfinite(args.seconds) and 0.1 <= args.seconds <= 60):
+        raise SpecError([("--seconds", f"{args.seconds:g} is not allowed; it must be a number from 0.1 to 60")])
+    if args.workers is not None and args.workers < 1:
+        raise SpecError([("--workers", f"{args.workers} is not allowed; it must be at least 1")])
+    spec = ExperimentSpec.from_file(args.spec)
+    with Store(args.store) as store:
+        trainers = unmeasured_trainers(store, spec)
+        if not trainers:
+            print(f"nothing to time: the store measures {spec.environment} {spec.algorithm} training already")
+            return 0
+        from engine.training.probe import time_training
+
+        for trainer in trainers:
+            timed = time_training(spec, trainer, args.seconds, args.workers or os.cpu_count() or 1)
+            store.put_probe(spec.environment, spec.algorithm, trainer, timed.steps, timed.seconds)
+            agents = f", {timed.agents} agents at once" if timed.agents > 1 else ""
+            print(
+                f"{spec.environment} {spec.algorithm} ({trainer}): {timed.steps_per_second:,.0f} env steps/s per "
+                f"training process, timed over {timed.steps:,} steps in {timed.seconds:.1f} s{agents}"
+            )
     return 0
 
 
@@ -495,6 +524,7 @@ def cmd_worker(args: argparse.Namespace) -> int:
 
 COMMANDS = {
     "run": cmd_run,
+    "probe": cmd_probe,
     "study": cmd_study,
     "password": cmd_password,
     "list": cmd_list,

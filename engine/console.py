@@ -203,6 +203,11 @@ def dry_run(spec, store_dir, workers: int | None):
         lines.append(f"  {label:<32}{steps:>14,}{estimates.duration_text(seconds):>12}")
     lines.append(f"  {'total':<32}{planned.total_steps:>14,}{estimates.duration_text(planned.total_seconds):>12}")
     lines.append(f"  at {pace}; {workers} worker processes side by side; curriculum runs at their most phases")
+    if planned.rough or "rough" in pace:
+        lines.append(
+            f"  the time is rough: `python -m engine probe SPEC` times a few seconds of {spec.environment} training "
+            "here, and the estimate then goes at that pace"
+        )
     if (rounding := estimates.rounded_budgets(spec)) is not None:
         lines.append(f"  {rounding}")
     gb = 2**30

@@ -16,7 +16,7 @@ import yaml
 from dashboard.access import READ_ONLY_HELP, can_edit, refusals_shown, viewer_note
 from dashboard.common import carry, get_store, query_value, require_router, set_query
 from dashboard.formatting import format_compact, format_duration, format_number, plain
-from dashboard.launching import LAUNCHED, launch
+from dashboard.launching import LAUNCHED, launch, start_probe
 from dashboard.setup_form import (
     KEY,
     SCALARS,
@@ -40,6 +40,7 @@ from engine.running.estimates import (
     stage_parts,
     stored_work,
     too_big,
+    unmeasured_trainers,
 )
 from engine.spec import HYPERPARAMETERS
 
@@ -427,6 +428,43 @@ with form:
             st.text_input("Ray address", key=KEY + "ray_address", placeholder="none: start a local Ray", **PERSIST)
             problems("ray_address")
 
+PROBES = KEY + "probes"
+"""Per (environment, algorithm, trainers): the probe started for them in this session (``engine probe``)."""
+
+
+def timing(spec, workers: int) -> None:
+    """Time a few seconds of the spec's training here, once per session, and rerun the page when the pace is in:
+    the estimate stays labelled rough until then."""
+    trainers = unmeasured_trainers(store, spec)
+    if not trainers:
+        return
+    started = st.session_state.setdefault(PROBES, {})
+    key = (spec.environment, spec.algorithm, tuple(trainers))
+    if key not in started:
+        started[key] = start_probe(store, spec, workers)
+    proc = started[key]
+    if proc is None:  # a viewer, or CURRIGRAPH_NO_WORKER=1: no process is started from here
+        st.caption(f"Run `python -m engine probe SPEC` to time a few seconds of {spec.environment} training here.")
+        return
+
+    def watch() -> None:
+        if proc.poll() is None:
+            st.caption(
+                f":material/timer: Timing a few seconds of {spec.environment} training on this machine "
+                f"({', '.join(trainers)}), so that this estimate is measured…"
+            )
+        elif proc.returncode == 0:
+            st.rerun()
+        else:
+            st.warning(
+                f"Timing {spec.environment} training here failed (exit {proc.returncode}; the store's worker.log "
+                "says why): the estimate stays rough.",
+                icon=":material/warning:",
+            )
+
+    st.fragment(watch, run_every=1.0 if proc.poll() is None else None)()
+
+
 over = None  # why the spec is too big to launch without a second yes (engine run --yes), if it is
 with side, st.container(border=True):
     st.subheader("What this implies")
@@ -448,7 +486,18 @@ with side, st.container(border=True):
             f"the store holds {cost.reused_evaluations:,} already",
         )
         b.metric("Env steps", format_compact(cost.total_steps), help=f"at most {cost.total_steps:,}")
-        st.metric("Estimated time", format_duration(cost.total_seconds))
+        rough = bool(cost.rough)
+        st.metric(
+            "Estimated time (rough)" if rough else "Estimated time",
+            format_duration(cost.total_seconds),
+            help="at a rough default pace for "
+            + ", ".join(cost.rough)
+            + ": nothing of this environment's is measured on this machine yet"
+            if rough
+            else "at the pace measured on this machine",
+        )
+        if rough:
+            timing(spec, cost.workers)
         if (rounding := rounded_budgets(spec)) is not None:  # what the store and Runs will count
             st.info(rounding, icon=":material/straighten:")
         st.caption(

@@ -569,7 +569,21 @@ def test_dry_run_prints_the_plan_at_the_stores_pace_and_writes_nothing(finished_
     fresh = tmp_path / "none"
     out = run_cli("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(fresh), "--dry-run").stdout
     assert "8 grid trainings (0 stored)" in out and "rough: no store to measure from" in out
+    assert "the time is rough: `python -m engine probe SPEC` times a few seconds" in out
     assert not fresh.exists(), "a dry run makes no store"
+
+
+def test_engine_probe_refuses_bad_options_and_times_nothing_a_store_measures_already(finished_store, tmp_path):
+    spec = str(write_spec(tmp_path, TINY_SPEC))
+    for option, value in (("--seconds", "nan"), ("--workers", "0")):
+        bad = run_cli("probe", spec, "--store", str(tmp_path / "s"), option, value, check=False)
+        said = f"{float(value):g}" if option == "--seconds" else value
+        assert bad.returncode == 2 and f"{option}: {said} is not allowed" in bad.stderr, bad.stderr
+        assert "Traceback" not in bad.stderr
+    assert not (tmp_path / "s").exists(), "refused before any store is made"
+    # the finished store holds pendulum trainings and runs already: both paces are measured
+    out = run_cli("probe", spec, "--store", str(finished_store)).stdout
+    assert out.startswith("nothing to time: the store measures pendulum PPO training already"), out
 
 
 def test_a_run_estimated_over_a_week_is_refused_before_anything_starts_unless_asked_twice(tmp_path):

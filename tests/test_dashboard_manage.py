@@ -181,6 +181,30 @@ def test_setup_shows_parameters_and_live_counts(store_dir):
     assert at.selectbox(key="setup.algorithm").options == ["PPO", "A2C"]
 
 
+def test_a_first_estimate_times_a_few_seconds_of_training_here_and_drops_its_rough_label(store_dir, monkeypatch):
+    """Issue 34 #3: with nothing stored, Setup starts ``engine probe`` in the background, says so, and labels the
+    estimate rough; once the probe is in, the estimate goes at the timed paces, and the label goes."""
+    monkeypatch.delenv(NO_WORKER_ENV)  # a real background process, as a user's first visit starts it
+    at = open_page("pages/setup.py", environment="cartpole")
+    assert [m.label for m in at.metric if m.label.startswith("Estimated time")] == ["Estimated time (rough)"]
+    assert any("Timing a few seconds of cartpole training" in c.value for c in at.caption)
+    (proc,) = at.session_state["setup.probes"].values()
+    assert proc.wait(timeout=240) == 0, (store_dir / LOG_NAME).read_text()[-2000:]
+    at.run()
+    assert [m.label for m in at.metric if m.label.startswith("Estimated time")] == ["Estimated time"]
+    (caption,) = [c.value for c in at.caption if "steps/s per process" in c.value]
+    with Store(store_dir) as store:
+        timed = {t: store.probe("cartpole", "PPO", t) for t in ("batched", "sb3")}
+    spec = ExperimentSpec.parse({"name": "x", "environment": "cartpole", "parameters": {"gravity": [9.8]}})
+    trainers = {spec.resolved_trainer(), spec.resolved_run_trainer()}
+    assert all(timed[t] is not None for t in trainers) and "rough" not in caption
+    grid_rate, seconds = timed[spec.resolved_trainer()]
+    assert f"{grid_rate:,.0f} env steps/s" in caption
+    assert f"timed on this machine over {seconds:.1f} s of {spec.resolved_trainer()} cartpole training" in caption
+    assert seconds >= 3.0, "at least the probe's few seconds were timed"
+    assert not any("Timing a few seconds" in c.value for c in at.caption)
+
+
 def test_estimate_uses_throughput_measured_in_the_store(finished_store, monkeypatch):
     monkeypatch.setenv("CURRIGRAPH_STORE", str(finished_store))
     rate, n = Store(finished_store).throughput("pendulum", "PPO")

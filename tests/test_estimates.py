@@ -13,6 +13,7 @@ from engine.running.estimates import (
     machine_estimate,
     run_rate,
     stored_work,
+    unmeasured_trainers,
 )
 from engine.spec import ExperimentSpec
 from engine.spec.keys import training_key
@@ -110,3 +111,40 @@ def test_runs_without_a_stored_run_go_at_the_grids_pace_only_where_one_trainer_t
         assert runs is None, "one trainer for the grid and the runs: the runs go at the grid's measured pace"
         assert cost.rough == ()
         assert cost.seconds["vanilla"] == pytest.approx(cost.steps["vanilla"] / 40_000.0 / cost.workers)
+
+
+def test_a_timed_probe_prices_what_no_stored_training_measures_and_stored_trainings_replace_it(tmp_path):
+    """The estimate goes at a probe's pace (``engine probe``) before anything is stored, labelled as timed,
+    and at the stored trainings' once there are some."""
+    spec = ExperimentSpec.parse(TINY_SPEC)  # a batched grid, SB3 runs
+    with Store(tmp_path) as store:
+        assert unmeasured_trainers(store, spec) == ["batched", "sb3"]
+        store.put_probe("pendulum", "PPO", "batched", 30_000, 2.0)  # 15,000 steps/s
+        store.put_probe("pendulum", "PPO", "sb3", 3_000, 3.0)  # 1,000 steps/s
+        store.put_probe("pendulum", "PPO", "sb3", 4_000, 2.0)  # the latest wins: 2,000 steps/s
+        assert unmeasured_trainers(store, spec) == []
+        cost, grid, runs = machine_estimate(store, spec)
+        assert (grid.steps_per_second, runs.steps_per_second) == (15_000.0, 2_000.0)
+        assert grid.measured and runs.measured and cost.rough == ()
+        assert "timed on this machine over 2.0 s of batched pendulum training" in grid.source
+        assert cost.seconds["vanilla"] == pytest.approx(cost.steps["vanilla"] / 2_000.0 / cost.workers)
+        assert store.probe("pendulum", "PPO", "batched") == (15_000.0, 2.0)
+        assert store.probe("cartpole", "PPO", "sb3") is None
+        c = {"g": 10.0, "m": 1.0}
+        store.put_training(
+            training_key(spec, c, 0),
+            environment="pendulum",
+            combination=c,
+            algorithm="PPO",
+            seed=0,
+            timesteps=40_000,
+            curve=[[200, -1000.0]],
+            seconds=1.0,
+            model=b"m",
+        )  # fmt: skip
+        _, grid, _ = machine_estimate(store, spec)
+        assert grid.steps_per_second == 40_000.0 and "stored" in grid.source
+        for steps, seconds in ((0, 1.0), (10, 0.0), (10, float("inf")), (10, float("nan"))):
+            with pytest.raises(ValueError, match="a probe needs"):
+                store.put_probe("pendulum", "PPO", "sb3", steps, seconds)
+        assert store.probe("pendulum", "PPO", "sb3") == (2_000.0, 2.0), "a refused probe changes nothing"

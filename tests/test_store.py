@@ -584,6 +584,25 @@ def test_a_version_4_store_gains_working_seconds_and_reads_its_old_progress_rows
         assert s.progress(exp)[0]["worked"] == 12.5
 
 
+def test_a_version_8_store_gains_the_probes_table_and_keeps_its_experiments(tmp_path):
+    """Version 9 adds ``probes``, the paces timed by ``engine probe``: an old store has none, and gains the table."""
+    root = tmp_path / "v8"
+    with Store(root) as s:
+        exp = s.create_experiment({"name": "old"}, "h")
+        put(s, "old")
+    db = sqlite3.connect(root / "store.db")
+    db.execute("DROP TABLE probes")
+    db.execute("PRAGMA user_version=8")
+    db.commit()
+    db.close()
+    with Store(root) as s:
+        assert s._db.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
+        assert s.probe("pendulum", "PPO", "sb3") is None
+        s.put_probe("pendulum", "PPO", "sb3", 900, 1.5)
+        assert s.probe("pendulum", "PPO", "sb3") == (600.0, 1.5)
+        assert s.experiment(exp)["name"] == "old" and s.read_model("old") == zipped("model old")
+
+
 @pytest.fixture
 def read_only_store(tmp_path):
     """A store with a finished (synthetic) experiment on a tmpfs that is then remounted read-only."""

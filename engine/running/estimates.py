@@ -32,11 +32,13 @@ __all__ = [
     "measured_rate",
     "measured_run_rate",
     "memory_bytes",
+    "probed_rate",
     "rounded_budgets",
     "run_rate",
     "stage_parts",
     "stored_work",
     "too_big",
+    "unmeasured_trainers",
 ]
 
 ROUGH_STEPS_PER_SECOND = 2000.0
@@ -62,8 +64,18 @@ class Rate:
     measured: bool
 
 
-def measured_rate(store: Store, environment: str, algorithm: str) -> Rate:
-    """The throughput of this machine's stored trainings of the environment; a labelled rough default if none."""
+def probed_rate(store: Store, environment: str, algorithm: str, trainer: str) -> Rate | None:
+    """The pace a timed probe measured here (``engine.training.probe``, ``engine probe``); None if none."""
+    found = store.probe(environment, algorithm, trainer)
+    if found is None:
+        return None
+    rate, seconds = found
+    return Rate(rate, f"timed on this machine over {seconds:.1f} s of {trainer} {environment} training", True)
+
+
+def measured_rate(store: Store, environment: str, algorithm: str, trainer: str | None = None) -> Rate:
+    """The throughput of this machine's stored trainings of the environment; else a timed probe of ``trainer``;
+    else a labelled rough default."""
     found = store.throughput(environment, algorithm)
     if found is not None:
         rate, n = found
@@ -72,6 +84,8 @@ def measured_rate(store: Store, environment: str, algorithm: str) -> Rate:
     if found is not None:
         rate, n = found
         return Rate(rate, f"measured over {n} stored {environment} trainings of other algorithms", True)
+    if trainer is not None and (probed := probed_rate(store, environment, algorithm, trainer)) is not None:
+        return probed
     return Rate(
         ROUGH_STEPS_PER_SECOND,
         f"a rough default of {ROUGH_STEPS_PER_SECOND:,.0f} steps/s: no {environment} training is stored yet",
@@ -79,17 +93,30 @@ def measured_rate(store: Store, environment: str, algorithm: str) -> Rate:
     )
 
 
-def measured_run_rate(store: Store, environment: str, algorithm: str) -> Rate | None:
-    """The throughput of this machine's stored curriculum and vanilla runs of the environment; None if none.
+def measured_run_rate(store: Store, environment: str, algorithm: str, trainer: str | None = None) -> Rate | None:
+    """The throughput of this machine's stored curriculum and vanilla runs of the environment; else a timed probe
+    of ``trainer``; None if neither.
 
     Runs can train slower than the grid (one SB3 agent per process beside a batched grid), so
     the estimate prices their stages at this pace when the store has one.
     """
     found = store.run_throughput(environment, algorithm)
     if found is None:
-        return None
+        return None if trainer is None else probed_rate(store, environment, algorithm, trainer)
     rate, n = found
     return Rate(rate, f"measured on this machine over {n} stored {environment} {algorithm} runs", True)
+
+
+def unmeasured_trainers(store: Store, spec: ExperimentSpec) -> list[str]:
+    """The trainers whose pace the estimate of ``spec`` would take at a rough default: what a probe should time."""
+    out = []
+    if not measured_rate(store, spec.environment, spec.algorithm, spec.resolved_trainer()).measured:
+        out.append(spec.resolved_trainer())
+    run_trainer = spec.resolved_run_trainer()
+    differs = run_trainer != spec.resolved_trainer() and run_trainer not in out
+    if differs and measured_run_rate(store, spec.environment, spec.algorithm, run_trainer) is None:
+        out.append(run_trainer)
+    return out
 
 
 def run_rate(store: Store, spec: ExperimentSpec, experiment_id: int) -> Rate | None:
@@ -268,9 +295,12 @@ def machine_estimate(
     The estimate's ``rough`` names the stages priced at a rough default, with no measurement behind them.
 
     Returns (estimate, the grid's rate, the runs' rate or None where they go at the grid's)."""
-    rate = rate or measured_rate(store, spec.environment, spec.algorithm)
-    runs = measured_run_rate(store, spec.environment, spec.algorithm)
-    if runs is None and spec.resolved_trainer() != spec.resolved_run_trainer():
+    rate = rate or measured_rate(store, spec.environment, spec.algorithm, spec.resolved_trainer())
+    trainers_differ = spec.resolved_trainer() != spec.resolved_run_trainer()
+    runs = measured_run_rate(
+        store, spec.environment, spec.algorithm, spec.resolved_run_trainer() if trainers_differ else None
+    )
+    if runs is None and trainers_differ:
         runs = Rate(
             ROUGH_STEPS_PER_SECOND,
             f"a rough default of {ROUGH_STEPS_PER_SECOND:,.0f} steps/s: no {spec.environment} run is stored yet,"

@@ -29,6 +29,7 @@ __all__ = [
     "acquire_worker_lock",
     "ensure_worker",
     "process_alive",
+    "start_probe",
     "worker_pid",
 ]
 
@@ -83,6 +84,34 @@ def ensure_worker(store_root: str | Path, *, idle_exit: float = 120.0) -> bool:
         return True
     finally:
         os.close(fd)  # the child keeps the lock through its inherited copy
+
+
+def start_probe(store_root: str | Path, spec_yaml: str, workers: int) -> subprocess.Popen:
+    """Start ``python -m engine probe`` on the spec in the background: a few timed seconds of its training,
+    kept in the store, so that its first estimate is measured. Its output goes to ``ROOT/worker.log``.
+
+    The spec file is written to the store folder under its hash, so a second probe of it reuses the file.
+    """
+    import hashlib
+
+    root = Path(store_root).resolve()
+    root.mkdir(parents=True, exist_ok=True)
+    path = root / f"probe-{hashlib.sha256(spec_yaml.encode()).hexdigest()[:16]}.yaml"
+    path.write_text(spec_yaml)
+    command = [sys.executable, "-m", "engine", "probe", str(path), "--store", str(root), "--workers", str(workers)]
+    with open(root / LOG_NAME, "ab") as log:
+        log.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} starting probe: {' '.join(command)}\n".encode())
+        log.flush()
+        proc = subprocess.Popen(
+            command,
+            cwd=PROJECT_ROOT,
+            env={**os.environ, "PYTHONPATH": _pythonpath()},
+            stdin=subprocess.DEVNULL,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+    return proc
 
 
 def acquire_worker_lock(store_root: str | Path) -> int | None:

@@ -1,7 +1,7 @@
 """The results part of the store: evaluations of grid trainings, and each experiment's plans and runs.
 
-Also the paces measured on what is stored (``throughput``, ``run_throughput``), which the
-dashboard's time estimates use.
+Also the paces measured on what is stored (``throughput``, ``run_throughput``) and on a few timed
+seconds of training (``probe``), which the time estimates use.
 """
 
 from __future__ import annotations
@@ -183,3 +183,23 @@ class Results:
         if not count or not seconds or not isinstance(steps, int | float) or not isinstance(seconds, int | float):
             return None
         return float(steps) / float(seconds), int(count)
+
+    def put_probe(self, environment: str, algorithm: str, trainer: str, steps: int, seconds: float) -> None:
+        """Keep what a timed probe measured (``engine.training.probe``): the latest per environment, algorithm
+        and trainer."""
+        if not (steps > 0 and seconds > 0 and seconds < float("inf")):
+            raise ValueError(f"a probe needs steps > 0 and 0 < seconds < inf, not {steps!r} and {seconds!r}")
+        with self._tx() as db:
+            db.execute(
+                "INSERT OR REPLACE INTO probes (environment, algorithm, trainer, steps, seconds, created) "
+                "VALUES (?, ?, ?, ?, ?, ?)",
+                (environment, algorithm, trainer, int(steps), float(seconds), time.time()),
+            )
+
+    def probe(self, environment: str, algorithm: str, trainer: str) -> tuple[float, float] | None:
+        """(Env steps per second of one training process, seconds timed) of the latest probe; None if none."""
+        row = self._db.execute(
+            "SELECT steps, seconds FROM probes WHERE environment = ? AND algorithm = ? AND trainer = ?",
+            (environment, algorithm, trainer),
+        ).fetchone()
+        return None if row is None else (row[0] / row[1], row[1])

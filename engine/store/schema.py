@@ -12,7 +12,7 @@ import sqlite3
 
 __all__ = ["MIGRATIONS", "SCHEMA", "SCHEMA_VERSION"]
 
-SCHEMA_VERSION = 8
+SCHEMA_VERSION = 9
 """Version 2 renamed the run charged with the design cost ``vanilla_full_cost`` -> ``vanilla_design_cost``;
 version 3 keeps each model file's SHA-256 in its training row; version 4 adds leases; version 5 keeps each
 stage's working seconds (``progress.worked``), which a pause between a cancel and a resume does not add to,
@@ -21,7 +21,9 @@ of the jobs in flight; version 6 keeps each grid training's training metrics (``
 per update, as SB3's logger records them; version 7 keeps where a stage's measured pace starts in this session
 (``progress.paced_worked``, ``progress.paced_steps``: its working seconds and steps at its first report of steps),
 so a process's start is not read as the pace of its training; version 8 keeps each experiment's tags and note
-(``experiments.tags``, a JSON list, and ``experiments.note``), set by editors on the Experiments page."""
+(``experiments.tags``, a JSON list, and ``experiments.note``), set by editors on the Experiments page; version 9
+keeps the paces a few timed seconds of training measured (``probes``), which a first estimate goes at before
+the store holds a training of that environment."""
 
 SCHEMA = """
 CREATE TABLE experiments (
@@ -115,6 +117,15 @@ CREATE TABLE runs (
     created REAL NOT NULL,
     PRIMARY KEY (experiment_id, seed, kind)
 );
+CREATE TABLE probes (
+    environment TEXT NOT NULL,
+    algorithm TEXT NOT NULL,
+    trainer TEXT NOT NULL,
+    steps INTEGER NOT NULL,
+    seconds REAL NOT NULL,
+    created REAL NOT NULL,
+    PRIMARY KEY (environment, algorithm, trainer)
+);
 """
 
 
@@ -192,6 +203,15 @@ def _to_version_8(db: sqlite3.Connection) -> None:
         db.execute("ALTER TABLE experiments ADD COLUMN note TEXT")
 
 
+def _to_version_9(db: sqlite3.Connection) -> None:
+    """The timed probes; an older store has none, and its estimates go as before."""
+    db.execute(
+        "CREATE TABLE IF NOT EXISTS probes (environment TEXT NOT NULL, algorithm TEXT NOT NULL, trainer TEXT NOT NULL, "
+        "steps INTEGER NOT NULL, seconds REAL NOT NULL, created REAL NOT NULL, "
+        "PRIMARY KEY (environment, algorithm, trainer))"
+    )
+
+
 MIGRATIONS = {
     1: _to_version_2,
     2: _to_version_3,
@@ -200,5 +220,6 @@ MIGRATIONS = {
     5: _to_version_6,
     6: _to_version_7,
     7: _to_version_8,
+    8: _to_version_9,
 }
 """From schema version N to N + 1, each run inside the one transaction that sets the new version."""
