@@ -12,11 +12,12 @@ from collections.abc import Mapping, Sequence
 
 import pandas as pd
 
-from engine.method.stats import MINUS, format_figure
+from engine.method.stats import format_figure
 
 __all__ = [
     "COLORSCALE",
     "FORMATS",
+    "MISSING",
     "PLASMA",
     "combination_label",
     "format_columns",
@@ -27,6 +28,9 @@ __all__ = [
     "plain",
     "sample_colors",
 ]
+
+MISSING = "—"
+"""What every table shows in a cell with no value yet (Streamlit's own default is "None")."""
 
 COLORSCALE = (
     "#440154",
@@ -98,7 +102,7 @@ FORMATS = {
     "signed": lambda v: format_figure(v, signed=True),
     "percent": lambda v: format_figure(v, percent=True),
     "share": lambda v: format_figure(v, percent=True, signed=False),
-    "weight": lambda v: f"{float(v):.4g}".replace("-", MINUS),
+    "weight": lambda v: format_figure(v),  # a difference of rewards, written as rewards are
 }
 """How a column of numbers is written, by kind: every table of the dashboard and of the report uses these."""
 

@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 from pyvis.network import Network
 
-from dashboard.formatting import COLORSCALE, combination_label, sample_colors
+from dashboard.formatting import COLORSCALE, combination_label, format_figure, sample_colors
 from dashboard.plots import heatmap
 from dashboard.report_data import (
     Combo,
@@ -299,8 +299,8 @@ def graph_html(report: Mapping, seed: int, view: GraphView | None = None, height
                 [
                     combination_label(names, node["_combo"]),
                     f"index vector {node['index vector']}, level {level}",
-                    f"own evaluation Eval(M_a, a) = {own:.4g}",
-                    f"training reward = {reward:.4g}",
+                    f"own evaluation Eval(M_a, a) = {format_figure(own)}",
+                    f"training reward = {format_figure(reward)}",
                     *([f"phase {node['phase']} of the path"] if on_path else []),
                 ]
             )
@@ -332,7 +332,7 @@ def graph_html(report: Mapping, seed: int, view: GraphView | None = None, height
         net.add_edge(
             ids[pair[0]],
             ids[pair[1]],
-            title=f"{source} → {target}\nW = {weight:.4g}" + (f"\n{where}" if where else ""),
+            title=f"{source} → {target}\nW = {format_figure(weight)}" + (f"\n{where}" if where else ""),
             width=6.0 + 3.0 * norm if on_path else 1.5 + 4.0 * norm if alt else 1.0 + 4.0 * norm,
             color=PATH_COLOR if on_path else ALTERNATIVE_COLOR if alt else EDGE_COLOR,
             dashes=bool(alt) and not on_path,
@@ -357,9 +357,9 @@ def _graph_legend(low: float, high: float) -> str:
     stops = ", ".join(COLORSCALE)
     return (
         '<div style="font: 12px sans-serif; margin: 0 0 4px 2px; color: #333;">'
-        f"own evaluation {html.escape(f'{low:.4g}')} "
+        f"own evaluation {html.escape(format_figure(low))} "
         f'<span style="display:inline-block; width:120px; height:10px; vertical-align:middle; '
-        f'background: linear-gradient(to right, {stops});"></span> {html.escape(f"{high:.4g}")}'
+        f'background: linear-gradient(to right, {stops});"></span> {html.escape(format_figure(high))}'
         f' &nbsp; <span style="color:{PATH_COLOR}; font-weight:bold;">━ path</span>'
         f' &nbsp; <span style="color:{ALTERNATIVE_COLOR};">┅ alternative</span>'
         " &nbsp; edge width: normalised weight · hover for W</div>"

@@ -14,6 +14,7 @@ from typing import Any
 import pandas as pd
 import streamlit as st
 
+from dashboard.formatting import MISSING
 from engine.running.lifecycle import is_active
 
 __all__ = ["LIVE_SECONDS", "live_chart", "live_frame", "show_live_curves"]
@@ -116,6 +117,7 @@ def show_live_curves(
             hide_index=True,
             key=f"{key}_jobs",
             column_config={"last return": st.column_config.TextColumn("last return", alignment="right")},
+            placeholder=MISSING,
         )
         if len(frame):
             chart(live_chart(frame), f"{key}_chart")

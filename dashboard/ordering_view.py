@@ -11,7 +11,7 @@ from collections.abc import Mapping
 import numpy as np
 import pandas as pd
 
-from dashboard.formatting import COLORSCALE, format_number
+from dashboard.formatting import COLORSCALE, format_figure, format_number
 from dashboard.plots import figure, heatmap, plain, plain_list
 from dashboard.report_data import (
     marginal_means_by_seed,
@@ -161,8 +161,8 @@ def marginal_means_figure(report: Mapping) -> dict:
                 "line": {"color": BLUE},
                 "error_y": {"type": "data", "array": [plain(s) or 0.0 for s in block["std"]], "color": BLUE},
                 "customdata": plain_list(block["std"]),
-                "hovertemplate": f"{name} = %{{x}}<br>marginal mean %{{y:.4g}}<br>"
-                "std over seeds %{customdata:.4g}<extra></extra>",
+                "hovertemplate": f"{name} = %{{x}}<br>marginal mean %{{y:.1f}}<br>"
+                "std over seeds %{customdata:.1f}<extra></extra>",
             }
         )
         left = i * (width + gap)
@@ -174,7 +174,8 @@ def marginal_means_figure(report: Mapping) -> dict:
         }
         titles.append(
             {
-                "text": f"<b>{name}</b><br>effect {effects.loc[name, 'effect size']:.4g}",  # 2 lines: narrow panels
+                # 2 lines: narrow panels
+                "text": f"<b>{name}</b><br>effect {format_figure(effects.loc[name, 'effect size'])}",
                 "x": left + width / 2,
                 "xref": "paper",
                 "y": 1,
@@ -216,7 +217,7 @@ def effect_sizes_figure(report: Mapping) -> dict:
             "color": "#333",
         },
         "customdata": plain_list(effects["std"]),
-        "hovertemplate": "%{y}<br>effect size %{x:.4g}<br>std over seeds %{customdata:.4g}<extra></extra>",
+        "hovertemplate": "%{y}<br>effect size %{x:.1f}<br>std over seeds %{customdata:.1f}<extra></extra>",
     }
     return figure(
         [trace],

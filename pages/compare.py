@@ -16,6 +16,7 @@ from dashboard.compare_view import (
     mean_curves_figure,
     overlay_figure,
 )
+from dashboard.formatting import MISSING
 from engine.method.stats import HOW_TO_READ
 
 require_router()
@@ -56,7 +57,7 @@ for o in comparable(overviews):
         )
 
 st.subheader("Rewards on each experiment's target")
-st.dataframe(comparison_rows(overviews, against), hide_index=True, key="compare_table")
+st.dataframe(comparison_rows(overviews, against), hide_index=True, key="compare_table", placeholder=MISSING)
 st.caption(
     HOW_TO_READ.format(n="experiment's")
     + " Rewards are on each environment's own scale: compare gains and I within a row, and signs across rows."

@@ -8,7 +8,7 @@ import streamlit as st
 from dashboard.access import can_edit
 from dashboard.common import chart, copy_link, drawn, get_store, query_value, report_in_view, require_router, set_query
 from dashboard.curves_view import BANDS, RUN_LABELS, curves_figure, eval_spread_figure, grid_curves_figure
-from dashboard.formatting import format_columns, plain
+from dashboard.formatting import MISSING, format_columns, plain
 from dashboard.live import show_live_curves
 from dashboard.report_data import seeds
 from dashboard.results_view import (
@@ -147,7 +147,7 @@ if has_comparison(rep):
     summary = rep["summary"]
     st.markdown("\n".join(f"- **{plain(line)}**" for line in headline(rep)))
     st.caption(plain(plan_text(rep)) + f" · target reward T = {summary['target_reward']:g}")
-    st.dataframe(comparison_table(rep), key="comparison_table")
+    st.dataframe(comparison_table(rep), key="comparison_table", placeholder=MISSING)
     if reasons := interval_reasons(rep["summary"]):  # the sentence behind each "no CI" cell
         st.caption("No interval: " + "; ".join(reasons) + ".")
     st.caption(how_to_read(rep))
@@ -155,6 +155,7 @@ if has_comparison(rep):
         format_columns(per_seed_table(rep), PER_SEED_FORMATS),
         key="results_table",
         column_config={c: st.column_config.TextColumn(alignment="right") for c in PER_SEED_FORMATS},
+        placeholder=MISSING,
     )
     st.caption(
         "Every seed, none left out; I is blank where vanilla reached the target (then it is undefined). The runs are "

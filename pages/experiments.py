@@ -7,7 +7,7 @@ import yaml
 
 from dashboard.access import READ_ONLY_HELP, can_edit, refusals_shown, viewer_note
 from dashboard.common import PICKER_KEY, get_store, pick_experiment, query_value, require_router, set_query
-from dashboard.formatting import format_duration, plain
+from dashboard.formatting import MISSING, format_duration, plain
 from dashboard.launching import EXAMPLES, annotate, delete, launch
 from dashboard.live import show_live_curves
 from dashboard.progress import experiment_rows, matching
@@ -91,7 +91,10 @@ def show_table(was_active: bool) -> None:
                 "(blank for experiments without the baseline)",
             ),
             "I": st.column_config.NumberColumn(
-                "I", format="%+.1f %%", width="small", help="I alone, for sorting; empty where I is unstable (‡)"
+                "I",
+                format="%+.1f %%",
+                width="small",
+                help="I alone, for sorting; — where I is unstable (‡) or not yet measured",
             ),
             "tags": st.column_config.TextColumn("tags", width="small"),
             "note": st.column_config.TextColumn("note", width="medium"),
@@ -100,6 +103,7 @@ def show_table(was_active: bool) -> None:
             ),
         },
         key="experiments.table",
+        placeholder=MISSING,
     )
     active = bool(table["status"].isin(ACTIVE).any())
     if active != was_active:

@@ -19,7 +19,7 @@ from dashboard.common import (
     require_router,
     set_query,
 )
-from dashboard.formatting import format_columns
+from dashboard.formatting import MISSING, format_columns, format_figure
 from dashboard.graph_view import (
     NODE_CLICKS_JS,
     PHASE_FORMATS,
@@ -153,16 +153,17 @@ else:
 
 st.subheader("Path")
 phases = phases_table(rep, seed)
-st.markdown(f"**{len(phases)} phases**, total weight **{entry['path_cost']:.4g}**:")
+st.markdown(f"**{len(phases)} phases**, total weight **{format_figure(entry['path_cost'])}**:")
 st.dataframe(
     format_columns(phases, PHASE_FORMATS),
     hide_index=True,
     key="phases_table",
     column_config={c: st.column_config.TextColumn(c, alignment="right") for c in PHASE_FORMATS},
+    placeholder=MISSING,
 )
 if alternatives:
     st.markdown("The chosen path (rank 0) and the next-best ones, drawn dashed:")
-    st.dataframe(alternatives_table(rep, seed), hide_index=True, key="alternatives_table")
+    st.dataframe(alternatives_table(rep, seed), hide_index=True, key="alternatives_table", placeholder=MISSING)
 
 st.subheader("Edges")
 listed = shown_edges(edges, view)
@@ -182,12 +183,13 @@ st.dataframe(
     column_config={
         "source": st.column_config.TextColumn("source", width=label_width),
         "target": st.column_config.TextColumn("target", width=label_width),
-        "weight": st.column_config.NumberColumn("weight", width=75),
+        "weight": st.column_config.NumberColumn("weight", width=75, format="%.1f"),
         "normalised": st.column_config.ProgressColumn("normalised", min_value=0.0, max_value=1.0, width=110),
         "on path": st.column_config.CheckboxColumn("on path", width=70),
         "alternative": st.column_config.TextColumn("alternative", width=85, alignment="right"),
         "covering": st.column_config.CheckboxColumn("covering", width=75),
     },
+    placeholder=MISSING,
 )
 
 st.subheader("Transfer matrix Eval(M_a, b)")
@@ -208,7 +210,8 @@ st.dataframe(
     hide_index=True,
     key="path_counts",
     column_config={"share": st.column_config.TextColumn("share", alignment="right")},
+    placeholder=MISSING,
 )
-st.dataframe(seed_paths(rep), hide_index=True, key="seed_paths")
+st.dataframe(seed_paths(rep), hide_index=True, key="seed_paths", placeholder=MISSING)
 
 copy_link()

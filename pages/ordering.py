@@ -6,7 +6,7 @@ View in the URL: ``?experiment=<id>&x=<parameter>&y=<parameter>&seed=<seed>&at_<
 import streamlit as st
 
 from dashboard.common import chart, copy_link, query_value, report_in_view, require_router, set_query
-from dashboard.formatting import format_number
+from dashboard.formatting import MISSING, format_figure, format_number
 from dashboard.ordering_view import (
     effect_sizes,
     effect_sizes_figure,
@@ -47,6 +47,7 @@ st.dataframe(
     hide_index=True,
     key="marginal_means_table",
     column_config={c: reward for c in table.columns if c in ("mean", "std") or c.startswith("seed ")},
+    placeholder=MISSING,
 )
 
 st.subheader("Effect sizes")
@@ -63,6 +64,7 @@ right.dataframe(
         "std": reward,
         "noise": reward,
     },
+    placeholder=MISSING,
 )
 right.caption(
     "Effect size: max − min of the parameter's marginal means (never below 0, nor its bar); std is over each "
@@ -70,14 +72,15 @@ right.caption(
 )
 for _, noisy in effects[effects["within noise"]].iterrows():
     st.warning(
-        f"**{noisy.parameter}**'s ordering is within noise: its effect size {noisy['effect size']:.3g} is smaller "
-        f"than its spread over seeds ({noisy['noise']:.3g}), so another draw of seeds could order it otherwise."
+        f"**{noisy.parameter}**'s ordering is within noise: its effect size {format_figure(noisy['effect size'])} is "
+        f"smaller than its spread over seeds ({format_figure(noisy['noise'])}), so another draw of seeds could "
+        "order it otherwise."
     )
 top = effects.iloc[0]
 for _, weak in effects[effects.relative < 0.1].iterrows():
     st.warning(
-        f"**{weak.parameter}** hardly matters: its effect size {weak['effect size']:.3g} is "
-        f"{weak.relative:.0%} of {top.parameter}'s {top['effect size']:.3g}."
+        f"**{weak.parameter}** hardly matters: its effect size {format_figure(weak['effect size'])} is "
+        f"{weak.relative:.0%} of {top.parameter}'s {format_figure(top['effect size'])}."
     )
 
 st.subheader("Training rewards over two parameters")

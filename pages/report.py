@@ -32,7 +32,7 @@ from dashboard.export import (
     tables_zip,
     tensorboard_zip,
 )
-from dashboard.formatting import format_columns, format_number, plain
+from dashboard.formatting import MISSING, format_columns, format_number, plain
 from dashboard.graph_view import (
     PHASE_FORMATS,
     GraphView,
@@ -113,7 +113,7 @@ if drawn(marginal_means_table, experiment).empty:
     st.info("No marginal means yet.")
 else:
     chart(drawn(marginal_means_figure, experiment), "report_marginal_means")
-    st.dataframe(drawn(effect_sizes, experiment), hide_index=True, key="report_effect_sizes")
+    st.dataframe(drawn(effect_sizes, experiment), hide_index=True, key="report_effect_sizes", placeholder=MISSING)
 
 st.header("Curriculum graph and path")
 seed = seed_list[0]
@@ -128,12 +128,14 @@ if planned:
         hide_index=True,
         key="report_phases",
         column_config={c: st.column_config.TextColumn(c, alignment="right") for c in PHASE_FORMATS},
+        placeholder=MISSING,
     )
     st.dataframe(
         format_columns(drawn(path_counts, experiment), {"share": "share"}),
         hide_index=True,
         key="report_path_counts",
         column_config={"share": st.column_config.TextColumn("share", alignment="right")},
+        placeholder=MISSING,
     )
 else:
     st.info("No curriculum graph yet.")
@@ -146,7 +148,7 @@ else:
 
 st.header("Results")
 if has_comparison(rep):
-    st.dataframe(comparison_table(rep), key="report_comparison")
+    st.dataframe(comparison_table(rep), key="report_comparison", placeholder=MISSING)
     if reasons := interval_reasons(rep["summary"]):  # the sentence behind each "no CI" cell
         st.caption("No interval: " + "; ".join(reasons) + ".")
     st.caption(how_to_read(rep))
@@ -157,11 +159,13 @@ if has_comparison(rep):
             design_cost_table(rep),
             key="report_design_cost",
             column_config={c: st.column_config.NumberColumn(format="localized") for c in DESIGN_COST_PARTS.values()},
+            placeholder=MISSING,
         )
 st.dataframe(
     format_columns(per_seed_table(rep), PER_SEED_FORMATS),
     key="report_results",
     column_config={c: st.column_config.TextColumn(alignment="right") for c in PER_SEED_FORMATS},
+    placeholder=MISSING,
 )
 
 st.header("Models")

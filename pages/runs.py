@@ -12,7 +12,7 @@ import streamlit as st
 
 from dashboard.access import READ_ONLY_HELP, can_edit, refusals_shown, viewer_note
 from dashboard.common import copy_link, get_store, pick_experiment, require_router, spec_refused
-from dashboard.formatting import format_compact, format_duration, plain
+from dashboard.formatting import MISSING, format_compact, format_duration, plain
 from dashboard.launching import cancel, resume, serve_queue
 from dashboard.live import show_live_curves
 from dashboard.progress import (
@@ -163,6 +163,7 @@ def show_live(experiment_id: int, first_status: str) -> None:
         hide_index=True,
         width="stretch",
         column_config={"share": st.column_config.ProgressColumn("progress", max_value=100.0, format="%.0f%%")},
+        placeholder=MISSING,
     )
     if store.live(experiment_id):
         st.markdown("#### Training now")
@@ -173,6 +174,7 @@ def show_live(experiment_id: int, first_status: str) -> None:
         st.dataframe(
             table.style.map(lambda state: f"background-color: {STATE_COLOURS.get(state, 'white')}"),
             width="stretch",
+            placeholder=MISSING,
         )
         st.caption(" · ".join(f"{s}: {(table == s).to_numpy().sum()}" for s in STATE_COLOURS))
     else:
@@ -189,6 +191,7 @@ def show_live(experiment_id: int, first_status: str) -> None:
                 column_config={
                     c: st.column_config.NumberColumn(format="localized") for c in DESIGN_COST_PARTS.values()
                 },
+                placeholder=MISSING,
             )
     if status in ACTIVE:
         st.caption(f"Updated every {POLL_SECONDS:g} s from the store. Estimates use {rate.source}.")

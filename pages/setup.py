@@ -15,7 +15,7 @@ import yaml
 
 from dashboard.access import READ_ONLY_HELP, can_edit, refusals_shown, viewer_note
 from dashboard.common import carry, get_store, query_value, require_router, set_query
-from dashboard.formatting import format_compact, format_duration, format_number, plain
+from dashboard.formatting import MISSING, format_compact, format_duration, format_number, plain
 from dashboard.launching import LAUNCHED, launch, start_probe
 from dashboard.setup_form import (
     KEY,
@@ -525,6 +525,7 @@ with side, st.container(border=True):
             ),
             hide_index=True,
             width="stretch",
+            placeholder=MISSING,
         )
         if over:
             st.error(f"Too big to launch without a second yes: {plain(over)}.", icon=":material/warning:")

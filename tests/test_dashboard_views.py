@@ -185,7 +185,8 @@ def test_graph_page_lists_the_stored_path_as_phases(monkeypatch, finished_store,
     assert list(phases["starts at"]) == [f"{s:,}" for s in entry["curriculum"]["phase_starts"]]
     weights = {(label(e["source"], names), label(e["target"], names)): e["weight"] for e in entry["edges"]}
     steps = [label(c, names) for c in entry["path"]]
-    expected = ["", *(f"{weights[a, b]:.4g}".replace("-", "\u2212") for a, b in itertools.pairwise(steps))]
+    # one decimal, as every reward on every page (issue 34 #8: a weight was 16.4727, 16.47 or 16.5 by page)
+    expected = ["", *(f"{weights[a, b]:.1f}".replace("-", "\u2212") for a, b in itertools.pairwise(steps))]
     assert list(phases["weight in"]) == expected, "the first phase has no edge in: a blank, not None"
     edges = table(at, "source", "target", "weight", "normalised")
     stored = {(label(e["source"], names), label(e["target"], names)): e["weight"] for e in entry["edges"]}

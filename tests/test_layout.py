@@ -261,3 +261,18 @@ def test_workers_are_started_from_the_project_root():
 
     assert PROJECT_ROOT == ROOT
     assert (PROJECT_ROOT / "engine" / "__init__.py").is_file()
+
+
+def test_every_table_of_the_dashboard_writes_a_missing_value_as_a_dash_not_none():
+    """Issue 34 #8: Streamlit writes a missing cell "None" unless told; every ``dataframe`` call is told."""
+    untold = []
+    for path in sorted([*(ROOT / "pages").glob("*.py"), *(ROOT / "dashboard").glob("*.py")]):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "dataframe":
+                given = {k.arg: k.value for k in node.keywords}
+                if not (isinstance(given.get("placeholder"), ast.Name) and given["placeholder"].id == "MISSING"):
+                    untold.append(f"{path.relative_to(ROOT)}:{node.lineno}")
+    assert untold == []
+    from dashboard.formatting import MISSING
+
+    assert MISSING == "—"
