@@ -23,7 +23,7 @@ from dashboard.report_data import (
 )
 from engine.method import planning
 from engine.method.stats import mean_interval, no_interval_reason
-from engine.training.metrics import RETURN, metric_label, metric_series
+from engine.training.metrics import ELAPSED, RETURN, metric_label, metric_series
 
 __all__ = [
     "BANDS",
@@ -125,6 +125,55 @@ LABEL_GAP = 0.07
 ROW_PX = 16
 """The height of one row of phase labels above the plot, in pixels."""
 STEPS = "env steps"
+SECONDS_AXIS = "wall-clock seconds of training"
+
+
+def clock(run: Mapping) -> tuple[list[float], list[float], bool] | None:
+    """A run's steps and the wall-clock seconds of training at them, and whether they were measured.
+
+    Measured: each update's ``time/time_elapsed`` (its metric rows), counted on where a new training's
+    count starts again (a warm start's run after its grid model's rows). A run stored before that tag
+    goes at its own average pace, its ``seconds`` over its ``timesteps`` (not measured). None: neither.
+
+    >>> clock({"metrics": [{"step": 100, "time/time_elapsed": 2.0}, {"step": 200, "time/time_elapsed": 3.0},
+    ...                     {"step": 300, "time/time_elapsed": 0.5}]})
+    ([0.0, 100, 200, 300], [0.0, 2.0, 3.0, 3.5], True)
+    >>> clock({"timesteps": 400, "seconds": 8.0})
+    ([0.0, 400.0], [0.0, 8.0], False)
+    """
+    rows = [(m["step"], m[ELAPSED]) for m in run.get("metrics") or [] if ELAPSED in m]
+    if rows:
+        steps, seconds, carried, last = [0.0], [0.0], 0.0, 0.0
+        for step, elapsed in rows:
+            if elapsed < last:  # a new training's count: it goes on from the one before
+                carried += last
+            last = elapsed
+            steps.append(step)
+            seconds.append(carried + elapsed)
+        return steps, seconds, True
+    if run.get("seconds") and run.get("timesteps"):
+        return [0.0, float(run["timesteps"])], [0.0, float(run["seconds"])], False
+    return None
+
+
+def untimed_runs(report: Mapping) -> int:
+    """How many of the report's runs have no timed updates: ``clock`` draws them at their average pace."""
+    runs = [e[kind] for e in report["seeds"] for kind in RUN_KINDS if e.get(kind)]
+    return sum(1 for r in runs if (c := clock(r)) is not None and not c[2])
+
+
+def on_clock(run: Mapping, curve: Sequence[Sequence[float]], from_target: bool = False) -> list[list[float]]:
+    """``curve``'s points at the wall-clock second of training they were reached (``clock``); with
+    ``from_target``, only the target phase's, counted from the second it began (as ``on_target``)."""
+    timed = clock(run)
+    if timed is None or not curve:
+        return []
+    steps, seconds, _ = timed
+    if from_target:
+        start = (run.get("phase_starts") or [0])[-1]
+        began = float(np.interp(start, steps, seconds))
+        return [[float(np.interp(p[0], steps, seconds)) - began, p[1]] for p in curve if p[0] > start]
+    return [[float(np.interp(p[0], steps, seconds)), p[1]] for p in curve]
 
 
 def _seeds_word(n: int) -> str:
@@ -157,6 +206,7 @@ def curves_figure(
     metric: str = RETURN,
     from_target: bool = False,
     log_y: bool = False,
+    wall_clock: bool = False,
 ) -> dict:
     """Training reward (or another training ``metric``, by SB3 tag) against env steps for the three runs: the
     mean over seeds with a band, seeds on request.
@@ -166,6 +216,8 @@ def curves_figure(
     the target from step 0. It asks how fast an agent that arrives through the curriculum learns the
     target, against one that starts there. Phase boundaries are not drawn in it. ``log_y`` draws the y axis
     on a log scale (TensorBoard's toggle, for a loss or an entropy; points at or below 0 are not drawn).
+    ``wall_clock`` puts each run's points at the second of training they were reached (``on_clock``), as
+    TensorBoard's relative axis does: a curriculum pays its phase switches and a batched run its batch there.
 
     The mean and its band are drawn over the steps every seed reached (``band``); where some
     seeds train longer (their paths have more phases), the mean of those that go on is drawn on,
@@ -181,9 +233,11 @@ def curves_figure(
     """
     if band_kind not in BANDS:
         raise ValueError(f"band_kind: {band_kind!r} is not allowed; it must be one of {', '.join(BANDS)}")
+    at = "%{x:,.1f} s" if wall_clock else "step %{x:,.0f}"
+    yfmt = ".1f" if metric == RETURN else ".4g"  # a return as every reward is written; a loss needs its digits
     short = "reward" if metric == RETURN else metric
     t = max((e["curriculum"]["timesteps"] for e in report["seeds"] if e.get("curriculum")), default=None)
-    x_range = [0, 1.03 * t] if t and not whole_design_cost else None
+    x_range = [0, 1.03 * t] if t and not whole_design_cost and not wall_clock else None
     label_of = {kind: RUN_STYLE[kind]["label"] for kind in RUN_KINDS}
     if from_target:
         label_of["curriculum"] = f"{label_of['curriculum']}, on the target from its last phase"
@@ -194,7 +248,12 @@ def curves_figure(
         style = RUN_STYLE[kind]
         runs = [(e["seed"], e[kind]) for e in report["seeds"] if e.get(kind)]
         curves = [metric_series(r, metric) for _, r in runs]
-        if from_target and kind == "curriculum":  # the target phase's own steps, from 0
+        if wall_clock:  # each point at its second of training; the target phase's from its own start
+            curves = [
+                on_clock(r, curve, from_target and kind == "curriculum")
+                for (_, r), curve in zip(runs, curves, strict=True)
+            ]
+        elif from_target and kind == "curriculum":  # the target phase's own steps, from 0
             curves = [on_target(r, curve) for (_, r), curve in zip(runs, curves, strict=True)]
         style = {**style, "label": label_of[kind]}
         b = band(curves, smoothing, points) if runs else pd.DataFrame()
@@ -213,7 +272,7 @@ def curves_figure(
             "name": f"{style['label']} (mean of {_seeds_word(len(runs))})",
             "showlegend": True,
             "customdata": [plain_list(row) for row in zip(b["low"], b["high"], b["std"], b["n"], strict=True)],
-            "hovertemplate": f"<b>{style['label']}</b><br>step %{{x:,.0f}}<br>mean {short} %{{y:.4g}}<br>{interval}"
+            "hovertemplate": f"<b>{style['label']}</b><br>{at}<br>mean {short} %{{y:{yfmt}}}<br>{interval}"
             "std %{customdata[2]:.3g} · %{customdata[3]} seeds<extra></extra>",
         }
         traces.append(mean)
@@ -226,7 +285,7 @@ def curves_figure(
                     "showlegend": True,
                     "line": {"color": style["color"], "width": 2, "dash": "dot"},
                     "customdata": plain_list(tail.n),
-                    "hovertemplate": f"<b>{style['label']}</b><br>step %{{x:,.0f}}<br>mean {short} %{{y:.4g}}"
+                    "hovertemplate": f"<b>{style['label']}</b><br>{at}<br>mean {short} %{{y:{yfmt}}}"
                     f"<br>%{{customdata}} of {len(runs)} seeds still training<extra></extra>",
                 }
             )
@@ -241,14 +300,14 @@ def curves_figure(
                         "showlegend": i == 0,
                         "opacity": 0.55,
                         "line": {"color": style["color"], "width": 1, "dash": style["dash"]},
-                        "hovertemplate": f"{style['label']}<br>seed {seed}<br>step %{{x:,.0f}}<br>"
-                        f"{short} %{{y:.4g}}<extra></extra>",
+                        "hovertemplate": f"{style['label']}<br>seed {seed}<br>{at}<br>"
+                        f"{short} %{{y:{yfmt}}}<extra></extra>",
                     }
                 )
-    lane = [] if from_target else phase_lane(report, phase_seed, x_range)
+    lane = [] if from_target or wall_clock else phase_lane(report, phase_seed, x_range)
     rows = 1 + max((m["row"] for m in lane), default=-1)
     legend_title = f"mean over seeds; band: {BANDS[band_kind]}" + ("; no CI of a mean (see below)" if no_band else "")
-    x_axis: dict = {"title": {"text": STEPS}, "rangemode": "tozero"}
+    x_axis: dict = {"title": {"text": SECONDS_AXIS if wall_clock else STEPS}, "rangemode": "tozero"}
     y_axis: dict = {"title": {"text": metric_label(metric)}}
     if log_y:
         y_axis["type"] = "log"

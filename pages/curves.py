@@ -7,7 +7,14 @@ import streamlit as st
 
 from dashboard.access import can_edit
 from dashboard.common import chart, copy_link, drawn, get_store, query_value, report_in_view, require_router, set_query
-from dashboard.curves_view import BANDS, RUN_LABELS, curves_figure, eval_spread_figure, grid_curves_figure
+from dashboard.curves_view import (
+    BANDS,
+    RUN_LABELS,
+    curves_figure,
+    eval_spread_figure,
+    grid_curves_figure,
+    untimed_runs,
+)
 from dashboard.formatting import MISSING, format_columns, plain
 from dashboard.live import show_live_curves
 from dashboard.report_data import seeds
@@ -82,6 +89,13 @@ log_y = pick_seeds.toggle(
     key="curves_log",
     help="For a loss, an entropy or a KL: values at or below 0 (most episode returns of pendulum) are not drawn.",
 )
+wall_clock = pick_seeds.toggle(
+    "Wall-clock time (x)",
+    query_value("clock", False, flag),
+    key="curves_clock",
+    help="Each point at the second of training it was reached, as TensorBoard's relative axis: what a phase "
+    "switch or a batch costs in time. Runs stored before their updates were timed go at their average pace.",
+)
 options = [ALL_SEEDS, *seed_list]
 wanted = query_value("seed", ALL_SEEDS, int)
 phase_seed = pick_phases.selectbox(
@@ -131,14 +145,27 @@ figure = drawn(
     metric=metric,
     from_target=from_target,
     log_y=log_y,
+    wall_clock=wall_clock,
 )
 chart(figure, "curves_chart", name=f"experiment-{experiment}-{metric.replace('/', '-')}")
 st.caption(
     ("Training reward (episode return)" if metric == RETURN else f"{metric_label(metric)}, at every update,")
-    + " against env steps. Lines: the mean over seeds, each seed smoothed and then "
-    f"interpolated onto a common grid of steps, drawn only where every seed has data; bands: {BANDS[band_kind]}. "
-    "Dashed verticals: where a curriculum phase begins; P2 is phase 2 (s1·P2: seed 1's), and hovering it names "
-    "the combination. The vanilla run charged with the design cost trains t plus the grid and evaluation steps."
+    + (" against wall-clock seconds of training" if wall_clock else " against env steps")
+    + ". Lines: the mean over seeds, each seed smoothed and then "
+    f"interpolated onto a common grid of {'seconds' if wall_clock else 'steps'}, drawn only where every seed has "
+    f"data; bands: {BANDS[band_kind]}. "
+    + (
+        "Each run's seconds are its own training's, from its first step (a warm start's grid seconds first); "
+        + (
+            f"{unmeasured} run(s) stored before their updates were timed are drawn at their average pace. "
+            if (unmeasured := untimed_runs(rep))
+            else ""
+        )
+        if wall_clock
+        else "Dashed verticals: where a curriculum phase begins; P2 is phase 2 (s1·P2: seed 1's), and hovering it "
+        "names the combination. "
+    )
+    + "The vanilla run charged with the design cost trains t plus the grid and evaluation steps."
     + ("" if "ci" in offered else f" No CI band: {no_interval_reason('mean', len(seed_list))}.")
 )
 
@@ -214,6 +241,7 @@ set_query(
     whole=int(whole),
     target=int(from_target),
     log=int(log_y),
+    clock=int(wall_clock),
     seed=chosen,
     grid=int(show_grid),
     band=band_kind,

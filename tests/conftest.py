@@ -75,12 +75,14 @@ def run_cli(*args: str, store: Path | None = None, check: bool = True, timeout: 
 
 def without_clock(value):
     """A run without what the wall clock sets: its seconds, its model file's hash (a zip keeps its write time),
-    and the fps of its training metrics."""
+    and the fps and seconds of its training metrics (``CLOCK_TAGS``)."""
+    from engine.training.metrics import CLOCK_TAGS
+
     if not isinstance(value, dict):
         return value
     out = {k: v for k, v in value.items() if k not in ("seconds", "model_sha256")}
     if "metrics" in out:
-        out["metrics"] = [{k: v for k, v in row.items() if k != "time/fps"} for row in out["metrics"]]
+        out["metrics"] = [{k: v for k, v in row.items() if k not in CLOCK_TAGS} for row in out["metrics"]]
     return out
 
 

@@ -1131,6 +1131,29 @@ def test_the_target_phase_view_counts_each_curriculum_from_its_last_phase(monkey
         assert vanilla["x"] == [s for s, _ in entry["vanilla"]["curve"]], "vanilla from its own start, unshifted"
 
 
+def test_the_wall_clock_view_puts_each_point_at_the_second_of_training_it_was_reached(
+    monkeypatch, finished_store, real
+):
+    """TensorBoard's relative axis: x is seconds of training, read from each update's time/time_elapsed."""
+    at = open_page(monkeypatch, finished_store, "pages/curves.py", smooth=0.0, seeds=1, clock=1)
+    assert at.toggle(key="curves_clock").value is True and at.query_params["clock"] == "1"
+    chart = figure(at, "curves_chart")
+    assert chart["layout"]["xaxis"]["title"]["text"] == "wall-clock seconds of training"
+    assert not chart["layout"].get("shapes"), "no phase lane on a time axis"
+    for entry in real["seeds"]:
+        run = entry["vanilla"]
+        rows = [(0.0, 0.0)] + [(m["step"], m["time/time_elapsed"]) for m in run["metrics"]]
+        by_hand = [float(np.interp(s, *zip(*rows, strict=True))) for s, _ in run["curve"]]
+        (mine,) = [
+            t
+            for t in chart["data"]
+            if t["legendgroup"] == "vanilla seeds" and f"seed {entry['seed']}<" in t["hovertemplate"]
+        ]
+        assert mine["x"] == pytest.approx(by_hand)
+        assert 0 < mine["x"][-1] <= run["seconds"], "within the run's own measured seconds"
+        assert " s<br>" in mine["hovertemplate"]
+
+
 def test_compare_overlays_the_experiments_curves_on_one_axis(monkeypatch, two_experiments):
     from dashboard.curves_view import band
 

@@ -26,6 +26,7 @@ from engine.running import pipeline
 from engine.running import study as studies
 from engine.spec.keys import grid_keys
 from engine.store import Store
+from engine.training.metrics import CLOCK_TAGS
 from tests.conftest import ROOT, run_cli
 from tests.test_dashboard_views import figure, traces
 
@@ -311,8 +312,8 @@ def test_an_environments_policies_with_batched_runs_share_batches_and_store_what
             assert a["trainer"] == "batched"
             for field in ("timesteps", "curve", "phase_starts", "eval_returns", "metrics"):
                 if field == "metrics":  # a rollout's fps is wall time: the rest of each row is the run's own
-                    a[field] = [{k: v for k, v in r.items() if k != "time/fps"} for r in a[field]]
-                    b[field] = [{k: v for k, v in r.items() if k != "time/fps"} for r in b[field]]
+                    a[field] = [{k: v for k, v in r.items() if k not in CLOCK_TAGS} for r in a[field]]
+                    b[field] = [{k: v for k, v in r.items() if k not in CLOCK_TAGS} for r in b[field]]
                 assert a[field] == b[field], (p.policy, seed, field)
     fixed, warm = together["fixed"][(0, "curriculum")], together["warm"][(0, "curriculum")]
     assert fixed["curve"] != warm["curve"], "two policies, two runs: not one run stored twice"

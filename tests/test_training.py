@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import itertools
 
 import numpy as np
 import pytest
@@ -257,6 +258,11 @@ def test_training_metrics_are_what_sb3s_own_logger_writes(tmp_path):
         for tag in tags:
             assert ours[tag] == pytest.approx(float(theirs[tag]), rel=1e-6), tag
         assert ours["time/fps"] > 0
+    # the wall clock of each update, as SB3's logger keeps it (time/time_elapsed): rising, within the training's
+    elapsed = [m["time/time_elapsed"] for m in result.metrics]
+    assert all(0 < a < b for a, b in itertools.pairwise(elapsed)) and elapsed[-1] <= result.seconds, elapsed
+    fps = [m["time/fps"] for m in result.metrics]
+    assert [m["step"] / f for m, f in zip(result.metrics, fps, strict=True)] == pytest.approx(elapsed, rel=1e-6)
 
 
 def test_a_curriculum_run_keeps_its_metrics_across_phases():

@@ -38,6 +38,7 @@ from engine.training.batched_agents import BatchedAgents, Streams, agent_state_d
 from engine.training.batched_envs import LoopBatchEnv, make_batch_env
 from engine.training.env_guard import check_batch, guarded_make, playing
 from engine.training.jobs import MAX_BATCH, CurriculumJob, RunResult, TrainJob
+from engine.training.metrics import ELAPSED
 from engine.training.reporting import report_steps
 from engine.training.sb3 import build_model, make_vec_env, model_bytes
 
@@ -379,7 +380,8 @@ def _metric_rows(
     """
     values = batch["values"].numpy().astype(np.float64)
     returns = batch["returns"].numpy().astype(np.float64)
-    fps = step / max(time.perf_counter() - began, 1e-9)
+    elapsed = max(time.perf_counter() - began, 1e-9)
+    fps = step / elapsed
     last_epoch = len(terms["approx_kl"]) // agents.settings.n_epochs
     out = []
     for i in rows:
@@ -392,6 +394,7 @@ def _metric_rows(
             "train/clip_fraction": float(terms["clip_fraction"][:, i].mean()),
             "train/loss": float(terms["loss"][-1, i]),
             "time/fps": fps,
+            ELAPSED: elapsed,
         }
         spread = np.var(returns[i])
         if spread > 0:

@@ -9,10 +9,15 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 
-__all__ = ["METRIC_TAGS", "RETURN", "metric_label", "metric_series", "metric_tags"]
+__all__ = ["CLOCK_TAGS", "ELAPSED", "METRIC_TAGS", "RETURN", "metric_label", "metric_series", "metric_tags"]
 
 RETURN = "episode/return"
 """The curve's own tag: the return of every finished episode."""
+ELAPSED = "time/time_elapsed"
+"""Wall-clock seconds since the training began, at each update (SB3's logger tag for the same figure): what
+the curves' wall-clock axis is read from."""
+CLOCK_TAGS = ("time/fps", ELAPSED)
+"""The tags the wall clock sets: the same spec and seed give the same numbers in every other tag."""
 METRIC_TAGS = {
     "train/policy_gradient_loss": "policy loss",
     "train/value_loss": "value loss",
@@ -23,6 +28,7 @@ METRIC_TAGS = {
     "train/loss": "loss",
     "train/std": "action std",
     "time/fps": "env steps per second",
+    ELAPSED: "seconds of training",
 }
 """A PPO update's metrics, by SB3's own logger tag, in the order a picker lists them. Other algorithms'
 ``train/*`` tags (SAC's ``train/actor_loss``…) are kept as SB3 logs them and listed after these."""

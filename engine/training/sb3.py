@@ -32,6 +32,7 @@ from engine.training.env_guard import guarded_make
 from engine.training.evaluation import evaluate_policy_on
 from engine.training.hyperparameters import ALGORITHM_CLASSES, sb3_kwargs
 from engine.training.jobs import Combination, CurriculumJob, RunResult, TrainJob
+from engine.training.metrics import ELAPSED
 from engine.training.reporting import report_steps
 
 __all__ = [
@@ -193,7 +194,7 @@ class TrainingMetrics(BaseCallback):
     ``PPO.train`` records its ``train/*`` values after a rollout, and the learn loop dumps (clears)
     them before the next update, so they are read at the start of the next rollout and at the
     end of training. ``time/fps`` is SB3's own: env steps of this ``learn`` call per second of
-    it. ``offset`` is added to the steps, as ``LiveSteps`` does.
+    it; ``time/time_elapsed`` its seconds so far. ``offset`` is added to the steps, as ``LiveSteps`` does.
     """
 
     def __init__(self, offset: int = 0) -> None:
@@ -219,7 +220,12 @@ class TrainingMetrics(BaseCallback):
             return
         self._seen = train
         elapsed = max(time.perf_counter() - self._began, 1e-9)
-        row = {"step": float(steps + self.offset), **train, "time/fps": (steps - self._first) / elapsed}
+        row = {
+            "step": float(steps + self.offset),
+            **train,
+            "time/fps": (steps - self._first) / elapsed,
+            ELAPSED: elapsed,
+        }
         self.rows.append({k: v for k, v in row.items() if math.isfinite(v)})
 
     def _on_rollout_start(self) -> None:
