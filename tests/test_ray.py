@@ -88,6 +88,18 @@ def test_a_ray_tasks_reports_reach_the_head_with_its_index():
     assert results == [(0, 10), (1, 11)]
     assert {i for i, _ in seen} == {0, 1} and all(p["job"] == [10, 11][i] for i, p in seen)
     assert all(p["pid"] != os.getpid() for _, p in seen), "from the Ray workers"
+    for i in (0, 1):  # each job's reports in the order it sent them (a live curve's points must be)
+        assert [p["k"] for j, p in seen if j == i] == [0, 1, 2]
+
+
+def test_a_local_rays_workers_train_at_the_heads_priority_not_nice_15():
+    """Ray's default nice 15 starved its workers 16-fold on a busy machine (README, cluster section)."""
+    executor = RayExecutor(workers=2)
+    try:
+        niceness = [n for _, n in executor.run(os.nice, [0, 0])]
+    finally:
+        executor.close()
+    assert niceness == [os.nice(0)] * 2
 
 
 def test_unknown_executor_is_refused():
@@ -140,6 +152,7 @@ def test_a_two_node_cluster_with_a_token_runs_an_experiment_to_the_local_numbers
     port = free_port()
     token = secrets.token_hex(32)
     env = {**os.environ, "RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": token, "PYTHONPATH": str(ROOT)}
+    env["RAY_worker_niceness"] = "0"  # as the README's cluster section starts its nodes
     head_dir, node_dir = tempfile.mkdtemp(prefix="rh", dir="/tmp"), tempfile.mkdtemp(prefix="rn", dir="/tmp")
     head = ray_node("--head", f"--port={port}", temp_dir=head_dir, env=env)
     node = None

@@ -408,6 +408,13 @@ class LocalExecutor:
         self._terminate()
 
 
+WORKER_NICENESS = "RAY_worker_niceness"
+"""Ray starts its workers at nice 15, below everything else on the machine. On 2 cores busy with other
+training, a tiny experiment with a killed worker then took 435-467 s, against 27 s at nice 0 (15 s idle).
+A local Ray's workers start at 0 unless this is set; a cluster's nodes take it from ``ray start``'s
+environment (the README's cluster section)."""
+
+
 class RayExecutor:
     """Jobs as Ray tasks, on a local Ray (``address`` None) or an existing cluster.
 
@@ -427,6 +434,8 @@ class RayExecutor:
         self._ray = ray
         self._owns = not ray.is_initialized()
         if self._owns:
+            if address is None:  # a local Ray: its workers at the head's priority, as a local pool's are
+                os.environ.setdefault(WORKER_NICENESS, "0")
             try:
                 ray.init(
                     address=address,
@@ -455,8 +464,8 @@ class RayExecutor:
 
         def drain() -> set[int]:
             heard: set[int] = set()
-            with contextlib.suppress(Exception):  # a hint: a queue that cannot be read loses it
-                for (run, index), payload in reports.get_nowait_batch(reports.qsize()):
+            with contextlib.suppress(Exception):  # a hint: a box that cannot be read loses it
+                for (run, index), payload in ray.get(reports.take.remote()):
                     if run == number:
                         heard.add(index)
                         if on_report is not None and payload != STARTED:
@@ -477,11 +486,9 @@ class RayExecutor:
         )
 
     def _report_queue(self):
-        """A Ray queue (an actor that takes no CPU) for the tasks' reports, made once."""
+        """The tasks' reports box (``_ReportBox`` as an actor that takes no CPU), made once."""
         if getattr(self, "_reports", None) is None:
-            from ray.util.queue import Queue
-
-            self._reports = Queue(maxsize=10_000, actor_options={"num_cpus": 0})
+            self._reports = self._ray.remote(num_cpus=0)(_ReportBox).remote()
         return self._reports
 
     def close(self) -> None:
@@ -492,9 +499,31 @@ class RayExecutor:
         self.close()
 
 
+class _ReportBox:
+    """Where Ray tasks leave their reports for the head (made an actor by ``RayExecutor``).
+
+    A task sends each report without waiting for a reply (Ray's ``Queue.put`` waits for one: a round
+    trip per rollout). The box is a synchronous, single-threaded actor, so Ray runs one sender's calls in
+    the order they were sent (Ray's "Actor task execution order"); the async actor behind ``Queue`` does
+    not promise that, and a live curve's points must arrive in order.
+    """
+
+    def __init__(self) -> None:
+        self._items: list[Any] = []
+
+    def put(self, item: Any) -> None:
+        self._items.append(item)
+
+    def take(self) -> list[Any]:
+        """Every report left since the last take, oldest first."""
+        items, self._items = self._items, []
+        return items
+
+
 def _ray_call(fn: Callable[[Any], Any], job: Any, tag: Any = None, reports: Any = None) -> Any:
+    """One job in a Ray worker; its reports go to the head's ``_ReportBox``, without waiting for it."""
     _init_worker()
-    connect(None if reports is None else (lambda item: reports.put_nowait(item)))
+    connect(None if reports is None else (lambda item: reports.put.remote(item)))
     return tagged(fn, job, tag)
 
 
