@@ -270,7 +270,9 @@ def train(
                     f"auc {outcome['auc']:9.1f}  ({outcome['seconds']:.0f} s)",
                     flush=True,
                 )
-            RUNS.write_text(json.dumps(runs, indent=0))
+            part = RUNS.with_suffix(".part")  # whole or not at all: a kill mid-write keeps the last record
+            part.write_text(json.dumps(runs, indent=0))
+            part.replace(RUNS)
     return load_runs()
 
 
