@@ -8,7 +8,10 @@ justified by a measurement or shown wrong by one. The protocol is fixed, not tun
 - **Cells:** n = 3, 5, 10 and 20 seeds; one run's reward across seeds drawn from ``normal``
   N(0, 1), ``lognormal`` exp(N(0, 0.5²)) (skewed) or ``bimodal`` (stall-or-solve, as cartpole
   seeds are: N(6, 1) with probability 0.3, else N(0, 1)); a stress row ``lognormal-1``
-  exp(N(0, 1)) is printed but is not part of the rule. The curriculum's reward is a draw of the
+  exp(N(0, 1)) is printed but is not part of the rule, and so is ``floor``: 80 % of seeds at the
+  reward floor exactly (an atom), the rest N(4, 1) above it, as most of a study row's vanilla seeds
+  sat at −500 (issue 33). Ties count ½ in P(C > V), as ``stats.probability_of_improvement`` counts them,
+  so its truth at effect 0 is ½ there too. The curriculum's reward is a draw of the
   same distribution plus effect · sd (effect 0, 0.5 or 1.5, sd the distribution's standard
   deviation); vanilla's is an independent draw, paired by seed index. The target is
   T = μ + 3 sd, so both means fall short of it and I is defined.
@@ -136,8 +139,31 @@ def _bimodal(solve: float = 0.3, solved: float = 6.0) -> Distribution:
     return Distribution("bimodal", mean, math.sqrt(var), sample, cdf)
 
 
-DISTRIBUTIONS = (_normal(), _lognormal(0.5, "lognormal"), _bimodal(), _lognormal(1.0, "lognormal-1", in_rule=False))
-"""The rule's three distributions, then the stress row."""
+def _floor(at_floor: float = 0.8, above: float = 4.0) -> Distribution:
+    """Most seeds at the reward floor exactly (an atom at 0), the rest well above it: N(4, 1). As the study's
+    acrobot vanilla seeds sit at −500, 9 of 10 (issue 33)."""
+    rest = 1 - at_floor
+    mean = rest * above
+    var = rest * (above**2 + 1) - mean**2
+
+    def sample(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
+        return np.where(rng.random(shape) < at_floor, 0.0, above + rng.normal(size=shape))
+
+    def cdf(x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        return at_floor * (x >= 0) + rest * ndtr(x - above)
+
+    return Distribution("floor", mean, math.sqrt(var), sample, cdf, in_rule=False)
+
+
+DISTRIBUTIONS = (
+    _normal(),
+    _lognormal(0.5, "lognormal"),
+    _bimodal(),
+    _lognormal(1.0, "lognormal-1", in_rule=False),
+    _floor(),
+)
+"""The rule's three distributions, then the stress rows."""
 
 
 @dataclass
@@ -424,23 +450,25 @@ def write_docs(result: dict, text: str, command: str, elapsed: float, path: Path
     reps, seed = result["reps"], result["seed"]
     se = math.sqrt(0.95 * 0.05 / reps)
     protocol = (
-        "Written by `python -m benchmarks.coverage_bench` (`make coverage-bench`). It measures how often each "
-        "95 % interval of `engine/method/stats.py` contains the truth, by calling the product's functions directly "
-        "(`mean_interval`, `fieller_improvement`, `logit_poi_interval`, `sign_flip_p`, `holm`), so n below "
-        "`MIN_SEEDS` is measured too. Cells: n = 3, 5, 10 and 20 seeds; one run's reward across seeds is "
-        "`normal` N(0, 1), `lognormal` exp(N(0, 0.5²)) (skewed) or `bimodal` (stall-or-solve: N(6, 1) with "
-        "probability 0.3, else N(0, 1)), and `lognormal-1` exp(N(0, 1)) is a stress row, printed but not part "
-        "of the rule. The curriculum's reward is a draw of the same distribution plus effect · sd (effect 0, "
-        "0.5, 1.5; sd the distribution's standard deviation), vanilla's an independent draw paired by seed "
-        "index, and the target T = μ + 3 sd. True values: the means, the gain effect · sd, I of the means "
-        "(μ_C − μ_V) / (T − μ_V) = effect / 3, and P(C > V) (Φ(effect / √2) for normal, ½ at effect 0, "
+        "Written by `python -m benchmarks.coverage_bench` (`make coverage-bench`). It measures how often "
+        "each 95 % interval of `engine/method/stats.py` contains the truth, by calling the product's "
+        "functions directly (`mean_interval`, `fieller_improvement`, `logit_poi_interval`, `sign_flip_p`, "
+        "`holm`), so n below `MIN_SEEDS` is measured too. Cells: n = 3, 5, 10 and 20 seeds; one run's reward "
+        "across seeds is `normal` N(0, 1), `lognormal` exp(N(0, 0.5²)) (skewed) or `bimodal` "
+        "(stall-or-solve: N(6, 1) with probability 0.3, else N(0, 1)); `lognormal-1` exp(N(0, 1)) and "
+        "`floor` (80 % of seeds exactly at the reward floor, the rest N(4, 1) above it, as the study's "
+        "acrobot vanilla seeds sat at −500) are stress rows, printed but not part of the rule. The "
+        "curriculum's reward is a draw of the same distribution plus effect · sd (effect 0, 0.5, 1.5; sd the "
+        "distribution's standard deviation), vanilla's an independent draw paired by seed index, and the "
+        "target T = μ + 3 sd. True values: the means, the gain effect · sd, I of the means (μ_C − μ_V) / (T "
+        "− μ_V) = effect / 3, and P(C > V) (Φ(effect / √2) for normal, ½ at effect 0, "
         f"otherwise a seeded Monte Carlo mean of the exact CDF over {TRUTH_DRAWS:,} draws). Each cell has "
         f"{reps:,} replications (seed {seed}, numpy `default_rng`), so a coverage of 95 % is measured to about "
         f"±{100 * se:.1f} points (one standard error). Coverage is the share of replications whose interval "
-        "contains the truth; for I only over the replications where `compare` prints an interval (mean V short "
-        "of T and Fieller's interval finite), and for P(C > V) only where its placement values vary (not every "
-        "curriculum run above, or below, every vanilla run), each with the share printed. A figure's interval is "
-        "justified from the "
+        "contains the truth; for I only over the replications where `compare` prints an interval (mean V "
+        "short of T and Fieller's interval finite), and for P(C > V) only where its placement values vary "
+        "(not every curriculum run above, or below, every vanilla run), each with the share printed. A "
+        "figure's interval is justified from the "
         f"smallest n from which every rule cell covers at least {100 * stats.MIN_COVERAGE:.0f} % "
         f"(`MIN_COVERAGE`), judged on the worst effect. The whole run took {elapsed:.0f} s on this machine."
     )
