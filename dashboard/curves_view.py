@@ -30,13 +30,17 @@ __all__ = [
     "LABEL_GAP",
     "RUN_COLORS",
     "RUN_LABELS",
+    "SECONDS_AXIS",
     "band",
     "band_tail",
+    "clock",
     "curves_figure",
     "ema",
     "eval_spread_figure",
     "grid_curves_figure",
+    "on_clock",
     "phase_lane",
+    "untimed_runs",
 ]
 
 RUN_KINDS = ("curriculum", "vanilla", "vanilla_design_cost", "domain_randomization")
