@@ -36,6 +36,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from engine.method.stats import holm
+
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
 RUNS = RESULTS / "trainer_equivalence_runs.json"
@@ -314,9 +316,14 @@ def raw_seeds(sd: float, margin: float) -> int:
     return math.ceil(POWER_FACTOR * (SD_INFLATION * sd / margin) ** 2) if sd > 0 else 0
 
 
+def bounded(n: int) -> int:
+    """A seed count within [20, 60] (over 60: run at 60, underpowered)."""
+    return min(max(n, MIN_SEEDS), MAX_SEEDS)
+
+
 def seeds_needed(sd: float, margin: float) -> int:
-    """n per trainer, bounded to [20, 60] (over 60: run at 60, underpowered)."""
-    return min(max(raw_seeds(sd, margin), MIN_SEEDS), MAX_SEEDS)
+    """n per trainer, ``bounded``."""
+    return bounded(raw_seeds(sd, margin))
 
 
 def learns(finals: Sequence[float], rand: float, target: float) -> bool:
@@ -380,7 +387,7 @@ def tuning_pass(family: str, workers: int) -> dict[str, Any]:
                 raw = raw_seeds(max(sds.values()), margin)
                 row[outcome] = {"sd": sds, "sigma": SD_INFLATION * max(sds.values()), "n_raw": raw}
             need = max(row[o]["n_raw"] for o in OUTCOMES)
-            row["n"] = min(max(need, MIN_SEEDS), MAX_SEEDS)
+            row["n"] = bounded(need)
             row["underpowered"] = need > MAX_SEEDS
             rows[kind] = row
         entry["rows"] = rows
@@ -442,12 +449,6 @@ def summarise(family: str, entry: dict[str, Any], runs: dict) -> list[dict[str, 
         row["p_holm_family"] = p
         row["holds"] = p < ALPHA
     return rows
-
-
-def holm(p: Sequence[float]) -> list[float]:
-    from engine.method.stats import holm as _holm
-
-    return _holm(list(p))
 
 
 def verdict(rows: Sequence[dict[str, Any]]) -> str:

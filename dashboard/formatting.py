@@ -132,7 +132,7 @@ def format_duration(seconds: float | None) -> str:
     """``45 s``, ``12 min``, ``3.5 h``, ``148 days``, ``9 years`` (as the engine's estimates write them); an em
     dash when unknown."""
     if seconds is None or not math.isfinite(seconds):
-        return "—"
+        return MISSING
     from engine.running.estimates import duration_text
 
     return duration_text(seconds)

@@ -81,6 +81,22 @@ def test_run_rate_counts_only_what_this_run_trained(tmp_path):
         assert "2 grid trainings" in rate.source
 
 
+def store_pendulum_training(store: Store, spec: ExperimentSpec) -> None:
+    """One stored training of ``spec`` on g 10, m 1: 40,000 steps in 1 s."""
+    c = {"g": 10.0, "m": 1.0}
+    store.put_training(
+        training_key(spec, c, 0),
+        environment="pendulum",
+        combination=c,
+        algorithm="PPO",
+        seed=0,
+        timesteps=40_000,
+        curve=[[200, -1000.0]],
+        seconds=1.0,
+        model=b"m",
+    )
+
+
 def test_runs_without_a_stored_run_go_at_the_grids_pace_only_where_one_trainer_trains_both(tmp_path):
     """A batched grid's pace is not an SB3 run's: runs go at the labelled rough default until one is stored."""
     batched = ExperimentSpec.parse(TINY_SPEC)  # the default: a batched grid, SB3 runs
@@ -89,18 +105,7 @@ def test_runs_without_a_stored_run_go_at_the_grids_pace_only_where_one_trainer_t
     with Store(tmp_path) as store:
         empty, _, _ = machine_estimate(store, batched)
         assert empty.rough == ("grid", "evaluate", "curriculum", "vanilla"), "nothing measured: every stage rough"
-        c = {"g": 10.0, "m": 1.0}
-        store.put_training(
-            training_key(batched, c, 0),
-            environment="pendulum",
-            combination=c,
-            algorithm="PPO",
-            seed=0,
-            timesteps=40_000,
-            curve=[[200, -1000.0]],
-            seconds=1.0,
-            model=b"m",
-        )  # fmt: skip: 40,000 steps/s, a batched grid's pace
+        store_pendulum_training(store, batched)  # 40,000 steps/s, a batched grid's pace
         cost, grid, runs = machine_estimate(store, batched)
         assert grid.steps_per_second == pytest.approx(40_000.0)
         assert runs is not None and runs.steps_per_second == ROUGH_STEPS_PER_SECOND and not runs.measured
@@ -130,18 +135,7 @@ def test_a_timed_probe_prices_what_no_stored_training_measures_and_stored_traini
         assert cost.seconds["vanilla"] == pytest.approx(cost.steps["vanilla"] / 2_000.0 / cost.workers)
         assert store.probe("pendulum", "PPO", "batched") == (15_000.0, 2.0)
         assert store.probe("cartpole", "PPO", "sb3") is None
-        c = {"g": 10.0, "m": 1.0}
-        store.put_training(
-            training_key(spec, c, 0),
-            environment="pendulum",
-            combination=c,
-            algorithm="PPO",
-            seed=0,
-            timesteps=40_000,
-            curve=[[200, -1000.0]],
-            seconds=1.0,
-            model=b"m",
-        )  # fmt: skip
+        store_pendulum_training(store, spec)
         _, grid, _ = machine_estimate(store, spec)
         assert grid.steps_per_second == 40_000.0 and "stored" in grid.source
         for steps, seconds in ((0, 1.0), (10, 0.0), (10, float("inf")), (10, float("nan"))):

@@ -64,21 +64,8 @@ def ensure_worker(store_root: str | Path, *, idle_exit: float = 120.0) -> bool:
         if not _try_lock(fd, attempts=3):
             return False
         os.ftruncate(fd, 0)  # a previous holder's pid must not pass for the new worker's while it starts
-        env = {**os.environ, "PYTHONPATH": _pythonpath(), LOCK_FD_ENV: str(fd)}
-        command = [sys.executable, "-m", "engine", "worker", "--store", str(root), "--idle-exit", str(idle_exit)]
-        with open(root / LOG_NAME, "ab") as log:
-            log.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} starting worker: {' '.join(command)}\n".encode())
-            log.flush()
-            proc = subprocess.Popen(
-                command,
-                cwd=PROJECT_ROOT,
-                env=env,
-                stdin=subprocess.DEVNULL,
-                stdout=log,
-                stderr=subprocess.STDOUT,
-                start_new_session=True,
-                pass_fds=(fd,),
-            )
+        command = ["worker", "--store", str(root), "--idle-exit", str(idle_exit)]
+        proc = _start_detached(root, "worker", command, {LOCK_FD_ENV: str(fd)}, pass_fds=(fd,))
         # reap it when it exits (idle, or done), so no <defunct> child is left under a long-lived dashboard
         threading.Thread(target=proc.wait, name=f"reap worker {proc.pid}", daemon=True).start()
         return True
@@ -98,20 +85,28 @@ def start_probe(store_root: str | Path, spec_yaml: str, workers: int) -> subproc
     root.mkdir(parents=True, exist_ok=True)
     path = root / f"probe-{hashlib.sha256(spec_yaml.encode()).hexdigest()[:16]}.yaml"
     path.write_text(spec_yaml)
-    command = [sys.executable, "-m", "engine", "probe", str(path), "--store", str(root), "--workers", str(workers)]
+    return _start_detached(root, "probe", ["probe", str(path), "--store", str(root), "--workers", str(workers)])
+
+
+def _start_detached(
+    root: Path, what: str, args: list[str], env: dict[str, str] | None = None, pass_fds: tuple[int, ...] = ()
+) -> subprocess.Popen:
+    """``python -m engine ARGS`` in its own session, from the project, its output appended to ``ROOT/worker.log``
+    after a line saying what started."""
+    command = [sys.executable, "-m", "engine", *args]
     with open(root / LOG_NAME, "ab") as log:
-        log.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} starting probe: {' '.join(command)}\n".encode())
+        log.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} starting {what}: {' '.join(command)}\n".encode())
         log.flush()
-        proc = subprocess.Popen(
+        return subprocess.Popen(
             command,
             cwd=PROJECT_ROOT,
-            env={**os.environ, "PYTHONPATH": _pythonpath()},
+            env={**os.environ, "PYTHONPATH": _pythonpath(), **(env or {})},
             stdin=subprocess.DEVNULL,
             stdout=log,
             stderr=subprocess.STDOUT,
             start_new_session=True,
+            pass_fds=pass_fds,
         )
-    return proc
 
 
 def acquire_worker_lock(store_root: str | Path) -> int | None:
