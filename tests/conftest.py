@@ -12,6 +12,11 @@ import yaml
 
 ROOT = Path(__file__).resolve().parent.parent
 
+# One torch thread per process, as the engine's workers run: the suite runs two test processes on two
+# cores, and torch's default (a thread per core, each spinning while it waits) makes them fight for the
+# cores. Set before anything imports torch; the processes a test starts inherit it.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
 # The tests' third-party package is installed only where a test puts it on a path; collecting it
 # (doctests) would put it on this process's path and publish its family to every test.
 collect_ignore = ["fixtures/testpkg"]
@@ -51,6 +56,11 @@ TINY_SPEC = {
     "seeds": [0, 1],
 }
 
+
+ONE_SEED_SPEC = {**TINY_SPEC, "name": "tiny pendulum, one seed", "seeds": [0]}
+"""``TINY_SPEC`` on seed 0 alone, for the tests of how heads, leases and resumes share work, which need
+every kind of job but not a second seed: about half the training (a seed's design cost counts every
+seed's grid, so its vanilla run at t + design cost shrinks too)."""
 
 PINNED_SPEC = {**TINY_SPEC, "evaluation": {"episodes": 2, "seed": 100}}
 """``TINY_SPEC`` as it was when the hashes that stored experiments resume by were pinned (its design then

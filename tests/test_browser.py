@@ -61,6 +61,9 @@ def test_set_up_launch_watch_and_inspect_an_experiment(dashboard, page, tmp_path
     expect(page.get_by_role("heading", name="Setup")).to_be_visible(timeout=30_000)
     page.locator("input[type=file]").set_input_files(str(spec_file))
     expect(page.get_by_text("Loaded tiny.yaml into the form.")).to_be_visible(timeout=30_000)
+    # The note is drawn before the fields below it: typing while they are still arriving sends the
+    # fields' old values back with the name (seen under load: the grid's 8,192 steps, not the file's 512).
+    wait_until_idle(page)
     name = page.get_by_label("Name", exact=True)
     name.fill("browser e2e")
     name.press("Enter")

@@ -21,7 +21,7 @@ from streamlit.testing.v1 import AppTest
 
 from engine.running import executors, lifecycle
 from engine.store import Store
-from tests.conftest import ROOT, TINY_SPEC, run_cli, write_spec
+from tests.conftest import ONE_SEED_SPEC, ROOT, TINY_SPEC, run_cli, write_spec
 from tests.fixtures.server import streamlit_server
 
 ENGINE = [sys.executable, "-m", "engine"]
@@ -172,7 +172,7 @@ def test_the_dashboard_listens_on_loopback_only_by_default(tmp_path):
 
 
 def test_two_heads_on_one_spec_run_it_once(tmp_path):
-    path, store = write_spec(tmp_path, TINY_SPEC), tmp_path / "store"
+    path, store = write_spec(tmp_path, ONE_SEED_SPEC), tmp_path / "store"
     command = [sys.executable, "-m", "engine", "run", str(path), "--store", str(store), "--workers", "1"]
     procs = [subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)]
     procs.append(subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
@@ -187,9 +187,9 @@ def test_two_heads_on_one_spec_run_it_once(tmp_path):
 
 
 def test_two_heads_on_overlapping_specs_train_each_training_exactly_once(tmp_path):
-    wider = {**TINY_SPEC, "name": "wider", "parameters": {"g": [10.0, 14.0, 18.0], "m": [1.0, 1.4]}}
+    wider = {**ONE_SEED_SPEC, "name": "wider", "parameters": {"g": [10.0, 14.0, 18.0], "m": [1.0, 1.4]}}
     store = tmp_path / "store"
-    results = race(tmp_path, [TINY_SPEC, wider], store)
+    results = race(tmp_path, [ONE_SEED_SPEC, wider], store)
     assert [code for code, _ in results] == [0, 0], results
     with Store(store) as s:
         states = {
@@ -197,10 +197,10 @@ def test_two_heads_on_overlapping_specs_train_each_training_exactly_once(tmp_pat
             for e in s.experiments()
         }
         trainings = s._db.execute("SELECT COUNT(*) FROM trainings").fetchone()[0]
-    assert trainings == 12, "2 seeds × (4 shared + 2 more) distinct trainings"
+    assert trainings == 6, "4 shared + 2 more distinct trainings (one seed)"
     trained = [{k for k, state in by_task.items() if state == "done"} for by_task in states.values()]
     assert not trained[0] & trained[1], "a training was trained by both heads"
-    assert len(trained[0] | trained[1]) == 12, "every training was trained by one of them"
+    assert len(trained[0] | trained[1]) == 6, "every training was trained by one of them"
     assert all(state in ("done", "reused") for by_task in states.values() for state in by_task.values())
 
 
@@ -252,21 +252,21 @@ def test_two_heads_resuming_one_interrupted_experiment_write_each_row_once(tmp_p
     from engine.spec import ExperimentSpec
 
     store = tmp_path / "store"
-    spec = ExperimentSpec.from_file(write_spec(tmp_path, TINY_SPEC, "race0.yaml"))
+    spec = ExperimentSpec.from_file(write_spec(tmp_path, ONE_SEED_SPEC, "race0.yaml"))
     dead = subprocess.Popen(["true"])
     dead.wait()  # a pid that ran and is gone: the experiment's head was killed
     with Store(store) as s:
         s.create_experiment(spec.to_dict(), spec.spec_hash, status="running")
         s.set_worker(1, dead.pid)
     count_writes(store)
-    results = race(tmp_path, [TINY_SPEC, TINY_SPEC], store)
+    results = race(tmp_path, [ONE_SEED_SPEC, ONE_SEED_SPEC], store)
     assert sorted(code for code, _ in results) == [0, 2], results
     refused = next(err for code, err in results if code == 2)
     assert "experiment 1 is being run by process" in refused and "Traceback" not in refused
     written, _ = writes(store)
     assert sorted(w for w in written if w.startswith("runs/")) == sorted(
         f"runs/1/{seed}/{kind}"
-        for seed in (0, 1)
+        for seed in ONE_SEED_SPEC["seeds"]
         for kind in ("curriculum", "vanilla", "vanilla_design_cost", "domain_randomization")
     ), "each run row exactly once"
     assert len(written) == len(set(written)), "a row was written twice"
@@ -279,15 +279,15 @@ def test_two_specs_that_share_their_vanilla_runs_train_each_once(tmp_path):
     store = tmp_path / "store"
     Store(store).close()
     count_writes(store)
-    results = race(tmp_path, [TINY_SPEC, {**TINY_SPEC, "name": "the same, renamed"}], store)
+    results = race(tmp_path, [ONE_SEED_SPEC, {**ONE_SEED_SPEC, "name": "the same, renamed"}], store)
     assert [code for code, _ in results] == [0, 0], results
     written, trained = writes(store)
-    assert len(trained) == 6, "2 seeds × (vanilla at t, at t + design cost, randomized): both experiments need them"
+    assert len(trained) == 3, "vanilla at t, at t + design cost, randomized: both experiments need them"
     assert all(len(times) == 1 for times in trained.values()), f"a vanilla key was trained twice: {trained}"
     runs = [w for w in written if w.startswith("runs/")]
-    assert len(runs) == len(set(runs)) == 16, "each experiment's 8 run rows, once each"
+    assert len(runs) == len(set(runs)) == 8, "each experiment's 4 run rows, once each"
     trainings = [w for w in written if w.startswith("trainings/")]
-    assert len(trainings) == len(set(trainings)) == 8, "2 seeds × 4 grid trainings, each trained once"
+    assert len(trainings) == len(set(trainings)) == 4, "4 grid trainings, each trained once"
 
 
 def test_a_dashboard_launch_of_a_spec_a_cli_head_runs_attaches_to_it(tmp_path, monkeypatch):
@@ -299,7 +299,7 @@ def test_a_dashboard_launch_of_a_spec_a_cli_head_runs_attaches_to_it(tmp_path, m
     store = tmp_path / "store"
     Store(store).close()
     count_writes(store)
-    path = write_spec(tmp_path, TINY_SPEC, "race0.yaml")
+    path = write_spec(tmp_path, ONE_SEED_SPEC, "race0.yaml")
     head = subprocess.Popen(
         [*ENGINE, "run", str(path), "--store", str(store), "--workers", "1"],
         cwd=ROOT,
@@ -319,7 +319,7 @@ def test_a_dashboard_launch_of_a_spec_a_cli_head_runs_attaches_to_it(tmp_path, m
     worker = run_cli("worker", "--once", "--store", str(store))
     assert "started" not in worker.stderr, worker.stderr
     written, _ = writes(store)
-    assert len(written) == len(set(written)) == 8 + 8, "grid trainings and run rows, each once"
+    assert len(written) == len(set(written)) == 4 + 4, "grid trainings and run rows, each once"
 
 
 def test_a_launch_requeues_a_stopped_experiment_of_its_spec_and_a_claim_skips_a_live_head(tmp_path):
@@ -388,7 +388,7 @@ def test_steps_move_while_a_job_trains_and_a_pause_is_not_working_time(tmp_path)
     from dashboard.progress import stage_rows
     from engine.store import worked_seconds
 
-    path, store = write_spec(tmp_path, TINY_SPEC), tmp_path / "store"
+    path, store = write_spec(tmp_path, ONE_SEED_SPEC), tmp_path / "store"
     proc = subprocess.Popen(
         [*ENGINE, "run", str(path), "--store", str(store), "--workers", "1"],
         cwd=ROOT,
@@ -440,7 +440,7 @@ def test_a_head_paused_past_its_lease_writes_nothing_that_another_head_took_over
     goes on. Every training is written once (a trigger counts the writes of every process)."""
     store = tmp_path / "store"
     env = {**os.environ, "CURRIGRAPH_LEASE_SECONDS": "10"}
-    first = {**SLOW, "grid": {"timesteps": 8192, "last_episodes": 2}}
+    first = {**SLOW, "grid": {"timesteps": 8192, "last_episodes": 2}, "seeds": [0]}
     second = {**first, "name": "wider", "parameters": {"g": [10.0, 12.0, 14.0], "m": [1.0, 1.4, 1.8]}}
     with Store(store):
         pass
@@ -473,7 +473,7 @@ def test_a_head_paused_past_its_lease_writes_nothing_that_another_head_took_over
         until(lambda: "running" in grid_states(1))
         paused.send_signal(signal.SIGSTOP)  # the head only: its pool trains on, and its results wait for it
         other = head(second, "second.yaml")
-        until(lambda: len(writes(store)[0]) >= 18)  # the second head trained and stored all 18 trainings
+        until(lambda: len(writes(store)[0]) >= 9)  # the second head trained and stored all 9 trainings
         with Store(store) as s:
             s.request_cancel(2)
         other.communicate(timeout=120)
@@ -489,6 +489,6 @@ def test_a_head_paused_past_its_lease_writes_nothing_that_another_head_took_over
                 proc.kill()
     rows, _ = writes(store)
     trainings = [r for r in rows if r.startswith("trainings/")]
-    assert len(trainings) == 18 and len(set(trainings)) == 18, "each training written once, by one head"
+    assert len(trainings) == 9 and len(set(trainings)) == 9, "each training written once, by one head"
     assert "another process took its lease over while this one was paused; this result is dropped" in err, err
     assert set(grid_states(1)) == {"reused"}, "the first head stored none of its grid: the second head's is used"
