@@ -122,13 +122,29 @@ def cmd_run(args: argparse.Namespace) -> int:
         executor.close()
 
 
+def _finished_already(store_dir, spec_hash: str) -> bool:
+    """Whether the store holds this spec's newest experiment, done. Its check ran before its first run,
+    and a rerun trains nothing (a damaged row is recomputed by the run's own jobs, which fail with a
+    line of their own), so the check is skipped: a local pool then starts only if a job needs it, and a
+    rerun answers in about a second instead of the pool's five of loading torch."""
+    from engine.store.database import Store
+
+    try:
+        with Store(store_dir, create=False) as store:
+            found = store.find_experiment(spec_hash)
+            return found is not None and store.experiment(found)["status"] == "done"
+    except (StoreError, sqlite3.Error):
+        return False  # no store yet, or one the run itself will report on
+
+
 def _run(args: argparse.Namespace, spec, executor) -> int:
     """``cmd_run`` on its executor: the check, then the stored experiment's run."""
     from engine.running.executors import Cancelled
     from engine.running.pipeline import preflight, run_experiment
     from engine.store.database import Store
 
-    preflight(spec, executor)
+    if not _finished_already(args.store, spec.spec_hash):
+        preflight(spec, executor)
     store = Store(args.store)
     experiment_id, created, was = lifecycle.start_run(store, spec.to_dict(), spec.spec_hash, os.getpid())
     args.started_experiment = experiment_id  # from here an interrupt leaves a cancelled experiment to resume

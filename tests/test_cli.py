@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import signal
 import sqlite3
 import subprocess
@@ -146,10 +147,16 @@ def test_rerunning_a_finished_spec_trains_nothing(finished_store, tmp_path):
     store = tmp_path / "copy"
     shutil.copytree(finished_store, store)
     before = sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall()
-    out = run_cli("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(store))
-    assert "resuming" in out.stdout
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    command = [sys.executable, "-X", "importtime", "-m", "engine", "run", str(write_spec(tmp_path, TINY_SPEC))]
+    out = subprocess.run([*command, "--store", str(store)], capture_output=True, text=True, env=env, cwd=ROOT)
+    assert out.returncode == 0 and "resuming" in out.stdout, out.stderr[-2000:]
     after = sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall()
     assert sorted(before) == sorted(after)
+    # nothing to train, so no pool process starts: neither the head nor any child (their stderr is the
+    # head's, and -X importtime is passed on to them) loads torch for the start-up check
+    loaded = {line.rsplit("|", 1)[-1].strip() for line in out.stderr.splitlines() if line.startswith("import time:")}
+    assert "engine.cli" in loaded and "torch" not in loaded
 
 
 def test_a_resumed_experiment_scores_old_runs_again_on_held_out_episodes_and_retrains_a_short_vanilla(
