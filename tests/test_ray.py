@@ -29,6 +29,16 @@ from tests.fixtures.server import free_port
 pytestmark = pytest.mark.xdist_group("ray")  # one Ray test at a time, even with pytest -n
 
 
+@pytest.fixture(scope="module")
+def local_ray():
+    """One local Ray for this module's in-process tests, started as ``RayExecutor`` starts one (its workers'
+    niceness, one torch thread each). Each test's own ``RayExecutor`` joins it: its workers, torch loaded,
+    serve every test, where a Ray per test started one and loaded torch in its workers each time."""
+    owner = RayExecutor(workers=2)
+    yield
+    owner.close()
+
+
 def strip(entry: dict) -> dict:
     """A seed's results without wall-clock figures."""
     out = {}
@@ -37,7 +47,7 @@ def strip(entry: dict) -> dict:
     return out
 
 
-def test_a_killed_ray_worker_has_its_job_retried_and_nothing_is_lost_or_doubled(tmp_path):
+def test_a_killed_ray_worker_has_its_job_retried_and_nothing_is_lost_or_doubled(local_ray, tmp_path):
     spec = ExperimentSpec.parse({**TINY_SPEC, "grid": {"timesteps": 2048, "last_episodes": 2}, "seeds": [0]})
     killed: list[int] = []
     stop = threading.Event()
@@ -75,7 +85,7 @@ def test_a_killed_ray_worker_has_its_job_retried_and_nothing_is_lost_or_doubled(
     assert report["seeds"][0]["curriculum"]["timesteps"] > 0
 
 
-def test_a_ray_tasks_reports_reach_the_head_with_its_index():
+def test_a_ray_tasks_reports_reach_the_head_with_its_index(local_ray):
     """``report`` inside a Ray task arrives through a Ray queue as on_report(index, payload)."""
     from tests.test_executors import reporting
 
@@ -92,7 +102,7 @@ def test_a_ray_tasks_reports_reach_the_head_with_its_index():
         assert [p["k"] for j, p in seen if j == i] == [0, 1, 2]
 
 
-def test_a_local_rays_workers_train_at_the_heads_priority_not_nice_15():
+def test_a_local_rays_workers_train_at_the_heads_priority_not_nice_15(local_ray):
     """Ray's default nice 15 starved its workers 16-fold on a busy machine (README, cluster section)."""
     executor = RayExecutor(workers=2)
     try:
