@@ -22,7 +22,7 @@ from playwright.sync_api import expect
 
 from engine.running.launcher import worker_pid
 from engine.store import Store
-from tests.conftest import ROOT, TINY_SPEC
+from tests.conftest import ONE_SEED_SPEC, ROOT, TINY_SPEC
 from tests.fixtures.browser import SHOTS, wait_until_idle
 from tests.fixtures.server import streamlit_server
 from tests.fixtures.synthetic import add_synthetic_experiment
@@ -229,7 +229,7 @@ def test_the_runs_page_shows_a_live_curve_that_grows_while_a_run_trains(page, tm
     """An ``engine run`` trains; the Runs page, never reloaded, shows its jobs' episodes growing."""
     import re
 
-    spec = {**TINY_SPEC, "curriculum": {"phase_timesteps": 2048}}  # runs of 6k-17k steps: seconds each
+    spec = {**ONE_SEED_SPEC, "curriculum": {"phase_timesteps": 2048}}  # runs of 6k-17k steps: seconds each
     (tmp_path / "spec.yaml").write_text(yaml.safe_dump(spec))
     store = tmp_path / "store"
     with streamlit_server(ROOT / "app.py", store, env={"CURRIGRAPH_NO_WORKER": "1"}) as url:
@@ -271,7 +271,7 @@ def test_the_runs_page_shows_a_live_curve_that_grows_while_a_run_trains(page, tm
             assert run.wait(timeout=300) == 0, run.stderr.read()
             # the page, still never reloaded, notices the end: its picker says done, and no job trains
             picker = page.get_by_test_id("stSelectbox").first.locator("input")
-            expect(picker).to_have_value("#1 tiny pendulum [done]", timeout=30_000)
+            expect(picker).to_have_value(f"#1 {spec['name']} [done]", timeout=30_000)
             expect(live).to_have_count(0, timeout=30_000)
         finally:
             if run.poll() is None:
