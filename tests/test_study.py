@@ -56,7 +56,14 @@ TINY_STUDY = {
             "environment": "acrobot",
             "parameters": {"torque_multiplier": [1.0, 0.6]},
             "t": 4096,
-            "spec": {"n_envs": 2, "hyperparameters": TINY_HP},
+            # each seed orders from its own grid, as the thesis study does: its design cost is its own grid
+            # and evaluations, so its vanilla at t + design cost trains a third of what the shared ordering's would
+            "spec": {
+                "n_envs": 2,
+                "hyperparameters": TINY_HP,
+                "ordering": "per-seed",
+                "target": {"torque_multiplier": 0.6},
+            },
         },
     },
 }
