@@ -406,10 +406,11 @@ def test_a_new_spec_reuses_the_trainings_it_shares_with_an_old_one(finished_stor
     store = tmp_path / "copy"
     shutil.copytree(finished_store, store)
     before = dict(sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall())
-    wider = {**TINY_SPEC, "name": "one more g", "parameters": {"g": [10.0, 14.0, 18.0], "m": [1.0, 1.4]}}
+    # one of the old experiment's two seeds: what is shared is still reused, at half the training
+    wider = {**TINY_SPEC, "name": "one more g", "parameters": {"g": [10.0, 14.0, 18.0], "m": [1.0, 1.4]}, "seeds": [0]}
     run_cli("run", str(write_spec(tmp_path, wider)), "--store", str(store))
     after = dict(sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall())
-    assert len(after) == len(before) + 2 * 2  # only g = 18 with both masses, for both seeds
+    assert len(after) == len(before) + 2  # only g = 18 with both masses, for seed 0
     assert all(after[k] == t for k, t in before.items())
     report = show(store, 2)
     assert report["status"] == "done"
@@ -419,12 +420,12 @@ def test_a_new_spec_reuses_the_trainings_it_shares_with_an_old_one(finished_stor
             ExperimentSpec.parse(wider), 1000.0, reused=estimates.stored_work(s, ExperimentSpec.parse(wider))
         )
     assert all(state == "reused" for (_, g), state in states.items() if g != 18.0), "trained by experiment 1"
-    assert states[(0, 18.0)] == states[(1, 18.0)] == "done"
-    assert (estimate.reused_trainings, estimate.trainings) == (12, 12), "all stored now: nothing left to train"
+    assert states[(0, 18.0)] == "done" and {seed for seed, _ in states} == {0}
+    assert (estimate.reused_trainings, estimate.trainings) == (6, 6), "all stored now: nothing left to train"
     assert estimate.steps["grid"] == 0
     steps = {r["stage"]: r["steps_done"] for r in report["progress"]}
-    # every stage counts its env steps: grid 12 × 512; 2 seeds × 36 pairs (6 × 6 with scope all) × EPISODES × 200
-    assert steps["grid"] == 12 * 512 and steps["evaluate"] == 2 * 36 * EPISODES * 200
+    # every stage counts its env steps: grid 6 × 512; 1 seed × 36 pairs (6 × 6 with scope all) × EPISODES × 200
+    assert steps["grid"] == 6 * 512 and steps["evaluate"] == 36 * EPISODES * 200
     kinds = ("curriculum", "vanilla", "vanilla_design_cost", "domain_randomization")
     runs = [e[kind]["timesteps"] for e in report["seeds"] for kind in kinds]
     assert steps["curriculum"] + steps["vanilla"] == sum(runs), "the vanilla stage trains the baseline too"
