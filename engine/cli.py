@@ -247,7 +247,8 @@ def cmd_study(args: argparse.Namespace) -> int:
         from engine.running.pipeline import preflight
 
         for p in todo:
-            preflight(p.spec)
+            if not _finished_already(args.store, p.spec.spec_hash):
+                preflight(p.spec)
     store = Store(args.store, create=not args.report_only)
     out = args.out or args.study.with_suffix(".report.md")
     rc = 0

@@ -6,6 +6,7 @@ import html
 import itertools
 import json
 import math
+import os
 import re
 import signal
 import sqlite3
@@ -152,6 +153,24 @@ def test_policies_at_one_budget_share_their_vanilla_runs(finished_study):
         assert warm[(seed, "vanilla_design_cost")]["timesteps"] < fixed[(seed, "vanilla_design_cost")]["timesteps"]
     # The curriculum runs differ: the warm one began from the grid model, whose steps count in t.
     assert warm[(0, "curriculum")]["curve"] != fixed[(0, "curriculum")]["curve"]
+
+
+@ON_FINISHED_STUDY
+def test_a_finished_study_run_again_trains_and_checks_nothing_and_loads_no_torch(finished_study, tmp_path):
+    """Every part is done: the start-up checks are skipped with the training, so neither the head nor any
+    process it starts (-X importtime is passed on to them, their stderr is its) loads torch."""
+    folder, store = finished_study
+    before = sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall()
+    command = [sys.executable, "-X", "importtime", "-m", "engine", "study", str(folder / "study.yaml")]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = subprocess.run(
+        [*command, "--store", str(store), "--out", str(tmp_path / "again.md")],
+        capture_output=True, text=True, env=env, cwd=ROOT, timeout=300,
+    )  # fmt: skip
+    assert out.returncode == 0 and "2 of 2 environments done" in out.stdout, out.stderr[-2000:]
+    assert sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall() == before
+    loaded = {line.rsplit("|", 1)[-1].strip() for line in out.stderr.splitlines() if line.startswith("import time:")}
+    assert "engine.cli" in loaded and "torch" not in loaded
 
 
 @ON_FINISHED_STUDY
