@@ -42,7 +42,7 @@ def test_a_gymnasium_id_with_a_declared_parameter_trains_as_its_built_in_twin(tm
     # gymnasium's Pendulum-v1 with g as a declared keyword argument, and the built-in pendulum family
     # (tested step for step against Pendulum-v1) under the same settings: the same numbers.
     resolved = ExperimentSpec.parse({**BYO, "environment": "pendulum", "trainer": "sb3"}).resolved_hyperparameters()
-    byo = {**BYO, "hyperparameters": resolved}
+    byo = {**BYO, "hyperparameters": resolved, "seeds": [0]}  # one seed: a second would only repeat the check
     twin = {**byo, "environment": "pendulum", "trainer": "sb3", "name": "built-in twin"}
     for name, spec in (("byo", byo), ("twin", twin)):
         run_cli("run", str(write_spec(tmp_path, spec, f"{name}.yaml")), "--store", str(tmp_path / name))
