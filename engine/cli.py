@@ -133,7 +133,7 @@ def _finished_already(store_dir, spec_hash: str) -> bool:
         with Store(store_dir, create=False) as store:
             found = store.find_experiment(spec_hash)
             return found is not None and store.experiment(found)["status"] == "done"
-    except (StoreError, sqlite3.Error):
+    except (StoreError, sqlite3.Error, OSError):
         return False  # no store yet, or one the run itself will report on
 
 
