@@ -70,17 +70,34 @@ EPISODES = TINY_SPEC["evaluation"]["episodes"]
 """The design's evaluation episodes per (model, combination) in ``TINY_SPEC``: one Pendulum episode is 200 steps."""
 
 
-def run_cli(*args: str, store: Path | None = None, check: bool = True, timeout: float = 300):
-    """Run ``python -m engine ARGS`` in a fresh process, as a user would."""
+def run_cli(
+    *args: str, store: Path | None = None, check: bool = True, timeout: float = 300, python: tuple[str, ...] = ()
+):
+    """Run ``python [PYTHON] -m engine ARGS`` in a fresh process, as a user would."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     if store is not None:
         env["CURRIGRAPH_STORE"] = str(store)
     proc = subprocess.run(
-        [sys.executable, "-m", "engine", *args], capture_output=True, text=True, env=env, cwd=ROOT, timeout=timeout
+        [sys.executable, *python, "-m", "engine", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=ROOT,
+        timeout=timeout,
     )
     if check and proc.returncode != 0:
         raise AssertionError(f"engine {' '.join(args)} exited {proc.returncode}:\n{proc.stdout}\n{proc.stderr}")
     return proc
+
+
+IMPORT_TIME = ("-X", "importtime")
+"""``run_cli(..., python=IMPORT_TIME)``: the process and every Python process it starts (the flag is passed on,
+and their stderr is its) list each module they import on stderr; read them with ``imported_modules``."""
+
+
+def imported_modules(stderr: str) -> set[str]:
+    """The modules that ``-X importtime`` lines in ``stderr`` name."""
+    return {line.rsplit("|", 1)[-1].strip() for line in stderr.splitlines() if line.startswith("import time:")}
 
 
 def without_clock(value):

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import signal
 import sqlite3
 import subprocess
@@ -20,7 +19,16 @@ from engine.running import estimates
 from engine.spec import ExperimentSpec
 from engine.spec.keys import grid_keys
 from engine.store import Store
-from tests.conftest import EPISODES, ROOT, TINY_SPEC, run_cli, without_clock, write_spec
+from tests.conftest import (
+    EPISODES,
+    IMPORT_TIME,
+    ROOT,
+    TINY_SPEC,
+    imported_modules,
+    run_cli,
+    without_clock,
+    write_spec,
+)
 
 
 def show(store, experiment_id=1) -> dict:
@@ -147,15 +155,12 @@ def test_rerunning_a_finished_spec_trains_nothing(finished_store, tmp_path):
     store = tmp_path / "copy"
     shutil.copytree(finished_store, store)
     before = sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall()
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    command = [sys.executable, "-X", "importtime", "-m", "engine", "run", str(write_spec(tmp_path, TINY_SPEC))]
-    out = subprocess.run([*command, "--store", str(store)], capture_output=True, text=True, env=env, cwd=ROOT)
-    assert out.returncode == 0 and "resuming" in out.stdout, out.stderr[-2000:]
+    out = run_cli("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(store), python=IMPORT_TIME)
+    assert "resuming" in out.stdout
     after = sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall()
     assert sorted(before) == sorted(after)
-    # nothing to train, so no pool process starts: neither the head nor any child (their stderr is the
-    # head's, and -X importtime is passed on to them) loads torch for the start-up check
-    loaded = {line.rsplit("|", 1)[-1].strip() for line in out.stderr.splitlines() if line.startswith("import time:")}
+    # nothing to train, so no pool process starts: neither the head nor any child loads torch for the start-up check
+    loaded = imported_modules(out.stderr)
     assert "engine.cli" in loaded and "torch" not in loaded
 
 

@@ -6,7 +6,6 @@ import html
 import itertools
 import json
 import math
-import os
 import re
 import signal
 import sqlite3
@@ -28,7 +27,7 @@ from engine.running import study as studies
 from engine.spec.keys import grid_keys
 from engine.store import Store
 from engine.training.metrics import CLOCK_TAGS
-from tests.conftest import ROOT, run_cli
+from tests.conftest import IMPORT_TIME, ROOT, imported_modules, run_cli
 from tests.test_dashboard_views import figure, traces
 
 TINY_HP = {"n_steps": 128, "batch_size": 64, "n_epochs": 1, "policy_kwargs": {"net_arch": [16]}}
@@ -57,8 +56,8 @@ TINY_STUDY = {
             "environment": "acrobot",
             "parameters": {"torque_multiplier": [1.0, 0.6]},
             "t": 4096,
-            # each seed orders from its own grid, as the thesis study does: its design cost is its own grid
-            # and evaluations, so its vanilla at t + design cost trains a third of what the shared ordering's would
+            # each seed orders from its own grid, as the thesis study does: its design cost counts its own grid
+            # and evaluations, not all three seeds' grids, so its vanilla at t + design cost trains less
             "spec": {
                 "n_envs": 2,
                 "hyperparameters": TINY_HP,
@@ -158,18 +157,14 @@ def test_policies_at_one_budget_share_their_vanilla_runs(finished_study):
 @ON_FINISHED_STUDY
 def test_a_finished_study_run_again_trains_and_checks_nothing_and_loads_no_torch(finished_study, tmp_path):
     """Every part is done: the start-up checks are skipped with the training, so neither the head nor any
-    process it starts (-X importtime is passed on to them, their stderr is its) loads torch."""
+    process it starts loads torch."""
     folder, store = finished_study
     before = sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall()
-    command = [sys.executable, "-X", "importtime", "-m", "engine", "study", str(folder / "study.yaml")]
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    out = subprocess.run(
-        [*command, "--store", str(store), "--out", str(tmp_path / "again.md")],
-        capture_output=True, text=True, env=env, cwd=ROOT, timeout=300,
-    )  # fmt: skip
-    assert out.returncode == 0 and "2 of 2 environments done" in out.stdout, out.stderr[-2000:]
+    args = ("study", str(folder / "study.yaml"), "--store", str(store), "--out", str(tmp_path / "again.md"))
+    out = run_cli(*args, python=IMPORT_TIME)
+    assert "2 of 2 environments done" in out.stdout
     assert sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall() == before
-    loaded = {line.rsplit("|", 1)[-1].strip() for line in out.stderr.splitlines() if line.startswith("import time:")}
+    loaded = imported_modules(out.stderr)
     assert "engine.cli" in loaded and "torch" not in loaded
 
 
