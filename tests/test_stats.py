@@ -216,3 +216,127 @@ def test_a_gain_against_domain_randomization_is_written_c_minus_dr_not_c_minus_v
     lines = headlines({"target_reward": -200.0, "vs_vanilla": c, "vs_domain_randomization": c})
     assert "C − V = " in lines[0], lines[0]
     assert "C − DR = " in lines[1] and "C − V" not in lines[1], lines[1]
+
+
+# Intervals at a floor (docs/study-protocol.md, "Intervals at a floor"). The acrobot_continuous row of the
+# study, fixed policy, at equal t: 9 of 10 vanilla seeds at the floor −500.
+ACROBOT_T, ACROBOT_FLOOR = -50.0, -500.0
+ACROBOT_V = [-500.0] * 9 + [-374.3]
+ACROBOT_C = [-374.0, -296.6, -500.0, -303.3, -382.2, -493.6, -491.7, -456.2, -454.2, -500.0]
+
+
+def test_a_row_is_at_a_floor_where_half_its_vanilla_seeds_are_within_one_percent_of_it():
+    from engine.method.floors import at_floor
+
+    assert at_floor([-500.0] * 5 + [-120.0] * 5, -500.0), "5 of 10: at least half"
+    assert not at_floor([-500.0] * 4 + [-120.0] * 6, -500.0), "4 of 10: fewer than half"
+    # 1 % of |−500| is 5: −505 and −495 are at it, −494.9 is not
+    assert at_floor([-505.0, -495.0, -300.0, -300.0], -500.0)
+    assert not at_floor([-494.9, -494.9, -300.0], -500.0)
+    assert at_floor([0.0, 0.0, 3.0], 0.0) and not at_floor([0.001, 0.0, 3.0], 0.0), "at a floor of 0: exactly 0"
+    assert not at_floor(ACROBOT_V, None), "a family without a floor"
+    for bad in (math.nan, math.inf, "−500", True):
+        with pytest.raises(ValueError, match="floor"):
+            at_floor(ACROBOT_V, bad)
+    with pytest.raises(ValueError, match="baseline"):
+        at_floor([], -500.0)
+
+
+def test_the_sign_test_interval_is_scipys_sign_test_inverted():
+    from scipy.stats import binom, binomtest
+
+    from engine.method.floors import sign_test_interval, sign_test_rank
+
+    for n in (6, 10, 20):
+        k, level = sign_test_rank(n)
+        assert level == pytest.approx(1 - 2 * binom.cdf(k - 1, n, 0.5))
+        assert level >= 0.95 > 1 - 2 * binom.cdf(k, n, 0.5), "the largest rank that keeps 95 %"
+        d = np.sort(np.random.default_rng(n).normal(1.0, 2.0, n))
+        low, high = sign_test_interval(d)
+        # between each pair of neighbouring differences, scipy's two-sided sign test accepts θ or not
+        for theta in [d[0] - 1.0, *((d[:-1] + d[1:]) / 2), d[-1] + 1.0]:
+            accepted = binomtest(int(np.sum(d > theta)), n, 0.5).pvalue > 0.05
+            assert accepted == (low < theta < high), (n, theta)
+    assert sign_test_rank(5) is None and sign_test_interval([1.0, 2.0, 3.0, 4.0, 5.0]) is None, "93.75 % at most"
+
+
+def test_the_sign_test_interval_covers_the_median_of_vanilla_floor_seeds_at_its_level():
+    from engine.method.floors import sign_test_interval
+
+    # vanilla 90 % at the floor 0, else N(4, 1); the curriculum N(4, 1): C − V has median 4 − ε, found here
+    # from a million draws; 10 seeds give [d(2), d(9)], sure of 1 − 2 · 11 / 1024 = 97.85 % at any shape
+    rng = np.random.default_rng(2)
+
+    def draw(shape):
+        c = rng.normal(4.0, 1.0, shape)
+        return c - np.where(rng.random(shape) < 0.9, 0.0, rng.normal(4.0, 1.0, shape))
+
+    median = float(np.median(draw(1_000_000)))
+    d = draw((3000, 10))
+    covered = np.mean([low <= median <= high for low, high in map(sign_test_interval, d)])
+    assert 0.97 <= covered <= 0.99, covered  # ± 0.26 points per standard error; rank 3 would give 89 %
+
+
+def test_at_a_floor_the_gain_gets_its_median_with_a_sign_test_interval_and_no_95_label_that_fails():
+    from engine.method.floors import FLOOR_COVERAGE
+
+    got = compare(ACROBOT_T, ACROBOT_C, ACROBOT_V, seed=0, floor=ACROBOT_FLOOR)
+    assert got["at_floor"]
+    # d = C − V: 126.0, 203.4, 0.0, 196.7, 117.8, 6.4, 8.3, 43.8, 45.8, −125.7; sorted, the middle two are
+    # 43.8 and 45.8, and the 2nd smallest and 2nd largest 0.0 and 196.7
+    median = got["median_gain"]
+    assert median["value"] == pytest.approx(44.8)
+    assert (median["low"], median["high"]) == (pytest.approx(0.0), pytest.approx(196.7))
+    assert median["label"] == "95 % sign-test CI of the median"
+    # the mean's t-interval stays, named by the coverage measured at a floor
+    plain = compare(ACROBOT_T, ACROBOT_C, ACROBOT_V, seed=0)
+    assert (got["gain"]["low"], got["gain"]["high"]) == (plain["gain"]["low"], plain["gain"]["high"])
+    assert got["gain"]["label"] == f"CI covering {100 * FLOOR_COVERAGE['gain']:.0f} % at a floor"
+    assert format_estimate(got["gain"], 10, signed=True).endswith(
+        f"(CI covering {100 * FLOOR_COVERAGE['gain']:.0f} % at a floor, 10 seeds)"
+    )
+    assert "label" in got["improvement"] and "label" not in got["probability_of_improvement"], "P keeps its 95 %"
+    line = headline(got, ACROBOT_T)
+    assert "median C − V = +44.8 [+0.0, +196.7] (95 % sign-test CI of the median, 10 seeds)" in line
+    assert line.count("95 %") == 1, "the only 95 % on a floor row is the median's"
+    assert "at a floor" in headline(got, ACROBOT_T, compact=True)
+    # the same seeds without a floor, or with only 4 of 10 at it: a row as before
+    assert not plain["at_floor"] and "median_gain" not in plain and "label" not in plain["gain"]
+    four = compare(ACROBOT_T, ACROBOT_C, [-500.0] * 4 + [-374.3] * 6, seed=0, floor=ACROBOT_FLOOR)
+    assert not four["at_floor"] and "median_gain" not in four
+    few = compare(ACROBOT_T, ACROBOT_C[:5], ACROBOT_V[:5], seed=0, floor=ACROBOT_FLOOR)
+    assert few["median_gain"]["low"] is None and "it needs 6" in few["median_gain"]["note"]
+
+
+def test_the_benchs_sign_flip_candidate_is_the_sign_flip_test_inverted_by_brute_force():
+    from benchmarks.coverage_bench import sign_flip_interval
+
+    d = np.random.default_rng(4).normal(0.5, 1.0, 10)
+    signs = np.array(list(itertools.product((1.0, -1.0), repeat=10)))
+    low, high = sign_flip_interval(d, np.random.default_rng(0))
+
+    def accepted(theta: float) -> bool:  # neither one-sided sign-flip p of mean(d − θ) at or under 2.5 %
+        sums, observed = signs @ (d - theta), (d - theta).sum()  # the identity's sum, to rounding
+        return np.mean(sums >= observed - 1e-9) > 0.025 and np.mean(sums <= observed + 1e-9) > 0.025
+
+    step = 1e-4
+    for end, outward in ((low, -1.0), (high, 1.0)):  # accepted just inside each end, rejected just outside
+        assert accepted(end - outward * step) and not accepted(end + outward * step), end
+
+
+def test_an_experiments_summary_keeps_its_familys_floor_and_says_which_comparisons_sit_at_it():
+    from engine.method.comparison import current_summary, figure_cell, summarize
+
+    rows = [
+        {"seed": i, "curriculum": c, "vanilla": v, "vanilla_design_cost": -300.0 - i, "timesteps": 1, "design_cost": 1}
+        for i, (c, v) in enumerate(zip(ACROBOT_C, ACROBOT_V, strict=True))
+    ]
+    plan = {"start": None, "target": {}, "ordering": {}, "ordering_rule": "experiment"}
+    summary = summarize(rows, ACROBOT_T, seed=0, plan=plan, floor=ACROBOT_FLOOR)
+    assert summary["reward_floor"] == ACROBOT_FLOOR
+    assert summary["vs_vanilla"]["at_floor"] and not summary["vs_vanilla_design_cost"]["at_floor"]
+    assert "at a floor" in figure_cell(summary["vs_vanilla"], "gain", {"signed": True})
+    assert "95 % CI" in figure_cell(summary["vs_vanilla_design_cost"], "gain", {"signed": True})
+    # a format-2 summary is recomputed with the floor it kept
+    again = current_summary({**summary, "format": 2}, {"evaluation": {"seed": 0}})
+    assert again["vs_vanilla"]["median_gain"] == summary["vs_vanilla"]["median_gain"]

@@ -791,3 +791,30 @@ def test_what_it_says_names_each_environments_best_policy_and_how_far_it_stays_f
             assert f"its mean reward {mean_c:.1f} stays {target - mean_c:.1f} short of T = {target:g}" in section
     assert with_results == 5 and reached == 1  # bipedal_walker's best (fixed) reaches T = 0 at a quarter of t
     assert f"reaches T in {reached} of the {with_results} environments" in section
+
+
+def test_a_row_whose_vanilla_seeds_sit_at_the_floor_prints_no_95_label_its_seeds_cannot_keep():
+    """The study's acrobot_continuous fixed policy, 9 of 10 vanilla seeds at −500: its gain's t-interval is named by
+    the coverage the benchmark measured at a floor, and the median gain, hand-sorted, gets its sign-test interval."""
+    from engine.method.floors import FLOOR_COVERAGE
+
+    vanilla = [-500.0] * 9 + [-374.3]
+    cur = [-374.0, -296.6, -500.0, -303.3, -382.2, -493.6, -491.7, -456.2, -454.2, -500.0]
+    rows = [
+        {"seed": i, "curriculum": c, "vanilla": v, "vanilla_design_cost": v, "timesteps": 1000, "design_cost": 500}
+        for i, (c, v) in enumerate(zip(cur, vanilla, strict=True))
+    ]
+    rep = synthetic_report({"fixed": rows})
+    env = rep["environments"][0]
+    env.update(name="acro", environment="acrobot_continuous", target_reward=-50.0)
+    assert "At a floor:" not in study_markdown.to_markdown(rep), "a row written before rows held the floor"
+    env["reward_floor"] = -500.0
+    md = study_markdown.to_markdown(rep)
+    assert study_markdown.FLOOR_KEY in md
+    # C − V by seed: 126.0, 203.4, 0.0, 196.7, 117.8, 6.4, 8.3, 43.8, 45.8, −125.7 (mean 62.25, median 44.8;
+    # the 2nd smallest and 2nd largest, 0.0 and 196.7, bound the median at 1 − 2 · 11 / 1024 = 97.9 %)
+    covering = f"(CI covering {100 * FLOOR_COVERAGE['gain']:.0f} % at a floor)"
+    cell = f"+62.2 [−9.7, +134.2] {covering}; median +44.8 [+0.0, +196.7] (sign test)".replace("−", "-")
+    table = md.split("## Every policy vs vanilla (same t)")[1].split("##")[0]
+    assert f"| acro | fixed | {cell} |" in table
+    assert "at a floor)" in table.split("| acro | fixed |")[1].split("|")[1], "I's Fieller interval too"

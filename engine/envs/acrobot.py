@@ -56,6 +56,7 @@ FAMILY = EnvFamily(
     parameters=PARAMETERS,
     summary="swing the end of a two-link chain above a bar by torquing the middle joint",
     target_reward=-50.0,
+    reward_floor=-500.0,  # −1 a step for 500 steps: every episode that never swings up
     n_envs=16,
     max_episode_steps=500,
     # batched learns what sb3 learns here (docs/benchmarks.md, the 10-seed equivalence); gSDE stays sb3
@@ -101,6 +102,7 @@ FAMILY_CONTINUOUS = EnvFamily(
     parameters=PARAMETERS,
     summary="swing the end of a two-link chain above a bar with a continuous torque on the middle joint",
     target_reward=-50.0,
+    reward_floor=-500.0,  # −1 a step for 500 steps: every episode that never swings up
     n_envs=16,
     max_episode_steps=500,
     batch_env=AcrobotContinuousBatch,

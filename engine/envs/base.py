@@ -119,6 +119,11 @@ class EnvFamily:
         Whether ``batch_env`` steps each instance as its gymnasium twin does, to the bit
         (``tests/test_envs.py`` checks every family that says so). Only then do evaluations
         step it (``training.evaluate_combinations``): their numbers are the gymnasium ones.
+    reward_floor : float or None
+        The least return an episode can score, where a run that learns nothing scores it exactly
+        (acrobot: −1 for each of its 500 steps); None where the return has no such floor. A
+        comparison whose vanilla seeds sit at it prints intervals that keep their word there
+        (``engine.method.floors``, ``docs/study-protocol.md``).
     """
 
     name: str
@@ -136,6 +141,7 @@ class EnvFamily:
     batch_env: Callable[[list[Mapping[str, float]]], Any] | None = None
     batch_env_version: int = 1
     batch_env_exact: bool = False
+    reward_floor: float | None = None
 
     def parameter(self, name: str) -> Parameter:
         """The declared parameter called ``name``.

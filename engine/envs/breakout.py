@@ -139,6 +139,7 @@ FAMILY = EnvFamily(
     parameters=PARAMETERS,
     summary="break the bricks with a ball kept in play by a paddle, from the last 4 frames",
     target_reward=200.0,
+    reward_floor=0.0,  # a brick scores 1 to 6, nothing else scores: an episode that breaks none scores 0
     n_envs=8,
     max_episode_steps=5_000,
     continuous=False,

@@ -147,12 +147,20 @@ held-out scoring. Format 2 summaries (percentile bootstrap) are recomputed from 
 
 
 def summarize(
-    per_seed: list[dict], target_reward: float, *, seed: int, plan: Mapping[str, Any], held_out: bool = True
+    per_seed: list[dict],
+    target_reward: float,
+    *,
+    seed: int,
+    plan: Mapping[str, Any],
+    held_out: bool = True,
+    floor: float | None = None,
 ) -> dict:
     """The experiment's summary: every seed's row and, against each vanilla run, the paired comparison.
 
     ``seed`` seeds the sign-flip test's draws; ``plan`` holds the experiment's start, target,
-    ordering and ordering rule; ``held_out`` says whether the runs were scored on held-out episodes.
+    ordering and ordering rule; ``held_out`` says whether the runs were scored on held-out episodes;
+    ``floor`` is the family's reward floor (``EnvFamily.reward_floor``), kept as ``reward_floor``: a
+    comparison whose baseline seeds sit at it says so (``stats.compare``).
     """
     from engine.method.stats import compare
 
@@ -161,13 +169,16 @@ def summarize(
     return {
         "format": SUMMARY_FORMAT,
         "target_reward": target_reward,
+        "reward_floor": floor,
         **plan,
         "seeds": len(per_seed),
         "per_seed": per_seed,
-        "vs_vanilla": compare(target_reward, cur, [r["vanilla"] for r in per_seed], seed),
-        "vs_vanilla_design_cost": compare(target_reward, cur, [r["vanilla_design_cost"] for r in per_seed], seed),
+        "vs_vanilla": compare(target_reward, cur, [r["vanilla"] for r in per_seed], seed, floor),
+        "vs_vanilla_design_cost": compare(
+            target_reward, cur, [r["vanilla_design_cost"] for r in per_seed], seed, floor
+        ),
         **{
-            f"vs_{kind}": compare(target_reward, cur, [r[kind] for r in per_seed], seed)
+            f"vs_{kind}": compare(target_reward, cur, [r[kind] for r in per_seed], seed, floor)
             for kind in BASELINES
             if per_seed and all(kind in r for r in per_seed)
         },
@@ -194,7 +205,14 @@ def current_summary(summary: Mapping[str, Any] | None, spec: Mapping[str, Any]) 
         return summary
     plan = {k: summary.get(k) for k in ("start", "target", "ordering", "ordering_rule")}
     seed = ((spec or {}).get("evaluation") or {}).get("seed", 10_000)
-    out = summarize(summary["per_seed"], summary["target_reward"], seed=seed, plan=plan, held_out=False)
+    out = summarize(
+        summary["per_seed"],
+        summary["target_reward"],
+        seed=seed,
+        plan=plan,
+        held_out=False,
+        floor=summary.get("reward_floor"),
+    )
     return {**summary, **out}
 
 

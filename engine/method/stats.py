@@ -18,6 +18,11 @@ normal, skewed (lognormal) and bimodal (stall-or-solve) seeds at n = 3, 5, 10 an
 An interval is printed only from the number of seeds at which the benchmark found that every
 cell covers at least 93 % (``MIN_SEEDS``); with fewer the value stands alone, with the reason.
 
+At a reward floor (``floors.at_floor``: at least half the baseline's seeds within 1 % of the family's
+floor, ``docs/study-protocol.md``) an interval whose coverage the benchmark's floor rows measure under
+93 % is printed with that coverage in place of "95 %" (``floors.FLOOR_COVERAGE``), and the median
+paired gain gets the sign-test interval (``floors.sign_test_interval``), which covers at any shape.
+
 The p-value of a comparison is the exact paired sign-flip test of the mean gain (every one of the
 2^n sign assignments up to ``EXACT_SIGN_FLIP_SEEDS`` seeds, a seeded Monte Carlo draw above), and
 ``holm`` adjusts a family of them.
@@ -42,6 +47,7 @@ from typing import NotRequired, TypedDict
 
 import numpy as np
 
+from engine.method.floors import FLOOR_COVERAGE, MEDIAN_MIN_SEEDS, at_floor, sign_test_interval
 from engine.method.planning import distance, improvement
 
 __all__ = [
@@ -61,6 +67,7 @@ __all__ = [
     "compare",
     "distance",
     "fieller_improvement",
+    "floor_label",
     "format_estimate",
     "format_figure",
     "format_p",
@@ -110,7 +117,10 @@ HOW_TO_READ = (
     f"{MIN_SEEDS['gain']} (Student-t), P(C > V) from {MIN_SEEDS['probability_of_improvement']} (logit-DeLong), "
     f"I from {MIN_SEEDS['improvement']} (Fieller); a mean reward alone gets none (no rule covered skewed seeds at "
     "up to 20). An interval that crosses 0 (or 0.5 for P(C > V)) means these seeds cannot "
-    "tell the curriculum from vanilla training. p is the paired sign-flip test of the gain (exact up to "
+    "tell the curriculum from vanilla training. At a reward floor (at least half the vanilla seeds within 1 % of "
+    "the environment's floor) an interval the benchmark's floor rows saw cover under 93 % says the coverage "
+    "measured there in place of 95 %, and the median C − V gets a sign-test interval, sure of 95 % at any shape "
+    f"of seeds from {MEDIAN_MIN_SEEDS}. p is the paired sign-flip test of the gain (exact up to "
     f"{EXACT_SIGN_FLIP_SEEDS} seeds, {SIGN_FLIP_DRAWS:,} seeded draws above). P(C > V) is the "
     'chance that a random curriculum run beats a random vanilla run; "seeds won" counts the seeds whose '
     "curriculum run beat their own vanilla run. I is computed from the mean rewards, with shortfall "
@@ -131,6 +141,9 @@ class Estimate(TypedDict):
     """Why there is no interval (too few seeds for this figure, or no finite interval)."""
     short: NotRequired[str]
     """The same in a few words, for a table cell: ``no CI below 10 seeds``, ``no finite CI``, ``no CI``."""
+    label: NotRequired[str]
+    """What the bracket is, where it is not a 95 % CI: ``CI covering 91 % at a floor`` (``floor_label``), or
+    ``95 % sign-test CI of the median``."""
 
 
 class Comparison(TypedDict):
@@ -156,6 +169,11 @@ class Comparison(TypedDict):
     iqm_curriculum: float | None
     """The interquartile mean of C (None below ``MIN_SEEDS_FOR_IQM`` seeds)."""
     iqm_vanilla: float | None
+    at_floor: NotRequired[bool]
+    """Whether at least half the baseline's seeds sit at the family's reward floor (``floors.at_floor``); older
+    summaries lack it."""
+    median_gain: NotRequired[Estimate]
+    """At a floor only: the median of C_s − V_s, with its sign-test interval (``floors.sign_test_interval``)."""
 
 
 def probability_of_improvement(curriculum: Sequence[float], vanilla: Sequence[float]) -> float:
@@ -310,16 +328,22 @@ def holm(p_values: Sequence[float]) -> list[float]:
     return adjusted
 
 
-def compare(target: float, curriculum: Sequence[float], vanilla: Sequence[float], seed: int) -> Comparison:
+def compare(
+    target: float, curriculum: Sequence[float], vanilla: Sequence[float], seed: int, floor: float | None = None
+) -> Comparison:
     """Every figure of the curriculum runs against the vanilla runs, paired by seed, with 95 % intervals.
 
     ``curriculum[i]`` and ``vanilla[i]`` come from the same seed and were evaluated on the
     same episodes. ``seed`` seeds the sign-flip test's draws above ``EXACT_SIGN_FLIP_SEEDS``.
+    ``floor`` is the family's reward floor (``EnvFamily.reward_floor``; None: it has none): where the
+    vanilla seeds sit at it (``floors.at_floor``), each interval the benchmark's floor rows saw cover
+    under ``MIN_COVERAGE`` is labelled with that coverage (``floor_label``), and ``median_gain`` is added.
 
     Raises
     ------
     ValueError
-        If the two lists differ in length or are empty, or hold a non-finite reward.
+        If the two lists differ in length or are empty, or hold a non-finite reward, or the floor is
+        not a finite number or None.
     """
     c, v = np.asarray(curriculum, dtype=float), np.asarray(vanilla, dtype=float)
     if c.shape != v.shape or c.ndim != 1 or not len(c):
@@ -350,7 +374,7 @@ def compare(target: float, curriculum: Sequence[float], vanilla: Sequence[float]
 
     headline = improvement(target, float(v.mean()), float(c.mean()))
     reached = math.isnan(headline)
-    return {
+    out: Comparison = {
         "seeds": n,
         "curriculum": estimate("mean", float(c.mean()), lambda: mean_interval(c)),
         "vanilla": estimate("mean", float(v.mean()), lambda: mean_interval(v)),
@@ -366,7 +390,37 @@ def compare(target: float, curriculum: Sequence[float], vanilla: Sequence[float]
         "p_value": sign_flip_p(c - v, seed),
         "iqm_curriculum": iqm(c),
         "iqm_vanilla": iqm(v),
+        "at_floor": at_floor(v, floor),
     }
+    if out["at_floor"]:
+        for figure in ("gain", "improvement", "probability_of_improvement"):
+            if out[figure]["low"] is not None and (label := floor_label(figure)):
+                out[figure]["label"] = label
+        out["median_gain"] = _median_gain(c - v)
+    return out
+
+
+def floor_label(figure: str) -> str | None:
+    """How a floor row names ``figure``'s bracket: the coverage the benchmark's floor rows measured for it, where
+    that is under ``MIN_COVERAGE``; None where its 95 % keeps its word there too.
+
+    >>> floor_label("median_gain") is None
+    True
+    """
+    measured = FLOOR_COVERAGE[figure]
+    return None if measured >= MIN_COVERAGE else f"CI covering {100 * measured:.0f} % at a floor"
+
+
+def _median_gain(d: np.ndarray) -> Estimate:
+    """The median paired gain and its sign-test interval (or, below ``MEDIAN_MIN_SEEDS`` seeds, the reason)."""
+    value = float(np.median(d))
+    found = sign_test_interval(d)
+    if found is None:
+        note = f"{len(d)} seeds cannot give a 95 % sign-test interval of the median (it needs {MEDIAN_MIN_SEEDS})"
+        short = f"no CI below {MEDIAN_MIN_SEEDS} seeds"
+        return {"value": value, "low": None, "high": None, "note": note, "short": short}
+    label = floor_label("median_gain") or "95 % sign-test CI of the median"
+    return {"value": value, "low": found[0], "high": found[1], "label": label}
 
 
 MINUS = "\u2212"
@@ -426,7 +480,8 @@ def format_estimate(
     if estimate["low"] is None or estimate["high"] is None:
         note = (estimate.get("short") if short else None) or estimate.get("note") or f"{seeds} seeds: no interval"
         return f"{head} ({note})"
-    return f"{head} [{text(estimate['low'])}, {text(estimate['high'])}] (95 % CI, {seeds} seeds)"
+    label = estimate.get("label", "95 % CI")
+    return f"{head} [{text(estimate['low'])}, {text(estimate['high'])}] ({label}, {seeds} seeds)"
 
 
 UNSTABLE_MARK = "‡"
@@ -484,9 +539,14 @@ def headline(comparison: Comparison, target: float, compact: bool = False, basel
     def shown(estimate: Estimate, **how) -> str:
         if not compact:
             return format_estimate(estimate, n, **how)
-        return format_estimate(estimate, n, short=True, **how).replace(f" (95 % CI, {n} seeds)", "")
+        label = estimate.get("label")  # a floor row's bracket keeps its name in a cell too
+        return format_estimate(estimate, n, short=True, **how).replace(
+            f" ({label or '95 % CI'}, {n} seeds)", f" ({label})" if label else ""
+        )
 
     gain = f"C − {baseline} = " + shown(comparison["gain"], signed=True)
+    if "median_gain" in comparison:  # at a floor: the median's interval keeps its word where the mean's cannot
+        gain += f" · median C − {baseline} = " + shown(comparison["median_gain"], signed=True)
     if comparison["vanilla_reached_target"]:
         i = "I undefined (vanilla reached T)"
     else:

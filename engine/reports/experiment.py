@@ -146,6 +146,9 @@ class Summary(TypedDict):
     format: int
     """``pipeline.SUMMARY_FORMAT``; an older summary has none of the fields below but ``per_seed``."""
     target_reward: float
+    reward_floor: NotRequired[float | None]
+    """The family's reward floor (``EnvFamily.reward_floor``) the comparisons were judged at; summaries stored
+    before it have none."""
     start: Combination | None
     """None under per-seed ordering with no start named: each seed starts at its own easiest."""
     target: Combination

@@ -50,6 +50,7 @@ def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source:
             "grid_timesteps": first.grid.timesteps,
             "seeds": list(first.seeds),
             "target_reward": first.resolved_target_reward(),
+            "reward_floor": first.family.reward_floor,
             "thesis": env.thesis.model_dump() if env.thesis else None,
             "ordering_rule": "pooled" if first.mode == "pooled" else first.ordering,
             "policies": [],
@@ -175,7 +176,8 @@ def carry(rep: dict, earlier: Mapping[str, Any], label: str) -> list[str]:
         if differs:
             said.append(f"{row['name']}: not carried from {label}: its plan differs ({', '.join(differs)})")
             continue
-        carried = {**old, "note": row["note"], "thesis": row["thesis"]}
+        # its words, and the family's reward floor, are today's
+        carried = {**old, "note": row["note"], "thesis": row["thesis"], "reward_floor": row.get("reward_floor")}
         carried["policies"] = [{**q, "experiment_id": None} for q in old["policies"]]  # ids of another store
         carried["carried"] = old.get("carried") or {
             "from": label,
@@ -267,7 +269,9 @@ def policy_figures(env: Mapping[str, Any], seed: int = 0) -> list[dict[str, Any]
     runs are the same, seed for seed, as an earlier policy's (``threshold`` with R = T where no run
     reaches T is ``fixed``) is marked ``duplicate_of`` and left out of the family. Within the rest,
     each comparison's p is Holm-adjusted over the environment's policies (``p_adjusted``), and
-    ``wins`` says where the adjusted p is below ``ALPHA`` with a positive gain.
+    ``wins`` says where the adjusted p is below ``ALPHA`` with a positive gain. The row's
+    ``reward_floor`` (the family's; a report written before rows held it has none) tells ``compare``
+    where the baseline's seeds sit at a floor.
     """
     from engine.method.stats import compare, holm
 
@@ -277,9 +281,9 @@ def policy_figures(env: Mapping[str, Any], seed: int = 0) -> list[dict[str, Any]
         rows = p["per_seed"]
         runs = [(r["curriculum"], r["timesteps"]) for r in rows]
         twin = next((q["policy"] for q in out if q["runs"] == runs and not q["duplicate_of"]), None)
-        cur, target = [r["curriculum"] for r in rows], env["target_reward"]
+        cur, target, floor = [r["curriculum"] for r in rows], env["target_reward"], env.get("reward_floor")
         figures = {
-            against: compare(target, cur, [r[run_kind(against)] for r in rows], seed)
+            against: compare(target, cur, [r[run_kind(against)] for r in rows], seed, floor)
             for against in AGAINST
             if rows and all(run_kind(against) in r for r in rows)
         }

@@ -14,7 +14,7 @@ from engine.method.stats import FIGURE_NAMES, MIN_SEEDS
 from engine.reports.study import ALPHA, policy_figures
 from engine.spec.keys import combination_label
 
-__all__ = ["NO_INTERVAL_KEY", "to_markdown"]
+__all__ = ["FLOOR_KEY", "NO_INTERVAL_KEY", "to_markdown"]
 
 
 def _est(e: Mapping | None, *, percent: bool = False, signed: bool = False, digits: int = 1) -> str:
@@ -28,7 +28,17 @@ def _est(e: Mapping | None, *, percent: bool = False, signed: bool = False, digi
     if e.get("low") is None:
         short = e.get("short", "")
         return f(e["value"]) + (" ‡" if short == "no finite CI" else " †" if short else "")
-    return f"{f(e['value'])} [{f(e['low'])}, {f(e['high'])}]"
+    label = f" ({e['label']})" if e.get("label") else ""  # at a floor: the coverage measured there, not 95 %
+    return f"{f(e['value'])} [{f(e['low'])}, {f(e['high'])}]{label}"
+
+
+def _gain(c: Mapping) -> str:
+    """A comparison's mean gain and, at a floor, its median gain with the sign-test interval."""
+    median = c.get("median_gain")
+    if median is None:
+        return _est(c["gain"], signed=True)
+    shown = _est({k: v for k, v in median.items() if k != "label"}, signed=True)
+    return f"{_est(c['gain'], signed=True)}; median {shown}" + (" (sign test)" if median.get("low") is not None else "")
 
 
 NO_INTERVAL_KEY = (
@@ -42,6 +52,14 @@ NO_INTERVAL_KEY = (
     )
 )
 """The key to the marks ``_est`` puts where a figure has no interval."""
+FLOOR_KEY = (
+    "At a floor: where at least half of a comparison's vanilla seeds sit within 1 % of the environment's reward floor"
+    " (acrobot's −500), an interval that the coverage benchmark's floor rows saw cover under 93 % gives, in"
+    " parentheses, the coverage measured there in place of 95 %; the gain also gives the median paired gain with its"
+    " sign-test interval, which covers at least 95 % whatever the seeds' shape (`docs/study-protocol.md`,"
+    ' "Intervals at a floor").'
+)
+"""Said under the report's first lines where some comparison is at a floor (``stats.compare``'s ``at_floor``)."""
 
 
 def _charged_and_read(env: Mapping[str, Any]) -> tuple[float, float] | None:
@@ -97,6 +115,8 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
     ]
     envs = rep["environments"]
     figures = {env["name"]: policy_figures(env) for env in envs}
+    if any(q[a].get("at_floor") for qs in figures.values() for q in qs for a in AGAINST if a in q):
+        lines += [FLOOR_KEY, ""]
     held = [a for a in AGAINST if any(a in q for qs in figures.values() for q in qs)]
     randomized = "vs_domain_randomization" in held
     if randomized:
@@ -137,17 +157,15 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
                 _est(a["vanilla"]),
                 _est(a["curriculum"]),
                 _improvement(a),
-                _est(a["gain"], signed=True),
+                _gain(a),
                 f"{best['p_adjusted']['vs_vanilla']:.3f}",
-                _est(b["gain"], signed=True),
+                _gain(b),
                 f"{best['p_adjusted']['vs_vanilla_design_cost']:.3f}",
             ]
             if randomized:
                 d = best.get("vs_domain_randomization")
                 ours += (
-                    [_est(d["vanilla"]), _est(d["gain"], signed=True), f"{best['p_adjusted'][_DR]:.3f}"]
-                    if d
-                    else ["not trained", "", ""]
+                    [_est(d["vanilla"]), _gain(d), f"{best['p_adjusted'][_DR]:.3f}"] if d else ["not trained", "", ""]
                 )
         else:
             ours = [f"*{env['status']}*", *[""] * (10 if randomized else 7)]
@@ -363,7 +381,7 @@ def _policy_table(envs: list[Mapping[str, Any]], figures: Mapping[str, list[dict
                     f"| {env['name']} | {p['policy']} | "
                     + " | ".join(
                         [
-                            _est(c["gain"], signed=True),
+                            _gain(c),
                             _improvement(c),
                             _est(c["probability_of_improvement"], digits=2),
                             f"{c['seeds_won']} of {c['seeds']}",
@@ -408,13 +426,13 @@ def _findings(envs: Sequence[Mapping[str, Any]], figures: Mapping[str, list[dict
         )
         line = (
             f"- **{env['name']}** (scale {env['scale']:g}): {beat} of {len(family)} policies beat vanilla at equal t"
-            f" (Holm). The best, {best['policy']}, gains {_est(a['gain'], signed=True)} (I {_improvement(a)}{thesis});"
-            f" {reach}. At t + design cost it gains {_est(best['vs_vanilla_design_cost']['gain'], signed=True)}"
+            f" (Holm). The best, {best['policy']}, gains {_gain(a)} (I {_improvement(a)}{thesis});"
+            f" {reach}. At t + design cost it gains {_gain(best['vs_vanilla_design_cost'])}"
             f" (p (Holm) {best['p_adjusted']['vs_vanilla_design_cost']:.3f})"
         )
         d = best.get(_DR)
         if d:
-            gain, adjusted = _est(d["gain"], signed=True), best["p_adjusted"][_DR]
+            gain, adjusted = _gain(d), best["p_adjusted"][_DR]
             line += f"; against domain randomization {gain} (p (Holm) {adjusted:.3f})"
         lines.append(line + ".")
     if not lines:
