@@ -275,10 +275,12 @@ def test_the_readmes_own_environment_spec_is_valid_and_every_combination_builds(
     preflight(spec)  # builds, resets and steps LunarLander-v3 at every combination
 
 
-@pytest.mark.parametrize("example, grid", [("minigrid_size", 1024), ("highway_density", 64)])
+@pytest.mark.parametrize("example, grid", [("minigrid_size", 1024), ("highway_density", 32)])
 def test_a_third_party_example_runs_end_to_end_at_a_tiny_budget(example, grid, tmp_path):
     """Each example as shipped, on two values of one parameter, one seed, budgets cut to a few rollouts
-    (minigrid's 11 × 11 room ends an episode within 484 steps; highway-env's within 30)."""
+    (minigrid's 11 × 11 room ends an episode within 484 steps; highway-env's within 30). highway-env steps
+    about 20 times a second at these densities, so its phases are one 32-step rollout of one environment,
+    and each final run is scored on one held-out episode."""
     import yaml
 
     spec = yaml.safe_load((ROOT / "examples" / f"{example}.yaml").read_text())
@@ -287,18 +289,18 @@ def test_a_third_party_example_runs_end_to_end_at_a_tiny_budget(example, grid, t
     tiny = {
         **spec,
         "parameters": {**first, **rest},
-        "n_envs": 2,
-        "hyperparameters": {**spec["hyperparameters"], "n_steps": 32, "batch_size": 64, "n_epochs": 1},
+        "n_envs": 1,
+        "hyperparameters": {**spec["hyperparameters"], "n_steps": 32, "batch_size": 32, "n_epochs": 1},
         "grid": {"timesteps": grid, "last_episodes": 1},
-        "evaluation": {"episodes": 1, "seed": 10000, "final_episodes": 2},
-        "curriculum": {"phase_timesteps": 64, "total_timesteps": 128},
+        "evaluation": {"episodes": 1, "seed": 10000, "final_episodes": 1},
+        "curriculum": {"phase_timesteps": 32, "total_timesteps": 64},
         "seeds": [0],
     }
     run_cli("run", str(write_spec(tmp_path, tiny)), "--store", str(tmp_path / "s"), "--workers", "1")
     shown = json.loads(run_cli("show", "1", "--store", str(tmp_path / "s"), "--json").stdout)
     assert shown["status"] == "done"
     seed = shown["seeds"][0]
-    assert seed["curriculum"]["timesteps"] == 128 and len(seed["path"]) == 2
+    assert seed["curriculum"]["timesteps"] == 64 and len(seed["path"]) == 2
 
 
 def test_box2d_rendering_still_works_with_pygame_ce():
