@@ -37,8 +37,10 @@ policies:
   grid-matched+warm: {policy: grid-matched, warm_start: grid}  # the same, from the stored grid model of the start
   # Added after the four above had run, each with a share fixed before it ran (not tuned): a quarter of
   # every earlier phase's environments play the target (one of 4, two of 8), so the agent keeps meeting it.
-  fixed+mix: {policy: fixed, target_share: 0.25}
-  grid-matched+warm+mix: {policy: grid-matched, warm_start: grid, target_share: 0.25}
+  # Exploratory (docs/study-protocol.md): the four above are the primary family; these two are reported in
+  # their own rows, outside the primary family's corrections and the bar.
+  fixed+mix: {policy: fixed, target_share: 0.25, exploratory: true}
+  grid-matched+warm+mix: {policy: grid-matched, warm_start: grid, target_share: 0.25, exploratory: true}
 environments:
   pendulum:
     environment: pendulum

@@ -130,7 +130,48 @@ def test_a_study_runs_every_environment_and_policy_and_reports_each(finished_stu
     assert "## Table 6.7 side by side" in md and "| pend | 1 | -200 | 1,024 | 3 | -1000.0 | -900.0 | +12.50 % |" in md
     assert md.count("| acro |") == 1 + 2 * 3  # the side-by-side row, and one per policy in each comparison's table
     assert "| 0 |" in md and "| 2 |" in md  # every seed listed
-    assert md.count("| seed | vanilla V (t) | vanilla (t + design cost) | domain randomization D (t) |") == 2
+    # each policy's own baselines: vanilla at t and D shared, each policy's own vanilla at t + design cost
+    header = (
+        "| seed | vanilla V (t) | vanilla (t + design cost): fixed | vanilla (t + design cost): warm"
+        " | domain randomization D (t) | C: fixed | C: warm |"
+    )
+    assert md.count(header) == 2
+    with Store(store) as s:
+        for env in rep["environments"]:
+            runs = {p["policy"]: s.runs(p["experiment_id"]) for p in env["policies"]}
+            # every baseline run of both policies, each once: a run two policies share has one key
+            baselines = {r["key"]: r for rs in runs.values() for (_, k), r in rs.items() if k != "curriculum"}
+            assert len(baselines) == 3 * 4, "3 seeds: vanilla at t, D, and each policy's own t + design cost"
+            assert env["cost"]["baseline_runs"] == 12
+            assert env["cost"]["vanilla_steps"] == sum(r["timesteps"] for r in baselines.values())
+            assert env["cost"]["vanilla_seconds"] == pytest.approx(
+                sum(r["seconds"] for r in baselines.values()), abs=0.06
+            )
+            # every run scored on the held-out episodes the tiny study names: 3 from final_seed's default
+            scored = {(r["eval_episodes"], r["eval_seed"]) for rs in runs.values() for r in rs.values()}
+            assert scored == {(3, 1_000_000)}
+            assert env["held_out"] is True and env["scoring"] == {"episodes": 3, "seed": 1_000_000}
+            assert all(p["held_out"] and p["scoring"] == env["scoring"] for p in env["policies"])
+            section = md.split(f"### {env['name']} ")[1].split("###")[0]
+            assert "scored on held-out episodes: 3 per run from reset seed 1,000,000" in section
+            assert f"{env['cost']['vanilla_steps']:,.0f} (12 runs: every policy's own" in section
+            for line in section.splitlines():
+                if line.startswith("| 1 |"):  # seed 1: each column is the store's run of that policy and kind
+                    cells = [float(c) for c in line.strip("|").split("|")]
+                    wanted = [
+                        runs["fixed"][(1, "vanilla")],
+                        runs["fixed"][(1, "vanilla_design_cost")],
+                        runs["warm"][(1, "vanilla_design_cost")],
+                        runs["fixed"][(1, "domain_randomization")],
+                        runs["fixed"][(1, "curriculum")],
+                        runs["warm"][(1, "curriculum")],
+                    ]
+                    assert cells[1:] == pytest.approx([round(r["eval_reward"], 1) for r in wanted], abs=0.051)
+    # the commit the report was written at: one of this checkout's (HEAD, or before it if one came since)
+    assert re.fullmatch("[0-9a-f]{40}", rep["commit"]) and isinstance(rep["uncommitted_changes"], bool)
+    ancestor = ["git", "-C", str(ROOT), "merge-base", "--is-ancestor", rep["commit"], "HEAD"]
+    assert subprocess.run(ancestor, check=False).returncode == 0
+    assert f"Written {rep['written']}, at commit {rep['commit'][:12]}" in md
     with Store(store) as s:  # the trainer each stored run names
         trainers = {r["trainer"] for e in s.experiments() for r in s.runs(e["id"]).values()}
     assert trainers == {"sb3"} and md.count("- Curriculum and baseline runs trained by the sb3 trainer.") == 2
@@ -194,12 +235,16 @@ def test_a_part_whose_store_is_gone_is_carried_from_its_report_where_its_plan_is
         return proc.stdout, json.loads(out.with_suffix(".json").read_text()), out.read_text()
 
     said, rep, md = report("--carry", str(earlier))
-    assert f"pend: carried from {earlier} (written {first['written']})" in said and "acro: carried" in said
+    at = f"at commit {first['commit'][:12]}" + (" with uncommitted changes" if first["uncommitted_changes"] else "")
+    assert f"pend: carried from {earlier} (written {first['written']}, {at})" in said and "acro: carried" in said
     for row, old in zip(rep["environments"], json.loads(json.dumps(first["environments"])), strict=True):
         assert row.pop("carried") == {
             "from": str(earlier),
+            "commit": first["commit"],  # the commit that report was written at, not the file, since overwritten
+            "uncommitted_changes": first["uncommitted_changes"],
             "written": first["written"],
-            "matched": "spec hashes",
+            "matched": "plan fields, spec hashes, trainer, resolved hyperparameters and evaluation settings",
+            "unchecked": [],
             "experiment_ids": [q["experiment_id"] for q in old["policies"]],
         }
         assert all(q.pop("experiment_id") is None for q in row["policies"]), "another store's ids link nowhere"
@@ -209,8 +254,8 @@ def test_a_part_whose_store_is_gone_is_carried_from_its_report_where_its_plan_is
     tables = (folder / "report.md").read_text().split("## Table 6.7 side by side")[1]
     assert (
         md.split("## Table 6.7 side by side")[1].replace(
-            f"*Carried from {earlier} (written {first['written']}): the store this report was written from does not"
-            " hold these runs.*\n\n",
+            f"*Carried from {earlier} (written {first['written']}, {at}): the store this report was written from"
+            " does not hold these runs.*\n\n",
             "",
         )
         == tables
@@ -218,7 +263,7 @@ def test_a_part_whose_store_is_gone_is_carried_from_its_report_where_its_plan_is
     assert "Carried from an earlier report, whose store is not on this machine" in md
 
     # A plan that differs is not carried: acro at half the scale is another experiment, and so is acro with
-    # other hyperparameters (only the spec hashes tell: the row's fields are the same).
+    # other hyperparameters (the spec hashes tell, and the row's resolved hyperparameters).
     said, rep, md = report("--carry", str(earlier), "--scale", "acro=0.5")
     assert "acro: not carried from" in said and "its plan differs (scale, t, k, grid_timesteps" in said
     assert [e["status"] for e in rep["environments"]] == ["done", "not run"] and "Not run yet." in md
@@ -237,19 +282,67 @@ def test_a_part_whose_store_is_gone_is_carried_from_its_report_where_its_plan_is
         "--carry",
         str(earlier),
     ).stdout
-    assert "acro: not carried" in said and "its plan differs (the policies' spec hashes)" in said
+    assert "acro: not carried" in said and "its plan differs (the policies' spec hashes, hyperparameters)" in said
     assert "pend: carried" in said
 
-    # A report written before reports held spec hashes is matched on its plan fields, and says so.
+    # A row whose trainer, resolved hyperparameters or evaluation settings differ is not carried, though its spec
+    # hashes are the same (a default changed in the code, say)
+    changed = json.loads(earlier.read_text())
+    pend, acro = changed["environments"]
+    pend["training"]["run_trainer"] = "batched"
+    pend["evaluation"]["final_seed"] = 7
+    acro["training"]["hyperparameters"]["n_epochs"] = 2
+    (tmp_path / "changed.json").write_text(json.dumps(changed))
+    said, rep, _ = report("--carry", str(tmp_path / "changed.json"))
+    assert "pend: not carried from" in said and "its plan differs (trainer, evaluation settings)" in said
+    assert "acro: not carried from" in said and "its plan differs (hyperparameters)" in said
+    assert [e["status"] for e in rep["environments"]] == ["not run", "not run"]
+
+    # A report written before reports held spec hashes is matched on the rest, and says what it could not match.
     hashless = json.loads(earlier.read_text())
     for env in hashless["environments"]:
         for pol in env["policies"]:
             del pol["spec_hash"]
     (tmp_path / "hashless.json").write_text(json.dumps(hashless))
     said, rep, md = report("--carry", str(tmp_path / "hashless.json"))
-    assert "matched on its plan fields, as that report holds no spec hashes" in said
-    assert rep["environments"][0]["carried"]["matched"] == "plan fields (that report holds no spec hashes)"
-    assert "matched on plan fields (that report holds no spec hashes)" in md
+    assert "not recorded there, so not matched: spec hashes)" in said
+    assert rep["environments"][0]["carried"]["unchecked"] == ["spec hashes"]
+    assert (
+        "matched on plan fields, trainer, resolved hyperparameters and evaluation settings; not recorded there," in md
+    )
+
+    # A report as an older version wrote it: no commit, no settings, and a cost that counted the first policy's
+    # baseline runs alone. Its rows are carried, say so, and have every policy's own runs added, rebuilt from
+    # their seeds: the steps this store's rows hold, each run once.
+    older = json.loads(earlier.read_text())
+    del older["commit"], older["uncommitted_changes"]
+    want, warm_own = {}, {}
+    with Store(store) as s:
+        for env in older["environments"]:
+            fixed, warm = (s.runs(p["experiment_id"]) for p in env["policies"])
+            for key in ("training", "evaluation", "held_out", "scoring"):
+                del env[key]
+            for pol in env["policies"]:
+                del pol["baseline_runs"], pol["held_out"], pol["scoring"], pol["exploratory"]
+            del env["cost"]["baseline_runs"]
+            env["cost"]["vanilla_steps"] = sum(r["timesteps"] for (_, k), r in fixed.items() if k != "curriculum")
+            every = {r["key"]: r for rs in (fixed, warm) for (_, k), r in rs.items() if k != "curriculum"}
+            want[env["name"]] = sum(r["timesteps"] for r in every.values())
+            warm_own[env["name"]] = sum(warm[(seed, "vanilla_design_cost")]["timesteps"] for seed in (0, 1, 2))
+    (tmp_path / "older.json").write_text(json.dumps(older))
+    said, rep, md = report("--carry", str(tmp_path / "older.json"))
+    assert said.count("which records no commit; not recorded there, so not matched: the grid's trainer,") == 2
+    for row, old in zip(rep["environments"], older["environments"], strict=True):
+        assert row["carried"]["commit"] is None and row["carried"]["matched"] == (
+            "plan fields, spec hashes and the runs' trainer"
+        )
+        assert row["cost"]["vanilla_steps"] == want[row["name"]] > old["cost"]["vanilla_steps"]
+        assert row["cost"]["untimed_baseline_runs"] == 3
+        assert row["cost"]["untimed_baseline_steps"] == warm_own[row["name"]]
+        assert row["cost"]["baseline_runs"] == 12
+    assert md.count("written " + first["written"] + ", which records no commit): the store this report") == 2
+    assert md.count("are rebuilt here from their seeds' design cost") == 2
+    assert md.count("Held-out scoring and the scoring episodes: not recorded") == 2
 
     # A report whose rows cannot be read is refused before anything runs, naming --carry.
     broken = json.loads(earlier.read_text())
@@ -394,6 +487,14 @@ BAD_STUDIES = {
         "environments.x.environment",
     ),
     "negative t": ({"environments": {"pend": {**TINY_STUDY["environments"]["pend"], "t": -5}}}, "environments.pend.t"),
+    "exploratory not a bool": (
+        {"policies": {"x": {"policy": "fixed", "exploratory": "yes"}}},
+        "policies.x.exploratory: Input should be a valid boolean",
+    ),
+    "every policy exploratory": (
+        {"policies": {"x": {"policy": "fixed", "exploratory": True}}},
+        "policies.x.exploratory: every policy is exploratory",
+    ),
 }
 
 
@@ -765,32 +866,96 @@ def test_the_studys_pendulum_target_is_out_of_reach_of_a_swing_up_controller():
     assert hard["above_target"] <= 0.1, "only starts already near upright reach T at the study's target"
 
 
-def test_what_it_says_names_each_environments_best_policy_and_how_far_it_stays_from_t_or_that_it_reaches_it():
-    """Recomputed by hand from the committed report's seeds: each environment's best policy (largest mean gain over
-    vanilla at equal t), its gain, and how far its mean reward stays below T."""
+def test_what_it_says_leads_with_the_primary_family_and_gives_each_best_of_several_figure_its_correction():
+    """Recomputed by hand from the committed report's seeds, with the study file's exploratory marks: each
+    environment's best primary policy (largest mean gain over vanilla at equal t), its gain with its Holm-adjusted p
+    over the environment's primary policies, how far its mean reward stays below T, and the bar."""
     rep = study_report.read_report(ROOT / "docs" / "study.json")
-    section = study_markdown.to_markdown(rep).split("## What it says")[1].split("## Per environment")[0]
-    with_results = reached = 0
+    policies = yaml.safe_load((ROOT / "studies" / "thesis.yaml").read_text())["policies"]
+    marked = {n for n, p in policies.items() if p.get("exploratory")}
+    protocol = (ROOT / "docs" / "study-protocol.md").read_text()
+    assert marked == {"fixed+mix", "grid-matched+warm+mix"}
+    assert "**Exploratory:** `fixed+mix` and `grid-matched+warm+mix`" in protocol, "the marks are the protocol's"
+    md = study_markdown.to_markdown(rep)
+    section = md.split("## What it says")[1].split("## Per environment")[0]
+    assert section.index("The primary family, fixed in `docs/study-protocol.md` before the runs, leads") < (
+        section.index("- **")
+    )
+    with_results, reaching, bar, every = 0, [], [], []
     for env in rep["environments"]:
         done = [p for p in env["policies"] if p["status"] == "done"]
         if not done:
             assert f"**{env['name']}**" not in section
             continue
         with_results += 1
-        gains = {
-            p["policy"]: sum(r["curriculum"] - r["vanilla"] for r in p["per_seed"]) / len(p["per_seed"]) for p in done
-        }
-        best = max(gains, key=gains.get)  # the first of equals: a duplicate policy comes after its twin
+        primary = []  # the primary family, a policy whose runs are an earlier one's left out
+        for p in done:
+            same = any(
+                [r["curriculum"] for r in q["per_seed"]] == [r["curriculum"] for r in p["per_seed"]] for q in primary
+            )
+            if p["policy"] not in marked and not same:
+                primary.append(p)
+        gains = {p["policy"]: [r["curriculum"] - r["vanilla"] for r in p["per_seed"]] for p in primary}
+        ps = [brute_sign_flip(gains[p["policy"]]) for p in primary]
+        adjusted = dict(zip(gains, step_down(ps), strict=True))
+        every += [(env["name"], n, pv, np.mean(gains[n])) for n, pv in zip(gains, ps, strict=True)]
+        best = max(gains, key=lambda n: np.mean(gains[n]))  # the first of equals
         rows = next(p for p in done if p["policy"] == best)["per_seed"]
         mean_c, target = sum(r["curriculum"] for r in rows) / len(rows), env["target_reward"]
-        assert f"The best, {best}, gains {gains[best]:+.1f} [" in section, (env["name"], best)
+        line = next(x for x in section.splitlines() if x.startswith(f"- **{env['name']}**"))
+        assert f"The best primary policy, {best}, gains {np.mean(gains[best]):+.1f} [" in line, (env["name"], best)
+        assert f"(p (Holm) {adjusted[best]:.3f}, p (study) " in line
+        assert "Exploratory, outside the bar: fixed+mix gains" in line and "grid-matched+warm+mix gains" in line
         if mean_c >= target:
-            reached += 1
-            assert f"its mean reward {mean_c:.1f} reaches T = {target:g}" in section
+            assert f"its mean reward {mean_c:.1f} reaches T = {target:g}" in line
         else:
-            assert f"its mean reward {mean_c:.1f} stays {target - mean_c:.1f} short of T = {target:g}" in section
-    assert with_results == 5 and reached == 1  # bipedal_walker's best (fixed) reaches T = 0 at a quarter of t
-    assert f"reaches T in {reached} of the {with_results} environments" in section
+            assert f"its mean reward {mean_c:.1f} stays {target - mean_c:.1f} short of T = {target:g}" in line
+        if any(np.mean([r["curriculum"] for r in p["per_seed"]]) >= target for p in primary):
+            reaching.append(env["name"])
+            assert f"{env['name']}, {best} (p (Holm) {adjusted[best]:.3f}, p (study) " in section
+        if any(adjusted[n] < 0.05 and np.mean(gains[n]) > 0 for n in gains):
+            bar.append(env["name"])
+    assert with_results == 5 and reaching == ["bipedal_walker"]  # at a quarter of t, where D reaches T too
+    assert "Some primary policy's mean reward reaches T in 1 of the 5 environments with results: bipedal_walker" in md
+    assert "vanilla at t + design cost and domain randomization reach T there too" in section
+    # the bar counts the primary family alone: 1 of 6 (pendulum), as the issue counted with the four planned
+    assert bar == ["pendulum"] and "**1 of 6** environments (pendulum)" in md
+    study_wide = step_down([pv for *_, pv, _ in every])
+    won = sorted({e for (e, _, _, g), a in zip(every, study_wide, strict=True) if a < 0.05 and g > 0})
+    assert f"Study-wide (Holm over the {len(every)} tests of primary policies): {len(won)} of 6" in md
+    assert "- Not counted: the exploratory policies (fixed+mix, grid-matched+warm+mix)" in md
+
+
+def test_exploratory_policies_are_marked_corrected_over_every_policy_tried_and_kept_out_of_the_bar():
+    up = [5.0 + i for i in range(10)]  # every seed gains: exact p = 2 / 1024
+    mixed = [5.0, -4.0, 6.0, -3.0, 2.0, -6.0, 1.0, 4.0, -2.0, 3.0]  # no clear gain
+    rep = synthetic_report({"A": per_seed_rows(mixed, mixed), "X": per_seed_rows(up, up)})
+    other = synthetic_report({"B": per_seed_rows(up, up)})["environments"][0]
+    rep["environments"].append({**other, "name": "synth2"})
+    unmarked = study_markdown.to_markdown(rep)
+    assert "**2 of 2** environments (synth, synth2)" in unmarked, "X wins synth while it is a primary policy"
+    rep["environments"][0]["policies"][1]["exploratory"] = True
+    md = study_markdown.to_markdown(rep)
+    assert "**1 of 2** environments (synth2)" in md and "- Not counted: the exploratory policies (X)" in md
+    p_a, p_x, p_b = brute_sign_flip(mixed), brute_sign_flip(up), brute_sign_flip(up)
+    figures = study_report.study_figures(rep["environments"])
+    a, x = figures["synth"]
+    (b,) = figures["synth2"]
+    # A is the primary family of synth alone; X is corrected over both policies tried there, and wins there
+    assert a["p_adjusted"]["vs_vanilla"] == pytest.approx(p_a)
+    assert x["p_adjusted"]["vs_vanilla"] == pytest.approx(step_down([p_a, p_x])[1]) and x["wins"]["vs_vanilla"]
+    # study-wide: the primary policies over both environments; X over every policy of the study
+    assert [a["p_study"]["vs_vanilla"], b["p_study"]["vs_vanilla"]] == pytest.approx(step_down([p_a, p_b]))
+    assert x["p_study"]["vs_vanilla"] == pytest.approx(step_down([p_a, p_x, p_b])[1])
+    table = md.split("## Every policy vs vanilla (same t)")[1].split("##")[0]
+    cells = f"| {p_x:.3f} | {step_down([p_a, p_x])[1]:.3f} | {step_down([p_a, p_x, p_b])[1]:.3f} |"
+    assert f"| synth | X *(exploratory)* | {np.mean(up):+.1f} [" in table and table.count(cells) == 1
+    row = next(line for line in md.splitlines() if line.startswith("| synth | 1 |"))
+    assert "| A |" in row and "| X |" not in row, "the best primary policy, though X gains more"
+    said = md.split("## What it says")[1]
+    assert "the exploratory policies (X) were added after it had run on the same seeds" in said
+    assert f"Exploratory, outside the bar: X gains {np.mean(up):+.1f} [" in said
+    assert f"(p (Holm over the 2 policies tried) {step_down([p_a, p_x])[1]:.3f}, p (study) " in said
 
 
 def test_a_row_whose_vanilla_seeds_sit_at_the_floor_prints_no_95_label_its_seeds_cannot_keep():

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import subprocess
 import time
 from collections import Counter
 from collections.abc import Mapping
@@ -21,7 +22,22 @@ from engine.inputs import decode_text, read_bounded
 from engine.method.comparison import AGAINST, comparisons
 from engine.running.study import REPORT_FORMAT, PlannedExperiment, StudySpec
 
-__all__ = ["ALPHA", "carry", "policy_figures", "read_report", "report", "run_kind"]
+__all__ = [
+    "ALPHA",
+    "BASELINE_KINDS",
+    "carry",
+    "commit_words",
+    "policy_figures",
+    "read_report",
+    "rebuilt_baseline_runs",
+    "report",
+    "run_kind",
+    "study_figures",
+    "words",
+]
+
+BASELINE_KINDS = ("vanilla", "vanilla_design_cost", "domain_randomization")
+"""The runs a curriculum run is compared with: vanilla at t, at t + design cost, and domain randomization."""
 
 
 def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source: str = "") -> dict:
@@ -53,6 +69,8 @@ def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source:
             "reward_floor": first.family.reward_floor,
             "thesis": env.thesis.model_dump() if env.thesis else None,
             "ordering_rule": "pooled" if first.mode == "pooled" else first.ordering,
+            "training": _training(first),
+            "evaluation": first.evaluation.model_dump(),
             "policies": [],
         }
         done_plans: dict[int, dict] | None = None
@@ -67,28 +85,43 @@ def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source:
                 "experiment_id": exp_id,
                 "status": status,
             }
-            entry["settings"] = study.policies[p.policy].model_dump(exclude_defaults=True)
+            entry["settings"] = study.policies[p.policy].model_dump(exclude_defaults=True, exclude={"exploratory"})
+            entry["exploratory"] = study.policies[p.policy].exploratory
             if status == "done":
                 summary = store.experiment(exp_id)["summary"]
+                runs = store.runs(exp_id)
                 entry.update(
                     {a: summary[a] for a in comparisons(summary)},
                     per_seed=summary["per_seed"],
                     timesteps=summary["timesteps"]["mean"],
                     design_cost=summary["design_cost"]["mean"],
+                    held_out=summary.get("held_out", False),
+                    scoring=_scoring(runs.values()),
+                    # every run it is compared with, named by its key: policies that share a run share its key
+                    baseline_runs=[
+                        {"seed": s, "kind": k, "timesteps": r["timesteps"], "seconds": r["seconds"]}
+                        | {"key": r.get("key"), "reward": r["eval_reward"]}
+                        for (s, k), r in sorted(runs.items())
+                        if k != "curriculum"
+                    ],
                 )
-                runs = store.runs(exp_id)
                 trainers.update(r.get("trainer", "sb3") for r in runs.values())
                 cost["curriculum_steps"] += sum(r["timesteps"] for (s, k), r in runs.items() if k == "curriculum")
                 cost["curriculum_seconds"] += sum(r["seconds"] for (s, k), r in runs.items() if k == "curriculum")
-                if done_plans is None:  # the design (ordering, paths, vanilla) is the same for every policy
+                if done_plans is None:  # the design (ordering, paths) is the same for every policy
                     done_plans = store.plans(exp_id)
                     row.update(start=summary["start"], target=summary["target"], ordering=summary["ordering"])
-                    for (_, kind), r in runs.items():
-                        if kind != "curriculum":
-                            cost["vanilla_steps"] += r["timesteps"]
-                            cost["vanilla_seconds"] += r["seconds"]
             row["policies"].append(entry)
         row["status"] = _env_status([e["status"] for e in row["policies"]])
+        done_entries = [e for e in row["policies"] if e["status"] == "done"]
+        if done_entries:
+            scorings = [e["scoring"] for e in done_entries]
+            row["held_out"] = all(e["held_out"] for e in done_entries)
+            row["scoring"] = scorings[0] if all(x == scorings[0] for x in scorings) else None
+            baselines = {_run_id(b): b for e in done_entries for b in e["baseline_runs"]}  # each run once
+            cost["vanilla_steps"] = sum(b["timesteps"] for b in baselines.values())
+            cost["vanilla_seconds"] = sum(b["seconds"] for b in baselines.values())
+            cost["baseline_runs"] = len(baselines)
         if done_plans is not None:
             row["ordering_matches_intuition"] = {
                 n: [float(v) for v in row["ordering"][n]] == [float(v) for v in env.parameters[n]]
@@ -122,7 +155,97 @@ def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source:
             "python": platform.python_version(),
         },
         "written": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        **_commit(),
         "environments": envs,
+    }
+
+
+def _training(spec) -> dict[str, Any]:
+    """What trains an environment's runs: algorithm, trainers, environments, rollout, resolved hyperparameters."""
+    return {
+        "algorithm": spec.algorithm,
+        "trainer": spec.resolved_trainer(),
+        "run_trainer": spec.resolved_run_trainer(),
+        "n_envs": spec.resolved_n_envs(),
+        "rollout": spec.rollout(),
+        "hyperparameters": spec.resolved_hyperparameters(),
+    }
+
+
+def _scoring(runs) -> dict[str, int] | None:
+    """The episodes every run was scored on (count, first reset seed), or None where they differ or are not recorded."""
+    scored = {(r.get("eval_episodes"), r.get("eval_seed")) for r in runs}
+    if len(scored) != 1 or None in next(iter(scored)):
+        return None
+    episodes, seed = scored.pop()
+    return {"episodes": episodes, "seed": seed}
+
+
+def _commit() -> dict[str, Any]:
+    """The git commit of the code writing a report, and whether its tracked files differ from it.
+
+    Both None where the code is not a git checkout (or git is missing): the report then says it records no commit.
+    """
+    root = str(Path(__file__).resolve().parents[2])
+    try:
+        head = subprocess.run(["git", "-C", root, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=30)
+        status = subprocess.run(
+            ["git", "-C", root, "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=30,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "uncommitted_changes": None}
+    if head.returncode != 0 or status.returncode != 0:
+        return {"commit": None, "uncommitted_changes": None}
+    return {"commit": head.stdout.strip(), "uncommitted_changes": bool(status.stdout.strip())}
+
+
+def _run_id(run: Mapping[str, Any]) -> Any:
+    """A baseline run's identity: its key (a run policies share is copied with it), else what it is and scored."""
+    return run.get("key") or (run["kind"], run["seed"], run["timesteps"], run["reward"])
+
+
+def rebuilt_baseline_runs(rows: list[Mapping[str, Any]], rollout: int) -> list[dict[str, Any]]:
+    """A policy's baseline runs rebuilt from its seeds' rows, for a report that did not list them (no seconds, no key).
+
+    Each trains as the vanilla stage asks: t (the curriculum run's steps) for vanilla and domain randomization, and
+    t + design cost − warm start for vanilla at t + design cost, each rounded up to whole rollouts of ``rollout``.
+    """
+    out = []
+    for r in rows:
+        t, warm = r["timesteps"], (r.get("design_cost_parts") or {}).get("warm_start", 0)
+        budget = {"vanilla": t, "vanilla_design_cost": t + r["design_cost"] - warm, "domain_randomization": t}
+        out += [
+            {"seed": r["seed"], "kind": k, "timesteps": -(-budget[k] // rollout) * rollout, "reward": r[k]}
+            for k in BASELINE_KINDS
+            if k in r
+        ]
+    return out
+
+
+def _rebuilt_cost(row: Mapping[str, Any], rollout: int) -> dict[str, Any]:
+    """The cost of a row whose report counted its first policy's baseline runs only, with every policy's own added.
+
+    The first policy's runs, rebuilt from its seeds, must give the steps that report counted; only then are the
+    others' added (``untimed_baseline_runs``: their seconds are not recorded). Else the cost is kept, marked.
+    """
+    cost = dict(row["cost"])
+    done = [q for q in row["policies"] if q.get("status") == "done"]
+    rebuilt = [rebuilt_baseline_runs(q["per_seed"], rollout) for q in done]
+    first = {_run_id(b): b for b in rebuilt[0]} if rebuilt else {}
+    every = {_run_id(b): b for runs in rebuilt for b in runs}
+    if not first or sum(b["timesteps"] for b in first.values()) != cost.get("vanilla_steps"):
+        return {**cost, "baselines_counted": "first policy"}
+    added = [b for k, b in every.items() if k not in first]
+    return {
+        **cost,
+        "vanilla_steps": cost["vanilla_steps"] + sum(b["timesteps"] for b in added),
+        "baseline_runs": len(every),
+        "untimed_baseline_runs": len(added),
+        "untimed_baseline_steps": sum(b["timesteps"] for b in added),
+        "rollout": rollout,
     }
 
 
@@ -147,20 +270,21 @@ def carry(rep: dict, earlier: Mapping[str, Any], label: str) -> list[str]:
 
     A long study runs in parts, and a part's store may be gone (a machine that ended) while its report
     stays committed. Its rows hold every seed's figures, so the report's tables are rebuilt from them as
-    from a store's. A row is carried only if its plan is the same: every policy's spec hash (which
-    covers the environment's own settings: its algorithm, hyperparameters, trainer, target), every
-    field of ``_PLAN_FIELDS``, the policies and their settings, and the study's protocol and
-    evaluation. A report written before reports held spec hashes is matched on the rest alone, and
-    its rows say so (``carried["matched"]``). Each carried row says where it came from; its words (the
-    environment's note, the thesis's figures) are today's study's. Returns one line per environment
-    that ``earlier`` has results for: carried, or not and why.
+    from a store's. A row is carried only if its plan is the same: every field of ``_PLAN_FIELDS``, the
+    policies and their settings, the study's protocol and evaluation, and, where the row holds them, every
+    policy's spec hash (the spec as written), the trainer, the resolved hyperparameters and the evaluation
+    settings. What a row written by an older version does not hold is named (``carried["unchecked"]``),
+    and the rest is matched alone. Each carried row names the report it came from, the commit that report
+    was written at (None: it records none) and, where it counted its first policy's baseline runs only, has
+    every policy's own added (``_rebuilt_cost``). Its words (the environment's note, the thesis's figures)
+    and which policies are exploratory are today's study's. Returns one line per environment that
+    ``earlier`` has results for: carried, or not and why.
     """
     said: list[str] = []
-    study_wide = [k for k in ("protocol", "evaluation", "policies") if _plain(rep.get(k)) != _plain(earlier.get(k))]
+    study_wide = [
+        k for k in ("protocol", "evaluation", "policies") if _plain(_planned(rep, k)) != _plain(_planned(earlier, k))
+    ]
     old_rows = {e.get("name"): e for e in earlier.get("environments", []) if isinstance(e, Mapping)}
-    hashed = any(
-        isinstance(q, Mapping) and q.get("spec_hash") for e in old_rows.values() for q in (e.get("policies") or [])
-    )
     for i, row in enumerate(rep["environments"]):
         old = old_rows.get(row["name"])
         if old is None or old.get("status") in (None, "not run", "running"):
@@ -169,40 +293,106 @@ def carry(rep: dict, earlier: Mapping[str, Any], label: str) -> list[str]:
             said.append(f"{row['name']}: not carried from {label}: this store holds its runs")
             continue
         try:
-            differs = _plan_differs(row, old, hashed)
+            differs, matched, unchecked = _plan_differs(row, old)
         except (AttributeError, KeyError, TypeError, ValueError):
-            differs = ["its row is not one a study report writes"]
+            differs, matched, unchecked = ["its row is not one a study report writes"], [], []
         differs = study_wide + differs
         if differs:
             said.append(f"{row['name']}: not carried from {label}: its plan differs ({', '.join(differs)})")
             continue
-        # its words, and the family's reward floor, are today's
+        # its words, the family's reward floor and which policies are exploratory are today's
         carried = {**old, "note": row["note"], "thesis": row["thesis"], "reward_floor": row.get("reward_floor")}
-        carried["policies"] = [{**q, "experiment_id": None} for q in old["policies"]]  # ids of another store
-        carried["carried"] = old.get("carried") or {
+        flags = {q["policy"]: q.get("exploratory", False) for q in row["policies"]}
+        # another store's ids link nowhere
+        carried["policies"] = [{**q, "experiment_id": None, "exploratory": flags[q["policy"]]} for q in old["policies"]]
+        cost = old.get("cost") or {}
+        if cost and "baseline_runs" not in cost and "baselines_counted" not in cost:  # its first policy's only
+            carried["cost"] = _rebuilt_cost(old, row["training"]["rollout"])
+        origin = old.get("carried") or {
             "from": label,
+            "commit": earlier.get("commit"),
+            "uncommitted_changes": earlier.get("uncommitted_changes"),
             "written": earlier.get("written", ""),
-            "matched": "spec hashes" if hashed else "plan fields (that report holds no spec hashes)",
             "experiment_ids": [q.get("experiment_id") for q in old["policies"]],
         }
+        carried["carried"] = {"commit": None, **origin, "matched": words(matched), "unchecked": unchecked}
         rep["environments"][i] = carried
-        how = "" if hashed else "; matched on its plan fields, as that report holds no spec hashes"
-        said.append(f"{row['name']}: carried from {label} (written {carried['carried']['written']}{how})")
+        how = f"; not recorded there, so not matched: {words(unchecked)}" if unchecked else ""
+        said.append(
+            f"{row['name']}: carried from {label} (written {carried['carried']['written']},"
+            f" {commit_words(carried['carried'])}{how})"
+        )
     return said
 
 
-def _plan_differs(row: Mapping[str, Any], old: Mapping[str, Any], hashed: bool) -> list[str]:
-    """What of ``old``'s plan is not ``row``'s (``hashed``: its policies must hold spec hashes, and the same)."""
+def commit_words(source: Mapping[str, Any]) -> str:
+    """``at commit <12 digits>`` (with uncommitted changes, where there were), or that no commit is recorded."""
+    if not source.get("commit"):
+        return "which records no commit"
+    return f"at commit {source['commit'][:12]}" + (
+        " with uncommitted changes" if source.get("uncommitted_changes") else ""
+    )
+
+
+def words(items: list[str]) -> str:
+    """``a``, ``a and b``, ``a, b and c``."""
+    if len(items) < 2:
+        return "".join(items) or "nothing"
+    return ", ".join(items[:-1]) + " and " + items[-1]
+
+
+def _planned(rep: Mapping[str, Any], key: str) -> Any:
+    """A report's study-wide ``key``; its policies without ``exploratory``, which changes no run."""
+    value = rep.get(key)
+    if key == "policies" and isinstance(value, Mapping):
+        return {n: {k: v for k, v in q.items() if k != "exploratory"} for n, q in value.items()}
+    return value
+
+
+def _plan_differs(row: Mapping[str, Any], old: Mapping[str, Any]) -> tuple[list[str], list[str], list[str]]:
+    """What of ``old``'s plan is not ``row``'s; what was matched; and what ``old`` holds nothing to match on.
+
+    Each is a list of words: the plan fields, spec hashes, trainer, hyperparameters and evaluation settings.
+    """
     differs = [k for k in _PLAN_FIELDS if _plain(row.get(k)) != _plain(old.get(k))]
+    matched, unchecked = ["plan fields"], []
     ours = [(q["policy"], _plain(q["settings"]), q["spec_hash"]) for q in row["policies"]]
     theirs = [(q["policy"], _plain(q.get("settings")), q.get("spec_hash")) for q in old["policies"]]
     if [o[:2] for o in ours] != [o[:2] for o in theirs]:
         differs.append("policies")
-    elif hashed and [o[2] for o in ours] != [o[2] for o in theirs]:
+    elif not all(o[2] for o in theirs):  # a row written before rows held spec hashes
+        unchecked.append("spec hashes")
+    elif [o[2] for o in ours] != [o[2] for o in theirs]:
         differs.append("the policies' spec hashes")
+    else:
+        matched.append("spec hashes")
+    training, theirs_training = row["training"], old.get("training")
+    if theirs_training is not None:
+        trainers = ("trainer", "run_trainer")
+        if any(training[k] != theirs_training.get(k) for k in trainers):
+            differs.append("trainer")
+        keys = ("algorithm", "n_envs", "rollout", "hyperparameters")
+        if any(_plain(training[k]) != _plain(theirs_training.get(k)) for k in keys):
+            differs.append("hyperparameters")
+        matched += ["trainer", "resolved hyperparameters"]
+    else:  # an older row names the trainers of its runs, if anything
+        if old.get("run_trainers") is None:
+            unchecked.append("trainer")
+        elif old["run_trainers"] != [training["run_trainer"]]:
+            differs.append("trainer")
+        else:
+            matched.append("the runs' trainer")
+            unchecked.append("the grid's trainer")
+        unchecked.append("resolved hyperparameters")
+    if "evaluation" not in old:
+        unchecked.append("evaluation settings")
+    elif _plain(old["evaluation"]) != _plain(row["evaluation"]):
+        differs.append("evaluation settings")
+    else:
+        matched.append("evaluation settings")
     if not all(isinstance(q.get("per_seed"), list) for q in old["policies"] if q.get("status") == "done"):
         differs.append("its seeds")
-    return differs
+    return differs, matched, unchecked
 
 
 def _plain(value: Any) -> Any:
@@ -268,33 +458,68 @@ def policy_figures(env: Mapping[str, Any], seed: int = 0) -> list[dict[str, Any]
     it (``comparison.AGAINST``; a key is missing where its runs are). A policy whose curriculum
     runs are the same, seed for seed, as an earlier policy's (``threshold`` with R = T where no run
     reaches T is ``fixed``) is marked ``duplicate_of`` and left out of the family. Within the rest,
-    each comparison's p is Holm-adjusted over the environment's policies (``p_adjusted``), and
-    ``wins`` says where the adjusted p is below ``ALPHA`` with a positive gain. The row's
-    ``reward_floor`` (the family's; a report written before rows held it has none) tells ``compare``
-    where the baseline's seeds sit at a floor.
+    each comparison's p is Holm-adjusted (``p_adjusted``) over the environment's primary policies (the
+    family the protocol fixed before the runs); an ``exploratory`` policy's over every policy tried,
+    primary and exploratory. ``wins`` says where the adjusted p is below ``ALPHA`` with a positive gain
+    (the bar counts primary policies only). The row's ``reward_floor`` (the family's; a report written
+    before rows held it has none) tells ``compare`` where the baseline's seeds sit at a floor.
     """
-    from engine.method.stats import compare, holm
+    from engine.method.stats import compare
 
     done = [p for p in env["policies"] if p["status"] == "done"]
     out: list[dict[str, Any]] = []
     for p in done:
-        rows = p["per_seed"]
+        rows, exploratory = p["per_seed"], bool(p.get("exploratory"))
         runs = [(r["curriculum"], r["timesteps"]) for r in rows]
-        twin = next((q["policy"] for q in out if q["runs"] == runs and not q["duplicate_of"]), None)
+        twins = (
+            q for q in out if q["runs"] == runs and not q["duplicate_of"] and (exploratory or not q["exploratory"])
+        )
+        twin = next((q["policy"] for q in twins), None)
         cur, target, floor = [r["curriculum"] for r in rows], env["target_reward"], env.get("reward_floor")
         figures = {
             against: compare(target, cur, [r[run_kind(against)] for r in rows], seed, floor)
             for against in AGAINST
             if rows and all(run_kind(against) in r for r in rows)
         }
-        out.append({"policy": p["policy"], "runs": runs, "duplicate_of": twin, **figures, "p_adjusted": {}, "wins": {}})
-    family = [q for q in out if not q["duplicate_of"]]
-    for against in AGAINST:
-        members = [q for q in family if against in q]
-        for q, adjusted in zip(members, holm([q[against]["p_value"] for q in members]), strict=True):
-            q["p_adjusted"][against] = adjusted
+        out.append(
+            {"policy": p["policy"], "runs": runs, "duplicate_of": twin, "exploratory": exploratory, **figures}
+            | {"p_adjusted": {}, "wins": {}}
+        )
+    _holm([q for q in out if not q["duplicate_of"]], "p_adjusted")
+    for q in out:
+        for against, adjusted in q["p_adjusted"].items():
             q["wins"][against] = adjusted < ALPHA and q[against]["gain"]["value"] > 0
     return out
+
+
+def study_figures(envs: list[Mapping[str, Any]]) -> dict[str, list[dict[str, Any]]]:
+    """``policy_figures`` of every environment, by name, each with its study-wide Holm-adjusted p (``p_study``).
+
+    The protocol's study-wide correction: a primary policy's p adjusted over every environment's primary
+    policies, an exploratory one's over every policy of every environment (duplicates left out, as within one).
+    """
+    figures = {env["name"]: policy_figures(env) for env in envs}
+    every = [q for qs in figures.values() for q in qs if not q["duplicate_of"]]
+    for q in every:
+        q["p_study"] = {}
+    _holm(every, "p_study")
+    return figures
+
+
+def _holm(members: list[dict[str, Any]], field: str) -> None:
+    """Set each figure's ``field`` (by comparison) to its Holm-adjusted p: a primary one's over the primary members,
+    an exploratory one's over all of them."""
+    from engine.method.stats import holm
+
+    for against in AGAINST:
+        tried = [q for q in members if against in q]
+        primary = [q for q in tried if not q["exploratory"]]
+        for q, adjusted in zip(primary, holm([q[against]["p_value"] for q in primary]), strict=True):
+            q[field][against] = adjusted
+        if len(primary) < len(tried):
+            for q, adjusted in zip(tried, holm([q[against]["p_value"] for q in tried]), strict=True):
+                if q["exploratory"]:
+                    q[field][against] = adjusted
 
 
 def run_kind(against: str) -> str:

@@ -11,8 +11,9 @@ from typing import Any
 
 from engine.method.comparison import AGAINST
 from engine.method.stats import FIGURE_NAMES, MIN_SEEDS
-from engine.reports.study import ALPHA, policy_figures
-from engine.spec.keys import combination_label
+from engine.reports.study import ALPHA, commit_words, study_figures
+from engine.reports.study import words as _words
+from engine.reports.study_environments import charged_and_read, environment_section
 
 __all__ = ["FLOOR_KEY", "NO_INTERVAL_KEY", "to_markdown"]
 
@@ -62,22 +63,6 @@ FLOOR_KEY = (
 """Said under the report's first lines where some comparison is at a floor (``stats.compare``'s ``at_floor``)."""
 
 
-def _charged_and_read(env: Mapping[str, Any]) -> tuple[float, float] | None:
-    """Mean design cost charged per seed, and what the plan read, for a run made before the design cost's split.
-
-    Under the experiment's ordering the plan read every seed's grid, but each seed was charged its own.
-    """
-    done = [p for p in env["policies"] if p["status"] == "done"]
-    cost = env.get("cost") or {}
-    if env.get("ordering_rule", "experiment") != "experiment":  # per-seed read its own grid; pooled charged all
-        return None
-    if not done or "grid_steps" not in cost or done[0]["per_seed"][0].get("design_cost_parts"):
-        return None
-    charged = sum(r["design_cost"] for r in done[0]["per_seed"]) / len(done[0]["per_seed"])
-    own_grid = cost["grid_steps"] / len(env["seeds"])
-    return charged, charged - own_grid + cost["grid_steps"]
-
-
 def to_markdown(rep: Mapping[str, Any]) -> str:
     """The study report as Markdown: Table 6.7 side by side, one row per policy, orderings, paths, cost."""
     lines = [f"# Study: {rep['study']}", ""]
@@ -85,16 +70,25 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
         lines += [rep["note"].strip(), ""]
     m = rep["machine"]
     carried = [e for e in rep["environments"] if e.get("carried")]
+    envs = rep["environments"]
+    figures = study_figures(envs)
+    exploratory = sorted({q["policy"] for qs in figures.values() for q in qs if q["exploratory"]})
+    primary = "primary policy" if exploratory else "policy"
     lines += [
-        f"Written {rep['written']} from the store by `{rep['command']}`,"
+        f"Written {rep['written']}, {commit_words(rep)}, from the store by `{rep['command']}`,"
         f" on {m['cpus']} CPUs ({m['processor']}, {m['platform']}, Python {m['python']}).",
         "",
         *(
             [
                 "Carried from an earlier report, whose store is not on this machine, with the same plan: "
                 + "; ".join(
-                    f"{e['name']} ({e['carried']['from']}, written {e['carried']['written']};"
-                    f" matched on {e['carried'].get('matched', 'spec hashes')})"
+                    f"{e['name']} ({e['carried']['from']}, written {e['carried']['written']},"
+                    f" {commit_words(e['carried'])}; matched on {e['carried'].get('matched', 'spec hashes')}"
+                    + (
+                        f"; not recorded there, so not matched: {_words(e['carried']['unchecked'])})"
+                        if e["carried"].get("unchecked")
+                        else ")"
+                    )
                     for e in carried
                 )
                 + ". Their tables are recomputed from the seeds that report holds, with today's rules.",
@@ -107,14 +101,20 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
         ' "Interval coverage") shows that they cover at least 93 % at that many seeds: Student-t for the paired'
         " gain, Fieller for I, logit-DeLong for P(C > V), and none for a mean reward alone; elsewhere the value"
         " stands alone, marked. p is the paired sign-flip test of the mean gain (exact up to 16 seeds), and"
-        " p (Holm) adjusts it over the environment's policies, since"
-        " several were tried. I is computed from the mean rewards with shortfall δ(R) = max(0, T − R); it is"
+        + (
+            " p (Holm) adjusts it over the environment's primary policies, the family `docs/study-protocol.md` fixed"
+            " before the runs, since several were tried; p (study) over every environment's primary policies."
+            f" Exploratory policies ({', '.join(exploratory)}), added later, are marked: each one's p (Holm) and"
+            " p (study) adjust over every policy tried (primary and exploratory), and none counts in the bar."
+            if exploratory
+            else " p (Holm) adjusts it over the environment's policies, since several were tried; p (study) over"
+            " every environment's policies."
+        )
+        + " I is computed from the mean rewards with shortfall δ(R) = max(0, T − R); it is"
         " undefined when vanilla reaches T. P(C > V) is the chance that a random curriculum run beats a random"
         ' vanilla run; "seeds won" counts the seeds whose curriculum run beat their own vanilla run.',
         "",
     ]
-    envs = rep["environments"]
-    figures = {env["name"]: policy_figures(env) for env in envs}
     if any(q[a].get("at_floor") for qs in figures.values() for q in qs for a in AGAINST if a in q):
         lines += [FLOOR_KEY, ""]
     held = [a for a in AGAINST if any(a in q for qs in figures.values() for q in qs)]
@@ -126,7 +126,7 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
             " vanilla at t + design cost, D) is Holm-adjusted over the environment's policies on its own.",
             "",
         ]
-    if any(_charged_and_read(env) for env in envs):
+    if any(charged_and_read(env) for env in envs):
         lines += [
             "**This run predates honest accounting.** Its design cost charged each seed only its own grid trainings,"
             " though the experiment's ordering read every seed's; each environment below gives both figures, and the"
@@ -137,15 +137,15 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
         ]
     lines += ["## Table 6.7 side by side", ""]
     lines += [
-        "| environment | scale | T | t (ours) | seeds | thesis V | thesis C | thesis I "
-        "| best policy | our V | our C | our I (same t) | C − V (same t) | p (Holm) "
+        "| environment | scale | T | t (ours) | seeds | thesis V | thesis C | thesis I | best policy "
+        "| our V | our C | our I (same t) | C − V (same t) | p (Holm) | p (study) "
         "| C − V (t + design cost) | p (Holm) |" + (" our D | C − D (same t) | p (Holm) |" if randomized else ""),
-        "|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|"
+        "|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"
         + ("---:|---:|---:|" if randomized else ""),
     ]
     for env in envs:
         th = env.get("thesis") or {}
-        family = [q for q in figures[env["name"]] if not q["duplicate_of"]]
+        family = _primary(figures[env["name"]])
         thesis_cells = (
             [f"{th['vanilla']}", f"{th['curriculum']}", f"{100 * th['improvement']:+.2f} %"] if th else ["—"] * 3
         )
@@ -159,6 +159,7 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
                 _improvement(a),
                 _gain(a),
                 f"{best['p_adjusted']['vs_vanilla']:.3f}",
+                f"{best['p_study']['vs_vanilla']:.3f}",
                 _gain(b),
                 f"{best['p_adjusted']['vs_vanilla_design_cost']:.3f}",
             ]
@@ -168,7 +169,7 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
                     [_est(d["vanilla"]), _gain(d), f"{best['p_adjusted'][_DR]:.3f}"] if d else ["not trained", "", ""]
                 )
         else:
-            ours = [f"*{env['status']}*", *[""] * (10 if randomized else 7)]
+            ours = [f"*{env['status']}*", *[""] * (11 if randomized else 8)]
         lines.append(
             f"| {env['name']} | {env['scale']:g} | {env['target_reward']:g} | {env['t']:,} | {len(env['seeds'])} | "
             + " | ".join(thesis_cells + ours)
@@ -178,19 +179,23 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
         "",
         NO_INTERVAL_KEY,
         "",
-        '"Best policy" is the one with the largest mean reward gain at equal t. Choosing the best of several policies'
-        " after the fact flatters it: its p (Holm) is adjusted for the policies tried, and every policy is below.",
+        '"Best policy" is the one with the largest mean reward gain at equal t'
+        + (" among the primary family; the exploratory policies are in the tables below." if exploratory else ".")
+        + " Choosing the best of several policies after the fact flatters it: its p (Holm) is adjusted for the"
+        " policies tried in its environment, its p (study) for every environment's, and every policy is below.",
         "",
     ]
     for against in held:
         lines += _policy_table(envs, figures, against)
     wins: dict[str, set[str]] = {a: set() for a in AGAINST}
-    wins_dc, reached, duplicates = set(), set(), []
+    wins_dc, wins_study, reached, duplicates = set(), set(), set(), []
     for env in envs:
         for q in figures[env["name"]]:
             if q["duplicate_of"]:
                 duplicates.append(f"{env['name']} {q['policy']} = {q['duplicate_of']}")
                 continue
+            if q["exploratory"]:
+                continue  # outside the bar
             if q["vs_vanilla"]["vanilla_reached_target"]:
                 reached.add(env["name"])
             for a in held:
@@ -198,8 +203,11 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
                     wins[a].add(env["name"])
             if q["wins"]["vs_vanilla"] and q["wins"]["vs_vanilla_design_cost"]:
                 wins_dc.add(env["name"])
+            if q["p_study"]["vs_vanilla"] < ALPHA and q["vs_vanilla"]["gain"]["value"] > 0:
+                wins_study.add(env["name"])
     wins_t = wins["vs_vanilla"]
     ran = [e for e in envs if e["status"] != "not run"]
+    tests = sum(len(_primary(qs)) for qs in figures.values())
     # The goals are the thesis rerun's (4 of its 6 environments, and 2); a study of other environments has none.
     thesis = all(e.get("thesis") for e in envs)
     goal_t = f"; the goal is 4 of 6 ({'met' if len(wins_t) >= 4 else 'not met'})" if thesis else ""
@@ -208,16 +216,27 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
         "",
         "## The bar",
         "",
-        f"- Some policy beats vanilla at equal t (Holm-adjusted p < {ALPHA:g} over its environment's policies, gain"
-        f" above 0): **{len(wins_t)} of {len(envs)}** environments ({', '.join(sorted(wins_t)) or 'none'}){goal_t}.",
+        f"- Some {primary} beats vanilla at equal t (Holm-adjusted p < {ALPHA:g} over its environment's"
+        f" {primary.removesuffix('policy')}policies, gain above 0): **{len(wins_t)} of {len(envs)}** environments"
+        f" ({', '.join(sorted(wins_t)) or 'none'}){goal_t}. Study-wide (Holm over the {tests}"
+        f" {'test' if tests == 1 else 'tests'} of {primary.removesuffix('policy')}policies):"
+        f" {len(wins_study)} of {len(envs)} ({', '.join(sorted(wins_study)) or 'none'}).",
         f"- The same policy also beats vanilla at t + design cost: **{len(wins_dc)} of {len(envs)}**"
         f" ({', '.join(sorted(wins_dc)) or 'none'}){goal_dc}.",
         *(
             [
-                f"- Some policy beats domain randomization at equal t (Holm-adjusted, gain above 0):"
+                f"- Some {primary} beats domain randomization at equal t (Holm-adjusted, gain above 0):"
                 f" **{len(wins[_DR])} of {len(envs)}** ({', '.join(sorted(wins[_DR])) or 'none'})."
             ]
             if randomized
+            else []
+        ),
+        *(
+            [
+                f"- Not counted: the exploratory policies ({', '.join(exploratory)}), added after the primary family"
+                " had run on the same seeds (their rows are marked in the tables above)."
+            ]
+            if exploratory
             else []
         ),
         *(
@@ -237,114 +256,18 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
         ),
         f"- Environments with results: {len(ran)} of {len(envs)}.",
         "",
-        *_findings(envs, figures),
+        *findings(envs, figures),
         "## Per environment",
         "",
     ]
     for env in envs:
-        lines += [f"### {env['name']} (`{env['environment']}`)", ""]
-        if env.get("note"):
-            lines += [env["note"].strip(), ""]
-        if env.get("carried"):
-            lines += [
-                f"*Carried from {env['carried']['from']} (written {env['carried']['written']}): the store this"
-                " report was written from does not hold these runs.*",
-                "",
-            ]
-        lines.append(
-            f"Scale {env['scale']:g}: t = {env['t']:,} (the thesis's {env['thesis_t']:,} × {env['scale']:g}), "
-            f"k = {env['k']:,}, grid trainings of {env['grid_timesteps']:,} steps, {len(env['seeds'])} seeds "
-            f"({_seed_range(env['seeds'])}). Values as written (expected easy → hard): "
-            + "; ".join(f"`{n}` " + " → ".join(f"{v:g}" for v in vs) for n, vs in env["parameters"].items())
-            + "."
-        )
-        lines.append("")
-        if env["status"] in ("not run", "running"):
-            lines += ["Running now: no results yet." if env["status"] == "running" else "Not run yet.", ""]
-            continue
-        if "ordering" in env:
-            found = "; ".join(f"`{n}` " + " → ".join(f"{v:g}" for v in vs) for n, vs in env["ordering"].items())
-            match = env["ordering_matches_intuition"]
-            differs = [n for n, ok in match.items() if not ok]
-            lines += [
-                f"- Ordering found ({_ORDERING_WORDS[env.get('ordering_rule', 'experiment')]}): {found}. "
-                + (
-                    "It matches the expected order."
-                    if not differs
-                    else f"It differs from the expected order for {', '.join(f'`{n}`' for n in differs)}."
-                ),
-                f"- Start {_combo(env['start']) if env.get('start') else 'each seed its own easiest'},"
-                f" target {_combo(env['target'])}."
-                + (
-                    ""
-                    if env["own_orderings_agree"] or env.get("ordering_rule") == "per-seed"
-                    else " The seeds' own orderings do not all agree with it."
-                ),
-                f"- Path taken by most seeds: {env['paths']['most_common']}"
-                f" ({100 * env['paths']['share']:.0f} % of seeds;"
-                f" {env['paths']['distinct']} distinct paths).",
-            ]
-            c = env["cost"]
-            baseline_runs = "vanilla and domain-randomization runs" if randomized else "vanilla runs"
-            accounting = _charged_and_read(env)
-            if accounting:
-                charged, read = accounting
-                lines.append(
-                    f"- Design cost per seed (mean): charged {charged:,.0f} env steps (its own grid and evaluations);"
-                    f" read by its plan {read:,.0f} (every seed's grid and its own evaluations), {read / charged:.1f}×"
-                    " as much. The t + design cost runs had the charged figure."
-                )
-            if env.get("run_trainers"):
-                lines.append(
-                    "- Curriculum and baseline runs trained by "
-                    + " and ".join(f"the {t} trainer" for t in env["run_trainers"])
-                    + (
-                        ' (its runs against SB3\'s: `docs/benchmarks.md`, "Batched runs against SB3 runs").'
-                        if "batched" in env["run_trainers"]
-                        else "."
-                    )
-                )
-            lines += [
-                f"- Cost in env steps: grid {c.get('grid_steps', 0):,.0f},"
-                f" evaluations {c.get('evaluation_steps', 0):,.0f},"
-                f" curriculum runs {c.get('curriculum_steps', 0):,.0f},"
-                f" {baseline_runs} {c.get('vanilla_steps', 0):,.0f}."
-                f" Worker-seconds (one core each): grid {c.get('grid_seconds', 0):,.0f}, curriculum"
-                f" {c.get('curriculum_seconds', 0):,.0f},"
-                f" {baseline_runs.removesuffix(' runs')} {c.get('vanilla_seconds', 0):,.0f}.",
-                "",
-            ]
-            done = [p for p in env["policies"] if p["status"] == "done"]
-            if done:
-                rows = done[0]["per_seed"]
-                worse = sum(r["vanilla_design_cost"] < r["vanilla"] for r in rows)
-                lines[-1:-1] = [
-                    f"- Vanilla given t + design cost scored below vanilla at t on {worse} of {len(rows)} seeds"
-                    + (": more training made it worse there." if worse * 2 > len(rows) else ".")
-                ]
-                seeds = [r["seed"] for r in rows]
-                baselines = [("vanilla V (t)", "vanilla"), ("vanilla (t + design cost)", "vanilla_design_cost")]
-                if all("domain_randomization" in r for r in rows):
-                    baselines.append(("domain randomization D (t)", "domain_randomization"))
-                lines += [
-                    "| seed | "
-                    + " | ".join(label for label, _ in baselines)
-                    + " | "
-                    + " | ".join(f"C: {p['policy']}" for p in done)
-                    + " |",
-                    "|---:|" + "---:|" * (len(baselines) + len(done)),
-                ]
-                for i, s in enumerate(seeds):
-                    r0 = done[0]["per_seed"][i]
-                    lines.append(
-                        f"| {s} | "
-                        + " | ".join(f"{r0[kind]:.1f}" for _, kind in baselines)
-                        + " | "
-                        + " | ".join(f"{p['per_seed'][i]['curriculum']:.1f}" for p in done)
-                        + " |"
-                    )
-                lines.append("")
+        lines += environment_section(env, randomized)
     return "\n".join(lines).rstrip() + "\n"
+
+
+def _primary(figures: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """An environment's primary family: its policies that are neither a duplicate nor exploratory."""
+    return [q for q in figures if not q["duplicate_of"] and not q["exploratory"]]
 
 
 _DR = "vs_domain_randomization"
@@ -359,26 +282,27 @@ def _policy_table(envs: list[Mapping[str, Any]], figures: Mapping[str, list[dict
     lines = [
         f"## Every policy {AGAINST[against]}",
         "",
-        f"| environment | policy | C − {b} | I | P(C > {b}) | seeds won | p | p (Holm) |",
-        "|---|---|---:|---:|---:|---:|---:|---:|",
+        f"| environment | policy | C − {b} | I | P(C > {b}) | seeds won | p | p (Holm) | p (study) |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for env in envs:
         by_policy = {q["policy"]: q for q in figures[env["name"]]}
         for p in env["policies"]:
             q = by_policy.get(p["policy"])
+            name = p["policy"] + (" *(exploratory)*" if p.get("exploratory") else "")
             if q is None:
-                lines.append(f"| {env['name']} | {p['policy']} | *{p['status']}* |" + " |" * 5)
+                lines.append(f"| {env['name']} | {name} | *{p['status']}* |" + " |" * 6)
             elif q["duplicate_of"]:
                 lines.append(
-                    f"| {env['name']} | {p['policy']} | *the same runs as {q['duplicate_of']}, seed for seed:"
-                    " not counted as a policy* |" + " |" * 5
+                    f"| {env['name']} | {name} | *the same runs as {q['duplicate_of']}, seed for seed:"
+                    " not counted as a policy* |" + " |" * 6
                 )
             elif against not in q:
-                lines.append(f"| {env['name']} | {p['policy']} | *not trained in this run* |" + " |" * 5)
+                lines.append(f"| {env['name']} | {name} | *not trained in this run* |" + " |" * 6)
             else:
                 c = q[against]
                 lines.append(
-                    f"| {env['name']} | {p['policy']} | "
+                    f"| {env['name']} | {name} | "
                     + " | ".join(
                         [
                             _gain(c),
@@ -387,6 +311,7 @@ def _policy_table(envs: list[Mapping[str, Any]], figures: Mapping[str, list[dict
                             f"{c['seeds_won']} of {c['seeds']}",
                             f"{c['p_value']:.3f}",
                             f"{q['p_adjusted'][against]:.3f}",
+                            f"{q['p_study'][against]:.3f}",
                         ]
                     )
                     + " |"
@@ -394,28 +319,26 @@ def _policy_table(envs: list[Mapping[str, Any]], figures: Mapping[str, list[dict
     return [*lines, "", NO_INTERVAL_KEY, ""]
 
 
-_ORDERING_WORDS = {
-    "experiment": "experiment ordering, every seed's training rewards",
-    "per-seed": "per-seed ordering: the first seed's own; each seed orders on its own",
-    "pooled": "pooled, the seed-averaged training rewards",
-}
-
-
-def _findings(envs: Sequence[Mapping[str, Any]], figures: Mapping[str, list[dict[str, Any]]]) -> list[str]:
-    """ "What it says": per environment with results, its best policy's figures in words, against the thesis's and T.
+def findings(envs: Sequence[Mapping[str, Any]], figures: Mapping[str, list[dict[str, Any]]]) -> list[str]:
+    """ "What it says": the primary family first, per environment with results its best primary policy's figures in
+    words, each with its corrections, against the thesis's and T; then the exploratory policies, marked.
 
     Written from the same figures as the tables, so the words cannot drift from them; empty before any result.
+    A best-of-several figure (the best policy, a mean reward that reaches T) always comes with its adjusted p.
     """
-    lines, reached = [], 0
+    lines, reaching, with_results = [], [], 0
+    exploratory = sorted({q["policy"] for qs in figures.values() for q in qs if q["exploratory"]})
+    primary = "primary policy" if exploratory else "policy"
     for env in envs:
-        family = [q for q in figures[env["name"]] if not q["duplicate_of"]]
+        done = [q for q in figures[env["name"]] if not q["duplicate_of"]]
+        family = [q for q in done if not q["exploratory"]]
         if not family:
             continue
+        with_results += 1
         best = max(family, key=lambda q: q["vs_vanilla"]["gain"]["value"])
         a, target = best["vs_vanilla"], env["target_reward"]
         beat = sum(bool(q["wins"].get("vs_vanilla")) for q in family)
         cur, van = a["curriculum"]["value"], a["vanilla"]["value"]
-        reached += cur >= target
         th = env.get("thesis") or {}
         thesis = f"; the thesis's {100 * th['improvement']:+.2f} %" if th else ""
         reach = (
@@ -425,34 +348,68 @@ def _findings(envs: Sequence[Mapping[str, Any]], figures: Mapping[str, list[dict
             f" {max(target - van, 0.0):.1f} short)"
         )
         line = (
-            f"- **{env['name']}** (scale {env['scale']:g}): {beat} of {len(family)} policies beat vanilla at equal t"
-            f" (Holm). The best, {best['policy']}, gains {_gain(a)} (I {_improvement(a)}{thesis});"
-            f" {reach}. At t + design cost it gains {_gain(best['vs_vanilla_design_cost'])}"
-            f" (p (Holm) {best['p_adjusted']['vs_vanilla_design_cost']:.3f})"
+            f"- **{env['name']}** (scale {env['scale']:g}): {beat} of {len(family)} {primary.removesuffix('policy')}"
+            f"policies beat vanilla at equal t (Holm). The best {primary}, {best['policy']}, gains {_gain(a)}"
+            f" ({_corrected(best, 'vs_vanilla')}; I {_improvement(a)}{thesis}); {reach}. At t + design cost it gains"
+            f" {_gain(best['vs_vanilla_design_cost'])} ({_corrected(best, 'vs_vanilla_design_cost')})"
         )
         d = best.get(_DR)
         if d:
-            gain, adjusted = _gain(d), best["p_adjusted"][_DR]
-            line += f"; against domain randomization {gain} (p (Holm) {adjusted:.3f})"
-        lines.append(line + ".")
+            line += f"; against domain randomization {_gain(d)} ({_corrected(best, _DR)})"
+        line += "."
+        tried = [q for q in done if q["exploratory"]]
+        if tried:
+            line += " Exploratory, outside the bar: " + "; ".join(
+                f"{q['policy']} gains {_gain(q['vs_vanilla'])} ({_corrected(q, 'vs_vanilla', len(done))})"
+                for q in tried
+            )
+            line += "."
+        lines.append(line)
+        reached = [q for q in family if q["vs_vanilla"]["curriculum"]["value"] >= target]
+        if reached:
+            reaching.append(_reach_words(env["name"], reached, len(family), target))
     if not lines:
         return []
-    lead = (
-        f"The best policy's mean reward reaches T in {reached} of the {len(lines)} environments with results."
-        " A gain over vanilla that leaves both short of T is a smaller failure, not a solved task."
-    )
-    return ["## What it says", "", lead, "", *lines, ""]
+    lead = [
+        *(
+            [
+                "The primary family, fixed in `docs/study-protocol.md` before the runs, leads; the exploratory"
+                f" policies ({', '.join(exploratory)}) were added after it had run on the same seeds and count in no"
+                " bar.",
+                "",
+            ]
+            if exploratory
+            else []
+        ),
+        f"Some {primary}'s mean reward reaches T in {len(reaching)} of the {with_results} environments with results"
+        + (f": {'; '.join(reaching)}." if reaching else ".")
+        + " A gain over vanilla that leaves both short of T is a smaller failure, not a solved task.",
+    ]
+    return ["## What it says", "", *lead, "", *lines, ""]
+
+
+def _corrected(q: Mapping[str, Any], against: str, tried: int | None = None) -> str:
+    """A figure's corrections: ``p (Holm) 0.123, p (study) 0.456``; an exploratory one's names the policies tried."""
+    over = f" over the {tried} policies tried" if tried else ""
+    return f"p (Holm{over}) {q['p_adjusted'][against]:.3f}, p (study) {q['p_study'][against]:.3f}"
+
+
+def _reach_words(name: str, reached: list[Mapping[str, Any]], family: int, target: float) -> str:
+    """Which policies' mean reward reaches T in one environment, each with its corrected p, and which baselines too."""
+    policies = ", ".join(f"{q['policy']} ({_corrected(q, 'vs_vanilla')})" for q in reached)
+    q = reached[0]
+    baselines = [
+        words
+        for words, against in (
+            ("vanilla at t", "vs_vanilla"),
+            ("vanilla at t + design cost", "vs_vanilla_design_cost"),
+            ("domain randomization", _DR),
+        )
+        if against in q and q[against]["vanilla"]["value"] >= target
+    ]
+    also = f"; {_words(baselines)} reach T there too" if baselines else ""
+    return f"{name}, {policies}, {len(reached)} of its {family} primary policies{also}"
 
 
 def _improvement(c: Mapping) -> str:
     return "undefined: vanilla reached T" if c["vanilla_reached_target"] else _est(c["improvement"], percent=True)
-
-
-def _combo(c: Mapping[str, float]) -> str:
-    return f"({combination_label(c)})"
-
-
-def _seed_range(seeds: list[int]) -> str:
-    if seeds == list(range(seeds[0], seeds[0] + len(seeds))):
-        return f"{seeds[0]}–{seeds[-1]}" if len(seeds) > 1 else str(seeds[0])
-    return ", ".join(map(str, seeds))

@@ -90,6 +90,9 @@ class StudyPolicy(FrozenModel):
     """R for ``threshold``; ``target``: the environment's target reward T."""
     target_share: float = Field(0.0, ge=0, lt=1)
     """``curriculum.target_share``: the share of an earlier phase's environments that play the target."""
+    exploratory: bool = False
+    """Outside the primary family the protocol fixed before the runs (``docs/study-protocol.md``): reported in its
+    own rows, marked, outside the primary family's corrections and the bar. It changes no run (not in the spec)."""
 
 
 class StudySpec(FrozenModel):
@@ -121,6 +124,9 @@ class StudySpec(FrozenModel):
         bad = [s for s in study.seeds if not 0 <= s <= MAX_SEED]
         if bad:
             raise SpecError([("seeds", f"{bad[0]} is not allowed; seeds are in 0..{MAX_SEED}")])
+        if all(p.exploratory for p in study.policies.values()):
+            first = next(iter(study.policies))
+            raise SpecError([(f"policies.{first}.exploratory", "every policy is exploratory: none is primary")])
         expand(study, {})  # every experiment must be a valid spec before anything runs
         return study
 
