@@ -278,7 +278,8 @@ def cmd_study(args: argparse.Namespace) -> int:
             except CurrigraphError as err:
                 print(f"the study failed: {err}", file=sys.stderr)
                 rc = 1
-    rep = study_report.report(spec, store, planned, source=str(args.study))
+    root = studies.repository_root(args.study.resolve().parent)  # where the study's protocol file was found
+    rep = study_report.report(spec, store, planned, source=str(args.study), root=root)
     for carried, label in earlier:
         for line in study_report.carry(rep, carried, label):
             print(line)

@@ -30,6 +30,9 @@ name: Thesis Table 6.7
 seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
 evaluation: {episodes: 5, seed: 10000, scope: edges}
 protocol: {grid_fraction: 0.125, phase_fraction: 0.25, max_phases: 3, window: 10, min_episodes: 10, last_episodes: 10}
+# The written protocol (issue 33 #1): the report names the commit that last changed it and whether that
+# precedes each environment's results.
+protocol_file: docs/study-protocol.md
 policies:
   fixed: {policy: fixed}                                   # the thesis: k steps per phase
   threshold: {policy: threshold, reward_threshold: target} # the thesis: k steps, or until the smoothed reward reaches T

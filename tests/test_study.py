@@ -6,7 +6,9 @@ import html
 import itertools
 import json
 import math
+import os
 import re
+import shutil
 import signal
 import sqlite3
 import subprocess
@@ -21,7 +23,7 @@ import yaml
 from engine.cli import main
 from engine.errors import SpecError
 from engine.reports import study as study_report
-from engine.reports import study_markdown
+from engine.reports import study_markdown, study_protocol
 from engine.running import pipeline
 from engine.running import study as studies
 from engine.spec.keys import grid_keys
@@ -983,3 +985,200 @@ def test_a_row_whose_vanilla_seeds_sit_at_the_floor_prints_no_95_label_its_seeds
     table = md.split("## Every policy vs vanilla (same t)")[1].split("##")[0]
     assert f"| acro | fixed | {cell} |" in table
     assert "at a floor)" in table.split("| acro | fixed |")[1].split("|")[1], "I's Fieller interval too"
+
+
+# --- the protocol file: its commit, from git, and whether it precedes each row's results --------------------------
+
+needs_git = pytest.mark.skipif(shutil.which("git") is None, reason="needs git")
+
+
+def commit_protocol(repo: Path, text: str, date: str, name: str = "docs/protocol.md") -> str:
+    """Commit ``text`` as ``repo``'s protocol file (a real git repository, made on first use), its committer date
+    ``date``; the commit's hash, as git itself gives it."""
+    (repo / name).parent.mkdir(parents=True, exist_ok=True)
+    (repo / name).write_text(text)
+    env = {**os.environ, "GIT_COMMITTER_DATE": date, "GIT_AUTHOR_DATE": date}
+    git = ["git", "-C", str(repo), "-c", "user.name=Test", "-c", "user.email=test@example.org"]
+    if not (repo / ".git").exists():
+        subprocess.run([*git, "init", "-q"], check=True)
+    subprocess.run([*git, "add", name], check=True, env=env)
+    subprocess.run([*git, "-c", "commit.gpgsign=false", "commit", "-q", "-m", "protocol"], check=True, env=env)
+    return subprocess.run([*git, "rev-parse", "HEAD"], check=True, capture_output=True, text=True).stdout.strip()
+
+
+PROTOCOL_FILES = {
+    "absolute": ("/etc/hostname", "protocol_file: '/etc/hostname' is not allowed (an absolute path)"),
+    "climbs out": ("../outside.md", "protocol_file: '../outside.md' is not allowed (it climbs out with '..')"),
+    "climbs out inside": ("docs/../../outside.md", "is not allowed (it climbs out with '..')"),
+    "missing": ("docs/nope.md", "protocol_file: 'docs/nope.md' is not allowed (no such file)"),
+    "a folder": ("docs", "protocol_file: 'docs' is not allowed (a folder, not a file)"),
+    "a link out": ("docs/link.md", "is not allowed (it leads out of the repository through a link)"),
+    "not a string": (5, "protocol_file: Input should be a valid string (got 5)"),
+    "empty": ("", "protocol_file: String should have at least 1 character"),
+}
+
+
+@needs_git
+@pytest.mark.parametrize("case", list(PROTOCOL_FILES))
+def test_a_protocol_file_not_in_the_repository_is_refused_by_field_before_a_store_exists(case, tmp_path, capsys):
+    repo = tmp_path / "repo"
+    commit_protocol(repo, "# protocol\n", "2000-01-01T00:00:00Z")
+    (tmp_path / "outside.md").write_text("not the repository's")
+    (repo / "docs" / "link.md").symlink_to(tmp_path / "outside.md")
+    (repo / "studies").mkdir()
+    value, words = PROTOCOL_FILES[case]
+    path = write_study(repo / "studies", {**TINY_STUDY, "protocol_file": value})
+    assert main(["study", str(path), "--store", str(tmp_path / "never")]) == 2
+    err = capsys.readouterr().err
+    assert words in err
+    if isinstance(value, str) and value:
+        assert f"it must be a relative path inside the repository ({repo.resolve()}) to an existing file" in err
+    assert not (tmp_path / "never").exists()
+    # the same file naming the protocol as written is read, from any folder: the path is the repository's
+    ok = write_study(repo / "studies", {**TINY_STUDY, "protocol_file": "docs/protocol.md"})
+    assert studies.StudySpec.from_file(ok).protocol_file == "docs/protocol.md"
+
+
+def dated_report(repo: Path, first_results: dict[str, str | None]) -> dict:
+    """A synthetic report of rows named as ``first_results``'s keys, each with that first result (None: none
+    recorded), whose study names ``repo``'s protocol file."""
+    rep = synthetic_report({"fixed": per_seed_rows([1.0] * 10, [1.0] * 10)})
+    row = rep["environments"][0]
+    rep["environments"] = [{**row, "name": n, "first_result": t} for n, t in first_results.items()]
+    rep["protocol_file"] = study_protocol.protocol_record("docs/protocol.md", repo)
+    study_protocol.date_results(rep)
+    return rep
+
+
+@needs_git
+def test_the_report_names_the_protocols_commit_and_whether_it_precedes_each_rows_results(tmp_path):
+    repo = tmp_path / "repo"
+    first = commit_protocol(repo, "# protocol\n", "2026-06-01T12:00:00+02:00")
+    rep = dated_report(repo, {"early": "2026-06-01 09:59:59 UTC", "late": "2026-06-01 10:00:01 UTC"})
+    protocol = rep["protocol_file"]
+    assert {k: protocol[k] for k in ("path", "commit", "committed", "changed_since_commit", "problem")} == {
+        "path": "docs/protocol.md",
+        "commit": first,
+        "committed": "2026-06-01T12:00:00+02:00",  # git's committer date: 10:00:00 UTC
+        "changed_since_commit": False,
+        "problem": None,
+    }
+    assert [(r["name"], r["precedes"]) for r in protocol["results"]] == [("early", False), ("late", True)]
+    md = study_markdown.to_markdown(rep)
+    head = f"Protocol: `docs/protocol.md` at commit {first[:12]} (committed 2026-06-01 10:00:00 UTC)"
+    assert (
+        f"{head}, before the results of late (first stored run or grid training 2026-06-01 10:00:01 UTC);"
+        " after the results of early (first stored run or grid training 2026-06-01 09:59:59 UTC) were run before"
+        " it was committed, so it does not precede them." in md
+    )
+    assert md.index(head) < md.index("## Table 6.7 side by side")
+    later = dated_report(repo, {"late": "2026-06-01 10:00:01 UTC"})
+    assert (
+        f"{head}, before every result below (late: first stored run or grid training 2026-06-01 10:00:01 UTC)."
+        in study_markdown.to_markdown(later)
+    )
+
+    # A later change to the protocol is its commit now: the results came before it. An edit not committed is said.
+    second = commit_protocol(repo, "# protocol, amended\n", "2026-07-01T00:00:00Z")
+    rep = dated_report(repo, {"late": "2026-06-01 10:00:01 UTC"})
+    assert rep["protocol_file"]["commit"] == second != first
+    assert [r["precedes"] for r in rep["protocol_file"]["results"]] == [False]
+    (repo / "docs" / "protocol.md").write_text("# protocol, edited since\n")
+    rep = dated_report(repo, {"late": "2026-06-01 10:00:01 UTC"})
+    assert rep["protocol_file"]["commit"] == second and rep["protocol_file"]["changed_since_commit"] is True
+    md = study_markdown.to_markdown(rep)
+    assert f"at commit {second[:12]} (committed 2026-07-01 00:00:00 UTC), with changes in the working tree since" in md
+    assert "after every result below: late (first stored run or grid training 2026-06-01 10:00:01 UTC)" in md
+
+    # A carried row whose report recorded no run times is bounded by that report's date, which came after them:
+    # written before the protocol's commit, its results came before it; written after, the report cannot tell.
+    rep = dated_report(repo, {"old": None, "new": None, "timed": "2026-08-01 00:00:00 UTC"})
+    for row, written in zip(rep["environments"], ("2026-06-30 23:59 UTC", "2026-07-01 00:00 UTC", "x"), strict=True):
+        row["carried"] = {"from": "old.json", "written": written}
+    study_protocol.date_results(rep)
+    results = rep["protocol_file"]["results"]
+    assert [r["precedes"] for r in results] == [False, None, True]  # 00:00 UTC is any second of that minute
+    assert [r["carried_from_report_written"] for r in results] == ["2026-06-30 23:59 UTC", "2026-07-01 00:00 UTC", "x"]
+    md = study_markdown.to_markdown(rep)
+    assert "after the results of old (carried from a report written 2026-06-30 23:59 UTC) were run" in md
+    assert "for new (carried from a report written 2026-07-01 00:00 UTC) it cannot be shown" in md
+    # the same line from the JSON it is written to, and nothing where a study names no protocol file
+    assert study_markdown.to_markdown(json.loads(json.dumps(rep))) == md
+    rep.pop("protocol_file")
+    assert "Protocol:" not in study_markdown.to_markdown(rep)
+
+
+@needs_git
+def test_without_git_a_repository_or_a_commit_the_report_says_it_cannot_show_the_protocol_precedes(
+    tmp_path, monkeypatch
+):
+    plain = tmp_path / "plain"
+    (plain / "docs").mkdir(parents=True)
+    (plain / "docs" / "protocol.md").write_text("# protocol\n")
+    monkeypatch.setenv("GIT_CEILING_DIRECTORIES", str(tmp_path))  # git looks no higher for a repository
+    rep = dated_report(plain, {"a": "2026-06-01 10:00:01 UTC"})
+    assert rep["protocol_file"]["commit"] is None and rep["protocol_file"]["results"][0]["precedes"] is None
+    assert f"Protocol: `docs/protocol.md`: {plain} is not in a git repository, so this report cannot show" in (
+        study_markdown.to_markdown(rep)
+    )
+    repo = tmp_path / "repo"
+    commit_protocol(repo, "# another file\n", "2026-06-01T00:00:00Z", name="other.md")
+    (repo / "docs").mkdir()
+    (repo / "docs" / "protocol.md").write_text("# protocol, never committed\n")
+    rep = dated_report(repo, {"a": "2026-06-01 10:00:01 UTC"})
+    assert rep["protocol_file"]["problem"] == "it is not committed: no commit in the repository changed it"
+    monkeypatch.setenv("PATH", str(tmp_path / "no-git-here"))
+    rep = dated_report(repo, {"a": "2026-06-01 10:00:01 UTC"})
+    assert rep["protocol_file"]["problem"] == "git could not be run here (FileNotFoundError)"
+    assert "git could not be run here (FileNotFoundError), so this report cannot show that it precedes" in (
+        study_markdown.to_markdown(rep)
+    )
+
+
+@needs_git
+@ON_FINISHED_STUDY
+def test_a_rows_results_are_dated_by_its_first_stored_run_or_grid_training(finished_study, tmp_path):
+    _, store = finished_study
+    repo = tmp_path / "repo"
+    commit = commit_protocol(repo, "# protocol\n", "2000-01-01T00:00:00Z")
+    study = studies.StudySpec.parse({**TINY_STUDY, "protocol_file": "docs/protocol.md"}, repo)
+    planned = studies.expand(study, {})
+    with Store(store) as s:
+        rep = study_report.report(study, s, planned, root=repo)
+    db = sqlite3.connect(store / "store.db")
+    for row in rep["environments"]:
+        ids = [q["experiment_id"] for q in row["policies"]]
+        runs = db.execute(f"SELECT MIN(created) FROM runs WHERE experiment_id IN ({','.join('?' * len(ids))})", ids)
+        keys = list(grid_keys(next(p.spec for p in planned if p.environment == row["name"])).values())
+        grid = db.execute(f"SELECT MIN(created) FROM trainings WHERE key IN ({','.join('?' * len(keys))})", keys)
+        earliest = min(runs.fetchone()[0], grid.fetchone()[0])
+        assert row["first_result"] == time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime(earliest))
+    assert rep["protocol_file"]["commit"] == commit
+    assert [(r["name"], r["precedes"]) for r in rep["protocol_file"]["results"]] == [("pend", True), ("acro", True)]
+    head = f"Protocol: `docs/protocol.md` at commit {commit[:12]} (committed 2000-01-01 00:00:00 UTC)"
+    assert f"{head}, before every result below (pend: first stored run or grid training" in (
+        study_markdown.to_markdown(rep)
+    )
+    # carried on, a row keeps its first result, and the report its comparison
+    Store(tmp_path / "empty", create=True).close()
+    with Store(tmp_path / "empty") as s:
+        again = study_report.report(study, s, planned, root=repo)
+    assert again["protocol_file"]["results"] == []
+    study_report.carry(again, json.loads(json.dumps(rep)), "rep.json")
+    assert again["protocol_file"]["results"] == [
+        {**r, "carried_from_report_written": rep["written"]} for r in rep["protocol_file"]["results"]
+    ]
+
+
+def test_the_thesis_study_names_its_protocol_and_the_committed_report_that_protocols_commit():
+    study = studies.StudySpec.from_file(ROOT / "studies" / "thesis.yaml")
+    assert study.protocol_file == "docs/study-protocol.md"
+    rep = study_report.read_report(ROOT / "docs" / "study.json")
+    protocol = rep["protocol_file"]
+    assert protocol["path"] == study.protocol_file and protocol["changed_since_commit"] is False
+    done = [e["name"] for e in rep["environments"] if e["status"] != "not run"]
+    assert [r["name"] for r in protocol["results"]] == done
+    if shutil.which("git") and (ROOT / ".git").exists():  # a commit that changed the protocol, dated as git says
+        log = ["git", "-C", str(ROOT), "log", "--format=%H%x09%cI", "--", study.protocol_file]
+        changes = subprocess.run(log, capture_output=True, text=True, check=True).stdout.splitlines()
+        assert f"{protocol['commit']}\t{protocol['committed']}" in changes

@@ -20,7 +20,8 @@ from typing import Any
 from engine.errors import SpecError
 from engine.inputs import decode_text, read_bounded
 from engine.method.comparison import AGAINST, comparisons
-from engine.running.study import REPORT_FORMAT, PlannedExperiment, StudySpec
+from engine.reports.study_protocol import date_results, first_result, protocol_record, words
+from engine.running.study import REPORT_FORMAT, PlannedExperiment, StudySpec, repository_root
 
 __all__ = [
     "ALPHA",
@@ -40,10 +41,14 @@ BASELINE_KINDS = ("vanilla", "vanilla_design_cost", "domain_randomization")
 """The runs a curriculum run is compared with: vanilla at t, at t + design cost, and domain randomization."""
 
 
-def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source: str = "") -> dict:
+def report(
+    study: StudySpec, store, planned: list[PlannedExperiment], *, source: str = "", root: Path | None = None
+) -> dict:
     """The study report from what the store holds: finished experiments in full, the rest as not run.
 
-    Plain data (JSON-ready), so ``docs/study.json`` rebuilds the page without the store.
+    Plain data (JSON-ready), so ``docs/study.json`` rebuilds the page without the store. ``root``: the repository
+    the study's protocol file is in (``repository_root`` of the current folder where none is given); the report
+    records the commit that last changed it (``study_protocol``), and each row the time of its first result.
     """
     from engine.spec.keys import grid_keys
 
@@ -138,14 +143,17 @@ def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source:
             cost["evaluation_steps"] = _evaluation_steps(done["per_seed"], first.mode, cost["grid_steps"])
             row["cost"] = {k: round(v, 1) for k, v in cost.items()}
             row["run_trainers"] = sorted(trainers)
+            times = [store.first_run_time(e["experiment_id"]) for e in done_entries]
+            row["first_result"] = first_result([*times, *(t["created"] for t in trainings.values())])
         envs.append(row)
-    return {
+    rep = {
         "format": REPORT_FORMAT,
         "study": study.name,
         "source": source,
         "command": _command(source, study, planned),
         "note": study.note,
         "protocol": study.protocol.model_dump(),
+        "protocol_file": protocol_record(study.protocol_file, root or repository_root(Path.cwd())),
         "evaluation": dict(study.evaluation),
         "policies": {n: p.model_dump(exclude_defaults=True) for n, p in study.policies.items()},
         "machine": {
@@ -158,6 +166,8 @@ def report(study: StudySpec, store, planned: list[PlannedExperiment], *, source:
         **_commit(),
         "environments": envs,
     }
+    date_results(rep)
+    return rep
 
 
 def _training(spec) -> dict[str, Any]:
@@ -322,6 +332,7 @@ def carry(rep: dict, earlier: Mapping[str, Any], label: str) -> list[str]:
             f"{row['name']}: carried from {label} (written {carried['carried']['written']},"
             f" {commit_words(carried['carried'])}{how})"
         )
+    date_results(rep)  # the rows it compares with the protocol's commit are these
     return said
 
 
@@ -332,13 +343,6 @@ def commit_words(source: Mapping[str, Any]) -> str:
     return f"at commit {source['commit'][:12]}" + (
         " with uncommitted changes" if source.get("uncommitted_changes") else ""
     )
-
-
-def words(items: list[str]) -> str:
-    """``a``, ``a and b``, ``a, b and c``."""
-    if len(items) < 2:
-        return "".join(items) or "nothing"
-    return ", ".join(items[:-1]) + " and " + items[-1]
 
 
 def _planned(rep: Mapping[str, Any], key: str) -> Any:

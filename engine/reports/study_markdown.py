@@ -14,6 +14,7 @@ from engine.method.stats import FIGURE_NAMES, MIN_SEEDS
 from engine.reports.study import ALPHA, commit_words, study_figures
 from engine.reports.study import words as _words
 from engine.reports.study_environments import charged_and_read, environment_section
+from engine.reports.study_protocol import protocol_line
 
 __all__ = ["FLOOR_KEY", "NO_INTERVAL_KEY", "to_markdown"]
 
@@ -74,10 +75,12 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
     figures = study_figures(envs)
     exploratory = sorted({q["policy"] for qs in figures.values() for q in qs if q["exploratory"]})
     primary = "primary policy" if exploratory else "policy"
+    protocol = protocol_line(rep)  # the protocol's commit, and whether it precedes the results below
     lines += [
         f"Written {rep['written']}, {commit_words(rep)}, from the store by `{rep['command']}`,"
         f" on {m['cpus']} CPUs ({m['processor']}, {m['platform']}, Python {m['python']}).",
         "",
+        *([protocol, ""] if protocol else []),
         *(
             [
                 "Carried from an earlier report, whose store is not on this machine, with the same plan: "

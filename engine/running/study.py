@@ -17,7 +17,7 @@ import math
 import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from pathlib import Path
+from pathlib import Path, PurePosixPath, PureWindowsPath
 from typing import Any, Literal
 
 from pydantic import Field, ValidationError
@@ -34,6 +34,7 @@ __all__ = [
     "expand",
     "parse_scales",
     "parse_seed_counts",
+    "repository_root",
     "run_study",
 ]
 
@@ -102,13 +103,19 @@ class StudySpec(FrozenModel):
     seeds: list[int] = Field(min_length=1, max_length=1000)
     evaluation: dict[str, Any] = Field(default_factory=dict)
     protocol: StudyProtocol = StudyProtocol()
+    protocol_file: str | None = Field(None, min_length=1, max_length=500)
+    """The study's written protocol (``docs/study-protocol.md``): a path from the root of the repository that holds
+    the study file. The report names the commit that last changed it and whether that precedes each row's results."""
     policies: dict[str, StudyPolicy] = Field(min_length=1, max_length=20)
     environments: dict[str, StudyEnvironment] = Field(min_length=1, max_length=50)
     note: str = Field("", max_length=4000)
 
     @classmethod
-    def parse(cls, data: object) -> StudySpec:
-        """Validate study data; raises ``SpecError`` naming every bad field."""
+    def parse(cls, data: object, root: Path | None = None) -> StudySpec:
+        """Validate study data; raises ``SpecError`` naming every bad field.
+
+        ``root``: the repository its ``protocol_file`` is found in (``repository_root`` of the current folder where
+        none is given)."""
         issues = shape_issues(data)
         if issues:
             raise SpecError(issues)
@@ -127,13 +134,56 @@ class StudySpec(FrozenModel):
         if all(p.exploratory for p in study.policies.values()):
             first = next(iter(study.policies))
             raise SpecError([(f"policies.{first}.exploratory", "every policy is exploratory: none is primary")])
+        if study.protocol_file is not None:
+            _check_protocol_file(study.protocol_file, root or repository_root(Path.cwd()))
         expand(study, {})  # every experiment must be a valid spec before anything runs
         return study
 
     @classmethod
     def from_file(cls, path: str | Path) -> StudySpec:
+        """A study file, validated; its ``protocol_file`` is found in the repository that holds it."""
         raw = read_bounded(path, "study file")
-        return cls.parse(read_spec_data(decode_text(raw, f"study file {str(path)!r}")))
+        data = read_spec_data(decode_text(raw, f"study file {str(path)!r}"))
+        return cls.parse(data, repository_root(Path(path).resolve().parent))
+
+
+def repository_root(start: Path) -> Path:
+    """The repository holding ``start``: the nearest folder at or above it with a ``.git`` (a folder, or a
+    worktree's file); the current folder where none has one (a copy without git)."""
+    start = start.resolve()
+    for folder in (start, *start.parents):
+        if (folder / ".git").exists():
+            return folder
+    return Path.cwd().resolve()
+
+
+def _check_protocol_file(value: str, root: Path) -> None:
+    """Refuse a protocol file that is not a relative path, inside ``root``, to an existing file."""
+    posix, windows = PurePosixPath(value), PureWindowsPath(value)
+    if posix.is_absolute() or windows.is_absolute() or windows.drive:
+        why = "an absolute path"
+    elif ".." in posix.parts or ".." in windows.parts:
+        why = "it climbs out with '..'"
+    else:
+        try:
+            found = (root / value).resolve()
+            if not found.is_relative_to(root.resolve()):
+                why = "it leads out of the repository through a link"
+            else:
+                why = "" if found.is_file() else "a folder, not a file" if found.is_dir() else "no such file"
+        except (OSError, ValueError) as err:
+            why = f"it cannot be read ({type(err).__name__})"
+        if not why:
+            return
+    raise SpecError(
+        [
+            (
+                "protocol_file",
+                f"{short_repr(value)} is not allowed ({why}); it must be a relative path inside the repository"
+                f" ({root}) to an existing file, such as docs/study-protocol.md",
+            )
+        ]
+    )
 
 
 @dataclass(frozen=True)

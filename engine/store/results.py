@@ -118,6 +118,13 @@ class Results:
             for r in rows
         }
 
+    def first_run_time(self, experiment_id: int) -> float | None:
+        """When the experiment's first stored run was written (seconds since the epoch); None where it holds none.
+
+        A run copied from another experiment (a shared vanilla run) counts from its copy's writing."""
+        row = self._db.execute("SELECT MIN(created) FROM runs WHERE experiment_id = ?", (experiment_id,)).fetchone()
+        return row[0]
+
     def vanilla_runs(self, keys: Iterable[str]) -> dict[str, dict]:
         """Stored vanilla and domain-randomization runs of any experiment by their key (``keys.vanilla_key``,
         ``keys.randomized_key``; runs stored with one)."""
