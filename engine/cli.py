@@ -481,6 +481,7 @@ def cmd_envs(args: argparse.Namespace) -> int:
             "gym_id": f.gym_id,
             "summary": f.summary,
             "target_reward": f.target_reward,
+            "reward_floor": f.reward_floor,
             "algorithms": list(f.algorithms),
             "parameters": [
                 {"name": p.name, "description": p.description, "default": p.default, "low": p.low, "high": p.high}

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from engine.cli import main
+from engine.errors import SpecError
 from engine.spec import ExperimentSpec
 from engine.spec.keys import grid_keys
 from engine.store import Store
@@ -72,6 +73,7 @@ def test_a_published_family_is_listed_and_runs_end_to_end(tmp_path):
     corridor = next(f for f in json.loads(listed.stdout) if f["name"] == "corridor")
     assert [p["name"] for p in corridor["parameters"]] == ["config.length", "config.slip"]
     assert corridor["target_reward"] == -10.0 and corridor["gym_id"] == "currigraph_testpkg:Corridor-v0"
+    assert corridor["reward_floor"] == -60.0  # published beside T: 60 steps of -1, never reaching the end
     spec = {
         "name": "corridor lengths",
         "environment": "corridor",
@@ -108,9 +110,28 @@ def test_a_published_family_is_listed_and_runs_end_to_end(tmp_path):
     trainings = json.loads(out.stdout)
     assert len(trainings) == 4 and all(returns for _, returns in trainings)
     assert all(r <= -n for n, returns in trainings for r in returns)
+    # The published floor reaches the comparison: a seed sits at it where its vanilla run scored within 1 % of
+    # -60 (the protocol's rule, counted here by hand), and the comparison is at the floor where half the seeds do.
+    with Store(tmp_path / "s") as store:
+        summary, runs = store.experiment(1)["summary"], store.runs(1)
+    vanilla = [runs[(seed, "vanilla")]["eval_reward"] for seed in (0, 1)]
+    assert summary["reward_floor"] == -60.0
+    assert summary["vs_vanilla"]["at_floor"] == (sum(abs(v + 60.0) <= 0.6 for v in vanilla) >= 1)
     # Without the package, the family is unknown and the error says so.
     alone = run_cli("run", str(path), "--store", str(tmp_path / "t"), check=False)
     assert alone.returncode == 2 and "unknown environment 'corridor'" in alone.stderr
+
+
+def test_a_published_familys_reward_floor_is_kept_and_a_bad_one_is_refused_naming_it():
+    from engine.envs.custom import published_family
+
+    declared = {"gym_id": "Pendulum-v1", "parameters": BYO["environment"]["parameters"], "target_reward": -200.0}
+    assert published_family("p", declared, "cfg: p").reward_floor is None
+    assert published_family("p", {**declared, "reward_floor": -1600}, "cfg: p").reward_floor == -1600.0
+    for bad in ("low", True, float("nan"), float("inf")):
+        with pytest.raises(SpecError) as info:
+            published_family("p", {**declared, "reward_floor": bad}, "cfg: p")
+        assert info.value.issues == [("cfg: p.reward_floor", f"{bad!r} is not allowed; it must be a finite number")]
 
 
 BAD = {

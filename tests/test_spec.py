@@ -31,6 +31,28 @@ def test_valid_spec_round_trips_through_yaml_and_is_frozen():
         spec.name = "other"  # type: ignore[misc]
 
 
+def test_a_reward_floor_is_the_familys_unless_the_spec_names_one_below_t_and_leaves_older_hashes_alone():
+    acro = {**BASE, "environment": "acrobot", "parameters": {"torque_multiplier": [1.0, 0.6]}}
+    assert ExperimentSpec.parse(acro).resolved_reward_floor() == -500.0  # -1 a step for 500 steps
+    assert ExperimentSpec.parse(BASE).resolved_reward_floor() is None  # pendulum's return has no such floor
+    named = ExperimentSpec.parse({**BASE, "reward_floor": -1600.0})
+    assert named.resolved_reward_floor() == -1600.0
+    # unnamed, it is not hashed: a spec stored before the field existed resumes its experiment
+    assert ExperimentSpec.parse({**BASE, "reward_floor": None}).spec_hash == ExperimentSpec.parse(BASE).spec_hash
+    assert named.spec_hash != ExperimentSpec.parse(BASE).spec_hash
+    for bad, said in (
+        (-100.0, "reward_floor: -100.0 is not allowed: a floor is the least return an episode can score, so it "
+         "must be below the target reward T = -200"),
+        (1e308, "must be below the target reward T = -200"),
+        (float("inf"), "reward_floor: Input should be a finite number"),
+        (True, "reward_floor: Input should be a valid number"),
+        ("low", "reward_floor: Input should be a valid number"),
+    ):  # fmt: skip
+        assert any(said in f"{path}: {why}" for path, why in issues_of({**BASE, "reward_floor": bad})), bad
+    # against a target the spec names, too
+    assert issues_of({**BASE, "target_reward": -1700.0, "reward_floor": -1600.0})[0][0] == "reward_floor"
+
+
 def test_hyperparameters_override_the_environment_defaults():
     spec = ExperimentSpec.parse({**BASE, "hyperparameters": {"n_steps": 64}})
     resolved = spec.resolved_hyperparameters()

@@ -17,7 +17,8 @@ process, or a Ray node, rebuilds the same family from the name alone (``family_f
 
 Packages publish whole families through the entry-point group ``currigraph.environments``:
 each entry point loads a mapping like the one above plus ``name``, ``summary``,
-``target_reward``, ``n_envs`` and ``hyperparameters`` (per algorithm), or an ``EnvFamily``.
+``target_reward``, ``reward_floor`` (optional), ``n_envs`` and ``hyperparameters`` (per algorithm), or an
+``EnvFamily``. A declared environment's floor, if any, is the spec's ``reward_floor``.
 """
 
 from __future__ import annotations
@@ -255,13 +256,19 @@ def configured_families(path: str) -> list[EnvFamily]:
 
 def published_family(name: str, data: object, where: str) -> CustomFamily:
     """A family from a published declaration: a custom environment plus ``summary``, ``target_reward``,
-    ``n_envs`` and ``hyperparameters`` (per algorithm)."""
+    ``reward_floor``, ``n_envs`` and ``hyperparameters`` (per algorithm)."""
     if not isinstance(data, Mapping):
         raise SpecError([(where, "must be a mapping: gym_id, parameters, and optionally kwargs, wrappers, ...")])
     data = dict(data)
-    meta = {k: data.pop(k) for k in ("summary", "target_reward", "n_envs", "hyperparameters") if k in data}
+    keys = ("summary", "target_reward", "reward_floor", "n_envs", "hyperparameters")
+    meta = {k: data.pop(k) for k in keys if k in data}
     env = declaration(data, where)
-    return _build(
+    floor = meta.get("reward_floor")
+    if floor is not None and (
+        isinstance(floor, bool) or not isinstance(floor, int | float) or not math.isfinite(floor)
+    ):
+        raise SpecError([(f"{where}.reward_floor", f"{floor!r} is not allowed; it must be a finite number")])
+    family = _build(
         env,
         name=name,
         summary=str(meta.get("summary", f"{env.gym_id}, published with declared parameters")),
@@ -269,3 +276,4 @@ def published_family(name: str, data: object, where: str) -> CustomFamily:
         n_envs=int(meta.get("n_envs", 1)),
         hyperparameters=meta.get("hyperparameters"),
     )
+    return family if floor is None else replace(family, reward_floor=float(floor))

@@ -71,7 +71,7 @@ def report(
             "grid_timesteps": first.grid.timesteps,
             "seeds": list(first.seeds),
             "target_reward": first.resolved_target_reward(),
-            "reward_floor": first.family.reward_floor,
+            "reward_floor": first.resolved_reward_floor(),
             "thesis": env.thesis.model_dump() if env.thesis else None,
             "ordering_rule": "pooled" if first.mode == "pooled" else first.ordering,
             "training": _training(first),

@@ -49,6 +49,7 @@ def semantic_issues(data: Mapping) -> list[tuple[str, str]]:
     custom = isinstance(family, CustomFamily)  # declared or published: parameters may be keys of a dict argument
     if custom and math.isnan(family.target_reward) and data.get("target_reward") is None:
         issues.append(("target_reward", f"required: {family.gym_id} has no default target reward T; give one"))
+    issues.extend(_floor_issues(data, family))
     if isinstance(params, Mapping):
         for name, values in params.items():
             path = f"parameters.{name}"
@@ -335,3 +336,20 @@ def unique_issues(issues: list[tuple[str, str]]) -> list[tuple[str, str]]:
     for issue in issues:
         seen.setdefault(issue, None)
     return list(seen)
+
+
+def _floor_issues(data: Mapping, family) -> list[tuple[str, str]]:
+    """``reward_floor`` must lie below the target reward T: it is the least return an episode can score."""
+    floor, target = data.get("reward_floor"), data.get("target_reward")
+    if target is None and family is not None:
+        target = family.target_reward
+    numeric = [isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in (floor, target)]
+    if all(numeric) and floor >= target:
+        return [
+            (
+                "reward_floor",
+                f"{short_repr(floor)} is not allowed: a floor is the least return an episode can score, so it "
+                f"must be below the target reward T = {target:g}",
+            )
+        ]
+    return []

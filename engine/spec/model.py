@@ -60,6 +60,10 @@ class ExperimentSpec(FrozenModel):
     curriculum: CurriculumSpec = CurriculumSpec()
     target_reward: float | None = None
     """T in the improvement; default the environment's."""
+    reward_floor: float | None = Field(None, allow_inf_nan=False)
+    """The least return an episode can score, where a run that learns nothing scores it (acrobot's −500);
+    default the environment's (``EnvFamily.reward_floor``; None: it has none). Where half a comparison's
+    baseline seeds sit at it, the report prints intervals that keep their word there (``method.floors``)."""
     seeds: list[int] = Field(default_factory=lambda: [0], min_length=1, max_length=1000)
     """Each seed repeats the experiment; the same seed gives the same numbers."""
     mode: Literal["independent", "pooled"] = "independent"
@@ -145,7 +149,7 @@ class ExperimentSpec(FrozenModel):
     def spec_hash(self) -> str:
         """A digest of the spec's content; re-running an identical spec resumes its experiment.
 
-        Fields added later (``trainer``, ``videos``, ``domain_randomization``, ``curriculum.policy``,
+        Fields added later (``trainer``, ``videos``, ``domain_randomization``, ``reward_floor``, ``curriculum.policy``,
         ``curriculum.warm_start``, ``curriculum.target_share``, ``evaluation.final_episodes``,
         ``evaluation.final_seed``) are not hashed while at their defaults, so specs stored before they
         existed still resume. (A spec stored
@@ -158,6 +162,8 @@ class ExperimentSpec(FrozenModel):
             data.pop("videos", None)
         if data.get("domain_randomization") is True:
             data.pop("domain_randomization", None)
+        if data.get("reward_floor") is None:
+            data.pop("reward_floor", None)
         for name, default in (("policy", "threshold"), ("warm_start", None), ("target_share", 0.0)):
             if data["curriculum"].get(name) == default:
                 data["curriculum"].pop(name)
@@ -242,6 +248,10 @@ class ExperimentSpec(FrozenModel):
     def resolved_target_reward(self) -> float:
         """``target_reward``, or the environment's default."""
         return self.family.target_reward if self.target_reward is None else self.target_reward
+
+    def resolved_reward_floor(self) -> float | None:
+        """``reward_floor``, or the environment's (None where it declares none)."""
+        return self.family.reward_floor if self.reward_floor is None else self.reward_floor
 
     def combination_tuple(self, which: Literal["start", "target"]) -> tuple[float, ...] | None:
         """``start`` or ``target`` as a tuple in parameter order, or None for the default."""

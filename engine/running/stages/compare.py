@@ -39,7 +39,7 @@ def compare(st: StageRun, plans: dict[int, planning.Plan], design_cost: dict[int
         per_seed,
         target_reward,
         seed=st.spec.evaluation.seed,
-        floor=st.spec.family.reward_floor,
+        floor=st.spec.resolved_reward_floor(),
         plan={
             # per-seed orderings with no start named: each seed starts at its own easiest
             "start": st.combination(first.start) if len({plans[s].start for s in st.seeds}) == 1 else None,
