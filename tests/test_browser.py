@@ -22,7 +22,7 @@ from playwright.sync_api import expect
 
 from engine.running.launcher import worker_pid
 from engine.store import Store
-from tests.conftest import ONE_SEED_SPEC, ROOT, TINY_SPEC
+from tests.conftest import ONE_SEED_SPEC, ROOT
 from tests.fixtures.browser import SHOTS, wait_until_idle
 from tests.fixtures.server import streamlit_server
 from tests.fixtures.synthetic import add_synthetic_experiment
@@ -54,7 +54,7 @@ def dashboard(tmp_path_factory):
 def test_set_up_launch_watch_and_inspect_an_experiment(dashboard, page, tmp_path):
     url, store = dashboard
     spec_file = tmp_path / "tiny.yaml"
-    spec_file.write_text(yaml.safe_dump({**TINY_SPEC, "name": "from a file"}))
+    spec_file.write_text(yaml.safe_dump({**ONE_SEED_SPEC, "name": "from a file"}))  # every page needs one seed
 
     # Setup: load the tiny budgets from a file, rename it by typing, launch.
     page.goto(f"{url}/setup")

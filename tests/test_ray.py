@@ -142,14 +142,23 @@ def ray_node(*args: str, temp_dir: str, env: dict) -> subprocess.Popen:
     )
 
 
-def stop(proc: subprocess.Popen) -> None:
-    with contextlib.suppress(ProcessLookupError):
-        os.killpg(proc.pid, signal.SIGTERM)
-    try:
-        proc.wait(timeout=30)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
+def stop(*procs: subprocess.Popen | None, grace: float = 10) -> None:
+    """SIGTERM every node's process group at once, then SIGKILL what still runs after ``grace`` seconds.
+
+    A ``ray start --block`` node took about 30 s to wind down after SIGTERM, one node after the other;
+    these nodes keep nothing, so the test waits for them together and for less."""
+    live = [p for p in procs if p is not None]
+    for proc in live:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGTERM)
+    deadline = time.monotonic() + grace
+    for proc in live:
+        try:
+            proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
 
 
 def tasks_ran(temp_dir: str) -> int:
@@ -202,9 +211,7 @@ def test_a_two_node_cluster_with_a_token_runs_an_experiment_to_the_local_numbers
             for field in ("train_rewards", "evaluations", "path", "curriculum", "vanilla"):
                 assert json.dumps(a[field], sort_keys=True) == json.dumps(b[field], sort_keys=True), field
     finally:
-        for proc in (node, head):
-            if proc is not None:
-                stop(proc)
+        stop(node, head)
         shutil.rmtree(head_dir, ignore_errors=True)
         shutil.rmtree(node_dir, ignore_errors=True)
 
