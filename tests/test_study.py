@@ -1178,7 +1178,11 @@ def test_the_thesis_study_names_its_protocol_and_the_committed_report_that_proto
     assert protocol["path"] == study.protocol_file and protocol["changed_since_commit"] is False
     done = [e["name"] for e in rep["environments"] if e["status"] != "not run"]
     assert [r["name"] for r in protocol["results"]] == done
-    if shutil.which("git") and (ROOT / ".git").exists():  # a commit that changed the protocol, dated as git says
+    history = shutil.which("git") and (ROOT / ".git").exists()
+    if history:  # a shallow clone holds no history: git log would name its one grafted commit for every file
+        shallow = ["git", "-C", str(ROOT), "rev-parse", "--is-shallow-repository"]
+        history = subprocess.run(shallow, capture_output=True, text=True).stdout.strip() == "false"
+    if history:  # a commit that changed the protocol, dated as git says
         log = ["git", "-C", str(ROOT), "log", "--format=%H%x09%cI", "--", study.protocol_file]
         changes = subprocess.run(log, capture_output=True, text=True, check=True).stdout.splitlines()
         assert f"{protocol['commit']}\t{protocol['committed']}" in changes
