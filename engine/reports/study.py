@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import os
 import platform
-import subprocess
 import time
 from collections import Counter
 from collections.abc import Mapping
@@ -19,9 +18,10 @@ from typing import Any
 
 from engine.errors import SpecError
 from engine.inputs import decode_text, read_bounded
-from engine.method.comparison import AGAINST, comparisons
-from engine.reports.study_protocol import date_results, first_result, protocol_record, words
+from engine.method.comparison import AGAINST, BASELINES, RUN_KINDS, comparisons
+from engine.reports.study_protocol import date_results, first_result, git, protocol_record, words
 from engine.running.study import REPORT_FORMAT, PlannedExperiment, StudySpec, repository_root
+from engine.spec.model import whole_rollouts
 
 __all__ = [
     "ALPHA",
@@ -34,10 +34,9 @@ __all__ = [
     "report",
     "run_kind",
     "study_figures",
-    "words",
 ]
 
-BASELINE_KINDS = ("vanilla", "vanilla_design_cost", "domain_randomization")
+BASELINE_KINDS = (*RUN_KINDS[1:], *BASELINES)
 """The runs a curriculum run is compared with: vanilla at t, at t + design cost, and domain randomization."""
 
 
@@ -196,18 +195,10 @@ def _commit() -> dict[str, Any]:
 
     Both None where the code is not a git checkout (or git is missing): the report then says it records no commit.
     """
-    root = str(Path(__file__).resolve().parents[2])
-    try:
-        head = subprocess.run(["git", "-C", root, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=30)
-        status = subprocess.run(
-            ["git", "-C", root, "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True,
-            text=True,
-            timeout=30,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return {"commit": None, "uncommitted_changes": None}
-    if head.returncode != 0 or status.returncode != 0:
+    root = Path(__file__).resolve().parents[2]
+    head = git(root, "rev-parse", "HEAD")
+    status = git(root, "status", "--porcelain", "--untracked-files=no")
+    if isinstance(head, str) or isinstance(status, str):  # git's answer was no answer: why, in words
         return {"commit": None, "uncommitted_changes": None}
     return {"commit": head.stdout.strip(), "uncommitted_changes": bool(status.stdout.strip())}
 
@@ -228,7 +219,7 @@ def rebuilt_baseline_runs(rows: list[Mapping[str, Any]], rollout: int) -> list[d
         t, warm = r["timesteps"], (r.get("design_cost_parts") or {}).get("warm_start", 0)
         budget = {"vanilla": t, "vanilla_design_cost": t + r["design_cost"] - warm, "domain_randomization": t}
         out += [
-            {"seed": r["seed"], "kind": k, "timesteps": -(-budget[k] // rollout) * rollout, "reward": r[k]}
+            {"seed": r["seed"], "kind": k, "timesteps": whole_rollouts(budget[k], rollout), "reward": r[k]}
             for k in BASELINE_KINDS
             if k in r
         ]

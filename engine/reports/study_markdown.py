@@ -12,9 +12,9 @@ from typing import Any
 from engine.method.comparison import AGAINST
 from engine.method.stats import FIGURE_NAMES, MIN_SEEDS
 from engine.reports.study import ALPHA, commit_words, study_figures
-from engine.reports.study import words as _words
 from engine.reports.study_environments import charged_and_read, environment_section
 from engine.reports.study_protocol import protocol_line
+from engine.reports.study_protocol import words as _words
 
 __all__ = ["FLOOR_KEY", "NO_INTERVAL_KEY", "to_markdown"]
 
@@ -73,7 +73,7 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
     carried = [e for e in rep["environments"] if e.get("carried")]
     envs = rep["environments"]
     figures = study_figures(envs)
-    exploratory = sorted({q["policy"] for qs in figures.values() for q in qs if q["exploratory"]})
+    exploratory = _exploratory(figures)
     primary = "primary policy" if exploratory else "policy"
     protocol = protocol_line(rep)  # the protocol's commit, and whether it precedes the results below
     lines += [
@@ -268,6 +268,11 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
     return "\n".join(lines).rstrip() + "\n"
 
 
+def _exploratory(figures: Mapping[str, list[dict[str, Any]]]) -> list[str]:
+    """The names of the study's exploratory policies, sorted."""
+    return sorted({q["policy"] for qs in figures.values() for q in qs if q["exploratory"]})
+
+
 def _primary(figures: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """An environment's primary family: its policies that are neither a duplicate nor exploratory."""
     return [q for q in figures if not q["duplicate_of"] and not q["exploratory"]]
@@ -330,7 +335,7 @@ def findings(envs: Sequence[Mapping[str, Any]], figures: Mapping[str, list[dict[
     A best-of-several figure (the best policy, a mean reward that reaches T) always comes with its adjusted p.
     """
     lines, reaching, with_results = [], [], 0
-    exploratory = sorted({q["policy"] for qs in figures.values() for q in qs if q["exploratory"]})
+    exploratory = _exploratory(figures)
     primary = "primary policy" if exploratory else "policy"
     for env in envs:
         done = [q for q in figures[env["name"]] if not q["duplicate_of"]]

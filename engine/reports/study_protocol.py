@@ -16,7 +16,7 @@ from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
 
-__all__ = ["date_results", "first_result", "protocol_line", "protocol_record", "words"]
+__all__ = ["date_results", "first_result", "git", "protocol_line", "protocol_record", "words"]
 
 GIT_TIMEOUT = 30
 """Seconds a git command may take before the report says git did not answer."""
@@ -40,18 +40,18 @@ def protocol_record(path: str | None, root: Path) -> dict[str, Any] | None:
     if path is None:
         return None
     out: dict[str, Any] = {"path": path, "commit": None, "committed": None, "changed_since_commit": None}
-    log = _git(root, "log", "-1", "--format=%H%x09%cI", "--", path)
+    log = git(root, "log", "-1", "--format=%H%x09%cI", "--", path)
     if isinstance(log, str):
         return {**out, "problem": log}
     if not log.stdout.strip():
         return {**out, "problem": "it is not committed: no commit in the repository changed it"}
     commit, _, committed = log.stdout.strip().partition("\t")
-    diff = _git(root, "diff", "--quiet", commit, "--", path)
+    diff = git(root, "diff", "--quiet", commit, "--", path)
     changed = None if isinstance(diff, str) or diff.returncode not in (0, 1) else diff.returncode == 1
     return {**out, "commit": commit, "committed": committed, "changed_since_commit": changed, "problem": None}
 
 
-def _git(root: Path, *args: str) -> subprocess.CompletedProcess | str:
+def git(root: Path, *args: str) -> subprocess.CompletedProcess | str:
     """``git ARGS`` run in ``root``, or why it gave no answer (in words)."""
     try:
         done = subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, timeout=GIT_TIMEOUT)

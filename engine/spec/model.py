@@ -24,7 +24,16 @@ from engine.spec.checks import semantic_issues, size_issues, target_env_count, u
 from engine.spec.ppo import PPOSettings, Unsupported
 from engine.spec.sections import MAX_COMBINATIONS, CurriculumSpec, EvaluationSpec, GridSpec
 
-__all__ = ["ExperimentSpec"]
+__all__ = ["ExperimentSpec", "whole_rollouts"]
+
+
+def whole_rollouts(steps: int, rollout: int) -> int:
+    """``steps`` as a training takes them: rounded up to whole rollouts of ``rollout`` env steps.
+
+    >>> whole_rollouts(4097, 4096), whole_rollouts(4096, 4096)
+    (8192, 4096)
+    """
+    return -(-int(steps) // rollout) * rollout
 
 
 class ExperimentSpec(FrozenModel):
@@ -238,8 +247,7 @@ class ExperimentSpec(FrozenModel):
         >>> spec.rollout(), spec.trained_steps(spec.grid.timesteps), spec.trained_steps(4096)
         (4096, 4096, 4096)
         """
-        rollout = self.rollout()
-        return -(-int(steps) // rollout) * rollout
+        return whole_rollouts(steps, self.rollout())
 
     def target_envs(self) -> int:
         """How many of an earlier phase's environments play the target (``curriculum.target_share``)."""
