@@ -270,3 +270,20 @@ def test_a_curriculum_run_keeps_its_metrics_across_phases():
     steps = [m["step"] for m in result.metrics]
     assert steps == sorted(steps) and steps[-1] == result.timesteps, "one row per update, the last at t"
     assert all("train/value_loss" in m and "train/approx_kl" in m for m in result.metrics)
+
+
+def test_no_training_leaves_a_folder_in_the_systems_temporary_folder(tmp_path, monkeypatch):
+    """SB3 configures its own logger at each ``learn`` unless given one, and that makes an empty
+    ``SB3-<date>`` folder in the temporary folder even at verbose 0. Every kind of training is run
+    here with the temporary folder moved to an empty one, which must stay empty."""
+    import tempfile
+
+    temporary = tmp_path / "tmp"
+    temporary.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temporary))
+    grid = train_grid(TrainJob("k", "pendulum", PHASES[0], "PPO", HP, 1, 256, seed=3))
+    train_vanilla(job(), 256)
+    train_vanilla(job(), 256, randomize=PHASES)
+    warm = train_curriculum(job(initial_model=grid.model, initial_timesteps=grid.timesteps))
+    assert warm.metrics and all("train/value_loss" in m for m in warm.metrics[1:]), "the updates' values are kept"
+    assert list(temporary.iterdir()) == []

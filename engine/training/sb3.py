@@ -23,6 +23,7 @@ import numpy as np
 import torch
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
@@ -74,7 +75,19 @@ def build_model(
     algorithm: str, env: VecEnv, hyperparameters: dict[str, Any], seed: int, policy: str = "MlpPolicy"
 ) -> BaseAlgorithm:
     """A fresh agent with the spec's hyperparameters and the family's ``policy``, on CPU, seeded."""
-    return ALGORITHM_CLASSES[algorithm](policy, env, seed=seed, device="cpu", verbose=0, **sb3_kwargs(hyperparameters))
+    model = ALGORITHM_CLASSES[algorithm](policy, env, seed=seed, device="cpu", verbose=0, **sb3_kwargs(hyperparameters))
+    return quiet(model)
+
+
+def quiet(model: BaseAlgorithm) -> BaseAlgorithm:
+    """``model`` with a logger that keeps each update's values in memory and writes nothing.
+
+    Without one, every ``learn`` call configures SB3's own, which makes an empty folder
+    ``SB3-<date and time>`` in the system's temporary folder, even at ``verbose=0``: one per
+    training, thousands a study. ``TrainingMetrics`` reads the same values from it.
+    """
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
 
 
 class EpisodeRecorder(BaseCallback):
@@ -286,7 +299,7 @@ def train_curriculum(job: CurriculumJob) -> RunResult:
 
     env = make_env(0)
     if job.initial_model:  # warm start: the grid model of the first phase, trained on
-        model = ALGORITHM_CLASSES[job.algorithm].load(io.BytesIO(job.initial_model), env=env, device="cpu")
+        model = quiet(ALGORITHM_CLASSES[job.algorithm].load(io.BytesIO(job.initial_model), env=env, device="cpu"))
         model.set_random_seed(job.seed)
     else:
         model = build_model(job.algorithm, env, job.hyperparameters, job.seed, get_family(job.environment).policy)
