@@ -38,7 +38,7 @@ def _scan_installed_components_once() -> None:
 _scan_installed_components_once()
 
 
-TINY_SPEC = {
+PINNED_TINY_SPEC = {
     "name": "tiny pendulum",
     "environment": "pendulum",
     "parameters": {"g": [10.0, 14.0], "m": [1.0, 1.4]},
@@ -55,6 +55,13 @@ TINY_SPEC = {
     "curriculum": {"phase_timesteps": 256},
     "seeds": [0, 1],
 }
+"""``TINY_SPEC`` as it was when the keys and hashes that stored trainings resume by were pinned: the pinned-key
+tests read this one, so their pins stay those values."""
+
+TINY_SPEC = {**PINNED_TINY_SPEC, "grid": {"timesteps": 256, "last_episodes": 2}}
+"""A 2×2 Pendulum grid, 2 seeds, every stage at a tiny budget: the suite's end-to-end experiment. Its grid
+trains 256 steps (two rollouts) a combination: most of its cost is its vanilla run at t + design cost, and the
+design cost is mostly the grid, so 256 against 512 takes about 30 % off each run (19 against 27 CPU-s)."""
 
 
 ONE_SEED_SPEC = {**TINY_SPEC, "name": "tiny pendulum, one seed", "seeds": [0]}
@@ -62,9 +69,10 @@ ONE_SEED_SPEC = {**TINY_SPEC, "name": "tiny pendulum, one seed", "seeds": [0]}
 every kind of job but not a second seed: about half the training (a seed's design cost counts every
 seed's grid, so its vanilla run at t + design cost shrinks too)."""
 
-PINNED_SPEC = {**TINY_SPEC, "evaluation": {"episodes": 2, "seed": 100}}
+PINNED_SPEC = {**PINNED_TINY_SPEC, "evaluation": {"episodes": 2, "seed": 100}}
 """``TINY_SPEC`` as it was when the hashes that stored experiments resume by were pinned (its design then
-evaluated 2 episodes): the pinned-hash tests read this one, so their pins stay those values."""
+evaluated 2 episodes, and its grid trained 512 steps): the pinned-hash tests read this one, so their pins
+stay those values."""
 
 EPISODES = TINY_SPEC["evaluation"]["episodes"]
 """The design's evaluation episodes per (model, combination) in ``TINY_SPEC``: one Pendulum episode is 200 steps."""

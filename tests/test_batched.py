@@ -345,7 +345,7 @@ def test_an_experiment_trains_its_grid_batched_and_the_numbers_do_not_depend_on_
         a, b = one.trainings(keys.values()), two.trainings(keys.values())
         assert set(a) == set(b) == set(keys.values())
         for k in keys.values():
-            assert a[k]["curve"] == b[k]["curve"] and a[k]["timesteps"] == b[k]["timesteps"] == 512
+            assert a[k]["curve"] == b[k]["curve"] and a[k]["timesteps"] == b[k]["timesteps"] == 256
         assert one.experiment(1)["summary"] == two.experiment(1)["summary"]  # evaluations, paths, runs: the same
         runs_one, runs_two = one.runs(1), two.runs(1)
         assert len(runs_one) == 12 and set(runs_one) == set(runs_two)

@@ -62,7 +62,7 @@ def test_set_up_launch_watch_and_inspect_an_experiment(dashboard, page, tmp_path
     page.locator("input[type=file]").set_input_files(str(spec_file))
     expect(page.get_by_text("Loaded tiny.yaml into the form.")).to_be_visible(timeout=30_000)
     # The note is drawn before the fields below it: typing while they are still arriving sends the
-    # fields' old values back with the name (seen under load: the grid's 8,192 steps, not the file's 512).
+    # fields' old values back with the name (seen under load: the grid's 8,192 steps, not the file's 256).
     wait_until_idle(page)
     name = page.get_by_label("Name", exact=True)
     name.fill("browser e2e")
@@ -78,7 +78,7 @@ def test_set_up_launch_watch_and_inspect_an_experiment(dashboard, page, tmp_path
     # The worker runs outside Streamlit; the Runs page follows it until it is done.
     with Store(store) as s:
         exp = s.experiment(1)
-        assert exp["name"] == "browser e2e" and exp["spec"]["grid"]["timesteps"] == 512
+        assert exp["name"] == "browser e2e" and exp["spec"]["grid"]["timesteps"] == 256
     page.goto(f"{url}/runs?experiment=1")
     deadline = time.monotonic() + 300
     with Store(store) as s:

@@ -79,13 +79,13 @@ def test_every_stored_stage_matches_what_its_inputs_give(finished_store):
         assert cur["phase_starts"][0] == 0 and cur["phase_starts"] == sorted(cur["phase_starts"])
         assert van["timesteps"] == cur["timesteps"]
         # the design cost, counted by hand: the experiment's ordering read both seeds' grids, so each seed is
-        # charged 2 × 4 grid trainings of 512 steps, plus its own 16 evaluations of EPISODES Pendulum episodes of 200
-        design_cost = 2 * 4 * 512 + 16 * EPISODES * 200
+        # charged 2 × 4 grid trainings of 256 steps, plus its own 16 evaluations of EPISODES Pendulum episodes of 200
+        design_cost = 2 * 4 * 256 + 16 * EPISODES * 200
         assert full["timesteps"] == cur["timesteps"] + design_cost
         row = next(r for r in summary["per_seed"] if r["seed"] == entry["seed"])
         assert row["design_cost_parts"] == {
-            "own_grid": 4 * 512,
-            "other_grids": 4 * 512,
+            "own_grid": 4 * 256,
+            "other_grids": 4 * 256,
             "evaluations": 16 * EPISODES * 200,
             "warm_start": 0,
             "total": design_cost,
@@ -120,14 +120,14 @@ def test_per_seed_ordering_charges_each_seed_its_own_grid_and_ends_at_the_named_
     for entry in report["seeds"]:
         assert entry["ordering"] == entry["own_ordering"], "each seed orders on its own rewards"
         assert tuples(names, entry["path"])[-1] == (14.0, 1.4)
-        # by hand: its own 4 grid trainings of 512 steps, and the env steps of the evaluations its graph read
+        # by hand: its own 4 grid trainings of 256 steps, and the env steps of the evaluations its graph read
         with Store(tmp_path / "s") as store:
             keys = grid_keys(ExperimentSpec.parse(spec), [entry["seed"]]).values()
             evaluation_steps = sum(store.evaluation_steps(keys, EPISODES, 100).values())
         parts = rows[entry["seed"]]["design_cost_parts"]
-        assert parts["own_grid"] == 4 * 512 and parts["other_grids"] == 0
+        assert parts["own_grid"] == 4 * 256 and parts["other_grids"] == 0
         assert parts["evaluations"] == evaluation_steps > 0
-        charged = entry["curriculum"]["timesteps"] + 4 * 512 + evaluation_steps
+        charged = entry["curriculum"]["timesteps"] + 4 * 256 + evaluation_steps
         assert entry["vanilla_design_cost"]["timesteps"] >= charged
     assert report["summary"]["ordering_rule"] == "per-seed"
 
@@ -183,7 +183,7 @@ def test_a_resumed_experiment_scores_old_runs_again_on_held_out_episodes_and_ret
         s.put_run(1, 1, "vanilla", design)
         short = {
             **runs[(0, "vanilla_design_cost")],
-            "timesteps": runs[(0, "curriculum")]["timesteps"] + 4 * 512,
+            "timesteps": runs[(0, "curriculum")]["timesteps"] + 4 * 256,
             "key": "the key of a run at the old, own-grid budget",
         }
         s.put_run(1, 0, "vanilla_design_cost", short)
@@ -197,7 +197,7 @@ def test_a_resumed_experiment_scores_old_runs_again_on_held_out_episodes_and_ret
         assert (now[key]["eval_episodes"], now[key]["eval_seed"]) == (final.final_episodes, final.final_seed)
         assert now[key]["curve"] == kept[key]["curve"], "scored, not trained again"
     # the short vanilla run was trained again at t + every step the plan read
-    budget = now[(0, "curriculum")]["timesteps"] + 2 * 4 * 512 + 16 * EPISODES * 200
+    budget = now[(0, "curriculum")]["timesteps"] + 2 * 4 * 256 + 16 * EPISODES * 200
     assert now[(0, "vanilla_design_cost")]["timesteps"] >= budget > short["timesteps"]
     assert show(store)["summary"]["held_out"] is True
 
@@ -308,8 +308,8 @@ def test_pooled_mode_and_edges_only_evaluation(tmp_path):
     # edges only: a 2x2 dominance graph has 5 edges, so 4 own + 5 edge pairs instead of 16
     assert all(len(s["evaluations"]) == 9 for s in seeds)
     assert all(s["curriculum"]["phases"] == report["pooled"]["path"] for s in seeds)
-    # the pooled design cost is every seed's grid and evaluations: 2 seeds × (4 × 512 + 9 × 1 episode × 200)
-    pooled_cost = 2 * (4 * 512 + 9 * 200)
+    # the pooled design cost is every seed's grid and evaluations: 2 seeds × (4 × 256 + 9 × 1 episode × 200)
+    pooled_cost = 2 * (4 * 256 + 9 * 200)
     assert [r["design_cost"] for r in report["summary"]["per_seed"]] == [pooled_cost, pooled_cost]
     assert all(s["vanilla_design_cost"]["timesteps"] >= s["curriculum"]["timesteps"] + pooled_cost for s in seeds)
 
@@ -429,8 +429,8 @@ def test_a_new_spec_reuses_the_trainings_it_shares_with_an_old_one(finished_stor
     assert (estimate.reused_trainings, estimate.trainings) == (6, 6), "all stored now: nothing left to train"
     assert estimate.steps["grid"] == 0
     steps = {r["stage"]: r["steps_done"] for r in report["progress"]}
-    # every stage counts its env steps: grid 6 × 512; 1 seed × 36 pairs (6 × 6 with scope all) × EPISODES × 200
-    assert steps["grid"] == 6 * 512 and steps["evaluate"] == 36 * EPISODES * 200
+    # every stage counts its env steps: grid 6 × 256; 1 seed × 36 pairs (6 × 6 with scope all) × EPISODES × 200
+    assert steps["grid"] == 6 * 256 and steps["evaluate"] == 36 * EPISODES * 200
     kinds = ("curriculum", "vanilla", "vanilla_design_cost", "domain_randomization")
     runs = [e[kind]["timesteps"] for e in report["seeds"] for kind in kinds]
     assert steps["curriculum"] + steps["vanilla"] == sum(runs), "the vanilla stage trains the baseline too"
@@ -573,8 +573,8 @@ def test_dry_run_prints_the_plan_at_the_stores_pace_and_writes_nothing(finished_
     assert "measured on this machine over 8 stored pendulum PPO trainings" in out
     assert "within the bounds: engine run starts it" in out
     # the vanilla stage's runs, each on its line: by hand, t is at most 3 phases of 256 steps, and a seed's
-    # design cost every seed's grid (2 × 4 × 512) and its 16 evaluations of EPISODES × 200 steps
-    t, design_cost = 3 * 256, 2 * 4 * 512 + 16 * EPISODES * 200
+    # design cost every seed's grid (2 × 4 × 256) and its 16 evaluations of EPISODES × 200 steps
+    t, design_cost = 3 * 256, 2 * 4 * 256 + 16 * EPISODES * 200
     part = next(line for line in out.splitlines() if "vanilla run (t + design cost)" in line)
     assert part.split()[-3] == f"{2 * (t + design_cost):,}", part  # 2 seeds
     assert any(line.split()[:4] == ["vanilla", "run", "(same", "t)"] and line.split()[4] == f"{2 * t:,}"

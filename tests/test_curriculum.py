@@ -27,6 +27,7 @@ SPEC = {
     **TINY_SPEC,
     "name": "tiny pendulum, threshold and budget",
     "n_envs": 2,
+    "grid": {"timesteps": 512, "last_episodes": 2},  # 256 per environment: an episode each
     "curriculum": {
         "phase_timesteps": 768,
         "reward_threshold": -1300.0,

@@ -268,9 +268,9 @@ def test_curves_page_shows_every_seed_and_the_paired_comparison(monkeypatch, fin
     markdown = " ".join(m.value for m in at.markdown).replace("\\", "")
     assert "vs vanilla (same t): " in markdown and "vs vanilla (t + design cost): " in markdown, "both, equal weight"
     assert any("How to read this" in c.value for c in at.caption)
-    # each seed was charged both seeds' 4 grid trainings of 512 steps (the experiment's ordering read them)
+    # each seed was charged both seeds' 4 grid trainings of 256 steps (the experiment's ordering read them)
     cost = next(c.value for c in at.caption if c.value.startswith("Design cost"))
-    assert f"own grid trainings 2,048, other seeds' grid trainings 2,048, evaluations {16 * EPISODES * 200:,}" in cost
+    assert f"own grid trainings 1,024, other seeds' grid trainings 1,024, evaluations {16 * EPISODES * 200:,}" in cost
     chart = figure(at, "curves_chart")
     means = [t for t in traces(chart, "scatter") if "(mean of" in t["name"]]
     order = ["domain_randomization", "vanilla_design_cost", "vanilla", "curriculum"]
@@ -611,8 +611,8 @@ def test_per_seed_table_lists_every_seed(real):
     per_seed = real["summary"]["per_seed"]
     assert out.loc["seed 1", "I"] == pytest.approx(per_seed[1]["improvement"])
     assert out.loc["seed 0", "curriculum"] == per_seed[0]["curriculum"]
-    # the experiment's ordering read both seeds' 4 grid trainings of 512 steps; its own 16 evaluations of EPISODES × 200
-    assert out.loc["seed 0", "design cost"] == 2 * 4 * 512 + 16 * EPISODES * 200
+    # the experiment's ordering read both seeds' 4 grid trainings of 256 steps; its own 16 evaluations of EPISODES × 200
+    assert out.loc["seed 0", "design cost"] == 2 * 4 * 256 + 16 * EPISODES * 200
 
 
 def test_reward_grid_fixes_or_averages_the_other_parameters(grid81):

@@ -36,9 +36,9 @@ def test_estimate_counts():
     dominance = sum(all(ib >= ia for ia, ib in zip(a, b, strict=True)) for a, b in pairs)
     assert dominance == 18
     assert e.evaluations == dominance * 2, "per seed"
-    assert e.steps["grid"] == 12 * 512
+    assert e.steps["grid"] == 12 * 256
     assert e.steps["evaluate"] == 36 * 2 * 200
-    assert e.seconds["grid"] == pytest.approx(12 * 512 / 2000.0)
+    assert e.seconds["grid"] == pytest.approx(12 * 256 / 2000.0)
     assert e.seconds["evaluate"] == pytest.approx(36 * 2 * 200 / (2000.0 * EVALUATION_SPEEDUP))
 
 
@@ -49,7 +49,7 @@ def test_stored_work_and_reuse_take_no_time(tmp_path):
         for c in combos:
             store.put_training(
                 training_key(spec, c, 0), environment="pendulum", combination=c, algorithm="PPO", seed=0,
-                timesteps=512, curve=[[200, -1000.0]], seconds=2.0, model=b"m",
+                timesteps=256, curve=[[200, -1000.0]], seconds=2.0, model=b"m",
             )  # fmt: skip
         key = training_key(spec, combos[0], 0)
         n, steps = EPISODES, EPISODES * 200
@@ -57,7 +57,7 @@ def test_stored_work_and_reuse_take_no_time(tmp_path):
         store.put_evaluations([(key, combo_key({"g": 99.0, "m": 1.0}), n, 100, -1.0, [-1.0] * n, steps)])
         assert stored_work(store, spec) == (2, 2), "an evaluation off the grid does not count"
         full, reused = estimate(spec, 1000.0, workers=1), estimate(spec, 1000.0, workers=1, reused=(2, 2))
-        assert full.steps["grid"] - reused.steps["grid"] == 2 * 512
+        assert full.steps["grid"] - reused.steps["grid"] == 2 * 256
         assert full.steps["evaluate"] - reused.steps["evaluate"] == 2 * EPISODES * 200
         assert reused.steps["vanilla"] == full.steps["vanilla"], "vanilla still gets the whole design cost"
         assert (reused.reused_trainings, reused.reused_evaluations) == (2, 2)

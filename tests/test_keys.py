@@ -8,7 +8,7 @@ import pytest
 
 from engine.spec import ExperimentSpec
 from engine.spec.keys import CODE_VERSION, training_key
-from tests.conftest import TINY_SPEC
+from tests.conftest import PINNED_TINY_SPEC as TINY_SPEC
 
 COMBINATION = {"g": 10.0, "m": 1.0}
 

@@ -111,7 +111,7 @@ def test_grid_matched_with_a_warm_start_begins_from_the_grid_model_and_counts_it
         start = planning.as_tuple(parsed.names, cur["phases"][0])
         grid = s.trainings([keys[(0, start)]])[keys[(0, start)]]
     g = grid["timesteps"]
-    assert g == 512
+    assert g == 256
     assert cur["curve"][: len(grid["curve"])] == grid["curve"]  # the run begins as the grid training ran
     assert all(step > g for step, _ in cur["curve"][len(grid["curve"]) :])
     # every phase lasts one rollout (128 steps) at least and k = 256 at most, after the grid's g steps

@@ -26,6 +26,7 @@ MIXED = {
     **TINY_SPEC,
     "name": "tiny pendulum, half the environments on the target",
     "n_envs": 2,
+    "grid": {"timesteps": 512, "last_episodes": 2},  # 256 per environment: an episode each
     "seeds": [0],
     "curriculum": {"policy": "fixed", "phase_timesteps": 256, "total_timesteps": 1024, "target_share": 0.5},
 }
