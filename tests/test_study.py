@@ -770,9 +770,17 @@ def test_the_bar_counts_a_win_only_after_holm_and_the_same_policy_at_t_plus_desi
     assert "**1 of 1** environments (synth)" in md
     assert "The same policy also beats vanilla at t + design cost: **0 of 1**" in md
     # A copy of A is not a second policy, so it does not double A's correction
-    rep = synthetic_report({"A": per_seed_rows(up, up), "A2": per_seed_rows(up, up)})
+    up_rows = per_seed_rows(up, up)
+    rep = synthetic_report({"A": up_rows, "A2": per_seed_rows(up, up)})
     figures = study_report.policy_figures(rep["environments"][0])
     assert figures[1]["duplicate_of"] == "A" and figures[0]["p_adjusted"]["vs_vanilla"] == pytest.approx(2 / 1024)
+    # Level with A on every seed's score and t is not the same runs where the design cost charged otherwise: a
+    # warm start scoring what A scores (two policies at a floor, say) is a second policy, and A's p doubles
+    warm = [{**row, "design_cost_parts": {"own_grid": 400, "evaluations": 100, "warm_start": 125}} for row in up_rows]
+    plain = [{**row, "design_cost_parts": {"own_grid": 400, "evaluations": 100, "warm_start": 0}} for row in up_rows]
+    figures = study_report.policy_figures(synthetic_report({"A": plain, "W": warm})["environments"][0])
+    assert [q["duplicate_of"] for q in figures] == [None, None]
+    assert figures[0]["p_adjusted"]["vs_vanilla"] == pytest.approx(2 * 2 / 1024)
     # Six policies that each win with p = 0.041 by themselves: Holm multiplies the smallest by 6, above 0.05
     eight = [5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0, -6.0, -7.0, 12.0]
     single = brute_sign_flip(eight)

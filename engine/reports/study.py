@@ -444,6 +444,15 @@ ALPHA = 0.05
 """A policy wins a comparison where its Holm-adjusted p is below this and its mean gain is above 0."""
 
 
+def _run_identity(row: Mapping[str, Any]) -> tuple:
+    """What must match, seed for seed, for two policies' curriculum runs to count as the same runs: the
+    score, t, and what the design cost charged (a warm start charges its grid model's steps). Score and t
+    alone matched where two different policies both sat at a floor on every seed (acrobot's -500)."""
+    parts = row.get("design_cost_parts")
+    charged = tuple(sorted(parts.items())) if isinstance(parts, Mapping) else row.get("design_cost")
+    return row["curriculum"], row["timesteps"], charged
+
+
 def policy_figures(env: Mapping[str, Any], seed: int = 0) -> list[dict[str, Any]]:
     """Every finished policy of one environment, its comparisons recomputed from its seeds' rewards.
 
@@ -465,7 +474,7 @@ def policy_figures(env: Mapping[str, Any], seed: int = 0) -> list[dict[str, Any]
     out: list[dict[str, Any]] = []
     for p in done:
         rows, exploratory = p["per_seed"], bool(p.get("exploratory"))
-        runs = [(r["curriculum"], r["timesteps"]) for r in rows]
+        runs = [_run_identity(r) for r in rows]
         twins = (
             q for q in out if q["runs"] == runs and not q["duplicate_of"] and (exploratory or not q["exploratory"])
         )
