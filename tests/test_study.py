@@ -57,7 +57,7 @@ TINY_STUDY = {
         "acro": {
             "environment": "acrobot",
             "parameters": {"torque_multiplier": [1.0, 0.6]},
-            "t": 4096,
+            "t": 2048,  # grids of 1,024 steps: 512 for each of its 2 environments, one episode (500 steps) each
             # each seed orders from its own grid, as the thesis study does: its design cost counts its own grid
             # and evaluations, not all three seeds' grids, so its vanilla at t + design cost trains less
             "spec": {
@@ -452,7 +452,7 @@ def test_scales_and_seed_counts_set_each_environments_budget_and_seeds():
     by = {(p.environment, p.policy): p for p in planned}
     pend, acro = by[("pend", "fixed")].spec, by[("acro", "warm")].spec
     assert (pend.curriculum.total_timesteps, pend.curriculum.phase_timesteps, pend.grid.timesteps) == (512, 128, 256)
-    assert (acro.curriculum.total_timesteps, acro.curriculum.phase_timesteps, acro.grid.timesteps) == (8192, 2048, 4096)
+    assert (acro.curriculum.total_timesteps, acro.curriculum.phase_timesteps, acro.grid.timesteps) == (4096, 1024, 2048)
     assert pend.seeds == [0, 1, 2] and acro.seeds == [0, 1]
     assert acro.curriculum.policy == "grid-matched" and acro.curriculum.warm_start == "grid"
     assert pend.max_phases == 3 and pend.evaluation.scope == "edges"
