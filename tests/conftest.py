@@ -98,6 +98,41 @@ def run_cli(
     return proc
 
 
+def run_here(*args: str, store: Path | None = None, check: bool = True) -> subprocess.CompletedProcess:
+    """``engine ARGS`` in this process, through ``engine.cli.main`` (what ``python -m engine`` calls): the same
+    commands, options, exit status and output, as ``run_cli`` returns them.
+
+    A fresh ``python -m engine`` costs about 5 CPU-s before its first step: importing torch in the head, or
+    starting its pool's fork server, which loads torch, stable-baselines3 and the environments. Here the test
+    process's own are used. For tests about commands and what they store; tests about processes (signals,
+    kills, two heads, what a process imports) use ``run_cli``."""
+    import contextlib
+    import io
+
+    from engine.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    saved = os.environ.get("CURRIGRAPH_STORE")
+    if store is not None:
+        os.environ["CURRIGRAPH_STORE"] = str(store)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main(list(args))
+            except SystemExit as exit_:  # argparse refusing an option
+                code = exit_.code if isinstance(exit_.code, int) else 2
+    finally:
+        if store is not None:
+            if saved is None:
+                os.environ.pop("CURRIGRAPH_STORE", None)
+            else:
+                os.environ["CURRIGRAPH_STORE"] = saved
+    proc = subprocess.CompletedProcess(["engine", *args], code, out.getvalue(), err.getvalue())
+    if check and code != 0:
+        raise AssertionError(f"engine {' '.join(args)} exited {code}:\n{proc.stdout}\n{proc.stderr}")
+    return proc
+
+
 IMPORT_TIME = ("-X", "importtime")
 """``run_cli(..., python=IMPORT_TIME)``: the process and every Python process it starts (the flag is passed on,
 and their stderr is its) list each module they import on stderr; read them with ``imported_modules``."""

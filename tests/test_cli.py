@@ -26,13 +26,14 @@ from tests.conftest import (
     TINY_SPEC,
     imported_modules,
     run_cli,
+    run_here,
     without_clock,
     write_spec,
 )
 
 
 def show(store, experiment_id=1) -> dict:
-    return json.loads(run_cli("show", str(experiment_id), "--store", str(store), "--json").stdout)
+    return json.loads(run_here("show", str(experiment_id), "--store", str(store), "--json").stdout)
 
 
 def tuples(names, combos):
@@ -106,14 +107,14 @@ def test_every_stored_stage_matches_what_its_inputs_give(finished_store):
         (shortfall(v.mean()) - shortfall(c.mean())) / shortfall(v.mean())
     )
     assert vs["gain"]["low"] is None, "two seeds are too few for an interval"
-    listing = json.loads(run_cli("list", "--store", str(finished_store), "--json").stdout)
+    listing = json.loads(run_here("list", "--store", str(finished_store), "--json").stdout)
     assert [(r["id"], r["name"], r["status"]) for r in listing] == [(1, "tiny pendulum", "done")]
 
 
 def test_per_seed_ordering_charges_each_seed_its_own_grid_and_ends_at_the_named_target(tmp_path):
     spec = {**TINY_SPEC, "name": "tiny per-seed", "ordering": "per-seed", "target": {"g": 14.0, "m": 1.4}}
     spec["evaluation"] = {**TINY_SPEC["evaluation"], "scope": "edges"}
-    run_cli("run", str(write_spec(tmp_path, spec)), "--store", str(tmp_path / "s"), "--workers", "2")
+    run_here("run", str(write_spec(tmp_path, spec)), "--store", str(tmp_path / "s"), "--workers", "2")
     report = show(tmp_path / "s")
     names = list(spec["parameters"])
     rows = {r["seed"]: r for r in report["summary"]["per_seed"]}
@@ -136,12 +137,12 @@ def test_show_json_is_strict_json(finished_store):
     def refuse(constant: str):
         raise ValueError(f"{constant} is not JSON")
 
-    text = run_cli("show", "1", "--store", str(finished_store), "--json").stdout
+    text = run_here("show", "1", "--store", str(finished_store), "--json").stdout
     json.loads(text, parse_constant=refuse)
 
 
 def test_worker_count_does_not_change_the_numbers(finished_store, tmp_path):
-    run_cli("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(tmp_path / "s"), "--workers", "1")
+    run_here("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(tmp_path / "s"), "--workers", "1")
     one, two = show(tmp_path / "s"), show(finished_store)
     for a, b in zip(one["seeds"], two["seeds"], strict=True):
         for field in ("train_rewards", "evaluations", "path", "curriculum", "vanilla"):
@@ -187,7 +188,7 @@ def test_a_resumed_experiment_scores_old_runs_again_on_held_out_episodes_and_ret
             "key": "the key of a run at the old, own-grid budget",
         }
         s.put_run(1, 0, "vanilla_design_cost", short)
-    run_cli("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(store))
+    run_here("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(store))
     with Store(store) as s:
         now = s.runs(1)
     final = ExperimentSpec.parse(TINY_SPEC).evaluation
@@ -238,7 +239,7 @@ def test_a_killed_run_resumes_without_retraining_finished_work(tmp_path):
     proc.communicate()
     assert 2 <= len(done) < 6, "the run should be killed midway through the grid"
     killed_at = dict(sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall())
-    run_cli("run", str(path), "--store", str(store), "--workers", "1")
+    run_here("run", str(path), "--store", str(store), "--workers", "1")
     rows = dict(sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall())
     assert len(rows) == 6
     assert all(rows[k] == t for k, t in killed_at.items()), "a finished training was trained again"
@@ -269,7 +270,7 @@ def test_bad_spec_is_refused_and_nothing_is_written(case, tmp_path, finished_sto
     store = tmp_path / "store"
     shutil.copytree(finished_store, store)
     before = (store / "store.db").read_bytes()
-    proc = run_cli("run", str(tmp_path / "spec.yaml"), "--store", str(store), check=False)
+    proc = run_here("run", str(tmp_path / "spec.yaml"), "--store", str(store), check=False)
     assert proc.returncode == 2, proc.stderr
     assert words in proc.stderr
     assert (store / "store.db").read_bytes() == before, "the store was written to"
@@ -279,14 +280,14 @@ def test_bad_spec_is_refused_and_nothing_is_written(case, tmp_path, finished_sto
 
 def test_bad_spec_in_an_empty_folder_creates_no_store(tmp_path):
     path = write_spec(tmp_path, {**TINY_SPEC, "parameters": {"g": [99.0]}})
-    proc = run_cli("run", str(path), "--store", str(tmp_path / "never"), check=False)
+    proc = run_here("run", str(path), "--store", str(tmp_path / "never"), check=False)
     assert proc.returncode == 2 and "parameters.g.0" in proc.stderr
     assert not (tmp_path / "never").exists()
 
 
 def test_pooled_mode_and_edges_only_evaluation(tmp_path):
     spec = {**TINY_SPEC, "mode": "pooled", "evaluation": {"episodes": 1, "seed": 5, "scope": "edges"}}
-    run_cli("run", str(write_spec(tmp_path, spec)), "--store", str(tmp_path / "s"), "--workers", "2")
+    run_here("run", str(write_spec(tmp_path, spec)), "--store", str(tmp_path / "s"), "--workers", "2")
     report = show(tmp_path / "s")
     names = list(spec["parameters"])
     seeds = report["seeds"]
@@ -352,7 +353,7 @@ WORKED_EVALS = [
 def test_plan_brings_your_own_results(tmp_path):
     path = tmp_path / "in.json"
     path.write_text(json.dumps({**WORKED, "evaluations": WORKED_EVALS}))
-    out = json.loads(run_cli("plan", str(path)).stdout)
+    out = json.loads(run_here("plan", str(path)).stdout)
     assert out["ordering"] == {"mass": [1.0, 1.5, 2.0], "torque": [1.0, 0.5]}
     assert [tuple(c.values()) for c in out["path"]] == [(1.0, 1.0), (1.5, 1.0), (1.5, 0.5), (2.0, 0.5)]
     assert out["path_cost"] == 180 and len(out["edges"]) == 12
@@ -362,7 +363,7 @@ def test_plan_brings_your_own_results(tmp_path):
 def test_plan_without_evaluations_gives_only_the_ordering(tmp_path):
     path = tmp_path / "in.json"
     path.write_text(json.dumps(WORKED))
-    out = json.loads(run_cli("plan", str(path)).stdout)
+    out = json.loads(run_here("plan", str(path)).stdout)
     assert set(out) == {"ordering", "marginal_means"}
 
 
@@ -374,7 +375,7 @@ def test_plan_names_a_missing_evaluation(tmp_path):
     ]
     path = tmp_path / "in.json"
     path.write_text(json.dumps({**WORKED, "evaluations": evals}))
-    proc = run_cli("plan", str(path), check=False)
+    proc = run_here("plan", str(path), check=False)
     assert proc.returncode == 2
     assert "missing evaluation" in proc.stderr and "(1.5, 1.0) -> (1.5, 0.5)" in proc.stderr
 
@@ -383,14 +384,14 @@ def test_plan_refuses_malformed_input_listing_each_problem(tmp_path):
     path = tmp_path / "in.json"
     bad = {**WORKED, "train_rewards": [{"combination": {"mass": 9.0, "torque": 1.0}, "reward": "x"}], "extra": 1}
     path.write_text(json.dumps(bad))
-    proc = run_cli("plan", str(path), check=False)
+    proc = run_here("plan", str(path), check=False)
     assert proc.returncode == 2
     for words in ("extra: unknown field", "train_rewards.0.reward", "train_rewards.0.combination.mass"):
         assert words in proc.stderr
 
 
 def test_envs_lists_every_family_with_its_parameters():
-    rows = json.loads(run_cli("envs", "--json").stdout)
+    rows = json.loads(run_here("envs", "--json").stdout)
     by_name = {r["name"]: r for r in rows}
     assert set(by_name) >= {
         "pendulum",
@@ -402,7 +403,7 @@ def test_envs_lists_every_family_with_its_parameters():
     }
     assert [p["name"] for p in by_name["cartpole"]["parameters"]] == ["gravity", "masspole", "length", "force_mag"]
     assert by_name["pendulum"]["target_reward"] == -200
-    assert "torque_multiplier" in run_cli("envs").stdout
+    assert "torque_multiplier" in run_here("envs").stdout
 
 
 def test_a_new_spec_reuses_the_trainings_it_shares_with_an_old_one(finished_store, tmp_path):
@@ -413,7 +414,7 @@ def test_a_new_spec_reuses_the_trainings_it_shares_with_an_old_one(finished_stor
     before = dict(sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall())
     # one of the old experiment's two seeds: what is shared is still reused, at half the training
     wider = {**TINY_SPEC, "name": "one more g", "parameters": {"g": [10.0, 14.0, 18.0], "m": [1.0, 1.4]}, "seeds": [0]}
-    run_cli("run", str(write_spec(tmp_path, wider)), "--store", str(store))
+    run_here("run", str(write_spec(tmp_path, wider)), "--store", str(store))
     after = dict(sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall())
     assert len(after) == len(before) + 2  # only g = 18 with both masses, for seed 0
     assert all(after[k] == t for k, t in before.items())
@@ -454,7 +455,7 @@ def test_cancel_stops_a_running_experiment_and_a_rerun_resumes_it(tmp_path):
         assert s.experiment(1)["status"] == "cancelled"
         done_before = sum(t["state"] == "done" for t in s.tasks(1, "grid"))
     assert 1 <= done_before < 6
-    run_cli("run", str(path), "--store", str(store))
+    run_here("run", str(path), "--store", str(store))
     report = show(store)
     assert report["status"] == "done" and len(report["seeds"][0]["train_rewards"]) == 6
 
@@ -464,10 +465,10 @@ def test_budgets_that_are_no_whole_rollouts_are_said_before_the_run_and_counted_
     and Runs read "16,384 / 16,384" where 32,768 steps were trained."""
     spec = {**TINY_SPEC, "seeds": [0], "grid": {"timesteps": 300, "last_episodes": 1}}  # rollouts of 128 steps
     path, store = write_spec(tmp_path, spec), tmp_path / "store"
-    plan = run_cli("run", str(path), "--store", str(store), "--dry-run").stdout
+    plan = run_here("run", str(path), "--store", str(store), "--dry-run").stdout
     assert "Trainings stop at whole rollouts of 128 env steps (n_steps 128 × 1 environment), so grid steps per " in plan
     assert "training 300 train 384 and phase steps k 256" not in plan, "k is 2 whole rollouts: not rounded"
-    run_cli("run", str(path), "--store", str(store))
+    run_here("run", str(path), "--store", str(store))
     with Store(store) as s:
         trained = [r[0] for r in s._db.execute("SELECT timesteps FROM trainings")]
         progress = {r["stage"]: r for r in s.progress(1)}
@@ -489,7 +490,7 @@ def test_a_truncated_model_is_trained_again_and_said_so(finished_store, tmp_path
         s.clear_results(1)  # so that the rerun evaluates and plans again, which needs every model
         assert not s.model_ok(model.stem)
     before = dict(sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall())
-    proc = run_cli("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(store))
+    proc = run_here("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(store))
     assert f"trainings {model.stem}: its model file {model.name} is not the one stored" in proc.stderr
     assert "recomputing it" in proc.stderr
     after = dict(sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall())
@@ -533,7 +534,7 @@ def test_engine_show_prints_each_seeds_own_ordering_beside_the_experiments(finis
     """Each seed's own ordering, recomputed here from its training rewards with pandas, as Ordering shows it."""
     import pandas as pd
 
-    text = run_cli("show", "1", "--store", str(finished_store)).stdout
+    text = run_here("show", "1", "--store", str(finished_store)).stdout
     report = show(finished_store)
     shared = report["summary"]["ordering"]
     assert (
@@ -567,7 +568,7 @@ def test_dry_run_prints_the_plan_at_the_stores_pace_and_writes_nothing(finished_
 
     finished_store = shutil.copytree(finished_store, tmp_path / "copy")  # no other test writes to it meanwhile
     before = hashlib.sha256((finished_store / "store.db").read_bytes()).hexdigest()
-    out = run_cli("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(finished_store), "--dry-run").stdout
+    out = run_here("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(finished_store), "--dry-run").stdout
     assert hashlib.sha256((finished_store / "store.db").read_bytes()).hexdigest() == before
     assert "4 combinations x 2 seeds: 8 grid trainings (8 stored), 32 evaluations (32 stored)" in out
     assert "measured on this machine over 8 stored pendulum PPO trainings" in out
@@ -580,7 +581,7 @@ def test_dry_run_prints_the_plan_at_the_stores_pace_and_writes_nothing(finished_
     assert any(line.split()[:4] == ["vanilla", "run", "(same", "t)"] and line.split()[4] == f"{2 * t:,}"
                for line in out.splitlines()), out  # fmt: skip
     fresh = tmp_path / "none"
-    out = run_cli("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(fresh), "--dry-run").stdout
+    out = run_here("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(fresh), "--dry-run").stdout
     assert "8 grid trainings (0 stored)" in out and "rough: no store to measure from" in out
     assert "the time is rough: `python -m engine probe SPEC` times a few seconds" in out
     assert not fresh.exists(), "a dry run makes no store"
@@ -589,19 +590,19 @@ def test_dry_run_prints_the_plan_at_the_stores_pace_and_writes_nothing(finished_
 def test_engine_probe_refuses_bad_options_and_times_nothing_a_store_measures_already(finished_store, tmp_path):
     spec = str(write_spec(tmp_path, TINY_SPEC))
     for option, value in (("--seconds", "nan"), ("--workers", "0")):
-        bad = run_cli("probe", spec, "--store", str(tmp_path / "s"), option, value, check=False)
+        bad = run_here("probe", spec, "--store", str(tmp_path / "s"), option, value, check=False)
         said = f"{float(value):g}" if option == "--seconds" else value
         assert bad.returncode == 2 and f"{option}: {said} is not allowed" in bad.stderr, bad.stderr
         assert "Traceback" not in bad.stderr
     assert not (tmp_path / "s").exists(), "refused before any store is made"
     # the finished store holds pendulum trainings and runs already: both paces are measured
-    out = run_cli("probe", spec, "--store", str(finished_store)).stdout
+    out = run_here("probe", spec, "--store", str(finished_store)).stdout
     assert out.startswith("nothing to time: the store measures pendulum PPO training already"), out
 
 
 def test_a_run_estimated_over_a_week_is_refused_before_anything_starts_unless_asked_twice(tmp_path):
     path, store = write_spec(tmp_path, HUGE), tmp_path / "s"
-    refused = run_cli("run", str(path), "--store", str(store), check=False)
+    refused = run_here("run", str(path), "--store", str(store), check=False)
     assert refused.returncode == 2 and "Traceback" not in refused.stderr
     assert "--yes: this run was not started: it is estimated at" in refused.stderr
     assert "years" in refused.stderr and "over the bound of 7 days" in refused.stderr
@@ -610,7 +611,7 @@ def test_a_run_estimated_over_a_week_is_refused_before_anything_starts_unless_as
     # seeds' vanilla run at t + design cost reads every seed's grid (1e11 steps) at least
     steps = int(refused.stderr.split("(")[1].split(" env steps")[0].replace(",", ""))
     assert 1.1e12 <= steps <= 1.11e12
-    plan = run_cli("run", str(path), "--store", str(store), "--dry-run").stdout
+    plan = run_here("run", str(path), "--store", str(store), "--dry-run").stdout
     assert f"{steps:,}" in plan and "too big to start without --yes" in plan
     proc = subprocess.Popen(  # asked twice, it starts: its experiment is stored, then it is stopped
         [sys.executable, "-m", "engine", "run", str(path), "--store", str(store), "--yes"],
