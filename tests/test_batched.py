@@ -31,7 +31,7 @@ from engine.spec.keys import grid_keys
 from engine.store import Store
 from engine.training import batched
 from engine.training.sb3 import build_model, make_vec_env
-from tests.conftest import PINNED_SPEC, ROOT, TINY_SPEC, run_cli, without_clock, write_spec
+from tests.conftest import PINNED_SPEC, ROOT, TINY_SPEC, run_here, without_clock, write_spec
 
 
 def sb3_after_one_rollout(environment: str, hp: dict, n_envs: int, seed: int = 3) -> PPO:
@@ -314,7 +314,7 @@ def test_an_experiment_trains_its_grid_batched_and_the_numbers_do_not_depend_on_
     spec_path = write_spec(tmp_path, BATCHED_SPEC)
     stores = {w: tmp_path / f"store{w}" for w in (1, 2)}
     for workers, store in stores.items():
-        run_cli("run", str(spec_path), "--store", str(store), "--workers", str(workers))
+        run_here("run", str(spec_path), "--store", str(store), "--workers", str(workers))
     killed = tmp_path / "killed"
     proc = subprocess.Popen(
         [sys.executable, "-m", "engine", "run", str(spec_path), "--store", str(killed), "--workers", "1"],
@@ -332,7 +332,7 @@ def test_an_experiment_trains_its_grid_batched_and_the_numbers_do_not_depend_on_
     assert in_flight, "the run should be killed while its vanilla batch trains"
     with Store(killed) as store:
         assert not [k for k in store.runs(1) if k[1] != "curriculum"], "killed before a vanilla run was stored"
-    run_cli("run", str(spec_path), "--store", str(killed), "--workers", "1")
+    run_here("run", str(spec_path), "--store", str(killed), "--workers", "1")
     with Store(stores[1]) as one, Store(killed) as resumed:
         assert {k: without_clock(r) for k, r in resumed.runs(1).items()} == {
             k: without_clock(r) for k, r in one.runs(1).items()

@@ -12,7 +12,7 @@ from engine.errors import SpecError
 from engine.spec import ExperimentSpec
 from engine.spec.keys import grid_keys
 from engine.store import Store
-from tests.conftest import run_cli, write_spec
+from tests.conftest import run_here, write_spec
 
 TINY_BREAKOUT = {
     "name": "tiny breakout",
@@ -29,7 +29,7 @@ TINY_BREAKOUT = {
 
 def test_a_tiny_breakout_experiment_trains_cnn_policies_through_every_stage(tmp_path):
     store = tmp_path / "store"
-    run_cli("run", str(write_spec(tmp_path, TINY_BREAKOUT)), "--store", str(store), "--workers", "1")
+    run_here("run", str(write_spec(tmp_path, TINY_BREAKOUT)), "--store", str(store), "--workers", "1")
     keys = grid_keys(ExperimentSpec.parse(TINY_BREAKOUT))
     with Store(store) as s:
         exp = s.experiment(1)

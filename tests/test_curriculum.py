@@ -17,7 +17,7 @@ from engine.running.pipeline import exported_curriculum
 from engine.spec import ExperimentSpec
 from engine.store import Store
 from engine.training.curriculum import Curriculum, CurriculumEnv
-from tests.conftest import ROOT, TINY_SPEC, run_cli, write_spec
+from tests.conftest import ROOT, TINY_SPEC, run_here, write_spec
 
 # Its finished experiment is trained once, not once per xdist worker.
 pytestmark = pytest.mark.xdist_group("test_curriculum")
@@ -42,7 +42,7 @@ SPEC = {
 def experiment(tmp_path_factory) -> Path:
     """A finished tiny experiment (id 1) whose curriculum runs switch on a threshold and end at B."""
     folder = tmp_path_factory.mktemp("curriculum")
-    run_cli("run", str(write_spec(folder, SPEC)), "--store", str(folder / "store"), "--workers", "1")
+    run_here("run", str(write_spec(folder, SPEC)), "--store", str(folder / "store"), "--workers", "1")
     return folder / "store"
 
 
@@ -54,7 +54,7 @@ def readme_script() -> str:
 
 @pytest.mark.parametrize("seed", [0])
 def test_the_readme_script_reproduces_the_engines_curriculum_run_exactly(experiment, tmp_path, seed):
-    run_cli("export", "1", "--seed", str(seed), "--out", str(tmp_path / "curriculum.yaml"), store=experiment)
+    run_here("export", "1", "--seed", str(seed), "--out", str(tmp_path / "curriculum.yaml"), store=experiment)
     script = readme_script() + "import json\njson.dump([callback.timesteps, callback.curve], open('out.json', 'w'))\n"
     (tmp_path / "train.py").write_text(script)
     proc = subprocess.run(
@@ -83,7 +83,7 @@ def test_export_writes_yaml_and_json_that_load_back_to_the_same_curriculum(exper
         expected = exported_curriculum(store, 1, 1)
         plan = store.plans(1)[1]
     for fmt in ("yaml", "json"):
-        text = run_cli("export", "1", "--seed", "1", "--format", fmt, store=experiment).stdout
+        text = run_here("export", "1", "--seed", "1", "--format", fmt, store=experiment).stdout
         (tmp_path / f"c.{fmt}").write_text(text)
         assert Curriculum.load(tmp_path / f"c.{fmt}") == expected
     data = json.loads((tmp_path / "c.json").read_text())
@@ -101,16 +101,16 @@ def test_export_writes_yaml_and_json_that_load_back_to_the_same_curriculum(exper
     ],
 )
 def test_export_refuses_what_the_store_does_not_hold(experiment, args, words):
-    proc = run_cli(*args, store=experiment, check=False)
+    proc = run_here(*args, store=experiment, check=False)
     assert proc.returncode == 2 and words in proc.stderr, proc.stderr
 
 
 def test_export_of_an_experiment_without_a_path_says_so(tmp_path):
     with Store(tmp_path / "s") as store:
         store.create_experiment({**TINY_SPEC}, "abc", status="queued")
-    proc = run_cli("export", "1", "--store", str(tmp_path / "s"), check=False)
+    proc = run_here("export", "1", "--store", str(tmp_path / "s"), check=False)
     assert proc.returncode == 2 and "has no path for seed 0 yet (queued)" in proc.stderr
-    proc = run_cli("export", "1", "--store", str(tmp_path / "none"), check=False)
+    proc = run_here("export", "1", "--store", str(tmp_path / "none"), check=False)
     assert proc.returncode == 2 and not (tmp_path / "none").exists()
 
 
@@ -219,7 +219,7 @@ def test_tensorboard_export_reads_back_with_tensorboards_own_reader(experiment, 
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     out = tmp_path / "tb"
-    run_cli("export", "1", "--tensorboard", str(out), store=experiment)
+    run_here("export", "1", "--tensorboard", str(out), store=experiment)
     with Store(experiment) as store:
         runs = store.runs(1)
         trainings = store.trainings(store_keys(store))
@@ -240,7 +240,7 @@ def test_tensorboard_export_reads_back_with_tensorboards_own_reader(experiment, 
     acc.Reload()
     assert len(acc.Scalars("episode/return")) > 0
     assert len(acc.Scalars("train/explained_variance")) > 0, "grid trainings keep their metrics too"
-    again = run_cli("export", "1", "--tensorboard", str(out), store=experiment, check=False)
+    again = run_here("export", "1", "--tensorboard", str(out), store=experiment, check=False)
     assert again.returncode == 2 and "is not an empty folder" in again.stderr
 
 
@@ -249,7 +249,7 @@ def test_an_export_to_a_place_it_cannot_write_is_an_error_naming_the_option(expe
     (tmp_path / "a-file").write_text("not a folder")
     for option in ("--tensorboard", "--out"):
         target = tmp_path / "a-file" / "inside"
-        proc = run_cli("export", "1", option, str(target), store=experiment, check=False)
+        proc = run_here("export", "1", option, str(target), store=experiment, check=False)
         assert proc.returncode == 2, proc.stderr
         assert proc.stderr.splitlines() == [
             "error: the command line has 1 problem:",

@@ -13,7 +13,7 @@ import os
 import pytest
 
 from engine.store import Store
-from tests.conftest import TINY_SPEC, run_cli, write_spec
+from tests.conftest import TINY_SPEC, run_here, write_spec
 from tests.fixtures.mounts import tmpfs
 
 
@@ -36,7 +36,7 @@ def test_a_full_disk_fails_the_experiment_with_one_line_then_resumes(small_disk,
     spec = write_spec(tmp_path, TINY_SPEC)
     store = small_disk / "store"
     filler = fill(small_disk, leave_kb)
-    proc = run_cli("run", str(spec), "--store", str(store), "--workers", "1", check=False)
+    proc = run_here("run", str(spec), "--store", str(store), "--workers", "1", check=False)
     assert proc.returncode == 2, proc.stderr
     assert "Traceback" not in proc.stderr, proc.stderr
     lines = [line for line in proc.stderr.splitlines() if "is full" in line]
@@ -48,9 +48,9 @@ def test_a_full_disk_fails_the_experiment_with_one_line_then_resumes(small_disk,
         (exp,) = s.experiments()
         assert exp["status"] == "failed" and "is full" in exp["error"], exp
     filler.unlink()
-    again = run_cli("run", str(spec), "--store", str(store), "--workers", "1", check=False)
+    again = run_here("run", str(spec), "--store", str(store), "--workers", "1", check=False)
     assert again.returncode == 0, again.stderr
     assert "resuming" in again.stdout
-    assert run_cli("check", "--store", str(store)).returncode == 0
+    assert run_here("check", "--store", str(store)).returncode == 0
     with Store(store, create=False) as s, Store(finished_store, create=False) as reference:
         assert s.experiment(1)["summary"]["per_seed"] == reference.experiment(1)["summary"]["per_seed"]

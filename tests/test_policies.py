@@ -21,7 +21,7 @@ from engine.store import Store
 from engine.training.evaluation import evaluate_policy_on
 from engine.training.jobs import CurriculumJob, TrainJob
 from engine.training.sb3 import train_curriculum, train_grid
-from tests.conftest import PINNED_SPEC, TINY_SPEC, run_cli, write_spec
+from tests.conftest import PINNED_SPEC, TINY_SPEC, run_here, write_spec
 
 A, B, C = (0, 0), (1, 0), (1, 1)
 SELF = {A: -300.0, B: -450.0, C: -700.0}  # Eval(M_a, a) of each node's grid model
@@ -100,7 +100,7 @@ def test_grid_matched_with_a_warm_start_begins_from_the_grid_model_and_counts_it
         "curriculum": {"phase_timesteps": 256, "policy": "grid-matched", "warm_start": "grid", "min_episodes": 1},
     }
     store = tmp_path / "store"
-    run_cli("run", str(write_spec(tmp_path, spec)), "--store", str(store), "--workers", "1")
+    run_here("run", str(write_spec(tmp_path, spec)), "--store", str(store), "--workers", "1")
     parsed = ExperimentSpec.parse(spec)
     keys = grid_keys(parsed)
     with Store(store) as s:

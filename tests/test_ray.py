@@ -23,7 +23,7 @@ from engine.running.executors import RayExecutor
 from engine.running.pipeline import run_experiment
 from engine.spec import ExperimentSpec
 from engine.store import Store
-from tests.conftest import ROOT, TINY_SPEC, run_cli, without_clock, write_spec
+from tests.conftest import ROOT, TINY_SPEC, run_here, without_clock, write_spec
 from tests.fixtures.server import free_port
 
 pytestmark = pytest.mark.xdist_group("ray")  # one Ray test at a time, even with pytest -n
@@ -204,8 +204,8 @@ def test_a_two_node_cluster_with_a_token_runs_an_experiment_to_the_local_numbers
         assert refused.returncode == 1 and "could not join the Ray cluster" in err, err[-2000:]
         assert "run with RAY_AUTH_MODE=token and the head's token in RAY_AUTH_TOKEN" in err
         assert tasks_ran(head_dir) > 0 and tasks_ran(node_dir) > 0, "both nodes should have run tasks"
-        on_cluster = json.loads(run_cli("show", "1", "--store", str(store), "--json").stdout)
-        local = json.loads(run_cli("show", "1", "--store", str(finished_store), "--json").stdout)
+        on_cluster = json.loads(run_here("show", "1", "--store", str(store), "--json").stdout)
+        local = json.loads(run_here("show", "1", "--store", str(finished_store), "--json").stdout)
         for a, b in zip(on_cluster["seeds"], local["seeds"], strict=True):
             a, b = strip(a), strip(b)
             for field in ("train_rewards", "evaluations", "path", "curriculum", "vanilla"):

@@ -619,15 +619,15 @@ def read_only_store(tmp_path):
 
 
 def test_a_store_on_a_read_only_medium_is_read_as_it_is_and_refused_for_writing(read_only_store):
-    from tests.conftest import run_cli
+    from tests.conftest import run_here
 
     before = {p.name: p.read_bytes() for p in read_only_store.iterdir() if p.is_file()}
     with Store(read_only_store, create=False) as s:
         assert s.read_only and [e["name"] for e in s.experiments()] == ["[synthetic] read-only"]
         assert s.runs(s.experiments()[0]["id"]), "its runs are read"
-    listed = run_cli("list", "--store", str(read_only_store))
+    listed = run_here("list", "--store", str(read_only_store))
     assert "read-only" in listed.stdout
-    shown = run_cli("show", "1", "--store", str(read_only_store))
+    shown = run_here("show", "1", "--store", str(read_only_store))
     assert "[synthetic] read-only" in shown.stdout
     with pytest.raises(StoreError, match="is on a read-only file system: this command writes to its store"):
         Store(read_only_store)

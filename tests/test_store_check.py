@@ -19,7 +19,7 @@ import pytest
 
 from engine.spec import ExperimentSpec
 from engine.store import Store
-from tests.conftest import ROOT, TINY_SPEC, run_cli, write_spec
+from tests.conftest import ROOT, TINY_SPEC, run_here, write_spec
 from tests.fixtures.fuzz import run_corpus
 from tests.test_bad_input import DAMAGE
 
@@ -214,7 +214,7 @@ def test_engine_run_recomputes_damaged_rows_to_the_same_numbers(finished_store, 
     db.commit()
     db.close()
     spec = write_spec(tmp_path, TINY_SPEC)
-    proc = run_cli("run", str(spec), "--store", str(root), "--workers", "1", check=False)
+    proc = run_here("run", str(spec), "--store", str(root), "--workers", "1", check=False)
     assert proc.returncode == 0, proc.stderr
     assert "Traceback" not in proc.stderr and "recomputing it" in proc.stderr, proc.stderr
     with Store(root) as s:
@@ -223,20 +223,20 @@ def test_engine_run_recomputes_damaged_rows_to_the_same_numbers(finished_store, 
         assert {k: r["eval_reward"] for k, r in s.runs(1).items()} == runs, "the same seeds give the same numbers"
         for part in ("per_seed", "vs_vanilla", "vs_vanilla_design_cost", "design_cost", "target"):
             assert healed["summary"][part] == reference[part], part
-    assert run_cli("check", "--store", str(root)).returncode == 0
+    assert run_here("check", "--store", str(root)).returncode == 0
 
 
 def test_a_folder_in_a_model_files_place_stops_a_run_before_it_drops_anything(finished_store, tmp_path):
     root, _ = damaged_copy(finished_store, tmp_path, "a grid model replaced by a folder")
     before = counts(root)
-    proc = run_cli("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(root), check=False)
+    proc = run_here("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(root), check=False)
     assert proc.returncode == 2, proc.stderr
     assert "is not a regular file" in proc.stderr and "move it away" in proc.stderr, proc.stderr
     assert "Traceback" not in proc.stderr
     assert counts(root) == before, "no training or evaluation was deleted"
     (tmp_path / "b").mkdir()
     models, _ = damaged_copy(finished_store, tmp_path / "b", "models/ replaced by a file")
-    proc = run_cli("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(models), check=False)
+    proc = run_here("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(models), check=False)
     assert proc.returncode == 2 and "is not a folder" in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
 
 
@@ -244,7 +244,7 @@ def test_a_models_folder_linked_out_of_the_store_stops_a_run_before_it_writes_an
     root, _ = damaged_copy(finished_store, tmp_path, "models/ a link out of the store")
     elsewhere = sorted(p.name for p in (tmp_path / "elsewhere").iterdir())
     before = counts(root)
-    proc = run_cli("run", str(write_spec(tmp_path, {**TINY_SPEC, "seeds": [7]})), "--store", str(root), check=False)
+    proc = run_here("run", str(write_spec(tmp_path, {**TINY_SPEC, "seeds": [7]})), "--store", str(root), check=False)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
     assert f"is a symbolic link to '{tmp_path / 'elsewhere'}', outside the store" in proc.stderr, proc.stderr
     assert sorted(p.name for p in (tmp_path / "elsewhere").iterdir()) == elsewhere, "nothing was written there"
@@ -253,7 +253,7 @@ def test_a_models_folder_linked_out_of_the_store_stops_a_run_before_it_writes_an
     shutil.copytree(finished_store, inside)
     shutil.move(inside / "models", inside / "kept")
     (inside / "models").symlink_to(inside / "kept", target_is_directory=True)
-    assert run_cli("check", "--store", str(inside)).returncode == 0, "a link within the store is the store's own"
+    assert run_here("check", "--store", str(inside)).returncode == 0, "a link within the store is the store's own"
 
 
 if __name__ == "__main__":
@@ -288,6 +288,6 @@ def test_a_huge_model_file_is_refused_by_its_size_without_reading_it(finished_st
     assert int(code) == 1 and int(peak) < 2**30, f"peak RSS {int(peak) / 2**20:.0f} MB"
     with Store(root) as s:
         s.clear_results(1)  # so that the rerun evaluates and plans again, which needs every model
-    ran = run_cli("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(root), check=False)
+    ran = run_here("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(root), check=False)
     assert ran.returncode == 0 and "Traceback" not in ran.stderr, ran.stderr
     assert "over the 1 GB a model may be" in ran.stderr and model.stat().st_size < MODEL_BYTES_LIMIT, "retrained"

@@ -29,7 +29,7 @@ from engine.running import study as studies
 from engine.spec.keys import grid_keys
 from engine.store import Store
 from engine.training.metrics import CLOCK_TAGS
-from tests.conftest import IMPORT_TIME, ROOT, imported_modules, run_cli
+from tests.conftest import IMPORT_TIME, ROOT, imported_modules, run_cli, run_here
 from tests.test_dashboard_views import figure, traces
 
 TINY_HP = {"n_steps": 128, "batch_size": 64, "n_epochs": 1, "policy_kwargs": {"net_arch": [16]}}
@@ -86,7 +86,7 @@ def finished_study(tmp_path_factory) -> tuple[Path, Path]:
     """The tiny study run to the end: (its folder, its store)."""
     folder = tmp_path_factory.mktemp("study")
     store = folder / "store"
-    proc = run_cli("study", str(write_study(folder)), "--store", str(store), "--out", str(folder / "report.md"))
+    proc = run_here("study", str(write_study(folder)), "--store", str(store), "--out", str(folder / "report.md"))
     assert "report:" in proc.stdout and "2 of 2 environments done" in proc.stdout
     return folder, store
 
@@ -215,7 +215,7 @@ def test_a_finished_study_run_again_trains_and_checks_nothing_and_loads_no_torch
 def test_the_report_is_rebuilt_from_the_store_alone(finished_study, tmp_path):
     folder, store = finished_study
     before = (store / "store.db").read_bytes()
-    run_cli(
+    run_here(
         "study", str(folder / "study.yaml"), "--store", str(store), "--report-only", "--out", str(tmp_path / "r.md")
     )
     again, first = json.loads((tmp_path / "r.json").read_text()), json.loads((folder / "report.json").read_text())
@@ -233,7 +233,7 @@ def test_a_part_whose_store_is_gone_is_carried_from_its_report_where_its_plan_is
 
     def report(*args: str, on: Path = tmp_path / "empty") -> tuple[str, dict, str]:
         out = tmp_path / "r.md"
-        proc = run_cli("study", study, "--store", str(on), "--report-only", "--out", str(out), *args)
+        proc = run_here("study", study, "--store", str(on), "--report-only", "--out", str(out), *args)
         return proc.stdout, json.loads(out.with_suffix(".json").read_text()), out.read_text()
 
     said, rep, md = report("--carry", str(earlier))
@@ -273,7 +273,7 @@ def test_a_part_whose_store_is_gone_is_carried_from_its_report_where_its_plan_is
     other["environments"]["acro"]["spec"]["hyperparameters"]["n_epochs"] = 2
     (tmp_path / "other").mkdir()
     out = tmp_path / "other.md"
-    said = run_cli(
+    said = run_here(
         "study",
         str(write_study(tmp_path / "other", other)),
         "--store",
@@ -350,7 +350,7 @@ def test_a_part_whose_store_is_gone_is_carried_from_its_report_where_its_plan_is
     broken = json.loads(earlier.read_text())
     del broken["environments"][0]["policies"][0]["per_seed"]
     (tmp_path / "broken.json").write_text(json.dumps(broken))
-    proc = run_cli(
+    proc = run_here(
         "study", study, "--store", str(tmp_path / "never"), "--carry", str(tmp_path / "broken.json"), check=False
     )
     assert proc.returncode == 2 and "--carry: " in proc.stderr and "cannot read" in proc.stderr
@@ -392,7 +392,7 @@ def test_a_killed_study_resumes_and_redoes_nothing_it_finished(tmp_path):
     trained = dict(db.execute("SELECT key, created FROM trainings").fetchall())
     runs = dict(db.execute("SELECT experiment_id || kind || seed, created FROM runs").fetchall())
     assert db.execute("SELECT count(*) FROM experiments WHERE status = 'done'").fetchone()[0] < 2
-    out = run_cli("study", str(path), "--store", str(store), "--out", str(tmp_path / "r.md")).stdout
+    out = run_here("study", str(path), "--store", str(store), "--out", str(tmp_path / "r.md")).stdout
     assert "pend · fixed (scale 1): experiment 1 done already" in out
     db = sqlite3.connect(store / "store.db")
     assert db.execute("SELECT count(*) FROM experiments WHERE status = 'done'").fetchone()[0] == 2
@@ -411,7 +411,7 @@ def test_an_environments_policies_with_batched_runs_share_batches_and_store_what
     pend = TINY_STUDY["environments"]["pend"]
     one = {**TINY_STUDY, "environments": {"pend": {**pend, "spec": {**pend["spec"], "trainer": "batched"}}}}
     path, store = write_study(tmp_path, one), tmp_path / "store"
-    run_cli("study", str(path), "--store", str(store), "--workers", "2", "--out", str(tmp_path / "r.md"))
+    run_here("study", str(path), "--store", str(store), "--workers", "2", "--out", str(tmp_path / "r.md"))
     planned = studies.expand(studies.StudySpec.from_file(path), {})
     assert pipeline.shares_batches([p.spec for p in planned])
     with Store(store) as s:
@@ -420,7 +420,7 @@ def test_an_environments_policies_with_batched_runs_share_batches_and_store_what
     for p in planned:
         alone = tmp_path / f"alone-{p.policy}"
         (tmp_path / f"{p.policy}.json").write_text(json.dumps(p.spec.to_dict()))
-        run_cli("run", str(tmp_path / f"{p.policy}.json"), "--store", str(alone), "--workers", "2")
+        run_here("run", str(tmp_path / f"{p.policy}.json"), "--store", str(alone), "--workers", "2")
         with Store(alone) as s:
             own = s.runs(s.experiments()[0]["id"])
         for seed in (0, 1, 2):

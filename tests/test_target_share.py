@@ -19,7 +19,7 @@ from engine.spec import ExperimentSpec
 from engine.store import Store
 from engine.training.curriculum import Curriculum, CurriculumEnv
 from engine.training.sb3 import PhaseSwitcher
-from tests.conftest import TINY_SPEC, run_cli, write_spec
+from tests.conftest import TINY_SPEC, run_here, write_spec
 from tests.test_curriculum import SCRIPTED, Constant
 
 MIXED = {
@@ -35,7 +35,7 @@ MIXED = {
 @pytest.fixture(scope="module")
 def experiment(tmp_path_factory) -> Path:
     folder = tmp_path_factory.mktemp("target_share")
-    run_cli("run", str(write_spec(folder, MIXED)), "--store", str(folder / "store"), "--workers", "1")
+    run_here("run", str(write_spec(folder, MIXED)), "--store", str(folder / "store"), "--workers", "1")
     return folder / "store"
 
 

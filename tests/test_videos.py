@@ -10,7 +10,7 @@ from PIL import Image
 from engine.method.comparison import RUN_KINDS
 from engine.store import Store
 from engine.training.videos import FPS, MAX_SIDE, SECONDS, VideoUnavailable, clip_name, record
-from tests.conftest import ROOT, TINY_SPEC, run_cli, write_spec
+from tests.conftest import ROOT, TINY_SPEC, run_here, write_spec
 from tests.test_dashboard_views import open_page
 
 # Its experiment with clips is trained once, not once per xdist worker.
@@ -21,7 +21,7 @@ pytestmark = pytest.mark.xdist_group("test_videos")
 def with_clips(tmp_path_factory):
     folder = tmp_path_factory.mktemp("clips")
     spec = {**TINY_SPEC, "name": "tiny pendulum with clips", "videos": True, "seeds": [0]}
-    run_cli("run", str(write_spec(folder, spec)), "--store", str(folder / "store"), "--workers", "1")
+    run_here("run", str(write_spec(folder, spec)), "--store", str(folder / "store"), "--workers", "1")
     return folder / "store"
 
 
