@@ -13,7 +13,7 @@ from engine.errors import SpecError
 from engine.spec import ExperimentSpec
 from engine.spec.keys import grid_keys
 from engine.store import Store
-from tests.conftest import ROOT, run_cli, write_spec
+from tests.conftest import ROOT, run_cli, run_here, write_spec
 
 TESTPKG = ROOT / "tests" / "fixtures" / "testpkg"
 HP = {"n_steps": 128, "batch_size": 64, "n_epochs": 1, "policy_kwargs": {"net_arch": [16]}}
@@ -46,7 +46,7 @@ def test_a_gymnasium_id_with_a_declared_parameter_trains_as_its_built_in_twin(tm
     byo = {**BYO, "hyperparameters": resolved, "seeds": [0]}  # one seed: a second would only repeat the check
     twin = {**byo, "environment": "pendulum", "trainer": "sb3", "name": "built-in twin"}
     for name, spec in (("byo", byo), ("twin", twin)):
-        run_cli("run", str(write_spec(tmp_path, spec, f"{name}.yaml")), "--store", str(tmp_path / name))
+        run_here("run", str(write_spec(tmp_path, spec, f"{name}.yaml")), "--store", str(tmp_path / name))
     curves = {}
     for name, spec in (("byo", byo), ("twin", twin)):
         parsed = ExperimentSpec.parse(spec)
@@ -55,8 +55,8 @@ def test_a_gymnasium_id_with_a_declared_parameter_trains_as_its_built_in_twin(tm
             curves[name] = [trainings[k]["curve"] for k in grid_keys(parsed).values()]
             assert store.experiment(1)["status"] == "done"
     assert curves["byo"] == curves["twin"] and all(curves["byo"])
-    shown = json.loads(run_cli("show", "1", "--store", str(tmp_path / "byo"), "--json").stdout)
-    twin_shown = json.loads(run_cli("show", "1", "--store", str(tmp_path / "twin"), "--json").stdout)
+    shown = json.loads(run_here("show", "1", "--store", str(tmp_path / "byo"), "--json").stdout)
+    twin_shown = json.loads(run_here("show", "1", "--store", str(tmp_path / "twin"), "--json").stdout)
     assert [s["curriculum"]["eval_reward"] for s in shown["seeds"]] == [
         s["curriculum"]["eval_reward"] for s in twin_shown["seeds"]
     ]
@@ -317,8 +317,8 @@ def test_a_third_party_example_runs_end_to_end_at_a_tiny_budget(example, grid, t
         "curriculum": {"phase_timesteps": 32, "total_timesteps": 64},
         "seeds": [0],
     }
-    run_cli("run", str(write_spec(tmp_path, tiny)), "--store", str(tmp_path / "s"), "--workers", "1")
-    shown = json.loads(run_cli("show", "1", "--store", str(tmp_path / "s"), "--json").stdout)
+    run_here("run", str(write_spec(tmp_path, tiny)), "--store", str(tmp_path / "s"), "--workers", "1")
+    shown = json.loads(run_here("show", "1", "--store", str(tmp_path / "s"), "--json").stdout)
     assert shown["status"] == "done"
     seed = shown["seeds"][0]
     assert seed["curriculum"]["timesteps"] == 64 and len(seed["path"]) == 2
@@ -355,7 +355,7 @@ def test_an_environment_that_returns_what_its_spaces_forbid_is_refused_before_th
     from tests.fixtures import misbehaving
 
     store = tmp_path / "store"
-    proc = run_cli("run", str(write_spec(tmp_path, misbehaving.spec(fault))), "--store", str(store), check=False)
+    proc = run_here("run", str(write_spec(tmp_path, misbehaving.spec(fault))), "--store", str(store), check=False)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
     where = "tests.fixtures.misbehaving:Misbehaving-v0 (custom) at fault=" + f"{fault:g}: "
     assert f"environment: {where}{said}" in proc.stderr, proc.stderr
