@@ -17,7 +17,7 @@ from engine.errors import EnvironmentFailed, JobStalled, SpecError
 from engine.running.executors import LocalExecutor, stall_seconds
 from engine.store import Store
 from engine.training.env_guard import Guarded, check_batch
-from tests.conftest import run_cli, write_spec
+from tests.conftest import run_here, write_spec
 from tests.fixtures import misbehaving
 
 WHERE = "environment tests.fixtures.misbehaving:Misbehaving-v0 (custom) at fault="
@@ -68,7 +68,7 @@ def test_an_environment_that_fails_mid_run_fails_its_experiment_with_one_line(tm
     store = tmp_path / "store"
     fault = 5 if trainer == "sb3" else 1
     spec = {**misbehaving.spec(fault, start=20), "trainer": trainer}
-    proc = run_cli("run", str(write_spec(tmp_path, spec)), "--store", str(store), check=False)
+    proc = run_here("run", str(write_spec(tmp_path, spec)), "--store", str(store), check=False)
     said = "step() raised RuntimeError: the simulator lost its state" if fault == 5 else "returned an observation"
     assert proc.returncode == 1, proc.stderr
     lines = proc.stderr.strip().splitlines()
@@ -86,7 +86,7 @@ def test_a_job_whose_environment_hangs_is_stopped_and_its_experiment_fails_namin
     store = tmp_path / "store"
     spec = write_spec(tmp_path, misbehaving.spec(6, start=20, sleep=600.0))
     began = time.monotonic()
-    proc = run_cli("run", str(spec), "--store", str(store), "--workers", "2", "--stall-seconds", "8", check=False)
+    proc = run_here("run", str(spec), "--store", str(store), "--workers", "2", "--stall-seconds", "8", check=False)
     took = time.monotonic() - began
     assert proc.returncode == 1, proc.stderr
     line = proc.stderr.strip().splitlines()[0]
