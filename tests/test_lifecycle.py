@@ -21,7 +21,7 @@ from streamlit.testing.v1 import AppTest
 
 from engine.running import executors, lifecycle
 from engine.store import Store
-from tests.conftest import ONE_SEED_SPEC, ROOT, TINY_SPEC, run_cli, write_spec
+from tests.conftest import ONE_SEED_SPEC, ROOT, TINY_SPEC, run_cli, run_here, write_spec
 from tests.fixtures.server import streamlit_server
 
 ENGINE = [sys.executable, "-m", "engine"]
@@ -81,9 +81,9 @@ def test_kill_9_leaves_no_process_behind_and_shows_the_run_as_interrupted(tmp_pa
         exp = s.experiment(1)
         assert exp["status"] == "running", "nothing could update the row: the reader must see through it"
         assert lifecycle.shown_status(exp) == "interrupted" and not lifecycle.is_active(exp)
-    listing = json.loads(run_cli("list", "--store", str(store), "--json").stdout)
+    listing = json.loads(run_here("list", "--store", str(store), "--json").stdout)
     assert listing[0]["status"] == "interrupted"
-    assert json.loads(run_cli("show", "1", "--store", str(store), "--json").stdout)["status"] == "interrupted"
+    assert json.loads(run_here("show", "1", "--store", str(store), "--json").stdout)["status"] == "interrupted"
     # the Experiments page shows it as interrupted, stops polling, and lets it be deleted
     monkeypatch.setenv("CURRIGRAPH_STORE", str(store))
     monkeypatch.setenv("CURRIGRAPH_NO_WORKER", "1")
@@ -424,7 +424,7 @@ def test_steps_move_while_a_job_trains_and_a_pause_is_not_working_time(tmp_path)
     with Store(store) as s:  # as if the grid had been cancelled and resumed 1,000 s later
         grid = next(r for r in s.progress(1) if r["stage"] == "grid")
         s._db.execute("UPDATE progress SET started = started - 1000 WHERE experiment_id = 1 AND stage = 'grid'")
-    run_cli("run", str(path), "--store", str(store), "--workers", "1")
+    run_here("run", str(path), "--store", str(store), "--workers", "1")
     with Store(store) as s:
         again = next(r for r in s.progress(1) if r["stage"] == "grid")
     assert again["updated"] - again["started"] > 1000
