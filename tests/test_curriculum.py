@@ -28,6 +28,7 @@ SPEC = {
     "name": "tiny pendulum, threshold and budget",
     "n_envs": 2,
     "grid": {"timesteps": 512, "last_episodes": 2},  # 256 per environment: an episode each
+    "domain_randomization": False,  # what these tests read is the curriculum and its export
     "curriculum": {
         "phase_timesteps": 768,
         "reward_threshold": -1300.0,
@@ -224,7 +225,7 @@ def test_tensorboard_export_reads_back_with_tensorboards_own_reader(experiment, 
         runs = store.runs(1)
         trainings = store.trainings(store_keys(store))
     folders = sorted(p.parent.relative_to(out).as_posix() for p in out.rglob("events.out.tfevents.*"))
-    assert len(folders) == len(runs) + len(trainings) == 2 * 4 + 2 * 4  # 2 seeds × 4 runs, 2 × 4 grid trainings
+    assert len(folders) == len(runs) + len(trainings) == 2 * 3 + 2 * 4  # 2 seeds × 3 runs (no D), 2 × 4 grid trainings
     for (seed, kind), run in runs.items():
         acc = EventAccumulator(str(out / f"seed{seed}" / kind))
         acc.Reload()

@@ -369,7 +369,8 @@ def test_a_part_whose_store_is_gone_is_carried_from_its_report_where_its_plan_is
 
 
 def test_a_killed_study_resumes_and_redoes_nothing_it_finished(tmp_path):
-    one = {**TINY_STUDY, "environments": {"pend": TINY_STUDY["environments"]["pend"]}}
+    # two seeds: what is done and what is redone does not depend on how many
+    one = {**TINY_STUDY, "seeds": [0, 1], "environments": {"pend": TINY_STUDY["environments"]["pend"]}}
     path, store = write_study(tmp_path, one), tmp_path / "store"
     proc = subprocess.Popen(
         [sys.executable, "-m", "engine", "study", str(path), "--store", str(store), "--out", str(tmp_path / "r.md")],
