@@ -1195,3 +1195,23 @@ def test_the_thesis_study_names_its_protocol_and_the_committed_report_that_proto
         log = ["git", "-C", str(ROOT), "log", "--format=%H%x09%cI", "--", study.protocol_file]
         changes = subprocess.run(log, capture_output=True, text=True, check=True).stdout.splitlines()
         assert f"{protocol['commit']}\t{protocol['committed']}" in changes
+
+
+@ON_FINISHED_STUDY
+def test_an_environment_whose_runs_trained_batched_says_that_trainer_is_not_shown_equivalent(finished_study):
+    """Pendulum's study runs were trained batched; the trainer issue has shown batched runs equivalent on no
+    family. The report says so beside the figures, and says nothing of it where SB3 trained them."""
+    from engine.reports.study_environments import environment_section
+    from engine.spec import ExperimentSpec
+    from tests.conftest import TINY_SPEC
+
+    # the tripwire: should a family's runs ever train batched by default, this line of the report must change
+    assert ExperimentSpec.parse({k: v for k, v in TINY_SPEC.items() if k != "trainer"}).resolved_run_trainer() == "sb3"
+    folder, _ = finished_study
+    said = "Batched runs are not shown to learn as SB3's do on this family"
+    for trainers, shown in ((["batched"], True), (["sb3"], False)):
+        env = json.loads((folder / "report.json").read_text())["environments"][0]
+        env["run_trainers"] = trainers
+        pend = "\n".join(environment_section(env, randomized=True))
+        assert f"- Curriculum and baseline runs trained by the {trainers[0]} trainer" in pend
+        assert (said in pend) is shown, pend
