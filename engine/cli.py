@@ -29,7 +29,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; return the exit status (2 for bad input, 130 when interrupted or terminated)."""
     args = parser(COMMANDS).parse_args(argv)
     try:
-        with _sigterm_as_interrupt():
+        with _sigterm_as_interrupt(), contextlib.ExitStack() as opened:
+            args.opened = opened  # the stores a command opens, closed when it returns (``_opened``)
             return args.func(args)
     except KeyboardInterrupt:
         if getattr(args, "started_experiment", None) is not None:
@@ -94,6 +95,14 @@ def _sigterm_as_interrupt():
             signal.signal(sig, handler)
 
 
+def _opened(args: argparse.Namespace, store):
+    """``store``, closed when the command returns: ``main`` is also called in a process that lives on
+    (a test, a notebook), where a connection left open would be closed, and its write-ahead log folded
+    into the store file, at some later moment."""
+    opened = getattr(args, "opened", None)
+    return opened.enter_context(store) if opened is not None else store
+
+
 # --- run --------------------------------------------------------------------------------
 
 
@@ -145,7 +154,7 @@ def _run(args: argparse.Namespace, spec, executor) -> int:
 
     if not _finished_already(args.store, spec.spec_hash):
         preflight(spec, executor)
-    store = Store(args.store)
+    store = _opened(args, Store(args.store))
     experiment_id, created, was = lifecycle.start_run(store, spec.to_dict(), spec.spec_hash, os.getpid())
     args.started_experiment = experiment_id  # from here an interrupt leaves a cancelled experiment to resume
     if created:
@@ -249,7 +258,7 @@ def cmd_study(args: argparse.Namespace) -> int:
         for p in todo:
             if not _finished_already(args.store, p.spec.spec_hash):
                 preflight(p.spec)
-    store = Store(args.store, create=not args.report_only)
+    store = _opened(args, Store(args.store, create=not args.report_only))
     out = args.out or args.study.with_suffix(".report.md")
     rc = 0
     if not args.report_only:
@@ -314,7 +323,7 @@ def cmd_password(args: argparse.Namespace) -> int:
     from engine.store.access import set_password
     from engine.store.database import Store
 
-    store = Store(args.store)
+    store = _opened(args, Store(args.store))
     if sys.stdin.isatty():
         password = getpass.getpass("editor password: ")
         if getpass.getpass("again: ") != password:
@@ -337,7 +346,7 @@ def cmd_list(args: argparse.Namespace) -> int:
     rows = [
         {"id": e["id"], "name": e["name"], "status": lifecycle.shown_status(e), "created": iso(e["created"])}
         | ({"damaged": e["damaged"]} if e.get("damaged") else {})
-        for e in Store(args.store, create=False).experiments()
+        for e in _opened(args, Store(args.store, create=False)).experiments()
     ]
     if args.json:
         print(json.dumps(rows, indent=2))
@@ -352,7 +361,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     from engine.store.check import check_store
     from engine.store.database import Store
 
-    report = check_store(Store(args.store, create=False), repair=args.repair)
+    report = check_store(_opened(args, Store(args.store, create=False)), repair=args.repair)
     repaired = set(report.repaired)
     if args.json:
         rows = [
@@ -379,7 +388,7 @@ def cmd_show(args: argparse.Namespace) -> int:
     from engine.reports.experiment import experiment_report
     from engine.store.database import Store
 
-    report = experiment_report(Store(args.store, create=False), args.experiment_id)
+    report = experiment_report(_opened(args, Store(args.store, create=False)), args.experiment_id)
     if args.json:
         print(json.dumps(strict_json(report), indent=2, default=json_default, allow_nan=False))
         return 0
@@ -419,7 +428,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     from engine.running.pipeline import exported_curriculum
     from engine.store.database import Store
 
-    store = Store(args.store, create=False)
+    store = _opened(args, Store(args.store, create=False))
     if args.tensorboard is not None:
         from engine.reports.event_files import write_event_files
 
@@ -518,7 +527,7 @@ def cmd_worker(args: argparse.Namespace) -> int:
     from engine.spec.model import ExperimentSpec
     from engine.store.database import Store
 
-    store = Store(args.store)
+    store = _opened(args, Store(args.store))
     lock = acquire_worker_lock(store.root)  # held until this process ends; at most one worker per store
     if lock is None:
         print(f"another worker already serves {store.root}; exiting", file=sys.stderr)

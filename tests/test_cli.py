@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import os
 import signal
 import sqlite3
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -634,3 +637,25 @@ def test_a_run_estimated_over_a_week_is_refused_before_anything_starts_unless_as
         out, err = proc.communicate(timeout=60)
     assert "experiment 1: huge (10 combinations, 10 seeds)" in out, err
     assert proc.returncode == 130, err
+
+
+def test_a_command_called_in_process_leaves_no_connection_to_its_store_open(finished_store, tmp_path):
+    """``main`` is also called in processes that live on (a test, a notebook). A connection a command left open
+    would be closed at some later moment, folding its write-ahead log into a store its caller thought untouched."""
+    import shutil
+
+    store = tmp_path / "copy"
+    shutil.copytree(finished_store, store)
+
+    def open_in_store() -> list[str]:
+        fds = Path("/proc/self/fd")
+        names = []
+        for fd in fds.iterdir():
+            with contextlib.suppress(OSError):
+                names.append(os.readlink(fd))
+        return sorted(n for n in names if n.startswith(str(store)))
+
+    spec = write_spec(tmp_path, TINY_SPEC)
+    for args in (["show", "1", "--json"], ["list"], ["check"], ["export", "1"], ["run", str(spec)]):
+        run_here(*args, "--store", str(store))
+        assert open_in_store() == [], args
