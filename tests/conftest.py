@@ -179,7 +179,7 @@ def finished_store(tmp_path_factory) -> Path:
     with open(shared / "finished.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         if not (folder / "built").exists():
-            run_cli("run", str(write_spec(folder, TINY_SPEC)), "--store", str(store), "--workers", "2")
+            run_here("run", str(write_spec(folder, TINY_SPEC)), "--store", str(store), "--workers", "2")
             (folder / "built").touch()
     return store
 
