@@ -35,7 +35,7 @@ from pydantic import Field, ValidationError
 
 from engine.envs.base import EnvFamily, Parameter, check_values
 from engine.errors import ParameterError, SpecError
-from engine.inputs import CUSTOM_PREFIX, FrozenModel
+from engine.inputs import CUSTOM_PREFIX, FrozenModel, is_finite_number
 
 __all__ = [
     "CUSTOM_PREFIX",
@@ -264,9 +264,7 @@ def published_family(name: str, data: object, where: str) -> CustomFamily:
     meta = {k: data.pop(k) for k in keys if k in data}
     env = declaration(data, where)
     floor = meta.get("reward_floor")
-    if floor is not None and (
-        isinstance(floor, bool) or not isinstance(floor, int | float) or not math.isfinite(floor)
-    ):
+    if floor is not None and not is_finite_number(floor):
         raise SpecError([(f"{where}.reward_floor", f"{floor!r} is not allowed; it must be a finite number")])
     family = _build(
         env,

@@ -14,7 +14,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from engine.errors import ParameterError, SpecError
-from engine.inputs import name_issue, parameter_name_issue, short_repr
+from engine.inputs import is_finite_number, name_issue, parameter_name_issue, short_repr
 from engine.spec.ppo import TRAINERS, PPOSettings, Unsupported
 from engine.spec.sections import (
     ACTIVATIONS,
@@ -209,7 +209,7 @@ def _is_kind(value: object, kind: str) -> bool:
         return isinstance(value, bool)
     if kind == "number_or_auto" and value == "auto":
         return True
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+    if not is_finite_number(value):
         return False
     return isinstance(value, int) and value > 0 if kind == "int" else True
 
@@ -343,7 +343,7 @@ def _floor_issues(data: Mapping, family) -> list[tuple[str, str]]:
     floor, target = data.get("reward_floor"), data.get("target_reward")
     if target is None and family is not None:
         target = family.target_reward
-    numeric = [isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in (floor, target)]
+    numeric = [is_finite_number(x) for x in (floor, target)]
     if all(numeric) and floor >= target:
         return [
             (
