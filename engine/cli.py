@@ -99,8 +99,7 @@ def _opened(args: argparse.Namespace, store):
     """``store``, closed when the command returns: ``main`` is also called in a process that lives on
     (a test, a notebook), where a connection left open would be closed, and its write-ahead log folded
     into the store file, at some later moment."""
-    opened = getattr(args, "opened", None)
-    return opened.enter_context(store) if opened is not None else store
+    return args.opened.enter_context(store)
 
 
 # --- run --------------------------------------------------------------------------------
