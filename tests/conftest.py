@@ -108,25 +108,17 @@ def run_here(*args: str, store: Path | None = None, check: bool = True) -> subpr
     kills, two heads, what a process imports) use ``run_cli``."""
     import contextlib
     import io
+    from unittest import mock
 
     from engine.cli import main
 
     out, err = io.StringIO(), io.StringIO()
-    saved = os.environ.get("CURRIGRAPH_STORE")
-    if store is not None:
-        os.environ["CURRIGRAPH_STORE"] = str(store)
-    try:
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-            try:
-                code = main(list(args))
-            except SystemExit as exit_:  # argparse refusing an option
-                code = exit_.code if isinstance(exit_.code, int) else 2
-    finally:
-        if store is not None:
-            if saved is None:
-                os.environ.pop("CURRIGRAPH_STORE", None)
-            else:
-                os.environ["CURRIGRAPH_STORE"] = saved
+    store_env = {} if store is None else {"CURRIGRAPH_STORE": str(store)}
+    with mock.patch.dict(os.environ, store_env), contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(list(args))
+        except SystemExit as exit_:  # argparse refusing an option
+            code = exit_.code if isinstance(exit_.code, int) else 2
     proc = subprocess.CompletedProcess(["engine", *args], code, out.getvalue(), err.getvalue())
     if check and code != 0:
         raise AssertionError(f"engine {' '.join(args)} exited {code}:\n{proc.stdout}\n{proc.stderr}")
