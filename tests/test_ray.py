@@ -142,11 +142,12 @@ def ray_node(*args: str, temp_dir: str, env: dict) -> subprocess.Popen:
     )
 
 
-def stop(*procs: subprocess.Popen | None, grace: float = 10) -> None:
+def stop(*procs: subprocess.Popen | None, grace: float = 2) -> None:
     """SIGTERM every node's process group at once, then SIGKILL what still runs after ``grace`` seconds.
 
-    A ``ray start --block`` node took about 30 s to wind down after SIGTERM, one node after the other;
-    these nodes keep nothing, so the test waits for them together and for less."""
+    A ``ray start --block`` node took about 30 s to wind down after SIGTERM, one node after the other, and
+    still ran after a 10 s grace, so SIGKILL was what stopped it every time. These nodes keep nothing, so the
+    test waits for them together and briefly; no raylet or GCS server of theirs outlives the test."""
     live = [p for p in procs if p is not None]
     for proc in live:
         with contextlib.suppress(ProcessLookupError):
@@ -177,7 +178,8 @@ def test_a_two_node_cluster_with_a_token_runs_an_experiment_to_the_local_numbers
     node = None
     try:
         address = f"127.0.0.1:{port}"
-        wait_for_nodes(address, 1, env)
+        # The second node starts beside the head: it waits for the head's GCS to answer, as a worker node
+        # started by a cluster script would.
         node = ray_node(f"--address={address}", temp_dir=node_dir, env=env)
         wait_for_nodes(address, 2, env)
         spec_file = write_spec(tmp_path, TINY_SPEC)
