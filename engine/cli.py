@@ -87,7 +87,7 @@ def _sigterm_as_interrupt():
     except ValueError:  # not the main thread (the CLI called from a thread): leave signals alone
         yield
         return
-    arm_interrupts()  # while it stops, a second signal is ignored (executors.interrupt)
+    arm_interrupts(main.__code__)  # while it stops, a second signal is ignored (executors.interrupt)
     try:
         yield
     finally:

@@ -382,6 +382,41 @@ def test_an_interrupt_while_a_pool_process_starts_waits_for_it_then_stops_the_ru
         executors.arm_interrupts()
 
 
+EXEC_INTERRUPTED = """
+import os, signal, time
+from engine.running import executors
+
+
+def main():  # as engine.cli.main: arms the handler with its own code, and catches the interrupt
+    signal.signal(signal.SIGTERM, executors.interrupt)
+    executors.arm_interrupts(main.__code__)
+    try:
+        # the signal arrives while exec'd code runs, as when a dataclass is made mid-import
+        exec("import os, signal\\nos.kill(os.getpid(), signal.SIGTERM)\\nfor i in range(200_000): pass")
+        print("exec ended", flush=True)
+        time.sleep(10)
+    except KeyboardInterrupt:
+        print("interrupted", flush=True)
+    return 130
+
+
+raise SystemExit(main())
+"""
+
+
+def test_an_interrupt_inside_execd_code_still_ends_python_m_with_130(tmp_path):
+    """CPython ends a ``python -m`` process by SIGINT (-2) when a ``KeyboardInterrupt`` left code that
+    ``exec`` ran from a string, even one caught later: ``engine run`` exited -2 after printing that it was
+    cancelled, about 1 time in 20 under load (a SIGTERM during the lazy import of its progress display)."""
+    (tmp_path / "interrupted_in_exec.py").write_text(EXEC_INTERRUPTED)
+    env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{tmp_path}"}
+    proc = subprocess.run(
+        [sys.executable, "-m", "interrupted_in_exec"], env=env, capture_output=True, text=True, timeout=60
+    )
+    assert proc.stdout.split() == ["exec", "ended", "interrupted"], proc
+    assert proc.returncode == 130, proc
+
+
 def test_steps_move_while_a_job_trains_and_a_pause_is_not_working_time(tmp_path):
     """Live step reports: the vanilla stage's steps grow while its job count stands still; a resumed stage's
     working seconds leave out the pause before the resume."""

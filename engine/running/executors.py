@@ -25,9 +25,11 @@ import multiprocessing
 import os
 import queue as queues
 import signal
+import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from types import CodeType
 from typing import Any, Protocol
 
 from engine.errors import CurrigraphError, JobStalled, SpecError, printable
@@ -152,22 +154,57 @@ def _drain(source: Any, run: int, on_report: Callable[[int, Any], None] | None) 
 _held = 0  # how many ``_uninterrupted`` sections are open in the head
 _pending = False  # an interrupt arrived inside one and waits for it to end
 _raised = False  # an interrupt was raised: later ones are ignored while it stops (``arm_interrupts`` resets)
+_deferred = 0  # how many times this interrupt was sent again because it arrived inside exec'd code
+_entry: CodeType | None = None  # the code of the command's own function (``engine.cli.main``), if armed with it
+
+EXEC_RETRY_SECONDS = 0.05
+EXEC_RETRIES = 20
+"""An interrupt that arrives inside code ``exec`` runs from a string is sent again this much later, at most
+this many times (then it is raised there): see ``interrupt``."""
 
 
-def arm_interrupts() -> None:
-    """Let the next SIGINT or SIGTERM interrupt again (a new command in this process)."""
-    global _raised, _pending
+def arm_interrupts(entry: CodeType | None = None) -> None:
+    """Let the next SIGINT or SIGTERM interrupt again (a new command in this process).
+
+    ``entry`` is the code of the function that catches the interrupt (``engine.cli.main``'s): an interrupt
+    inside exec'd code called from it is put off until that code has returned (``interrupt``)."""
+    global _raised, _pending, _deferred, _entry
     _raised = _pending = False
+    _deferred, _entry = 0, entry
+
+
+def _in_exec_string(frame) -> bool:
+    """Whether ``frame``, or a frame between it and the entry's, runs code that ``exec`` or ``eval``
+    compiled from a string. Frames below the entry's are not looked at: a test worker, or ``python -c``,
+    runs everything inside such code."""
+    inside = False
+    while frame is not None:
+        if frame.f_code is _entry:
+            return inside
+        inside = inside or frame.f_code.co_filename == "<string>"
+        frame = frame.f_back
+    return False  # not called from the entry (or none was given): raise at once, as before
 
 
 def interrupt(signum, frame) -> None:
     """The head's SIGINT and SIGTERM handler: raise ``KeyboardInterrupt``, but never while a pool
-    process is being spawned (its start-up data half written, it would die printing a traceback)."""
-    global _pending, _raised
+    process is being spawned (its start-up data half written, it would die printing a traceback).
+
+    Nor inside code that ``exec`` runs from a string (a dataclass's ``__init__`` being made while the
+    progress display is imported, say): CPython marks a ``KeyboardInterrupt`` that leaves such code as
+    unhandled, even when the CLI catches it later, and then ends ``python -m engine`` by SIGINT (exit
+    -2) instead of its 130. The signal is sent again to the main thread a moment later, out of it."""
+    global _pending, _raised, _deferred
     if _raised:  # a second signal while the first one's cleanup runs: it is stopping already
         return
     if _held:
         _pending = True
+        return
+    if _deferred < EXEC_RETRIES and _in_exec_string(frame):
+        _deferred += 1
+        again = threading.Timer(EXEC_RETRY_SECONDS, signal.pthread_kill, (threading.main_thread().ident, signum))
+        again.daemon = True
+        again.start()
         return
     _raised = True
     raise KeyboardInterrupt
