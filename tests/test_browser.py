@@ -22,7 +22,7 @@ from playwright.sync_api import expect
 
 from engine.running.launcher import worker_pid
 from engine.store import Store
-from tests.conftest import ONE_SEED_SPEC, ROOT
+from tests.conftest import ONE_SEED_SPEC, ROOT, run_here
 from tests.fixtures.browser import SHOTS, wait_until_idle
 from tests.fixtures.server import streamlit_server
 from tests.fixtures.synthetic import add_synthetic_experiment
@@ -55,6 +55,9 @@ def test_set_up_launch_watch_and_inspect_an_experiment(dashboard, page, tmp_path
     url, store = dashboard
     spec_file = tmp_path / "tiny.yaml"
     spec_file.write_text(yaml.safe_dump({**ONE_SEED_SPEC, "name": "from a file"}))  # every page needs one seed
+    # This machine's pace is in the store already, as after a first visit: the Setup page then starts no
+    # probe of its own beside the run (test_dashboard_manage follows a probe started from the page).
+    run_here("probe", str(spec_file), "--store", str(store), "--seconds", "0.2", "--workers", "1")
 
     # Setup: load the tiny budgets from a file, rename it by typing, launch.
     page.goto(f"{url}/setup")
@@ -90,15 +93,7 @@ def test_set_up_launch_watch_and_inspect_an_experiment(dashboard, page, tmp_path
     page.screenshot(path=str(SHOTS / "runs.png"), full_page=True)
 
     # Graph: the highlighted edges in the drawn network are exactly the stored path.
-    report = json.loads(
-        subprocess.run(
-            [sys.executable, "-m", "engine", "show", "1", "--store", str(store), "--json"],
-            capture_output=True,
-            text=True,
-            cwd=ROOT,
-            check=True,
-        ).stdout
-    )
+    report = json.loads(run_here("show", "1", "--store", str(store), "--json").stdout)
     stored_path = [f"g={c['g']:g}\nm={c['m']:g}" for c in report["seeds"][0]["path"]]
     page.goto(f"{url}/graph?experiment=1&seed=0")
     wait_until_idle(page)
