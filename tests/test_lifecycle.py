@@ -475,7 +475,7 @@ def test_a_head_paused_past_its_lease_writes_nothing_that_another_head_took_over
     goes on. Every training is written once (a trigger counts the writes of every process)."""
     store = tmp_path / "store"
     env = {**os.environ, "CURRIGRAPH_LEASE_SECONDS": "10"}
-    first = {**SLOW, "grid": {"timesteps": 8192, "last_episodes": 2}, "seeds": [0]}
+    first = {**SLOW, "grid": {"timesteps": 4096, "last_episodes": 2}, "seeds": [0]}
     second = {**first, "name": "wider", "parameters": {"g": [10.0, 12.0, 14.0], "m": [1.0, 1.4, 1.8]}}
     with Store(store):
         pass

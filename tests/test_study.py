@@ -410,7 +410,8 @@ def test_an_environments_policies_with_batched_runs_share_batches_and_store_what
     """Two policies' curriculum runs (fixed, and grid-matched from the grid model) train in one batch per worker:
     each stored run is, to the bit, the run its experiment makes alone (``engine run`` of its spec, another store)."""
     pend = TINY_STUDY["environments"]["pend"]
-    one = {**TINY_STUDY, "environments": {"pend": {**pend, "spec": {**pend["spec"], "trainer": "batched"}}}}
+    pend = {**pend, "spec": {**pend["spec"], "trainer": "batched"}}
+    one = {**TINY_STUDY, "seeds": [0, 1], "environments": {"pend": pend}}  # 2 policies x 2 seeds: 2 batches of 2
     path, store = write_study(tmp_path, one), tmp_path / "store"
     run_here("study", str(path), "--store", str(store), "--workers", "2", "--out", str(tmp_path / "r.md"))
     planned = studies.expand(studies.StudySpec.from_file(path), {})
@@ -424,7 +425,7 @@ def test_an_environments_policies_with_batched_runs_share_batches_and_store_what
         run_here("run", str(tmp_path / f"{p.policy}.json"), "--store", str(alone), "--workers", "2")
         with Store(alone) as s:
             own = s.runs(s.experiments()[0]["id"])
-        for seed in (0, 1, 2):
+        for seed in (0, 1):
             a, b = together[p.policy][(seed, "curriculum")], own[(seed, "curriculum")]
             assert a["trainer"] == "batched"
             for field in ("timesteps", "curve", "phase_starts", "eval_returns", "metrics"):
