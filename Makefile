@@ -12,7 +12,7 @@ TEAM ?= $(CURRIGRAPH_TEAM)
 CHROMIUM := /usr/bin/chromium
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: run test check lint format bench bench-dashboard render-profile stats-bench coverage-bench fuzz-bench progress-bench savings batched-bench bench-e2e run-equivalence grid-equivalence trainer-equivalence zoo-anchor pendulum-reach clean
+.PHONY: run test check lint format bench bench-dashboard render-profile stats-bench coverage-bench fuzz-bench progress-bench savings batched-bench bench-e2e run-equivalence grid-equivalence trainer-equivalence zoo-anchor pendulum-reach suite-cpu clean
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -91,6 +91,9 @@ pendulum-reach: $(VENV)/.installed
 
 savings: $(VENV)/.installed
 	$(BIN)/python -m benchmarks.savings
+
+suite-cpu: $(VENV)/.installed-dev $(CHROMIUM)
+	$(BIN)/python -m benchmarks.suite_cpu
 
 clean:
 	rm -rf $(VENV) .pytest_cache test-output
