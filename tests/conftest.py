@@ -58,10 +58,18 @@ PINNED_TINY_SPEC = {
 """``TINY_SPEC`` as it was when the keys and hashes that stored trainings resume by were pinned: the pinned-key
 tests read this one, so their pins stay those values."""
 
-TINY_SPEC = {**PINNED_TINY_SPEC, "grid": {"timesteps": 256, "last_episodes": 2}}
-"""A 2×2 Pendulum grid, 2 seeds, every stage at a tiny budget: the suite's end-to-end experiment. Its grid
-trains 256 steps (two rollouts) a combination: most of its cost is its vanilla run at t + design cost, and the
-design cost is mostly the grid, so 256 against 512 takes about 30 % off each run (19 against 27 CPU-s)."""
+TINY_SPEC = {
+    **PINNED_TINY_SPEC,
+    "grid": {"timesteps": 256, "last_episodes": 2},
+    "evaluation": {"episodes": 1, "seed": 100, "scope": "edges"},
+}
+"""A 2×2 Pendulum grid, 2 seeds, every stage at a tiny budget: the suite's end-to-end experiment. Most of its
+cost is its vanilla run at t + design cost, and the design cost is its grid and its evaluations. So its grid
+trains 256 steps (two rollouts) a combination, not 512: 19 against 27 CPU-s an experiment. And its design
+evaluates on the DAG's edges only (scope ``edges``: each model on its own combination and on the 5 pairs where
+the second is at least as hard in both parameters, 9 evaluations a seed, not 16): 12.1 against 14.5 CPU-s, run
+after run in one process. The default scope, ``all``, still runs end to end in the Breakout and most
+custom-environment tests, and its full transfer matrix is drawn from synthetic experiments."""
 
 
 ONE_SEED_SPEC = {**TINY_SPEC, "name": "tiny pendulum, one seed", "seeds": [0]}

@@ -67,7 +67,13 @@ def test_every_stored_stage_matches_what_its_inputs_give(finished_store):
             (tuple(e["trained_on"][n] for n in names), tuple(e["evaluated_on"][n] for n in names)): e["reward"]
             for e in entry["evaluations"]
         }
-        assert len(train) == 4 and len(evals) == 16  # scope "all": every pair
+        # scope "edges": each model on its own combination, and on each combination at least as hard in both
+        # parameters (by the pandas ordering above) and harder in one: 4 + 5 pairs on a 2 × 2 grid
+        rank = {n: {v: i for i, v in enumerate(easy_to_hard[n])} for n in names}
+        wanted = {
+            (a, b) for a in train for b in train if all(rank[n][b[i]] >= rank[n][a[i]] for i, n in enumerate(names))
+        }
+        assert len(train) == 4 and set(evals) == wanted and len(wanted) == 9
         plan = planning.make_plan(params, train, evals, ordering_rewards=mean).to_json()
         assert entry["ordering"] == plan["ordering"] == easy_to_hard
         assert entry["own_ordering"] == planning.order_values(params, train), "each seed's own, kept as a diagnostic"
@@ -83,14 +89,16 @@ def test_every_stored_stage_matches_what_its_inputs_give(finished_store):
         assert cur["phase_starts"][0] == 0 and cur["phase_starts"] == sorted(cur["phase_starts"])
         assert van["timesteps"] == cur["timesteps"]
         # the design cost, counted by hand: the experiment's ordering read both seeds' grids, so each seed is
-        # charged 2 × 4 grid trainings of 256 steps, plus its own 16 evaluations of EPISODES Pendulum episodes of 200
-        design_cost = 2 * 4 * 256 + 16 * EPISODES * 200
-        assert full["timesteps"] == cur["timesteps"] + design_cost
+        # charged 2 × 4 grid trainings of 256 steps, plus its own 9 evaluations of EPISODES Pendulum episodes of 200
+        design_cost = 2 * 4 * 256 + 9 * EPISODES * 200
+        # trained in whole rollouts of n_steps × n_envs = 128 steps: t + design cost rounded up to one
+        rollout = TINY_SPEC["hyperparameters"]["n_steps"] * TINY_SPEC["n_envs"]
+        assert full["timesteps"] == math.ceil((cur["timesteps"] + design_cost) / rollout) * rollout
         row = next(r for r in summary["per_seed"] if r["seed"] == entry["seed"])
         assert row["design_cost_parts"] == {
             "own_grid": 4 * 256,
             "other_grids": 4 * 256,
-            "evaluations": 16 * EPISODES * 200,
+            "evaluations": 9 * EPISODES * 200,
             "warm_start": 0,
             "total": design_cost,
         }
@@ -201,7 +209,7 @@ def test_a_resumed_experiment_scores_old_runs_again_on_held_out_episodes_and_ret
         assert (now[key]["eval_episodes"], now[key]["eval_seed"]) == (final.final_episodes, final.final_seed)
         assert now[key]["curve"] == kept[key]["curve"], "scored, not trained again"
     # the short vanilla run was trained again at t + every step the plan read
-    budget = now[(0, "curriculum")]["timesteps"] + 2 * 4 * 256 + 16 * EPISODES * 200
+    budget = now[(0, "curriculum")]["timesteps"] + 2 * 4 * 256 + 9 * EPISODES * 200  # 9 evaluations: scope "edges"
     assert now[(0, "vanilla_design_cost")]["timesteps"] >= budget > short["timesteps"]
     assert show(store)["summary"]["held_out"] is True
 
@@ -433,8 +441,10 @@ def test_a_new_spec_reuses_the_trainings_it_shares_with_an_old_one(finished_stor
     assert (estimate.reused_trainings, estimate.trainings) == (6, 6), "all stored now: nothing left to train"
     assert estimate.steps["grid"] == 0
     steps = {r["stage"]: r["steps_done"] for r in report["progress"]}
-    # every stage counts its env steps: grid 6 × 256; 1 seed × 36 pairs (6 × 6 with scope all) × EPISODES × 200
-    assert steps["grid"] == 6 * 256 and steps["evaluate"] == 36 * EPISODES * 200
+    # every stage counts its env steps: grid 6 × 256; 1 seed × 18 pairs × EPISODES × 200. Scope "edges" on a 3 × 2
+    # grid: a model on each combination at least as hard in both parameters, itself included: 6 × 3 pairs of ranks
+    # (i <= j of 3 values of g, times i <= j of 2 values of m)
+    assert steps["grid"] == 6 * 256 and steps["evaluate"] == 18 * EPISODES * 200
     kinds = ("curriculum", "vanilla", "vanilla_design_cost", "domain_randomization")
     runs = [e[kind]["timesteps"] for e in report["seeds"] for kind in kinds]
     assert steps["curriculum"] + steps["vanilla"] == sum(runs), "the vanilla stage trains the baseline too"
@@ -573,12 +583,12 @@ def test_dry_run_prints_the_plan_at_the_stores_pace_and_writes_nothing(finished_
     before = hashlib.sha256((finished_store / "store.db").read_bytes()).hexdigest()
     out = run_here("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(finished_store), "--dry-run").stdout
     assert hashlib.sha256((finished_store / "store.db").read_bytes()).hexdigest() == before
-    assert "4 combinations x 2 seeds: 8 grid trainings (8 stored), 32 evaluations (32 stored)" in out
+    assert "4 combinations x 2 seeds: 8 grid trainings (8 stored), 18 evaluations (18 stored)" in out  # 2 × (4 + 5)
     assert "measured on this machine over 8 stored pendulum PPO trainings" in out
     assert "within the bounds: engine run starts it" in out
     # the vanilla stage's runs, each on its line: by hand, t is at most 3 phases of 256 steps, and a seed's
-    # design cost every seed's grid (2 × 4 × 256) and its 16 evaluations of EPISODES × 200 steps
-    t, design_cost = 3 * 256, 2 * 4 * 256 + 16 * EPISODES * 200
+    # design cost every seed's grid (2 × 4 × 256) and its 9 evaluations of EPISODES × 200 steps
+    t, design_cost = 3 * 256, 2 * 4 * 256 + 9 * EPISODES * 200
     part = next(line for line in out.splitlines() if "vanilla run (t + design cost)" in line)
     assert part.split()[-3] == f"{2 * (t + design_cost):,}", part  # 2 seeds
     assert any(line.split()[:4] == ["vanilla", "run", "(same", "t)"] and line.split()[4] == f"{2 * t:,}"

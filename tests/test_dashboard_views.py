@@ -201,15 +201,15 @@ def test_graph_page_lists_the_stored_path_as_phases(monkeypatch, finished_store,
     assert counts.seeds.sum() == len(real["seeds"])
     (matrix,) = figure(at, "transfer_matrix")["data"]
     assert matrix["type"] == "heatmap" and len(matrix["z"]) == 4 and all(len(row) == 4 for row in matrix["z"])
-    assert all(math.isfinite(v) for row in matrix["z"] for v in row)
     every = {label(c["combination"], names) for c in entry["train_rewards"]}
     assert set(matrix["y"]) == set(matrix["x"]) == every, "trained on × evaluated on, as plain text"
     stored = {
         (label(e["trained_on"], names), label(e["evaluated_on"], names)): e["reward"] for e in entry["evaluations"]
     }
-    assert {(a, b): matrix["z"][i][j] for i, a in enumerate(matrix["y"]) for j, b in enumerate(matrix["x"])} == (
-        pytest.approx(stored)
-    ), "each cell the stored Eval(M_a, b)"
+    cells = {(a, b): matrix["z"][i][j] for i, a in enumerate(matrix["y"]) for j, b in enumerate(matrix["x"])}
+    # scope "edges": the pairs the design evaluated are drawn, each the stored Eval(M_a, b); the rest are blank
+    assert {k: v for k, v in cells.items() if v is not None} == pytest.approx(stored), "each cell the stored Eval"
+    assert all(math.isfinite(v) for v in stored.values()) and len(stored) == 9 < len(cells) == 16
 
 
 def test_graph_seed_and_switches_come_from_the_url(monkeypatch, finished_store, real):
@@ -270,7 +270,9 @@ def test_curves_page_shows_every_seed_and_the_paired_comparison(monkeypatch, fin
     assert any("How to read this" in c.value for c in at.caption)
     # each seed was charged both seeds' 4 grid trainings of 256 steps (the experiment's ordering read them)
     cost = next(c.value for c in at.caption if c.value.startswith("Design cost"))
-    assert f"own grid trainings 1,024, other seeds' grid trainings 1,024, evaluations {16 * EPISODES * 200:,}" in cost
+    # 9 evaluations a seed (scope "edges": each of the 4 combinations on itself, and on the 5 at least as hard in
+    # both parameters and harder in one), of EPISODES Pendulum episodes of 200 steps
+    assert f"own grid trainings 1,024, other seeds' grid trainings 1,024, evaluations {9 * EPISODES * 200:,}" in cost
     chart = figure(at, "curves_chart")
     means = [t for t in traces(chart, "scatter") if "(mean of" in t["name"]]
     order = ["domain_randomization", "vanilla_design_cost", "vanilla", "curriculum"]
@@ -611,8 +613,9 @@ def test_per_seed_table_lists_every_seed(real):
     per_seed = real["summary"]["per_seed"]
     assert out.loc["seed 1", "I"] == pytest.approx(per_seed[1]["improvement"])
     assert out.loc["seed 0", "curriculum"] == per_seed[0]["curriculum"]
-    # the experiment's ordering read both seeds' 4 grid trainings of 256 steps; its own 16 evaluations of EPISODES × 200
-    assert out.loc["seed 0", "design cost"] == 2 * 4 * 256 + 16 * EPISODES * 200
+    # the experiment's ordering read both seeds' 4 grid trainings of 256 steps; its own 9 evaluations (scope "edges":
+    # 4 on themselves, 5 on a harder combination) of EPISODES × 200
+    assert out.loc["seed 0", "design cost"] == 2 * 4 * 256 + 9 * EPISODES * 200
 
 
 def test_reward_grid_fixes_or_averages_the_other_parameters(grid81):
