@@ -34,6 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 OUT_ENV = "CURRIGRAPH_SUITE_CPU_DIR"
 V1 = Path("/sys/fs/cgroup/cpuacct")
 V2 = Path("/sys/fs/cgroup")
+GROUP_PREFIX = "currigraph_suite_"
 
 _group: Path | None = None  # this xdist worker's cgroup, when loaded as a plugin
 
@@ -46,9 +47,13 @@ def _usage(group: Path) -> float:
     return int(stat["usage_usec"]) / 1e6
 
 
+def _base() -> Path:
+    """Where this machine's cgroups are made: cgroup v1's ``cpuacct`` hierarchy, else cgroup v2's root."""
+    return V1 if V1.is_dir() else V2
+
+
 def _join_own_group(name: str) -> Path:
-    base = V1 if V1.is_dir() else V2
-    group = base / f"currigraph_suite_{os.getpid()}_{name}"
+    group = _base() / f"{GROUP_PREFIX}{os.getpid()}_{name}"
     group.mkdir(exist_ok=True)
     (group / "cgroup.procs").write_text(str(os.getpid()))
     return group
@@ -93,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--top", type=int, default=30, help="how many of the costliest tests to list")
     parser.add_argument("pytest_args", nargs="*", help="after --: passed to pytest")
     args = parser.parse_args(argv)
-    if not (V1.is_dir() or (V2 / "cgroup.procs").exists()) or not os.access(V1 if V1.is_dir() else V2, os.W_OK):
+    if not (V1.is_dir() or (V2 / "cgroup.procs").exists()) or not os.access(_base(), os.W_OK):
         print("error: this needs write access to the cgroup file system (run as root)", file=sys.stderr)
         return 2
     out = Path(tempfile.mkdtemp(prefix="suite_cpu_"))
@@ -101,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     began = time.monotonic()
     proc = subprocess.run([*command, *args.pytest_args], cwd=ROOT, env={**os.environ, OUT_ENV: str(out)})
     wall = time.monotonic() - began
-    for group in (V1 if V1.is_dir() else V2).glob("currigraph_suite_*"):
+    for group in _base().glob(f"{GROUP_PREFIX}*"):
         with contextlib.suppress(OSError):  # still holds a process that outlived its test
             group.rmdir()
     rows = []  # (cpu, wall, nodeid, worker)

@@ -61,7 +61,7 @@ tests read this one, so their pins stay those values."""
 TINY_SPEC = {
     **PINNED_TINY_SPEC,
     "grid": {"timesteps": 256, "last_episodes": 2},
-    "evaluation": {"episodes": 1, "seed": 100, "scope": "edges"},
+    "evaluation": {**PINNED_TINY_SPEC["evaluation"], "scope": "edges"},
 }
 """A 2×2 Pendulum grid, 2 seeds, every stage at a tiny budget: the suite's end-to-end experiment. Most of its
 cost is its vanilla run at t + design cost, and the design cost is its grid and its evaluations. So its grid

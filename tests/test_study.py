@@ -1210,9 +1210,9 @@ def test_an_environment_whose_runs_trained_batched_says_that_trainer_is_not_show
     assert ExperimentSpec.parse({k: v for k, v in TINY_SPEC.items() if k != "trainer"}).resolved_run_trainer() == "sb3"
     folder, _ = finished_study
     said = "Batched runs are not shown to learn as SB3's do on this family"
+    first = json.loads((folder / "report.json").read_text())["environments"][0]
     for trainers, shown in ((["batched"], True), (["sb3"], False)):
-        env = json.loads((folder / "report.json").read_text())["environments"][0]
-        env["run_trainers"] = trainers
+        env = {**first, "run_trainers": trainers}
         pend = "\n".join(environment_section(env, randomized=True))
         assert f"- Curriculum and baseline runs trained by the {trainers[0]} trainer" in pend
         assert (said in pend) is shown, pend
