@@ -120,26 +120,28 @@ def test_unknown_executor_is_refused():
 
 
 def ray_node(*args: str, temp_dir: str, env: dict) -> subprocess.Popen:
-    """``ray start … --block`` in its own process group, so the test stops exactly the processes it started."""
+    """``ray start … --block`` in its own process group, so the test stops exactly the processes it started.
+    Its output goes to ``start.out`` in ``temp_dir``, where ``wait_started`` reads it."""
     ray_cli = str(Path(sys.executable).parent / "ray")
     head = ["--include-dashboard=false"] if "--head" in args else []
-    return subprocess.Popen(
-        [
-            ray_cli,
-            "start",
-            *args,
-            *head,
-            "--node-ip-address=127.0.0.1",
-            "--num-cpus=1",
-            f"--temp-dir={temp_dir}",
-            "--disable-usage-stats",
-            "--block",
-        ],
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        start_new_session=True,
-    )
+    with open(Path(temp_dir) / "start.out", "wb") as out:
+        return subprocess.Popen(
+            [
+                ray_cli,
+                "start",
+                *args,
+                *head,
+                "--node-ip-address=127.0.0.1",
+                "--num-cpus=1",
+                f"--temp-dir={temp_dir}",
+                "--disable-usage-stats",
+                "--block",
+            ],
+            env=env,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
 
 
 def stop(*procs: subprocess.Popen | None, grace: float = 2) -> None:
@@ -181,7 +183,8 @@ def test_a_two_node_cluster_with_a_token_runs_an_experiment_to_the_local_numbers
         # The second node starts beside the head: it waits for the head's GCS to answer, as a worker node
         # started by a cluster script would.
         node = ray_node(f"--address={address}", temp_dir=node_dir, env=env)
-        wait_for_nodes(address, 2, env)
+        wait_started(head, head_dir)
+        wait_started(node, node_dir)
         spec_file = write_spec(tmp_path, TINY_SPEC)
 
         def run(store: Path, with_env: dict) -> subprocess.Popen:
@@ -218,14 +221,17 @@ def test_a_two_node_cluster_with_a_token_runs_an_experiment_to_the_local_numbers
         shutil.rmtree(node_dir, ignore_errors=True)
 
 
-def wait_for_nodes(address: str, n: int, env: dict, timeout: float = 90) -> None:
-    """Until ``ray status`` at ``address`` lists ``n`` active nodes."""
-    ray_cli = str(Path(sys.executable).parent / "ray")
+def wait_started(node: subprocess.Popen, temp_dir: str, timeout: float = 90) -> None:
+    """Until the node started by ``ray_node`` says "Ray runtime started.": ``ray start`` says so only once the
+    node's raylet is in the GCS's node table, so the cluster then counts it. Polling ``ray status`` instead
+    cost 1.7 CPU-s a call, a Python that imports Ray each time, for the 5-10 s the nodes take to start."""
+    log = Path(temp_dir) / "start.out"
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        out = subprocess.run([ray_cli, "status", f"--address={address}"], env=env, capture_output=True, text=True)
-        active = out.stdout.split("Pending:")[0] if "Active:" in out.stdout else ""
-        if active.count(" node_") >= n:
+        said = log.read_text(errors="replace")
+        if "Ray runtime started." in said:
             return
-        time.sleep(1)
-    raise AssertionError(f"the cluster at {address} never had {n} nodes")
+        if node.poll() is not None:
+            raise AssertionError(f"ray start exited {node.returncode}: {said[-2000:]}")
+        time.sleep(0.2)
+    raise AssertionError(f"ray start said nothing of a start in {timeout} s: {log.read_text()[-2000:]}")
