@@ -81,13 +81,20 @@ EXTRA_SETTINGS = {
     "cartpole": {"parameters": {"gravity": [9.8, 14.7, 19.6], "length": [0.5, 0.35, 0.25]}},
     "acrobot": {"parameters": {"torque_multiplier": [1.5, 1.0, 0.6], "link_mass": [0.8, 1.0, 1.3]}},
 }
+AMENDED_VALUES = {
+    # The protocol's amendment 1: the study's pendulum target (g 18, m 1.8) cannot be swung up from below
+    # (benchmarks/pendulum_reach.py), so pendulum runs on the study protocol's candidate 2; the pass stopped
+    # on the old values is kept in the record as pendulum-g18/....
+    "pendulum": {"g": [8.0, 11.0, 14.0], "m": [0.8, 1.1, 1.4]},
+}
 
 
 # --- settings ----------------------------------------------------------------------------------
 
 
 def spec_of(family: str):
-    """The family's experiment as the protocol fixes it: the study's values, hyperparameters and n_envs."""
+    """The family's experiment as the protocol fixes it: the study's values (or its amendment's), hyperparameters
+    and n_envs."""
     from engine.spec import ExperimentSpec
 
     if family in EXTRA_SETTINGS:
@@ -95,7 +102,7 @@ def spec_of(family: str):
     else:
         entry = yaml.safe_load((ROOT / "studies" / "thesis.yaml").read_text())["environments"][family]
         spec = entry.get("spec", {})
-        data = {"environment": entry["environment"], "parameters": entry["parameters"]}
+        data = {"environment": entry["environment"], "parameters": AMENDED_VALUES.get(family, entry["parameters"])}
         for key in ("hyperparameters", "n_envs"):
             if key in spec:
                 data[key] = spec[key]

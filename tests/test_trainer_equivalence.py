@@ -9,6 +9,7 @@ import pytest
 from scipy import stats
 
 from benchmarks import trainer_equivalence as te
+from tests.conftest import ROOT
 
 
 def test_tost_agrees_with_two_shifted_welch_tests_from_scipy():
@@ -79,8 +80,10 @@ def test_learning_is_a_quarter_of_the_way_from_random_to_the_target():
 def test_the_families_settings_come_from_the_study_and_the_protocol():
     spec = te.spec_of("pendulum")
     assert spec.resolved_hyperparameters()["use_sde"] is False and spec.resolved_n_envs() == 4
-    path = te.path_of(spec)
-    assert path == [{"g": 10.0, "m": 1.0}, {"g": 14.0, "m": 1.4}, {"g": 18.0, "m": 1.8}]
+    # pendulum's values are amendment 1's, as the protocol writes them, not the study entry's
+    amendment = (ROOT / "docs" / "trainer-equivalence-protocol.md").read_text().split("## Amendment 1")[1]
+    assert "g 8, 11, 14 and m 0.8, 1.1, 1.4" in " ".join(amendment.split())
+    assert te.path_of(spec) == [{"g": 8.0, "m": 0.8}, {"g": 11.0, "m": 1.1}, {"g": 14.0, "m": 1.4}]
     assert te.path_of(te.spec_of("cartpole"))[-1] == {"gravity": 19.6, "length": 0.25}
 
 
