@@ -113,11 +113,7 @@ def run_here(*args: str, store: Path | None = None, check: bool = True) -> subpr
     A fresh ``python -m engine`` costs about 5 CPU-s before its first step: importing torch in the head, or
     starting its pool's fork server, which loads torch, stable-baselines3 and the environments. Here the test
     process's own are used. For tests about commands and what they store; tests about processes (signals,
-    kills, two heads, what a process imports) use ``run_cli``.
-
-    A test that trains and is not about the pool passes ``--workers 1``, so its jobs run in this process too: a
-    pool of two costs about 12 CPU-s more than the same jobs run here (the tiny study: 70.9 against 58.6), and
-    on two cores both xdist workers already keep both busy, so the pool buys no wall time."""
+    kills, two heads, what a process imports) use ``run_cli``."""
     import contextlib
     import io
     from unittest import mock

@@ -199,7 +199,7 @@ def test_a_resumed_experiment_scores_old_runs_again_on_held_out_episodes_and_ret
             "key": "the key of a run at the old, own-grid budget",
         }
         s.put_run(1, 0, "vanilla_design_cost", short)
-    run_here("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(store), "--workers", "1")
+    run_here("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(store))
     with Store(store) as s:
         now = s.runs(1)
     final = ExperimentSpec.parse(TINY_SPEC).evaluation
@@ -425,7 +425,7 @@ def test_a_new_spec_reuses_the_trainings_it_shares_with_an_old_one(finished_stor
     before = dict(sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall())
     # one of the old experiment's two seeds: what is shared is still reused, at half the training
     wider = {**TINY_SPEC, "name": "one more g", "parameters": {"g": [10.0, 14.0, 18.0], "m": [1.0, 1.4]}, "seeds": [0]}
-    run_here("run", str(write_spec(tmp_path, wider)), "--store", str(store), "--workers", "1")
+    run_here("run", str(write_spec(tmp_path, wider)), "--store", str(store))
     after = dict(sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall())
     assert len(after) == len(before) + 2  # only g = 18 with both masses, for seed 0
     assert all(after[k] == t for k, t in before.items())
@@ -468,7 +468,7 @@ def test_cancel_stops_a_running_experiment_and_a_rerun_resumes_it(tmp_path):
         assert s.experiment(1)["status"] == "cancelled"
         done_before = sum(t["state"] == "done" for t in s.tasks(1, "grid"))
     assert 1 <= done_before < 6
-    run_here("run", str(path), "--store", str(store), "--workers", "1")
+    run_here("run", str(path), "--store", str(store))
     report = show(store)
     assert report["status"] == "done" and len(report["seeds"][0]["train_rewards"]) == 6
 
@@ -503,7 +503,7 @@ def test_a_truncated_model_is_trained_again_and_said_so(finished_store, tmp_path
         s.clear_results(1)  # so that the rerun evaluates and plans again, which needs every model
         assert not s.model_ok(model.stem)
     before = dict(sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall())
-    proc = run_here("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(store), "--workers", "1")
+    proc = run_here("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(store))
     assert f"trainings {model.stem}: its model file {model.name} is not the one stored" in proc.stderr
     assert "recomputing it" in proc.stderr
     after = dict(sqlite3.connect(store / "store.db").execute("SELECT key, created FROM trainings").fetchall())

@@ -46,9 +46,7 @@ def test_a_gymnasium_id_with_a_declared_parameter_trains_as_its_built_in_twin(tm
     byo = {**BYO, "hyperparameters": resolved, "seeds": [0]}  # one seed: a second would only repeat the check
     twin = {**byo, "environment": "pendulum", "trainer": "sb3", "name": "built-in twin"}
     for name, spec in (("byo", byo), ("twin", twin)):
-        run_here(
-            "run", str(write_spec(tmp_path, spec, f"{name}.yaml")), "--store", str(tmp_path / name), "--workers", "1"
-        )
+        run_here("run", str(write_spec(tmp_path, spec, f"{name}.yaml")), "--store", str(tmp_path / name))
     curves = {}
     for name, spec in (("byo", byo), ("twin", twin)):
         parsed = ExperimentSpec.parse(spec)

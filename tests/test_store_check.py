@@ -288,6 +288,6 @@ def test_a_huge_model_file_is_refused_by_its_size_without_reading_it(finished_st
     assert int(code) == 1 and int(peak) < 2**30, f"peak RSS {int(peak) / 2**20:.0f} MB"
     with Store(root) as s:
         s.clear_results(1)  # so that the rerun evaluates and plans again, which needs every model
-    ran = run_here("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(root), "--workers", "1", check=False)
+    ran = run_here("run", str(write_spec(tmp_path, TINY_SPEC)), "--store", str(root), check=False)
     assert ran.returncode == 0 and "Traceback" not in ran.stderr, ran.stderr
     assert "over the 1 GB a model may be" in ran.stderr and model.stat().st_size < MODEL_BYTES_LIMIT, "retrained"

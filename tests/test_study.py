@@ -86,8 +86,7 @@ def finished_study(tmp_path_factory) -> tuple[Path, Path]:
     """The tiny study run to the end: (its folder, its store)."""
     folder = tmp_path_factory.mktemp("study")
     store = folder / "store"
-    out = str(folder / "report.md")
-    proc = run_here("study", str(write_study(folder)), "--store", str(store), "--out", out, "--workers", "1")
+    proc = run_here("study", str(write_study(folder)), "--store", str(store), "--out", str(folder / "report.md"))
     assert "report:" in proc.stdout and "2 of 2 environments done" in proc.stdout
     return folder, store
 
@@ -394,7 +393,7 @@ def test_a_killed_study_resumes_and_redoes_nothing_it_finished(tmp_path):
     trained = dict(db.execute("SELECT key, created FROM trainings").fetchall())
     runs = dict(db.execute("SELECT experiment_id || kind || seed, created FROM runs").fetchall())
     assert db.execute("SELECT count(*) FROM experiments WHERE status = 'done'").fetchone()[0] < 2
-    out = run_here("study", str(path), "--store", str(store), "--out", str(tmp_path / "r.md"), "--workers", "1").stdout
+    out = run_here("study", str(path), "--store", str(store), "--out", str(tmp_path / "r.md")).stdout
     assert "pend · fixed (scale 1): experiment 1 done already" in out
     db = sqlite3.connect(store / "store.db")
     assert db.execute("SELECT count(*) FROM experiments WHERE status = 'done'").fetchone()[0] == 2
