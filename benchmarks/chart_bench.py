@@ -57,6 +57,7 @@ def pages_figures(store: Path, experiments: dict[int, int]) -> dict[str, dict]:
     os.environ["CURRIGRAPH_NO_WORKER"] = "1"
     size = {experiment: n for n, experiment in experiments.items()}
     views = [(page, {"experiment": e}) for _, e in sorted(experiments.items()) for page in PAGES]
+    views += [("report", {"experiment": e, "section": "Curves"}) for e in experiments.values()]  # drawn when open
     return page_figures(views, name=lambda page, query, key: f"{page} at {size[query['experiment']]}: {key}")
 
 

@@ -336,11 +336,14 @@ def test_curves_settings_come_from_the_url(monkeypatch, finished_store, real):
 
 
 def test_report_page_summarises_and_offers_every_table(monkeypatch, finished_store, real):
-    at = open_page(monkeypatch, finished_store, "pages/report.py", seed=1)
+    at = open_page(monkeypatch, finished_store, "pages/report.py", seed=1, section="Graph and path")
     assert at.selectbox(key="report_seed").value == 1
     names = list(real["spec"]["parameters"])
     assert list(table(at, "phase", "combination").combination) == [label(c, names) for c in real["seeds"][1]["path"]]
+    at.session_state["report_spec_yaml"] = True  # the whole spec's expander, opened
+    at.run()
     assert any(real["spec"]["environment"] in c.value for c in at.code)
+    at = open_page(monkeypatch, finished_store, "pages/report.py", seed=1, section="Export")
     keys = {b.key for b in at.get("download_button")}
     assert {"table_csv", "table_json", "tables_zip", "export_html"} <= keys
     tables = export.report_tables(real)
@@ -780,7 +783,7 @@ def test_report_offers_every_stored_model_with_the_lines_that_load_it(monkeypatc
 
     from dashboard.export import model_choices, model_file
 
-    at = open_page(monkeypatch, finished_store, "pages/report.py")
+    at = open_page(monkeypatch, finished_store, "pages/report.py", section="Models")
     box = at.selectbox(key="report_model")
     assert "seed 0 · curriculum run" in box.options and "seed 1 · vanilla run (t + design cost)" in box.options
     assert sum("grid model of" in o for o in box.options) == 8, "4 combinations × 2 seeds"
@@ -826,7 +829,7 @@ def test_the_report_says_why_a_tampered_model_is_not_downloadable(monkeypatch, f
     with Store(store_dir) as store:
         run = store.runs(1)[(0, "curriculum")]
     (store_dir / "models" / f"{run['model']}.zip").write_bytes(b"not the model")
-    at = open_page(monkeypatch, store_dir, "pages/report.py")
+    at = open_page(monkeypatch, store_dir, "pages/report.py", section="Models")
     at.selectbox(key="report_model").set_value("seed 0 · curriculum run").run()
     assert any(
         "seed 0 · curriculum run is not offered for download" in e.value
@@ -961,7 +964,7 @@ def test_the_report_page_offers_an_editor_the_runs_as_tensorboard_event_files(mo
 
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    at = open_page(monkeypatch, finished_store, "pages/report.py")
+    at = open_page(monkeypatch, finished_store, "pages/report.py", section="Export")
     assert any(b.proto.label == "TensorBoard event files (zip)" for b in at.get("download_button"))
     with Store(finished_store) as store:
         data = export.tensorboard_zip(store, 1)
@@ -1090,23 +1093,50 @@ def test_an_unstable_i_is_flagged_in_every_cell_and_clipped_in_the_forest_plots(
 
 def test_reports_model_picker_follows_the_seed_and_the_view_link_keeps_model_and_table(monkeypatch, finished_store):
     """The probe's case: the Model picker stayed on seed 0 when Seed was 2, and Model and Table were not in the link."""
-    at = open_page(monkeypatch, finished_store, "pages/report.py")
+    at = open_page(monkeypatch, finished_store, "pages/report.py", section="Models")
     assert at.selectbox(key="report_model").value.startswith("seed 0 · ")
     at.selectbox(key="report_seed").set_value(1).run()
     assert at.selectbox(key="report_model").value.startswith("seed 1 · "), "a new seed: that seed's first model"
     at.selectbox(key="report_model").set_value("seed 0 · vanilla run (same t)").run()
+    at.query_params["section"] = "Export"  # the Export tab, as its click sets it
+    at.run()
     at.selectbox(key="report_table").set_value("evaluations").run()
-    link = dict(at.query_params)
-    assert link["model"] == ["seed 0 · vanilla run (same t)"] or link["model"] == "seed 0 · vanilla run (same t)", link
-    again = open_page(
-        monkeypatch,
-        finished_store,
-        "pages/report.py",
-        **{k: v if isinstance(v, str) else v[0] for k, v in link.items()},
-    )
-    assert again.selectbox(key="report_model").value == "seed 0 · vanilla run (same t)", "restored from the link"
-    assert again.selectbox(key="report_table").value == "evaluations"
+    link = {k: v if isinstance(v, str) else v[0] for k, v in dict(at.query_params).items()}
+    assert link["model"] == "seed 0 · vanilla run (same t)" and link["section"] == "Export", link
+    again = open_page(monkeypatch, finished_store, "pages/report.py", **link)
+    assert again.selectbox(key="report_table").value == "evaluations", "the open section's table, from the link"
     assert again.selectbox(key="report_seed").value == 1
+    models = open_page(monkeypatch, finished_store, "pages/report.py", **{**link, "section": "Models"})
+    assert models.selectbox(key="report_model").value == "seed 0 · vanilla run (same t)", "restored from the link"
+
+
+def test_the_report_draws_only_its_open_section_and_the_link_names_it(monkeypatch, finished_store):
+    """Issue 34's page speed: a visit mounts the headline, the seed and the open section, not every section."""
+    def drawn_on(at: AppTest) -> dict:
+        return {
+            "charts": sorted(json.loads(c.proto.spec)["layout"]["meta"]["key"] for c in at.get("plotly_chart")),
+            "iframes": len(at.get("iframe")),
+            "code": len([c for c in at.code if c.language in ("yaml", "python")]),  # not the link's, in its popover
+            "pickers": sorted(b.key for b in at.selectbox if b.key and b.key.startswith("report_")),
+        }
+
+    first = open_page(monkeypatch, finished_store, "pages/report.py")
+    assert [t.label for t in first.tabs] == ["Ordering", "Graph and path", "Curves", "Results", "Models", "Export"]
+    assert drawn_on(first) == {"charts": ["report_marginal_means"], "iframes": 0, "code": 0, "pickers": ["report_seed"]}
+    assert "section" not in first.query_params, "the first section is the default: the link stays short"
+    wanted = {
+        "Graph and path": {"charts": [], "iframes": 1, "code": 0, "pickers": ["report_seed"]},
+        "Curves": {"charts": ["report_curves"], "iframes": 0, "code": 0, "pickers": ["report_seed"]},
+        "Results": {"charts": [], "iframes": 0, "code": 0, "pickers": ["report_seed"]},
+        "Models": {"charts": [], "iframes": 0, "code": 1, "pickers": ["report_model", "report_seed"]},
+        "Export": {"charts": [], "iframes": 0, "code": 0, "pickers": ["report_seed", "report_table"]},
+    }
+    for section, shown in wanted.items():
+        at = open_page(monkeypatch, finished_store, "pages/report.py", section=section)
+        assert drawn_on(at) == shown, section
+        assert at.query_params["section"] in (section, [section])
+    results = open_page(monkeypatch, finished_store, "pages/report.py", section="Results")
+    assert len(table(results, "curriculum", "C − V")) == 2, "the per-seed results table, a row a seed, in its section"
 
 
 def test_the_target_phase_view_counts_each_curriculum_from_its_last_phase(monkeypatch, finished_store, real):
