@@ -8,6 +8,7 @@ the page and ``docs/study.md`` never disagree. Pure builders, no ``st.*`` calls;
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
@@ -26,6 +27,7 @@ __all__ = [
     "policy_forest",
     "report_comparisons",
     "report_html",
+    "report_sections",
 ]
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -142,3 +144,19 @@ def report_html(markdown: str) -> str:
     from markdown_it import MarkdownIt
 
     return MarkdownIt("commonmark", {"html": False}).enable("table").render(markdown)
+
+
+def report_sections(markdown: str) -> tuple[str, dict[str, str]]:
+    r"""A study report's Markdown as HTML in parts: the text before its first ``## `` heading, and each ``## ``
+    section by its heading, without the heading (the page's tab names it).
+
+    >>> intro, parts = report_sections("Written then.\n\n## The bar\n\n- 0 of 1\n\n## What it says\n\nLittle.\n")
+    >>> intro, list(parts), parts["The bar"]
+    ('<p>Written then.</p>\n', ['The bar', 'What it says'], '<ul>\n<li>0 of 1</li>\n</ul>\n')
+    """
+    head, *parts = re.split(r"^## ", markdown, flags=re.MULTILINE)
+    sections = {}
+    for part in parts:
+        title, _, text = part.partition("\n")
+        sections[title.strip()] = report_html(text)
+    return report_html(head), sections

@@ -1,7 +1,8 @@
 """The Study page: a study's report (``python -m engine study``), as ``docs/study.md`` shows it, with a forest plot.
 
-View in the URL: ``?report=<path of a report the server holds>&against=<comparison>``, one of
-``vs_vanilla``, ``vs_vanilla_design_cost`` and ``vs_domain_randomization`` (where the study trained it).
+View in the URL: ``?report=<path of a report the server holds>&against=<comparison>&study_section=<heading>``:
+``against`` is one of ``vs_vanilla``, ``vs_vanilla_design_cost`` and ``vs_domain_randomization`` (where the study
+trained it); ``study_section`` the report's section in view, one of its ``##`` headings (the first by default).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from dashboard.study_view import (
     find_reports,
     policy_forest,
     report_comparisons,
-    report_html,
+    report_sections,
 )
 from engine.reports.study import read_report
 from engine.reports.study_markdown import to_markdown
@@ -61,9 +62,10 @@ def kept(path: Path, what: str, make: Callable[[], Any]) -> Any:
     return _kept(str(path), stat.st_mtime, stat.st_size, what, make)
 
 
-def report_text(rep: dict) -> str:
-    """The report as HTML, as ``docs/study.md`` writes it, less its title (the page's)."""
-    return report_html(to_markdown(rep).split("\n", 1)[1])
+def report_parts(rep: dict) -> tuple[str, dict[str, str]]:
+    """The report as HTML, as ``docs/study.md`` writes it, less its title (the page's): its opening text, and
+    each of its sections by heading."""
+    return report_sections(to_markdown(rep).split("\n", 1)[1])
 
 
 st.title("Study")
@@ -103,6 +105,13 @@ if links:
     st.markdown(" · ".join(f"[{name}]({url})" for name, url in links.items()))
 # Table 6.7 side by side has 19 columns: each wide table scrolls sideways in the page's width, not off the page
 st.html(f"<style>{REPORT_CSS}</style>")
-with st.container(key="study_text"):
-    st.html(kept(source, "text", lambda: report_text(rep)))
+intro, sections = kept(source, "text", lambda: report_parts(rep))
+st.html(intro)
+# One section of the text at a time, drawn only when open and named in the URL (?study_section=...): the thesis
+# study's 180 table rows were the page's largest cost on every visit (docs/benchmarks.md).
+tabs = st.tabs(list(sections), key="study_section", bind="query-params")
+for tab, body in zip(tabs, sections.values(), strict=True):
+    if tab.open:
+        with tab, st.container(key="study_text"):
+            st.html(body)
 copy_link()

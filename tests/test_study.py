@@ -600,9 +600,15 @@ def test_the_study_page_shows_the_report_its_forest_and_links_to_compare(monkeyp
     options = [str(reports / "study.json"), str(reports / "a-tuning.json")]
     assert at.selectbox(key="study_report").options == options, "study.json first, then by name"
     text = "\n".join(m.value for m in at.markdown)
+    # the report's sections are tabs, the first open; each draws only when open, so one visit draws one
+    sections = [t.label for t in at.tabs]
+    assert sections[:2] == ["Table 6.7 side by side", "Every policy vs vanilla (same t)"] and "The bar" in sections
+    first = "\n".join(h.proto.body for h in at.get("html"))
+    assert ">best policy</th>" in first and ">seeds won</th>" not in first, "Table 6.7's table, not the policies'"
+    at = open_study_page(monkeypatch, store, reports, study_section="Every policy vs vanilla (same t)")
     # the report itself comes as HTML: its tables' rows read back as Markdown rows, cell by cell
     body = "\n".join(h.proto.body for h in at.get("html"))
-    assert "<h2>Table 6.7 side by side</h2>" in body and "<script" not in body
+    assert ">seeds won</th>" in body and ">best policy</th>" not in body and "<script" not in body
     for row in re.findall(r"<tr>(.*?)</tr>", body, re.DOTALL):
         cells = [html.unescape(c) for c in re.findall(r"<t[dh][^>]*>(.*?)</t[dh]>", row, re.DOTALL)]
         text += "\n| " + " | ".join(cells) + " |"
