@@ -58,6 +58,7 @@ def pages_figures(store: Path, experiments: dict[int, int]) -> dict[str, dict]:
     size = {experiment: n for n, experiment in experiments.items()}
     views = [(page, {"experiment": e}) for _, e in sorted(experiments.items()) for page in PAGES]
     views += [("report", {"experiment": e, "section": "Curves"}) for e in experiments.values()]  # drawn when open
+    views += [("graph", {"experiment": e, "graph_section": "Transfer matrix"}) for e in experiments.values()]
     return page_figures(views, name=lambda page, query, key: f"{page} at {size[query['experiment']]}: {key}")
 
 

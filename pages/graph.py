@@ -1,6 +1,8 @@
 """The Graph page: the curriculum graph, its edge weights, the chosen path and how stable it is over seeds.
 
-View in the URL: ``?experiment=<id>&seed=<seed>&alternatives=1&covering=1&max_weight=<w>&node=<label>``.
+View in the URL: ``?experiment=<id>&seed=<seed>&alternatives=1&covering=1&max_weight=<w>&node=<label>``, and
+``graph_section=<tab>``: the sections below the graph (Path, Edges, Transfer matrix, Paths over seeds) are drawn
+one at a time, the one open.
 A click on a node of the graph picks it in the node picker, in the same session (no reload).
 """
 
@@ -151,67 +153,76 @@ elif can_edit():
 else:
     st.caption("No clip of this node's agent yet; an editor can record one.")
 
-st.subheader("Path")
-phases = phases_table(rep, seed)
-st.markdown(f"**{len(phases)} phases**, total weight **{format_figure(entry['path_cost'])}**:")
-st.dataframe(
-    format_columns(phases, PHASE_FORMATS),
-    hide_index=True,
-    key="phases_table",
-    column_config={c: st.column_config.TextColumn(c, alignment="right") for c in PHASE_FORMATS},
-    placeholder=MISSING,
+# The sections below the graph, one tab each, drawn only when open and named in the URL (?graph_section=...): the
+# edge table and the transfer matrix (a 256 x 256 heatmap at 256 combinations) were most of a page change.
+path_tab, edges_tab, matrix_tab, seeds_tab = st.tabs(
+    ["Path", "Edges", "Transfer matrix", "Paths over seeds"], key="graph_section", bind="query-params"
 )
-if alternatives:
-    st.markdown("The chosen path (rank 0) and the next-best ones, drawn dashed:")
-    st.dataframe(alternatives_table(rep, seed), hide_index=True, key="alternatives_table", placeholder=MISSING)
+if path_tab.open:
+    with path_tab:
+        phases = phases_table(rep, seed)
+        st.markdown(f"**{len(phases)} phases**, total weight **{format_figure(entry['path_cost'])}**:")
+        st.dataframe(
+            format_columns(phases, PHASE_FORMATS),
+            hide_index=True,
+            key="phases_table",
+            column_config={c: st.column_config.TextColumn(c, alignment="right") for c in PHASE_FORMATS},
+            placeholder=MISSING,
+        )
+        if alternatives:
+            st.markdown("The chosen path (rank 0) and the next-best ones, drawn dashed:")
+            st.dataframe(alternatives_table(rep, seed), hide_index=True, key="alternatives_table", placeholder=MISSING)
 
-st.subheader("Edges")
-listed = shown_edges(edges, view)
-hidden = len(edges) - len(listed)
-st.caption(
-    f"{len(listed)} edges drawn"
-    + (f" ({hidden} more hidden by the switches above)" if hidden else "")
-    + "; click a column header to sort. A negative weight is a transfer for free: b is easier than a for the "
-    "model trained on a."
-)
-longest = max((len(label) for label in (*listed.source, *listed.target)), default=0)
-label_width = min(7 * longest + 24, 265)  # all seven columns fit beside each other in a 1400-px window
-st.dataframe(
-    format_columns(listed, {"alternative": "count"}),
-    hide_index=True,
-    key="edge_table",
-    column_config={
-        "source": st.column_config.TextColumn("source", width=label_width),
-        "target": st.column_config.TextColumn("target", width=label_width),
-        "weight": st.column_config.NumberColumn("weight", width=75, format="%.1f"),
-        "normalised": st.column_config.ProgressColumn("normalised", min_value=0.0, max_value=1.0, width=110),
-        "on path": st.column_config.CheckboxColumn("on path", width=70),
-        "alternative": st.column_config.TextColumn("alternative", width=85, alignment="right"),
-        "covering": st.column_config.CheckboxColumn("covering", width=75),
-    },
-    placeholder=MISSING,
-)
+if edges_tab.open:
+    with edges_tab:
+        listed = shown_edges(edges, view)
+        hidden = len(edges) - len(listed)
+        st.caption(
+            f"{len(listed)} edges drawn"
+            + (f" ({hidden} more hidden by the switches above)" if hidden else "")
+            + "; click a column header to sort. A negative weight is a transfer for free: b is easier than a for the "
+            "model trained on a."
+        )
+        longest = max((len(label) for label in (*listed.source, *listed.target)), default=0)
+        label_width = min(7 * longest + 24, 265)  # all seven columns fit beside each other in a 1400-px window
+        st.dataframe(
+            format_columns(listed, {"alternative": "count"}),
+            hide_index=True,
+            key="edge_table",
+            column_config={
+                "source": st.column_config.TextColumn("source", width=label_width),
+                "target": st.column_config.TextColumn("target", width=label_width),
+                "weight": st.column_config.NumberColumn("weight", width=75, format="%.1f"),
+                "normalised": st.column_config.ProgressColumn("normalised", min_value=0.0, max_value=1.0, width=110),
+                "on path": st.column_config.CheckboxColumn("on path", width=70),
+                "alternative": st.column_config.TextColumn("alternative", width=85, alignment="right"),
+                "covering": st.column_config.CheckboxColumn("covering", width=75),
+            },
+            placeholder=MISSING,
+        )
 
-st.subheader("Transfer matrix Eval(M_a, b)")
-matrix_seed = None if rep["spec"].get("mode") == "pooled" else seed
-st.caption(
-    "Rows: the model trained on a; columns: the combination b it is evaluated on; both easy → hard. "
-    "Hover a cell for its pair and value; drag to zoom in, double-click to zoom out."
-)
-chart(
-    drawn(transfer_matrix_chart, experiment, matrix_seed),
-    "transfer_matrix",
-    name=f"currigraph-{experiment}-transfer-matrix" + (f"-seed-{seed}" if matrix_seed is not None else ""),
-)
+if matrix_tab.open:
+    with matrix_tab:
+        matrix_seed = None if rep["spec"].get("mode") == "pooled" else seed
+        st.caption(
+            "Eval(M_a, b). Rows: the model trained on a; columns: the combination b it is evaluated on; "
+            "both easy → hard. Hover a cell for its pair and value; drag to zoom in, double-click to zoom out."
+        )
+        chart(
+            drawn(transfer_matrix_chart, experiment, matrix_seed),
+            "transfer_matrix",
+            name=f"currigraph-{experiment}-transfer-matrix" + (f"-seed-{seed}" if matrix_seed is not None else ""),
+        )
 
-st.subheader("Paths over seeds")
-st.dataframe(
-    format_columns(path_counts(rep), {"share": "share"}),
-    hide_index=True,
-    key="path_counts",
-    column_config={"share": st.column_config.TextColumn("share", alignment="right")},
-    placeholder=MISSING,
-)
-st.dataframe(seed_paths(rep), hide_index=True, key="seed_paths", placeholder=MISSING)
+if seeds_tab.open:
+    with seeds_tab:
+        st.dataframe(
+            format_columns(path_counts(rep), {"share": "share"}),
+            hide_index=True,
+            key="path_counts",
+            column_config={"share": st.column_config.TextColumn("share", alignment="right")},
+            placeholder=MISSING,
+        )
+        st.dataframe(seed_paths(rep), hide_index=True, key="seed_paths", placeholder=MISSING)
 
 copy_link()

@@ -49,7 +49,8 @@ def test_every_chart_is_drawn_with_the_margins_it_was_given(monkeypatch, tmp_pat
         ("curves", {"experiment": large, "seeds": 1, "grid": 1}),
         ("curves", {"experiment": small, "seed": 0, "grid": 1, "whole": 1}),
         ("compare", {"experiments": f"{small},{large}"}),
-        *(("report", {"experiment": e, "section": "Curves"}) for e in (small, large)),  # a section drawn when open
+        *(("report", {"experiment": e, "section": "Curves"}) for e in (small, large)),  # sections drawn when open
+        *(("graph", {"experiment": e, "graph_section": "Transfer matrix"}) for e in (small, large)),
     ]
     figures = page_figures(views)
     kinds = {name.rsplit(" ", 1)[1] for name in figures}

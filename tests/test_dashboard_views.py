@@ -188,6 +188,9 @@ def test_graph_page_lists_the_stored_path_as_phases(monkeypatch, finished_store,
     # one decimal, as every reward on every page (issue 34 #8: a weight was 16.4727, 16.47 or 16.5 by page)
     expected = ["", *(f"{weights[a, b]:.1f}".replace("-", "\u2212") for a, b in itertools.pairwise(steps))]
     assert list(phases["weight in"]) == expected, "the first phase has no edge in: a blank, not None"
+    assert [t.label for t in at.tabs] == ["Path", "Edges", "Transfer matrix", "Paths over seeds"]
+    assert not at.get("plotly_chart"), "a section's chart is drawn when its tab is open, not before"
+    at = open_page(monkeypatch, finished_store, "pages/graph.py", graph_section="Edges")
     edges = table(at, "source", "target", "weight", "normalised")
     stored = {(label(e["source"], names), label(e["target"], names)): e["weight"] for e in entry["edges"]}
     assert dict(zip(zip(edges.source, edges.target, strict=True), edges.weight, strict=True)) == pytest.approx(stored)
@@ -197,8 +200,10 @@ def test_graph_page_lists_the_stored_path_as_phases(monkeypatch, finished_store,
         label(c["combination"], names) for c in entry["train_rewards"]
     }
     assert len(drawn) == len(entry["edges"])
+    at = open_page(monkeypatch, finished_store, "pages/graph.py", graph_section="Paths over seeds")
     counts = table(at, "path", "seeds", "share")
     assert counts.seeds.sum() == len(real["seeds"])
+    at = open_page(monkeypatch, finished_store, "pages/graph.py", graph_section="Transfer matrix")
     (matrix,) = figure(at, "transfer_matrix")["data"]
     assert matrix["type"] == "heatmap" and len(matrix["z"]) == 4 and all(len(row) == 4 for row in matrix["z"])
     every = {label(c["combination"], names) for c in entry["train_rewards"]}
@@ -1112,6 +1117,7 @@ def test_reports_model_picker_follows_the_seed_and_the_view_link_keeps_model_and
 
 def test_the_report_draws_only_its_open_section_and_the_link_names_it(monkeypatch, finished_store):
     """Issue 34's page speed: a visit mounts the headline, the seed and the open section, not every section."""
+
     def drawn_on(at: AppTest) -> dict:
         return {
             "charts": sorted(json.loads(c.proto.spec)["layout"]["meta"]["key"] for c in at.get("plotly_chart")),

@@ -82,7 +82,7 @@ def grid6(tmp_path_factory) -> tuple[Path, dict]:
 
 def test_transfer_matrix_is_one_heatmap_of_the_seeds_stored_evaluations(monkeypatch, grid9):
     store, rep = grid9
-    at = open_page(monkeypatch, store, "pages/graph.py", seed=1)
+    at = open_page(monkeypatch, store, "pages/graph.py", seed=1, graph_section="Transfer matrix")
     fig = figure(at, "transfer_matrix")
     (trace,) = fig["data"]
     assert trace["type"] == "heatmap"
@@ -105,7 +105,7 @@ def test_transfer_matrix_is_one_heatmap_of_the_seeds_stored_evaluations(monkeypa
 
 def test_every_column_of_a_six_combination_matrix_is_labelled_with_its_whole_combination(monkeypatch, grid6):
     store, rep = grid6
-    at = open_page(monkeypatch, store, "pages/graph.py")
+    at = open_page(monkeypatch, store, "pages/graph.py", graph_section="Transfer matrix")
     fig = figure(at, "transfer_matrix")
     (trace,) = fig["data"]
     names = list(rep["spec"]["parameters"])
@@ -169,7 +169,7 @@ def test_the_edge_table_lists_exactly_the_edges_the_graph_draws_under_the_slider
     entry = rep["seeds"][0]
     weights = {(label(e["source"], names), label(e["target"], names)): e["weight"] for e in entry["edges"]}
     path = set(itertools.pairwise(label(c, names) for c in entry["path"]))
-    at = open_page(monkeypatch, store, "pages/graph.py")
+    at = open_page(monkeypatch, store, "pages/graph.py", graph_section="Edges")
     assert not at.toggle(key="graph_covering").value, "a 9-node graph starts with every edge"
 
     def listed() -> set[tuple[str, str]]:
@@ -210,7 +210,7 @@ def test_a_click_on_a_node_picks_it_in_the_node_picker_without_a_reload(page, gr
     with streamlit_server(ROOT / "app.py", store, env={"CURRIGRAPH_NO_WORKER": "1"}) as url:
         errors: list[str] = []
         page.on("pageerror", lambda e: errors.append(str(e)))
-        page.goto(f"{url}/graph?experiment=1&seed=0")
+        page.goto(f"{url}/graph?experiment=1&seed=0&graph_section=Transfer+matrix")  # its heatmap drawn too
         wait_until_idle(page)
         canvas = page.frame_locator("iframe").first.locator("canvas")
         expect(canvas).to_have_count(1, timeout=30_000)
