@@ -59,6 +59,11 @@ def pages_figures(store: Path, experiments: dict[int, int]) -> dict[str, dict]:
     views = [(page, {"experiment": e}) for _, e in sorted(experiments.items()) for page in PAGES]
     views += [("report", {"experiment": e, "section": "Curves"}) for e in experiments.values()]  # drawn when open
     views += [("graph", {"experiment": e, "graph_section": "Transfer matrix"}) for e in experiments.values()]
+    views += [
+        ("ordering", {"experiment": e, "ordering_section": s})
+        for e in experiments.values()
+        for s in ("Effect sizes", "Over two parameters")
+    ]
     return page_figures(views, name=lambda page, query, key: f"{page} at {size[query['experiment']]}: {key}")
 
 

@@ -21,6 +21,8 @@ from tests.fixtures.synthetic import add_synthetic_experiment
 
 pytestmark = pytest.mark.xdist_group("test_chart_margins")
 
+SECTIONS = ("Effect sizes", "Over two parameters")
+"""The Ordering page's sections after its first, each drawn only when open."""
 SPARE = 80
 """The most pixels a margin may exceed what plotly needs: room for a longer label, not a blank band."""
 DRAW = """async ([fig, width]) => {
@@ -51,6 +53,7 @@ def test_every_chart_is_drawn_with_the_margins_it_was_given(monkeypatch, tmp_pat
         ("compare", {"experiments": f"{small},{large}"}),
         *(("report", {"experiment": e, "section": "Curves"}) for e in (small, large)),  # sections drawn when open
         *(("graph", {"experiment": e, "graph_section": "Transfer matrix"}) for e in (small, large)),
+        *(("ordering", {"experiment": e, "ordering_section": s}) for e in (small, large) for s in SECTIONS),
     ]
     figures = page_figures(views)
     kinds = {name.rsplit(" ", 1)[1] for name in figures}

@@ -144,7 +144,12 @@ def test_ordering_page_shows_the_stored_marginal_means_and_effect_sizes(monkeypa
         per_seed = [[float(e["marginal_means"][name][str(v)]) for v in block.value] for e in real["seeds"]]
         assert list(block["mean"]) == pytest.approx(list(np.mean(per_seed, axis=0)))
         assert list(block["mean"]) == sorted(block["mean"], reverse=True), "easy → hard is highest mean first"
-    effects = table(at, "parameter", "effect size", "relative")
+    assert [t.label for t in at.tabs] == ["Marginal means", "Effect sizes", "Over two parameters"]
+    effects_at = open_page(monkeypatch, finished_store, "pages/ordering.py", ordering_section="Effect sizes")
+    assert [figure(effects_at, "effect_sizes_chart")] and not [
+        c for c in effects_at.get("plotly_chart") if "marginal_means_chart" in c.proto.spec
+    ], "the effect sizes' section draws its own chart, not the marginal means'"
+    effects = table(effects_at, "parameter", "effect size", "relative")
     for _, row in effects.iterrows():
         block = means[means.parameter == row.parameter]
         assert row["effect size"] == pytest.approx(block["mean"].max() - block["mean"].min())
@@ -162,7 +167,9 @@ def test_ordering_page_shows_the_stored_marginal_means_and_effect_sizes(monkeypa
 
 
 def test_ordering_heatmap_view_comes_from_the_url(monkeypatch, finished_store, real):
-    at = open_page(monkeypatch, finished_store, "pages/ordering.py", x="m", y="g", seed=1)
+    at = open_page(
+        monkeypatch, finished_store, "pages/ordering.py", x="m", y="g", seed=1, ordering_section="Over two parameters"
+    )
     assert at.selectbox(key="heat_x").value == "m"
     assert at.selectbox(key="heat_y").value == "g"
     assert at.selectbox(key="heat_seed").value == 1
@@ -919,7 +926,7 @@ def test_seeds_keep_their_order_and_empty_rows_their_place(tmp_path):
         ("pages/curves.py", {"smooth": "nan", "seed": "x"}),
         ("pages/curves.py", {"smooth": "inf", "band": "ci"}),
         ("pages/graph.py", {"max_weight": "nan", "seed": "1e999"}),
-        ("pages/ordering.py", {"seed": "nan"}),
+        ("pages/ordering.py", {"seed": "nan", "ordering_section": "Over two parameters"}),
     ],
 )
 def test_a_bad_url_parameter_is_ignored_with_a_note_and_never_raises(monkeypatch, finished_store, page, query):
