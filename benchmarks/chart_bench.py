@@ -59,6 +59,7 @@ def pages_figures(store: Path, experiments: dict[int, int]) -> dict[str, dict]:
     views = [(page, {"experiment": e}) for _, e in sorted(experiments.items()) for page in PAGES]
     views += [("report", {"experiment": e, "section": "Curves"}) for e in experiments.values()]  # drawn when open
     views += [("graph", {"experiment": e, "graph_section": "Transfer matrix"}) for e in experiments.values()]
+    views += [("compare", {"experiment": e, "compare_section": "Mean curves"}) for e in experiments.values()]
     views += [
         ("ordering", {"experiment": e, "ordering_section": s})
         for e in experiments.values()

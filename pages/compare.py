@@ -1,6 +1,7 @@
 """The Compare page: several finished experiments side by side, to decide whether a curriculum pays.
 
-View in the URL: ``?experiments=<id>,<id>&against=vs_vanilla|vs_vanilla_design_cost``.
+View in the URL: ``?experiments=<id>,<id>&against=vs_vanilla|vs_vanilla_design_cost&overlay=1``, and
+``compare_section=<tab>``: the comparison and the mean curves are drawn one at a time, the one open.
 """
 
 from __future__ import annotations
@@ -56,28 +57,37 @@ for o in comparable(overviews):
             f"#{o['id']} has no {AGAINST[against].removeprefix('vs ')} run (made before the baseline, or without it)."
         )
 
-st.subheader("Rewards on each experiment's target")
-st.dataframe(comparison_rows(overviews, against), hide_index=True, key="compare_table", placeholder=MISSING)
-st.caption(
-    HOW_TO_READ.format(n="experiment's")
-    + " Rewards are on each environment's own scale: compare gains and I within a row, and signs across rows."
+# Two sections, each drawn only when open and named in the URL (?compare_section=...): the comparison (its table
+# and forest plot) opens with the page; the mean curves, a chart of every run, one click away.
+rewards_tab, curves_tab = st.tabs(
+    ["Rewards and forest plot", "Mean curves"], key="compare_section", bind="query-params"
 )
-st.subheader("Forest plot")
-chart(forest_figure(overviews, against), "compare_forest")
-st.subheader("Mean curves")
-environments = {o["spec"].get("environment") for o in overviews}
-overlay = st.toggle(
-    "On one axis",
-    query_value("overlay", False, lambda v: v == "1"),
-    key="compare_overlay",
-    help="Every experiment's curves overlaid, a colour each (curriculum solid, baseline dashed); "
-    "rewards compare this way within one environment only.",
-)
-set_query(overlay=int(overlay) or None)
-if overlay:
-    if len(environments) > 1:
-        st.caption("These experiments train different environments: their rewards are on different scales.")
-    chart(overlay_figure(overviews, against=against), "compare_overlay_chart")
-else:
-    chart(mean_curves_figure(overviews, against=against), "compare_curves")
+if rewards_tab.open:
+    with rewards_tab:
+        st.subheader("Rewards on each experiment's target")
+        st.dataframe(comparison_rows(overviews, against), hide_index=True, key="compare_table", placeholder=MISSING)
+        st.caption(
+            HOW_TO_READ.format(n="experiment's")
+            + " Rewards are on each environment's own scale: compare gains and I within a row, and signs across rows."
+        )
+        st.subheader("Forest plot")
+        chart(forest_figure(overviews, against), "compare_forest")
+
+if curves_tab.open:
+    with curves_tab:
+        environments = {o["spec"].get("environment") for o in overviews}
+        overlay = st.toggle(
+            "On one axis",
+            query_value("overlay", False, lambda v: v == "1"),
+            key="compare_overlay",
+            help="Every experiment's curves overlaid, a colour each (curriculum solid, baseline dashed); "
+            "rewards compare this way within one environment only.",
+        )
+        set_query(overlay=int(overlay) or None)
+        if overlay:
+            if len(environments) > 1:
+                st.caption("These experiments train different environments: their rewards are on different scales.")
+            chart(overlay_figure(overviews, against=against), "compare_overlay_chart")
+        else:
+            chart(mean_curves_figure(overviews, against=against), "compare_curves")
 copy_link()

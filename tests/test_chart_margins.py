@@ -51,6 +51,7 @@ def test_every_chart_is_drawn_with_the_margins_it_was_given(monkeypatch, tmp_pat
         ("curves", {"experiment": large, "seeds": 1, "grid": 1}),
         ("curves", {"experiment": small, "seed": 0, "grid": 1, "whole": 1}),
         ("compare", {"experiments": f"{small},{large}"}),
+        ("compare", {"experiments": f"{small},{large}", "compare_section": "Mean curves"}),
         *(("report", {"experiment": e, "section": "Curves"}) for e in (small, large)),  # sections drawn when open
         *(("graph", {"experiment": e, "graph_section": "Transfer matrix"}) for e in (small, large)),
         *(("ordering", {"experiment": e, "ordering_section": s}) for e in (small, large) for s in SECTIONS),
@@ -58,7 +59,9 @@ def test_every_chart_is_drawn_with_the_margins_it_was_given(monkeypatch, tmp_pat
     figures = page_figures(views)
     kinds = {name.rsplit(" ", 1)[1] for name in figures}
     assert {"curves_chart", "grid_curves_chart", "transfer_matrix", "reward_heatmap", "compare_forest"} <= kinds
-    assert {"report_marginal_means", "report_curves"} <= kinds, "the report's two charts, each in its section"
+    assert {"report_marginal_means", "report_curves", "compare_curves"} <= kinds, (
+        "the report's two charts, each in its section"
+    )
 
     plotly_js = Path(__import__("plotly").__file__).parent / "package_data" / "plotly.min.js"
     page.set_content("<html><body></body></html>")

@@ -770,6 +770,9 @@ def test_compare_page_shows_each_experiment_with_its_intervals(monkeypatch, two_
         "whiskers on both sides (3 seeds each)"
     )
     assert forest["layout"]["yaxis"]["categoryarray"] == list(gains), "one row per experiment, in the order picked"
+    assert not [c for c in at.get("plotly_chart") if "compare_curves" in c.proto.spec], "the curves' tab is closed"
+    at.query_params["compare_section"] = "Mean curves"  # its tab, as a click sets it
+    at.run()
     names = {t["name"].split(" (mean")[0] for t in figure(at, "compare_curves")["data"] if t.get("name")}
     assert names == {"curriculum run", "vanilla run (same t)"}, names
     at.radio(key="compare_against").set_value("vs_vanilla_design_cost").run()
@@ -1203,7 +1206,9 @@ def test_the_wall_clock_view_puts_each_point_at_the_second_of_training_it_was_re
 def test_compare_overlays_the_experiments_curves_on_one_axis(monkeypatch, two_experiments):
     from dashboard.curves_view import band
 
-    at = open_page(monkeypatch, two_experiments, "pages/compare.py", experiments="1,2", overlay=1)
+    at = open_page(
+        monkeypatch, two_experiments, "pages/compare.py", experiments="1,2", overlay=1, compare_section="Mean curves"
+    )
     assert at.toggle(key="compare_overlay").value is True and at.query_params["overlay"] == "1"
     chart = figure(at, "compare_overlay_chart")
     assert all(t.get("xaxis", "x") == "x" for t in chart["data"]), "one axis"
