@@ -4,9 +4,11 @@
 #   python -m engine study studies/thesis.yaml --scale 0.05 --out docs/study-scale-0.05.md  # a quick look
 #
 # The protocol was fixed before any curriculum run was looked at, and nothing in it was tuned on
-# the seeds it reports (0-9). Two changes came later, each said where it is made: pendulum's values,
+# the seeds it reports (0-9). Three changes came later, each said where it is made: pendulum's values,
 # after its vanilla runs on seeds 0-9 broke the rule that vanilla at t must not reach T (the new
-# ones were chosen on tuning seeds 100-102 by a rule written first); and the two "+mix" policies.
+# ones were chosen on tuning seeds 100-102 by a rule written first); the two "+mix" policies; and
+# pendulum's values again, by docs/study-protocol.md's rule on tuning seeds 200-204, since the set
+# before had a target that no controller can reach (docs/study-protocol-tuning.md).
 # - Values: three per parameter, spanning easy to hard by the physics, written easy -> hard. The
 #   thesis does not list its value sets. The target is named: the hardest combination as written
 #   (the last value of each parameter). Each seed orders the values from its own grid
@@ -47,19 +49,19 @@ policies:
 environments:
   pendulum:
     environment: pendulum
-    parameters: {g: [10.0, 14.0, 18.0], m: [1.0, 1.4, 1.8]}
+    parameters: {g: [8.0, 11.0, 14.0], m: [0.8, 1.1, 1.4]}
     t: 793949
     thesis: {vanilla: -1092.029, curriculum: -325.236, improvement: 0.8596}
     note: >-
       More gravity and a heavier bob need more swings with the same torque limit. The zoo's settings
-      with gSDE off (so the grid trains with the batched trainer) and 4 x 512-step rollouts. Values
-      chosen on tuning seeds 100-102 (studies/pendulum-tuning.yaml, docs/study-tuning.md): the first
-      set, g 6/10/14 and m 0.6/1/1.4, let vanilla reach T at t on seeds 0-9, against the rule.
-      Found after the scale-1 run began (benchmarks/pendulum_reach.py): this target cannot be swung up
-      from below by any controller, since Pendulum-v1 clips the speed at 8 rad/s and the torque at 2;
-      a textbook swing-up reaches T from 4 % of starts, those already near upright. The rule asked only
-      that vanilla fail; this row measures balancing from lucky starts, not learning a swing-up.
-    spec: {trainer: batched, hyperparameters: {use_sde: false, n_steps: 512}, ordering: per-seed, target: {g: 18.0, m: 1.8}}
+      with gSDE off and 4 x 512-step rollouts, trained with SB3 (the batched trainer is not shown
+      equivalent for pendulum). Values chosen by docs/study-protocol.md's rule on tuning seeds
+      200-204 (docs/study-protocol-tuning.md): the first candidate, g 10/14/18 and m 1/1.4/1.8, run
+      in docs/study.md, has a target no controller can swing up from below (benchmarks/pendulum_reach.py:
+      Pendulum-v1 clips the speed at 8 rad/s and the torque at 2; a textbook swing-up reaches T from
+      4 % of starts); this set's target can be (bound +3.5; the swing-up reaches T from 56 % of
+      starts), and SB3's vanilla at t reached T on none of the 5 tuning seeds (-261 to -224).
+    spec: {trainer: sb3, hyperparameters: {use_sde: false, n_steps: 512}, ordering: per-seed, target: {g: 14.0, m: 1.4}}
   lunar_lander:
     environment: lunar_lander
     parameters: {gravity: [-6.0, -9.0, -11.5], initial_random: [0.0, 1000.0, 2000.0]}

@@ -870,18 +870,21 @@ def test_the_thesis_study_file_says_what_its_budgets_give():
     assert "at least half" not in text and "9/8 t" not in text and "as the thesis's did" not in text
 
 
-def test_the_studys_pendulum_target_is_out_of_reach_of_a_swing_up_controller():
-    """The energy bound (hand-derived in benchmarks.pendulum_reach) against a real controller on the product's env:
-    where the bound is positive a textbook swing-up reaches T from most starts; at the study's target it cannot."""
+def test_the_studys_pendulum_target_is_within_reach_of_a_swing_up_controller():
+    """docs/study-protocol.md's reachable test, on the study file's pendulum target: the energy bound (hand-derived in
+    benchmarks.pendulum_reach) is at least 0 there, and a textbook swing-up on the product's env reaches T from more
+    than half of its starts; at the first candidate's target (g 18, m 1.8) it could not."""
     from benchmarks.pendulum_reach import bound, measure
 
     study = yaml.safe_load((ROOT / "studies" / "thesis.yaml").read_text())["environments"]["pendulum"]
     target = study["spec"]["target"]
-    assert bound(10.0, 1.0) == pytest.approx(32 - 30 + 6 * math.pi) and bound(target["g"], target["m"]) < 0
-    pairs = ((10.0, 1.0), (target["g"], target["m"]))
-    easy, hard = (measure({"g": [g], "m": [m]}, -200.0, episodes=40)[0] for g, m in pairs)
-    assert easy["above_target"] >= 0.5, "the controller swings Pendulum-v1 up: it is not why the target fails"
-    assert hard["above_target"] <= 0.1, "only starts already near upright reach T at the study's target"
+    assert target == {n: vs[-1] for n, vs in study["parameters"].items()}, "the target is the hardest values"
+    assert bound(10.0, 1.0) == pytest.approx(32 - 30 + 6 * math.pi) and bound(target["g"], target["m"]) >= 0
+    assert bound(18.0, 1.8) < 0
+    chosen, old = (measure({"g": [g], "m": [m]}, -200.0)[0] for g, m in ((target["g"], target["m"]), (18.0, 1.8)))
+    assert chosen["above_target"] > 0.5, "the swing-up reaches T from most starts at the study's target"
+    assert old["above_target"] <= 0.1, "only starts already near upright reach T at the first candidate's"
+    assert study["spec"]["trainer"] == "sb3", "no batched pendulum runs until the trainer is shown equivalent"
 
 
 def test_what_it_says_leads_with_the_primary_family_and_gives_each_best_of_several_figure_its_correction():
