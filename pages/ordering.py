@@ -149,4 +149,9 @@ if heat_tab.open:
             chart(reward_heatmap(grid), "reward_heatmap", name=f"experiment-{experiment}-training-rewards")
             set_query(x=x, y=y, seed=None if seed == MEAN else seed, **{f"at_{n}": fixed.get(n) for n in names})
 
+if not heat_tab.open:  # the seed in view still goes with the sidebar to the next page while the heatmap is closed
+    carried = query_value("seed", MEAN, int)
+    if carried in seeds(rep):
+        set_query(seed=carried)
+
 copy_link()
