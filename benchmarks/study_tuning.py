@@ -102,11 +102,7 @@ def _work(item: tuple[str, int, str, int]) -> tuple[int, dict[str, Any]]:
     spec = spec_of(environment, CANDIDATES[environment][candidate])
     c, ev = spec.curriculum, spec.evaluation
     job = CurriculumJob(
-        environment=spec.environment,
         phases=[target_of(CANDIDATES[environment][candidate])],
-        algorithm=spec.algorithm,
-        hyperparameters=spec.resolved_hyperparameters(),
-        n_envs=spec.resolved_n_envs(),
         seed=seed,
         phase_timesteps=c.phase_timesteps,
         reward_threshold=c.reward_threshold,
@@ -115,6 +111,7 @@ def _work(item: tuple[str, int, str, int]) -> tuple[int, dict[str, Any]]:
         total_timesteps=c.total_timesteps,
         eval_episodes=ev.final_episodes,
         eval_seed=ev.final_seed,
+        **spec.job_settings(),
     )
     factor = 1 if test == "hard" else REACH_FACTOR
     began = time.perf_counter()

@@ -22,9 +22,11 @@ from urllib.parse import urlencode
 
 import streamlit as st
 
-from dashboard.formatting import plain
+from dashboard.formatting import MISSING, plain
 from dashboard.plots import config, fitted
+from dashboard.results_view import design_cost_table, design_cost_text
 from engine.errors import CorruptRow, SpecError
+from engine.method.comparison import DESIGN_COST_PARTS
 from engine.reports.experiment import experiment_overview, experiment_report
 from engine.running.lifecycle import shown_status
 from engine.store import Store, default_store_dir
@@ -36,6 +38,7 @@ __all__ = [
     "carry",
     "chart",
     "copy_link",
+    "design_cost",
     "drawn",
     "escape",
     "get_store",
@@ -337,3 +340,18 @@ def chart(figure: dict, key: str, where: Any = None, name: str | None = None) ->
         width="content" if fixed else "stretch",
         config=config(name or f"currigraph-{key}"),
     )
+
+
+def design_cost(report: Any, key: str) -> None:
+    """The design cost under its heading: the sentence that sums it, and its parts by seed where there are some
+    (Report's Results and Runs both draw it; ``key`` is the table's element key)."""
+    st.markdown("#### Design cost")
+    st.caption(design_cost_text(report))
+    parts = design_cost_table(report)
+    if not parts.empty:
+        st.dataframe(
+            parts,
+            key=key,
+            column_config={c: st.column_config.NumberColumn(format="localized") for c in DESIGN_COST_PARTS.values()},
+            placeholder=MISSING,
+        )

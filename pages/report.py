@@ -13,6 +13,7 @@ from dashboard.access import can_edit
 from dashboard.common import (
     chart,
     copy_link,
+    design_cost,
     drawn,
     get_store,
     query_value,
@@ -48,8 +49,6 @@ from dashboard.report_data import planned_seeds, seeds
 from dashboard.results_view import (
     PER_SEED_FORMATS,
     comparison_table,
-    design_cost_table,
-    design_cost_text,
     has_comparison,
     headline,
     how_to_read,
@@ -57,7 +56,7 @@ from dashboard.results_view import (
     plan_text,
 )
 from engine.errors import StoreError
-from engine.method.comparison import DESIGN_COST_PARTS, interval_reasons
+from engine.method.comparison import interval_reasons
 from engine.spec.keys import environment_label
 from engine.training.videos import clip_name
 
@@ -289,17 +288,7 @@ if results.open:
             if reasons := interval_reasons(rep["summary"]):  # the sentence behind each "no CI" cell
                 st.caption("No interval: " + "; ".join(reasons) + ".")
             st.caption(how_to_read(rep))
-            st.markdown("#### Design cost")
-            st.caption(design_cost_text(rep))
-            if not design_cost_table(rep).empty:
-                st.dataframe(
-                    design_cost_table(rep),
-                    key="report_design_cost",
-                    column_config={
-                        c: st.column_config.NumberColumn(format="localized") for c in DESIGN_COST_PARTS.values()
-                    },
-                    placeholder=MISSING,
-                )
+            design_cost(rep, "report_design_cost")
         st.dataframe(
             format_columns(per_seed_table(rep), PER_SEED_FORMATS),
             key="report_results",

@@ -11,7 +11,7 @@ import re
 import streamlit as st
 
 from dashboard.access import READ_ONLY_HELP, can_edit, refusals_shown, viewer_note
-from dashboard.common import copy_link, get_store, pick_experiment, require_router, spec_refused
+from dashboard.common import copy_link, design_cost, get_store, pick_experiment, require_router, spec_refused
 from dashboard.formatting import MISSING, format_compact, format_duration, plain
 from dashboard.launching import cancel, resume, serve_queue
 from dashboard.live import show_live_curves
@@ -25,9 +25,8 @@ from dashboard.progress import (
     stage_rows,
     status_grid,
 )
-from dashboard.results_view import design_cost_table, design_cost_text
 from engine.errors import SpecError
-from engine.method.comparison import DESIGN_COST_PARTS, current_summary
+from engine.method.comparison import current_summary
 from engine.running.executors import stall_seconds
 from engine.running.launcher import LOG_NAME, worker_pid
 from engine.running.lifecycle import ACTIVE, INTERRUPTED, is_active, owner_gone, shown_status
@@ -181,18 +180,7 @@ def show_live(experiment_id: int, first_status: str) -> None:
         st.caption("The grid stage has not started yet.")
     summary = current_summary(exp["summary"], exp["spec"])
     if summary.get("per_seed"):
-        st.markdown("#### Design cost")
-        report = {"summary": summary}
-        st.caption(design_cost_text(report))
-        if not design_cost_table(report).empty:
-            st.dataframe(
-                design_cost_table(report),
-                key="runs_design_cost",
-                column_config={
-                    c: st.column_config.NumberColumn(format="localized") for c in DESIGN_COST_PARTS.values()
-                },
-                placeholder=MISSING,
-            )
+        design_cost({"summary": summary}, "runs_design_cost")
     if status in ACTIVE:
         st.caption(f"Updated every {POLL_SECONDS:g} s from the store. Estimates use {rate.source}.")
     show_actions(exp)

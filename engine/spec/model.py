@@ -229,6 +229,16 @@ class ExperimentSpec(FrozenModel):
         """``n_envs``, or the environment's default."""
         return self.n_envs or self.family.n_envs
 
+    def job_settings(self) -> dict[str, Any]:
+        """What every training job of this spec trains with: its environment, algorithm, resolved hyperparameters
+        and environments per agent (the ``TrainJob`` and ``CurriculumJob`` fields of those names)."""
+        return {
+            "environment": self.environment,
+            "algorithm": self.algorithm,
+            "hyperparameters": self.resolved_hyperparameters(),
+            "n_envs": self.resolved_n_envs(),
+        }
+
     def rollout(self) -> int:
         """Env steps per rollout, where every training and phase stops: ``n_steps`` × the environments for
         PPO and A2C, ``train_freq`` × the environments for the off-policy algorithms."""

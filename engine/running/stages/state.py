@@ -124,13 +124,7 @@ class StageRun:
         return planning.as_dict(self.names, combo)
 
     def job_settings(self) -> dict[str, Any]:
-        s = self.spec
-        return {
-            "environment": s.environment,
-            "algorithm": s.algorithm,
-            "hyperparameters": s.resolved_hyperparameters(),
-            "n_envs": s.resolved_n_envs(),
-        }
+        return self.spec.job_settings()
 
     def wait_for_others(self, seconds: float = 1.0) -> None:
         """Pause while another process trains or evaluates what this run needs; stop if cancelled."""
