@@ -54,14 +54,15 @@ environments:
     thesis: {vanilla: -1092.029, curriculum: -325.236, improvement: 0.8596}
     note: >-
       More gravity and a heavier bob need more swings with the same torque limit. The zoo's settings
-      with gSDE off and 4 x 512-step rollouts, trained with SB3 (the batched trainer is not shown
-      equivalent for pendulum). Values chosen by docs/study-protocol.md's rule on tuning seeds
+      with gSDE off and 4 x 512-step rollouts, trained batched: docs/trainer-equivalence-protocol.md's
+      TOST pass on these values and settings holds for every run kind and outcome (8 of 8,
+      docs/benchmarks.md, "Trainer equivalence (TOST)"). Values chosen by docs/study-protocol.md's rule on tuning seeds
       200-204 (docs/study-protocol-tuning.md): the first candidate, g 10/14/18 and m 1/1.4/1.8, run
       in docs/study.md, has a target no controller can swing up from below (benchmarks/pendulum_reach.py:
       Pendulum-v1 clips the speed at 8 rad/s and the torque at 2; a textbook swing-up reaches T from
       4 % of starts); this set's target can be (bound +3.5; the swing-up reaches T from 56 % of
       starts), and SB3's vanilla at t reached T on none of the 5 tuning seeds (-261 to -224).
-    spec: {trainer: sb3, hyperparameters: {use_sde: false, n_steps: 512}, ordering: per-seed, target: {g: 14.0, m: 1.4}}
+    spec: {trainer: batched, hyperparameters: {use_sde: false, n_steps: 512}, ordering: per-seed, target: {g: 14.0, m: 1.4}}
   lunar_lander:
     environment: lunar_lander
     parameters: {gravity: [-6.0, -9.0, -11.5], initial_random: [0.0, 1000.0, 2000.0]}

@@ -884,7 +884,27 @@ def test_the_studys_pendulum_target_is_within_reach_of_a_swing_up_controller():
     chosen, old = (measure({"g": [g], "m": [m]}, -200.0)[0] for g, m in ((target["g"], target["m"]), (18.0, 1.8)))
     assert chosen["above_target"] > 0.5, "the swing-up reaches T from most starts at the study's target"
     assert old["above_target"] <= 0.1, "only starts already near upright reach T at the first candidate's"
-    assert study["spec"]["trainer"] == "sb3", "no batched pendulum runs until the trainer is shown equivalent"
+
+
+def test_every_environment_the_study_trains_batched_is_covered_by_the_trainer_equivalence_table():
+    """docs/study-protocol.md: a family trains batched only where docs/trainer-equivalence-protocol.md's TOST pass,
+    on the study's own values and settings, holds for every run kind and outcome; else SB3. The committed record
+    of that pass (benchmarks/results/trainer_equivalence.json) is the independent source."""
+    from benchmarks.trainer_equivalence import KINDS, OUTCOMES, SUMMARY, spec_of
+
+    envs = yaml.safe_load((ROOT / "studies" / "thesis.yaml").read_text())["environments"]
+    summary = json.loads(SUMMARY.read_text())
+    batched = [name for name, e in envs.items() if e.get("spec", {}).get("trainer") == "batched"]
+    assert "pendulum" in batched, "pendulum's pass holds 8 of 8, so the study trains it batched"
+    for name in batched:
+        entry = envs[name]
+        rows = {(r["kind"], r["outcome"]): r for r in summary.get(entry["environment"], [])}
+        assert set(rows) == {(k, o) for k in KINDS for o in OUTCOMES}, f"{name}: the TOST pass is not complete"
+        assert all(r["holds"] and not r["underpowered"] for r in rows.values()), f"{name}: the TOST pass fails"
+        tested = spec_of(entry["environment"])
+        assert {n: [float(v) for v in vs] for n, vs in entry["parameters"].items()} == tested.parameters
+        assert tested.hyperparameters == entry["spec"].get("hyperparameters", {})
+        assert tested.resolved_n_envs() == entry["spec"].get("n_envs", tested.family.n_envs)
 
 
 def test_what_it_says_leads_with_the_primary_family_and_gives_each_best_of_several_figure_its_correction():
