@@ -120,6 +120,34 @@ def test_declarations_are_consistent(family: EnvFamily):
     assert family.n_envs >= 1 and family.max_episode_steps >= 1
 
 
+def test_a_familys_runs_train_batched_by_default_only_where_its_tost_pass_holds():
+    """``batched_runs`` against the committed record of docs/trainer-equivalence-protocol.md's TOST pass
+    (benchmarks/results/trainer_equivalence.json): set exactly on the families whose pass is complete, powered and
+    holds for every run kind and outcome; and then a spec that names no trainer trains its runs batched where its
+    grid trains batched, and with sb3 where gSDE keeps the grid on sb3."""
+    import json
+
+    from benchmarks.trainer_equivalence import KINDS, OUTCOMES, SUMMARY
+    from engine.spec import ExperimentSpec
+
+    summary = json.loads(SUMMARY.read_text())
+    every = {(k, o) for k in KINDS for o in OUTCOMES}
+
+    def holds(name: str) -> bool:
+        rows = {(r["kind"], r["outcome"]): r for r in summary.get(name, [])}
+        return set(rows) == every and all(r["holds"] and not r["underpowered"] for r in rows.values())
+
+    assert {f.name for f in FAMILIES if f.batched_runs} == {n for n in NAMES if holds(n)} == {"pendulum"}
+    base = {"name": "defaults", "environment": "pendulum", "parameters": {"g": [8.0, 14.0]}}
+    no_sde = ExperimentSpec.parse({**base, "hyperparameters": {"use_sde": False}})
+    assert (no_sde.resolved_trainer(), no_sde.resolved_run_trainer()) == ("batched", "batched")
+    assert ExperimentSpec.parse({**no_sde.to_dict(), "trainer": "sb3"}).resolved_run_trainer() == "sb3"
+    with_sde = ExperimentSpec.parse(base)
+    assert (with_sde.resolved_trainer(), with_sde.resolved_run_trainer()) == ("sb3", "sb3")
+    acrobot = ExperimentSpec.parse({"name": "a", "environment": "acrobot", "parameters": {"link_mass": [1.0, 1.3]}})
+    assert (acrobot.resolved_trainer(), acrobot.resolved_run_trainer()) == ("batched", "sb3")
+
+
 @pytest.mark.parametrize("family", FAMILIES, ids=NAMES)
 def test_spaces_do_not_depend_on_the_values(family: EnvFamily):
     envs = [family.make(values_at(family, which)) for which in ("defaults", "lows", "highs")]

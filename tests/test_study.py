@@ -174,9 +174,13 @@ def test_a_study_runs_every_environment_and_policy_and_reports_each(finished_stu
     ancestor = ["git", "-C", str(ROOT), "merge-base", "--is-ancestor", rep["commit"], "HEAD"]
     assert subprocess.run(ancestor, check=False).returncode == 0
     assert f"Written {rep['written']}, at commit {rep['commit'][:12]}" in md
-    with Store(store) as s:  # the trainer each stored run names
-        trainers = {r["trainer"] for e in s.experiments() for r in s.runs(e["id"]).values()}
-    assert trainers == {"sb3"} and md.count("- Curriculum and baseline runs trained by the sb3 trainer.") == 2
+    with Store(store) as s:  # the trainer each stored run names: pendulum's runs batched by default, acrobot's sb3
+        trainers = {
+            e["name"].split(" · ")[1]: {r["trainer"] for r in s.runs(e["id"]).values()} for e in s.experiments()
+        }
+    assert trainers == {"pend": {"batched"}, "acro": {"sb3"}}
+    assert md.count("- Curriculum and baseline runs trained by the sb3 trainer.") == 1
+    assert md.count("- Curriculum and baseline runs trained by the batched trainer. Batched runs are shown") == 1
 
 
 @ON_FINISHED_STUDY
@@ -291,7 +295,8 @@ def test_a_part_whose_store_is_gone_is_carried_from_its_report_where_its_plan_is
     # hashes are the same (a default changed in the code, say)
     changed = json.loads(earlier.read_text())
     pend, acro = changed["environments"]
-    pend["training"]["run_trainer"] = "batched"
+    assert pend["training"]["run_trainer"] == "batched"  # pendulum's runs' default since its TOST pass held
+    pend["training"]["run_trainer"] = "sb3"  # as a report written under the old default records it
     pend["evaluation"]["final_seed"] = 7
     acro["training"]["hyperparameters"]["n_epochs"] = 2
     (tmp_path / "changed.json").write_text(json.dumps(changed))
@@ -1228,20 +1233,26 @@ def test_the_thesis_study_names_its_protocol_and_the_committed_report_that_proto
 
 
 @ON_FINISHED_STUDY
-def test_an_environment_whose_runs_trained_batched_says_that_trainer_is_not_shown_equivalent(finished_study):
-    """Pendulum's study runs were trained batched; the trainer issue has shown batched runs equivalent on no
-    family. The report says so beside the figures, and says nothing of it where SB3 trained them."""
+def test_an_environment_whose_runs_trained_batched_says_whether_that_trainer_is_shown_equivalent(finished_study):
+    """Where an environment's runs trained batched, the report says beside the figures whether the family's TOST pass
+    shows batched runs learning as SB3's do, as the family said when the report was written (``batched_runs``,
+    checked against the pass's record in test_envs.py); a report written before the field existed says "not shown",
+    as it was then; and where SB3 trained them it says nothing of it."""
+    from engine.envs import get_family
     from engine.reports.study_environments import environment_section
-    from engine.spec import ExperimentSpec
-    from tests.conftest import TINY_SPEC
 
-    # the tripwire: should a family's runs ever train batched by default, this line of the report must change
-    assert ExperimentSpec.parse({k: v for k, v in TINY_SPEC.items() if k != "trainer"}).resolved_run_trainer() == "sb3"
     folder, _ = finished_study
-    said = "Batched runs are not shown to learn as SB3's do on this family"
+    shown, not_shown = "Batched runs are shown to learn as SB3's do", "Batched runs are not shown to learn as SB3's do"
     first = json.loads((folder / "report.json").read_text())["environments"][0]
-    for trainers, shown in ((["batched"], True), (["sb3"], False)):
-        env = {**first, "run_trainers": trainers}
-        pend = "\n".join(environment_section(env, randomized=True))
-        assert f"- Curriculum and baseline runs trained by the {trainers[0]} trainer" in pend
-        assert (said in pend) is shown, pend
+    assert first["batched_runs_shown"] is get_family(first["environment"]).batched_runs is True
+    old = {k: v for k, v in first.items() if k != "batched_runs_shown"}
+    unshown = {**first, "environment": "acrobot", "batched_runs_shown": False}
+    for env, trainers, said in (
+        (first, ["batched"], shown),
+        (old, ["batched"], not_shown),
+        (unshown, ["batched"], not_shown),
+        (first, ["sb3"], None),
+    ):
+        text = "\n".join(environment_section({**env, "run_trainers": trainers}, randomized=True))
+        assert f"- Curriculum and baseline runs trained by the {trainers[0]} trainer" in text
+        assert [m for m in (shown, not_shown) if m in text] == ([said] if said else []), text

@@ -106,6 +106,11 @@ class EnvFamily:
         Whether the action space is a Box (SAC and TD3 need one).
     trainer : str
         How a PPO grid trains by default: ``sb3`` or ``batched`` (see ``docs/benchmarks.md``).
+    batched_runs : bool
+        Whether the curriculum, vanilla and domain-randomized runs train batched by default too, where
+        the grid does: only for a family whose TOST pass of ``docs/trainer-equivalence-protocol.md``
+        holds for every run kind and outcome (``docs/benchmarks.md``, "Trainer equivalence (TOST)";
+        ``tests/test_envs.py`` checks each family's flag against that pass's committed record).
     policy : str
         The stable-baselines3 policy: ``MlpPolicy``, or ``CnnPolicy`` for image observations.
     batch_env : callable or None
@@ -137,6 +142,7 @@ class EnvFamily:
     continuous: bool
     hyperparameters: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     trainer: str = "sb3"
+    batched_runs: bool = False
     policy: str = "MlpPolicy"
     batch_env: Callable[[list[Mapping[str, float]]], Any] | None = None
     batch_env_version: int = 1

@@ -53,6 +53,8 @@ FAMILY = EnvFamily(
     max_episode_steps=200,
     # batched learns what sb3 learns here (docs/benchmarks.md, the 10-seed equivalence); gSDE stays sb3
     trainer="batched",
+    # and its runs: the TOST pass of docs/trainer-equivalence-protocol.md holds 8 of 8 (amendment 1's values)
+    batched_runs=True,
     batch_env=PendulumBatch,
     batch_env_exact=True,
     batch_env_version=2,  # 2: x ** 2 as gymnasium's pow, to the bit (was x * x, off by an ulp at times)

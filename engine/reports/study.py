@@ -142,6 +142,8 @@ def report(
             cost["evaluation_steps"] = _evaluation_steps(done["per_seed"], first.mode, cost["grid_steps"])
             row["cost"] = {k: round(v, 1) for k, v in cost.items()}
             row["run_trainers"] = sorted(trainers)
+            # what was known when the report was written: the family's TOST pass holds (EnvFamily.batched_runs)
+            row["batched_runs_shown"] = bool(first.family.batched_runs)
             times = [store.first_run_time(e["experiment_id"]) for e in done_entries]
             row["first_result"] = first_result([*times, *(t["created"] for t in trainings.values())])
         envs.append(row)

@@ -101,12 +101,17 @@ def environment_section(env: Mapping[str, Any], randomized: bool) -> list[str]:
             "- Curriculum and baseline runs trained by "
             + " and ".join(f"the {t} trainer" for t in env["run_trainers"])
             + (
-                ". Batched runs are not shown to learn as SB3's do on this family: the equivalence test of"
+                "."
+                if "batched" not in env["run_trainers"]
+                else ". Batched runs are shown to learn as SB3's do on this family: the TOST pass of"
+                " `docs/trainer-equivalence-protocol.md` holds for every run kind and outcome"
+                ' (`docs/benchmarks.md`, "Trainer equivalence (TOST)"), and its runs train batched by default'
+                " wherever its grid does."
+                if env.get("batched_runs_shown")
+                else ". Batched runs are not shown to learn as SB3's do on this family: the equivalence test of"
                 " `docs/trainer-equivalence-protocol.md` (issue 32) has not switched its runs to them, and SB3"
                 " trains them by default; these figures rest on the trainer the spec asked for"
                 ' (its runs against SB3\'s so far: `docs/benchmarks.md`, "Batched runs against SB3 runs").'
-                if "batched" in env["run_trainers"]
-                else "."
             )
         )
     lines += [*_settings(env), *_cost(env, randomized)]

@@ -85,7 +85,8 @@ class ExperimentSpec(FrozenModel):
     trainer: Literal["sb3", "batched"] | None = None
     """How the grid is trained: ``sb3``, one stable-baselines3 agent per job, or ``batched``, every
     agent of the stage at once in one process (PPO without gSDE); default the environment's. Set to
-    ``batched``, the curriculum and vanilla runs train as batches too (``resolved_run_trainer``)."""
+    ``batched``, the curriculum and vanilla runs train as batches too; unset, they do where the environment's
+    runs are shown to learn as sb3's do (``resolved_run_trainer``)."""
     domain_randomization: bool = True
     """Train the domain-randomization baseline beside vanilla: per seed, a fresh agent for the curriculum
     run's t whose every episode plays a combination drawn uniformly from the grid's; compared as vanilla is."""
@@ -217,13 +218,16 @@ class ExperimentSpec(FrozenModel):
         return "sb3"
 
     def resolved_run_trainer(self) -> str:
-        """How the curriculum and vanilla runs train: ``batched`` where ``trainer: batched`` is set, else ``sb3``.
+        """How the curriculum and vanilla runs train: ``trainer`` where it is set; else ``batched`` where the grid
+        trains batched and the environment's ``batched_runs`` says its runs are shown to learn as sb3's do (the
+        TOST pass of ``docs/trainer-equivalence-protocol.md``, issue 32); else ``sb3``.
 
-        A default batched grid keeps sb3 runs: batched runs become a family's default only where
-        the equivalence test of ``docs/trainer-equivalence-protocol.md`` (``benchmarks/trainer_equivalence.py``)
-        shows they learn as sb3's do (issue 32).
+        The runs' keys name their trainer (``engine.spec.keys``), so a spec whose runs this default moved to
+        ``batched`` asks for new runs, and the sb3 runs stored under the old default stay as they were.
         """
-        return "batched" if self.trainer == "batched" else "sb3"
+        if self.trainer is not None:
+            return self.trainer
+        return "batched" if self.family.batched_runs and self.resolved_trainer() == "batched" else "sb3"
 
     def resolved_n_envs(self) -> int:
         """``n_envs``, or the environment's default."""
