@@ -72,7 +72,7 @@ batched-bench: $(VENV)/.installed
 	$(BIN)/python -m benchmarks.batched_bench
 
 bench-e2e: $(VENV)/.installed
-	$(BIN)/python -m benchmarks.e2e_bench --write docs/benchmarks.md
+	$(BIN)/python -m benchmarks.e2e_bench --write docs/benchmarks.md  # the defaults against sb3; --against batched: every stage batched
 
 run-equivalence: $(VENV)/.installed
 	$(BIN)/python -m benchmarks.run_equivalence --write docs/benchmarks.md

@@ -26,6 +26,7 @@ pytestmark = pytest.mark.xdist_group("test_curriculum")
 SPEC = {
     **TINY_SPEC,
     "name": "tiny pendulum, threshold and budget",
+    "trainer": "sb3",  # the README's script reproduces an sb3 run (pendulum's runs are batched by default)
     "n_envs": 2,
     "grid": {"timesteps": 512, "last_episodes": 2},  # 256 per environment: an episode each
     "domain_randomization": False,  # what these tests read is the curriculum and its export

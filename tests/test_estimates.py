@@ -81,12 +81,17 @@ def test_run_rate_counts_only_what_this_run_trained(tmp_path):
         assert "2 grid trainings" in rate.source
 
 
-def store_pendulum_training(store: Store, spec: ExperimentSpec) -> None:
-    """One stored training of ``spec`` on g 10, m 1: 40,000 steps in 1 s."""
-    c = {"g": 10.0, "m": 1.0}
+MIXED_SPEC = {**TINY_SPEC, "environment": "acrobot", "parameters": {"link_mass": [1.0, 1.3]}}
+"""A batched grid whose runs train with sb3: acrobot's default, whose TOST pass has not held (pendulum's runs are
+batched by default)."""
+
+
+def store_training(store: Store, spec: ExperimentSpec) -> None:
+    """One stored training of ``spec`` on its first combination: 40,000 steps in 1 s."""
+    c = {n: float(vs[0]) for n, vs in spec.parameters.items()}
     store.put_training(
         training_key(spec, c, 0),
-        environment="pendulum",
+        environment=spec.environment,
         combination=c,
         algorithm="PPO",
         seed=0,
@@ -99,46 +104,52 @@ def store_pendulum_training(store: Store, spec: ExperimentSpec) -> None:
 
 def test_runs_without_a_stored_run_go_at_the_grids_pace_only_where_one_trainer_trains_both(tmp_path):
     """A batched grid's pace is not an SB3 run's: runs go at the labelled rough default until one is stored."""
-    batched = ExperimentSpec.parse(TINY_SPEC)  # the default: a batched grid, SB3 runs
-    both_sb3 = ExperimentSpec.parse({**TINY_SPEC, "trainer": "sb3"})
+    batched = ExperimentSpec.parse(MIXED_SPEC)  # acrobot's default: a batched grid, SB3 runs
+    both_sb3 = ExperimentSpec.parse({**MIXED_SPEC, "trainer": "sb3"})
+    both_batched = ExperimentSpec.parse(TINY_SPEC)  # pendulum's default: both batched
     assert (batched.resolved_trainer(), batched.resolved_run_trainer()) == ("batched", "sb3")
+    assert (both_batched.resolved_trainer(), both_batched.resolved_run_trainer()) == ("batched", "batched")
     with Store(tmp_path) as store:
         empty, _, _ = machine_estimate(store, batched)
         assert empty.rough == ("grid", "evaluate", "curriculum", "vanilla"), "nothing measured: every stage rough"
-        store_pendulum_training(store, batched)  # 40,000 steps/s, a batched grid's pace
+        store_training(store, batched)  # 40,000 steps/s, a batched grid's pace
         cost, grid, runs = machine_estimate(store, batched)
         assert grid.steps_per_second == pytest.approx(40_000.0)
         assert runs is not None and runs.steps_per_second == ROUGH_STEPS_PER_SECOND and not runs.measured
-        assert "no pendulum run is stored yet" in runs.source
+        assert "no acrobot run is stored yet" in runs.source
         assert cost.rough == ("curriculum", "vanilla"), "the grid's pace is measured, the runs' a default"
         assert cost.seconds["vanilla"] == pytest.approx(cost.steps["vanilla"] / ROUGH_STEPS_PER_SECOND / cost.workers)
         cost, _, runs = machine_estimate(store, both_sb3)
         assert runs is None, "one trainer for the grid and the runs: the runs go at the grid's measured pace"
         assert cost.rough == ()
         assert cost.seconds["vanilla"] == pytest.approx(cost.steps["vanilla"] / 40_000.0 / cost.workers)
+        store_training(store, both_batched)
+        cost, grid, runs = machine_estimate(store, both_batched)
+        assert runs is None and grid.steps_per_second == pytest.approx(40_000.0) and cost.rough == ()
 
 
 def test_a_timed_probe_prices_what_no_stored_training_measures_and_stored_trainings_replace_it(tmp_path):
     """The estimate goes at a probe's pace (``engine probe``) before anything is stored, labelled as timed,
     and at the stored trainings' once there are some."""
-    spec = ExperimentSpec.parse(TINY_SPEC)  # a batched grid, SB3 runs
+    spec = ExperimentSpec.parse(MIXED_SPEC)  # a batched grid, SB3 runs
     with Store(tmp_path) as store:
         assert unmeasured_trainers(store, spec) == ["batched", "sb3"]
-        store.put_probe("pendulum", "PPO", "batched", 30_000, 2.0)  # 15,000 steps/s
-        store.put_probe("pendulum", "PPO", "sb3", 3_000, 3.0)  # 1,000 steps/s
-        store.put_probe("pendulum", "PPO", "sb3", 4_000, 2.0)  # the latest wins: 2,000 steps/s
+        assert unmeasured_trainers(store, ExperimentSpec.parse(TINY_SPEC)) == ["batched"], "pendulum: both batched"
+        store.put_probe("acrobot", "PPO", "batched", 30_000, 2.0)  # 15,000 steps/s
+        store.put_probe("acrobot", "PPO", "sb3", 3_000, 3.0)  # 1,000 steps/s
+        store.put_probe("acrobot", "PPO", "sb3", 4_000, 2.0)  # the latest wins: 2,000 steps/s
         assert unmeasured_trainers(store, spec) == []
         cost, grid, runs = machine_estimate(store, spec)
         assert (grid.steps_per_second, runs.steps_per_second) == (15_000.0, 2_000.0)
         assert grid.measured and runs.measured and cost.rough == ()
-        assert "timed on this machine over 2.0 s of batched pendulum training" in grid.source
+        assert "timed on this machine over 2.0 s of batched acrobot training" in grid.source
         assert cost.seconds["vanilla"] == pytest.approx(cost.steps["vanilla"] / 2_000.0 / cost.workers)
-        assert store.probe("pendulum", "PPO", "batched") == (15_000.0, 2.0)
+        assert store.probe("acrobot", "PPO", "batched") == (15_000.0, 2.0)
         assert store.probe("cartpole", "PPO", "sb3") is None
-        store_pendulum_training(store, spec)
+        store_training(store, spec)
         _, grid, _ = machine_estimate(store, spec)
         assert grid.steps_per_second == 40_000.0 and "stored" in grid.source
         for steps, seconds in ((0, 1.0), (10, 0.0), (10, float("inf")), (10, float("nan"))):
             with pytest.raises(ValueError, match="a probe needs"):
-                store.put_probe("pendulum", "PPO", "sb3", steps, seconds)
-        assert store.probe("pendulum", "PPO", "sb3") == (2_000.0, 2.0), "a refused probe changes nothing"
+                store.put_probe("acrobot", "PPO", "sb3", steps, seconds)
+        assert store.probe("acrobot", "PPO", "sb3") == (2_000.0, 2.0), "a refused probe changes nothing"

@@ -46,23 +46,26 @@ def test_a_new_version_of_a_familys_vectorised_step_renames_its_batched_training
     from engine.envs import get_family
     from engine.spec import keys
 
-    batched, sb3 = ExperimentSpec.parse(TINY_SPEC), ExperimentSpec.parse({**TINY_SPEC, "trainer": "sb3"})
-    family = get_family("pendulum")
+    # acrobot: a batched grid whose runs train with sb3 by default (pendulum's runs are batched by default)
+    mixed = {**TINY_SPEC, "environment": "acrobot", "parameters": {"link_mass": [1.0, 1.3]}}
+    batched, sb3 = ExperimentSpec.parse(mixed), ExperimentSpec.parse({**mixed, "trainer": "sb3"})
+    family = get_family("acrobot")
+    combo = {"link_mass": 1.0}
 
     def grid_and_sb3_run() -> tuple[str, str, str]:
         return (
-            training_key(batched, COMBINATION, 0),
-            training_key(sb3, COMBINATION, 0),
-            keys.vanilla_key(batched, COMBINATION, 0, 2048),  # a batched grid's runs train with sb3
+            training_key(batched, combo, 0),
+            training_key(sb3, combo, 0),
+            keys.vanilla_key(batched, combo, 0, 2048),  # a batched grid's runs train with sb3
         )
 
     before = grid_and_sb3_run()
-    runs = ExperimentSpec.parse({**TINY_SPEC, "trainer": "batched"})
-    run_before = keys.vanilla_key(runs, COMBINATION, 0, 2048), keys.randomized_key(runs, COMBINATION, 0, 2048)
+    runs = ExperimentSpec.parse({**mixed, "trainer": "batched"})
+    run_before = keys.vanilla_key(runs, combo, 0, 2048), keys.randomized_key(runs, combo, 0, 2048)
     object.__setattr__(family, "batch_env_version", family.batch_env_version + 1)
     try:
         after = grid_and_sb3_run()
-        run_after = keys.vanilla_key(runs, COMBINATION, 0, 2048), keys.randomized_key(runs, COMBINATION, 0, 2048)
+        run_after = keys.vanilla_key(runs, combo, 0, 2048), keys.randomized_key(runs, combo, 0, 2048)
     finally:
         object.__setattr__(family, "batch_env_version", family.batch_env_version - 1)
     assert after[0] != before[0], "a batched grid training of another step is another training"

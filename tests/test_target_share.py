@@ -25,6 +25,7 @@ from tests.test_curriculum import SCRIPTED, Constant
 MIXED = {
     **TINY_SPEC,
     "name": "tiny pendulum, half the environments on the target",
+    "trainer": "sb3",  # the engine's sb3 runs, built again by hand below (pendulum's runs are batched by default)
     "n_envs": 2,
     "grid": {"timesteps": 512, "last_episodes": 2},  # 256 per environment: an episode each
     "seeds": [0],
