@@ -429,7 +429,8 @@ def test_a_vectorised_family_steps_as_its_gymnasium_twins_do_to_the_bit(name):
 
 def test_squares_are_gymnasiums_pow_not_a_product():
     """The one operation where array maths and gymnasium's scalar maths part: ``x ** 2`` on a numpy scalar is
-    C's ``pow``, and numpy squares an array. Checked against Python's own ``float ** 2`` (also ``pow``)."""
+    C's ``pow``, and numpy squares an array (and on a CPU with AVX-512, raising an array to an array of 2s is not
+    ``pow`` either). Checked against Python's own ``float ** 2`` (also ``pow``)."""
     from engine.envs.vector import _pow2
 
     x = np.random.default_rng(0).uniform(-30.0, 30.0, 20_000)

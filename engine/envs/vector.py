@@ -23,16 +23,17 @@ __all__ = ["AcrobotBatch", "AcrobotContinuousBatch", "CartPoleBatch", "PendulumB
 
 
 def _pow2(x: np.ndarray) -> np.ndarray:
-    """``x ** 2`` as gymnasium's scalar maths computes it, to the bit.
+    """``x ** 2`` as gymnasium's scalar maths computes it, to the bit, on every CPU.
 
     On a numpy scalar (or a Python float) ``** 2`` is C's ``pow``, which differs from ``x * x`` in
     the last bit for about 1 value in 1,000. On an array, ``**`` and ``np.power`` with a scalar 2
-    square instead; with an array of 2s, ``np.power`` calls ``pow`` per element, as the scalar does.
+    square instead; with an array of 2s, ``np.power`` runs its own vector loop, which on a CPU with
+    AVX-512 is not C's ``pow``: 2,683 of 100,000 values in the last bit on an AMD EPYC here. So each
+    element is raised as a numpy scalar of its dtype, as gymnasium's step raises it (``np.float32``:
+    ``powf``; ``np.float64``: ``pow``). The arrays here hold one value per environment.
     """
     x = np.asarray(x)
-    if x.ndim == 0:  # numpy squares a 0-d array too: go through a 1-element one
-        return _pow2(x.reshape(1)).reshape(())
-    return np.power(x, np.full(x.shape, 2, dtype=x.dtype))
+    return np.fromiter((v**2 for v in x.ravel()), dtype=x.dtype, count=x.size).reshape(x.shape)
 
 
 class _ClassicBatch:
