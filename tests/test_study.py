@@ -692,7 +692,8 @@ def step_down(ps: list[float]) -> list[float]:
 
 
 def test_the_committed_study_report_is_rebuilt_from_its_seeds_with_todays_rules():
-    for name in ("study", "study-scale-0.05"):  # at the thesis's budgets, and the first run at 5 % of them
+    # at the thesis's budgets (the first pass), the first run at 5 % of them, and the run under docs/study-protocol.md
+    for name in ("study", "study-scale-0.05", "study-protocol-run"):
         rep = study_report.read_report(ROOT / "docs" / f"{name}.json")
         assert rep is not None and rep["study"] == "Thesis Table 6.7"
         assert study_markdown.to_markdown(rep) == (ROOT / "docs" / f"{name}.md").read_text(), f"docs/{name}.md"
@@ -1214,14 +1215,23 @@ def test_a_rows_results_are_dated_by_its_first_stored_run_or_grid_training(finis
     ]
 
 
-def test_the_thesis_study_names_its_protocol_and_the_committed_report_that_protocols_commit():
+@pytest.mark.parametrize("name", ["study", "study-protocol-run"])
+def test_the_thesis_study_names_its_protocol_and_the_committed_report_that_protocols_commit(name):
     study = studies.StudySpec.from_file(ROOT / "studies" / "thesis.yaml")
     assert study.protocol_file == "docs/study-protocol.md"
-    rep = study_report.read_report(ROOT / "docs" / "study.json")
+    rep = study_report.read_report(ROOT / "docs" / f"{name}.json")
     protocol = rep["protocol_file"]
     assert protocol["path"] == study.protocol_file and protocol["changed_since_commit"] is False
     done = [e["name"] for e in rep["environments"] if e["status"] != "not run"]
     assert [r["name"] for r in protocol["results"]] == done
+    if name == "study-protocol-run":  # every row is the protocol's: its results came after it, on its seeds
+        assert done and all(r["precedes"] for r in protocol["results"]), protocol["results"]
+        runs = {e["name"]: e for e in rep["environments"] if e["status"] != "not run"}
+        envs = yaml.safe_load((ROOT / "studies" / "thesis.yaml").read_text())["environments"]
+        for env_name, env in runs.items():
+            assert env["scale"] == 1 and env["seeds"] == list(range(10)), env_name
+            asked = envs[env_name].get("spec", {}).get("trainer", "sb3")
+            assert env["run_trainers"] == [asked] and env["training"]["run_trainer"] == asked, env_name
     history = shutil.which("git") and (ROOT / ".git").exists()
     if history:  # a shallow clone holds no history: git log would name its one grafted commit for every file
         shallow = ["git", "-C", str(ROOT), "rev-parse", "--is-shallow-repository"]
