@@ -97,6 +97,11 @@ environments:
       Less torque and heavier links need more pumping to swing up. The zoo's acrobot settings with
       8 x 256-step rollouts (the zoo's 16 x 256 would leave one rollout per phase at scale 1).
     spec: {n_envs: 8, ordering: per-seed, target: {torque_multiplier: 0.6, link_mass: 1.3}}
+    excluded: >-
+      no reachable hard target among docs/study-protocol.md's three written candidates at scale 1
+      (docs/study-protocol-tuning.md): vanilla at t = 17,203 reaches T = -50 on none of the tuning seeds
+      200-204, but neither does vanilla at 4 x t on any seed of any candidate (its best -101.9), so the
+      rule leaves it out of the reported runs
   breakout:
     environment: breakout
     parameters: {paddle_width: [20.0, 12.0, 6.0], paddle_speed: [5.0, 3.0, 2.0]}

@@ -1222,11 +1222,15 @@ def test_the_thesis_study_names_its_protocol_and_the_committed_report_that_proto
     rep = study_report.read_report(ROOT / "docs" / f"{name}.json")
     protocol = rep["protocol_file"]
     assert protocol["path"] == study.protocol_file and protocol["changed_since_commit"] is False
-    done = [e["name"] for e in rep["environments"] if e["status"] != "not run"]
+    done = [e["name"] for e in rep["environments"] if e["status"] not in ("not run", "excluded")]
     assert [r["name"] for r in protocol["results"]] == done
     if name == "study-protocol-run":  # every row is the protocol's: its results came after it, on its seeds
         assert done and all(r["precedes"] for r in protocol["results"]), protocol["results"]
-        runs = {e["name"]: e for e in rep["environments"] if e["status"] != "not run"}
+        excluded = {e["name"] for e in rep["environments"] if e["status"] == "excluded"}
+        tuning = (ROOT / "docs" / "study-protocol-tuning.md").read_text().split("\n## ")[1:]
+        unreachable = {t.split(" ")[0] for t in tuning if "**No reachable hard target among the written" in t}
+        assert excluded == unreachable == {"acrobot_continuous"}, "excluded where the value rule found no target"
+        runs = {e["name"]: e for e in rep["environments"] if e["name"] in done}
         envs = yaml.safe_load((ROOT / "studies" / "thesis.yaml").read_text())["environments"]
         for env_name, env in runs.items():
             assert env["scale"] == 1 and env["seeds"] == list(range(10)), env_name
@@ -1266,3 +1270,29 @@ def test_an_environment_whose_runs_trained_batched_says_whether_that_trainer_is_
         text = "\n".join(environment_section({**env, "run_trainers": trainers}, randomized=True))
         assert f"- Curriculum and baseline runs trained by the {trainers[0]} trainer" in text
         assert [m for m in (shown, not_shown) if m in text] == ([said] if said else []), text
+
+
+def test_an_excluded_environment_is_not_trained_even_when_named_and_its_rows_say_why(tmp_path):
+    """``excluded`` (docs/study-protocol.md: no reachable hard target among the written candidates): the study
+    trains nothing of it, not even with ``--only``, and every place its row would stand says it was excluded and
+    why, apart from the environments merely not run yet."""
+    why = "no reachable hard target among the written candidates at scale 1 (the tuning record)"
+    data = json.loads(json.dumps(TINY_STUDY))
+    data["environments"]["acro"]["excluded"] = why
+    proc = run_here("study", str(write_study(tmp_path, data)), "--only", "acro", "--store", str(tmp_path / "s"),
+                    "--out", str(tmp_path / "r.md"))  # fmt: skip
+    assert f"acro: excluded by the study, not run: {why}" in proc.stdout
+    with Store(tmp_path / "s") as s:
+        assert s.experiments() == [], "nothing was trained"
+    rep = json.loads((tmp_path / "r.json").read_text())
+    pend, acro = rep["environments"]
+    assert (pend["status"], pend["excluded"]) == ("not run", None)
+    assert (acro["status"], acro["excluded"]) == ("excluded", why)
+    assert {p["status"] for p in acro["policies"]} == {"excluded"}
+    md = (tmp_path / "r.md").read_text()
+    assert md == study_markdown.to_markdown(study_report.read_report(tmp_path / "r.json"))
+    row = next(line for line in md.splitlines() if line.startswith("| acro | 1 |"))
+    assert "*excluded*" in row and "*not run*" in next(x for x in md.splitlines() if x.startswith("| pend | 1 |"))
+    assert f"Excluded by the study's protocol, not run: {why}" in md.split("### acro")[1]
+    assert f"- Excluded by the study's protocol, not run: acro ({why})" in md.split("## The bar")[1]
+    assert "- Environments with results: 0 of 2." in md

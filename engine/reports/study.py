@@ -117,6 +117,11 @@ def report(
                     row.update(start=summary["start"], target=summary["target"], ordering=summary["ordering"])
             row["policies"].append(entry)
         row["status"] = _env_status([e["status"] for e in row["policies"]])
+        row["excluded"] = env.excluded or None
+        if env.excluded and row["status"] == "not run":
+            row["status"] = "excluded"
+            for entry in row["policies"]:
+                entry["status"] = "excluded"
         done_entries = [e for e in row["policies"] if e["status"] == "done"]
         if done_entries:
             scorings = [e["scoring"] for e in done_entries]

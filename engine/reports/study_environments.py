@@ -64,6 +64,8 @@ def environment_section(env: Mapping[str, Any], randomized: bool) -> list[str]:
         + "."
     )
     lines.append("")
+    if env["status"] == "excluded":
+        return [*lines, f"Excluded by the study's protocol, not run: {env['excluded']}", ""]
     if env["status"] in ("not run", "running"):
         return [*lines, "Running now: no results yet." if env["status"] == "running" else "Not run yet.", ""]
     if "ordering" not in env:

@@ -209,7 +209,7 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
             if q["p_study"]["vs_vanilla"] < ALPHA and q["vs_vanilla"]["gain"]["value"] > 0:
                 wins_study.add(env["name"])
     wins_t = wins["vs_vanilla"]
-    ran = [e for e in envs if e["status"] != "not run"]
+    ran = [e for e in envs if e["status"] not in ("not run", "excluded")]
     tests = sum(len(_primary(qs)) for qs in figures.values())
     # The goals are the thesis rerun's (4 of its 6 environments, and 2); a study of other environments has none.
     thesis = all(e.get("thesis") for e in envs)
@@ -258,6 +258,11 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
             for name in sorted(reached & wins_dc)
         ),
         f"- Environments with results: {len(ran)} of {len(envs)}.",
+        *(
+            f"- Excluded by the study's protocol, not run: {e['name']} ({e['excluded']})"
+            for e in envs
+            if e["status"] == "excluded"
+        ),
         "",
         *findings(envs, figures),
         "## Per environment",

@@ -64,6 +64,10 @@ class StudyEnvironment(FrozenModel):
     thesis: ThesisFigures | None = None
     note: str = Field("", max_length=2000)
     """Why the values were chosen as they were; printed in the report."""
+    excluded: str = Field("", max_length=2000)
+    """Why the study's protocol leaves this environment out of its runs (its value rule found no reachable hard
+    target, say), or empty. An excluded environment is not trained, not even with ``--only``; its report row
+    says it was excluded, and why."""
     spec: dict[str, Any] = Field(default_factory=dict)
     """Further experiment-spec fields (``hyperparameters``, ``n_envs``, ``algorithm``, …)."""
 
