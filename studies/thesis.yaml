@@ -79,6 +79,10 @@ environments:
     thesis: {vanilla: 119.805, curriculum: 126.885, improvement: 0.2345}
     note: As lunar_lander, with a throttle on each engine.
     spec: {n_envs: 4, hyperparameters: {n_steps: 256}, ordering: per-seed, target: {gravity: -11.5, initial_random: 2000.0}}
+    excluded: >-
+      no reachable hard target among docs/study-protocol.md's three written candidates at scale 1
+      (docs/study-protocol-tuning.md): vanilla at t = 309,658 already reaches T = 150 on 2, 2 and 4 of
+      the 5 tuning seeds 200-204 (the rule allows 1), so no candidate is hard at the thesis's budget
   bipedal_walker:
     environment: bipedal_walker
     parameters: {gravity: [-6.0, -10.0, -14.0], initial_random: [0.0, 5.0, 15.0]}
