@@ -320,13 +320,18 @@ def test_an_experiment_trains_its_grid_batched_and_the_numbers_do_not_depend_on_
         [sys.executable, "-m", "engine", "run", str(spec_path), "--store", str(killed), "--workers", "1"],
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
+    # The stage's one batch lasts about 2 s here, and a batch reports its steps at most once a second, so a live
+    # row is a race to catch; the stage's progress row, written when its batch is sent, is not. Half a second
+    # later the batch is training, and its results come only at its end (checked below: none is stored).
     deadline, in_flight = time.monotonic() + 120, 0
     while time.monotonic() < deadline and not in_flight and proc.poll() is None:
-        time.sleep(0.1)
+        time.sleep(0.05)
         with contextlib.suppress(sqlite3.OperationalError):  # not made yet, or busy
             db = sqlite3.connect(killed / "store.db")
-            in_flight = db.execute("SELECT COUNT(*) FROM live WHERE stage = 'vanilla' AND steps > 0").fetchone()[0]
+            query = "SELECT COUNT(*) FROM progress WHERE stage = 'vanilla' AND done = 0 AND total > 0"
+            in_flight = db.execute(query).fetchone()[0]
             db.close()
+    time.sleep(0.5)
     proc.send_signal(signal.SIGKILL)
     proc.communicate()
     assert in_flight, "the run should be killed while its vanilla batch trains"

@@ -423,7 +423,11 @@ def test_steps_move_while_a_job_trains_and_a_pause_is_not_working_time(tmp_path)
     from dashboard.progress import stage_rows
     from engine.store import worked_seconds
 
-    path, store = write_spec(tmp_path, ONE_SEED_SPEC), tmp_path / "store"
+    # sb3 runs, one job a run, each reporting its steps at most once a second as it trains, and long enough
+    # (t = 4,096: some 3 s a run here) for a report to land between results; pendulum's default batched runs
+    # are one batch of under a second at TINY_SPEC's budget, done before a report shows
+    spec = {**ONE_SEED_SPEC, "trainer": "sb3", "curriculum": {"phase_timesteps": 256, "total_timesteps": 4096}}
+    path, store = write_spec(tmp_path, spec), tmp_path / "store"
     proc = subprocess.Popen(
         [*ENGINE, "run", str(path), "--store", str(store), "--workers", "1"],
         cwd=ROOT,
