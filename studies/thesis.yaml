@@ -92,6 +92,10 @@ environments:
       Stronger gravity loads the legs more; a larger push at reset knocks the hull further.
       The zoo's settings with 4 x 256-step rollouts.
     spec: {n_envs: 4, hyperparameters: {n_steps: 256}, ordering: per-seed, target: {gravity: -14.0, initial_random: 15.0}}
+    excluded: >-
+      no reachable hard target among docs/study-protocol.md's three written candidates at scale 1
+      (docs/study-protocol-tuning.md): vanilla at t = 346,214 already reaches T = 0 on 4, 5 and 4 of
+      the 5 tuning seeds 200-204 (the rule allows 1), so no candidate is hard at the thesis's budget
   acrobot_continuous:
     environment: acrobot_continuous
     parameters: {torque_multiplier: [1.5, 1.0, 0.6], link_mass: [0.8, 1.0, 1.3]}
