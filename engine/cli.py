@@ -239,9 +239,10 @@ def cmd_study(args: argparse.Namespace) -> int:
         counts[name] = int(number)
     planned = studies.expand(spec, scales, studies.parse_seed_counts(counts, spec))
     todo = [p for p in planned if not args.only or p.environment in args.only]
-    for name in dict.fromkeys(p.environment for p in todo if spec.environments[p.environment].excluded):
-        print(f"{name}: excluded by the study, not run: {spec.environments[name].excluded}", flush=True)
-    todo = [p for p in todo if not spec.environments[p.environment].excluded]
+    excluded = {name: env.excluded for name, env in spec.environments.items() if env.excluded}
+    for name in dict.fromkeys(p.environment for p in todo if p.environment in excluded):
+        print(f"{name}: excluded by the study, not run: {excluded[name]}", flush=True)
+    todo = [p for p in todo if p.environment not in excluded]
     earlier = []
     for path in args.carry:
         carried = study_report.read_report(path)

@@ -120,24 +120,27 @@ def test_declarations_are_consistent(family: EnvFamily):
     assert family.n_envs >= 1 and family.max_episode_steps >= 1
 
 
-def test_a_familys_runs_train_batched_by_default_only_where_its_tost_pass_holds():
-    """``batched_runs`` against the committed record of docs/trainer-equivalence-protocol.md's TOST pass
-    (benchmarks/results/trainer_equivalence.json): set exactly on the families whose pass is complete, powered and
-    holds for every run kind and outcome; and then a spec that names no trainer trains its runs batched where its
-    grid trains batched, and with sb3 where gSDE keeps the grid on sb3."""
+def tost_pass_holds(family: str) -> bool:
+    """Whether the committed record of docs/trainer-equivalence-protocol.md's TOST pass
+    (benchmarks/results/trainer_equivalence.json) holds for ``family``: complete (every run kind and outcome),
+    every test holding, none underpowered."""
     import json
 
     from benchmarks.trainer_equivalence import KINDS, OUTCOMES, SUMMARY
+
+    rows = {(r["kind"], r["outcome"]): r for r in json.loads(SUMMARY.read_text()).get(family, [])}
+    every = {(k, o) for k in KINDS for o in OUTCOMES}
+    return set(rows) == every and all(r["holds"] and not r["underpowered"] for r in rows.values())
+
+
+def test_a_familys_runs_train_batched_by_default_only_where_its_tost_pass_holds():
+    """``batched_runs`` against the committed record of the TOST pass (``tost_pass_holds``): set exactly on the
+    families whose pass is complete, powered and holds for every run kind and outcome; and then a spec that names
+    no trainer trains its runs batched where its grid trains batched, and with sb3 where gSDE keeps the grid on
+    sb3."""
     from engine.spec import ExperimentSpec
 
-    summary = json.loads(SUMMARY.read_text())
-    every = {(k, o) for k in KINDS for o in OUTCOMES}
-
-    def holds(name: str) -> bool:
-        rows = {(r["kind"], r["outcome"]): r for r in summary.get(name, [])}
-        return set(rows) == every and all(r["holds"] and not r["underpowered"] for r in rows.values())
-
-    assert {f.name for f in FAMILIES if f.batched_runs} == {n for n in NAMES if holds(n)} == {"pendulum"}
+    assert {f.name for f in FAMILIES if f.batched_runs} == {n for n in NAMES if tost_pass_holds(n)} == {"pendulum"}
     base = {"name": "defaults", "environment": "pendulum", "parameters": {"g": [8.0, 14.0]}}
     no_sde = ExperimentSpec.parse({**base, "hyperparameters": {"use_sde": False}})
     assert (no_sde.resolved_trainer(), no_sde.resolved_run_trainer()) == ("batched", "batched")

@@ -896,17 +896,15 @@ def test_every_environment_the_study_trains_batched_is_covered_by_the_trainer_eq
     """docs/study-protocol.md: a family trains batched only where docs/trainer-equivalence-protocol.md's TOST pass,
     on the study's own values and settings, holds for every run kind and outcome; else SB3. The committed record
     of that pass (benchmarks/results/trainer_equivalence.json) is the independent source."""
-    from benchmarks.trainer_equivalence import KINDS, OUTCOMES, SUMMARY, spec_of
+    from benchmarks.trainer_equivalence import spec_of
+    from tests.test_envs import tost_pass_holds
 
     envs = yaml.safe_load((ROOT / "studies" / "thesis.yaml").read_text())["environments"]
-    summary = json.loads(SUMMARY.read_text())
     batched = [name for name, e in envs.items() if e.get("spec", {}).get("trainer") == "batched"]
     assert "pendulum" in batched, "pendulum's pass holds 8 of 8, so the study trains it batched"
     for name in batched:
         entry = envs[name]
-        rows = {(r["kind"], r["outcome"]): r for r in summary.get(entry["environment"], [])}
-        assert set(rows) == {(k, o) for k in KINDS for o in OUTCOMES}, f"{name}: the TOST pass is not complete"
-        assert all(r["holds"] and not r["underpowered"] for r in rows.values()), f"{name}: the TOST pass fails"
+        assert tost_pass_holds(entry["environment"]), f"{name}: its TOST pass is incomplete, underpowered or fails"
         tested = spec_of(entry["environment"])
         assert {n: [float(v) for v in vs] for n, vs in entry["parameters"].items()} == tested.parameters
         assert tested.hyperparameters == entry["spec"].get("hyperparameters", {})
