@@ -224,8 +224,9 @@ def test_the_runs_page_shows_a_live_curve_that_grows_while_a_run_trains(page, tm
     """An ``engine run`` trains; the Runs page, never reloaded, shows its jobs' episodes growing."""
     import re
 
-    # sb3 runs of 3k-7k steps: seconds each (pendulum's default batched runs would end in about one)
-    spec = {**ONE_SEED_SPEC, "trainer": "sb3", "curriculum": {"phase_timesteps": 1024}}
+    # sb3 runs of 8k-14k steps, several seconds each: a job must span two once-a-second reports while the page
+    # polls it. Runs of 1k-phase curricula (3k-4k steps) ended between two polls on CI: the count seen once.
+    spec = {**ONE_SEED_SPEC, "trainer": "sb3", "curriculum": {"phase_timesteps": 4096}}
     (tmp_path / "spec.yaml").write_text(yaml.safe_dump(spec))
     store = tmp_path / "store"
     with streamlit_server(ROOT / "app.py", store, env={"CURRIGRAPH_NO_WORKER": "1"}) as url:
