@@ -459,9 +459,15 @@ def summarise(family: str, entry: dict[str, Any], runs: dict) -> list[dict[str, 
 
 
 def verdict(rows: Sequence[dict[str, Any]]) -> str:
-    """A family's default: batched only if every one of its 8 tests holds and none is underpowered."""
+    """A family's default: batched only if all 8 of its tests (every run kind × outcome) are there, every one
+    holds and none is underpowered. A pass with a test missing (a run kind not yet run, say) stays sb3, and says
+    which tests it lacks."""
     if not rows:
         return "sb3 (does not learn at a testable budget)"
+    present = {(r["kind"], r["outcome"]) for r in rows}
+    missing = [f"{k} {o}" for k in KINDS for o in OUTCOMES if (k, o) not in present]
+    if missing:
+        return f"sb3 (incomplete: no {', '.join(missing)} test)"
     if all(r["holds"] for r in rows) and not any(r["underpowered"] for r in rows):
         return "batched"
     return "sb3"

@@ -126,11 +126,9 @@ def tost_pass_holds(family: str) -> bool:
     every test holding, none underpowered."""
     import json
 
-    from benchmarks.trainer_equivalence import KINDS, OUTCOMES, SUMMARY
+    from benchmarks.trainer_equivalence import SUMMARY, verdict
 
-    rows = {(r["kind"], r["outcome"]): r for r in json.loads(SUMMARY.read_text()).get(family, [])}
-    every = {(k, o) for k in KINDS for o in OUTCOMES}
-    return set(rows) == every and all(r["holds"] and not r["underpowered"] for r in rows.values())
+    return verdict(json.loads(SUMMARY.read_text()).get(family, [])) == "batched"
 
 
 def test_a_familys_runs_train_batched_by_default_only_where_its_tost_pass_holds():

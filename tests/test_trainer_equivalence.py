@@ -97,3 +97,21 @@ def test_every_run_kind_trains_and_scores_under_both_trainers(trainer):
         assert out["timesteps"] >= budget
         if kind == "curriculum":
             assert len(out["phase_starts"]) == 3 and out["phase_starts"][0] == 0
+
+
+def test_a_family_switches_only_on_a_complete_powered_pass_that_holds_everywhere():
+    """``verdict`` on rows written by hand, one per (run kind, outcome): the 8 of them holding and powered switch
+    the family; one missing, one not holding, or one underpowered keep sb3, and a missing one is named."""
+    every = [
+        {"kind": k, "outcome": o, "holds": True, "underpowered": False}
+        for k in ("grid", "curriculum", "vanilla", "randomized")
+        for o in ("final", "auc")
+    ]
+    assert len(every) == 8 and te.verdict(every) == "batched"
+    assert te.verdict([r for r in every if (r["kind"], r["outcome"]) != ("randomized", "auc")]) == (
+        "sb3 (incomplete: no randomized auc test)"
+    )
+    assert te.verdict(every[:2]).startswith("sb3 (incomplete: no curriculum final, curriculum auc, vanilla final")
+    assert te.verdict([{**every[0], "holds": False}, *every[1:]]) == "sb3"
+    assert te.verdict([*every[:-1], {**every[-1], "underpowered": True}]) == "sb3"
+    assert te.verdict([]) == "sb3 (does not learn at a testable budget)"
