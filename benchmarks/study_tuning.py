@@ -3,7 +3,8 @@
 A benchmark (a script, not a test): ``python -m benchmarks.study_tuning --env pendulum``. It carries out the
 protocol's section "Reachable targets: the rule for choosing values", which was committed before any of
 these runs; read that first. In short, each environment takes the first of its written candidates (a value
-set easy → hard, its target the last values) that passes two tests on the tuning seeds 200-204, at scale 1:
+set easy → hard, its target the last values) that passes two tests on the tuning seeds 200-204, at scale 1
+(Breakout at its ``SCALES`` entry):
 
 1. **Hard:** vanilla at t on the target reaches T (scored on the held-out episodes, as the study scores its
    runs) on at most 1 of the 5 seeds.
@@ -69,13 +70,36 @@ CANDIDATES: dict[str, tuple[dict[str, list[float]], ...]] = {
         {"torque_multiplier": [1.5, 1.0, 0.75], "link_mass": [0.8, 1.0, 1.15]},
         {"torque_multiplier": [1.5, 1.1, 0.9], "link_mass": [0.8, 0.95, 1.05]},
     ),
+    "breakout": (
+        {"paddle_width": [20.0, 12.0, 6.0], "paddle_speed": [5.0, 3.0, 2.0]},
+        {"paddle_width": [20.0, 14.0, 9.0], "paddle_speed": [5.0, 3.5, 2.5]},
+        {"paddle_width": [20.0, 16.0, 12.0], "paddle_speed": [5.0, 4.0, 3.0]},
+    ),
 }
 """The protocol's candidates, as its table writes them, hardest target first."""
 
+SCALES = {"breakout": 0.04}
+"""The scale each environment is tuned and reported at: 1 (the thesis's budgets), except Breakout.
+
+The protocol runs Breakout "at scale 1 on a GPU where one is lent; otherwise at the largest scale the machine
+affords within one session, stated". No GPU is lent for hours (a session's device time is 15 minutes), so the
+number is settled here, from measured costs, before any Breakout run it governs:
+
+- Breakout's first pass (``docs/study-scale-0.05.json``: scale 0.03, t = 19,354, 3 seeds, 2 workers on this
+  2-core machine) spent 3,280.0 worker-seconds on its runs and grid (curriculum 1,681.6, vanilla 1,108.0, grid
+  490.4): 0.0565 worker-seconds per step of t per seed, so 364,400 × s for 10 seeds at scale s.
+- A session is 180 minutes; keep 30 for set-up, tests and the report: 150 minutes on 2 cores, 18,000
+  worker-seconds. So s ≤ 0.049, rounded down to 0.04: t = 25,805, about 14,600 worker-seconds (2.0 h).
+- Its tuning pass runs first, in a session of its own: at most 3 candidates × (5 runs at t + 5 at 4 × t),
+  75 t = 1.94 M steps, about 9,700 worker-seconds at the first pass's 200 steps/s.
+
+Its claim is limited to that scale: the report states it, and so does ``docs/study-protocol-tuning.md``."""
+
 
 def spec_of(environment: str, values: dict[str, list[float]]):
-    """The study's experiment for ``environment`` at scale 1 (its first policy), with ``values`` as its
-    parameters and their last values as its target: the settings every vanilla run here trains with."""
+    """The study's experiment for ``environment`` at its scale (``SCALES``, else 1; its first policy), with
+    ``values`` as its parameters and their last values as its target: the settings every vanilla run here
+    trains with."""
     from engine.running import study as studies
 
     data = yaml.safe_load(STUDY.read_text())
@@ -84,7 +108,7 @@ def spec_of(environment: str, values: dict[str, list[float]]):
     entry["spec"] = {**entry.get("spec", {}), "target": {k: v[-1] for k, v in values.items()}}
     data["environments"] = {environment: entry}
     study = studies.StudySpec.parse(data, ROOT)
-    return studies.expand(study, {environment: 1.0})[0].spec
+    return studies.expand(study, {environment: SCALES.get(environment, 1.0)})[0].spec
 
 
 def target_of(values: dict[str, list[float]]) -> dict[str, float]:
@@ -216,7 +240,15 @@ def markdown(results: Sequence[dict[str, Any]], commit: str) -> str:
     ]
     for res in results:
         env, target_reward = res["environment"], res["target_reward"]
+        scale = SCALES.get(env, 1.0)
         lines += ["", f"## {env} (T = {target_reward:g})", ""]
+        if scale != 1.0:
+            lines += [
+                f"Tuned and reported at scale {scale:g}, the largest this 2-core machine affords within one session",
+                "(`benchmarks/study_tuning.py`'s `SCALES`, settled from measured costs before any of its runs);",
+                "what it finds holds at that scale only.",
+                "",
+            ]
         lines += ["| candidate | values (easy → hard) | t | hard: vanilla at t | reachable | passes |"]
         lines += ["|---:|---|---:|---|---|---|"]
         for c in res["candidates"]:
@@ -249,7 +281,10 @@ def markdown(results: Sequence[dict[str, Any]], commit: str) -> str:
         if res["chosen"]:
             lines += ["", f"**Chosen: candidate {res['chosen']}.**"]
         elif len(res["candidates"]) == len(CANDIDATES[env]):
-            lines += ["", "**No reachable hard target among the written candidates at scale 1.** It is not run on"]
+            lines += [
+                "",
+                f"**No reachable hard target among the written candidates at scale {scale:g}.** It is not run on",
+            ]
             lines += ["the reported seeds (the protocol's rule); that is a result."]
         else:
             lines += ["", "*Not finished: the candidates after the last one above have not been tried yet.*"]

@@ -117,7 +117,8 @@ environments:
     thesis: {vanilla: 27.5, curriculum: 68.9, improvement: 0.24}
     note: >-
       A narrower, slower paddle misses more balls. The zoo's Atari PPO settings (8 x 128-step
-      rollouts) with SB3's CnnPolicy on 4 stacked 84 x 84 frames. Stays at its small scale
-      (docs/study-scale-0.05.md) until it can run on an accelerator: a CnnPolicy on 84 x 84 frames
-      trains too slowly on 2 CPU cores for the thesis's budgets.
+      rollouts) with SB3's CnnPolicy on 4 stacked 84 x 84 frames. A CnnPolicy on 84 x 84 frames
+      trains too slowly on 2 CPU cores for the thesis's budgets, so the protocol tunes and runs it at
+      scale 0.04 (--scale breakout=0.04), the largest one session affords here
+      (benchmarks/study_tuning.py, SCALES), and its claim holds at that scale only.
     spec: {ordering: per-seed, target: {paddle_width: 6.0, paddle_speed: 2.0}}
