@@ -72,7 +72,12 @@ def parser(commands: Mapping[str, Callable[[argparse.Namespace], int]]) -> argpa
         help="multiply every budget by F (default 1); ENV=F sets one environment's scale; repeatable",
     )
     p.add_argument(
-        "--seeds", action="append", default=[], metavar="ENV=N", help="run ENV on the study's first N seeds only"
+        "--seeds",
+        action="append",
+        default=[],
+        metavar="ENV=N or ENV=A-B",
+        help="run ENV on the study's first N seeds only, or on its seeds A to B (one part of a study run in parts:"
+        " --carry the earlier parts' reports and the parts' seeds are reported together)",
     )
     p.add_argument("--only", action="append", default=[], metavar="ENV", help="run only these environments")
     p.add_argument("--report-only", action="store_true", help="write the report from the store; train nothing")

@@ -213,7 +213,7 @@ def cmd_probe(args: argparse.Namespace) -> int:
 
 def cmd_study(args: argparse.Namespace) -> int:
     from engine.reports import study as study_report
-    from engine.reports import study_markdown
+    from engine.reports import study_carry, study_markdown
     from engine.running import study as studies
     from engine.running.executors import Cancelled
     from engine.store.database import Store
@@ -231,13 +231,7 @@ def cmd_study(args: argparse.Namespace) -> int:
         raise SpecError(
             [("--only", f"{unknown[0]!r} is not an environment of this study: {', '.join(spec.environments)}")]
         )
-    counts = {}
-    for text in args.seeds:
-        name, _, number = text.partition("=")
-        if not number.isdigit():
-            raise SpecError([("--seeds", f"{text!r} is not allowed; give ENV=N, with N a whole number")])
-        counts[name] = int(number)
-    planned = studies.expand(spec, scales, studies.parse_seed_counts(counts, spec))
+    planned = studies.expand(spec, scales, studies.parse_seed_choices(args.seeds, spec))
     todo = [p for p in planned if not args.only or p.environment in args.only]
     excluded = {name: env.excluded for name, env in spec.environments.items() if env.excluded}
     for name in dict.fromkeys(p.environment for p in todo if p.environment in excluded):
@@ -292,8 +286,14 @@ def cmd_study(args: argparse.Namespace) -> int:
                 rc = 1
     root = studies.repository_root(args.study.resolve().parent)  # where the study's protocol file was found
     rep = study_report.report(spec, store, planned, source=str(args.study), root=root)
+    replan = study_carry.Replan(
+        tuple(spec.seeds),
+        lambda env, seeds: {
+            p.policy: p.spec.spec_hash for p in studies.expand(spec, scales, {env: list(seeds)}) if p.environment == env
+        },
+    )
     for carried, label in earlier:
-        for line in study_report.carry(rep, carried, label):
+        for line in study_carry.carry(rep, carried, label, replan):
             print(line)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(study_markdown.to_markdown(rep))

@@ -23,7 +23,7 @@ import yaml
 from engine.cli import main
 from engine.errors import SpecError
 from engine.reports import study as study_report
-from engine.reports import study_markdown, study_protocol
+from engine.reports import study_carry, study_markdown, study_protocol
 from engine.running import pipeline
 from engine.running import study as studies
 from engine.spec.keys import grid_keys
@@ -524,7 +524,13 @@ def test_a_bad_study_is_refused_by_field_before_a_store_exists(case, tmp_path, c
         (["--scale", "nope=0.5"], "--scale nope: is not an environment"),
         (["--scale", "inf"], "--scale: inf is not allowed"),
         (["--seeds", "pend=0"], "--seeds pend: 0 is not allowed"),
-        (["--seeds", "pend=x"], "--seeds: 'pend=x' is not allowed"),
+        (["--seeds", "pend=x"], "--seeds pend: 'x' is not allowed; give ENV=N (its first N of the study's 3 seeds)"),
+        (["--seeds", "pend=2-1"], "--seeds pend: 2-1 is not allowed; A must be at most B"),
+        (["--seeds", "pend=1-5"], "--seeds pend: 1-5 is not allowed: not every seed from 1 to 5 is one of the study's"),
+        (["--seeds", "pend=0-" + "9" * 40], "is not allowed; give ENV=N"),  # a huge number: refused, not counted to
+        (["--seeds", "pend=1", "--seeds", "pend=2"], "--seeds pend: is given twice"),
+        (["--seeds", "nope=1"], "--seeds 'nope': is not an environment of this study: pend, acro"),
+        (["--seeds", "=1"], "--seeds: is not an environment"),
         (["--only", "nope"], "--only: 'nope' is not an environment"),
         (["--workers", "0"], "--workers: 0 is not allowed"),
         (["--carry", "/no/such/report.json"], "--carry: '/no/such/report.json' is not a study report"),
@@ -1207,7 +1213,7 @@ def test_a_rows_results_are_dated_by_its_first_stored_run_or_grid_training(finis
     with Store(tmp_path / "empty") as s:
         again = study_report.report(study, s, planned, root=repo)
     assert again["protocol_file"]["results"] == []
-    study_report.carry(again, json.loads(json.dumps(rep)), "rep.json")
+    study_carry.carry(again, json.loads(json.dumps(rep)), "rep.json")
     assert again["protocol_file"]["results"] == [
         {**r, "carried_from_report_written": rep["written"]} for r in rep["protocol_file"]["results"]
     ]
@@ -1294,3 +1300,76 @@ def test_an_excluded_environment_is_not_trained_even_when_named_and_its_rows_say
     assert f"Excluded by the study's protocol, not run: {why}" in md.split("### acro")[1]
     assert f"- Excluded by the study's protocol, not run: acro ({why})" in md.split("## The bar")[1]
     assert "- Environments with results: 0 of 2." in md
+
+
+@ON_FINISHED_STUDY
+def test_a_study_run_in_two_parts_by_seed_reports_what_one_run_on_every_seed_reports(finished_study, tmp_path):
+    """acro (per-seed ordering) run as two parts, each on its own fresh store: seeds 0-1 (``--seeds acro=2``),
+    then seed 2 (``--seeds acro=2-2``) carrying the first part's report. The merged row is the one-run-on-every-
+    seed row of ``finished_study``, field for field (every seed's rewards, each policy's comparisons, spec hashes
+    and baseline runs, the cost lines but their seconds, the paths), and its figures are the same; it names both
+    parts. A report of the same seeds is not merged again, and a part planned otherwise is refused, saying why."""
+    folder, _ = finished_study
+    whole = next(e for e in json.loads((folder / "report.json").read_text())["environments"] if e["name"] == "acro")
+    study = write_study(tmp_path)
+
+    def part(seeds: str, store: str, out: str, *more: str):
+        where = ["--store", str(tmp_path / store), "--out", str(tmp_path / f"{out}.md")]
+        return run_here("study", str(study), "--only", "acro", "--seeds", seeds, *where, *more)
+
+    part("acro=2", "p1", "p1")
+    second = part("acro=2-2", "p2", "p2", "--carry", str(tmp_path / "p1.json"))
+    assert f"acro: seeds 0–1 from {tmp_path / 'p1.json'} (matched on plan fields" in second.stdout
+    first = json.loads((tmp_path / "p1.json").read_text())
+    assert next(e for e in first["environments"] if e["name"] == "acro")["seeds"] == [0, 1]
+    rep = json.loads((tmp_path / "p2.json").read_text())
+    merged = next(e for e in rep["environments"] if e["name"] == "acro")
+    assert merged["seeds"] == whole["seeds"] == [0, 1, 2]
+    assert [p["seeds"] for p in merged["seed_parts"]] == [[0, 1], [2]]
+    assert (
+        merged["seed_parts"][0]["from"] == str(tmp_path / "p1.json") and merged["seed_parts"][1]["from"] == "this store"
+    )
+    same = ("ordering", "start", "target", "ordering_matches_intuition", "own_orderings_agree", "paths", "seed_paths",
+            "held_out", "scoring", "run_trainers", "status")  # fmt: skip
+    assert {k: merged[k] for k in same} == {k: whole[k] for k in same}
+    untimed = lambda cost: {k: v for k, v in cost.items() if not k.endswith("_seconds")}  # noqa: E731
+    assert untimed(merged["cost"]) == untimed(whole["cost"])
+    for ours, theirs in zip(merged["policies"], whole["policies"], strict=True):
+        assert ours["per_seed"] == theirs["per_seed"], ours["policy"]
+        for key in ("vs_vanilla", "vs_vanilla_design_cost", "vs_domain_randomization", "spec_hash", "timesteps",
+                    "design_cost", "held_out", "scoring"):  # fmt: skip
+            assert ours[key] == theirs[key], (ours["policy"], key)
+        drop = lambda runs: [{k: v for k, v in r.items() if k != "seconds"} for r in runs]  # noqa: E731
+        assert drop(ours["baseline_runs"]) == drop(theirs["baseline_runs"])
+    assert study_report.policy_figures(merged) == study_report.policy_figures(whole)
+    md = (tmp_path / "p2.md").read_text()
+    assert "Run in parts by seed, each part from its own store, with the same plan but for its seeds: acro (seeds" in md
+    assert "| 2 |" in md and "| 0 |" in md  # every seed's row, both parts'
+    # the whole run's report holds seed 2 as well: nothing is merged twice
+    again = part("acro=2-2", "p2", "p3", "--report-only", "--carry", str(folder / "report.json"))
+    assert "acro: not carried from" in again.stdout and "this store holds its runs" in again.stdout
+    assert next(e for e in json.loads((tmp_path / "p3.json").read_text())["environments"] if e["name"] == "acro")[
+        "seeds"
+    ] == [2]
+    # a first part planned otherwise (another t) is refused, and says so
+    changed = json.loads((tmp_path / "p1.json").read_text())
+    next(e for e in changed["environments"] if e["name"] == "acro")["t"] = 4096
+    (tmp_path / "changed.json").write_text(json.dumps(changed))
+    refused = part("acro=2-2", "p2", "p4", "--report-only", "--carry", str(tmp_path / "changed.json"))
+    assert "acro: seeds 0–1 not reported with this store's from" in refused.stdout and "its plan differs (t" in (
+        refused.stdout
+    )
+    assert "--seeds acro=2-2" in rep["command"] and "--seeds acro=2" in first["command"]
+    # parts are reported together under a per-seed ordering only: any other reads every seed's grid
+    spec = studies.StudySpec.from_file(study)
+    planned = studies.expand(spec, {}, {"acro": [2]})
+    with Store(tmp_path / "p2") as s:
+        fresh = study_report.report(spec, s, planned)
+    hashes = lambda env, seeds: {  # noqa: E731
+        p.policy: p.spec.spec_hash for p in studies.expand(spec, {}, {env: list(seeds)}) if p.environment == env
+    }
+    for r in (*fresh["environments"], *first["environments"]):
+        r["ordering_rule"] = "experiment"
+    said = study_carry.carry(fresh, first, "p1.json", study_carry.Replan(tuple(spec.seeds), hashes))
+    assert any("its ordering rule is 'experiment'" in line and "only 'per-seed' parts" in line for line in said), said
+    assert next(e for e in fresh["environments"] if e["name"] == "acro")["seeds"] == [2]

@@ -12,27 +12,28 @@ import os
 import platform
 import time
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from engine.errors import SpecError
 from engine.inputs import decode_text, read_bounded
 from engine.method.comparison import AGAINST, BASELINES, RUN_KINDS, comparisons
-from engine.reports.study_protocol import date_results, first_result, git, protocol_record, words
+from engine.reports.study_protocol import date_results, first_result, git, protocol_record
 from engine.running.study import REPORT_FORMAT, PlannedExperiment, StudySpec, repository_root
-from engine.spec.model import whole_rollouts
 
 __all__ = [
     "ALPHA",
     "BASELINE_KINDS",
-    "carry",
     "commit_words",
+    "path_share",
+    "plain",
     "policy_figures",
     "read_report",
-    "rebuilt_baseline_runs",
     "report",
+    "run_id",
     "run_kind",
+    "seed_range",
     "study_figures",
 ]
 
@@ -127,7 +128,7 @@ def report(
             scorings = [e["scoring"] for e in done_entries]
             row["held_out"] = all(e["held_out"] for e in done_entries)
             row["scoring"] = scorings[0] if all(x == scorings[0] for x in scorings) else None
-            baselines = {_run_id(b): b for e in done_entries for b in e["baseline_runs"]}  # each run once
+            baselines = {run_id(b): b for e in done_entries for b in e["baseline_runs"]}  # each run once
             cost["vanilla_steps"] = sum(b["timesteps"] for b in baselines.values())
             cost["vanilla_seconds"] = sum(b["seconds"] for b in baselines.values())
             cost["baseline_runs"] = len(baselines)
@@ -140,6 +141,8 @@ def report(
                 pl.get("own_ordering", pl["ordering"]) == pl["ordering"] for pl in done_plans.values()
             )
             row["paths"] = _path_agreement(done_plans)
+            # each seed's own path, so a part of the study run on other seeds can be reported with this one
+            row["seed_paths"] = {str(s): _path_text(pl["path"]) for s, pl in done_plans.items() if pl.get("path")}
             trainings = store.trainings(grid_keys(first, held=store.training_keys).values())
             cost["grid_steps"] = sum(t["timesteps"] for t in trainings.values())
             cost["grid_seconds"] = sum(t["seconds"] for t in trainings.values())
@@ -210,128 +213,9 @@ def _commit() -> dict[str, Any]:
     return {"commit": head.stdout.strip(), "uncommitted_changes": bool(status.stdout.strip())}
 
 
-def _run_id(run: Mapping[str, Any]) -> Any:
+def run_id(run: Mapping[str, Any]) -> Any:
     """A baseline run's identity: its key (a run policies share is copied with it), else what it is and scored."""
     return run.get("key") or (run["kind"], run["seed"], run["timesteps"], run["reward"])
-
-
-def rebuilt_baseline_runs(rows: list[Mapping[str, Any]], rollout: int) -> list[dict[str, Any]]:
-    """A policy's baseline runs rebuilt from its seeds' rows, for a report that did not list them (no seconds, no key).
-
-    Each trains as the vanilla stage asks: t (the curriculum run's steps) for vanilla and domain randomization, and
-    t + design cost − warm start for vanilla at t + design cost, each rounded up to whole rollouts of ``rollout``.
-    """
-    out = []
-    for r in rows:
-        t, warm = r["timesteps"], (r.get("design_cost_parts") or {}).get("warm_start", 0)
-        budget = {"vanilla": t, "vanilla_design_cost": t + r["design_cost"] - warm, "domain_randomization": t}
-        out += [
-            {"seed": r["seed"], "kind": k, "timesteps": whole_rollouts(budget[k], rollout), "reward": r[k]}
-            for k in BASELINE_KINDS
-            if k in r
-        ]
-    return out
-
-
-def _rebuilt_cost(row: Mapping[str, Any], rollout: int) -> dict[str, Any]:
-    """The cost of a row whose report counted its first policy's baseline runs only, with every policy's own added.
-
-    The first policy's runs, rebuilt from its seeds, must give the steps that report counted; only then are the
-    others' added (``untimed_baseline_runs``: their seconds are not recorded). Else the cost is kept, marked.
-    """
-    cost = dict(row["cost"])
-    done = [q for q in row["policies"] if q.get("status") == "done"]
-    rebuilt = [rebuilt_baseline_runs(q["per_seed"], rollout) for q in done]
-    first = {_run_id(b): b for b in rebuilt[0]} if rebuilt else {}
-    every = {_run_id(b): b for runs in rebuilt for b in runs}
-    if not first or sum(b["timesteps"] for b in first.values()) != cost.get("vanilla_steps"):
-        return {**cost, "baselines_counted": "first policy"}
-    added = [b for k, b in every.items() if k not in first]
-    return {
-        **cost,
-        "vanilla_steps": cost["vanilla_steps"] + sum(b["timesteps"] for b in added),
-        "baseline_runs": len(every),
-        "untimed_baseline_runs": len(added),
-        "untimed_baseline_steps": sum(b["timesteps"] for b in added),
-        "rollout": rollout,
-    }
-
-
-# What an environment's row says about its plan: a row of an earlier report is carried only where all of
-# these, the study's protocol, evaluation and policies, and each policy's spec hash (where both hold one) agree.
-_PLAN_FIELDS = (
-    "environment",
-    "parameters",
-    "scale",
-    "thesis_t",
-    "t",
-    "k",
-    "grid_timesteps",
-    "seeds",
-    "target_reward",
-    "ordering_rule",
-)
-
-
-def carry(rep: dict, earlier: Mapping[str, Any], label: str) -> list[str]:
-    """Fill the environments ``rep`` has not run with ``earlier``'s rows, where both planned them the same way.
-
-    A long study runs in parts, and a part's store may be gone (a machine that ended) while its report
-    stays committed. Its rows hold every seed's figures, so the report's tables are rebuilt from them as
-    from a store's. A row is carried only if its plan is the same: every field of ``_PLAN_FIELDS``, the
-    policies and their settings, the study's protocol and evaluation, and, where the row holds them, every
-    policy's spec hash (the spec as written), the trainer, the resolved hyperparameters and the evaluation
-    settings. What a row written by an older version does not hold is named (``carried["unchecked"]``),
-    and the rest is matched alone. Each carried row names the report it came from, the commit that report
-    was written at (None: it records none) and, where it counted its first policy's baseline runs only, has
-    every policy's own added (``_rebuilt_cost``). Its words (the environment's note, the thesis's figures)
-    and which policies are exploratory are today's study's. Returns one line per environment that
-    ``earlier`` has results for: carried, or not and why.
-    """
-    said: list[str] = []
-    study_wide = [
-        k for k in ("protocol", "evaluation", "policies") if _plain(_planned(rep, k)) != _plain(_planned(earlier, k))
-    ]
-    old_rows = {e.get("name"): e for e in earlier.get("environments", []) if isinstance(e, Mapping)}
-    for i, row in enumerate(rep["environments"]):
-        old = old_rows.get(row["name"])
-        if old is None or old.get("status") in (None, "not run", "running"):
-            continue
-        if row["status"] != "not run":
-            said.append(f"{row['name']}: not carried from {label}: this store holds its runs")
-            continue
-        try:
-            differs, matched, unchecked = _plan_differs(row, old)
-        except (AttributeError, KeyError, TypeError, ValueError):
-            differs, matched, unchecked = ["its row is not one a study report writes"], [], []
-        differs = study_wide + differs
-        if differs:
-            said.append(f"{row['name']}: not carried from {label}: its plan differs ({', '.join(differs)})")
-            continue
-        # its words, the family's reward floor and which policies are exploratory are today's
-        carried = {**old, "note": row["note"], "thesis": row["thesis"], "reward_floor": row.get("reward_floor")}
-        flags = {q["policy"]: q.get("exploratory", False) for q in row["policies"]}
-        # another store's ids link nowhere
-        carried["policies"] = [{**q, "experiment_id": None, "exploratory": flags[q["policy"]]} for q in old["policies"]]
-        cost = old.get("cost") or {}
-        if cost and "baseline_runs" not in cost and "baselines_counted" not in cost:  # its first policy's only
-            carried["cost"] = _rebuilt_cost(old, row["training"]["rollout"])
-        origin = old.get("carried") or {
-            "from": label,
-            "commit": earlier.get("commit"),
-            "uncommitted_changes": earlier.get("uncommitted_changes"),
-            "written": earlier.get("written", ""),
-            "experiment_ids": [q.get("experiment_id") for q in old["policies"]],
-        }
-        carried["carried"] = {"commit": None, **origin, "matched": words(matched), "unchecked": unchecked}
-        rep["environments"][i] = carried
-        how = f"; not recorded there, so not matched: {words(unchecked)}" if unchecked else ""
-        said.append(
-            f"{row['name']}: carried from {label} (written {carried['carried']['written']},"
-            f" {commit_words(carried['carried'])}{how})"
-        )
-    date_results(rep)  # the rows it compares with the protocol's commit are these
-    return said
 
 
 def commit_words(source: Mapping[str, Any]) -> str:
@@ -343,61 +227,7 @@ def commit_words(source: Mapping[str, Any]) -> str:
     )
 
 
-def _planned(rep: Mapping[str, Any], key: str) -> Any:
-    """A report's study-wide ``key``; its policies without ``exploratory``, which changes no run."""
-    value = rep.get(key)
-    if key == "policies" and isinstance(value, Mapping):
-        return {n: {k: v for k, v in q.items() if k != "exploratory"} for n, q in value.items()}
-    return value
-
-
-def _plan_differs(row: Mapping[str, Any], old: Mapping[str, Any]) -> tuple[list[str], list[str], list[str]]:
-    """What of ``old``'s plan is not ``row``'s; what was matched; and what ``old`` holds nothing to match on.
-
-    Each is a list of words: the plan fields, spec hashes, trainer, hyperparameters and evaluation settings.
-    """
-    differs = [k for k in _PLAN_FIELDS if _plain(row.get(k)) != _plain(old.get(k))]
-    matched, unchecked = ["plan fields"], []
-    ours = [(q["policy"], _plain(q["settings"]), q["spec_hash"]) for q in row["policies"]]
-    theirs = [(q["policy"], _plain(q.get("settings")), q.get("spec_hash")) for q in old["policies"]]
-    if [o[:2] for o in ours] != [o[:2] for o in theirs]:
-        differs.append("policies")
-    elif not all(o[2] for o in theirs):  # a row written before rows held spec hashes
-        unchecked.append("spec hashes")
-    elif [o[2] for o in ours] != [o[2] for o in theirs]:
-        differs.append("the policies' spec hashes")
-    else:
-        matched.append("spec hashes")
-    training, theirs_training = row["training"], old.get("training")
-    if theirs_training is not None:
-        trainers = ("trainer", "run_trainer")
-        if any(training[k] != theirs_training.get(k) for k in trainers):
-            differs.append("trainer")
-        keys = ("algorithm", "n_envs", "rollout", "hyperparameters")
-        if any(_plain(training[k]) != _plain(theirs_training.get(k)) for k in keys):
-            differs.append("hyperparameters")
-        matched += ["trainer", "resolved hyperparameters"]
-    else:  # an older row names the trainers of its runs, if anything
-        if old.get("run_trainers") is None:
-            unchecked.append("trainer")
-        elif old["run_trainers"] != [training["run_trainer"]]:
-            differs.append("trainer")
-        else:
-            matched.append("the runs' trainer")
-            unchecked.append("the grid's trainer")
-        unchecked.append("resolved hyperparameters")
-    if "evaluation" not in old:
-        unchecked.append("evaluation settings")
-    elif _plain(old["evaluation"]) != _plain(row["evaluation"]):
-        differs.append("evaluation settings")
-    else:
-        matched.append("evaluation settings")
-    if not all(isinstance(q.get("per_seed"), list) for q in old["policies"] if q.get("status") == "done"):
-        differs.append("its seeds")
-    return differs, matched, unchecked
-
-
-def _plain(value: Any) -> Any:
+def plain(value: Any) -> Any:
     """``value`` as JSON reads it back (tuples as lists, keys as strings), so a fresh row compares with a read one."""
     return json.loads(json.dumps(value, default=str))
 
@@ -416,14 +246,25 @@ def _evaluation_steps(rows: list[dict], mode: str, grid_steps: int) -> int:
 def _command(source: str, study: StudySpec, planned: list[PlannedExperiment]) -> str:
     """The ``python -m engine study`` command that plans these experiments (scales and seed counts)."""
     scales = {p.environment: p.scale for p in planned}
-    counts = {p.environment: len(p.spec.seeds) for p in planned}
+    chosen = {p.environment: list(p.spec.seeds) for p in planned}
     default = Counter(scales.values()).most_common(1)[0][0]
     words = ["python -m engine study", source or "STUDY.yaml"]
     if default != 1.0:
         words.append(f"--scale {default:g}")
     words += [f"--scale {n}={f:g}" for n, f in scales.items() if f != default]
-    words += [f"--seeds {n}={c}" for n, c in counts.items() if c != len(study.seeds)]
+    for n, seeds in chosen.items():
+        if seeds != list(study.seeds):  # its first N, else a part: its seeds A to B
+            first = seeds == list(study.seeds[: len(seeds)])
+            words.append(f"--seeds {n}={len(seeds)}" if first else f"--seeds {n}={min(seeds)}-{max(seeds)}")
     return " ".join(words)
+
+
+def seed_range(seeds: Sequence[int]) -> str:
+    """``0–4`` where the seeds are a run of whole numbers, else ``0, 2, 5``."""
+    seeds = list(seeds)
+    if seeds and seeds == list(range(seeds[0], seeds[0] + len(seeds))):
+        return f"{seeds[0]}–{seeds[-1]}" if len(seeds) > 1 else str(seeds[0])
+    return ", ".join(map(str, seeds))
 
 
 def _env_status(statuses: list[str]) -> str:
@@ -436,7 +277,12 @@ def _env_status(statuses: list[str]) -> str:
 
 def _path_agreement(plans: Mapping[int, dict]) -> dict[str, Any]:
     """The most common path over seeds and the share of seeds that took it."""
-    paths = Counter(_path_text(pl["path"]) for pl in plans.values() if pl.get("path"))
+    return path_share([_path_text(pl["path"]) for pl in plans.values() if pl.get("path")])
+
+
+def path_share(texts: list[str]) -> dict[str, Any]:
+    """``_path_agreement`` from the seeds' paths in words (``_path_text``)."""
+    paths = Counter(texts)
     if not paths:
         return {"most_common": None, "share": 0.0, "distinct": 0}
     text, n = paths.most_common(1)[0]

@@ -9,10 +9,10 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from engine.reports.study import commit_words
+from engine.reports.study import commit_words, seed_range
 from engine.spec.keys import combination_label
 
-__all__ = ["charged_and_read", "environment_section"]
+__all__ = ["charged_and_read", "environment_section", "parts_words"]
 
 _ORDERING_WORDS = {
     "experiment": "experiment ordering, every seed's training rewards",
@@ -56,10 +56,16 @@ def environment_section(env: Mapping[str, Any], randomized: bool) -> list[str]:
             " written from does not hold these runs.*",
             "",
         ]
+    if env.get("seed_parts"):
+        lines += [
+            "*Run in parts by seed, each part from its own store, with the same plan but for its seeds:"
+            f" {parts_words(env)}. Each policy's figures are computed from every part's seeds together.*",
+            "",
+        ]
     lines.append(
         f"Scale {env['scale']:g}: t = {env['t']:,} (the thesis's {env['thesis_t']:,} × {env['scale']:g}), "
         f"k = {env['k']:,}, grid trainings of {env['grid_timesteps']:,} steps, {len(env['seeds'])} seeds "
-        f"({_seed_range(env['seeds'])}). Values as written (expected easy → hard): "
+        f"({seed_range(env['seeds'])}). Values as written (expected easy → hard): "
         + "; ".join(f"`{n}` " + " → ".join(f"{v:g}" for v in vs) for n, vs in env["parameters"].items())
         + "."
     )
@@ -244,7 +250,9 @@ def _combo(c: Mapping[str, float]) -> str:
     return f"({combination_label(c)})"
 
 
-def _seed_range(seeds: list[int]) -> str:
-    if seeds == list(range(seeds[0], seeds[0] + len(seeds))):
-        return f"{seeds[0]}–{seeds[-1]}" if len(seeds) > 1 else str(seeds[0])
-    return ", ".join(map(str, seeds))
+def parts_words(env: Mapping[str, Any]) -> str:
+    """Where each part of an environment run in parts by seed (``study_carry``) came from, in words."""
+    return "; ".join(
+        f"seeds {seed_range(p['seeds'])} from {p['from']} (written {p['written']}, {commit_words(p)})"
+        for p in env["seed_parts"]
+    )

@@ -12,7 +12,7 @@ from typing import Any
 from engine.method.comparison import AGAINST
 from engine.method.stats import FIGURE_NAMES, MIN_SEEDS
 from engine.reports.study import ALPHA, commit_words, study_figures
-from engine.reports.study_environments import charged_and_read, environment_section
+from engine.reports.study_environments import charged_and_read, environment_section, parts_words
 from engine.reports.study_protocol import protocol_line
 from engine.reports.study_protocol import words as _words
 
@@ -71,6 +71,7 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
         lines += [rep["note"].strip(), ""]
     m = rep["machine"]
     carried = [e for e in rep["environments"] if e.get("carried")]
+    parted = [e for e in rep["environments"] if e.get("seed_parts")]
     envs = rep["environments"]
     figures = study_figures(envs)
     exploratory = _exploratory(figures)
@@ -98,6 +99,16 @@ def to_markdown(rep: Mapping[str, Any]) -> str:
                 "",
             ]
             if carried
+            else []
+        ),
+        *(
+            [
+                "Run in parts by seed, each part from its own store, with the same plan but for its seeds: "
+                + "; ".join(f"{e['name']} ({parts_words(e)})" for e in parted)
+                + ". Each policy's figures are computed from every part's seeds together.",
+                "",
+            ]
+            if parted
             else []
         ),
         "Brackets are 95 % intervals over seeds, printed only where the coverage benchmark (`docs/benchmarks.md`,"

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath, PureWindowsPath
 from typing import Any, Literal
@@ -30,10 +30,12 @@ from engine.spec.sections import MAX_SEED
 __all__ = [
     "REPORT_FORMAT",
     "PlannedExperiment",
+    "SeedChoice",
     "StudySpec",
+    "chosen_seeds",
     "expand",
     "parse_scales",
-    "parse_seed_counts",
+    "parse_seed_choices",
     "repository_root",
     "run_study",
 ]
@@ -200,17 +202,58 @@ class PlannedExperiment:
     spec: ExperimentSpec
 
 
-def parse_seed_counts(counts: Mapping[str, int], study: StudySpec) -> dict[str, int]:
-    """``--seeds ENV=N``: checked against the study's environments and seeds."""
-    issues = [(f"--seeds {n}", "is not an environment of this study") for n in counts if n not in study.environments]
-    issues += [
-        (f"--seeds {n}", f"{c} is not allowed; it must be in 1..{len(study.seeds)} (the study's seeds)")
-        for n, c in counts.items()
-        if not 1 <= c <= len(study.seeds)
-    ]
+SeedChoice = int | list[int]
+"""Which of the study's seeds an environment runs on: its first N (``int``), or these of them (a list)."""
+
+
+def parse_seed_choices(texts: Sequence[str], study: StudySpec) -> dict[str, SeedChoice]:
+    """``--seeds ENV=N`` (the study's first N seeds) and ``--seeds ENV=A-B`` (its seeds A to B: a part of a study
+    run in parts by seed, whose report a later part carries, ``engine.reports.study.carry``), checked against the
+    study's environments and seeds before anything runs. Raises ``SpecError`` naming each bad one."""
+    issues: list[tuple[str, str]] = []
+    out: dict[str, SeedChoice] = {}
+    allowed = f"give ENV=N (its first N of the study's {len(study.seeds)} seeds) or ENV=A-B (its seeds A to B)"
+    for text in texts:
+        name, _, value = text.partition("=")
+        field = (
+            f"--seeds {name}" if name in study.environments else f"--seeds {short_repr(name)}" if name else "--seeds"
+        )
+        first, dash, last = value.partition("-")
+        if name not in study.environments:
+            issues.append((field, f"is not an environment of this study: {', '.join(study.environments)}"))
+        elif name in out:
+            issues.append((field, "is given twice; give each environment once"))
+        elif not (first.isascii() and first.isdigit() and len(first) <= 12) or (
+            dash and not (last.isascii() and last.isdigit() and len(last) <= 12)
+        ):
+            issues.append((field, f"{short_repr(value)} is not allowed; {allowed}"))
+        elif not dash:
+            n = int(first)
+            if not 1 <= n <= len(study.seeds):
+                issues.append((field, f"{n} is not allowed; it must be in 1..{len(study.seeds)} (the study's seeds)"))
+            else:
+                out[name] = n
+        else:
+            a, b = int(first), int(last)
+            chosen = [s for s in study.seeds if a <= s <= b]
+            if a > b:
+                issues.append((field, f"{value} is not allowed; A must be at most B"))
+            elif len(chosen) != b - a + 1:
+                issues.append((field, f"{value} is not allowed: not every seed from {a} to {b} is one of the study's"))
+            else:
+                out[name] = chosen
     if issues:
         raise SpecError(issues)
-    return dict(counts)
+    return out
+
+
+def chosen_seeds(study: StudySpec, choice: SeedChoice | None) -> list[int]:
+    """The study's seeds an environment runs on, in the study's order (``SeedChoice``; None: all of them)."""
+    if choice is None:
+        return list(study.seeds)
+    if isinstance(choice, int):
+        return list(study.seeds[:choice])
+    return [s for s in study.seeds if s in set(choice)]
 
 
 def parse_scales(default: float, overrides: Mapping[str, float], study: StudySpec) -> dict[str, float]:
@@ -225,11 +268,12 @@ def parse_scales(default: float, overrides: Mapping[str, float], study: StudySpe
 
 
 def expand(
-    study: StudySpec, scales: Mapping[str, float], seed_counts: Mapping[str, int] | None = None
+    study: StudySpec, scales: Mapping[str, float], seed_choices: Mapping[str, SeedChoice] | None = None
 ) -> list[PlannedExperiment]:
     """One experiment spec per (environment, policy), environments in file order; scale 1 where none is given.
 
-    ``seed_counts`` runs an environment on the first n of the study's seeds only (a slow one, on a small machine).
+    ``seed_choices`` runs an environment on some of the study's seeds only (``chosen_seeds``): its first n (a slow
+    one, on a small machine), or its seeds A to B (one part of a study too long for one sitting).
 
     Raises
     ------
@@ -266,7 +310,7 @@ def expand(
                 "grid": {"timesteps": max(1, round(budget * p.grid_fraction)), "last_episodes": p.last_episodes},
                 "evaluation": study.evaluation,
                 "curriculum": curriculum,
-                "seeds": study.seeds[: (seed_counts or {}).get(env_name, len(study.seeds))],
+                "seeds": chosen_seeds(study, (seed_choices or {}).get(env_name)),
             }
             if env.target_reward is not None:
                 data["target_reward"] = env.target_reward
