@@ -34,6 +34,7 @@ __all__ = [
     "run_id",
     "run_kind",
     "seed_range",
+    "seeds_text",
     "study_figures",
 ]
 
@@ -265,6 +266,11 @@ def seed_range(seeds: Sequence[int]) -> str:
     if seeds and seeds == list(range(seeds[0], seeds[0] + len(seeds))):
         return f"{seeds[0]}–{seeds[-1]}" if len(seeds) > 1 else str(seeds[0])
     return ", ".join(map(str, seeds))
+
+
+def seeds_text(seeds: Sequence[int]) -> str:
+    """``seed 2``, ``seeds 0–4``: ``seed_range`` with its word."""
+    return f"{'seed' if len(list(seeds)) == 1 else 'seeds'} {seed_range(seeds)}"
 
 
 def _env_status(statuses: list[str]) -> str:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from engine.method.comparison import comparisons, summarize
-from engine.reports.study import BASELINE_KINDS, commit_words, path_share, plain, run_id, seed_range
+from engine.reports.study import BASELINE_KINDS, commit_words, path_share, plain, run_id, seeds_text
 from engine.reports.study_protocol import date_results, words
 from engine.spec.model import whole_rollouts
 
@@ -129,14 +129,12 @@ def carry(rep: dict, earlier: Mapping[str, Any], label: str, replan: Replan | No
             except (AttributeError, KeyError, TypeError, ValueError):
                 merged, why = None, "its row is not one a study report writes"
             if merged is None:
-                said.append(
-                    f"{row['name']}: seeds {seed_range(theirs)} not reported with this store's from {label}: {why}"
-                )
+                said.append(f"{row['name']}: {seeds_text(theirs)} not reported with this store's from {label}: {why}")
                 continue
             rep["environments"][i] = merged
             said.append(
-                f"{row['name']}: seeds {seed_range(theirs)} from {label} ({why}) reported with this store's"
-                f" {seed_range(row['seeds'])}"
+                f"{row['name']}: {seeds_text(theirs)} from {label} ({why}) reported with this store's"
+                f" {seeds_text(row['seeds'])}"
             )
             continue
         try:

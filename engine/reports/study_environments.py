@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from engine.reports.study import commit_words, seed_range
+from engine.reports.study import commit_words, seed_range, seeds_text
 from engine.spec.keys import combination_label
 
 __all__ = ["charged_and_read", "environment_section", "parts_words"]
@@ -253,6 +253,6 @@ def _combo(c: Mapping[str, float]) -> str:
 def parts_words(env: Mapping[str, Any]) -> str:
     """Where each part of an environment run in parts by seed (``study_carry``) came from, in words."""
     return "; ".join(
-        f"seeds {seed_range(p['seeds'])} from {p['from']} (written {p['written']}, {commit_words(p)})"
+        f"{seeds_text(p['seeds'])} from {p['from']} (written {p['written']}, {commit_words(p)})"
         for p in env["seed_parts"]
     )
