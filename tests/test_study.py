@@ -1373,3 +1373,14 @@ def test_a_study_run_in_two_parts_by_seed_reports_what_one_run_on_every_seed_rep
     said = study_carry.carry(fresh, first, "p1.json", study_carry.Replan(tuple(spec.seeds), hashes))
     assert any("its ordering rule is 'experiment'" in line and "only 'per-seed' parts" in line for line in said), said
     assert next(e for e in fresh["environments"] if e["name"] == "acro")["seeds"] == [2]
+    # the merged row carried whole into another report: both parts named by the reports that ran them
+    Store(tmp_path / "empty", create=True).close()
+    run_here("study", str(study), "--report-only", "--store", str(tmp_path / "empty"), "--carry",
+             str(tmp_path / "p2.json"), "--out", str(tmp_path / "p5.md"))  # fmt: skip
+    again = next(e for e in json.loads((tmp_path / "p5.json").read_text())["environments"] if e["name"] == "acro")
+    assert again["carried"]["from"] == str(tmp_path / "p2.json") and again["seeds"] == [0, 1, 2]
+    assert [(p["seeds"], p["from"]) for p in again["seed_parts"]] == [
+        ([0, 1], str(tmp_path / "p1.json")),
+        ([2], str(tmp_path / "p2.json")),
+    ]
+    assert study_report.policy_figures(again) == study_report.policy_figures(whole)

@@ -150,6 +150,8 @@ def carry(rep: dict, earlier: Mapping[str, Any], label: str, replan: Replan | No
         flags = {q["policy"]: q.get("exploratory", False) for q in row["policies"]}
         # another store's ids link nowhere
         carried["policies"] = [{**q, "experiment_id": None, "exploratory": flags[q["policy"]]} for q in old["policies"]]
+        if old.get("seed_parts"):  # a row run in parts: the part its report's store ran is named by that report
+            carried["seed_parts"] = _named_parts(old, label)
         cost = old.get("cost") or {}
         if cost and "baseline_runs" not in cost and "baselines_counted" not in cost:  # its first policy's only
             carried["cost"] = _rebuilt_cost(old, row["training"]["rollout"])
@@ -305,14 +307,13 @@ def _merged(
         "uncommitted_changes": earlier.get("uncommitted_changes"),
         "written": earlier.get("written", ""),
     }
-    earlier_parts = old.get("seed_parts") or [
+    earlier_parts = _named_parts(old, label) or [
         {
             "seeds": list(old["seeds"]),
             **{k: origin.get(k) for k in ("from", "commit", "uncommitted_changes", "written")},
         }
     ]
-    merged["seed_parts"] = [
-        *({**p, "matched": words(matched), "unchecked": unchecked} for p in earlier_parts),
+    ours = row.get("seed_parts") or [  # this store's part, or the parts an earlier --carry merged with it
         {
             "seeds": list(row["seeds"]),
             "from": "this store",
@@ -321,7 +322,16 @@ def _merged(
             "written": rep.get("written", ""),
         },
     ]
+    parts = [*({**p, "matched": words(matched), "unchecked": unchecked} for p in earlier_parts), *ours]
+    merged["seed_parts"] = sorted(parts, key=lambda p: order[p["seeds"][0]])
     return merged, f"matched on {words(matched)}" + (f"; not recorded there: {words(unchecked)}" if unchecked else "")
+
+
+def _named_parts(old: Mapping[str, Any], label: str) -> list[dict[str, Any]]:
+    """A carried row's ``seed_parts``, the part its report's own store ran named by that report (``label``)."""
+    return [
+        {**p, "from": label if p.get("from") == "this store" else p.get("from")} for p in old.get("seed_parts") or []
+    ]
 
 
 def _merged_policy(
