@@ -1384,3 +1384,37 @@ def test_a_study_run_in_two_parts_by_seed_reports_what_one_run_on_every_seed_rep
         ([2], str(tmp_path / "p2.json")),
     ]
     assert study_report.policy_figures(again) == study_report.policy_figures(whole)
+
+
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        ({"seeds": [[0], 1]}, "its seeds are not a list of distinct whole numbers"),
+        ({"seeds": [0, 0]}, "its seeds are not a list of distinct whole numbers"),
+        ({"seeds": [0, True]}, "its seeds are not a list of distinct whole numbers"),
+        ({"per_seed": [{"seed": 0}, {"seed": 1}, {"seed": 2}]}, "policy 'fixed''s rows are not one for each of its"),
+        ({"baseline_runs": [{"seed": 7}]}, "policy 'fixed''s baseline runs are not all on its seeds"),
+        ({"seed_paths": {"5": "(1) → (0.6)"}}, "its paths are not all of its seeds"),
+        ({"seed_parts": [{"seeds": [], "from": "a", "written": "b"}]}, "its parts are not each a non-empty list"),
+        ({"seed_parts": ["x"]}, "its parts are not each a non-empty list"),
+        ({"seed_parts": [{"seeds": [0], "from": "a", "written": "b"}]}, "its parts do not cover its seeds once each"),
+    ],
+)
+def test_a_malformed_part_of_a_carried_report_is_refused_saying_why_not_merged_or_raised(change, words):
+    """A carried row that cannot be a part (a report edited by hand, say) is not merged and raises nothing: the
+    line says what is wrong with it, whether this store ran another part of that environment or none of it."""
+    policy = {"policy": "fixed", "status": "done", "per_seed": [{"seed": 0}, {"seed": 1}], "baseline_runs": []}
+    old = {"name": "acro", "status": "done", "seeds": [0, 1], "policies": [policy], "seed_paths": {}}
+    for key in ("per_seed", "baseline_runs"):
+        if key in change:
+            old["policies"] = [{**policy, key: change[key]}]
+    old.update({k: v for k, v in change.items() if k not in ("per_seed", "baseline_runs")})
+    replan = study_carry.Replan((0, 1, 2), lambda env, seeds: {})
+    for status in ("done", "not run"):  # this store ran seed 2; or none of it
+        if status == "not run" and "seed_parts" not in change:
+            continue  # a row carried whole is checked as a part only where it lists parts
+        ours = {"name": "acro", "status": status, "seeds": [2], "policies": [{**policy, "status": status}]}
+        rep = {"environments": [ours]}
+        said = study_carry.carry(rep, {"environments": [old]}, "edited.json", replan)
+        assert len(said) == 1 and said[0].startswith(f"acro: not carried from edited.json: {words}"), said
+        assert rep["environments"] == [ours], "nothing merged or carried"

@@ -111,22 +111,38 @@ def carry(rep: dict, earlier: Mapping[str, Any], label: str, replan: Replan | No
     study_wide = [
         k for k in ("protocol", "evaluation", "policies") if plain(_planned(rep, k)) != plain(_planned(earlier, k))
     ]
-    old_rows = {e.get("name"): e for e in earlier.get("environments", []) if isinstance(e, Mapping)}
+    old_rows = {
+        e["name"]: e
+        for e in earlier.get("environments", [])
+        if isinstance(e, Mapping) and isinstance(e.get("name"), str)
+    }
     for i, row in enumerate(rep["environments"]):
         old = old_rows.get(row["name"])
         if old is None or old.get("status") in (None, "not run", "running"):
             continue
         if row["status"] != "not run":
-            theirs = old.get("seeds") if isinstance(old.get("seeds"), list) else []
             if row.get("carried"):  # an earlier --carry gave it already
                 said.append(f"{row['name']}: not carried from {label}: carried from {row['carried']['from']} already")
                 continue
-            if replan is None or not theirs or set(theirs) & set(row["seeds"]):
+            shape = _shape_issue(old) if replan is not None else "no plan to check a part by"
+            if replan is not None and shape is not None:
+                said.append(f"{row['name']}: not carried from {label}: {shape}")
+                continue
+            seeds = old.get("seeds") if shape is None else []
+            if shape is None and set(seeds) & set(row["seeds"]) and row.get("seed_parts"):
+                where = words([f"{seeds_text(p['seeds'])} from {p['from']}" for p in row["seed_parts"]])
+                said.append(
+                    f"{row['name']}: {seeds_text(seeds)} not reported with this store's from {label}: they overlap"
+                    f" the seeds reported already ({where})"
+                )
+                continue
+            if not seeds or set(seeds) & set(row["seeds"]):  # the same seeds (or a row that is no part): not merged
                 said.append(f"{row['name']}: not carried from {label}: this store holds its runs")
                 continue
+            theirs = seeds
             try:
                 merged, why = _merged(rep, row, earlier, old, label, replan, study_wide)
-            except (AttributeError, KeyError, TypeError, ValueError):
+            except (AttributeError, LookupError, TypeError, ValueError):
                 merged, why = None, "its row is not one a study report writes"
             if merged is None:
                 said.append(f"{row['name']}: {seeds_text(theirs)} not reported with this store's from {label}: {why}")
@@ -136,6 +152,10 @@ def carry(rep: dict, earlier: Mapping[str, Any], label: str, replan: Replan | No
                 f"{row['name']}: {seeds_text(theirs)} from {label} ({why}) reported with this store's"
                 f" {seeds_text(row['seeds'])}"
             )
+            continue
+        shape = _shape_issue(old) if old.get("seed_parts") is not None else None  # a row run in parts
+        if shape:
+            said.append(f"{row['name']}: not carried from {label}: {shape}")
             continue
         try:
             differs, matched, unchecked = _plan_differs(row, old)
@@ -150,7 +170,7 @@ def carry(rep: dict, earlier: Mapping[str, Any], label: str, replan: Replan | No
         flags = {q["policy"]: q.get("exploratory", False) for q in row["policies"]}
         # another store's ids link nowhere
         carried["policies"] = [{**q, "experiment_id": None, "exploratory": flags[q["policy"]]} for q in old["policies"]]
-        if old.get("seed_parts"):  # a row run in parts: the part its report's store ran is named by that report
+        if old.get("seed_parts") is not None:  # run in parts: the part its report's store ran named by that report
             carried["seed_parts"] = _named_parts(old, label)
         cost = old.get("cost") or {}
         if cost and "baseline_runs" not in cost and "baselines_counted" not in cost:  # its first policy's only
@@ -273,7 +293,7 @@ def _merged(
     if differs:
         return None, f"its plan differs ({', '.join(differs)})"
     order = {s: i for i, s in enumerate(study_seeds)}
-    first, _ = sorted((row, old), key=lambda part: order[part["seeds"][0]])
+    first, _ = sorted((row, old), key=lambda part: min(order[s] for s in part["seeds"]))
     merged: dict[str, Any] = {k: v for k, v in row.items() if k != "carried"}
     merged["seeds"] = union
     hashes = replan.hashes(row["name"], union)
@@ -323,8 +343,51 @@ def _merged(
         },
     ]
     parts = [*({**p, "matched": words(matched), "unchecked": unchecked} for p in earlier_parts), *ours]
-    merged["seed_parts"] = sorted(parts, key=lambda p: order[p["seeds"][0]])
+    merged["seed_parts"] = sorted(parts, key=lambda p: min(order[s] for s in p["seeds"]))
     return merged, f"matched on {words(matched)}" + (f"; not recorded there: {words(unchecked)}" if unchecked else "")
+
+
+def _shape_issue(old: Mapping[str, Any]) -> str | None:
+    """Why ``old``, a row read from a report, cannot be one part of an environment run in parts by seed; or None.
+
+    Its seeds are distinct whole numbers; each done policy holds a row for exactly those seeds, and baseline runs on
+    them only; its paths are of those seeds; and its parts, where it lists any, name non-empty, disjoint lists of
+    those seeds, covering them, each with its source and date.
+    """
+    seeds = old.get("seeds")
+    if (
+        not isinstance(seeds, list)
+        or not seeds
+        or not all(type(s) is int for s in seeds)
+        or len(set(seeds)) != len(seeds)
+    ):
+        return "its seeds are not a list of distinct whole numbers"
+    for q in old.get("policies") or []:
+        if not isinstance(q, Mapping) or q.get("status") != "done":
+            continue
+        rows, runs = q.get("per_seed"), q.get("baseline_runs")
+        if not isinstance(rows, list) or sorted(r.get("seed") for r in rows if isinstance(r, Mapping)) != sorted(seeds):
+            return f"policy {q.get('policy')!r}'s rows are not one for each of its seeds"
+        if not isinstance(runs, list) or not all(isinstance(b, Mapping) and b.get("seed") in seeds for b in runs):
+            return f"policy {q.get('policy')!r}'s baseline runs are not all on its seeds"
+    paths = old.get("seed_paths")
+    if paths is not None and (not isinstance(paths, Mapping) or not set(paths) <= {str(s) for s in seeds}):
+        return "its paths are not all of its seeds"
+    parts = old.get("seed_parts")
+    if parts is not None:
+        if not isinstance(parts, list) or not all(
+            isinstance(p, Mapping)
+            and isinstance(p.get("seeds"), list)
+            and p["seeds"]
+            and all(s in seeds for s in p["seeds"])
+            and isinstance(p.get("from"), str)
+            and isinstance(p.get("written"), str)
+            for p in parts
+        ):
+            return "its parts are not each a non-empty list of its seeds with a source and a date"
+        if sorted(s for p in parts for s in p["seeds"]) != sorted(seeds):
+            return "its parts do not cover its seeds once each"
+    return None
 
 
 def _named_parts(old: Mapping[str, Any], label: str) -> list[dict[str, Any]]:
