@@ -29,7 +29,7 @@ import multiprocessing
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -75,6 +75,10 @@ SD_INFLATION = 1.2
 MIN_SEEDS, MAX_SEEDS = 20, 60
 POWER_FACTOR = 17.13
 """2 (z_0.95 + z_0.90)²: seeds per trainer for 80 % power at a true difference of 0, times (σ/δ)²."""
+
+POWER_LADDER = ("acrobot_continuous", "lunar_lander", "lunar_lander_continuous", "bipedal_walker")
+"""The families amendment 2 governs (every one whose tuning pass had not run when it was written): their B climbs
+``BUDGETS`` from the first learning budget until the tuning seeds leave no row underpowered (``climb``)."""
 
 EXTRA_SETTINGS = {
     # The two families with no entry in studies/thesis.yaml; fixed in the protocol before any run.
@@ -384,24 +388,51 @@ def tuning_pass(family: str, workers: int) -> dict[str, Any]:
     if budget is None:
         entry["verdict"] = "does not learn at a testable budget"
     else:
-        wanted = {(k, t): TUNING_SEEDS for k in KINDS for t in TRAINERS}
-        runs = train(family, "tuning", budget, wanted, workers)
-        rows = {}
-        for kind in KINDS:
-            row: dict[str, Any] = {}
-            for outcome in OUTCOMES:
-                sds = {t: sd_of(runs, family, budget, kind, t, outcome) for t in TRAINERS}
-                raw = raw_seeds(max(sds.values()), margin)
-                row[outcome] = {"sd": sds, "sigma": SD_INFLATION * max(sds.values()), "n_raw": raw}
-            need = max(row[o]["n_raw"] for o in OUTCOMES)
-            row["n"] = bounded(need)
-            row["underpowered"] = need > MAX_SEEDS
-            rows[kind] = row
-        entry["rows"] = rows
+
+        def rows_at(b: int) -> dict[str, dict[str, Any]]:
+            runs = train(family, "tuning", b, {(k, t): TUNING_SEEDS for k in KINDS for t in TRAINERS}, workers)
+            return tuning_rows(runs, family, b, margin)
+
+        entry["budget"], entry["rows"], climbed = climb(budget, rows_at, family in POWER_LADDER)
+        if family in POWER_LADDER:
+            entry["powered_search"] = climbed
     tuning = json.loads(TUNING.read_text()) if TUNING.exists() else {}
     tuning[family] = entry
     TUNING.write_text(json.dumps(tuning, indent=1))
     return entry
+
+
+def tuning_rows(runs: dict, family: str, budget: int, margin: float) -> dict[str, dict[str, Any]]:
+    """Each run kind's tuning-seed SDs at ``budget``, and the seed count n they ask for (bounded, and whether the
+    bound left it underpowered)."""
+    rows = {}
+    for kind in KINDS:
+        row: dict[str, Any] = {}
+        for outcome in OUTCOMES:
+            sds = {t: sd_of(runs, family, budget, kind, t, outcome) for t in TRAINERS}
+            raw = raw_seeds(max(sds.values()), margin)
+            row[outcome] = {"sd": sds, "sigma": SD_INFLATION * max(sds.values()), "n_raw": raw}
+        need = max(row[o]["n_raw"] for o in OUTCOMES)
+        row["n"] = bounded(need)
+        row["underpowered"] = need > MAX_SEEDS
+        rows[kind] = row
+    return rows
+
+
+def climb(
+    first: int, rows_at: Callable[[int], dict[str, dict[str, Any]]], ladder: bool
+) -> tuple[int, dict[str, dict[str, Any]], list[dict[str, Any]]]:
+    """The budget B and its tuning rows: ``first`` (the first budget at which SB3 learns), or under amendment 2
+    (``ladder``) the first budget of ``BUDGETS`` from ``first`` up whose tuning rows leave none underpowered, else
+    the last one tried. Also each budget tried, with its underpowered run kinds."""
+    climbed = []
+    for b in (x for x in BUDGETS if x >= first):
+        rows = rows_at(b)
+        weak = [k for k in KINDS if rows[k]["underpowered"]]
+        climbed.append({"budget": b, "underpowered": weak})
+        if not ladder or not weak:
+            break
+    return b, rows, climbed
 
 
 def committed_tuning(family: str) -> dict[str, Any]:

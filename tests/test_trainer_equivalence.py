@@ -115,3 +115,37 @@ def test_a_family_switches_only_on_a_complete_powered_pass_that_holds_everywhere
     assert te.verdict([{**every[0], "holds": False}, *every[1:]]) == "sb3"
     assert te.verdict([*every[:-1], {**every[-1], "underpowered": True}]) == "sb3"
     assert te.verdict([]) == "sb3 (does not learn at a testable budget)"
+
+
+def test_amendment_2_climbs_the_ladder_until_no_row_is_underpowered():
+    """``climb`` on tuning rows written by hand for each budget: under the ladder it stops at the first budget whose
+    rows leave none underpowered, and at the last budget (2 M) where none does; without it, at the first learning
+    budget whatever its rows say. The families it governs are those whose tuning pass had not run: none of them
+    has an entry in the committed tuning file."""
+    import json
+
+    def rows(*weak):
+        return {k: {"underpowered": k in weak, "n": 60 if k in weak else 20} for k in te.KINDS}
+
+    at = {100_000: rows("vanilla", "grid"), 200_000: rows("vanilla"), 500_000: rows(), 1_000_000: rows()}
+    tried = []
+
+    def rows_at(b):
+        tried.append(b)
+        return at.get(b, rows("curriculum"))
+
+    budget, chosen, climbed = te.climb(100_000, rows_at, True)
+    assert (budget, chosen, tried) == (500_000, at[500_000], [100_000, 200_000, 500_000])
+    assert climbed == [
+        {"budget": 100_000, "underpowered": ["grid", "vanilla"]},
+        {"budget": 200_000, "underpowered": ["vanilla"]},
+        {"budget": 500_000, "underpowered": []},
+    ]
+    tried.clear()
+    assert te.climb(100_000, rows_at, False)[:2] == (100_000, at[100_000]) and tried == [100_000]
+    tried.clear()
+    budget, chosen, climbed = te.climb(1_000_000, lambda b: tried.append(b) or rows("randomized"), True)
+    assert budget == 2_000_000 == te.BUDGETS[-1] and tried == [1_000_000, 2_000_000] and chosen["randomized"]
+    tuned = json.loads(te.TUNING.read_text())
+    assert set(te.POWER_LADDER) == set(te.FAMILIES) - {"cartpole", "acrobot", "pendulum"}
+    assert not set(te.POWER_LADDER) & set(tuned), "amendment 2 governs only passes that had not run"
