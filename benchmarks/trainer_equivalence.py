@@ -76,9 +76,19 @@ MIN_SEEDS, MAX_SEEDS = 20, 60
 POWER_FACTOR = 17.13
 """2 (z_0.95 + z_0.90)²: seeds per trainer for 80 % power at a true difference of 0, times (σ/δ)²."""
 
+SECOND_PASSES = {"cartpole-2": ("cartpole", 25_000), "acrobot-2": ("acrobot", 100_000)}
+"""Amendment 3: a second pass, on seeds of its own, of each family whose first pass left rows underpowered: its
+name, the family it tests and the first pass's B (its ladder starts at the next budget up)."""
+SECOND_TUNING_SEEDS = tuple(range(1010, 1020))
+SECOND_REPORTED_FROM = 100
+"""A second pass's reported seeds are 100 … 100 + n − 1: none of the first pass's (0 … 59) or its tuning seeds."""
+NAMES = (*FAMILIES, *SECOND_PASSES)
+"""Every pass the runner knows, by the name its records are kept under."""
+
 POWER_LADDER = ("acrobot_continuous", "lunar_lander", "lunar_lander_continuous", "bipedal_walker")
 """The families amendment 2 governs (every one whose tuning pass had not run when it was written): their B climbs
-``BUDGETS`` from the first learning budget until the tuning seeds leave no row underpowered (``climb``)."""
+``BUDGETS`` from the first learning budget until the tuning seeds leave no row underpowered (``climb``). The
+second passes of amendment 3 climb it too."""
 
 EXTRA_SETTINGS = {
     # The two families with no entry in studies/thesis.yaml; fixed in the protocol before any run.
@@ -96,11 +106,40 @@ AMENDED_VALUES = {
 # --- settings ----------------------------------------------------------------------------------
 
 
+def family_of(name: str) -> str:
+    """The family a pass tests: its own name, or a second pass's family."""
+    return SECOND_PASSES[name][0] if name in SECOND_PASSES else name
+
+
+def tuning_seeds(name: str) -> tuple[int, ...]:
+    return SECOND_TUNING_SEEDS if name in SECOND_PASSES else TUNING_SEEDS
+
+
+def reported_seeds(name: str, n: int) -> list[int]:
+    """A pass's reported seeds for a row of n: 0 … n − 1, or a second pass's 100 … 100 + n − 1."""
+    first = SECOND_REPORTED_FROM if name in SECOND_PASSES else 0
+    return list(range(first, first + n))
+
+
+def alpha_of(name: str) -> float:
+    """A test holds where its family-Holm p is below this: α, or α / 2 for a second pass (Bonferroni over the
+    family's two passes, so that trying twice keeps the chance of a false 'equivalent' at most α)."""
+    return ALPHA / 2 if name in SECOND_PASSES else ALPHA
+
+
+def ladder_from(name: str) -> int:
+    """The first budget a pass's search tries: 25 k, or for a second pass the budget above its first pass's B."""
+    if name in SECOND_PASSES:
+        return min(b for b in BUDGETS if b > SECOND_PASSES[name][1])
+    return BUDGETS[0]
+
+
 def spec_of(family: str):
     """The family's experiment as the protocol fixes it: the study's values (or its amendment's), hyperparameters
-    and n_envs."""
+    and n_envs. A second pass's is its family's."""
     from engine.spec import ExperimentSpec
 
+    family = family_of(family)
     if family in EXTRA_SETTINGS:
         data = {"environment": family, **EXTRA_SETTINGS[family]}
     else:
@@ -123,7 +162,7 @@ def random_return(family: str) -> float:
     """A uniform random policy's mean return on the target over 100 episodes, reset seeds 20,000-20,099."""
     from engine.envs import get_family
 
-    env = get_family(family).make(path_of(spec_of(family))[-1])
+    env = get_family(family_of(family)).make(path_of(spec_of(family))[-1])
     env.action_space.seed(RANDOM_SEED)
     total = 0.0
     for i in range(RANDOM_EPISODES):
@@ -140,7 +179,7 @@ def random_return(family: str) -> float:
 def scale_of(family: str, rand: float) -> float:
     from engine.envs import get_family
 
-    return abs(get_family(family).target_reward - rand)
+    return abs(get_family(family_of(family)).target_reward - rand)
 
 
 # --- one seed's outcomes -----------------------------------------------------------------------
@@ -167,6 +206,7 @@ def _jobs(family: str, kind: str, budget: int, seeds: Sequence[int]):
     from engine.training.jobs import CurriculumJob, TrainJob
 
     spec = spec_of(family)
+    family = family_of(family)  # the environment: a second pass trains its family's
     path = path_of(spec)
     hp, n_envs = spec.resolved_hyperparameters(), spec.resolved_n_envs()
     if kind == "grid":
@@ -212,7 +252,7 @@ def _work(item: tuple[str, str, str, int, tuple[int, ...]]) -> list[tuple[int, d
         results = batched.train_jobs(jobs) if trainer == "batched" else [sb3.train_grid(j) for j in jobs]
         for job, r in zip(jobs, results, strict=True):
             model = PPO.load(io.BytesIO(r.model), device="cpu")
-            r.eval_returns = evaluate_policy_on(model, family, job.combination, EVAL_EPISODES, EVAL_SEED)
+            r.eval_returns = evaluate_policy_on(model, family_of(family), job.combination, EVAL_EPISODES, EVAL_SEED)
     elif trainer == "batched":
         results = batched.train_runs(jobs)
     else:
@@ -352,7 +392,7 @@ def _values(runs: dict, family: str, stage: str, budget: int, kind: str, trainer
 
 def sd_of(runs: dict, family: str, budget: int, kind: str, trainer: str, outcome: str) -> float:
     """The SD of ``outcome`` over the tuning seeds."""
-    values = _values(runs, family, "tuning", budget, kind, trainer, TUNING_SEEDS)
+    values = _values(runs, family, "tuning", budget, kind, trainer, tuning_seeds(family))
     return float(np.std([v[outcome] for v in values], ddof=1))
 
 
@@ -360,15 +400,16 @@ def tuning_pass(family: str, workers: int) -> dict[str, Any]:
     """Fix B, then each row's σ and n, on the tuning seeds; write them to the tuning file."""
     from engine.envs import get_family
 
-    target = get_family(family).target_reward
+    target = get_family(family_of(family)).target_reward
     rand = random_return(family)
     scale = scale_of(family, rand)
     margin = MARGIN_SHARE * scale
     searched = []
     budget = None
-    for b in BUDGETS:
-        runs = train(family, "tuning", b, {("vanilla", "sb3"): TUNING_SEEDS}, workers)
-        finals = [v["final"] for v in _values(runs, family, "tuning", b, "vanilla", "sb3", TUNING_SEEDS)]
+    seeds = tuning_seeds(family)
+    for b in (x for x in BUDGETS if x >= ladder_from(family)):
+        runs = train(family, "tuning", b, {("vanilla", "sb3"): seeds}, workers)
+        finals = [v["final"] for v in _values(runs, family, "tuning", b, "vanilla", "sb3", seeds)]
         ok = learns(finals, rand, target)
         searched.append({"budget": b, "median_final": float(np.median(finals)), "learns": ok})
         print(f"{family}: B {b:,}: SB3 vanilla median {np.median(finals):.1f} ({'learns' if ok else 'does not'})")
@@ -390,11 +431,12 @@ def tuning_pass(family: str, workers: int) -> dict[str, Any]:
     else:
 
         def rows_at(b: int) -> dict[str, dict[str, Any]]:
-            runs = train(family, "tuning", b, {(k, t): TUNING_SEEDS for k in KINDS for t in TRAINERS}, workers)
+            runs = train(family, "tuning", b, {(k, t): seeds for k in KINDS for t in TRAINERS}, workers)
             return tuning_rows(runs, family, b, margin)
 
-        entry["budget"], entry["rows"], climbed = climb(budget, rows_at, family in POWER_LADDER)
-        if family in POWER_LADDER:
+        ladder = family in POWER_LADDER or family in SECOND_PASSES
+        entry["budget"], entry["rows"], climbed = climb(budget, rows_at, ladder)
+        if ladder:
             entry["powered_search"] = climbed
     tuning = json.loads(TUNING.read_text()) if TUNING.exists() else {}
     tuning[family] = entry
@@ -453,7 +495,7 @@ def reported_pass(family: str, workers: int) -> list[dict[str, Any]]:
     if entry["budget"] is None:
         return []
     budget = entry["budget"]
-    wanted = {(k, t): tuple(range(entry["rows"][k]["n"])) for k in KINDS for t in TRAINERS}
+    wanted = {(k, t): tuple(reported_seeds(family, entry["rows"][k]["n"])) for k in KINDS for t in TRAINERS}
     runs = train(family, "reported", budget, wanted, workers)
     return summarise(family, entry, runs)
 
@@ -463,7 +505,7 @@ def summarise(family: str, entry: dict[str, Any], runs: dict) -> list[dict[str, 
     floor = rand + FLOOR_SHARE * entry["scale"]
     rows = []
     for kind in KINDS:
-        seeds = list(range(entry["rows"][kind]["n"]))
+        seeds = reported_seeds(family, entry["rows"][kind]["n"])
         values = {t: _values(runs, family, "reported", budget, kind, t, seeds) for t in TRAINERS}
         for outcome in OUTCOMES:
             a = [v[outcome] for v in values["sb3"]]
@@ -485,7 +527,7 @@ def summarise(family: str, entry: dict[str, Any], runs: dict) -> list[dict[str, 
             )
     for row, p in zip(rows, holm([r["p"] for r in rows]), strict=True):
         row["p_holm_family"] = p
-        row["holds"] = p < ALPHA
+        row["holds"] = p < alpha_of(family)
     return rows
 
 
@@ -502,6 +544,12 @@ def verdict(rows: Sequence[dict[str, Any]]) -> str:
     if all(r["holds"] for r in rows) and not any(r["underpowered"] for r in rows):
         return "batched"
     return "sb3"
+
+
+def deciding_rows(summary: dict[str, list[dict[str, Any]]], family: str) -> list[dict[str, Any]]:
+    """The rows that decide a family's default: its second pass's (amendment 3) where it has any, else its first's."""
+    second = [name for name, (fam, _) in SECOND_PASSES.items() if fam == family and summary.get(name)]
+    return summary[second[0]] if second else summary.get(family, [])
 
 
 def table(rows: Sequence[dict[str, Any]]) -> str:
@@ -523,11 +571,21 @@ def table(rows: Sequence[dict[str, Any]]) -> str:
             f"| {ps:.3g} | {r['mann_whitney_p']:.3g} | {r['at_floor']['sb3']} / {r['at_floor']['batched']} "
             f"| {'yes' if r['holds'] else 'no'}{' (underpowered)' if r['underpowered'] else ''} |"
         )
-    families = list(dict.fromkeys(r["family"] for r in rows))
+    by_name: dict[str, list[dict[str, Any]]] = {}
+    for r in rows:
+        by_name.setdefault(r["family"], []).append(r)
     lines += ["", "| family | default for its grid and runs |", "|---|---|"]
-    lines += [f"| {fam} | {verdict([r for r in rows if r['family'] == fam])} |" for fam in families]
+    for fam in dict.fromkeys(family_of(name) for name in by_name):
+        deciding = deciding_rows(by_name, fam)
+        which = f" (by its second pass, {deciding[0]['family']})" if deciding and deciding[0]["family"] != fam else ""
+        lines.append(f"| {fam} | {verdict(deciding)}{which} |")
     lines += ["", "Every seed, in order (final return; the area is in the results file):", ""]
-    lines += ["| family | run | trainer | seeds 0 … n − 1 |", "|---|---|---|---|"]
+    seeds_head = "seeds 0 … n − 1" + (
+        "; a second pass's 100 … 100 + n − 1"
+        if len(set(map(family_of, (r["family"] for r in rows)))) < len({r["family"] for r in rows})
+        else ""
+    )
+    lines += [f"| family | run | trainer | {seeds_head} |", "|---|---|---|---|"]
     for r in rows:
         if r["outcome"] == "final":
             for t in TRAINERS:
@@ -539,7 +597,7 @@ def main(argv: list[str] | None = None) -> int:
     prog, about = "python -m benchmarks.trainer_equivalence", __doc__.split("\n")[0]
     parser = argparse.ArgumentParser(prog=prog, description=about)
     parser.add_argument("--pass", dest="stage", choices=("tuning", "reported"), required=True)
-    parser.add_argument("--families", nargs="+", default=list(FAMILIES), choices=FAMILIES)
+    parser.add_argument("--families", nargs="+", default=list(FAMILIES), choices=NAMES)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--write", type=Path, help=f"record the reported table under '{SECTION}' in this file")
     args = parser.parse_args(argv)
@@ -554,7 +612,7 @@ def main(argv: list[str] | None = None) -> int:
     for family in args.families:
         done[family] = [r for r in rows if r["family"] == family]
     SUMMARY.write_text(json.dumps(done, indent=1))
-    everything = [r for fam in FAMILIES for r in done.get(fam, [])]
+    everything = [r for fam in NAMES for r in done.get(fam, [])]
     text = table(everything)
     print(text)
     if args.write:

@@ -126,9 +126,9 @@ def tost_pass_holds(family: str) -> bool:
     every test holding, none underpowered."""
     import json
 
-    from benchmarks.trainer_equivalence import SUMMARY, verdict
+    from benchmarks.trainer_equivalence import SUMMARY, deciding_rows, verdict
 
-    return verdict(json.loads(SUMMARY.read_text()).get(family, [])) == "batched"
+    return verdict(deciding_rows(json.loads(SUMMARY.read_text()), family)) == "batched"
 
 
 def test_a_familys_runs_train_batched_by_default_only_where_its_tost_pass_holds():

@@ -149,3 +149,26 @@ def test_amendment_2_climbs_the_ladder_until_no_row_is_underpowered():
     tuned = json.loads(te.TUNING.read_text())
     assert set(te.POWER_LADDER) == set(te.FAMILIES) - {"cartpole", "acrobot", "pendulum"}
     assert not set(te.POWER_LADDER) & set(tuned), "amendment 2 governs only passes that had not run"
+
+
+def test_amendment_3s_second_passes_test_their_family_on_seeds_of_their_own_at_half_the_alpha():
+    """A second pass trains its family's experiment as the first did (the same spec), on tuning and reported seeds
+    no first pass used, from the budget above the first pass's B, climbing the ladder, and holds at α / 2. Once it
+    has rows it decides the family's default; until then the first pass does."""
+    import json
+
+    tuned = json.loads(te.TUNING.read_text())
+    for name, (family, first_budget) in te.SECOND_PASSES.items():
+        assert te.family_of(name) == family and te.spec_of(name).spec_hash == te.spec_of(family).spec_hash
+        assert first_budget == tuned[family]["budget"], "it starts above the budget its first pass ran at"
+        assert te.ladder_from(name) == min(b for b in te.BUDGETS if b > first_budget) > te.ladder_from(family)
+        first_reported = set(te.reported_seeds(family, te.MAX_SEEDS))
+        ours = set(te.tuning_seeds(name)) | set(te.reported_seeds(name, te.MAX_SEEDS))
+        assert not ours & (first_reported | set(te.TUNING_SEEDS)), "no seed a first pass looked at"
+        assert te.alpha_of(name) == te.ALPHA / 2 and te.alpha_of(family) == te.ALPHA
+        assert name not in tuned, "amendment 3 came before any second pass ran"
+    first = [{"family": "cartpole", "kind": "grid", "outcome": "final", "holds": False, "underpowered": True}]
+    second = [{**r, "family": "cartpole-2", "holds": True, "underpowered": False} for r in first]
+    assert te.deciding_rows({"cartpole": first}, "cartpole") == first
+    assert te.deciding_rows({"cartpole": first, "cartpole-2": second}, "cartpole") == second
+    assert te.deciding_rows({"cartpole": first, "cartpole-2": []}, "cartpole") == first
