@@ -118,8 +118,8 @@ def carry(rep: dict, earlier: Mapping[str, Any], label: str, replan: Replan | No
     }
     for i, row in enumerate(rep["environments"]):
         old = old_rows.get(row["name"])
-        if old is None or old.get("status") in (None, "not run", "running"):
-            continue
+        if old is None or old.get("status") in (None, "not run", "running", "excluded") or row["status"] == "excluded":
+            continue  # nothing to carry: its runs are not there, or the study leaves it out
         if row["status"] != "not run":
             if row.get("carried"):  # an earlier --carry gave it already
                 said.append(f"{row['name']}: not carried from {label}: carried from {row['carried']['from']} already")
