@@ -1219,7 +1219,12 @@ def test_a_rows_results_are_dated_by_its_first_stored_run_or_grid_training(finis
     ]
 
 
-@pytest.mark.parametrize("name", ["study", "study-protocol-run"])
+PROTOCOL_PARTS = {"study-protocol-part-lunar_lander": {"lunar_lander": list(range(5))}}
+"""The committed parts of the protocol's study run in parts by seed (README): each one's environments on the seeds
+it ran, the others (carried whole) on all 10."""
+
+
+@pytest.mark.parametrize("name", ["study", "study-protocol-run", *PROTOCOL_PARTS])
 def test_the_thesis_study_names_its_protocol_and_the_committed_report_that_protocols_commit(name):
     study = studies.StudySpec.from_file(ROOT / "studies" / "thesis.yaml")
     assert study.protocol_file == "docs/study-protocol.md"
@@ -1228,7 +1233,7 @@ def test_the_thesis_study_names_its_protocol_and_the_committed_report_that_proto
     assert protocol["path"] == study.protocol_file and protocol["changed_since_commit"] is False
     done = [e["name"] for e in rep["environments"] if e["status"] not in ("not run", "excluded")]
     assert [r["name"] for r in protocol["results"]] == done
-    if name == "study-protocol-run":  # every row is the protocol's: its results came after it, on its seeds
+    if name != "study":  # every row is the protocol's: its results came after it, on its seeds
         assert done and all(r["precedes"] for r in protocol["results"]), protocol["results"]
         excluded = {e["name"] for e in rep["environments"] if e["status"] == "excluded"}
         tuning = (ROOT / "docs" / "study-protocol-tuning.md").read_text().split("\n## ")[1:]
@@ -1237,7 +1242,8 @@ def test_the_thesis_study_names_its_protocol_and_the_committed_report_that_proto
         runs = {e["name"]: e for e in rep["environments"] if e["name"] in done}
         envs = yaml.safe_load((ROOT / "studies" / "thesis.yaml").read_text())["environments"]
         for env_name, env in runs.items():
-            assert env["scale"] == 1 and env["seeds"] == list(range(10)), env_name
+            seeds = PROTOCOL_PARTS.get(name, {}).get(env_name, list(range(10)))
+            assert env["scale"] == 1 and env["seeds"] == seeds, env_name
             asked = envs[env_name].get("spec", {}).get("trainer", "sb3")
             assert env["run_trainers"] == [asked] and env["training"]["run_trainer"] == asked, env_name
     history = shutil.which("git") and (ROOT / ".git").exists()
