@@ -23,6 +23,7 @@ environment (``studies/thesis.yaml``) and only the values replaced. Every finish
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import multiprocessing
 import time
@@ -156,11 +157,20 @@ def _key(environment: str, candidate: int, test: str) -> str:
     return f"{environment}/{candidate + 1}/{test}"
 
 
-def vanilla_seeds(environment: str, candidate: int, test: str, workers: int) -> dict[str, dict[str, Any]]:
-    """Every tuning seed's vanilla run for ``test``, training those not yet recorded (each saved as it ends)."""
+class NotRecorded(LookupError):
+    """A tuning seed the record does not hold yet, asked for without training (``train=False``)."""
+
+
+def vanilla_seeds(
+    environment: str, candidate: int, test: str, workers: int, train: bool = True
+) -> dict[str, dict[str, Any]]:
+    """Every tuning seed's vanilla run for ``test``, training those not yet recorded (each saved as it ends); with
+    ``train`` False, raise ``NotRecorded`` instead of training."""
     runs = load_runs()
     key = _key(environment, candidate, test)
     left = [s for s in TUNING_SEEDS if str(s) not in runs.get(key, {})]
+    if left and not train:
+        raise NotRecorded(f"{key}: seeds {left} are not in {RUNS.relative_to(ROOT)}")
     if left:
         print(f"{environment} · candidate {candidate + 1} · {test}: {len(left)} seed(s) to train", flush=True)
         items = [(environment, candidate, test, s) for s in left]
@@ -186,15 +196,16 @@ def controller(environment: str, candidate: int) -> dict[str, Any]:
     return row
 
 
-def tuning(environment: str, workers: int) -> dict[str, Any]:
-    """The rule, candidate by candidate, until one passes both tests: every test's evidence, and the choice."""
+def tuning(environment: str, workers: int, train: bool = True) -> dict[str, Any]:
+    """The rule, candidate by candidate, until one passes both tests: every test's evidence, and the choice. With
+    ``train`` False, from the record alone (``NotRecorded`` where it lacks a seed the rule asks for)."""
     from engine.envs import get_family
 
     target_reward = get_family(environment).target_reward
     out: dict[str, Any] = {"environment": environment, "target_reward": target_reward, "candidates": [], "chosen": None}
 
     def seeds_test(candidate: int, test: str) -> dict[str, Any]:
-        seeds = vanilla_seeds(environment, candidate, test, workers)
+        seeds = vanilla_seeds(environment, candidate, test, workers, train)
         finals = {int(s): seeds[str(s)]["final"] for s in TUNING_SEEDS}
         reached = sum(f >= target_reward for f in finals.values())
         passes = reached <= HARD_MOST if test == "hard" else reached >= REACH_LEAST
@@ -297,11 +308,22 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.study_tuning", description=__doc__.split("\n")[0])
     parser.add_argument("--env", action="append", choices=sorted(CANDIDATES), required=True, help="repeatable")
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--write", action="store_true", help=f"write the evidence to {OUT.relative_to(ROOT)}")
+    parser.add_argument(
+        "--write",
+        action="store_true",
+        help=f"write the evidence to {OUT.relative_to(ROOT)}: the named environments', and every other one's that the"
+        " record settles (a finished environment need not be named again)",
+    )
     args = parser.parse_args(argv)
     if args.workers < 1:
         parser.error(f"--workers: {args.workers} is not allowed; it must be at least 1")
-    results = [tuning(env, args.workers) for env in args.env]
+    results = {env: tuning(env, args.workers) for env in args.env}
+    if args.write:  # the evidence of every environment the record settles, not only of those named
+        for env in CANDIDATES:
+            if env not in results:
+                with contextlib.suppress(NotRecorded):  # not settled yet: it waits for its own run
+                    results[env] = tuning(env, args.workers, train=False)
+    results = [results[env] for env in CANDIDATES if env in results]
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True)
     text = markdown(results, commit.stdout.strip() or "an unknown commit")
     print(text)

@@ -57,3 +57,20 @@ def test_the_runner_tunes_at_the_scale_the_study_runs_at(env):
     tuned = tuning.spec_of(env, tuning.CANDIDATES[env][0])
     assert tuned.curriculum.total_timesteps == round(study.environments[env].t * scale)
     assert tuned.spec_hash == ours.spec_hash
+
+
+def test_the_committed_evidence_is_what_the_committed_record_says_and_the_rest_is_not_settled():
+    """docs/study-protocol-tuning.md, rebuilt from benchmarks/results/study_tuning_runs.json alone (no training;
+    pendulum's controller test is measured again), is the committed page apart from the commit it names: so the
+    page and the record agree, and ``--write`` can keep every settled environment without naming it. Every
+    environment the page leaves out (Breakout, while its tuning runs) is one the record does not settle: asking for
+    it without training raises, naming the seeds it lacks."""
+    committed = tuning.OUT.read_text()
+    shown = re.findall(r"^## (\w+) \(T = ", committed, flags=re.M)
+    assert shown and set(shown) <= set(tuning.CANDIDATES)
+    rebuilt = tuning.markdown([tuning.tuning(env, 1, train=False) for env in shown], "COMMIT")
+    written_at = re.search(r"--write` at (\w+)\.", committed).group(1)
+    assert rebuilt.replace("COMMIT", written_at) == committed
+    for env in set(tuning.CANDIDATES) - set(shown):
+        with pytest.raises(tuning.NotRecorded, match=rf"{env}/\d/\w+: seeds \[.*\] are not in"):
+            tuning.tuning(env, 1, train=False)
