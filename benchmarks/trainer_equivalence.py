@@ -12,11 +12,15 @@ It runs in two passes, each resumable (every finished seed is saved at once):
 
 1. ``--pass tuning``: seeds 1000-1009. The budget B is the first of ``BUDGETS`` at which SB3's
    vanilla runs reach a median final return 25 % of the way from a random policy to T; then every
-   run kind trains at B under both trainers, and their SDs fix each row's seed count n. The result
-   goes to ``benchmarks/results/trainer_equivalence_tuning.json``, to be committed before:
+   run kind trains at B under both trainers, and their SDs fix each row's seed count n (under
+   amendment 2, ``POWER_LADDER``, B climbs ``BUDGETS`` until no row is underpowered: ``climb``). The
+   result goes to ``benchmarks/results/trainer_equivalence_tuning.json``, to be committed before:
 2. ``--pass reported``: seeds 0 … n − 1, read from that committed file; the table, every seed
    listed, goes to ``benchmarks/results/trainer_equivalence.json`` and, with ``--write``, to
    ``docs/benchmarks.md``.
+
+Amendment 3's second passes (``SECOND_PASSES``: ``--families cartpole-2 acrobot-2``) run the same way on seeds of
+their own (``tuning_seeds``, ``reported_seeds``), from the budget above their first pass's, at α / 2.
 """
 
 from __future__ import annotations
@@ -79,9 +83,12 @@ POWER_FACTOR = 17.13
 SECOND_PASSES = {"cartpole-2": ("cartpole", 25_000), "acrobot-2": ("acrobot", 100_000)}
 """Amendment 3: a second pass, on seeds of its own, of each family whose first pass left rows underpowered: its
 name, the family it tests and the first pass's B (its ladder starts at the next budget up)."""
-SECOND_TUNING_SEEDS = tuple(range(1010, 1020))
-SECOND_REPORTED_FROM = 100
-"""A second pass's reported seeds are 100 … 100 + n − 1: none of the first pass's (0 … 59) or its tuning seeds."""
+SECOND_TUNING_SEEDS = tuple(range(30_000, 30_010))
+SECOND_REPORTED_FROM = 40_000
+"""A second pass's reported seeds are 40,000 … 40,000 + n − 1. An environment resets from seed + its index (under 16)
++ 1,000 a phase, so the first pass's seeds (0 … 59 and 1,000-1,009) reset from 0 … 3,024: a second pass's, from
+30,000 and 40,000 up, share none of those, nor the evaluation (10,000-10,019) or random-policy (20,000-20,099)
+episodes' seeds."""
 NAMES = (*FAMILIES, *SECOND_PASSES)
 """Every pass the runner knows, by the name its records are kept under."""
 
@@ -122,8 +129,9 @@ def reported_seeds(name: str, n: int) -> list[int]:
 
 
 def alpha_of(name: str) -> float:
-    """A test holds where its family-Holm p is below this: α, or α / 2 for a second pass (Bonferroni over the
-    family's two passes, so that trying twice keeps the chance of a false 'equivalent' at most α)."""
+    """A test holds where its family-Holm p is below this: α, or α / 2 for a second pass. Its first pass could not
+    switch the family (its underpowered rows keep SB3 whatever they show), so a false 'equivalent' can come from
+    the second pass only; it is held at α / 2 all the same, the share Bonferroni gives a second try."""
     return ALPHA / 2 if name in SECOND_PASSES else ALPHA
 
 
@@ -404,6 +412,10 @@ def tuning_pass(family: str, workers: int) -> dict[str, Any]:
     rand = random_return(family)
     scale = scale_of(family, rand)
     margin = MARGIN_SHARE * scale
+    if family in SECOND_PASSES:  # the same test as the first pass: its margin, measured the same way
+        first = committed_tuning(family_of(family))["margin"]
+        if not math.isclose(margin, first, rel_tol=1e-12):
+            raise SystemExit(f"{family}: margin {margin!r} is not its first pass's {first!r}")
     searched = []
     budget = None
     seeds = tuning_seeds(family)
@@ -430,9 +442,10 @@ def tuning_pass(family: str, workers: int) -> dict[str, Any]:
         entry["verdict"] = "does not learn at a testable budget"
     else:
 
-        def rows_at(b: int) -> dict[str, dict[str, Any]]:
+        def rows_at(b: int) -> tuple[dict[str, dict[str, Any]], float, bool]:
             runs = train(family, "tuning", b, {(k, t): seeds for k in KINDS for t in TRAINERS}, workers)
-            return tuning_rows(runs, family, b, margin)
+            finals = [v["final"] for v in _values(runs, family, "tuning", b, "vanilla", "sb3", seeds)]
+            return tuning_rows(runs, family, b, margin), float(np.median(finals)), learns(finals, rand, target)
 
         ladder = family in POWER_LADDER or family in SECOND_PASSES
         entry["budget"], entry["rows"], climbed = climb(budget, rows_at, ladder)
@@ -462,17 +475,18 @@ def tuning_rows(runs: dict, family: str, budget: int, margin: float) -> dict[str
 
 
 def climb(
-    first: int, rows_at: Callable[[int], dict[str, dict[str, Any]]], ladder: bool
+    first: int, rows_at: Callable[[int], tuple[dict[str, dict[str, Any]], float, bool]], ladder: bool
 ) -> tuple[int, dict[str, dict[str, Any]], list[dict[str, Any]]]:
     """The budget B and its tuning rows: ``first`` (the first budget at which SB3 learns), or under amendment 2
-    (``ladder``) the first budget of ``BUDGETS`` from ``first`` up whose tuning rows leave none underpowered, else
-    the last one tried. Also each budget tried, with its underpowered run kinds."""
+    (``ladder``) the first budget of ``BUDGETS`` from ``first`` up at which SB3's vanilla runs still learn and the
+    tuning rows leave none underpowered, else the last one tried. Also each budget tried: SB3's vanilla median,
+    whether it learns, and its underpowered run kinds. ``rows_at(b)`` gives the rows, that median and that verdict."""
     climbed = []
     for b in (x for x in BUDGETS if x >= first):
-        rows = rows_at(b)
+        rows, median, learned = rows_at(b)
         weak = [k for k in KINDS if rows[k]["underpowered"]]
-        climbed.append({"budget": b, "underpowered": weak})
-        if not ladder or not weak:
+        climbed.append({"budget": b, "median_final": median, "learns": learned, "underpowered": weak})
+        if not ladder or (learned and not weak):
             break
     return b, rows, climbed
 
@@ -571,6 +585,13 @@ def table(rows: Sequence[dict[str, Any]]) -> str:
             f"| {ps:.3g} | {r['mann_whitney_p']:.3g} | {r['at_floor']['sb3']} / {r['at_floor']['batched']} "
             f"| {'yes' if r['holds'] else 'no'}{' (underpowered)' if r['underpowered'] else ''} |"
         )
+    if any(r["family"] in SECOND_PASSES for r in rows):
+        lines += [
+            "",
+            f"A second pass's rows ({', '.join(n for n in SECOND_PASSES if any(r['family'] == n for r in rows))})"
+            f" hold where their Holm (family) p is below α / 2 = {ALPHA / 2:g} (amendment 3), not {ALPHA:g}: their"
+            " 95 % interval inside δ. Holm (study) is over every row printed, both passes'.",
+        ]
     by_name: dict[str, list[dict[str, Any]]] = {}
     for r in rows:
         by_name.setdefault(r["family"], []).append(r)
@@ -612,7 +633,8 @@ def main(argv: list[str] | None = None) -> int:
     for family in args.families:
         done[family] = [r for r in rows if r["family"] == family]
     SUMMARY.write_text(json.dumps(done, indent=1))
-    everything = [r for fam in NAMES for r in done.get(fam, [])]
+    order = sorted(NAMES, key=lambda name: (FAMILIES.index(family_of(name)), name))  # a second pass by its first
+    everything = [r for name in order for r in done.get(name, [])]
     text = table(everything)
     print(text)
     if args.write:

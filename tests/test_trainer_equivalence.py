@@ -127,24 +127,31 @@ def test_amendment_2_climbs_the_ladder_until_no_row_is_underpowered():
     def rows(*weak):
         return {k: {"underpowered": k in weak, "n": 60 if k in weak else 20} for k in te.KINDS}
 
-    at = {100_000: rows("vanilla", "grid"), 200_000: rows("vanilla"), 500_000: rows(), 1_000_000: rows()}
+    # 500 k leaves no row underpowered but SB3 no longer learns there (both at the floor): the climb goes on
+    at = {
+        100_000: (rows("vanilla", "grid"), -300.0, True),
+        200_000: (rows("vanilla"), -250.0, True),
+        500_000: (rows(), -500.0, False),
+        1_000_000: (rows(), -200.0, True),
+    }
     tried = []
 
     def rows_at(b):
         tried.append(b)
-        return at.get(b, rows("curriculum"))
+        return at.get(b, (rows("curriculum"), -100.0, True))
 
     budget, chosen, climbed = te.climb(100_000, rows_at, True)
-    assert (budget, chosen, tried) == (500_000, at[500_000], [100_000, 200_000, 500_000])
+    assert (budget, chosen, tried) == (1_000_000, at[1_000_000][0], [100_000, 200_000, 500_000, 1_000_000])
     assert climbed == [
-        {"budget": 100_000, "underpowered": ["grid", "vanilla"]},
-        {"budget": 200_000, "underpowered": ["vanilla"]},
-        {"budget": 500_000, "underpowered": []},
+        {"budget": 100_000, "median_final": -300.0, "learns": True, "underpowered": ["grid", "vanilla"]},
+        {"budget": 200_000, "median_final": -250.0, "learns": True, "underpowered": ["vanilla"]},
+        {"budget": 500_000, "median_final": -500.0, "learns": False, "underpowered": []},
+        {"budget": 1_000_000, "median_final": -200.0, "learns": True, "underpowered": []},
     ]
     tried.clear()
-    assert te.climb(100_000, rows_at, False)[:2] == (100_000, at[100_000]) and tried == [100_000]
+    assert te.climb(100_000, rows_at, False)[:2] == (100_000, at[100_000][0]) and tried == [100_000]
     tried.clear()
-    budget, chosen, climbed = te.climb(1_000_000, lambda b: tried.append(b) or rows("randomized"), True)
+    budget, chosen, climbed = te.climb(1_000_000, lambda b: tried.append(b) or (rows("randomized"), 0.0, True), True)
     assert budget == 2_000_000 == te.BUDGETS[-1] and tried == [1_000_000, 2_000_000] and chosen["randomized"]
     tuned = json.loads(te.TUNING.read_text())
     assert set(te.POWER_LADDER) == set(te.FAMILIES) - {"cartpole", "acrobot", "pendulum"}
@@ -162,9 +169,19 @@ def test_amendment_3s_second_passes_test_their_family_on_seeds_of_their_own_at_h
         assert te.family_of(name) == family and te.spec_of(name).spec_hash == te.spec_of(family).spec_hash
         assert first_budget == tuned[family]["budget"], "it starts above the budget its first pass ran at"
         assert te.ladder_from(name) == min(b for b in te.BUDGETS if b > first_budget) > te.ladder_from(family)
-        first_reported = set(te.reported_seeds(family, te.MAX_SEEDS))
-        ours = set(te.tuning_seeds(name)) | set(te.reported_seeds(name, te.MAX_SEEDS))
-        assert not ours & (first_reported | set(te.TUNING_SEEDS)), "no seed a first pass looked at"
+        # every environment reset seed: job seed + its index (n_envs of them) + 1,000 a phase (3 phases)
+        from engine.training.batched import PHASE_SEED_STRIDE
+
+        n_envs = te.spec_of(family).resolved_n_envs()
+
+        def resets(seeds, n_envs=n_envs):
+            return {s + j + PHASE_SEED_STRIDE * p for s in seeds for j in range(n_envs) for p in range(3)}
+
+        first = resets([*te.reported_seeds(family, te.MAX_SEEDS), *te.TUNING_SEEDS])
+        ours = resets([*te.tuning_seeds(name), *te.reported_seeds(name, te.MAX_SEEDS)])
+        elsewhere = set(range(te.EVAL_SEED, te.EVAL_SEED + te.EVAL_EPISODES))
+        elsewhere |= set(range(te.RANDOM_SEED, te.RANDOM_SEED + te.RANDOM_EPISODES))
+        assert not ours & (first | elsewhere), "no reset seed a first pass, an evaluation or the random policy used"
         assert te.alpha_of(name) == te.ALPHA / 2 and te.alpha_of(family) == te.ALPHA
         assert name not in tuned, "amendment 3 came before any second pass ran"
     first = [{"family": "cartpole", "kind": "grid", "outcome": "final", "holds": False, "underpowered": True}]
