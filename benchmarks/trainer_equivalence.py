@@ -123,7 +123,7 @@ def tuning_seeds(name: str) -> tuple[int, ...]:
 
 
 def reported_seeds(name: str, n: int) -> list[int]:
-    """A pass's reported seeds for a row of n: 0 … n − 1, or a second pass's 100 … 100 + n − 1."""
+    """A pass's reported seeds for a row of n: 0 … n − 1, or a second pass's 40,000 … 40,000 + n − 1."""
     first = SECOND_REPORTED_FROM if name in SECOND_PASSES else 0
     return list(range(first, first + n))
 
@@ -404,6 +404,12 @@ def sd_of(runs: dict, family: str, budget: int, kind: str, trainer: str, outcome
     return float(np.std([v[outcome] for v in values], ddof=1))
 
 
+def vanilla_learns(runs: dict, family: str, budget: int, rand: float, target: float) -> tuple[float, bool]:
+    """SB3's vanilla tuning runs at ``budget``: their median final return, and whether that learns (``learns``)."""
+    finals = [v["final"] for v in _values(runs, family, "tuning", budget, "vanilla", "sb3", tuning_seeds(family))]
+    return float(np.median(finals)), learns(finals, rand, target)
+
+
 def tuning_pass(family: str, workers: int) -> dict[str, Any]:
     """Fix B, then each row's σ and n, on the tuning seeds; write them to the tuning file."""
     from engine.envs import get_family
@@ -421,10 +427,9 @@ def tuning_pass(family: str, workers: int) -> dict[str, Any]:
     seeds = tuning_seeds(family)
     for b in (x for x in BUDGETS if x >= ladder_from(family)):
         runs = train(family, "tuning", b, {("vanilla", "sb3"): seeds}, workers)
-        finals = [v["final"] for v in _values(runs, family, "tuning", b, "vanilla", "sb3", seeds)]
-        ok = learns(finals, rand, target)
-        searched.append({"budget": b, "median_final": float(np.median(finals)), "learns": ok})
-        print(f"{family}: B {b:,}: SB3 vanilla median {np.median(finals):.1f} ({'learns' if ok else 'does not'})")
+        median, ok = vanilla_learns(runs, family, b, rand, target)
+        searched.append({"budget": b, "median_final": median, "learns": ok})
+        print(f"{family}: B {b:,}: SB3 vanilla median {median:.1f} ({'learns' if ok else 'does not'})")
         if ok:
             budget = b
             break
@@ -444,8 +449,7 @@ def tuning_pass(family: str, workers: int) -> dict[str, Any]:
 
         def rows_at(b: int) -> tuple[dict[str, dict[str, Any]], float, bool]:
             runs = train(family, "tuning", b, {(k, t): seeds for k in KINDS for t in TRAINERS}, workers)
-            finals = [v["final"] for v in _values(runs, family, "tuning", b, "vanilla", "sb3", seeds)]
-            return tuning_rows(runs, family, b, margin), float(np.median(finals)), learns(finals, rand, target)
+            return tuning_rows(runs, family, b, margin), *vanilla_learns(runs, family, b, rand, target)
 
         ladder = family in POWER_LADDER or family in SECOND_PASSES
         entry["budget"], entry["rows"], climbed = climb(budget, rows_at, ladder)

@@ -124,22 +124,24 @@ def carry(rep: dict, earlier: Mapping[str, Any], label: str, replan: Replan | No
             if row.get("carried"):  # an earlier --carry gave it already
                 said.append(f"{row['name']}: not carried from {label}: carried from {row['carried']['from']} already")
                 continue
-            shape = _shape_issue(old) if replan is not None else "no plan to check a part by"
-            if replan is not None and shape is not None:
-                said.append(f"{row['name']}: not carried from {label}: {shape}")
-                continue
-            seeds = old.get("seeds") if shape is None else []
-            if shape is None and set(seeds) & set(row["seeds"]) and row.get("seed_parts"):
-                where = words([f"{seeds_text(p['seeds'])} from {p['from']}" for p in row["seed_parts"]])
-                said.append(
-                    f"{row['name']}: {seeds_text(seeds)} not reported with this store's from {label}: they overlap"
-                    f" the seeds reported already ({where})"
-                )
-                continue
-            if not seeds or set(seeds) & set(row["seeds"]):  # the same seeds (or a row that is no part): not merged
+            if replan is None:  # no plan to check a part by
                 said.append(f"{row['name']}: not carried from {label}: this store holds its runs")
                 continue
-            theirs = seeds
+            shape = _shape_issue(old)
+            if shape is not None:
+                said.append(f"{row['name']}: not carried from {label}: {shape}")
+                continue
+            theirs = old["seeds"]
+            if set(theirs) & set(row["seeds"]):  # the same seeds: not merged
+                if row.get("seed_parts"):
+                    where = words([f"{seeds_text(p['seeds'])} from {p['from']}" for p in row["seed_parts"]])
+                    said.append(
+                        f"{row['name']}: {seeds_text(theirs)} not reported with this store's from {label}: they"
+                        f" overlap the seeds reported already ({where})"
+                    )
+                else:
+                    said.append(f"{row['name']}: not carried from {label}: this store holds its runs")
+                continue
             try:
                 merged, why = _merged(rep, row, earlier, old, label, replan, study_wide)
             except (AttributeError, LookupError, TypeError, ValueError):
@@ -176,10 +178,7 @@ def carry(rep: dict, earlier: Mapping[str, Any], label: str, replan: Replan | No
         if cost and "baseline_runs" not in cost and "baselines_counted" not in cost:  # its first policy's only
             carried["cost"] = _rebuilt_cost(old, row["training"]["rollout"])
         origin = old.get("carried") or {
-            "from": label,
-            "commit": earlier.get("commit"),
-            "uncommitted_changes": earlier.get("uncommitted_changes"),
-            "written": earlier.get("written", ""),
+            **_source(earlier, label),
             "experiment_ids": [q.get("experiment_id") for q in old["policies"]],
         }
         carried["carried"] = {"commit": None, **origin, "matched": words(matched), "unchecked": unchecked}
@@ -321,30 +320,29 @@ def _merged(
     merged["paths"] = path_share(list(merged["seed_paths"].values()))
     merged["cost"] = {k: round(row["cost"][k] + old["cost"][k], 1) for k in row["cost"]}
     merged["cost"]["baseline_runs"] = len({run_id(b) for q in merged["policies"] for b in q["baseline_runs"]})
-    origin = old.get("carried") or {
-        "from": label,
-        "commit": earlier.get("commit"),
-        "uncommitted_changes": earlier.get("uncommitted_changes"),
-        "written": earlier.get("written", ""),
-    }
+    origin = old.get("carried") or _source(earlier, label)
     earlier_parts = _named_parts(old, label) or [
         {
             "seeds": list(old["seeds"]),
             **{k: origin.get(k) for k in ("from", "commit", "uncommitted_changes", "written")},
         }
     ]
-    ours = row.get("seed_parts") or [  # this store's part, or the parts an earlier --carry merged with it
-        {
-            "seeds": list(row["seeds"]),
-            "from": "this store",
-            "commit": rep.get("commit"),
-            "uncommitted_changes": rep.get("uncommitted_changes"),
-            "written": rep.get("written", ""),
-        },
-    ]
+    # this store's part, or the parts an earlier --carry merged with it
+    ours = row.get("seed_parts") or [{"seeds": list(row["seeds"]), **_source(rep, "this store")}]
     parts = [*({**p, "matched": words(matched), "unchecked": unchecked} for p in earlier_parts), *ours]
     merged["seed_parts"] = sorted(parts, key=lambda p: min(order[s] for s in p["seeds"]))
     return merged, f"matched on {words(matched)}" + (f"; not recorded there: {words(unchecked)}" if unchecked else "")
+
+
+def _source(report: Mapping[str, Any], label: str) -> dict[str, Any]:
+    """Where rows came from: ``label`` (a report's path, or "this store"), and the commit and date ``report`` was
+    written at."""
+    return {
+        "from": label,
+        "commit": report.get("commit"),
+        "uncommitted_changes": report.get("uncommitted_changes"),
+        "written": report.get("written", ""),
+    }
 
 
 def _shape_issue(old: Mapping[str, Any]) -> str | None:

@@ -208,7 +208,7 @@ SeedChoice = int | list[int]
 
 def parse_seed_choices(texts: Sequence[str], study: StudySpec) -> dict[str, SeedChoice]:
     """``--seeds ENV=N`` (the study's first N seeds) and ``--seeds ENV=A-B`` (its seeds A to B: a part of a study
-    run in parts by seed, whose report a later part carries, ``engine.reports.study.carry``), checked against the
+    run in parts by seed, whose report a later part carries, ``engine.reports.study_carry.carry``), checked against the
     study's environments and seeds before anything runs. Raises ``SpecError`` naming each bad one."""
     issues: list[tuple[str, str]] = []
     out: dict[str, SeedChoice] = {}
@@ -253,7 +253,8 @@ def chosen_seeds(study: StudySpec, choice: SeedChoice | None) -> list[int]:
         return list(study.seeds)
     if isinstance(choice, int):
         return list(study.seeds[:choice])
-    return [s for s in study.seeds if s in set(choice)]
+    wanted = set(choice)
+    return [s for s in study.seeds if s in wanted]
 
 
 def parse_scales(default: float, overrides: Mapping[str, float], study: StudySpec) -> dict[str, float]:
