@@ -60,6 +60,7 @@ def load(data: dict) -> None:
     st.session_state.update(state)
     st.session_state[KEY + "notes"] = notes
     st.session_state.pop(KEY + "launched", None)
+    st.session_state.pop(KEY + "upload_note", None)  # the form no longer holds what was uploaded
 
 
 def on_environment() -> None:
@@ -77,6 +78,7 @@ def forget_source() -> None:
 def on_upload() -> None:
     upload = st.session_state.get(KEY + "upload")
     if upload is None:
+        st.session_state.pop(KEY + "upload_note", None)
         return
     try:
         load(spec_from_text(upload.getvalue()))
@@ -175,7 +177,9 @@ st.caption(
 )
 for note in st.session_state.pop(KEY + "notes", []):
     st.warning(plain(note))
-if message := st.session_state.pop(KEY + "upload_note", None):
+# Kept until the form is loaded from elsewhere, not popped: a rerun right after the upload's (a probe that
+# ends, say) would otherwise take the note away before anyone read it.
+if message := st.session_state.get(KEY + "upload_note"):
     st.success(message)
 
 form, side = st.columns([3, 2], gap="large")
@@ -428,8 +432,9 @@ with form:
             st.text_input("Ray address", key=KEY + "ray_address", placeholder="none: start a local Ray", **PERSIST)
             problems("ray_address")
 
+# Per (environment, algorithm, trainers): the probe started for them in this session (``engine probe``).
+# A comment, not a docstring: Streamlit's magic writes a page script's bare strings on the page.
 PROBES = KEY + "probes"
-"""Per (environment, algorithm, trainers): the probe started for them in this session (``engine probe``)."""
 
 
 def timing(spec, workers: int) -> None:

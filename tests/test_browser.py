@@ -20,6 +20,8 @@ import pytest
 import yaml
 from playwright.sync_api import expect
 
+from dashboard.setup_form import default_spec
+from engine.envs import get_family
 from engine.running.launcher import worker_pid
 from engine.store import Store
 from tests.conftest import ONE_SEED_SPEC, ROOT, run_here
@@ -57,7 +59,12 @@ def test_set_up_launch_watch_and_inspect_an_experiment(dashboard, page, tmp_path
     spec_file.write_text(yaml.safe_dump({**ONE_SEED_SPEC, "name": "from a file"}))  # every page needs one seed
     # This machine's pace is in the store already, as after a first visit: the Setup page then starts no
     # probe of its own beside the run (test_dashboard_manage follows a probe started from the page).
-    run_here("probe", str(spec_file), "--store", str(store), "--seconds", "0.2", "--workers", "1")
+    # The page opens on pendulum's defaults, which train their runs batched, before the file is loaded: those
+    # are timed too.
+    defaults_file = tmp_path / "defaults.yaml"
+    defaults_file.write_text(yaml.safe_dump(default_spec(get_family("pendulum"))))
+    for timed in (spec_file, defaults_file):
+        run_here("probe", str(timed), "--store", str(store), "--seconds", "0.2", "--workers", "1")
 
     # Setup: load the tiny budgets from a file, rename it by typing, launch.
     page.goto(f"{url}/setup")

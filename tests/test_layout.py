@@ -276,3 +276,42 @@ def test_every_table_of_the_dashboard_writes_a_missing_value_as_a_dash_not_none(
     from dashboard.formatting import MISSING
 
     assert MISSING == "—"
+
+
+def magic_writes(source: str) -> list[int]:
+    """The lines of a page script whose statement Streamlit's magic would write on the page: a bare value
+    (a string, a name, an attribute...) that is not a docstring. A call's value is left out: the pages call
+    Streamlit for what it draws and nothing else's value is kept."""
+    tree = ast.parse(source)
+    scopes = (ast.Module, ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)
+    docstrings = {
+        id(node.body[0])
+        for node in ast.walk(tree)
+        if isinstance(node, scopes) and node.body and isinstance(node.body[0], ast.Expr)
+        if isinstance(node.body[0].value, ast.Constant) and isinstance(node.body[0].value.value, str)
+    }
+    calls = (ast.Call, ast.Await, ast.Yield, ast.YieldFrom)
+    return [
+        node.lineno
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Expr) and id(node) not in docstrings and not isinstance(node.value, calls)
+    ]
+
+
+def test_no_page_script_holds_a_bare_value_that_streamlit_would_write_on_the_page():
+    """A docstring under a page's constant is a comment to a reader but text on the page to Streamlit (the
+    Setup page once showed its probes' docstring under the upload box)."""
+    scripts = [ROOT / "app.py", *sorted((ROOT / "pages").glob("*.py"))]
+    found = [where(path, line) for path in scripts for line in magic_writes(path.read_text())]
+    assert not found, "bare values on the page:\n" + "\n".join(found)
+
+
+def test_streamlit_writes_a_bare_string_and_the_check_sees_it():
+    """The premise, from Streamlit itself: a headless run of a script with a docstring under a constant draws
+    it, and leaves the module's docstring out; the check flags that line and only that one."""
+    from streamlit.testing.v1 import AppTest
+
+    source = '"""The module."""\nimport streamlit as st\n\nKEY = 1\n"""About KEY."""\nst.write("drawn")\n'
+    app = AppTest.from_string(source).run()
+    assert [m.value for m in app.markdown] == ["About KEY.", "drawn"]
+    assert magic_writes(source) == [5]
