@@ -122,3 +122,8 @@ environments:
       scale 0.04 (--scale breakout=0.04), the largest one session affords here
       (benchmarks/study_tuning.py, SCALES), and its claim holds at that scale only.
     spec: {ordering: per-seed, target: {paddle_width: 6.0, paddle_speed: 2.0}}
+    excluded: >-
+      no reachable hard target among docs/study-protocol.md's three written candidates at scale 0.04
+      (docs/study-protocol-tuning.md): vanilla at t = 25,805 reaches T = 200 on none of the 5 tuning
+      seeds 200-204, but neither does vanilla at 4 x t on any seed of any candidate (its best 3.5), so
+      the rule leaves it out of the reported runs
