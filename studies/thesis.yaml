@@ -14,7 +14,7 @@
 #   (the last value of each parameter). Each seed orders the values from its own grid
 #   (ordering: per-seed), as the thesis's independent runs did, so its start is its own easiest
 #   combination and its design cost is its own grid and evaluations. (The first run, in
-#   docs/study.md, used the experiment's ordering over every seed's grid instead.)
+#   docs/study-first-pass.md, used the experiment's ordering over every seed's grid instead.)
 # - Budget: t is the thesis's "maximum iterations" times the scale. Every policy gets exactly t
 #   (curriculum.total_timesteps = t), and so does vanilla: all policies are compared at equal steps.
 # - Phases: paths have at most 3 nodes (start, one step, target) and k = t / 4, rounded up to whole
@@ -58,7 +58,7 @@ environments:
       TOST pass on these values and settings holds for every run kind and outcome (8 of 8,
       docs/benchmarks.md, "Trainer equivalence (TOST)"). Values chosen by docs/study-protocol.md's rule on tuning seeds
       200-204 (docs/study-protocol-tuning.md): the first candidate, g 10/14/18 and m 1/1.4/1.8, run
-      in docs/study.md, has a target no controller can swing up from below (benchmarks/pendulum_reach.py:
+      in docs/study-first-pass.md, has a target no controller can swing up from below (benchmarks/pendulum_reach.py:
       Pendulum-v1 clips the speed at 8 rad/s and the torque at 2; a textbook swing-up reaches T from
       4 % of starts); this set's target can be (bound +3.5; the swing-up reaches T from 56 % of
       starts), and SB3's vanilla at t reached T on none of the 5 tuning seeds (-261 to -224).

@@ -307,11 +307,12 @@ def test_a_page_asks_nothing_of_any_host_but_its_server(page, tmp_path):
 
 
 def test_the_study_reports_wide_tables_scroll_within_the_page(page, tmp_path):
-    """Table 6.7 side by side (19 columns, the committed docs/study.json) is wider than the page's column at
-    1400 px: it scrolls sideways inside the column instead of running off the window, where no one can reach it."""
+    """Table 6.7 side by side (19 columns, the committed docs/study-first-pass.json, five environments with results)
+    is wider than the page's column at 1400 px: it scrolls sideways inside the column instead of running off the
+    window, where no one can reach it."""
     page.set_viewport_size({"width": 1400, "height": 1200})
     with streamlit_server(ROOT / "app.py", tmp_path / "store", env={"CURRIGRAPH_NO_WORKER": "1"}) as url:
-        page.goto(f"{url}/study")
+        page.goto(f"{url}/study?report=docs/study-first-pass.json")
         wait_until_idle(page)
         table = page.locator("table", has_text="best policy").first
         expect(table).to_contain_text("best policy", timeout=30_000)

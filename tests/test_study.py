@@ -534,7 +534,7 @@ def test_a_bad_study_is_refused_by_field_before_a_store_exists(case, tmp_path, c
         (["--only", "nope"], "--only: 'nope' is not an environment"),
         (["--workers", "0"], "--workers: 0 is not allowed"),
         (["--carry", "/no/such/report.json"], "--carry: '/no/such/report.json' is not a study report"),
-        (["--carry", str(ROOT / "docs" / "study.md")], "is not a study report (the JSON that `engine study` writes)"),
+        (["--carry", str(ROOT / "README.md")], "is not a study report (the JSON that `engine study` writes)"),
         (["--carry", sys.executable], f"--carry: {sys.executable!r} is not a study report"),  # a binary file
     ],
 )
@@ -699,7 +699,7 @@ def step_down(ps: list[float]) -> list[float]:
 
 def test_the_committed_study_report_is_rebuilt_from_its_seeds_with_todays_rules():
     # at the thesis's budgets (the first pass), the first run at 5 % of them, and the run under docs/study-protocol.md
-    for name in ("study", "study-scale-0.05", "study-protocol-run"):
+    for name in ("study-first-pass", "study-scale-0.05", "study-protocol-run"):
         rep = study_report.read_report(ROOT / "docs" / f"{name}.json")
         assert rep is not None and rep["study"] == "Thesis Table 6.7"
         assert study_markdown.to_markdown(rep) == (ROOT / "docs" / f"{name}.md").read_text(), f"docs/{name}.md"
@@ -917,11 +917,12 @@ def test_every_environment_the_study_trains_batched_is_covered_by_the_trainer_eq
         assert tested.resolved_n_envs() == entry["spec"].get("n_envs", tested.family.n_envs)
 
 
-def test_what_it_says_leads_with_the_primary_family_and_gives_each_best_of_several_figure_its_correction():
-    """Recomputed by hand from the committed report's seeds, with the study file's exploratory marks: each
+def what_it_says(name: str) -> dict:
+    """Recomputed by hand from a committed report's seeds, with the study file's exploratory marks: each
     environment's best primary policy (largest mean gain over vanilla at equal t), its gain with its Holm-adjusted p
-    over the environment's primary policies, how far its mean reward stays below T, and the bar."""
-    rep = study_report.read_report(ROOT / "docs" / "study.json")
+    over the environment's primary policies, how far its mean reward stays below T, and the bar. The lines each
+    of those gives are checked in the report's "What it says"; what it found is returned for the caller's counts."""
+    rep = study_report.read_report(ROOT / "docs" / f"{name}.json")
     policies = yaml.safe_load((ROOT / "studies" / "thesis.yaml").read_text())["policies"]
     marked = {n for n, p in policies.items() if p.get("exploratory")}
     protocol = (ROOT / "docs" / "study-protocol.md").read_text()
@@ -966,15 +967,24 @@ def test_what_it_says_leads_with_the_primary_family_and_gives_each_best_of_sever
             assert f"{env['name']}, {best} (p (Holm) {adjusted[best]:.3f}, p (study) " in section
         if any(adjusted[n] < 0.05 and np.mean(gains[n]) > 0 for n in gains):
             bar.append(env["name"])
-    assert with_results == 5 and reaching == ["bipedal_walker"]  # at a quarter of t, where D reaches T too
+    study_wide = step_down([pv for *_, pv, _ in every])
+    won = sorted({e for (e, _, _, g), a in zip(every, study_wide, strict=True) if a < 0.05 and g > 0})
+    envs = len(rep["environments"])
+    assert f"Study-wide (Holm over the {len(every)} tests of primary policies): {len(won)} of {envs}" in md
+    assert f"**{len(bar)} of {envs}** environments ({', '.join(sorted(bar)) or 'none'})" in md
+    assert "- Not counted: the exploratory policies (fixed+mix, grid-matched+warm+mix)" in md
+    return {"md": md, "section": section, "with_results": with_results, "reaching": reaching, "bar": bar}
+
+
+def test_what_it_says_leads_with_the_primary_family_and_gives_each_best_of_several_figure_its_correction():
+    """The first pass (five environments, three of them at a quarter of t), by ``what_it_says``."""
+    found = what_it_says("study-first-pass")
+    md, section = found["md"], found["section"]
+    assert found["with_results"] == 5 and found["reaching"] == ["bipedal_walker"]  # at a quarter of t, D reaches T
     assert "Some primary policy's mean reward reaches T in 1 of the 5 environments with results: bipedal_walker" in md
     assert "vanilla at t + design cost and domain randomization reach T there too" in section
     # the bar counts the primary family alone: 1 of 6 (pendulum), as the issue counted with the four planned
-    assert bar == ["pendulum"] and "**1 of 6** environments (pendulum)" in md
-    study_wide = step_down([pv for *_, pv, _ in every])
-    won = sorted({e for (e, _, _, g), a in zip(every, study_wide, strict=True) if a < 0.05 and g > 0})
-    assert f"Study-wide (Holm over the {len(every)} tests of primary policies): {len(won)} of 6" in md
-    assert "- Not counted: the exploratory policies (fixed+mix, grid-matched+warm+mix)" in md
+    assert found["bar"] == ["pendulum"] and "**1 of 6** environments (pendulum)" in md
 
 
 def test_exploratory_policies_are_marked_corrected_over_every_policy_tried_and_kept_out_of_the_bar():
@@ -1224,7 +1234,7 @@ PROTOCOL_PARTS = {"study-protocol-part-lunar_lander": {"lunar_lander": list(rang
 it ran, the others (carried whole) on all 10."""
 
 
-@pytest.mark.parametrize("name", ["study", "study-protocol-run", *PROTOCOL_PARTS])
+@pytest.mark.parametrize("name", ["study-first-pass", "study-protocol-run", *PROTOCOL_PARTS])
 def test_the_thesis_study_names_its_protocol_and_the_committed_report_that_protocols_commit(name):
     study = studies.StudySpec.from_file(ROOT / "studies" / "thesis.yaml")
     assert study.protocol_file == "docs/study-protocol.md"
@@ -1233,7 +1243,7 @@ def test_the_thesis_study_names_its_protocol_and_the_committed_report_that_proto
     assert protocol["path"] == study.protocol_file and protocol["changed_since_commit"] is False
     done = [e["name"] for e in rep["environments"] if e["status"] not in ("not run", "excluded")]
     assert [r["name"] for r in protocol["results"]] == done
-    if name != "study":  # every row is the protocol's: its results came after it, on its seeds
+    if name != "study-first-pass":  # every row is the protocol's: its results came after it, on its seeds
         assert done and all(r["precedes"] for r in protocol["results"]), protocol["results"]
         excluded = {e["name"] for e in rep["environments"] if e["status"] == "excluded"}
         tuning = (ROOT / "docs" / "study-protocol-tuning.md").read_text().split("\n## ")[1:]
