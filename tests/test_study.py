@@ -698,8 +698,9 @@ def step_down(ps: list[float]) -> list[float]:
 
 
 def test_the_committed_study_report_is_rebuilt_from_its_seeds_with_todays_rules():
-    # at the thesis's budgets (the first pass), the first run at 5 % of them, and the run under docs/study-protocol.md
-    for name in ("study-first-pass", "study-scale-0.05", "study-protocol-run"):
+    # the run under docs/study-protocol.md and one of its parts, the first pass at the thesis's budgets, and the
+    # first run at 5 % of them
+    for name in ("study", "study-first-pass", "study-scale-0.05", "study-protocol-run"):
         rep = study_report.read_report(ROOT / "docs" / f"{name}.json")
         assert rep is not None and rep["study"] == "Thesis Table 6.7"
         assert study_markdown.to_markdown(rep) == (ROOT / "docs" / f"{name}.md").read_text(), f"docs/{name}.md"
@@ -987,6 +988,15 @@ def test_what_it_says_leads_with_the_primary_family_and_gives_each_best_of_sever
     assert found["bar"] == ["pendulum"] and "**1 of 6** environments (pendulum)" in md
 
 
+def test_the_protocols_report_says_what_its_seeds_say_and_counts_only_the_primary_family_in_its_bar():
+    """docs/study.md, the study under docs/study-protocol.md (pendulum and lunar_lander at scale 1, 10 seeds each;
+    the other four excluded by its value rule), by ``what_it_says``: no primary policy's mean reward reaches T, and
+    no environment passes the bar at equal t."""
+    found = what_it_says("study")
+    assert found["with_results"] == 2 and found["reaching"] == [] and found["bar"] == []
+    assert "Some primary policy's mean reward reaches T in 0 of the 2 environments with results." in found["md"]
+
+
 def test_exploratory_policies_are_marked_corrected_over_every_policy_tried_and_kept_out_of_the_bar():
     up = [5.0 + i for i in range(10)]  # every seed gains: exact p = 2 / 1024
     mixed = [5.0, -4.0, 6.0, -3.0, 2.0, -6.0, 1.0, 4.0, -2.0, 3.0]  # no clear gain
@@ -1234,7 +1244,7 @@ PROTOCOL_PARTS = {"study-protocol-part-lunar_lander": {"lunar_lander": list(rang
 it ran, the others (carried whole) on all 10."""
 
 
-@pytest.mark.parametrize("name", ["study-first-pass", "study-protocol-run", *PROTOCOL_PARTS])
+@pytest.mark.parametrize("name", ["study", "study-first-pass", "study-protocol-run", *PROTOCOL_PARTS])
 def test_the_thesis_study_names_its_protocol_and_the_committed_report_that_protocols_commit(name):
     study = studies.StudySpec.from_file(ROOT / "studies" / "thesis.yaml")
     assert study.protocol_file == "docs/study-protocol.md"
@@ -1251,6 +1261,8 @@ def test_the_thesis_study_names_its_protocol_and_the_committed_report_that_proto
         not_run = {e["name"] for e in rep["environments"] if e["status"] == "not run"}
         # a part written before an environment's tuning pass ended shows that environment as not run yet
         assert excluded and excluded <= unreachable <= excluded | not_run, "excluded where the rule found no target"
+        if name == "study":  # the protocol's report, put together from every part: nothing is left not run
+            assert excluded == unreachable and not not_run and len(done) == len(rep["environments"]) - len(excluded)
         runs = {e["name"]: e for e in rep["environments"] if e["name"] in done}
         envs = yaml.safe_load((ROOT / "studies" / "thesis.yaml").read_text())["environments"]
         for env_name, env in runs.items():
