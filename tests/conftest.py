@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -136,6 +137,15 @@ def run_here(*args: str, store: Path | None = None, check: bool = True) -> subpr
 IMPORT_TIME = ("-X", "importtime")
 """``run_cli(..., python=IMPORT_TIME)``: the process and every Python process it starts (the flag is passed on,
 and their stderr is its) list each module they import on stderr; read them with ``imported_modules``."""
+
+
+def full_history() -> bool:
+    """Whether this checkout holds its git history: a shallow clone holds one grafted commit, so ``git log`` would
+    name that one commit for every file and no order between commits can be read."""
+    if not shutil.which("git") or not (ROOT / ".git").exists():
+        return False
+    shallow = ["git", "-C", str(ROOT), "rev-parse", "--is-shallow-repository"]
+    return subprocess.run(shallow, capture_output=True, text=True).stdout.strip() == "false"
 
 
 def imported_modules(stderr: str) -> set[str]:

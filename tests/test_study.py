@@ -29,7 +29,7 @@ from engine.running import study as studies
 from engine.spec.keys import grid_keys
 from engine.store import Store
 from engine.training.metrics import CLOCK_TAGS
-from tests.conftest import IMPORT_TIME, ROOT, imported_modules, run_cli, run_here
+from tests.conftest import IMPORT_TIME, ROOT, full_history, imported_modules, run_cli, run_here
 from tests.test_dashboard_views import figure, traces
 
 TINY_HP = {"n_steps": 128, "batch_size": 64, "n_epochs": 1, "policy_kwargs": {"net_arch": [16]}}
@@ -1270,11 +1270,7 @@ def test_the_thesis_study_names_its_protocol_and_the_committed_report_that_proto
             assert env["scale"] == 1 and env["seeds"] == seeds, env_name
             asked = envs[env_name].get("spec", {}).get("trainer", "sb3")
             assert env["run_trainers"] == [asked] and env["training"]["run_trainer"] == asked, env_name
-    history = shutil.which("git") and (ROOT / ".git").exists()
-    if history:  # a shallow clone holds no history: git log would name its one grafted commit for every file
-        shallow = ["git", "-C", str(ROOT), "rev-parse", "--is-shallow-repository"]
-        history = subprocess.run(shallow, capture_output=True, text=True).stdout.strip() == "false"
-    if history:  # a commit that changed the protocol, dated as git says
+    if full_history():  # a commit that changed the protocol, dated as git says
         log = ["git", "-C", str(ROOT), "log", "--format=%H%x09%cI", "--", study.protocol_file]
         changes = subprocess.run(log, capture_output=True, text=True, check=True).stdout.splitlines()
         assert f"{protocol['commit']}\t{protocol['committed']}" in changes

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import shutil
 import subprocess
 
 import numpy as np
@@ -11,7 +10,7 @@ import pytest
 from scipy import stats
 
 from benchmarks import trainer_equivalence as te
-from tests.conftest import ROOT
+from tests.conftest import ROOT, full_history
 
 
 def test_tost_agrees_with_two_shifted_welch_tests_from_scipy():
@@ -160,23 +159,11 @@ def test_amendment_2_climbs_the_ladder_until_no_row_is_underpowered():
     assert not set(te.POWER_LADDER) & set(tuned), "amendment 2 governs only passes that had not run"
 
 
-def full_history() -> bool:
-    """Whether this checkout holds its history (a shallow clone holds one grafted commit, no order to read)."""
-    if not shutil.which("git") or not (ROOT / ".git").exists():
-        return False
-    shallow = ["git", "-C", str(ROOT), "rev-parse", "--is-shallow-repository"]
-    return subprocess.run(shallow, capture_output=True, text=True).stdout.strip() == "false"
-
-
-def oldest_commit_time(text: str, path: str) -> str | None:
-    """When the first commit that added ``text`` to ``path`` was made (epoch seconds, zero-padded to compare as
-    text), by git; None where no commit has
-    (not committed yet) or the history is not here."""
-    if not full_history():
-        return None
+def oldest_commit_time(text: str, path: str) -> int | None:
+    """When (epoch seconds) the first commit that added ``text`` to ``path`` was made; None where none has."""
     log = ["git", "-C", str(ROOT), "log", "-S", text, "--format=%ct", "--", path]
     times = subprocess.run(log, capture_output=True, text=True, check=True).stdout.split()
-    return min(times, key=int).zfill(12) if times else None
+    return min(map(int, times)) if times else None
 
 
 def test_amendment_3s_second_passes_test_their_family_on_seeds_of_their_own_at_half_the_alpha():
@@ -204,11 +191,11 @@ def test_amendment_3s_second_passes_test_their_family_on_seeds_of_their_own_at_h
         elsewhere |= set(range(te.RANDOM_SEED, te.RANDOM_SEED + te.RANDOM_EPISODES))
         assert not ours & (first | elsewhere), "no reset seed a first pass, an evaluation or the random policy used"
         assert te.alpha_of(name) == te.ALPHA / 2 and te.alpha_of(family) == te.ALPHA
-        if name in tuned:  # run since: amendment 3 was committed before the commit that first recorded it
+        if name in tuned and full_history():  # run since: amendment 3 was committed before its first record
             amended = oldest_commit_time("## Amendment 3", "docs/trainer-equivalence-protocol.md")
             recorded = oldest_commit_time(f'"family": "{name}"', str(te.TUNING.relative_to(ROOT)))
-            assert amended is not None or not full_history(), "the amendment is in the protocol's history"
-            assert amended is None or recorded is None or amended < recorded, (name, amended, recorded)
+            assert amended is not None, "the amendment is in the protocol's history"
+            assert recorded is None or amended < recorded, (name, amended, recorded)
     first = [{"family": "cartpole", "kind": "grid", "outcome": "final", "holds": False, "underpowered": True}]
     second = [{**r, "family": "cartpole-2", "holds": True, "underpowered": False} for r in first]
     assert te.deciding_rows({"cartpole": first}, "cartpole") == first
