@@ -61,6 +61,7 @@ def load(data: dict) -> None:
     st.session_state[KEY + "notes"] = notes
     st.session_state.pop(KEY + "launched", None)
     st.session_state.pop(KEY + "upload_note", None)  # the form no longer holds what was uploaded
+    st.session_state.pop(KEY + "upload_held", None)
 
 
 def on_environment() -> None:
@@ -77,15 +78,20 @@ def forget_source() -> None:
 
 def on_upload() -> None:
     upload = st.session_state.get(KEY + "upload")
-    if upload is None:
+    if upload is None:  # removed, or replaced (the browser removes the old file first): the form is unchanged
         st.session_state.pop(KEY + "upload_note", None)
         return
+    held = st.session_state.get(KEY + "upload_held")  # the upload the form holds, if it holds one
     try:
         load(spec_from_text(upload.getvalue()))
         forget_source()
-        st.session_state[KEY + "upload_note"] = f"Loaded {upload.name} into the form."
+        st.session_state[KEY + "upload_held"] = upload.name
+        st.session_state[KEY + "upload_note"] = ("success", f"Loaded {upload.name} into the form.")
     except SpecError as err:
         st.session_state[KEY + "notes"] = [f"{upload.name}: {reason}" for _, reason in err.issues]
+        if held is not None:  # both files named: the new one failed, the form is unchanged
+            note = f"{upload.name} was not loaded (its problems are above); the form still holds {held}."
+            st.session_state[KEY + "upload_note"] = ("info", note)
 
 
 def on_start_over() -> None:
@@ -179,8 +185,9 @@ for note in st.session_state.pop(KEY + "notes", []):
     st.warning(plain(note))
 # Kept until the form is loaded from elsewhere, not popped: a rerun right after the upload's (a probe that
 # ends, say) would otherwise take the note away before anyone read it.
-if message := st.session_state.get(KEY + "upload_note"):
-    st.success(message)
+if upload_note := st.session_state.get(KEY + "upload_note"):
+    kind, message = upload_note
+    (st.success if kind == "success" else st.info)(message)
 
 form, side = st.columns([3, 2], gap="large")
 

@@ -334,11 +334,19 @@ def test_upload_fills_the_form_as_data_only(store_dir, tmp_path):
     assert at.selectbox(key="setup.environment").value == "acrobot"
     assert at.text_input(key="setup.values.torque_multiplier").value == "1, 0.8, 0.6"
     assert metric(at, "Combinations") == "6"
+    assert [s.value for s in at.success] == ["Loaded acrobot.yaml into the form."]
     marker = tmp_path / "pwned"
     evil = f"!!python/object/apply:os.system ['touch {marker}']\n".encode()
+    # a browser replacing the file removes the old one first (a rerun with no upload), then sends the new one
+    at.file_uploader(key="setup.upload").set_value(None).run()
     at.file_uploader(key="setup.upload").set_value(("evil.yaml", evil, "application/x-yaml")).run()
     assert not marker.exists()
     assert any("not valid YAML" in w.value for w in at.warning)
+    assert [s.value for s in at.success] == [], "the earlier upload's 'Loaded' note is not left to stand alone"
+    assert [i.value for i in at.info if "evil.yaml" in i.value] == [
+        "evil.yaml was not loaded (its problems are above); the form still holds acrobot.yaml."
+    ]
+    assert at.selectbox(key="setup.environment").value == "acrobot", "the failed upload left the form as it was"
     with pytest.raises(SpecError):
         spec_from_text(evil)
 
