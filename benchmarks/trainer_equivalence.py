@@ -606,7 +606,7 @@ def table(rows: Sequence[dict[str, Any]]) -> str:
         lines.append(f"| {fam} | {verdict(deciding)}{which} |")
     lines += ["", "Every seed, in order (final return; the area is in the results file):", ""]
     seeds_head = "seeds 0 … n − 1" + (
-        "; a second pass's 100 … 100 + n − 1"
+        f"; a second pass's {SECOND_REPORTED_FROM:,} … {SECOND_REPORTED_FROM:,} + n − 1"
         if len(set(map(family_of, (r["family"] for r in rows)))) < len({r["family"] for r in rows})
         else ""
     )

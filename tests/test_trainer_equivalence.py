@@ -201,3 +201,20 @@ def test_amendment_3s_second_passes_test_their_family_on_seeds_of_their_own_at_h
     assert te.deciding_rows({"cartpole": first}, "cartpole") == first
     assert te.deciding_rows({"cartpole": first, "cartpole-2": second}, "cartpole") == second
     assert te.deciding_rows({"cartpole": first, "cartpole-2": []}, "cartpole") == first
+
+
+def test_the_recorded_tables_seed_header_names_the_seeds_each_row_was_run_on():
+    """docs/benchmarks.md lists every seed's return under a header that says which seeds they are: checked against
+    the seeds the committed record stores for each row, a first pass's from 0 and a second pass's from 40,000."""
+    import json
+    import re
+
+    summary = json.loads(te.SUMMARY.read_text())
+    text = (ROOT / "docs" / "benchmarks.md").read_text()
+    (head,) = re.findall(r"^\| family \| run \| trainer \| (seeds [^|]*) \|$", text, flags=re.M)
+    starts = [int(m.replace(",", "")) for m in re.findall(r"([\d,]+) … (?:[\d,]+ \+ )?n − 1", head)]
+    first_start, second_start = starts[0], starts[1] if len(starts) > 1 else None
+    for name, rows in summary.items():
+        for r in rows:
+            begin = second_start if name in te.SECOND_PASSES else first_start
+            assert r["seeds"] == list(range(begin, begin + len(r["seeds"]))), (name, r["kind"], r["outcome"])
