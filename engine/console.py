@@ -182,9 +182,9 @@ def dry_run(spec, store_dir, workers: int | None):
             planned, rate, runs = estimates.machine_estimate(
                 store, spec, reused=estimates.stored_work(store, spec), workers=workers
             )
-        pace = f"the grid at {rate.steps_per_second:,.0f} env steps/s per process, {rate.source}"
+        pace = f"the grid at {rate.described()}"
         if runs is not None:
-            pace += f"; the runs at {runs.steps_per_second:,.0f}, {runs.source}"
+            pace += f"; the runs at {runs.described()}"
     except StoreError:  # no store yet, or a damaged row (the run drops and recomputes it): the rough pace
         planned = estimates.estimate(spec, estimates.ROUGH_STEPS_PER_SECOND, workers)
         pace = f"{estimates.ROUGH_STEPS_PER_SECOND:,.0f} env steps/s per process (rough: no store to measure from)"

@@ -513,12 +513,8 @@ with side, st.container(border=True):
         if (rounding := rounded_budgets(spec)) is not None:  # what the store and Runs will count
             st.info(rounding, icon=":material/straighten:")
         st.caption(
-            f"Grid at {rate.steps_per_second:,.0f} env steps/s per process, {rate.source}; "
-            + (
-                ""
-                if run_pace is None
-                else f"curriculum and vanilla runs at {run_pace.steps_per_second:,.0f} steps/s, {run_pace.source}; "
-            )
+            f"Grid at {rate.described()}; "
+            + ("" if run_pace is None else f"curriculum and vanilla runs at {run_pace.described()}; ")
             + f"{cost.workers} processes side by side. Curriculum runs are counted at their most phases."
             + (
                 f" Reuses {cost.reused_trainings:,} stored trainings and {cost.reused_evaluations:,} evaluations."

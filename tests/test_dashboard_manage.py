@@ -216,7 +216,7 @@ def test_estimate_uses_throughput_measured_in_the_store(finished_store, monkeypa
     with Store(finished_store) as store:
         runs = [r for e in store.experiments() for r in store.runs(e["id"]).values()]
     run_rate = sum(r["timesteps"] for r in runs) / sum(r["seconds"] for r in runs)
-    assert f"curriculum and vanilla runs at {run_rate:,.0f} steps/s" in caption
+    assert f"curriculum and vanilla runs at {run_rate:,.0f} env steps/s per process" in caption
     assert f"over {len(runs)} stored pendulum PPO runs" in caption
 
 

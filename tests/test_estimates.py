@@ -117,6 +117,9 @@ def test_runs_without_a_stored_run_go_at_the_grids_pace_only_where_one_trainer_t
         assert grid.steps_per_second == pytest.approx(40_000.0)
         assert runs is not None and runs.steps_per_second == ROUGH_STEPS_PER_SECOND and not runs.measured
         assert "no acrobot run is stored yet" in runs.source
+        # said once each: the figure, then where it comes from (the rough default's source names its figure)
+        assert runs.described().count("2,000") == 1 and runs.described().startswith("a rough default of 2,000")
+        assert grid.described().startswith("40,000 env steps/s per process, measured on this machine over 1 ")
         assert cost.rough == ("curriculum", "vanilla"), "the grid's pace is measured, the runs' a default"
         assert cost.seconds["vanilla"] == pytest.approx(cost.steps["vanilla"] / ROUGH_STEPS_PER_SECOND / cost.workers)
         cost, _, runs = machine_estimate(store, both_sb3)

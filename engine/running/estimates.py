@@ -63,6 +63,12 @@ class Rate:
     source: str
     measured: bool
 
+    def described(self) -> str:
+        """The pace and where it comes from, in words: a rough default's source already says its figure."""
+        if self.source.startswith("a rough default"):
+            return self.source
+        return f"{self.steps_per_second:,.0f} env steps/s per process, {self.source}"
+
 
 def probed_rate(store: Store, environment: str, algorithm: str, trainer: str) -> Rate | None:
     """The pace a timed probe measured here (``engine.training.probe``, ``engine probe``); None if none."""
