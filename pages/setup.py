@@ -187,7 +187,7 @@ for note in st.session_state.pop(KEY + "notes", []):
 # ends, say) would otherwise take the note away before anyone read it.
 if upload_note := st.session_state.get(KEY + "upload_note"):
     kind, message = upload_note
-    (st.success if kind == "success" else st.info)(message)
+    (st.success if kind == "success" else st.info)(plain(message))  # file names are the uploader's text
 
 form, side = st.columns([3, 2], gap="large")
 

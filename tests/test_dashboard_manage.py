@@ -327,6 +327,11 @@ def test_target_can_be_any_combination(store_dir):
     assert exp["spec"]["target"] == {"g": 10.0, "m": 3.0}
 
 
+def shown(markdown: str) -> str:
+    """What a reader sees of markdown that ``plain`` made inert: its backslash escapes undone."""
+    return re.sub(r"\\(.)", r"\1", markdown)
+
+
 def test_upload_fills_the_form_as_data_only(store_dir, tmp_path):
     at = open_page("pages/setup.py", environment="pendulum")
     text = (ROOT / "examples" / "acrobot_torque_mass.yaml").read_bytes()
@@ -334,18 +339,19 @@ def test_upload_fills_the_form_as_data_only(store_dir, tmp_path):
     assert at.selectbox(key="setup.environment").value == "acrobot"
     assert at.text_input(key="setup.values.torque_multiplier").value == "1, 0.8, 0.6"
     assert metric(at, "Combinations") == "6"
-    assert [s.value for s in at.success] == ["Loaded acrobot.yaml into the form."]
+    assert [shown(s.value) for s in at.success] == ["Loaded acrobot.yaml into the form."]
     marker = tmp_path / "pwned"
     evil = f"!!python/object/apply:os.system ['touch {marker}']\n".encode()
     # a browser replacing the file removes the old one first (a rerun with no upload), then sends the new one
     at.file_uploader(key="setup.upload").set_value(None).run()
-    at.file_uploader(key="setup.upload").set_value(("evil.yaml", evil, "application/x-yaml")).run()
+    name = "[evil](https://example.com).yaml"  # a file name is the uploader's text: shown, never a link
+    at.file_uploader(key="setup.upload").set_value((name, evil, "application/x-yaml")).run()
     assert not marker.exists()
     assert any("not valid YAML" in w.value for w in at.warning)
-    assert [s.value for s in at.success] == [], "the earlier upload's 'Loaded' note is not left to stand alone"
-    assert [i.value for i in at.info if "evil.yaml" in i.value] == [
-        "evil.yaml was not loaded (its problems are above); the form still holds acrobot.yaml."
-    ]
+    assert [shown(s.value) for s in at.success] == [], "the earlier upload's 'Loaded' note is not left to stand alone"
+    (note,) = [i.value for i in at.info if "evil" in i.value]
+    assert shown(note) == f"{name} was not loaded (its problems are above); the form still holds acrobot.yaml."
+    assert note.startswith(r"\[evil\]\(https\:"), "the name's markdown is escaped"
     assert at.selectbox(key="setup.environment").value == "acrobot", "the failed upload left the form as it was"
     with pytest.raises(SpecError):
         spec_from_text(evil)
