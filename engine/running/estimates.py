@@ -64,8 +64,9 @@ class Rate:
     measured: bool
 
     def described(self) -> str:
-        """The pace and where it comes from, in words: a rough default's source already says its figure."""
-        if self.source.startswith("a rough default"):
+        """The pace and where it comes from, in words. An unmeasured rate is a rough default, whose source already
+        says its figure."""
+        if not self.measured:
             return self.source
         return f"{self.steps_per_second:,.0f} env steps/s per process, {self.source}"
 
